@@ -1,0 +1,61 @@
+# Quick start: `make demo` and `make test`. Both run `make setup` first, which installs the Debian
+# packages (only those missing), configures and builds the C++ core and the Python extension,
+# and installs the eurocalib package into .venv (made from Debian's /usr/bin/python3, so that
+# Debian's numpy, OpenCV and mrcal are visible). Each step is skipped when it is up to date.
+
+SHELL := /bin/bash
+APT_PACKAGES := build-essential cmake ninja-build pkg-config git \
+  libapriltag-dev libopencv-dev libopencv-contrib-dev libceres-dev libeigen3-dev libmrcal-dev \
+  libyaml-cpp-dev libgtest-dev pybind11-dev \
+  python3-dev python3-venv python3-numpy python3-opencv python3-mrcal python3-matplotlib \
+  python3-yaml python3-jsonschema python3-tqdm python3-scipy python3-pytest \
+  chromium
+SYSTEM_PYTHON := /usr/bin/python3
+VENV := .venv
+BUILD := build
+JOBS ?= $(shell nproc)
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: setup deps build venv test test-cpp test-python demo bench clean
+
+setup: deps build venv
+
+deps:
+	@missing=$$(dpkg-query -W -f='$${Status} $${Package}\n' $(APT_PACKAGES) 2>/dev/null \
+	    | awk '$$3=="installed"{print $$4}' | sort | comm -13 - <(tr ' ' '\n' <<<"$(APT_PACKAGES)" | sed '/^$$/d' | sort)); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages: $$missing"; \
+	  $(SUDO) apt-get update -q && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q $$missing; \
+	fi
+
+$(BUILD)/build.ninja:
+	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=$(SYSTEM_PYTHON)
+
+build: deps $(BUILD)/build.ninja
+	cmake --build $(BUILD) -j $(JOBS)
+
+$(VENV)/bin/python:
+	$(SYSTEM_PYTHON) -m venv --system-site-packages $(VENV)
+
+$(VENV)/.installed: python/pyproject.toml | $(VENV)/bin/python
+	$(VENV)/bin/python -m pip install -q --no-build-isolation --no-deps -e python
+	touch $@
+
+venv: $(VENV)/.installed
+
+test-cpp: setup
+	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
+
+test-python: setup
+	$(VENV)/bin/python -m pytest -q tests
+
+test: test-cpp test-python
+
+demo: setup
+	$(VENV)/bin/python tests/demo.py
+
+bench: setup
+	@for b in bench/*.py; do echo "== $$b"; $(VENV)/bin/python $$b || exit 1; done
+
+clean:
+	rm -rf $(BUILD) $(VENV)

@@ -1,0 +1,10 @@
+# Modules, in dependency order. Each folder is one library, eurocalib_<folder>.
+add_subdirectory(core)
+add_subdirectory(io)
+add_subdirectory(camera)
+add_subdirectory(targets)
+add_subdirectory(imu)
+add_subdirectory(spline)
+add_subdirectory(synthetic)
+add_subdirectory(solvers)
+add_subdirectory(eval)

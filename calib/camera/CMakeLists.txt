@@ -1,0 +1,1 @@
+eurocalib_add_library(camera SRCS camera_model.cc PUBLIC_LINK_LIBS eurocalib_core)

@@ -1,0 +1,1 @@
+eurocalib_add_library(solvers PUBLIC_LINK_LIBS eurocalib_core)

@@ -1,0 +1,1 @@
+eurocalib_add_library(synthetic PUBLIC_LINK_LIBS eurocalib_core)

@@ -1,0 +1,30 @@
+# eurocalib_add_library(NAME SRCS ... PUBLIC_LINK_LIBS ... PRIVATE_LINK_LIBS ...)
+# One static library per calib/ module, target name eurocalib_<NAME>. A module without
+# sources becomes an INTERFACE (header-only) target.
+function(eurocalib_add_library NAME)
+  cmake_parse_arguments(ARG "" "" "SRCS;PUBLIC_LINK_LIBS;PRIVATE_LINK_LIBS" ${ARGN})
+  set(target eurocalib_${NAME})
+  if(ARG_SRCS)
+    add_library(${target} STATIC ${ARG_SRCS})
+    target_include_directories(${target} PUBLIC ${PROJECT_SOURCE_DIR})
+    target_link_libraries(${target} PUBLIC ${ARG_PUBLIC_LINK_LIBS} PRIVATE ${ARG_PRIVATE_LINK_LIBS})
+    target_compile_options(${target} PRIVATE -Wall -Wextra)
+  else()
+    add_library(${target} INTERFACE)
+    target_include_directories(${target} INTERFACE ${PROJECT_SOURCE_DIR})
+    target_link_libraries(${target} INTERFACE ${ARG_PUBLIC_LINK_LIBS})
+  endif()
+endfunction()
+
+# eurocalib_add_test(MODULE NAME SRCS ... LINK_LIBS ...): gtest binary registered as
+# MODULE/NAME, so `ctest -R io/` runs one module. Tests find ../shared through
+# EUROCALIB_SHARED_DATA and skip when it is absent.
+function(eurocalib_add_test MODULE NAME)
+  cmake_parse_arguments(ARG "" "" "SRCS;LINK_LIBS" ${ARGN})
+  set(target test_${MODULE}_${NAME})
+  add_executable(${target} ${ARG_SRCS})
+  target_link_libraries(${target} PRIVATE ${ARG_LINK_LIBS} GTest::gtest GTest::gtest_main)
+  add_test(NAME ${MODULE}/${NAME} COMMAND ${target})
+  set_tests_properties(${MODULE}/${NAME} PROPERTIES
+    ENVIRONMENT "EUROCALIB_SHARED_DATA=${PROJECT_SOURCE_DIR}/../shared/data")
+endfunction()

@@ -1,0 +1,62 @@
+"""eurocalib: calibrate and check ASL/EuRoC visual-inertial datasets.
+
+Each command is a module in eurocalib/commands/ exposing NAME, HELP, add_arguments(parser) and
+run(args) -> int. Exit status: 0 success, 1 failed check or invalid input, 2 usage error.
+DATASET arguments accept a folder containing mav0/ or the mav0 folder itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from eurocalib import commands as _commands_pkg
+from eurocalib.errors import EurocalibError
+
+
+def _command_modules():
+    mods = []
+    for info in sorted(pkgutil.iter_modules(_commands_pkg.__path__), key=lambda i: i.name):
+        if info.name.startswith("_"):
+            continue
+        mods.append(importlib.import_module(f"eurocalib.commands.{info.name}"))
+    return sorted(mods, key=lambda m: getattr(m, "ORDER", 100))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="eurocalib",
+        description=__doc__.split("\n\n")[0],
+        epilog="Run 'eurocalib COMMAND --help' for the options of one command.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for mod in _command_modules():
+        p = sub.add_parser(
+            mod.NAME,
+            help=mod.HELP,
+            description=(mod.__doc__ or mod.HELP).strip(),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)  # exits 2 on usage errors
+    try:
+        return int(args._run(args) or 0)
+    except EurocalibError as e:
+        print(f"eurocalib {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"eurocalib {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
