@@ -28,3 +28,27 @@ function(eurocalib_add_test MODULE NAME)
   set_tests_properties(${MODULE}/${NAME} PROPERTIES
     ENVIRONMENT "EUROCALIB_SHARED_DATA=${PROJECT_SOURCE_DIR}/../shared/data")
 endfunction()
+
+# eurocalib_add_glob_library(NAME PUBLIC_LINK_LIBS ... PRIVATE_LINK_LIBS ...): a module whose
+# library is every *.cc in the folder except *_test.cc, and whose tests are every *_test.cc
+# (ctest name NAME/<file stem without _test>). For modules several people add files to.
+function(eurocalib_add_glob_library NAME)
+  cmake_parse_arguments(ARG "" "" "PUBLIC_LINK_LIBS;PRIVATE_LINK_LIBS;TEST_LINK_LIBS" ${ARGN})
+  file(GLOB all_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
+  file(GLOB test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
+  set(lib_srcs ${all_srcs})
+  if(test_srcs)
+    list(REMOVE_ITEM lib_srcs ${test_srcs})
+  endif()
+  if(NOT lib_srcs)
+    eurocalib_add_library(${NAME} PUBLIC_LINK_LIBS ${ARG_PUBLIC_LINK_LIBS})
+    return()
+  endif()
+  eurocalib_add_library(${NAME} SRCS ${lib_srcs}
+    PUBLIC_LINK_LIBS ${ARG_PUBLIC_LINK_LIBS} PRIVATE_LINK_LIBS ${ARG_PRIVATE_LINK_LIBS})
+  foreach(t ${test_srcs})
+    get_filename_component(stem ${t} NAME_WE)
+    string(REGEX REPLACE "_test$" "" stem ${stem})
+    eurocalib_add_test(${NAME} ${stem} SRCS ${t} LINK_LIBS eurocalib_${NAME} ${ARG_TEST_LINK_LIBS})
+  endforeach()
+endfunction()

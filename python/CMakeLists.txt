@@ -4,6 +4,6 @@ file(GLOB BINDING_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bindings/*.
 pybind11_add_module(_core ${BINDING_SRCS})
 target_link_libraries(_core PRIVATE
   eurocalib_core eurocalib_io eurocalib_camera eurocalib_targets eurocalib_imu eurocalib_spline
-  eurocalib_synthetic eurocalib_solvers eurocalib_eval)
+  eurocalib_synthetic eurocalib_solvers eurocalib_eval ${OpenCV_LIBS})
 set_target_properties(_core PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/eurocalib)

@@ -1,1 +1,1 @@
-eurocalib_add_library(eval PUBLIC_LINK_LIBS eurocalib_core)
+eurocalib_add_glob_library(eval PUBLIC_LINK_LIBS eurocalib_core eurocalib_io eurocalib_camera)

@@ -1,1 +1,1 @@
-eurocalib_add_library(imu PUBLIC_LINK_LIBS eurocalib_core)
+eurocalib_add_glob_library(imu PUBLIC_LINK_LIBS eurocalib_core eurocalib_io)

@@ -1,1 +1,1 @@
-eurocalib_add_library(spline PUBLIC_LINK_LIBS eurocalib_core)
+eurocalib_add_glob_library(spline PUBLIC_LINK_LIBS eurocalib_core)

@@ -1,1 +1,3 @@
-eurocalib_add_library(targets PUBLIC_LINK_LIBS eurocalib_core)
+eurocalib_add_glob_library(targets
+  PUBLIC_LINK_LIBS eurocalib_core eurocalib_io eurocalib_camera
+  PRIVATE_LINK_LIBS ${OpenCV_LIBS} apriltag::apriltag)

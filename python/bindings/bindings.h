@@ -7,9 +7,10 @@ namespace eurocalib::python {
 
 void BindIo(pybind11::module_& m);
 void BindTargets(pybind11::module_& m);
-void BindCamera(pybind11::module_& m);
+void BindCamera(pybind11::module_& m);             // camera models + calibrate-cameras
 void BindSynthetic(pybind11::module_& m);
-void BindSolvers(pybind11::module_& m);
-void BindEval(pybind11::module_& m);
+void BindCameraImu(pybind11::module_& m);          // calibrate-imu-camera
+void BindGroundTruth(pybind11::module_& m);        // align-groundtruth
+void BindEval(pybind11::module_& m);               // compare
 
 }  // namespace eurocalib::python

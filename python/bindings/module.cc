@@ -6,6 +6,7 @@ PYBIND11_MODULE(_core, m) {
   eurocalib::python::BindTargets(m);
   eurocalib::python::BindCamera(m);
   eurocalib::python::BindSynthetic(m);
-  eurocalib::python::BindSolvers(m);
+  eurocalib::python::BindCameraImu(m);
+  eurocalib::python::BindGroundTruth(m);
   eurocalib::python::BindEval(m);
 }

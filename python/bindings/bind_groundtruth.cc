@@ -2,6 +2,6 @@
 
 namespace eurocalib::python {
 
-void BindSolvers(pybind11::module_& m) { (void)m; }
+void BindGroundTruth(pybind11::module_& m) { (void)m; }
 
 }  // namespace eurocalib::python

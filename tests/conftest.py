@@ -1,0 +1,45 @@
+"""Shared pytest fixtures: the real data beside the project, and running the CLI."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SHARED_DATA = Path(os.environ.get("EUROCALIB_SHARED_DATA", ROOT.parent / "shared" / "data"))
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """../shared/data, or skip naming the missing path."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"real data not found at {SHARED_DATA} (set EUROCALIB_SHARED_DATA)")
+    return SHARED_DATA
+
+
+def run_cli(*args, check=None, timeout=900, env=None):
+    """Run `python -m eurocalib.cli ARGS` in a subprocess; returns CompletedProcess.
+
+    check: expected exit status (asserted with the output in the message) or None.
+    """
+    proc = subprocess.run(
+        [sys.executable, "-m", "eurocalib.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, **(env or {})},
+    )
+    if check is not None:
+        assert proc.returncode == check, (
+            f"exit {proc.returncode} != {check}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+        )
+    return proc
+
+
+@pytest.fixture
+def cli():
+    return run_cli
