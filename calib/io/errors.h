@@ -43,6 +43,8 @@ class IssueSink {
            const std::string& expected = "");
   const std::vector<Issue>& issues() const { return issues_; }
   int num_errors() const;
+  // Emits the "N more problems" line of the file in progress; call before reading issues().
+  void Flush();
   // Past this many issues for one file the rest are counted, not stored, so a garbage file of
   // a million rows cannot flood the report.
   static constexpr int kMaxIssuesPerFile = 50;

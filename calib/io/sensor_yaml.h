@@ -25,8 +25,12 @@ struct ImuNoise {
 struct SensorYaml {
   std::string sensor_type;  // imu | camera | position | pose | pointcloud | visual-inertial
   std::string comment;
-  Rigid3d body_from_sensor;   // T_BS: x_in_body = T_BS * x_in_sensor
-  Eigen::Matrix4d T_BS_matrix = Eigen::Matrix4d::Identity();  // as read (not re-orthogonalised)
+  // T_BS, row-major 4x4 exactly as in the file (shipped files print as few as 5 digits, so the
+  // matrix is kept as written for lossless round trips): x_in_body = T_BS * x_in_sensor.
+  Eigen::Matrix4d T_BS = Eigen::Matrix4d::Identity();
+  // T_BS with its rotation projected onto SO(3); the form solvers use.
+  Rigid3d body_from_sensor() const;
+  void set_body_from_sensor(const Rigid3d& body_from_sensor) { T_BS = body_from_sensor.ToMatrix(); }
   std::optional<double> rate_hz;
 
   // camera
@@ -47,8 +51,20 @@ struct SensorYaml {
 
 // Reads a sensor.yaml, tolerating the real files' quirks (OpenCV "%YAML:1.0" line, CRLF,
 // comments after values, indented top-level keys). Throws FormatError naming file and line.
-SensorYaml ReadSensorYaml(const std::string& path);
-SensorYaml ParseSensorYaml(const std::string& text, const std::string& path_for_messages);
+// With `sink`, every problem is reported there and parsing goes on (for the validator).
+SensorYaml ReadSensorYaml(const std::string& path, IssueSink* sink = nullptr);
+SensorYaml ParseSensorYaml(const std::string& text, const std::string& path_for_messages,
+                           IssueSink* sink = nullptr);
+
+// mav0/body.yaml: a comment (and any other keys, kept in `extra`); no sensor_type, no T_BS.
+SensorYaml ReadBodyYaml(const std::string& path, IssueSink* sink = nullptr);
+void WriteBodyYaml(const std::string& path, const SensorYaml& body);
+
+// The sensor types of the paper.
+const std::vector<std::string>& KnownSensorTypes();
+
+// Projects a near-rotation (e.g. printed with 5 digits) onto SO(3) by SVD.
+Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m);
 
 // Writes in the shipped layout (same keys, order and comments), full double precision, extra
 // keys after the shipped ones. Atomic: temp file in the same folder, then rename.
