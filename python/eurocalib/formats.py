@@ -1,0 +1,579 @@
+"""Interop formats: Kalibr camchain(-imucam).yaml and mrcal .cameramodel, read and write.
+
+A camera is a :class:`Camera` (or a dict with the same keys, see :func:`as_camera`):
+
+    name           str                        "cam0"
+    model          str                        "pinhole-radtan" | "pinhole-equi"
+    intrinsics     list of 4 float            [fu, fv, cu, cv] px
+    distortion     list of float              radtan [k1, k2, p1, p2]; equi [k1, k2, k3, k4]
+    resolution     list of 2 int              [width, height] px
+    T_BS           (4, 4) numpy array | None  body_from_sensor: x_in_body = T_BS @ x_in_cam
+    time_offset_s  float | None               t_body = t_cam + time_offset_s
+    rostopic       str | None                 Kalibr's rostopic (default /<name>/image_raw)
+    cam_overlaps   list of int | None         Kalibr's cam_overlaps (default: every other camera)
+    reference      str                        frame T_BS maps into: "body" (the IMU), or "cam0"
+                                              when the file ties cameras only to each other
+
+Conventions (data_specs/conventions.md): Kalibr's ``T_cam_imu`` = inv(T_BS);
+``T_cn_cnm1`` = inv(T_BS[n]) @ T_BS[n-1]; ``timeshift_cam_imu`` = time_offset_s (both mean
+t_imu = t_cam + shift). mrcal's extrinsics are ``rt_cam_ref`` with the body frame as reference,
+i.e. rt of inv(T_BS).
+
+Round trips are lossless: numbers are written with Python's shortest exact repr (mrcal's own
+writer keeps only 10 significant digits, so the mrcal file is written here, in mrcal's layout,
+and checked by reading it back with ``mrcal.cameramodel``). The one loss is mrcal's rotation
+parametrisation: a T_BS whose rotation is not exactly orthonormal comes back orthonormalised.
+
+mrcal 2.2 has no equidistant (Kannala-Brandt / OpenCV fisheye) lens model; writing a
+pinhole-equi camera as a .cameramodel raises InputError rather than silently approximating it.
+
+SYNOPSIS
+
+    >>> import numpy as np, tempfile, os
+    >>> from eurocalib.formats import Camera, write_kalibr_camchain, read_kalibr_camchain
+    >>> cam = Camera(name="cam0", model="pinhole-radtan",
+    ...              intrinsics=[458.654, 457.296, 367.215, 248.375],
+    ...              distortion=[-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05],
+    ...              resolution=[752, 480], T_BS=np.eye(4), time_offset_s=0.0)
+    >>> d = tempfile.mkdtemp()
+    >>> write_kalibr_camchain(os.path.join(d, "camchain-imucam.yaml"), [cam])
+    >>> read_kalibr_camchain(os.path.join(d, "camchain-imucam.yaml"))[0].intrinsics
+    [458.654, 457.296, 367.215, 248.375]
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from eurocalib._util import write_atomic
+from eurocalib.errors import InputError
+
+MODELS = ("pinhole-radtan", "pinhole-equi")
+_N_DIST = {"pinhole-radtan": 4, "pinhole-equi": 4}
+
+# Distortion-model names of EuRoC sensor.yaml and Kalibr, to our model names.
+_DIST_TO_MODEL = {
+    "radial-tangential": "pinhole-radtan",
+    "radtan": "pinhole-radtan",
+    "equidistant": "pinhole-equi",
+    "equi": "pinhole-equi",
+}
+_MODEL_TO_KALIBR = {"pinhole-radtan": "radtan", "pinhole-equi": "equidistant"}
+_MODEL_TO_EUROC = {"pinhole-radtan": "radial-tangential", "pinhole-equi": "equidistant"}
+
+# A camchain-imucam.yaml holds T_cam_imu and T_cn_cnm1 for the same cameras; Kalibr writes them
+# consistently. Beyond these the file contradicts itself and we refuse to guess which to use.
+_CHAIN_MAX_ROTATION_RAD = 1e-4
+_CHAIN_MAX_TRANSLATION_M = 1e-4
+
+
+@dataclass
+class Camera:
+    """One calibrated camera; see the module docstring for units and conventions."""
+
+    name: str
+    model: str
+    intrinsics: list
+    distortion: list
+    resolution: list
+    T_BS: Any = None
+    time_offset_s: float | None = None
+    rostopic: str | None = None
+    cam_overlaps: list | None = None
+    reference: str = "body"
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.model not in MODELS:
+            raise InputError(f"camera {self.name}: model {self.model!r} (expected one of {', '.join(MODELS)})")
+        self.intrinsics = [float(v) for v in self.intrinsics]
+        self.distortion = [float(v) for v in self.distortion]
+        self.resolution = [int(v) for v in self.resolution]
+        if len(self.intrinsics) != 4:
+            raise InputError(f"camera {self.name}: intrinsics has {len(self.intrinsics)} numbers (expected 4: fu, fv, cu, cv)")
+        n = _N_DIST[self.model]
+        if len(self.distortion) != n:
+            raise InputError(f"camera {self.name}: {len(self.distortion)} distortion coefficients for {self.model} (expected {n})")
+        if len(self.resolution) != 2 or min(self.resolution) <= 0:
+            raise InputError(f"camera {self.name}: resolution {self.resolution} (expected [width, height] > 0)")
+        if self.T_BS is not None:
+            T = np.array(self.T_BS, dtype=float)
+            if T.shape != (4, 4):
+                raise InputError(f"camera {self.name}: T_BS has shape {T.shape} (expected 4x4)")
+            self.T_BS = T
+        if self.time_offset_s is not None:
+            self.time_offset_s = float(self.time_offset_s)
+
+    @property
+    def params(self) -> np.ndarray:
+        """[fu, fv, cu, cv, d0, d1, d2, d3] (the C++ CameraModel parameter order)."""
+        return np.array(self.intrinsics + self.distortion, dtype=float)
+
+    @property
+    def euroc_distortion_model(self) -> str:
+        return _MODEL_TO_EUROC[self.model]
+
+    @property
+    def kalibr_distortion_model(self) -> str:
+        return _MODEL_TO_KALIBR[self.model]
+
+    def camera_matrix(self) -> np.ndarray:
+        fu, fv, cu, cv = self.intrinsics
+        return np.array([[fu, 0.0, cu], [0.0, fv, cv], [0.0, 0.0, 1.0]])
+
+
+def model_from_distortion(name: str, where: str = "") -> str:
+    """'radial-tangential' | 'radtan' | 'equidistant' | 'equi' -> 'pinhole-radtan' | 'pinhole-equi'."""
+    try:
+        return _DIST_TO_MODEL[str(name).strip()]
+    except KeyError:
+        raise InputError(
+            f"{where}distortion_model {name!r} (expected radial-tangential, radtan or equidistant)"
+        ) from None
+
+
+def as_camera(obj, name: str | None = None) -> Camera:
+    """A Camera from a Camera, a dict with Camera's keys, or a sensor-like object.
+
+    Sensor-like objects (e.g. the io layer's SensorYaml / eurocalib.dataset sensors) are read by
+    attribute: intrinsics, distortion_coefficients, distortion_model, resolution, T_BS or
+    T_BS_matrix or body_from_sensor (4x4), time_offset_s.
+    """
+    if isinstance(obj, Camera):
+        return obj
+    if isinstance(obj, dict):
+        d = dict(obj)
+        if name is not None:
+            d.setdefault("name", name)
+        if "model" not in d and "distortion_model" in d:
+            d["model"] = model_from_distortion(d.pop("distortion_model"))
+        if "distortion" not in d and "distortion_coefficients" in d:
+            d["distortion"] = d.pop("distortion_coefficients")
+        known = Camera.__dataclass_fields__.keys()
+        return Camera(**{k: v for k, v in d.items() if k in known})
+    get = lambda *names: next((getattr(obj, n) for n in names if getattr(obj, n, None) is not None), None)
+    T = get("T_BS", "T_BS_matrix", "body_from_sensor")
+    if T is not None and not isinstance(T, np.ndarray) and hasattr(T, "matrix"):
+        T = T.matrix() if callable(T.matrix) else T.matrix
+    return Camera(
+        name=name or get("name"),
+        model=get("model") or model_from_distortion(get("distortion_model")),
+        intrinsics=list(get("intrinsics")),
+        distortion=list(get("distortion", "distortion_coefficients")),
+        resolution=list(get("resolution")),
+        T_BS=None if T is None else np.asarray(T, dtype=float),
+        time_offset_s=get("time_offset_s"),
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# Small numeric helpers
+
+
+def _fmt(v: float) -> str:
+    """Shortest exact decimal of a double (round-trips bit for bit)."""
+    v = float(v)
+    if not math.isfinite(v):
+        raise InputError(f"cannot write non-finite number {v}")
+    return repr(v)
+
+
+def _flow(values: Iterable) -> str:
+    return "[" + ", ".join(_fmt(v) if not isinstance(v, (int, np.integer)) or isinstance(v, bool) else str(int(v)) for v in values) + "]"
+
+
+def invert_T(T: np.ndarray) -> np.ndarray:
+    """Inverse of a 4x4 rigid transform (full matrix inverse: exact for non-orthonormal input too)."""
+    T = np.asarray(T, dtype=float)
+    Ti = np.linalg.inv(T)
+    Ti[3] = [0.0, 0.0, 0.0, 1.0]
+    return Ti
+
+
+def _rotation_angle(R: np.ndarray) -> float:
+    c = (np.trace(R) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+# ----------------------------------------------------------------------------------------------
+# YAML with line numbers (for error messages)
+
+
+def _load_yaml_with_lines(path: Path):
+    """(data, lines) where lines maps a key path tuple to its 1-based line in the file."""
+    import yaml
+
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror})") from None
+    # OpenCV's "%YAML:1.0" directive is not valid YAML 1.1; drop it (keep line numbers).
+    lines_txt = text.splitlines()
+    if lines_txt and lines_txt[0].startswith("%YAML:"):
+        lines_txt[0] = ""
+        text = "\n".join(lines_txt) + "\n"
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+        raise InputError(f"{where}: not valid YAML ({getattr(e, 'problem', e)})") from None
+    lines: dict = {}
+
+    def walk(n, prefix):
+        lines[prefix] = n.start_mark.line + 1
+        if isinstance(n, yaml.MappingNode):
+            for k, v in n.value:
+                walk(v, prefix + (k.value,))
+        elif isinstance(n, yaml.SequenceNode):
+            for i, v in enumerate(n.value):
+                walk(v, prefix + (i,))
+
+    if node is not None:
+        walk(node, ())
+    return data, lines
+
+
+class _Where:
+    def __init__(self, path, lines):
+        self.path, self.lines = path, lines
+
+    def __call__(self, *key) -> str:
+        while key and key not in self.lines:
+            key = key[:-1]
+        line = self.lines.get(key)
+        return f"{self.path}:{line}" if line else str(self.path)
+
+
+def _numbers(value, n, where, what):
+    if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
+        raise InputError(f"{where}: {what} is {value!r} (expected a list of {n} numbers)")
+    try:
+        out = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {what} is {value!r} (expected numbers)") from None
+    if not all(math.isfinite(v) for v in out):
+        raise InputError(f"{where}: {what} has a non-finite value")
+    return out
+
+
+def _matrix4(value, where, what):
+    if not isinstance(value, (list, tuple)) or len(value) != 4:
+        raise InputError(f"{where}: {what} (expected 4 rows of 4 numbers)")
+    T = np.array([_numbers(r, 4, where, what + " row") for r in value])
+    if np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
+        raise InputError(f"{where}: {what} last row is {T[3].tolist()} (expected [0, 0, 0, 1])")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        raise InputError(f"{where}: {what} rotation part is not a rotation (R^T R != I or det < 0)")
+    return T
+
+
+# ----------------------------------------------------------------------------------------------
+# Kalibr camchain.yaml / camchain-imucam.yaml
+
+
+def write_kalibr_camchain(path, cameras: Sequence, imucam: bool | None = None) -> None:
+    """Write cameras as a Kalibr camchain.yaml (imucam False) or camchain-imucam.yaml (True).
+
+    cameras: sequence of Camera or dicts (see module docstring), in chain order (cam0 first).
+    imucam: whether to write T_cam_imu and timeshift_cam_imu; None = True when the file name
+    contains "imucam". Every camera needs T_BS (the chain T_cn_cnm1 is computed from it); with
+    imucam, time_offset_s defaults to 0.0 when missing.
+    Atomic (eurocalib._util.write_atomic).
+    """
+    path = Path(path)
+    if imucam is None:
+        imucam = "imucam" in path.name
+    cams = [as_camera(c) for c in cameras]
+    if not cams:
+        raise InputError(f"{path}: no cameras to write")
+    for c in cams:
+        if c.T_BS is None:
+            raise InputError(f"camera {c.name}: no T_BS (needed for T_cn_cnm1 / T_cam_imu)")
+    if imucam and any(c.reference != "body" for c in cams):
+        raise InputError(f"{path}: T_cam_imu needs extrinsics relative to the IMU body frame, "
+                         f"these are relative to {cams[0].reference}")
+    out = []
+    for i, c in enumerate(cams):
+        out.append(f"cam{i}:")
+        if imucam:
+            out.append("  T_cam_imu:")
+            for row in invert_T(c.T_BS):
+                out.append(f"  - {_flow(row)}")
+        if i > 0:
+            T_cn_cnm1 = invert_T(c.T_BS) @ cams[i - 1].T_BS
+            T_cn_cnm1[3] = [0.0, 0.0, 0.0, 1.0]
+            out.append("  T_cn_cnm1:")
+            for row in T_cn_cnm1:
+                out.append(f"  - {_flow(row)}")
+        overlaps = c.cam_overlaps if c.cam_overlaps is not None else [j for j in range(len(cams)) if j != i]
+        out.append(f"  cam_overlaps: [{', '.join(str(int(j)) for j in overlaps)}]")
+        out.append("  camera_model: pinhole")
+        out.append(f"  distortion_coeffs: {_flow(c.distortion)}")
+        out.append(f"  distortion_model: {c.kalibr_distortion_model}")
+        out.append(f"  intrinsics: {_flow(c.intrinsics)}")
+        out.append(f"  resolution: [{c.resolution[0]}, {c.resolution[1]}]")
+        out.append(f"  rostopic: {c.rostopic or '/' + c.name + '/image_raw'}")
+        if imucam:
+            out.append(f"  timeshift_cam_imu: {_fmt(c.time_offset_s or 0.0)}")
+    write_atomic(path, "\n".join(out) + "\n")
+
+
+def read_kalibr_camchain(path) -> list[Camera]:
+    """Read a Kalibr camchain.yaml or camchain-imucam.yaml into a list of Camera (cam0 first).
+
+    Camera names are the file's keys (cam0, cam1, ...). With T_cam_imu: T_BS = inv(T_cam_imu),
+    reference "body", time_offset_s = timeshift_cam_imu. Without (camchain.yaml): T_BS is relative
+    to cam0 (cam0 = identity, then the T_cn_cnm1 chain), reference "cam0", time_offset_s None.
+    Only camera_model pinhole with radtan or equidistant distortion is supported.
+    Raises InputError naming file and line for anything malformed.
+    """
+    path = Path(path)
+    data, lines = _load_yaml_with_lines(path)
+    where = _Where(path, lines)
+    if not isinstance(data, dict) or not data:
+        raise InputError(f"{path}: expected a mapping cam0: {{...}}, cam1: ... (a Kalibr camchain)")
+    names = sorted(data.keys(), key=lambda k: (len(str(k)), str(k)))
+    for k in names:
+        if not (isinstance(k, str) and k.startswith("cam") and k[3:].isdigit()):
+            raise InputError(f"{where(k)}: key {k!r} (expected cam0, cam1, ... in a Kalibr camchain)")
+    if [int(k[3:]) for k in names] != list(range(len(names))):
+        raise InputError(f"{path}: camera keys {names} (expected consecutive cam0, cam1, ...)")
+    has_imu = ["T_cam_imu" in (data[k] or {}) for k in names]
+    if any(has_imu) and not all(has_imu):
+        missing = [k for k, h in zip(names, has_imu) if not h]
+        raise InputError(f"{where(missing[0])}: {missing[0]} has no T_cam_imu while other cameras do")
+    imucam = all(has_imu)
+    cams: list[Camera] = []
+    for i, k in enumerate(names):
+        d = data[k]
+        if not isinstance(d, dict):
+            raise InputError(f"{where(k)}: {k} is not a mapping")
+        for req in ("camera_model", "intrinsics", "distortion_model", "distortion_coeffs", "resolution"):
+            if req not in d:
+                raise InputError(f"{where(k)}: {k} has no {req}")
+        if str(d["camera_model"]) != "pinhole":
+            raise InputError(f"{where(k, 'camera_model')}: camera_model {d['camera_model']!r} "
+                             f"(only pinhole is supported; omni/eucm/ds are not)")
+        model = model_from_distortion(d["distortion_model"], where=f"{where(k, 'distortion_model')}: ")
+        intr = _numbers(d["intrinsics"], 4, where(k, "intrinsics"), "intrinsics")
+        dist = _numbers(d["distortion_coeffs"], _N_DIST[model], where(k, "distortion_coeffs"), "distortion_coeffs")
+        res = _numbers(d["resolution"], 2, where(k, "resolution"), "resolution")
+        T_rel = None
+        if i > 0:
+            if "T_cn_cnm1" not in d:
+                if not imucam:
+                    raise InputError(f"{where(k)}: {k} has no T_cn_cnm1 (needed without T_cam_imu)")
+            else:
+                T_rel = _matrix4(d["T_cn_cnm1"], where(k, "T_cn_cnm1"), "T_cn_cnm1")
+        if imucam:
+            T_BS = invert_T(_matrix4(d["T_cam_imu"], where(k, "T_cam_imu"), "T_cam_imu"))
+            ts = d.get("timeshift_cam_imu", 0.0)
+            time_offset = _numbers([ts], 1, where(k, "timeshift_cam_imu"), "timeshift_cam_imu")[0]
+            reference = "body"
+        else:
+            T_BS = np.eye(4) if i == 0 else cams[-1].T_BS @ invert_T(T_rel)
+            time_offset = None
+            reference = "cam0"
+        if imucam and T_rel is not None:
+            # T_cn_cnm1 must agree with inv(T_BS[n]) @ T_BS[n-1]
+            implied = invert_T(T_BS) @ cams[-1].T_BS
+            dR = _rotation_angle(implied[:3, :3].T @ T_rel[:3, :3])
+            dt = float(np.linalg.norm(implied[:3, 3] - T_rel[:3, 3]))
+            if dR > _CHAIN_MAX_ROTATION_RAD or dt > _CHAIN_MAX_TRANSLATION_M:
+                raise InputError(
+                    f"{where(k, 'T_cn_cnm1')}: T_cn_cnm1 disagrees with the T_cam_imu of {names[i-1]} and {k} "
+                    f"by {math.degrees(dR):.4g} deg / {dt*1000:.4g} mm (expected a consistent camchain-imucam)")
+        overlaps = d.get("cam_overlaps")
+        cams.append(Camera(
+            name=k, model=model, intrinsics=intr, distortion=dist, resolution=[int(r) for r in res],
+            T_BS=T_BS, time_offset_s=time_offset, rostopic=d.get("rostopic"),
+            cam_overlaps=None if overlaps is None else [int(j) for j in overlaps],
+            reference=reference,
+        ))
+    return cams
+
+
+# ----------------------------------------------------------------------------------------------
+# mrcal .cameramodel
+
+
+def _mrcal():
+    try:
+        import mrcal
+    except ImportError as e:  # pragma: no cover - Debian's python3-mrcal is a dependency
+        raise InputError(f"the mrcal Python module is needed for .cameramodel files ({e}); "
+                         f"use Debian's /usr/bin/python3 with python3-mrcal") from None
+    return mrcal
+
+
+def write_mrcal_cameramodel(path, camera, note: str | None = None) -> None:
+    """Write one camera as an mrcal .cameramodel (LENSMODEL_OPENCV4 for pinhole-radtan).
+
+    camera: Camera or dict (module docstring). Extrinsics are rt_cam_ref with the body frame as
+    reference: rt of inv(T_BS) (identity when T_BS is None). time_offset_s, if set, is stored in
+    the extra key 'time_offset_s' (mrcal ignores keys it does not know). The layout is mrcal's
+    own, at full precision; the result is checked by reading it back with mrcal.cameramodel.
+    Raises InputError for pinhole-equi (mrcal 2.2 has no equidistant model). Atomic.
+    """
+    mrcal = _mrcal()
+    path = Path(path)
+    cam = as_camera(camera)
+    if cam.model != "pinhole-radtan":
+        raise InputError(f"camera {cam.name}: {cam.model} cannot be written as an mrcal .cameramodel "
+                         f"(mrcal 2.2 has no equidistant / Kannala-Brandt lens model); use Kalibr's camchain")
+    T = np.eye(4) if cam.T_BS is None else cam.T_BS
+    cam_from_ref = invert_T(T)
+    rt = mrcal.rt_from_Rt(np.vstack([cam_from_ref[:3, :3], cam_from_ref[:3, 3]]))
+    intr = cam.intrinsics + cam.distortion
+    lines = []
+    for ln in (note or f"eurocalib: {cam.name}, reference frame = {cam.reference} (IMU body)").splitlines():
+        lines.append("# " + ln)
+    lines += [
+        "{",
+        "    'lensmodel':  'LENSMODEL_OPENCV4',",
+        "",
+        "    # intrinsics are fx,fy,cx,cy,distortion0,distortion1,....",
+        "    'intrinsics': [" + ", ".join(_fmt(v) for v in intr) + "],",
+        "",
+        "    # extrinsics are rt_fromref",
+        "    'extrinsics': [" + ", ".join(_fmt(v) for v in rt) + "],",
+        "",
+        f"    'imagersize': [{cam.resolution[0]}, {cam.resolution[1]}],",
+    ]
+    if cam.time_offset_s is not None:
+        lines += ["", "    # eurocalib: t_body = t_cam + time_offset_s",
+                  f"    'time_offset_s': {_fmt(cam.time_offset_s)},"]
+    lines += ["}", ""]
+    text = "\n".join(lines)
+    try:  # validate with mrcal itself before writing
+        import io
+
+        mrcal.cameramodel(io.StringIO(text))
+    except Exception as e:  # pragma: no cover - would be a bug here
+        raise RuntimeError(f"mrcal rejects the model written for {cam.name}: {e}") from e
+    write_atomic(path, text)
+
+
+def read_mrcal_cameramodel(path, name: str | None = None) -> Camera:
+    """Read an mrcal .cameramodel as a Camera (name defaults to the file stem).
+
+    Supports LENSMODEL_OPENCV4 (= pinhole-radtan) and, read-only, LENSMODEL_PINHOLE (zero
+    distortion) and LENSMODEL_OPENCV5/8 when their extra coefficients are all zero. Other models
+    raise InputError. T_BS = inverse of the rt_cam_ref extrinsics (reference = body).
+    """
+    mrcal = _mrcal()
+    path = Path(path)
+    try:
+        m = mrcal.cameramodel(str(path))
+    except Exception as e:
+        raise InputError(f"{path}: not a readable mrcal .cameramodel ({e})") from None
+    lensmodel, intr = m.intrinsics()
+    intr = [float(v) for v in intr]
+    if lensmodel == "LENSMODEL_OPENCV4":
+        dist = intr[4:8]
+    elif lensmodel == "LENSMODEL_PINHOLE":
+        dist = [0.0, 0.0, 0.0, 0.0]
+    elif lensmodel in ("LENSMODEL_OPENCV5", "LENSMODEL_OPENCV8") and all(v == 0.0 for v in intr[8:]):
+        dist = intr[4:8]
+    else:
+        raise InputError(f"{path}: lens model {lensmodel} (expected LENSMODEL_OPENCV4: pinhole with "
+                         f"radial-tangential k1 k2 p1 p2)")
+    Rt_toref = m.extrinsics_Rt_toref()  # body_from_cam, 4x3: R stacked on t
+    T_BS = np.eye(4)
+    T_BS[:3, :3] = Rt_toref[:3]
+    T_BS[:3, 3] = Rt_toref[3]
+    time_offset = None
+    try:
+        raw = ast.literal_eval(path.read_text())
+        if isinstance(raw, dict) and "time_offset_s" in raw:
+            time_offset = float(raw["time_offset_s"])
+    except (ValueError, SyntaxError, TypeError):
+        pass
+    return Camera(
+        name=name or path.name.split(".")[0], model="pinhole-radtan", intrinsics=intr[:4],
+        distortion=dist, resolution=[int(v) for v in m.imagersize()], T_BS=T_BS,
+        time_offset_s=time_offset,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# EuRoC sensor.yaml (cameras) -- a light reader for comparing calibrations; the full reader and
+# writer of sensor.yaml is the io layer's (eurocalib.dataset / calib/io/sensor_yaml.h).
+
+
+def read_sensor_yaml_dict(path) -> dict:
+    """A sensor.yaml as a dict (OpenCV '%YAML:1.0' line tolerated), T_BS as a 4x4 array.
+
+    Raises InputError naming file and line. Uses eurocalib.dataset's reader when it exists.
+    """
+    path = Path(path)
+    data, lines = _load_yaml_with_lines(path)
+    where = _Where(path, lines)
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: expected a mapping of sensor.yaml keys")
+    out = dict(data)
+    if "T_BS" in data:
+        tb = data["T_BS"]
+        if not isinstance(tb, dict) or "data" not in tb:
+            raise InputError(f"{where('T_BS')}: T_BS (expected cols: 4, rows: 4, data: [16 numbers])")
+        vals = _numbers(tb["data"], 16, where("T_BS", "data"), "T_BS data")
+        if tb.get("rows", 4) != 4 or tb.get("cols", 4) != 4:
+            raise InputError(f"{where('T_BS')}: T_BS is {tb.get('rows')}x{tb.get('cols')} (expected 4x4)")
+        out["T_BS"] = _matrix4(np.array(vals).reshape(4, 4).tolist(), where("T_BS"), "T_BS")
+    out["_where"] = where
+    return out
+
+
+def camera_from_sensor_yaml(path, name: str | None = None) -> Camera:
+    """A Camera from a camera sensor.yaml (EuRoC keys; optional time_offset_s)."""
+    path = Path(path)
+    d = read_sensor_yaml_dict(path)
+    where = d["_where"]
+    name = name or path.parent.name
+    for req in ("intrinsics", "distortion_model", "distortion_coefficients", "resolution"):
+        if req not in d:
+            raise InputError(f"{path}: camera sensor.yaml has no {req}")
+    cm = d.get("camera_model", "pinhole")
+    if cm != "pinhole":
+        raise InputError(f"{where('camera_model')}: camera_model {cm!r} (only pinhole is supported)")
+    model = model_from_distortion(d["distortion_model"], where=f"{where('distortion_model')}: ")
+    return Camera(
+        name=name, model=model,
+        intrinsics=_numbers(d["intrinsics"], 4, where("intrinsics"), "intrinsics"),
+        distortion=_numbers(d["distortion_coefficients"], _N_DIST[model], where("distortion_coefficients"),
+                            "distortion_coefficients"),
+        resolution=[int(v) for v in _numbers(d["resolution"], 2, where("resolution"), "resolution")],
+        T_BS=d.get("T_BS"),
+        time_offset_s=d.get("time_offset_s"),
+    )
+
+
+def format_sensor_yaml_camera(camera, comment: str | None = None, rate_hz: float | None = None) -> str:
+    """A camera sensor.yaml in the shipped EuRoC layout, full precision (for tests and tools that
+    run before the io layer's WriteSensorYaml is bound)."""
+    c = as_camera(camera)
+    T = np.eye(4) if c.T_BS is None else c.T_BS
+    rows = [", ".join(_fmt(v) for v in r) for r in T]
+    s = ["# General sensor definitions.", "sensor_type: camera",
+         f"comment: {comment or c.name}", "", "# Sensor extrinsics wrt. the body-frame.",
+         "T_BS:", "  cols: 4", "  rows: 4",
+         "  data: [" + (",\n         ".join(rows)) + "]", "", "# Camera specific definitions."]
+    if rate_hz is not None:
+        s.append(f"rate_hz: {rate_hz:g}")
+    s += [f"resolution: [{c.resolution[0]}, {c.resolution[1]}]", "camera_model: pinhole",
+          f"intrinsics: {_flow(c.intrinsics)} #fu, fv, cu, cv",
+          f"distortion_model: {c.euroc_distortion_model}",
+          f"distortion_coefficients: {_flow(c.distortion)}"]
+    if c.time_offset_s is not None:
+        s.append(f"time_offset_s: {_fmt(c.time_offset_s)}")
+    return "\n".join(s) + "\n"
