@@ -1,1 +1,3 @@
-eurocalib_add_glob_library(spline PUBLIC_LINK_LIBS eurocalib_core)
+# Header-only B-spline templates (bspline.h, lie.h); tests beside them.
+eurocalib_add_library(spline PUBLIC_LINK_LIBS eurocalib_core Eigen3::Eigen)
+eurocalib_add_test(spline bspline SRCS bspline_test.cc LINK_LIBS eurocalib_spline Ceres::ceres)

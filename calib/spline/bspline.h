@@ -1,0 +1,249 @@
+// Uniform B-splines of order N (degree N-1) in R^D and cumulative B-splines on SO(3), as small
+// Jet-safe templates (Ceres differentiates the cost functions that call them).
+//
+// Knots k_0 .. k_{K-1} are uniformly spaced by dt starting at t0. Time t lies in segment
+// i = floor((t - t0) / dt) with u = (t - t0)/dt - i in [0, 1); segment i blends knots i .. i+N-1,
+// so the spline is defined on [t0, t0 + (K - N + 1) dt] (the end point belongs to the last
+// segment with u = 1).
+//
+// Blending (Qin 2000): with U = [1, u, ..., u^{N-1}]^T,
+//   p(u) = sum_j b_j(u) k_{i+j},       b = M U,
+//   M_{j,n} = C(N-1, n)/(N-1)! sum_{s=j}^{N-1} (-1)^{s-j} C(N, s-j) (N-1-s)^{N-1-n}.
+// Cumulative form (Kim et al. 1995; Sommer et al. 2020 for the derivatives):
+//   p(u) = k_i + sum_{j=1}^{N-1} l_j(u) (k_{i+j} - k_{i+j-1}),  l = Mc U, Mc_{j,n} = sum_{s>=j} M_{s,n}
+//   R(u) = R_i prod_{j=1}^{N-1} A_j,   A_j = Exp(l_j(u) d_j),  d_j = Log(R_{i+j-1}^{-1} R_{i+j}).
+// Body angular velocity w = (R^T dR/dt)^v and acceleration follow the recursion (j = 1..N-1,
+// w_0 = a_0 = 0):
+//   w_j = A_j^T w_{j-1} + l'_j d_j
+//   a_j = A_j^T a_{j-1} + l''_j d_j + w_j x (l'_j d_j)
+// (differentiate R_j = R_{j-1} A_j with A_j^T dA_j/dt = [l'_j d_j]x, which commutes with A_j).
+#pragma once
+
+#include <cmath>
+#include <stdexcept>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+#include "calib/spline/lie.h"
+
+namespace eurocalib::spline {
+
+// The value part of a double or of a ceres::Jet (used to pick the segment; the fraction u keeps
+// its derivative so that a time shift is differentiable).
+inline double ScalarPart(double x) { return x; }
+template <typename J>
+double ScalarPart(const J& x) {
+  return x.a;
+}
+
+inline double Binomial(int n, int k) {
+  if (k < 0 || k > n) return 0.0;
+  double r = 1.0;
+  for (int i = 1; i <= k; ++i) r = r * (n - k + i) / i;
+  return r;
+}
+
+// M (rows: knot j, columns: power n of u) of the uniform B-spline of order N.
+template <int N>
+Eigen::Matrix<double, N, N> BlendingMatrix() {
+  Eigen::Matrix<double, N, N> m;
+  double fact = 1.0;
+  for (int i = 2; i < N; ++i) fact *= i;
+  for (int j = 0; j < N; ++j) {
+    for (int n = 0; n < N; ++n) {
+      double sum = 0.0;
+      for (int s = j; s < N; ++s) {
+        sum += ((s - j) % 2 ? -1.0 : 1.0) * Binomial(N, s - j) * std::pow(N - 1 - s, N - 1 - n);
+      }
+      m(j, n) = Binomial(N - 1, n) * sum / fact;
+    }
+  }
+  return m;
+}
+
+template <int N>
+Eigen::Matrix<double, N, N> CumulativeBlendingMatrix() {
+  const Eigen::Matrix<double, N, N> m = BlendingMatrix<N>();
+  Eigen::Matrix<double, N, N> c;
+  for (int j = 0; j < N; ++j) c.row(j) = m.bottomRows(N - j).colwise().sum();
+  return c;
+}
+
+// d^k/du^k of [1, u, ..., u^{N-1}], scaled by inv_dt^k (derivative in time).
+template <int N, typename T>
+Eigen::Matrix<T, N, 1> PowerBasis(const T& u, int derivative, double inv_dt) {
+  Eigen::Matrix<T, N, 1> p = Eigen::Matrix<T, N, 1>::Zero();
+  double scale = 1.0;
+  for (int k = 0; k < derivative; ++k) scale *= inv_dt;
+  for (int n = derivative; n < N; ++n) {
+    double c = 1.0;
+    for (int k = 0; k < derivative; ++k) c *= (n - k);
+    T un = T(1);
+    for (int k = 0; k < n - derivative; ++k) un = un * u;
+    p[n] = T(c * scale) * un;
+  }
+  return p;
+}
+
+// Uniform knot vector: where a time falls.
+struct KnotGrid {
+  double t0 = 0.0;     // s, time of knot 0
+  double dt = 0.1;     // s, knot spacing
+  int num_knots = 0;
+
+  double MinTime(int order) const { (void)order; return t0; }
+  double MaxTime(int order) const { return t0 + (num_knots - order + 1) * dt; }
+  // Segment index and fraction for time t (T = double or Jet); false outside the spline.
+  template <typename T>
+  bool Locate(const T& t, int order, int* segment, T* u) const {
+    const double s = (ScalarPart(t) - t0) / dt;
+    const int last = num_knots - order;
+    if (!(s >= 0.0) || last < 0) return false;
+    int i = static_cast<int>(std::floor(s));
+    if (i > last) {
+      if (s > last + 1 + 1e-9) return false;
+      i = last;  // the end point belongs to the last segment
+    }
+    *segment = i;
+    *u = (t - T(t0)) / T(dt) - T(static_cast<double>(i));
+    return true;
+  }
+};
+
+// One segment of an R^D spline: knots[j] points at D coefficients of knot i+j.
+template <int N, int D>
+struct RdSegment {
+  using Mat = Eigen::Matrix<double, N, N>;
+  static const Mat& M() {
+    static const Mat m = BlendingMatrix<N>();
+    return m;
+  }
+  // Value (derivative = 0), velocity (1) or acceleration (2) in units per s^derivative.
+  template <typename T>
+  static Eigen::Matrix<T, D, 1> Evaluate(const T* const* knots, const T& u, double inv_dt,
+                                         int derivative) {
+    const Eigen::Matrix<T, N, 1> b = M().template cast<T>() * PowerBasis<N>(u, derivative, inv_dt);
+    Eigen::Matrix<T, D, 1> out = Eigen::Matrix<T, D, 1>::Zero();
+    for (int j = 0; j < N; ++j) out += b[j] * Eigen::Map<const Eigen::Matrix<T, D, 1>>(knots[j]);
+    return out;
+  }
+};
+
+// One segment of a cumulative SO(3) spline: knots[j] points at a unit quaternion (x, y, z, w,
+// Eigen order) of knot i+j. Any of the outputs may be null.
+template <int N>
+struct So3Segment {
+  using Mat = Eigen::Matrix<double, N, N>;
+  static const Mat& Mc() {
+    static const Mat m = CumulativeBlendingMatrix<N>();
+    return m;
+  }
+  template <typename T>
+  static void Evaluate(const T* const* knots, const T& u, double inv_dt, Quat<T>* rotation,
+                       Vec3<T>* omega_body, Vec3<T>* alpha_body) {
+    const Eigen::Matrix<T, N, N> mc = Mc().template cast<T>();
+    const Eigen::Matrix<T, N, 1> l = mc * PowerBasis<N>(u, 0, inv_dt);
+    Eigen::Matrix<T, N, 1> l1, l2;
+    if (omega_body || alpha_body) l1 = mc * PowerBasis<N>(u, 1, inv_dt);
+    if (alpha_body) l2 = mc * PowerBasis<N>(u, 2, inv_dt);
+
+    Quat<T> r = Eigen::Map<const Quat<T>>(knots[0]);
+    Vec3<T> w = Vec3<T>::Zero();
+    Vec3<T> a = Vec3<T>::Zero();
+    for (int j = 1; j < N; ++j) {
+      const Quat<T> q_prev = Eigen::Map<const Quat<T>>(knots[j - 1]);
+      const Quat<T> q_next = Eigen::Map<const Quat<T>>(knots[j]);
+      const Vec3<T> d = LogSO3<T>(q_prev.conjugate() * q_next);
+      const Quat<T> aj = ExpSO3<T>((l[j] * d).eval());
+      r = r * aj;
+      if (omega_body || alpha_body) {
+        const Quat<T> aj_inv = aj.conjugate();
+        const Vec3<T> dw = l1[j] * d;
+        w = aj_inv * w + dw;
+        if (alpha_body) a = aj_inv * a + l2[j] * d + w.cross(dw);
+      }
+    }
+    if (rotation) *rotation = r;
+    if (omega_body) *omega_body = w;
+    if (alpha_body) *alpha_body = a;
+  }
+};
+
+// Double-precision containers (initialisation, plots, tests). The cost functions evaluate
+// segments directly on Ceres parameter blocks.
+template <int N, int D>
+class RdSpline {
+ public:
+  using Vec = Eigen::Matrix<double, D, 1>;
+  RdSpline() = default;
+  RdSpline(double t0, double dt, std::vector<Vec> knots) : knots_(std::move(knots)) {
+    grid_.t0 = t0;
+    grid_.dt = dt;
+    grid_.num_knots = static_cast<int>(knots_.size());
+    if (dt <= 0.0 || grid_.num_knots < N) throw std::invalid_argument("RdSpline: dt <= 0 or too few knots");
+  }
+  const KnotGrid& grid() const { return grid_; }
+  std::vector<Vec>& knots() { return knots_; }
+  const std::vector<Vec>& knots() const { return knots_; }
+  double MinTime() const { return grid_.MinTime(N); }
+  double MaxTime() const { return grid_.MaxTime(N); }
+  // derivative 0, 1 or 2; throws outside [MinTime, MaxTime].
+  Vec Evaluate(double t, int derivative = 0) const {
+    int i;
+    double u;
+    if (!grid_.Locate(t, N, &i, &u)) throw std::out_of_range("RdSpline: time outside the spline");
+    const double* k[N];
+    for (int j = 0; j < N; ++j) k[j] = knots_[i + j].data();
+    return RdSegment<N, D>::Evaluate(k, u, 1.0 / grid_.dt, derivative);
+  }
+
+ private:
+  KnotGrid grid_;
+  std::vector<Vec> knots_;
+};
+
+template <int N>
+class So3Spline {
+ public:
+  So3Spline() = default;
+  So3Spline(double t0, double dt, std::vector<Eigen::Quaterniond> knots) : knots_(std::move(knots)) {
+    grid_.t0 = t0;
+    grid_.dt = dt;
+    grid_.num_knots = static_cast<int>(knots_.size());
+    if (dt <= 0.0 || grid_.num_knots < N) throw std::invalid_argument("So3Spline: dt <= 0 or too few knots");
+  }
+  const KnotGrid& grid() const { return grid_; }
+  std::vector<Eigen::Quaterniond>& knots() { return knots_; }
+  const std::vector<Eigen::Quaterniond>& knots() const { return knots_; }
+  double MinTime() const { return grid_.MinTime(N); }
+  double MaxTime() const { return grid_.MaxTime(N); }
+  // Rotation, body angular velocity (rad/s) and body angular acceleration (rad/s^2) at t; any
+  // output may be null; throws outside [MinTime, MaxTime].
+  void Evaluate(double t, Eigen::Quaterniond* rotation, Eigen::Vector3d* omega_body,
+                Eigen::Vector3d* alpha_body = nullptr) const {
+    int i;
+    double u;
+    if (!grid_.Locate(t, N, &i, &u)) throw std::out_of_range("So3Spline: time outside the spline");
+    const double* k[N];
+    for (int j = 0; j < N; ++j) k[j] = knots_[i + j].coeffs().data();
+    So3Segment<N>::Evaluate(k, u, 1.0 / grid_.dt, rotation, omega_body, alpha_body);
+  }
+  Eigen::Quaterniond Rotation(double t) const {
+    Eigen::Quaterniond q;
+    Evaluate(t, &q, nullptr);
+    return q;
+  }
+  Eigen::Vector3d AngularVelocityBody(double t) const {
+    Eigen::Vector3d w;
+    Evaluate(t, nullptr, &w);
+    return w;
+  }
+
+ private:
+  KnotGrid grid_;
+  std::vector<Eigen::Quaterniond> knots_;
+};
+
+}  // namespace eurocalib::spline
