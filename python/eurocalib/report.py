@@ -1,0 +1,245 @@
+"""A self-contained HTML report: one page per run, tables and plots embedded, readable offline.
+
+Every command that writes OUT/report.json also writes OUT/report.html with this module, so all
+reports share one style. The page has no scripts and no external assets (CSS inline, images as
+base64 data URIs), so it opens from a mail attachment or an air-gapped machine.
+
+SYNOPSIS
+
+    >>> import tempfile
+    >>> from eurocalib.report import write_html_report, Table
+    >>> out = tempfile.mkdtemp()
+    >>> t = Table("Projection difference [px]", ["camera", "median", "p95", "max"],
+    ...           [["cam0", 0.012, 0.031, 0.09]])
+    >>> p = write_html_report(out, "compare: mine vs shipped", {"status": "ok"}, tables=[t])
+    >>> p.name
+    'report.html'
+
+Arguments of :func:`write_html_report`:
+
+    out_dir      folder; the page is written (atomically) to out_dir/report.html
+    title        page title and heading
+    report_dict  the run's report.json content (dict). Its top-level scalars are shown as a
+                 summary table; the whole dict is shown, pretty-printed, in a collapsed section.
+                 A top-level "status" (e.g. "ok", "failed", "exceeded", "untrusted") becomes a
+                 coloured banner, with "status_reason" (str or list of str) under it.
+    images       PNG/JPEG/SVG paths, or (path, caption) pairs, embedded in order
+    tables       Table objects, dicts {"title", "columns", "rows", "note"}, or
+                 (title, columns, rows) tuples. Cells: str, int, float (4 significant digits),
+                 None (shown as an en dash), bool.
+    notes        paragraphs of plain text shown after the summary (e.g. data attribution)
+    command      the command line, shown in the footer
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import html
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+from eurocalib._util import write_atomic
+
+_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml"}
+_STATUS_CLASS = {"ok": "ok", "passed": "ok", "pass": "ok", "success": "ok",
+                 "warning": "warn", "warn": "warn",
+                 "failed": "bad", "fail": "bad", "exceeded": "bad", "untrusted": "bad", "error": "bad"}
+
+_CSS = """
+body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,"DejaVu Sans",sans-serif;margin:0;
+ color:#1d232a;background:#f6f7f9;line-height:1.45}
+main{max-width:1100px;margin:0 auto;padding:24px 28px 48px}
+h1{font-size:1.55em;margin:0 0 4px}h2{font-size:1.15em;margin:28px 0 8px;border-bottom:1px solid #d6dbe1;
+ padding-bottom:4px}
+.sub{color:#5b6672;font-size:.9em;margin-bottom:16px}
+.banner{padding:10px 14px;border-radius:6px;margin:14px 0;font-weight:600}
+.banner ul{margin:6px 0 0 18px;padding:0;font-weight:400}
+.ok{background:#e3f4e8;border:1px solid #8fcfa1}.warn{background:#fff4d6;border:1px solid #e5c76b}
+.bad{background:#fde4e4;border:1px solid #e49a9a}.neutral{background:#e8eef6;border:1px solid #a9bcd6}
+table{border-collapse:collapse;background:#fff;margin:6px 0 4px;font-size:.9em;
+ box-shadow:0 1px 2px rgba(0,0,0,.06)}
+th,td{border:1px solid #d6dbe1;padding:4px 9px;text-align:right;white-space:nowrap}
+th{background:#eef1f5;font-weight:600}td:first-child,th:first-child{text-align:left}
+td.txt{text-align:left}tr:nth-child(even) td{background:#fafbfc}
+td.exceeded{background:#fde4e4 !important;font-weight:600}
+.note{color:#5b6672;font-size:.85em;margin:2px 0 10px}
+figure{margin:14px 0;background:#fff;padding:10px;border:1px solid #d6dbe1;border-radius:4px;
+ display:inline-block;max-width:100%;box-sizing:border-box}
+figure img{max-width:100%;height:auto;display:block}
+figcaption{color:#5b6672;font-size:.85em;margin-top:6px}
+details{margin-top:24px}summary{cursor:pointer;font-weight:600}
+pre{background:#fff;border:1px solid #d6dbe1;padding:10px;overflow:auto;font-size:.8em;max-height:600px}
+footer{color:#8a949e;font-size:.8em;margin-top:32px}
+"""
+
+
+@dataclass
+class Table:
+    """A table for the report. exceeded: set of (row, column) indices to highlight."""
+
+    title: str
+    columns: Sequence[str]
+    rows: Sequence[Sequence]
+    note: str = ""
+    exceeded: set = field(default_factory=set)
+
+
+def format_cell(v) -> str:
+    """Plain-text rendering of one table cell (floats with 4 significant digits)."""
+    if v is None:
+        return "\u2013"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "n/a"
+        if math.isinf(v):
+            return "\u221e" if v > 0 else "-\u221e"
+        if v == 0.0:
+            return "0"
+        a = abs(v)
+        if 1e-4 <= a < 1e6:
+            return f"{v:.4g}" if a < 1000 else f"{v:.1f}"
+        return f"{v:.3e}"
+    try:  # numpy scalars
+        import numpy as np
+
+        if isinstance(v, np.generic):
+            return format_cell(v.item())
+    except ImportError:  # pragma: no cover
+        pass
+    return str(v)
+
+
+def _as_table(t) -> Table:
+    if isinstance(t, Table):
+        return t
+    if isinstance(t, dict):
+        return Table(t.get("title", ""), t["columns"], t["rows"], t.get("note", ""), set(map(tuple, t.get("exceeded", ()))))
+    title, columns, rows = t[:3]
+    return Table(title, columns, rows, t[3] if len(t) > 3 else "")
+
+
+def _table_html(t: Table) -> str:
+    e = html.escape
+    out = []
+    if t.title:
+        out.append(f"<h2>{e(t.title)}</h2>")
+    out.append("<table><thead><tr>" + "".join(f"<th>{e(str(c))}</th>" for c in t.columns) + "</tr></thead><tbody>")
+    for i, row in enumerate(t.rows):
+        cells = []
+        for j, v in enumerate(row):
+            cls = []
+            if isinstance(v, str) and j > 0:
+                cls.append("txt")
+            if (i, j) in t.exceeded:
+                cls.append("exceeded")
+            c = f' class="{" ".join(cls)}"' if cls else ""
+            cells.append(f"<td{c}>{e(format_cell(v))}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</tbody></table>")
+    if t.note:
+        out.append(f'<p class="note">{e(t.note)}</p>')
+    return "\n".join(out)
+
+
+def _image_html(item) -> str:
+    if isinstance(item, (tuple, list)):
+        path, caption = Path(item[0]), str(item[1])
+    else:
+        path, caption = Path(item), ""
+    mime = _MIME.get(path.suffix.lower())
+    if mime is None:
+        raise ValueError(f"{path}: cannot embed {path.suffix} images (expected .png, .jpg or .svg)")
+    data = path.read_bytes()
+    if mime == "image/png" and not data.startswith(b"\x89PNG\r\n\x1a\n"):
+        raise ValueError(f"{path}: not a PNG file")
+    b64 = base64.b64encode(data).decode("ascii")
+    alt = html.escape(caption or path.stem)
+    cap = f"<figcaption>{html.escape(caption)}</figcaption>" if caption else ""
+    return f'<figure><img alt="{alt}" src="data:{mime};base64,{b64}">{cap}</figure>'
+
+
+def _summary_rows(report: dict):
+    rows = []
+    for k, v in report.items():
+        if k in ("status", "status_reason"):
+            continue
+        if v is None or isinstance(v, (str, int, float, bool)):
+            rows.append([k, v])
+    return rows
+
+
+def render_html_report(title: str, report_dict: dict | None = None, images: Iterable = (),
+                       tables: Iterable = (), notes: Iterable[str] = (), command: str | None = None) -> str:
+    """The report page as an HTML string (see the module docstring for the arguments)."""
+    from eurocalib import __version__
+
+    e = html.escape
+    report = dict(report_dict or {})
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             '<meta name="viewport" content="width=device-width, initial-scale=1">',
+             # no scripts, no remote loads: a strict CSP makes that a property the browser enforces
+             "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; "
+             "img-src data:; style-src 'unsafe-inline'\">",
+             f"<title>{e(title)}</title><style>{_CSS}</style></head><body><main>",
+             f"<h1>{e(title)}</h1>"]
+    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    parts.append(f'<div class="sub">eurocalib {e(__version__)} &middot; {now}</div>')
+    status = report.get("status")
+    if status is not None:
+        cls = _STATUS_CLASS.get(str(status).lower(), "neutral")
+        reasons = report.get("status_reason") or []
+        if isinstance(reasons, str):
+            reasons = [reasons]
+        items = "".join(f"<li>{e(str(r))}</li>" for r in reasons)
+        parts.append(f'<div class="banner {cls}">Status: {e(str(status))}'
+                     + (f"<ul>{items}</ul>" if items else "") + "</div>")
+    summary = _summary_rows(report)
+    if summary:
+        parts.append(_table_html(Table("Summary", ["item", "value"], summary)))
+    for n in notes:
+        parts.append(f'<p class="note">{e(str(n))}</p>')
+    for t in tables:
+        parts.append(_table_html(_as_table(t)))
+    imgs = list(images)
+    if imgs:
+        parts.append("<h2>Plots</h2>")
+        parts.extend(_image_html(i) for i in imgs)
+    if report:
+        from eurocalib._util import _json_default
+
+        parts.append("<details><summary>Full report.json</summary><pre>"
+                     + e(json.dumps(report, indent=2, default=_json_default)) + "</pre></details>")
+    foot = f"Generated by eurocalib {e(__version__)}"
+    if command:
+        foot += f" &middot; <code>{e(command)}</code>"
+    parts.append(f"<footer>{foot}</footer></main></body></html>")
+    return "\n".join(parts) + "\n"
+
+
+def write_html_report(out_dir, title: str, report_dict: dict | None = None, images: Iterable = (),
+                      tables: Iterable = (), notes: Iterable[str] = (), command: str | None = None,
+                      filename: str = "report.html") -> Path:
+    """Write out_dir/report.html (atomically) and return its path. See the module docstring."""
+    out = Path(out_dir) / filename
+    write_atomic(out, render_html_report(title, report_dict, images, tables, notes, command))
+    return out
+
+
+def command_line() -> str:
+    """The current command line, for the footer ("eurocalib compare a b -o out")."""
+    import shlex
+    import sys
+
+    argv = list(sys.argv)
+    if argv and (argv[0].endswith("cli.py") or argv[0].endswith("__main__.py") or os.path.basename(argv[0]) == "eurocalib"):
+        argv[0] = "eurocalib"
+    return " ".join(shlex.quote(a) for a in argv)

@@ -1,0 +1,92 @@
+"""Reports open in a real headless browser (Debian's chromium) with no console errors and render
+a non-blank page; they are self-contained (no scripts, no external assets)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+
+
+def render_in_chromium(html_path: Path, tmp: Path, name: str = "shot"):
+    """Open html_path in headless chromium; returns (console lines, screenshot as HxWx3 array)."""
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"chromium not found at {CHROMIUM} (Debian package chromium)")
+    import cv2
+
+    shot = tmp / f"{name}.png"
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync",
+           f"--user-data-dir={tmp / (name + '-profile')}", "--enable-logging=stderr", "--v=0",
+           "--window-size=1200,1600", f"--screenshot={shot}", Path(html_path).resolve().as_uri()]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, f"chromium failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
+    # chromium logs every console message and uncaught exception as "...:CONSOLE(...)..." lines;
+    # CSP violations and failed loads also appear there.
+    console = [ln for ln in proc.stderr.splitlines() if ":CONSOLE" in ln]
+    img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
+    assert img is not None, f"no screenshot written: {proc.stderr[-2000:]}"
+    return console, img
+
+
+def assert_renders_cleanly(html_path: Path, tmp: Path, name="shot"):
+    text = Path(html_path).read_text()
+    # self-contained: every src/href is a data URI (no files beside it, no network)
+    refs = re.findall(r'(?:src|href)\s*=\s*"([^"]*)"', text)
+    assert all(r.startswith("data:") for r in refs), f"external references: {[r for r in refs if not r.startswith('data:')]}"
+    assert "<script" not in text.lower()
+    console, img = render_in_chromium(html_path, tmp, name)
+    assert console == [], "console messages:\n" + "\n".join(console)
+    # not blank: the page shows text and plots, so pixels vary a lot and many are not background
+    grey = img.mean(axis=2)
+    background = np.median(grey)
+    assert grey.std() > 10, f"screenshot looks blank (pixel std {grey.std():.2f})"
+    assert (np.abs(grey - background) > 40).mean() > 0.005, "too few non-background pixels"
+    return img
+
+
+def _plot(path: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from eurocalib._util import save_figure
+
+    fig, ax = plt.subplots(figsize=(5, 3))
+    x = np.linspace(0, 6, 100)
+    ax.plot(x, np.sin(x), color="tab:red")
+    ax.set_title("a plot")
+    save_figure(fig, path)
+
+
+def test_generic_report_renders(tmp_path):
+    from eurocalib.report import Table, write_html_report
+
+    _plot(tmp_path / "p.png")
+    t = Table("Projection difference [px]", ["camera", "median", "p95", "max"],
+              [["cam0", 0.0123, 0.0456, 0.0789], ["cam1", None, float("nan"), 12.5]],
+              note="fitted over the whole imager", exceeded={(1, 3)})
+    out = write_html_report(tmp_path / "out", "Report <&> test", {"status": "exceeded", "status_reason": ["cam1 max > 1 px"],
+                            "n": 3, "nested": {"a": [1, 2]}}, images=[(tmp_path / "p.png", "sine")], tables=[t],
+                            notes=["EuRoC data: Burri et al. 2016"], command="eurocalib compare a b -o out")
+    text = out.read_text()
+    assert "Report &lt;&amp;&gt; test" in text and "data:image/png;base64," in text
+    img = assert_renders_cleanly(out, tmp_path)
+    # the red sine of the embedded PNG is on the page (image decoded and drawn)
+    b, g, r = img[..., 0].astype(int), img[..., 1].astype(int), img[..., 2].astype(int)
+    assert ((r > 180) & (g < 90) & (b < 90)).sum() > 50, "embedded plot not visible in the screenshot"
+
+
+def test_console_error_detection_works(tmp_path):
+    """Negative control: a page with a script error must be caught by the same check."""
+    bad = tmp_path / "bad.html"
+    bad.write_text("<!DOCTYPE html><html><body><p>x</p><script>undefinedFunction();</script></body></html>")
+    console, _ = render_in_chromium(bad, tmp_path, "bad")
+    assert any("undefinedFunction" in ln for ln in console), console
