@@ -125,7 +125,9 @@ void CheckHeader(const std::string& header, const CsvLayout& layout, Reporter* r
   std::vector<std::pair<const char*, const char*>> f;
   const std::string body = header.substr(1);
   SplitFields(body, &f);
-  *num_columns = f.size();
+  // Rows are checked against the header's count, but never fewer than the layout's, so a short
+  // header cannot make rows with missing values parse.
+  *num_columns = std::max(f.size(), layout.columns.size());
   const bool extra_allowed = layout.kind == CsvKind::kDetections;
   if (f.size() < layout.columns.size() || (f.size() > layout.columns.size() && !extra_allowed)) {
     rep->Error(1, "header has " + std::to_string(f.size()) + " columns, " + layout.name + " has " +

@@ -115,6 +115,17 @@ TEST(Csv, WrongHeaderColumnIsNamed) {
   fs::remove_all(dir);
 }
 
+TEST(Csv, ShortHeaderWithMatchingShortRowsIsAnErrorNotACrash) {
+  const std::string dir = ScratchDir("csv_short");
+  WriteText(dir + "/a.csv", "#timestamp [ns],w_RS_S_x,w_RS_S_y,w_RS_S_z,a_RS_S_x,a_RS_S_y\n1,0,0,0,0,0\n");
+  IssueSink sink;
+  const TimedTable t = ReadTimedTable(dir + "/a.csv", CsvKind::kImu, &sink);
+  EXPECT_TRUE(t.t_ns.empty());
+  ASSERT_EQ(sink.issues().size(), 2u);  // header and row
+  EXPECT_EQ(sink.issues()[1].line, 2);
+  fs::remove_all(dir);
+}
+
 TEST(Csv, DetectionsMustBeSorted) {
   const std::string dir = ScratchDir("det");
   WriteText(dir + "/d.csv", "#timestamp [ns],corner_id,u [px],v [px]\n10,3,1.5,2.5\n10,2,1,1\n");

@@ -43,7 +43,16 @@ std::string FormatDouble(double v) {
   char buf[64];
   auto res = std::to_chars(buf, buf + sizeof(buf), v);
   std::string s(buf, res.ptr);
-  if (std::isfinite(v) && s.find_first_of(".eEn") == std::string::npos) s += ".0";
+  if (!std::isfinite(v)) return s;
+  // YAML 1.1 readers (PyYAML, hence Kalibr) take "2e-05" for a string: keep a '.' in the mantissa.
+  const size_t e = s.find('e');
+  if (s.find('.') == std::string::npos) {
+    if (e == std::string::npos) {
+      s += ".0";
+    } else {
+      s.insert(e, ".0");
+    }
+  }
   return s;
 }
 

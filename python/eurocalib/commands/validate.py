@@ -1,0 +1,50 @@
+"""Check an ASL/EuRoC dataset against the format specs in data_specs/.
+
+Reports every problem as `path:line: what is wrong (expected ...)`: unknown or missing
+sensor_type, malformed T_BS (not 4x4, not a rigid transform), missing or extra CSV columns,
+non-numeric values, NaN/inf, non-monotonic or duplicate timestamps, rates inconsistent with
+rate_hz, images listed but missing or of the wrong size (read from the PNG header), data without
+a sensor.yaml. Warnings (gaps in a stream, sensors without data) are listed apart and do not
+change the exit status.
+
+Exit status: 0 valid, 1 invalid, 2 usage error. The dataset is only read.
+With -o DIR, also writes DIR/report.json (data_specs/validate_report.md).
+
+Example:
+  eurocalib validate ../shared/data/euroc/V2_03_difficult
+"""
+
+NAME = "validate"
+HELP = "check a dataset against the format specs"
+ORDER = 10
+
+
+def add_arguments(p):
+    p.add_argument("dataset", metavar="DATASET", help="folder containing mav0/, or mav0 itself")
+    p.add_argument("-o", "--output", metavar="DIR", help="also write DIR/report.json")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only the verdict line and errors")
+
+
+def run(args) -> int:
+    import sys
+
+    from eurocalib._util import check_output_outside, write_json
+    from eurocalib.validation import validate_dataset
+
+    result = validate_dataset(args.dataset)
+    for issue in result.errors:
+        print(f"error: {issue}")
+    if not args.quiet:
+        for issue in result.warnings:
+            print(f"warning: {issue}")
+        for s in result.sensors:
+            rate = f", {s.measured_rate_hz:.4g} Hz" if s.measured_rate_hz else ""
+            dur = f", {s.duration_s:.1f} s" if s.duration_s else ""
+            print(f"  {s.name:32s} {s.sensor_type or '?':16s} {s.rows:8d} rows{rate}{dur}")
+    verdict = "valid" if result.ok else "INVALID"
+    print(f"{args.dataset}: {verdict} ({len(result.errors)} errors, {len(result.warnings)} warnings)",
+          file=sys.stdout)
+    if args.output:
+        out = check_output_outside(args.output, args.dataset)
+        write_json(out / "report.json", result.to_json())
+    return 0 if result.ok else 1
