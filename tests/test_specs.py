@@ -1,0 +1,70 @@
+"""data_specs agree with the code: column specs vs the C++ readers, schemas vs the shipped files."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+from eurocalib import _core
+from eurocalib._util import SPECS_DIR
+from eurocalib.validation import load_yaml_with_lines
+from conftest import run_cli
+
+
+def bare(name: str) -> str:
+    return re.sub(r"\[.*?\]|\s", "", name)
+
+
+@pytest.mark.parametrize("kind", ["camera", "imu", "position", "pose", "groundtruth", "detections"])
+def test_column_specs_match_the_core_readers(kind):
+    spec = json.loads((SPECS_DIR / "csv" / f"{kind}.json").read_text())
+    assert [c["name"] for c in spec["columns"]] == _core.csv_header(kind)
+
+
+def test_every_schema_is_a_valid_json_schema():
+    schemas = sorted((SPECS_DIR / "schemas").glob("*.schema.json"))
+    assert len(schemas) >= 4
+    for p in schemas:
+        jsonschema.Draft7Validator.check_schema(json.loads(p.read_text()))
+
+
+def test_shipped_sensor_yaml_files_satisfy_the_schema(shared_data):
+    schema = json.loads((SPECS_DIR / "schemas" / "sensor_yaml.schema.json").read_text())
+    files = sorted((shared_data / "euroc").rglob("sensor.yaml"))
+    assert len(files) >= 10
+    for f in files:
+        data, _ = load_yaml_with_lines(f)
+        jsonschema.validate(data, schema)
+
+
+def test_shipped_target_files_satisfy_the_schema(shared_data):
+    schema = json.loads((SPECS_DIR / "schemas" / "target_yaml.schema.json").read_text())
+    for f in sorted((shared_data / "euroc").rglob("april_6x6.yaml")):
+        data, _ = load_yaml_with_lines(f)
+        jsonschema.validate(data, schema)
+
+
+def test_written_yaml_reads_back_in_pyyaml_as_numbers(tmp_path, shared_data):
+    """Kalibr-era readers use PyYAML (YAML 1.1): '2e-05' would be a string there."""
+    import yaml
+
+    s = _core.read_sensor_yaml(str(shared_data / "euroc/V1_01_easy_excerpt/mav0/cam0/sensor.yaml"))
+    s.time_offset_s = 2e-05
+    s.distortion_coefficients = [1e-5, -3e-7, 0.0, 1.0]
+    text = _core.format_sensor_yaml(s)
+    data = yaml.safe_load(text)
+    assert data["time_offset_s"] == 2e-05
+    assert data["distortion_coefficients"] == [1e-5, -3e-7, 0.0, 1.0]
+    assert data["T_BS"]["data"][0] == 0.0148655429818
+
+
+def test_validate_report_matches_its_schema(shared_data, tmp_path):
+    run_cli("validate", shared_data / "euroc" / "cam_april", "-o", tmp_path, check=0)
+    schema = json.loads((SPECS_DIR / "schemas" / "validate_report.schema.json").read_text())
+    report = json.loads((tmp_path / "report.json").read_text())
+    jsonschema.validate(report, schema)
+    assert report["valid"] and report["num_warnings"] == 2
