@@ -181,3 +181,21 @@ def test_not_a_dataset_is_a_clear_error(tmp_path):
 def test_usage_error_exits_2():
     assert run_cli("validate").returncode == 2
     assert run_cli("no-such-command").returncode == 2
+
+
+def test_pointcloud_and_body_yaml(small_dataset):
+    pc = small_dataset / "mav0" / "pointcloud0"
+    pc.mkdir()
+    (pc / "sensor.yaml").write_text(
+        "sensor_type: pointcloud\ncomment: Leica scan\nT_BS:\n  cols: 4\n  rows: 4\n"
+        "  data: [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]\n")
+    (pc / "data.ply").write_text("ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\n"
+                                 "property float y\nproperty float z\nend_header\n1 2 3\n4 5 6\n")
+    (small_dataset / "mav0" / "body.yaml").write_text("comment: body = IMU\n")
+    proc = run_cli("validate", small_dataset, check=0)
+    assert "pointcloud0" in proc.stdout and "2 rows" in proc.stdout
+    (pc / "data.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n"
+                                 "property float y\nproperty float z\nend_header\n1 2 3\n")
+    expect_invalid(small_dataset, "data.ply:9: file ends after 1 vertices")
+    (small_dataset / "mav0" / "body.yaml").write_text("comment: [unclosed\n")
+    expect_invalid(small_dataset, "body.yaml:2: YAML syntax error")

@@ -80,7 +80,7 @@ PointCloud ReadPly(const std::string& path) {
   cloud.vertices.resize(num_vertices, static_cast<Eigen::Index>(np));
   for (long i = 0; i < num_vertices; ++i) {
     if (!next(&line)) {
-      throw FormatError(path, ln, "file ends after " + std::to_string(i) + " vertices",
+      throw FormatError(path, ln + 1, "file ends after " + std::to_string(i) + " vertices",
                         std::to_string(num_vertices) + " vertex lines");
     }
     const auto t = Tokens(line);
