@@ -1,0 +1,62 @@
+"""Compare a calibration with a reference: projection difference of the intrinsics (over the imager,
+intrinsics only and after fitting the implied rotation), parameter differences (in the candidate's
+standard deviations when its report.json has them), T_BS rotation and translation differences,
+camera-pair relative rotation and baseline, time offsets, and optionally the reprojection RMS of
+both calibrations on the same detected corners with only the target poses re-solved.
+
+CANDIDATE and REFERENCE are each a dataset folder (mav0/<sensor>/sensor.yaml), a Kalibr
+camchain.yaml / camchain-imucam.yaml, an mrcal .cameramodel or a folder of them, or one
+sensor.yaml; the kind is detected and sensors are matched by name.
+
+Writes OUT/report.json (data_specs/compare_report.md), OUT/report.html (self-contained) and
+OUT/projection_diff_<camera>.png, and prints a compact table. With --tolerances FILE (YAML,
+data_specs/tolerances.md) the exit status is 1 when any tolerance is exceeded.
+
+example:
+  eurocalib compare out/calib ../shared/data/euroc/V1_01_easy_excerpt -o out/cmp
+  eurocalib compare mine/camchain-imucam.yaml shipped/ -o cmp --tolerances tol.yaml
+"""
+
+from __future__ import annotations
+
+NAME = "compare"
+HELP = "compare a calibration with a reference (projection difference, extrinsics, time offsets)"
+ORDER = 70
+
+
+def add_arguments(p):
+    p.add_argument("candidate", metavar="CANDIDATE", help="calibration to check (dataset folder, camchain, .cameramodel)")
+    p.add_argument("reference", metavar="REFERENCE", help="calibration to compare against")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder (report.json, report.html)")
+    p.add_argument("--detections", metavar="DIR", help="folder of <camera>/detections.csv: compare reprojection RMS")
+    p.add_argument("--target", metavar="T.yaml", help="Kalibr target yaml of the detections (with --detections)")
+    p.add_argument("--tolerances", metavar="FILE", help="YAML of thresholds; exit 1 when any is exceeded")
+    p.add_argument("--grid-width", type=int, default=60, metavar="N",
+                   help="projection-difference grid points across the imager (default 60)")
+    p.add_argument("--max-frames", type=int, default=None, metavar="N",
+                   help="with --detections: use at most N frames per camera, evenly spaced (default all)")
+
+
+def run(args) -> int:
+    from eurocalib import compare as C
+    from eurocalib._util import check_output_outside
+    from eurocalib.errors import InputError
+    from eurocalib.report import command_line
+
+    if args.grid_width < 2 or args.grid_width > 2000:
+        raise InputError(f"--grid-width {args.grid_width} (expected 2..2000)")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise InputError(f"--max-frames {args.max_frames} (expected >= 1)")
+    tol = C.load_tolerances(args.tolerances) if args.tolerances else None  # fail early on a bad file
+    cand = C.load_calibration(args.candidate)
+    ref = C.load_calibration(args.reference)
+    out = check_output_outside(args.output, args.candidate, args.reference, args.detections)
+    result = C.compare_calibrations(cand, ref, detections=args.detections, target=args.target,
+                                    grid_width=args.grid_width, max_frames=args.max_frames)
+    ok = True
+    if tol is not None:
+        ok = C.apply_tolerances(result.report, tol)
+    paths = C.write_outputs(out, result, title=f"compare: {args.candidate} vs {args.reference}", command=command_line())
+    print(C.format_table(result.report), end="")
+    print(f"report: {paths['html']}")
+    return 0 if ok else 1

@@ -1,0 +1,268 @@
+"""`eurocalib compare` against known answers: the shipped V1_01 calibration vs copies altered by
+known amounts, vs itself, and vs its Kalibr and mrcal versions. Projection differences are checked
+against an independent computation with OpenCV (cv2.undistortPointsIter + cv2.projectPoints, and a
+scipy rotation fit)."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eurocalib.formats import (
+    camera_from_sensor_yaml,
+    format_sensor_yaml_camera,
+    write_kalibr_camchain,
+    write_mrcal_cameramodel,
+)
+
+REL = 0.01  # the issue's bar: known amounts reported within 1 %
+ZERO_PX = 1e-8
+ZERO_DEG = 1e-9
+ZERO_MM = 1e-9
+
+
+@pytest.fixture(scope="module")
+def shipped(shared_data):
+    return shared_data / "euroc" / "V1_01_easy_excerpt"
+
+
+def _copy(shipped: Path, dst: Path) -> Path:
+    shutil.copytree(shipped, dst)
+    return dst
+
+
+def _alter_camera(ds: Path, name: str, **changes):
+    """Rewrite mav0/<name>/sensor.yaml with changed fields (intrinsics index/values, T_BS, ...)."""
+    p = ds / "mav0" / name / "sensor.yaml"
+    cam = camera_from_sensor_yaml(p)
+    for k, v in changes.items():
+        setattr(cam, k, v)
+    p.write_text(format_sensor_yaml_camera(cam, rate_hz=20))
+    return cam
+
+
+def _run(cli, cand, ref, out, *extra, check=0):
+    cli("compare", cand, ref, "-o", out, *extra, check=check)
+    return json.loads((Path(out) / "report.json").read_text())
+
+
+def _rot(axis, deg):
+    import cv2
+
+    a = np.asarray(axis, float)
+    return cv2.Rodrigues(a / np.linalg.norm(a) * math.radians(deg))[0]
+
+
+# -- the independent computation ---------------------------------------------------------------
+
+
+def _grid(w, h, n=60):
+    nv = int(round((n - 1) * (h - 1) / (w - 1))) + 1
+    u, v = np.meshgrid(np.linspace(0, w - 1, n), np.linspace(0, h - 1, nv))
+    return np.column_stack([u.ravel(), v.ravel()])
+
+
+def _cv_rays(cam, q):
+    import cv2
+
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
+    xy = cv2.undistortPointsIter(q.reshape(-1, 1, 2), cam.camera_matrix(), np.array(cam.distortion), None, None,
+                                 crit).reshape(-1, 2)
+    return np.column_stack([xy, np.ones(len(xy))])
+
+
+def _cv_diff(ref, cand, rvec=np.zeros(3)):
+    import cv2
+
+    q = _grid(*ref.resolution)
+    rays = _cv_rays(ref, q)
+    uv, _ = cv2.projectPoints(rays, rvec, np.zeros(3), cand.camera_matrix(), np.array(cand.distortion))
+    return np.linalg.norm(uv.reshape(-1, 2) - q, axis=1)
+
+
+def _cv_fitted_diff(ref, cand):
+    import cv2
+    from scipy.optimize import least_squares
+
+    q = _grid(*ref.resolution)
+    rays = _cv_rays(ref, q)
+
+    def res(r):
+        uv, _ = cv2.projectPoints(rays, r, np.zeros(3), cand.camera_matrix(), np.array(cand.distortion))
+        return (uv.reshape(-1, 2) - q).ravel()
+
+    sol = least_squares(res, np.zeros(3), xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    return _cv_diff(ref, cand, sol.x), math.degrees(np.linalg.norm(sol.x))
+
+
+def _stats(d):
+    return {"median": np.median(d), "p95": np.percentile(d, 95), "max": d.max()}
+
+
+def _assert_stats(got: dict, want: dict, what: str):
+    for k, v in want.items():
+        assert got[k] == pytest.approx(v, rel=REL, abs=1e-9), f"{what} {k}: {got[k]} vs independent {v}"
+
+
+# -- tests -------------------------------------------------------------------------------------
+
+
+def test_identical_inputs_report_zeros(cli, shipped, tmp_path):
+    r = _run(cli, shipped, shipped, tmp_path / "out")
+    assert set(r["cameras"]) == {"cam0", "cam1"}
+    assert set(r["sensors"]) == {"cam0", "cam1", "imu0", "state_groundtruth_estimate0"}
+    for c in r["cameras"].values():
+        for mode in ("intrinsics_only", "fitted"):
+            assert c["projection_diff_px"][mode]["max"] < ZERO_PX
+            assert c["projection_diff_px"][mode]["num_valid"] == c["projection_diff_px"][mode]["num_points"] == 60 * 39
+        assert all(p["difference"] == 0.0 for p in c["parameters"])
+    for s in r["sensors"].values():
+        assert s["rotation_deg"] < ZERO_DEG and s["translation_mm"]["total"] < ZERO_MM
+    assert r["camera_pairs"][0]["baseline_mm"]["difference"] == pytest.approx(0, abs=ZERO_MM)
+    html = (tmp_path / "out" / "report.html").read_text()
+    assert "data:image/png;base64," in html and "cam0" in html
+
+
+@pytest.mark.parametrize("index,delta,label", [(0, 1.5, "fu"), (2, 0.7, "cu"), (4, 0.005, "k1"), (7, 2e-4, "p2")])
+def test_intrinsic_change_matches_opencv(cli, shipped, tmp_path, index, delta, label):
+    ds = _copy(shipped, tmp_path / "cand")
+    ref = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    params = list(ref.intrinsics + ref.distortion)
+    params[index] += delta
+    cand = _alter_camera(ds, "cam0", intrinsics=params[:4], distortion=params[4:])
+    r = _run(cli, ds, shipped, tmp_path / "out")
+    c = r["cameras"]["cam0"]
+    row = next(p for p in c["parameters"] if p["name"] == label)
+    assert row["difference"] == pytest.approx(delta, rel=1e-9)
+    pd = c["projection_diff_px"]
+    _assert_stats(pd["intrinsics_only"], _stats(_cv_diff(ref, cand)), f"{label} intrinsics-only")
+    fitted, rot_deg = _cv_fitted_diff(ref, cand)
+    _assert_stats(pd["fitted"], _stats(fitted), f"{label} fitted")
+    assert pd["fitted"]["rotation_deg"] == pytest.approx(rot_deg, rel=REL, abs=1e-6)
+    assert pd["fitted"]["rms"] <= pd["intrinsics_only"]["rms"] + 1e-12, "the fit minimises the squared differences"
+    if label == "cu":  # the same ray lands 0.7 px to the right everywhere
+        for k in ("median", "p95", "max"):
+            assert pd["intrinsics_only"][k] == pytest.approx(0.7, rel=1e-6)
+        assert pd["fitted"]["median"] < 0.5 * 0.7, "the fit absorbs most of a principal-point shift"
+    # cam1 untouched
+    assert r["cameras"]["cam1"]["projection_diff_px"]["intrinsics_only"]["max"] < ZERO_PX
+
+
+def test_extrinsics_and_time_offset_changes(cli, shipped, tmp_path):
+    ds = _copy(shipped, tmp_path / "cand")
+    c0 = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    c1 = camera_from_sensor_yaml(shipped / "mav0" / "cam1" / "sensor.yaml")
+    T0 = c0.T_BS.copy()
+    T0[:3, :3] = _rot([1, 2, 3], 0.3) @ T0[:3, :3]  # 0.3 deg in the body frame
+    T1 = c1.T_BS.copy()
+    dt_mm = np.array([3.0, -2.0, 1.0])
+    T1[:3, 3] += dt_mm / 1000
+    _alter_camera(ds, "cam0", T_BS=T0, time_offset_s=0.0025)
+    _alter_camera(ds, "cam1", T_BS=T1)
+    r = _run(cli, ds, shipped, tmp_path / "out")
+    s0, s1 = r["sensors"]["cam0"], r["sensors"]["cam1"]
+    assert s0["rotation_deg"] == pytest.approx(0.3, rel=REL)
+    axis = np.array(s0["rotation_vector_deg"])
+    np.testing.assert_allclose(axis, np.array([1, 2, 3]) / np.linalg.norm([1, 2, 3]) * 0.3, rtol=REL)
+    assert s0["translation_mm"]["total"] < 1e-9
+    assert s0["time_offset_ms"]["difference"] == pytest.approx(2.5, rel=REL)
+    assert s0["time_offset_ms"]["reference"] is None and s0["time_offset_ms"]["candidate"] == pytest.approx(2.5)
+    assert s1["rotation_deg"] < ZERO_DEG
+    assert s1["translation_mm"]["total"] == pytest.approx(math.sqrt(14), rel=REL)
+    for k, v in zip("xyz", dt_mm):
+        assert s1["translation_mm"][k] == pytest.approx(v, rel=REL)
+    pair = r["camera_pairs"][0]
+    assert pair["pair"] == ["cam0", "cam1"]
+    assert pair["relative_rotation_deg"] == pytest.approx(0.3, rel=REL)
+    # baseline, independently: |t of inv(T0) T1| in both
+    base_c = np.linalg.norm((np.linalg.inv(T0) @ T1)[:3, 3]) * 1000
+    base_r = np.linalg.norm((np.linalg.inv(c0.T_BS) @ c1.T_BS)[:3, 3]) * 1000
+    assert pair["baseline_mm"]["difference"] == pytest.approx(base_c - base_r, rel=REL)
+    # the intrinsics did not change
+    assert r["cameras"]["cam0"]["projection_diff_px"]["fitted"]["max"] < ZERO_PX
+
+
+def test_kalibr_and_mrcal_versions_report_zeros(cli, shipped, tmp_path):
+    cams = [camera_from_sensor_yaml(shipped / "mav0" / n / "sensor.yaml") for n in ("cam0", "cam1")]
+    write_kalibr_camchain(tmp_path / "k" / "camchain-imucam.yaml", cams)
+    (tmp_path / "m").mkdir()
+    for c in cams:
+        write_mrcal_cameramodel(tmp_path / "m" / f"{c.name}.cameramodel", c)
+    for cand, kind in ((tmp_path / "k" / "camchain-imucam.yaml", "kalibr"), (tmp_path / "k", "kalibr"),
+                       (tmp_path / "m", "mrcal")):
+        r = _run(cli, cand, shipped, tmp_path / f"out-{kind}-{Path(cand).name}")
+        assert r["candidate"]["kind"] == kind
+        assert r["unmatched"]["reference_only"] == ["imu0", "state_groundtruth_estimate0"]
+        for n in ("cam0", "cam1"):
+            c = r["cameras"][n]
+            assert all(p["difference"] == 0.0 for p in c["parameters"]), (kind, n)
+            assert c["projection_diff_px"]["intrinsics_only"]["max"] < ZERO_PX
+            assert r["sensors"][n]["rotation_deg"] < 1e-7  # mrcal stores a Rodrigues vector
+            assert r["sensors"][n]["translation_mm"]["total"] < 1e-9
+        assert abs(r["camera_pairs"][0]["baseline_mm"]["difference"]) < 1e-9
+
+
+def test_kalibr_camchain_without_imu_compares_pairs_only(cli, shipped, tmp_path):
+    cams = [camera_from_sensor_yaml(shipped / "mav0" / n / "sensor.yaml") for n in ("cam0", "cam1")]
+    write_kalibr_camchain(tmp_path / "camchain.yaml", cams)
+    r = _run(cli, tmp_path / "camchain.yaml", shipped, tmp_path / "out")
+    assert "rotation_deg" not in r["sensors"]["cam1"] and "cam0" in r["sensors"]["cam1"]["extrinsics_note"]
+    # no pair either: the per-sensor T_BS are in different frames, but the relative pose is not
+    # (compare uses each side's own T_BS for the pair)
+    assert r["camera_pairs"][0]["relative_rotation_deg"] < 1e-9
+
+
+def test_parameter_differences_in_candidate_sigmas(cli, shipped, tmp_path):
+    ds = _copy(shipped, tmp_path / "cand")
+    ref = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    _alter_camera(ds, "cam0", intrinsics=[ref.intrinsics[0] + 1.0] + ref.intrinsics[1:])
+    std = [0.5, 0.5, 0.4, 0.4, 1e-3, 1e-3, 1e-4, 1e-4]
+    (ds / "report.json").write_text(json.dumps({"cameras": {"cam0": {"intrinsics_std": std}}}))
+    r = _run(cli, ds, shipped, tmp_path / "out")
+    rows = {p["name"]: p for p in r["cameras"]["cam0"]["parameters"]}
+    assert rows["fu"]["difference_sigma"] == pytest.approx(2.0, rel=1e-9)
+    assert rows["fv"]["difference_sigma"] == 0.0 and rows["fu"]["candidate_std"] == 0.5
+    assert "difference_sigma" not in r["cameras"]["cam1"]["parameters"][0]
+
+
+def test_tolerances_set_exit_status(cli, shipped, tmp_path):
+    ds = _copy(shipped, tmp_path / "cand")
+    c0 = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    T0 = c0.T_BS.copy()
+    T0[:3, :3] = _rot([0, 0, 1], 0.2) @ T0[:3, :3]
+    _alter_camera(ds, "cam0", T_BS=T0)
+    loose = tmp_path / "loose.yaml"
+    loose.write_text("projection_diff_px: 0.1\nrotation_deg: 0.5\ntranslation_mm: 2\ntime_offset_ms: 1\n")
+    r = _run(cli, ds, shipped, tmp_path / "o1", "--tolerances", loose, check=0)
+    assert r["status"] == "ok" and r["tolerance_checks"] and not any(c["exceeded"] for c in r["tolerance_checks"])
+    tight = tmp_path / "tight.yaml"
+    tight.write_text("rotation_deg: 0.1\nprojection_diff_px:\n  fitted: {max: 0.01}\n")
+    r = _run(cli, ds, shipped, tmp_path / "o2", "--tolerances", tight, check=1)
+    assert r["status"] == "exceeded"
+    bad = [c["quantity"] for c in r["tolerance_checks"] if c["exceeded"]]
+    assert bad == ["cam0 rotation_deg"], bad
+    assert "EXCEEDED cam0 rotation_deg" in cli("compare", ds, shipped, "-o", tmp_path / "o3", "--tolerances", tight).stdout
+
+
+def test_bad_inputs_exit_1_with_a_message(cli, shipped, tmp_path):
+    p = cli("compare", tmp_path / "nope", shipped, "-o", tmp_path / "o", check=1)
+    assert "no such file or folder" in p.stderr
+    bad_tol = tmp_path / "t.yaml"
+    bad_tol.write_text("rotation_deg: 0.1\nfocal: 3\n")
+    p = cli("compare", shipped, shipped, "-o", tmp_path / "o", "--tolerances", bad_tol, check=1)
+    assert "t.yaml:2: unknown tolerance 'focal'" in p.stderr
+    p = cli("compare", shipped, shipped, "-o", shipped / "out", check=1)
+    assert "inside the input" in p.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    p = cli("compare", empty, shipped, "-o", tmp_path / "o", check=1)
+    assert "no mav0" in p.stderr
+    broken = _copy(shipped, tmp_path / "broken")
+    (broken / "mav0" / "cam0" / "sensor.yaml").write_text("sensor_type: camera\nT_BS:\n  data: [1, 2\n")
+    p = cli("compare", broken, shipped, "-o", tmp_path / "o", check=1)
+    assert "sensor.yaml" in p.stderr and "Traceback" not in p.stderr
