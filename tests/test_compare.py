@@ -266,3 +266,93 @@ def test_bad_inputs_exit_1_with_a_message(cli, shipped, tmp_path):
     (broken / "mav0" / "cam0" / "sensor.yaml").write_text("sensor_type: camera\nT_BS:\n  data: [1, 2\n")
     p = cli("compare", broken, shipped, "-o", tmp_path / "o", check=1)
     assert "sensor.yaml" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_report_satisfies_the_schema(cli, shipped, tmp_path):
+    import jsonschema
+
+    from eurocalib._util import SPECS_DIR
+
+    schema = json.loads((SPECS_DIR / "schemas" / "compare_report.schema.json").read_text())
+    ds = _copy(shipped, tmp_path / "cand")
+    ref = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    _alter_camera(ds, "cam0", intrinsics=[ref.intrinsics[0] + 1.0] + ref.intrinsics[1:], time_offset_s=1e-3)
+    (ds / "report.json").write_text(json.dumps({"cameras": [{"name": "cam0", "intrinsics_std": [0.5] * 8}]}))
+    tol = tmp_path / "tol.yaml"
+    tol.write_text("projection_diff_px: 1.0\nparameter_sigma: 3\ntime_offset_ms: 0.5\n")
+    r = _run(cli, ds, shipped, tmp_path / "out", "--tolerances", tol, check=1)
+    jsonschema.validate(r, schema)
+    assert r["status_reason"] == ["cam0 time_offset_ms = 1 > 0.5"]
+
+
+# -- reprojection on shared detections ----------------------------------------------------------
+
+
+def _synthetic_detections(cam, target_yaml: Path, out: Path, sigma_px: float, n_frames=12, seed=3):
+    """Detections of cam looking at the target from seeded random poses, with Gaussian pixel noise."""
+    import cv2
+
+    from eurocalib import _core
+
+    pts = np.asarray(_core.read_target_yaml(str(target_yaml)).points())
+    centre = pts.mean(axis=0)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for f in range(n_frames):
+        rvec = rng.normal(0, 0.25, 3)
+        R = cv2.Rodrigues(rvec)[0]
+        tvec = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(0.6, 0.9)]) - R @ centre
+        uv, _ = cv2.projectPoints(pts, rvec, tvec, cam.camera_matrix(), np.array(cam.distortion))
+        uv = uv.reshape(-1, 2) + rng.normal(0, sigma_px, (len(pts), 2))
+        inside = (uv[:, 0] > 2) & (uv[:, 0] < cam.resolution[0] - 3) & (uv[:, 1] > 2) & (uv[:, 1] < cam.resolution[1] - 3)
+        t = 1_403_715_273_262_142_976 + f * 50_000_000
+        rows += [f"{t},{i},{u!r},{v!r}" for i, (u, v) in enumerate(uv) if inside[i]]
+    (out / cam.name).mkdir(parents=True)
+    (out / cam.name / "detections.csv").write_text("#timestamp [ns],corner_id,u [px],v [px]\n" + "\n".join(rows) + "\n")
+
+
+def test_reprojection_on_shared_corners(cli, shipped, shared_data, tmp_path):
+    target = shared_data / "euroc" / "imu_april" / "april_6x6.yaml"
+    ref = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    sigma = 0.2
+    _synthetic_detections(ref, target, tmp_path / "det", sigma)
+    ds = _copy(shipped, tmp_path / "cand")
+    # a radial-distortion error: target poses cannot absorb it (a focal or principal-point error
+    # they largely can, by moving the target)
+    _alter_camera(ds, "cam0", distortion=[ref.distortion[0] + 0.02] + ref.distortion[1:])
+    r = _run(cli, ds, shipped, tmp_path / "out", "--detections", tmp_path / "det", "--target", target)
+    rep = r["reprojection"]
+    assert set(rep) == {"cam0"}, "cam1 has no detections and is not compared"
+    rc = rep["cam0"]
+    assert rc["frames"] == 12 and rc["frames_skipped"] == 0
+    # the true model leaves only the noise: rms of the 2-D residual norms is
+    # sqrt(2) sigma sqrt(1 - 6 / (2 N)) with N corners per frame (6 pose parameters re-solved)
+    assert rc["reference"]["rms_px"] == pytest.approx(math.sqrt(2) * sigma, rel=0.05)
+    assert rc["candidate"]["rms_px"] > 2 * rc["reference"]["rms_px"], "the altered model explains the corners worse"
+
+
+def test_pose_solve_is_exact_without_noise(shipped, shared_data, tmp_path):
+    from eurocalib import _core
+    from eurocalib.compare import solve_target_pose
+    import cv2
+
+    cam = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    pts = np.asarray(_core.read_target_yaml(str(shared_data / "euroc/imu_april/april_6x6.yaml")).points())
+    rvec, tvec = np.array([0.2, -0.3, 0.1]), np.array([-0.35, -0.3, 1.2])
+    uv, _ = cv2.projectPoints(pts, rvec, tvec, cam.camera_matrix(), np.array(cam.distortion))
+    r, t, res = solve_target_pose(cam, pts, uv.reshape(-1, 2))
+    assert res.max() < 1e-6
+    np.testing.assert_allclose(t.ravel(), tvec, atol=1e-7)
+
+
+def test_reprojection_on_real_imu_april_corners(cli, shipped, shared_data, tmp_path):
+    """Shipped V1_01 intrinsics on real EuRoC imu_april corners: both sides identical, RMS plausible."""
+    det = shared_data / "euroc" / "imu_april" / "detections"
+    target = shared_data / "euroc" / "imu_april" / "april_6x6.yaml"
+    r = _run(cli, shipped, shipped, tmp_path / "out", "--detections", det, "--target", target, "--max-frames", "40")
+    for n in ("cam0", "cam1"):
+        rc = r["reprojection"][n]
+        assert rc["frames"] >= 35 and rc["corners"] > 35 * 50
+        assert rc["candidate"] == rc["reference"]
+        # a good calibration on corners of another day: well under a pixel (measured ~0.2-0.4 px)
+        assert 0.05 < rc["reference"]["median_px"] < 1.0

@@ -90,3 +90,35 @@ def test_console_error_detection_works(tmp_path):
     bad.write_text("<!DOCTYPE html><html><body><p>x</p><script>undefinedFunction();</script></body></html>")
     console, _ = render_in_chromium(bad, tmp_path, "bad")
     assert any("undefinedFunction" in ln for ln in console), console
+
+
+def test_compare_report_renders(shared_data, tmp_path):
+    """A full compare report (heatmaps, parameter tables, exceeded tolerances) renders cleanly."""
+    import shutil
+
+    from eurocalib import compare as C
+    from eurocalib.formats import camera_from_sensor_yaml, format_sensor_yaml_camera
+
+    shipped = shared_data / "euroc" / "V1_01_easy_excerpt"
+    cand = tmp_path / "cand"
+    shutil.copytree(shipped, cand)
+    p = cand / "mav0" / "cam0" / "sensor.yaml"
+    cam = camera_from_sensor_yaml(p)
+    cam.intrinsics[2] += 0.7
+    cam.time_offset_s = 0.002
+    p.write_text(format_sensor_yaml_camera(cam))
+    result = C.compare_calibrations(C.load_calibration(cand), C.load_calibration(shipped))
+    C.apply_tolerances(result.report, {"projection_diff_px": {"intrinsics_only": {"p95": 0.5}}, "time_offset_ms": 1.0})
+    paths = C.write_outputs(tmp_path / "out", result, command="eurocalib compare cand shipped -o out")
+    assert result.report["status"] == "exceeded"
+    assert_renders_cleanly(paths["html"], tmp_path, "compare")
+
+
+def test_demo_report_renders(tmp_path):
+    """The report of `make demo` (build/demo/), when the demo has been run on this checkout."""
+    root = Path(__file__).resolve().parent.parent
+    reports = sorted((root / "build" / "demo").glob("*/report.html"))
+    if not reports:
+        pytest.skip(f"no demo output in {root / 'build' / 'demo'} (run `make demo` first)")
+    for i, r in enumerate(reports):
+        assert_renders_cleanly(r, tmp_path, f"demo{i}")
