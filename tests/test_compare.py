@@ -356,3 +356,16 @@ def test_reprojection_on_real_imu_april_corners(cli, shipped, shared_data, tmp_p
         assert rc["candidate"] == rc["reference"]
         # a good calibration on corners of another day: well under a pixel (measured ~0.2-0.4 px)
         assert 0.05 < rc["reference"]["median_px"] < 1.0
+
+
+def test_relative_only_compares_cameras_with_each_other(cli, shipped, tmp_path):
+    """A camera-only calibration with a placeholder body frame: T_BS and time offsets are skipped."""
+    ds = _copy(shipped, tmp_path / "cand")
+    c0 = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    T0 = c0.T_BS.copy()
+    T0[:3, :3] = _rot([0, 1, 0], 0.4) @ T0[:3, :3]
+    _alter_camera(ds, "cam0", T_BS=T0, time_offset_s=0.01)
+    r = _run(cli, ds, shipped, tmp_path / "out", "--relative-only")
+    assert r["relative_only"] is True
+    assert all("rotation_deg" not in s and "time_offset_ms" not in s for s in r["sensors"].values())
+    assert r["camera_pairs"][0]["relative_rotation_deg"] == pytest.approx(0.4, rel=REL)

@@ -463,11 +463,14 @@ def _camera_entry(cand: Camera, ref: Camera, std: list | None, grid_width: int, 
 
 
 def compare_calibrations(candidate: Calibration, reference: Calibration, *, detections=None,
-                         target=None, grid_width: int = 60, max_frames: int | None = None) -> CompareResult:
+                         target=None, grid_width: int = 60, max_frames: int | None = None,
+                         relative_only: bool = False) -> CompareResult:
     """Compare candidate with reference; returns a CompareResult (report dict + heatmap arrays).
 
     detections/target: a folder of <camera>/detections.csv and a Kalibr target yaml; with both,
     each calibration's reprojection RMS on those corners is computed (target poses re-solved).
+    relative_only: do not compare T_BS or time offsets (which tie sensors to the body/IMU), only
+    cameras relative to each other: for camera-only calibrations whose body frame is a placeholder.
     """
     names_c, names_r = set(candidate.sensors), set(reference.sensors)
     common = sorted(names_c & names_r)
@@ -476,6 +479,7 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
         "candidate": {"path": str(candidate.path), "kind": candidate.kind, "std_source": candidate.std_source},
         "reference": {"path": str(reference.path), "kind": reference.kind},
         "grid_width": grid_width,
+        "relative_only": bool(relative_only),
         "matched": common,
         "unmatched": {"candidate_only": sorted(names_c - names_r), "reference_only": sorted(names_r - names_c)},
         "cameras": {}, "sensors": {}, "camera_pairs": [], "notes": [],
@@ -489,6 +493,9 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
         if sc.camera is not None and sr.camera is not None:
             report["cameras"][n] = _camera_entry(sc.camera, sr.camera, candidate.intrinsics_std.get(n), grid_width, heat)
         entry: dict[str, Any] = {"sensor_type": sr.sensor_type or sc.sensor_type}
+        if relative_only:
+            report["sensors"][n] = entry
+            continue
         if sc.T_BS is not None and sr.T_BS is not None:
             if sc.reference == sr.reference == "body":
                 entry.update(transform_difference(sc.T_BS, sr.T_BS))
@@ -529,6 +536,8 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
         if not rep:
             raise InputError(f"{det}: no detections.csv for any compared camera ({', '.join(report['cameras'])})")
         report["reprojection"] = rep
+    if relative_only:
+        report["notes"].append("relative only: T_BS and time offsets not compared (cameras compared with each other)")
     if candidate.intrinsics_std:
         report["notes"].append(f"parameter sigmas from {candidate.std_source}")
     if any(s.time_offset_s is None for s in list(candidate.sensors.values()) + list(reference.sensors.values())

@@ -33,6 +33,9 @@ def add_arguments(p):
     p.add_argument("--tolerances", metavar="FILE", help="YAML of thresholds; exit 1 when any is exceeded")
     p.add_argument("--grid-width", type=int, default=60, metavar="N",
                    help="projection-difference grid points across the imager (default 60)")
+    p.add_argument("--relative-only", action="store_true",
+                   help="compare cameras only with each other (pairs), not T_BS or time offsets: for "
+                        "camera-only calibrations whose body frame is a placeholder")
     p.add_argument("--max-frames", type=int, default=None, metavar="N",
                    help="with --detections: use at most N frames per camera, evenly spaced (default all)")
 
@@ -52,7 +55,8 @@ def run(args) -> int:
     ref = C.load_calibration(args.reference)
     out = check_output_outside(args.output, args.candidate, args.reference, args.detections)
     result = C.compare_calibrations(cand, ref, detections=args.detections, target=args.target,
-                                    grid_width=args.grid_width, max_frames=args.max_frames)
+                                    grid_width=args.grid_width, max_frames=args.max_frames,
+                                    relative_only=args.relative_only)
     ok = True
     if tol is not None:
         ok = C.apply_tolerances(result.report, tol)
