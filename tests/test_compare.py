@@ -62,7 +62,7 @@ def _rot(axis, deg):
 
 
 def _grid(w, h, n=60):
-    nv = int(round((n - 1) * (h - 1) / (w - 1))) + 1
+    nv = int(round(h / w * n))  # mrcal.sample_imager
     u, v = np.meshgrid(np.linspace(0, w - 1, n), np.linspace(0, h - 1, nv))
     return np.column_stack([u.ravel(), v.ravel()])
 
@@ -119,7 +119,7 @@ def test_identical_inputs_report_zeros(cli, shipped, tmp_path):
     for c in r["cameras"].values():
         for mode in ("intrinsics_only", "fitted"):
             assert c["projection_diff_px"][mode]["max"] < ZERO_PX
-            assert c["projection_diff_px"][mode]["num_valid"] == c["projection_diff_px"][mode]["num_points"] == 60 * 39
+            assert c["projection_diff_px"][mode]["num_valid"] == c["projection_diff_px"][mode]["num_points"] == 60 * 38
         assert all(p["difference"] == 0.0 for p in c["parameters"])
     for s in r["sensors"].values():
         assert s["rotation_deg"] < ZERO_DEG and s["translation_mm"]["total"] < ZERO_MM
@@ -129,13 +129,16 @@ def test_identical_inputs_report_zeros(cli, shipped, tmp_path):
 
 
 @pytest.mark.parametrize("index,delta,label", [(0, 1.5, "fu"), (2, 0.7, "cu"), (4, 0.005, "k1"), (7, 2e-4, "p2")])
-def test_intrinsic_change_matches_opencv(cli, shipped, tmp_path, index, delta, label):
+def test_intrinsic_change_matches_opencv(shipped, tmp_path, index, delta, label):
+    """In-process (the CLI path is covered by the other tests): known change -> OpenCV's numbers."""
+    from eurocalib.compare import compare_calibrations, load_calibration
+
     ds = _copy(shipped, tmp_path / "cand")
     ref = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
     params = list(ref.intrinsics + ref.distortion)
     params[index] += delta
     cand = _alter_camera(ds, "cam0", intrinsics=params[:4], distortion=params[4:])
-    r = _run(cli, ds, shipped, tmp_path / "out")
+    r = compare_calibrations(load_calibration(ds), load_calibration(shipped)).report
     c = r["cameras"]["cam0"]
     row = next(p for p in c["parameters"] if p["name"] == label)
     assert row["difference"] == pytest.approx(delta, rel=1e-9)
@@ -151,6 +154,29 @@ def test_intrinsic_change_matches_opencv(cli, shipped, tmp_path, index, delta, l
         assert pd["fitted"]["median"] < 0.5 * 0.7, "the fit absorbs most of a principal-point shift"
     # cam1 untouched
     assert r["cameras"]["cam1"]["projection_diff_px"]["intrinsics_only"]["max"] < ZERO_PX
+
+
+def test_intrinsics_only_difference_matches_mrcal(shipped):
+    """mrcal.projection_diff without the fit (focus_radius=0) on the same grid gives the same map."""
+    import copy
+
+    import mrcal
+
+    from eurocalib.compare import projection_difference
+
+    ref = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    cand = copy.deepcopy(ref)
+    cand.distortion[0] += 0.005
+    cand.intrinsics[1] -= 0.8
+
+    def model(c):
+        return mrcal.cameramodel(intrinsics=("LENSMODEL_OPENCV4", c.params), imagersize=c.resolution,
+                                 extrinsics_rt_fromref=np.zeros(6))
+
+    want = mrcal.projection_diff((model(ref), model(cand)), gridn_width=60, focus_radius=0, use_uncertainties=False)[0]
+    got = projection_difference(ref, cand, fit_rotation=False)["diff_px"]
+    assert got.shape == want.shape == (38, 60)
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-8)
 
 
 def test_extrinsics_and_time_offset_changes(cli, shipped, tmp_path):

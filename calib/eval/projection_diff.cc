@@ -87,8 +87,8 @@ ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraMode
   CheckModel(b, "b");
   // Grid like mrcal.sample_imager: gridn_width across, rows in proportion, ends on the edges.
   const int nu = options.grid_width;
-  const int nv = std::max(2, static_cast<int>(std::lround((nu - 1) * static_cast<double>(a.height - 1) /
-                                                           static_cast<double>(a.width - 1))) + 1);
+  const int nv = std::max(2, static_cast<int>(std::lround(static_cast<double>(a.height) /
+                                                           static_cast<double>(a.width) * nu)));
   ProjectionDiffResult r;
   r.grid_u = Eigen::VectorXd::LinSpaced(nu, 0.0, a.width - 1.0);
   r.grid_v = Eigen::VectorXd::LinSpaced(nv, 0.0, a.height - 1.0);

@@ -21,7 +21,7 @@
 namespace eurocalib::eval {
 
 struct ProjectionDiffOptions {
-  int grid_width = 60;        // grid points across the imager; rows follow the aspect ratio
+  int grid_width = 60;        // grid points across; rows round(height / width * grid_width) (mrcal)
   bool fit_rotation = false;  // false: intrinsics only; true: fit the implied rotation
   int max_iterations = 100;   // of the rotation fit
   void Check() const;         // throws std::invalid_argument

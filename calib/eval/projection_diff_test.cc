@@ -33,10 +33,10 @@ TEST(ProjectionDiff, IdenticalModelsGiveZero) {
 TEST(ProjectionDiff, GridFollowsMrcalSampleImager) {
   const ProjectionDiffResult r = ProjectionDifference(EurocCam0(), EurocCam0());
   ASSERT_EQ(r.grid_u.size(), 60);
-  EXPECT_EQ(r.grid_v.size(), 39);  // round(59 * 479 / 751) + 1
+  EXPECT_EQ(r.grid_v.size(), 38);  // round(480 / 752 * 60), as mrcal.sample_imager
   EXPECT_DOUBLE_EQ(r.grid_u[0], 0.0);
   EXPECT_DOUBLE_EQ(r.grid_u[59], 751.0);
-  EXPECT_DOUBLE_EQ(r.grid_v[38], 479.0);
+  EXPECT_DOUBLE_EQ(r.grid_v[37], 479.0);
 }
 
 TEST(ProjectionDiff, PrincipalPointShiftIsUniformAndMostlyAbsorbedByTheFit) {
