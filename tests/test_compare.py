@@ -395,3 +395,35 @@ def test_relative_only_compares_cameras_with_each_other(cli, shipped, tmp_path):
     assert r["relative_only"] is True
     assert all("rotation_deg" not in s and "time_offset_ms" not in s for s in r["sensors"].values())
     assert r["camera_pairs"][0]["relative_rotation_deg"] == pytest.approx(0.4, rel=REL)
+
+
+def test_equidistant_cameras_compare_and_resolve_poses(shared_data, tmp_path):
+    """Fisheye (equidistant) path: Kalibr file vs itself is zero, a cv shift is reported exactly,
+    and the pose re-solve (scipy LM on cv2.fisheye projections) is exact without noise."""
+    import copy
+
+    import cv2
+
+    from eurocalib import _core
+    from eurocalib.compare import compare_calibrations, load_calibration, solve_target_pose
+    from eurocalib.formats import Camera
+
+    cam = Camera(name="cam0", model="pinhole-equi", intrinsics=[190.978, 190.973, 254.932, 256.897],
+                 distortion=[0.00348, 0.000715, -0.00205, 0.000203], resolution=[512, 512], T_BS=np.eye(4),
+                 time_offset_s=0.0)
+    moved = copy.deepcopy(cam)
+    moved.intrinsics[3] += 0.4
+    write_kalibr_camchain(tmp_path / "a" / "camchain-imucam.yaml", [cam])
+    write_kalibr_camchain(tmp_path / "b" / "camchain-imucam.yaml", [moved])
+    same = compare_calibrations(load_calibration(tmp_path / "a"), load_calibration(tmp_path / "a")).report
+    assert same["cameras"]["cam0"]["projection_diff_px"]["fitted"]["max"] < ZERO_PX
+    r = compare_calibrations(load_calibration(tmp_path / "b"), load_calibration(tmp_path / "a")).report
+    pd = r["cameras"]["cam0"]["projection_diff_px"]["intrinsics_only"]
+    assert pd["median"] == pytest.approx(0.4, rel=1e-6) and pd["max"] == pytest.approx(0.4, rel=1e-6)
+    assert pd["num_valid"] < pd["num_points"], "corners beyond 90 deg are left out"
+    pts = np.asarray(_core.read_target_yaml(str(shared_data / "euroc/imu_april/april_6x6.yaml")).points())
+    rvec, tvec = np.array([0.1, 0.3, -0.2]), np.array([-0.3, -0.35, 0.6])
+    uv, _ = cv2.fisheye.projectPoints(pts.reshape(-1, 1, 3), rvec, tvec, cam.camera_matrix(), np.array(cam.distortion))
+    _, t, res = solve_target_pose(cam, pts, uv.reshape(-1, 2))
+    assert res.max() < 1e-6
+    np.testing.assert_allclose(t.ravel(), tvec, atol=1e-6)

@@ -122,3 +122,31 @@ def test_demo_report_renders(tmp_path):
         pytest.skip(f"no demo output in {root / 'build' / 'demo'} (run `make demo` first)")
     for i, r in enumerate(reports):
         assert_renders_cleanly(r, tmp_path, f"demo{i}")
+
+
+def test_report_from_json_builds_tables_and_embeds_plots(tmp_path):
+    """What calibrate-cameras / calibrate-imu-camera call: report.json + PNGs -> report.html."""
+    import json
+
+    from eurocalib.report import tables_from_report, write_report_from_json
+
+    out = tmp_path / "calib"
+    (out / "cam0").mkdir(parents=True)
+    _plot(out / "residuals_cam0.png")
+    _plot(out / "cam0" / "coverage.png")
+    report = {"status": "ok", "num_cameras": 2,
+              "cameras": {"cam0": {"reprojection_rms_px": 0.21, "intrinsics": [458.6, 457.3, 367.2, 248.4],
+                                   "frames_used": 120, "covariance": [[1, 0], [0, 1]]},
+                          "cam1": {"reprojection_rms_px": 0.23, "frames_used": 118}},
+              "solver": {"iterations": 12, "converged": True},
+              "frames": [{"t_ns": 1, "rms_px": 0.2}, {"t_ns": 2, "rms_px": 0.3}]}
+    (out / "report.json").write_text(json.dumps(report))
+    tabs = {t.title: t for t in tables_from_report(report)}
+    assert tabs["cameras"].columns == ["", "reprojection_rms_px", "intrinsics", "frames_used"]
+    assert tabs["cameras"].rows[1] == ["cam1", 0.23, None, 118]
+    assert tabs["solver"].rows == [["iterations", 12], ["converged", True]]
+    assert len(tabs["frames"].rows) == 2
+    html = write_report_from_json(out, "calibrate-cameras", command="eurocalib calibrate-cameras ...")
+    text = html.read_text()
+    assert text.count("data:image/png;base64,") == 2 and "458.6" in text
+    assert_renders_cleanly(html, tmp_path, "fromjson")

@@ -29,6 +29,14 @@ Arguments of :func:`write_html_report`:
                  None (shown as an en dash), bool.
     notes        paragraphs of plain text shown after the summary (e.g. data attribution)
     command      the command line, shown in the footer
+
+For a command that already wrote OUT/report.json and its PNG plots, one call makes the page:
+
+    >>> from eurocalib.report import write_report_from_json
+    >>> write_report_from_json(out, "calibrate-cameras")             # doctest: +SKIP
+
+It turns the report's nested objects into tables (:func:`tables_from_report`) and embeds every
+PNG under OUT, sorted by path.
 """
 
 from __future__ import annotations
@@ -243,3 +251,68 @@ def command_line() -> str:
     if argv and (argv[0].endswith("cli.py") or argv[0].endswith("__main__.py") or os.path.basename(argv[0]) == "eurocalib"):
         argv[0] = "eurocalib"
     return " ".join(shlex.quote(a) for a in argv)
+
+
+def _short(v):
+    """A scalar or a short list of scalars as a cell value; None when it does not fit in a cell."""
+    if v is None or isinstance(v, (str, int, float, bool)):
+        return v
+    if isinstance(v, (list, tuple)) and len(v) <= 16 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        return "[" + ", ".join(format_cell(float(x)) if isinstance(x, float) else str(x) for x in v) + "]"
+    return _NO_CELL
+
+
+_NO_CELL = object()
+
+
+def tables_from_report(report: dict) -> list:
+    """Tables for the top-level objects of a report.json, one per key:
+
+    - {name: {field: value}}  (e.g. cameras: {cam0: {...}, cam1: {...}}): one row per name, one
+      column per scalar field (or short list of numbers);
+    - [{field: value}, ...]: one row per item;
+    - {field: value}: a two-column table.
+    Deeper structures are left to the "Full report.json" section of the page.
+    """
+    tables = []
+    for key, v in report.items():
+        title = str(key).replace("_", " ")
+        if isinstance(v, dict) and v and all(isinstance(x, dict) for x in v.values()):
+            cols: list = []
+            for sub in v.values():
+                for f, x in sub.items():
+                    if _short(x) is not _NO_CELL and f not in cols:
+                        cols.append(f)
+            if cols:
+                rows = [[name] + [(_short(sub.get(f)) if _short(sub.get(f)) is not _NO_CELL else None) for f in cols]
+                        for name, sub in v.items()]
+                tables.append(Table(title, [""] + cols, rows))
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            cols = []
+            for sub in v:
+                for f, x in sub.items():
+                    if _short(x) is not _NO_CELL and f not in cols:
+                        cols.append(f)
+            if cols:
+                tables.append(Table(title, cols, [[(_short(sub.get(f)) if _short(sub.get(f)) is not _NO_CELL else None)
+                                                   for f in cols] for sub in v]))
+        elif isinstance(v, dict) and v:
+            rows = [[f, _short(x)] for f, x in v.items() if _short(x) is not _NO_CELL]
+            if rows:
+                tables.append(Table(title, ["", "value"], rows))
+    return tables
+
+
+def write_report_from_json(out_dir, title: str, command: str | None = None, notes: Iterable[str] = (),
+                           extra_tables: Iterable = ()) -> Path:
+    """OUT/report.html from OUT/report.json and every PNG under OUT (sorted by path).
+
+    For the calibration commands: call it last, after report.json and the plots are written.
+    Raises FileNotFoundError when OUT/report.json is missing.
+    """
+    out = Path(out_dir)
+    report = json.loads((out / "report.json").read_text())
+    images = [(p, str(p.relative_to(out).with_suffix("")).replace("_", " ")) for p in sorted(out.rglob("*.png"))]
+    tables = list(extra_tables) + tables_from_report(report)
+    return write_html_report(out, title, report, images=images, tables=tables, notes=notes,
+                             command=command if command is not None else command_line())
