@@ -535,8 +535,29 @@ def read_sensor_yaml_dict(path) -> dict:
 
 
 def camera_from_sensor_yaml(path, name: str | None = None) -> Camera:
-    """A Camera from a camera sensor.yaml (EuRoC keys; optional time_offset_s)."""
+    """A Camera from a camera sensor.yaml (EuRoC keys; optional time_offset_s).
+
+    Read by the io layer (eurocalib._core.read_sensor_yaml) when the extension has it, else by
+    PyYAML; both name file and line on errors.
+    """
     path = Path(path)
+    try:
+        from eurocalib import _core
+
+        reader = getattr(_core, "read_sensor_yaml", None)
+    except ImportError:  # pragma: no cover - extension not built
+        reader = None
+    if reader is not None:
+        s = reader(str(path))
+        if not s.intrinsics:
+            raise InputError(f"{path}: camera sensor.yaml has no intrinsics")
+        if (s.camera_model or "pinhole") != "pinhole":
+            raise InputError(f"{path}: camera_model {s.camera_model!r} (only pinhole is supported)")
+        if s.resolution is None or not s.distortion_coefficients:
+            raise InputError(f"{path}: camera sensor.yaml has no {'resolution' if s.resolution is None else 'distortion_coefficients'}")
+        return Camera(name=name or path.parent.name, model=model_from_distortion(s.distortion_model, f"{path}: "),
+                      intrinsics=list(s.intrinsics), distortion=list(s.distortion_coefficients),
+                      resolution=list(s.resolution), T_BS=np.array(s.T_BS, dtype=float), time_offset_s=s.time_offset_s)
     d = read_sensor_yaml_dict(path)
     where = d["_where"]
     name = name or path.parent.name
