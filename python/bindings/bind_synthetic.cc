@@ -1,7 +1,81 @@
+// eurocalib._core: the synthetic-data generator (calib/synthetic/generator.h).
+#include <pybind11/functional.h>
+#include <pybind11/stl.h>
+
+#include "calib/synthetic/generator.h"
+#include "calib/synthetic/target_texture.h"
 #include "python/bindings/bindings.h"
+
+namespace py = pybind11;
 
 namespace eurocalib::python {
 
-void BindSynthetic(pybind11::module_& m) { (void)m; }
+void BindSynthetic(py::module_& m) {
+  using synthetic::RenderOptions;
+  using synthetic::SynthOptions;
+  using synthetic::SynthSummary;
+
+  py::class_<RenderOptions>(m, "SynthRenderOptions", "Image formation of the generator (renderer.h).")
+      .def(py::init<>())
+      .def_readwrite("supersampling", &RenderOptions::supersampling, "ss x ss samples per pixel")
+      .def_readwrite("blur_sigma_px", &RenderOptions::blur_sigma_px, "Gaussian PSF sigma [px]")
+      .def_readwrite("vignetting", &RenderOptions::vignetting, "brightness loss at the corner")
+      .def_readwrite("noise", &RenderOptions::noise)
+      .def_readwrite("read_noise_dn", &RenderOptions::read_noise_dn)
+      .def_readwrite("shot_noise_gain", &RenderOptions::shot_noise_gain);
+
+  py::class_<SynthOptions>(m, "SynthOptions", "Options of eurocalib synth (generator.h).")
+      .def(py::init<>())
+      .def_readwrite("output", &SynthOptions::output)
+      .def_readwrite("scenario", &SynthOptions::scenario)
+      .def_readwrite("seed", &SynthOptions::seed)
+      .def_readwrite("duration_s", &SynthOptions::duration_s)
+      .def_readwrite("num_cameras", &SynthOptions::num_cameras)
+      .def_readwrite("time_offset_s", &SynthOptions::time_offset_s)
+      .def_readwrite("write_images", &SynthOptions::write_images)
+      .def_readwrite("ideal", &SynthOptions::ideal)
+      .def_readwrite("motion_blur", &SynthOptions::motion_blur)
+      .def_readwrite("num_threads", &SynthOptions::num_threads)
+      .def_readwrite("camera_rate_hz", &SynthOptions::camera_rate_hz)
+      .def_readwrite("imu_rate_hz", &SynthOptions::imu_rate_hz)
+      .def_readwrite("render", &SynthOptions::render);
+
+  py::class_<SynthSummary>(m, "SynthSummary")
+      .def_readonly("scenario", &SynthSummary::scenario)
+      .def_readonly("duration_s", &SynthSummary::duration_s)
+      .def_readonly("num_cameras", &SynthSummary::num_cameras)
+      .def_readonly("frames_per_camera", &SynthSummary::frames_per_camera)
+      .def_readonly("imu_samples", &SynthSummary::imu_samples)
+      .def_readonly("tracker_samples", &SynthSummary::tracker_samples)
+      .def_readonly("mean_corners_per_frame", &SynthSummary::mean_corners_per_frame)
+      .def_readonly("frames_with_target", &SynthSummary::frames_with_target)
+      .def_readonly("seconds", &SynthSummary::seconds);
+
+  m.def("synth_scenarios", &synthetic::ScenarioNames, "Names of the generator's scenarios.");
+
+  m.def(
+      "synth_generate",
+      [](const SynthOptions& options, py::object progress) {
+        // Rendering runs without the GIL; the progress callback (and Ctrl-C) come back with it.
+        std::function<bool(int, int)> cb = [&progress](int done, int total) {
+          py::gil_scoped_acquire gil;
+          if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+          if (!progress.is_none()) progress(done, total);
+          return true;
+        };
+        py::gil_scoped_release release;
+        return synthetic::Generate(options, cb);
+      },
+      py::arg("options"), py::arg("progress") = py::none(),
+      "Write a synthetic dataset (see data_specs/synth.md). progress(done, total) is optional.");
+
+  m.def(
+      "synth_tag36h11_cells",
+      [](int id) {
+        const auto cells = synthetic::Tag36h11Cells(id);
+        return std::vector<bool>(cells.begin(), cells.end());
+      },
+      py::arg("id"), "10x10 cells (row-major from the top-left, True = white) of a 2-bit-border tag.");
+}
 
 }  // namespace eurocalib::python

@@ -1,0 +1,48 @@
+#include "calib/synthetic/imu_simulator.h"
+
+#include <cmath>
+#include <stdexcept>
+
+#include "calib/synthetic/random.h"
+
+namespace eurocalib::synthetic {
+
+ImuSimulation SimulateImu(const SinusoidTrajectory& trajectory, TimestampNs trajectory_t0_ns,
+                          TimestampNs t0_ns, TimestampNs period_ns, int num_samples,
+                          const Eigen::Vector3d& gravity_world, const io::ImuNoise& noise,
+                          const Eigen::Vector3d& initial_gyro_bias,
+                          const Eigen::Vector3d& initial_accel_bias, std::uint64_t seed) {
+  if (period_ns <= 0 || num_samples < 0) throw std::invalid_argument("IMU period and count must be positive");
+  ImuSimulation sim;
+  sim.t_ns.resize(num_samples);
+  sim.measurements.resize(num_samples, 6);
+  sim.true_rates.resize(num_samples, 6);
+  sim.gyro_bias.resize(num_samples, 3);
+  sim.accel_bias.resize(num_samples, 3);
+  const double dt = period_ns * 1e-9;
+  const double sigma_g = noise.gyroscope_noise_density / std::sqrt(dt);
+  const double sigma_a = noise.accelerometer_noise_density / std::sqrt(dt);
+  const double step_g = noise.gyroscope_random_walk * std::sqrt(dt);
+  const double step_a = noise.accelerometer_random_walk * std::sqrt(dt);
+  Rng rng(seed);
+  Eigen::Vector3d bg = initial_gyro_bias, ba = initial_accel_bias;
+  for (int k = 0; k < num_samples; ++k) {
+    const TimestampNs t = t0_ns + k * period_ns;
+    const BodyState s = trajectory.State(SecondsSince(t, trajectory_t0_ns));
+    const Eigen::Vector3d w = s.angular_velocity_body;
+    const Eigen::Vector3d f = s.world_from_body.rotation.conjugate() * (s.acceleration_world - gravity_world);
+    sim.t_ns[k] = t;
+    sim.true_rates.row(k) << w.transpose(), f.transpose();
+    sim.gyro_bias.row(k) = bg.transpose();
+    sim.accel_bias.row(k) = ba.transpose();
+    Eigen::Vector3d ng, na;
+    for (int i = 0; i < 3; ++i) ng[i] = sigma_g * rng.Normal();
+    for (int i = 0; i < 3; ++i) na[i] = sigma_a * rng.Normal();
+    sim.measurements.row(k) << (w + bg + ng).transpose(), (f + ba + na).transpose();
+    for (int i = 0; i < 3; ++i) bg[i] += step_g * rng.Normal();
+    for (int i = 0; i < 3; ++i) ba[i] += step_a * rng.Normal();
+  }
+  return sim;
+}
+
+}  // namespace eurocalib::synthetic

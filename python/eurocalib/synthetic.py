@@ -1,0 +1,157 @@
+"""Synthetic ASL/EuRoC sequences with exact truth (the generator behind `eurocalib synth`).
+
+SYNOPSIS
+
+    >>> from eurocalib import synthetic
+    >>> s = synthetic.generate("/tmp/seq", "imu_april", seed=1, duration=5.0)   # doctest: +SKIP
+    >>> s.frames_per_camera, s.imu_samples                                       # doctest: +SKIP
+    (94, 1001)
+    >>> truth = synthetic.read_truth("/tmp/seq")                                 # doctest: +SKIP
+    >>> truth["cameras"]["cam0"]["time_offset_s"]                                # doctest: +SKIP
+    0.004
+
+Layout of the output and of the truth: data_specs/synth.md and data_specs/truth_yaml.md.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from eurocalib.errors import InputError
+
+SCENARIOS = ("cam_april", "cam_checkerboard", "imu_april", "vicon_room", "machine_hall")
+
+
+def generate(
+    out: str | os.PathLike,
+    scenario: str,
+    *,
+    seed: int = 0,
+    duration: float | None = None,
+    cameras: int | None = None,
+    time_offset: float | None = None,
+    images: bool = True,
+    ideal: bool = False,
+    motion_blur: bool = True,
+    threads: int = 0,
+    supersampling: int | None = None,
+    blur_sigma_px: float | None = None,
+    vignetting: float | None = None,
+    camera_rate_hz: float | None = None,
+    imu_rate_hz: float | None = None,
+    progress=None,
+):
+    """Write a synthetic dataset to OUT and return the generator's summary.
+
+    out: folder to write (OUT/mav0, OUT/target.yaml, OUT/truth/...).
+    scenario: one of SCENARIOS.
+    seed: every random quantity (intrinsics, extrinsics, trajectory, noise) derives from it.
+    duration: seconds (None: the scenario default).
+    cameras: number of cameras (None: 2 with a target, 0 without).
+    time_offset: t_body = t_sensor + offset, camera-IMU for imu_april, tracker-IMU for
+        vicon_room / machine_hall (None: 0.004 s / 0.2 s).
+    images: False writes no camera folders under mav0 (the truth, incl. corner projections,
+        is still written).
+    ideal: no sensor noise, biases, jitter or drift (for tests of the truth itself).
+    motion_blur: integrate the motion over each exposure.
+    threads: worker threads for rendering (0: all cores); the output does not depend on it.
+    supersampling, blur_sigma_px, vignetting: image formation (None: defaults, renderer.h).
+    progress: optional callable(done, total).
+
+    Returns an object with scenario, duration_s, num_cameras, frames_per_camera, imu_samples,
+    tracker_samples, mean_corners_per_frame, frames_with_target, seconds.
+    Raises InputError on invalid options.
+    """
+    from eurocalib import _core
+
+    o = _core.SynthOptions()
+    o.output = str(out)
+    o.scenario = scenario
+    o.seed = int(seed)
+    if duration is not None:
+        if not duration > 0:
+            raise InputError(f"duration {duration} s (expected a positive number of seconds)")
+        o.duration_s = float(duration)
+    if cameras is not None:
+        o.num_cameras = int(cameras)
+    if time_offset is not None:
+        o.time_offset_s = float(time_offset)
+    o.write_images = bool(images)
+    o.ideal = bool(ideal)
+    o.motion_blur = bool(motion_blur)
+    o.num_threads = int(threads)
+    if camera_rate_hz is not None:
+        o.camera_rate_hz = float(camera_rate_hz)
+    if imu_rate_hz is not None:
+        o.imu_rate_hz = float(imu_rate_hz)
+    r = o.render
+    if supersampling is not None:
+        r.supersampling = int(supersampling)
+    if blur_sigma_px is not None:
+        r.blur_sigma_px = float(blur_sigma_px)
+    if vignetting is not None:
+        r.vignetting = float(vignetting)
+    o.render = r
+    try:
+        return _core.synth_generate(o, progress)
+    except ValueError as e:  # std::invalid_argument
+        raise InputError(f"synth: {e}") from None
+
+
+def read_truth(out: str | os.PathLike) -> dict:
+    """OUT/truth/truth.yaml as a dict (data_specs/truth_yaml.md)."""
+    import yaml
+
+    path = Path(out) / "truth" / "truth.yaml"
+    if not path.is_file():
+        raise InputError(f"{path}: no truth.yaml (expected the output of eurocalib synth)")
+    with open(path) as f:
+        return yaml.safe_load(f)
+
+
+def contact_sheet(out: str | os.PathLike, path: str | os.PathLike, frames: int = 6, columns: int = 3) -> Path:
+    """Write a PNG contact sheet of `frames` evenly spaced frames of every camera of OUT.
+
+    Rows are frames, each row shows the cameras side by side at half resolution with the
+    timestamp written in the corner. Returns the path written.
+    """
+    import cv2
+    import numpy as np
+
+    from eurocalib._util import write_atomic
+
+    mav0 = Path(out) / "mav0"
+    cams = sorted(p for p in mav0.glob("cam*") if (p / "data").is_dir())
+    if not cams:
+        raise InputError(f"{mav0}: no camera images to preview (generated with --no-images?)")
+    names = sorted(f.name for f in (cams[0] / "data").glob("*.png"))
+    if not names:
+        raise InputError(f"{cams[0] / 'data'}: no images")
+    picks = [names[int(round(i))] for i in np.linspace(0, len(names) - 1, min(frames, len(names)))]
+    tiles = []
+    for name in picks:
+        row = []
+        for cam in cams:
+            img = cv2.imread(str(cam / "data" / name), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                img = np.zeros((480, 752), np.uint8)
+            small = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+            small = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)
+            cv2.putText(small, f"{cam.name} {name[:-4]}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                        (0, 200, 255), 1, cv2.LINE_AA)
+            row.append(small)
+        tiles.append(np.hstack(row))
+    # Frames flow over `columns` columns of camera rows.
+    columns = max(1, min(columns, len(tiles)))
+    h, w = tiles[0].shape[:2]
+    rows = (len(tiles) + columns - 1) // columns
+    sheet = np.zeros((rows * h, columns * w, 3), np.uint8)
+    for i, t in enumerate(tiles):
+        r, c = divmod(i, columns)
+        sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = t
+    ok, buf = cv2.imencode(".png", sheet)
+    if not ok:
+        raise InputError(f"{path}: cannot encode the contact sheet")
+    write_atomic(path, buf.tobytes())
+    return Path(path)

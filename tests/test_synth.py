@@ -1,0 +1,73 @@
+"""eurocalib synth: every scenario validates, the truth sits outside mav0 and matches the data.
+
+These tests check the generator without any of our solvers: OpenCV's own decoder and corner
+refinement, and the analytic trajectory, are the references.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import run_cli
+
+
+def _generate(tmp_path, scenario, **kw):
+    from eurocalib import synthetic
+
+    out = tmp_path / scenario
+    summary = synthetic.generate(out, scenario, **kw)
+    return out, summary
+
+
+@pytest.mark.parametrize(
+    "scenario, kw",
+    [
+        ("cam_april", dict(duration=0.6, supersampling=2)),
+        ("cam_checkerboard", dict(duration=0.6, supersampling=2, cameras=1)),
+        ("imu_april", dict(duration=0.6, supersampling=2)),
+        ("vicon_room", dict(duration=2.0)),
+        ("machine_hall", dict(duration=2.0)),
+    ],
+)
+def test_every_scenario_validates_and_keeps_the_truth_apart(tmp_path, scenario, kw):
+    out, s = _generate(tmp_path, scenario, seed=3, **kw)
+    run_cli("validate", out, check=0)
+    truth = yaml.safe_load((out / "truth" / "truth.yaml").read_text())
+    assert truth["scenario"] == scenario and truth["seed"] == 3
+    # Nothing of the truth under mav0: no intrinsics, no time offsets, identity placeholders.
+    for f in (out / "mav0").rglob("sensor.yaml"):
+        y = yaml.safe_load(f.read_text())
+        assert "intrinsics" not in y and "time_offset_s" not in y, f
+        assert np.allclose(np.reshape(y["T_BS"]["data"], (4, 4)), np.eye(4)), f
+    assert not list((out / "mav0").rglob("truth*"))
+    for cam in range(s.num_cameras):
+        t = yaml.safe_load((out / "truth" / "mav0" / f"cam{cam}" / "sensor.yaml").read_text())
+        assert t["resolution"] == [752, 480] and t["rate_hz"] == 20.0
+        assert 450 < t["intrinsics"][0] < 466 and -0.3 < t["distortion_coefficients"][0] < -0.26
+    if scenario == "imu_april":
+        assert truth["cameras"]["cam0"]["time_offset_s"] == 0.004
+        cam0 = yaml.safe_load((out / "truth/mav0/cam0/sensor.yaml").read_text())
+        cam1 = yaml.safe_load((out / "truth/mav0/cam1/sensor.yaml").read_text())
+        baseline = np.linalg.norm(np.reshape(cam0["T_BS"]["data"], (4, 4))[:3, 3]
+                                  - np.reshape(cam1["T_BS"]["data"], (4, 4))[:3, 3])
+        assert abs(baseline - 0.11) < 0.01
+    if scenario in ("vicon_room", "machine_hall"):
+        name = "vicon0" if scenario == "vicon_room" else "leica0"
+        t = yaml.safe_load((out / "truth" / "mav0" / name / "sensor.yaml").read_text())
+        assert t["time_offset_s"] == 0.2
+        assert (out / "truth/mav0/state_groundtruth_estimate0/data.csv").is_file()
+
+
+def test_cli_synth_with_preview_and_bad_options(tmp_path):
+    out = tmp_path / "seq"
+    run_cli("synth", out, "--scenario", "cam_april", "--duration", "0.5", "--supersampling", "1",
+            "--preview", check=0)
+    assert (out / "preview.png").stat().st_size > 10000
+    p = run_cli("synth", tmp_path / "x", "--scenario", "vicon_room", "--cameras", "2")
+    assert p.returncode == 1 and "no target" in p.stderr
+    p = run_cli("synth", tmp_path / "y", "--scenario", "vicon_room", "--time-offset", "0.8")
+    assert p.returncode == 1 and "0.5" in p.stderr
+    p = run_cli("synth", tmp_path / "z", "--scenario", "nope")
+    assert p.returncode == 2
