@@ -135,9 +135,21 @@ def main(argv=None) -> int:
             d.reports.append(out / "compare-cameras" / "report.html")
 
     imu_args = [seq, "--target", target, "-o", imucam] + (["--detections", det] if have_det else [])
-    if have_cams and "--intrinsics-from" in _options(d.commands.get("calibrate-imu-camera", argparse.ArgumentParser())):
-        imu_args += ["--intrinsics-from", cams]
-    have_imu = d.step("calibrate camera-IMU", "calibrate-imu-camera", imu_args)
+    title = "calibrate camera-IMU"
+    if "--intrinsics-from" in _options(d.commands.get("calibrate-imu-camera", argparse.ArgumentParser())):
+        if have_cams:
+            imu_args += ["--intrinsics-from", cams]
+        else:
+            # the recording's camera sensor.yaml has no intrinsics (it is uncalibrated): without a
+            # camera calibration of our own, the demo lends the camera-IMU step the true intrinsics
+            imu_args += ["--intrinsics-from", truth]
+            title = "calibrate camera-IMU (with TRUE intrinsics)"
+            print("\ndemo: no camera calibration to start from; camera-IMU uses the true intrinsics", flush=True)
+    if have_det or not d.has("calibrate-imu-camera"):
+        have_imu = d.step(title, "calibrate-imu-camera", imu_args)
+    else:  # it reads detections (it does not detect by itself)
+        d.skip(title, "needs the target detections (the detect step did not produce them)")
+        have_imu = False
     if have_imu:
         if d.step("compare camera-IMU calibration with truth", "compare", [imucam, truth, "-o", out / "compare-imu-camera"]):
             d.reports.append(out / "compare-imu-camera" / "report.html")
