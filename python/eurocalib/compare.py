@@ -755,7 +755,7 @@ def write_outputs(out_dir, result: CompareResult, title: str | None = None, comm
             cols = ["parameter", "candidate", "reference", "difference"] + (["sigma", "diff / sigma"] if has_sigma else [])
             rows = [[r["name"], r["candidate"], r["reference"], r["difference"]]
                     + ([r.get("candidate_std"), r.get("difference_sigma")] if has_sigma else []) for r in c["parameters"]]
-            tables.append(Table(f"{n} parameters", cols, rows))
+            tables.append(Table(f"{n} parameters", cols, rows, digits=9))
     srows = []
     for n, s in report["sensors"].items():
         t = s.get("translation_mm") or {}

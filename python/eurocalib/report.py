@@ -88,17 +88,19 @@ footer{color:#8a949e;font-size:.8em;margin-top:32px}
 
 @dataclass
 class Table:
-    """A table for the report. exceeded: set of (row, column) indices to highlight."""
+    """A table for the report. exceeded: set of (row, column) indices to highlight; digits:
+    significant digits of float cells."""
 
     title: str
     columns: Sequence[str]
     rows: Sequence[Sequence]
     note: str = ""
     exceeded: set = field(default_factory=set)
+    digits: int = 4
 
 
-def format_cell(v) -> str:
-    """Plain-text rendering of one table cell (floats with 4 significant digits)."""
+def format_cell(v, digits: int = 4) -> str:
+    """Plain-text rendering of one table cell (floats with `digits` significant digits)."""
     if v is None:
         return "\u2013"
     if isinstance(v, bool):
@@ -114,13 +116,13 @@ def format_cell(v) -> str:
             return "0"
         a = abs(v)
         if 1e-4 <= a < 1e6:
-            return f"{v:.4g}" if a < 1000 else f"{v:.1f}"
-        return f"{v:.3e}"
+            return f"{v:.{digits}g}" if a < 10 ** digits else f"{v:.1f}"
+        return f"{v:.{digits - 1}e}"
     try:  # numpy scalars
         import numpy as np
 
         if isinstance(v, np.generic):
-            return format_cell(v.item())
+            return format_cell(v.item(), digits)
     except ImportError:  # pragma: no cover
         pass
     return str(v)
@@ -150,7 +152,7 @@ def _table_html(t: Table) -> str:
             if (i, j) in t.exceeded:
                 cls.append("exceeded")
             c = f' class="{" ".join(cls)}"' if cls else ""
-            cells.append(f"<td{c}>{e(format_cell(v))}</td>")
+            cells.append(f"<td{c}>{e(format_cell(v, t.digits))}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</tbody></table>")
     if t.note:
