@@ -427,3 +427,27 @@ def test_equidistant_cameras_compare_and_resolve_poses(shared_data, tmp_path):
     _, t, res = solve_target_pose(cam, pts, uv.reshape(-1, 2))
     assert res.max() < 1e-6
     np.testing.assert_allclose(t.ravel(), tvec, atol=1e-6)
+
+
+def test_synth_truth_folder_is_a_calibration(cli, shipped, tmp_path):
+    """`eurocalib synth`'s OUT/truth (what `make demo` compares with) loads and compares."""
+    import yaml
+
+    cli("synth", tmp_path / "seq", "--scenario", "imu_april", "--duration", "1", "--no-images", check=0)
+    truth = tmp_path / "seq" / "truth"
+    r = _run(cli, truth, truth, tmp_path / "same")
+    assert {"cam0", "cam1", "imu0"} <= set(r["cameras"]) | set(r["sensors"])
+    assert r["sensors"]["cam0"]["time_offset_ms"]["candidate"] == pytest.approx(
+        yaml.safe_load((truth / "mav0/cam0/sensor.yaml").read_text())["time_offset_s"] * 1e3)
+    assert r["sensors"]["cam0"]["time_offset_ms"]["difference"] == 0.0
+    assert all(c["projection_diff_px"]["intrinsics_only"]["max"] < ZERO_PX for c in r["cameras"].values())
+    r = _run(cli, truth, shipped, tmp_path / "vs-shipped")
+    T = {}
+    for side, root in (("c", truth), ("r", shipped)):
+        for n in ("cam0", "cam1"):
+            T[side, n] = np.array(yaml.safe_load((root / "mav0" / n / "sensor.yaml").read_text())["T_BS"]["data"]).reshape(4, 4)
+    rel_c = np.linalg.inv(T["c", "cam0"]) @ T["c", "cam1"]
+    rel_r = np.linalg.inv(T["r", "cam0"]) @ T["r", "cam1"]
+    dR = rel_c[:3, :3] @ rel_r[:3, :3].T
+    want = math.degrees(math.acos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+    assert r["camera_pairs"][0]["relative_rotation_deg"] == pytest.approx(want, rel=REL)
