@@ -451,3 +451,16 @@ def test_synth_truth_folder_is_a_calibration(cli, shipped, tmp_path):
     dR = rel_c[:3, :3] @ rel_r[:3, :3].T
     want = math.degrees(math.acos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
     assert r["camera_pairs"][0]["relative_rotation_deg"] == pytest.approx(want, rel=REL)
+
+
+def test_python_api_one_call(shipped, tmp_path):
+    from eurocalib.compare import compare
+
+    ds = _copy(shipped, tmp_path / "cand")
+    ref = camera_from_sensor_yaml(shipped / "mav0" / "cam1" / "sensor.yaml")
+    _alter_camera(ds, "cam1", intrinsics=ref.intrinsics[:3] + [ref.intrinsics[3] - 0.5])
+    res = compare(ds, shipped, out_dir=tmp_path / "out", tolerances={"projection_diff_px": {"intrinsics_only": {"max": 0.4}}})
+    assert res.report["status"] == "exceeded"
+    raw, fit = res.heatmaps["cam1"]
+    assert raw["diff_px"].shape == (38, 60) and np.nanmax(raw["diff_px"]) == pytest.approx(0.5, rel=1e-6)
+    assert (tmp_path / "out" / "report.html").is_file() and (tmp_path / "out" / "projection_diff_cam1.png").is_file()

@@ -7,12 +7,16 @@ The report layout is data_specs/compare_report.md (schema data_specs/schemas/com
 
 SYNOPSIS
 
-    >>> from eurocalib.compare import load_calibration, compare_calibrations, format_table
-    >>> ref = load_calibration("../shared/data/euroc/V1_01_easy_excerpt")          # doctest: +SKIP
-    >>> result = compare_calibrations(ref, ref)                                     # doctest: +SKIP
-    >>> result.report["cameras"]["cam0"]["projection_diff_px"]["fitted"]["p95"]    # doctest: +SKIP
-    0.0
-    >>> print(format_table(result.report))                                          # doctest: +SKIP
+    >>> from eurocalib.compare import compare
+    >>> res = compare("out/calib", "../shared/data/euroc/V1_01_easy_excerpt",
+    ...               out_dir="out/cmp", tolerances={"rotation_deg": 0.5})          # doctest: +SKIP
+    >>> res.report["cameras"]["cam0"]["projection_diff_px"]["fitted"]["p95"]       # doctest: +SKIP
+    0.083
+    >>> res.heatmaps["cam0"][1]["diff_px"].shape     # fitted map, numpy (rows, cols)  # doctest: +SKIP
+    (38, 60)
+
+or step by step: load_calibration -> compare_calibrations -> apply_tolerances -> write_outputs,
+format_table for the terminal.
 
 Conventions (data_specs/conventions.md): T_BS = body_from_sensor; a rotation difference is the
 angle of R_BS,candidate * R_BS,reference^T; translation differences are candidate - reference in
@@ -644,6 +648,25 @@ def apply_tolerances(report: dict, tol: dict) -> bool:
     report["status"] = "exceeded" if bad else "ok"
     report["status_reason"] = [f"{c['quantity']} = {c['value']:.4g} > {c['limit']:.4g}" for c in bad]
     return not bad
+
+
+def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=None, target=None,
+            grid_width: int = 60, max_frames: int | None = None, relative_only: bool = False) -> CompareResult:
+    """Load, compare, check tolerances and (with out_dir) write report.json/report.html/heatmaps.
+
+    candidate, reference: paths of any supported kind (module docstring). tolerances: a dict as
+    returned by load_tolerances, or a path of a tolerances YAML; then result.report["status"] is
+    "ok" or "exceeded". Returns the CompareResult (report dict; heatmaps as numpy arrays).
+    """
+    tol = load_tolerances(tolerances) if isinstance(tolerances, (str, Path)) else tolerances
+    result = compare_calibrations(load_calibration(candidate), load_calibration(reference), detections=detections,
+                                  target=target, grid_width=grid_width, max_frames=max_frames,
+                                  relative_only=relative_only)
+    if tol is not None:
+        apply_tolerances(result.report, tol)
+    if out_dir is not None:
+        write_outputs(out_dir, result)
+    return result
 
 
 # ----------------------------------------------------------------------------------------------
