@@ -1,7 +1,195 @@
+// eurocalib._core targets: AprilGrid and checkerboard detection, one frame or a whole stream.
+#include <pybind11/eigen.h>
+#include <pybind11/functional.h>
+#include <pybind11/numpy.h>
+#include <pybind11/stl.h>
+
+#include "calib/targets/aprilgrid_detector.h"
+#include "calib/targets/checkerboard_detector.h"
+#include "calib/targets/sequence.h"
 #include "python/bindings/bindings.h"
 
-namespace eurocalib::python {
+namespace py = pybind11;
 
-void BindTargets(pybind11::module_& m) { (void)m; }
+namespace eurocalib::python {
+namespace {
+
+using namespace eurocalib::targets;
+
+using GreyArray = py::array_t<std::uint8_t, py::array::c_style | py::array::forcecast>;
+
+GreyView ViewOf(const GreyArray& a) {
+  if (a.ndim() != 2) throw std::invalid_argument("image must be a 2-D uint8 array (grey), got " + std::to_string(a.ndim()) + " dimensions");
+  return {a.data(), static_cast<int>(a.shape(1)), static_cast<int>(a.shape(0)), static_cast<int>(a.shape(1))};
+}
+
+py::dict StatsDict(const DetectionStats& s) {
+  py::dict d;
+  d["tags_first_pass"] = s.tags_first_pass;
+  d["tags_second_pass"] = s.tags_second_pass;
+  d["ids_outside_grid"] = s.ids_outside_grid;
+  d["duplicate_ids"] = s.duplicate_ids;
+  d["tags_at_border"] = s.tags_at_border;
+  d["tags_inconsistent"] = s.tags_inconsistent;
+  d["corners_moved_too_far"] = s.corners_moved_too_far;
+  d["corners_not_junction"] = s.corners_not_junction;
+  d["full_resolution_reruns"] = s.full_resolution_reruns;
+  return d;
+}
+
+py::dict FrameDict(const FrameDetection& f) {
+  py::dict d;
+  d["status"] = FrameStatusName(f.status);
+  d["message"] = f.message;
+  d["num_tags"] = f.num_tags;
+  py::array_t<int> ids(static_cast<py::ssize_t>(f.corner_ids.size()));
+  std::copy(f.corner_ids.begin(), f.corner_ids.end(), ids.mutable_data());
+  py::array_t<double> uv({static_cast<py::ssize_t>(f.corners.size()), static_cast<py::ssize_t>(2)});
+  auto w = uv.mutable_unchecked<2>();
+  for (size_t i = 0; i < f.corners.size(); ++i) {
+    w(i, 0) = f.corners[i].x();
+    w(i, 1) = f.corners[i].y();
+  }
+  d["corner_id"] = ids;
+  d["uv"] = uv;
+  d["stats"] = StatsDict(f.stats);
+  return d;
+}
+
+}  // namespace
+
+void BindTargets(py::module_& m) {
+  py::class_<AprilGridOptions>(m, "AprilGridOptions", "Options of the AprilGrid detector (calib/targets/aprilgrid_detector.h).")
+      .def(py::init<>())
+      .def_readwrite("max_filter", &AprilGridOptions::max_filter)
+      .def_readwrite("predict_missing", &AprilGridOptions::predict_missing)
+      .def_readwrite("quad_decimate", &AprilGridOptions::quad_decimate)
+      .def_readwrite("full_resolution_below_px", &AprilGridOptions::full_resolution_below_px)
+      .def_readwrite("max_hamming", &AprilGridOptions::max_hamming)
+      .def_readwrite("max_bit_errors_predicted", &AprilGridOptions::max_bit_errors_predicted)
+      .def_readwrite("min_tags", &AprilGridOptions::min_tags)
+      .def_readwrite("border_margin_px", &AprilGridOptions::border_margin_px)
+      .def_readwrite("max_refine_shift_px", &AprilGridOptions::max_refine_shift_px)
+      .def_readwrite("max_refine_shift_bits", &AprilGridOptions::max_refine_shift_bits)
+      .def_readwrite("max_neighbour_error", &AprilGridOptions::max_neighbour_error)
+      .def_readwrite("min_tag_px", &AprilGridOptions::min_tag_px)
+      .def("check", &AprilGridOptions::Check);
+  py::class_<CheckerboardOptions>(m, "CheckerboardOptions", "Options of the checkerboard detector.")
+      .def(py::init<>())
+      .def_readwrite("window_fraction", &CheckerboardOptions::window_fraction)
+      .def_readwrite("max_window_px", &CheckerboardOptions::max_window_px)
+      .def_readwrite("allow_ambiguous", &CheckerboardOptions::allow_ambiguous)
+      .def_readwrite("max_refine_shift_fraction", &CheckerboardOptions::max_refine_shift_fraction)
+      .def("check", &CheckerboardOptions::Check);
+  py::class_<SequenceOptions>(m, "DetectOptions", "Options of a detection run over a camera stream.")
+      .def(py::init<>())
+      .def_readwrite("jobs", &SequenceOptions::jobs)
+      .def_readwrite("aprilgrid", &SequenceOptions::aprilgrid)
+      .def_readwrite("checkerboard", &SequenceOptions::checkerboard)
+      .def("check", &SequenceOptions::Check);
+
+  py::class_<AprilGridDetector>(m, "AprilGridDetector", "AprilGrid detector for one thread.")
+      .def(py::init<const io::TargetConfig&, const AprilGridOptions&>(), py::arg("target"),
+           py::arg("options") = AprilGridOptions())
+      .def(
+          "detect",
+          [](AprilGridDetector& d, const GreyArray& image) {
+            const GreyView v = ViewOf(image);
+            FrameDetection f;
+            {
+              py::gil_scoped_release release;
+              f = d.Detect(v);
+            }
+            return FrameDict(f);
+          },
+          py::arg("image"),
+          "dict(status, message, num_tags, corner_id=int32[N], uv=float[N, 2], stats) for a uint8 grey image.")
+      .def(
+          "detect_raw_tags",
+          [](AprilGridDetector& d, const GreyArray& image) {
+            const GreyView v = ViewOf(image);
+            py::gil_scoped_release release;
+            return d.DetectRawTagsOnly(v);
+          },
+          py::arg("image"), "Raw AprilTag 3 (2-bit-border family, full resolution, no refinement): number of grid tags.")
+      .def_property_readonly("min_tags", &AprilGridDetector::min_tags);
+
+  py::class_<CheckerboardDetector>(m, "CheckerboardDetector", "Checkerboard detector for one thread.")
+      .def(py::init<const io::TargetConfig&, const CheckerboardOptions&>(), py::arg("target"),
+           py::arg("options") = CheckerboardOptions())
+      .def(
+          "detect",
+          [](CheckerboardDetector& d, const GreyArray& image) {
+            const GreyView v = ViewOf(image);
+            FrameDetection f;
+            {
+              py::gil_scoped_release release;
+              f = d.Detect(v);
+            }
+            return FrameDict(f);
+          },
+          py::arg("image"));
+  m.def("checkerboard_orientation_resolvable", &CheckerboardOrientationResolvable, py::arg("target"));
+
+  m.def(
+      "detect_sequence",
+      [](const std::vector<std::string>& paths, const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& t_ns,
+         const io::TargetConfig& target, const SequenceOptions& options, py::object progress) {
+        const std::vector<TimestampNs> t(t_ns.data(), t_ns.data() + t_ns.size());
+        bool interrupted = false;
+        // Detection runs without the GIL; the progress callback and Ctrl-C come back with it.
+        std::function<bool(int, int)> cb = [&](int done, int total) {
+          py::gil_scoped_acquire gil;
+          if (PyErr_CheckSignals() != 0) {
+            PyErr_Clear();
+            interrupted = true;
+            return false;
+          }
+          if (!progress.is_none()) progress(done, total);
+          return true;
+        };
+        SequenceResult r;
+        {
+          py::gil_scoped_release release;
+          r = DetectSequence(paths, t, target, options, cb);
+        }
+        if (interrupted) {
+          PyErr_SetNone(PyExc_KeyboardInterrupt);
+          throw py::error_already_set();
+        }
+        py::dict out;
+        py::array_t<std::int64_t> dt(static_cast<py::ssize_t>(r.detections.t_ns.size()));
+        std::copy(r.detections.t_ns.begin(), r.detections.t_ns.end(), dt.mutable_data());
+        py::array_t<int> did(static_cast<py::ssize_t>(r.detections.corner_id.size()));
+        std::copy(r.detections.corner_id.begin(), r.detections.corner_id.end(), did.mutable_data());
+        out["t_ns"] = dt;
+        out["corner_id"] = did;
+        out["uv"] = py::array_t<double>(py::cast(Eigen::MatrixXd(r.detections.uv)));
+        py::list frames;
+        for (const FrameReport& f : r.frames) {
+          py::dict d;
+          d["t_ns"] = f.t_ns;
+          d["path"] = f.path;
+          d["status"] = FrameStatusName(f.status);
+          d["message"] = f.message;
+          d["num_tags"] = f.num_tags;
+          d["num_corners"] = f.num_corners;
+          d["width"] = f.width;
+          d["height"] = f.height;
+          d["seconds"] = f.seconds;
+          d["stats"] = StatsDict(f.stats);
+          frames.append(d);
+        }
+        out["frames"] = frames;
+        out["wall_seconds"] = r.wall_seconds;
+        out["jobs"] = r.jobs;
+        return out;
+      },
+      py::arg("paths"), py::arg("t_ns"), py::arg("target"), py::arg("options") = SequenceOptions(),
+      py::arg("progress") = py::none(),
+      "Detect the target in every image (in parallel, results in input order). Returns dict(t_ns, corner_id, "
+      "uv: the detections.csv rows; frames: one dict per image; wall_seconds; jobs). Missing or unreadable "
+      "images are frames with that status. progress(done, total) is optional; Ctrl-C raises KeyboardInterrupt.");
+}
 
 }  // namespace eurocalib::python

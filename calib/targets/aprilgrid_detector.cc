@@ -1,0 +1,478 @@
+#include "calib/targets/aprilgrid_detector.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <map>
+#include <stdexcept>
+
+#include <Eigen/LU>
+#include <apriltag/apriltag.h>
+#include <apriltag/tag36h11.h>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "calib/targets/junction.h"
+#include "calib/targets/tag_family.h"
+
+namespace eurocalib::targets {
+namespace {
+
+// Tag cells: the black square of a 2-bit-border tag36h11 is 10 x 10 cells, cell (0, 0) at its
+// top-left in the tag's own upright image (x right, y down). AprilTag's corner p[i] is the image
+// of tag coordinates (-1, 1), (1, 1), (1, -1), (-1, -1) = cells (0, 10), (10, 10), (10, 0),
+// (0, 0): bottom-left, bottom-right, top-right, top-left of the printed tag, which is Kalibr's
+// corner order (BL, BR, TR, TL) for the grid ids of TargetConfig::TagCornerIds.
+constexpr double kTagCells = 10.0;
+constexpr std::array<std::array<double, 2>, 4> kCornerCells = {
+    {{0.0, kTagCells}, {kTagCells, kTagCells}, {kTagCells, 0.0}, {0.0, 0.0}}};
+
+struct Tag {
+  int id = -1;
+  std::array<Eigen::Vector2d, 4> raw;      // before refinement, px (OpenCV convention)
+  std::array<Eigen::Vector2d, 4> refined;  // after refinement
+  std::array<bool, 4> valid{};             // corner kept
+  bool predicted = false;
+  Tag() {
+    for (int i = 0; i < 4; ++i) raw[i] = refined[i] = Eigen::Vector2d::Zero();
+  }
+  double EdgePx() const {
+    double s = 0;
+    for (int i = 0; i < 4; ++i) s += (raw[(i + 1) % 4] - raw[i]).norm();
+    return s / 4.0;
+  }
+  int NumValid() const { return static_cast<int>(std::count(valid.begin(), valid.end(), true)); }
+};
+
+// Moves each side of a quad outwards by d px (the max filter moved every black/white edge d px
+// into the black) and returns the new corners: corner i is where the shifted lines of sides
+// (i-1, i) and (i, i+1) meet. With n the outward unit normal, a line n.x = k becomes n.x = k + d.
+std::array<Eigen::Vector2d, 4> GrowQuad(const std::array<Eigen::Vector2d, 4>& q, double d) {
+  Eigen::Vector2d centre = (q[0] + q[1] + q[2] + q[3]) / 4.0;
+  std::array<Eigen::Vector2d, 4> n;
+  std::array<double, 4> k;
+  for (int i = 0; i < 4; ++i) {
+    Eigen::Vector2d e = (q[(i + 1) % 4] - q[i]).normalized();
+    Eigen::Vector2d ni(-e.y(), e.x());
+    if (ni.dot(q[i] - centre) < 0) ni = -ni;
+    n[i] = ni;
+    k[i] = ni.dot(q[i]) + d;
+  }
+  std::array<Eigen::Vector2d, 4> out = q;
+  for (int i = 0; i < 4; ++i) {
+    const int a = (i + 3) % 4, b = i;  // sides meeting at corner i
+    Eigen::Matrix2d A;
+    A.row(0) = n[a].transpose();
+    A.row(1) = n[b].transpose();
+    const double det = A.determinant();
+    if (std::abs(det) < 1e-9) continue;  // degenerate quad: leave the corner
+    out[i] = A.inverse() * Eigen::Vector2d(k[a], k[b]);
+  }
+  return out;
+}
+
+// 3x3 homography from tag cells to pixels through the four corners.
+cv::Matx33d CellsToImage(const std::array<Eigen::Vector2d, 4>& corners) {
+  std::vector<cv::Point2f> src, dst;
+  for (int i = 0; i < 4; ++i) {
+    src.emplace_back(static_cast<float>(kCornerCells[i][0]), static_cast<float>(kCornerCells[i][1]));
+    dst.emplace_back(static_cast<float>(corners[i].x()), static_cast<float>(corners[i].y()));
+  }
+  return cv::Matx33d(cv::getPerspectiveTransform(src, dst));
+}
+
+Eigen::Vector2d Apply(const cv::Matx33d& H, double x, double y) {
+  const cv::Vec3d p = H * cv::Vec3d(x, y, 1.0);
+  return Eigen::Vector2d(p[0] / p[2], p[1] / p[2]);
+}
+
+}  // namespace
+
+void AprilGridOptions::Check() const {
+  if (!(quad_decimate >= 1.0 && quad_decimate <= 4.0))
+    throw std::invalid_argument("AprilGridOptions.quad_decimate must be in [1, 4]");
+  if (max_hamming < 0 || max_hamming > 3)
+    throw std::invalid_argument("AprilGridOptions.max_hamming must be in [0, 3]");
+  if (!(border_margin_px >= 0)) throw std::invalid_argument("AprilGridOptions.border_margin_px must be >= 0");
+  if (!(max_refine_shift_px > 0) || !(max_refine_shift_bits >= 0))
+    throw std::invalid_argument("AprilGridOptions.max_refine_shift_* must be positive");
+  if (!(max_neighbour_error > 0)) throw std::invalid_argument("AprilGridOptions.max_neighbour_error must be > 0");
+  if (max_bit_errors_predicted < 0 || max_bit_errors_predicted > 5)
+    throw std::invalid_argument("AprilGridOptions.max_bit_errors_predicted must be in [0, 5]");
+  if (!(min_tag_px > 0)) throw std::invalid_argument("AprilGridOptions.min_tag_px must be > 0");
+}
+
+struct AprilGridDetector::Impl {
+  io::TargetConfig target;
+  AprilGridOptions options;
+  int min_tags = 0;
+  KalibrTagFamily family;
+  apriltag_detector_t* td = nullptr;
+  cv::Mat filtered;  // reused buffer for the max-filtered frame
+
+  Impl(const io::TargetConfig& t, const AprilGridOptions& o) : target(t), options(o) {
+    td = apriltag_detector_create();
+    apriltag_detector_add_family_bits(td, family.get(), options.max_hamming);
+    td->nthreads = 1;  // frames run in parallel; one thread per detector
+    td->quad_decimate = static_cast<float>(options.quad_decimate);
+    td->quad_sigma = 0.0f;
+    td->refine_edges = true;
+    td->decode_sharpening = 0.25;
+    min_tags = options.min_tags >= 0 ? options.min_tags : std::max(t.tag_rows, t.tag_cols) + 1;
+  }
+  ~Impl() {
+    // Removes the quick-decode table from the family before the family itself is destroyed.
+    apriltag_detector_destroy(td);
+  }
+
+  // Runs AprilTag on `im` and returns grid tags with raw corners in OpenCV pixel convention.
+  std::vector<Tag> RunAprilTag(const cv::Mat& im, double grow_px, DetectionStats* stats) {
+    image_u8_t header{im.cols, im.rows, static_cast<int32_t>(im.step[0]), const_cast<uint8_t*>(im.data)};
+    zarray_t* dets = apriltag_detector_detect(td, &header);
+    std::vector<Tag> tags;
+    for (int i = 0; i < zarray_size(dets); ++i) {
+      apriltag_detection_t* det;
+      zarray_get(dets, i, &det);
+      if (det->id < 0 || det->id >= target.NumTags()) {
+        if (stats) ++stats->ids_outside_grid;
+        continue;
+      }
+      Tag tag;
+      tag.id = det->id;
+      std::array<Eigen::Vector2d, 4> q;
+      // AprilTag puts the centre of the top-left pixel at (0.5, 0.5); we put it at (0, 0).
+      for (int c = 0; c < 4; ++c) q[c] = Eigen::Vector2d(det->p[c][0] - 0.5, det->p[c][1] - 0.5);
+      tag.raw = grow_px > 0 ? GrowQuad(q, grow_px) : q;
+      tags.push_back(tag);
+    }
+    apriltag_detections_destroy(dets);
+    std::sort(tags.begin(), tags.end(), [](const Tag& a, const Tag& b) { return a.id < b.id; });
+    return tags;
+  }
+
+  // Bit size [px] of a tag from its mean edge length.
+  static double BitPx(const Tag& t) { return t.EdgePx() / kTagCells; }
+
+  // Refines the four corners of `tag` on the original frame and applies the per-corner
+  // safeguards. Returns the number of corners kept.
+  // A predicted corner (extrapolated through lens distortion) may move up to 1.5 bits, first
+  // with a window of 2 bits: the nearest other structures a refinement could snap to (the inner
+  // corner of the two-bit border, an L-corner, and the far corners of the corner square) are
+  // 2.8 and 3 bits away, the X-junction check rejects the former, and the bit check afterwards
+  // rejects a tag placed wrongly.
+  int Refine(const cv::Mat& im, Tag* tag, DetectionStats* stats) const {
+    const double bit = BitPx(*tag);
+    JunctionParams jp = JunctionParamsForBit(bit);
+    if (tag->predicted) jp.coarse_half_window = std::clamp(static_cast<int>(std::lround(2.0 * bit)), 3, 16);
+    // Near the image border the window shrinks so that it stays inside the frame.
+    double room = 1e9;
+    for (const auto& p : tag->raw)
+      room = std::min({room, p.x(), p.y(), im.cols - 1 - p.x(), im.rows - 1 - p.y()});
+    const int fit = std::max(2, static_cast<int>(std::floor(room)) - 1);
+    jp.half_window = std::min(jp.half_window, fit);
+    jp.check_radius = std::min(jp.check_radius, static_cast<double>(jp.half_window));
+    if (jp.coarse_half_window > 0) jp.coarse_half_window = std::min(jp.coarse_half_window, fit);
+    const double max_shift = tag->predicted
+                                 ? std::max(options.max_refine_shift_px, 1.5 * bit)
+                                 : std::max(options.max_refine_shift_px, options.max_refine_shift_bits * bit);
+    for (int c = 0; c < 4; ++c) {
+      Eigen::Vector2d p = tag->raw[c];
+      const JunctionResult r = RefineXJunction(im, p, jp);
+      tag->refined[c] = r.position;
+      tag->valid[c] = false;
+      if (!r.converged || (r.position - p).norm() > max_shift) {
+        if (stats) ++stats->corners_moved_too_far;
+        continue;
+      }
+      if (!r.is_junction) {
+        if (stats) ++stats->corners_not_junction;
+        continue;
+      }
+      tag->valid[c] = true;
+    }
+    return tag->NumValid();
+  }
+
+  // True when a corner is closer than border_margin_px (and than `min_room`, what the smallest
+  // refinement window needs) to the image border.
+  bool NearBorder(const Tag& t, int width, int height, double min_room) const {
+    const double m = std::max(options.border_margin_px, min_room);
+    for (const auto& p : t.raw)
+      if (p.x() < m || p.y() < m || p.x() > width - 1 - m || p.y() > height - 1 - m) return true;
+    return false;
+  }
+
+  // Homography from board (metres, z = 0) to pixels fitted to the valid refined corners of the
+  // tags in `tags` within Chebyshev grid distance `radius` of tag `id` (excluding `id`). Returns
+  // false when too few corners support it (see below).
+  bool LocalHomography(const std::map<int, Tag>& tags, int id, int radius, bool allow_single, cv::Matx33d* H) const {
+    const int row = id / target.tag_cols, col = id % target.tag_cols;
+    std::vector<cv::Point2d> board, image;
+    int support = 0;
+    for (const auto& [other_id, t] : tags) {
+      if (other_id == id) continue;
+      const int r = other_id / target.tag_cols, c = other_id % target.tag_cols;
+      if (std::max(std::abs(r - row), std::abs(c - col)) > radius) continue;
+      const auto ids = target.TagCornerIds(other_id);
+      int n = 0;
+      for (int k = 0; k < 4; ++k) {
+        if (!t.valid[k]) continue;
+        const Eigen::Vector3d X = target.Point(ids[k]);
+        board.emplace_back(X.x(), X.y());
+        image.emplace_back(t.refined[k].x(), t.refined[k].y());
+        ++n;
+      }
+      if (n >= 3) ++support;
+    }
+    // Two tags over-determine the homography; a single tag with all four corners fixes it
+    // exactly, which is enough to predict its direct neighbours (the bit check decides).
+    const bool enough = (support >= 2 && board.size() >= 8) || (allow_single && radius == 1 && board.size() == 4);
+    if (!enough) return false;
+    cv::Mat h = cv::findHomography(board, image, 0);
+    if (h.empty()) return false;
+    *H = cv::Matx33d(h);
+    return true;
+  }
+
+  std::array<Eigen::Vector2d, 4> PredictCorners(const cv::Matx33d& H, int id) const {
+    const auto ids = target.TagCornerIds(id);
+    std::array<Eigen::Vector2d, 4> out;
+    for (int k = 0; k < 4; ++k) {
+      const Eigen::Vector3d X = target.Point(ids[k]);
+      out[k] = Apply(H, X.x(), X.y());
+    }
+    return out;
+  }
+
+  // Samples the tag's cells through its refined corners and counts data bits that differ from
+  // the code of `id`, with the threshold halfway between the black border ring and the white gap
+  // just outside the tag. Returns -1 when there is too little contrast to decide.
+  int BitErrors(const cv::Mat& im, const Tag& tag, int id) const {
+    const cv::Matx33d H = CellsToImage(tag.refined);
+    auto sample = [&](double cx, double cy) {
+      const Eigen::Vector2d p = Apply(H, cx, cy);
+      return BilinearSample(im, p.x(), p.y());
+    };
+    // Black: the two-cell border ring, cells 0, 1, 8, 9 (centres, away from the corners).
+    std::vector<double> black, white;
+    for (int i = 2; i <= 7; ++i) {
+      const double m = i + 0.5;
+      for (double b : {0.5, 1.5, 8.5, 9.5}) {
+        black.push_back(sample(m, b));
+        black.push_back(sample(b, m));
+      }
+      // White: the gap, one and a half cells outside each side (the corner squares lie beyond
+      // cells 0 and 10 along the sides, so stay within cells 2..7).
+      for (double w : {-1.5, kTagCells + 1.5}) {
+        white.push_back(sample(m, w));
+        white.push_back(sample(w, m));
+      }
+    }
+    auto median = [](std::vector<double> v) {
+      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+      return v[v.size() / 2];
+    };
+    const double b = median(black), w = median(white);
+    if (w - b < 10.0) return -1;
+    const double threshold = 0.5 * (b + w);
+    int errors = 0;
+    for (double v : black) errors += v > threshold;  // a white border cell is an error too
+    const uint64_t code = family.get()->codes[id];
+    const int nbits = static_cast<int>(family.get()->nbits);
+    for (int i = 0; i < nbits; ++i) {
+      const bool expected_white = (code >> (nbits - 1 - i)) & 1;
+      const bool white_cell = sample(family.get()->bit_x[i] + 0.5, family.get()->bit_y[i] + 0.5) > threshold;
+      errors += expected_white != white_cell;
+    }
+
+    return errors;
+  }
+
+  FrameDetection Detect(const GreyView& view) {
+    FrameDetection out;
+    if (view.data == nullptr || view.width <= 0 || view.height <= 0)
+      throw std::invalid_argument("AprilGridDetector::Detect: empty image");
+    const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
+    DetectionStats& st = out.stats;
+
+    // Pass 1, decimated first when allowed, again at full resolution when that looks unsafe.
+    if (options.max_filter) cv::dilate(im, filtered, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+    const cv::Mat& input = options.max_filter ? filtered : im;
+    const double grow = options.max_filter ? 1.0 : 0.0;
+    DetectionStats pass1_stats;
+    td->quad_decimate = static_cast<float>(options.quad_decimate);
+    std::vector<std::vector<Tag>> passes{RunAprilTag(input, grow, &pass1_stats)};
+    if (options.quad_decimate > 1.0) {
+      std::vector<double> edges;
+      for (const Tag& t : passes[0]) edges.push_back(t.EdgePx());
+      std::sort(edges.begin(), edges.end());
+      const bool small = edges.empty() || edges[edges.size() / 2] < options.full_resolution_below_px;
+      if (static_cast<int>(passes[0].size()) < min_tags || small) {
+        td->quad_decimate = 1.0f;
+        DetectionStats rerun_stats;
+        passes.push_back(RunAprilTag(input, grow, &rerun_stats));
+        pass1_stats.ids_outside_grid = std::max(pass1_stats.ids_outside_grid, rerun_stats.ids_outside_grid);
+        ++st.full_resolution_reruns;
+      }
+    }
+    st.ids_outside_grid += pass1_stats.ids_outside_grid;
+
+    // Duplicated ids within one AprilTag run: drop every copy, and do not predict that id
+    // either. Two runs (decimated, full size) are merged by id, preferring the full-size quad.
+    std::map<int, int> count;
+    std::map<int, Tag> merged;
+    for (const auto& pass : passes) {
+      std::map<int, int> in_pass;
+      for (const Tag& t : pass) ++in_pass[t.id];
+      for (const auto& [id, n] : in_pass) count[id] = std::max(count[id], n);
+      for (const Tag& t : pass) merged[t.id] = t;
+    }
+    std::vector<Tag> found;
+    for (const auto& [id, t] : merged) {
+      if (count[id] > 1) {
+        st.duplicate_ids += count[id];
+        Tag dup = t;
+        dup.id = -1 - id;  // marks a duplicated id for the loop below
+        found.push_back(dup);
+      } else {
+        found.push_back(t);
+      }
+    }
+    std::vector<bool> banned(target.NumTags(), false);
+    std::map<int, Tag> tags;
+    for (Tag& t : found) {
+      if (t.id < 0) {
+        banned[-1 - t.id] = true;
+        continue;
+      }
+      if (NearBorder(t, im.cols, im.rows, 3.0)) {
+        ++st.tags_at_border;
+        banned[t.id] = true;  // a tag cut by the border: never predict it either
+        continue;
+      }
+      if (Refine(im, &t, &st) == 0) continue;
+      tags.emplace(t.id, t);
+    }
+
+    // Neighbour consistency: a misdecoded tag or a bad quad sits where its grid neighbours do
+    // not put it. Every pair of adjacent tags (including diagonal neighbours) is checked both
+    // ways with the homography through one tag's four corners; a tag is dropped when it
+    // disagrees with more adjacent tags than it agrees with. Judging pairs, not homographies
+    // pooled over neighbours, keeps one bad tag from condemning its good neighbours.
+    {
+      auto corner = [](const Tag& t, int k) { return t.valid[k] ? t.refined[k] : t.raw[k]; };
+      std::map<int, cv::Matx33d> own;
+      for (const auto& [id, t] : tags) {
+        std::vector<cv::Point2d> board, image;
+        const auto ids = target.TagCornerIds(id);
+        for (int k = 0; k < 4; ++k) {
+          const Eigen::Vector3d X = target.Point(ids[k]);
+          board.emplace_back(X.x(), X.y());
+          image.emplace_back(corner(t, k).x(), corner(t, k).y());
+        }
+        const cv::Mat h = cv::findHomography(board, image, 0);
+        if (!h.empty()) own[id] = cv::Matx33d(h);
+      }
+      auto agrees = [&](int a, int b) {  // a's homography predicts b
+        if (!own.count(a)) return true;
+        const auto pred = PredictCorners(own.at(a), b);
+        const Tag& tb = tags.at(b);
+        double err = 0;
+        for (int k = 0; k < 4; ++k) err = std::max(err, (pred[k] - corner(tb, k)).norm());
+        return err <= options.max_neighbour_error * tb.EdgePx();
+      };
+      std::vector<int> drop;
+      for (const auto& [id, t] : tags) {
+        const int row = id / target.tag_cols, col = id % target.tag_cols;
+        int agree = 0, disagree = 0;
+        for (const auto& [other, u] : tags) {
+          const int r = other / target.tag_cols, c = other % target.tag_cols;
+          if (other == id || std::max(std::abs(r - row), std::abs(c - col)) > 1) continue;
+          (agrees(id, other) && agrees(other, id)) ? ++agree : ++disagree;
+        }
+        if (disagree > agree) drop.push_back(id);
+      }
+      for (int id : drop) {
+        tags.erase(id);
+        ++st.tags_inconsistent;
+      }
+    }
+    st.tags_first_pass = static_cast<int>(tags.size());
+
+    // Pass 2: rounds of prediction from the tags known so far, until nothing new is found.
+    if (options.predict_missing && !tags.empty()) {
+      for (int round = 0; round < 4; ++round) {
+        std::vector<Tag> added;
+        for (int id = 0; id < target.NumTags(); ++id) {
+          if (banned[id] || tags.count(id)) continue;
+          cv::Matx33d H;
+          if (!LocalHomography(tags, id, 1, true, &H) && !LocalHomography(tags, id, 2, true, &H)) continue;
+          Tag t;
+          t.id = id;
+          t.predicted = true;
+          t.raw = PredictCorners(H, id);
+          if (t.EdgePx() < options.min_tag_px) continue;
+          if (NearBorder(t, im.cols, im.rows, 3.0)) continue;
+          DetectionStats local;
+          if (Refine(im, &t, &local) < 4) continue;  // a predicted tag must show all four corners
+          const int errors = BitErrors(im, t, id);
+          if (errors < 0 || errors > options.max_bit_errors_predicted) continue;
+          added.push_back(t);
+        }
+        if (added.empty()) break;
+        for (const Tag& t : added) tags.emplace(t.id, t);
+        st.tags_second_pass += static_cast<int>(added.size());
+      }
+    }
+
+    out.num_tags = static_cast<int>(tags.size());
+    if (out.num_tags == 0) {
+      out.status = FrameStatus::kNoTarget;
+      out.message = "no tag of the grid found";
+      return out;
+    }
+    if (out.num_tags < min_tags) {
+      out.status = FrameStatus::kTooFewTags;
+      out.message = std::to_string(out.num_tags) + " tags, fewer than the minimum " + std::to_string(min_tags);
+      return out;
+    }
+    std::vector<std::pair<int, Eigen::Vector2d>> corners;
+    for (const auto& [id, t] : tags) {
+      const auto ids = target.TagCornerIds(id);
+      for (int k = 0; k < 4; ++k)
+        if (t.valid[k]) corners.emplace_back(ids[k], t.refined[k]);
+    }
+    std::sort(corners.begin(), corners.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    for (const auto& [cid, p] : corners) {
+      out.corner_ids.push_back(cid);
+      out.corners.push_back(p);
+    }
+    out.status = FrameStatus::kOk;
+    return out;
+  }
+};
+
+AprilGridDetector::AprilGridDetector(const io::TargetConfig& target, const AprilGridOptions& options) {
+  if (target.type != io::TargetConfig::Type::kAprilGrid)
+    throw std::invalid_argument("AprilGridDetector: the target is not an aprilgrid");
+  target.Check();
+  options.Check();
+  if (target.NumTags() > 587)
+    throw std::invalid_argument("AprilGridDetector: tag36h11 has 587 codes; the grid needs " +
+                                std::to_string(target.NumTags()));
+  impl_ = std::make_unique<Impl>(target, options);
+}
+
+AprilGridDetector::~AprilGridDetector() = default;
+
+FrameDetection AprilGridDetector::Detect(const GreyView& image) { return impl_->Detect(image); }
+
+int AprilGridDetector::DetectRawTagsOnly(const GreyView& view) {
+  const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
+  impl_->td->quad_decimate = 1.0f;
+  return static_cast<int>(impl_->RunAprilTag(im, 0.0, nullptr).size());
+}
+
+int AprilGridDetector::min_tags() const { return impl_->min_tags; }
+
+}  // namespace eurocalib::targets

@@ -1,0 +1,51 @@
+// Checkerboard detection: OpenCV's findChessboardCorners, subpixel refinement, and corner ids
+// that name the same physical corner in every frame and camera.
+//
+// Orientation: OpenCV returns the inner corners row by row but may start at any of the board's
+// ends, and its order may be mirrored. Ids follow data_specs/target_yaml.md: id = r * cols + c at
+// (c * colSpacing, r * rowSpacing) with the board's z towards the camera, so seen from the front
+// the c axis turned by +90 degrees about z gives the r axis. The detector first fixes the
+// handedness (a mirrored order is reversed along c), then the remaining 180-degree ambiguity from
+// the square colours: the outer square diagonal to corner 0 is black. That square's colour
+// differs from the one at the opposite end only when rows + cols is odd; boards with rows + cols
+// even (or rows == cols) look the same turned round, so their orientation cannot be read from
+// the image and such frames are dropped as kAmbiguous unless `allow_ambiguous` is set (then ids
+// follow the image: corner 0 is the end nearer the image's top-left).
+#pragma once
+
+#include <memory>
+
+#include "calib/io/target_yaml.h"
+#include "calib/targets/detection.h"
+#include "calib/targets/image.h"
+
+namespace eurocalib::targets {
+
+struct CheckerboardOptions {
+  // cornerSubPix half window [px] = clamp(window_fraction * square size, 2, max_window_px).
+  double window_fraction = 0.4;
+  int max_window_px = 11;
+  // Keep symmetric boards (see above) with image-based ids instead of dropping their frames.
+  bool allow_ambiguous = false;
+  // Refinement may move a corner by at most this fraction of the square size.
+  double max_refine_shift_fraction = 0.25;
+  void Check() const;
+};
+
+// True when the board's orientation can be read from its square colours.
+bool CheckerboardOrientationResolvable(const io::TargetConfig& target);
+
+class CheckerboardDetector {
+ public:
+  CheckerboardDetector(const io::TargetConfig& target, const CheckerboardOptions& options = {});
+  ~CheckerboardDetector();
+  CheckerboardDetector(const CheckerboardDetector&) = delete;
+  CheckerboardDetector& operator=(const CheckerboardDetector&) = delete;
+  FrameDetection Detect(const GreyView& image);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace eurocalib::targets

@@ -1,0 +1,89 @@
+#include "calib/targets/image.h"
+
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace eurocalib::targets {
+namespace {
+
+namespace fs = std::filesystem;
+
+class ImageTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("eurocalib_image_test_" + std::to_string(::getpid()));
+    fs::create_directories(dir_);
+    // A gradient with structure, so conversions can be checked pixel by pixel.
+    grey_ = cv::Mat(40, 60, CV_8UC1);
+    for (int y = 0; y < grey_.rows; ++y)
+      for (int x = 0; x < grey_.cols; ++x) grey_.at<uint8_t>(y, x) = static_cast<uint8_t>((x * 4 + y * 2) % 256);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string Path(const std::string& name) const { return (dir_ / name).string(); }
+  fs::path dir_;
+  cv::Mat grey_;
+};
+
+cv::Mat AsMat(const GreyImage& im) { return cv::Mat(im.height, im.width, CV_8UC1, const_cast<uint8_t*>(im.pixels.data())); }
+
+TEST_F(ImageTest, Grey8BitRoundTrips) {
+  cv::imwrite(Path("g8.png"), grey_);
+  GreyImage im;
+  ASSERT_EQ(LoadGreyImage(Path("g8.png"), &im).status, LoadStatus::kOk);
+  EXPECT_EQ(cv::norm(AsMat(im), grey_, cv::NORM_INF), 0.0);
+}
+
+TEST_F(ImageTest, Grey16BitScaledByItsMaximum) {
+  // 12-bit data in a 16-bit file: scaled so that the maximum maps to 255.
+  cv::Mat g16;
+  grey_.convertTo(g16, CV_16U, 16.0);  // max 252 * 16 = 4032
+  cv::imwrite(Path("g16.png"), g16);
+  GreyImage im;
+  ASSERT_EQ(LoadGreyImage(Path("g16.png"), &im).status, LoadStatus::kOk);
+  double lo, hi;
+  cv::minMaxLoc(grey_, &lo, &hi);
+  cv::Mat expected;
+  grey_.convertTo(expected, CV_8U, 255.0 / hi);
+  EXPECT_LE(cv::norm(AsMat(im), expected, cv::NORM_INF), 1.0);
+}
+
+TEST_F(ImageTest, ColourConvertedToGrey) {
+  cv::Mat bgr;
+  cv::cvtColor(grey_, bgr, cv::COLOR_GRAY2BGR);
+  cv::imwrite(Path("c.png"), bgr);
+  cv::Mat bgra;
+  cv::cvtColor(grey_, bgra, cv::COLOR_GRAY2BGRA);
+  cv::imwrite(Path("ca.png"), bgra);
+  for (const char* name : {"c.png", "ca.png"}) {
+    GreyImage im;
+    ASSERT_EQ(LoadGreyImage(Path(name), &im).status, LoadStatus::kOk) << name;
+    EXPECT_LE(cv::norm(AsMat(im), grey_, cv::NORM_INF), 1.0) << name;
+  }
+}
+
+TEST_F(ImageTest, MissingTruncatedAndGarbageAreReported) {
+  GreyImage im;
+  LoadResult r = LoadGreyImage(Path("none.png"), &im);
+  EXPECT_EQ(r.status, LoadStatus::kMissing);
+  EXPECT_NE(r.message.find("none.png"), std::string::npos);
+
+  cv::imwrite(Path("full.png"), grey_);
+  std::ifstream in(Path("full.png"), std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::ofstream(Path("cut.png"), std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+  r = LoadGreyImage(Path("cut.png"), &im);
+  EXPECT_EQ(r.status, LoadStatus::kUnreadable);
+  EXPECT_NE(r.message.find("cut.png"), std::string::npos);
+
+  std::ofstream(Path("junk.png"), std::ios::binary) << "not an image at all";
+  EXPECT_EQ(LoadGreyImage(Path("junk.png"), &im).status, LoadStatus::kUnreadable);
+  fs::create_directories(Path("folder.png"));
+  EXPECT_EQ(LoadGreyImage(Path("folder.png"), &im).status, LoadStatus::kMissing);
+}
+
+}  // namespace
+}  // namespace eurocalib::targets

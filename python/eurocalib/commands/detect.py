@@ -1,0 +1,60 @@
+"""Detect the calibration target in every frame of the camera streams of DATASET.
+
+Reads mav0/<cam>/data.csv and the images it lists (8/16-bit PNG, grey or colour) and writes
+
+  OUT/<cam>/detections.csv   corners: timestamp, corner_id, u, v (data_specs/detections_csv.md)
+  OUT/<cam>/coverage.png     where in the image corners were seen
+  OUT/<cam>/draw/*.png       with --draw N: N frames with their corners and ids, to check by eye
+  OUT/report.json            per camera: frames read, with the target, skipped and why, corners
+                             per frame, safeguard counters, time taken (data_specs/detect_report.md)
+
+Targets are Kalibr target yaml files: aprilgrid (tag36h11 with Kalibr's 2-bit border and black
+squares at the crossings; partial views are fine) or checkerboard (the whole board per frame).
+Frames run in parallel (--jobs); results do not depend on the number of jobs. A missing or
+unreadable image is reported and skipped.
+"""
+
+from __future__ import annotations
+
+NAME = "detect"
+HELP = "detect AprilGrid / checkerboard corners in the camera streams of a dataset"
+ORDER = 30
+
+
+def add_arguments(p):
+    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
+    p.add_argument("--target", required=True, metavar="TARGET.yaml", help="Kalibr target yaml (aprilgrid or checkerboard)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder (outside the dataset)")
+    p.add_argument("--cameras", default=None, metavar="cam0,cam1",
+                   help="comma-separated camera sensors (default: every camera of the dataset)")
+    p.add_argument("--jobs", type=int, default=0, metavar="N", help="worker threads (default 0: all cores)")
+    p.add_argument("--draw", type=int, default=0, metavar="N",
+                   help="also write N evenly spaced annotated frames per camera (default 0)")
+    p.add_argument("--allow-ambiguous-checkerboard", action="store_true",
+                   help="keep frames of a checkerboard whose orientation cannot be told (rows + cols even); "
+                        "ids then follow the image, not the board (see data_specs/detections_csv.md)")
+
+
+def run(args) -> int:
+    import sys
+
+    from eurocalib import detection
+    from eurocalib.errors import InputError
+
+    cameras = None
+    if args.cameras is not None:
+        cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
+        if not cameras:
+            raise InputError(f"--cameras {args.cameras!r} (expected names such as cam0,cam1)")
+    report = detection.detect_dataset(args.dataset, args.target, args.output, cameras=cameras, jobs=args.jobs,
+                                      draw=args.draw, allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
+    for name, cam in report["cameras"].items():
+        skipped = ", ".join(f"{v} {k}" for k, v in cam["frames_skipped"].items() if v) or "none"
+        print(f"{name}: {cam['frames_with_target']}/{cam['frames_total']} frames with the target, "
+              f"{cam['corners_total']} corners, {cam['frames_per_second']:.0f} frames/s; skipped: {skipped}")
+        for b in cam["skipped_images"][:5]:
+            print(f"  {b['status']}: {b['message']}", file=sys.stderr)
+        if len(cam["skipped_images"]) > 5:
+            print(f"  ... {len(cam['skipped_images']) - 5} more in report.json", file=sys.stderr)
+    print(f"wrote {args.output}/report.json")
+    return 0

@@ -1,0 +1,338 @@
+"""Target detection in calibration sequences (the library behind `eurocalib detect`).
+
+SYNOPSIS
+
+    >>> from eurocalib import detection
+    >>> target = detection.read_target("april_6x6.yaml")                      # doctest: +SKIP
+    >>> det = detection.FrameDetector(target)                                 # doctest: +SKIP
+    >>> r = det.detect(cv2.imread("frame.png", cv2.IMREAD_UNCHANGED))         # doctest: +SKIP
+    >>> r["status"], r["corner_id"][:4], r["uv"].shape                        # doctest: +SKIP
+    ('ok', array([0, 1, 2, 3], dtype=int32), (144, 2))
+    >>> report = detection.detect_dataset("DATASET", "april_6x6.yaml", "OUT",
+    ...                                   cameras=["cam0"], jobs=2, draw=4)   # doctest: +SKIP
+    >>> report["cameras"]["cam0"]["frames_with_target"]                       # doctest: +SKIP
+    1439
+
+AprilGrids (Kalibr's 2-bit-border tag36h11 with squares at the crossings) and checkerboards, in
+8- or 16-bit, grey or colour images. Corner ids and pixel conventions are those of
+data_specs/detections_csv.md; the run report is data_specs/detect_report.md. The detection
+itself runs in C++ (calib/targets), frame-parallel, with results identical for any `jobs`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from eurocalib.errors import InputError
+
+# Frame statuses, as in report.json.
+STATUSES = ("ok", "no_target", "too_few_tags", "ambiguous_orientation", "missing", "unreadable")
+COVERAGE_GRID = 8  # coverage is counted on a COVERAGE_GRID x COVERAGE_GRID grid of image cells
+
+
+def read_target(path: str | os.PathLike):
+    """The Kalibr target yaml at PATH as a TargetConfig (InputError naming the line if malformed)."""
+    from eurocalib import _core
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: no such target file (expected a Kalibr target yaml)")
+    return _core.read_target_yaml(str(p))
+
+
+def make_options(jobs: int = 0, allow_ambiguous_checkerboard: bool = False, **aprilgrid):
+    """A DetectOptions: `jobs` threads (0 = all cores), AprilGrid options by name
+    (max_filter, predict_missing, quad_decimate, min_tags, ...; see calib/targets/aprilgrid_detector.h)."""
+    from eurocalib import _core
+
+    o = _core.DetectOptions()
+    if jobs < 0:
+        raise InputError(f"--jobs {jobs} (expected 0 for all cores, or a positive number)")
+    o.jobs = int(jobs)
+    a = o.aprilgrid
+    for k, v in aprilgrid.items():
+        if not hasattr(a, k):
+            raise TypeError(f"unknown AprilGrid option {k!r}")
+        setattr(a, k, v)
+    o.aprilgrid = a
+    c = o.checkerboard
+    c.allow_ambiguous = bool(allow_ambiguous_checkerboard)
+    o.checkerboard = c
+    try:
+        o.check()
+    except ValueError as e:
+        raise InputError(f"detect options: {e}") from None
+    return o
+
+
+def to_grey8(image: np.ndarray) -> np.ndarray:
+    """An 8-bit grey copy of IMAGE (grey or BGR/BGRA, 8 or 16 bit), converted as the C++ loader
+    does: colour with OpenCV's weights, 16-bit scaled by 255 / its maximum."""
+    import cv2
+
+    a = np.asarray(image)
+    if a.ndim == 3:
+        if a.shape[2] == 3:
+            a = cv2.cvtColor(a, cv2.COLOR_BGR2GRAY)
+        elif a.shape[2] == 4:
+            a = cv2.cvtColor(a, cv2.COLOR_BGRA2GRAY)
+        elif a.shape[2] == 1:
+            a = a[:, :, 0]
+        else:
+            raise InputError(f"image with {a.shape[2]} channels (expected grey or colour)")
+    if a.ndim != 2:
+        raise InputError(f"image of shape {a.shape} (expected H x W or H x W x 3)")
+    if a.dtype == np.uint8:
+        return np.ascontiguousarray(a)
+    if a.dtype == np.uint16:
+        hi = int(a.max())
+        return cv2.convertScaleAbs(a, alpha=255.0 / hi if hi > 0 else 1.0)
+    raise InputError(f"image of dtype {a.dtype} (expected uint8 or uint16)")
+
+
+class FrameDetector:
+    """Detects one target in single frames (not thread-safe: one per thread)."""
+
+    def __init__(self, target, options=None):
+        from eurocalib import _core
+
+        self.target = target
+        o = options if options is not None else make_options()
+        if target.type == _core.TargetConfig.Type.aprilgrid:
+            self._det = _core.AprilGridDetector(target, o.aprilgrid)
+        else:
+            self._det = _core.CheckerboardDetector(target, o.checkerboard)
+
+    def detect(self, image: np.ndarray) -> dict:
+        """dict(status, message, num_tags, corner_id=int32[N] ascending, uv=float[N, 2] px with the
+        centre of the top-left pixel at (0, 0), stats={safeguard counters})."""
+        return self._det.detect(to_grey8(image))
+
+
+def detect_camera(cam_dir: str | os.PathLike, target, options=None, progress=None) -> dict:
+    """Detect TARGET in every image of one camera folder (mav0/<cam>, with data.csv and data/).
+
+    Returns the dict of _core.detect_sequence: t_ns, corner_id, uv (the detections.csv rows),
+    frames (one dict per data.csv row: t_ns, path, status, message, num_tags, num_corners, width,
+    height, seconds, stats), wall_seconds, jobs.
+    """
+    from eurocalib import _core
+
+    cam_dir = Path(cam_dir)
+    csv = cam_dir / "data.csv"
+    if not csv.is_file():
+        raise InputError(f"{csv}: no such file (expected the image list of camera {cam_dir.name})")
+    frames = _core.read_camera_csv(str(csv))
+    paths = [str(cam_dir / "data" / f) for f in frames["filename"]]
+    o = options if options is not None else make_options()
+    return _core.detect_sequence(paths, np.asarray(frames["t_ns"], np.int64), target, o, progress)
+
+
+def _summary(values) -> dict:
+    v = np.asarray(values, float)
+    if v.size == 0:
+        return {"min": 0, "median": 0.0, "mean": 0.0, "max": 0}
+    return {"min": int(v.min()), "median": float(np.median(v)), "mean": float(v.mean()), "max": int(v.max())}
+
+
+def coverage_cells(uv: np.ndarray, width: int, height: int, grid: int = COVERAGE_GRID) -> np.ndarray:
+    """int[grid, grid]: corners per cell of a grid x grid division of the image."""
+    counts = np.zeros((grid, grid), int)
+    if len(uv) and width > 0 and height > 0:
+        cx = np.clip((uv[:, 0] + 0.5) * grid // width, 0, grid - 1).astype(int)
+        cy = np.clip((uv[:, 1] + 0.5) * grid // height, 0, grid - 1).astype(int)
+        np.add.at(counts, (cy, cx), 1)
+    return counts
+
+
+def write_coverage_png(path, uv: np.ndarray, width: int, height: int, title: str) -> float:
+    """Plot where corners were seen (2-D histogram over the image, grid cells without corners
+    hatched) and return the fraction of COVERAGE_GRID^2 cells that hold a corner."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from eurocalib._util import save_figure
+
+    cells = coverage_cells(uv, width, height)
+    fraction = float((cells > 0).mean())
+    aspect = height / width if width else 0.64
+    fig, ax = plt.subplots(figsize=(7.5, 7.5 * aspect + 0.8))
+    if len(uv):
+        bins = (max(8, width // 16), max(8, height // 16))
+        h, _, _ = np.histogram2d(uv[:, 0], uv[:, 1], bins=bins, range=[[-0.5, width - 0.5], [-0.5, height - 0.5]])
+        im = ax.imshow(np.ma.masked_equal(h.T, 0), extent=(-0.5, width - 0.5, height - 0.5, -0.5),
+                       cmap="viridis", interpolation="nearest")
+        fig.colorbar(im, ax=ax, fraction=0.03, pad=0.02, label="corners per 16x16 px")
+    for i in range(COVERAGE_GRID):
+        for j in range(COVERAGE_GRID):
+            if cells[i, j] == 0:
+                x0, y0 = j * width / COVERAGE_GRID - 0.5, i * height / COVERAGE_GRID - 0.5
+                ax.add_patch(plt.Rectangle((x0, y0), width / COVERAGE_GRID, height / COVERAGE_GRID,
+                                           fill=False, hatch="//", edgecolor="0.75", linewidth=0))
+    for k in range(1, COVERAGE_GRID):
+        ax.axvline(k * width / COVERAGE_GRID - 0.5, color="0.85", linewidth=0.5)
+        ax.axhline(k * height / COVERAGE_GRID - 0.5, color="0.85", linewidth=0.5)
+    ax.set_xlim(-0.5, width - 0.5)
+    ax.set_ylim(height - 0.5, -0.5)
+    ax.set_xlabel("u [px]")
+    ax.set_ylabel("v [px]")
+    ax.set_title(f"{title}\n{100 * fraction:.0f}% of the {COVERAGE_GRID}x{COVERAGE_GRID} image cells hold a corner "
+                 "(hatched: none)", fontsize=9)
+    save_figure(fig, path)
+    return fraction
+
+
+def draw_frame(image_path, corner_id: np.ndarray, uv: np.ndarray, out_path, label: str) -> None:
+    """Write IMAGE with its detected corners (circle + id) for a person to check."""
+    import cv2
+
+    from eurocalib._util import write_atomic
+
+    raw = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        return
+    grey = to_grey8(raw)
+    scale = 2 if max(grey.shape) < 1000 else 1  # ids stay legible on small frames
+    big = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    img = cv2.cvtColor(big, cv2.COLOR_GRAY2BGR)
+    for cid, (u, v) in zip(corner_id, uv):
+        # pixel centre (0, 0) at the centre of the top-left pixel: scaled centre = s*u + (s-1)/2
+        p = (int(round((u * scale + (scale - 1) / 2) * 16)), int(round((v * scale + (scale - 1) / 2) * 16)))
+        cv2.circle(img, p, 3 * 16, (0, 0, 255), 1, cv2.LINE_AA, shift=4)
+        cv2.putText(img, str(int(cid)), (p[0] // 16 + 4, p[1] // 16 - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
+                    (0, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(img, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 0), 1, cv2.LINE_AA)
+    ok, buf = cv2.imencode(".png", img)
+    if ok:
+        write_atomic(out_path, buf.tobytes())
+
+
+def target_dict(target) -> dict:
+    from eurocalib import _core
+
+    if target.type == _core.TargetConfig.Type.aprilgrid:
+        return {"type": "aprilgrid", "tag_cols": target.tag_cols, "tag_rows": target.tag_rows,
+                "tag_size_m": target.tag_size, "tag_spacing": target.tag_spacing,
+                "num_points": target.num_points()}
+    return {"type": "checkerboard", "target_cols": target.target_cols, "target_rows": target.target_rows,
+            "row_spacing_m": target.row_spacing_m, "col_spacing_m": target.col_spacing_m,
+            "num_points": target.num_points(),
+            "orientation_resolvable": bool(_core.checkerboard_orientation_resolvable(target))}
+
+
+def camera_report(name: str, result: dict, out: Path, target, draw: int = 0) -> dict:
+    """Write OUT/<name>/{detections.csv, coverage.png, draw/*.png} and return the camera's report."""
+    from eurocalib import _core
+
+    cam_out = out / name
+    cam_out.mkdir(parents=True, exist_ok=True)
+    t_ns, corner_id, uv = result["t_ns"], result["corner_id"], np.asarray(result["uv"], float).reshape(-1, 2)
+    _core.write_detections_csv(str(cam_out / "detections.csv"), t_ns, corner_id, uv)
+
+    frames = result["frames"]
+    counts = {s: 0 for s in STATUSES}
+    for f in frames:
+        counts[f["status"]] += 1
+    ok_frames = [f for f in frames if f["status"] == "ok"]
+    read = [f for f in frames if f["status"] not in ("missing", "unreadable")]
+    # Every missing or unreadable image is listed; frames without the target only counted.
+    bad = [{"t_ns": f["t_ns"], "file": f["path"], "status": f["status"], "message": f["message"]}
+           for f in frames if f["status"] in ("missing", "unreadable")]
+    stats = {}
+    for f in frames:
+        for k, v in f["stats"].items():
+            stats[k] = stats.get(k, 0) + int(v)
+    width = next((f["width"] for f in read), 0)
+    height = next((f["height"] for f in read), 0)
+    sizes = sorted({(f["width"], f["height"]) for f in read})
+
+    coverage = write_coverage_png(cam_out / "coverage.png", uv, width, height,
+                                  f"{name}: {len(uv)} corners in {len(ok_frames)} of {len(frames)} frames")
+    drawn = []
+    if draw > 0 and ok_frames:
+        picks = sorted({int(round(i)) for i in np.linspace(0, len(ok_frames) - 1, min(draw, len(ok_frames)))})
+        for i in picks:
+            f = ok_frames[i]
+            sel = t_ns == f["t_ns"]
+            rel = Path("draw") / f"{f['t_ns']}.png"
+            draw_frame(f["path"], corner_id[sel], uv[sel], cam_out / rel,
+                       f"{name} {f['t_ns']}: {f['num_corners']} corners" +
+                       (f", {f['num_tags']} tags" if f["num_tags"] else ""))
+            drawn.append(str(Path(name) / rel))
+    wall = float(result["wall_seconds"])
+    rep = {
+        "frames_total": len(frames),
+        "frames_read": len(read),
+        "frames_with_target": len(ok_frames),
+        "frames_skipped": {s: counts[s] for s in STATUSES if s != "ok"},
+        "skipped_images": bad,
+        "corners_total": int(len(uv)),
+        "corners_per_frame": _summary([f["num_corners"] for f in ok_frames]),
+        "corners_by_frame": [int(f["num_corners"]) for f in frames],
+        "image_size": [int(width), int(height)],
+        "image_sizes_differ": len(sizes) > 1,
+        "safeguards": stats,
+        "coverage_fraction": coverage,
+        "seconds": wall,
+        "frames_per_second": len(frames) / wall if wall > 0 else 0.0,
+        "jobs": int(result["jobs"]),
+        "detections_csv": str(Path(name) / "detections.csv"),
+        "coverage_png": str(Path(name) / "coverage.png"),
+        "drawn_frames": drawn,
+    }
+    if target_dict(target)["type"] == "aprilgrid":
+        rep["tags_per_frame"] = _summary([f["num_tags"] for f in ok_frames])
+    return rep
+
+
+def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw: int = 0,
+                   allow_ambiguous_checkerboard: bool = False, show_progress: bool = True) -> dict:
+    """Run detection over the cameras of DATASET and write OUT (see data_specs/detect_report.md).
+
+    cameras: names (default: every sensor with sensor_type camera). Returns the report dict also
+    written to OUT/report.json.
+    """
+    from eurocalib import __version__
+    from eurocalib._util import check_output_outside, progress, write_json
+    from eurocalib.dataset import open_dataset
+
+    ds = open_dataset(dataset)
+    target = read_target(target_yaml)
+    available = ds.sensor_names("camera")
+    if cameras is None:
+        cameras = available
+        if not cameras:
+            raise InputError(f"{ds.mav0}: no camera sensors (expected sensor.yaml files with sensor_type: camera)")
+    for c in cameras:
+        if c not in available:
+            raise InputError(f"{ds.mav0}: no camera {c!r} (cameras here: {', '.join(available) or 'none'})")
+    if draw < 0:
+        raise InputError(f"--draw {draw} (expected a number of frames >= 0)")
+    out = check_output_outside(out, ds.mav0)
+    options = make_options(jobs=jobs, allow_ambiguous_checkerboard=allow_ambiguous_checkerboard)
+
+    report = {
+        "tool": "eurocalib detect",
+        "version": __version__,
+        "dataset": str(Path(dataset).resolve()),
+        "target_yaml": str(Path(target_yaml).resolve()),
+        "target": target_dict(target),
+        "cameras": {},
+    }
+    started = time.time()
+    for name in cameras:
+        n = len(ds.camera_frames(name)["t_ns"])
+        with progress(total=n, desc=f"detect {name}", unit="frame") as bar:
+            def tick(done, total, bar=bar):
+                bar.update(done - bar.n)
+            result = detect_camera(ds.sensor_dir(name), target, options, tick)
+        report["cameras"][name] = camera_report(name, result, out, target, draw=draw)
+    report["seconds"] = time.time() - started
+    write_json(out / "report.json", report)
+    return report
