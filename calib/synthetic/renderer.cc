@@ -125,11 +125,30 @@ cv::Mat CameraRenderer::RenderRadiance(const std::vector<Rigid3d>& target_from_c
   const double grow = 0.05 * std::max(sheet[1] - sheet[0], sheet[3] - sheet[2]);
   const double sx0 = sheet[0] - grow, sx1 = sheet[1] + grow, sy0 = sheet[2] - grow, sy1 = sheet[3] + grow;
   const float inv_samples = 1.0f / n_samples;
+  // Sub-pixel positions: a rank-1 lattice u_k = (k + 1/2)/N, v_k = ((g k mod N) + 1/2)/N with
+  // the generator g that spreads the N points best (largest minimum distance on the torus).
+  // Unlike an ss x ss grid, its N points have N distinct u and N distinct v, so the coverage of
+  // an edge near a grid direction takes N levels instead of ss: far less structured edge bias
+  // for the same cost. Fixed, so renders stay deterministic.
+  const int N = n_samples;
+  int g = 1;
+  double best = -1;
+  for (int cand = 1; cand < std::max(N, 2); ++cand) {
+    if (std::gcd(cand, N) != 1) continue;
+    double dmin = 1e9;
+    for (int k = 1; k < N; ++k) {
+      double du = static_cast<double>(k) / N, dv = static_cast<double>((cand * k) % N) / N;
+      du = std::min(du, 1 - du);
+      dv = std::min(dv, 1 - dv);
+      dmin = std::min(dmin, du * du + dv * dv);
+    }
+    if (dmin > best + 1e-12) best = dmin, g = cand;
+  }
   std::vector<double> sub_u(n_samples), sub_v(n_samples);
   std::vector<int> time_index(static_cast<size_t>(n_samples) * n_time);  // [k][offset]
   for (int k = 0; k < n_samples; ++k) {
-    sub_u[k] = ((k % ss) + 0.5) / ss - 0.5;
-    sub_v[k] = ((k / ss) + 0.5) / ss - 0.5;
+    sub_u[k] = (k + 0.5) / N - 0.5;
+    sub_v[k] = ((g * k) % N + 0.5) / N - 0.5;
     for (int off = 0; off < n_time; ++off) time_index[k * n_time + off] = (k * stride + off) % n_time;
   }
 

@@ -5,8 +5,11 @@
 // tagSize wide made of 10 cells (a 2-cell black border around the 6x6 data bits; bit i of the
 // code sits at cell (bit_x[i] + 1, bit_y[i] + 1) counted from the tag's top-left corner, rows
 // downwards, a set bit printed white), and a black square tagSpacing*tagSize wide in every gap
-// crossing, including the outer ones, so every tag corner is an X-junction. Tags are upright
-// (tag row 0 at the top, target y up), so tag corners BL, BR, TR, TL are Kalibr's corner order.
+// crossing, including the outer ones, so every tag corner is an X-junction. Cell row 0 is at
+// the tag's top (largest target y). This matches the printed EuRoC board: OpenCV's ArUco
+// DICT_APRILTAG_36h11 reports each tag's own top-left, top-right, bottom-right, bottom-left
+// corners at Kalibr's BR, BL, TL, TR on both (Kalibr prints its tags rotated by 180 degrees),
+// checked on the real frames in tests/test_synth_truth.py.
 //
 // Checkerboard: (targetCols+1) x (targetRows+1) squares; inner corner (r, c) at
 // (c*colSpacing, r*rowSpacing); the square whose lower-left corner is inner corner (0, 0) is black.
