@@ -1,0 +1,87 @@
+// Camera models: projection / unprojection round trips and the reprojection functors' autodiff
+// Jacobians against central differences.
+#include <random>
+
+#include <ceres/numeric_diff_cost_function.h>
+#include <gtest/gtest.h>
+
+#include "calib/camera/camera_model.h"
+#include "calib/camera/reprojection_cost.h"
+
+namespace eurocalib {
+namespace {
+
+CameraModel EurocCam0(CameraModelType type) {
+  CameraModel m;
+  m.type = type;
+  m.width = 752;
+  m.height = 480;
+  if (type == CameraModelType::kPinholeRadtan) {
+    m.params = {458.654, 457.296, 367.215, 248.375, -0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  } else {
+    m.params = {380.0, 381.0, 370.0, 240.0, 0.01, -0.005, 0.002, -0.0005};
+  }
+  return m;
+}
+
+TEST(CameraModel, UnprojectInvertsProjectOverTheImage) {
+  for (auto type : {CameraModelType::kPinholeRadtan, CameraModelType::kPinholeEqui}) {
+    const CameraModel m = EurocCam0(type);
+    for (double u = 0; u < m.width; u += 47) {
+      for (double v = 0; v < m.height; v += 31) {
+        Eigen::Vector3d ray;
+        ASSERT_TRUE(m.Unproject({u, v}, &ray)) << u << " " << v;
+        Eigen::Vector2d uv;
+        ASSERT_TRUE(m.Project(ray * 2.5, &uv));
+        EXPECT_NEAR((uv - Eigen::Vector2d(u, v)).norm(), 0.0, /*max_px=*/1e-6);
+      }
+    }
+  }
+}
+
+TEST(CameraModel, BehindTheCameraDoesNotProject) {
+  const CameraModel m = EurocCam0(CameraModelType::kPinholeRadtan);
+  Eigen::Vector2d uv;
+  EXPECT_FALSE(m.Project({0.1, 0.2, -1.0}, &uv));
+}
+
+// Autodiff Jacobians of the rig functor (which contains the mono one) against numeric ones.
+TEST(ReprojectionCost, AutodiffMatchesCentralDifferences) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (auto type : {CameraModelType::kPinholeRadtan, CameraModelType::kPinholeEqui}) {
+    const CameraModel m = EurocCam0(type);
+    const Eigen::Vector3d X(0.3, 0.2, 0.0);
+    const Eigen::Vector2d obs(300.0, 200.0);
+    std::unique_ptr<ceres::CostFunction> ad(RigTargetReprojectionCost::Create(type, X, obs));
+    ceres::NumericDiffOptions nd_options;
+    std::unique_ptr<ceres::CostFunction> nd(
+        new ceres::NumericDiffCostFunction<RigTargetReprojectionCost, ceres::CENTRAL, 2, 8, 6, 4, 3>(
+            new RigTargetReprojectionCost(type, X, obs)));
+    for (int trial = 0; trial < 5; ++trial) {
+      std::array<double, 8> K = m.params;
+      const double pose[6] = {0.1 * u(rng), 0.1 * u(rng), 0.1 * u(rng), -0.2 + 0.1 * u(rng), -0.1 * u(rng), 1.0};
+      const Eigen::Quaterniond q =
+          Eigen::Quaterniond(Eigen::AngleAxisd(0.05 * u(rng), Eigen::Vector3d(u(rng), u(rng), 1).normalized()));
+      const double qx[4] = {q.x(), q.y(), q.z(), q.w()};
+      const double t[3] = {-0.11, 0.001 * u(rng), 0.0};
+      const double* params[] = {K.data(), pose, qx, t};
+      double r_ad[2], r_nd[2];
+      double J_ad[4][2 * 8], J_nd[4][2 * 8];
+      double* jad[] = {J_ad[0], J_ad[1], J_ad[2], J_ad[3]};
+      double* jnd[] = {J_nd[0], J_nd[1], J_nd[2], J_nd[3]};
+      ASSERT_TRUE(ad->Evaluate(params, r_ad, jad));
+      ASSERT_TRUE(nd->Evaluate(params, r_nd, jnd));
+      const int sizes[] = {8, 6, 4, 3};
+      for (int b = 0; b < 4; ++b) {
+        for (int k = 0; k < 2 * sizes[b]; ++k) {
+          EXPECT_NEAR(J_ad[b][k], J_nd[b][k], /*abs_tol=*/1e-5 * (1 + std::abs(J_nd[b][k])))
+              << "block " << b << " entry " << k;
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace eurocalib

@@ -1,0 +1,771 @@
+#include "calib/solvers/camera_calibration.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <memory>
+#include <numeric>
+#include <sstream>
+#include <stdexcept>
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+
+#include <Eigen/Dense>
+
+#include "calib/camera/reprojection_cost.h"
+#include "calib/solvers/pose_init.h"
+
+namespace eurocalib {
+
+void CameraCalibrationOptions::Check() const {
+  auto fail = [](const std::string& what) {
+    throw std::invalid_argument("CameraCalibrationOptions." + what);
+  };
+  if (min_corners_per_frame < 4) fail("min_corners_per_frame must be >= 4");
+  if (min_frames < 1) fail("min_frames must be >= 1");
+  if (min_shared_frames < 1) fail("min_shared_frames must be >= 1");
+  if (max_init_frames < 3) fail("max_init_frames must be >= 3");
+  if (!(huber_px > 0)) fail("huber_px must be > 0");
+  if (!(outlier_sigmas > 0)) fail("outlier_sigmas must be > 0");
+  if (!(outlier_min_px >= 0)) fail("outlier_min_px must be >= 0");
+  if (!(max_pose_rms_px > 0)) fail("max_pose_rms_px must be > 0");
+  if (coverage_grid < 1) fail("coverage_grid must be >= 1");
+  if (!(min_coverage >= 0 && min_coverage <= 1)) fail("min_coverage must be in [0, 1]");
+  if (!(min_scaled_rcond >= 0)) fail("min_scaled_rcond must be >= 0");
+  if (!(max_relative_focal_std > 0)) fail("max_relative_focal_std must be > 0");
+  if (max_iterations < 1) fail("max_iterations must be >= 1");
+}
+
+std::string CameraCalibrationResult::BriefReport() const {
+  std::ostringstream s;
+  for (size_t c = 0; c < cameras.size(); ++c) {
+    const auto& p = cameras[c].params;
+    s << names[c] << ": rms " << stats[c].reprojection_rms_px << " px, frames " << stats[c].frames_used
+      << " (+" << stats[c].frames_rejected << " rejected), corners " << stats[c].corners_used << " (+"
+      << stats[c].corners_rejected << " rejected), f " << p[0] << " " << p[1] << ", c " << p[2] << " "
+      << p[3] << "\n";
+  }
+  for (size_t c = 1; c < cam_from_cam0.size(); ++c) {
+    s << names[c] << "_from_" << names[0] << ": t " << cam_from_cam0[c].translation.transpose() << " m\n";
+  }
+  for (const auto& p : problems) s << "problem: " << p << "\n";
+  return s.str();
+}
+
+bool FocalFromHomographies(const std::vector<Eigen::Matrix3d>& homographies, double cu, double cv,
+                           double* fu, double* fv) {
+  // Work in units of s px so that the unknowns x = (s/fu)^2, y = (s/fv)^2 are of order one.
+  const double s = std::max(1.0, std::abs(cu) + std::abs(cv));
+  Eigen::Matrix3d T;
+  T << 1 / s, 0, -cu / s, 0, 1 / s, -cv / s, 0, 0, 1;
+  std::vector<Eigen::Vector3d> rows;  // a * x + b * y + c = 0
+  for (const auto& H : homographies) {
+    const Eigen::Matrix3d A = (T * H).normalized();  // one scale: |r1| = |r2| needs both columns
+    const Eigen::Vector3d a1 = A.col(0), a2 = A.col(1);
+    // r1 . r2 = 0 and |r1|^2 = |r2|^2 with r = K^-1 a.
+    Eigen::Vector3d e1(a1.x() * a2.x(), a1.y() * a2.y(), a1.z() * a2.z());
+    Eigen::Vector3d e2(a1.x() * a1.x() - a2.x() * a2.x(), a1.y() * a1.y() - a2.y() * a2.y(),
+                       a1.z() * a1.z() - a2.z() * a2.z());
+    for (Eigen::Vector3d e : {e1, e2}) {
+      const double n = e.norm();
+      if (n > 1e-12 && std::isfinite(n)) rows.push_back(e / n);
+    }
+  }
+  auto plausible = [](double x) { return std::isfinite(x) && x > 1e-4 && x < 1e4; };
+  if (rows.size() >= 2) {
+    Eigen::MatrixXd M(rows.size(), 2);
+    Eigen::VectorXd b(rows.size());
+    for (size_t i = 0; i < rows.size(); ++i) {
+      M(i, 0) = rows[i].x();
+      M(i, 1) = rows[i].y();
+      b(i) = -rows[i].z();
+    }
+    const Eigen::Vector2d xy = M.colPivHouseholderQr().solve(b);
+    if (plausible(xy.x()) && plausible(xy.y()) && xy.x() / xy.y() < 4 && xy.y() / xy.x() < 4) {
+      *fu = s / std::sqrt(xy.x());
+      *fv = s / std::sqrt(xy.y());
+      return true;
+    }
+  }
+  // One focal length (fu = fv): x (a + b) + c = 0.
+  double num = 0.0, den = 0.0;
+  for (const auto& e : rows) {
+    const double a = e.x() + e.y();
+    num += -a * e.z();
+    den += a * a;
+  }
+  if (den > 0 && plausible(num / den)) {
+    *fu = *fv = s / std::sqrt(num / den);
+    return true;
+  }
+  return false;
+}
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+struct Pair {  // the corners of frame f in camera c
+  std::vector<int> obs;  // global observation indices
+  bool pnp_ok = false;
+  Rigid3d cam_from_target;
+  bool used = false;
+};
+
+void ToPose6(const Rigid3d& t, double* pose) {
+  const Eigen::Matrix3d R = t.rotation.toRotationMatrix();
+  ceres::RotationMatrixToAngleAxis(ceres::ColumnMajorAdapter3x3(R.data()), pose);
+  for (int k = 0; k < 3; ++k) pose[3 + k] = t.translation[k];
+}
+Rigid3d FromPose6(const double* pose) {
+  Eigen::Matrix3d R;
+  ceres::AngleAxisToRotationMatrix(pose, ceres::ColumnMajorAdapter3x3(R.data()));
+  return Rigid3d(Eigen::Quaterniond(R), Eigen::Vector3d(pose[3], pose[4], pose[5]));
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+  const size_t mid = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + mid, v.end());
+  return v[mid];
+}
+
+// Indices 0..n-1 thinned to at most k, evenly spread.
+std::vector<int> Spread(int n, int k) {
+  std::vector<int> out;
+  if (n <= k) {
+    out.resize(n);
+    std::iota(out.begin(), out.end(), 0);
+    return out;
+  }
+  for (int i = 0; i < k; ++i) out.push_back(static_cast<int>((static_cast<long long>(i) * n) / k));
+  return out;
+}
+
+class InterruptCallback : public ceres::IterationCallback {
+ public:
+  explicit InterruptCallback(const std::function<bool()>& interrupt) : interrupt_(interrupt) {}
+  ceres::CallbackReturnType operator()(const ceres::IterationSummary&) override {
+    if (interrupt_ && interrupt_()) {
+      interrupted_ = true;
+      return ceres::SOLVER_ABORT;
+    }
+    return ceres::SOLVER_CONTINUE;
+  }
+  bool interrupted() const { return interrupted_; }
+
+ private:
+  const std::function<bool()>& interrupt_;
+  bool interrupted_ = false;
+};
+
+void ConfigureSolver(ceres::Solver::Options* o, int max_iterations) {
+  o->linear_solver_type = ceres::DENSE_SCHUR;
+  o->num_threads = 1;  // determinism: Ceres' threaded Schur sums in a thread-dependent order
+  o->max_num_iterations = max_iterations;
+  o->logging_type = ceres::SILENT;
+
+  o->function_tolerance = 1e-10;
+  o->gradient_tolerance = 1e-12;
+  o->parameter_tolerance = 1e-10;
+}
+
+class Calibrator {
+ public:
+  Calibrator(const std::vector<CameraObservations>& cameras,
+             const std::vector<Eigen::Vector3d>& target_points, const CameraCalibrationOptions& options)
+      : in_(cameras),
+        points_(target_points),
+        opt_(options),
+        C_(static_cast<int>(cameras.size())),
+        interrupt_(options.interrupt) {}
+
+  CameraCalibrationResult Run();
+
+ private:
+  void Index();
+  void InitCamera(int c);
+  void InitExtrinsics(int c);
+  // Joint solve over the used pairs and inlier corners; loss_scale <= 0 means squared loss.
+  bool SolveJoint(double loss_scale);
+  void ComputeResiduals();
+  void OutlierPass();
+  void Covariance();
+  void Stats();
+  std::vector<Eigen::Vector2d> Uv(const std::vector<int>& obs) const {
+    std::vector<Eigen::Vector2d> v;
+    for (int i : obs) v.push_back(r_.obs_uv.row(i).transpose());
+    return v;
+  }
+  std::vector<Eigen::Vector3d> Points(const std::vector<int>& obs) const {
+    std::vector<Eigen::Vector3d> v;
+    for (int i : obs) v.push_back(points_[r_.obs_corner_id[i]]);
+    return v;
+  }
+  ceres::CostFunction* Cost(int i) const {
+    const int c = r_.obs_camera[i];
+    const Eigen::Vector3d& X = points_[r_.obs_corner_id[i]];
+    const Eigen::Vector2d uv = r_.obs_uv.row(i).transpose();
+    if (c == 0) return TargetReprojectionCost::Create(opt_.model, X, uv);
+    return RigTargetReprojectionCost::Create(opt_.model, X, uv);
+  }
+  int NumInliers(const Pair& p) const {
+    int n = 0;
+    for (int i : p.obs) n += r_.obs_inlier[i] ? 1 : 0;
+    return n;
+  }
+
+  const std::vector<CameraObservations>& in_;
+  const std::vector<Eigen::Vector3d>& points_;
+  const CameraCalibrationOptions& opt_;
+  const int C_;
+  InterruptCallback interrupt_;
+  int F_ = 0;
+  CameraCalibrationResult r_;
+  std::vector<std::vector<Pair>> pairs_;            // [camera][frame]
+  // Per camera, in one contiguous vector: Ceres orders parameter blocks of a group by address,
+  // so contiguous storage fixes the elimination order (and the bits of the result) across runs.
+  struct CamParams {
+    std::array<double, 8> k{};           // intrinsics
+    std::array<double, 4> q{0, 0, 0, 1};  // cam_from_cam0 rotation, Eigen xyzw
+    std::array<double, 3> t{};           // cam_from_cam0 translation
+  };
+  std::vector<CamParams> cam_;
+  std::vector<std::array<double, 6>> poses_;        // cam0_from_target per frame
+};
+
+void Calibrator::Index() {
+  if (C_ == 0) throw std::invalid_argument("CalibrateCameras: no cameras");
+  std::map<TimestampNs, int> frame_of;
+  size_t total = 0;
+  for (int c = 0; c < C_; ++c) {
+    const auto& cam = in_[c];
+    if (cam.width <= 0 || cam.height <= 0) {
+      throw std::invalid_argument("CalibrateCameras: camera " + cam.name + " has no image size");
+    }
+    const auto& d = cam.detections;
+    if (d.corner_id.size() != d.t_ns.size() || static_cast<size_t>(d.uv.rows()) != d.t_ns.size()) {
+      throw std::invalid_argument("CalibrateCameras: camera " + cam.name +
+                                  ": t_ns, corner_id and uv differ in length");
+    }
+    for (size_t i = 0; i < d.t_ns.size(); ++i) {
+      const int id = d.corner_id[i];
+      if (id < 0 || id >= static_cast<int>(points_.size())) {
+        throw std::invalid_argument("CalibrateCameras: camera " + cam.name + ", corner " +
+                                    std::to_string(i) + ": corner_id " + std::to_string(id) +
+                                    " is not a point of the target (expected 0.." +
+                                    std::to_string(points_.size() - 1) + ")");
+      }
+      if (!d.uv.row(i).allFinite()) {
+        throw std::invalid_argument("CalibrateCameras: camera " + cam.name + ", corner " +
+                                    std::to_string(i) + ": non-finite pixel coordinates");
+      }
+      frame_of.emplace(d.t_ns[i], 0);
+    }
+    total += d.t_ns.size();
+  }
+  for (const auto& p : points_) {
+    if (std::abs(p.z()) > 1e-9) throw std::invalid_argument("CalibrateCameras: target points must have z = 0");
+  }
+  for (auto& kv : frame_of) {
+    kv.second = F_++;
+    r_.frame_t_ns.push_back(kv.first);
+  }
+  r_.obs_uv.resize(total, 2);
+  r_.obs_residual.setConstant(total, 2, std::numeric_limits<double>::quiet_NaN());
+  r_.obs_inlier.assign(total, true);
+  pairs_.assign(C_, std::vector<Pair>(F_));
+  int k = 0;
+  for (int c = 0; c < C_; ++c) {
+    const auto& d = in_[c].detections;
+    for (size_t i = 0; i < d.t_ns.size(); ++i, ++k) {
+      r_.obs_camera.push_back(c);
+      r_.obs_t_ns.push_back(d.t_ns[i]);
+      r_.obs_corner_id.push_back(d.corner_id[i]);
+      r_.obs_uv.row(k) = d.uv.row(i);
+      pairs_[c][frame_of[d.t_ns[i]]].obs.push_back(k);
+    }
+  }
+}
+
+void Calibrator::InitCamera(int c) {
+  const auto t_init = Clock::now();
+  const auto& cam = in_[c];
+  CameraModel model;
+  model.type = opt_.model;
+  model.width = cam.width;
+  model.height = cam.height;
+  // Principal point at the image centre; pixel centres at integers, so the centre is (w-1)/2.
+  const double cu = 0.5 * (cam.width - 1), cv = 0.5 * (cam.height - 1);
+
+  std::vector<int> frames;  // frames of camera c with enough corners
+  for (int f = 0; f < F_; ++f) {
+    if (static_cast<int>(pairs_[c][f].obs.size()) >= opt_.min_corners_per_frame) frames.push_back(f);
+  }
+  if (static_cast<int>(frames.size()) < 3) {
+    r_.problems.push_back(cam.name + ": only " + std::to_string(frames.size()) + " frames with at least " +
+                          std::to_string(opt_.min_corners_per_frame) + " corners (expected at least 3)");
+    return;
+  }
+  std::vector<int> subset;
+  for (int i : Spread(static_cast<int>(frames.size()), opt_.max_init_frames)) subset.push_back(frames[i]);
+
+  std::vector<Eigen::Matrix3d> Hs;
+  for (int f : subset) {
+    if (auto H = EstimateTargetHomography(Uv(pairs_[c][f].obs), Points(pairs_[c][f].obs))) Hs.push_back(*H);
+  }
+  double fu = 0, fv = 0;
+  PlanarPoseOptions loose;
+  loose.max_rms_px = std::numeric_limits<double>::max();
+  bool have_focal = FocalFromHomographies(Hs, cu, cv, &fu, &fv) && fu > 0.05 * cam.width &&
+                    fu < 50.0 * cam.width;
+  if (!have_focal) {
+    // Sweep: the focal length whose PnP fits the (sub)set of frames best.
+    double best = std::numeric_limits<double>::max();
+    const std::vector<int> few = Spread(static_cast<int>(subset.size()), 20);
+    for (double f = 0.1 * cam.width; f < 20.0 * cam.width; f *= 1.1) {
+      model.params = {f, f, cu, cv, 0, 0, 0, 0};
+      std::vector<double> rms;
+      for (int i : few) {
+        const auto& p = pairs_[c][subset[i]];
+        auto pose = EstimatePlanarTargetPose(model, Uv(p.obs), Points(p.obs), loose);
+        rms.push_back(pose ? pose->rms_px : 1e9);
+      }
+      const double m = Median(rms);
+      if (m < best) {
+        best = m;
+        fu = fv = f;
+      }
+    }
+    if (!(best < 1e9)) {
+      r_.problems.push_back(cam.name + ": focal length initialisation failed (no frame gives a pose)");
+      return;
+    }
+  }
+  model.params = {fu, fv, cu, cv, 0, 0, 0, 0};
+
+  // Intrinsics and poses of the subset, robustly: the zero-distortion start can leave tens of
+  // pixels at the image edges, so a wide Huber scale first, then the configured one.
+  std::vector<int> ok_frames;
+  std::vector<std::array<double, 6>> sub_poses;
+  for (int f : subset) {
+    const auto& p = pairs_[c][f];
+    if (auto pose = EstimatePlanarTargetPose(model, Uv(p.obs), Points(p.obs), loose)) {
+      ok_frames.push_back(f);
+      std::array<double, 6> x;
+      ToPose6(pose->cam_from_target, x.data());
+      sub_poses.push_back(x);
+    }
+  }
+  if (ok_frames.size() < 3) {
+    r_.problems.push_back(cam.name + ": PnP failed on the initial frames");
+    return;
+  }
+  cam_[c].k = model.params;
+  for (double scale : {10.0 * opt_.huber_px, opt_.huber_px}) {
+    ceres::Problem problem;
+    ceres::Problem::Options po;
+    for (size_t k = 0; k < ok_frames.size(); ++k) {
+      for (int i : pairs_[c][ok_frames[k]].obs) {
+        problem.AddResidualBlock(
+            TargetReprojectionCost::Create(opt_.model, points_[r_.obs_corner_id[i]], r_.obs_uv.row(i).transpose()),
+            new ceres::HuberLoss(scale), cam_[c].k.data(), sub_poses[k].data());
+      }
+    }
+    ceres::Solver::Options so;
+    ConfigureSolver(&so, opt_.max_iterations);
+    auto* ordering = new ceres::ParameterBlockOrdering;  // poses eliminated first
+    for (auto& x : sub_poses) ordering->AddElementToGroup(x.data(), 0);
+    ordering->AddElementToGroup(cam_[c].k.data(), 1);
+    so.linear_solver_ordering.reset(ordering);
+    so.callbacks.push_back(&interrupt_);
+    ceres::Solver::Summary summary;
+    ceres::Solve(so, &problem, &summary);
+    if (interrupt_.interrupted()) throw CalibrationInterrupted();
+    r_.solver_iterations += static_cast<int>(summary.iterations.size());
+  }
+  model.params = cam_[c].k;
+  r_.stage_seconds.emplace_back(in_[c].name + " subset solve", std::chrono::duration<double>(Clock::now() - t_init).count());
+
+  // Every frame with the refined intrinsics.
+  PlanarPoseOptions popt;
+  popt.min_points = opt_.min_corners_per_frame;
+  popt.max_rms_px = opt_.max_pose_rms_px;
+  for (int f : frames) {
+    auto& p = pairs_[c][f];
+    if (auto pose = EstimatePlanarTargetPose(model, Uv(p.obs), Points(p.obs), popt)) {
+      p.pnp_ok = true;
+      p.used = true;
+      p.cam_from_target = pose->cam_from_target;
+    }
+  }
+}
+
+void Calibrator::InitExtrinsics(int c) {
+  std::vector<Rigid3d> candidates;
+  for (int f = 0; f < F_; ++f) {
+    if (pairs_[0][f].pnp_ok && pairs_[c][f].pnp_ok) {
+      candidates.push_back(pairs_[c][f].cam_from_target * pairs_[0][f].cam_from_target.Inverse());
+    }
+  }
+  if (static_cast<int>(candidates.size()) < opt_.min_shared_frames) {
+    r_.problems.push_back(in_[c].name + " shares " + std::to_string(candidates.size()) + " usable frames with " +
+                          in_[0].name + " (expected at least " + std::to_string(opt_.min_shared_frames) + ")");
+    return;
+  }
+  // Medoid rotation (smallest summed angle to the others) over an evenly spread subset;
+  // translation by component-wise median.
+  const std::vector<int> sub = Spread(static_cast<int>(candidates.size()), 200);
+  double best = std::numeric_limits<double>::max();
+  Eigen::Quaterniond q = candidates[sub[0]].rotation;
+  for (int i : sub) {
+    double sum = 0;
+    for (int j : sub) sum += candidates[i].rotation.angularDistance(candidates[j].rotation);
+    if (sum < best) {
+      best = sum;
+      q = candidates[i].rotation;
+    }
+  }
+  Eigen::Vector3d t;
+  for (int k = 0; k < 3; ++k) {
+    std::vector<double> v;
+    for (int i : sub) v.push_back(candidates[i].translation[k]);
+    t[k] = Median(v);
+  }
+  cam_[c].q = {q.x(), q.y(), q.z(), q.w()};
+  cam_[c].t = {t.x(), t.y(), t.z()};
+}
+
+bool Calibrator::SolveJoint(double loss_scale) {
+  ceres::Problem problem;
+  bool any = false;
+  for (int f = 0; f < F_; ++f) {
+    if (!r_.frame_used[f]) continue;
+    for (int c = 0; c < C_; ++c) {
+      const Pair& p = pairs_[c][f];
+      if (!p.used) continue;
+      for (int i : p.obs) {
+        if (!r_.obs_inlier[i]) continue;
+        ceres::LossFunction* loss = loss_scale > 0 ? new ceres::HuberLoss(loss_scale) : nullptr;
+        if (c == 0) {
+          problem.AddResidualBlock(Cost(i), loss, cam_[0].k.data(), poses_[f].data());
+        } else {
+          problem.AddResidualBlock(Cost(i), loss, cam_[c].k.data(), poses_[f].data(), cam_[c].q.data(),
+                                   cam_[c].t.data());
+        }
+        any = true;
+      }
+    }
+  }
+  if (!any) return false;
+  auto* ordering = new ceres::ParameterBlockOrdering;  // poses eliminated first
+  for (int f = 0; f < F_; ++f) {
+    if (problem.HasParameterBlock(poses_[f].data())) ordering->AddElementToGroup(poses_[f].data(), 0);
+  }
+  for (int c = 0; c < C_; ++c) {
+    if (problem.HasParameterBlock(cam_[c].k.data())) ordering->AddElementToGroup(cam_[c].k.data(), 1);
+    if (c > 0 && problem.HasParameterBlock(cam_[c].q.data())) {
+      problem.SetManifold(cam_[c].q.data(), new ceres::EigenQuaternionManifold);
+      ordering->AddElementToGroup(cam_[c].q.data(), 1);
+      ordering->AddElementToGroup(cam_[c].t.data(), 1);
+    }
+  }
+  ceres::Solver::Options so;
+  ConfigureSolver(&so, opt_.max_iterations);
+  so.linear_solver_ordering.reset(ordering);
+  so.callbacks.push_back(&interrupt_);
+  ceres::Solver::Summary summary;
+  ceres::Solve(so, &problem, &summary);
+  if (interrupt_.interrupted()) throw CalibrationInterrupted();
+  r_.solver_iterations += static_cast<int>(summary.iterations.size());
+  if (!summary.IsSolutionUsable()) {
+    r_.problems.push_back("the joint solve failed: " + summary.message);
+    return false;
+  }
+  return true;
+}
+
+void Calibrator::ComputeResiduals() {
+  r_.obs_residual.setConstant(std::numeric_limits<double>::quiet_NaN());
+  for (int f = 0; f < F_; ++f) {
+    if (!r_.frame_used[f]) continue;
+    for (int c = 0; c < C_; ++c) {
+      if (!pairs_[c][f].used) continue;
+      for (int i : pairs_[c][f].obs) {
+        const Eigen::Vector3d& X = points_[r_.obs_corner_id[i]];
+        const Eigen::Vector2d uv = r_.obs_uv.row(i).transpose();
+        double res[2];
+        bool ok;
+        if (c == 0) {
+          ok = TargetReprojectionCost(opt_.model, X, uv)(cam_[0].k.data(), poses_[f].data(), res);
+        } else {
+          ok = RigTargetReprojectionCost(opt_.model, X, uv)(cam_[c].k.data(), poses_[f].data(),
+                                                            cam_[c].q.data(), cam_[c].t.data(), res);
+        }
+        if (ok) r_.obs_residual.row(i) << res[0], res[1];
+      }
+    }
+  }
+}
+
+void Calibrator::OutlierPass() {
+  ComputeResiduals();
+  for (int c = 0; c < C_; ++c) {
+    std::vector<double> norms;
+    for (int f = 0; f < F_; ++f) {
+      if (!r_.frame_used[f] || !pairs_[c][f].used) continue;
+      for (int i : pairs_[c][f].obs) {
+        if (r_.obs_residual.row(i).allFinite()) norms.push_back(r_.obs_residual.row(i).norm());
+      }
+    }
+    if (norms.empty()) continue;
+    // |r| of a 2-D Gaussian residual is Rayleigh: median = sigma * sqrt(2 ln 2).
+    const double sigma = Median(norms) / std::sqrt(2.0 * std::log(2.0));
+    const double threshold = std::max(opt_.outlier_sigmas * sigma, opt_.outlier_min_px);
+    for (int f = 0; f < F_; ++f) {
+      if (!r_.frame_used[f] || !pairs_[c][f].used) continue;
+      for (int i : pairs_[c][f].obs) {
+        const bool finite = r_.obs_residual.row(i).allFinite();
+        r_.obs_inlier[i] = finite && r_.obs_residual.row(i).norm() <= threshold;
+      }
+      if (NumInliers(pairs_[c][f]) < opt_.min_corners_per_frame) pairs_[c][f].used = false;
+    }
+  }
+  for (int f = 0; f < F_; ++f) {
+    bool any = false;
+    for (int c = 0; c < C_; ++c) any = any || pairs_[c][f].used;
+    r_.frame_used[f] = any;
+  }
+}
+
+void Calibrator::Covariance() {
+  const int G = kNumCameraParams * C_ + 6 * (C_ - 1);
+  auto ext_index = [&](int c) { return kNumCameraParams * C_ + 6 * (c - 1); };
+  Eigen::MatrixXd U = Eigen::MatrixXd::Zero(G, G);
+  double ssr = 0.0;
+  long long num_res = 0;
+  int num_frames = 0;
+  std::vector<Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> q_plus(C_);
+  ceres::EigenQuaternionManifold manifold;
+  for (int c = 1; c < C_; ++c) manifold.PlusJacobian(cam_[c].q.data(), q_plus[c].data());
+
+  for (int f = 0; f < F_; ++f) {
+    if (!r_.frame_used[f]) continue;
+    Eigen::Matrix<double, 6, 6> V = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::MatrixXd W = Eigen::MatrixXd::Zero(G, 6);
+    bool any = false;
+    for (int c = 0; c < C_; ++c) {
+      if (!pairs_[c][f].used) continue;
+      for (int i : pairs_[c][f].obs) {
+        if (!r_.obs_inlier[i]) continue;
+        std::unique_ptr<ceres::CostFunction> cost(Cost(i));
+        double res[2];
+        Eigen::Matrix<double, 2, 8, Eigen::RowMajor> Jk;
+        Eigen::Matrix<double, 2, 6, Eigen::RowMajor> Jp;
+        Eigen::Matrix<double, 2, 4, Eigen::RowMajor> Jq;
+        Eigen::Matrix<double, 2, 3, Eigen::RowMajor> Jt;
+        bool ok;
+        if (c == 0) {
+          const double* params[] = {cam_[0].k.data(), poses_[f].data()};
+          double* jac[] = {Jk.data(), Jp.data()};
+          ok = cost->Evaluate(params, res, jac);
+        } else {
+          const double* params[] = {cam_[c].k.data(), poses_[f].data(), cam_[c].q.data(), cam_[c].t.data()};
+          double* jac[] = {Jk.data(), Jp.data(), Jq.data(), Jt.data()};
+          ok = cost->Evaluate(params, res, jac);
+        }
+        if (!ok) continue;
+        // Global part of this residual's Jacobian: [K_c | rot_c | trans_c].
+        Eigen::Matrix<double, 2, Eigen::Dynamic> Jg = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, G);
+        Jg.middleCols<8>(kNumCameraParams * c) = Jk;
+        if (c > 0) {
+          Jg.middleCols<3>(ext_index(c)) = Jq * q_plus[c];
+          Jg.middleCols<3>(ext_index(c) + 3) = Jt;
+        }
+        // Only the touched columns are non-zero; update just those blocks.
+        std::vector<int> cols;
+        for (int k = 0; k < 8; ++k) cols.push_back(kNumCameraParams * c + k);
+        if (c > 0)
+          for (int k = 0; k < 6; ++k) cols.push_back(ext_index(c) + k);
+        for (int a : cols) {
+          for (int b : cols) U(a, b) += Jg.col(a).dot(Jg.col(b));
+          W.row(a) += Jg.col(a).transpose() * Jp;
+        }
+        V += Jp.transpose() * Jp;
+        ssr += res[0] * res[0] + res[1] * res[1];
+        num_res += 2;
+        any = true;
+      }
+    }
+    if (!any) continue;
+    ++num_frames;
+    const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(V);
+    U -= W * ldlt.solve(W.transpose());
+  }
+  const long long dof = num_res - G - 6LL * num_frames;
+  if (dof <= 0) {
+    r_.problems.push_back("fewer residuals than unknowns: the calibration is not determined");
+    r_.covariance = Eigen::MatrixXd::Constant(G, G, std::numeric_limits<double>::quiet_NaN());
+    return;
+  }
+  const double sigma2 = ssr / static_cast<double>(dof);
+  r_.residual_sigma_px = std::sqrt(sigma2);
+  const Eigen::VectorXd d = U.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+  const Eigen::MatrixXd scaled = d.asDiagonal() * U * d.asDiagonal();
+  const Eigen::VectorXd ev = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(scaled).eigenvalues();
+  r_.scaled_rcond = ev(ev.size() - 1) > 0 ? std::max(ev(0), 0.0) / ev(ev.size() - 1) : 0.0;
+  if (!(r_.scaled_rcond >= opt_.min_scaled_rcond)) {
+    std::ostringstream s;
+    s << "near-singular covariance (scaled reciprocal condition " << r_.scaled_rcond << " < "
+      << opt_.min_scaled_rcond << "): the views do not determine all parameters";
+    r_.problems.push_back(s.str());
+  }
+  // Invert in the scaled space (better conditioned), then unscale.
+  const Eigen::MatrixXd inv_scaled = scaled.ldlt().solve(Eigen::MatrixXd::Identity(G, G));
+  r_.covariance = sigma2 * (d.asDiagonal() * inv_scaled * d.asDiagonal());
+}
+
+void Calibrator::Stats() {
+  r_.stats.assign(C_, {});
+  for (int c = 0; c < C_; ++c) {
+    auto& s = r_.stats[c];
+    double sum_sq = 0.0;
+    const int g = opt_.coverage_grid;
+    std::vector<char> cells(g * g, 0);
+    for (int f = 0; f < F_; ++f) {
+      const Pair& p = pairs_[c][f];
+      if (p.obs.empty()) continue;
+      const bool used = r_.frame_used[f] && p.used;
+      if (used) ++s.frames_used; else ++s.frames_rejected;
+      for (int i : p.obs) {
+        if (used && r_.obs_inlier[i] && r_.obs_residual.row(i).allFinite()) {
+          ++s.corners_used;
+          sum_sq += r_.obs_residual.row(i).squaredNorm();
+          const int cx = std::clamp(static_cast<int>(r_.obs_uv(i, 0) / in_[c].width * g), 0, g - 1);
+          const int cy = std::clamp(static_cast<int>(r_.obs_uv(i, 1) / in_[c].height * g), 0, g - 1);
+          cells[cy * g + cx] = 1;
+        } else {
+          ++s.corners_rejected;
+        }
+      }
+    }
+    s.reprojection_rms_px = s.corners_used > 0 ? std::sqrt(sum_sq / s.corners_used) : 0.0;
+    s.coverage = static_cast<double>(std::count(cells.begin(), cells.end(), 1)) / (g * g);
+    for (int k = 0; k < kNumCameraParams; ++k) {
+      s.intrinsics_std[k] = r_.covariance.rows() > 0
+                                ? std::sqrt(std::max(0.0, r_.covariance(kNumCameraParams * c + k, kNumCameraParams * c + k)))
+                                : std::numeric_limits<double>::quiet_NaN();
+    }
+    const std::string& name = in_[c].name;
+    if (s.frames_used < opt_.min_frames) {
+      r_.problems.push_back(name + ": " + std::to_string(s.frames_used) + " frames used (expected at least " +
+                            std::to_string(opt_.min_frames) + ")");
+    }
+    if (s.coverage < opt_.min_coverage) {
+      std::ostringstream m;
+      m << name << ": poor coverage of the image: corners in " << std::round(100 * s.coverage) << "% of a "
+        << g << "x" << g << " grid (expected at least " << std::round(100 * opt_.min_coverage) << "%)";
+      r_.problems.push_back(m.str());
+    }
+    const double rel = s.intrinsics_std[0] / cam_[c].k[0];
+    if (!(rel <= opt_.max_relative_focal_std)) {
+      std::ostringstream m;
+      m << name << ": focal length uncertain (std(fu)/fu = " << rel << ", expected at most "
+        << opt_.max_relative_focal_std << ")";
+      r_.problems.push_back(m.str());
+    }
+  }
+  r_.rotation_std.assign(C_, Eigen::Vector3d::Zero());
+  r_.translation_std.assign(C_, Eigen::Vector3d::Zero());
+  for (int c = 1; c < C_ && r_.covariance.rows() > 0; ++c) {
+    const int e = kNumCameraParams * C_ + 6 * (c - 1);
+    for (int k = 0; k < 3; ++k) {
+      r_.rotation_std[c][k] = std::sqrt(std::max(0.0, r_.covariance(e + k, e + k)));
+      r_.translation_std[c][k] = std::sqrt(std::max(0.0, r_.covariance(e + 3 + k, e + 3 + k)));
+    }
+  }
+}
+
+CameraCalibrationResult Calibrator::Run() {
+  const auto start = Clock::now();
+  opt_.Check();
+  Index();
+  for (const auto& c : in_) r_.names.push_back(c.name);
+  cam_.assign(C_, CamParams());
+  poses_.assign(F_, {});
+  r_.frame_used.assign(F_, false);
+  auto finish = [&]() {
+    r_.cameras.clear();
+    for (int c = 0; c < C_; ++c) {
+      CameraModel m;
+      m.type = opt_.model;
+      m.width = in_[c].width;
+      m.height = in_[c].height;
+      m.params = cam_[c].k;
+      r_.cameras.push_back(m);
+    }
+    r_.cam_from_cam0.clear();
+    for (int c = 0; c < C_; ++c) {
+      r_.cam_from_cam0.emplace_back(
+          Eigen::Quaterniond(cam_[c].q[3], cam_[c].q[0], cam_[c].q[1], cam_[c].q[2]),
+          Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
+    }
+    r_.cam0_from_target.clear();
+    for (int f = 0; f < F_; ++f) r_.cam0_from_target.push_back(FromPose6(poses_[f].data()));
+    if (r_.stats.empty()) r_.stats.assign(C_, {});
+    if (r_.rotation_std.empty()) r_.rotation_std.assign(C_, Eigen::Vector3d::Constant(NAN));
+    if (r_.translation_std.empty()) r_.translation_std.assign(C_, Eigen::Vector3d::Constant(NAN));
+    r_.solve_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    return std::move(r_);
+  };
+
+  auto lap = start;
+  auto stage = [&](const char* name) {
+    const auto now = Clock::now();
+    r_.stage_seconds.emplace_back(name, std::chrono::duration<double>(now - lap).count());
+    lap = now;
+  };
+  stage("index");
+  for (int c = 0; c < C_; ++c) InitCamera(c);
+  stage("per-camera initialisation");
+  if (!r_.problems.empty()) return finish();
+  for (int c = 1; c < C_; ++c) InitExtrinsics(c);
+  if (!r_.problems.empty()) return finish();
+
+  // Target pose of each frame in cam0: from cam0's PnP when it saw the frame, else through
+  // the first camera that did.
+  for (int f = 0; f < F_; ++f) {
+    for (int c = 0; c < C_; ++c) {
+      if (!pairs_[c][f].pnp_ok) continue;
+      const Rigid3d cam_from_cam0(Eigen::Quaterniond(cam_[c].q[3], cam_[c].q[0], cam_[c].q[1], cam_[c].q[2]),
+                                  Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
+      ToPose6(cam_from_cam0.Inverse() * pairs_[c][f].cam_from_target, poses_[f].data());
+      r_.frame_used[f] = true;
+      break;
+    }
+  }
+  stage("extrinsics initialisation");
+  if (!SolveJoint(opt_.huber_px)) return finish();
+  stage("robust joint solve");
+  OutlierPass();
+  if (!SolveJoint(0.0)) return finish();
+  stage("least-squares joint solve");
+  ComputeResiduals();
+  Covariance();
+  Stats();
+  stage("covariance and statistics");
+  return finish();
+}
+
+}  // namespace
+
+CameraCalibrationResult CalibrateCameras(const std::vector<CameraObservations>& cameras,
+                                         const std::vector<Eigen::Vector3d>& target_points,
+                                         const CameraCalibrationOptions& options) {
+  return Calibrator(cameras, target_points, options).Run();
+}
+
+}  // namespace eurocalib

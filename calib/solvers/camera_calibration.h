@@ -1,0 +1,138 @@
+// Joint calibration of the intrinsics of every camera of a rig and of the camera-to-cam0
+// transforms, from corners of a planar target (issue 5, `eurocalib calibrate-cameras`).
+//
+// Unknowns: intrinsics K_c of every camera (CameraModel layout, 8 numbers), cam_from_cam0_c for
+// c >= 1, and one target pose cam0_from_target_f per frame f (frames are matched across cameras
+// by identical timestamps; a frame seen by camera c only is still a frame of the joint problem,
+// so it informs K_c). Residuals (calib/camera/reprojection_cost.h):
+//   r_{c,f,j} = pi(K_c, cam_from_cam0_c * cam0_from_target_f * X_j) - uv_{c,f,j}      [px]
+//
+// Pipeline, needing no user guess:
+//  1. Focal lengths from the homographies of the target views (Zhang 2000 with the principal point
+//     at the image centre and zero skew, as OpenCV's initIntrinsicParams2D): for H ~ K [r1 r2 t],
+//     r1.r2 = 0 and |r1| = |r2| are linear in (1/fu^2, 1/fv^2); partial views are fine. When the
+//     views are too close to fronto-parallel for that, a sweep over focal lengths picks the one
+//     with the smallest median PnP residual.
+//  2. Per camera: PnP (calib/solvers/pose_init.h) on a subset of frames, then intrinsics + poses
+//     by Ceres with a Huber loss; then PnP of every frame with the refined intrinsics.
+//  3. cam_from_cam0 from the frames both cameras saw (the medoid of the per-frame estimates).
+//  4. The joint problem with a Huber loss; an outlier pass drops corners whose residual norm
+//     exceeds outlier_sigmas robust standard deviations (MAD) and frames left with too few
+//     corners; then the joint problem again with a plain squared loss on the inliers, so that
+//     the covariance below is that of the least-squares estimate.
+//  5. Covariance of the intrinsics and extrinsics: sigma^2 (J^T J)^-1 with the target poses
+//     eliminated by the Schur complement (S = U - sum_f W_f V_f^-1 W_f^T), sigma^2 the residual
+//     variance SSR / (2N - P). Extrinsic rotations use ceres::EigenQuaternionManifold, so their
+//     tangent is a rotation vector applied on the left (R = exp(delta) R0): rad, in camera c.
+//  6. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
+//     diagonal) or too large a relative focal-length uncertainty are listed in `problems`.
+//
+// Deterministic: every Ceres solve runs on one thread and every loop has a fixed order, so the
+// result does not depend on the machine's thread count.
+#pragma once
+
+#include <array>
+#include <functional>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "calib/camera/camera_model.h"
+#include "calib/core/rigid3d.h"
+#include "calib/core/time.h"
+#include "calib/io/csv.h"
+
+namespace eurocalib {
+
+struct CameraCalibrationOptions {
+  CameraModelType model = CameraModelType::kPinholeRadtan;
+  int min_corners_per_frame = 8;     // frames with fewer corners (after outliers) are not used
+  int min_frames = 5;                // per camera; fewer -> a problem is reported
+  int min_shared_frames = 3;         // frames seen by cam0 and camera c, for cam_from_cam0
+  int max_init_frames = 150;         // frames (evenly spread) used for the per-camera stage 2
+  double huber_px = 1.0;             // Huber loss scale of the robust solves, px
+  double outlier_sigmas = 5.0;       // outlier when |r| > outlier_sigmas * 1.4826 * MAD(|r|)...
+  double outlier_min_px = 1.0;       // ...and |r| > this, px (keeps clean data untouched)
+  double max_pose_rms_px = 20.0;     // PnP of a frame with a larger RMS drops the frame, px
+  int coverage_grid = 10;            // coverage = occupied cells of a grid x grid image partition
+  double min_coverage = 0.3;         // fraction of cells with an inlier corner; less -> problem
+  double min_scaled_rcond = 1e-12;   // min/max eigenvalue of the unit-diagonal S; less -> problem
+  double max_relative_focal_std = 0.02;  // std(fu)/fu above this -> problem
+  int max_iterations = 100;          // per Ceres solve
+  // Polled once per solver iteration; returning true stops the calibration, which then throws
+  // CalibrationInterrupted (the Python binding uses it for Ctrl-C).
+  std::function<bool()> interrupt;
+  void Check() const;                // throws std::invalid_argument
+};
+
+struct CalibrationInterrupted : std::runtime_error {
+  CalibrationInterrupted() : std::runtime_error("camera calibration interrupted") {}
+};
+
+// One camera's observations: corners of the target, one row per corner (io::Detections layout).
+struct CameraObservations {
+  std::string name;              // "cam0", ...
+  int width = 0;                 // px
+  int height = 0;                // px
+  io::Detections detections;     // t_ns, corner_id, uv
+};
+
+struct CameraCalibrationStats {
+  double reprojection_rms_px = 0.0;  // over inlier corners, sqrt(mean |r|^2)
+  int frames_used = 0;
+  int frames_rejected = 0;           // frames with corners that the solve could not use
+  int corners_used = 0;
+  int corners_rejected = 0;          // outliers plus corners of rejected frames
+  double coverage = 0.0;             // fraction of grid cells holding an inlier corner
+  std::array<double, kNumCameraParams> intrinsics_std{};  // fu fv cu cv d0..d3
+};
+
+struct CameraCalibrationResult {
+  std::vector<std::string> names;
+  std::vector<CameraModel> cameras;
+  std::vector<Rigid3d> cam_from_cam0;        // [0] is identity
+  std::vector<Eigen::Vector3d> rotation_std;     // per camera, rad (left perturbation, camera c)
+  std::vector<Eigen::Vector3d> translation_std;  // per camera, m
+  std::vector<CameraCalibrationStats> stats;
+  // Covariance of [K_0 (8), ..., K_{C-1} (8), (rot 3, trans 3) for c = 1..C-1].
+  Eigen::MatrixXd covariance;
+  double scaled_rcond = 0.0;                 // degeneracy measure of S (see options)
+  double residual_sigma_px = 0.0;            // sqrt(SSR / (2N - P)) per residual component
+
+  // Frames of the joint problem (sorted by time) and their target poses.
+  std::vector<TimestampNs> frame_t_ns;
+  std::vector<Rigid3d> cam0_from_target;     // per frame (meaningless for unused frames)
+  std::vector<bool> frame_used;
+
+  // Every input corner, in input order per camera concatenated over cameras.
+  std::vector<int> obs_camera;
+  std::vector<TimestampNs> obs_t_ns;
+  std::vector<int> obs_corner_id;
+  Eigen::MatrixX2d obs_uv;
+  Eigen::MatrixX2d obs_residual;             // predicted - observed, px; NaN when not evaluated
+  std::vector<bool> obs_inlier;
+
+  int solver_iterations = 0;                 // summed over the Ceres solves
+  double solve_seconds = 0.0;
+  std::vector<std::pair<std::string, double>> stage_seconds;  // wall time of each stage
+  std::vector<std::string> problems;         // degeneracy findings; empty when usable
+  bool IsUsable() const { return problems.empty(); }
+  std::string BriefReport() const;
+};
+
+// target_points[id] is corner id's point in the target frame (z = 0). Throws
+// std::invalid_argument for malformed input (unknown corner ids, no cameras, a camera without
+// size). A calibration that ran but cannot be trusted comes back with `problems` filled.
+CameraCalibrationResult CalibrateCameras(const std::vector<CameraObservations>& cameras,
+                                         const std::vector<Eigen::Vector3d>& target_points,
+                                         const CameraCalibrationOptions& options);
+
+// Focal lengths (fu, fv) from target homographies with the principal point at (cu, cv) and zero
+// skew (stage 1 above). Returns false when the views do not determine them.
+bool FocalFromHomographies(const std::vector<Eigen::Matrix3d>& homographies, double cu, double cv,
+                           double* fu, double* fv);
+
+}  // namespace eurocalib

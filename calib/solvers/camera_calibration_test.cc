@@ -1,0 +1,256 @@
+// Camera calibration on synthetic corners: truth -> noise -> solve -> compare.
+#include "calib/solvers/camera_calibration.h"
+
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "calib/solvers/pose_init.h"
+
+namespace eurocalib {
+namespace {
+
+// Kalibr AprilGrid geometry (calib/io/target_yaml.h), written out here so this test does not
+// depend on the io module.
+std::vector<Eigen::Vector3d> AprilGridPoints(int tag_cols, int tag_rows, double size, double spacing) {
+  std::vector<Eigen::Vector3d> pts;
+  for (int r = 0; r < 2 * tag_rows; ++r) {
+    for (int c = 0; c < 2 * tag_cols; ++c) {
+      pts.emplace_back((c / 2) * (1 + spacing) * size + (c % 2) * size,
+                       (r / 2) * (1 + spacing) * size + (r % 2) * size, 0.0);
+    }
+  }
+  return pts;
+}
+
+CameraModel TrueCamera(CameraModelType type, int which) {
+  CameraModel m;
+  m.type = type;
+  m.width = 752;
+  m.height = 480;
+  if (type == CameraModelType::kPinholeRadtan) {
+    m.params = which == 0 ? std::array<double, 8>{458.654, 457.296, 367.215, 248.375, -0.28340811, 0.07395907,
+                                                 0.00019359, 1.76187114e-05}
+                          : std::array<double, 8>{457.587, 456.134, 379.999, 255.238, -0.28368365, 0.07451284,
+                                                 -0.00010473, -3.55590700e-05};
+  } else {
+    m.params = which == 0 ? std::array<double, 8>{350.0, 351.0, 370.0, 245.0, -0.01, 0.02, -0.01, 0.002}
+                          : std::array<double, 8>{352.0, 350.5, 380.0, 250.0, -0.012, 0.018, -0.008, 0.001};
+  }
+  return m;
+}
+
+Rigid3d TrueCam1FromCam0() {
+  return Rigid3d(Eigen::Quaterniond(Eigen::AngleAxisd(0.012, Eigen::Vector3d(0.3, -0.8, 0.5).normalized())),
+                 Eigen::Vector3d(-0.110, 0.0004, -0.0008));
+}
+
+struct Synthetic {
+  std::vector<CameraModel> cameras;
+  Rigid3d cam1_from_cam0;
+  std::vector<Eigen::Vector3d> points;
+  std::vector<CameraObservations> obs;
+};
+
+// Views of the target from 0.7-2.2 m, tilted up to ~40 degrees, spread over the field of view;
+// corners outside the image are dropped (partial views), Gaussian pixel noise of sigma_px.
+Synthetic MakeSynthetic(CameraModelType type, int num_frames, double sigma_px, unsigned seed,
+                        double outlier_fraction = 0.0) {
+  Synthetic s;
+  s.cameras = {TrueCamera(type, 0), TrueCamera(type, 1)};
+  s.cam1_from_cam0 = TrueCam1FromCam0();
+  s.points = AprilGridPoints(6, 6, 0.088, 0.3);
+  const Eigen::Vector3d centre = 0.5 * (s.points.front() + s.points.back());
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> uni(-1, 1);
+  std::normal_distribution<double> noise(0, sigma_px);
+  std::uniform_real_distribution<double> u01(0, 1);
+  for (int c = 0; c < 2; ++c) {
+    s.obs.push_back({"cam" + std::to_string(c), 752, 480, {}});
+  }
+  std::vector<std::vector<TimestampNs>> t(2);
+  std::vector<std::vector<int>> ids(2);
+  std::vector<std::vector<Eigen::Vector2d>> uvs(2);
+  for (int f = 0; f < num_frames; ++f) {
+    const double d = 0.7 + 1.5 * u01(rng);
+    const Eigen::Vector3d at(0.7 * d * uni(rng), 0.45 * d * uni(rng), d);
+    const Eigen::Matrix3d R =
+        (Eigen::AngleAxisd(0.7 * uni(rng), Eigen::Vector3d::UnitX()) *
+         Eigen::AngleAxisd(0.7 * uni(rng), Eigen::Vector3d::UnitY()) *
+         Eigen::AngleAxisd(M_PI * uni(rng), Eigen::Vector3d::UnitZ()) *
+         Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()))
+            .toRotationMatrix();
+    const Rigid3d cam0_from_target(Eigen::Quaterniond(R), at - R * centre);
+    const TimestampNs stamp = 1'000'000'000LL + f * 50'000'000LL;
+    for (int c = 0; c < 2; ++c) {
+      const Rigid3d cam_from_target = c == 0 ? cam0_from_target : s.cam1_from_cam0 * cam0_from_target;
+      std::vector<int> fid;
+      std::vector<Eigen::Vector2d> fuv;
+      for (size_t j = 0; j < s.points.size(); ++j) {
+        Eigen::Vector2d uv;
+        if (!s.cameras[c].Project(cam_from_target * s.points[j], &uv)) continue;
+        if (uv.x() < 0 || uv.y() < 0 || uv.x() > 751 || uv.y() > 479) continue;
+        uv += Eigen::Vector2d(noise(rng), noise(rng));
+        if (u01(rng) < outlier_fraction) uv += Eigen::Vector2d(15 + 10 * u01(rng), -12);
+        fid.push_back(static_cast<int>(j));
+        fuv.push_back(uv);
+      }
+      if (fid.size() < 12) continue;
+      for (size_t j = 0; j < fid.size(); ++j) {
+        t[c].push_back(stamp);
+        ids[c].push_back(fid[j]);
+        uvs[c].push_back(fuv[j]);
+      }
+    }
+  }
+  for (int c = 0; c < 2; ++c) {
+    auto& d = s.obs[c].detections;
+    d.t_ns = t[c];
+    d.corner_id = ids[c];
+    d.uv.resize(uvs[c].size(), 2);
+    for (size_t i = 0; i < uvs[c].size(); ++i) d.uv.row(i) = uvs[c][i].transpose();
+  }
+  return s;
+}
+
+// Largest |pi_est(ray) - uv| over the rays of the true model through the observed corners.
+double MaxProjectionDifference(const CameraModel& truth, const CameraModel& est, const Eigen::MatrixX2d& uv) {
+  double worst = 0;
+  for (int i = 0; i < uv.rows(); ++i) {
+    Eigen::Vector3d ray;
+    if (!truth.Unproject(uv.row(i).transpose(), &ray)) continue;
+    Eigen::Vector2d a, b;
+    truth.Project(ray, &a);
+    est.Project(ray, &b);
+    worst = std::max(worst, (a - b).norm());
+  }
+  return worst;
+}
+
+void ExpectRecovered(const Synthetic& s, const CameraCalibrationResult& r, double max_sigmas,
+                     double max_projection_px = 0.1) {
+  ASSERT_TRUE(r.IsUsable()) << r.BriefReport();
+  for (int c = 0; c < 2; ++c) {
+    for (int k = 0; k < 8; ++k) {
+      const double err = r.cameras[c].params[k] - s.cameras[c].params[k];
+      EXPECT_LT(std::abs(err), max_sigmas * r.stats[c].intrinsics_std[k])
+          << "cam" << c << " param " << k << " err " << err << " std " << r.stats[c].intrinsics_std[k];
+    }
+    EXPECT_LT(MaxProjectionDifference(s.cameras[c], r.cameras[c], s.obs[c].detections.uv), max_projection_px);
+  }
+  // The reported extrinsic uncertainty is honest: errors within max_sigmas of it per axis.
+  const Eigen::Vector3d t_err = r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation;
+  const Eigen::AngleAxisd r_err(r.cam_from_cam0[1].rotation * s.cam1_from_cam0.rotation.inverse());
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_LT(std::abs(t_err[k]), max_sigmas * r.translation_std[1][k]) << "translation axis " << k;
+    EXPECT_LT(std::abs(r_err.angle() * r_err.axis()[k]), max_sigmas * r.rotation_std[1][k]) << "rotation axis " << k;
+  }
+  EXPECT_LT(RotationDifferenceDeg(r.cam_from_cam0[1], s.cam1_from_cam0), /*max_deg=*/0.01);
+  EXPECT_LT((r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation).norm(), /*max_m=*/1e-4);
+}
+
+TEST(CameraCalibration, RecoversRadtanStereoRig) {
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 150, 0.1, 1);
+  CameraCalibrationOptions options;
+  const auto r = CalibrateCameras(s.obs, s.points, options);
+  ExpectRecovered(s, r, /*max_sigmas=*/4.0);
+  for (int c = 0; c < 2; ++c) {
+    EXPECT_NEAR(r.stats[c].reprojection_rms_px, 0.1 * std::sqrt(2.0), 0.01) << "sigma 0.1 px per axis";
+    EXPECT_EQ(r.stats[c].corners_rejected, 0) << "clean data keeps every corner";
+  }
+  EXPECT_NEAR(r.residual_sigma_px, 0.1, 0.01);
+}
+
+TEST(CameraCalibration, RecoversEquidistantStereoRig) {
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeEqui, 150, 0.1, 2);
+  CameraCalibrationOptions options;
+  options.model = CameraModelType::kPinholeEqui;
+  ExpectRecovered(s, CalibrateCameras(s.obs, s.points, options), /*max_sigmas=*/4.0);
+}
+
+TEST(CameraCalibration, RejectsGrossOutliers) {
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 150, 0.1, 3, /*outlier_fraction=*/0.01);
+  const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+  ExpectRecovered(s, r, /*max_sigmas=*/4.0, /*max_projection_px=*/0.2);
+  // Every displaced corner (>= 15 px) must be flagged.
+  for (size_t i = 0; i < r.obs_inlier.size(); ++i) {
+    if (r.obs_inlier[i]) EXPECT_LT(r.obs_residual.row(i).norm(), 3.0);
+  }
+  EXPECT_GT(r.stats[0].corners_rejected + r.stats[1].corners_rejected, 0);
+}
+
+TEST(CameraCalibration, IsDeterministic) {
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 30, 0.3, 4);
+  const auto a = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+  const auto b = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+  for (int c = 0; c < 2; ++c) EXPECT_EQ(a.cameras[c].params, b.cameras[c].params);
+  EXPECT_EQ(a.covariance, b.covariance);
+}
+
+TEST(CameraCalibration, TooFewFramesIsReported) {
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 2, 0.3, 5);
+  const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+  EXPECT_FALSE(r.IsUsable());
+}
+
+TEST(CameraCalibration, PoorCoverageIsReported) {
+  // Only corners in the left fifth of cam0 and cam1.
+  Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 80, 0.3, 6);
+  for (auto& cam : s.obs) {
+    io::Detections kept;
+    std::vector<Eigen::Vector2d> uv;
+    for (size_t i = 0; i < cam.detections.t_ns.size(); ++i) {
+      if (cam.detections.uv(i, 0) > 150) continue;
+      kept.t_ns.push_back(cam.detections.t_ns[i]);
+      kept.corner_id.push_back(cam.detections.corner_id[i]);
+      uv.push_back(cam.detections.uv.row(i).transpose());
+    }
+    kept.uv.resize(uv.size(), 2);
+    for (size_t i = 0; i < uv.size(); ++i) kept.uv.row(i) = uv[i].transpose();
+    cam.detections = kept;
+  }
+  const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+  ASSERT_FALSE(r.IsUsable());
+  bool coverage = false;
+  for (const auto& p : r.problems) coverage = coverage || p.find("coverage") != std::string::npos;
+  EXPECT_TRUE(coverage) << r.BriefReport();
+}
+
+TEST(CameraCalibration, UnknownCornerIdThrows) {
+  Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 5, 0.3, 7);
+  s.obs[0].detections.corner_id[3] = 999;
+  EXPECT_THROW(CalibrateCameras(s.obs, s.points, CameraCalibrationOptions()), std::invalid_argument);
+}
+
+TEST(FocalFromHomographies, ExactOnNoiseFreeViews) {
+  CameraModel pin = TrueCamera(CameraModelType::kPinholeRadtan, 0);
+  pin.params = {460.0, 455.0, 375.5, 239.5, 0, 0, 0, 0};
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 10, 0.0, 8);
+  // Re-project the same ids with a distortion-free camera, from fresh poses.
+  std::vector<Eigen::Matrix3d> Hs;
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> uni(-1, 1);
+  for (int f = 0; f < 8; ++f) {
+    const Eigen::Matrix3d R = (Eigen::AngleAxisd(0.5 * uni(rng), Eigen::Vector3d::UnitX()) *
+                               Eigen::AngleAxisd(0.5 * uni(rng), Eigen::Vector3d::UnitY()) *
+                               Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()))
+                                  .toRotationMatrix();
+    const Rigid3d T(Eigen::Quaterniond(R), Eigen::Vector3d(-0.3, 0.3, 1.2));
+    std::vector<Eigen::Vector2d> uv;
+    for (const auto& X : s.points) {
+      Eigen::Vector2d p;
+      ASSERT_TRUE(pin.Project(T * X, &p));
+      uv.push_back(p);
+    }
+    auto H = EstimateTargetHomography(uv, s.points);
+    ASSERT_TRUE(H.has_value());
+    Hs.push_back(*H);
+  }
+  double fu, fv;
+  ASSERT_TRUE(FocalFromHomographies(Hs, 375.5, 239.5, &fu, &fv));
+  EXPECT_NEAR(fu, 460.0, /*px=*/0.05);
+  EXPECT_NEAR(fv, 455.0, /*px=*/0.05);
+}
+
+}  // namespace
+}  // namespace eurocalib

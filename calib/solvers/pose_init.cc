@@ -1,0 +1,146 @@
+#include "calib/solvers/pose_init.h"
+
+#include <cmath>
+#include <stdexcept>
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
+
+#include <Eigen/Dense>
+
+#include "calib/camera/reprojection_cost.h"
+
+namespace eurocalib {
+
+void PlanarPoseOptions::Check() const {
+  if (min_points < 4) throw std::invalid_argument("PlanarPoseOptions.min_points must be >= 4");
+  if (!(max_rms_px > 0)) throw std::invalid_argument("PlanarPoseOptions.max_rms_px must be > 0");
+}
+
+namespace {
+
+// True when the points span the plane: the smaller singular value of the centred (X, Y)
+// cloud is not negligible against the larger one.
+bool SpansPlane(const std::vector<Eigen::Vector3d>& points) {
+  if (points.size() < 3) return false;
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  for (const auto& p : points) mean += p.head<2>();
+  mean /= static_cast<double>(points.size());
+  Eigen::Matrix2d scatter = Eigen::Matrix2d::Zero();
+  for (const auto& p : points) {
+    const Eigen::Vector2d d = p.head<2>() - mean;
+    scatter += d * d.transpose();
+  }
+  const Eigen::Vector2d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(scatter).eigenvalues();
+  return ev(1) > 0 && ev(0) > 1e-6 * ev(1);
+}
+
+}  // namespace
+
+std::optional<PlanarPose> EstimatePlanarTargetPose(const CameraModel& camera,
+                                                   const std::vector<Eigen::Vector2d>& uv,
+                                                   const std::vector<Eigen::Vector3d>& points_in_target,
+                                                   const PlanarPoseOptions& options) {
+  options.Check();
+  if (uv.size() != points_in_target.size()) {
+    throw std::invalid_argument("EstimatePlanarTargetPose: uv and points_in_target differ in size");
+  }
+  std::vector<cv::Point3d> object;
+  std::vector<cv::Point2d> rays;
+  std::vector<Eigen::Vector3d> used_points;
+  std::vector<Eigen::Vector2d> used_uv;
+  for (size_t i = 0; i < uv.size(); ++i) {
+    if (std::abs(points_in_target[i].z()) > 1e-9) {
+      throw std::invalid_argument("EstimatePlanarTargetPose: target points must have z = 0");
+    }
+    Eigen::Vector3d ray;
+    if (!camera.Unproject(uv[i], &ray)) continue;
+    object.emplace_back(points_in_target[i].x(), points_in_target[i].y(), 0.0);
+    rays.emplace_back(ray.x(), ray.y());
+    used_points.push_back(points_in_target[i]);
+    used_uv.push_back(uv[i]);
+  }
+  if (static_cast<int>(object.size()) < options.min_points || !SpansPlane(used_points)) {
+    return std::nullopt;
+  }
+
+  cv::Mat rvec, tvec;
+  try {
+    if (!cv::solvePnP(object, rays, cv::Mat::eye(3, 3, CV_64F), cv::noArray(), rvec, tvec, false,
+                      cv::SOLVEPNP_IPPE)) {
+      return std::nullopt;
+    }
+  } catch (const cv::Exception&) {
+    return std::nullopt;
+  }
+  // pose = [angle-axis, translation] of cam_from_target, the TargetReprojectionCost layout.
+  double pose[6];
+  for (int k = 0; k < 3; ++k) {
+    pose[k] = rvec.at<double>(k);
+    pose[3 + k] = tvec.at<double>(k);
+  }
+  if (!(pose[5] > 0) || !std::isfinite(pose[0] + pose[1] + pose[2] + pose[5])) return std::nullopt;
+
+  std::array<double, kNumCameraParams> intrinsics = camera.params;
+  if (options.refine) {
+    ceres::Problem problem;
+    for (size_t i = 0; i < used_uv.size(); ++i) {
+      problem.AddResidualBlock(TargetReprojectionCost::Create(camera.type, used_points[i], used_uv[i]),
+                               nullptr, intrinsics.data(), pose);
+    }
+    problem.SetParameterBlockConstant(intrinsics.data());
+    ceres::Solver::Options solver_options;
+    solver_options.linear_solver_type = ceres::DENSE_QR;
+    solver_options.max_num_iterations = 20;
+    solver_options.num_threads = 1;
+    solver_options.logging_type = ceres::SILENT;
+    ceres::Solver::Summary summary;
+    ceres::Solve(solver_options, &problem, &summary);
+    if (!summary.IsSolutionUsable()) return std::nullopt;
+  }
+
+  PlanarPose out;
+  double sum_sq = 0.0;
+  for (size_t i = 0; i < used_uv.size(); ++i) {
+    double residual[2];
+    const TargetReprojectionCost cost(camera.type, used_points[i], used_uv[i]);
+    if (!cost(intrinsics.data(), pose, residual)) return std::nullopt;  // a point behind the camera
+    sum_sq += residual[0] * residual[0] + residual[1] * residual[1];
+  }
+  out.num_points = static_cast<int>(used_uv.size());
+  out.rms_px = std::sqrt(sum_sq / out.num_points);
+  if (!(out.rms_px <= options.max_rms_px)) return std::nullopt;
+  Eigen::Matrix3d rotation;
+  ceres::AngleAxisToRotationMatrix(pose, ceres::ColumnMajorAdapter3x3(rotation.data()));
+  out.cam_from_target = Rigid3d(Eigen::Quaterniond(rotation), Eigen::Vector3d(pose[3], pose[4], pose[5]));
+  return out;
+}
+
+std::optional<Eigen::Matrix3d> EstimateTargetHomography(
+    const std::vector<Eigen::Vector2d>& uv, const std::vector<Eigen::Vector3d>& points_in_target) {
+  if (uv.size() != points_in_target.size()) {
+    throw std::invalid_argument("EstimateTargetHomography: uv and points_in_target differ in size");
+  }
+  if (uv.size() < 4 || !SpansPlane(points_in_target)) return std::nullopt;
+  std::vector<cv::Point2d> src, dst;
+  for (size_t i = 0; i < uv.size(); ++i) {
+    src.emplace_back(points_in_target[i].x(), points_in_target[i].y());
+    dst.emplace_back(uv[i].x(), uv[i].y());
+  }
+  cv::Mat h;
+  try {
+    h = cv::findHomography(src, dst, 0);
+  } catch (const cv::Exception&) {
+    return std::nullopt;
+  }
+  if (h.empty()) return std::nullopt;
+  Eigen::Matrix3d H;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) H(r, c) = h.at<double>(r, c);
+  if (!H.allFinite()) return std::nullopt;
+  return H;
+}
+
+}  // namespace eurocalib

@@ -1,0 +1,47 @@
+// Pose of a planar target from one frame's corners, for a camera with known intrinsics.
+// Reused by every solver that needs target poses (camera calibration, camera-IMU).
+//
+// Method: each corner is unprojected to a normalised ray (the distortion is removed exactly by
+// CameraModel::Unproject), the planar PnP problem on those rays is solved by IPPE (OpenCV's
+// SOLVEPNP_IPPE, which returns the pose of a plane z = 0 from a homography, without a guess),
+// and the pose is refined by Gauss-Newton on the pixel reprojection error with Ceres.
+#pragma once
+
+#include <optional>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "calib/camera/camera_model.h"
+#include "calib/core/rigid3d.h"
+
+namespace eurocalib {
+
+struct PlanarPoseOptions {
+  int min_points = 4;               // corners needed (a homography has 8 degrees of freedom)
+  double max_rms_px = 10.0;         // a refined pose with a larger RMS is refused
+  bool refine = true;               // Ceres refinement on pixel residuals after IPPE
+  void Check() const;               // throws std::invalid_argument
+};
+
+struct PlanarPose {
+  Rigid3d cam_from_target;
+  double rms_px = 0.0;  // RMS of the pixel residual norms over the points used
+  int num_points = 0;   // points that unprojected and were used
+};
+
+// points_in_target must lie on the plane z = 0 of the target frame (both target kinds do).
+// Returns nothing when fewer than min_points corners unproject, the points are collinear,
+// the target would be behind the camera, or the RMS exceeds max_rms_px.
+std::optional<PlanarPose> EstimatePlanarTargetPose(
+    const CameraModel& camera, const std::vector<Eigen::Vector2d>& uv,
+    const std::vector<Eigen::Vector3d>& points_in_target,
+    const PlanarPoseOptions& options = PlanarPoseOptions());
+
+// Homography H (3x3, H(2,2) = 1) with uv ~ H [X, Y, 1]^T from points on the target plane z = 0,
+// by the normalised DLT followed by a Levenberg-Marquardt refinement (cv::findHomography, no
+// RANSAC). Returns nothing for fewer than 4 points or a degenerate configuration.
+std::optional<Eigen::Matrix3d> EstimateTargetHomography(
+    const std::vector<Eigen::Vector2d>& uv, const std::vector<Eigen::Vector3d>& points_in_target);
+
+}  // namespace eurocalib
