@@ -32,9 +32,19 @@ def _generate(tmp_path, scenario, **kw):
     ],
 )
 def test_every_scenario_validates_and_keeps_the_truth_apart(tmp_path, scenario, kw):
+    import json
+
+    import jsonschema
+
+    from eurocalib._util import SPECS_DIR
+
     out, s = _generate(tmp_path, scenario, seed=3, **kw)
     run_cli("validate", out, check=0)
     truth = yaml.safe_load((out / "truth" / "truth.yaml").read_text())
+    jsonschema.validate(truth, json.loads((SPECS_DIR / "schemas" / "truth.schema.json").read_text()))
+    sensor_schema = json.loads((SPECS_DIR / "schemas" / "sensor_yaml.schema.json").read_text())
+    for f in (out / "truth" / "mav0").rglob("sensor.yaml"):
+        jsonschema.validate(yaml.safe_load(f.read_text()), sensor_schema)
     assert truth["scenario"] == scenario and truth["seed"] == 3
     # Nothing of the truth under mav0: no intrinsics, no time offsets, identity placeholders.
     for f in (out / "mav0").rglob("sensor.yaml"):
