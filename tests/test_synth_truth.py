@@ -126,9 +126,13 @@ def test_rendered_corners_land_on_projected_truth(ideal_imu_april):
     pts = _target_points(yaml.safe_load((out / "target.yaml").read_text()))
     gt_t, gt = _groundtruth(out)
     errors = []
+    n_listed = 0
     for cam in (0, 1):
         K, D, T_BS, offset = _camera(out, cam)
         assert offset == 0.01
+        listed = np.loadtxt(out / f"truth/mav0/cam{cam}/corners.csv", delimiter=",", comments="#")
+        listed_t = np.loadtxt(out / f"truth/mav0/cam{cam}/corners.csv", delimiter=",", comments="#",
+                              usecols=0, dtype=np.int64)
         for t_cam, name in _frames(out, cam):
             t_body = t_cam + round(offset * 1e9)  # t_body = t_sensor + time_offset_s
             k = np.searchsorted(gt_t, t_body)
@@ -139,6 +143,11 @@ def test_rendered_corners_land_on_projected_truth(ideal_imu_april):
             T_CT = np.linalg.inv(T_WB @ T_BS) @ T_WT
             pc = pts @ T_CT[:3, :3].T + T_CT[:3, 3]
             uv = cv2.projectPoints(pc, np.zeros(3), np.zeros(3), K, D)[0].reshape(-1, 2)
+            # truth/.../corners.csv holds exactly these projections.
+            rows = listed[listed_t == t_cam]
+            assert len(rows) > 0
+            assert np.abs(rows[:, 2:4] - uv[rows[:, 1].astype(int)]).max() < 1e-6
+            n_listed += len(rows)
             # Corners well inside the image whose X-junction spans a 7x7 window (gap >= 7 px).
             ok = ((pc[:, 2] > 0.1) & (uv[:, 0] > 8) & (uv[:, 1] > 8) & (uv[:, 0] < 743) & (uv[:, 1] < 471)
                   & (K[0, 0] * 0.3 * 0.088 / np.maximum(pc[:, 2], 1e-3) > 7))
@@ -148,7 +157,7 @@ def test_rendered_corners_land_on_projected_truth(ideal_imu_april):
             fit = cv2.cornerSubPix(img, start, (3, 3), (-1, -1), crit).reshape(-1, 2)
             errors.append(fit - uv[ok])
     e = np.vstack(errors)
-    assert len(e) > 500
+    assert len(e) > 500 and n_listed > 500
     # No bias (a pixel-centre or time-offset mistake would show as >= 0.5 px), and a local fit
     # on the 8-bit render agrees to a few hundredths of a pixel.
     assert np.all(np.abs(e.mean(axis=0)) < 0.01), e.mean(axis=0)

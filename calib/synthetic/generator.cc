@@ -243,9 +243,19 @@ SinusoidTrajectory BoardTrajectory(const Scene& scene, std::uint64_t seed) {
   auto add_rotation_c = [&](const Eigen::Vector3d& a_c, double lo, double hi) {
     AddTerms(&tr.rotation_terms, rng, R_bc * a_c, lo, hi);
   };
-  add_rotation_c({0.3, 0, 0}, f_lo, f_hi);
-  add_rotation_c({0, 0.35, 0}, f_lo, f_hi);
-  add_rotation_c({0.12, 0.15, 0}, f_lo, f_hi);
+  // Look-off: a Lissajous figure with 3 k and 4 k cycles over the sequence sweeps the board
+  // through all four image corners whatever the seed (independent random terms leave corners
+  // empty on a 30 s sequence); random frequencies only when the sequence is too short for it.
+  const double D = scene.duration_s;
+  const int k_cycles = std::max(1, static_cast<int>(std::lround(0.1 * D / 3.5)));
+  if (3.0 * k_cycles / D <= 0.25) {
+    tr.rotation_terms.push_back({R_bc * Eigen::Vector3d(0.3, 0, 0), 2 * M_PI * 3 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
+    tr.rotation_terms.push_back({R_bc * Eigen::Vector3d(0, 0.38, 0), 2 * M_PI * 4 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
+  } else {
+    add_rotation_c({0.3, 0, 0}, f_lo, f_hi);
+    add_rotation_c({0, 0.38, 0}, f_lo, f_hi);
+  }
+  add_rotation_c({0.08, 0.1, 0}, f_lo, f_hi);
   add_rotation_c({0, 0, 0.45}, f_lo, f_hi);
   if (fast) {
     // Excitation for camera-IMU calibration: about 1-2 rad/s and 2-6 m/s^2 on every axis.
