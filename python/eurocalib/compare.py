@@ -394,10 +394,11 @@ def reprojection_comparison(cand: Camera, ref: Camera, det_dir: Path, target_yam
     if max_frames is not None and len(frames) > max_frames:
         frames = [frames[i] for i in np.linspace(0, len(frames) - 1, max_frames).round().astype(int)]
     res_c, res_r, used = [], [], 0
+    same = cand.model == ref.model and np.array_equal(cand.params, ref.params)  # solve once
     for s, e in progress(frames, desc=f"reprojection {cand.name}", unit="frame"):
         pts, q = pts_all[ids[s:e]], uv[s:e]
         a = solve_target_pose(cand, pts, q)
-        b = solve_target_pose(ref, pts, q)
+        b = a if same else solve_target_pose(ref, pts, q)
         if a is None or b is None:
             continue
         res_c.append(a[2])
