@@ -1,0 +1,79 @@
+"""Benchmark: calibrate-imu-camera on the real EuRoC imu_april problem (72 s, two cameras, about
+1,440 frames and 179,000 corners each, 14,374 IMU samples), target: under 60 s on 2 cores.
+
+Prints the wall time per stage, the total wall and CPU time of the process (CPU time is what the
+solve costs when the machine is shared), and as a baseline measured in the same run the time of
+one plain pass over the inputs that any solver needs: cv2.solvePnP (IPPE) on every frame of both
+cameras. Usage: bench_calibrate_imu_camera.py [--threads N] [--spline-order N --knot-spacing S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = Path(os.environ.get("EUROCALIB_SHARED_DATA", ROOT.parent / "shared" / "data")) / "euroc"
+
+
+def pnp_baseline(problem) -> float:
+    import cv2
+
+    t = time.perf_counter()
+    pts = problem["target_points"]
+    for c in problem["cameras"]:
+        K = np.array([[c["params"][0], 0, c["params"][2]], [0, c["params"][1], c["params"][3]], [0, 0, 1]])
+        dist = np.array(c["params"][4:])
+        t_ns = c["t_ns"]
+        starts = np.r_[0, np.nonzero(np.diff(t_ns))[0] + 1, len(t_ns)]
+        for a, b in zip(starts[:-1], starts[1:]):
+            if b - a >= 8:
+                cv2.solvePnP(pts[c["corner_id"][a:b]], c["uv"][a:b], K, dist, flags=cv2.SOLVEPNP_IPPE)
+    return time.perf_counter() - t
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--spline-order", type=int, default=4)
+    ap.add_argument("--knot-spacing", type=float, default=0.02)
+    args = ap.parse_args()
+    sys.path.insert(0, str(ROOT / "python"))
+    from eurocalib import camera_imu
+
+    d = SHARED / "imu_april"
+    if not (d / "mav0" / "imu0" / "data.csv").is_file():
+        print(f"skipped: real data not found at {d}")
+        return 0
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    problem = camera_imu.load_problem(d, d / "april_6x6.yaml", detections=d / "detections",
+                                      intrinsics_from=SHARED / "V1_01_easy_excerpt", cameras=["cam0", "cam1"])
+    t_load = time.perf_counter() - wall0
+    r = camera_imu.calibrate(problem, num_threads=args.threads, spline_order=args.spline_order,
+                             knot_spacing_s=args.knot_spacing)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    base = pnp_baseline(problem)
+    n_frames = sum(c["num_frames"] for c in r["cameras"])
+    n_corners = sum(len(c["t_ns"]) for c in problem["cameras"])
+    print(f"calibrate-imu-camera, real imu_april: {len(problem['imu_t_ns'])} IMU samples, "
+          f"{n_frames} frames used, {n_corners} corners, spline order {args.spline_order}, "
+          f"knots {args.knot_spacing} s, threads {args.threads}")
+    print(f"  {'load (io)':32s} {t_load:7.2f} s")
+    for name, sec in r["stage_seconds"]:
+        print(f"  {name:32s} {sec:7.2f} s")
+    print(f"  {'total wall':32s} {wall:7.2f} s   (target < 60 s)")
+    print(f"  {'total CPU of this process':32s} {cpu:7.2f} s   (load average now {os.getloadavg()[0]:.1f})")
+    print(f"  baseline: one cv2.solvePnP per frame, both cameras: {base:.2f} s -> solve / baseline = {wall / base:.1f}x")
+    for c in r["cameras"]:
+        print(f"  {c['name']}: rot std {c['rotation_std_deg']:.4f} deg, trans std {c['translation_std_mm']:.3f} mm, "
+              f"offset {c['time_offset_s'] * 1e3:+.4f} +- {c['time_offset_std_s'] * 1e3:.4f} ms")
+    return 0 if wall < 60.0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

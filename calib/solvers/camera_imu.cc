@@ -1,0 +1,1168 @@
+#include "calib/solvers/camera_imu.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <memory>
+#include <numeric>
+#include <optional>
+#include <sstream>
+#include <stdexcept>
+
+#include <ceres/ceres.h>
+#include <ceres/dynamic_autodiff_cost_function.h>
+#include <ceres/manifold.h>
+#include <ceres/sphere_manifold.h>
+#include <Eigen/Sparse>
+#include <Eigen/SparseCholesky>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
+
+#include "calib/spline/bspline.h"
+
+namespace eurocalib {
+
+void CameraImuOptions::Check() const {
+  auto fail = [](const std::string& m) { throw std::invalid_argument("CameraImuOptions: " + m); };
+  if (spline_order != 4 && spline_order != 6) fail("spline_order must be 4 or 6");
+  if (!(knot_spacing_s > 0.0 && knot_spacing_s <= 1.0)) fail("knot_spacing_s must be in (0, 1] s");
+  if (!(bias_knot_spacing_s >= knot_spacing_s)) fail("bias_knot_spacing_s must be >= knot_spacing_s");
+  if (!(gravity_magnitude > 0.0)) fail("gravity_magnitude must be > 0");
+  if (!(max_time_offset_s >= 0.0 && max_time_offset_s <= 5.0)) fail("max_time_offset_s must be in [0, 5] s");
+  if (min_corners_per_frame < 4) fail("min_corners_per_frame must be >= 4");
+  if (!(outlier_threshold_sigma > 1.0)) fail("outlier_threshold_sigma must be > 1");
+  if (max_iterations < 1) fail("max_iterations must be >= 1");
+  if (num_threads < 1) fail("num_threads must be >= 1");
+}
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using spline::KnotGrid;
+using spline::Quat;
+using spline::Vec3;
+
+constexpr int kBiasOrder = 4;
+// Extra pose knots each side of a frame's initial segment, so that the time offset can move the
+// evaluation point by up to one knot spacing within one solve (the problem is rebuilt between
+// solves around the current offset).
+constexpr int kSegmentMargin = 1;
+constexpr int kStride = 25;
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+// ---------------------------------------------------------------------------------------------
+// Gyroscope integral for interval averages: G(t) = int_{t_0}^{t} w dt (trapezoid, linear
+// between samples); mean rate over [a, b] = (G(b) - G(a)) / (b - a). Averaging over the camera
+// interval matches what a rotation between two frames measures and suppresses gyro noise.
+class GyroIntegral {
+ public:
+  GyroIntegral(const std::vector<double>& t, const Eigen::MatrixX3d& w) : t_(t), g_(t.size(), 3) {
+    g_.row(0).setZero();
+    for (size_t i = 1; i < t.size(); ++i) {
+      g_.row(i) = g_.row(i - 1) + 0.5 * (t[i] - t[i - 1]) * (w.row(i) + w.row(i - 1));
+    }
+  }
+  double begin() const { return t_.front(); }
+  double end() const { return t_.back(); }
+  Eigen::Vector3d At(double t) const {
+    auto it = std::upper_bound(t_.begin(), t_.end(), t);
+    size_t i = std::clamp<size_t>(static_cast<size_t>(it - t_.begin()), 1, t_.size() - 1);
+    const double a = (t - t_[i - 1]) / (t_[i] - t_[i - 1]);
+    return ((1.0 - a) * g_.row(i - 1) + a * g_.row(i)).transpose();
+  }
+  bool Mean(double a, double b, Eigen::Vector3d* mean) const {
+    if (a < begin() || b > end() || b <= a) return false;
+    *mean = (At(b) - At(a)) / (b - a);
+    return true;
+  }
+
+ private:
+  const std::vector<double>& t_;
+  Eigen::MatrixX3d g_;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Cost functors. Parameter layout of the pose spline: knots k..k+n-1 as n rotation blocks
+// (Eigen quaternion x y z w) followed by n position blocks (m).
+
+// IMU sample at body time t (fixed segment: IMU stamps are the time reference).
+//   blocks: N rot, N pos, 4 gyro-bias knots, 4 accel-bias knots, gravity unit (3),
+//           [M_g (9, row-major), M_a (6: upper triangle row-major)]
+template <int N>
+struct ImuFunctor {
+  double u, inv_dt, ub, inv_dtb;
+  Eigen::Vector3d gyro, accel;
+  double inv_sigma_g, inv_sigma_a, g_mag;
+  bool with_intrinsics;
+
+  template <typename T>
+  bool operator()(T const* const* p, T* r) const {
+    Quat<T> q_wb;
+    Vec3<T> w_b;
+    spline::So3Segment<N>::template Evaluate<T>(p, T(u), inv_dt, &q_wb, &w_b, nullptr);
+    const Vec3<T> acc_w = spline::RdSegment<N, 3>::template Evaluate<T>(p + N, T(u), inv_dt, 2);
+    const Vec3<T> bg = spline::RdSegment<kBiasOrder, 3>::template Evaluate<T>(p + 2 * N, T(ub), inv_dtb, 0);
+    const Vec3<T> ba =
+        spline::RdSegment<kBiasOrder, 3>::template Evaluate<T>(p + 2 * N + kBiasOrder, T(ub), inv_dtb, 0);
+    const Eigen::Map<const Vec3<T>> g_unit(p[2 * N + 2 * kBiasOrder]);
+    Vec3<T> f_b = q_wb.conjugate() * (acc_w - T(g_mag) * g_unit);
+    if (with_intrinsics) {
+      const T* mg = p[2 * N + 2 * kBiasOrder + 1];
+      const T* ma = p[2 * N + 2 * kBiasOrder + 2];
+      Eigen::Matrix<T, 3, 3> Mg, Ma;
+      Mg << mg[0], mg[1], mg[2], mg[3], mg[4], mg[5], mg[6], mg[7], mg[8];
+      Ma << ma[0], ma[1], ma[2], T(0), ma[3], ma[4], T(0), T(0), ma[5];
+      w_b = (Mg * w_b).eval();
+      f_b = (Ma * f_b).eval();
+    }
+    for (int i = 0; i < 3; ++i) {
+      r[i] = (T(gyro[i]) - (w_b[i] + bg[i])) * T(inv_sigma_g);
+      r[3 + i] = (T(accel[i]) - (f_b[i] + ba[i])) * T(inv_sigma_a);
+    }
+    return true;
+  }
+};
+
+// Where camera c sees the world at camera time t_cam: cam_from_world at body time t_cam + d.
+//   blocks: n = N + 2 margin rot, n pos, q_B_ref (4), t_B_ref (3), time offset (1)
+template <int N>
+struct FrameGeometry {
+  static constexpr int kKnots = N + 2 * kSegmentMargin;
+  KnotGrid grid;
+  int first_knot = 0;
+  double t_cam = 0.0;
+  Rigid3d ref_from_cam;
+
+  // false if the shifted time leaves the knots this block holds.
+  template <typename T>
+  bool CamFromWorld(T const* const* p, Quat<T>* q_cw, Vec3<T>* t_cw) const {
+    const T t = T(t_cam) + p[2 * kKnots + 2][0];
+    int seg;
+    T u;
+    if (!grid.Locate(t, N, &seg, &u)) return false;
+    const int j = seg - first_knot;
+    if (j < 0 || j > kKnots - N) return false;
+    Quat<T> q_wb;
+    spline::So3Segment<N>::template Evaluate<T>(p + j, u, 1.0 / grid.dt, &q_wb, nullptr, nullptr);
+    const Vec3<T> p_wb = spline::RdSegment<N, 3>::template Evaluate<T>(p + kKnots + j, u, 1.0 / grid.dt, 0);
+    const Eigen::Map<const Quat<T>> q_bref(p[2 * kKnots]);
+    const Eigen::Map<const Vec3<T>> t_bref(p[2 * kKnots + 1]);
+    // body_from_cam = body_from_ref * ref_from_cam; cam_from_world = (world_from_body * body_from_cam)^-1
+    const Quat<T> q_bc = q_bref * ref_from_cam.rotation.cast<T>();
+    const Vec3<T> t_bc = q_bref * ref_from_cam.translation.cast<T>() + t_bref;
+    const Quat<T> q_wc = q_wb * q_bc;
+    const Vec3<T> t_wc = q_wb * t_bc + p_wb;
+    *q_cw = q_wc.conjugate();
+    *t_cw = -(*q_cw * t_wc);
+    return true;
+  }
+};
+
+// Exact form: every corner of the frame, (pi(cam_from_world X) - uv) / sigma_px.
+template <int N>
+struct FrameCornersFunctor : FrameGeometry<N> {
+  CameraModel model;
+  const std::vector<Eigen::Vector3d>* points = nullptr;
+  const std::vector<Eigen::Vector2d>* uv = nullptr;
+  double inv_sigma = 1.0;
+
+  template <typename T>
+  bool operator()(T const* const* p, T* r) const {
+    Quat<T> q;
+    Vec3<T> t;
+    if (!this->CamFromWorld(p, &q, &t)) return false;
+    const Eigen::Matrix<T, 3, 3> R = q.toRotationMatrix();
+    T intr[kNumCameraParams];
+    for (int i = 0; i < kNumCameraParams; ++i) intr[i] = T(model.params[i]);
+    for (size_t k = 0; k < points->size(); ++k) {
+      const Vec3<T> x = R * (*points)[k].template cast<T>() + t;
+      T pred[2];
+      if (!ProjectPoint(model.type, intr, x.data(), pred)) return false;
+      r[2 * k] = (pred[0] - T((*uv)[k].x())) * T(inv_sigma);
+      r[2 * k + 1] = (pred[1] - T((*uv)[k].y())) * T(inv_sigma);
+    }
+    return true;
+  }
+};
+
+// Compressed form (default): the frame's corners only see the 6-dof pose cam_from_world, so
+// their cost is, to second order about the frame's own best pose (R^, t^),
+//   sum |r_k|^2 / sigma^2 = c + e^T H e,  e = [Log(R R^^T); t - t^],  H = J^T J / sigma^2
+// with J the corners' Jacobian in e at (R^, t^). The residual is L^T e with H = L L^T: six
+// numbers per frame instead of two per corner, and the same optimum and covariance as long as
+// the pose stays within the (sub-mm) region where the projection is linear in e.
+template <int N>
+struct FramePoseFunctor : FrameGeometry<N> {
+  Eigen::Quaterniond q_hat;
+  Eigen::Vector3d t_hat;
+  Eigen::Matrix<double, 6, 6> Lt;  // L^T
+
+  template <typename T>
+  bool operator()(T const* const* p, T* r) const {
+    Quat<T> q;
+    Vec3<T> t;
+    if (!this->CamFromWorld(p, &q, &t)) return false;
+    Eigen::Matrix<T, 6, 1> e;
+    e.template head<3>() = spline::LogSO3<T>(q * q_hat.conjugate().cast<T>());
+    e.template tail<3>() = t - t_hat.cast<T>();
+    Eigen::Map<Eigen::Matrix<T, 6, 1>> out(r);
+    out = Lt.cast<T>() * e;
+    return true;
+  }
+};
+
+// Random-walk prior between consecutive bias knots.
+struct BiasWalkFunctor {
+  double inv_sigma;
+  template <typename T>
+  bool operator()(const T* a, const T* b, T* r) const {
+    for (int i = 0; i < 3; ++i) r[i] = (b[i] - a[i]) * T(inv_sigma);
+    return true;
+  }
+};
+
+// ---------------------------------------------------------------------------------------------
+struct FrameObs {
+  double t_cam = 0.0;  // s since t0, camera clock
+  std::vector<Eigen::Vector3d> points;
+  std::vector<Eigen::Vector2d> uv;
+  Rigid3d cam_from_target;                // the frame's own best pose (fixed intrinsics)
+  Eigen::Matrix<double, 6, 6> JtJ;        // of the pixel residuals in e at that pose
+  double sum_sq_px = 0.0;                 // residual sum of squares at that pose
+};
+
+// Pixel residuals of one frame for the pose Exp(d_r) R^, t^ + d_t (d = 0 at the estimate).
+struct PnpResidual {
+  const CameraModel& model;
+  const FrameObs& f;
+  template <typename T>
+  bool Eval(const T* d, T* r) const {
+    const Quat<T> q = spline::ExpSO3<T>(Vec3<T>(d[0], d[1], d[2])) * f.cam_from_target.rotation.cast<T>();
+    const Vec3<T> t = f.cam_from_target.translation.cast<T>() + Vec3<T>(d[3], d[4], d[5]);
+    T intr[kNumCameraParams];
+    for (int i = 0; i < kNumCameraParams; ++i) intr[i] = T(model.params[i]);
+    for (size_t k = 0; k < f.points.size(); ++k) {
+      const Vec3<T> x = q * f.points[k].cast<T>() + t;
+      T pred[2];
+      if (!ProjectPoint(model.type, intr, x.data(), pred)) return false;
+      r[2 * k] = pred[0] - T(f.uv[k].x());
+      r[2 * k + 1] = pred[1] - T(f.uv[k].y());
+    }
+    return true;
+  }
+};
+
+// Gauss-Newton on the frame's pose (the corners fix it well; converges in a few steps from
+// IPPE). Fills cam_from_target, JtJ, sum_sq_px; false when a point goes behind the camera.
+bool RefineFramePose(const CameraModel& model, FrameObs* f) {
+  using J6 = ceres::Jet<double, 6>;
+  const int m = 2 * static_cast<int>(f->points.size());
+  std::vector<J6> r(m);
+  J6 d[6];
+  for (int it = 0; it < 20; ++it) {
+    for (int i = 0; i < 6; ++i) d[i] = J6(0.0, i);
+    if (!PnpResidual{model, *f}.Eval(d, r.data())) return false;
+    Eigen::MatrixXd J(m, 6);
+    Eigen::VectorXd res(m);
+    for (int k = 0; k < m; ++k) {
+      res[k] = r[k].a;
+      J.row(k) = r[k].v.transpose();
+    }
+    f->JtJ = J.transpose() * J;
+    f->sum_sq_px = res.squaredNorm();
+    const Eigen::Matrix<double, 6, 1> step = -f->JtJ.ldlt().solve(J.transpose() * res);
+    if (!step.allFinite()) return false;
+    if (step.norm() < 1e-12) return true;
+    f->cam_from_target = Rigid3d(spline::ExpSO3<double>(Eigen::Vector3d(step.head<3>())) * f->cam_from_target.rotation,
+                                 f->cam_from_target.translation + step.tail<3>());
+  }
+  return true;
+}
+
+std::optional<Rigid3d> PnP(const CameraModel& model, const std::vector<Eigen::Vector3d>& X,
+                           const std::vector<Eigen::Vector2d>& uv) {
+  std::vector<cv::Point3d> obj;
+  std::vector<cv::Point2d> img;
+  for (size_t i = 0; i < X.size(); ++i) {
+    Eigen::Vector3d ray;
+    if (!model.Unproject(uv[i], &ray)) continue;
+    obj.emplace_back(X[i].x(), X[i].y(), X[i].z());
+    img.emplace_back(ray.x() / ray.z(), ray.y() / ray.z());
+  }
+  if (obj.size() < 4) return std::nullopt;
+  cv::Mat rvec, tvec;
+  try {
+    if (!cv::solvePnP(obj, img, cv::Mat::eye(3, 3, CV_64F), cv::Mat(), rvec, tvec, false,
+                      cv::SOLVEPNP_IPPE)) {
+      return std::nullopt;
+    }
+  } catch (const cv::Exception&) {
+    return std::nullopt;
+  }
+  const Eigen::Vector3d rv(rvec.at<double>(0), rvec.at<double>(1), rvec.at<double>(2));
+  const Eigen::Vector3d tv(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
+  return Rigid3d(spline::ExpSO3<double>(rv), tv);
+}
+
+Eigen::Matrix3d Kabsch(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
+  // R minimising sum |b - R a|^2.
+  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+  for (size_t i = 0; i < a.size(); ++i) h += a[i] * b[i].transpose();
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
+  d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
+  return svd.matrixV() * d * svd.matrixU().transpose();
+}
+
+Eigen::Quaterniond QuatFromXyzw(const double* q) { return Eigen::Quaterniond(q[3], q[0], q[1], q[2]); }
+
+class InterruptCallback : public ceres::IterationCallback {
+ public:
+  explicit InterruptCallback(const std::function<bool()>& f) : f_(f) {}
+  ceres::CallbackReturnType operator()(const ceres::IterationSummary&) override {
+    if (f_ && f_()) {
+      stopped = true;
+      return ceres::SOLVER_ABORT;
+    }
+    return ceres::SOLVER_CONTINUE;
+  }
+  bool stopped = false;
+
+ private:
+  const std::function<bool()>& f_;
+};
+
+struct CameraState {
+  std::vector<FrameObs> frames;
+  int rejected = 0;
+  double offset = 0.0;  // s, t_body = t_cam + offset
+  double offset_initial = 0.0;
+  double correlation = 0.0;
+  double pixel_sigma = 1.0;
+  int outliers = 0;
+  int corners = 0;
+  Eigen::Quaterniond q_bc_init = Eigen::Quaterniond::Identity();
+  // Extrinsic block (used for cameras[0], and for every camera with refine_camera_chain).
+  double q[4] = {0, 0, 0, 1};  // body_from_cam rotation, x y z w
+  double t[3] = {0, 0, 0};
+};
+
+template <int N>
+class Solver {
+ public:
+  static constexpr int kKnots = FrameGeometry<N>::kKnots;
+  Solver(const CameraImuInput& in, const CameraImuOptions& opt, const std::function<bool()>& interrupted)
+      : in_(in), opt_(opt), interrupted_(interrupted) {}
+  CameraImuResult Run();
+
+ private:
+  void Stage(const std::string& name, Clock::time_point* start) {
+    if (interrupted_ && interrupted_()) throw std::runtime_error("interrupted");
+    const auto now = Clock::now();
+    result_.stage_seconds.emplace_back(name, std::chrono::duration<double>(now - *start).count());
+    *start = now;
+  }
+  void LoadFrames();
+  void InitialiseTimeAndRotation();
+  void InitialiseSpline();
+  // refine_extrinsics = false holds T_BS, time offsets and IMU intrinsics (trajectory stage).
+  void BuildProblem(ceres::Problem* problem, bool refine_extrinsics, std::vector<double*>* nuisance,
+                    std::vector<double*>* interest);
+  ceres::Solver::Summary Solve(bool refine_extrinsics);
+  double* QBlock(size_t c) { return cams_[opt_.refine_camera_chain ? c : 0].q; }
+  double* TBlock(size_t c) { return cams_[opt_.refine_camera_chain ? c : 0].t; }
+  Rigid3d RefFromCam(size_t c) const {
+    return opt_.refine_camera_chain ? Rigid3d() : in_.cameras[c].cam_from_ref.Inverse();
+  }
+  Rigid3d BodyFromCam(size_t c) {
+    const double* t = TBlock(c);
+    return Rigid3d(QuatFromXyzw(QBlock(c)), Eigen::Vector3d(t[0], t[1], t[2])) * RefFromCam(c);
+  }
+  FrameGeometry<N> Geometry(size_t c, const FrameObs& f) const;
+  void FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<double*>* blocks);
+  void Finish();
+  void Covariance();
+
+  const CameraImuInput& in_;
+  const CameraImuOptions& opt_;
+  const std::function<bool()>& interrupted_;
+  CameraImuResult result_;
+  std::vector<double> imu_t_;  // s since t0
+  double imu_dt_ = 0.005;
+  std::vector<CameraState> cams_;
+  KnotGrid grid_, bias_grid_;
+  std::vector<std::array<double, 4>> rot_;  // world_from_body, x y z w
+  std::vector<std::array<double, 3>> pos_;
+  std::vector<std::array<double, 3>> bg_, ba_;
+  Eigen::Vector3d gyro_bias_init_ = Eigen::Vector3d::Zero();
+  double gravity_[3] = {0, 0, -1};  // unit direction of g in the target frame
+  double mg_[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  double ma_[6] = {1, 0, 0, 1, 0, 1};
+  int imu_first_ = 0, imu_last_ = -1;  // IMU samples inside the spline
+  double sigma_g_ = 0.0, sigma_a_ = 0.0;
+};
+
+template <int N>
+void Solver<N>::LoadFrames() {
+  const TimestampNs t0 = in_.imu_t_ns.front();
+  cams_.resize(in_.cameras.size());
+  for (size_t c = 0; c < in_.cameras.size(); ++c) {
+    const auto& cam = in_.cameras[c];
+    auto& cs = cams_[c];
+    std::map<TimestampNs, std::vector<int>> rows;
+    for (size_t i = 0; i < cam.t_ns.size(); ++i) rows[cam.t_ns[i]].push_back(static_cast<int>(i));
+    for (const auto& [t_ns, idx] : rows) {
+      FrameObs f;
+      f.t_cam = SecondsSince(t_ns, t0);
+      for (int i : idx) {
+        f.points.push_back(in_.target_points[cam.corner_id[i]]);
+        f.uv.push_back(cam.uv.row(i).transpose());
+      }
+      std::optional<Rigid3d> pose;
+      if (static_cast<int>(f.points.size()) >= opt_.min_corners_per_frame) pose = PnP(cam.model, f.points, f.uv);
+      if (pose) {
+        f.cam_from_target = *pose;
+        if (!RefineFramePose(cam.model, &f)) pose.reset();
+      }
+      // Worse than 10 px RMS is a wrong detection or a wrong PnP branch, not noise.
+      if (!pose || f.sum_sq_px > 100.0 * f.points.size()) {
+        ++cs.rejected;
+        continue;
+      }
+      cs.frames.push_back(std::move(f));
+    }
+    // Outlier corners: beyond outlier_threshold_sigma of the camera's robust pixel sigma
+    // (1.4826 MAD of the residual components), then refine those frames again.
+    std::vector<double> comps;
+    for (const auto& f : cs.frames) {
+      for (size_t k = 0; k < f.points.size(); ++k) {
+        Eigen::Vector2d pred;
+        cam.model.Project(f.cam_from_target * f.points[k], &pred);
+        comps.push_back(std::abs(pred.x() - f.uv[k].x()));
+        comps.push_back(std::abs(pred.y() - f.uv[k].y()));
+      }
+    }
+    const double robust_sigma = std::max(1.4826 * Median(comps), 1e-3);
+    const double limit = opt_.outlier_threshold_sigma * robust_sigma;
+    std::vector<FrameObs> kept;
+    double sum_sq = 0.0;
+    long dof = 0;
+    for (auto& f : cs.frames) {
+      FrameObs g;
+      g.t_cam = f.t_cam;
+      g.cam_from_target = f.cam_from_target;
+      for (size_t k = 0; k < f.points.size(); ++k) {
+        Eigen::Vector2d pred;
+        cam.model.Project(f.cam_from_target * f.points[k], &pred);
+        if ((pred - f.uv[k]).cwiseAbs().maxCoeff() > limit) {
+          ++cs.outliers;
+          continue;
+        }
+        g.points.push_back(f.points[k]);
+        g.uv.push_back(f.uv[k]);
+      }
+      if (static_cast<int>(g.points.size()) < opt_.min_corners_per_frame || !RefineFramePose(cam.model, &g)) {
+        ++cs.rejected;
+        continue;
+      }
+      sum_sq += g.sum_sq_px;
+      dof += 2 * static_cast<long>(g.points.size()) - 6;
+      cs.corners += static_cast<int>(g.points.size());
+      kept.push_back(std::move(g));
+    }
+    cs.frames = std::move(kept);
+    if (cs.frames.size() < 10) {
+      throw std::runtime_error("camera " + cam.name + ": only " + std::to_string(cs.frames.size()) +
+                               " frames with a target pose (expected at least 10)");
+    }
+    // Pixel noise with the intrinsics held fixed: the frames' own residual variance.
+    cs.pixel_sigma = std::sqrt(sum_sq / std::max<long>(dof, 1));
+  }
+}
+
+template <int N>
+void Solver<N>::InitialiseTimeAndRotation() {
+  const GyroIntegral gyro_int(imu_t_, in_.gyro);
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    auto& cs = cams_[c];
+    std::vector<double> periods;
+    for (size_t i = 1; i < cs.frames.size(); ++i) periods.push_back(cs.frames[i].t_cam - cs.frames[i - 1].t_cam);
+    const double period = Median(periods);
+    std::vector<double> mid, dt, norm;
+    std::vector<Eigen::Vector3d> w_cam;
+    for (size_t i = 1; i < cs.frames.size(); ++i) {
+      const double d = cs.frames[i].t_cam - cs.frames[i - 1].t_cam;
+      if (d > 1.5 * period) continue;  // a gap: the rate over it is not a rate at one time
+      // Camera-frame rate: Log(R_CT_i R_CT_{i+1}^T) / dt
+      const Eigen::Vector3d w = spline::LogSO3<double>(cs.frames[i - 1].cam_from_target.rotation *
+                                                       cs.frames[i].cam_from_target.rotation.conjugate()) / d;
+      mid.push_back(0.5 * (cs.frames[i].t_cam + cs.frames[i - 1].t_cam));
+      dt.push_back(d);
+      norm.push_back(w.norm());
+      w_cam.push_back(w);
+    }
+    if (mid.size() < 10) throw std::runtime_error("camera " + in_.cameras[c].name + ": too few consecutive frames");
+    if (opt_.estimate_time_offset) {
+      cs.offset = EstimateTimeOffsetByCorrelation(imu_t_, in_.gyro, mid, dt, norm, opt_.max_time_offset_s,
+                                                  &cs.correlation);
+    }
+    cs.offset_initial = cs.offset;
+    // mean gyro = R_BC w_cam + b_g: alternate Kabsch for R_BC and the mean for b_g.
+    std::vector<Eigen::Vector3d> a, b;
+    for (size_t k = 0; k < mid.size(); ++k) {
+      Eigen::Vector3d g;
+      if (!gyro_int.Mean(mid[k] - 0.5 * dt[k] + cs.offset, mid[k] + 0.5 * dt[k] + cs.offset, &g)) continue;
+      a.push_back(w_cam[k]);
+      b.push_back(g);
+    }
+    if (a.size() < 10) throw std::runtime_error("camera " + in_.cameras[c].name + ": too few frames overlap the IMU");
+    Eigen::Vector3d bias = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+    for (int it = 0; it < 5; ++it) {
+      std::vector<Eigen::Vector3d> bb(b.size());
+      for (size_t k = 0; k < b.size(); ++k) bb[k] = b[k] - bias;
+      R = Kabsch(a, bb);
+      bias.setZero();
+      for (size_t k = 0; k < b.size(); ++k) bias += b[k] - R * a[k];
+      bias /= static_cast<double>(b.size());
+    }
+    cs.q_bc_init = Eigen::Quaterniond(R);
+    if (c == 0) gyro_bias_init_ = bias;
+  }
+  // The reference camera's rotation from the rates; translation zero (a lever arm of a few cm
+  // is recovered by the solve). Other cameras start from the chain.
+  const Rigid3d body_from_ref(cams_[0].q_bc_init, Eigen::Vector3d::Zero());
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    const Rigid3d body_from_cam = body_from_ref * in_.cameras[c].cam_from_ref.Inverse();
+    const Rigid3d block = c == 0 || !opt_.refine_camera_chain ? body_from_ref : body_from_cam;
+    const Eigen::Quaterniond q = block.rotation;
+    cams_[c].q[0] = q.x();
+    cams_[c].q[1] = q.y();
+    cams_[c].q[2] = q.z();
+    cams_[c].q[3] = q.w();
+    for (int i = 0; i < 3; ++i) cams_[c].t[i] = block.translation[i];
+  }
+}
+
+template <int N>
+void Solver<N>::InitialiseSpline() {
+  // Body poses seen by every camera, at body time t_cam + offset.
+  struct Sample {
+    double t;
+    Rigid3d world_from_body;
+  };
+  const double dt = opt_.knot_spacing_s;
+  // A frame must stay inside the spline, with room for its segment margin, while the offset is
+  // refined: keep (margin + 1) knot spacings plus 10 ms between it and the IMU span's ends.
+  const double margin = (kSegmentMargin + 2) * dt + 0.01;
+  const double a = imu_t_.front(), b = imu_t_.back();
+  std::vector<Sample> samples;
+  double tmin = 1e300, tmax = -1e300;
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    auto& cs = cams_[c];
+    const Rigid3d cam_from_body = BodyFromCam(c).Inverse();
+    std::vector<FrameObs> kept;
+    for (auto& f : cs.frames) {
+      const double tb = f.t_cam + cs.offset;
+      if (tb < a + margin || tb > b - margin) {
+        ++cs.rejected;  // outside the IMU span
+        cs.corners -= static_cast<int>(f.points.size());
+        continue;
+      }
+      samples.push_back({tb, f.cam_from_target.Inverse() * cam_from_body});
+      tmin = std::min(tmin, tb);
+      tmax = std::max(tmax, tb);
+      kept.push_back(std::move(f));
+    }
+    cs.frames = std::move(kept);
+    if (cs.frames.size() < 10) {
+      throw std::runtime_error("camera " + in_.cameras[c].name + ": fewer than 10 frames inside the IMU span after "
+                               "the time offset of " + std::to_string(cs.offset) + " s");
+    }
+  }
+  std::sort(samples.begin(), samples.end(), [](const Sample& x, const Sample& y) { return x.t < y.t; });
+  const double start = std::max(a, tmin - margin), end = std::min(b, tmax + margin);
+  grid_.t0 = start;
+  grid_.dt = dt;
+  // floor: every segment, up to the last, then holds IMU samples (a knot touched by nothing has
+  // no information and makes the covariance singular); the frames keep `margin` from the end.
+  grid_.num_knots = static_cast<int>(std::floor((end - start) / dt)) + N - 1;
+  bias_grid_.t0 = start;
+  bias_grid_.dt = opt_.bias_knot_spacing_s;
+  bias_grid_.num_knots = static_cast<int>(std::ceil((end - start) / bias_grid_.dt)) + kBiasOrder - 1;
+  result_.spline_start_s = start;
+  result_.spline_end_s = grid_.MaxTime(N);
+  result_.num_pose_knots = grid_.num_knots;
+  result_.num_bias_knots = bias_grid_.num_knots;
+
+  // Knot j weighs most around t0 + (j + 1 - N/2) dt (the middle of its support): start it at
+  // the pose interpolated there.
+  rot_.resize(grid_.num_knots);
+  pos_.resize(grid_.num_knots);
+  size_t s = 0;
+  Eigen::Quaterniond q_prev = samples.front().world_from_body.rotation;
+  for (int j = 0; j < grid_.num_knots; ++j) {
+    const double t = std::clamp(grid_.t0 + (j + 1 - 0.5 * N) * dt, samples.front().t, samples.back().t);
+    while (s + 2 < samples.size() && samples[s + 1].t < t) ++s;
+    const Sample& s0 = samples[s];
+    const Sample& s1 = samples[std::min(s + 1, samples.size() - 1)];
+    const double w = s1.t > s0.t ? std::clamp((t - s0.t) / (s1.t - s0.t), 0.0, 1.0) : 0.0;
+    Eigen::Quaterniond q = s0.world_from_body.rotation.slerp(w, s1.world_from_body.rotation);
+    if (q.dot(q_prev) < 0) q.coeffs() *= -1.0;
+    q_prev = q;
+    const Eigen::Vector3d p = (1 - w) * s0.world_from_body.translation + w * s1.world_from_body.translation;
+    rot_[j] = {q.x(), q.y(), q.z(), q.w()};
+    pos_[j] = {p.x(), p.y(), p.z()};
+  }
+  bg_.assign(bias_grid_.num_knots, {gyro_bias_init_.x(), gyro_bias_init_.y(), gyro_bias_init_.z()});
+  ba_.assign(bias_grid_.num_knots, {0.0, 0.0, 0.0});
+
+  imu_first_ = static_cast<int>(std::lower_bound(imu_t_.begin(), imu_t_.end(), start) - imu_t_.begin());
+  imu_last_ = static_cast<int>(std::upper_bound(imu_t_.begin(), imu_t_.end(), grid_.MaxTime(N)) - imu_t_.begin()) - 1;
+  // Gravity: over a sequence that starts and ends near rest, the mean of R_WB f_B is -g_W.
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  const spline::So3Spline<N> rs(grid_.t0, dt, [&] {
+    std::vector<Eigen::Quaterniond> k;
+    for (const auto& r : rot_) k.push_back(QuatFromXyzw(r.data()));
+    return k;
+  }());
+  for (int i = imu_first_; i <= imu_last_; ++i) sum += rs.Rotation(imu_t_[i]) * in_.accel.row(i).transpose();
+  const Eigen::Vector3d g = -sum.normalized();
+  for (int i = 0; i < 3; ++i) gravity_[i] = g[i];
+}
+
+template <int N>
+FrameGeometry<N> Solver<N>::Geometry(size_t c, const FrameObs& f) const {
+  FrameGeometry<N> g;
+  g.grid = grid_;
+  g.t_cam = f.t_cam;
+  g.ref_from_cam = RefFromCam(c);
+  int seg;
+  double u;
+  if (!grid_.Locate(f.t_cam + cams_[c].offset, N, &seg, &u)) {
+    throw std::runtime_error("camera " + in_.cameras[c].name + ": time offset " + std::to_string(cams_[c].offset) +
+                             " s moved a frame off the spline (expected |offset - initial| < spline margin)");
+  }
+  g.first_knot = std::clamp(seg - kSegmentMargin, 0, grid_.num_knots - kKnots);
+  return g;
+}
+
+template <int N>
+void Solver<N>::FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<double*>* blocks) {
+  blocks->clear();
+  for (int j = 0; j < kKnots; ++j) blocks->push_back(rot_[g.first_knot + j].data());
+  for (int j = 0; j < kKnots; ++j) blocks->push_back(pos_[g.first_knot + j].data());
+  blocks->push_back(QBlock(c));
+  blocks->push_back(TBlock(c));
+  blocks->push_back(&cams_[c].offset);
+}
+
+template <int N>
+void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, std::vector<double*>* nuisance,
+                             std::vector<double*>* interest) {
+  const bool intrinsics = opt_.imu_model == ImuModel::kScaleMisalignment;
+  for (auto& r : rot_) {
+    problem->AddParameterBlock(r.data(), 4, new ceres::EigenQuaternionManifold);
+    if (nuisance) nuisance->push_back(r.data());
+  }
+  for (auto& p : pos_) {
+    problem->AddParameterBlock(p.data(), 3);
+    if (nuisance) nuisance->push_back(p.data());
+  }
+  for (auto* biases : {&bg_, &ba_}) {
+    for (auto& v : *biases) {
+      problem->AddParameterBlock(v.data(), 3);
+      if (nuisance) nuisance->push_back(v.data());
+    }
+  }
+  problem->AddParameterBlock(gravity_, 3, new ceres::SphereManifold<3>);
+  const size_t num_ext = opt_.refine_camera_chain ? cams_.size() : 1;
+  for (size_t c = 0; c < num_ext; ++c) {
+    problem->AddParameterBlock(cams_[c].q, 4, new ceres::EigenQuaternionManifold);
+    problem->AddParameterBlock(cams_[c].t, 3);
+    if (interest) {
+      interest->push_back(cams_[c].q);
+      interest->push_back(cams_[c].t);
+    }
+  }
+  for (auto& cs : cams_) {
+    problem->AddParameterBlock(&cs.offset, 1);
+    if (!opt_.estimate_time_offset || !refine_extrinsics) problem->SetParameterBlockConstant(&cs.offset);
+    if (interest && opt_.estimate_time_offset) interest->push_back(&cs.offset);
+  }
+  if (interest) interest->push_back(gravity_);
+  if (intrinsics) {
+    problem->AddParameterBlock(mg_, 9);
+    problem->AddParameterBlock(ma_, 6);
+    if (!refine_extrinsics) {
+      problem->SetParameterBlockConstant(mg_);
+      problem->SetParameterBlockConstant(ma_);
+    }
+    if (interest) {
+      interest->push_back(mg_);
+      interest->push_back(ma_);
+    }
+  }
+  if (!refine_extrinsics) {
+    for (size_t c = 0; c < num_ext; ++c) {
+      problem->SetParameterBlockConstant(cams_[c].q);
+      problem->SetParameterBlockConstant(cams_[c].t);
+    }
+  }
+
+  // IMU samples.
+  for (int i = imu_first_; i <= imu_last_; ++i) {
+    int seg, bseg;
+    double u, ub;
+    if (!grid_.Locate(imu_t_[i], N, &seg, &u) || !bias_grid_.Locate(imu_t_[i], kBiasOrder, &bseg, &ub)) continue;
+    auto* f = new ImuFunctor<N>{u, 1.0 / grid_.dt, ub, 1.0 / bias_grid_.dt, in_.gyro.row(i).transpose(),
+                                in_.accel.row(i).transpose(), 1.0 / sigma_g_, 1.0 / sigma_a_,
+                                opt_.gravity_magnitude, intrinsics};
+    auto* cost = new ceres::DynamicAutoDiffCostFunction<ImuFunctor<N>, kStride>(f);
+    std::vector<double*> blocks;
+    for (int j = 0; j < N; ++j) blocks.push_back(rot_[seg + j].data()), cost->AddParameterBlock(4);
+    for (int j = 0; j < N; ++j) blocks.push_back(pos_[seg + j].data()), cost->AddParameterBlock(3);
+    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(bg_[bseg + j].data()), cost->AddParameterBlock(3);
+    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data()), cost->AddParameterBlock(3);
+    blocks.push_back(gravity_), cost->AddParameterBlock(3);
+    if (intrinsics) {
+      blocks.push_back(mg_), cost->AddParameterBlock(9);
+      blocks.push_back(ma_), cost->AddParameterBlock(6);
+    }
+    cost->SetNumResiduals(6);
+    problem->AddResidualBlock(cost, nullptr, blocks);
+  }
+  // Bias random walk between knots: over a spacing dtb the bias moves by rw * sqrt(dtb).
+  const double sb = std::sqrt(bias_grid_.dt);
+  for (size_t j = 0; j + 1 < bg_.size(); ++j) {
+    problem->AddResidualBlock(new ceres::AutoDiffCostFunction<BiasWalkFunctor, 3, 3, 3>(
+                                  new BiasWalkFunctor{1.0 / (in_.noise.gyroscope_random_walk * sb)}),
+                              nullptr, bg_[j].data(), bg_[j + 1].data());
+    problem->AddResidualBlock(new ceres::AutoDiffCostFunction<BiasWalkFunctor, 3, 3, 3>(
+                                  new BiasWalkFunctor{1.0 / (in_.noise.accelerometer_random_walk * sb)}),
+                              nullptr, ba_[j].data(), ba_[j + 1].data());
+  }
+  // Camera frames.
+  std::vector<double*> blocks;
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    auto& cs = cams_[c];
+    for (const auto& f : cs.frames) {
+      const FrameGeometry<N> g = Geometry(c, f);
+      FrameBlocks(c, g, &blocks);
+      ceres::DynamicCostFunction* cost;
+      if (opt_.exact_reprojection) {
+        auto* fn = new FrameCornersFunctor<N>();
+        static_cast<FrameGeometry<N>&>(*fn) = g;
+        fn->model = in_.cameras[c].model;
+        fn->points = &f.points;
+        fn->uv = &f.uv;
+        fn->inv_sigma = 1.0 / cs.pixel_sigma;
+        auto* dc = new ceres::DynamicAutoDiffCostFunction<FrameCornersFunctor<N>, kStride>(fn);
+        dc->SetNumResiduals(2 * static_cast<int>(f.points.size()));
+        cost = dc;
+      } else {
+        auto* fn = new FramePoseFunctor<N>();
+        static_cast<FrameGeometry<N>&>(*fn) = g;
+        fn->q_hat = f.cam_from_target.rotation;
+        fn->t_hat = f.cam_from_target.translation;
+        const Eigen::Matrix<double, 6, 6> H = f.JtJ / (cs.pixel_sigma * cs.pixel_sigma);
+        Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
+        fn->Lt = llt.matrixU();  // H = U^T U, so L^T = U
+        auto* dc = new ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, kStride>(fn);
+        dc->SetNumResiduals(6);
+        cost = dc;
+      }
+      for (int j = 0; j < 2 * kKnots; ++j) cost->AddParameterBlock(j < kKnots ? 4 : 3);
+      cost->AddParameterBlock(4);
+      cost->AddParameterBlock(3);
+      cost->AddParameterBlock(1);
+      problem->AddResidualBlock(cost, nullptr, blocks);
+    }
+  }
+}
+
+template <int N>
+ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
+  ceres::Solver::Summary summary;
+  // The problem is rebuilt around the current offsets: a frame can only move by the segment
+  // margin within one solve, so a solve that moved an offset by more than half a knot spacing
+  // is repeated (offsets far from the initial guess converge over a few rounds).
+  for (int round = 0; round < 4; ++round) {
+    std::vector<double> before;
+    for (const auto& cs : cams_) before.push_back(cs.offset);
+    ceres::Problem problem;
+    BuildProblem(&problem, refine_extrinsics, nullptr, nullptr);
+    ceres::Solver::Options o;
+    o.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+    o.max_num_iterations = opt_.max_iterations;
+    o.num_threads = opt_.num_threads;
+    o.function_tolerance = 1e-10;
+    o.gradient_tolerance = 1e-12;
+    o.parameter_tolerance = 1e-10;
+    o.logging_type = ceres::SILENT;
+    InterruptCallback cb(interrupted_);
+    o.callbacks.push_back(&cb);
+    ceres::Solve(o, &problem, &summary);
+    if (cb.stopped) throw std::runtime_error("interrupted");
+    result_.num_iterations += static_cast<int>(summary.iterations.size());
+    if (!refine_extrinsics) break;
+    double moved = 0.0;
+    for (size_t c = 0; c < cams_.size(); ++c) moved = std::max(moved, std::abs(cams_[c].offset - before[c]));
+    if (moved < 0.5 * grid_.dt) break;
+  }
+  result_.final_cost = summary.final_cost;
+  return summary;
+}
+
+template <int N>
+void Solver<N>::Covariance() {
+  ceres::Problem problem;
+  std::vector<double*> nuisance, interest;
+  BuildProblem(&problem, true, &nuisance, &interest);
+  std::vector<double*> all = nuisance;
+  all.insert(all.end(), interest.begin(), interest.end());
+  ceres::Problem::EvaluateOptions eo;
+  eo.parameter_blocks = all;
+  eo.num_threads = opt_.num_threads;
+  double cost = 0.0;
+  std::vector<double> residuals;
+  ceres::CRSMatrix crs;
+  problem.Evaluate(eo, &cost, &residuals, nullptr, &crs);
+  int n_interest = 0;
+  for (double* p : interest) n_interest += problem.ParameterBlockTangentSize(p);
+  const int n = crs.num_cols, ns = n - n_interest;
+  Eigen::Map<const Eigen::SparseMatrix<double, Eigen::RowMajor, int>> J(
+      crs.num_rows, crs.num_cols, static_cast<int>(crs.values.size()), crs.rows.data(), crs.cols.data(),
+      crs.values.data());
+  const Eigen::SparseMatrix<double> Jc = J;
+  const Eigen::SparseMatrix<double> Jt = Jc.transpose();
+  const Eigen::SparseMatrix<double> H = Jt * Jc;
+  const Eigen::SparseMatrix<double> Hss = H.topLeftCorner(ns, ns);
+  const Eigen::MatrixXd Hsi = Eigen::MatrixXd(H.topRightCorner(ns, n_interest));
+  const Eigen::MatrixXd Hii = Eigen::MatrixXd(H.bottomRightCorner(n_interest, n_interest));
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(Hss);
+  Eigen::MatrixXd S = Hii;
+  if (ldlt.info() == Eigen::Success) {
+    S -= Hsi.transpose() * ldlt.solve(Hsi);
+  } else {
+    result_.problems.push_back("the trajectory and biases are not determined (singular information matrix)");
+  }
+  // chi^2 per degree of freedom; > 1 means the noise model is optimistic for this data, and the
+  // covariance is inflated by it.
+  const double dof = std::max(1.0, static_cast<double>(residuals.size()) - n);
+  result_.covariance_scale = std::max(1.0, 2.0 * cost / dof);
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(0.5 * (S + S.transpose()));
+  const double max_ev = es.eigenvalues().maxCoeff();
+  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(n_interest, n_interest);
+  for (int k = 0; k < n_interest; ++k) {
+    const double ev = es.eigenvalues()[k];
+    if (ev > 1e-12 * max_ev && ev > 0) {
+      cov += es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose() / ev;
+    } else {
+      result_.problems.push_back("the calibration has an unobservable direction (information eigenvalue " +
+                                 std::to_string(ev) + ")");
+    }
+  }
+  cov *= result_.covariance_scale;
+
+  // Map the interest blocks to their offsets in cov.
+  std::map<const double*, int> offset;
+  int o = 0;
+  for (double* p : interest) {
+    offset[p] = o;
+    o += problem.ParameterBlockTangentSize(p);
+  }
+  const double rad2deg = 180.0 / M_PI;
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    auto& cr = result_.cameras[c];
+    const int oq = offset[QBlock(c)], ot = offset[TBlock(c)];
+    // Blocks are body_from_ref; body_from_cam = body_from_ref * ref_from_cam. Ceres'
+    // EigenQuaternionManifold perturbs q <- [cos|d|, sin|d| d/|d|] * q: a left rotation by the
+    // rotation vector dr = 2 d. The same left perturbation moves body_from_cam, and its
+    // translation t_bc = R_bref t_refc + t_bref by -[R_bref t_refc]x dr + dt.
+    Eigen::Matrix<double, 6, 6> Jm = Eigen::Matrix<double, 6, 6>::Identity();
+    const Eigen::Vector3d lever = QuatFromXyzw(QBlock(c)) * RefFromCam(c).translation;
+    Jm.block<3, 3>(0, 0) *= 2.0;
+    Jm.block<3, 3>(3, 0) = -2.0 * spline::Hat<double>(lever);
+    Eigen::Matrix<double, 6, 6> C;
+    C.block<3, 3>(0, 0) = cov.block(oq, oq, 3, 3);
+    C.block<3, 3>(0, 3) = cov.block(oq, ot, 3, 3);
+    C.block<3, 3>(3, 0) = cov.block(ot, oq, 3, 3);
+    C.block<3, 3>(3, 3) = cov.block(ot, ot, 3, 3);
+    cr.pose_covariance = Jm * C * Jm.transpose();
+    cr.rotation_std_deg = std::sqrt(cr.pose_covariance.block<3, 3>(0, 0).trace()) * rad2deg;
+    cr.translation_std_mm = std::sqrt(cr.pose_covariance.block<3, 3>(3, 3).trace()) * 1e3;
+    cr.rotation_axis_std_deg = cr.pose_covariance.diagonal().head<3>().cwiseSqrt() * rad2deg;
+    cr.translation_axis_std_mm = cr.pose_covariance.diagonal().tail<3>().cwiseSqrt() * 1e3;
+    if (opt_.estimate_time_offset) {
+      const int od = offset[&cams_[c].offset];
+      cr.time_offset_std_s = std::sqrt(cov(od, od));
+    }
+  }
+  const int og = offset[gravity_];
+  result_.gravity_direction_std_deg = cov.block(og, og, 2, 2).diagonal().cwiseSqrt() * rad2deg;
+  if (opt_.imu_model == ImuModel::kScaleMisalignment) {
+    const int om = offset[mg_], oa = offset[ma_];
+    for (int k = 0; k < 9; ++k) result_.gyro_matrix_std(k / 3, k % 3) = std::sqrt(cov(om + k, om + k));
+    const int upper[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
+    for (int k = 0; k < 6; ++k) result_.accel_matrix_std(upper[k][0], upper[k][1]) = std::sqrt(cov(oa + k, oa + k));
+  }
+}
+
+template <int N>
+void Solver<N>::Finish() {
+  // Per-corner residuals at the solution, IMU predictions, excitation.
+  const int m = imu_last_ - imu_first_ + 1;
+  result_.imu_t_s.assign(imu_t_.begin() + imu_first_, imu_t_.begin() + imu_last_ + 1);
+  result_.gyro_measured = in_.gyro.middleRows(imu_first_, m);
+  result_.accel_measured = in_.accel.middleRows(imu_first_, m);
+  result_.gyro_predicted.resize(m, 3);
+  result_.accel_predicted.resize(m, 3);
+  result_.gyro_bias.resize(m, 3);
+  result_.accel_bias.resize(m, 3);
+  Eigen::Matrix3d Mg, Ma;
+  Mg << mg_[0], mg_[1], mg_[2], mg_[3], mg_[4], mg_[5], mg_[6], mg_[7], mg_[8];
+  Ma << ma_[0], ma_[1], ma_[2], 0, ma_[3], ma_[4], 0, 0, ma_[5];
+  result_.gyro_matrix = Mg;
+  result_.accel_matrix = Ma;
+  const Eigen::Vector3d g_w = opt_.gravity_magnitude * Eigen::Vector3d(gravity_[0], gravity_[1], gravity_[2]);
+  result_.gravity_in_target = g_w;
+  Eigen::Vector3d w_sq = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero(), f_sq = Eigen::Vector3d::Zero();
+  double sg = 0.0, sa = 0.0;
+  for (int k = 0; k < m; ++k) {
+    const double t = result_.imu_t_s[k];
+    int seg = 0, bseg = 0;
+    double u = 0.0, ub = 0.0;
+    if (!grid_.Locate(t, N, &seg, &u) || !bias_grid_.Locate(t, kBiasOrder, &bseg, &ub)) {
+      throw std::logic_error("CalibrateCameraImu: an IMU sample inside the spline span did not locate");
+    }
+    const double* pr[N];
+    const double* pp[N];
+    const double* pg[kBiasOrder];
+    const double* pa[kBiasOrder];
+    for (int j = 0; j < N; ++j) pr[j] = rot_[seg + j].data(), pp[j] = pos_[seg + j].data();
+    for (int j = 0; j < kBiasOrder; ++j) pg[j] = bg_[bseg + j].data(), pa[j] = ba_[bseg + j].data();
+    Eigen::Quaterniond q;
+    Eigen::Vector3d w;
+    spline::So3Segment<N>::template Evaluate<double>(pr, u, 1.0 / grid_.dt, &q, &w, nullptr);
+    const Eigen::Vector3d acc = spline::RdSegment<N, 3>::template Evaluate<double>(pp, u, 1.0 / grid_.dt, 2);
+    const Eigen::Vector3d bg = spline::RdSegment<kBiasOrder, 3>::template Evaluate<double>(pg, ub, 1.0 / bias_grid_.dt, 0);
+    const Eigen::Vector3d ba = spline::RdSegment<kBiasOrder, 3>::template Evaluate<double>(pa, ub, 1.0 / bias_grid_.dt, 0);
+    const Eigen::Vector3d f_b = q.conjugate() * (acc - g_w);
+    result_.gyro_predicted.row(k) = (Mg * w + bg).transpose();
+    result_.accel_predicted.row(k) = (Ma * f_b + ba).transpose();
+    result_.gyro_bias.row(k) = bg.transpose();
+    result_.accel_bias.row(k) = ba.transpose();
+    sg += (result_.gyro_predicted.row(k) - result_.gyro_measured.row(k)).squaredNorm();
+    sa += (result_.accel_predicted.row(k) - result_.accel_measured.row(k)).squaredNorm();
+    w_sq += w.cwiseAbs2();
+    f_sum += f_b;
+    f_sq += f_b.cwiseAbs2();
+  }
+  result_.gyro_rms_sigma = std::sqrt(sg / (3.0 * m)) / sigma_g_;
+  result_.accel_rms_sigma = std::sqrt(sa / (3.0 * m)) / sigma_a_;
+  result_.gyro_bias_mean = result_.gyro_bias.colwise().mean().transpose();
+  result_.accel_bias_mean = result_.accel_bias.colwise().mean().transpose();
+  result_.rotation_excitation_rad_s = (w_sq / m).cwiseSqrt();
+  result_.acceleration_excitation_m_s2 = (f_sq / m - (f_sum / m).cwiseAbs2()).cwiseMax(0.0).cwiseSqrt();
+
+  result_.cameras.resize(cams_.size());
+  std::vector<double*> blocks;
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    auto& cs = cams_[c];
+    auto& cr = result_.cameras[c];
+    cr.name = in_.cameras[c].name;
+    cr.body_from_cam = BodyFromCam(c);
+    cr.body_from_cam_initial = Rigid3d(cs.q_bc_init, Eigen::Vector3d::Zero());
+    cr.time_offset_s = cs.offset;
+    cr.time_offset_initial_s = cs.offset_initial;
+    cr.time_offset_correlation = cs.correlation;
+    cr.pixel_sigma = cs.pixel_sigma;
+    cr.num_frames = static_cast<int>(cs.frames.size());
+    cr.num_frames_rejected = cs.rejected;
+    cr.num_corners = cs.corners;
+    cr.num_outliers = cs.outliers;
+    std::vector<double> ts;
+    std::vector<Eigen::Vector2d> res;
+    double sum = 0.0;
+    for (const auto& f : cs.frames) {
+      const FrameGeometry<N> g = Geometry(c, f);
+      FrameBlocks(c, g, &blocks);
+      Quat<double> q;
+      Vec3<double> t;
+      if (!g.CamFromWorld(blocks.data(), &q, &t)) continue;
+      for (size_t k = 0; k < f.points.size(); ++k) {
+        Eigen::Vector2d pred;
+        if (!in_.cameras[c].model.Project(q * f.points[k] + t, &pred)) continue;
+        ts.push_back(f.t_cam);
+        res.push_back(pred - f.uv[k]);
+        sum += res.back().squaredNorm();
+      }
+    }
+    cr.residual_t_s = ts;
+    cr.residual_px.resize(static_cast<Eigen::Index>(res.size()), 2);
+    for (size_t k = 0; k < res.size(); ++k) cr.residual_px.row(static_cast<Eigen::Index>(k)) = res[k].transpose();
+    cr.reprojection_rms_px = res.empty() ? 0.0 : std::sqrt(sum / res.size());
+  }
+}
+
+template <int N>
+CameraImuResult Solver<N>::Run() {
+  auto t = Clock::now();
+  result_.t0_ns = in_.imu_t_ns.front();
+  imu_t_.resize(in_.imu_t_ns.size());
+  std::vector<double> periods;
+  for (size_t i = 0; i < imu_t_.size(); ++i) {
+    imu_t_[i] = SecondsSince(in_.imu_t_ns[i], result_.t0_ns);
+    if (i) periods.push_back(imu_t_[i] - imu_t_[i - 1]);
+  }
+  imu_dt_ = Median(periods);
+  // Discretised white noise of one sample.
+  sigma_g_ = in_.noise.gyroscope_noise_density / std::sqrt(imu_dt_);
+  sigma_a_ = in_.noise.accelerometer_noise_density / std::sqrt(imu_dt_);
+  result_.gyro_sigma = sigma_g_;
+  result_.accel_sigma = sigma_a_;
+
+  LoadFrames();
+  Stage("target poses (PnP)", &t);
+  InitialiseTimeAndRotation();
+  Stage("time offset and rotation", &t);
+  InitialiseSpline();
+  Stage("spline initialisation", &t);
+  Solve(false);
+  Stage("trajectory solve", &t);
+  const ceres::Solver::Summary summary = Solve(true);
+  Stage("full solve", &t);
+  if (summary.termination_type == ceres::FAILURE) {
+    result_.problems.push_back("the solver failed: " + summary.message);
+  }
+  Finish();
+  Covariance();
+  Stage("covariance", &t);
+
+  // Observability and trust.
+  const char* axes = "xyz";
+  for (int k = 0; k < 3; ++k) {
+    if (result_.rotation_excitation_rad_s[k] < opt_.min_rotation_excitation_rad_s) {
+      std::ostringstream s;
+      s << "rotation about the body " << axes[k] << " axis is not excited (rms rate "
+        << result_.rotation_excitation_rad_s[k] << " rad/s, expected >= " << opt_.min_rotation_excitation_rad_s << ")";
+      result_.problems.push_back(s.str());
+    }
+  }
+  for (const auto& cr : result_.cameras) {
+    std::ostringstream s;
+    if (cr.rotation_std_deg > opt_.max_rotation_std_deg) {
+      s << cr.name << ": rotation std " << cr.rotation_std_deg << " deg > " << opt_.max_rotation_std_deg << "; ";
+    }
+    if (cr.translation_std_mm > opt_.max_translation_std_mm) {
+      s << cr.name << ": translation std " << cr.translation_std_mm << " mm > " << opt_.max_translation_std_mm << "; ";
+    }
+    if (opt_.estimate_time_offset && cr.time_offset_std_s > opt_.max_time_offset_std_s) {
+      s << cr.name << ": time offset std " << cr.time_offset_std_s << " s > " << opt_.max_time_offset_std_s << "; ";
+    }
+    if (!s.str().empty()) result_.problems.push_back("not observable: " + s.str().substr(0, s.str().size() - 2));
+  }
+  return result_;
+}
+
+}  // namespace
+
+double EstimateTimeOffsetByCorrelation(const std::vector<double>& imu_t_s, const Eigen::MatrixX3d& gyro,
+                                       const std::vector<double>& cam_t_s, const std::vector<double>& cam_dt,
+                                       const std::vector<double>& cam_rate_norm, double max_offset_s,
+                                       double* peak) {
+  if (imu_t_s.size() < 2 || cam_t_s.size() != cam_dt.size() || cam_t_s.size() != cam_rate_norm.size()) {
+    throw std::invalid_argument("EstimateTimeOffsetByCorrelation: inconsistent sizes");
+  }
+  const GyroIntegral gi(imu_t_s, gyro);
+  // NCC(d) over the camera intervals whose shifted copy [t - dt/2 + d, t + dt/2 + d] lies in the
+  // IMU span, on a 1 ms grid, then a parabola through the best three.
+  const double step = 1e-3;
+  const int n = static_cast<int>(std::ceil(max_offset_s / step));
+  std::vector<double> score(2 * n + 1, -2.0);
+  for (int k = -n; k <= n; ++k) {
+    const double d = k * step;
+    double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
+    int cnt = 0;
+    for (size_t i = 0; i < cam_t_s.size(); ++i) {
+      Eigen::Vector3d g;
+      if (!gi.Mean(cam_t_s[i] - 0.5 * cam_dt[i] + d, cam_t_s[i] + 0.5 * cam_dt[i] + d, &g)) continue;
+      const double x = cam_rate_norm[i], y = g.norm();
+      sx += x, sy += y, sxx += x * x, syy += y * y, sxy += x * y, ++cnt;
+    }
+    if (static_cast<size_t>(cnt) < std::max<size_t>(10, cam_t_s.size() / 2)) continue;
+    const double cov = sxy - sx * sy / cnt, vx = sxx - sx * sx / cnt, vy = syy - sy * sy / cnt;
+    if (vx > 0 && vy > 0) score[k + n] = cov / std::sqrt(vx * vy);
+  }
+  const int best = static_cast<int>(std::max_element(score.begin(), score.end()) - score.begin());
+  if (score[best] <= -2.0) throw std::runtime_error("time offset: the camera and IMU spans do not overlap");
+  double frac = 0.0;
+  if (best > 0 && best < 2 * n && score[best - 1] > -2.0 && score[best + 1] > -2.0) {
+    const double a = score[best - 1], b = score[best], c = score[best + 1];
+    const double den = a - 2 * b + c;
+    if (den < 0) frac = std::clamp(0.5 * (a - c) / den, -0.5, 0.5);
+  }
+  if (peak) *peak = score[best];
+  return (best - n + frac) * step;
+}
+
+CameraImuResult CalibrateCameraImu(const CameraImuInput& in, const CameraImuOptions& opt,
+                                   const std::function<bool()>& interrupted) {
+  opt.Check();
+  auto fail = [](const std::string& m) { throw std::invalid_argument("CalibrateCameraImu: " + m); };
+  const size_t m = in.imu_t_ns.size();
+  if (m < 100) fail("fewer than 100 IMU samples");
+  if (static_cast<size_t>(in.gyro.rows()) != m || static_cast<size_t>(in.accel.rows()) != m) {
+    fail("gyro/accel rows differ from the number of IMU stamps");
+  }
+  for (size_t i = 1; i < m; ++i) {
+    if (in.imu_t_ns[i] <= in.imu_t_ns[i - 1]) fail("IMU stamps not strictly increasing at row " + std::to_string(i));
+  }
+  if (!in.gyro.allFinite() || !in.accel.allFinite()) fail("IMU values not finite");
+  const auto& nz = in.noise;
+  for (double v : {nz.gyroscope_noise_density, nz.gyroscope_random_walk, nz.accelerometer_noise_density,
+                   nz.accelerometer_random_walk}) {
+    if (!(v > 0.0 && std::isfinite(v))) fail("IMU noise densities must be finite and > 0");
+  }
+  if (in.cameras.empty()) fail("no cameras");
+  if (in.target_points.empty()) fail("no target points");
+  for (const auto& c : in.cameras) {
+    if (c.t_ns.size() != c.corner_id.size() || static_cast<size_t>(c.uv.rows()) != c.t_ns.size()) {
+      fail("camera " + c.name + ": detection columns differ in length");
+    }
+    for (int id : c.corner_id) {
+      if (id < 0 || static_cast<size_t>(id) >= in.target_points.size()) {
+        fail("camera " + c.name + ": corner id " + std::to_string(id) + " outside the target (0.." +
+             std::to_string(in.target_points.size() - 1) + ")");
+      }
+    }
+    if (!c.uv.allFinite()) fail("camera " + c.name + ": pixel coordinates not finite");
+  }
+  // Two instantiations only: each costs minutes of compile time (Jet-heavy templates).
+  if (opt.spline_order == 4) return Solver<4>(in, opt, interrupted).Run();
+  return Solver<6>(in, opt, interrupted).Run();
+}
+
+std::string CameraImuResult::BriefReport() const {
+  std::ostringstream s;
+  s.precision(6);
+  for (const auto& c : cameras) {
+    const Eigen::Vector3d t = c.body_from_cam.translation;
+    s << c.name << ": t_BS = [" << t.transpose() << "] m, rot std " << c.rotation_std_deg << " deg, trans std "
+      << c.translation_std_mm << " mm, time offset " << c.time_offset_s * 1e3 << " +- " << c.time_offset_std_s * 1e3
+      << " ms, reprojection rms " << c.reprojection_rms_px << " px (" << c.num_frames << " frames)\n";
+  }
+  s << "imu: gyro rms " << gyro_rms_sigma << " sigma, accel rms " << accel_rms_sigma << " sigma, gravity ["
+    << gravity_in_target.transpose() << "]\n";
+  for (const auto& p : problems) s << "problem: " << p << "\n";
+  return s.str();
+}
+
+}  // namespace eurocalib

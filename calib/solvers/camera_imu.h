@@ -1,0 +1,181 @@
+// Camera-IMU calibration (eurocalib calibrate-imu-camera): T_BS of each camera relative to the
+// IMU (body frame B) and one time offset per camera, by continuous-time batch estimation.
+//
+// State (all in Ceres):
+//   world_from_body(t): cumulative B-spline of order N (4 or 6) on SO(3) x R^3, world W = target
+//     frame, knot spacing `knot_spacing_s`; R_WB(t), p_WB(t).
+//   b_g(t), b_a(t): gyroscope and accelerometer biases, cubic R^3 splines with coarse knots and
+//     the random-walk prior of the noise model between consecutive knots.
+//   g_W: gravity in the target frame, a unit direction (SphereManifold) times a fixed magnitude.
+//   body_from_cam (T_BS) of the reference camera (cameras[0]); the others follow through fixed
+//     cam_from_ref transforms unless refine_camera_chain, then each camera has its own T_BS.
+//   d_c: time offset of camera c, t_body = t_cam + d_c (Kalibr's timeshift_cam_imu); it shifts
+//     the time at which the spline is evaluated, so it is differentiated through the spline.
+//   Optional IMU intrinsics (scale-misalignment): w_meas = M_g w + b_g, a_meas = M_a a + b_a with
+//     M_g a full 3x3 and M_a upper triangular (the accelerometer axes define B; a full M_a would
+//     trade off against a rotation of B).
+//
+// Residuals:
+//   gyro:  (w_meas - (M_g w_B(t) + b_g(t))) / sigma_g,  w_B = (R_WB^T dR_WB/dt)^v
+//   accel: (a_meas - (M_a R_WB^T (d^2p_WB/dt^2 - g_W) + b_a(t))) / sigma_a
+//     sigma = noise_density / sqrt(dt_imu) (discretised white noise, dt_imu = median period)
+//   bias prior: (b_{j+1} - b_j) / (random_walk * sqrt(bias_knot_spacing_s))
+//   reprojection: (pi(cam_from_world(t_cam + d_c) X_W) - uv) / sigma_px with
+//     cam_from_world(t) = (world_from_body(t) * body_from_cam)^-1. By default each frame's
+//     corners enter in compressed form: six residuals L^T e, e the pose difference to the frame's
+//     own best pose, H = L L^T the corners' Gauss-Newton information (equal to second order;
+//     camera_imu.cc); exact_reprojection uses every corner. sigma_px is the pixel noise the frames
+//     show with the intrinsics held fixed; corners beyond outlier_threshold_sigma robust sigmas
+//     of their frame's pose are dropped first. Reported residuals are always per corner.
+//
+// Initialisation: PnP per frame (IPPE on unprojected corners); the time offset from the
+// normalised cross-correlation of the camera's angular-rate norm (from consecutive PnP poses)
+// with the interval-averaged gyroscope norm over +-max_time_offset_s; the camera-IMU rotation
+// (and a gyro bias) from the matched angular rates by Kabsch; translation zero; the spline from
+// the PnP body poses; then the trajectory alone, then everything.
+#pragma once
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "calib/camera/camera_model.h"
+#include "calib/core/rigid3d.h"
+#include "calib/core/time.h"
+
+namespace eurocalib {
+
+struct CameraImuNoise {
+  double gyroscope_noise_density = 0.0;      // rad / s / sqrt(Hz)
+  double gyroscope_random_walk = 0.0;        // rad / s^2 / sqrt(Hz)
+  double accelerometer_noise_density = 0.0;  // m / s^2 / sqrt(Hz)
+  double accelerometer_random_walk = 0.0;    // m / s^3 / sqrt(Hz)
+};
+
+struct CameraImuCameraInput {
+  std::string name;  // "cam0"
+  CameraModel model;
+  // cam_from_ref: this camera from the reference camera (cameras[0]); identity for cameras[0].
+  // Held fixed unless refine_camera_chain (then only the initial guess).
+  Rigid3d cam_from_ref;
+  // Detections, one row per corner (any order): camera-clock stamps, target corner ids, pixels.
+  std::vector<TimestampNs> t_ns;
+  std::vector<int> corner_id;
+  Eigen::MatrixX2d uv;
+};
+
+struct CameraImuInput {
+  std::vector<TimestampNs> imu_t_ns;  // strictly increasing
+  Eigen::MatrixX3d gyro;              // rad/s, body frame
+  Eigen::MatrixX3d accel;             // m/s^2, body frame
+  CameraImuNoise noise;
+  std::vector<Eigen::Vector3d> target_points;  // by corner id, target frame (z = 0), m
+  std::vector<CameraImuCameraInput> cameras;   // at least one
+};
+
+enum class ImuModel { kCalibrated, kScaleMisalignment };
+
+struct CameraImuOptions {
+  int spline_order = 4;                 // 4 (cubic) or 6 (quintic, Kalibr's)
+  double knot_spacing_s = 0.02;         // pose spline knot spacing, s
+  double bias_knot_spacing_s = 1.0;     // bias spline knot spacing, s
+  double gravity_magnitude = 9.80655;   // m/s^2, held fixed (Kalibr's value)
+  double max_time_offset_s = 0.5;       // search range of the initial offset, +-s
+  bool estimate_time_offset = true;     // false: offsets held at zero
+  bool refine_camera_chain = false;     // estimate every camera's T_BS independently
+  ImuModel imu_model = ImuModel::kCalibrated;
+  bool exact_reprojection = false;      // per-corner residuals in the solve (slow); default: the
+                                        // frame pose compressed to 6 residuals (see camera_imu.cc)
+  int min_corners_per_frame = 8;        // frames with fewer corners are not used
+  double outlier_threshold_sigma = 5.0; // corners with |r| > this * sigma_px are dropped
+  int max_iterations = 50;              // per Ceres solve
+  int num_threads = 2;
+  // Limits of trust: beyond these the result is flagged as not observable.
+  double max_rotation_std_deg = 0.5;
+  double max_translation_std_mm = 10.0;
+  double max_time_offset_std_s = 0.002;
+  double min_rotation_excitation_rad_s = 0.05;  // rms body rate about the weakest axis
+  void Check() const;  // throws std::invalid_argument
+};
+
+struct CameraImuCameraResult {
+  std::string name;
+  Rigid3d body_from_cam;   // T_BS
+  Rigid3d body_from_cam_initial;
+  // Covariance of [rotation (body-frame perturbation R = Exp(dr) R_hat, rad), translation (m)].
+  Eigen::Matrix<double, 6, 6> pose_covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  double rotation_std_deg = 0.0;     // sqrt(trace of the rotation block), deg
+  double translation_std_mm = 0.0;   // sqrt(trace of the translation block), mm
+  Eigen::Vector3d rotation_axis_std_deg = Eigen::Vector3d::Zero();
+  Eigen::Vector3d translation_axis_std_mm = Eigen::Vector3d::Zero();
+  double time_offset_s = 0.0;        // t_body = t_cam + time_offset_s
+  double time_offset_std_s = 0.0;
+  double time_offset_initial_s = 0.0;  // from the cross-correlation
+  double time_offset_correlation = 0.0;  // its peak normalised correlation
+  double reprojection_rms_px = 0.0;  // over the inlier corners used
+  double pixel_sigma = 0.0;          // px, the weight used in the final solve
+  int num_frames = 0;                // frames used
+  int num_frames_rejected = 0;       // too few corners, PnP failure or outside the IMU span
+  int num_corners = 0;
+  int num_outliers = 0;
+  // For plots: per inlier corner, frame stamp (s since t0, camera clock) and residual (px).
+  std::vector<double> residual_t_s;
+  Eigen::MatrixX2d residual_px;
+};
+
+struct CameraImuResult {
+  TimestampNs t0_ns = 0;              // time origin of every *_t_s array (first IMU stamp)
+  std::vector<CameraImuCameraResult> cameras;
+  Eigen::Vector3d gravity_in_target = Eigen::Vector3d::Zero();  // m/s^2
+  Eigen::Vector2d gravity_direction_std_deg = Eigen::Vector2d::Zero();
+  double gyro_sigma = 0.0;            // rad/s, discrete sample sigma used
+  double accel_sigma = 0.0;           // m/s^2
+  double gyro_rms_sigma = 0.0;        // residual RMS over all components, in units of sigma
+  double accel_rms_sigma = 0.0;
+  Eigen::Vector3d gyro_bias_mean = Eigen::Vector3d::Zero();    // rad/s
+  Eigen::Vector3d accel_bias_mean = Eigen::Vector3d::Zero();   // m/s^2
+  // IMU intrinsics (identity for the calibrated model) and their standard deviations.
+  Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d gyro_matrix_std = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d accel_matrix_std = Eigen::Matrix3d::Zero();
+  // Excitation: rms body angular rate (rad/s) and rms acceleration minus its mean (m/s^2) per
+  // body axis over the IMU samples used.
+  Eigen::Vector3d rotation_excitation_rad_s = Eigen::Vector3d::Zero();
+  Eigen::Vector3d acceleration_excitation_m_s2 = Eigen::Vector3d::Zero();
+  double covariance_scale = 1.0;      // max(1, chi^2 / dof) applied to every reported std
+  // Per IMU sample used (s since t0): measured and predicted rates, biases.
+  std::vector<double> imu_t_s;
+  Eigen::MatrixX3d gyro_measured, gyro_predicted, accel_measured, accel_predicted;
+  Eigen::MatrixX3d gyro_bias, accel_bias;
+  // Solve bookkeeping.
+  double spline_start_s = 0.0, spline_end_s = 0.0;
+  int num_pose_knots = 0, num_bias_knots = 0;
+  int num_iterations = 0;
+  double final_cost = 0.0;
+  std::vector<std::pair<std::string, double>> stage_seconds;  // stage name, wall time
+  std::vector<std::string> problems;  // non-empty: a quantity is not observable / not trusted
+  bool usable() const { return problems.empty(); }
+  std::string BriefReport() const;
+};
+
+// Throws std::invalid_argument for malformed input (sizes, ordering, ids) and std::runtime_error
+// when initialisation is impossible (no camera frames overlapping the IMU, no rotation).
+// `interrupted`, when set, is polled between stages and Ceres iterations; when it returns true
+// the solve stops with std::runtime_error("interrupted").
+CameraImuResult CalibrateCameraImu(const CameraImuInput& input, const CameraImuOptions& options,
+                                   const std::function<bool()>& interrupted = {});
+
+// Initial time offset (t_body = t_cam + offset) by normalised cross-correlation of angular-rate
+// norms, exposed for tests. cam_t_s: mid-interval stamps of consecutive camera frames (camera
+// clock), cam_rate_norm: |Log(R_i^T R_i+1)| / dt, cam_dt: interval lengths. Returns the offset;
+// *peak gets the correlation at it.
+double EstimateTimeOffsetByCorrelation(const std::vector<double>& imu_t_s, const Eigen::MatrixX3d& gyro,
+                                       const std::vector<double>& cam_t_s,
+                                       const std::vector<double>& cam_dt,
+                                       const std::vector<double>& cam_rate_norm, double max_offset_s,
+                                       double* peak);
+
+}  // namespace eurocalib

@@ -1,0 +1,349 @@
+"""Camera-IMU calibration: T_BS of each camera and the camera-IMU time offsets.
+
+The estimator is C++ (calib/solvers/camera_imu.h): a continuous-time batch problem in Ceres with
+a cumulative B-spline of the IMU pose in the target frame, gyroscope and accelerometer residuals
+weighted by the discretised noise model of imu0/sensor.yaml, bias splines with the random-walk
+prior, gravity direction (magnitude fixed at 9.80655 m/s^2), T_BS per camera and one time offset
+per camera (t_body = t_cam + time_offset_s, Kalibr's timeshift_cam_imu).
+
+SYNOPSIS
+
+    >>> from eurocalib import camera_imu                                   # doctest: +SKIP
+    >>> p = camera_imu.load_problem("../shared/data/euroc/imu_april",
+    ...         target="../shared/data/euroc/imu_april/april_6x6.yaml",
+    ...         detections="../shared/data/euroc/imu_april/detections",
+    ...         intrinsics_from="../shared/data/euroc/V1_01_easy_excerpt")   # doctest: +SKIP
+    >>> r = camera_imu.calibrate(p)                                        # doctest: +SKIP
+    >>> r["cameras"][0]["T_BS"].shape, r["cameras"][0]["time_offset_s"]    # doctest: +SKIP
+    ((4, 4), 2.4e-06)
+    >>> camera_imu.write_outputs("out", p, r)                              # doctest: +SKIP
+
+load_problem(dataset, target, detections=None, intrinsics_from=None, cameras=None, imu="imu0")
+    dataset          folder containing mav0/ (or mav0): imu0/data.csv, imu0/sensor.yaml
+    target           Kalibr target yaml
+    detections       folder with <cam>/detections.csv; default DATASET/mav0/<cam>/detections.csv
+    intrinsics_from  folder whose mav0/<cam>/sensor.yaml have intrinsics and T_BS (a
+                     calibrate-cameras output or a dataset); default DATASET itself. Its T_BS
+                     give the fixed transforms between the cameras, never the answer.
+    cameras          camera names, default every camera sensor of the dataset
+Returns a dict (imu arrays, noise, target points, camera dicts) for calibrate().
+
+calibrate(problem, **options) -> dict; options are the fields of _core.CameraImuOptions
+    (spline_order, knot_spacing_s, bias_knot_spacing_s, max_time_offset_s, refine_camera_chain,
+    imu_model, exact_reprojection, num_threads, ...). Returns per camera T_BS (4x4),
+    rotation_std_deg, translation_std_mm, time_offset_s, time_offset_std_s,
+    reprojection_rms_px, and IMU residuals, biases, gravity, excitation, stage timings and
+    `problems` (non-empty: a quantity is not observable; the CLI exits 1).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from eurocalib import _core, dataset
+from eurocalib._util import resolve_mav0, save_figure, write_json
+from eurocalib.errors import InputError
+
+REPORT_VERSION = 1
+OPTION_NAMES = [
+    "spline_order", "knot_spacing_s", "bias_knot_spacing_s", "gravity_magnitude", "max_time_offset_s",
+    "estimate_time_offset", "refine_camera_chain", "imu_model", "exact_reprojection", "min_corners_per_frame",
+    "outlier_threshold_sigma", "max_iterations", "num_threads", "max_rotation_std_deg", "max_translation_std_mm",
+    "max_time_offset_std_s", "min_rotation_excitation_rad_s",
+]
+
+
+def _camera_sensor(mav0: Path, name: str, what: str):
+    path = mav0 / name / "sensor.yaml"
+    if not path.is_file():
+        raise InputError(f"{path}: no such file (expected the {what} of camera {name})")
+    s = dataset.read_sensor_yaml(str(path))
+    if s.sensor_type != "camera":
+        raise InputError(f"{path}: sensor_type {s.sensor_type} (expected camera)")
+    if len(s.intrinsics) != 4 or not s.distortion_coefficients or s.resolution is None:
+        raise InputError(f"{path}: no intrinsics/distortion_coefficients/resolution (expected a calibrated "
+                         f"camera; pass --intrinsics-from a calibrate-cameras output)")
+    if len(s.distortion_coefficients) != 4:
+        raise InputError(f"{path}: {len(s.distortion_coefficients)} distortion coefficients (expected 4)")
+    return s, path
+
+
+def load_problem(dataset_path, target, detections=None, intrinsics_from=None, cameras=None, imu="imu0") -> dict:
+    """Read everything calibrate() needs; InputError naming the file on any problem."""
+    ds = dataset.open_dataset(dataset_path)
+    mav0 = ds.mav0
+    if imu not in ds.sensor_names():
+        raise InputError(f"{mav0}: no sensor {imu!r} (sensors here: {', '.join(ds.sensor_names()) or 'none'})")
+    imu_sensor = ds.sensor(imu)
+    if imu_sensor.sensor_type != "imu" or imu_sensor.imu_noise is None:
+        raise InputError(f"{mav0 / imu / 'sensor.yaml'}: expected sensor_type imu with the four noise densities")
+    table = ds.read_table(imu)
+    if len(table["t_ns"]) < 100:
+        raise InputError(f"{mav0 / imu / 'data.csv'}: {len(table['t_ns'])} samples (expected at least 100)")
+    t_ns = np.asarray(table["t_ns"], dtype=np.int64)
+    bad = np.nonzero(np.diff(t_ns) <= 0)[0]
+    if len(bad):
+        line = int(table["line"][bad[0] + 1])
+        raise InputError(f"{mav0 / imu / 'data.csv'}:{line}: timestamp not after the previous one "
+                         f"(expected strictly increasing)")
+    n = imu_sensor.imu_noise
+    noise = {k: float(getattr(n, k)) for k in ("gyroscope_noise_density", "gyroscope_random_walk",
+                                               "accelerometer_noise_density", "accelerometer_random_walk")}
+    for k, v in noise.items():
+        if not (v > 0 and math.isfinite(v)):
+            raise InputError(f"{mav0 / imu / 'sensor.yaml'}: {k} = {v} (expected a finite number > 0)")
+
+    tgt = dataset.read_target_yaml(str(target))
+    points = np.asarray(tgt.points(), dtype=float)
+
+    if cameras is None:
+        cameras = ds.sensor_names("camera")
+    if not cameras:
+        raise InputError(f"{mav0}: no camera sensors (expected mav0/cam*/sensor.yaml)")
+    intr_mav0 = resolve_mav0(intrinsics_from) if intrinsics_from is not None else mav0
+    cams = []
+    for name in cameras:
+        sensor, spath = _camera_sensor(intr_mav0, name, "intrinsics")
+        det_path = (Path(detections) / name / "detections.csv") if detections is not None else (
+            mav0 / name / "detections.csv")
+        if not det_path.is_file():
+            raise InputError(f"{det_path}: no such file (expected the target detections of {name}; "
+                             f"run `eurocalib detect` or pass --detections DIR)")
+        det = dataset.read_detections_csv(str(det_path))
+        ids = np.asarray(det["corner_id"])
+        if len(ids) and (ids.min() < 0 or ids.max() >= len(points)):
+            raise InputError(f"{det_path}: corner_id {int(ids.max() if ids.max() >= len(points) else ids.min())} "
+                             f"outside the target of {len(points)} points ({target})")
+        cams.append({
+            "name": name, "distortion_model": sensor.distortion_model,
+            "width": int(sensor.resolution[0]), "height": int(sensor.resolution[1]),
+            "params": list(sensor.intrinsics) + list(sensor.distortion_coefficients),
+            "T_BS_given": np.asarray(sensor.T_BS, dtype=float), "sensor": sensor, "sensor_path": str(spath),
+            "t_ns": np.asarray(det["t_ns"], dtype=np.int64), "corner_id": ids.astype(np.int32),
+            "uv": np.asarray(det["uv"], dtype=float), "detections_path": str(det_path),
+        })
+    # The chain between the cameras (fixed unless refine_camera_chain): cam_i_from_cam0.
+    T0 = cams[0]["T_BS_given"]
+    for c in cams:
+        c["cam_from_ref"] = np.linalg.inv(c["T_BS_given"]) @ T0
+    return {"dataset": str(ds.root), "mav0": str(mav0), "imu_name": imu, "imu_sensor": imu_sensor,
+            "imu_t_ns": t_ns, "gyro": np.asarray(table["values"][:, :3], dtype=float),
+            "accel": np.asarray(table["values"][:, 3:6], dtype=float), "noise": noise,
+            "target": str(target), "target_points": points, "cameras": cams,
+            "intrinsics_from": str(intr_mav0)}
+
+
+def make_options(**options) -> "_core.CameraImuOptions":
+    o = _core.CameraImuOptions()
+    for k, v in options.items():
+        if v is None:
+            continue
+        if k not in OPTION_NAMES:
+            raise TypeError(f"unknown option {k!r} (expected one of {', '.join(OPTION_NAMES)})")
+        setattr(o, k, v)
+    try:
+        o.check()
+    except ValueError as e:
+        raise InputError(str(e)) from None
+    return o
+
+
+def calibrate(problem: dict, **options) -> dict:
+    """Run the solver on a load_problem() dict; returns the result dict (see module docstring)."""
+    opts = make_options(**options)
+    cams = [{k: c[k] for k in ("name", "distortion_model", "width", "height", "params", "cam_from_ref",
+                               "t_ns", "corner_id", "uv")} for c in problem["cameras"]]
+    try:
+        r = _core.calibrate_camera_imu(problem["imu_t_ns"], problem["gyro"], problem["accel"], problem["noise"],
+                                       problem["target_points"], cams, opts)
+    except ValueError as e:  # std::invalid_argument: malformed input
+        raise InputError(str(e)) from None
+    except RuntimeError as e:
+        if str(e) == "interrupted":
+            raise KeyboardInterrupt from None
+        raise InputError(f"calibration could not start: {e}") from None
+    r["options"] = {k: getattr(opts, k) for k in OPTION_NAMES}
+    return r
+
+
+def _rot_angle_deg(R: np.ndarray) -> float:
+    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))))
+
+
+def build_report(problem: dict, result: dict) -> dict:
+    """The report.json content (data_specs/calibrate_imu_camera_report.md)."""
+    cams = []
+    for c, p in zip(result["cameras"], problem["cameras"]):
+        T = np.asarray(c["T_BS"])
+        G = p["T_BS_given"]
+        cams.append({
+            "name": c["name"],
+            "T_BS": T.tolist(),
+            "rotation_std_deg": c["rotation_std_deg"],
+            "translation_std_mm": c["translation_std_mm"],
+            "rotation_axis_std_deg": list(c["rotation_axis_std_deg"]),
+            "translation_axis_std_mm": list(c["translation_axis_std_mm"]),
+            "time_offset_s": c["time_offset_s"],
+            "time_offset_std_s": c["time_offset_std_s"],
+            "time_offset_initial_s": c["time_offset_initial_s"],
+            "time_offset_correlation": c["time_offset_correlation"],
+            "reprojection_rms_px": c["reprojection_rms_px"],
+            "pixel_sigma_px": c["pixel_sigma"],
+            "num_frames": c["num_frames"],
+            "num_frames_rejected": c["num_frames_rejected"],
+            "num_corners": c["num_corners"],
+            "num_outlier_corners": c["num_outliers"],
+            "difference_to_input_T_BS": {
+                "rotation_deg": _rot_angle_deg(G[:3, :3].T @ T[:3, :3]),
+                "translation_mm": 1e3 * float(np.linalg.norm(T[:3, 3] - G[:3, 3])),
+            },
+        })
+    problems = list(result["problems"])
+    return {
+        "format": "eurocalib-calibrate-imu-camera-report",
+        "version": REPORT_VERSION,
+        "status": "ok" if not problems else "untrusted",
+        "status_reason": problems,
+        "dataset": problem["dataset"],
+        "target": problem["target"],
+        "intrinsics_from": problem["intrinsics_from"],
+        "time_convention": "t_body = t_cam + time_offset_s (Kalibr: t_imu = t_cam + timeshift_cam_imu)",
+        "cameras": cams,
+        "imu": {
+            "name": problem["imu_name"],
+            "gyro_sigma_rad_s": result["gyro_sigma"],
+            "accel_sigma_m_s2": result["accel_sigma"],
+            "gyro_residual_rms_sigma": result["gyro_rms_sigma"],
+            "accel_residual_rms_sigma": result["accel_rms_sigma"],
+            "gyro_bias_mean_rad_s": list(result["gyro_bias_mean"]),
+            "accel_bias_mean_m_s2": list(result["accel_bias_mean"]),
+            "gravity_in_target_m_s2": list(result["gravity_in_target"]),
+            "gravity_direction_std_deg": list(result["gravity_direction_std_deg"]),
+            "model": result["options"]["imu_model"],
+            "gyro_matrix": np.asarray(result["gyro_matrix"]).tolist(),
+            "gyro_matrix_std": np.asarray(result["gyro_matrix_std"]).tolist(),
+            "accel_matrix": np.asarray(result["accel_matrix"]).tolist(),
+            "accel_matrix_std": np.asarray(result["accel_matrix_std"]).tolist(),
+        },
+        "excitation": {
+            "rotation_rms_rad_s": list(result["rotation_excitation_rad_s"]),
+            "acceleration_rms_m_s2": list(result["acceleration_excitation_m_s2"]),
+        },
+        "covariance_scale": result["covariance_scale"],
+        "solver": {
+            "options": result["options"],
+            "spline_start_s": result["spline_start_s"],
+            "spline_end_s": result["spline_end_s"],
+            "num_pose_knots": result["num_pose_knots"],
+            "num_bias_knots": result["num_bias_knots"],
+            "num_iterations": result["num_iterations"],
+            "final_cost": result["final_cost"],
+            "stage_seconds": {name: sec for name, sec in result["stage_seconds"]},
+        },
+    }
+
+
+def _plots(out: Path, result: dict, report: dict) -> list:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.asarray(result["imu_t_s"])
+    files = []
+    for kind, unit, sig in (("gyro", "rad/s", result["gyro_sigma"]), ("accel", "m/s^2", result["accel_sigma"])):
+        meas, pred = np.asarray(result[f"{kind}_measured"]), np.asarray(result[f"{kind}_predicted"])
+        fig, ax = plt.subplots(3, 1, sharex=True, figsize=(10, 7))
+        for i, a in enumerate(ax):
+            a.plot(t, meas[:, i], lw=0.6, label="measured")
+            a.plot(t, pred[:, i], lw=0.6, label="predicted")
+            a.set_ylabel(f"{'xyz'[i]} [{unit}]")
+        ax[0].legend(loc="upper right")
+        ax[0].set_title(f"{'angular velocity' if kind == 'gyro' else 'acceleration'}: measured vs predicted (body frame)")
+        ax[-1].set_xlabel("time since first IMU sample [s]")
+        p = out / f"{kind}_measured_vs_predicted.png"
+        save_figure(fig, p)
+        files.append((p, f"{kind}: measured vs predicted"))
+        fig, ax = plt.subplots(3, 1, sharex=True, figsize=(10, 7))
+        res = meas - pred
+        for i, a in enumerate(ax):
+            a.plot(t, res[:, i], ".", ms=1)
+            a.axhline(3 * sig, color="r", lw=0.8)
+            a.axhline(-3 * sig, color="r", lw=0.8)
+            a.set_ylabel(f"{'xyz'[i]} [{unit}]")
+        ax[0].set_title(f"{kind} residuals and the +-3 sigma noise bounds (sigma = {sig:.3g} {unit})")
+        ax[-1].set_xlabel("time since first IMU sample [s]")
+        p = out / f"{kind}_residuals.png"
+        save_figure(fig, p)
+        files.append((p, f"{kind} residuals vs +-3 sigma"))
+    fig, ax = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
+    for a, kind, unit in ((ax[0], "gyro", "rad/s"), (ax[1], "accel", "m/s^2")):
+        b = np.asarray(result[f"{kind}_bias"])
+        for i in range(3):
+            a.plot(t, b[:, i], label="xyz"[i])
+        a.set_ylabel(f"{kind} bias [{unit}]")
+        a.legend(loc="upper right")
+    ax[0].set_title("bias estimates")
+    ax[-1].set_xlabel("time since first IMU sample [s]")
+    p = out / "biases.png"
+    save_figure(fig, p)
+    files.append((p, "bias estimates over time"))
+    for c in result["cameras"]:
+        r = np.asarray(c["residual_px"])
+        fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+        ax[0].plot(r[:, 0], r[:, 1], ".", ms=1, alpha=0.4)
+        ax[0].set_aspect("equal")
+        lim = max(1.0, float(np.percentile(np.abs(r), 99.9))) if len(r) else 1.0
+        ax[0].set_xlim(-lim, lim)
+        ax[0].set_ylim(-lim, lim)
+        ax[0].set_xlabel("du [px]")
+        ax[0].set_ylabel("dv [px]")
+        ax[0].set_title(f"{c['name']} reprojection residuals (rms {c['reprojection_rms_px']:.3f} px)")
+        ax[1].plot(np.asarray(c["residual_t_s"]), np.linalg.norm(r, axis=1), ".", ms=1, alpha=0.4)
+        ax[1].set_xlabel("frame time since first IMU sample [s]")
+        ax[1].set_ylabel("|residual| [px]")
+        p = out / f"reprojection_{c['name']}.png"
+        save_figure(fig, p)
+        files.append((p, f"{c['name']} reprojection residuals"))
+    return files
+
+
+def write_outputs(out, problem: dict, result: dict, report: dict | None = None, plots: bool = True) -> dict:
+    """OUT/mav0/<cam>/sensor.yaml, OUT/mav0/<imu>/sensor.yaml, OUT/camchain-imucam.yaml,
+    OUT/report.json, plots and OUT/report.html. Returns the report dict."""
+    from eurocalib import formats
+
+    out = Path(out)
+    report = report or build_report(problem, result)
+    for c, p in zip(result["cameras"], problem["cameras"]):
+        s = p["sensor"]
+        s.T_BS = np.asarray(c["T_BS"])
+        s.time_offset_s = float(c["time_offset_s"])
+        d = out / "mav0" / c["name"]
+        d.mkdir(parents=True, exist_ok=True)
+        dataset.write_sensor_yaml(str(d / "sensor.yaml"), s)
+    d = out / "mav0" / problem["imu_name"]
+    d.mkdir(parents=True, exist_ok=True)
+    dataset.write_sensor_yaml(str(d / "sensor.yaml"), problem["imu_sensor"])
+    formats.write_kalibr_camchain(out / "camchain-imucam.yaml", [
+        {"name": c["name"], "distortion_model": p["distortion_model"], "intrinsics": p["params"][:4],
+         "distortion": p["params"][4:], "resolution": [p["width"], p["height"]], "T_BS": np.asarray(c["T_BS"]),
+         "time_offset_s": float(c["time_offset_s"])}
+        for c, p in zip(result["cameras"], problem["cameras"])], imucam=True)
+    write_json(out / "report.json", report)
+    images = _plots(out, result, report) if plots else []
+    try:
+        from eurocalib import report as html_report
+    except ImportError:  # pragma: no cover - the shared report module is part of the package
+        return report
+    rows = [[c["name"], c["rotation_std_deg"], c["translation_std_mm"], c["time_offset_s"] * 1e3,
+             c["time_offset_std_s"] * 1e3, c["reprojection_rms_px"], c["num_frames"]] for c in report["cameras"]]
+    tables = [html_report.Table("Cameras", ["camera", "rotation std [deg]", "translation std [mm]",
+                                            "time offset [ms]", "offset std [ms]", "reprojection rms [px]",
+                                            "frames"], rows)]
+    html_report.write_html_report(out, "calibrate-imu-camera", report, images=images, tables=tables,
+                                  command=html_report.command_line())
+    return report

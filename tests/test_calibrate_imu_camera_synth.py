@@ -1,0 +1,68 @@
+"""calibrate-imu-camera against synthetic truth from `eurocalib synth --scenario imu_april`:
+20 s sequences (the tests stay short), two cameras, EuRoC IMU noise, the generator's noise-free
+corner projections plus 0.3 px Gaussian noise as detections (no images rendered), intrinsics and
+the camera chain from the truth folder. Offsets: the generator's default 4 ms, and 0.3 s more
+made by shifting the camera stamps by -0.3 s (the generator allows +-0.1 s): t_body = t_cam +
+offset holds with offset = truth + 0.3 s for the same recorded motion.
+The synthetic world has |g| = 9.81 m/s^2, passed with --gravity.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+PIXEL_NOISE_PX = 0.3
+
+
+def _rot_deg(Ra, Rb):
+    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Ra.T @ Rb) - 1) / 2))))
+
+
+def _make(tmp_path, shift, seed):
+    from eurocalib import dataset, synthetic
+
+    seq = tmp_path / "seq"
+    synthetic.generate(seq, "imu_april", seed=seed, duration=20.0, images=False)
+    rng = np.random.default_rng(seed)
+    det_dir = tmp_path / "det"
+    for cam in ("cam0", "cam1"):
+        d = dataset.read_detections_csv(str(seq / "truth" / "mav0" / cam / "corners.csv"))
+        uv = np.asarray(d["uv"]) + rng.normal(0.0, PIXEL_NOISE_PX, size=np.shape(d["uv"]))
+        (det_dir / cam).mkdir(parents=True)
+        t_ns = np.asarray(d["t_ns"], dtype=np.int64) - np.int64(round(shift * 1e9))
+        dataset.write_detections_csv(str(det_dir / cam / "detections.csv"), t_ns, d["corner_id"], uv)
+    return seq, det_dir
+
+
+@pytest.mark.parametrize("shift,seed", [(0.0, 1), (0.3, 2)])
+def test_synthetic_truth(tmp_path, cli, shift, seed):
+    from eurocalib import dataset
+
+    seq, det = _make(tmp_path, shift, seed)
+    out = tmp_path / "out"
+    cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
+        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", "9.81", "--no-plots",
+        "-o", out, check=0)
+    report = json.loads((out / "report.json").read_text())
+    for cam in report["cameras"]:
+        truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml"))
+        T, Tt = np.array(cam["T_BS"]), np.array(truth.T_BS)
+        rot_err = _rot_deg(Tt[:3, :3], T[:3, :3])
+        trans_err_mm = 1e3 * np.linalg.norm(T[:3, 3] - Tt[:3, 3])
+        true_offset = truth.time_offset_s + shift
+        off_err = abs(cam["time_offset_s"] - true_offset)
+        msg = (f"{cam['name']} offset {true_offset}: errors {rot_err:.4f} deg, {trans_err_mm:.3f} mm, "
+               f"{off_err * 1e3:.4f} ms; reported std {cam['rotation_std_deg']:.4f} deg, "
+               f"{cam['translation_std_mm']:.3f} mm, {cam['time_offset_std_s'] * 1e3:.4f} ms")
+        print(msg)
+        assert rot_err < 0.03, msg
+        assert trans_err_mm < 2.0, msg
+        assert off_err < 1e-4, msg
+        assert rot_err < 3 * cam["rotation_std_deg"], msg
+        assert trans_err_mm < 3 * cam["translation_std_mm"], msg
+        assert off_err < 3 * cam["time_offset_std_s"], msg
+    assert report["status"] == "ok"
