@@ -1,0 +1,128 @@
+"""calibrate-imu-camera end to end: real EuRoC imu_april (real IMU, real detections) against the
+shipped calibration and Basalt's, the report against its schema, and input errors.
+
+Synthetic truth tests (truth -> noise -> solve -> compare, with 0.003 s and 0.3 s offsets) are
+in calib/solvers/camera_imu_test.cc.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+
+def _rot_deg(Ra, Rb):
+    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Ra.T @ Rb) - 1) / 2))))
+
+
+def _quat_to_R(qx, qy, qz, qw):
+    x, y, z, w = qx, qy, qz, qw
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+@pytest.fixture(scope="module")
+def real_run(tmp_path_factory, shared_data):
+    from conftest import run_cli
+
+    d = shared_data / "euroc" / "imu_april"
+    ref = shared_data / "euroc" / "V1_01_easy_excerpt"
+    for p in (d / "mav0" / "imu0" / "data.csv", d / "detections" / "cam0" / "detections.csv", ref / "mav0"):
+        if not p.exists():
+            pytest.skip(f"real data not found: {p}")
+    out = tmp_path_factory.mktemp("imucam_real")
+    proc = run_cli("calibrate-imu-camera", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
+                   "--intrinsics-from", ref, "--cameras", "cam0,cam1", "-o", out)
+    return proc, out, shared_data
+
+
+def test_real_imu_april_matches_the_shipped_calibration(real_run):
+    proc, out, shared = real_run
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "ok"
+    basalt = json.loads((shared / "references" / "basalt" / "euroc_ds_calib.json").read_text())["value0"]["T_imu_cam"]
+    for i, cam in enumerate(report["cameras"]):
+        T = np.array(cam["T_BS"])
+        shipped = np.array(__import__("eurocalib.dataset", fromlist=["x"]).read_sensor_yaml(
+            str(shared / "euroc" / "V1_01_easy_excerpt" / "mav0" / cam["name"] / "sensor.yaml")).T_BS)
+        b = basalt[i]
+        Rb = _quat_to_R(b["qx"], b["qy"], b["qz"], b["qw"])
+        tb = np.array([b["px"], b["py"], b["pz"]])
+        rot_shipped = _rot_deg(shipped[:3, :3], T[:3, :3])
+        trans_shipped_mm = 1e3 * np.linalg.norm(shipped[:3, 3] - T[:3, 3])
+        trans_basalt_mm = 1e3 * np.linalg.norm(tb - T[:3, 3])
+        msg = (f"{cam['name']}: rotation {rot_shipped:.3f} deg / translation {trans_shipped_mm:.2f} mm from the "
+               f"shipped T_BS, {_rot_deg(Rb, T[:3, :3]):.3f} deg / {trans_basalt_mm:.2f} mm from Basalt's")
+        # Shipped vs Basalt differ by 0.34 deg / 8 mm; we must sit within that spread.
+        assert rot_shipped < 0.25, msg
+        assert trans_shipped_mm < 10.0, msg
+        assert trans_basalt_mm < 4.0, msg
+        # Hardware-synchronised sensor: the offset is zero to well under a millisecond.
+        assert abs(cam["time_offset_s"]) < 1e-3, cam
+        assert 0 < cam["time_offset_std_s"] < 1e-3
+        assert 0 < cam["rotation_std_deg"] < 0.1 and 0 < cam["translation_std_mm"] < 3.0
+        assert cam["reprojection_rms_px"] < 1.0
+    # Every axis was excited, and gravity has its magnitude.
+    assert min(report["excitation"]["rotation_rms_rad_s"]) > 0.2
+    assert abs(np.linalg.norm(report["imu"]["gravity_in_target_m_s2"]) - 9.80655) < 1e-6
+
+
+def test_real_outputs_and_schema(real_run):
+    import jsonschema
+    import yaml
+
+    from eurocalib import dataset, formats
+
+    proc, out, _ = real_run
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    schema = json.loads((ROOT / "data_specs" / "schemas" / "calibrate_imu_camera_report.schema.json").read_text())
+    jsonschema.validate(report, schema)
+    for cam in report["cameras"]:
+        s = dataset.read_sensor_yaml(str(out / "mav0" / cam["name"] / "sensor.yaml"))
+        assert np.allclose(np.array(s.T_BS), np.array(cam["T_BS"]), atol=1e-12)
+        assert s.time_offset_s == pytest.approx(cam["time_offset_s"], abs=1e-15)
+        assert len(s.intrinsics) == 4
+    assert dataset.read_sensor_yaml(str(out / "mav0" / "imu0" / "sensor.yaml")).imu_noise is not None
+    chain = formats.read_kalibr_camchain(out / "camchain-imucam.yaml")
+    for c, cam in zip(chain, report["cameras"]):
+        assert np.allclose(c.T_BS, np.array(cam["T_BS"]), atol=1e-9)
+        assert c.time_offset_s == pytest.approx(cam["time_offset_s"], abs=1e-12)
+    raw = yaml.safe_load((out / "camchain-imucam.yaml").read_text())
+    assert "T_cn_cnm1" in raw["cam1"] and "timeshift_cam_imu" in raw["cam0"]
+    for png in ("gyro_measured_vs_predicted.png", "accel_residuals.png", "biases.png", "reprojection_cam1.png"):
+        assert (out / png).stat().st_size > 1000
+    assert (out / "report.html").is_file()
+
+
+def test_missing_detections_name_the_file(tmp_path, shared_data, cli):
+    d = shared_data / "euroc" / "imu_april"
+    proc = cli("calibrate-imu-camera", d, "--target", d / "april_6x6.yaml", "--detections", tmp_path / "none",
+               "--intrinsics-from", shared_data / "euroc" / "V1_01_easy_excerpt", "-o", tmp_path / "out", check=1)
+    assert "detections.csv: no such file" in proc.stderr
+
+
+def test_camera_without_intrinsics_is_refused(tmp_path, shared_data, cli):
+    # cam_april's camera sensor.yaml files have T_BS but no intrinsics.
+    d = shared_data / "euroc" / "imu_april"
+    proc = cli("calibrate-imu-camera", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
+               "--intrinsics-from", shared_data / "euroc" / "cam_april", "-o", tmp_path / "out", check=1)
+    assert "intrinsics" in proc.stderr and "sensor.yaml" in proc.stderr
+
+
+def test_bad_option_is_an_input_error(tmp_path, shared_data, cli):
+    d = shared_data / "euroc" / "imu_april"
+    proc = cli("calibrate-imu-camera", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
+               "--intrinsics-from", shared_data / "euroc" / "V1_01_easy_excerpt", "--spline-order", "9",
+               "-o", tmp_path / "out", check=1)
+    assert "spline_order" in proc.stderr
