@@ -66,3 +66,31 @@ def test_synthetic_truth(tmp_path, cli, shift, seed):
         assert trans_err_mm < 3 * cam["translation_std_mm"], msg
         assert off_err < 3 * cam["time_offset_std_s"], msg
     assert report["status"] == "ok"
+
+
+def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):
+    """--refine-camera-chain and --imu-model scale-misalignment together: every camera's T_BS is
+    free, and the IMU matrices (identity in the simulation) come back within their sigmas."""
+    from eurocalib import dataset
+
+    seq, det = _make(tmp_path, 0.0, 3)
+    out = tmp_path / "out"
+    cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
+        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", "9.81", "--no-plots",
+        "--refine-camera-chain", "--imu-model", "scale-misalignment", "-o", out, check=0)
+    report = json.loads((out / "report.json").read_text())
+    for cam in report["cameras"]:
+        Tt = np.array(dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml")).T_BS)
+        T = np.array(cam["T_BS"])
+        rot_err = _rot_deg(Tt[:3, :3], T[:3, :3])
+        trans_err_mm = 1e3 * np.linalg.norm(T[:3, 3] - Tt[:3, 3])
+        assert rot_err < 3 * cam["rotation_std_deg"] and rot_err < 0.1, (rot_err, cam["rotation_std_deg"])
+        assert trans_err_mm < 3 * cam["translation_std_mm"] and trans_err_mm < 2.0, (trans_err_mm, cam)
+    imu = report["imu"]
+    assert imu["model"] == "scale-misalignment"
+    for key in ("gyro_matrix", "accel_matrix"):
+        M, S = np.array(imu[key]), np.array(imu[key + "_std"])
+        estimated = S > 0  # the accelerometer matrix is upper triangular
+        assert estimated.sum() == (9 if key == "gyro_matrix" else 6)
+        assert np.all(np.abs(M - np.eye(3))[estimated] < 4 * S[estimated] + 1e-5), (key, M, S)
+        assert np.all(S[estimated] < 2e-3)
