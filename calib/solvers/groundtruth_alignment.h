@@ -1,0 +1,171 @@
+// Ground-truth alignment in space and time (EuRoC paper, section 5.2).
+//
+// Estimates, from raw IMU samples and raw tracker measurements (Vicon pose of a marker frame S, or
+// Leica position of a prism S, both in the tracker frame R, on the tracker clock):
+//   - the body trajectory: one state per IMU sample inside the tracked span (R_RB, p_RB, v_RB,
+//     gyro bias, accelerometer bias), i.e. exactly the rows of state_groundtruth_estimate0;
+//   - T_BS = body_from_sensor (rotation only for a pose tracker; a prism has no orientation);
+//   - gravity g_R in the tracker frame (fixed magnitude, free direction);
+//   - the clock offset t_body = t_sensor + offset(t_sensor) with
+//       constant:          offset(t) = o
+//       linear:            offset(t) = o + d (t - t_ref)          (d: drift, s/s)
+//       piecewise-linear:  offset(t) = linear interpolation of knot values every knot_spacing_s.
+//
+// Why states at the IMU rate (not a B-spline): the output is a state per IMU stamp, the IMU is the
+// only high-rate signal, and one state per sample needs no knot-rate choice that would low-pass the
+// trajectory; consecutive states are one sample apart, so "preintegration" is a single midpoint
+// step (calib/imu/imu_residuals.h). The normal equations are banded plus a few dense global
+// columns, which sparse Cholesky solves in well under a second per iteration for 25k states.
+//
+// Pipeline (unattended): clean the tracker stream (non-increasing stamps, implausible jumps such as
+// a Vicon frame flipping; dropouts and irregular stamps are counted) -> coarse-to-fine search of
+// the constant offset on smoothed signals (pose: |gyro| vs |tracker angular rate|; position:
+// |accel|^2 vs the tracker's second derivative with gravity solved per lag) -> R_BS and gyro bias
+// from matched angular rates (Kabsch) -> initial states -> batch NLS (Ceres) with a robust loss,
+// tracker noise re-estimated from the residuals, outliers gated -> final NLS -> marginal covariance
+// of the global parameters.
+#pragma once
+
+#include <functional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+#include "calib/core/rigid3d.h"
+#include "calib/core/time.h"
+#include "calib/io/sensor_yaml.h"
+
+namespace eurocalib::solvers {
+
+enum class TrackerKind { kPose, kPosition };
+enum class OffsetModel { kConstant, kLinear, kPiecewiseLinear };
+
+struct GroundTruthOptions {
+  TrackerKind tracker = TrackerKind::kPose;
+  OffsetModel offset_model = OffsetModel::kLinear;
+  double knot_spacing_s = 10.0;        // piecewise-linear offset: knot spacing, s (tracker clock)
+  double search_range_s = 2.0;         // offset search over [-range, +range], s (>= 1)
+  double search_coarse_step_s = 0.005; // first grid step of the search, s
+  double search_smoothing_s = 0.02;    // Gaussian sigma applied to both signals before the search, s
+  double gravity_magnitude = 9.80655;  // m/s^2 (Kalibr's value)
+  double max_tracker_rate_rad_s = 20.0;  // a jump faster than this between tracker samples is an outlier
+  double max_tracker_speed_m_s = 10.0;   // same for position
+  double outlier_threshold = 5.0;      // gate tracker residuals above this many sigma after round 1
+  double dropout_factor = 1.5;         // a stamp gap > factor * nominal period is a dropout
+  double irregular_fraction = 0.1;     // |gap - nominal| > fraction * nominal counts as irregular
+  int max_iterations = 30;             // per NLS round
+  int num_threads = 1;                 // Ceres threads (results do not depend on it)
+  // Prior tracker noise used in the first round; later rounds use values estimated from residuals.
+  double tracker_position_sigma_m = 1e-3;
+  double tracker_rotation_sigma_rad = 5e-3;
+  void Check() const;  // throws std::invalid_argument
+};
+
+struct ImuSamples {
+  std::vector<TimestampNs> t_ns;
+  Eigen::Matrix<double, Eigen::Dynamic, 3> gyro;   // rad/s, body frame
+  Eigen::Matrix<double, Eigen::Dynamic, 3> accel;  // m/s^2, body frame
+};
+
+struct TrackerSamples {
+  std::vector<TimestampNs> t_ns;                     // tracker clock
+  Eigen::Matrix<double, Eigen::Dynamic, 3> position;  // p_RS_R, m
+  Eigen::Matrix<double, Eigen::Dynamic, 4> orientation_wxyz;  // q_RS (pose trackers only)
+};
+
+struct OffsetSearch {
+  std::vector<double> coarse_lag_s, coarse_score;  // score: normalised correlation, higher is better
+  std::vector<double> fine_lag_s, fine_score;
+  double best_lag_s = 0.0;
+  double best_score = 0.0;
+  double second_peak_score = 0.0;  // best other local maximum of the coarse curve (ambiguity)
+};
+
+struct TrackerCleaning {
+  int num_input = 0;
+  int num_non_increasing = 0;  // dropped: stamp <= previous stamp
+  int num_jump_outliers = 0;   // dropped before the solve: implausible jump (e.g. Vicon flip)
+  int num_residual_outliers = 0;  // dropped after round 1: residual > outlier_threshold sigma
+  int num_outside_imu = 0;     // not bridged by IMU samples
+  int num_used = 0;
+  int num_dropouts = 0;        // gaps > dropout_factor * nominal period
+  double dropout_total_s = 0.0;
+  double longest_dropout_s = 0.0;
+  int num_irregular = 0;       // gaps off the nominal period by > irregular_fraction
+  double nominal_period_s = 0.0;
+  double stamp_jitter_s = 0.0; // robust std of (gap - nominal) over regular gaps
+};
+
+struct ResidualStats {
+  double rms = 0.0, p50 = 0.0, p95 = 0.0, max = 0.0;
+};
+
+struct GroundTruthResult {
+  // Global parameters.
+  Rigid3d body_from_sensor;
+  Eigen::Matrix<double, 6, 6> body_from_sensor_cov = Eigen::Matrix<double, 6, 6>::Zero();
+  // ^ [rotation (rad, small rotation applied on the left, body frame), translation (m)]
+  Eigen::Vector3d gravity_in_tracker = Eigen::Vector3d::Zero();
+  double gravity_direction_std_deg = 0.0;
+  OffsetModel offset_model = OffsetModel::kLinear;
+  TimestampNs offset_reference_ns = 0;       // t_ref (tracker clock); piecewise: first knot
+  double knot_spacing_s = 0.0;
+  std::vector<double> offset_params;         // constant [o]; linear [o, d]; piecewise knot values
+  Eigen::MatrixXd offset_cov;                // covariance of offset_params
+  double OffsetAt(TimestampNs t_sensor_ns) const;  // s
+  double OffsetStdAt(TimestampNs t_sensor_ns) const;
+
+  // Body states at the IMU stamps inside the tracked span.
+  std::vector<TimestampNs> state_t_ns;
+  Eigen::Matrix<double, Eigen::Dynamic, 3> p_RB, v_RB, gyro_bias, accel_bias;
+  Eigen::Matrix<double, Eigen::Dynamic, 4> q_RB_wxyz;
+
+  // Initialisation.
+  OffsetSearch search;
+  Eigen::Quaterniond initial_rotation_BS = Eigen::Quaterniond::Identity();
+  Eigen::Vector3d initial_gyro_bias = Eigen::Vector3d::Zero();
+  double angular_rate_rms_rad_s = 0.0;  // matched |w_B - bg - R_BS w_S| at the found offset
+
+  // Residuals. IMU parts are whitened by the sensor.yaml noise model (unit variance if it is
+  // right); tracker residuals are given in metres / radians and whitened by the estimated sigma.
+  ResidualStats imu_rotation_whitened, imu_position_velocity_whitened, imu_bias_whitened;
+  ResidualStats tracker_position_m, tracker_rotation_rad;
+  double tracker_position_sigma_m = 0.0;   // estimated from the residuals (robust)
+  double tracker_rotation_sigma_rad = 0.0;
+  // Per used tracker sample: stamp (tracker clock), position residual norm, rotation residual.
+  std::vector<TimestampNs> residual_t_ns;
+  std::vector<double> residual_position_m, residual_rotation_rad;
+
+  TrackerCleaning cleaning;
+  int num_iterations = 0;
+  double final_cost = 0.0;
+  bool converged = false;
+  double solve_time_s = 0.0;
+  bool usable = false;
+  std::string unusable_reason;  // empty when usable
+  std::string BriefReport() const;
+};
+
+// Throws std::invalid_argument on inconsistent input. `interrupted` is polled once per solver
+// iteration; when it returns true the solve stops and AlignGroundTruth throws Interrupted.
+struct Interrupted : std::runtime_error {
+  Interrupted() : std::runtime_error("interrupted") {}
+};
+GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& noise,
+                                   const TrackerSamples& tracker, const GroundTruthOptions& options,
+                                   const std::function<bool()>& interrupted = {});
+
+// RMS of |w_B - bg - R_BS w_S| over the tracker angular rate matched to the gyro at a given
+// offset (smoothed signals as in the search, bias re-fitted): a check of a candidate R_BS (e.g.
+// the shipped one) against the gyroscope, independent of the solve.
+double AngularRateRms(const ImuSamples& imu, const TrackerSamples& tracker, double offset_s,
+                      const Eigen::Quaterniond& rotation_BS, double smoothing_s);
+
+// Exposed for tests: Gaussian smoothing of a uniformly sampled signal (sigma in samples),
+// with the kernel renormalised at the ends.
+Eigen::VectorXd GaussianSmooth(const Eigen::VectorXd& x, double sigma_samples);
+
+}  // namespace eurocalib::solvers

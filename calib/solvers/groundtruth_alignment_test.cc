@@ -1,0 +1,192 @@
+#include "calib/solvers/groundtruth_alignment.h"
+
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "calib/imu/imu_residuals.h"
+
+namespace eurocalib::solvers {
+namespace {
+
+using Eigen::Quaterniond;
+using Eigen::Vector3d;
+
+// A smooth 6-DoF motion (sums of sinusoids), in the tracker frame R with gravity along -z.
+struct Motion {
+  Vector3d Position(double t) const {
+    return Vector3d(0.8 * std::sin(0.7 * t) + 0.1 * std::sin(2.3 * t), 0.6 * std::cos(0.5 * t) - 0.6,
+                    1.0 + 0.3 * std::sin(1.1 * t + 0.4));
+  }
+  Quaterniond Rotation(double t) const {  // R_RB
+    const Vector3d phi(0.5 * std::sin(0.9 * t), 0.4 * std::sin(1.3 * t + 1.0), 1.2 * std::sin(0.35 * t) + 0.3 * std::sin(2.1 * t));
+    return imu::ExpSo3<double>(phi);
+  }
+  Vector3d AngularRateBody(double t) const {
+    const double e = 1e-5;
+    return imu::LogSo3<double>(Rotation(t - e).conjugate() * Rotation(t + e)) / (2 * e);
+  }
+  Vector3d Acceleration(double t) const {
+    const double e = 1e-4;
+    return (Position(t + e) - 2 * Position(t) + Position(t - e)) / (e * e);
+  }
+};
+
+struct Truth {
+  Rigid3d body_from_sensor;
+  double offset_s, drift;  // t_imu = t_s + offset + drift (t_s - t_mid)
+  double t_mid;
+};
+
+void Simulate(const Truth& truth, double duration, bool pose, ImuSamples* imu, TrackerSamples* tr,
+              io::ImuNoise* noise, int seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Motion mo;
+  const Vector3d g(0, 0, -9.80655);
+  noise->gyroscope_noise_density = 1.7e-4;
+  noise->gyroscope_random_walk = 2e-5;
+  noise->accelerometer_noise_density = 2e-3;
+  noise->accelerometer_random_walk = 3e-3;
+  const double h = 0.005;
+  const int m = static_cast<int>(duration / h);
+  imu->t_ns.resize(m);
+  imu->gyro.resize(m, 3);
+  imu->accel.resize(m, 3);
+  Vector3d bg(0.01, -0.02, 0.015), ba(0.1, -0.05, 0.08);
+  for (int k = 0; k < m; ++k) {
+    const double t = k * h;
+    imu->t_ns[k] = 1'400'000'000'000'000'000LL + static_cast<TimestampNs>(k) * 5'000'000;
+    const Quaterniond r = mo.Rotation(t);
+    Vector3d wn, an;
+    for (int c = 0; c < 3; ++c) {
+      wn[c] = n01(rng) * noise->gyroscope_noise_density / std::sqrt(h);
+      an[c] = n01(rng) * noise->accelerometer_noise_density / std::sqrt(h);
+      bg[c] += n01(rng) * noise->gyroscope_random_walk * std::sqrt(h);
+      ba[c] += n01(rng) * noise->accelerometer_random_walk * std::sqrt(h);
+    }
+    imu->gyro.row(k) = (mo.AngularRateBody(t) + bg + wn).transpose();
+    imu->accel.row(k) = (r.conjugate() * (mo.Acceleration(t) - g) + ba + an).transpose();
+  }
+  // Tracker at 100 Hz on its own clock with 0.3 ms stamp jitter, 1 mm / 0.2 deg noise,
+  // a dropout of 0.3 s and one flipped frame.
+  const double sp = 1e-3, sr = 0.2 * M_PI / 180;
+  for (int j = 0;; ++j) {
+    const double ts = 0.3 + j * 0.01 + 3e-4 * n01(rng);  // tracker clock, s since IMU t0
+    const double tb = ts + truth.offset_s + truth.drift * (ts - truth.t_mid);
+    if (tb > duration - 0.3) break;
+    if (tb < 0.3) continue;
+    if (ts > 7.0 && ts < 7.3) continue;  // dropout
+    const Rigid3d r_rb(mo.Rotation(tb), mo.Position(tb));
+    Rigid3d r_rs = r_rb * truth.body_from_sensor;
+    Vector3d dn(n01(rng), n01(rng), n01(rng));
+    Quaterniond q = r_rs.rotation * imu::ExpSo3<double>(Vector3d(sr * dn));
+    if (j == 500) q = q * Quaterniond(Eigen::AngleAxisd(M_PI, Vector3d::UnitX()));  // flip
+    const Vector3d p = r_rs.translation + sp * Vector3d(n01(rng), n01(rng), n01(rng));
+    tr->t_ns.push_back(1'400'000'000'000'000'000LL + static_cast<TimestampNs>(std::llround(ts * 1e9)));
+    tr->position.conservativeResize(tr->t_ns.size(), 3);
+    tr->position.row(tr->t_ns.size() - 1) = p.transpose();
+    if (pose) {
+      tr->orientation_wxyz.conservativeResize(tr->t_ns.size(), 4);
+      tr->orientation_wxyz.row(tr->t_ns.size() - 1) << q.w(), q.x(), q.y(), q.z();
+    }
+  }
+}
+
+TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
+  Truth truth;
+  truth.body_from_sensor = Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
+                                   Vector3d(0.07, -0.03, -0.12));
+  truth.offset_s = 0.2;
+  truth.drift = 100e-6;  // 0.1 ms/s, 2 ms over the sequence
+  truth.t_mid = 10.0;
+  ImuSamples imu;
+  TrackerSamples tr;
+  io::ImuNoise noise;
+  Simulate(truth, 20.0, true, &imu, &tr, &noise, 7);
+  GroundTruthOptions opt;
+  opt.offset_model = OffsetModel::kLinear;
+  const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, opt);
+  SCOPED_TRACE(r.BriefReport());
+  EXPECT_TRUE(r.usable) << r.unusable_reason;
+  EXPECT_NEAR(r.search.best_lag_s, 0.2, /*max_search_error_s=*/2e-3);
+  const double rot_err_deg = RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor);
+  EXPECT_LT(rot_err_deg, /*max_rotation_error_deg=*/0.05);
+  const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
+  EXPECT_LT(dt.norm(), /*max_translation_error_m=*/1e-3);
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_cov(3 + c, 3 + c))) << "axis " << c;
+  }
+  // Rotation error in the covariance's tangent (left, body frame).
+  const Vector3d drot = imu::LogSo3<double>(r.body_from_sensor.rotation * truth.body_from_sensor.rotation.conjugate());
+  for (int c = 0; c < 3; ++c) EXPECT_LT(std::abs(drot[c]), 3 * std::sqrt(r.body_from_sensor_cov(c, c))) << "axis " << c;
+  // Offset along the sequence, and its drift.
+  for (double ts : {2.0, 10.0, 18.0}) {
+    const TimestampNs t_ns = 1'400'000'000'000'000'000LL + static_cast<TimestampNs>(ts * 1e9);
+    const double want = truth.offset_s + truth.drift * (ts - truth.t_mid);
+    EXPECT_NEAR(r.OffsetAt(t_ns), want, /*max_offset_error_s=*/2e-4) << "at " << ts;
+    EXPECT_LT(std::abs(r.OffsetAt(t_ns) - want), 3 * r.OffsetStdAt(t_ns)) << "at " << ts;
+  }
+  ASSERT_EQ(r.offset_params.size(), 2u);
+  EXPECT_LT(std::abs(r.offset_params[1] - truth.drift), 3 * std::sqrt(r.offset_cov(1, 1)));
+  EXPECT_LT(std::sqrt(r.offset_cov(1, 1)), 30e-6);  // drift resolved (> 3 sigma from zero)
+  // Gravity along -z of the tracker.
+  EXPECT_LT(std::acos(-r.gravity_in_tracker.normalized().z()) * 180 / M_PI, 0.1);
+  // Tracker noise estimated from the residuals near the simulated one.
+  EXPECT_NEAR(r.tracker_position_sigma_m, 1e-3, 0.3e-3);
+  EXPECT_GE(r.cleaning.num_jump_outliers + r.cleaning.num_residual_outliers, 1);  // the flip
+  EXPECT_EQ(r.cleaning.num_dropouts, 1);
+  // Ground truth: body position at the state stamps vs the motion.
+  Motion mo;
+  double max_p = 0, max_r = 0;
+  for (size_t k = 0; k < r.state_t_ns.size(); k += 10) {
+    const double t = (r.state_t_ns[k] - imu.t_ns[0]) * 1e-9;
+    max_p = std::max(max_p, (r.p_RB.row(k).transpose() - mo.Position(t)).norm());
+    const Quaterniond q(r.q_RB_wxyz(k, 0), r.q_RB_wxyz(k, 1), r.q_RB_wxyz(k, 2), r.q_RB_wxyz(k, 3));
+    max_r = std::max(max_r, q.angularDistance(mo.Rotation(t)) * 180 / M_PI);
+  }
+  EXPECT_LT(max_p, 3e-3);
+  EXPECT_LT(max_r, 0.3);
+}
+
+TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
+  Truth truth;
+  truth.body_from_sensor = Rigid3d(Quaterniond::Identity(), Vector3d(0.08, 0.02, -0.1));
+  truth.offset_s = -0.15;
+  truth.drift = 0.0;
+  truth.t_mid = 10.0;
+  ImuSamples imu;
+  TrackerSamples tr;
+  io::ImuNoise noise;
+  Simulate(truth, 20.0, false, &imu, &tr, &noise, 11);
+  GroundTruthOptions opt;
+  opt.tracker = TrackerKind::kPosition;
+  opt.offset_model = OffsetModel::kConstant;
+  const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, opt);
+  SCOPED_TRACE(r.BriefReport());
+  EXPECT_TRUE(r.usable) << r.unusable_reason;
+  // The accelerometer-based search is coarse on this smooth motion (tens of ms); the batch
+  // solve has to pull the offset in from there.
+  EXPECT_NEAR(r.search.best_lag_s, truth.offset_s, /*max_search_error_s=*/0.1);
+  const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
+  EXPECT_LT(dt.norm(), /*max_translation_error_m=*/3e-3);
+  for (int c = 0; c < 3; ++c) EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_cov(3 + c, 3 + c)));
+  EXPECT_NEAR(r.offset_params[0], truth.offset_s, /*max_offset_error_s=*/3e-3);
+  EXPECT_LT(std::abs(r.offset_params[0] - truth.offset_s), 3 * std::sqrt(r.offset_cov(0, 0)));
+}
+
+TEST(GroundTruthAlignment, GaussianSmoothKeepsConstantsAndLinearRamps) {
+  Eigen::VectorXd x(200);
+  for (int i = 0; i < 200; ++i) x[i] = 3.0 + 0.5 * i;
+  const Eigen::VectorXd y = GaussianSmooth(x, 4.0);
+  for (int i = 20; i < 180; ++i) EXPECT_NEAR(y[i], x[i], 1e-9);  // symmetric kernel: no delay
+}
+
+TEST(GroundTruthAlignment, RejectsBadOptions) {
+  GroundTruthOptions opt;
+  opt.search_range_s = 0.5;
+  EXPECT_THROW(opt.Check(), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace eurocalib::solvers
