@@ -6,7 +6,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <exception>
 #include <filesystem>
+#include <fstream>
 #include <sstream>
 #include <stdexcept>
 #include <memory>
@@ -608,6 +610,26 @@ SynthSummary Generate(const SynthOptions& options, const std::function<bool(int,
   const fs::path out(options.output);
   const fs::path mav0 = out / "mav0";
   const fs::path truth = out / "truth" / "mav0";
+  // Rewriting a sequence of ours replaces it whole (stale frames of a longer run would otherwise
+  // remain); anything else in OUT is left alone, and a dataset we did not write is refused.
+  {
+    const fs::path truth_yaml = out / "truth" / "truth.yaml";
+    bool ours = false;
+    if (fs::is_regular_file(truth_yaml)) {
+      std::ifstream f(truth_yaml);
+      std::string line;
+      while (std::getline(f, line)) ours = ours || line == "generator: eurocalib synth";
+    }
+    if (fs::exists(mav0) && !ours) {
+      throw std::invalid_argument(out.string() + ": holds a mav0/ that eurocalib synth did not write (expected a new folder)");
+    }
+    if (ours) {
+      fs::remove_all(mav0);
+      fs::remove_all(out / "truth");
+      fs::remove(out / "target.yaml");
+      fs::remove(out / "preview.png");
+    }
+  }
   fs::create_directories(mav0);
   fs::create_directories(truth);
 
@@ -831,11 +853,19 @@ SynthSummary Generate(const SynthOptions& options, const std::function<bool(int,
     n_threads = std::min(n_threads, std::max(total, 1));
     std::vector<std::thread> threads;
     for (int i = 0; i < n_threads; ++i) threads.emplace_back(worker);
+    // The callback may throw (Ctrl-C in Python): stop and join the workers before rethrowing.
+    std::exception_ptr callback_error;
     while (done.load() < total && !abort.load()) {
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
-      if (progress && !progress(done.load(), total)) abort = true;
+      try {
+        if (progress && !progress(done.load(), total)) abort = true;
+      } catch (...) {
+        callback_error = std::current_exception();
+        abort = true;
+      }
     }
     for (auto& th : threads) th.join();
+    if (callback_error) std::rethrow_exception(callback_error);
     if (!error.empty()) throw std::runtime_error("rendering failed: " + error);
     if (abort.load()) throw std::runtime_error("interrupted after " + std::to_string(done.load()) + " of " + std::to_string(total) + " images");
     if (progress) progress(total, total);

@@ -53,9 +53,7 @@ def run(args) -> int:
     from eurocalib._util import progress
     from eurocalib.errors import InputError
 
-    out = Path(args.out)
-    if (out / "mav0").exists() and not (out / "truth" / "truth.yaml").exists():
-        raise InputError(f"{out}: holds a dataset that eurocalib synth did not write (expected a new or synth-made folder)")
+    out = Path(args.out)  # an earlier synth output there is replaced; any other dataset refused
     if args.preview is not None and args.no_images:
         raise InputError("--preview needs images (drop --no-images)")
     bar = progress(total=None, desc="rendering", unit="img")
