@@ -163,7 +163,8 @@ struct AprilGridDetector::Impl {
   int Refine(const cv::Mat& im, Tag* tag, DetectionStats* stats) const {
     const double bit = BitPx(*tag);
     JunctionParams jp = JunctionParamsForBit(bit);
-    if (tag->predicted) jp.coarse_half_window = std::clamp(static_cast<int>(std::lround(2.0 * bit)), 3, 16);
+    if (tag->predicted && options.coarse_window_bits > 0)
+      jp.coarse_half_window = std::clamp(static_cast<int>(std::lround(options.coarse_window_bits * bit)), 3, 16);
     // Near the image border the window shrinks so that it stays inside the frame.
     double room = 1e9;
     for (const auto& p : tag->raw)
@@ -234,6 +235,28 @@ struct AprilGridDetector::Impl {
     return true;
   }
 
+  // Homography from the valid refined corners of tag `id` itself and of its adjacent tags.
+  bool LocalHomographyAround(const std::map<int, Tag>& tags, int id, cv::Matx33d* H) const {
+    const int row = id / target.tag_cols, col = id % target.tag_cols;
+    std::vector<cv::Point2d> board, image;
+    for (const auto& [other_id, t] : tags) {
+      const int r = other_id / target.tag_cols, c = other_id % target.tag_cols;
+      if (std::max(std::abs(r - row), std::abs(c - col)) > 1) continue;
+      const auto ids = target.TagCornerIds(other_id);
+      for (int k = 0; k < 4; ++k) {
+        if (!t.valid[k]) continue;
+        const Eigen::Vector3d X = target.Point(ids[k]);
+        board.emplace_back(X.x(), X.y());
+        image.emplace_back(t.refined[k].x(), t.refined[k].y());
+      }
+    }
+    if (board.size() < 6) return false;
+    cv::Mat h = cv::findHomography(board, image, 0);
+    if (h.empty()) return false;
+    *H = cv::Matx33d(h);
+    return true;
+  }
+
   std::array<Eigen::Vector2d, 4> PredictCorners(const cv::Matx33d& H, int id) const {
     const auto ids = target.TagCornerIds(id);
     std::array<Eigen::Vector2d, 4> out;
@@ -288,72 +311,64 @@ struct AprilGridDetector::Impl {
     return errors;
   }
 
-  FrameDetection Detect(const GreyView& view) {
-    FrameDetection out;
-    if (view.data == nullptr || view.width <= 0 || view.height <= 0)
-      throw std::invalid_argument("AprilGridDetector::Detect: empty image");
-    const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
-    DetectionStats& st = out.stats;
-
-    // Pass 1, decimated first when allowed, again at full resolution when that looks unsafe.
-    if (options.max_filter) cv::dilate(im, filtered, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
-    const cv::Mat& input = options.max_filter ? filtered : im;
-    const double grow = options.max_filter ? 1.0 : 0.0;
-    DetectionStats pass1_stats;
+  // AprilTag on `input`, decimated first when allowed and again at full resolution when that
+  // looks unsafe (fewer than min_tags tags, or a median tag narrower than
+  // full_resolution_below_px). Returns the runs made.
+  std::vector<std::vector<Tag>> Pass1Runs(const cv::Mat& input, double grow, DetectionStats* st) {
+    DetectionStats run_stats;
     td->quad_decimate = static_cast<float>(options.quad_decimate);
-    std::vector<std::vector<Tag>> passes{RunAprilTag(input, grow, &pass1_stats)};
+    std::vector<std::vector<Tag>> runs{RunAprilTag(input, grow, &run_stats)};
     if (options.quad_decimate > 1.0) {
       std::vector<double> edges;
-      for (const Tag& t : passes[0]) edges.push_back(t.EdgePx());
+      for (const Tag& t : runs[0]) edges.push_back(t.EdgePx());
       std::sort(edges.begin(), edges.end());
       const bool small = edges.empty() || edges[edges.size() / 2] < options.full_resolution_below_px;
-      if (static_cast<int>(passes[0].size()) < min_tags || small) {
+      if (static_cast<int>(runs[0].size()) < min_tags || small) {
         td->quad_decimate = 1.0f;
         DetectionStats rerun_stats;
-        passes.push_back(RunAprilTag(input, grow, &rerun_stats));
-        pass1_stats.ids_outside_grid = std::max(pass1_stats.ids_outside_grid, rerun_stats.ids_outside_grid);
-        ++st.full_resolution_reruns;
+        runs.push_back(RunAprilTag(input, grow, &rerun_stats));
+        run_stats.ids_outside_grid = std::max(run_stats.ids_outside_grid, rerun_stats.ids_outside_grid);
+        ++st->full_resolution_reruns;
       }
     }
-    st.ids_outside_grid += pass1_stats.ids_outside_grid;
+    st->ids_outside_grid += run_stats.ids_outside_grid;
+    return runs;
+  }
 
-    // Duplicated ids within one AprilTag run: drop every copy, and do not predict that id
-    // either. Two runs (decimated, full size) are merged by id, preferring the full-size quad.
+  // Adds the tags of AprilTag runs to `tags` (ids not there yet): an id seen twice within one
+  // run drops every copy, also one already accepted, and is never predicted (banned); tags at
+  // the border are dropped and banned; the rest are refined.
+  void Accept(const cv::Mat& im, const std::vector<std::vector<Tag>>& runs, std::map<int, Tag>* tags,
+              std::vector<bool>* banned, DetectionStats* st) const {
     std::map<int, int> count;
-    std::map<int, Tag> merged;
-    for (const auto& pass : passes) {
-      std::map<int, int> in_pass;
-      for (const Tag& t : pass) ++in_pass[t.id];
-      for (const auto& [id, n] : in_pass) count[id] = std::max(count[id], n);
-      for (const Tag& t : pass) merged[t.id] = t;
+    std::map<int, Tag> merged;  // later runs (full resolution) win
+    for (const auto& run : runs) {
+      std::map<int, int> in_run;
+      for (const Tag& t : run) ++in_run[t.id];
+      for (const auto& [id, n] : in_run) count[id] = std::max(count[id], n);
+      for (const Tag& t : run) merged[t.id] = t;
     }
-    std::vector<Tag> found;
-    for (const auto& [id, t] : merged) {
+    for (auto& [id, t] : merged) {
+      if ((*banned)[id]) continue;
       if (count[id] > 1) {
-        st.duplicate_ids += count[id];
-        Tag dup = t;
-        dup.id = -1 - id;  // marks a duplicated id for the loop below
-        found.push_back(dup);
-      } else {
-        found.push_back(t);
-      }
-    }
-    std::vector<bool> banned(target.NumTags(), false);
-    std::map<int, Tag> tags;
-    for (Tag& t : found) {
-      if (t.id < 0) {
-        banned[-1 - t.id] = true;
+        st->duplicate_ids += count[id];
+        (*banned)[id] = true;
+        tags->erase(id);
         continue;
       }
+      if (tags->count(id)) continue;
       if (NearBorder(t, im.cols, im.rows, 3.0)) {
-        ++st.tags_at_border;
-        banned[t.id] = true;  // a tag cut by the border: never predict it either
+        ++st->tags_at_border;
+        (*banned)[id] = true;  // a tag cut by the border: never predict it either
         continue;
       }
-      if (Refine(im, &t, &st) == 0) continue;
-      tags.emplace(t.id, t);
+      if (Refine(im, &t, st) == 0) continue;
+      tags->emplace(id, t);
     }
+  }
 
+  void CheckConsistency(std::map<int, Tag>* tags_ptr, DetectionStats* st) const {
+    std::map<int, Tag>& tags = *tags_ptr;
     // Neighbour consistency: a misdecoded tag or a bad quad sits where its grid neighbours do
     // not put it. Every pair of adjacent tags (including diagonal neighbours) is checked both
     // ways with the homography through one tag's four corners; a tag is dropped when it
@@ -394,36 +409,118 @@ struct AprilGridDetector::Impl {
       }
       for (int id : drop) {
         tags.erase(id);
-        ++st.tags_inconsistent;
+        ++st->tags_inconsistent;
       }
     }
-    st.tags_first_pass = static_cast<int>(tags.size());
+  }
 
-    // Pass 2: rounds of prediction from the tags known so far, until nothing new is found.
-    if (options.predict_missing && !tags.empty()) {
-      for (int round = 0; round < 4; ++round) {
-        std::vector<Tag> added;
-        for (int id = 0; id < target.NumTags(); ++id) {
-          if (banned[id] || tags.count(id)) continue;
-          cv::Matx33d H;
-          if (!LocalHomography(tags, id, 1, true, &H) && !LocalHomography(tags, id, 2, true, &H)) continue;
-          Tag t;
-          t.id = id;
-          t.predicted = true;
-          t.raw = PredictCorners(H, id);
-          if (t.EdgePx() < options.min_tag_px) continue;
-          if (NearBorder(t, im.cols, im.rows, 3.0)) continue;
-          DetectionStats local;
-          if (Refine(im, &t, &local) < 4) continue;  // a predicted tag must show all four corners
-          const int errors = BitErrors(im, t, id);
-          if (errors < 0 || errors > options.max_bit_errors_predicted) continue;
-          added.push_back(t);
+  // Pass 2; returns how many tags were predicted well inside the frame in the last round but
+  // could not be confirmed there.
+  int Pass2(const cv::Mat& im, std::map<int, Tag>* tags_ptr, const std::vector<bool>& banned,
+            DetectionStats* st) const {
+    std::map<int, Tag>& tags = *tags_ptr;
+    int misses = 0;
+    // Rounds of prediction from the tags known so far, until nothing new is found.
+    for (int round = 0; round < target.NumTags(); ++round) {
+      std::vector<Tag> added;
+      misses = 0;
+      for (int id = 0; id < target.NumTags(); ++id) {
+        if (banned[id] || tags.count(id)) continue;
+        cv::Matx33d H;
+        if (!LocalHomography(tags, id, 1, true, &H) && !LocalHomography(tags, id, 2, true, &H)) continue;
+        Tag t;
+        t.id = id;
+        t.predicted = true;
+        t.raw = PredictCorners(H, id);
+        if (t.EdgePx() < options.min_tag_px) continue;
+        if (NearBorder(t, im.cols, im.rows, 3.0)) continue;
+        const bool well_inside = !NearBorder(t, im.cols, im.rows, 0.5 * t.EdgePx());
+        DetectionStats local;
+        int valid = Refine(im, &t, &local);
+        if (valid == 2 || valid == 3) {
+          // Re-predict the corners that failed from a homography that adds this tag's refined
+          // corners to its neighbours' (the far corner of a tag is the worst extrapolated).
+          std::map<int, Tag> with = tags;
+          with.emplace(id, t);
+          cv::Matx33d H2;
+          if (LocalHomographyAround(with, id, &H2)) {
+            const auto again = PredictCorners(H2, id);
+            Tag retry = t;
+            for (int k = 0; k < 4; ++k) retry.raw[k] = t.valid[k] ? t.refined[k] : again[k];
+            if (Refine(im, &retry, &local) == 4) {
+              t = retry;
+              valid = 4;
+            }
+          }
         }
-        if (added.empty()) break;
-        for (const Tag& t : added) tags.emplace(t.id, t);
-        st.tags_second_pass += static_cast<int>(added.size());
+        const bool ok = valid == 4 &&  // a predicted tag must show all four corners
+                        [&] {
+                          const int errors = BitErrors(im, t, id);
+                          return errors >= 0 && errors <= options.max_bit_errors_predicted;
+                        }();
+        if (ok) {
+          added.push_back(t);
+        } else if (well_inside) {
+          ++misses;
+        }
+      }
+      if (added.empty()) break;
+      for (const Tag& t : added) tags.emplace(t.id, t);
+      st->tags_second_pass += static_cast<int>(added.size());
+    }
+    return misses;
+  }
+
+  // Corners of AprilTag's tags that failed refinement (a raw quad corner further off than the
+  // refinement may move) get a second try from where this tag's other corners and its
+  // neighbours put them, with the limits of a predicted corner.
+  void RepairCorners(const cv::Mat& im, std::map<int, Tag>* tags) const {
+    for (auto& [id, t] : *tags) {
+      if (t.NumValid() == 4 || t.predicted) continue;
+      cv::Matx33d H;
+      if (!LocalHomographyAround(*tags, id, &H)) continue;
+      const auto again = PredictCorners(H, id);
+      Tag retry = t;
+      retry.predicted = true;
+      for (int k = 0; k < 4; ++k) retry.raw[k] = t.valid[k] ? t.refined[k] : again[k];
+      DetectionStats local;
+      Refine(im, &retry, &local);
+      for (int k = 0; k < 4; ++k) {
+        if (t.valid[k] || !retry.valid[k]) continue;
+        t.refined[k] = retry.refined[k];
+        t.valid[k] = true;
       }
     }
+  }
+
+  FrameDetection Detect(const GreyView& view) {
+    FrameDetection out;
+    if (view.data == nullptr || view.width <= 0 || view.height <= 0)
+      throw std::invalid_argument("AprilGridDetector::Detect: empty image");
+    const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
+    DetectionStats& st = out.stats;
+    std::vector<bool> banned(target.NumTags(), false);
+    std::map<int, Tag> tags;
+
+    // Pass 1 on the frame as it is, pass 2 from what it found.
+    Accept(im, Pass1Runs(im, 0.0, &st), &tags, &banned, &st);
+    CheckConsistency(&tags, &st);
+    int misses = 0;
+    if (options.predict_missing && !tags.empty()) misses = Pass2(im, &tags, banned, &st);
+
+    // Pass 1 again on the max-filtered frame when tags are likely missing: too few found, or
+    // tags predicted in view that could not be confirmed. (The filter cuts the bridges between
+    // tag corners and squares, but on small tags it also erodes one-bit black cells, so it is
+    // the second choice, not the first.)
+    if (options.max_filter && (static_cast<int>(tags.size()) < min_tags || misses > 0)) {
+      ++st.max_filter_reruns;
+      cv::dilate(im, filtered, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+      Accept(im, Pass1Runs(filtered, 1.0, &st), &tags, &banned, &st);
+      CheckConsistency(&tags, &st);
+      if (options.predict_missing && !tags.empty()) Pass2(im, &tags, banned, &st);
+    }
+    RepairCorners(im, &tags);
+    st.tags_first_pass = static_cast<int>(tags.size()) - st.tags_second_pass;
 
     out.num_tags = static_cast<int>(tags.size());
     if (out.num_tags == 0) {

@@ -1,15 +1,18 @@
 // Kalibr AprilGrid detection: AprilTag 3 with a tag36h11 family for Kalibr's 2-bit black border,
 // a prediction pass for the tags AprilTag misses, and subpixel X-junction corners.
 //
-// Why two passes: the printed grid has a black square in every gap crossing that touches four
-// tag corners, so the white ring a quad detector needs around each tag is broken and blurred or
-// small tags merge with the squares into one blob. Pass 1 runs AprilTag on a copy of the frame
-// whose white regions are grown by a 3x3 max filter (which cuts the thin dark bridges between
-// tag corners and squares); the detected quads are grown back by the same pixel. Pass 2 predicts
-// each missing tag from a homography fitted to the refined corners of found tags nearby, refines
-// its four corners as X-junctions and accepts it only if its 36 data bits, sampled through the
-// refined corners, match the code of the id expected there (at most `max_bit_errors_predicted`
-// errors; codes of tag36h11 differ in at least 11 bits), so pass 2 cannot invent a wrong id.
+// Why more than AprilTag: the printed grid has a black square in every gap crossing that
+// touches four tag corners, so the white ring a quad detector needs around each tag is broken,
+// and blurred or small tags merge with the squares into one blob. Pass 1 runs AprilTag on the
+// frame. Pass 2 predicts each missing tag from a homography fitted to the refined corners of
+// found tags nearby, refines its four corners as X-junctions and accepts it only if its 36 data
+// bits, sampled through the refined corners, match the code of the id expected there (at most
+// `max_bit_errors_predicted` errors; codes of tag36h11 differ in at least 11 bits), so pass 2
+// cannot invent a wrong id. When pass 1 found too few tags, or pass 2 could not confirm a tag it
+// predicted well inside the frame, pass 1 is repeated on a copy of the frame whose white regions
+// are grown by a 3x3 max filter (which cuts the dark bridges between tag corners and squares;
+// the quads are grown back by the same pixel), followed by pass 2 again. The filter is the
+// second choice because on small tags it also erodes one-bit black cells and spoils decoding.
 //
 // Safeguards (after Kalibr): corners moved too far by refinement or not at an X-junction are
 // dropped; tags touching the image border are dropped; an id seen twice drops all its copies;
@@ -27,7 +30,7 @@
 namespace eurocalib::targets {
 
 struct AprilGridOptions {
-  // Pass 1: grow white by a 3x3 max filter before AprilTag (see above).
+  // Repeat pass 1 on a 3x3 max-filtered copy of the frame when tags are likely missing (above).
   bool max_filter = true;
   // Pass 2: predict and verify missing tags from found neighbours.
   bool predict_missing = true;
@@ -39,6 +42,9 @@ struct AprilGridOptions {
   double full_resolution_below_px = 25.0;
   // Bit errors corrected when decoding (AprilTag's bits_corrected, and pass 2's acceptance).
   int max_hamming = 2;
+  // Pass 2: a first refinement pass with a window of this many bits for predicted corners
+  // (0 = none: the normal window of 1.2 bits only).
+  double coarse_window_bits = 0.0;
   // Pass 2 accepts a predicted tag with at most this many wrong cells among its 36 data bits
   // (the id is fixed by the grid position, and a different tag would differ in >= 11 bits;
   // a random pattern matches within 4 bits with probability ~1e-6, and must also show a

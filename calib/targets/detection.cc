@@ -24,6 +24,7 @@ DetectionStats& DetectionStats::operator+=(const DetectionStats& o) {
   corners_moved_too_far += o.corners_moved_too_far;
   corners_not_junction += o.corners_not_junction;
   full_resolution_reruns += o.full_resolution_reruns;
+  max_filter_reruns += o.max_filter_reruns;
   return *this;
 }
 

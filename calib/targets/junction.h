@@ -25,11 +25,16 @@ struct JunctionResult {
   bool is_junction = false;  // four alternating dark/bright sectors around the position
 };
 
-// cv::cornerSubPix from `initial` (OpenCV pixel convention) on an 8-bit grey image, then the
+// cv::cornerSubPix from `initial` (OpenCV pixel convention) on an 8-bit grey image, then
+// point-symmetry refinement (RefineSymmetric, below) for the final position, then the
 // X-junction check: on a circle of radius check_radius, samples classified as dark or bright
 // (with a dead band of 20 % of their range about the mean) must alternate exactly four times
 // and span at least 8 grey levels.
 JunctionResult RefineXJunction(const cv::Mat& grey, const Eigen::Vector2d& initial, const JunctionParams& params);
+
+// Moves *p to the centre of point symmetry of the image within a (2h+1)^2 window (see the .cc).
+// False when it does not converge inside the window or the window leaves the image.
+bool RefineSymmetric(const cv::Mat& grey, Eigen::Vector2d* p, int half_window);
 
 // Bilinear interpolation at (x, y), OpenCV pixel convention; clamped at the image border.
 double BilinearSample(const cv::Mat& grey, double x, double y);

@@ -34,6 +34,7 @@ py::dict StatsDict(const DetectionStats& s) {
   d["corners_moved_too_far"] = s.corners_moved_too_far;
   d["corners_not_junction"] = s.corners_not_junction;
   d["full_resolution_reruns"] = s.full_resolution_reruns;
+  d["max_filter_reruns"] = s.max_filter_reruns;
   return d;
 }
 
