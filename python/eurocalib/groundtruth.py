@@ -226,19 +226,27 @@ def compare_groundtruth(est_t_ns, est, ref_t_ns, ref, *, max_dt_ns: int = 1_000_
     }
 
 
-def implied_rotation_BS(gt_t_ns, gt, tracker_t_ns, tracker_q_wxyz, offset_s) -> np.ndarray:
-    """R_BS implied by a ground truth and the raw tracker orientations: the chordal mean of
-    R_RB(t_s + offset)^T R_RS(t_s) over the tracker samples inside the ground-truth span.
-    offset_s: scalar or per-sample array (t_imu = t_sensor + offset)."""
+def implied_T_BS(gt_t_ns, gt, tracker_t_ns, tracker_values, offset_s) -> dict:
+    """T_BS implied by a ground truth and the raw tracker samples: for each tracker sample at
+    t_imu = t_sensor + offset, the ground-truth body pose is interpolated (slerp / linear) and
+    R_BS = chordal mean of R_RB^T R_RS, t_BS = mean of R_RB^T (p_RS - p_RB).
+    tracker_values: N x 7 (p, q wxyz) or N x 3. offset_s: scalar or per sample.
+    Returns dict(R_BS (3x3 or None), t_BS [3], t_BS_scatter_m [3]: per-axis std of the per-sample
+    lever arms, i.e. how closely the ground truth follows the tracker)."""
     gt_t = np.asarray(gt_t_ns, np.int64)
     t0 = gt_t[0]
     tg = (gt_t - t0) * 1e-9
     tq = (np.asarray(tracker_t_ns, np.int64) - t0) * 1e-9 + np.asarray(offset_s, float)
     inside = (tq > tg[0]) & (tq < tg[-1])
-    R_rb = _slerp_rot(tg, quat_to_rot(np.asarray(gt)[:, 3:7]), tq[inside])
-    R_rs = quat_to_rot(np.asarray(tracker_q_wxyz)[inside])
-    M = np.einsum("nji,njk->ik", R_rb, R_rs)
-    return project_so3(M)
+    gt = np.asarray(gt)
+    tv = np.asarray(tracker_values)[inside]
+    R_rb = _slerp_rot(tg, quat_to_rot(gt[:, 3:7]), tq[inside])
+    p_rb = np.stack([np.interp(tq[inside], tg, gt[:, c]) for c in range(3)], axis=1)
+    lever = np.einsum("nji,nj->ni", R_rb, tv[:, :3] - p_rb)
+    R_bs = None
+    if tv.shape[1] == 7:
+        R_bs = project_so3(np.einsum("nji,njk->ik", R_rb, quat_to_rot(tv[:, 3:7])))
+    return {"R_BS": R_bs, "t_BS": lever.mean(0), "t_BS_scatter_m": lever.std(0)}
 
 
 def bias_statistics(gt: np.ndarray) -> dict:

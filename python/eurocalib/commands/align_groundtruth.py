@@ -224,15 +224,27 @@ def build_report(r, args, ds, sensor, solve_s) -> dict:
         c = groundtruth.compare_groundtruth(r["state_t_ns"], gt, ref["t_ns"], ref["values"])
         r["_comparison"] = c
         entry = {k: v for k, v in c.items() if not isinstance(v, np.ndarray)}
+        trk = r["tracker_table"]
+        offs = groundtruth.offset_at(r, trk["t_ns"])
+        tv = trk["values"] if pose else trk["values"][:, :3]
+        imp = groundtruth.implied_T_BS(ref["t_ns"], ref["values"], trk["t_ns"], tv, offs)
+        own = groundtruth.implied_T_BS(r["state_t_ns"], gt, trk["t_ns"], tv, offs)
+        entry["implied_t_BS_m"] = imp["t_BS"].tolist()
+        entry["implied_t_BS_vs_ours_mm"] = float(np.linalg.norm(imp["t_BS"] - T_ours[:3, 3]) * 1e3)
+        entry["implied_t_BS_scatter_mm"] = (imp["t_BS_scatter_m"] * 1e3).tolist()
+        entry["ours_t_BS_scatter_mm"] = (own["t_BS_scatter_m"] * 1e3).tolist()
         if pose:
-            trk = r["tracker_table"]
-            offs = groundtruth.offset_at(r, trk["t_ns"])
-            R_impl = groundtruth.implied_rotation_BS(ref["t_ns"], ref["values"], trk["t_ns"], trk["values"][:, 3:7], offs)
+            R_impl = imp["R_BS"]
             entry["implied_R_BS"] = R_impl.tolist()
             entry["implied_R_BS_vs_ours_deg"] = float(groundtruth.rotation_angle_deg(R_impl.T @ T_ours[:3, :3]))
             entry["implied_R_BS_vs_input_deg"] = float(groundtruth.rotation_angle_deg(R_impl.T @ R_in))
-            entry["implied_R_BS_note"] = ("mean of R_RB_shipped(t + offset)^T R_RS(t) over the raw tracker samples: "
-                                          "the marker rotation the shipped ground truth implies")
+            imu_t = r["imu_table"]
+            entry["angular_rate_rms_implied_rad_s"] = float(_core.groundtruth_angular_rate_rms(
+                imu_t["t_ns"], imu_t["values"], trk["t_ns"], trk["values"], off["offset_s"], R_impl, args.smoothing))
+        entry["implied_note"] = ("implied_*: the extrinsics the shipped ground truth implies with the raw tracker "
+                                 "samples (mean of R_RB^T R_RS and of R_RB^T (p_RS - p_RB) at t + offset); "
+                                 "*_scatter_mm: per-axis std of the per-sample lever arms (how closely a ground "
+                                 "truth follows the tracker)")
         report["reference"]["shipped_groundtruth"] = entry
     return report
 

@@ -1,0 +1,67 @@
+"""Benchmark: `align-groundtruth` on the real V2_03_difficult (117 s of IMU at 200 Hz, Vicon at 100 Hz).
+
+Target (issue 8): aligns in under 30 s on this machine. Baseline measured in the same run: numpy's
+loadtxt of the two input CSVs plus a cross-correlation of angular-rate norms on a 200 Hz grid over
++-2 s (what an offset-only tool such as basalt_time_alignment does), so the ratio shows what the
+full batch smoother costs on top of the cheapest possible offset estimate.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT.parent / "shared" / "data" / "euroc" / "V2_03_difficult"
+
+
+def baseline() -> float:
+    from scipy.spatial.transform import Rotation
+
+    imu = np.loadtxt(DATA / "mav0" / "imu0" / "data.csv", delimiter=",", comments="#")
+    vic = np.loadtxt(DATA / "mav0" / "vicon0" / "data.csv", delimiter=",", comments="#")
+    t0 = imu[0, 0]
+    ti = (imu[:, 0] - t0) * 1e-9
+    tv = (vic[:, 0] - t0) * 1e-9
+    q = vic[:, [5, 6, 7, 4]]
+    rv = (Rotation.from_quat(q[:-1]).inv() * Rotation.from_quat(q[1:])).as_rotvec()
+    wv = np.linalg.norm(rv, axis=1) / np.diff(tv)
+    tm = 0.5 * (tv[1:] + tv[:-1])
+    grid = np.arange(tm[0] + 2, tm[-1] - 2, 0.005)
+    a = np.interp(grid, tm, wv)
+    wi = np.linalg.norm(imu[:, 1:4], axis=1)
+    best, best_lag = -2.0, 0.0
+    for lag in np.arange(-2, 2, 0.005):
+        b = np.interp(grid + lag, ti, wi)
+        c = np.corrcoef(a, b)[0, 1]
+        if c > best:
+            best, best_lag = c, lag
+    return best_lag
+
+
+def main() -> int:
+    if not DATA.is_dir():
+        print(f"skipped: {DATA} not found")
+        return 0
+    from eurocalib import groundtruth
+
+    t = time.perf_counter()
+    lag = baseline()
+    t_base = time.perf_counter() - t
+    t = time.perf_counter()
+    r = groundtruth.align(DATA, sensor="vicon0")
+    t_ours = time.perf_counter() - t
+    off = float(groundtruth.offset_at(r, r["offset_reference_ns"]))
+    print(f"align-groundtruth V2_03_difficult ({len(r['imu_table']['t_ns'])} IMU, "
+          f"{len(r['tracker_table']['t_ns'])} Vicon samples, {r['num_iterations']} iterations): {t_ours:.1f} s "
+          f"(target < 30 s: {'met' if t_ours < 30 else 'MISSED'}); offset {off:.6f} s")
+    print(f"baseline loadtxt + angular-rate-norm cross-correlation: {t_base:.1f} s (offset {lag:.3f} s), "
+          f"ratio {t_ours / t_base:.1f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

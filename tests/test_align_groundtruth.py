@@ -1,0 +1,144 @@
+"""align-groundtruth: real V2_03_difficult (trimmed to keep the test short), synthetic truth, bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from conftest import run_cli
+
+V2_03 = "euroc/V2_03_difficult"
+
+
+def _trimmed_v2_03(shared_data, dst, seconds):
+    """The first `seconds` of V2_03 (IMU, raw Vicon, shipped ground truth) written with our io."""
+    from eurocalib import _core
+
+    src = shared_data / V2_03 / "mav0"
+    for name, kind in (("imu0", "imu"), ("vicon0", "pose"), ("state_groundtruth_estimate0", "groundtruth")):
+        d = dst / "mav0" / name
+        d.mkdir(parents=True)
+        shutil.copy(src / name / "sensor.yaml", d / "sensor.yaml")
+        t = _core.read_timed_table(str(src / name / "data.csv"), kind)
+        if name == "imu0":
+            t_end = t["t_ns"][0] + int(seconds * 1e9)
+        keep = t["t_ns"] <= t_end
+        _core.write_timed_table(str(d / "data.csv"), kind, t["t_ns"][keep], t["values"][keep])
+    return dst
+
+
+@pytest.fixture(scope="module")
+def v2_03_run(shared_data, tmp_path_factory):
+    data = _trimmed_v2_03(shared_data, tmp_path_factory.mktemp("v203"), seconds=40.0)
+    out = tmp_path_factory.mktemp("v203_out")
+    proc = run_cli("align-groundtruth", data, "-o", out, "--sensor", "vicon0")
+    return data, out, proc
+
+
+def test_v2_03_offset_and_ground_truth_match_the_shipped_solution(v2_03_run):
+    data, out, proc = v2_03_run
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    rep = json.loads((out / "report.json").read_text())
+    # Raw Vicon stamps trail the IMU clock by about 0.2 s (data README; paper section 5.2).
+    assert abs(rep["time_offset"]["offset_s"] - 0.2) < 0.01
+    assert rep["time_offset"]["offset_std_s"] < 1e-3
+    # Our ground truth vs the shipped one after position + yaw alignment: better than vicon2gt's
+    # 0.79 deg / 18 mm on this sequence.
+    c = rep["reference"]["shipped_groundtruth"]
+    assert c["num_matched"] > 5000
+    assert c["rotation_rmse_deg"] < 0.79
+    assert c["position_rmse_mm"] < 18.0
+    # The gyroscope prefers our marker rotation to the shipped one.
+    s = rep["reference"]["shipped_T_BS"]
+    assert s["supported_by_gyro"] == "ours"
+    assert s["angular_rate_rms_ours_rad_s"] < s["angular_rate_rms_shipped_rad_s"]
+
+
+def test_v2_03_outputs_follow_the_specs(v2_03_run):
+    import jsonschema
+
+    from eurocalib import _core
+    from eurocalib._util import SPECS_DIR
+
+    data, out, proc = v2_03_run
+    rep = json.loads((out / "report.json").read_text())
+    schema = json.loads((SPECS_DIR / "schemas" / "align_groundtruth_report.schema.json").read_text())
+    jsonschema.validate(rep, schema)
+    gt = out / "mav0" / "state_groundtruth_estimate0" / "data.csv"
+    shipped_header = (data / "mav0" / "state_groundtruth_estimate0" / "data.csv").read_text().splitlines()[0]
+    assert gt.read_text().splitlines()[0] == shipped_header
+    t = _core.read_timed_table(str(gt), "groundtruth")
+    assert t["values"].shape[1] == 16 and len(t["t_ns"]) == rep["groundtruth"]["num_states"]
+    imu_t = _core.read_timed_table(str(data / "mav0" / "imu0" / "data.csv"), "imu")["t_ns"]
+    assert np.isin(t["t_ns"], imu_t).all()  # states at the IMU stamps
+    s = _core.read_sensor_yaml(str(out / "mav0" / "vicon0" / "sensor.yaml"))
+    assert s.sensor_type == "pose"
+    np.testing.assert_allclose(s.T_BS, rep["T_BS"], atol=1e-12)
+    assert abs(s.time_offset_s - rep["time_offset"]["offset_s"]) < 1e-12
+    keys = dict(s.extra)
+    assert keys["time_offset_model"] == "linear"
+    assert int(keys["time_offset_reference_ns"]) == rep["time_offset"]["reference_ns"]
+    for f in ("offset_search.png", "offset_over_time.png", "residuals.png", "trajectory.png"):
+        assert (out / f).stat().st_size > 1000
+
+
+def _truth_T_BS(synth_out, sensor):
+    from eurocalib import _core
+
+    return np.asarray(_core.read_sensor_yaml(str(synth_out / "truth" / "mav0" / sensor / "sensor.yaml")).T_BS)
+
+
+# The Leica runs at 20 Hz with 1 ms stamp jitter and no orientation: it needs the scenario's full
+# 60 s to pin the offset to 0.2 ms; the 100 Hz Vicon does it in 30 s.
+@pytest.mark.parametrize("scenario,sensor,duration", [("vicon_room", "vicon0", 30.0), ("machine_hall", "leica0", 60.0)])
+def test_synthetic_truth_is_recovered_within_tolerances_and_reported_sigmas(tmp_path, scenario, sensor, duration):
+    from eurocalib import groundtruth, synthetic
+
+    seq = tmp_path / "seq"
+    synthetic.generate(seq, scenario, seed=3, duration=duration, images=False, time_offset=0.2)
+    truth = synthetic.read_truth(seq)[sensor]
+    r = groundtruth.align(seq, sensor=sensor, offset_model="linear")
+    assert r["usable"], r["unusable_reason"]
+    T = np.asarray(r["T_BS"])
+    T_true = _truth_T_BS(seq, sensor)
+    cov = np.asarray(r["T_BS_cov"])
+    dt = T[:3, 3] - T_true[:3, 3]
+    assert np.linalg.norm(dt) < 1e-3, dt  # max_translation_error_m
+    assert np.all(np.abs(dt) < 3 * np.sqrt(np.diag(cov)[3:])), (dt, np.sqrt(np.diag(cov)[3:]))
+    if sensor == "vicon0":
+        rot_err = groundtruth.rotation_angle_deg(T[:3, :3] @ T_true[:3, :3].T)
+        assert rot_err < 0.05  # max_rotation_error_deg
+        rot_std = np.degrees(np.sqrt(np.sum(np.diag(cov)[:3])))
+        assert rot_err < 3 * rot_std, (rot_err, rot_std)
+    ref_ns = int(truth["clock_reference_ns"])
+    for frac in (0.1, 0.5, 0.9):
+        t_ns = np.int64(r["tracker_table"]["t_ns"][int(frac * (len(r["tracker_table"]["t_ns"]) - 1))])
+        want = truth["time_offset_s"] + truth["clock_drift"] * (t_ns - ref_ns) * 1e-9
+        got = float(groundtruth.offset_at(r, t_ns))
+        std = float(groundtruth.offset_std_at(r, t_ns)[0])
+        assert abs(got - want) < 2e-4, (frac, got, want)  # max_offset_error_s
+        assert abs(got - want) < 3 * std, (frac, got, want, std)
+    drift, drift_std = r["offset_params"][1], np.sqrt(r["offset_cov"][1][1])
+    assert abs(drift - truth["clock_drift"]) < 3 * drift_std, (drift, truth["clock_drift"], drift_std)
+
+
+def test_bad_inputs_exit_1_with_a_message(tmp_path, shared_data):
+    data = tmp_path / "d"
+    (data / "mav0" / "vicon0").mkdir(parents=True)
+    (data / "mav0" / "imu0").mkdir(parents=True)
+    src = shared_data / V2_03 / "mav0"
+    shutil.copy(src / "vicon0" / "sensor.yaml", data / "mav0" / "vicon0" / "sensor.yaml")
+    (data / "mav0" / "vicon0" / "data.csv").write_text("#timestamp [ns],p_RS_R_x [m]\n1,2\n")
+    shutil.copy(src / "imu0" / "sensor.yaml", data / "mav0" / "imu0" / "sensor.yaml")
+    shutil.copy(src / "imu0" / "data.csv", data / "mav0" / "imu0" / "data.csv")
+    p = run_cli("align-groundtruth", data, "-o", tmp_path / "out", check=1)
+    assert "vicon0" in p.stderr and "data.csv" in p.stderr
+    p = run_cli("align-groundtruth", data, "-o", data / "mav0" / "x", check=1)
+    assert "inside the input" in p.stderr
+    p = run_cli("align-groundtruth", data, "-o", tmp_path / "out", "--sensor", "imu0", check=1)
+    assert "expected pose or position" in p.stderr
+    p = run_cli("align-groundtruth", data, "-o", tmp_path / "out", "--search-range", "0.5", check=1)
+    assert "--search-range" in p.stderr
