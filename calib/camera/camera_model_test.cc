@@ -83,5 +83,53 @@ TEST(ReprojectionCost, AutodiffMatchesCentralDifferences) {
   }
 }
 
+// Hand-written Jacobians against autodiff of the same residual, for both models, including a
+// non-unit quaternion (Ceres evaluates at unit ones, but the formula must match Eigen's).
+TEST(ReprojectionCost, AnalyticMatchesAutodiff) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (auto type : {CameraModelType::kPinholeRadtan, CameraModelType::kPinholeEqui}) {
+    const CameraModel m = EurocCam0(type);
+    for (int trial = 0; trial < 20; ++trial) {
+      const Eigen::Vector3d X(0.3 * u(rng), 0.3 * u(rng), 0.0);
+      const Eigen::Vector2d obs(300.0, 200.0);
+      const double scale = trial == 0 ? 1e-9 : 0.8;  // trial 0: the small-angle branch
+      const double pose[6] = {scale * u(rng), scale * u(rng), scale * u(rng), 0.2 * u(rng), 0.2 * u(rng), 1.0};
+      Eigen::Quaterniond q(Eigen::AngleAxisd(0.3 * u(rng), Eigen::Vector3d(u(rng), u(rng), 1).normalized()));
+      q.coeffs() *= (trial % 2 == 0) ? 1.0 : 1.01;
+      const double qx[4] = {q.x(), q.y(), q.z(), q.w()};
+      const double t[3] = {-0.11, 0.01 * u(rng), 0.01};
+      const std::array<double, 8> K = m.params;
+      struct Case {
+        std::unique_ptr<ceres::CostFunction> ad, an;
+        int blocks;
+      };
+      Case cases[2];
+      cases[0] = {std::unique_ptr<ceres::CostFunction>(TargetReprojectionCost::Create(type, X, obs)),
+                  std::make_unique<AnalyticTargetReprojectionCost>(type, X, obs), 2};
+      cases[1] = {std::unique_ptr<ceres::CostFunction>(RigTargetReprojectionCost::Create(type, X, obs)),
+                  std::make_unique<AnalyticRigTargetReprojectionCost>(type, X, obs), 4};
+      for (auto& cs : cases) {
+        const double* params[] = {K.data(), pose, qx, t};
+        double r_ad[2], r_an[2];
+        double J_ad[4][16], J_an[4][16];
+        double* jad[] = {J_ad[0], J_ad[1], J_ad[2], J_ad[3]};
+        double* jan[] = {J_an[0], J_an[1], J_an[2], J_an[3]};
+        ASSERT_TRUE(cs.ad->Evaluate(params, r_ad, jad));
+        ASSERT_TRUE(cs.an->Evaluate(params, r_an, jan));
+        EXPECT_NEAR(r_ad[0], r_an[0], 1e-9);
+        EXPECT_NEAR(r_ad[1], r_an[1], 1e-9);
+        const int sizes[] = {8, 6, 4, 3};
+        for (int b = 0; b < cs.blocks; ++b) {
+          for (int k = 0; k < 2 * sizes[b]; ++k) {
+            EXPECT_NEAR(J_ad[b][k], J_an[b][k], /*abs_tol=*/1e-7 * (1 + std::abs(J_ad[b][k])))
+                << "model " << static_cast<int>(type) << " blocks " << cs.blocks << " block " << b << " entry " << k;
+          }
+        }
+      }
+    }
+  }
+}
+
 }  // namespace
 }  // namespace eurocalib

@@ -14,6 +14,7 @@
 #pragma once
 
 #include <ceres/autodiff_cost_function.h>
+#include <ceres/sized_cost_function.h>
 #include <ceres/rotation.h>
 
 #include <Eigen/Core>
@@ -90,6 +91,198 @@ struct RigTargetReprojectionCost {
  private:
   CameraModelType type_;
   Eigen::Vector3d point_in_target_;
+  Eigen::Vector2d uv_;
+};
+
+// The same residuals with hand-written Jacobians (about 5x faster than autodiff; tested against
+// the autodiff functors above in camera_model_test.cc). Derivation, with P0 = R_f X + t_f the
+// point in cam0 and P = R_c P0 + t_c the point in camera c:
+//   d uv / d P    = diag(fu, fv) * D * [[1/z, 0, -x/z^2], [0, 1/z, -y/z^2]]   (x, y, z = P)
+//                   with D the 2x2 Jacobian of the distortion at the normalised point;
+//   d P / d t_c   = I;   d P / d t_f = R_c;
+//   d P / d w_f   = -R_c R_f [X]x J_r(w_f)   (angle-axis w_f, J_r the right Jacobian of SO(3));
+//   d P / d q_c   for R_c p = p + 2 w (v x p) + 2 v x (v x p), q = (v, w) as Eigen evaluates it:
+//                   d/dv = -2 w [p]x + 2 ((v.p) I + v p^T - 2 p v^T),  d/dw = 2 v x p.
+namespace reprojection_internal {
+
+// uv, d uv / d intrinsics (2x8 row-major) and d uv / d P (2x3 row-major) at point P.
+inline bool ProjectWithJacobians(CameraModelType type, const double* k, const Eigen::Vector3d& P, double* uv,
+                                 double* J_k, Eigen::Matrix<double, 2, 3>* J_P) {
+  if (P.z() < kMinDepth) return false;
+  const double iz = 1.0 / P.z();
+  const double x = P.x() * iz, y = P.y() * iz;
+  const double r2 = x * x + y * y;
+  double xd, yd;
+  Eigen::Matrix2d D;
+  double dk[2][4];  // d(xd, yd) / d distortion coefficients
+  const double* d = k + 4;
+  if (type == CameraModelType::kPinholeRadtan) {
+    const double radial = 1 + d[0] * r2 + d[1] * r2 * r2;
+    const double dradial = d[0] + 2 * d[1] * r2;  // d radial / d r2
+    xd = x * radial + 2 * d[2] * x * y + d[3] * (r2 + 2 * x * x);
+    yd = y * radial + d[2] * (r2 + 2 * y * y) + 2 * d[3] * x * y;
+    D(0, 0) = radial + 2 * x * x * dradial + 2 * d[2] * y + 6 * d[3] * x;
+    D(0, 1) = 2 * x * y * dradial + 2 * d[2] * x + 2 * d[3] * y;
+    D(1, 0) = 2 * x * y * dradial + 2 * d[2] * x + 2 * d[3] * y;
+    D(1, 1) = radial + 2 * y * y * dradial + 6 * d[2] * y + 2 * d[3] * x;
+    dk[0][0] = x * r2, dk[0][1] = x * r2 * r2, dk[0][2] = 2 * x * y, dk[0][3] = r2 + 2 * x * x;
+    dk[1][0] = y * r2, dk[1][1] = y * r2 * r2, dk[1][2] = r2 + 2 * y * y, dk[1][3] = 2 * x * y;
+  } else {
+    if (r2 < 1e-18) {
+      xd = x, yd = y;
+      D.setIdentity();
+      for (auto& row : dk)
+        for (double& v : row) v = 0;
+    } else {
+      const double r = std::sqrt(r2);
+      const double th = std::atan(r);
+      const double t2 = th * th;
+      const double poly = 1 + t2 * (d[0] + t2 * (d[1] + t2 * (d[2] + t2 * d[3])));
+      const double thd = th * poly;
+      const double dthd = 1 + t2 * (3 * d[0] + t2 * (5 * d[1] + t2 * (7 * d[2] + t2 * 9 * d[3])));
+      const double s = thd / r;
+      const double ds_dr = (dthd / (1 + r2) * r - thd) / r2;
+      xd = s * x, yd = s * y;
+      D(0, 0) = s + ds_dr * x * x / r;
+      D(0, 1) = ds_dr * x * y / r;
+      D(1, 0) = D(0, 1);
+      D(1, 1) = s + ds_dr * y * y / r;
+      double tp = th * t2;  // theta^(2i+1), i = 1..4
+      for (int i = 0; i < 4; ++i, tp *= t2) {
+        dk[0][i] = x * tp / r;
+        dk[1][i] = y * tp / r;
+      }
+    }
+  }
+  uv[0] = k[0] * xd + k[2];
+  uv[1] = k[1] * yd + k[3];
+  if (J_k) {
+    double* a = J_k;      // row u
+    double* b = J_k + 8;  // row v
+    a[0] = xd, a[1] = 0, a[2] = 1, a[3] = 0;
+    b[0] = 0, b[1] = yd, b[2] = 0, b[3] = 1;
+    for (int i = 0; i < 4; ++i) {
+      a[4 + i] = k[0] * dk[0][i];
+      b[4 + i] = k[1] * dk[1][i];
+    }
+  }
+  if (J_P) {
+    Eigen::Matrix<double, 2, 3> N;
+    N << iz, 0, -x * iz, 0, iz, -y * iz;
+    *J_P = Eigen::Vector2d(k[0], k[1]).asDiagonal() * D * N;
+  }
+  return true;
+}
+
+inline Eigen::Matrix3d Skew(const Eigen::Vector3d& v) {
+  Eigen::Matrix3d m;
+  m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
+  return m;
+}
+
+// R(w) and the right Jacobian J_r(w) = I - (1 - cos t)/t^2 [w]x + (t - sin t)/t^3 [w]x^2.
+inline void AngleAxisWithRightJacobian(const double* w, Eigen::Matrix3d* R, Eigen::Matrix3d* Jr) {
+  ceres::AngleAxisToRotationMatrix(w, ceres::ColumnMajorAdapter3x3(R->data()));
+  const Eigen::Vector3d v(w[0], w[1], w[2]);
+  const double t2 = v.squaredNorm();
+  const Eigen::Matrix3d W = Skew(v);
+  double a, b;
+  if (t2 < 1e-10) {
+    a = 0.5 - t2 / 24.0;
+    b = 1.0 / 6.0 - t2 / 120.0;
+  } else {
+    const double t = std::sqrt(t2);
+    a = (1 - std::cos(t)) / t2;
+    b = (t - std::sin(t)) / (t2 * t);
+  }
+  *Jr = Eigen::Matrix3d::Identity() - a * W + b * W * W;
+}
+
+}  // namespace reprojection_internal
+
+class AnalyticTargetReprojectionCost : public ceres::SizedCostFunction<2, kNumCameraParams, 6> {
+ public:
+  AnalyticTargetReprojectionCost(CameraModelType type, const Eigen::Vector3d& point_in_target,
+                                 const Eigen::Vector2d& uv)
+      : type_(type), X_(point_in_target), uv_(uv) {}
+
+  bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
+    using namespace reprojection_internal;
+    const double* k = parameters[0];
+    const double* pose = parameters[1];
+    Eigen::Matrix3d R, Jr;
+    AngleAxisWithRightJacobian(pose, &R, &Jr);
+    const Eigen::Vector3d P = R * X_ + Eigen::Vector3d(pose[3], pose[4], pose[5]);
+    double uv[2];
+    Eigen::Matrix<double, 2, 3> J_P;
+    const bool want = jacobians != nullptr;
+    if (!ProjectWithJacobians(type_, k, P, uv, want ? jacobians[0] : nullptr, want ? &J_P : nullptr)) return false;
+    residuals[0] = uv[0] - uv_.x();
+    residuals[1] = uv[1] - uv_.y();
+    if (want && jacobians[1]) {
+      Eigen::Map<Eigen::Matrix<double, 2, 6, Eigen::RowMajor>> J(jacobians[1]);
+      J.leftCols<3>() = -J_P * R * Skew(X_) * Jr;
+      J.rightCols<3>() = J_P;
+    }
+    return true;
+  }
+
+ private:
+  CameraModelType type_;
+  Eigen::Vector3d X_;
+  Eigen::Vector2d uv_;
+};
+
+class AnalyticRigTargetReprojectionCost : public ceres::SizedCostFunction<2, kNumCameraParams, 6, 4, 3> {
+ public:
+  AnalyticRigTargetReprojectionCost(CameraModelType type, const Eigen::Vector3d& point_in_target,
+                                    const Eigen::Vector2d& uv)
+      : type_(type), X_(point_in_target), uv_(uv) {}
+
+  bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
+    using namespace reprojection_internal;
+    const double* k = parameters[0];
+    const double* pose = parameters[1];
+    const Eigen::Map<const Eigen::Quaterniond> q(parameters[2]);
+    const Eigen::Map<const Eigen::Vector3d> t_c(parameters[3]);
+    Eigen::Matrix3d R, Jr;
+    AngleAxisWithRightJacobian(pose, &R, &Jr);
+    const Eigen::Vector3d P0 = R * X_ + Eigen::Vector3d(pose[3], pose[4], pose[5]);
+    const Eigen::Vector3d P = q * P0 + t_c;
+    double uv[2];
+    Eigen::Matrix<double, 2, 3> J_P;
+    const bool want = jacobians != nullptr;
+    if (!ProjectWithJacobians(type_, k, P, uv, want ? jacobians[0] : nullptr, want ? &J_P : nullptr)) return false;
+    residuals[0] = uv[0] - uv_.x();
+    residuals[1] = uv[1] - uv_.y();
+    if (!want) return true;
+    // The rotation exactly as Eigen applies q (unit or not): R_c p = p + 2w(v x p) + 2 v x (v x p).
+    const Eigen::Vector3d v = q.vec();
+    const double w = q.w();
+    Eigen::Matrix3d dRp_dP0 = Eigen::Matrix3d::Identity() + 2 * w * Skew(v) + 2 * Skew(v) * Skew(v);
+    if (jacobians[1]) {
+      Eigen::Map<Eigen::Matrix<double, 2, 6, Eigen::RowMajor>> J(jacobians[1]);
+      const Eigen::Matrix<double, 2, 3> J_P0 = J_P * dRp_dP0;
+      J.leftCols<3>() = -J_P0 * R * Skew(X_) * Jr;
+      J.rightCols<3>() = J_P0;
+    }
+    if (jacobians[2]) {
+      Eigen::Map<Eigen::Matrix<double, 2, 4, Eigen::RowMajor>> J(jacobians[2]);
+      const Eigen::Matrix3d dv = -2 * w * Skew(P0) +
+                                 2 * (v.dot(P0) * Eigen::Matrix3d::Identity() + v * P0.transpose() - 2 * P0 * v.transpose());
+      J.leftCols<3>() = J_P * dv;
+      J.col(3) = J_P * (2 * v.cross(P0));
+    }
+    if (jacobians[3]) {
+      Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> J(jacobians[3]);
+      J = J_P;
+    }
+    return true;
+  }
+
+ private:
+  CameraModelType type_;
+  Eigen::Vector3d X_;
   Eigen::Vector2d uv_;
 };
 

@@ -209,8 +209,8 @@ class Calibrator {
     const int c = r_.obs_camera[i];
     const Eigen::Vector3d& X = points_[r_.obs_corner_id[i]];
     const Eigen::Vector2d uv = r_.obs_uv.row(i).transpose();
-    if (c == 0) return TargetReprojectionCost::Create(opt_.model, X, uv);
-    return RigTargetReprojectionCost::Create(opt_.model, X, uv);
+    if (c == 0) return new AnalyticTargetReprojectionCost(opt_.model, X, uv);
+    return new AnalyticRigTargetReprojectionCost(opt_.model, X, uv);
   }
   int NumInliers(const Pair& p) const {
     int n = 0;
@@ -371,12 +371,14 @@ void Calibrator::InitCamera(int c) {
     for (size_t k = 0; k < ok_frames.size(); ++k) {
       for (int i : pairs_[c][ok_frames[k]].obs) {
         problem.AddResidualBlock(
-            TargetReprojectionCost::Create(opt_.model, points_[r_.obs_corner_id[i]], r_.obs_uv.row(i).transpose()),
+            new AnalyticTargetReprojectionCost(opt_.model, points_[r_.obs_corner_id[i]], r_.obs_uv.row(i).transpose()),
             new ceres::HuberLoss(scale), cam_[c].k.data(), sub_poses[k].data());
       }
     }
     ceres::Solver::Options so;
     ConfigureSolver(&so, opt_.max_iterations);
+    so.function_tolerance = 1e-6;  // a start for the joint solve, which refines it
+    so.parameter_tolerance = 1e-6;
     auto* ordering = new ceres::ParameterBlockOrdering;  // poses eliminated first
     for (auto& x : sub_poses) ordering->AddElementToGroup(x.data(), 0);
     ordering->AddElementToGroup(cam_[c].k.data(), 1);
@@ -475,6 +477,12 @@ bool Calibrator::SolveJoint(double loss_scale) {
   }
   ceres::Solver::Options so;
   ConfigureSolver(&so, opt_.max_iterations);
+  if (loss_scale > 0) {
+    // The robust solve only has to separate outliers from inliers; the least-squares solve
+    // after it converges tightly from there.
+    so.function_tolerance = 1e-6;
+    so.parameter_tolerance = 1e-6;
+  }
   so.linear_solver_ordering.reset(ordering);
   so.callbacks.push_back(&interrupt_);
   ceres::Solver::Summary summary;

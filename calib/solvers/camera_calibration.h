@@ -52,7 +52,7 @@ struct CameraCalibrationOptions {
   int min_corners_per_frame = 8;     // frames with fewer corners (after outliers) are not used
   int min_frames = 5;                // per camera; fewer -> a problem is reported
   int min_shared_frames = 3;         // frames seen by cam0 and camera c, for cam_from_cam0
-  int max_init_frames = 150;         // frames (evenly spread) used for the per-camera stage 2
+  int max_init_frames = 80;          // frames (evenly spread) used for the per-camera stage 2
   double huber_px = 1.0;             // Huber loss scale of the robust solves, px
   double outlier_sigmas = 5.0;       // outlier when |r| > outlier_sigmas * 1.4826 * MAD(|r|)...
   double outlier_min_px = 1.0;       // ...and |r| > this, px (keeps clean data untouched)

@@ -87,7 +87,7 @@ std::optional<PlanarPose> EstimatePlanarTargetPose(const CameraModel& camera,
   if (options.refine) {
     ceres::Problem problem;
     for (size_t i = 0; i < used_uv.size(); ++i) {
-      problem.AddResidualBlock(TargetReprojectionCost::Create(camera.type, used_points[i], used_uv[i]),
+      problem.AddResidualBlock(new AnalyticTargetReprojectionCost(camera.type, used_points[i], used_uv[i]),
                                nullptr, intrinsics.data(), pose);
     }
     problem.SetParameterBlockConstant(intrinsics.data());
