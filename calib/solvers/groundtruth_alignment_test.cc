@@ -149,6 +149,33 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
   EXPECT_LT(max_r, 0.3);
 }
 
+TEST(GroundTruthAlignment, PiecewiseLinearOffsetFollowsALinearDrift) {
+  Truth truth;
+  truth.body_from_sensor = Rigid3d(Quaterniond(Eigen::AngleAxisd(2.0, Vector3d(0, 1, 0))), Vector3d(0.05, 0.02, -0.1));
+  truth.offset_s = 0.2;
+  truth.drift = 100e-6;
+  truth.t_mid = 10.0;
+  ImuSamples imu;
+  TrackerSamples tr;
+  io::ImuNoise noise;
+  Simulate(truth, 20.0, true, &imu, &tr, &noise, 5);
+  GroundTruthOptions opt;
+  opt.offset_model = OffsetModel::kPiecewiseLinear;
+  opt.knot_spacing_s = 10.0;
+  const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, opt);
+  SCOPED_TRACE(r.BriefReport());
+  EXPECT_TRUE(r.usable) << r.unusable_reason;
+  EXPECT_EQ(r.offset_params.size(), 3u);  // knots at 0, 10, 20 s of the tracked span
+  for (double ts : {2.0, 7.5, 10.0, 17.0}) {
+    const TimestampNs t_ns = 1'400'000'000'000'000'000LL + static_cast<TimestampNs>(ts * 1e9);
+    const double want = truth.offset_s + truth.drift * (ts - truth.t_mid);
+    // Each knot rests on the ~1000 tracker samples around it: less precise than one global line.
+    EXPECT_NEAR(r.OffsetAt(t_ns), want, /*max_offset_error_s=*/4e-4) << "at " << ts;
+    EXPECT_LT(std::abs(r.OffsetAt(t_ns) - want), 3 * r.OffsetStdAt(t_ns)) << "at " << ts;
+  }
+  EXPECT_LT(RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor), 0.05);
+}
+
 TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
   Truth truth;
   truth.body_from_sensor = Rigid3d(Quaterniond::Identity(), Vector3d(0.08, 0.02, -0.1));
