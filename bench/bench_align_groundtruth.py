@@ -52,12 +52,15 @@ def main() -> int:
     lag = baseline()
     t_base = time.perf_counter() - t
     t = time.perf_counter()
+    c = time.process_time()
     r = groundtruth.align(DATA, sensor="vicon0")
     t_ours = time.perf_counter() - t
+    cpu_ours = time.process_time() - c
     off = float(groundtruth.offset_at(r, r["offset_reference_ns"]))
     print(f"align-groundtruth V2_03_difficult ({len(r['imu_table']['t_ns'])} IMU, "
           f"{len(r['tracker_table']['t_ns'])} Vicon samples, {r['num_iterations']} iterations): {t_ours:.1f} s "
-          f"(target < 30 s: {'met' if t_ours < 30 else 'MISSED'}); offset {off:.6f} s")
+          f"(target < 30 s: {'met' if t_ours < 30 else 'MISSED'}), CPU {cpu_ours:.1f} s (wall/CPU > 1 means a "
+          f"shared machine); offset {off:.6f} s")
     print(f"baseline loadtxt + angular-rate-norm cross-correlation: {t_base:.1f} s (offset {lag:.3f} s), "
           f"ratio {t_ours / t_base:.1f}x")
     return 0

@@ -2,8 +2,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
-#include <cstdlib>
 #include <cmath>
 #include <memory>
 #include <numeric>
@@ -843,14 +841,8 @@ GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& no
     // Initialised close to the optimum: start as Gauss-Newton (a large trust region) instead of
     // Ceres' cautious default, which costs 3-4x the iterations here for the same minimum.
     so.initial_trust_region_radius = 1e10;
-    if (const char* e = std::getenv("EUROCALIB_GT_EXP")) {
-      const std::string x(e);
-      if (x == "eigen") so.sparse_linear_algebra_library_type = ceres::EIGEN_SPARSE;
-      if (x == "dogleg") so.trust_region_strategy_type = ceres::DOGLEG;
-    }
     ceres::Solve(so, problem.get(), &summary);
     if (abort_cb.aborted) throw Interrupted();
-    if (std::getenv("EUROCALIB_GT_DEBUG")) std::fprintf(stderr, "%s\n", summary.FullReport().c_str());
     total_iterations += static_cast<int>(summary.iterations.size()) - 1;
   };
   // Unwhitened tracker residuals of the current solution (metres, radians).
@@ -955,7 +947,6 @@ GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& no
     }
   }
 
-  if (std::getenv("EUROCALIB_GT_DEBUG")) std::fprintf(stderr, "before covariance %.2f s\n", std::chrono::duration<double>(std::chrono::steady_clock::now() - clock_start).count());
   // --- Marginal covariance of the global parameters (tangent spaces as stated in the header).
   {
     ceres::Covariance::Options co;
