@@ -1,0 +1,172 @@
+"""calibrate-cameras on real data: EuRoC imu_april detections (stereo AprilGrid) and OpenCV's
+checkerboard stereo samples; bad and degenerate input exits 1 with the reason."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+
+def _euroc(shared_data: Path) -> Path:
+    d = shared_data / "euroc" / "imu_april"
+    if not (d / "detections" / "cam0" / "detections.csv").is_file():
+        pytest.skip(f"missing {d / 'detections'}")
+    return d
+
+
+def _shipped(shared_data: Path, cam: str):
+    import yaml
+
+    p = shared_data / "euroc" / "V1_01_easy_excerpt" / "mav0" / cam / "sensor.yaml"
+    y = yaml.safe_load(p.read_text())
+    return y["intrinsics"] + y["distortion_coefficients"], np.array(y["T_BS"]["data"]).reshape(4, 4)
+
+
+@pytest.fixture(scope="module")
+def euroc_run(shared_data, tmp_path_factory):
+    from conftest import run_cli
+
+    d = _euroc(shared_data)
+    out = tmp_path_factory.mktemp("calib_euroc")
+    proc = run_cli("calibrate-cameras", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
+                   "-o", out, check=0)
+    return d, out, proc
+
+
+def test_real_euroc_stereo_matches_shipped_calibration(euroc_run, shared_data):
+    import jsonschema
+
+    d, out, _ = euroc_run
+    report = json.loads((out / "report.json").read_text())
+    schema = json.loads((ROOT / "data_specs" / "schemas" / "calibrate_cameras_report.schema.json").read_text())
+    jsonschema.validate(report, schema)
+    assert report["status"] == "ok"
+    for cam in ("cam0", "cam1"):
+        c = report["cameras"][cam]
+        shipped, _ = _shipped(shared_data, cam)
+        # A recording from a later day than the shipped calibration: agreement to about 0.5 %
+        # in focal length and a few pixels in the principal point, not to the reported std.
+        assert abs(c["intrinsics"][0] - shipped[0]) / shipped[0] < 0.01, (cam, c["intrinsics"], shipped)
+        assert abs(c["intrinsics"][1] - shipped[1]) / shipped[1] < 0.01
+        assert np.hypot(c["intrinsics"][2] - shipped[2], c["intrinsics"][3] - shipped[3]) < 10.0
+        assert c["reprojection_rms_px"] < 1.0
+        assert c["frames_used"] > 1300
+        assert all(s > 0 for s in c["intrinsics_std"])
+    _, T0 = _shipped(shared_data, "cam0")
+    _, T1 = _shipped(shared_data, "cam1")
+    shipped_c1c0 = np.linalg.inv(T1) @ T0
+    est = np.array(report["T_cam1_cam0"]["T"])
+    dR = est[:3, :3] @ shipped_c1c0[:3, :3].T
+    angle = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+    assert angle < 0.2, angle
+    assert abs(np.linalg.norm(est[:3, 3]) - np.linalg.norm(shipped_c1c0[:3, 3])) < 0.002
+    # sensor.yaml outputs are consistent: T_BS of cam1 = T_BS cam0 * inv(T_cam1_cam0).
+    from eurocalib import _core
+
+    s0 = _core.read_sensor_yaml(str(out / "mav0" / "cam0" / "sensor.yaml"))
+    s1 = _core.read_sensor_yaml(str(out / "mav0" / "cam1" / "sensor.yaml"))
+    np.testing.assert_allclose(np.asarray(s1.T_BS), np.asarray(s0.T_BS) @ np.linalg.inv(est), atol=1e-9)
+    in0 = _core.read_sensor_yaml(str(d / "mav0" / "cam0" / "sensor.yaml"))
+    np.testing.assert_allclose(np.asarray(s0.T_BS), np.asarray(in0.T_BS), atol=1e-12)
+    assert (out / "camchain.yaml").is_file() and (out / "cam0.cameramodel").is_file()
+    assert (out / "plots" / "cam0_residuals.png").is_file() and (out / "report.html").is_file()
+
+
+def _checkerboard_detections(shared_data: Path):
+    import cv2
+
+    d = shared_data / "opencv_left_right"
+    if not d.is_dir():
+        pytest.skip(f"missing {d}")
+    obs = {}
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
+    for side, cam in (("left", "cam0"), ("right", "cam1")):
+        t, ids, uvs = [], [], []
+        for k in [1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14]:
+            img = cv2.imread(str(d / f"{side}{k:02d}.jpg"), cv2.IMREAD_GRAYSCALE)
+            ok, corners = cv2.findChessboardCorners(img, (9, 6))
+            if not ok:
+                continue
+            corners = cv2.cornerSubPix(img, corners, (11, 11), (-1, -1), crit).reshape(-1, 2)
+            t += [k * 1_000_000_000] * len(corners)
+            ids += list(range(len(corners)))
+            uvs.append(corners)
+        h, w = img.shape
+        obs[cam] = dict(width=w, height=h, t_ns=np.array(t, np.int64), corner_id=np.array(ids, np.int32),
+                        uv=np.vstack(uvs).astype(float))
+    return obs
+
+
+def _checkerboard_target():
+    from eurocalib import _core
+
+    t = _core.TargetConfig()
+    t.type = _core.TargetConfig.Type.checkerboard
+    t.target_cols, t.target_rows = 9, 6
+    t.row_spacing_m = t.col_spacing_m = 0.025
+    return t
+
+
+def test_opencv_stereo_samples_and_rms_not_above_opencv(shared_data):
+    """The same corners (our inliers) and model (k1 k2 p1 p2) as cv2.calibrateCamera: our RMS is
+    not higher, since it is the same least-squares problem."""
+    import cv2
+
+    from eurocalib import camera_calibration as cc
+
+    obs = _checkerboard_detections(shared_data)
+    target = _checkerboard_target()
+    # 13 views of one board: coverage and frame-count checks apply as for any calibration.
+    r = cc.calibrate(obs, target, options=cc.make_options(min_coverage=0.2))
+    assert r.usable, r.problems
+    P = np.asarray(target.points(), np.float32)
+    for i, cam in enumerate(("cam0", "cam1")):
+        # The stereo solve ties the cameras together, so compare with a solve of this camera alone.
+        d = obs[cam]
+        mono = cc.calibrate({cam: d}, target, options=cc.make_options(min_coverage=0.2))
+        assert mono.usable, mono.problems
+        _, _, inlier, _ = mono.residuals(0)
+        assert inlier.mean() > 0.98, "at most a few corners of these sharp images are outliers"
+        objp, imgp = [], []
+        for t in np.unique(d["t_ns"]):
+            sel = (d["t_ns"] == t) & inlier
+            objp.append(P[d["corner_id"][sel]])
+            imgp.append(d["uv"][sel].astype(np.float32))
+        rms_cv, *_ = cv2.calibrateCamera(objp, imgp, (d["width"], d["height"]), None, None, flags=cv2.CALIB_FIX_K3)
+        c = mono.cameras[0]
+        # Same least-squares problem: ours may only be lower (or equal to rounding).
+        assert c["reprojection_rms_px"] <= rms_cv + 1e-4, (cam, c["reprojection_rms_px"], rms_cv)
+    # OpenCV's stereo sample rig: about 3.3 checkerboard squares apart, nearly parallel.
+    T = np.asarray(r.cameras[1]["cam_from_cam0"])
+    assert 0.05 < np.linalg.norm(T[:3, 3]) < 0.2
+
+
+def test_too_few_frames_exits_1_with_reason(shared_data, tmp_path, cli):
+    from eurocalib import _core
+
+    d = _euroc(shared_data)
+    det = tmp_path / "det"
+    for cam in ("cam0", "cam1"):
+        src = _core.read_detections_csv(str(d / "detections" / cam / "detections.csv"))
+        first = np.unique(src["t_ns"])[:2]
+        sel = np.isin(src["t_ns"], first)
+        (det / cam).mkdir(parents=True)
+        _core.write_detections_csv(str(det / cam / "detections.csv"), src["t_ns"][sel], src["corner_id"][sel],
+                                   src["uv"][sel])
+    out = tmp_path / "out"
+    proc = cli("calibrate-cameras", d, "--target", d / "april_6x6.yaml", "--detections", det, "-o", out, check=1)
+    assert "frames" in proc.stderr
+    assert not (out / "camchain.yaml").exists()
+
+
+def test_missing_detections_exits_1_naming_the_file(shared_data, tmp_path, cli):
+    d = _euroc(shared_data)
+    (tmp_path / "det" / "cam0").mkdir(parents=True)
+    proc = cli("calibrate-cameras", d, "--target", d / "april_6x6.yaml", "--detections", tmp_path / "det",
+               "-o", tmp_path / "out", "--cameras", "cam0", check=1)
+    assert "detections.csv" in proc.stderr
