@@ -25,6 +25,9 @@ struct CheckerboardOptions {
   // cornerSubPix half window [px] = clamp(window_fraction * square size, 2, max_window_px).
   double window_fraction = 0.4;
   int max_window_px = 11;
+  // Retry with cv::findChessboardCornersSB when the classic detector fails on a frame that the
+  // quick check says shows a board (e.g. outer squares cut by the image border).
+  bool sector_fallback = true;
   // Keep symmetric boards (see above) with image-based ids instead of dropping their frames.
   bool allow_ambiguous = false;
   // Refinement may move a corner by at most this fraction of the square size.

@@ -80,6 +80,7 @@ void BindTargets(py::module_& m) {
       .def_readwrite("window_fraction", &CheckerboardOptions::window_fraction)
       .def_readwrite("max_window_px", &CheckerboardOptions::max_window_px)
       .def_readwrite("allow_ambiguous", &CheckerboardOptions::allow_ambiguous)
+      .def_readwrite("sector_fallback", &CheckerboardOptions::sector_fallback)
       .def_readwrite("max_refine_shift_fraction", &CheckerboardOptions::max_refine_shift_fraction)
       .def("check", &CheckerboardOptions::Check);
   py::class_<SequenceOptions>(m, "DetectOptions", "Options of a detection run over a camera stream.")
