@@ -323,7 +323,7 @@ struct AprilGridDetector::Impl {
       for (const Tag& t : runs[0]) edges.push_back(t.EdgePx());
       std::sort(edges.begin(), edges.end());
       const bool small = edges.empty() || edges[edges.size() / 2] < options.full_resolution_below_px;
-      if (static_cast<int>(runs[0].size()) < min_tags || small) {
+      if (static_cast<int>(runs[0].size()) < options.min_seed_tags || small) {
         td->quad_decimate = 1.0f;
         DetectionStats rerun_stats;
         runs.push_back(RunAprilTag(input, grow, &rerun_stats));

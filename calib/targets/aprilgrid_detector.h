@@ -34,12 +34,14 @@ struct AprilGridOptions {
   bool max_filter = true;
   // Pass 2: predict and verify missing tags from found neighbours.
   bool predict_missing = true;
-  // AprilTag: quad detection on an image decimated by this factor (1 = full resolution). 2 is
-  // about 3x faster but loses small tags, so when the decimated pass finds fewer than min_tags
-  // tags or its median tag is narrower than full_resolution_below_px, pass 1 is run again at
-  // full resolution. Corners are always refined on the full-resolution frame.
+  // AprilTag: quad detection on an image decimated by this factor (1 = full resolution; 2 is
+  // about 3x faster). Decoding and refinement always use the full-resolution frame, and pass 2
+  // recovers the tags decimation lost from a few seeds, so AprilTag is run again at full
+  // resolution only when the decimated run found fewer than min_seed_tags tags or its median tag
+  // is narrower than full_resolution_below_px.
   double quad_decimate = 2.0;
-  double full_resolution_below_px = 25.0;
+  int min_seed_tags = 2;
+  double full_resolution_below_px = 0.0;
   // Bit errors corrected when decoding (AprilTag's bits_corrected, and pass 2's acceptance).
   int max_hamming = 2;
   // Pass 2: a first refinement pass with a window of this many bits for predicted corners

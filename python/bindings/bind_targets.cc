@@ -66,6 +66,7 @@ void BindTargets(py::module_& m) {
       .def_readwrite("predict_missing", &AprilGridOptions::predict_missing)
       .def_readwrite("quad_decimate", &AprilGridOptions::quad_decimate)
       .def_readwrite("full_resolution_below_px", &AprilGridOptions::full_resolution_below_px)
+      .def_readwrite("min_seed_tags", &AprilGridOptions::min_seed_tags)
       .def_readwrite("max_hamming", &AprilGridOptions::max_hamming)
       .def_readwrite("max_bit_errors_predicted", &AprilGridOptions::max_bit_errors_predicted)
       .def_readwrite("min_tags", &AprilGridOptions::min_tags)
