@@ -170,3 +170,50 @@ def test_missing_detections_exits_1_naming_the_file(shared_data, tmp_path, cli):
     proc = cli("calibrate-cameras", d, "--target", d / "april_6x6.yaml", "--detections", tmp_path / "det",
                "-o", tmp_path / "out", "--cameras", "cam0", check=1)
     assert "detections.csv" in proc.stderr
+
+
+def test_mrcal_agrees_on_the_same_corners(shared_data):
+    """Independent cross-check: mrcal 2.2 (Debian's python3-mrcal), seeded by OpenCV's
+    calibrateCamera (not by us), on the same inlier corners of the left camera of OpenCV's
+    samples: the projection difference to our intrinsics is below 0.1 px over those corners."""
+    mrcal = pytest.importorskip("mrcal")
+    import cv2
+
+    from eurocalib import _core
+    from eurocalib import camera_calibration as cc
+
+    obs = _checkerboard_detections(shared_data)
+    target = _checkerboard_target()
+    d = obs["cam0"]
+    r = cc.calibrate({"cam0": d}, target, options=cc.make_options(min_coverage=0.2))
+    assert r.usable, r.problems
+    _, _, inlier, _ = r.residuals(0)
+    frames = np.unique(d["t_ns"])
+    P = np.asarray(target.points(), np.float32)
+    ob = np.zeros((len(frames), 6, 9, 3))
+    ob[..., 2] = -1.0  # mrcal: weight < 0 = not used
+    objp, imgp = [], []
+    for i, t in enumerate(frames):
+        s = d["t_ns"] == t
+        ids = d["corner_id"][s]
+        ob[i, ids // 9, ids % 9, :2] = d["uv"][s]
+        ob[i, ids // 9, ids % 9, 2] = np.where(inlier[s], 1.0, -1.0)
+        objp.append(P[ids])
+        imgp.append(d["uv"][s].astype(np.float32))
+    _, K, dist, rvecs, tvecs = cv2.calibrateCamera(objp, imgp, (d["width"], d["height"]), None, None,
+                                                  flags=cv2.CALIB_FIX_K3)
+    intr = np.array([[K[0, 0], K[1, 1], K[0, 2], K[1, 2], *dist.ravel()[:4]]])
+    frames_rt = np.array([np.r_[rv.ravel(), tv.ravel()] for rv, tv in zip(rvecs, tvecs)])
+    mrcal.optimize(intrinsics=intr, extrinsics_rt_fromref=np.zeros((0, 6)), frames_rt_toref=frames_rt,
+                   points=None, observations_board=ob, observations_point=None,
+                   indices_frame_camintrinsics_camextrinsics=np.array([[i, 0, -1] for i in range(len(frames))], np.int32),
+                   indices_point_camintrinsics_camextrinsics=None, lensmodel="LENSMODEL_OPENCV4",
+                   imagersizes=np.array([[d["width"], d["height"]]], np.int32), calibration_object_spacing=0.025,
+                   do_optimize_intrinsics_core=True, do_optimize_intrinsics_distortions=True,
+                   do_optimize_extrinsics=False, do_optimize_frames=True, do_optimize_calobject_warp=False,
+                   do_apply_outlier_rejection=False, do_apply_regularization=False, verbose=False)
+    theirs = _core.CameraModel("pinhole-radtan", d["width"], d["height"], intr[0].tolist())
+    uv, _, inl, _ = r.residuals(0)
+    diff = cc.max_projection_difference(theirs, r.camera_model(0), uv[inl])
+    print("mrcal vs eurocalib max projection difference px", diff)
+    assert diff < 0.1, (diff, intr[0], r.cameras[0]["params"])
