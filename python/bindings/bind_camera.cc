@@ -10,6 +10,7 @@
 #include "calib/solvers/camera_calibration.h"
 #include "calib/solvers/pose_init.h"
 #include "python/bindings/bindings.h"
+#include "python/bindings/numpy_util.h"
 
 namespace py = pybind11;
 
@@ -28,12 +29,6 @@ std::string ModelName(CameraModelType t) {
   return t == CameraModelType::kPinholeRadtan ? "pinhole-radtan" : "pinhole-equi";
 }
 
-template <typename T>
-py::array_t<T> ToArray(const std::vector<T>& v) {
-  py::array_t<T> a(static_cast<py::ssize_t>(v.size()));
-  std::copy(v.begin(), v.end(), a.mutable_data());
-  return a;
-}
 py::array_t<bool> ToBoolArray(const std::vector<bool>& v) {
   py::array_t<bool> a(static_cast<py::ssize_t>(v.size()));
   for (size_t i = 0; i < v.size(); ++i) a.mutable_data()[i] = v[i];
@@ -151,10 +146,7 @@ void BindCamera(py::module_& m) {
         }
         std::vector<Eigen::Vector3d> pts;
         for (int i = 0; i < points.rows(); ++i) pts.push_back(points.row(i).transpose());
-        options.interrupt = [] {
-          py::gil_scoped_acquire gil;
-          return PyErr_CheckSignals() != 0;
-        };
+        options.interrupt = InterruptRequested;
         CameraCalibrationResult r;
         try {
           py::gil_scoped_release release;

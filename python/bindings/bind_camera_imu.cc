@@ -6,16 +6,12 @@
 
 #include "calib/solvers/camera_imu.h"
 #include "python/bindings/bindings.h"
+#include "python/bindings/numpy_util.h"
 
 namespace py = pybind11;
 
 namespace eurocalib::python {
 namespace {
-
-template <typename T>
-std::vector<T> FromArray(const py::array_t<T, py::array::c_style | py::array::forcecast>& a) {
-  return std::vector<T>(a.data(), a.data() + a.size());
-}
 
 Eigen::Matrix4d ToMatrix(const Rigid3d& t) { return t.ToMatrix(); }
 
@@ -156,10 +152,7 @@ void BindCameraImu(py::module_& m) {
           in.cameras.push_back(std::move(ci));
         }
         // Ctrl-C: poll Python's signal handlers (with the GIL) from the solver.
-        std::function<bool()> interrupted = [] {
-          py::gil_scoped_acquire gil;
-          return PyErr_CheckSignals() != 0;
-        };
+        std::function<bool()> interrupted = InterruptRequested;
         CameraImuResult r;
         {
           py::gil_scoped_release release;

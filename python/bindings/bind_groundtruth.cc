@@ -6,6 +6,7 @@
 
 #include "calib/solvers/groundtruth_alignment.h"
 #include "python/bindings/bindings.h"
+#include "python/bindings/numpy_util.h"
 
 namespace py = pybind11;
 
@@ -16,12 +17,7 @@ using solvers::GroundTruthOptions;
 using solvers::GroundTruthResult;
 
 std::vector<TimestampNs> Stamps(const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& a) {
-  return std::vector<TimestampNs>(a.data(), a.data() + a.size());
-}
-py::array_t<std::int64_t> ToArray(const std::vector<TimestampNs>& v) {
-  py::array_t<std::int64_t> a(v.size());
-  std::copy(v.begin(), v.end(), a.mutable_data());
-  return a;
+  return FromArray<std::int64_t>(a);
 }
 
 solvers::ImuSamples MakeImu(const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& t,
@@ -159,11 +155,7 @@ void BindGroundTruth(py::module_& m) {
         bool interrupted = false;
         {
           py::gil_scoped_release release;
-          auto poll = [&interrupted]() {
-            py::gil_scoped_acquire acquire;
-            if (PyErr_CheckSignals() != 0) interrupted = true;
-            return interrupted;
-          };
+          auto poll = [&interrupted]() { return interrupted = interrupted || InterruptRequested(); };
           try {
             r = solvers::AlignGroundTruth(imu, noise, tr, o, poll);
           } catch (const solvers::Interrupted&) {

@@ -9,6 +9,7 @@
 #include "calib/io/sensor_yaml.h"
 #include "calib/io/target_yaml.h"
 #include "python/bindings/bindings.h"
+#include "python/bindings/numpy_util.h"
 
 namespace py = pybind11;
 
@@ -16,18 +17,6 @@ namespace eurocalib::python {
 namespace {
 
 using namespace eurocalib::io;
-
-template <typename T>
-py::array_t<T> ToArray(const std::vector<T>& v) {
-  py::array_t<T> a(static_cast<py::ssize_t>(v.size()));
-  std::copy(v.begin(), v.end(), a.mutable_data());
-  return a;
-}
-
-template <typename T>
-std::vector<T> FromArray(const py::array_t<T, py::array::c_style | py::array::forcecast>& a) {
-  return std::vector<T>(a.data(), a.data() + a.size());
-}
 
 CsvKind KindFromName(const std::string& name) {
   for (const CsvLayout& l : AllLayouts()) {
