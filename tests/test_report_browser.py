@@ -114,12 +114,21 @@ def test_compare_report_renders(shared_data, tmp_path):
     assert_renders_cleanly(paths["html"], tmp_path, "compare")
 
 
-def test_demo_report_renders(tmp_path):
-    """The report of `make demo` (build/demo/), when the demo has been run on this checkout."""
+def test_demo_runs_and_its_reports_render(tmp_path):
+    """`make demo`'s script end to end (a shorter sequence), then every report it wrote in chromium."""
+    import subprocess
+    import sys
+
     root = Path(__file__).resolve().parent.parent
-    reports = sorted((root / "build" / "demo").glob("*/report.html"))
-    if not reports:
-        pytest.skip(f"no demo output in {root / 'build' / 'demo'} (run `make demo` first)")
+    out = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, str(root / "tests" / "demo.py"), "--out", str(out), "--duration", "8"],
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = proc.stdout[proc.stdout.index("=== demo summary"):]
+    assert "SKIPPED" not in summary and "FAILED" not in summary, summary
+    assert "compare camera-IMU calibration with truth  ok" in summary, summary
+    reports = sorted(out.glob("*/report.html"))
+    assert len(reports) >= 4, reports  # calibrate-cameras, calibrate-imu-camera, two compares
     for i, r in enumerate(reports):
         assert_renders_cleanly(r, tmp_path, f"demo{i}")
 
