@@ -46,6 +46,27 @@ std::array<int, 4> TargetConfig::TagCornerIds(int tag_id) const {
   return {b, b + 1, b + C + 1, b + C};
 }
 
+TargetConfig TargetConfig::AprilGrid(int tag_cols, int tag_rows, double tag_size, double tag_spacing) {
+  TargetConfig t;
+  t.type = Type::kAprilGrid;
+  t.tag_cols = tag_cols;
+  t.tag_rows = tag_rows;
+  t.tag_size = tag_size;
+  t.tag_spacing = tag_spacing;
+  return t;
+}
+
+TargetConfig TargetConfig::Checkerboard(int target_cols, int target_rows, double row_spacing_m,
+                                        double col_spacing_m) {
+  TargetConfig t;
+  t.type = Type::kCheckerboard;
+  t.target_cols = target_cols;
+  t.target_rows = target_rows;
+  t.row_spacing_m = row_spacing_m;
+  t.col_spacing_m = col_spacing_m;
+  return t;
+}
+
 void TargetConfig::Check() const {
   if (type == Type::kAprilGrid) {
     if (tag_cols < 1 || tag_rows < 1) throw std::invalid_argument("aprilgrid: tagCols and tagRows must be >= 1");

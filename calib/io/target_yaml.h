@@ -43,6 +43,10 @@ struct TargetConfig {
   int NumTags() const { return tag_cols * tag_rows; }
   std::array<int, 4> TagCornerIds(int tag_id) const;  // BL, BR, TR, TL (AprilGrid only)
   void Check() const;                                 // throws std::invalid_argument
+
+  static TargetConfig AprilGrid(int tag_cols, int tag_rows, double tag_size, double tag_spacing);
+  static TargetConfig Checkerboard(int target_cols, int target_rows, double row_spacing_m,
+                                   double col_spacing_m);
 };
 
 TargetConfig ReadTargetYaml(const std::string& path);

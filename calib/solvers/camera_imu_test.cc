@@ -75,11 +75,7 @@ CameraImuInput Simulate(const Truth& truth, double duration, std::mt19937* rng) 
     in.gyro.row(i) = (w + truth.bg + sg * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng))).transpose();
     in.accel.row(i) = (f + truth.ba + sa * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng))).transpose();
   }
-  io::TargetConfig target;
-  target.tag_cols = target.tag_rows = 6;
-  target.tag_size = 0.088;
-  target.tag_spacing = 0.3;
-  in.target_points = target.Points();
+  in.target_points = io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3).Points();
   CameraImuCameraInput cam;
   cam.name = "cam0";
   cam.model.width = 752;

@@ -318,17 +318,9 @@ Scene MakeScene(const SynthOptions& o) {
 
   if (spec.has_target) {
     if (spec.checkerboard) {
-      scene.target.type = io::TargetConfig::Type::kCheckerboard;
-      scene.target.target_cols = 7;
-      scene.target.target_rows = 6;
-      scene.target.row_spacing_m = 0.06;
-      scene.target.col_spacing_m = 0.06;
+      scene.target = io::TargetConfig::Checkerboard(7, 6, 0.06, 0.06);
     } else {
-      scene.target.type = io::TargetConfig::Type::kAprilGrid;
-      scene.target.tag_cols = 6;
-      scene.target.tag_rows = 6;
-      scene.target.tag_size = 0.088;
-      scene.target.tag_spacing = 0.3;
+      scene.target = io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3);
     }
     // Board centre at (0, 0, 1.5), target x = world x, target y = world z, target z = -world y.
     Eigen::Matrix3d R_wt;

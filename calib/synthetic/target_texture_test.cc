@@ -10,15 +10,7 @@ extern "C" {
 namespace eurocalib::synthetic {
 namespace {
 
-io::TargetConfig EurocGrid() {
-  io::TargetConfig t;
-  t.type = io::TargetConfig::Type::kAprilGrid;
-  t.tag_cols = 6;
-  t.tag_rows = 6;
-  t.tag_size = 0.088;
-  t.tag_spacing = 0.3;
-  return t;
-}
+io::TargetConfig EurocGrid() { return io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3); }
 
 // Reading the cells back in libapriltag's bit order gives the family's code: the texture
 // prints the codes, with the 2-cell border all black.
@@ -63,11 +55,7 @@ TEST(TargetTexture, AprilGridCornersAreXJunctions) {
 }
 
 TEST(TargetTexture, CheckerboardCornersAlternate) {
-  io::TargetConfig t;
-  t.type = io::TargetConfig::Type::kCheckerboard;
-  t.target_cols = 7;
-  t.target_rows = 6;
-  t.row_spacing_m = t.col_spacing_m = 0.06;
+  const io::TargetConfig t = io::TargetConfig::Checkerboard(7, 6, 0.06, 0.06);
   const TargetTexture tex(t);
   const double e = 1e-4;
   for (int id = 0; id < t.NumPoints(); ++id) {

@@ -25,15 +25,7 @@ std::string SharedData() {
   return p ? p : "";
 }
 
-io::TargetConfig Grid(int cols = 6, int rows = 6) {
-  io::TargetConfig t;
-  t.type = io::TargetConfig::Type::kAprilGrid;
-  t.tag_cols = cols;
-  t.tag_rows = rows;
-  t.tag_size = 0.088;
-  t.tag_spacing = 0.3;
-  return t;
-}
+io::TargetConfig Grid(int cols = 6, int rows = 6) { return io::TargetConfig::AprilGrid(cols, rows, 0.088, 0.3); }
 
 cv::Mat LoadOrSkip(const std::string& path) {
   GreyImage im;
@@ -283,11 +275,7 @@ TEST(AprilGridDetector, NothingOnBlankOrNoise) {
 }
 
 TEST(AprilGridDetector, RejectsBadArguments) {
-  io::TargetConfig checker;
-  checker.type = io::TargetConfig::Type::kCheckerboard;
-  checker.target_cols = 6;
-  checker.target_rows = 7;
-  checker.row_spacing_m = checker.col_spacing_m = 0.06;
+  const io::TargetConfig checker = io::TargetConfig::Checkerboard(6, 7, 0.06, 0.06);
   EXPECT_THROW(AprilGridDetector{checker}, std::invalid_argument);
   AprilGridOptions o;
   o.quad_decimate = 0.5;

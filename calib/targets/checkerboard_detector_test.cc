@@ -21,14 +21,7 @@ std::string SharedData() {
   return p ? p : "";
 }
 
-io::TargetConfig Board(int cols, int rows) {
-  io::TargetConfig t;
-  t.type = io::TargetConfig::Type::kCheckerboard;
-  t.target_cols = cols;
-  t.target_rows = rows;
-  t.row_spacing_m = t.col_spacing_m = 0.025;
-  return t;
-}
+io::TargetConfig Board(int cols, int rows) { return io::TargetConfig::Checkerboard(cols, rows, 0.025, 0.025); }
 
 GreyView ViewOf(const cv::Mat& m) { return {m.data, m.cols, m.rows, static_cast<int>(m.step[0])}; }
 

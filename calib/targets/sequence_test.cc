@@ -16,15 +16,7 @@ std::string SharedData() {
   return p ? p : "";
 }
 
-io::TargetConfig Grid() {
-  io::TargetConfig t;
-  t.type = io::TargetConfig::Type::kAprilGrid;
-  t.tag_cols = 6;
-  t.tag_rows = 6;
-  t.tag_size = 0.088;
-  t.tag_spacing = 0.3;
-  return t;
-}
+io::TargetConfig Grid() { return io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3); }
 
 // A stream of the real frames (repeated), a missing file and a truncated one: results are in
 // input order, bad frames are reported and skipped, and any number of threads gives exactly
