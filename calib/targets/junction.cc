@@ -60,7 +60,9 @@ bool LooksLikeXJunction(const cv::Mat& grey, const Eigen::Vector2d& p, double ra
 // orthogonality it weighs every pixel of the window, not only the edges, and has no bias from
 // the edges' blur profile. Returns false when it does not converge within the window.
 bool RefineSymmetric(const cv::Mat& grey, Eigen::Vector2d* p, int half_window) {
-  const int h = half_window, m = h + 3;
+  // The estimate may move h from its start and is then sampled h further out (+1 for bilinear
+  // and the Sobel stencil): the patch margin must be at least 2h + 1 or the loop reads outside it.
+  const int h = half_window, m = 2 * h + 3;
   const int x0 = static_cast<int>(std::floor(p->x())) - m, y0 = static_cast<int>(std::floor(p->y())) - m;
   const int size = 2 * m + 2;
   if (x0 < 0 || y0 < 0 || x0 + size > grey.cols || y0 + size > grey.rows) return false;
