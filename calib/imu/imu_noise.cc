@@ -6,24 +6,25 @@
 
 namespace eurocalib::imu {
 namespace {
-void CheckPositive(double v, const char* name) {
-  if (!std::isfinite(v) || v <= 0.0) {
+void Check(double v, const char* name, bool zero_allowed) {
+  if (!std::isfinite(v) || v < 0.0 || (v == 0.0 && !zero_allowed)) {
     throw std::invalid_argument(std::string("IMU noise: ") + name + " = " + std::to_string(v) +
-                                " (expected a finite value > 0)");
+                                (zero_allowed ? " (expected a finite value >= 0)" : " (expected a finite value > 0)"));
   }
+}
+void CheckAll(const io::ImuNoise& noise, bool zero_allowed) {
+  Check(noise.gyroscope_noise_density, "gyroscope_noise_density", zero_allowed);
+  Check(noise.gyroscope_random_walk, "gyroscope_random_walk", zero_allowed);
+  Check(noise.accelerometer_noise_density, "accelerometer_noise_density", zero_allowed);
+  Check(noise.accelerometer_random_walk, "accelerometer_random_walk", zero_allowed);
 }
 }  // namespace
 
-void CheckImuNoise(const io::ImuNoise& noise) {
-  CheckPositive(noise.gyroscope_noise_density, "gyroscope_noise_density");
-  CheckPositive(noise.gyroscope_random_walk, "gyroscope_random_walk");
-  CheckPositive(noise.accelerometer_noise_density, "accelerometer_noise_density");
-  CheckPositive(noise.accelerometer_random_walk, "accelerometer_random_walk");
-}
+void CheckImuNoise(const io::ImuNoise& noise) { CheckAll(noise, false); }
 
 DiscreteImuNoise Discretise(const io::ImuNoise& noise, double dt_s) {
-  CheckImuNoise(noise);
-  CheckPositive(dt_s, "sample period dt");
+  CheckAll(noise, true);
+  Check(dt_s, "sample period dt", false);
   DiscreteImuNoise d;
   d.gyro_sample_sigma = noise.gyroscope_noise_density / std::sqrt(dt_s);
   d.accel_sample_sigma = noise.accelerometer_noise_density / std::sqrt(dt_s);

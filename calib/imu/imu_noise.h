@@ -18,8 +18,10 @@ struct DiscreteImuNoise {
   double accel_bias_step_sigma = 0.0;    // m/s^2, bias change over dt
 };
 
-// Throws std::invalid_argument when a density is not finite and positive or dt <= 0.
+// Throws std::invalid_argument when a density is not finite and positive. Solvers weight
+// residuals by 1 / sigma and call this first; a simulator may use zero densities (an ideal IMU).
 void CheckImuNoise(const io::ImuNoise& noise);
+// Throws std::invalid_argument when a density is negative or not finite, or dt <= 0.
 DiscreteImuNoise Discretise(const io::ImuNoise& noise, double dt_s);
 
 }  // namespace eurocalib::imu

@@ -25,9 +25,14 @@ TEST(ImuNoise, DiscretisesDensities) {
   const DiscreteImuNoise d = Discretise(EurocNoise(), 0.005);
   EXPECT_NEAR(d.gyro_sample_sigma, 1.6968e-4 / std::sqrt(0.005), 1e-15);
   EXPECT_NEAR(d.accel_bias_step_sigma, 3e-3 * std::sqrt(0.005), 1e-15);
+  io::ImuNoise ideal = EurocNoise();
+  ideal.gyroscope_noise_density = 0.0;
+  EXPECT_EQ(Discretise(ideal, 0.005).gyro_sample_sigma, 0.0);  // a simulator's ideal IMU
+  EXPECT_THROW(CheckImuNoise(ideal), std::invalid_argument);  // but no solver weight 1 / 0
   io::ImuNoise bad = EurocNoise();
-  bad.gyroscope_noise_density = 0.0;
+  bad.accelerometer_random_walk = -1e-3;
   EXPECT_THROW(Discretise(bad, 0.005), std::invalid_argument);
+  EXPECT_THROW(Discretise(EurocNoise(), 0.0), std::invalid_argument);
 }
 
 TEST(ImuStep, SqrtInformationWhitensTheStatedCovariance) {

@@ -19,6 +19,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 
+#include "calib/imu/imu_noise.h"
 #include "calib/spline/bspline.h"
 
 namespace eurocalib {
@@ -739,13 +740,13 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
     problem->AddResidualBlock(cost, nullptr, blocks);
   }
   // Bias random walk between knots: over a spacing dtb the bias moves by rw * sqrt(dtb).
-  const double sb = std::sqrt(bias_grid_.dt);
+  const imu::DiscreteImuNoise step = imu::Discretise(in_.noise, bias_grid_.dt);
   for (size_t j = 0; j + 1 < bg_.size(); ++j) {
     problem->AddResidualBlock(new ceres::AutoDiffCostFunction<BiasWalkFunctor, 3, 3, 3>(
-                                  new BiasWalkFunctor{1.0 / (in_.noise.gyroscope_random_walk * sb)}),
+                                  new BiasWalkFunctor{1.0 / step.gyro_bias_step_sigma}),
                               nullptr, bg_[j].data(), bg_[j + 1].data());
     problem->AddResidualBlock(new ceres::AutoDiffCostFunction<BiasWalkFunctor, 3, 3, 3>(
-                                  new BiasWalkFunctor{1.0 / (in_.noise.accelerometer_random_walk * sb)}),
+                                  new BiasWalkFunctor{1.0 / step.accel_bias_step_sigma}),
                               nullptr, ba_[j].data(), ba_[j + 1].data());
   }
   // Camera frames.
@@ -1023,9 +1024,9 @@ CameraImuResult Solver<N>::Run() {
     if (i) periods.push_back(imu_t_[i] - imu_t_[i - 1]);
   }
   imu_dt_ = Median(periods);
-  // Discretised white noise of one sample.
-  sigma_g_ = in_.noise.gyroscope_noise_density / std::sqrt(imu_dt_);
-  sigma_a_ = in_.noise.accelerometer_noise_density / std::sqrt(imu_dt_);
+  const imu::DiscreteImuNoise noise = imu::Discretise(in_.noise, imu_dt_);
+  sigma_g_ = noise.gyro_sample_sigma;
+  sigma_a_ = noise.accel_sample_sigma;
   result_.gyro_sigma = sigma_g_;
   result_.accel_sigma = sigma_a_;
 
@@ -1126,10 +1127,10 @@ CameraImuResult CalibrateCameraImu(const CameraImuInput& in, const CameraImuOpti
     if (in.imu_t_ns[i] <= in.imu_t_ns[i - 1]) fail("IMU stamps not strictly increasing at row " + std::to_string(i));
   }
   if (!in.gyro.allFinite() || !in.accel.allFinite()) fail("IMU values not finite");
-  const auto& nz = in.noise;
-  for (double v : {nz.gyroscope_noise_density, nz.gyroscope_random_walk, nz.accelerometer_noise_density,
-                   nz.accelerometer_random_walk}) {
-    if (!(v > 0.0 && std::isfinite(v))) fail("IMU noise densities must be finite and > 0");
+  try {
+    imu::CheckImuNoise(in.noise);
+  } catch (const std::invalid_argument& e) {
+    fail(e.what());
   }
   if (in.cameras.empty()) fail("no cameras");
   if (in.target_points.empty()) fail("no target points");

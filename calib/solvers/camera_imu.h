@@ -44,15 +44,9 @@
 #include "calib/camera/camera_model.h"
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
+#include "calib/io/sensor_yaml.h"
 
 namespace eurocalib {
-
-struct CameraImuNoise {
-  double gyroscope_noise_density = 0.0;      // rad / s / sqrt(Hz)
-  double gyroscope_random_walk = 0.0;        // rad / s^2 / sqrt(Hz)
-  double accelerometer_noise_density = 0.0;  // m / s^2 / sqrt(Hz)
-  double accelerometer_random_walk = 0.0;    // m / s^3 / sqrt(Hz)
-};
 
 struct CameraImuCameraInput {
   std::string name;  // "cam0"
@@ -70,7 +64,7 @@ struct CameraImuInput {
   std::vector<TimestampNs> imu_t_ns;  // strictly increasing
   Eigen::MatrixX3d gyro;              // rad/s, body frame
   Eigen::MatrixX3d accel;             // m/s^2, body frame
-  CameraImuNoise noise;
+  io::ImuNoise noise;  // densities, all > 0
   std::vector<Eigen::Vector3d> target_points;  // by corner id, target frame (z = 0), m
   std::vector<CameraImuCameraInput> cameras;   // at least one
 };

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "calib/imu/imu_noise.h"
 #include "calib/synthetic/random.h"
 
 namespace eurocalib::synthetic {
@@ -20,10 +21,9 @@ ImuSimulation SimulateImu(const SinusoidTrajectory& trajectory, TimestampNs traj
   sim.gyro_bias.resize(num_samples, 3);
   sim.accel_bias.resize(num_samples, 3);
   const double dt = period_ns * 1e-9;
-  const double sigma_g = noise.gyroscope_noise_density / std::sqrt(dt);
-  const double sigma_a = noise.accelerometer_noise_density / std::sqrt(dt);
-  const double step_g = noise.gyroscope_random_walk * std::sqrt(dt);
-  const double step_a = noise.accelerometer_random_walk * std::sqrt(dt);
+  const imu::DiscreteImuNoise d = imu::Discretise(noise, dt);
+  const double sigma_g = d.gyro_sample_sigma, sigma_a = d.accel_sample_sigma;
+  const double step_g = d.gyro_bias_step_sigma, step_a = d.accel_bias_step_sigma;
   Rng rng(seed);
   Eigen::Vector3d bg = initial_gyro_bias, ba = initial_accel_bias;
   for (int k = 0; k < num_samples; ++k) {
