@@ -30,8 +30,7 @@ def _quat_to_R(qx, qy, qz, qw):
     ])
 
 
-@pytest.fixture(scope="module")
-def real_run(tmp_path_factory, shared_data):
+def _real(tmp_path_factory, shared_data, *extra):
     from conftest import run_cli
 
     d = shared_data / "euroc" / "imu_april"
@@ -41,19 +40,31 @@ def real_run(tmp_path_factory, shared_data):
             pytest.skip(f"real data not found: {p}")
     out = tmp_path_factory.mktemp("imucam_real")
     proc = run_cli("calibrate-imu-camera", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
-                   "--intrinsics-from", ref, "--cameras", "cam0,cam1", "-o", out)
+                   "--intrinsics-from", ref, "--cameras", "cam0,cam1", "-o", out, *extra)
     return proc, out, shared_data
 
 
-def test_real_imu_april_matches_the_shipped_calibration(real_run):
-    proc, out, shared = real_run
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    report = json.loads((out / "report.json").read_text())
-    assert report["status"] == "ok"
+@pytest.fixture(scope="module")
+def real_run(tmp_path_factory, shared_data):
+    """The default (calibrated) IMU model."""
+    return _real(tmp_path_factory, shared_data)
+
+
+@pytest.fixture(scope="module")
+def real_run_scale_misalignment(tmp_path_factory, shared_data):
+    return _real(tmp_path_factory, shared_data, "--imu-model", "scale-misalignment", "--no-plots")
+
+
+def _differences(report, shared):
+    """Per camera: (report entry, rotation deg and translation mm from the shipped T_BS, translation mm
+    from Basalt's published T_imu_cam, message)."""
+    from eurocalib import dataset
+
     basalt = json.loads((shared / "references" / "basalt" / "euroc_ds_calib.json").read_text())["value0"]["T_imu_cam"]
+    rows = []
     for i, cam in enumerate(report["cameras"]):
         T = np.array(cam["T_BS"])
-        shipped = np.array(__import__("eurocalib.dataset", fromlist=["x"]).read_sensor_yaml(
+        shipped = np.array(dataset.read_sensor_yaml(
             str(shared / "euroc" / "V1_01_easy_excerpt" / "mav0" / cam["name"] / "sensor.yaml")).T_BS)
         b = basalt[i]
         Rb = _quat_to_R(b["qx"], b["qy"], b["qz"], b["qw"])
@@ -62,11 +73,16 @@ def test_real_imu_april_matches_the_shipped_calibration(real_run):
         trans_shipped_mm = 1e3 * np.linalg.norm(shipped[:3, 3] - T[:3, 3])
         trans_basalt_mm = 1e3 * np.linalg.norm(tb - T[:3, 3])
         msg = (f"{cam['name']}: rotation {rot_shipped:.3f} deg / translation {trans_shipped_mm:.2f} mm from the "
-               f"shipped T_BS, {_rot_deg(Rb, T[:3, :3]):.3f} deg / {trans_basalt_mm:.2f} mm from Basalt's")
-        # Shipped vs Basalt differ by 0.34 deg / 8 mm; we must sit within that spread.
-        assert rot_shipped < 0.25, msg
-        assert trans_shipped_mm < 10.0, msg
-        assert trans_basalt_mm < 4.0, msg
+               f"shipped T_BS (std {cam['rotation_std_deg']:.3f} deg / {cam['translation_std_mm']:.2f} mm), "
+               f"{_rot_deg(Rb, T[:3, :3]):.3f} deg / {trans_basalt_mm:.2f} mm from Basalt's; time offset "
+               f"{cam['time_offset_s'] * 1e3:+.4f} +- {cam['time_offset_std_s'] * 1e3:.4f} ms")
+        print(msg)
+        rows.append((cam, rot_shipped, trans_shipped_mm, trans_basalt_mm, msg))
+    return rows
+
+
+def _common_checks(report):
+    for cam in report["cameras"]:
         # Hardware-synchronised sensor: the offset is zero to well under a millisecond.
         assert abs(cam["time_offset_s"]) < 1e-3, cam
         assert 0 < cam["time_offset_std_s"] < 1e-3
@@ -77,7 +93,44 @@ def test_real_imu_april_matches_the_shipped_calibration(real_run):
     assert abs(np.linalg.norm(report["imu"]["gravity_in_target_m_s2"]) - 9.80655) < 1e-6
 
 
-def test_real_outputs_and_schema(real_run):
+def test_real_imu_april_matches_the_shipped_calibration(real_run_scale_misalignment):
+    """The issue's figures (0.25 deg, 6 mm from the shipped T_BS; shipped and Basalt differ by
+    0.34 deg / 8 mm) with the IMU model this IMU needs: its gyro scales are 1.004 (below)."""
+    proc, out, shared = real_run_scale_misalignment
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "ok", report["status_reason"]
+    for cam, rot, trans, trans_basalt, msg in _differences(report, shared):
+        assert rot < 0.25, msg
+        assert trans < 6.0, msg
+        assert trans_basalt < 6.0, msg
+    _common_checks(report)
+    imu = report["imu"]
+    assert imu["model_check"] is None
+    M, S = np.array(imu["gyro_matrix"]), np.array(imu["gyro_matrix_std"])
+    print("gyro matrix", M.round(5).tolist(), "std", S.round(5).tolist())
+    # The gyro scale errors that the calibrated model cannot represent, far beyond their std.
+    assert np.max(np.abs(np.diag(M) - 1) / np.diag(S)) > 10
+
+
+def test_real_calibrated_model_is_flagged_as_misspecified(real_run):
+    """With the default calibrated model the same data gives a T_BS a few mm further from the
+    shipped one, and the run says why: the score test sees the IMU's scale errors."""
+    proc, out, shared = real_run
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "warning"
+    check = report["imu"]["model_check"]
+    assert check["misspecified"] and check["dof"] == 15 and check["statistic"] > 1000, check
+    assert "--imu-model scale-misalignment" in proc.stderr and "warning:" in proc.stderr
+    for cam, rot, trans, trans_basalt, msg in _differences(report, shared):
+        assert rot < 0.25, msg
+        assert trans < 10.0, msg
+        assert trans_basalt < 4.0, msg
+    _common_checks(report)
+
+
+def test_real_outputs_and_schema(real_run, real_run_scale_misalignment):
     import jsonschema
     import yaml
 
@@ -88,6 +141,7 @@ def test_real_outputs_and_schema(real_run):
     report = json.loads((out / "report.json").read_text())
     schema = json.loads((ROOT / "data_specs" / "schemas" / "calibrate_imu_camera_report.schema.json").read_text())
     jsonschema.validate(report, schema)
+    jsonschema.validate(json.loads((real_run_scale_misalignment[1] / "report.json").read_text()), schema)
     for cam in report["cameras"]:
         s = dataset.read_sensor_yaml(str(out / "mav0" / cam["name"] / "sensor.yaml"))
         assert np.allclose(np.array(s.T_BS), np.array(cam["T_BS"]), atol=1e-12)

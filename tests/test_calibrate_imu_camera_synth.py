@@ -65,7 +65,9 @@ def test_synthetic_truth(tmp_path, cli, shift, seed):
         assert rot_err < 3 * cam["rotation_std_deg"], msg
         assert trans_err_mm < 3 * cam["translation_std_mm"], msg
         assert off_err < 3 * cam["time_offset_std_s"], msg
-    assert report["status"] == "ok"
+    assert report["status"] == "ok", report["status_reason"]
+    # An ideal synthetic IMU: the calibrated model passes its score test.
+    assert not report["imu"]["model_check"]["misspecified"], report["imu"]["model_check"]
 
 
 def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):

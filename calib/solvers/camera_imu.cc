@@ -406,6 +406,13 @@ class Solver {
   double mg_[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   double ma_[6] = {1, 0, 0, 1, 0, 1};
   int imu_first_ = 0, imu_last_ = -1;  // IMU samples inside the spline
+  // Residual layout of the last BuildProblem, in order: 6 rows (gyro, accel) per IMU block, 3 per
+  // bias-walk block, then each camera's frame rows.
+  int num_imu_blocks_ = 0, num_bias_blocks_ = 0;
+  // Covariance of the calibrated model: the IMU matrices enter the problem at identity for the
+  // score test, and are left out of the covariance.
+  bool score_imu_matrices_ = false;
+  std::vector<long> camera_rows_;
   double sigma_g_ = 0.0, sigma_a_ = 0.0;
 };
 
@@ -667,7 +674,7 @@ void Solver<N>::FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<dou
 template <int N>
 void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, std::vector<double*>* nuisance,
                              std::vector<double*>* interest) {
-  const bool intrinsics = opt_.imu_model == ImuModel::kScaleMisalignment;
+  const bool intrinsics = opt_.imu_model == ImuModel::kScaleMisalignment || score_imu_matrices_;
   for (auto& r : rot_) {
     problem->AddParameterBlock(r.data(), 4, new ceres::EigenQuaternionManifold);
     if (nuisance) nuisance->push_back(r.data());
@@ -718,6 +725,8 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
   }
 
   // IMU samples.
+  num_imu_blocks_ = num_bias_blocks_ = 0;
+  camera_rows_.assign(cams_.size(), 0);
   for (int i = imu_first_; i <= imu_last_; ++i) {
     int seg, bseg;
     double u, ub;
@@ -738,6 +747,7 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
     }
     cost->SetNumResiduals(6);
     problem->AddResidualBlock(cost, nullptr, blocks);
+    ++num_imu_blocks_;
   }
   // Bias random walk between knots: over a spacing dtb the bias moves by rw * sqrt(dtb).
   const imu::DiscreteImuNoise step = imu::Discretise(in_.noise, bias_grid_.dt);
@@ -748,6 +758,7 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
     problem->AddResidualBlock(new ceres::AutoDiffCostFunction<BiasWalkFunctor, 3, 3, 3>(
                                   new BiasWalkFunctor{1.0 / step.accel_bias_step_sigma}),
                               nullptr, ba_[j].data(), ba_[j + 1].data());
+    num_bias_blocks_ += 2;
   }
   // Camera frames.
   std::vector<double*> blocks;
@@ -784,6 +795,7 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
       cost->AddParameterBlock(3);
       cost->AddParameterBlock(1);
       problem->AddResidualBlock(cost, nullptr, blocks);
+      camera_rows_[c] += cost->num_residuals();
     }
   }
 }
@@ -825,7 +837,11 @@ template <int N>
 void Solver<N>::Covariance() {
   ceres::Problem problem;
   std::vector<double*> nuisance, interest;
+  const bool score = opt_.imu_model == ImuModel::kCalibrated;
+  score_imu_matrices_ = score;
   BuildProblem(&problem, true, &nuisance, &interest);
+  score_imu_matrices_ = false;
+  constexpr int kMatrixParams = 15;  // M_g 9, M_a 6: the last interest blocks when scoring
   std::vector<double*> all = nuisance;
   all.insert(all.end(), interest.begin(), interest.end());
   ceres::Problem::EvaluateOptions eo;
@@ -841,7 +857,42 @@ void Solver<N>::Covariance() {
   Eigen::Map<const Eigen::SparseMatrix<double, Eigen::RowMajor, int>> J(
       crs.num_rows, crs.num_cols, static_cast<int>(crs.values.size()), crs.rows.data(), crs.cols.data(),
       crs.values.data());
-  const Eigen::SparseMatrix<double> Jc = J;
+  // Variance components. Each sensor's residuals are whitened by its stated noise; when its chi^2
+  // per residual exceeds 1 the stated noise is optimistic for this data (noise or unmodelled
+  // motion the spline cannot follow), and that sensor's information is divided by the excess,
+  // s_k = max(1, chi^2_k / n_k), rather than inflating every sensor by the pooled chi^2 / dof
+  // (which would let the many well-modelled residuals of one sensor hide another's misfit).
+  // A camera's excess is measured on its pose residuals: the spline pose against each frame's own
+  // best pose, 6 per frame. The compressed form is exactly that; the exact form's chi^2 also
+  // holds each frame's own residual sum at its best pose, which is subtracted, so both forms get
+  // the same scale. The bias random-walk prior is not rescaled.
+  Eigen::VectorXd row_weight = Eigen::VectorXd::Ones(crs.num_rows);
+  {
+    const Eigen::Map<const Eigen::VectorXd> r(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
+    double chi_g = 0.0, chi_a = 0.0;
+    for (int b = 0; b < num_imu_blocks_; ++b) {
+      chi_g += r.segment<3>(6 * b).squaredNorm();
+      chi_a += r.segment<3>(6 * b + 3).squaredNorm();
+    }
+    result_.gyro_variance_scale = std::max(1.0, chi_g / std::max(1, 3 * num_imu_blocks_));
+    result_.accel_variance_scale = std::max(1.0, chi_a / std::max(1, 3 * num_imu_blocks_));
+    for (int b = 0; b < num_imu_blocks_; ++b) {
+      row_weight.segment<3>(6 * b).setConstant(1.0 / std::sqrt(result_.gyro_variance_scale));
+      row_weight.segment<3>(6 * b + 3).setConstant(1.0 / std::sqrt(result_.accel_variance_scale));
+    }
+    long row = 6L * num_imu_blocks_ + 3L * num_bias_blocks_;
+    for (size_t c = 0; c < cams_.size(); ++c) {
+      double chi = r.segment(row, camera_rows_[c]).squaredNorm();
+      if (opt_.exact_reprojection) {
+        for (const auto& f : cams_[c].frames) chi -= f.sum_sq_px / (cams_[c].pixel_sigma * cams_[c].pixel_sigma);
+      }
+      const double scale = std::max(1.0, chi / std::max<double>(1.0, 6.0 * cams_[c].frames.size()));
+      result_.cameras[c].variance_scale = scale;
+      row_weight.segment(row, camera_rows_[c]).setConstant(1.0 / std::sqrt(scale));
+      row += camera_rows_[c];
+    }
+  }
+  const Eigen::SparseMatrix<double> Jc = row_weight.asDiagonal() * Eigen::SparseMatrix<double>(J);
   const Eigen::SparseMatrix<double> Jt = Jc.transpose();
   const Eigen::SparseMatrix<double> H = Jt * Jc;
   const Eigen::SparseMatrix<double> Hss = H.topLeftCorner(ns, ns);
@@ -854,10 +905,23 @@ void Solver<N>::Covariance() {
   } else {
     result_.problems.push_back("the trajectory and biases are not determined (singular information matrix)");
   }
-  // chi^2 per degree of freedom; > 1 means the noise model is optimistic for this data, and the
-  // covariance is inflated by it.
-  const double dof = std::max(1.0, static_cast<double>(residuals.size()) - n);
-  result_.covariance_scale = std::max(1.0, 2.0 * cost / dof);
+  if (score) {
+    // Score (Lagrange multiplier) test of the calibrated model against scale-misalignment, at no
+    // extra solve: with g the gradient J^T r of the (weighted) cost in the IMU-matrix directions
+    // at M = I, LM = g^T [S^-1]_MM g is chi^2 with 15 dof when the IMU is calibrated. The other
+    // gradients vanish at the solution of the calibrated model, so this is the efficient score.
+    Eigen::VectorXd rw = Eigen::Map<const Eigen::VectorXd>(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
+    rw = rw.cwiseProduct(row_weight);
+    const Eigen::VectorXd g = (Jt * rw).tail(kMatrixParams);
+    const Eigen::MatrixXd S_inv = Eigen::MatrixXd(0.5 * (S + S.transpose())).ldlt().solve(
+        Eigen::MatrixXd::Identity(n_interest, n_interest));
+    result_.imu_model_score = g.dot(S_inv.bottomRightCorner(kMatrixParams, kMatrixParams) * g);
+    result_.imu_model_score_dof = kMatrixParams;
+    // The covariance below is the calibrated model's: M held at identity.
+    n_interest -= kMatrixParams;
+    S = Eigen::MatrixXd(S.topLeftCorner(n_interest, n_interest));
+    interest.resize(interest.size() - 2);
+  }
   Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(0.5 * (S + S.transpose()));
   const double max_ev = es.eigenvalues().maxCoeff();
   Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(n_interest, n_interest);
@@ -870,7 +934,6 @@ void Solver<N>::Covariance() {
                                  std::to_string(ev) + ")");
     }
   }
-  cov *= result_.covariance_scale;
 
   // Map the interest blocks to their offsets in cov.
   std::map<const double*, int> offset;

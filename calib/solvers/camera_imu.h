@@ -110,6 +110,7 @@ struct CameraImuCameraResult {
   double time_offset_correlation = 0.0;  // its peak normalised correlation
   double reprojection_rms_px = 0.0;  // over the inlier corners used
   double pixel_sigma = 0.0;          // px, the weight used in the final solve
+  double variance_scale = 1.0;       // of this camera's frame residuals (see CameraImuResult)
   int num_frames = 0;                // frames used
   int num_frames_rejected = 0;       // too few corners, PnP failure or outside the IMU span
   int num_corners = 0;
@@ -139,7 +140,15 @@ struct CameraImuResult {
   // body axis over the IMU samples used.
   Eigen::Vector3d rotation_excitation_rad_s = Eigen::Vector3d::Zero();
   Eigen::Vector3d acceleration_excitation_m_s2 = Eigen::Vector3d::Zero();
-  double covariance_scale = 1.0;      // max(1, chi^2 / dof) applied to every reported std
+  // Variance components: each sensor's information is divided by max(1, chi^2 per residual) of
+  // its own residuals before the covariance is formed (camera_imu.cc, Covariance).
+  double gyro_variance_scale = 1.0;
+  double accel_variance_scale = 1.0;
+  // Calibrated model only: score test statistic for the scale-misalignment terms at identity,
+  // chi^2 with imu_model_score_dof (15) dof when the IMU needs no intrinsics; far above it, the
+  // calibrated model is misspecified and T_BS may be biased by several standard deviations.
+  double imu_model_score = 0.0;
+  int imu_model_score_dof = 0;
   // Per IMU sample used (s since t0): measured and predicted rates, biases.
   std::vector<double> imu_t_s;
   Eigen::MatrixX3d gyro_measured, gyro_predicted, accel_measured, accel_predicted;

@@ -22,6 +22,10 @@ struct Truth {
   double offset = 0.0;
   Eigen::Vector3d gravity_w{0.0, -kG, 0.0};  // vertical board: y up
   Eigen::Vector3d bg{0.002, -0.003, 0.001}, ba{0.05, -0.03, 0.08};
+  // IMU intrinsics as the scale-misalignment model states them: w_meas = M_g w + b_g,
+  // a_meas = M_a f + b_a (M_a upper triangular).
+  Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
 };
 
 Truth MakeTruth(double duration, double offset, std::mt19937* rng) {
@@ -72,8 +76,8 @@ CameraImuInput Simulate(const Truth& truth, double duration, std::mt19937* rng) 
     Eigen::Vector3d w;
     truth.rot.Evaluate(t, &q, &w);
     const Eigen::Vector3d f = q.conjugate() * (truth.pos.Evaluate(t, 2) - truth.gravity_w);
-    in.gyro.row(i) = (w + truth.bg + sg * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng))).transpose();
-    in.accel.row(i) = (f + truth.ba + sa * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng))).transpose();
+    in.gyro.row(i) = (truth.gyro_matrix * w + truth.bg + sg * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng))).transpose();
+    in.accel.row(i) = (truth.accel_matrix * f + truth.ba + sa * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng))).transpose();
   }
   in.target_points = io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3).Points();
   CameraImuCameraInput cam;
@@ -141,6 +145,11 @@ void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_
   EXPECT_LT((r.gravity_in_target - truth.gravity_w).norm(), 0.02);
   EXPECT_LT((r.gyro_bias_mean - truth.bg).norm(), 2e-4);
   EXPECT_LT((r.accel_bias_mean - truth.ba).norm(), 0.02);
+  // A calibrated IMU: the score test for scale-misalignment terms is chi^2 with 15 dof
+  // (99.99 % quantile 44.3).
+  EXPECT_EQ(r.imu_model_score_dof, 15);
+  EXPECT_LT(r.imu_model_score, 44.3);
+  std::cout << "IMU model score " << r.imu_model_score << " (chi^2, 15 dof)\n";
 }
 
 TEST(CameraImu, RecoversTruthWithSmallOffset) {
@@ -151,6 +160,86 @@ TEST(CameraImu, RecoversTruthWithSmallOffset) {
 TEST(CameraImu, RecoversTruthWithLargeOffset) {
   CheckAgainstTruth(/*offset=*/0.3, /*max_rotation_error_deg=*/0.03, /*max_translation_error_mm=*/2.0,
                     /*max_offset_error_s=*/1e-4);
+}
+
+// The same problem solved with the compressed frame residuals (default) and with every corner:
+// the compression is exact to second order, so both land within a small fraction of a standard
+// deviation of each other (and both on the truth).
+TEST(CameraImu, CompressedFramesAgreeWithExactReprojection) {
+  std::mt19937 rng(11);
+  const double duration = 8.0;
+  const Truth truth = MakeTruth(duration, 0.004, &rng);
+  const CameraImuInput in = Simulate(truth, duration, &rng);
+  CameraImuOptions opt;
+  opt.num_threads = 1;
+  const CameraImuResult compressed = CalibrateCameraImu(in, opt);
+  opt.exact_reprojection = true;
+  const CameraImuResult exact = CalibrateCameraImu(in, opt);
+  ASSERT_TRUE(compressed.usable() && exact.usable()) << compressed.BriefReport() << exact.BriefReport();
+  const auto& a = compressed.cameras[0];
+  const auto& b = exact.cameras[0];
+  std::cout << "compressed: " << compressed.BriefReport() << "exact: " << exact.BriefReport();
+  const double kFractionOfSigma = 0.2;
+  EXPECT_LT(RotationDifferenceDeg(a.body_from_cam, b.body_from_cam), kFractionOfSigma * b.rotation_std_deg);
+  EXPECT_LT((a.body_from_cam.translation - b.body_from_cam.translation).norm() * 1e3,
+            kFractionOfSigma * b.translation_std_mm);
+  EXPECT_LT(std::abs(a.time_offset_s - b.time_offset_s), kFractionOfSigma * b.time_offset_std_s);
+  // The same information, so the same reported uncertainty.
+  EXPECT_NEAR(a.translation_std_mm / b.translation_std_mm, 1.0, 0.1);
+  EXPECT_NEAR(a.rotation_std_deg / b.rotation_std_deg, 1.0, 0.1);
+  EXPECT_NEAR(a.time_offset_std_s / b.time_offset_std_s, 1.0, 0.1);
+  EXPECT_LT((b.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3, 3.0 * b.translation_std_mm);
+  EXPECT_NEAR(a.reprojection_rms_px, b.reprojection_rms_px, 1e-3);
+}
+
+// An IMU with 0.4 % gyro scale errors and 0.3 % misalignment (what EuRoC's ADIS16448 shows) and
+// smaller accelerometer errors: the scale-misalignment model recovers the matrices within their
+// stated uncertainty and T_BS on the truth; the calibrated model, misspecified here, does not.
+TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
+  std::mt19937 rng(5);
+  const double duration = 20.0;
+  Truth truth = MakeTruth(duration, 0.004, &rng);
+  truth.gyro_matrix << 1.0044, 0.0032, 0.0026, -0.0039, 1.0041, -0.0003, 0.0016, 0.0017, 0.9980;
+  truth.accel_matrix << 1.0007, 0.0007, 0.0005, 0.0, 1.0011, 0.0002, 0.0, 0.0, 0.9990;
+  const CameraImuInput in = Simulate(truth, duration, &rng);
+  CameraImuOptions opt;
+  opt.num_threads = 1;
+  opt.imu_model = ImuModel::kScaleMisalignment;
+  const CameraImuResult r = CalibrateCameraImu(in, opt);
+  std::cout << r.BriefReport() << "gyro matrix\n" << r.gyro_matrix << "\nstd\n" << r.gyro_matrix_std
+            << "\naccel matrix\n" << r.accel_matrix << "\nstd\n" << r.accel_matrix_std << "\n";
+  ASSERT_TRUE(r.usable()) << r.BriefReport();
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      ASSERT_GT(r.gyro_matrix_std(i, j), 0.0);
+      EXPECT_LT(std::abs(r.gyro_matrix(i, j) - truth.gyro_matrix(i, j)), 3.0 * r.gyro_matrix_std(i, j)) << i << j;
+      if (j < i) continue;  // upper triangular
+      ASSERT_GT(r.accel_matrix_std(i, j), 0.0);
+      EXPECT_LT(std::abs(r.accel_matrix(i, j) - truth.accel_matrix(i, j)), 3.0 * r.accel_matrix_std(i, j)) << i << j;
+    }
+  }
+  const auto& c = r.cameras[0];
+  const double rot_err = RotationDifferenceDeg(c.body_from_cam, truth.body_from_cam);
+  const double trans_err = (c.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3;
+  EXPECT_LT(rot_err, 0.03);
+  EXPECT_LT(trans_err, 2.0);
+  EXPECT_LT(rot_err, 3.0 * c.rotation_std_deg);
+  EXPECT_LT(trans_err, 3.0 * c.translation_std_mm);
+  // The calibrated model, misspecified here, bends the trajectory to absorb the scale errors and
+  // is confidently wrong: T_BS off by several of its own standard deviations (the same few mm
+  // EuRoC's imu_april shows between the two models). Only the likelihood ratio gives it away:
+  // 15 more parameters lower chi^2 by far more than 15.
+  opt.imu_model = ImuModel::kCalibrated;
+  const CameraImuResult wrong = CalibrateCameraImu(in, opt);
+  const auto& w = wrong.cameras[0];
+  const double wrong_trans_err = (w.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3;
+  std::cout << "calibrated model: translation error " << wrong_trans_err << " mm (std " << w.translation_std_mm
+            << "), chi^2 drop with scale-misalignment " << 2.0 * (wrong.final_cost - r.final_cost) << "\n";
+  EXPECT_GT(wrong_trans_err, 3.0 * w.translation_std_mm);
+  EXPECT_GT(2.0 * (wrong.final_cost - r.final_cost), 10.0 * 15.0);
+  // The score test sees the same from the calibrated solution alone.
+  std::cout << "score test " << wrong.imu_model_score << "\n";
+  EXPECT_GT(wrong.imu_model_score, 10.0 * 15.0);
 }
 
 TEST(CameraImu, CorrelationFindsOffsetsUpToHalfASecond) {

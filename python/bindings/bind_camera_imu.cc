@@ -46,6 +46,7 @@ py::dict ResultToDict(const CameraImuResult& r) {
     e["time_offset_correlation"] = c.time_offset_correlation;
     e["reprojection_rms_px"] = c.reprojection_rms_px;
     e["pixel_sigma"] = c.pixel_sigma;
+    e["variance_scale"] = c.variance_scale;
     e["num_frames"] = c.num_frames;
     e["num_frames_rejected"] = c.num_frames_rejected;
     e["num_corners"] = c.num_corners;
@@ -69,7 +70,10 @@ py::dict ResultToDict(const CameraImuResult& r) {
   d["accel_matrix_std"] = r.accel_matrix_std;
   d["rotation_excitation_rad_s"] = r.rotation_excitation_rad_s;
   d["acceleration_excitation_m_s2"] = r.acceleration_excitation_m_s2;
-  d["covariance_scale"] = r.covariance_scale;
+  d["gyro_variance_scale"] = r.gyro_variance_scale;
+  d["accel_variance_scale"] = r.accel_variance_scale;
+  d["imu_model_score"] = r.imu_model_score;
+  d["imu_model_score_dof"] = r.imu_model_score_dof;
   d["imu_t_s"] = py::array_t<double>(py::cast(r.imu_t_s));
   d["gyro_measured"] = Eigen::MatrixXd(r.gyro_measured);
   d["gyro_predicted"] = Eigen::MatrixXd(r.gyro_predicted);

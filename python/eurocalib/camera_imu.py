@@ -173,6 +173,29 @@ def _rot_angle_deg(R: np.ndarray) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))))
 
 
+# Score-test p-value below which the calibrated IMU model is reported as misspecified: a 1 in
+# 10,000 false alarm on a truly calibrated IMU.
+IMU_MODEL_CHECK_P_VALUE = 1e-4
+
+
+def _imu_model_check(result: dict):
+    """The calibrated model's score test for scale-misalignment terms (camera_imu.h), or None."""
+    if result["imu_model_score_dof"] == 0:
+        return None
+    from scipy.stats import chi2
+
+    stat, dof = result["imu_model_score"], result["imu_model_score_dof"]
+    p = float(chi2.sf(stat, dof))
+    p_text = f"= {p:.1e}" if p > 1e-16 else "< 1e-16"
+    return {
+        "test": "score test of gyroscope/accelerometer scale-misalignment at identity",
+        "statistic": stat, "dof": dof, "p_value": p, "misspecified": p < IMU_MODEL_CHECK_P_VALUE,
+        "message": (f"the IMU shows scale/misalignment errors the calibrated model cannot represent (score "
+                    f"test chi^2 = {stat:.0f} on {dof} dof, p {p_text}): T_BS may be biased by several standard "
+                    f"deviations; rerun with --imu-model scale-misalignment"),
+    }
+
+
 def build_report(problem: dict, result: dict) -> dict:
     """The report.json content (data_specs/calibrate_imu_camera_report.md)."""
     cams = []
@@ -192,6 +215,7 @@ def build_report(problem: dict, result: dict) -> dict:
             "time_offset_correlation": c["time_offset_correlation"],
             "reprojection_rms_px": c["reprojection_rms_px"],
             "pixel_sigma_px": c["pixel_sigma"],
+            "variance_scale": c["variance_scale"],
             "num_frames": c["num_frames"],
             "num_frames_rejected": c["num_frames_rejected"],
             "num_corners": c["num_corners"],
@@ -202,11 +226,13 @@ def build_report(problem: dict, result: dict) -> dict:
             },
         })
     problems = list(result["problems"])
+    check = _imu_model_check(result)
+    warnings = [check["message"]] if check and check["misspecified"] else []
     return {
         "format": "eurocalib-calibrate-imu-camera-report",
         "version": REPORT_VERSION,
-        "status": "ok" if not problems else "untrusted",
-        "status_reason": problems,
+        "status": "untrusted" if problems else ("warning" if warnings else "ok"),
+        "status_reason": problems + warnings,
         "dataset": problem["dataset"],
         "target": problem["target"],
         "intrinsics_from": problem["intrinsics_from"],
@@ -227,12 +253,14 @@ def build_report(problem: dict, result: dict) -> dict:
             "gyro_matrix_std": np.asarray(result["gyro_matrix_std"]).tolist(),
             "accel_matrix": np.asarray(result["accel_matrix"]).tolist(),
             "accel_matrix_std": np.asarray(result["accel_matrix_std"]).tolist(),
+            "model_check": check,
         },
         "excitation": {
             "rotation_rms_rad_s": list(result["rotation_excitation_rad_s"]),
             "acceleration_rms_m_s2": list(result["acceleration_excitation_m_s2"]),
         },
-        "covariance_scale": result["covariance_scale"],
+        "variance_scales": {"gyro": result["gyro_variance_scale"], "accel": result["accel_variance_scale"],
+                            **{c["name"]: c["variance_scale"] for c in result["cameras"]}},
         "solver": {
             "options": result["options"],
             "spline_start_s": result["spline_start_s"],

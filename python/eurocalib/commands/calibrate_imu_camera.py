@@ -18,6 +18,12 @@ OUT/report.html. Exit 1 with the reason when a quantity is not observable (too l
 about an axis, a standard deviation beyond its limit): the outputs are still written, marked
 "untrusted".
 
+IMU model: with the default `calibrated` model a score test checks, from the solution alone,
+whether gyroscope/accelerometer scale and misalignment errors are visible in the data; when they
+are (p < 1e-4) the run warns (exit 0, status "warning"), because the calibrated model then bends
+the trajectory to absorb them and T_BS comes out biased by several of its standard deviations.
+EuRoC's ADIS16448 is such an IMU (gyro scales of 1.004): use --imu-model scale-misalignment there.
+
 example:
   eurocalib calibrate-imu-camera ../shared/data/euroc/imu_april \\
       --target ../shared/data/euroc/imu_april/april_6x6.yaml \\
@@ -26,6 +32,8 @@ example:
 """
 
 from __future__ import annotations
+
+import sys
 
 NAME = "calibrate-imu-camera"
 HELP = "camera-IMU extrinsics (T_BS) and time offsets from a target sequence"
@@ -93,6 +101,9 @@ def run(args) -> int:
     print(f"imu: gyro residual rms {imu['gyro_residual_rms_sigma']:.2f} sigma, accel {imu['accel_residual_rms_sigma']:.2f} "
           f"sigma; gravity in target [{', '.join(f'{g:+.3f}' for g in imu['gravity_in_target_m_s2'])}] m/s^2")
     print(f"report: {out / 'report.html'}")
+    if report["status"] == "warning":
+        for w in report["status_reason"]:
+            print(f"warning: {w}", file=sys.stderr)
     if result["problems"]:
         raise UntrustedResult("; ".join(result["problems"]) + f" (outputs written to {out}, marked untrusted)")
     return 0
