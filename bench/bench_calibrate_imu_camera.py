@@ -5,7 +5,10 @@ Prints the wall time per stage, the total wall and CPU time of the process, and 
 one plain pass over the inputs that any solver needs: cv2.solvePnP (IPPE) on every frame of both
 cameras. The solve is single-threaded by default (--threads 1), so on an otherwise idle machine
 its wall time equals its CPU time; on a shared machine the wall time measures the other users, so
-the pass/fail criterion is the process CPU time < 60 s (exit 1 otherwise). Usage: bench_calibrate_imu_camera.py [--threads N] [--spline-order N --knot-spacing S]
+the pass/fail criterion is the process CPU time < 60 s per solve (exit 1 otherwise). Both IMU
+models are solved, one after the other: calibrated (the default) and scale-misalignment (what
+EuRoC's IMU needs; 15 more parameters).
+Usage: bench_calibrate_imu_camera.py [--threads N] [--spline-order N --knot-spacing S] [--imu-model M]
 """
 
 from __future__ import annotations
@@ -43,6 +46,8 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--spline-order", type=int, default=4)
     ap.add_argument("--knot-spacing", type=float, default=0.02)
+    ap.add_argument("--imu-model", choices=["calibrated", "scale-misalignment"], default=None,
+                    help="solve only this model (default: both)")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT / "python"))
     from eurocalib import camera_imu
@@ -51,29 +56,35 @@ def main() -> int:
     if not (d / "mav0" / "imu0" / "data.csv").is_file():
         print(f"skipped: real data not found at {d}")
         return 0
-    cpu0, wall0 = time.process_time(), time.perf_counter()
-    problem = camera_imu.load_problem(d, d / "april_6x6.yaml", detections=d / "detections",
-                                      intrinsics_from=SHARED / "V1_01_easy_excerpt", cameras=["cam0", "cam1"])
-    t_load = time.perf_counter() - wall0
-    r = camera_imu.calibrate(problem, num_threads=args.threads, spline_order=args.spline_order,
-                             knot_spacing_s=args.knot_spacing)
-    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    base = pnp_baseline(problem)
-    n_frames = sum(c["num_frames"] for c in r["cameras"])
-    n_corners = sum(len(c["t_ns"]) for c in problem["cameras"])
-    print(f"calibrate-imu-camera, real imu_april: {len(problem['imu_t_ns'])} IMU samples, "
-          f"{n_frames} frames used, {n_corners} corners, spline order {args.spline_order}, "
-          f"knots {args.knot_spacing} s, threads {args.threads}")
-    print(f"  {'load (io)':32s} {t_load:7.2f} s")
-    for name, sec in r["stage_seconds"]:
-        print(f"  {name:32s} {sec:7.2f} s")
-    print(f"  {'total wall':32s} {wall:7.2f} s   (load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
-    print(f"  {'total CPU of this process':32s} {cpu:7.2f} s   (target < 60 s)")
-    print(f"  baseline: one cv2.solvePnP per frame, both cameras: {base:.2f} s -> solve / baseline = {wall / base:.1f}x")
-    for c in r["cameras"]:
-        print(f"  {c['name']}: rot std {c['rotation_std_deg']:.4f} deg, trans std {c['translation_std_mm']:.3f} mm, "
-              f"offset {c['time_offset_s'] * 1e3:+.4f} +- {c['time_offset_std_s'] * 1e3:.4f} ms")
-    return 0 if cpu < 60.0 else 1
+    models = [args.imu_model] if args.imu_model else ["calibrated", "scale-misalignment"]
+    ok = True
+    base = None
+    for model in models:
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        problem = camera_imu.load_problem(d, d / "april_6x6.yaml", detections=d / "detections",
+                                          intrinsics_from=SHARED / "V1_01_easy_excerpt", cameras=["cam0", "cam1"])
+        t_load = time.perf_counter() - wall0
+        r = camera_imu.calibrate(problem, num_threads=args.threads, spline_order=args.spline_order,
+                                 knot_spacing_s=args.knot_spacing, imu_model=model)
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        if base is None:
+            base = pnp_baseline(problem)
+        n_frames = sum(c["num_frames"] for c in r["cameras"])
+        n_corners = sum(len(c["t_ns"]) for c in problem["cameras"])
+        print(f"calibrate-imu-camera, real imu_april, IMU model {model}: {len(problem['imu_t_ns'])} IMU samples, "
+              f"{n_frames} frames used, {n_corners} corners, spline order {args.spline_order}, "
+              f"knots {args.knot_spacing} s, threads {args.threads}")
+        print(f"  {'load (io)':32s} {t_load:7.2f} s")
+        for name, sec in r["stage_seconds"]:
+            print(f"  {name:32s} {sec:7.2f} s")
+        print(f"  {'total wall':32s} {wall:7.2f} s   (load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+        print(f"  {'total CPU of this process':32s} {cpu:7.2f} s   (target < 60 s)")
+        print(f"  baseline: one cv2.solvePnP per frame, both cameras: {base:.2f} s -> solve / baseline = {wall / base:.1f}x")
+        for c in r["cameras"]:
+            print(f"  {c['name']}: rot std {c['rotation_std_deg']:.4f} deg, trans std {c['translation_std_mm']:.3f} mm, "
+                  f"offset {c['time_offset_s'] * 1e3:+.4f} +- {c['time_offset_std_s'] * 1e3:.4f} ms")
+        ok &= cpu < 60.0
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
