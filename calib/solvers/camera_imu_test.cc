@@ -162,6 +162,13 @@ TEST(CameraImu, RecoversTruthWithLargeOffset) {
                     /*max_offset_error_s=*/1e-4);
 }
 
+// Near the edge of the +-0.5 s search range, camera clock ahead of the IMU: the spline must cover
+// the shifted frame times at both ends.
+TEST(CameraImu, RecoversTruthWithNegativeOffsetNearTheLimit) {
+  CheckAgainstTruth(/*offset=*/-0.45, /*max_rotation_error_deg=*/0.03, /*max_translation_error_mm=*/2.0,
+                    /*max_offset_error_s=*/1e-4);
+}
+
 // The same problem solved with the compressed frame residuals (default) and with every corner:
 // the compression is exact to second order, so both land within a small fraction of a standard
 // deviation of each other (and both on the truth).
