@@ -1,0 +1,91 @@
+"""Accuracy sweep: calibrate-imu-camera against the truth of `synth --scenario imu_april` at the
+issue's length (60 s, two cameras, EuRoC IMU noise), over several seeds, with the generator's
+offset (a few ms) and 0.3 s more (camera stamps shifted by -0.3 s). Detections are the true corner
+projections plus 0.3 px Gaussian noise, the real EuRoC detections' residual level (no images are
+rendered, so a run takes about a minute). Prints per run and camera the errors and the errors in
+units of the reported standard deviation; exit 1 if an error exceeds the issue's limits (0.03 deg,
+2 mm, 0.1 ms) or 3 reported standard deviations.
+Usage: accuracy_calibrate_imu_camera_synth.py [--seeds 1,2,3] [--duration 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+PIXEL_NOISE_PX = 0.3
+LIMITS = {"rotation_deg": 0.03, "translation_mm": 2.0, "offset_ms": 0.1}
+
+
+def one_run(tmp: Path, seed: int, shift: float, duration: float) -> list[dict]:
+    from eurocalib import camera_imu, dataset, synthetic
+
+    seq = tmp / f"seq_{seed}"
+    if not seq.exists():
+        synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False)
+    rng = np.random.default_rng(seed)
+    det = tmp / f"det_{seed}_{shift}"
+    for cam in ("cam0", "cam1"):
+        d = dataset.read_detections_csv(str(seq / "truth" / "mav0" / cam / "corners.csv"))
+        uv = np.asarray(d["uv"]) + rng.normal(0.0, PIXEL_NOISE_PX, size=np.shape(d["uv"]))
+        (det / cam).mkdir(parents=True)
+        t_ns = np.asarray(d["t_ns"], dtype=np.int64) - np.int64(round(shift * 1e9))
+        dataset.write_detections_csv(str(det / cam / "detections.csv"), t_ns, d["corner_id"], uv)
+    problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
+                                      cameras=["cam0", "cam1"])
+    t = time.perf_counter()
+    result = camera_imu.calibrate(problem, gravity_magnitude=9.81)
+    wall = time.perf_counter() - t
+    report = camera_imu.build_report(problem, result)
+    rows = []
+    for cam in report["cameras"]:
+        truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml"))
+        T, Tt = np.array(cam["T_BS"]), np.array(truth.T_BS)
+        dR = Tt[:3, :3].T @ T[:3, :3]
+        rot = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(dR) - 1) / 2))))
+        trans = 1e3 * float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
+        off = 1e3 * abs(cam["time_offset_s"] - (truth.time_offset_s + shift))
+        rows.append({"seed": seed, "shift_s": shift, "camera": cam["name"], "status": report["status"],
+                     "rotation_deg": rot, "translation_mm": trans, "offset_ms": off,
+                     "rotation_sigmas": rot / cam["rotation_std_deg"],
+                     "translation_sigmas": trans / cam["translation_std_mm"],
+                     "offset_sigmas": off / (1e3 * cam["time_offset_std_s"]), "wall_s": wall,
+                     "model_check_statistic": report["imu"]["model_check"]["statistic"]})
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--duration", type=float, default=60.0)
+    args = ap.parse_args()
+    sys.path.insert(0, str(ROOT / "python"))
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in (int(s) for s in args.seeds.split(",")):
+            for shift in (0.0, 0.3):
+                for r in one_run(Path(tmp), seed, shift, args.duration):
+                    bad = [k for k, lim in LIMITS.items() if r[k] > lim]
+                    bad += [k for k in ("rotation_sigmas", "translation_sigmas", "offset_sigmas") if r[k] > 3.0]
+                    bad += ["status"] if r["status"] != "ok" else []
+                    ok &= not bad
+                    print(f"seed {r['seed']} offset +{r['shift_s']:.1f} s {r['camera']}: "
+                          f"rotation {r['rotation_deg']:.4f} deg ({r['rotation_sigmas']:.2f} sigma), "
+                          f"translation {r['translation_mm']:.3f} mm ({r['translation_sigmas']:.2f} sigma), "
+                          f"offset {r['offset_ms']:.4f} ms ({r['offset_sigmas']:.2f} sigma), "
+                          f"IMU model score {r['model_check_statistic']:.1f}/15, solve {r['wall_s']:.1f} s"
+                          + (f"  FAIL {bad}" if bad else ""), flush=True)
+    print("all within the limits and 3 sigma" if ok else "some runs outside the limits")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
