@@ -22,11 +22,11 @@ def _rot_deg(Ra, Rb):
     return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Ra.T @ Rb) - 1) / 2))))
 
 
-def _make(tmp_path, shift, seed):
+def _make(tmp_path, shift, seed, duration=20.0):
     from eurocalib import dataset, synthetic
 
     seq = tmp_path / "seq"
-    synthetic.generate(seq, "imu_april", seed=seed, duration=20.0, images=False)
+    synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False)
     rng = np.random.default_rng(seed)
     det_dir = tmp_path / "det"
     for cam in ("cam0", "cam1"):
@@ -96,3 +96,19 @@ def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):
         assert estimated.sum() == (9 if key == "gyro_matrix" else 6)
         assert np.all(np.abs(M - np.eye(3))[estimated] < 4 * S[estimated] + 1e-5), (key, M, S)
         assert np.all(S[estimated] < 2e-3)
+
+
+def test_result_does_not_depend_on_the_thread_count(tmp_path, cli):
+    seq, det = _make(tmp_path, 0.0, 4, duration=8.0)
+    reports = []
+    for threads in (1, 2):
+        out = tmp_path / f"out{threads}"
+        cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
+            "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", "9.81", "--no-plots",
+            "--threads", str(threads),
+            "-o", out, check=0)
+        reports.append(json.loads((out / "report.json").read_text()))
+    for a, b in zip(reports[0]["cameras"], reports[1]["cameras"]):
+        for key in ("T_BS", "time_offset_s", "rotation_std_deg", "translation_std_mm", "time_offset_std_s"):
+            assert a[key] == b[key], key
+    assert reports[0]["imu"]["gravity_in_target_m_s2"] == reports[1]["imu"]["gravity_in_target_m_s2"]
