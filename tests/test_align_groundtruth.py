@@ -142,3 +142,16 @@ def test_bad_inputs_exit_1_with_a_message(tmp_path, shared_data):
     assert "expected pose or position" in p.stderr
     p = run_cli("align-groundtruth", data, "-o", tmp_path / "out", "--search-range", "0.5", check=1)
     assert "--search-range" in p.stderr
+
+
+def test_result_does_not_depend_on_the_thread_count(tmp_path):
+    from eurocalib import groundtruth, synthetic
+
+    seq = tmp_path / "seq"
+    synthetic.generate(seq, "vicon_room", seed=5, duration=10.0, images=False, time_offset=0.1)
+    a, b = (groundtruth.align(seq, sensor="vicon0", threads=n) for n in (1, 2))
+    np.testing.assert_array_equal(np.asarray(a["T_BS"]), np.asarray(b["T_BS"]))
+    np.testing.assert_array_equal(np.asarray(a["offset_params"]), np.asarray(b["offset_params"]))
+    # Ceres sums the cost over threads in scheduling order, so with 2 threads the last iterations
+    # can differ in the last bits of some states: the covariance agrees to rounding, not bitwise.
+    np.testing.assert_allclose(np.asarray(a["T_BS_cov"]), np.asarray(b["T_BS_cov"]), rtol=1e-8)
