@@ -108,7 +108,10 @@ def test_result_does_not_depend_on_the_thread_count(tmp_path, cli):
             "--threads", str(threads),
             "-o", out, check=0)
         reports.append(json.loads((out / "report.json").read_text()))
+    # Identical in practice (bitwise in every run so far); Ceres sums the cost over threads in
+    # scheduling order, so rounding-level differences are allowed, nothing more.
     for a, b in zip(reports[0]["cameras"], reports[1]["cameras"]):
         for key in ("T_BS", "time_offset_s", "rotation_std_deg", "translation_std_mm", "time_offset_std_s"):
-            assert a[key] == b[key], key
-    assert reports[0]["imu"]["gravity_in_target_m_s2"] == reports[1]["imu"]["gravity_in_target_m_s2"]
+            np.testing.assert_allclose(np.asarray(b[key]), np.asarray(a[key]), rtol=1e-9, atol=1e-15, err_msg=key)
+    np.testing.assert_allclose(reports[1]["imu"]["gravity_in_target_m_s2"], reports[0]["imu"]["gravity_in_target_m_s2"],
+                               rtol=1e-9)
