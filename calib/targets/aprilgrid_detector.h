@@ -57,10 +57,14 @@ struct AprilGridOptions {
   // Tags with a corner closer than this to the image border are dropped [px] (Kalibr: 4).
   double border_margin_px = 4.0;
   // Refinement may move a corner by at most max(max_refine_shift_px, max_refine_shift_bits *
-  // bit size) [px]. Kalibr uses sqrt(1.5) px; the relative part covers large tags, where raw
-  // quad corners are off by a fraction of a bit.
+  // bit size) [px]. Kalibr uses sqrt(1.5) px on full-resolution quads; quads found on a
+  // decimated frame (and blurred corners merged with the corner squares) are off by up to a
+  // decimated pixel or more, which would leave frames with a few seeds of two corners each and
+  // nothing to predict from. The relative part is the limit of predicted corners (1.5 bits): the
+  // nearest other structures a refinement could end on are 2.8 bits away or fail the
+  // X-junction check, and the tag's id is already decoded.
   double max_refine_shift_px = 1.2247;
-  double max_refine_shift_bits = 0.25;
+  double max_refine_shift_bits = 1.5;
   // Neighbour check: tag A agrees with an adjacent tag B when the homography through A's four
   // corners puts B's corners within this fraction of B's edge length (both ways). A misdecoded
   // tag is off by a tag pitch (1.3 edges); lens distortion over one pitch stays well below 0.5.
