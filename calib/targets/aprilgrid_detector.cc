@@ -311,44 +311,15 @@ struct AprilGridDetector::Impl {
     return errors;
   }
 
-  // AprilTag on `input`, decimated first when allowed and again at full resolution when that
-  // looks unsafe (fewer than min_tags tags, or a median tag narrower than
-  // full_resolution_below_px). Returns the runs made.
-  std::vector<std::vector<Tag>> Pass1Runs(const cv::Mat& input, double grow, DetectionStats* st) {
-    DetectionStats run_stats;
-    td->quad_decimate = static_cast<float>(options.quad_decimate);
-    std::vector<std::vector<Tag>> runs{RunAprilTag(input, grow, &run_stats)};
-    if (options.quad_decimate > 1.0) {
-      std::vector<double> edges;
-      for (const Tag& t : runs[0]) edges.push_back(t.EdgePx());
-      std::sort(edges.begin(), edges.end());
-      const bool small = edges.empty() || edges[edges.size() / 2] < options.full_resolution_below_px;
-      if (static_cast<int>(runs[0].size()) < options.min_seed_tags || small) {
-        td->quad_decimate = 1.0f;
-        DetectionStats rerun_stats;
-        runs.push_back(RunAprilTag(input, grow, &rerun_stats));
-        run_stats.ids_outside_grid = std::max(run_stats.ids_outside_grid, rerun_stats.ids_outside_grid);
-        ++st->full_resolution_reruns;
-      }
-    }
-    st->ids_outside_grid += run_stats.ids_outside_grid;
-    return runs;
-  }
-
-  // Adds the tags of AprilTag runs to `tags` (ids not there yet): an id seen twice within one
+  // Adds the tags of one AprilTag run to `tags` (ids not there yet): an id seen twice in the
   // run drops every copy, also one already accepted, and is never predicted (banned); tags at
   // the border are dropped and banned; the rest are refined.
-  void Accept(const cv::Mat& im, const std::vector<std::vector<Tag>>& runs, std::map<int, Tag>* tags,
-              std::vector<bool>* banned, DetectionStats* st) const {
+  void Accept(const cv::Mat& im, const std::vector<Tag>& run, std::map<int, Tag>* tags, std::vector<bool>* banned,
+              DetectionStats* st) const {
     std::map<int, int> count;
-    std::map<int, Tag> merged;  // later runs (full resolution) win
-    for (const auto& run : runs) {
-      std::map<int, int> in_run;
-      for (const Tag& t : run) ++in_run[t.id];
-      for (const auto& [id, n] : in_run) count[id] = std::max(count[id], n);
-      for (const Tag& t : run) merged[t.id] = t;
-    }
-    for (auto& [id, t] : merged) {
+    for (const Tag& t : run) ++count[t.id];
+    for (Tag t : run) {
+      const int id = t.id;
       if ((*banned)[id]) continue;
       if (count[id] > 1) {
         st->duplicate_ids += count[id];
@@ -365,6 +336,34 @@ struct AprilGridDetector::Impl {
       if (Refine(im, &t, st) == 0) continue;
       tags->emplace(id, t);
     }
+  }
+
+  // Pass 1: AprilTag on `input` (the frame, or its max-filtered copy with quads grown back by
+  // `grow` px) at quad_decimate, then at each finer integer factor down to full resolution
+  // while fewer than min_seed_tags tags (with those in `tags` before) survive refinement and
+  // the neighbour check, or the last run's median tag is narrower than
+  // full_resolution_below_px. Counting survivors, not AprilTag's tags, matters: two seeds that
+  // condemn each other leave pass 2 nothing, and a finer run usually finds better ones.
+  void Pass1(const cv::Mat& im, const cv::Mat& input, double grow, std::map<int, Tag>* tags,
+             std::vector<bool>* banned, DetectionStats* st) {
+    int ids_outside_grid = 0;
+    for (double decimate = options.quad_decimate;; decimate = std::max(1.0, std::ceil(decimate) - 1.0)) {
+      if (decimate != options.quad_decimate) ++st->finer_decimation_reruns;
+      td->quad_decimate = static_cast<float>(decimate);
+      DetectionStats run_stats;
+      const std::vector<Tag> run = RunAprilTag(input, grow, &run_stats);
+      // Every run sees the same frame: an id outside the grid found by several runs is one id.
+      ids_outside_grid = std::max(ids_outside_grid, run_stats.ids_outside_grid);
+      Accept(im, run, tags, banned, st);
+      CheckConsistency(tags, st);
+      if (decimate <= 1.0) break;
+      std::vector<double> edges;
+      for (const Tag& t : run) edges.push_back(t.EdgePx());
+      std::sort(edges.begin(), edges.end());
+      const bool small = edges.empty() || edges[edges.size() / 2] < options.full_resolution_below_px;
+      if (static_cast<int>(tags->size()) >= options.min_seed_tags && !small) break;
+    }
+    st->ids_outside_grid += ids_outside_grid;
   }
 
   void CheckConsistency(std::map<int, Tag>* tags_ptr, DetectionStats* st) const {
@@ -503,8 +502,7 @@ struct AprilGridDetector::Impl {
     std::map<int, Tag> tags;
 
     // Pass 1 on the frame as it is, pass 2 from what it found.
-    Accept(im, Pass1Runs(im, 0.0, &st), &tags, &banned, &st);
-    CheckConsistency(&tags, &st);
+    Pass1(im, im, 0.0, &tags, &banned, &st);
     int misses = 0;
     if (options.predict_missing && !tags.empty()) misses = Pass2(im, &tags, banned, &st);
 
@@ -515,8 +513,8 @@ struct AprilGridDetector::Impl {
     if (options.max_filter && (static_cast<int>(tags.size()) < min_tags || misses > 0)) {
       ++st.max_filter_reruns;
       cv::dilate(im, filtered, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
-      Accept(im, Pass1Runs(filtered, 1.0, &st), &tags, &banned, &st);
-      CheckConsistency(&tags, &st);
+      // The tags found so far are seeds too: finer reruns only when they are too few.
+      Pass1(im, filtered, 1.0, &tags, &banned, &st);
       if (options.predict_missing && !tags.empty()) Pass2(im, &tags, banned, &st);
     }
     RepairCorners(im, &tags);

@@ -34,12 +34,14 @@ struct AprilGridOptions {
   bool max_filter = true;
   // Pass 2: predict and verify missing tags from found neighbours.
   bool predict_missing = true;
-  // AprilTag: quad detection on an image decimated by this factor (1 = full resolution; 2 is
-  // about 3x faster). Decoding and refinement always use the full-resolution frame, and pass 2
-  // recovers the tags decimation lost from a few seeds, so AprilTag is run again at full
-  // resolution only when the decimated run found fewer than min_seed_tags tags or its median tag
-  // is narrower than full_resolution_below_px.
-  double quad_decimate = 2.0;
+  // AprilTag: quad detection on an image decimated by this factor (1 = full resolution; on
+  // 752x480 frames 2 is about 5x and 3 about 10x faster than 1). Decoding and refinement always
+  // use the full-resolution frame, and pass 2 recovers from a few seeds the tags decimation
+  // lost, so AprilTag is run again at the next finer integer factor (3 -> 2 -> 1) only while the
+  // frame has fewer than min_seed_tags grid tags or the median tag of the last run is narrower
+  // than full_resolution_below_px [px]. Finer is not always better: at full resolution the
+  // corner squares stay bridged to the tag corners more often than after decimation.
+  double quad_decimate = 3.0;
   int min_seed_tags = 2;
   double full_resolution_below_px = 0.0;
   // Bit errors corrected when decoding (AprilTag's bits_corrected, and pass 2's acceptance).

@@ -23,7 +23,7 @@ DetectionStats& DetectionStats::operator+=(const DetectionStats& o) {
   tags_inconsistent += o.tags_inconsistent;
   corners_moved_too_far += o.corners_moved_too_far;
   corners_not_junction += o.corners_not_junction;
-  full_resolution_reruns += o.full_resolution_reruns;
+  finer_decimation_reruns += o.finer_decimation_reruns;
   max_filter_reruns += o.max_filter_reruns;
   return *this;
 }

@@ -28,7 +28,7 @@ struct DetectionStats {
   int tags_inconsistent = 0;       // tags dropped for disagreeing with their neighbours
   int corners_moved_too_far = 0;   // corners dropped because refinement moved them too far
   int corners_not_junction = 0;    // corners dropped because no X-junction was found there
-  int full_resolution_reruns = 0;  // AprilGrid: AprilTag runs redone at full size after a decimated one
+  int finer_decimation_reruns = 0;  // AprilGrid: AprilTag runs redone at a finer decimation (too few seeds)
   int max_filter_reruns = 0;       // AprilGrid: frames that needed AprilTag on the max-filtered frame
   DetectionStats& operator+=(const DetectionStats& o);
 };

@@ -33,7 +33,7 @@ py::dict StatsDict(const DetectionStats& s) {
   d["tags_inconsistent"] = s.tags_inconsistent;
   d["corners_moved_too_far"] = s.corners_moved_too_far;
   d["corners_not_junction"] = s.corners_not_junction;
-  d["full_resolution_reruns"] = s.full_resolution_reruns;
+  d["finer_decimation_reruns"] = s.finer_decimation_reruns;
   d["max_filter_reruns"] = s.max_filter_reruns;
   return d;
 }
