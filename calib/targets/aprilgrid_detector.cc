@@ -518,6 +518,24 @@ struct AprilGridDetector::Impl {
       if (options.predict_missing && !tags.empty()) Pass2(im, &tags, banned, &st);
     }
     RepairCorners(im, &tags);
+    // The border check above ran on raw corners, which on a decimated quad can be a few px off:
+    // judged again on the refined ones, a tag inside the margin is dropped as Kalibr drops it.
+    for (auto it = tags.begin(); it != tags.end();) {
+      const Tag& t = it->second;
+      bool near = false;
+      for (int k = 0; k < 4; ++k) {
+        const Eigen::Vector2d& p = t.refined[k];
+        const double m = options.border_margin_px;
+        near = near || (t.valid[k] && (p.x() < m || p.y() < m || p.x() > im.cols - 1 - m || p.y() > im.rows - 1 - m));
+      }
+      if (!near) {
+        ++it;
+        continue;
+      }
+      if (t.predicted) --st.tags_second_pass;
+      ++st.tags_at_border;
+      it = tags.erase(it);
+    }
     st.tags_first_pass = static_cast<int>(tags.size()) - st.tags_second_pass;
 
     out.num_tags = static_cast<int>(tags.size());
