@@ -24,6 +24,8 @@ namespace {
 // (0, 0): bottom-left, bottom-right, top-right, top-left of the printed tag, which is Kalibr's
 // corner order (BL, BR, TR, TL) for the grid ids of TargetConfig::TagCornerIds.
 constexpr double kTagCells = 10.0;
+// Distance to the image border [px] below which a corner is not refined (the smallest window).
+constexpr double kMinRefineRoomPx = 3.0;
 constexpr std::array<std::array<double, 2>, 4> kCornerCells = {
     {{0.0, kTagCells}, {kTagCells, kTagCells}, {kTagCells, 0.0}, {0.0, 0.0}}};
 
@@ -197,9 +199,16 @@ struct AprilGridDetector::Impl {
   // True when a corner is closer than border_margin_px (and than `min_room`, what the smallest
   // refinement window needs) to the image border.
   bool NearBorder(const Tag& t, int width, int height, double min_room) const {
-    const double m = std::max(options.border_margin_px, min_room);
-    for (const auto& p : t.raw)
-      if (p.x() < m || p.y() < m || p.x() > width - 1 - m || p.y() > height - 1 - m) return true;
+    return CloserToBorder(t.raw, {true, true, true, true}, width, height, std::max(options.border_margin_px, min_room));
+  }
+
+  static bool CloserToBorder(const std::array<Eigen::Vector2d, 4>& corners, const std::array<bool, 4>& use, int width,
+                             int height, double margin) {
+    for (int k = 0; k < 4; ++k) {
+      const Eigen::Vector2d& p = corners[k];
+      if (use[k] && (p.x() < margin || p.y() < margin || p.x() > width - 1 - margin || p.y() > height - 1 - margin))
+        return true;
+    }
     return false;
   }
 
@@ -328,7 +337,9 @@ struct AprilGridDetector::Impl {
         continue;
       }
       if (tags->count(id)) continue;
-      if (NearBorder(t, im.cols, im.rows, 3.0)) {
+      // Only what refinement cannot work with is dropped here: a decimated quad's corners can be
+      // a few px off, so Kalibr's margin is applied to the refined corners in Detect.
+      if (CloserToBorder(t.raw, {true, true, true, true}, im.cols, im.rows, kMinRefineRoomPx)) {
         ++st->tags_at_border;
         (*banned)[id] = true;  // a tag cut by the border: never predict it either
         continue;
@@ -432,7 +443,7 @@ struct AprilGridDetector::Impl {
         t.predicted = true;
         t.raw = PredictCorners(H, id);
         if (t.EdgePx() < options.min_tag_px) continue;
-        if (NearBorder(t, im.cols, im.rows, 3.0)) continue;
+        if (NearBorder(t, im.cols, im.rows, kMinRefineRoomPx)) continue;
         const bool well_inside = !NearBorder(t, im.cols, im.rows, 0.5 * t.EdgePx());
         DetectionStats local;
         int valid = Refine(im, &t, &local);
@@ -518,17 +529,12 @@ struct AprilGridDetector::Impl {
       if (options.predict_missing && !tags.empty()) Pass2(im, &tags, banned, &st);
     }
     RepairCorners(im, &tags);
-    // The border check above ran on raw corners, which on a decimated quad can be a few px off:
-    // judged again on the refined ones, a tag inside the margin is dropped as Kalibr drops it.
+    // Kalibr's border margin, judged on the refined corners (see Accept).
     for (auto it = tags.begin(); it != tags.end();) {
       const Tag& t = it->second;
-      bool near = false;
-      for (int k = 0; k < 4; ++k) {
-        const Eigen::Vector2d& p = t.refined[k];
-        const double m = options.border_margin_px;
-        near = near || (t.valid[k] && (p.x() < m || p.y() < m || p.x() > im.cols - 1 - m || p.y() > im.rows - 1 - m));
-      }
-      if (!near) {
+      std::array<Eigen::Vector2d, 4> best;  // a corner that failed refinement is still a corner
+      for (int k = 0; k < 4; ++k) best[k] = t.valid[k] ? t.refined[k] : t.raw[k];
+      if (!CloserToBorder(best, {true, true, true, true}, im.cols, im.rows, options.border_margin_px)) {
         ++it;
         continue;
       }
