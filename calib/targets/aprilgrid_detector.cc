@@ -24,6 +24,8 @@ namespace {
 // (0, 0): bottom-left, bottom-right, top-right, top-left of the printed tag, which is Kalibr's
 // corner order (BL, BR, TR, TL) for the grid ids of TargetConfig::TagCornerIds.
 constexpr double kTagCells = 10.0;
+// Distance to the image border [px] below which a corner is not refined (the smallest window).
+constexpr double kMinRefineRoomPx = 3.0;
 constexpr std::array<std::array<double, 2>, 4> kCornerCells = {
     {{0.0, kTagCells}, {kTagCells, kTagCells}, {kTagCells, 0.0}, {0.0, 0.0}}};
 
@@ -197,9 +199,16 @@ struct AprilGridDetector::Impl {
   // True when a corner is closer than border_margin_px (and than `min_room`, what the smallest
   // refinement window needs) to the image border.
   bool NearBorder(const Tag& t, int width, int height, double min_room) const {
-    const double m = std::max(options.border_margin_px, min_room);
-    for (const auto& p : t.raw)
-      if (p.x() < m || p.y() < m || p.x() > width - 1 - m || p.y() > height - 1 - m) return true;
+    return CloserToBorder(t.raw, {true, true, true, true}, width, height, std::max(options.border_margin_px, min_room));
+  }
+
+  static bool CloserToBorder(const std::array<Eigen::Vector2d, 4>& corners, const std::array<bool, 4>& use, int width,
+                             int height, double margin) {
+    for (int k = 0; k < 4; ++k) {
+      const Eigen::Vector2d& p = corners[k];
+      if (use[k] && (p.x() < margin || p.y() < margin || p.x() > width - 1 - margin || p.y() > height - 1 - margin))
+        return true;
+    }
     return false;
   }
 
@@ -311,44 +320,15 @@ struct AprilGridDetector::Impl {
     return errors;
   }
 
-  // AprilTag on `input`, decimated first when allowed and again at full resolution when that
-  // looks unsafe (fewer than min_tags tags, or a median tag narrower than
-  // full_resolution_below_px). Returns the runs made.
-  std::vector<std::vector<Tag>> Pass1Runs(const cv::Mat& input, double grow, DetectionStats* st) {
-    DetectionStats run_stats;
-    td->quad_decimate = static_cast<float>(options.quad_decimate);
-    std::vector<std::vector<Tag>> runs{RunAprilTag(input, grow, &run_stats)};
-    if (options.quad_decimate > 1.0) {
-      std::vector<double> edges;
-      for (const Tag& t : runs[0]) edges.push_back(t.EdgePx());
-      std::sort(edges.begin(), edges.end());
-      const bool small = edges.empty() || edges[edges.size() / 2] < options.full_resolution_below_px;
-      if (static_cast<int>(runs[0].size()) < options.min_seed_tags || small) {
-        td->quad_decimate = 1.0f;
-        DetectionStats rerun_stats;
-        runs.push_back(RunAprilTag(input, grow, &rerun_stats));
-        run_stats.ids_outside_grid = std::max(run_stats.ids_outside_grid, rerun_stats.ids_outside_grid);
-        ++st->full_resolution_reruns;
-      }
-    }
-    st->ids_outside_grid += run_stats.ids_outside_grid;
-    return runs;
-  }
-
-  // Adds the tags of AprilTag runs to `tags` (ids not there yet): an id seen twice within one
+  // Adds the tags of one AprilTag run to `tags` (ids not there yet): an id seen twice in the
   // run drops every copy, also one already accepted, and is never predicted (banned); tags at
   // the border are dropped and banned; the rest are refined.
-  void Accept(const cv::Mat& im, const std::vector<std::vector<Tag>>& runs, std::map<int, Tag>* tags,
-              std::vector<bool>* banned, DetectionStats* st) const {
+  void Accept(const cv::Mat& im, const std::vector<Tag>& run, std::map<int, Tag>* tags, std::vector<bool>* banned,
+              DetectionStats* st) const {
     std::map<int, int> count;
-    std::map<int, Tag> merged;  // later runs (full resolution) win
-    for (const auto& run : runs) {
-      std::map<int, int> in_run;
-      for (const Tag& t : run) ++in_run[t.id];
-      for (const auto& [id, n] : in_run) count[id] = std::max(count[id], n);
-      for (const Tag& t : run) merged[t.id] = t;
-    }
-    for (auto& [id, t] : merged) {
+    for (const Tag& t : run) ++count[t.id];
+    for (Tag t : run) {
+      const int id = t.id;
       if ((*banned)[id]) continue;
       if (count[id] > 1) {
         st->duplicate_ids += count[id];
@@ -357,7 +337,9 @@ struct AprilGridDetector::Impl {
         continue;
       }
       if (tags->count(id)) continue;
-      if (NearBorder(t, im.cols, im.rows, 3.0)) {
+      // Only what refinement cannot work with is dropped here: a decimated quad's corners can be
+      // a few px off, so Kalibr's margin is applied to the refined corners in Detect.
+      if (CloserToBorder(t.raw, {true, true, true, true}, im.cols, im.rows, kMinRefineRoomPx)) {
         ++st->tags_at_border;
         (*banned)[id] = true;  // a tag cut by the border: never predict it either
         continue;
@@ -365,6 +347,34 @@ struct AprilGridDetector::Impl {
       if (Refine(im, &t, st) == 0) continue;
       tags->emplace(id, t);
     }
+  }
+
+  // Pass 1: AprilTag on `input` (the frame, or its max-filtered copy with quads grown back by
+  // `grow` px) at quad_decimate, then at each finer integer factor down to full resolution
+  // while fewer than min_seed_tags tags (with those in `tags` before) survive refinement and
+  // the neighbour check, or the last run's median tag is narrower than
+  // full_resolution_below_px. Counting survivors, not AprilTag's tags, matters: two seeds that
+  // condemn each other leave pass 2 nothing, and a finer run usually finds better ones.
+  void Pass1(const cv::Mat& im, const cv::Mat& input, double grow, std::map<int, Tag>* tags,
+             std::vector<bool>* banned, DetectionStats* st) {
+    int ids_outside_grid = 0;
+    for (double decimate = options.quad_decimate;; decimate = std::max(1.0, std::ceil(decimate) - 1.0)) {
+      if (decimate != options.quad_decimate) ++st->finer_decimation_reruns;
+      td->quad_decimate = static_cast<float>(decimate);
+      DetectionStats run_stats;
+      const std::vector<Tag> run = RunAprilTag(input, grow, &run_stats);
+      // Every run sees the same frame: an id outside the grid found by several runs is one id.
+      ids_outside_grid = std::max(ids_outside_grid, run_stats.ids_outside_grid);
+      Accept(im, run, tags, banned, st);
+      CheckConsistency(tags, st);
+      if (decimate <= 1.0) break;
+      std::vector<double> edges;
+      for (const Tag& t : run) edges.push_back(t.EdgePx());
+      std::sort(edges.begin(), edges.end());
+      const bool small = edges.empty() || edges[edges.size() / 2] < options.full_resolution_below_px;
+      if (static_cast<int>(tags->size()) >= options.min_seed_tags && !small) break;
+    }
+    st->ids_outside_grid += ids_outside_grid;
   }
 
   void CheckConsistency(std::map<int, Tag>* tags_ptr, DetectionStats* st) const {
@@ -433,7 +443,7 @@ struct AprilGridDetector::Impl {
         t.predicted = true;
         t.raw = PredictCorners(H, id);
         if (t.EdgePx() < options.min_tag_px) continue;
-        if (NearBorder(t, im.cols, im.rows, 3.0)) continue;
+        if (NearBorder(t, im.cols, im.rows, kMinRefineRoomPx)) continue;
         const bool well_inside = !NearBorder(t, im.cols, im.rows, 0.5 * t.EdgePx());
         DetectionStats local;
         int valid = Refine(im, &t, &local);
@@ -503,8 +513,7 @@ struct AprilGridDetector::Impl {
     std::map<int, Tag> tags;
 
     // Pass 1 on the frame as it is, pass 2 from what it found.
-    Accept(im, Pass1Runs(im, 0.0, &st), &tags, &banned, &st);
-    CheckConsistency(&tags, &st);
+    Pass1(im, im, 0.0, &tags, &banned, &st);
     int misses = 0;
     if (options.predict_missing && !tags.empty()) misses = Pass2(im, &tags, banned, &st);
 
@@ -515,11 +524,24 @@ struct AprilGridDetector::Impl {
     if (options.max_filter && (static_cast<int>(tags.size()) < min_tags || misses > 0)) {
       ++st.max_filter_reruns;
       cv::dilate(im, filtered, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
-      Accept(im, Pass1Runs(filtered, 1.0, &st), &tags, &banned, &st);
-      CheckConsistency(&tags, &st);
+      // The tags found so far are seeds too: finer reruns only when they are too few.
+      Pass1(im, filtered, 1.0, &tags, &banned, &st);
       if (options.predict_missing && !tags.empty()) Pass2(im, &tags, banned, &st);
     }
     RepairCorners(im, &tags);
+    // Kalibr's border margin, judged on the refined corners (see Accept).
+    for (auto it = tags.begin(); it != tags.end();) {
+      const Tag& t = it->second;
+      std::array<Eigen::Vector2d, 4> best;  // a corner that failed refinement is still a corner
+      for (int k = 0; k < 4; ++k) best[k] = t.valid[k] ? t.refined[k] : t.raw[k];
+      if (!CloserToBorder(best, {true, true, true, true}, im.cols, im.rows, options.border_margin_px)) {
+        ++it;
+        continue;
+      }
+      if (t.predicted) --st.tags_second_pass;
+      ++st.tags_at_border;
+      it = tags.erase(it);
+    }
     st.tags_first_pass = static_cast<int>(tags.size()) - st.tags_second_pass;
 
     out.num_tags = static_cast<int>(tags.size());

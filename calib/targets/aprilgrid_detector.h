@@ -34,12 +34,14 @@ struct AprilGridOptions {
   bool max_filter = true;
   // Pass 2: predict and verify missing tags from found neighbours.
   bool predict_missing = true;
-  // AprilTag: quad detection on an image decimated by this factor (1 = full resolution; 2 is
-  // about 3x faster). Decoding and refinement always use the full-resolution frame, and pass 2
-  // recovers the tags decimation lost from a few seeds, so AprilTag is run again at full
-  // resolution only when the decimated run found fewer than min_seed_tags tags or its median tag
-  // is narrower than full_resolution_below_px.
-  double quad_decimate = 2.0;
+  // AprilTag: quad detection on an image decimated by this factor (1 = full resolution; on
+  // 752x480 frames 2 is about 5x and 3 about 10x faster than 1). Decoding and refinement always
+  // use the full-resolution frame, and pass 2 recovers from a few seeds the tags decimation
+  // lost, so AprilTag is run again at the next finer integer factor (3 -> 2 -> 1) only while the
+  // frame has fewer than min_seed_tags grid tags or the median tag of the last run is narrower
+  // than full_resolution_below_px [px]. Finer is not always better: at full resolution the
+  // corner squares stay bridged to the tag corners more often than after decimation.
+  double quad_decimate = 3.0;
   int min_seed_tags = 2;
   double full_resolution_below_px = 0.0;
   // Bit errors corrected when decoding (AprilTag's bits_corrected, and pass 2's acceptance).
@@ -57,10 +59,14 @@ struct AprilGridOptions {
   // Tags with a corner closer than this to the image border are dropped [px] (Kalibr: 4).
   double border_margin_px = 4.0;
   // Refinement may move a corner by at most max(max_refine_shift_px, max_refine_shift_bits *
-  // bit size) [px]. Kalibr uses sqrt(1.5) px; the relative part covers large tags, where raw
-  // quad corners are off by a fraction of a bit.
+  // bit size) [px]. Kalibr uses sqrt(1.5) px on full-resolution quads; quads found on a
+  // decimated frame (and blurred corners merged with the corner squares) are off by up to a
+  // decimated pixel or more, which would leave frames with a few seeds of two corners each and
+  // nothing to predict from. The relative part is the limit of predicted corners (1.5 bits): the
+  // nearest other structures a refinement could end on are 2.8 bits away or fail the
+  // X-junction check, and the tag's id is already decoded.
   double max_refine_shift_px = 1.2247;
-  double max_refine_shift_bits = 0.25;
+  double max_refine_shift_bits = 1.5;
   // Neighbour check: tag A agrees with an adjacent tag B when the homography through A's four
   // corners puts B's corners within this fraction of B's edge length (both ways). A misdecoded
   // tag is off by a tag pitch (1.3 edges); lens distortion over one pitch stays well below 0.5.
