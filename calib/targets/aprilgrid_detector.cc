@@ -199,15 +199,12 @@ struct AprilGridDetector::Impl {
   // True when a corner is closer than border_margin_px (and than `min_room`, what the smallest
   // refinement window needs) to the image border.
   bool NearBorder(const Tag& t, int width, int height, double min_room) const {
-    return CloserToBorder(t.raw, {true, true, true, true}, width, height, std::max(options.border_margin_px, min_room));
+    return CloserToBorder(t.raw, width, height, std::max(options.border_margin_px, min_room));
   }
 
-  static bool CloserToBorder(const std::array<Eigen::Vector2d, 4>& corners, const std::array<bool, 4>& use, int width,
-                             int height, double margin) {
-    for (int k = 0; k < 4; ++k) {
-      const Eigen::Vector2d& p = corners[k];
-      if (use[k] && (p.x() < margin || p.y() < margin || p.x() > width - 1 - margin || p.y() > height - 1 - margin))
-        return true;
+  static bool CloserToBorder(const std::array<Eigen::Vector2d, 4>& corners, int width, int height, double margin) {
+    for (const Eigen::Vector2d& p : corners) {
+      if (p.x() < margin || p.y() < margin || p.x() > width - 1 - margin || p.y() > height - 1 - margin) return true;
     }
     return false;
   }
@@ -339,7 +336,7 @@ struct AprilGridDetector::Impl {
       if (tags->count(id)) continue;
       // Only what refinement cannot work with is dropped here: a decimated quad's corners can be
       // a few px off, so Kalibr's margin is applied to the refined corners in Detect.
-      if (CloserToBorder(t.raw, {true, true, true, true}, im.cols, im.rows, kMinRefineRoomPx)) {
+      if (CloserToBorder(t.raw, im.cols, im.rows, kMinRefineRoomPx)) {
         ++st->tags_at_border;
         (*banned)[id] = true;  // a tag cut by the border: never predict it either
         continue;
@@ -534,7 +531,7 @@ struct AprilGridDetector::Impl {
       const Tag& t = it->second;
       std::array<Eigen::Vector2d, 4> best;  // a corner that failed refinement is still a corner
       for (int k = 0; k < 4; ++k) best[k] = t.valid[k] ? t.refined[k] : t.raw[k];
-      if (!CloserToBorder(best, {true, true, true, true}, im.cols, im.rows, options.border_margin_px)) {
+      if (!CloserToBorder(best, im.cols, im.rows, options.border_margin_px)) {
         ++it;
         continue;
       }
