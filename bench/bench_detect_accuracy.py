@@ -44,7 +44,7 @@ def main(argv: list[str]) -> int:
                 ok = ok and good
                 unit = "tags" if scenario == "cam_april" else "boards"
                 print(f"  {scenario:16s} seed {seed}: recall {100 * s['recall']:6.2f} % of {s['expected']:5d} {unit:6s} "
-                      f"wrong {s['wrong']}  unverified {s['unverified']}  corners {s['corners']:6d}  "
+                      f"wrong {s['wrong']}  unverified {s['unverified']}  at margin {s['at_margin']}  corners {s['corners']:6d}  "
                       f"median {s['median']:.3f} px  p99 {s['p99']:.3f} px  ({seconds:.1f} s)"
                       f"{'' if good else '  <- below the bar'}")
     print("all within the issue's bar" if ok else "NOT all within the issue's bar")

@@ -13,6 +13,8 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
+MARGIN_PX = 4.0  # the generator's truth margin and the detector's default border_margin_px
+
 
 def _by_frame(t_ns, corner_id, uv) -> dict:
     out = defaultdict(dict)
@@ -26,7 +28,7 @@ def evaluate(out, cameras=("cam0", "cam1")) -> dict:
 
     target = detection.read_target(out / "target.yaml")
     april = target.type == _core.TargetConfig.Type.aprilgrid
-    expected = found = wrong = unverified = 0
+    expected = found = wrong = unverified = at_margin = 0
     errors = []
     for cam in cameras:
         r = detection.detect_camera(out / "mav0" / cam, target, detection.make_options(jobs=2))
@@ -48,17 +50,34 @@ def evaluate(out, cameras=("cam0", "cam1")) -> dict:
             elif len(tc) == target.num_points():  # a whole board in view must be found
                 expected += 1
                 found += bool(dc)
+        w, h = _core.read_sensor_yaml(str(out / "truth" / "mav0" / cam / "sensor.yaml")).resolution
+        units = ([target.tag_corner_ids(k) for k in range(target.num_tags())] if april
+                 else [list(range(target.num_points()))])
         for t, dc in det.items():
-            for i, p in dc.items():
-                if i not in truth.get(t, {}):
-                    unverified += 1
-                    continue
-                e = float(np.linalg.norm(p - truth[t][i]))
-                wrong += e > 1.0
-                errors.append(e)
+            tc = truth.get(t, {})
+            for ids in units:
+                got = [i for i in ids if i in dc]
+                missing = [i for i in got if i not in tc]
+                if missing:
+                    # The truth lists only tags whose true corners are all MARGIN_PX inside the
+                    # image; the detector applies the same margin to its refined corners. A tag
+                    # with a corner within a pixel of that line can fall on either side of it.
+                    pts = np.array([dc[i] for i in got])
+                    room = np.min(np.minimum(np.minimum(pts[:, 0], w - 1 - pts[:, 0]),
+                                             np.minimum(pts[:, 1], h - 1 - pts[:, 1])))
+                    if room < MARGIN_PX + 1.0:
+                        at_margin += len(missing)
+                    else:
+                        unverified += len(missing)
+                for i in got:
+                    if i in tc:
+                        e = float(np.linalg.norm(dc[i] - tc[i]))
+                        wrong += e > 1.0
+                        errors.append(e)
     e = np.array(errors)
     return {"expected": expected, "recall": found / max(expected, 1), "wrong": wrong, "unverified": unverified,
-            "corners": len(e), "median": float(np.median(e)), "p99": float(np.percentile(e, 99))}
+            "at_margin": at_margin, "corners": len(e), "median": float(np.median(e)),
+            "p99": float(np.percentile(e, 99))}
 
 
 @pytest.mark.parametrize("scenario,duration,seed", [("cam_april", 1.5, 3), ("cam_checkerboard", 2.0, 4)])

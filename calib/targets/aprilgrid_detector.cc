@@ -306,12 +306,20 @@ struct AprilGridDetector::Impl {
     const double threshold = 0.5 * (b + w);
     int errors = 0;
     for (double v : black) errors += v > threshold;  // a white border cell is an error too
+    // Data cells through AprilTag's decode sharpening, v + s (4 v - sum of the 4 neighbours) with
+    // the detector's s: blur pulls a lone white cell among black ones (or the reverse) towards the
+    // threshold once a cell is under about 2 px, and the Laplacian restores its contrast.
+    std::array<std::array<double, 10>, 10> cell;
+    for (int y = 0; y < 10; ++y)
+      for (int x = 0; x < 10; ++x) cell[y][x] = sample(x + 0.5, y + 0.5);
+    const double s = td->decode_sharpening;
     const uint64_t code = family.get()->codes[id];
     const int nbits = static_cast<int>(family.get()->nbits);
     for (int i = 0; i < nbits; ++i) {
+      const int x = static_cast<int>(family.get()->bit_x[i]), y = static_cast<int>(family.get()->bit_y[i]);
+      const double v = cell[y][x] + s * (4.0 * cell[y][x] - cell[y - 1][x] - cell[y + 1][x] - cell[y][x - 1] - cell[y][x + 1]);
       const bool expected_white = (code >> (nbits - 1 - i)) & 1;
-      const bool white_cell = sample(family.get()->bit_x[i] + 0.5, family.get()->bit_y[i] + 0.5) > threshold;
-      errors += expected_white != white_cell;
+      errors += expected_white != (v > threshold);
     }
 
     return errors;
