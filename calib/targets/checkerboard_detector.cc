@@ -66,12 +66,16 @@ struct CheckerboardDetector::Impl {
       throw std::invalid_argument("CheckerboardDetector::Detect: empty image");
     const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
     std::vector<cv::Point2f> found;
-    bool ok = cv::findChessboardCorners(
-        im, cv::Size(cols, rows), found,
-        cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_FAST_CHECK);
+    // No CALIB_CB_ADAPTIVE_THRESH: on a board cut by the image border the adaptive pass retries
+    // many block sizes and dilations, each linking every quad combination, and took 7-8 s on
+    // about 7% of synthetic cam_checkerboard frames (2-30 ms otherwise); the global threshold
+    // plus the fallback below finds the same frames.
+    bool ok = cv::findChessboardCorners(im, cv::Size(cols, rows), found,
+                                        cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_FAST_CHECK);
     // The classic detector needs whole outer squares; when the board's edge is cut by the image
     // border but its inner corners are in view it fails, and the slower sector-based detector
-    // (findChessboardCornersSB) still finds it. Tried only when the quick check sees a board.
+    // (findChessboardCornersSB, ~0.15 s) still finds it. Tried only when the quick check sees a
+    // board.
     if (!ok && options.sector_fallback && cv::checkChessboard(im, cv::Size(cols, rows))) {
       found.clear();
       ok = cv::findChessboardCornersSB(im, cv::Size(cols, rows), found, 0);
