@@ -172,48 +172,97 @@ def test_missing_detections_exits_1_naming_the_file(shared_data, tmp_path, cli):
     assert "detections.csv" in proc.stderr
 
 
-def test_mrcal_agrees_on_the_same_corners(shared_data):
+def _target_lattice(points: np.ndarray):
+    """The regular grid mrcal 2.2 needs (one spacing, point (i, j) at (i, j) * spacing): the
+    largest spacing s of which every target x and y is an integer multiple. A checkerboard is its
+    own lattice; a Kalibr AprilGrid's corners (tag edge a, gap g = spacing * a, EuRoC 0.088 and
+    0.0264 m) fall on the lattice s = gcd(a, g) (0.0088 m), whose other points get weight -1.
+    Returns (s, col, row, width, height) with col/row the lattice indices of every target point."""
+    xy = np.asarray(points, float)[:, :2]
+    steps = np.diff(np.unique(np.round(xy, 9)))
+    for k in range(1, 100):  # s = smallest step / k, the first that divides every coordinate
+        s = steps.min() / k
+        if np.allclose(xy / s, np.round(xy / s), atol=1e-6):
+            break
+    ij = np.round(xy / s).astype(int)
+    return s, ij[:, 0], ij[:, 1], int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
+
+
+def _mrcal_projection_difference(d: dict, target, inlier: np.ndarray, ours) -> float:
     """Independent cross-check: mrcal 2.2 (Debian's python3-mrcal), seeded by OpenCV's
-    calibrateCamera (not by us), on the same inlier corners of the left camera of OpenCV's
-    samples: the projection difference to our intrinsics is below 0.1 px over those corners."""
-    mrcal = pytest.importorskip("mrcal")
+    calibrateCamera (not by us), solving LENSMODEL_OPENCV4 (= our k1 k2 p1 p2) on the corners of
+    d where inlier; returns the largest projection difference to our camera `ours` over them, px
+    (intrinsics only, no fitted rotation)."""
     import cv2
+    import mrcal
 
     from eurocalib import _core
     from eurocalib import camera_calibration as cc
 
-    obs = _checkerboard_detections(shared_data)
-    target = _checkerboard_target()
-    d = obs["cam0"]
-    r = cc.calibrate({"cam0": d}, target, options=cc.make_options(min_coverage=0.2))
-    assert r.usable, r.problems
-    _, _, inlier, _ = r.residuals(0)
-    frames = np.unique(d["t_ns"])
-    P = np.asarray(target.points(), np.float32)
-    ob = np.zeros((len(frames), 6, 9, 3))
-    ob[..., 2] = -1.0  # mrcal: weight < 0 = not used
+    P = np.asarray(target.points(), float)
+    spacing, col, row, W, H = _target_lattice(P)
+    frames = np.unique(d["t_ns"][inlier])
+    ob = np.zeros((len(frames), H, W, 3))
+    ob[..., 2] = -1.0  # mrcal: weight < 0 = not observed
     objp, imgp = [], []
     for i, t in enumerate(frames):
-        s = d["t_ns"] == t
+        s = (d["t_ns"] == t) & inlier
         ids = d["corner_id"][s]
-        ob[i, ids // 9, ids % 9, :2] = d["uv"][s]
-        ob[i, ids // 9, ids % 9, 2] = np.where(inlier[s], 1.0, -1.0)
-        objp.append(P[ids])
+        ob[i, row[ids], col[ids], :2] = d["uv"][s]
+        ob[i, row[ids], col[ids], 2] = 1.0
+        objp.append(P[ids].astype(np.float32))
         imgp.append(d["uv"][s].astype(np.float32))
     _, K, dist, rvecs, tvecs = cv2.calibrateCamera(objp, imgp, (d["width"], d["height"]), None, None,
                                                   flags=cv2.CALIB_FIX_K3)
     intr = np.array([[K[0, 0], K[1, 1], K[0, 2], K[1, 2], *dist.ravel()[:4]]])
+    # rvec, tvec map target points into the camera: mrcal's rt_cam_board = frames_rt_toref with
+    # the camera as reference; the lattice shares the target's origin and axes.
     frames_rt = np.array([np.r_[rv.ravel(), tv.ravel()] for rv, tv in zip(rvecs, tvecs)])
     mrcal.optimize(intrinsics=intr, extrinsics_rt_fromref=np.zeros((0, 6)), frames_rt_toref=frames_rt,
                    points=None, observations_board=ob, observations_point=None,
                    indices_frame_camintrinsics_camextrinsics=np.array([[i, 0, -1] for i in range(len(frames))], np.int32),
                    indices_point_camintrinsics_camextrinsics=None, lensmodel="LENSMODEL_OPENCV4",
-                   imagersizes=np.array([[d["width"], d["height"]]], np.int32), calibration_object_spacing=0.025,
+                   imagersizes=np.array([[d["width"], d["height"]]], np.int32), calibration_object_spacing=spacing,
                    do_optimize_intrinsics_core=True, do_optimize_intrinsics_distortions=True,
                    do_optimize_extrinsics=False, do_optimize_frames=True, do_optimize_calobject_warp=False,
                    do_apply_outlier_rejection=False, do_apply_regularization=False, verbose=False)
     theirs = _core.CameraModel("pinhole-radtan", d["width"], d["height"], intr[0].tolist())
-    uv, _, inl, _ = r.residuals(0)
-    diff = cc.max_projection_difference(theirs, r.camera_model(0), uv[inl])
-    print("mrcal vs eurocalib max projection difference px", diff)
-    assert diff < 0.1, (diff, intr[0], r.cameras[0]["params"])
+    return cc.max_projection_difference(theirs, ours, d["uv"][inlier])
+
+
+MRCAL_MAX_PROJECTION_DIFF_PX = 0.1
+MRCAL_EUROC_FRAMES = 120  # evenly spread frames of the ~1400 (mrcal's lattice has 40x the points)
+
+
+def test_mrcal_agrees_on_checkerboard_corners(shared_data):
+    """OpenCV's samples, left camera, our inlier corners."""
+    pytest.importorskip("mrcal")
+    from eurocalib import camera_calibration as cc
+
+    d = _checkerboard_detections(shared_data)["cam0"]
+    r = cc.calibrate({"cam0": d}, _checkerboard_target(), options=cc.make_options(min_coverage=0.2))
+    assert r.usable, r.problems
+    _, _, inlier, _ = r.residuals(0)
+    diff = _mrcal_projection_difference(d, _checkerboard_target(), inlier, r.camera_model(0))
+    print("checkerboard: mrcal vs eurocalib max projection difference px", diff)
+    assert diff < MRCAL_MAX_PROJECTION_DIFF_PX, diff
+
+
+def test_mrcal_agrees_on_aprilgrid_corners(shared_data):
+    """Real EuRoC imu_april cam0, a subsample of its frames, our inlier corners; the AprilGrid fed
+    to mrcal as its 0.0088 m lattice."""
+    pytest.importorskip("mrcal")
+    from eurocalib import camera_calibration as cc
+
+    root = _euroc(shared_data)
+    target = cc.read_target(root / "april_6x6.yaml")
+    full = cc.load_detections(root / "detections", ["cam0"], {"cam0": (752, 480)})["cam0"]
+    frames = np.unique(full["t_ns"])
+    keep = np.isin(full["t_ns"], frames[np.linspace(0, len(frames) - 1, MRCAL_EUROC_FRAMES).astype(int)])
+    d = {k: (v[keep] if k in ("t_ns", "corner_id", "uv") else v) for k, v in full.items()}
+    r = cc.calibrate({"cam0": d}, target)
+    assert r.usable, r.problems
+    _, _, inlier, _ = r.residuals(0)
+    diff = _mrcal_projection_difference(d, target, inlier, r.camera_model(0))
+    print("AprilGrid: mrcal vs eurocalib max projection difference px", diff)
+    assert diff < MRCAL_MAX_PROJECTION_DIFF_PX, diff
