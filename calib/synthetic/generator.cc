@@ -196,6 +196,15 @@ std::vector<CameraSetup> MakeCameras(int n, std::uint64_t seed) {
   return cams;
 }
 
+// Printed width of the target along its x axis, m (AprilGrid: tags and gaps; checkerboard: the
+// inner corners' span plus the two outer squares).
+double TargetWidth(const io::TargetConfig& t) {
+  if (t.type == io::TargetConfig::Type::kAprilGrid) {
+    return t.tag_cols * t.tag_size + (t.tag_cols - 1) * t.tag_spacing * t.tag_size;
+  }
+  return (t.target_cols + 1) * t.col_spacing_m;
+}
+
 void AddTerms(std::vector<SinusoidTerm>* terms, Rng& rng, const Eigen::Vector3d& amplitude,
               double f_lo_hz, double f_hi_hz) {
   SinusoidTerm t;
@@ -206,7 +215,8 @@ void AddTerms(std::vector<SinusoidTerm>* terms, Rng& rng, const Eigen::Vector3d&
 }
 
 // Hand-held waving in front of a board on a wall. World: z up, gravity -z. The board hangs in
-// the plane y = 0 facing -y with its centre 1.5 m up; the rig stands 0.5-2 m in front of it.
+// the plane y = 0 facing -y with its centre 1.5 m up; the rig stands 0.5-2 m in front of it
+// (for the EuRoC AprilGrid; scaled with the target's size, see `scale`).
 // Rotations are composed in the nominal camera frame (looking along +y) and mapped into the
 // body: R_WB = R_WC0 Exp(theta_c) R_CB = R_WB0 Exp(R_BC theta_c). Part of the rotation follows
 // the lateral and vertical motion (looking back at the board, theta_y = -k x / d,
@@ -222,7 +232,11 @@ SinusoidTrajectory BoardTrajectory(const Scene& scene, std::uint64_t seed) {
   const Eigen::Matrix3d R_bc = b_from_c.rotation.toRotationMatrix();
   const Eigen::Matrix3d R_wb0 = R_wc0 * R_bc.transpose();
   tr.R0 = Eigen::Quaterniond(R_wb0);
-  const double d0 = 1.2;
+  // The scene scales with the target, as a user holds a board so that it fills about a third
+  // of the view: the EuRoC 6x6 AprilGrid (0.66 m wide) is filmed from 1.2 m, any other target
+  // from 1.2 m x its width / 0.66 m, and every translation amplitude scales alike.
+  const double scale = TargetWidth(scene.target) / TargetWidth(io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3));
+  const double d0 = 1.2 * scale;
   const Eigen::Vector3d cam_nominal(0.0, -d0, 1.5);
   tr.p0 = cam_nominal - R_wb0 * b_from_c.translation;
 
@@ -230,7 +244,7 @@ SinusoidTrajectory BoardTrajectory(const Scene& scene, std::uint64_t seed) {
   const double f_lo = 0.07, f_hi = 0.2;
   const double k_look = 1.0;
   auto add_position = [&](const Eigen::Vector3d& a) {
-    AddTerms(&tr.position_terms, rng, a, f_lo, f_hi);
+    AddTerms(&tr.position_terms, rng, scale * a, f_lo, f_hi);
     const SinusoidTerm& p = tr.position_terms.back();
     // Look back at the board: rotation terms with the same frequency and phase.
     const Eigen::Vector3d theta_c(-k_look * p.amplitude.z() / d0, -k_look * p.amplitude.x() / d0, 0.0);
@@ -248,14 +262,37 @@ SinusoidTrajectory BoardTrajectory(const Scene& scene, std::uint64_t seed) {
   // Look-off: a Lissajous figure with 3 k and 4 k cycles over the sequence sweeps the board
   // through all four image corners whatever the seed (independent random terms leave corners
   // empty on a 30 s sequence); random frequencies only when the sequence is too short for it.
+  // A rotation a about camera x (y) moves the board's centre by the angle a vertically
+  // (horizontally). An AprilGrid is detected in part, so pointing its centre 0.3 / 0.38 rad off
+  // brings its outer tags into the corners. A checkerboard is detected only whole: its centre
+  // must go to the angle of the image edge minus the board's half angle at the nominal
+  // distance, a = atan(edge / z) - atan(half extent / d0), for the whole board to reach the edges
+  // (the nearer image edge of each axis, so that both sides stay whole).
+  Eigen::Vector2d look_off(0.3, 0.38);  // about camera x, y, rad
+  if (scene.spec->checkerboard && !scene.cameras.empty()) {
+    const CameraModel& cam = scene.cameras[0].model;
+    const io::TargetConfig& tg = scene.target;
+    const double cu = cam.params[2], cv = cam.params[3];
+    auto edge_angle = [&](const Eigen::Vector2d& uv, int axis) {
+      Eigen::Vector3d ray;
+      if (!cam.Unproject(uv, &ray)) throw std::logic_error("synthetic camera cannot unproject its edge");
+      return std::atan(std::abs(ray[axis] / ray.z()));
+    };
+    const double horizontal = std::min(edge_angle({0.0, cv}, 0), edge_angle({cam.width - 1.0, cv}, 0));
+    const double vertical = std::min(edge_angle({cu, 0.0}, 1), edge_angle({cu, cam.height - 1.0}, 1));
+    // Outer squares included: the classic detector needs them whole.
+    const double half_w = 0.5 * (tg.target_cols + 1) * tg.col_spacing_m;
+    const double half_h = 0.5 * (tg.target_rows + 1) * tg.row_spacing_m;
+    look_off << vertical - std::atan(half_h / d0), horizontal - std::atan(half_w / d0);
+  }
   const double D = scene.duration_s;
   const int k_cycles = std::max(1, static_cast<int>(std::lround(0.1 * D / 3.5)));
   if (3.0 * k_cycles / D <= 0.25) {
-    tr.rotation_terms.push_back({R_bc * Eigen::Vector3d(0.3, 0, 0), 2 * M_PI * 3 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
-    tr.rotation_terms.push_back({R_bc * Eigen::Vector3d(0, 0.38, 0), 2 * M_PI * 4 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
+    tr.rotation_terms.push_back({R_bc * Eigen::Vector3d(look_off[0], 0, 0), 2 * M_PI * 3 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
+    tr.rotation_terms.push_back({R_bc * Eigen::Vector3d(0, look_off[1], 0), 2 * M_PI * 4 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
   } else {
-    add_rotation_c({0.3, 0, 0}, f_lo, f_hi);
-    add_rotation_c({0, 0.38, 0}, f_lo, f_hi);
+    add_rotation_c({look_off[0], 0, 0}, f_lo, f_hi);
+    add_rotation_c({0, look_off[1], 0}, f_lo, f_hi);
   }
   add_rotation_c({0.08, 0.1, 0}, f_lo, f_hi);
   add_rotation_c({0, 0, 0.45}, f_lo, f_hi);
@@ -264,9 +301,9 @@ SinusoidTrajectory BoardTrajectory(const Scene& scene, std::uint64_t seed) {
     add_rotation_c({0.16, 0, 0}, 0.7, 1.5);
     add_rotation_c({0, 0.16, 0}, 0.7, 1.5);
     add_rotation_c({0, 0, 0.2}, 0.7, 1.5);
-    AddTerms(&tr.position_terms, rng, {0.06, 0, 0}, 0.7, 1.4);
-    AddTerms(&tr.position_terms, rng, {0, 0.05, 0}, 0.7, 1.4);
-    AddTerms(&tr.position_terms, rng, {0, 0, 0.06}, 0.7, 1.4);
+    AddTerms(&tr.position_terms, rng, scale * Eigen::Vector3d{0.06, 0, 0}, 0.7, 1.4);
+    AddTerms(&tr.position_terms, rng, scale * Eigen::Vector3d{0, 0.05, 0}, 0.7, 1.4);
+    AddTerms(&tr.position_terms, rng, scale * Eigen::Vector3d{0, 0, 0.06}, 0.7, 1.4);
   }
   return tr;
 }
