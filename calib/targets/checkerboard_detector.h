@@ -24,7 +24,14 @@ namespace eurocalib::targets {
 struct CheckerboardOptions {
   // cornerSubPix half window [px] = clamp(window_fraction * square size, 2, max_window_px).
   double window_fraction = 0.4;
-  int max_window_px = 11;
+  // The point-symmetry refinement assumes the image is affine within the window; lens
+  // distortion bends the edges, which shifts the symmetric centre towards the image centre by
+  // about c h^2 (measured on synthetic EuRoC-like radtan beyond 200 px from the centre: 0.0084,
+  // 0.0047, 0.0023, 0.0004 px at h = 11, 7, 5, 3, median error 0.016 to 0.026 px). A bias does
+  // not average over the 1e4-1e5 corners of a calibration while the noise does (the mean's
+  // std falls as 1/sqrt(N)), so the window stops at 5 px: at 11 px the biased corners put the
+  // stereo rotation 4-9 reported sigmas off.
+  int max_window_px = 5;
   // Retry with cv::findChessboardCornersSB when the classic detector fails on a frame that the
   // quick check says shows a board (e.g. outer squares cut by the image border).
   bool sector_fallback = true;
