@@ -1,13 +1,17 @@
-"""calibrate-cameras against synthetic truth (eurocalib.synthetic, cam_april / cam_checkerboard):
-the generator's noise-free corner projections plus seeded Gaussian pixel noise, solved, compared
-with the true cameras and rig over several seeds."""
+"""calibrate-cameras against synthetic truth (eurocalib.synthetic, cam_april / cam_checkerboard).
+
+Two experiments: (1) the generator's noise-free corner projections plus white Gaussian noise of a
+known, pessimistic sigma (no images, fast), which checks that the reported uncertainty matches
+the error over several seeds; (2) end to end, rendered images -> `eurocalib detect` ->
+`eurocalib calibrate-cameras`, which must meet the issue's absolute targets."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-SIGMA_PX = 0.3  # per axis, about the real EuRoC detections' residual (0.44 px RMS norm)
+SIGMA_PX = 0.3  # per axis, about the real EuRoC detections' residual (0.44 px RMS norm); our
+# detector's error on rendered frames is ten times smaller (median 0.034 px)
 
 
 def _truth_problem(tmp_path, scenario, seed):
@@ -49,9 +53,9 @@ def test_recovers_synthetic_truth(tmp_path, scenario, seed):
         true_cam = _core.CameraModel("pinhole-radtan", s.resolution[0], s.resolution[1], true_params.tolist())
         uv, _, inl, _ = r.residuals(i)
         # Projection difference over the covered area (the inlier corners, thinned), against the
-        # projection uncertainty the covariance predicts there. The issue's 0.1 px is not reached
-        # at this noise level for every seed (see the report); the error must stay within the
-        # stated uncertainty: at most 4 predicted standard deviations at every point.
+        # projection uncertainty the covariance predicts there: at most 4 predicted standard
+        # deviations at every point. (At this noise the issue's absolute 0.1 px is not reached on
+        # cam_checkerboard; the end-to-end test below checks it at the detector's real noise.)
         pts = uv[inl][:: max(1, inl.sum() // 4000)]
         rays, ok = true_cam.unproject(pts)
         p_est, _ = r.camera_model(i).project(rays[ok])
@@ -67,8 +71,87 @@ def test_recovers_synthetic_truth(tmp_path, scenario, seed):
     angle_deg = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
     t_err = est[:3, 3] - true_c1c0[:3, 3]
     print(scenario, seed, "rotation error deg", angle_deg, "translation error m", np.linalg.norm(t_err))
-    # Within the reported uncertainty (4 sigma per axis); the absolute targets of the issue
-    # (0.01 deg, 0.1 mm) are met by most but not all runs at this noise level (see the report).
+    # Within the reported uncertainty (4 sigma per axis).
     rot_std = np.linalg.norm(r.cameras[1]["rotation_std_rad"])
     assert np.radians(angle_deg) < 4.0 * rot_std, (angle_deg, np.degrees(rot_std))
     assert np.all(np.abs(t_err) < 4.0 * np.asarray(r.cameras[1]["translation_std_m"])), t_err
+
+
+# ----------------------------------------------------------------------------------------------
+# End to end: rendered images (optical and motion blur, vignetting, noise) -> `eurocalib detect`
+# -> `eurocalib calibrate-cameras`, compared with OUT/truth. The issue's absolute targets.
+
+MAX_PROJECTION_DIFF_PX = 0.1   # over the area the detected corners cover
+MAX_ROTATION_ERROR_DEG = 0.01  # cam1_from_cam0
+MAX_BASELINE_ERROR_MM = 0.1
+MAX_SIGMAS = 3.0               # every intrinsic within this many reported std of the truth
+E2E_DURATION_S = 15.0          # 300 frames per camera; the bench measures the margin over seeds
+
+
+def render_detect_calibrate(work, scenario, seed, duration):
+    """synth, detect and calibrate-cameras through the CLI; returns (seq, det, cal, seconds)."""
+    import time
+
+    from conftest import run_cli
+
+    seq, det, cal = work / "seq", work / "det", work / "cal"
+    seconds = {}
+    for stage, args in (("synth", ("synth", seq, "--scenario", scenario, "--seed", seed, "--duration", duration)),
+                        ("detect", ("detect", seq, "--target", seq / "target.yaml", "-o", det)),
+                        ("calibrate", ("calibrate-cameras", seq, "--target", seq / "target.yaml",
+                                       "--detections", det, "-o", cal))):
+        t0 = time.perf_counter()
+        run_cli(*args, check=0)
+        seconds[stage] = time.perf_counter() - t0
+    return seq, det, cal, seconds
+
+
+def errors_against_truth(seq, det, cal) -> dict:
+    """Per camera: (estimate - truth) / reported std of the 8 intrinsics and the largest projection
+    difference over the detected corners; cam1_from_cam0 rotation (deg) and baseline (mm) errors."""
+    import json
+
+    from eurocalib import _core
+    from eurocalib import camera_calibration as cc
+
+    report = json.loads((cal / "report.json").read_text())
+    out = {"status": report["status"], "cameras": {}}
+    T_BS = {}
+    for cam, c in report["cameras"].items():
+        s = _core.read_sensor_yaml(str(seq / "truth" / "mav0" / cam / "sensor.yaml"))
+        T_BS[cam] = np.asarray(s.T_BS)
+        true_params = list(s.intrinsics) + list(s.distortion_coefficients)
+        w, h = c["resolution"]
+        true_cam = _core.CameraModel("pinhole-radtan", w, h, true_params)
+        est_cam = _core.CameraModel("pinhole-radtan", w, h, c["intrinsics"])
+        uv = _core.read_detections_csv(str(det / cam / "detections.csv"))["uv"]
+        out["cameras"][cam] = {
+            "err_over_std": (np.asarray(c["intrinsics"]) - true_params) / np.asarray(c["intrinsics_std"]),
+            "max_projection_diff_px": cc.max_projection_difference(true_cam, est_cam, uv),
+        }
+    true_c1c0 = np.linalg.inv(T_BS["cam1"]) @ T_BS["cam0"]  # cam1_from_cam0
+    est = np.asarray(report["T_cam1_cam0"]["T"])
+    dR = est[:3, :3] @ true_c1c0[:3, :3].T
+    out["rotation_error_deg"] = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))))
+    # The report's rotation std is of delta in R = exp(delta) R_true (rad, in cam1).
+    from scipy.spatial.transform import Rotation
+
+    out["rotation_err_over_std"] = Rotation.from_matrix(dR).as_rotvec() / np.asarray(report["T_cam1_cam0"]["rotation_std_rad"])
+    out["baseline_error_mm"] = 1e3 * float(np.linalg.norm(est[:3, 3]) - np.linalg.norm(true_c1c0[:3, 3]))
+    out["translation_err_over_std"] = (est[:3, 3] - true_c1c0[:3, 3]) / np.asarray(report["T_cam1_cam0"]["translation_std_m"])
+    return out
+
+
+@pytest.mark.parametrize("scenario,seed", [("cam_april", 11), ("cam_checkerboard", 12)])
+def test_rendered_images_detected_and_calibrated_meet_the_targets(tmp_path, scenario, seed):
+    """The issue's bar on the real pipeline; bench/bench_calibrate_cameras_synth.py runs it over
+    more seeds (uncertainty honesty)."""
+    seq, det, cal, seconds = render_detect_calibrate(tmp_path, scenario, seed, E2E_DURATION_S)
+    e = errors_against_truth(seq, det, cal)
+    print(scenario, seed, seconds, e)
+    assert e["status"] == "ok"
+    for cam, c in e["cameras"].items():
+        assert np.all(np.abs(c["err_over_std"]) < MAX_SIGMAS), (cam, c["err_over_std"])
+        assert c["max_projection_diff_px"] < MAX_PROJECTION_DIFF_PX, (cam, c["max_projection_diff_px"])
+    assert e["rotation_error_deg"] < MAX_ROTATION_ERROR_DEG, e["rotation_error_deg"]
+    assert abs(e["baseline_error_mm"]) < MAX_BASELINE_ERROR_MM, e["baseline_error_mm"]
