@@ -184,6 +184,8 @@ def _target_lattice(points: np.ndarray):
         s = steps.min() / k
         if np.allclose(xy / s, np.round(xy / s), atol=1e-6):
             break
+    else:
+        raise AssertionError("target points on no regular lattice (mrcal needs one)")
     ij = np.round(xy / s).astype(int)
     return s, ij[:, 0], ij[:, 1], int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
 
