@@ -590,7 +590,9 @@ void Calibrator::Covariance() {
         Eigen::Matrix<double, 2, Eigen::Dynamic> Jg = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, G);
         Jg.middleCols<8>(kNumCameraParams * c) = Jk;
         if (c > 0) {
-          Jg.middleCols<3>(ext_index(c)) = Jq * q_plus[c];
+          // EigenQuaternionManifold's tangent d rotates by Exp(2 d) (q_delta = [cos|d|, sin|d| d/|d|]):
+          // the covariance is stated for the rotation vector phi = 2 d, so dr/dphi = dr/dd / 2.
+          Jg.middleCols<3>(ext_index(c)) = 0.5 * Jq * q_plus[c];
           Jg.middleCols<3>(ext_index(c) + 3) = Jt;
         }
         // Only the touched columns are non-zero; update just those blocks.

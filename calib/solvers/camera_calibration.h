@@ -22,8 +22,9 @@
 //     the covariance below is that of the least-squares estimate.
 //  5. Covariance of the intrinsics and extrinsics: sigma^2 (J^T J)^-1 with the target poses
 //     eliminated by the Schur complement (S = U - sum_f W_f V_f^-1 W_f^T), sigma^2 the residual
-//     variance SSR / (2N - P). Extrinsic rotations use ceres::EigenQuaternionManifold, so their
-//     tangent is a rotation vector applied on the left (R = exp(delta) R0): rad, in camera c.
+//     variance SSR / (2N - P). Extrinsic rotations are solved on ceres::EigenQuaternionManifold,
+//     whose tangent d rotates by Exp(2 d); the covariance is stated for the rotation vector
+//     phi = 2 d applied on the left (R = Exp(phi) R0): rad, in camera c.
 //  6. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
 //     diagonal) or too large a relative focal-length uncertainty are listed in `problems`.
 //
@@ -94,10 +95,11 @@ struct CameraCalibrationResult {
   std::vector<std::string> names;
   std::vector<CameraModel> cameras;
   std::vector<Rigid3d> cam_from_cam0;        // [0] is identity
-  std::vector<Eigen::Vector3d> rotation_std;     // per camera, rad (left perturbation, camera c)
+  std::vector<Eigen::Vector3d> rotation_std;     // per camera, rad: rotation vector phi of R = Exp(phi) R^
   std::vector<Eigen::Vector3d> translation_std;  // per camera, m
   std::vector<CameraCalibrationStats> stats;
-  // Covariance of [K_0 (8), ..., K_{C-1} (8), (rot 3, trans 3) for c = 1..C-1].
+  // Covariance of [K_0 (8), ..., K_{C-1} (8), (rot 3, trans 3) for c = 1..C-1], rot the rotation
+  // vector phi of cam_from_cam0 = Exp(phi) * estimate (rad), trans in m.
   Eigen::MatrixXd covariance;
   double scaled_rcond = 0.0;                 // degeneracy measure of S (see options)
   double residual_sigma_px = 0.0;            // sqrt(SSR / (2N - P)) per residual component

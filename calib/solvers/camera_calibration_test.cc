@@ -149,6 +149,39 @@ void ExpectRecovered(const Synthetic& s, const CameraCalibrationResult& r, doubl
   EXPECT_LT((r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation).norm(), /*max_m=*/1e-4);
 }
 
+// Honest uncertainty, statistically: over independent noise draws the errors divided by the
+// reported standard deviations have an RMS of 1 (for 12 runs x 3 axes the RMS of a unit normal
+// lies in [0.75, 1.25] with probability ~0.99). A per-run "within k sigma" check cannot see a
+// std that is off by a factor 2; this can.
+TEST(CameraCalibration, ReportedStandardDeviationsMatchTheErrorSpread) {
+  const int kRuns = 12;
+  double rot = 0, trans = 0, intr = 0;
+  int n_rot = 0, n_trans = 0, n_intr = 0;
+  for (int seed = 100; seed < 100 + kRuns; ++seed) {
+    const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, seed);
+    const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+    ASSERT_TRUE(r.IsUsable()) << r.BriefReport();
+    const Eigen::AngleAxisd dr(r.cam_from_cam0[1].rotation * s.cam1_from_cam0.rotation.inverse());
+    const Eigen::Vector3d phi = dr.angle() * dr.axis();  // cam_from_cam0 = Exp(phi) * truth
+    const Eigen::Vector3d dt = r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation;
+    for (int k = 0; k < 3; ++k) {
+      rot += std::pow(phi[k] / r.rotation_std[1][k], 2), ++n_rot;
+      trans += std::pow(dt[k] / r.translation_std[1][k], 2), ++n_trans;
+    }
+    for (int c = 0; c < 2; ++c) {
+      for (int k = 0; k < 8; ++k) {
+        intr += std::pow((r.cameras[c].params[k] - s.cameras[c].params[k]) / r.stats[c].intrinsics_std[k], 2), ++n_intr;
+      }
+    }
+  }
+  const double rms_rot = std::sqrt(rot / n_rot), rms_trans = std::sqrt(trans / n_trans), rms_intr = std::sqrt(intr / n_intr);
+  std::cout << "RMS of error / reported std: rotation " << rms_rot << ", translation " << rms_trans << ", intrinsics "
+            << rms_intr << "\n";
+  EXPECT_NEAR(rms_rot, 1.0, 0.25);
+  EXPECT_NEAR(rms_trans, 1.0, 0.25);
+  EXPECT_NEAR(rms_intr, 1.0, 0.25);
+}
+
 TEST(CameraCalibration, RecoversRadtanStereoRig) {
   const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 150, 0.1, 1);
   CameraCalibrationOptions options;
