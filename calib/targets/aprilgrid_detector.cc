@@ -282,13 +282,18 @@ struct AprilGridDetector::Impl {
       const Eigen::Vector2d p = Apply(H, cx, cy);
       return BilinearSample(im, p.x(), p.y());
     };
+    // Every cell's centre, once: the border ring gives the black level and the data cells the bits.
+    constexpr int kCells = static_cast<int>(kTagCells);
+    std::array<std::array<double, kCells>, kCells> cell;
+    for (int y = 0; y < kCells; ++y)
+      for (int x = 0; x < kCells; ++x) cell[y][x] = sample(x + 0.5, y + 0.5);
     // Black: the two-cell border ring, cells 0, 1, 8, 9 (centres, away from the corners).
     std::vector<double> black, white;
     for (int i = 2; i <= 7; ++i) {
       const double m = i + 0.5;
-      for (double b : {0.5, 1.5, 8.5, 9.5}) {
-        black.push_back(sample(m, b));
-        black.push_back(sample(b, m));
+      for (int b : {0, 1, 8, 9}) {
+        black.push_back(cell[b][i]);
+        black.push_back(cell[i][b]);
       }
       // White: the gap, one and a half cells outside each side (the corner squares lie beyond
       // cells 0 and 10 along the sides, so stay within cells 2..7).
@@ -309,9 +314,6 @@ struct AprilGridDetector::Impl {
     // Data cells through AprilTag's decode sharpening, v + s (4 v - sum of the 4 neighbours) with
     // the detector's s: blur pulls a lone white cell among black ones (or the reverse) towards the
     // threshold once a cell is under about 2 px, and the Laplacian restores its contrast.
-    std::array<std::array<double, 10>, 10> cell;
-    for (int y = 0; y < 10; ++y)
-      for (int x = 0; x < 10; ++x) cell[y][x] = sample(x + 0.5, y + 0.5);
     const double s = td->decode_sharpening;
     const uint64_t code = family.get()->codes[id];
     const int nbits = static_cast<int>(family.get()->nbits);
