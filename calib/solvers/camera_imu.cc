@@ -866,9 +866,9 @@ void Solver<N>::Covariance() {
   // best pose, 6 per frame. The compressed form is exactly that; the exact form's chi^2 also
   // holds each frame's own residual sum at its best pose, which is subtracted, so both forms get
   // the same scale. The bias random-walk prior is not rescaled.
+  const Eigen::Map<const Eigen::VectorXd> r(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
   Eigen::VectorXd row_weight = Eigen::VectorXd::Ones(crs.num_rows);
   {
-    const Eigen::Map<const Eigen::VectorXd> r(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
     double chi_g = 0.0, chi_a = 0.0;
     for (int b = 0; b < num_imu_blocks_; ++b) {
       chi_g += r.segment<3>(6 * b).squaredNorm();
@@ -910,9 +910,7 @@ void Solver<N>::Covariance() {
     // extra solve: with g the gradient J^T r of the (weighted) cost in the IMU-matrix directions
     // at M = I, LM = g^T [S^-1]_MM g is chi^2 with 15 dof when the IMU is calibrated. The other
     // gradients vanish at the solution of the calibrated model, so this is the efficient score.
-    Eigen::VectorXd rw = Eigen::Map<const Eigen::VectorXd>(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
-    rw = rw.cwiseProduct(row_weight);
-    const Eigen::VectorXd g = (Jt * rw).tail(kMatrixParams);
+    const Eigen::VectorXd g = (Jt * r.cwiseProduct(row_weight)).tail(kMatrixParams);
     const Eigen::MatrixXd S_inv = Eigen::MatrixXd(0.5 * (S + S.transpose())).ldlt().solve(
         Eigen::MatrixXd::Identity(n_interest, n_interest));
     result_.imu_model_score = g.dot(S_inv.bottomRightCorner(kMatrixParams, kMatrixParams) * g);
