@@ -1,0 +1,74 @@
+// The Ceres manifolds of every solver: one for rotations, one for gravity. Their tangents are
+// stated, so a covariance read off a solve is in these units with no correction factor.
+//
+//   Rotation (quaternion block, Eigen storage x y z w):  q [+] d = Exp(d) * q
+//     d is a rotation vector (rad) in the frame the rotation maps into (a left perturbation):
+//     for b_R_a, d is in frame b. |d| is the angle turned. Minus: y [-] x = Log(y x^-1).
+//   Gravity (quaternion block world_R_gravity):  g_W = world_R_gravity * (0, 0, -|g|)
+//     q [+] (dx, dy) = q * Exp(dx, dy, 0): tilts the gravity axis by |d| rad, never spins it
+//     about itself (2 degrees of freedom); the magnitude |g| is held by the caller.
+#pragma once
+
+#include <ceres/autodiff_manifold.h>
+#include <ceres/manifold.h>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+#include "calib/core/so3.h"
+
+namespace eurocalib {
+
+struct LeftQuaternionPlus {
+  template <typename T>
+  bool Plus(const T* x, const T* delta, T* x_plus_delta) const {
+    const Eigen::Map<const Eigen::Quaternion<T>> q(x);
+    Eigen::Map<Eigen::Quaternion<T>> out(x_plus_delta);
+    out = so3::Exp<T>(so3::Vec3<T>(delta[0], delta[1], delta[2])) * q;
+    return true;
+  }
+  template <typename T>
+  bool Minus(const T* y, const T* x, T* y_minus_x) const {
+    const Eigen::Map<const Eigen::Quaternion<T>> qy(y), qx(x);
+    Eigen::Map<so3::Vec3<T>> out(y_minus_x);
+    out = so3::Log<T>(qy * qx.conjugate());
+    return true;
+  }
+};
+
+struct GravityPlus {
+  template <typename T>
+  bool Plus(const T* x, const T* delta, T* x_plus_delta) const {
+    const Eigen::Map<const Eigen::Quaternion<T>> q(x);
+    Eigen::Map<Eigen::Quaternion<T>> out(x_plus_delta);
+    out = q * so3::Exp<T>(so3::Vec3<T>(delta[0], delta[1], T(0)));
+    return true;
+  }
+  template <typename T>
+  bool Minus(const T* y, const T* x, T* y_minus_x) const {
+    const Eigen::Map<const Eigen::Quaternion<T>> qy(y), qx(x);
+    const so3::Vec3<T> d = so3::Log<T>(qx.conjugate() * qy);
+    y_minus_x[0] = d[0];
+    y_minus_x[1] = d[1];
+    return true;
+  }
+};
+
+// The caller owns the returned manifold, or hands it to a ceres::Problem that does.
+inline ceres::Manifold* NewRotationManifold() { return new ceres::AutoDiffManifold<LeftQuaternionPlus, 4, 3>(); }
+inline ceres::Manifold* NewGravityManifold() { return new ceres::AutoDiffManifold<GravityPlus, 4, 2>(); }
+
+// g_W from the gravity block (x y z w) and the fixed magnitude (m/s^2).
+template <typename T>
+so3::Vec3<T> GravityInWorld(const T* world_q_gravity, double magnitude) {
+  const Eigen::Map<const Eigen::Quaternion<T>> q(world_q_gravity);
+  return q * so3::Vec3<T>(T(0), T(0), T(-magnitude));
+}
+
+// The gravity block whose g_W points along `gravity_in_world` (any length > 0): the shortest
+// rotation taking -z to that direction.
+inline Eigen::Quaterniond GravityBlockFromDirection(const Eigen::Vector3d& gravity_in_world) {
+  return Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d(0, 0, -1), gravity_in_world.normalized());
+}
+
+}  // namespace eurocalib
