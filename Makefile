@@ -41,7 +41,12 @@ $(VENV)/.installed: python/pyproject.toml | $(VENV)/bin/python
 	$(VENV)/bin/python -m pip install -q --no-build-isolation --no-deps -e python
 	touch $@
 
-venv: $(VENV)/.installed
+# Pinned PyPI packages (python/requirements.txt); numpy and friends stay Debian's.
+$(VENV)/.requirements: python/requirements.txt | $(VENV)/bin/python
+	$(VENV)/bin/python -m pip install -q -r python/requirements.txt
+	touch $@
+
+venv: $(VENV)/.installed $(VENV)/.requirements
 
 test-cpp: setup
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
