@@ -9,6 +9,10 @@
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 
+#include "calib/core/constants.h"
+#include "calib/core/so3.h"
+#include "calib/core/statistics.h"
+
 namespace eurocalib::eval {
 namespace {
 
@@ -67,17 +71,6 @@ void ProjectionDiffOptions::Check() const {
                                 std::to_string(grid_width));
   }
   if (max_iterations < 1) throw std::invalid_argument("ProjectionDiffOptions.max_iterations must be >= 1");
-}
-
-double Percentile(std::vector<double> values, double p) {
-  values.erase(std::remove_if(values.begin(), values.end(), [](double v) { return !std::isfinite(v); }),
-               values.end());
-  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(values.begin(), values.end());
-  const double pos = std::clamp(p, 0.0, 100.0) / 100.0 * static_cast<double>(values.size() - 1);
-  const size_t lo = static_cast<size_t>(std::floor(pos));
-  const size_t hi = std::min(lo + 1, values.size() - 1);
-  return values[lo] + (pos - static_cast<double>(lo)) * (values[hi] - values[lo]);
 }
 
 ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraModel& b,
@@ -153,12 +146,12 @@ ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraMode
   }
   r.num_valid = static_cast<int>(valid.size());
   if (r.num_valid < 3) throw std::runtime_error("projection difference: fewer than 3 grid points project in both models");
-  r.median_px = Percentile(valid, 50.0);
-  r.p95_px = Percentile(valid, 95.0);
+  r.median_px = stats::Median(valid);
+  r.p95_px = stats::Percentile(valid, 95.0);
   r.max_px = *std::max_element(valid.begin(), valid.end());
   r.rms_px = std::sqrt(sum_sq / r.num_valid);
   r.b_from_a = b_from_a;
-  r.fitted_rotation_deg = Eigen::Quaterniond::Identity().angularDistance(b_from_a) * 180.0 / M_PI;
+  r.fitted_rotation_deg = so3::Angle(b_from_a) * kDegPerRad;
   return r;
 }
 

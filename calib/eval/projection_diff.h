@@ -37,7 +37,7 @@ struct ProjectionDiffResult {
   Eigen::Quaterniond b_from_a = Eigen::Quaterniond::Identity();  // fitted rotation (I if none)
   int num_valid = 0;
   int num_points = 0;
-  // Over the valid points; percentiles interpolate linearly (numpy's default).
+  // Over the valid points; percentiles interpolate linearly (numpy's default, calib/core/statistics.h).
   double median_px = 0.0;
   double p95_px = 0.0;
   double max_px = 0.0;
@@ -49,8 +49,5 @@ struct ProjectionDiffResult {
 // std::runtime_error when fewer than 3 grid points are valid.
 ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraModel& b,
                                           const ProjectionDiffOptions& options = {});
-
-// Linear-interpolation percentile (p in [0, 100]) of finite values; NaN when there are none.
-double Percentile(std::vector<double> values, double p);
 
 }  // namespace eurocalib::eval

@@ -99,13 +99,6 @@ TEST(ProjectionDiff, EquidistantModelWorks) {
   EXPECT_NEAR(r.max_px, 0.3, 1e-6);
 }
 
-TEST(ProjectionDiff, PercentileMatchesNumpyLinear) {
-  // numpy.percentile([1, 2, 3, 4, 10], [50, 95]) = [3, 8.8]
-  EXPECT_DOUBLE_EQ(Percentile({4, 1, 10, 3, 2}, 50), 3.0);
-  EXPECT_NEAR(Percentile({4, 1, 10, 3, 2}, 95), 8.8, 1e-12);
-  EXPECT_TRUE(std::isnan(Percentile({}, 50)));
-}
-
 TEST(ProjectionDiff, BadInputThrows) {
   CameraModel a = EurocCam0();
   ProjectionDiffOptions o;

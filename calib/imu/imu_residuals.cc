@@ -27,10 +27,3 @@ Eigen::Matrix<double, 15, 15> ImuStepSqrtInformation(const io::ImuNoise& noise, 
 }
 
 }  // namespace eurocalib::imu
-
-namespace eurocalib::imu {
-ceres::Manifold* NewLeftQuaternionManifold() {
-  return new ceres::AutoDiffManifold<LeftQuaternionPlus, 4, 3>();
-}
-ceres::Manifold* NewGravityManifold() { return new ceres::AutoDiffManifold<GravityPlus, 4, 2>(); }
-}  // namespace eurocalib::imu

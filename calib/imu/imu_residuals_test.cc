@@ -51,8 +51,8 @@ TEST(ImuStep, SqrtInformationWhitensTheStatedCovariance) {
 TEST(ImuStep, ResidualVanishesOnExactConstantRateMotion) {
   const double dt = 0.005, g = 9.81;
   const Vector3d w(0.3, -0.5, 0.8), a_w(0.4, -0.2, 0.1);
-  const Quaterniond r0 = ExpSo3<double>(Vector3d(0.1, 0.2, -0.3));
-  const Quaterniond r1 = r0 * ExpSo3<double>(Vector3d(w * dt));
+  const Quaterniond r0 = so3::Exp<double>(Vector3d(0.1, 0.2, -0.3));
+  const Quaterniond r1 = r0 * so3::Exp<double>(Vector3d(w * dt));
   const Vector3d p0(1, 2, 3), v0(0.5, -0.1, 0.2);
   const Vector3d g_w(0, 0, -g);
   const Vector3d bg(0.01, 0.02, -0.01), ba(0.1, -0.05, 0.02);
@@ -74,20 +74,6 @@ TEST(ImuStep, ResidualVanishesOnExactConstantRateMotion) {
   EXPECT_LT(r.segment<3>(3).norm(), 1e-9);   // m
   EXPECT_LT(r.segment<3>(6).norm(), 1e-6);   // m/s (midpoint rule: O(dt^3) per step)
   EXPECT_LT(r.tail<6>().norm(), 1e-15);
-}
-
-TEST(Manifolds, GravityPlusTiltsByTheTangentNormAndNeverSpins) {
-  const Quaterniond q = ExpSo3<double>(Vector3d(0.2, -0.4, 1.0));
-  const std::array<double, 4> x{q.x(), q.y(), q.z(), q.w()};
-  const double d[2] = {0.01, -0.02};
-  std::array<double, 4> y;
-  GravityPlus().Plus(x.data(), d, y.data());
-  const Vector3d g0 = GravityInWorld(x.data(), 9.81), g1 = GravityInWorld(y.data(), 9.81);
-  EXPECT_NEAR(std::acos(g0.normalized().dot(g1.normalized())), std::hypot(0.01, 0.02), 1e-9);
-  double back[2];
-  GravityPlus().Minus(y.data(), x.data(), back);
-  EXPECT_NEAR(back[0], d[0], 1e-12);
-  EXPECT_NEAR(back[1], d[1], 1e-12);
 }
 
 }  // namespace

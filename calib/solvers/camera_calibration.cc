@@ -16,6 +16,8 @@
 #include <Eigen/Dense>
 
 #include "calib/camera/reprojection_cost.h"
+#include "calib/core/so3.h"
+#include "calib/core/statistics.h"
 #include "calib/solvers/pose_init.h"
 
 namespace eurocalib {
@@ -124,13 +126,6 @@ Rigid3d FromPose6(const double* pose) {
   Eigen::Matrix3d R;
   ceres::AngleAxisToRotationMatrix(pose, ceres::ColumnMajorAdapter3x3(R.data()));
   return Rigid3d(Eigen::Quaterniond(R), Eigen::Vector3d(pose[3], pose[4], pose[5]));
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  const size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + mid, v.end());
-  return v[mid];
 }
 
 // Indices 0..n-1 thinned to at most k, evenly spread.
@@ -334,7 +329,7 @@ void Calibrator::InitCamera(int c) {
         auto pose = EstimatePlanarTargetPose(model, Uv(p.obs), Points(p.obs), loose);
         rms.push_back(pose ? pose->rms_px : 1e9);
       }
-      const double m = Median(rms);
+      const double m = stats::Median(rms);
       if (m < best) {
         best = m;
         fu = fv = f;
@@ -425,7 +420,7 @@ void Calibrator::InitExtrinsics(int c) {
   Eigen::Quaterniond q = candidates[sub[0]].rotation;
   for (int i : sub) {
     double sum = 0;
-    for (int j : sub) sum += candidates[i].rotation.angularDistance(candidates[j].rotation);
+    for (int j : sub) sum += so3::Angle(candidates[i].rotation, candidates[j].rotation);
     if (sum < best) {
       best = sum;
       q = candidates[i].rotation;
@@ -435,7 +430,7 @@ void Calibrator::InitExtrinsics(int c) {
   for (int k = 0; k < 3; ++k) {
     std::vector<double> v;
     for (int i : sub) v.push_back(candidates[i].translation[k]);
-    t[k] = Median(v);
+    t[k] = stats::Median(v);
   }
   cam_[c].q = {q.x(), q.y(), q.z(), q.w()};
   cam_[c].t = {t.x(), t.y(), t.z()};
@@ -531,7 +526,7 @@ void Calibrator::OutlierPass() {
     }
     if (norms.empty()) continue;
     // |r| of a 2-D Gaussian residual is Rayleigh: median = sigma * sqrt(2 ln 2).
-    const double sigma = Median(norms) / std::sqrt(2.0 * std::log(2.0));
+    const double sigma = stats::Median(norms) / std::sqrt(2.0 * std::log(2.0));
     const double threshold = std::max(opt_.outlier_sigmas * sigma, opt_.outlier_min_px);
     for (int f = 0; f < F_; ++f) {
       if (!r_.frame_used[f] || !pairs_[c][f].used) continue;

@@ -19,6 +19,10 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 
+#include "calib/core/constants.h"
+#include "calib/core/kabsch.h"
+#include "calib/core/so3.h"
+#include "calib/core/statistics.h"
 #include "calib/imu/imu_noise.h"
 #include "calib/spline/bspline.h"
 
@@ -41,8 +45,9 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 using spline::KnotGrid;
-using spline::Quat;
-using spline::Vec3;
+using so3::Quat;
+using so3::Vec3;
+using stats::Median;
 
 constexpr int kBiasOrder = 4;
 // Extra pose knots each side of a frame's initial segment, so that the time offset can move the
@@ -50,12 +55,6 @@ constexpr int kBiasOrder = 4;
 // solves around the current offset).
 constexpr int kSegmentMargin = 1;
 constexpr int kStride = 25;
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
 
 // ---------------------------------------------------------------------------------------------
 // Gyroscope integral for interval averages: G(t) = int_{t_0}^{t} w dt (trapezoid, linear
@@ -210,7 +209,7 @@ struct FramePoseFunctor : FrameGeometry<N> {
     Vec3<T> t;
     if (!this->CamFromWorld(p, &q, &t)) return false;
     Eigen::Matrix<T, 6, 1> e;
-    e.template head<3>() = spline::LogSO3<T>(q * q_hat.conjugate().cast<T>());
+    e.template head<3>() = so3::Log<T>(q * q_hat.conjugate().cast<T>());
     e.template tail<3>() = t - t_hat.cast<T>();
     Eigen::Map<Eigen::Matrix<T, 6, 1>> out(r);
     out = Lt.cast<T>() * e;
@@ -244,7 +243,7 @@ struct PnpResidual {
   const FrameObs& f;
   template <typename T>
   bool Eval(const T* d, T* r) const {
-    const Quat<T> q = spline::ExpSO3<T>(Vec3<T>(d[0], d[1], d[2])) * f.cam_from_target.rotation.cast<T>();
+    const Quat<T> q = so3::Exp<T>(Vec3<T>(d[0], d[1], d[2])) * f.cam_from_target.rotation.cast<T>();
     const Vec3<T> t = f.cam_from_target.translation.cast<T>() + Vec3<T>(d[3], d[4], d[5]);
     T intr[kNumCameraParams];
     for (int i = 0; i < kNumCameraParams; ++i) intr[i] = T(model.params[i]);
@@ -280,7 +279,7 @@ bool RefineFramePose(const CameraModel& model, FrameObs* f) {
     const Eigen::Matrix<double, 6, 1> step = -f->JtJ.ldlt().solve(J.transpose() * res);
     if (!step.allFinite()) return false;
     if (step.norm() < 1e-12) return true;
-    f->cam_from_target = Rigid3d(spline::ExpSO3<double>(Eigen::Vector3d(step.head<3>())) * f->cam_from_target.rotation,
+    f->cam_from_target = Rigid3d(so3::Exp<double>(Eigen::Vector3d(step.head<3>())) * f->cam_from_target.rotation,
                                  f->cam_from_target.translation + step.tail<3>());
   }
   return true;
@@ -308,17 +307,7 @@ std::optional<Rigid3d> PnP(const CameraModel& model, const std::vector<Eigen::Ve
   }
   const Eigen::Vector3d rv(rvec.at<double>(0), rvec.at<double>(1), rvec.at<double>(2));
   const Eigen::Vector3d tv(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
-  return Rigid3d(spline::ExpSO3<double>(rv), tv);
-}
-
-Eigen::Matrix3d Kabsch(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
-  // R minimising sum |b - R a|^2.
-  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
-  for (size_t i = 0; i < a.size(); ++i) h += a[i] * b[i].transpose();
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
-  d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
-  return svd.matrixV() * d * svd.matrixU().transpose();
+  return Rigid3d(so3::Exp<double>(rv), tv);
 }
 
 Eigen::Quaterniond QuatFromXyzw(const double* q) { return Eigen::Quaterniond(q[3], q[0], q[1], q[2]); }
@@ -446,17 +435,17 @@ void Solver<N>::LoadFrames() {
       cs.frames.push_back(std::move(f));
     }
     // Outlier corners: beyond outlier_threshold_sigma of the camera's robust pixel sigma
-    // (1.4826 MAD of the residual components), then refine those frames again.
+    // (ZeroMadSigma of the residual components), then refine those frames again.
     std::vector<double> comps;
     for (const auto& f : cs.frames) {
       for (size_t k = 0; k < f.points.size(); ++k) {
         Eigen::Vector2d pred;
         cam.model.Project(f.cam_from_target * f.points[k], &pred);
-        comps.push_back(std::abs(pred.x() - f.uv[k].x()));
-        comps.push_back(std::abs(pred.y() - f.uv[k].y()));
+        comps.push_back(pred.x() - f.uv[k].x());
+        comps.push_back(pred.y() - f.uv[k].y());
       }
     }
-    const double robust_sigma = std::max(1.4826 * Median(comps), 1e-3);
+    const double robust_sigma = std::max(stats::ZeroMadSigma(comps), 1e-3);
     const double limit = opt_.outlier_threshold_sigma * robust_sigma;
     std::vector<FrameObs> kept;
     double sum_sq = 0.0;
@@ -508,7 +497,7 @@ void Solver<N>::InitialiseTimeAndRotation() {
       const double d = cs.frames[i].t_cam - cs.frames[i - 1].t_cam;
       if (d > 1.5 * period) continue;  // a gap: the rate over it is not a rate at one time
       // Camera-frame rate: Log(R_CT_i R_CT_{i+1}^T) / dt
-      const Eigen::Vector3d w = spline::LogSO3<double>(cs.frames[i - 1].cam_from_target.rotation *
+      const Eigen::Vector3d w = so3::Log<double>(cs.frames[i - 1].cam_from_target.rotation *
                                                        cs.frames[i].cam_from_target.rotation.conjugate()) / d;
       mid.push_back(0.5 * (cs.frames[i].t_cam + cs.frames[i - 1].t_cam));
       dt.push_back(d);
@@ -535,7 +524,7 @@ void Solver<N>::InitialiseTimeAndRotation() {
     for (int it = 0; it < 5; ++it) {
       std::vector<Eigen::Vector3d> bb(b.size());
       for (size_t k = 0; k < b.size(); ++k) bb[k] = b[k] - bias;
-      R = Kabsch(a, bb);
+      R = FitRotation(a, bb);
       bias.setZero();
       for (size_t k = 0; k < b.size(); ++k) bias += b[k] - R * a[k];
       bias /= static_cast<double>(b.size());
@@ -940,7 +929,7 @@ void Solver<N>::Covariance() {
     offset[p] = o;
     o += problem.ParameterBlockTangentSize(p);
   }
-  const double rad2deg = 180.0 / M_PI;
+  const double rad2deg = kDegPerRad;
   for (size_t c = 0; c < cams_.size(); ++c) {
     auto& cr = result_.cameras[c];
     const int oq = offset[QBlock(c)], ot = offset[TBlock(c)];
@@ -951,7 +940,7 @@ void Solver<N>::Covariance() {
     Eigen::Matrix<double, 6, 6> Jm = Eigen::Matrix<double, 6, 6>::Identity();
     const Eigen::Vector3d lever = QuatFromXyzw(QBlock(c)) * RefFromCam(c).translation;
     Jm.block<3, 3>(0, 0) *= 2.0;
-    Jm.block<3, 3>(3, 0) = -2.0 * spline::Hat<double>(lever);
+    Jm.block<3, 3>(3, 0) = -2.0 * so3::Hat<double>(lever);
     Eigen::Matrix<double, 6, 6> C;
     C.block<3, 3>(0, 0) = cov.block(oq, oq, 3, 3);
     C.block<3, 3>(0, 3) = cov.block(oq, ot, 3, 3);

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include "calib/core/so3.h"
 #include "calib/io/target_yaml.h"
 #include "calib/spline/bspline.h"
 
@@ -47,7 +48,7 @@ Truth MakeTruth(double duration, double offset, std::mt19937* rng) {
   for (double s = -0.6; s < duration + 1.0; s += dt) {
     const Eigen::Vector3d r(0.35 * std::sin(2 * M_PI * 0.37 * s + ph[0]), 0.35 * std::sin(2 * M_PI * 0.51 * s + ph[1]),
                             0.30 * std::sin(2 * M_PI * 0.29 * s + ph[2]));
-    qk.push_back(spline::ExpSO3<double>(r) * q_wb0);
+    qk.push_back(so3::Exp<double>(r) * q_wb0);
     pk.emplace_back(0.33 + 0.15 * std::sin(2 * M_PI * 0.43 * s + ph[3]), 0.33 + 0.15 * std::sin(2 * M_PI * 0.61 * s + ph[4]),
                     1.0 + 0.15 * std::sin(2 * M_PI * 0.23 * s + ph[5]));
   }
@@ -291,7 +292,7 @@ TEST(CameraImu, FlagsMissingRotationExcitation) {
   const Eigen::Quaterniond q0 = truth.rot.knots().front();
   const Eigen::Vector3d axis_w = q0 * Eigen::Vector3d::UnitZ();  // body z seen in the world
   for (size_t k = 0; k < truth.rot.knots().size(); ++k) {
-    qk.push_back(spline::ExpSO3<double>(Eigen::Vector3d(0.3 * std::sin(0.2 * k) * axis_w)) * q0);
+    qk.push_back(so3::Exp<double>(Eigen::Vector3d(0.3 * std::sin(0.2 * k) * axis_w)) * q0);
   }
   truth.rot = spline::So3Spline<6>(truth.rot.grid().t0, truth.rot.grid().dt, qk);
   const CameraImuInput in = Simulate(truth, 6.0, &rng);

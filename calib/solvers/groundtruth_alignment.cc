@@ -11,6 +11,8 @@
 #include <ceres/ceres.h>
 #include <Eigen/SVD>
 
+#include "calib/core/manifolds.h"
+#include "calib/core/so3.h"
 #include "calib/imu/imu_noise.h"
 #include "calib/imu/imu_residuals.h"
 
@@ -19,8 +21,6 @@ namespace {
 
 using Eigen::Quaterniond;
 using Eigen::Vector3d;
-using imu::ExpSo3;
-using imu::LogSo3;
 
 constexpr double kRadToDeg = 180.0 / M_PI;
 
@@ -246,7 +246,7 @@ Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& t
     for (size_t i = 0; i + 1 < tr.t.size(); ++i) {
       const double dt = tr.t[i + 1] - tr.t[i];
       tm.push_back(0.5 * (tr.t[i] + tr.t[i + 1]));
-      wm.push_back(LogSo3<double>(tr.q[i].conjugate() * tr.q[i + 1]) / dt);
+      wm.push_back(so3::Log<double>(tr.q[i].conjugate() * tr.q[i + 1]) / dt);
       gap.push_back(tr.gap_after[i]);
     }
     size_t k = 0;
@@ -433,15 +433,15 @@ class TrackerPoseResidual {
                   const T* oa, const T* ob, T* r) const {
     const T tau = T(dt0_) + T(wa_) * oa[0] + T(wb_) * ob[0];
     Eigen::Quaternion<T> r_rb;
-    imu::Vec3<T> p_rb;
-    imu::PropagatePose(q_k, s_k, imu::GravityInWorld(q_wg, g_), gyro_, accel_, tau, &r_rb, &p_rb);
+    so3::Vec3<T> p_rb;
+    imu::PropagatePose(q_k, s_k, GravityInWorld(q_wg, g_), gyro_, accel_, tau, &r_rb, &p_rb);
     const Eigen::Map<const Eigen::Quaternion<T>> r_bs(q_bs);
-    const Eigen::Map<const imu::Vec3<T>> t(t_bs);
-    const imu::Vec3<T> p = p_rb + r_rb * t;
+    const Eigen::Map<const so3::Vec3<T>> t(t_bs);
+    const so3::Vec3<T> p = p_rb + r_rb * t;
     const Eigen::Quaternion<T> r_rs = r_rb * r_bs;
-    Eigen::Map<imu::Vec3<T>> rp(r), rr(r + 3);
+    Eigen::Map<so3::Vec3<T>> rp(r), rr(r + 3);
     rp = (p - p_.cast<T>()) * T(inv_sp_);
-    rr = LogSo3<T>(q_.cast<T>().conjugate() * r_rs) * T(inv_sr_);
+    rr = so3::Log<T>(q_.cast<T>().conjugate() * r_rs) * T(inv_sr_);
     return true;
   }
 
@@ -463,10 +463,10 @@ class TrackerPositionResidual {
                   const T* ob, T* r) const {
     const T tau = T(dt0_) + T(wa_) * oa[0] + T(wb_) * ob[0];
     Eigen::Quaternion<T> r_rb;
-    imu::Vec3<T> p_rb;
-    imu::PropagatePose(q_k, s_k, imu::GravityInWorld(q_wg, g_), gyro_, accel_, tau, &r_rb, &p_rb);
-    const Eigen::Map<const imu::Vec3<T>> t(t_bs);
-    Eigen::Map<imu::Vec3<T>> rp(r);
+    so3::Vec3<T> p_rb;
+    imu::PropagatePose(q_k, s_k, GravityInWorld(q_wg, g_), gyro_, accel_, tau, &r_rb, &p_rb);
+    const Eigen::Map<const so3::Vec3<T>> t(t_bs);
+    Eigen::Map<so3::Vec3<T>> rp(r);
     rp = (p_rb + r_rb * t - p_.cast<T>()) * T(inv_sp_);
     return true;
   }
@@ -676,7 +676,7 @@ GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& no
       rint[0] = Quaterniond::Identity();
       for (int k = 1; k < w1 - w0; ++k) {
         const int i = k0 + w0 + k - 1;
-        rint[k] = rint[k - 1] * ExpSo3<double>(Vector3d(0.5 * (gyro(i) + gyro(i + 1)) * (imu_t[i + 1] - imu_t[i])));
+        rint[k] = rint[k - 1] * so3::Exp<double>(Vector3d(0.5 * (gyro(i) + gyro(i + 1)) * (imu_t[i + 1] - imu_t[i])));
       }
       std::vector<Vector3d> fa, ar;
       for (int k = 0; k < w1 - w0; ++k) {
@@ -771,7 +771,7 @@ GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& no
       problem->AddParameterBlock(qs[k].data(), 4, quat_manifold);
       problem->AddParameterBlock(ss[k].data(), 12);
     }
-    problem->AddParameterBlock(q_wg.data(), 4, imu::NewGravityManifold());
+    problem->AddParameterBlock(q_wg.data(), 4, NewGravityManifold());
     for (int k = 0; k + 1 < ns; ++k) {
       const int i = k0 + k;
       imu_blocks.push_back(problem->AddResidualBlock(
@@ -779,7 +779,7 @@ GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& no
                                        opt.gravity_magnitude, sqrt_info[k]),
           nullptr, qs[k].data(), ss[k].data(), qs[k + 1].data(), ss[k + 1].data(), q_wg.data()));
     }
-    if (pose) problem->AddParameterBlock(q_bs_block.data(), 4, imu::NewLeftQuaternionManifold());
+    if (pose) problem->AddParameterBlock(q_bs_block.data(), 4, NewRotationManifold());
     problem->AddParameterBlock(t_bs_block.data(), 3);
     for (double& o : offset) problem->AddParameterBlock(&o, 1);
     problem->AddParameterBlock(&zero_block, 1);

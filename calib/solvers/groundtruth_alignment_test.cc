@@ -4,7 +4,7 @@
 
 #include <gtest/gtest.h>
 
-#include "calib/imu/imu_residuals.h"
+#include "calib/core/so3.h"
 
 namespace eurocalib::solvers {
 namespace {
@@ -20,11 +20,11 @@ struct Motion {
   }
   Quaterniond Rotation(double t) const {  // R_RB
     const Vector3d phi(0.5 * std::sin(0.9 * t), 0.4 * std::sin(1.3 * t + 1.0), 1.2 * std::sin(0.35 * t) + 0.3 * std::sin(2.1 * t));
-    return imu::ExpSo3<double>(phi);
+    return so3::Exp<double>(phi);
   }
   Vector3d AngularRateBody(double t) const {
     const double e = 1e-5;
-    return imu::LogSo3<double>(Rotation(t - e).conjugate() * Rotation(t + e)) / (2 * e);
+    return so3::Log<double>(Rotation(t - e).conjugate() * Rotation(t + e)) / (2 * e);
   }
   Vector3d Acceleration(double t) const {
     const double e = 1e-4;
@@ -80,7 +80,7 @@ void Simulate(const Truth& truth, double duration, bool pose, ImuSamples* imu, T
     const Rigid3d r_rb(mo.Rotation(tb), mo.Position(tb));
     Rigid3d r_rs = r_rb * truth.body_from_sensor;
     Vector3d dn(n01(rng), n01(rng), n01(rng));
-    Quaterniond q = r_rs.rotation * imu::ExpSo3<double>(Vector3d(sr * dn));
+    Quaterniond q = r_rs.rotation * so3::Exp<double>(Vector3d(sr * dn));
     if (j == 500) q = q * Quaterniond(Eigen::AngleAxisd(M_PI, Vector3d::UnitX()));  // flip
     const Vector3d p = r_rs.translation + sp * Vector3d(n01(rng), n01(rng), n01(rng));
     tr->t_ns.push_back(1'400'000'000'000'000'000LL + static_cast<TimestampNs>(std::llround(ts * 1e9)));
@@ -118,7 +118,7 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
     EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_cov(3 + c, 3 + c))) << "axis " << c;
   }
   // Rotation error in the covariance's tangent (left, body frame).
-  const Vector3d drot = imu::LogSo3<double>(r.body_from_sensor.rotation * truth.body_from_sensor.rotation.conjugate());
+  const Vector3d drot = so3::Log<double>(r.body_from_sensor.rotation * truth.body_from_sensor.rotation.conjugate());
   for (int c = 0; c < 3; ++c) EXPECT_LT(std::abs(drot[c]), 3 * std::sqrt(r.body_from_sensor_cov(c, c))) << "axis " << c;
   // Offset along the sequence, and its drift.
   for (double ts : {2.0, 10.0, 18.0}) {

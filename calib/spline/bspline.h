@@ -26,7 +26,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include "calib/spline/lie.h"
+#include "calib/core/so3.h"
 
 namespace eurocalib::spline {
 
@@ -141,26 +141,26 @@ struct So3Segment {
     return m;
   }
   template <typename T>
-  static void Evaluate(const T* const* knots, const T& u, double inv_dt, Quat<T>* rotation,
-                       Vec3<T>* omega_body, Vec3<T>* alpha_body) {
+  static void Evaluate(const T* const* knots, const T& u, double inv_dt, so3::Quat<T>* rotation,
+                       so3::Vec3<T>* omega_body, so3::Vec3<T>* alpha_body) {
     const Eigen::Matrix<T, N, N> mc = Mc().template cast<T>();
     const Eigen::Matrix<T, N, 1> l = mc * PowerBasis<N>(u, 0, inv_dt);
     Eigen::Matrix<T, N, 1> l1, l2;
     if (omega_body || alpha_body) l1 = mc * PowerBasis<N>(u, 1, inv_dt);
     if (alpha_body) l2 = mc * PowerBasis<N>(u, 2, inv_dt);
 
-    Quat<T> r = Eigen::Map<const Quat<T>>(knots[0]);
-    Vec3<T> w = Vec3<T>::Zero();
-    Vec3<T> a = Vec3<T>::Zero();
+    so3::Quat<T> r = Eigen::Map<const so3::Quat<T>>(knots[0]);
+    so3::Vec3<T> w = so3::Vec3<T>::Zero();
+    so3::Vec3<T> a = so3::Vec3<T>::Zero();
     for (int j = 1; j < N; ++j) {
-      const Quat<T> q_prev = Eigen::Map<const Quat<T>>(knots[j - 1]);
-      const Quat<T> q_next = Eigen::Map<const Quat<T>>(knots[j]);
-      const Vec3<T> d = LogSO3<T>(q_prev.conjugate() * q_next);
-      const Quat<T> aj = ExpSO3<T>((l[j] * d).eval());
+      const so3::Quat<T> q_prev = Eigen::Map<const so3::Quat<T>>(knots[j - 1]);
+      const so3::Quat<T> q_next = Eigen::Map<const so3::Quat<T>>(knots[j]);
+      const so3::Vec3<T> d = so3::Log<T>(q_prev.conjugate() * q_next);
+      const so3::Quat<T> aj = so3::Exp<T>((l[j] * d).eval());
       r = r * aj;
       if (omega_body || alpha_body) {
-        const Quat<T> aj_inv = aj.conjugate();
-        const Vec3<T> dw = l1[j] * d;
+        const so3::Quat<T> aj_inv = aj.conjugate();
+        const so3::Vec3<T> dw = l1[j] * d;
         w = aj_inv * w + dw;
         if (alpha_body) a = aj_inv * a + l2[j] * d + w.cross(dw);
       }

@@ -13,45 +13,9 @@ std::vector<Eigen::Quaterniond> RandomRotations(int n, double step_rad, std::mt1
   std::vector<Eigen::Quaterniond> q(n);
   q[0] = Eigen::Quaterniond::UnitRandom();
   for (int i = 1; i < n; ++i) {
-    q[i] = q[i - 1] * ExpSO3<double>(Eigen::Vector3d(g(*rng), g(*rng), g(*rng)));
+    q[i] = q[i - 1] * so3::Exp<double>(Eigen::Vector3d(g(*rng), g(*rng), g(*rng)));
   }
   return q;
-}
-
-TEST(Lie, ExpLogRoundTripIncludingSmallAngles) {
-  std::mt19937 rng(1);
-  std::normal_distribution<double> g(0.0, 1.0);
-  for (double scale : {1e-9, 1e-5, 1e-3, 0.1, 1.0, 3.0}) {
-    for (int k = 0; k < 50; ++k) {
-      Eigen::Vector3d w(g(rng), g(rng), g(rng));
-      w = w.normalized() * std::min(scale * w.norm(), 3.1);  // angles below pi
-      const Eigen::Quaterniond q = ExpSO3<double>(w);
-      EXPECT_NEAR(q.norm(), 1.0, 1e-14);
-      EXPECT_LT((LogSO3<double>(q) - w).norm(), 1e-12 * std::max(1.0, w.norm())) << "scale " << scale;
-      const Eigen::AngleAxisd aa(q);
-      EXPECT_NEAR(aa.angle(), w.norm(), 1e-12);
-      // -q is the same rotation.
-      const Eigen::Quaterniond mq(-q.w(), -q.x(), -q.y(), -q.z());
-      EXPECT_LT((LogSO3<double>(mq) - w).norm(), 1e-12 * std::max(1.0, w.norm()));
-    }
-  }
-}
-
-TEST(Lie, JetDerivativesFiniteAndCorrectAtIdentity) {
-  using J = ceres::Jet<double, 3>;
-  Vec3<J> w(J(0.0, 0), J(0.0, 1), J(0.0, 2));
-  const Quat<J> q = ExpSO3<J>(w);
-  // d Exp/dw at 0 = [0.5 I; 0] for the vector part.
-  EXPECT_NEAR(q.x().v[0], 0.5, 1e-15);
-  EXPECT_NEAR(q.y().v[1], 0.5, 1e-15);
-  EXPECT_NEAR(q.w().v[0], 0.0, 1e-15);
-  const Vec3<J> back = LogSO3<J>(q);
-  for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) {
-      EXPECT_TRUE(std::isfinite(back[i].v[j]));
-      EXPECT_NEAR(back[i].v[j], i == j ? 1.0 : 0.0, 1e-14);
-    }
-  }
 }
 
 TEST(Basis, PartitionOfUnityAndCubicValues) {
@@ -126,7 +90,7 @@ void CheckSo3Derivatives() {
     s.Evaluate(t, &q, &w, &a);
     // w = Log(R(t-h)^T R(t+h)) / 2h, in the body frame.
     const Eigen::Vector3d w_num =
-        LogSO3<double>(s.Rotation(t - h).conjugate() * s.Rotation(t + h)) / (2 * h);
+        so3::Log<double>(s.Rotation(t - h).conjugate() * s.Rotation(t + h)) / (2 * h);
     EXPECT_LT((w - w_num).norm(), 1e-6 * std::max(1.0, w.norm())) << "N=" << N << " t=" << t;
     const Eigen::Vector3d a_num = (s.AngularVelocityBody(t + h) - s.AngularVelocityBody(t - h)) / (2 * h);
     EXPECT_LT((a - a_num).norm(), 1e-4 * std::max(1.0, a.norm())) << "N=" << N << " t=" << t;
@@ -144,7 +108,7 @@ TEST(So3Spline, ConstantRateKnotsGiveConstantRate) {
   const Eigen::Vector3d w(0.3, -1.2, 0.7);
   const double dt = 0.05;
   std::vector<Eigen::Quaterniond> k;
-  for (int i = 0; i < 10; ++i) k.push_back(ExpSO3<double>(Eigen::Vector3d(i * dt * w)));
+  for (int i = 0; i < 10; ++i) k.push_back(so3::Exp<double>(Eigen::Vector3d(i * dt * w)));
   const So3Spline<4> s(0.0, dt, k);
   for (double t = 0.0; t < s.MaxTime(); t += 0.013) {
     Eigen::Vector3d wt, at;
@@ -168,7 +132,7 @@ TEST(So3Spline, JetTimeDerivativeEqualsAngularVelocity) {
   ASSERT_TRUE(grid.Locate(t, 4, &i, &u));
   const J* p[4];
   for (int j = 0; j < 4; ++j) p[j] = kj[i + j].coeffs().data();
-  Quat<J> q;
+  so3::Quat<J> q;
   So3Segment<4>::Evaluate<J>(p, u, 1.0 / grid.dt, &q, nullptr, nullptr);
   const So3Spline<4> s(0.0, 0.1, knots);
   Eigen::Quaterniond qd;
