@@ -8,7 +8,8 @@
 // Parameter blocks:
 //   intrinsics         [8]  fu fv cu cv d0 d1 d2 d3 (the CameraModel layout)
 //   cam0_from_target   [6]  angle-axis (rad) then translation (m); a target pose per frame
-//   cam_from_cam0_q    [4]  unit quaternion, Eigen storage x y z w (ceres::EigenQuaternionManifold)
+//   cam_from_cam0_q    [4]  unit quaternion, Eigen storage x y z w (NewRotationManifold,
+//                            calib/core/manifolds.h)
 //   cam_from_cam0_t    [3]  m
 // The rotations are Jet-safe (ceres/rotation.h, Eigen quaternion maps), so autodiff applies.
 #pragma once

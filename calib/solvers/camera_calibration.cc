@@ -16,6 +16,7 @@
 #include <Eigen/Dense>
 
 #include "calib/camera/reprojection_cost.h"
+#include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
 #include "calib/solvers/pose_init.h"
@@ -465,7 +466,7 @@ bool Calibrator::SolveJoint(double loss_scale) {
   for (int c = 0; c < C_; ++c) {
     if (problem.HasParameterBlock(cam_[c].k.data())) ordering->AddElementToGroup(cam_[c].k.data(), 1);
     if (c > 0 && problem.HasParameterBlock(cam_[c].q.data())) {
-      problem.SetManifold(cam_[c].q.data(), new ceres::EigenQuaternionManifold);
+      problem.SetManifold(cam_[c].q.data(), NewRotationManifold());
       ordering->AddElementToGroup(cam_[c].q.data(), 1);
       ordering->AddElementToGroup(cam_[c].t.data(), 1);
     }
@@ -552,8 +553,8 @@ void Calibrator::Covariance() {
   long long num_res = 0;
   int num_frames = 0;
   std::vector<Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> q_plus(C_);
-  ceres::EigenQuaternionManifold manifold;
-  for (int c = 1; c < C_; ++c) manifold.PlusJacobian(cam_[c].q.data(), q_plus[c].data());
+  const std::unique_ptr<ceres::Manifold> manifold(NewRotationManifold());
+  for (int c = 1; c < C_; ++c) manifold->PlusJacobian(cam_[c].q.data(), q_plus[c].data());
 
   for (int f = 0; f < F_; ++f) {
     if (!r_.frame_used[f]) continue;
@@ -585,9 +586,8 @@ void Calibrator::Covariance() {
         Eigen::Matrix<double, 2, Eigen::Dynamic> Jg = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, G);
         Jg.middleCols<8>(kNumCameraParams * c) = Jk;
         if (c > 0) {
-          // EigenQuaternionManifold's tangent d rotates by Exp(2 d) (q_delta = [cos|d|, sin|d| d/|d|]):
-          // the covariance is stated for the rotation vector phi = 2 d, so dr/dphi = dr/dd / 2.
-          Jg.middleCols<3>(ext_index(c)) = 0.5 * Jq * q_plus[c];
+          // The solve's tangent is the left rotation vector of cam_from_cam0 (R = Exp(phi) R^).
+          Jg.middleCols<3>(ext_index(c)) = Jq * q_plus[c];
           Jg.middleCols<3>(ext_index(c) + 3) = Jt;
         }
         // Only the touched columns are non-zero; update just those blocks.

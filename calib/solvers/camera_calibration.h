@@ -22,9 +22,9 @@
 //     the covariance below is that of the least-squares estimate.
 //  5. Covariance of the intrinsics and extrinsics: sigma^2 (J^T J)^-1 with the target poses
 //     eliminated by the Schur complement (S = U - sum_f W_f V_f^-1 W_f^T), sigma^2 the residual
-//     variance SSR / (2N - P). Extrinsic rotations are solved on ceres::EigenQuaternionManifold,
-//     whose tangent d rotates by Exp(2 d); the covariance is stated for the rotation vector
-//     phi = 2 d applied on the left (R = Exp(phi) R0): rad, in camera c.
+//     variance SSR / (2N - P). Extrinsic rotations are solved on the left-perturbation manifold
+//     (calib/core/manifolds.h, R = Exp(phi) R^), so the covariance is that of the rotation vector
+//     phi: rad, in camera c.
 //  6. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
 //     diagonal) or too large a relative focal-length uncertainty are listed in `problems`.
 //

@@ -13,7 +13,6 @@
 #include <ceres/ceres.h>
 #include <ceres/dynamic_autodiff_cost_function.h>
 #include <ceres/manifold.h>
-#include <ceres/sphere_manifold.h>
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
 #include <opencv2/calib3d.hpp>
@@ -21,6 +20,7 @@
 
 #include "calib/core/constants.h"
 #include "calib/core/kabsch.h"
+#include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
 #include "calib/imu/imu_noise.h"
@@ -92,7 +92,7 @@ class GyroIntegral {
 // (Eigen quaternion x y z w) followed by n position blocks (m).
 
 // IMU sample at body time t (fixed segment: IMU stamps are the time reference).
-//   blocks: N rot, N pos, 4 gyro-bias knots, 4 accel-bias knots, gravity unit (3),
+//   blocks: N rot, N pos, 4 gyro-bias knots, 4 accel-bias knots, world_R_gravity (4),
 //           [M_g (9, row-major), M_a (6: upper triangle row-major)]
 template <int N>
 struct ImuFunctor {
@@ -110,8 +110,8 @@ struct ImuFunctor {
     const Vec3<T> bg = spline::RdSegment<kBiasOrder, 3>::template Evaluate<T>(p + 2 * N, T(ub), inv_dtb, 0);
     const Vec3<T> ba =
         spline::RdSegment<kBiasOrder, 3>::template Evaluate<T>(p + 2 * N + kBiasOrder, T(ub), inv_dtb, 0);
-    const Eigen::Map<const Vec3<T>> g_unit(p[2 * N + 2 * kBiasOrder]);
-    Vec3<T> f_b = q_wb.conjugate() * (acc_w - T(g_mag) * g_unit);
+    const Vec3<T> g_w = GravityInWorld(p[2 * N + 2 * kBiasOrder], g_mag);
+    Vec3<T> f_b = q_wb.conjugate() * (acc_w - g_w);
     if (with_intrinsics) {
       const T* mg = p[2 * N + 2 * kBiasOrder + 1];
       const T* ma = p[2 * N + 2 * kBiasOrder + 2];
@@ -391,7 +391,7 @@ class Solver {
   std::vector<std::array<double, 3>> pos_;
   std::vector<std::array<double, 3>> bg_, ba_;
   Eigen::Vector3d gyro_bias_init_ = Eigen::Vector3d::Zero();
-  double gravity_[3] = {0, 0, -1};  // unit direction of g in the target frame
+  double gravity_[4] = {0, 0, 0, 1};  // target_R_gravity (x y z w): g_W = R (0, 0, -|g|)
   double mg_[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   double ma_[6] = {1, 0, 0, 1, 0, 1};
   int imu_first_ = 0, imu_last_ = -1;  // IMU samples inside the spline
@@ -630,8 +630,8 @@ void Solver<N>::InitialiseSpline() {
     return k;
   }());
   for (int i = imu_first_; i <= imu_last_; ++i) sum += rs.Rotation(imu_t_[i]) * in_.accel.row(i).transpose();
-  const Eigen::Vector3d g = -sum.normalized();
-  for (int i = 0; i < 3; ++i) gravity_[i] = g[i];
+  const Eigen::Quaterniond g = GravityBlockFromDirection(-sum);
+  gravity_[0] = g.x(), gravity_[1] = g.y(), gravity_[2] = g.z(), gravity_[3] = g.w();
 }
 
 template <int N>
@@ -664,8 +664,10 @@ template <int N>
 void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, std::vector<double*>* nuisance,
                              std::vector<double*>* interest) {
   const bool intrinsics = opt_.imu_model == ImuModel::kScaleMisalignment || score_imu_matrices_;
+  // One manifold object per kind, shared by the blocks (the problem deletes it once).
+  ceres::Manifold* rotation = NewRotationManifold();
   for (auto& r : rot_) {
-    problem->AddParameterBlock(r.data(), 4, new ceres::EigenQuaternionManifold);
+    problem->AddParameterBlock(r.data(), 4, rotation);
     if (nuisance) nuisance->push_back(r.data());
   }
   for (auto& p : pos_) {
@@ -678,10 +680,10 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
       if (nuisance) nuisance->push_back(v.data());
     }
   }
-  problem->AddParameterBlock(gravity_, 3, new ceres::SphereManifold<3>);
+  problem->AddParameterBlock(gravity_, 4, NewGravityManifold());
   const size_t num_ext = opt_.refine_camera_chain ? cams_.size() : 1;
   for (size_t c = 0; c < num_ext; ++c) {
-    problem->AddParameterBlock(cams_[c].q, 4, new ceres::EigenQuaternionManifold);
+    problem->AddParameterBlock(cams_[c].q, 4, rotation);
     problem->AddParameterBlock(cams_[c].t, 3);
     if (interest) {
       interest->push_back(cams_[c].q);
@@ -729,7 +731,7 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
     for (int j = 0; j < N; ++j) blocks.push_back(pos_[seg + j].data()), cost->AddParameterBlock(3);
     for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(bg_[bseg + j].data()), cost->AddParameterBlock(3);
     for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data()), cost->AddParameterBlock(3);
-    blocks.push_back(gravity_), cost->AddParameterBlock(3);
+    blocks.push_back(gravity_), cost->AddParameterBlock(4);
     if (intrinsics) {
       blocks.push_back(mg_), cost->AddParameterBlock(9);
       blocks.push_back(ma_), cost->AddParameterBlock(6);
@@ -933,14 +935,12 @@ void Solver<N>::Covariance() {
   for (size_t c = 0; c < cams_.size(); ++c) {
     auto& cr = result_.cameras[c];
     const int oq = offset[QBlock(c)], ot = offset[TBlock(c)];
-    // Blocks are body_from_ref; body_from_cam = body_from_ref * ref_from_cam. Ceres'
-    // EigenQuaternionManifold perturbs q <- [cos|d|, sin|d| d/|d|] * q: a left rotation by the
-    // rotation vector dr = 2 d. The same left perturbation moves body_from_cam, and its
-    // translation t_bc = R_bref t_refc + t_bref by -[R_bref t_refc]x dr + dt.
+    // Blocks are body_from_ref; body_from_cam = body_from_ref * ref_from_cam. A left
+    // perturbation R_bref <- Exp(d) R_bref (the block's tangent) moves body_from_cam by the same
+    // d, and its translation t_bc = R_bref t_refc + t_bref by -[R_bref t_refc]x d + dt.
     Eigen::Matrix<double, 6, 6> Jm = Eigen::Matrix<double, 6, 6>::Identity();
     const Eigen::Vector3d lever = QuatFromXyzw(QBlock(c)) * RefFromCam(c).translation;
-    Jm.block<3, 3>(0, 0) *= 2.0;
-    Jm.block<3, 3>(3, 0) = -2.0 * so3::Hat<double>(lever);
+    Jm.block<3, 3>(3, 0) = -so3::Hat<double>(lever);
     Eigen::Matrix<double, 6, 6> C;
     C.block<3, 3>(0, 0) = cov.block(oq, oq, 3, 3);
     C.block<3, 3>(0, 3) = cov.block(oq, ot, 3, 3);
@@ -982,7 +982,7 @@ void Solver<N>::Finish() {
   Ma << ma_[0], ma_[1], ma_[2], 0, ma_[3], ma_[4], 0, 0, ma_[5];
   result_.gyro_matrix = Mg;
   result_.accel_matrix = Ma;
-  const Eigen::Vector3d g_w = opt_.gravity_magnitude * Eigen::Vector3d(gravity_[0], gravity_[1], gravity_[2]);
+  const Eigen::Vector3d g_w = GravityInWorld(gravity_, opt_.gravity_magnitude);
   result_.gravity_in_target = g_w;
   Eigen::Vector3d w_sq = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero(), f_sq = Eigen::Vector3d::Zero();
   double sg = 0.0, sa = 0.0;

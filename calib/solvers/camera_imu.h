@@ -6,7 +6,9 @@
 //     frame, knot spacing `knot_spacing_s`; R_WB(t), p_WB(t).
 //   b_g(t), b_a(t): gyroscope and accelerometer biases, cubic R^3 splines with coarse knots and
 //     the random-walk prior of the noise model between consecutive knots.
-//   g_W: gravity in the target frame, a unit direction (SphereManifold) times a fixed magnitude.
+//   g_W: gravity in the target frame, g_W = target_R_gravity (0, 0, -|g|) with |g| fixed and the
+//     rotation perturbed by a 2-dof tilt (calib/core/manifolds.h).
+//   Every rotation (knots, T_BS) moves on the left, R <- Exp(d) R (calib/core/manifolds.h).
 //   body_from_cam (T_BS) of the reference camera (cameras[0]); the others follow through fixed
 //     cam_from_ref transforms unless refine_camera_chain, then each camera has its own T_BS.
 //   d_c: time offset of camera c, t_body = t_cam + d_c (Kalibr's timeshift_cam_imu); it shifts
