@@ -21,7 +21,7 @@
 #include "calib/core/statistics.h"
 #include "calib/solvers/pose_init.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 
 void CameraCalibrationOptions::Check() const {
   auto fail = [](const std::string& what) {
@@ -54,7 +54,8 @@ std::string CameraCalibrationResult::BriefReport() const {
   for (size_t c = 1; c < cam_from_cam0.size(); ++c) {
     s << names[c] << "_from_" << names[0] << ": t " << cam_from_cam0[c].translation.transpose() << " m\n";
   }
-  for (const auto& p : problems) s << "problem: " << p << "\n";
+  for (const auto& p : trust.problems) s << "problem: " << p << "\n";
+  for (const auto& w : trust.warnings) s << "warning: " << w << "\n";
   return s.str();
 }
 
@@ -141,43 +142,17 @@ std::vector<int> Spread(int n, int k) {
   return out;
 }
 
-class InterruptCallback : public ceres::IterationCallback {
- public:
-  explicit InterruptCallback(const std::function<bool()>& interrupt) : interrupt_(interrupt) {}
-  ceres::CallbackReturnType operator()(const ceres::IterationSummary&) override {
-    if (interrupt_ && interrupt_()) {
-      interrupted_ = true;
-      return ceres::SOLVER_ABORT;
-    }
-    return ceres::SOLVER_CONTINUE;
-  }
-  bool interrupted() const { return interrupted_; }
-
- private:
-  const std::function<bool()>& interrupt_;
-  bool interrupted_ = false;
-};
-
-void ConfigureSolver(ceres::Solver::Options* o, int max_iterations) {
-  o->linear_solver_type = ceres::DENSE_SCHUR;
-  o->num_threads = 1;  // determinism: Ceres' threaded Schur sums in a thread-dependent order
-  o->max_num_iterations = max_iterations;
-  o->logging_type = ceres::SILENT;
-
-  o->function_tolerance = 1e-10;
-  o->gradient_tolerance = 1e-12;
-  o->parameter_tolerance = 1e-10;
-}
-
 class Calibrator {
  public:
   Calibrator(const std::vector<CameraObservations>& cameras,
-             const std::vector<Eigen::Vector3d>& target_points, const CameraCalibrationOptions& options)
+             const std::vector<Eigen::Vector3d>& target_points, const CameraCalibrationOptions& options,
+             const RunHooks& hooks)
       : in_(cameras),
         points_(target_points),
         opt_(options),
         C_(static_cast<int>(cameras.size())),
-        interrupt_(options.interrupt) {}
+        hooks_(hooks),
+        timer_(hooks, /*num_stages=*/5 + C_) {}
 
   CameraCalibrationResult Run();
 
@@ -187,6 +162,11 @@ class Calibrator {
   void InitExtrinsics(int c);
   // Joint solve over the used pairs and inlier corners; loss_scale <= 0 means squared loss.
   bool SolveJoint(double loss_scale);
+  // One Ceres solve with the target poses eliminated first (Schur: `poses` in group 0, the
+  // camera blocks in group 1), under the run's hooks; `start` uses the looser tolerances of a
+  // solve that only starts a later one. Adds its iterations to the result.
+  ceres::Solver::Summary Solve(ceres::Problem* problem, const std::vector<double*>& poses,
+                               const std::vector<double*>& cameras, bool start);
   void ComputeResiduals();
   void OutlierPass();
   void Covariance();
@@ -218,7 +198,8 @@ class Calibrator {
   const std::vector<Eigen::Vector3d>& points_;
   const CameraCalibrationOptions& opt_;
   const int C_;
-  InterruptCallback interrupt_;
+  const RunHooks& hooks_;
+  StageTimer timer_;
   int F_ = 0;
   CameraCalibrationResult r_;
   std::vector<std::vector<Pair>> pairs_;            // [camera][frame]
@@ -288,7 +269,6 @@ void Calibrator::Index() {
 }
 
 void Calibrator::InitCamera(int c) {
-  const auto t_init = Clock::now();
   const auto& cam = in_[c];
   CameraModel model;
   model.type = opt_.model;
@@ -302,7 +282,7 @@ void Calibrator::InitCamera(int c) {
     if (static_cast<int>(pairs_[c][f].obs.size()) >= opt_.min_corners_per_frame) frames.push_back(f);
   }
   if (static_cast<int>(frames.size()) < 3) {
-    r_.problems.push_back(cam.name + ": only " + std::to_string(frames.size()) + " frames with at least " +
+    r_.trust.Fail(cam.name + ": only " + std::to_string(frames.size()) + " frames with at least " +
                           std::to_string(opt_.min_corners_per_frame) + " corners (expected at least 3)");
     return;
   }
@@ -337,7 +317,7 @@ void Calibrator::InitCamera(int c) {
       }
     }
     if (!(best < 1e9)) {
-      r_.problems.push_back(cam.name + ": focal length initialisation failed (no frame gives a pose)");
+      r_.trust.Fail(cam.name + ": focal length initialisation failed (no frame gives a pose)");
       return;
     }
   }
@@ -357,13 +337,12 @@ void Calibrator::InitCamera(int c) {
     }
   }
   if (ok_frames.size() < 3) {
-    r_.problems.push_back(cam.name + ": PnP failed on the initial frames");
+    r_.trust.Fail(cam.name + ": PnP failed on the initial frames");
     return;
   }
   cam_[c].k = model.params;
   for (double scale : {10.0 * opt_.huber_px, opt_.huber_px}) {
     ceres::Problem problem;
-    ceres::Problem::Options po;
     for (size_t k = 0; k < ok_frames.size(); ++k) {
       for (int i : pairs_[c][ok_frames[k]].obs) {
         problem.AddResidualBlock(
@@ -371,22 +350,11 @@ void Calibrator::InitCamera(int c) {
             new ceres::HuberLoss(scale), cam_[c].k.data(), sub_poses[k].data());
       }
     }
-    ceres::Solver::Options so;
-    ConfigureSolver(&so, opt_.max_iterations);
-    so.function_tolerance = 1e-6;  // a start for the joint solve, which refines it
-    so.parameter_tolerance = 1e-6;
-    auto* ordering = new ceres::ParameterBlockOrdering;  // poses eliminated first
-    for (auto& x : sub_poses) ordering->AddElementToGroup(x.data(), 0);
-    ordering->AddElementToGroup(cam_[c].k.data(), 1);
-    so.linear_solver_ordering.reset(ordering);
-    so.callbacks.push_back(&interrupt_);
-    ceres::Solver::Summary summary;
-    ceres::Solve(so, &problem, &summary);
-    if (interrupt_.interrupted()) throw CalibrationInterrupted();
-    r_.solver_iterations += static_cast<int>(summary.iterations.size());
+    std::vector<double*> poses;
+    for (auto& x : sub_poses) poses.push_back(x.data());
+    Solve(&problem, poses, {cam_[c].k.data()}, /*start=*/true);  // the joint solve refines it
   }
   model.params = cam_[c].k;
-  r_.stage_seconds.emplace_back(in_[c].name + " subset solve", std::chrono::duration<double>(Clock::now() - t_init).count());
 
   // Every frame with the refined intrinsics.
   PlanarPoseOptions popt;
@@ -410,7 +378,7 @@ void Calibrator::InitExtrinsics(int c) {
     }
   }
   if (static_cast<int>(candidates.size()) < opt_.min_shared_frames) {
-    r_.problems.push_back(in_[c].name + " shares " + std::to_string(candidates.size()) + " usable frames with " +
+    r_.trust.Fail(in_[c].name + " shares " + std::to_string(candidates.size()) + " usable frames with " +
                           in_[0].name + " (expected at least " + std::to_string(opt_.min_shared_frames) + ")");
     return;
   }
@@ -459,37 +427,45 @@ bool Calibrator::SolveJoint(double loss_scale) {
     }
   }
   if (!any) return false;
-  auto* ordering = new ceres::ParameterBlockOrdering;  // poses eliminated first
+  std::vector<double*> poses, cameras;
   for (int f = 0; f < F_; ++f) {
-    if (problem.HasParameterBlock(poses_[f].data())) ordering->AddElementToGroup(poses_[f].data(), 0);
+    if (problem.HasParameterBlock(poses_[f].data())) poses.push_back(poses_[f].data());
   }
   for (int c = 0; c < C_; ++c) {
-    if (problem.HasParameterBlock(cam_[c].k.data())) ordering->AddElementToGroup(cam_[c].k.data(), 1);
+    if (problem.HasParameterBlock(cam_[c].k.data())) cameras.push_back(cam_[c].k.data());
     if (c > 0 && problem.HasParameterBlock(cam_[c].q.data())) {
       problem.SetManifold(cam_[c].q.data(), NewRotationManifold());
-      ordering->AddElementToGroup(cam_[c].q.data(), 1);
-      ordering->AddElementToGroup(cam_[c].t.data(), 1);
+      cameras.push_back(cam_[c].q.data());
+      cameras.push_back(cam_[c].t.data());
     }
   }
-  ceres::Solver::Options so;
-  ConfigureSolver(&so, opt_.max_iterations);
-  if (loss_scale > 0) {
-    // The robust solve only has to separate outliers from inliers; the least-squares solve
-    // after it converges tightly from there.
-    so.function_tolerance = 1e-6;
-    so.parameter_tolerance = 1e-6;
-  }
-  so.linear_solver_ordering.reset(ordering);
-  so.callbacks.push_back(&interrupt_);
-  ceres::Solver::Summary summary;
-  ceres::Solve(so, &problem, &summary);
-  if (interrupt_.interrupted()) throw CalibrationInterrupted();
-  r_.solver_iterations += static_cast<int>(summary.iterations.size());
+  // The robust solve only has to separate outliers from inliers; the least-squares solve after
+  // it converges tightly from there.
+  const ceres::Solver::Summary summary = Solve(&problem, poses, cameras, /*start=*/loss_scale > 0);
   if (!summary.IsSolutionUsable()) {
-    r_.problems.push_back("the joint solve failed: " + summary.message);
+    r_.trust.Fail("the joint solve failed: " + summary.message);
     return false;
   }
   return true;
+}
+
+ceres::Solver::Summary Calibrator::Solve(ceres::Problem* problem, const std::vector<double*>& poses,
+                                         const std::vector<double*>& cameras, bool start) {
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_SCHUR;
+  so.num_threads = 1;  // determinism: Ceres' threaded Schur sums in a thread-dependent order
+  so.max_num_iterations = opt_.max_iterations;
+  so.logging_type = ceres::SILENT;
+  so.function_tolerance = start ? 1e-6 : 1e-10;
+  so.gradient_tolerance = 1e-12;
+  so.parameter_tolerance = start ? 1e-6 : 1e-10;
+  auto* ordering = new ceres::ParameterBlockOrdering;
+  for (double* p : poses) ordering->AddElementToGroup(p, 0);
+  for (double* p : cameras) ordering->AddElementToGroup(p, 1);
+  so.linear_solver_ordering.reset(ordering);
+  const ceres::Solver::Summary summary = SolveWithHooks(so, problem, hooks_, &timer_.current());
+  r_.solver_iterations += static_cast<int>(summary.iterations.size());
+  return summary;
 }
 
 void Calibrator::ComputeResiduals() {
@@ -612,7 +588,7 @@ void Calibrator::Covariance() {
   }
   const long long dof = num_res - G - 6LL * num_frames;
   if (dof <= 0) {
-    r_.problems.push_back("fewer residuals than unknowns: the calibration is not determined");
+    r_.trust.Fail("fewer residuals than unknowns: the calibration is not determined");
     r_.covariance = Eigen::MatrixXd::Constant(G, G, std::numeric_limits<double>::quiet_NaN());
     return;
   }
@@ -626,7 +602,7 @@ void Calibrator::Covariance() {
     std::ostringstream s;
     s << "near-singular covariance (scaled reciprocal condition " << r_.scaled_rcond << " < "
       << opt_.min_scaled_rcond << "): the views do not determine all parameters";
-    r_.problems.push_back(s.str());
+    r_.trust.Fail(s.str());
   }
   // Invert in the scaled space (better conditioned), then unscale.
   const Eigen::MatrixXd inv_scaled = scaled.ldlt().solve(Eigen::MatrixXd::Identity(G, G));
@@ -666,21 +642,21 @@ void Calibrator::Stats() {
     }
     const std::string& name = in_[c].name;
     if (s.frames_used < opt_.min_frames) {
-      r_.problems.push_back(name + ": " + std::to_string(s.frames_used) + " frames used (expected at least " +
+      r_.trust.Fail(name + ": " + std::to_string(s.frames_used) + " frames used (expected at least " +
                             std::to_string(opt_.min_frames) + ")");
     }
     if (s.coverage < opt_.min_coverage) {
       std::ostringstream m;
       m << name << ": poor coverage of the image: corners in " << std::round(100 * s.coverage) << "% of a "
         << g << "x" << g << " grid (expected at least " << std::round(100 * opt_.min_coverage) << "%)";
-      r_.problems.push_back(m.str());
+      r_.trust.Fail(m.str());
     }
     const double rel = s.intrinsics_std[0] / cam_[c].k[0];
     if (!(rel <= opt_.max_relative_focal_std)) {
       std::ostringstream m;
       m << name << ": focal length uncertain (std(fu)/fu = " << rel << ", expected at most "
         << opt_.max_relative_focal_std << ")";
-      r_.problems.push_back(m.str());
+      r_.trust.Fail(m.str());
     }
   }
   r_.rotation_std.assign(C_, Eigen::Vector3d::Zero());
@@ -696,6 +672,7 @@ void Calibrator::Stats() {
 
 CameraCalibrationResult Calibrator::Run() {
   const auto start = Clock::now();
+  timer_.Begin("index");
   opt_.Check();
   Index();
   for (const auto& c : in_) r_.names.push_back(c.name);
@@ -724,21 +701,18 @@ CameraCalibrationResult Calibrator::Run() {
     if (r_.rotation_std.empty()) r_.rotation_std.assign(C_, Eigen::Vector3d::Constant(NAN));
     if (r_.translation_std.empty()) r_.translation_std.assign(C_, Eigen::Vector3d::Constant(NAN));
     r_.solve_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    r_.stage_seconds = timer_.Finish();
     return std::move(r_);
   };
 
-  auto lap = start;
-  auto stage = [&](const char* name) {
-    const auto now = Clock::now();
-    r_.stage_seconds.emplace_back(name, std::chrono::duration<double>(now - lap).count());
-    lap = now;
-  };
-  stage("index");
-  for (int c = 0; c < C_; ++c) InitCamera(c);
-  stage("per-camera initialisation");
-  if (!r_.problems.empty()) return finish();
+  for (int c = 0; c < C_; ++c) {
+    timer_.Begin(in_[c].name + " initialisation");
+    InitCamera(c);
+  }
+  if (!r_.trust.usable()) return finish();
+  timer_.Begin("extrinsics initialisation");
   for (int c = 1; c < C_; ++c) InitExtrinsics(c);
-  if (!r_.problems.empty()) return finish();
+  if (!r_.trust.usable()) return finish();
 
   // Target pose of each frame in cam0: from cam0's PnP when it saw the frame, else through
   // the first camera that did.
@@ -752,16 +726,15 @@ CameraCalibrationResult Calibrator::Run() {
       break;
     }
   }
-  stage("extrinsics initialisation");
+  timer_.Begin("robust joint solve");
   if (!SolveJoint(opt_.huber_px)) return finish();
-  stage("robust joint solve");
+  timer_.Begin("least-squares joint solve");
   OutlierPass();
   if (!SolveJoint(0.0)) return finish();
-  stage("least-squares joint solve");
+  timer_.Begin("covariance and statistics");
   ComputeResiduals();
   Covariance();
   Stats();
-  stage("covariance and statistics");
   return finish();
 }
 
@@ -769,8 +742,8 @@ CameraCalibrationResult Calibrator::Run() {
 
 CameraCalibrationResult CalibrateCameras(const std::vector<CameraObservations>& cameras,
                                          const std::vector<Eigen::Vector3d>& target_points,
-                                         const CameraCalibrationOptions& options) {
-  return Calibrator(cameras, target_points, options).Run();
+                                         const CameraCalibrationOptions& options, const RunHooks& hooks) {
+  return Calibrator(cameras, target_points, options, hooks).Run();
 }
 
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

@@ -1,5 +1,5 @@
 // Joint calibration of the intrinsics of every camera of a rig and of the camera-to-cam0
-// transforms, from corners of a planar target (issue 5, `eurocalib calibrate-cameras`).
+// transforms, from corners of a planar target (`eurocalib calibrate-cameras`).
 //
 // Unknowns: intrinsics K_c of every camera (CameraModel layout, 8 numbers), cam_from_cam0_c for
 // c >= 1, and one target pose cam0_from_target_f per frame f (frames are matched across cameras
@@ -26,15 +26,13 @@
 //     (calib/core/manifolds.h, R = Exp(phi) R^), so the covariance is that of the rotation vector
 //     phi: rad, in camera c.
 //  6. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
-//     diagonal) or too large a relative focal-length uncertainty are listed in `problems`.
+//     diagonal) or too large a relative focal-length uncertainty are listed in `trust.problems`.
 //
 // Deterministic: every Ceres solve runs on one thread and every loop has a fixed order, so the
 // result does not depend on the machine's thread count.
 #pragma once
 
 #include <array>
-#include <functional>
-#include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
@@ -45,8 +43,9 @@
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
 #include "calib/io/csv.h"
+#include "calib/solvers/common.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 
 struct CameraCalibrationOptions {
   CameraModelType model = CameraModelType::kPinholeRadtan;
@@ -63,14 +62,7 @@ struct CameraCalibrationOptions {
   double min_scaled_rcond = 1e-12;   // min/max eigenvalue of the unit-diagonal S; less -> problem
   double max_relative_focal_std = 0.02;  // std(fu)/fu above this -> problem
   int max_iterations = 100;          // per Ceres solve
-  // Polled once per solver iteration; returning true stops the calibration, which then throws
-  // CalibrationInterrupted (the Python binding uses it for Ctrl-C).
-  std::function<bool()> interrupt;
   void Check() const;                // throws std::invalid_argument
-};
-
-struct CalibrationInterrupted : std::runtime_error {
-  CalibrationInterrupted() : std::runtime_error("camera calibration interrupted") {}
 };
 
 // One camera's observations: corners of the target, one row per corner (io::Detections layout).
@@ -120,21 +112,22 @@ struct CameraCalibrationResult {
   int solver_iterations = 0;                 // summed over the Ceres solves
   double solve_seconds = 0.0;
   std::vector<std::pair<std::string, double>> stage_seconds;  // wall time of each stage
-  std::vector<std::string> problems;         // degeneracy findings; empty when usable
-  bool IsUsable() const { return problems.empty(); }
+  Trust trust;                               // degeneracy findings (problems); usable() when none
   std::string BriefReport() const;
 };
 
 // target_points[id] is corner id's point in the target frame (z = 0). Throws
 // std::invalid_argument for malformed input (unknown corner ids, no cameras, a camera without
-// size). A calibration that ran but cannot be trusted comes back with `problems` filled.
+// size). A calibration that ran but cannot be trusted comes back with `trust.problems` filled.
+// `hooks` are polled between stages and Ceres iterations (Interrupted stops the run) and receive
+// progress (calib/solvers/common.h).
 CameraCalibrationResult CalibrateCameras(const std::vector<CameraObservations>& cameras,
                                          const std::vector<Eigen::Vector3d>& target_points,
-                                         const CameraCalibrationOptions& options);
+                                         const CameraCalibrationOptions& options, const RunHooks& hooks = {});
 
 // Focal lengths (fu, fv) from target homographies with the principal point at (cu, cv) and zero
 // skew (stage 1 above). Returns false when the views do not determine them.
 bool FocalFromHomographies(const std::vector<Eigen::Matrix3d>& homographies, double cu, double cv,
                            double* fu, double* fv);
 
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

@@ -7,7 +7,7 @@
 
 #include "calib/solvers/pose_init.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 namespace {
 
 // Kalibr AprilGrid geometry (calib/io/target_yaml.h), written out here so this test does not
@@ -129,7 +129,7 @@ double MaxProjectionDifference(const CameraModel& truth, const CameraModel& est,
 
 void ExpectRecovered(const Synthetic& s, const CameraCalibrationResult& r, double max_sigmas,
                      double max_projection_px = 0.1) {
-  ASSERT_TRUE(r.IsUsable()) << r.BriefReport();
+  ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
   for (int c = 0; c < 2; ++c) {
     for (int k = 0; k < 8; ++k) {
       const double err = r.cameras[c].params[k] - s.cameras[c].params[k];
@@ -160,7 +160,7 @@ TEST(CameraCalibration, ReportedStandardDeviationsMatchTheErrorSpread) {
   for (int seed = 100; seed < 100 + kRuns; ++seed) {
     const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, seed);
     const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
-    ASSERT_TRUE(r.IsUsable()) << r.BriefReport();
+    ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
     const Eigen::AngleAxisd dr(r.cam_from_cam0[1].rotation * s.cam1_from_cam0.rotation.inverse());
     const Eigen::Vector3d phi = dr.angle() * dr.axis();  // cam_from_cam0 = Exp(phi) * truth
     const Eigen::Vector3d dt = r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation;
@@ -223,7 +223,7 @@ TEST(CameraCalibration, IsDeterministic) {
 TEST(CameraCalibration, TooFewFramesIsReported) {
   const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 2, 0.3, 5);
   const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
-  EXPECT_FALSE(r.IsUsable());
+  EXPECT_FALSE(r.trust.usable());
 }
 
 TEST(CameraCalibration, PoorCoverageIsReported) {
@@ -243,9 +243,9 @@ TEST(CameraCalibration, PoorCoverageIsReported) {
     cam.detections = kept;
   }
   const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
-  ASSERT_FALSE(r.IsUsable());
+  ASSERT_FALSE(r.trust.usable());
   bool coverage = false;
-  for (const auto& p : r.problems) coverage = coverage || p.find("coverage") != std::string::npos;
+  for (const auto& p : r.trust.problems) coverage = coverage || p.find("coverage") != std::string::npos;
   EXPECT_TRUE(coverage) << r.BriefReport();
 }
 
@@ -253,6 +253,35 @@ TEST(CameraCalibration, UnknownCornerIdThrows) {
   Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 5, 0.3, 7);
   s.obs[0].detections.corner_id[3] = 999;
   EXPECT_THROW(CalibrateCameras(s.obs, s.points, CameraCalibrationOptions()), std::invalid_argument);
+}
+
+TEST(CameraCalibration, HooksSeeEveryStageAndInterruptStopsTheRun) {
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 20, 0.3, 10);
+  std::vector<Progress> seen;
+  RunHooks hooks;
+  hooks.progress = [&seen](const Progress& p) { seen.push_back(p); };
+  const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions(), hooks);
+  ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
+  // Each stage is announced once (iteration -1), in the order of stage_seconds, then its solves'
+  // iterations follow with their costs.
+  std::vector<std::string> starts;
+  for (const Progress& p : seen) {
+    EXPECT_EQ(p.num_stages, 7);  // index, 2 cameras, extrinsics, robust, least squares, covariance
+    if (p.iteration < 0) {
+      EXPECT_EQ(p.stage_index, static_cast<int>(starts.size()));
+      starts.push_back(p.stage);
+    } else {
+      EXPECT_GT(p.max_iterations, 0);
+      EXPECT_GE(p.cost, 0.0);
+    }
+  }
+  ASSERT_EQ(starts.size(), r.stage_seconds.size());
+  for (size_t i = 0; i < starts.size(); ++i) EXPECT_EQ(starts[i], r.stage_seconds[i].first);
+  EXPECT_GT(seen.size(), starts.size() + 10) << "Ceres iterations are reported";
+  // An interrupt requested during the run stops it with the one exception.
+  int polls = 0;
+  hooks.interrupted = [&polls] { return ++polls > 20; };
+  EXPECT_THROW(CalibrateCameras(s.obs, s.points, CameraCalibrationOptions(), hooks), Interrupted);
 }
 
 TEST(FocalFromHomographies, ExactOnNoiseFreeViews) {
@@ -286,4 +315,4 @@ TEST(FocalFromHomographies, ExactOnNoiseFreeViews) {
 }
 
 }  // namespace
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

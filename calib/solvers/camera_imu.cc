@@ -1,7 +1,7 @@
 #include "calib/solvers/camera_imu.h"
 
 #include <algorithm>
-#include <chrono>
+#include <cstdio>
 #include <cmath>
 #include <map>
 #include <memory>
@@ -15,8 +15,7 @@
 #include <ceres/manifold.h>
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
-#include <opencv2/calib3d.hpp>
-#include <opencv2/core.hpp>
+#include <unsupported/Eigen/SpecialFunctions>
 
 #include "calib/core/constants.h"
 #include "calib/core/kabsch.h"
@@ -24,9 +23,10 @@
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
 #include "calib/imu/imu_noise.h"
+#include "calib/solvers/pose_init.h"
 #include "calib/spline/bspline.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 
 void CameraImuOptions::Check() const {
   auto fail = [](const std::string& m) { throw std::invalid_argument("CameraImuOptions: " + m); };
@@ -39,11 +39,11 @@ void CameraImuOptions::Check() const {
   if (!(outlier_threshold_sigma > 1.0)) fail("outlier_threshold_sigma must be > 1");
   if (max_iterations < 1) fail("max_iterations must be >= 1");
   if (num_threads < 1) fail("num_threads must be >= 1");
+  if (!(imu_model_check_p_value > 0.0 && imu_model_check_p_value < 1.0)) fail("imu_model_check_p_value must be in (0, 1)");
 }
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
 using spline::KnotGrid;
 using so3::Quat;
 using so3::Vec3;
@@ -233,100 +233,35 @@ struct FrameObs {
   std::vector<Eigen::Vector3d> points;
   std::vector<Eigen::Vector2d> uv;
   Rigid3d cam_from_target;                // the frame's own best pose (fixed intrinsics)
-  Eigen::Matrix<double, 6, 6> JtJ;        // of the pixel residuals in e at that pose
+  Eigen::Matrix<double, 6, 6> information;  // J^T J of the pixel residuals in e at that pose (1 px)
   double sum_sq_px = 0.0;                 // residual sum of squares at that pose
 };
 
-// Pixel residuals of one frame for the pose Exp(d_r) R^, t^ + d_t (d = 0 at the estimate).
-struct PnpResidual {
-  const CameraModel& model;
-  const FrameObs& f;
-  template <typename T>
-  bool Eval(const T* d, T* r) const {
-    const Quat<T> q = so3::Exp<T>(Vec3<T>(d[0], d[1], d[2])) * f.cam_from_target.rotation.cast<T>();
-    const Vec3<T> t = f.cam_from_target.translation.cast<T>() + Vec3<T>(d[3], d[4], d[5]);
-    T intr[kNumCameraParams];
-    for (int i = 0; i < kNumCameraParams; ++i) intr[i] = T(model.params[i]);
-    for (size_t k = 0; k < f.points.size(); ++k) {
-      const Vec3<T> x = q * f.points[k].cast<T>() + t;
-      T pred[2];
-      if (!ProjectPoint(model.type, intr, x.data(), pred)) return false;
-      r[2 * k] = pred[0] - T(f.uv[k].x());
-      r[2 * k + 1] = pred[1] - T(f.uv[k].y());
-    }
-    return true;
+// A frame's own best pose with the intrinsics fixed, from the one target-pose estimator
+// (pose_init.h), on the corners that unproject (the others are dropped from the frame). Fills
+// cam_from_target, information and sum_sq_px; false when there is no pose within 10 px RMS
+// (worse is a wrong detection or a wrong PnP branch, not noise).
+bool EstimateFramePose(const CameraModel& model, int min_corners, FrameObs* f) {
+  if (static_cast<int>(f->points.size()) < min_corners) return false;
+  PlanarPoseOptions options;
+  options.min_points = min_corners;
+  options.max_rms_px = 10.0;
+  const std::optional<PlanarPose> pose = EstimatePlanarTargetPose(model, f->uv, f->points, options);
+  if (!pose) return false;
+  if (pose->used.size() != f->points.size()) {
+    std::vector<Eigen::Vector3d> points;
+    std::vector<Eigen::Vector2d> uv;
+    for (int i : pose->used) points.push_back(f->points[i]), uv.push_back(f->uv[i]);
+    f->points = std::move(points);
+    f->uv = std::move(uv);
   }
-};
-
-// Gauss-Newton on the frame's pose (the corners fix it well; converges in a few steps from
-// IPPE). Fills cam_from_target, JtJ, sum_sq_px; false when a point goes behind the camera.
-bool RefineFramePose(const CameraModel& model, FrameObs* f) {
-  using J6 = ceres::Jet<double, 6>;
-  const int m = 2 * static_cast<int>(f->points.size());
-  std::vector<J6> r(m);
-  J6 d[6];
-  for (int it = 0; it < 20; ++it) {
-    for (int i = 0; i < 6; ++i) d[i] = J6(0.0, i);
-    if (!PnpResidual{model, *f}.Eval(d, r.data())) return false;
-    Eigen::MatrixXd J(m, 6);
-    Eigen::VectorXd res(m);
-    for (int k = 0; k < m; ++k) {
-      res[k] = r[k].a;
-      J.row(k) = r[k].v.transpose();
-    }
-    f->JtJ = J.transpose() * J;
-    f->sum_sq_px = res.squaredNorm();
-    const Eigen::Matrix<double, 6, 1> step = -f->JtJ.ldlt().solve(J.transpose() * res);
-    if (!step.allFinite()) return false;
-    if (step.norm() < 1e-12) return true;
-    f->cam_from_target = Rigid3d(so3::Exp<double>(Eigen::Vector3d(step.head<3>())) * f->cam_from_target.rotation,
-                                 f->cam_from_target.translation + step.tail<3>());
-  }
+  f->cam_from_target = pose->cam_from_target;
+  f->information = pose->information;
+  f->sum_sq_px = pose->rms_px * pose->rms_px * pose->num_points;
   return true;
 }
 
-std::optional<Rigid3d> PnP(const CameraModel& model, const std::vector<Eigen::Vector3d>& X,
-                           const std::vector<Eigen::Vector2d>& uv) {
-  std::vector<cv::Point3d> obj;
-  std::vector<cv::Point2d> img;
-  for (size_t i = 0; i < X.size(); ++i) {
-    Eigen::Vector3d ray;
-    if (!model.Unproject(uv[i], &ray)) continue;
-    obj.emplace_back(X[i].x(), X[i].y(), X[i].z());
-    img.emplace_back(ray.x() / ray.z(), ray.y() / ray.z());
-  }
-  if (obj.size() < 4) return std::nullopt;
-  cv::Mat rvec, tvec;
-  try {
-    if (!cv::solvePnP(obj, img, cv::Mat::eye(3, 3, CV_64F), cv::Mat(), rvec, tvec, false,
-                      cv::SOLVEPNP_IPPE)) {
-      return std::nullopt;
-    }
-  } catch (const cv::Exception&) {
-    return std::nullopt;
-  }
-  const Eigen::Vector3d rv(rvec.at<double>(0), rvec.at<double>(1), rvec.at<double>(2));
-  const Eigen::Vector3d tv(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
-  return Rigid3d(so3::Exp<double>(rv), tv);
-}
-
 Eigen::Quaterniond QuatFromXyzw(const double* q) { return Eigen::Quaterniond(q[3], q[0], q[1], q[2]); }
-
-class InterruptCallback : public ceres::IterationCallback {
- public:
-  explicit InterruptCallback(const std::function<bool()>& f) : f_(f) {}
-  ceres::CallbackReturnType operator()(const ceres::IterationSummary&) override {
-    if (f_ && f_()) {
-      stopped = true;
-      return ceres::SOLVER_ABORT;
-    }
-    return ceres::SOLVER_CONTINUE;
-  }
-  bool stopped = false;
-
- private:
-  const std::function<bool()>& f_;
-};
 
 struct CameraState {
   std::vector<FrameObs> frames;
@@ -347,17 +282,12 @@ template <int N>
 class Solver {
  public:
   static constexpr int kKnots = FrameGeometry<N>::kKnots;
-  Solver(const CameraImuInput& in, const CameraImuOptions& opt, const std::function<bool()>& interrupted)
-      : in_(in), opt_(opt), interrupted_(interrupted) {}
+  Solver(const CameraImuInput& in, const CameraImuOptions& opt, const RunHooks& hooks)
+      : in_(in), opt_(opt), hooks_(hooks), timer_(hooks, kNumStages) {}
   CameraImuResult Run();
 
  private:
-  void Stage(const std::string& name, Clock::time_point* start) {
-    if (interrupted_ && interrupted_()) throw std::runtime_error("interrupted");
-    const auto now = Clock::now();
-    result_.stage_seconds.emplace_back(name, std::chrono::duration<double>(now - *start).count());
-    *start = now;
-  }
+  static constexpr int kNumStages = 6;
   void LoadFrames();
   void InitialiseTimeAndRotation();
   void InitialiseSpline();
@@ -378,10 +308,13 @@ class Solver {
   void FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<double*>* blocks);
   void Finish();
   void Covariance();
+  // The score test's p-value; below options.imu_model_check_p_value a warning.
+  void CheckImuModel();
 
   const CameraImuInput& in_;
   const CameraImuOptions& opt_;
-  const std::function<bool()>& interrupted_;
+  const RunHooks& hooks_;
+  StageTimer timer_;
   CameraImuResult result_;
   std::vector<double> imu_t_;  // s since t0
   double imu_dt_ = 0.005;
@@ -421,14 +354,7 @@ void Solver<N>::LoadFrames() {
         f.points.push_back(in_.target_points[cam.corner_id[i]]);
         f.uv.push_back(cam.uv.row(i).transpose());
       }
-      std::optional<Rigid3d> pose;
-      if (static_cast<int>(f.points.size()) >= opt_.min_corners_per_frame) pose = PnP(cam.model, f.points, f.uv);
-      if (pose) {
-        f.cam_from_target = *pose;
-        if (!RefineFramePose(cam.model, &f)) pose.reset();
-      }
-      // Worse than 10 px RMS is a wrong detection or a wrong PnP branch, not noise.
-      if (!pose || f.sum_sq_px > 100.0 * f.points.size()) {
+      if (!EstimateFramePose(cam.model, opt_.min_corners_per_frame, &f)) {
         ++cs.rejected;
         continue;
       }
@@ -453,7 +379,6 @@ void Solver<N>::LoadFrames() {
     for (auto& f : cs.frames) {
       FrameObs g;
       g.t_cam = f.t_cam;
-      g.cam_from_target = f.cam_from_target;
       for (size_t k = 0; k < f.points.size(); ++k) {
         Eigen::Vector2d pred;
         cam.model.Project(f.cam_from_target * f.points[k], &pred);
@@ -464,7 +389,7 @@ void Solver<N>::LoadFrames() {
         g.points.push_back(f.points[k]);
         g.uv.push_back(f.uv[k]);
       }
-      if (static_cast<int>(g.points.size()) < opt_.min_corners_per_frame || !RefineFramePose(cam.model, &g)) {
+      if (!EstimateFramePose(cam.model, opt_.min_corners_per_frame, &g)) {
         ++cs.rejected;
         continue;
       }
@@ -774,7 +699,7 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
         static_cast<FrameGeometry<N>&>(*fn) = g;
         fn->q_hat = f.cam_from_target.rotation;
         fn->t_hat = f.cam_from_target.translation;
-        const Eigen::Matrix<double, 6, 6> H = f.JtJ / (cs.pixel_sigma * cs.pixel_sigma);
+        const Eigen::Matrix<double, 6, 6> H = f.information / (cs.pixel_sigma * cs.pixel_sigma);
         Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
         fn->Lt = llt.matrixU();  // H = U^T U, so L^T = U
         auto* dc = new ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, kStride>(fn);
@@ -810,10 +735,7 @@ ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
     o.gradient_tolerance = 1e-12;
     o.parameter_tolerance = 1e-10;
     o.logging_type = ceres::SILENT;
-    InterruptCallback cb(interrupted_);
-    o.callbacks.push_back(&cb);
-    ceres::Solve(o, &problem, &summary);
-    if (cb.stopped) throw std::runtime_error("interrupted");
+    summary = SolveWithHooks(o, &problem, hooks_, &timer_.current());
     result_.num_iterations += static_cast<int>(summary.iterations.size());
     if (!refine_extrinsics) break;
     double moved = 0.0;
@@ -894,7 +816,7 @@ void Solver<N>::Covariance() {
   if (ldlt.info() == Eigen::Success) {
     S -= Hsi.transpose() * ldlt.solve(Hsi);
   } else {
-    result_.problems.push_back("the trajectory and biases are not determined (singular information matrix)");
+    result_.trust.Fail("the trajectory and biases are not determined (singular information matrix)");
   }
   if (score) {
     // Score (Lagrange multiplier) test of the calibrated model against scale-misalignment, at no
@@ -906,6 +828,7 @@ void Solver<N>::Covariance() {
         Eigen::MatrixXd::Identity(n_interest, n_interest));
     result_.imu_model_score = g.dot(S_inv.bottomRightCorner(kMatrixParams, kMatrixParams) * g);
     result_.imu_model_score_dof = kMatrixParams;
+    CheckImuModel();
     // The covariance below is the calibrated model's: M held at identity.
     n_interest -= kMatrixParams;
     S = Eigen::MatrixXd(S.topLeftCorner(n_interest, n_interest));
@@ -919,7 +842,7 @@ void Solver<N>::Covariance() {
     if (ev > 1e-12 * max_ev && ev > 0) {
       cov += es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose() / ev;
     } else {
-      result_.problems.push_back("the calibration has an unobservable direction (information eigenvalue " +
+      result_.trust.Fail("the calibration has an unobservable direction (information eigenvalue " +
                                  std::to_string(ev) + ")");
     }
   }
@@ -964,6 +887,28 @@ void Solver<N>::Covariance() {
     const int upper[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
     for (int k = 0; k < 6; ++k) result_.accel_matrix_std(upper[k][0], upper[k][1]) = std::sqrt(cov(oa + k, oa + k));
   }
+}
+
+template <int N>
+void Solver<N>::CheckImuModel() {
+  // P(chi^2_k > x) = Q(k/2, x/2), the regularised upper incomplete gamma function.
+  const double dof = result_.imu_model_score_dof, stat = result_.imu_model_score;
+  result_.imu_model_score_p_value = Eigen::numext::igammac(0.5 * dof, 0.5 * stat);
+  result_.imu_model_misspecified = result_.imu_model_score_p_value < opt_.imu_model_check_p_value;
+  if (!result_.imu_model_misspecified) return;
+  char p_text[32];
+  if (result_.imu_model_score_p_value > 1e-16) {
+    std::snprintf(p_text, sizeof p_text, "= %.1e", result_.imu_model_score_p_value);
+  } else {
+    std::snprintf(p_text, sizeof p_text, "< 1e-16");
+  }
+  char msg[400];
+  std::snprintf(msg, sizeof msg,
+                "the IMU shows scale/misalignment errors the calibrated model cannot represent (score test "
+                "chi^2 = %.0f on %d dof, p %s): T_BS may be biased by several standard deviations; rerun with "
+                "the scale-misalignment IMU model (--imu-model scale-misalignment)",
+                stat, result_.imu_model_score_dof, p_text);
+  result_.trust.Warn(msg);
 }
 
 template <int N>
@@ -1065,7 +1010,7 @@ void Solver<N>::Finish() {
 
 template <int N>
 CameraImuResult Solver<N>::Run() {
-  auto t = Clock::now();
+  timer_.Begin("target poses (PnP)");
   result_.t0_ns = in_.imu_t_ns.front();
   imu_t_.resize(in_.imu_t_ns.size());
   std::vector<double> periods;
@@ -1081,21 +1026,19 @@ CameraImuResult Solver<N>::Run() {
   result_.accel_sigma = sigma_a_;
 
   LoadFrames();
-  Stage("target poses (PnP)", &t);
+  timer_.Begin("time offset and rotation");
   InitialiseTimeAndRotation();
-  Stage("time offset and rotation", &t);
+  timer_.Begin("spline initialisation");
   InitialiseSpline();
-  Stage("spline initialisation", &t);
+  timer_.Begin("trajectory solve");
   Solve(false);
-  Stage("trajectory solve", &t);
+  timer_.Begin("full solve");
   const ceres::Solver::Summary summary = Solve(true);
-  Stage("full solve", &t);
-  if (summary.termination_type == ceres::FAILURE) {
-    result_.problems.push_back("the solver failed: " + summary.message);
-  }
+  if (summary.termination_type == ceres::FAILURE) result_.trust.Fail("the solver failed: " + summary.message);
+  timer_.Begin("covariance");
   Finish();
   Covariance();
-  Stage("covariance", &t);
+  result_.stage_seconds = timer_.Finish();
 
   // Observability and trust.
   const char* axes = "xyz";
@@ -1104,7 +1047,7 @@ CameraImuResult Solver<N>::Run() {
       std::ostringstream s;
       s << "rotation about the body " << axes[k] << " axis is not excited (rms rate "
         << result_.rotation_excitation_rad_s[k] << " rad/s, expected >= " << opt_.min_rotation_excitation_rad_s << ")";
-      result_.problems.push_back(s.str());
+      result_.trust.Fail(s.str());
     }
   }
   for (const auto& cr : result_.cameras) {
@@ -1118,7 +1061,7 @@ CameraImuResult Solver<N>::Run() {
     if (opt_.estimate_time_offset && cr.time_offset_std_s > opt_.max_time_offset_std_s) {
       s << cr.name << ": time offset std " << cr.time_offset_std_s << " s > " << opt_.max_time_offset_std_s << "; ";
     }
-    if (!s.str().empty()) result_.problems.push_back("not observable: " + s.str().substr(0, s.str().size() - 2));
+    if (!s.str().empty()) result_.trust.Fail("not observable: " + s.str().substr(0, s.str().size() - 2));
   }
   return result_;
 }
@@ -1165,7 +1108,7 @@ double EstimateTimeOffsetByCorrelation(const std::vector<double>& imu_t_s, const
 }
 
 CameraImuResult CalibrateCameraImu(const CameraImuInput& in, const CameraImuOptions& opt,
-                                   const std::function<bool()>& interrupted) {
+                                   const RunHooks& hooks) {
   opt.Check();
   auto fail = [](const std::string& m) { throw std::invalid_argument("CalibrateCameraImu: " + m); };
   const size_t m = in.imu_t_ns.size();
@@ -1197,8 +1140,8 @@ CameraImuResult CalibrateCameraImu(const CameraImuInput& in, const CameraImuOpti
     if (!c.uv.allFinite()) fail("camera " + c.name + ": pixel coordinates not finite");
   }
   // Two instantiations only: each costs minutes of compile time (Jet-heavy templates).
-  if (opt.spline_order == 4) return Solver<4>(in, opt, interrupted).Run();
-  return Solver<6>(in, opt, interrupted).Run();
+  if (opt.spline_order == 4) return Solver<4>(in, opt, hooks).Run();
+  return Solver<6>(in, opt, hooks).Run();
 }
 
 std::string CameraImuResult::BriefReport() const {
@@ -1212,8 +1155,9 @@ std::string CameraImuResult::BriefReport() const {
   }
   s << "imu: gyro rms " << gyro_rms_sigma << " sigma, accel rms " << accel_rms_sigma << " sigma, gravity ["
     << gravity_in_target.transpose() << "]\n";
-  for (const auto& p : problems) s << "problem: " << p << "\n";
+  for (const auto& p : trust.problems) s << "problem: " << p << "\n";
+  for (const auto& w : trust.warnings) s << "warning: " << w << "\n";
   return s.str();
 }
 
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

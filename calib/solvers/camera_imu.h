@@ -30,14 +30,14 @@
 //     show with the intrinsics held fixed; corners beyond outlier_threshold_sigma robust sigmas
 //     of their frame's pose are dropped first. Reported residuals are always per corner.
 //
-// Initialisation: PnP per frame (IPPE on unprojected corners); the time offset from the
-// normalised cross-correlation of the camera's angular-rate norm (from consecutive PnP poses)
-// with the interval-averaged gyroscope norm over +-max_time_offset_s; the camera-IMU rotation
-// (and a gyro bias) from the matched angular rates by Kabsch; translation zero; the spline from
-// the PnP body poses; then the trajectory alone, then everything.
+// Initialisation: each frame's target pose and its information (pose_init.h, the compressed
+// residual's H); the time offset from the normalised cross-correlation of the camera's
+// angular-rate norm (from consecutive frame poses) with the interval-averaged gyroscope norm
+// over +-max_time_offset_s; the camera-IMU rotation (and a gyro bias) from the matched angular
+// rates by Kabsch (calib/core/kabsch.h); translation zero; the spline from the frames' body
+// poses; then the trajectory alone, then everything.
 #pragma once
 
-#include <functional>
 #include <string>
 #include <vector>
 
@@ -47,8 +47,9 @@
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
 #include "calib/io/sensor_yaml.h"
+#include "calib/solvers/common.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 
 struct CameraImuCameraInput {
   std::string name;  // "cam0"
@@ -93,6 +94,9 @@ struct CameraImuOptions {
   double max_translation_std_mm = 10.0;
   double max_time_offset_std_s = 0.002;
   double min_rotation_excitation_rad_s = 0.05;  // rms body rate about the weakest axis
+  // Calibrated model: a score-test p-value below this is a warning (the IMU shows scale or
+  // misalignment errors; 1e-4 is a 1 in 10,000 false alarm on a truly calibrated IMU).
+  double imu_model_check_p_value = 1e-4;
   void Check() const;  // throws std::invalid_argument
 };
 
@@ -151,6 +155,8 @@ struct CameraImuResult {
   // calibrated model is misspecified and T_BS may be biased by several standard deviations.
   double imu_model_score = 0.0;
   int imu_model_score_dof = 0;
+  double imu_model_score_p_value = 1.0;  // P(chi^2 > score); 1 when not tested
+  bool imu_model_misspecified = false;   // p < imu_model_check_p_value (then a trust warning)
   // Per IMU sample used (s since t0): measured and predicted rates, biases.
   std::vector<double> imu_t_s;
   Eigen::MatrixX3d gyro_measured, gyro_predicted, accel_measured, accel_predicted;
@@ -161,17 +167,17 @@ struct CameraImuResult {
   int num_iterations = 0;
   double final_cost = 0.0;
   std::vector<std::pair<std::string, double>> stage_seconds;  // stage name, wall time
-  std::vector<std::string> problems;  // non-empty: a quantity is not observable / not trusted
-  bool usable() const { return problems.empty(); }
+  // problems: a quantity is not observable or the solve failed; warnings: the IMU model check.
+  Trust trust;
   std::string BriefReport() const;
 };
 
 // Throws std::invalid_argument for malformed input (sizes, ordering, ids) and std::runtime_error
 // when initialisation is impossible (no camera frames overlapping the IMU, no rotation).
-// `interrupted`, when set, is polled between stages and Ceres iterations; when it returns true
-// the solve stops with std::runtime_error("interrupted").
+// `hooks` are polled between stages and Ceres iterations (Interrupted stops the run) and receive
+// progress (calib/solvers/common.h).
 CameraImuResult CalibrateCameraImu(const CameraImuInput& input, const CameraImuOptions& options,
-                                   const std::function<bool()>& interrupted = {});
+                                   const RunHooks& hooks = {});
 
 // Initial time offset (t_body = t_cam + offset) by normalised cross-correlation of angular-rate
 // norms, exposed for tests. cam_t_s: mid-interval stamps of consecutive camera frames (camera
@@ -183,4 +189,4 @@ double EstimateTimeOffsetByCorrelation(const std::vector<double>& imu_t_s, const
                                        const std::vector<double>& cam_rate_norm, double max_offset_s,
                                        double* peak);
 
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

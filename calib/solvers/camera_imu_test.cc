@@ -8,7 +8,7 @@
 #include "calib/io/target_yaml.h"
 #include "calib/spline/bspline.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 namespace {
 
 constexpr double kDeg = 180.0 / M_PI;
@@ -128,7 +128,7 @@ void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_
   const double off_err = std::abs(c.time_offset_s - offset);
   std::cout << r.BriefReport() << "errors: rotation " << rot_err << " deg, translation " << trans_err
             << " mm, offset " << off_err * 1e3 << " ms; initial offset " << c.time_offset_initial_s << " s\n";
-  EXPECT_TRUE(r.usable()) << r.BriefReport();
+  EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
   EXPECT_LT(rot_err, max_rotation_error_deg);
   EXPECT_LT(trans_err, max_translation_error_mm);
   EXPECT_LT(off_err, max_offset_error_s);
@@ -150,6 +150,9 @@ void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_
   // (99.99 % quantile 44.3).
   EXPECT_EQ(r.imu_model_score_dof, 15);
   EXPECT_LT(r.imu_model_score, 44.3);
+  EXPECT_GT(r.imu_model_score_p_value, 1e-4);
+  EXPECT_FALSE(r.imu_model_misspecified);
+  EXPECT_TRUE(r.trust.warnings.empty()) << r.BriefReport();
   std::cout << "IMU model score " << r.imu_model_score << " (chi^2, 15 dof)\n";
 }
 
@@ -183,7 +186,7 @@ TEST(CameraImu, CompressedFramesAgreeWithExactReprojection) {
   const CameraImuResult compressed = CalibrateCameraImu(in, opt);
   opt.exact_reprojection = true;
   const CameraImuResult exact = CalibrateCameraImu(in, opt);
-  ASSERT_TRUE(compressed.usable() && exact.usable()) << compressed.BriefReport() << exact.BriefReport();
+  ASSERT_TRUE(compressed.trust.usable() && exact.trust.usable()) << compressed.BriefReport() << exact.BriefReport();
   const auto& a = compressed.cameras[0];
   const auto& b = exact.cameras[0];
   std::cout << "compressed: " << compressed.BriefReport() << "exact: " << exact.BriefReport();
@@ -216,7 +219,7 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   const CameraImuResult r = CalibrateCameraImu(in, opt);
   std::cout << r.BriefReport() << "gyro matrix\n" << r.gyro_matrix << "\nstd\n" << r.gyro_matrix_std
             << "\naccel matrix\n" << r.accel_matrix << "\nstd\n" << r.accel_matrix_std << "\n";
-  ASSERT_TRUE(r.usable()) << r.BriefReport();
+  ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) {
       ASSERT_GT(r.gyro_matrix_std(i, j), 0.0);
@@ -248,6 +251,12 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   // The score test sees the same from the calibrated solution alone.
   std::cout << "score test " << wrong.imu_model_score << "\n";
   EXPECT_GT(wrong.imu_model_score, 10.0 * 15.0);
+  // ... and says so as a warning, without calling the result unusable.
+  EXPECT_TRUE(wrong.imu_model_misspecified);
+  EXPECT_LT(wrong.imu_model_score_p_value, 1e-10);
+  ASSERT_EQ(wrong.trust.warnings.size(), 1u) << wrong.BriefReport();
+  EXPECT_NE(wrong.trust.warnings[0].find("scale-misalignment"), std::string::npos);
+  EXPECT_TRUE(wrong.trust.usable()) << wrong.BriefReport();
 }
 
 TEST(CameraImu, CorrelationFindsOffsetsUpToHalfASecond) {
@@ -276,6 +285,36 @@ TEST(CameraImu, CorrelationFindsOffsetsUpToHalfASecond) {
   }
 }
 
+// The stages are announced in order with their Ceres iterations, and an interrupt stops the run
+// with the one exception (here as soon as the full solve starts).
+TEST(CameraImu, HooksSeeTheStagesAndInterruptStopsTheRun) {
+  std::mt19937 rng(13);
+  const Truth truth = MakeTruth(6.0, 0.004, &rng);
+  const CameraImuInput in = Simulate(truth, 6.0, &rng);
+  CameraImuOptions opt;
+  opt.num_threads = 1;
+  std::vector<Progress> seen;
+  bool stop = false;
+  RunHooks hooks;
+  hooks.progress = [&](const Progress& p) {
+    seen.push_back(p);
+    stop = stop || p.stage == "full solve";
+  };
+  hooks.interrupted = [&stop] { return stop; };
+  EXPECT_THROW(CalibrateCameraImu(in, opt, hooks), Interrupted);
+  std::vector<std::string> starts;
+  int trajectory_iterations = 0;
+  for (const Progress& p : seen) {
+    EXPECT_EQ(p.num_stages, 6);
+    if (p.iteration < 0) starts.push_back(p.stage);
+    if (p.iteration >= 0 && p.stage == "trajectory solve") ++trajectory_iterations;
+  }
+  const std::vector<std::string> expected = {"target poses (PnP)", "time offset and rotation", "spline initialisation",
+                                             "trajectory solve", "full solve"};
+  EXPECT_EQ(starts, expected);
+  EXPECT_GT(trajectory_iterations, 0);
+}
+
 TEST(CameraImu, RejectsMalformedInput) {
   CameraImuInput in;
   CameraImuOptions opt;
@@ -299,11 +338,11 @@ TEST(CameraImu, FlagsMissingRotationExcitation) {
   CameraImuOptions opt;
   opt.num_threads = 1;
   const CameraImuResult r = CalibrateCameraImu(in, opt);
-  EXPECT_FALSE(r.usable());
+  EXPECT_FALSE(r.trust.usable());
   bool named_axis = false;
-  for (const auto& p : r.problems) named_axis |= p.find("not excited") != std::string::npos;
+  for (const auto& p : r.trust.problems) named_axis |= p.find("not excited") != std::string::npos;
   EXPECT_TRUE(named_axis) << r.BriefReport();
 }
 
 }  // namespace
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

@@ -37,6 +37,7 @@
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
 #include "calib/io/sensor_yaml.h"
+#include "calib/solvers/common.h"
 
 namespace eurocalib::solvers {
 
@@ -150,10 +151,8 @@ struct GroundTruthResult {
 };
 
 // Throws std::invalid_argument on inconsistent input. `interrupted` is polled once per solver
-// iteration; when it returns true the solve stops and AlignGroundTruth throws Interrupted.
-struct Interrupted : std::runtime_error {
-  Interrupted() : std::runtime_error("interrupted") {}
-};
+// iteration; when it returns true the solve stops and AlignGroundTruth throws Interrupted
+// (calib/solvers/common.h).
 GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& noise,
                                    const TrackerSamples& tracker, const GroundTruthOptions& options,
                                    const std::function<bool()>& interrupted = {});

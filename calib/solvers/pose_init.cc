@@ -11,12 +11,14 @@
 #include <Eigen/Dense>
 
 #include "calib/camera/reprojection_cost.h"
+#include "calib/core/so3.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 
 void PlanarPoseOptions::Check() const {
   if (min_points < 4) throw std::invalid_argument("PlanarPoseOptions.min_points must be >= 4");
   if (!(max_rms_px > 0)) throw std::invalid_argument("PlanarPoseOptions.max_rms_px must be > 0");
+  if (!(pixel_sigma_px > 0)) throw std::invalid_argument("PlanarPoseOptions.pixel_sigma_px must be > 0");
 }
 
 namespace {
@@ -37,6 +39,47 @@ bool SpansPlane(const std::vector<Eigen::Vector3d>& points) {
   return ev(1) > 0 && ev(0) > 1e-6 * ev(1);
 }
 
+// Pixel residuals r (2n) of the points at `pose` and their Jacobian J (2n x 6) in
+// e = [d, dt] of the pose Exp(d) R, t + dt: with P = R X + t, dP/dd = -[R X]x and dP/dt = I.
+// False when a point is behind the camera.
+bool ResidualsAndJacobian(const CameraModel& camera, const Rigid3d& pose, const std::vector<Eigen::Vector3d>& points,
+                          const std::vector<Eigen::Vector2d>& uv, Eigen::VectorXd* r, Eigen::MatrixXd* J) {
+  const Eigen::Index n = static_cast<Eigen::Index>(points.size());
+  r->resize(2 * n);
+  J->resize(2 * n, 6);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const Eigen::Vector3d rotated = pose.rotation * points[i];
+    double p[2];
+    Eigen::Matrix<double, 2, 3> J_P;
+    if (!reprojection_internal::ProjectWithJacobians(camera.type, camera.params.data(), rotated + pose.translation, p,
+                                                     nullptr, &J_P)) {
+      return false;
+    }
+    r->segment<2>(2 * i) = Eigen::Vector2d(p[0], p[1]) - uv[i];
+    J->block<2, 3>(2 * i, 0) = -J_P * so3::Hat<double>(rotated);
+    J->block<2, 3>(2 * i, 3) = J_P;
+  }
+  return true;
+}
+
+// Gauss-Newton from a pose near the optimum until the step is below 1e-12 (at most 10 steps; a
+// step that raises the cost ends it). Leaves r and J at the returned pose.
+Rigid3d Polish(const CameraModel& camera, Rigid3d pose, const std::vector<Eigen::Vector3d>& points,
+               const std::vector<Eigen::Vector2d>& uv, Eigen::VectorXd* r, Eigen::MatrixXd* J) {
+  for (int it = 0; it < 10; ++it) {
+    const Eigen::Matrix<double, 6, 1> step = -(J->transpose() * *J).ldlt().solve(J->transpose() * *r);
+    if (!step.allFinite() || step.norm() < 1e-12) break;
+    const Rigid3d next(so3::Exp<double>(Eigen::Vector3d(step.head<3>())) * pose.rotation, pose.translation + step.tail<3>());
+    Eigen::VectorXd r_next;
+    Eigen::MatrixXd J_next;
+    if (!ResidualsAndJacobian(camera, next, points, uv, &r_next, &J_next) || r_next.squaredNorm() > r->squaredNorm()) break;
+    pose = next;
+    *r = std::move(r_next);
+    *J = std::move(J_next);
+  }
+  return pose;
+}
+
 }  // namespace
 
 std::optional<PlanarPose> EstimatePlanarTargetPose(const CameraModel& camera,
@@ -51,6 +94,7 @@ std::optional<PlanarPose> EstimatePlanarTargetPose(const CameraModel& camera,
   std::vector<cv::Point2d> rays;
   std::vector<Eigen::Vector3d> used_points;
   std::vector<Eigen::Vector2d> used_uv;
+  PlanarPose out;
   for (size_t i = 0; i < uv.size(); ++i) {
     if (std::abs(points_in_target[i].z()) > 1e-9) {
       throw std::invalid_argument("EstimatePlanarTargetPose: target points must have z = 0");
@@ -61,6 +105,7 @@ std::optional<PlanarPose> EstimatePlanarTargetPose(const CameraModel& camera,
     rays.emplace_back(ray.x(), ray.y());
     used_points.push_back(points_in_target[i]);
     used_uv.push_back(uv[i]);
+    out.used.push_back(static_cast<int>(i));
   }
   if (static_cast<int>(object.size()) < options.min_points || !SpansPlane(used_points)) {
     return std::nullopt;
@@ -101,20 +146,18 @@ std::optional<PlanarPose> EstimatePlanarTargetPose(const CameraModel& camera,
     if (!summary.IsSolutionUsable()) return std::nullopt;
   }
 
-  PlanarPose out;
-  double sum_sq = 0.0;
-  for (size_t i = 0; i < used_uv.size(); ++i) {
-    double residual[2];
-    const TargetReprojectionCost cost(camera.type, used_points[i], used_uv[i]);
-    if (!cost(intrinsics.data(), pose, residual)) return std::nullopt;  // a point behind the camera
-    sum_sq += residual[0] * residual[0] + residual[1] * residual[1];
-  }
-  out.num_points = static_cast<int>(used_uv.size());
-  out.rms_px = std::sqrt(sum_sq / out.num_points);
-  if (!(out.rms_px <= options.max_rms_px)) return std::nullopt;
   Eigen::Matrix3d rotation;
   ceres::AngleAxisToRotationMatrix(pose, ceres::ColumnMajorAdapter3x3(rotation.data()));
   out.cam_from_target = Rigid3d(Eigen::Quaterniond(rotation), Eigen::Vector3d(pose[3], pose[4], pose[5]));
+  Eigen::VectorXd r;
+  Eigen::MatrixXd J;
+  // A point behind the camera: no pose.
+  if (!ResidualsAndJacobian(camera, out.cam_from_target, used_points, used_uv, &r, &J)) return std::nullopt;
+  if (options.refine) out.cam_from_target = Polish(camera, out.cam_from_target, used_points, used_uv, &r, &J);
+  out.num_points = static_cast<int>(used_uv.size());
+  out.rms_px = std::sqrt(r.squaredNorm() / out.num_points);
+  if (!(out.rms_px <= options.max_rms_px)) return std::nullopt;
+  out.information = J.transpose() * J / (options.pixel_sigma_px * options.pixel_sigma_px);
   return out;
 }
 
@@ -143,4 +186,4 @@ std::optional<Eigen::Matrix3d> EstimateTargetHomography(
   return H;
 }
 
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

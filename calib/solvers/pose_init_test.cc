@@ -6,7 +6,9 @@
 
 #include <gtest/gtest.h>
 
-namespace eurocalib {
+#include "calib/core/so3.h"
+
+namespace eurocalib::solvers {
 namespace {
 
 CameraModel Cam() {
@@ -55,6 +57,42 @@ TEST(PlanarPose, RecoversPoseThroughDistortion) {
   }
 }
 
+TEST(PlanarPose, InformationIsTheInversePoseCovariance) {
+  // Over noise draws at a fixed pose, the error e = [Log(R R_true^T), t - t_true] weighted by the
+  // reported information is chi^2 with 6 dof: its mean is 6 (the mean of 400 draws has a
+  // relative standard deviation of sqrt(2 / 6 / 400) = 0.029).
+  const CameraModel cam = Cam();
+  const auto pts = Grid();
+  const Eigen::Matrix3d R = (Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitX()) *
+                             Eigen::AngleAxisd(-0.3, Eigen::Vector3d::UnitY()) *
+                             Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()))
+                                .toRotationMatrix();
+  const Rigid3d truth(Eigen::Quaterniond(R), Eigen::Vector3d(0.02, -0.01, 0.45) - R * Eigen::Vector3d(0.1, 0.0625, 0));
+  const double sigma = 0.5;
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0, sigma);
+  PlanarPoseOptions options;
+  options.pixel_sigma_px = sigma;
+  double chi2 = 0.0;
+  const int kDraws = 400;
+  for (int trial = 0; trial < kDraws; ++trial) {
+    std::vector<Eigen::Vector2d> uv;
+    for (const auto& X : pts) {
+      Eigen::Vector2d p;
+      ASSERT_TRUE(cam.Project(truth * X, &p));
+      uv.push_back(p + Eigen::Vector2d(noise(rng), noise(rng)));
+    }
+    const auto pose = EstimatePlanarTargetPose(cam, uv, pts, options);
+    ASSERT_TRUE(pose.has_value());
+    ASSERT_EQ(pose->used.size(), pts.size());
+    Eigen::Matrix<double, 6, 1> e;
+    e.head<3>() = so3::Log<double>(pose->cam_from_target.rotation * truth.rotation.conjugate());
+    e.tail<3>() = pose->cam_from_target.translation - truth.translation;
+    chi2 += e.dot(pose->information * e);
+  }
+  EXPECT_NEAR(chi2 / kDraws / 6.0, 1.0, /*4 sigma=*/0.12);
+}
+
 TEST(PlanarPose, RefusesCollinearPoints) {
   const CameraModel cam = Cam();
   std::vector<Eigen::Vector3d> line;
@@ -68,4 +106,4 @@ TEST(PlanarPose, RefusesCollinearPoints) {
 }
 
 }  // namespace
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

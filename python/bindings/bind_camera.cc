@@ -17,6 +17,9 @@ namespace py = pybind11;
 namespace eurocalib::python {
 namespace {
 
+using solvers::CameraCalibrationOptions;
+using solvers::CameraCalibrationResult;
+using solvers::CameraObservations;
 using I64Array = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
 using IntArray = py::array_t<int, py::array::c_style | py::array::forcecast>;
 
@@ -88,23 +91,29 @@ void BindCamera(py::module_& m) {
   m.def(
       "estimate_planar_target_pose",
       [](const CameraModel& camera, const Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>& uv,
-         const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>& points, double max_rms_px) -> py::object {
+         const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>& points, double max_rms_px,
+         double pixel_sigma_px) -> py::object {
         std::vector<Eigen::Vector2d> u;
         std::vector<Eigen::Vector3d> p;
         for (int i = 0; i < uv.rows(); ++i) u.push_back(uv.row(i).transpose());
         for (int i = 0; i < points.rows(); ++i) p.push_back(points.row(i).transpose());
-        PlanarPoseOptions o;
+        solvers::PlanarPoseOptions o;
         o.max_rms_px = max_rms_px;
-        auto pose = EstimatePlanarTargetPose(camera, u, p, o);
+        o.pixel_sigma_px = pixel_sigma_px;
+        auto pose = solvers::EstimatePlanarTargetPose(camera, u, p, o);
         if (!pose) return py::none();
         py::dict d;
         d["cam_from_target"] = Matrix(pose->cam_from_target);
         d["rms_px"] = pose->rms_px;
         d["num_points"] = pose->num_points;
+        d["information"] = pose->information;
         return d;
       },
       py::arg("camera"), py::arg("uv"), py::arg("points_in_target"), py::arg("max_rms_px") = 10.0,
-      "Pose of a planar target (z = 0) from one frame: dict(cam_from_target 4x4, rms_px, num_points) or None.");
+      py::arg("pixel_sigma_px") = 1.0,
+      "Pose of a planar target (z = 0) from one frame (calib/solvers/pose_init.h): dict(cam_from_target\n"
+      "4x4, rms_px, num_points, information 6x6 = J^T J / pixel_sigma_px^2 in [rotation (left, camera\n"
+      "frame, rad), translation (m)]) or None.");
 
   py::class_<CameraCalibrationOptions>(m, "CameraCalibrationOptions",
                                        "Options of calibrate_cameras (calib/solvers/camera_calibration.h).")
@@ -130,7 +139,7 @@ void BindCamera(py::module_& m) {
   m.def(
       "calibrate_cameras",
       [](const std::vector<py::dict>& cameras, const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>& points,
-         CameraCalibrationOptions options) {
+         const CameraCalibrationOptions& options, const py::object& progress) {
         std::vector<CameraObservations> obs;
         for (const py::dict& d : cameras) {
           CameraObservations o;
@@ -146,14 +155,13 @@ void BindCamera(py::module_& m) {
         }
         std::vector<Eigen::Vector3d> pts;
         for (int i = 0; i < points.rows(); ++i) pts.push_back(points.row(i).transpose());
-        options.interrupt = InterruptRequested;
+        const PythonHooks hooks(progress);
         CameraCalibrationResult r;
-        try {
+        {
           py::gil_scoped_release release;
-          r = CalibrateCameras(obs, pts, options);
-        } catch (const CalibrationInterrupted&) {
-          throw py::error_already_set();  // the KeyboardInterrupt set by PyErr_CheckSignals
+          r = solvers::CalibrateCameras(obs, pts, options, hooks.hooks());
         }
+        hooks.RaisePending();
         py::dict out;
         out["names"] = r.names;
         py::list cams;
@@ -194,15 +202,19 @@ void BindCamera(py::module_& m) {
         out["solver_iterations"] = r.solver_iterations;
         out["solve_seconds"] = r.solve_seconds;
         out["stage_seconds"] = r.stage_seconds;
-        out["problems"] = r.problems;
+        out["problems"] = r.trust.problems;
+        out["warnings"] = r.trust.warnings;
         out["brief_report"] = r.BriefReport();
         return out;
       },
       py::arg("cameras"), py::arg("target_points"), py::arg("options") = CameraCalibrationOptions(),
+      py::arg("progress") = py::none(),
       "Joint calibration of a camera rig from target corners (calib/solvers/camera_calibration.h).\n"
       "cameras: list of dict(name, width, height, t_ns int64[N], corner_id int[N], uv float[N, 2]);\n"
       "target_points: float[M, 3], row = corner id. Returns a dict (see eurocalib.camera_calibration).\n"
-      "Raises ValueError on malformed input; a result that cannot be trusted has non-empty 'problems'.");
+      "Raises ValueError on malformed input; a result that cannot be trusted has non-empty 'problems'.\n"
+      "progress: optional callable, called with the GIL and a dict {stage, stage_index, num_stages,\n"
+      "iteration, max_iterations, cost}. Ctrl-C raises KeyboardInterrupt.");
 }
 
 }  // namespace eurocalib::python

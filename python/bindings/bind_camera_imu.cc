@@ -13,6 +13,12 @@ namespace py = pybind11;
 namespace eurocalib::python {
 namespace {
 
+using solvers::CameraImuCameraInput;
+using solvers::CameraImuInput;
+using solvers::CameraImuOptions;
+using solvers::CameraImuResult;
+using solvers::ImuModel;
+
 Eigen::Matrix4d ToMatrix(const Rigid3d& t) { return t.ToMatrix(); }
 
 CameraModel ModelFromDict(const py::dict& d) {
@@ -74,6 +80,8 @@ py::dict ResultToDict(const CameraImuResult& r) {
   d["accel_variance_scale"] = r.accel_variance_scale;
   d["imu_model_score"] = r.imu_model_score;
   d["imu_model_score_dof"] = r.imu_model_score_dof;
+  d["imu_model_score_p_value"] = r.imu_model_score_p_value;
+  d["imu_model_misspecified"] = r.imu_model_misspecified;
   d["imu_t_s"] = py::array_t<double>(py::cast(r.imu_t_s));
   d["gyro_measured"] = Eigen::MatrixXd(r.gyro_measured);
   d["gyro_predicted"] = Eigen::MatrixXd(r.gyro_predicted);
@@ -88,7 +96,8 @@ py::dict ResultToDict(const CameraImuResult& r) {
   d["num_iterations"] = r.num_iterations;
   d["final_cost"] = r.final_cost;
   d["stage_seconds"] = r.stage_seconds;
-  d["problems"] = r.problems;
+  d["problems"] = r.trust.problems;
+  d["warnings"] = r.trust.warnings;
   d["brief_report"] = r.BriefReport();
   return d;
 }
@@ -124,13 +133,15 @@ void BindCameraImu(py::module_& m) {
       .def_readwrite("max_translation_std_mm", &CameraImuOptions::max_translation_std_mm)
       .def_readwrite("max_time_offset_std_s", &CameraImuOptions::max_time_offset_std_s)
       .def_readwrite("min_rotation_excitation_rad_s", &CameraImuOptions::min_rotation_excitation_rad_s)
+      .def_readwrite("imu_model_check_p_value", &CameraImuOptions::imu_model_check_p_value)
       .def("check", &CameraImuOptions::Check);
 
   m.def(
       "calibrate_camera_imu",
       [](const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& imu_t_ns,
          const Eigen::MatrixXd& gyro, const Eigen::MatrixXd& accel, const py::dict& noise,
-         const Eigen::MatrixXd& target_points, const py::list& cameras, const CameraImuOptions& options) {
+         const Eigen::MatrixXd& target_points, const py::list& cameras, const CameraImuOptions& options,
+         const py::object& progress) {
         CameraImuInput in;
         in.imu_t_ns = FromArray<std::int64_t>(imu_t_ns);
         if (gyro.cols() != 3 || accel.cols() != 3) throw std::invalid_argument("gyro and accel must be N x 3");
@@ -155,19 +166,22 @@ void BindCameraImu(py::module_& m) {
           ci.uv = uv;
           in.cameras.push_back(std::move(ci));
         }
-        // Ctrl-C: poll Python's signal handlers (with the GIL) from the solver.
-        std::function<bool()> interrupted = InterruptRequested;
+        const PythonHooks hooks(progress);
         CameraImuResult r;
         {
           py::gil_scoped_release release;
-          r = CalibrateCameraImu(in, options, interrupted);
+          r = CalibrateCameraImu(in, options, hooks.hooks());
         }
+        hooks.RaisePending();
         return ResultToDict(r);
       },
       py::arg("imu_t_ns"), py::arg("gyro"), py::arg("accel"), py::arg("noise"), py::arg("target_points"),
-      py::arg("cameras"), py::arg("options") = CameraImuOptions(),
+      py::arg("cameras"), py::arg("options") = CameraImuOptions(), py::arg("progress") = py::none(),
       "Camera-IMU extrinsics and time offsets (calib/solvers/camera_imu.h). cameras: list of dicts with "
-      "name, distortion_model, width, height, params[8], cam_from_ref (4x4), t_ns, corner_id, uv (K x 2).");
+      "name, distortion_model, width, height, params[8], cam_from_ref (4x4), t_ns, corner_id, uv (K x 2).\n"
+      "progress: optional callable, called with the GIL and a dict {stage, stage_index, num_stages,\n"
+      "iteration, max_iterations, cost} at each stage start and Ceres iteration. Ctrl-C raises\n"
+      "KeyboardInterrupt.");
 }
 
 }  // namespace eurocalib::python

@@ -1,4 +1,5 @@
-// Helpers every binding file uses: std::vector <-> numpy, and Ctrl-C polling from C++.
+// Helpers every binding file uses: std::vector <-> numpy, Ctrl-C polling from C++, and the run
+// hooks (interrupt + progress) a solver gets when Python calls it.
 #pragma once
 
 #include <algorithm>
@@ -6,6 +7,8 @@
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+
+#include "calib/solvers/common.h"
 
 namespace eurocalib::python {
 
@@ -27,5 +30,51 @@ inline bool InterruptRequested() {
   pybind11::gil_scoped_acquire gil;
   return PyErr_CheckSignals() != 0;
 }
+
+// The RunHooks of a solver that Python calls with the GIL released. `interrupted` runs Python's
+// signal handlers (Ctrl-C). `progress` (a callable or None) is called with the GIL held and a
+// dict {stage, stage_index, num_stages, iteration, max_iterations, cost}
+// (solvers::Progress). An exception the callable raises stops the run: it is kept as the
+// pending Python error, the next poll reports an interrupt, and the solver's Interrupted reaches
+// Python as that error (module.cc). Construct and destroy with the GIL held; call
+// RaisePending() after the solve, with the GIL, for an error raised after the last poll.
+class PythonHooks {
+ public:
+  explicit PythonHooks(pybind11::object progress) : progress_(std::move(progress)) {
+    hooks_.interrupted = [this] {
+      pybind11::gil_scoped_acquire gil;
+      return PyErr_Occurred() != nullptr || PyErr_CheckSignals() != 0;
+    };
+    if (!progress_.is_none()) hooks_.progress = [this](const solvers::Progress& p) { Report(p); };
+  }
+  PythonHooks(const PythonHooks&) = delete;
+  PythonHooks& operator=(const PythonHooks&) = delete;
+
+  const solvers::RunHooks& hooks() const { return hooks_; }
+  void RaisePending() const {
+    if (PyErr_Occurred()) throw pybind11::error_already_set();
+  }
+
+ private:
+  void Report(const solvers::Progress& p) {
+    pybind11::gil_scoped_acquire gil;
+    if (PyErr_Occurred()) return;  // stopping already: never call Python with an error pending
+    try {
+      pybind11::dict d;
+      d["stage"] = p.stage;
+      d["stage_index"] = p.stage_index;
+      d["num_stages"] = p.num_stages;
+      d["iteration"] = p.iteration;
+      d["max_iterations"] = p.max_iterations;
+      d["cost"] = p.cost;
+      progress_(d);
+    } catch (pybind11::error_already_set& e) {
+      e.restore();
+    }
+  }
+
+  pybind11::object progress_;
+  solvers::RunHooks hooks_;
+};
 
 }  // namespace eurocalib::python
