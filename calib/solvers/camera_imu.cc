@@ -278,6 +278,55 @@ struct CameraState {
   double t[3] = {0, 0, 0};
 };
 
+// ---------------------------------------------------------------------------------------------
+// Residual layout. BuildProblem adds the residual blocks of each sensor in turn and returns
+// where their rows fall in the stacked residual vector, and which parameter blocks the
+// covariance marginalises and keeps, so that nothing downstream depends on the order it used.
+
+// `count` runs of `width` rows, run k starting at row first + k * stride.
+struct ResidualRows {
+  long first = 0, count = 0, stride = 0, width = 0;
+  static ResidualRows Range(long begin, long end) { return {begin, 1, end - begin, end - begin}; }
+  long size() const { return count * width; }
+  double SquaredNorm(const Eigen::VectorXd& r) const {
+    double s = 0.0;
+    for (long k = 0; k < count; ++k) s += r.segment(first + k * stride, width).squaredNorm();
+    return s;
+  }
+  void Fill(double value, Eigen::VectorXd* v) const {
+    for (long k = 0; k < count; ++k) v->segment(first + k * stride, width).setConstant(value);
+  }
+};
+
+struct ProblemLayout {
+  ResidualRows gyro, accel;           // one 6-row block per IMU sample: 3 gyro rows, then 3 accel rows
+  ResidualRows bias_prior;            // the bias random walk between knots
+  std::vector<ResidualRows> cameras;  // each camera's frames (6 rows each, or 2 per corner)
+  long num_rows = 0;
+  std::vector<double*> nuisance;      // trajectory and biases: marginalised in the covariance
+  std::vector<double*> interest;      // T_BS blocks, estimated offsets, gravity, [M_g, M_a]
+};
+
+// What BuildProblem builds.
+struct ProblemSpec {
+  bool refine_extrinsics = true;  // false: T_BS, offsets and IMU matrices held (trajectory stage)
+  bool imu_matrices = false;      // M_g and M_a in the problem (estimated, or at identity to score)
+};
+
+// The information of the interest blocks with the nuisance blocks eliminated, and the gradient
+// J^T W r in their columns, after the variance scales.
+struct MarginalInformation {
+  Eigen::MatrixXd S;
+  Eigen::VectorXd gradient;
+  std::map<const double*, std::pair<int, int>> columns;  // block -> (first column, tangent size)
+  std::vector<int> Columns(const double* block) const {
+    const auto [first, size] = columns.at(block);
+    std::vector<int> c(size);
+    std::iota(c.begin(), c.end(), first);
+    return c;
+  }
+};
+
 template <int N>
 class Solver {
  public:
@@ -291,9 +340,11 @@ class Solver {
   void LoadFrames();
   void InitialiseTimeAndRotation();
   void InitialiseSpline();
-  // refine_extrinsics = false holds T_BS, time offsets and IMU intrinsics (trajectory stage).
-  void BuildProblem(ceres::Problem* problem, bool refine_extrinsics, std::vector<double*>* nuisance,
-                    std::vector<double*>* interest);
+  ProblemLayout BuildProblem(ceres::Problem* problem, const ProblemSpec& spec);
+  void AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& spec, ProblemLayout* layout);
+  void AddImuResiduals(ceres::Problem* problem, bool imu_matrices, ProblemLayout* layout);
+  void AddBiasPrior(ceres::Problem* problem, ProblemLayout* layout);
+  ResidualRows AddFrameResiduals(ceres::Problem* problem, size_t c, long* num_rows);
   ceres::Solver::Summary Solve(bool refine_extrinsics);
   double* QBlock(size_t c) { return cams_[opt_.refine_camera_chain ? c : 0].q; }
   double* TBlock(size_t c) { return cams_[opt_.refine_camera_chain ? c : 0].t; }
@@ -308,8 +359,17 @@ class Solver {
   void FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<double*>* blocks);
   void Finish();
   void Covariance();
+  MarginalInformation Marginalise(ceres::Problem* problem, const ProblemLayout& layout);
+  // Sets the variance scales of the result; returns the row weights.
+  Eigen::VectorXd VarianceScales(const ProblemLayout& layout, const Eigen::VectorXd& r);
+  void ScoreTest(const MarginalInformation& m);
   // The score test's p-value; below options.imu_model_check_p_value a warning.
   void CheckImuModel();
+  // Covariance of `blocks` (their columns renumbered in *column), unobservable directions
+  // reported as problems.
+  Eigen::MatrixXd InvertInformation(const MarginalInformation& m, const std::vector<double*>& blocks,
+                                    std::map<const double*, int>* column);
+  void StoreCovariance(const Eigen::MatrixXd& cov, const std::map<const double*, int>& column);
 
   const CameraImuInput& in_;
   const CameraImuOptions& opt_;
@@ -328,13 +388,6 @@ class Solver {
   double mg_[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   double ma_[6] = {1, 0, 0, 1, 0, 1};
   int imu_first_ = 0, imu_last_ = -1;  // IMU samples inside the spline
-  // Residual layout of the last BuildProblem, in order: 6 rows (gyro, accel) per IMU block, 3 per
-  // bias-walk block, then each camera's frame rows.
-  int num_imu_blocks_ = 0, num_bias_blocks_ = 0;
-  // Covariance of the calibrated model: the IMU matrices enter the problem at identity for the
-  // score test, and are left out of the covariance.
-  bool score_imu_matrices_ = false;
-  std::vector<long> camera_rows_;
   double sigma_g_ = 0.0, sigma_a_ = 0.0;
 };
 
@@ -586,70 +639,64 @@ void Solver<N>::FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<dou
 }
 
 template <int N>
-void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, std::vector<double*>* nuisance,
-                             std::vector<double*>* interest) {
-  const bool intrinsics = opt_.imu_model == ImuModel::kScaleMisalignment || score_imu_matrices_;
+ProblemLayout Solver<N>::BuildProblem(ceres::Problem* problem, const ProblemSpec& spec) {
+  ProblemLayout layout;
+  AddParameterBlocks(problem, spec, &layout);
+  AddImuResiduals(problem, spec.imu_matrices, &layout);
+  AddBiasPrior(problem, &layout);
+  for (size_t c = 0; c < cams_.size(); ++c) layout.cameras.push_back(AddFrameResiduals(problem, c, &layout.num_rows));
+  return layout;
+}
+
+template <int N>
+void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& spec, ProblemLayout* layout) {
   // One manifold object per kind, shared by the blocks (the problem deletes it once).
   ceres::Manifold* rotation = NewRotationManifold();
-  for (auto& r : rot_) {
-    problem->AddParameterBlock(r.data(), 4, rotation);
-    if (nuisance) nuisance->push_back(r.data());
-  }
-  for (auto& p : pos_) {
-    problem->AddParameterBlock(p.data(), 3);
-    if (nuisance) nuisance->push_back(p.data());
-  }
+  for (auto& r : rot_) problem->AddParameterBlock(r.data(), 4, rotation), layout->nuisance.push_back(r.data());
+  for (auto& p : pos_) problem->AddParameterBlock(p.data(), 3), layout->nuisance.push_back(p.data());
   for (auto* biases : {&bg_, &ba_}) {
-    for (auto& v : *biases) {
-      problem->AddParameterBlock(v.data(), 3);
-      if (nuisance) nuisance->push_back(v.data());
-    }
+    for (auto& v : *biases) problem->AddParameterBlock(v.data(), 3), layout->nuisance.push_back(v.data());
   }
   problem->AddParameterBlock(gravity_, 4, NewGravityManifold());
+  // Interest blocks in the covariance's order: T_BS blocks, offsets, gravity, IMU matrices.
   const size_t num_ext = opt_.refine_camera_chain ? cams_.size() : 1;
   for (size_t c = 0; c < num_ext; ++c) {
     problem->AddParameterBlock(cams_[c].q, 4, rotation);
     problem->AddParameterBlock(cams_[c].t, 3);
-    if (interest) {
-      interest->push_back(cams_[c].q);
-      interest->push_back(cams_[c].t);
-    }
-  }
-  for (auto& cs : cams_) {
-    problem->AddParameterBlock(&cs.offset, 1);
-    if (!opt_.estimate_time_offset || !refine_extrinsics) problem->SetParameterBlockConstant(&cs.offset);
-    if (interest && opt_.estimate_time_offset) interest->push_back(&cs.offset);
-  }
-  if (interest) interest->push_back(gravity_);
-  if (intrinsics) {
-    problem->AddParameterBlock(mg_, 9);
-    problem->AddParameterBlock(ma_, 6);
-    if (!refine_extrinsics) {
-      problem->SetParameterBlockConstant(mg_);
-      problem->SetParameterBlockConstant(ma_);
-    }
-    if (interest) {
-      interest->push_back(mg_);
-      interest->push_back(ma_);
-    }
-  }
-  if (!refine_extrinsics) {
-    for (size_t c = 0; c < num_ext; ++c) {
+    layout->interest.push_back(cams_[c].q);
+    layout->interest.push_back(cams_[c].t);
+    if (!spec.refine_extrinsics) {
       problem->SetParameterBlockConstant(cams_[c].q);
       problem->SetParameterBlockConstant(cams_[c].t);
     }
   }
+  for (auto& cs : cams_) {
+    problem->AddParameterBlock(&cs.offset, 1);
+    if (!opt_.estimate_time_offset || !spec.refine_extrinsics) problem->SetParameterBlockConstant(&cs.offset);
+    if (opt_.estimate_time_offset) layout->interest.push_back(&cs.offset);
+  }
+  layout->interest.push_back(gravity_);
+  if (spec.imu_matrices) {
+    for (double* m : {mg_, ma_}) {
+      problem->AddParameterBlock(m, m == mg_ ? 9 : 6);
+      if (!spec.refine_extrinsics) problem->SetParameterBlockConstant(m);
+      layout->interest.push_back(m);
+    }
+  }
+}
 
-  // IMU samples.
-  num_imu_blocks_ = num_bias_blocks_ = 0;
-  camera_rows_.assign(cams_.size(), 0);
+template <int N>
+void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, ProblemLayout* layout) {
+  // One 6-row block per sample: gyro rows [0, 3), accel rows [3, 6).
+  layout->gyro = {layout->num_rows, 0, 6, 3};
+  layout->accel = {layout->num_rows + 3, 0, 6, 3};
   for (int i = imu_first_; i <= imu_last_; ++i) {
     int seg, bseg;
     double u, ub;
     if (!grid_.Locate(imu_t_[i], N, &seg, &u) || !bias_grid_.Locate(imu_t_[i], kBiasOrder, &bseg, &ub)) continue;
     auto* f = new ImuFunctor<N>{u, 1.0 / grid_.dt, ub, 1.0 / bias_grid_.dt, in_.gyro.row(i).transpose(),
                                 in_.accel.row(i).transpose(), 1.0 / sigma_g_, 1.0 / sigma_a_,
-                                opt_.gravity_magnitude, intrinsics};
+                                opt_.gravity_magnitude, imu_matrices};
     auto* cost = new ceres::DynamicAutoDiffCostFunction<ImuFunctor<N>, kStride>(f);
     std::vector<double*> blocks;
     for (int j = 0; j < N; ++j) blocks.push_back(rot_[seg + j].data()), cost->AddParameterBlock(4);
@@ -657,16 +704,23 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
     for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(bg_[bseg + j].data()), cost->AddParameterBlock(3);
     for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data()), cost->AddParameterBlock(3);
     blocks.push_back(gravity_), cost->AddParameterBlock(4);
-    if (intrinsics) {
+    if (imu_matrices) {
       blocks.push_back(mg_), cost->AddParameterBlock(9);
       blocks.push_back(ma_), cost->AddParameterBlock(6);
     }
     cost->SetNumResiduals(6);
     problem->AddResidualBlock(cost, nullptr, blocks);
-    ++num_imu_blocks_;
+    ++layout->gyro.count;
+    ++layout->accel.count;
+    layout->num_rows += 6;
   }
+}
+
+template <int N>
+void Solver<N>::AddBiasPrior(ceres::Problem* problem, ProblemLayout* layout) {
   // Bias random walk between knots: over a spacing dtb the bias moves by rw * sqrt(dtb).
   const imu::DiscreteImuNoise step = imu::Discretise(in_.noise, bias_grid_.dt);
+  const long first = layout->num_rows;
   for (size_t j = 0; j + 1 < bg_.size(); ++j) {
     problem->AddResidualBlock(new ceres::AutoDiffCostFunction<BiasWalkFunctor, 3, 3, 3>(
                                   new BiasWalkFunctor{1.0 / step.gyro_bias_step_sigma}),
@@ -674,46 +728,50 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
     problem->AddResidualBlock(new ceres::AutoDiffCostFunction<BiasWalkFunctor, 3, 3, 3>(
                                   new BiasWalkFunctor{1.0 / step.accel_bias_step_sigma}),
                               nullptr, ba_[j].data(), ba_[j + 1].data());
-    num_bias_blocks_ += 2;
+    layout->num_rows += 6;
   }
-  // Camera frames.
+  layout->bias_prior = ResidualRows::Range(first, layout->num_rows);
+}
+
+template <int N>
+ResidualRows Solver<N>::AddFrameResiduals(ceres::Problem* problem, size_t c, long* num_rows) {
+  const long first = *num_rows;
+  auto& cs = cams_[c];
   std::vector<double*> blocks;
-  for (size_t c = 0; c < cams_.size(); ++c) {
-    auto& cs = cams_[c];
-    for (const auto& f : cs.frames) {
-      const FrameGeometry<N> g = Geometry(c, f);
-      FrameBlocks(c, g, &blocks);
-      ceres::DynamicCostFunction* cost;
-      if (opt_.exact_reprojection) {
-        auto* fn = new FrameCornersFunctor<N>();
-        static_cast<FrameGeometry<N>&>(*fn) = g;
-        fn->model = in_.cameras[c].model;
-        fn->points = &f.points;
-        fn->uv = &f.uv;
-        fn->inv_sigma = 1.0 / cs.pixel_sigma;
-        auto* dc = new ceres::DynamicAutoDiffCostFunction<FrameCornersFunctor<N>, kStride>(fn);
-        dc->SetNumResiduals(2 * static_cast<int>(f.points.size()));
-        cost = dc;
-      } else {
-        auto* fn = new FramePoseFunctor<N>();
-        static_cast<FrameGeometry<N>&>(*fn) = g;
-        fn->q_hat = f.cam_from_target.rotation;
-        fn->t_hat = f.cam_from_target.translation;
-        const Eigen::Matrix<double, 6, 6> H = f.information / (cs.pixel_sigma * cs.pixel_sigma);
-        Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
-        fn->Lt = llt.matrixU();  // H = U^T U, so L^T = U
-        auto* dc = new ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, kStride>(fn);
-        dc->SetNumResiduals(6);
-        cost = dc;
-      }
-      for (int j = 0; j < 2 * kKnots; ++j) cost->AddParameterBlock(j < kKnots ? 4 : 3);
-      cost->AddParameterBlock(4);
-      cost->AddParameterBlock(3);
-      cost->AddParameterBlock(1);
-      problem->AddResidualBlock(cost, nullptr, blocks);
-      camera_rows_[c] += cost->num_residuals();
+  for (const auto& f : cs.frames) {
+    const FrameGeometry<N> g = Geometry(c, f);
+    FrameBlocks(c, g, &blocks);
+    ceres::DynamicCostFunction* cost;
+    if (opt_.exact_reprojection) {
+      auto* fn = new FrameCornersFunctor<N>();
+      static_cast<FrameGeometry<N>&>(*fn) = g;
+      fn->model = in_.cameras[c].model;
+      fn->points = &f.points;
+      fn->uv = &f.uv;
+      fn->inv_sigma = 1.0 / cs.pixel_sigma;
+      auto* dc = new ceres::DynamicAutoDiffCostFunction<FrameCornersFunctor<N>, kStride>(fn);
+      dc->SetNumResiduals(2 * static_cast<int>(f.points.size()));
+      cost = dc;
+    } else {
+      auto* fn = new FramePoseFunctor<N>();
+      static_cast<FrameGeometry<N>&>(*fn) = g;
+      fn->q_hat = f.cam_from_target.rotation;
+      fn->t_hat = f.cam_from_target.translation;
+      const Eigen::Matrix<double, 6, 6> H = f.information / (cs.pixel_sigma * cs.pixel_sigma);
+      Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
+      fn->Lt = llt.matrixU();  // H = U^T U, so L^T = U
+      auto* dc = new ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, kStride>(fn);
+      dc->SetNumResiduals(6);
+      cost = dc;
     }
+    for (int j = 0; j < 2 * kKnots; ++j) cost->AddParameterBlock(j < kKnots ? 4 : 3);
+    cost->AddParameterBlock(4);
+    cost->AddParameterBlock(3);
+    cost->AddParameterBlock(1);
+    problem->AddResidualBlock(cost, nullptr, blocks);
+    *num_rows += cost->num_residuals();
   }
+  return ResidualRows::Range(first, *num_rows);
 }
 
 template <int N>
@@ -726,7 +784,10 @@ ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
     std::vector<double> before;
     for (const auto& cs : cams_) before.push_back(cs.offset);
     ceres::Problem problem;
-    BuildProblem(&problem, refine_extrinsics, nullptr, nullptr);
+    ProblemSpec spec;
+    spec.refine_extrinsics = refine_extrinsics;
+    spec.imu_matrices = opt_.imu_model == ImuModel::kScaleMisalignment;
+    BuildProblem(&problem, spec);
     ceres::Solver::Options o;
     o.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
     o.max_num_iterations = opt_.max_iterations;
@@ -748,28 +809,71 @@ ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
 
 template <int N>
 void Solver<N>::Covariance() {
+  // The covariance problem always carries the IMU matrices: the scale-misalignment model
+  // estimates them; the calibrated model has them at identity for its score test, and its
+  // covariance is then the one with them held there.
   ceres::Problem problem;
-  std::vector<double*> nuisance, interest;
-  const bool score = opt_.imu_model == ImuModel::kCalibrated;
-  score_imu_matrices_ = score;
-  BuildProblem(&problem, true, &nuisance, &interest);
-  score_imu_matrices_ = false;
-  constexpr int kMatrixParams = 15;  // M_g 9, M_a 6: the last interest blocks when scoring
-  std::vector<double*> all = nuisance;
-  all.insert(all.end(), interest.begin(), interest.end());
+  ProblemSpec spec;
+  spec.imu_matrices = true;
+  const ProblemLayout layout = BuildProblem(&problem, spec);
+  const MarginalInformation info = Marginalise(&problem, layout);
+  std::vector<double*> kept = layout.interest;
+  if (opt_.imu_model == ImuModel::kCalibrated) {
+    ScoreTest(info);
+    kept.erase(std::remove_if(kept.begin(), kept.end(), [this](double* p) { return p == mg_ || p == ma_; }),
+               kept.end());
+  }
+  std::map<const double*, int> column;
+  const Eigen::MatrixXd cov = InvertInformation(info, kept, &column);
+  StoreCovariance(cov, column);
+}
+
+template <int N>
+MarginalInformation Solver<N>::Marginalise(ceres::Problem* problem, const ProblemLayout& layout) {
+  std::vector<double*> all = layout.nuisance;
+  all.insert(all.end(), layout.interest.begin(), layout.interest.end());
   ceres::Problem::EvaluateOptions eo;
   eo.parameter_blocks = all;
   eo.num_threads = opt_.num_threads;
   double cost = 0.0;
   std::vector<double> residuals;
   ceres::CRSMatrix crs;
-  problem.Evaluate(eo, &cost, &residuals, nullptr, &crs);
+  problem->Evaluate(eo, &cost, &residuals, nullptr, &crs);
+  if (crs.num_rows != layout.num_rows) throw std::logic_error("CalibrateCameraImu: residual layout mismatch");
+  MarginalInformation m;
   int n_interest = 0;
-  for (double* p : interest) n_interest += problem.ParameterBlockTangentSize(p);
+  for (double* p : layout.interest) {
+    const int size = problem->ParameterBlockTangentSize(p);
+    m.columns[p] = {n_interest, size};
+    n_interest += size;
+  }
   const int n = crs.num_cols, ns = n - n_interest;
-  Eigen::Map<const Eigen::SparseMatrix<double, Eigen::RowMajor, int>> J(
+  const Eigen::Map<const Eigen::SparseMatrix<double, Eigen::RowMajor, int>> J(
       crs.num_rows, crs.num_cols, static_cast<int>(crs.values.size()), crs.rows.data(), crs.cols.data(),
       crs.values.data());
+  const Eigen::Map<const Eigen::VectorXd> r(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
+  const Eigen::VectorXd row_weight = VarianceScales(layout, r);
+  // Information of the weighted problem, H = J^T W^2 J, with the nuisance blocks (the first ns
+  // columns) eliminated: S = H_ii - H_si^T H_ss^-1 H_si.
+  const Eigen::SparseMatrix<double> Jw = row_weight.asDiagonal() * Eigen::SparseMatrix<double>(J);
+  const Eigen::SparseMatrix<double> Jt = Jw.transpose();
+  const Eigen::SparseMatrix<double> H = Jt * Jw;
+  const Eigen::SparseMatrix<double> Hss = H.topLeftCorner(ns, ns);
+  const Eigen::MatrixXd Hsi = Eigen::MatrixXd(H.topRightCorner(ns, n_interest));
+  m.S = Eigen::MatrixXd(H.bottomRightCorner(n_interest, n_interest));
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(Hss);
+  if (ldlt.info() == Eigen::Success) {
+    m.S -= Hsi.transpose() * ldlt.solve(Hsi);
+  } else {
+    result_.trust.Fail("the trajectory and biases are not determined (singular information matrix)");
+  }
+  m.S = 0.5 * (m.S + m.S.transpose());
+  m.gradient = (Jt * r.cwiseProduct(row_weight)).tail(n_interest);
+  return m;
+}
+
+template <int N>
+Eigen::VectorXd Solver<N>::VarianceScales(const ProblemLayout& layout, const Eigen::VectorXd& r) {
   // Variance components. Each sensor's residuals are whitened by its stated noise; when its chi^2
   // per residual exceeds 1 the stated noise is optimistic for this data (noise or unmodelled
   // motion the spline cannot follow), and that sensor's information is divided by the excess,
@@ -778,86 +882,75 @@ void Solver<N>::Covariance() {
   // A camera's excess is measured on its pose residuals: the spline pose against each frame's own
   // best pose, 6 per frame. The compressed form is exactly that; the exact form's chi^2 also
   // holds each frame's own residual sum at its best pose, which is subtracted, so both forms get
-  // the same scale. The bias random-walk prior is not rescaled.
-  const Eigen::Map<const Eigen::VectorXd> r(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
-  Eigen::VectorXd row_weight = Eigen::VectorXd::Ones(crs.num_rows);
-  {
-    double chi_g = 0.0, chi_a = 0.0;
-    for (int b = 0; b < num_imu_blocks_; ++b) {
-      chi_g += r.segment<3>(6 * b).squaredNorm();
-      chi_a += r.segment<3>(6 * b + 3).squaredNorm();
+  // the same scale. The bias random-walk prior is not rescaled. Returns the row weights
+  // 1 / sqrt(s_k).
+  Eigen::VectorXd weight = Eigen::VectorXd::Ones(layout.num_rows);
+  auto scale = [&](const ResidualRows& rows, double chi2, double n) {
+    const double s = std::max(1.0, chi2 / std::max(1.0, n));
+    rows.Fill(1.0 / std::sqrt(s), &weight);
+    return s;
+  };
+  result_.gyro_variance_scale = scale(layout.gyro, layout.gyro.SquaredNorm(r), layout.gyro.size());
+  result_.accel_variance_scale = scale(layout.accel, layout.accel.SquaredNorm(r), layout.accel.size());
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    const CameraState& cs = cams_[c];
+    double chi2 = layout.cameras[c].SquaredNorm(r);
+    if (opt_.exact_reprojection) {
+      for (const auto& f : cs.frames) chi2 -= f.sum_sq_px / (cs.pixel_sigma * cs.pixel_sigma);
     }
-    result_.gyro_variance_scale = std::max(1.0, chi_g / std::max(1, 3 * num_imu_blocks_));
-    result_.accel_variance_scale = std::max(1.0, chi_a / std::max(1, 3 * num_imu_blocks_));
-    for (int b = 0; b < num_imu_blocks_; ++b) {
-      row_weight.segment<3>(6 * b).setConstant(1.0 / std::sqrt(result_.gyro_variance_scale));
-      row_weight.segment<3>(6 * b + 3).setConstant(1.0 / std::sqrt(result_.accel_variance_scale));
-    }
-    long row = 6L * num_imu_blocks_ + 3L * num_bias_blocks_;
-    for (size_t c = 0; c < cams_.size(); ++c) {
-      double chi = r.segment(row, camera_rows_[c]).squaredNorm();
-      if (opt_.exact_reprojection) {
-        for (const auto& f : cams_[c].frames) chi -= f.sum_sq_px / (cams_[c].pixel_sigma * cams_[c].pixel_sigma);
-      }
-      const double scale = std::max(1.0, chi / std::max<double>(1.0, 6.0 * cams_[c].frames.size()));
-      result_.cameras[c].variance_scale = scale;
-      row_weight.segment(row, camera_rows_[c]).setConstant(1.0 / std::sqrt(scale));
-      row += camera_rows_[c];
-    }
+    result_.cameras[c].variance_scale = scale(layout.cameras[c], chi2, 6.0 * cs.frames.size());
   }
-  const Eigen::SparseMatrix<double> Jc = row_weight.asDiagonal() * Eigen::SparseMatrix<double>(J);
-  const Eigen::SparseMatrix<double> Jt = Jc.transpose();
-  const Eigen::SparseMatrix<double> H = Jt * Jc;
-  const Eigen::SparseMatrix<double> Hss = H.topLeftCorner(ns, ns);
-  const Eigen::MatrixXd Hsi = Eigen::MatrixXd(H.topRightCorner(ns, n_interest));
-  const Eigen::MatrixXd Hii = Eigen::MatrixXd(H.bottomRightCorner(n_interest, n_interest));
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(Hss);
-  Eigen::MatrixXd S = Hii;
-  if (ldlt.info() == Eigen::Success) {
-    S -= Hsi.transpose() * ldlt.solve(Hsi);
-  } else {
-    result_.trust.Fail("the trajectory and biases are not determined (singular information matrix)");
+  return weight;
+}
+
+template <int N>
+void Solver<N>::ScoreTest(const MarginalInformation& m) {
+  // Score (Lagrange multiplier) test of the calibrated model against scale-misalignment, at no
+  // extra solve: with g the gradient J^T r of the (weighted) cost in the IMU-matrix directions
+  // at M = I, LM = g^T [S^-1]_MM g is chi^2 with 15 dof when the IMU is calibrated. The other
+  // gradients vanish at the solution of the calibrated model, so this is the efficient score.
+  std::vector<int> cols = m.Columns(mg_);
+  for (int k : m.Columns(ma_)) cols.push_back(k);
+  const Eigen::MatrixXd S_inv = m.S.ldlt().solve(Eigen::MatrixXd::Identity(m.S.rows(), m.S.cols()));
+  const Eigen::VectorXd g = m.gradient(cols);
+  result_.imu_model_score = g.dot(S_inv(cols, cols) * g);
+  result_.imu_model_score_dof = static_cast<int>(cols.size());
+  CheckImuModel();
+}
+
+template <int N>
+Eigen::MatrixXd Solver<N>::InvertInformation(const MarginalInformation& m, const std::vector<double*>& blocks,
+                                             std::map<const double*, int>* column) {
+  // The columns of `blocks` (in that order), and the inverse of their information with every
+  // direction below 1e-12 of the largest eigenvalue reported as unobservable (and left out).
+  std::vector<int> cols;
+  for (double* b : blocks) {
+    (*column)[b] = static_cast<int>(cols.size());
+    const std::vector<int> own = m.Columns(b);
+    cols.insert(cols.end(), own.begin(), own.end());
   }
-  if (score) {
-    // Score (Lagrange multiplier) test of the calibrated model against scale-misalignment, at no
-    // extra solve: with g the gradient J^T r of the (weighted) cost in the IMU-matrix directions
-    // at M = I, LM = g^T [S^-1]_MM g is chi^2 with 15 dof when the IMU is calibrated. The other
-    // gradients vanish at the solution of the calibrated model, so this is the efficient score.
-    const Eigen::VectorXd g = (Jt * r.cwiseProduct(row_weight)).tail(kMatrixParams);
-    const Eigen::MatrixXd S_inv = Eigen::MatrixXd(0.5 * (S + S.transpose())).ldlt().solve(
-        Eigen::MatrixXd::Identity(n_interest, n_interest));
-    result_.imu_model_score = g.dot(S_inv.bottomRightCorner(kMatrixParams, kMatrixParams) * g);
-    result_.imu_model_score_dof = kMatrixParams;
-    CheckImuModel();
-    // The covariance below is the calibrated model's: M held at identity.
-    n_interest -= kMatrixParams;
-    S = Eigen::MatrixXd(S.topLeftCorner(n_interest, n_interest));
-    interest.resize(interest.size() - 2);
-  }
-  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(0.5 * (S + S.transpose()));
+  const Eigen::MatrixXd S = m.S(cols, cols);
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(S);
   const double max_ev = es.eigenvalues().maxCoeff();
-  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(n_interest, n_interest);
-  for (int k = 0; k < n_interest; ++k) {
+  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(S.rows(), S.cols());
+  for (Eigen::Index k = 0; k < S.rows(); ++k) {
     const double ev = es.eigenvalues()[k];
     if (ev > 1e-12 * max_ev && ev > 0) {
       cov += es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose() / ev;
     } else {
       result_.trust.Fail("the calibration has an unobservable direction (information eigenvalue " +
-                                 std::to_string(ev) + ")");
+                         std::to_string(ev) + ")");
     }
   }
+  return cov;
+}
 
-  // Map the interest blocks to their offsets in cov.
-  std::map<const double*, int> offset;
-  int o = 0;
-  for (double* p : interest) {
-    offset[p] = o;
-    o += problem.ParameterBlockTangentSize(p);
-  }
+template <int N>
+void Solver<N>::StoreCovariance(const Eigen::MatrixXd& cov, const std::map<const double*, int>& column) {
   const double rad2deg = kDegPerRad;
   for (size_t c = 0; c < cams_.size(); ++c) {
     auto& cr = result_.cameras[c];
-    const int oq = offset[QBlock(c)], ot = offset[TBlock(c)];
+    const int oq = column.at(QBlock(c)), ot = column.at(TBlock(c));
     // Blocks are body_from_ref; body_from_cam = body_from_ref * ref_from_cam. A left
     // perturbation R_bref <- Exp(d) R_bref (the block's tangent) moves body_from_cam by the same
     // d, and its translation t_bc = R_bref t_refc + t_bref by -[R_bref t_refc]x d + dt.
@@ -875,14 +968,14 @@ void Solver<N>::Covariance() {
     cr.rotation_axis_std_deg = cr.pose_covariance.diagonal().head<3>().cwiseSqrt() * rad2deg;
     cr.translation_axis_std_mm = cr.pose_covariance.diagonal().tail<3>().cwiseSqrt() * 1e3;
     if (opt_.estimate_time_offset) {
-      const int od = offset[&cams_[c].offset];
+      const int od = column.at(&cams_[c].offset);
       cr.time_offset_std_s = std::sqrt(cov(od, od));
     }
   }
-  const int og = offset[gravity_];
+  const int og = column.at(gravity_);
   result_.gravity_direction_std_deg = cov.block(og, og, 2, 2).diagonal().cwiseSqrt() * rad2deg;
-  if (opt_.imu_model == ImuModel::kScaleMisalignment) {
-    const int om = offset[mg_], oa = offset[ma_];
+  if (column.count(mg_)) {
+    const int om = column.at(mg_), oa = column.at(ma_);
     for (int k = 0; k < 9; ++k) result_.gyro_matrix_std(k / 3, k % 3) = std::sqrt(cov(om + k, om + k));
     const int upper[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
     for (int k = 0; k < 6; ++k) result_.accel_matrix_std(upper[k][0], upper[k][1]) = std::sqrt(cov(oa + k, oa + k));
