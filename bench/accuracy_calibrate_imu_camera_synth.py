@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import tempfile
 import time
@@ -26,7 +25,7 @@ LIMITS = {"rotation_deg": 0.03, "translation_mm": 2.0, "offset_ms": 0.1}
 
 
 def one_run(tmp: Path, seed: int, shift: float, duration: float) -> list[dict]:
-    from eurocalib import camera_imu, dataset, synthetic
+    from eurocalib import camera_imu, dataset, geometry, synthetic
 
     seq = tmp / f"seq_{seed}"
     if not seq.exists():
@@ -42,15 +41,15 @@ def one_run(tmp: Path, seed: int, shift: float, duration: float) -> list[dict]:
     problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
                                       cameras=["cam0", "cam1"])
     t = time.perf_counter()
-    result = camera_imu.calibrate(problem, gravity_magnitude=9.81)
+    gravity = float(np.linalg.norm(synthetic.read_truth(seq)["gravity_world"]))  # what synth simulated with
+    result = camera_imu.calibrate(problem, gravity_magnitude=gravity)
     wall = time.perf_counter() - t
     report = camera_imu.build_report(problem, result)
     rows = []
     for cam in report["cameras"]:
         truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml"))
         T, Tt = np.array(cam["T_BS"]), np.array(truth.T_BS)
-        dR = Tt[:3, :3].T @ T[:3, :3]
-        rot = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(dR) - 1) / 2))))
+        rot = geometry.rotation_difference_deg(T[:3, :3], Tt[:3, :3])
         trans = 1e3 * float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
         off = 1e3 * abs(cam["time_offset_s"] - (truth.time_offset_s + shift))
         rows.append({"seed": seed, "shift_s": shift, "camera": cam["name"], "status": report["status"],

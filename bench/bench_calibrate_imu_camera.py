@@ -69,18 +69,18 @@ def main() -> int:
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         if base is None:
             base = pnp_baseline(problem)
-        n_frames = sum(c["num_frames"] for c in r["cameras"])
+        n_frames = sum(c["num_frames"] for c in r.cameras)
         n_corners = sum(len(c["t_ns"]) for c in problem["cameras"])
         print(f"calibrate-imu-camera, real imu_april, IMU model {model}: {len(problem['imu_t_ns'])} IMU samples, "
               f"{n_frames} frames used, {n_corners} corners, spline order {args.spline_order}, "
               f"knots {args.knot_spacing} s, threads {args.threads}")
         print(f"  {'load (io)':32s} {t_load:7.2f} s")
-        for name, sec in r["stage_seconds"]:
+        for name, sec in r.raw["stage_seconds"]:
             print(f"  {name:32s} {sec:7.2f} s")
         print(f"  {'total wall':32s} {wall:7.2f} s   (load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
         print(f"  {'total CPU of this process':32s} {cpu:7.2f} s   (target < 60 s)")
         print(f"  baseline: one cv2.solvePnP per frame, both cameras: {base:.2f} s -> solve / baseline = {wall / base:.1f}x")
-        for c in r["cameras"]:
+        for c in camera_imu.build_report(problem, r)["cameras"]:
             print(f"  {c['name']}: rot std {c['rotation_std_deg']:.4f} deg, trans std {c['translation_std_mm']:.3f} mm, "
                   f"offset {c['time_offset_s'] * 1e3:+.4f} +- {c['time_offset_std_s'] * 1e3:.4f} ms")
         ok &= cpu < 60.0

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from eurocalib.geometry import rotation_difference_deg
 
 
 def _euroc(shared_data: Path) -> Path:
@@ -61,8 +62,7 @@ def test_real_euroc_stereo_matches_shipped_calibration(euroc_run, shared_data):
     _, T1 = _shipped(shared_data, "cam1")
     shipped_c1c0 = np.linalg.inv(T1) @ T0
     est = np.array(report["T_cam1_cam0"]["T"])
-    dR = est[:3, :3] @ shipped_c1c0[:3, :3].T
-    angle = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+    angle = rotation_difference_deg(est[:3, :3], shipped_c1c0[:3, :3])
     assert angle < 0.2, angle
     assert abs(np.linalg.norm(est[:3, 3]) - np.linalg.norm(shipped_c1c0[:3, 3])) < 0.002
     # sensor.yaml outputs are consistent: T_BS of cam1 = T_BS cam0 * inv(T_cam1_cam0).
@@ -144,6 +144,34 @@ def test_opencv_stereo_samples_and_rms_not_above_opencv(shared_data):
     # OpenCV's stereo sample rig: about 3.3 checkerboard squares apart, nearly parallel.
     T = np.asarray(r.cameras[1]["cam_from_cam0"])
     assert 0.05 < np.linalg.norm(T[:3, 3]) < 0.2
+
+
+def test_progress_reports_every_stage_and_its_exception_stops_the_run(shared_data):
+    """Through the binding, on every 40th frame of the real EuRoC cam0: each stage start (in the
+    order of stage_seconds) and Ceres iteration reaches the progress callable; an exception it
+    raises stops the calibration and propagates."""
+    from eurocalib import camera_calibration as cc
+
+    root = _euroc(shared_data)
+    target = cc.read_target(root / "april_6x6.yaml")
+    full = cc.load_detections(root / "detections", ["cam0"], {"cam0": (752, 480)})["cam0"]
+    keep = np.isin(full["t_ns"], np.unique(full["t_ns"])[::40])
+    d = {k: (v[keep] if k in ("t_ns", "corner_id", "uv") else v) for k, v in full.items()}
+    seen = []
+    r = cc.calibrate({"cam0": d}, target, progress=seen.append)
+    assert r.usable, r.problems
+    starts = [p["stage"] for p in seen if p["iteration"] < 0]
+    assert starts == [name for name, _ in r.raw["stage_seconds"]]
+    assert all(p["num_stages"] == len(starts) for p in seen)
+    solves = [p for p in seen if p["iteration"] >= 0]
+    assert len(solves) > 10 and all(p["cost"] >= 0 and p["max_iterations"] > 0 for p in solves)
+
+    def fail(p):
+        if p["iteration"] >= 1:
+            raise ArithmeticError("stop here")
+
+    with pytest.raises(ArithmeticError, match="stop here"):
+        cc.calibrate({"cam0": d}, target, progress=fail)
 
 
 def test_too_few_frames_exits_1_with_reason(shared_data, tmp_path, cli):

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from eurocalib.geometry import rot_to_rotvec, rotation_difference_deg
+
 SIGMA_PX = 0.3  # per axis, about the real EuRoC detections' residual (0.44 px RMS norm); our
 # detector's error on rendered frames is ten times smaller (median 0.034 px)
 
@@ -67,8 +69,7 @@ def test_recovers_synthetic_truth(tmp_path, scenario, seed):
     T1 = np.asarray(truth["cam1"].T_BS)
     true_c1c0 = np.linalg.inv(T1) @ T0
     est = np.asarray(r.cameras[1]["cam_from_cam0"])
-    dR = est[:3, :3] @ true_c1c0[:3, :3].T
-    angle_deg = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+    angle_deg = rotation_difference_deg(est[:3, :3], true_c1c0[:3, :3])
     t_err = est[:3, 3] - true_c1c0[:3, 3]
     print(scenario, seed, "rotation error deg", angle_deg, "translation error m", np.linalg.norm(t_err))
     # Within the reported uncertainty (4 sigma per axis).
@@ -132,11 +133,9 @@ def errors_against_truth(seq, det, cal) -> dict:
     true_c1c0 = np.linalg.inv(T_BS["cam1"]) @ T_BS["cam0"]  # cam1_from_cam0
     est = np.asarray(report["T_cam1_cam0"]["T"])
     dR = est[:3, :3] @ true_c1c0[:3, :3].T
-    out["rotation_error_deg"] = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))))
+    out["rotation_error_deg"] = rotation_difference_deg(est[:3, :3], true_c1c0[:3, :3])
     # The report's rotation std is of delta in R = exp(delta) R_true (rad, in cam1).
-    from scipy.spatial.transform import Rotation
-
-    out["rotation_err_over_std"] = Rotation.from_matrix(dR).as_rotvec() / np.asarray(report["T_cam1_cam0"]["rotation_std_rad"])
+    out["rotation_err_over_std"] = rot_to_rotvec(dR) / np.asarray(report["T_cam1_cam0"]["rotation_std_rad"])
     out["baseline_error_mm"] = 1e3 * float(np.linalg.norm(est[:3, 3]) - np.linalg.norm(true_c1c0[:3, 3]))
     out["translation_err_over_std"] = (est[:3, 3] - true_c1c0[:3, 3]) / np.asarray(report["T_cam1_cam0"]["translation_std_m"])
     return out

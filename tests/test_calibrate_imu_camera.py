@@ -8,26 +8,12 @@ in calib/solvers/camera_imu_test.cc.
 from __future__ import annotations
 
 import json
-import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from conftest import ROOT
-
-
-def _rot_deg(Ra, Rb):
-    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Ra.T @ Rb) - 1) / 2))))
-
-
-def _quat_to_R(qx, qy, qz, qw):
-    x, y, z, w = qx, qy, qz, qw
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+from eurocalib.geometry import quat_wxyz_to_rot, rotation_difference_deg
 
 
 def _real(tmp_path_factory, shared_data, *extra):
@@ -67,14 +53,14 @@ def _differences(report, shared):
         shipped = np.array(dataset.read_sensor_yaml(
             str(shared / "euroc" / "V1_01_easy_excerpt" / "mav0" / cam["name"] / "sensor.yaml")).T_BS)
         b = basalt[i]
-        Rb = _quat_to_R(b["qx"], b["qy"], b["qz"], b["qw"])
+        Rb = quat_wxyz_to_rot([b["qw"], b["qx"], b["qy"], b["qz"]])
         tb = np.array([b["px"], b["py"], b["pz"]])
-        rot_shipped = _rot_deg(shipped[:3, :3], T[:3, :3])
+        rot_shipped = rotation_difference_deg(T[:3, :3], shipped[:3, :3])
         trans_shipped_mm = 1e3 * np.linalg.norm(shipped[:3, 3] - T[:3, 3])
         trans_basalt_mm = 1e3 * np.linalg.norm(tb - T[:3, 3])
         msg = (f"{cam['name']}: rotation {rot_shipped:.3f} deg / translation {trans_shipped_mm:.2f} mm from the "
                f"shipped T_BS (std {cam['rotation_std_deg']:.3f} deg / {cam['translation_std_mm']:.2f} mm), "
-               f"{_rot_deg(Rb, T[:3, :3]):.3f} deg / {trans_basalt_mm:.2f} mm from Basalt's; time offset "
+               f"{rotation_difference_deg(T[:3, :3], Rb):.3f} deg / {trans_basalt_mm:.2f} mm from Basalt's; time offset "
                f"{cam['time_offset_s'] * 1e3:+.4f} +- {cam['time_offset_std_s'] * 1e3:.4f} ms")
         print(msg)
         rows.append((cam, rot_shipped, trans_shipped_mm, trans_basalt_mm, msg))
@@ -90,7 +76,9 @@ def _common_checks(report):
         assert cam["reprojection_rms_px"] < 1.0
     # Every axis was excited, and gravity has its magnitude.
     assert min(report["excitation"]["rotation_rms_rad_s"]) > 0.2
-    assert abs(np.linalg.norm(report["imu"]["gravity_in_target_m_s2"]) - 9.80655) < 1e-6
+    from eurocalib import _core
+
+    assert abs(np.linalg.norm(report["imu"]["gravity_in_target_m_s2"]) - _core.CameraImuOptions().gravity_magnitude) < 1e-6
 
 
 def test_real_imu_april_matches_the_shipped_calibration(real_run_scale_misalignment):

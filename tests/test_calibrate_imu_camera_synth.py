@@ -4,22 +4,27 @@ corner projections plus 0.3 px Gaussian noise as detections (no images rendered)
 the camera chain from the truth folder. Offsets: the generator's default 4 ms, and 0.3 s more
 made by shifting the camera stamps by -0.3 s (the generator allows +-0.1 s): t_body = t_cam +
 offset holds with offset = truth + 0.3 s for the same recorded motion.
-The synthetic world has |g| = 9.81 m/s^2, passed with --gravity.
+The magnitude of gravity the generator simulated with (truth.yaml's gravity_world) is passed with
+--gravity.
 """
 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
 
+from eurocalib.geometry import rotation_difference_deg
+
 PIXEL_NOISE_PX = 0.3
 
 
-def _rot_deg(Ra, Rb):
-    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Ra.T @ Rb) - 1) / 2))))
+def _gravity(seq) -> str:
+    """|gravity_world| of the sequence's truth.yaml, as the --gravity argument."""
+    from eurocalib import synthetic
+
+    return repr(float(np.linalg.norm(synthetic.read_truth(seq)["gravity_world"])))
 
 
 def _make(tmp_path, shift, seed, duration=20.0):
@@ -45,13 +50,13 @@ def test_synthetic_truth(tmp_path, cli, shift, seed):
     seq, det = _make(tmp_path, shift, seed)
     out = tmp_path / "out"
     cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
-        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", "9.81", "--no-plots",
+        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
         "-o", out, check=0)
     report = json.loads((out / "report.json").read_text())
     for cam in report["cameras"]:
         truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml"))
         T, Tt = np.array(cam["T_BS"]), np.array(truth.T_BS)
-        rot_err = _rot_deg(Tt[:3, :3], T[:3, :3])
+        rot_err = rotation_difference_deg(T[:3, :3], Tt[:3, :3])
         trans_err_mm = 1e3 * np.linalg.norm(T[:3, 3] - Tt[:3, 3])
         true_offset = truth.time_offset_s + shift
         off_err = abs(cam["time_offset_s"] - true_offset)
@@ -78,13 +83,13 @@ def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):
     seq, det = _make(tmp_path, 0.0, 3)
     out = tmp_path / "out"
     cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
-        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", "9.81", "--no-plots",
+        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
         "--refine-camera-chain", "--imu-model", "scale-misalignment", "-o", out, check=0)
     report = json.loads((out / "report.json").read_text())
     for cam in report["cameras"]:
         Tt = np.array(dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml")).T_BS)
         T = np.array(cam["T_BS"])
-        rot_err = _rot_deg(Tt[:3, :3], T[:3, :3])
+        rot_err = rotation_difference_deg(T[:3, :3], Tt[:3, :3])
         trans_err_mm = 1e3 * np.linalg.norm(T[:3, 3] - Tt[:3, 3])
         assert rot_err < 3 * cam["rotation_std_deg"] and rot_err < 0.1, (rot_err, cam["rotation_std_deg"])
         assert trans_err_mm < 3 * cam["translation_std_mm"] and trans_err_mm < 2.0, (trans_err_mm, cam)
@@ -104,7 +109,7 @@ def test_result_does_not_depend_on_the_thread_count(tmp_path, cli):
     for threads in (1, 2):
         out = tmp_path / f"out{threads}"
         cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
-            "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", "9.81", "--no-plots",
+            "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
             "--threads", str(threads),
             "-o", out, check=0)
         reports.append(json.loads((out / "report.json").read_text()))
@@ -115,3 +120,43 @@ def test_result_does_not_depend_on_the_thread_count(tmp_path, cli):
             np.testing.assert_allclose(np.asarray(b[key]), np.asarray(a[key]), rtol=1e-9, atol=1e-15, err_msg=key)
     np.testing.assert_allclose(reports[1]["imu"]["gravity_in_target_m_s2"], reports[0]["imu"]["gravity_in_target_m_s2"],
                                rtol=1e-9)
+
+
+def test_progress_sees_the_stages_and_ctrl_c_interrupts(tmp_path):
+    """Through the binding: the progress callable gets every stage start and Ceres iteration in
+    order, an exception it raises stops the solve and propagates, and SIGINT during the solve
+    raises KeyboardInterrupt (the solvers' one interrupt exception, translated in _core)."""
+    import os
+    import signal
+
+    from eurocalib import camera_imu
+
+    seq, det = _make(tmp_path, 0.0, 5, duration=6.0)
+    problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
+                                      cameras=["cam0", "cam1"])
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def stop_at_full_solve(p):
+        seen.append(p)
+        if p["stage"] == "full solve" and p["iteration"] >= 0:
+            raise Stop
+
+    with pytest.raises(Stop):
+        camera_imu.calibrate(problem, progress=stop_at_full_solve)
+    starts = [p["stage"] for p in seen if p["iteration"] < 0]
+    assert starts == ["target poses (PnP)", "time offset and rotation", "spline initialisation", "trajectory solve",
+                      "full solve"]
+    assert all(p["num_stages"] == 6 and p["stage_index"] == starts.index(p["stage"]) for p in seen)
+    iterations = [p for p in seen if p["stage"] == "trajectory solve" and p["iteration"] >= 0]
+    assert iterations and all(p["max_iterations"] > 0 and p["cost"] > 0 for p in iterations)
+
+    def ctrl_c(p):
+        if p["stage"] == "trajectory solve" and p["iteration"] == 0:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        camera_imu.calibrate(problem, progress=ctrl_c)

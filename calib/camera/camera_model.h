@@ -85,6 +85,9 @@ struct CameraModel {
   // Returns false when it does not converge to 1e-10 px (outside the model's valid range).
   bool Unproject(const Eigen::Vector2d& uv, Eigen::Vector3d* ray) const;
 
+  // eurocalib's names (calibrate-cameras --model, compare): "pinhole-radtan" | "pinhole-equi".
+  static CameraModelType TypeFromName(const std::string& name);  // throws std::invalid_argument
+  std::string Name() const;
   // EuRoC / Kalibr names: "radial-tangential" / "radtan", "equidistant" / "equi".
   static CameraModelType TypeFromDistortionModel(const std::string& name);  // throws
   std::string EurocDistortionModel() const;  // "radial-tangential" | "equidistant"

@@ -131,5 +131,17 @@ TEST(ReprojectionCost, AnalyticMatchesAutodiff) {
   }
 }
 
+TEST(CameraModel, NamesRoundTripAndUnknownNamesThrow) {
+  for (CameraModelType type : {CameraModelType::kPinholeRadtan, CameraModelType::kPinholeEqui}) {
+    CameraModel m;
+    m.type = type;
+    EXPECT_EQ(CameraModel::TypeFromName(m.Name()), type);
+    EXPECT_EQ(CameraModel::TypeFromDistortionModel(m.EurocDistortionModel()), type);
+    EXPECT_EQ(CameraModel::TypeFromDistortionModel(m.KalibrDistortionModel()), type);
+  }
+  EXPECT_THROW(CameraModel::TypeFromName("pinhole"), std::invalid_argument);
+  EXPECT_THROW(CameraModel::TypeFromDistortionModel("fov"), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace eurocalib

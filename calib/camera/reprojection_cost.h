@@ -22,6 +22,7 @@
 #include <Eigen/Geometry>
 
 #include "calib/camera/camera_model.h"
+#include "calib/core/so3.h"
 
 namespace eurocalib {
 
@@ -175,29 +176,42 @@ inline bool ProjectWithJacobians(CameraModelType type, const double* k, const Ei
   return true;
 }
 
-inline Eigen::Matrix3d Skew(const Eigen::Vector3d& v) {
-  Eigen::Matrix3d m;
-  m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
-  return m;
+// The target point X through the frame's pose [w_f (angle-axis), t_f]: P0 = R(w_f) X + t_f, with
+// R and the right Jacobian J_r(w_f) (calib/core/so3.h) for the pose block of the Jacobian.
+struct PosedPoint {
+  PosedPoint(const double* pose, const Eigen::Vector3d& X) : X(X) {
+    ceres::AngleAxisToRotationMatrix(pose, ceres::ColumnMajorAdapter3x3(R.data()));
+    Jr = so3::RightJacobian(Eigen::Vector3d(pose[0], pose[1], pose[2]));
+    P0 = R * X + Eigen::Vector3d(pose[3], pose[4], pose[5]);
+  }
+  // d uv / d [w_f, t_f] (2x6 row-major) from J = d uv / d P0: [-J R [X]x J_r, J].
+  void PoseJacobian(const Eigen::Matrix<double, 2, 3>& J, double* out) const {
+    Eigen::Map<Eigen::Matrix<double, 2, 6, Eigen::RowMajor>> J_pose(out);
+    J_pose.leftCols<3>() = -J * R * so3::Hat<double>(X) * Jr;
+    J_pose.rightCols<3>() = J;
+  }
+  Eigen::Vector3d X;
+  Eigen::Matrix3d R, Jr;
+  Eigen::Vector3d P0;
+};
+
+// r = pi(k, P) - uv for the point P in the observing camera, with d r / d k (2x8 row-major) and
+// d r / d P when `J_k` / `J_P` are given. False behind the camera.
+inline bool Residual(CameraModelType type, const double* k, const Eigen::Vector3d& P, const Eigen::Vector2d& uv,
+                     double* r, double* J_k, Eigen::Matrix<double, 2, 3>* J_P) {
+  double projected[2];
+  if (!ProjectWithJacobians(type, k, P, projected, J_k, J_P)) return false;
+  r[0] = projected[0] - uv.x();
+  r[1] = projected[1] - uv.y();
+  return true;
 }
 
-// R(w) and the right Jacobian J_r(w) = I - (1 - cos t)/t^2 [w]x + (t - sin t)/t^3 [w]x^2.
-inline void AngleAxisWithRightJacobian(const double* w, Eigen::Matrix3d* R, Eigen::Matrix3d* Jr) {
-  ceres::AngleAxisToRotationMatrix(w, ceres::ColumnMajorAdapter3x3(R->data()));
-  const Eigen::Vector3d v(w[0], w[1], w[2]);
-  const double t2 = v.squaredNorm();
-  const Eigen::Matrix3d W = Skew(v);
-  double a, b;
-  if (t2 < 1e-10) {
-    a = 0.5 - t2 / 24.0;
-    b = 1.0 / 6.0 - t2 / 120.0;
-  } else {
-    const double t = std::sqrt(t2);
-    a = (1 - std::cos(t)) / t2;
-    b = (t - std::sin(t)) / (t2 * t);
-  }
-  *Jr = Eigen::Matrix3d::Identity() - a * W + b * W * W;
-}
+// What an analytic cost observes: the target point X at pixel uv in a camera of model `type`.
+struct Observation {
+  CameraModelType type;
+  Eigen::Vector3d X;
+  Eigen::Vector2d uv;
+};
 
 }  // namespace reprojection_internal
 
@@ -205,71 +219,51 @@ class AnalyticTargetReprojectionCost : public ceres::SizedCostFunction<2, kNumCa
  public:
   AnalyticTargetReprojectionCost(CameraModelType type, const Eigen::Vector3d& point_in_target,
                                  const Eigen::Vector2d& uv)
-      : type_(type), X_(point_in_target), uv_(uv) {}
+      : obs_{type, point_in_target, uv} {}
 
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
-    using namespace reprojection_internal;
-    const double* k = parameters[0];
-    const double* pose = parameters[1];
-    Eigen::Matrix3d R, Jr;
-    AngleAxisWithRightJacobian(pose, &R, &Jr);
-    const Eigen::Vector3d P = R * X_ + Eigen::Vector3d(pose[3], pose[4], pose[5]);
-    double uv[2];
+    const reprojection_internal::PosedPoint p(parameters[1], obs_.X);
     Eigen::Matrix<double, 2, 3> J_P;
     const bool want = jacobians != nullptr;
-    if (!ProjectWithJacobians(type_, k, P, uv, want ? jacobians[0] : nullptr, want ? &J_P : nullptr)) return false;
-    residuals[0] = uv[0] - uv_.x();
-    residuals[1] = uv[1] - uv_.y();
-    if (want && jacobians[1]) {
-      Eigen::Map<Eigen::Matrix<double, 2, 6, Eigen::RowMajor>> J(jacobians[1]);
-      J.leftCols<3>() = -J_P * R * Skew(X_) * Jr;
-      J.rightCols<3>() = J_P;
+    if (!reprojection_internal::Residual(obs_.type, parameters[0], p.P0, obs_.uv, residuals,
+                                         want ? jacobians[0] : nullptr, want ? &J_P : nullptr)) {
+      return false;
     }
+    if (want && jacobians[1]) p.PoseJacobian(J_P, jacobians[1]);
     return true;
   }
 
  private:
-  CameraModelType type_;
-  Eigen::Vector3d X_;
-  Eigen::Vector2d uv_;
+  reprojection_internal::Observation obs_;
 };
 
 class AnalyticRigTargetReprojectionCost : public ceres::SizedCostFunction<2, kNumCameraParams, 6, 4, 3> {
  public:
   AnalyticRigTargetReprojectionCost(CameraModelType type, const Eigen::Vector3d& point_in_target,
                                     const Eigen::Vector2d& uv)
-      : type_(type), X_(point_in_target), uv_(uv) {}
+      : obs_{type, point_in_target, uv} {}
 
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
-    using namespace reprojection_internal;
-    const double* k = parameters[0];
-    const double* pose = parameters[1];
+    using reprojection_internal::PosedPoint;
+    const PosedPoint p(parameters[1], obs_.X);
     const Eigen::Map<const Eigen::Quaterniond> q(parameters[2]);
     const Eigen::Map<const Eigen::Vector3d> t_c(parameters[3]);
-    Eigen::Matrix3d R, Jr;
-    AngleAxisWithRightJacobian(pose, &R, &Jr);
-    const Eigen::Vector3d P0 = R * X_ + Eigen::Vector3d(pose[3], pose[4], pose[5]);
-    const Eigen::Vector3d P = q * P0 + t_c;
-    double uv[2];
+    const Eigen::Vector3d& P0 = p.P0;
     Eigen::Matrix<double, 2, 3> J_P;
+    if (!reprojection_internal::Residual(obs_.type, parameters[0], q * P0 + t_c, obs_.uv, residuals,
+                                         jacobians ? jacobians[0] : nullptr, jacobians ? &J_P : nullptr)) {
+      return false;
+    }
     const bool want = jacobians != nullptr;
-    if (!ProjectWithJacobians(type_, k, P, uv, want ? jacobians[0] : nullptr, want ? &J_P : nullptr)) return false;
-    residuals[0] = uv[0] - uv_.x();
-    residuals[1] = uv[1] - uv_.y();
     if (!want) return true;
     // The rotation exactly as Eigen applies q (unit or not): R_c p = p + 2w(v x p) + 2 v x (v x p).
     const Eigen::Vector3d v = q.vec();
     const double w = q.w();
-    Eigen::Matrix3d dRp_dP0 = Eigen::Matrix3d::Identity() + 2 * w * Skew(v) + 2 * Skew(v) * Skew(v);
-    if (jacobians[1]) {
-      Eigen::Map<Eigen::Matrix<double, 2, 6, Eigen::RowMajor>> J(jacobians[1]);
-      const Eigen::Matrix<double, 2, 3> J_P0 = J_P * dRp_dP0;
-      J.leftCols<3>() = -J_P0 * R * Skew(X_) * Jr;
-      J.rightCols<3>() = J_P0;
-    }
+    const Eigen::Matrix3d V = so3::Hat<double>(v);
+    if (jacobians[1]) p.PoseJacobian(J_P * (Eigen::Matrix3d::Identity() + 2 * w * V + 2 * V * V), jacobians[1]);
     if (jacobians[2]) {
       Eigen::Map<Eigen::Matrix<double, 2, 4, Eigen::RowMajor>> J(jacobians[2]);
-      const Eigen::Matrix3d dv = -2 * w * Skew(P0) +
+      const Eigen::Matrix3d dv = -2 * w * so3::Hat<double>(P0) +
                                  2 * (v.dot(P0) * Eigen::Matrix3d::Identity() + v * P0.transpose() - 2 * P0 * v.transpose());
       J.leftCols<3>() = J_P * dv;
       J.col(3) = J_P * (2 * v.cross(P0));
@@ -282,9 +276,7 @@ class AnalyticRigTargetReprojectionCost : public ceres::SizedCostFunction<2, kNu
   }
 
  private:
-  CameraModelType type_;
-  Eigen::Vector3d X_;
-  Eigen::Vector2d uv_;
+  reprojection_internal::Observation obs_;
 };
 
 }  // namespace eurocalib

@@ -7,29 +7,27 @@
 #include <string>
 
 #include <ceres/ceres.h>
-#include <ceres/rotation.h>
 
-#include "calib/core/constants.h"
+#include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
 
 namespace eurocalib::eval {
 namespace {
 
-// r = project_b(R(q) * ray) - q_observed, with R(q) from a unit quaternion stored w, x, y, z.
+// r = project_b(R * ray) - q_observed, R a unit quaternion (Eigen storage x y z w) on the
+// left-perturbation manifold of calib/core/manifolds.h.
 struct RotatedProjectionResidual {
   RotatedProjectionResidual(const CameraModel& b, const Eigen::Vector3d& ray, const Eigen::Vector2d& q)
       : b_(b), ray_(ray), q_(q) {}
 
   template <typename T>
-  bool operator()(const T* const quat_wxyz, T* residual) const {
-    const T ray[3] = {T(ray_.x()), T(ray_.y()), T(ray_.z())};
-    T rotated[3];
-    ceres::UnitQuaternionRotatePoint(quat_wxyz, ray, rotated);
+  bool operator()(const T* const b_from_a, T* residual) const {
+    const Eigen::Matrix<T, 3, 1> rotated = Eigen::Map<const Eigen::Quaternion<T>>(b_from_a) * ray_.cast<T>();
     T params[kNumCameraParams];
     for (int i = 0; i < kNumCameraParams; ++i) params[i] = T(b_.params[i]);
     T uv[2];
-    if (!ProjectPoint(b_.type, params, rotated, uv)) return false;
+    if (!ProjectPoint(b_.type, params, rotated.data(), uv)) return false;
     residual[0] = uv[0] - T(q_.x());
     residual[1] = uv[1] - T(q_.y());
     return true;
@@ -102,7 +100,7 @@ ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraMode
 
   Eigen::Quaterniond b_from_a = Eigen::Quaterniond::Identity();
   if (options.fit_rotation) {
-    double quat_wxyz[4] = {1.0, 0.0, 0.0, 0.0};
+    double quat_xyzw[4] = {0.0, 0.0, 0.0, 1.0};
     ceres::Problem problem;
     int n_res = 0;
     for (int k = 0; k < r.num_points; ++k) {
@@ -110,11 +108,11 @@ ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraMode
       Eigen::Vector2d uv;
       if (!b.Project(rays[k], &uv)) continue;  // outside b at the start: leave out of the fit
       const Eigen::Vector2d q(r.grid_u[k % nu], r.grid_v[k / nu]);
-      problem.AddResidualBlock(RotatedProjectionResidual::Create(b, rays[k], q), nullptr, quat_wxyz);
+      problem.AddResidualBlock(RotatedProjectionResidual::Create(b, rays[k], q), nullptr, quat_xyzw);
       ++n_res;
     }
     if (n_res < 3) throw std::runtime_error("projection difference: fewer than 3 grid points project in both models");
-    problem.SetManifold(quat_wxyz, new ceres::QuaternionManifold());
+    problem.SetManifold(quat_xyzw, NewRotationManifold());
     ceres::Solver::Options so;
     so.linear_solver_type = ceres::DENSE_QR;
     so.max_num_iterations = options.max_iterations;
@@ -128,7 +126,7 @@ ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraMode
     if (!summary.IsSolutionUsable()) {
       throw std::runtime_error("projection difference: rotation fit failed: " + summary.message);
     }
-    b_from_a = Eigen::Quaterniond(quat_wxyz[0], quat_wxyz[1], quat_wxyz[2], quat_wxyz[3]).normalized();
+    b_from_a = Eigen::Quaterniond(quat_xyzw[3], quat_xyzw[0], quat_xyzw[1], quat_xyzw[2]).normalized();
   }
 
   r.diff_px = Eigen::MatrixXd::Constant(nv, nu, std::numeric_limits<double>::quiet_NaN());
@@ -151,7 +149,7 @@ ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraMode
   r.max_px = *std::max_element(valid.begin(), valid.end());
   r.rms_px = std::sqrt(sum_sq / r.num_valid);
   r.b_from_a = b_from_a;
-  r.fitted_rotation_deg = so3::Angle(b_from_a) * kDegPerRad;
+  r.fitted_rotation = so3::Angle(b_from_a);
   return r;
 }
 

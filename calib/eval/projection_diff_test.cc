@@ -26,7 +26,7 @@ TEST(ProjectionDiff, IdenticalModelsGiveZero) {
     const ProjectionDiffResult r = ProjectionDifference(a, a, o);
     EXPECT_EQ(r.num_valid, r.num_points) << "every grid point of the EuRoC imager unprojects";
     EXPECT_LT(r.max_px, /*max_self_diff_px=*/1e-6);
-    EXPECT_LT(r.fitted_rotation_deg, 1e-6);
+    EXPECT_LT(r.fitted_rotation, /*max_rad=*/1e-6 * M_PI / 180.0);
   }
 }
 
@@ -52,7 +52,7 @@ TEST(ProjectionDiff, PrincipalPointShiftIsUniformAndMostlyAbsorbedByTheFit) {
   const ProjectionDiffResult fit = ProjectionDifference(a, b, o);
   EXPECT_LT(fit.median_px, 0.5 * raw.median_px) << "a rotation about the y axis explains most of a cu shift";
   // the implied rotation is about atan(0.7 / fu)
-  EXPECT_NEAR(fit.fitted_rotation_deg, std::atan(0.7 / a.params[0]) * 180.0 / M_PI, 0.2 * 0.0875);
+  EXPECT_NEAR(fit.fitted_rotation, std::atan(0.7 / a.params[0]), 0.2 * 0.0875 * M_PI / 180.0);
 }
 
 TEST(ProjectionDiff, FocalLengthScaleOnPinholeHasClosedForm) {

@@ -12,14 +12,8 @@ namespace {
 using Eigen::Quaterniond;
 using Eigen::Vector3d;
 
-io::ImuNoise EurocNoise() {
-  io::ImuNoise n;
-  n.gyroscope_noise_density = 1.6968e-4;
-  n.gyroscope_random_walk = 1.9393e-5;
-  n.accelerometer_noise_density = 2e-3;
-  n.accelerometer_random_walk = 3e-3;
-  return n;
-}
+// EuRoC's ADIS16448 densities: gyro noise, gyro random walk, accel noise, accel random walk.
+io::ImuNoise EurocNoise() { return {1.6968e-4, 1.9393e-5, 2e-3, 3e-3}; }
 
 TEST(ImuNoise, DiscretisesDensities) {
   const DiscreteImuNoise d = Discretise(EurocNoise(), 0.005);

@@ -44,15 +44,16 @@ void CameraCalibrationOptions::Check() const {
 
 std::string CameraCalibrationResult::BriefReport() const {
   std::ostringstream s;
-  for (size_t c = 0; c < cameras.size(); ++c) {
-    const auto& p = cameras[c].params;
-    s << names[c] << ": rms " << stats[c].reprojection_rms_px << " px, frames " << stats[c].frames_used
-      << " (+" << stats[c].frames_rejected << " rejected), corners " << stats[c].corners_used << " (+"
-      << stats[c].corners_rejected << " rejected), f " << p[0] << " " << p[1] << ", c " << p[2] << " "
-      << p[3] << "\n";
+  for (const CalibratedCamera& c : cameras) {
+    const auto& p = c.model.params;
+    const CameraCalibrationStats& st = c.stats;
+    s << c.name << ": rms " << st.reprojection_rms_px << " px, frames " << st.frames_used << " (+"
+      << st.frames_rejected << " rejected), corners " << st.corners_used << " (+" << st.corners_rejected
+      << " rejected), f " << p[0] << " " << p[1] << ", c " << p[2] << " " << p[3] << "\n";
   }
-  for (size_t c = 1; c < cam_from_cam0.size(); ++c) {
-    s << names[c] << "_from_" << names[0] << ": t " << cam_from_cam0[c].translation.transpose() << " m\n";
+  for (size_t c = 1; c < cameras.size(); ++c) {
+    s << cameras[c].name << "_from_" << cameras[0].name << ": t " << cameras[c].cam_from_cam0.translation.transpose()
+      << " m\n";
   }
   for (const auto& p : trust.problems) s << "problem: " << p << "\n";
   for (const auto& w : trust.warnings) s << "warning: " << w << "\n";
@@ -187,6 +188,10 @@ class Calibrator {
     const Eigen::Vector2d uv = r_.obs_uv.row(i).transpose();
     if (c == 0) return new AnalyticTargetReprojectionCost(opt_.model, X, uv);
     return new AnalyticRigTargetReprojectionCost(opt_.model, X, uv);
+  }
+  Rigid3d CamFromCam0(int c) const {
+    const auto& q = cam_[c].q;
+    return Rigid3d(Eigen::Quaterniond(q[3], q[0], q[1], q[2]), Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
   }
   int NumInliers(const Pair& p) const {
     int n = 0;
@@ -610,9 +615,8 @@ void Calibrator::Covariance() {
 }
 
 void Calibrator::Stats() {
-  r_.stats.assign(C_, {});
   for (int c = 0; c < C_; ++c) {
-    auto& s = r_.stats[c];
+    auto& s = r_.cameras[c].stats;
     double sum_sq = 0.0;
     const int g = opt_.coverage_grid;
     std::vector<char> cells(g * g, 0);
@@ -659,13 +663,15 @@ void Calibrator::Stats() {
       r_.trust.Fail(m.str());
     }
   }
-  r_.rotation_std.assign(C_, Eigen::Vector3d::Zero());
-  r_.translation_std.assign(C_, Eigen::Vector3d::Zero());
-  for (int c = 1; c < C_ && r_.covariance.rows() > 0; ++c) {
+  for (int c = 0; c < C_; ++c) {
+    CalibratedCamera& cam = r_.cameras[c];
+    cam.rotation_std.setZero();
+    cam.translation_std.setZero();
+    if (c == 0 || r_.covariance.rows() == 0) continue;
     const int e = kNumCameraParams * C_ + 6 * (c - 1);
     for (int k = 0; k < 3; ++k) {
-      r_.rotation_std[c][k] = std::sqrt(std::max(0.0, r_.covariance(e + k, e + k)));
-      r_.translation_std[c][k] = std::sqrt(std::max(0.0, r_.covariance(e + 3 + k, e + 3 + k)));
+      cam.rotation_std[k] = std::sqrt(std::max(0.0, r_.covariance(e + k, e + k)));
+      cam.translation_std[k] = std::sqrt(std::max(0.0, r_.covariance(e + 3 + k, e + 3 + k)));
     }
   }
 }
@@ -675,31 +681,22 @@ CameraCalibrationResult Calibrator::Run() {
   timer_.Begin("index");
   opt_.Check();
   Index();
-  for (const auto& c : in_) r_.names.push_back(c.name);
+  r_.cameras.assign(C_, {});
+  for (int c = 0; c < C_; ++c) r_.cameras[c].name = in_[c].name;
   cam_.assign(C_, CamParams());
   poses_.assign(F_, {});
   r_.frame_used.assign(F_, false);
   auto finish = [&]() {
-    r_.cameras.clear();
     for (int c = 0; c < C_; ++c) {
-      CameraModel m;
-      m.type = opt_.model;
-      m.width = in_[c].width;
-      m.height = in_[c].height;
-      m.params = cam_[c].k;
-      r_.cameras.push_back(m);
-    }
-    r_.cam_from_cam0.clear();
-    for (int c = 0; c < C_; ++c) {
-      r_.cam_from_cam0.emplace_back(
-          Eigen::Quaterniond(cam_[c].q[3], cam_[c].q[0], cam_[c].q[1], cam_[c].q[2]),
-          Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
+      CalibratedCamera& cam = r_.cameras[c];
+      cam.model.type = opt_.model;
+      cam.model.width = in_[c].width;
+      cam.model.height = in_[c].height;
+      cam.model.params = cam_[c].k;
+      cam.cam_from_cam0 = CamFromCam0(c);
     }
     r_.cam0_from_target.clear();
     for (int f = 0; f < F_; ++f) r_.cam0_from_target.push_back(FromPose6(poses_[f].data()));
-    if (r_.stats.empty()) r_.stats.assign(C_, {});
-    if (r_.rotation_std.empty()) r_.rotation_std.assign(C_, Eigen::Vector3d::Constant(NAN));
-    if (r_.translation_std.empty()) r_.translation_std.assign(C_, Eigen::Vector3d::Constant(NAN));
     r_.solve_seconds = std::chrono::duration<double>(Clock::now() - start).count();
     r_.stage_seconds = timer_.Finish();
     return std::move(r_);
@@ -719,9 +716,7 @@ CameraCalibrationResult Calibrator::Run() {
   for (int f = 0; f < F_; ++f) {
     for (int c = 0; c < C_; ++c) {
       if (!pairs_[c][f].pnp_ok) continue;
-      const Rigid3d cam_from_cam0(Eigen::Quaterniond(cam_[c].q[3], cam_[c].q[0], cam_[c].q[1], cam_[c].q[2]),
-                                  Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
-      ToPose6(cam_from_cam0.Inverse() * pairs_[c][f].cam_from_target, poses_[f].data());
+      ToPose6(CamFromCam0(c).Inverse() * pairs_[c][f].cam_from_target, poses_[f].data());
       r_.frame_used[f] = true;
       break;
     }

@@ -33,6 +33,7 @@
 #pragma once
 
 #include <array>
+#include <limits>
 #include <string>
 #include <utility>
 #include <vector>
@@ -83,13 +84,20 @@ struct CameraCalibrationStats {
   std::array<double, kNumCameraParams> intrinsics_std{};  // fu fv cu cv d0..d3
 };
 
+// One camera of the calibrated rig.
+struct CalibratedCamera {
+  std::string name;
+  CameraModel model;
+  Rigid3d cam_from_cam0;  // identity for cam0
+  // Per axis: the rotation vector phi of cam_from_cam0 = Exp(phi) * estimate (rad, in this camera)
+  // and the translation (m); zero for cam0, NaN when the covariance was not computed.
+  Eigen::Vector3d rotation_std = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  Eigen::Vector3d translation_std = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  CameraCalibrationStats stats;
+};
+
 struct CameraCalibrationResult {
-  std::vector<std::string> names;
-  std::vector<CameraModel> cameras;
-  std::vector<Rigid3d> cam_from_cam0;        // [0] is identity
-  std::vector<Eigen::Vector3d> rotation_std;     // per camera, rad: rotation vector phi of R = Exp(phi) R^
-  std::vector<Eigen::Vector3d> translation_std;  // per camera, m
-  std::vector<CameraCalibrationStats> stats;
+  std::vector<CalibratedCamera> cameras;     // in input order; cameras[0] is the reference
   // Covariance of [K_0 (8), ..., K_{C-1} (8), (rot 3, trans 3) for c = 1..C-1], rot the rotation
   // vector phi of cam_from_cam0 = Exp(phi) * estimate (rad), trans in m.
   Eigen::MatrixXd covariance;

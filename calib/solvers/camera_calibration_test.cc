@@ -132,21 +132,21 @@ void ExpectRecovered(const Synthetic& s, const CameraCalibrationResult& r, doubl
   ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
   for (int c = 0; c < 2; ++c) {
     for (int k = 0; k < 8; ++k) {
-      const double err = r.cameras[c].params[k] - s.cameras[c].params[k];
-      EXPECT_LT(std::abs(err), max_sigmas * r.stats[c].intrinsics_std[k])
-          << "cam" << c << " param " << k << " err " << err << " std " << r.stats[c].intrinsics_std[k];
+      const double err = r.cameras[c].model.params[k] - s.cameras[c].params[k];
+      EXPECT_LT(std::abs(err), max_sigmas * r.cameras[c].stats.intrinsics_std[k])
+          << "cam" << c << " param " << k << " err " << err << " std " << r.cameras[c].stats.intrinsics_std[k];
     }
-    EXPECT_LT(MaxProjectionDifference(s.cameras[c], r.cameras[c], s.obs[c].detections.uv), max_projection_px);
+    EXPECT_LT(MaxProjectionDifference(s.cameras[c], r.cameras[c].model, s.obs[c].detections.uv), max_projection_px);
   }
   // The reported extrinsic uncertainty is honest: errors within max_sigmas of it per axis.
-  const Eigen::Vector3d t_err = r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation;
-  const Eigen::AngleAxisd r_err(r.cam_from_cam0[1].rotation * s.cam1_from_cam0.rotation.inverse());
+  const Eigen::Vector3d t_err = r.cameras[1].cam_from_cam0.translation - s.cam1_from_cam0.translation;
+  const Eigen::AngleAxisd r_err(r.cameras[1].cam_from_cam0.rotation * s.cam1_from_cam0.rotation.inverse());
   for (int k = 0; k < 3; ++k) {
-    EXPECT_LT(std::abs(t_err[k]), max_sigmas * r.translation_std[1][k]) << "translation axis " << k;
-    EXPECT_LT(std::abs(r_err.angle() * r_err.axis()[k]), max_sigmas * r.rotation_std[1][k]) << "rotation axis " << k;
+    EXPECT_LT(std::abs(t_err[k]), max_sigmas * r.cameras[1].translation_std[k]) << "translation axis " << k;
+    EXPECT_LT(std::abs(r_err.angle() * r_err.axis()[k]), max_sigmas * r.cameras[1].rotation_std[k]) << "rotation axis " << k;
   }
-  EXPECT_LT(RotationDifferenceDeg(r.cam_from_cam0[1], s.cam1_from_cam0), /*max_deg=*/0.01);
-  EXPECT_LT((r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation).norm(), /*max_m=*/1e-4);
+  EXPECT_LT(RotationDifferenceDeg(r.cameras[1].cam_from_cam0, s.cam1_from_cam0), /*max_deg=*/0.01);
+  EXPECT_LT((r.cameras[1].cam_from_cam0.translation - s.cam1_from_cam0.translation).norm(), /*max_m=*/1e-4);
 }
 
 // Honest uncertainty, statistically: over independent noise draws the errors divided by the
@@ -161,16 +161,16 @@ TEST(CameraCalibration, ReportedStandardDeviationsMatchTheErrorSpread) {
     const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, seed);
     const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
     ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
-    const Eigen::AngleAxisd dr(r.cam_from_cam0[1].rotation * s.cam1_from_cam0.rotation.inverse());
+    const Eigen::AngleAxisd dr(r.cameras[1].cam_from_cam0.rotation * s.cam1_from_cam0.rotation.inverse());
     const Eigen::Vector3d phi = dr.angle() * dr.axis();  // cam_from_cam0 = Exp(phi) * truth
-    const Eigen::Vector3d dt = r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation;
+    const Eigen::Vector3d dt = r.cameras[1].cam_from_cam0.translation - s.cam1_from_cam0.translation;
     for (int k = 0; k < 3; ++k) {
-      rot += std::pow(phi[k] / r.rotation_std[1][k], 2), ++n_rot;
-      trans += std::pow(dt[k] / r.translation_std[1][k], 2), ++n_trans;
+      rot += std::pow(phi[k] / r.cameras[1].rotation_std[k], 2), ++n_rot;
+      trans += std::pow(dt[k] / r.cameras[1].translation_std[k], 2), ++n_trans;
     }
     for (int c = 0; c < 2; ++c) {
       for (int k = 0; k < 8; ++k) {
-        intr += std::pow((r.cameras[c].params[k] - s.cameras[c].params[k]) / r.stats[c].intrinsics_std[k], 2), ++n_intr;
+        intr += std::pow((r.cameras[c].model.params[k] - s.cameras[c].params[k]) / r.cameras[c].stats.intrinsics_std[k], 2), ++n_intr;
       }
     }
   }
@@ -188,8 +188,8 @@ TEST(CameraCalibration, RecoversRadtanStereoRig) {
   const auto r = CalibrateCameras(s.obs, s.points, options);
   ExpectRecovered(s, r, /*max_sigmas=*/4.0);
   for (int c = 0; c < 2; ++c) {
-    EXPECT_NEAR(r.stats[c].reprojection_rms_px, 0.1 * std::sqrt(2.0), 0.01) << "sigma 0.1 px per axis";
-    EXPECT_EQ(r.stats[c].corners_rejected, 0) << "clean data keeps every corner";
+    EXPECT_NEAR(r.cameras[c].stats.reprojection_rms_px, 0.1 * std::sqrt(2.0), 0.01) << "sigma 0.1 px per axis";
+    EXPECT_EQ(r.cameras[c].stats.corners_rejected, 0) << "clean data keeps every corner";
   }
   EXPECT_NEAR(r.residual_sigma_px, 0.1, 0.01);
 }
@@ -209,14 +209,14 @@ TEST(CameraCalibration, RejectsGrossOutliers) {
   for (size_t i = 0; i < r.obs_inlier.size(); ++i) {
     if (r.obs_inlier[i]) EXPECT_LT(r.obs_residual.row(i).norm(), 3.0);
   }
-  EXPECT_GT(r.stats[0].corners_rejected + r.stats[1].corners_rejected, 0);
+  EXPECT_GT(r.cameras[0].stats.corners_rejected + r.cameras[1].stats.corners_rejected, 0);
 }
 
 TEST(CameraCalibration, IsDeterministic) {
   const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 30, 0.3, 4);
   const auto a = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
   const auto b = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
-  for (int c = 0; c < 2; ++c) EXPECT_EQ(a.cameras[c].params, b.cameras[c].params);
+  for (int c = 0; c < 2; ++c) EXPECT_EQ(a.cameras[c].model.params, b.cameras[c].model.params);
   EXPECT_EQ(a.covariance, b.covariance);
 }
 

@@ -269,7 +269,7 @@ struct CameraState {
   double offset = 0.0;  // s, t_body = t_cam + offset
   double offset_initial = 0.0;
   double correlation = 0.0;
-  double pixel_sigma = 1.0;
+  double pixel_sigma_px = 1.0;
   int outliers = 0;
   int corners = 0;
   Eigen::Quaterniond q_bc_init = Eigen::Quaterniond::Identity();
@@ -365,6 +365,7 @@ class Solver {
   void ScoreTest(const MarginalInformation& m);
   // The score test's p-value; below options.imu_model_check_p_value a warning.
   void CheckImuModel();
+  void CheckObservability();
   // Covariance of `blocks` (their columns renumbered in *column), unobservable directions
   // reported as problems.
   Eigen::MatrixXd InvertInformation(const MarginalInformation& m, const std::vector<double*>& blocks,
@@ -457,7 +458,7 @@ void Solver<N>::LoadFrames() {
                                " frames with a target pose (expected at least 10)");
     }
     // Pixel noise with the intrinsics held fixed: the frames' own residual variance.
-    cs.pixel_sigma = std::sqrt(sum_sq / std::max<long>(dof, 1));
+    cs.pixel_sigma_px = std::sqrt(sum_sq / std::max<long>(dof, 1));
   }
 }
 
@@ -748,7 +749,7 @@ ResidualRows Solver<N>::AddFrameResiduals(ceres::Problem* problem, size_t c, lon
       fn->model = in_.cameras[c].model;
       fn->points = &f.points;
       fn->uv = &f.uv;
-      fn->inv_sigma = 1.0 / cs.pixel_sigma;
+      fn->inv_sigma = 1.0 / cs.pixel_sigma_px;
       auto* dc = new ceres::DynamicAutoDiffCostFunction<FrameCornersFunctor<N>, kStride>(fn);
       dc->SetNumResiduals(2 * static_cast<int>(f.points.size()));
       cost = dc;
@@ -757,7 +758,7 @@ ResidualRows Solver<N>::AddFrameResiduals(ceres::Problem* problem, size_t c, lon
       static_cast<FrameGeometry<N>&>(*fn) = g;
       fn->q_hat = f.cam_from_target.rotation;
       fn->t_hat = f.cam_from_target.translation;
-      const Eigen::Matrix<double, 6, 6> H = f.information / (cs.pixel_sigma * cs.pixel_sigma);
+      const Eigen::Matrix<double, 6, 6> H = f.information / (cs.pixel_sigma_px * cs.pixel_sigma_px);
       Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
       fn->Lt = llt.matrixU();  // H = U^T U, so L^T = U
       auto* dc = new ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, kStride>(fn);
@@ -896,7 +897,7 @@ Eigen::VectorXd Solver<N>::VarianceScales(const ProblemLayout& layout, const Eig
     const CameraState& cs = cams_[c];
     double chi2 = layout.cameras[c].SquaredNorm(r);
     if (opt_.exact_reprojection) {
-      for (const auto& f : cs.frames) chi2 -= f.sum_sq_px / (cs.pixel_sigma * cs.pixel_sigma);
+      for (const auto& f : cs.frames) chi2 -= f.sum_sq_px / (cs.pixel_sigma_px * cs.pixel_sigma_px);
     }
     result_.cameras[c].variance_scale = scale(layout.cameras[c], chi2, 6.0 * cs.frames.size());
   }
@@ -947,7 +948,6 @@ Eigen::MatrixXd Solver<N>::InvertInformation(const MarginalInformation& m, const
 
 template <int N>
 void Solver<N>::StoreCovariance(const Eigen::MatrixXd& cov, const std::map<const double*, int>& column) {
-  const double rad2deg = kDegPerRad;
   for (size_t c = 0; c < cams_.size(); ++c) {
     auto& cr = result_.cameras[c];
     const int oq = column.at(QBlock(c)), ot = column.at(TBlock(c));
@@ -962,18 +962,18 @@ void Solver<N>::StoreCovariance(const Eigen::MatrixXd& cov, const std::map<const
     C.block<3, 3>(0, 3) = cov.block(oq, ot, 3, 3);
     C.block<3, 3>(3, 0) = cov.block(ot, oq, 3, 3);
     C.block<3, 3>(3, 3) = cov.block(ot, ot, 3, 3);
-    cr.pose_covariance = Jm * C * Jm.transpose();
-    cr.rotation_std_deg = std::sqrt(cr.pose_covariance.block<3, 3>(0, 0).trace()) * rad2deg;
-    cr.translation_std_mm = std::sqrt(cr.pose_covariance.block<3, 3>(3, 3).trace()) * 1e3;
-    cr.rotation_axis_std_deg = cr.pose_covariance.diagonal().head<3>().cwiseSqrt() * rad2deg;
-    cr.translation_axis_std_mm = cr.pose_covariance.diagonal().tail<3>().cwiseSqrt() * 1e3;
+    const Eigen::Matrix<double, 6, 6>& P = cr.body_from_sensor_covariance = Jm * C * Jm.transpose();
+    cr.rotation_std = P.diagonal().head<3>().cwiseSqrt();
+    cr.translation_std = P.diagonal().tail<3>().cwiseSqrt();
+    cr.rotation_std_total = std::sqrt(P.block<3, 3>(0, 0).trace());
+    cr.translation_std_total = std::sqrt(P.block<3, 3>(3, 3).trace());
     if (opt_.estimate_time_offset) {
       const int od = column.at(&cams_[c].offset);
       cr.time_offset_std_s = std::sqrt(cov(od, od));
     }
   }
   const int og = column.at(gravity_);
-  result_.gravity_direction_std_deg = cov.block(og, og, 2, 2).diagonal().cwiseSqrt() * rad2deg;
+  result_.gravity_direction_std = cov.block(og, og, 2, 2).diagonal().cwiseSqrt();
   if (column.count(mg_)) {
     const int om = column.at(mg_), oa = column.at(ma_);
     for (int k = 0; k < 9; ++k) result_.gyro_matrix_std(k / 3, k % 3) = std::sqrt(cov(om + k, om + k));
@@ -988,7 +988,6 @@ void Solver<N>::CheckImuModel() {
   const double dof = result_.imu_model_score_dof, stat = result_.imu_model_score;
   result_.imu_model_score_p_value = Eigen::numext::igammac(0.5 * dof, 0.5 * stat);
   result_.imu_model_misspecified = result_.imu_model_score_p_value < opt_.imu_model_check_p_value;
-  if (!result_.imu_model_misspecified) return;
   char p_text[32];
   if (result_.imu_model_score_p_value > 1e-16) {
     std::snprintf(p_text, sizeof p_text, "= %.1e", result_.imu_model_score_p_value);
@@ -996,12 +995,19 @@ void Solver<N>::CheckImuModel() {
     std::snprintf(p_text, sizeof p_text, "< 1e-16");
   }
   char msg[400];
-  std::snprintf(msg, sizeof msg,
-                "the IMU shows scale/misalignment errors the calibrated model cannot represent (score test "
-                "chi^2 = %.0f on %d dof, p %s): T_BS may be biased by several standard deviations; rerun with "
-                "the scale-misalignment IMU model (--imu-model scale-misalignment)",
-                stat, result_.imu_model_score_dof, p_text);
-  result_.trust.Warn(msg);
+  if (result_.imu_model_misspecified) {
+    std::snprintf(msg, sizeof msg,
+                  "the IMU shows scale/misalignment errors the calibrated model cannot represent (score test "
+                  "chi^2 = %.0f on %d dof, p %s): T_BS may be biased by several standard deviations; rerun "
+                  "with the scale-misalignment IMU model (--imu-model scale-misalignment)",
+                  stat, result_.imu_model_score_dof, p_text);
+    result_.trust.Warn(msg);
+  } else {
+    std::snprintf(msg, sizeof msg,
+                  "no scale/misalignment errors visible to the score test (chi^2 = %.1f on %d dof, p %s)", stat,
+                  result_.imu_model_score_dof, p_text);
+  }
+  result_.imu_model_check = msg;
 }
 
 template <int N>
@@ -1067,12 +1073,12 @@ void Solver<N>::Finish() {
     auto& cs = cams_[c];
     auto& cr = result_.cameras[c];
     cr.name = in_.cameras[c].name;
-    cr.body_from_cam = BodyFromCam(c);
-    cr.body_from_cam_initial = Rigid3d(cs.q_bc_init, Eigen::Vector3d::Zero());
+    cr.body_from_sensor = BodyFromCam(c);
+    cr.body_from_sensor_initial = Rigid3d(cs.q_bc_init, Eigen::Vector3d::Zero());
     cr.time_offset_s = cs.offset;
     cr.time_offset_initial_s = cs.offset_initial;
     cr.time_offset_correlation = cs.correlation;
-    cr.pixel_sigma = cs.pixel_sigma;
+    cr.pixel_sigma_px = cs.pixel_sigma_px;
     cr.num_frames = static_cast<int>(cs.frames.size());
     cr.num_frames_rejected = cs.rejected;
     cr.num_corners = cs.corners;
@@ -1133,7 +1139,14 @@ CameraImuResult Solver<N>::Run() {
   Covariance();
   result_.stage_seconds = timer_.Finish();
 
-  // Observability and trust.
+  CheckObservability();
+  return result_;
+}
+
+// Observability and trust: rotational excitation per body axis, and each standard deviation
+// against its limit.
+template <int N>
+void Solver<N>::CheckObservability() {
   const char* axes = "xyz";
   for (int k = 0; k < 3; ++k) {
     if (result_.rotation_excitation_rad_s[k] < opt_.min_rotation_excitation_rad_s) {
@@ -1145,18 +1158,18 @@ CameraImuResult Solver<N>::Run() {
   }
   for (const auto& cr : result_.cameras) {
     std::ostringstream s;
-    if (cr.rotation_std_deg > opt_.max_rotation_std_deg) {
-      s << cr.name << ": rotation std " << cr.rotation_std_deg << " deg > " << opt_.max_rotation_std_deg << "; ";
+    const double rotation_deg = cr.rotation_std_total * kDegPerRad, translation_mm = cr.translation_std_total * 1e3;
+    if (rotation_deg > opt_.max_rotation_std_deg) {
+      s << cr.name << ": rotation std " << rotation_deg << " deg > " << opt_.max_rotation_std_deg << "; ";
     }
-    if (cr.translation_std_mm > opt_.max_translation_std_mm) {
-      s << cr.name << ": translation std " << cr.translation_std_mm << " mm > " << opt_.max_translation_std_mm << "; ";
+    if (translation_mm > opt_.max_translation_std_mm) {
+      s << cr.name << ": translation std " << translation_mm << " mm > " << opt_.max_translation_std_mm << "; ";
     }
     if (opt_.estimate_time_offset && cr.time_offset_std_s > opt_.max_time_offset_std_s) {
       s << cr.name << ": time offset std " << cr.time_offset_std_s << " s > " << opt_.max_time_offset_std_s << "; ";
     }
     if (!s.str().empty()) result_.trust.Fail("not observable: " + s.str().substr(0, s.str().size() - 2));
   }
-  return result_;
 }
 
 }  // namespace
@@ -1241,9 +1254,9 @@ std::string CameraImuResult::BriefReport() const {
   std::ostringstream s;
   s.precision(6);
   for (const auto& c : cameras) {
-    const Eigen::Vector3d t = c.body_from_cam.translation;
-    s << c.name << ": t_BS = [" << t.transpose() << "] m, rot std " << c.rotation_std_deg << " deg, trans std "
-      << c.translation_std_mm << " mm, time offset " << c.time_offset_s * 1e3 << " +- " << c.time_offset_std_s * 1e3
+    const Eigen::Vector3d t = c.body_from_sensor.translation;
+    s << c.name << ": t_BS = [" << t.transpose() << "] m, rot std " << c.rotation_std_total * kDegPerRad
+      << " deg, trans std " << c.translation_std_total * 1e3 << " mm, time offset " << c.time_offset_s * 1e3 << " +- " << c.time_offset_std_s * 1e3
       << " ms, reprojection rms " << c.reprojection_rms_px << " px (" << c.num_frames << " frames)\n";
   }
   s << "imu: gyro rms " << gyro_rms_sigma << " sigma, accel rms " << accel_rms_sigma << " sigma, gravity ["

@@ -9,7 +9,7 @@
 //   g_W: gravity in the target frame, g_W = target_R_gravity (0, 0, -|g|) with |g| fixed and the
 //     rotation perturbed by a 2-dof tilt (calib/core/manifolds.h).
 //   Every rotation (knots, T_BS) moves on the left, R <- Exp(d) R (calib/core/manifolds.h).
-//   body_from_cam (T_BS) of the reference camera (cameras[0]); the others follow through fixed
+//   body_from_sensor (T_BS) of the reference camera (cameras[0]); the others follow through fixed
 //     cam_from_ref transforms unless refine_camera_chain, then each camera has its own T_BS.
 //   d_c: time offset of camera c, t_body = t_cam + d_c (Kalibr's timeshift_cam_imu); it shifts
 //     the time at which the spline is evaluated, so it is differentiated through the spline.
@@ -23,7 +23,7 @@
 //     sigma = noise_density / sqrt(dt_imu) (discretised white noise, dt_imu = median period)
 //   bias prior: (b_{j+1} - b_j) / (random_walk * sqrt(bias_knot_spacing_s))
 //   reprojection: (pi(cam_from_world(t_cam + d_c) X_W) - uv) / sigma_px with
-//     cam_from_world(t) = (world_from_body(t) * body_from_cam)^-1. By default each frame's
+//     cam_from_world(t) = (world_from_body(t) * body_from_sensor)^-1. By default each frame's
 //     corners enter in compressed form: six residuals L^T e, e the pose difference to the frame's
 //     own best pose, H = L L^T the corners' Gauss-Newton information (equal to second order;
 //     camera_imu.cc); exact_reprojection uses every corner. sigma_px is the pixel noise the frames
@@ -44,6 +44,7 @@
 #include <Eigen/Core>
 
 #include "calib/camera/camera_model.h"
+#include "calib/core/constants.h"
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
 #include "calib/io/sensor_yaml.h"
@@ -78,7 +79,7 @@ struct CameraImuOptions {
   int spline_order = 4;                 // 4 (cubic) or 6 (quintic, Kalibr's)
   double knot_spacing_s = 0.02;         // pose spline knot spacing, s
   double bias_knot_spacing_s = 1.0;     // bias spline knot spacing, s
-  double gravity_magnitude = 9.80655;   // m/s^2, held fixed (Kalibr's value)
+  double gravity_magnitude = kDefaultGravityMagnitude;  // m/s^2, held fixed (Kalibr's value)
   double max_time_offset_s = 0.5;       // search range of the initial offset, +-s
   bool estimate_time_offset = true;     // false: offsets held at zero
   bool refine_camera_chain = false;     // estimate every camera's T_BS independently
@@ -102,20 +103,20 @@ struct CameraImuOptions {
 
 struct CameraImuCameraResult {
   std::string name;
-  Rigid3d body_from_cam;   // T_BS
-  Rigid3d body_from_cam_initial;
-  // Covariance of [rotation (body-frame perturbation R = Exp(dr) R_hat, rad), translation (m)].
-  Eigen::Matrix<double, 6, 6> pose_covariance = Eigen::Matrix<double, 6, 6>::Zero();
-  double rotation_std_deg = 0.0;     // sqrt(trace of the rotation block), deg
-  double translation_std_mm = 0.0;   // sqrt(trace of the translation block), mm
-  Eigen::Vector3d rotation_axis_std_deg = Eigen::Vector3d::Zero();
-  Eigen::Vector3d translation_axis_std_mm = Eigen::Vector3d::Zero();
+  Rigid3d body_from_sensor;          // T_BS of the camera
+  Rigid3d body_from_sensor_initial;  // rotation from the matched angular rates, translation zero
+  // Covariance of [rotation d (R = Exp(d) R^, d in the body frame, rad), translation (m)].
+  Eigen::Matrix<double, 6, 6> body_from_sensor_covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Vector3d rotation_std = Eigen::Vector3d::Zero();     // per body axis, rad
+  Eigen::Vector3d translation_std = Eigen::Vector3d::Zero();  // per body axis, m
+  double rotation_std_total = 0.0;     // sqrt(trace of the rotation block), rad: rms error angle
+  double translation_std_total = 0.0;  // sqrt(trace of the translation block), m
   double time_offset_s = 0.0;        // t_body = t_cam + time_offset_s
   double time_offset_std_s = 0.0;
   double time_offset_initial_s = 0.0;  // from the cross-correlation
   double time_offset_correlation = 0.0;  // its peak normalised correlation
   double reprojection_rms_px = 0.0;  // over the inlier corners used
-  double pixel_sigma = 0.0;          // px, the weight used in the final solve
+  double pixel_sigma_px = 0.0;       // per-axis corner noise, the weight used in the final solve
   double variance_scale = 1.0;       // of this camera's frame residuals (see CameraImuResult)
   int num_frames = 0;                // frames used
   int num_frames_rejected = 0;       // too few corners, PnP failure or outside the IMU span
@@ -130,7 +131,7 @@ struct CameraImuResult {
   TimestampNs t0_ns = 0;              // time origin of every *_t_s array (first IMU stamp)
   std::vector<CameraImuCameraResult> cameras;
   Eigen::Vector3d gravity_in_target = Eigen::Vector3d::Zero();  // m/s^2
-  Eigen::Vector2d gravity_direction_std_deg = Eigen::Vector2d::Zero();
+  Eigen::Vector2d gravity_direction_std = Eigen::Vector2d::Zero();  // of its 2-dof tilt, rad
   double gyro_sigma = 0.0;            // rad/s, discrete sample sigma used
   double accel_sigma = 0.0;           // m/s^2
   double gyro_rms_sigma = 0.0;        // residual RMS over all components, in units of sigma
@@ -157,6 +158,7 @@ struct CameraImuResult {
   int imu_model_score_dof = 0;
   double imu_model_score_p_value = 1.0;  // P(chi^2 > score); 1 when not tested
   bool imu_model_misspecified = false;   // p < imu_model_check_p_value (then a trust warning)
+  std::string imu_model_check;           // the test's finding in a sentence (empty when not tested)
   // Per IMU sample used (s since t0): measured and predicted rates, biases.
   std::vector<double> imu_t_s;
   Eigen::MatrixX3d gyro_measured, gyro_predicted, accel_measured, accel_predicted;

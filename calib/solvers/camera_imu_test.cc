@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include "calib/core/constants.h"
 #include "calib/core/so3.h"
 #include "calib/io/target_yaml.h"
 #include "calib/spline/bspline.h"
@@ -11,8 +12,7 @@
 namespace eurocalib::solvers {
 namespace {
 
-constexpr double kDeg = 180.0 / M_PI;
-constexpr double kG = 9.80655;
+constexpr double kG = kDefaultGravityMagnitude;
 
 // A smooth truth trajectory as quintic splines (knots 0.05 s apart, sampled from sinusoids), so
 // that rates and accelerations are exact; the estimator uses a cubic spline with other knots.
@@ -28,6 +28,10 @@ struct Truth {
   Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
 };
+
+// The result's totals in the units the tolerances are stated in.
+double RotationStdDeg(const CameraImuCameraResult& c) { return c.rotation_std_total * kDegPerRad; }
+double TranslationStdMm(const CameraImuCameraResult& c) { return c.translation_std_total * 1e3; }
 
 Truth MakeTruth(double duration, double offset, std::mt19937* rng) {
   Truth t;
@@ -123,8 +127,8 @@ void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_
   const CameraImuResult r = CalibrateCameraImu(in, opt);
   ASSERT_EQ(r.cameras.size(), 1u);
   const auto& c = r.cameras[0];
-  const double rot_err = RotationDifferenceDeg(c.body_from_cam, truth.body_from_cam);
-  const double trans_err = (c.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3;
+  const double rot_err = RotationDifferenceDeg(c.body_from_sensor, truth.body_from_cam);
+  const double trans_err = (c.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3;
   const double off_err = std::abs(c.time_offset_s - offset);
   std::cout << r.BriefReport() << "errors: rotation " << rot_err << " deg, translation " << trans_err
             << " mm, offset " << off_err * 1e3 << " ms; initial offset " << c.time_offset_initial_s << " s\n";
@@ -133,8 +137,8 @@ void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_
   EXPECT_LT(trans_err, max_translation_error_mm);
   EXPECT_LT(off_err, max_offset_error_s);
   // The errors must be consistent with the reported uncertainty.
-  EXPECT_LT(rot_err, 3.0 * c.rotation_std_deg + 1e-4);
-  EXPECT_LT(trans_err, 3.0 * c.translation_std_mm + 1e-3);
+  EXPECT_LT(rot_err, 3.0 * RotationStdDeg(c) + 1e-4);
+  EXPECT_LT(trans_err, 3.0 * TranslationStdMm(c) + 1e-3);
   EXPECT_LT(off_err, 3.0 * c.time_offset_std_s + 1e-6);
   // The initial offset from the rate correlation is good to a few ms.
   EXPECT_LT(std::abs(c.time_offset_initial_s - offset), 0.005);
@@ -191,15 +195,15 @@ TEST(CameraImu, CompressedFramesAgreeWithExactReprojection) {
   const auto& b = exact.cameras[0];
   std::cout << "compressed: " << compressed.BriefReport() << "exact: " << exact.BriefReport();
   const double kFractionOfSigma = 0.2;
-  EXPECT_LT(RotationDifferenceDeg(a.body_from_cam, b.body_from_cam), kFractionOfSigma * b.rotation_std_deg);
-  EXPECT_LT((a.body_from_cam.translation - b.body_from_cam.translation).norm() * 1e3,
-            kFractionOfSigma * b.translation_std_mm);
+  EXPECT_LT(RotationDifferenceDeg(a.body_from_sensor, b.body_from_sensor), kFractionOfSigma * RotationStdDeg(b));
+  EXPECT_LT((a.body_from_sensor.translation - b.body_from_sensor.translation).norm() * 1e3,
+            kFractionOfSigma * TranslationStdMm(b));
   EXPECT_LT(std::abs(a.time_offset_s - b.time_offset_s), kFractionOfSigma * b.time_offset_std_s);
   // The same information, so the same reported uncertainty.
-  EXPECT_NEAR(a.translation_std_mm / b.translation_std_mm, 1.0, 0.1);
-  EXPECT_NEAR(a.rotation_std_deg / b.rotation_std_deg, 1.0, 0.1);
+  EXPECT_NEAR(TranslationStdMm(a) / TranslationStdMm(b), 1.0, 0.1);
+  EXPECT_NEAR(RotationStdDeg(a) / RotationStdDeg(b), 1.0, 0.1);
   EXPECT_NEAR(a.time_offset_std_s / b.time_offset_std_s, 1.0, 0.1);
-  EXPECT_LT((b.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3, 3.0 * b.translation_std_mm);
+  EXPECT_LT((b.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3, 3.0 * TranslationStdMm(b));
   EXPECT_NEAR(a.reprojection_rms_px, b.reprojection_rms_px, 1e-3);
 }
 
@@ -230,12 +234,12 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
     }
   }
   const auto& c = r.cameras[0];
-  const double rot_err = RotationDifferenceDeg(c.body_from_cam, truth.body_from_cam);
-  const double trans_err = (c.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3;
+  const double rot_err = RotationDifferenceDeg(c.body_from_sensor, truth.body_from_cam);
+  const double trans_err = (c.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3;
   EXPECT_LT(rot_err, 0.03);
   EXPECT_LT(trans_err, 2.0);
-  EXPECT_LT(rot_err, 3.0 * c.rotation_std_deg);
-  EXPECT_LT(trans_err, 3.0 * c.translation_std_mm);
+  EXPECT_LT(rot_err, 3.0 * RotationStdDeg(c));
+  EXPECT_LT(trans_err, 3.0 * TranslationStdMm(c));
   // The calibrated model, misspecified here, bends the trajectory to absorb the scale errors and
   // is confidently wrong: T_BS off by several of its own standard deviations (the same few mm
   // EuRoC's imu_april shows between the two models). Only the likelihood ratio gives it away:
@@ -243,10 +247,10 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   opt.imu_model = ImuModel::kCalibrated;
   const CameraImuResult wrong = CalibrateCameraImu(in, opt);
   const auto& w = wrong.cameras[0];
-  const double wrong_trans_err = (w.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3;
-  std::cout << "calibrated model: translation error " << wrong_trans_err << " mm (std " << w.translation_std_mm
+  const double wrong_trans_err = (w.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3;
+  std::cout << "calibrated model: translation error " << wrong_trans_err << " mm (std " << TranslationStdMm(w)
             << "), chi^2 drop with scale-misalignment " << 2.0 * (wrong.final_cost - r.final_cost) << "\n";
-  EXPECT_GT(wrong_trans_err, 3.0 * w.translation_std_mm);
+  EXPECT_GT(wrong_trans_err, 3.0 * TranslationStdMm(w));
   EXPECT_GT(2.0 * (wrong.final_cost - r.final_cost), 10.0 * 15.0);
   // The score test sees the same from the calibrated solution alone.
   std::cout << "score test " << wrong.imu_model_score << "\n";

@@ -1,6 +1,7 @@
 // eurocalib._core camera-IMU calibration (calibrate-imu-camera): numpy in, dict of numpy out.
+// The result structs are bound once as classes, each field with its Python name (SI units); the
+// solver returns them as plain dicts (PropertiesDict).
 #include <pybind11/eigen.h>
-#include <pybind11/functional.h>
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
@@ -14,97 +15,46 @@ namespace eurocalib::python {
 namespace {
 
 using solvers::CameraImuCameraInput;
+using solvers::CameraImuCameraResult;
 using solvers::CameraImuInput;
 using solvers::CameraImuOptions;
 using solvers::CameraImuResult;
 using solvers::ImuModel;
+using I64Array = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
+using IntArray = py::array_t<int, py::array::c_style | py::array::forcecast>;
 
-Eigen::Matrix4d ToMatrix(const Rigid3d& t) { return t.ToMatrix(); }
-
-CameraModel ModelFromDict(const py::dict& d) {
-  CameraModel m;
-  m.type = CameraModel::TypeFromDistortionModel(d["distortion_model"].cast<std::string>());
-  m.width = d["width"].cast<int>();
-  m.height = d["height"].cast<int>();
-  const auto p = d["params"].cast<std::vector<double>>();
-  if (p.size() != kNumCameraParams) throw std::invalid_argument("camera params: expected 8 numbers [fu fv cu cv d0..d3]");
-  std::copy(p.begin(), p.end(), m.params.begin());
-  return m;
+CameraImuCameraInput CameraFromDict(const py::dict& c) {
+  CameraImuCameraInput ci;
+  ci.name = c["name"].cast<std::string>();
+  ci.model.type = CameraModel::TypeFromDistortionModel(c["distortion_model"].cast<std::string>());
+  ci.model.width = c["width"].cast<int>();
+  ci.model.height = c["height"].cast<int>();
+  ci.model.params = ParamsFromList(c["params"].cast<std::vector<double>>());
+  ci.cam_from_ref = Rigid3d::FromMatrix(c["cam_from_ref"].cast<Eigen::Matrix4d>());
+  ci.t_ns = FromArray<std::int64_t>(c["t_ns"].cast<I64Array>());
+  ci.corner_id = FromArray<int>(c["corner_id"].cast<IntArray>());
+  const Eigen::MatrixXd uv = c["uv"].cast<Eigen::MatrixXd>();
+  if (uv.cols() != 2) throw std::invalid_argument("camera " + ci.name + ": uv must be K x 2");
+  ci.uv = uv;
+  return ci;
 }
 
-py::dict ResultToDict(const CameraImuResult& r) {
-  py::dict d;
-  d["t0_ns"] = r.t0_ns;
-  py::list cams;
-  for (const auto& c : r.cameras) {
-    py::dict e;
-    e["name"] = c.name;
-    e["T_BS"] = ToMatrix(c.body_from_cam);
-    e["T_BS_initial"] = ToMatrix(c.body_from_cam_initial);
-    e["pose_covariance"] = c.pose_covariance;
-    e["rotation_std_deg"] = c.rotation_std_deg;
-    e["translation_std_mm"] = c.translation_std_mm;
-    e["rotation_axis_std_deg"] = c.rotation_axis_std_deg;
-    e["translation_axis_std_mm"] = c.translation_axis_std_mm;
-    e["time_offset_s"] = c.time_offset_s;
-    e["time_offset_std_s"] = c.time_offset_std_s;
-    e["time_offset_initial_s"] = c.time_offset_initial_s;
-    e["time_offset_correlation"] = c.time_offset_correlation;
-    e["reprojection_rms_px"] = c.reprojection_rms_px;
-    e["pixel_sigma"] = c.pixel_sigma;
-    e["variance_scale"] = c.variance_scale;
-    e["num_frames"] = c.num_frames;
-    e["num_frames_rejected"] = c.num_frames_rejected;
-    e["num_corners"] = c.num_corners;
-    e["num_outliers"] = c.num_outliers;
-    e["residual_t_s"] = py::array_t<double>(py::cast(c.residual_t_s));
-    e["residual_px"] = Eigen::MatrixXd(c.residual_px);
-    cams.append(e);
-  }
-  d["cameras"] = cams;
-  d["gravity_in_target"] = r.gravity_in_target;
-  d["gravity_direction_std_deg"] = r.gravity_direction_std_deg;
-  d["gyro_sigma"] = r.gyro_sigma;
-  d["accel_sigma"] = r.accel_sigma;
-  d["gyro_rms_sigma"] = r.gyro_rms_sigma;
-  d["accel_rms_sigma"] = r.accel_rms_sigma;
-  d["gyro_bias_mean"] = r.gyro_bias_mean;
-  d["accel_bias_mean"] = r.accel_bias_mean;
-  d["gyro_matrix"] = r.gyro_matrix;
-  d["accel_matrix"] = r.accel_matrix;
-  d["gyro_matrix_std"] = r.gyro_matrix_std;
-  d["accel_matrix_std"] = r.accel_matrix_std;
-  d["rotation_excitation_rad_s"] = r.rotation_excitation_rad_s;
-  d["acceleration_excitation_m_s2"] = r.acceleration_excitation_m_s2;
-  d["gyro_variance_scale"] = r.gyro_variance_scale;
-  d["accel_variance_scale"] = r.accel_variance_scale;
-  d["imu_model_score"] = r.imu_model_score;
-  d["imu_model_score_dof"] = r.imu_model_score_dof;
-  d["imu_model_score_p_value"] = r.imu_model_score_p_value;
-  d["imu_model_misspecified"] = r.imu_model_misspecified;
-  d["imu_t_s"] = py::array_t<double>(py::cast(r.imu_t_s));
-  d["gyro_measured"] = Eigen::MatrixXd(r.gyro_measured);
-  d["gyro_predicted"] = Eigen::MatrixXd(r.gyro_predicted);
-  d["accel_measured"] = Eigen::MatrixXd(r.accel_measured);
-  d["accel_predicted"] = Eigen::MatrixXd(r.accel_predicted);
-  d["gyro_bias"] = Eigen::MatrixXd(r.gyro_bias);
-  d["accel_bias"] = Eigen::MatrixXd(r.accel_bias);
-  d["spline_start_s"] = r.spline_start_s;
-  d["spline_end_s"] = r.spline_end_s;
-  d["num_pose_knots"] = r.num_pose_knots;
-  d["num_bias_knots"] = r.num_bias_knots;
-  d["num_iterations"] = r.num_iterations;
-  d["final_cost"] = r.final_cost;
-  d["stage_seconds"] = r.stage_seconds;
-  d["problems"] = r.trust.problems;
-  d["warnings"] = r.trust.warnings;
-  d["brief_report"] = r.BriefReport();
-  return d;
+CameraImuInput InputFromArrays(const I64Array& imu_t_ns, const Eigen::MatrixXd& gyro, const Eigen::MatrixXd& accel,
+                               const io::ImuNoise& noise, const Eigen::MatrixXd& target_points,
+                               const py::list& cameras) {
+  CameraImuInput in;
+  in.imu_t_ns = FromArray<std::int64_t>(imu_t_ns);
+  if (gyro.cols() != 3 || accel.cols() != 3) throw std::invalid_argument("gyro and accel must be N x 3");
+  in.gyro = gyro;
+  in.accel = accel;
+  in.noise = noise;
+  if (target_points.cols() != 3) throw std::invalid_argument("target_points must be M x 3");
+  for (Eigen::Index i = 0; i < target_points.rows(); ++i) in.target_points.push_back(target_points.row(i).transpose());
+  for (const auto& h : cameras) in.cameras.push_back(CameraFromDict(h.cast<py::dict>()));
+  return in;
 }
 
-}  // namespace
-
-void BindCameraImu(py::module_& m) {
+void BindOptions(py::module_& m) {
   py::class_<CameraImuOptions>(m, "CameraImuOptions", "Options of calibrate_camera_imu (calib/solvers/camera_imu.h).")
       .def(py::init<>())
       .def_readwrite("spline_order", &CameraImuOptions::spline_order)
@@ -135,37 +85,96 @@ void BindCameraImu(py::module_& m) {
       .def_readwrite("min_rotation_excitation_rad_s", &CameraImuOptions::min_rotation_excitation_rad_s)
       .def_readwrite("imu_model_check_p_value", &CameraImuOptions::imu_model_check_p_value)
       .def("check", &CameraImuOptions::Check);
+}
 
+void BindCameraResult(py::module_& m) {
+  using C = CameraImuCameraResult;
+  py::class_<C>(m, "CameraImuCameraResult", "One camera of a camera-IMU result (calib/solvers/camera_imu.h).")
+      .def_readonly("name", &C::name)
+      .def_property_readonly("T_BS", [](const C& c) { return c.body_from_sensor.ToMatrix(); })
+      .def_property_readonly("T_BS_initial", [](const C& c) { return c.body_from_sensor_initial.ToMatrix(); })
+      .def_readonly("T_BS_covariance", &C::body_from_sensor_covariance, "[rotation (rad, body frame), translation (m)]")
+      .def_readonly("rotation_std_rad", &C::rotation_std, "per body axis")
+      .def_readonly("translation_std_m", &C::translation_std, "per body axis")
+      .def_readonly("rotation_std_total_rad", &C::rotation_std_total)
+      .def_readonly("translation_std_total_m", &C::translation_std_total)
+      .def_readonly("time_offset_s", &C::time_offset_s)
+      .def_readonly("time_offset_std_s", &C::time_offset_std_s)
+      .def_readonly("time_offset_initial_s", &C::time_offset_initial_s)
+      .def_readonly("time_offset_correlation", &C::time_offset_correlation)
+      .def_readonly("reprojection_rms_px", &C::reprojection_rms_px)
+      .def_readonly("pixel_sigma_px", &C::pixel_sigma_px)
+      .def_readonly("variance_scale", &C::variance_scale)
+      .def_readonly("num_frames", &C::num_frames)
+      .def_readonly("num_frames_rejected", &C::num_frames_rejected)
+      .def_readonly("num_corners", &C::num_corners)
+      .def_readonly("num_outliers", &C::num_outliers)
+      .def_property_readonly("residual_t_s", [](const C& c) { return ToArray(c.residual_t_s); })
+      .def_readonly("residual_px", &C::residual_px);
+}
+
+void BindResult(py::module_& m) {
+  using R = CameraImuResult;
+  py::class_<R>(m, "CameraImuResult", "A camera-IMU result (calib/solvers/camera_imu.h); SI units.")
+      .def_readonly("t0_ns", &R::t0_ns)
+      .def_property_readonly("cameras",
+                             [](const R& r) {
+                               py::list l;
+                               for (const auto& c : r.cameras) l.append(PropertiesDict(py::cast(c)));
+                               return l;
+                             })
+      .def_readonly("gravity_in_target", &R::gravity_in_target)
+      .def_readonly("gravity_direction_std_rad", &R::gravity_direction_std, "of its 2-dof tilt")
+      .def_readonly("gyro_sigma", &R::gyro_sigma)
+      .def_readonly("accel_sigma", &R::accel_sigma)
+      .def_readonly("gyro_rms_sigma", &R::gyro_rms_sigma)
+      .def_readonly("accel_rms_sigma", &R::accel_rms_sigma)
+      .def_readonly("gyro_bias_mean", &R::gyro_bias_mean)
+      .def_readonly("accel_bias_mean", &R::accel_bias_mean)
+      .def_readonly("gyro_matrix", &R::gyro_matrix)
+      .def_readonly("accel_matrix", &R::accel_matrix)
+      .def_readonly("gyro_matrix_std", &R::gyro_matrix_std)
+      .def_readonly("accel_matrix_std", &R::accel_matrix_std)
+      .def_readonly("rotation_excitation_rad_s", &R::rotation_excitation_rad_s)
+      .def_readonly("acceleration_excitation_m_s2", &R::acceleration_excitation_m_s2)
+      .def_readonly("gyro_variance_scale", &R::gyro_variance_scale)
+      .def_readonly("accel_variance_scale", &R::accel_variance_scale)
+      .def_readonly("imu_model_score", &R::imu_model_score)
+      .def_readonly("imu_model_score_dof", &R::imu_model_score_dof)
+      .def_readonly("imu_model_score_p_value", &R::imu_model_score_p_value)
+      .def_readonly("imu_model_misspecified", &R::imu_model_misspecified)
+      .def_readonly("imu_model_check", &R::imu_model_check)
+      .def_property_readonly("imu_t_s", [](const R& r) { return ToArray(r.imu_t_s); })
+      .def_readonly("gyro_measured", &R::gyro_measured)
+      .def_readonly("gyro_predicted", &R::gyro_predicted)
+      .def_readonly("accel_measured", &R::accel_measured)
+      .def_readonly("accel_predicted", &R::accel_predicted)
+      .def_readonly("gyro_bias", &R::gyro_bias)
+      .def_readonly("accel_bias", &R::accel_bias)
+      .def_readonly("spline_start_s", &R::spline_start_s)
+      .def_readonly("spline_end_s", &R::spline_end_s)
+      .def_readonly("num_pose_knots", &R::num_pose_knots)
+      .def_readonly("num_bias_knots", &R::num_bias_knots)
+      .def_readonly("num_iterations", &R::num_iterations)
+      .def_readonly("final_cost", &R::final_cost)
+      .def_readonly("stage_seconds", &R::stage_seconds)
+      .def_property_readonly("problems", [](const R& r) { return r.trust.problems; })
+      .def_property_readonly("warnings", [](const R& r) { return r.trust.warnings; })
+      .def_property_readonly("brief_report", &R::BriefReport);
+}
+
+}  // namespace
+
+void BindCameraImu(py::module_& m) {
+  BindOptions(m);
+  BindCameraResult(m);
+  BindResult(m);
   m.def(
       "calibrate_camera_imu",
-      [](const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& imu_t_ns,
-         const Eigen::MatrixXd& gyro, const Eigen::MatrixXd& accel, const py::dict& noise,
+      [](const I64Array& imu_t_ns, const Eigen::MatrixXd& gyro, const Eigen::MatrixXd& accel, const io::ImuNoise& noise,
          const Eigen::MatrixXd& target_points, const py::list& cameras, const CameraImuOptions& options,
          const py::object& progress) {
-        CameraImuInput in;
-        in.imu_t_ns = FromArray<std::int64_t>(imu_t_ns);
-        if (gyro.cols() != 3 || accel.cols() != 3) throw std::invalid_argument("gyro and accel must be N x 3");
-        in.gyro = gyro;
-        in.accel = accel;
-        in.noise.gyroscope_noise_density = noise["gyroscope_noise_density"].cast<double>();
-        in.noise.gyroscope_random_walk = noise["gyroscope_random_walk"].cast<double>();
-        in.noise.accelerometer_noise_density = noise["accelerometer_noise_density"].cast<double>();
-        in.noise.accelerometer_random_walk = noise["accelerometer_random_walk"].cast<double>();
-        if (target_points.cols() != 3) throw std::invalid_argument("target_points must be M x 3");
-        for (Eigen::Index i = 0; i < target_points.rows(); ++i) in.target_points.push_back(target_points.row(i).transpose());
-        for (const auto& h : cameras) {
-          const py::dict c = h.cast<py::dict>();
-          CameraImuCameraInput ci;
-          ci.name = c["name"].cast<std::string>();
-          ci.model = ModelFromDict(c);
-          ci.cam_from_ref = Rigid3d::FromMatrix(c["cam_from_ref"].cast<Eigen::Matrix4d>());
-          ci.t_ns = FromArray<std::int64_t>(c["t_ns"].cast<py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>>());
-          ci.corner_id = FromArray<int>(c["corner_id"].cast<py::array_t<int, py::array::c_style | py::array::forcecast>>());
-          const Eigen::MatrixXd uv = c["uv"].cast<Eigen::MatrixXd>();
-          if (uv.cols() != 2) throw std::invalid_argument("camera " + ci.name + ": uv must be K x 2");
-          ci.uv = uv;
-          in.cameras.push_back(std::move(ci));
-        }
+        const CameraImuInput in = InputFromArrays(imu_t_ns, gyro, accel, noise, target_points, cameras);
         const PythonHooks hooks(progress);
         CameraImuResult r;
         {
@@ -173,15 +182,16 @@ void BindCameraImu(py::module_& m) {
           r = CalibrateCameraImu(in, options, hooks.hooks());
         }
         hooks.RaisePending();
-        return ResultToDict(r);
+        return PropertiesDict(py::cast(std::move(r)));
       },
       py::arg("imu_t_ns"), py::arg("gyro"), py::arg("accel"), py::arg("noise"), py::arg("target_points"),
       py::arg("cameras"), py::arg("options") = CameraImuOptions(), py::arg("progress") = py::none(),
-      "Camera-IMU extrinsics and time offsets (calib/solvers/camera_imu.h). cameras: list of dicts with "
-      "name, distortion_model, width, height, params[8], cam_from_ref (4x4), t_ns, corner_id, uv (K x 2).\n"
-      "progress: optional callable, called with the GIL and a dict {stage, stage_index, num_stages,\n"
-      "iteration, max_iterations, cost} at each stage start and Ceres iteration. Ctrl-C raises\n"
-      "KeyboardInterrupt.");
+      "Camera-IMU extrinsics and time offsets (calib/solvers/camera_imu.h). noise: ImuNoise; cameras: list of\n"
+      "dicts with name, distortion_model, width, height, params[8], cam_from_ref (4x4), t_ns, corner_id,\n"
+      "uv (K x 2). Returns a dict with the fields of CameraImuResult (SI units; cameras: dicts of\n"
+      "CameraImuCameraResult). progress: optional callable, called with the GIL and a dict {stage,\n"
+      "stage_index, num_stages, iteration, max_iterations, cost} at each stage start and Ceres iteration.\n"
+      "Ctrl-C raises KeyboardInterrupt.");
 }
 
 }  // namespace eurocalib::python

@@ -1,46 +1,61 @@
 // eurocalib._core eval: comparing calibrations (projection difference between camera models).
+// The result is bound once as a class and returned as a plain dict (PropertiesDict).
 #include <array>
-#include <stdexcept>
 #include <string>
+#include <vector>
 
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
 #include "calib/camera/camera_model.h"
+#include "calib/core/constants.h"
 #include "calib/eval/projection_diff.h"
 #include "python/bindings/bindings.h"
+#include "python/bindings/numpy_util.h"
 
 namespace py = pybind11;
 
 namespace eurocalib::python {
 namespace {
 
-// A CameraModel from plain values, so this binding does not depend on how (or whether) the
-// camera module binds its class: model "pinhole-radtan" | "pinhole-equi", params [fu fv cu cv d0..d3].
+// A CameraModel from plain values, so that compare needs no CameraModel objects: model
+// "pinhole-radtan" | "pinhole-equi", params [fu fv cu cv d0..d3], resolution [width, height].
 CameraModel MakeModel(const std::string& model, const std::vector<double>& params,
                       const std::array<int, 2>& resolution) {
   CameraModel m;
-  if (model == "pinhole-radtan") {
-    m.type = CameraModelType::kPinholeRadtan;
-  } else if (model == "pinhole-equi") {
-    m.type = CameraModelType::kPinholeEqui;
-  } else {
-    throw std::invalid_argument("camera model '" + model + "' (expected pinhole-radtan or pinhole-equi)");
-  }
-  if (params.size() != kNumCameraParams) {
-    throw std::invalid_argument("camera params: " + std::to_string(params.size()) +
-                                " values (expected 8: fu fv cu cv d0 d1 d2 d3)");
-  }
-  std::copy(params.begin(), params.end(), m.params.begin());
+  m.type = CameraModel::TypeFromName(model);
+  m.params = ParamsFromList(params);
   m.width = resolution[0];
   m.height = resolution[1];
   return m;
 }
 
+void BindResult(py::module_& m) {
+  using R = eval::ProjectionDiffResult;
+  py::class_<R>(m, "ProjectionDiffResult", "A projection difference (calib/eval/projection_diff.h).")
+      .def_readonly("grid_u", &R::grid_u)
+      .def_readonly("grid_v", &R::grid_v)
+      .def_readonly("diff_px", &R::diff_px)
+      .def_property_readonly("b_from_a_wxyz",
+                             [](const R& r) {
+                               const Eigen::Quaterniond& q = r.b_from_a;
+                               return std::vector<double>{q.w(), q.x(), q.y(), q.z()};
+                             })
+      // compare's report reads degrees.
+      .def_property_readonly("fitted_rotation_deg", [](const R& r) { return r.fitted_rotation * kDegPerRad; })
+      .def_readonly("num_valid", &R::num_valid)
+      .def_readonly("num_points", &R::num_points)
+      .def_readonly("median", &R::median_px)
+      .def_readonly("p95", &R::p95_px)
+      .def_readonly("max", &R::max_px)
+      .def_readonly("rms", &R::rms_px);
+}
+
 }  // namespace
 
 void BindEval(py::module_& m) {
+  BindResult(m);
   m.def(
       "projection_difference",
       [](const std::string& model_a, const std::vector<double>& params_a, const std::array<int, 2>& resolution_a,
@@ -56,20 +71,7 @@ void BindEval(py::module_& m) {
           py::gil_scoped_release release;  // a 60x39 grid takes milliseconds; no Ctrl-C polling needed
           r = eval::ProjectionDifference(a, b, o);
         }
-        const Eigen::Quaterniond& q = r.b_from_a;
-        py::dict d;
-        d["grid_u"] = r.grid_u;
-        d["grid_v"] = r.grid_v;
-        d["diff_px"] = r.diff_px;
-        d["b_from_a_wxyz"] = std::vector<double>{q.w(), q.x(), q.y(), q.z()};
-        d["fitted_rotation_deg"] = r.fitted_rotation_deg;
-        d["num_valid"] = r.num_valid;
-        d["num_points"] = r.num_points;
-        d["median"] = r.median_px;
-        d["p95"] = r.p95_px;
-        d["max"] = r.max_px;
-        d["rms"] = r.rms_px;
-        return d;
+        return PropertiesDict(py::cast(std::move(r)));
       },
       py::arg("model_a"), py::arg("params_a"), py::arg("resolution_a"), py::arg("model_b"),
       py::arg("params_b"), py::arg("resolution_b"), py::arg("fit_rotation") = false,

@@ -26,9 +26,17 @@ CsvKind KindFromName(const std::string& name) {
                               "' (expected camera, imu, position, pose, groundtruth, detections)");
 }
 
-}  // namespace
+// Problems collected by a sink, as (severity, path, line, message, expected) tuples.
+py::list IssueTuples(const IssueSink& sink) {
+  py::list out;
+  for (const Issue& i : sink.issues()) {
+    out.append(py::make_tuple(i.severity == Severity::kError ? "error" : "warning", i.path, i.line, i.message,
+                              i.expected));
+  }
+  return out;
+}
 
-void BindIo(py::module_& m) {
+void BindErrors() {
   // FormatError reaches Python as eurocalib.errors.InputError (CLI exit status 1).
   static py::object input_error = py::module_::import("eurocalib.errors").attr("InputError");
   py::register_exception_translator([](std::exception_ptr p) {
@@ -38,7 +46,9 @@ void BindIo(py::module_& m) {
       PyErr_SetString(input_error.ptr(), e.what());
     }
   });
+}
 
+void BindSensorYaml(py::module_& m) {
   py::class_<ImuNoise>(m, "ImuNoise")
       .def(py::init<>())
       .def_readwrite("gyroscope_noise_density", &ImuNoise::gyroscope_noise_density)
@@ -81,15 +91,12 @@ void BindIo(py::module_& m) {
           sink.Add(Severity::kError, e.path(), e.line(), e.message(), e.expected());
         }
         sink.Flush();
-        py::list out;
-        for (const Issue& i : sink.issues()) {
-          out.append(py::make_tuple(i.severity == Severity::kError ? "error" : "warning", i.path,
-                                    i.line, i.message, i.expected));
-        }
-        return out;
+        return IssueTuples(sink);
       },
       py::arg("path"));
+}
 
+void BindCsv(py::module_& m) {
   m.def("csv_header", [](const std::string& kind) { return Layout(KindFromName(kind)).columns; },
         py::arg("kind"), "Column names (with units) of a CSV kind, timestamp first.");
 
@@ -103,13 +110,11 @@ void BindIo(py::module_& m) {
           t = ReadTimedTable(path, KindFromName(kind), collect_issues ? &sink : nullptr);
         }
         sink.Flush();
-        py::list issues;
-        for (const Issue& i : sink.issues()) issues.append(py::make_tuple("error", i.path, i.line, i.message, i.expected));
         py::dict d;
         d["t_ns"] = ToArray(t.t_ns);
         d["values"] = py::array_t<double>(py::cast(t.values));
         d["line"] = ToArray(t.line);
-        d["issues"] = issues;
+        d["issues"] = IssueTuples(sink);
         return d;
       },
       py::arg("path"), py::arg("kind"), py::arg("collect_issues") = false,
@@ -129,13 +134,11 @@ void BindIo(py::module_& m) {
         IssueSink sink;
         CameraList c = ReadCameraCsv(path, collect_issues ? &sink : nullptr);
         sink.Flush();
-        py::list issues;
-        for (const Issue& i : sink.issues()) issues.append(py::make_tuple("error", i.path, i.line, i.message, i.expected));
         py::dict d;
         d["t_ns"] = ToArray(c.t_ns);
         d["filename"] = c.filename;
         d["line"] = ToArray(c.line);
-        d["issues"] = issues;
+        d["issues"] = IssueTuples(sink);
         return d;
       },
       py::arg("path"), py::arg("collect_issues") = false);
@@ -149,7 +152,9 @@ void BindIo(py::module_& m) {
         WriteCameraCsv(path, c);
       },
       py::arg("path"), py::arg("t_ns"), py::arg("filename"));
+}
 
+void BindDetections(py::module_& m) {
   m.def(
       "read_detections_csv",
       [](const std::string& path) {
@@ -176,7 +181,9 @@ void BindIo(py::module_& m) {
         WriteDetectionsCsv(path, d);
       },
       py::arg("path"), py::arg("t_ns"), py::arg("corner_id"), py::arg("uv"));
+}
 
+void BindPlyAndTarget(py::module_& m) {
   py::class_<PointCloud>(m, "PointCloud")
       .def(py::init<>())
       .def_readwrite("property_names", &PointCloud::property_names)
@@ -213,7 +220,16 @@ void BindIo(py::module_& m) {
   m.def("read_target_yaml", &ReadTargetYaml, py::arg("path"));
   m.def("format_target_yaml", &FormatTargetYaml, py::arg("target"));
   m.def("write_target_yaml", &WriteTargetYaml, py::arg("path"), py::arg("target"));
+}
 
+}  // namespace
+
+void BindIo(py::module_& m) {
+  BindErrors();
+  BindSensorYaml(m);
+  BindCsv(m);
+  BindDetections(m);
+  BindPlyAndTarget(m);
   m.def("write_file_atomic", &WriteFileAtomic, py::arg("path"), py::arg("text"));
 }
 

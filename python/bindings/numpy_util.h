@@ -1,13 +1,18 @@
-// Helpers every binding file uses: std::vector <-> numpy, Ctrl-C polling from C++, and the run
-// hooks (interrupt + progress) a solver gets when Python calls it.
+// Helpers every binding file uses: std::vector <-> numpy, camera parameters, result structs as
+// dicts, Ctrl-C polling from C++, and the run hooks (interrupt + progress) a solver gets when
+// Python calls it.
 #pragma once
 
 #include <algorithm>
+#include <array>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include "calib/camera/camera_model.h"
 #include "calib/solvers/common.h"
 
 namespace eurocalib::python {
@@ -22,6 +27,30 @@ pybind11::array_t<T> ToArray(const std::vector<T>& v) {
 template <typename T>
 std::vector<T> FromArray(const pybind11::array_t<T, pybind11::array::c_style | pybind11::array::forcecast>& a) {
   return std::vector<T>(a.data(), a.data() + a.size());
+}
+
+// Camera parameters [fu fv cu cv d0 d1 d2 d3] from a Python sequence; throws
+// std::invalid_argument (ValueError) for another length.
+inline std::array<double, kNumCameraParams> ParamsFromList(const std::vector<double>& p) {
+  if (p.size() != kNumCameraParams) {
+    throw std::invalid_argument("camera params: " + std::to_string(p.size()) +
+                                " values (expected 8: fu fv cu cv d0 d1 d2 d3)");
+  }
+  std::array<double, kNumCameraParams> out;
+  std::copy(p.begin(), p.end(), out.begin());
+  return out;
+}
+
+// Every property of a bound object as a plain dict keyed by the property's name. A result struct
+// is bound once as a class, each field with its Python name; the solvers hand Python a dict of it
+// (Eigen members become numpy arrays that keep the object alive).
+inline pybind11::dict PropertiesDict(const pybind11::object& obj) {
+  const pybind11::handle property(reinterpret_cast<PyObject*>(&PyProperty_Type));
+  pybind11::dict d;
+  for (const auto& item : pybind11::dict(pybind11::type::of(obj).attr("__dict__"))) {
+    if (pybind11::isinstance(item.second, property)) d[item.first] = obj.attr(item.first);
+  }
+  return d;
 }
 
 // For solver callbacks running without the GIL: takes the GIL, runs Python's signal handlers and

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eurocalib import _solver, geometry
 from eurocalib.errors import InputError
 
 MODELS = ("pinhole-radtan", "pinhole-equi")
@@ -81,10 +82,10 @@ def detect(dataset_mav0: Path, target, cameras, jobs: int = 0) -> dict:
 
 
 @dataclass
-class CalibrationResult:
-    """What calibrate() returns: the C++ result dict (`raw`) plus convenient views."""
+class CalibrationResult(_solver.SolverResult):
+    """What calibrate() returns: the C++ result dict (`raw`, SI units) with its trust
+    (problems, warnings, usable, status) plus convenient views."""
 
-    raw: dict
     model: str
 
     @property
@@ -94,14 +95,6 @@ class CalibrationResult:
     @property
     def names(self) -> list:
         return list(self.raw["names"])
-
-    @property
-    def problems(self) -> list:
-        return list(self.raw["problems"])
-
-    @property
-    def usable(self) -> bool:
-        return not self.raw["problems"]
 
     def camera_model(self, i: int):
         return self.cameras[i]["camera"]
@@ -119,21 +112,13 @@ def make_options(model: str = "pinhole-radtan", **kw):
 
     if model not in MODELS:
         raise InputError(f"model {model!r} (expected one of {', '.join(MODELS)})")
-    o = _core.CameraCalibrationOptions()
-    o.model = model
-    for k, v in kw.items():
-        if not hasattr(o, k):
-            raise TypeError(f"unknown option {k!r}")
-        setattr(o, k, v)
-    try:
-        o.check()
-    except ValueError as e:
-        raise InputError(str(e)) from None
-    return o
+    return _solver.set_options(_core.CameraCalibrationOptions(), model=model, **kw)
 
 
-def calibrate(observations: dict, target, model: str = "pinhole-radtan", options=None) -> CalibrationResult:
-    """Solve the rig. observations: ordered dict name -> detections (cam0 first = reference)."""
+def calibrate(observations: dict, target, model: str = "pinhole-radtan", options=None,
+              progress=None) -> CalibrationResult:
+    """Solve the rig. observations: ordered dict name -> detections (cam0 first = reference).
+    progress: optional callable given a dict per stage start and Ceres iteration (_solver.call)."""
     from eurocalib import _core
 
     o = options if options is not None else make_options(model)
@@ -141,10 +126,7 @@ def calibrate(observations: dict, target, model: str = "pinhole-radtan", options
     for c in cams:
         if len(c["t_ns"]) == 0:
             raise InputError(f"{c['name']}: no corners detected (expected detections of the target)")
-    try:
-        raw = _core.calibrate_cameras(cams, np.asarray(target.points(), float), o)
-    except ValueError as e:
-        raise InputError(str(e)) from None
+    raw = _solver.call(_core.calibrate_cameras, cams, np.asarray(target.points(), float), o, progress=progress)
     return CalibrationResult(raw=raw, model=o.model)
 
 
@@ -185,18 +167,6 @@ def _has_T_BS(sensor_yaml: Path) -> bool:
     import re
 
     return bool(re.search(r"^\s*T_BS\s*:", sensor_yaml.read_text(errors="replace"), re.M))
-
-
-def _inv(T):
-    R, t = T[:3, :3], T[:3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
-    return out
-
-
-def _rot_deg(R) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
 
 
 def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_is_cam0: bool,
@@ -243,7 +213,7 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
         T = np.asarray(c["cam_from_cam0"])
         extr[c["name"]] = {
             "T": T.tolist(),
-            "rotation_deg": _rot_deg(T[:3, :3]),
+            "rotation_deg": geometry.rotation_angle_deg(T[:3, :3]),
             "baseline_m": float(np.linalg.norm(T[:3, 3])),
             "rotation_std_rad": list(map(float, c["rotation_std_rad"])),
             "rotation_std_deg": list(map(float, np.degrees(c["rotation_std_rad"]))),
@@ -251,8 +221,8 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
         }
     report = {
         "command": "calibrate-cameras",
-        "status": "ok" if result.usable else "untrusted",
-        "status_reason": result.problems,
+        "status": result.status,
+        "status_reason": result.status_reason,
         "model": result.model,
         "reference_camera": names[0],
         "body_frame": "cam0" if body_is_cam0 else "input",
@@ -331,7 +301,7 @@ def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: 
     T_BS = {}
     for c in result.cameras:
         # body_from_cam = body_from_cam0 * cam0_from_cam
-        T_BS[c["name"]] = T_BS0 @ _inv(np.asarray(c["cam_from_cam0"]))
+        T_BS[c["name"]] = T_BS0 @ geometry.invert_T(c["cam_from_cam0"])
     T_BS[names[0]] = T_BS0
     report = build_report(ds, names, target, result, obs, body_is_cam0, T_BS)
     images = write_plots(out, result) if plots else []

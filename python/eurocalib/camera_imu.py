@@ -14,8 +14,8 @@ SYNOPSIS
     ...         detections="../shared/data/euroc/imu_april/detections",
     ...         intrinsics_from="../shared/data/euroc/V1_01_easy_excerpt")   # doctest: +SKIP
     >>> r = camera_imu.calibrate(p)                                        # doctest: +SKIP
-    >>> r["cameras"][0]["T_BS"].shape, r["cameras"][0]["time_offset_s"]    # doctest: +SKIP
-    ((4, 4), 2.4e-06)
+    >>> r.cameras[0]["T_BS"].shape, r.cameras[0]["time_offset_s"], r.status  # doctest: +SKIP
+    ((4, 4), 2.4e-06, 'warning')
     >>> camera_imu.write_outputs("out", p, r)                              # doctest: +SKIP
 
 load_problem(dataset, target, detections=None, intrinsics_from=None, cameras=None, imu="imu0")
@@ -28,22 +28,26 @@ load_problem(dataset, target, detections=None, intrinsics_from=None, cameras=Non
     cameras          camera names, default every camera sensor of the dataset
 Returns a dict (imu arrays, noise, target points, camera dicts) for calibrate().
 
-calibrate(problem, **options) -> dict; options are the fields of _core.CameraImuOptions
-    (spline_order, knot_spacing_s, bias_knot_spacing_s, max_time_offset_s, refine_camera_chain,
-    imu_model, exact_reprojection, num_threads, ...). Returns per camera T_BS (4x4),
-    rotation_std_deg, translation_std_mm, time_offset_s, time_offset_std_s,
-    reprojection_rms_px, and IMU residuals, biases, gravity, excitation, stage timings and
-    `problems` (non-empty: a quantity is not observable; the CLI exits 1).
+calibrate(problem, progress=None, **options) -> CameraImuResult; options are the fields of
+    _core.CameraImuOptions (spline_order, knot_spacing_s, bias_knot_spacing_s, max_time_offset_s,
+    refine_camera_chain, imu_model, exact_reprojection, num_threads, ...). The result's `raw`
+    dict (SI units) has per camera T_BS (4x4), T_BS_covariance (6x6, [rotation rad, translation
+    m]), rotation_std_rad / translation_std_m (per body axis) and their totals, time_offset_s,
+    time_offset_std_s, reprojection_rms_px, and the IMU residuals, biases, gravity, excitation and
+    stage timings; `problems` (a quantity is not observable: the CLI exits 1) and `warnings` (the
+    IMU model check) state how far to trust it. build_report gives the report.json content
+    (degrees, mm).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from eurocalib import _core, dataset
+from eurocalib import _core, _solver, dataset, geometry
 from eurocalib._util import resolve_mav0, save_figure, write_json
 from eurocalib.errors import InputError
 
@@ -52,7 +56,7 @@ OPTION_NAMES = [
     "spline_order", "knot_spacing_s", "bias_knot_spacing_s", "gravity_magnitude", "max_time_offset_s",
     "estimate_time_offset", "refine_camera_chain", "imu_model", "exact_reprojection", "min_corners_per_frame",
     "outlier_threshold_sigma", "max_iterations", "num_threads", "max_rotation_std_deg", "max_translation_std_mm",
-    "max_time_offset_std_s", "min_rotation_excitation_rad_s",
+    "max_time_offset_std_s", "min_rotation_excitation_rad_s", "imu_model_check_p_value",
 ]
 
 
@@ -137,179 +141,172 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
 
 
 def make_options(**options) -> "_core.CameraImuOptions":
-    o = _core.CameraImuOptions()
-    for k, v in options.items():
-        if v is None:
-            continue
-        if k not in OPTION_NAMES:
-            raise TypeError(f"unknown option {k!r} (expected one of {', '.join(OPTION_NAMES)})")
-        setattr(o, k, v)
-    try:
-        o.check()
-    except ValueError as e:
-        raise InputError(str(e)) from None
-    return o
+    unknown = [k for k in options if k not in OPTION_NAMES]
+    if unknown:
+        raise TypeError(f"unknown option {unknown[0]!r} (expected one of {', '.join(OPTION_NAMES)})")
+    return _solver.set_options(_core.CameraImuOptions(), **options)
 
 
-def calibrate(problem: dict, **options) -> dict:
-    """Run the solver on a load_problem() dict; returns the result dict (see module docstring)."""
+@dataclass
+class CameraImuResult(_solver.SolverResult):
+    """What calibrate() returns: the binding's dict (`raw`, SI units) with its trust (problems,
+    warnings, usable, status) and the options the solve ran with."""
+
+    options: dict
+
+    @property
+    def cameras(self) -> list:
+        return self.raw["cameras"]
+
+    def imu_model_check(self):
+        """The calibrated model's score test for scale-misalignment terms (camera_imu.h) as
+        report.json states it, or None when it did not run (the scale-misalignment model)."""
+        r = self.raw
+        if r["imu_model_score_dof"] == 0:
+            return None
+        return {"test": "score test of gyroscope/accelerometer scale-misalignment at identity",
+                "statistic": r["imu_model_score"], "dof": r["imu_model_score_dof"],
+                "p_value": r["imu_model_score_p_value"], "misspecified": bool(r["imu_model_misspecified"]),
+                "message": r["imu_model_check"]}
+
+
+def calibrate(problem: dict, progress=None, **options) -> CameraImuResult:
+    """Run the solver on a load_problem() dict (see the module docstring). progress: optional
+    callable given a dict per stage start and Ceres iteration (_solver.call)."""
     opts = make_options(**options)
     cams = [{k: c[k] for k in ("name", "distortion_model", "width", "height", "params", "cam_from_ref",
                                "t_ns", "corner_id", "uv")} for c in problem["cameras"]]
-    try:
-        r = _core.calibrate_camera_imu(problem["imu_t_ns"], problem["gyro"], problem["accel"], problem["noise"],
-                                       problem["target_points"], cams, opts)
-    except ValueError as e:  # std::invalid_argument: malformed input
-        raise InputError(str(e)) from None
-    except RuntimeError as e:
-        if str(e) == "interrupted":
-            raise KeyboardInterrupt from None
-        raise InputError(f"calibration could not start: {e}") from None
-    r["options"] = {k: getattr(opts, k) for k in OPTION_NAMES}
-    return r
+    noise = _core.ImuNoise()
+    for k, v in problem["noise"].items():
+        setattr(noise, k, v)
+    raw = _solver.call(_core.calibrate_camera_imu, problem["imu_t_ns"], problem["gyro"], problem["accel"], noise,
+                       problem["target_points"], cams, opts, progress=progress)
+    return CameraImuResult(raw=raw, options={k: getattr(opts, k) for k in OPTION_NAMES})
 
 
-def _rot_angle_deg(R: np.ndarray) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))))
-
-
-# Score-test p-value below which the calibrated IMU model is reported as misspecified: a 1 in
-# 10,000 false alarm on a truly calibrated IMU.
-IMU_MODEL_CHECK_P_VALUE = 1e-4
-
-
-def _imu_model_check(result: dict):
-    """The calibrated model's score test for scale-misalignment terms (camera_imu.h), or None."""
-    if result["imu_model_score_dof"] == 0:
-        return None
-    from scipy.stats import chi2
-
-    stat, dof = result["imu_model_score"], result["imu_model_score_dof"]
-    p = float(chi2.sf(stat, dof))
-    p_text = f"= {p:.1e}" if p > 1e-16 else "< 1e-16"
+def _camera_report(c: dict, T_BS_given: np.ndarray) -> dict:
+    T = np.asarray(c["T_BS"])
     return {
-        "test": "score test of gyroscope/accelerometer scale-misalignment at identity",
-        "statistic": stat, "dof": dof, "p_value": p, "misspecified": p < IMU_MODEL_CHECK_P_VALUE,
-        "message": (f"the IMU shows scale/misalignment errors the calibrated model cannot represent (score "
-                    f"test chi^2 = {stat:.0f} on {dof} dof, p {p_text}): T_BS may be biased by several standard "
-                    f"deviations; rerun with --imu-model scale-misalignment"),
+        "name": c["name"],
+        "T_BS": T.tolist(),
+        "rotation_std_deg": math.degrees(c["rotation_std_total_rad"]),
+        "translation_std_mm": 1e3 * c["translation_std_total_m"],
+        "rotation_axis_std_deg": [math.degrees(v) for v in c["rotation_std_rad"]],
+        "translation_axis_std_mm": [1e3 * v for v in c["translation_std_m"]],
+        "time_offset_s": c["time_offset_s"],
+        "time_offset_std_s": c["time_offset_std_s"],
+        "time_offset_initial_s": c["time_offset_initial_s"],
+        "time_offset_correlation": c["time_offset_correlation"],
+        "reprojection_rms_px": c["reprojection_rms_px"],
+        "pixel_sigma_px": c["pixel_sigma_px"],
+        "variance_scale": c["variance_scale"],
+        "num_frames": c["num_frames"],
+        "num_frames_rejected": c["num_frames_rejected"],
+        "num_corners": c["num_corners"],
+        "num_outlier_corners": c["num_outliers"],
+        "difference_to_input_T_BS": {
+            "rotation_deg": geometry.rotation_difference_deg(T[:3, :3], T_BS_given[:3, :3]),
+            "translation_mm": 1e3 * float(np.linalg.norm(T[:3, 3] - T_BS_given[:3, 3])),
+        },
     }
 
 
-def build_report(problem: dict, result: dict) -> dict:
-    """The report.json content (data_specs/calibrate_imu_camera_report.md)."""
-    cams = []
-    for c, p in zip(result["cameras"], problem["cameras"]):
-        T = np.asarray(c["T_BS"])
-        G = p["T_BS_given"]
-        cams.append({
-            "name": c["name"],
-            "T_BS": T.tolist(),
-            "rotation_std_deg": c["rotation_std_deg"],
-            "translation_std_mm": c["translation_std_mm"],
-            "rotation_axis_std_deg": list(c["rotation_axis_std_deg"]),
-            "translation_axis_std_mm": list(c["translation_axis_std_mm"]),
-            "time_offset_s": c["time_offset_s"],
-            "time_offset_std_s": c["time_offset_std_s"],
-            "time_offset_initial_s": c["time_offset_initial_s"],
-            "time_offset_correlation": c["time_offset_correlation"],
-            "reprojection_rms_px": c["reprojection_rms_px"],
-            "pixel_sigma_px": c["pixel_sigma"],
-            "variance_scale": c["variance_scale"],
-            "num_frames": c["num_frames"],
-            "num_frames_rejected": c["num_frames_rejected"],
-            "num_corners": c["num_corners"],
-            "num_outlier_corners": c["num_outliers"],
-            "difference_to_input_T_BS": {
-                "rotation_deg": _rot_angle_deg(G[:3, :3].T @ T[:3, :3]),
-                "translation_mm": 1e3 * float(np.linalg.norm(T[:3, 3] - G[:3, 3])),
-            },
-        })
-    problems = list(result["problems"])
-    check = _imu_model_check(result)
-    warnings = [check["message"]] if check and check["misspecified"] else []
+def build_report(problem: dict, result: CameraImuResult) -> dict:
+    """The report.json content (data_specs/calibrate_imu_camera_report.md): the result in the units
+    people read (degrees, mm)."""
+    r = result.raw
     return {
         "format": "eurocalib-calibrate-imu-camera-report",
         "version": REPORT_VERSION,
-        "status": "untrusted" if problems else ("warning" if warnings else "ok"),
-        "status_reason": problems + warnings,
+        "status": result.status,
+        "status_reason": result.status_reason,
         "dataset": problem["dataset"],
         "target": problem["target"],
         "intrinsics_from": problem["intrinsics_from"],
         "time_convention": "t_body = t_cam + time_offset_s (Kalibr: t_imu = t_cam + timeshift_cam_imu)",
-        "cameras": cams,
+        "cameras": [_camera_report(c, p["T_BS_given"]) for c, p in zip(result.cameras, problem["cameras"])],
         "imu": {
             "name": problem["imu_name"],
-            "gyro_sigma_rad_s": result["gyro_sigma"],
-            "accel_sigma_m_s2": result["accel_sigma"],
-            "gyro_residual_rms_sigma": result["gyro_rms_sigma"],
-            "accel_residual_rms_sigma": result["accel_rms_sigma"],
-            "gyro_bias_mean_rad_s": list(result["gyro_bias_mean"]),
-            "accel_bias_mean_m_s2": list(result["accel_bias_mean"]),
-            "gravity_in_target_m_s2": list(result["gravity_in_target"]),
-            "gravity_direction_std_deg": list(result["gravity_direction_std_deg"]),
-            "model": result["options"]["imu_model"],
-            "gyro_matrix": np.asarray(result["gyro_matrix"]).tolist(),
-            "gyro_matrix_std": np.asarray(result["gyro_matrix_std"]).tolist(),
-            "accel_matrix": np.asarray(result["accel_matrix"]).tolist(),
-            "accel_matrix_std": np.asarray(result["accel_matrix_std"]).tolist(),
-            "model_check": check,
+            "gyro_sigma_rad_s": r["gyro_sigma"],
+            "accel_sigma_m_s2": r["accel_sigma"],
+            "gyro_residual_rms_sigma": r["gyro_rms_sigma"],
+            "accel_residual_rms_sigma": r["accel_rms_sigma"],
+            "gyro_bias_mean_rad_s": list(r["gyro_bias_mean"]),
+            "accel_bias_mean_m_s2": list(r["accel_bias_mean"]),
+            "gravity_in_target_m_s2": list(r["gravity_in_target"]),
+            "gravity_direction_std_deg": [math.degrees(v) for v in r["gravity_direction_std_rad"]],
+            "model": result.options["imu_model"],
+            "gyro_matrix": np.asarray(r["gyro_matrix"]).tolist(),
+            "gyro_matrix_std": np.asarray(r["gyro_matrix_std"]).tolist(),
+            "accel_matrix": np.asarray(r["accel_matrix"]).tolist(),
+            "accel_matrix_std": np.asarray(r["accel_matrix_std"]).tolist(),
+            "model_check": result.imu_model_check(),
         },
         "excitation": {
-            "rotation_rms_rad_s": list(result["rotation_excitation_rad_s"]),
-            "acceleration_rms_m_s2": list(result["acceleration_excitation_m_s2"]),
+            "rotation_rms_rad_s": list(r["rotation_excitation_rad_s"]),
+            "acceleration_rms_m_s2": list(r["acceleration_excitation_m_s2"]),
         },
-        "variance_scales": {"gyro": result["gyro_variance_scale"], "accel": result["accel_variance_scale"],
-                            **{c["name"]: c["variance_scale"] for c in result["cameras"]}},
+        "variance_scales": {"gyro": r["gyro_variance_scale"], "accel": r["accel_variance_scale"],
+                            **{c["name"]: c["variance_scale"] for c in result.cameras}},
         "solver": {
-            "options": result["options"],
-            "spline_start_s": result["spline_start_s"],
-            "spline_end_s": result["spline_end_s"],
-            "num_pose_knots": result["num_pose_knots"],
-            "num_bias_knots": result["num_bias_knots"],
-            "num_iterations": result["num_iterations"],
-            "final_cost": result["final_cost"],
-            "stage_seconds": {name: sec for name, sec in result["stage_seconds"]},
+            "options": result.options,
+            "spline_start_s": r["spline_start_s"],
+            "spline_end_s": r["spline_end_s"],
+            "num_pose_knots": r["num_pose_knots"],
+            "num_bias_knots": r["num_bias_knots"],
+            "num_iterations": r["num_iterations"],
+            "final_cost": r["final_cost"],
+            "stage_seconds": {name: sec for name, sec in r["stage_seconds"]},
         },
     }
 
 
-def _plots(out: Path, result: dict, report: dict) -> list:
+def _per_axis_figure(plt, title: str, unit: str, draw):
+    """Three rows over time, one per body axis; draw(ax, i) plots axis i."""
+    fig, ax = plt.subplots(3, 1, sharex=True, figsize=(10, 7))
+    for i, a in enumerate(ax):
+        draw(a, i)
+        a.set_ylabel(f"{'xyz'[i]} [{unit}]")
+    ax[0].set_title(title)
+    ax[-1].set_xlabel("time since first IMU sample [s]")
+    return fig, ax
+
+
+def _imu_plots(out: Path, r: dict) -> list:
+    """Per IMU sensor: measured vs predicted, and residuals with the +-3 sigma noise bounds; the biases."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = np.asarray(result["imu_t_s"])
+    t = np.asarray(r["imu_t_s"])
     files = []
-    for kind, unit, sig in (("gyro", "rad/s", result["gyro_sigma"]), ("accel", "m/s^2", result["accel_sigma"])):
-        meas, pred = np.asarray(result[f"{kind}_measured"]), np.asarray(result[f"{kind}_predicted"])
-        fig, ax = plt.subplots(3, 1, sharex=True, figsize=(10, 7))
-        for i, a in enumerate(ax):
+    for kind, unit, sig in (("gyro", "rad/s", r["gyro_sigma"]), ("accel", "m/s^2", r["accel_sigma"])):
+        meas, pred = np.asarray(r[f"{kind}_measured"]), np.asarray(r[f"{kind}_predicted"])
+
+        def measured_and_predicted(a, i):
             a.plot(t, meas[:, i], lw=0.6, label="measured")
             a.plot(t, pred[:, i], lw=0.6, label="predicted")
-            a.set_ylabel(f"{'xyz'[i]} [{unit}]")
+
+        def residual(a, i):
+            a.plot(t, meas[:, i] - pred[:, i], ".", ms=1)
+            a.axhline(3 * sig, color="r", lw=0.8)
+            a.axhline(-3 * sig, color="r", lw=0.8)
+
+        what = "angular velocity" if kind == "gyro" else "acceleration"
+        fig, ax = _per_axis_figure(plt, f"{what}: measured vs predicted (body frame)", unit, measured_and_predicted)
         ax[0].legend(loc="upper right")
-        ax[0].set_title(f"{'angular velocity' if kind == 'gyro' else 'acceleration'}: measured vs predicted (body frame)")
-        ax[-1].set_xlabel("time since first IMU sample [s]")
         p = out / f"{kind}_measured_vs_predicted.png"
         save_figure(fig, p)
         files.append((p, f"{kind}: measured vs predicted"))
-        fig, ax = plt.subplots(3, 1, sharex=True, figsize=(10, 7))
-        res = meas - pred
-        for i, a in enumerate(ax):
-            a.plot(t, res[:, i], ".", ms=1)
-            a.axhline(3 * sig, color="r", lw=0.8)
-            a.axhline(-3 * sig, color="r", lw=0.8)
-            a.set_ylabel(f"{'xyz'[i]} [{unit}]")
-        ax[0].set_title(f"{kind} residuals and the +-3 sigma noise bounds (sigma = {sig:.3g} {unit})")
-        ax[-1].set_xlabel("time since first IMU sample [s]")
+        fig, _ = _per_axis_figure(plt, f"{kind} residuals and the +-3 sigma noise bounds (sigma = {sig:.3g} {unit})",
+                                  unit, residual)
         p = out / f"{kind}_residuals.png"
         save_figure(fig, p)
         files.append((p, f"{kind} residuals vs +-3 sigma"))
     fig, ax = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
     for a, kind, unit in ((ax[0], "gyro", "rad/s"), (ax[1], "accel", "m/s^2")):
-        b = np.asarray(result[f"{kind}_bias"])
+        b = np.asarray(r[f"{kind}_bias"])
         for i in range(3):
             a.plot(t, b[:, i], label="xyz"[i])
         a.set_ylabel(f"{kind} bias [{unit}]")
@@ -319,34 +316,41 @@ def _plots(out: Path, result: dict, report: dict) -> list:
     p = out / "biases.png"
     save_figure(fig, p)
     files.append((p, "bias estimates over time"))
-    for c in result["cameras"]:
+    return files
+
+
+def _camera_plots(out: Path, cameras: list) -> list:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    for c in cameras:
         r = np.asarray(c["residual_px"])
         fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
         ax[0].plot(r[:, 0], r[:, 1], ".", ms=1, alpha=0.4)
-        ax[0].set_aspect("equal")
         lim = max(1.0, float(np.percentile(np.abs(r), 99.9))) if len(r) else 1.0
-        ax[0].set_xlim(-lim, lim)
-        ax[0].set_ylim(-lim, lim)
-        ax[0].set_xlabel("du [px]")
-        ax[0].set_ylabel("dv [px]")
-        ax[0].set_title(f"{c['name']} reprojection residuals (rms {c['reprojection_rms_px']:.3f} px)")
+        ax[0].set(aspect="equal", xlim=(-lim, lim), ylim=(-lim, lim), xlabel="du [px]", ylabel="dv [px]",
+                  title=f"{c['name']} reprojection residuals (rms {c['reprojection_rms_px']:.3f} px)")
         ax[1].plot(np.asarray(c["residual_t_s"]), np.linalg.norm(r, axis=1), ".", ms=1, alpha=0.4)
-        ax[1].set_xlabel("frame time since first IMU sample [s]")
-        ax[1].set_ylabel("|residual| [px]")
+        ax[1].set(xlabel="frame time since first IMU sample [s]", ylabel="|residual| [px]")
         p = out / f"reprojection_{c['name']}.png"
         save_figure(fig, p)
         files.append((p, f"{c['name']} reprojection residuals"))
     return files
 
 
-def write_outputs(out, problem: dict, result: dict, report: dict | None = None, plots: bool = True) -> dict:
+def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | None = None,
+                  plots: bool = True) -> dict:
     """OUT/mav0/<cam>/sensor.yaml, OUT/mav0/<imu>/sensor.yaml, OUT/camchain-imucam.yaml,
     OUT/report.json, plots and OUT/report.html. Returns the report dict."""
     from eurocalib import formats
+    from eurocalib import report as html_report
 
     out = Path(out)
     report = report or build_report(problem, result)
-    for c, p in zip(result["cameras"], problem["cameras"]):
+    for c, p in zip(result.cameras, problem["cameras"]):
         s = p["sensor"]
         s.T_BS = np.asarray(c["T_BS"])
         s.time_offset_s = float(c["time_offset_s"])
@@ -360,13 +364,9 @@ def write_outputs(out, problem: dict, result: dict, report: dict | None = None, 
         {"name": c["name"], "distortion_model": p["distortion_model"], "intrinsics": p["params"][:4],
          "distortion": p["params"][4:], "resolution": [p["width"], p["height"]], "T_BS": np.asarray(c["T_BS"]),
          "time_offset_s": float(c["time_offset_s"])}
-        for c, p in zip(result["cameras"], problem["cameras"])], imucam=True)
+        for c, p in zip(result.cameras, problem["cameras"])], imucam=True)
     write_json(out / "report.json", report)
-    images = _plots(out, result, report) if plots else []
-    try:
-        from eurocalib import report as html_report
-    except ImportError:  # pragma: no cover - the shared report module is part of the package
-        return report
+    images = _imu_plots(out, result.raw) + _camera_plots(out, result.cameras) if plots else []
     rows = [[c["name"], c["rotation_std_deg"], c["translation_std_mm"], c["time_offset_s"] * 1e3,
              c["time_offset_std_s"] * 1e3, c["reprojection_rms_px"], c["num_frames"]] for c in report["cameras"]]
     tables = [html_report.Table("Cameras", ["camera", "rotation std [deg]", "translation std [mm]",

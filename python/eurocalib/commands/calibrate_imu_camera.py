@@ -59,8 +59,8 @@ def add_arguments(p):
     p.add_argument("--bias-knot-spacing", type=float, default=1.0, metavar="S", help="bias knot spacing in s (default 1.0)")
     p.add_argument("--max-time-offset", type=float, default=0.5, metavar="S",
                    help="search range of the initial time offset, +-S seconds (default 0.5)")
-    p.add_argument("--gravity", type=float, default=9.80655, metavar="G",
-                   help="gravity magnitude in m/s^2, held fixed (default 9.80655, Kalibr's)")
+    p.add_argument("--gravity", type=float, default=None, metavar="G",
+                   help="gravity magnitude in m/s^2, held fixed (default Kalibr's 9.80655, the solver's)")
     p.add_argument("--no-time-offset", action="store_true", help="hold the time offsets at zero")
     p.add_argument("--exact-reprojection", action="store_true",
                    help="every corner in the solve instead of each frame's compressed pose information (slower)")
@@ -101,9 +101,8 @@ def run(args) -> int:
     print(f"imu: gyro residual rms {imu['gyro_residual_rms_sigma']:.2f} sigma, accel {imu['accel_residual_rms_sigma']:.2f} "
           f"sigma; gravity in target [{', '.join(f'{g:+.3f}' for g in imu['gravity_in_target_m_s2'])}] m/s^2")
     print(f"report: {out / 'report.html'}")
-    if report["status"] == "warning":
-        for w in report["status_reason"]:
-            print(f"warning: {w}", file=sys.stderr)
-    if result["problems"]:
-        raise UntrustedResult("; ".join(result["problems"]) + f" (outputs written to {out}, marked untrusted)")
+    for w in result.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    if not result.usable:
+        raise UntrustedResult("; ".join(result.problems) + f" (outputs written to {out}, marked untrusted)")
     return 0
