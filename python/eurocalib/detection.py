@@ -336,3 +336,58 @@ def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw:
     report["seconds"] = time.time() - started
     write_json(out / "report.json", report)
     return report
+
+
+# ---------------------------------------------------------------------------------------------
+# Frames given as arrays (a bag streamed by eurocalib.sources) instead of PNG paths.
+
+def detect_frames(frames, target, options=None, progress=None, total: int | None = None) -> dict:
+    """Detect TARGET in FRAMES, an iterable of (t_ns, image) consumed lazily (images grey or
+    colour, 8 or 16 bit, turned grey by to_grey8 as detect_camera's loader does), frame-parallel
+    on options.jobs threads with one FrameDetector each.
+
+    Returns what detect_camera returns: t_ns, corner_id, uv (the detections.csv rows, sorted by
+    timestamp as that file is), frames (one dict per frame, sorted by t_ns, path ""),
+    wall_seconds, jobs. The rows equal detect_camera's on the same images stored as PNGs.
+    progress(done, total) is optional (total: the number of frames if known).
+    """
+    import threading
+
+    from eurocalib.bags import ordered_map
+
+    o = options if options is not None else make_options()
+    jobs = o.jobs if o.jobs > 0 else (os.cpu_count() or 1)
+    local = threading.local()
+
+    def one(item):
+        t, image = item
+        if getattr(local, "detector", None) is None:
+            local.detector = FrameDetector(target, o)
+        start = time.perf_counter()
+        r = local.detector.detect(image)
+        return int(t), int(image.shape[1]), int(image.shape[0]), r, time.perf_counter() - start
+
+    started = time.perf_counter()
+    done = []
+    for t, w, h, r, seconds in ordered_map(one, frames, jobs):
+        done.append((t, w, h, r, seconds))
+        if progress is not None:
+            progress(len(done), total if total is not None else len(done))
+    done.sort(key=lambda d: d[0])  # stable: frames with one stamp keep their order
+    rows_t, rows_id, rows_uv, reports = [], [], [], []
+    for t, w, h, r, seconds in done:
+        if r["status"] == "ok":
+            rows_t.append(np.full(len(r["corner_id"]), t, np.int64))
+            rows_id.append(np.asarray(r["corner_id"], np.int32))
+            rows_uv.append(np.asarray(r["uv"], float).reshape(-1, 2))
+        reports.append({"t_ns": t, "path": "", "status": r["status"], "message": r["message"],
+                        "num_tags": int(r["num_tags"]), "num_corners": int(len(r["corner_id"])), "width": w,
+                        "height": h, "seconds": seconds, "stats": r["stats"]})
+    return {
+        "t_ns": np.concatenate(rows_t) if rows_t else np.zeros(0, np.int64),
+        "corner_id": np.concatenate(rows_id) if rows_id else np.zeros(0, np.int32),
+        "uv": np.concatenate(rows_uv) if rows_uv else np.zeros((0, 2)),
+        "frames": reports,
+        "wall_seconds": time.perf_counter() - started,
+        "jobs": jobs,
+    }
