@@ -252,8 +252,9 @@ class Bag:
         except InputError:
             raise
         except _bag_exceptions() as e:
-            raise InputError(f"{self.path}: cannot open the bag ({_describe(e)}) (expected an intact, indexed "
-                             f"{self.format} bag)") from None
+            hint = ("an intact, indexed ROS 1 bag; `rosbag reindex` repairs one whose recording was cut off"
+                    if self.format == "ros1" else "an intact ROS 2 bag")
+            raise InputError(f"{self.path}: cannot open the bag ({_describe(e)}) (expected {hint})") from None
         self.topics = {}  # topic -> (msgtype, message count, [connections])
         for name, info in self._reader.topics.items():
             self.topics[name] = (info.msgtype, int(info.msgcount), list(info.connections))
@@ -360,8 +361,8 @@ def plan_streams(bag: Bag, mapping: dict | None = None):
             want = SENSOR_TYPE_OF_MSGTYPE[msgtype]
             have = sensor_type_of_name(sensor, f"--topic {topic}={sensor}")
             if want != have:
-                raise InputError(f"{bag.path}: {topic} is {msgtype}, a {want} stream, but {sensor} names a {have} "
-                                 f"sensor (expected {PREFIX_OF_SENSOR_TYPE[want]}N)")
+                raise InputError(f"{bag.path}: {topic} is {msgtype} (sensor_type {want}) but {sensor} names sensor_type "
+                                 f"{have} (expected {PREFIX_OF_SENSOR_TYPE[want]}N, e.g. {PREFIX_OF_SENSOR_TYPE[want]}0)")
             if count == 0:
                 raise InputError(f"{bag.path}: {topic} has no messages (expected at least 2)")
             streams.append(Stream(topic, msgtype, sensor, want, count))
