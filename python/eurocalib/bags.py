@@ -447,9 +447,10 @@ def message_values(msg, msgtype: str) -> tuple:
     raise ValueError(f"no table for {msgtype}")
 
 
-def image_array(msg, msgtype: str) -> np.ndarray:
+def image_array(msg, msgtype: str, writable: bool = True) -> np.ndarray:
     """The grey image (H x W, uint8 or uint16) of a sensor_msgs Image or CompressedImage
-    (conversions: see _RAW_ENCODINGS and data_specs/bags.md). Raises ImageError."""
+    (conversions: see _RAW_ENCODINGS and data_specs/bags.md). Raises ImageError.
+    writable=False may return a read-only view of the message's buffer (no copy)."""
     import cv2
 
     if msgtype == COMPRESSED_IMAGE:
@@ -477,7 +478,7 @@ def image_array(msg, msgtype: str) -> np.ndarray:
         if enc.startswith("bayer_") and (h < 2 or w < 2):
             raise ImageError(f"Bayer image of {w} x {h} px (expected at least 2 x 2)")
         a = cv2.cvtColor(a, getattr(cv2, code))
-    return a if a.flags.writeable else a.copy()  # never a view of the bag's read-only buffer
+    return a.copy() if writable and not a.flags.writeable else a
 
 
 def _decode_compressed(msg):
@@ -599,7 +600,7 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
             if msgtype == COMPRESSED_IMAGE:
                 grey, png, enc = _decode_compressed(msg)
             else:
-                grey, png, enc = image_array(msg, msgtype), None, str(msg.encoding)
+                grey, png, enc = image_array(msg, msgtype, writable=False), None, str(msg.encoding)
         except ImageError as e:
             raise InputError(f"{bag.path}: {st.stream.topic}: image stamped {t} ns: {e}") from None
         data = png.tobytes() if png is not None else encode_png(grey)
