@@ -66,7 +66,8 @@ class Factory:
 
     def pose(self, t_ns, v):
         P, Q = self.T["geometry_msgs/msg/Point"], self.T["geometry_msgs/msg/Quaternion"]
-        pose = self.T["geometry_msgs/msg/Pose"](position=P(x=v[0], y=v[1], z=v[2]), orientation=Q(x=v[4], y=v[5], z=v[6], w=v[3]))
+        pose = self.T["geometry_msgs/msg/Pose"](position=P(x=v[0], y=v[1], z=v[2]),
+                                                orientation=Q(x=v[4], y=v[5], z=v[6], w=v[3]))
         return self.T[POSE](header=self.header(t_ns), pose=pose)
 
     def point(self, t_ns, v):

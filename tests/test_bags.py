@@ -113,7 +113,8 @@ def test_held_out_ros2_mcap_with_other_names_and_png_compressed_images(imu_april
             png = cv2.imencode(".png", img)[1].tobytes()
             msgs.append((topic, COMPRESSED, tr, f.compressed(ti, png, "mono8; png compressed ")))
     t, v = table(mav0, "imu0", "imu")
-    msgs += [("/rig/imu", IMU, tr, f.imu(ti, row)) for ti, tr, row in zip(t.tolist(), receive_times(t, rng).tolist(), v)]
+    msgs += [("/rig/imu", IMU, tr, f.imu(ti, row))
+             for ti, tr, row in zip(t.tolist(), receive_times(t, rng).tolist(), v)]
     msgs.append(("/rig/status", "std_msgs/msg/String", 10**18, f.T["std_msgs/msg/String"](data="ok")))
     bag = write_bag(tmp_path / "rig", "mcap", f, msgs)
 

@@ -180,3 +180,23 @@ def test_bag_options_on_a_dataset_folder(tmp_path, ros1_bag):
         sources.open_input(ds, topics={"/imu0": "imu0"})
     with pytest.raises(InputError, match="bags only"):
         sources.open_input(ds, stamps="receive")
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_an_interrupt_midway_leaves_nothing(ros1_bag, tmp_path, monkeypatch, jobs):
+    """Ctrl-C while PNGs are being written (simulated on the 10th frame, in a worker thread
+    when jobs > 1): the interrupt comes through and no output or staging folder is left."""
+    calls = []
+    encode = bags.encode_png
+
+    def interrupted(grey):
+        calls.append(1)
+        if len(calls) == 10:
+            raise KeyboardInterrupt
+        return encode(grey)
+
+    monkeypatch.setattr(bags, "encode_png", interrupted)
+    out = tmp_path / "ds"
+    with pytest.raises(KeyboardInterrupt):
+        bags.import_bag(ros1_bag, out, jobs=jobs, show_progress=False)
+    assert not out.exists() and not list(tmp_path.glob(".ds.staging-*"))

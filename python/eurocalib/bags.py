@@ -157,9 +157,11 @@ def staged_output(out: str | os.PathLike, *, force: bool = False, inputs=()):
     for inp in inputs:
         src = Path(inp).resolve()
         if resolved == src or src in resolved.parents:
-            raise InputError(f"{out}: output is inside the input {inp} (expected a path elsewhere; inputs are never modified)")
+            raise InputError(f"{out}: output is inside the input {inp} "
+                             "(expected a path elsewhere; inputs are never modified)")
         if resolved in src.parents:
-            raise InputError(f"{out}: output contains the input {inp} (expected a path elsewhere; it would be replaced)")
+            raise InputError(f"{out}: output contains the input {inp} "
+                             "(expected a path elsewhere; it would be replaced)")
     if out.is_symlink() or (out.exists() and not out.is_dir()):
         if not force:
             raise InputError(f"{out}: exists (expected a new path; --force replaces it)")
@@ -354,15 +356,17 @@ def plan_streams(bag: Bag, mapping: dict | None = None):
     if mapping:
         for topic, sensor in mapping.items():
             if topic not in bag.topics:
-                raise InputError(f"{bag.path}: no topic {topic} (topics here: {', '.join(sorted(bag.topics)) or 'none'})")
+                raise InputError(f"{bag.path}: no topic {topic} "
+                                 f"(topics here: {', '.join(sorted(bag.topics)) or 'none'})")
             msgtype, count, _ = bag.topics[topic]
             if msgtype not in SENSOR_TYPE_OF_MSGTYPE:
                 raise InputError(f"{bag.path}: {topic} is {msgtype} (expected one of {supported})")
             want = SENSOR_TYPE_OF_MSGTYPE[msgtype]
             have = sensor_type_of_name(sensor, f"--topic {topic}={sensor}")
             if want != have:
-                raise InputError(f"{bag.path}: {topic} is {msgtype} (sensor_type {want}) but {sensor} names sensor_type "
-                                 f"{have} (expected {PREFIX_OF_SENSOR_TYPE[want]}N, e.g. {PREFIX_OF_SENSOR_TYPE[want]}0)")
+                prefix = PREFIX_OF_SENSOR_TYPE[want]
+                raise InputError(f"{bag.path}: {topic} is {msgtype} (sensor_type {want}) but {sensor} names "
+                                 f"sensor_type {have} (expected {prefix}N, e.g. {prefix}0)")
             if count == 0:
                 raise InputError(f"{bag.path}: {topic} has no messages (expected at least 2)")
             streams.append(Stream(topic, msgtype, sensor, want, count))
@@ -508,6 +512,17 @@ def _decode_compressed(msg):
     raise ImageError(f"decoded image with {a.shape[2]} channels (expected grey or colour)")
 
 
+def read_image(path: Path, listed_in: Path) -> np.ndarray:
+    """cv2.imread(PATH, IMREAD_UNCHANGED); InputError if the image is missing or unreadable."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        why = "missing" if not Path(path).is_file() else "unreadable"
+        raise InputError(f"{path}: image {why} (expected the image listed in {listed_in})")
+    return img
+
+
 def encode_png(grey: np.ndarray) -> bytes:
     import cv2
 
@@ -648,7 +663,8 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
         t = t[order]
         if s.sensor_type != "camera":
             k = _NUM_VALUES[s.msgtype]
-            values = np.frombuffer(st.values, dtype=np.float64).reshape(-1, k)[order] if len(st.values) else np.zeros((0, k))
+            values = np.frombuffer(st.values, dtype=np.float64).reshape(-1, k)[order] if len(st.values) \
+                else np.zeros((0, k))
             keep = np.ones(len(t), bool)
             keep[1:] = np.diff(t) != 0  # repeated stamps: the first received is kept
             st.repeated += int((~keep).sum())
@@ -667,8 +683,9 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
 
             write_timed_table(str(sensor_dir / "data.csv"), _table_kind(s.sensor_type), t, values)
         write_template_sensor_yaml(sensor_dir / "sensor.yaml", s, bag.path, _measured_rate(t), st.size)
-        out[s.sensor] = {"stream": s, "t_ns": t, "bag_order_t_ns": bag_order, "size": st.size, "messages": st.messages, "repeated": st.repeated,
-                         "delay_ns": np.frombuffer(st.delay, dtype=np.int64) if len(st.delay) else np.zeros(0, np.int64),
+        delay = np.frombuffer(st.delay, dtype=np.int64) if len(st.delay) else np.zeros(0, np.int64)
+        out[s.sensor] = {"stream": s, "t_ns": t, "bag_order_t_ns": bag_order, "size": st.size,
+                         "messages": st.messages, "repeated": st.repeated, "delay_ns": delay,
                          "encodings": dict(st.encodings), "bits": sorted(st.depth)}
     return out
 
@@ -839,7 +856,8 @@ class _Messages:
             return T[IMU](header=self.header(seq, t, frame_id),
                           orientation=self.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
                           orientation_covariance=self.no_orientation,
-                          angular_velocity=self.Vector3(x=v[0], y=v[1], z=v[2]), angular_velocity_covariance=self.no_cov,
+                          angular_velocity=self.Vector3(x=v[0], y=v[1], z=v[2]),
+                          angular_velocity_covariance=self.no_cov,
                           linear_acceleration=self.Vector3(x=v[3], y=v[4], z=v[5]),
                           linear_acceleration_covariance=self.no_cov)
         if msgtype == TRANSFORM_STAMPED:
@@ -860,8 +878,6 @@ def export_bag(dataset, out, *, ros2: bool = False, force: bool = False, jobs: i
     ros2: a ROS 2 bag folder OUT (mcap storage) instead of a ROS 1 .bag. Returns
     {"bag": OUT, "topics": {topic: dict(sensor, msgtype, messages)}, "skipped": [...]}.
     """
-    import cv2
-
     from eurocalib._util import progress
     from eurocalib.dataset import open_dataset
 
@@ -903,12 +919,7 @@ def export_bag(dataset, out, *, ros2: bool = False, force: bool = False, jobs: i
     def load(item):
         k, i = item
         name = sensors[k][0]
-        path = tables[name]["dir"] / tables[name]["filename"][i]
-        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            why = "missing" if not path.is_file() else "unreadable"
-            raise InputError(f"{path}: image {why} (expected a PNG listed in {ds.mav0 / name / 'data.csv'})")
-        return img
+        return read_image(tables[name]["dir"] / tables[name]["filename"][i], ds.mav0 / name / "data.csv")
 
     cam_idx = {k for k, (_, st) in enumerate(sensors) if st == "camera"}
     image_items = ((int(k), int(i)) for k, i in ev if int(k) in cam_idx)

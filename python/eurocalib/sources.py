@@ -62,20 +62,13 @@ class DatasetInput:
         """Yield (t_ns, image) for every row of mav0/<camera>/data.csv, images as
         cv2.imread(IMREAD_UNCHANGED) gives them (read on `jobs` threads, 0: all cores).
         A missing or unreadable image raises InputError naming it."""
-        import cv2
-
-        from eurocalib.bags import ordered_map
+        from eurocalib.bags import ordered_map, read_image
 
         listing = self._ds.camera_frames(camera)
 
         def read(row):
             t, name = row
-            path = listing["dir"] / name
-            img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-            if img is None:
-                why = "missing" if not path.is_file() else "unreadable"
-                raise InputError(f"{path}: image {why} (expected the image listed in {self.mav0 / camera / 'data.csv'})")
-            return int(t), img
+            return int(t), read_image(listing["dir"] / name, self.mav0 / camera / "data.csv")
 
         yield from ordered_map(read, zip(listing["t_ns"], listing["filename"]), jobs)
 
@@ -176,7 +169,8 @@ class BagInput:
     def describe(self) -> str:
         from eurocalib import bags
 
-        return f"{self.path} ({self._bag.format}), {self.stamps} stamps:\n{bags.describe_plan(self.streams, self.skipped)}"
+        plan = bags.describe_plan(self.streams, self.skipped)
+        return f"{self.path} ({self._bag.format}), {self.stamps} stamps:\n{plan}"
 
     def close(self) -> None:
         bag, self._bag = getattr(self, "_bag", None), None
