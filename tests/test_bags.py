@@ -81,7 +81,9 @@ def test_held_out_ros1_bag_with_euroc_topics(imu_april, tmp_path):
     assert cam.sensor_type == "camera" and tuple(cam.resolution) == (752, 480)
     assert cam.rate_hz == pytest.approx(1e9 / np.median(np.diff(t_cam)), rel=1e-6)
     assert np.array_equal(cam.T_BS, np.eye(4)) and "placeholder" in cam.comment
+    assert cam.extra == [("T_BS_placeholder", "true")]
     imu = _core.read_sensor_yaml(str(out / "mav0" / "imu0" / "sensor.yaml"))
+    assert np.array_equal(imu.T_BS, np.eye(4)) and imu.extra == [] and "body frame" in imu.comment
     n = imu.imu_noise
     assert imu.rate_hz == pytest.approx(200.0, rel=1e-6)
     assert (n.gyroscope_noise_density, n.gyroscope_random_walk, n.accelerometer_noise_density,

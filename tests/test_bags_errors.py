@@ -106,6 +106,28 @@ def test_a_mapping_reads_only_the_named_topics(ros1_bag, tmp_path, capsys):
     assert validate_dataset(out).ok
 
 
+def test_default_mapping_reads_a_camera_once(tmp_path):
+    """image_transport records T and T/compressed: the default mapping takes the raw topic only;
+    a compressed topic without its raw one is a camera of its own."""
+    import cv2
+
+    f = Factory(ros2=False)
+    msgs = small_messages(f)
+    frames = [m for m in msgs if m[0] == "/cam0/image_raw"]
+    for topic in ("/cam0/image_raw/compressed", "/left/compressed"):
+        for _, _, t_recv, m in frames:
+            png = cv2.imencode(".png", m.data.reshape(48, 64))[1].tobytes()
+            msgs.append((topic, "sensor_msgs/msg/CompressedImage", t_recv, f.compressed(
+                m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, png, "png")))
+    bag = write_bag(tmp_path / "rec.bag", "ros1", f, msgs)
+    with bags.open_bag(bag) as b:
+        streams, skipped = bags.plan_streams(b)
+    assert {s.topic: s.sensor for s in streams} == {"/cam0/image_raw": "cam0", "/left/compressed": "cam1",
+                                                    "/imu0": "imu0"}
+    assert skipped == [{"topic": "/cam0/image_raw/compressed", "msgtype": "sensor_msgs/msg/CompressedImage",
+                        "reason": "image_transport copy of /cam0/image_raw"}]
+
+
 def test_unset_header_stamps_ask_for_receive_times(tmp_path, capsys):
     f = Factory(ros2=True)
     msgs = [(topic, typ, t_recv, m) for topic, typ, t_recv, m in small_messages(f, stamp0=0)]

@@ -382,6 +382,9 @@ def plan_streams(bag: Bag, mapping: dict | None = None):
             skipped.append({"topic": topic, "msgtype": msgtype, "reason": "unsupported message type"})
         elif count == 0:
             skipped.append({"topic": topic, "msgtype": msgtype, "reason": "no messages"})
+        elif msgtype == COMPRESSED_IMAGE and _raw_image_topic(bag, topic):
+            skipped.append({"topic": topic, "msgtype": msgtype,
+                            "reason": f"image_transport copy of {_raw_image_topic(bag, topic)}"})
         else:
             candidates.append((topic, msgtype, count))
     rest = []
@@ -405,6 +408,15 @@ def plan_streams(bag: Bag, mapping: dict | None = None):
                          + (", ".join(f"{t} ({bag.topics[t][0]})" for t in sorted(bag.topics)) or "none") + ")")
     streams.sort(key=lambda s: (list(SENSOR_TYPE_OF_PREFIX.values()).index(s.sensor_type), _natural(s.sensor)))
     return streams, skipped
+
+
+def _raw_image_topic(bag: Bag, topic: str) -> str | None:
+    """The raw Image topic that TOPIC (T/compressed) is image_transport's compressed copy of, if
+    the bag has it: the default mapping reads the camera once."""
+    base = topic.rpartition("/")[0]
+    if topic.endswith("/compressed") and bag.topics.get(base, (None,))[0] == IMAGE and bag.topics[base][1] > 0:
+        return base
+    return None
 
 
 def _natural(name: str):
@@ -692,13 +704,19 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
 
 def write_template_sensor_yaml(path: Path, stream: Stream, bag_path: Path, rate_hz, size) -> None:
     """sensor.yaml of an imported sensor: measured rate_hz, the camera's resolution, an identity
-    T_BS marked as a placeholder; an IMU gets zero noise densities, meaning "not yet measured"."""
+    T_BS marked as a placeholder (in the comment and by `T_BS_placeholder: true`), except imu0's,
+    which is the body frame by definition; an IMU gets zero noise densities, meaning "not yet
+    measured"."""
     from eurocalib.dataset import ImuNoise, SensorYaml, write_sensor_yaml
 
     s = SensorYaml()
     s.sensor_type = stream.sensor_type
-    note = (f"imported by eurocalib import-bag from {bag_path.name} topic {stream.topic}; "
-            "T_BS is a placeholder (identity), not a calibration")
+    note = f"imported by eurocalib import-bag from {bag_path.name} topic {stream.topic}; "
+    if stream.sensor == "imu0":
+        note += "T_BS identity: imu0 is the body frame"
+    else:
+        note += "T_BS is a placeholder (identity), not a calibration"
+        s.extra = [("T_BS_placeholder", "true")]
     if stream.sensor_type == "imu":
         note += "; noise densities 0 = not yet measured (fill in from the datasheet or an Allan deviation)"
         s.imu_noise = ImuNoise()
