@@ -76,17 +76,24 @@ class Factory:
 
 def write_bag(path: Path, fmt: str, factory: Factory, messages) -> Path:
     """Write MESSAGES [(topic, msgtype, receive time ns, message)] in receive-time order.
-    fmt: ros1 (PATH.bag), sqlite3 or mcap (a ROS 2 folder PATH). Returns the bag path."""
+    fmt: ros1 (PATH.bag), sqlite3 or mcap (a ROS 2 folder PATH); ros1-lz4, ros1-bz2 (compressed
+    chunks), sqlite3-zstd (zstd per message), mcap-zstd (zstd chunks). Returns the bag path."""
     messages = sorted(messages, key=lambda m: m[2])
-    if fmt == "ros1":
+    storage, _, compression = fmt.partition("-")
+    if storage == "ros1":
         from rosbags.rosbag1 import Writer
 
         writer = Writer(path)
+        if compression:
+            writer.set_compression(Writer.CompressionFormat[compression.upper()])
     else:
-        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
-        plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         writer = Writer(path, version=9, storage_plugin=plugin)
+        if compression:
+            mode = CompressionMode.STORAGE if storage == "mcap" else CompressionMode.MESSAGE
+            writer.set_compression(mode, CompressionFormat.ZSTD)
     serialize = factory.ts.serialize_cdr if factory.ros2 else factory.ts.serialize_ros1
     with writer:
         conns = {}

@@ -133,12 +133,12 @@ def test_held_out_ros2_mcap_with_other_names_and_png_compressed_images(imu_april
     assert report["bag_format"] == "ros2" and report["sensors"]["cam0"]["encodings"] == {"png": 56}
 
 
-@pytest.mark.parametrize("fmt", ["ros1", "sqlite3", "mcap"])
+@pytest.mark.parametrize("fmt", ["ros1", "sqlite3", "mcap", "ros1-lz4", "ros1-bz2", "sqlite3-zstd", "mcap-zstd"])
 def test_every_table_message_type_becomes_its_sensor(fmt, vicon_room, machine_hall, tmp_path):
     """Imu -> imu0, TransformStamped and PoseStamped -> vicon, PointStamped -> leica, in ROS 1
-    and both ROS 2 storages, values bit for bit."""
+    and both ROS 2 storages, plain and compressed, values bit for bit."""
     rng = np.random.default_rng(13)
-    f = Factory(ros2=fmt != "ros1")
+    f = Factory(ros2=not fmt.startswith("ros1"))
     vm, mm = vicon_room / "mav0", machine_hall / "mav0"
     msgs = []
     for topic, typ, make, mav0, sensor, kind in (
@@ -148,7 +148,7 @@ def test_every_table_message_type_becomes_its_sensor(fmt, vicon_room, machine_ha
             ("/leica/position", POINT, f.point, mm, "leica0", "position")):
         t, v = table(mav0, sensor, kind)
         msgs += [(topic, typ, tr, make(ti, row)) for ti, tr, row in zip(t.tolist(), receive_times(t, rng).tolist(), v)]
-    bag = write_bag(tmp_path / ("rec.bag" if fmt == "ros1" else "rec"), fmt, f, msgs)
+    bag = write_bag(tmp_path / ("rec.bag" if fmt.startswith("ros1") else "rec"), fmt, f, msgs)
 
     out = tmp_path / "ds"
     report = bags.import_bag(bag, out, show_progress=False)

@@ -569,10 +569,6 @@ def _check_stamp(bag: Bag, topic: str, t: int, t_recv: int, stamps: str) -> None
         raise InputError(f"{bag.path}: {topic}: receive time {t} ns (expected > 0)")
 
 
-def _table_kind(sensor_type: str) -> str:
-    return {"imu": "imu", "pose": "pose", "position": "position"}[sensor_type]
-
-
 def _measured_rate(t: np.ndarray) -> float | None:
     """1 / median interval (Hz), to 6 significant digits: what validate compares rate_hz with."""
     if len(t) < 2:
@@ -691,9 +687,9 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
 
                 write_camera_csv(str(sensor_dir / "data.csv"), t, [f"{x}.png" for x in t])
         else:
-            from eurocalib.dataset import write_timed_table
+            from eurocalib.dataset import CSV_KIND_OF_SENSOR_TYPE, write_timed_table
 
-            write_timed_table(str(sensor_dir / "data.csv"), _table_kind(s.sensor_type), t, values)
+            write_timed_table(str(sensor_dir / "data.csv"), CSV_KIND_OF_SENSOR_TYPE[s.sensor_type], t, values)
         write_template_sensor_yaml(sensor_dir / "sensor.yaml", s, bag.path, _measured_rate(t), st.size)
         delay = np.frombuffer(st.delay, dtype=np.int64) if len(st.delay) else np.zeros(0, np.int64)
         out[s.sensor] = {"stream": s, "t_ns": t, "bag_order_t_ns": bag_order, "size": st.size,
