@@ -11,7 +11,7 @@ import pytest
 
 from eurocalib import _core
 from eurocalib._util import SPECS_DIR
-from eurocalib.validation import load_yaml_with_lines
+from eurocalib.yamlio import load_yaml_with_lines
 from conftest import run_cli
 
 
@@ -68,3 +68,24 @@ def test_validate_report_matches_its_schema(shared_data, tmp_path):
     report = json.loads((tmp_path / "report.json").read_text())
     jsonschema.validate(report, schema)
     assert report["valid"] and report["num_warnings"] == 2
+
+
+def test_yaml_loader_reads_asl_quirks_and_names_lines(tmp_path):
+    """The one YAML reader: YAML 1.2 numbers, OpenCV's %YAML line and tags, CRLF; key lines."""
+    from eurocalib.errors import InputError
+    from eurocalib.yamlio import YamlError
+
+    p = tmp_path / "a.yaml"
+    p.write_bytes(b"%YAML:1.0\r\ncam0:\r\n  intrinsics: [1e-3, 2]\r\n  K: !!opencv-matrix\r\n    rows: 1\r\n")
+    data, line_of = load_yaml_with_lines(p)
+    assert data == {"cam0": {"intrinsics": [0.001, 2], "K": {"rows": 1}}}
+    assert line_of(["cam0"]) == 2 and line_of(["cam0", "intrinsics"]) == 3 and line_of(["cam0", "K", "rows"]) == 5
+    assert line_of(["cam0", "intrinsics", 1]) == 3 and line_of(["cam0", "missing", "deeper"]) == 2
+    p.write_text("a: 1\nb: [1, 2\nc: 3\n")
+    with pytest.raises(YamlError) as e:
+        load_yaml_with_lines(p)
+    assert isinstance(e.value, InputError) and e.value.line == 3 and "a.yaml:3: YAML syntax error" in str(e.value)
+    with pytest.raises(YamlError, match="cannot read"):
+        load_yaml_with_lines(tmp_path / "missing.yaml")
+    p.write_text("")
+    assert load_yaml_with_lines(p)[0] is None

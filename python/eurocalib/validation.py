@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from eurocalib import _core
 from eurocalib._util import SPECS_DIR, resolve_mav0
+from eurocalib.yamlio import YamlError, load_yaml_with_lines
 
 
 @dataclass
@@ -82,50 +82,6 @@ class ValidationResult:
         }
 
 
-# ---------------------------------------------------------------------------------------------
-# YAML with line numbers, numbers read as YAML 1.2 does ("1e-3" is a float, not a string).
-
-class _Loader(yaml.SafeLoader):
-    pass
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?|\.[0-9_]+(?:[eE][-+]?[0-9]+)?"
-               r"|[0-9][0-9_]*[eE][-+]?[0-9]+|\.inf|\.Inf|\.INF|\.nan|\.NaN|\.NAN)$"),
-    list("-+0123456789."),
-)
-# OpenCV writes "!!opencv-matrix" style tags; read them as plain mappings.
-_Loader.add_multi_constructor("tag:yaml.org,2002:opencv", lambda l, s, n: l.construct_mapping(n))
-
-
-def load_yaml_with_lines(path: Path):
-    """(data, line_of) where line_of(json_path) is the 1-based line of that key or item."""
-    text = path.read_text(encoding="utf-8", errors="replace").replace("\r", "")
-    text = re.sub(r"^%YAML.*$", "", text, count=1, flags=re.M)
-    node = yaml.compose(text, Loader=_Loader)
-    data = yaml.load(text, Loader=_Loader) if node is not None else None
-
-    def line_of(json_path) -> int:
-        n = node
-        line = (n.start_mark.line + 1) if n is not None else 0
-        for key in json_path:
-            if isinstance(n, yaml.MappingNode):
-                match = [(k, v) for k, v in n.value if k.value == key]
-                if not match:
-                    return line
-                k, n = match[0]
-                line = k.start_mark.line + 1
-            elif isinstance(n, yaml.SequenceNode) and isinstance(key, int) and key < len(n.value):
-                n = n.value[key]
-                line = n.start_mark.line + 1
-            else:
-                return line
-        return line
-
-    return data, line_of
-
-
 def _schema(name: str) -> dict:
     return json.loads((SPECS_DIR / "schemas" / f"{name}.schema.json").read_text())
 
@@ -139,13 +95,8 @@ def _check_yaml_schema(path: Path, schema_name: str, out: list[Issue]) -> dict |
 
     try:
         data, line_of = load_yaml_with_lines(path)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        out.append(Issue("error", str(path), mark.line + 1 if mark else 0,
-                         f"YAML syntax error: {getattr(e, 'problem', e)}", "valid YAML"))
-        return None
-    except OSError as e:
-        out.append(Issue("error", str(path), 0, f"cannot read: {e.strerror}", "a readable file"))
+    except YamlError as e:
+        out.append(Issue("error", e.path, e.line, e.problem, e.expected))
         return None
     validator = jsonschema.Draft7Validator(_schema(schema_name))
     for err in sorted(validator.iter_errors(data), key=lambda e: list(map(str, e.absolute_path))):
