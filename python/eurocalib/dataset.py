@@ -22,13 +22,25 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from eurocalib import _core
+from eurocalib._core import (  # noqa: F401  the io layer's types, readers and writers (calib/io)
+    ImuNoise,
+    SensorYaml,
+    TargetConfig,
+    read_camera_csv,
+    read_detections_csv,
+    read_ply,
+    read_sensor_yaml,
+    read_target_yaml,
+    read_timed_table,
+    write_camera_csv,
+    write_detections_csv,
+    write_ply,
+    write_sensor_yaml,
+    write_target_yaml,
+    write_timed_table,
+)
 from eurocalib._util import resolve_mav0
 from eurocalib.errors import InputError
-
-SensorYaml = _core.SensorYaml
-ImuNoise = _core.ImuNoise
-TargetConfig = _core.TargetConfig
 
 # sensor_type -> kind of its data.csv (None: no numeric table)
 CSV_KIND_OF_SENSOR_TYPE = {
@@ -39,19 +51,6 @@ CSV_KIND_OF_SENSOR_TYPE = {
     "camera": "camera",
     "pointcloud": None,
 }
-
-read_sensor_yaml = _core.read_sensor_yaml
-write_sensor_yaml = _core.write_sensor_yaml
-read_target_yaml = _core.read_target_yaml
-write_target_yaml = _core.write_target_yaml
-read_detections_csv = _core.read_detections_csv
-write_detections_csv = _core.write_detections_csv
-read_timed_table = _core.read_timed_table
-write_timed_table = _core.write_timed_table
-read_camera_csv = _core.read_camera_csv
-write_camera_csv = _core.write_camera_csv
-read_ply = _core.read_ply
-write_ply = _core.write_ply
 
 
 class Dataset:
@@ -82,7 +81,7 @@ class Dataset:
             if not path.is_file():
                 raise InputError(f"{path}: no such file (expected sensor {name!r} in {self.mav0}; "
                                  f"sensors here: {', '.join(self.sensor_names()) or 'none'})")
-            self._sensors[name] = _core.read_sensor_yaml(str(path))
+            self._sensors[name] = read_sensor_yaml(str(path))
         return self._sensors[name]
 
     def read_table(self, name: str) -> dict:
@@ -93,14 +92,14 @@ class Dataset:
         path = self.mav0 / name / "data.csv"
         if not path.is_file():
             raise InputError(f"{path}: no such file (expected the {kind} data of {name})")
-        return _core.read_timed_table(str(path), kind)
+        return read_timed_table(str(path), kind)
 
     def camera_frames(self, name: str) -> dict:
         """The image list of camera NAME: dict(t_ns=int64[N], filename=[...], dir=Path)."""
         path = self.mav0 / name / "data.csv"
         if not path.is_file():
             raise InputError(f"{path}: no such file (expected the image list of camera {name})")
-        d = _core.read_camera_csv(str(path))
+        d = read_camera_csv(str(path))
         d["dir"] = self.mav0 / name / "data"
         return d
 
