@@ -75,3 +75,26 @@ def test_errors_name_file_and_line(tmp_path):
         io.read_timed_table(str(p), "imu")
     with pytest.raises(InputError, match="cannot open file"):
         io.read_sensor_yaml(str(tmp_path / "missing.yaml"))
+
+
+def test_detections_are_found_by_one_rule(tmp_path):
+    """detect's layout DIR/<cam>/, then DIR/mav0/<cam>/; without DIR the dataset's mav0/<cam>/."""
+    from eurocalib.detection import locate_detections
+
+    ours, in_mav0, ds = tmp_path / "det", tmp_path / "kept", tmp_path / "ds" / "mav0"
+    for p in (ours / "cam0", in_mav0 / "mav0" / "cam0", ds / "cam0"):
+        p.mkdir(parents=True)
+        (p / "detections.csv").write_text("#timestamp [ns],corner_id,u [px],v [px]\n")
+    assert locate_detections(ours, "cam0") == ours / "cam0" / "detections.csv"
+    assert locate_detections(in_mav0, "cam0") == in_mav0 / "mav0" / "cam0" / "detections.csv"
+    assert locate_detections(None, "cam0", dataset_mav0=ds) == ds / "cam0" / "detections.csv"
+    (ours / "mav0" / "cam0").mkdir(parents=True)
+    (ours / "mav0" / "cam0" / "detections.csv").write_text("")
+    assert locate_detections(ours, "cam0") == ours / "cam0" / "detections.csv", "detect's own layout first"
+    assert locate_detections(ours, "cam0", dataset_mav0=ds).parent == ours / "cam0", "DIR wins over the dataset"
+    with pytest.raises(InputError) as e:
+        locate_detections(ours, "cam1")
+    assert str(ours / "cam1" / "detections.csv") in str(e.value)
+    assert str(ours / "mav0" / "cam1" / "detections.csv") in str(e.value)
+    with pytest.raises(InputError, match=r"ds/mav0/cam1/detections\.csv: no such file"):
+        locate_detections(None, "cam1", dataset_mav0=ds)

@@ -44,6 +44,29 @@ def read_target(path: str | os.PathLike):
     return _core.read_target_yaml(str(p))
 
 
+def locate_detections(det_dir, camera: str, dataset_mav0=None) -> Path:
+    """The detections.csv of CAMERA (data_specs/detections_csv.md), by the one rule every command uses:
+
+    with det_dir: det_dir/<camera>/detections.csv (what `eurocalib detect -o det_dir` writes), or
+    else det_dir/mav0/<camera>/detections.csv (detections kept in a dataset-shaped folder);
+    without det_dir: dataset_mav0/<camera>/detections.csv (beside the camera's data.csv).
+    Raises InputError naming every path looked at.
+    """
+    if det_dir is not None:
+        d = Path(det_dir)
+        looked = [d / camera / "detections.csv", d / "mav0" / camera / "detections.csv"]
+    elif dataset_mav0 is not None:
+        looked = [Path(dataset_mav0) / camera / "detections.csv"]
+    else:
+        raise TypeError("locate_detections needs det_dir or dataset_mav0")
+    for p in looked:
+        if p.is_file():
+            return p
+    raise InputError(f"{looked[0]}: no such file (expected the target detections of {camera}"
+                     + (f"; also looked for {', '.join(map(str, looked[1:]))}" if len(looked) > 1 else "")
+                     + "; run `eurocalib detect -o DIR` and pass --detections DIR)")
+
+
 def make_options(jobs: int = 0, allow_ambiguous_checkerboard: bool = False, **aprilgrid):
     """A DetectOptions: `jobs` threads (0 = all cores), AprilGrid options by name
     (max_filter, predict_missing, quad_decimate, min_tags, ...; see calib/targets/aprilgrid_detector.h)."""

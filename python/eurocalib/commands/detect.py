@@ -16,15 +16,15 @@ unreadable image is reported and skipped.
 
 from __future__ import annotations
 
+from eurocalib.commands import add_dataset_target_output, camera_list
+
 NAME = "detect"
 HELP = "detect AprilGrid / checkerboard corners in the camera streams of a dataset"
 ORDER = 30
 
 
 def add_arguments(p):
-    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
-    p.add_argument("--target", required=True, metavar="TARGET.yaml", help="Kalibr target yaml (aprilgrid or checkerboard)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder (outside the dataset)")
+    add_dataset_target_output(p)
     p.add_argument("--cameras", default=None, metavar="cam0,cam1",
                    help="comma-separated camera sensors (default: every camera of the dataset)")
     p.add_argument("--jobs", type=int, default=0, metavar="N", help="worker threads (default 0: all cores)")
@@ -39,15 +39,10 @@ def run(args) -> int:
     import sys
 
     from eurocalib import detection
-    from eurocalib.errors import InputError
 
-    cameras = None
-    if args.cameras is not None:
-        cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
-        if not cameras:
-            raise InputError(f"--cameras {args.cameras!r} (expected names such as cam0,cam1)")
-    report = detection.detect_dataset(args.dataset, args.target, args.output, cameras=cameras, jobs=args.jobs,
-                                      draw=args.draw, allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
+    report = detection.detect_dataset(args.dataset, args.target, args.output, cameras=camera_list(args.cameras),
+                                      jobs=args.jobs, draw=args.draw,
+                                      allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
     for name, cam in report["cameras"].items():
         skipped = ", ".join(f"{v} {k}" for k, v in cam["frames_skipped"].items() if v) or "none"
         print(f"{name}: {cam['frames_with_target']}/{cam['frames_total']} frames with the target, "
