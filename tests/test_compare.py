@@ -20,7 +20,7 @@ from eurocalib.formats import (
     write_mrcal_cameramodel,
 )
 
-REL = 0.01  # the issue's bar: known amounts reported within 1 %
+REL = 0.01  # the bar: known amounts reported within 1 %
 ZERO_PX = 1e-8
 ZERO_DEG = 1e-9
 ZERO_MM = 1e-9
@@ -366,9 +366,10 @@ def test_pose_solve_is_exact_without_noise(shipped, shared_data, tmp_path):
     pts = np.asarray(_core.read_target_yaml(str(shared_data / "euroc/imu_april/april_6x6.yaml")).points())
     rvec, tvec = np.array([0.2, -0.3, 0.1]), np.array([-0.35, -0.3, 1.2])
     uv, _ = cv2.projectPoints(pts, rvec, tvec, cam.camera_matrix(), np.array(cam.distortion))
-    r, t, res = solve_target_pose(cam, pts, uv.reshape(-1, 2))
+    T, res = solve_target_pose(cam, pts, uv.reshape(-1, 2))
     assert res.max() < 1e-6
-    np.testing.assert_allclose(t.ravel(), tvec, atol=1e-7)
+    np.testing.assert_allclose(T[:3, 3], tvec, atol=1e-7)
+    np.testing.assert_allclose(T[:3, :3], cv2.Rodrigues(rvec)[0], atol=1e-9)
 
 
 def test_reprojection_on_real_imu_april_corners(cli, shipped, shared_data, tmp_path):
@@ -399,7 +400,7 @@ def test_relative_only_compares_cameras_with_each_other(cli, shipped, tmp_path):
 
 def test_equidistant_cameras_compare_and_resolve_poses(shared_data, tmp_path):
     """Fisheye (equidistant) path: Kalibr file vs itself is zero, a cv shift is reported exactly,
-    and the pose re-solve (scipy LM on cv2.fisheye projections) is exact without noise."""
+    and the pose re-solve is exact without noise on corners projected by cv2.fisheye."""
     import copy
 
     import cv2
@@ -424,9 +425,9 @@ def test_equidistant_cameras_compare_and_resolve_poses(shared_data, tmp_path):
     pts = np.asarray(_core.read_target_yaml(str(shared_data / "euroc/imu_april/april_6x6.yaml")).points())
     rvec, tvec = np.array([0.1, 0.3, -0.2]), np.array([-0.3, -0.35, 0.6])
     uv, _ = cv2.fisheye.projectPoints(pts.reshape(-1, 1, 3), rvec, tvec, cam.camera_matrix(), np.array(cam.distortion))
-    _, t, res = solve_target_pose(cam, pts, uv.reshape(-1, 2))
+    T, res = solve_target_pose(cam, pts, uv.reshape(-1, 2))
     assert res.max() < 1e-6
-    np.testing.assert_allclose(t.ravel(), tvec, atol=1e-6)
+    np.testing.assert_allclose(T[:3, 3], tvec, atol=1e-6)
 
 
 def test_synth_truth_folder_is_a_calibration(cli, shipped, tmp_path):

@@ -44,16 +44,24 @@ def test_kalibr_imucam_round_trip_is_exact(shipped_cams, tmp_path):
     for a, b in zip(shipped_cams, back):
         assert a.intrinsics == b.intrinsics and a.distortion == b.distortion
         assert a.resolution == b.resolution and b.reference == "body"
-        # T_BS -> inv -> text -> inv: only the two matrix inversions round (~1e-16)
-        np.testing.assert_allclose(b.T_BS, a.T_BS, rtol=0, atol=1e-14, err_msg="T_BS survives the imucam file")
+        # T_cam_imu = [R^T, -R^T t] (Kalibr's rigid inverse), text is exact, and inverting back gives
+        # [R, R R^T t]: R bit for bit, t off by (R R^T - I) t, i.e. by how far the shipped R is
+        # from orthonormal (6e-13) times |t|
+        R, t = a.T_BS[:3, :3], a.T_BS[:3, 3]
+        np.testing.assert_array_equal(b.T_BS[:3, :3], R, err_msg="R survives the imucam file")
+        off_so3 = np.abs(R @ R.T - np.eye(3)).max()
+        assert 0 < off_so3 < 1e-12
+        np.testing.assert_allclose(b.T_BS[:3, 3], t, rtol=0, atol=3 * off_so3 * np.linalg.norm(t) + 1e-16,
+                                   err_msg="t survives the imucam file")
         assert (a.time_offset_s or 0.0) == b.time_offset_s
     assert back[0].cam_overlaps == [1] and back[1].rostopic == "/cam1/image_raw"
-    # writing what was read gives the same file (text-level idempotence)
+    # writing what was read drifts no further than the first trip did
     p2 = tmp_path / "again-imucam.yaml"
     write_kalibr_camchain(p2, back)
     again = read_kalibr_camchain(p2)
     for a, b in zip(back, again):
-        np.testing.assert_allclose(b.T_BS, a.T_BS, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(b.T_BS[:3, :3], a.T_BS[:3, :3])
+        np.testing.assert_allclose(b.T_BS[:3, 3], a.T_BS[:3, 3], rtol=0, atol=3e-12 * np.linalg.norm(a.T_BS[:3, 3]))
 
 
 def test_kalibr_T_cam_imu_is_inverse_T_BS_and_chain(shipped_cams, tmp_path):
@@ -154,7 +162,7 @@ def test_bad_kalibr_files_name_file_and_line(tmp_path):
     with pytest.raises(InputError, match=r":2: camera_model 'omni'"):
         read_kalibr_camchain(p)
     p.write_text("cam0: [1, 2\n")
-    with pytest.raises(InputError, match="not valid YAML"):
+    with pytest.raises(InputError, match=r"camchain\.yaml:2: YAML syntax error"):
         read_kalibr_camchain(p)
     p.write_text("cam0:\n  camera_model: pinhole\n  intrinsics: [1, 1, 2, 3]\n  distortion_model: fov\n"
                  "  distortion_coeffs: [0.1]\n  resolution: [752, 480]\n")

@@ -34,15 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from eurocalib import _core
+from eurocalib.detection import locate_detections
 from eurocalib.errors import InputError
-from eurocalib.formats import (
-    Camera,
-    _load_yaml_with_lines,
-    model_from_distortion,
-    read_kalibr_camchain,
-    read_mrcal_cameramodel,
-    read_sensor_yaml_dict,
-)
+from eurocalib.formats import Camera, camera_from_sensor, read_kalibr_camchain, read_mrcal_cameramodel
+from eurocalib.geometry import invert_T, transform_difference
+from eurocalib.yamlio import load_yaml_with_lines
 
 REPORT_FORMAT = "eurocalib-compare-report"
 REPORT_VERSION = 1
@@ -62,7 +59,7 @@ class Sensor:
 
     name: str
     sensor_type: str  # camera | imu | pose | position | visual-inertial | pointcloud | ...
-    T_BS: np.ndarray | None = None  # 4x4 body_from_sensor
+    T_BS: np.ndarray  # 4x4 body_from_sensor
     reference: str = "body"  # frame T_BS maps into ("cam0" for a Kalibr camchain without IMU)
     time_offset_s: float | None = None
     camera: Camera | None = None  # when intrinsics are known
@@ -80,41 +77,11 @@ class Calibration:
 
 
 def _sensor_from_yaml(path: Path, name: str) -> Sensor:
-    """A sensor.yaml through the io layer (eurocalib._core) when bound, else PyYAML."""
-    try:
-        from eurocalib import _core
-
-        reader = getattr(_core, "read_sensor_yaml", None)
-    except ImportError:  # pragma: no cover - extension not built
-        reader = None
-    if reader is not None:
-        s = reader(str(path))
-        T = np.array(s.T_BS, dtype=float)
-        d = {
-            "sensor_type": s.sensor_type,
-            "intrinsics": list(s.intrinsics) or None,
-            "distortion_model": s.distortion_model or None,
-            "distortion_coefficients": list(s.distortion_coefficients) or None,
-            "resolution": list(s.resolution) if s.resolution is not None else None,
-            "camera_model": s.camera_model or "pinhole",
-            "time_offset_s": s.time_offset_s,
-        }
-    else:
-        d = read_sensor_yaml_dict(path)
-        T = d.get("T_BS")
-    stype = str(d.get("sensor_type") or "")
-    cam = None
-    if stype == "camera" and d.get("intrinsics"):
-        for req in ("distortion_model", "distortion_coefficients", "resolution"):
-            if not d.get(req):
-                raise InputError(f"{path}: camera with intrinsics but no {req}")
-        if d.get("camera_model", "pinhole") != "pinhole":
-            raise InputError(f"{path}: camera_model {d['camera_model']!r} (only pinhole is supported)")
-        cam = Camera(name=name, model=model_from_distortion(d["distortion_model"], f"{path}: "),
-                     intrinsics=d["intrinsics"], distortion=d["distortion_coefficients"],
-                     resolution=d["resolution"], T_BS=T, time_offset_s=d.get("time_offset_s"))
-    return Sensor(name=name, sensor_type=stype, T_BS=None if T is None else np.asarray(T, dtype=float),
-                  time_offset_s=d.get("time_offset_s"), camera=cam)
+    """One sensor.yaml, parsed by the io layer; a camera with intrinsics gets its Camera."""
+    s = _core.read_sensor_yaml(str(path))
+    cam = camera_from_sensor(s, name, path) if s.sensor_type == "camera" and s.intrinsics else None
+    return Sensor(name=name, sensor_type=s.sensor_type, T_BS=np.array(s.T_BS, dtype=float),
+                  time_offset_s=s.time_offset_s, camera=cam)
 
 
 def _sensors_from_cameras(cams) -> dict:
@@ -122,13 +89,15 @@ def _sensors_from_cameras(cams) -> dict:
                            time_offset_s=c.time_offset_s, camera=c) for c in cams}
 
 
-def _is_kalibr_yaml(path: Path) -> bool:
-    try:
-        data, _ = _load_yaml_with_lines(path)
-    except InputError:
-        return False
-    return isinstance(data, dict) and bool(data) and all(
-        isinstance(k, str) and k.startswith("cam") and k[3:].isdigit() for k in data)
+def _yaml_kind(path: Path) -> str:
+    """'kalibr' (keys cam0, cam1, ...) or 'sensor_yaml' (has sensor_type); InputError otherwise."""
+    data, _ = load_yaml_with_lines(path)
+    if isinstance(data, dict) and data:
+        if all(isinstance(k, str) and k.startswith("cam") and k[3:].isdigit() for k in data):
+            return "kalibr"
+        if "sensor_type" in data:
+            return "sensor_yaml"
+    raise InputError(f"{path}: neither a Kalibr camchain (cam0: ...) nor a sensor.yaml (sensor_type: ...)")
 
 
 def load_calibration(path) -> Calibration:
@@ -144,12 +113,9 @@ def load_calibration(path) -> Calibration:
             c = read_mrcal_cameramodel(p)
             cal = Calibration(p, "mrcal", _sensors_from_cameras([c]))
         elif p.suffix in (".yaml", ".yml"):
-            if _is_kalibr_yaml(p):
+            if _yaml_kind(p) == "kalibr":
                 cal = Calibration(p, "kalibr", _sensors_from_cameras(read_kalibr_camchain(p)))
             else:
-                d = read_sensor_yaml_dict(p)
-                if "sensor_type" not in d:
-                    raise InputError(f"{p}: neither a Kalibr camchain (cam0: ...) nor a sensor.yaml (sensor_type: ...)")
                 name = p.parent.name
                 cal = Calibration(p, "sensor_yaml", {name: _sensor_from_yaml(p, name)})
         else:
@@ -228,48 +194,6 @@ def _attach_std(cal: Calibration, folders) -> None:
 
 
 # ----------------------------------------------------------------------------------------------
-# Geometry
-
-
-def nearest_rotation(R: np.ndarray) -> np.ndarray:
-    """The rotation closest to R in the Frobenius norm (R as read may be off SO(3) by ~1e-12)."""
-    U, _, Vt = np.linalg.svd(np.asarray(R, dtype=float))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt
-
-
-def rotation_angle_deg(R: np.ndarray) -> float:
-    """Angle of a rotation matrix, robust near 0 (via the quaternion-like half-angle formula)."""
-    # |R - I|_F = 2 sqrt(2) sin(theta / 2); accurate for small angles where acos(trace) is not
-    s = np.linalg.norm(R - np.eye(3)) / (2.0 * math.sqrt(2.0))
-    return math.degrees(2.0 * math.asin(min(1.0, s)))
-
-
-def rotation_vector(R: np.ndarray) -> np.ndarray:
-    import cv2
-
-    return cv2.Rodrigues(np.ascontiguousarray(R))[0].ravel()
-
-
-def transform_difference(T_c: np.ndarray, T_r: np.ndarray) -> dict:
-    """Rotation (deg) and translation (mm) differences of two body_from_sensor transforms."""
-    Rc, Rr = nearest_rotation(T_c[:3, :3]), nearest_rotation(T_r[:3, :3])
-    dR = Rc @ Rr.T  # candidate = dR * reference, in the body frame
-    dt = (T_c[:3, 3] - T_r[:3, 3]) * 1000.0
-    return {
-        "rotation_deg": rotation_angle_deg(dR),
-        "rotation_vector_deg": [math.degrees(v) for v in rotation_vector(dR)],
-        "translation_mm": {"total": float(np.linalg.norm(dt)), "x": float(dt[0]), "y": float(dt[1]), "z": float(dt[2])},
-    }
-
-
-def _inv(T):
-    from eurocalib.formats import invert_T
-
-    return invert_T(T)
-
-
-# ----------------------------------------------------------------------------------------------
 # Projection difference (C++: calib/eval/projection_diff.h)
 
 
@@ -279,10 +203,6 @@ def projection_difference(reference: Camera, candidate: Camera, fit_rotation: bo
     Returns dict(grid_u (W,), grid_v (H,), diff_px (H, W), median, p95, max, rms, num_valid,
     num_points, fitted_rotation_deg). See calib/eval/projection_diff.h for the definition.
     """
-    from eurocalib import _core
-
-    if not hasattr(_core, "projection_difference"):
-        raise RuntimeError("eurocalib._core has no projection_difference: rebuild the extension (make build)")
     try:
         return _core.projection_difference(reference.model, list(reference.params), reference.resolution,
                                            candidate.model, list(candidate.params), candidate.resolution,
@@ -295,95 +215,39 @@ def projection_difference(reference: Camera, candidate: Camera, fit_rotation: bo
 # Reprojection on shared detections
 
 
-def _project(cam: Camera, pts, rvec, tvec):
-    import cv2
+def solve_target_pose(cam: Camera, pts: np.ndarray, uv: np.ndarray, model=None):
+    """cam_from_target (4x4) fitted to the corners uv of target points pts with cam fixed, and
+    the pixel residual norm of every corner; None when the pose cannot be solved.
 
-    if cam.model == "pinhole-radtan":
-        uv, _ = cv2.projectPoints(pts, rvec, tvec, cam.camera_matrix(), np.array(cam.distortion))
-    else:
-        uv, _ = cv2.fisheye.projectPoints(pts.reshape(-1, 1, 3), rvec, tvec, cam.camera_matrix(), np.array(cam.distortion))
-    return uv.reshape(-1, 2)
-
-
-def _undistort(cam: Camera, uv):
-    import cv2
-
-    if cam.model == "pinhole-radtan":
-        return cv2.undistortPoints(uv.reshape(-1, 1, 2), cam.camera_matrix(), np.array(cam.distortion)).reshape(-1, 2)
-    return cv2.fisheye.undistortPoints(uv.reshape(-1, 1, 2), cam.camera_matrix(), np.array(cam.distortion)).reshape(-1, 2)
-
-
-def solve_target_pose(cam: Camera, pts: np.ndarray, uv: np.ndarray):
-    """cam_from_target (rvec, tvec) minimising pixel residuals with cam fixed, and the residuals.
-
-    Initial pose: solvePnP (IPPE for a planar target) on undistorted normalised points; then
-    Levenberg-Marquardt on the pixel residuals of the full model (solvePnPRefineLM for radtan,
-    scipy for equidistant). Returns None when the pose cannot be solved.
+    The core's one target-pose estimator (calib/solvers/pose_init.h: IPPE on unprojected rays,
+    then Gauss-Newton on the pixel residuals), with no RMS limit: a poor calibration must show
+    its large residuals, not lose its frames. model: cam.core_model(), when the caller has it.
     """
-    import cv2
-
-    xy = _undistort(cam, uv)
-    if not np.all(np.isfinite(xy)):
+    model = cam.core_model() if model is None else model
+    pose = _core.estimate_planar_target_pose(model, uv, pts, max_rms_px=math.inf)
+    if pose is None:
         return None
-    flag = cv2.SOLVEPNP_IPPE if np.ptp(pts[:, 2]) < 1e-9 else cv2.SOLVEPNP_ITERATIVE
-    ok, rvec, tvec = cv2.solvePnP(pts, xy.reshape(-1, 1, 2), np.eye(3), None, flags=flag)
-    if not ok or tvec[2, 0] <= 0:
+    T = np.asarray(pose["cam_from_target"])
+    proj, ok = model.project(pts @ T[:3, :3].T + T[:3, 3])
+    if not ok.all():
         return None
-    if cam.model == "pinhole-radtan":
-        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-12)
-        rvec, tvec = cv2.solvePnPRefineLM(pts, uv.reshape(-1, 1, 2), cam.camera_matrix(), np.array(cam.distortion),
-                                          rvec, tvec, crit)
-    else:
-        from scipy.optimize import least_squares
-
-        def res(x):
-            return (_project(cam, pts, x[:3], x[3:]) - uv).ravel()
-
-        sol = least_squares(res, np.concatenate([rvec.ravel(), tvec.ravel()]), method="lm", xtol=1e-12)
-        rvec, tvec = sol.x[:3].reshape(3, 1), sol.x[3:].reshape(3, 1)
-    r = np.linalg.norm(_project(cam, pts, rvec, tvec) - uv, axis=1)
-    if not np.all(np.isfinite(r)):
-        return None
-    return rvec, tvec, r
+    return T, np.linalg.norm(proj - uv, axis=1)
 
 
-def _load_detections(det_dir: Path, name: str):
-    for cand in (det_dir / name / "detections.csv", det_dir / "mav0" / name / "detections.csv",
-                 det_dir / f"{name}.csv"):
-        if cand.is_file():
-            from eurocalib import _core
-
-            if hasattr(_core, "read_detections_csv"):
-                d = _core.read_detections_csv(str(cand))
-                return cand, np.asarray(d["t_ns"]), np.asarray(d["corner_id"]), np.asarray(d["uv"], dtype=float)
-            arr = np.loadtxt(cand, delimiter=",", comments="#", ndmin=2)  # fallback before io bindings
-            return cand, arr[:, 0].astype(np.int64), arr[:, 1].astype(np.int64), arr[:, 2:4]
-    return None
-
-
-def _target_points(target_yaml: Path) -> np.ndarray:
-    from eurocalib import _core
-
-    if not hasattr(_core, "read_target_yaml"):
-        raise RuntimeError("eurocalib._core has no read_target_yaml: rebuild the extension (make build)")
-    return np.asarray(_core.read_target_yaml(str(target_yaml)).points(), dtype=float)
-
-
-def reprojection_comparison(cand: Camera, ref: Camera, det_dir: Path, target_yaml: Path,
-                            min_corners: int = 8, max_frames: int | None = None) -> dict | None:
+def reprojection_comparison(cand: Camera, ref: Camera, detections_csv: Path, target_yaml: Path,
+                            min_corners: int = 8, max_frames: int | None = None) -> dict:
     """RMS of each calibration on the same detected corners, with only the target poses re-solved.
 
     Frames with fewer than min_corners corners, or where either pose solve fails, are left out of
-    both; so both numbers are over exactly the same corners. None when there are no detections
-    for this camera. max_frames: evenly subsample the frames (None = all).
+    both; so both numbers are over exactly the same corners. max_frames: evenly subsample the
+    frames (None = all).
     """
     from eurocalib._util import progress
 
-    found = _load_detections(det_dir, cand.name)
-    if found is None:
-        return None
-    path, t_ns, ids, uv = found
-    pts_all = _target_points(target_yaml)
+    path = Path(detections_csv)
+    d = _core.read_detections_csv(str(path))
+    t_ns, ids, uv = np.asarray(d["t_ns"]), np.asarray(d["corner_id"]), np.asarray(d["uv"], dtype=float)
+    pts_all = np.asarray(_core.read_target_yaml(str(target_yaml)).points(), dtype=float)
     if ids.size and (ids.min() < 0 or ids.max() >= len(pts_all)):
         raise InputError(f"{path}: corner_id {int(ids.max())} outside the target's {len(pts_all)} points ({target_yaml})")
     order = np.argsort(t_ns, kind="stable")
@@ -395,14 +259,15 @@ def reprojection_comparison(cand: Camera, ref: Camera, det_dir: Path, target_yam
         frames = [frames[i] for i in np.linspace(0, len(frames) - 1, max_frames).round().astype(int)]
     res_c, res_r, used = [], [], 0
     same = cand.model == ref.model and np.array_equal(cand.params, ref.params)  # solve once
+    model_c, model_r = cand.core_model(), ref.core_model()
     for s, e in progress(frames, desc=f"reprojection {cand.name}", unit="frame"):
         pts, q = pts_all[ids[s:e]], uv[s:e]
-        a = solve_target_pose(cand, pts, q)
-        b = a if same else solve_target_pose(ref, pts, q)
+        a = solve_target_pose(cand, pts, q, model_c)
+        b = a if same else solve_target_pose(ref, pts, q, model_r)
         if a is None or b is None:
             continue
-        res_c.append(a[2])
-        res_r.append(b[2])
+        res_c.append(a[1])
+        res_r.append(b[1])
         used += 1
     if not used:
         return {"detections": str(path), "frames": 0, "corners": 0, "candidate": None, "reference": None,
@@ -467,6 +332,64 @@ def _camera_entry(cand: Camera, ref: Camera, std: list | None, grid_width: int, 
     return entry
 
 
+def _sensor_entry(sc: Sensor, sr: Sensor, relative_only: bool) -> dict:
+    """T_BS and time-offset differences of one sensor (candidate sc, reference sr)."""
+    entry: dict[str, Any] = {"sensor_type": sr.sensor_type or sc.sensor_type}
+    if relative_only:
+        return entry
+    if sc.reference == sr.reference == "body":
+        entry.update(transform_difference(sc.T_BS, sr.T_BS))
+    else:
+        entry["extrinsics_note"] = (f"not compared: extrinsics relative to {sc.reference} (candidate) and "
+                                    f"{sr.reference} (reference); see camera_pairs")
+    tc, tr = sc.time_offset_s, sr.time_offset_s
+    if tc is not None or tr is not None:
+        entry["time_offset_ms"] = {"candidate": None if tc is None else tc * 1e3,
+                                   "reference": None if tr is None else tr * 1e3,
+                                   "difference": ((tc or 0.0) - (tr or 0.0)) * 1e3}
+    return entry
+
+
+def _camera_pairs(candidate: Calibration, reference: Calibration, common: list) -> list:
+    """Relative rotation and baseline of every pair of cameras, each side from its own T_BS (so the
+    pair compares even when the two sides tie their cameras to different frames)."""
+    cams = [n for n in common if candidate.sensors[n].sensor_type == "camera"]
+    pairs = []
+    for i, a in enumerate(cams):
+        for b in cams[i + 1:]:
+            Tc = invert_T(candidate.sensors[a].T_BS) @ candidate.sensors[b].T_BS  # a_from_b
+            Tr = invert_T(reference.sensors[a].T_BS) @ reference.sensors[b].T_BS
+            d = transform_difference(Tc, Tr)
+            bc, br = np.linalg.norm(Tc[:3, 3]) * 1e3, np.linalg.norm(Tr[:3, 3]) * 1e3
+            pairs.append({
+                "pair": [a, b], "relative_rotation_deg": d["rotation_deg"],
+                "baseline_mm": {"candidate": float(bc), "reference": float(br), "difference": float(bc - br)},
+                "relative_translation_mm": d["translation_mm"]["total"],
+            })
+    return pairs
+
+
+def _reprojection(candidate: Calibration, reference: Calibration, cameras, detections, target,
+                  max_frames: int | None) -> tuple[dict, list]:
+    """reprojection_comparison of every camera with detections in the folder detections; returns
+    (camera -> result, notes on the cameras without detections)."""
+    det = Path(detections)
+    if not det.is_dir():
+        raise InputError(f"{det}: detections folder not found (expected <camera>/detections.csv inside)")
+    rep, missing = {}, []
+    for n in cameras:
+        try:
+            path = locate_detections(det, n)
+        except InputError as e:  # a camera without detections is compared without reprojection
+            missing.append(str(e))
+            continue
+        rep[n] = reprojection_comparison(candidate.sensors[n].camera, reference.sensors[n].camera, path,
+                                         Path(target), max_frames=max_frames)
+    if not rep:
+        raise InputError(f"no detections for any compared camera ({', '.join(cameras)}): " + "; ".join(missing))
+    return rep, [f"no reprojection comparison: {m}" for m in missing]
+
+
 def compare_calibrations(candidate: Calibration, reference: Calibration, *, detections=None,
                          target=None, grid_width: int = 60, max_frames: int | None = None,
                          relative_only: bool = False) -> CompareResult:
@@ -477,8 +400,13 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
     relative_only: do not compare T_BS or time offsets (which tie sensors to the body/IMU), only
     cameras relative to each other: for camera-only calibrations whose body frame is a placeholder.
     """
+    if (detections is None) != (target is None):
+        raise InputError("--detections and --target go together (corners need the target geometry)")
     names_c, names_r = set(candidate.sensors), set(reference.sensors)
     common = sorted(names_c & names_r)
+    if not common:
+        raise InputError(f"no sensor names in common between {candidate.path} ({', '.join(sorted(names_c)) or 'none'}) "
+                         f"and {reference.path} ({', '.join(sorted(names_r)) or 'none'})")
     report: dict[str, Any] = {
         "format": REPORT_FORMAT, "version": REPORT_VERSION, "status": "compared",
         "candidate": {"path": str(candidate.path), "kind": candidate.kind, "std_source": candidate.std_source},
@@ -489,64 +417,23 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
         "unmatched": {"candidate_only": sorted(names_c - names_r), "reference_only": sorted(names_r - names_c)},
         "cameras": {}, "sensors": {}, "camera_pairs": [], "notes": [],
     }
-    if not common:
-        raise InputError(f"no sensor names in common between {candidate.path} ({', '.join(sorted(names_c)) or 'none'}) "
-                         f"and {reference.path} ({', '.join(sorted(names_r)) or 'none'})")
     heat: dict = {}
     for n in common:
         sc, sr = candidate.sensors[n], reference.sensors[n]
         if sc.camera is not None and sr.camera is not None:
             report["cameras"][n] = _camera_entry(sc.camera, sr.camera, candidate.intrinsics_std.get(n), grid_width, heat)
-        entry: dict[str, Any] = {"sensor_type": sr.sensor_type or sc.sensor_type}
-        if relative_only:
-            report["sensors"][n] = entry
-            continue
-        if sc.T_BS is not None and sr.T_BS is not None:
-            if sc.reference == sr.reference == "body":
-                entry.update(transform_difference(sc.T_BS, sr.T_BS))
-            else:
-                entry["extrinsics_note"] = (f"not compared: extrinsics relative to {sc.reference} (candidate) and "
-                                            f"{sr.reference} (reference); see camera_pairs")
-        tc, tr = sc.time_offset_s, sr.time_offset_s
-        if tc is not None or tr is not None:
-            entry["time_offset_ms"] = {"candidate": None if tc is None else tc * 1e3,
-                                       "reference": None if tr is None else tr * 1e3,
-                                       "difference": ((tc or 0.0) - (tr or 0.0)) * 1e3}
-        report["sensors"][n] = entry
-    cams = [n for n in common if candidate.sensors[n].T_BS is not None and reference.sensors[n].T_BS is not None
-            and candidate.sensors[n].sensor_type == "camera"]
-    for i, a in enumerate(cams):
-        for b in cams[i + 1:]:
-            Tc = _inv(candidate.sensors[a].T_BS) @ candidate.sensors[b].T_BS  # a_from_b
-            Tr = _inv(reference.sensors[a].T_BS) @ reference.sensors[b].T_BS
-            d = transform_difference(Tc, Tr)
-            bc, br = np.linalg.norm(Tc[:3, 3]) * 1e3, np.linalg.norm(Tr[:3, 3]) * 1e3
-            report["camera_pairs"].append({
-                "pair": [a, b], "relative_rotation_deg": d["rotation_deg"],
-                "baseline_mm": {"candidate": float(bc), "reference": float(br), "difference": float(bc - br)},
-                "relative_translation_mm": d["translation_mm"]["total"],
-            })
-    if (detections is None) != (target is None):
-        raise InputError("--detections and --target go together (corners need the target geometry)")
+        report["sensors"][n] = _sensor_entry(sc, sr, relative_only)
+    report["camera_pairs"] = _camera_pairs(candidate, reference, common)
     if detections is not None:
-        det = Path(detections)
-        if not det.is_dir():
-            raise InputError(f"{det}: detections folder not found (expected <camera>/detections.csv inside)")
-        rep = {}
-        for n in report["cameras"]:
-            r = reprojection_comparison(candidate.sensors[n].camera, reference.sensors[n].camera, det, Path(target),
-                                        max_frames=max_frames)
-            if r is not None:
-                rep[n] = r
-        if not rep:
-            raise InputError(f"{det}: no detections.csv for any compared camera ({', '.join(report['cameras'])})")
-        report["reprojection"] = rep
+        report["reprojection"], notes = _reprojection(candidate, reference, list(report["cameras"]), detections,
+                                                      target, max_frames)
+        report["notes"] += notes
     if relative_only:
         report["notes"].append("relative only: T_BS and time offsets not compared (cameras compared with each other)")
     if candidate.intrinsics_std:
         report["notes"].append(f"parameter sigmas from {candidate.std_source}")
-    if any(s.time_offset_s is None for s in list(candidate.sensors.values()) + list(reference.sensors.values())
-           if s.name in common and "time_offset_ms" in report["sensors"].get(s.name, {})):
+    if any(candidate.sensors[n].time_offset_s is None or reference.sensors[n].time_offset_s is None
+           for n in common if "time_offset_ms" in report["sensors"][n]):
         report["notes"].append("a missing time_offset_s is taken as 0 in time_offset_ms.difference")
     return CompareResult(report, heat)
 
@@ -566,7 +453,7 @@ def load_tolerances(path) -> dict:
       parameter_sigma: number (|difference| in candidate sigmas)
     """
     p = Path(path)
-    data, lines = _load_yaml_with_lines(p)
+    data, line_of = load_yaml_with_lines(p)
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -575,10 +462,12 @@ def load_tolerances(path) -> dict:
                    "reprojection_rms_increase_px", "parameter_sigma")
     out: dict = {}
 
-    def num(v, key):
+    def where(*key) -> str:
+        return f"{p}:{line_of(key)}"
+
+    def num(v, key: tuple):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-            raise InputError(f"{p}:{lines.get(key, '?') if not isinstance(key, tuple) else lines.get(key, '?')}: "
-                             f"{'.'.join(key) if isinstance(key, tuple) else key} is {v!r} (expected a number >= 0)")
+            raise InputError(f"{where(*key)}: {'.'.join(key)} is {v!r} (expected a number >= 0)")
         return float(v)
 
     for k, v in data.items():
@@ -589,11 +478,11 @@ def load_tolerances(path) -> dict:
                 pdt = {}
                 for mode, stats in v.items():
                     if mode not in ("intrinsics_only", "fitted") or not isinstance(stats, dict):
-                        raise InputError(f"{p}:{lines.get((k, mode), '?')}: projection_diff_px.{mode} "
+                        raise InputError(f"{where(k, mode)}: projection_diff_px.{mode} "
                                          f"(expected intrinsics_only or fitted, each a mapping of median/p95/max)")
                     for stat, lim in stats.items():
                         if stat not in ("median", "p95", "max", "rms"):
-                            raise InputError(f"{p}:{lines.get((k, mode, stat), '?')}: projection_diff_px.{mode}.{stat} "
+                            raise InputError(f"{where(k, mode, stat)}: projection_diff_px.{mode}.{stat} "
                                              f"(expected median, p95, max or rms)")
                         pdt.setdefault(mode, {})[stat] = num(lim, (k, mode, stat))
                 out[k] = pdt
@@ -601,7 +490,7 @@ def load_tolerances(path) -> dict:
                 lim = num(v, (k,))
                 out[k] = {"intrinsics_only": {"p95": lim}, "fitted": {"p95": lim}}
         else:
-            raise InputError(f"{p}:{lines.get((k,), '?')}: unknown tolerance {k!r} (expected one of "
+            raise InputError(f"{where(k)}: unknown tolerance {k!r} (expected one of "
                              f"projection_diff_px, {', '.join(scalar_keys)})")
     return out
 
@@ -749,7 +638,7 @@ def save_heatmap(path, name: str, raw: dict, fit: dict) -> None:
 def write_outputs(out_dir, result: CompareResult, title: str | None = None, command: str | None = None) -> dict:
     """Write OUT/report.json, OUT/projection_diff_<cam>.png and OUT/report.html; returns paths."""
     from eurocalib._util import write_json
-    from eurocalib.report import Table, write_html_report
+    from eurocalib.report import write_html_report
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -761,6 +650,15 @@ def write_outputs(out_dir, result: CompareResult, title: str | None = None, comm
         report["cameras"][n]["heatmap_png"] = png.name
         images.append((png, f"{n}: projection difference over the imager (candidate vs reference)"))
     write_json(out / "report.json", report)
+    html = write_html_report(out, title or "eurocalib compare", report, images=images, tables=html_tables(report),
+                             notes=report.get("notes", []), command=command)
+    return {"json": out / "report.json", "html": html, "heatmaps": [i[0] for i in images]}
+
+
+def html_tables(report: dict) -> list:
+    """The tables of OUT/report.html (eurocalib.report.Table), from the report dict."""
+    from eurocalib.report import Table
+
     tables = []
     crow = []
     for n, c in report["cameras"].items():
@@ -812,6 +710,4 @@ def write_outputs(out_dir, result: CompareResult, title: str | None = None, comm
                     ["matched", ", ".join(report["matched"]), ""],
                     ["candidate only", ", ".join(report["unmatched"]["candidate_only"]), ""],
                     ["reference only", ", ".join(report["unmatched"]["reference_only"]), ""]])
-    html = write_html_report(out, title or "eurocalib compare", report, images=images, tables=[inputs] + tables,
-                             notes=report.get("notes", []), command=command)
-    return {"json": out / "report.json", "html": html, "heatmaps": [i[0] for i in images]}
+    return [inputs] + tables

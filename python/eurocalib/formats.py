@@ -54,6 +54,8 @@ import numpy as np
 
 from eurocalib._util import write_atomic
 from eurocalib.errors import InputError
+from eurocalib.geometry import invert_T, rotation_angle
+from eurocalib.yamlio import load_yaml_with_lines
 
 MODELS = ("pinhole-radtan", "pinhole-equi")
 _N_DIST = {"pinhole-radtan": 4, "pinhole-equi": 4}
@@ -128,6 +130,12 @@ class Camera:
         fu, fv, cu, cv = self.intrinsics
         return np.array([[fu, 0.0, cu], [0.0, fv, cv], [0.0, 0.0, 1.0]])
 
+    def core_model(self):
+        """The same camera as the C++ core's CameraModel (eurocalib._core), for projection."""
+        from eurocalib import _core
+
+        return _core.CameraModel(self.model, self.resolution[0], self.resolution[1], self.params.tolist())
+
 
 def model_from_distortion(name: str, where: str = "") -> str:
     """'radial-tangential' | 'radtan' | 'equidistant' | 'equi' -> 'pinhole-radtan' | 'pinhole-equi'."""
@@ -189,67 +197,14 @@ def _flow(values: Iterable) -> str:
     return "[" + ", ".join(_fmt(v) if not isinstance(v, (int, np.integer)) or isinstance(v, bool) else str(int(v)) for v in values) + "]"
 
 
-def invert_T(T: np.ndarray) -> np.ndarray:
-    """Inverse of a 4x4 rigid transform (full matrix inverse: exact for non-orthonormal input too)."""
-    T = np.asarray(T, dtype=float)
-    Ti = np.linalg.inv(T)
-    Ti[3] = [0.0, 0.0, 0.0, 1.0]
-    return Ti
-
-
-def _rotation_angle(R: np.ndarray) -> float:
-    c = (np.trace(R) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
-
-
-# ----------------------------------------------------------------------------------------------
-# YAML with line numbers (for error messages)
-
-
-def _load_yaml_with_lines(path: Path):
-    """(data, lines) where lines maps a key path tuple to its 1-based line in the file."""
-    import yaml
-
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise InputError(f"{path}: cannot read ({e.strerror})") from None
-    # OpenCV's "%YAML:1.0" directive is not valid YAML 1.1; drop it (keep line numbers).
-    lines_txt = text.splitlines()
-    if lines_txt and lines_txt[0].startswith("%YAML:"):
-        lines_txt[0] = ""
-        text = "\n".join(lines_txt) + "\n"
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
-        raise InputError(f"{where}: not valid YAML ({getattr(e, 'problem', e)})") from None
-    lines: dict = {}
-
-    def walk(n, prefix):
-        lines[prefix] = n.start_mark.line + 1
-        if isinstance(n, yaml.MappingNode):
-            for k, v in n.value:
-                walk(v, prefix + (k.value,))
-        elif isinstance(n, yaml.SequenceNode):
-            for i, v in enumerate(n.value):
-                walk(v, prefix + (i,))
-
-    if node is not None:
-        walk(node, ())
-    return data, lines
-
-
 class _Where:
-    def __init__(self, path, lines):
-        self.path, self.lines = path, lines
+    """where(*key_path) -> "path:line" of that key in a file read by load_yaml_with_lines."""
+
+    def __init__(self, path, line_of):
+        self.path, self.line_of = path, line_of
 
     def __call__(self, *key) -> str:
-        while key and key not in self.lines:
-            key = key[:-1]
-        line = self.lines.get(key)
+        line = self.line_of(key)
         return f"{self.path}:{line}" if line else str(self.path)
 
 
@@ -338,8 +293,8 @@ def read_kalibr_camchain(path) -> list[Camera]:
     Raises InputError naming file and line for anything malformed.
     """
     path = Path(path)
-    data, lines = _load_yaml_with_lines(path)
-    where = _Where(path, lines)
+    data, line_of = load_yaml_with_lines(path)
+    where = _Where(path, line_of)
     if not isinstance(data, dict) or not data:
         raise InputError(f"{path}: expected a mapping cam0: {{...}}, cam1: ... (a Kalibr camchain)")
     names = sorted(data.keys(), key=lambda k: (len(str(k)), str(k)))
@@ -387,7 +342,7 @@ def read_kalibr_camchain(path) -> list[Camera]:
         if imucam and T_rel is not None:
             # T_cn_cnm1 must agree with inv(T_BS[n]) @ T_BS[n-1]
             implied = invert_T(T_BS) @ cams[-1].T_BS
-            dR = _rotation_angle(implied[:3, :3].T @ T_rel[:3, :3])
+            dR = rotation_angle(implied[:3, :3].T @ T_rel[:3, :3])
             dt = float(np.linalg.norm(implied[:3, 3] - T_rel[:3, 3]))
             if dR > _CHAIN_MAX_ROTATION_RAD or dt > _CHAIN_MAX_TRANSLATION_M:
                 raise InputError(
@@ -507,94 +462,50 @@ def read_mrcal_cameramodel(path, name: str | None = None) -> Camera:
 
 
 # ----------------------------------------------------------------------------------------------
-# EuRoC sensor.yaml (cameras) -- a light reader for comparing calibrations; the full reader and
-# writer of sensor.yaml is the io layer's (eurocalib.dataset / calib/io/sensor_yaml.h).
-
-
-def read_sensor_yaml_dict(path) -> dict:
-    """A sensor.yaml as a dict (OpenCV '%YAML:1.0' line tolerated), T_BS as a 4x4 array.
-
-    Raises InputError naming file and line. Uses eurocalib.dataset's reader when it exists.
-    """
-    path = Path(path)
-    data, lines = _load_yaml_with_lines(path)
-    where = _Where(path, lines)
-    if not isinstance(data, dict):
-        raise InputError(f"{path}: expected a mapping of sensor.yaml keys")
-    out = dict(data)
-    if "T_BS" in data:
-        tb = data["T_BS"]
-        if not isinstance(tb, dict) or "data" not in tb:
-            raise InputError(f"{where('T_BS')}: T_BS (expected cols: 4, rows: 4, data: [16 numbers])")
-        vals = _numbers(tb["data"], 16, where("T_BS", "data"), "T_BS data")
-        if tb.get("rows", 4) != 4 or tb.get("cols", 4) != 4:
-            raise InputError(f"{where('T_BS')}: T_BS is {tb.get('rows')}x{tb.get('cols')} (expected 4x4)")
-        out["T_BS"] = _matrix4(np.array(vals).reshape(4, 4).tolist(), where("T_BS"), "T_BS")
-    out["_where"] = where
-    return out
+# EuRoC sensor.yaml (cameras): parsed by the io layer (calib/io/sensor_yaml.h via eurocalib._core)
 
 
 def camera_from_sensor_yaml(path, name: str | None = None) -> Camera:
-    """A Camera from a camera sensor.yaml (EuRoC keys; optional time_offset_s).
+    """A Camera from a camera sensor.yaml (EuRoC keys; optional time_offset_s), read by the io
+    layer, which names file and line on errors. name defaults to the sensor's folder name."""
+    from eurocalib import _core
 
-    Read by the io layer (eurocalib._core.read_sensor_yaml) when the extension has it, else by
-    PyYAML; both name file and line on errors.
-    """
     path = Path(path)
-    try:
-        from eurocalib import _core
+    s = _core.read_sensor_yaml(str(path))
+    if not s.intrinsics:
+        raise InputError(f"{path}: camera sensor.yaml has no intrinsics")
+    return camera_from_sensor(s, name or path.parent.name, path)
 
-        reader = getattr(_core, "read_sensor_yaml", None)
-    except ImportError:  # pragma: no cover - extension not built
-        reader = None
-    if reader is not None:
-        s = reader(str(path))
-        if not s.intrinsics:
-            raise InputError(f"{path}: camera sensor.yaml has no intrinsics")
-        if (s.camera_model or "pinhole") != "pinhole":
-            raise InputError(f"{path}: camera_model {s.camera_model!r} (only pinhole is supported)")
-        if s.resolution is None or not s.distortion_coefficients:
-            raise InputError(f"{path}: camera sensor.yaml has no {'resolution' if s.resolution is None else 'distortion_coefficients'}")
-        return Camera(name=name or path.parent.name, model=model_from_distortion(s.distortion_model, f"{path}: "),
-                      intrinsics=list(s.intrinsics), distortion=list(s.distortion_coefficients),
-                      resolution=list(s.resolution), T_BS=np.array(s.T_BS, dtype=float), time_offset_s=s.time_offset_s)
-    d = read_sensor_yaml_dict(path)
-    where = d["_where"]
-    name = name or path.parent.name
-    for req in ("intrinsics", "distortion_model", "distortion_coefficients", "resolution"):
-        if req not in d:
-            raise InputError(f"{path}: camera sensor.yaml has no {req}")
-    cm = d.get("camera_model", "pinhole")
-    if cm != "pinhole":
-        raise InputError(f"{where('camera_model')}: camera_model {cm!r} (only pinhole is supported)")
-    model = model_from_distortion(d["distortion_model"], where=f"{where('distortion_model')}: ")
-    return Camera(
-        name=name, model=model,
-        intrinsics=_numbers(d["intrinsics"], 4, where("intrinsics"), "intrinsics"),
-        distortion=_numbers(d["distortion_coefficients"], _N_DIST[model], where("distortion_coefficients"),
-                            "distortion_coefficients"),
-        resolution=[int(v) for v in _numbers(d["resolution"], 2, where("resolution"), "resolution")],
-        T_BS=d.get("T_BS"),
-        time_offset_s=d.get("time_offset_s"),
-    )
+
+def camera_from_sensor(s, name: str, path) -> Camera:
+    """A Camera from a parsed camera sensor.yaml (_core.SensorYaml with intrinsics); path for messages."""
+    if (s.camera_model or "pinhole") != "pinhole":
+        raise InputError(f"{path}: camera_model {s.camera_model!r} (only pinhole is supported)")
+    for what, missing in (("distortion_model", not s.distortion_model),
+                          ("distortion_coefficients", not s.distortion_coefficients),
+                          ("resolution", s.resolution is None)):
+        if missing:
+            raise InputError(f"{path}: camera sensor.yaml has intrinsics but no {what}")
+    return Camera(name=name, model=model_from_distortion(s.distortion_model, f"{path}: "),
+                  intrinsics=list(s.intrinsics), distortion=list(s.distortion_coefficients),
+                  resolution=list(s.resolution), T_BS=np.array(s.T_BS, dtype=float), time_offset_s=s.time_offset_s)
 
 
 def format_sensor_yaml_camera(camera, comment: str | None = None, rate_hz: float | None = None) -> str:
-    """A camera sensor.yaml in the shipped EuRoC layout, full precision (for tests and tools that
-    run before the io layer's WriteSensorYaml is bound)."""
+    """A camera sensor.yaml (EuRoC keys, full precision) for a Camera, by the io layer's writer."""
+    from eurocalib import _core
+
     c = as_camera(camera)
-    T = np.eye(4) if c.T_BS is None else c.T_BS
-    rows = [", ".join(_fmt(v) for v in r) for r in T]
-    s = ["# General sensor definitions.", "sensor_type: camera",
-         f"comment: {comment or c.name}", "", "# Sensor extrinsics wrt. the body-frame.",
-         "T_BS:", "  cols: 4", "  rows: 4",
-         "  data: [" + (",\n         ".join(rows)) + "]", "", "# Camera specific definitions."]
+    s = _core.SensorYaml()
+    s.sensor_type = "camera"
+    s.comment = comment or c.name
+    s.T_BS = np.eye(4) if c.T_BS is None else c.T_BS
     if rate_hz is not None:
-        s.append(f"rate_hz: {rate_hz:g}")
-    s += [f"resolution: [{c.resolution[0]}, {c.resolution[1]}]", "camera_model: pinhole",
-          f"intrinsics: {_flow(c.intrinsics)} #fu, fv, cu, cv",
-          f"distortion_model: {c.euroc_distortion_model}",
-          f"distortion_coefficients: {_flow(c.distortion)}"]
-    if c.time_offset_s is not None:
-        s.append(f"time_offset_s: {_fmt(c.time_offset_s)}")
-    return "\n".join(s) + "\n"
+        s.rate_hz = float(rate_hz)
+    s.resolution = list(c.resolution)
+    s.camera_model = "pinhole"
+    s.intrinsics = list(c.intrinsics)
+    s.distortion_model = c.euroc_distortion_model
+    s.distortion_coefficients = list(c.distortion)
+    s.time_offset_s = c.time_offset_s
+    return _core.format_sensor_yaml(s)
