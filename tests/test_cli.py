@@ -33,3 +33,48 @@ def test_outputs_option_is_o_everywhere():
         opts = {o for a in p._actions for o in a.option_strings}
         if "--output" in opts:
             assert "-o" in opts, f"{name}: --output without -o"
+
+
+def test_a_plain_install_validates_without_the_checkout(shared_data, tmp_path):
+    """`pip install python` (not editable) into a fresh venv: the package carries data_specs and
+    the extension, so `eurocalib validate` works from anywhere with the checkout out of reach."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    # build from a copy (pip builds in-tree and would leave build/ in python/); the copy keeps the
+    # layout python/ + data_specs/ that the package's data_specs link points into
+    src = tmp_path / "src"
+    ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "build")
+    shutil.copytree(root / "python", src / "python", symlinks=True, ignore=ignore)
+    shutil.copytree(root / "data_specs", src / "data_specs", ignore=ignore)
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    pip = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", "--no-build-isolation",
+                          "--no-deps", str(src / "python")], capture_output=True, text=True, env=env)
+    assert pip.returncode == 0, pip.stderr
+    shutil.rmtree(src)  # nothing may still point into the sources
+
+    def installed(*args, check):
+        p = subprocess.run([str(venv / "bin" / args[0]), *map(str, args[1:])], capture_output=True, text=True,
+                           env=env, cwd=tmp_path)
+        assert p.returncode == check, p.stdout + p.stderr
+        return p
+
+    where = installed("python", "-c", "import eurocalib, eurocalib._util as u; print(eurocalib.__file__); "
+                                      "print(u.SPECS_DIR)", check=0).stdout.split()
+    assert all(Path(w).resolve().is_relative_to(venv.resolve()) for w in where), where
+    shipped = sorted(p.relative_to(root / "data_specs") for p in (root / "data_specs").rglob("*") if p.is_file())
+    assert sorted(p.relative_to(where[1]) for p in Path(where[1]).rglob("*") if p.is_file()) == shipped, \
+        "every file of data_specs/ is installed (a new kind of file needs a pattern in pyproject.toml)"
+    ds = shared_data / "euroc" / "V1_01_easy_excerpt"
+    assert "valid (0 errors" in installed("eurocalib", "validate", ds, check=0).stdout
+    bad = tmp_path / "bad"
+    shutil.copytree(ds, bad)
+    p = bad / "mav0" / "cam0" / "sensor.yaml"
+    p.write_text(p.read_text().replace("sensor_type: camera", "sensor_type: kamera"))
+    assert "sensor.yaml:" in installed("eurocalib", "validate", bad, check=1).stdout

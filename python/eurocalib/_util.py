@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.resources
 import json
 import os
 import sys
@@ -10,7 +11,9 @@ from pathlib import Path
 
 from eurocalib.errors import InputError
 
-SPECS_DIR = Path(__file__).resolve().parent.parent.parent / "data_specs"
+# data_specs/ ships inside the package (a link to the repository's folder, copied by the build);
+# installs are plain directories, so the resource is a real path.
+SPECS_DIR = Path(str(importlib.resources.files("eurocalib") / "data_specs"))
 
 
 def resolve_mav0(path: str | os.PathLike) -> Path:
