@@ -1,6 +1,6 @@
 """Benchmark: `validate` on a full-size EuRoC-like sequence (2 x 3,000 images, 40,000 IMU rows).
 
-Target (issue 2): a full sequence validates in seconds. Baseline measured in the same run: the
+Target: a full sequence validates in seconds. Baseline measured in the same run: the
 bare minimum any validator must do — Python's csv module reading every data.csv and one stat()
 per listed image — so the ratio shows what the real checks cost on top.
 """
