@@ -151,22 +151,26 @@ def test_sensor_yaml_writer_round_trip(shipped_cams, tmp_path):
     np.testing.assert_array_equal(back.T_BS, shipped_cams[1].T_BS)
 
 
-def test_bad_kalibr_files_name_file_and_line(tmp_path):
+_GOOD_CAM0 = {"camera_model": "pinhole", "intrinsics": "[1, 1, 2, 3]", "distortion_model": "radtan",
+              "distortion_coeffs": "[0, 0, 0, 0]", "resolution": "[752, 480]"}
+
+
+@pytest.mark.parametrize("key,value,message", [
+    ("intrinsics", "[1, 2, 3]", r"camchain\.yaml:3: intrinsics"),
+    ("camera_model", "omni", r"camchain\.yaml:2: camera_model 'omni'"),
+    ("distortion_model", "fov", r"camchain\.yaml:4: distortion_model 'fov'"),
+])
+def test_bad_kalibr_files_name_file_and_line(tmp_path, key, value, message):
     p = tmp_path / "camchain.yaml"
-    p.write_text("cam0:\n  camera_model: pinhole\n  intrinsics: [1, 2, 3]\n  distortion_model: radtan\n"
-                 "  distortion_coeffs: [0, 0, 0, 0]\n  resolution: [752, 480]\n")
-    with pytest.raises(InputError, match=r"camchain\.yaml:3: intrinsics"):
+    p.write_text("cam0:\n" + "".join(f"  {k}: {value if k == key else v}\n" for k, v in _GOOD_CAM0.items()))
+    with pytest.raises(InputError, match=message):
         read_kalibr_camchain(p)
-    p.write_text("cam0:\n  camera_model: omni\n  intrinsics: [1, 1, 2, 3]\n  distortion_model: radtan\n"
-                 "  distortion_coeffs: [0, 0, 0, 0]\n  resolution: [752, 480]\n")
-    with pytest.raises(InputError, match=r":2: camera_model 'omni'"):
-        read_kalibr_camchain(p)
+
+
+def test_kalibr_syntax_error_names_the_line(tmp_path):
+    p = tmp_path / "camchain.yaml"
     p.write_text("cam0: [1, 2\n")
     with pytest.raises(InputError, match=r"camchain\.yaml:2: YAML syntax error"):
-        read_kalibr_camchain(p)
-    p.write_text("cam0:\n  camera_model: pinhole\n  intrinsics: [1, 1, 2, 3]\n  distortion_model: fov\n"
-                 "  distortion_coeffs: [0.1]\n  resolution: [752, 480]\n")
-    with pytest.raises(InputError, match=r":4: distortion_model 'fov'"):
         read_kalibr_camchain(p)
 
 
