@@ -109,7 +109,7 @@ def main(argv=None) -> int:
                 d.skip(later, f"not run after the failure of '{title}'")
             break
         if name == "compare":
-            d.reports.append(Path(argv[2]) / "report.html")
+            d.reports.append(Path(argv[argv.index("-o") + 1]) / "report.html")
     return d.summary()
 
 
