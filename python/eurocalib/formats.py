@@ -148,37 +148,21 @@ def model_from_distortion(name: str, where: str = "") -> str:
 
 
 def as_camera(obj, name: str | None = None) -> Camera:
-    """A Camera from a Camera, a dict with Camera's keys, or a sensor-like object.
-
-    Sensor-like objects (e.g. the io layer's SensorYaml / eurocalib.dataset sensors) are read by
-    attribute: intrinsics, distortion_coefficients, distortion_model, resolution, T_BS or
-    T_BS_matrix or body_from_sensor (4x4), time_offset_s.
-    """
+    """A Camera from a Camera, or from a dict with Camera's keys (distortion_model and
+    distortion_coefficients, the sensor.yaml names, are accepted for model and distortion)."""
     if isinstance(obj, Camera):
         return obj
-    if isinstance(obj, dict):
-        d = dict(obj)
-        if name is not None:
-            d.setdefault("name", name)
-        if "model" not in d and "distortion_model" in d:
-            d["model"] = model_from_distortion(d.pop("distortion_model"))
-        if "distortion" not in d and "distortion_coefficients" in d:
-            d["distortion"] = d.pop("distortion_coefficients")
-        known = Camera.__dataclass_fields__.keys()
-        return Camera(**{k: v for k, v in d.items() if k in known})
-    get = lambda *names: next((getattr(obj, n) for n in names if getattr(obj, n, None) is not None), None)
-    T = get("T_BS", "T_BS_matrix", "body_from_sensor")
-    if T is not None and not isinstance(T, np.ndarray) and hasattr(T, "matrix"):
-        T = T.matrix() if callable(T.matrix) else T.matrix
-    return Camera(
-        name=name or get("name"),
-        model=get("model") or model_from_distortion(get("distortion_model")),
-        intrinsics=list(get("intrinsics")),
-        distortion=list(get("distortion", "distortion_coefficients")),
-        resolution=list(get("resolution")),
-        T_BS=None if T is None else np.asarray(T, dtype=float),
-        time_offset_s=get("time_offset_s"),
-    )
+    if not isinstance(obj, dict):
+        raise TypeError(f"expected a Camera or a dict, not {type(obj).__name__}")
+    d = dict(obj)
+    if name is not None:
+        d.setdefault("name", name)
+    if "model" not in d and "distortion_model" in d:
+        d["model"] = model_from_distortion(d.pop("distortion_model"))
+    if "distortion" not in d and "distortion_coefficients" in d:
+        d["distortion"] = d.pop("distortion_coefficients")
+    known = Camera.__dataclass_fields__.keys()
+    return Camera(**{k: v for k, v in d.items() if k in known})
 
 
 # ----------------------------------------------------------------------------------------------

@@ -51,6 +51,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
 
+import numpy as np
+
 from eurocalib._util import write_atomic
 
 _MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml"}
@@ -118,13 +120,8 @@ def format_cell(v, digits: int = 4) -> str:
         if 1e-4 <= a < 1e6:
             return f"{v:.{digits}g}" if a < 10 ** digits else f"{v:.1f}"
         return f"{v:.{digits - 1}e}"
-    try:  # numpy scalars
-        import numpy as np
-
-        if isinstance(v, np.generic):
-            return format_cell(v.item(), digits)
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(v, np.generic):
+        return format_cell(v.item(), digits)
     return str(v)
 
 
