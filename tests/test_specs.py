@@ -84,6 +84,9 @@ def test_yaml_loader_reads_asl_quirks_and_names_lines(tmp_path):
     with pytest.raises(YamlError) as e:
         load_yaml_with_lines(p)
     assert isinstance(e.value, InputError) and e.value.line == 3 and "a.yaml:3: YAML syntax error" in str(e.value)
+    p.write_bytes(b"\x00\xff: [\n")
+    with pytest.raises(YamlError, match="a.yaml: YAML syntax error: unacceptable character"):
+        load_yaml_with_lines(p)
     with pytest.raises(YamlError, match="cannot read"):
         load_yaml_with_lines(tmp_path / "missing.yaml")
     p.write_text("")

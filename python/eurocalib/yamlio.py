@@ -62,16 +62,18 @@ def load_yaml_with_lines(path) -> tuple[object, Callable[[Sequence], int]]:
     except OSError as e:
         raise YamlError(path, 0, f"cannot read ({e.strerror})", "a readable file") from None
     text = re.sub(r"^%YAML.*$", "", text, count=1, flags=re.M)  # keeps the line numbers
-    loader = _Loader(text)
+    loader = None
     try:
+        loader = _Loader(text)  # its reader already rejects control characters
         node = loader.get_single_node()
         data = loader.construct_document(node) if node is not None else None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         raise YamlError(path, mark.line + 1 if mark is not None else 0,
-                        f"YAML syntax error: {getattr(e, 'problem', None) or e}", "valid YAML") from None
+                        f"YAML syntax error: {getattr(e, 'problem', None) or str(e).splitlines()[0]}", "valid YAML") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
     def line_of(key_path) -> int:
         n = node
