@@ -172,22 +172,20 @@ const CsvLayout& Layout(CsvKind kind) {
   throw std::invalid_argument("unknown CsvKind");
 }
 
-TimedTable ReadTimedTable(const std::string& path, CsvKind kind, IssueSink* sink) {
+void ForEachTimedRow(const std::string& path, CsvKind kind, const TimedRowFn& row, IssueSink* sink) {
   const CsvLayout& layout = Layout(kind);
   if (kind == CsvKind::kCamera) throw std::invalid_argument("use ReadCameraCsv for camera lists");
   Reporter rep(path, sink);
   LineReader reader(path);
   std::string line;
-  TimedTable table;
   if (!reader.Next(&line)) {
     rep.Error(0, "empty file", "header " + layout.Header());
-    table.values.resize(0, layout.columns.size() - 1);
-    return table;
+    return;
   }
   size_t num_columns = 0;
   CheckHeader(line, layout, &rep, &num_columns);
   const size_t nv = layout.columns.size() - 1;
-  std::vector<double> values;  // row-major while reading
+  std::vector<double> values(nv);
   std::vector<std::pair<const char*, const char*>> f;
   while (reader.Next(&line)) {
     const int ln = reader.line_number();
@@ -204,26 +202,31 @@ TimedTable ReadTimedTable(const std::string& path, CsvKind kind, IssueSink* sink
       continue;
     }
     bool ok = true;
-    const size_t base = values.size();
-    values.resize(base + nv);
     for (size_t c = 0; c < nv; ++c) {
-      double v = 0;
-      if (!ParseFiniteDouble(f[c + 1].first, f[c + 1].second, &v)) {
+      if (!ParseFiniteDouble(f[c + 1].first, f[c + 1].second, &values[c])) {
         rep.Error(ln, "column '" + BareName(layout.columns[c + 1]) + "': '" +
                           std::string(f[c + 1].first, f[c + 1].second) + "' is not a finite number",
                   "a finite number");
         ok = false;
         break;
       }
-      values[base + c] = v;
     }
-    if (!ok) {
-      values.resize(base);
-      continue;
-    }
-    table.t_ns.push_back(t);
-    table.line.push_back(ln);
+    if (ok) row(ln, t, values.data());
   }
+}
+
+TimedTable ReadTimedTable(const std::string& path, CsvKind kind, IssueSink* sink) {
+  const size_t nv = Layout(kind).columns.size() - 1;
+  TimedTable table;
+  std::vector<double> values;  // row-major while reading
+  ForEachTimedRow(
+      path, kind,
+      [&](int line, TimestampNs t, const double* v) {
+        table.t_ns.push_back(t);
+        table.line.push_back(line);
+        values.insert(values.end(), v, v + nv);
+      },
+      sink);
   table.values = Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
       values.data(), static_cast<Eigen::Index>(table.t_ns.size()), static_cast<Eigen::Index>(nv));
   return table;

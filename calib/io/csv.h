@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -45,6 +46,12 @@ struct TimedTable {
 // without, the first problem throws FormatError. Checks the header, the column count of every
 // row, numbers (no NaN/inf) and int64 timestamps; ordering is the validator's job.
 TimedTable ReadTimedTable(const std::string& path, CsvKind kind, IssueSink* sink = nullptr);
+// The same reading and checks, streamed: `row(line, t_ns, values)` is called for every good row
+// in file order with the row's (columns - 1) values, so a file of hours is never held whole.
+// An exception thrown by `row` (e.g. an interrupt) propagates.
+using TimedRowFn = std::function<void(int line, TimestampNs t_ns, const double* values)>;
+void ForEachTimedRow(const std::string& path, CsvKind kind, const TimedRowFn& row,
+                     IssueSink* sink = nullptr);
 // Writes rows with full double precision, LF line endings, the layout's header. Atomic.
 void WriteTimedTable(const std::string& path, CsvKind kind, const std::vector<TimestampNs>& t_ns,
                      const Eigen::MatrixXd& values);
