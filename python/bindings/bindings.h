@@ -12,5 +12,6 @@ void BindSynthetic(pybind11::module_& m);
 void BindCameraImu(pybind11::module_& m);          // calibrate-imu-camera
 void BindGroundTruth(pybind11::module_& m);        // align-groundtruth
 void BindEval(pybind11::module_& m);               // compare
+void BindImuNoise(pybind11::module_& m);           // imu-noise, synth imu_static
 
 }  // namespace eurocalib::python

@@ -9,4 +9,5 @@ PYBIND11_MODULE(_core, m) {
   eurocalib::python::BindCameraImu(m);
   eurocalib::python::BindGroundTruth(m);
   eurocalib::python::BindEval(m);
+  eurocalib::python::BindImuNoise(m);
 }

@@ -1,0 +1,153 @@
+// eurocalib._core: Allan deviation and the static IMU log behind `eurocalib imu-noise`
+// (calib/imu/allan.h), and the imu_static synthetic recording (calib/synthetic/imu_static.h).
+#include <pybind11/eigen.h>
+#include <pybind11/functional.h>
+#include <pybind11/stl.h>
+
+#include "calib/imu/allan.h"
+#include "calib/synthetic/imu_static.h"
+#include "python/bindings/bindings.h"
+#include "python/bindings/numpy_util.h"
+
+namespace py = pybind11;
+
+namespace eurocalib::python {
+
+namespace {
+
+py::dict AllanDict(const imu::AllanDeviation& a) {
+  py::dict d;
+  d["cluster_size"] = ToArray(a.cluster_size);
+  d["tau_s"] = ToArray(a.tau_s);
+  d["num_clusters"] = ToArray(a.num_clusters);
+  d["adev"] = a.adev;
+  d["adev_std"] = a.adev_std;
+  return d;
+}
+
+py::dict RunDict(const imu::ExtremeRun& r) {
+  py::dict d;
+  d["value"] = r.value;
+  d["length"] = r.length;
+  d["line"] = r.line;
+  return d;
+}
+
+}  // namespace
+
+void BindImuNoise(py::module_& m) {
+  m.def("allan_cluster_sizes", &imu::LogSpacedClusterSizes, py::arg("num_samples"), py::arg("per_decade") = 10.0,
+        py::arg("min_clusters") = 3, "Log-spaced cluster sizes m, 1 <= m <= n / min_clusters (allan.h).");
+
+  m.def(
+      "allan_deviation",
+      [](const Eigen::MatrixXd& samples, double dt_s, const std::vector<std::int64_t>& cluster_sizes, int num_threads) {
+        imu::AllanDeviation a;
+        {
+          py::gil_scoped_release release;
+          a = imu::OverlappingAllanDeviation(samples, dt_s, cluster_sizes, num_threads);
+        }
+        return AllanDict(a);
+      },
+      py::arg("samples"), py::arg("dt_s"), py::arg("cluster_sizes"), py::arg("num_threads") = 1,
+      "Overlapping Allan deviation of samples (rows) per column at the cluster sizes: dict of cluster_size,\n"
+      "tau_s, num_clusters, adev (taus x columns), adev_std (adev / sqrt(2 (K - 1))).");
+
+  m.def(
+      "imu_analyse_log",
+      [](const std::string& path, double taus_per_decade, std::int64_t min_clusters, double block_s,
+         double gap_factor, int num_threads) {
+        imu::ImuLogOptions o;
+        o.taus_per_decade = taus_per_decade;
+        o.min_clusters = min_clusters;
+        o.block_s = block_s;
+        o.gap_factor = gap_factor;
+        o.num_threads = num_threads;
+        imu::ImuLogAnalysis r;
+        bool interrupted = false;
+        {
+          py::gil_scoped_release release;
+          auto poll = [&interrupted]() { return interrupted = interrupted || InterruptRequested(); };
+          try {
+            r = imu::AnalyseImuLog(path, o, poll);
+          } catch (const std::runtime_error& e) {
+            if (!interrupted) throw;
+          }
+        }
+        if (interrupted) throw py::error_already_set();
+        py::dict d;
+        d["path"] = r.path;
+        d["num_samples"] = r.num_samples;
+        d["first_ns"] = r.first_ns;
+        d["last_ns"] = r.last_ns;
+        d["nominal_period_ns"] = r.nominal_period_ns;
+        d["period_s"] = r.period_s;
+        py::list gaps;
+        for (const auto& g : r.gaps) {
+          py::dict x;
+          x["line"] = g.line;
+          x["t_ns"] = g.t_ns;
+          x["duration_s"] = g.duration_s;
+          x["missing_samples"] = g.missing_samples;
+          gaps.append(x);
+        }
+        d["gaps"] = gaps;
+        d["num_gaps"] = r.num_gaps;
+        d["gap_seconds"] = r.gap_seconds;
+        d["mean"] = r.mean;
+        py::list max_run, min_run;
+        for (size_t c = 0; c < r.max_run.size(); ++c) {
+          max_run.append(RunDict(r.max_run[c]));
+          min_run.append(RunDict(r.min_run[c]));
+        }
+        d["max_run"] = max_run;
+        d["min_run"] = min_run;
+        d["allan"] = AllanDict(r.allan);
+        d["block_s"] = r.block_s;
+        d["block_means"] = r.block_means;
+        d["block_first_line"] = ToArray(r.block_first_line);
+        return d;
+      },
+      py::arg("path"), py::arg("taus_per_decade") = 10.0, py::arg("min_clusters") = 3, py::arg("block_s") = 1.0,
+      py::arg("gap_factor") = 1.5, py::arg("num_threads") = 1,
+      "Stream an IMU data.csv into its Allan deviation and the static checks' raw material (allan.h).\n"
+      "Raises InputError (file:line) on a malformed file; releases the GIL; Ctrl-C interrupts.");
+
+  m.def(
+      "imu_static_generate",
+      [](const std::string& output, std::uint64_t seed, double duration_s, double rate_hz, bool bias_instability,
+         py::object progress) {
+        synthetic::ImuStaticOptions o;
+        o.output = output;
+        o.seed = seed;
+        o.duration_s = duration_s;
+        o.rate_hz = rate_hz;
+        o.bias_instability = bias_instability;
+        bool interrupted = false;
+        synthetic::SynthSummary s;
+        {
+          py::gil_scoped_release release;
+          auto cb = [&](std::int64_t done, std::int64_t total) {
+            py::gil_scoped_acquire gil;
+            if (PyErr_CheckSignals() != 0) {
+              interrupted = true;
+              return false;
+            }
+            if (!progress.is_none()) progress(done, total);
+            return true;
+          };
+          try {
+            s = synthetic::GenerateImuStatic(o, cb);
+          } catch (const std::runtime_error&) {
+            if (!interrupted) throw;
+          }
+        }
+        if (interrupted) throw py::error_already_set();
+        return s;
+      },
+      py::arg("output"), py::arg("seed") = 0, py::arg("duration_s") = 10800.0, py::arg("rate_hz") = 200.0,
+      py::arg("bias_instability") = true, py::arg("progress") = py::none(),
+      "Write the imu_static scenario (imu_static.h); returns the SynthSummary. Ctrl-C interrupts.");
+}
+
+}  // namespace eurocalib::python

@@ -1,0 +1,93 @@
+"""IMU noise densities (the four sensor.yaml keys) from a static recording, by Allan deviation.
+
+Record the IMU at rest for hours (2 h or more: the random walk shows only at long taus), then
+
+  eurocalib imu-noise DATASET [--imu imu0] -o OUT
+
+reads DATASET/mav0/<imu>/data.csv in one streamed pass, computes the overlapping Allan deviation
+of every axis at log-spaced taus (each with its confidence from the number of independent
+clusters) and fits the noise model to the whole curve: white noise N (slope -1/2), bias
+instability (flicker or Gauss-Markov with its correlation time), rate random walk K (slope +1/2)
+and, when the data show it, quantisation. Each parameter has a standard deviation.
+
+Checks: the IMU must be static (steps of the 1 s and 1 min means: motion, a tilt change), the
+stamps must not have gaps (warned; more than 1 % missing is untrusted), no axis may stick at a
+rail (saturation), and the record must be long enough for K (warned with the relative
+uncertainty reached and the length that would give +-25 %). The EuRoC IMU format has no
+temperature column, so no temperature check is made.
+
+Writes OUT/mav0/<imu>/sensor.yaml (the input's, with the four densities replaced: continuous
+time, per sensor the largest of its three axes), OUT/imu.yaml (Kalibr), OUT/report.json
+(data_specs/imu_noise_report.md: per axis the values, their standard deviations and the Allan
+curve), OUT/allan.png, OUT/overview.png and OUT/report.html. Exit 1 when the recording is not
+static, saturated or full of gaps (the outputs are still written, marked untrusted).
+
+--for-calibration writes the values multiplied by factors measured on synthetic camera-IMU
+calibrations with bias instability (data_specs/imu_noise_report.md, Inflation), with the factors
+and the reason in the YAML comments and the report.
+
+example:
+  eurocalib synth static --scenario imu_static --seed 7 --duration 7200
+  eurocalib imu-noise static -o out/noise
+"""
+
+from __future__ import annotations
+
+import sys
+
+NAME = "imu-noise"
+HELP = "IMU noise densities and random walks from a static recording (Allan deviation)"
+ORDER = 45
+
+
+def add_arguments(p):
+    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder")
+    p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
+    p.add_argument("--for-calibration", action="store_true",
+                   help="write the values inflated by the measured factors for calibrate-imu-camera")
+    p.add_argument("--bias-model", choices=["auto", "flicker", "gauss-markov"], default="auto",
+                   help="bias-instability model: auto (both fitted, averaged by AIC weight; default), flicker, "
+                        "or first-order Gauss-Markov")
+    p.add_argument("--quantisation", choices=["auto", "on", "off"], default="auto",
+                   help="quantisation term: auto (kept when the AIC says so; default), on, off")
+    p.add_argument("--rate-ramp", action="store_true", help="also fit a rate ramp (slope +1)")
+    p.add_argument("--taus-per-decade", type=float, default=10.0, metavar="N", help="tau spacing (default 10)")
+    p.add_argument("--threads", type=int, default=1, metavar="N",
+                   help="threads for the Allan sums (default 1; the result does not depend on it)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
+
+def run(args) -> int:
+    from eurocalib import imu_noise
+    from eurocalib._util import check_output_outside
+    from eurocalib.errors import InputError, UntrustedResult
+
+    if args.threads < 1:
+        raise InputError(f"--threads {args.threads} (expected >= 1)")
+    if not 1 <= args.taus_per_decade <= 100:
+        raise InputError(f"--taus-per-decade {args.taus_per_decade} (expected 1 to 100)")
+    result = imu_noise.analyse(
+        args.dataset, args.imu, taus_per_decade=args.taus_per_decade, threads=args.threads,
+        bias_model=None if args.bias_model == "auto" else args.bias_model.replace("-", "_"),
+        quantisation={"auto": None, "on": True, "off": False}[args.quantisation], ramp=args.rate_ramp)
+    out = check_output_outside(args.output, args.dataset)
+    report = imu_noise.write_outputs(out, result, for_calibration=args.for_calibration, plots=not args.no_plots)
+    for a in report["per_axis"]:
+        u = imu_noise.UNITS["gyro" if a["axis"].startswith("gyro") else "accel"]
+        print(f"{a['axis']:8s} N {a['noise_density']:.4e} +- {a['noise_density_std']:.1e} {u['noise_density']}  "
+              f"K {a['random_walk']:.4e} +- {a['random_walk_std']:.1e} {u['random_walk']}  "
+              f"B {a['bias_instability']:.3e} +- {a['bias_instability_std']:.1e} {u['bias_instability']}  "
+              f"({a['model']['model']})")
+    v = report["sensor_yaml"]
+    tag = " (inflated for calibration)" if args.for_calibration else ""
+    print(f"sensor.yaml{tag}: gyroscope_noise_density {v['gyroscope_noise_density']:.4e}, gyroscope_random_walk "
+          f"{v['gyroscope_random_walk']:.4e}, accelerometer_noise_density {v['accelerometer_noise_density']:.4e}, "
+          f"accelerometer_random_walk {v['accelerometer_random_walk']:.4e}")
+    print(f"report: {out / 'report.html'}")
+    if report["status"] == "warning":
+        for w in report["status_reason"]:
+            print(f"warning: {w}", file=sys.stderr)
+    if report["status"] == "untrusted":
+        raise UntrustedResult("; ".join(result["problems"]) + f" (outputs written to {out}, marked untrusted)")
+    return 0
