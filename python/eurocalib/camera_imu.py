@@ -71,14 +71,18 @@ def _camera_sensor(mav0: Path, name: str, what: str):
     return s, path
 
 
-def load_problem(dataset_path, target, detections=None, intrinsics_from=None, cameras=None, imu="imu0") -> dict:
-    """Read everything calibrate() needs; InputError naming the file on any problem."""
+def load_problem(dataset_path, target, detections=None, intrinsics_from=None, cameras=None, imu="imu0",
+                 imu_noise_from=None) -> dict:
+    """Read everything calibrate() needs; InputError naming the file on any problem.
+
+    imu_noise_from: a folder whose mav0/<imu>/sensor.yaml gives the four noise densities
+    (an `eurocalib imu-noise` output) instead of the dataset's own."""
     ds = dataset.open_dataset(dataset_path)
     mav0 = ds.mav0
     if imu not in ds.sensor_names():
         raise InputError(f"{mav0}: no sensor {imu!r} (sensors here: {', '.join(ds.sensor_names()) or 'none'})")
     imu_sensor = ds.sensor(imu)
-    if imu_sensor.sensor_type != "imu" or imu_sensor.imu_noise is None:
+    if imu_sensor.sensor_type != "imu" or (imu_sensor.imu_noise is None and imu_noise_from is None):
         raise InputError(f"{mav0 / imu / 'sensor.yaml'}: expected sensor_type imu with the four noise densities")
     table = ds.read_table(imu)
     if len(table["t_ns"]) < 100:
@@ -89,12 +93,22 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
         line = int(table["line"][bad[0] + 1])
         raise InputError(f"{mav0 / imu / 'data.csv'}:{line}: timestamp not after the previous one "
                          f"(expected strictly increasing)")
-    n = imu_sensor.imu_noise
+    n, noise_path = imu_sensor.imu_noise, mav0 / imu / "sensor.yaml"
+    # --- imu-noise hook: the densities of an `eurocalib imu-noise` output ---
+    if imu_noise_from is not None:
+        noise_path = resolve_mav0(imu_noise_from) / imu / "sensor.yaml"
+        if not noise_path.is_file():
+            raise InputError(f"{noise_path}: no such file (expected the sensor.yaml `eurocalib imu-noise` writes)")
+        n = dataset.read_sensor_yaml(str(noise_path)).imu_noise
+        if n is None:
+            raise InputError(f"{noise_path}: no IMU noise densities (expected the four noise keys)")
+        imu_sensor.imu_noise = n  # OUT/mav0/<imu>/sensor.yaml then states the noise the solve used
+    # --- end of the imu-noise hook ---
     noise = {k: float(getattr(n, k)) for k in ("gyroscope_noise_density", "gyroscope_random_walk",
                                                "accelerometer_noise_density", "accelerometer_random_walk")}
     for k, v in noise.items():
         if not (v > 0 and math.isfinite(v)):
-            raise InputError(f"{mav0 / imu / 'sensor.yaml'}: {k} = {v} (expected a finite number > 0)")
+            raise InputError(f"{noise_path}: {k} = {v} (expected a finite number > 0)")
 
     tgt = dataset.read_target_yaml(str(target))
     points = np.asarray(tgt.points(), dtype=float)
@@ -133,7 +147,7 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
             "imu_t_ns": t_ns, "gyro": np.asarray(table["values"][:, :3], dtype=float),
             "accel": np.asarray(table["values"][:, 3:6], dtype=float), "noise": noise,
             "target": str(target), "target_points": points, "cameras": cams,
-            "intrinsics_from": str(intr_mav0)}
+            "intrinsics_from": str(intr_mav0), "imu_noise_from": str(noise_path)}
 
 
 def make_options(**options) -> "_core.CameraImuOptions":

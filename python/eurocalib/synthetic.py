@@ -20,7 +20,7 @@ from pathlib import Path
 
 from eurocalib.errors import InputError
 
-SCENARIOS = ("cam_april", "cam_checkerboard", "imu_april", "vicon_room", "machine_hall")
+SCENARIOS = ("cam_april", "cam_checkerboard", "imu_april", "vicon_room", "machine_hall", "imu_static")
 
 
 def generate(
@@ -65,6 +65,8 @@ def generate(
     """
     from eurocalib import _core
 
+    if scenario == "imu_static":  # hours of an IMU at rest: its own streaming writer (imu_static.h)
+        return _imu_static(out, seed, duration, ideal, cameras, time_offset, imu_rate_hz, progress)
     o = _core.SynthOptions()
     o.output = str(out)
     o.scenario = scenario
@@ -96,6 +98,21 @@ def generate(
     try:
         return _core.synth_generate(o, progress)
     except ValueError as e:  # std::invalid_argument
+        raise InputError(f"synth: {e}") from None
+
+
+def _imu_static(out, seed, duration, ideal, cameras, time_offset, imu_rate_hz, progress):
+    from eurocalib import _core
+
+    if ideal or cameras or time_offset is not None:
+        raise InputError("synth: imu_static is a noise recording of one IMU at rest (no --ideal, --cameras or "
+                         "--time-offset)")
+    if duration is not None and not duration > 0:
+        raise InputError(f"duration {duration} s (expected a positive number of seconds)")
+    try:
+        return _core.imu_static_generate(str(out), int(seed), float(duration or 10800.0), float(imu_rate_hz or 200.0),
+                                         True, progress)
+    except ValueError as e:
         raise InputError(f"synth: {e}") from None
 
 

@@ -48,6 +48,9 @@ def add_arguments(p):
     p.add_argument("--intrinsics-from", metavar="DIR", help="folder whose mav0/<cam>/sensor.yaml have the intrinsics (default DATASET)")
     p.add_argument("--cameras", metavar="cam0,cam1", help="cameras to use (default every camera of DATASET)")
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
+    p.add_argument("--imu-noise-from", metavar="DIR",
+                   help="folder whose mav0/<imu>/sensor.yaml has the noise densities to use (an `eurocalib "
+                        "imu-noise` output; default the dataset's own)")
     p.add_argument("--imu-model", choices=["calibrated", "scale-misalignment"], default="calibrated",
                    help="calibrated (default) or scale-misalignment: also estimate gyro (full 3x3) and "
                         "accelerometer (upper-triangular) scale/misalignment matrices")
@@ -80,8 +83,9 @@ def run(args) -> int:
     cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] if args.cameras else None
     t = time.perf_counter()
     problem = camera_imu.load_problem(args.dataset, args.target, detections=args.detections,
-                                      intrinsics_from=args.intrinsics_from, cameras=cameras, imu=args.imu)
-    out = check_output_outside(args.output, args.dataset, args.detections, args.intrinsics_from)
+                                      intrinsics_from=args.intrinsics_from, cameras=cameras, imu=args.imu,
+                                      imu_noise_from=args.imu_noise_from)
+    out = check_output_outside(args.output, args.dataset, args.detections, args.intrinsics_from, args.imu_noise_from)
     t_load = time.perf_counter() - t
     result = camera_imu.calibrate(
         problem, spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,

@@ -9,7 +9,9 @@ OUT/truth/truth.yaml    everything else: noise used, biases, gravity, clocks, th
 
 Scenarios: cam_april, cam_checkerboard (stereo pair waving at a 6x6 AprilGrid / 7x6 checkerboard),
 imu_april (the same plus a 200 Hz IMU with camera-IMU excitation and a time offset), vicon_room
-(IMU + 100 Hz Vicon marker poses), machine_hall (IMU + 20 Hz Leica prism positions).
+(IMU + 100 Hz Vicon marker poses), machine_hall (IMU + 20 Hz Leica prism positions), imu_static
+(hours of a 200 Hz IMU at rest with per-axis white noise, bias instability and random walk, for
+`eurocalib imu-noise`; its truth in OUT/truth/truth.yaml, data_specs/imu_noise_report.md).
 The same seed gives the same files, whatever the number of threads.
 """
 
@@ -19,7 +21,7 @@ NAME = "synth"
 HELP = "write a synthetic EuRoC-format sequence with exact truth"
 ORDER = 20
 
-SCENARIOS = ("cam_april", "cam_checkerboard", "imu_april", "vicon_room", "machine_hall")
+SCENARIOS = ("cam_april", "cam_checkerboard", "imu_april", "vicon_room", "machine_hall", "imu_static")
 
 
 def add_arguments(p):
@@ -27,7 +29,7 @@ def add_arguments(p):
     p.add_argument("--scenario", required=True, choices=SCENARIOS, help="what to simulate")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="length in seconds (default: 30 for cam_*, 60 otherwise)")
+                   help="length in seconds (default: 30 for cam_*, 10800 for imu_static, 60 otherwise)")
     p.add_argument("--cameras", type=int, default=None, metavar="N",
                    help="number of cameras, 1-4 (default 2; vicon_room/machine_hall have none)")
     p.add_argument("--time-offset", type=float, default=None, metavar="S",
