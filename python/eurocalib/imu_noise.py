@@ -71,6 +71,11 @@ INFLATION_REASON = ("calibrate-imu-camera models white noise and a bias random w
 # chance in any number of blocks a recording can have, while a bump of the table or a rotation of
 # a tenth of a degree gives tens to thousands of sigmas.
 STEP_SIGMAS = 10.0
+# A recording that moves all the time has no outstanding step; these catch it: any block's mean
+# rate this far from the median (bias wander of any IMU at rest stays far below 3 deg/s), or any
+# block's gravity direction this far from the median direction (bias drift moves it < 0.5 deg).
+MAX_RATE_DEVIATION_RAD_S = 0.05
+MAX_TILT_DEVIATION_DEG = 2.0
 LONG_BLOCKS = 60           # the second test on means of 60 blocks (1 min), for slow tilts
 SATURATION_RUN = 3         # samples in a row at an axis's extreme value
 MAX_GAP_FRACTION = 0.01    # missing time beyond this share of the record: untrusted
@@ -170,6 +175,24 @@ def _checks(log: dict, csv: Path) -> tuple[dict, list, list]:
                 events.append(e)
     for e in events:
         e["tilt_change_deg"] = _tilt_change_deg(means, e["block"])
+    # Motion all the time: rates and gravity directions far from their medians.
+    moving = []
+    if len(means):
+        dev = np.abs(means[:, 0:3] - np.median(means[:, 0:3], axis=0))
+        i, c = np.unravel_index(int(np.argmax(dev)), dev.shape)
+        if dev[i, c] > MAX_RATE_DEVIATION_RAD_S:
+            moving.append((i, f"{AXES[c]} {block_s:g} s mean {means[i, c]:+.4f} rad/s, {dev[i, c]:.4f} from its median "
+                              f"(expected within {MAX_RATE_DEVIATION_RAD_S} rad/s at rest)"))
+        g = means[:, 3:6] / np.linalg.norm(means[:, 3:6], axis=1, keepdims=True)
+        g_med = np.median(g, axis=0)
+        ang = np.degrees(np.arccos(np.clip(g @ (g_med / np.linalg.norm(g_med)), -1.0, 1.0)))
+        j = int(np.argmax(ang))
+        if ang[j] > MAX_TILT_DEVIATION_DEG:
+            moving.append((j, f"gravity direction of the {block_s:g} s mean {ang[j]:.2f} deg from its median "
+                              f"(expected within {MAX_TILT_DEVIATION_DEG} deg at rest)"))
+    for i, what in moving:
+        problems.append(f"{csv}:{int(first_lines[i])}: not static at t = {i * block_s:.1f} s: {what} (expected an IMU "
+                        f"at rest for the whole recording)")
     if events:
         e = events[0]
         tilt = f", gravity direction moves {e['tilt_change_deg']:.3f} deg" if e["tilt_change_deg"] is not None else ""
@@ -189,8 +212,8 @@ def _checks(log: dict, csv: Path) -> tuple[dict, list, list]:
         warnings.append(f"{csv}: mean angular rate {w:.4f} rad/s (expected a bias below 0.05 rad/s at rest: rotating, "
                         f"or not in rad/s?)")
     checks = {
-        "static": {"ok": not events, "events": events[:10], "num_events": len(events), "step_sigmas": STEP_SIGMAS,
-                   "block_s": block_s},
+        "static": {"ok": not events and not moving, "events": events[:10], "num_events": len(events),
+                   "step_sigmas": STEP_SIGMAS, "block_s": block_s, "moving": [w for _, w in moving]},
         "gaps": {"num_gaps": int(log["num_gaps"]), "gap_seconds": float(log["gap_seconds"]),
                  "fraction": gap_fraction, "first": gaps},
         "saturation": saturation,

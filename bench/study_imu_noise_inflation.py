@@ -1,0 +1,154 @@
+"""Inflation study: which factors on the four sensor.yaml noise values make calibrate-imu-camera's
+standard deviations honest when the IMU has a bias instability the camera-IMU model does not have?
+
+Per seed: `synth --scenario imu_april --ideal --no-images` (exact IMU rates, true corner
+projections), then through the Python API an ADIS16448-like IMU error on every axis, drawn per
+seed like the imu_static scenario: white noise N, bias random walk K, a first-order Gauss-Markov
+bias instability (sigma, T) and a turn-on bias. The detections are the true corners plus 0.3 px
+noise. calibrate-imu-camera gets per sensor the largest N and K of the three axes (what
+`eurocalib imu-noise` writes: the bias instability is not among the four keys) times the factors
+under test. Per run and camera it records err / std of the rotation, the translation and the
+time offset (std: the reported sqrt(trace), the rms error expected when the covariance is
+honest) and prints, per factor set, the RMS of these ratios over all runs: 1 is honest, above 1
+the stated uncertainty is too small.
+
+Usage: study_imu_noise_inflation.py [--seeds 1,2,3] [--duration 40] [--factors 1:1,1:3]
+       (each factor set N:K multiplies both noise densities by N and both random walks by K)
+The runs are few and short on purpose (the machine is shared); each takes about a minute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+PIXEL_NOISE_PX = 0.3
+GRAVITY = 9.81  # synth's imu_april simulates with 9.81 (truth.yaml gravity_world)
+
+
+def log_uniform(rng, lo, hi):
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+
+def draw_imu(seed: int) -> dict:
+    """Per axis (gyro xyz, accel xyz) N, K, GM sigma and T, and a turn-on bias: imu_static's ranges."""
+    rng = np.random.default_rng(1000 + seed)
+    p = {k: np.zeros(6) for k in ("N", "K", "sigma", "T", "b0")}
+    for i in range(6):
+        g = i < 3
+        p["N"][i] = log_uniform(rng, 1.2e-4, 2.6e-4) if g else log_uniform(rng, 1.2e-3, 2.5e-3)
+        p["K"][i] = log_uniform(rng, 0.6e-5, 2.5e-5) if g else log_uniform(rng, 0.8e-4, 4.0e-4)
+        p["sigma"][i] = log_uniform(rng, 5e-5, 1.5e-4) if g else log_uniform(rng, 4e-4, 1.2e-3)
+        p["T"][i] = log_uniform(rng, 20.0, 300.0) if g else log_uniform(rng, 10.0, 200.0)
+        p["b0"][i] = (0.01 if g else 0.05) * rng.standard_normal()
+    return p
+
+
+def imu_errors(n: int, dt: float, p: dict, seed: int) -> np.ndarray:
+    """n x 6 errors: white + random walk + Gauss-Markov + turn-on bias (imu_simulator.h's model)."""
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(2000 + seed)
+    e = np.zeros((n, 6))
+    for i in range(6):
+        white = rng.standard_normal(n) * p["N"][i] / math.sqrt(dt)
+        rw = np.concatenate([[0.0], np.cumsum(rng.standard_normal(n - 1))]) * p["K"][i] * math.sqrt(dt)
+        phi = math.exp(-dt / p["T"][i])
+        drive = rng.standard_normal(n) * p["sigma"][i] * math.sqrt(1.0 - phi * phi)
+        drive[0] = p["sigma"][i] * rng.standard_normal()
+        gm = lfilter([1.0], [1.0, -phi], drive)
+        e[:, i] = white + rw + gm + p["b0"][i]
+    return e
+
+
+def make_sequence(tmp: Path, seed: int, duration: float) -> tuple[Path, Path, dict]:
+    from eurocalib import dataset, synthetic
+
+    seq = tmp / f"seq_{seed}"
+    synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False, ideal=True)
+    table = dataset.read_timed_table(str(seq / "mav0" / "imu0" / "data.csv"), "imu")
+    t_ns = np.asarray(table["t_ns"], dtype=np.int64)
+    dt = float(np.median(np.diff(t_ns))) * 1e-9
+    p = draw_imu(seed)
+    values = np.asarray(table["values"]) + imu_errors(len(t_ns), dt, p, seed)
+    dataset.write_timed_table(str(seq / "mav0" / "imu0" / "data.csv"), "imu", t_ns, values)
+    rng = np.random.default_rng(seed)
+    det = tmp / f"det_{seed}"
+    for cam in ("cam0", "cam1"):
+        d = dataset.read_detections_csv(str(seq / "truth" / "mav0" / cam / "corners.csv"))
+        uv = np.asarray(d["uv"]) + rng.normal(0.0, PIXEL_NOISE_PX, size=np.shape(d["uv"]))
+        (det / cam).mkdir(parents=True)
+        dataset.write_detections_csv(str(det / cam / "detections.csv"), np.asarray(d["t_ns"], dtype=np.int64),
+                                     d["corner_id"], uv)
+    return seq, det, p
+
+
+def one_run(seq: Path, det: Path, p: dict, f_n: float, f_k: float) -> list[dict]:
+    from eurocalib import camera_imu, dataset
+
+    problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
+                                      cameras=["cam0", "cam1"])
+    problem["noise"] = {"gyroscope_noise_density": f_n * float(p["N"][:3].max()),
+                        "accelerometer_noise_density": f_n * float(p["N"][3:].max()),
+                        "gyroscope_random_walk": f_k * float(p["K"][:3].max()),
+                        "accelerometer_random_walk": f_k * float(p["K"][3:].max())}
+    t = time.perf_counter()
+    result = camera_imu.calibrate(problem, gravity_magnitude=GRAVITY)
+    wall = time.perf_counter() - t
+    report = camera_imu.build_report(problem, result)
+    rows = []
+    for cam in report["cameras"]:
+        truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml"))
+        T, Tt = np.array(cam["T_BS"]), np.array(truth.T_BS)
+        dR = Tt[:3, :3].T @ T[:3, :3]
+        rot = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(dR) - 1) / 2))))
+        trans = 1e3 * float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
+        off = abs(cam["time_offset_s"] - truth.time_offset_s)
+        rows.append({"camera": cam["name"], "status": report["status"], "wall_s": wall,
+                     "rotation": rot / cam["rotation_std_deg"], "translation": trans / cam["translation_std_mm"],
+                     "offset": off / cam["time_offset_std_s"],
+                     "gyro_rms_sigma": report["imu"]["gyro_residual_rms_sigma"],
+                     "accel_rms_sigma": report["imu"]["accel_residual_rms_sigma"],
+                     "variance_scales": {k: report["variance_scales"][k] for k in ("gyro", "accel")}})
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--duration", type=float, default=40.0)
+    ap.add_argument("--factors", default="1:1,1:3,1:10", help="N:K factor sets, comma-separated")
+    args = ap.parse_args()
+    sys.path.insert(0, str(ROOT / "python"))
+    factors = [tuple(float(x) for x in f.split(":")) for f in args.factors.split(",")]
+    seeds = [int(s) for s in args.seeds.split(",")]
+    ratios = {f: [] for f in factors}
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            seq, det, p = make_sequence(Path(tmp), seed, args.duration)
+            for f in factors:
+                for r in one_run(seq, det, p, *f):
+                    ratios[f].append([r["rotation"], r["translation"], r["offset"]])
+                    print(f"seed {seed} N x{f[0]:g} K x{f[1]:g} {r['camera']}: err/std rotation {r['rotation']:.2f} "
+                          f"translation {r['translation']:.2f} offset {r['offset']:.2f}; IMU residual rms "
+                          f"{r['gyro_rms_sigma']:.2f}/{r['accel_rms_sigma']:.2f} sigma, variance scales "
+                          f"{r['variance_scales']['gyro']:.2f}/{r['variance_scales']['accel']:.2f}, "
+                          f"{r['status']}, {r['wall_s']:.0f} s", flush=True)
+    print("\nRMS of err/std over seeds and cameras (1 = honest):")
+    for f in factors:
+        a = np.array(ratios[f])
+        rms = np.sqrt(np.mean(a ** 2, axis=0))
+        print(f"  N x{f[0]:g}, K x{f[1]:g}: rotation {rms[0]:.2f}, translation {rms[1]:.2f}, offset {rms[2]:.2f}, "
+              f"all {math.sqrt(np.mean(a ** 2)):.2f} ({len(a)} camera runs)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
