@@ -45,7 +45,6 @@ fitted model, fixed mostly by the many-cluster short taus where it dominates.
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
@@ -246,14 +245,15 @@ def _design(tau, structure):
     return np.array(cols).T, names
 
 
-def _fit_structure(tau, avar, s, beta, structure, gm: bool, chol=None, x_start=None, t_min=None):
+def _fit_structure(tau, avar, s, beta, structure, gm: bool, chol=None, x_start=None, t_min=None, fixed=None):
     """One candidate model. Returns dict(params, x, cov, names, chi2, dof, aic, at_bound) or None.
 
     The unknowns are the AVAR coefficients c (N^2, B^2, K^2, Q^2, R^2, and sigma^2 of a
     Gauss-Markov term), each >= 0 so that a term the data do not show sits at 0 with a finite
     standard deviation, and ln T. s: std of each ln AVAR; chol: lower Cholesky factor of the
     covariance of the ln AVAR (generalised least squares) or None (weighted by s). x_start: the
-    unknowns to start from (else NNLS on a grid of correlation times)."""
+    unknowns to start from (else NNLS on a grid of correlation times). fixed: {name: coefficient}
+    held at that value (for a profile)."""
     from scipy.linalg import solve_triangular
     from scipy.optimize import least_squares, nnls
 
@@ -295,7 +295,18 @@ def _fit_structure(tau, avar, s, beta, structure, gm: bool, chol=None, x_start=N
             p["T"] = math.exp(z[-1])
         return p
 
-    def residual(z):
+    all_names = names + (["sigma", "T"] if gm else [])
+    free = np.array([n not in (fixed or {}) for n in all_names])
+
+    def full(zf):
+        if free.all():
+            return zf
+        z = z_fixed.copy()
+        z[free] = zf
+        return z
+
+    def residual(zf):
+        z = full(zf)
         c = coefficients(z)
         r = np.log(design(math.exp(z[-1])) @ c if gm else A @ c) + beta - np.log(avar)
         return r / s if chol is None else solve_triangular(chol, r, lower=True)
@@ -308,21 +319,58 @@ def _fit_structure(tau, avar, s, beta, structure, gm: bool, chol=None, x_start=N
         lb[-1], ub[-1] = math.log(t_lo), math.log(t_hi)
     z0 = np.clip(z0, lb, ub)
     z0[n_index] = max(z0[n_index], 1e-3)
+    z_fixed = z0.copy()
+    for name, v in (fixed or {}).items():
+        z_fixed[all_names.index(name)] = v / typical[all_names.index(name)]
     try:
-        r = least_squares(residual, z0, bounds=(lb, ub), method="trf", max_nfev=500)
+        r = least_squares(residual, z0[free], bounds=(lb[free], ub[free]), method="trf", max_nfev=500)
     except (ValueError, FloatingPointError):
         return None
     if not np.all(np.isfinite(r.fun)):
         return None
     chi2 = float(r.fun @ r.fun)
+    if not free.all():
+        return {"chi2": chi2, "x": full(r.x) * typical}
     dof = max(1, len(tau) - len(z0))
     cov_z = np.linalg.pinv(r.jac.T @ r.jac) * max(1.0, chi2 / dof)
     cov = cov_z * np.outer(typical, typical)
-    all_names = names + (["sigma", "T"] if gm else [])
     tol = 1e-7 * np.maximum(1.0, np.abs(np.where(np.isfinite(ub), ub, lb)))
     at_bound = [n for n, v, l, u, e in zip(all_names, r.x, lb, ub, tol) if v <= l + e or v >= u - e]
     return {"params": unpack(r.x), "x": r.x * typical, "cov": cov, "names": all_names, "chi2": chi2, "dof": dof,
             "num_params": len(z0), "aic": chi2 + 2.0 * len(z0), "at_bound": at_bound}
+
+
+def _profile_half_width(fit: dict, name: str, refit) -> float | None:
+    """Half the width of the interval where chi^2 (scaled by max(1, chi^2/dof), as the covariance
+    is) stays within 1 of its minimum when coefficient `name` (c = value^2) is held fixed and the
+    rest refitted, in units of the value (sqrt c). The linear covariance misses how far the random
+    walk can trade with a Gauss-Markov term of long correlation time; the profile sees it."""
+    i = fit["names"].index(name)
+    c_hat = float(fit["x"][i])
+    if not c_hat > 0:
+        return None
+    scale = max(1.0, fit["chi2"] / fit["dof"])
+    v_hat = math.sqrt(c_hat)
+    ends = []
+    for direction in (-1.0, 1.0):
+        prev_step, prev_d = 0.0, 0.0
+        end = 0.0 if direction < 0 else None
+        for step in (0.1, 0.2, 0.4, 0.8, 1.6, 3.2):
+            f = refit({name: c_hat * math.exp(2.0 * direction * step)}, fit["x"])
+            if f is None:
+                break
+            d = (f["chi2"] - fit["chi2"]) / scale
+            if d >= 1.0:
+                # Linear interpolation of the chi^2 rise between the last two steps, in ln(value).
+                t = prev_step + (step - prev_step) * (1.0 - prev_d) / max(d - prev_d, 1e-12)
+                end = v_hat * math.exp(direction * t)
+                break
+            prev_step, prev_d = step, max(d, 0.0)
+        ends.append(end)
+    lo, hi = ends
+    if hi is None:  # no upper end in reach: the profile's width is at least the largest step
+        hi = v_hat * math.exp(3.2)
+    return 0.5 * (hi - lo)
 
 
 def _sqrt_std(c: float, c_std: float) -> float:
@@ -386,19 +434,19 @@ def fit_curve(tau_s, adev, num_clusters, *, dt: float | None = None, num_samples
         raise ValueError(f"{len(tau)} points on the Allan curve from tau = {tau_min} s (expected at least 6)")
     avar = adev ** 2
     beta, s = log_chi2_moments(k - 1.0)
-    structures = []
     bias_models = [bias_model] if bias_model else ["flicker", "gauss_markov"]
-    qs = [quantisation] if quantisation is not None else [False, True]
-    rs = [ramp] if ramp is not None else [False, True]
-    for bm, q, rr in itertools.product(bias_models, qs, rs):
-        structures.append(((["Q"] if q else []) + ["N"] + (["B"] if bm == "flicker" else []) + ["K"] + (["R"] if rr else []),
-                           bm))
-    # Weighted fits first; their best model gives the correlation between the taus, then every
-    # candidate is refitted by generalised least squares with that covariance.
+
+    def structure(bm, q):
+        return (["Q"] if q else []) + ["N"] + (["B"] if bm == "flicker" else []) + ["K"] + (["R"] if ramp else [])
+
+    # Weighted fits of each bias model first; the best gives the correlation between the taus, then
+    # each is refitted by generalised least squares with that covariance, and (unless told) once
+    # more with a quantisation term started at zero from that solution.
     # A correlation time of a few samples is white noise by another name.
     t_min = max(float(tau[0]), 10.0 * dt)
-    first = [_fit_structure(tau, avar, s, beta, st, gm=bm == "gauss_markov", t_min=t_min) for st, bm in structures]
-    ok_first = [f for f in first if f is not None]
+    first = {bm: _fit_structure(tau, avar, s, beta, structure(bm, bool(quantisation)), gm=bm == "gauss_markov",
+                                t_min=t_min) for bm in bias_models}
+    ok_first = [f for f in first.values() if f is not None]
     if not ok_first:
         raise ValueError("no noise model could be fitted to the Allan curve")
     model0 = min(ok_first, key=lambda f: f["aic"])["params"]
@@ -406,15 +454,21 @@ def fit_curve(tau_s, adev, num_clusters, *, dt: float | None = None, num_samples
     cov = (1.0 - CORRELATION_RIDGE) * rho + CORRELATION_RIDGE * np.eye(len(tau))
     chol = np.linalg.cholesky(cov * np.outer(s, s))
     candidates = []
-    for (st, bm), f0 in zip(structures, first):
+
+    def add(st, bm, x_start):
+        f = _fit_structure(tau, avar, s, beta, st, gm=bm == "gauss_markov", chol=chol, x_start=x_start, t_min=t_min)
+        if f is not None:
+            f["bias_model"] = bm
+            f["label"] = "+".join(st + (["GM"] if bm == "gauss_markov" else []))
+            candidates.append(f)
+        return f
+
+    for bm, f0 in first.items():
         if f0 is None:
             continue
-        f = _fit_structure(tau, avar, s, beta, st, gm=bm == "gauss_markov", chol=chol, x_start=f0["x"], t_min=t_min)
-        if f is None:
-            continue
-        f["bias_model"] = bm
-        f["label"] = "+".join(st + (["GM"] if bm == "gauss_markov" else []))
-        candidates.append(f)
+        f = add(structure(bm, bool(quantisation)), bm, f0["x"])
+        if quantisation is None and f is not None:
+            add(structure(bm, True), bm, np.concatenate([[0.0], f["x"]]))
     if not candidates:
         raise ValueError("no noise model could be fitted to the Allan curve")
     # A Gauss-Markov term whose correlation time sits at a bound is white noise or a random walk
@@ -430,6 +484,13 @@ def fit_curve(tau_s, adev, num_clusters, *, dt: float | None = None, num_samples
     weights /= weights.sum()
     for f in candidates:
         f["values"] = _values(f)
+        if weights[candidates.index(f)] > 0.01:
+            st = [n for n in f["names"] if n in TERMS]
+            hw = _profile_half_width(f, "K", lambda fixed, x, st=st, f=f: _fit_structure(
+                tau, avar, s, beta, st, gm=f["bias_model"] == "gauss_markov", chol=chol, x_start=x, t_min=t_min,
+                fixed=fixed))
+            if hw is not None and hw > f["values"]["K"][1]:
+                f["values"]["K"] = (f["values"]["K"][0], hw)
 
     def averaged(name):
         v = np.array([f["values"][name][0] for f in candidates])

@@ -390,6 +390,7 @@ def _plots(out: Path, result: dict) -> list:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     images = []
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.2))
@@ -414,7 +415,10 @@ def _plots(out: Path, result: dict) -> list:
         ax.set_xlabel("tau [s]")
         ax.set_ylabel(f"Allan deviation [{UNITS[sensor]['adev']}]")
         ax.set_title(f"{sensor}: measured (+-1 std), fit (solid), terms (dashed)", fontsize=10)
-        ax.grid(True, which="both", alpha=0.3)
+        ax.grid(True, alpha=0.3)
+        ax.minorticks_off()  # minor ticks of log axes cost more than all the rest of the plot
+        for a in (ax.xaxis, ax.yaxis):  # plain "1e-05" labels: mathtext "10^-5" is slow to lay out
+            a.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.legend(fontsize=7)
     p = out / "allan.png"
     save_figure(fig, p)
@@ -423,14 +427,26 @@ def _plots(out: Path, result: dict) -> list:
     log = result["log"]
     means = np.asarray(log["block_means"])
     t = (np.arange(len(means)) + 0.5) * float(log["block_s"]) / 3600.0
-    fig, axes = plt.subplots(6, 1, figsize=(12, 10), sharex=True)
-    for c, (ax, axis) in enumerate(zip(axes, AXES)):
-        ax.plot(t, means[:, c], lw=0.5)
-        ax.set_ylabel(f"{axis}\n[{UNITS[_sensor_of(axis)]['adev']}]", fontsize=8)
+    fig, axes = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True)
+    # Hours of 1 s means: drawn as the min-max band of at most 1500 groups, which keeps every step.
+    group = max(1, math.ceil(len(means) / 1500))
+    n_groups = len(means) // group
+    tg = t[:n_groups * group].reshape(n_groups, group).mean(axis=1)
+    for ax, sensor, cols in zip(axes, ("gyro", "accel"), (range(0, 3), range(3, 6))):
+        for c, col in zip(cols, colours):
+            v = (means[:n_groups * group, c] - np.median(means[:, c])).reshape(n_groups, group)
+            label = f"{AXES[c]} (median {np.median(means[:, c]):+.4g})"
+            if group == 1:
+                ax.plot(tg, v[:, 0], lw=0.5, color=col, label=label)
+            else:
+                ax.fill_between(tg, v.min(axis=1), v.max(axis=1), color=col, alpha=0.5, lw=0, label=label)
+        ax.set_ylabel(f"{sensor} - median [{UNITS[sensor]['adev']}]")
+        ax.legend(fontsize=7, loc="upper right")
+        ax.grid(True, alpha=0.3)
         for e in result["checks"]["static"]["events"]:
-            ax.axvline(e["t_s"] / 3600.0, color="r", lw=0.8)
+            ax.axvline(e["t_s"] / 3600.0, color="k", lw=0.8, ls=":")
     axes[-1].set_xlabel("time since the first sample [h]")
-    fig.suptitle(f"{float(log['block_s']):g} s means of every axis (red: steps the static check flagged)")
+    fig.suptitle(f"{float(log['block_s']):g} s means of every axis (dotted: steps the static check flagged)")
     p = out / "overview.png"
     save_figure(fig, p)
     images.append((p, "the recording: block means over time"))
