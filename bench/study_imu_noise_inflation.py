@@ -13,6 +13,7 @@ honest) and prints, per factor set, the RMS of these ratios over all runs: 1 is 
 the stated uncertainty is too small.
 
 Usage: study_imu_noise_inflation.py [--seeds 1,2,3] [--duration 40] [--factors 1:1,1:3]
+       [--instability-scale S]
        (each factor set N:K multiplies both noise densities by N and both random walks by K)
 The runs are few and short on purpose (the machine is shared); each takes about a minute.
 """
@@ -68,7 +69,7 @@ def imu_errors(n: int, dt: float, p: dict, seed: int) -> np.ndarray:
     return e
 
 
-def make_sequence(tmp: Path, seed: int, duration: float) -> tuple[Path, Path, dict]:
+def make_sequence(tmp: Path, seed: int, duration: float, instability_scale: float = 1.0) -> tuple[Path, Path, dict]:
     from eurocalib import dataset, synthetic
 
     seq = tmp / f"seq_{seed}"
@@ -77,6 +78,7 @@ def make_sequence(tmp: Path, seed: int, duration: float) -> tuple[Path, Path, di
     t_ns = np.asarray(table["t_ns"], dtype=np.int64)
     dt = float(np.median(np.diff(t_ns))) * 1e-9
     p = draw_imu(seed)
+    p["sigma"] = p["sigma"] * instability_scale
     values = np.asarray(table["values"]) + imu_errors(len(t_ns), dt, p, seed)
     dataset.write_timed_table(str(seq / "mav0" / "imu0" / "data.csv"), "imu", t_ns, values)
     rng = np.random.default_rng(seed)
@@ -125,6 +127,8 @@ def main() -> int:
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--duration", type=float, default=40.0)
     ap.add_argument("--factors", default="1:1,1:3,1:10", help="N:K factor sets, comma-separated")
+    ap.add_argument("--instability-scale", type=float, default=1.0,
+                    help="multiply every axis's Gauss-Markov sigma by this (a worse IMU than the ADIS16448)")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT / "python"))
     factors = [tuple(float(x) for x in f.split(":")) for f in args.factors.split(",")]
@@ -132,7 +136,7 @@ def main() -> int:
     ratios = {f: [] for f in factors}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
-            seq, det, p = make_sequence(Path(tmp), seed, args.duration)
+            seq, det, p = make_sequence(Path(tmp), seed, args.duration, args.instability_scale)
             for f in factors:
                 for r in one_run(seq, det, p, *f):
                     ratios[f].append([r["rotation"], r["translation"], r["offset"]])
