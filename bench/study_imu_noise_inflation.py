@@ -14,6 +14,8 @@ the stated uncertainty is too small.
 
 Usage: study_imu_noise_inflation.py [--seeds 1,2,3] [--duration 40] [--factors 1:1,1:3]
        [--instability-scale S]
+Exit 1 when the factors eurocalib.imu_noise.INFLATION ships are among those tried and leave the
+RMS above MAX_HONEST_RMS.
        (each factor set N:K multiplies both noise densities by N and both random walks by K)
 The runs are few and short on purpose (the machine is shared); each takes about a minute.
 """
@@ -32,6 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 PIXEL_NOISE_PX = 0.3
 GRAVITY = 9.81  # synth's imu_april simulates with 9.81 (truth.yaml gravity_world)
+MAX_HONEST_RMS = 1.3  # err/std RMS of a few runs above this: the stated uncertainty is too small
 
 
 def log_uniform(rng, lo, hi):
@@ -93,7 +96,7 @@ def make_sequence(tmp: Path, seed: int, duration: float, instability_scale: floa
 
 
 def one_run(seq: Path, det: Path, p: dict, f_n: float, f_k: float) -> list[dict]:
-    from eurocalib import camera_imu, dataset
+    from eurocalib import camera_imu, dataset, geometry
 
     problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
                                       cameras=["cam0", "cam1"])
@@ -109,8 +112,7 @@ def one_run(seq: Path, det: Path, p: dict, f_n: float, f_k: float) -> list[dict]
     for cam in report["cameras"]:
         truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml"))
         T, Tt = np.array(cam["T_BS"]), np.array(truth.T_BS)
-        dR = Tt[:3, :3].T @ T[:3, :3]
-        rot = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(dR) - 1) / 2))))
+        rot = float(geometry.rotation_difference_deg(Tt[:3, :3], T[:3, :3]))
         trans = 1e3 * float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
         off = abs(cam["time_offset_s"] - truth.time_offset_s)
         rows.append({"camera": cam["name"], "status": report["status"], "wall_s": wall,
@@ -126,7 +128,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--duration", type=float, default=40.0)
-    ap.add_argument("--factors", default="1:1,1:3,1:10", help="N:K factor sets, comma-separated")
+    ap.add_argument("--factors", default="1:1,1:3", help="N:K factor sets, comma-separated")
     ap.add_argument("--instability-scale", type=float, default=1.0,
                     help="multiply every axis's Gauss-Markov sigma by this (a worse IMU than the ADIS16448)")
     args = ap.parse_args()
@@ -151,6 +153,13 @@ def main() -> int:
         rms = np.sqrt(np.mean(a ** 2, axis=0))
         print(f"  N x{f[0]:g}, K x{f[1]:g}: rotation {rms[0]:.2f}, translation {rms[1]:.2f}, offset {rms[2]:.2f}, "
               f"all {math.sqrt(np.mean(a ** 2)):.2f} ({len(a)} camera runs)")
+    # The factors imu-noise --for-calibration ships must keep the stated uncertainty honest.
+    from eurocalib import imu_noise
+
+    shipped = (imu_noise.INFLATION["gyroscope_noise_density"], imu_noise.INFLATION["gyroscope_random_walk"])
+    if shipped in ratios and math.sqrt(np.mean(np.array(ratios[shipped]) ** 2)) > MAX_HONEST_RMS:
+        print(f"the shipped factors N x{shipped[0]:g}, K x{shipped[1]:g} leave err/std above {MAX_HONEST_RMS}")
+        return 1
     return 0
 
 

@@ -621,6 +621,27 @@ const std::vector<std::string>& ScenarioNames() {
   return names;
 }
 
+void PrepareOutputFolder(const std::string& output) {
+  const fs::path out(output);
+  const fs::path mav0 = out / "mav0";
+  const fs::path truth_yaml = out / "truth" / "truth.yaml";
+  bool ours = false;
+  if (fs::is_regular_file(truth_yaml)) {
+    std::ifstream f(truth_yaml);
+    std::string line;
+    while (std::getline(f, line)) ours = ours || line == "generator: eurocalib synth";
+  }
+  if (fs::exists(mav0) && !ours) {
+    throw std::invalid_argument(out.string() + ": holds a mav0/ that eurocalib synth did not write (expected a new folder)");
+  }
+  if (ours) {
+    fs::remove_all(mav0);
+    fs::remove_all(out / "truth");
+    fs::remove(out / "target.yaml");
+    fs::remove(out / "preview.png");
+  }
+}
+
 void SynthOptions::Check() const {
   if (output.empty()) throw std::invalid_argument("no output folder");
   FindSpec(scenario);
@@ -639,26 +660,7 @@ SynthSummary Generate(const SynthOptions& options, const std::function<bool(int,
   const fs::path out(options.output);
   const fs::path mav0 = out / "mav0";
   const fs::path truth = out / "truth" / "mav0";
-  // Rewriting a sequence of ours replaces it whole (stale frames of a longer run would otherwise
-  // remain); anything else in OUT is left alone, and a dataset we did not write is refused.
-  {
-    const fs::path truth_yaml = out / "truth" / "truth.yaml";
-    bool ours = false;
-    if (fs::is_regular_file(truth_yaml)) {
-      std::ifstream f(truth_yaml);
-      std::string line;
-      while (std::getline(f, line)) ours = ours || line == "generator: eurocalib synth";
-    }
-    if (fs::exists(mav0) && !ours) {
-      throw std::invalid_argument(out.string() + ": holds a mav0/ that eurocalib synth did not write (expected a new folder)");
-    }
-    if (ours) {
-      fs::remove_all(mav0);
-      fs::remove_all(out / "truth");
-      fs::remove(out / "target.yaml");
-      fs::remove(out / "preview.png");
-    }
-  }
+  PrepareOutputFolder(options.output);
   fs::create_directories(mav0);
   fs::create_directories(truth);
 

@@ -52,6 +52,12 @@ struct SynthSummary {
   double seconds = 0.0;                 // wall time
 };
 
+// Rewriting a sequence of ours replaces it whole (stale frames of a longer run would otherwise
+// remain): an OUT whose truth/truth.yaml says "generator: eurocalib synth" loses its mav0/, truth/,
+// target.yaml and preview.png; anything else in OUT is left alone, and a mav0/ we did not write is
+// refused (std::invalid_argument). Every scenario's writer calls it first.
+void PrepareOutputFolder(const std::string& output);
+
 // progress(done, total) is called from the calling thread while frames render; returning false
 // aborts (files already written stay, the truth is written first).
 SynthSummary Generate(const SynthOptions& options,

@@ -10,7 +10,6 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <sstream>
 #include <stdexcept>
 
@@ -190,26 +189,7 @@ SynthSummary GenerateImuStatic(const ImuStaticOptions& o,
   o.Check();
   const fs::path out(o.output);
   const fs::path mav0 = out / "mav0";
-  // As for the other scenarios: an earlier synth output is replaced whole, a dataset we did not
-  // write is refused, anything else in OUT is left alone.
-  {
-    const fs::path truth_yaml = out / "truth" / "truth.yaml";
-    bool ours = false;
-    if (fs::is_regular_file(truth_yaml)) {
-      std::ifstream f(truth_yaml);
-      std::string line;
-      while (std::getline(f, line)) ours = ours || line == "generator: eurocalib synth";
-    }
-    if (fs::exists(mav0) && !ours) {
-      throw std::invalid_argument(out.string() + ": holds a mav0/ that eurocalib synth did not write (expected a new folder)");
-    }
-    if (ours) {
-      fs::remove_all(mav0);
-      fs::remove_all(out / "truth");
-      fs::remove(out / "target.yaml");
-      fs::remove(out / "preview.png");
-    }
-  }
+  PrepareOutputFolder(o.output);
   const StaticImu imu = DrawImu(o.seed, o.bias_instability);
   const auto period_ns = static_cast<TimestampNs>(std::llround(1e9 / o.rate_hz));
   const double dt = period_ns * 1e-9;

@@ -33,6 +33,25 @@ py::dict RunDict(const imu::ExtremeRun& r) {
   return d;
 }
 
+// Runs f(poll) without the GIL; poll() says whether Ctrl-C was pressed and remembers it. The
+// exception the core throws when poll() stopped it becomes the pending KeyboardInterrupt.
+template <typename R, typename F>
+R WithoutGil(F&& f) {
+  bool interrupted = false;
+  auto poll = [&interrupted]() { return interrupted = interrupted || InterruptRequested(); };
+  R r;
+  {
+    py::gil_scoped_release release;
+    try {
+      r = f(poll);
+    } catch (const std::runtime_error&) {
+      if (!interrupted) throw;
+    }
+  }
+  if (interrupted) throw py::error_already_set();
+  return r;
+}
+
 }  // namespace
 
 void BindImuNoise(py::module_& m) {
@@ -63,18 +82,7 @@ void BindImuNoise(py::module_& m) {
         o.block_s = block_s;
         o.gap_factor = gap_factor;
         o.num_threads = num_threads;
-        imu::ImuLogAnalysis r;
-        bool interrupted = false;
-        {
-          py::gil_scoped_release release;
-          auto poll = [&interrupted]() { return interrupted = interrupted || InterruptRequested(); };
-          try {
-            r = imu::AnalyseImuLog(path, o, poll);
-          } catch (const std::runtime_error& e) {
-            if (!interrupted) throw;
-          }
-        }
-        if (interrupted) throw py::error_already_set();
+        const auto r = WithoutGil<imu::ImuLogAnalysis>([&](const auto& poll) { return imu::AnalyseImuLog(path, o, poll); });
         py::dict d;
         d["path"] = r.path;
         d["num_samples"] = r.num_samples;
@@ -123,27 +131,16 @@ void BindImuNoise(py::module_& m) {
         o.duration_s = duration_s;
         o.rate_hz = rate_hz;
         o.bias_instability = bias_instability;
-        bool interrupted = false;
-        synthetic::SynthSummary s;
-        {
-          py::gil_scoped_release release;
-          auto cb = [&](std::int64_t done, std::int64_t total) {
-            py::gil_scoped_acquire gil;
-            if (PyErr_CheckSignals() != 0) {
-              interrupted = true;
-              return false;
+        return WithoutGil<synthetic::SynthSummary>([&](const auto& poll) {
+          return synthetic::GenerateImuStatic(o, [&](std::int64_t done, std::int64_t total) {
+            if (poll()) return false;
+            if (!progress.is_none()) {
+              py::gil_scoped_acquire gil;
+              progress(done, total);
             }
-            if (!progress.is_none()) progress(done, total);
             return true;
-          };
-          try {
-            s = synthetic::GenerateImuStatic(o, cb);
-          } catch (const std::runtime_error&) {
-            if (!interrupted) throw;
-          }
-        }
-        if (interrupted) throw py::error_already_set();
-        return s;
+          });
+        });
       },
       py::arg("output"), py::arg("seed") = 0, py::arg("duration_s") = 10800.0, py::arg("rate_hz") = 200.0,
       py::arg("bias_instability") = true, py::arg("progress") = py::none(),
