@@ -51,6 +51,17 @@ def test_allan_deviation_matches_allantools_at_our_taus(static_30min):
         np.testing.assert_allclose(a["allan"]["adev"], adev, rtol=1e-6, err_msg=a["axis"])
 
 
+def test_same_numbers_whatever_the_thread_count(static_30min):
+    from eurocalib import _core
+
+    seq, out = static_30min
+    csv = str(seq / "mav0" / "imu0" / "data.csv")
+    one, two = _core.imu_analyse_log(csv, num_threads=1), _core.imu_analyse_log(csv, num_threads=2)
+    assert np.array_equal(one["allan"]["adev"], two["allan"]["adev"])
+    report = json.loads((out / "report.json").read_text())  # written with the default, 1 thread
+    assert np.array_equal(np.asarray(report["per_axis"][0]["allan"]["adev"]), np.asarray(two["allan"]["adev"])[:, 0])
+
+
 def test_fit_recovers_the_noise_of_a_synthetic_static_imu(static_30min):
     seq, out = static_30min
     report = json.loads((out / "report.json").read_text())

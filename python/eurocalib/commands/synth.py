@@ -58,7 +58,8 @@ def run(args) -> int:
     out = Path(args.out)  # an earlier synth output there is replaced; any other dataset refused
     if args.preview is not None and args.no_images:
         raise InputError("--preview needs images (drop --no-images)")
-    bar = progress(total=None, desc="rendering", unit="img")
+    bar = progress(total=None, desc="simulating" if args.scenario == "imu_static" else "rendering",
+                   unit="sample" if args.scenario == "imu_static" else "img")
 
     def on_progress(done, total):
         if bar.total != total:
