@@ -225,15 +225,17 @@ def load_plan(plan) -> Plan:
             if any(a in ("-o", "--output") or a.startswith("--output=") for a in args):
                 bad(swhere, f"{label}: -o/--output is given", "no output folder: batch gives each step its own")
                 continue
+            n_issues = len(issues)
             for a in args:
                 for ref in _step_refs(a):
                     if not 1 <= ref < step.index:
                         bad(swhere, f"{label}: {{step:{ref:02d}}} does not name an earlier step of the run",
-                            f"a step number from 1 to {step.index - 1}")
+                            f"a step number from 1 to {step.index - 1}" if step.index > 1 else "no {step:NN} in a first step")
                 if "{previous}" in a and step.index == 1:
                     bad(swhere, f"{label}: {{previous}} in the first step", "{previous} only after a first step")
             if (info.takes_dataset or (info.takes_candidate and step.index == 1)) and ds is None:
                 bad(swhere, f"{label}: the command needs a dataset and runs[{i}] has none", "a dataset: key in the run")
+            if len(issues) > n_issues:
                 continue
             probe = _assemble(info, step, "DATASET", "OUTPUT", "PREVIOUS", folders)
             message = _check_usage(info, probe[1:])
@@ -382,16 +384,17 @@ sys.exit(main(sys.argv[1:]))
 
 _running = {}            # pid -> Popen of the steps this process started
 _running_lock = threading.Lock()
+_stopping = threading.Event()  # set on an interrupt: no new step process starts
 
 
 def _interrupt_steps(sig=signal.SIGINT) -> None:
-    with _running_lock:
-        procs = list(_running.values())
-    for p in procs:
-        try:
-            p.send_signal(sig)
-        except ProcessLookupError:
-            pass
+    with _running_lock:  # the same lock that starts them: none can start unsignalled
+        _stopping.set()
+        for p in _running.values():
+            try:
+                p.send_signal(sig)
+            except ProcessLookupError:
+                pass
 
 
 def _rmtree(path: Path) -> None:
@@ -471,28 +474,35 @@ def execute_step(task: dict) -> dict:
         with open(log_tmp, "wb") as lf:
             lf.write(("$ eurocalib " + " ".join(_quote(a) for a in task["argv"]) + "\n").encode())
             lf.flush()
-            proc = subprocess.Popen([sys.executable, "-c", _BOOTSTRAP, str(os.getpid()), *task["argv"]],
-                                    cwd=cwd, env=env, stdin=subprocess.DEVNULL, stdout=lf, stderr=subprocess.STDOUT)
             with _running_lock:
-                _running[proc.pid] = proc
+                if _stopping.is_set():
+                    proc = None
+                else:
+                    proc = subprocess.Popen([sys.executable, "-c", _BOOTSTRAP, str(os.getpid()), *task["argv"]],
+                                            cwd=cwd, env=env, stdin=subprocess.DEVNULL, stdout=lf,
+                                            stderr=subprocess.STDOUT)
+                    _running[proc.pid] = proc
             try:
-                code = proc.wait()
+                code = proc.wait() if proc is not None else 130
             finally:
                 with _running_lock:
                     _running.pop(proc.pid, None)
         result["exit_status"] = code
         result["seconds"] = round(time.monotonic() - t0, 2)
         os.replace(log_tmp, log)
-        if code in (130, -signal.SIGINT):
+        if code in (130, -signal.SIGINT) or (code != 0 and _stopping.is_set()):
+            _rmtree(staging)  # unfinished: the folder in place (and its manifest entry) stay
             result.update(status="interrupted", message="interrupted")
             return result
-        # Land the output: the old folder goes only once the new one is whole.
+        # The old folder no longer matches the step: it goes. The new one lands when the command
+        # ended by itself (0, or 1 with its outputs marked untrusted), never half-written by a crash.
         trash = final.with_name(f".{final.name}.old")
         _rmtree(trash)
         if final.exists():
             os.replace(final, trash)
-        if staging.exists():
+        if code in (0, 1) and staging.exists():
             os.replace(staging, final)
+        _rmtree(staging)
         _rmtree(trash)
         if code != 0:
             if code < 0:
@@ -548,6 +558,10 @@ class _LocalEngine:
     def interrupt(self):
         _interrupt_steps()
 
+    def cancel(self, futures):
+        for f in futures:
+            f.cancel()
+
     def close(self):
         self.pool.shutdown(wait=True, cancel_futures=True)
 
@@ -596,6 +610,9 @@ class _DaskEngine:
 
     def interrupt(self):
         pass
+
+    def cancel(self, futures):
+        self.client.cancel(futures)
 
     def close(self):
         for obj in (getattr(self, "client", None), self.cluster):
@@ -676,6 +693,7 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
     from eurocalib._util import write_json
 
     t_start = time.monotonic()
+    _stopping.clear()
     log = log or (lambda line: print(line, flush=True))
     p = plan if isinstance(plan, Plan) else load_plan(plan)
     if engine not in ("local", "dask"):
@@ -730,7 +748,7 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
         return {"run": r.name, "step": step.folder, "argv": argv, "key_argv": key_argv,
                 "dataset": str(r.dataset_path) if info.takes_dataset else None,
                 "dataset_key": (r.dataset if info.takes_dataset else None),
-                "where": f"{p.source}:{r.dataset_line or r.line}",
+                "where": f"{p.source}:{r.dataset_line or r.line}" if r.line else p.source,
                 "cwd": str(p.base), "final": str(final), "staging": str(staging),
                 "log": str(run_dir / f"{step.folder}.log"),
                 "previous": None if force else steps_done.get(f"{r.name}/{step.folder}"),
@@ -759,9 +777,8 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
         else:
             if res.get("ran"):
                 counts["run"] += 1
-                # its output (if any) replaced the recorded one
-                if steps_done.pop(name, None) is not None:
-                    save_manifest()
+            if status == "failed" and res.get("ran") and steps_done.pop(name, None) is not None:
+                save_manifest()  # its output replaced the recorded one
             verb = "interrupted" if status == "interrupted" else "FAILED"
             log(f"{name}: {verb}" + (f" after {res['seconds']:.1f} s" if res.get("ran") else "")
                 + (f": {res['message']}" if res["message"] and status != "interrupted" else ""))
@@ -819,6 +836,7 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
                 time.sleep(0.05)
             if inflight:
                 _interrupt_steps(signal.SIGKILL)
+                eng.cancel(list(inflight))
             for r, k, _ in inflight.values():
                 outcomes[r.name].status = "interrupted"
                 outcomes[r.name].failed_step = r.steps[k].folder
@@ -827,13 +845,14 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
 
     for r in p.runs:
         o = outcomes[r.name]
+        started = bool(o.steps)
         done_folders = {s.folder for s in o.steps}
         for s in r.steps:
             if s.folder not in done_folders:
                 o.steps.append(StepOutcome(s.folder, s.command, "not run"))
         if o.status == "not run" and all(s.status == "finished" for s in o.steps):
             o.status = "ok"
-        elif o.status == "not run" and interrupted:
+        elif o.status == "not run" and started:  # stopped between two steps by an interrupt
             o.status = "interrupted"
     save_manifest()
     write_json_sorted(out / HASHES, {"format": "eurocalib-batch-hashes", "version": 1, "files": used})
@@ -841,11 +860,11 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
     _write_if_changed(out / SUMMARY_CSV, _csv_text(rows, columns))
     _write_if_changed(out / SUMMARY_HTML, _html_text(p, rows, columns))
     runs = [outcomes[r.name] for r in p.runs]
-    failed = [o for o in runs if o.status in ("failed", "interrupted")]
+    failed = [o for o in runs if o.status == "failed"]
     exit_status = 130 if interrupted else (1 if failed else 0)
     seconds = time.monotonic() - t_start
     ok = sum(o.status in ("ok", "warning") for o in runs)
-    log(f"batch: {ok} of {len(runs)} runs ok"
+    log(f"batch: {'interrupted; ' if interrupted else ''}{ok} of {len(runs)} runs ok"
         + (f", failed: {', '.join(f'{o.name} ({o.failed_step})' for o in failed)}" if failed else "")
         + f"; {counts['run']} steps run, {counts['skipped']} up to date, {seconds:.1f} s; "
         f"summary: {out / SUMMARY_CSV}, {out / SUMMARY_HTML}")
@@ -975,36 +994,60 @@ def _csv_text(rows, columns) -> str:
 
 
 def _html_text(p: Plan, rows, columns) -> str:
+    """The summary page: the runs (status, failure, links to every report), then one table per
+    step command with its figures, a row per run that has the step. No scripts, no date: the same
+    results give the same bytes."""
     from eurocalib import __version__
     from eurocalib.report import _CSS, _STATUS_CLASS
 
     e = html.escape
-    head = "".join(f"<th>{e(c)}</th>" for c in columns)
-    body = []
+
+    def td(v, cls=""):
+        text = _cell(v)
+        if not cls and isinstance(v, str):
+            cls = "txt"
+        return f'<td class="{cls}">{e(text)}</td>' if cls else f"<td>{e(text)}</td>"
+
+    def status_td(v):
+        return td(v, "txt " + _STATUS_CLASS.get(_cell(v).lower(), "neutral") if v else "txt")
+
+    def link(href, label):
+        return f'<a href="{e(href)}">{e(label)}</a>'
+
+    def table(head, body_rows):
+        return ('<div style="overflow-x:auto"><table><thead><tr>' + "".join(f"<th>{e(h)}</th>" for h in head)
+                + "</tr></thead><tbody>" + "".join("<tr>" + "".join(r) + "</tr>" for r in body_rows)
+                + "</tbody></table></div>")
+
+    report_cols = [c for c in columns if c.endswith(".report")]
+    runs = []
     for row in rows:
-        cells = []
-        for c in columns:
-            v = row.get(c)
-            text = _cell(v)
-            if c.endswith(".report") and text:
-                cells.append(f'<td class="txt"><a href="{e(text)}">report</a></td>')
-            elif c == "log" and text:
-                cells.append(f'<td class="txt"><a href="{e(text)}">log</a></td>')
-            elif c in ("status", "verdict") or c.endswith(".status") or c.endswith(".verdict"):
-                cls = _STATUS_CLASS.get(text.lower(), "neutral") if text else ""
-                cells.append(f'<td class="txt {cls}">{e(text)}</td>')
-            else:
-                cls = ' class="txt"' if isinstance(v, str) else ""
-                cells.append(f"<td{cls}>{e(text)}</td>")
-        body.append("<tr>" + "".join(cells) + "</tr>")
+        failed = row["failed_step"]
+        failed_cell = (f'<td class="txt">{link(row["log"], failed)}</td>' if row["log"] else td(failed))
+        links = " &middot; ".join(link(row[c], c[:-len(".report")]) for c in report_cols if row.get(c))
+        runs.append([td(row["name"]), status_td(row["status"]), td(row["dataset"]),
+                     td(f'{row["steps_finished"]}/{row["steps_total"]}'), failed_cell, td(row["message"]),
+                     td(row["seconds"]), f'<td class="txt">{links}</td>'])
+    parts = [table(["run", "status", "dataset", "steps", "failed step", "message", "seconds", "reports"], runs)]
+    groups = {}
+    for c in columns[len(FIXED_COLUMNS):]:
+        prefix, figure = c.split(".", 1)
+        if figure != "report":
+            groups.setdefault(prefix, []).append(c)
+    for prefix, cols in groups.items():
+        body = [[td(row["name"])] + [status_td(row.get(c)) if c.rsplit(".", 1)[-1] in ("status", "verdict")
+                                     else td(row.get(c)) for c in cols]
+                for row in rows if any(row.get(c) is not None for c in cols)]
+        parts.append(f"<h2>{e(prefix)}</h2>" + table(["run"] + [c.split(".", 1)[1] for c in cols], body))
     n_bad = sum(r["status"] in ("failed", "interrupted") for r in rows)
-    banner_cls, banner = ("bad", f"{n_bad} of {len(rows)} runs failed") if n_bad else ("ok", f"all {len(rows)} runs ok")
+    banner_cls, banner = ("bad", f"{n_bad} of {len(rows)} runs failed or were interrupted") if n_bad else \
+        ("ok", f"all {len(rows)} runs ok")
     return "\n".join([
         "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
         "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; style-src 'unsafe-inline'\">",
-        f"<title>batch: {e(p.source)}</title><style>{_CSS} main{{max-width:none}}</style></head><body><main>",
+        f"<title>batch: {e(p.source)}</title><style>{_CSS}</style></head><body><main>",
         f"<h1>batch: {e(p.source)}</h1>",
-        f'<div class="sub">eurocalib {e(__version__)} &middot; a row per run; columns in data_specs/batch_summary.md</div>',
+        f'<div class="sub">eurocalib {e(__version__)} &middot; a row per run; the figures are defined in '
+        "data_specs/batch_summary.md; the same table as summary.csv</div>",
         f'<div class="banner {banner_cls}">{e(banner)}</div>',
-        f'<div style="overflow-x:auto"><table><thead><tr>{head}</tr></thead><tbody>',
-        *body, "</tbody></table></div>", "</main></body></html>"]) + "\n"
+        *parts, "</main></body></html>"]) + "\n"

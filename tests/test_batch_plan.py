@@ -1,0 +1,194 @@
+"""eurocalib batch without solvers: plan errors with their lines, what makes a step rerun (content,
+not mtime; arguments; --force; a damaged output), the hash cache, and resuming after an
+interrupt. The steps are `validate` runs on a 10 s synthetic vicon_room sequence (a second each)."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import run_cli
+
+
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory) -> Path:
+    from eurocalib import synthetic
+
+    d = tmp_path_factory.mktemp("batch_seq") / "vicon"
+    synthetic.generate(d, "vicon_room", seed=1, duration=10.0, images=False)
+    return d
+
+
+def _errors(tmp_path, text: str) -> list:
+    from eurocalib import batch
+    from eurocalib.errors import InputError
+
+    plan = tmp_path / "plan.yaml"
+    plan.write_text(text)
+    with pytest.raises(InputError) as e:
+        batch.load_plan(plan)
+    lines = str(e.value).splitlines()
+    assert all(l.startswith(f"{plan}:") for l in lines), lines
+    return lines
+
+
+def test_schema_errors_name_the_line(tmp_path):
+    lines = _errors(tmp_path, """\
+runs:
+  - name: a
+    datset: /x
+    steps:
+      - validate: [--quiet, yes]
+  - name: b/c
+    steps: []
+""")
+    text = "\n".join(lines)
+    assert ":2: runs.0: Additional properties are not allowed ('datset' was unexpected)" in text, text
+    assert ":5: runs.0.steps.0.validate.1: True is not of type 'string', 'number'" in text, text
+    assert ":6: runs.1.name: 'b/c' does not match" in text, text
+    assert ":7: runs.1.steps: [] is too short" in text, text
+
+
+def test_command_errors_name_the_line(tmp_path):
+    lines = _errors(tmp_path, """\
+runs:
+  - name: a
+    dataset: somewhere
+    steps:
+      - calibrate-imu-camra: [--target, t.yaml]
+      - calibrate-imu-camera: [--target, t.yaml, --imu-modle, x]
+      - validate: [-o, x]
+      - synth: [--scenario, imu_april]
+      - compare: ["{step:09}"]
+  - name: a
+    steps:
+      - detect: [--target, t.yaml]
+""")
+    text = "\n".join(lines)
+    assert ":5: runs[0].steps[0] calibrate-imu-camra: unknown command (expected one of align-groundtruth," in text
+    assert ":6: runs[0].steps[1] calibrate-imu-camera: unrecognized arguments: --imu-modle x" in text, text
+    assert ":7: runs[0].steps[2] validate: -o/--output is given" in text, text
+    assert ":8: runs[0].steps[3] synth: cannot be a batch step" in text, text
+    assert ":9: runs[0].steps[4] compare: {step:09} does not name an earlier step" in text, text
+    assert ":10: runs[1].name: 'a' is also the name of runs[0]" in text, text
+    assert ":12: runs[1].steps[0] detect: the command needs a dataset and runs[1] has none" in text, text
+    assert len(lines) == 7, text
+
+
+def test_bad_plan_exits_1_before_running_anything(tmp_path):
+    plan = tmp_path / "plan.yaml"
+    plan.write_text("runs:\n  - name: a\n    steps: [frobnicate]\n")
+    proc = run_cli("batch", plan, "-o", tmp_path / "out", check=1)
+    assert f"{plan}:3: runs[0].steps[0] frobnicate: unknown command" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "out").exists()
+    proc = run_cli("batch", tmp_path / "none.yaml", "-o", tmp_path / "out", check=1)
+    assert "none.yaml: cannot read" in proc.stderr
+
+
+def _plan(seq: Path, extra_quiet=False) -> dict:
+    return {"runs": [{"name": "one", "dataset": str(seq), "steps": ["validate"]},
+                     {"name": "two", "dataset": str(seq), "steps": [{"validate": ["--quiet"] if extra_quiet else []}]}]}
+
+
+def _statuses(lines: list) -> dict:
+    return {l.split(": ")[0]: l.split(": ")[1] for l in lines if ": " in l and not l.startswith("batch")
+            and not l.endswith(": start")}
+
+
+def test_what_makes_a_step_rerun(seq, tmp_path):
+    from eurocalib import batch
+
+    out = tmp_path / "out"
+    lines = []
+    r = batch.run(_plan(seq), out, jobs=2, log=lines.append)
+    assert r.exit_status == 0 and r.steps_run == 2 and [o.status for o in r.runs] == ["ok", "ok"], lines
+    report = json.loads((out / "two" / "01-validate" / "report.json").read_text())
+    assert report["valid"] is True
+
+    def again(**kw):
+        lines.clear()
+        res = batch.run(kw.pop("plan", _plan(seq)), out, jobs=2, log=lines.append, **kw)
+        return res, _statuses(lines)
+
+    # A new mtime on unchanged content: nothing reruns (the hash, not the mtime, decides).
+    imu = seq / "mav0" / "imu0" / "data.csv"
+    st = imu.stat()
+    os.utime(imu, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    res, s = again()
+    assert res.steps_run == 0 and res.steps_skipped == 2, s
+    # Changed arguments: only that step.
+    res, s = again(plan=_plan(seq, extra_quiet=True))
+    assert s["one/01-validate"] == "skipped (up to date)" and s["two/01-validate"].startswith("finished"), s
+    # Changed content of the dataset (same size): every step on it.
+    rows = imu.read_text().split("\n")
+    rows[1] = re.sub(r"(\d)(\D*)$", lambda m: str((int(m.group(1)) + 1) % 10) + m.group(2), rows[1])
+    imu.write_text("\n".join(rows))
+    res, s = again()
+    assert res.steps_run == 2, s
+    # A damaged output: that step.
+    (out / "two" / "01-validate" / "report.json").write_text("{}")
+    res, s = again()
+    assert [k for k, v in s.items() if v.startswith("finished")] == ["two/01-validate"], s
+    assert json.loads((out / "two" / "01-validate" / "report.json").read_text())["valid"] is True
+    # --force: all.
+    res, s = again(force=True)
+    assert res.steps_run == 2 and res.steps_skipped == 0, s
+
+
+def test_hash_cache_reads_no_unchanged_file(tmp_path, monkeypatch):
+    from eurocalib import batch
+
+    d = tmp_path / "d"
+    (d / "sub").mkdir(parents=True)
+    (d / "a.bin").write_bytes(os.urandom(3 << 20))
+    (d / "sub" / "b.txt").write_text("b")
+    h1 = batch._Hasher({})
+    first = h1.path(str(d))
+    reads = []
+    real = batch._sha256_file
+    monkeypatch.setattr(batch, "_sha256_file", lambda p: reads.append(p) or real(p))
+    h2 = batch._Hasher(dict(h1.used))
+    assert h2.path(str(d)) == first and reads == []
+    (d / "sub" / "b.txt").rename(d / "sub" / "c.txt")  # same bytes, another name: another folder hash
+    assert batch._Hasher(dict(h1.used)).path(str(d)) != first
+    import hashlib
+
+    assert h1.used[str(d / "a.bin")][2] == hashlib.sha256((d / "a.bin").read_bytes()).hexdigest()
+
+
+def test_an_interrupted_batch_resumes_where_it_stopped(seq, tmp_path):
+    plan = tmp_path / "plan.yaml"
+    steps = "\n".join("      - validate" for _ in range(4))
+    plan.write_text(f"runs:\n  - name: r\n    dataset: {seq}\n    steps:\n{steps}\n")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "eurocalib.cli", "batch", str(plan), "-o", str(out), "--jobs", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    manifest = out / "manifest.json"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if manifest.is_file() and json.loads(manifest.read_text())["steps"]:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)  # this process only: batch stops its steps itself
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stdout + stderr
+    done = sorted(json.loads(manifest.read_text())["steps"])
+    assert 1 <= len(done) < 4, stdout
+    assert "r/" in stdout and "interrupted" in stdout and "Traceback" not in stderr, stdout + stderr
+    assert not list((out / "r").glob(".*.partial")), "a staging folder was left"
+    row = (out / "summary.csv").read_text().splitlines()[1].split(",")
+    assert row[:2] == ["r", "interrupted"]
+    proc2 = run_cli("batch", plan, "-o", out, "--jobs", "1", check=0)
+    for step in done:
+        assert f"{step}: skipped (up to date)" in proc2.stdout, proc2.stdout
+    assert proc2.stdout.count("finished in") == 4 - len(done), proc2.stdout
+    assert sorted(json.loads(manifest.read_text())["steps"]) == [f"r/{i:02d}-validate" for i in range(1, 5)]
