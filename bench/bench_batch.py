@@ -1,10 +1,10 @@
 """Benchmark: what `batch` costs on top of its steps, and what a rerun costs.
 
-1. Content hashing of a dataset folder (an 8 s synthetic imu_april sequence plus a large payload
+1. Content hashing of a dataset folder (a 10 s synthetic vicon_room sequence plus a large payload
    file standing in for images or a bag): our streamed SHA-256 against coreutils' `sha256sum` over
    the same files (baseline, same run, page cache warm for both), and the cached pass (stat only).
-2. A plan of two runs (camera-IMU calibration of that sequence, ground-truth alignment of a
-   10 s vicon_room sequence), --jobs 2: the second, identical call against the first.
+2. A plan of two runs (ground-truth alignment of that sequence and of another), --jobs 2: the
+   second, identical call against the first.
    Target: under 15 % of the first call's time (the issue); checked here, not in the tests.
 
     .venv/bin/python bench/bench_batch.py [--payload-mb 512]
@@ -27,34 +27,18 @@ RERUN_TARGET = 0.15
 
 
 def make_inputs(root: Path, payload_mb: int) -> Path:
-    from eurocalib import dataset, synthetic
+    from eurocalib import synthetic
 
-    seq = root / "imu"
-    synthetic.generate(seq, "imu_april", seed=1, duration=8.0, images=False)
+    for name, seed in (("a", 5), ("b", 6)):
+        synthetic.generate(root / name, "vicon_room", seed=seed, duration=10.0, images=False)
     rng = np.random.default_rng(1)
-    for cam in ("cam0", "cam1"):
-        c = dataset.read_detections_csv(str(seq / "truth" / "mav0" / cam / "corners.csv"))
-        uv = np.asarray(c["uv"]) + rng.normal(0.0, 0.3, size=np.shape(c["uv"]))
-        (root / "det" / cam).mkdir(parents=True)
-        dataset.write_detections_csv(str(root / "det" / cam / "detections.csv"),
-                                     np.asarray(c["t_ns"], dtype=np.int64), c["corner_id"], uv)
-    with open(seq / "payload.bin", "wb") as f:  # outside mav0: hashed, never read by a command
+    with open(root / "a" / "payload.bin", "wb") as f:  # outside mav0: hashed, never read by a command
         for _ in range(payload_mb):
             f.write(rng.bytes(1 << 20))
-    synthetic.generate(root / "vicon", "vicon_room", seed=5, duration=10.0, images=False)
-    (root / "plan.yaml").write_text("""\
-runs:
-  - name: imu
-    dataset: imu
-    steps:
-      - calibrate-imu-camera: [--target, imu/target.yaml, --detections, det, --intrinsics-from, imu/truth,
-                               --cameras, "cam0,cam1", --gravity, 9.81, --no-plots]
-  - name: vicon
-    dataset: vicon
-    steps:
-      - align-groundtruth: [--gravity, 9.81, --no-plots]
-""")
-    return seq
+    (root / "plan.yaml").write_text("".join(
+        f"  - name: {n}\n    dataset: {n}\n    steps:\n      - align-groundtruth: [--gravity, 9.81, --no-plots]\n"
+        for n in ("a", "b")).join(["runs:\n", ""]))
+    return root / "a"
 
 
 def sha256sum_all(folder: Path) -> None:

@@ -20,28 +20,26 @@ import re
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from conftest import run_cli
 
-PIXEL_NOISE_PX = 0.3
 SPEC = Path(__file__).resolve().parent.parent / "data_specs" / "batch_summary.md"
 
 PLAN = """\
 runs:
   - name: imu-a
-    dataset: imu_a
+    dataset: imu_a/seq
     steps:
-      - calibrate-imu-camera: [--target, imu_a/target.yaml, --detections, imu_a_det, --intrinsics-from, imu_a/truth,
-                               --cameras, "cam0,cam1", --gravity, 9.81, --no-plots]
-      - compare: [imu_a/truth]
+      - calibrate-imu-camera: [--target, imu_a/seq/target.yaml, --detections, imu_a/det,
+                               --intrinsics-from, imu_a/seq/truth, --cameras, "cam0,cam1", --gravity, 9.81, --no-plots]
+      - compare: [imu_a/seq/truth]
   - name: imu-b
-    dataset: imu_b
+    dataset: imu_b/seq
     steps:
-      - calibrate-imu-camera: [--target, imu_b/target.yaml, --detections, imu_b_det, --intrinsics-from, imu_b/truth,
-                               --cameras, "cam0,cam1", --gravity, 9.81, --no-plots]
-      - compare: [imu_b/truth]
+      - calibrate-imu-camera: [--target, imu_b/seq/target.yaml, --detections, imu_b/det,
+                               --intrinsics-from, imu_b/seq/truth, --cameras, "cam0,cam1", --gravity, 9.81, --no-plots]
+      - compare: [imu_b/seq/truth]
   - name: vicon
     dataset: vicon
     steps:
@@ -50,24 +48,19 @@ runs:
   - name: missing
     dataset: no_such_dataset
     steps:
-      - calibrate-imu-camera: [--target, imu_a/target.yaml]
+      - calibrate-imu-camera: [--target, imu_a/seq/target.yaml]
 """
 
 
 @pytest.fixture(scope="session")
 def plan_dir(tmp_path_factory) -> Path:
-    from eurocalib import dataset, synthetic
+    from eurocalib import synthetic
+    from test_calibrate_imu_camera_synth import _make  # noisy truth corners as detections
 
     d = tmp_path_factory.mktemp("batch_plan")
     for name, seed in (("imu_a", 1), ("imu_b", 2)):
-        synthetic.generate(d / name, "imu_april", seed=seed, duration=8.0, images=False)
-        rng = np.random.default_rng(seed)
-        for cam in ("cam0", "cam1"):
-            c = dataset.read_detections_csv(str(d / name / "truth" / "mav0" / cam / "corners.csv"))
-            uv = np.asarray(c["uv"]) + rng.normal(0.0, PIXEL_NOISE_PX, size=np.shape(c["uv"]))
-            (d / f"{name}_det" / cam).mkdir(parents=True)
-            dataset.write_detections_csv(str(d / f"{name}_det" / cam / "detections.csv"),
-                                         np.asarray(c["t_ns"], dtype=np.int64), c["corner_id"], uv)
+        (d / name).mkdir()
+        _make(d / name, 0.0, seed, duration=8.0)
     synthetic.generate(d / "vicon", "vicon_room", seed=5, duration=10.0, images=False, time_offset=0.2)
     (d / "plan.yaml").write_text(PLAN)
     # the same without the compare steps (they write no sensor.yaml), to keep the dask test short
@@ -132,7 +125,7 @@ def test_summary_figures_are_the_reports_and_land_on_the_truth(first, plan_dir):
     for r, seq in zip(rows[:2], ("imu_a", "imu_b")):
         calib = json.loads((out / r["name"] / "01-calibrate-imu-camera" / "report.json").read_text())
         cmp_ = json.loads((out / r["name"] / "02-compare" / "report.json").read_text())
-        assert cmp_["reference"]["path"].endswith(f"{seq}/truth")
+        assert cmp_["reference"]["path"].endswith(f"{seq}/seq/truth")
         for cam in calib["cameras"]:
             n = cam["name"]
             assert float(r[f"calibrate-imu-camera.{n}.time_offset_ms"]) == pytest.approx(cam["time_offset_s"] * 1e3, rel=1e-5)
@@ -200,6 +193,9 @@ def test_dask_local_cluster_writes_identical_results(first, plan_dir, tmp_path):
     _, rows1 = _summary(out)
     _, rows2 = _summary(out2)
     assert [r["status"] for r in rows2] == ["ok", "ok", "ok", "failed"]
-    for a, b in zip(rows1, rows2):  # the same figures of the first steps; compute times differ
-        assert {k: v for k, v in b.items() if k not in ("seconds", "steps_total", "steps_finished")} == \
-            {k: v for k, v in a.items() if not k.startswith("compare.") and k not in ("seconds", "steps_total", "steps_finished")}
+    # the same figures of the first steps; compute times differ, and the bad dataset's plan line
+    differ = ("seconds", "steps_total", "steps_finished", "message")
+    for a, b in zip(rows1, rows2):
+        assert {k: v for k, v in b.items() if k not in differ} == \
+            {k: v for k, v in a.items() if not k.startswith("compare.") and k not in differ}
+    assert "no_such_dataset does not exist" in rows2[3]["message"]

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -192,3 +193,58 @@ def test_an_interrupted_batch_resumes_where_it_stopped(seq, tmp_path):
         assert f"{step}: skipped (up to date)" in proc2.stdout, proc2.stdout
     assert proc2.stdout.count("finished in") == 4 - len(done), proc2.stdout
     assert sorted(json.loads(manifest.read_text())["steps"]) == [f"r/{i:02d}-validate" for i in range(1, 5)]
+
+
+def test_a_failing_step_fails_its_run_alone_and_runs_again_next_time(seq, tmp_path):
+    from eurocalib import batch
+
+    broken = tmp_path / "broken"
+    shutil.copytree(seq, broken)
+    (broken / "mav0" / "imu0" / "sensor.yaml").write_text("sensor_type: imu\nrate_hz: [200]\n")
+    plan = {"runs": [{"name": "bad", "dataset": str(broken), "steps": ["validate", "validate"]},
+                     {"name": "good", "dataset": str(seq), "steps": ["validate"]}]}
+    out = tmp_path / "out"
+    for call in range(2):
+        lines = []
+        r = batch.run(plan, out, jobs=2, log=lines.append)
+        assert r.exit_status == 1
+        bad, good = r.runs
+        assert good.status == "ok" and bad.status == "failed" and bad.failed_step == "01-validate", lines
+        assert "INVALID" in bad.message and [s.status for s in bad.steps] == ["failed", "not run"], bad
+        assert any(l.startswith("bad/01-validate: FAILED after") for l in lines), lines
+        # the failed step's output landed (to be read) but is not recorded: it runs again
+        assert (out / "bad" / "01-validate" / "report.json").is_file()
+        assert "bad/01-validate" not in json.loads((out / "manifest.json").read_text())["steps"]
+        assert r.steps_run == (2 if call == 0 else 1) and r.steps_skipped == call
+    row = (out / "summary.csv").read_text().splitlines()[1]
+    assert row.startswith("bad,failed,") and "bad/01-validate.log" in row, row
+
+
+def test_a_worker_with_another_install_fails_its_steps(seq, tmp_path):
+    from eurocalib import batch
+
+    task = {"cache": {}, "final": str(tmp_path / "f"), "staging": str(tmp_path / ".f.partial"),
+            "log": str(tmp_path / "f.log"), "check_tool": True, "fingerprint": "not-this-install"}
+    res = batch.execute_step(task)
+    assert res["status"] == "failed" and "differs from the one that started the batch" in res["message"], res
+    assert not res["ran"] and not (tmp_path / "f").exists()
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # tornado's, inside distributed 2022.12
+def test_dask_engine_on_an_existing_cluster(seq, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    import logging
+
+    from eurocalib import batch
+
+    plan = {"runs": [{"name": n, "dataset": str(seq), "steps": ["validate"]} for n in ("a", "b")]}
+    batch.run(plan, tmp_path / "local", jobs=2, log=lambda l: None)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None,
+                                  silence_logs=logging.ERROR) as cluster:
+        lines = []
+        r = batch.run(plan, tmp_path / "dask", engine="dask", scheduler=cluster.scheduler_address, log=lines.append)
+    assert r.exit_status == 0 and r.steps_run == 2, lines
+    assert f"dask at {cluster.scheduler_address}, 2 worker threads" in lines[0], lines[0]
+    for n in ("a", "b"):
+        rel = Path(n) / "01-validate" / "report.json"
+        assert (tmp_path / "dask" / rel).read_bytes() == (tmp_path / "local" / rel).read_bytes()
