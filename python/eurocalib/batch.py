@@ -51,6 +51,7 @@ import html
 import io
 import json
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -456,8 +457,7 @@ def execute_step(task: dict) -> dict:
             if a and a not in (ds, task["staging"]) and os.path.exists(os.path.join(cwd, a)):
                 inputs[f"{i + 1}:{label}"] = hasher.path(os.path.join(cwd, a))
         result["inputs"] = inputs
-        key_doc = {"command": task["argv"][0], "argv": task["key_argv"], "dataset": task["dataset_key"],
-                   "inputs": inputs, "tool": task["fingerprint"], "env": _STEP_ENV}
+        key_doc = {"argv": task["key_argv"], "inputs": inputs, "tool": task["fingerprint"], "env": _STEP_ENV}
         key = hashlib.sha256(json.dumps(key_doc, sort_keys=True).encode()).hexdigest()
         result["key"] = key
         prev = task["previous"]
@@ -472,7 +472,7 @@ def execute_step(task: dict) -> dict:
         env = {k: v for k, v in os.environ.items() if k != "EUROCALIB_PROGRESS"} | _STEP_ENV
         result["ran"] = True
         with open(log_tmp, "wb") as lf:
-            lf.write(("$ eurocalib " + " ".join(_quote(a) for a in task["argv"]) + "\n").encode())
+            lf.write(("$ eurocalib " + shlex.join(task["argv"]) + "\n").encode())
             lf.flush()
             with _running_lock:
                 if _stopping.is_set():
@@ -485,8 +485,9 @@ def execute_step(task: dict) -> dict:
             try:
                 code = proc.wait() if proc is not None else 130
             finally:
-                with _running_lock:
-                    _running.pop(proc.pid, None)
+                if proc is not None:
+                    with _running_lock:
+                        _running.pop(proc.pid, None)
         result["exit_status"] = code
         result["seconds"] = round(time.monotonic() - t0, 2)
         os.replace(log_tmp, log)
@@ -506,7 +507,10 @@ def execute_step(task: dict) -> dict:
         _rmtree(trash)
         if code != 0:
             if code < 0:
-                result["message"] = f"crashed: {signal.Signals(-code).name}"
+                try:
+                    result["message"] = f"crashed: {signal.Signals(-code).name}"
+                except ValueError:
+                    result["message"] = f"crashed: signal {-code}"
             else:
                 result["message"] = _last_error_line(log, staging, final) or f"exit status {code}"
             return result
@@ -522,12 +526,6 @@ def execute_step(task: dict) -> dict:
     finally:
         if not result["seconds"]:
             result["seconds"] = round(time.monotonic() - t0, 2) if result["ran"] else 0.0
-
-
-def _quote(a: str) -> str:
-    import shlex
-
-    return shlex.quote(a)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -682,16 +680,24 @@ def _write_if_changed(path: Path, text: str) -> None:
     write_atomic(path, text)
 
 
-def _cache_subset(cache: dict, roots: list) -> dict:
-    prefixes = [r.rstrip("/") for r in roots]
-    return {k: v for k, v in cache.items() if any(k == p or k.startswith(p + "/") for p in prefixes)}
+def _cache_subset(cache: dict, keys: list, roots: list) -> dict:
+    """The entries of cache at or below any of roots; keys = sorted(cache) (a prefix is a range)."""
+    import bisect
+
+    out = {}
+    for root in {os.path.normpath(r) for r in roots}:
+        if root in cache:
+            out[root] = cache[root]
+        i = bisect.bisect_left(keys, root + "/")
+        while i < len(keys) and keys[i].startswith(root + "/"):
+            out[keys[i]] = cache[keys[i]]
+            i += 1
+    return out
 
 
 def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: str | None = None,
         force: bool = False, log=None) -> BatchResult:
     """Run every step of the plan that is not up to date; see the module docstring."""
-    from eurocalib._util import write_json
-
     t_start = time.monotonic()
     _stopping.clear()
     log = log or (lambda line: print(line, flush=True))
@@ -732,6 +738,13 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
     def write_json_sorted(path, obj):
         _write_if_changed(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
 
+    keys_memo = {"n": -1, "keys": []}
+
+    def sorted_keys():  # the cache only grows during a call: re-sort when its size changed
+        if keys_memo["n"] != len(cache):
+            keys_memo.update(n=len(cache), keys=sorted(cache))
+        return keys_memo["keys"]
+
     def task_for(r: Run, k: int) -> dict:
         step = r.steps[k]
         run_dir = out / r.name
@@ -747,12 +760,11 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
             roots.append(str(r.dataset_path))
         return {"run": r.name, "step": step.folder, "argv": argv, "key_argv": key_argv,
                 "dataset": str(r.dataset_path) if info.takes_dataset else None,
-                "dataset_key": (r.dataset if info.takes_dataset else None),
                 "where": f"{p.source}:{r.dataset_line or r.line}" if r.line else p.source,
                 "cwd": str(p.base), "final": str(final), "staging": str(staging),
                 "log": str(run_dir / f"{step.folder}.log"),
                 "previous": None if force else steps_done.get(f"{r.name}/{step.folder}"),
-                "cache": _cache_subset(cache, roots + [str(final)]), "force": force,
+                "cache": _cache_subset(cache, sorted_keys(), roots + [str(final)]), "force": force,
                 "fingerprint": fingerprint, "check_tool": eng.check_tool}
 
     def finish(r: Run, k: int, res: dict):
