@@ -166,7 +166,8 @@ def test_hash_cache_reads_no_unchanged_file(tmp_path, monkeypatch):
     assert h1.used[str(d / "a.bin")][2] == hashlib.sha256((d / "a.bin").read_bytes()).hexdigest()
 
 
-def test_an_interrupted_batch_resumes_where_it_stopped(seq, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_batch_resumes_where_it_stopped(seq, tmp_path, sig):
     plan = tmp_path / "plan.yaml"
     steps = "\n".join("      - validate" for _ in range(4))
     plan.write_text(f"runs:\n  - name: r\n    dataset: {seq}\n    steps:\n{steps}\n")
@@ -179,7 +180,7 @@ def test_an_interrupted_batch_resumes_where_it_stopped(seq, tmp_path):
         if manifest.is_file() and json.loads(manifest.read_text())["steps"]:
             break
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)  # this process only: batch stops its steps itself
+    proc.send_signal(sig)  # this process only: batch stops its steps itself
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stdout + stderr
     done = sorted(json.loads(manifest.read_text())["steps"])
@@ -248,3 +249,18 @@ def test_dask_engine_on_an_existing_cluster(seq, tmp_path):
     for n in ("a", "b"):
         rel = Path(n) / "01-validate" / "report.json"
         assert (tmp_path / "dask" / rel).read_bytes() == (tmp_path / "local" / rel).read_bytes()
+
+
+def test_one_batch_per_output_folder(seq, tmp_path):
+    import fcntl
+
+    from eurocalib import batch
+    from eurocalib.errors import InputError
+
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / ".lock", "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(InputError, match="another eurocalib batch is running on this folder"):
+            batch.run({"runs": [{"name": "a", "dataset": str(seq), "steps": ["validate"]}]}, out, log=lambda l: None)
+    assert not (out / "a").exists()

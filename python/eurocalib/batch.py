@@ -369,6 +369,7 @@ def _worker_fingerprint() -> str:
 
 # Started by a pool thread that waits for it: with PR_SET_PDEATHSIG the step dies with that
 # thread's process (a killed batch or dask worker) instead of running on unattended.
+# Equivalent to `python -m eurocalib.cli ARGS` otherwise (argv[0] reads "eurocalib").
 _BOOTSTRAP = """\
 import os, signal, sys
 try:
@@ -378,6 +379,7 @@ except Exception:
     pass
 if os.getppid() != int(sys.argv[1]):
     sys.exit(143)
+signal.signal(signal.SIGINT, signal.default_int_handler)  # Ctrl-C stops a step even under a dask worker
 sys.argv = ["eurocalib"] + sys.argv[2:]
 from eurocalib.cli import main
 sys.exit(main(sys.argv[1:]))
@@ -587,8 +589,17 @@ class _DaskEngine:
                 self.description = f"dask at {scheduler}, {threads} worker threads"
             else:
                 jobs = jobs or _cores()
-                self.cluster = distributed.LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                                                        dashboard_address=None, silence_logs=logging.ERROR)
+                # The workers start with SIGINT ignored: a Ctrl-C in the terminal reaches them too,
+                # and distributed would print a traceback per worker. Their steps restore it, and
+                # this process stops the cluster itself.
+                main = threading.current_thread() is threading.main_thread()
+                previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+                try:
+                    self.cluster = distributed.LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                                                            dashboard_address=None, silence_logs=logging.ERROR)
+                finally:
+                    if main:
+                        signal.signal(signal.SIGINT, previous)
                 self.client = distributed.Client(self.cluster)
                 self.slots = jobs
                 self.description = f"dask local cluster, {jobs} worker{'s' if jobs > 1 else ''}"
@@ -714,6 +725,39 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
             raise InputError(f"{out}: output folder is inside the dataset {r.dataset} of run {r.name} "
                              "(expected a folder elsewhere)")
     out.mkdir(parents=True, exist_ok=True)
+    lock = _lock(out)
+    previous_sigterm = None
+    if threading.current_thread() is threading.main_thread():
+        # `kill PID` stops a batch as Ctrl-C does: steps stopped, manifest and summary written
+        previous_sigterm = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        return _run_locked(p, out, engine, jobs, scheduler, force, log, t_start)
+    finally:
+        if previous_sigterm is not None:
+            signal.signal(signal.SIGTERM, previous_sigterm)
+        lock.close()
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _lock(out: Path):
+    """Hold OUT/.lock (flock) for the whole call: two batches on one OUT would run the same
+    steps into the same folders. The file stays, empty, so a rerun changes no byte of OUT."""
+    import fcntl
+
+    f = open(out / ".lock", "a")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise InputError(f"{out}: another eurocalib batch is running on this folder (it holds {out / '.lock'}; "
+                         "expected one batch per output folder)")
+    return f
+
+
+def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start) -> BatchResult:
     manifest = _read_json(out / MANIFEST, {})
     steps_done = dict(manifest.get("steps", {})) if manifest.get("format") == "eurocalib-batch-manifest" else {}
     hashes_doc = _read_json(out / HASHES, {})
@@ -828,6 +872,7 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
                         pending.appendleft((r, k + 1))
         except KeyboardInterrupt:
             interrupted = True
+            _stopping.set()  # no step starts now; a step that ends other than 0 was interrupted
             log("batch: interrupted; stopping the running steps")
             t_int = time.monotonic()
             signalled = False
