@@ -7,7 +7,7 @@ and a run whose dataset does not exist.
 Shown: with --jobs 2 the three good runs succeed and the bad one fails alone (exit 1, a summary
 row per run naming the failure); the summary's figures are the reports' and the calibrations
 land on the truth; a second identical call runs no step and changes no byte or mtime under OUT;
---engine dask on a local cluster writes byte-identical sensor.yaml and CSV files.
+--engine dask on a local cluster of one worker writes byte-identical sensor.yaml and CSV files.
 The synthetic world has |g| = 9.81 m/s^2, passed with --gravity.
 """
 
@@ -68,9 +68,9 @@ def plan_dir(tmp_path_factory) -> Path:
     return d
 
 
-def _batch(plan_dir, out, *extra, plan="plan.yaml"):
+def _batch(plan_dir, out, *extra, plan="plan.yaml", jobs=2):
     t = time.perf_counter()
-    proc = run_cli("batch", plan_dir / plan, "-o", out, "--jobs", "2", *extra)
+    proc = run_cli("batch", plan_dir / plan, "-o", out, "--jobs", str(jobs), *extra)
     return proc, time.perf_counter() - t
 
 
@@ -182,10 +182,11 @@ def test_dask_local_cluster_writes_identical_results(first, plan_dir, tmp_path):
     pytest.importorskip("distributed")
     out, _, _ = first
     out2 = tmp_path / "dask"
-    proc, seconds = _batch(plan_dir, out2, "--engine", "dask", plan="plan_nocompare.yaml")
+    # another engine and another job count than the first call
+    proc, seconds = _batch(plan_dir, out2, "--engine", "dask", plan="plan_nocompare.yaml", jobs=1)
     print(f"dask local cluster: {seconds:.1f} s")
     assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert "dask local cluster, 2 workers" in proc.stdout
+    assert "dask local cluster, 1 worker " in proc.stdout
     files = sorted(p.relative_to(out2) for p in out2.rglob("*") if p.suffix in (".yaml", ".csv") and p.name != "summary.csv")
     assert sum(p.name == "sensor.yaml" for p in files) == 8  # cam0, cam1, imu0 twice; vicon0, ground truth
     for rel in files:

@@ -264,3 +264,33 @@ def test_one_batch_per_output_folder(seq, tmp_path):
         with pytest.raises(InputError, match="another eurocalib batch is running on this folder"):
             batch.run({"runs": [{"name": "a", "dataset": str(seq), "steps": ["validate"]}]}, out, log=lambda l: None)
     assert not (out / "a").exists()
+
+
+def test_what_batch_supplies_to_each_step(tmp_path):
+    from eurocalib import batch
+
+    plan = tmp_path / "plan.yaml"
+    plan.write_text("""\
+runs:
+  - name: r
+    dataset: data/seq
+    steps:
+      - detect: [--target, t.yaml]
+      - calibrate-imu-camera: [--target, t.yaml, --detections, "{step:01}"]
+      - align-groundtruth: [--threads, 2]
+      - compare: [ref, --detections, "{previous}/x"]
+""")
+    p = batch.load_plan(plan)
+    commands = batch._commands()
+    r = p.runs[0]
+    folders = {s.index: Path("OUT/r") / s.folder for s in r.steps}
+    argv = [batch._assemble(commands[s.command], s, r.dataset_path, Path("STAGE"),
+                            folders.get(s.index - 1), folders) for s in r.steps]
+    ds = str(tmp_path / "data" / "seq")
+    assert p.base == tmp_path and r.dataset_path == tmp_path / "data" / "seq"
+    assert argv[0] == ["detect", ds, "--target", "t.yaml", "-o", "STAGE"]
+    assert argv[1] == ["calibrate-imu-camera", ds, "--target", "t.yaml", "--detections", "OUT/r/01-detect",
+                       "--threads", "1", "-o", "STAGE"]
+    assert argv[2] == ["align-groundtruth", ds, "--threads", "2", "-o", "STAGE"]  # the step's own count
+    assert argv[3] == ["compare", "OUT/r/03-align-groundtruth", "ref", "--detections",
+                       "OUT/r/03-align-groundtruth/x", "-o", "STAGE"]
