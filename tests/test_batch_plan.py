@@ -294,3 +294,22 @@ runs:
     assert argv[2] == ["align-groundtruth", ds, "--threads", "2", "-o", "STAGE"]  # the step's own count
     assert argv[3] == ["compare", "OUT/r/03-align-groundtruth", "ref", "--detections",
                        "OUT/r/03-align-groundtruth/x", "-o", "STAGE"]
+
+
+def test_compare_over_its_tolerances_fails_the_run_with_its_verdict(seq, tmp_path):
+    from eurocalib import batch
+
+    (tmp_path / "tol.yaml").write_text("rotation_deg: 0.001\n")
+    plan = tmp_path / "plan.yaml"
+    plan.write_text(f"runs:\n  - name: c\n    dataset: {seq}\n    steps:\n"
+                    "      - compare: [" + str(seq / "truth") + ", --tolerances, tol.yaml]\n")
+    r = batch.run(plan, tmp_path / "out", log=lambda l: None)
+    o = r.runs[0]
+    assert r.exit_status == 1 and o.status == "failed" and o.failed_step == "01-compare"
+    # the candidate is the run's dataset (vicon0 with a placeholder T_BS), the reference its truth
+    assert o.message.startswith("exceeded: vicon0 rotation_deg = ") and "> 0.001" in o.message, o.message
+    import csv
+
+    with open(tmp_path / "out" / "summary.csv", newline="") as f:
+        header, row = list(csv.reader(f))
+    assert dict(zip(header, row))["compare.verdict"] == "exceeded"

@@ -407,13 +407,21 @@ def _rmtree(path: Path) -> None:
         path.unlink()
 
 
-def _last_error_line(log: Path, staging: Path, final: Path) -> str:
+def _failure_message(log: Path, staging: Path, final: Path) -> str:
+    """Why a step exited non-zero: the command's own error line (`eurocalib X: error: ...`), else
+    the status and reasons of its report.json (compare's exceeded tolerances), else its last line."""
     try:
-        lines = [l.strip() for l in log.read_text(errors="replace").splitlines() if l.strip()]
+        lines = [l.strip() for l in log.read_text(errors="replace").splitlines()[1:] if l.strip()]
     except OSError:
-        return ""
-    # The command's own message (`eurocalib X: error: ...`) if there is one, else the last line.
-    pick = next((l for l in reversed(lines) if l.startswith("eurocalib ")), lines[-1] if lines else "")
+        lines = []
+    pick = next((l for l in reversed(lines) if l.startswith("eurocalib ")), "")
+    if not pick:
+        report = _read_json(final / "report.json", None)
+        reasons = report.get("status_reason") if isinstance(report, dict) else None
+        if reasons:
+            pick = f"{report.get('status')}: " + "; ".join(map(str, reasons if isinstance(reasons, list) else [reasons]))
+    if not pick and lines:
+        pick = lines[-1]
     return pick.replace(str(staging), str(final))[:500]
 
 
@@ -514,7 +522,7 @@ def execute_step(task: dict) -> dict:
                 except ValueError:
                     result["message"] = f"crashed: signal {-code}"
             else:
-                result["message"] = _last_error_line(log, staging, final) or f"exit status {code}"
+                result["message"] = _failure_message(log, staging, final) or f"exit status {code}"
             return result
         if not final.is_dir():
             result["message"] = "the command exited 0 but wrote no output folder"
@@ -650,6 +658,7 @@ class StepOutcome:
     message: str = ""
     seconds: float = 0.0  # compute time when the step was (last) computed
     exit_status: int | None = None
+    ran: bool = False     # its folder holds what this step computed (a step that failed before running does not)
 
 
 @dataclass
@@ -840,7 +849,8 @@ def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start
                 + (f": {res['message']}" if res["message"] and status != "interrupted" else ""))
         seconds = steps_done[name]["seconds"] if status in ("skipped", "finished") else res["seconds"]
         o.steps.append(StepOutcome(step.folder, step.command, status if status != "skipped" else "finished",
-                                   res["message"], seconds, res["exit_status"]))
+                                   res["message"], seconds, res["exit_status"],
+                                   status in ("skipped", "finished") or bool(res.get("ran"))))
         if status in ("failed", "interrupted"):
             o.status, o.failed_step, o.message = status, step.folder, res["message"]
             return False
@@ -1011,7 +1021,7 @@ def summary_table(p: Plan, out: Path, outcomes: dict):
         seen = {}
         warned = False
         for s in o.steps:
-            if s.status not in ("finished", "failed"):
+            if s.status not in ("finished", "failed") or not s.ran:  # no figures of an older output
                 continue
             seen[s.command] = seen.get(s.command, 0) + 1
             prefix = s.command if seen[s.command] == 1 else f"{s.command}#{seen[s.command]}"
