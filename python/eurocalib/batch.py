@@ -115,8 +115,8 @@ class _CommandInfo:
     parser: object
 
     @property
-    def takes_dataset(self) -> bool:
-        return bool(self.positionals) and self.positionals[0] == "dataset"
+    def takes_dataset(self) -> bool:  # DATASET, or import-bag's BAG: the run's dataset is either
+        return bool(self.positionals) and self.positionals[0] in ("dataset", "bag")
 
     @property
     def takes_candidate(self) -> bool:
@@ -166,10 +166,10 @@ def load_plan(plan) -> Plan:
     """Read and check a plan (a path or a dict). Raises InputError listing every problem as
     `plan.yaml:line: what is wrong (expected ...)`."""
     import jsonschema
-    import yaml
 
     from eurocalib._util import SPECS_DIR
-    from eurocalib.validation import Issue, load_yaml_with_lines
+    from eurocalib.validation import Issue
+    from eurocalib.yamlio import load_yaml_with_lines
 
     if isinstance(plan, dict):
         source, base, data = "<plan>", Path.cwd(), plan
@@ -177,16 +177,8 @@ def load_plan(plan) -> Plan:
         def line_of(_path):
             return 0
     else:
-        path = Path(plan)
-        source, base = str(path), path.resolve().parent
-        try:
-            data, line_of = load_yaml_with_lines(path)
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            raise InputError(str(Issue("error", source, mark.line + 1 if mark else 0,
-                                       f"YAML syntax error: {getattr(e, 'problem', e)}", "valid YAML")))
-        except OSError as e:
-            raise InputError(f"{source}: cannot read: {e.strerror} (expected a plan file)")
+        source, base = str(plan), Path(plan).resolve().parent
+        data, line_of = load_yaml_with_lines(plan)  # YamlError names the file and the line
     issues = []
 
     def bad(where, message, expected="see data_specs/batch_plan.md"):
@@ -343,11 +335,9 @@ def _package_files() -> list:
     from eurocalib._util import SPECS_DIR
 
     pkg = Path(__file__).resolve().parent
-    files = [p for p in pkg.rglob("*") if p.is_file() and "__pycache__" not in p.parts
-             and p.suffix in (".py", ".so")]
-    if SPECS_DIR.is_dir():
-        files += [p for p in SPECS_DIR.rglob("*") if p.is_file()]
-    return [(p, p.relative_to(pkg.parent if p.is_relative_to(pkg) else SPECS_DIR.parent)) for p in sorted(files)]
+    files = {p for p in pkg.rglob("*") if p.suffix in (".py", ".so") and "__pycache__" not in p.parts and p.is_file()}
+    files |= {p for p in SPECS_DIR.rglob("*") if p.is_file()}
+    return [(p, Path(os.path.relpath(p, pkg.parent))) for p in sorted(files)]
 
 
 def _tool_fingerprint(hasher: _Hasher) -> str:
@@ -524,10 +514,12 @@ def execute_step(task: dict) -> dict:
             else:
                 result["message"] = _failure_message(log, staging, final) or f"exit status {code}"
             return result
-        if not final.is_dir():
-            result["message"] = "the command exited 0 but wrote no output folder"
+        if not final.exists():
+            result["message"] = "the command exited 0 but wrote nothing at its -o path"
             return result
-        result["outputs"] = hasher.files_below(str(final))
+        # a folder (most commands) or one file (export-bag's ROS 1 bag); "." names the file itself
+        result["outputs"] = (hasher.files_below(str(final)) if final.is_dir() else
+                             {".": [final.stat().st_size, final.stat().st_mtime_ns, hasher.file(str(final))]})
         result["status"] = "finished"
         return result
     except Exception as e:  # noqa: BLE001 - a step's failure must not stop the others
