@@ -186,7 +186,7 @@ def test_an_interrupted_batch_resumes_where_it_stopped(seq, tmp_path, sig):
     done = sorted(json.loads(manifest.read_text())["steps"])
     assert 1 <= len(done) < 4, stdout
     assert "r/" in stdout and "interrupted" in stdout and "Traceback" not in stderr, stdout + stderr
-    assert not list((out / "r").glob(".*.partial")), "a staging folder was left"
+    assert not (out / "r" / ".partial").exists(), "a staging folder was left"
     row = (out / "summary.csv").read_text().splitlines()[1].split(",")
     assert row[:2] == ["r", "interrupted"]
     proc2 = run_cli("batch", plan, "-o", out, "--jobs", "1", check=0)

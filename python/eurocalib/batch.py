@@ -68,7 +68,7 @@ MANIFEST = "manifest.json"
 HASHES = "hashes.json"
 SUMMARY_CSV = "summary.csv"
 SUMMARY_HTML = "summary.html"
-_STAGING_SUFFIX = ".partial"
+_STAGING = ".partial"  # OUT/<run>/.partial/<nn>-<command>/: a step's output while it runs
 # The step environment is set the same way for both engines (the values a dask worker sets
 # anyway), so that numpy's BLAS and OpenMP run single-threaded in every step: several steps
 # share the machine, and the results must not depend on where a step ran.
@@ -397,6 +397,13 @@ def _rmtree(path: Path) -> None:
         path.unlink()
 
 
+def _rmdir_if_empty(path: Path) -> None:
+    try:
+        path.rmdir()
+    except OSError:  # not empty (another step of the run is staged there) or gone
+        pass
+
+
 def _failure_message(log: Path, staging: Path, final: Path) -> str:
     """Why a step exited non-zero: the command's own error line (`eurocalib X: error: ...`), else
     the status and reasons of its report.json (compare's exceeded tolerances), else its last line."""
@@ -468,7 +475,7 @@ def execute_step(task: dict) -> dict:
 
         _rmtree(staging)
         staging.parent.mkdir(parents=True, exist_ok=True)
-        log_tmp = log.with_name(log.name + _STAGING_SUFFIX)
+        log_tmp = log.with_name(log.name + _STAGING)
         env = {k: v for k, v in os.environ.items() if k != "EUROCALIB_PROGRESS"} | _STEP_ENV
         result["ran"] = True
         with open(log_tmp, "wb") as lf:
@@ -493,6 +500,7 @@ def execute_step(task: dict) -> dict:
         os.replace(log_tmp, log)
         if code in (130, -signal.SIGINT) or (code != 0 and _stopping.is_set()):
             _rmtree(staging)  # unfinished: the folder in place (and its manifest entry) stay
+            _rmdir_if_empty(staging.parent)
             result.update(status="interrupted", message="interrupted")
             return result
         # The old folder no longer matches the step: it goes. The new one lands when the command
@@ -504,6 +512,7 @@ def execute_step(task: dict) -> dict:
         if code in (0, 1) and staging.exists():
             os.replace(staging, final)
         _rmtree(staging)
+        _rmdir_if_empty(staging.parent)
         _rmtree(trash)
         if code != 0:
             if code < 0:
@@ -514,12 +523,10 @@ def execute_step(task: dict) -> dict:
             else:
                 result["message"] = _failure_message(log, staging, final) or f"exit status {code}"
             return result
-        if not final.exists():
-            result["message"] = "the command exited 0 but wrote nothing at its -o path"
+        if not final.is_dir():
+            result["message"] = "the command exited 0 but wrote no output folder"
             return result
-        # a folder (most commands) or one file (export-bag's ROS 1 bag); "." names the file itself
-        result["outputs"] = (hasher.files_below(str(final)) if final.is_dir() else
-                             {".": [final.stat().st_size, final.stat().st_mtime_ns, hasher.file(str(final))]})
+        result["outputs"] = hasher.files_below(str(final))
         result["status"] = "finished"
         return result
     except Exception as e:  # noqa: BLE001 - a step's failure must not stop the others
@@ -794,7 +801,9 @@ def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start
         step = r.steps[k]
         run_dir = out / r.name
         final = run_dir / step.folder
-        staging = run_dir / f".{step.folder}{_STAGING_SUFFIX}"
+        # staged under the final name: a command that names files after its output folder
+        # (export-bag --ros2 names its .mcap so) writes the names they keep
+        staging = run_dir / _STAGING / step.folder
         previous = run_dir / r.steps[k - 1].folder if k > 0 else None
         info = commands[step.command]
         argv = _assemble(info, step, r.dataset_path, staging, previous,
