@@ -2,7 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <sstream>
 #include <stdexcept>
+#include <string>
+#include <tuple>
 #include <vector>
 
 #include <opencv2/calib3d.hpp>
@@ -52,6 +55,90 @@ struct CheckerboardDetector::Impl {
     return q;
   }
 
+  // Checks the labelling against the board's squares: every square of the (cols+1) x (rows+1)
+  // pattern, the outer ring included, whose centre region is in view must have the colour the
+  // labelling gives it (black where i + j has parity `black_parity`, square (i, j) spanning
+  // corners (i, j) .. (i+1, j+1), i = -1 .. cols-1, j = -1 .. rows-1). A half-turned labelling
+  // fails on every square. A grid found one line off (a line of corners made up along the
+  // board's edge while the real last line is lost at the image border) keeps alternating
+  // interior squares but puts its outer ring on the white sheet: the ring exposes it.
+  // Square (i, j)'s centre region is mapped by the homography of the nearest 3 x 3 block of
+  // corners (exact on its four outer corners; extrapolated by one square for the ring) and
+  // read as the median of 3 x 3 samples +-0.2 square about its centre. The medians of the two
+  // labelled populations must differ by kMinContrast; then every pair of edge-adjacent squares
+  // in view must differ in the labelled direction by a sixth of that difference (a wrong
+  // labelling puts pairs at 0 or below: the made-up line's ring squares on white paper read
+  // within 4 % of the contrast of their neighbours on rendered boards). Comparing neighbours
+  // rather than each square with one global threshold lets a smooth illumination gradient
+  // across the board pass (real boards: white ring squares in the shade of the board's edge
+  // read 70 % of the inner white ones). Returns "" when every square in view agrees, else why not.
+  std::string SquareColoursDisagree(const cv::Mat& im, const std::vector<Eigen::Vector2d>& p, int black_parity) const {
+    constexpr double kMinContrast = 10.0;  // DN between the median white and black square
+    constexpr double kMinSquarePx = 4.0;   // squares smaller than this in the image are not read
+    const auto median = [](std::vector<double> v) {
+      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+      return v[v.size() / 2];
+    };
+    const int w = cols + 1, h = rows + 1;   // squares (i + 1, j + 1) in a w x h array
+    std::vector<double> value(static_cast<size_t>(w) * h, -1.0);  // < 0: not in view
+    const auto is_black = [&](int i, int j) { return ((i + j) % 2 + 2) % 2 == black_parity; };
+    std::vector<double> black, white;
+    for (int j = -1; j < rows; ++j) {
+      for (int i = -1; i < cols; ++i) {
+        const int c0 = std::clamp(i - 1, 0, std::max(cols - 3, 0)), r0 = std::clamp(j - 1, 0, std::max(rows - 3, 0));
+        const int c1 = std::min(c0 + 2, cols - 1), r1 = std::min(r0 + 2, rows - 1);
+        const std::vector<cv::Point2f> board{{float(c0), float(r0)}, {float(c1), float(r0)},
+                                             {float(c1), float(r1)}, {float(c0), float(r1)}};
+        std::vector<cv::Point2f> image;
+        for (const auto& b : board) {
+          const Eigen::Vector2d q = At(p, static_cast<int>(b.x), static_cast<int>(b.y));
+          image.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()));
+        }
+        const cv::Mat H = cv::getPerspectiveTransform(board, image);
+        std::vector<cv::Point2f> in{{float(i), float(j)}, {float(i + 1), float(j + 1)}}, out;
+        for (double a : {-0.2, 0.0, 0.2})
+          for (double b : {-0.2, 0.0, 0.2}) in.emplace_back(float(i + 0.5 + a), float(j + 0.5 + b));
+        cv::perspectiveTransform(in, out, H);
+        // Too small a square (foreshortened at the board's far edge) has no centre region to read.
+        if (std::hypot(out[1].x - out[0].x, out[1].y - out[0].y) < kMinSquarePx * std::sqrt(2.0)) continue;
+        std::vector<double> samples;
+        for (size_t k = 2; k < out.size(); ++k) {
+          const cv::Point2f& q = out[k];
+          if (q.x < 1 || q.y < 1 || q.x > im.cols - 2 || q.y > im.rows - 2) break;
+          samples.push_back(BilinearSample(im, q.x, q.y));
+        }
+        if (samples.size() + 2 != out.size()) continue;  // not wholly in view
+        const double v = median(samples);  // a sample that strays onto an edge does not count
+        value[(j + 1) * w + (i + 1)] = v;
+        (is_black(i, j) ? black : white).push_back(v);
+      }
+    }
+    if (black.empty() || white.empty()) return "too few squares in view to check the labelling";
+    const double lb = median(black), lw = median(white);
+    if (lw - lb < kMinContrast) return "its black squares are not darker than its white ones";
+    const double margin = (lw - lb) / 6;
+    for (int j = -1; j < rows; ++j) {
+      for (int i = -1; i < cols; ++i) {
+        const double v = value[(j + 1) * w + (i + 1)];
+        if (v < 0 || !is_black(i, j)) continue;
+        for (const auto& [di, dj] : {std::pair{1, 0}, {-1, 0}, {0, 1}, {0, -1}}) {
+          const int ni = i + di, nj = j + dj;
+          if (ni < -1 || nj < -1 || ni >= cols || nj >= rows) continue;
+          const double n = value[(nj + 1) * w + (ni + 1)];
+          if (n < 0 || n - v >= margin) continue;
+          const bool ring = std::min(i, ni) < 0 || std::min(j, nj) < 0 || std::max(i, ni) == cols - 1 ||
+                            std::max(j, nj) == rows - 1;
+          std::ostringstream s;
+          s << (ring ? "outer-ring " : "") << "square (" << i + 1 << ", " << j + 1 << ") should be black, its neighbour ("
+            << ni + 1 << ", " << nj + 1 << ") white, but they read " << std::lround(v) << " and " << std::lround(n)
+            << " (median black " << std::lround(lb) << ", white " << std::lround(lw) << ")";
+          return s.str();
+        }
+      }
+    }
+    return "";
+  }
+
   // Mean direction of increasing c and of increasing r in the image.
   void Axes(const std::vector<Eigen::Vector2d>& p, Eigen::Vector2d* dc, Eigen::Vector2d* dr) const {
     *dc = Eigen::Vector2d::Zero();
@@ -87,6 +174,7 @@ struct CheckerboardDetector::Impl {
     }
     std::vector<Eigen::Vector2d> p(found.size());
     for (size_t i = 0; i < found.size(); ++i) p[i] = Eigen::Vector2d(found[i].x, found[i].y);
+    std::vector<Eigen::Vector2d> raw = p;  // OpenCV's corners, for the colour check
 
     // Square size [px]: mean distance between neighbours along c.
     double square = 0;
@@ -100,7 +188,7 @@ struct CheckerboardDetector::Impl {
     JunctionParams jp;
     jp.half_window = hw;
     jp.check_radius = std::max(1.5, 0.3 * square);
-    std::vector<bool> valid(p.size(), true);
+    std::vector<bool> valid(p.size(), true), not_junction(p.size(), false);
     for (size_t i = 0; i < p.size(); ++i) {
       const JunctionResult j = RefineXJunction(im, p[i], jp);
       if (!j.converged || (j.position - p[i]).norm() > options.max_refine_shift_fraction * square) {
@@ -108,16 +196,19 @@ struct CheckerboardDetector::Impl {
         ++out.stats.corners_moved_too_far;
       } else if (!j.is_junction) {
         valid[i] = false;
+        not_junction[i] = true;
         ++out.stats.corners_not_junction;
       }
       p[i] = j.position;
     }
-    // Carry the validity with the points through the relabelling below.
+    // Carry the validity (x) and the junction test's verdict (y) with the points through the
+    // relabelling below.
     std::vector<Eigen::Vector2d> flag(p.size());
-    for (size_t i = 0; i < p.size(); ++i) flag[i] = Eigen::Vector2d(valid[i] ? 1.0 : 0.0, 0.0);
+    for (size_t i = 0; i < p.size(); ++i) flag[i] = Eigen::Vector2d(valid[i] ? 1.0 : 0.0, not_junction[i] ? 1.0 : 0.0);
     auto relabel = [&](auto&& f) {
       p = f(p);
       flag = f(flag);
+      raw = f(raw);
     };
 
     // Handedness: seen from the front, with y down in the image, increasing c then increasing r
@@ -168,24 +259,52 @@ struct CheckerboardDetector::Impl {
       // Image rule: among the labellings the board's symmetry allows, corner 0 is the one
       // nearest the image's top-left (smallest u + v).
       auto score = [](const std::vector<Eigen::Vector2d>& v) { return v[0].x() + v[0].y(); };
-      std::vector<Eigen::Vector2d> best = p, best_flag = flag;
-      std::vector<Eigen::Vector2d> cand = p, cand_flag = flag;
-      const int turns = cols == rows ? 4 : 2;
-      for (int k = 1; k < turns; ++k) {
-        if (cols == rows) {
-          cand = Turn90(cand);
-          cand_flag = Turn90(cand_flag);
-        } else {
-          cand = Turn180(cand);
-          cand_flag = Turn180(cand_flag);
-        }
-        if (score(cand) < score(best)) {
-          best = cand;
-          best_flag = cand_flag;
+      const auto turn = [&](const std::vector<Eigen::Vector2d>& v) { return cols == rows ? Turn90(v) : Turn180(v); };
+      int best = 0;
+      double best_score = score(p);
+      std::vector<Eigen::Vector2d> cand = p;
+      for (int k = 1; k < (cols == rows ? 4 : 2); ++k) {
+        cand = turn(cand);
+        if (score(cand) < best_score) {
+          best = k;
+          best_score = score(cand);
         }
       }
-      p = best;
-      flag = best_flag;
+      for (int k = 0; k < best; ++k) relabel(turn);
+    }
+
+    // The labelling is accepted only when the squares prove it. A symmetric board may have
+    // either colour diagonal to corner 0 (the image rule above ignores colour), so its parity
+    // is taken from the squares; the check then still rejects a grid one line off.
+    int black_parity = 0;
+    if (!CheckerboardOrientationResolvable(target)) {
+      double even = 0, odd = 0;
+      for (int r = 0; r + 1 < rows; ++r)
+        for (int c = 0; c + 1 < cols; ++c)
+          ((c + r) % 2 ? odd : even) += BilinearSample(im, (At(raw, c, r) + At(raw, c + 1, r + 1)).x() / 2,
+                                                       (At(raw, c, r) + At(raw, c + 1, r + 1)).y() / 2);
+      black_parity = even > odd ? 1 : 0;
+    }
+    // A line made up along the board's edge (see SquareColoursDisagree) passes through T- and
+    // L-shaped corners: when every corner of an outer row or column is refined in place but is
+    // no X-junction, that line is not the board's, whether or not the ring beyond it is in view.
+    for (const auto& [name, first, step, n] : {std::tuple{"first row", 0, 1, cols},
+                                               {"last row", (rows - 1) * cols, 1, cols},
+                                               {"first column", 0, cols, rows},
+                                               {"last column", cols - 1, cols, rows}}) {
+      bool made_up = true;
+      for (int k = 0; k < n && made_up; ++k) made_up = flag[first + k * step].y() > 0.5;
+      if (made_up) {
+        out.status = FrameStatus::kLabelsUnproven;
+        out.message = std::string("labelling not proven: the ") + name + " of the grid found has no X-junction";
+        return out;
+      }
+    }
+    const std::string disagreement = SquareColoursDisagree(im, raw, black_parity);
+    if (!disagreement.empty()) {
+      out.status = FrameStatus::kLabelsUnproven;
+      out.message = "labelling not proven by the squares: " + disagreement;
+      return out;
     }
 
     for (size_t i = 0; i < p.size(); ++i) {

@@ -9,6 +9,9 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "calib/synthetic/random.h"
+#include "calib/synthetic/renderer.h"
+#include "calib/synthetic/target_texture.h"
 #include "calib/targets/image.h"
 
 namespace eurocalib::targets {
@@ -156,6 +159,123 @@ TEST(CheckerboardDetector, RealStereoPairsAgree) {
     ++pairs;
   }
   EXPECT_EQ(pairs, 13);
+}
+
+// Boards rendered by the generator's renderer (optical blur, noise, vignetting) through an
+// EuRoC-like lens, cut by the image border: turned about the optical axis by any angle, tilted up
+// to 35 degrees, at 0.45-1.05 m. Every other board has its outermost row or column of corners
+// placed within -1.5..3 px of an image border with the rest of the board in view (the case that
+// once came out turned by 180 degrees); the others lie anywhere with some corners outside or
+// within one square of the border and at least half in view. `truth` holds the true projection
+// of every corner id.
+struct CutBoard {
+  cv::Mat image;
+  std::vector<Eigen::Vector2d> truth;  // by id
+};
+
+std::vector<CutBoard> RenderCutBoards(const io::TargetConfig& target, int count, std::uint64_t seed) {
+  CameraModel cam;
+  cam.width = 752;
+  cam.height = 480;
+  cam.params = {458.0, 457.0, 367.0, 248.0, -0.28, 0.07, 0.0002, 0.00002};
+  const synthetic::TargetTexture texture(target);
+  const synthetic::CameraRenderer renderer(cam, &texture);
+  synthetic::RenderOptions ro;
+  synthetic::Rng rng(seed);
+  const int cols = target.target_cols, rows = target.target_rows;
+  const double cs = target.col_spacing_m, rs = target.row_spacing_m;
+  const Eigen::Vector3d centre((cols - 1) * cs / 2, (rows - 1) * rs / 2, 0);
+  // Room of a point to image side k (0 top, 1 bottom, 2 left, 3 right), px.
+  const auto room_to = [&](const Eigen::Vector2d& uv, int k) {
+    return k == 0 ? uv.y() : k == 1 ? cam.height - 1 - uv.y() : k == 2 ? uv.x() : cam.width - 1 - uv.x();
+  };
+  const auto room = [&](const Eigen::Vector2d& uv) {
+    return std::min({room_to(uv, 0), room_to(uv, 1), room_to(uv, 2), room_to(uv, 3)});
+  };
+  std::vector<CutBoard> boards;
+  while (static_cast<int>(boards.size()) < count) {
+    const bool at_border = boards.size() % 2 == 0;
+    const int side = static_cast<int>(rng.Uniform() * 4);
+    // At the border: one of the board's axes roughly along the image side (within 15 degrees).
+    const double roll = at_border ? (std::floor(rng.Uniform() * 4) * M_PI / 2 + (rng.Uniform() - 0.5) * 0.5)
+                                  : 2 * M_PI * rng.Uniform();
+    const double tx = (rng.Uniform() - 0.5) * 1.2, ty = (rng.Uniform() - 0.5) * 1.2;
+    const Eigen::Quaterniond q = Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitZ()) *
+                                 Eigen::AngleAxisd(tx, Eigen::Vector3d::UnitX()) *
+                                 Eigen::AngleAxisd(ty, Eigen::Vector3d::UnitY()) *
+                                 Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX());
+    const double depth = 0.45 + 0.6 * rng.Uniform();
+    const double au = rng.Uniform() * 1.3 - 0.15, av = rng.Uniform() * 1.3 - 0.15;
+    const double gap = -1.5 + 4.5 * rng.Uniform();  // px from the border to the outermost line
+    Eigen::Vector2d at(au * cam.width, av * cam.height);
+    CutBoard b;
+    bool ok = false;
+    Rigid3d cam_from_target;
+    for (int iter = 0; iter < 4; ++iter) {
+      Eigen::Vector3d ray;
+      if (!cam.Unproject(at, &ray)) break;
+      cam_from_target = Rigid3d(q, depth * ray - (q * centre));
+      b.truth.clear();
+      ok = true;
+      for (int r = 0; r < rows && ok; ++r) {
+        for (int c = 0; c < cols && ok; ++c) {
+          Eigen::Vector2d uv;
+          ok = cam.Project(cam_from_target * Eigen::Vector3d(c * cs, r * rs, 0), &uv);
+          b.truth.push_back(uv);
+        }
+      }
+      if (!ok || !at_border) break;
+      // Move the board across the side until its nearest corner is `gap` px from it.
+      double nearest = 1e9;
+      for (const Eigen::Vector2d& uv : b.truth) nearest = std::min(nearest, room_to(uv, side));
+      const double move = nearest - gap;
+      at += side == 0 ? Eigen::Vector2d(0, -move) : side == 1 ? Eigen::Vector2d(0, move)
+                      : side == 2 ? Eigen::Vector2d(-move, 0) : Eigen::Vector2d(move, 0);
+    }
+    if (!ok) continue;
+    const double square_px = (b.truth[1] - b.truth[0]).norm();
+    int in_view = 0, near = 0;
+    double least = 1e9;
+    for (const Eigen::Vector2d& uv : b.truth) {
+      in_view += room(uv) >= 0;
+      near += room(uv) < square_px;
+      least = std::min(least, room(uv));
+    }
+    if (at_border ? (least < gap - 0.5 || square_px < 15) : (near == 0 || 2 * in_view < static_cast<int>(b.truth.size()))) {
+      continue;  // at the border: no corner beyond another side; the board's squares >= 15 px
+    }
+    b.image = renderer.Render({cam_from_target.Inverse()}, 235.0, ro, seed * 1000003 + boards.size());
+    boards.push_back(std::move(b));
+  }
+  return boards;
+}
+
+// The failure this guards against: a board whose outer row of corners lay at the image border
+// came out with its labels turned by 180 degrees (findChessboardCornersSB made up a line along
+// the board's far edge). Every id the detector gives must be within 1 px of its true corner, on
+// boards cut by the border at many positions and orientations. EUROCALIB_CUT_BOARDS=N,SEED runs
+// N other boards (a longer, held-out sweep).
+TEST(CheckerboardDetector, NoWrongIdsOnBoardsCutByTheBorder) {
+  int count = 64;
+  unsigned long long seed = 11;
+  if (const char* env = std::getenv("EUROCALIB_CUT_BOARDS")) std::sscanf(env, "%d,%llu", &count, &seed);
+  const io::TargetConfig target = io::TargetConfig::Checkerboard(7, 6, 0.06, 0.06);
+  CheckerboardDetector det(target);
+  int frames_ok = 0, wrong = 0, corners = 0, dropped = 0;
+  for (const CutBoard& b : RenderCutBoards(target, count, seed)) {
+    const FrameDetection d = det.Detect(ViewOf(b.image));
+    if (d.status == FrameStatus::kLabelsUnproven) ++dropped;
+    if (d.status != FrameStatus::kOk) continue;
+    ++frames_ok;
+    for (size_t k = 0; k < d.corner_ids.size(); ++k) {
+      ++corners;
+      wrong += (d.corners[k] - b.truth[d.corner_ids[k]]).norm() > /*max_corner_error_px=*/1.0;
+    }
+  }
+  std::printf("%d boards cut by the border (seed %llu): %d with the board found, %d corners, %d wrong ids; "
+              "%d dropped as unproven\n", count, seed, frames_ok, corners, wrong, dropped);
+  EXPECT_EQ(wrong, 0);
+  EXPECT_GE(frames_ok, count / 10);  // the test sees boards, not only rejections
 }
 
 TEST(CheckerboardDetector, NothingOnBlank) {

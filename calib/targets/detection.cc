@@ -8,6 +8,7 @@ const char* FrameStatusName(FrameStatus status) {
     case FrameStatus::kNoTarget: return "no_target";
     case FrameStatus::kTooFewTags: return "too_few_tags";
     case FrameStatus::kAmbiguous: return "ambiguous_orientation";
+    case FrameStatus::kLabelsUnproven: return "labels_unproven";
     case FrameStatus::kMissing: return "missing";
     case FrameStatus::kUnreadable: return "unreadable";
   }

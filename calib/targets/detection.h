@@ -13,6 +13,7 @@ enum class FrameStatus {
   kNoTarget,    // nothing of the target was found
   kTooFewTags,  // AprilGrid: fewer tags than the minimum; counted, no corners returned
   kAmbiguous,   // checkerboard found but its orientation could not be resolved; dropped
+  kLabelsUnproven,  // checkerboard found but its square colours contradict the labelling; dropped
   kMissing,     // image file missing
   kUnreadable,  // image file undecodable or truncated
 };

@@ -85,5 +85,58 @@ TEST_F(ImageTest, MissingTruncatedAndGarbageAreReported) {
   EXPECT_EQ(LoadGreyImage(Path("folder.png"), &im).status, LoadStatus::kMissing);
 }
 
+// Our PNG decoder must give exactly the grey image cv::imread + the documented conversion gives
+// (8/16-bit, grey, BGR, BGRA), so detections do not change with the decoder.
+TEST_F(ImageTest, PngDecoderMatchesOpenCv) {
+  cv::Mat bgr(grey_.rows, grey_.cols, CV_8UC3), g16;
+  for (int y = 0; y < bgr.rows; ++y)
+    for (int x = 0; x < bgr.cols; ++x) bgr.at<cv::Vec3b>(y, x) = cv::Vec3b(x * 3 % 256, y * 5 % 256, (x + y) % 256);
+  cv::Mat bgra, bgr16;
+  cv::cvtColor(bgr, bgra, cv::COLOR_BGR2BGRA);
+  grey_.convertTo(g16, CV_16U, 257.0);
+  bgr.convertTo(bgr16, CV_16U, 100.0);
+  struct Case {
+    std::string name;
+    cv::Mat image;
+  };
+  const std::vector<Case> cases = {{"g8.png", grey_}, {"g16.png", g16}, {"c8.png", bgr},
+                                   {"ca8.png", bgra}, {"c16.png", bgr16}};
+  for (const Case& c : cases) {
+    ASSERT_TRUE(cv::imwrite(Path(c.name), c.image)) << c.name;
+    const cv::Mat raw = cv::imread(Path(c.name), cv::IMREAD_UNCHANGED);
+    cv::Mat grey = raw;
+    if (raw.channels() == 3) cv::cvtColor(raw, grey, cv::COLOR_BGR2GRAY);
+    if (raw.channels() == 4) cv::cvtColor(raw, grey, cv::COLOR_BGRA2GRAY);
+    if (grey.depth() == CV_16U) {
+      double lo, hi;
+      cv::minMaxLoc(grey, &lo, &hi);
+      grey.convertTo(grey, CV_8U, 255.0 / hi);
+    }
+    GreyImage im;
+    ASSERT_EQ(LoadGreyImage(Path(c.name), &im).status, LoadStatus::kOk) << c.name;
+    EXPECT_EQ(cv::norm(AsMat(im), grey, cv::NORM_INF), 0.0) << c.name;
+  }
+}
+
+// A PNG cut short is reported in the frame's message; libpng prints nothing on stderr.
+TEST_F(ImageTest, CorruptPngLeavesStderrQuiet) {
+  cv::imwrite(Path("full.png"), grey_);
+  std::ifstream in(Path("full.png"), std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::ofstream(Path("cut.png"), std::ios::binary) << bytes.substr(0, bytes.size() - 30);
+  std::string flipped = bytes;
+  flipped[bytes.size() / 2] ^= 0x55;  // a corrupt data chunk (its CRC no longer matches)
+  std::ofstream(Path("bad.png"), std::ios::binary) << flipped;
+  for (const char* name : {"cut.png", "bad.png"}) {
+    GreyImage im;
+    ::testing::internal::CaptureStderr();
+    const LoadResult r = LoadGreyImage(Path(name), &im);
+    const std::string printed = ::testing::internal::GetCapturedStderr();
+    EXPECT_EQ(r.status, LoadStatus::kUnreadable) << name;
+    EXPECT_NE(r.message.find(name), std::string::npos) << r.message;
+    EXPECT_EQ(printed, "") << name;
+  }
+}
+
 }  // namespace
 }  // namespace eurocalib::targets

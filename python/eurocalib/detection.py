@@ -30,7 +30,7 @@ import numpy as np
 from eurocalib.errors import InputError
 
 # Frame statuses, as in report.json.
-STATUSES = ("ok", "no_target", "too_few_tags", "ambiguous_orientation", "missing", "unreadable")
+STATUSES = ("ok", "no_target", "too_few_tags", "ambiguous_orientation", "labels_unproven", "missing", "unreadable")
 COVERAGE_GRID = 8  # coverage is counted on a COVERAGE_GRID x COVERAGE_GRID grid of image cells
 
 
