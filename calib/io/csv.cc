@@ -296,6 +296,17 @@ CameraList ReadCameraCsv(const std::string& path, IssueSink* sink) {
       rep.Error(ln, "filename '" + name + "' is not a plain file name", "a file name inside data/");
       continue;
     }
+    // Every command reads camera lists here, so a repeated or backward stamp is the same error
+    // in validate, detect and the calibrations (a frame listed twice would be counted twice).
+    // With a sink the row is kept: the validator still sees every frame and the stream's rate.
+    if (!list.t_ns.empty() && t <= list.t_ns.back()) {
+      rep.Error(ln,
+                t == list.t_ns.back()
+                    ? "duplicate timestamp " + std::to_string(t) + " (also on line " + std::to_string(list.line.back()) + ")"
+                    : "timestamp " + std::to_string(t) + " is earlier than the previous row's " +
+                          std::to_string(list.t_ns.back()),
+                "strictly increasing timestamps");
+    }
     list.t_ns.push_back(t);
     list.filename.push_back(std::move(name));
     list.line.push_back(ln);

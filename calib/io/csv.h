@@ -54,6 +54,8 @@ struct CameraList {
   std::vector<std::string> filename;  // relative to <sensor>/data/
   std::vector<int> line;
 };
+// Timestamps must increase strictly: a duplicate or a step back is a FormatError naming the line
+// (with `sink`: reported, and the row kept).
 CameraList ReadCameraCsv(const std::string& path, IssueSink* sink = nullptr);
 void WriteCameraCsv(const std::string& path, const CameraList& list);
 

@@ -79,6 +79,29 @@ TEST(Csv, CameraListRoundTrip) {
   fs::remove_all(dir);
 }
 
+// A frame listed twice or a step back in time is an error naming the line; with a sink every
+// such row is reported and kept (the validator still counts the frames).
+TEST(Csv, CameraListTimestampsMustIncrease) {
+  const std::string dir = ScratchDir("cam_order");
+  const std::string path = dir + "/data.csv";
+  WriteText(path, Layout(CsvKind::kCamera).Header() + "\n10,a.png\n20,b.png\n20,c.png\n15,d.png\n30,e.png\n");
+  try {
+    ReadCameraCsv(path);
+    FAIL() << "duplicate timestamp accepted";
+  } catch (const FormatError& e) {
+    EXPECT_EQ(e.line(), 4);
+    EXPECT_EQ(e.message(), "duplicate timestamp 20 (also on line 3)");
+    EXPECT_EQ(e.expected(), "strictly increasing timestamps");
+  }
+  IssueSink sink;
+  const CameraList list = ReadCameraCsv(path, &sink);
+  EXPECT_EQ(list.t_ns.size(), 5u);
+  ASSERT_EQ(sink.issues().size(), 2u);
+  EXPECT_EQ(sink.issues()[1].line, 5);
+  EXPECT_EQ(sink.issues()[1].message, "timestamp 15 is earlier than the previous row's 20");
+  fs::remove_all(dir);
+}
+
 TEST(Csv, BadRowsAreReportedWithLineNumbers) {
   const std::string dir = ScratchDir("csv_bad");
   const std::string path = dir + "/data.csv";

@@ -67,25 +67,35 @@ void WriteFileAtomic(const std::string& path, const std::string& text) {
                                                    std::to_string(rng() % 1000000000) + ".tmp"))
                               .string();
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-  if (fd < 0) throw std::runtime_error(path + ": cannot create temp file: " + std::strerror(errno));
+  if (fd < 0) throw FileError(path, errno, "cannot create temp file");
   size_t done = 0;
   while (done < text.size()) {
     const ssize_t n = ::write(fd, text.data() + done, text.size() - done);
     if (n < 0) {
       if (errno == EINTR) continue;
-      const std::string err = std::strerror(errno);
+      const int err = errno;
       ::close(fd);
       ::unlink(tmp.c_str());
-      throw std::runtime_error(path + ": write failed: " + err);
+      throw FileError(path, err, "write failed");
     }
     done += static_cast<size_t>(n);
   }
-  ::fsync(fd);
-  ::close(fd);
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string err = std::strerror(errno);
+  // A full disk can surface only at fsync or close (delayed allocation, network filesystems).
+  if (::fsync(fd) != 0 && errno != EINVAL) {
+    const int err = errno;
+    ::close(fd);
     ::unlink(tmp.c_str());
-    throw std::runtime_error(path + ": rename failed: " + err);
+    throw FileError(path, err, "write failed");
+  }
+  if (::close(fd) != 0) {
+    const int err = errno;
+    ::unlink(tmp.c_str());
+    throw FileError(path, err, "write failed");
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int err = errno;
+    ::unlink(tmp.c_str());
+    throw FileError(path, err, "rename failed");
   }
 }
 

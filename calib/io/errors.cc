@@ -1,5 +1,7 @@
 #include "calib/io/errors.h"
 
+#include <cstring>
+
 namespace eurocalib::io {
 namespace {
 
@@ -20,6 +22,11 @@ FormatError::FormatError(std::string path, int line, std::string message, std::s
       line_(line),
       message_(std::move(message)),
       expected_(std::move(expected)) {}
+
+FileError::FileError(std::string path, int error_number, const std::string& what_failed)
+    : std::runtime_error(path + ": " + what_failed + ": " + std::strerror(error_number)),
+      path_(std::move(path)),
+      error_number_(error_number) {}
 
 std::string Issue::Format() const { return FormatLocation(path, line, message, expected); }
 

@@ -24,6 +24,19 @@ class FormatError : public std::runtime_error {
   std::string expected_;
 };
 
+// Thrown when the system refuses a file operation (no space left, permission denied, ...).
+// what() reads "path: what failed: strerror(errno)"; Python sees OSError(errno, strerror, path).
+class FileError : public std::runtime_error {
+ public:
+  FileError(std::string path, int error_number, const std::string& what_failed);
+  const std::string& path() const { return path_; }
+  int error_number() const { return error_number_; }
+
+ private:
+  std::string path_;
+  int error_number_;
+};
+
 enum class Severity { kError, kWarning };
 
 struct Issue {

@@ -1,4 +1,6 @@
 // eurocalib._core io: dataset files as plain objects and numpy arrays.
+#include <cstring>
+
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
@@ -29,13 +31,15 @@ CsvKind KindFromName(const std::string& name) {
 }  // namespace
 
 void BindIo(py::module_& m) {
-  // FormatError reaches Python as eurocalib.errors.InputError (CLI exit status 1).
+  // FormatError reaches Python as eurocalib.errors.InputError (CLI exit status 1), FileError as OSError.
   static py::object input_error = py::module_::import("eurocalib.errors").attr("InputError");
   py::register_exception_translator([](std::exception_ptr p) {
     try {
       if (p) std::rethrow_exception(p);
     } catch (const FormatError& e) {
       PyErr_SetString(input_error.ptr(), e.what());
+    } catch (const FileError& e) {  // OSError(errno, strerror, path): the CLI names the file, no traceback
+      PyErr_SetObject(PyExc_OSError, py::make_tuple(e.error_number(), std::strerror(e.error_number()), e.path()).ptr());
     }
   });
 
