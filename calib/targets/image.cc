@@ -49,7 +49,9 @@ bool DecodePng(std::FILE* file, cv::Mat* out, std::string* error) {
   if (setjmp(errors.jump) != 0) {
     png_destroy_read_struct(&png, &info, nullptr);
     std::free(rows);
-    *error = errors.message;
+    // libpng says "Read Error" when the file ends before the image data does.
+    *error = std::strcmp(errors.message, "Read Error") == 0 ? std::string("the PNG file is cut short")
+                                                            : std::string("PNG: ") + errors.message;
     return false;
   }
   png_init_io(png, file);

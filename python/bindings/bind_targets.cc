@@ -135,6 +135,24 @@ void BindTargets(py::module_& m) {
   m.def("checkerboard_orientation_resolvable", &CheckerboardOrientationResolvable, py::arg("target"));
 
   m.def(
+      "load_grey_image",
+      [](const std::string& path) {
+        GreyImage im;
+        const LoadResult r = LoadGreyImage(path, &im);
+        if (r.status != LoadStatus::kOk) {
+          static py::object input_error = py::module_::import("eurocalib.errors").attr("InputError");
+          PyErr_SetString(input_error.ptr(), r.message.c_str());
+          throw py::error_already_set();
+        }
+        py::array_t<std::uint8_t> a({im.height, im.width});
+        std::copy(im.pixels.begin(), im.pixels.end(), a.mutable_data());
+        return a;
+      },
+      py::arg("path"),
+      "An image file as the detectors see it: uint8[H, W] grey (colour and 16-bit converted as in\n"
+      "calib/targets/image.h), read without libpng printing to stderr. InputError naming the file.");
+
+  m.def(
       "detect_sequence",
       [](const std::vector<std::string>& paths, const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& t_ns,
          const io::TargetConfig& target, const SequenceOptions& options, py::object progress) {

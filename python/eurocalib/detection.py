@@ -126,10 +126,35 @@ def detect_camera(cam_dir: str | os.PathLike, target, options=None, progress=Non
     csv = cam_dir / "data.csv"
     if not csv.is_file():
         raise InputError(f"{csv}: no such file (expected the image list of camera {cam_dir.name})")
-    frames = _core.read_camera_csv(str(csv))
+    frames = _core.read_camera_csv(str(csv))  # InputError on a duplicate or backward timestamp
+    if len(frames["t_ns"]) and not (cam_dir / "data").is_dir():
+        raise InputError(f"{cam_dir / 'data'}: no such folder (expected the {len(frames['t_ns'])} images "
+                         f"listed in {csv})")
     paths = [str(cam_dir / "data" / f) for f in frames["filename"]]
     o = options if options is not None else make_options()
     return _core.detect_sequence(paths, np.asarray(frames["t_ns"], np.int64), target, o, progress)
+
+
+def frames_not_in_list(det_t_ns, frames_t_ns) -> np.ndarray:
+    """The distinct detection timestamps (ascending) that are not frames of the camera list."""
+    det = np.unique(np.asarray(det_t_ns, np.int64))
+    return det[~np.isin(det, np.asarray(frames_t_ns, np.int64))]
+
+
+def check_detections_match_frames(mav0, camera: str, det_t_ns, det_path) -> None:
+    """InputError when DATASET has the image list of CAMERA (mav0/<camera>/data.csv) and the
+    detections name a timestamp that is not one of its frames (e.g. made on a longer copy of the
+    sequence). Without a data.csv there is nothing to check against (a calibration-only dataset)."""
+    from eurocalib import _core
+
+    csv = Path(mav0) / camera / "data.csv"
+    if not csv.is_file():
+        return
+    extra = frames_not_in_list(det_t_ns, _core.read_camera_csv(str(csv))["t_ns"])
+    if len(extra):
+        raise InputError(f"{det_path}: timestamp {int(extra[0])} is not a frame of {csv} ({len(extra)} of "
+                         f"{len(np.unique(det_t_ns))} detection timestamps are not; expected detections made "
+                         f"on this dataset)")
 
 
 def _summary(values) -> dict:
@@ -192,12 +217,13 @@ def draw_frame(image_path, corner_id: np.ndarray, uv: np.ndarray, out_path, labe
     """Write IMAGE with its detected corners (circle + id) for a person to check."""
     import cv2
 
+    from eurocalib import _core
     from eurocalib._util import write_atomic
 
-    raw = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
-    if raw is None:
+    try:  # the detectors' loader: libpng's warnings stay off stderr
+        grey = _core.load_grey_image(str(image_path))
+    except InputError:
         return
-    grey = to_grey8(raw)
     scale = 2 if max(grey.shape) < 1000 else 1  # ids stay legible on small frames
     big = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     img = cv2.cvtColor(big, cv2.COLOR_GRAY2BGR)
@@ -314,7 +340,7 @@ def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw:
             raise InputError(f"{ds.mav0}: no camera {c!r} (cameras here: {', '.join(available) or 'none'})")
     if draw < 0:
         raise InputError(f"--draw {draw} (expected a number of frames >= 0)")
-    out = check_output_outside(out, ds.mav0)
+    out = check_output_outside(out, ds.mav0, target_yaml)
     options = make_options(jobs=jobs, allow_ambiguous_checkerboard=allow_ambiguous_checkerboard)
 
     report = {

@@ -157,13 +157,24 @@ def _check_yaml_schema(path: Path, schema_name: str, out: list[Issue]) -> dict |
 
 # ---------------------------------------------------------------------------------------------
 
-def _png_size(path: Path) -> tuple[int, int] | None:
-    """(width, height) from the PNG IHDR chunk, without decoding; None if not a PNG."""
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"  # the empty IEND chunk with its CRC: every PNG ends so
+
+
+def _png_header(path: Path) -> tuple[tuple[int, int] | None, bool]:
+    """((width, height) from the IHDR chunk or None if not a PNG, whether the file ends with the
+    IEND chunk), without decoding: a file cut short (an interrupted copy) lacks its IEND."""
     with open(path, "rb") as f:
         head = f.read(24)
-    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
-        return None
-    return struct.unpack(">II", head[16:24])
+        if len(head) < 24 or head[:8] != PNG_SIGNATURE or head[12:16] != b"IHDR":
+            return None, False
+        f.seek(0, 2)
+        if f.tell() >= 24 + len(PNG_IEND):
+            f.seek(-len(PNG_IEND), 2)
+            complete = f.read() == PNG_IEND
+        else:
+            complete = False
+    return struct.unpack(">II", head[16:24]), complete
 
 
 def _check_time_series(csv_path: Path, t_ns: np.ndarray, lines: np.ndarray, spec: dict,
@@ -214,8 +225,11 @@ def _check_camera(sensor_dir: Path, sensor, summary: SensorSummary, out: list[Is
     csv_path = sensor_dir / "data.csv"
     d = _core.read_camera_csv(str(csv_path), collect_issues=True)
     out.extend(Issue(*i) for i in d["issues"])
-    spec = _csv_spec("camera")
+    # The camera-list reader reports duplicate and backward stamps itself (the same message every
+    # command gives), so the time-series check does not repeat them.
+    spec = dict(_csv_spec("camera"), unique_timestamps=False)
     _check_time_series(csv_path, d["t_ns"], d["line"], spec, sensor.rate_hz if sensor else None, summary, out)
+    _check_detections_frames(sensor_dir, d["t_ns"], out)
     data_dir = sensor_dir / "data"
     listed = set(d["filename"])
     present = {p.name for p in data_dir.iterdir()} if data_dir.is_dir() else set()
@@ -229,12 +243,19 @@ def _check_camera(sensor_dir: Path, sensor, summary: SensorSummary, out: list[Is
                 out.append(Issue("error", str(csv_path), int(line), f"image data/{name} is listed but missing",
                                  f"a file {data_dir / name}"))
             continue
-        if name.lower().endswith(".png") and resolution:
-            size = _png_size(data_dir / name)
+        if name.lower().endswith(".png"):
+            try:
+                size, complete = _png_header(data_dir / name)
+            except OSError as e:
+                out.append(Issue("error", str(data_dir / name), 0, f"cannot read: {e.strerror}", "a readable file"))
+                continue
             if size is None:
                 out.append(Issue("error", str(data_dir / name), 0, "not a PNG file (bad signature or header)",
                                  "a PNG image"))
-            elif size != resolution:
+            elif not complete:
+                out.append(Issue("error", str(data_dir / name), 0, "PNG cut short: the file does not end with "
+                                 "the IEND chunk", "a complete PNG file"))
+            elif resolution and size != resolution:
                 wrong_size += 1
                 if wrong_size <= 20:
                     out.append(Issue("error", str(data_dir / name), 0,
@@ -249,6 +270,59 @@ def _check_camera(sensor_dir: Path, sensor, summary: SensorSummary, out: list[Is
         out.append(Issue("warning", str(data_dir), 0,
                          f"{len(unlisted)} files in data/ not listed in data.csv (e.g. {sorted(unlisted)[0]})",
                          "every image listed once"))
+
+
+def _check_detections_frames(sensor_dir: Path, frames_t_ns: np.ndarray, out: list[Issue]) -> None:
+    """A detections.csv kept beside a camera's data.csv must name only frames of that list."""
+    path = sensor_dir / "detections.csv"
+    if not path.is_file():
+        return
+    from eurocalib.detection import frames_not_in_list
+    from eurocalib.errors import InputError
+
+    try:
+        d = _core.read_detections_csv(str(path))
+    except InputError as e:
+        out.append(_issue_from_text(str(e), str(path)))
+        return
+
+    extra = frames_not_in_list(d["t_ns"], frames_t_ns)
+    if len(extra):
+        out.append(Issue("error", str(path), 0,
+                         f"{len(extra)} detection timestamps are not frames of {sensor_dir / 'data.csv'} "
+                         f"(first: {extra[0]})", "detections made on this dataset's frames"))
+
+
+def _check_camera_values(yaml_path: Path, sensor, out: list[Issue]) -> None:
+    """Values a schema cannot judge: focal lengths > 0, the principal point inside the image."""
+    if sensor is None or len(sensor.intrinsics) != 4:
+        return
+    _, line_of = load_yaml_with_lines(yaml_path)
+    fu, fv, cu, cv = sensor.intrinsics
+    for i, (name, f) in enumerate((("fu", fu), ("fv", fv))):
+        if not f > 0:
+            out.append(Issue("error", str(yaml_path), line_of(["intrinsics", i]),
+                             f"intrinsics: focal length {name} = {f:g}", "a focal length > 0 px"))
+    if sensor.resolution:
+        w, h = sensor.resolution
+        # Pixel centres run from 0 to w - 1: the image spans [-0.5, w - 0.5] x [-0.5, h - 0.5].
+        if not (-0.5 <= cu <= w - 0.5 and -0.5 <= cv <= h - 0.5):
+            out.append(Issue("error", str(yaml_path), line_of(["intrinsics", 2]),
+                             f"intrinsics: principal point ({cu:g}, {cv:g}) is outside the {w}x{h} image",
+                             f"cu in [-0.5, {w - 0.5:g}], cv in [-0.5, {h - 0.5:g}]"))
+
+
+def _check_imu_values(yaml_path: Path, sensor, out: list[Issue]) -> None:
+    """A zero noise density is a warning: not measured yet (a solver weighting by it would trust
+    the IMU infinitely). Negative ones are errors of the sensor.yaml reader."""
+    if sensor is None or sensor.imu_noise is None:
+        return
+    _, line_of = load_yaml_with_lines(yaml_path)
+    for key in ("gyroscope_noise_density", "gyroscope_random_walk", "accelerometer_noise_density",
+                "accelerometer_random_walk"):
+        if float(getattr(sensor.imu_noise, key)) == 0:
+            out.append(Issue("warning", str(yaml_path), line_of([key]), f"{key} = 0: not measured yet",
+                             "the IMU's measured noise density before calibrating with it"))
 
 
 def _check_numeric(sensor_dir: Path, kind: str, sensor, summary: SensorSummary, out: list[Issue]) -> None:
@@ -293,6 +367,10 @@ def _check_sensor(sensor_dir: Path, out: list[Issue]) -> SensorSummary:
     sensor = None
     if not core_issues:
         sensor = _core.read_sensor_yaml(str(yaml_path))
+    if sensor is not None and sensor.sensor_type == "camera":
+        _check_camera_values(yaml_path, sensor, out)
+    if sensor is not None and sensor.sensor_type == "imu":
+        _check_imu_values(yaml_path, sensor, out)
     sensor_type = sensor.sensor_type if sensor else (data or {}).get("sensor_type")
     summary.sensor_type = sensor_type if isinstance(sensor_type, str) else None
     kind = {"imu": "imu", "position": "position", "pose": "pose", "visual-inertial": "groundtruth",
