@@ -81,13 +81,16 @@ def test_cli_synth_with_preview_and_bad_options(tmp_path):
     assert p.returncode == 1 and "0.5" in p.stderr
     p = run_cli("synth", tmp_path / "z", "--scenario", "nope")
     assert p.returncode == 2
-    # Rewriting our own output replaces it (no stale frames); a foreign dataset is refused.
+    # An earlier output is replaced whole with --force only (no stale frames); any other
+    # non-empty folder is refused too.
     before = len(list((out / "mav0/cam0/data").glob("*.png")))
-    run_cli("synth", out, "--scenario", "cam_april", "--duration", "0.3", "--supersampling", "1", check=0)
+    p = run_cli("synth", out, "--scenario", "cam_april", "--duration", "0.3", "--supersampling", "1")
+    assert p.returncode == 1 and "use --force" in p.stderr
+    run_cli("synth", out, "--scenario", "cam_april", "--duration", "0.3", "--supersampling", "1", "--force", check=0)
     listed = len((out / "mav0/cam0/data.csv").read_text().splitlines()) - 1
     assert len(list((out / "mav0/cam0/data").glob("*.png"))) == listed < before
     assert not (out / "preview.png").exists()
     foreign = tmp_path / "foreign"
     (foreign / "mav0" / "cam0").mkdir(parents=True)
     p = run_cli("synth", foreign, "--scenario", "cam_april", "--duration", "0.3")
-    assert p.returncode == 1 and "did not write" in p.stderr and (foreign / "mav0/cam0").is_dir()
+    assert p.returncode == 1 and "not empty" in p.stderr and (foreign / "mav0/cam0").is_dir()

@@ -57,7 +57,7 @@ DatasetLayout ScanDataset(const std::string& path) {
   return layout;
 }
 
-void WriteFileAtomic(const std::string& path, const std::string& text) {
+void WriteFileAtomic(const std::string& path, const std::string& text, bool sync) {
   const fs::path target(path);
   std::error_code ec;
   if (target.has_parent_path()) fs::create_directories(target.parent_path(), ec);
@@ -81,7 +81,7 @@ void WriteFileAtomic(const std::string& path, const std::string& text) {
     done += static_cast<size_t>(n);
   }
   // A full disk can surface only at fsync or close (delayed allocation, network filesystems).
-  if (::fsync(fd) != 0 && errno != EINVAL) {
+  if (sync && ::fsync(fd) != 0 && errno != EINVAL) {
     const int err = errno;
     ::close(fd);
     ::unlink(tmp.c_str());

@@ -27,7 +27,9 @@ struct DatasetLayout {
 DatasetLayout ScanDataset(const std::string& path);
 
 // Writes `text` to `path` atomically: a temp file in the same folder, fsync, rename. Creates
-// missing parent folders.
-void WriteFileAtomic(const std::string& path, const std::string& text);
+// missing parent folders. Throws FileError (errno, path) when the system refuses (full disk, ...).
+// sync = false skips the fsync (~6 ms a file): for bulk files such as rendered frames, whose
+// output folder only appears whole anyway.
+void WriteFileAtomic(const std::string& path, const std::string& text, bool sync = true);
 
 }  // namespace eurocalib::io

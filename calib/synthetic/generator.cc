@@ -843,7 +843,7 @@ SynthSummary Generate(const SynthOptions& options, const std::function<bool(int,
     const double dn_scale = 200.0 / (0.85 * scene.cameras[0].exposure_base_s);
     std::atomic<int> next{0}, done{0};
     std::atomic<bool> abort{false};
-    std::string error;
+    std::exception_ptr error;  // the first worker's, rethrown as it was (an io::FileError stays one)
     std::mutex error_mutex;
     auto worker = [&]() {
       for (;;) {
@@ -863,14 +863,16 @@ SynthSummary Generate(const SynthOptions& options, const std::function<bool(int,
                                                    StreamSeed(options.seed, kStreamImage + c, j));
           const std::string name = "cam" + std::to_string(c);
           const fs::path final_path = mav0 / name / "data" / (std::to_string(cam_t[j]) + ".png");
-          const fs::path tmp_path = mav0 / name / "data" / (".tmp." + std::to_string(cam_t[j]) + ".png");
-          if (!cv::imwrite(tmp_path.string(), img, {cv::IMWRITE_PNG_COMPRESSION, 1, cv::IMWRITE_PNG_STRATEGY, cv::IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY})) {
-            throw std::runtime_error("cannot write " + tmp_path.string());
+          // Encoded in memory, written by our writer: a full disk is an io::FileError naming the
+          // file, and libpng (which cv::imwrite leaves printing to stderr) never sees the disk.
+          std::vector<uchar> png;
+          if (!cv::imencode(".png", img, png, {cv::IMWRITE_PNG_COMPRESSION, 1, cv::IMWRITE_PNG_STRATEGY, cv::IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY})) {
+            throw std::runtime_error("cannot encode " + final_path.string());
           }
-          fs::rename(tmp_path, final_path);
-        } catch (const std::exception& e) {
+          io::WriteFileAtomic(final_path.string(), std::string(png.begin(), png.end()), /*sync=*/false);
+        } catch (const std::exception&) {
           std::lock_guard<std::mutex> lock(error_mutex);
-          if (error.empty()) error = e.what();
+          if (!error) error = std::current_exception();
           abort = true;
           return;
         }
@@ -895,7 +897,7 @@ SynthSummary Generate(const SynthOptions& options, const std::function<bool(int,
     }
     for (auto& th : threads) th.join();
     if (callback_error) std::rethrow_exception(callback_error);
-    if (!error.empty()) throw std::runtime_error("rendering failed: " + error);
+    if (error) std::rethrow_exception(error);
     if (abort.load()) throw std::runtime_error("interrupted after " + std::to_string(done.load()) + " of " + std::to_string(total) + " images");
     if (progress) progress(total, total);
     for (int c = 0; c < n_cams; ++c) {

@@ -218,7 +218,7 @@ void BindIo(py::module_& m) {
   m.def("format_target_yaml", &FormatTargetYaml, py::arg("target"));
   m.def("write_target_yaml", &WriteTargetYaml, py::arg("path"), py::arg("target"));
 
-  m.def("write_file_atomic", &WriteFileAtomic, py::arg("path"), py::arg("text"));
+  m.def("write_file_atomic", &WriteFileAtomic, py::arg("path"), py::arg("text"), py::arg("sync") = true);
 }
 
 }  // namespace eurocalib::python

@@ -1,14 +1,20 @@
-"""Small helpers shared by the commands: paths, atomic writes, progress, JSON reports."""
+"""Small helpers shared by the commands: paths, staged output folders, atomic writes, untrusted
+marks, progress, JSON reports."""
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
+import shutil
+import signal
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
-from eurocalib.errors import InputError
+from eurocalib.errors import InputError, UntrustedResult
 
 SPECS_DIR = Path(__file__).resolve().parent.parent.parent / "data_specs"
 
@@ -25,17 +31,204 @@ def resolve_mav0(path: str | os.PathLike) -> Path:
     raise InputError(f"{p}: no mav0/ folder (expected a dataset folder containing mav0/, or mav0 itself)")
 
 
-def check_output_outside(output: str | os.PathLike, *inputs: str | os.PathLike) -> Path:
-    """Refuse an output folder inside (or equal to) an input dataset: inputs are never modified."""
+def refuse_overlap(output: str | os.PathLike, inputs) -> Path:
+    """The resolved OUTPUT; InputError when it is, lies inside or contains one of INPUTS (files or
+    folders; None entries are skipped): a command never writes into, or replaces, its inputs."""
     out = Path(output).resolve()
     for inp in inputs:
         if inp is None:
             continue
         src = Path(inp).resolve()
-        if out == src or src in out.parents:
-            raise InputError(f"{output}: output folder is inside the input {inp} (expected a folder elsewhere)")
-    out.mkdir(parents=True, exist_ok=True)
+        if out == src:
+            why = "is the input"
+        elif src in out.parents:
+            why = "is inside the input"
+        elif out in src.parents:
+            why = "contains the input"
+        else:
+            continue
+        raise InputError(f"{output}: output folder {why} {inp} (expected a folder elsewhere: inputs are never modified)")
     return out
+
+
+def check_output_outside(output: str | os.PathLike, *inputs: str | os.PathLike) -> Path:
+    """Refuse an output folder inside, equal to or containing an input, then create it."""
+    out = refuse_overlap(output, inputs)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"{output}: cannot create the output folder ({e.strerror})") from None
+    return out
+
+
+@contextlib.contextmanager
+def staged_output(output: str | os.PathLike, *, force: bool = False, inputs=()):
+    """Write a command's output folder whole or not at all.
+
+        with staged_output(args.output, force=args.force, inputs=[args.dataset]) as stage:
+            write_everything_into(stage)
+
+    Before anything is computed: OUTPUT must not be, lie inside or contain an input; an existing
+    non-empty OUTPUT is refused unless `force`; the parent must be writable (a staging folder is
+    made there, beside OUTPUT, so the final rename stays on one filesystem). On success the
+    staging folder replaces OUTPUT as a whole (an atomic exchange where the filesystem has one),
+    so OUTPUT holds either the earlier results or the new ones, never a mix. On any error or
+    Ctrl-C the staging folder is removed and an earlier OUTPUT is left untouched. A result that
+    raises UntrustedResult still lands, with its calibration files marked (mark_untrusted).
+    Messages that name files in the staging folder are rewritten to name them under OUTPUT.
+    """
+    out = refuse_overlap(output, inputs)
+    if out.exists() or out.is_symlink():
+        if not out.is_dir():
+            raise InputError(f"{output}: exists and is not a folder (expected a new output folder)")
+        if out == Path.cwd().resolve() or out in Path.cwd().resolve().parents:
+            raise InputError(f"{output}: output folder is or contains the current folder (expected a folder elsewhere)")
+        try:
+            non_empty = any(out.iterdir())
+        except OSError as e:
+            raise InputError(f"{output}: cannot read the output folder ({e.strerror})") from None
+        if non_empty and not force:
+            raise InputError(f"{output}: output folder exists and is not empty (use --force to replace it)")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
+    except OSError as e:
+        raise InputError(f"{output}: cannot write the output folder in {out.parent} ({e.strerror})") from None
+    try:
+        yield stage
+    except UntrustedResult as e:
+        _rename_in_error(e, stage, output)
+        _land(stage, out, untrusted=[str(e)])
+        raise
+    except BaseException as e:
+        _remove_tree(stage)
+        _rename_in_error(e, stage, output)
+        raise
+    _land(stage, out)
+
+
+def _land(stage: Path, out: Path, untrusted=None) -> None:
+    try:
+        if untrusted:
+            mark_untrusted(stage, untrusted)
+        _commit(stage, out)
+    except BaseException:
+        _remove_tree(stage)
+        raise
+
+
+def add_force_argument(parser) -> None:
+    """--force, for every command that writes an output folder."""
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing non-empty output folder (as a whole, once the run succeeds)")
+
+
+def _rename_in_error(e: BaseException, stage: Path, output) -> None:
+    """Name OUTPUT instead of the staging folder in an error's message."""
+    old, new = str(stage), str(output)
+    if isinstance(e, OSError):
+        for attr in ("filename", "filename2"):
+            v = getattr(e, attr, None)
+            if isinstance(v, str) and old in v:
+                setattr(e, attr, v.replace(old, new))
+    elif e.args and isinstance(e.args[0], str) and old in e.args[0]:
+        e.args = (e.args[0].replace(old, new),) + e.args[1:]
+
+
+def _remove_tree(path: Path) -> None:
+    with _sigint_deferred():
+        shutil.rmtree(path, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold a Ctrl-C back until the block ends, so a rename/cleanup pair is never cut in half."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    hit = []
+    previous = signal.signal(signal.SIGINT, lambda *a: hit.append(True))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if hit:
+            raise KeyboardInterrupt
+
+
+def _commit(stage: Path, out: Path) -> None:
+    """Put STAGE in place of OUT (which may exist: it is replaced whole) and remove the old one."""
+    umask = os.umask(0)
+    os.umask(umask)
+    with _sigint_deferred():
+        os.chmod(stage, 0o777 & ~umask)  # mkdtemp makes it 0700
+        if not out.exists():
+            os.rename(stage, out)
+            return
+        if _exchange(stage, out):
+            shutil.rmtree(stage, ignore_errors=True)  # now the earlier OUT
+            return
+        aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+        os.rename(out, aside / "old")
+        try:
+            os.rename(stage, out)
+        except BaseException:
+            os.rename(aside / "old", out)
+            raise
+        shutil.rmtree(aside, ignore_errors=True)
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    fn = getattr(libc, "renameat2", None)
+    if fn is None:
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+UNTRUSTED_PREFIX = "UNTRUSTED RESULT"
+
+
+def untrusted_note(reasons) -> str:
+    """One line saying that a calibration cannot be trusted and why, for the files it writes."""
+    text = "; ".join(str(r).strip() for r in reasons if str(r).strip()) or "see report.json"
+    return f"{UNTRUSTED_PREFIX} (eurocalib): {text}. Check report.json before using these values."
+
+
+def mark_untrusted(folder: str | os.PathLike, reasons) -> list[Path]:
+    """Put untrusted_note(REASONS) into the calibration files under FOLDER: the `comment:` of every
+    mav0/<sensor>/sensor.yaml and a leading comment line of every camchain*.yaml. Files already
+    marked are left alone. Returns the files changed."""
+    from eurocalib import _core
+
+    folder = Path(folder)
+    note = untrusted_note(reasons)
+    changed = []
+    for path in sorted(folder.glob("mav0/*/sensor.yaml")):
+        s = _core.read_sensor_yaml(str(path))
+        if s.comment.startswith(UNTRUSTED_PREFIX):
+            continue
+        s.comment = note + (f" Previous comment: {s.comment}" if s.comment else "")
+        _core.write_sensor_yaml(str(path), s)
+        changed.append(path)
+    for path in sorted(folder.glob("camchain*.yaml")):
+        text = path.read_text()
+        if text.startswith(f"# {UNTRUSTED_PREFIX}"):
+            continue
+        write_atomic(path, f"# {note}\n" + text)
+        changed.append(path)
+    return changed
 
 
 def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
@@ -54,11 +247,13 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(e, OSError) and e.filename is None:
+            e.filename = str(path)  # a full disk names the file it could not write
         raise
 
 

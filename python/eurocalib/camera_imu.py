@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib import _core, dataset
-from eurocalib._util import resolve_mav0, save_figure, write_json
+from eurocalib._util import mark_untrusted, resolve_mav0, save_figure, write_json
 from eurocalib.errors import InputError
 
 REPORT_VERSION = 1
@@ -361,6 +361,8 @@ def write_outputs(out, problem: dict, result: dict, report: dict | None = None, 
          "distortion": p["params"][4:], "resolution": [p["width"], p["height"]], "T_BS": np.asarray(c["T_BS"]),
          "time_offset_s": float(c["time_offset_s"])}
         for c, p in zip(result["cameras"], problem["cameras"])], imucam=True)
+    if result["problems"]:  # an untrusted result says so in its calibration files too
+        mark_untrusted(out, result["problems"])
     write_json(out / "report.json", report)
     images = _plots(out, result, report) if plots else []
     try:

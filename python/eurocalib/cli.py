@@ -53,9 +53,22 @@ def main(argv: list[str] | None = None) -> int:
     except EurocalibError as e:
         print(f"eurocalib {args.command}: error: {e}", file=sys.stderr)
         return 1
+    except OSError as e:  # unreadable or unwritable path, full disk: the file and the reason, no traceback
+        print(f"eurocalib {args.command}: error: {os_error_text(e)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"eurocalib {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def os_error_text(e: OSError) -> str:
+    """'path: reason' for an OSError (both paths for a failed rename)."""
+    reason = e.strerror or str(e)
+    if e.filename is not None and e.filename2 is not None:
+        return f"{e.filename} -> {e.filename2}: {reason}"
+    if e.filename is not None:
+        return f"{e.filename}: {reason}"
+    return reason
 
 
 if __name__ == "__main__":

@@ -306,4 +306,8 @@ def write_outputs(out: str | os.PathLike, result: dict) -> list:
     g.T_BS = np.eye(4)
     _core.write_sensor_yaml(str(gt_dir / "sensor.yaml"), g)
     written.append(gt_dir / "sensor.yaml")
+    if not result["usable"]:  # an untrusted result says so in its files too
+        from eurocalib._util import mark_untrusted
+
+        mark_untrusted(out, [result["unusable_reason"]])
     return written

@@ -46,6 +46,9 @@ def add_arguments(p):
                    help="drop tracker samples whose residual exceeds K sigma after the first pass (default 5)")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    from eurocalib._util import add_force_argument
+
+    add_force_argument(p)
 
 
 def _pick_sensor(ds, name):
@@ -63,12 +66,19 @@ def _pick_sensor(ds, name):
 
 
 def run(args) -> int:
+    from eurocalib._util import staged_output
+
+    with staged_output(args.output, force=args.force, inputs=[args.dataset]) as out:
+        return _run(args, out)
+
+
+def _run(args, out) -> int:
     import time
 
     import numpy as np
 
     from eurocalib import groundtruth
-    from eurocalib._util import check_output_outside, write_json
+    from eurocalib._util import write_json
     from eurocalib.dataset import open_dataset
     from eurocalib.errors import InputError, UntrustedResult
 
@@ -80,7 +90,6 @@ def run(args) -> int:
         raise InputError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
     ds = open_dataset(args.dataset)
     sensor = _pick_sensor(ds, args.sensor)
-    out = check_output_outside(args.output, args.dataset)
     t = time.perf_counter()
     r = groundtruth.align(ds, sensor=sensor, imu=args.imu, offset_model=args.offset_model,
                           knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
@@ -114,7 +123,7 @@ def run(args) -> int:
         c = ref["shipped_T_BS"]
         print(f"vs input T_BS: {c['rotation_difference_deg']:.3f} deg, {c['translation_difference_mm']:.2f} mm; "
               f"gyro supports {c['supported_by_gyro']}")
-    print(f"wrote {out}")
+    print(f"wrote {args.output}")
     if report["status"] != "ok":
         raise UntrustedResult("; ".join(report["status_reason"]))
     return 0

@@ -17,6 +17,7 @@ Writes
   OUT/plots/*.png              residual scatter, residual vs radius, per-frame RMS over time,
                                corner coverage, per camera
 
+OUT appears whole when the run ends; an existing non-empty OUT is replaced only with --force.
 Exit status 1 with the reason when the input is invalid or the result cannot be trusted (too few
 frames, poor image coverage, near-singular covariance); the report is still written then, the
 calibration files are not.
@@ -41,20 +42,28 @@ def add_arguments(p):
                    help="camera model (default pinhole-radtan, EuRoC's)")
     p.add_argument("--jobs", type=int, default=0, metavar="N", help="detector threads (default 0: all cores)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    from eurocalib._util import add_force_argument
+
+    add_force_argument(p)
 
 
 def run(args) -> int:
+    from eurocalib._util import staged_output
+
+    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.detections, args.target]) as out:
+        return _run(args, out)
+
+
+def _run(args, out) -> int:
     import sys
     from pathlib import Path
 
     from eurocalib import camera_calibration as cc
-    from eurocalib._util import check_output_outside, resolve_mav0
     from eurocalib.dataset import open_dataset
+    from eurocalib.detection import check_detections_match_frames
     from eurocalib.errors import InputError, UntrustedResult
 
     ds = open_dataset(args.dataset)
-    inputs = [args.dataset] + ([args.detections] if args.detections else [])
-    out = check_output_outside(args.output, *inputs)
     target = cc.read_target(args.target)
     names = ([c.strip() for c in args.cameras.split(",") if c.strip()] if args.cameras
              else ds.sensor_names("camera"))
@@ -74,12 +83,14 @@ def run(args) -> int:
         if not det_dir.is_dir():
             raise InputError(f"{det_dir}: not a folder (expected the detect command's output, DIR/<cam>/detections.csv)")
         obs = cc.load_detections(det_dir, names, resolution)
+        for n in names:
+            check_detections_match_frames(ds.mav0, n, obs[n]["t_ns"], det_dir / n / "detections.csv")
     else:
         obs = cc.detect(ds.mav0, target, names, jobs=args.jobs)
     result = cc.calibrate(obs, target, model=args.model)
     report = cc.write_outputs(out, ds, names, target, result, obs, plots=not args.no_plots)
     print(result.raw["brief_report"], end="", file=sys.stderr)
-    print(f"wrote {out}", file=sys.stderr)
+    print(f"wrote {args.output}", file=sys.stderr)
     if not result.usable:
-        raise UntrustedResult("; ".join(result.problems) + f" (report: {out / 'report.json'})")
+        raise UntrustedResult("; ".join(result.problems) + f" (report: {Path(args.output) / 'report.json'})")
     return 0

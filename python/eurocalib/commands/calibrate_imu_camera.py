@@ -14,7 +14,8 @@ default from DATASET itself. With --detections DIR (DIR/<cam>/detections.csv) no
 Writes OUT/mav0/<cam>/sensor.yaml (T_BS, time_offset_s), OUT/mav0/imu0/sensor.yaml,
 OUT/camchain-imucam.yaml (Kalibr), OUT/report.json (data_specs/calibrate_imu_camera_report.md),
 plots (measured vs predicted rates, residuals vs +-3 sigma, biases, reprojection residuals) and
-OUT/report.html. Exit 1 with the reason when a quantity is not observable (too little rotation
+OUT/report.html, all at once when the run ends (an existing non-empty OUT is replaced only with
+--force). Exit 1 with the reason when a quantity is not observable (too little rotation
 about an axis, a standard deviation beyond its limit): the outputs are still written, marked
 "untrusted".
 
@@ -66,13 +67,25 @@ def add_arguments(p):
                    help="every corner in the solve instead of each frame's compressed pose information (slower)")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    from eurocalib._util import add_force_argument
+
+    add_force_argument(p)
 
 
 def run(args) -> int:
+    from eurocalib._util import staged_output
+
+    inputs = [args.dataset, args.target, args.detections, args.intrinsics_from]
+    with staged_output(args.output, force=args.force, inputs=inputs) as out:
+        return _run(args, out)
+
+
+def _run(args, out) -> int:
     import time
+    from pathlib import Path
 
     from eurocalib import camera_imu
-    from eurocalib._util import check_output_outside
+    from eurocalib.detection import check_detections_match_frames
     from eurocalib.errors import InputError, UntrustedResult
 
     if args.threads < 1:
@@ -81,7 +94,8 @@ def run(args) -> int:
     t = time.perf_counter()
     problem = camera_imu.load_problem(args.dataset, args.target, detections=args.detections,
                                       intrinsics_from=args.intrinsics_from, cameras=cameras, imu=args.imu)
-    out = check_output_outside(args.output, args.dataset, args.detections, args.intrinsics_from)
+    for c in problem["cameras"]:
+        check_detections_match_frames(problem["mav0"], c["name"], c["t_ns"], c["detections_path"])
     t_load = time.perf_counter() - t
     result = camera_imu.calibrate(
         problem, spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
@@ -100,10 +114,10 @@ def run(args) -> int:
     imu = report["imu"]
     print(f"imu: gyro residual rms {imu['gyro_residual_rms_sigma']:.2f} sigma, accel {imu['accel_residual_rms_sigma']:.2f} "
           f"sigma; gravity in target [{', '.join(f'{g:+.3f}' for g in imu['gravity_in_target_m_s2'])}] m/s^2")
-    print(f"report: {out / 'report.html'}")
+    print(f"report: {Path(args.output) / 'report.html'}")
     if report["status"] == "warning":
         for w in report["status_reason"]:
             print(f"warning: {w}", file=sys.stderr)
     if result["problems"]:
-        raise UntrustedResult("; ".join(result["problems"]) + f" (outputs written to {out}, marked untrusted)")
+        raise UntrustedResult("; ".join(result["problems"]) + f" (outputs written to {args.output}, marked untrusted)")
     return 0

@@ -38,11 +38,16 @@ def add_arguments(p):
                         "camera-only calibrations whose body frame is a placeholder")
     p.add_argument("--max-frames", type=int, default=None, metavar="N",
                    help="with --detections: use at most N frames per camera, evenly spaced (default all)")
+    from eurocalib._util import add_force_argument
+
+    add_force_argument(p)
 
 
 def run(args) -> int:
+    from pathlib import Path
+
     from eurocalib import compare as C
-    from eurocalib._util import check_output_outside
+    from eurocalib._util import staged_output
     from eurocalib.errors import InputError
     from eurocalib.report import command_line
 
@@ -53,14 +58,15 @@ def run(args) -> int:
     tol = C.load_tolerances(args.tolerances) if args.tolerances else None  # fail early on a bad file
     cand = C.load_calibration(args.candidate)
     ref = C.load_calibration(args.reference)
-    out = check_output_outside(args.output, args.candidate, args.reference, args.detections)
-    result = C.compare_calibrations(cand, ref, detections=args.detections, target=args.target,
-                                    grid_width=args.grid_width, max_frames=args.max_frames,
-                                    relative_only=args.relative_only)
-    ok = True
-    if tol is not None:
-        ok = C.apply_tolerances(result.report, tol)
-    paths = C.write_outputs(out, result, title=f"compare: {args.candidate} vs {args.reference}", command=command_line())
+    inputs = [args.candidate, args.reference, args.detections, args.target, args.tolerances]
+    with staged_output(args.output, force=args.force, inputs=inputs) as out:
+        result = C.compare_calibrations(cand, ref, detections=args.detections, target=args.target,
+                                        grid_width=args.grid_width, max_frames=args.max_frames,
+                                        relative_only=args.relative_only)
+        ok = True
+        if tol is not None:
+            ok = C.apply_tolerances(result.report, tol)
+        C.write_outputs(out, result, title=f"compare: {args.candidate} vs {args.reference}", command=command_line())
     print(C.format_table(result.report), end="")
-    print(f"report: {paths['html']}")
+    print(f"report: {Path(args.output) / 'report.html'}")
     return 0 if ok else 1

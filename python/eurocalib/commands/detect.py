@@ -8,6 +8,8 @@ Reads mav0/<cam>/data.csv and the images it lists (8/16-bit PNG, grey or colour)
   OUT/report.json            per camera: frames read, with the target, skipped and why, corners
                              per frame, safeguard counters, time taken (data_specs/detect_report.md)
 
+OUT appears whole when the run ends (an existing non-empty OUT is replaced only with --force).
+
 Targets are Kalibr target yaml files: aprilgrid (tag36h11 with Kalibr's 2-bit border and black
 squares at the crossings; partial views are fine) or checkerboard (the whole board per frame).
 Frames run in parallel (--jobs); results do not depend on the number of jobs. A missing or
@@ -33,12 +35,16 @@ def add_arguments(p):
     p.add_argument("--allow-ambiguous-checkerboard", action="store_true",
                    help="keep frames of a checkerboard whose orientation cannot be told (rows + cols even); "
                         "ids then follow the image, not the board (see data_specs/detections_csv.md)")
+    from eurocalib._util import add_force_argument
+
+    add_force_argument(p)
 
 
 def run(args) -> int:
     import sys
 
     from eurocalib import detection
+    from eurocalib._util import staged_output
     from eurocalib.errors import InputError
 
     cameras = None
@@ -46,8 +52,9 @@ def run(args) -> int:
         cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
         if not cameras:
             raise InputError(f"--cameras {args.cameras!r} (expected names such as cam0,cam1)")
-    report = detection.detect_dataset(args.dataset, args.target, args.output, cameras=cameras, jobs=args.jobs,
-                                      draw=args.draw, allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
+    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.target]) as out:
+        report = detection.detect_dataset(args.dataset, args.target, out, cameras=cameras, jobs=args.jobs, draw=args.draw,
+                                          allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
     for name, cam in report["cameras"].items():
         skipped = ", ".join(f"{v} {k}" for k, v in cam["frames_skipped"].items() if v) or "none"
         print(f"{name}: {cam['frames_with_target']}/{cam['frames_total']} frames with the target, "

@@ -43,19 +43,27 @@ def add_arguments(p):
     p.add_argument("--threads", type=int, default=0, help="rendering threads (default: all cores)")
     p.add_argument("--preview", nargs="?", const="", default=None, metavar="PNG",
                    help="also write a contact sheet of a few frames (default OUT/preview.png)")
+    from eurocalib._util import add_force_argument
+
+    add_force_argument(p)
 
 
 def run(args) -> int:
+    from eurocalib._util import staged_output
+    from eurocalib.errors import InputError
+
+    if args.preview is not None and args.no_images:
+        raise InputError("--preview needs images (drop --no-images)")
+    with staged_output(args.out, force=args.force) as out:  # an earlier OUT is replaced only with --force
+        return _run(args, out)
+
+
+def _run(args, out) -> int:
     import sys
     from pathlib import Path
 
     from eurocalib import synthetic
     from eurocalib._util import progress
-    from eurocalib.errors import InputError
-
-    out = Path(args.out)  # an earlier synth output there is replaced; any other dataset refused
-    if args.preview is not None and args.no_images:
-        raise InputError("--preview needs images (drop --no-images)")
     bar = progress(total=None, desc="rendering", unit="img")
 
     def on_progress(done, total):
@@ -73,13 +81,13 @@ def run(args) -> int:
     finally:
         bar.close()
     print(f"{s.scenario}: {s.duration_s:g} s, {s.num_cameras} camera(s) x {s.frames_per_camera} frames, "
-          f"{s.imu_samples} IMU samples, {s.tracker_samples} tracker samples in {s.seconds:.1f} s -> {out}")
+          f"{s.imu_samples} IMU samples, {s.tracker_samples} tracker samples in {s.seconds:.1f} s -> {args.out}")
     if s.num_cameras:
         print(f"cam0: target seen in {100 * s.frames_with_target:.0f}% of frames, "
               f"{s.mean_corners_per_frame:.1f} corners per frame on average")
     if args.preview is not None:
         path = Path(args.preview) if args.preview else out / "preview.png"
         synthetic.contact_sheet(out, path)
-        print(f"preview: {path}")
+        print(f"preview: {args.preview or Path(args.out) / 'preview.png'}")
     sys.stdout.flush()
     return 0

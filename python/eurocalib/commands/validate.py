@@ -3,12 +3,15 @@
 Reports every problem as `path:line: what is wrong (expected ...)`: unknown or missing
 sensor_type, malformed T_BS (not 4x4, not a rigid transform), missing or extra CSV columns,
 non-numeric values, NaN/inf, non-monotonic or duplicate timestamps, rates inconsistent with
-rate_hz, images listed but missing or of the wrong size (read from the PNG header), data without
-a sensor.yaml. Warnings (gaps in a stream, sensors without data) are listed apart and do not
-change the exit status.
+rate_hz, images listed but missing, of the wrong size (read from the PNG header) or cut short (no
+IEND chunk at the end; nothing is decoded), focal lengths <= 0, a principal point outside the
+image, negative IMU noise densities, detections.csv rows naming frames the camera's data.csv does
+not have, data without a sensor.yaml. Warnings (gaps in a stream, sensors without data, a noise
+density of 0: not measured yet) are listed apart and do not change the exit status.
 
 Exit status: 0 valid, 1 invalid, 2 usage error. The dataset is only read.
-With -o DIR, also writes DIR/report.json (data_specs/validate_report.md).
+With -o DIR, also writes DIR/report.json (data_specs/validate_report.md); an existing non-empty
+DIR is replaced only with --force.
 
 Example:
   eurocalib validate ../shared/data/euroc/V2_03_difficult
@@ -23,12 +26,26 @@ def add_arguments(p):
     p.add_argument("dataset", metavar="DATASET", help="folder containing mav0/, or mav0 itself")
     p.add_argument("-o", "--output", metavar="DIR", help="also write DIR/report.json")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the verdict line and errors")
+    from eurocalib._util import add_force_argument
+
+    add_force_argument(p)
 
 
 def run(args) -> int:
+    import contextlib
+
+    from eurocalib._util import staged_output
+
+    staged = (staged_output(args.output, force=args.force, inputs=[args.dataset]) if args.output
+              else contextlib.nullcontext())
+    with staged as out:
+        return _run(args, out)
+
+
+def _run(args, out) -> int:
     import sys
 
-    from eurocalib._util import check_output_outside, write_json
+    from eurocalib._util import write_json
     from eurocalib.validation import validate_dataset
 
     result = validate_dataset(args.dataset)
@@ -44,7 +61,6 @@ def run(args) -> int:
     verdict = "valid" if result.ok else "INVALID"
     print(f"{args.dataset}: {verdict} ({len(result.errors)} errors, {len(result.warnings)} warnings)",
           file=sys.stdout)
-    if args.output:
-        out = check_output_outside(args.output, args.dataset)
+    if out is not None:
         write_json(out / "report.json", result.to_json())
     return 0 if result.ok else 1
