@@ -279,6 +279,27 @@ def test_interrupted_run_leaves_the_earlier_output_untouched(april, tmp_path, ca
     no_staging_left(tmp_path)
 
 
+def test_killed_run_leaves_the_earlier_output_untouched(tmp_path, capfd):
+    """A real interruption: SIGTERM (what a job scheduler sends) while synth renders into its
+    staging folder with --force over an earlier output."""
+    import signal
+    import time
+
+    out = tmp_path / "s"
+    assert run(capfd, "synth", out, "--scenario", "vicon_room", "--duration", "2")[0] == 0
+    before = tree_hash(out)
+    p = subprocess.Popen([sys.executable, "-m", "eurocalib.cli", "synth", str(out), "--scenario", "cam_april",
+                          "--duration", "20", "--threads", "1", "--force"], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not any(tmp_path.glob(".s.staging-*/mav0/cam0/data/*.png")) and time.time() < deadline and p.poll() is None:
+        time.sleep(0.1)
+    p.send_signal(signal.SIGTERM)
+    err = p.communicate(timeout=120)[1]
+    assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
+    assert tree_hash(out) == before
+    no_staging_left(tmp_path)
+
+
 @pytest.fixture
 def tiny_disk(tmp_path):
     """A 400 kB tmpfs (root only): enough for the first files, not for the images; skips where it
