@@ -1,54 +1,19 @@
 """Reports open in a real headless browser (Debian's chromium) with no console errors and render
-a non-blank page; they are self-contained (no scripts, no external assets)."""
+a non-blank page; they are self-contained (no scripts, no external assets). The checks are
+tests/report_browser.py's check_report, which any report's test can call."""
 
 from __future__ import annotations
 
-import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
-import pytest
+from report_browser import check_report, parse_page, render_in_chromium
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-
-
-def render_in_chromium(html_path: Path, tmp: Path, name: str = "shot"):
-    """Open html_path in headless chromium; returns (console lines, screenshot as HxWx3 array)."""
-    if not Path(CHROMIUM).exists():
-        pytest.skip(f"chromium not found at {CHROMIUM} (Debian package chromium)")
-    import cv2
-
-    shot = tmp / f"{name}.png"
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           f"--user-data-dir={tmp / (name + '-profile')}", "--enable-logging=stderr", "--v=0",
-           "--window-size=1200,1600", f"--screenshot={shot}", Path(html_path).resolve().as_uri()]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, f"chromium failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
-    # chromium logs every console message and uncaught exception as "...:CONSOLE(...)..." lines;
-    # CSP violations and failed loads also appear there.
-    console = [ln for ln in proc.stderr.splitlines() if ":CONSOLE" in ln]
-    img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
-    assert img is not None, f"no screenshot written: {proc.stderr[-2000:]}"
-    return console, img
 
 
 def assert_renders_cleanly(html_path: Path, tmp: Path, name="shot"):
-    text = Path(html_path).read_text()
-    # self-contained: every src/href is a data URI (no files beside it, no network)
-    refs = re.findall(r'(?:src|href)\s*=\s*"([^"]*)"', text)
-    assert all(r.startswith("data:") for r in refs), f"external references: {[r for r in refs if not r.startswith('data:')]}"
-    assert "<script" not in text.lower()
-    console, img = render_in_chromium(html_path, tmp, name)
-    assert console == [], "console messages:\n" + "\n".join(console)
-    # not blank: the page shows text and plots, so pixels vary a lot and many are not background
-    grey = img.mean(axis=2)
-    background = np.median(grey)
-    assert grey.std() > 10, f"screenshot looks blank (pixel std {grey.std():.2f})"
-    assert (np.abs(grey - background) > 40).mean() > 0.005, "too few non-background pixels"
-    return img
+    """Self-contained, no console message, not blank, every embedded image on the screen."""
+    return check_report(html_path, tmp, name=name, units=False).screenshot
 
 
 def _plot(path: Path):
@@ -92,8 +57,11 @@ def test_console_error_detection_works(tmp_path):
     assert any("undefinedFunction" in ln for ln in console), console
 
 
-def test_compare_report_renders(shared_data, tmp_path):
-    """A full compare report (heatmaps, parameter tables, exceeded tolerances) renders cleanly."""
+def test_compare_report_shows_verdict_summary_and_scaled_heatmaps(shared_data, tmp_path):
+    """A compare report read as a person would: the verdict banner first, a summary table whose
+    cells carry their units with pass/FAIL marks, the heatmaps with their fixed scale and limit,
+    the format details at the end."""
+    import re
     import shutil
 
     from eurocalib import compare as C
@@ -111,7 +79,39 @@ def test_compare_report_renders(shared_data, tmp_path):
     C.apply_tolerances(result.report, {"projection_diff_px": {"intrinsics_only": {"p95": 0.5}}, "time_offset_ms": 1.0})
     paths = C.write_outputs(tmp_path / "out", result, command="eurocalib compare cand shipped -o out")
     assert result.report["status"] == "exceeded"
-    assert_renders_cleanly(paths["html"], tmp_path, "compare")
+    page = check_report(paths["html"], tmp_path, banner="Verdict: differ", min_images=2,
+                        tables={"Summary: differ": ["sensor", "quantity", "difference", "limit", "judged by", "result"],
+                                "Run details": ["item", "value"]})
+    assert "cam0 time offset 2 ms > 1 ms (tolerances file)" in page.banner, page.banner
+    summary = page.tables["Summary: differ"]
+    for col in ("difference", "limit"):
+        assert all(re.search(r"\d (px|deg|mm|ms)\b", c) for c in summary.column(col)), summary.column(col)
+    marks = dict(zip((f"{r[0]} {r[1]}" for r in summary.rows), summary.column("result")))
+    assert marks["cam0 time offset [ms]"] == "FAIL" and marks["cam0 projection difference, intrinsics only, p95 [px]"] == "FAIL"
+    assert sum(m == "FAIL" for m in marks.values()) == 2 and marks["cam0-cam1 baseline [mm]"] == "pass"
+    j = summary.header.index("result")
+    assert all(("exceeded" if m == "FAIL" else "passed") in cls[j] for m, cls in zip(summary.column("result"), summary.classes))
+    # the summary comes first: format details only under Details
+    assert page.text.index("Summary: differ") < page.text.index("Plots") < page.text.index("Run details")
+    assert "eurocalib-compare-report" in page.tables["Run details"].column("value")
+    caps = [c for c in page.captions if "projection difference over the imager" in c]
+    assert len(caps) == 2 and all("colour scale fixed at 0 to" in c and "the limit" in c for c in caps), caps
+
+
+def test_unit_and_banner_checks_catch_a_bad_page(tmp_path):
+    """Negative control of check_report's DOM checks: a float column with no unit is named, a
+    missing banner is caught."""
+    import pytest
+
+    from eurocalib.report import Table, write_html_report
+
+    out = write_html_report(tmp_path / "o", "bad", {"status": "ok"},
+                            tables=[Table("Errors", ["camera", "rms", "frames"], [["cam0", 0.21, 12]])])
+    with pytest.raises(AssertionError, match="Errors / rms"):
+        check_report(out, tmp_path)
+    with pytest.raises(AssertionError, match="banner"):
+        check_report(out, tmp_path, banner="Verdict:", units=False, name="again")
+    assert parse_page("<div id='verdict' class='banner ok'>Verdict: agree<ul><li>a</li></ul></div>").banner == "Verdict: agree a"
 
 
 def test_demo_runs_and_its_reports_render(tmp_path):

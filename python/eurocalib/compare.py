@@ -10,13 +10,22 @@ SYNOPSIS
     >>> from eurocalib.compare import compare
     >>> res = compare("out/calib", "../shared/data/euroc/V1_01_easy_excerpt",
     ...               out_dir="out/cmp", tolerances={"rotation_deg": 0.5})          # doctest: +SKIP
+    >>> res.report["verdict"]["status"], res.report["verdict"]["reasons"]            # doctest: +SKIP
+    ('differ', ['cam0 T_BS rotation 0.61 deg > 0.2 deg (tolerances file)'])
     >>> res.report["cameras"]["cam0"]["projection_diff_px"]["fitted"]["p95"]       # doctest: +SKIP
     0.083
     >>> res.heatmaps["cam0"][1]["diff_px"].shape     # fitted map, numpy (rows, cols)  # doctest: +SKIP
     (38, 60)
 
-or step by step: load_calibration -> compare_calibrations -> apply_tolerances -> write_outputs,
-format_table for the terminal.
+or step by step: load_calibration -> compare_calibrations (which judges: report["verdict"]) ->
+apply_tolerances (a --tolerances file) -> write_outputs, format_table for the terminal.
+
+The verdict: every difference is judged against the combined standard deviation that the two
+inputs' report.json files state (beyond 3 sigma: "differ"), else against DEFAULT_TOLERANCES
+(data_specs/tolerances.md says why each value). A placeholder T_BS (import-bag's
+`T_BS_placeholder: true`, a comment saying placeholder, an identity T_BS of a sensor other than
+the IMU) and a cameras-only calibration (cameras tied to cam0) are recognised: their T_BS is not
+compared with the body-frame one of the other side, with a note; camera pairs still are.
 
 Conventions (data_specs/conventions.md): T_BS = body_from_sensor; a rotation difference is the
 angle of R_BS,candidate * R_BS,reference^T; translation differences are candidate - reference in
@@ -47,6 +56,7 @@ PARAM_NAMES = {
     "pinhole-radtan": ["fu", "fv", "cu", "cv", "k1", "k2", "p1", "p2"],
     "pinhole-equi": ["fu", "fv", "cu", "cv", "k1", "k2", "k3", "k4"],
 }
+PARAM_UNITS = {"fu": "px", "fv": "px", "cu": "px", "cv": "px"}  # the distortion coefficients are dimensionless
 
 
 # ----------------------------------------------------------------------------------------------
@@ -55,38 +65,84 @@ PARAM_NAMES = {
 
 @dataclass
 class Sensor:
-    """One sensor of a calibration: extrinsics, time offset and (for cameras) the camera model."""
+    """One sensor of a calibration: extrinsics, time offset and (for cameras) the camera model.
+
+    reference: the frame T_BS maps into: "body" (the IMU), or a camera name when the calibration
+    ties its cameras only to each other (a Kalibr camchain without IMU, a cameras-only
+    calibration). placeholder: why T_BS says nothing about where the sensor is (None when it
+    does); frame_note: why reference is a camera.
+    """
 
     name: str
     sensor_type: str  # camera | imu | pose | position | visual-inertial | pointcloud | ...
     T_BS: np.ndarray  # 4x4 body_from_sensor
-    reference: str = "body"  # frame T_BS maps into ("cam0" for a Kalibr camchain without IMU)
+    reference: str = "body"
     time_offset_s: float | None = None
     camera: Camera | None = None  # when intrinsics are known
+    placeholder: str | None = None
+    frame_note: str | None = None
 
 
 @dataclass
 class Calibration:
-    """What one input says about its sensors."""
+    """What one input says about its sensors, and the uncertainties its report.json states.
+
+    uncertainty: sensor name -> {intrinsics_std [8], projection_px {median, p95, max},
+    rotation_axis_std_deg [3], translation_axis_std_mm [3] (body axes), time_offset_std_ms};
+    pair_uncertainty: (reference camera, camera) -> {rotation_axis_std_deg [3],
+    translation_axis_std_mm [3]} of camera_from_reference, in the axes of camera.
+    """
 
     path: Path
     kind: str  # dataset | kalibr | mrcal | sensor_yaml
     sensors: dict = field(default_factory=dict)  # name -> Sensor, sorted by name
     intrinsics_std: dict = field(default_factory=dict)  # camera name -> list of 8 std devs
     std_source: str | None = None  # the report.json they came from
+    uncertainty: dict = field(default_factory=dict)
+    pair_uncertainty: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+
+# Sensors that are the body frame by definition, so an identity T_BS is a fact, not a placeholder:
+# the IMU (body = IMU, conventions.md) and the ground-truth estimate (the body's own pose).
+_BODY_SENSOR_TYPES = ("imu", "visual-inertial")
+
+
+def _is_identity(T) -> bool:
+    return bool(np.allclose(np.asarray(T, float), np.eye(4), rtol=0.0, atol=1e-12))
+
+
+def _placeholder_reason(T_BS, sensor_type: str, comment: str = "", extra=()) -> str | None:
+    """Why a T_BS says nothing about the sensor's pose in the body frame, or None.
+
+    The machine-readable key import-bag writes (`T_BS_placeholder: true`), a comment that says
+    "placeholder" (synth, import-bag), or an identity T_BS of a sensor that cannot be the body
+    frame (only the IMU and the body's ground-truth estimate are the body frame).
+    """
+    for k, v in extra:
+        if k == "T_BS_placeholder" and str(v).strip().lower() in ("true", "yes", "1"):
+            return "T_BS_placeholder: true"
+    if "placeholder" in (comment or "").lower():
+        return "its comment says placeholder"
+    if sensor_type not in _BODY_SENSOR_TYPES and _is_identity(T_BS):
+        return f"identity T_BS, and a {sensor_type} is not the body (IMU) frame"
+    return None
 
 
 def _sensor_from_yaml(path: Path, name: str) -> Sensor:
     """One sensor.yaml, parsed by the io layer; a camera with intrinsics gets its Camera."""
     s = _core.read_sensor_yaml(str(path))
     cam = camera_from_sensor(s, name, path) if s.sensor_type == "camera" and s.intrinsics else None
-    return Sensor(name=name, sensor_type=s.sensor_type, T_BS=np.array(s.T_BS, dtype=float),
-                  time_offset_s=s.time_offset_s, camera=cam)
+    T = np.array(s.T_BS, dtype=float)
+    return Sensor(name=name, sensor_type=s.sensor_type, T_BS=T, time_offset_s=s.time_offset_s, camera=cam,
+                  placeholder=_placeholder_reason(T, s.sensor_type, s.comment, s.extra))
 
 
 def _sensors_from_cameras(cams) -> dict:
     return {c.name: Sensor(name=c.name, sensor_type="camera", T_BS=c.T_BS, reference=c.reference,
-                           time_offset_s=c.time_offset_s, camera=c) for c in cams}
+                           time_offset_s=c.time_offset_s, camera=c,
+                           placeholder=_placeholder_reason(c.T_BS, "camera") if c.reference == "body" else None)
+            for c in cams}
 
 
 def _yaml_kind(path: Path) -> str:
@@ -103,6 +159,8 @@ def _yaml_kind(path: Path) -> str:
 def load_calibration(path) -> Calibration:
     """Read a calibration of any supported kind (see module docstring); the kind is detected.
 
+    The uncertainties come from a report.json beside it (_attach_uncertainty); placeholder T_BS
+    and cameras tied only to each other are recognised (_resolve_frames).
     Raises InputError when the path is none of them, naming what was expected.
     """
     p = Path(path)
@@ -120,37 +178,45 @@ def load_calibration(path) -> Calibration:
                 cal = Calibration(p, "sensor_yaml", {name: _sensor_from_yaml(p, name)})
         else:
             raise InputError(f"{p}: unknown file kind (expected .yaml camchain / sensor.yaml or .cameramodel)")
-        _attach_std(cal, [p.parent])
-        return cal
+        return _finish(cal, [p.parent])
     # a folder
     mav0 = p / "mav0" if (p / "mav0").is_dir() else p
     sensor_dirs = sorted(c for c in mav0.iterdir() if c.is_dir() and (c / "sensor.yaml").is_file())
     if sensor_dirs:
         sensors = {c.name: _sensor_from_yaml(c / "sensor.yaml", c.name) for c in sensor_dirs}
-        cal = Calibration(p, "dataset", sensors)
-        _attach_std(cal, [p, mav0, p.parent])
-        return cal
+        return _finish(Calibration(p, "dataset", sensors), [p, mav0, p.parent])
     models = sorted(p.glob("*.cameramodel"))
     if models:
-        cal = Calibration(p, "mrcal", _sensors_from_cameras([read_mrcal_cameramodel(m) for m in models]))
-        _attach_std(cal, [p])
-        return cal
+        return _finish(Calibration(p, "mrcal", _sensors_from_cameras([read_mrcal_cameramodel(m) for m in models])), [p])
     chains = sorted(p.glob("*camchain-imucam.yaml")) or sorted(p.glob("*camchain.yaml"))
     if chains:
         if len(chains) > 1:
             raise InputError(f"{p}: several camchains ({', '.join(c.name for c in chains)}); name one file")
-        cal = Calibration(chains[0], "kalibr", _sensors_from_cameras(read_kalibr_camchain(chains[0])))
-        _attach_std(cal, [p])
-        return cal
+        return _finish(Calibration(chains[0], "kalibr", _sensors_from_cameras(read_kalibr_camchain(chains[0]))), [p])
     raise InputError(f"{p}: no mav0/<sensor>/sensor.yaml, no *.cameramodel and no *camchain*.yaml "
                      f"(expected a dataset folder, a Kalibr camchain or mrcal camera models)")
 
 
+def _finish(cal: Calibration, folders) -> Calibration:
+    for f in folders:
+        rj = Path(f) / "report.json"
+        if rj.is_file():
+            try:
+                obj = json.loads(rj.read_text())
+            except (OSError, ValueError):
+                continue  # an unreadable report only costs the uncertainties
+            if isinstance(obj, dict) and _attach_uncertainty(cal, obj, rj):
+                break
+    _resolve_frames(cal)
+    return cal
+
+
 def _find_std(obj, names) -> dict:
-    """camera name -> intrinsics_std from a report.json of any of our commands.
+    """camera name -> (intrinsics_std, intrinsics or None) from a report.json of any command.
 
     Accepted shapes: {"cameras": {"cam0": {"intrinsics_std": [...]}}} or
-    {"cameras": [{"name": "cam0", "intrinsics_std": [...]}]}, at any depth.
+    {"cameras": [{"name": "cam0", "intrinsics_std": [...]}]}, at any depth; an "intrinsics" beside
+    the std says which values they belong to.
     """
     out = {}
 
@@ -159,7 +225,7 @@ def _find_std(obj, names) -> dict:
             std = o.get("intrinsics_std")
             nm = o.get("name", key)
             if std is not None and nm in names and isinstance(std, list):
-                out.setdefault(nm, std)
+                out.setdefault(nm, (std, o.get("intrinsics")))
             for k, v in o.items():
                 walk(v, k)
         elif isinstance(o, list):
@@ -170,27 +236,132 @@ def _find_std(obj, names) -> dict:
     return out
 
 
-def _attach_std(cal: Calibration, folders) -> None:
-    names = {n for n, s in cal.sensors.items() if s.camera is not None}
-    for f in folders:
-        rj = Path(f) / "report.json"
-        if rj.is_file():
-            try:
-                obj = json.loads(rj.read_text())
-            except (OSError, ValueError):
-                continue  # an unreadable report only costs the sigma column
-            std = _find_std(obj, names)
-            good = {}
-            for n, s in std.items():
-                try:
-                    vals = [float(v) for v in s]
-                except (TypeError, ValueError):
-                    continue
-                if len(vals) in (4, 8) and all(math.isfinite(v) and v >= 0 for v in vals):
-                    good[n] = vals
-            if good:
-                cal.intrinsics_std, cal.std_source = good, str(rj)
-                return
+def _numbers(v, n: int | tuple) -> list | None:
+    """v as a list of n finite numbers >= 0 (n: int or tuple of allowed lengths), else None."""
+    try:
+        vals = [float(x) for x in v]
+    except (TypeError, ValueError):
+        return None
+    ok = len(vals) in (n if isinstance(n, tuple) else (n,))
+    return vals if ok and all(math.isfinite(x) and x >= 0 for x in vals) else None
+
+
+def _same(a, b) -> bool:
+    """The report's copy of a value equals the calibration file's (written from the same doubles)."""
+    try:
+        a, b = np.asarray(a, float), np.asarray(b, float)
+    except (TypeError, ValueError):
+        return False
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=1e-9, atol=1e-12))
+
+
+def _attach_uncertainty(cal: Calibration, obj: dict, rj: Path) -> bool:
+    """Read the standard deviations a report.json states for this calibration; True when it had any.
+
+    Known reports: calibrate-cameras (intrinsics_std, projection_uncertainty_px per camera;
+    rotation/translation std of each T_<cam>_<ref>), calibrate-imu-camera (per camera T_BS axis
+    stds in the body frame, time_offset_std_s), align-groundtruth (the tracker's T_BS and offset
+    stds), and any object with intrinsics_std named after a camera. A value is only used when the
+    report's copy of what it belongs to (intrinsics, T_BS) equals the file's, so a stale or foreign
+    report.json cannot lend its sigmas. A T_BS the report states as an estimate is not a
+    placeholder, whatever the sensor.yaml comment inherited from the input says.
+    """
+    unc: dict = {}
+    pair: dict = {}
+    stale = []
+    sensors = cal.sensors
+    cams = {n for n, s in sensors.items() if s.camera is not None}
+    for n, (std, intr) in _find_std(obj, cams).items():
+        vals = _numbers(std, (4, 8))
+        if vals is None:
+            continue
+        if intr is not None and not _same(intr, sensors[n].camera.params):
+            stale.append(f"{n} intrinsics")
+            continue
+        unc.setdefault(n, {})["intrinsics_std"] = vals
+    fmt = str(obj.get("format", obj.get("command", "")))
+    if fmt == "calibrate-cameras":
+        for n, c in (obj.get("cameras") or {}).items():
+            pu = c.get("projection_uncertainty_px") if isinstance(c, dict) else None
+            if n in cams and isinstance(pu, dict) and n in unc:  # only with verified intrinsics
+                stats = {k: float(pu[k]) for k in ("median", "p95", "max") if _numbers([pu.get(k)], 1)}
+                if "p95" in stats:
+                    unc[n]["projection_px"] = stats
+        ref = obj.get("reference_camera")
+        for key, e in (obj.get("extrinsics") or {}).items():
+            cam = key[2:].rsplit("_", 1)[0] if key.startswith("T_") else None
+            if cam not in sensors or ref not in sensors or not isinstance(e, dict):
+                continue
+            T = invert_T(sensors[ref].T_BS) @ sensors[cam].T_BS  # ref_from_cam as the files say
+            if "T" in e and not _same(invert_T(np.asarray(e["T"], float)), T):
+                stale.append(f"{key}")
+                continue
+            r, t = _numbers(e.get("rotation_std_rad"), 3), _numbers(e.get("translation_std_m"), 3)
+            if r and t:
+                pair[(ref, cam)] = {"rotation_axis_std_deg": [math.degrees(v) for v in r],
+                                    "translation_axis_std_mm": [v * 1e3 for v in t]}
+    elif fmt in ("eurocalib-calibrate-imu-camera-report", "eurocalib-align-groundtruth-report"):
+        if fmt == "eurocalib-align-groundtruth-report":
+            off = obj.get("time_offset") or {}
+            items = [{"name": obj.get("sensor"), "T_BS": obj.get("T_BS"),
+                      "rotation_axis_std_deg": obj.get("T_BS_rotation_std_deg") if obj.get("T_BS_rotation_estimated", True) else None,
+                      "translation_axis_std_mm": obj.get("T_BS_translation_std_mm"),
+                      "time_offset_std_s": off.get("offset_std_s") if isinstance(off, dict) else None}]
+        else:
+            items = [c for c in obj.get("cameras") or [] if isinstance(c, dict)]
+        for c in items:
+            n = c.get("name")
+            if n not in sensors:
+                continue
+            if not _same(c.get("T_BS"), sensors[n].T_BS):
+                stale.append(f"{n} T_BS")
+                continue
+            s = sensors[n]
+            if s.placeholder:
+                cal.notes.append(f"{n}: {rj} states its T_BS as an estimate, so the placeholder mark inherited "
+                                 f"from the input ({s.placeholder}) is ignored")
+                s.placeholder = None
+            e = unc.setdefault(n, {})
+            for k in ("rotation_axis_std_deg", "translation_axis_std_mm"):
+                v = _numbers(c.get(k), 3) if c.get(k) is not None else None
+                if v and all(x > 0 for x in v):
+                    e[k] = v
+            ts = _numbers([c.get("time_offset_std_s")], 1) if c.get("time_offset_std_s") is not None else None
+            if ts and ts[0] > 0:
+                e["time_offset_std_ms"] = ts[0] * 1e3
+    if stale:
+        cal.notes.append(f"{rj} does not describe {cal.path} ({', '.join(stale)} differ): those uncertainties are not used")
+    unc = {n: e for n, e in unc.items() if e}
+    if not unc and not pair:
+        return False
+    cal.uncertainty, cal.pair_uncertainty, cal.std_source = unc, pair, str(rj)
+    cal.intrinsics_std = {n: e["intrinsics_std"] for n, e in unc.items() if "intrinsics_std" in e}
+    return True
+
+
+def _camera_order(name: str):
+    digits = name.lstrip("abcdefghijklmnopqrstuvwxyz_")
+    return (int(digits) if digits.isdigit() else math.inf, name)
+
+
+def _resolve_frames(cal: Calibration) -> None:
+    """Cameras tied only to each other: when the first camera's T_BS is a placeholder but other
+    cameras have T_BS that are not, those were computed from it (calibrate-cameras: T_BS_cam =
+    T_BS_cam0 * cam0_from_cam), so they hold cam0_from_cam: mark them relative to cam0. Cameras
+    whose own T_BS is an identity placeholder stay placeholders."""
+    cams = sorted((n for n, s in cal.sensors.items() if s.sensor_type == "camera"), key=_camera_order)
+    if not cams:
+        return
+    first = cal.sensors[cams[0]]
+    if first.reference != "body" or first.placeholder is None:
+        return
+    rel = [n for n in cams[1:] if not _is_identity(cal.sensors[n].T_BS) and cal.sensors[n].reference == "body"]
+    if not rel:
+        return
+    why = f"a cameras-only calibration: {first.name}'s own T_BS is a placeholder, {first.placeholder}"
+    for n in [first.name] + rel:
+        s = cal.sensors[n]
+        s.reference, s.placeholder, s.frame_note = first.name, None, why
 
 
 # ----------------------------------------------------------------------------------------------
@@ -294,20 +465,39 @@ class CompareResult:
     heatmaps: dict = field(default_factory=dict)
 
 
-def _camera_entry(cand: Camera, ref: Camera, std: list | None, grid_width: int, heat: dict) -> dict:
+def _combined(c, r):
+    """Per-component sqrt(c^2 + r^2) of two independent standard deviations (either may be None),
+    and which sides stated one: (values or None, ["candidate", "reference"])."""
+    sides = [s for s, v in (("candidate", c), ("reference", r)) if v is not None]
+    if not sides:
+        return None, []
+    c = np.zeros_like(np.asarray(r, float)) if c is None else np.asarray(c, float)
+    r = np.zeros_like(c) if r is None else np.asarray(r, float)
+    v = np.sqrt(c ** 2 + r ** 2)
+    return (float(v) if v.ndim == 0 else [float(x) for x in v]), sides
+
+
+def _camera_entry(cand: Camera, ref: Camera, unc_c: dict, unc_r: dict, grid_width: int, heat: dict) -> dict:
     entry: dict[str, Any] = {"model": {"candidate": cand.model, "reference": ref.model},
                              "resolution": {"candidate": cand.resolution, "reference": ref.resolution}}
     notes = []
+    std_c, std_r = unc_c.get("intrinsics_std"), unc_r.get("intrinsics_std")
     if cand.model == ref.model:
         names = PARAM_NAMES[cand.model]
         rows = []
         for i, n in enumerate(names):
             c, r = float(cand.params[i]), float(ref.params[i])
-            row = {"name": n, "candidate": c, "reference": r, "difference": c - r,
+            row = {"name": n, "unit": PARAM_UNITS.get(n, ""), "candidate": c, "reference": r, "difference": c - r,
                    "relative": (c - r) / abs(r) if r != 0 else None}
-            if std is not None and i < len(std):
-                row["candidate_std"] = std[i]
-                row["difference_sigma"] = (c - r) / std[i] if std[i] > 0 else None
+            sc = std_c[i] if std_c is not None and i < len(std_c) else None
+            sr = std_r[i] if std_r is not None and i < len(std_r) else None
+            if sc is not None:
+                row["candidate_std"] = sc
+            if sr is not None:
+                row["reference_std"] = sr
+            if sc is not None or sr is not None:
+                s = math.hypot(sc or 0.0, sr or 0.0)
+                row["difference_sigma"] = (c - r) / s if s > 0 else None
             rows.append(row)
         entry["parameters"] = rows
     else:
@@ -327,46 +517,94 @@ def _camera_entry(cand: Camera, ref: Camera, std: list | None, grid_width: int, 
         pd["grid"] = {"width": int(len(raw["grid_u"])), "height": int(len(raw["grid_v"]))}
         entry["projection_diff_px"] = pd
         heat[cand.name] = (raw, fit)
+        pu_c, pu_r = unc_c.get("projection_px"), unc_r.get("projection_px")
+        if pu_c or pu_r:
+            entry["projection_uncertainty_px"] = {"candidate": pu_c, "reference": pu_r}
     if notes:
         entry["notes"] = notes
     return entry
 
 
-def _sensor_entry(sc: Sensor, sr: Sensor, relative_only: bool) -> dict:
-    """T_BS and time-offset differences of one sensor (candidate sc, reference sr)."""
+def _not_comparable(sc: Sensor, sr: Sensor) -> str | None:
+    """Why the T_BS of one sensor cannot be compared (candidate sc, reference sr), or None."""
+    why = []
+    for side, s in (("candidate", sc), ("reference", sr)):
+        if s.placeholder:
+            why.append(f"the {side}'s T_BS is a placeholder ({s.placeholder})")
+        elif s.reference != "body":
+            why.append(f"the {side}'s T_BS is relative to {s.reference}, not to the IMU"
+                       + (f" ({s.frame_note})" if s.frame_note else ""))
+    if not why:
+        return None
+    tail = "; the camera pairs are compared instead" if sc.sensor_type == "camera" else ""
+    return "T_BS and time offset not compared: " + "; ".join(why) + tail
+
+
+def _sensor_entry(sc: Sensor, sr: Sensor, relative_only: bool, unc_c: dict, unc_r: dict) -> dict:
+    """T_BS and time-offset differences of one sensor (candidate sc, reference sr), with the
+    combined standard deviations when either side states them."""
     entry: dict[str, Any] = {"sensor_type": sr.sensor_type or sc.sensor_type}
     if relative_only:
         return entry
-    if sc.reference == sr.reference == "body":
-        entry.update(transform_difference(sc.T_BS, sr.T_BS))
-    else:
-        entry["extrinsics_note"] = (f"not compared: extrinsics relative to {sc.reference} (candidate) and "
-                                    f"{sr.reference} (reference); see camera_pairs")
+    why = _not_comparable(sc, sr)
+    if why:
+        entry["extrinsics_note"] = why
+        return entry
+    entry.update(transform_difference(sc.T_BS, sr.T_BS))
     tc, tr = sc.time_offset_s, sr.time_offset_s
     if tc is not None or tr is not None:
         entry["time_offset_ms"] = {"candidate": None if tc is None else tc * 1e3,
                                    "reference": None if tr is None else tr * 1e3,
                                    "difference": ((tc or 0.0) - (tr or 0.0)) * 1e3}
+    std, sides = {}, set()
+    keys = [("rotation_axis_std_deg", "rotation_axis_deg"), ("translation_axis_std_mm", "translation_axis_mm")]
+    if "time_offset_ms" in entry:
+        keys.append(("time_offset_std_ms", "time_offset_ms"))
+    for k, out in keys:
+        v, s = _combined(unc_c.get(k), unc_r.get(k))
+        if v is not None:
+            std[out] = v
+            sides.update(s)
+    if std:
+        entry["std"] = {**std, "from": sorted(sides)}
     return entry
 
 
-def _camera_pairs(candidate: Calibration, reference: Calibration, common: list) -> list:
+def _camera_pairs(candidate: Calibration, reference: Calibration, common: list) -> tuple[list, list]:
     """Relative rotation and baseline of every pair of cameras, each side from its own T_BS (so the
-    pair compares even when the two sides tie their cameras to different frames)."""
-    cams = [n for n in common if candidate.sensors[n].sensor_type == "camera"]
-    pairs = []
+    pair compares even when the two sides tie their cameras to different frames); a pair with a
+    placeholder T_BS is left out. Returns (pairs, notes)."""
+    cams = sorted((n for n in common if candidate.sensors[n].sensor_type == "camera"), key=_camera_order)
+    pairs, notes = [], []
     for i, a in enumerate(cams):
         for b in cams[i + 1:]:
+            held = [f"{side} {n}" for side, cal in (("candidate", candidate), ("reference", reference))
+                    for n in (a, b) if cal.sensors[n].placeholder]
+            if held:
+                notes.append(f"camera pair {a}-{b} not compared: placeholder T_BS ({', '.join(held)})")
+                continue
             Tc = invert_T(candidate.sensors[a].T_BS) @ candidate.sensors[b].T_BS  # a_from_b
             Tr = invert_T(reference.sensors[a].T_BS) @ reference.sensors[b].T_BS
             d = transform_difference(Tc, Tr)
+            # the same rotation difference in the axes of b (of b_from_a, perturbed on the left):
+            # where calibrate-cameras states the std of T_<b>_<a>
+            d_b = transform_difference(invert_T(Tc), invert_T(Tr))
             bc, br = np.linalg.norm(Tc[:3, 3]) * 1e3, np.linalg.norm(Tr[:3, 3]) * 1e3
-            pairs.append({
-                "pair": [a, b], "relative_rotation_deg": d["rotation_deg"],
-                "baseline_mm": {"candidate": float(bc), "reference": float(br), "difference": float(bc - br)},
-                "relative_translation_mm": d["translation_mm"]["total"],
-            })
-    return pairs
+            p = {"pair": [a, b], "relative_rotation_deg": d["rotation_deg"],
+                 "relative_rotation_vector_deg": d_b["rotation_vector_deg"],
+                 "baseline_mm": {"candidate": float(bc), "reference": float(br), "difference": float(bc - br)},
+                 "relative_translation_mm": d["translation_mm"]["total"]}
+            uc, ur = candidate.pair_uncertainty.get((a, b)), reference.pair_uncertainty.get((a, b))
+            if uc or ur:
+                rot, sides = _combined((uc or {}).get("rotation_axis_std_deg"), (ur or {}).get("rotation_axis_std_deg"))
+                # sigma of |t| along t (b_from_a translation, axes of b): sqrt(sum (u_i s_i)^2)
+                t_ba = invert_T(Tc)[:3, 3]
+                u = t_ba / max(np.linalg.norm(t_ba), 1e-12)
+                sb = [float(np.linalg.norm(u * np.asarray(x["translation_axis_std_mm"]))) if x else None for x in (uc, ur)]
+                base, _ = _combined(*sb)
+                p["std"] = {"rotation_axis_deg": rot, "baseline_mm": base, "from": sides}
+            pairs.append(p)
+    return pairs, notes
 
 
 def _reprojection(candidate: Calibration, reference: Calibration, cameras, detections, target,
@@ -390,15 +628,24 @@ def _reprojection(candidate: Calibration, reference: Calibration, cameras, detec
     return rep, [f"no reprojection comparison: {m}" for m in missing]
 
 
+def _input_entry(cal: Calibration) -> dict:
+    cams = {s.reference for s in cal.sensors.values() if s.sensor_type == "camera"} - {"body"}
+    return {"path": str(cal.path), "kind": cal.kind, "std_source": cal.std_source,
+            "placeholder_T_BS": {n: s.placeholder for n, s in cal.sensors.items() if s.placeholder},
+            "cameras_relative_to": min(cams) if cams else None}
+
+
 def compare_calibrations(candidate: Calibration, reference: Calibration, *, detections=None,
                          target=None, grid_width: int = 60, max_frames: int | None = None,
                          relative_only: bool = False) -> CompareResult:
-    """Compare candidate with reference; returns a CompareResult (report dict + heatmap arrays).
+    """Compare candidate with reference and judge the differences (judge: report["verdict"]);
+    returns a CompareResult (report dict + heatmap arrays).
 
     detections/target: a folder of <camera>/detections.csv and a Kalibr target yaml; with both,
     each calibration's reprojection RMS on those corners is computed (target poses re-solved).
     relative_only: do not compare T_BS or time offsets (which tie sensors to the body/IMU), only
-    cameras relative to each other: for camera-only calibrations whose body frame is a placeholder.
+    cameras relative to each other. Placeholder T_BS and cameras-only calibrations are detected
+    without it (load_calibration).
     """
     if (detections is None) != (target is None):
         raise InputError("--detections and --target go together (corners need the target geometry)")
@@ -409,8 +656,7 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
                          f"and {reference.path} ({', '.join(sorted(names_r)) or 'none'})")
     report: dict[str, Any] = {
         "format": REPORT_FORMAT, "version": REPORT_VERSION, "status": "compared",
-        "candidate": {"path": str(candidate.path), "kind": candidate.kind, "std_source": candidate.std_source},
-        "reference": {"path": str(reference.path), "kind": reference.kind},
+        "candidate": _input_entry(candidate), "reference": _input_entry(reference),
         "grid_width": grid_width,
         "relative_only": bool(relative_only),
         "matched": common,
@@ -420,21 +666,26 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
     heat: dict = {}
     for n in common:
         sc, sr = candidate.sensors[n], reference.sensors[n]
+        uc, ur = candidate.uncertainty.get(n, {}), reference.uncertainty.get(n, {})
         if sc.camera is not None and sr.camera is not None:
-            report["cameras"][n] = _camera_entry(sc.camera, sr.camera, candidate.intrinsics_std.get(n), grid_width, heat)
-        report["sensors"][n] = _sensor_entry(sc, sr, relative_only)
-    report["camera_pairs"] = _camera_pairs(candidate, reference, common)
+            report["cameras"][n] = _camera_entry(sc.camera, sr.camera, uc, ur, grid_width, heat)
+        report["sensors"][n] = _sensor_entry(sc, sr, relative_only, uc, ur)
+    report["camera_pairs"], pair_notes = _camera_pairs(candidate, reference, common)
+    report["notes"] += pair_notes
     if detections is not None:
         report["reprojection"], notes = _reprojection(candidate, reference, list(report["cameras"]), detections,
                                                       target, max_frames)
         report["notes"] += notes
     if relative_only:
         report["notes"].append("relative only: T_BS and time offsets not compared (cameras compared with each other)")
-    if candidate.intrinsics_std:
-        report["notes"].append(f"parameter sigmas from {candidate.std_source}")
+    for side, cal in (("candidate", candidate), ("reference", reference)):
+        report["notes"] += [f"{side}: {m}" for m in cal.notes]
+        if cal.std_source:
+            report["notes"].append(f"{side} standard deviations from {cal.std_source}")
     if any(candidate.sensors[n].time_offset_s is None or reference.sensors[n].time_offset_s is None
            for n in common if "time_offset_ms" in report["sensors"][n]):
         report["notes"].append("a missing time_offset_s is taken as 0 in time_offset_ms.difference")
+    judge(report)
     return CompareResult(report, heat)
 
 
@@ -531,12 +782,16 @@ def check_tolerances(report: dict, tol: dict) -> list[dict]:
 
 
 def apply_tolerances(report: dict, tol: dict) -> bool:
-    """Add tolerance_checks and status ok/exceeded to report; True when all are within limits."""
+    """Add tolerance_checks and status ok/exceeded to report, and judge the verdict again with the
+    file's limits in place of the defaults and uncertainties for the quantities it names. Returns
+    True when every limit of the file holds (the exit status rule: the verdict may still say
+    differ on a quantity the file does not name)."""
     checks = check_tolerances(report, tol)
     report["tolerance_checks"] = checks
     bad = [c for c in checks if c["exceeded"]]
     report["status"] = "exceeded" if bad else "ok"
     report["status_reason"] = [f"{c['quantity']} = {c['value']:.4g} > {c['limit']:.4g}" for c in bad]
+    judge(report, tol)
     return not bad
 
 
@@ -544,9 +799,10 @@ def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=N
             grid_width: int = 60, max_frames: int | None = None, relative_only: bool = False) -> CompareResult:
     """Load, compare, check tolerances and (with out_dir) write report.json/report.html/heatmaps.
 
-    candidate, reference: paths of any supported kind (module docstring). tolerances: a dict as
-    returned by load_tolerances, or a path of a tolerances YAML; then result.report["status"] is
-    "ok" or "exceeded". Returns the CompareResult (report dict; heatmaps as numpy arrays).
+    candidate, reference: paths of any supported kind (module docstring). result.report["verdict"]
+    is always set (judge). tolerances: a dict as returned by load_tolerances, or a path of a
+    tolerances YAML; then result.report["status"] is "ok" or "exceeded" and the verdict uses its
+    limits. Returns the CompareResult (report dict; heatmaps as numpy arrays).
     """
     tol = load_tolerances(tolerances) if isinstance(tolerances, (str, Path)) else tolerances
     result = compare_calibrations(load_calibration(candidate), load_calibration(reference), detections=detections,
@@ -557,6 +813,180 @@ def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=N
     if out_dir is not None:
         write_outputs(out_dir, result)
     return result
+
+
+# ----------------------------------------------------------------------------------------------
+# Verdict (data_specs/compare_report.md "verdict", data_specs/tolerances.md)
+
+# What a difference is judged against when no stated uncertainty applies (tolerances.md explains
+# each value). A --tolerances file replaces the entries it names.
+DEFAULT_TOLERANCES = {
+    "projection_diff_px": {"intrinsics_only": {"p95": 1.0}, "fitted": {"p95": 0.5}},
+    "rotation_deg": 0.2,
+    "translation_mm": 5.0,
+    "time_offset_ms": 1.0,
+    "relative_rotation_deg": 0.1,
+    "baseline_mm": 1.0,
+    "reprojection_rms_increase_px": 0.1,
+}
+N_SIGMA = 3.0  # a difference beyond 3 combined standard deviations differs
+
+
+def sigma_radius(dof: int) -> float:
+    """N_SIGMA generalised to a dof-dimensional difference: the radius, in Mahalanobis units, of
+    the ellipsoid holding the same probability as +-3 sigma in one dimension (99.73 %):
+    sqrt(chi2.ppf(erf(3 / sqrt 2), dof)); 3 for dof 1, 3.76 for dof 3."""
+    if dof == 1:
+        return N_SIGMA
+    from scipy.stats import chi2
+
+    return float(math.sqrt(chi2.ppf(math.erf(N_SIGMA / math.sqrt(2.0)), dof)))
+
+
+def _sigma_along(d, std) -> float | None:
+    """Standard deviation along the difference vector d of a Gaussian with independent per-axis
+    std: |d| / sqrt(sum (d_i / std_i)^2), so |d| <= k * that <=> Mahalanobis distance <= k. For
+    d = 0, the rms std. None when an axis has no positive std."""
+    d, s = np.asarray(d, float), np.asarray(std, float)
+    if s.shape != d.shape or not np.all(s > 0):
+        return None
+    m = float(np.sqrt(np.sum((d / s) ** 2)))
+    n = float(np.linalg.norm(d))
+    return n / m if m > 0 else float(np.sqrt(np.mean(s ** 2)))
+
+
+_BASIS_FILE, _BASIS_DEFAULT, _BASIS_SIGMA = "tolerances file", "default tolerance", "uncertainty"
+
+
+def _fmt(v) -> str:
+    a = abs(v)
+    return f"{v:.3g}" if a == 0 or 1e-3 <= a < 1e4 else f"{v:.2e}"
+
+
+def describe_check(c: dict) -> str:
+    """One line for a check: "cam0 T_BS rotation 0.5 deg > 0.2 deg (default tolerance)"."""
+    u = f" {c['unit']}" if c["unit"] else ""
+    op = "<=" if c["passed"] else ">"
+    if c["basis"] == _BASIS_SIGMA:
+        who = " + ".join(c["sigma_from"])
+        k = "3σ" if c["dof"] == 1 else f"3σ-equivalent {c['dof']}-D ellipsoid"
+        basis = f"{k} of the stated uncertainty ({who}): {c['n_sigma']:.1f}σ"
+    else:
+        basis = c["basis"]
+    return f"{c['quantity']} {_fmt(c['value'])}{u} {op} {_fmt(c['limit'])}{u} ({basis})"
+
+
+def judge(report: dict, tolerances: dict | None = None) -> dict:
+    """Set report["verdict"] = {status, reasons, checks, skipped} and return it.
+
+    Each difference is judged against the combined standard deviation the inputs' report.json
+    files state (beyond 3 sigma: differ), else against DEFAULT_TOLERANCES; a quantity named in
+    tolerances (load_tolerances) is judged against that limit instead. status: "agree" (every
+    check passed), "differ" (any failed; reasons lists them) or "inconclusive" (nothing could be
+    judged; skipped says why).
+    """
+    tol = tolerances or {}
+    checks: list[dict] = []
+    skipped: list[str] = []
+
+    def add(subject, quantity, key, value, unit, limit, basis, sigma=None, sides=(), dof=1):
+        c = {"subject": subject, "quantity": f"{subject} {quantity}", "key": key, "value": float(value),
+             "unit": unit, "limit": float(limit), "basis": basis, "passed": bool(abs(value) <= limit)}
+        if sigma is not None:
+            c.update(sigma=float(sigma), n_sigma=float(abs(value) / sigma) if sigma > 0 else math.inf,
+                     sigma_from=list(sides), dof=dof)
+        checks.append(c)
+
+    def scalar(subject, quantity, key, value, unit, std=None, sides=()):
+        if key in tol:
+            add(subject, quantity, key, value, unit, tol[key], _BASIS_FILE)
+        elif std is not None and std > 0:
+            add(subject, quantity, key, value, unit, N_SIGMA * std, _BASIS_SIGMA, std, sides)
+        else:
+            add(subject, quantity, key, value, unit, DEFAULT_TOLERANCES[key], _BASIS_DEFAULT)
+
+    def vector(subject, quantity, key, norm, vec, unit, std, sides):
+        s = _sigma_along(vec, std) if key not in tol and std is not None else None
+        if s is not None:
+            add(subject, quantity, key, norm, unit, sigma_radius(len(vec)) * s, _BASIS_SIGMA, s, sides, len(vec))
+        else:
+            scalar(subject, quantity, key, norm, unit)
+
+    for n, c in report.get("cameras", {}).items():
+        pd = c.get("projection_diff_px")
+        if not pd:
+            skipped.append(f"{n} projection difference: " + "; ".join(c.get("notes", ["not comparable"])))
+        else:
+            file_pd = tol.get("projection_diff_px", {})
+            for mode, label in (("intrinsics_only", "projection difference, intrinsics only"),
+                                ("fitted", "projection difference, rotation fitted")):
+                if mode in file_pd:
+                    for stat, lim in file_pd[mode].items():
+                        add(n, f"{label}, {stat}", f"projection_diff_px.{mode}.{stat}", pd[mode][stat], "px", lim,
+                            _BASIS_FILE)
+                    continue
+                pu = c.get("projection_uncertainty_px") or {}
+                s, sides = _combined(*[(pu.get(k) or {}).get("p95") for k in ("candidate", "reference")])
+                if mode == "fitted" and s:
+                    add(n, f"{label}, p95", f"projection_diff_px.{mode}.p95", pd[mode]["p95"], "px", N_SIGMA * s,
+                        _BASIS_SIGMA, s, sides)
+                else:
+                    for stat, lim in DEFAULT_TOLERANCES["projection_diff_px"][mode].items():
+                        add(n, f"{label}, {stat}", f"projection_diff_px.{mode}.{stat}", pd[mode][stat], "px", lim,
+                            _BASIS_DEFAULT)
+        k = tol.get("parameter_sigma", N_SIGMA)
+        for row in c.get("parameters") or []:
+            ds = row.get("difference_sigma")
+            if ds is None:  # no positive std on either side
+                continue
+            s = math.hypot(row.get("candidate_std") or 0.0, row.get("reference_std") or 0.0)
+            sides = [side for side in ("candidate", "reference") if f"{side}_std" in row]
+            add(n, row["name"], "parameter_sigma", row["difference"], row.get("unit", ""), k * s,
+                _BASIS_FILE if "parameter_sigma" in tol else _BASIS_SIGMA, s, sides)
+    held: dict = {}  # note -> sensors, so one reason shared by several sensors is said once
+    for n, s in report.get("sensors", {}).items():
+        if "extrinsics_note" in s:
+            held.setdefault(s["extrinsics_note"], []).append(n)
+            continue
+        if "rotation_deg" not in s:
+            continue  # relative_only
+        std, sides = s.get("std", {}), s.get("std", {}).get("from", [])
+        if s.get("sensor_type") != "position":  # a position tracker's T_BS has no rotation
+            vector(n, "T_BS rotation", "rotation_deg", s["rotation_deg"], s["rotation_vector_deg"], "deg",
+                   std.get("rotation_axis_deg"), sides)
+        t = s["translation_mm"]
+        vector(n, "T_BS translation", "translation_mm", t["total"], [t["x"], t["y"], t["z"]], "mm",
+               std.get("translation_axis_mm"), sides)
+        if "time_offset_ms" in s:
+            scalar(n, "time offset", "time_offset_ms", s["time_offset_ms"]["difference"], "ms",
+                   std.get("time_offset_ms"), sides)
+    skipped += [f"{', '.join(names)}: {note}" for note, names in held.items()]
+    if report.get("relative_only"):
+        skipped.append("T_BS and time offsets: not compared (--relative-only)")
+    for p in report.get("camera_pairs", []):
+        nm = "-".join(p["pair"])
+        std = p.get("std") or {}
+        vector(nm, "relative rotation", "relative_rotation_deg", p["relative_rotation_deg"],
+               p.get("relative_rotation_vector_deg", [p["relative_rotation_deg"]]), "deg",
+               std.get("rotation_axis_deg"), std.get("from", []))
+        scalar(nm, "baseline", "baseline_mm", p["baseline_mm"]["difference"], "mm", std.get("baseline_mm"),
+               std.get("from", []))
+    for note in report.get("notes", []):
+        if note.startswith("camera pair ") and "not compared" in note:
+            skipped.append(note)
+    for n, r in (report.get("reprojection") or {}).items():
+        if r.get("candidate") and r.get("reference"):
+            scalar(n, "reprojection RMS increase", "reprojection_rms_increase_px",
+                   r["candidate"]["rms_px"] - r["reference"]["rms_px"], "px")
+    um = report.get("unmatched", {})
+    for side in ("candidate_only", "reference_only"):
+        if um.get(side):
+            skipped.append(f"{', '.join(um[side])}: only in the {side.split('_')[0]}")
+    bad = [c for c in checks if not c["passed"]]
+    status = "differ" if bad else ("agree" if checks else "inconclusive")
+    report["verdict"] = {"status": status, "reasons": [describe_check(c) for c in bad], "checks": checks,
+                         "skipped": skipped}
+    return report["verdict"]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -608,11 +1038,49 @@ def format_table(report: dict) -> str:
             lines.append(f"EXCEEDED {c['quantity']}: {c['value']:.4g} > {c['limit']:.4g}")
     if "tolerance_checks" in report:
         lines.append(f"tolerances: {report['status']} ({len(report['tolerance_checks'])} checks)")
+    v = report.get("verdict")
+    if v:
+        by = {}
+        for c in v["checks"]:
+            by[c["basis"]] = by.get(c["basis"], 0) + 1
+        lines.append("")
+        lines.append(f"verdict: {v['status']} ({len(v['checks'])} checks: "
+                     + ", ".join(f"{k} against {'the stated uncertainty' if b == _BASIS_SIGMA else 'the ' + b}"
+                                 for b, k in by.items()) + ")")
+        lines += [f"  differs: {r}" for r in v["reasons"]]
+        lines += [f"  not compared: {s}" for s in v["skipped"]]
     return "\n".join(lines).rstrip() + "\n"
 
 
-def save_heatmap(path, name: str, raw: dict, fit: dict) -> None:
-    """PNG with the intrinsics-only and fitted projection-difference maps side by side."""
+def _projection_limits(report: dict, camera: str) -> dict:
+    """mode -> (limit px, "stat <= limit px (basis)") of the check that judged that map."""
+    out = {}
+    for c in (report.get("verdict") or {}).get("checks", []):
+        if c["subject"] != camera or not c["key"].startswith("projection_diff_px."):
+            continue
+        _, mode, stat = c["key"].split(".")
+        if mode not in out or stat == "p95":
+            basis = "3σ of the stated uncertainty" if c["basis"] == _BASIS_SIGMA else c["basis"]
+            out[mode] = (c["limit"], f"limit: {stat} ≤ {c['limit']:.3g} px ({basis})")
+    return out
+
+
+def heatmap_scale(raw: dict, fit: dict, limits: dict) -> float:
+    """Upper end of the heatmaps' fixed colour scale, px: twice the larger limit, or the observed
+    99th percentile of the two maps when that is larger, so a map far inside its limit stays dark
+    and one beyond it does not saturate."""
+    lim = max([v[0] for v in limits.values()] or [DEFAULT_TOLERANCES["projection_diff_px"]["fitted"]["p95"]])
+    vals = np.concatenate([np.ravel(raw["diff_px"]), np.ravel(fit["diff_px"])])
+    vals = vals[np.isfinite(vals)]
+    p99 = float(np.percentile(vals, 99)) if vals.size else 0.0
+    return max(2.0 * lim, p99)
+
+
+def save_heatmap(path, name: str, raw: dict, fit: dict, limits: dict | None = None) -> float:
+    """PNG with the intrinsics-only and fitted projection-difference maps side by side, on one
+    fixed colour scale (heatmap_scale) with each map's limit drawn as a contour and marked on the
+    colour bar. limits: mode -> (limit px, label), as _projection_limits; default tolerances when
+    None. Returns the top of the colour scale (px)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -620,19 +1088,40 @@ def save_heatmap(path, name: str, raw: dict, fit: dict) -> None:
 
     from eurocalib._util import save_figure
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), constrained_layout=True)
+    if limits is None:
+        limits = {m: (v["p95"], f"limit: p95 ≤ {v['p95']:.3g} px (default tolerance)")
+                  for m, v in DEFAULT_TOLERANCES["projection_diff_px"].items()}
+    vmax = heatmap_scale(raw, fit, limits)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.3), constrained_layout=True)
     u, v = raw["grid_u"], raw["grid_v"]
     extent = [u[0], u[-1], v[-1], v[0]]
-    vmax = float(np.nanmax(raw["diff_px"])) if np.isfinite(raw["diff_px"]).any() else 1.0
-    vmax = max(vmax, 1e-6)
-    for ax, r, title in ((axes[0], raw, "intrinsics only"), (axes[1], fit, f"fitted (rotation {fit['fitted_rotation_deg']:.3f} deg)")):
+    for ax, mode, r, title in ((axes[0], "intrinsics_only", raw, "intrinsics only"),
+                               (axes[1], "fitted", fit, f"rotation fitted ({fit['fitted_rotation_deg']:.3f} deg)")):
         im = ax.imshow(r["diff_px"], extent=extent, origin="upper", cmap="viridis", vmin=0, vmax=vmax,
                        interpolation="nearest", aspect="equal")
-        ax.set_title(f"{name}: {title}\nmedian {r['median']:.3g}, p95 {r['p95']:.3g}, max {r['max']:.3g} px", fontsize=9)
+        lim = limits.get(mode)
+        d = np.asarray(r["diff_px"], float)
+        if lim and np.isfinite(d).any() and np.nanmax(d) > lim[0] > np.nanmin(d):
+            ax.contour(u, v, d, levels=[lim[0]], colors="red", linewidths=1.5)
+        ax.set_title(f"{name}: {title}\nmedian {r['median']:.3g}, p95 {r['p95']:.3g}, max {r['max']:.3g} px"
+                     + (f"\n{lim[1]}" if lim else ""), fontsize=9)
         ax.set_xlabel("u [px]")
         ax.set_ylabel("v [px]")
-    fig.colorbar(im, ax=axes, shrink=0.9, label="projection difference [px]")
+    cb = fig.colorbar(im, ax=axes, shrink=0.9, label="projection difference [px]")
+    marks: dict = {}  # limit -> the maps it belongs to
+    for mode, (lim, _) in limits.items():
+        if lim <= vmax:
+            marks.setdefault(lim, []).append("intr. only" if mode == "intrinsics_only" else "fitted")
+            cb.ax.axhline(lim, color="red", linewidth=2)
+    ticks = [t for t in cb.get_ticks() if 0 <= t <= vmax and all(abs(t - m) > 0.06 * vmax for m in marks)]
+    every = sorted(ticks + list(marks))
+    cb.set_ticks(every)
+    cb.set_ticklabels([f"{t:.3g}: limit" + ("" if len(marks) == 1 else f", {' + '.join(marks[t])}") if t in marks
+                       else f"{t:.3g}" for t in every])
+    fig.suptitle(f"colour scale fixed at 0 to {vmax:.3g} px (twice the limit, or the 99th percentile when larger); "
+                 f"red: the limit", fontsize=9)
     save_figure(fig, path)
+    return vmax
 
 
 def write_outputs(out_dir, result: CompareResult, title: str | None = None, command: str | None = None) -> dict:
@@ -643,20 +1132,77 @@ def write_outputs(out_dir, result: CompareResult, title: str | None = None, comm
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = result.report
+    if "verdict" not in report:
+        judge(report)
     images = []
     for n, (raw, fit) in result.heatmaps.items():
         png = out / f"projection_diff_{n}.png"
-        save_heatmap(png, n, raw, fit)
+        limits = _projection_limits(report, n)
+        vmax = save_heatmap(png, n, raw, fit, limits or None)
         report["cameras"][n]["heatmap_png"] = png.name
-        images.append((png, f"{n}: projection difference over the imager (candidate vs reference)"))
+        report["cameras"][n]["heatmap_scale_px"] = vmax
+        lim_text = "; ".join(f"{m.replace('_', ' ')}: {t}" for m, (_, t) in limits.items())
+        images.append((png, f"{n}: projection difference over the imager (candidate vs reference); colour scale "
+                            f"fixed at 0 to {vmax:.3g} px; red contour and colour-bar mark: the limit ({lim_text})"))
     write_json(out / "report.json", report)
-    html = write_html_report(out, title or "eurocalib compare", report, images=images, tables=html_tables(report),
-                             notes=report.get("notes", []), command=command)
+    v = report["verdict"]
+    notes = [f"Not compared: {s}" for s in v["skipped"]] + list(report.get("notes", []))
+    html = write_html_report(out, title or "eurocalib compare", report, images=images, summary=summary_table(report),
+                             notes=notes, details=html_tables(report), command=command)
     return {"json": out / "report.json", "html": html, "heatmaps": [i[0] for i in images]}
 
 
+def summary_table(report: dict):
+    """The verdict's checks as the page's summary: one row per check (a camera's parameters as
+    one row, the one furthest out in sigmas), each with its unit, limit, basis and pass/fail."""
+    from eurocalib.report import Table
+
+    rows, passed, failed = [], set(), set()
+    v = report.get("verdict") or judge(report)
+    params: dict = {}
+    for c in v["checks"]:
+        if c["key"] == "parameter_sigma":
+            w = params.get(c["subject"])
+            if w is None or c["n_sigma"] > w[0]["n_sigma"]:
+                params[c["subject"]] = (c, (w[1] if w else 0) + 1)
+            else:
+                params[c["subject"]] = (w[0], w[1] + 1)
+    seen = set()
+    order = {}  # rows grouped by sensor, in the order the sensors first appear
+    for c in v["checks"]:
+        order.setdefault(c["subject"], len(order))
+    for c in sorted(v["checks"], key=lambda c: order[c["subject"]]):
+        u = f" {c['unit']}" if c["unit"] else ""
+        if c["key"] == "parameter_sigma":
+            if c["subject"] in seen:
+                continue
+            seen.add(c["subject"])
+            c, n = params[c["subject"]]
+            fails = sum(1 for x in v["checks"] if x["subject"] == c["subject"] and x["key"] == "parameter_sigma"
+                        and not x["passed"])
+            quantity = f"intrinsics: {n} parameters, furthest out: {c['quantity'].split()[-1]}"
+            diff = f"{_fmt(c['value'])}{u} ({c['n_sigma']:.2g}σ)"
+            limit = f"{_fmt(c['limit'])}{u} ({c['limit'] / c['sigma']:.2g}σ)"
+            ok = fails == 0
+        else:
+            quantity = c["quantity"][len(c["subject"]) + 1:] + f" [{c['unit']}]"
+            diff, limit, ok = f"{_fmt(c['value'])}{u}", f"{_fmt(c['limit'])}{u}", c["passed"]
+        if c["basis"] == _BASIS_SIGMA:
+            k = "3σ" if c["dof"] == 1 else f"3σ-equivalent ({c['dof']}-D)"
+            basis = f"{k} of the stated uncertainty, σ = {_fmt(c['sigma'])}{u} ({' + '.join(c['sigma_from'])})"
+        else:
+            basis = c["basis"]
+        (passed if ok else failed).add((len(rows), 5))
+        rows.append([c["subject"], quantity, diff, limit, basis, "pass" if ok else "FAIL"])
+    note = ("Differences are candidate minus reference. Each is judged against the standard deviations the inputs' "
+            "report.json files state (beyond 3 combined σ: differ), else against the default tolerances of "
+            "data_specs/tolerances.md; a --tolerances file overrides both for the quantities it names.")
+    return Table(f"Summary: {v['status']}", ["sensor", "quantity", "difference", "limit", "judged by", "result"],
+                 rows, note=note, exceeded=failed, passed=passed)
+
+
 def html_tables(report: dict) -> list:
-    """The tables of OUT/report.html (eurocalib.report.Table), from the report dict."""
+    """The detail tables of OUT/report.html (eurocalib.report.Table), from the report dict."""
     from eurocalib.report import Table
 
     tables = []
@@ -664,50 +1210,78 @@ def html_tables(report: dict) -> list:
     for n, c in report["cameras"].items():
         pd = c.get("projection_diff_px")
         if pd:
-            a, b = pd["intrinsics_only"], pd["fitted"]
-            crow.append([n, a["median"], a["p95"], a["max"], b["median"], b["p95"], b["max"], b["rotation_deg"]])
+            for mode, label in (("intrinsics_only", "intrinsics only"), ("fitted", "rotation fitted")):
+                s = pd[mode]
+                crow.append([n, label, s["median"], s["p95"], s["max"], s["rms"], f"{s['num_valid']} / {s['num_points']}",
+                             s.get("rotation_deg")])
     if crow:
-        tables.append(Table("Projection difference [px]", ["camera", "intr. median", "intr. p95", "intr. max",
-                                                            "fitted median", "fitted p95", "fitted max", "fit rot [deg]"],
-                            crow, note="Over a grid on the reference imager; 'fitted' first fits the rotation implied "
-                                       "by the two intrinsics (points at infinity), which can hide a principal-point shift."))
+        tables.append(Table("Projection difference over the imager",
+                            ["camera", "mode", "median [px]", "p95 [px]", "max [px]", "rms [px]", "valid grid points",
+                             "fitted rotation [deg]"], crow,
+                            note="Over a grid on the reference imager; 'rotation fitted' first fits the rotation implied "
+                                 "by the two intrinsics (points at infinity), which can hide a principal-point shift."))
     for n, c in report["cameras"].items():
         if c.get("parameters"):
-            has_sigma = any("difference_sigma" in r for r in c["parameters"])
-            cols = ["parameter", "candidate", "reference", "difference"] + (["sigma", "diff / sigma"] if has_sigma else [])
-            rows = [[r["name"], r["candidate"], r["reference"], r["difference"]]
-                    + ([r.get("candidate_std"), r.get("difference_sigma")] if has_sigma else []) for r in c["parameters"]]
-            tables.append(Table(f"{n} parameters", cols, rows, digits=9))
+            ps = c["parameters"]
+            has_c = any("candidate_std" in r for r in ps)
+            has_r = any("reference_std" in r for r in ps)
+            cols = (["parameter", "unit", "candidate", "reference", "difference"] + (["σ candidate"] if has_c else [])
+                    + (["σ reference"] if has_r else []) + (["difference [σ]"] if has_c or has_r else []))
+            rows, bad = [], set()
+            k = len(cols) - 1
+            for i, r in enumerate(ps):
+                row = [r["name"], r.get("unit") or "1", r["candidate"], r["reference"],
+                       r["difference"]]
+                row += ([r.get("candidate_std")] if has_c else []) + ([r.get("reference_std")] if has_r else [])
+                if has_c or has_r:
+                    ds = r.get("difference_sigma")
+                    row.append(ds)
+                    if ds is not None and abs(ds) > N_SIGMA:
+                        bad.add((i, k))
+                rows.append(row)
+            tables.append(Table(f"{n} intrinsics parameters", cols, rows, digits=9, exceeded=bad,
+                                note="unit '1': dimensionless distortion coefficient"))
     srows = []
     for n, s in report["sensors"].items():
+        if "rotation_deg" not in s:
+            continue
         t = s.get("translation_mm") or {}
+        to = s.get("time_offset_ms") or {}
         srows.append([n, s.get("sensor_type"), s.get("rotation_deg"), t.get("total"), t.get("x"), t.get("y"), t.get("z"),
-                      (s.get("time_offset_ms") or {}).get("difference")])
+                      to.get("candidate"), to.get("reference"), to.get("difference")])
     if srows:
         tables.append(Table("Extrinsics T_BS and time offsets (candidate - reference)",
                             ["sensor", "type", "rotation [deg]", "translation [mm]", "x [mm]", "y [mm]", "z [mm]",
-                             "time offset [ms]"], srows))
+                             "offset cand. [ms]", "offset ref. [ms]", "offset diff. [ms]"], srows))
     if report["camera_pairs"]:
         tables.append(Table("Camera pairs", ["pair", "relative rotation [deg]", "baseline cand. [mm]",
-                                             "baseline ref. [mm]", "baseline diff [mm]", "rel. translation [mm]"],
+                                             "baseline ref. [mm]", "baseline diff. [mm]", "rel. translation [mm]"],
                             [["-".join(p["pair"]), p["relative_rotation_deg"], p["baseline_mm"]["candidate"],
                               p["baseline_mm"]["reference"], p["baseline_mm"]["difference"],
                               p["relative_translation_mm"]] for p in report["camera_pairs"]]))
     if report.get("reprojection"):
         tables.append(Table("Reprojection on shared detections (target poses re-solved)",
-                            ["camera", "frames", "corners", "RMS cand. [px]", "RMS ref. [px]", "median cand.", "median ref."],
+                            ["camera", "frames", "corners", "RMS cand. [px]", "RMS ref. [px]", "median cand. [px]",
+                             "median ref. [px]"],
                             [[n, r["frames"], r["corners"], (r["candidate"] or {}).get("rms_px"),
                               (r["reference"] or {}).get("rms_px"), (r["candidate"] or {}).get("median_px"),
                               (r["reference"] or {}).get("median_px")] for n, r in report["reprojection"].items()]))
-    if report.get("tolerance_checks"):
-        tc = report["tolerance_checks"]
-        tables.append(Table("Tolerance checks", ["quantity", "value", "limit", "exceeded"],
-                            [[c["quantity"], c["value"], c["limit"], c["exceeded"]] for c in tc],
-                            exceeded={(i, 3) for i, c in enumerate(tc) if c["exceeded"]}))
-    inputs = Table("Inputs", ["", "path", "kind"],
-                   [["candidate", report["candidate"]["path"], report["candidate"]["kind"]],
-                    ["reference", report["reference"]["path"], report["reference"]["kind"]],
-                    ["matched", ", ".join(report["matched"]), ""],
-                    ["candidate only", ", ".join(report["unmatched"]["candidate_only"]), ""],
-                    ["reference only", ", ".join(report["unmatched"]["reference_only"]), ""]])
-    return [inputs] + tables
+
+    def frames(side):
+        e = report[side]
+        ph = e.get("placeholder_T_BS") or {}
+        parts = [f"{n}: {why}" for n, why in ph.items()]
+        if e.get("cameras_relative_to"):
+            parts.append(f"cameras relative to {e['cameras_relative_to']}")
+        return "; ".join(parts) or "every T_BS relative to the body"
+
+    inputs = Table("Inputs", ["", "path", "kind", "uncertainties from", "frames"],
+                   [["candidate", report["candidate"]["path"], report["candidate"]["kind"],
+                     report["candidate"].get("std_source") or "none", frames("candidate")],
+                    ["reference", report["reference"]["path"], report["reference"]["kind"],
+                     report["reference"].get("std_source") or "none", frames("reference")]])
+    matched = Table("Sensors", ["", "names"],
+                    [["matched", ", ".join(report["matched"])],
+                     ["candidate only", ", ".join(report["unmatched"]["candidate_only"])],
+                     ["reference only", ", ".join(report["unmatched"]["reference_only"])]])
+    return tables + [inputs, matched]

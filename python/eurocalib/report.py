@@ -20,15 +20,25 @@ Arguments of :func:`write_html_report`:
     out_dir      folder; the page is written (atomically) to out_dir/report.html
     title        page title and heading
     report_dict  the run's report.json content (dict). Its top-level scalars are shown as a
-                 summary table; the whole dict is shown, pretty-printed, in a collapsed section.
-                 A top-level "status" (e.g. "ok", "failed", "exceeded", "untrusted") becomes a
-                 coloured banner, with "status_reason" (str or list of str) under it.
+                 table ("Summary", or "Run details" under Details when a summary is given);
+                 the whole dict is shown, pretty-printed, in a collapsed section.
+                 A top-level "verdict" {status, reasons} (e.g. "agree" / "differ") or, without
+                 one, "status" (e.g. "ok", "failed", "exceeded", "untrusted") becomes a coloured
+                 banner, with the reasons ("status_reason": str or list of str) under it.
     images       PNG/JPEG/SVG paths, or (path, caption) pairs, embedded in order
     tables       Table objects, dicts {"title", "columns", "rows", "note"}, or
                  (title, columns, rows) tuples. Cells: str, int, float (4 significant digits),
-                 None (shown as an en dash), bool.
+                 None (shown as an en dash), bool. Put the unit in the column header
+                 ("rotation [deg]") or in the cells.
     notes        paragraphs of plain text shown after the summary (e.g. data attribution)
     command      the command line, shown in the footer
+    summary      tables shown first, under the banner: what a reader wants at a glance (the
+                 result, with pass/fail marks: Table.passed / Table.exceeded cells)
+    details      tables shown last, under "Details" (formats, versions, inputs)
+
+Page order: title, banner, summary, notes, tables, plots, details, full report.json. Each table
+carries its title as a data-title attribute and the banner has id "verdict" or "status", so
+tests can find them in the rendered DOM (tests/report_browser.py).
 
 For a command that already wrote OUT/report.json and its PNG plots, one call makes the page:
 
@@ -56,9 +66,10 @@ import numpy as np
 from eurocalib._util import write_atomic
 
 _MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml"}
-_STATUS_CLASS = {"ok": "ok", "passed": "ok", "pass": "ok", "success": "ok",
-                 "warning": "warn", "warn": "warn",
-                 "failed": "bad", "fail": "bad", "exceeded": "bad", "untrusted": "bad", "error": "bad"}
+_STATUS_CLASS = {"ok": "ok", "passed": "ok", "pass": "ok", "success": "ok", "agree": "ok",
+                 "warning": "warn", "warn": "warn", "inconclusive": "warn",
+                 "failed": "bad", "fail": "bad", "exceeded": "bad", "untrusted": "bad", "error": "bad",
+                 "differ": "bad"}
 
 _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,"DejaVu Sans",sans-serif;margin:0;
@@ -74,9 +85,10 @@ h1{font-size:1.55em;margin:0 0 4px}h2{font-size:1.15em;margin:28px 0 8px;border-
 table{border-collapse:collapse;background:#fff;margin:6px 0 4px;font-size:.9em;
  box-shadow:0 1px 2px rgba(0,0,0,.06)}
 th,td{border:1px solid #d6dbe1;padding:4px 9px;text-align:right;white-space:nowrap}
-th{background:#eef1f5;font-weight:600}td:first-child,th:first-child{text-align:left}
-td.txt{text-align:left}tr:nth-child(even) td{background:#fafbfc}
-td.exceeded{background:#fde4e4 !important;font-weight:600}
+th{background:#eef1f5;font-weight:600;white-space:normal}td:first-child,th:first-child,th.txt{text-align:left}
+td.txt{text-align:left;white-space:normal;max-width:36em}tr:nth-child(even) td{background:#fafbfc}
+td.exceeded{background:#fde4e4 !important;font-weight:600}td.passed{background:#e3f4e8 !important}
+table.summary{font-size:.95em}.verdict-sub{font-weight:400;font-size:.9em}
 .note{color:#5b6672;font-size:.85em;margin:2px 0 10px}
 figure{margin:14px 0;background:#fff;padding:10px;border:1px solid #d6dbe1;border-radius:4px;
  display:inline-block;max-width:100%;box-sizing:border-box}
@@ -90,8 +102,8 @@ footer{color:#8a949e;font-size:.8em;margin-top:32px}
 
 @dataclass
 class Table:
-    """A table for the report. exceeded: set of (row, column) indices to highlight; digits:
-    significant digits of float cells."""
+    """A table for the report. exceeded / passed: sets of (row, column) indices to mark red (a
+    failed check) / green (a passed one); digits: significant digits of float cells."""
 
     title: str
     columns: Sequence[str]
@@ -99,6 +111,7 @@ class Table:
     note: str = ""
     exceeded: set = field(default_factory=set)
     digits: int = 4
+    passed: set = field(default_factory=set)
 
 
 def format_cell(v, digits: int = 4) -> str:
@@ -129,17 +142,26 @@ def _as_table(t) -> Table:
     if isinstance(t, Table):
         return t
     if isinstance(t, dict):
-        return Table(t.get("title", ""), t["columns"], t["rows"], t.get("note", ""), set(map(tuple, t.get("exceeded", ()))))
+        return Table(t.get("title", ""), t["columns"], t["rows"], t.get("note", ""), set(map(tuple, t.get("exceeded", ()))),
+                     passed=set(map(tuple, t.get("passed", ()))))
     title, columns, rows = t[:3]
     return Table(title, columns, rows, t[3] if len(t) > 3 else "")
 
 
-def _table_html(t: Table) -> str:
+def _table_html(t: Table, cls: str = "", level: int = 2) -> str:
     e = html.escape
     out = []
     if t.title:
-        out.append(f"<h2>{e(t.title)}</h2>")
-    out.append("<table><thead><tr>" + "".join(f"<th>{e(str(c))}</th>" for c in t.columns) + "</tr></thead><tbody>")
+        out.append(f"<h{level}>{e(t.title)}</h{level}>")
+    # a column of text (every cell a string) is left-aligned, header included
+    text_cols = {j for j in range(len(t.columns))
+                 if j > 0 and all(isinstance(r[j], str) for r in t.rows if j < len(r) and r[j] is not None)
+                 and any(j < len(r) and isinstance(r[j], str) for r in t.rows)}
+    c = f' class="{cls}"' if cls else ""
+    out.append(f'<table{c} data-title="{e(t.title)}"><thead><tr>'
+               + "".join(("<th class=\"txt\">" if j in text_cols else "<th>") + f"{e(str(h))}</th>"
+                         for j, h in enumerate(t.columns))
+               + "</tr></thead><tbody>")
     for i, row in enumerate(t.rows):
         cells = []
         for j, v in enumerate(row):
@@ -148,6 +170,8 @@ def _table_html(t: Table) -> str:
                 cls.append("txt")
             if (i, j) in t.exceeded:
                 cls.append("exceeded")
+            elif (i, j) in t.passed:
+                cls.append("passed")
             c = f' class="{" ".join(cls)}"' if cls else ""
             cells.append(f"<td{c}>{e(format_cell(v, t.digits))}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
@@ -177,15 +201,34 @@ def _image_html(item) -> str:
 def _summary_rows(report: dict):
     rows = []
     for k, v in report.items():
-        if k in ("status", "status_reason"):
+        if k in ("status_reason",) or (k == "status" and not isinstance(report.get("verdict"), dict)):
             continue
         if v is None or isinstance(v, (str, int, float, bool)):
             rows.append([k, v])
     return rows
 
 
+def _banner_html(report: dict) -> str:
+    """The verdict (or, without one, the status) as a coloured banner with its reasons."""
+    e = html.escape
+    verdict = report.get("verdict")
+    if isinstance(verdict, dict) and verdict.get("status") is not None:
+        what, key, status, reasons = "Verdict", "verdict", verdict["status"], verdict.get("reasons") or []
+    elif report.get("status") is not None:
+        what, key, status, reasons = "Status", "status", report["status"], report.get("status_reason") or []
+    else:
+        return ""
+    if isinstance(reasons, str):
+        reasons = [reasons]
+    cls = _STATUS_CLASS.get(str(status).lower(), "neutral")
+    items = "".join(f"<li>{e(str(r))}</li>" for r in reasons)
+    return (f'<div class="banner {cls}" id="{key}">{what}: {e(str(status))}'
+            + (f"<ul>{items}</ul>" if items else "") + "</div>")
+
+
 def render_html_report(title: str, report_dict: dict | None = None, images: Iterable = (),
-                       tables: Iterable = (), notes: Iterable[str] = (), command: str | None = None) -> str:
+                       tables: Iterable = (), notes: Iterable[str] = (), command: str | None = None,
+                       summary: Iterable = (), details: Iterable = ()) -> str:
     """The report page as an HTML string (see the module docstring for the arguments)."""
     from eurocalib import __version__
 
@@ -200,18 +243,16 @@ def render_html_report(title: str, report_dict: dict | None = None, images: Iter
              f"<h1>{e(title)}</h1>"]
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     parts.append(f'<div class="sub">eurocalib {e(__version__)} &middot; {now}</div>')
-    status = report.get("status")
-    if status is not None:
-        cls = _STATUS_CLASS.get(str(status).lower(), "neutral")
-        reasons = report.get("status_reason") or []
-        if isinstance(reasons, str):
-            reasons = [reasons]
-        items = "".join(f"<li>{e(str(r))}</li>" for r in reasons)
-        parts.append(f'<div class="banner {cls}">Status: {e(str(status))}'
-                     + (f"<ul>{items}</ul>" if items else "") + "</div>")
-    summary = _summary_rows(report)
+    parts.append(_banner_html(report))
+    summary = [summary] if isinstance(summary, (Table, dict)) else list(summary)
+    details = [details] if isinstance(details, (Table, dict)) else list(details)
+    scalars = _summary_rows(report)
     if summary:
-        parts.append(_table_html(Table("Summary", ["item", "value"], summary)))
+        parts.extend(_table_html(_as_table(t), "summary") for t in summary)
+        if scalars:
+            details.append(Table("Run details", ["item", "value"], scalars))
+    elif scalars:
+        parts.append(_table_html(Table("Summary", ["item", "value"], scalars), "summary"))
     for n in notes:
         parts.append(f'<p class="note">{e(str(n))}</p>')
     for t in tables:
@@ -220,6 +261,9 @@ def render_html_report(title: str, report_dict: dict | None = None, images: Iter
     if imgs:
         parts.append("<h2>Plots</h2>")
         parts.extend(_image_html(i) for i in imgs)
+    if details:
+        parts.append("<h2>Details</h2>")
+        parts.extend(_table_html(_as_table(t), level=3) for t in details)
     if report:
         from eurocalib._util import _json_default
 
@@ -234,10 +278,10 @@ def render_html_report(title: str, report_dict: dict | None = None, images: Iter
 
 def write_html_report(out_dir, title: str, report_dict: dict | None = None, images: Iterable = (),
                       tables: Iterable = (), notes: Iterable[str] = (), command: str | None = None,
-                      filename: str = "report.html") -> Path:
+                      filename: str = "report.html", summary: Iterable = (), details: Iterable = ()) -> Path:
     """Write out_dir/report.html (atomically) and return its path. See the module docstring."""
     out = Path(out_dir) / filename
-    write_atomic(out, render_html_report(title, report_dict, images, tables, notes, command))
+    write_atomic(out, render_html_report(title, report_dict, images, tables, notes, command, summary, details))
     return out
 
 
@@ -303,7 +347,7 @@ def tables_from_report(report: dict) -> list:
 
 
 def write_report_from_json(out_dir, title: str, command: str | None = None, notes: Iterable[str] = (),
-                           extra_tables: Iterable = ()) -> Path:
+                           extra_tables: Iterable = (), summary: Iterable = (), details: Iterable = ()) -> Path:
     """OUT/report.html from OUT/report.json and every PNG under OUT (sorted by path).
 
     For the calibration commands: call it last, after report.json and the plots are written.
@@ -314,4 +358,5 @@ def write_report_from_json(out_dir, title: str, command: str | None = None, note
     images = [(p, str(p.relative_to(out).with_suffix("")).replace("_", " ")) for p in sorted(out.rglob("*.png"))]
     tables = list(extra_tables) + tables_from_report(report)
     return write_html_report(out, title, report, images=images, tables=tables, notes=notes,
-                             command=command if command is not None else command_line())
+                             command=command if command is not None else command_line(), summary=summary,
+                             details=details)
