@@ -47,8 +47,40 @@ def _alter_camera(ds: Path, name: str, **changes):
 
 
 def _run(cli, cand, ref, out, *extra, check=0):
+    """compare through the CLI; the report.json, checked against its schema."""
+    import jsonschema
+
+    from eurocalib._util import SPECS_DIR
+
     cli("compare", cand, ref, "-o", out, *extra, check=check)
-    return json.loads((Path(out) / "report.json").read_text())
+    r = json.loads((Path(out) / "report.json").read_text())
+    jsonschema.validate(r, json.loads((SPECS_DIR / "schemas" / "compare_report.schema.json").read_text()))
+    return r
+
+
+def _set_sensor(ds: Path, name: str, T_BS=None, comment=None, extra=None, time_offset_s=None):
+    """Rewrite mav0/<name>/sensor.yaml with the io layer, changing only the fields given."""
+    from eurocalib import _core
+
+    p = ds / "mav0" / name / "sensor.yaml"
+    s = _core.read_sensor_yaml(str(p))
+    if T_BS is not None:
+        s.T_BS = np.asarray(T_BS, float)
+    if comment is not None:
+        s.comment = comment
+    if extra is not None:
+        s.extra = extra
+    if time_offset_s is not None:
+        s.time_offset_s = time_offset_s
+    _core.write_sensor_yaml(str(p), s)
+    return np.asarray(s.T_BS, float)
+
+
+def _rotated(T, deg, axis=(1, 2, 3)):
+    """T with its rotation turned by deg about axis in the body frame: R <- Rot R."""
+    out = np.array(T, float)
+    out[:3, :3] = _rot(axis, deg) @ out[:3, :3]
+    return out
 
 
 def _rot(axis, deg):
@@ -114,6 +146,8 @@ def _assert_stats(got: dict, want: dict, what: str):
 
 def test_identical_inputs_report_zeros(cli, shipped, tmp_path):
     r = _run(cli, shipped, shipped, tmp_path / "out")
+    assert r["verdict"]["status"] == "agree" and r["verdict"]["reasons"] == []
+    assert r["candidate"]["placeholder_T_BS"] == {}, "imu0's and the ground truth's identity T_BS are the body frame"
     assert set(r["cameras"]) == {"cam0", "cam1"}
     assert set(r["sensors"]) == {"cam0", "cam1", "imu0", "state_groundtruth_estimate0"}
     for c in r["cameras"].values():
@@ -465,3 +499,174 @@ def test_python_api_one_call(shipped, tmp_path):
     raw, fit = res.heatmaps["cam1"]
     assert raw["diff_px"].shape == (38, 60) and np.nanmax(raw["diff_px"]) == pytest.approx(0.5, rel=1e-6)
     assert (tmp_path / "out" / "report.html").is_file() and (tmp_path / "out" / "projection_diff_cam1.png").is_file()
+
+
+# -- the verdict ---------------------------------------------------------------------------------
+
+HELD_OUT_SEED = 73  # never used while the verdict was developed (that was seed 11)
+RENDERED_S = 10
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    """A rendered cam_april sequence calibrated by calibrate-cameras (detection included)."""
+    from conftest import run_cli
+
+    work = tmp_path_factory.mktemp("rendered")
+    seq, cal = work / "seq", work / "cal"
+    run_cli("synth", seq, "--scenario", "cam_april", "--seed", HELD_OUT_SEED, "--duration", RENDERED_S, check=0)
+    run_cli("calibrate-cameras", seq, "--target", seq / "target.yaml", "-o", cal, check=0)
+    return seq, cal
+
+
+def test_rendered_cameras_only_calibration_agrees_with_truth(cli, rendered, tmp_path):
+    from report_browser import check_report
+
+    seq, cal = rendered
+    r = _run(cli, cal, seq / "truth", tmp_path / "out")
+    v = r["verdict"]
+    assert v["status"] == "agree", v["reasons"]
+    by_sigma = {(c["subject"], c["key"]) for c in v["checks"] if c["basis"] == "uncertainty"}
+    for want in (("cam0", "parameter_sigma"), ("cam1", "parameter_sigma"), ("cam0-cam1", "relative_rotation_deg"),
+                 ("cam0-cam1", "baseline_mm")):
+        assert want in by_sigma, f"{want} not judged by the stated sigmas: {sorted(by_sigma)}"
+    # synth's cam0 T_BS is a placeholder, so the calibration's T_BS are relative to cam0 and are
+    # not set against the truth's body-frame T_BS (89 deg apart), with a note
+    assert r["candidate"]["cameras_relative_to"] == "cam0"
+    for n in ("cam0", "cam1"):
+        assert "rotation_deg" not in r["sensors"][n] and "cameras-only" in r["sensors"][n]["extrinsics_note"]
+    assert any(s.startswith("cam0, cam1: T_BS and time offset not compared") for s in v["skipped"]), v["skipped"]
+    check_report(tmp_path / "out" / "report.html", tmp_path, banner="Verdict: agree", min_images=2,
+                 tables={"Summary: agree": ["difference", "limit", "judged by", "result"]},
+                 texts=["cameras-only calibration", "colour scale fixed at 0 to 2 px"])
+
+
+def test_rendered_calibration_differs_from_truth_with_a_rotated_camera(cli, rendered, tmp_path):
+    from eurocalib import _core
+
+    seq, cal = rendered
+    bad = shutil.copytree(seq / "truth", tmp_path / "truth-cam1")
+    _set_sensor(bad, "cam1", T_BS=_rotated(_core.read_sensor_yaml(str(bad / "mav0/cam1/sensor.yaml")).T_BS, 0.5))
+    r = _run(cli, cal, bad, tmp_path / "out", check=0)  # a differ verdict is a finding, not an error
+    v = r["verdict"]
+    assert v["status"] == "differ"
+    assert len(v["reasons"]) == 1 and v["reasons"][0].startswith("cam0-cam1 relative rotation 0.5 deg > "), v["reasons"]
+    # the whole rig turned in the body frame: a cameras-only calibration cannot see that, and says
+    # only what it compared
+    rig = shutil.copytree(seq / "truth", tmp_path / "truth-rig")
+    for n in ("cam0", "cam1"):
+        _set_sensor(rig, n, T_BS=_rotated(_core.read_sensor_yaml(str(rig / "mav0" / n / "sensor.yaml")).T_BS, 0.5))
+    assert _run(cli, cal, rig, tmp_path / "out-rig")["verdict"]["status"] == "agree"
+
+
+def test_rotated_T_BS_differs_by_the_default_tolerance(cli, shipped, tmp_path):
+    """No uncertainty on either side: the default tolerances judge (tolerances.md); exit 0."""
+    ds = _copy(shipped, tmp_path / "cand")
+    _set_sensor(ds, "cam0", T_BS=_rotated(camera_from_sensor_yaml(shipped / "mav0/cam0/sensor.yaml").T_BS, 0.5))
+    r = _run(cli, ds, shipped, tmp_path / "out", check=0)
+    assert r["verdict"]["status"] == "differ" and r["status"] == "compared"
+    assert r["verdict"]["reasons"] == ["cam0 T_BS rotation 0.5 deg > 0.2 deg (default tolerance)",
+                                       "cam0-cam1 relative rotation 0.5 deg > 0.1 deg (default tolerance)"]
+    out = cli("compare", ds, shipped, "-o", tmp_path / "again", check=0).stdout
+    assert "verdict: differ" in out and "differs: cam0 T_BS rotation 0.5 deg" in out
+
+
+def test_placeholder_T_BS_is_not_compared(cli, shipped, tmp_path):
+    """import-bag's templates: identity T_BS marked `T_BS_placeholder: true`, except imu0's, which is
+    the body frame by definition."""
+    ds = _copy(shipped, tmp_path / "cand")
+    for n in ("cam0", "cam1", "state_groundtruth_estimate0"):
+        _set_sensor(ds, n, T_BS=np.eye(4), extra=[("T_BS_placeholder", "true")], comment="imported by import-bag")
+    r = _run(cli, ds, shipped, tmp_path / "out")
+    assert r["candidate"]["placeholder_T_BS"] == {n: "T_BS_placeholder: true"
+                                                  for n in ("cam0", "cam1", "state_groundtruth_estimate0")}
+    for n in ("cam0", "cam1", "state_groundtruth_estimate0"):
+        assert "rotation_deg" not in r["sensors"][n]
+        assert "candidate's T_BS is a placeholder (T_BS_placeholder: true)" in r["sensors"][n]["extrinsics_note"]
+    assert r["camera_pairs"] == [] and any("camera pair cam0-cam1 not compared" in s for s in r["verdict"]["skipped"])
+    assert r["sensors"]["imu0"]["rotation_deg"] == 0.0, "imu0's identity is the body frame, compared"
+    assert r["verdict"]["status"] == "agree"
+    # the same without the key: an identity camera T_BS cannot be the body frame
+    _set_sensor(ds, "cam0", extra=[])
+    r = _run(cli, ds, shipped, tmp_path / "out2")
+    assert "identity T_BS" in r["candidate"]["placeholder_T_BS"]["cam0"]
+
+
+def test_cameras_only_calibration_with_cam0_as_body(cli, shipped, tmp_path):
+    """What calibrate-cameras writes when the input has no T_BS: cam0 identity (the body frame
+    is cam0), cam1 = cam0_from_cam1. Compared through the pair, on either side."""
+    from eurocalib.geometry import invert_T
+
+    ds = _copy(shipped, tmp_path / "cand")
+    T0 = camera_from_sensor_yaml(shipped / "mav0/cam0/sensor.yaml").T_BS
+    T1 = camera_from_sensor_yaml(shipped / "mav0/cam1/sensor.yaml").T_BS
+    _set_sensor(ds, "cam0", T_BS=np.eye(4), comment="VI-Sensor cam0 (T_BS: body frame = cam0, no input T_BS)")
+    _set_sensor(ds, "cam1", T_BS=invert_T(T0) @ T1)
+    for cand, ref, side in ((ds, shipped, "candidate"), (shipped, ds, "reference")):
+        r = _run(cli, cand, ref, tmp_path / f"out-{side}")
+        assert r[side]["cameras_relative_to"] == "cam0" and r[side]["placeholder_T_BS"] == {}
+        assert all("rotation_deg" not in r["sensors"][n] for n in ("cam0", "cam1"))
+        assert f"the {side}'s T_BS is relative to cam0" in r["sensors"]["cam1"]["extrinsics_note"]
+        pair = r["camera_pairs"][0]
+        assert pair["relative_rotation_deg"] < 1e-6 and abs(pair["baseline_mm"]["difference"]) < 1e-6
+        assert r["verdict"]["status"] == "agree"
+
+
+def _imucam_report(ds: Path, rot_std_deg: float, T_BS=None):
+    """A calibrate-imu-camera report.json stating cam0's T_BS (as the file has it) with per-axis sigmas."""
+    from eurocalib import _core
+
+    T = _core.read_sensor_yaml(str(ds / "mav0/cam0/sensor.yaml")).T_BS if T_BS is None else T_BS
+    (ds / "report.json").write_text(json.dumps({
+        "format": "eurocalib-calibrate-imu-camera-report",
+        "cameras": [{"name": "cam0", "T_BS": np.asarray(T).tolist(), "rotation_axis_std_deg": [rot_std_deg] * 3,
+                     "translation_axis_std_mm": [0.5] * 3, "time_offset_std_s": 2e-5}]}))
+
+
+def test_stated_sigmas_judge_T_BS(cli, shipped, tmp_path):
+    """A camera-IMU calibration's sigmas judge its T_BS (3-sigma-equivalent ellipsoid in 3-D) and
+    time offset (3 sigma), over a placeholder comment inherited from the input; the reference's
+    sigmas combine with them; a report.json for another T_BS lends none."""
+    ds = _copy(shipped, tmp_path / "cand")
+    T = _rotated(camera_from_sensor_yaml(shipped / "mav0/cam0/sensor.yaml").T_BS, 0.05, axis=(0, 0, 1))
+    _set_sensor(ds, "cam0", T_BS=T, comment="eurocalib synth: simulated camera (T_BS is a placeholder)",
+                time_offset_s=5e-5)
+    _imucam_report(ds, 0.01)
+    r = _run(cli, ds, shipped, tmp_path / "o1")
+    checks = {c["quantity"]: c for c in r["verdict"]["checks"]}
+    rot, dt = checks["cam0 T_BS rotation"], checks["cam0 time offset"]
+    assert rot["basis"] == "uncertainty" and rot["dof"] == 3 and rot["n_sigma"] == pytest.approx(5.0, rel=1e-3)
+    assert rot["limit"] == pytest.approx(0.05 / 5.0 * 3.7625, rel=1e-3)  # sqrt(chi2.ppf(0.9973, 3)) = 3.7625
+    assert dt["basis"] == "uncertainty" and dt["limit"] == pytest.approx(0.06) and dt["passed"]
+    assert r["verdict"]["status"] == "differ" and r["verdict"]["reasons"][0].startswith("cam0 T_BS rotation 0.05 deg > 0.0376 deg")
+    assert any("placeholder mark inherited" in n for n in r["notes"])
+    _imucam_report(ds, 0.02)  # 2.5 sigma: inside
+    assert _run(cli, ds, shipped, tmp_path / "o2")["verdict"]["status"] == "agree"
+    # the reference states sigmas too: combined, 5 / sqrt(2) = 3.5 sigma, inside the 3.76 ellipsoid
+    _imucam_report(ds, 0.01)
+    ref = _copy(shipped, tmp_path / "ref")
+    _imucam_report(ref, 0.01)
+    r = _run(cli, ds, ref, tmp_path / "o3")
+    c = next(c for c in r["verdict"]["checks"] if c["quantity"] == "cam0 T_BS rotation")
+    assert c["sigma_from"] == ["candidate", "reference"] and c["n_sigma"] == pytest.approx(5 / math.sqrt(2), rel=1e-3)
+    # a report.json that states another T_BS is not this calibration's: it lends no sigmas, and
+    # does not outvote the comment
+    _imucam_report(ds, 0.01, T_BS=np.eye(4))
+    r = _run(cli, ds, shipped, tmp_path / "o4")
+    assert "rotation_deg" not in r["sensors"]["cam0"] and any("does not describe" in n for n in r["notes"])
+    _set_sensor(ds, "cam0", comment="VI-Sensor cam0")
+    r = _run(cli, ds, shipped, tmp_path / "o5")
+    assert next(c for c in r["verdict"]["checks"] if c["quantity"] == "cam0 T_BS rotation")["basis"] == "default tolerance"
+    assert any("does not describe" in n for n in r["notes"])
+
+
+def test_heatmap_scale_is_fixed_by_the_limit():
+    """A 0.02 px map stays at the bottom of a scale twice the limit; a map beyond it sets the scale
+    by its 99th percentile instead of saturating."""
+    from eurocalib.compare import heatmap_scale
+
+    limits = {"intrinsics_only": (1.0, ""), "fitted": (0.5, "")}
+    small = {"diff_px": np.full((4, 6), 0.02)}
+    assert heatmap_scale(small, small, limits) == 2.0
+    big = {"diff_px": np.linspace(0, 5, 200).reshape(10, 20)}
+    assert heatmap_scale(big, small, limits) == pytest.approx(np.percentile(np.r_[big["diff_px"].ravel(), [0.02] * 24], 99))

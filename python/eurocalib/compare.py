@@ -868,9 +868,9 @@ def describe_check(c: dict) -> str:
     u = f" {c['unit']}" if c["unit"] else ""
     op = "<=" if c["passed"] else ">"
     if c["basis"] == _BASIS_SIGMA:
-        who = " + ".join(c["sigma_from"])
-        k = "3σ" if c["dof"] == 1 else f"3σ-equivalent {c['dof']}-D ellipsoid"
-        basis = f"{k} of the stated uncertainty ({who}): {c['n_sigma']:.1f}σ"
+        who = " and ".join(c["sigma_from"])
+        k = "3σ" if c["dof"] == 1 else f"the 3σ-equivalent {c['dof']}-D ellipsoid"
+        basis = f"{k} of the uncertainty stated by the {who}: {c['n_sigma']:.2g}σ"
     else:
         basis = c["basis"]
     return f"{c['quantity']} {_fmt(c['value'])}{u} {op} {_fmt(c['limit'])}{u} ({basis})"
@@ -1172,12 +1172,13 @@ def summary_table(report: dict):
     for c in v["checks"]:
         order.setdefault(c["subject"], len(order))
     for c in sorted(v["checks"], key=lambda c: order[c["subject"]]):
-        u = f" {c['unit']}" if c["unit"] else ""
         if c["key"] == "parameter_sigma":
             if c["subject"] in seen:
                 continue
             seen.add(c["subject"])
             c, n = params[c["subject"]]
+        u = f" {c['unit']}" if c["unit"] else ""
+        if c["key"] == "parameter_sigma":
             fails = sum(1 for x in v["checks"] if x["subject"] == c["subject"] and x["key"] == "parameter_sigma"
                         and not x["passed"])
             quantity = f"intrinsics: {n} parameters, furthest out: {c['quantity'].split()[-1]}"

@@ -8,9 +8,19 @@ CANDIDATE and REFERENCE are each a dataset folder (mav0/<sensor>/sensor.yaml), a
 camchain.yaml / camchain-imucam.yaml, an mrcal .cameramodel or a folder of them, or one
 sensor.yaml; the kind is detected and sensors are matched by name.
 
-Writes OUT/report.json (data_specs/compare_report.md), OUT/report.html (self-contained) and
-OUT/projection_diff_<camera>.png, and prints a compact table. With --tolerances FILE (YAML,
-data_specs/tolerances.md) the exit status is 1 when any tolerance is exceeded.
+The verdict (agree / differ, with the reasons): each difference is judged against the standard
+deviations the inputs' report.json files state (a calibrate-* output: beyond 3 combined sigma is
+differ), else against default tolerances for a VIO rig (data_specs/tolerances.md). A placeholder
+T_BS (import-bag's T_BS_placeholder, a comment saying placeholder, an identity camera T_BS) and a
+cameras-only calibration (cameras tied to cam0) are recognised: their T_BS is not compared with
+the other side's body-frame T_BS, with a note, and the camera pairs are.
+
+Writes OUT/report.json (data_specs/compare_report.md), OUT/report.html (self-contained: verdict,
+summary table, heatmaps on a fixed scale with the limit marked) and OUT/projection_diff_<camera>.png,
+and prints a compact table with the verdict. Exit status 0 whatever the verdict (a "differ" is a
+finding: read report.json's verdict); with --tolerances FILE (YAML, data_specs/tolerances.md),
+whose limits replace the defaults and uncertainties for the quantities it names, 1 when any of
+its limits is exceeded.
 
 example:
   eurocalib compare out/calib ../shared/data/euroc/V1_01_easy_excerpt -o out/cmp
@@ -30,12 +40,13 @@ def add_arguments(p):
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder (report.json, report.html)")
     p.add_argument("--detections", metavar="DIR", help="folder of <camera>/detections.csv: compare reprojection RMS")
     p.add_argument("--target", metavar="T.yaml", help="Kalibr target yaml of the detections (with --detections)")
-    p.add_argument("--tolerances", metavar="FILE", help="YAML of thresholds; exit 1 when any is exceeded")
+    p.add_argument("--tolerances", metavar="FILE",
+                   help="YAML of limits overriding the defaults and uncertainties; exit 1 when any is exceeded")
     p.add_argument("--grid-width", type=int, default=60, metavar="N",
                    help="projection-difference grid points across the imager (default 60)")
     p.add_argument("--relative-only", action="store_true",
-                   help="compare cameras only with each other (pairs), not T_BS or time offsets: for "
-                        "camera-only calibrations whose body frame is a placeholder")
+                   help="compare cameras only with each other (pairs), not T_BS or time offsets (a cameras-only "
+                        "calibration is recognised without it)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N",
                    help="with --detections: use at most N frames per camera, evenly spaced (default all)")
 
