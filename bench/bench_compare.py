@@ -3,7 +3,10 @@
 1. Projection difference (C++, calib/eval) on EuRoC cam0 vs a perturbed copy, 60-wide grid, both
    intrinsics-only and rotation-fitted; baseline: mrcal.projection_diff on the same models
    (no uncertainties; fitted over the whole imager).
-2. Reprojection with target poses re-solved (compare --detections): frames per second on the real
+2. The whole of `compare` on two EuRoC calibrations (load, compare, judge the verdict, write
+   report.json, two heatmaps and report.html), against the four projection differences it makes
+   (the maths): what the verdict, the plots and the page cost on top.
+3. Reprojection with target poses re-solved (compare --detections): frames per second on the real
    imu_april corners; baseline: a single cv2.solvePnP per frame (the least any pose re-solve does).
 """
 
@@ -54,6 +57,28 @@ def main() -> int:
     print("projection difference, 60 x 38 grid (best of 5)")
     print(f"  intrinsics only: ours {ours_raw * 1e3:7.2f} ms, mrcal {mr_raw * 1e3:7.2f} ms, ratio {mr_raw / ours_raw:5.1f}x")
     print(f"  fitted:          ours {ours_fit * 1e3:7.2f} ms, mrcal {mr_fit * 1e3:7.2f} ms, ratio {mr_fit / ours_fit:5.1f}x")
+
+    import shutil
+    import tempfile
+
+    from eurocalib.compare import compare
+    from eurocalib.formats import format_sensor_yaml_camera
+
+    with tempfile.TemporaryDirectory() as tmp:
+        shipped = SHARED / "V1_01_easy_excerpt"
+        cand_dir = Path(tmp) / "cand"
+        shutil.copytree(shipped / "mav0", cand_dir / "mav0", ignore=shutil.ignore_patterns("data", "*.csv"))
+        (cand_dir / "mav0/cam0/sensor.yaml").write_text(format_sensor_yaml_camera(cand))
+        n = [0]
+
+        def whole():
+            n[0] += 1
+            compare(cand_dir, shipped, out_dir=Path(tmp) / f"out{n[0]}")
+
+        t_whole = best_of(whole, 3)
+    maths = 2 * (ours_raw + ours_fit)  # two cameras, both modes
+    print(f"whole compare (2 cameras, report + heatmaps + html): {t_whole * 1e3:7.1f} ms, "
+          f"{t_whole / maths:5.1f}x its projection differences ({maths * 1e3:.1f} ms)")
 
     det = SHARED / "imu_april/detections/cam0/detections.csv"
     if not det.is_file():

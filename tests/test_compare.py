@@ -590,6 +590,15 @@ def test_placeholder_T_BS_is_not_compared(cli, shipped, tmp_path):
     _set_sensor(ds, "cam0", extra=[])
     r = _run(cli, ds, shipped, tmp_path / "out2")
     assert "identity T_BS" in r["candidate"]["placeholder_T_BS"]["cam0"]
+    # nothing left to judge (a template without intrinsics): inconclusive, not agree
+    from eurocalib import _core
+
+    s = _core.SensorYaml()
+    s.sensor_type, s.comment, s.T_BS, s.rate_hz, s.resolution = "camera", "template", np.eye(4), 20.0, [752, 480]
+    (tmp_path / "tpl" / "cam0").mkdir(parents=True)
+    _core.write_sensor_yaml(str(tmp_path / "tpl" / "cam0" / "sensor.yaml"), s)
+    r = _run(cli, tmp_path / "tpl" / "cam0" / "sensor.yaml", shipped, tmp_path / "out3")
+    assert r["verdict"]["status"] == "inconclusive" and r["verdict"]["checks"] == [], r["verdict"]
 
 
 def test_cameras_only_calibration_with_cam0_as_body(cli, shipped, tmp_path):

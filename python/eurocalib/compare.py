@@ -323,10 +323,10 @@ def _attach_uncertainty(cal: Calibration, obj: dict, rj: Path) -> bool:
                 s.placeholder = None
             e = unc.setdefault(n, {})
             for k in ("rotation_axis_std_deg", "translation_axis_std_mm"):
-                v = _numbers(c.get(k), 3) if c.get(k) is not None else None
-                if v and all(x > 0 for x in v):
+                v = _numbers(c.get(k), 3)
+                if v and all(x > 0 for x in v):  # a 0 is a quantity held fixed: no sigma
                     e[k] = v
-            ts = _numbers([c.get("time_offset_std_s")], 1) if c.get("time_offset_std_s") is not None else None
+            ts = _numbers([c.get("time_offset_std_s")], 1)
             if ts and ts[0] > 0:
                 e["time_offset_std_ms"] = ts[0] * 1e3
     if stale:
@@ -339,17 +339,12 @@ def _attach_uncertainty(cal: Calibration, obj: dict, rj: Path) -> bool:
     return True
 
 
-def _camera_order(name: str):
-    digits = name.lstrip("abcdefghijklmnopqrstuvwxyz_")
-    return (int(digits) if digits.isdigit() else math.inf, name)
-
-
 def _resolve_frames(cal: Calibration) -> None:
     """Cameras tied only to each other: when the first camera's T_BS is a placeholder but other
     cameras have T_BS that are not, those were computed from it (calibrate-cameras: T_BS_cam =
     T_BS_cam0 * cam0_from_cam), so they hold cam0_from_cam: mark them relative to cam0. Cameras
     whose own T_BS is an identity placeholder stay placeholders."""
-    cams = sorted((n for n, s in cal.sensors.items() if s.sensor_type == "camera"), key=_camera_order)
+    cams = sorted(n for n, s in cal.sensors.items() if s.sensor_type == "camera")  # cam0 first
     if not cams:
         return
     first = cal.sensors[cams[0]]
@@ -574,7 +569,7 @@ def _camera_pairs(candidate: Calibration, reference: Calibration, common: list) 
     """Relative rotation and baseline of every pair of cameras, each side from its own T_BS (so the
     pair compares even when the two sides tie their cameras to different frames); a pair with a
     placeholder T_BS is left out. Returns (pairs, notes)."""
-    cams = sorted((n for n in common if candidate.sensors[n].sensor_type == "camera"), key=_camera_order)
+    cams = [n for n in common if candidate.sensors[n].sensor_type == "camera"]
     pairs, notes = [], []
     for i, a in enumerate(cams):
         for b in cams[i + 1:]:
