@@ -1,13 +1,9 @@
 #include "calib/targets/sequence.h"
 
-#include <atomic>
 #include <chrono>
-#include <condition_variable>
-#include <map>
-#include <mutex>
 #include <stdexcept>
-#include <thread>
 
+#include "calib/core/thread_pool.h"
 #include "calib/targets/image.h"
 
 namespace eurocalib::targets {
@@ -71,68 +67,26 @@ SequenceResult DetectSequence(const std::vector<std::string>& image_paths, const
   options.Check();
   target.Check();
   const int total = static_cast<int>(image_paths.size());
-  int jobs = options.jobs > 0 ? options.jobs : static_cast<int>(std::thread::hardware_concurrency());
-  jobs = std::max(1, std::min(jobs, std::max(total, 1)));
-  const int window = 4 * jobs;  // finished frames allowed to wait for the in-order hand-over
+  const int jobs = ResolveThreads(options.jobs, total);
 
-  // Detectors are built before the threads start, so a bad target throws here, not in a worker.
+  // One detector and one image buffer per worker, built before the threads start, so a bad
+  // target throws here, not in a worker.
   std::vector<std::unique_ptr<TargetDetector>> detectors;
   for (int j = 0; j < jobs; ++j) detectors.push_back(std::make_unique<TargetDetector>(target, options));
+  std::vector<GreyImage> buffers(jobs);
 
   SequenceResult result;
   result.jobs = jobs;
   const auto start = std::chrono::steady_clock::now();
-
-  std::mutex mu;
-  std::condition_variable cv_done, cv_space;
-  std::map<int, Done> finished;
-  int next_emit = 0;
-  std::atomic<int> next_take{0};
-  std::atomic<bool> stop{false};
-  std::string worker_error;
-
-  auto worker = [&](int j) {
-    GreyImage buffer;
-    while (!stop) {
-      const int i = next_take.fetch_add(1);
-      if (i >= total) break;
-      {
-        std::unique_lock<std::mutex> lock(mu);
-        cv_space.wait(lock, [&] { return stop || i < next_emit + window; });
-        if (stop) break;
-      }
-      Done d;
-      try {
-        d = ProcessFrame(detectors[j].get(), image_paths[i], t_ns[i], &buffer);
-      } catch (const std::exception& e) {
-        std::lock_guard<std::mutex> lock(mu);
-        if (worker_error.empty()) worker_error = image_paths[i] + ": " + e.what();
-        stop = true;
-        cv_done.notify_all();
-        cv_space.notify_all();
-        break;
-      }
-      std::lock_guard<std::mutex> lock(mu);
-      finished.emplace(i, std::move(d));
-      cv_done.notify_all();
+  std::vector<std::pair<int, Eigen::Vector2d>> rows;  // corner rows, appended in frame order
+  auto produce = [&](int i, int worker) {
+    try {
+      return ProcessFrame(detectors[worker].get(), image_paths[i], t_ns[i], &buffers[worker]);
+    } catch (const std::exception& e) {
+      throw std::runtime_error("DetectSequence: " + image_paths[i] + ": " + e.what());
     }
   };
-
-  std::vector<std::thread> threads;
-  for (int j = 0; j < jobs; ++j) threads.emplace_back(worker, j);
-
-  std::vector<std::pair<int, Eigen::Vector2d>> rows;  // corner rows, appended in frame order
-  for (int i = 0; i < total; ++i) {
-    Done d;
-    {
-      std::unique_lock<std::mutex> lock(mu);
-      cv_done.wait(lock, [&] { return stop || finished.count(i); });
-      if (!finished.count(i)) break;  // stopped by an error
-      d = std::move(finished[i]);
-      finished.erase(i);
-      next_emit = i + 1;
-      cv_space.notify_all();
-    }
+  auto consume = [&](int i, Done&& d) {
     if (d.report.status == FrameStatus::kOk) {
       for (size_t k = 0; k < d.detection.corners.size(); ++k) {
         result.detections.t_ns.push_back(d.report.t_ns);
@@ -141,35 +95,10 @@ SequenceResult DetectSequence(const std::vector<std::string>& image_paths, const
       }
     }
     result.frames.push_back(std::move(d.report));
-    bool go_on = true;
-    if (progress) {
-      try {
-        go_on = progress(i + 1, total);
-      } catch (...) {  // stop and join the workers before the exception leaves
-        {
-          std::lock_guard<std::mutex> lock(mu);
-          stop = true;
-          cv_space.notify_all();
-        }
-        for (auto& t : threads) t.join();
-        throw;
-      }
-    }
-    if (!go_on) {
-      result.cancelled = true;
-      std::lock_guard<std::mutex> lock(mu);
-      stop = true;
-      cv_space.notify_all();
-      break;
-    }
-  }
-  {
-    std::lock_guard<std::mutex> lock(mu);
-    stop = true;
-    cv_space.notify_all();
-  }
-  for (auto& t : threads) t.join();
-  if (!worker_error.empty()) throw std::runtime_error("DetectSequence: " + worker_error);
+    return !progress || progress(i + 1, total);
+  };
+  // At most 4 finished frames per worker wait for the in-order hand-over.
+  result.cancelled = !RunOrdered<Done>(total, jobs, 4 * jobs, produce, consume);
 
   result.detections.uv.resize(static_cast<Eigen::Index>(rows.size()), 2);
   for (size_t k = 0; k < rows.size(); ++k) result.detections.uv.row(static_cast<Eigen::Index>(k)) = rows[k].second.transpose();

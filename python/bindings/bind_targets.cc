@@ -8,6 +8,7 @@
 #include "calib/targets/checkerboard_detector.h"
 #include "calib/targets/sequence.h"
 #include "python/bindings/bindings.h"
+#include "python/bindings/numpy_util.h"
 
 namespace py = pybind11;
 
@@ -17,6 +18,7 @@ namespace {
 using namespace eurocalib::targets;
 
 using GreyArray = py::array_t<std::uint8_t, py::array::c_style | py::array::forcecast>;
+using Stamps = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
 
 GreyView ViewOf(const GreyArray& a) {
   if (a.ndim() != 2) throw std::invalid_argument("image must be a 2-D uint8 array (grey), got " + std::to_string(a.ndim()) + " dimensions");
@@ -43,23 +45,70 @@ py::dict FrameDict(const FrameDetection& f) {
   d["status"] = FrameStatusName(f.status);
   d["message"] = f.message;
   d["num_tags"] = f.num_tags;
-  py::array_t<int> ids(static_cast<py::ssize_t>(f.corner_ids.size()));
-  std::copy(f.corner_ids.begin(), f.corner_ids.end(), ids.mutable_data());
   py::array_t<double> uv({static_cast<py::ssize_t>(f.corners.size()), static_cast<py::ssize_t>(2)});
   auto w = uv.mutable_unchecked<2>();
   for (size_t i = 0; i < f.corners.size(); ++i) {
     w(i, 0) = f.corners[i].x();
     w(i, 1) = f.corners[i].y();
   }
-  d["corner_id"] = ids;
+  d["corner_id"] = ToArray(f.corner_ids);
   d["uv"] = uv;
   d["stats"] = StatsDict(f.stats);
   return d;
 }
 
-}  // namespace
+// One frame through a detector of either kind, without the GIL.
+template <typename Detector>
+py::dict DetectFrame(Detector& detector, const GreyArray& image) {
+  const GreyView v = ViewOf(image);
+  FrameDetection f;
+  {
+    py::gil_scoped_release release;
+    f = detector.Detect(v);
+  }
+  return FrameDict(f);
+}
 
-void BindTargets(py::module_& m) {
+py::dict SequenceDict(const SequenceResult& r) {
+  py::dict out;
+  out["t_ns"] = ToArray(r.detections.t_ns);
+  out["corner_id"] = ToArray(r.detections.corner_id);
+  out["uv"] = py::array_t<double>(py::cast(Eigen::MatrixXd(r.detections.uv)));
+  py::list frames;
+  for (const FrameReport& f : r.frames) {
+    frames.append(py::dict(py::arg("t_ns") = f.t_ns, py::arg("path") = f.path,
+                           py::arg("status") = FrameStatusName(f.status), py::arg("message") = f.message,
+                           py::arg("num_tags") = f.num_tags, py::arg("num_corners") = f.num_corners,
+                           py::arg("width") = f.width, py::arg("height") = f.height, py::arg("seconds") = f.seconds,
+                           py::arg("stats") = StatsDict(f.stats)));
+  }
+  out["frames"] = frames;
+  out["wall_seconds"] = r.wall_seconds;
+  out["jobs"] = r.jobs;
+  return out;
+}
+
+// Detection runs without the GIL; the progress callback and Ctrl-C come back with it. Ctrl-C
+// raises out of the callback, so the run stops (its workers joined) and KeyboardInterrupt
+// reaches Python.
+py::dict DetectSequencePy(const std::vector<std::string>& paths, const Stamps& t_ns, const io::TargetConfig& target,
+                          const SequenceOptions& options, py::object progress) {
+  const std::vector<TimestampNs> t = FromArray<std::int64_t>(t_ns);
+  std::function<bool(int, int)> cb = [&progress](int done, int total) {
+    py::gil_scoped_acquire gil;
+    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+    if (!progress.is_none()) progress(done, total);
+    return true;
+  };
+  SequenceResult r;
+  {
+    py::gil_scoped_release release;
+    r = DetectSequence(paths, t, target, options, cb);
+  }
+  return SequenceDict(r);
+}
+
+void BindDetectorOptions(py::module_& m) {
   py::class_<AprilGridOptions>(m, "AprilGridOptions", "Options of the AprilGrid detector (calib/targets/aprilgrid_detector.h).")
       .def(py::init<>())
       .def_readwrite("max_filter", &AprilGridOptions::max_filter)
@@ -91,22 +140,14 @@ void BindTargets(py::module_& m) {
       .def_readwrite("checkerboard", &SequenceOptions::checkerboard)
       .def("check", &SequenceOptions::Check);
 
+}
+
+void BindDetectors(py::module_& m) {
   py::class_<AprilGridDetector>(m, "AprilGridDetector", "AprilGrid detector for one thread.")
       .def(py::init<const io::TargetConfig&, const AprilGridOptions&>(), py::arg("target"),
            py::arg("options") = AprilGridOptions())
-      .def(
-          "detect",
-          [](AprilGridDetector& d, const GreyArray& image) {
-            const GreyView v = ViewOf(image);
-            FrameDetection f;
-            {
-              py::gil_scoped_release release;
-              f = d.Detect(v);
-            }
-            return FrameDict(f);
-          },
-          py::arg("image"),
-          "dict(status, message, num_tags, corner_id=int32[N], uv=float[N, 2], stats) for a uint8 grey image.")
+      .def("detect", &DetectFrame<AprilGridDetector>, py::arg("image"),
+           "dict(status, message, num_tags, corner_id=int32[N], uv=float[N, 2], stats) for a uint8 grey image.")
       .def(
           "detect_raw_tags",
           [](AprilGridDetector& d, const GreyArray& image) {
@@ -120,79 +161,21 @@ void BindTargets(py::module_& m) {
   py::class_<CheckerboardDetector>(m, "CheckerboardDetector", "Checkerboard detector for one thread.")
       .def(py::init<const io::TargetConfig&, const CheckerboardOptions&>(), py::arg("target"),
            py::arg("options") = CheckerboardOptions())
-      .def(
-          "detect",
-          [](CheckerboardDetector& d, const GreyArray& image) {
-            const GreyView v = ViewOf(image);
-            FrameDetection f;
-            {
-              py::gil_scoped_release release;
-              f = d.Detect(v);
-            }
-            return FrameDict(f);
-          },
-          py::arg("image"));
+      .def("detect", &DetectFrame<CheckerboardDetector>, py::arg("image"),
+           "dict(status, message, num_tags, corner_id=int32[N], uv=float[N, 2], stats) for a uint8 grey image.");
   m.def("checkerboard_orientation_resolvable", &CheckerboardOrientationResolvable, py::arg("target"));
+}
 
-  m.def(
-      "detect_sequence",
-      [](const std::vector<std::string>& paths, const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& t_ns,
-         const io::TargetConfig& target, const SequenceOptions& options, py::object progress) {
-        const std::vector<TimestampNs> t(t_ns.data(), t_ns.data() + t_ns.size());
-        bool interrupted = false;
-        // Detection runs without the GIL; the progress callback and Ctrl-C come back with it.
-        std::function<bool(int, int)> cb = [&](int done, int total) {
-          py::gil_scoped_acquire gil;
-          if (PyErr_CheckSignals() != 0) {
-            PyErr_Clear();
-            interrupted = true;
-            return false;
-          }
-          if (!progress.is_none()) progress(done, total);
-          return true;
-        };
-        SequenceResult r;
-        {
-          py::gil_scoped_release release;
-          r = DetectSequence(paths, t, target, options, cb);
-        }
-        if (interrupted) {
-          PyErr_SetNone(PyExc_KeyboardInterrupt);
-          throw py::error_already_set();
-        }
-        py::dict out;
-        py::array_t<std::int64_t> dt(static_cast<py::ssize_t>(r.detections.t_ns.size()));
-        std::copy(r.detections.t_ns.begin(), r.detections.t_ns.end(), dt.mutable_data());
-        py::array_t<int> did(static_cast<py::ssize_t>(r.detections.corner_id.size()));
-        std::copy(r.detections.corner_id.begin(), r.detections.corner_id.end(), did.mutable_data());
-        out["t_ns"] = dt;
-        out["corner_id"] = did;
-        out["uv"] = py::array_t<double>(py::cast(Eigen::MatrixXd(r.detections.uv)));
-        py::list frames;
-        for (const FrameReport& f : r.frames) {
-          py::dict d;
-          d["t_ns"] = f.t_ns;
-          d["path"] = f.path;
-          d["status"] = FrameStatusName(f.status);
-          d["message"] = f.message;
-          d["num_tags"] = f.num_tags;
-          d["num_corners"] = f.num_corners;
-          d["width"] = f.width;
-          d["height"] = f.height;
-          d["seconds"] = f.seconds;
-          d["stats"] = StatsDict(f.stats);
-          frames.append(d);
-        }
-        out["frames"] = frames;
-        out["wall_seconds"] = r.wall_seconds;
-        out["jobs"] = r.jobs;
-        return out;
-      },
-      py::arg("paths"), py::arg("t_ns"), py::arg("target"), py::arg("options") = SequenceOptions(),
-      py::arg("progress") = py::none(),
-      "Detect the target in every image (in parallel, results in input order). Returns dict(t_ns, corner_id, "
-      "uv: the detections.csv rows; frames: one dict per image; wall_seconds; jobs). Missing or unreadable "
-      "images are frames with that status. progress(done, total) is optional; Ctrl-C raises KeyboardInterrupt.");
+}  // namespace
+
+void BindTargets(py::module_& m) {
+  BindDetectorOptions(m);
+  BindDetectors(m);
+  m.def("detect_sequence", &DetectSequencePy, py::arg("paths"), py::arg("t_ns"), py::arg("target"),
+        py::arg("options") = SequenceOptions(), py::arg("progress") = py::none(),
+        "Detect the target in every image (in parallel, results in input order). Returns dict(t_ns, corner_id, "
+        "uv: the detections.csv rows; frames: one dict per image; wall_seconds; jobs). Missing or unreadable "
+        "images are frames with that status. progress(done, total) is optional; Ctrl-C raises KeyboardInterrupt.");
 }
 
 }  // namespace eurocalib::python
