@@ -17,26 +17,34 @@
 // step (calib/imu/imu_residuals.h). The normal equations are banded plus a few dense global
 // columns, which sparse Cholesky solves in well under a second per iteration for 25k states.
 //
-// Pipeline (unattended): clean the tracker stream (non-increasing stamps, implausible jumps such as
-// a Vicon frame flipping; dropouts and irregular stamps are counted) -> coarse-to-fine search of
-// the constant offset on smoothed signals (pose: |gyro| vs |tracker angular rate|; position:
-// |accel|^2 vs the tracker's second derivative with gravity solved per lag) -> R_BS and gyro bias
-// from matched angular rates (Kabsch) -> initial states -> batch NLS (Ceres) with a robust loss,
-// tracker noise re-estimated from the residuals, outliers gated -> final NLS -> marginal covariance
-// of the global parameters.
+// Stages (unattended; the names are those of RunHooks progress and of `stage_seconds`):
+//   validate input -> clean tracker stream (non-increasing stamps, implausible jumps such as a
+//   Vicon frame flipping; dropouts and irregular stamps are counted) -> offset search
+//   (coarse-to-fine on smoothed signals, pose: |gyro| vs |tracker angular rate|; position:
+//   |accel|^2 vs the tracker's second derivative with gravity solved per lag) -> initialise
+//   (R_BS and gyro bias from matched angular rates by FitRotationWithOffset, the states, gravity)
+//   -> robust solve (Huber loss, prior tracker noise) -> reweighted solves (tracker noise
+//   re-estimated from the residuals, outliers gated, plain least squares until the
+//   tracker-to-state association settles) -> statistics -> covariance (marginal, of the global
+//   parameters) -> trust.
+//
+// Parameterisation: every rotation block (the per-state R_RB and R_BS) moves on the left,
+// R <- Exp(d) R (calib/core/manifolds.h NewRotationManifold); gravity is world_R_gravity with a
+// 2-dof tilt (NewGravityManifold). Covariances are in these tangents.
 #pragma once
 
-#include <functional>
-#include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "calib/core/constants.h"
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
 #include "calib/io/sensor_yaml.h"
+#include "calib/solvers/common.h"
 
 namespace eurocalib::solvers {
 
@@ -50,7 +58,7 @@ struct GroundTruthOptions {
   double search_range_s = 2.0;         // offset search over [-range, +range], s (>= 1)
   double search_coarse_step_s = 0.005; // first grid step of the search, s
   double search_smoothing_s = 0.02;    // Gaussian sigma applied to both signals before the search, s
-  double gravity_magnitude = 9.80655;  // m/s^2 (Kalibr's value)
+  double gravity_magnitude = kDefaultGravityMagnitude;  // m/s^2, held fixed
   double max_tracker_rate_rad_s = 20.0;  // a jump faster than this between tracker samples is an outlier
   double max_tracker_speed_m_s = 10.0;   // same for position
   double outlier_threshold = 5.0;      // gate tracker residuals above this many sigma after round 1
@@ -99,17 +107,20 @@ struct TrackerCleaning {
   double stamp_jitter_s = 0.0; // robust std of (gap - nominal) over regular gaps
 };
 
+// Of absolute values: rms, median, 95th percentile (numpy's interpolation) and maximum. A kind
+// of residual the problem does not have (rotation for a position tracker) has count 0 and zeros.
 struct ResidualStats {
+  int count = 0;
   double rms = 0.0, p50 = 0.0, p95 = 0.0, max = 0.0;
 };
 
 struct GroundTruthResult {
   // Global parameters.
   Rigid3d body_from_sensor;
-  Eigen::Matrix<double, 6, 6> body_from_sensor_cov = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 6> body_from_sensor_covariance = Eigen::Matrix<double, 6, 6>::Zero();
   // ^ [rotation (rad, small rotation applied on the left, body frame), translation (m)]
-  Eigen::Vector3d gravity_in_tracker = Eigen::Vector3d::Zero();
-  double gravity_direction_std_deg = 0.0;
+  Eigen::Vector3d gravity_in_tracker = Eigen::Vector3d::Zero();  // m/s^2
+  double gravity_direction_std_rad = 0.0;  // sqrt of the trace of the 2-dof tilt covariance
   OffsetModel offset_model = OffsetModel::kLinear;
   TimestampNs offset_reference_ns = 0;       // t_ref (tracker clock); piecewise: first knot
   double knot_spacing_s = 0.0;
@@ -144,19 +155,17 @@ struct GroundTruthResult {
   double final_cost = 0.0;
   bool converged = false;
   double solve_time_s = 0.0;
-  bool usable = false;
-  std::string unusable_reason;  // empty when usable
+  std::vector<std::pair<std::string, double>> stage_seconds;  // in the order run
+  Trust trust;  // problems: the result must not be used; warnings: worth reading
   std::string BriefReport() const;
 };
 
-// Throws std::invalid_argument on inconsistent input. `interrupted` is polled once per solver
-// iteration; when it returns true the solve stops and AlignGroundTruth throws Interrupted.
-struct Interrupted : std::runtime_error {
-  Interrupted() : std::runtime_error("interrupted") {}
-};
+// Throws std::invalid_argument on inconsistent input, Interrupted when hooks.interrupted says so
+// (polled between stages and once per solver iteration). hooks.progress sees every stage start
+// and every solver iteration.
 GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& noise,
                                    const TrackerSamples& tracker, const GroundTruthOptions& options,
-                                   const std::function<bool()>& interrupted = {});
+                                   const RunHooks& hooks = {});
 
 // RMS of |w_B - bg - R_BS w_S| over the tracker angular rate matched to the gyro at a given
 // offset (smoothed signals as in the search, bias re-fitted): a check of a candidate R_BS (e.g.

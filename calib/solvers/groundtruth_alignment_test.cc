@@ -4,7 +4,8 @@
 
 #include <gtest/gtest.h>
 
-#include "calib/imu/imu_residuals.h"
+#include "calib/core/constants.h"
+#include "calib/core/so3.h"
 
 namespace eurocalib::solvers {
 namespace {
@@ -20,11 +21,11 @@ struct Motion {
   }
   Quaterniond Rotation(double t) const {  // R_RB
     const Vector3d phi(0.5 * std::sin(0.9 * t), 0.4 * std::sin(1.3 * t + 1.0), 1.2 * std::sin(0.35 * t) + 0.3 * std::sin(2.1 * t));
-    return imu::ExpSo3<double>(phi);
+    return so3::Exp<double>(phi);
   }
   Vector3d AngularRateBody(double t) const {
     const double e = 1e-5;
-    return imu::LogSo3<double>(Rotation(t - e).conjugate() * Rotation(t + e)) / (2 * e);
+    return so3::Log<double>(Rotation(t - e).conjugate() * Rotation(t + e)) / (2 * e);
   }
   Vector3d Acceleration(double t) const {
     const double e = 1e-4;
@@ -43,7 +44,7 @@ void Simulate(const Truth& truth, double duration, bool pose, ImuSamples* imu, T
   std::mt19937 rng(seed);
   std::normal_distribution<double> n01(0.0, 1.0);
   Motion mo;
-  const Vector3d g(0, 0, -9.80655);
+  const Vector3d g(0, 0, -kDefaultGravityMagnitude);
   noise->gyroscope_noise_density = 1.7e-4;
   noise->gyroscope_random_walk = 2e-5;
   noise->accelerometer_noise_density = 2e-3;
@@ -80,7 +81,7 @@ void Simulate(const Truth& truth, double duration, bool pose, ImuSamples* imu, T
     const Rigid3d r_rb(mo.Rotation(tb), mo.Position(tb));
     Rigid3d r_rs = r_rb * truth.body_from_sensor;
     Vector3d dn(n01(rng), n01(rng), n01(rng));
-    Quaterniond q = r_rs.rotation * imu::ExpSo3<double>(Vector3d(sr * dn));
+    Quaterniond q = r_rs.rotation * so3::Exp<double>(Vector3d(sr * dn));
     if (j == 500) q = q * Quaterniond(Eigen::AngleAxisd(M_PI, Vector3d::UnitX()));  // flip
     const Vector3d p = r_rs.translation + sp * Vector3d(n01(rng), n01(rng), n01(rng));
     tr->t_ns.push_back(1'400'000'000'000'000'000LL + static_cast<TimestampNs>(std::llround(ts * 1e9)));
@@ -108,18 +109,18 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
   opt.offset_model = OffsetModel::kLinear;
   const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, opt);
   SCOPED_TRACE(r.BriefReport());
-  EXPECT_TRUE(r.usable) << r.unusable_reason;
+  EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
   EXPECT_NEAR(r.search.best_lag_s, 0.2, /*max_search_error_s=*/2e-3);
   const double rot_err_deg = RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor);
   EXPECT_LT(rot_err_deg, /*max_rotation_error_deg=*/0.05);
   const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
   EXPECT_LT(dt.norm(), /*max_translation_error_m=*/1e-3);
   for (int c = 0; c < 3; ++c) {
-    EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_cov(3 + c, 3 + c))) << "axis " << c;
+    EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c))) << "axis " << c;
   }
   // Rotation error in the covariance's tangent (left, body frame).
-  const Vector3d drot = imu::LogSo3<double>(r.body_from_sensor.rotation * truth.body_from_sensor.rotation.conjugate());
-  for (int c = 0; c < 3; ++c) EXPECT_LT(std::abs(drot[c]), 3 * std::sqrt(r.body_from_sensor_cov(c, c))) << "axis " << c;
+  const Vector3d drot = so3::Log<double>(r.body_from_sensor.rotation * truth.body_from_sensor.rotation.conjugate());
+  for (int c = 0; c < 3; ++c) EXPECT_LT(std::abs(drot[c]), 3 * std::sqrt(r.body_from_sensor_covariance(c, c))) << "axis " << c;
   // Offset along the sequence, and its drift.
   for (double ts : {2.0, 10.0, 18.0}) {
     const TimestampNs t_ns = 1'400'000'000'000'000'000LL + static_cast<TimestampNs>(ts * 1e9);
@@ -131,7 +132,8 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
   EXPECT_LT(std::abs(r.offset_params[1] - truth.drift), 3 * std::sqrt(r.offset_cov(1, 1)));
   EXPECT_LT(std::sqrt(r.offset_cov(1, 1)), 30e-6);  // drift resolved (> 3 sigma from zero)
   // Gravity along -z of the tracker.
-  EXPECT_LT(std::acos(-r.gravity_in_tracker.normalized().z()) * 180 / M_PI, 0.1);
+  const Vector3d g = r.gravity_in_tracker;
+  EXPECT_LT(std::atan2(g.head<2>().norm(), -g.z()) * kDegPerRad, 0.1);
   // Tracker noise estimated from the residuals near the simulated one.
   EXPECT_NEAR(r.tracker_position_sigma_m, 1e-3, 0.3e-3);
   EXPECT_GE(r.cleaning.num_jump_outliers + r.cleaning.num_residual_outliers, 1);  // the flip
@@ -143,7 +145,7 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
     const double t = (r.state_t_ns[k] - imu.t_ns[0]) * 1e-9;
     max_p = std::max(max_p, (r.p_RB.row(k).transpose() - mo.Position(t)).norm());
     const Quaterniond q(r.q_RB_wxyz(k, 0), r.q_RB_wxyz(k, 1), r.q_RB_wxyz(k, 2), r.q_RB_wxyz(k, 3));
-    max_r = std::max(max_r, q.angularDistance(mo.Rotation(t)) * 180 / M_PI);
+    max_r = std::max(max_r, so3::Angle(q, mo.Rotation(t)) * kDegPerRad);
   }
   EXPECT_LT(max_p, 3e-3);
   EXPECT_LT(max_r, 0.3);
@@ -164,7 +166,7 @@ TEST(GroundTruthAlignment, PiecewiseLinearOffsetFollowsALinearDrift) {
   opt.knot_spacing_s = 10.0;
   const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, opt);
   SCOPED_TRACE(r.BriefReport());
-  EXPECT_TRUE(r.usable) << r.unusable_reason;
+  EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
   EXPECT_EQ(r.offset_params.size(), 3u);  // knots at 0, 10, 20 s of the tracked span
   for (double ts : {2.0, 7.5, 10.0, 17.0}) {
     const TimestampNs t_ns = 1'400'000'000'000'000'000LL + static_cast<TimestampNs>(ts * 1e9);
@@ -191,15 +193,60 @@ TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
   opt.offset_model = OffsetModel::kConstant;
   const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, opt);
   SCOPED_TRACE(r.BriefReport());
-  EXPECT_TRUE(r.usable) << r.unusable_reason;
+  EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
   // The accelerometer-based search is coarse on this smooth motion (tens of ms); the batch
   // solve has to pull the offset in from there.
   EXPECT_NEAR(r.search.best_lag_s, truth.offset_s, /*max_search_error_s=*/0.1);
   const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
   EXPECT_LT(dt.norm(), /*max_translation_error_m=*/3e-3);
-  for (int c = 0; c < 3; ++c) EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_cov(3 + c, 3 + c)));
+  for (int c = 0; c < 3; ++c) EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c)));
   EXPECT_NEAR(r.offset_params[0], truth.offset_s, /*max_offset_error_s=*/3e-3);
   EXPECT_LT(std::abs(r.offset_params[0] - truth.offset_s), 3 * std::sqrt(r.offset_cov(0, 0)));
+  // A prism has no orientation: no rotation residuals, said by an empty statistic, not zeros.
+  EXPECT_EQ(r.tracker_rotation_rad.count, 0);
+  EXPECT_EQ(r.tracker_position_m.count, r.cleaning.num_used);
+}
+
+// The hooks: every stage of the plan starts once, in order, with the solver iterations in
+// between; an interrupt stops the run with Interrupted.
+TEST(GroundTruthAlignment, ReportsProgressPerStageAndStopsWhenInterrupted) {
+  Truth truth;
+  truth.body_from_sensor = Rigid3d(Quaterniond(Eigen::AngleAxisd(0.7, Vector3d(0, 0, 1))), Vector3d(0.05, 0.0, -0.1));
+  truth.offset_s = 0.1;
+  truth.drift = 0.0;
+  truth.t_mid = 5.0;
+  ImuSamples imu;
+  TrackerSamples tr;
+  io::ImuNoise noise;
+  Simulate(truth, 10.0, true, &imu, &tr, &noise, 3);
+  std::vector<Progress> seen;
+  RunHooks hooks;
+  hooks.progress = [&](const Progress& p) { seen.push_back(p); };
+  const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, GroundTruthOptions(), hooks);
+  std::vector<std::string> starts;
+  int iterations = 0;
+  for (const Progress& p : seen) {
+    EXPECT_EQ(p.num_stages, 9);
+    if (p.iteration < 0) {
+      EXPECT_EQ(p.stage_index, static_cast<int>(starts.size()));
+      starts.push_back(p.stage);
+    } else {
+      ++iterations;
+      EXPECT_GT(p.max_iterations, 0);
+    }
+  }
+  ASSERT_EQ(starts.size(), 9u);
+  EXPECT_EQ(starts.front(), "validate input");
+  EXPECT_EQ(starts[4], "robust solve");
+  EXPECT_EQ(starts.back(), "trust");
+  EXPECT_GE(iterations, r.num_iterations);  // Ceres reports iteration 0 too
+  ASSERT_EQ(r.stage_seconds.size(), 9u);
+  for (size_t i = 0; i < starts.size(); ++i) EXPECT_EQ(r.stage_seconds[i].first, starts[i]);
+
+  int calls = 0;
+  RunHooks stop;
+  stop.interrupted = [&] { return ++calls > 5; };
+  EXPECT_THROW(AlignGroundTruth(imu, noise, tr, GroundTruthOptions(), stop), Interrupted);
 }
 
 TEST(GroundTruthAlignment, GaussianSmoothKeepsConstantsAndLinearRamps) {
