@@ -56,13 +56,26 @@ def main() -> int:
     r = groundtruth.align(DATA, sensor="vicon0")
     t_ours = time.perf_counter() - t
     cpu_ours = time.process_time() - c
-    off = float(groundtruth.offset_at(r, r["offset_reference_ns"]))
-    print(f"align-groundtruth V2_03_difficult ({len(r['imu_table']['t_ns'])} IMU, "
-          f"{len(r['tracker_table']['t_ns'])} Vicon samples, {r['num_iterations']} iterations): {t_ours:.1f} s "
-          f"(target < 30 s: {'met' if t_ours < 30 else 'MISSED'}), CPU {cpu_ours:.1f} s (wall/CPU > 1 means a "
-          f"shared machine); offset {off:.6f} s")
-    print(f"baseline loadtxt + angular-rate-norm cross-correlation: {t_base:.1f} s (offset {lag:.3f} s), "
-          f"ratio {t_ours / t_base:.1f}x")
+    rep = groundtruth.build_report(r, groundtruth.read_shipped_groundtruth(r))
+    off, gt, tbs = rep["time_offset"], rep["reference"]["shipped_groundtruth"], rep["reference"]["shipped_T_BS"]
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in r.solver["stage_seconds"].items())
+    report = [
+        f"align-groundtruth V2_03_difficult ({len(r.inputs.imu_table['t_ns'])} IMU, "
+        f"{len(r.inputs.tracker_table['t_ns'])} Vicon samples, {r.solver['iterations']} iterations), "
+        f"status {rep['status']}:",
+        f"  wall {t_ours:.1f} s (target < 30 s: {'met' if t_ours < 30 else 'MISSED'}), CPU {cpu_ours:.1f} s "
+        f"(wall/CPU > 1 means a shared machine); stages [s]: {stages}",
+        f"  offset {off['offset_s']:.6f} s +- {off['offset_std_s'] * 1e3:.3f} ms, "
+        f"drift {off['drift_ppm']:.2f} +- {off['drift_std_ppm']:.2f} ppm",
+        f"  vs shipped ground truth (position + yaw aligned): {gt['rotation_rmse_deg']:.3f} deg, "
+        f"{gt['position_rmse_mm']:.2f} mm RMSE (vicon2gt: 0.79 deg / 18 mm)",
+        f"  T_BS vs shipped vicon0 T_BS: {tbs['rotation_difference_deg']:.2f} deg, {tbs['translation_difference_mm']:.1f} mm; "
+        f"gyro RMS {tbs['angular_rate_rms_ours_rad_s']:.4f} (ours) vs {tbs['angular_rate_rms_shipped_rad_s']:.4f} rad/s "
+        "(shipped rotation)",
+        f"baseline loadtxt + angular-rate-norm cross-correlation: {t_base:.1f} s (offset {lag:.3f} s), "
+        f"ratio {t_ours / t_base:.1f}x",
+    ]
+    print("\n".join(report))
     return 0
 
 

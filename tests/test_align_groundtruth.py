@@ -91,37 +91,47 @@ def _truth_T_BS(synth_out, sensor):
     return np.asarray(_core.read_sensor_yaml(str(synth_out / "truth" / "mav0" / sensor / "sensor.yaml")).T_BS)
 
 
+def _gravity(synth_out):
+    """|g| the generator simulated with, from its truth.yaml."""
+    from eurocalib import synthetic
+
+    return float(np.linalg.norm(synthetic.read_truth(synth_out)["gravity_world"]))
+
+
 # The Leica runs at 20 Hz with 1 ms stamp jitter and no orientation: it needs the scenario's full
 # 60 s to pin the offset to 0.2 ms; the 100 Hz Vicon does it in 30 s.
 @pytest.mark.parametrize("scenario,sensor,duration", [("vicon_room", "vicon0", 30.0), ("machine_hall", "leica0", 60.0)])
 def test_synthetic_truth_is_recovered_within_tolerances_and_reported_sigmas(tmp_path, scenario, sensor, duration):
-    from eurocalib import groundtruth, synthetic
+    from eurocalib import geometry, groundtruth, synthetic
 
     seq = tmp_path / "seq"
     synthetic.generate(seq, scenario, seed=3, duration=duration, images=False, time_offset=0.2)
     truth = synthetic.read_truth(seq)[sensor]
-    r = groundtruth.align(seq, sensor=sensor, offset_model="linear")
-    assert r["usable"], r["unusable_reason"]
-    T = np.asarray(r["T_BS"])
+    r = groundtruth.align(seq, sensor=sensor, offset_model="linear", gravity=_gravity(seq))
+    assert r.usable, r.problems
+    T = r.T_BS
     T_true = _truth_T_BS(seq, sensor)
-    cov = np.asarray(r["T_BS_cov"])
+    cov = r.T_BS_covariance
     dt = T[:3, 3] - T_true[:3, 3]
     assert np.linalg.norm(dt) < 1e-3, dt  # max_translation_error_m
     assert np.all(np.abs(dt) < 3 * np.sqrt(np.diag(cov)[3:])), (dt, np.sqrt(np.diag(cov)[3:]))
     if sensor == "vicon0":
-        rot_err = groundtruth.rotation_angle_deg(T[:3, :3] @ T_true[:3, :3].T)
+        rot_err = geometry.rotation_difference_deg(T[:3, :3], T_true[:3, :3])
         assert rot_err < 0.05  # max_rotation_error_deg
         rot_std = np.degrees(np.sqrt(np.sum(np.diag(cov)[:3])))
         assert rot_err < 3 * rot_std, (rot_err, rot_std)
+    else:
+        assert r.residuals["tracker_rotation_rad"]["count"] == 0  # a prism has no orientation
     ref_ns = int(truth["clock_reference_ns"])
+    trk_t = r.inputs.tracker_table["t_ns"]
     for frac in (0.1, 0.5, 0.9):
-        t_ns = np.int64(r["tracker_table"]["t_ns"][int(frac * (len(r["tracker_table"]["t_ns"]) - 1))])
+        t_ns = np.int64(trk_t[int(frac * (len(trk_t) - 1))])
         want = truth["time_offset_s"] + truth["clock_drift"] * (t_ns - ref_ns) * 1e-9
-        got = float(groundtruth.offset_at(r, t_ns))
-        std = float(groundtruth.offset_std_at(r, t_ns)[0])
+        got = float(r.offset.at(t_ns))
+        std = float(r.offset.std_at(t_ns)[0])
         assert abs(got - want) < 2e-4, (frac, got, want)  # max_offset_error_s
         assert abs(got - want) < 3 * std, (frac, got, want, std)
-    drift, drift_std = r["offset_params"][1], np.sqrt(r["offset_cov"][1][1])
+    drift, drift_std = r.offset.params[1], np.sqrt(r.offset.cov[1, 1])
     assert abs(drift - truth["clock_drift"]) < 3 * drift_std, (drift, truth["clock_drift"], drift_std)
 
 
@@ -144,14 +154,74 @@ def test_bad_inputs_exit_1_with_a_message(tmp_path, shared_data):
     assert "--search-range" in p.stderr
 
 
-def test_result_does_not_depend_on_the_thread_count(tmp_path):
-    from eurocalib import groundtruth, synthetic
+@pytest.fixture(scope="module")
+def short_vicon(tmp_path_factory):
+    from eurocalib import synthetic
 
-    seq = tmp_path / "seq"
+    seq = tmp_path_factory.mktemp("short_vicon") / "seq"
     synthetic.generate(seq, "vicon_room", seed=5, duration=10.0, images=False, time_offset=0.1)
-    a, b = (groundtruth.align(seq, sensor="vicon0", threads=n) for n in (1, 2))
-    np.testing.assert_array_equal(np.asarray(a["T_BS"]), np.asarray(b["T_BS"]))
-    np.testing.assert_array_equal(np.asarray(a["offset_params"]), np.asarray(b["offset_params"]))
+    return seq
+
+
+def test_result_does_not_depend_on_the_thread_count_and_progress_sees_every_stage(short_vicon):
+    from eurocalib import groundtruth
+
+    seen = []
+    a = groundtruth.align(short_vicon, sensor="vicon0", threads=1, progress=seen.append)
+    b = groundtruth.align(short_vicon, sensor="vicon0", threads=2)
+    np.testing.assert_array_equal(a.T_BS, b.T_BS)
+    np.testing.assert_array_equal(a.offset.params, b.offset.params)
     # Ceres sums the cost over threads in scheduling order, so with 2 threads the last iterations
     # can differ in the last bits of some states: the covariance agrees to rounding, not bitwise.
-    np.testing.assert_allclose(np.asarray(a["T_BS_cov"]), np.asarray(b["T_BS_cov"]), rtol=1e-8)
+    np.testing.assert_allclose(a.T_BS_covariance, b.T_BS_covariance, rtol=1e-8)
+    # progress: each stage starts once, in order, solver iterations in between.
+    assert all(set(p) == {"stage", "stage_index", "num_stages", "iteration", "max_iterations", "cost"} for p in seen)
+    starts = [p["stage"] for p in seen if p["iteration"] < 0]
+    assert starts == list(a.solver["stage_seconds"]) and len(starts) == seen[0]["num_stages"]
+    assert [p["stage_index"] for p in seen if p["iteration"] < 0] == list(range(len(starts)))
+    iterations = [p for p in seen if p["iteration"] >= 0]
+    assert len(iterations) >= a.solver["iterations"] and all(p["cost"] > 0 for p in iterations)
+
+
+def test_an_exception_in_progress_stops_the_solve_and_reaches_the_caller(short_vicon):
+    from eurocalib import groundtruth
+
+    class Stop(Exception):
+        pass
+
+    def progress(p):
+        if p["stage"] == "robust solve" and p["iteration"] >= 1:
+            raise Stop(p["stage"])
+
+    with pytest.raises(Stop, match="robust solve"):
+        groundtruth.align(short_vicon, sensor="vicon0", progress=progress)
+
+
+def test_ctrl_c_during_the_solve_raises_keyboard_interrupt(short_vicon):
+    # SIGINT arrives while the solver runs in C++ (50 ms after the first solver iteration was
+    # reported; an iteration takes longer): the solver stops at its next poll and Python sees
+    # KeyboardInterrupt. Should the signal be late, the next report waits for it, so it always
+    # arrives before align() could return.
+    import os
+    import signal
+    import threading
+
+    from eurocalib import groundtruth
+
+    sender = []
+    sent = threading.Event()
+
+    def send():
+        sent.wait(0.05)
+        os.kill(os.getpid(), signal.SIGINT)
+        sent.set()
+
+    def progress(p):
+        if sender:
+            sent.wait(10.0)
+        elif p["stage"] == "robust solve" and p["iteration"] == 0:
+            sender.append(threading.Thread(target=send))
+            sender[0].start()
+
+    with pytest.raises(KeyboardInterrupt):
+        groundtruth.align(short_vicon, sensor="vicon0", progress=progress)

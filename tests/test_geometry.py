@@ -59,3 +59,13 @@ def test_transform_difference_reports_rotation_and_translation():
     assert abs(d["rotation_deg"] - 0.5) < 1e-12
     assert abs(d["translation_mm"]["total"] - 5.0) < 1e-12
     assert abs(d["rotation_vector_deg"][2] - 0.5) < 1e-12
+
+
+def test_slerp_follows_the_geodesic_at_constant_rate():
+    # Between identity and 90 deg about an axis, slerp at fraction f is f * 90 deg about that axis.
+    axis = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
+    R = geometry.rotvec_to_rot(np.stack([np.zeros(3), axis * np.pi / 2]))
+    f = np.array([0.0, 0.25, 0.5, 1.0])
+    got = geometry.slerp_rot([10.0, 12.0], R, 10.0 + 2.0 * f)
+    want = geometry.rotvec_to_rot(f[:, None] * axis * np.pi / 2)
+    assert np.allclose(got, want, atol=1e-12)

@@ -184,6 +184,7 @@ py::dict Align(const Stamps& imu_t_ns, const Eigen::MatrixXd& imu_values, const 
     hooks.Rethrow();  // the progress callable raised: its exception, not an interrupt
     throw;            // Ctrl-C: the module's translator makes it KeyboardInterrupt
   }
+  hooks.Rethrow();  // the callable raised at the last report, after the last interrupt poll
   return ResultDict(r);
 }
 

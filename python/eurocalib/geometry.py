@@ -129,3 +129,13 @@ def transform_difference(T_a, T_b) -> dict:
         "rotation_vector_deg": [float(v) for v in np.degrees(rot_to_rotvec(dR))],
         "translation_mm": {"total": float(np.linalg.norm(dt)), "x": float(dt[0]), "y": float(dt[1]), "z": float(dt[2])},
     }
+
+
+def slerp_rot(t_src, R_src, t_query) -> np.ndarray:
+    """Rotation matrices at times t_query by spherical linear interpolation between the
+    rotations R_src (N, 3, 3) at increasing times t_src (N >= 2); t_query must lie within
+    [t_src[0], t_src[-1]]."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    R_src = np.asarray(R_src, float)
+    return Slerp(np.asarray(t_src, float), Rotation.from_matrix(R_src))(np.asarray(t_query, float)).as_matrix()

@@ -4,12 +4,13 @@ SYNOPSIS
 
     >>> from eurocalib import groundtruth
     >>> r = groundtruth.align("../shared/data/euroc/V2_03_difficult", sensor="vicon0")  # doctest: +SKIP
-    >>> round(groundtruth.offset_at(r, r["offset_reference_ns"]), 3)                  # doctest: +SKIP
+    >>> round(float(r.offset.at(r.offset.reference_ns)), 3)                            # doctest: +SKIP
     0.2
-    >>> r["T_BS"].shape, r["groundtruth"].shape                                        # doctest: +SKIP
-    ((4, 4), (22981, 16))
-    >>> cmp = groundtruth.compare_groundtruth(r["state_t_ns"], r["groundtruth"],
-    ...                                       ref_t_ns, ref_values)                     # doctest: +SKIP
+    >>> r.T_BS.shape, r.groundtruth.shape, r.usable                                    # doctest: +SKIP
+    ((4, 4), (22981, 16), True)
+    >>> report = groundtruth.write_outputs("out/gt", r)                                # doctest: +SKIP
+    >>> report["reference"]["shipped_groundtruth"]["rotation_rmse_deg"]                # doctest: +SKIP
+    0.455
 
 The estimator (C++, calib/solvers/groundtruth_alignment.h) is a batch nonlinear least-squares
 smoother over one body state per IMU sample, the marker (pose tracker) or prism (position tracker)
@@ -21,13 +22,166 @@ the report are described in data_specs/align_groundtruth_report.md.
 from __future__ import annotations
 
 import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from eurocalib import geometry
 from eurocalib.errors import InputError
 
 OFFSET_MODELS = ("constant", "linear", "piecewise-linear")
 TRACKER_TYPES = ("pose", "position")
+REPORT_VERSION = 1
+
+
+@dataclass
+class ClockOffset:
+    """The fitted tracker clock offset, offset(t) = t_imu - t_sensor [s] at tracker stamps t.
+
+    model: constant | linear | piecewise-linear; reference_ns: t_ref (tracker clock, int64 ns);
+    params: constant [o]; linear [o, drift (s/s)]; piecewise-linear the knot values at
+    t_ref + j knot_spacing_s; cov: their covariance (empty when it could not be computed)."""
+
+    model: str
+    reference_ns: int
+    knot_spacing_s: float
+    params: np.ndarray
+    cov: np.ndarray
+
+    def _jacobian(self, t_ns) -> np.ndarray:
+        """d offset(t) / d params, one row per stamp."""
+        t = np.atleast_1d((np.asarray(t_ns, dtype=np.int64) - np.int64(self.reference_ns)) * 1e-9)
+        n = len(self.params)
+        J = np.zeros((t.size, n))
+        if self.model == "constant":
+            J[:, 0] = 1
+        elif self.model == "linear":
+            J[:, 0] = 1
+            J[:, 1] = t
+        else:
+            u = t / self.knot_spacing_s
+            j = np.clip(np.floor(u).astype(int), 0, n - 2)
+            f = u - j  # extrapolates linearly past the last knot
+            J[np.arange(t.size), j] = 1 - f
+            J[np.arange(t.size), j + 1] += f
+        return J
+
+    def at(self, t_ns) -> np.ndarray:
+        """offset(t) [s] at tracker stamps t_ns (int64, scalar or array)."""
+        out = self._jacobian(t_ns) @ np.asarray(self.params, float)
+        return out.reshape(np.shape(t_ns))
+
+    def std_at(self, t_ns) -> np.ndarray:
+        """Standard deviation [s] of offset(t) (zeros when there is no covariance)."""
+        J = self._jacobian(t_ns)
+        if self.cov.shape != (J.shape[1], J.shape[1]):
+            return np.zeros(J.shape[0])
+        return np.sqrt(np.maximum(0.0, np.einsum("ij,jk,ik->i", J, self.cov, J)))
+
+
+@dataclass
+class AlignmentInputs:
+    """What align() read and was asked: the dataset, the two sensors and their tables."""
+
+    dataset: object  # eurocalib.dataset.Dataset
+    sensor: str
+    imu: str
+    sensor_type: str  # pose | position
+    sensor_yaml: object
+    imu_yaml: object
+    imu_table: dict
+    tracker_table: dict
+    search_range_s: float
+    smoothing_s: float
+    gravity: float
+
+    @property
+    def tracker_values(self) -> np.ndarray:
+        """N x 7 (p, q wxyz) for a pose tracker, N x 3 (p) for a position tracker."""
+        v = self.tracker_table["values"]
+        return v if self.sensor_type == "pose" else v[:, :3]
+
+
+@dataclass
+class AlignmentResult:
+    """The solver's result (SI units; names as in data_specs/align_groundtruth_report.md).
+
+    T_BS: 4x4 body_from_sensor; T_BS_covariance: 6x6 [rotation (rad, left perturbation, body
+    frame), translation (m)]; gravity_in_tracker (m/s^2); offset: ClockOffset; state_t_ns (int64
+    [N]) and groundtruth (N x 16, the columns of state_groundtruth_estimate0); search: the offset
+    search curves; residuals: stats dicts (rms, p50, p95, max, count); cleaning: tracker stream
+    counts; solver: iterations, convergence, times per stage; problems (the result must not be
+    used) and warnings."""
+
+    inputs: AlignmentInputs
+    T_BS: np.ndarray
+    T_BS_covariance: np.ndarray
+    gravity_in_tracker: np.ndarray
+    gravity_direction_std_rad: float
+    offset: ClockOffset
+    state_t_ns: np.ndarray
+    groundtruth: np.ndarray
+    search: dict
+    initial_rotation_BS_wxyz: np.ndarray
+    initial_gyro_bias: np.ndarray
+    angular_rate_rms_rad_s: float
+    residuals: dict
+    tracker_position_sigma_m: float
+    tracker_rotation_sigma_rad: float
+    residual_t_ns: np.ndarray
+    residual_position_m: np.ndarray
+    residual_rotation_rad: np.ndarray
+    cleaning: dict
+    solver: dict
+    problems: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+
+    @property
+    def usable(self) -> bool:
+        return not self.problems
+
+    @property
+    def pose(self) -> bool:
+        return self.inputs.sensor_type == "pose"
+
+
+def _result_from_core(d: dict, inputs: AlignmentInputs, wall_time_s: float) -> AlignmentResult:
+    """The one place where the binding's dict becomes an AlignmentResult."""
+    o = d["offset"]
+    cov = np.asarray(o["cov"], float)
+    offset = ClockOffset(model=o["model"], reference_ns=int(o["reference_ns"]), knot_spacing_s=float(o["knot_spacing_s"]),
+                         params=np.asarray(o["params"], float), cov=cov)
+    solver = dict(d["solver"], wall_time_s=float(wall_time_s), stage_seconds=dict(d["solver"]["stage_seconds"]))
+    return AlignmentResult(
+        inputs=inputs, T_BS=np.asarray(d["T_BS"]), T_BS_covariance=np.asarray(d["T_BS_covariance"]),
+        gravity_in_tracker=np.asarray(d["gravity_in_tracker"]),
+        gravity_direction_std_rad=float(d["gravity_direction_std_rad"]), offset=offset,
+        state_t_ns=np.asarray(d["state_t_ns"], np.int64), groundtruth=np.asarray(d["groundtruth"]),
+        search=dict(d["search"]), initial_rotation_BS_wxyz=np.asarray(d["initial_rotation_BS_wxyz"]),
+        initial_gyro_bias=np.asarray(d["initial_gyro_bias"]),
+        angular_rate_rms_rad_s=float(d["angular_rate_rms_rad_s"]),
+        residuals={k: dict(v) for k, v in d["residuals"].items()},
+        tracker_position_sigma_m=float(d["tracker_position_sigma_m"]),
+        tracker_rotation_sigma_rad=float(d["tracker_rotation_sigma_rad"]),
+        residual_t_ns=np.asarray(d["residual_t_ns"], np.int64),
+        residual_position_m=np.asarray(d["residual_position_m"]),
+        residual_rotation_rad=np.asarray(d["residual_rotation_rad"]), cleaning=dict(d["cleaning"]), solver=solver,
+        problems=list(d["problems"]), warnings=list(d["warnings"]))
+
+
+def pick_tracker(ds, name: str | None = None) -> str:
+    """NAME if given, else the dataset's tracker: vicon0, then leica0, then any pose or position sensor."""
+    if name:
+        return name
+    trackers = ds.sensor_names("pose") + ds.sensor_names("position")
+    if not trackers:
+        raise InputError(f"{ds.mav0}: no pose or position sensor (expected e.g. vicon0/ or leica0/ with a sensor.yaml)")
+    for preferred in ("vicon0", "leica0"):
+        if preferred in trackers:
+            return preferred
+    return trackers[0]
 
 
 def _read_inputs(ds, sensor: str, imu: str):
@@ -62,21 +216,21 @@ def _read_inputs(ds, sensor: str, imu: str):
     return s, i, imu_table, trk_table
 
 
-def align(dataset, *, sensor: str = "vicon0", imu: str = "imu0", offset_model: str = "linear",
+def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model: str = "linear",
           knot_spacing_s: float = 10.0, search_range_s: float = 2.0, smoothing_s: float = 0.02,
-          gravity: float = 9.80655, outlier_threshold: float = 5.0, max_iterations: int = 30,
-          threads: int = 1) -> dict:
-    """Align the tracker SENSOR of DATASET with its IMU; returns the solver's result dict.
+          gravity: float | None = None, outlier_threshold: float = 5.0, max_iterations: int = 30,
+          threads: int = 1, progress=None) -> AlignmentResult:
+    """Align the tracker SENSOR of DATASET with its IMU.
 
-    dataset: path or eurocalib.Dataset. sensor: a pose (vicon0) or position (leica0) tracker.
-    offset_model: constant | linear | piecewise-linear (knots every knot_spacing_s, tracker clock).
-    search_range_s: the initial offset search covers [-range, +range] (>= 1 s).
-    Returns a dict with, among others: T_BS (4x4), T_BS_cov (6x6: rotation [rad, left, body
-    frame], translation [m]), offset_model, offset_params, offset_cov, offset_reference_ns,
-    knot_spacing_s, gravity_in_tracker, state_t_ns (int64[N]), groundtruth (N x 16, the columns of
-    state_groundtruth_estimate0), search, residual statistics, cleaning (counts), usable,
-    unusable_reason; plus sensor_type, sensor_yaml, imu_yaml and the input tables.
-    Raises InputError on missing or malformed input.
+    dataset: path or eurocalib.Dataset. sensor: a pose (vicon0) or position (leica0) tracker
+    (None: pick_tracker). offset_model: constant | linear | piecewise-linear (knots every
+    knot_spacing_s, tracker clock). search_range_s: the initial offset search covers
+    [-range, +range] (>= 1 s). gravity: |g| in m/s^2, held fixed (None: the core's default,
+    Kalibr's 9.80655; pass a synth sequence's |gravity_world| from its truth.yaml). progress: optional
+    callable(dict(stage, stage_index, num_stages, iteration, max_iterations, cost)), called at
+    every stage start (iteration -1) and every solver iteration.
+    Returns an AlignmentResult. Raises InputError on missing or malformed input,
+    KeyboardInterrupt on Ctrl-C.
     """
     from eurocalib import _core
     from eurocalib.dataset import Dataset, open_dataset
@@ -84,98 +238,28 @@ def align(dataset, *, sensor: str = "vicon0", imu: str = "imu0", offset_model: s
     if offset_model not in OFFSET_MODELS:
         raise InputError(f"offset model {offset_model!r} (expected one of {', '.join(OFFSET_MODELS)})")
     ds = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
+    sensor = pick_tracker(ds, sensor)
+    gravity = float(_core.default_gravity_magnitude if gravity is None else gravity)
     s, i, imu_table, trk_table = _read_inputs(ds, sensor, imu)
-    values = trk_table["values"] if s.sensor_type == "pose" else trk_table["values"][:, :3]
+    inputs = AlignmentInputs(dataset=ds, sensor=sensor, imu=imu, sensor_type=s.sensor_type, sensor_yaml=s,
+                             imu_yaml=i, imu_table=imu_table, tracker_table=trk_table,
+                             search_range_s=float(search_range_s), smoothing_s=float(smoothing_s),
+                             gravity=gravity)
+    t = time.perf_counter()
     try:
-        r = _core.align_groundtruth(
-            imu_table["t_ns"], imu_table["values"], i.imu_noise, trk_table["t_ns"], values,
+        d = _core.align_groundtruth(
+            imu_table["t_ns"], imu_table["values"], i.imu_noise, trk_table["t_ns"], inputs.tracker_values,
             offset_model=offset_model, knot_spacing_s=float(knot_spacing_s),
             search_range_s=float(search_range_s), search_smoothing_s=float(smoothing_s),
-            gravity_magnitude=float(gravity), outlier_threshold=float(outlier_threshold),
-            max_iterations=int(max_iterations), num_threads=int(threads))
+            gravity_magnitude=gravity, outlier_threshold=float(outlier_threshold),
+            max_iterations=int(max_iterations), num_threads=int(threads), progress=progress)
     except ValueError as e:  # std::invalid_argument: inconsistent data or options
         raise InputError(f"{ds.mav0}: {e}") from None
-    r.update(sensor=sensor, imu=imu, sensor_type=s.sensor_type, sensor_yaml=s, imu_yaml=i,
-             imu_table=imu_table, tracker_table=trk_table, dataset=ds)
-    return r
-
-
-def offset_at(result: dict, t_sensor_ns) -> np.ndarray:
-    """offset(t) [s] of the fitted model at tracker stamps t_sensor_ns (int64, scalar or array)."""
-    t = (np.asarray(t_sensor_ns, dtype=np.int64) - np.int64(result["offset_reference_ns"])) * 1e-9
-    x = np.asarray(result["offset_params"], float)
-    model = result["offset_model"]
-    if model == "constant":
-        return np.full(np.shape(t), x[0])
-    if model == "linear":
-        return x[0] + x[1] * t
-    u = t / result["knot_spacing_s"]
-    j = np.clip(np.floor(u).astype(int), 0, len(x) - 2)
-    f = u - j
-    return (1 - f) * x[j] + f * x[j + 1]
-
-
-def offset_std_at(result: dict, t_sensor_ns) -> np.ndarray:
-    """Standard deviation [s] of offset(t) from the marginal covariance of the offset parameters."""
-    t = np.atleast_1d((np.asarray(t_sensor_ns, dtype=np.int64) - np.int64(result["offset_reference_ns"])) * 1e-9)
-    cov = np.asarray(result["offset_cov"], float)
-    n = len(result["offset_params"])
-    if cov.shape != (n, n):
-        return np.zeros_like(t)
-    J = np.zeros((t.size, n))
-    if result["offset_model"] == "constant":
-        J[:, 0] = 1
-    elif result["offset_model"] == "linear":
-        J[:, 0] = 1
-        J[:, 1] = t
-    else:
-        u = t / result["knot_spacing_s"]
-        j = np.clip(np.floor(u).astype(int), 0, n - 2)
-        f = u - j
-        J[np.arange(t.size), j] = 1 - f
-        J[np.arange(t.size), j + 1] += f
-    return np.sqrt(np.maximum(0.0, np.einsum("ij,jk,ik->i", J, cov, J)))
+    return _result_from_core(d, inputs, time.perf_counter() - t)
 
 
 # ---------------------------------------------------------------------------------------------
-# Rotation helpers (quaternions w x y z, Hamilton).
-
-def quat_to_rot(q: np.ndarray) -> np.ndarray:
-    """(N, 4) w x y z -> (N, 3, 3)."""
-    q = np.asarray(q, float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
-
-
-def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
-    """Angle [deg] of rotation matrices (..., 3, 3)."""
-    c = (np.trace(R, axis1=-2, axis2=-1) - 1) / 2
-    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
-
-
-def project_so3(M: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt
-
-
-def _slerp_rot(t_src, R_src, t_query):
-    """Rotation at t_query by interpolating R_src (N,3,3) at sorted t_src (float s)."""
-    from scipy.spatial.transform import Rotation, Slerp
-
-    return Slerp(t_src, Rotation.from_matrix(R_src))(t_query).as_matrix()
-
+# Comparisons with what a dataset ships.
 
 def compare_groundtruth(est_t_ns, est, ref_t_ns, ref, *, max_dt_ns: int = 1_000_000) -> dict:
     """Compare two ground-truth tables (N x 16, state_groundtruth_estimate0 columns) after a
@@ -201,14 +285,12 @@ def compare_groundtruth(est_t_ns, est, ref_t_ns, ref, *, max_dt_ns: int = 1_000_
     sxx = np.sum(A[:, 0] * B[:, 0] + A[:, 1] * B[:, 1])
     sxy = np.sum(A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0])
     yaw = np.arctan2(sxy, sxx)
-    c, s = np.cos(yaw), np.sin(yaw)
-    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    Rz = geometry.rotvec_to_rot([0.0, 0.0, yaw])
     t = mr - Rz @ me
-    dp = (pe @ Rz.T + t) - pr
-    perr = np.linalg.norm(dp, axis=1)
-    Re = quat_to_rot(e[:, 3:7])
-    Rr = quat_to_rot(r[:, 3:7])
-    rerr = rotation_angle_deg(np.einsum("nji,jk,nkl->nil", Rr, Rz, Re))
+    perr = np.linalg.norm((pe @ Rz.T + t) - pr, axis=1)
+    Re = geometry.quat_wxyz_to_rot(e[:, 3:7])
+    Rr = geometry.quat_wxyz_to_rot(r[:, 3:7])
+    rerr = geometry.rotation_difference_deg(Rz @ Re, Rr)
     return {
         "num_matched": int(ok.sum()),
         "yaw_deg": float(np.degrees(yaw)),
@@ -240,12 +322,12 @@ def implied_T_BS(gt_t_ns, gt, tracker_t_ns, tracker_values, offset_s) -> dict:
     inside = (tq > tg[0]) & (tq < tg[-1])
     gt = np.asarray(gt)
     tv = np.asarray(tracker_values)[inside]
-    R_rb = _slerp_rot(tg, quat_to_rot(gt[:, 3:7]), tq[inside])
+    R_rb = geometry.slerp_rot(tg, geometry.quat_wxyz_to_rot(gt[:, 3:7]), tq[inside])
     p_rb = np.stack([np.interp(tq[inside], tg, gt[:, c]) for c in range(3)], axis=1)
     lever = np.einsum("nji,nj->ni", R_rb, tv[:, :3] - p_rb)
     R_bs = None
     if tv.shape[1] == 7:
-        R_bs = project_so3(np.einsum("nji,njk->ik", R_rb, quat_to_rot(tv[:, 3:7])))
+        R_bs = geometry.nearest_rotation(np.einsum("nji,njk->ik", R_rb, geometry.quat_wxyz_to_rot(tv[:, 3:7])))
     return {"R_BS": R_bs, "t_BS": lever.mean(0), "t_BS_scatter_m": lever.std(0)}
 
 
@@ -259,51 +341,320 @@ def bias_statistics(gt: np.ndarray) -> dict:
     return out
 
 
+def angular_rate_rms(result: AlignmentResult, R_BS) -> float:
+    """RMS [rad/s] of |gyro - bias - R_BS w_tracker| on the smoothed signals matched at the
+    fitted offset: how well a candidate marker rotation explains the gyroscope."""
+    from eurocalib import _core
+
+    inp = result.inputs
+    return float(_core.groundtruth_angular_rate_rms(
+        inp.imu_table["t_ns"], inp.imu_table["values"], inp.tracker_table["t_ns"], inp.tracker_table["values"],
+        float(result.offset.at(result.offset.reference_ns)), np.asarray(R_BS), inp.smoothing_s))
+
+
+# ---------------------------------------------------------------------------------------------
+# report.json (data_specs/align_groundtruth_report.md)
+
+def _stats(d, scale=1.0):
+    return {k: (int(v) if k == "count" else float(v) * scale) for k, v in d.items()}
+
+
+def _time_offset_section(r: AlignmentResult) -> dict:
+    o = r.offset
+    ref_ns = o.reference_ns
+    trk_t = r.inputs.tracker_table["t_ns"]
+    first, last = float(o.at(int(trk_t[0]))), float(o.at(int(trk_t[-1])))
+    params_std = [float(np.sqrt(max(0.0, c))) for c in np.diag(o.cov)] if o.cov.size else []
+    off = {
+        "model": o.model,
+        "convention": "t_imu = t_sensor + offset(t_sensor)",
+        "reference_ns": ref_ns,
+        "offset_s": float(o.at(ref_ns)),
+        "offset_std_s": float(o.std_at(ref_ns)[0]),
+        "offset_first_s": first,
+        "offset_last_s": last,
+        "change_over_sequence_s": last - first,
+        "params": [float(x) for x in o.params],
+        "params_std": params_std,
+        "search": {"range_s": r.inputs.search_range_s, "smoothing_s": r.inputs.smoothing_s,
+                   "best_lag_s": r.search["best_lag_s"], "best_score": r.search["best_score"],
+                   "second_peak_score": r.search["second_peak_score"],
+                   "signal": "|gyro| vs |tracker angular rate|" if r.pose else "|accel|^2 vs tracker second derivative"},
+    }
+    if o.model == "linear":
+        off["drift_ppm"] = float(o.params[1] * 1e6)
+        off["drift_std_ppm"] = params_std[1] * 1e6 if params_std else 0.0
+    if o.model == "piecewise-linear":
+        off["knot_spacing_s"] = float(o.knot_spacing_s)
+    return off
+
+
+def _residual_section(r: AlignmentResult) -> dict:
+    res = r.residuals
+    sp, sr = r.tracker_position_sigma_m, r.tracker_rotation_sigma_rad
+    return {
+        "imu_whitened": {"rotation": _stats(res["imu_rotation_whitened"]),
+                         "position_velocity": _stats(res["imu_position_velocity_whitened"]),
+                         "bias_random_walk": _stats(res["imu_bias_whitened"])},
+        "tracker": {
+            "position_sigma_mm": sp * 1e3,
+            "rotation_sigma_deg": float(np.degrees(sr)),
+            "position_mm": _stats(res["tracker_position_m"], 1e3),
+            "rotation_deg": _stats(res["tracker_rotation_rad"], np.degrees(1.0)),
+            "position_whitened_rms": float(res["tracker_position_m"]["rms"] / (np.sqrt(3) * sp)),
+            "rotation_whitened_rms": float(res["tracker_rotation_rad"]["rms"] / (np.sqrt(3) * sr)) if r.pose else None,
+        },
+    }
+
+
+def _shipped_T_BS_section(r: AlignmentResult) -> dict | None:
+    """The input T_BS against ours and against the gyroscope (pose trackers with a T_BS)."""
+    T_in = np.asarray(r.inputs.sensor_yaml.T_BS)
+    if not r.pose or np.allclose(T_in, np.eye(4)):
+        return None
+    R_in = geometry.nearest_rotation(T_in[:3, :3])
+    rms_ours, rms_in = angular_rate_rms(r, r.T_BS[:3, :3]), angular_rate_rms(r, R_in)
+    return {
+        "T_BS": T_in.tolist(),
+        "rotation_difference_deg": geometry.rotation_difference_deg(r.T_BS[:3, :3], R_in),
+        "translation_difference_mm": float(np.linalg.norm(T_in[:3, 3] - r.T_BS[:3, 3]) * 1e3),
+        "angular_rate_rms_ours_rad_s": rms_ours,
+        "angular_rate_rms_shipped_rad_s": rms_in,
+        "supported_by_gyro": "ours" if rms_ours < rms_in else "shipped",
+        "note": "RMS of |gyro - bias - R_BS w_tracker| on the smoothed, offset-matched signals",
+    }
+
+
+def _shipped_groundtruth_section(r: AlignmentResult, shipped: dict, c: dict) -> dict:
+    """Ours vs the shipped ground truth (table `shipped`, comparison c), and the extrinsics each
+    implies with the raw tracker samples."""
+    entry = {k: v for k, v in c.items() if not isinstance(v, np.ndarray)}
+    trk = r.inputs.tracker_table
+    offs = r.offset.at(trk["t_ns"])
+    tv = r.inputs.tracker_values
+    imp = implied_T_BS(shipped["t_ns"], shipped["values"], trk["t_ns"], tv, offs)
+    own = implied_T_BS(r.state_t_ns, r.groundtruth, trk["t_ns"], tv, offs)
+    entry["implied_t_BS_m"] = imp["t_BS"].tolist()
+    entry["implied_t_BS_vs_ours_mm"] = float(np.linalg.norm(imp["t_BS"] - r.T_BS[:3, 3]) * 1e3)
+    entry["implied_t_BS_scatter_mm"] = (imp["t_BS_scatter_m"] * 1e3).tolist()
+    entry["ours_t_BS_scatter_mm"] = (own["t_BS_scatter_m"] * 1e3).tolist()
+    if r.pose:
+        R_impl = imp["R_BS"]
+        R_in = geometry.nearest_rotation(np.asarray(r.inputs.sensor_yaml.T_BS)[:3, :3])
+        entry["implied_R_BS"] = R_impl.tolist()
+        entry["implied_R_BS_vs_ours_deg"] = geometry.rotation_difference_deg(r.T_BS[:3, :3], R_impl)
+        entry["implied_R_BS_vs_input_deg"] = geometry.rotation_difference_deg(R_in, R_impl)
+        entry["angular_rate_rms_implied_rad_s"] = angular_rate_rms(r, R_impl)
+    entry["implied_note"] = ("implied_*: the extrinsics the shipped ground truth implies with the raw tracker "
+                             "samples (mean of R_RB^T R_RS and of R_RB^T (p_RS - p_RB) at t + offset); "
+                             "*_scatter_mm: per-axis std of the per-sample lever arms (how closely a ground "
+                             "truth follows the tracker)")
+    return entry
+
+
+def read_shipped_groundtruth(r: AlignmentResult) -> dict | None:
+    """The dataset's own state_groundtruth_estimate0/data.csv as a table, if it has one."""
+    from eurocalib import _core
+
+    path = r.inputs.dataset.mav0 / "state_groundtruth_estimate0" / "data.csv"
+    return _core.read_timed_table(str(path), "groundtruth") if path.is_file() else None
+
+
+def compare_with_shipped(r: AlignmentResult, shipped: dict) -> dict:
+    """compare_groundtruth of ours against the shipped table."""
+    return compare_groundtruth(r.state_t_ns, r.groundtruth, shipped["t_ns"], shipped["values"])
+
+
+def build_report(r: AlignmentResult, shipped: dict | None = None, comparison: dict | None = None) -> dict:
+    """The report.json content. shipped: read_shipped_groundtruth(r) (None: the dataset ships
+    none); comparison: compare_with_shipped(r, shipped), computed here when not given."""
+    cov = r.T_BS_covariance
+    g = r.gravity_in_tracker
+    problems, warnings = list(r.problems), list(r.warnings)
+    report = {
+        "format": "eurocalib-align-groundtruth-report",
+        "version": REPORT_VERSION,
+        "command": "align-groundtruth",
+        "status": "untrusted" if problems else ("warning" if warnings else "ok"),
+        "status_reason": problems + warnings,
+        "dataset": str(r.inputs.dataset.root),
+        "sensor": r.inputs.sensor,
+        "sensor_type": r.inputs.sensor_type,
+        "imu": r.inputs.imu,
+        "T_BS": r.T_BS.tolist(),
+        "T_BS_rotation_std_deg": np.degrees(np.sqrt(np.maximum(0, np.diag(cov)[:3]))).tolist() if r.pose else [0.0] * 3,
+        "T_BS_translation_std_mm": (np.sqrt(np.maximum(0, np.diag(cov)[3:])) * 1e3).tolist(),
+        "T_BS_rotation_estimated": r.pose,
+        "time_offset": _time_offset_section(r),
+        "gravity": {"in_tracker_m_s2": g.tolist(), "magnitude_m_s2": float(np.linalg.norm(g)),
+                    "tilt_from_minus_z_deg": float(np.degrees(np.arctan2(np.linalg.norm(g[:2]), -g[2]))),
+                    "direction_std_deg": float(np.degrees(r.gravity_direction_std_rad))},
+        "biases": bias_statistics(r.groundtruth),
+        "residuals": _residual_section(r),
+        "tracker_stream": dict(r.cleaning),
+        "groundtruth": {"num_states": int(len(r.state_t_ns)), "first_ns": int(r.state_t_ns[0]),
+                        "last_ns": int(r.state_t_ns[-1])},
+        "solver": dict(r.solver),
+        "reference": {},
+    }
+    shipped_T_BS = _shipped_T_BS_section(r)
+    if shipped_T_BS is not None:
+        report["reference"]["shipped_T_BS"] = shipped_T_BS
+    if shipped is not None:
+        comparison = compare_with_shipped(r, shipped) if comparison is None else comparison
+        report["reference"]["shipped_groundtruth"] = _shipped_groundtruth_section(r, shipped, comparison)
+    return report
+
+
+# ---------------------------------------------------------------------------------------------
+# Files
+
 def _yaml_float(x) -> str:
     """A float YAML 1.1 readers (PyYAML) also parse as a number: a dot and a signed exponent."""
     return f"{float(x):.12e}"
 
 
-def write_outputs(out: str | os.PathLike, result: dict) -> list:
-    """Write OUT/mav0/<sensor>/sensor.yaml, OUT/mav0/state_groundtruth_estimate0/{data.csv,
-    sensor.yaml} (all atomically). Returns the paths written."""
-    from pathlib import Path
-
+def _write_sensor_yaml(path: Path, r: AlignmentResult) -> None:
+    """The input tracker's sensor.yaml (every key kept) with our T_BS and clock offset."""
     from eurocalib import _core
 
-    out = Path(out)
-    ds = result["dataset"]
-    sensor = result["sensor"]
-    s = _core.read_sensor_yaml(str(ds.mav0 / sensor / "sensor.yaml"))  # a copy keeps every key
-    s.T_BS = np.asarray(result["T_BS"])
-    s.time_offset_s = float(offset_at(result, result["offset_reference_ns"]))
+    s = _core.read_sensor_yaml(str(r.inputs.dataset.mav0 / r.inputs.sensor / "sensor.yaml"))
+    o = r.offset
+    s.T_BS = r.T_BS
+    s.time_offset_s = float(o.at(o.reference_ns))
     extra = [(k, v) for k, v in s.extra if not k.startswith("time_offset_")]
-    extra += [
-        ("time_offset_model", result["offset_model"]),
-        ("time_offset_reference_ns", str(int(result["offset_reference_ns"]))),
-    ]
-    x = result["offset_params"]
-    if result["offset_model"] == "linear":
-        extra.append(("time_offset_drift", _yaml_float(x[1])))
-    elif result["offset_model"] == "piecewise-linear":
-        extra.append(("time_offset_knot_spacing_s", _yaml_float(result["knot_spacing_s"])))
-        extra.append(("time_offset_knots_s", "[" + ", ".join(_yaml_float(v) for v in x) + "]"))
+    extra += [("time_offset_model", o.model), ("time_offset_reference_ns", str(int(o.reference_ns)))]
+    if o.model == "linear":
+        extra.append(("time_offset_drift", _yaml_float(o.params[1])))
+    elif o.model == "piecewise-linear":
+        extra.append(("time_offset_knot_spacing_s", _yaml_float(o.knot_spacing_s)))
+        extra.append(("time_offset_knots_s", "[" + ", ".join(_yaml_float(v) for v in o.params) + "]"))
     s.extra = extra
-    written = []
-    p = out / "mav0" / sensor / "sensor.yaml"
-    p.parent.mkdir(parents=True, exist_ok=True)
-    _core.write_sensor_yaml(str(p), s)
-    written.append(p)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _core.write_sensor_yaml(str(path), s)
 
-    gt_dir = out / "mav0" / "state_groundtruth_estimate0"
+
+def _write_groundtruth(gt_dir: Path, r: AlignmentResult) -> None:
+    from eurocalib import _core
+
     gt_dir.mkdir(parents=True, exist_ok=True)
-    _core.write_timed_table(str(gt_dir / "data.csv"), "groundtruth", result["state_t_ns"], result["groundtruth"])
-    written.append(gt_dir / "data.csv")
+    _core.write_timed_table(str(gt_dir / "data.csv"), "groundtruth", r.state_t_ns, r.groundtruth)
     g = _core.SensorYaml()
     g.sensor_type = "visual-inertial"
     g.comment = (f"eurocalib align-groundtruth: batch nonlinear least-squares solution over the "
-                 f"{sensor} {result['sensor_type']} and {result['imu']} measurements including time offset estimation.")
+                 f"{r.inputs.sensor} {r.inputs.sensor_type} and {r.inputs.imu} measurements including time "
+                 "offset estimation.")
     g.T_BS = np.eye(4)
     _core.write_sensor_yaml(str(gt_dir / "sensor.yaml"), g)
-    written.append(gt_dir / "sensor.yaml")
-    return written
+
+
+def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = True) -> dict:
+    """Write OUT/mav0/<sensor>/sensor.yaml, OUT/mav0/state_groundtruth_estimate0/{data.csv,
+    sensor.yaml}, OUT/report.json, the plots and OUT/report.html (each file atomically).
+    Returns the report dict."""
+    from eurocalib._util import write_json
+    from eurocalib.report import write_report_from_json
+
+    out = Path(out)
+    _write_sensor_yaml(out / "mav0" / r.inputs.sensor / "sensor.yaml", r)
+    gt_dir = out / "mav0" / "state_groundtruth_estimate0"
+    _write_groundtruth(gt_dir, r)
+    shipped = read_shipped_groundtruth(r)
+    comparison = compare_with_shipped(r, shipped) if shipped is not None else None
+    report = build_report(r, shipped, comparison)
+    report["outputs"] = [f"mav0/{r.inputs.sensor}/sensor.yaml", "mav0/state_groundtruth_estimate0/data.csv",
+                         "mav0/state_groundtruth_estimate0/sensor.yaml", "report.json"]
+    if plots:
+        report["outputs"] += write_plots(out, r, comparison)
+    write_json(out / "report.json", report)
+    write_report_from_json(out, f"align-groundtruth: {r.inputs.sensor} of {r.inputs.dataset.root}",
+                           command="align-groundtruth", notes=["EuRoC data: ETH Zurich ASL, Burri et al., IJRR 2016."])
+    return report
+
+
+# ---------------------------------------------------------------------------------------------
+# Plots
+
+def _plot_search(plt, r: AlignmentResult):
+    s = r.search
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.5))
+    ax[0].plot(s["coarse_lag_s"], s["coarse_score"], lw=1)
+    ax[0].axvline(s["best_lag_s"], color="r", ls="--", lw=0.8)
+    ax[0].set(xlabel="offset t_imu - t_sensor [s]", ylabel="score", title="offset search (coarse)")
+    ax[1].plot(np.asarray(s["fine_lag_s"]) * 1e3, s["fine_score"], ".-", lw=1)
+    ax[1].axvline(s["best_lag_s"] * 1e3, color="r", ls="--", lw=0.8)
+    ax[1].set(xlabel="offset [ms]", title="offset search (fine)")
+    return fig
+
+
+def _plot_offset(plt, r: AlignmentResult):
+    trk_t = np.asarray(r.inputs.tracker_table["t_ns"])
+    tt = np.linspace(trk_t[0], trk_t[-1], 400).astype(np.int64)
+    o, so = r.offset.at(tt), r.offset.std_at(tt)
+    x = (tt - tt[0]) * 1e-9
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(x, o * 1e3, lw=1.2, label=f"offset ({r.offset.model})")
+    ax.fill_between(x, (o - 3 * so) * 1e3, (o + 3 * so) * 1e3, alpha=0.3, label="+-3 sigma")
+    ax.set(xlabel="tracker time [s]", ylabel="offset [ms]", title="tracker-to-IMU offset over time")
+    ax.legend()
+    return fig
+
+
+def _plot_residuals(plt, r: AlignmentResult):
+    rt = (r.residual_t_ns - r.inputs.tracker_table["t_ns"][0]) * 1e-9
+    fig, ax = plt.subplots(2 if r.pose else 1, 1, figsize=(9, 5 if r.pose else 3), squeeze=False)
+    ax[0, 0].plot(rt, r.residual_position_m * 1e3, ".", ms=1)
+    ax[0, 0].axhline(3 * np.sqrt(3) * r.tracker_position_sigma_m * 1e3, color="r", lw=0.8, label="3 sigma (3-D)")
+    ax[0, 0].set(ylabel="position residual [mm]", title="tracker residuals")
+    ax[0, 0].legend()
+    if r.pose:
+        ax[1, 0].plot(rt, np.degrees(r.residual_rotation_rad), ".", ms=1)
+        ax[1, 0].axhline(3 * np.sqrt(3) * np.degrees(r.tracker_rotation_sigma_rad), color="r", lw=0.8)
+        ax[1, 0].set(ylabel="rotation residual [deg]")
+    ax[-1, 0].set(xlabel="tracker time [s]")
+    return fig
+
+
+def _plot_trajectory(plt, r: AlignmentResult, comparison: dict | None):
+    gt = r.groundtruth
+    t0 = r.state_t_ns[0]
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].plot(gt[:, 0], gt[:, 1], lw=0.8, label="ours")
+    ax[0].set(xlabel="x [m]", ylabel="y [m]", title="trajectory (tracker frame)", aspect="equal")
+    if comparison is not None:
+        tc = (comparison["t_ns"] - t0) * 1e-9
+        ax[1].plot(tc, comparison["position_error_m"] * 1e3, lw=0.8, label="position [mm]")
+        ax[1].plot(tc, comparison["rotation_error_deg"] * 10, lw=0.8, label="rotation [0.1 deg]")
+        ax[1].set(xlabel="time [s]", title="ours vs shipped ground truth (position+yaw aligned)")
+        ax[1].legend()
+    else:
+        ax[1].plot((r.state_t_ns - t0) * 1e-9, gt[:, 2], lw=0.8)
+        ax[1].set(xlabel="time [s]", ylabel="z [m]", title="height")
+    return fig
+
+
+def _plot_biases(plt, r: AlignmentResult):
+    st = (r.state_t_ns - r.state_t_ns[0]) * 1e-9
+    fig, ax = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    ax[0].plot(st, r.groundtruth[:, 10:13], lw=0.8)
+    ax[0].set(ylabel="gyro bias [rad/s]", title="biases")
+    ax[1].plot(st, r.groundtruth[:, 13:16], lw=0.8)
+    ax[1].set(ylabel="accel bias [m/s^2]", xlabel="time [s]")
+    return fig
+
+
+def write_plots(out: str | os.PathLike, r: AlignmentResult, comparison: dict | None = None) -> list:
+    """The PNG plots of data_specs/align_groundtruth_report.md; returns their names under OUT."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from eurocalib._util import save_figure
+
+    figures = {"offset_search.png": _plot_search(plt, r), "offset_over_time.png": _plot_offset(plt, r),
+               "residuals.png": _plot_residuals(plt, r), "trajectory.png": _plot_trajectory(plt, r, comparison),
+               "biases.png": _plot_biases(plt, r)}
+    for name, fig in figures.items():
+        save_figure(fig, Path(out) / name)
+    return list(figures)
