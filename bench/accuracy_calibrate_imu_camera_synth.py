@@ -42,7 +42,8 @@ def one_run(tmp: Path, seed: int, shift: float, duration: float) -> list[dict]:
     problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
                                       cameras=["cam0", "cam1"])
     t = time.perf_counter()
-    result = camera_imu.calibrate(problem, gravity_magnitude=9.81)
+    gravity = float(np.linalg.norm(synthetic.read_truth(seq)["gravity_world"]))
+    result = camera_imu.calibrate(problem, gravity_magnitude=gravity)
     wall = time.perf_counter() - t
     report = camera_imu.build_report(problem, result)
     rows = []

@@ -4,7 +4,7 @@ corner projections plus 0.3 px Gaussian noise as detections (no images rendered)
 the camera chain from the truth folder. Offsets: the generator's default 4 ms, and 0.3 s more
 made by shifting the camera stamps by -0.3 s (the generator allows +-0.1 s): t_body = t_cam +
 offset holds with offset = truth + 0.3 s for the same recorded motion.
-The synthetic world has |g| = 9.81 m/s^2, passed with --gravity.
+The synthetic world's |g| is read from its truth.yaml and passed with --gravity.
 """
 
 from __future__ import annotations
@@ -20,6 +20,12 @@ PIXEL_NOISE_PX = 0.3
 
 def _rot_deg(Ra, Rb):
     return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Ra.T @ Rb) - 1) / 2))))
+
+
+def _gravity(seq):
+    from eurocalib import synthetic
+
+    return str(float(np.linalg.norm(synthetic.read_truth(seq)["gravity_world"])))
 
 
 def _make(tmp_path, shift, seed, duration=20.0):
@@ -45,7 +51,7 @@ def test_synthetic_truth(tmp_path, cli, shift, seed):
     seq, det = _make(tmp_path, shift, seed)
     out = tmp_path / "out"
     cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
-        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", "9.81", "--no-plots",
+        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
         "-o", out, check=0)
     report = json.loads((out / "report.json").read_text())
     for cam in report["cameras"]:
@@ -78,7 +84,7 @@ def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):
     seq, det = _make(tmp_path, 0.0, 3)
     out = tmp_path / "out"
     cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
-        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", "9.81", "--no-plots",
+        "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
         "--refine-camera-chain", "--imu-model", "scale-misalignment", "-o", out, check=0)
     report = json.loads((out / "report.json").read_text())
     for cam in report["cameras"]:
@@ -104,7 +110,7 @@ def test_result_does_not_depend_on_the_thread_count(tmp_path, cli):
     for threads in (1, 2):
         out = tmp_path / f"out{threads}"
         cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
-            "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", "9.81", "--no-plots",
+            "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
             "--threads", str(threads),
             "-o", out, check=0)
         reports.append(json.loads((out / "report.json").read_text()))

@@ -70,6 +70,12 @@ def test_every_scenario_validates_and_keeps_the_truth_apart(tmp_path, scenario, 
         assert (out / "truth/mav0/state_groundtruth_estimate0/data.csv").is_file()
 
 
+def test_the_python_scenario_list_is_the_generators():
+    from eurocalib import _core, synthetic
+
+    assert synthetic.SCENARIOS == tuple(_core.synth_scenarios())
+
+
 def test_cli_synth_with_preview_and_bad_options(tmp_path):
     out = tmp_path / "seq"
     run_cli("synth", out, "--scenario", "cam_april", "--duration", "0.5", "--supersampling", "1",

@@ -55,15 +55,11 @@ OutputLayout PrepareOutput(const std::string& output) {
   return d;
 }
 
-TimestampNs EndNs(const Scene& scene) {
-  return kT0Ns + static_cast<TimestampNs>(std::llround(scene.duration_s * 1e9));
-}
-
 // The IMU on the body clock over [t0, t0 + duration]; the ground truth has the same stamps, so
 // this runs for every scenario (its noise only matters when the scenario has an IMU).
 ImuSimulation SimulateBodyImu(const SynthOptions& options, const Scene& scene) {
   const TimestampNs period = static_cast<TimestampNs>(std::llround(1e9 / options.imu_rate_hz));
-  const int n = static_cast<int>((EndNs(scene) - kT0Ns) / period) + 1;
+  const int n = static_cast<int>((scene.EndNs() - kT0Ns) / period) + 1;
   return SimulateImu(scene.trajectory, kT0Ns, kT0Ns, period, n, scene.gravity_world, scene.imu_noise_used,
                      scene.gyro_bias0, scene.accel_bias0, StreamSeed(options.seed, kStreamImu));
 }
@@ -75,7 +71,7 @@ std::vector<TimestampNs> CameraStamps(const SynthOptions& options, const Scene& 
   if (scene.cameras.empty()) return cam_t;
   const TimestampNs period = static_cast<TimestampNs>(std::llround(1e9 / options.camera_rate_hz));
   const TimestampNs offset_ns = static_cast<TimestampNs>(std::llround(scene.camera_offset_s * 1e9));
-  const TimestampNs end_ns = EndNs(scene);
+  const TimestampNs end_ns = scene.EndNs();
   for (TimestampNs t = kT0Ns + 100000000LL; t + offset_ns <= end_ns - 100000000LL + 1; t += period) cam_t.push_back(t);
   if (cam_t.empty()) throw std::invalid_argument("duration too short for one camera frame (need > 0.2 s)");
   return cam_t;

@@ -11,7 +11,9 @@
 
 #include "calib/io/csv.h"
 #include "calib/io/sensor_yaml.h"
+#include "calib/core/constants.h"
 #include "calib/synthetic/imu_simulator.h"
+#include "calib/synthetic/scene.h"
 
 namespace eurocalib::synthetic {
 namespace {
@@ -66,14 +68,10 @@ TEST(Generator, ImuNoiseHasTheDiscretisedDensity) {
   SinusoidTrajectory tr;
   tr.position_terms.push_back({Eigen::Vector3d(0.3, -0.2, 0.1), 4.0, 0.3});
   tr.rotation_terms.push_back({Eigen::Vector3d(0.5, 0.2, -0.3), 3.0, 1.0});
-  io::ImuNoise n;
-  n.gyroscope_noise_density = 1.6968e-04;
-  n.gyroscope_random_walk = 1.9393e-05;
-  n.accelerometer_noise_density = 2.0e-3;
-  n.accelerometer_random_walk = 3.0e-3;
+  const io::ImuNoise n = kEurocImuNoise;
   const TimestampNs dt_ns = 5000000;
   const int N = 40000;
-  const ImuSimulation sim = SimulateImu(tr, 0, 0, dt_ns, N, Eigen::Vector3d(0, 0, -9.81), n,
+  const ImuSimulation sim = SimulateImu(tr, 0, 0, dt_ns, N, Eigen::Vector3d(0, 0, -kDefaultGravityMagnitude), n,
                                         Eigen::Vector3d(0.01, 0, 0), Eigen::Vector3d(0, 0.1, 0), 11);
   const double dt = 0.005;
   Eigen::MatrixXd bias(N, 6);
@@ -93,9 +91,9 @@ TEST(Generator, ImuNoiseHasTheDiscretisedDensity) {
   }
   // At rest and level the accelerometer reads +g up (specific force), not -g.
   SinusoidTrajectory still;
-  const ImuSimulation rest = SimulateImu(still, 0, 0, dt_ns, 1, Eigen::Vector3d(0, 0, -9.81), io::ImuNoise{},
+  const ImuSimulation rest = SimulateImu(still, 0, 0, dt_ns, 1, Eigen::Vector3d(0, 0, -kDefaultGravityMagnitude), io::ImuNoise{},
                                          Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), 1);
-  EXPECT_NEAR(rest.measurements(0, 5), 9.81, 1e-12);
+  EXPECT_NEAR(rest.measurements(0, 5), kDefaultGravityMagnitude, 1e-12);
 }
 
 TEST(Generator, TrackerScenarioWritesTruthAndRejectsCameras) {
@@ -111,6 +109,9 @@ TEST(Generator, TrackerScenarioWritesTruthAndRejectsCameras) {
   EXPECT_DOUBLE_EQ(*truth.time_offset_s, -0.3);
   EXPECT_FALSE(fs::exists(fs::path(o.output) / "mav0/cam0"));
   EXPECT_FALSE(fs::exists(fs::path(o.output) / "mav0/vicon0/truth.yaml"));
+  // The world's gravity is the solvers' default, and truth.yaml says so.
+  const std::string truth_yaml = ReadAll(fs::path(o.output) / "truth/truth.yaml");
+  EXPECT_NE(truth_yaml.find("gravity_world: [0.0, 0.0, -9.80655]"), std::string::npos) << truth_yaml.substr(0, 600);
   o.num_cameras = 1;
   EXPECT_THROW(Generate(o), std::invalid_argument);
   o.num_cameras = -1;

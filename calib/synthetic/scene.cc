@@ -4,6 +4,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "calib/core/so3.h"
 #include "calib/synthetic/random.h"
 
 namespace eurocalib::synthetic {
@@ -21,7 +22,7 @@ Eigen::Vector3d RandomUnit(Rng& rng) {
 }
 
 Rigid3d Perturb(const Rigid3d& T, Rng& rng, double rot_rad, double trans_m) {
-  const Eigen::Quaterniond dq = ExpSo3(RandomUnit(rng) * rng.Uniform(0.3, 1.0) * rot_rad);
+  const Eigen::Quaterniond dq = so3::Exp<double>(RandomUnit(rng) * rng.Uniform(0.3, 1.0) * rot_rad);
   const Eigen::Vector3d dt(rng.Uniform(-trans_m, trans_m), rng.Uniform(-trans_m, trans_m),
                            rng.Uniform(-trans_m, trans_m));
   return Rigid3d(dq * T.rotation, T.translation + dt);
@@ -265,7 +266,7 @@ TrackerSetup MakeTracker(const SynthOptions& o, Tracker kind) {
   // The tracker frame: a yaw anywhere, a tilt of up to 1 degree, an offset of up to 2 m.
   const Eigen::Quaterniond yaw(Eigen::AngleAxisd(rng.Uniform(-M_PI, M_PI), Eigen::Vector3d::UnitZ()));
   const Eigen::Vector3d axis(rng.Normal(), rng.Normal(), 0.0);
-  const Eigen::Quaterniond tilt = ExpSo3(axis.normalized() * rng.Uniform(0.0, M_PI / 180.0));
+  const Eigen::Quaterniond tilt = so3::Exp<double>(axis.normalized() * rng.Uniform(0.0, M_PI / 180.0));
   t.world_from_tracker = Rigid3d(tilt * yaw, Eigen::Vector3d(rng.Uniform(-2, 2), rng.Uniform(-2, 2), rng.Uniform(-0.2, 0.2)));
   if (vicon) {
     t.body_from_sensor = Perturb(Rigid3d(Eigen::Quaterniond(RotationFromRowMajor(kEurocRBMarker)), kEurocTBMarker),

@@ -101,9 +101,11 @@ struct Scene {
   io::ImuNoise imu_noise_nominal;  // EuRoC imu0; what the dataset's sensor.yaml states
   io::ImuNoise imu_noise_used;     // zero when ideal
   Eigen::Vector3d gyro_bias0 = Eigen::Vector3d::Zero(), accel_bias0 = Eigen::Vector3d::Zero();
-  Eigen::Vector3d gravity_world = Eigen::Vector3d(0, 0, -9.81);
+  Eigen::Vector3d gravity_world = Eigen::Vector3d(0, 0, -kDefaultGravityMagnitude);  // m/s^2, z up
   TrackerSetup tracker;
 
+  // End of the sequence on the body clock: t0 + duration.
+  TimestampNs EndNs() const { return kT0Ns + static_cast<TimestampNs>(std::llround(duration_s * 1e9)); }
   // Pose of camera `cam` in the target frame at body time t (s of trajectory time).
   Rigid3d TargetFromCamera(int cam, double t_body_s) const {
     return world_from_target.Inverse() * trajectory.Pose(t_body_s) * cameras[cam].body_from_camera;

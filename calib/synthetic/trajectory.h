@@ -3,7 +3,7 @@
 // A SinusoidTrajectory is world_from_body(t) = (R(t), p(t)) with
 //   p(t)     = p0 + sum_k a_k sin(w_k t + phi_k)
 //   R(t)     = R0 * Exp(theta(t)),  theta(t) = sum_k b_k sin(w_k t + phi_k)
-// so that, with J_r the right Jacobian of SO(3),
+// so that, with J_r the right Jacobian of SO(3) (calib/core/so3.h),
 //   v_world(t)     = sum_k a_k w_k cos(w_k t + phi_k)
 //   a_world(t)     = -sum_k a_k w_k^2 sin(w_k t + phi_k)
 //   omega_body(t)  = J_r(theta(t)) * dtheta/dt          (R^T dR/dt = [omega_body]_x)
@@ -43,10 +43,5 @@ struct SinusoidTrajectory {
   Rigid3d Pose(double t) const;       // world_from_body, cheaper than State()
   BodyState State(double t) const;
 };
-
-// SO(3) helpers (rotation vector <-> rotation), with small-angle branches.
-Eigen::Matrix3d Skew(const Eigen::Vector3d& v);
-Eigen::Quaterniond ExpSo3(const Eigen::Vector3d& theta);
-Eigen::Matrix3d RightJacobianSo3(const Eigen::Vector3d& theta);
 
 }  // namespace eurocalib::synthetic

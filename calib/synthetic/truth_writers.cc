@@ -8,6 +8,7 @@
 
 #include "calib/io/csv.h"
 #include "calib/io/dataset.h"
+#include "calib/core/so3.h"
 #include "calib/synthetic/random.h"
 
 namespace eurocalib::synthetic {
@@ -164,10 +165,6 @@ void TrackerSection(const Scene& s, const StreamStamps& st, std::ostringstream& 
   y << "  groundtruth_frame: tracker  # state_groundtruth_estimate0 is expressed in R\n";
 }
 
-TimestampNs EndNs(const Scene& scene) {
-  return kT0Ns + static_cast<TimestampNs>(std::llround(scene.duration_s * 1e9));
-}
-
 }  // namespace
 
 io::SensorYaml CameraYaml(const CameraSetup& c, double rate_hz, bool truth, double offset_s, int index) {
@@ -262,7 +259,7 @@ void WriteTracker(const OutputLayout& dirs, const SynthOptions& options, const S
   const int n = static_cast<int>(std::floor(span * (1.0 - std::abs(t.drift)) * t.rate_hz)) - 1;
   if (n < 2) throw std::invalid_argument("duration too short for the tracker (need > 0.2 s)");
   // Start so that the middle of the grid maps to the middle of the body interval.
-  const TimestampNs body_mid = kT0Ns + (EndNs(scene) - kT0Ns) / 2;
+  const TimestampNs body_mid = kT0Ns + (scene.EndNs() - kT0Ns) / 2;
   const TimestampNs mid = body_mid - static_cast<TimestampNs>(std::llround(t.offset_mid_s * 1e9));
   const TimestampNs t0 = mid - static_cast<TimestampNs>(n / 2) * period;
   std::vector<TimestampNs> ts_out(n);
@@ -277,7 +274,7 @@ void WriteTracker(const OutputLayout& dirs, const SynthOptions& options, const S
     ts_out[i] = ts + static_cast<TimestampNs>(std::llround(jitter * 1e9));
     if (t.kind == Tracker::kVicon) {
       const Eigen::Vector3d dtheta(rng.Normal(), rng.Normal(), rng.Normal());
-      Eigen::Quaterniond q = r_from_s.rotation * ExpSo3(dtheta * t.rotation_noise_rad);
+      Eigen::Quaterniond q = r_from_s.rotation * so3::Exp<double>(dtheta * t.rotation_noise_rad);
       if (q.w() < 0) q.coeffs() *= -1;  // the shipped files keep w >= 0 mostly; cosmetic
       values.row(i) << p.transpose(), q.w(), q.x(), q.y(), q.z();
     } else {

@@ -20,6 +20,8 @@ from pathlib import Path
 
 from eurocalib.errors import InputError
 
+# The generator's scenarios (calib/synthetic/scene.cc Specs(); a test checks the two agree), here
+# so that the CLI can list them without loading the extension.
 SCENARIOS = ("cam_april", "cam_checkerboard", "imu_april", "vicon_room", "machine_hall")
 
 

@@ -19,10 +19,10 @@ NAME = "synth"
 HELP = "write a synthetic EuRoC-format sequence with exact truth"
 ORDER = 20
 
-SCENARIOS = ("cam_april", "cam_checkerboard", "imu_april", "vicon_room", "machine_hall")
-
 
 def add_arguments(p):
+    from eurocalib.synthetic import SCENARIOS
+
     p.add_argument("out", metavar="OUT", help="output folder (created; must not be inside a dataset you keep)")
     p.add_argument("--scenario", required=True, choices=SCENARIOS, help="what to simulate")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
