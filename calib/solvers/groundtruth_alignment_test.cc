@@ -39,8 +39,17 @@ struct Truth {
   double t_mid;
 };
 
-void Simulate(const Truth& truth, double duration, bool pose, ImuSamples* imu, TrackerSamples* tr,
-              io::ImuNoise* noise, int seed) {
+struct Simulated {
+  ImuSamples imu;
+  TrackerSamples tracker;
+  io::ImuNoise noise;
+};
+
+Simulated Simulate(const Truth& truth, double duration, bool pose, int seed) {
+  Simulated sim;
+  ImuSamples* imu = &sim.imu;
+  TrackerSamples* tr = &sim.tracker;
+  io::ImuNoise* noise = &sim.noise;
   std::mt19937 rng(seed);
   std::normal_distribution<double> n01(0.0, 1.0);
   Motion mo;
@@ -92,22 +101,18 @@ void Simulate(const Truth& truth, double duration, bool pose, ImuSamples* imu, T
       tr->orientation_wxyz.row(tr->t_ns.size() - 1) << q.w(), q.x(), q.y(), q.z();
     }
   }
+  return sim;
 }
 
 TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
-  Truth truth;
-  truth.body_from_sensor = Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
-                                   Vector3d(0.07, -0.03, -0.12));
-  truth.offset_s = 0.2;
-  truth.drift = 100e-6;  // 0.1 ms/s, 2 ms over the sequence
-  truth.t_mid = 10.0;
-  ImuSamples imu;
-  TrackerSamples tr;
-  io::ImuNoise noise;
-  Simulate(truth, 20.0, true, &imu, &tr, &noise, 7);
+  // A drift of 0.1 ms/s: 2 ms over the sequence.
+  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
+                            Vector3d(0.07, -0.03, -0.12)),
+                    /*offset_s=*/0.2, /*drift=*/100e-6, /*t_mid=*/10.0};
+  const Simulated sim = Simulate(truth, 20.0, true, 7);
   GroundTruthOptions opt;
   opt.offset_model = OffsetModel::kLinear;
-  const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, opt);
+  const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   SCOPED_TRACE(r.BriefReport());
   EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
   EXPECT_NEAR(r.search.best_lag_s, 0.2, /*max_search_error_s=*/2e-3);
@@ -142,7 +147,7 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
   Motion mo;
   double max_p = 0, max_r = 0;
   for (size_t k = 0; k < r.state_t_ns.size(); k += 10) {
-    const double t = (r.state_t_ns[k] - imu.t_ns[0]) * 1e-9;
+    const double t = (r.state_t_ns[k] - sim.imu.t_ns[0]) * 1e-9;
     max_p = std::max(max_p, (r.p_RB.row(k).transpose() - mo.Position(t)).norm());
     const Quaterniond q(r.q_RB_wxyz(k, 0), r.q_RB_wxyz(k, 1), r.q_RB_wxyz(k, 2), r.q_RB_wxyz(k, 3));
     max_r = std::max(max_r, so3::Angle(q, mo.Rotation(t)) * kDegPerRad);
@@ -152,19 +157,13 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
 }
 
 TEST(GroundTruthAlignment, PiecewiseLinearOffsetFollowsALinearDrift) {
-  Truth truth;
-  truth.body_from_sensor = Rigid3d(Quaterniond(Eigen::AngleAxisd(2.0, Vector3d(0, 1, 0))), Vector3d(0.05, 0.02, -0.1));
-  truth.offset_s = 0.2;
-  truth.drift = 100e-6;
-  truth.t_mid = 10.0;
-  ImuSamples imu;
-  TrackerSamples tr;
-  io::ImuNoise noise;
-  Simulate(truth, 20.0, true, &imu, &tr, &noise, 5);
+  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(2.0, Vector3d(0, 1, 0))), Vector3d(0.05, 0.02, -0.1)),
+                    /*offset_s=*/0.2, /*drift=*/100e-6, /*t_mid=*/10.0};
+  const Simulated sim = Simulate(truth, 20.0, true, 5);
   GroundTruthOptions opt;
   opt.offset_model = OffsetModel::kPiecewiseLinear;
   opt.knot_spacing_s = 10.0;
-  const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, opt);
+  const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   SCOPED_TRACE(r.BriefReport());
   EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
   EXPECT_EQ(r.offset_params.size(), 3u);  // knots at 0, 10, 20 s of the tracked span
@@ -179,19 +178,13 @@ TEST(GroundTruthAlignment, PiecewiseLinearOffsetFollowsALinearDrift) {
 }
 
 TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
-  Truth truth;
-  truth.body_from_sensor = Rigid3d(Quaterniond::Identity(), Vector3d(0.08, 0.02, -0.1));
-  truth.offset_s = -0.15;
-  truth.drift = 0.0;
-  truth.t_mid = 10.0;
-  ImuSamples imu;
-  TrackerSamples tr;
-  io::ImuNoise noise;
-  Simulate(truth, 20.0, false, &imu, &tr, &noise, 11);
+  const Truth truth{Rigid3d(Quaterniond::Identity(), Vector3d(0.08, 0.02, -0.1)), /*offset_s=*/-0.15,
+                    /*drift=*/0.0, /*t_mid=*/10.0};
+  const Simulated sim = Simulate(truth, 20.0, false, 11);
   GroundTruthOptions opt;
   opt.tracker = TrackerKind::kPosition;
   opt.offset_model = OffsetModel::kConstant;
-  const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, opt);
+  const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   SCOPED_TRACE(r.BriefReport());
   EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
   // The accelerometer-based search is coarse on this smooth motion (tens of ms); the batch
@@ -210,19 +203,13 @@ TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
 // The hooks: every stage of the plan starts once, in order, with the solver iterations in
 // between; an interrupt stops the run with Interrupted.
 TEST(GroundTruthAlignment, ReportsProgressPerStageAndStopsWhenInterrupted) {
-  Truth truth;
-  truth.body_from_sensor = Rigid3d(Quaterniond(Eigen::AngleAxisd(0.7, Vector3d(0, 0, 1))), Vector3d(0.05, 0.0, -0.1));
-  truth.offset_s = 0.1;
-  truth.drift = 0.0;
-  truth.t_mid = 5.0;
-  ImuSamples imu;
-  TrackerSamples tr;
-  io::ImuNoise noise;
-  Simulate(truth, 10.0, true, &imu, &tr, &noise, 3);
+  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.7, Vector3d(0, 0, 1))), Vector3d(0.05, 0.0, -0.1)),
+                    /*offset_s=*/0.1, /*drift=*/0.0, /*t_mid=*/5.0};
+  const Simulated sim = Simulate(truth, 10.0, true, 3);
   std::vector<Progress> seen;
   RunHooks hooks;
   hooks.progress = [&](const Progress& p) { seen.push_back(p); };
-  const GroundTruthResult r = AlignGroundTruth(imu, noise, tr, GroundTruthOptions(), hooks);
+  const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, GroundTruthOptions(), hooks);
   std::vector<std::string> starts;
   int iterations = 0;
   for (const Progress& p : seen) {
@@ -246,7 +233,7 @@ TEST(GroundTruthAlignment, ReportsProgressPerStageAndStopsWhenInterrupted) {
   int calls = 0;
   RunHooks stop;
   stop.interrupted = [&] { return ++calls > 5; };
-  EXPECT_THROW(AlignGroundTruth(imu, noise, tr, GroundTruthOptions(), stop), Interrupted);
+  EXPECT_THROW(AlignGroundTruth(sim.imu, sim.noise, sim.tracker, GroundTruthOptions(), stop), Interrupted);
 }
 
 TEST(GroundTruthAlignment, GaussianSmoothKeepsConstantsAndLinearRamps) {

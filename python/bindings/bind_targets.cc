@@ -26,18 +26,13 @@ GreyView ViewOf(const GreyArray& a) {
 }
 
 py::dict StatsDict(const DetectionStats& s) {
-  py::dict d;
-  d["tags_first_pass"] = s.tags_first_pass;
-  d["tags_second_pass"] = s.tags_second_pass;
-  d["ids_outside_grid"] = s.ids_outside_grid;
-  d["duplicate_ids"] = s.duplicate_ids;
-  d["tags_at_border"] = s.tags_at_border;
-  d["tags_inconsistent"] = s.tags_inconsistent;
-  d["corners_moved_too_far"] = s.corners_moved_too_far;
-  d["corners_not_junction"] = s.corners_not_junction;
-  d["finer_decimation_reruns"] = s.finer_decimation_reruns;
-  d["max_filter_reruns"] = s.max_filter_reruns;
-  return d;
+  return py::dict(py::arg("tags_first_pass") = s.tags_first_pass, py::arg("tags_second_pass") = s.tags_second_pass,
+                  py::arg("ids_outside_grid") = s.ids_outside_grid, py::arg("duplicate_ids") = s.duplicate_ids,
+                  py::arg("tags_at_border") = s.tags_at_border, py::arg("tags_inconsistent") = s.tags_inconsistent,
+                  py::arg("corners_moved_too_far") = s.corners_moved_too_far,
+                  py::arg("corners_not_junction") = s.corners_not_junction,
+                  py::arg("finer_decimation_reruns") = s.finer_decimation_reruns,
+                  py::arg("max_filter_reruns") = s.max_filter_reruns);
 }
 
 py::dict FrameDict(const FrameDetection& f) {

@@ -55,12 +55,12 @@ def run(args) -> int:
     from eurocalib.dataset import open_dataset
     from eurocalib.errors import InputError, UntrustedResult
 
-    if args.threads < 1:
-        raise InputError(f"--threads {args.threads} (expected >= 1)")
     if not args.search_range >= 1.0:
         raise InputError(f"--search-range {args.search_range} (expected at least 1 s)")
     if not args.knot_spacing > 0:
         raise InputError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
+    if args.threads < 1:
+        raise InputError(f"--threads {args.threads} (expected >= 1)")
     ds = open_dataset(args.dataset)
     sensor = groundtruth.pick_tracker(ds, args.sensor)
     out = check_output_outside(args.output, args.dataset)
