@@ -161,14 +161,7 @@ GroundTruthResult Solver::Run() {
 void Solver::Validate() const {
   opt_.Check();
   imu::CheckImuNoise(noise_);
-  const int m = static_cast<int>(imu_.t_ns.size());
-  if (m < 100) throw std::invalid_argument("IMU: fewer than 100 samples");
-  if (imu_.gyro.rows() != m || imu_.accel.rows() != m) throw std::invalid_argument("IMU: row counts differ");
-  for (int i = 1; i < m; ++i) {
-    if (imu_.t_ns[i] <= imu_.t_ns[i - 1]) {
-      throw std::invalid_argument("IMU: stamps not strictly increasing at row " + std::to_string(i + 1));
-    }
-  }
+  groundtruth::CheckImu(imu_);
   const int nt = static_cast<int>(tracker_.t_ns.size());
   if (tracker_.position.rows() != nt || (pose_ && tracker_.orientation_wxyz.rows() != nt)) {
     throw std::invalid_argument("tracker: row counts differ");

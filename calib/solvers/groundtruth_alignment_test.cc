@@ -243,10 +243,18 @@ TEST(GroundTruthAlignment, GaussianSmoothKeepsConstantsAndLinearRamps) {
   for (int i = 20; i < 180; ++i) EXPECT_NEAR(y[i], x[i], 1e-9);  // symmetric kernel: no delay
 }
 
-TEST(GroundTruthAlignment, RejectsBadOptions) {
+TEST(GroundTruthAlignment, RejectsBadOptionsAndInputs) {
   GroundTruthOptions opt;
   opt.search_range_s = 0.5;
   EXPECT_THROW(opt.Check(), std::invalid_argument);
+  // Too short an IMU stream: a clear error, also from the public angular-rate check.
+  const Truth truth{Rigid3d(), /*offset_s=*/0.0, /*drift=*/0.0, /*t_mid=*/0.5};
+  Simulated sim = Simulate(truth, 1.0, true, 1);
+  sim.imu.t_ns.resize(50);
+  sim.imu.gyro.conservativeResize(50, 3);
+  sim.imu.accel.conservativeResize(50, 3);
+  EXPECT_THROW(AlignGroundTruth(sim.imu, sim.noise, sim.tracker, GroundTruthOptions()), std::invalid_argument);
+  EXPECT_THROW(AngularRateRms(sim.imu, sim.tracker, 0.0, Quaterniond::Identity(), 0.02), std::invalid_argument);
 }
 
 }  // namespace

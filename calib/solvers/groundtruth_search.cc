@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
+#include <string>
 
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
@@ -156,6 +158,17 @@ double Score(const Signals& s, bool pose, double lag) { return pose ? PoseScore(
 
 }  // namespace
 
+void CheckImu(const ImuSamples& imu) {
+  const int m = static_cast<int>(imu.t_ns.size());
+  if (m < 100) throw std::invalid_argument("IMU: fewer than 100 samples");
+  if (imu.gyro.rows() != m || imu.accel.rows() != m) throw std::invalid_argument("IMU: row counts differ");
+  for (int i = 1; i < m; ++i) {
+    if (imu.t_ns[i] <= imu.t_ns[i - 1]) {
+      throw std::invalid_argument("IMU: stamps not strictly increasing at row " + std::to_string(i + 1));
+    }
+  }
+}
+
 bool SampleUniform(const Eigen::VectorXd& x, double t0, double h, double t, double* out) {
   const double u = (t - t0) / h;
   if (u < 0.0 || u > static_cast<double>(x.size() - 1)) return false;
@@ -169,7 +182,7 @@ Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& t
   Signals s;
   std::vector<double> dts;
   for (size_t i = 1; i < imu.t_ns.size(); ++i) dts.push_back((imu.t_ns[i] - imu.t_ns[i - 1]) * 1e-9);
-  s.h = stats::Median(dts);  // the caller checked >= 100 strictly increasing stamps
+  s.h = stats::Median(dts);  // CheckImu: >= 99 intervals, all > 0
   const double sigma = smoothing_s / s.h;
   MakeImuSignals(imu, t0, pose, sigma, &s);
   s.trk_t0 = tr.t.front();
@@ -268,6 +281,11 @@ Eigen::VectorXd GaussianSmooth(const Eigen::VectorXd& x, double sigma_samples) {
 
 double AngularRateRms(const ImuSamples& imu, const TrackerSamples& tracker, double offset_s,
                       const Eigen::Quaterniond& rotation_BS, double smoothing_s) {
+  groundtruth::CheckImu(imu);
+  if (tracker.position.rows() != static_cast<Eigen::Index>(tracker.t_ns.size()) ||
+      tracker.orientation_wxyz.rows() != static_cast<Eigen::Index>(tracker.t_ns.size())) {
+    throw std::invalid_argument("tracker: row counts differ (the angular-rate check needs poses)");
+  }
   GroundTruthOptions opt;
   TrackerCleaning cleaning;
   const TimestampNs t0 = imu.t_ns.front();

@@ -32,6 +32,10 @@ struct Signals {
   std::vector<bool> trk_valid;
 };
 
+// Throws std::invalid_argument unless the IMU has >= 100 samples, a gyro and an accelerometer
+// row per stamp, and strictly increasing stamps (what MakeSignals and the solver rely on).
+void CheckImu(const ImuSamples& imu);
+
 Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& tr, bool pose, double smoothing_s);
 
 // Coarse grid over +-search_range_s, then a fine grid (step / 20) over +-2 coarse steps around
