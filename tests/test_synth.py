@@ -73,7 +73,8 @@ def test_every_scenario_validates_and_keeps_the_truth_apart(tmp_path, scenario, 
 def test_the_python_scenario_list_is_the_generators():
     from eurocalib import _core, synthetic
 
-    assert synthetic.SCENARIOS == tuple(_core.synth_scenarios())
+    # imu_static has its own streaming writer (imu_static.h), after the generator's scenarios.
+    assert synthetic.SCENARIOS == tuple(_core.synth_scenarios()) + ("imu_static",)
 
 
 def test_cli_synth_with_preview_and_bad_options(tmp_path):

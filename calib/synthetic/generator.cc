@@ -26,30 +26,13 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// The output policy: rewriting a sequence of ours replaces it whole (stale frames of a longer run
-// would otherwise remain); anything else in OUT is left alone, and a dataset we did not write is
-// refused.
-OutputLayout PrepareOutput(const std::string& output) {
+// OUT/mav0 and OUT/truth/mav0, created after the output policy (PrepareOutputFolder).
+OutputLayout MakeOutputFolder(const std::string& output) {
+  PrepareOutputFolder(output);
   OutputLayout d;
   d.out = output;
   d.mav0 = d.out / "mav0";
   d.truth = d.out / "truth" / "mav0";
-  const fs::path truth_yaml = d.out / "truth" / "truth.yaml";
-  bool ours = false;
-  if (fs::is_regular_file(truth_yaml)) {
-    std::ifstream f(truth_yaml);
-    std::string line;
-    while (std::getline(f, line)) ours = ours || line == "generator: eurocalib synth";
-  }
-  if (fs::exists(d.mav0) && !ours) {
-    throw std::invalid_argument(d.out.string() + ": holds a mav0/ that eurocalib synth did not write (expected a new folder)");
-  }
-  if (ours) {
-    fs::remove_all(d.mav0);
-    fs::remove_all(d.out / "truth");
-    fs::remove(d.out / "target.yaml");
-    fs::remove(d.out / "preview.png");
-  }
   fs::create_directories(d.mav0);
   fs::create_directories(d.truth);
   return d;
@@ -173,6 +156,27 @@ const std::vector<std::string>& ScenarioNames() {
   return names;
 }
 
+void PrepareOutputFolder(const std::string& output) {
+  const fs::path out(output);
+  const fs::path mav0 = out / "mav0";
+  const fs::path truth_yaml = out / "truth" / "truth.yaml";
+  bool ours = false;
+  if (fs::is_regular_file(truth_yaml)) {
+    std::ifstream f(truth_yaml);
+    std::string line;
+    while (std::getline(f, line)) ours = ours || line == "generator: eurocalib synth";
+  }
+  if (fs::exists(mav0) && !ours) {
+    throw std::invalid_argument(out.string() + ": holds a mav0/ that eurocalib synth did not write (expected a new folder)");
+  }
+  if (ours) {
+    fs::remove_all(mav0);
+    fs::remove_all(out / "truth");
+    fs::remove(out / "target.yaml");
+    fs::remove(out / "preview.png");
+  }
+}
+
 void SynthOptions::Check() const {
   if (output.empty()) throw std::invalid_argument("no output folder");
   FindSpec(scenario);
@@ -187,7 +191,7 @@ SynthSummary Generate(const SynthOptions& options, const std::function<bool(int,
   const auto wall0 = std::chrono::steady_clock::now();
   options.Check();
   const Scene scene = MakeScene(options);
-  const OutputLayout dirs = PrepareOutput(options.output);
+  const OutputLayout dirs = MakeOutputFolder(options.output);
   SynthSummary summary;
   summary.scenario = scene.spec->name;
   summary.duration_s = scene.duration_s;
