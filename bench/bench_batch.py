@@ -35,8 +35,9 @@ def make_inputs(root: Path, payload_mb: int) -> Path:
     with open(root / "a" / "payload.bin", "wb") as f:  # outside mav0: hashed, never read by a command
         for _ in range(payload_mb):
             f.write(rng.bytes(1 << 20))
+    gravity = float(np.linalg.norm(synthetic.read_truth(root / "a")["gravity_world"]))  # what synth simulated with
     (root / "plan.yaml").write_text("".join(
-        f"  - name: {n}\n    dataset: {n}\n    steps:\n      - align-groundtruth: [--gravity, 9.81, --no-plots]\n"
+        f"  - name: {n}\n    dataset: {n}\n    steps:\n      - align-groundtruth: [--gravity, {gravity!r}, --no-plots]\n"
         for n in ("a", "b")).join(["runs:\n", ""]))
     return root / "a"
 

@@ -33,7 +33,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 PIXEL_NOISE_PX = 0.3
-GRAVITY = 9.81  # synth's imu_april simulates with 9.81 (truth.yaml gravity_world)
 MAX_HONEST_RMS = 1.3  # err/std RMS of a few runs above this: the stated uncertainty is too small
 
 
@@ -96,8 +95,9 @@ def make_sequence(tmp: Path, seed: int, duration: float, instability_scale: floa
 
 
 def one_run(seq: Path, det: Path, p: dict, f_n: float, f_k: float) -> list[dict]:
-    from eurocalib import camera_imu, dataset, geometry
+    from eurocalib import camera_imu, dataset, geometry, synthetic
 
+    gravity = float(np.linalg.norm(synthetic.read_truth(seq)["gravity_world"]))  # what synth simulated with
     problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
                                       cameras=["cam0", "cam1"])
     problem["noise"] = {"gyroscope_noise_density": f_n * float(p["N"][:3].max()),
@@ -105,7 +105,7 @@ def one_run(seq: Path, det: Path, p: dict, f_n: float, f_k: float) -> list[dict]
                         "gyroscope_random_walk": f_k * float(p["K"][:3].max()),
                         "accelerometer_random_walk": f_k * float(p["K"][3:].max())}
     t = time.perf_counter()
-    result = camera_imu.calibrate(problem, gravity_magnitude=GRAVITY)
+    result = camera_imu.calibrate(problem, gravity_magnitude=gravity)
     wall = time.perf_counter() - t
     report = camera_imu.build_report(problem, result)
     rows = []

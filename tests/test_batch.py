@@ -8,7 +8,7 @@ Shown: with --jobs 2 the three good runs succeed and the bad one fails alone (ex
 row per run naming the failure); the summary's figures are the reports' and the calibrations
 land on the truth; a second identical call runs no step and changes no byte or mtime under OUT;
 --engine dask on a local cluster of one worker writes byte-identical sensor.yaml and CSV files.
-The synthetic world has |g| = 9.81 m/s^2, passed with --gravity.
+The synthetic world's |g| is read from its truth.yaml and passed with --gravity.
 """
 
 from __future__ import annotations
@@ -32,18 +32,18 @@ runs:
     dataset: imu_a/seq
     steps:
       - calibrate-imu-camera: [--target, imu_a/seq/target.yaml, --detections, imu_a/det,
-                               --intrinsics-from, imu_a/seq/truth, --cameras, "cam0,cam1", --gravity, 9.81, --no-plots]
+                               --intrinsics-from, imu_a/seq/truth, --cameras, "cam0,cam1", --gravity, GRAVITY, --no-plots]
       - compare: [imu_a/seq/truth]
   - name: imu-b
     dataset: imu_b/seq
     steps:
       - calibrate-imu-camera: [--target, imu_b/seq/target.yaml, --detections, imu_b/det,
-                               --intrinsics-from, imu_b/seq/truth, --cameras, "cam0,cam1", --gravity, 9.81, --no-plots]
+                               --intrinsics-from, imu_b/seq/truth, --cameras, "cam0,cam1", --gravity, GRAVITY, --no-plots]
       - compare: [imu_b/seq/truth]
   - name: vicon
     dataset: vicon
     steps:
-      - align-groundtruth: [--gravity, 9.81, --no-plots]
+      - align-groundtruth: [--gravity, GRAVITY, --no-plots]
       - compare: [vicon/truth]
   - name: missing
     dataset: no_such_dataset
@@ -62,9 +62,11 @@ def plan_dir(tmp_path_factory) -> Path:
         (d / name).mkdir()
         _make(d / name, 0.0, seed, duration=8.0)
     synthetic.generate(d / "vicon", "vicon_room", seed=5, duration=10.0, images=False, time_offset=0.2)
-    (d / "plan.yaml").write_text(PLAN)
+    gravity = float(sum(g * g for g in synthetic.read_truth(d / "vicon")["gravity_world"]) ** 0.5)
+    plan = PLAN.replace("GRAVITY", repr(gravity))
+    (d / "plan.yaml").write_text(plan)
     # the same without the compare steps (they write no sensor.yaml), to keep the dask test short
-    (d / "plan_nocompare.yaml").write_text("".join(l + "\n" for l in PLAN.splitlines() if "- compare:" not in l))
+    (d / "plan_nocompare.yaml").write_text("".join(l + "\n" for l in plan.splitlines() if "- compare:" not in l))
     return d
 
 

@@ -20,6 +20,9 @@ from pathlib import Path
 
 from eurocalib.errors import InputError
 
+# The generator's scenarios (calib/synthetic/scene.cc Specs(), then imu_static with its own
+# streaming writer, imu_static.h; a test checks they agree), here so that the CLI can list them
+# without loading the extension.
 SCENARIOS = ("cam_april", "cam_checkerboard", "imu_april", "vicon_room", "machine_hall", "imu_static")
 
 
