@@ -1,5 +1,5 @@
-"""Small helpers shared by the commands: paths, staged output folders, atomic writes, untrusted
-marks, progress, JSON reports."""
+"""Small helpers shared by the commands: paths, staged outputs, atomic writes, untrusted marks,
+progress, JSON reports, a bounded parallel map."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import signal
 import sys
 import tempfile
 import threading
+from collections import deque
 from pathlib import Path
 
 from eurocalib.errors import InputError, UntrustedResult
@@ -34,7 +35,7 @@ def resolve_mav0(path: str | os.PathLike) -> Path:
     raise InputError(f"{p}: no mav0/ folder (expected a dataset folder containing mav0/, or mav0 itself)")
 
 
-def refuse_overlap(output: str | os.PathLike, inputs) -> Path:
+def refuse_overlap(output: str | os.PathLike, inputs, what: str = "output folder") -> Path:
     """The resolved OUTPUT; InputError when it is, lies inside or contains one of INPUTS (files or
     folders; None entries are skipped): a command never writes into, or replaces, its inputs."""
     out = Path(output).resolve()
@@ -50,7 +51,8 @@ def refuse_overlap(output: str | os.PathLike, inputs) -> Path:
             why = "contains the input"
         else:
             continue
-        raise InputError(f"{output}: output folder {why} {inp} (expected a folder elsewhere: inputs are never modified)")
+        elsewhere = "a folder" if what.endswith("folder") else "a path"
+        raise InputError(f"{output}: {what} {why} {inp} (expected {elsewhere} elsewhere: inputs are never modified)")
     return out
 
 
@@ -65,25 +67,30 @@ def check_output_outside(output: str | os.PathLike, *inputs: str | os.PathLike) 
 
 
 @contextlib.contextmanager
-def staged_output(output: str | os.PathLike, *, force: bool = False, inputs=()):
-    """Write a command's output folder whole or not at all.
+def staged_output(output: str | os.PathLike, *, force: bool = False, inputs=(), new_path: bool = False):
+    """Write a command's output whole or not at all.
 
         with staged_output(args.output, force=args.force, inputs=[args.dataset]) as stage:
-            write_everything_into(stage)
+            write_everything_into(stage)                    # stage: an empty folder
+        with staged_output("out.bag", new_path=True) as path:
+            write_a_bag(path)                               # path: does not exist yet
+
+    The output is a folder (the default: `stage` is an empty folder that becomes OUTPUT) or, with
+    new_path, whatever the caller creates at the yielded path, which does not exist yet: a file
+    (export-bag's OUT.bag) or a folder that a writer insists on making itself (a ROS 2 bag).
 
     Before anything is computed: OUTPUT must not be, lie inside or contain an input; an existing
-    non-empty OUTPUT is refused unless `force`; the parent must be writable (a staging folder is
-    made there, beside OUTPUT, so the final rename stays on one filesystem). On success the
-    staging folder replaces OUTPUT as a whole (an atomic exchange where the filesystem has one),
-    so OUTPUT holds either the earlier results or the new ones, never a mix. On any error or
-    Ctrl-C the staging folder is removed and an earlier OUTPUT is left untouched. A result that
-    raises UntrustedResult still lands, with its calibration files marked (mark_untrusted).
-    Messages that name files in the staging folder are rewritten to name them under OUTPUT.
+    OUTPUT is refused unless `force` (an empty folder is fine); the parent must be writable (a
+    staging folder is made there, beside OUTPUT, so the final rename stays on one filesystem). On
+    success the new output replaces OUTPUT as a whole (an atomic exchange where the filesystem has
+    one), so OUTPUT holds either the earlier results or the new ones, never a mix. On any error,
+    Ctrl-C or SIGTERM (the CLI raises KeyboardInterrupt for it) the staging folder is removed and
+    an earlier OUTPUT is left untouched. A result that raises UntrustedResult still lands, with
+    its calibration files marked (mark_untrusted). Messages that name files in the staging folder
+    are rewritten to name them under OUTPUT.
     """
-    out = refuse_overlap(output, inputs)
-    if out.exists() or out.is_symlink():
-        if not out.is_dir():
-            raise InputError(f"{output}: exists and is not a folder (expected a new output folder)")
+    out = refuse_overlap(output, inputs, "output" if new_path else "output folder")
+    if out.is_dir() and not out.is_symlink():
         if out == Path.cwd().resolve() or out in Path.cwd().resolve().parents:
             raise InputError(f"{output}: output folder is or contains the current folder (expected a folder elsewhere)")
         try:
@@ -92,32 +99,41 @@ def staged_output(output: str | os.PathLike, *, force: bool = False, inputs=()):
             raise InputError(f"{output}: cannot read the output folder ({e.strerror})") from None
         if non_empty and not force:
             raise InputError(f"{output}: output folder exists and is not empty (use --force to replace it)")
+    elif out.exists() or out.is_symlink():
+        if not new_path:
+            raise InputError(f"{output}: exists and is not a folder (expected a new output folder)")
+        if not force:
+            raise InputError(f"{output}: exists (use --force to replace it)")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
     except OSError as e:
-        raise InputError(f"{output}: cannot write the output folder in {out.parent} ({e.strerror})") from None
+        what = "output" if new_path else "output folder"
+        raise InputError(f"{output}: cannot write the {what} in {out.parent} ({e.strerror})") from None
+    payload = stage / out.name if new_path else stage
     try:
-        yield stage
+        yield payload
     except UntrustedResult as e:
-        _rename_in_error(e, stage, output)
-        _land(stage, out, untrusted=[str(e)])
+        _rename_in_error(e, payload, output)
+        _land(stage, payload, out, untrusted=[str(e)])
         raise
     except BaseException as e:
         _remove_tree(stage)
-        _rename_in_error(e, stage, output)
+        _rename_in_error(e, payload, output)
         raise
-    _land(stage, out)
-
-
-def _land(stage: Path, out: Path, untrusted=None) -> None:
-    try:
-        if untrusted:
-            mark_untrusted(stage, untrusted)
-        _commit(stage, out)
-    except BaseException:
+    if not (payload.exists() or payload.is_symlink()):
         _remove_tree(stage)
-        raise
+        raise RuntimeError(f"staged_output: nothing was written at {payload}")
+    _land(stage, payload, out)
+
+
+def _land(stage: Path, payload: Path, out: Path, untrusted=None) -> None:
+    try:
+        if untrusted and payload.is_dir():
+            mark_untrusted(payload, untrusted)
+        _commit(payload, out, made_by_mkdtemp=payload == stage)
+    finally:
+        _remove_tree(stage)  # gone already when it was the payload; else empty or holding the old OUT
 
 
 def add_force_argument(parser) -> None:
@@ -159,26 +175,36 @@ def _sigint_deferred():
             raise KeyboardInterrupt
 
 
-def _commit(stage: Path, out: Path) -> None:
-    """Put STAGE in place of OUT (which may exist: it is replaced whole) and remove the old one."""
-    umask = os.umask(0)
-    os.umask(umask)
+def _commit(new: Path, out: Path, made_by_mkdtemp: bool) -> None:
+    """Put NEW (a file or folder) in place of OUT (which may exist: it is replaced whole) and
+    remove the old one."""
     with _sigint_deferred():
-        os.chmod(stage, 0o777 & ~umask)  # mkdtemp makes it 0700
-        if not out.exists():
-            os.rename(stage, out)
+        if made_by_mkdtemp:  # mkdtemp makes it 0700; outputs get what mkdir would give
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(new, 0o777 & ~umask)
+        if not (out.exists() or out.is_symlink()):
+            os.rename(new, out)
             return
-        if _exchange(stage, out):
-            shutil.rmtree(stage, ignore_errors=True)  # now the earlier OUT
+        if _exchange(new, out):
+            _remove_path(new)  # now the earlier OUT
             return
         aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
         os.rename(out, aside / "old")
         try:
-            os.rename(stage, out)
+            os.rename(new, out)
         except BaseException:
             os.rename(aside / "old", out)
             raise
         shutil.rmtree(aside, ignore_errors=True)
+
+
+def _remove_path(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
 
 
 def _exchange(a: Path, b: Path) -> bool:
@@ -295,3 +321,32 @@ def progress(iterable=None, total=None, desc="", unit="it"):
 
     disable = not sys.stderr.isatty() and os.environ.get("EUROCALIB_PROGRESS") != "1"
     return tqdm(iterable, total=total, desc=desc, unit=unit, disable=disable, file=sys.stderr)
+
+
+def ordered_map(fn, items, jobs: int = 0, depth: int | None = None):
+    """Yield fn(item) for every item, in input order, computed on `jobs` threads (0: all cores).
+
+    At most `depth` (default 2 * jobs) items are in flight, so memory stays flat however long
+    `items` is (it is consumed lazily, in the caller's thread). fn gains from threads when it
+    releases the GIL (OpenCV, the C++ core). An exception of fn is raised at its item's turn;
+    items not yet started are then cancelled.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = int(jobs) if jobs and jobs > 0 else (os.cpu_count() or 1)
+    if jobs == 1:
+        yield from map(fn, items)
+        return
+    depth = max(1, depth or 2 * jobs)
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        pending: deque = deque()
+        try:
+            for item in items:
+                pending.append(pool.submit(fn, item))
+                if len(pending) >= depth:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+        finally:
+            for f in pending:
+                f.cancel()

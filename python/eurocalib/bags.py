@@ -25,14 +25,12 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import shutil
 import sqlite3
 import struct
 import sys
-import tempfile
 import time
 from array import array
-from collections import Counter, deque
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -108,86 +106,6 @@ _JPEG_MAGIC = b"\xff\xd8\xff"
 
 class ImageError(ValueError):
     """An image message that cannot be turned into a grey array (the caller adds bag and topic)."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Generic helpers. Both belong in eurocalib/_util.py (shared staged outputs, a bounded parallel
-# map); they live here while _util.py is being reworked, so that the lead can move them in one go.
-
-def ordered_map(fn, items, jobs: int = 0, depth: int | None = None):
-    """Yield fn(item) for every item, in input order, computed on `jobs` threads (0: all cores).
-
-    At most `depth` (default 2 * jobs) items are in flight, so memory stays flat however long
-    `items` is (it is consumed lazily, in the caller's thread). fn gains from threads when it
-    releases the GIL (OpenCV, the C++ core). An exception of fn is raised at its item's turn;
-    items not yet started are then cancelled.
-    """
-    from concurrent.futures import ThreadPoolExecutor
-
-    jobs = int(jobs) if jobs and jobs > 0 else (os.cpu_count() or 1)
-    if jobs == 1:
-        yield from map(fn, items)
-        return
-    depth = max(1, depth or 2 * jobs)
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        pending: deque = deque()
-        try:
-            for item in items:
-                pending.append(pool.submit(fn, item))
-                if len(pending) >= depth:
-                    yield pending.popleft().result()
-            while pending:
-                yield pending.popleft().result()
-        finally:
-            for f in pending:
-                f.cancel()
-
-
-@contextlib.contextmanager
-def staged_output(out: str | os.PathLike, *, force: bool = False, inputs=()):
-    """Yield a path (inside a hidden staging folder beside OUT) to build OUT at; on success it is
-    renamed to OUT, on any exception or interrupt it is removed.
-
-    OUT may be a file or a folder. An existing OUT is refused unless it is an empty folder or
-    `force` is set (then replaced only once the new one is complete). OUT must not be inside an
-    input nor contain one (replacing it would delete the input).
-    """
-    out = Path(out)
-    resolved = out.resolve()
-    for inp in inputs:
-        src = Path(inp).resolve()
-        if resolved == src or src in resolved.parents:
-            raise InputError(f"{out}: output is inside the input {inp} "
-                             "(expected a path elsewhere; inputs are never modified)")
-        if resolved in src.parents:
-            raise InputError(f"{out}: output contains the input {inp} "
-                             "(expected a path elsewhere; it would be replaced)")
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
-        if not force:
-            raise InputError(f"{out}: exists (expected a new path; --force replaces it)")
-    elif out.is_dir() and any(out.iterdir()) and not force:
-        raise InputError(f"{out}: folder exists and is not empty (expected a new or empty folder; --force replaces it)")
-    parent = resolved.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=parent))
-    payload = stage / out.name
-    try:
-        yield payload
-        if not payload.exists():
-            raise RuntimeError(f"staged_output: nothing was written at {payload}")
-        if payload.is_dir():  # mkdtemp/mkdir made it 0700 or umask-dependent: make it like mkdir would
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(payload, 0o777 & ~umask)
-        old = None
-        if out.is_symlink() or out.exists():
-            old = stage / ".replaced"
-            os.rename(out, old)
-        os.rename(payload, out)
-        if old is not None:
-            shutil.rmtree(old) if old.is_dir() and not old.is_symlink() else old.unlink()
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -586,7 +504,7 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
     stamps in the order frames are read), size (w, h) for cameras, messages, repeated,
     delay_ns int64[M] (receive - header stamp))}.
     """
-    from eurocalib._util import progress
+    from eurocalib._util import ordered_map, progress
 
     if stamps not in STAMPS:
         raise InputError(f"--stamps {stamps!r} (expected one of {', '.join(STAMPS)})")
@@ -746,7 +664,7 @@ def import_bag(bag_path, out, *, topics: dict | None = None, stamps: str = "head
     Returns the report (data_specs/bags.md). Raises InputError; nothing is left at OUT then.
     """
     from eurocalib import __version__
-    from eurocalib._util import write_json
+    from eurocalib._util import ordered_map, staged_output, write_json
     from eurocalib.validation import validate_dataset
 
     started = time.time()
@@ -892,7 +810,7 @@ def export_bag(dataset, out, *, ros2: bool = False, force: bool = False, jobs: i
     ros2: a ROS 2 bag folder OUT (mcap storage) instead of a ROS 1 .bag. Returns
     {"bag": OUT, "topics": {topic: dict(sensor, msgtype, messages)}, "skipped": [...]}.
     """
-    from eurocalib._util import progress
+    from eurocalib._util import ordered_map, progress, staged_output
     from eurocalib.dataset import open_dataset
 
     ds = open_dataset(dataset)
@@ -940,7 +858,7 @@ def export_bag(dataset, out, *, ros2: bool = False, force: bool = False, jobs: i
     msgs = _Messages(ros2)
     counts = Counter()
     summary = {"bag": str(out), "format": "ros2-mcap" if ros2 else "ros1", "topics": {}, "skipped": skipped}
-    with staged_output(out, force=force, inputs=[ds.root]) as stage:
+    with staged_output(out, force=force, inputs=[ds.root], new_path=True) as stage:
         if ros2:
             from rosbags.rosbag2 import StoragePlugin, Writer
 

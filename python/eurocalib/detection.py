@@ -402,7 +402,7 @@ def detect_frames(frames, target, options=None, progress=None, total: int | None
     """
     import threading
 
-    from eurocalib.bags import ordered_map
+    from eurocalib._util import ordered_map
 
     o = options if options is not None else make_options()
     jobs = o.jobs if o.jobs > 0 else (os.cpu_count() or 1)

@@ -62,7 +62,8 @@ class DatasetInput:
         """Yield (t_ns, image) for every row of mav0/<camera>/data.csv, images as
         cv2.imread(IMREAD_UNCHANGED) gives them (read on `jobs` threads, 0: all cores).
         A missing or unreadable image raises InputError naming it."""
-        from eurocalib.bags import ordered_map, read_image
+        from eurocalib._util import ordered_map
+        from eurocalib.bags import read_image
 
         listing = self._ds.camera_frames(camera)
 
@@ -140,6 +141,7 @@ class BagInput:
         threads (0: all cores). A frame that cannot be converted, or whose size differs from
         the camera's resolution, raises InputError naming the bag, the topic and the stamp."""
         from eurocalib import bags
+        from eurocalib._util import ordered_map
 
         s = self._stream(camera)
         want = tuple(self._result[camera]["size"])
@@ -164,7 +166,7 @@ class BagInput:
                                  f"the first {want[0]} x {want[1]} (expected one size per camera)")
             return t, img
 
-        yield from bags.ordered_map(convert, wanted(), jobs)
+        yield from ordered_map(convert, wanted(), jobs)
 
     def describe(self) -> str:
         from eurocalib import bags
