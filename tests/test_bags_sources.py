@@ -79,7 +79,8 @@ def test_detections_and_intrinsics_from_the_bag_equal_those_of_the_imported_fold
             obs_bag[cam] = dict(width=w, height=h, t_ns=r["t_ns"], corner_id=r["corner_id"], uv=r["uv"])
             assert len(r["t_ns"]) > 1000, f"{cam}: the target must be seen for the comparison to mean something"
             assert [f["t_ns"] for f in r["frames"]] == src.frame_stamps(cam).tolist()
-    obs_dir = camera_calibration.detect(imported / "mav0", target, ["cam0", "cam1"], jobs=2)  # detect_camera
+    with sources.open_input(imported) as src:
+        obs_dir = detection.detect_cameras(src, target, ["cam0", "cam1"], options)  # detect_camera, on the PNGs
     for cam, r in obs_dir.items():
         write_detections_csv(str(tmp_path / f"dir_{cam}.csv"), r["t_ns"], r["corner_id"], r["uv"])
         assert (tmp_path / f"bag_{cam}.csv").read_bytes() == (tmp_path / f"dir_{cam}.csv").read_bytes()

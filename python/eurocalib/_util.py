@@ -114,12 +114,12 @@ def staged_output(output: str | os.PathLike, *, force: bool = False, inputs=(), 
     try:
         yield payload
     except UntrustedResult as e:
-        _rename_in_error(e, payload, output)
+        rename_in_error(e, payload, output)
         _land(stage, payload, out, untrusted=[str(e)])
         raise
     except BaseException as e:
         _remove_tree(stage)
-        _rename_in_error(e, payload, output)
+        rename_in_error(e, payload, output)
         raise
     if not (payload.exists() or payload.is_symlink()):
         _remove_tree(stage)
@@ -142,8 +142,8 @@ def add_force_argument(parser) -> None:
                         help="replace an existing non-empty output folder (as a whole, once the run succeeds)")
 
 
-def _rename_in_error(e: BaseException, stage: Path, output) -> None:
-    """Name OUTPUT instead of the staging folder in an error's message."""
+def rename_in_error(e: BaseException, stage, output) -> None:
+    """Name OUTPUT instead of STAGE (a staging or temporary path) in an error's message."""
     old, new = str(stage), str(output)
     if isinstance(e, OSError):
         for attr in ("filename", "filename2"):
@@ -224,6 +224,24 @@ def _exchange(a: Path, b: Path) -> bool:
     if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP):
         return False
     raise OSError(err, os.strerror(err), str(b))
+
+
+def amend_comment(sensor, stale: str, note: str | None = None) -> None:
+    """Drop the parts of a SensorYaml's comment that mention STALE (a parenthesis holding it, a
+    ';'-separated clause holding it) and add NOTE: the comment then describes the values written."""
+    import re
+
+    text = re.sub(rf"\s*\([^()]*{re.escape(stale)}[^()]*\)", "", sensor.comment or "", flags=re.I)
+    clauses = [c.strip() for c in text.split(";") if c.strip() and stale.lower() not in c.lower()]
+    sensor.comment = "; ".join(clauses + ([note] if note else []))
+
+
+def mark_T_BS_estimated(sensor, note: str) -> None:
+    """For the SensorYaml of a sensor whose T_BS a command estimated: drop import-bag's
+    `T_BS_placeholder` key and the comment's words about a placeholder (they described the input's
+    T_BS, not this one), and add NOTE to the comment."""
+    sensor.extra = [(k, v) for k, v in sensor.extra if k != "T_BS_placeholder"]
+    amend_comment(sensor, "placeholder", note)
 
 
 UNTRUSTED_PREFIX = "UNTRUSTED RESULT"

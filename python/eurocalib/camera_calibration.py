@@ -65,21 +65,6 @@ def load_detections(det_dir: str | os.PathLike, cameras, resolution: dict) -> di
     return out
 
 
-def detect(dataset_mav0: Path, target, cameras, jobs: int = 0) -> dict:
-    """Run the target detector on the images of each camera (eurocalib.detection)."""
-    from eurocalib import detection
-
-    out = {}
-    for name in cameras:
-        r = detection.detect_camera(Path(dataset_mav0) / name, target, detection.make_options(jobs=jobs))
-        sizes = {(f["width"], f["height"]) for f in r["frames"] if f.get("width")}
-        if len(sizes) != 1:
-            raise InputError(f"{dataset_mav0 / name}: images of {len(sizes)} different sizes (expected one)")
-        w, h = sizes.pop()
-        out[name] = dict(width=int(w), height=int(h), t_ns=r["t_ns"], corner_id=r["corner_id"], uv=r["uv"])
-    return out
-
-
 @dataclass
 class CalibrationResult:
     """What calibrate() returns: the C++ result dict (`raw`) plus convenient views."""
@@ -322,7 +307,7 @@ def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: 
     """Write sensor.yaml files, camchain.yaml, .cameramodel files (usable results only),
     report.json / report.html and plots (always). Returns the report dict."""
     from eurocalib import _core, formats
-    from eurocalib._util import write_json
+    from eurocalib._util import mark_T_BS_estimated, write_json
 
     out = Path(out)
     cam0_yaml = ds.mav0 / names[0] / "sensor.yaml"
@@ -346,6 +331,9 @@ def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: 
             s.distortion_coefficients = [float(v) for v in c["params"][4:]]
             s.resolution = [obs[name]["width"], obs[name]["height"]]
             s.T_BS = T_BS[name]
+            if name != names[0]:  # cam0's T_BS is the input's; this one holds an estimate
+                mark_T_BS_estimated(s, f"T_BS: {names[0]}'s composed with the {names[0]}-to-{name} transform "
+                                       "estimated by eurocalib calibrate-cameras")
             if body_is_cam0:
                 s.comment = (s.comment + " " if s.comment else "") + f"(T_BS: body frame = {names[0]}, no input T_BS)"
             _core.write_sensor_yaml(str(out / "mav0" / name / "sensor.yaml"), s)

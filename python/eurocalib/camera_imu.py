@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib import _core, dataset
-from eurocalib._util import mark_untrusted, resolve_mav0, save_figure, write_json
+from eurocalib._util import mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
 from eurocalib.errors import InputError
 
 REPORT_VERSION = 1
@@ -75,8 +75,9 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
                  imu_noise_from=None) -> dict:
     """Read everything calibrate() needs; InputError naming the file on any problem.
 
-    imu_noise_from: a folder whose mav0/<imu>/sensor.yaml gives the four noise densities
-    (an `eurocalib imu-noise` output) instead of the dataset's own."""
+    imu_noise_from: the four noise densities to use instead of the dataset's own: a folder whose
+    mav0/<imu>/sensor.yaml has them (an `eurocalib imu-noise` output, a dataset) or a Kalibr
+    imu.yaml (eurocalib.sources.read_imu_noise)."""
     ds = dataset.open_dataset(dataset_path)
     mav0 = ds.mav0
     if imu not in ds.sensor_names():
@@ -94,14 +95,11 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
         raise InputError(f"{mav0 / imu / 'data.csv'}:{line}: timestamp not after the previous one "
                          f"(expected strictly increasing)")
     n, noise_path = imu_sensor.imu_noise, mav0 / imu / "sensor.yaml"
-    # --- imu-noise hook: the densities of an `eurocalib imu-noise` output ---
+    # --- imu-noise hook: an `eurocalib imu-noise` output, a dataset, or a Kalibr imu.yaml ---
     if imu_noise_from is not None:
-        noise_path = resolve_mav0(imu_noise_from) / imu / "sensor.yaml"
-        if not noise_path.is_file():
-            raise InputError(f"{noise_path}: no such file (expected the sensor.yaml `eurocalib imu-noise` writes)")
-        n = dataset.read_sensor_yaml(str(noise_path)).imu_noise
-        if n is None:
-            raise InputError(f"{noise_path}: no IMU noise densities (expected the four noise keys)")
+        from eurocalib.sources import read_imu_noise
+
+        n, noise_path = read_imu_noise(imu_noise_from, imu)
         imu_sensor.imu_noise = n  # OUT/mav0/<imu>/sensor.yaml then states the noise the solve used
     # --- end of the imu-noise hook ---
     noise = {k: float(getattr(n, k)) for k in ("gyroscope_noise_density", "gyroscope_random_walk",
@@ -364,6 +362,7 @@ def write_outputs(out, problem: dict, result: dict, report: dict | None = None, 
         s = p["sensor"]
         s.T_BS = np.asarray(c["T_BS"])
         s.time_offset_s = float(c["time_offset_s"])
+        mark_T_BS_estimated(s, "T_BS and time_offset_s estimated by eurocalib calibrate-imu-camera")
         d = out / "mav0" / c["name"]
         d.mkdir(parents=True, exist_ok=True)
         dataset.write_sensor_yaml(str(d / "sensor.yaml"), s)

@@ -2,7 +2,7 @@
 
 Each command is a module in eurocalib/commands/ exposing NAME, HELP, add_arguments(parser) and
 run(args) -> int. Exit status: 0 success, 1 failed check or invalid input, 2 usage error.
-DATASET arguments accept a folder containing mav0/ or the mav0 folder itself.
+DATASET arguments accept a folder containing mav0/, the mav0 folder itself, or a ROS bag.
 """
 
 from __future__ import annotations

@@ -164,18 +164,18 @@ def frames_not_in_list(det_t_ns, frames_t_ns) -> np.ndarray:
     return det[~np.isin(det, np.asarray(frames_t_ns, np.int64))]
 
 
-def check_detections_match_frames(mav0, camera: str, det_t_ns, det_path) -> None:
-    """InputError when DATASET has the image list of CAMERA (mav0/<camera>/data.csv) and the
-    detections name a timestamp that is not one of its frames (e.g. made on a longer copy of the
-    sequence). Without a data.csv there is nothing to check against (a calibration-only dataset)."""
-    from eurocalib import _core
-
-    csv = Path(mav0) / camera / "data.csv"
-    if not csv.is_file():
+def check_detections_match_frames(src, camera: str, det_t_ns, det_path) -> None:
+    """InputError when the input SRC (eurocalib.sources) has the frames of CAMERA (a dataset's
+    mav0/<camera>/data.csv, a bag's topic) and the detections name a timestamp that is not one
+    of them (e.g. made on a longer copy of the sequence). Without an image list there is nothing
+    to check against (a calibration-only dataset)."""
+    listed = src.frame_list(camera) if camera in src.sensors("camera") else None
+    if listed is None:
         return
-    extra = frames_not_in_list(det_t_ns, _core.read_camera_csv(str(csv))["t_ns"])
+    frames_t_ns, where = listed
+    extra = frames_not_in_list(det_t_ns, frames_t_ns)
     if len(extra):
-        raise InputError(f"{det_path}: timestamp {int(extra[0])} is not a frame of {csv} ({len(extra)} of "
+        raise InputError(f"{det_path}: timestamp {int(extra[0])} is not a frame of {where} ({len(extra)} of "
                          f"{len(np.unique(det_t_ns))} detection timestamps are not; expected detections made "
                          f"on this dataset)")
 
@@ -236,17 +236,21 @@ def write_coverage_png(path, uv: np.ndarray, width: int, height: int, title: str
     return fraction
 
 
-def draw_frame(image_path, corner_id: np.ndarray, uv: np.ndarray, out_path, label: str) -> None:
-    """Write IMAGE with its detected corners (circle + id) for a person to check."""
+def draw_frame(image, corner_id: np.ndarray, uv: np.ndarray, out_path, label: str) -> None:
+    """Write IMAGE (a path, or an array as a bag's frames() gives it) with its detected corners
+    (circle + id) for a person to check."""
     import cv2
 
     from eurocalib import _core
     from eurocalib._util import write_atomic
 
-    try:  # the detectors' loader: libpng's warnings stay off stderr
-        grey = _core.load_grey_image(str(image_path))
-    except InputError:
-        return
+    if isinstance(image, np.ndarray):
+        grey = to_grey8(image)  # what the detectors' loader makes of the same image as a PNG
+    else:
+        try:  # the detectors' loader: libpng's warnings stay off stderr
+            grey = _core.load_grey_image(str(image))
+        except InputError:
+            return
     scale = 2 if max(grey.shape) < 1000 else 1  # ids stay legible on small frames
     big = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     img = cv2.cvtColor(big, cv2.COLOR_GRAY2BGR)
@@ -275,8 +279,11 @@ def target_dict(target) -> dict:
             "orientation_resolvable": bool(_core.checkerboard_orientation_resolvable(target))}
 
 
-def camera_report(name: str, result: dict, out: Path, target, draw: int = 0) -> dict:
-    """Write OUT/<name>/{detections.csv, coverage.png, draw/*.png} and return the camera's report."""
+def camera_report(name: str, result: dict, out: Path, target, draw: int = 0, images=None) -> dict:
+    """Write OUT/<name>/{detections.csv, coverage.png, draw/*.png} and return the camera's report.
+
+    images: callable(set of t_ns) -> iterable of (t_ns, image) for the frames to draw (a bag's
+    frames, which have no file); default: the frames' image files."""
     from eurocalib import _core
 
     cam_out = out / name
@@ -306,11 +313,13 @@ def camera_report(name: str, result: dict, out: Path, target, draw: int = 0) -> 
     drawn = []
     if draw > 0 and ok_frames:
         picks = sorted({int(round(i)) for i in np.linspace(0, len(ok_frames) - 1, min(draw, len(ok_frames)))})
-        for i in picks:
-            f = ok_frames[i]
+        chosen = [ok_frames[i] for i in picks]
+        pictures = ({f["t_ns"]: f["path"] for f in chosen} if images is None
+                    else dict(images({f["t_ns"] for f in chosen})))
+        for f in chosen:
             sel = t_ns == f["t_ns"]
             rel = Path("draw") / f"{f['t_ns']}.png"
-            draw_frame(f["path"], corner_id[sel], uv[sel], cam_out / rel,
+            draw_frame(pictures[f["t_ns"]], corner_id[sel], uv[sel], cam_out / rel,
                        f"{name} {f['t_ns']}: {f['num_corners']} corners" +
                        (f", {f['num_tags']} tags" if f["num_tags"] else ""))
             drawn.append(str(Path(name) / rel))
@@ -340,48 +349,78 @@ def camera_report(name: str, result: dict, out: Path, target, draw: int = 0) -> 
     return rep
 
 
+def detect_source(src, camera: str, target, options=None, show_progress: bool = True) -> dict:
+    """Detect TARGET in every frame of CAMERA of the input SRC (eurocalib.sources: a dataset
+    folder's PNGs through detect_camera, a bag's streamed frames through detect_frames; the same
+    rows for the same images), with a progress bar. Returns detect_camera's dict."""
+    import contextlib
+
+    from eurocalib._util import progress
+
+    o = options if options is not None else make_options()
+    n = len(src.frame_stamps(camera))
+    with progress(total=n, desc=f"detect {camera}", unit="frame") if show_progress else contextlib.nullcontext() as bar:
+        def tick(done, total):
+            if bar is not None:
+                bar.update(done - bar.n)
+        if src.kind == "dataset":
+            return detect_camera(src.dataset().sensor_dir(camera), target, o, tick)
+        return detect_frames(src.frames(camera, jobs=o.jobs), target, o, tick, total=n)
+
+
+def detect_cameras(src, target, cameras, options=None, show_progress: bool = True) -> dict:
+    """The observations calibrate-cameras solves with: camera name -> dict(width, height, t_ns,
+    corner_id, uv), detected in the frames of SRC (detect_source)."""
+    out = {}
+    for name in cameras:
+        r = detect_source(src, name, target, options, show_progress)
+        sizes = {(f["width"], f["height"]) for f in r["frames"] if f.get("width")}
+        if len(sizes) != 1:
+            raise InputError(f"{src.shown(src.mav0 / name)}: images of {len(sizes)} different sizes (expected one)")
+        w, h = sizes.pop()
+        out[name] = dict(width=int(w), height=int(h), t_ns=r["t_ns"], corner_id=r["corner_id"], uv=r["uv"])
+    return out
+
+
 def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw: int = 0,
                    allow_ambiguous_checkerboard: bool = False, show_progress: bool = True) -> dict:
     """Run detection over the cameras of DATASET and write OUT (see data_specs/detect_report.md).
 
-    cameras: names (default: every sensor with sensor_type camera). Returns the report dict also
+    dataset: a path (a dataset folder, or a bag with the default topic mapping) or an open input
+    of eurocalib.sources. cameras: names (default: every camera). Returns the report dict also
     written to OUT/report.json.
     """
-    from eurocalib import __version__
-    from eurocalib._util import check_output_outside, progress, write_json
-    from eurocalib.dataset import open_dataset
+    from eurocalib import sources
 
-    ds = open_dataset(dataset)
+    if isinstance(dataset, (str, os.PathLike)):
+        with sources.open_input(dataset, show_progress=show_progress) as src:
+            return detect_dataset(src, target_yaml, out, cameras=cameras, jobs=jobs, draw=draw,
+                                  allow_ambiguous_checkerboard=allow_ambiguous_checkerboard,
+                                  show_progress=show_progress)
+    from eurocalib import __version__
+    from eurocalib._util import check_output_outside, write_json
+
+    src = dataset
     target = read_target(target_yaml)
-    available = ds.sensor_names("camera")
-    if cameras is None:
-        cameras = available
-        if not cameras:
-            raise InputError(f"{ds.mav0}: no camera sensors (expected sensor.yaml files with sensor_type: camera)")
-    for c in cameras:
-        if c not in available:
-            raise InputError(f"{ds.mav0}: no camera {c!r} (cameras here: {', '.join(available) or 'none'})")
+    cameras = src.require("camera", cameras, "target detection")
     if draw < 0:
         raise InputError(f"--draw {draw} (expected a number of frames >= 0)")
-    out = check_output_outside(out, ds.mav0, target_yaml)
+    out = check_output_outside(out, src.mav0 if src.kind == "dataset" else src.path, target_yaml)
     options = make_options(jobs=jobs, allow_ambiguous_checkerboard=allow_ambiguous_checkerboard)
 
     report = {
         "tool": "eurocalib detect",
         "version": __version__,
-        "dataset": str(Path(dataset).resolve()),
+        "dataset": str(Path(src.path).resolve()),
         "target_yaml": str(Path(target_yaml).resolve()),
         "target": target_dict(target),
         "cameras": {},
     }
     started = time.time()
     for name in cameras:
-        n = len(ds.camera_frames(name)["t_ns"])
-        with progress(total=n, desc=f"detect {name}", unit="frame") as bar:
-            def tick(done, total, bar=bar):
-                bar.update(done - bar.n)
-            result = detect_camera(ds.sensor_dir(name), target, options, tick)
-        report["cameras"][name] = camera_report(name, result, out, target, draw=draw)
+        result = detect_source(src, name, target, options, show_progress)
+        images = None if src.kind == "dataset" else (lambda only, name=name: src.frames(name, jobs=jobs, only=only))
+        report["cameras"][name] = camera_report(name, result, out, target, draw=draw, images=images)
     report["seconds"] = time.time() - started
     write_json(out / "report.json", report)
     return report

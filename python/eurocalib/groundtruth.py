@@ -270,11 +270,13 @@ def write_outputs(out: str | os.PathLike, result: dict) -> list:
     from pathlib import Path
 
     from eurocalib import _core
+    from eurocalib._util import mark_T_BS_estimated
 
     out = Path(out)
     ds = result["dataset"]
     sensor = result["sensor"]
     s = _core.read_sensor_yaml(str(ds.mav0 / sensor / "sensor.yaml"))  # a copy keeps every key
+    mark_T_BS_estimated(s, "T_BS and the time offset estimated by eurocalib align-groundtruth")
     s.T_BS = np.asarray(result["T_BS"])
     s.time_offset_s = float(offset_at(result, result["offset_reference_ns"]))
     extra = [(k, v) for k, v in s.extra if not k.startswith("time_offset_")]

@@ -373,3 +373,49 @@ def validate_dataset(path, progress=None) -> ValidationResult:
             progress(d.name)
         result.sensors.append(_check_sensor(d, result.issues))
     return result
+
+
+def validate_input(src, progress=None) -> ValidationResult:
+    """validate_dataset for an input of eurocalib.sources. A dataset folder is checked as it is.
+    A bag is checked as the dataset import-bag would write from it, with the same issues: its
+    non-image sensors as files, each camera's stamps as its data.csv (rate, gaps), and every frame
+    converted to grey and its size compared with the resolution; paths are named under BAG/mav0/.
+    progress: optional callable(sensor_name)."""
+    from eurocalib._util import progress as progress_bar
+    from eurocalib.errors import InputError
+
+    if src.kind == "dataset":
+        return validate_dataset(src.path, progress)
+    result = validate_dataset(src.mav0, progress)
+    cameras = set(src.cameras())
+    # A bag's cameras have no data.csv in the temporary folder: their frames are checked below.
+    result.issues = [i for i in result.issues
+                     if not (Path(i.path).parent == src.mav0 and Path(i.path).name in cameras
+                             and i.message.startswith("sensor has no data.csv"))]
+    ds = src.dataset()
+    for summary in result.sensors:
+        if summary.name not in cameras:
+            continue
+        sensor = ds.sensor(summary.name)
+        t = np.unique(src.frame_stamps(summary.name))  # the data.csv import-bag writes: sorted, one row a stamp
+        spec = dict(_csv_spec("camera"), unique_timestamps=False)
+        csv = src.mav0 / summary.name / "data.csv"
+        _check_time_series(csv, t, np.arange(len(t)) + 2, spec, sensor.rate_hz, summary, result.issues)
+        with progress_bar(total=len(t), desc=f"check {summary.name}", unit="frame") as bar:
+            try:
+                for _ in src.frames(summary.name):
+                    bar.update(1)
+            except InputError as e:
+                result.issues.append(_issue_from_text(str(e), str(src.path)))
+    # Issues in the order validate_dataset gives them for a folder: by sensor, body.yaml first.
+    order = {s.name: k for k, s in enumerate(result.sensors)}
+
+    def sensor_index(issue):
+        rel = Path(issue.path).relative_to(src.mav0).parts if Path(issue.path).is_relative_to(src.mav0) else ()
+        return order.get(rel[0], -1) if rel else -1
+
+    result.issues.sort(key=sensor_index)
+    for i in result.issues:
+        i.path, i.message, i.expected = src.shown(i.path), src.shown(i.message), src.shown(i.expected)
+    result.dataset = str(src.path)
+    return result

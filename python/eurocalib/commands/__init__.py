@@ -4,9 +4,11 @@ from __future__ import annotations
 
 
 def add_dataset_target_output(p, output_help: str = "output folder (outside the dataset)") -> None:
-    """DATASET, --target TARGET.yaml and -o/--output OUT: the inputs of every command that reads a
-    calibration sequence."""
-    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
+    """DATASET (a folder or a bag, with --topic / --stamps), --target TARGET.yaml and -o/--output
+    OUT: the inputs of every command that reads a calibration sequence."""
+    from eurocalib.sources import add_dataset_argument
+
+    add_dataset_argument(p)
     p.add_argument("--target", required=True, metavar="TARGET.yaml", help="Kalibr target yaml (aprilgrid or checkerboard)")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help=output_help)
 
@@ -22,3 +24,10 @@ def camera_list(text: str | None) -> list[str] | None:
     if not cameras:
         raise InputError(f"--cameras {text!r} (expected names such as cam0,cam1)")
     return cameras
+
+
+def add_imu_noise_argument(p) -> None:
+    """--imu-noise-from, for the commands that weight an IMU by its noise densities."""
+    p.add_argument("--imu-noise-from", metavar="PATH",
+                   help="the IMU noise densities to use: an `eurocalib imu-noise` output, a Kalibr imu.yaml, or a "
+                        "dataset whose mav0/<imu>/sensor.yaml has them (default the input's own; a bag has none)")

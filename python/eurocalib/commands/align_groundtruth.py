@@ -15,6 +15,12 @@ state_groundtruth_estimate0, the report compares with it after a position + yaw 
 checks the input T_BS against the gyroscope. Exit 1 with the reason when the result cannot be
 trusted (the outputs are still written, marked "untrusted").
 
+The IMU noise densities come from the IMU's sensor.yaml or from --imu-noise-from (an `eurocalib
+imu-noise` output, a Kalibr imu.yaml, or any dataset with mav0/<imu>/sensor.yaml). DATASET may
+be a ROS bag with an IMU and a tracker topic (--topic, --stamps as for import-bag); a bag has no
+noise densities, so it needs --imu-noise-from. The result is that of import-bag followed by this
+command on the folder.
+
 example:
   eurocalib align-groundtruth ../shared/data/euroc/V2_03_difficult -o out/gt
 """
@@ -27,11 +33,15 @@ ORDER = 60
 
 
 def add_arguments(p):
-    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
+    from eurocalib.commands import add_imu_noise_argument
+    from eurocalib.sources import add_dataset_argument
+
+    add_dataset_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder")
     p.add_argument("--sensor", default=None, metavar="NAME",
                    help="tracker: vicon0 (pose) or leica0 (position); default: the one DATASET has")
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
+    add_imu_noise_argument(p)
     p.add_argument("--offset-model", choices=["constant", "linear", "piecewise-linear"], default="linear",
                    help="tracker clock offset: constant, linear (offset + drift, default) or piecewise-linear")
     p.add_argument("--knot-spacing", type=float, default=10.0, metavar="S",
@@ -51,14 +61,8 @@ def add_arguments(p):
     add_force_argument(p)
 
 
-def _pick_sensor(ds, name):
-    from eurocalib.errors import InputError
-
-    if name:
-        return name
-    trackers = ds.sensor_names("pose") + ds.sensor_names("position")
-    if not trackers:
-        raise InputError(f"{ds.mav0}: no pose or position sensor (expected e.g. vicon0/ or leica0/ with a sensor.yaml)")
+def _pick_sensor(src, name):
+    trackers = src.require(("pose", "position"), [name] if name else None, "align-groundtruth")
     for preferred in ("vicon0", "leica0"):
         if preferred in trackers:
             return preferred
@@ -67,19 +71,20 @@ def _pick_sensor(ds, name):
 
 def run(args) -> int:
     from eurocalib._util import staged_output
+    from eurocalib.sources import open_from_args
 
-    with staged_output(args.output, force=args.force, inputs=[args.dataset]) as out:
-        return _run(args, out)
+    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.imu_noise_from]) as out, \
+            open_from_args(args) as src:
+        return _run(args, out, src)
 
 
-def _run(args, out) -> int:
+def _run(args, out, src) -> int:
     import time
 
     import numpy as np
 
-    from eurocalib import groundtruth
+    from eurocalib import groundtruth, sources
     from eurocalib._util import write_json
-    from eurocalib.dataset import open_dataset
     from eurocalib.errors import InputError, UntrustedResult
 
     if args.threads < 1:
@@ -88,8 +93,11 @@ def _run(args, out) -> int:
         raise InputError(f"--search-range {args.search_range} (expected at least 1 s)")
     if not args.knot_spacing > 0:
         raise InputError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
-    ds = open_dataset(args.dataset)
-    sensor = _pick_sensor(ds, args.sensor)
+    ds = src.dataset()
+    sensor = _pick_sensor(src, args.sensor)
+    src.require("imu", [args.imu], "align-groundtruth")
+    noise, noise_path = sources.imu_noise(src, args.imu, args.imu_noise_from)
+    ds.sensor(args.imu).imu_noise = noise  # the cached sensor.yaml that groundtruth.align reads
     t = time.perf_counter()
     r = groundtruth.align(ds, sensor=sensor, imu=args.imu, offset_model=args.offset_model,
                           knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
@@ -98,6 +106,7 @@ def _run(args, out) -> int:
     solve_s = time.perf_counter() - t
     written = groundtruth.write_outputs(out, r)
     report = build_report(r, args, ds, sensor, solve_s)
+    report["dataset"], report["imu_noise_from"] = str(src.path), str(noise_path)
     report["outputs"] = [str(p.relative_to(out)) for p in written] + ["report.json"]
     if not args.no_plots:
         report["outputs"] += write_plots(out, r, report)
@@ -107,7 +116,7 @@ def _run(args, out) -> int:
     except ImportError:  # pragma: no cover - the compare engineer's module
         write_report_from_json = None
     if write_report_from_json is not None:
-        write_report_from_json(out, f"align-groundtruth: {sensor} of {ds.root}", command="align-groundtruth",
+        write_report_from_json(out, f"align-groundtruth: {sensor} of {src.path}", command="align-groundtruth",
                                notes=["EuRoC data: ETH Zurich ASL, Burri et al., IJRR 2016."])
     print(f"{sensor}: offset {report['time_offset']['offset_s']:+.6f} s "
           f"(+-{report['time_offset']['offset_std_s'] * 1e3:.3f} ms), "

@@ -3,6 +3,8 @@
 Reads the target corners from --detections DIR (the detect command's output, DIR/<cam>/detections.csv;
 the dataset then needs no images) or detects them in the images, and solves one joint problem
 (Zhang initialisation, PnP, Ceres with a robust pass and an outlier pass; no initial guess needed).
+DATASET may be a ROS bag (--topic, --stamps as for import-bag): its images are streamed, never
+written, and the result is that of import-bag followed by calibrate-cameras on the folder.
 Writes
 
   OUT/mav0/<cam>/sensor.yaml   EuRoC format: intrinsics, distortion, resolution, rate, T_BS. cam0's
@@ -31,9 +33,9 @@ ORDER = 40
 
 
 def add_arguments(p):
-    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
-    p.add_argument("--target", required=True, metavar="TARGET.yaml", help="Kalibr target yaml (aprilgrid or checkerboard)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder (outside the dataset)")
+    from eurocalib.commands import add_dataset_target_output
+
+    add_dataset_target_output(p)
     p.add_argument("--detections", metavar="DIR", default=None,
                    help="read DIR/<cam>/detections.csv instead of detecting corners in the images")
     p.add_argument("--cameras", default=None, metavar="cam0,cam1",
@@ -49,31 +51,28 @@ def add_arguments(p):
 
 def run(args) -> int:
     from eurocalib._util import staged_output
+    from eurocalib.sources import open_from_args
 
-    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.detections, args.target]) as out:
-        return _run(args, out)
+    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.detections, args.target]) as out, \
+            open_from_args(args) as src:
+        return _run(args, out, src)
 
 
-def _run(args, out) -> int:
+def _run(args, out, src) -> int:
     import sys
     from pathlib import Path
 
     from eurocalib import camera_calibration as cc
-    from eurocalib.dataset import open_dataset
-    from eurocalib.detection import check_detections_match_frames
+    from eurocalib import detection
+    from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
 
-    ds = open_dataset(args.dataset)
+    ds = src.dataset()
     target = cc.read_target(args.target)
-    names = ([c.strip() for c in args.cameras.split(",") if c.strip()] if args.cameras
-             else ds.sensor_names("camera"))
-    if not names:
-        raise InputError(f"{ds.mav0}: no camera sensors (expected mav0/cam*/sensor.yaml with sensor_type: camera)")
+    names = src.require("camera", camera_list(args.cameras), "calibrate-cameras")
     resolution = {}
     for n in names:
         s = ds.sensor(n)
-        if s.sensor_type != "camera":
-            raise InputError(f"{ds.mav0 / n / 'sensor.yaml'}: sensor_type {s.sensor_type} (expected camera)")
         if s.resolution is None and args.detections:
             raise InputError(f"{ds.mav0 / n / 'sensor.yaml'}: no resolution (expected resolution: [width, height])")
         if s.resolution is not None:
@@ -84,9 +83,9 @@ def _run(args, out) -> int:
             raise InputError(f"{det_dir}: not a folder (expected the detect command's output, DIR/<cam>/detections.csv)")
         obs = cc.load_detections(det_dir, names, resolution)
         for n in names:
-            check_detections_match_frames(ds.mav0, n, obs[n]["t_ns"], det_dir / n / "detections.csv")
+            detection.check_detections_match_frames(src, n, obs[n]["t_ns"], det_dir / n / "detections.csv")
     else:
-        obs = cc.detect(ds.mav0, target, names, jobs=args.jobs)
+        obs = detection.detect_cameras(src, target, names, detection.make_options(jobs=args.jobs))
     result = cc.calibrate(obs, target, model=args.model)
     report = cc.write_outputs(out, ds, names, target, result, obs, plots=not args.no_plots)
     print(result.raw["brief_report"], end="", file=sys.stderr)

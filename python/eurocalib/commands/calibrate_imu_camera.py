@@ -9,7 +9,15 @@ matched angular rates.
 
 Intrinsics (and the fixed transforms between the cameras) come from --intrinsics-from (a
 calibrate-cameras output or any dataset whose camera sensor.yaml files have intrinsics), by
-default from DATASET itself. With --detections DIR (DIR/<cam>/detections.csv) no images are read.
+default from DATASET itself. Target corners come from --detections DIR (DIR/<cam>/detections.csv;
+no images are read), else from DATASET/mav0/<cam>/detections.csv, else the target is detected in
+the images as `eurocalib detect` does, into OUT/detections/ (a detect output: reuse it with
+--detections). The IMU noise densities come from the IMU's sensor.yaml or from --imu-noise-from:
+an `eurocalib imu-noise` output, a Kalibr imu.yaml, or any dataset with mav0/<imu>/sensor.yaml.
+
+DATASET may be a ROS bag (--topic, --stamps as for import-bag): images are streamed from it, and
+the result is that of import-bag followed by this command on the folder. A bag has no intrinsics
+and no IMU noise: pass --intrinsics-from and --imu-noise-from.
 
 Writes OUT/mav0/<cam>/sensor.yaml (T_BS, time_offset_s), OUT/mav0/imu0/sensor.yaml,
 OUT/camchain-imucam.yaml (Kalibr), OUT/report.json (data_specs/calibrate_imu_camera_report.md),
@@ -42,16 +50,18 @@ ORDER = 50
 
 
 def add_arguments(p):
-    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
-    p.add_argument("--target", required=True, metavar="TARGET.yaml", help="Kalibr target yaml (aprilgrid or checkerboard)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder")
-    p.add_argument("--detections", metavar="DIR", help="folder of <cam>/detections.csv (default DATASET/mav0/<cam>/detections.csv)")
+    from eurocalib.commands import add_dataset_target_output, add_imu_noise_argument
+
+    add_dataset_target_output(p, "output folder")
+    p.add_argument("--detections", metavar="DIR",
+                   help="folder of <cam>/detections.csv (default DATASET/mav0/<cam>/detections.csv, else the "
+                        "target is detected in the images into OUT/detections)")
     p.add_argument("--intrinsics-from", metavar="DIR", help="folder whose mav0/<cam>/sensor.yaml have the intrinsics (default DATASET)")
     p.add_argument("--cameras", metavar="cam0,cam1", help="cameras to use (default every camera of DATASET)")
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
-    p.add_argument("--imu-noise-from", metavar="DIR",
-                   help="folder whose mav0/<imu>/sensor.yaml has the noise densities to use (an `eurocalib "
-                        "imu-noise` output; default the dataset's own)")
+    add_imu_noise_argument(p)
+    p.add_argument("--jobs", type=int, default=0, metavar="N",
+                   help="detector threads when the target is detected in the images (default 0: all cores)")
     p.add_argument("--imu-model", choices=["calibrated", "scale-misalignment"], default="calibrated",
                    help="calibrated (default) or scale-misalignment: also estimate gyro (full 3x3) and "
                         "accelerometer (upper-triangular) scale/misalignment matrices")
@@ -77,29 +87,49 @@ def add_arguments(p):
 
 def run(args) -> int:
     from eurocalib._util import staged_output
+    from eurocalib.sources import open_from_args
 
     inputs = [args.dataset, args.target, args.detections, args.intrinsics_from, args.imu_noise_from]
-    with staged_output(args.output, force=args.force, inputs=inputs) as out:
-        return _run(args, out)
+    with staged_output(args.output, force=args.force, inputs=inputs) as out, open_from_args(args) as src:
+        return _run(args, out, src)
 
 
-def _run(args, out) -> int:
+def _run(args, out, src) -> int:
     import time
     from pathlib import Path
 
-    from eurocalib import camera_imu
-    from eurocalib.detection import check_detections_match_frames
+    from eurocalib import camera_imu, detection, sources
+    from eurocalib._util import amend_comment
+    from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
 
     if args.threads < 1:
         raise InputError(f"--threads {args.threads} (expected >= 1)")
-    cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] if args.cameras else None
+    src.require("imu", [args.imu], "calibrate-imu-camera")
+    sources.imu_noise(src, args.imu, args.imu_noise_from)  # a clear error for noise that was never measured
+    cameras = camera_list(args.cameras)
+    detections = args.detections
+    detected = False
+    if detections is None:
+        names = cameras if cameras is not None else src.sensors("camera")
+        lacking = [c for c in names if not (src.mav0 / c / "detections.csv").is_file()]
+        if lacking or not names:
+            names = src.require("camera", cameras, "target detection")
+            print(f"{src.path}: no detections.csv for {', '.join(lacking or names)}: detecting the target in the "
+                  f"images of {', '.join(names)} into {Path(args.output) / 'detections'}", file=sys.stderr)
+            rep = detection.detect_dataset(src, args.target, out / "detections", cameras=names, jobs=args.jobs)
+            for name, cam in rep["cameras"].items():
+                print(f"{name}: {cam['frames_with_target']}/{cam['frames_total']} frames with the target, "
+                      f"{cam['corners_total']} corners", file=sys.stderr)
+            detections, detected = out / "detections", True
     t = time.perf_counter()
-    problem = camera_imu.load_problem(args.dataset, args.target, detections=args.detections,
+    problem = camera_imu.load_problem(src.mav0, args.target, detections=detections,
                                       intrinsics_from=args.intrinsics_from, cameras=cameras, imu=args.imu,
                                       imu_noise_from=args.imu_noise_from)
     for c in problem["cameras"]:
-        check_detections_match_frames(problem["mav0"], c["name"], c["t_ns"], c["detections_path"])
+        detection.check_detections_match_frames(src, c["name"], c["t_ns"], c["detections_path"])
+    if args.imu_noise_from is not None:  # OUT's IMU sensor.yaml carries these densities: say whence
+        amend_comment(problem["imu_sensor"], "not yet measured", f"noise densities from {problem['imu_noise_from']}")
     t_load = time.perf_counter() - t
     result = camera_imu.calibrate(
         problem, spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
@@ -108,6 +138,9 @@ def _run(args, out) -> int:
         gravity_magnitude=args.gravity, imu_model=args.imu_model, exact_reprojection=args.exact_reprojection, num_threads=args.threads)
     report = camera_imu.build_report(problem, result)
     report["solver"]["stage_seconds"] = {"load": t_load, **report["solver"]["stage_seconds"]}
+    report["dataset"], report["imu_noise_from"] = str(src.path), str(src.shown(problem["imu_noise_from"]))
+    report["detections"] = {"path": "detections" if detected else str(Path(detections).resolve()) if detections
+                            else None, "detected": detected}
     camera_imu.write_outputs(out, problem, result, report, plots=not args.no_plots)
     for c in report["cameras"]:
         tr = [row[3] for row in c["T_BS"][:3]]

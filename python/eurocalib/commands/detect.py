@@ -1,6 +1,8 @@
 """Detect the calibration target in every frame of the camera streams of DATASET.
 
-Reads mav0/<cam>/data.csv and the images it lists (8/16-bit PNG, grey or colour) and writes
+Reads mav0/<cam>/data.csv and the images it lists (8/16-bit PNG, grey or colour), or the image
+topics of a ROS bag given as DATASET (streamed, converted to grey as import-bag does; --topic,
+--stamps as for import-bag; the same detections as on the imported folder), and writes
 
   OUT/<cam>/detections.csv   corners: timestamp, corner_id, u, v (data_specs/detections_csv.md)
   OUT/<cam>/coverage.png     where in the image corners were seen
@@ -46,8 +48,11 @@ def run(args) -> int:
     from eurocalib import detection
     from eurocalib._util import staged_output
 
-    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.target]) as out:
-        report = detection.detect_dataset(args.dataset, args.target, out, cameras=camera_list(args.cameras),
+    from eurocalib.sources import open_from_args
+
+    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.target]) as out, \
+            open_from_args(args) as src:
+        report = detection.detect_dataset(src, args.target, out, cameras=camera_list(args.cameras),
                                           jobs=args.jobs, draw=args.draw,
                                           allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
     for name, cam in report["cameras"].items():

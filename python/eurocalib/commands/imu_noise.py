@@ -4,7 +4,8 @@ Record the IMU at rest for hours (2 h or more: the random walk shows only at lon
 
   eurocalib imu-noise DATASET [--imu imu0] -o OUT
 
-reads DATASET/mav0/<imu>/data.csv in one streamed pass, computes the overlapping Allan deviation
+reads DATASET/mav0/<imu>/data.csv (or the IMU topic of a ROS bag given as DATASET; --topic,
+--stamps as for import-bag) in one streamed pass, computes the overlapping Allan deviation
 of every axis at log-spaced taus (each with its confidence from the number of independent
 clusters) and fits the noise model to the whole curve: white noise N (slope -1/2), bias
 instability (flicker or Gauss-Markov with its correlation time), rate random walk K (slope +1/2)
@@ -41,7 +42,9 @@ ORDER = 45
 
 
 def add_arguments(p):
-    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
+    from eurocalib.sources import add_dataset_argument
+
+    add_dataset_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder")
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
     p.add_argument("--for-calibration", action="store_true",
@@ -60,19 +63,27 @@ def add_arguments(p):
 
 def run(args) -> int:
     from eurocalib import imu_noise
-    from eurocalib._util import check_output_outside
+    from eurocalib._util import amend_comment, check_output_outside
     from eurocalib.errors import InputError, UntrustedResult
+    from eurocalib.sources import open_from_args
 
     if args.threads < 1:
         raise InputError(f"--threads {args.threads} (expected >= 1)")
     if not 1 <= args.taus_per_decade <= 100:
         raise InputError(f"--taus-per-decade {args.taus_per_decade} (expected 1 to 100)")
-    result = imu_noise.analyse(
-        args.dataset, args.imu, taus_per_decade=args.taus_per_decade, threads=args.threads,
-        bias_model=None if args.bias_model == "auto" else args.bias_model.replace("-", "_"),
-        quantisation={"auto": None, "on": True, "off": False}[args.quantisation], ramp=args.rate_ramp)
-    out = check_output_outside(args.output, args.dataset)
-    report = imu_noise.write_outputs(out, result, for_calibration=args.for_calibration, plots=not args.no_plots)
+    with open_from_args(args) as src:
+        if src.kind == "bag":  # a folder may hold an IMU without a sensor.yaml
+            src.require("imu", [args.imu], "imu-noise")
+        result = imu_noise.analyse(
+            src.mav0 if src.kind == "bag" else args.dataset, args.imu, taus_per_decade=args.taus_per_decade,
+            threads=args.threads, bias_model=None if args.bias_model == "auto" else args.bias_model.replace("-", "_"),
+            quantisation={"auto": None, "on": True, "off": False}[args.quantisation], ramp=args.rate_ramp)
+        result = src.shown(result)  # a bag's files are named under BAG/mav0/
+        result["dataset"] = str(src.path)
+        if result["sensor"] is not None:  # the written sensor.yaml holds measured values
+            amend_comment(result["sensor"], "not yet measured")
+        out = check_output_outside(args.output, args.dataset)
+        report = imu_noise.write_outputs(out, result, for_calibration=args.for_calibration, plots=not args.no_plots)
     for a in report["per_axis"]:
         u = imu_noise.UNITS["gyro" if a["axis"].startswith("gyro") else "accel"]
         print(f"{a['axis']:8s} N {a['noise_density']:.4e} +- {a['noise_density_std']:.1e} {u['noise_density']}  "

@@ -1,4 +1,4 @@
-"""Check an ASL/EuRoC dataset against the format specs in data_specs/.
+"""Check an ASL/EuRoC dataset, or a ROS bag, against the format specs in data_specs/.
 
 Reports every problem as `path:line: what is wrong (expected ...)`: unknown or missing
 sensor_type, malformed T_BS (not 4x4, not a rigid transform), missing or extra CSV columns,
@@ -8,6 +8,10 @@ IEND chunk at the end; nothing is decoded), focal lengths <= 0, a principal poin
 image, negative IMU noise densities, detections.csv rows naming frames the camera's data.csv does
 not have, data without a sensor.yaml. Warnings (gaps in a stream, sensors without data, a noise
 density of 0: not measured yet) are listed apart and do not change the exit status.
+
+A ROS bag given as DATASET (--topic, --stamps as for import-bag) is checked as the dataset
+import-bag would write from it, with the same issues, named under BAG/mav0/: every frame is
+converted to grey and its size checked; nothing is written beside the bag.
 
 Exit status: 0 valid, 1 invalid, 2 usage error. The dataset is only read.
 With -o DIR, also writes DIR/report.json (data_specs/validate_report.md); an existing non-empty
@@ -23,7 +27,9 @@ ORDER = 10
 
 
 def add_arguments(p):
-    p.add_argument("dataset", metavar="DATASET", help="folder containing mav0/, or mav0 itself")
+    from eurocalib.sources import add_dataset_argument
+
+    add_dataset_argument(p)
     p.add_argument("-o", "--output", metavar="DIR", help="also write DIR/report.json")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the verdict line and errors")
     from eurocalib._util import add_force_argument
@@ -46,9 +52,11 @@ def _run(args, out) -> int:
     import sys
 
     from eurocalib._util import write_json
-    from eurocalib.validation import validate_dataset
+    from eurocalib.sources import open_from_args
+    from eurocalib.validation import validate_input
 
-    result = validate_dataset(args.dataset)
+    with open_from_args(args) as src:
+        result = validate_input(src)
     for issue in result.errors:
         print(f"error: {issue}")
     if not args.quiet:
