@@ -177,12 +177,14 @@ class BagInput(_Input):
             self._result = bags.convert_bag(self._bag, self.streams, self.mav0, stamps=stamps, images=False,
                                             show_progress=show_progress)
             self._ds = open_dataset(self.mav0)
+            self._ds.root = self.path  # what reports name as the dataset: the bag, not the temporary folder
         except BaseException:
             self.close()
             raise
 
     def dataset(self):
-        """The eurocalib.dataset.Dataset of the temporary mav0 (no camera data.csv in it)."""
+        """The eurocalib.dataset.Dataset of the temporary mav0 (no camera data.csv in it); its
+        root is the bag."""
         return self._ds
 
     def cameras(self) -> list[str]:

@@ -106,7 +106,7 @@ def _run(args, out, src) -> int:
     solve_s = time.perf_counter() - t
     written = groundtruth.write_outputs(out, r)
     report = build_report(r, args, ds, sensor, solve_s)
-    report["dataset"], report["imu_noise_from"] = str(src.path), str(noise_path)
+    report["imu_noise_from"] = str(noise_path)
     report["outputs"] = [str(p.relative_to(out)) for p in written] + ["report.json"]
     if not args.no_plots:
         report["outputs"] += write_plots(out, r, report)
@@ -116,7 +116,7 @@ def _run(args, out, src) -> int:
     except ImportError:  # pragma: no cover - the compare engineer's module
         write_report_from_json = None
     if write_report_from_json is not None:
-        write_report_from_json(out, f"align-groundtruth: {sensor} of {src.path}", command="align-groundtruth",
+        write_report_from_json(out, f"align-groundtruth: {sensor} of {ds.root}", command="align-groundtruth",
                                notes=["EuRoC data: ETH Zurich ASL, Burri et al., IJRR 2016."])
     print(f"{sensor}: offset {report['time_offset']['offset_s']:+.6f} s "
           f"(+-{report['time_offset']['offset_std_s'] * 1e3:.3f} ms), "
