@@ -517,8 +517,10 @@ def _yaml_float(x) -> str:
 def _write_sensor_yaml(path: Path, r: AlignmentResult) -> None:
     """The input tracker's sensor.yaml (every key kept) with our T_BS and clock offset."""
     from eurocalib import _core
+    from eurocalib._util import mark_T_BS_estimated
 
     s = _core.read_sensor_yaml(str(r.inputs.dataset.mav0 / r.inputs.sensor / "sensor.yaml"))
+    mark_T_BS_estimated(s, "T_BS and the time offset estimated by eurocalib align-groundtruth")
     o = r.offset
     s.T_BS = r.T_BS
     s.time_offset_s = float(o.at(o.reference_ns))
@@ -548,10 +550,11 @@ def _write_groundtruth(gt_dir: Path, r: AlignmentResult) -> None:
     _core.write_sensor_yaml(str(gt_dir / "sensor.yaml"), g)
 
 
-def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = True) -> dict:
+def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = True,
+                  report_extra: dict | None = None) -> dict:
     """Write OUT/mav0/<sensor>/sensor.yaml, OUT/mav0/state_groundtruth_estimate0/{data.csv,
-    sensor.yaml}, OUT/report.json, the plots and OUT/report.html (each file atomically).
-    Returns the report dict."""
+    sensor.yaml}, OUT/report.json (with REPORT_EXTRA's keys added), the plots and OUT/report.html
+    (each file atomically). Returns the report dict."""
     from eurocalib._util import write_json
     from eurocalib.report import write_report_from_json
 
@@ -562,6 +565,7 @@ def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = T
     shipped = read_shipped_groundtruth(r)
     comparison = compare_with_shipped(r, shipped) if shipped is not None else None
     report = build_report(r, shipped, comparison)
+    report.update(report_extra or {})
     report["outputs"] = [f"mav0/{r.inputs.sensor}/sensor.yaml", "mav0/state_groundtruth_estimate0/data.csv",
                          "mav0/state_groundtruth_estimate0/sensor.yaml", "report.json"]
     if plots:

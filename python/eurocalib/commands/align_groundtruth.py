@@ -15,6 +15,12 @@ state_groundtruth_estimate0, the report compares with it after a position + yaw 
 checks the input T_BS against the gyroscope. Exit 1 with the reason when the result cannot be
 trusted (the outputs are still written, marked "untrusted").
 
+The IMU noise densities come from the IMU's sensor.yaml or from --imu-noise-from (an `eurocalib
+imu-noise` output, a Kalibr imu.yaml, or any dataset with mav0/<imu>/sensor.yaml). DATASET may
+be a ROS bag with an IMU and a tracker topic (--topic, --stamps as for import-bag); a bag has no
+noise densities, so it needs --imu-noise-from. The result is that of import-bag followed by this
+command on the folder.
+
 example:
   eurocalib align-groundtruth ../shared/data/euroc/V2_03_difficult -o out/gt
 """
@@ -27,11 +33,15 @@ ORDER = 60
 
 
 def add_arguments(p):
-    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
+    from eurocalib.commands import add_imu_noise_argument
+    from eurocalib.sources import add_dataset_argument
+
+    add_dataset_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder")
     p.add_argument("--sensor", default=None, metavar="NAME",
                    help="tracker: vicon0 (pose) or leica0 (position); default: the one DATASET has")
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
+    add_imu_noise_argument(p)
     p.add_argument("--offset-model", choices=["constant", "linear", "piecewise-linear"], default="linear",
                    help="tracker clock offset: constant, linear (offset + drift, default) or piecewise-linear")
     p.add_argument("--knot-spacing", type=float, default=10.0, metavar="S",
@@ -54,15 +64,16 @@ def add_arguments(p):
 
 def run(args) -> int:
     from eurocalib._util import staged_output
+    from eurocalib.sources import open_from_args
 
-    with staged_output(args.output, force=args.force, inputs=[args.dataset]) as out:
-        return _run(args, out)
+    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.imu_noise_from]) as out, \
+            open_from_args(args) as src:
+        return _run(args, out, src)
 
 
-def _run(args, out) -> int:
-    from eurocalib import groundtruth
+def _run(args, out, src) -> int:
+    from eurocalib import groundtruth, sources
     from eurocalib._util import progress
-    from eurocalib.dataset import open_dataset
     from eurocalib.errors import InputError, UntrustedResult
 
     if not args.search_range >= 1.0:
@@ -71,8 +82,12 @@ def _run(args, out) -> int:
         raise InputError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
     if args.threads < 1:
         raise InputError(f"--threads {args.threads} (expected >= 1)")
-    ds = open_dataset(args.dataset)
+    ds = src.dataset()
+    src.require(("pose", "position"), [args.sensor] if args.sensor else None, "align-groundtruth")
     sensor = groundtruth.pick_tracker(ds, args.sensor)
+    src.require("imu", [args.imu], "align-groundtruth")
+    noise, noise_path = sources.imu_noise(src, args.imu, args.imu_noise_from)
+    ds.sensor(args.imu).imu_noise = noise  # the cached sensor.yaml that groundtruth.align reads
     bar = progress(total=None, desc="align", unit="stage")
 
     def on_progress(p):
@@ -87,7 +102,8 @@ def _run(args, out) -> int:
                               outlier_threshold=args.outlier_threshold, threads=args.threads, progress=on_progress)
     finally:
         bar.close()
-    report = groundtruth.write_outputs(out, r, plots=not args.no_plots)
+    report = groundtruth.write_outputs(out, r, plots=not args.no_plots,
+                                    report_extra={"imu_noise_from": str(noise_path)})
     off = report["time_offset"]
     print(f"{sensor}: offset {off['offset_s']:+.6f} s (+-{off['offset_std_s'] * 1e3:.3f} ms), "
           f"T_BS rotation std {max(report['T_BS_rotation_std_deg']):.4f} deg, "
