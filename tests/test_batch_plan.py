@@ -299,14 +299,31 @@ runs:
 def test_compare_over_its_tolerances_fails_the_run_with_its_verdict(seq, tmp_path):
     from eurocalib import batch
 
+    import shutil
+
+    import numpy as np
+
+    from eurocalib import _core
+    from eurocalib.geometry import rotvec_to_rot
+
+    # the candidate: the truth with vicon0's T_BS turned by 0.01 deg (a placeholder T_BS, as the
+    # synth dataset's own, is not compared)
+    cand = tmp_path / "cand"
+    shutil.copytree(seq / "truth", cand)
+    y = cand / "mav0" / "vicon0" / "sensor.yaml"
+    s = _core.read_sensor_yaml(str(y))
+    T = np.array(s.T_BS)
+    T[:3, :3] = rotvec_to_rot(np.radians([0.01, 0.0, 0.0])) @ T[:3, :3]
+    s.T_BS = T
+    _core.write_sensor_yaml(str(y), s)
     (tmp_path / "tol.yaml").write_text("rotation_deg: 0.001\n")
     plan = tmp_path / "plan.yaml"
-    plan.write_text(f"runs:\n  - name: c\n    dataset: {seq}\n    steps:\n"
+    plan.write_text(f"runs:\n  - name: c\n    dataset: {cand}\n    steps:\n"
                     "      - compare: [" + str(seq / "truth") + ", --tolerances, tol.yaml]\n")
     r = batch.run(plan, tmp_path / "out", log=lambda l: None)
     o = r.runs[0]
     assert r.exit_status == 1 and o.status == "failed" and o.failed_step == "01-compare"
-    # the candidate is the run's dataset (vicon0 with a placeholder T_BS), the reference its truth
+    # the candidate is the run's dataset, the reference the truth
     assert o.message.startswith("exceeded: vicon0 rotation_deg = ") and "> 0.001" in o.message, o.message
     import csv
 
