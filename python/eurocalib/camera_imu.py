@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib import _core, _solver, dataset, geometry
-from eurocalib._util import resolve_mav0, save_figure, write_json
+from eurocalib._util import mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
 from eurocalib.errors import InputError
 
 REPORT_VERSION = 1
@@ -75,14 +75,19 @@ def _camera_sensor(mav0: Path, name: str, what: str):
     return s, path
 
 
-def load_problem(dataset_path, target, detections=None, intrinsics_from=None, cameras=None, imu="imu0") -> dict:
-    """Read everything calibrate() needs; InputError naming the file on any problem."""
+def load_problem(dataset_path, target, detections=None, intrinsics_from=None, cameras=None, imu="imu0",
+                 imu_noise_from=None) -> dict:
+    """Read everything calibrate() needs; InputError naming the file on any problem.
+
+    imu_noise_from: the four noise densities to use instead of the dataset's own: a folder whose
+    mav0/<imu>/sensor.yaml has them (an `eurocalib imu-noise` output, a dataset) or a Kalibr
+    imu.yaml (eurocalib.sources.read_imu_noise)."""
     ds = dataset.open_dataset(dataset_path)
     mav0 = ds.mav0
     if imu not in ds.sensor_names():
         raise InputError(f"{mav0}: no sensor {imu!r} (sensors here: {', '.join(ds.sensor_names()) or 'none'})")
     imu_sensor = ds.sensor(imu)
-    if imu_sensor.sensor_type != "imu" or imu_sensor.imu_noise is None:
+    if imu_sensor.sensor_type != "imu" or (imu_sensor.imu_noise is None and imu_noise_from is None):
         raise InputError(f"{mav0 / imu / 'sensor.yaml'}: expected sensor_type imu with the four noise densities")
     table = ds.read_table(imu)
     if len(table["t_ns"]) < 100:
@@ -93,12 +98,19 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
         line = int(table["line"][bad[0] + 1])
         raise InputError(f"{mav0 / imu / 'data.csv'}:{line}: timestamp not after the previous one "
                          f"(expected strictly increasing)")
-    n = imu_sensor.imu_noise
+    n, noise_path = imu_sensor.imu_noise, mav0 / imu / "sensor.yaml"
+    # --- imu-noise hook: an `eurocalib imu-noise` output, a dataset, or a Kalibr imu.yaml ---
+    if imu_noise_from is not None:
+        from eurocalib.sources import read_imu_noise
+
+        n, noise_path = read_imu_noise(imu_noise_from, imu)
+        imu_sensor.imu_noise = n  # OUT/mav0/<imu>/sensor.yaml then states the noise the solve used
+    # --- end of the imu-noise hook ---
     noise = {k: float(getattr(n, k)) for k in ("gyroscope_noise_density", "gyroscope_random_walk",
                                                "accelerometer_noise_density", "accelerometer_random_walk")}
     for k, v in noise.items():
         if not (v > 0 and math.isfinite(v)):
-            raise InputError(f"{mav0 / imu / 'sensor.yaml'}: {k} = {v} (expected a finite number > 0)")
+            raise InputError(f"{noise_path}: {k} = {v} (expected a finite number > 0)")
 
     tgt = dataset.read_target_yaml(str(target))
     points = np.asarray(tgt.points(), dtype=float)
@@ -137,7 +149,7 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
             "imu_t_ns": t_ns, "gyro": np.asarray(table["values"][:, :3], dtype=float),
             "accel": np.asarray(table["values"][:, 3:6], dtype=float), "noise": noise,
             "target": str(target), "target_points": points, "cameras": cams,
-            "intrinsics_from": str(intr_mav0)}
+            "intrinsics_from": str(intr_mav0), "imu_noise_from": str(noise_path)}
 
 
 def make_options(**options) -> "_core.CameraImuOptions":
@@ -354,6 +366,7 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
         s = p["sensor"]
         s.T_BS = np.asarray(c["T_BS"])
         s.time_offset_s = float(c["time_offset_s"])
+        mark_T_BS_estimated(s, "T_BS and time_offset_s estimated by eurocalib calibrate-imu-camera")
         d = out / "mav0" / c["name"]
         d.mkdir(parents=True, exist_ok=True)
         dataset.write_sensor_yaml(str(d / "sensor.yaml"), s)
@@ -365,6 +378,8 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
          "distortion": p["params"][4:], "resolution": [p["width"], p["height"]], "T_BS": np.asarray(c["T_BS"]),
          "time_offset_s": float(c["time_offset_s"])}
         for c, p in zip(result.cameras, problem["cameras"])], imucam=True)
+    if result.problems:  # an untrusted result says so in its calibration files too
+        mark_untrusted(out, result.problems)
     write_json(out / "report.json", report)
     images = _imu_plots(out, result.raw) + _camera_plots(out, result.cameras) if plots else []
     rows = [[c["name"], c["rotation_std_deg"], c["translation_std_mm"], c["time_offset_s"] * 1e3,

@@ -2,7 +2,7 @@
 
 Each command is a module in eurocalib/commands/ exposing NAME, HELP, add_arguments(parser) and
 run(args) -> int. Exit status: 0 success, 1 failed check or invalid input, 2 usage error.
-DATASET arguments accept a folder containing mav0/ or the mav0 folder itself.
+DATASET arguments accept a folder containing mav0/, the mav0 folder itself, or a ROS bag.
 """
 
 from __future__ import annotations
@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import signal
 import sys
+import threading
 
 from eurocalib import commands as _commands_pkg
 from eurocalib.errors import EurocalibError
@@ -45,17 +47,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminated(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM (a job killed by a scheduler) cleans up like Ctrl-C
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)  # exits 2 on usage errors
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminated) if main_thread else None
     try:
         return int(args._run(args) or 0)
     except EurocalibError as e:
         print(f"eurocalib {args.command}: error: {e}", file=sys.stderr)
         return 1
+    except OSError as e:  # unreadable or unwritable path, full disk: the file and the reason, no traceback
+        print(f"eurocalib {args.command}: error: {os_error_text(e)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"eurocalib {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def os_error_text(e: OSError) -> str:
+    """'path: reason' for an OSError (both paths for a failed rename)."""
+    reason = e.strerror or str(e)
+    if e.filename is not None and e.filename2 is not None:
+        return f"{e.filename} -> {e.filename2}: {reason}"
+    if e.filename is not None:
+        return f"{e.filename}: {reason}"
+    return reason
 
 
 if __name__ == "__main__":

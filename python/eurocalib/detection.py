@@ -30,7 +30,7 @@ import numpy as np
 from eurocalib.errors import InputError
 
 # Frame statuses, as in report.json.
-STATUSES = ("ok", "no_target", "too_few_tags", "ambiguous_orientation", "missing", "unreadable")
+STATUSES = ("ok", "no_target", "too_few_tags", "ambiguous_orientation", "labels_unproven", "missing", "unreadable")
 COVERAGE_GRID = 8  # coverage is counted on a COVERAGE_GRID x COVERAGE_GRID grid of image cells
 
 
@@ -42,6 +42,29 @@ def read_target(path: str | os.PathLike):
     if not p.is_file():
         raise InputError(f"{p}: no such target file (expected a Kalibr target yaml)")
     return _core.read_target_yaml(str(p))
+
+
+def locate_detections(det_dir, camera: str, dataset_mav0=None) -> Path:
+    """The detections.csv of CAMERA (data_specs/detections_csv.md), by the one rule every command uses:
+
+    with det_dir: det_dir/<camera>/detections.csv (what `eurocalib detect -o det_dir` writes), or
+    else det_dir/mav0/<camera>/detections.csv (detections kept in a dataset-shaped folder);
+    without det_dir: dataset_mav0/<camera>/detections.csv (beside the camera's data.csv).
+    Raises InputError naming every path looked at.
+    """
+    if det_dir is not None:
+        d = Path(det_dir)
+        looked = [d / camera / "detections.csv", d / "mav0" / camera / "detections.csv"]
+    elif dataset_mav0 is not None:
+        looked = [Path(dataset_mav0) / camera / "detections.csv"]
+    else:
+        raise TypeError("locate_detections needs det_dir or dataset_mav0")
+    for p in looked:
+        if p.is_file():
+            return p
+    raise InputError(f"{looked[0]}: no such file (expected the target detections of {camera}"
+                     + (f"; also looked for {', '.join(map(str, looked[1:]))}" if len(looked) > 1 else "")
+                     + "; run `eurocalib detect -o DIR` and pass --detections DIR)")
 
 
 def make_options(jobs: int = 0, allow_ambiguous_checkerboard: bool = False, **aprilgrid):
@@ -126,10 +149,35 @@ def detect_camera(cam_dir: str | os.PathLike, target, options=None, progress=Non
     csv = cam_dir / "data.csv"
     if not csv.is_file():
         raise InputError(f"{csv}: no such file (expected the image list of camera {cam_dir.name})")
-    frames = _core.read_camera_csv(str(csv))
+    frames = _core.read_camera_csv(str(csv))  # InputError on a duplicate or backward timestamp
+    if len(frames["t_ns"]) and not (cam_dir / "data").is_dir():
+        raise InputError(f"{cam_dir / 'data'}: no such folder (expected the {len(frames['t_ns'])} images "
+                         f"listed in {csv})")
     paths = [str(cam_dir / "data" / f) for f in frames["filename"]]
     o = options if options is not None else make_options()
     return _core.detect_sequence(paths, np.asarray(frames["t_ns"], np.int64), target, o, progress)
+
+
+def frames_not_in_list(det_t_ns, frames_t_ns) -> np.ndarray:
+    """The distinct detection timestamps (ascending) that are not frames of the camera list."""
+    det = np.unique(np.asarray(det_t_ns, np.int64))
+    return det[~np.isin(det, np.asarray(frames_t_ns, np.int64))]
+
+
+def check_detections_match_frames(src, camera: str, det_t_ns, det_path) -> None:
+    """InputError when the input SRC (eurocalib.sources) has the frames of CAMERA (a dataset's
+    mav0/<camera>/data.csv, a bag's topic) and the detections name a timestamp that is not one
+    of them (e.g. made on a longer copy of the sequence). Without an image list there is nothing
+    to check against (a calibration-only dataset)."""
+    listed = src.frame_list(camera) if camera in src.sensors("camera") else None
+    if listed is None:
+        return
+    frames_t_ns, where = listed
+    extra = frames_not_in_list(det_t_ns, frames_t_ns)
+    if len(extra):
+        raise InputError(f"{det_path}: timestamp {int(extra[0])} is not a frame of {where} ({len(extra)} of "
+                         f"{len(np.unique(det_t_ns))} detection timestamps are not; expected detections made "
+                         f"on this dataset)")
 
 
 def _summary(values) -> dict:
@@ -188,16 +236,21 @@ def write_coverage_png(path, uv: np.ndarray, width: int, height: int, title: str
     return fraction
 
 
-def draw_frame(image_path, corner_id: np.ndarray, uv: np.ndarray, out_path, label: str) -> None:
-    """Write IMAGE with its detected corners (circle + id) for a person to check."""
+def draw_frame(image, corner_id: np.ndarray, uv: np.ndarray, out_path, label: str) -> None:
+    """Write IMAGE (a path, or an array as a bag's frames() gives it) with its detected corners
+    (circle + id) for a person to check."""
     import cv2
 
+    from eurocalib import _core
     from eurocalib._util import write_atomic
 
-    raw = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        return
-    grey = to_grey8(raw)
+    if isinstance(image, np.ndarray):
+        grey = to_grey8(image)  # what the detectors' loader makes of the same image as a PNG
+    else:
+        try:  # the detectors' loader: libpng's warnings stay off stderr
+            grey = _core.load_grey_image(str(image))
+        except InputError:
+            return
     scale = 2 if max(grey.shape) < 1000 else 1  # ids stay legible on small frames
     big = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     img = cv2.cvtColor(big, cv2.COLOR_GRAY2BGR)
@@ -226,8 +279,11 @@ def target_dict(target) -> dict:
             "orientation_resolvable": bool(_core.checkerboard_orientation_resolvable(target))}
 
 
-def camera_report(name: str, result: dict, out: Path, target, draw: int = 0) -> dict:
-    """Write OUT/<name>/{detections.csv, coverage.png, draw/*.png} and return the camera's report."""
+def camera_report(name: str, result: dict, out: Path, target, draw: int = 0, images=None) -> dict:
+    """Write OUT/<name>/{detections.csv, coverage.png, draw/*.png} and return the camera's report.
+
+    images: callable(set of t_ns) -> iterable of (t_ns, image) for the frames to draw (a bag's
+    frames, which have no file); default: the frames' image files."""
     from eurocalib import _core
 
     cam_out = out / name
@@ -257,11 +313,13 @@ def camera_report(name: str, result: dict, out: Path, target, draw: int = 0) -> 
     drawn = []
     if draw > 0 and ok_frames:
         picks = sorted({int(round(i)) for i in np.linspace(0, len(ok_frames) - 1, min(draw, len(ok_frames)))})
-        for i in picks:
-            f = ok_frames[i]
+        chosen = [ok_frames[i] for i in picks]
+        pictures = ({f["t_ns"]: f["path"] for f in chosen} if images is None
+                    else dict(images({f["t_ns"] for f in chosen})))
+        for f in chosen:
             sel = t_ns == f["t_ns"]
             rel = Path("draw") / f"{f['t_ns']}.png"
-            draw_frame(f["path"], corner_id[sel], uv[sel], cam_out / rel,
+            draw_frame(pictures[f["t_ns"]], corner_id[sel], uv[sel], cam_out / rel,
                        f"{name} {f['t_ns']}: {f['num_corners']} corners" +
                        (f", {f['num_tags']} tags" if f["num_tags"] else ""))
             drawn.append(str(Path(name) / rel))
@@ -291,48 +349,133 @@ def camera_report(name: str, result: dict, out: Path, target, draw: int = 0) -> 
     return rep
 
 
+def detect_source(src, camera: str, target, options=None, show_progress: bool = True) -> dict:
+    """Detect TARGET in every frame of CAMERA of the input SRC (eurocalib.sources: a dataset
+    folder's PNGs through detect_camera, a bag's streamed frames through detect_frames; the same
+    rows for the same images), with a progress bar. Returns detect_camera's dict."""
+    import contextlib
+
+    from eurocalib._util import progress
+
+    o = options if options is not None else make_options()
+    n = len(src.frame_stamps(camera))
+    with progress(total=n, desc=f"detect {camera}", unit="frame") if show_progress else contextlib.nullcontext() as bar:
+        def tick(done, total):
+            if bar is not None:
+                bar.update(done - bar.n)
+        if src.kind == "dataset":
+            return detect_camera(src.dataset().sensor_dir(camera), target, o, tick)
+        return detect_frames(src.frames(camera, jobs=o.jobs), target, o, tick, total=n)
+
+
+def detect_cameras(src, target, cameras, options=None, show_progress: bool = True) -> dict:
+    """The observations calibrate-cameras solves with: camera name -> dict(width, height, t_ns,
+    corner_id, uv), detected in the frames of SRC (detect_source)."""
+    out = {}
+    for name in cameras:
+        r = detect_source(src, name, target, options, show_progress)
+        sizes = {(f["width"], f["height"]) for f in r["frames"] if f.get("width")}
+        if len(sizes) != 1:
+            raise InputError(f"{src.shown(src.mav0 / name)}: images of {len(sizes)} different sizes (expected one)")
+        w, h = sizes.pop()
+        out[name] = dict(width=int(w), height=int(h), t_ns=r["t_ns"], corner_id=r["corner_id"], uv=r["uv"])
+    return out
+
+
 def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw: int = 0,
                    allow_ambiguous_checkerboard: bool = False, show_progress: bool = True) -> dict:
     """Run detection over the cameras of DATASET and write OUT (see data_specs/detect_report.md).
 
-    cameras: names (default: every sensor with sensor_type camera). Returns the report dict also
+    dataset: a path (a dataset folder, or a bag with the default topic mapping) or an open input
+    of eurocalib.sources. cameras: names (default: every camera). Returns the report dict also
     written to OUT/report.json.
     """
-    from eurocalib import __version__
-    from eurocalib._util import check_output_outside, progress, write_json
-    from eurocalib.dataset import open_dataset
+    from eurocalib import sources
 
-    ds = open_dataset(dataset)
+    if isinstance(dataset, (str, os.PathLike)):
+        with sources.open_input(dataset, show_progress=show_progress) as src:
+            return detect_dataset(src, target_yaml, out, cameras=cameras, jobs=jobs, draw=draw,
+                                  allow_ambiguous_checkerboard=allow_ambiguous_checkerboard,
+                                  show_progress=show_progress)
+    from eurocalib import __version__
+    from eurocalib._util import check_output_outside, write_json
+
+    src = dataset
     target = read_target(target_yaml)
-    available = ds.sensor_names("camera")
-    if cameras is None:
-        cameras = available
-        if not cameras:
-            raise InputError(f"{ds.mav0}: no camera sensors (expected sensor.yaml files with sensor_type: camera)")
-    for c in cameras:
-        if c not in available:
-            raise InputError(f"{ds.mav0}: no camera {c!r} (cameras here: {', '.join(available) or 'none'})")
+    cameras = src.require("camera", cameras, "target detection")
     if draw < 0:
         raise InputError(f"--draw {draw} (expected a number of frames >= 0)")
-    out = check_output_outside(out, ds.mav0)
+    out = check_output_outside(out, src.mav0 if src.kind == "dataset" else src.path, target_yaml)
     options = make_options(jobs=jobs, allow_ambiguous_checkerboard=allow_ambiguous_checkerboard)
 
     report = {
         "tool": "eurocalib detect",
         "version": __version__,
-        "dataset": str(Path(dataset).resolve()),
+        "dataset": str(Path(src.path).resolve()),
         "target_yaml": str(Path(target_yaml).resolve()),
         "target": target_dict(target),
         "cameras": {},
     }
     started = time.time()
     for name in cameras:
-        n = len(ds.camera_frames(name)["t_ns"])
-        with progress(total=n, desc=f"detect {name}", unit="frame") as bar:
-            def tick(done, total, bar=bar):
-                bar.update(done - bar.n)
-            result = detect_camera(ds.sensor_dir(name), target, options, tick)
-        report["cameras"][name] = camera_report(name, result, out, target, draw=draw)
+        result = detect_source(src, name, target, options, show_progress)
+        images = None if src.kind == "dataset" else (lambda only, name=name: src.frames(name, jobs=jobs, only=only))
+        report["cameras"][name] = camera_report(name, result, out, target, draw=draw, images=images)
     report["seconds"] = time.time() - started
     write_json(out / "report.json", report)
     return report
+
+
+# ---------------------------------------------------------------------------------------------
+# Frames given as arrays (a bag streamed by eurocalib.sources) instead of PNG paths.
+
+def detect_frames(frames, target, options=None, progress=None, total: int | None = None) -> dict:
+    """Detect TARGET in FRAMES, an iterable of (t_ns, image) consumed lazily (images grey or
+    colour, 8 or 16 bit, turned grey by to_grey8 as detect_camera's loader does), frame-parallel
+    on options.jobs threads with one FrameDetector each.
+
+    Returns what detect_camera returns: t_ns, corner_id, uv (the detections.csv rows, sorted by
+    timestamp as that file is), frames (one dict per frame, sorted by t_ns, path ""),
+    wall_seconds, jobs. The rows equal detect_camera's on the same images stored as PNGs.
+    progress(done, total) is optional (total: the number of frames if known).
+    """
+    import threading
+
+    from eurocalib._util import ordered_map
+
+    o = options if options is not None else make_options()
+    jobs = o.jobs if o.jobs > 0 else (os.cpu_count() or 1)
+    local = threading.local()
+
+    def one(item):
+        t, image = item
+        if getattr(local, "detector", None) is None:
+            local.detector = FrameDetector(target, o)
+        start = time.perf_counter()
+        r = local.detector.detect(image)
+        return int(t), int(image.shape[1]), int(image.shape[0]), r, time.perf_counter() - start
+
+    started = time.perf_counter()
+    done = []
+    for t, w, h, r, seconds in ordered_map(one, frames, jobs):
+        done.append((t, w, h, r, seconds))
+        if progress is not None:
+            progress(len(done), total if total is not None else len(done))
+    done.sort(key=lambda d: d[0])  # stable: frames with one stamp keep their order
+    rows_t, rows_id, rows_uv, reports = [], [], [], []
+    for t, w, h, r, seconds in done:
+        if r["status"] == "ok":
+            rows_t.append(np.full(len(r["corner_id"]), t, np.int64))
+            rows_id.append(np.asarray(r["corner_id"], np.int32))
+            rows_uv.append(np.asarray(r["uv"], float).reshape(-1, 2))
+        reports.append({"t_ns": t, "path": "", "status": r["status"], "message": r["message"],
+                        "num_tags": int(r["num_tags"]), "num_corners": int(len(r["corner_id"])), "width": w,
+                        "height": h, "seconds": seconds, "stats": r["stats"]})
+    return {
+        "t_ns": np.concatenate(rows_t) if rows_t else np.zeros(0, np.int64),
+        "corner_id": np.concatenate(rows_id) if rows_id else np.zeros(0, np.int32),
+        "uv": np.concatenate(rows_uv) if rows_uv else np.zeros((0, 2)),
+        "frames": reports,
+        "wall_seconds": time.perf_counter() - started,
+        "jobs": jobs,
+    }

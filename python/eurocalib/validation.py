@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from eurocalib import _core
 from eurocalib._util import SPECS_DIR, resolve_mav0
+from eurocalib.yamlio import YamlError, load_yaml_with_lines
 
 
 @dataclass
@@ -82,50 +82,6 @@ class ValidationResult:
         }
 
 
-# ---------------------------------------------------------------------------------------------
-# YAML with line numbers, numbers read as YAML 1.2 does ("1e-3" is a float, not a string).
-
-class _Loader(yaml.SafeLoader):
-    pass
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?|\.[0-9_]+(?:[eE][-+]?[0-9]+)?"
-               r"|[0-9][0-9_]*[eE][-+]?[0-9]+|\.inf|\.Inf|\.INF|\.nan|\.NaN|\.NAN)$"),
-    list("-+0123456789."),
-)
-# OpenCV writes "!!opencv-matrix" style tags; read them as plain mappings.
-_Loader.add_multi_constructor("tag:yaml.org,2002:opencv", lambda l, s, n: l.construct_mapping(n))
-
-
-def load_yaml_with_lines(path: Path):
-    """(data, line_of) where line_of(json_path) is the 1-based line of that key or item."""
-    text = path.read_text(encoding="utf-8", errors="replace").replace("\r", "")
-    text = re.sub(r"^%YAML.*$", "", text, count=1, flags=re.M)
-    node = yaml.compose(text, Loader=_Loader)
-    data = yaml.load(text, Loader=_Loader) if node is not None else None
-
-    def line_of(json_path) -> int:
-        n = node
-        line = (n.start_mark.line + 1) if n is not None else 0
-        for key in json_path:
-            if isinstance(n, yaml.MappingNode):
-                match = [(k, v) for k, v in n.value if k.value == key]
-                if not match:
-                    return line
-                k, n = match[0]
-                line = k.start_mark.line + 1
-            elif isinstance(n, yaml.SequenceNode) and isinstance(key, int) and key < len(n.value):
-                n = n.value[key]
-                line = n.start_mark.line + 1
-            else:
-                return line
-        return line
-
-    return data, line_of
-
-
 def _schema(name: str) -> dict:
     return json.loads((SPECS_DIR / "schemas" / f"{name}.schema.json").read_text())
 
@@ -139,13 +95,8 @@ def _check_yaml_schema(path: Path, schema_name: str, out: list[Issue]) -> dict |
 
     try:
         data, line_of = load_yaml_with_lines(path)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        out.append(Issue("error", str(path), mark.line + 1 if mark else 0,
-                         f"YAML syntax error: {getattr(e, 'problem', e)}", "valid YAML"))
-        return None
-    except OSError as e:
-        out.append(Issue("error", str(path), 0, f"cannot read: {e.strerror}", "a readable file"))
+    except YamlError as e:
+        out.append(Issue("error", e.path, e.line, e.problem, e.expected))
         return None
     validator = jsonschema.Draft7Validator(_schema(schema_name))
     for err in sorted(validator.iter_errors(data), key=lambda e: list(map(str, e.absolute_path))):
@@ -157,13 +108,24 @@ def _check_yaml_schema(path: Path, schema_name: str, out: list[Issue]) -> dict |
 
 # ---------------------------------------------------------------------------------------------
 
-def _png_size(path: Path) -> tuple[int, int] | None:
-    """(width, height) from the PNG IHDR chunk, without decoding; None if not a PNG."""
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"  # the empty IEND chunk with its CRC: every PNG ends so
+
+
+def _png_header(path: Path) -> tuple[tuple[int, int] | None, bool]:
+    """((width, height) from the IHDR chunk or None if not a PNG, whether the file ends with the
+    IEND chunk), without decoding: a file cut short (an interrupted copy) lacks its IEND."""
     with open(path, "rb") as f:
         head = f.read(24)
-    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
-        return None
-    return struct.unpack(">II", head[16:24])
+        if len(head) < 24 or head[:8] != PNG_SIGNATURE or head[12:16] != b"IHDR":
+            return None, False
+        f.seek(0, 2)
+        if f.tell() >= 24 + len(PNG_IEND):
+            f.seek(-len(PNG_IEND), 2)
+            complete = f.read() == PNG_IEND
+        else:
+            complete = False
+    return struct.unpack(">II", head[16:24]), complete
 
 
 def _check_time_series(csv_path: Path, t_ns: np.ndarray, lines: np.ndarray, spec: dict,
@@ -214,8 +176,11 @@ def _check_camera(sensor_dir: Path, sensor, summary: SensorSummary, out: list[Is
     csv_path = sensor_dir / "data.csv"
     d = _core.read_camera_csv(str(csv_path), collect_issues=True)
     out.extend(Issue(*i) for i in d["issues"])
-    spec = _csv_spec("camera")
+    # The camera-list reader reports duplicate and backward stamps itself (the same message every
+    # command gives), so the time-series check does not repeat them.
+    spec = dict(_csv_spec("camera"), unique_timestamps=False)
     _check_time_series(csv_path, d["t_ns"], d["line"], spec, sensor.rate_hz if sensor else None, summary, out)
+    _check_detections_frames(sensor_dir, d["t_ns"], out)
     data_dir = sensor_dir / "data"
     listed = set(d["filename"])
     present = {p.name for p in data_dir.iterdir()} if data_dir.is_dir() else set()
@@ -229,12 +194,19 @@ def _check_camera(sensor_dir: Path, sensor, summary: SensorSummary, out: list[Is
                 out.append(Issue("error", str(csv_path), int(line), f"image data/{name} is listed but missing",
                                  f"a file {data_dir / name}"))
             continue
-        if name.lower().endswith(".png") and resolution:
-            size = _png_size(data_dir / name)
+        if name.lower().endswith(".png"):
+            try:
+                size, complete = _png_header(data_dir / name)
+            except OSError as e:
+                out.append(Issue("error", str(data_dir / name), 0, f"cannot read: {e.strerror}", "a readable file"))
+                continue
             if size is None:
                 out.append(Issue("error", str(data_dir / name), 0, "not a PNG file (bad signature or header)",
                                  "a PNG image"))
-            elif size != resolution:
+            elif not complete:
+                out.append(Issue("error", str(data_dir / name), 0, "PNG cut short: the file does not end with "
+                                 "the IEND chunk", "a complete PNG file"))
+            elif resolution and size != resolution:
                 wrong_size += 1
                 if wrong_size <= 20:
                     out.append(Issue("error", str(data_dir / name), 0,
@@ -249,6 +221,59 @@ def _check_camera(sensor_dir: Path, sensor, summary: SensorSummary, out: list[Is
         out.append(Issue("warning", str(data_dir), 0,
                          f"{len(unlisted)} files in data/ not listed in data.csv (e.g. {sorted(unlisted)[0]})",
                          "every image listed once"))
+
+
+def _check_detections_frames(sensor_dir: Path, frames_t_ns: np.ndarray, out: list[Issue]) -> None:
+    """A detections.csv kept beside a camera's data.csv must name only frames of that list."""
+    path = sensor_dir / "detections.csv"
+    if not path.is_file():
+        return
+    from eurocalib.detection import frames_not_in_list
+    from eurocalib.errors import InputError
+
+    try:
+        d = _core.read_detections_csv(str(path))
+    except InputError as e:
+        out.append(_issue_from_text(str(e), str(path)))
+        return
+
+    extra = frames_not_in_list(d["t_ns"], frames_t_ns)
+    if len(extra):
+        out.append(Issue("error", str(path), 0,
+                         f"{len(extra)} detection timestamps are not frames of {sensor_dir / 'data.csv'} "
+                         f"(first: {extra[0]})", "detections made on this dataset's frames"))
+
+
+def _check_camera_values(yaml_path: Path, sensor, out: list[Issue]) -> None:
+    """Values a schema cannot judge: focal lengths > 0, the principal point inside the image."""
+    if sensor is None or len(sensor.intrinsics) != 4:
+        return
+    _, line_of = load_yaml_with_lines(yaml_path)
+    fu, fv, cu, cv = sensor.intrinsics
+    for i, (name, f) in enumerate((("fu", fu), ("fv", fv))):
+        if not f > 0:
+            out.append(Issue("error", str(yaml_path), line_of(["intrinsics", i]),
+                             f"intrinsics: focal length {name} = {f:g}", "a focal length > 0 px"))
+    if sensor.resolution:
+        w, h = sensor.resolution
+        # Pixel centres run from 0 to w - 1: the image spans [-0.5, w - 0.5] x [-0.5, h - 0.5].
+        if not (-0.5 <= cu <= w - 0.5 and -0.5 <= cv <= h - 0.5):
+            out.append(Issue("error", str(yaml_path), line_of(["intrinsics", 2]),
+                             f"intrinsics: principal point ({cu:g}, {cv:g}) is outside the {w}x{h} image",
+                             f"cu in [-0.5, {w - 0.5:g}], cv in [-0.5, {h - 0.5:g}]"))
+
+
+def _check_imu_values(yaml_path: Path, sensor, out: list[Issue]) -> None:
+    """A zero noise density is a warning: not measured yet (a solver weighting by it would trust
+    the IMU infinitely). Negative ones are errors of the sensor.yaml reader."""
+    if sensor is None or sensor.imu_noise is None:
+        return
+    _, line_of = load_yaml_with_lines(yaml_path)
+    for key in ("gyroscope_noise_density", "gyroscope_random_walk", "accelerometer_noise_density",
+                "accelerometer_random_walk"):
+        if float(getattr(sensor.imu_noise, key)) == 0:
+            out.append(Issue("warning", str(yaml_path), line_of([key]), f"{key} = 0: not measured yet",
+                             "the IMU's measured noise density before calibrating with it"))
 
 
 def _check_numeric(sensor_dir: Path, kind: str, sensor, summary: SensorSummary, out: list[Issue]) -> None:
@@ -293,6 +318,10 @@ def _check_sensor(sensor_dir: Path, out: list[Issue]) -> SensorSummary:
     sensor = None
     if not core_issues:
         sensor = _core.read_sensor_yaml(str(yaml_path))
+    if sensor is not None and sensor.sensor_type == "camera":
+        _check_camera_values(yaml_path, sensor, out)
+    if sensor is not None and sensor.sensor_type == "imu":
+        _check_imu_values(yaml_path, sensor, out)
     sensor_type = sensor.sensor_type if sensor else (data or {}).get("sensor_type")
     summary.sensor_type = sensor_type if isinstance(sensor_type, str) else None
     kind = {"imu": "imu", "position": "position", "pose": "pose", "visual-inertial": "groundtruth",
@@ -343,4 +372,50 @@ def validate_dataset(path, progress=None) -> ValidationResult:
         if progress:
             progress(d.name)
         result.sensors.append(_check_sensor(d, result.issues))
+    return result
+
+
+def validate_input(src, progress=None) -> ValidationResult:
+    """validate_dataset for an input of eurocalib.sources. A dataset folder is checked as it is.
+    A bag is checked as the dataset import-bag would write from it, with the same issues: its
+    non-image sensors as files, each camera's stamps as its data.csv (rate, gaps), and every frame
+    converted to grey and its size compared with the resolution; paths are named under BAG/mav0/.
+    progress: optional callable(sensor_name)."""
+    from eurocalib._util import progress as progress_bar
+    from eurocalib.errors import InputError
+
+    if src.kind == "dataset":
+        return validate_dataset(src.path, progress)
+    result = validate_dataset(src.mav0, progress)
+    cameras = set(src.cameras())
+    # A bag's cameras have no data.csv in the temporary folder: their frames are checked below.
+    result.issues = [i for i in result.issues
+                     if not (Path(i.path).parent == src.mav0 and Path(i.path).name in cameras
+                             and i.message.startswith("sensor has no data.csv"))]
+    ds = src.dataset()
+    for summary in result.sensors:
+        if summary.name not in cameras:
+            continue
+        sensor = ds.sensor(summary.name)
+        t = np.unique(src.frame_stamps(summary.name))  # the data.csv import-bag writes: sorted, one row a stamp
+        spec = dict(_csv_spec("camera"), unique_timestamps=False)
+        csv = src.mav0 / summary.name / "data.csv"
+        _check_time_series(csv, t, np.arange(len(t)) + 2, spec, sensor.rate_hz, summary, result.issues)
+        with progress_bar(total=len(t), desc=f"check {summary.name}", unit="frame") as bar:
+            try:
+                for _ in src.frames(summary.name):
+                    bar.update(1)
+            except InputError as e:
+                result.issues.append(_issue_from_text(str(e), str(src.path)))
+    # Issues in the order validate_dataset gives them for a folder: by sensor, body.yaml first.
+    order = {s.name: k for k, s in enumerate(result.sensors)}
+
+    def sensor_index(issue):
+        rel = Path(issue.path).relative_to(src.mav0).parts if Path(issue.path).is_relative_to(src.mav0) else ()
+        return order.get(rel[0], -1) if rel else -1
+
+    result.issues.sort(key=sensor_index)
+    for i in result.issues:
+        i.path, i.message, i.expected = src.shown(i.path), src.shown(i.message), src.shown(i.expected)
+    result.dataset = str(src.path)
     return result

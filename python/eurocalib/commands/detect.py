@@ -1,12 +1,16 @@
 """Detect the calibration target in every frame of the camera streams of DATASET.
 
-Reads mav0/<cam>/data.csv and the images it lists (8/16-bit PNG, grey or colour) and writes
+Reads mav0/<cam>/data.csv and the images it lists (8/16-bit PNG, grey or colour), or the image
+topics of a ROS bag given as DATASET (streamed, converted to grey as import-bag does; --topic,
+--stamps as for import-bag; the same detections as on the imported folder), and writes
 
   OUT/<cam>/detections.csv   corners: timestamp, corner_id, u, v (data_specs/detections_csv.md)
   OUT/<cam>/coverage.png     where in the image corners were seen
   OUT/<cam>/draw/*.png       with --draw N: N frames with their corners and ids, to check by eye
   OUT/report.json            per camera: frames read, with the target, skipped and why, corners
                              per frame, safeguard counters, time taken (data_specs/detect_report.md)
+
+OUT appears whole when the run ends (an existing non-empty OUT is replaced only with --force).
 
 Targets are Kalibr target yaml files: aprilgrid (tag36h11 with Kalibr's 2-bit border and black
 squares at the crossings; partial views are fine) or checkerboard (the whole board per frame).
@@ -16,15 +20,15 @@ unreadable image is reported and skipped.
 
 from __future__ import annotations
 
+from eurocalib.commands import add_dataset_target_output, camera_list
+
 NAME = "detect"
 HELP = "detect AprilGrid / checkerboard corners in the camera streams of a dataset"
 ORDER = 30
 
 
 def add_arguments(p):
-    p.add_argument("dataset", metavar="DATASET", help="dataset folder (containing mav0/, or mav0 itself)")
-    p.add_argument("--target", required=True, metavar="TARGET.yaml", help="Kalibr target yaml (aprilgrid or checkerboard)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder (outside the dataset)")
+    add_dataset_target_output(p)
     p.add_argument("--cameras", default=None, metavar="cam0,cam1",
                    help="comma-separated camera sensors (default: every camera of the dataset)")
     p.add_argument("--jobs", type=int, default=0, metavar="N", help="worker threads (default 0: all cores)")
@@ -33,21 +37,24 @@ def add_arguments(p):
     p.add_argument("--allow-ambiguous-checkerboard", action="store_true",
                    help="keep frames of a checkerboard whose orientation cannot be told (rows + cols even); "
                         "ids then follow the image, not the board (see data_specs/detections_csv.md)")
+    from eurocalib._util import add_force_argument
+
+    add_force_argument(p)
 
 
 def run(args) -> int:
     import sys
 
     from eurocalib import detection
-    from eurocalib.errors import InputError
+    from eurocalib._util import staged_output
 
-    cameras = None
-    if args.cameras is not None:
-        cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
-        if not cameras:
-            raise InputError(f"--cameras {args.cameras!r} (expected names such as cam0,cam1)")
-    report = detection.detect_dataset(args.dataset, args.target, args.output, cameras=cameras, jobs=args.jobs,
-                                      draw=args.draw, allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
+    from eurocalib.sources import open_from_args
+
+    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.target]) as out, \
+            open_from_args(args) as src:
+        report = detection.detect_dataset(src, args.target, out, cameras=camera_list(args.cameras),
+                                          jobs=args.jobs, draw=args.draw,
+                                          allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
     for name, cam in report["cameras"].items():
         skipped = ", ".join(f"{v} {k}" for k, v in cam["frames_skipped"].items() if v) or "none"
         print(f"{name}: {cam['frames_with_target']}/{cam['frames_total']} frames with the target, "

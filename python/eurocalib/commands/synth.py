@@ -9,7 +9,9 @@ OUT/truth/truth.yaml    everything else: noise used, biases, gravity, clocks, th
 
 Scenarios: cam_april, cam_checkerboard (stereo pair waving at a 6x6 AprilGrid / 7x6 checkerboard),
 imu_april (the same plus a 200 Hz IMU with camera-IMU excitation and a time offset), vicon_room
-(IMU + 100 Hz Vicon marker poses), machine_hall (IMU + 20 Hz Leica prism positions).
+(IMU + 100 Hz Vicon marker poses), machine_hall (IMU + 20 Hz Leica prism positions), imu_static
+(hours of a 200 Hz IMU at rest with per-axis white noise, bias instability and random walk, for
+`eurocalib imu-noise`; its truth in OUT/truth/truth.yaml, data_specs/imu_noise_report.md).
 The same seed gives the same files, whatever the number of threads.
 """
 
@@ -19,15 +21,15 @@ NAME = "synth"
 HELP = "write a synthetic EuRoC-format sequence with exact truth"
 ORDER = 20
 
-SCENARIOS = ("cam_april", "cam_checkerboard", "imu_april", "vicon_room", "machine_hall")
-
 
 def add_arguments(p):
+    from eurocalib.synthetic import SCENARIOS
+
     p.add_argument("out", metavar="OUT", help="output folder (created; must not be inside a dataset you keep)")
     p.add_argument("--scenario", required=True, choices=SCENARIOS, help="what to simulate")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="length in seconds (default: 30 for cam_*, 60 otherwise)")
+                   help="length in seconds (default: 30 for cam_*, 10800 for imu_static, 60 otherwise)")
     p.add_argument("--cameras", type=int, default=None, metavar="N",
                    help="number of cameras, 1-4 (default 2; vicon_room/machine_hall have none)")
     p.add_argument("--time-offset", type=float, default=None, metavar="S",
@@ -43,20 +45,30 @@ def add_arguments(p):
     p.add_argument("--threads", type=int, default=0, help="rendering threads (default: all cores)")
     p.add_argument("--preview", nargs="?", const="", default=None, metavar="PNG",
                    help="also write a contact sheet of a few frames (default OUT/preview.png)")
+    from eurocalib._util import add_force_argument
+
+    add_force_argument(p)
 
 
 def run(args) -> int:
+    from eurocalib._util import staged_output
+    from eurocalib.errors import InputError
+
+    if args.preview is not None and args.no_images:
+        raise InputError("--preview needs images (drop --no-images)")
+    with staged_output(args.out, force=args.force) as out:  # an earlier OUT is replaced only with --force
+        return _run(args, out)
+
+
+def _run(args, out) -> int:
     import sys
     from pathlib import Path
 
     from eurocalib import synthetic
     from eurocalib._util import progress
-    from eurocalib.errors import InputError
 
-    out = Path(args.out)  # an earlier synth output there is replaced; any other dataset refused
-    if args.preview is not None and args.no_images:
-        raise InputError("--preview needs images (drop --no-images)")
-    bar = progress(total=None, desc="rendering", unit="img")
+    bar = progress(total=None, desc="simulating" if args.scenario == "imu_static" else "rendering",
+                   unit="sample" if args.scenario == "imu_static" else "img")
 
     def on_progress(done, total):
         if bar.total != total:
@@ -73,13 +85,13 @@ def run(args) -> int:
     finally:
         bar.close()
     print(f"{s.scenario}: {s.duration_s:g} s, {s.num_cameras} camera(s) x {s.frames_per_camera} frames, "
-          f"{s.imu_samples} IMU samples, {s.tracker_samples} tracker samples in {s.seconds:.1f} s -> {out}")
+          f"{s.imu_samples} IMU samples, {s.tracker_samples} tracker samples in {s.seconds:.1f} s -> {args.out}")
     if s.num_cameras:
         print(f"cam0: target seen in {100 * s.frames_with_target:.0f}% of frames, "
               f"{s.mean_corners_per_frame:.1f} corners per frame on average")
     if args.preview is not None:
         path = Path(args.preview) if args.preview else out / "preview.png"
         synthetic.contact_sheet(out, path)
-        print(f"preview: {path}")
+        print(f"preview: {args.preview or Path(args.out) / 'preview.png'}")
     sys.stdout.flush()
     return 0
