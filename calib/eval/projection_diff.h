@@ -37,20 +37,17 @@ struct ProjectionDiffResult {
   Eigen::Quaterniond b_from_a = Eigen::Quaterniond::Identity();  // fitted rotation (I if none)
   int num_valid = 0;
   int num_points = 0;
-  // Over the valid points; percentiles interpolate linearly (numpy's default).
+  // Over the valid points; percentiles interpolate linearly (numpy's default, calib/core/statistics.h).
   double median_px = 0.0;
   double p95_px = 0.0;
   double max_px = 0.0;
   double rms_px = 0.0;
-  double fitted_rotation_deg = 0.0;  // angle of b_from_a
+  double fitted_rotation = 0.0;      // angle of b_from_a, rad
 };
 
 // Throws std::invalid_argument for bad options or models without a resolution, and
 // std::runtime_error when fewer than 3 grid points are valid.
 ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraModel& b,
                                           const ProjectionDiffOptions& options = {});
-
-// Linear-interpolation percentile (p in [0, 100]) of finite values; NaN when there are none.
-double Percentile(std::vector<double> values, double p);
 
 }  // namespace eurocalib::eval

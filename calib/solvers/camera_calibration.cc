@@ -16,9 +16,12 @@
 #include <Eigen/Dense>
 
 #include "calib/camera/reprojection_cost.h"
+#include "calib/core/manifolds.h"
+#include "calib/core/so3.h"
+#include "calib/core/statistics.h"
 #include "calib/solvers/pose_init.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 
 void CameraCalibrationOptions::Check() const {
   auto fail = [](const std::string& what) {
@@ -41,17 +44,19 @@ void CameraCalibrationOptions::Check() const {
 
 std::string CameraCalibrationResult::BriefReport() const {
   std::ostringstream s;
-  for (size_t c = 0; c < cameras.size(); ++c) {
-    const auto& p = cameras[c].params;
-    s << names[c] << ": rms " << stats[c].reprojection_rms_px << " px, frames " << stats[c].frames_used
-      << " (+" << stats[c].frames_rejected << " rejected), corners " << stats[c].corners_used << " (+"
-      << stats[c].corners_rejected << " rejected), f " << p[0] << " " << p[1] << ", c " << p[2] << " "
-      << p[3] << "\n";
+  for (const CalibratedCamera& c : cameras) {
+    const auto& p = c.model.params;
+    const CameraCalibrationStats& st = c.stats;
+    s << c.name << ": rms " << st.reprojection_rms_px << " px, frames " << st.frames_used << " (+"
+      << st.frames_rejected << " rejected), corners " << st.corners_used << " (+" << st.corners_rejected
+      << " rejected), f " << p[0] << " " << p[1] << ", c " << p[2] << " " << p[3] << "\n";
   }
-  for (size_t c = 1; c < cam_from_cam0.size(); ++c) {
-    s << names[c] << "_from_" << names[0] << ": t " << cam_from_cam0[c].translation.transpose() << " m\n";
+  for (size_t c = 1; c < cameras.size(); ++c) {
+    s << cameras[c].name << "_from_" << cameras[0].name << ": t " << cameras[c].cam_from_cam0.translation.transpose()
+      << " m\n";
   }
-  for (const auto& p : problems) s << "problem: " << p << "\n";
+  for (const auto& p : trust.problems) s << "problem: " << p << "\n";
+  for (const auto& w : trust.warnings) s << "warning: " << w << "\n";
   return s.str();
 }
 
@@ -126,13 +131,6 @@ Rigid3d FromPose6(const double* pose) {
   return Rigid3d(Eigen::Quaterniond(R), Eigen::Vector3d(pose[3], pose[4], pose[5]));
 }
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  const size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + mid, v.end());
-  return v[mid];
-}
-
 // Indices 0..n-1 thinned to at most k, evenly spread.
 std::vector<int> Spread(int n, int k) {
   std::vector<int> out;
@@ -145,43 +143,17 @@ std::vector<int> Spread(int n, int k) {
   return out;
 }
 
-class InterruptCallback : public ceres::IterationCallback {
- public:
-  explicit InterruptCallback(const std::function<bool()>& interrupt) : interrupt_(interrupt) {}
-  ceres::CallbackReturnType operator()(const ceres::IterationSummary&) override {
-    if (interrupt_ && interrupt_()) {
-      interrupted_ = true;
-      return ceres::SOLVER_ABORT;
-    }
-    return ceres::SOLVER_CONTINUE;
-  }
-  bool interrupted() const { return interrupted_; }
-
- private:
-  const std::function<bool()>& interrupt_;
-  bool interrupted_ = false;
-};
-
-void ConfigureSolver(ceres::Solver::Options* o, int max_iterations) {
-  o->linear_solver_type = ceres::DENSE_SCHUR;
-  o->num_threads = 1;  // determinism: Ceres' threaded Schur sums in a thread-dependent order
-  o->max_num_iterations = max_iterations;
-  o->logging_type = ceres::SILENT;
-
-  o->function_tolerance = 1e-10;
-  o->gradient_tolerance = 1e-12;
-  o->parameter_tolerance = 1e-10;
-}
-
 class Calibrator {
  public:
   Calibrator(const std::vector<CameraObservations>& cameras,
-             const std::vector<Eigen::Vector3d>& target_points, const CameraCalibrationOptions& options)
+             const std::vector<Eigen::Vector3d>& target_points, const CameraCalibrationOptions& options,
+             const RunHooks& hooks)
       : in_(cameras),
         points_(target_points),
         opt_(options),
         C_(static_cast<int>(cameras.size())),
-        interrupt_(options.interrupt) {}
+        hooks_(hooks),
+        timer_(hooks, /*num_stages=*/5 + C_) {}
 
   CameraCalibrationResult Run();
 
@@ -191,6 +163,11 @@ class Calibrator {
   void InitExtrinsics(int c);
   // Joint solve over the used pairs and inlier corners; loss_scale <= 0 means squared loss.
   bool SolveJoint(double loss_scale);
+  // One Ceres solve with the target poses eliminated first (Schur: `poses` in group 0, the
+  // camera blocks in group 1), under the run's hooks; `start` uses the looser tolerances of a
+  // solve that only starts a later one. Adds its iterations to the result.
+  ceres::Solver::Summary Solve(ceres::Problem* problem, const std::vector<double*>& poses,
+                               const std::vector<double*>& cameras, bool start);
   void ComputeResiduals();
   void OutlierPass();
   void Covariance();
@@ -212,6 +189,10 @@ class Calibrator {
     if (c == 0) return new AnalyticTargetReprojectionCost(opt_.model, X, uv);
     return new AnalyticRigTargetReprojectionCost(opt_.model, X, uv);
   }
+  Rigid3d CamFromCam0(int c) const {
+    const auto& q = cam_[c].q;
+    return Rigid3d(Eigen::Quaterniond(q[3], q[0], q[1], q[2]), Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
+  }
   int NumInliers(const Pair& p) const {
     int n = 0;
     for (int i : p.obs) n += r_.obs_inlier[i] ? 1 : 0;
@@ -222,7 +203,8 @@ class Calibrator {
   const std::vector<Eigen::Vector3d>& points_;
   const CameraCalibrationOptions& opt_;
   const int C_;
-  InterruptCallback interrupt_;
+  const RunHooks& hooks_;
+  StageTimer timer_;
   int F_ = 0;
   CameraCalibrationResult r_;
   std::vector<std::vector<Pair>> pairs_;            // [camera][frame]
@@ -292,7 +274,6 @@ void Calibrator::Index() {
 }
 
 void Calibrator::InitCamera(int c) {
-  const auto t_init = Clock::now();
   const auto& cam = in_[c];
   CameraModel model;
   model.type = opt_.model;
@@ -306,7 +287,7 @@ void Calibrator::InitCamera(int c) {
     if (static_cast<int>(pairs_[c][f].obs.size()) >= opt_.min_corners_per_frame) frames.push_back(f);
   }
   if (static_cast<int>(frames.size()) < 3) {
-    r_.problems.push_back(cam.name + ": only " + std::to_string(frames.size()) + " frames with at least " +
+    r_.trust.Fail(cam.name + ": only " + std::to_string(frames.size()) + " frames with at least " +
                           std::to_string(opt_.min_corners_per_frame) + " corners (expected at least 3)");
     return;
   }
@@ -334,14 +315,14 @@ void Calibrator::InitCamera(int c) {
         auto pose = EstimatePlanarTargetPose(model, Uv(p.obs), Points(p.obs), loose);
         rms.push_back(pose ? pose->rms_px : 1e9);
       }
-      const double m = Median(rms);
+      const double m = stats::Median(rms);
       if (m < best) {
         best = m;
         fu = fv = f;
       }
     }
     if (!(best < 1e9)) {
-      r_.problems.push_back(cam.name + ": focal length initialisation failed (no frame gives a pose)");
+      r_.trust.Fail(cam.name + ": focal length initialisation failed (no frame gives a pose)");
       return;
     }
   }
@@ -361,13 +342,12 @@ void Calibrator::InitCamera(int c) {
     }
   }
   if (ok_frames.size() < 3) {
-    r_.problems.push_back(cam.name + ": PnP failed on the initial frames");
+    r_.trust.Fail(cam.name + ": PnP failed on the initial frames");
     return;
   }
   cam_[c].k = model.params;
   for (double scale : {10.0 * opt_.huber_px, opt_.huber_px}) {
     ceres::Problem problem;
-    ceres::Problem::Options po;
     for (size_t k = 0; k < ok_frames.size(); ++k) {
       for (int i : pairs_[c][ok_frames[k]].obs) {
         problem.AddResidualBlock(
@@ -375,22 +355,11 @@ void Calibrator::InitCamera(int c) {
             new ceres::HuberLoss(scale), cam_[c].k.data(), sub_poses[k].data());
       }
     }
-    ceres::Solver::Options so;
-    ConfigureSolver(&so, opt_.max_iterations);
-    so.function_tolerance = 1e-6;  // a start for the joint solve, which refines it
-    so.parameter_tolerance = 1e-6;
-    auto* ordering = new ceres::ParameterBlockOrdering;  // poses eliminated first
-    for (auto& x : sub_poses) ordering->AddElementToGroup(x.data(), 0);
-    ordering->AddElementToGroup(cam_[c].k.data(), 1);
-    so.linear_solver_ordering.reset(ordering);
-    so.callbacks.push_back(&interrupt_);
-    ceres::Solver::Summary summary;
-    ceres::Solve(so, &problem, &summary);
-    if (interrupt_.interrupted()) throw CalibrationInterrupted();
-    r_.solver_iterations += static_cast<int>(summary.iterations.size());
+    std::vector<double*> poses;
+    for (auto& x : sub_poses) poses.push_back(x.data());
+    Solve(&problem, poses, {cam_[c].k.data()}, /*start=*/true);  // the joint solve refines it
   }
   model.params = cam_[c].k;
-  r_.stage_seconds.emplace_back(in_[c].name + " subset solve", std::chrono::duration<double>(Clock::now() - t_init).count());
 
   // Every frame with the refined intrinsics.
   PlanarPoseOptions popt;
@@ -414,7 +383,7 @@ void Calibrator::InitExtrinsics(int c) {
     }
   }
   if (static_cast<int>(candidates.size()) < opt_.min_shared_frames) {
-    r_.problems.push_back(in_[c].name + " shares " + std::to_string(candidates.size()) + " usable frames with " +
+    r_.trust.Fail(in_[c].name + " shares " + std::to_string(candidates.size()) + " usable frames with " +
                           in_[0].name + " (expected at least " + std::to_string(opt_.min_shared_frames) + ")");
     return;
   }
@@ -425,7 +394,7 @@ void Calibrator::InitExtrinsics(int c) {
   Eigen::Quaterniond q = candidates[sub[0]].rotation;
   for (int i : sub) {
     double sum = 0;
-    for (int j : sub) sum += candidates[i].rotation.angularDistance(candidates[j].rotation);
+    for (int j : sub) sum += so3::Angle(candidates[i].rotation, candidates[j].rotation);
     if (sum < best) {
       best = sum;
       q = candidates[i].rotation;
@@ -435,7 +404,7 @@ void Calibrator::InitExtrinsics(int c) {
   for (int k = 0; k < 3; ++k) {
     std::vector<double> v;
     for (int i : sub) v.push_back(candidates[i].translation[k]);
-    t[k] = Median(v);
+    t[k] = stats::Median(v);
   }
   cam_[c].q = {q.x(), q.y(), q.z(), q.w()};
   cam_[c].t = {t.x(), t.y(), t.z()};
@@ -463,37 +432,45 @@ bool Calibrator::SolveJoint(double loss_scale) {
     }
   }
   if (!any) return false;
-  auto* ordering = new ceres::ParameterBlockOrdering;  // poses eliminated first
+  std::vector<double*> poses, cameras;
   for (int f = 0; f < F_; ++f) {
-    if (problem.HasParameterBlock(poses_[f].data())) ordering->AddElementToGroup(poses_[f].data(), 0);
+    if (problem.HasParameterBlock(poses_[f].data())) poses.push_back(poses_[f].data());
   }
   for (int c = 0; c < C_; ++c) {
-    if (problem.HasParameterBlock(cam_[c].k.data())) ordering->AddElementToGroup(cam_[c].k.data(), 1);
+    if (problem.HasParameterBlock(cam_[c].k.data())) cameras.push_back(cam_[c].k.data());
     if (c > 0 && problem.HasParameterBlock(cam_[c].q.data())) {
-      problem.SetManifold(cam_[c].q.data(), new ceres::EigenQuaternionManifold);
-      ordering->AddElementToGroup(cam_[c].q.data(), 1);
-      ordering->AddElementToGroup(cam_[c].t.data(), 1);
+      problem.SetManifold(cam_[c].q.data(), NewRotationManifold());
+      cameras.push_back(cam_[c].q.data());
+      cameras.push_back(cam_[c].t.data());
     }
   }
-  ceres::Solver::Options so;
-  ConfigureSolver(&so, opt_.max_iterations);
-  if (loss_scale > 0) {
-    // The robust solve only has to separate outliers from inliers; the least-squares solve
-    // after it converges tightly from there.
-    so.function_tolerance = 1e-6;
-    so.parameter_tolerance = 1e-6;
-  }
-  so.linear_solver_ordering.reset(ordering);
-  so.callbacks.push_back(&interrupt_);
-  ceres::Solver::Summary summary;
-  ceres::Solve(so, &problem, &summary);
-  if (interrupt_.interrupted()) throw CalibrationInterrupted();
-  r_.solver_iterations += static_cast<int>(summary.iterations.size());
+  // The robust solve only has to separate outliers from inliers; the least-squares solve after
+  // it converges tightly from there.
+  const ceres::Solver::Summary summary = Solve(&problem, poses, cameras, /*start=*/loss_scale > 0);
   if (!summary.IsSolutionUsable()) {
-    r_.problems.push_back("the joint solve failed: " + summary.message);
+    r_.trust.Fail("the joint solve failed: " + summary.message);
     return false;
   }
   return true;
+}
+
+ceres::Solver::Summary Calibrator::Solve(ceres::Problem* problem, const std::vector<double*>& poses,
+                                         const std::vector<double*>& cameras, bool start) {
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_SCHUR;
+  so.num_threads = 1;  // determinism: Ceres' threaded Schur sums in a thread-dependent order
+  so.max_num_iterations = opt_.max_iterations;
+  so.logging_type = ceres::SILENT;
+  so.function_tolerance = start ? 1e-6 : 1e-10;
+  so.gradient_tolerance = 1e-12;
+  so.parameter_tolerance = start ? 1e-6 : 1e-10;
+  auto* ordering = new ceres::ParameterBlockOrdering;
+  for (double* p : poses) ordering->AddElementToGroup(p, 0);
+  for (double* p : cameras) ordering->AddElementToGroup(p, 1);
+  so.linear_solver_ordering.reset(ordering);
+  const ceres::Solver::Summary summary = SolveWithHooks(so, problem, hooks_, &timer_.current());
+  r_.solver_iterations += static_cast<int>(summary.iterations.size());
+  return summary;
 }
 
 void Calibrator::ComputeResiduals() {
@@ -531,7 +508,7 @@ void Calibrator::OutlierPass() {
     }
     if (norms.empty()) continue;
     // |r| of a 2-D Gaussian residual is Rayleigh: median = sigma * sqrt(2 ln 2).
-    const double sigma = Median(norms) / std::sqrt(2.0 * std::log(2.0));
+    const double sigma = stats::Median(norms) / std::sqrt(2.0 * std::log(2.0));
     const double threshold = std::max(opt_.outlier_sigmas * sigma, opt_.outlier_min_px);
     for (int f = 0; f < F_; ++f) {
       if (!r_.frame_used[f] || !pairs_[c][f].used) continue;
@@ -557,8 +534,8 @@ void Calibrator::Covariance() {
   long long num_res = 0;
   int num_frames = 0;
   std::vector<Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> q_plus(C_);
-  ceres::EigenQuaternionManifold manifold;
-  for (int c = 1; c < C_; ++c) manifold.PlusJacobian(cam_[c].q.data(), q_plus[c].data());
+  const std::unique_ptr<ceres::Manifold> manifold(NewRotationManifold());
+  for (int c = 1; c < C_; ++c) manifold->PlusJacobian(cam_[c].q.data(), q_plus[c].data());
 
   for (int f = 0; f < F_; ++f) {
     if (!r_.frame_used[f]) continue;
@@ -590,9 +567,8 @@ void Calibrator::Covariance() {
         Eigen::Matrix<double, 2, Eigen::Dynamic> Jg = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, G);
         Jg.middleCols<8>(kNumCameraParams * c) = Jk;
         if (c > 0) {
-          // EigenQuaternionManifold's tangent d rotates by Exp(2 d) (q_delta = [cos|d|, sin|d| d/|d|]):
-          // the covariance is stated for the rotation vector phi = 2 d, so dr/dphi = dr/dd / 2.
-          Jg.middleCols<3>(ext_index(c)) = 0.5 * Jq * q_plus[c];
+          // The solve's tangent is the left rotation vector of cam_from_cam0 (R = Exp(phi) R^).
+          Jg.middleCols<3>(ext_index(c)) = Jq * q_plus[c];
           Jg.middleCols<3>(ext_index(c) + 3) = Jt;
         }
         // Only the touched columns are non-zero; update just those blocks.
@@ -617,7 +593,7 @@ void Calibrator::Covariance() {
   }
   const long long dof = num_res - G - 6LL * num_frames;
   if (dof <= 0) {
-    r_.problems.push_back("fewer residuals than unknowns: the calibration is not determined");
+    r_.trust.Fail("fewer residuals than unknowns: the calibration is not determined");
     r_.covariance = Eigen::MatrixXd::Constant(G, G, std::numeric_limits<double>::quiet_NaN());
     return;
   }
@@ -631,7 +607,7 @@ void Calibrator::Covariance() {
     std::ostringstream s;
     s << "near-singular covariance (scaled reciprocal condition " << r_.scaled_rcond << " < "
       << opt_.min_scaled_rcond << "): the views do not determine all parameters";
-    r_.problems.push_back(s.str());
+    r_.trust.Fail(s.str());
   }
   // Invert in the scaled space (better conditioned), then unscale.
   const Eigen::MatrixXd inv_scaled = scaled.ldlt().solve(Eigen::MatrixXd::Identity(G, G));
@@ -639,9 +615,8 @@ void Calibrator::Covariance() {
 }
 
 void Calibrator::Stats() {
-  r_.stats.assign(C_, {});
   for (int c = 0; c < C_; ++c) {
-    auto& s = r_.stats[c];
+    auto& s = r_.cameras[c].stats;
     double sum_sq = 0.0;
     const int g = opt_.coverage_grid;
     std::vector<char> cells(g * g, 0);
@@ -671,102 +646,90 @@ void Calibrator::Stats() {
     }
     const std::string& name = in_[c].name;
     if (s.frames_used < opt_.min_frames) {
-      r_.problems.push_back(name + ": " + std::to_string(s.frames_used) + " frames used (expected at least " +
+      r_.trust.Fail(name + ": " + std::to_string(s.frames_used) + " frames used (expected at least " +
                             std::to_string(opt_.min_frames) + ")");
     }
     if (s.coverage < opt_.min_coverage) {
       std::ostringstream m;
       m << name << ": poor coverage of the image: corners in " << std::round(100 * s.coverage) << "% of a "
         << g << "x" << g << " grid (expected at least " << std::round(100 * opt_.min_coverage) << "%)";
-      r_.problems.push_back(m.str());
+      r_.trust.Fail(m.str());
     }
     const double rel = s.intrinsics_std[0] / cam_[c].k[0];
     if (!(rel <= opt_.max_relative_focal_std)) {
       std::ostringstream m;
       m << name << ": focal length uncertain (std(fu)/fu = " << rel << ", expected at most "
         << opt_.max_relative_focal_std << ")";
-      r_.problems.push_back(m.str());
+      r_.trust.Fail(m.str());
     }
   }
-  r_.rotation_std.assign(C_, Eigen::Vector3d::Zero());
-  r_.translation_std.assign(C_, Eigen::Vector3d::Zero());
-  for (int c = 1; c < C_ && r_.covariance.rows() > 0; ++c) {
+  for (int c = 0; c < C_; ++c) {
+    CalibratedCamera& cam = r_.cameras[c];
+    cam.rotation_std.setZero();
+    cam.translation_std.setZero();
+    if (c == 0 || r_.covariance.rows() == 0) continue;
     const int e = kNumCameraParams * C_ + 6 * (c - 1);
     for (int k = 0; k < 3; ++k) {
-      r_.rotation_std[c][k] = std::sqrt(std::max(0.0, r_.covariance(e + k, e + k)));
-      r_.translation_std[c][k] = std::sqrt(std::max(0.0, r_.covariance(e + 3 + k, e + 3 + k)));
+      cam.rotation_std[k] = std::sqrt(std::max(0.0, r_.covariance(e + k, e + k)));
+      cam.translation_std[k] = std::sqrt(std::max(0.0, r_.covariance(e + 3 + k, e + 3 + k)));
     }
   }
 }
 
 CameraCalibrationResult Calibrator::Run() {
   const auto start = Clock::now();
+  timer_.Begin("index");
   opt_.Check();
   Index();
-  for (const auto& c : in_) r_.names.push_back(c.name);
+  r_.cameras.assign(C_, {});
+  for (int c = 0; c < C_; ++c) r_.cameras[c].name = in_[c].name;
   cam_.assign(C_, CamParams());
   poses_.assign(F_, {});
   r_.frame_used.assign(F_, false);
   auto finish = [&]() {
-    r_.cameras.clear();
     for (int c = 0; c < C_; ++c) {
-      CameraModel m;
-      m.type = opt_.model;
-      m.width = in_[c].width;
-      m.height = in_[c].height;
-      m.params = cam_[c].k;
-      r_.cameras.push_back(m);
-    }
-    r_.cam_from_cam0.clear();
-    for (int c = 0; c < C_; ++c) {
-      r_.cam_from_cam0.emplace_back(
-          Eigen::Quaterniond(cam_[c].q[3], cam_[c].q[0], cam_[c].q[1], cam_[c].q[2]),
-          Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
+      CalibratedCamera& cam = r_.cameras[c];
+      cam.model.type = opt_.model;
+      cam.model.width = in_[c].width;
+      cam.model.height = in_[c].height;
+      cam.model.params = cam_[c].k;
+      cam.cam_from_cam0 = CamFromCam0(c);
     }
     r_.cam0_from_target.clear();
     for (int f = 0; f < F_; ++f) r_.cam0_from_target.push_back(FromPose6(poses_[f].data()));
-    if (r_.stats.empty()) r_.stats.assign(C_, {});
-    if (r_.rotation_std.empty()) r_.rotation_std.assign(C_, Eigen::Vector3d::Constant(NAN));
-    if (r_.translation_std.empty()) r_.translation_std.assign(C_, Eigen::Vector3d::Constant(NAN));
     r_.solve_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    r_.stage_seconds = timer_.Finish();
     return std::move(r_);
   };
 
-  auto lap = start;
-  auto stage = [&](const char* name) {
-    const auto now = Clock::now();
-    r_.stage_seconds.emplace_back(name, std::chrono::duration<double>(now - lap).count());
-    lap = now;
-  };
-  stage("index");
-  for (int c = 0; c < C_; ++c) InitCamera(c);
-  stage("per-camera initialisation");
-  if (!r_.problems.empty()) return finish();
+  for (int c = 0; c < C_; ++c) {
+    timer_.Begin(in_[c].name + " initialisation");
+    InitCamera(c);
+  }
+  if (!r_.trust.usable()) return finish();
+  timer_.Begin("extrinsics initialisation");
   for (int c = 1; c < C_; ++c) InitExtrinsics(c);
-  if (!r_.problems.empty()) return finish();
+  if (!r_.trust.usable()) return finish();
 
   // Target pose of each frame in cam0: from cam0's PnP when it saw the frame, else through
   // the first camera that did.
   for (int f = 0; f < F_; ++f) {
     for (int c = 0; c < C_; ++c) {
       if (!pairs_[c][f].pnp_ok) continue;
-      const Rigid3d cam_from_cam0(Eigen::Quaterniond(cam_[c].q[3], cam_[c].q[0], cam_[c].q[1], cam_[c].q[2]),
-                                  Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
-      ToPose6(cam_from_cam0.Inverse() * pairs_[c][f].cam_from_target, poses_[f].data());
+      ToPose6(CamFromCam0(c).Inverse() * pairs_[c][f].cam_from_target, poses_[f].data());
       r_.frame_used[f] = true;
       break;
     }
   }
-  stage("extrinsics initialisation");
+  timer_.Begin("robust joint solve");
   if (!SolveJoint(opt_.huber_px)) return finish();
-  stage("robust joint solve");
+  timer_.Begin("least-squares joint solve");
   OutlierPass();
   if (!SolveJoint(0.0)) return finish();
-  stage("least-squares joint solve");
+  timer_.Begin("covariance and statistics");
   ComputeResiduals();
   Covariance();
   Stats();
-  stage("covariance and statistics");
   return finish();
 }
 
@@ -774,8 +737,8 @@ CameraCalibrationResult Calibrator::Run() {
 
 CameraCalibrationResult CalibrateCameras(const std::vector<CameraObservations>& cameras,
                                          const std::vector<Eigen::Vector3d>& target_points,
-                                         const CameraCalibrationOptions& options) {
-  return Calibrator(cameras, target_points, options).Run();
+                                         const CameraCalibrationOptions& options, const RunHooks& hooks) {
+  return Calibrator(cameras, target_points, options, hooks).Run();
 }
 
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

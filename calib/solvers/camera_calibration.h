@@ -1,5 +1,5 @@
 // Joint calibration of the intrinsics of every camera of a rig and of the camera-to-cam0
-// transforms, from corners of a planar target (issue 5, `eurocalib calibrate-cameras`).
+// transforms, from corners of a planar target (`eurocalib calibrate-cameras`).
 //
 // Unknowns: intrinsics K_c of every camera (CameraModel layout, 8 numbers), cam_from_cam0_c for
 // c >= 1, and one target pose cam0_from_target_f per frame f (frames are matched across cameras
@@ -22,19 +22,18 @@
 //     the covariance below is that of the least-squares estimate.
 //  5. Covariance of the intrinsics and extrinsics: sigma^2 (J^T J)^-1 with the target poses
 //     eliminated by the Schur complement (S = U - sum_f W_f V_f^-1 W_f^T), sigma^2 the residual
-//     variance SSR / (2N - P). Extrinsic rotations are solved on ceres::EigenQuaternionManifold,
-//     whose tangent d rotates by Exp(2 d); the covariance is stated for the rotation vector
-//     phi = 2 d applied on the left (R = Exp(phi) R0): rad, in camera c.
+//     variance SSR / (2N - P). Extrinsic rotations are solved on the left-perturbation manifold
+//     (calib/core/manifolds.h, R = Exp(phi) R^), so the covariance is that of the rotation vector
+//     phi: rad, in camera c.
 //  6. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
-//     diagonal) or too large a relative focal-length uncertainty are listed in `problems`.
+//     diagonal) or too large a relative focal-length uncertainty are listed in `trust.problems`.
 //
 // Deterministic: every Ceres solve runs on one thread and every loop has a fixed order, so the
 // result does not depend on the machine's thread count.
 #pragma once
 
 #include <array>
-#include <functional>
-#include <stdexcept>
+#include <limits>
 #include <string>
 #include <utility>
 #include <vector>
@@ -45,8 +44,9 @@
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
 #include "calib/io/csv.h"
+#include "calib/solvers/common.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 
 struct CameraCalibrationOptions {
   CameraModelType model = CameraModelType::kPinholeRadtan;
@@ -63,14 +63,7 @@ struct CameraCalibrationOptions {
   double min_scaled_rcond = 1e-12;   // min/max eigenvalue of the unit-diagonal S; less -> problem
   double max_relative_focal_std = 0.02;  // std(fu)/fu above this -> problem
   int max_iterations = 100;          // per Ceres solve
-  // Polled once per solver iteration; returning true stops the calibration, which then throws
-  // CalibrationInterrupted (the Python binding uses it for Ctrl-C).
-  std::function<bool()> interrupt;
   void Check() const;                // throws std::invalid_argument
-};
-
-struct CalibrationInterrupted : std::runtime_error {
-  CalibrationInterrupted() : std::runtime_error("camera calibration interrupted") {}
 };
 
 // One camera's observations: corners of the target, one row per corner (io::Detections layout).
@@ -91,13 +84,20 @@ struct CameraCalibrationStats {
   std::array<double, kNumCameraParams> intrinsics_std{};  // fu fv cu cv d0..d3
 };
 
+// One camera of the calibrated rig.
+struct CalibratedCamera {
+  std::string name;
+  CameraModel model;
+  Rigid3d cam_from_cam0;  // identity for cam0
+  // Per axis: the rotation vector phi of cam_from_cam0 = Exp(phi) * estimate (rad, in this camera)
+  // and the translation (m); zero for cam0, NaN when the covariance was not computed.
+  Eigen::Vector3d rotation_std = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  Eigen::Vector3d translation_std = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  CameraCalibrationStats stats;
+};
+
 struct CameraCalibrationResult {
-  std::vector<std::string> names;
-  std::vector<CameraModel> cameras;
-  std::vector<Rigid3d> cam_from_cam0;        // [0] is identity
-  std::vector<Eigen::Vector3d> rotation_std;     // per camera, rad: rotation vector phi of R = Exp(phi) R^
-  std::vector<Eigen::Vector3d> translation_std;  // per camera, m
-  std::vector<CameraCalibrationStats> stats;
+  std::vector<CalibratedCamera> cameras;     // in input order; cameras[0] is the reference
   // Covariance of [K_0 (8), ..., K_{C-1} (8), (rot 3, trans 3) for c = 1..C-1], rot the rotation
   // vector phi of cam_from_cam0 = Exp(phi) * estimate (rad), trans in m.
   Eigen::MatrixXd covariance;
@@ -120,21 +120,22 @@ struct CameraCalibrationResult {
   int solver_iterations = 0;                 // summed over the Ceres solves
   double solve_seconds = 0.0;
   std::vector<std::pair<std::string, double>> stage_seconds;  // wall time of each stage
-  std::vector<std::string> problems;         // degeneracy findings; empty when usable
-  bool IsUsable() const { return problems.empty(); }
+  Trust trust;                               // degeneracy findings (problems); usable() when none
   std::string BriefReport() const;
 };
 
 // target_points[id] is corner id's point in the target frame (z = 0). Throws
 // std::invalid_argument for malformed input (unknown corner ids, no cameras, a camera without
-// size). A calibration that ran but cannot be trusted comes back with `problems` filled.
+// size). A calibration that ran but cannot be trusted comes back with `trust.problems` filled.
+// `hooks` are polled between stages and Ceres iterations (Interrupted stops the run) and receive
+// progress (calib/solvers/common.h).
 CameraCalibrationResult CalibrateCameras(const std::vector<CameraObservations>& cameras,
                                          const std::vector<Eigen::Vector3d>& target_points,
-                                         const CameraCalibrationOptions& options);
+                                         const CameraCalibrationOptions& options, const RunHooks& hooks = {});
 
 // Focal lengths (fu, fv) from target homographies with the principal point at (cu, cv) and zero
 // skew (stage 1 above). Returns false when the views do not determine them.
 bool FocalFromHomographies(const std::vector<Eigen::Matrix3d>& homographies, double cu, double cv,
                            double* fu, double* fv);
 
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

@@ -7,7 +7,7 @@
 
 #include "calib/solvers/pose_init.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 namespace {
 
 // Kalibr AprilGrid geometry (calib/io/target_yaml.h), written out here so this test does not
@@ -129,24 +129,24 @@ double MaxProjectionDifference(const CameraModel& truth, const CameraModel& est,
 
 void ExpectRecovered(const Synthetic& s, const CameraCalibrationResult& r, double max_sigmas,
                      double max_projection_px = 0.1) {
-  ASSERT_TRUE(r.IsUsable()) << r.BriefReport();
+  ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
   for (int c = 0; c < 2; ++c) {
     for (int k = 0; k < 8; ++k) {
-      const double err = r.cameras[c].params[k] - s.cameras[c].params[k];
-      EXPECT_LT(std::abs(err), max_sigmas * r.stats[c].intrinsics_std[k])
-          << "cam" << c << " param " << k << " err " << err << " std " << r.stats[c].intrinsics_std[k];
+      const double err = r.cameras[c].model.params[k] - s.cameras[c].params[k];
+      EXPECT_LT(std::abs(err), max_sigmas * r.cameras[c].stats.intrinsics_std[k])
+          << "cam" << c << " param " << k << " err " << err << " std " << r.cameras[c].stats.intrinsics_std[k];
     }
-    EXPECT_LT(MaxProjectionDifference(s.cameras[c], r.cameras[c], s.obs[c].detections.uv), max_projection_px);
+    EXPECT_LT(MaxProjectionDifference(s.cameras[c], r.cameras[c].model, s.obs[c].detections.uv), max_projection_px);
   }
   // The reported extrinsic uncertainty is honest: errors within max_sigmas of it per axis.
-  const Eigen::Vector3d t_err = r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation;
-  const Eigen::AngleAxisd r_err(r.cam_from_cam0[1].rotation * s.cam1_from_cam0.rotation.inverse());
+  const Eigen::Vector3d t_err = r.cameras[1].cam_from_cam0.translation - s.cam1_from_cam0.translation;
+  const Eigen::AngleAxisd r_err(r.cameras[1].cam_from_cam0.rotation * s.cam1_from_cam0.rotation.inverse());
   for (int k = 0; k < 3; ++k) {
-    EXPECT_LT(std::abs(t_err[k]), max_sigmas * r.translation_std[1][k]) << "translation axis " << k;
-    EXPECT_LT(std::abs(r_err.angle() * r_err.axis()[k]), max_sigmas * r.rotation_std[1][k]) << "rotation axis " << k;
+    EXPECT_LT(std::abs(t_err[k]), max_sigmas * r.cameras[1].translation_std[k]) << "translation axis " << k;
+    EXPECT_LT(std::abs(r_err.angle() * r_err.axis()[k]), max_sigmas * r.cameras[1].rotation_std[k]) << "rotation axis " << k;
   }
-  EXPECT_LT(RotationDifferenceDeg(r.cam_from_cam0[1], s.cam1_from_cam0), /*max_deg=*/0.01);
-  EXPECT_LT((r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation).norm(), /*max_m=*/1e-4);
+  EXPECT_LT(RotationDifferenceDeg(r.cameras[1].cam_from_cam0, s.cam1_from_cam0), /*max_deg=*/0.01);
+  EXPECT_LT((r.cameras[1].cam_from_cam0.translation - s.cam1_from_cam0.translation).norm(), /*max_m=*/1e-4);
 }
 
 // Honest uncertainty, statistically: over independent noise draws the errors divided by the
@@ -160,17 +160,17 @@ TEST(CameraCalibration, ReportedStandardDeviationsMatchTheErrorSpread) {
   for (int seed = 100; seed < 100 + kRuns; ++seed) {
     const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, seed);
     const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
-    ASSERT_TRUE(r.IsUsable()) << r.BriefReport();
-    const Eigen::AngleAxisd dr(r.cam_from_cam0[1].rotation * s.cam1_from_cam0.rotation.inverse());
+    ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
+    const Eigen::AngleAxisd dr(r.cameras[1].cam_from_cam0.rotation * s.cam1_from_cam0.rotation.inverse());
     const Eigen::Vector3d phi = dr.angle() * dr.axis();  // cam_from_cam0 = Exp(phi) * truth
-    const Eigen::Vector3d dt = r.cam_from_cam0[1].translation - s.cam1_from_cam0.translation;
+    const Eigen::Vector3d dt = r.cameras[1].cam_from_cam0.translation - s.cam1_from_cam0.translation;
     for (int k = 0; k < 3; ++k) {
-      rot += std::pow(phi[k] / r.rotation_std[1][k], 2), ++n_rot;
-      trans += std::pow(dt[k] / r.translation_std[1][k], 2), ++n_trans;
+      rot += std::pow(phi[k] / r.cameras[1].rotation_std[k], 2), ++n_rot;
+      trans += std::pow(dt[k] / r.cameras[1].translation_std[k], 2), ++n_trans;
     }
     for (int c = 0; c < 2; ++c) {
       for (int k = 0; k < 8; ++k) {
-        intr += std::pow((r.cameras[c].params[k] - s.cameras[c].params[k]) / r.stats[c].intrinsics_std[k], 2), ++n_intr;
+        intr += std::pow((r.cameras[c].model.params[k] - s.cameras[c].params[k]) / r.cameras[c].stats.intrinsics_std[k], 2), ++n_intr;
       }
     }
   }
@@ -188,8 +188,8 @@ TEST(CameraCalibration, RecoversRadtanStereoRig) {
   const auto r = CalibrateCameras(s.obs, s.points, options);
   ExpectRecovered(s, r, /*max_sigmas=*/4.0);
   for (int c = 0; c < 2; ++c) {
-    EXPECT_NEAR(r.stats[c].reprojection_rms_px, 0.1 * std::sqrt(2.0), 0.01) << "sigma 0.1 px per axis";
-    EXPECT_EQ(r.stats[c].corners_rejected, 0) << "clean data keeps every corner";
+    EXPECT_NEAR(r.cameras[c].stats.reprojection_rms_px, 0.1 * std::sqrt(2.0), 0.01) << "sigma 0.1 px per axis";
+    EXPECT_EQ(r.cameras[c].stats.corners_rejected, 0) << "clean data keeps every corner";
   }
   EXPECT_NEAR(r.residual_sigma_px, 0.1, 0.01);
 }
@@ -209,21 +209,21 @@ TEST(CameraCalibration, RejectsGrossOutliers) {
   for (size_t i = 0; i < r.obs_inlier.size(); ++i) {
     if (r.obs_inlier[i]) EXPECT_LT(r.obs_residual.row(i).norm(), 3.0);
   }
-  EXPECT_GT(r.stats[0].corners_rejected + r.stats[1].corners_rejected, 0);
+  EXPECT_GT(r.cameras[0].stats.corners_rejected + r.cameras[1].stats.corners_rejected, 0);
 }
 
 TEST(CameraCalibration, IsDeterministic) {
   const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 30, 0.3, 4);
   const auto a = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
   const auto b = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
-  for (int c = 0; c < 2; ++c) EXPECT_EQ(a.cameras[c].params, b.cameras[c].params);
+  for (int c = 0; c < 2; ++c) EXPECT_EQ(a.cameras[c].model.params, b.cameras[c].model.params);
   EXPECT_EQ(a.covariance, b.covariance);
 }
 
 TEST(CameraCalibration, TooFewFramesIsReported) {
   const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 2, 0.3, 5);
   const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
-  EXPECT_FALSE(r.IsUsable());
+  EXPECT_FALSE(r.trust.usable());
 }
 
 TEST(CameraCalibration, PoorCoverageIsReported) {
@@ -243,9 +243,9 @@ TEST(CameraCalibration, PoorCoverageIsReported) {
     cam.detections = kept;
   }
   const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
-  ASSERT_FALSE(r.IsUsable());
+  ASSERT_FALSE(r.trust.usable());
   bool coverage = false;
-  for (const auto& p : r.problems) coverage = coverage || p.find("coverage") != std::string::npos;
+  for (const auto& p : r.trust.problems) coverage = coverage || p.find("coverage") != std::string::npos;
   EXPECT_TRUE(coverage) << r.BriefReport();
 }
 
@@ -253,6 +253,35 @@ TEST(CameraCalibration, UnknownCornerIdThrows) {
   Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 5, 0.3, 7);
   s.obs[0].detections.corner_id[3] = 999;
   EXPECT_THROW(CalibrateCameras(s.obs, s.points, CameraCalibrationOptions()), std::invalid_argument);
+}
+
+TEST(CameraCalibration, HooksSeeEveryStageAndInterruptStopsTheRun) {
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 20, 0.3, 10);
+  std::vector<Progress> seen;
+  RunHooks hooks;
+  hooks.progress = [&seen](const Progress& p) { seen.push_back(p); };
+  const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions(), hooks);
+  ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
+  // Each stage is announced once (iteration -1), in the order of stage_seconds, then its solves'
+  // iterations follow with their costs.
+  std::vector<std::string> starts;
+  for (const Progress& p : seen) {
+    EXPECT_EQ(p.num_stages, 7);  // index, 2 cameras, extrinsics, robust, least squares, covariance
+    if (p.iteration < 0) {
+      EXPECT_EQ(p.stage_index, static_cast<int>(starts.size()));
+      starts.push_back(p.stage);
+    } else {
+      EXPECT_GT(p.max_iterations, 0);
+      EXPECT_GE(p.cost, 0.0);
+    }
+  }
+  ASSERT_EQ(starts.size(), r.stage_seconds.size());
+  for (size_t i = 0; i < starts.size(); ++i) EXPECT_EQ(starts[i], r.stage_seconds[i].first);
+  EXPECT_GT(seen.size(), starts.size() + 10) << "Ceres iterations are reported";
+  // An interrupt requested during the run stops it with the one exception.
+  int polls = 0;
+  hooks.interrupted = [&polls] { return ++polls > 20; };
+  EXPECT_THROW(CalibrateCameras(s.obs, s.points, CameraCalibrationOptions(), hooks), Interrupted);
 }
 
 TEST(FocalFromHomographies, ExactOnNoiseFreeViews) {
@@ -286,4 +315,4 @@ TEST(FocalFromHomographies, ExactOnNoiseFreeViews) {
 }
 
 }  // namespace
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

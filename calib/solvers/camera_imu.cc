@@ -1,7 +1,7 @@
 #include "calib/solvers/camera_imu.h"
 
 #include <algorithm>
-#include <chrono>
+#include <cstdio>
 #include <cmath>
 #include <map>
 #include <memory>
@@ -13,16 +13,20 @@
 #include <ceres/ceres.h>
 #include <ceres/dynamic_autodiff_cost_function.h>
 #include <ceres/manifold.h>
-#include <ceres/sphere_manifold.h>
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
-#include <opencv2/calib3d.hpp>
-#include <opencv2/core.hpp>
+#include <unsupported/Eigen/SpecialFunctions>
 
+#include "calib/core/constants.h"
+#include "calib/core/kabsch.h"
+#include "calib/core/manifolds.h"
+#include "calib/core/so3.h"
+#include "calib/core/statistics.h"
 #include "calib/imu/imu_noise.h"
+#include "calib/solvers/pose_init.h"
 #include "calib/spline/bspline.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 
 void CameraImuOptions::Check() const {
   auto fail = [](const std::string& m) { throw std::invalid_argument("CameraImuOptions: " + m); };
@@ -35,14 +39,15 @@ void CameraImuOptions::Check() const {
   if (!(outlier_threshold_sigma > 1.0)) fail("outlier_threshold_sigma must be > 1");
   if (max_iterations < 1) fail("max_iterations must be >= 1");
   if (num_threads < 1) fail("num_threads must be >= 1");
+  if (!(imu_model_check_p_value > 0.0 && imu_model_check_p_value < 1.0)) fail("imu_model_check_p_value must be in (0, 1)");
 }
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
 using spline::KnotGrid;
-using spline::Quat;
-using spline::Vec3;
+using so3::Quat;
+using so3::Vec3;
+using stats::Median;
 
 constexpr int kBiasOrder = 4;
 // Extra pose knots each side of a frame's initial segment, so that the time offset can move the
@@ -50,12 +55,6 @@ constexpr int kBiasOrder = 4;
 // solves around the current offset).
 constexpr int kSegmentMargin = 1;
 constexpr int kStride = 25;
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
 
 // ---------------------------------------------------------------------------------------------
 // Gyroscope integral for interval averages: G(t) = int_{t_0}^{t} w dt (trapezoid, linear
@@ -93,7 +92,7 @@ class GyroIntegral {
 // (Eigen quaternion x y z w) followed by n position blocks (m).
 
 // IMU sample at body time t (fixed segment: IMU stamps are the time reference).
-//   blocks: N rot, N pos, 4 gyro-bias knots, 4 accel-bias knots, gravity unit (3),
+//   blocks: N rot, N pos, 4 gyro-bias knots, 4 accel-bias knots, world_R_gravity (4),
 //           [M_g (9, row-major), M_a (6: upper triangle row-major)]
 template <int N>
 struct ImuFunctor {
@@ -111,8 +110,8 @@ struct ImuFunctor {
     const Vec3<T> bg = spline::RdSegment<kBiasOrder, 3>::template Evaluate<T>(p + 2 * N, T(ub), inv_dtb, 0);
     const Vec3<T> ba =
         spline::RdSegment<kBiasOrder, 3>::template Evaluate<T>(p + 2 * N + kBiasOrder, T(ub), inv_dtb, 0);
-    const Eigen::Map<const Vec3<T>> g_unit(p[2 * N + 2 * kBiasOrder]);
-    Vec3<T> f_b = q_wb.conjugate() * (acc_w - T(g_mag) * g_unit);
+    const Vec3<T> g_w = GravityInWorld(p[2 * N + 2 * kBiasOrder], g_mag);
+    Vec3<T> f_b = q_wb.conjugate() * (acc_w - g_w);
     if (with_intrinsics) {
       const T* mg = p[2 * N + 2 * kBiasOrder + 1];
       const T* ma = p[2 * N + 2 * kBiasOrder + 2];
@@ -210,7 +209,7 @@ struct FramePoseFunctor : FrameGeometry<N> {
     Vec3<T> t;
     if (!this->CamFromWorld(p, &q, &t)) return false;
     Eigen::Matrix<T, 6, 1> e;
-    e.template head<3>() = spline::LogSO3<T>(q * q_hat.conjugate().cast<T>());
+    e.template head<3>() = so3::Log<T>(q * q_hat.conjugate().cast<T>());
     e.template tail<3>() = t - t_hat.cast<T>();
     Eigen::Map<Eigen::Matrix<T, 6, 1>> out(r);
     out = Lt.cast<T>() * e;
@@ -234,110 +233,35 @@ struct FrameObs {
   std::vector<Eigen::Vector3d> points;
   std::vector<Eigen::Vector2d> uv;
   Rigid3d cam_from_target;                // the frame's own best pose (fixed intrinsics)
-  Eigen::Matrix<double, 6, 6> JtJ;        // of the pixel residuals in e at that pose
+  Eigen::Matrix<double, 6, 6> information;  // J^T J of the pixel residuals in e at that pose (1 px)
   double sum_sq_px = 0.0;                 // residual sum of squares at that pose
 };
 
-// Pixel residuals of one frame for the pose Exp(d_r) R^, t^ + d_t (d = 0 at the estimate).
-struct PnpResidual {
-  const CameraModel& model;
-  const FrameObs& f;
-  template <typename T>
-  bool Eval(const T* d, T* r) const {
-    const Quat<T> q = spline::ExpSO3<T>(Vec3<T>(d[0], d[1], d[2])) * f.cam_from_target.rotation.cast<T>();
-    const Vec3<T> t = f.cam_from_target.translation.cast<T>() + Vec3<T>(d[3], d[4], d[5]);
-    T intr[kNumCameraParams];
-    for (int i = 0; i < kNumCameraParams; ++i) intr[i] = T(model.params[i]);
-    for (size_t k = 0; k < f.points.size(); ++k) {
-      const Vec3<T> x = q * f.points[k].cast<T>() + t;
-      T pred[2];
-      if (!ProjectPoint(model.type, intr, x.data(), pred)) return false;
-      r[2 * k] = pred[0] - T(f.uv[k].x());
-      r[2 * k + 1] = pred[1] - T(f.uv[k].y());
-    }
-    return true;
+// A frame's own best pose with the intrinsics fixed, from the one target-pose estimator
+// (pose_init.h), on the corners that unproject (the others are dropped from the frame). Fills
+// cam_from_target, information and sum_sq_px; false when there is no pose within 10 px RMS
+// (worse is a wrong detection or a wrong PnP branch, not noise).
+bool EstimateFramePose(const CameraModel& model, int min_corners, FrameObs* f) {
+  if (static_cast<int>(f->points.size()) < min_corners) return false;
+  PlanarPoseOptions options;
+  options.min_points = min_corners;
+  options.max_rms_px = 10.0;
+  const std::optional<PlanarPose> pose = EstimatePlanarTargetPose(model, f->uv, f->points, options);
+  if (!pose) return false;
+  if (pose->used.size() != f->points.size()) {
+    std::vector<Eigen::Vector3d> points;
+    std::vector<Eigen::Vector2d> uv;
+    for (int i : pose->used) points.push_back(f->points[i]), uv.push_back(f->uv[i]);
+    f->points = std::move(points);
+    f->uv = std::move(uv);
   }
-};
-
-// Gauss-Newton on the frame's pose (the corners fix it well; converges in a few steps from
-// IPPE). Fills cam_from_target, JtJ, sum_sq_px; false when a point goes behind the camera.
-bool RefineFramePose(const CameraModel& model, FrameObs* f) {
-  using J6 = ceres::Jet<double, 6>;
-  const int m = 2 * static_cast<int>(f->points.size());
-  std::vector<J6> r(m);
-  J6 d[6];
-  for (int it = 0; it < 20; ++it) {
-    for (int i = 0; i < 6; ++i) d[i] = J6(0.0, i);
-    if (!PnpResidual{model, *f}.Eval(d, r.data())) return false;
-    Eigen::MatrixXd J(m, 6);
-    Eigen::VectorXd res(m);
-    for (int k = 0; k < m; ++k) {
-      res[k] = r[k].a;
-      J.row(k) = r[k].v.transpose();
-    }
-    f->JtJ = J.transpose() * J;
-    f->sum_sq_px = res.squaredNorm();
-    const Eigen::Matrix<double, 6, 1> step = -f->JtJ.ldlt().solve(J.transpose() * res);
-    if (!step.allFinite()) return false;
-    if (step.norm() < 1e-12) return true;
-    f->cam_from_target = Rigid3d(spline::ExpSO3<double>(Eigen::Vector3d(step.head<3>())) * f->cam_from_target.rotation,
-                                 f->cam_from_target.translation + step.tail<3>());
-  }
+  f->cam_from_target = pose->cam_from_target;
+  f->information = pose->information;
+  f->sum_sq_px = pose->rms_px * pose->rms_px * pose->num_points;
   return true;
 }
 
-std::optional<Rigid3d> PnP(const CameraModel& model, const std::vector<Eigen::Vector3d>& X,
-                           const std::vector<Eigen::Vector2d>& uv) {
-  std::vector<cv::Point3d> obj;
-  std::vector<cv::Point2d> img;
-  for (size_t i = 0; i < X.size(); ++i) {
-    Eigen::Vector3d ray;
-    if (!model.Unproject(uv[i], &ray)) continue;
-    obj.emplace_back(X[i].x(), X[i].y(), X[i].z());
-    img.emplace_back(ray.x() / ray.z(), ray.y() / ray.z());
-  }
-  if (obj.size() < 4) return std::nullopt;
-  cv::Mat rvec, tvec;
-  try {
-    if (!cv::solvePnP(obj, img, cv::Mat::eye(3, 3, CV_64F), cv::Mat(), rvec, tvec, false,
-                      cv::SOLVEPNP_IPPE)) {
-      return std::nullopt;
-    }
-  } catch (const cv::Exception&) {
-    return std::nullopt;
-  }
-  const Eigen::Vector3d rv(rvec.at<double>(0), rvec.at<double>(1), rvec.at<double>(2));
-  const Eigen::Vector3d tv(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
-  return Rigid3d(spline::ExpSO3<double>(rv), tv);
-}
-
-Eigen::Matrix3d Kabsch(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
-  // R minimising sum |b - R a|^2.
-  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
-  for (size_t i = 0; i < a.size(); ++i) h += a[i] * b[i].transpose();
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
-  d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
-  return svd.matrixV() * d * svd.matrixU().transpose();
-}
-
 Eigen::Quaterniond QuatFromXyzw(const double* q) { return Eigen::Quaterniond(q[3], q[0], q[1], q[2]); }
-
-class InterruptCallback : public ceres::IterationCallback {
- public:
-  explicit InterruptCallback(const std::function<bool()>& f) : f_(f) {}
-  ceres::CallbackReturnType operator()(const ceres::IterationSummary&) override {
-    if (f_ && f_()) {
-      stopped = true;
-      return ceres::SOLVER_ABORT;
-    }
-    return ceres::SOLVER_CONTINUE;
-  }
-  bool stopped = false;
-
- private:
-  const std::function<bool()>& f_;
-};
 
 struct CameraState {
   std::vector<FrameObs> frames;
@@ -345,7 +269,7 @@ struct CameraState {
   double offset = 0.0;  // s, t_body = t_cam + offset
   double offset_initial = 0.0;
   double correlation = 0.0;
-  double pixel_sigma = 1.0;
+  double pixel_sigma_px = 1.0;
   int outliers = 0;
   int corners = 0;
   Eigen::Quaterniond q_bc_init = Eigen::Quaterniond::Identity();
@@ -354,27 +278,73 @@ struct CameraState {
   double t[3] = {0, 0, 0};
 };
 
+// ---------------------------------------------------------------------------------------------
+// Residual layout. BuildProblem adds the residual blocks of each sensor in turn and returns
+// where their rows fall in the stacked residual vector, and which parameter blocks the
+// covariance marginalises and keeps, so that nothing downstream depends on the order it used.
+
+// `count` runs of `width` rows, run k starting at row first + k * stride.
+struct ResidualRows {
+  long first = 0, count = 0, stride = 0, width = 0;
+  static ResidualRows Range(long begin, long end) { return {begin, 1, end - begin, end - begin}; }
+  long size() const { return count * width; }
+  double SquaredNorm(const Eigen::VectorXd& r) const {
+    double s = 0.0;
+    for (long k = 0; k < count; ++k) s += r.segment(first + k * stride, width).squaredNorm();
+    return s;
+  }
+  void Fill(double value, Eigen::VectorXd* v) const {
+    for (long k = 0; k < count; ++k) v->segment(first + k * stride, width).setConstant(value);
+  }
+};
+
+struct ProblemLayout {
+  ResidualRows gyro, accel;           // one 6-row block per IMU sample: 3 gyro rows, then 3 accel rows
+  ResidualRows bias_prior;            // the bias random walk between knots
+  std::vector<ResidualRows> cameras;  // each camera's frames (6 rows each, or 2 per corner)
+  long num_rows = 0;
+  std::vector<double*> nuisance;      // trajectory and biases: marginalised in the covariance
+  std::vector<double*> interest;      // T_BS blocks, estimated offsets, gravity, [M_g, M_a]
+};
+
+// What BuildProblem builds.
+struct ProblemSpec {
+  bool refine_extrinsics = true;  // false: T_BS, offsets and IMU matrices held (trajectory stage)
+  bool imu_matrices = false;      // M_g and M_a in the problem (estimated, or at identity to score)
+};
+
+// The information of the interest blocks with the nuisance blocks eliminated, and the gradient
+// J^T W r in their columns, after the variance scales.
+struct MarginalInformation {
+  Eigen::MatrixXd S;
+  Eigen::VectorXd gradient;
+  std::map<const double*, std::pair<int, int>> columns;  // block -> (first column, tangent size)
+  std::vector<int> Columns(const double* block) const {
+    const auto [first, size] = columns.at(block);
+    std::vector<int> c(size);
+    std::iota(c.begin(), c.end(), first);
+    return c;
+  }
+};
+
 template <int N>
 class Solver {
  public:
   static constexpr int kKnots = FrameGeometry<N>::kKnots;
-  Solver(const CameraImuInput& in, const CameraImuOptions& opt, const std::function<bool()>& interrupted)
-      : in_(in), opt_(opt), interrupted_(interrupted) {}
+  Solver(const CameraImuInput& in, const CameraImuOptions& opt, const RunHooks& hooks)
+      : in_(in), opt_(opt), hooks_(hooks), timer_(hooks, kNumStages) {}
   CameraImuResult Run();
 
  private:
-  void Stage(const std::string& name, Clock::time_point* start) {
-    if (interrupted_ && interrupted_()) throw std::runtime_error("interrupted");
-    const auto now = Clock::now();
-    result_.stage_seconds.emplace_back(name, std::chrono::duration<double>(now - *start).count());
-    *start = now;
-  }
+  static constexpr int kNumStages = 6;
   void LoadFrames();
   void InitialiseTimeAndRotation();
   void InitialiseSpline();
-  // refine_extrinsics = false holds T_BS, time offsets and IMU intrinsics (trajectory stage).
-  void BuildProblem(ceres::Problem* problem, bool refine_extrinsics, std::vector<double*>* nuisance,
-                    std::vector<double*>* interest);
+  ProblemLayout BuildProblem(ceres::Problem* problem, const ProblemSpec& spec);
+  void AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& spec, ProblemLayout* layout);
+  void AddImuResiduals(ceres::Problem* problem, bool imu_matrices, ProblemLayout* layout);
+  void AddBiasPrior(ceres::Problem* problem, ProblemLayout* layout);
+  ResidualRows AddFrameResiduals(ceres::Problem* problem, size_t c, long* num_rows);
   ceres::Solver::Summary Solve(bool refine_extrinsics);
   double* QBlock(size_t c) { return cams_[opt_.refine_camera_chain ? c : 0].q; }
   double* TBlock(size_t c) { return cams_[opt_.refine_camera_chain ? c : 0].t; }
@@ -389,10 +359,23 @@ class Solver {
   void FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<double*>* blocks);
   void Finish();
   void Covariance();
+  MarginalInformation Marginalise(ceres::Problem* problem, const ProblemLayout& layout);
+  // Sets the variance scales of the result; returns the row weights.
+  Eigen::VectorXd VarianceScales(const ProblemLayout& layout, const Eigen::VectorXd& r);
+  void ScoreTest(const MarginalInformation& m);
+  // The score test's p-value; below options.imu_model_check_p_value a warning.
+  void CheckImuModel();
+  void CheckObservability();
+  // Covariance of `blocks` (their columns renumbered in *column), unobservable directions
+  // reported as problems.
+  Eigen::MatrixXd InvertInformation(const MarginalInformation& m, const std::vector<double*>& blocks,
+                                    std::map<const double*, int>* column);
+  void StoreCovariance(const Eigen::MatrixXd& cov, const std::map<const double*, int>& column);
 
   const CameraImuInput& in_;
   const CameraImuOptions& opt_;
-  const std::function<bool()>& interrupted_;
+  const RunHooks& hooks_;
+  StageTimer timer_;
   CameraImuResult result_;
   std::vector<double> imu_t_;  // s since t0
   double imu_dt_ = 0.005;
@@ -402,17 +385,10 @@ class Solver {
   std::vector<std::array<double, 3>> pos_;
   std::vector<std::array<double, 3>> bg_, ba_;
   Eigen::Vector3d gyro_bias_init_ = Eigen::Vector3d::Zero();
-  double gravity_[3] = {0, 0, -1};  // unit direction of g in the target frame
+  double gravity_[4] = {0, 0, 0, 1};  // target_R_gravity (x y z w): g_W = R (0, 0, -|g|)
   double mg_[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   double ma_[6] = {1, 0, 0, 1, 0, 1};
   int imu_first_ = 0, imu_last_ = -1;  // IMU samples inside the spline
-  // Residual layout of the last BuildProblem, in order: 6 rows (gyro, accel) per IMU block, 3 per
-  // bias-walk block, then each camera's frame rows.
-  int num_imu_blocks_ = 0, num_bias_blocks_ = 0;
-  // Covariance of the calibrated model: the IMU matrices enter the problem at identity for the
-  // score test, and are left out of the covariance.
-  bool score_imu_matrices_ = false;
-  std::vector<long> camera_rows_;
   double sigma_g_ = 0.0, sigma_a_ = 0.0;
 };
 
@@ -432,31 +408,24 @@ void Solver<N>::LoadFrames() {
         f.points.push_back(in_.target_points[cam.corner_id[i]]);
         f.uv.push_back(cam.uv.row(i).transpose());
       }
-      std::optional<Rigid3d> pose;
-      if (static_cast<int>(f.points.size()) >= opt_.min_corners_per_frame) pose = PnP(cam.model, f.points, f.uv);
-      if (pose) {
-        f.cam_from_target = *pose;
-        if (!RefineFramePose(cam.model, &f)) pose.reset();
-      }
-      // Worse than 10 px RMS is a wrong detection or a wrong PnP branch, not noise.
-      if (!pose || f.sum_sq_px > 100.0 * f.points.size()) {
+      if (!EstimateFramePose(cam.model, opt_.min_corners_per_frame, &f)) {
         ++cs.rejected;
         continue;
       }
       cs.frames.push_back(std::move(f));
     }
     // Outlier corners: beyond outlier_threshold_sigma of the camera's robust pixel sigma
-    // (1.4826 MAD of the residual components), then refine those frames again.
+    // (ZeroMadSigma of the residual components), then refine those frames again.
     std::vector<double> comps;
     for (const auto& f : cs.frames) {
       for (size_t k = 0; k < f.points.size(); ++k) {
         Eigen::Vector2d pred;
         cam.model.Project(f.cam_from_target * f.points[k], &pred);
-        comps.push_back(std::abs(pred.x() - f.uv[k].x()));
-        comps.push_back(std::abs(pred.y() - f.uv[k].y()));
+        comps.push_back(pred.x() - f.uv[k].x());
+        comps.push_back(pred.y() - f.uv[k].y());
       }
     }
-    const double robust_sigma = std::max(1.4826 * Median(comps), 1e-3);
+    const double robust_sigma = std::max(stats::ZeroMadSigma(comps), 1e-3);
     const double limit = opt_.outlier_threshold_sigma * robust_sigma;
     std::vector<FrameObs> kept;
     double sum_sq = 0.0;
@@ -464,7 +433,6 @@ void Solver<N>::LoadFrames() {
     for (auto& f : cs.frames) {
       FrameObs g;
       g.t_cam = f.t_cam;
-      g.cam_from_target = f.cam_from_target;
       for (size_t k = 0; k < f.points.size(); ++k) {
         Eigen::Vector2d pred;
         cam.model.Project(f.cam_from_target * f.points[k], &pred);
@@ -475,7 +443,7 @@ void Solver<N>::LoadFrames() {
         g.points.push_back(f.points[k]);
         g.uv.push_back(f.uv[k]);
       }
-      if (static_cast<int>(g.points.size()) < opt_.min_corners_per_frame || !RefineFramePose(cam.model, &g)) {
+      if (!EstimateFramePose(cam.model, opt_.min_corners_per_frame, &g)) {
         ++cs.rejected;
         continue;
       }
@@ -490,7 +458,7 @@ void Solver<N>::LoadFrames() {
                                " frames with a target pose (expected at least 10)");
     }
     // Pixel noise with the intrinsics held fixed: the frames' own residual variance.
-    cs.pixel_sigma = std::sqrt(sum_sq / std::max<long>(dof, 1));
+    cs.pixel_sigma_px = std::sqrt(sum_sq / std::max<long>(dof, 1));
   }
 }
 
@@ -508,7 +476,7 @@ void Solver<N>::InitialiseTimeAndRotation() {
       const double d = cs.frames[i].t_cam - cs.frames[i - 1].t_cam;
       if (d > 1.5 * period) continue;  // a gap: the rate over it is not a rate at one time
       // Camera-frame rate: Log(R_CT_i R_CT_{i+1}^T) / dt
-      const Eigen::Vector3d w = spline::LogSO3<double>(cs.frames[i - 1].cam_from_target.rotation *
+      const Eigen::Vector3d w = so3::Log<double>(cs.frames[i - 1].cam_from_target.rotation *
                                                        cs.frames[i].cam_from_target.rotation.conjugate()) / d;
       mid.push_back(0.5 * (cs.frames[i].t_cam + cs.frames[i - 1].t_cam));
       dt.push_back(d);
@@ -535,7 +503,7 @@ void Solver<N>::InitialiseTimeAndRotation() {
     for (int it = 0; it < 5; ++it) {
       std::vector<Eigen::Vector3d> bb(b.size());
       for (size_t k = 0; k < b.size(); ++k) bb[k] = b[k] - bias;
-      R = Kabsch(a, bb);
+      R = FitRotation(a, bb);
       bias.setZero();
       for (size_t k = 0; k < b.size(); ++k) bias += b[k] - R * a[k];
       bias /= static_cast<double>(b.size());
@@ -641,8 +609,8 @@ void Solver<N>::InitialiseSpline() {
     return k;
   }());
   for (int i = imu_first_; i <= imu_last_; ++i) sum += rs.Rotation(imu_t_[i]) * in_.accel.row(i).transpose();
-  const Eigen::Vector3d g = -sum.normalized();
-  for (int i = 0; i < 3; ++i) gravity_[i] = g[i];
+  const Eigen::Quaterniond g = GravityBlockFromDirection(-sum);
+  gravity_[0] = g.x(), gravity_[1] = g.y(), gravity_[2] = g.z(), gravity_[3] = g.w();
 }
 
 template <int N>
@@ -672,85 +640,88 @@ void Solver<N>::FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<dou
 }
 
 template <int N>
-void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, std::vector<double*>* nuisance,
-                             std::vector<double*>* interest) {
-  const bool intrinsics = opt_.imu_model == ImuModel::kScaleMisalignment || score_imu_matrices_;
-  for (auto& r : rot_) {
-    problem->AddParameterBlock(r.data(), 4, new ceres::EigenQuaternionManifold);
-    if (nuisance) nuisance->push_back(r.data());
-  }
-  for (auto& p : pos_) {
-    problem->AddParameterBlock(p.data(), 3);
-    if (nuisance) nuisance->push_back(p.data());
-  }
+ProblemLayout Solver<N>::BuildProblem(ceres::Problem* problem, const ProblemSpec& spec) {
+  ProblemLayout layout;
+  AddParameterBlocks(problem, spec, &layout);
+  AddImuResiduals(problem, spec.imu_matrices, &layout);
+  AddBiasPrior(problem, &layout);
+  for (size_t c = 0; c < cams_.size(); ++c) layout.cameras.push_back(AddFrameResiduals(problem, c, &layout.num_rows));
+  return layout;
+}
+
+template <int N>
+void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& spec, ProblemLayout* layout) {
+  // One manifold object per kind, shared by the blocks (the problem deletes it once).
+  ceres::Manifold* rotation = NewRotationManifold();
+  for (auto& r : rot_) problem->AddParameterBlock(r.data(), 4, rotation), layout->nuisance.push_back(r.data());
+  for (auto& p : pos_) problem->AddParameterBlock(p.data(), 3), layout->nuisance.push_back(p.data());
   for (auto* biases : {&bg_, &ba_}) {
-    for (auto& v : *biases) {
-      problem->AddParameterBlock(v.data(), 3);
-      if (nuisance) nuisance->push_back(v.data());
-    }
+    for (auto& v : *biases) problem->AddParameterBlock(v.data(), 3), layout->nuisance.push_back(v.data());
   }
-  problem->AddParameterBlock(gravity_, 3, new ceres::SphereManifold<3>);
+  problem->AddParameterBlock(gravity_, 4, NewGravityManifold());
+  // Interest blocks in the covariance's order: T_BS blocks, offsets, gravity, IMU matrices.
   const size_t num_ext = opt_.refine_camera_chain ? cams_.size() : 1;
   for (size_t c = 0; c < num_ext; ++c) {
-    problem->AddParameterBlock(cams_[c].q, 4, new ceres::EigenQuaternionManifold);
+    problem->AddParameterBlock(cams_[c].q, 4, rotation);
     problem->AddParameterBlock(cams_[c].t, 3);
-    if (interest) {
-      interest->push_back(cams_[c].q);
-      interest->push_back(cams_[c].t);
-    }
-  }
-  for (auto& cs : cams_) {
-    problem->AddParameterBlock(&cs.offset, 1);
-    if (!opt_.estimate_time_offset || !refine_extrinsics) problem->SetParameterBlockConstant(&cs.offset);
-    if (interest && opt_.estimate_time_offset) interest->push_back(&cs.offset);
-  }
-  if (interest) interest->push_back(gravity_);
-  if (intrinsics) {
-    problem->AddParameterBlock(mg_, 9);
-    problem->AddParameterBlock(ma_, 6);
-    if (!refine_extrinsics) {
-      problem->SetParameterBlockConstant(mg_);
-      problem->SetParameterBlockConstant(ma_);
-    }
-    if (interest) {
-      interest->push_back(mg_);
-      interest->push_back(ma_);
-    }
-  }
-  if (!refine_extrinsics) {
-    for (size_t c = 0; c < num_ext; ++c) {
+    layout->interest.push_back(cams_[c].q);
+    layout->interest.push_back(cams_[c].t);
+    if (!spec.refine_extrinsics) {
       problem->SetParameterBlockConstant(cams_[c].q);
       problem->SetParameterBlockConstant(cams_[c].t);
     }
   }
+  for (auto& cs : cams_) {
+    problem->AddParameterBlock(&cs.offset, 1);
+    if (!opt_.estimate_time_offset || !spec.refine_extrinsics) problem->SetParameterBlockConstant(&cs.offset);
+    if (opt_.estimate_time_offset) layout->interest.push_back(&cs.offset);
+  }
+  layout->interest.push_back(gravity_);
+  if (spec.imu_matrices) {
+    for (double* m : {mg_, ma_}) {
+      problem->AddParameterBlock(m, m == mg_ ? 9 : 6);
+      if (!spec.refine_extrinsics) problem->SetParameterBlockConstant(m);
+      layout->interest.push_back(m);
+    }
+  }
+}
 
-  // IMU samples.
-  num_imu_blocks_ = num_bias_blocks_ = 0;
-  camera_rows_.assign(cams_.size(), 0);
+template <int N>
+void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, ProblemLayout* layout) {
+  // One 6-row block per sample: gyro rows [0, 3), accel rows [3, 6).
+  layout->gyro = {layout->num_rows, 0, 6, 3};
+  layout->accel = {layout->num_rows + 3, 0, 6, 3};
   for (int i = imu_first_; i <= imu_last_; ++i) {
     int seg, bseg;
     double u, ub;
     if (!grid_.Locate(imu_t_[i], N, &seg, &u) || !bias_grid_.Locate(imu_t_[i], kBiasOrder, &bseg, &ub)) continue;
     auto* f = new ImuFunctor<N>{u, 1.0 / grid_.dt, ub, 1.0 / bias_grid_.dt, in_.gyro.row(i).transpose(),
                                 in_.accel.row(i).transpose(), 1.0 / sigma_g_, 1.0 / sigma_a_,
-                                opt_.gravity_magnitude, intrinsics};
+                                opt_.gravity_magnitude, imu_matrices};
     auto* cost = new ceres::DynamicAutoDiffCostFunction<ImuFunctor<N>, kStride>(f);
     std::vector<double*> blocks;
     for (int j = 0; j < N; ++j) blocks.push_back(rot_[seg + j].data()), cost->AddParameterBlock(4);
     for (int j = 0; j < N; ++j) blocks.push_back(pos_[seg + j].data()), cost->AddParameterBlock(3);
     for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(bg_[bseg + j].data()), cost->AddParameterBlock(3);
     for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data()), cost->AddParameterBlock(3);
-    blocks.push_back(gravity_), cost->AddParameterBlock(3);
-    if (intrinsics) {
+    blocks.push_back(gravity_), cost->AddParameterBlock(4);
+    if (imu_matrices) {
       blocks.push_back(mg_), cost->AddParameterBlock(9);
       blocks.push_back(ma_), cost->AddParameterBlock(6);
     }
     cost->SetNumResiduals(6);
     problem->AddResidualBlock(cost, nullptr, blocks);
-    ++num_imu_blocks_;
+    ++layout->gyro.count;
+    ++layout->accel.count;
+    layout->num_rows += 6;
   }
+}
+
+template <int N>
+void Solver<N>::AddBiasPrior(ceres::Problem* problem, ProblemLayout* layout) {
   // Bias random walk between knots: over a spacing dtb the bias moves by rw * sqrt(dtb).
   const imu::DiscreteImuNoise step = imu::Discretise(in_.noise, bias_grid_.dt);
+  const long first = layout->num_rows;
   for (size_t j = 0; j + 1 < bg_.size(); ++j) {
     problem->AddResidualBlock(new ceres::AutoDiffCostFunction<BiasWalkFunctor, 3, 3, 3>(
                                   new BiasWalkFunctor{1.0 / step.gyro_bias_step_sigma}),
@@ -758,46 +729,50 @@ void Solver<N>::BuildProblem(ceres::Problem* problem, bool refine_extrinsics, st
     problem->AddResidualBlock(new ceres::AutoDiffCostFunction<BiasWalkFunctor, 3, 3, 3>(
                                   new BiasWalkFunctor{1.0 / step.accel_bias_step_sigma}),
                               nullptr, ba_[j].data(), ba_[j + 1].data());
-    num_bias_blocks_ += 2;
+    layout->num_rows += 6;
   }
-  // Camera frames.
+  layout->bias_prior = ResidualRows::Range(first, layout->num_rows);
+}
+
+template <int N>
+ResidualRows Solver<N>::AddFrameResiduals(ceres::Problem* problem, size_t c, long* num_rows) {
+  const long first = *num_rows;
+  auto& cs = cams_[c];
   std::vector<double*> blocks;
-  for (size_t c = 0; c < cams_.size(); ++c) {
-    auto& cs = cams_[c];
-    for (const auto& f : cs.frames) {
-      const FrameGeometry<N> g = Geometry(c, f);
-      FrameBlocks(c, g, &blocks);
-      ceres::DynamicCostFunction* cost;
-      if (opt_.exact_reprojection) {
-        auto* fn = new FrameCornersFunctor<N>();
-        static_cast<FrameGeometry<N>&>(*fn) = g;
-        fn->model = in_.cameras[c].model;
-        fn->points = &f.points;
-        fn->uv = &f.uv;
-        fn->inv_sigma = 1.0 / cs.pixel_sigma;
-        auto* dc = new ceres::DynamicAutoDiffCostFunction<FrameCornersFunctor<N>, kStride>(fn);
-        dc->SetNumResiduals(2 * static_cast<int>(f.points.size()));
-        cost = dc;
-      } else {
-        auto* fn = new FramePoseFunctor<N>();
-        static_cast<FrameGeometry<N>&>(*fn) = g;
-        fn->q_hat = f.cam_from_target.rotation;
-        fn->t_hat = f.cam_from_target.translation;
-        const Eigen::Matrix<double, 6, 6> H = f.JtJ / (cs.pixel_sigma * cs.pixel_sigma);
-        Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
-        fn->Lt = llt.matrixU();  // H = U^T U, so L^T = U
-        auto* dc = new ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, kStride>(fn);
-        dc->SetNumResiduals(6);
-        cost = dc;
-      }
-      for (int j = 0; j < 2 * kKnots; ++j) cost->AddParameterBlock(j < kKnots ? 4 : 3);
-      cost->AddParameterBlock(4);
-      cost->AddParameterBlock(3);
-      cost->AddParameterBlock(1);
-      problem->AddResidualBlock(cost, nullptr, blocks);
-      camera_rows_[c] += cost->num_residuals();
+  for (const auto& f : cs.frames) {
+    const FrameGeometry<N> g = Geometry(c, f);
+    FrameBlocks(c, g, &blocks);
+    ceres::DynamicCostFunction* cost;
+    if (opt_.exact_reprojection) {
+      auto* fn = new FrameCornersFunctor<N>();
+      static_cast<FrameGeometry<N>&>(*fn) = g;
+      fn->model = in_.cameras[c].model;
+      fn->points = &f.points;
+      fn->uv = &f.uv;
+      fn->inv_sigma = 1.0 / cs.pixel_sigma_px;
+      auto* dc = new ceres::DynamicAutoDiffCostFunction<FrameCornersFunctor<N>, kStride>(fn);
+      dc->SetNumResiduals(2 * static_cast<int>(f.points.size()));
+      cost = dc;
+    } else {
+      auto* fn = new FramePoseFunctor<N>();
+      static_cast<FrameGeometry<N>&>(*fn) = g;
+      fn->q_hat = f.cam_from_target.rotation;
+      fn->t_hat = f.cam_from_target.translation;
+      const Eigen::Matrix<double, 6, 6> H = f.information / (cs.pixel_sigma_px * cs.pixel_sigma_px);
+      Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
+      fn->Lt = llt.matrixU();  // H = U^T U, so L^T = U
+      auto* dc = new ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, kStride>(fn);
+      dc->SetNumResiduals(6);
+      cost = dc;
     }
+    for (int j = 0; j < 2 * kKnots; ++j) cost->AddParameterBlock(j < kKnots ? 4 : 3);
+    cost->AddParameterBlock(4);
+    cost->AddParameterBlock(3);
+    cost->AddParameterBlock(1);
+    problem->AddResidualBlock(cost, nullptr, blocks);
+    *num_rows += cost->num_residuals();
   }
+  return ResidualRows::Range(first, *num_rows);
 }
 
 template <int N>
@@ -810,7 +785,10 @@ ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
     std::vector<double> before;
     for (const auto& cs : cams_) before.push_back(cs.offset);
     ceres::Problem problem;
-    BuildProblem(&problem, refine_extrinsics, nullptr, nullptr);
+    ProblemSpec spec;
+    spec.refine_extrinsics = refine_extrinsics;
+    spec.imu_matrices = opt_.imu_model == ImuModel::kScaleMisalignment;
+    BuildProblem(&problem, spec);
     ceres::Solver::Options o;
     o.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
     o.max_num_iterations = opt_.max_iterations;
@@ -819,10 +797,7 @@ ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
     o.gradient_tolerance = 1e-12;
     o.parameter_tolerance = 1e-10;
     o.logging_type = ceres::SILENT;
-    InterruptCallback cb(interrupted_);
-    o.callbacks.push_back(&cb);
-    ceres::Solve(o, &problem, &summary);
-    if (cb.stopped) throw std::runtime_error("interrupted");
+    summary = SolveWithHooks(o, &problem, hooks_, &timer_.current());
     result_.num_iterations += static_cast<int>(summary.iterations.size());
     if (!refine_extrinsics) break;
     double moved = 0.0;
@@ -835,28 +810,71 @@ ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
 
 template <int N>
 void Solver<N>::Covariance() {
+  // The covariance problem always carries the IMU matrices: the scale-misalignment model
+  // estimates them; the calibrated model has them at identity for its score test, and its
+  // covariance is then the one with them held there.
   ceres::Problem problem;
-  std::vector<double*> nuisance, interest;
-  const bool score = opt_.imu_model == ImuModel::kCalibrated;
-  score_imu_matrices_ = score;
-  BuildProblem(&problem, true, &nuisance, &interest);
-  score_imu_matrices_ = false;
-  constexpr int kMatrixParams = 15;  // M_g 9, M_a 6: the last interest blocks when scoring
-  std::vector<double*> all = nuisance;
-  all.insert(all.end(), interest.begin(), interest.end());
+  ProblemSpec spec;
+  spec.imu_matrices = true;
+  const ProblemLayout layout = BuildProblem(&problem, spec);
+  const MarginalInformation info = Marginalise(&problem, layout);
+  std::vector<double*> kept = layout.interest;
+  if (opt_.imu_model == ImuModel::kCalibrated) {
+    ScoreTest(info);
+    kept.erase(std::remove_if(kept.begin(), kept.end(), [this](double* p) { return p == mg_ || p == ma_; }),
+               kept.end());
+  }
+  std::map<const double*, int> column;
+  const Eigen::MatrixXd cov = InvertInformation(info, kept, &column);
+  StoreCovariance(cov, column);
+}
+
+template <int N>
+MarginalInformation Solver<N>::Marginalise(ceres::Problem* problem, const ProblemLayout& layout) {
+  std::vector<double*> all = layout.nuisance;
+  all.insert(all.end(), layout.interest.begin(), layout.interest.end());
   ceres::Problem::EvaluateOptions eo;
   eo.parameter_blocks = all;
   eo.num_threads = opt_.num_threads;
   double cost = 0.0;
   std::vector<double> residuals;
   ceres::CRSMatrix crs;
-  problem.Evaluate(eo, &cost, &residuals, nullptr, &crs);
+  problem->Evaluate(eo, &cost, &residuals, nullptr, &crs);
+  if (crs.num_rows != layout.num_rows) throw std::logic_error("CalibrateCameraImu: residual layout mismatch");
+  MarginalInformation m;
   int n_interest = 0;
-  for (double* p : interest) n_interest += problem.ParameterBlockTangentSize(p);
+  for (double* p : layout.interest) {
+    const int size = problem->ParameterBlockTangentSize(p);
+    m.columns[p] = {n_interest, size};
+    n_interest += size;
+  }
   const int n = crs.num_cols, ns = n - n_interest;
-  Eigen::Map<const Eigen::SparseMatrix<double, Eigen::RowMajor, int>> J(
+  const Eigen::Map<const Eigen::SparseMatrix<double, Eigen::RowMajor, int>> J(
       crs.num_rows, crs.num_cols, static_cast<int>(crs.values.size()), crs.rows.data(), crs.cols.data(),
       crs.values.data());
+  const Eigen::Map<const Eigen::VectorXd> r(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
+  const Eigen::VectorXd row_weight = VarianceScales(layout, r);
+  // Information of the weighted problem, H = J^T W^2 J, with the nuisance blocks (the first ns
+  // columns) eliminated: S = H_ii - H_si^T H_ss^-1 H_si.
+  const Eigen::SparseMatrix<double> Jw = row_weight.asDiagonal() * Eigen::SparseMatrix<double>(J);
+  const Eigen::SparseMatrix<double> Jt = Jw.transpose();
+  const Eigen::SparseMatrix<double> H = Jt * Jw;
+  const Eigen::SparseMatrix<double> Hss = H.topLeftCorner(ns, ns);
+  const Eigen::MatrixXd Hsi = Eigen::MatrixXd(H.topRightCorner(ns, n_interest));
+  m.S = Eigen::MatrixXd(H.bottomRightCorner(n_interest, n_interest));
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(Hss);
+  if (ldlt.info() == Eigen::Success) {
+    m.S -= Hsi.transpose() * ldlt.solve(Hsi);
+  } else {
+    result_.trust.Fail("the trajectory and biases are not determined (singular information matrix)");
+  }
+  m.S = 0.5 * (m.S + m.S.transpose());
+  m.gradient = (Jt * r.cwiseProduct(row_weight)).tail(n_interest);
+  return m;
+}
+
+template <int N>
+Eigen::VectorXd Solver<N>::VarianceScales(const ProblemLayout& layout, const Eigen::VectorXd& r) {
   // Variance components. Each sensor's residuals are whitened by its stated noise; when its chi^2
   // per residual exceeds 1 the stated noise is optimistic for this data (noise or unmodelled
   // motion the spline cannot follow), and that sensor's information is divided by the excess,
@@ -865,116 +883,131 @@ void Solver<N>::Covariance() {
   // A camera's excess is measured on its pose residuals: the spline pose against each frame's own
   // best pose, 6 per frame. The compressed form is exactly that; the exact form's chi^2 also
   // holds each frame's own residual sum at its best pose, which is subtracted, so both forms get
-  // the same scale. The bias random-walk prior is not rescaled.
-  const Eigen::Map<const Eigen::VectorXd> r(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
-  Eigen::VectorXd row_weight = Eigen::VectorXd::Ones(crs.num_rows);
-  {
-    double chi_g = 0.0, chi_a = 0.0;
-    for (int b = 0; b < num_imu_blocks_; ++b) {
-      chi_g += r.segment<3>(6 * b).squaredNorm();
-      chi_a += r.segment<3>(6 * b + 3).squaredNorm();
+  // the same scale. The bias random-walk prior is not rescaled. Returns the row weights
+  // 1 / sqrt(s_k).
+  Eigen::VectorXd weight = Eigen::VectorXd::Ones(layout.num_rows);
+  auto scale = [&](const ResidualRows& rows, double chi2, double n) {
+    const double s = std::max(1.0, chi2 / std::max(1.0, n));
+    rows.Fill(1.0 / std::sqrt(s), &weight);
+    return s;
+  };
+  result_.gyro_variance_scale = scale(layout.gyro, layout.gyro.SquaredNorm(r), layout.gyro.size());
+  result_.accel_variance_scale = scale(layout.accel, layout.accel.SquaredNorm(r), layout.accel.size());
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    const CameraState& cs = cams_[c];
+    double chi2 = layout.cameras[c].SquaredNorm(r);
+    if (opt_.exact_reprojection) {
+      for (const auto& f : cs.frames) chi2 -= f.sum_sq_px / (cs.pixel_sigma_px * cs.pixel_sigma_px);
     }
-    result_.gyro_variance_scale = std::max(1.0, chi_g / std::max(1, 3 * num_imu_blocks_));
-    result_.accel_variance_scale = std::max(1.0, chi_a / std::max(1, 3 * num_imu_blocks_));
-    for (int b = 0; b < num_imu_blocks_; ++b) {
-      row_weight.segment<3>(6 * b).setConstant(1.0 / std::sqrt(result_.gyro_variance_scale));
-      row_weight.segment<3>(6 * b + 3).setConstant(1.0 / std::sqrt(result_.accel_variance_scale));
-    }
-    long row = 6L * num_imu_blocks_ + 3L * num_bias_blocks_;
-    for (size_t c = 0; c < cams_.size(); ++c) {
-      double chi = r.segment(row, camera_rows_[c]).squaredNorm();
-      if (opt_.exact_reprojection) {
-        for (const auto& f : cams_[c].frames) chi -= f.sum_sq_px / (cams_[c].pixel_sigma * cams_[c].pixel_sigma);
-      }
-      const double scale = std::max(1.0, chi / std::max<double>(1.0, 6.0 * cams_[c].frames.size()));
-      result_.cameras[c].variance_scale = scale;
-      row_weight.segment(row, camera_rows_[c]).setConstant(1.0 / std::sqrt(scale));
-      row += camera_rows_[c];
-    }
+    result_.cameras[c].variance_scale = scale(layout.cameras[c], chi2, 6.0 * cs.frames.size());
   }
-  const Eigen::SparseMatrix<double> Jc = row_weight.asDiagonal() * Eigen::SparseMatrix<double>(J);
-  const Eigen::SparseMatrix<double> Jt = Jc.transpose();
-  const Eigen::SparseMatrix<double> H = Jt * Jc;
-  const Eigen::SparseMatrix<double> Hss = H.topLeftCorner(ns, ns);
-  const Eigen::MatrixXd Hsi = Eigen::MatrixXd(H.topRightCorner(ns, n_interest));
-  const Eigen::MatrixXd Hii = Eigen::MatrixXd(H.bottomRightCorner(n_interest, n_interest));
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(Hss);
-  Eigen::MatrixXd S = Hii;
-  if (ldlt.info() == Eigen::Success) {
-    S -= Hsi.transpose() * ldlt.solve(Hsi);
-  } else {
-    result_.problems.push_back("the trajectory and biases are not determined (singular information matrix)");
+  return weight;
+}
+
+template <int N>
+void Solver<N>::ScoreTest(const MarginalInformation& m) {
+  // Score (Lagrange multiplier) test of the calibrated model against scale-misalignment, at no
+  // extra solve: with g the gradient J^T r of the (weighted) cost in the IMU-matrix directions
+  // at M = I, LM = g^T [S^-1]_MM g is chi^2 with 15 dof when the IMU is calibrated. The other
+  // gradients vanish at the solution of the calibrated model, so this is the efficient score.
+  std::vector<int> cols = m.Columns(mg_);
+  for (int k : m.Columns(ma_)) cols.push_back(k);
+  const Eigen::MatrixXd S_inv = m.S.ldlt().solve(Eigen::MatrixXd::Identity(m.S.rows(), m.S.cols()));
+  const Eigen::VectorXd g = m.gradient(cols);
+  result_.imu_model_score = g.dot(S_inv(cols, cols) * g);
+  result_.imu_model_score_dof = static_cast<int>(cols.size());
+  CheckImuModel();
+}
+
+template <int N>
+Eigen::MatrixXd Solver<N>::InvertInformation(const MarginalInformation& m, const std::vector<double*>& blocks,
+                                             std::map<const double*, int>* column) {
+  // The columns of `blocks` (in that order), and the inverse of their information with every
+  // direction below 1e-12 of the largest eigenvalue reported as unobservable (and left out).
+  std::vector<int> cols;
+  for (double* b : blocks) {
+    (*column)[b] = static_cast<int>(cols.size());
+    const std::vector<int> own = m.Columns(b);
+    cols.insert(cols.end(), own.begin(), own.end());
   }
-  if (score) {
-    // Score (Lagrange multiplier) test of the calibrated model against scale-misalignment, at no
-    // extra solve: with g the gradient J^T r of the (weighted) cost in the IMU-matrix directions
-    // at M = I, LM = g^T [S^-1]_MM g is chi^2 with 15 dof when the IMU is calibrated. The other
-    // gradients vanish at the solution of the calibrated model, so this is the efficient score.
-    const Eigen::VectorXd g = (Jt * r.cwiseProduct(row_weight)).tail(kMatrixParams);
-    const Eigen::MatrixXd S_inv = Eigen::MatrixXd(0.5 * (S + S.transpose())).ldlt().solve(
-        Eigen::MatrixXd::Identity(n_interest, n_interest));
-    result_.imu_model_score = g.dot(S_inv.bottomRightCorner(kMatrixParams, kMatrixParams) * g);
-    result_.imu_model_score_dof = kMatrixParams;
-    // The covariance below is the calibrated model's: M held at identity.
-    n_interest -= kMatrixParams;
-    S = Eigen::MatrixXd(S.topLeftCorner(n_interest, n_interest));
-    interest.resize(interest.size() - 2);
-  }
-  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(0.5 * (S + S.transpose()));
+  const Eigen::MatrixXd S = m.S(cols, cols);
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(S);
   const double max_ev = es.eigenvalues().maxCoeff();
-  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(n_interest, n_interest);
-  for (int k = 0; k < n_interest; ++k) {
+  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(S.rows(), S.cols());
+  for (Eigen::Index k = 0; k < S.rows(); ++k) {
     const double ev = es.eigenvalues()[k];
     if (ev > 1e-12 * max_ev && ev > 0) {
       cov += es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose() / ev;
     } else {
-      result_.problems.push_back("the calibration has an unobservable direction (information eigenvalue " +
-                                 std::to_string(ev) + ")");
+      result_.trust.Fail("the calibration has an unobservable direction (information eigenvalue " +
+                         std::to_string(ev) + ")");
     }
   }
+  return cov;
+}
 
-  // Map the interest blocks to their offsets in cov.
-  std::map<const double*, int> offset;
-  int o = 0;
-  for (double* p : interest) {
-    offset[p] = o;
-    o += problem.ParameterBlockTangentSize(p);
-  }
-  const double rad2deg = 180.0 / M_PI;
+template <int N>
+void Solver<N>::StoreCovariance(const Eigen::MatrixXd& cov, const std::map<const double*, int>& column) {
   for (size_t c = 0; c < cams_.size(); ++c) {
     auto& cr = result_.cameras[c];
-    const int oq = offset[QBlock(c)], ot = offset[TBlock(c)];
-    // Blocks are body_from_ref; body_from_cam = body_from_ref * ref_from_cam. Ceres'
-    // EigenQuaternionManifold perturbs q <- [cos|d|, sin|d| d/|d|] * q: a left rotation by the
-    // rotation vector dr = 2 d. The same left perturbation moves body_from_cam, and its
-    // translation t_bc = R_bref t_refc + t_bref by -[R_bref t_refc]x dr + dt.
+    const int oq = column.at(QBlock(c)), ot = column.at(TBlock(c));
+    // Blocks are body_from_ref; body_from_cam = body_from_ref * ref_from_cam. A left
+    // perturbation R_bref <- Exp(d) R_bref (the block's tangent) moves body_from_cam by the same
+    // d, and its translation t_bc = R_bref t_refc + t_bref by -[R_bref t_refc]x d + dt.
     Eigen::Matrix<double, 6, 6> Jm = Eigen::Matrix<double, 6, 6>::Identity();
     const Eigen::Vector3d lever = QuatFromXyzw(QBlock(c)) * RefFromCam(c).translation;
-    Jm.block<3, 3>(0, 0) *= 2.0;
-    Jm.block<3, 3>(3, 0) = -2.0 * spline::Hat<double>(lever);
+    Jm.block<3, 3>(3, 0) = -so3::Hat<double>(lever);
     Eigen::Matrix<double, 6, 6> C;
     C.block<3, 3>(0, 0) = cov.block(oq, oq, 3, 3);
     C.block<3, 3>(0, 3) = cov.block(oq, ot, 3, 3);
     C.block<3, 3>(3, 0) = cov.block(ot, oq, 3, 3);
     C.block<3, 3>(3, 3) = cov.block(ot, ot, 3, 3);
-    cr.pose_covariance = Jm * C * Jm.transpose();
-    cr.rotation_std_deg = std::sqrt(cr.pose_covariance.block<3, 3>(0, 0).trace()) * rad2deg;
-    cr.translation_std_mm = std::sqrt(cr.pose_covariance.block<3, 3>(3, 3).trace()) * 1e3;
-    cr.rotation_axis_std_deg = cr.pose_covariance.diagonal().head<3>().cwiseSqrt() * rad2deg;
-    cr.translation_axis_std_mm = cr.pose_covariance.diagonal().tail<3>().cwiseSqrt() * 1e3;
+    const Eigen::Matrix<double, 6, 6>& P = cr.body_from_sensor_covariance = Jm * C * Jm.transpose();
+    cr.rotation_std = P.diagonal().head<3>().cwiseSqrt();
+    cr.translation_std = P.diagonal().tail<3>().cwiseSqrt();
+    cr.rotation_std_total = std::sqrt(P.block<3, 3>(0, 0).trace());
+    cr.translation_std_total = std::sqrt(P.block<3, 3>(3, 3).trace());
     if (opt_.estimate_time_offset) {
-      const int od = offset[&cams_[c].offset];
+      const int od = column.at(&cams_[c].offset);
       cr.time_offset_std_s = std::sqrt(cov(od, od));
     }
   }
-  const int og = offset[gravity_];
-  result_.gravity_direction_std_deg = cov.block(og, og, 2, 2).diagonal().cwiseSqrt() * rad2deg;
-  if (opt_.imu_model == ImuModel::kScaleMisalignment) {
-    const int om = offset[mg_], oa = offset[ma_];
+  const int og = column.at(gravity_);
+  result_.gravity_direction_std = cov.block(og, og, 2, 2).diagonal().cwiseSqrt();
+  if (column.count(mg_)) {
+    const int om = column.at(mg_), oa = column.at(ma_);
     for (int k = 0; k < 9; ++k) result_.gyro_matrix_std(k / 3, k % 3) = std::sqrt(cov(om + k, om + k));
     const int upper[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
     for (int k = 0; k < 6; ++k) result_.accel_matrix_std(upper[k][0], upper[k][1]) = std::sqrt(cov(oa + k, oa + k));
   }
+}
+
+template <int N>
+void Solver<N>::CheckImuModel() {
+  // P(chi^2_k > x) = Q(k/2, x/2), the regularised upper incomplete gamma function.
+  const double dof = result_.imu_model_score_dof, stat = result_.imu_model_score;
+  result_.imu_model_score_p_value = Eigen::numext::igammac(0.5 * dof, 0.5 * stat);
+  result_.imu_model_misspecified = result_.imu_model_score_p_value < opt_.imu_model_check_p_value;
+  char p_text[32];
+  if (result_.imu_model_score_p_value > 1e-16) {
+    std::snprintf(p_text, sizeof p_text, "= %.1e", result_.imu_model_score_p_value);
+  } else {
+    std::snprintf(p_text, sizeof p_text, "< 1e-16");
+  }
+  char msg[400];
+  if (result_.imu_model_misspecified) {
+    std::snprintf(msg, sizeof msg,
+                  "the IMU shows scale/misalignment errors the calibrated model cannot represent (score test "
+                  "chi^2 = %.0f on %d dof, p %s): T_BS may be biased by several standard deviations; rerun "
+                  "with the scale-misalignment IMU model (--imu-model scale-misalignment)",
+                  stat, result_.imu_model_score_dof, p_text);
+    result_.trust.Warn(msg);
+  } else {
+    std::snprintf(msg, sizeof msg,
+                  "no scale/misalignment errors visible to the score test (chi^2 = %.1f on %d dof, p %s)", stat,
+                  result_.imu_model_score_dof, p_text);
+  }
+  result_.imu_model_check = msg;
 }
 
 template <int N>
@@ -993,7 +1026,7 @@ void Solver<N>::Finish() {
   Ma << ma_[0], ma_[1], ma_[2], 0, ma_[3], ma_[4], 0, 0, ma_[5];
   result_.gyro_matrix = Mg;
   result_.accel_matrix = Ma;
-  const Eigen::Vector3d g_w = opt_.gravity_magnitude * Eigen::Vector3d(gravity_[0], gravity_[1], gravity_[2]);
+  const Eigen::Vector3d g_w = GravityInWorld(gravity_, opt_.gravity_magnitude);
   result_.gravity_in_target = g_w;
   Eigen::Vector3d w_sq = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero(), f_sq = Eigen::Vector3d::Zero();
   double sg = 0.0, sa = 0.0;
@@ -1040,12 +1073,12 @@ void Solver<N>::Finish() {
     auto& cs = cams_[c];
     auto& cr = result_.cameras[c];
     cr.name = in_.cameras[c].name;
-    cr.body_from_cam = BodyFromCam(c);
-    cr.body_from_cam_initial = Rigid3d(cs.q_bc_init, Eigen::Vector3d::Zero());
+    cr.body_from_sensor = BodyFromCam(c);
+    cr.body_from_sensor_initial = Rigid3d(cs.q_bc_init, Eigen::Vector3d::Zero());
     cr.time_offset_s = cs.offset;
     cr.time_offset_initial_s = cs.offset_initial;
     cr.time_offset_correlation = cs.correlation;
-    cr.pixel_sigma = cs.pixel_sigma;
+    cr.pixel_sigma_px = cs.pixel_sigma_px;
     cr.num_frames = static_cast<int>(cs.frames.size());
     cr.num_frames_rejected = cs.rejected;
     cr.num_corners = cs.corners;
@@ -1076,7 +1109,7 @@ void Solver<N>::Finish() {
 
 template <int N>
 CameraImuResult Solver<N>::Run() {
-  auto t = Clock::now();
+  timer_.Begin("target poses (PnP)");
   result_.t0_ns = in_.imu_t_ns.front();
   imu_t_.resize(in_.imu_t_ns.size());
   std::vector<double> periods;
@@ -1092,46 +1125,51 @@ CameraImuResult Solver<N>::Run() {
   result_.accel_sigma = sigma_a_;
 
   LoadFrames();
-  Stage("target poses (PnP)", &t);
+  timer_.Begin("time offset and rotation");
   InitialiseTimeAndRotation();
-  Stage("time offset and rotation", &t);
+  timer_.Begin("spline initialisation");
   InitialiseSpline();
-  Stage("spline initialisation", &t);
+  timer_.Begin("trajectory solve");
   Solve(false);
-  Stage("trajectory solve", &t);
+  timer_.Begin("full solve");
   const ceres::Solver::Summary summary = Solve(true);
-  Stage("full solve", &t);
-  if (summary.termination_type == ceres::FAILURE) {
-    result_.problems.push_back("the solver failed: " + summary.message);
-  }
+  if (summary.termination_type == ceres::FAILURE) result_.trust.Fail("the solver failed: " + summary.message);
+  timer_.Begin("covariance");
   Finish();
   Covariance();
-  Stage("covariance", &t);
+  result_.stage_seconds = timer_.Finish();
 
-  // Observability and trust.
+  CheckObservability();
+  return result_;
+}
+
+// Observability and trust: rotational excitation per body axis, and each standard deviation
+// against its limit.
+template <int N>
+void Solver<N>::CheckObservability() {
   const char* axes = "xyz";
   for (int k = 0; k < 3; ++k) {
     if (result_.rotation_excitation_rad_s[k] < opt_.min_rotation_excitation_rad_s) {
       std::ostringstream s;
       s << "rotation about the body " << axes[k] << " axis is not excited (rms rate "
         << result_.rotation_excitation_rad_s[k] << " rad/s, expected >= " << opt_.min_rotation_excitation_rad_s << ")";
-      result_.problems.push_back(s.str());
+      result_.trust.Fail(s.str());
     }
   }
   for (const auto& cr : result_.cameras) {
     std::ostringstream s;
-    if (cr.rotation_std_deg > opt_.max_rotation_std_deg) {
-      s << cr.name << ": rotation std " << cr.rotation_std_deg << " deg > " << opt_.max_rotation_std_deg << "; ";
+    const double rotation_deg = cr.rotation_std_total * kDegPerRad, translation_mm = cr.translation_std_total * 1e3;
+    if (rotation_deg > opt_.max_rotation_std_deg) {
+      s << cr.name << ": rotation std " << rotation_deg << " deg > " << opt_.max_rotation_std_deg << "; ";
     }
-    if (cr.translation_std_mm > opt_.max_translation_std_mm) {
-      s << cr.name << ": translation std " << cr.translation_std_mm << " mm > " << opt_.max_translation_std_mm << "; ";
+    if (translation_mm > opt_.max_translation_std_mm) {
+      s << cr.name << ": translation std " << translation_mm << " mm > " << opt_.max_translation_std_mm << "; ";
     }
     if (opt_.estimate_time_offset && cr.time_offset_std_s > opt_.max_time_offset_std_s) {
       s << cr.name << ": time offset std " << cr.time_offset_std_s << " s > " << opt_.max_time_offset_std_s << "; ";
     }
-    if (!s.str().empty()) result_.problems.push_back("not observable: " + s.str().substr(0, s.str().size() - 2));
+    if (!s.str().empty()) result_.trust.Fail("not observable: " + s.str().substr(0, s.str().size() - 2));
   }
-  return result_;
 }
 
 }  // namespace
@@ -1176,7 +1214,7 @@ double EstimateTimeOffsetByCorrelation(const std::vector<double>& imu_t_s, const
 }
 
 CameraImuResult CalibrateCameraImu(const CameraImuInput& in, const CameraImuOptions& opt,
-                                   const std::function<bool()>& interrupted) {
+                                   const RunHooks& hooks) {
   opt.Check();
   auto fail = [](const std::string& m) { throw std::invalid_argument("CalibrateCameraImu: " + m); };
   const size_t m = in.imu_t_ns.size();
@@ -1208,23 +1246,24 @@ CameraImuResult CalibrateCameraImu(const CameraImuInput& in, const CameraImuOpti
     if (!c.uv.allFinite()) fail("camera " + c.name + ": pixel coordinates not finite");
   }
   // Two instantiations only: each costs minutes of compile time (Jet-heavy templates).
-  if (opt.spline_order == 4) return Solver<4>(in, opt, interrupted).Run();
-  return Solver<6>(in, opt, interrupted).Run();
+  if (opt.spline_order == 4) return Solver<4>(in, opt, hooks).Run();
+  return Solver<6>(in, opt, hooks).Run();
 }
 
 std::string CameraImuResult::BriefReport() const {
   std::ostringstream s;
   s.precision(6);
   for (const auto& c : cameras) {
-    const Eigen::Vector3d t = c.body_from_cam.translation;
-    s << c.name << ": t_BS = [" << t.transpose() << "] m, rot std " << c.rotation_std_deg << " deg, trans std "
-      << c.translation_std_mm << " mm, time offset " << c.time_offset_s * 1e3 << " +- " << c.time_offset_std_s * 1e3
+    const Eigen::Vector3d t = c.body_from_sensor.translation;
+    s << c.name << ": t_BS = [" << t.transpose() << "] m, rot std " << c.rotation_std_total * kDegPerRad
+      << " deg, trans std " << c.translation_std_total * 1e3 << " mm, time offset " << c.time_offset_s * 1e3 << " +- " << c.time_offset_std_s * 1e3
       << " ms, reprojection rms " << c.reprojection_rms_px << " px (" << c.num_frames << " frames)\n";
   }
   s << "imu: gyro rms " << gyro_rms_sigma << " sigma, accel rms " << accel_rms_sigma << " sigma, gravity ["
     << gravity_in_target.transpose() << "]\n";
-  for (const auto& p : problems) s << "problem: " << p << "\n";
+  for (const auto& p : trust.problems) s << "problem: " << p << "\n";
+  for (const auto& w : trust.warnings) s << "warning: " << w << "\n";
   return s.str();
 }
 
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

@@ -6,8 +6,10 @@
 //     frame, knot spacing `knot_spacing_s`; R_WB(t), p_WB(t).
 //   b_g(t), b_a(t): gyroscope and accelerometer biases, cubic R^3 splines with coarse knots and
 //     the random-walk prior of the noise model between consecutive knots.
-//   g_W: gravity in the target frame, a unit direction (SphereManifold) times a fixed magnitude.
-//   body_from_cam (T_BS) of the reference camera (cameras[0]); the others follow through fixed
+//   g_W: gravity in the target frame, g_W = target_R_gravity (0, 0, -|g|) with |g| fixed and the
+//     rotation perturbed by a 2-dof tilt (calib/core/manifolds.h).
+//   Every rotation (knots, T_BS) moves on the left, R <- Exp(d) R (calib/core/manifolds.h).
+//   body_from_sensor (T_BS) of the reference camera (cameras[0]); the others follow through fixed
 //     cam_from_ref transforms unless refine_camera_chain, then each camera has its own T_BS.
 //   d_c: time offset of camera c, t_body = t_cam + d_c (Kalibr's timeshift_cam_imu); it shifts
 //     the time at which the spline is evaluated, so it is differentiated through the spline.
@@ -21,32 +23,34 @@
 //     sigma = noise_density / sqrt(dt_imu) (discretised white noise, dt_imu = median period)
 //   bias prior: (b_{j+1} - b_j) / (random_walk * sqrt(bias_knot_spacing_s))
 //   reprojection: (pi(cam_from_world(t_cam + d_c) X_W) - uv) / sigma_px with
-//     cam_from_world(t) = (world_from_body(t) * body_from_cam)^-1. By default each frame's
+//     cam_from_world(t) = (world_from_body(t) * body_from_sensor)^-1. By default each frame's
 //     corners enter in compressed form: six residuals L^T e, e the pose difference to the frame's
 //     own best pose, H = L L^T the corners' Gauss-Newton information (equal to second order;
 //     camera_imu.cc); exact_reprojection uses every corner. sigma_px is the pixel noise the frames
 //     show with the intrinsics held fixed; corners beyond outlier_threshold_sigma robust sigmas
 //     of their frame's pose are dropped first. Reported residuals are always per corner.
 //
-// Initialisation: PnP per frame (IPPE on unprojected corners); the time offset from the
-// normalised cross-correlation of the camera's angular-rate norm (from consecutive PnP poses)
-// with the interval-averaged gyroscope norm over +-max_time_offset_s; the camera-IMU rotation
-// (and a gyro bias) from the matched angular rates by Kabsch; translation zero; the spline from
-// the PnP body poses; then the trajectory alone, then everything.
+// Initialisation: each frame's target pose and its information (pose_init.h, the compressed
+// residual's H); the time offset from the normalised cross-correlation of the camera's
+// angular-rate norm (from consecutive frame poses) with the interval-averaged gyroscope norm
+// over +-max_time_offset_s; the camera-IMU rotation (and a gyro bias) from the matched angular
+// rates by Kabsch (calib/core/kabsch.h); translation zero; the spline from the frames' body
+// poses; then the trajectory alone, then everything.
 #pragma once
 
-#include <functional>
 #include <string>
 #include <vector>
 
 #include <Eigen/Core>
 
 #include "calib/camera/camera_model.h"
+#include "calib/core/constants.h"
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
 #include "calib/io/sensor_yaml.h"
+#include "calib/solvers/common.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 
 struct CameraImuCameraInput {
   std::string name;  // "cam0"
@@ -75,7 +79,7 @@ struct CameraImuOptions {
   int spline_order = 4;                 // 4 (cubic) or 6 (quintic, Kalibr's)
   double knot_spacing_s = 0.02;         // pose spline knot spacing, s
   double bias_knot_spacing_s = 1.0;     // bias spline knot spacing, s
-  double gravity_magnitude = 9.80655;   // m/s^2, held fixed (Kalibr's value)
+  double gravity_magnitude = kDefaultGravityMagnitude;  // m/s^2, held fixed (Kalibr's value)
   double max_time_offset_s = 0.5;       // search range of the initial offset, +-s
   bool estimate_time_offset = true;     // false: offsets held at zero
   bool refine_camera_chain = false;     // estimate every camera's T_BS independently
@@ -91,25 +95,28 @@ struct CameraImuOptions {
   double max_translation_std_mm = 10.0;
   double max_time_offset_std_s = 0.002;
   double min_rotation_excitation_rad_s = 0.05;  // rms body rate about the weakest axis
+  // Calibrated model: a score-test p-value below this is a warning (the IMU shows scale or
+  // misalignment errors; 1e-4 is a 1 in 10,000 false alarm on a truly calibrated IMU).
+  double imu_model_check_p_value = 1e-4;
   void Check() const;  // throws std::invalid_argument
 };
 
 struct CameraImuCameraResult {
   std::string name;
-  Rigid3d body_from_cam;   // T_BS
-  Rigid3d body_from_cam_initial;
-  // Covariance of [rotation (body-frame perturbation R = Exp(dr) R_hat, rad), translation (m)].
-  Eigen::Matrix<double, 6, 6> pose_covariance = Eigen::Matrix<double, 6, 6>::Zero();
-  double rotation_std_deg = 0.0;     // sqrt(trace of the rotation block), deg
-  double translation_std_mm = 0.0;   // sqrt(trace of the translation block), mm
-  Eigen::Vector3d rotation_axis_std_deg = Eigen::Vector3d::Zero();
-  Eigen::Vector3d translation_axis_std_mm = Eigen::Vector3d::Zero();
+  Rigid3d body_from_sensor;          // T_BS of the camera
+  Rigid3d body_from_sensor_initial;  // rotation from the matched angular rates, translation zero
+  // Covariance of [rotation d (R = Exp(d) R^, d in the body frame, rad), translation (m)].
+  Eigen::Matrix<double, 6, 6> body_from_sensor_covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Vector3d rotation_std = Eigen::Vector3d::Zero();     // per body axis, rad
+  Eigen::Vector3d translation_std = Eigen::Vector3d::Zero();  // per body axis, m
+  double rotation_std_total = 0.0;     // sqrt(trace of the rotation block), rad: rms error angle
+  double translation_std_total = 0.0;  // sqrt(trace of the translation block), m
   double time_offset_s = 0.0;        // t_body = t_cam + time_offset_s
   double time_offset_std_s = 0.0;
   double time_offset_initial_s = 0.0;  // from the cross-correlation
   double time_offset_correlation = 0.0;  // its peak normalised correlation
   double reprojection_rms_px = 0.0;  // over the inlier corners used
-  double pixel_sigma = 0.0;          // px, the weight used in the final solve
+  double pixel_sigma_px = 0.0;       // per-axis corner noise, the weight used in the final solve
   double variance_scale = 1.0;       // of this camera's frame residuals (see CameraImuResult)
   int num_frames = 0;                // frames used
   int num_frames_rejected = 0;       // too few corners, PnP failure or outside the IMU span
@@ -124,7 +131,7 @@ struct CameraImuResult {
   TimestampNs t0_ns = 0;              // time origin of every *_t_s array (first IMU stamp)
   std::vector<CameraImuCameraResult> cameras;
   Eigen::Vector3d gravity_in_target = Eigen::Vector3d::Zero();  // m/s^2
-  Eigen::Vector2d gravity_direction_std_deg = Eigen::Vector2d::Zero();
+  Eigen::Vector2d gravity_direction_std = Eigen::Vector2d::Zero();  // of its 2-dof tilt, rad
   double gyro_sigma = 0.0;            // rad/s, discrete sample sigma used
   double accel_sigma = 0.0;           // m/s^2
   double gyro_rms_sigma = 0.0;        // residual RMS over all components, in units of sigma
@@ -149,6 +156,9 @@ struct CameraImuResult {
   // calibrated model is misspecified and T_BS may be biased by several standard deviations.
   double imu_model_score = 0.0;
   int imu_model_score_dof = 0;
+  double imu_model_score_p_value = 1.0;  // P(chi^2 > score); 1 when not tested
+  bool imu_model_misspecified = false;   // p < imu_model_check_p_value (then a trust warning)
+  std::string imu_model_check;           // the test's finding in a sentence (empty when not tested)
   // Per IMU sample used (s since t0): measured and predicted rates, biases.
   std::vector<double> imu_t_s;
   Eigen::MatrixX3d gyro_measured, gyro_predicted, accel_measured, accel_predicted;
@@ -159,17 +169,17 @@ struct CameraImuResult {
   int num_iterations = 0;
   double final_cost = 0.0;
   std::vector<std::pair<std::string, double>> stage_seconds;  // stage name, wall time
-  std::vector<std::string> problems;  // non-empty: a quantity is not observable / not trusted
-  bool usable() const { return problems.empty(); }
+  // problems: a quantity is not observable or the solve failed; warnings: the IMU model check.
+  Trust trust;
   std::string BriefReport() const;
 };
 
 // Throws std::invalid_argument for malformed input (sizes, ordering, ids) and std::runtime_error
 // when initialisation is impossible (no camera frames overlapping the IMU, no rotation).
-// `interrupted`, when set, is polled between stages and Ceres iterations; when it returns true
-// the solve stops with std::runtime_error("interrupted").
+// `hooks` are polled between stages and Ceres iterations (Interrupted stops the run) and receive
+// progress (calib/solvers/common.h).
 CameraImuResult CalibrateCameraImu(const CameraImuInput& input, const CameraImuOptions& options,
-                                   const std::function<bool()>& interrupted = {});
+                                   const RunHooks& hooks = {});
 
 // Initial time offset (t_body = t_cam + offset) by normalised cross-correlation of angular-rate
 // norms, exposed for tests. cam_t_s: mid-interval stamps of consecutive camera frames (camera
@@ -181,4 +191,4 @@ double EstimateTimeOffsetByCorrelation(const std::vector<double>& imu_t_s, const
                                        const std::vector<double>& cam_rate_norm, double max_offset_s,
                                        double* peak);
 
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

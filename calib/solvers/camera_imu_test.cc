@@ -4,14 +4,15 @@
 
 #include <gtest/gtest.h>
 
+#include "calib/core/constants.h"
+#include "calib/core/so3.h"
 #include "calib/io/target_yaml.h"
 #include "calib/spline/bspline.h"
 
-namespace eurocalib {
+namespace eurocalib::solvers {
 namespace {
 
-constexpr double kDeg = 180.0 / M_PI;
-constexpr double kG = 9.80655;
+constexpr double kG = kDefaultGravityMagnitude;
 
 // A smooth truth trajectory as quintic splines (knots 0.05 s apart, sampled from sinusoids), so
 // that rates and accelerations are exact; the estimator uses a cubic spline with other knots.
@@ -27,6 +28,10 @@ struct Truth {
   Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
 };
+
+// The result's totals in the units the tolerances are stated in.
+double RotationStdDeg(const CameraImuCameraResult& c) { return c.rotation_std_total * kDegPerRad; }
+double TranslationStdMm(const CameraImuCameraResult& c) { return c.translation_std_total * 1e3; }
 
 Truth MakeTruth(double duration, double offset, std::mt19937* rng) {
   Truth t;
@@ -47,7 +52,7 @@ Truth MakeTruth(double duration, double offset, std::mt19937* rng) {
   for (double s = -0.6; s < duration + 1.0; s += dt) {
     const Eigen::Vector3d r(0.35 * std::sin(2 * M_PI * 0.37 * s + ph[0]), 0.35 * std::sin(2 * M_PI * 0.51 * s + ph[1]),
                             0.30 * std::sin(2 * M_PI * 0.29 * s + ph[2]));
-    qk.push_back(spline::ExpSO3<double>(r) * q_wb0);
+    qk.push_back(so3::Exp<double>(r) * q_wb0);
     pk.emplace_back(0.33 + 0.15 * std::sin(2 * M_PI * 0.43 * s + ph[3]), 0.33 + 0.15 * std::sin(2 * M_PI * 0.61 * s + ph[4]),
                     1.0 + 0.15 * std::sin(2 * M_PI * 0.23 * s + ph[5]));
   }
@@ -122,18 +127,18 @@ void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_
   const CameraImuResult r = CalibrateCameraImu(in, opt);
   ASSERT_EQ(r.cameras.size(), 1u);
   const auto& c = r.cameras[0];
-  const double rot_err = RotationDifferenceDeg(c.body_from_cam, truth.body_from_cam);
-  const double trans_err = (c.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3;
+  const double rot_err = RotationDifferenceDeg(c.body_from_sensor, truth.body_from_cam);
+  const double trans_err = (c.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3;
   const double off_err = std::abs(c.time_offset_s - offset);
   std::cout << r.BriefReport() << "errors: rotation " << rot_err << " deg, translation " << trans_err
             << " mm, offset " << off_err * 1e3 << " ms; initial offset " << c.time_offset_initial_s << " s\n";
-  EXPECT_TRUE(r.usable()) << r.BriefReport();
+  EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
   EXPECT_LT(rot_err, max_rotation_error_deg);
   EXPECT_LT(trans_err, max_translation_error_mm);
   EXPECT_LT(off_err, max_offset_error_s);
   // The errors must be consistent with the reported uncertainty.
-  EXPECT_LT(rot_err, 3.0 * c.rotation_std_deg + 1e-4);
-  EXPECT_LT(trans_err, 3.0 * c.translation_std_mm + 1e-3);
+  EXPECT_LT(rot_err, 3.0 * RotationStdDeg(c) + 1e-4);
+  EXPECT_LT(trans_err, 3.0 * TranslationStdMm(c) + 1e-3);
   EXPECT_LT(off_err, 3.0 * c.time_offset_std_s + 1e-6);
   // The initial offset from the rate correlation is good to a few ms.
   EXPECT_LT(std::abs(c.time_offset_initial_s - offset), 0.005);
@@ -149,6 +154,9 @@ void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_
   // (99.99 % quantile 44.3).
   EXPECT_EQ(r.imu_model_score_dof, 15);
   EXPECT_LT(r.imu_model_score, 44.3);
+  EXPECT_GT(r.imu_model_score_p_value, 1e-4);
+  EXPECT_FALSE(r.imu_model_misspecified);
+  EXPECT_TRUE(r.trust.warnings.empty()) << r.BriefReport();
   std::cout << "IMU model score " << r.imu_model_score << " (chi^2, 15 dof)\n";
 }
 
@@ -182,20 +190,20 @@ TEST(CameraImu, CompressedFramesAgreeWithExactReprojection) {
   const CameraImuResult compressed = CalibrateCameraImu(in, opt);
   opt.exact_reprojection = true;
   const CameraImuResult exact = CalibrateCameraImu(in, opt);
-  ASSERT_TRUE(compressed.usable() && exact.usable()) << compressed.BriefReport() << exact.BriefReport();
+  ASSERT_TRUE(compressed.trust.usable() && exact.trust.usable()) << compressed.BriefReport() << exact.BriefReport();
   const auto& a = compressed.cameras[0];
   const auto& b = exact.cameras[0];
   std::cout << "compressed: " << compressed.BriefReport() << "exact: " << exact.BriefReport();
   const double kFractionOfSigma = 0.2;
-  EXPECT_LT(RotationDifferenceDeg(a.body_from_cam, b.body_from_cam), kFractionOfSigma * b.rotation_std_deg);
-  EXPECT_LT((a.body_from_cam.translation - b.body_from_cam.translation).norm() * 1e3,
-            kFractionOfSigma * b.translation_std_mm);
+  EXPECT_LT(RotationDifferenceDeg(a.body_from_sensor, b.body_from_sensor), kFractionOfSigma * RotationStdDeg(b));
+  EXPECT_LT((a.body_from_sensor.translation - b.body_from_sensor.translation).norm() * 1e3,
+            kFractionOfSigma * TranslationStdMm(b));
   EXPECT_LT(std::abs(a.time_offset_s - b.time_offset_s), kFractionOfSigma * b.time_offset_std_s);
   // The same information, so the same reported uncertainty.
-  EXPECT_NEAR(a.translation_std_mm / b.translation_std_mm, 1.0, 0.1);
-  EXPECT_NEAR(a.rotation_std_deg / b.rotation_std_deg, 1.0, 0.1);
+  EXPECT_NEAR(TranslationStdMm(a) / TranslationStdMm(b), 1.0, 0.1);
+  EXPECT_NEAR(RotationStdDeg(a) / RotationStdDeg(b), 1.0, 0.1);
   EXPECT_NEAR(a.time_offset_std_s / b.time_offset_std_s, 1.0, 0.1);
-  EXPECT_LT((b.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3, 3.0 * b.translation_std_mm);
+  EXPECT_LT((b.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3, 3.0 * TranslationStdMm(b));
   EXPECT_NEAR(a.reprojection_rms_px, b.reprojection_rms_px, 1e-3);
 }
 
@@ -215,7 +223,7 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   const CameraImuResult r = CalibrateCameraImu(in, opt);
   std::cout << r.BriefReport() << "gyro matrix\n" << r.gyro_matrix << "\nstd\n" << r.gyro_matrix_std
             << "\naccel matrix\n" << r.accel_matrix << "\nstd\n" << r.accel_matrix_std << "\n";
-  ASSERT_TRUE(r.usable()) << r.BriefReport();
+  ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) {
       ASSERT_GT(r.gyro_matrix_std(i, j), 0.0);
@@ -226,12 +234,12 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
     }
   }
   const auto& c = r.cameras[0];
-  const double rot_err = RotationDifferenceDeg(c.body_from_cam, truth.body_from_cam);
-  const double trans_err = (c.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3;
+  const double rot_err = RotationDifferenceDeg(c.body_from_sensor, truth.body_from_cam);
+  const double trans_err = (c.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3;
   EXPECT_LT(rot_err, 0.03);
   EXPECT_LT(trans_err, 2.0);
-  EXPECT_LT(rot_err, 3.0 * c.rotation_std_deg);
-  EXPECT_LT(trans_err, 3.0 * c.translation_std_mm);
+  EXPECT_LT(rot_err, 3.0 * RotationStdDeg(c));
+  EXPECT_LT(trans_err, 3.0 * TranslationStdMm(c));
   // The calibrated model, misspecified here, bends the trajectory to absorb the scale errors and
   // is confidently wrong: T_BS off by several of its own standard deviations (the same few mm
   // EuRoC's imu_april shows between the two models). Only the likelihood ratio gives it away:
@@ -239,14 +247,20 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   opt.imu_model = ImuModel::kCalibrated;
   const CameraImuResult wrong = CalibrateCameraImu(in, opt);
   const auto& w = wrong.cameras[0];
-  const double wrong_trans_err = (w.body_from_cam.translation - truth.body_from_cam.translation).norm() * 1e3;
-  std::cout << "calibrated model: translation error " << wrong_trans_err << " mm (std " << w.translation_std_mm
+  const double wrong_trans_err = (w.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3;
+  std::cout << "calibrated model: translation error " << wrong_trans_err << " mm (std " << TranslationStdMm(w)
             << "), chi^2 drop with scale-misalignment " << 2.0 * (wrong.final_cost - r.final_cost) << "\n";
-  EXPECT_GT(wrong_trans_err, 3.0 * w.translation_std_mm);
+  EXPECT_GT(wrong_trans_err, 3.0 * TranslationStdMm(w));
   EXPECT_GT(2.0 * (wrong.final_cost - r.final_cost), 10.0 * 15.0);
   // The score test sees the same from the calibrated solution alone.
   std::cout << "score test " << wrong.imu_model_score << "\n";
   EXPECT_GT(wrong.imu_model_score, 10.0 * 15.0);
+  // ... and says so as a warning, without calling the result unusable.
+  EXPECT_TRUE(wrong.imu_model_misspecified);
+  EXPECT_LT(wrong.imu_model_score_p_value, 1e-10);
+  ASSERT_EQ(wrong.trust.warnings.size(), 1u) << wrong.BriefReport();
+  EXPECT_NE(wrong.trust.warnings[0].find("scale-misalignment"), std::string::npos);
+  EXPECT_TRUE(wrong.trust.usable()) << wrong.BriefReport();
 }
 
 TEST(CameraImu, CorrelationFindsOffsetsUpToHalfASecond) {
@@ -275,6 +289,36 @@ TEST(CameraImu, CorrelationFindsOffsetsUpToHalfASecond) {
   }
 }
 
+// The stages are announced in order with their Ceres iterations, and an interrupt stops the run
+// with the one exception (here as soon as the full solve starts).
+TEST(CameraImu, HooksSeeTheStagesAndInterruptStopsTheRun) {
+  std::mt19937 rng(13);
+  const Truth truth = MakeTruth(6.0, 0.004, &rng);
+  const CameraImuInput in = Simulate(truth, 6.0, &rng);
+  CameraImuOptions opt;
+  opt.num_threads = 1;
+  std::vector<Progress> seen;
+  bool stop = false;
+  RunHooks hooks;
+  hooks.progress = [&](const Progress& p) {
+    seen.push_back(p);
+    stop = stop || p.stage == "full solve";
+  };
+  hooks.interrupted = [&stop] { return stop; };
+  EXPECT_THROW(CalibrateCameraImu(in, opt, hooks), Interrupted);
+  std::vector<std::string> starts;
+  int trajectory_iterations = 0;
+  for (const Progress& p : seen) {
+    EXPECT_EQ(p.num_stages, 6);
+    if (p.iteration < 0) starts.push_back(p.stage);
+    if (p.iteration >= 0 && p.stage == "trajectory solve") ++trajectory_iterations;
+  }
+  const std::vector<std::string> expected = {"target poses (PnP)", "time offset and rotation", "spline initialisation",
+                                             "trajectory solve", "full solve"};
+  EXPECT_EQ(starts, expected);
+  EXPECT_GT(trajectory_iterations, 0);
+}
+
 TEST(CameraImu, RejectsMalformedInput) {
   CameraImuInput in;
   CameraImuOptions opt;
@@ -291,18 +335,18 @@ TEST(CameraImu, FlagsMissingRotationExcitation) {
   const Eigen::Quaterniond q0 = truth.rot.knots().front();
   const Eigen::Vector3d axis_w = q0 * Eigen::Vector3d::UnitZ();  // body z seen in the world
   for (size_t k = 0; k < truth.rot.knots().size(); ++k) {
-    qk.push_back(spline::ExpSO3<double>(Eigen::Vector3d(0.3 * std::sin(0.2 * k) * axis_w)) * q0);
+    qk.push_back(so3::Exp<double>(Eigen::Vector3d(0.3 * std::sin(0.2 * k) * axis_w)) * q0);
   }
   truth.rot = spline::So3Spline<6>(truth.rot.grid().t0, truth.rot.grid().dt, qk);
   const CameraImuInput in = Simulate(truth, 6.0, &rng);
   CameraImuOptions opt;
   opt.num_threads = 1;
   const CameraImuResult r = CalibrateCameraImu(in, opt);
-  EXPECT_FALSE(r.usable());
+  EXPECT_FALSE(r.trust.usable());
   bool named_axis = false;
-  for (const auto& p : r.problems) named_axis |= p.find("not excited") != std::string::npos;
+  for (const auto& p : r.trust.problems) named_axis |= p.find("not excited") != std::string::npos;
   EXPECT_TRUE(named_axis) << r.BriefReport();
 }
 
 }  // namespace
-}  // namespace eurocalib
+}  // namespace eurocalib::solvers

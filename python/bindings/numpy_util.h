@@ -1,11 +1,19 @@
-// Helpers every binding file uses: std::vector <-> numpy, and Ctrl-C polling from C++.
+// Helpers every binding file uses: std::vector <-> numpy, camera parameters, result structs as
+// dicts, Ctrl-C polling from C++, and the run hooks (interrupt + progress) a solver gets when
+// Python calls it.
 #pragma once
 
 #include <algorithm>
+#include <array>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+
+#include "calib/camera/camera_model.h"
+#include "calib/solvers/common.h"
 
 namespace eurocalib::python {
 
@@ -21,11 +29,81 @@ std::vector<T> FromArray(const pybind11::array_t<T, pybind11::array::c_style | p
   return std::vector<T>(a.data(), a.data() + a.size());
 }
 
+// Camera parameters [fu fv cu cv d0 d1 d2 d3] from a Python sequence; throws
+// std::invalid_argument (ValueError) for another length.
+inline std::array<double, kNumCameraParams> ParamsFromList(const std::vector<double>& p) {
+  if (p.size() != kNumCameraParams) {
+    throw std::invalid_argument("camera params: " + std::to_string(p.size()) +
+                                " values (expected 8: fu fv cu cv d0 d1 d2 d3)");
+  }
+  std::array<double, kNumCameraParams> out;
+  std::copy(p.begin(), p.end(), out.begin());
+  return out;
+}
+
+// Every property of a bound object as a plain dict keyed by the property's name. A result struct
+// is bound once as a class, each field with its Python name; the solvers hand Python a dict of it
+// (Eigen members become numpy arrays that keep the object alive).
+inline pybind11::dict PropertiesDict(const pybind11::object& obj) {
+  const pybind11::handle property(reinterpret_cast<PyObject*>(&PyProperty_Type));
+  pybind11::dict d;
+  for (const auto& item : pybind11::dict(pybind11::type::of(obj).attr("__dict__"))) {
+    if (pybind11::isinstance(item.second, property)) d[item.first] = obj.attr(item.first);
+  }
+  return d;
+}
+
 // For solver callbacks running without the GIL: takes the GIL, runs Python's signal handlers and
 // says whether one raised (a KeyboardInterrupt is then pending for error_already_set).
 inline bool InterruptRequested() {
   pybind11::gil_scoped_acquire gil;
   return PyErr_CheckSignals() != 0;
 }
+
+// The RunHooks of a solver that Python calls with the GIL released. `interrupted` runs Python's
+// signal handlers (Ctrl-C). `progress` (a callable or None) is called with the GIL held and a
+// dict {stage, stage_index, num_stages, iteration, max_iterations, cost}
+// (solvers::Progress). An exception the callable raises stops the run: it is kept as the
+// pending Python error, the next poll reports an interrupt, and the solver's Interrupted reaches
+// Python as that error (module.cc). Construct and destroy with the GIL held; call
+// RaisePending() after the solve, with the GIL, for an error raised after the last poll.
+class PythonHooks {
+ public:
+  explicit PythonHooks(pybind11::object progress) : progress_(std::move(progress)) {
+    hooks_.interrupted = [this] {
+      pybind11::gil_scoped_acquire gil;
+      return PyErr_Occurred() != nullptr || PyErr_CheckSignals() != 0;
+    };
+    if (!progress_.is_none()) hooks_.progress = [this](const solvers::Progress& p) { Report(p); };
+  }
+  PythonHooks(const PythonHooks&) = delete;
+  PythonHooks& operator=(const PythonHooks&) = delete;
+
+  const solvers::RunHooks& hooks() const { return hooks_; }
+  void RaisePending() const {
+    if (PyErr_Occurred()) throw pybind11::error_already_set();
+  }
+
+ private:
+  void Report(const solvers::Progress& p) {
+    pybind11::gil_scoped_acquire gil;
+    if (PyErr_Occurred()) return;  // stopping already: never call Python with an error pending
+    try {
+      pybind11::dict d;
+      d["stage"] = p.stage;
+      d["stage_index"] = p.stage_index;
+      d["num_stages"] = p.num_stages;
+      d["iteration"] = p.iteration;
+      d["max_iterations"] = p.max_iterations;
+      d["cost"] = p.cost;
+      progress_(d);
+    } catch (pybind11::error_already_set& e) {
+      e.restore();
+    }
+  }
+
+  pybind11::object progress_;
+  solvers::RunHooks hooks_;
+};
 
 }  // namespace eurocalib::python
