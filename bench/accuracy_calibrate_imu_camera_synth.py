@@ -1,9 +1,9 @@
 """Accuracy sweep: calibrate-imu-camera against the truth of `synth --scenario imu_april` at the
-issue's length (60 s, two cameras, EuRoC IMU noise), over several seeds, with the generator's
+target length (60 s, two cameras, EuRoC IMU noise), over several seeds, with the generator's
 offset (a few ms) and 0.3 s more (camera stamps shifted by -0.3 s). Detections are the true corner
 projections plus 0.3 px Gaussian noise, the real EuRoC detections' residual level (no images are
 rendered, so a run takes about a minute). Prints per run and camera the errors and the errors in
-units of the reported standard deviation; exit 1 if an error exceeds the issue's limits (0.03 deg,
+units of the reported standard deviation; exit 1 if an error exceeds the accuracy limits (0.03 deg,
 2 mm, 0.1 ms) or 3 reported standard deviations.
 Usage: accuracy_calibrate_imu_camera_synth.py [--seeds 1,2,3] [--duration 60]
 """

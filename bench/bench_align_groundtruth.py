@@ -1,6 +1,6 @@
 """Benchmark: `align-groundtruth` on the real V2_03_difficult (117 s of IMU at 200 Hz, Vicon at 100 Hz).
 
-Target (issue 8): aligns in under 30 s on this machine. Baseline measured in the same run: numpy's
+Target: aligns in under 30 s on this machine. Baseline measured in the same run: numpy's
 loadtxt of the two input CSVs plus a cross-correlation of angular-rate norms on a 200 Hz grid over
 +-2 s (what an offset-only tool such as basalt_time_alignment does), so the ratio shows what the
 full batch smoother costs on top of the cheapest possible offset estimate.

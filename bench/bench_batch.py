@@ -5,7 +5,7 @@
    the same files (baseline, same run, page cache warm for both), and the cached pass (stat only).
 2. A plan of two runs (ground-truth alignment of that sequence and of another), --jobs 2: the
    second, identical call against the first.
-   Target: under 15 % of the first call's time (the issue); checked here, not in the tests.
+   Target: under 15 % of the first call's time; checked here, not in the tests.
 
     .venv/bin/python bench/bench_batch.py [--payload-mb 512]
 """

@@ -1,6 +1,6 @@
 """Accuracy of `eurocalib detect` against synthetic truth, the figures that go with bench_detect.py.
 
-Speed changes to the detector are only worth having at full accuracy; this prints the issue's
+Speed changes to the detector are only worth having at full accuracy; this prints the accuracy
 figures on seeded synthetic sequences (both cameras), with the metric of
 tests/test_detect_synth.py (imported, so the two cannot drift apart): recall of fully visible
 tags >= 15 px wide (>= 99 %), wrong ids (0), corners where the truth has none (0), median and
@@ -47,7 +47,7 @@ def main(argv: list[str]) -> int:
                       f"wrong {s['wrong']}  unverified {s['unverified']}  at margin {s['at_margin']}  corners {s['corners']:6d}  "
                       f"median {s['median']:.3f} px  p99 {s['p99']:.3f} px  ({seconds:.1f} s)"
                       f"{'' if good else '  <- below the bar'}")
-    print("all within the issue's bar" if ok else "NOT all within the issue's bar")
+    print("all within the accuracy bar" if ok else "NOT all within the accuracy bar")
     return 0
 
 

@@ -7,7 +7,7 @@ Speed: the whole command (`eurocalib imu-noise DIR -o OUT`: Python start, readin
 deviation, the fit, plots, report) against `numpy.loadtxt` of the same data.csv plus
 `allantools.oadev` of every axis at the same taus, each a fresh process, measured in this run
 (best of --repeats). Target: ratio <= 0.5.
-Accuracy (the issue's targets): N within 3 % on every axis; K within 50 % and within 3 of its
+Accuracy targets: N within 3 % on every axis; K within 50 % and within 3 of its
 own stated standard deviations; the Allan deviation within 1 % of allantools' at the same tau;
 sensor.yaml written with all four keys.
 Prints the numbers; exit 1 when a target is missed.

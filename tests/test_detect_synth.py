@@ -1,6 +1,6 @@
 """Detection accuracy against the exact truth of `eurocalib synth` (motion blur, optical blur, noise).
 
-The issue's bar: recall of fully visible tags at least 15 px wide >= 99 %, no corner more than
+The bar: recall of fully visible tags at least 15 px wide >= 99 %, no corner more than
 1 px from its true position for its id (zero wrong ids), median corner error <= 0.05 px and
 99th percentile <= 0.2 px. Truth: OUT/truth/mav0/<cam>/corners.csv, the noise-free mid-exposure
 projections of the corners of tags wholly in view (4 px margin), in the detections.csv format.
