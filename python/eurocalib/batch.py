@@ -766,89 +766,119 @@ def _lock(out: Path):
 
 
 def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start) -> BatchResult:
-    manifest = _read_json(out / MANIFEST, {})
-    steps_done = dict(manifest.get("steps", {})) if manifest.get("format") == "eurocalib-batch-manifest" else {}
-    hashes_doc = _read_json(out / HASHES, {})
-    cache = dict(hashes_doc.get("files", {})) if hashes_doc.get("format") == "eurocalib-batch-hashes" else {}
-    tool_hasher = _Hasher(cache)
-    fingerprint = _tool_fingerprint(tool_hasher)
-    used = dict(tool_hasher.used)
-    commands = _commands()
-
+    b = _Batch(p, out, force, log)
     eng = _LocalEngine(jobs or _cores()) if engine == "local" else _DaskEngine(jobs, scheduler)
-    n_steps = sum(len(r.steps) for r in p.runs)
-    log(f"batch: {len(p.runs)} runs, {n_steps} steps, {eng.description} -> {out}")
-    outcomes = {r.name: RunOutcome(r.name, r.dataset) for r in p.runs}
-    pending = deque((r, 0) for r in p.runs if r.steps)
-    inflight = {}
-    counts = {"run": 0, "skipped": 0}
-    interrupted = False
+    log(f"batch: {len(p.runs)} runs, {sum(len(r.steps) for r in p.runs)} steps, {eng.description} -> {out}")
+    try:
+        try:
+            b.schedule(eng)
+        except KeyboardInterrupt:
+            b.stop(eng)
+    finally:
+        eng.close()
+    return b.conclude(t_start)
 
-    def save_manifest():
-        write_json_sorted(out / MANIFEST, {"format": "eurocalib-batch-manifest", "version": 1, "steps": steps_done})
 
-    def write_json_sorted(path, obj):
-        _write_if_changed(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
+def _failed_result(e: Exception) -> dict:
+    """A step's result when its engine could not return one (e.g. a dask worker that died)."""
+    return {"status": "failed", "exit_status": None, "message": f"{type(e).__name__}: {e}", "seconds": 0.0,
+            "key": None, "inputs": {}, "outputs": {}, "cache": {}, "ran": False}
 
-    keys_memo = {"n": -1, "keys": []}
 
-    def sorted_keys():  # the cache only grows during a call: re-sort when its size changed
-        if keys_memo["n"] != len(cache):
-            keys_memo.update(n=len(cache), keys=sorted(cache))
-        return keys_memo["keys"]
+def _write_json_sorted(path: Path, obj) -> None:
+    _write_if_changed(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
 
-    def task_for(r: Run, k: int) -> dict:
+
+class _Batch:
+    """One batch call's state: the manifest of finished steps, the content-hash cache, each run's
+    outcome, and the queue of steps. A run's steps go one after another (step k+1 starts when k
+    finished); runs go in parallel up to the engine's slots."""
+
+    def __init__(self, p: Plan, out: Path, force: bool, log):
+        self.p, self.out, self.force, self.log = p, out, force, log
+        manifest = _read_json(out / MANIFEST, {})
+        self.steps_done = (dict(manifest.get("steps", {}))
+                           if manifest.get("format") == "eurocalib-batch-manifest" else {})
+        hashes_doc = _read_json(out / HASHES, {})
+        self.cache = dict(hashes_doc.get("files", {})) if hashes_doc.get("format") == "eurocalib-batch-hashes" else {}
+        tool_hasher = _Hasher(self.cache)
+        self.fingerprint = _tool_fingerprint(tool_hasher)
+        self.used = dict(tool_hasher.used)
+        self.commands = _commands()
+        self.outcomes = {r.name: RunOutcome(r.name, r.dataset) for r in p.runs}
+        self.pending = deque((r, 0) for r in p.runs if r.steps)
+        self.inflight = {}
+        self.counts = {"run": 0, "skipped": 0}
+        self.interrupted = False
+        self._keys_n, self._keys = -1, []
+
+    def save_manifest(self) -> None:
+        _write_json_sorted(self.out / MANIFEST, {"format": "eurocalib-batch-manifest", "version": 1,
+                                                 "steps": self.steps_done})
+
+    def _sorted_keys(self) -> list:  # the cache only grows during a call: re-sort when its size changed
+        if self._keys_n != len(self.cache):
+            self._keys_n, self._keys = len(self.cache), sorted(self.cache)
+        return self._keys
+
+    def task_for(self, r: Run, k: int, eng) -> dict:
         step = r.steps[k]
-        run_dir = out / r.name
+        run_dir = self.out / r.name
         final = run_dir / step.folder
         # staged under the final name: a command that names files after its output folder
         # (export-bag --ros2 names its .mcap so) writes the names they keep
         staging = run_dir / _STAGING / step.folder
         previous = run_dir / r.steps[k - 1].folder if k > 0 else None
-        info = commands[step.command]
+        info = self.commands[step.command]
         argv = _assemble(info, step, r.dataset_path, staging, previous,
                          {s.index: run_dir / s.folder for s in r.steps})
-        key_argv = [a.replace(str(staging), "{OUTPUT}").replace(str(out), "{OUT}") for a in argv]
-        roots = [os.path.join(p.base, a.split("=", 1)[-1]) for a in argv[1:]]
+        key_argv = [a.replace(str(staging), "{OUTPUT}").replace(str(self.out), "{OUT}") for a in argv]
+        roots = [os.path.join(self.p.base, a.split("=", 1)[-1]) for a in argv[1:]]
         if r.dataset_path is not None:
             roots.append(str(r.dataset_path))
         return {"run": r.name, "step": step.folder, "argv": argv, "key_argv": key_argv,
                 "dataset": str(r.dataset_path) if info.takes_dataset else None,
-                "where": f"{p.source}:{r.dataset_line or r.line}" if r.line else p.source,
-                "cwd": str(p.base), "final": str(final), "staging": str(staging),
+                "where": f"{self.p.source}:{r.dataset_line or r.line}" if r.line else self.p.source,
+                "cwd": str(self.p.base), "final": str(final), "staging": str(staging),
                 "log": str(run_dir / f"{step.folder}.log"),
-                "previous": None if force else steps_done.get(f"{r.name}/{step.folder}"),
-                "cache": _cache_subset(cache, sorted_keys(), roots + [str(final)]), "force": force,
-                "fingerprint": fingerprint, "check_tool": eng.check_tool}
+                "previous": None if self.force else self.steps_done.get(f"{r.name}/{step.folder}"),
+                "cache": _cache_subset(self.cache, self._sorted_keys(), roots + [str(final)]), "force": self.force,
+                "fingerprint": self.fingerprint, "check_tool": eng.check_tool}
 
-    def finish(r: Run, k: int, res: dict):
-        step = r.steps[k]
-        o = outcomes[r.name]
-        cache.update(res["cache"])
-        used.update(res["cache"])
-        name = f"{r.name}/{step.folder}"
+    def _record(self, name: str, step, res: dict) -> None:
+        """Count and log a step's result; a finished one goes into the manifest."""
         status = res["status"]
         if status == "skipped":
-            counts["skipped"] += 1
-            log(f"{name}: skipped (up to date)")
+            self.counts["skipped"] += 1
+            self.log(f"{name}: skipped (up to date)")
         elif status == "finished":
-            counts["run"] += 1
-            steps_done[name] = {"command": step.command, "argv": res.get("argv_text"), "key": res["key"],
-                                "inputs": res["inputs"], "outputs": res["outputs"], "seconds": res["seconds"]}
+            self.counts["run"] += 1
+            self.steps_done[name] = {"command": step.command, "argv": res.get("argv_text"), "key": res["key"],
+                                     "inputs": res["inputs"], "outputs": res["outputs"], "seconds": res["seconds"]}
             for rel, entry in res["outputs"].items():
-                cache[str(out / name / rel)] = entry
-                used[str(out / name / rel)] = entry
-            save_manifest()
-            log(f"{name}: finished in {res['seconds']:.1f} s")
+                self.cache[str(self.out / name / rel)] = entry
+                self.used[str(self.out / name / rel)] = entry
+            self.save_manifest()
+            self.log(f"{name}: finished in {res['seconds']:.1f} s")
         else:
             if res.get("ran"):
-                counts["run"] += 1
-            if status == "failed" and res.get("ran") and steps_done.pop(name, None) is not None:
-                save_manifest()  # its output replaced the recorded one
+                self.counts["run"] += 1
+            if status == "failed" and res.get("ran") and self.steps_done.pop(name, None) is not None:
+                self.save_manifest()  # its output replaced the recorded one
             verb = "interrupted" if status == "interrupted" else "FAILED"
-            log(f"{name}: {verb}" + (f" after {res['seconds']:.1f} s" if res.get("ran") else "")
-                + (f": {res['message']}" if res["message"] and status != "interrupted" else ""))
-        seconds = steps_done[name]["seconds"] if status in ("skipped", "finished") else res["seconds"]
+            self.log(f"{name}: {verb}" + (f" after {res['seconds']:.1f} s" if res.get("ran") else "")
+                     + (f": {res['message']}" if res["message"] and status != "interrupted" else ""))
+
+    def finish(self, r: Run, k: int, res: dict) -> bool:
+        """Take step K of run R's result; True when the run goes on."""
+        step = r.steps[k]
+        o = self.outcomes[r.name]
+        self.cache.update(res["cache"])
+        self.used.update(res["cache"])
+        name = f"{r.name}/{step.folder}"
+        status = res["status"]
+        self._record(name, step, res)
+        seconds = self.steps_done[name]["seconds"] if status in ("skipped", "finished") else res["seconds"]
         o.steps.append(StepOutcome(step.folder, step.command, status if status != "skipped" else "finished",
                                    res["message"], seconds, res["exit_status"],
                                    status in ("skipped", "finished") or bool(res.get("ran"))))
@@ -857,86 +887,90 @@ def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start
             return False
         return True
 
-    try:
+    def _collect(self, f, eng) -> tuple:
+        r, k, task = self.inflight.pop(f)
         try:
-            while pending or inflight:
-                while pending and len(inflight) < eng.slots and not interrupted:
-                    r, k = pending.popleft()
-                    task = task_for(r, k)
-                    log(f"{r.name}/{r.steps[k].folder}: start")
-                    inflight[eng.submit(task)] = (r, k, task)
-                if interrupted and not inflight:
-                    break
-                done = eng.done(list(inflight))
-                if not done:
-                    time.sleep(0.05)
-                    continue
-                for f in done:
-                    r, k, task = inflight.pop(f)
-                    try:
-                        res = eng.result(f)
-                    except Exception as e:  # noqa: BLE001 - e.g. a dask worker that died
-                        res = {"status": "failed", "exit_status": None, "message": f"{type(e).__name__}: {e}",
-                               "seconds": 0.0, "key": None, "inputs": {}, "outputs": {}, "cache": {}, "ran": False}
-                    res["argv_text"] = task["key_argv"]
-                    if finish(r, k, res) and k + 1 < len(r.steps) and not interrupted:
-                        pending.appendleft((r, k + 1))
-        except KeyboardInterrupt:
-            interrupted = True
-            _stopping.set()  # no step starts now; a step that ends other than 0 was interrupted
-            log("batch: interrupted; stopping the running steps")
-            t_int = time.monotonic()
-            signalled = False
-            while inflight and time.monotonic() < t_int + eng.grace_s:
-                if not signalled and time.monotonic() > t_int + 2:
-                    # a Ctrl-C in the terminal has reached the steps already; a signal sent
-                    # to this process alone has not
-                    eng.interrupt()
-                    signalled = True
-                for f in eng.done(list(inflight)):
-                    r, k, task = inflight.pop(f)
-                    try:
-                        res = eng.result(f)
-                        res["argv_text"] = task["key_argv"]
-                        finish(r, k, res)
-                    except Exception:  # noqa: BLE001
-                        pass
-                time.sleep(0.05)
-            if inflight:
-                _interrupt_steps(signal.SIGKILL)
-                eng.cancel(list(inflight))
-            for r, k, _ in inflight.values():
-                outcomes[r.name].status = "interrupted"
-                outcomes[r.name].failed_step = r.steps[k].folder
-    finally:
-        eng.close()
+            res = eng.result(f)
+        except Exception as e:  # noqa: BLE001 - e.g. a dask worker that died
+            res = _failed_result(e)
+        res["argv_text"] = task["key_argv"]
+        return r, k, res
 
-    for r in p.runs:
-        o = outcomes[r.name]
-        started = bool(o.steps)
-        done_folders = {s.folder for s in o.steps}
-        for s in r.steps:
-            if s.folder not in done_folders:
-                o.steps.append(StepOutcome(s.folder, s.command, "not run"))
-        if o.status == "not run" and all(s.status == "finished" for s in o.steps):
-            o.status = "ok"
-        elif o.status == "not run" and started:  # stopped between two steps by an interrupt
-            o.status = "interrupted"
-    save_manifest()
-    write_json_sorted(out / HASHES, {"format": "eurocalib-batch-hashes", "version": 1, "files": used})
-    rows, columns = summary_table(p, out, outcomes)
-    _write_if_changed(out / SUMMARY_CSV, _csv_text(rows, columns))
-    _write_if_changed(out / SUMMARY_HTML, _html_text(p, rows, columns))
-    runs = [outcomes[r.name] for r in p.runs]
-    failed = [o for o in runs if o.status == "failed"]
-    exit_status = 130 if interrupted else (1 if failed else 0)
-    seconds = time.monotonic() - t_start
-    ok = sum(o.status in ("ok", "warning") for o in runs)
-    log(f"batch: {'interrupted; ' if interrupted else ''}{ok} of {len(runs)} runs ok"
-        + (f", failed: {', '.join(f'{o.name} ({o.failed_step})' for o in failed)}" if failed else "")
-        + f"; {counts['run']} steps run, {counts['skipped']} up to date, {seconds:.1f} s; "
-        f"summary: {out / SUMMARY_CSV}, {out / SUMMARY_HTML}")
-    return BatchResult(out, runs, exit_status, counts["run"], counts["skipped"], seconds)
+    def schedule(self, eng) -> None:
+        """Run every pending step on ENG until none is left."""
+        while self.pending or self.inflight:
+            while self.pending and len(self.inflight) < eng.slots:
+                r, k = self.pending.popleft()
+                task = self.task_for(r, k, eng)
+                self.log(f"{r.name}/{r.steps[k].folder}: start")
+                self.inflight[eng.submit(task)] = (r, k, task)
+            done = eng.done(list(self.inflight))
+            if not done:
+                time.sleep(0.05)
+                continue
+            for f in done:
+                r, k, res = self._collect(f, eng)
+                if self.finish(r, k, res) and k + 1 < len(r.steps):
+                    self.pending.appendleft((r, k + 1))
+
+    def stop(self, eng) -> None:
+        """After Ctrl-C or SIGTERM: start nothing more, give running steps the engine's grace
+        period to end (and record what they finished), then kill and cancel the rest."""
+        self.interrupted = True
+        _stopping.set()  # no step starts now; a step that ends other than 0 was interrupted
+        self.log("batch: interrupted; stopping the running steps")
+        t_int = time.monotonic()
+        signalled = False
+        while self.inflight and time.monotonic() < t_int + eng.grace_s:
+            if not signalled and time.monotonic() > t_int + 2:
+                # a Ctrl-C in the terminal has reached the steps already; a signal sent
+                # to this process alone has not
+                eng.interrupt()
+                signalled = True
+            for f in eng.done(list(self.inflight)):
+                r, k, task = self.inflight.pop(f)
+                try:
+                    res = eng.result(f)
+                except Exception:  # noqa: BLE001 - a step lost while stopping is recorded as interrupted below
+                    continue
+                res["argv_text"] = task["key_argv"]
+                self.finish(r, k, res)
+            time.sleep(0.05)
+        if self.inflight:
+            _interrupt_steps(signal.SIGKILL)
+            eng.cancel(list(self.inflight))
+        for r, k, _ in self.inflight.values():
+            self.outcomes[r.name].status = "interrupted"
+            self.outcomes[r.name].failed_step = r.steps[k].folder
+
+    def conclude(self, t_start: float) -> BatchResult:
+        """Close each run's outcome, write the manifest, the hashes and the summaries."""
+        for r in self.p.runs:
+            o = self.outcomes[r.name]
+            started = bool(o.steps)
+            done_folders = {s.folder for s in o.steps}
+            for s in r.steps:
+                if s.folder not in done_folders:
+                    o.steps.append(StepOutcome(s.folder, s.command, "not run"))
+            if o.status == "not run" and all(s.status == "finished" for s in o.steps):
+                o.status = "ok"
+            elif o.status == "not run" and started:  # stopped between two steps by an interrupt
+                o.status = "interrupted"
+        self.save_manifest()
+        _write_json_sorted(self.out / HASHES, {"format": "eurocalib-batch-hashes", "version": 1, "files": self.used})
+        rows, columns = summary_table(self.p, self.out, self.outcomes)
+        _write_if_changed(self.out / SUMMARY_CSV, _csv_text(rows, columns))
+        _write_if_changed(self.out / SUMMARY_HTML, _html_text(self.p, rows, columns))
+        runs = [self.outcomes[r.name] for r in self.p.runs]
+        failed = [o for o in runs if o.status == "failed"]
+        exit_status = 130 if self.interrupted else (1 if failed else 0)
+        seconds = time.monotonic() - t_start
+        ok = sum(o.status in ("ok", "warning") for o in runs)
+        self.log(f"batch: {'interrupted; ' if self.interrupted else ''}{ok} of {len(runs)} runs ok"
+                 + (f", failed: {', '.join(f'{o.name} ({o.failed_step})' for o in failed)}" if failed else "")
+                 + f"; {self.counts['run']} steps run, {self.counts['skipped']} up to date, {seconds:.1f} s; "
+                 f"summary: {self.out / SUMMARY_CSV}, {self.out / SUMMARY_HTML}")
+        return BatchResult(self.out, runs, exit_status, self.counts["run"], self.counts["skipped"], seconds)
 
 
 # ---------------------------------------------------------------------------------------------
