@@ -149,6 +149,24 @@ std::string RowCountMessage(size_t got, size_t want) {
   return std::to_string(got) + " fields, expected " + std::to_string(want);
 }
 
+// Splits one data row into *F and parses its leading timestamp into *T. A row with other than
+// NUM_FIELDS fields or a stamp that is not an integer is reported (EXPECTED_FIELDS says what the
+// row should hold) and gives false.
+bool SplitTimedRow(const std::string& line, int ln, size_t num_fields, const std::string& expected_fields,
+                   Reporter* rep, std::vector<std::pair<const char*, const char*>>* f, std::int64_t* t) {
+  SplitFields(line, f);
+  if (f->size() != num_fields) {
+    rep->Error(ln, RowCountMessage(f->size(), num_fields), expected_fields);
+    return false;
+  }
+  const auto& stamp = (*f)[0];
+  if (!ParseInt64(stamp.first, stamp.second, t)) {
+    rep->Error(ln, "timestamp '" + std::string(stamp.first, stamp.second) + "' is not an integer", "int64 nanoseconds");
+    return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 std::string CsvLayout::Header() const {
@@ -190,15 +208,8 @@ void ForEachTimedRow(const std::string& path, CsvKind kind, const TimedRowFn& ro
   while (reader.Next(&line)) {
     const int ln = reader.line_number();
     if (line.empty()) continue;
-    SplitFields(line, &f);
-    if (f.size() != num_columns) {
-      rep.Error(ln, RowCountMessage(f.size(), num_columns), std::to_string(num_columns) + " comma-separated fields");
-      continue;
-    }
     std::int64_t t = 0;
-    if (!ParseInt64(f[0].first, f[0].second, &t)) {
-      rep.Error(ln, "timestamp '" + std::string(f[0].first, f[0].second) + "' is not an integer",
-                "int64 nanoseconds");
+    if (!SplitTimedRow(line, ln, num_columns, std::to_string(num_columns) + " comma-separated fields", &rep, &f, &t)) {
       continue;
     }
     bool ok = true;
@@ -283,17 +294,8 @@ CameraList ReadCameraCsv(const std::string& path, IssueSink* sink) {
   while (reader.Next(&line)) {
     const int ln = reader.line_number();
     if (line.empty()) continue;
-    SplitFields(line, &f);
-    if (f.size() != 2) {
-      rep.Error(ln, RowCountMessage(f.size(), 2), "timestamp,filename");
-      continue;
-    }
     std::int64_t t = 0;
-    if (!ParseInt64(f[0].first, f[0].second, &t)) {
-      rep.Error(ln, "timestamp '" + std::string(f[0].first, f[0].second) + "' is not an integer",
-                "int64 nanoseconds");
-      continue;
-    }
+    if (!SplitTimedRow(line, ln, 2, "timestamp,filename", &rep, &f, &t)) continue;
     std::string name(f[1].first, f[1].second);
     if (name.empty() || name.find('/') != std::string::npos || name == "." || name == "..") {
       rep.Error(ln, "filename '" + name + "' is not a plain file name", "a file name inside data/");
