@@ -1,8 +1,9 @@
-# Header-only: rigid transforms, SO(3), the solvers' manifolds, statistics, time, constants, the
+# Header-only: rigid transforms, SO(3), the solvers' manifolds, statistics, time, stream gaps, constants, the
 # worker pool.
 find_package(Threads REQUIRED)
 eurocalib_add_library(core PUBLIC_LINK_LIBS Eigen3::Eigen Ceres::ceres Threads::Threads)
 eurocalib_add_test(core rigid3d SRCS rigid3d_test.cc LINK_LIBS eurocalib_core)
+eurocalib_add_test(core gaps SRCS gaps_test.cc LINK_LIBS eurocalib_core)
 eurocalib_add_test(core so3 SRCS so3_test.cc LINK_LIBS eurocalib_core)
 eurocalib_add_test(core statistics SRCS statistics_test.cc LINK_LIBS eurocalib_core)
 eurocalib_add_test(core thread_pool SRCS thread_pool_test.cc LINK_LIBS eurocalib_core)

@@ -10,6 +10,7 @@
 
 #include <ceres/ceres.h>
 
+#include "calib/core/gaps.h"
 #include "calib/core/kabsch.h"
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
@@ -124,6 +125,13 @@ class Solver {
   Quaterniond q_bs_init_ = Quaterniond::Identity();
   Vector3d bg_init_ = Vector3d::Zero();
   int k0_ = 0, k1_ = 0, ns_ = 0;  // states: IMU samples k0..k1, ns of them
+  // Segments between IMU gaps, as state index ranges [first, last]; states of a dropped segment
+  // are neither parameters nor outputs, and no IMU step joins two segments.
+  std::vector<std::pair<int, int>> seg_range_;
+  std::vector<bool> seg_used_;
+  std::vector<int> seg_of_;  // per state
+  bool Active(int k) const { return seg_used_[seg_of_[k]]; }
+  bool Bridged(int k) const { return seg_of_[k] == seg_of_[k + 1] && Active(k); }  // step k -> k+1
 
   Blocks x_;
   OffsetBasis basis_;
@@ -241,7 +249,38 @@ void Solver::ChooseStateSpan() {
   if (k1_ - k0_ < 100) {
     throw std::invalid_argument("IMU and tracker overlap by fewer than 100 IMU samples at the found offset");
   }
+  // Segments between the IMU gaps inside the span (IMU indices), the short ones dropped; the
+  // span is then trimmed to the first and last sample of the segments kept.
+  std::vector<std::pair<int, int>> ranges;
+  int first = k0_;
+  for (const Gap& g : FindGaps(imu_.t_ns)) {
+    const int i = static_cast<int>(g.index);
+    if (i < k0_ || i >= k1_) continue;
+    ranges.emplace_back(first, i);
+    first = i + 1;
+  }
+  ranges.emplace_back(first, k1_);
+  std::vector<bool> used;
+  for (const auto& [a, b] : ranges) {
+    used.push_back(imu_t_[b] - imu_t_[a] >= opt_.min_segment_s && b - a >= 100);
+    res_.segments.push_back({imu_.t_ns[a], imu_.t_ns[b], b - a + 1, used.back()});
+  }
+  const auto kept = std::find(used.begin(), used.end(), true);
+  if (kept == used.end()) {
+    throw std::invalid_argument("IMU: no stretch between gaps inside the tracked span lasts " +
+                                std::to_string(opt_.min_segment_s) + " s");
+  }
+  const int s0 = static_cast<int>(kept - used.begin());
+  const int s1 = static_cast<int>(used.size()) - 1 - static_cast<int>(std::find(used.rbegin(), used.rend(), true) - used.rbegin());
+  k0_ = ranges[s0].first;
+  k1_ = ranges[s1].second;
   ns_ = k1_ - k0_ + 1;
+  seg_of_.assign(ns_, 0);
+  for (int j = s0; j <= s1; ++j) {
+    seg_range_.emplace_back(ranges[j].first - k0_, ranges[j].second - k0_);
+    seg_used_.push_back(used[j]);
+    for (int k = seg_range_.back().first; k <= seg_range_.back().second; ++k) seg_of_[k] = j - s0;
+  }
 }
 
 // R_RB = R_RS R_BS^-1 and p_RB = p_RS, interpolated at each state's stamp on the tracker clock.
@@ -261,8 +300,12 @@ void Solver::OrientationsFromPositions(std::vector<Quaterniond>* r_rb, std::vect
   const groundtruth::TrackerInterp interp{tr_};
   const int win = std::max(50, static_cast<int>(std::lround(2.0 / sig_.h)));
   Quaterniond prev = Quaterniond::Identity();
-  for (int w0 = 0; w0 < ns_; w0 += win) {
-    const int w1 = std::min(ns_, w0 + win);
+  // Windows restart at each segment: the gyro is not integrated across a gap.
+  std::vector<std::pair<int, int>> windows;
+  for (const auto& [a, b] : seg_range_) {
+    for (int w0 = a; w0 <= b; w0 += win) windows.emplace_back(w0, std::min(b + 1, w0 + win));
+  }
+  for (const auto& [w0, w1] : windows) {
     std::vector<Quaterniond> rint(w1 - w0, Quaterniond::Identity());
     for (int k = 1; k < w1 - w0; ++k) {
       const int i = k0_ + w0 + k - 1;
@@ -298,7 +341,8 @@ void Solver::FillStates(std::vector<Quaterniond> r_rb, const std::vector<Vector3
   x_.q.resize(ns_);
   x_.s.resize(ns_);
   for (int k = 0; k < ns_; ++k) {
-    const int a = std::max(0, k - 4), b = std::min(ns_ - 1, k + 4);
+    const int a = std::max(seg_range_[seg_of_[k]].first, k - 4);
+    const int b = std::min(seg_range_[seg_of_[k]].second, k + 4);
     const Vector3d v = (p_rb[b] - p_rb[a]) / (imu_t_[k0_ + b] - imu_t_[k0_ + a]);
     if (k > 0 && r_rb[k].dot(r_rb[k - 1]) < 0) r_rb[k].coeffs() *= -1.0;
     CopyQuaternion(r_rb[k], &x_.q[k]);
@@ -315,6 +359,7 @@ void Solver::FillStates(std::vector<Quaterniond> r_rb, const std::vector<Vector3
 void Solver::InitialiseGravity() {
   Vector3d g_sum = Vector3d::Zero();
   for (int k = 0; k < ns_; ++k) {
+    if (!Active(k)) continue;
     g_sum -= Eigen::Map<const Quaterniond>(x_.q[k].data()) * Accel(k0_ + k);
   }
   CopyQuaternion(GravityBlockFromDirection(g_sum), &x_.world_q_gravity);
@@ -358,7 +403,7 @@ std::vector<int> Solver::Associate() const {
     auto it = std::lower_bound(imu_t_.begin() + k0_, imu_t_.begin() + k1_ + 1, tb);
     int k = static_cast<int>(it - imu_t_.begin());
     if (k > k1_ || (k > k0_ && tb - imu_t_[k - 1] < imu_t_[k] - tb)) --k;
-    if (k < k0_ || std::abs(tb - imu_t_[k]) > max_dt) continue;
+    if (k < k0_ || std::abs(tb - imu_t_[k]) > max_dt || !Active(k - k0_)) continue;
     state[j] = k - k0_;
   }
   return state;
@@ -372,12 +417,14 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
   ceres::Problem& p = *b.problem;
   ceres::Manifold* rotation = NewRotationManifold();  // shared: owned once by the problem
   for (int k = 0; k < ns_; ++k) {
+    if (!Active(k)) continue;
     p.AddParameterBlock(x_.q[k].data(), 4, rotation);
     p.AddParameterBlock(x_.s[k].data(), 12);
   }
   double* g = x_.world_q_gravity.data();
   p.AddParameterBlock(g, 4, NewGravityManifold());
   for (int k = 0; k + 1 < ns_; ++k) {
+    if (!Bridged(k)) continue;
     const int i = k0_ + k;
     b.imu_blocks.push_back(p.AddResidualBlock(
         imu::ImuStepResidual::Create(Gyro(i), Gyro(i + 1), Accel(i), Accel(i + 1), imu_t_[i + 1] - imu_t_[i],
@@ -513,6 +560,18 @@ void Solver::Statistics() {
   res_.imu_rotation_whitened = Stats(rr);
   res_.imu_position_velocity_whitened = Stats(rpv);
   res_.imu_bias_whitened = Stats(rb);
+  FitCheck& f = res_.fit;
+  const double sqrt3 = std::sqrt(3.0);
+  f.tracker_position_rms_per_axis_m = res_.tracker_position_m.rms / sqrt3;
+  f.tracker_rotation_rms_per_axis_rad = res_.tracker_rotation_rad.rms / sqrt3;
+  f.tracker_position_whitened_rms = f.tracker_position_rms_per_axis_m / sigma_p_;
+  f.tracker_rotation_whitened_rms = pose_ ? f.tracker_rotation_rms_per_axis_rad / sigma_r_ : 0.0;
+  const int associated = res_.cleaning.num_used + res_.cleaning.num_residual_outliers;
+  f.outlier_fraction = associated > 0 ? static_cast<double>(res_.cleaning.num_residual_outliers) / associated : 0.0;
+  auto square = [](double x) { return x * x; };
+  f.gyro_chi2_per_n = square(res_.imu_rotation_whitened.rms);
+  f.accel_chi2_per_n = square(res_.imu_position_velocity_whitened.rms);
+  f.bias_chi2_per_n = square(res_.imu_bias_whitened.rms);
 }
 
 void Solver::ExportStates() {
@@ -521,21 +580,29 @@ void Solver::ExportStates() {
   res_.offset_reference_ns = NsFromSeconds(basis_.t_ref, t0_);
   res_.knot_spacing_s = basis_.spacing;
   res_.offset_params = x_.offset;
-  res_.state_t_ns.assign(imu_.t_ns.begin() + k0_, imu_.t_ns.begin() + k1_ + 1);
-  res_.p_RB.resize(ns_, 3);
-  res_.v_RB.resize(ns_, 3);
-  res_.gyro_bias.resize(ns_, 3);
-  res_.accel_bias.resize(ns_, 3);
-  res_.q_RB_wxyz.resize(ns_, 4);
+  // The states of the segments kept (a dropped segment has none).
+  std::vector<int> rows;
   for (int k = 0; k < ns_; ++k) {
+    if (Active(k)) rows.push_back(k);
+  }
+  const int n = static_cast<int>(rows.size());
+  res_.state_t_ns.clear();
+  res_.p_RB.resize(n, 3);
+  res_.v_RB.resize(n, 3);
+  res_.gyro_bias.resize(n, 3);
+  res_.accel_bias.resize(n, 3);
+  res_.q_RB_wxyz.resize(n, 4);
+  for (int r = 0; r < n; ++r) {
+    const int k = rows[r];
+    res_.state_t_ns.push_back(imu_.t_ns[k0_ + k]);
     Quaterniond q = Eigen::Map<const Quaterniond>(x_.q[k].data()).normalized();
     if (q.w() < 0) q.coeffs() *= -1.0;
-    res_.q_RB_wxyz.row(k) << q.w(), q.x(), q.y(), q.z();
+    res_.q_RB_wxyz.row(r) << q.w(), q.x(), q.y(), q.z();
     for (int c = 0; c < 3; ++c) {
-      res_.p_RB(k, c) = x_.s[k][c];
-      res_.v_RB(k, c) = x_.s[k][3 + c];
-      res_.gyro_bias(k, c) = x_.s[k][6 + c];
-      res_.accel_bias(k, c) = x_.s[k][9 + c];
+      res_.p_RB(r, c) = x_.s[k][c];
+      res_.v_RB(r, c) = x_.s[k][3 + c];
+      res_.gyro_bias(r, c) = x_.s[k][6 + c];
+      res_.accel_bias(r, c) = x_.s[k][9 + c];
     }
   }
 }
@@ -583,8 +650,49 @@ void Solver::CheckTrust() {
   }
   if (res_.cleaning.num_used < 100) t.Fail("fewer than 100 tracker samples used");
   if (summary_.termination_type == ceres::FAILURE) t.Fail("solver failed: " + summary_.message);
-  if (res_.imu_rotation_whitened.rms > 10.0 || res_.imu_position_velocity_whitened.rms > 10.0) {
-    t.Fail("IMU residuals exceed 10x the sensor.yaml noise (wrong noise model or wrong solution)");
+  // The fit against the noise model. The tracker residuals must be tracker noise: within
+  // max_tracker_noise_ratio of the prior sigmas (motion capture and total stations measure to
+  // about a millimetre; residuals ten times that are a trajectory that IMU and tracker disagree
+  // on, not noise), close to Gaussian (RMS within max_tracker_whitened_rms of the robust sigma:
+  // a misfit confined to part of the sequence inflates the RMS, not the MAD), and few gated.
+  // With one state per IMU sample the IMU rows share the redundancy with the tracker, so a sound
+  // fit has chi^2/n below 1 (V2_03: 0.1 gyro, 0.4 accel); chi^2/n = 9 is an IMU that disagrees
+  // with the trajectory by 3 sigma throughout, which its sensor.yaml noise model does not allow.
+  if (res_.cleaning.num_used == 0) return;
+  const FitCheck& f = res_.fit;
+  auto num = [](double x, int digits) {
+    std::ostringstream os;
+    os.precision(digits);
+    os << x;
+    return os.str();
+  };
+  const double ratio = opt_.max_tracker_noise_ratio;
+  if (f.tracker_position_rms_per_axis_m > ratio * opt_.tracker_position_sigma_m) {
+    t.Fail("tracker position residuals " + num(f.tracker_position_rms_per_axis_m * 1e3, 3) +
+           " mm RMS per axis, more than " + num(ratio, 3) + "x the tracker noise of " +
+           num(opt_.tracker_position_sigma_m * 1e3, 3) + " mm: the data contradict the fit");
+  }
+  if (pose_ && f.tracker_rotation_rms_per_axis_rad > ratio * opt_.tracker_rotation_sigma_rad) {
+    t.Fail("tracker rotation residuals " + num(f.tracker_rotation_rms_per_axis_rad * kDegPerRad, 3) +
+           " deg RMS per axis, more than " + num(ratio, 3) + "x the tracker noise of " +
+           num(opt_.tracker_rotation_sigma_rad * kDegPerRad, 3) + " deg: the data contradict the fit");
+  }
+  const double w = std::max(f.tracker_position_whitened_rms, f.tracker_rotation_whitened_rms);
+  if (w > opt_.max_tracker_whitened_rms) {
+    t.Fail("tracker residuals are not noise: their RMS is " + num(w, 3) + "x the robust sigma (more than " +
+           num(opt_.max_tracker_whitened_rms, 3) + "x: a misfit over part of the sequence)");
+  }
+  if (f.outlier_fraction > opt_.max_outlier_fraction) {
+    t.Fail(num(100 * f.outlier_fraction, 3) + "% of the tracker samples were gated as outliers (more than " +
+           num(100 * opt_.max_outlier_fraction, 3) + "%): the fit does not explain the data");
+  }
+  const std::pair<const char*, double> imu[] = {
+      {"gyroscope", f.gyro_chi2_per_n}, {"accelerometer", f.accel_chi2_per_n}, {"bias random walk", f.bias_chi2_per_n}};
+  for (const auto& [name, chi2] : imu) {
+    if (chi2 > opt_.max_imu_chi2_per_n) {
+      t.Fail(std::string("IMU ") + name + " residuals chi^2/n = " + num(chi2, 3) + " against the sensor.yaml noise (more than " +
+             num(opt_.max_imu_chi2_per_n, 3) + "): wrong noise model or wrong solution");
+    }
   }
 }
 
@@ -603,6 +711,10 @@ void GroundTruthOptions::Check() const {
   if (!(irregular_fraction > 0 && irregular_fraction < dropout_factor - 1)) {
     fail("irregular_fraction must be in (0, dropout_factor - 1)");
   }
+  if (!(min_segment_s > 0)) fail("min_segment_s must be > 0");
+  if (!(max_tracker_noise_ratio > 1) || !(max_tracker_whitened_rms > 1)) fail("residual ratio limits must be > 1");
+  if (!(max_outlier_fraction > 0 && max_outlier_fraction < 1)) fail("max_outlier_fraction must be in (0, 1)");
+  if (!(max_imu_chi2_per_n > 1)) fail("max_imu_chi2_per_n must be > 1");
   if (max_iterations < 1) fail("max_iterations must be >= 1");
   if (num_threads < 1) fail("num_threads must be >= 1");
   if (!(tracker_position_sigma_m > 0) || !(tracker_rotation_sigma_rad > 0)) fail("tracker sigmas must be > 0");

@@ -17,6 +17,12 @@
 // step (calib/imu/imu_residuals.h). The normal equations are banded plus a few dense global
 // columns, which sparse Cholesky solves in well under a second per iteration for 25k states.
 //
+// IMU gaps (calib/core/gaps.h: an interval longer than max(5 median periods, 20 ms)) are not
+// bridged: one midpoint step across seconds is not a measurement. The states are split there into
+// segments, each with its own trajectory and biases, that share T_BS, gravity and the clock
+// offset; a segment shorter than min_segment_s is dropped (no states, its tracker samples unused)
+// and the result says so. Tracker dropouts need no split: the IMU chain bridges them.
+//
 // Stages (unattended; the names are those of RunHooks progress and of `stage_seconds`):
 //   validate input -> clean tracker stream (non-increasing stamps, implausible jumps such as a
 //   Vicon frame flipping; dropouts and irregular stamps are counted) -> offset search
@@ -64,11 +70,18 @@ struct GroundTruthOptions {
   double outlier_threshold = 5.0;      // gate tracker residuals above this many sigma after round 1
   double dropout_factor = 1.5;         // a stamp gap > factor * nominal period is a dropout
   double irregular_fraction = 0.1;     // |gap - nominal| > fraction * nominal counts as irregular
+  double min_segment_s = 2.0;          // IMU stretches between gaps shorter than this are dropped, s
   int max_iterations = 30;             // per NLS round
   int num_threads = 1;                 // Ceres threads (results do not depend on it)
   // Prior tracker noise used in the first round; later rounds use values estimated from residuals.
   double tracker_position_sigma_m = 1e-3;
   double tracker_rotation_sigma_rad = 5e-3;
+  // The final residuals against the noise model (data_specs/align_groundtruth_report.md, "trust");
+  // exceeding any makes the result untrusted.
+  double max_tracker_noise_ratio = 10.0;  // per-axis tracker residual RMS / the prior sigmas above
+  double max_tracker_whitened_rms = 2.0;  // tracker residual RMS / (sqrt(3) estimated sigma); 1 if Gaussian
+  double max_outlier_fraction = 0.1;      // tracker samples gated as outliers / associated
+  double max_imu_chi2_per_n = 9.0;        // per IMU residual kind (gyro, accel, bias random walk)
   void Check() const;  // throws std::invalid_argument
 };
 
@@ -114,6 +127,25 @@ struct ResidualStats {
   double rms = 0.0, p50 = 0.0, p95 = 0.0, max = 0.0;
 };
 
+// A stretch of IMU samples between gaps (or the ends of the tracked span).
+struct ImuSegment {
+  TimestampNs first_ns = 0, last_ns = 0;  // IMU stamps of its first and last sample
+  int num_samples = 0;
+  bool used = false;  // false: shorter than min_segment_s, dropped
+};
+
+// What the final residuals say about the fit against the noise model (CheckTrust's inputs).
+struct FitCheck {
+  double tracker_position_rms_per_axis_m = 0.0;  // rms of the norms / sqrt(3)
+  double tracker_rotation_rms_per_axis_rad = 0.0;
+  double tracker_position_whitened_rms = 0.0;  // rms / (sqrt(3) estimated sigma): 1 for Gaussian noise
+  double tracker_rotation_whitened_rms = 0.0;
+  double outlier_fraction = 0.0;  // residual outliers / tracker samples associated before gating
+  double gyro_chi2_per_n = 0.0;   // IMU rotation rows, whitened by sensor.yaml
+  double accel_chi2_per_n = 0.0;  // IMU position-velocity rows
+  double bias_chi2_per_n = 0.0;   // bias random-walk rows
+};
+
 struct GroundTruthResult {
   // Global parameters.
   Rigid3d body_from_sensor;
@@ -151,6 +183,8 @@ struct GroundTruthResult {
   std::vector<double> residual_position_m, residual_rotation_rad;
 
   TrackerCleaning cleaning;
+  std::vector<ImuSegment> segments;  // in time order; more than one when IMU gaps split the span
+  FitCheck fit;
   int num_iterations = 0;
   double final_cost = 0.0;
   bool converged = false;

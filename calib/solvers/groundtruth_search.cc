@@ -5,6 +5,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "calib/core/gaps.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
 
@@ -36,10 +37,19 @@ Eigen::MatrixX3d SmoothColumns(const Eigen::MatrixX3d& x, double sigma_samples) 
   return out;
 }
 
+void InvalidateKernelReach(double sigma, bool ends, std::vector<bool>* valid_io);
+
 void MakeImuSignals(const ImuSamples& imu, TimestampNs t0, bool pose, double sigma, Signals* s) {
   s->imu_t0 = 0.0;
   const double imu_t1 = SecondsSince(imu.t_ns.back(), t0);
   const int n = static_cast<int>(std::floor(imu_t1 / s->h)) + 1;
+  s->imu_valid.assign(n, true);
+  for (const Gap& g : FindGaps(imu.t_ns)) {
+    const int a = std::max(0, static_cast<int>(std::floor(SecondsSince(g.start_ns, t0) / s->h)));
+    const int b = std::min(n - 1, static_cast<int>(std::ceil(SecondsSince(g.end_ns, t0) / s->h)));
+    for (int i = a; i <= b; ++i) s->imu_valid[i] = false;
+  }
+  InvalidateKernelReach(sigma, /*ends=*/false, &s->imu_valid);
   s->gyro = SmoothColumns(ResampleImu(imu, t0, imu.gyro, 0.0, s->h, n), sigma);
   s->accel = SmoothColumns(ResampleImu(imu, t0, imu.accel, 0.0, s->h, n), sigma);
   s->imu_norm.resize(n);
@@ -90,8 +100,9 @@ void MakeTrackerAccelSignal(const CleanTracker& tr, double sigma, Signals* s) {
   if (n > 0) s->trk_valid[0] = s->trk_valid[n - 1] = false;
 }
 
-// Samples within 3 sigma of an invalid one (or of the ends) see it through the smoothing kernel.
-void InvalidateKernelReach(double sigma, std::vector<bool>* valid_io) {
+// Samples within 3 sigma of an invalid one (or of the ends, if asked) see it through the
+// smoothing kernel.
+void InvalidateKernelReach(double sigma, bool ends, std::vector<bool>* valid_io) {
   const std::vector<bool>& in = *valid_io;
   const int n = static_cast<int>(in.size());
   std::vector<bool> valid = in;
@@ -100,7 +111,7 @@ void InvalidateKernelReach(double sigma, std::vector<bool>* valid_io) {
     if (in[i]) continue;
     for (int d = std::max(-reach, -i); d <= reach && i + d < n; ++d) valid[i + d] = false;
   }
-  for (int d = 0; d < std::min(reach, n); ++d) valid[d] = valid[n - 1 - d] = false;
+  for (int d = 0; ends && d < std::min(reach, n); ++d) valid[d] = valid[n - 1 - d] = false;
   *valid_io = std::move(valid);
 }
 
@@ -110,7 +121,8 @@ double PoseScore(const Signals& s, double lag) {
   int m = 0;
   for (int i = 0; i < static_cast<int>(s.trk_norm.size()); ++i) {
     double y;
-    if (!s.trk_valid[i] || !SampleUniform(s.imu_norm, s.imu_t0, s.h, s.trk_t0 + i * s.h + lag, &y)) continue;
+    const double t = s.trk_t0 + i * s.h + lag;
+    if (!s.trk_valid[i] || !ImuValidAt(s, t) || !SampleUniform(s.imu_norm, s.imu_t0, s.h, t, &y)) continue;
     const double x = s.trk_norm[i];
     sx += x;
     sy += y;
@@ -136,7 +148,8 @@ double PositionScore(const Signals& s, double lag) {
   int m = 0;
   for (int i = 0; i < static_cast<int>(s.trk_norm.size()); ++i) {
     double f2;
-    if (!s.trk_valid[i] || !SampleUniform(s.imu_norm, s.imu_t0, s.h, s.trk_t0 + i * s.h + lag, &f2)) continue;
+    const double t = s.trk_t0 + i * s.h + lag;
+    if (!s.trk_valid[i] || !ImuValidAt(s, t) || !SampleUniform(s.imu_norm, s.imu_t0, s.h, t, &f2)) continue;
     const double y = f2 - s.trk_vec.row(i).squaredNorm();
     const Eigen::Vector4d a(1.0, s.trk_vec(i, 0), s.trk_vec(i, 1), s.trk_vec(i, 2));
     ata += a * a.transpose();
@@ -178,6 +191,14 @@ bool SampleUniform(const Eigen::VectorXd& x, double t0, double h, double t, doub
   return true;
 }
 
+bool ImuValidAt(const Signals& s, double t) {
+  const double u = (t - s.imu_t0) / s.h;
+  const int n = static_cast<int>(s.imu_valid.size());
+  if (u < 0.0 || u > n - 1) return false;
+  const int i = std::min(static_cast<int>(u), n - 2);
+  return s.imu_valid[i] && s.imu_valid[i + 1];
+}
+
 Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& tr, bool pose, double smoothing_s) {
   Signals s;
   std::vector<double> dts;
@@ -193,7 +214,7 @@ Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& t
   } else {
     MakeTrackerAccelSignal(tr, sigma, &s);
   }
-  InvalidateKernelReach(sigma, &s.trk_valid);
+  InvalidateKernelReach(sigma, /*ends=*/true, &s.trk_valid);
   s.trk_norm.resize(n_trk);
   for (int i = 0; i < n_trk; ++i) s.trk_norm[i] = s.trk_vec.row(i).norm();
   return s;
@@ -238,8 +259,8 @@ OffsetSearch SearchOffset(const Signals& s, bool pose, const GroundTruthOptions&
 MatchedRates MatchRates(const Signals& s, double lag) {
   MatchedRates m;
   for (int i = 0; i < static_cast<int>(s.trk_norm.size()); ++i) {
-    if (!s.trk_valid[i]) continue;
     const double t = s.trk_t0 + i * s.h + lag;
+    if (!s.trk_valid[i] || !ImuValidAt(s, t)) continue;
     Vector3d g;
     bool ok = true;
     for (int c = 0; c < 3 && ok; ++c) ok = SampleUniform(s.gyro.col(c), s.imu_t0, s.h, t, &g[c]);

@@ -5,7 +5,9 @@
 // the same Gaussian, so the smoothing delays neither signal relative to the other:
 //   pose tracker:      |w_B| (gyro) against |w_S|, w_S = Log(q_i^-1 q_i+1) / dt at interval midpoints;
 //   position tracker:  |f_B|^2 (accelerometer) against a_R, the second difference of the positions.
-// Samples whose smoothing kernel reaches a dropout or the end of the stream are marked invalid.
+// Samples whose smoothing kernel reaches a dropout or the end of the stream are marked invalid;
+// so are IMU grid samples whose kernel reaches an IMU gap (calib/core/gaps.h), where linear
+// resampling would invent a signal.
 #pragma once
 
 #include <vector>
@@ -25,6 +27,7 @@ struct Signals {
   double imu_t0 = 0.0;
   Eigen::MatrixX3d gyro, accel;  // smoothed
   Eigen::VectorXd imu_norm;      // |gyro| (pose) or |accel|^2 (position)
+  std::vector<bool> imu_valid;
   // Tracker grid (tracker clock).
   double trk_t0 = 0.0;
   Eigen::MatrixX3d trk_vec;  // smoothed w_S (pose) or a_R (position)
@@ -44,6 +47,8 @@ OffsetSearch SearchOffset(const Signals& s, bool pose, const GroundTruthOptions&
 
 // Linear interpolation of a uniformly sampled signal x(t0 + i h) at t; false outside.
 bool SampleUniform(const Eigen::VectorXd& x, double t0, double h, double t, double* out);
+// Whether the IMU grid has valid samples on both sides of t (IMU clock).
+bool ImuValidAt(const Signals& s, double t);
 
 // Matched angular rates at a lag: w_B (smoothed gyro) and w_S (smoothed tracker rate).
 struct MatchedRates {

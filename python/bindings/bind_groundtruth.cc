@@ -79,8 +79,35 @@ py::dict CleaningDict(const solvers::TrackerCleaning& c) {
                   py::arg("nominal_period_s") = c.nominal_period_s, py::arg("stamp_jitter_s") = c.stamp_jitter_s);
 }
 
+py::list SegmentsList(const std::vector<solvers::ImuSegment>& segments) {
+  py::list out;
+  for (const solvers::ImuSegment& g : segments) {
+    out.append(py::dict(py::arg("first_ns") = g.first_ns, py::arg("last_ns") = g.last_ns,
+                        py::arg("num_samples") = g.num_samples, py::arg("used") = g.used));
+  }
+  return out;
+}
+
+py::dict FitDict(const solvers::FitCheck& f) {
+  return py::dict(py::arg("tracker_position_rms_per_axis_m") = f.tracker_position_rms_per_axis_m,
+                  py::arg("tracker_rotation_rms_per_axis_rad") = f.tracker_rotation_rms_per_axis_rad,
+                  py::arg("tracker_position_whitened_rms") = f.tracker_position_whitened_rms,
+                  py::arg("tracker_rotation_whitened_rms") = f.tracker_rotation_whitened_rms,
+                  py::arg("outlier_fraction") = f.outlier_fraction, py::arg("gyro_chi2_per_n") = f.gyro_chi2_per_n,
+                  py::arg("accel_chi2_per_n") = f.accel_chi2_per_n, py::arg("bias_chi2_per_n") = f.bias_chi2_per_n);
+}
+
+py::dict LimitsDict(const GroundTruthOptions& o) {
+  return py::dict(py::arg("tracker_position_sigma_m") = o.tracker_position_sigma_m,
+                  py::arg("tracker_rotation_sigma_rad") = o.tracker_rotation_sigma_rad,
+                  py::arg("max_tracker_noise_ratio") = o.max_tracker_noise_ratio,
+                  py::arg("max_tracker_whitened_rms") = o.max_tracker_whitened_rms,
+                  py::arg("max_outlier_fraction") = o.max_outlier_fraction,
+                  py::arg("max_imu_chi2_per_n") = o.max_imu_chi2_per_n, py::arg("min_segment_s") = o.min_segment_s);
+}
+
 // The result as the dict eurocalib.groundtruth turns into an AlignmentResult (SI units).
-py::dict ResultDict(const GroundTruthResult& r) {
+py::dict ResultDict(const GroundTruthResult& r, const GroundTruthOptions& o) {
   Eigen::MatrixXd gt(r.state_t_ns.size(), 16);
   gt << r.p_RB, r.q_RB_wxyz, r.v_RB, r.gyro_bias, r.accel_bias;
   const Eigen::Quaterniond& q = r.initial_rotation_BS;
@@ -109,6 +136,8 @@ py::dict ResultDict(const GroundTruthResult& r) {
       py::arg("tracker_rotation_sigma_rad") = r.tracker_rotation_sigma_rad,
       py::arg("residual_t_ns") = ToArray(r.residual_t_ns), py::arg("residual_position_m") = r.residual_position_m,
       py::arg("residual_rotation_rad") = r.residual_rotation_rad, py::arg("cleaning") = CleaningDict(r.cleaning),
+      py::arg("segments") = SegmentsList(r.segments), py::arg("fit") = FitDict(r.fit),
+      py::arg("fit_limits") = LimitsDict(o),
       py::arg("solver") = solver, py::arg("problems") = r.trust.problems, py::arg("warnings") = r.trust.warnings,
       py::arg("brief") = r.BriefReport());
 }
@@ -185,7 +214,7 @@ py::dict Align(const Stamps& imu_t_ns, const Eigen::MatrixXd& imu_values, const 
     throw;            // Ctrl-C: the module's translator makes it KeyboardInterrupt
   }
   hooks.Rethrow();  // the callable raised at the last report, after the last interrupt poll
-  return ResultDict(r);
+  return ResultDict(r, o);
 }
 
 }  // namespace

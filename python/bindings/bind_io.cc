@@ -5,6 +5,7 @@
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
+#include "calib/core/gaps.h"
 #include "calib/io/csv.h"
 #include "calib/io/dataset.h"
 #include "calib/io/ply.h"
@@ -186,6 +187,18 @@ void BindIo(py::module_& m) {
       .def_readwrite("property_names", &PointCloud::property_names)
       .def_readwrite("vertices", &PointCloud::vertices)
       .def_readwrite("comments", &PointCloud::comments);
+  m.def(
+      "find_gaps",
+      [](const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& t_ns) {
+        const std::vector<TimestampNs> t = FromArray<std::int64_t>(t_ns);
+        std::vector<std::size_t> index;
+        for (const Gap& g : FindGaps(t)) index.push_back(g.index);
+        return py::dict(py::arg("index") = index, py::arg("median_period_s") = MedianPeriod(t),
+                        py::arg("threshold_s") = GapThreshold(MedianPeriod(t)));
+      },
+      py::arg("t_ns"),
+      "Gaps of a stream (calib/core/gaps.h): dict(index = rows i with t[i+1] - t[i] > threshold_s,\n"
+      "median_period_s, threshold_s = max(5 median periods, 20 ms)).");
   m.def("read_ply", &ReadPly, py::arg("path"));
   m.def("write_ply", &WritePly, py::arg("path"), py::arg("cloud"));
 

@@ -135,6 +135,10 @@ class AlignmentResult:
     residual_rotation_rad: np.ndarray
     cleaning: dict
     solver: dict
+    segments: list = field(default_factory=list)  # IMU stretches between gaps: first_ns, last_ns, num_samples, used
+    fit: dict = field(default_factory=dict)  # the final residuals against the noise model (report "trust")
+    fit_limits: dict = field(default_factory=dict)
+    gaps: list = field(default_factory=list)  # eurocalib.gaps entries of the IMU and tracker streams
     problems: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
 
@@ -168,7 +172,29 @@ def _result_from_core(d: dict, inputs: AlignmentInputs, wall_time_s: float) -> A
         residual_t_ns=np.asarray(d["residual_t_ns"], np.int64),
         residual_position_m=np.asarray(d["residual_position_m"]),
         residual_rotation_rad=np.asarray(d["residual_rotation_rad"]), cleaning=dict(d["cleaning"]), solver=solver,
+        segments=[dict(g) for g in d["segments"]], fit=dict(d["fit"]), fit_limits=dict(d["fit_limits"]),
         problems=list(d["problems"]), warnings=list(d["warnings"]))
+
+
+def _gap_findings(r: AlignmentResult) -> None:
+    """The gaps of both streams into r.gaps, and a warning per gap and per dropped segment: an IMU
+    gap splits the states (not bridged), a tracker gap is a dropout the IMU bridges."""
+    from eurocalib import gaps
+
+    inp = r.inputs
+    t0 = int(inp.imu_table["t_ns"][0])
+    imu_gaps = gaps.find(inp.imu, inp.imu_table["t_ns"], inp.imu_table["line"])
+    trk_gaps = gaps.find(inp.sensor, inp.tracker_table["t_ns"], inp.tracker_table["line"])
+    r.gaps = imu_gaps + trk_gaps
+    notes = [f"{gaps.warning(g, t0)}: not bridged; the ground truth is split there into segments that share "
+             "T_BS, the clock offset and gravity" for g in imu_gaps]
+    notes += [f"{gaps.warning(g, t0)}: a tracker dropout, bridged by the IMU" for g in trk_gaps]
+    for s in r.segments:
+        if not s["used"]:
+            notes.append(f"{inp.imu}: the {(s['last_ns'] - s['first_ns']) * 1e-9:.3f} s between gaps from "
+                         f"t={(s['first_ns'] - t0) * 1e-9:.3f} s is shorter than {r.fit_limits['min_segment_s']:g} s "
+                         "and was dropped (no ground truth there)")
+    r.warnings = notes + r.warnings
 
 
 def pick_tracker(ds, name: str | None = None) -> str:
@@ -255,7 +281,9 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
             max_iterations=int(max_iterations), num_threads=int(threads), progress=progress)
     except ValueError as e:  # std::invalid_argument: inconsistent data or options
         raise InputError(f"{ds.mav0}: {e}") from None
-    return _result_from_core(d, inputs, time.perf_counter() - t)
+    r = _result_from_core(d, inputs, time.perf_counter() - t)
+    _gap_findings(r)
+    return r
 
 
 # ---------------------------------------------------------------------------------------------
@@ -407,6 +435,26 @@ def _residual_section(r: AlignmentResult) -> dict:
     }
 
 
+def _trust_section(r: AlignmentResult) -> dict:
+    """The final residuals against the noise model and the limits they were checked against."""
+    f, lim = r.fit, r.fit_limits
+    return {
+        "tracker_position_rms_per_axis_mm": f["tracker_position_rms_per_axis_m"] * 1e3,
+        "tracker_rotation_rms_per_axis_deg": float(np.degrees(f["tracker_rotation_rms_per_axis_rad"])),
+        "tracker_position_whitened_rms": f["tracker_position_whitened_rms"],
+        "tracker_rotation_whitened_rms": f["tracker_rotation_whitened_rms"],
+        "outlier_fraction": f["outlier_fraction"],
+        "imu_chi2_per_n": {"gyroscope": f["gyro_chi2_per_n"], "accelerometer": f["accel_chi2_per_n"],
+                           "bias_random_walk": f["bias_chi2_per_n"]},
+        "limits": {"tracker_position_sigma_mm": lim["tracker_position_sigma_m"] * 1e3,
+                   "tracker_rotation_sigma_deg": float(np.degrees(lim["tracker_rotation_sigma_rad"])),
+                   "max_tracker_noise_ratio": lim["max_tracker_noise_ratio"],
+                   "max_tracker_whitened_rms": lim["max_tracker_whitened_rms"],
+                   "max_outlier_fraction": lim["max_outlier_fraction"],
+                   "max_imu_chi2_per_n": lim["max_imu_chi2_per_n"], "min_segment_s": lim["min_segment_s"]},
+    }
+
+
 def _shipped_T_BS_section(r: AlignmentResult) -> dict | None:
     """The input T_BS against ours and against the gyroscope (pose trackers with a T_BS)."""
     T_in = np.asarray(r.inputs.sensor_yaml.T_BS)
@@ -492,8 +540,10 @@ def build_report(r: AlignmentResult, shipped: dict | None = None, comparison: di
         "biases": bias_statistics(r.groundtruth),
         "residuals": _residual_section(r),
         "tracker_stream": dict(r.cleaning),
+        "gaps": list(r.gaps),
+        "trust": _trust_section(r),
         "groundtruth": {"num_states": int(len(r.state_t_ns)), "first_ns": int(r.state_t_ns[0]),
-                        "last_ns": int(r.state_t_ns[-1])},
+                        "last_ns": int(r.state_t_ns[-1]), "segments": [dict(s) for s in r.segments]},
         "solver": dict(r.solver),
         "reference": {},
     }
