@@ -191,9 +191,9 @@ def _gap_findings(r: AlignmentResult) -> None:
     notes += [f"{gaps.warning(g, t0)}: a tracker dropout, bridged by the IMU" for g in trk_gaps]
     for s in r.segments:
         if not s["used"]:
-            notes.append(f"{inp.imu}: the {(s['last_ns'] - s['first_ns']) * 1e-9:.3f} s between gaps from "
-                         f"t={(s['first_ns'] - t0) * 1e-9:.3f} s is shorter than {r.fit_limits['min_segment_s']:g} s "
-                         "and was dropped (no ground truth there)")
+            a, b = (s["first_ns"] - t0) * 1e-9, (s["last_ns"] - t0) * 1e-9
+            notes.append(f"{inp.imu}: the {b - a:.3f} s stretch from t={a:.3f} s to t={b:.3f} s, cut off by a gap, "
+                         f"is shorter than {r.fit_limits['min_segment_s']:g} s and was dropped (no ground truth there)")
     r.warnings = notes + r.warnings
 
 

@@ -161,15 +161,16 @@ def _check_time_series(csv_path: Path, t_ns: np.ndarray, lines: np.ndarray, spec
                              f"median rate {summary.measured_rate_hz:.4g} Hz disagrees with rate_hz {rate_hz:g} "
                              "of sensor.yaml",
                              f"within {100 * spec.get('rate_tolerance', 0.1):g} % of rate_hz"))
-    factor = spec.get("gap_warning_factor")
-    if factor:
-        nominal = 1e9 / rate_hz if rate_hz else median_dt
-        gaps = np.flatnonzero(dt > factor * nominal)
-        if len(gaps):
-            first = ", ".join(f"line {lines[i + 1]} ({dt[i] * 1e-9:.3g} s)" for i in gaps[:5])
-            out.append(Issue("warning", path, int(lines[gaps[0] + 1]),
-                             f"{len(gaps)} gaps longer than {factor:g} sample periods: {first}"
-                             + (" ..." if len(gaps) > 5 else ""), "a regular stream"))
+    if spec.get("gap_warning"):
+        from eurocalib import _core, gaps
+
+        found = gaps.find(csv_path.parent.name, t_ns, lines)
+        if found:
+            threshold = _core.find_gaps(t_ns)["threshold_s"]
+            first = ", ".join(f"after line {g['line']} ({g['length_s']:.3g} s)" for g in found[:5])
+            out.append(Issue("warning", path, found[0]["line"],
+                             f"{len(found)} gaps longer than {threshold:.3g} s (max(5 median periods, 20 ms)): {first}"
+                             + (" ..." if len(found) > 5 else ""), "a regular stream"))
 
 
 def _check_camera(sensor_dir: Path, sensor, summary: SensorSummary, out: list[Issue]) -> None:
