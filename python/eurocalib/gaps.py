@@ -56,3 +56,18 @@ def warning(g: dict, t0_ns: int | None = None) -> str:
     at = f"t={(g['start_ns'] - t0_ns) * 1e-9:.3f} s" if t0_ns is not None else f"t={g['start_ns']} ns"
     where = f" (data.csv line {g['line']})" if "line" in g else ""
     return f"{g['stream']} has a {g['length_s']:.3f} s gap at {at}{where}"
+
+
+def of_input(src, imu: str, cameras) -> list[dict]:
+    """The gaps of an input (eurocalib.sources.DatasetInput or BagInput): IMU samples, then each
+    camera's frames. Lines only for a dataset folder: a bag's stamps come from no data.csv."""
+    from_file = src.kind == "dataset"
+    t = src.dataset().read_table(imu)
+    out = find(imu, t["t_ns"], t["line"] if from_file else None)
+    for cam in cameras:
+        if from_file:
+            d = src.dataset().camera_frames(cam)
+            out += find(cam, d["t_ns"], d["line"])
+        else:
+            out += find(cam, np.sort(src.frame_stamps(cam)))
+    return out

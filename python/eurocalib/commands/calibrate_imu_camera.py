@@ -141,6 +141,13 @@ def _run(args, out, src) -> int:
     report["dataset"], report["imu_noise_from"] = str(src.path), str(src.shown(problem["imu_noise_from"]))
     report["detections"] = {"path": "detections" if detected else str(Path(detections).resolve()) if detections
                             else None, "detected": detected}
+    from eurocalib import gaps  # the IMU's and the cameras' gaps: reported, each a warning
+
+    report["gaps"] = gaps.of_input(src, args.imu, [c["name"] for c in problem["cameras"]])
+    t0 = int(src.dataset().read_table(args.imu)["t_ns"][0])
+    report["status_reason"] += [gaps.warning(g, t0) for g in report["gaps"]]
+    if report["gaps"] and report["status"] == "ok":
+        report["status"] = "warning"
     camera_imu.write_outputs(out, problem, result, report, plots=not args.no_plots)
     for c in report["cameras"]:
         tr = [row[3] for row in c["T_BS"][:3]]
