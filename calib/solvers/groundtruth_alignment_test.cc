@@ -156,6 +156,54 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
   EXPECT_LT(max_r, 0.3);
 }
 
+// IMU rows removed in [a, b) s since the first IMU stamp.
+void CutImu(ImuSamples* imu, double a, double b) {
+  ImuSamples out;
+  std::vector<int> keep;
+  for (int k = 0; k < static_cast<int>(imu->t_ns.size()); ++k) {
+    const double t = (imu->t_ns[k] - imu->t_ns[0]) * 1e-9;
+    if (t < a || t >= b) keep.push_back(k);
+  }
+  out.gyro.resize(keep.size(), 3);
+  out.accel.resize(keep.size(), 3);
+  for (size_t i = 0; i < keep.size(); ++i) {
+    out.t_ns.push_back(imu->t_ns[keep[i]]);
+    out.gyro.row(i) = imu->gyro.row(keep[i]);
+    out.accel.row(i) = imu->accel.row(keep[i]);
+  }
+  *imu = std::move(out);
+}
+
+TEST(GroundTruthAlignment, SplitsAtImuGapsAndDropsSegmentsTooShortToUse) {
+  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
+                            Vector3d(0.07, -0.03, -0.12)),
+                    /*offset_s=*/0.2, /*drift=*/0.0, /*t_mid=*/10.0};
+  Simulated sim = Simulate(truth, 20.0, true, 11);
+  // A 2 s gap, then 1.2 s of IMU (shorter than min_segment_s), then a 0.3 s gap.
+  CutImu(&sim.imu, 8.0, 10.0);
+  CutImu(&sim.imu, 11.2, 11.5);
+  GroundTruthOptions opt;
+  const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
+  SCOPED_TRACE(r.BriefReport());
+  EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
+  ASSERT_EQ(r.segments.size(), 3u);
+  EXPECT_TRUE(r.segments[0].used);
+  EXPECT_FALSE(r.segments[1].used);
+  EXPECT_TRUE(r.segments[2].used);
+  const double rot_err_deg = RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor);
+  EXPECT_LT(rot_err_deg, /*max_rotation_error_deg=*/0.05);
+  const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
+  // 16.8 s of IMU in two segments: sigma 0.9-1.5 mm per axis on this seed.
+  EXPECT_LT(dt.norm(), /*max_translation_error_m=*/3e-3);
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c)))
+        << "axis " << c << " sigma " << std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c));
+  }
+  // No state between the end of the first segment and the start of the third.
+  for (TimestampNs t : r.state_t_ns) EXPECT_FALSE(t > r.segments[0].last_ns && t < r.segments[2].first_ns);
+  EXPECT_LT(r.fit.tracker_position_whitened_rms, opt.max_tracker_whitened_rms);
+}
+
 TEST(GroundTruthAlignment, PiecewiseLinearOffsetFollowsALinearDrift) {
   const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(2.0, Vector3d(0, 1, 0))), Vector3d(0.05, 0.02, -0.1)),
                     /*offset_s=*/0.2, /*drift=*/100e-6, /*t_mid=*/10.0};
