@@ -72,6 +72,15 @@ def _assert_T_BS_right(rep, data):
     assert np.all(np.abs(dt_mm) < 3 * np.asarray(rep["T_BS_translation_std_mm"])), (dt_mm, rep["T_BS_translation_std_mm"])
 
 
+def _aligned_right(data, out):
+    """align-groundtruth on DATA into OUT: exit 0 and T_BS right. Returns (process, report)."""
+    proc = _align(data, out)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rep = json.loads((out / "report.json").read_text())
+    _assert_T_BS_right(rep, data)
+    return proc, rep
+
+
 def _one_gap(rep, stream, length_s, line):
     found = [g for g in rep["gaps"] if g["stream"] == stream]
     assert len(found) == 1, rep["gaps"]
@@ -103,11 +112,8 @@ def test_imu_gap_of_2_s_gives_the_right_T_BS_with_the_gap_reported(vicon_10s, tm
     before = tree_hash(vicon_10s)
     data, t0, line = _cut(vicon_10s, tmp_path / "gappy", "imu0", "imu", 4.0, 2.0)
     gappy = tree_hash(data)
-    proc = _align(data, tmp_path / "out")
+    proc, rep = _aligned_right(data, tmp_path / "out")  # refusing would be allowed; a wrong T_BS not
     assert tree_hash(vicon_10s) == before and tree_hash(data) == gappy  # inputs never modified
-    assert proc.returncode == 0, proc.stdout + proc.stderr  # refusing would be allowed; a wrong T_BS not
-    rep = json.loads((tmp_path / "out" / "report.json").read_text())
-    _assert_T_BS_right(rep, data)
     g = _one_gap(rep, "imu0", 2.0, line)
     assert rep["status"] == "warning"
     assert f"imu0 has a {g['length_s']:.3f} s gap at t=" in proc.stdout and f"(data.csv line {line})" in proc.stdout
@@ -127,10 +133,7 @@ def test_held_out_imu_gap_with_a_short_first_segment(tmp_path_factory, tmp_path)
     after the start leaves a first segment too short to use, which is dropped and named."""
     seq = _synth(tmp_path_factory, "vicon_room", seed=31, duration=14.0, time_offset=-0.15)
     data, t0, line = _cut(seq, tmp_path / "gappy", "imu0", "imu", 1.1, 2.5)
-    proc = _align(data, tmp_path / "out")
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    rep = json.loads((tmp_path / "out" / "report.json").read_text())
-    _assert_T_BS_right(rep, data)
+    proc, rep = _aligned_right(data, tmp_path / "out")
     _one_gap(rep, "imu0", 2.5, line)
     segs = rep["groundtruth"]["segments"]
     assert [s["used"] for s in segs] == [False, True], segs
@@ -140,10 +143,7 @@ def test_held_out_imu_gap_with_a_short_first_segment(tmp_path_factory, tmp_path)
 
 def test_tracker_dropout_is_bridged_and_reported(vicon_10s, tmp_path):
     data, t0, line = _cut(vicon_10s, tmp_path / "dropout", "vicon0", "pose", 5.0, 1.0)
-    proc = _align(data, tmp_path / "out")
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    rep = json.loads((tmp_path / "out" / "report.json").read_text())
-    _assert_T_BS_right(rep, data)
+    proc, rep = _aligned_right(data, tmp_path / "out")
     _one_gap(rep, "vicon0", 1.0, line)
     assert "a tracker dropout, bridged by the IMU" in proc.stdout
     assert [s["used"] for s in rep["groundtruth"]["segments"]] == [True]  # no split for a dropout
@@ -209,3 +209,15 @@ def test_validate_lists_gaps_as_warnings(vicon_10s, tmp_path):
     w = [i for i in rep["warnings"] if "gaps longer than" in i["message"]]
     assert len(w) == 1 and w[0]["path"].endswith("imu0/data.csv") and w[0]["line"] == line, rep["warnings"]
     assert rep["valid"]
+
+
+def test_imu_with_no_usable_stretch_between_gaps_is_refused_naming_a_gap(vicon_10s, tmp_path):
+    """Gaps every 1.5 s: no segment is long enough; exit 1 naming the longest gap, no output."""
+    data, _, _ = _cut(vicon_10s, tmp_path / "a", "imu0", "imu", 1.5, 1.5)
+    data, _, _ = _cut(data, tmp_path / "b", "imu0", "imu", 4.5, 1.5)
+    data, _, line = _cut(data, tmp_path / "c", "imu0", "imu", 7.5, 1.5)
+    proc = _align(data, tmp_path / "out", check=1)
+    assert "Traceback" not in proc.stderr
+    assert "no stretch between gaps" in proc.stderr and "imu0 has a 1.50" in proc.stderr, proc.stderr
+    assert "data.csv line" in proc.stderr
+    assert not (tmp_path / "out").exists()

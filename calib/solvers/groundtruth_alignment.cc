@@ -267,8 +267,10 @@ void Solver::ChooseStateSpan() {
   }
   const auto kept = std::find(used.begin(), used.end(), true);
   if (kept == used.end()) {
-    throw std::invalid_argument("IMU: no stretch between gaps inside the tracked span lasts " +
-                                std::to_string(opt_.min_segment_s) + " s");
+    std::ostringstream os;
+    os << "IMU: no stretch between gaps inside the tracked span lasts " << opt_.min_segment_s
+       << " s (and 100 samples), the shortest the solver uses";
+    throw std::invalid_argument(os.str());
   }
   const int s0 = static_cast<int>(kept - used.begin());
   const int s1 = static_cast<int>(used.size()) - 1 - static_cast<int>(std::find(used.rbegin(), used.rend(), true) - used.rbegin());

@@ -280,7 +280,12 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
             gravity_magnitude=gravity, outlier_threshold=float(outlier_threshold),
             max_iterations=int(max_iterations), num_threads=int(threads), progress=progress)
     except ValueError as e:  # std::invalid_argument: inconsistent data or options
-        raise InputError(f"{ds.mav0}: {e}") from None
+        from eurocalib import gaps
+
+        imu_gaps = gaps.find(imu, imu_table["t_ns"], imu_table["line"])
+        longest = max(imu_gaps, key=lambda g: g["length_s"], default=None)
+        named = f" ({gaps.warning(longest, int(imu_table['t_ns'][0]))}, the longest of {len(imu_gaps)})" if longest else ""
+        raise InputError(f"{ds.mav0}: {e}{named}") from None
     r = _result_from_core(d, inputs, time.perf_counter() - t)
     _gap_findings(r)
     return r
@@ -347,7 +352,10 @@ def implied_T_BS(gt_t_ns, gt, tracker_t_ns, tracker_values, offset_s) -> dict:
     t0 = gt_t[0]
     tg = (gt_t - t0) * 1e-9
     tq = (np.asarray(tracker_t_ns, np.int64) - t0) * 1e-9 + np.asarray(offset_s, float)
-    inside = (tq > tg[0]) & (tq < tg[-1])
+    # Inside the ground truth's span and not across a gap of its stamps (a split at an IMU gap).
+    j = np.clip(np.searchsorted(tg, tq), 1, len(tg) - 1)
+    spacing = np.diff(tg)
+    inside = (tq > tg[0]) & (tq < tg[-1]) & (spacing[j - 1] <= 2 * np.median(spacing))
     gt = np.asarray(gt)
     tv = np.asarray(tracker_values)[inside]
     R_rb = geometry.slerp_rot(tg, geometry.quat_wxyz_to_rot(gt[:, 3:7]), tq[inside])
