@@ -6,14 +6,19 @@ weighted by the noise model of the IMU's sensor.yaml, bias random-walk prior) an
 sample. Initialisation is unattended: a coarse-to-fine offset search on smoothed signals (pose:
 gyro vs tracker angular rate; position: accelerometer vs the tracker's second derivative), the
 rotation from matched angular rates. Tracker dropouts, outliers (e.g. a Vicon frame flipping) and
-irregular stamps are handled and counted.
+irregular stamps are handled and counted. An IMU gap (longer than 5 sample periods) is not bridged:
+the ground truth is split there into segments that share T_BS, the clock offset and gravity, and a
+stretch shorter than 2 s between gaps is dropped. Every gap is in report.json (`gaps`) and printed
+as a warning.
 
 Writes OUT/mav0/<sensor>/sensor.yaml (T_BS, time_offset_s and the drift terms),
 OUT/mav0/state_groundtruth_estimate0/{data.csv,sensor.yaml} (the shipped format), OUT/report.json
 (data_specs/align_groundtruth_report.md), plots and OUT/report.html. When DATASET has a
 state_groundtruth_estimate0, the report compares with it after a position + yaw alignment, and
 checks the input T_BS against the gyroscope. Exit 1 with the reason when the result cannot be
-trusted (the outputs are still written, marked "untrusted").
+trusted (the outputs are still written, marked "untrusted"), among them final residuals that the
+noise model does not allow (tracker residuals over 10x the tracker noise, far from Gaussian or
+over 10% gated; IMU chi^2/n over 9).
 
 The IMU noise densities come from the IMU's sensor.yaml or from --imu-noise-from (an `eurocalib
 imu-noise` output, a Kalibr imu.yaml, or any dataset with mav0/<imu>/sensor.yaml). DATASET may
