@@ -35,21 +35,6 @@ def find(stream: str, t_ns, lines=None) -> list[dict]:
     return out
 
 
-def of_sensors(ds, names) -> list[dict]:
-    """The gaps of the named sensors of dataset DS (eurocalib.Dataset): cameras' frame lists and
-    numeric data.csv files alike. A sensor without data.csv contributes none."""
-    out = []
-    for name in names:
-        if not (ds.mav0 / name / "data.csv").is_file():
-            continue
-        if ds.sensor(name).sensor_type == "camera":
-            d = ds.camera_frames(name)
-        else:
-            d = ds.read_table(name)
-        out += find(name, d["t_ns"], d.get("line"))
-    return out
-
-
 def warning(g: dict, t0_ns: int | None = None) -> str:
     """One line naming a gap: '<stream> has a 2.005 s gap at t=6.000 s (data.csv line 1202)';
     t is relative to t0_ns when given (else the absolute stamp in ns)."""
@@ -60,12 +45,15 @@ def warning(g: dict, t0_ns: int | None = None) -> str:
 
 def of_input(src, imu: str, cameras) -> list[dict]:
     """The gaps of an input (eurocalib.sources.DatasetInput or BagInput): IMU samples, then each
-    camera's frames. Lines only for a dataset folder: a bag's stamps come from no data.csv."""
+    camera's frames. Lines only for a dataset folder: a bag's stamps come from no data.csv. A
+    camera folder without data.csv (detections only) has no frame list to look at."""
     from_file = src.kind == "dataset"
     t = src.dataset().read_table(imu)
     out = find(imu, t["t_ns"], t["line"] if from_file else None)
     for cam in cameras:
         if from_file:
+            if not (src.mav0 / cam / "data.csv").is_file():
+                continue
             d = src.dataset().camera_frames(cam)
             out += find(cam, d["t_ns"], d["line"])
         else:
