@@ -159,7 +159,7 @@ def _run(args, out, src) -> int:
     print(f"imu: gyro residual rms {imu['gyro_residual_rms_sigma']:.2f} sigma, accel {imu['accel_residual_rms_sigma']:.2f} "
           f"sigma; gravity in target [{', '.join(f'{g:+.3f}' for g in imu['gravity_in_target_m_s2'])}] m/s^2")
     print(f"report: {Path(args.output) / 'report.html'}")
-    for w in result.warnings:
+    for w in report["status_reason"][len(result.problems):]:  # the solver's warnings, then the gaps
         print(f"warning: {w}", file=sys.stderr)
     if not result.usable:
         raise UntrustedResult("; ".join(result.problems) + f" (outputs written to {args.output}, marked untrusted)")
