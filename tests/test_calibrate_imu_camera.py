@@ -32,13 +32,13 @@ def _real(tmp_path_factory, shared_data, *extra):
 
 @pytest.fixture(scope="module")
 def real_run(tmp_path_factory, shared_data):
-    """The default (calibrated) IMU model."""
+    """The default IMU model (auto)."""
     return _real(tmp_path_factory, shared_data)
 
 
 @pytest.fixture(scope="module")
-def real_run_scale_misalignment(tmp_path_factory, shared_data):
-    return _real(tmp_path_factory, shared_data, "--imu-model", "scale-misalignment", "--no-plots")
+def real_run_calibrated(tmp_path_factory, shared_data):
+    return _real(tmp_path_factory, shared_data, "--imu-model", "calibrated", "--no-plots")
 
 
 def _differences(report, shared):
@@ -81,10 +81,11 @@ def _common_checks(report):
     assert abs(np.linalg.norm(report["imu"]["gravity_in_target_m_s2"]) - _core.CameraImuOptions().gravity_magnitude) < 1e-6
 
 
-def test_real_imu_april_matches_the_shipped_calibration(real_run_scale_misalignment):
+def test_real_imu_april_matches_the_shipped_calibration(real_run):
     """The issue's figures (0.25 deg, 6 mm from the shipped T_BS; shipped and Basalt differ by
-    0.34 deg / 8 mm) with the IMU model this IMU needs: its gyro scales are 1.004 (below)."""
-    proc, out, shared = real_run_scale_misalignment
+    0.34 deg / 8 mm) with the default options: auto finds the IMU model this IMU needs (its gyro
+    scales are 1.004, below)."""
+    proc, out, shared = real_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "ok", report["status_reason"]
@@ -94,23 +95,31 @@ def test_real_imu_april_matches_the_shipped_calibration(real_run_scale_misalignm
         assert trans_basalt < 6.0, msg
     _common_checks(report)
     imu = report["imu"]
-    assert imu["model_check"] is None
+    sel = report["imu_model_selection"]
+    assert report["imu_model"] == imu["model"] == "scale-misalignment", sel
+    assert sel["requested"] == "auto" and not sel["skipped"] and sel["p_value"] < 1e-4 and sel["dof"] == 15, sel
+    assert imu["model_check"]["misspecified"]  # the calibrated model's test, which chose
+    assert sel["calibrated_fit"]["cameras"][0]["difference_to_chosen_T_BS"]["translation_mm"] > 1.0, sel
+    # The target's size agrees with the accelerometer to a few percent (not named).
+    assert not report["target_scale_check"]["wrong"], report["target_scale_check"]
+    assert abs(report["target_scale_check"]["scale"] - 1) < 0.05, report["target_scale_check"]
     M, S = np.array(imu["gyro_matrix"]), np.array(imu["gyro_matrix_std"])
     print("gyro matrix", M.round(5).tolist(), "std", S.round(5).tolist())
     # The gyro scale errors that the calibrated model cannot represent, far beyond their std.
     assert np.max(np.abs(np.diag(M) - 1) / np.diag(S)) > 10
 
 
-def test_real_calibrated_model_is_flagged_as_misspecified(real_run):
-    """With the default calibrated model the same data gives a T_BS a few mm further from the
-    shipped one, and the run says why: the score test sees the IMU's scale errors."""
-    proc, out, shared = real_run
+def test_real_calibrated_model_is_flagged_as_misspecified(real_run_calibrated):
+    """With --imu-model calibrated the same data gives a T_BS a few mm further from the shipped
+    one, and the run says why: the score test sees the IMU's scale errors."""
+    proc, out, shared = real_run_calibrated
     assert proc.returncode == 0, proc.stdout + proc.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "warning"
     check = report["imu"]["model_check"]
     assert check["misspecified"] and check["dof"] == 15 and check["statistic"] > 1000, check
     assert "--imu-model scale-misalignment" in proc.stderr and "warning:" in proc.stderr
+    assert report["imu_model"] == "calibrated" and report["imu_model_selection"]["requested"] == "calibrated"
     for cam, rot, trans, trans_basalt, msg in _differences(report, shared):
         assert rot < 0.25, msg
         assert trans < 10.0, msg
@@ -118,7 +127,7 @@ def test_real_calibrated_model_is_flagged_as_misspecified(real_run):
     _common_checks(report)
 
 
-def test_real_outputs_and_schema(real_run, real_run_scale_misalignment):
+def test_real_outputs_and_schema(real_run, real_run_calibrated):
     import jsonschema
     import yaml
 
@@ -129,7 +138,7 @@ def test_real_outputs_and_schema(real_run, real_run_scale_misalignment):
     report = json.loads((out / "report.json").read_text())
     schema = json.loads((ROOT / "data_specs" / "schemas" / "calibrate_imu_camera_report.schema.json").read_text())
     jsonschema.validate(report, schema)
-    jsonschema.validate(json.loads((real_run_scale_misalignment[1] / "report.json").read_text()), schema)
+    jsonschema.validate(json.loads((real_run_calibrated[1] / "report.json").read_text()), schema)
     for cam in report["cameras"]:
         s = dataset.read_sensor_yaml(str(out / "mav0" / cam["name"] / "sensor.yaml"))
         assert np.allclose(np.array(s.T_BS), np.array(cam["T_BS"]), atol=1e-12)

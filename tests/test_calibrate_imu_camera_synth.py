@@ -71,8 +71,14 @@ def test_synthetic_truth(tmp_path, cli, shift, seed):
         assert trans_err_mm < 3 * cam["translation_std_mm"], msg
         assert off_err < 3 * cam["time_offset_std_s"], msg
     assert report["status"] == "ok", report["status_reason"]
-    # An ideal synthetic IMU: the calibrated model passes its score test.
+    # An ideal synthetic IMU: the calibrated model passes its score test, and auto (the default)
+    # keeps it; the target size agrees with the accelerometer.
     assert not report["imu"]["model_check"]["misspecified"], report["imu"]["model_check"]
+    sel = report["imu_model_selection"]
+    assert report["imu_model"] == "calibrated" and sel["requested"] == "auto" and not sel["skipped"], sel
+    assert sel["p_value"] > 1e-4 and sel["dof"] == 15 and sel["calibrated_fit"] is None, sel
+    assert not report["target_scale_check"]["wrong"], report["target_scale_check"]
+    assert abs(report["target_scale_check"]["scale"] - 1) < 0.01, report["target_scale_check"]
 
 
 def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):
@@ -97,7 +103,7 @@ def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):
     assert imu["model"] == "scale-misalignment"
     for key in ("gyro_matrix", "accel_matrix"):
         M, S = np.array(imu[key]), np.array(imu[key + "_std"])
-        estimated = S > 0  # the accelerometer matrix is upper triangular
+        estimated = S > 0  # the accelerometer matrix is lower triangular
         assert estimated.sum() == (9 if key == "gyro_matrix" else 6)
         assert np.all(np.abs(M - np.eye(3))[estimated] < 4 * S[estimated] + 1e-5), (key, M, S)
         assert np.all(S[estimated] < 2e-3)
@@ -150,7 +156,8 @@ def test_progress_sees_the_stages_and_ctrl_c_interrupts(tmp_path):
     starts = [p["stage"] for p in seen if p["iteration"] < 0]
     assert starts == ["target poses (PnP)", "time offset and rotation", "spline initialisation", "trajectory solve",
                       "full solve"]
-    assert all(p["num_stages"] == 6 and p["stage_index"] == starts.index(p["stage"]) for p in seen)
+    # auto (the default) may solve again with scale-misalignment: two more stages at most.
+    assert all(p["num_stages"] == 8 and p["stage_index"] == starts.index(p["stage"]) for p in seen)
     iterations = [p for p in seen if p["stage"] == "trajectory solve" and p["iteration"] >= 0]
     assert iterations and all(p["max_iterations"] > 0 and p["cost"] > 0 for p in iterations)
 
@@ -160,3 +167,110 @@ def test_progress_sees_the_stages_and_ctrl_c_interrupts(tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         camera_imu.calibrate(problem, progress=ctrl_c)
+
+
+# EuRoC-like IMU intrinsics (the magnitudes imu_april shows), in the solver's convention
+# w_raw = M_g w + b_g, a_raw = M_a f + b_a, M_a lower triangular.
+GYRO_MATRIX = np.array([[1.0044, 0.0032, 0.0026], [-0.0039, 1.0041, -0.0003], [0.0016, 0.0017, 0.9980]])
+ACCEL_MATRIX = np.array([[1.0030, 0.0, 0.0], [0.0020, 0.9975, 0.0], [-0.0015, 0.0025, 1.0020]])
+
+
+def test_auto_model_and_the_written_imu_intrinsics(tmp_path, cli):
+    """A synthetic IMU given scale/misalignment errors: auto rejects the calibrated model and
+    solves with scale-misalignment; the matrices written to sensor.yaml, applied to the raw
+    samples as data_specs/sensor_yaml.md states (w = M_g^-1 (w_raw - b_g)), give back the
+    error-free samples, and OpenVINS' Tw R_IMUtoGYRO / Ta R_IMUtoACC (read with OpenCV, as
+    OpenVINS does) are the same matrices."""
+    import cv2
+
+    from eurocalib import dataset
+
+    seq, det = _make(tmp_path, 0.0, 6, duration=10.0)
+    data = seq / "mav0" / "imu0" / "data.csv"
+    lines = data.read_text().splitlines()
+    rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    clean = rows[:, 1:7].copy()
+    raw = rows.copy()
+    raw[:, 1:4] = clean[:, :3] @ GYRO_MATRIX.T
+    raw[:, 4:7] = clean[:, 3:] @ ACCEL_MATRIX.T
+    data.write_text("\n".join([lines[0]] + [f"{int(r[0])}," + ",".join(repr(v) for v in r[1:]) for r in raw]) + "\n")
+    out = tmp_path / "out"
+    proc = cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
+               "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
+               "-o", out, check=0)
+    assert "imu model: scale-misalignment" in proc.stdout, proc.stdout
+    report = json.loads((out / "report.json").read_text())
+    sel = report["imu_model_selection"]
+    assert report["imu_model"] == "scale-misalignment" and sel["p_value"] < 1e-4 and not sel["skipped"], sel
+    assert sel["calibrated_fit"] is not None and len(sel["calibrated_fit"]["cameras"]) == 2
+    assert report["status"] == "ok", report["status_reason"]
+    for cam in report["cameras"]:
+        Tt = np.array(dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml")).T_BS)
+        T = np.array(cam["T_BS"])
+        assert rotation_difference_deg(T[:3, :3], Tt[:3, :3]) < 0.05
+        assert 1e3 * np.linalg.norm(T[:3, 3] - Tt[:3, 3]) < 3.0
+    # The written convention reproduces the error-free samples: the matrices agree with the
+    # injected ones within the solver's std (a transposed or inverted matrix would be off by
+    # the misalignment, 10+ std).
+    from eurocalib import camera_imu
+
+    written = camera_imu.read_imu_intrinsics(out / "mav0" / "imu0" / "sensor.yaml")
+    assert written["imu_model"] == "scale-misalignment"
+    Mg, Ma = written["gyroscope_matrix"], written["accelerometer_matrix"]
+    assert np.array_equal(Mg, np.array(report["imu"]["gyro_matrix"]))
+    assert np.array_equal(Ma, np.array(report["imu"]["accel_matrix"]))
+    for M, truth, S in ((Mg, GYRO_MATRIX, report["imu"]["gyro_matrix_std"]),
+                        (Ma, ACCEL_MATRIX, report["imu"]["accel_matrix_std"])):
+        S = np.array(S)
+        assert np.all(np.abs(M - truth) <= 4 * S + 1e-12), (M, truth, S)
+    corrected_w = np.linalg.solve(Mg, raw[:, 1:4].T).T
+    corrected_a = np.linalg.solve(Ma, raw[:, 4:7].T).T
+    assert np.abs(corrected_w - clean[:, :3]).max() < 4 * np.abs(np.array(report["imu"]["gyro_matrix_std"])).max() * \
+        np.abs(clean[:, :3]).max() * 3
+    assert np.abs(corrected_a - clean[:, 3:]).max() < 0.02  # m/s^2, against 0.3% errors of ~10 m/s^2 (0.03+)
+    assert np.abs(raw[:, 4:7] - clean[:, 3:]).max() > 0.03
+    fs = cv2.FileStorage(str(out / "kalibr_imu_chain.yaml"), cv2.FILE_STORAGE_READ)
+    assert fs.isOpened()
+    imu0 = fs.getNode("imu0")
+    # OpenVINS' parser reads each matrix as a sequence of rows of reals.
+    m = {k: np.array([[imu0.getNode(k).at(i).at(j).real() for j in range(3)] for i in range(3)])
+         for k in ("Tw", "R_IMUtoGYRO", "Ta", "R_IMUtoACC", "Tg")}
+    assert imu0.getNode("model").string() == "kalibr"
+    assert imu0.getNode("gyroscope_noise_density").real() > 0
+    fs.release()
+    np.testing.assert_allclose(m["Tw"] @ m["R_IMUtoGYRO"], Mg, atol=1e-12)
+    np.testing.assert_allclose(m["Ta"] @ m["R_IMUtoACC"], Ma, atol=1e-15)
+    # OpenVINS' kalibr model keeps only the lower triangle of Dw = Tw^-1 and Da = Ta^-1.
+    for k in ("Tw", "Ta"):
+        assert np.abs(np.triu(np.linalg.inv(m[k]), 1)).max() < 1e-15, k
+    np.testing.assert_allclose(m["R_IMUtoGYRO"] @ m["R_IMUtoGYRO"].T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(m["R_IMUtoGYRO"]) > 0 and not m["Tg"].any()
+
+
+@pytest.mark.parametrize("factor", [0.5, 1000.0])
+def test_wrong_target_size_is_named(tmp_path, cli, factor):
+    """tagSize halved: the accelerometer sees twice the acceleration the camera poses imply; the
+    run names the target (exit 1) and does not blame the IMU model. tagSize x1000 (millimetres
+    as metres) fails when target.yaml is read, with its line."""
+    import re
+
+    seq, det = _make(tmp_path, 0.0, 7, duration=8.0)
+    target = seq / "target.yaml"
+    text = target.read_text()
+    size = float(re.search(r"tagSize:\s*([0-9.eE+-]+)", text).group(1))
+    bad = tmp_path / "target_bad.yaml"
+    bad.write_text(re.sub(r"tagSize:\s*[0-9.eE+-]+", f"tagSize: {size * factor!r}", text))
+    out = tmp_path / "out"
+    proc = cli("calibrate-imu-camera", seq, "--target", bad, "--detections", det, "--intrinsics-from", seq / "truth",
+               "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots", "-o", out, check=1)
+    assert "Traceback" not in proc.stderr
+    if factor > 1:
+        line = next(i for i, l in enumerate(bad.read_text().splitlines(), 1) if l.startswith("tagSize"))
+        assert f"{bad}:{line}: tagSize" in proc.stderr and "millimetres" in proc.stderr, proc.stderr
+        assert not out.exists()
+        return
+    assert "the target appears 2.0x the size in target.yaml: check tagSize" in proc.stderr, proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "untrusted"
+    assert report["target_scale_check"]["wrong"] and abs(report["target_scale_check"]["scale"] - 2.0) < 0.05
+    assert report["imu_model"] == "calibrated", report["imu_model_selection"]

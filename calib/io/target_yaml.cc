@@ -1,5 +1,6 @@
 #include "calib/io/target_yaml.h"
 
+#include <sstream>
 #include <stdexcept>
 
 #include "calib/io/dataset.h"
@@ -104,18 +105,32 @@ TargetConfig ParseTargetYaml(const std::string& text, const std::string& path) {
     if (!k || !root[k]) r.Fail(0, std::string("missing ") + key, std::string(key) + ": a number");
     r.Double(root, k, out);
   };
+  // A length in metres that no printed target has: millimetres given as metres (88 for 0.088)
+  // or a size below a millimetre. Named at reading, with its line, before any solve scales the
+  // world by it.
+  auto check_length = [&](const char* key, const char* old_key, double v) {
+    constexpr double kMin = 1e-3, kMax = 10.0;
+    if (v >= kMin && v <= kMax) return;
+    const char* k = root[key] ? key : old_key;
+    std::ostringstream what;
+    what << key << " " << v << " m is not a plausible target size" << (v > kMax ? " (millimetres given as metres?)" : "");
+    r.Fail(LineOf(root[k]), what.str(), std::string(key) + " in metres, between 0.001 and 10");
+  };
   if (type == "aprilgrid") {
     t.type = TargetConfig::Type::kAprilGrid;
     get_int("tagCols", nullptr, &t.tag_cols);
     get_int("tagRows", nullptr, &t.tag_rows);
     get_double("tagSize", nullptr, &t.tag_size);
     get_double("tagSpacing", nullptr, &t.tag_spacing);
+    if (t.tag_size > 0) check_length("tagSize", nullptr, t.tag_size);
   } else if (type == "checkerboard") {
     t.type = TargetConfig::Type::kCheckerboard;
     get_int("targetCols", nullptr, &t.target_cols);
     get_int("targetRows", nullptr, &t.target_rows);
     get_double("rowSpacingMeters", "rowsMetricSize", &t.row_spacing_m);
     get_double("colSpacingMeters", "colsMetricSize", &t.col_spacing_m);
+    if (t.row_spacing_m > 0) check_length("rowSpacingMeters", "rowsMetricSize", t.row_spacing_m);
+    if (t.col_spacing_m > 0) check_length("colSpacingMeters", "colsMetricSize", t.col_spacing_m);
   } else {
     r.Fail(LineOf(root[type_key]), "unknown target_type '" + type + "'", "'aprilgrid' or 'checkerboard'");
   }

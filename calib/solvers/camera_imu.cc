@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <memory>
 #include <numeric>
@@ -40,6 +41,8 @@ void CameraImuOptions::Check() const {
   if (max_iterations < 1) fail("max_iterations must be >= 1");
   if (num_threads < 1) fail("num_threads must be >= 1");
   if (!(imu_model_check_p_value > 0.0 && imu_model_check_p_value < 1.0)) fail("imu_model_check_p_value must be in (0, 1)");
+  if (!(imu_model_check_max_std > 0.0)) fail("imu_model_check_max_std must be > 0");
+  if (!(max_target_scale_error > 0.0)) fail("max_target_scale_error must be > 0");
 }
 
 namespace {
@@ -93,7 +96,7 @@ class GyroIntegral {
 
 // IMU sample at body time t (fixed segment: IMU stamps are the time reference).
 //   blocks: N rot, N pos, 4 gyro-bias knots, 4 accel-bias knots, world_R_gravity (4),
-//           [M_g (9, row-major), M_a (6: upper triangle row-major)]
+//           [M_g (9, row-major), M_a (6: lower triangle row-major), target scale s (1)]
 template <int N>
 struct ImuFunctor {
   double u, inv_dt, ub, inv_dtb;
@@ -115,11 +118,12 @@ struct ImuFunctor {
     if (with_intrinsics) {
       const T* mg = p[2 * N + 2 * kBiasOrder + 1];
       const T* ma = p[2 * N + 2 * kBiasOrder + 2];
+      const T scale = p[2 * N + 2 * kBiasOrder + 3][0];
       Eigen::Matrix<T, 3, 3> Mg, Ma;
       Mg << mg[0], mg[1], mg[2], mg[3], mg[4], mg[5], mg[6], mg[7], mg[8];
-      Ma << ma[0], ma[1], ma[2], T(0), ma[3], ma[4], T(0), T(0), ma[5];
+      Ma << ma[0], T(0), T(0), ma[1], ma[2], T(0), ma[3], ma[4], ma[5];
       w_b = (Mg * w_b).eval();
-      f_b = (Ma * f_b).eval();
+      f_b = (Ma * (q_wb.conjugate() * (scale * acc_w - g_w))).eval();
     }
     for (int i = 0; i < 3; ++i) {
       r[i] = (T(gyro[i]) - (w_b[i] + bg[i])) * T(inv_sigma_g);
@@ -310,7 +314,11 @@ struct ProblemLayout {
 // What BuildProblem builds.
 struct ProblemSpec {
   bool refine_extrinsics = true;  // false: T_BS, offsets and IMU matrices held (trajectory stage)
-  bool imu_matrices = false;      // M_g and M_a in the problem (estimated, or at identity to score)
+  bool imu_matrices = false;      // M_g, M_a and the target scale in the problem (estimated, or at
+                                  // identity to score)
+  bool imu_matrices_free = true;  // false: M_g, M_a held (at identity, the calibrated model)
+  bool target_scale_free = false; // the target scale variable (scored in the covariance problem;
+                                  // estimated only to name a target of the wrong size)
 };
 
 // The information of the interest blocks with the nuisance blocks eliminated, and the gradient
@@ -332,11 +340,11 @@ class Solver {
  public:
   static constexpr int kKnots = FrameGeometry<N>::kKnots;
   Solver(const CameraImuInput& in, const CameraImuOptions& opt, const RunHooks& hooks)
-      : in_(in), opt_(opt), hooks_(hooks), timer_(hooks, kNumStages) {}
+      : in_(in), opt_(opt), hooks_(hooks), timer_(hooks, kNumStages + (opt.imu_model == ImuModel::kAuto ? 2 : 0)) {}
   CameraImuResult Run();
 
  private:
-  static constexpr int kNumStages = 6;
+  static constexpr int kNumStages = 6;  // kAuto: 2 more when it solves again
   void LoadFrames();
   void InitialiseTimeAndRotation();
   void InitialiseSpline();
@@ -349,7 +357,10 @@ class Solver {
   double* QBlock(size_t c) { return cams_[opt_.refine_camera_chain ? c : 0].q; }
   double* TBlock(size_t c) { return cams_[opt_.refine_camera_chain ? c : 0].t; }
   Rigid3d RefFromCam(size_t c) const {
-    return opt_.refine_camera_chain ? Rigid3d() : in_.cameras[c].cam_from_ref.Inverse();
+    if (opt_.refine_camera_chain) return Rigid3d();
+    Rigid3d r = in_.cameras[c].cam_from_ref.Inverse();
+    r.translation *= chain_scale_;
+    return r;
   }
   Rigid3d BodyFromCam(size_t c) {
     const double* t = TBlock(c);
@@ -362,9 +373,19 @@ class Solver {
   MarginalInformation Marginalise(ceres::Problem* problem, const ProblemLayout& layout);
   // Sets the variance scales of the result; returns the row weights.
   Eigen::VectorXd VarianceScales(const ProblemLayout& layout, const Eigen::VectorXd& r);
-  void ScoreTest(const MarginalInformation& m);
-  // The score test's p-value; below options.imu_model_check_p_value a warning.
-  void CheckImuModel();
+  // Score test of `tested` at their current values with `others` free: statistic
+  // g^T C^-1 g with C the information of `tested` with `others` eliminated (pseudo-inverse of
+  // theirs: directions they leave undetermined drop out), the Gauss-Newton step -C^-1 g and C.
+  struct Score {
+    double statistic = 0.0;
+    Eigen::VectorXd step;
+    Eigen::MatrixXd information;
+  };
+  Score ScoreOf(const MarginalInformation& m, const std::vector<double*>& tested,
+                const std::vector<double*>& others) const;
+  void ImuModelTest(const MarginalInformation& m, const std::vector<double*>& estimated);
+  void TargetScaleTest(const MarginalInformation& m, const std::vector<double*>& estimated);
+  std::string TargetScaleMessage() const;
   void CheckObservability();
   // Covariance of `blocks` (their columns renumbered in *column), unobservable directions
   // reported as problems.
@@ -387,7 +408,11 @@ class Solver {
   Eigen::Vector3d gyro_bias_init_ = Eigen::Vector3d::Zero();
   double gravity_[4] = {0, 0, 0, 1};  // target_R_gravity (x y z w): g_W = R (0, 0, -|g|)
   double mg_[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-  double ma_[6] = {1, 0, 0, 1, 0, 1};
+  double ma_[6] = {1, 0, 1, 0, 0, 1};
+  double target_scale_[1] = {1.0};
+  bool estimate_target_scale_ = false;  // Solve with the target scale free
+  double chain_scale_ = 1.0;  // the camera chain's translations in target units (1 / target scale)
+  ImuModel model_ = ImuModel::kCalibrated;  // of the current solve (kAuto starts calibrated)
   int imu_first_ = 0, imu_last_ = -1;  // IMU samples inside the spline
   double sigma_g_ = 0.0, sigma_a_ = 0.0;
 };
@@ -680,9 +705,12 @@ void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& s
   if (spec.imu_matrices) {
     for (double* m : {mg_, ma_}) {
       problem->AddParameterBlock(m, m == mg_ ? 9 : 6);
-      if (!spec.refine_extrinsics) problem->SetParameterBlockConstant(m);
+      if (!spec.refine_extrinsics || !spec.imu_matrices_free) problem->SetParameterBlockConstant(m);
       layout->interest.push_back(m);
     }
+    problem->AddParameterBlock(target_scale_, 1);
+    if (!spec.target_scale_free) problem->SetParameterBlockConstant(target_scale_);
+    layout->interest.push_back(target_scale_);
   }
 }
 
@@ -708,6 +736,7 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
     if (imu_matrices) {
       blocks.push_back(mg_), cost->AddParameterBlock(9);
       blocks.push_back(ma_), cost->AddParameterBlock(6);
+      blocks.push_back(target_scale_), cost->AddParameterBlock(1);
     }
     cost->SetNumResiduals(6);
     problem->AddResidualBlock(cost, nullptr, blocks);
@@ -787,7 +816,9 @@ ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
     ceres::Problem problem;
     ProblemSpec spec;
     spec.refine_extrinsics = refine_extrinsics;
-    spec.imu_matrices = opt_.imu_model == ImuModel::kScaleMisalignment;
+    spec.imu_matrices = model_ == ImuModel::kScaleMisalignment || estimate_target_scale_;
+    spec.imu_matrices_free = model_ == ImuModel::kScaleMisalignment;
+    spec.target_scale_free = estimate_target_scale_;
     BuildProblem(&problem, spec);
     ceres::Solver::Options o;
     o.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
@@ -813,17 +844,20 @@ void Solver<N>::Covariance() {
   // The covariance problem always carries the IMU matrices: the scale-misalignment model
   // estimates them; the calibrated model has them at identity for its score test, and its
   // covariance is then the one with them held there.
+  // The target scale is always held at 1 (scored only).
   ceres::Problem problem;
   ProblemSpec spec;
   spec.imu_matrices = true;
+  spec.target_scale_free = true;
   const ProblemLayout layout = BuildProblem(&problem, spec);
   const MarginalInformation info = Marginalise(&problem, layout);
   std::vector<double*> kept = layout.interest;
-  if (opt_.imu_model == ImuModel::kCalibrated) {
-    ScoreTest(info);
-    kept.erase(std::remove_if(kept.begin(), kept.end(), [this](double* p) { return p == mg_ || p == ma_; }),
-               kept.end());
-  }
+  const bool calibrated = model_ == ImuModel::kCalibrated;
+  kept.erase(std::remove_if(kept.begin(), kept.end(),
+                            [&](double* p) { return p == target_scale_ || (calibrated && (p == mg_ || p == ma_)); }),
+             kept.end());
+  TargetScaleTest(info, kept);
+  if (calibrated) ImuModelTest(info, kept);
   std::map<const double*, int> column;
   const Eigen::MatrixXd cov = InvertInformation(info, kept, &column);
   StoreCovariance(cov, column);
@@ -905,18 +939,125 @@ Eigen::VectorXd Solver<N>::VarianceScales(const ProblemLayout& layout, const Eig
 }
 
 template <int N>
-void Solver<N>::ScoreTest(const MarginalInformation& m) {
+typename Solver<N>::Score Solver<N>::ScoreOf(const MarginalInformation& m, const std::vector<double*>& tested,
+                                             const std::vector<double*>& others) const {
+  std::vector<int> ct, co;
+  for (double* b : tested) for (int k : m.Columns(b)) ct.push_back(k);
+  for (double* b : others) for (int k : m.Columns(b)) co.push_back(k);
+  const Eigen::MatrixXd Soo = m.S(co, co), Sto = m.S(ct, co);
+  // Pseudo-inverse of the others' information (as InvertInformation: below 1e-12 of the largest
+  // eigenvalue a direction is undetermined and drops out).
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Soo);
+  Eigen::MatrixXd Soo_pinv = Eigen::MatrixXd::Zero(Soo.rows(), Soo.cols());
+  const double max_ev = Soo.rows() ? es.eigenvalues().maxCoeff() : 0.0;
+  for (Eigen::Index k = 0; k < Soo.rows(); ++k) {
+    const double ev = es.eigenvalues()[k];
+    if (ev > 1e-12 * max_ev && ev > 0) Soo_pinv += es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose() / ev;
+  }
+  Score s;
+  s.information = m.S(ct, ct) - Sto * Soo_pinv * Sto.transpose();
+  s.information = 0.5 * (s.information + s.information.transpose());
+  // The efficient score: the tested gradient less what the others would absorb (their own
+  // gradient vanishes at the solution, so this is g_t to first order).
+  const Eigen::VectorXd g = m.gradient(ct) - Sto * Soo_pinv * m.gradient(co);
+  const Eigen::VectorXd x = s.information.ldlt().solve(g);
+  s.statistic = g.dot(x);
+  s.step = -x;
+  return s;
+}
+
+namespace {
+std::string PValueText(double p) {
+  char t[32];
+  if (p > 1e-16) {
+    std::snprintf(t, sizeof t, "= %.1e", p);
+  } else {
+    std::snprintf(t, sizeof t, "< 1e-16");
+  }
+  return t;
+}
+}  // namespace
+
+template <int N>
+void Solver<N>::ImuModelTest(const MarginalInformation& m, const std::vector<double*>& estimated) {
   // Score (Lagrange multiplier) test of the calibrated model against scale-misalignment, at no
   // extra solve: with g the gradient J^T r of the (weighted) cost in the IMU-matrix directions
-  // at M = I, LM = g^T [S^-1]_MM g is chi^2 with 15 dof when the IMU is calibrated. The other
-  // gradients vanish at the solution of the calibrated model, so this is the efficient score.
-  std::vector<int> cols = m.Columns(mg_);
-  for (int k : m.Columns(ma_)) cols.push_back(k);
-  const Eigen::MatrixXd S_inv = m.S.ldlt().solve(Eigen::MatrixXd::Identity(m.S.rows(), m.S.cols()));
-  const Eigen::VectorXd g = m.gradient(cols);
-  result_.imu_model_score = g.dot(S_inv(cols, cols) * g);
-  result_.imu_model_score_dof = static_cast<int>(cols.size());
-  CheckImuModel();
+  // at M = I, LM = g^T C^-1 g (C their information with the estimated quantities eliminated) is
+  // chi^2 with 15 dof when the IMU is calibrated. It holds only where the data determine every
+  // tested term: a direction of C with little information (rotation about one axis leaves the
+  // other axes' gyro terms free) turns trajectory misfit into an apparent IMU error, so the
+  // test is skipped when the worst-determined combination's std 1 / sqrt(min eig C) exceeds
+  // imu_model_check_max_std.
+  const Score s = ScoreOf(m, {mg_, ma_}, estimated);
+  result_.imu_model_score = s.statistic;
+  result_.imu_model_score_dof = static_cast<int>(s.step.size());
+  const double min_ev = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(s.information).eigenvalues().minCoeff();
+  result_.imu_model_check_max_std = min_ev > 0 ? 1.0 / std::sqrt(min_ev) : std::numeric_limits<double>::infinity();
+  char msg[400];
+  if (!(result_.imu_model_check_max_std <= opt_.imu_model_check_max_std)) {
+    result_.imu_model_check_skipped = true;
+    result_.imu_model_score_p_value = 1.0;
+    result_.imu_model_misspecified = false;
+    std::snprintf(msg, sizeof msg,
+                  "IMU model not tested: the motion does not excite the scale/misalignment terms (their weakest "
+                  "combination has std %.3g > %.3g; rotate and accelerate about every axis)",
+                  result_.imu_model_check_max_std, opt_.imu_model_check_max_std);
+    result_.imu_model_check = msg;
+    return;
+  }
+  // P(chi^2_k > x) = Q(k/2, x/2), the regularised upper incomplete gamma function.
+  const double dof = result_.imu_model_score_dof, stat = result_.imu_model_score;
+  result_.imu_model_score_p_value = Eigen::numext::igammac(0.5 * dof, 0.5 * stat);
+  result_.imu_model_misspecified = result_.imu_model_score_p_value < opt_.imu_model_check_p_value;
+  const std::string p_text = PValueText(result_.imu_model_score_p_value);
+  if (result_.imu_model_misspecified) {
+    std::snprintf(msg, sizeof msg,
+                  "the IMU shows scale/misalignment errors the calibrated model cannot represent (score test "
+                  "chi^2 = %.0f on %d dof, p %s): T_BS may be biased by several standard deviations; rerun "
+                  "with the scale-misalignment IMU model (--imu-model scale-misalignment or auto)",
+                  stat, result_.imu_model_score_dof, p_text.c_str());
+  } else {
+    std::snprintf(msg, sizeof msg,
+                  "no scale/misalignment errors visible to the score test (chi^2 = %.1f on %d dof, p %s)", stat,
+                  result_.imu_model_score_dof, p_text.c_str());
+  }
+  result_.imu_model_check = msg;
+}
+
+template <int N>
+void Solver<N>::TargetScaleTest(const MarginalInformation& m, const std::vector<double*>& estimated) {
+  // A target s times the size target.yaml states makes every camera-derived position 1/s of the
+  // truth; the accelerometer then sees s times the spline's acceleration. Score test of s = 1
+  // (chi^2, 1 dof) with the solution's estimated quantities free, and the Gauss-Newton estimate
+  // of s from it. Named only when it rejects and s is further than max_target_scale_error from
+  // 1 (an accelerometer scale error of a few 1e-3 is visible to the test but is not a target
+  // error); checked before the IMU model is, so that an IMU model never absorbs it.
+  const Score s = ScoreOf(m, {target_scale_}, estimated);
+  result_.target_scale_score = s.statistic;
+  result_.target_scale = 1.0 + s.step[0];
+  const double info = s.information(0, 0);
+  result_.target_scale_std = info > 0 ? 1.0 / std::sqrt(info) : std::numeric_limits<double>::infinity();
+  result_.target_scale_p_value = Eigen::numext::igammac(0.5, 0.5 * s.statistic);
+  result_.target_scale_wrong = result_.target_scale_p_value < opt_.imu_model_check_p_value &&
+                               std::abs(result_.target_scale - 1.0) > opt_.max_target_scale_error;
+  result_.target_scale_check = TargetScaleMessage();
+}
+
+template <int N>
+std::string Solver<N>::TargetScaleMessage() const {
+  const double s = result_.target_scale;
+  char msg[400];
+  if (result_.target_scale_wrong) {
+    std::snprintf(msg, sizeof msg,
+                  "the target appears %.*fx the size in target.yaml: check tagSize (or squareSize) and tagSpacing "
+                  "(the accelerometer contradicts the metric scale of the camera poses: estimated scale %.4f, "
+                  "score test chi^2 = %.0f on 1 dof, p %s)",
+                  s < 10 ? 1 : 0, s, s, result_.target_scale_score, PValueText(result_.target_scale_p_value).c_str());
+  } else {
+    std::snprintf(msg, sizeof msg, "the target size agrees with the accelerometer (scale %.4f +- %.4f)", s,
+                  result_.target_scale_std);
+  }
+  return msg;
 }
 
 template <int N>
@@ -977,37 +1118,9 @@ void Solver<N>::StoreCovariance(const Eigen::MatrixXd& cov, const std::map<const
   if (column.count(mg_)) {
     const int om = column.at(mg_), oa = column.at(ma_);
     for (int k = 0; k < 9; ++k) result_.gyro_matrix_std(k / 3, k % 3) = std::sqrt(cov(om + k, om + k));
-    const int upper[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
-    for (int k = 0; k < 6; ++k) result_.accel_matrix_std(upper[k][0], upper[k][1]) = std::sqrt(cov(oa + k, oa + k));
+    const int lower[6][2] = {{0, 0}, {1, 0}, {1, 1}, {2, 0}, {2, 1}, {2, 2}};
+    for (int k = 0; k < 6; ++k) result_.accel_matrix_std(lower[k][0], lower[k][1]) = std::sqrt(cov(oa + k, oa + k));
   }
-}
-
-template <int N>
-void Solver<N>::CheckImuModel() {
-  // P(chi^2_k > x) = Q(k/2, x/2), the regularised upper incomplete gamma function.
-  const double dof = result_.imu_model_score_dof, stat = result_.imu_model_score;
-  result_.imu_model_score_p_value = Eigen::numext::igammac(0.5 * dof, 0.5 * stat);
-  result_.imu_model_misspecified = result_.imu_model_score_p_value < opt_.imu_model_check_p_value;
-  char p_text[32];
-  if (result_.imu_model_score_p_value > 1e-16) {
-    std::snprintf(p_text, sizeof p_text, "= %.1e", result_.imu_model_score_p_value);
-  } else {
-    std::snprintf(p_text, sizeof p_text, "< 1e-16");
-  }
-  char msg[400];
-  if (result_.imu_model_misspecified) {
-    std::snprintf(msg, sizeof msg,
-                  "the IMU shows scale/misalignment errors the calibrated model cannot represent (score test "
-                  "chi^2 = %.0f on %d dof, p %s): T_BS may be biased by several standard deviations; rerun "
-                  "with the scale-misalignment IMU model (--imu-model scale-misalignment)",
-                  stat, result_.imu_model_score_dof, p_text);
-    result_.trust.Warn(msg);
-  } else {
-    std::snprintf(msg, sizeof msg,
-                  "no scale/misalignment errors visible to the score test (chi^2 = %.1f on %d dof, p %s)", stat,
-                  result_.imu_model_score_dof, p_text);
-  }
-  result_.imu_model_check = msg;
 }
 
 template <int N>
@@ -1023,7 +1136,7 @@ void Solver<N>::Finish() {
   result_.accel_bias.resize(m, 3);
   Eigen::Matrix3d Mg, Ma;
   Mg << mg_[0], mg_[1], mg_[2], mg_[3], mg_[4], mg_[5], mg_[6], mg_[7], mg_[8];
-  Ma << ma_[0], ma_[1], ma_[2], 0, ma_[3], ma_[4], 0, 0, ma_[5];
+  Ma << ma_[0], 0, 0, ma_[1], ma_[2], 0, ma_[3], ma_[4], ma_[5];
   result_.gyro_matrix = Mg;
   result_.accel_matrix = Ma;
   const Eigen::Vector3d g_w = GravityInWorld(gravity_, opt_.gravity_magnitude);
@@ -1131,14 +1244,54 @@ CameraImuResult Solver<N>::Run() {
   InitialiseSpline();
   timer_.Begin("trajectory solve");
   Solve(false);
+  model_ = opt_.imu_model == ImuModel::kScaleMisalignment ? ImuModel::kScaleMisalignment : ImuModel::kCalibrated;
   timer_.Begin("full solve");
-  const ceres::Solver::Summary summary = Solve(true);
+  ceres::Solver::Summary summary = Solve(true);
   if (summary.termination_type == ceres::FAILURE) result_.trust.Fail("the solver failed: " + summary.message);
   timer_.Begin("covariance");
   Finish();
   Covariance();
+  // kAuto: a target of the wrong size is named first (an IMU model would absorb it into the
+  // accelerometer scale); otherwise a rejected calibrated model is solved again, from its
+  // solution, with scale-misalignment.
+  if (opt_.imu_model == ImuModel::kAuto && !result_.target_scale_wrong && result_.imu_model_misspecified) {
+    result_.calibrated_fit_available = true;
+    for (size_t c = 0; c < cams_.size(); ++c) result_.calibrated_fit_body_from_sensor.push_back(BodyFromCam(c));
+    result_.calibrated_fit_gyro_rms_sigma = result_.gyro_rms_sigma;
+    result_.calibrated_fit_accel_rms_sigma = result_.accel_rms_sigma;
+    result_.calibrated_fit_cost = result_.final_cost;
+    result_.trust = Trust();
+    model_ = ImuModel::kScaleMisalignment;
+    timer_.Begin("full solve (scale-misalignment)");
+    summary = Solve(true);
+    if (summary.termination_type == ceres::FAILURE) result_.trust.Fail("the solver failed: " + summary.message);
+    timer_.Begin("covariance (scale-misalignment)");
+    Finish();
+    Covariance();
+  }
+  if (result_.target_scale_wrong) {
+    // The one-step estimate from a solution that bent to the wrong scale falls short of it:
+    // solve again with the scale free to name it (the result is untrusted either way).
+    // With more than one camera the metric chain between them disagrees with the target's units
+    // too: it is rescaled by 1 / s (a fixed point over a few solves).
+    timer_.Begin("target scale");
+    estimate_target_scale_ = true;
+    for (int round = 0; round < 4; ++round) {
+      const double before = target_scale_[0];
+      Solve(true);
+      chain_scale_ = 1.0 / target_scale_[0];
+      if (cams_.size() < 2 || opt_.refine_camera_chain || std::abs(target_scale_[0] - before) < 1e-3) break;
+    }
+    result_.target_scale = target_scale_[0];
+    result_.target_scale_check = TargetScaleMessage();
+  }
+  result_.imu_model = model_;
   result_.stage_seconds = timer_.Finish();
 
+  if (result_.target_scale_wrong) result_.trust.Fail(result_.target_scale_check);
+  if (model_ == ImuModel::kCalibrated && result_.imu_model_misspecified && !result_.target_scale_wrong) {
+    result_.trust.Warn(result_.imu_model_check);
+  }
   CheckObservability();
   return result_;
 }

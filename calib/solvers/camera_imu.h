@@ -14,8 +14,11 @@
 //   d_c: time offset of camera c, t_body = t_cam + d_c (Kalibr's timeshift_cam_imu); it shifts
 //     the time at which the spline is evaluated, so it is differentiated through the spline.
 //   Optional IMU intrinsics (scale-misalignment): w_meas = M_g w + b_g, a_meas = M_a a + b_a with
-//     M_g a full 3x3 and M_a upper triangular (the accelerometer axes define B; a full M_a would
-//     trade off against a rotation of B).
+//     M_g a full 3x3 and M_a lower triangular (the accelerometer x axis is B's x axis and its y
+//     axis lies in B's x-y plane, Kalibr's and OpenVINS' "kalibr" convention; a full M_a would
+//     trade off against a rotation of B). The corrected rates are w = M_g^-1 (w_meas - b_g).
+//   Target scale s (checked, never estimated in the solution): the accelerometer sees
+//     R_WB^T (s d^2p_WB/dt^2 - g_W); s != 1 when the target is s times the size target.yaml says.
 //
 // Residuals:
 //   gyro:  (w_meas - (M_g w_B(t) + b_g(t))) / sigma_g,  w_B = (R_WB^T dR_WB/dt)^v
@@ -73,7 +76,9 @@ struct CameraImuInput {
   std::vector<CameraImuCameraInput> cameras;   // at least one
 };
 
-enum class ImuModel { kCalibrated, kScaleMisalignment };
+// kAuto: the calibrated model, then scale-misalignment when its score test rejects it (and the
+// motion excites the terms it tests, and the target scale test passes).
+enum class ImuModel { kCalibrated, kScaleMisalignment, kAuto };
 
 struct CameraImuOptions {
   int spline_order = 4;                 // 4 (cubic) or 6 (quintic, Kalibr's)
@@ -98,6 +103,13 @@ struct CameraImuOptions {
   // Calibrated model: a score-test p-value below this is a warning (the IMU shows scale or
   // misalignment errors; 1e-4 is a 1 in 10,000 false alarm on a truly calibrated IMU).
   double imu_model_check_p_value = 1e-4;
+  // The score test is skipped when the motion leaves a combination of the tested terms with a
+  // standard deviation above this (dimensionless, a 1% scale error): it then cannot tell an
+  // IMU error from the trajectory (rotation about one axis leaves the other axes' terms free).
+  double imu_model_check_max_std = 0.01;
+  // Target scale: the target is named as the wrong size when its score test rejects at
+  // imu_model_check_p_value and the estimated scale is further than this from 1.
+  double max_target_scale_error = 0.05;
   void Check() const;  // throws std::invalid_argument
 };
 
@@ -159,6 +171,20 @@ struct CameraImuResult {
   double imu_model_score_p_value = 1.0;  // P(chi^2 > score); 1 when not tested
   bool imu_model_misspecified = false;   // p < imu_model_check_p_value (then a trust warning)
   std::string imu_model_check;           // the test's finding in a sentence (empty when not tested)
+  bool imu_model_check_skipped = false;  // the motion does not excite the tested terms
+  double imu_model_check_max_std = 0.0;  // std of the worst-determined tested combination
+  ImuModel imu_model = ImuModel::kCalibrated;  // the model of this solution (kAuto resolved)
+  // kAuto when it switched: the calibrated model's fit that the score test rejected.
+  bool calibrated_fit_available = false;
+  std::vector<Rigid3d> calibrated_fit_body_from_sensor;  // per camera
+  double calibrated_fit_gyro_rms_sigma = 0.0, calibrated_fit_accel_rms_sigma = 0.0;
+  double calibrated_fit_cost = 0.0;
+  // Target scale test: score test of s = 1 (chi^2, 1 dof) with the solution's other estimated
+  // quantities free, and the one-step estimate of s with its standard deviation.
+  double target_scale = 1.0, target_scale_std = 0.0;
+  double target_scale_score = 0.0, target_scale_p_value = 1.0;
+  bool target_scale_wrong = false;  // then a trust problem naming tagSize
+  std::string target_scale_check;
   // Per IMU sample used (s since t0): measured and predicted rates, biases.
   std::vector<double> imu_t_s;
   Eigen::MatrixX3d gyro_measured, gyro_predicted, accel_measured, accel_predicted;

@@ -24,7 +24,7 @@ struct Truth {
   Eigen::Vector3d gravity_w{0.0, -kG, 0.0};  // vertical board: y up
   Eigen::Vector3d bg{0.002, -0.003, 0.001}, ba{0.05, -0.03, 0.08};
   // IMU intrinsics as the scale-misalignment model states them: w_meas = M_g w + b_g,
-  // a_meas = M_a f + b_a (M_a upper triangular).
+  // a_meas = M_a f + b_a (M_a lower triangular).
   Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
 };
@@ -215,7 +215,7 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   const double duration = 20.0;
   Truth truth = MakeTruth(duration, 0.004, &rng);
   truth.gyro_matrix << 1.0044, 0.0032, 0.0026, -0.0039, 1.0041, -0.0003, 0.0016, 0.0017, 0.9980;
-  truth.accel_matrix << 1.0007, 0.0007, 0.0005, 0.0, 1.0011, 0.0002, 0.0, 0.0, 0.9990;
+  truth.accel_matrix << 1.0007, 0.0, 0.0, 0.0007, 1.0011, 0.0, 0.0005, 0.0002, 0.9990;
   const CameraImuInput in = Simulate(truth, duration, &rng);
   CameraImuOptions opt;
   opt.num_threads = 1;
@@ -228,7 +228,7 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
     for (int j = 0; j < 3; ++j) {
       ASSERT_GT(r.gyro_matrix_std(i, j), 0.0);
       EXPECT_LT(std::abs(r.gyro_matrix(i, j) - truth.gyro_matrix(i, j)), 3.0 * r.gyro_matrix_std(i, j)) << i << j;
-      if (j < i) continue;  // upper triangular
+      if (j > i) continue;  // lower triangular
       ASSERT_GT(r.accel_matrix_std(i, j), 0.0);
       EXPECT_LT(std::abs(r.accel_matrix(i, j) - truth.accel_matrix(i, j)), 3.0 * r.accel_matrix_std(i, j)) << i << j;
     }
@@ -261,6 +261,64 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   ASSERT_EQ(wrong.trust.warnings.size(), 1u) << wrong.BriefReport();
   EXPECT_NE(wrong.trust.warnings[0].find("scale-misalignment"), std::string::npos);
   EXPECT_TRUE(wrong.trust.usable()) << wrong.BriefReport();
+  // The automatic choice: the calibrated model, rejected, then scale-misalignment from its
+  // solution, which lands where the explicit model does.
+  opt.imu_model = ImuModel::kAuto;
+  const CameraImuResult chosen = CalibrateCameraImu(in, opt);
+  EXPECT_EQ(chosen.imu_model, ImuModel::kScaleMisalignment);
+  EXPECT_TRUE(chosen.calibrated_fit_available);
+  EXPECT_NEAR(chosen.imu_model_score, wrong.imu_model_score, 1e-6 * wrong.imu_model_score);
+  EXPECT_TRUE(chosen.trust.usable() && chosen.trust.warnings.empty()) << chosen.BriefReport();
+  EXPECT_LT((chosen.cameras[0].body_from_sensor.translation - c.body_from_sensor.translation).norm(),
+            0.1 * c.translation_std_total);
+  EXPECT_LT((chosen.gyro_matrix - r.gyro_matrix).cwiseAbs().maxCoeff(), 0.1 * r.gyro_matrix_std.minCoeff());
+}
+
+TEST(CameraImu, AutoKeepsTheCalibratedModelOfACalibratedImu) {
+  std::mt19937 rng(11);
+  const double duration = 12.0;
+  const Truth truth = MakeTruth(duration, 0.004, &rng);
+  const CameraImuInput in = Simulate(truth, duration, &rng);
+  CameraImuOptions opt;
+  opt.num_threads = 1;
+  opt.imu_model = ImuModel::kAuto;
+  const CameraImuResult r = CalibrateCameraImu(in, opt);
+  std::cout << r.BriefReport() << r.imu_model_check << "\n" << r.target_scale_check << "\n";
+  EXPECT_EQ(r.imu_model, ImuModel::kCalibrated);
+  EXPECT_FALSE(r.imu_model_check_skipped);
+  EXPECT_FALSE(r.calibrated_fit_available);
+  EXPECT_LT(r.imu_model_score, 44.3);  // the 99.99 % quantile of chi^2 with 15 dof
+  EXPECT_LT(r.imu_model_check_max_std, opt.imu_model_check_max_std);
+  // The target size agrees with the accelerometer: its score is chi^2 with 1 dof (99.99 %
+  // quantile 15.1) and the estimated scale is 1 within its std.
+  EXPECT_LT(r.target_scale_score, 15.1);
+  EXPECT_LT(std::abs(r.target_scale - 1.0), 4.0 * r.target_scale_std);
+  EXPECT_LT(r.target_scale_std, 0.01);
+  EXPECT_FALSE(r.target_scale_wrong);
+  EXPECT_TRUE(r.trust.usable() && r.trust.warnings.empty()) << r.BriefReport();
+}
+
+TEST(CameraImu, NamesATargetOfTheWrongSizeBeforeTheImuModel) {
+  // target.yaml says half the true size (tagSize halved): the camera poses are at half scale
+  // and the accelerometer sees twice the spline's acceleration. The automatic model must not
+  // turn that into an accelerometer scale.
+  std::mt19937 rng(13);
+  const double duration = 12.0;
+  const Truth truth = MakeTruth(duration, 0.004, &rng);
+  CameraImuInput in = Simulate(truth, duration, &rng);
+  for (auto& p : in.target_points) p *= 0.5;
+  CameraImuOptions opt;
+  opt.num_threads = 1;
+  opt.imu_model = ImuModel::kAuto;
+  const CameraImuResult r = CalibrateCameraImu(in, opt);
+  std::cout << r.BriefReport() << r.target_scale_check << "\n";
+  EXPECT_TRUE(r.target_scale_wrong);
+  EXPECT_NEAR(r.target_scale, 2.0, 0.1);
+  EXPECT_EQ(r.imu_model, ImuModel::kCalibrated);
+  EXPECT_FALSE(r.trust.usable());
+  ASSERT_FALSE(r.trust.problems.empty());
+  EXPECT_NE(r.trust.problems[0].find("the target appears 2"), std::string::npos) << r.trust.problems[0];
+  EXPECT_NE(r.trust.problems[0].find("tagSize"), std::string::npos);
 }
 
 TEST(CameraImu, CorrelationFindsOffsetsUpToHalfASecond) {
@@ -341,8 +399,17 @@ TEST(CameraImu, FlagsMissingRotationExcitation) {
   const CameraImuInput in = Simulate(truth, 6.0, &rng);
   CameraImuOptions opt;
   opt.num_threads = 1;
+  opt.imu_model = ImuModel::kAuto;
   const CameraImuResult r = CalibrateCameraImu(in, opt);
   EXPECT_FALSE(r.trust.usable());
+  // The IMU has no scale errors: motion about one axis leaves the other axes' terms free, and
+  // the score test says it cannot tell instead of blaming the IMU.
+  std::cout << r.imu_model_check << "\n";
+  EXPECT_TRUE(r.imu_model_check_skipped);
+  EXPECT_GT(r.imu_model_check_max_std, opt.imu_model_check_max_std);
+  EXPECT_FALSE(r.imu_model_misspecified);
+  EXPECT_EQ(r.imu_model, ImuModel::kCalibrated);
+  EXPECT_NE(r.imu_model_check.find("does not excite"), std::string::npos);
   bool named_axis = false;
   for (const auto& p : r.trust.problems) named_axis |= p.find("not excited") != std::string::npos;
   EXPECT_TRUE(named_axis) << r.BriefReport();

@@ -54,6 +54,15 @@ CameraImuInput InputFromArrays(const I64Array& imu_t_ns, const Eigen::MatrixXd& 
   return in;
 }
 
+std::string ImuModelName(ImuModel m) {
+  switch (m) {
+    case ImuModel::kCalibrated: return "calibrated";
+    case ImuModel::kScaleMisalignment: return "scale-misalignment";
+    case ImuModel::kAuto: return "auto";
+  }
+  return "calibrated";
+}
+
 void BindOptions(py::module_& m) {
   py::class_<CameraImuOptions>(m, "CameraImuOptions", "Options of calibrate_camera_imu (calib/solvers/camera_imu.h).")
       .def(py::init<>())
@@ -67,12 +76,13 @@ void BindOptions(py::module_& m) {
       .def_property(
           "imu_model",
           [](const CameraImuOptions& o) {
-            return o.imu_model == ImuModel::kCalibrated ? std::string("calibrated") : std::string("scale-misalignment");
+            return ImuModelName(o.imu_model);
           },
           [](CameraImuOptions& o, const std::string& v) {
             if (v == "calibrated") o.imu_model = ImuModel::kCalibrated;
             else if (v == "scale-misalignment") o.imu_model = ImuModel::kScaleMisalignment;
-            else throw std::invalid_argument("imu_model: expected calibrated or scale-misalignment, got " + v);
+            else if (v == "auto") o.imu_model = ImuModel::kAuto;
+            else throw std::invalid_argument("imu_model: expected calibrated, scale-misalignment or auto, got " + v);
           })
       .def_readwrite("exact_reprojection", &CameraImuOptions::exact_reprojection)
       .def_readwrite("min_corners_per_frame", &CameraImuOptions::min_corners_per_frame)
@@ -84,6 +94,8 @@ void BindOptions(py::module_& m) {
       .def_readwrite("max_time_offset_std_s", &CameraImuOptions::max_time_offset_std_s)
       .def_readwrite("min_rotation_excitation_rad_s", &CameraImuOptions::min_rotation_excitation_rad_s)
       .def_readwrite("imu_model_check_p_value", &CameraImuOptions::imu_model_check_p_value)
+      .def_readwrite("imu_model_check_max_std", &CameraImuOptions::imu_model_check_max_std)
+      .def_readwrite("max_target_scale_error", &CameraImuOptions::max_target_scale_error)
       .def("check", &CameraImuOptions::Check);
 }
 
@@ -144,6 +156,25 @@ void BindResult(py::module_& m) {
       .def_readonly("imu_model_score_p_value", &R::imu_model_score_p_value)
       .def_readonly("imu_model_misspecified", &R::imu_model_misspecified)
       .def_readonly("imu_model_check", &R::imu_model_check)
+      .def_readonly("imu_model_check_skipped", &R::imu_model_check_skipped)
+      .def_readonly("imu_model_check_max_std", &R::imu_model_check_max_std)
+      .def_property_readonly("imu_model", [](const R& r) { return ImuModelName(r.imu_model); })
+      .def_readonly("calibrated_fit_available", &R::calibrated_fit_available)
+      .def_property_readonly("calibrated_fit_T_BS",
+                             [](const R& r) {
+                               py::list l;
+                               for (const auto& T : r.calibrated_fit_body_from_sensor) l.append(py::cast(T.ToMatrix()));
+                               return l;
+                             })
+      .def_readonly("calibrated_fit_gyro_rms_sigma", &R::calibrated_fit_gyro_rms_sigma)
+      .def_readonly("calibrated_fit_accel_rms_sigma", &R::calibrated_fit_accel_rms_sigma)
+      .def_readonly("calibrated_fit_cost", &R::calibrated_fit_cost)
+      .def_readonly("target_scale", &R::target_scale)
+      .def_readonly("target_scale_std", &R::target_scale_std)
+      .def_readonly("target_scale_score", &R::target_scale_score)
+      .def_readonly("target_scale_p_value", &R::target_scale_p_value)
+      .def_readonly("target_scale_wrong", &R::target_scale_wrong)
+      .def_readonly("target_scale_check", &R::target_scale_check)
       .def_property_readonly("imu_t_s", [](const R& r) { return ToArray(r.imu_t_s); })
       .def_readonly("gyro_measured", &R::gyro_measured)
       .def_readonly("gyro_predicted", &R::gyro_predicted)

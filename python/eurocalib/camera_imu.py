@@ -56,7 +56,8 @@ OPTION_NAMES = [
     "spline_order", "knot_spacing_s", "bias_knot_spacing_s", "gravity_magnitude", "max_time_offset_s",
     "estimate_time_offset", "refine_camera_chain", "imu_model", "exact_reprojection", "min_corners_per_frame",
     "outlier_threshold_sigma", "max_iterations", "num_threads", "max_rotation_std_deg", "max_translation_std_mm",
-    "max_time_offset_std_s", "min_rotation_excitation_rad_s", "imu_model_check_p_value",
+    "max_time_offset_std_s", "min_rotation_excitation_rad_s", "imu_model_check_p_value", "imu_model_check_max_std",
+    "max_target_scale_error",
 ]
 
 
@@ -153,9 +154,13 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
 
 
 def make_options(**options) -> "_core.CameraImuOptions":
+    """The solver options; imu_model defaults to "auto" (calibrated, then scale-misalignment when
+    the score test rejects it)."""
     unknown = [k for k in options if k not in OPTION_NAMES]
     if unknown:
         raise TypeError(f"unknown option {unknown[0]!r} (expected one of {', '.join(OPTION_NAMES)})")
+    if options.get("imu_model") is None:
+        options["imu_model"] = "auto"
     return _solver.set_options(_core.CameraImuOptions(), **options)
 
 
@@ -169,6 +174,59 @@ class CameraImuResult(_solver.SolverResult):
     @property
     def cameras(self) -> list:
         return self.raw["cameras"]
+
+    @property
+    def imu_model(self) -> str:
+        """The model of the solution: "calibrated" or "scale-misalignment" (auto resolved)."""
+        return self.raw["imu_model"]
+
+    def corrected_imu(self, gyro, accel, gyro_bias=None, accel_bias=None):
+        """Raw samples (N x 3, body frame) corrected by this solution's IMU intrinsics:
+        w = M_g^-1 (w_raw - b_g), f = M_a^-1 (a_raw - b_a) (biases default to zero)."""
+        r = self.raw
+        bg = 0.0 if gyro_bias is None else np.asarray(gyro_bias)
+        ba = 0.0 if accel_bias is None else np.asarray(accel_bias)
+        w = np.linalg.solve(np.asarray(r["gyro_matrix"]), (np.asarray(gyro) - bg).T).T
+        f = np.linalg.solve(np.asarray(r["accel_matrix"]), (np.asarray(accel) - ba).T).T
+        return w, f
+
+    def imu_model_selection(self) -> dict:
+        """What report.json states as imu_model_selection (data_specs/calibrate_imu_camera_report.md)."""
+        r = self.raw
+        tested = r["imu_model_score_dof"] > 0
+        requested = self.options["imu_model"]
+        if requested != "auto":
+            reason = f"--imu-model {requested} given"
+        elif r["target_scale_wrong"]:
+            reason = "the target scale test failed (named in status_reason): the IMU model was not changed"
+        elif r["imu_model_check_skipped"]:
+            reason = r["imu_model_check"]
+        elif r["imu_model"] == "scale-misalignment":
+            reason = "the score test rejected the calibrated model (p < {:.0e})".format(
+                self.options["imu_model_check_p_value"])
+        else:
+            reason = "the score test accepts the calibrated model"
+        out = {"requested": requested, "chosen": r["imu_model"],
+               "statistic": r["imu_model_score"] if tested else None, "dof": r["imu_model_score_dof"] if tested else None,
+               "p_value": r["imu_model_score_p_value"] if tested and not r["imu_model_check_skipped"] else None,
+               "skipped": bool(not tested or r["imu_model_check_skipped"]),
+               "weakest_term_std": r["imu_model_check_max_std"] if tested else None,
+               "reason": reason, "calibrated_fit": None}
+        if r["calibrated_fit_available"]:
+            out["calibrated_fit"] = {
+                "gyro_residual_rms_sigma": r["calibrated_fit_gyro_rms_sigma"],
+                "accel_residual_rms_sigma": r["calibrated_fit_accel_rms_sigma"],
+                "final_cost": r["calibrated_fit_cost"],
+                "cameras": [{"name": c["name"], "T_BS": np.asarray(T).tolist(),
+                             "difference_to_chosen_T_BS": _difference(np.asarray(T), np.asarray(c["T_BS"]))}
+                            for c, T in zip(self.cameras, r["calibrated_fit_T_BS"])]}
+        return out
+
+    def target_scale_check(self) -> dict:
+        r = self.raw
+        return {"scale": r["target_scale"], "scale_std": r["target_scale_std"], "statistic": r["target_scale_score"],
+                "dof": 1, "p_value": r["target_scale_p_value"], "wrong": bool(r["target_scale_wrong"]),
+                "message": r["target_scale_check"]}
 
     def imu_model_check(self):
         """The calibrated model's score test for scale-misalignment terms (camera_imu.h) as
@@ -196,6 +254,11 @@ def calibrate(problem: dict, progress=None, **options) -> CameraImuResult:
     return CameraImuResult(raw=raw, options={k: getattr(opts, k) for k in OPTION_NAMES})
 
 
+def _difference(T: np.ndarray, T_ref: np.ndarray) -> dict:
+    return {"rotation_deg": geometry.rotation_difference_deg(T[:3, :3], T_ref[:3, :3]),
+            "translation_mm": 1e3 * float(np.linalg.norm(T[:3, 3] - T_ref[:3, 3]))}
+
+
 def _camera_report(c: dict, T_BS_given: np.ndarray) -> dict:
     T = np.asarray(c["T_BS"])
     return {
@@ -216,10 +279,7 @@ def _camera_report(c: dict, T_BS_given: np.ndarray) -> dict:
         "num_frames_rejected": c["num_frames_rejected"],
         "num_corners": c["num_corners"],
         "num_outlier_corners": c["num_outliers"],
-        "difference_to_input_T_BS": {
-            "rotation_deg": geometry.rotation_difference_deg(T[:3, :3], T_BS_given[:3, :3]),
-            "translation_mm": 1e3 * float(np.linalg.norm(T[:3, 3] - T_BS_given[:3, 3])),
-        },
+        "difference_to_input_T_BS": _difference(T, T_BS_given),
     }
 
 
@@ -237,6 +297,9 @@ def build_report(problem: dict, result: CameraImuResult) -> dict:
         "intrinsics_from": problem["intrinsics_from"],
         "time_convention": "t_body = t_cam + time_offset_s (Kalibr: t_imu = t_cam + timeshift_cam_imu)",
         "cameras": [_camera_report(c, p["T_BS_given"]) for c, p in zip(result.cameras, problem["cameras"])],
+        "imu_model": result.imu_model,
+        "imu_model_selection": result.imu_model_selection(),
+        "target_scale_check": result.target_scale_check(),
         "imu": {
             "name": problem["imu_name"],
             "gyro_sigma_rad_s": r["gyro_sigma"],
@@ -247,7 +310,7 @@ def build_report(problem: dict, result: CameraImuResult) -> dict:
             "accel_bias_mean_m_s2": list(r["accel_bias_mean"]),
             "gravity_in_target_m_s2": list(r["gravity_in_target"]),
             "gravity_direction_std_deg": [math.degrees(v) for v in r["gravity_direction_std_rad"]],
-            "model": result.options["imu_model"],
+            "model": result.imu_model,
             "gyro_matrix": np.asarray(r["gyro_matrix"]).tolist(),
             "gyro_matrix_std": np.asarray(r["gyro_matrix_std"]).tolist(),
             "accel_matrix": np.asarray(r["accel_matrix"]).tolist(),
@@ -353,6 +416,50 @@ def _camera_plots(out: Path, cameras: list) -> list:
     return files
 
 
+IMU_INTRINSICS_KEYS = ("imu_model", "gyroscope_matrix", "accelerometer_matrix")
+
+
+def _imu_sensor_with_intrinsics(sensor, result: CameraImuResult):
+    """The IMU's sensor.yaml with the solution's intrinsics (data_specs/sensor_yaml.md: imu_model,
+    gyroscope_matrix M_g and accelerometer_matrix M_a, 9 numbers row-major each;
+    w_raw = M_g w + b_g, a_raw = M_a a + b_a in the body frame)."""
+    from eurocalib import formats
+
+    extra = [(k, v) for k, v in sensor.extra if k not in IMU_INTRINSICS_KEYS]
+    extra += [("imu_model", result.imu_model),
+              ("gyroscope_matrix", formats.yaml_flow(np.asarray(result.raw["gyro_matrix"]).ravel())),
+              ("accelerometer_matrix", formats.yaml_flow(np.asarray(result.raw["accel_matrix"]).ravel()))]
+    sensor.extra = extra
+    return sensor
+
+
+def read_imu_intrinsics(path) -> dict:
+    """gyroscope_matrix and accelerometer_matrix (3x3) and imu_model of an IMU sensor.yaml that
+    calibrate-imu-camera wrote; InputError naming the file when they are missing or malformed."""
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file (expected the IMU sensor.yaml of a calibrate-imu-camera output)")
+    s = dataset.read_sensor_yaml(str(path))
+    keys = dict(s.extra)
+    missing = [k for k in IMU_INTRINSICS_KEYS if k not in keys]
+    if missing:
+        raise InputError(f"{path}: no {', '.join(missing)} (expected the IMU intrinsics a calibrate-imu-camera "
+                         f"output writes)")
+    out = {"imu_model": yaml.safe_load(keys["imu_model"]), "path": str(path)}
+    for k in ("gyroscope_matrix", "accelerometer_matrix"):
+        v = yaml.safe_load(keys[k])
+        if not (isinstance(v, list) and len(v) == 9 and all(isinstance(x, (int, float)) for x in v)):
+            raise InputError(f"{path}: {k} is {keys[k]} (expected 9 numbers, row-major)")
+        M = np.asarray(v, dtype=float).reshape(3, 3)
+        if not np.all(np.isfinite(M)) or not abs(np.linalg.det(M) - 1.0) < 0.5:
+            raise InputError(f"{path}: {k} {M.tolist()} is not a plausible scale-misalignment matrix "
+                             f"(expected close to identity)")
+        out[k] = M
+    return out
+
+
 def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | None = None,
                   plots: bool = True) -> dict:
     """OUT/mav0/<cam>/sensor.yaml, OUT/mav0/<imu>/sensor.yaml, OUT/camchain-imucam.yaml,
@@ -372,7 +479,14 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
         dataset.write_sensor_yaml(str(d / "sensor.yaml"), s)
     d = out / "mav0" / problem["imu_name"]
     d.mkdir(parents=True, exist_ok=True)
-    dataset.write_sensor_yaml(str(d / "sensor.yaml"), problem["imu_sensor"])
+    imu = _imu_sensor_with_intrinsics(problem["imu_sensor"], result)
+    dataset.write_sensor_yaml(str(d / "sensor.yaml"), imu)
+    formats.write_kalibr_imu_chain(
+        out / "kalibr_imu_chain.yaml", problem["noise"], imu.rate_hz, result.raw["gyro_matrix"],
+        result.raw["accel_matrix"], rostopic=f"/{problem['imu_name']}",
+        comment=f"eurocalib calibrate-imu-camera, IMU model {result.imu_model} (identity matrices: calibrated).\n"
+                "OpenVINS' kalibr model: w_m = Tw R_IMUtoGYRO w + b_g, a_m = Ta R_IMUtoACC a + b_a, the IMU frame\n"
+                "that of every T_BS / T_cam_imu of this calibration (data_specs/sensor_yaml.md).")
     formats.write_kalibr_camchain(out / "camchain-imucam.yaml", [
         {"name": c["name"], "distortion_model": p["distortion_model"], "intrinsics": p["params"][:4],
          "distortion": p["params"][4:], "resolution": [p["width"], p["height"]], "T_BS": np.asarray(c["T_BS"]),

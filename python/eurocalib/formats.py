@@ -177,6 +177,21 @@ def _fmt(v: float) -> str:
     return repr(v)
 
 
+def yaml_number(v: float) -> str:
+    """Shortest exact decimal of a double with a '.' in the mantissa (1.0e-05, never 1e-05, which
+    YAML 1.1 readers such as PyYAML take for a string); OpenCV's FileStorage reads it too."""
+    text = _fmt(v)
+    mantissa, e, exponent = text.partition("e")
+    if e and "." not in mantissa:
+        text = f"{mantissa}.0e{exponent}"
+    return text
+
+
+def yaml_flow(values: Iterable) -> str:
+    """[a, b, ...] of yaml_number."""
+    return "[" + ", ".join(yaml_number(v) for v in values) + "]"
+
+
 def _flow(values: Iterable) -> str:
     return "[" + ", ".join(_fmt(v) if not isinstance(v, (int, np.integer)) or isinstance(v, bool) else str(int(v)) for v in values) + "]"
 
@@ -264,6 +279,43 @@ def write_kalibr_camchain(path, cameras: Sequence, imucam: bool | None = None) -
         out.append(f"  rostopic: {c.rostopic or '/' + c.name + '/image_raw'}")
         if imucam:
             out.append(f"  timeshift_cam_imu: {_fmt(c.time_offset_s or 0.0)}")
+    write_atomic(path, "\n".join(out) + "\n")
+
+
+def openvins_imu_intrinsics(gyro_matrix, accel_matrix) -> dict:
+    """OpenVINS' "kalibr" IMU model, w_m = Tw R_IMUtoGYRO w_I + b_g, a_m = Ta R_IMUtoACC a_I + b_a
+    with Dw = Tw^-1 and Da = Ta^-1 lower triangular (it keeps only that triangle) and the IMU
+    frame the accelerometer's (R_IMUtoACC = I), from eurocalib's w_m = M_g w + b_g,
+    a_m = M_a a + b_a (M_a lower triangular, the same frame): Ta = M_a, and M_g = Tw R_IMUtoGYRO
+    with Tw lower triangular (positive diagonal) and R_IMUtoGYRO a rotation, from the QR
+    decomposition M_g^T = Q U: Tw = U^T, R_IMUtoGYRO = Q^T."""
+    Mg, Ma = np.asarray(gyro_matrix, dtype=float), np.asarray(accel_matrix, dtype=float)
+    if np.abs(np.triu(Ma, 1)).max() > 0:
+        raise ValueError("accel_matrix is not lower triangular")
+    Q, U = np.linalg.qr(Mg.T)
+    D = np.diag(np.sign(np.diag(U)))
+    Q, U = Q @ D, D @ U
+    return {"Tw": U.T, "R_IMUtoGYRO": Q.T, "Ta": Ma, "R_IMUtoACC": np.eye(3), "Tg": np.zeros((3, 3))}
+
+
+def write_kalibr_imu_chain(path, noise: dict, rate_hz: float, gyro_matrix, accel_matrix, rostopic: str = "/imu0",
+                           comment: str | None = None) -> None:
+    """Write a Kalibr imu chain yaml as OpenVINS reads it (kalibr_imu_chain.yaml: the four noise
+    densities, update_rate, model "kalibr" and Tw, R_IMUtoGYRO, Ta, R_IMUtoACC, Tg from
+    openvins_imu_intrinsics; OpenCV's "%YAML:1.0" first line). Atomic."""
+    m = openvins_imu_intrinsics(gyro_matrix, accel_matrix)
+    out = ["%YAML:1.0"]
+    out += [f"# {line}" for line in (comment or "").splitlines()]
+    out += ["imu0:", "  T_i_b:"]
+    out += [f"    - {yaml_flow(row)}" for row in np.eye(4)]
+    for k in ("accelerometer_noise_density", "accelerometer_random_walk", "gyroscope_noise_density",
+              "gyroscope_random_walk"):
+        out.append(f"  {k}: {yaml_number(noise[k])}")
+    out += [f"  rostopic: {rostopic}", "  time_offset: 0.0", f"  update_rate: {yaml_number(rate_hz)}",
+            '  model: "kalibr"']
+    for k in ("Tw", "R_IMUtoGYRO", "Ta", "R_IMUtoACC", "Tg"):
+        out.append(f"  {k}:")
+        out += [f"    - {yaml_flow(row)}" for row in m[k]]
     write_atomic(path, "\n".join(out) + "\n")
 
 

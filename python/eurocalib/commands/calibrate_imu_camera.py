@@ -27,11 +27,21 @@ OUT/report.html, all at once when the run ends (an existing non-empty OUT is rep
 about an axis, a standard deviation beyond its limit): the outputs are still written, marked
 "untrusted".
 
-IMU model: with the default `calibrated` model a score test checks, from the solution alone,
-whether gyroscope/accelerometer scale and misalignment errors are visible in the data; when they
-are (p < 1e-4) the run warns (exit 0, status "warning"), because the calibrated model then bends
-the trajectory to absorb them and T_BS comes out biased by several of its standard deviations.
-EuRoC's ADIS16448 is such an IMU (gyro scales of 1.004): use --imu-model scale-misalignment there.
+IMU model: by default (`auto`) the problem is solved with the `calibrated` model and a score test
+checks, from that solution alone, whether gyroscope/accelerometer scale and misalignment errors
+are visible in the data; when they are (p < 1e-4) it is solved again with `scale-misalignment`
+(EuRoC's ADIS16448 is such an IMU: gyro scales of 1.004), because the calibrated model would bend
+the trajectory to absorb them and give a T_BS biased by several of its standard deviations. The
+test is skipped, and says so, when the motion does not excite the terms it tests (rotation about
+one axis only). An explicit --imu-model is used as given (`calibrated` then only warns). The
+estimated intrinsics are written to OUT/mav0/<imu>/sensor.yaml (gyroscope_matrix,
+accelerometer_matrix: w_raw = M_g w + b_g, data_specs/sensor_yaml.md) and, for OpenVINS, to
+OUT/kalibr_imu_chain.yaml.
+
+Target size: the accelerometer measures the metric scale the camera poses get from target.yaml.
+A target of the wrong size (tagSize halved, squares measured wrong) is named, "the target appears
+2.0x the size in target.yaml: check tagSize" (exit 1), before any IMU model is blamed; a size no
+target has (88 m: millimetres given as metres) is an error when target.yaml is read.
 
 example:
   eurocalib calibrate-imu-camera ../shared/data/euroc/imu_april \\
@@ -62,9 +72,10 @@ def add_arguments(p):
     add_imu_noise_argument(p)
     p.add_argument("--jobs", type=int, default=0, metavar="N",
                    help="detector threads when the target is detected in the images (default 0: all cores)")
-    p.add_argument("--imu-model", choices=["calibrated", "scale-misalignment"], default="calibrated",
-                   help="calibrated (default) or scale-misalignment: also estimate gyro (full 3x3) and "
-                        "accelerometer (upper-triangular) scale/misalignment matrices")
+    p.add_argument("--imu-model", choices=["auto", "calibrated", "scale-misalignment"], default="auto",
+                   help="auto (default): the calibrated model, solved again with scale-misalignment when its score "
+                        "test rejects it; calibrated; or scale-misalignment: also estimate gyro (full 3x3) and "
+                        "accelerometer (lower-triangular) scale/misalignment matrices")
     p.add_argument("--refine-camera-chain", action="store_true",
                    help="estimate every camera's T_BS independently (default: the transforms between "
                         "cameras are held at the --intrinsics-from values)")
@@ -151,6 +162,16 @@ def _run(args, out, src) -> int:
     imu = report["imu"]
     print(f"imu: gyro residual rms {imu['gyro_residual_rms_sigma']:.2f} sigma, accel {imu['accel_residual_rms_sigma']:.2f} "
           f"sigma; gravity in target [{', '.join(f'{g:+.3f}' for g in imu['gravity_in_target_m_s2'])}] m/s^2")
+    sel = report["imu_model_selection"]
+    test = (f"score test chi^2 = {sel['statistic']:.1f} on {sel['dof']} dof" if sel["statistic"] is not None
+            and not sel["skipped"] else "score test skipped")
+    print(f"imu model: {report['imu_model']} ({test}; {sel['reason']})")
+    if sel["calibrated_fit"]:
+        for c in sel["calibrated_fit"]["cameras"]:
+            d = c["difference_to_chosen_T_BS"]
+            print(f"  calibrated fit {c['name']}: T_BS {d['rotation_deg']:.3f} deg / {d['translation_mm']:.2f} mm from "
+                  f"the chosen one; gyro residual rms {sel['calibrated_fit']['gyro_residual_rms_sigma']:.2f} sigma")
+    print(f"target scale: {report['target_scale_check']['message']}")
     print(f"report: {Path(args.output) / 'report.html'}")
     for w in result.warnings:
         print(f"warning: {w}", file=sys.stderr)
