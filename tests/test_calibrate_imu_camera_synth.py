@@ -11,6 +11,7 @@ The magnitude of gravity the generator simulated with (truth.yaml's gravity_worl
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -274,3 +275,50 @@ def test_wrong_target_size_is_named(tmp_path, cli, factor):
     assert report["status"] == "untrusted"
     assert report["target_scale_check"]["wrong"] and abs(report["target_scale_check"]["scale"] - 2.0) < 0.05
     assert report["imu_model"] == "calibrated", report["imu_model_selection"]
+
+
+def test_align_groundtruth_applies_the_written_imu_intrinsics(tmp_path, cli):
+    """align-groundtruth --imu-intrinsics-from: an IMU given scale/misalignment errors, corrected
+    with the matrices as calibrate-imu-camera writes them (imu0/sensor.yaml), aligns as the
+    error-free IMU does; the report states what was applied. A folder without them is refused,
+    named."""
+    from eurocalib import _core, formats, synthetic
+
+    seq = tmp_path / "seq"
+    synthetic.generate(seq, "vicon_room", seed=5, duration=10.0, images=False, time_offset=0.1)
+    clean = tmp_path / "clean"
+    shutil.copytree(seq, clean)
+    data = seq / "mav0" / "imu0" / "data.csv"
+    lines = data.read_text().splitlines()
+    rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    rows[:, 1:4] = rows[:, 1:4] @ GYRO_MATRIX.T
+    rows[:, 4:7] = rows[:, 4:7] @ ACCEL_MATRIX.T
+    data.write_text("\n".join([lines[0]] + [f"{int(r[0])}," + ",".join(repr(v) for v in r[1:]) for r in rows]) + "\n")
+    calib = tmp_path / "calib" / "mav0" / "imu0"
+    calib.mkdir(parents=True)
+    s = _core.read_sensor_yaml(str(seq / "mav0" / "imu0" / "sensor.yaml"))
+    p = cli("align-groundtruth", seq, "-o", tmp_path / "refused", "--no-plots", "--imu-intrinsics-from",
+            tmp_path / "calib", check=1)
+    assert "imu0/sensor.yaml: no such file" in p.stderr and "Traceback" not in p.stderr
+    _core.write_sensor_yaml(str(calib / "sensor.yaml"), s)
+    p = cli("align-groundtruth", seq, "-o", tmp_path / "refused", "--no-plots", "--imu-intrinsics-from",
+            tmp_path / "calib", check=1)
+    assert "no imu_model, gyroscope_matrix, accelerometer_matrix" in p.stderr
+    s.extra = list(s.extra) + [("imu_model", "scale-misalignment"),
+                               ("gyroscope_matrix", formats.yaml_flow(GYRO_MATRIX.ravel())),
+                               ("accelerometer_matrix", formats.yaml_flow(ACCEL_MATRIX.ravel()))]
+    _core.write_sensor_yaml(str(calib / "sensor.yaml"), s)
+    cli("align-groundtruth", seq, "-o", tmp_path / "corrected", "--no-plots", "--imu-intrinsics-from",
+        tmp_path / "calib", check=None)
+    cli("align-groundtruth", clean, "-o", tmp_path / "reference", "--no-plots", check=None)
+    a = json.loads((tmp_path / "corrected" / "report.json").read_text())
+    b = json.loads((tmp_path / "reference" / "report.json").read_text())
+    applied = a["imu_intrinsics"]
+    assert applied["imu_model"] == "scale-misalignment" and applied["from"].endswith("calib/mav0/imu0/sensor.yaml")
+    np.testing.assert_array_equal(applied["gyroscope_matrix"], GYRO_MATRIX)
+    np.testing.assert_array_equal(applied["accelerometer_matrix"], ACCEL_MATRIX)
+    # The correction undoes the errors to rounding: the same alignment as the error-free IMU.
+    T, Tref = np.array(a["T_BS"]), np.array(b["T_BS"])
+    assert rotation_difference_deg(T[:3, :3], Tref[:3, :3]) < 1e-6
+    assert np.linalg.norm(T[:3, 3] - Tref[:3, 3]) < 1e-6  # m; the CSV rounding differs
+    assert abs(a["time_offset"]["offset_s"] - b["time_offset"]["offset_s"]) < 1e-9

@@ -219,7 +219,7 @@ def _read_inputs(ds, sensor: str, imu: str):
 def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model: str = "linear",
           knot_spacing_s: float = 10.0, search_range_s: float = 2.0, smoothing_s: float = 0.02,
           gravity: float | None = None, outlier_threshold: float = 5.0, max_iterations: int = 30,
-          threads: int = 1, progress=None) -> AlignmentResult:
+          threads: int = 1, progress=None, imu_intrinsics: dict | None = None) -> AlignmentResult:
     """Align the tracker SENSOR of DATASET with its IMU.
 
     dataset: path or eurocalib.Dataset. sensor: a pose (vicon0) or position (leica0) tracker
@@ -228,7 +228,10 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     [-range, +range] (>= 1 s). gravity: |g| in m/s^2, held fixed (None: the core's default,
     Kalibr's 9.80655; pass a synth sequence's |gravity_world| from its truth.yaml). progress: optional
     callable(dict(stage, stage_index, num_stages, iteration, max_iterations, cost)), called at
-    every stage start (iteration -1) and every solver iteration.
+    every stage start (iteration -1) and every solver iteration. imu_intrinsics: the
+    gyroscope_matrix / accelerometer_matrix of a calibrate-imu-camera output
+    (camera_imu.read_imu_intrinsics), applied to the raw samples first: w = M_g^-1 w_raw (the
+    smoother's bias is then M_g^-1 b_g).
     Returns an AlignmentResult. Raises InputError on missing or malformed input,
     KeyboardInterrupt on Ctrl-C.
     """
@@ -241,6 +244,11 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     sensor = pick_tracker(ds, sensor)
     gravity = float(_core.default_gravity_magnitude if gravity is None else gravity)
     s, i, imu_table, trk_table = _read_inputs(ds, sensor, imu)
+    if imu_intrinsics is not None:
+        v = np.array(imu_table["values"], dtype=float)
+        v[:, :3] = np.linalg.solve(imu_intrinsics["gyroscope_matrix"], v[:, :3].T).T
+        v[:, 3:6] = np.linalg.solve(imu_intrinsics["accelerometer_matrix"], v[:, 3:6].T).T
+        imu_table = {**imu_table, "values": v}
     inputs = AlignmentInputs(dataset=ds, sensor=sensor, imu=imu, sensor_type=s.sensor_type, sensor_yaml=s,
                              imu_yaml=i, imu_table=imu_table, tracker_table=trk_table,
                              search_range_s=float(search_range_s), smoothing_s=float(smoothing_s),

@@ -56,6 +56,9 @@ def add_arguments(p):
     p.add_argument("--outlier-threshold", type=float, default=5.0, metavar="K",
                    help="drop tracker samples whose residual exceeds K sigma after the first pass (default 5)")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
+    p.add_argument("--imu-intrinsics-from", metavar="DIR",
+                   help="a calibrate-imu-camera output: apply the IMU scale-misalignment matrices of its "
+                        "mav0/<imu>/sensor.yaml to the raw IMU samples first (the same IMU)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     from eurocalib._util import add_force_argument
 
@@ -66,7 +69,8 @@ def run(args) -> int:
     from eurocalib._util import staged_output
     from eurocalib.sources import open_from_args
 
-    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.imu_noise_from]) as out, \
+    inputs = [args.dataset, args.imu_noise_from, args.imu_intrinsics_from]
+    with staged_output(args.output, force=args.force, inputs=inputs) as out, \
             open_from_args(args) as src:
         return _run(args, out, src)
 
@@ -88,6 +92,20 @@ def _run(args, out, src) -> int:
     src.require("imu", [args.imu], "align-groundtruth")
     noise, noise_path = sources.imu_noise(src, args.imu, args.imu_noise_from)
     ds.sensor(args.imu).imu_noise = noise  # the cached sensor.yaml that groundtruth.align reads
+    intrinsics, extra = None, {"imu_noise_from": str(noise_path)}
+    if args.imu_intrinsics_from is not None:
+        from pathlib import Path
+
+        from eurocalib import camera_imu
+        from eurocalib._util import resolve_mav0
+
+        intrinsics = camera_imu.read_imu_intrinsics(resolve_mav0(args.imu_intrinsics_from) / args.imu / "sensor.yaml")
+        extra["imu_intrinsics"] = {"from": str(Path(intrinsics["path"]).resolve()), "imu_model": intrinsics["imu_model"],
+                                   "gyroscope_matrix": intrinsics["gyroscope_matrix"].tolist(),
+                                   "accelerometer_matrix": intrinsics["accelerometer_matrix"].tolist(),
+                                   "applied": "w = M_g^-1 w_raw, f = M_a^-1 a_raw before the smoother"}
+        print(f"{args.imu}: IMU intrinsics ({intrinsics['imu_model']}) from {intrinsics['path']} applied to the raw "
+              f"samples")
     bar = progress(total=None, desc="align", unit="stage")
 
     def on_progress(p):
@@ -99,11 +117,11 @@ def _run(args, out, src) -> int:
         r = groundtruth.align(ds, sensor=sensor, imu=args.imu, offset_model=args.offset_model,
                               knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
                               smoothing_s=args.smoothing, gravity=args.gravity,
-                              outlier_threshold=args.outlier_threshold, threads=args.threads, progress=on_progress)
+                              outlier_threshold=args.outlier_threshold, threads=args.threads, progress=on_progress,
+                              imu_intrinsics=intrinsics)
     finally:
         bar.close()
-    report = groundtruth.write_outputs(out, r, plots=not args.no_plots,
-                                    report_extra={"imu_noise_from": str(noise_path)})
+    report = groundtruth.write_outputs(out, r, plots=not args.no_plots, report_extra=extra)
     off = report["time_offset"]
     print(f"{sensor}: offset {off['offset_s']:+.6f} s (+-{off['offset_std_s'] * 1e3:.3f} ms), "
           f"T_BS rotation std {max(report['T_BS_rotation_std_deg']):.4f} deg, "
