@@ -46,8 +46,8 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--spline-order", type=int, default=4)
     ap.add_argument("--knot-spacing", type=float, default=0.02)
-    ap.add_argument("--imu-model", choices=["calibrated", "scale-misalignment"], default=None,
-                    help="solve only this model (default: both)")
+    ap.add_argument("--imu-model", choices=["auto", "calibrated", "scale-misalignment"], default=None,
+                    help="solve only this model (default: auto, the command's default, and both explicit models)")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT / "python"))
     from eurocalib import camera_imu
@@ -56,7 +56,7 @@ def main() -> int:
     if not (d / "mav0" / "imu0" / "data.csv").is_file():
         print(f"skipped: real data not found at {d}")
         return 0
-    models = [args.imu_model] if args.imu_model else ["calibrated", "scale-misalignment"]
+    models = [args.imu_model] if args.imu_model else ["auto", "calibrated", "scale-misalignment"]
     ok = True
     base = None
     for model in models:

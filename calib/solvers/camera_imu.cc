@@ -957,9 +957,10 @@ typename Solver<N>::Score Solver<N>::ScoreOf(const MarginalInformation& m, const
   Score s;
   s.information = m.S(ct, ct) - Sto * Soo_pinv * Sto.transpose();
   s.information = 0.5 * (s.information + s.information.transpose());
-  // The efficient score: the tested gradient less what the others would absorb (their own
-  // gradient vanishes at the solution, so this is g_t to first order).
-  const Eigen::VectorXd g = m.gradient(ct) - Sto * Soo_pinv * m.gradient(co);
+  // The tested gradient alone: the others' (and the trajectory's) gradients vanish at the
+  // solution of the unweighted problem; after the variance scales reweight the sensors they do
+  // not quite, and correcting for the others but not the trajectory would be inconsistent.
+  const Eigen::VectorXd g = m.gradient(ct);
   const Eigen::VectorXd x = s.information.ldlt().solve(g);
   s.statistic = g.dot(x);
   s.step = -x;
