@@ -333,12 +333,108 @@ def save_figure(fig, path: str | os.PathLike) -> None:
     write_atomic(path, buf.getvalue())
 
 
+_quiet = False
+
+
+def set_quiet(quiet: bool) -> bool:
+    """Silence (True) or allow (False) every progress display of this process (the CLI's global
+    --quiet); returns the previous setting."""
+    global _quiet
+    previous, _quiet = _quiet, bool(quiet)
+    return previous
+
+
+def progress_enabled() -> bool:
+    """Whether progress is shown: stderr is a terminal and --quiet was not given. EUROCALIB_PROGRESS=1
+    forces it (=0 silences it) whatever stderr is; --quiet wins over both."""
+    if _quiet:
+        return False
+    forced = os.environ.get("EUROCALIB_PROGRESS")
+    if forced in ("0", "1"):
+        return forced == "1"
+    return sys.stderr.isatty()
+
+
 def progress(iterable=None, total=None, desc="", unit="it"):
-    """A tqdm progress bar on stderr; quiet when stderr is not a terminal unless forced."""
+    """A tqdm progress bar on stderr (with an ETA when `total` is known); disabled unless
+    progress_enabled()."""
     from tqdm import tqdm
 
-    disable = not sys.stderr.isatty() and os.environ.get("EUROCALIB_PROGRESS") != "1"
-    return tqdm(iterable, total=total, desc=desc, unit=unit, disable=disable, file=sys.stderr)
+    return tqdm(iterable, total=total, desc=desc, unit=unit, disable=not progress_enabled(), file=sys.stderr)
+
+
+class StageProgress:
+    """Shows a solver's progress on stderr: the progress callable _solver.call and the solvers'
+    bindings take (a dict {stage, stage_index, num_stages, iteration, max_iterations, cost}).
+
+        with StageProgress("calibrate-imu-camera") as show:
+            result = camera_imu.calibrate(problem, progress=show)
+
+    A live line names the running stage, its place in the plan and the Ceres iteration (of at most
+    max_iterations) with its cost; each finished stage leaves a line with its wall time and
+    iteration count. Stages are of very different lengths and Ceres stops when it converges, so no
+    ETA is claimed here (progress() shows one where the total is known: frames, messages). Does
+    nothing unless progress_enabled(); the result never depends on it. Iteration updates are
+    drawn at most every `min_interval` seconds; a new stage is drawn at once.
+    """
+
+    def __init__(self, what: str, min_interval: float = 0.05):
+        self.what, self.min_interval = what, min_interval
+        self.enabled = progress_enabled()
+        self._bar = None
+        self._stage = None
+        self._t_stage = self._t_drawn = 0.0
+        self._iterations = 0
+
+    def __call__(self, p: dict) -> None:
+        if not self.enabled:
+            return
+        import time
+
+        now = time.monotonic()
+        new_stage = p["stage"] != self._stage
+        if new_stage:
+            self._stage_done(now)
+            self._stage, self._t_stage, self._iterations = p["stage"], now, 0
+        self._iterations = max(self._iterations, p["iteration"])
+        if not new_stage and now - self._t_drawn < self.min_interval:
+            return
+        n = p.get("num_stages") or 0
+        place = f"stage {p['stage_index'] + 1}/{n}" if n else f"stage {p['stage_index'] + 1}"
+        text = f"{self.what}: {place} {p['stage']}"
+        if p["iteration"] >= 0:
+            text += f", iteration {p['iteration']} of at most {p['max_iterations']}, cost {p['cost']:.6g}"
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=None, desc=text, file=sys.stderr, bar_format="{desc} [{elapsed}]", leave=False)
+        else:
+            self._bar.set_description_str(text)
+        self._t_drawn = now
+
+    def _stage_done(self, now: float) -> None:
+        if self._stage is None:
+            return
+        its = f", {self._iterations} iterations" if self._iterations else ""
+        self._bar.write(f"{self.what}: {self._stage} done in {now - self._t_stage:.1f} s{its}", file=sys.stderr)
+
+    def close(self, finished: bool = True) -> None:
+        """End the display; finished: the last stage completed (its line is written)."""
+        if self._bar is None:
+            return
+        import time
+
+        if finished:
+            self._stage_done(time.monotonic())
+        self._bar.close()
+        self._bar = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close(finished=exc_type is None)
+        return False
 
 
 def ordered_map(fn, items, jobs: int = 0, depth: int | None = None):

@@ -719,7 +719,7 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
     """Run every step of the plan that is not up to date; see the module docstring."""
     t_start = time.monotonic()
     _stopping.clear()
-    log = log or (lambda line: print(line, flush=True))
+    log = log or _print_line
     p = plan if isinstance(plan, Plan) else load_plan(plan)
     if engine not in ("local", "dask"):
         raise InputError(f"engine {engine!r} (expected local or dask)")
@@ -765,7 +765,17 @@ def _lock(out: Path):
     return f
 
 
+def _print_line(line: str) -> None:
+    """The default log: a line on stdout, above the progress bar when one is shown."""
+    from tqdm import tqdm
+
+    with tqdm.external_write_mode(file=sys.stdout):
+        print(line, flush=True)
+
+
 def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start) -> BatchResult:
+    from eurocalib._util import progress
+
     manifest = _read_json(out / MANIFEST, {})
     steps_done = dict(manifest.get("steps", {})) if manifest.get("format") == "eurocalib-batch-manifest" else {}
     hashes_doc = _read_json(out / HASHES, {})
@@ -783,6 +793,8 @@ def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start
     inflight = {}
     counts = {"run": 0, "skipped": 0}
     interrupted = False
+    # steps done (finished, up to date, failed) of all planned, on a terminal; with an ETA
+    bar = progress(total=n_steps, desc="batch", unit="step")
 
     def save_manifest():
         write_json_sorted(out / MANIFEST, {"format": "eurocalib-batch-manifest", "version": 1, "steps": steps_done})
@@ -852,6 +864,7 @@ def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start
         o.steps.append(StepOutcome(step.folder, step.command, status if status != "skipped" else "finished",
                                    res["message"], seconds, res["exit_status"],
                                    status in ("skipped", "finished") or bool(res.get("ran"))))
+        bar.update(1)
         if status in ("failed", "interrupted"):
             o.status, o.failed_step, o.message = status, step.folder, res["message"]
             return False
@@ -909,6 +922,7 @@ def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start
                 outcomes[r.name].status = "interrupted"
                 outcomes[r.name].failed_step = r.steps[k].folder
     finally:
+        bar.close()
         eng.close()
 
     for r in p.runs:

@@ -3,6 +3,8 @@
 Each command is a module in eurocalib/commands/ exposing NAME, HELP, add_arguments(parser) and
 run(args) -> int. Exit status: 0 success, 1 failed check or invalid input, 2 usage error.
 DATASET arguments accept a folder containing mav0/, the mav0 folder itself, or a ROS bag.
+Long stages show their progress on stderr when it is a terminal; --quiet (before or after
+COMMAND) silences it.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import signal
 import sys
 import threading
 
+from eurocalib import _util
 from eurocalib import commands as _commands_pkg
 from eurocalib.errors import EurocalibError
 
@@ -33,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
         description=__doc__.split("\n\n")[0],
         epilog="Run 'eurocalib COMMAND --help' for the options of one command.",
     )
+    quiet_help = "no progress display (shown on stderr only when it is a terminal)"
+    parser.add_argument("-q", "--quiet", action="store_true", dest="quiet_before_command", help=quiet_help)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for mod in _command_modules():
@@ -43,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         mod.add_arguments(p)
+        # after COMMAND too (a command's own --quiet, validate's, also silences progress)
+        if "--quiet" not in p._option_string_actions:
+            p.add_argument("-q", "--quiet", action="store_true", help=quiet_help)
         p.set_defaults(_run=mod.run)
     return parser
 
@@ -56,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)  # exits 2 on usage errors
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminated) if main_thread else None
+    args.quiet = args.quiet_before_command or args.quiet
+    was_quiet = _util.set_quiet(args.quiet)
     try:
         return int(args._run(args) or 0)
     except EurocalibError as e:
@@ -68,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"eurocalib {args.command}: interrupted", file=sys.stderr)
         return 130
     finally:
+        _util.set_quiet(was_quiet)
         if main_thread:
             signal.signal(signal.SIGTERM, previous)
 

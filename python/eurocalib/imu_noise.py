@@ -231,8 +231,17 @@ def _adev_at(tau, adev, t: float) -> float | None:
 
 
 def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float = 10.0, threads: int = 1,
-            bias_model: str | None = None, quantisation: bool | None = None, ramp: bool = False) -> dict:
-    """Read, check and fit a static IMU recording (see the module docstring)."""
+            bias_model: str | None = None, quantisation: bool | None = None, ramp: bool = False,
+            progress=None) -> dict:
+    """Read, check and fit a static IMU recording (see the module docstring). progress: optional
+    callable given a dict {stage, stage_index, num_stages, iteration (-1), max_iterations, cost} at
+    each stage start (reading and the Allan deviation, then one fit per axis), as the solvers do."""
+    stages = ["read and Allan deviation"] + [f"fit {a}" for a in AXES]
+
+    def stage(i):
+        if progress is not None:
+            progress({"stage": stages[i], "stage_index": i, "num_stages": len(stages), "iteration": -1,
+                      "max_iterations": 0, "cost": 0.0})
     from eurocalib import _core, dataset as ds
 
     mav0, csv, yml = _imu_paths(dataset, imu)
@@ -241,6 +250,7 @@ def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float = 10.0, thread
         raise InputError(f"{yml}: sensor_type {sensor.sensor_type} (expected imu)")
     if threads < 1:
         raise InputError(f"threads {threads} (expected >= 1)")
+    stage(0)
     try:
         log = _core.imu_analyse_log(str(csv), taus_per_decade=float(taus_per_decade), num_threads=int(threads))
     except ValueError as e:
@@ -253,6 +263,7 @@ def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float = 10.0, thread
     duration_h = (n - 1) * dt / 3600.0
     per_axis = []
     for c, axis in enumerate(AXES):
+        stage(1 + c)
         try:
             fit = allan_fit.fit_curve(tau, adev[:, c], k, dt=dt, num_samples=n, bias_model=bias_model,
                                       quantisation=quantisation, ramp=ramp)

@@ -73,7 +73,7 @@ def run(args) -> int:
 
 def _run(args, out, src) -> int:
     from eurocalib import groundtruth, sources
-    from eurocalib._util import progress
+    from eurocalib._util import StageProgress
     from eurocalib.errors import InputError, UntrustedResult
 
     if not args.search_range >= 1.0:
@@ -88,20 +88,11 @@ def _run(args, out, src) -> int:
     src.require("imu", [args.imu], "align-groundtruth")
     noise, noise_path = sources.imu_noise(src, args.imu, args.imu_noise_from)
     ds.sensor(args.imu).imu_noise = noise  # the cached sensor.yaml that groundtruth.align reads
-    bar = progress(total=None, desc="align", unit="stage")
-
-    def on_progress(p):
-        bar.total = p["num_stages"]
-        bar.n = p["stage_index"]
-        bar.set_description(p["stage"] if p["iteration"] < 0 else f"{p['stage']} (iteration {p['iteration']})")
-
-    try:
+    with StageProgress(NAME) as show:
         r = groundtruth.align(ds, sensor=sensor, imu=args.imu, offset_model=args.offset_model,
                               knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
                               smoothing_s=args.smoothing, gravity=args.gravity,
-                              outlier_threshold=args.outlier_threshold, threads=args.threads, progress=on_progress)
-    finally:
-        bar.close()
+                              outlier_threshold=args.outlier_threshold, threads=args.threads, progress=show)
     report = groundtruth.write_outputs(out, r, plots=not args.no_plots,
                                     report_extra={"imu_noise_from": str(noise_path)})
     off = report["time_offset"]

@@ -64,6 +64,7 @@ def _run(args, out, src) -> int:
 
     from eurocalib import camera_calibration as cc
     from eurocalib import detection
+    from eurocalib._util import StageProgress
     from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
 
@@ -86,7 +87,8 @@ def _run(args, out, src) -> int:
             detection.check_detections_match_frames(src, n, obs[n]["t_ns"], det_dir / n / "detections.csv")
     else:
         obs = detection.detect_cameras(src, target, names, detection.make_options(jobs=args.jobs))
-    result = cc.calibrate(obs, target, model=args.model)
+    with StageProgress(NAME) as show:
+        result = cc.calibrate(obs, target, model=args.model, progress=show)
     report = cc.write_outputs(out, ds, names, target, result, obs, plots=not args.no_plots)
     print(result.raw["brief_report"], end="", file=sys.stderr)
     print(f"wrote {args.output}", file=sys.stderr)

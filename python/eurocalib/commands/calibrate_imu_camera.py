@@ -99,7 +99,7 @@ def _run(args, out, src) -> int:
     from pathlib import Path
 
     from eurocalib import camera_imu, detection, sources
-    from eurocalib._util import amend_comment
+    from eurocalib._util import StageProgress, amend_comment
     from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
 
@@ -131,11 +131,13 @@ def _run(args, out, src) -> int:
     if args.imu_noise_from is not None:  # OUT's IMU sensor.yaml carries these densities: say whence
         amend_comment(problem["imu_sensor"], "not yet measured", f"noise densities from {problem['imu_noise_from']}")
     t_load = time.perf_counter() - t
-    result = camera_imu.calibrate(
-        problem, spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
-        bias_knot_spacing_s=args.bias_knot_spacing, max_time_offset_s=args.max_time_offset,
-        estimate_time_offset=not args.no_time_offset, refine_camera_chain=args.refine_camera_chain,
-        gravity_magnitude=args.gravity, imu_model=args.imu_model, exact_reprojection=args.exact_reprojection, num_threads=args.threads)
+    with StageProgress(NAME) as show:
+        result = camera_imu.calibrate(
+            problem, spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
+            bias_knot_spacing_s=args.bias_knot_spacing, max_time_offset_s=args.max_time_offset,
+            estimate_time_offset=not args.no_time_offset, refine_camera_chain=args.refine_camera_chain,
+            gravity_magnitude=args.gravity, imu_model=args.imu_model, exact_reprojection=args.exact_reprojection,
+            num_threads=args.threads, progress=show)
     report = camera_imu.build_report(problem, result)
     report["solver"]["stage_seconds"] = {"load": t_load, **report["solver"]["stage_seconds"]}
     report["dataset"], report["imu_noise_from"] = str(src.path), str(src.shown(problem["imu_noise_from"]))

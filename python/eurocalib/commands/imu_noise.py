@@ -63,7 +63,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from eurocalib import imu_noise
-    from eurocalib._util import amend_comment, check_output_outside
+    from eurocalib._util import StageProgress, amend_comment, check_output_outside
     from eurocalib.errors import InputError, UntrustedResult
     from eurocalib.sources import open_from_args
 
@@ -74,10 +74,12 @@ def run(args) -> int:
     with open_from_args(args) as src:
         if src.kind == "bag":  # a folder may hold an IMU without a sensor.yaml
             src.require("imu", [args.imu], "imu-noise")
-        result = imu_noise.analyse(
-            src.mav0 if src.kind == "bag" else args.dataset, args.imu, taus_per_decade=args.taus_per_decade,
-            threads=args.threads, bias_model=None if args.bias_model == "auto" else args.bias_model.replace("-", "_"),
-            quantisation={"auto": None, "on": True, "off": False}[args.quantisation], ramp=args.rate_ramp)
+        with StageProgress(NAME) as show:
+            result = imu_noise.analyse(
+                src.mav0 if src.kind == "bag" else args.dataset, args.imu, taus_per_decade=args.taus_per_decade,
+                threads=args.threads, bias_model=None if args.bias_model == "auto" else args.bias_model.replace("-", "_"),
+                quantisation={"auto": None, "on": True, "off": False}[args.quantisation], ramp=args.rate_ramp,
+                progress=show)
         result = src.shown(result)  # a bag's files are named under BAG/mav0/
         result["dataset"] = str(src.path)
         if result["sensor"] is not None:  # the written sensor.yaml holds measured values
