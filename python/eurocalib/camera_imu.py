@@ -357,8 +357,7 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
                   plots: bool = True) -> dict:
     """OUT/mav0/<cam>/sensor.yaml, OUT/mav0/<imu>/sensor.yaml, OUT/camchain-imucam.yaml,
     OUT/report.json, plots and OUT/report.html. Returns the report dict."""
-    from eurocalib import formats
-    from eurocalib import report as html_report
+    from eurocalib import camera_imu_report, formats
 
     out = Path(out)
     report = report or build_report(problem, result)
@@ -380,13 +379,8 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
         for c, p in zip(result.cameras, problem["cameras"])], imucam=True)
     if result.problems:  # an untrusted result says so in its calibration files too
         mark_untrusted(out, result.problems)
+    report.setdefault("motion_advice", camera_imu_report.motion_advice(report))
     write_json(out / "report.json", report)
     images = _imu_plots(out, result.raw) + _camera_plots(out, result.cameras) if plots else []
-    rows = [[c["name"], c["rotation_std_deg"], c["translation_std_mm"], c["time_offset_s"] * 1e3,
-             c["time_offset_std_s"] * 1e3, c["reprojection_rms_px"], c["num_frames"]] for c in report["cameras"]]
-    tables = [html_report.Table("Cameras", ["camera", "rotation std [deg]", "translation std [mm]",
-                                            "time offset [ms]", "offset std [ms]", "reprojection rms [px]",
-                                            "frames"], rows)]
-    html_report.write_html_report(out, "calibrate-imu-camera", report, images=images, tables=tables,
-                                  command=html_report.command_line())
+    camera_imu_report.write_html(out, report, images)
     return report

@@ -98,7 +98,7 @@ def _run(args, out, src) -> int:
     import time
     from pathlib import Path
 
-    from eurocalib import camera_imu, detection, sources
+    from eurocalib import camera_imu, camera_imu_report, detection, sources
     from eurocalib._util import StageProgress, amend_comment
     from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
@@ -144,15 +144,8 @@ def _run(args, out, src) -> int:
     report["detections"] = {"path": "detections" if detected else str(Path(detections).resolve()) if detections
                             else None, "detected": detected}
     camera_imu.write_outputs(out, problem, result, report, plots=not args.no_plots)
-    for c in report["cameras"]:
-        tr = [row[3] for row in c["T_BS"][:3]]
-        print(f"{c['name']}: t_BS [{tr[0]:+.4f} {tr[1]:+.4f} {tr[2]:+.4f}] m  rot std {c['rotation_std_deg']:.4f} deg  "
-              f"trans std {c['translation_std_mm']:.2f} mm  time offset {c['time_offset_s'] * 1e3:+.3f} "
-              f"+- {c['time_offset_std_s'] * 1e3:.3f} ms  reproj rms {c['reprojection_rms_px']:.3f} px  "
-              f"({c['num_frames']} frames)")
-    imu = report["imu"]
-    print(f"imu: gyro residual rms {imu['gyro_residual_rms_sigma']:.2f} sigma, accel {imu['accel_residual_rms_sigma']:.2f} "
-          f"sigma; gravity in target [{', '.join(f'{g:+.3f}' for g in imu['gravity_in_target_m_s2'])}] m/s^2")
+    for line in camera_imu_report.summary_lines(report):
+        print(line)
     print(f"report: {Path(args.output) / 'report.html'}")
     for w in result.warnings:
         print(f"warning: {w}", file=sys.stderr)
