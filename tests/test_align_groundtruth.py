@@ -85,6 +85,24 @@ def test_v2_03_outputs_follow_the_specs(v2_03_run):
         assert (out / f).stat().st_size > 1000
 
 
+def test_v2_03_report_html_shows_T_BS_and_the_offset(v2_03_run, tmp_path):
+    """report.html in Chromium: the status, the T_BS matrix, the time offset with its std and
+    unit, the plots; every numeric column says its unit (the whitened residual RMS are in
+    sigmas, which their keys do not name)."""
+    from report_browser import check_report
+
+    data, out, proc = v2_03_run
+    rep = json.loads((out / "report.json").read_text())
+    page = check_report(out / "report.html", tmp_path, banner=f"Status: {rep['status']}", min_images=4,
+                        tables={"T_BS": ["R col 1 [-]", "t [m]"], "time offset": ["value", "unit"]},
+                        ignore_units=("residuals",))
+    np.testing.assert_allclose([float(v) for v in page.tables["T_BS"].column("t [m]")], np.asarray(rep["T_BS"])[:, 3],
+                               atol=1e-6)
+    off = {r[0]: r[1:] for r in page.tables["time offset"].rows}
+    assert off["offset_s"][1] == "s" and abs(float(off["offset_s"][0]) - rep["time_offset"]["offset_s"]) < 1e-4
+    assert abs(float(off["offset_std_s"][0]) / rep["time_offset"]["offset_std_s"] - 1) < 1e-3
+
+
 def _truth_T_BS(synth_out, sensor):
     from eurocalib import _core
 

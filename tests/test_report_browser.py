@@ -151,9 +151,9 @@ def test_report_from_json_builds_tables_and_embeds_plots(tmp_path):
               "frames": [{"t_ns": 1, "rms_px": 0.2}, {"t_ns": 2, "rms_px": 0.3}]}
     (out / "report.json").write_text(json.dumps(report))
     tabs = {t.title: t for t in tables_from_report(report)}
-    assert tabs["cameras"].columns == ["", "reprojection_rms_px", "intrinsics", "frames_used"]
+    assert tabs["cameras"].columns == ["", "reprojection_rms_px [px]", "intrinsics", "frames_used"]
     assert tabs["cameras"].rows[1] == ["cam1", 0.23, None, 118]
-    assert tabs["solver"].rows == [["iterations", 12], ["converged", True]]
+    assert tabs["solver"].rows == [["iterations", 12, ""], ["converged", True, ""]]
     assert len(tabs["frames"].rows) == 2
     html = write_report_from_json(out, "calibrate-cameras", command="eurocalib calibrate-cameras ...")
     text = html.read_text()

@@ -157,12 +157,9 @@ def summary_lines(report: dict) -> list[str]:
 
 
 def _matrix_table(c: dict):
-    from eurocalib.report import Table
+    from eurocalib.report import transform_table
 
-    T = np.asarray(c["T_BS"], float)
-    rows = [[f"row {i + 1}", *[float(v) for v in T[i, :3]], float(T[i, 3])] for i in range(4)]
-    return Table(f"{c['name']} T_BS (body from camera)", ["", "R col 1 [-]", "R col 2 [-]", "R col 3 [-]", "t [m]"],
-                 rows, note="x_body = T_BS x_camera; body = IMU", digits=6)
+    return transform_table(f"{c['name']} T_BS (body from camera)", c["T_BS"], note="x_body = T_BS x_camera; body = IMU")
 
 
 def _extrinsics_table(report: dict):

@@ -308,19 +308,57 @@ def _short(v):
 _NO_CELL = object()
 
 
+# conventions.md puts the unit in a key's name ("offset_s", "rotation_std_deg"); longest first
+_UNIT_SUFFIXES = (("_m_s2", "m/s^2"), ("_rad_s", "rad/s"), ("_m_s", "m/s"), ("_mm", "mm"), ("_deg", "deg"),
+                  ("_px", "px"), ("_ppm", "ppm"), ("_ms", "ms"), ("_ns", "ns"), ("_hz", "Hz"), ("_rad", "rad"),
+                  ("_s", "s"), ("_m", "m"))
+
+
+def unit_of(key: str) -> str | None:
+    """The unit a report key's suffix names ("offset_std_s" -> "s"), None when it names none."""
+    k = str(key).lower()
+    for suffix, unit in _UNIT_SUFFIXES:
+        if k.endswith(suffix) and len(k) > len(suffix):
+            return unit
+    return None
+
+
+def _header(field: str) -> str:
+    unit = unit_of(field)
+    return f"{field} [{unit}]" if unit else field
+
+
+def _is_transform(key, v) -> bool:
+    return (str(key).startswith("T_") and isinstance(v, (list, tuple)) and len(v) == 4
+            and all(isinstance(r, (list, tuple)) and len(r) == 4 for r in v))
+
+
+def transform_table(title: str, T, note: str = "") -> Table:
+    """A 4x4 rigid transform as a table: the rotation's columns (dimensionless) and the
+    translation in m."""
+    T = np.asarray(T, float)
+    rows = [[f"row {i + 1}", *[float(x) for x in T[i, :3]], float(T[i, 3])] for i in range(4)]
+    return Table(title, ["", "R col 1 [-]", "R col 2 [-]", "R col 3 [-]", "t [m]"], rows, note=note, digits=6)
+
+
 def tables_from_report(report: dict) -> list:
     """Tables for the top-level objects of a report.json, one per key:
 
     - {name: {field: value}}  (e.g. cameras: {cam0: {...}, cam1: {...}}): one row per name, one
       column per scalar field (or short list of numbers);
     - [{field: value}, ...]: one row per item;
-    - {field: value}: a two-column table.
+    - {field: value}: a table of field, value and unit;
+    - a 4x4 `T_*` matrix: transform_table;
+    - top-level short lists of numbers: one table "vectors" (field, value, unit).
+    A unit named by a key's suffix (unit_of) goes into the column header or the unit column.
     Deeper structures are left to the "Full report.json" section of the page.
     """
-    tables = []
+    tables, vectors = [], []
     for key, v in report.items():
         title = str(key).replace("_", " ")
-        if isinstance(v, dict) and v and all(isinstance(x, dict) for x in v.values()):
+        if _is_transform(key, v):
+            tables.append(transform_table(str(key), v))
+        elif isinstance(v, dict) and v and all(isinstance(x, dict) for x in v.values()):
             cols: list = []
             for sub in v.values():
                 for f, x in sub.items():
@@ -329,7 +367,7 @@ def tables_from_report(report: dict) -> list:
             if cols:
                 rows = [[name] + [(_short(sub.get(f)) if _short(sub.get(f)) is not _NO_CELL else None) for f in cols]
                         for name, sub in v.items()]
-                tables.append(Table(title, [""] + cols, rows))
+                tables.append(Table(title, [""] + [_header(f) for f in cols], rows))
         elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
             cols = []
             for sub in v:
@@ -337,12 +375,17 @@ def tables_from_report(report: dict) -> list:
                     if _short(x) is not _NO_CELL and f not in cols:
                         cols.append(f)
             if cols:
-                tables.append(Table(title, cols, [[(_short(sub.get(f)) if _short(sub.get(f)) is not _NO_CELL else None)
-                                                   for f in cols] for sub in v]))
+                tables.append(Table(title, [_header(f) for f in cols],
+                                    [[(_short(sub.get(f)) if _short(sub.get(f)) is not _NO_CELL else None)
+                                      for f in cols] for sub in v]))
         elif isinstance(v, dict) and v:
-            rows = [[f, _short(x)] for f, x in v.items() if _short(x) is not _NO_CELL]
+            rows = [[f, _short(x), unit_of(f) or ""] for f, x in v.items() if _short(x) is not _NO_CELL]
             if rows:
-                tables.append(Table(title, ["", "value"], rows))
+                tables.append(Table(title, ["", "value", "unit"], rows))
+        elif isinstance(v, (list, tuple)) and v and isinstance(_short(v), str):  # a short list of numbers
+            vectors.append([str(key), _short(v), unit_of(key) or ""])
+    if vectors:
+        tables.append(Table("vectors", ["", "value", "unit"], vectors))
     return tables
 
 
