@@ -14,7 +14,7 @@ import re
 
 import numpy as np
 import pytest
-from report_browser import check_report
+from report_browser import check_report, parse_page
 
 from conftest import run_cli
 
@@ -98,7 +98,7 @@ def test_report_follows_its_schema(imucam_run):
     jsonschema.validate(imucam_run[2], schema)
 
 
-def test_motion_advice_names_the_missing_rotations(imucam_run):
+def test_motion_advice_names_the_missing_rotations(imucam_run, tmp_path):
     """A sequence rotated about the body z axis only (the excitation of a one-axis sequence put
     into a real report): the advice names x and y, each with the camera axis to rotate about, and
     the added time brings the axis to the target rate: sqrt((r^2 T + w^2 d) / (T + d)) >= target."""
@@ -122,3 +122,8 @@ def test_motion_advice_names_the_missing_rotations(imucam_run):
         assert d >= A.ADVICE_MIN_SECONDS and d % 5 == 0
     lines = A.summary_lines({**report, "motion_advice": advice})
     assert sum(ln.startswith("advice: rotation about the body") for ln in lines) == 2, lines
+    # the page: the advice rows and the unexcited axes marked
+    page = parse_page(A.write_html(tmp_path, {**report, "motion_advice": advice}, command="test").read_text())
+    assert [r[0] for r in page.tables["Motion advice"].rows] == ["rotation about body x", "rotation about body y"]
+    ex = page.tables["Excitation per body axis"]
+    assert ex.column("excited") == ["NO", "NO", "yes"] and "exceeded" in ex.classes[0][4]
