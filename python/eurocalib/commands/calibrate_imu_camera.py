@@ -154,8 +154,9 @@ def _run(args, out, src) -> int:
     for line in camera_imu_report.summary_lines(report):
         print(line)
     print(f"report: {Path(args.output) / 'report.html'}")
-    for w in result.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+    for w in report["status_reason"]:  # the solver's warnings and the gaps; problems end the run below
+        if w not in result.problems:
+            print(f"warning: {w}", file=sys.stderr)
     if not result.usable:
         raise UntrustedResult("; ".join(result.problems) + f" (outputs written to {args.output}, marked untrusted)")
     return 0
