@@ -62,6 +62,17 @@ def test_same_numbers_whatever_the_thread_count(static_30min):
     assert np.array_equal(np.asarray(report["per_axis"][0]["allan"]["adev"]), np.asarray(two["allan"]["adev"])[:, 0])
 
 
+def test_progress_sees_each_stage_in_order(static_30min):
+    """analyse's progress callable gets the solvers' dict at each stage start (what the CLI's
+    terminal display shows): reading and the Allan deviation, then one fit per axis."""
+    from eurocalib import imu_noise
+
+    seen = []
+    imu_noise.analyse(static_30min[0], progress=seen.append)
+    assert [p["stage"] for p in seen] == ["read and Allan deviation"] + [f"fit {a}" for a in imu_noise.AXES]
+    assert [p["stage_index"] for p in seen] == list(range(7)) and all(p["num_stages"] == 7 for p in seen)
+
+
 def test_fit_recovers_the_noise_of_a_synthetic_static_imu(static_30min):
     seq, out = static_30min
     report = json.loads((out / "report.json").read_text())
