@@ -719,7 +719,7 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
     """Run every step of the plan that is not up to date; see the module docstring."""
     t_start = time.monotonic()
     _stopping.clear()
-    log = log or (lambda line: print(line, flush=True))
+    log = log or _print_line
     p = plan if isinstance(plan, Plan) else load_plan(plan)
     if engine not in ("local", "dask"):
         raise InputError(f"engine {engine!r} (expected local or dask)")
@@ -765,6 +765,14 @@ def _lock(out: Path):
     return f
 
 
+def _print_line(line: str) -> None:
+    """The default log: a line on stdout, above the progress bar when one is shown."""
+    from tqdm import tqdm
+
+    with tqdm.external_write_mode(file=sys.stdout):
+        print(line, flush=True)
+
+
 def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start) -> BatchResult:
     b = _Batch(p, out, force, log)
     eng = _LocalEngine(jobs or _cores()) if engine == "local" else _DaskEngine(jobs, scheduler)
@@ -775,6 +783,7 @@ def _run_locked(p: Plan, out: Path, engine, jobs, scheduler, force, log, t_start
         except KeyboardInterrupt:
             b.stop(eng)
     finally:
+        b.bar.close()
         eng.close()
     return b.conclude(t_start)
 
@@ -811,6 +820,10 @@ class _Batch:
         self.counts = {"run": 0, "skipped": 0}
         self.interrupted = False
         self._keys_n, self._keys = -1, []
+        from eurocalib._util import progress
+
+        # steps done (finished, up to date, failed) of all planned, on a terminal, with an ETA
+        self.bar = progress(total=sum(len(r.steps) for r in p.runs), desc="batch", unit="step")
 
     def save_manifest(self) -> None:
         _write_json_sorted(self.out / MANIFEST, {"format": "eurocalib-batch-manifest", "version": 1,
@@ -882,6 +895,7 @@ class _Batch:
         o.steps.append(StepOutcome(step.folder, step.command, status if status != "skipped" else "finished",
                                    res["message"], seconds, res["exit_status"],
                                    status in ("skipped", "finished") or bool(res.get("ran"))))
+        self.bar.update(1)
         if status in ("failed", "interrupted"):
             o.status, o.failed_step, o.message = status, step.folder, res["message"]
             return False

@@ -82,7 +82,7 @@ def run(args) -> int:
 
 def _run(args, out, src) -> int:
     from eurocalib import groundtruth, sources
-    from eurocalib._util import progress
+    from eurocalib._util import StageProgress
     from eurocalib.errors import InputError, UntrustedResult
 
     if not args.search_range >= 1.0:
@@ -111,21 +111,12 @@ def _run(args, out, src) -> int:
                                    "applied": "w = M_g^-1 w_raw, f = M_a^-1 a_raw before the smoother"}
         print(f"{args.imu}: IMU intrinsics ({intrinsics['imu_model']}) from {intrinsics['path']} applied to the raw "
               f"samples")
-    bar = progress(total=None, desc="align", unit="stage")
-
-    def on_progress(p):
-        bar.total = p["num_stages"]
-        bar.n = p["stage_index"]
-        bar.set_description(p["stage"] if p["iteration"] < 0 else f"{p['stage']} (iteration {p['iteration']})")
-
-    try:
+    with StageProgress(NAME) as show:
         r = groundtruth.align(ds, sensor=sensor, imu=args.imu, offset_model=args.offset_model,
                               knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
                               smoothing_s=args.smoothing, gravity=args.gravity,
-                              outlier_threshold=args.outlier_threshold, threads=args.threads, progress=on_progress,
+                              outlier_threshold=args.outlier_threshold, threads=args.threads, progress=show,
                               imu_intrinsics=intrinsics)
-    finally:
-        bar.close()
     report = groundtruth.write_outputs(out, r, plots=not args.no_plots, report_extra=extra)
     off = report["time_offset"]
     print(f"{sensor}: offset {off['offset_s']:+.6f} s (+-{off['offset_std_s'] * 1e3:.3f} ms), "

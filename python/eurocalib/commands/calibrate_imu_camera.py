@@ -109,8 +109,8 @@ def _run(args, out, src) -> int:
     import time
     from pathlib import Path
 
-    from eurocalib import camera_imu, detection, sources
-    from eurocalib._util import amend_comment
+    from eurocalib import camera_imu, camera_imu_report, detection, sources
+    from eurocalib._util import StageProgress, amend_comment
     from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
 
@@ -142,11 +142,13 @@ def _run(args, out, src) -> int:
     if args.imu_noise_from is not None:  # OUT's IMU sensor.yaml carries these densities: say whence
         amend_comment(problem["imu_sensor"], "not yet measured", f"noise densities from {problem['imu_noise_from']}")
     t_load = time.perf_counter() - t
-    result = camera_imu.calibrate(
-        problem, spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
-        bias_knot_spacing_s=args.bias_knot_spacing, max_time_offset_s=args.max_time_offset,
-        estimate_time_offset=not args.no_time_offset, refine_camera_chain=args.refine_camera_chain,
-        gravity_magnitude=args.gravity, imu_model=args.imu_model, exact_reprojection=args.exact_reprojection, num_threads=args.threads)
+    with StageProgress(NAME) as show:
+        result = camera_imu.calibrate(
+            problem, spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
+            bias_knot_spacing_s=args.bias_knot_spacing, max_time_offset_s=args.max_time_offset,
+            estimate_time_offset=not args.no_time_offset, refine_camera_chain=args.refine_camera_chain,
+            gravity_magnitude=args.gravity, imu_model=args.imu_model, exact_reprojection=args.exact_reprojection,
+            num_threads=args.threads, progress=show)
     report = camera_imu.build_report(problem, result)
     report["solver"]["stage_seconds"] = {"load": t_load, **report["solver"]["stage_seconds"]}
     report["dataset"], report["imu_noise_from"] = str(src.path), str(src.shown(problem["imu_noise_from"]))
@@ -160,15 +162,8 @@ def _run(args, out, src) -> int:
     if report["gaps"] and report["status"] == "ok":
         report["status"] = "warning"
     camera_imu.write_outputs(out, problem, result, report, plots=not args.no_plots)
-    for c in report["cameras"]:
-        tr = [row[3] for row in c["T_BS"][:3]]
-        print(f"{c['name']}: t_BS [{tr[0]:+.4f} {tr[1]:+.4f} {tr[2]:+.4f}] m  rot std {c['rotation_std_deg']:.4f} deg  "
-              f"trans std {c['translation_std_mm']:.2f} mm  time offset {c['time_offset_s'] * 1e3:+.3f} "
-              f"+- {c['time_offset_std_s'] * 1e3:.3f} ms  reproj rms {c['reprojection_rms_px']:.3f} px  "
-              f"({c['num_frames']} frames)")
-    imu = report["imu"]
-    print(f"imu: gyro residual rms {imu['gyro_residual_rms_sigma']:.2f} sigma, accel {imu['accel_residual_rms_sigma']:.2f} "
-          f"sigma; gravity in target [{', '.join(f'{g:+.3f}' for g in imu['gravity_in_target_m_s2'])}] m/s^2")
+    for line in camera_imu_report.summary_lines(report):
+        print(line)
     sel = report["imu_model_selection"]
     test = (f"score test chi^2 = {sel['statistic']:.1f} on {sel['dof']} dof" if sel["statistic"] is not None
             and not sel["skipped"] else "score test skipped")
@@ -180,8 +175,9 @@ def _run(args, out, src) -> int:
                   f"the chosen one; gyro residual rms {sel['calibrated_fit']['gyro_residual_rms_sigma']:.2f} sigma")
     print(f"target scale: {report['target_scale_check']['message']}")
     print(f"report: {Path(args.output) / 'report.html'}")
-    for w in report["status_reason"][len(result.problems):]:  # the solver's warnings, then the gaps
-        print(f"warning: {w}", file=sys.stderr)
+    for w in report["status_reason"]:  # the solver's warnings and the gaps; problems end the run below
+        if w not in result.problems:
+            print(f"warning: {w}", file=sys.stderr)
     if not result.usable:
         raise UntrustedResult("; ".join(result.problems) + f" (outputs written to {args.output}, marked untrusted)")
     return 0
