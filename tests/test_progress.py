@@ -6,6 +6,7 @@ solver's stage names and Ceres iterations while it runs; with stderr a pipe, or 
 from __future__ import annotations
 
 import os
+import re
 import select
 import subprocess
 import sys
@@ -77,13 +78,14 @@ def test_a_terminal_shows_stages_and_iterations_as_they_come(imucam_args):
     assert status == 0, "".join(c for _, c, _ in chunks)[-2000:]
     text = "".join(c for _, c, _ in chunks)
     for k, stage in enumerate(STAGES):
-        assert f"calibrate-imu-camera: stage {k + 1}/6 {stage}" in text, text[-2000:]
+        # the total is 6, or 8 under --imu-model auto (the second solve's stages, run when the score test rejects)
+        assert re.search(rf"calibrate-imu-camera: stage {k + 1}/(6|8) {re.escape(stage)}", text), text[-2000:]
         assert f"calibrate-imu-camera: {stage} done in " in text, text[-2000:]
     assert "trajectory solve, iteration 1 of at most" in text and "full solve, iteration 2 of at most" in text
     # as they come: the first stages and the solver iterations were on the terminal while the
     # run was still going, in the order they ran
     live = "".join(c for _, c, running in chunks if running)
-    assert "stage 1/6 target poses (PnP)" in live and "trajectory solve, iteration 1 " in live, live[-2000:]
+    assert re.search(r"stage 1/(6|8) target poses \(PnP\)", live) and "trajectory solve, iteration 1 " in live, live[-2000:]
     assert live.index("trajectory solve, iteration 1 ") < live.index("full solve, iteration 1 ")
 
 
@@ -98,7 +100,7 @@ def test_no_progress_without_a_terminal_or_with_quiet(imucam_args, how):
         status, chunks = _run_on_pty(["--quiet", *argv, "-o", str(tmp / how)])
         err = "".join(c for _, c, _ in chunks)
     assert status == 0, err[-2000:]
-    assert "stage 1/6" not in err and "iteration" not in err and " done in " not in err, err[-2000:]
+    assert "stage 1/" not in err and "iteration" not in err and " done in " not in err, err[-2000:]
     assert (tmp / how / "report.json").is_file()
 
 
