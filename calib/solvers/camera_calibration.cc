@@ -40,6 +40,7 @@ void CameraCalibrationOptions::Check() const {
   if (!(min_scaled_rcond >= 0)) fail("min_scaled_rcond must be >= 0");
   if (!(max_relative_focal_std > 0)) fail("max_relative_focal_std must be > 0");
   if (max_iterations < 1) fail("max_iterations must be >= 1");
+  if (uncertainty_grid_width < 2 || uncertainty_grid_width > 2000) fail("uncertainty_grid_width must be in [2, 2000]");
 }
 
 std::string CameraCalibrationResult::BriefReport() const {
@@ -153,7 +154,7 @@ class Calibrator {
         opt_(options),
         C_(static_cast<int>(cameras.size())),
         hooks_(hooks),
-        timer_(hooks, /*num_stages=*/5 + C_) {}
+        timer_(hooks, /*num_stages=*/6 + C_) {}
 
   CameraCalibrationResult Run();
 
@@ -172,6 +173,8 @@ class Calibrator {
   void OutlierPass();
   void Covariance();
   void Stats();
+  void ProjectionUncertaintyMap(int c);
+  double MedianTargetDistance(int c) const;
   std::vector<Eigen::Vector2d> Uv(const std::vector<int>& obs) const {
     std::vector<Eigen::Vector2d> v;
     for (int i : obs) v.push_back(r_.obs_uv.row(i).transpose());
@@ -217,6 +220,16 @@ class Calibrator {
   };
   std::vector<CamParams> cam_;
   std::vector<std::array<double, 6>> poses_;        // cam0_from_target per frame
+  // What the projection uncertainty needs of each frame of the covariance (step 6): its pose's
+  // rotation R_f and right Jacobian J_r(w_f) (d pose point / d w_f = -R_f [x]x J_r), and the
+  // blocks V_f^-1 and W_f V_f^-1 of the normal equations (unscaled: sigma^2 is applied later).
+  struct FrameBlock {
+    Eigen::Matrix3d R, Jr;
+    Eigen::Vector3d t;
+    Eigen::Matrix<double, 6, 6> V_inv;
+    Eigen::MatrixXd W_V_inv;  // G x 6
+  };
+  std::vector<FrameBlock> frame_blocks_;
 };
 
 void Calibrator::Index() {
@@ -589,7 +602,14 @@ void Calibrator::Covariance() {
     if (!any) continue;
     ++num_frames;
     const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(V);
-    U -= W * ldlt.solve(W.transpose());
+    FrameBlock b;
+    ceres::AngleAxisToRotationMatrix(poses_[f].data(), ceres::ColumnMajorAdapter3x3(b.R.data()));
+    b.Jr = so3::RightJacobian(Eigen::Vector3d(poses_[f][0], poses_[f][1], poses_[f][2]));
+    b.t = Eigen::Vector3d(poses_[f][3], poses_[f][4], poses_[f][5]);
+    b.V_inv = ldlt.solve(Eigen::Matrix<double, 6, 6>::Identity());
+    b.W_V_inv = W * b.V_inv;
+    U -= b.W_V_inv * W.transpose();
+    frame_blocks_.push_back(std::move(b));
   }
   const long long dof = num_res - G - 6LL * num_frames;
   if (dof <= 0) {
@@ -676,6 +696,94 @@ void Calibrator::Stats() {
   }
 }
 
+double Calibrator::MedianTargetDistance(int c) const {
+  // Distance from camera c to the centroid of the inlier corners of each frame it used.
+  const Rigid3d cam_from_cam0 = CamFromCam0(c);
+  std::vector<double> d;
+  for (int f = 0; f < F_; ++f) {
+    const Pair& p = pairs_[c][f];
+    if (!r_.frame_used[f] || !p.used) continue;
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    int n = 0;
+    for (int i : p.obs) {
+      if (!r_.obs_inlier[i]) continue;
+      sum += points_[r_.obs_corner_id[i]];
+      ++n;
+    }
+    if (n > 0) d.push_back((cam_from_cam0 * (FromPose6(poses_[f].data()) * (sum / n))).norm());
+  }
+  return stats::Median(d);
+}
+
+void Calibrator::ProjectionUncertaintyMap(int c) {
+  ProjectionUncertainty& u = r_.cameras[c].projection_uncertainty;
+  const int G = static_cast<int>(r_.covariance.rows());
+  if (G == 0 || frame_blocks_.empty() || !r_.covariance.allFinite()) return;
+  u.distance_m = MedianTargetDistance(c);
+  if (!std::isfinite(u.distance_m)) return;
+  CameraModel model;
+  model.type = opt_.model;
+  model.width = in_[c].width;
+  model.height = in_[c].height;
+  model.params = cam_[c].k;
+  const int nu = opt_.uncertainty_grid_width;
+  const int nv = std::max(2, static_cast<int>(std::lround(static_cast<double>(model.height) / model.width * nu)));
+  u.grid_u = Eigen::VectorXd::LinSpaced(nu, 0.0, model.width - 1.0);
+  u.grid_v = Eigen::VectorXd::LinSpaced(nv, 0.0, model.height - 1.0);
+  u.std_px.setConstant(nv, nu, std::numeric_limits<double>::quiet_NaN());
+  const Rigid3d cam_from_cam0 = CamFromCam0(c);
+  const Eigen::Matrix3d R_c = cam_from_cam0.rotation.toRotationMatrix();
+  const int k_index = kNumCameraParams * c;
+  const int e_index = kNumCameraParams * C_ + 6 * (c - 1);
+  const double inv_F = 1.0 / static_cast<double>(frame_blocks_.size());
+  const double sigma2 = r_.residual_sigma_px * r_.residual_sigma_px;
+  std::vector<double> finite;
+  for (int i = 0; i < nv; ++i) {
+    for (int j = 0; j < nu; ++j) {
+      Eigen::Vector3d ray;
+      if (!model.Unproject(Eigen::Vector2d(u.grid_u[j], u.grid_v[i]), &ray)) continue;
+      const Eigen::Vector3d p_c = u.distance_m * ray.normalized();
+      const Eigen::Vector3d p_0 = cam_from_cam0.Inverse() * p_c;
+      double uv[2];
+      Eigen::Matrix<double, 2, 8, Eigen::RowMajor> J_k;
+      Eigen::Matrix<double, 2, 3> J_P;
+      if (!reprojection_internal::ProjectWithJacobians(opt_.model, cam_[c].k.data(), p_c, uv, J_k.data(), &J_P)) {
+        continue;
+      }
+      // Globals: the intrinsics and, for c > 0, the left rotation vector (d(Exp(phi) R p)/d phi =
+      // -[R p]x) and translation of cam_from_cam0.
+      Eigen::Matrix<double, 2, Eigen::Dynamic> J_g = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, G);
+      J_g.middleCols<8>(k_index) = J_k;
+      if (c > 0) {
+        J_g.middleCols<3>(e_index) = -J_P * so3::Hat<double>(Eigen::Vector3d(R_c * p_0));
+        J_g.middleCols<3>(e_index + 3) = J_P;
+      }
+      // Each frame's share of the mean point: dq/d pose_f = (1/F) (J_P R_c) [-R_f [x_f]x J_r, I]
+      // with x_f = R_f^T (p_0 - t_f), and R_f [x_f]x = [p_0 - t_f]x R_f.
+      const Eigen::Matrix<double, 2, 3> M = inv_F * J_P * R_c;
+      Eigen::Matrix<double, 2, Eigen::Dynamic> B = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, G);
+      Eigen::Matrix2d frame_var = Eigen::Matrix2d::Zero();
+      for (const FrameBlock& b : frame_blocks_) {
+        Eigen::Matrix<double, 2, 6> A;
+        A.leftCols<3>() = -M * so3::Hat<double>(Eigen::Vector3d(p_0 - b.t)) * b.R * b.Jr;
+        A.rightCols<3>() = M;
+        B.noalias() += A * b.W_V_inv.transpose();
+        frame_var.noalias() += A * b.V_inv * A.transpose();
+      }
+      const Eigen::Matrix<double, 2, Eigen::Dynamic> D = J_g - B;
+      const Eigen::Matrix2d var = D * r_.covariance * D.transpose() + sigma2 * frame_var;
+      const double s = std::sqrt(std::max(0.0, var.trace()));
+      u.std_px(i, j) = s;
+      finite.push_back(s);
+    }
+    hooks_.CheckInterrupt();
+  }
+  if (finite.empty()) return;
+  u.median_px = stats::Median(finite);
+  u.p95_px = stats::Percentile(finite, 95.0);
+  u.max_px = *std::max_element(finite.begin(), finite.end());
+}
+
 CameraCalibrationResult Calibrator::Run() {
   const auto start = Clock::now();
   timer_.Begin("index");
@@ -730,6 +838,8 @@ CameraCalibrationResult Calibrator::Run() {
   ComputeResiduals();
   Covariance();
   Stats();
+  timer_.Begin("projection uncertainty");
+  for (int c = 0; c < C_; ++c) ProjectionUncertaintyMap(c);
   return finish();
 }
 

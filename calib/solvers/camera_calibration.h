@@ -25,7 +25,21 @@
 //     variance SSR / (2N - P). Extrinsic rotations are solved on the left-perturbation manifold
 //     (calib/core/manifolds.h, R = Exp(phi) R^), so the covariance is that of the rotation vector
 //     phi: rad, in camera c.
-//  6. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
+//  6. Projection uncertainty over each imager (mrcal's method, mrcal/uncertainty.org): a pixel q
+//     of camera c is unprojected to the point p_c at distance d along its ray (d = the median
+//     distance from camera c to the observed corners of its frames). The point is tied to the
+//     frames, not to the arbitrary cam0 frame: x_f = cam0_from_target_f^-1 p_0 in every used frame
+//     f, and the re-estimated projection is
+//       q'(b) = pi(K_c, cam_from_cam0_c * (1/F) sum_f cam0_from_target_f * x_f)
+//     over the full parameter vector b (intrinsics, extrinsics and every target pose). With the
+//     Gauss-Newton covariance sigma^2 H^-1, H = [U W; W^T V] (V block-diagonal over the frames)
+//     and S = U - W V^-1 W^T, the blocks of H^-1 give
+//       Var(q) = (J_g - B) sigma^2 S^-1 (J_g - B)^T + sigma^2 sum_f A_f V_f^-1 A_f^T,
+//       B = sum_f A_f V_f^-1 W_f^T,
+//     J_g = dq/d(globals), A_f = dq/d pose_f. The map holds sqrt(trace Var(q)), the RMS of the
+//     2-D projection error |q^ - q| (mrcal plots the worst direction, sqrt(lambda_max), which is
+//     between 1/sqrt(2) and 1 times this).
+//  7. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
 //     diagonal) or too large a relative focal-length uncertainty are listed in `trust.problems`.
 //
 // Deterministic: every Ceres solve runs on one thread and every loop has a fixed order, so the
@@ -63,6 +77,7 @@ struct CameraCalibrationOptions {
   double min_scaled_rcond = 1e-12;   // min/max eigenvalue of the unit-diagonal S; less -> problem
   double max_relative_focal_std = 0.02;  // std(fu)/fu above this -> problem
   int max_iterations = 100;          // per Ceres solve
+  int uncertainty_grid_width = 60;   // grid points across the imager of the uncertainty map (mrcal's)
   void Check() const;                // throws std::invalid_argument
 };
 
@@ -84,6 +99,18 @@ struct CameraCalibrationStats {
   std::array<double, kNumCameraParams> intrinsics_std{};  // fu fv cu cv d0..d3
 };
 
+// Projection uncertainty of one camera over a grid of its imager (step 6 above).
+struct ProjectionUncertainty {
+  double distance_m = std::numeric_limits<double>::quiet_NaN();  // of the points along each ray
+  Eigen::VectorXd grid_u;      // px, columns (0 .. width-1), the grid of calib/eval/projection_diff.h
+  Eigen::VectorXd grid_v;      // px, rows (0 .. height-1)
+  Eigen::MatrixXd std_px;      // (row, col): sqrt(trace Var(q)), px; NaN where q does not unproject
+  // Over the finite grid points; NaN when none.
+  double median_px = std::numeric_limits<double>::quiet_NaN();
+  double p95_px = std::numeric_limits<double>::quiet_NaN();
+  double max_px = std::numeric_limits<double>::quiet_NaN();
+};
+
 // One camera of the calibrated rig.
 struct CalibratedCamera {
   std::string name;
@@ -94,6 +121,7 @@ struct CalibratedCamera {
   Eigen::Vector3d rotation_std = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   Eigen::Vector3d translation_std = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   CameraCalibrationStats stats;
+  ProjectionUncertainty projection_uncertainty;  // empty grid when the covariance was not computed
 };
 
 struct CameraCalibrationResult {

@@ -127,6 +127,7 @@ void BindCalibrationOptions(py::module_& m) {
       .def_readwrite("min_scaled_rcond", &CameraCalibrationOptions::min_scaled_rcond)
       .def_readwrite("max_relative_focal_std", &CameraCalibrationOptions::max_relative_focal_std)
       .def_readwrite("max_iterations", &CameraCalibrationOptions::max_iterations)
+      .def_readwrite("uncertainty_grid_width", &CameraCalibrationOptions::uncertainty_grid_width)
       .def("check", &CameraCalibrationOptions::Check);
 }
 
@@ -146,7 +147,23 @@ void BindCalibrationResult(py::module_& m) {
       .def_property_readonly("frames_rejected", [](const C& c) { return c.stats.frames_rejected; })
       .def_property_readonly("corners_used", [](const C& c) { return c.stats.corners_used; })
       .def_property_readonly("corners_rejected", [](const C& c) { return c.stats.corners_rejected; })
-      .def_property_readonly("coverage", [](const C& c) { return c.stats.coverage; });
+      .def_property_readonly("coverage", [](const C& c) { return c.stats.coverage; })
+      .def_property_readonly(
+          "projection_uncertainty",
+          [](const C& c) {
+            const solvers::ProjectionUncertainty& u = c.projection_uncertainty;
+            py::dict d;
+            d["distance_m"] = u.distance_m;
+            d["grid_u"] = u.grid_u;
+            d["grid_v"] = u.grid_v;
+            d["std_px"] = u.std_px;
+            d["median"] = u.median_px;
+            d["p95"] = u.p95_px;
+            d["max"] = u.max_px;
+            return d;
+          },
+          "dict(distance_m, grid_u (W,), grid_v (H,), std_px (H, W) px, NaN where a grid point does not\n"
+          "unproject, median, p95, max px): the 1-sigma projection uncertainty over the imager");
   using R = CameraCalibrationResult;
   py::class_<R>(m, "CameraCalibrationResult", "A calibrate_cameras result (calib/solvers/camera_calibration.h).")
       .def_property_readonly("names",
