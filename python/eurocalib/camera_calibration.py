@@ -84,6 +84,18 @@ class CalibrationResult(_solver.SolverResult):
     def camera_model(self, i: int):
         return self.cameras[i]["camera"]
 
+    def projection_uncertainty(self, i: int) -> dict:
+        """Camera i's projection uncertainty map (C++ ProjectionUncertainty): dict(distance_m,
+        grid_u (W,), grid_v (H,), std_px (H, W), median, p95, max), px; sqrt(trace Var(q)) of the
+        projection of points at distance_m, propagated from the full covariance of the solve."""
+        return self.cameras[i]["projection_uncertainty"]
+
+    def extrinsics_covariance(self, i: int) -> np.ndarray:
+        """6x6 covariance of camera i's cam_from_cam0 [rotation vector (rad, left, in camera i),
+        translation (m)]; i >= 1."""
+        e = 8 * len(self.cameras) + 6 * (i - 1)
+        return np.asarray(self.raw["covariance"])[e:e + 6, e:e + 6]
+
     def residuals(self, i: int):
         """(uv, residual, inlier, t_ns) of camera i's corners; residual = predicted - observed."""
         sel = np.asarray(self.raw["obs_camera"]) == i
@@ -116,8 +128,11 @@ def calibrate(observations: dict, target, model: str = "pinhole-radtan", options
 
 
 def projection_std_px(result: CalibrationResult, i: int, uv: np.ndarray) -> np.ndarray:
-    """1-sigma projection uncertainty (px, norm of the 2-D std) of camera i at pixels uv, from the
-    intrinsics covariance, by finite differences of the projection of the fixed rays."""
+    """1-sigma projection uncertainty (px, norm of the 2-D std) of camera i at pixels uv with the
+    rays held fixed in the camera, from the intrinsics covariance alone, by finite differences:
+    the counterpart of the intrinsics-only projection difference. The map of the report
+    (CalibrationResult.projection_uncertainty) also propagates the target poses, which absorb
+    what a rotation of the camera can explain, as the fitted projection difference does."""
     cam = result.camera_model(i)
     rays, ok = cam.unproject(np.asarray(uv, float))
     P = np.asarray(result.cameras[i]["params"], float)
@@ -134,6 +149,88 @@ def projection_std_px(result: CalibrationResult, i: int, uv: np.ndarray) -> np.n
         J[:, :, k] = (c2.project(rays)[0] - base) / h
     C = np.einsum("nik,kl,njl->nij", J, cov, J)
     return np.sqrt(np.trace(C, axis1=1, axis2=2))
+
+
+def split_frames(observations: dict, block_s: float):
+    """Two disjoint halves of the frames for cross-validation: time blocks of block_s seconds
+    from the first frame, even blocks in the first half, odd ones in the second (adjacent frames
+    see the target from almost the same pose, so frame-by-frame interleaving would not give
+    independent halves). Returns two observation dicts of the same layout."""
+    if not block_s > 0:
+        raise InputError(f"cross-validation block of {block_s} s (expected > 0)")
+    t0 = min(int(np.min(d["t_ns"])) for d in observations.values() if len(d["t_ns"]))
+    halves = ({}, {})
+    for n, d in observations.items():
+        block = (np.asarray(d["t_ns"], np.int64) - t0) // int(round(block_s * 1e9))
+        for h in (0, 1):
+            sel = block % 2 == h
+            halves[h][n] = dict(d, t_ns=np.asarray(d["t_ns"])[sel], corner_id=np.asarray(d["corner_id"])[sel],
+                                uv=np.asarray(d["uv"])[sel])
+    return halves
+
+
+def _stats(v) -> dict:
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return {"median": None, "p95": None, "max": None}
+    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+
+def cross_validate(observations: dict, target, model: str = "pinhole-radtan", block_s: float = 2.0,
+                   options=None, progress=None) -> dict:
+    """mrcal's check for model error: calibrate two disjoint halves of the frames (split_frames)
+    and difference their projections over each imager (calib/eval/projection_diff.h, the rotation
+    the two intrinsics imply fitted, as compare does). Without model error the difference is noise:
+    about sqrt(u_a^2 + u_b^2) of the halves' projection uncertainties u; much more means the model
+    cannot describe the lens (or the data hold a systematic error).
+
+    Returns dict(block_s, halves [{frames, status, problems}], cameras {name: {projection_diff_px
+    {median, p95, max}, expected_px {median, p95, max}, grid_u, grid_v, diff_px (H, W)}}) with the
+    maps as arrays (report.json keeps the statistics); a camera whose halves do not both solve has
+    projection_diff_px None and a note.
+    """
+    from eurocalib import _core
+
+    halves = split_frames(observations, block_s)
+    results, info = [], []
+    for h in halves:
+        frames = len(np.unique(np.concatenate([np.asarray(d["t_ns"]) for d in h.values()])))
+        try:
+            r = calibrate(h, target, model=model, options=options, progress=progress)
+        except InputError as e:
+            results.append(None)
+            info.append({"frames": int(frames), "status": "failed", "problems": [str(e)]})
+            continue
+        results.append(r)
+        info.append({"frames": int(frames), "status": r.status, "problems": list(r.problems)})
+    cams = {}
+    for i, name in enumerate(observations):
+        entry = {"projection_diff_px": None, "expected_px": None}
+        ra, rb = results
+        if ra is None or rb is None or not np.all(np.isfinite(ra.cameras[i]["params"] + rb.cameras[i]["params"])):
+            entry["note"] = "a half did not solve"
+            cams[name] = entry
+            continue
+        d = observations[name]
+        res = [int(d["width"]), int(d["height"])]
+        ua, ub = ra.projection_uncertainty(i), rb.projection_uncertainty(i)
+        try:
+            diff = _core.projection_difference(model, list(ra.cameras[i]["params"]), res, model,
+                                               list(rb.cameras[i]["params"]), res, True, len(ua["grid_u"]) or 60)
+        except (ValueError, RuntimeError) as e:
+            entry["note"] = f"projection difference: {e}"
+            cams[name] = entry
+            continue
+        entry["projection_diff_px"] = {k: float(diff[k]) for k in ("median", "p95", "max")}
+        if np.shape(ua["std_px"]) == np.shape(diff["diff_px"]) == np.shape(ub["std_px"]):
+            entry["expected_px"] = _stats(np.hypot(ua["std_px"], ub["std_px"]))
+        if not (ra.usable and rb.usable):
+            entry["note"] = "a half is untrusted: " + "; ".join(ra.problems + rb.problems)
+        entry.update(grid_u=np.asarray(diff["grid_u"]), grid_v=np.asarray(diff["grid_v"]),
+                     diff_px=np.asarray(diff["diff_px"]))
+        cams[name] = entry
+    return {"block_s": float(block_s), "halves": info, "cameras": cams}
 
 
 def max_projection_difference(cam_a, cam_b, uv: np.ndarray) -> float:
@@ -155,7 +252,7 @@ def _has_T_BS(sensor_yaml: Path) -> bool:
 
 
 def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_is_cam0: bool,
-                 T_BS: dict) -> dict:
+                 T_BS: dict, cross_validation: dict | None = None) -> dict:
     """report.json content (data_specs/calibrate_cameras_report.md)."""
     raw = result.raw
     pn = PARAM_NAMES[result.model]
@@ -174,6 +271,13 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
             "intrinsics_std": list(map(float, c["params_std"])),
             "T_BS": T_BS[c["name"]].tolist(),
         }
+        u = result.projection_uncertainty(i)
+        if u["median"] is not None and np.isfinite(u["median"]):
+            entry["projection_uncertainty_px"] = {k: float(u[k]) for k in ("median", "p95", "max")}
+            entry["projection_uncertainty_px"]["distance_m"] = float(u["distance_m"])
+        if cross_validation is not None:
+            cv = cross_validation["cameras"][c["name"]]
+            entry["cross_validation"] = {k: cv[k] for k in ("projection_diff_px", "expected_px", "note") if k in cv}
         # Difference to the calibration the input dataset ships, over the corners we used.
         s = ds.sensor(c["name"])
         if s.intrinsics and s.distortion_coefficients and len(s.intrinsics) == 4:
@@ -196,10 +300,17 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
     extr = {}
     for i, c in enumerate(result.cameras[1:], start=1):
         T = np.asarray(c["cam_from_cam0"])
+        cov = result.extrinsics_covariance(i)
+        # First order: the baseline |t| moves along t / |t|; the angle of Exp(phi) R along R's axis.
+        t = T[:3, 3]
+        axis = geometry.rot_to_rotvec(T[:3, :3])
+        axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 0 else axis
         extr[c["name"]] = {
             "T": T.tolist(),
             "rotation_deg": geometry.rotation_angle_deg(T[:3, :3]),
-            "baseline_m": float(np.linalg.norm(T[:3, 3])),
+            "rotation_angle_std_deg": float(np.degrees(np.sqrt(max(0.0, axis @ cov[:3, :3] @ axis)))),
+            "baseline_m": float(np.linalg.norm(t)),
+            "baseline_std_m": float(np.sqrt(max(0.0, t @ cov[3:, 3:] @ t)) / np.linalg.norm(t)) if np.linalg.norm(t) > 0 else None,
             "rotation_std_rad": list(map(float, c["rotation_std_rad"])),
             "rotation_std_deg": list(map(float, np.degrees(c["rotation_std_rad"]))),
             "translation_std_m": list(map(float, c["translation_std_m"])),
@@ -226,11 +337,32 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
     }
     if len(names) > 1 and names[1] in extr:
         report["T_cam1_cam0"] = extr[names[1]]
+    if cross_validation is not None:
+        report["cross_validation"] = {"block_s": cross_validation["block_s"], "halves": cross_validation["halves"]}
     return report
 
 
-def write_plots(out: Path, result: CalibrationResult) -> list:
-    """Residual scatter, residual norm vs radius, per-frame RMS over time, coverage; per camera."""
+def _imager_map(plt, grid_u, grid_v, values, width, height, title, path):
+    """A px map over the imager (image axes, v down) with a colour bar and contour lines."""
+    from eurocalib._util import save_figure
+
+    fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    v = np.asarray(values, float)
+    finite = v[np.isfinite(v)]
+    top = float(np.percentile(finite, 99)) if finite.size else 1.0
+    im = ax.imshow(v, extent=(grid_u[0], grid_u[-1], grid_v[-1], grid_v[0]), cmap="viridis", vmin=0.0,
+                   vmax=top if top > 0 else 1.0, aspect="equal", interpolation="bilinear")
+    if finite.size and finite.max() > finite.min():
+        cs = ax.contour(np.asarray(grid_u), np.asarray(grid_v), v, levels=6, colors="w", linewidths=0.6)
+        ax.clabel(cs, fmt="%.3g", fontsize=7)
+    ax.set(xlim=(0, width - 1), ylim=(height - 1, 0), xlabel="u [px]", ylabel="v [px]", title=title)
+    fig.colorbar(im, ax=ax, label="[px]", shrink=0.8)
+    save_figure(fig, path)
+
+
+def write_plots(out: Path, result: CalibrationResult, cross_validation: dict | None = None) -> list:
+    """Residual scatter, residual norm vs radius, per-frame RMS over time, coverage; the projection
+    uncertainty map and, with cross-validation, the map of the halves' difference; per camera."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -270,12 +402,94 @@ def write_plots(out: Path, result: CalibrationResult) -> list:
         p = out / "plots" / f"{name}_residuals.png"
         save_figure(fig, p)
         paths.append((p, f"{name}: residual scatter, residual vs radius, per-frame RMS, coverage"))
+        u = result.projection_uncertainty(i)
+        if len(u["grid_u"]) and np.isfinite(u["median"]):
+            p = out / "plots" / f"{name}_projection_uncertainty.png"
+            _imager_map(plt, u["grid_u"], u["grid_v"], u["std_px"], cam.width, cam.height,
+                        f"{name}: projection uncertainty at {u['distance_m']:.2f} m (median {u['median']:.3f} px)", p)
+            paths.append((p, f"{name}: 1-sigma projection uncertainty [px] of points at {u['distance_m']:.2f} m "
+                             "(the median target distance), from the full covariance"))
+        cv = (cross_validation or {}).get("cameras", {}).get(name)
+        if cv and cv.get("projection_diff_px"):
+            p = out / "plots" / f"{name}_cross_validation.png"
+            _imager_map(plt, cv["grid_u"], cv["grid_v"], cv["diff_px"], cam.width, cam.height,
+                        f"{name}: cross-validation difference (median {cv['projection_diff_px']['median']:.3f} px)", p)
+            exp = cv.get("expected_px") or {}
+            paths.append((p, f"{name}: projection difference [px] between the calibrations of two disjoint halves "
+                             f"of the frames (rotation fitted); noise alone predicts a median of "
+                             f"{exp.get('median') or float('nan'):.3f} px"))
     return paths
 
 
-def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: dict, plots: bool = True) -> dict:
+def _pm(v, s, scale=1.0):
+    """'v ± s' with scale applied (a cell with its uncertainty)."""
+    from eurocalib.report import format_cell
+
+    if v is None:
+        return None
+    return f"{format_cell(float(v) * scale)} \u00b1 {format_cell(float(s) * scale)}" if s is not None else format_cell(float(v) * scale)
+
+
+def html_tables(report: dict):
+    """(summary, tables) of report.html: per camera the RMS and the projection uncertainty (and the
+    cross-validation difference); the stereo transform (matrix, baseline, rotation, each with its
+    standard deviation); the intrinsics."""
+    from eurocalib.report import Table
+
+    cams = report["cameras"]
+    rows = [[n, e["reprojection_rms_px"], e["frames_used"], e["frames_rejected"], e["corners_used"],
+             e["corners_rejected"], e["coverage"]] for n, e in cams.items()]
+    summary = [Table("Cameras", ["camera", "RMS [px]", "frames", "rejected", "corners", "rejected",
+                                 "coverage [fraction]"], rows)]
+    pu = [[n, e["projection_uncertainty_px"]["distance_m"], e["projection_uncertainty_px"]["median"],
+           e["projection_uncertainty_px"]["p95"], e["projection_uncertainty_px"]["max"]]
+          for n, e in cams.items() if e.get("projection_uncertainty_px")]
+    if pu:
+        summary.append(Table("Projection uncertainty", ["camera", "distance [m]", "median [px]", "p95 [px]", "max [px]"],
+                             pu, note="1-sigma radius sqrt(trace Var(q)) over a grid of the imager, of points at the "
+                                      "median target distance, propagated from the covariance of every parameter "
+                                      "(intrinsics, extrinsics, target poses) as mrcal does."))
+    cv = [[n, e["cross_validation"]["projection_diff_px"]["median"], e["cross_validation"]["projection_diff_px"]["p95"],
+           e["cross_validation"]["projection_diff_px"]["max"], (e["cross_validation"].get("expected_px") or {}).get("median"),
+           (e["cross_validation"].get("expected_px") or {}).get("p95")]
+          for n, e in cams.items() if (e.get("cross_validation") or {}).get("projection_diff_px")]
+    if "cross_validation" in report:
+        h = report["cross_validation"]["halves"]
+        summary.append(Table("Cross-validation", ["camera", "difference median [px]", "difference p95 [px]",
+                                                  "difference max [px]", "noise-only median [px]", "noise-only p95 [px]"], cv,
+                             note=f"Two calibrations from disjoint halves of the frames ({report['cross_validation']['block_s']:g} s "
+                                  f"time blocks, {h[0]['frames']} and {h[1]['frames']} frames, status {h[0]['status']} / "
+                                  f"{h[1]['status']}), projection difference with the implied rotation fitted. Noise alone "
+                                  "predicts sqrt(u_a^2 + u_b^2) of the halves' uncertainties u; a much larger difference "
+                                  "is model error."))
+    e = report.get("T_cam1_cam0")
+    tables = []
+    if e:
+        T = np.asarray(e["T"])
+        ts = e["translation_std_m"]
+        summary.append(Table("T_cam1_cam0", ["quantity", "value"], [
+            ["baseline [mm]", _pm(e["baseline_m"], e.get("baseline_std_m"), 1e3)],
+            ["rotation angle [deg]", _pm(e["rotation_deg"], e.get("rotation_angle_std_deg"))],
+            ["rotation std per axis [deg]", " ".join(f"{v:.3g}" for v in e["rotation_std_deg"])],
+            ["translation x [mm]", _pm(T[0, 3], ts[0], 1e3)],
+            ["translation y [mm]", _pm(T[1, 3], ts[1], 1e3)],
+            ["translation z [mm]", _pm(T[2, 3], ts[2], 1e3)]],
+            note="cam1_from_cam0 (x_cam1 = T x_cam0, Kalibr's T_cn_cnm1), with 1-sigma standard deviations; "
+                 "rotation std of the rotation vector of R = Exp(delta) R_est, axes of cam1."))
+        tables.append(Table("T_cam1_cam0 matrix", ["row", "R col 1 [-]", "R col 2 [-]", "R col 3 [-]", "t [m]"],
+                            [[f"row {k + 1}", *map(float, T[k, :3]), float(T[k, 3])] for k in range(4)], digits=6))
+    for n, c in cams.items():
+        units = ["px"] * 4 + ["-"] * 4
+        tables.append(Table(f"{n} intrinsics", ["parameter", "value", "std", "unit"],
+                            [[k, v, s, u] for k, v, s, u in zip(c["parameter_names"], c["intrinsics"], c["intrinsics_std"], units)]))
+    return summary, tables
+
+
+def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: dict, plots: bool = True,
+                  cross_validation: dict | None = None) -> dict:
     """Write sensor.yaml files, camchain.yaml, .cameramodel files (usable results only),
-    report.json / report.html and plots (always). Returns the report dict."""
+    report.json / report.html and plots (always). cross_validation: cross_validate()'s result,
+    reported when given. Returns the report dict."""
     from eurocalib import _core, formats
     from eurocalib._util import mark_T_BS_estimated, write_json
 
@@ -288,8 +502,8 @@ def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: 
         # body_from_cam = body_from_cam0 * cam0_from_cam
         T_BS[c["name"]] = T_BS0 @ geometry.invert_T(c["cam_from_cam0"])
     T_BS[names[0]] = T_BS0
-    report = build_report(ds, names, target, result, obs, body_is_cam0, T_BS)
-    images = write_plots(out, result) if plots else []
+    report = build_report(ds, names, target, result, obs, body_is_cam0, T_BS, cross_validation)
+    images = write_plots(out, result, cross_validation) if plots else []
     if result.usable:
         kalibr = []
         for c in result.cameras:
@@ -315,16 +529,9 @@ def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: 
                 formats.write_mrcal_cameramodel(out / f"{name}.cameramodel", cam)
         formats.write_kalibr_camchain(out / "camchain.yaml", kalibr, imucam=False)
     write_json(out / "report.json", report)
-    try:
-        from eurocalib.report import Table, command_line, write_html_report
+    from eurocalib.report import command_line, write_html_report
 
-        rows = [[n, e["reprojection_rms_px"], e["frames_used"], e["frames_rejected"], e["corners_used"],
-                 e["corners_rejected"], e["coverage"]] for n, e in report["cameras"].items()]
-        tables = [Table("Cameras", ["camera", "RMS [px]", "frames", "rejected", "corners", "rejected", "coverage"], rows)]
-        for n, e in report["cameras"].items():
-            tables.append(Table(f"{n} intrinsics", ["parameter", "value", "std"],
-                                [[k, v, s] for k, v, s in zip(e["parameter_names"], e["intrinsics"], e["intrinsics_std"])]))
-        write_html_report(out, "calibrate-cameras", report, images=images, tables=tables, command=command_line())
-    except ImportError:  # pragma: no cover - report.py is part of the package
-        pass
+    summary, tables = html_tables(report)
+    write_html_report(out, "calibrate-cameras", report, images=images, summary=summary, tables=tables,
+                      command=command_line())
     return report

@@ -14,10 +14,17 @@ Writes
   OUT/camchain.yaml            Kalibr camchain (T_cn_cnm1 between consecutive cameras)
   OUT/<cam>.cameramodel        mrcal model (pinhole-radtan only: mrcal 2.2 has no equidistant model)
   OUT/report.json, report.html residuals, used/rejected frames and corners, intrinsics with their
-                               standard deviations, T_cam1_cam0 with its uncertainty, degeneracy
-                               checks (data_specs/calibrate_cameras_report.md)
+                               standard deviations, T_cam1_cam0 (matrix, baseline, rotation) with
+                               its uncertainty, the projection uncertainty over each imager,
+                               degeneracy checks (data_specs/calibrate_cameras_report.md)
   OUT/plots/*.png              residual scatter, residual vs radius, per-frame RMS over time,
-                               corner coverage, per camera
+                               corner coverage, projection uncertainty map, per camera
+
+The projection uncertainty (mrcal's) is the 1-sigma error of projecting points at the median
+target distance, propagated from the covariance of every parameter of the solve. A small one says
+nothing about model error: --cross-validate also calibrates two disjoint halves of the frames
+(alternate time blocks of --cross-validate-block seconds) and reports, per camera, the projection
+difference between them (with a map) next to what noise alone predicts.
 
 OUT appears whole when the run ends; an existing non-empty OUT is replaced only with --force.
 Exit status 1 with the reason when the input is invalid or the result cannot be trusted (too few
@@ -44,6 +51,10 @@ def add_arguments(p):
                    help="camera model (default pinhole-radtan, EuRoC's)")
     p.add_argument("--jobs", type=int, default=0, metavar="N", help="detector threads (default 0: all cores)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--cross-validate", action="store_true",
+                   help="also calibrate two disjoint halves of the frames and report their projection difference")
+    p.add_argument("--cross-validate-block", type=float, default=2.0, metavar="S",
+                   help="length of the alternating time blocks of the halves, s (default 2)")
     from eurocalib._util import add_force_argument
 
     add_force_argument(p)
@@ -86,9 +97,18 @@ def _run(args, out, src) -> int:
             detection.check_detections_match_frames(src, n, obs[n]["t_ns"], det_dir / n / "detections.csv")
     else:
         obs = detection.detect_cameras(src, target, names, detection.make_options(jobs=args.jobs))
+    if not args.cross_validate_block > 0:
+        raise InputError(f"--cross-validate-block {args.cross_validate_block} (expected a positive number of seconds)")
     result = cc.calibrate(obs, target, model=args.model)
-    report = cc.write_outputs(out, ds, names, target, result, obs, plots=not args.no_plots)
+    cv = cc.cross_validate(obs, target, model=args.model, block_s=args.cross_validate_block) if args.cross_validate else None
+    report = cc.write_outputs(out, ds, names, target, result, obs, plots=not args.no_plots, cross_validation=cv)
     print(result.raw["brief_report"], end="", file=sys.stderr)
+    for n, c in report["cameras"].items():
+        pu, x = c.get("projection_uncertainty_px"), (c.get("cross_validation") or {}).get("projection_diff_px")
+        if pu:
+            print(f"{n}: projection uncertainty median {pu['median']:.3f} px, p95 {pu['p95']:.3f} px at "
+                  f"{pu['distance_m']:.2f} m" + (f"; cross-validation difference median {x['median']:.3f} px, "
+                                                 f"p95 {x['p95']:.3f} px" if x else ""), file=sys.stderr)
     print(f"wrote {args.output}", file=sys.stderr)
     if not result.usable:
         raise UntrustedResult("; ".join(result.problems) + f" (report: {Path(args.output) / 'report.json'})")
