@@ -77,6 +77,32 @@ def test_real_euroc_stereo_matches_shipped_calibration(euroc_run, shared_data):
     assert (out / "plots" / "cam0_residuals.png").is_file() and (out / "report.html").is_file()
 
 
+def test_real_euroc_report_shows_baseline_and_uncertainty_maps(euroc_run, tmp_path):
+    """report.html of the real run, as Chromium shows it: T_cam1_cam0 with the baseline in mm and
+    its std, the projection uncertainty table and one map per camera."""
+    from report_browser import check_report
+
+    _, out, _ = euroc_run
+    report = json.loads((out / "report.json").read_text())
+    for cam in ("cam0", "cam1"):
+        pu = report["cameras"][cam]["projection_uncertainty_px"]
+        # The target fills about 1 m of view; hundreds of frames pin the projection to hundredths
+        # of a pixel in the middle, less well in the corners the board rarely reached.
+        assert 0 < pu["median"] < pu["p95"] <= pu["max"] < 1.0, pu
+        assert 0.3 < pu["distance_m"] < 5.0, pu
+        assert (out / "plots" / f"{cam}_projection_uncertainty.png").is_file()
+    e = report["T_cam1_cam0"]
+    assert 0 < e["baseline_std_m"] < 1e-3 and 0 < e["rotation_angle_std_deg"] < 0.1, e
+    page = check_report(out / "report.html", tmp_path, banner="Status: ok", min_images=4,
+                        tables={"T_cam1_cam0": ["quantity", "value"], "T_cam1_cam0 matrix": ["t [m]"],
+                                "Projection uncertainty": ["camera", "distance [m]", "median [px]", "p95 [px]", "max [px]"]},
+                        texts=["cam0: 1-sigma projection uncertainty", "cam1: 1-sigma projection uncertainty"])
+    rows = {r[0]: r[1] for r in page.tables["T_cam1_cam0"].rows}
+    value, pm, std = rows["baseline [mm]"].split()
+    assert pm == "\u00b1" and abs(float(value) - 1e3 * e["baseline_m"]) < 0.01 and float(std) > 0, rows
+    assert "\u00b1" in rows["rotation angle [deg]"], rows
+
+
 def _checkerboard_detections(shared_data: Path):
     import cv2
 

@@ -7,6 +7,8 @@ the error over several seeds; (2) end to end, rendered images -> `eurocalib dete
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,66 @@ from eurocalib.geometry import rot_to_rotvec, rotation_difference_deg
 
 SIGMA_PX = 0.3  # per axis, about the real EuRoC detections' residual (0.44 px RMS norm); our
 # detector's error on rendered frames is ten times smaller (median 0.034 px)
+
+
+MAX_UNCERTAINTY_RATIO = 3.0  # real / stated projection error, either way, of the median and the p95
+
+
+def assert_uncertainty_matches_truth(u: dict, true_params, params, resolution, cam):
+    """The stated projection uncertainty u ({median, p95}) against the real projection difference
+    of params from true_params over the imager (rotation fitted): within MAX_UNCERTAINTY_RATIO."""
+    from eurocalib import _core
+
+    d = _core.projection_difference("pinhole-radtan", list(true_params), list(resolution), "pinhole-radtan",
+                                    list(params), list(resolution), True, 60)
+    for k in ("median", "p95"):
+        ratio = d[k] / u[k]
+        print(cam, k, "truth diff", d[k], "stated", u[k], "ratio", ratio)
+        assert 1 / MAX_UNCERTAINTY_RATIO < ratio < MAX_UNCERTAINTY_RATIO, (cam, k, d[k], u[k])
+
+
+def _truth_poses(csv):
+    """t_ns -> target_from_camera 4x4 of a truth target_from_camera.csv (data_specs/synth.md)."""
+    from eurocalib import _core
+    from eurocalib.geometry import make_T, quat_wxyz_to_rot
+
+    d = _core.read_timed_table(str(csv), "pose")
+    return {int(t): make_T(quat_wxyz_to_rot(v[3:7]), v[:3]) for t, v in zip(d["t_ns"], d["values"])}
+
+
+def frames_tied_error(r, seq) -> dict:
+    """The real error that the projection uncertainty map states, per camera {median, p95, max}
+    over the map's grid: a point the true rig sees at grid pixel q of camera c (at the map's
+    distance) is carried into every used frame with the true target poses and back with the
+    estimated ones (averaged over the frames, as the uncertainty's point is), then projected by the
+    estimated camera c: |q' - q|, px. r: a camera_calibration result of the synthetic sequence seq."""
+    from eurocalib import _core
+    from eurocalib.geometry import invert_T
+
+    names = r.names
+    truth = {n: _core.read_sensor_yaml(str(seq / "truth" / "mav0" / n / "sensor.yaml")) for n in names}
+    target_from_cam0 = _truth_poses(seq / "truth" / "mav0" / names[0] / "target_from_camera.csv")
+    used = np.asarray(r.raw["frame_used"])
+    est = [np.asarray(T) for T, u in zip(r.raw["cam0_from_target"], used) if u]
+    true = [target_from_cam0[int(t)] for t, u in zip(r.raw["frame_t_ns"], used) if u]
+    est_from_true = np.mean([E @ T for E, T in zip(est, true)], axis=0)  # linear in the point: average once
+    out = {}
+    for i, n in enumerate(names):
+        u = r.projection_uncertainty(i)
+        s = truth[n]
+        cam = r.camera_model(i)
+        true_cam = _core.CameraModel(cam.model, cam.width, cam.height, list(s.intrinsics) + list(s.distortion_coefficients))
+        true_c_from_0 = invert_T(np.asarray(s.T_BS)) @ np.asarray(truth[names[0]].T_BS)
+        gu, gv = np.meshgrid(u["grid_u"], u["grid_v"])
+        q = np.column_stack([gu.ravel(), gv.ravel()])
+        rays, ok = true_cam.unproject(q)
+        p_c = u["distance_m"] * rays[ok] / np.linalg.norm(rays[ok], axis=1, keepdims=True)
+        p_0 = invert_T(true_c_from_0) @ np.column_stack([p_c, np.ones(len(p_c))]).T
+        p_c_est = (np.asarray(r.cameras[i]["cam_from_cam0"]) @ est_from_true @ p_0)[:3].T
+        q_est, ok2 = cam.project(p_c_est)
+        e = np.linalg.norm(q_est[ok2] - q[ok][ok2], axis=1)
+        out[n] = {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)), "max": float(e.max())}
+    return out
 
 
 def _truth_problem(tmp_path, scenario, seed):
@@ -31,7 +93,7 @@ def _truth_problem(tmp_path, scenario, seed):
         d["uv"] = d["uv"] + rng.normal(0.0, SIGMA_PX, d["uv"].shape)
         obs[cam] = dict(width=s.resolution[0], height=s.resolution[1], **d)
         truth[cam] = s
-    return obs, truth, target
+    return obs, truth, target, out
 
 
 @pytest.mark.parametrize("scenario,seed", [("cam_april", 1), ("cam_april", 2), ("cam_april", 3),
@@ -40,9 +102,10 @@ def test_recovers_synthetic_truth(tmp_path, scenario, seed):
     from eurocalib import _core
     from eurocalib import camera_calibration as cc
 
-    obs, truth, target = _truth_problem(tmp_path, scenario, seed)
+    obs, truth, target, seq = _truth_problem(tmp_path, scenario, seed)
     r = cc.calibrate(obs, target)
     assert r.usable, r.problems
+    tied = frames_tied_error(r, seq)
     for i, cam in enumerate(("cam0", "cam1")):
         s = truth[cam]
         true_params = np.array(list(s.intrinsics) + list(s.distortion_coefficients))
@@ -65,6 +128,15 @@ def test_recovers_synthetic_truth(tmp_path, scenario, seed):
         std = cc.projection_std_px(r, i, pts[ok])
         print(scenario, seed, cam, "max diff px", d.max(), "max diff/std", (d / std).max())
         assert np.all(d < 4.0 * std + 0.02), (cam, d.max(), (d / std).max())
+        # The map over the whole imager (every parameter's covariance propagated, target poses
+        # included) against the projection difference from the truth with the implied rotation
+        # fitted, which is what it describes: the same size (within MAX_UNCERTAINTY_RATIO).
+        u = r.projection_uncertainty(i)
+        assert_uncertainty_matches_truth(u, true_params.tolist(), r.cameras[i]["params"], s.resolution, cam)
+        # ... and against its exact counterpart, the error of a point tied to the true frames.
+        for k in ("median", "p95"):
+            print(cam, k, "frames-tied error", tied[cam][k], "stated", u[k])
+            assert 1 / MAX_UNCERTAINTY_RATIO < tied[cam][k] / u[k] < MAX_UNCERTAINTY_RATIO, (cam, k, tied[cam][k], u[k])
     T0 = np.asarray(truth["cam0"].T_BS)
     T1 = np.asarray(truth["cam1"].T_BS)
     true_c1c0 = np.linalg.inv(T1) @ T0
@@ -89,7 +161,7 @@ MAX_SIGMAS = 3.0               # every intrinsic within this many reported std o
 E2E_DURATION_S = 15.0          # 300 frames per camera; the bench measures the margin over seeds
 
 
-def render_detect_calibrate(work, scenario, seed, duration):
+def render_detect_calibrate(work, scenario, seed, duration, synth_args=(), calibrate_args=()):
     """synth, detect and calibrate-cameras through the CLI; returns (seq, det, cal, seconds)."""
     import time
 
@@ -97,10 +169,11 @@ def render_detect_calibrate(work, scenario, seed, duration):
 
     seq, det, cal = work / "seq", work / "det", work / "cal"
     seconds = {}
-    for stage, args in (("synth", ("synth", seq, "--scenario", scenario, "--seed", seed, "--duration", duration)),
+    for stage, args in (("synth", ("synth", seq, "--scenario", scenario, "--seed", seed, "--duration", duration,
+                                   *synth_args)),
                         ("detect", ("detect", seq, "--target", seq / "target.yaml", "-o", det)),
                         ("calibrate", ("calibrate-cameras", seq, "--target", seq / "target.yaml",
-                                       "--detections", det, "-o", cal))):
+                                       "--detections", det, "-o", cal, *calibrate_args))):
         t0 = time.perf_counter()
         run_cli(*args, check=0)
         seconds[stage] = time.perf_counter() - t0
@@ -108,8 +181,10 @@ def render_detect_calibrate(work, scenario, seed, duration):
 
 
 def errors_against_truth(seq, det, cal) -> dict:
-    """Per camera: (estimate - truth) / reported std of the 8 intrinsics and the largest projection
-    difference over the detected corners; cam1_from_cam0 rotation (deg) and baseline (mm) errors."""
+    """Per camera: (estimate - truth) / reported std of the 8 intrinsics, the largest projection
+    difference over the detected corners, the projection difference against the truth over the
+    imager (rotation fitted, as the projection uncertainty means it; and intrinsics only) next to
+    the stated projection uncertainty; cam1_from_cam0 rotation (deg) and baseline (mm) errors."""
     import json
 
     from eurocalib import _core
@@ -129,7 +204,13 @@ def errors_against_truth(seq, det, cal) -> dict:
         out["cameras"][cam] = {
             "err_over_std": (np.asarray(c["intrinsics"]) - true_params) / np.asarray(c["intrinsics_std"]),
             "max_projection_diff_px": cc.max_projection_difference(true_cam, est_cam, uv),
+            "projection_uncertainty_px": c.get("projection_uncertainty_px"),
+            "cross_validation": c.get("cross_validation"),
         }
+        for fit, key in ((True, "truth_diff_fitted_px"), (False, "truth_diff_intrinsics_only_px")):
+            d = _core.projection_difference("pinhole-radtan", true_params, [w, h], "pinhole-radtan", c["intrinsics"],
+                                            [w, h], fit, 60)
+            out["cameras"][cam][key] = {k: float(d[k]) for k in ("median", "p95", "max")}
     true_c1c0 = np.linalg.inv(T_BS["cam1"]) @ T_BS["cam0"]  # cam1_from_cam0
     est = np.asarray(report["T_cam1_cam0"]["T"])
     dR = est[:3, :3] @ true_c1c0[:3, :3].T
@@ -145,12 +226,32 @@ def errors_against_truth(seq, det, cal) -> dict:
 def test_rendered_images_detected_and_calibrated_meet_the_targets(tmp_path, scenario, seed):
     """The issue's bar on the real pipeline; bench/bench_calibrate_cameras_synth.py runs it over
     more seeds (uncertainty honesty)."""
-    seq, det, cal, seconds = render_detect_calibrate(tmp_path, scenario, seed, E2E_DURATION_S)
+    seq, det, cal, seconds = render_detect_calibrate(tmp_path, scenario, seed, E2E_DURATION_S,
+                                                     calibrate_args=("--cross-validate",))
     e = errors_against_truth(seq, det, cal)
     print(scenario, seed, seconds, e)
     assert e["status"] == "ok"
     for cam, c in e["cameras"].items():
         assert np.all(np.abs(c["err_over_std"]) < MAX_SIGMAS), (cam, c["err_over_std"])
         assert c["max_projection_diff_px"] < MAX_PROJECTION_DIFF_PX, (cam, c["max_projection_diff_px"])
+        u, f = c["projection_uncertainty_px"], c["truth_diff_fitted_px"]
+        for k in ("median", "p95"):
+            assert 1 / MAX_UNCERTAINTY_RATIO < f[k] / u[k] < MAX_UNCERTAINTY_RATIO, (cam, k, f[k], u[k])
+        # No model error in a synthetic radtan camera: the halves differ by about what noise predicts.
+        cv = c["cross_validation"]
+        assert cv["projection_diff_px"]["median"] < MAX_UNCERTAINTY_RATIO * cv["expected_px"]["median"], (cam, cv)
     assert e["rotation_error_deg"] < MAX_ROTATION_ERROR_DEG, e["rotation_error_deg"]
     assert abs(e["baseline_error_mm"]) < MAX_BASELINE_ERROR_MM, e["baseline_error_mm"]
+    if scenario == "cam_april":  # what a reader sees (one scenario: Chromium takes seconds)
+        from report_browser import check_report
+
+        page = check_report(cal / "report.html", tmp_path, banner="Status: ok", min_images=6,
+                            tables={"T_cam1_cam0": ["quantity", "value"],
+                                    "Projection uncertainty": ["camera", "median [px]", "p95 [px]"],
+                                    "Cross-validation": ["camera", "difference median [px]", "noise-only median [px]"],
+                                    "T_cam1_cam0 matrix": ["t [m]"]},
+                            texts=["baseline [mm]", "cam0: projection difference [px] between the calibrations of two disjoint halves",
+                                   "cam1: 1-sigma projection uncertainty"])
+        baseline = page.tables["T_cam1_cam0"].rows[0][1]
+        assert "\u00b1" in baseline and abs(float(baseline.split()[0]) - 1e3 * float(np.linalg.norm(
+            np.asarray(json.loads((cal / "report.json").read_text())["T_cam1_cam0"]["T"])[:3, 3]))) < 0.01, baseline

@@ -422,12 +422,17 @@ def write_plots(out: Path, result: CalibrationResult, cross_validation: dict | N
 
 
 def _pm(v, s, scale=1.0):
-    """'v ± s' with scale applied (a cell with its uncertainty)."""
+    """'v ± s' (times scale), v to the decimal of the second significant digit of s."""
+    import math
+
     from eurocalib.report import format_cell
 
-    if v is None:
-        return None
-    return f"{format_cell(float(v) * scale)} \u00b1 {format_cell(float(s) * scale)}" if s is not None else format_cell(float(v) * scale)
+    v = float(v) * scale
+    if s is None or not math.isfinite(float(s)) or float(s) <= 0:
+        return format_cell(v)
+    s = float(s) * scale
+    decimals = max(0, 1 - math.floor(math.log10(s)))
+    return f"{v:.{decimals}f} \u00b1 {s:.{decimals}f}"
 
 
 def html_tables(report: dict):
