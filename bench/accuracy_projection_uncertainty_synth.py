@@ -4,8 +4,10 @@ Rendered, detected synthetic sequences (eurocalib synth with images -> detect ->
 --cross-validate), per camera: the stated projection uncertainty ({median, p95} of the 1-sigma
 map, report.json projection_uncertainty_px) against the real projection difference of the
 estimated intrinsics from the truth over the imager (calib/eval/projection_diff.h, the implied
-rotation fitted; intrinsics only printed too) and the frames-tied error, the exact counterpart of
-the uncertainty: a point that the true rig sees at a grid pixel q (at the map's distance) is carried
+rotation fitted; against the map at infinity; a proxy biased low, as the fit over the whole imager
+absorbs more than a rotation of the rig; intrinsics only printed too) and the frames-tied error
+(tests/test_calibrate_cameras_synth.py), the exact counterpart of the uncertainty, which the 3x
+verdict uses: a point that the true rig sees at a grid pixel q (at the map's distance) is carried
 into every frame with the true poses and back with the estimated ones (the mean over the frames),
 then projected by the estimated camera; the error is |q' - q|. The ratio real / stated should be
 about 1 (within 3x either way); the cross-validation difference of the two halves is printed next
@@ -25,22 +27,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 
-def frames_tied_error_of_run(seq: Path, det: Path, cal: Path) -> dict:
-    """frames_tied_error (tests/test_calibrate_cameras_synth.py) of the library's calibration of
-    det's corners (what calibrate-cameras computed, with the target poses that report.json omits)."""
-    import json
-
-    from eurocalib import camera_calibration as cc
-    from test_calibrate_cameras_synth import frames_tied_error
-
-    report = json.loads((cal / "report.json").read_text())
-    names = list(report["cameras"])
-    obs = cc.load_detections(det, names, {n: tuple(report["cameras"][n]["resolution"]) for n in names})
-    return frames_tied_error(cc.calibrate(obs, cc.read_target(seq / "target.yaml"), model=report["model"]), seq)
-
-
 def main() -> int:
-    from test_calibrate_cameras_synth import errors_against_truth, render_detect_calibrate
+    from test_calibrate_cameras_synth import errors_against_truth, frames_tied_error_of_run, render_detect_calibrate
 
     p = argparse.ArgumentParser()
     p.add_argument("--runs", default="imu_april:41,cam_checkerboard:42,cam_april:43:3")
@@ -59,19 +47,21 @@ def main() -> int:
             tied = frames_tied_error_of_run(seq, det, cal)
             for cam, c in e["cameras"].items():
                 u, f, io = c["projection_uncertainty_px"], c["truth_diff_fitted_px"], c["truth_diff_intrinsics_only_px"]
+                ui = c["projection_uncertainty_at_infinity_px"]
                 cv = c["cross_validation"] or {}
-                ratios = [f[k] / u[k] for k in ("median", "p95")]
                 tied_ratios = [tied[cam][k] / u[k] for k in ("median", "p95")]
-                worst = max(worst, *[max(r, 1 / r) for r in ratios + tied_ratios])
+                ratios = [f[k] / ui[k] for k in ("median", "p95")]
+                worst = max(worst, *[max(r, 1 / r) for r in tied_ratios])
                 print(f"{run} {cam}: stated uncertainty median {u['median']:.4f} p95 {u['p95']:.4f} px at "
-                      f"{u['distance_m']:.2f} m; truth diff fitted median {f['median']:.4f} p95 {f['p95']:.4f} px "
-                      f"(real/stated {ratios[0]:.2f}, {ratios[1]:.2f}); frames-tied error median "
-                      f"{tied[cam]['median']:.4f} p95 {tied[cam]['p95']:.4f} px (real/stated {tied_ratios[0]:.2f}, "
-                      f"{tied_ratios[1]:.2f}); intrinsics only median {io['median']:.4f} px; "
+                      f"{u['distance_m']:.2f} m; frames-tied error median {tied[cam]['median']:.4f} p95 "
+                      f"{tied[cam]['p95']:.4f} px (real/stated {tied_ratios[0]:.2f}, {tied_ratios[1]:.2f}); "
+                      f"at infinity: stated median {ui['median']:.4f} p95 {ui['p95']:.4f} px, fitted truth difference "
+                      f"median {f['median']:.4f} p95 {f['p95']:.4f} px (real/stated {ratios[0]:.2f}, {ratios[1]:.2f}); "
+                      f"intrinsics only median {io['median']:.4f} px; "
                       f"cross-validation median {(cv.get('projection_diff_px') or {}).get('median')} px vs noise "
                       f"{(cv.get('expected_px') or {}).get('median')} px")
             print(f"{run}: status {e['status']}; " + ", ".join(f"{k} {v:.1f} s" for k, v in sec.items()), flush=True)
-    print(f"worst real/stated ratio (either way) {worst:.2f}: {'within' if worst <= 3 else 'NOT within'} 3x")
+    print(f"worst frames-tied real/stated ratio (either way) {worst:.2f}: {'within' if worst <= 3 else 'NOT within'} 3x")
     return 0 if worst <= 3 else 1
 
 

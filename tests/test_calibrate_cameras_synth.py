@@ -21,17 +21,23 @@ SIGMA_PX = 0.3  # per axis, about the real EuRoC detections' residual (0.44 px R
 MAX_UNCERTAINTY_RATIO = 3.0  # real / stated projection error, either way, of the median and the p95
 
 
-def assert_uncertainty_matches_truth(u: dict, true_params, params, resolution, cam):
-    """The stated projection uncertainty u ({median, p95}) against the real projection difference
-    of params from true_params over the imager (rotation fitted): within MAX_UNCERTAINTY_RATIO."""
+def fitted_truth_difference(true_params, params, resolution) -> dict:
+    """{median, p95, max} of the projection difference of params from true_params over the imager
+    with the implied rotation fitted (calib/eval/projection_diff.h): a proxy of the real error at
+    infinity, biased low (the fit over the whole imager absorbs more than a rotation of the rig)."""
     from eurocalib import _core
 
     d = _core.projection_difference("pinhole-radtan", list(true_params), list(resolution), "pinhole-radtan",
                                     list(params), list(resolution), True, 60)
+    return {k: float(d[k]) for k in ("median", "p95", "max")}
+
+
+def assert_stated_uncertainty_honest(u: dict, real: dict, cam):
+    """The stated projection uncertainty u ({median, p95} of the map) within MAX_UNCERTAINTY_RATIO
+    of the real error `real` (frames_tied_error), either way."""
     for k in ("median", "p95"):
-        ratio = d[k] / u[k]
-        print(cam, k, "truth diff", d[k], "stated", u[k], "ratio", ratio)
-        assert 1 / MAX_UNCERTAINTY_RATIO < ratio < MAX_UNCERTAINTY_RATIO, (cam, k, d[k], u[k])
+        print(cam, k, "real", real[k], "stated", u[k], "ratio", real[k] / u[k])
+        assert 1 / MAX_UNCERTAINTY_RATIO < real[k] / u[k] < MAX_UNCERTAINTY_RATIO, (cam, k, real[k], u[k])
 
 
 def _truth_poses(csv):
@@ -76,6 +82,17 @@ def frames_tied_error(r, seq) -> dict:
         e = np.linalg.norm(q_est[ok2] - q[ok][ok2], axis=1)
         out[n] = {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)), "max": float(e.max())}
     return out
+
+
+def frames_tied_error_of_run(seq, det, cal) -> dict:
+    """frames_tied_error of the library's calibration of det's corners (what calibrate-cameras
+    computed for OUT = cal, with the target poses that report.json omits)."""
+    from eurocalib import camera_calibration as cc
+
+    report = json.loads((cal / "report.json").read_text())
+    names = list(report["cameras"])
+    obs = cc.load_detections(det, names, {n: tuple(report["cameras"][n]["resolution"]) for n in names})
+    return frames_tied_error(cc.calibrate(obs, cc.read_target(seq / "target.yaml"), model=report["model"]), seq)
 
 
 def _truth_problem(tmp_path, scenario, seed):
@@ -129,14 +146,10 @@ def test_recovers_synthetic_truth(tmp_path, scenario, seed):
         print(scenario, seed, cam, "max diff px", d.max(), "max diff/std", (d / std).max())
         assert np.all(d < 4.0 * std + 0.02), (cam, d.max(), (d / std).max())
         # The map over the whole imager (every parameter's covariance propagated, target poses
-        # included) against the projection difference from the truth with the implied rotation
-        # fitted, which is what it describes: the same size (within MAX_UNCERTAINTY_RATIO).
-        u = r.projection_uncertainty(i)
-        assert_uncertainty_matches_truth(u, true_params.tolist(), r.cameras[i]["params"], s.resolution, cam)
-        # ... and against its exact counterpart, the error of a point tied to the true frames.
-        for k in ("median", "p95"):
-            print(cam, k, "frames-tied error", tied[cam][k], "stated", u[k])
-            assert 1 / MAX_UNCERTAINTY_RATIO < tied[cam][k] / u[k] < MAX_UNCERTAINTY_RATIO, (cam, k, tied[cam][k], u[k])
+        # included) against the real error it states, that of a point tied to the true frames.
+        assert_stated_uncertainty_honest(r.projection_uncertainty(i), tied[cam], cam)
+        print(cam, "fitted truth difference", fitted_truth_difference(true_params, c["params"], s.resolution),
+              "stated at infinity", {k: r.projection_uncertainty_infinity(i)[k] for k in ("median", "p95")})
     T0 = np.asarray(truth["cam0"].T_BS)
     T1 = np.asarray(truth["cam1"].T_BS)
     true_c1c0 = np.linalg.inv(T1) @ T0
@@ -205,12 +218,13 @@ def errors_against_truth(seq, det, cal) -> dict:
             "err_over_std": (np.asarray(c["intrinsics"]) - true_params) / np.asarray(c["intrinsics_std"]),
             "max_projection_diff_px": cc.max_projection_difference(true_cam, est_cam, uv),
             "projection_uncertainty_px": c.get("projection_uncertainty_px"),
+            "projection_uncertainty_at_infinity_px": c.get("projection_uncertainty_at_infinity_px"),
             "cross_validation": c.get("cross_validation"),
         }
-        for fit, key in ((True, "truth_diff_fitted_px"), (False, "truth_diff_intrinsics_only_px")):
-            d = _core.projection_difference("pinhole-radtan", true_params, [w, h], "pinhole-radtan", c["intrinsics"],
-                                            [w, h], fit, 60)
-            out["cameras"][cam][key] = {k: float(d[k]) for k in ("median", "p95", "max")}
+        out["cameras"][cam]["truth_diff_fitted_px"] = fitted_truth_difference(true_params, c["intrinsics"], [w, h])
+        d = _core.projection_difference("pinhole-radtan", true_params, [w, h], "pinhole-radtan", c["intrinsics"],
+                                        [w, h], False, 60)
+        out["cameras"][cam]["truth_diff_intrinsics_only_px"] = {k: float(d[k]) for k in ("median", "p95", "max")}
     true_c1c0 = np.linalg.inv(T_BS["cam1"]) @ T_BS["cam0"]  # cam1_from_cam0
     est = np.asarray(report["T_cam1_cam0"]["T"])
     dR = est[:3, :3] @ true_c1c0[:3, :3].T
@@ -229,14 +243,13 @@ def test_rendered_images_detected_and_calibrated_meet_the_targets(tmp_path, scen
     seq, det, cal, seconds = render_detect_calibrate(tmp_path, scenario, seed, E2E_DURATION_S,
                                                      calibrate_args=("--cross-validate",))
     e = errors_against_truth(seq, det, cal)
-    print(scenario, seed, seconds, e)
+    tied = frames_tied_error_of_run(seq, det, cal)
+    print(scenario, seed, seconds, e, tied)
     assert e["status"] == "ok"
     for cam, c in e["cameras"].items():
         assert np.all(np.abs(c["err_over_std"]) < MAX_SIGMAS), (cam, c["err_over_std"])
         assert c["max_projection_diff_px"] < MAX_PROJECTION_DIFF_PX, (cam, c["max_projection_diff_px"])
-        u, f = c["projection_uncertainty_px"], c["truth_diff_fitted_px"]
-        for k in ("median", "p95"):
-            assert 1 / MAX_UNCERTAINTY_RATIO < f[k] / u[k] < MAX_UNCERTAINTY_RATIO, (cam, k, f[k], u[k])
+        assert_stated_uncertainty_honest(c["projection_uncertainty_px"], tied[cam], cam)
         # No model error in a synthetic radtan camera: the halves differ by about what noise predicts.
         cv = c["cross_validation"]
         assert cv["projection_diff_px"]["median"] < MAX_UNCERTAINTY_RATIO * cv["expected_px"]["median"], (cam, cv)

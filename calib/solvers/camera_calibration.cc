@@ -173,7 +173,8 @@ class Calibrator {
   void OutlierPass();
   void Covariance();
   void Stats();
-  void ProjectionUncertaintyMap(int c);
+  // Fills u for points at distance (m) along each ray; distance inf: points at infinity.
+  void ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out);
   double MedianTargetDistance(int c) const;
   std::vector<Eigen::Vector2d> Uv(const std::vector<int>& obs) const {
     std::vector<Eigen::Vector2d> v;
@@ -715,12 +716,14 @@ double Calibrator::MedianTargetDistance(int c) const {
   return stats::Median(d);
 }
 
-void Calibrator::ProjectionUncertaintyMap(int c) {
-  ProjectionUncertainty& u = r_.cameras[c].projection_uncertainty;
+void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out) {
+  ProjectionUncertainty& u = *out;
   const int G = static_cast<int>(r_.covariance.rows());
-  if (G == 0 || frame_blocks_.empty() || !r_.covariance.allFinite()) return;
-  u.distance_m = MedianTargetDistance(c);
-  if (!std::isfinite(u.distance_m)) return;
+  if (G == 0 || frame_blocks_.empty() || !r_.covariance.allFinite() || !(distance > 0)) return;
+  u.distance_m = distance;
+  // Infinity as a limit: far enough that the translations' share is below 1e-6 of the rotations'.
+  const double d = std::isfinite(distance) ? distance : 1e6 * std::max(1.0, MedianTargetDistance(c));
+  if (!std::isfinite(d)) return;
   CameraModel model;
   model.type = opt_.model;
   model.width = in_[c].width;
@@ -742,7 +745,7 @@ void Calibrator::ProjectionUncertaintyMap(int c) {
     for (int j = 0; j < nu; ++j) {
       Eigen::Vector3d ray;
       if (!model.Unproject(Eigen::Vector2d(u.grid_u[j], u.grid_v[i]), &ray)) continue;
-      const Eigen::Vector3d p_c = u.distance_m * ray.normalized();
+      const Eigen::Vector3d p_c = d * ray.normalized();
       const Eigen::Vector3d p_0 = cam_from_cam0.Inverse() * p_c;
       double uv[2];
       Eigen::Matrix<double, 2, 8, Eigen::RowMajor> J_k;
@@ -839,7 +842,11 @@ CameraCalibrationResult Calibrator::Run() {
   Covariance();
   Stats();
   timer_.Begin("projection uncertainty");
-  for (int c = 0; c < C_; ++c) ProjectionUncertaintyMap(c);
+  for (int c = 0; c < C_; ++c) {
+    ProjectionUncertaintyMap(c, MedianTargetDistance(c), &r_.cameras[c].projection_uncertainty);
+    ProjectionUncertaintyMap(c, std::numeric_limits<double>::infinity(),
+                             &r_.cameras[c].projection_uncertainty_infinity);
+  }
   return finish();
 }
 

@@ -38,7 +38,10 @@
 //       B = sum_f A_f V_f^-1 W_f^T,
 //     J_g = dq/d(globals), A_f = dq/d pose_f. The map holds sqrt(trace Var(q)), the RMS of the
 //     2-D projection error |q^ - q| (mrcal plots the worst direction, sqrt(lambda_max), which is
-//     between 1/sqrt(2) and 1 times this).
+//     between 1/sqrt(2) and 1 times this). A second map is of points at infinity (the limit
+//     d -> inf, evaluated at 1e6 d: the translations drop out), the counterpart of a projection
+//     difference with the implied rotation fitted (calib/eval/projection_diff.h); it is larger
+//     where a change of focal length that the target distances absorb at d shows at infinity.
 //  7. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
 //     diagonal) or too large a relative focal-length uncertainty are listed in `trust.problems`.
 //
@@ -122,6 +125,7 @@ struct CalibratedCamera {
   Eigen::Vector3d translation_std = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   CameraCalibrationStats stats;
   ProjectionUncertainty projection_uncertainty;  // empty grid when the covariance was not computed
+  ProjectionUncertainty projection_uncertainty_infinity;  // the same of points at infinity (distance inf)
 };
 
 struct CameraCalibrationResult {

@@ -131,6 +131,18 @@ void BindCalibrationOptions(py::module_& m) {
       .def("check", &CameraCalibrationOptions::Check);
 }
 
+py::dict UncertaintyDict(const solvers::ProjectionUncertainty& u) {
+  py::dict d;
+  d["distance_m"] = u.distance_m;
+  d["grid_u"] = u.grid_u;
+  d["grid_v"] = u.grid_v;
+  d["std_px"] = u.std_px;
+  d["median"] = u.median_px;
+  d["p95"] = u.p95_px;
+  d["max"] = u.max_px;
+  return d;
+}
+
 void BindCalibrationResult(py::module_& m) {
   using C = CalibratedCamera;
   py::class_<C>(m, "CalibratedCamera", "One camera of a calibrate_cameras result.")
@@ -149,21 +161,12 @@ void BindCalibrationResult(py::module_& m) {
       .def_property_readonly("corners_rejected", [](const C& c) { return c.stats.corners_rejected; })
       .def_property_readonly("coverage", [](const C& c) { return c.stats.coverage; })
       .def_property_readonly(
-          "projection_uncertainty",
-          [](const C& c) {
-            const solvers::ProjectionUncertainty& u = c.projection_uncertainty;
-            py::dict d;
-            d["distance_m"] = u.distance_m;
-            d["grid_u"] = u.grid_u;
-            d["grid_v"] = u.grid_v;
-            d["std_px"] = u.std_px;
-            d["median"] = u.median_px;
-            d["p95"] = u.p95_px;
-            d["max"] = u.max_px;
-            return d;
-          },
+          "projection_uncertainty", [](const C& c) { return UncertaintyDict(c.projection_uncertainty); },
           "dict(distance_m, grid_u (W,), grid_v (H,), std_px (H, W) px, NaN where a grid point does not\n"
-          "unproject, median, p95, max px): the 1-sigma projection uncertainty over the imager");
+          "unproject, median, p95, max px): the 1-sigma projection uncertainty over the imager")
+      .def_property_readonly(
+          "projection_uncertainty_infinity", [](const C& c) { return UncertaintyDict(c.projection_uncertainty_infinity); },
+          "the same of points at infinity (distance_m inf)");
   using R = CameraCalibrationResult;
   py::class_<R>(m, "CameraCalibrationResult", "A calibrate_cameras result (calib/solvers/camera_calibration.h).")
       .def_property_readonly("names",

@@ -90,6 +90,11 @@ class CalibrationResult(_solver.SolverResult):
         projection of points at distance_m, propagated from the full covariance of the solve."""
         return self.cameras[i]["projection_uncertainty"]
 
+    def projection_uncertainty_infinity(self, i: int) -> dict:
+        """The same map of points at infinity: the counterpart of a projection difference with the
+        implied rotation fitted (compare's, calib/eval/projection_diff.h)."""
+        return self.cameras[i]["projection_uncertainty_infinity"]
+
     def extrinsics_covariance(self, i: int) -> np.ndarray:
         """6x6 covariance of camera i's cam_from_cam0 [rotation vector (rad, left, in camera i),
         translation (m)]; i >= 1."""
@@ -275,6 +280,9 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
         if u["median"] is not None and np.isfinite(u["median"]):
             entry["projection_uncertainty_px"] = {k: float(u[k]) for k in ("median", "p95", "max")}
             entry["projection_uncertainty_px"]["distance_m"] = float(u["distance_m"])
+        u = result.projection_uncertainty_infinity(i)
+        if u["median"] is not None and np.isfinite(u["median"]):
+            entry["projection_uncertainty_at_infinity_px"] = {k: float(u[k]) for k in ("median", "p95", "max")}
         if cross_validation is not None:
             cv = cross_validation["cameras"][c["name"]]
             entry["cross_validation"] = {k: cv[k] for k in ("projection_diff_px", "expected_px", "note") if k in cv}
@@ -447,13 +455,16 @@ def html_tables(report: dict):
     summary = [Table("Cameras", ["camera", "RMS [px]", "frames", "rejected", "corners", "rejected",
                                  "coverage [fraction]"], rows)]
     pu = [[n, e["projection_uncertainty_px"]["distance_m"], e["projection_uncertainty_px"]["median"],
-           e["projection_uncertainty_px"]["p95"], e["projection_uncertainty_px"]["max"]]
+           e["projection_uncertainty_px"]["p95"], e["projection_uncertainty_px"]["max"],
+           (e.get("projection_uncertainty_at_infinity_px") or {}).get("median"),
+           (e.get("projection_uncertainty_at_infinity_px") or {}).get("p95")]
           for n, e in cams.items() if e.get("projection_uncertainty_px")]
     if pu:
-        summary.append(Table("Projection uncertainty", ["camera", "distance [m]", "median [px]", "p95 [px]", "max [px]"],
+        summary.append(Table("Projection uncertainty", ["camera", "distance [m]", "median [px]", "p95 [px]", "max [px]",
+                                                        "at infinity median [px]", "at infinity p95 [px]"],
                              pu, note="1-sigma radius sqrt(trace Var(q)) over a grid of the imager, of points at the "
-                                      "median target distance, propagated from the covariance of every parameter "
-                                      "(intrinsics, extrinsics, target poses) as mrcal does."))
+                                      "median target distance (and at infinity), propagated from the covariance of "
+                                      "every parameter (intrinsics, extrinsics, target poses) as mrcal does."))
     cv = [[n, e["cross_validation"]["projection_diff_px"]["median"], e["cross_validation"]["projection_diff_px"]["p95"],
            e["cross_validation"]["projection_diff_px"]["max"], (e["cross_validation"].get("expected_px") or {}).get("median"),
            (e["cross_validation"].get("expected_px") or {}).get("p95")]
