@@ -1,6 +1,7 @@
 // Camera calibration on synthetic corners: truth -> noise -> solve -> compare.
 #include "calib/solvers/camera_calibration.h"
 
+#include <map>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -50,6 +51,7 @@ struct Synthetic {
   Rigid3d cam1_from_cam0;
   std::vector<Eigen::Vector3d> points;
   std::vector<CameraObservations> obs;
+  std::map<TimestampNs, Rigid3d> cam0_from_target;  // true pose of every frame, by stamp
 };
 
 // Views of the target from 0.7-2.2 m, tilted up to ~40 degrees, spread over the field of view;
@@ -82,6 +84,7 @@ Synthetic MakeSynthetic(CameraModelType type, int num_frames, double sigma_px, u
             .toRotationMatrix();
     const Rigid3d cam0_from_target(Eigen::Quaterniond(R), at - R * centre);
     const TimestampNs stamp = 1'000'000'000LL + f * 50'000'000LL;
+    s.cam0_from_target[stamp] = cam0_from_target;
     for (int c = 0; c < 2; ++c) {
       const Rigid3d cam_from_target = c == 0 ? cam0_from_target : s.cam1_from_cam0 * cam0_from_target;
       std::vector<int> fid;
@@ -182,6 +185,52 @@ TEST(CameraCalibration, ReportedStandardDeviationsMatchTheErrorSpread) {
   EXPECT_NEAR(rms_intr, 1.0, 0.25);
 }
 
+// The projection uncertainty map states the RMS of the real error of projecting a point tied to
+// the frames: q at distance d in camera c of the true rig, carried into every used frame with the
+// true target poses and back with the estimated ones (averaged), projected by the estimated
+// camera: e = |q' - q|. Over independent runs E[e^2] / std^2 = 1; grid points of one run are
+// strongly correlated, so the RMS over 8 runs is only good to about +-0.35.
+TEST(CameraCalibration, ProjectionUncertaintyMatchesTheErrorOfPointsTiedToTheFrames) {
+  double sum = 0;
+  int n = 0;
+  for (int seed = 200; seed < 208; ++seed) {
+    const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, seed);
+    const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+    ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
+    for (int c = 0; c < 2; ++c) {
+      const ProjectionUncertainty& u = r.cameras[c].projection_uncertainty;
+      ASSERT_EQ(u.std_px.cols(), 60);
+      ASSERT_TRUE(u.median_px > 0 && u.median_px <= u.p95_px && u.p95_px <= u.max_px) << u.median_px;
+      EXPECT_GT(u.distance_m, 0.7);
+      EXPECT_LT(u.distance_m, 2.2);
+      const Rigid3d true_cam_from_cam0 = c == 0 ? Rigid3d() : s.cam1_from_cam0;
+      for (int i = 0; i < u.std_px.rows(); i += 4) {
+        for (int j = 0; j < u.std_px.cols(); j += 4) {
+          if (!std::isfinite(u.std_px(i, j))) continue;
+          const Eigen::Vector2d q(u.grid_u[j], u.grid_v[i]);
+          Eigen::Vector3d ray;
+          ASSERT_TRUE(s.cameras[c].Unproject(q, &ray));
+          const Eigen::Vector3d p0 = true_cam_from_cam0.Inverse() * (u.distance_m * ray.normalized());
+          Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+          int frames = 0;
+          for (size_t f = 0; f < r.frame_t_ns.size(); ++f) {
+            if (!r.frame_used[f]) continue;
+            mean += r.cam0_from_target[f] * (s.cam0_from_target.at(r.frame_t_ns[f]).Inverse() * p0);
+            ++frames;
+          }
+          Eigen::Vector2d q_est;
+          ASSERT_TRUE(r.cameras[c].model.Project(r.cameras[c].cam_from_cam0 * (mean / frames), &q_est));
+          sum += (q_est - q).squaredNorm() / (u.std_px(i, j) * u.std_px(i, j));
+          ++n;
+        }
+      }
+    }
+  }
+  const double rms = std::sqrt(sum / n);
+  std::cout << "RMS of projection error / stated uncertainty: " << rms << " over " << n << " grid points\n";
+  EXPECT_NEAR(rms, 1.0, 0.35);
+}
+
 TEST(CameraCalibration, RecoversRadtanStereoRig) {
   const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 150, 0.1, 1);
   CameraCalibrationOptions options;
@@ -266,7 +315,7 @@ TEST(CameraCalibration, HooksSeeEveryStageAndInterruptStopsTheRun) {
   // iterations follow with their costs.
   std::vector<std::string> starts;
   for (const Progress& p : seen) {
-    EXPECT_EQ(p.num_stages, 7);  // index, 2 cameras, extrinsics, robust, least squares, covariance
+    EXPECT_EQ(p.num_stages, 8);  // index, 2 cameras, extrinsics, robust, least squares, covariance, uncertainty
     if (p.iteration < 0) {
       EXPECT_EQ(p.stage_index, static_cast<int>(starts.size()));
       starts.push_back(p.stage);

@@ -187,8 +187,9 @@ def cross_validate(observations: dict, target, model: str = "pinhole-radtan", bl
     """mrcal's check for model error: calibrate two disjoint halves of the frames (split_frames)
     and difference their projections over each imager (calib/eval/projection_diff.h, the rotation
     the two intrinsics imply fitted, as compare does). Without model error the difference is noise:
-    about sqrt(u_a^2 + u_b^2) of the halves' projection uncertainties u; much more means the model
-    cannot describe the lens (or the data hold a systematic error).
+    about sqrt(u_a^2 + u_b^2) of the halves' projection uncertainties u at infinity (where the
+    fitted difference compares); much more means the model cannot describe the lens (or the data
+    hold a systematic error).
 
     Returns dict(block_s, halves [{frames, status, problems}], cameras {name: {projection_diff_px
     {median, p95, max}, expected_px {median, p95, max}, grid_u, grid_v, diff_px (H, W)}}) with the
@@ -219,7 +220,8 @@ def cross_validate(observations: dict, target, model: str = "pinhole-radtan", bl
             continue
         d = observations[name]
         res = [int(d["width"]), int(d["height"])]
-        ua, ub = ra.projection_uncertainty(i), rb.projection_uncertainty(i)
+        # The fitted difference is of points at infinity: so is its noise-only prediction.
+        ua, ub = ra.projection_uncertainty_infinity(i), rb.projection_uncertainty_infinity(i)
         try:
             diff = _core.projection_difference(model, list(ra.cameras[i]["params"]), res, model,
                                                list(rb.cameras[i]["params"]), res, True, len(ua["grid_u"]) or 60)
@@ -476,8 +478,8 @@ def html_tables(report: dict):
                              note=f"Two calibrations from disjoint halves of the frames ({report['cross_validation']['block_s']:g} s "
                                   f"time blocks, {h[0]['frames']} and {h[1]['frames']} frames, status {h[0]['status']} / "
                                   f"{h[1]['status']}), projection difference with the implied rotation fitted. Noise alone "
-                                  "predicts sqrt(u_a^2 + u_b^2) of the halves' uncertainties u; a much larger difference "
-                                  "is model error."))
+                                  "predicts sqrt(u_a^2 + u_b^2) of the halves' uncertainties u at infinity; a much larger "
+                                  "difference is model error."))
     e = report.get("T_cam1_cam0")
     tables = []
     if e:
