@@ -99,7 +99,10 @@ class CalibrationResult(_solver.SolverResult):
         """6x6 covariance of camera i's cam_from_cam0 [rotation vector (rad, left, in camera i),
         translation (m)]; i >= 1."""
         e = 8 * len(self.cameras) + 6 * (i - 1)
-        return np.asarray(self.raw["covariance"])[e:e + 6, e:e + 6]
+        cov = np.asarray(self.raw["covariance"], float)
+        if cov.shape[0] < e + 6:  # the run stopped before the covariance
+            return np.full((6, 6), np.nan)
+        return cov[e:e + 6, e:e + 6]
 
     def residuals(self, i: int):
         """(uv, residual, inlier, t_ns) of camera i's corners; residual = predicted - observed."""
@@ -258,6 +261,10 @@ def _has_T_BS(sensor_yaml: Path) -> bool:
     return bool(re.search(r"^\s*T_BS\s*:", sensor_yaml.read_text(errors="replace"), re.M))
 
 
+def _finite_or_none(v):
+    return float(v) if np.isfinite(v) else None
+
+
 def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_is_cam0: bool,
                  T_BS: dict, cross_validation: dict | None = None) -> dict:
     """report.json content (data_specs/calibrate_cameras_report.md)."""
@@ -318,9 +325,10 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
         extr[c["name"]] = {
             "T": T.tolist(),
             "rotation_deg": geometry.rotation_angle_deg(T[:3, :3]),
-            "rotation_angle_std_deg": float(np.degrees(np.sqrt(max(0.0, axis @ cov[:3, :3] @ axis)))),
+            "rotation_angle_std_deg": _finite_or_none(np.degrees(np.sqrt(np.maximum(0.0, axis @ cov[:3, :3] @ axis)))),
             "baseline_m": float(np.linalg.norm(t)),
-            "baseline_std_m": float(np.sqrt(max(0.0, t @ cov[3:, 3:] @ t)) / np.linalg.norm(t)) if np.linalg.norm(t) > 0 else None,
+            "baseline_std_m": _finite_or_none(np.sqrt(np.maximum(0.0, t @ cov[3:, 3:] @ t)) / np.linalg.norm(t))
+            if np.linalg.norm(t) > 0 else None,
             "rotation_std_rad": list(map(float, c["rotation_std_rad"])),
             "rotation_std_deg": list(map(float, np.degrees(c["rotation_std_rad"]))),
             "translation_std_m": list(map(float, c["translation_std_m"])),
