@@ -322,3 +322,26 @@ def test_mrcal_agrees_on_aprilgrid_corners(shared_data):
     diff = _mrcal_projection_difference(d, target, inlier, r.camera_model(0))
     print("AprilGrid: mrcal vs eurocalib max projection difference px", diff)
     assert diff < MRCAL_MAX_PROJECTION_DIFF_PX, diff
+
+
+def test_cross_validation_halves_are_disjoint_alternating_time_blocks():
+    from eurocalib import camera_calibration as cc
+
+    t = np.arange(0, 10_000_000_000, 50_000_000, dtype=np.int64) + 7  # 10 s at 20 Hz
+    obs = {c: dict(width=752, height=480, t_ns=np.repeat(t, 3), corner_id=np.tile([0, 1, 2], len(t)),
+                   uv=np.zeros((3 * len(t), 2))) for c in ("cam0", "cam1")}
+    a, b = cc.split_frames(obs, 2.0)
+    for c in obs:
+        ta, tb = np.unique(a[c]["t_ns"]), np.unique(b[c]["t_ns"])
+        assert not set(ta) & set(tb) and len(ta) + len(tb) == len(t)
+        assert (len(ta), len(tb)) == (120, 80)  # blocks 0, 2, 4 and 1, 3 of 40 frames each
+        assert ((ta - 7) // 2_000_000_000 % 2 == 0).all() and ((tb - 7) // 2_000_000_000 % 2 == 1).all()
+        assert len(a[c]["corner_id"]) == len(a[c]["uv"]) == len(a[c]["t_ns"])
+
+
+def test_bad_cross_validation_block_exits_1_naming_the_option(shared_data, tmp_path, cli):
+    d = _euroc(shared_data)
+    proc = cli("calibrate-cameras", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
+               "-o", tmp_path / "out", "--cross-validate", "--cross-validate-block", "0", check=1)
+    assert "--cross-validate-block 0" in proc.stderr and "expected a positive" in proc.stderr
+    assert not (tmp_path / "out").exists()

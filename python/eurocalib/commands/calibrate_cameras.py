@@ -78,6 +78,8 @@ def _run(args, out, src) -> int:
     from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
 
+    if not args.cross_validate_block > 0:
+        raise InputError(f"--cross-validate-block {args.cross_validate_block} (expected a positive number of seconds)")
     ds = src.dataset()
     target = cc.read_target(args.target)
     names = src.require("camera", camera_list(args.cameras), "calibrate-cameras")
@@ -97,8 +99,6 @@ def _run(args, out, src) -> int:
             detection.check_detections_match_frames(src, n, obs[n]["t_ns"], det_dir / n / "detections.csv")
     else:
         obs = detection.detect_cameras(src, target, names, detection.make_options(jobs=args.jobs))
-    if not args.cross_validate_block > 0:
-        raise InputError(f"--cross-validate-block {args.cross_validate_block} (expected a positive number of seconds)")
     result = cc.calibrate(obs, target, model=args.model)
     cv = cc.cross_validate(obs, target, model=args.model, block_s=args.cross_validate_block) if args.cross_validate else None
     report = cc.write_outputs(out, ds, names, target, result, obs, plots=not args.no_plots, cross_validation=cv)
