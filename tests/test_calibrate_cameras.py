@@ -77,6 +77,32 @@ def test_real_euroc_stereo_matches_shipped_calibration(euroc_run, shared_data):
     assert (out / "plots" / "cam0_residuals.png").is_file() and (out / "report.html").is_file()
 
 
+def test_real_euroc_report_shows_baseline_and_uncertainty_maps(euroc_run, tmp_path):
+    """report.html of the real run, as Chromium shows it: T_cam1_cam0 with the baseline in mm and
+    its std, the projection uncertainty table and one map per camera."""
+    from report_browser import check_report
+
+    _, out, _ = euroc_run
+    report = json.loads((out / "report.json").read_text())
+    for cam in ("cam0", "cam1"):
+        pu = report["cameras"][cam]["projection_uncertainty_px"]
+        # The target fills about 1 m of view; hundreds of frames pin the projection to hundredths
+        # of a pixel in the middle, less well in the corners the board rarely reached.
+        assert 0 < pu["median"] < pu["p95"] <= pu["max"] < 1.0, pu
+        assert 0.3 < pu["distance_m"] < 5.0, pu
+        assert (out / "plots" / f"{cam}_projection_uncertainty.png").is_file()
+    e = report["T_cam1_cam0"]
+    assert 0 < e["baseline_std_m"] < 1e-3 and 0 < e["rotation_angle_std_deg"] < 0.1, e
+    page = check_report(out / "report.html", tmp_path, banner="Status: ok", min_images=4,
+                        tables={"T_cam1_cam0": ["quantity", "value"], "T_cam1_cam0 matrix": ["t [m]"],
+                                "Projection uncertainty": ["camera", "distance [m]", "median [px]", "p95 [px]", "max [px]"]},
+                        texts=["cam0: 1-sigma projection uncertainty", "cam1: 1-sigma projection uncertainty"])
+    rows = {r[0]: r[1] for r in page.tables["T_cam1_cam0"].rows}
+    value, pm, std = rows["baseline [mm]"].split()
+    assert pm == "\u00b1" and abs(float(value) - 1e3 * e["baseline_m"]) < 0.01 and float(std) > 0, rows
+    assert "\u00b1" in rows["rotation angle [deg]"], rows
+
+
 def _checkerboard_detections(shared_data: Path):
     import cv2
 
@@ -296,3 +322,26 @@ def test_mrcal_agrees_on_aprilgrid_corners(shared_data):
     diff = _mrcal_projection_difference(d, target, inlier, r.camera_model(0))
     print("AprilGrid: mrcal vs eurocalib max projection difference px", diff)
     assert diff < MRCAL_MAX_PROJECTION_DIFF_PX, diff
+
+
+def test_cross_validation_halves_are_disjoint_alternating_time_blocks():
+    from eurocalib import camera_calibration as cc
+
+    t = np.arange(0, 10_000_000_000, 50_000_000, dtype=np.int64) + 7  # 10 s at 20 Hz
+    obs = {c: dict(width=752, height=480, t_ns=np.repeat(t, 3), corner_id=np.tile([0, 1, 2], len(t)),
+                   uv=np.zeros((3 * len(t), 2))) for c in ("cam0", "cam1")}
+    a, b = cc.split_frames(obs, 2.0)
+    for c in obs:
+        ta, tb = np.unique(a[c]["t_ns"]), np.unique(b[c]["t_ns"])
+        assert not set(ta) & set(tb) and len(ta) + len(tb) == len(t)
+        assert (len(ta), len(tb)) == (120, 80)  # blocks 0, 2, 4 and 1, 3 of 40 frames each
+        assert ((ta - 7) // 2_000_000_000 % 2 == 0).all() and ((tb - 7) // 2_000_000_000 % 2 == 1).all()
+        assert len(a[c]["corner_id"]) == len(a[c]["uv"]) == len(a[c]["t_ns"])
+
+
+def test_bad_cross_validation_block_exits_1_naming_the_option(shared_data, tmp_path, cli):
+    d = _euroc(shared_data)
+    proc = cli("calibrate-cameras", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
+               "-o", tmp_path / "out", "--cross-validate", "--cross-validate-block", "0", check=1)
+    assert "--cross-validate-block 0" in proc.stderr and "expected a positive" in proc.stderr
+    assert not (tmp_path / "out").exists()
