@@ -55,6 +55,11 @@ def test_v2_03_offset_and_ground_truth_match_the_shipped_solution(v2_03_run):
     s = rep["reference"]["shipped_T_BS"]
     assert s["supported_by_gyro"] == "ours"
     assert s["angular_rate_rms_ours_rad_s"] < s["angular_rate_rms_shipped_rad_s"]
+    # ... and says so in one plain sentence with the evidence, printed and in report.html
+    sentence = (f"gyro residual RMS {s['angular_rate_rms_shipped_rad_s']:.4f} rad/s with the input rotation, "
+                f"{s['angular_rate_rms_ours_rad_s']:.4f} with ours: the gyroscope supports ours")
+    assert sentence in proc.stdout, proc.stdout
+    assert sentence in (out / "report.html").read_text()
 
 
 def test_v2_03_outputs_follow_the_specs(v2_03_run):

@@ -471,6 +471,16 @@ def _trust_section(r: AlignmentResult) -> dict:
     }
 
 
+def shipped_T_BS_sentence(section: dict) -> str:
+    """reference.shipped_T_BS in one sentence: the input rotation against ours, and which one the
+    gyroscope supports."""
+    s = section
+    return (f"input T_BS is {s['rotation_difference_deg']:.2f} deg ({s['translation_difference_mm']:.1f} mm) from ours; "
+            f"gyro residual RMS {s['angular_rate_rms_shipped_rad_s']:.4f} rad/s with the input rotation, "
+            f"{s['angular_rate_rms_ours_rad_s']:.4f} with ours: the gyroscope supports "
+            f"{'ours' if s['supported_by_gyro'] == 'ours' else 'the input'}")
+
+
 def _shipped_T_BS_section(r: AlignmentResult) -> dict | None:
     """The input T_BS against ours and against the gyroscope (pose trackers with a T_BS)."""
     T_in = np.asarray(r.inputs.sensor_yaml.T_BS)
@@ -641,8 +651,11 @@ def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = T
 
         mark_untrusted(out, r.problems)
     write_json(out / "report.json", report)
+    notes = ["EuRoC data: ETH Zurich ASL, Burri et al., IJRR 2016."]
+    if "shipped_T_BS" in report["reference"]:
+        notes.append(shipped_T_BS_sentence(report["reference"]["shipped_T_BS"]))
     write_report_from_json(out, f"align-groundtruth: {r.inputs.sensor} of {r.inputs.dataset.root}",
-                           command="align-groundtruth", notes=["EuRoC data: ETH Zurich ASL, Burri et al., IJRR 2016."])
+                           command="align-groundtruth", notes=notes)
     return report
 
 

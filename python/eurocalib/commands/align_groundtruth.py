@@ -129,9 +129,7 @@ def _run(args, out, src) -> int:
         print(f"vs shipped ground truth (position+yaw aligned): {c['rotation_rmse_deg']:.3f} deg, "
               f"{c['position_rmse_mm']:.2f} mm RMSE")
     if "shipped_T_BS" in ref:
-        c = ref["shipped_T_BS"]
-        print(f"vs input T_BS: {c['rotation_difference_deg']:.3f} deg, {c['translation_difference_mm']:.2f} mm; "
-              f"gyro supports {c['supported_by_gyro']}")
+        print(groundtruth.shipped_T_BS_sentence(ref["shipped_T_BS"]))
     for w in r.warnings:
         print(f"warning: {w}")
     print(f"wrote {args.output}")
