@@ -25,7 +25,7 @@ LIMITS = {"rotation_deg": 0.03, "translation_mm": 2.0, "offset_ms": 0.1}
 
 
 def one_run(tmp: Path, seed: int, shift: float, duration: float) -> list[dict]:
-    from eurocalib import camera_imu, dataset, geometry, synthetic
+    from eurocalib import camera_imu, dataset, synthetic
 
     seq = tmp / f"seq_{seed}"
     if not seq.exists():
@@ -45,19 +45,28 @@ def one_run(tmp: Path, seed: int, shift: float, duration: float) -> list[dict]:
     result = camera_imu.calibrate(problem, gravity_magnitude=gravity)
     wall = time.perf_counter() - t
     report = camera_imu.build_report(problem, result)
+    return [{"seed": seed, "shift_s": shift, **e, "status": report["status"], "wall_s": wall,
+             "model_check_statistic": report["imu"]["model_check"]["statistic"]}
+            for e in camera_errors(seq, report, shift)]
+
+
+def camera_errors(seq: Path, report: dict, shift: float = 0.0) -> list[dict]:
+    """Each camera's T_BS and time-offset error in a calibrate-imu-camera REPORT against the truth of
+    the synth sequence SEQ (whose camera stamps were shifted by -SHIFT s), absolute and in units of
+    the reported standard deviations."""
+    from eurocalib import dataset, geometry
+
     rows = []
     for cam in report["cameras"]:
         truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml"))
         T, Tt = np.array(cam["T_BS"]), np.array(truth.T_BS)
-        rot = geometry.rotation_difference_deg(T[:3, :3], Tt[:3, :3])
+        rot = float(geometry.rotation_difference_deg(T[:3, :3], Tt[:3, :3]))
         trans = 1e3 * float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
         off = 1e3 * abs(cam["time_offset_s"] - (truth.time_offset_s + shift))
-        rows.append({"seed": seed, "shift_s": shift, "camera": cam["name"], "status": report["status"],
-                     "rotation_deg": rot, "translation_mm": trans, "offset_ms": off,
+        rows.append({"camera": cam["name"], "rotation_deg": rot, "translation_mm": trans, "offset_ms": off,
                      "rotation_sigmas": rot / cam["rotation_std_deg"],
                      "translation_sigmas": trans / cam["translation_std_mm"],
-                     "offset_sigmas": off / (1e3 * cam["time_offset_std_s"]), "wall_s": wall,
-                     "model_check_statistic": report["imu"]["model_check"]["statistic"]})
+                     "offset_sigmas": off / (1e3 * cam["time_offset_std_s"])})
     return rows
 
 

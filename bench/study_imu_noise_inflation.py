@@ -95,7 +95,9 @@ def make_sequence(tmp: Path, seed: int, duration: float, instability_scale: floa
 
 
 def one_run(seq: Path, det: Path, p: dict, f_n: float, f_k: float) -> list[dict]:
-    from eurocalib import camera_imu, dataset, geometry, synthetic
+    from accuracy_calibrate_imu_camera_synth import camera_errors  # the same error measure as the sweep
+
+    from eurocalib import camera_imu, synthetic
 
     gravity = float(np.linalg.norm(synthetic.read_truth(seq)["gravity_world"]))  # what synth simulated with
     problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
@@ -108,20 +110,12 @@ def one_run(seq: Path, det: Path, p: dict, f_n: float, f_k: float) -> list[dict]
     result = camera_imu.calibrate(problem, gravity_magnitude=gravity)
     wall = time.perf_counter() - t
     report = camera_imu.build_report(problem, result)
-    rows = []
-    for cam in report["cameras"]:
-        truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml"))
-        T, Tt = np.array(cam["T_BS"]), np.array(truth.T_BS)
-        rot = float(geometry.rotation_difference_deg(Tt[:3, :3], T[:3, :3]))
-        trans = 1e3 * float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
-        off = abs(cam["time_offset_s"] - truth.time_offset_s)
-        rows.append({"camera": cam["name"], "status": report["status"], "wall_s": wall,
-                     "rotation": rot / cam["rotation_std_deg"], "translation": trans / cam["translation_std_mm"],
-                     "offset": off / cam["time_offset_std_s"],
-                     "gyro_rms_sigma": report["imu"]["gyro_residual_rms_sigma"],
-                     "accel_rms_sigma": report["imu"]["accel_residual_rms_sigma"],
-                     "variance_scales": {k: report["variance_scales"][k] for k in ("gyro", "accel")}})
-    return rows
+    return [{"camera": e["camera"], "status": report["status"], "wall_s": wall,
+             "rotation": e["rotation_sigmas"], "translation": e["translation_sigmas"], "offset": e["offset_sigmas"],
+             "gyro_rms_sigma": report["imu"]["gyro_residual_rms_sigma"],
+             "accel_rms_sigma": report["imu"]["accel_residual_rms_sigma"],
+             "variance_scales": {k: report["variance_scales"][k] for k in ("gyro", "accel")}}
+            for e in camera_errors(seq, report)]
 
 
 def main() -> int:
