@@ -132,7 +132,7 @@ def _std_rows(report: dict) -> list:
 
 def summary_lines(report: dict) -> list[str]:
     """The printed summary: per camera T_BS and the time offset with their standard deviations,
-    the IMU fit, and the motion advice."""
+    the IMU fit, the motion advice, the IMU model choice and the target-scale check."""
     lines = []
     for c in report["cameras"]:
         T = np.asarray(c["T_BS"], float)
@@ -153,6 +153,24 @@ def summary_lines(report: dict) -> list[str]:
     advice = report.get("motion_advice") or motion_advice(report)
     for it in advice["items"]:
         lines.append(f"advice: {it['reason']}: {it['motion']}")
+    return lines + _model_lines(report)
+
+
+def _model_lines(report: dict) -> list[str]:
+    """The IMU model chosen and why (with the rejected calibrated fit), and the target-scale check."""
+    lines = []
+    sel = report.get("imu_model_selection")
+    if sel:
+        test = (f"score test chi^2 = {sel['statistic']:.1f} on {sel['dof']} dof" if sel["statistic"] is not None
+                and not sel["skipped"] else "score test skipped")
+        lines.append(f"imu model: {report['imu_model']} ({test}; {sel['reason']})")
+        fit = sel.get("calibrated_fit")
+        for c in (fit or {}).get("cameras", []):
+            d = c["difference_to_chosen_T_BS"]
+            lines.append(f"  calibrated fit {c['name']}: T_BS {d['rotation_deg']:.3f} deg / {d['translation_mm']:.2f} mm "
+                         f"from the chosen one; gyro residual rms {fit['gyro_residual_rms_sigma']:.2f} sigma")
+    if "target_scale_check" in report:
+        lines.append(f"target scale: {report['target_scale_check']['message']}")
     return lines
 
 

@@ -157,23 +157,13 @@ def _run(args, out, src) -> int:
     from eurocalib import gaps  # the IMU's and the cameras' gaps: reported, each a warning
 
     report["gaps"] = gaps.of_input(src, args.imu, [c["name"] for c in problem["cameras"]])
-    t0 = int(src.dataset().read_table(args.imu)["t_ns"][0])
+    t0 = int(problem["imu_t_ns"][0])  # the IMU stamps load_problem read; times in the warnings are from there
     report["status_reason"] += [gaps.warning(g, t0) for g in report["gaps"]]
     if report["gaps"] and report["status"] == "ok":
         report["status"] = "warning"
     camera_imu.write_outputs(out, problem, result, report, plots=not args.no_plots)
     for line in camera_imu_report.summary_lines(report):
         print(line)
-    sel = report["imu_model_selection"]
-    test = (f"score test chi^2 = {sel['statistic']:.1f} on {sel['dof']} dof" if sel["statistic"] is not None
-            and not sel["skipped"] else "score test skipped")
-    print(f"imu model: {report['imu_model']} ({test}; {sel['reason']})")
-    if sel["calibrated_fit"]:
-        for c in sel["calibrated_fit"]["cameras"]:
-            d = c["difference_to_chosen_T_BS"]
-            print(f"  calibrated fit {c['name']}: T_BS {d['rotation_deg']:.3f} deg / {d['translation_mm']:.2f} mm from "
-                  f"the chosen one; gyro residual rms {sel['calibrated_fit']['gyro_residual_rms_sigma']:.2f} sigma")
-    print(f"target scale: {report['target_scale_check']['message']}")
     print(f"report: {Path(args.output) / 'report.html'}")
     for w in report["status_reason"]:  # the solver's warnings and the gaps; problems end the run below
         if w not in result.problems:
