@@ -1,6 +1,7 @@
 #include "calib/solvers/camera_imu.h"
 
 #include <algorithm>
+#include <array>
 #include <cstdio>
 #include <cmath>
 #include <limits>
@@ -16,13 +17,13 @@
 #include <ceres/manifold.h>
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
-#include <unsupported/Eigen/SpecialFunctions>
 
 #include "calib/core/constants.h"
 #include "calib/core/kabsch.h"
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
+#include "calib/imu/imu_intrinsics.h"
 #include "calib/imu/imu_noise.h"
 #include "calib/solvers/pose_init.h"
 #include "calib/spline/bspline.h"
@@ -52,6 +53,7 @@ using so3::Quat;
 using so3::Vec3;
 using stats::Median;
 
+constexpr imu::ImuMatrixShapes kShapes = imu::kAccelerometerDefinesBody;
 constexpr int kBiasOrder = 4;
 // Extra pose knots each side of a frame's initial segment, so that the time offset can move the
 // evaluation point by up to one knot spacing within one solve (the problem is rebuilt between
@@ -96,7 +98,7 @@ class GyroIntegral {
 
 // IMU sample at body time t (fixed segment: IMU stamps are the time reference).
 //   blocks: N rot, N pos, 4 gyro-bias knots, 4 accel-bias knots, world_R_gravity (4),
-//           [M_g (9, row-major), M_a (6: lower triangle row-major), target scale s (1)]
+//           [M_g, M_a (imu::kAccelerometerDefinesBody), target scale s (1)]
 template <int N>
 struct ImuFunctor {
   double u, inv_dt, ub, inv_dtb;
@@ -119,11 +121,8 @@ struct ImuFunctor {
       const T* mg = p[2 * N + 2 * kBiasOrder + 1];
       const T* ma = p[2 * N + 2 * kBiasOrder + 2];
       const T scale = p[2 * N + 2 * kBiasOrder + 3][0];
-      Eigen::Matrix<T, 3, 3> Mg, Ma;
-      Mg << mg[0], mg[1], mg[2], mg[3], mg[4], mg[5], mg[6], mg[7], mg[8];
-      Ma << ma[0], T(0), T(0), ma[1], ma[2], T(0), ma[3], ma[4], ma[5];
-      w_b = (Mg * w_b).eval();
-      f_b = (Ma * (q_wb.conjugate() * (scale * acc_w - g_w))).eval();
+      w_b = (imu::MatrixFromParams(kShapes.gyro, mg) * w_b).eval();
+      f_b = (imu::MatrixFromParams(kShapes.accel, ma) * (q_wb.conjugate() * (scale * acc_w - g_w))).eval();
     }
     for (int i = 0; i < 3; ++i) {
       r[i] = (T(gyro[i]) - (w_b[i] + bg[i])) * T(inv_sigma_g);
@@ -407,8 +406,8 @@ class Solver {
   std::vector<std::array<double, 3>> bg_, ba_;
   Eigen::Vector3d gyro_bias_init_ = Eigen::Vector3d::Zero();
   double gravity_[4] = {0, 0, 0, 1};  // target_R_gravity (x y z w): g_W = R (0, 0, -|g|)
-  double mg_[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-  double ma_[6] = {1, 0, 1, 0, 0, 1};
+  std::array<double, 9> mg_ = imu::IdentityParams(kShapes.gyro);
+  std::array<double, 9> ma_ = imu::IdentityParams(kShapes.accel);
   double target_scale_[1] = {1.0};
   bool estimate_target_scale_ = false;  // Solve with the target scale free
   double chain_scale_ = 1.0;  // the camera chain's translations in target units (1 / target scale)
@@ -703,8 +702,8 @@ void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& s
   }
   layout->interest.push_back(gravity_);
   if (spec.imu_matrices) {
-    for (double* m : {mg_, ma_}) {
-      problem->AddParameterBlock(m, m == mg_ ? 9 : 6);
+    for (double* m : {mg_.data(), ma_.data()}) {
+      problem->AddParameterBlock(m, imu::NumMatrixParams(m == mg_.data() ? kShapes.gyro : kShapes.accel));
       if (!spec.refine_extrinsics || !spec.imu_matrices_free) problem->SetParameterBlockConstant(m);
       layout->interest.push_back(m);
     }
@@ -734,8 +733,8 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
     for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data()), cost->AddParameterBlock(3);
     blocks.push_back(gravity_), cost->AddParameterBlock(4);
     if (imu_matrices) {
-      blocks.push_back(mg_), cost->AddParameterBlock(9);
-      blocks.push_back(ma_), cost->AddParameterBlock(6);
+      blocks.push_back(mg_.data()), cost->AddParameterBlock(imu::NumMatrixParams(kShapes.gyro));
+      blocks.push_back(ma_.data()), cost->AddParameterBlock(imu::NumMatrixParams(kShapes.accel));
       blocks.push_back(target_scale_), cost->AddParameterBlock(1);
     }
     cost->SetNumResiduals(6);
@@ -854,7 +853,7 @@ void Solver<N>::Covariance() {
   std::vector<double*> kept = layout.interest;
   const bool calibrated = model_ == ImuModel::kCalibrated;
   kept.erase(std::remove_if(kept.begin(), kept.end(),
-                            [&](double* p) { return p == target_scale_ || (calibrated && (p == mg_ || p == ma_)); }),
+                            [&](double* p) { return p == target_scale_ || (calibrated && (p == mg_.data() || p == ma_.data())); }),
              kept.end());
   TargetScaleTest(info, kept);
   if (calibrated) ImuModelTest(info, kept);
@@ -989,7 +988,7 @@ void Solver<N>::ImuModelTest(const MarginalInformation& m, const std::vector<dou
   // other axes' gyro terms free) turns trajectory misfit into an apparent IMU error, so the
   // test is skipped when the worst-determined combination's std 1 / sqrt(min eig C) exceeds
   // imu_model_check_max_std.
-  const Score s = ScoreOf(m, {mg_, ma_}, estimated);
+  const Score s = ScoreOf(m, {mg_.data(), ma_.data()}, estimated);
   result_.imu_model_score = s.statistic;
   result_.imu_model_score_dof = static_cast<int>(s.step.size());
   const double min_ev = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(s.information).eigenvalues().minCoeff();
@@ -1008,7 +1007,7 @@ void Solver<N>::ImuModelTest(const MarginalInformation& m, const std::vector<dou
   }
   // P(chi^2_k > x) = Q(k/2, x/2), the regularised upper incomplete gamma function.
   const double dof = result_.imu_model_score_dof, stat = result_.imu_model_score;
-  result_.imu_model_score_p_value = Eigen::numext::igammac(0.5 * dof, 0.5 * stat);
+  result_.imu_model_score_p_value = imu::ChiSquareUpperTail(stat, static_cast<int>(dof));
   result_.imu_model_misspecified = result_.imu_model_score_p_value < opt_.imu_model_check_p_value;
   const std::string p_text = PValueText(result_.imu_model_score_p_value);
   if (result_.imu_model_misspecified) {
@@ -1038,7 +1037,7 @@ void Solver<N>::TargetScaleTest(const MarginalInformation& m, const std::vector<
   result_.target_scale = 1.0 + s.step[0];
   const double info = s.information(0, 0);
   result_.target_scale_std = info > 0 ? 1.0 / std::sqrt(info) : std::numeric_limits<double>::infinity();
-  result_.target_scale_p_value = Eigen::numext::igammac(0.5, 0.5 * s.statistic);
+  result_.target_scale_p_value = imu::ChiSquareUpperTail(s.statistic, 1);
   result_.target_scale_wrong = result_.target_scale_p_value < opt_.imu_model_check_p_value &&
                                std::abs(result_.target_scale - 1.0) > opt_.max_target_scale_error;
   result_.target_scale_check = TargetScaleMessage();
@@ -1116,11 +1115,11 @@ void Solver<N>::StoreCovariance(const Eigen::MatrixXd& cov, const std::map<const
   }
   const int og = column.at(gravity_);
   result_.gravity_direction_std = cov.block(og, og, 2, 2).diagonal().cwiseSqrt();
-  if (column.count(mg_)) {
-    const int om = column.at(mg_), oa = column.at(ma_);
-    for (int k = 0; k < 9; ++k) result_.gyro_matrix_std(k / 3, k % 3) = std::sqrt(cov(om + k, om + k));
-    const int lower[6][2] = {{0, 0}, {1, 0}, {1, 1}, {2, 0}, {2, 1}, {2, 2}};
-    for (int k = 0; k < 6; ++k) result_.accel_matrix_std(lower[k][0], lower[k][1]) = std::sqrt(cov(oa + k, oa + k));
+  if (column.count(mg_.data())) {
+    const int om = column.at(mg_.data()), oa = column.at(ma_.data());
+    const int ng = imu::NumMatrixParams(kShapes.gyro), na = imu::NumMatrixParams(kShapes.accel);
+    result_.gyro_matrix_std = imu::EntryMatrix(kShapes.gyro, cov.diagonal().segment(om, ng).cwiseSqrt());
+    result_.accel_matrix_std = imu::EntryMatrix(kShapes.accel, cov.diagonal().segment(oa, na).cwiseSqrt());
   }
 }
 
@@ -1135,9 +1134,8 @@ void Solver<N>::Finish() {
   result_.accel_predicted.resize(m, 3);
   result_.gyro_bias.resize(m, 3);
   result_.accel_bias.resize(m, 3);
-  Eigen::Matrix3d Mg, Ma;
-  Mg << mg_[0], mg_[1], mg_[2], mg_[3], mg_[4], mg_[5], mg_[6], mg_[7], mg_[8];
-  Ma << ma_[0], 0, 0, ma_[1], ma_[2], 0, ma_[3], ma_[4], ma_[5];
+  const Eigen::Matrix3d Mg = imu::MatrixFromParams<double>(kShapes.gyro, mg_.data());
+  const Eigen::Matrix3d Ma = imu::MatrixFromParams<double>(kShapes.accel, ma_.data());
   result_.gyro_matrix = Mg;
   result_.accel_matrix = Ma;
   const Eigen::Vector3d g_w = GravityInWorld(gravity_, opt_.gravity_magnitude);

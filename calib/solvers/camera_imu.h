@@ -13,10 +13,9 @@
 //     cam_from_ref transforms unless refine_camera_chain, then each camera has its own T_BS.
 //   d_c: time offset of camera c, t_body = t_cam + d_c (Kalibr's timeshift_cam_imu); it shifts
 //     the time at which the spline is evaluated, so it is differentiated through the spline.
-//   Optional IMU intrinsics (scale-misalignment): w_meas = M_g w + b_g, a_meas = M_a a + b_a with
-//     M_g a full 3x3 and M_a lower triangular (the accelerometer x axis is B's x axis and its y
-//     axis lies in B's x-y plane, Kalibr's and OpenVINS' "kalibr" convention; a full M_a would
-//     trade off against a rotation of B). The corrected rates are w = M_g^-1 (w_meas - b_g).
+//   Optional IMU intrinsics (scale-misalignment, calib/imu/imu_intrinsics.h): w_meas = M_g w + b_g,
+//     a_meas = M_a a + b_a; the accelerometer defines B (M_g full, M_a lower triangular, Kalibr's
+//     and OpenVINS' "kalibr" convention). The corrected rates are w = M_g^-1 (w_meas - b_g).
 //   Target scale s (checked, never estimated in the solution): the accelerometer sees
 //     R_WB^T (s d^2p_WB/dt^2 - g_W); s != 1 when the target is s times the size target.yaml says.
 //
