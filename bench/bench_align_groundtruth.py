@@ -4,6 +4,8 @@ Target: aligns in under 30 s on this machine. Baseline measured in the same run:
 loadtxt of the two input CSVs plus a cross-correlation of angular-rate norms on a 200 Hz grid over
 +-2 s (what an offset-only tool such as basalt_time_alignment does), so the ratio shows what the
 full batch smoother costs on top of the cheapest possible offset estimate.
+
+usage: bench_align_groundtruth.py [IMU_MODEL]  (calibrated, the default; scale-misalignment; auto)
 """
 
 from __future__ import annotations
@@ -53,7 +55,8 @@ def main() -> int:
     t_base = time.perf_counter() - t
     t = time.perf_counter()
     c = time.process_time()
-    r = groundtruth.align(DATA, sensor="vicon0")
+    imu_model = sys.argv[1] if len(sys.argv) > 1 else "calibrated"
+    r = groundtruth.align(DATA, sensor="vicon0", imu_model=imu_model)
     t_ours = time.perf_counter() - t
     cpu_ours = time.process_time() - c
     rep = groundtruth.build_report(r, groundtruth.read_shipped_groundtruth(r))
@@ -62,16 +65,15 @@ def main() -> int:
     report = [
         f"align-groundtruth V2_03_difficult ({len(r.inputs.imu_table['t_ns'])} IMU, "
         f"{len(r.inputs.tracker_table['t_ns'])} Vicon samples, {r.solver['iterations']} iterations), "
-        f"status {rep['status']}:",
+        f"status {rep['status']}, IMU model {imu_model} -> {rep['imu_model']}:",
+        f"  {rep['imu_model_selection']['reason']}",
         f"  wall {t_ours:.1f} s (target < 30 s: {'met' if t_ours < 30 else 'MISSED'}), CPU {cpu_ours:.1f} s "
         f"(wall/CPU > 1 means a shared machine); stages [s]: {stages}",
         f"  offset {off['offset_s']:.6f} s +- {off['offset_std_s'] * 1e3:.3f} ms, "
         f"drift {off['drift_ppm']:.2f} +- {off['drift_std_ppm']:.2f} ppm",
         f"  vs shipped ground truth (position + yaw aligned): {gt['rotation_rmse_deg']:.3f} deg, "
         f"{gt['position_rmse_mm']:.2f} mm RMSE (vicon2gt: 0.79 deg / 18 mm)",
-        f"  T_BS vs shipped vicon0 T_BS: {tbs['rotation_difference_deg']:.2f} deg, {tbs['translation_difference_mm']:.1f} mm; "
-        f"gyro RMS {tbs['angular_rate_rms_ours_rad_s']:.4f} (ours) vs {tbs['angular_rate_rms_shipped_rad_s']:.4f} rad/s "
-        "(shipped rotation)",
+        f"  {groundtruth.shipped_T_BS_sentence(tbs)}",
         f"baseline loadtxt + angular-rate-norm cross-correlation: {t_base:.1f} s (offset {lag:.3f} s), "
         f"ratio {t_ours / t_base:.1f}x",
     ]

@@ -248,3 +248,65 @@ def test_ctrl_c_during_the_solve_raises_keyboard_interrupt(short_vicon):
 
     with pytest.raises(KeyboardInterrupt):
         groundtruth.align(short_vicon, sensor="vicon0", progress=progress)
+
+
+# A known IMU scale/misalignment (w_meas = M_g w + b_g, a_meas = M_a a + b_a, M_a upper triangular).
+# The gyroscope defines the body frame in the smoother: M_G lower triangular, M_A full (its
+# rotation part, about 0.4 deg, the accelerometer's misalignment to the gyroscope).
+M_G = np.array([[1.012, 0.0, 0.0], [-0.003, 0.992, 0.0], [0.007, -0.002, 1.008]])
+M_A = np.array([[1.01, 0.005, -0.004], [-0.002, 0.993, 0.006], [0.003, -0.007, 1.007]])
+
+
+def test_auto_imu_model_keeps_calibrated_on_a_synthetic_imu(short_vicon, tmp_path):
+    """synth's IMU has no scale errors: auto runs the score test and keeps the calibrated model."""
+    import jsonschema
+
+    from eurocalib._util import SPECS_DIR
+
+    out = tmp_path / "out"
+    p = run_cli("align-groundtruth", short_vicon, "-o", out, "--sensor", "vicon0", "--imu-model", "auto",
+                "--gravity", str(_gravity(short_vicon)), "--no-plots")
+    rep = json.loads((out / "report.json").read_text())
+    jsonschema.validate(rep, json.loads((SPECS_DIR / "schemas" / "align_groundtruth_report.schema.json").read_text()))
+    sel = rep["imu_model_selection"]
+    assert rep["imu_model"] == "calibrated", sel
+    assert not sel["skipped"] and not sel["rejected"] and sel["dof"] == 15 and sel["p_value"] > 1e-4, sel
+    assert np.array_equal(rep["imu_intrinsics"]["gyro_matrix"], np.eye(3))
+    assert f"IMU model calibrated: {sel['reason']}" in p.stdout
+    if "shipped_T_BS" in rep["reference"]:  # the summary and report.html state the gyro check
+        from eurocalib import groundtruth
+
+        line = groundtruth.shipped_T_BS_sentence(rep["reference"]["shipped_T_BS"])
+        assert line in p.stdout and "the gyroscope supports" in line
+        assert line in (out / "report.html").read_text()
+
+
+def test_scale_misalignment_is_recovered_from_an_imu_with_injected_errors(short_vicon, tmp_path):
+    """The synthetic IMU samples with M_G, M_A applied (in a copy): scale-misalignment recovers them."""
+    from eurocalib import _core, groundtruth
+
+    seq = tmp_path / "seq"
+    shutil.copytree(short_vicon, seq)
+    path = seq / "mav0" / "imu0" / "data.csv"
+    t = _core.read_timed_table(str(path), "imu")
+    v = np.asarray(t["values"], float).copy()
+    v[:, :3] = v[:, :3] @ M_G.T
+    v[:, 3:] = v[:, 3:] @ M_A.T
+    _core.write_timed_table(str(path), "imu", t["t_ns"], v)
+    r = groundtruth.align(seq, sensor="vicon0", imu_model="auto", gravity=_gravity(seq))
+    assert r.usable, r.problems
+    m = r.imu_model
+    assert m["model"] == "scale-misalignment" and m["selection"]["rejected"], m["selection"]
+    # 10 s of motion determines the off-diagonal terms to about 1.5e-3 (1 sigma).
+    max_gyro_matrix_error, max_accel_matrix_error = 6e-3, 6e-3
+    assert np.abs(m["gyro_matrix"] - M_G).max() < max_gyro_matrix_error, m["gyro_matrix"] - M_G
+    assert np.abs(m["accel_matrix"] - M_A).max() < max_accel_matrix_error, m["accel_matrix"] - M_A
+    lower = np.tril(np.ones((3, 3), bool))
+    assert np.all(np.abs(m["gyro_matrix"] - M_G)[lower] < 4 * m["gyro_matrix_std"][lower])
+    assert np.all(np.abs(m["accel_matrix"] - M_A) < 4 * m["accel_matrix_std"])
+    T_true = _truth_T_BS(seq, "vicon0")
+    from eurocalib import geometry
+
+    rot_err = geometry.rotation_difference_deg(r.T_BS[:3, :3], T_true[:3, :3])
+    rot_std = np.degrees(np.sqrt(np.sum(np.diag(r.T_BS_covariance)[:3])))
+    assert rot_err < 0.3 and rot_err < 3 * rot_std, (rot_err, rot_std)  # max_rotation_error_deg

@@ -313,7 +313,7 @@ def test_align_groundtruth_applies_the_written_imu_intrinsics(tmp_path, cli):
     cli("align-groundtruth", clean, "-o", tmp_path / "reference", "--no-plots", check=None)
     a = json.loads((tmp_path / "corrected" / "report.json").read_text())
     b = json.loads((tmp_path / "reference" / "report.json").read_text())
-    applied = a["imu_intrinsics"]
+    applied = a["imu_intrinsics_applied"]
     assert applied["imu_model"] == "scale-misalignment" and applied["from"].endswith("calib/mav0/imu0/sensor.yaml")
     np.testing.assert_array_equal(applied["gyroscope_matrix"], GYRO_MATRIX)
     np.testing.assert_array_equal(applied["accelerometer_matrix"], ACCEL_MATRIX)

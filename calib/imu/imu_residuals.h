@@ -21,6 +21,9 @@
 //   cov(r_R) = sg^2 dt I, cov([r_p; r_v]) = sa^2 [[dt^3/3, dt^2/2], [dt^2/2, dt]] (x) I per axis,
 //   cov(r_bg) = sbg^2 dt I, cov(r_ba) = sba^2 dt I.
 // The residual is whitened by the square root of the inverse of this covariance.
+// With IMU intrinsics (calib/imu/imu_intrinsics.h) the bias-corrected averages are mapped to the
+// true rate and specific force first, w = M_g^-1 (gyro - bg), a = M_a^-1 (accel - ba); the
+// matrices are two more parameter blocks (ImuStepResidualWithMatrices).
 #pragma once
 
 #include <ceres/autodiff_cost_function.h>
@@ -30,6 +33,7 @@
 
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
+#include "calib/imu/imu_intrinsics.h"
 #include "calib/io/sensor_yaml.h"
 
 namespace eurocalib::imu {
@@ -76,17 +80,23 @@ class ImuStepResidual {
                             sqrt_information));
   }
 
-  // Unwhitened residual (for reports); operator() whitens it.
+  // Unwhitened residual (for reports); operator() whitens it. shapes, mg, ma: the IMU matrices'
+  // shapes and parameters, or null for the calibrated model.
   template <typename T>
   void Raw(const T* q_k, const T* s_k, const T* q_k1, const T* s_k1, const T* q_wg,
-           Eigen::Matrix<T, 15, 1>* r) const {
+           Eigen::Matrix<T, 15, 1>* r, const ImuMatrixShapes* shapes = nullptr, const T* mg = nullptr,
+           const T* ma = nullptr) const {
     const Eigen::Map<const Eigen::Quaternion<T>> r_k(q_k), r_k1(q_k1);
     const Eigen::Map<const so3::Vec3<T>> p_k(s_k), v_k(s_k + 3), bg_k(s_k + 6), ba_k(s_k + 9);
     const Eigen::Map<const so3::Vec3<T>> p_k1(s_k1), v_k1(s_k1 + 3), bg_k1(s_k1 + 6), ba_k1(s_k1 + 9);
     const so3::Vec3<T> g = GravityInWorld(q_wg, gravity_magnitude_);
     const T dt(dt_);
-    const so3::Vec3<T> w = gyro_.cast<T>() - bg_k;
-    const so3::Vec3<T> a = accel_.cast<T>() - ba_k;
+    so3::Vec3<T> w = gyro_.cast<T>() - bg_k;
+    so3::Vec3<T> a = accel_.cast<T>() - ba_k;
+    if (shapes != nullptr) {
+      w = Uncorrect(shapes->gyro, mg, w);
+      a = Uncorrect(shapes->accel, ma, a);
+    }
     const Eigen::Quaternion<T> d_r = so3::Exp<T>(w * dt);
     const Eigen::Quaternion<T> r_mid = r_k * so3::Exp<T>(w * (dt * T(0.5)));
     const so3::Vec3<T> acc_w = r_mid * a + g;
@@ -102,9 +112,14 @@ class ImuStepResidual {
                   T* residual) const {
     Eigen::Matrix<T, 15, 1> r;
     Raw(q_k, s_k, q_k1, s_k1, q_wg, &r);
+    Whiten(r, residual);
+    return true;
+  }
+
+  template <typename T>
+  void Whiten(const Eigen::Matrix<T, 15, 1>& r, T* residual) const {
     Eigen::Map<Eigen::Matrix<T, 15, 1>> out(residual);
     out = sqrt_information_.cast<T>() * r;
-    return true;
   }
 
   const Eigen::Matrix<double, 15, 15>& sqrt_information() const { return sqrt_information_; }
@@ -114,6 +129,32 @@ class ImuStepResidual {
   double dt_;
   double gravity_magnitude_;
   Eigen::Matrix<double, 15, 15> sqrt_information_;
+};
+
+// The step residual with the IMU matrices (shapes G, A) as parameter blocks.
+// Blocks: q_k (4), s_k (12), q_k1 (4), s_k1 (12), q_wg (4), M_g, M_a (NumMatrixParams each).
+template <MatrixShape G, MatrixShape A>
+class ImuStepResidualWithMatrices {
+ public:
+  explicit ImuStepResidualWithMatrices(const ImuStepResidual& step) : step_(step) {}
+
+  static ceres::CostFunction* Create(const ImuStepResidual& step) {
+    return new ceres::AutoDiffCostFunction<ImuStepResidualWithMatrices, 15, 4, 12, 4, 12, 4, NumMatrixParams(G),
+                                           NumMatrixParams(A)>(new ImuStepResidualWithMatrices(step));
+  }
+
+  template <typename T>
+  bool operator()(const T* q_k, const T* s_k, const T* q_k1, const T* s_k1, const T* q_wg, const T* mg,
+                  const T* ma, T* residual) const {
+    static constexpr ImuMatrixShapes kShapes{G, A};
+    Eigen::Matrix<T, 15, 1> r;
+    step_.Raw(q_k, s_k, q_k1, s_k1, q_wg, &r, &kShapes, mg, ma);
+    step_.Whiten(r, residual);
+    return true;
+  }
+
+ private:
+  ImuStepResidual step_;
 };
 
 }  // namespace eurocalib::imu

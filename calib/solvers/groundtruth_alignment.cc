@@ -15,6 +15,7 @@
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
+#include "calib/imu/imu_intrinsics.h"
 #include "calib/imu/imu_noise.h"
 #include "calib/imu/imu_residuals.h"
 #include "calib/solvers/groundtruth_residuals.h"
@@ -32,8 +33,12 @@ using groundtruth::OffsetWeights;
 // The plan of one run, in order (RunHooks progress and GroundTruthResult::stage_seconds).
 constexpr const char* kStages[] = {"validate input", "clean tracker stream", "offset search",
                                    "initialise",     "robust solve",         "reweighted solves",
-                                   "statistics",     "covariance",           "trust"};
+                                   "IMU model",      "statistics",           "covariance",
+                                   "trust"};
 constexpr int kNumStages = sizeof(kStages) / sizeof(kStages[0]);
+// The gyroscope defines the body frame (calib/imu/imu_intrinsics.h says why).
+constexpr imu::ImuMatrixShapes kShapes = imu::kGyroscopeDefinesBody;
+constexpr int kMatrixDof = imu::NumMatrixParams(kShapes.gyro) + imu::NumMatrixParams(kShapes.accel);
 
 ResidualStats Stats(const std::vector<double>& abs_values) {
   ResidualStats s;
@@ -55,6 +60,9 @@ struct Blocks {
   std::array<double, 3> t_bs{};
   std::vector<double> offset;    // OffsetBasis parameters
   double zero = 0.0;             // the constant block of an absent offset weight
+  // M_g, M_a (kShapes; in the problem only with the matrices)
+  std::array<double, 9> mg = imu::IdentityParams(kShapes.gyro);
+  std::array<double, 9> ma = imu::IdentityParams(kShapes.accel);
 };
 
 // One problem and its residual layout: one 15-row IMU step block per pair of consecutive states,
@@ -101,6 +109,10 @@ class Solver {
   void Solve(int max_iterations, double function_tolerance);
   TrackerErrors Errors() const;
   void SolveRounds();
+  void Reweight(bool gate);
+  void ChooseImuModel();
+  std::string ImplausibleMatrices() const;
+  void ScoreTest();
   void Statistics();
   void ExportStates();
   void Covariance();
@@ -141,6 +153,8 @@ class Solver {
   std::vector<int> state_of_sample_;  // association of the last problem (-1: none)
   BuiltProblem built_;
   ceres::Solver::Summary summary_;
+  bool with_matrices_ = false;      // the IMU matrices are parameter blocks of the problem
+  bool estimate_matrices_ = false;  // ... and free (else held at identity)
 };
 
 GroundTruthResult Solver::Run() {
@@ -155,11 +169,13 @@ GroundTruthResult Solver::Run() {
   Initialise();
   SolveRounds();  // stages 4 and 5
   timer_.Begin(kStages[6]);
+  ChooseImuModel();
+  timer_.Begin(kStages[7]);
   Statistics();
   ExportStates();
-  timer_.Begin(kStages[7]);
-  Covariance();
   timer_.Begin(kStages[8]);
+  Covariance();
+  timer_.Begin(kStages[9]);
   CheckTrust();
   res_.stage_seconds = timer_.Finish();
   res_.solve_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - clock_start).count();
@@ -217,6 +233,7 @@ void Solver::Initialise() {
   for (int k = 0; k + 1 < ns_; ++k) {
     sqrt_info_[k] = imu::ImuStepSqrtInformation(noise_, imu_t_[k0_ + k + 1] - imu_t_[k0_ + k]);
   }
+  with_matrices_ = estimate_matrices_ = opt_.imu_model == GroundTruthImuModel::kScaleMisalignment;
   sigma_p_ = opt_.tracker_position_sigma_m;
   sigma_r_ = opt_.tracker_rotation_sigma_rad;
   tracker_used_.assign(tr_.t.size(), true);
@@ -425,13 +442,28 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
   }
   double* g = x_.world_q_gravity.data();
   p.AddParameterBlock(g, 4, NewGravityManifold());
+  if (with_matrices_) {
+    p.AddParameterBlock(x_.mg.data(), imu::NumMatrixParams(kShapes.gyro));
+    p.AddParameterBlock(x_.ma.data(), imu::NumMatrixParams(kShapes.accel));
+    if (!estimate_matrices_) {
+      p.SetParameterBlockConstant(x_.mg.data());
+      p.SetParameterBlockConstant(x_.ma.data());
+    }
+  }
   for (int k = 0; k + 1 < ns_; ++k) {
     if (!Bridged(k)) continue;
     const int i = k0_ + k;
-    b.imu_blocks.push_back(p.AddResidualBlock(
-        imu::ImuStepResidual::Create(Gyro(i), Gyro(i + 1), Accel(i), Accel(i + 1), imu_t_[i + 1] - imu_t_[i],
-                                     opt_.gravity_magnitude, sqrt_info_[k]),
-        nullptr, x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(), x_.s[k + 1].data(), g));
+    const imu::ImuStepResidual step(Gyro(i), Gyro(i + 1), Accel(i), Accel(i + 1), imu_t_[i + 1] - imu_t_[i],
+                                    opt_.gravity_magnitude, sqrt_info_[k]);
+    if (with_matrices_) {
+      b.imu_blocks.push_back(p.AddResidualBlock(imu::ImuStepResidualWithMatrices<kShapes.gyro, kShapes.accel>::Create(step), nullptr,
+                                                x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(),
+                                                x_.s[k + 1].data(), g, x_.mg.data(), x_.ma.data()));
+    } else {
+      b.imu_blocks.push_back(p.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<imu::ImuStepResidual, 15, 4, 12, 4, 12, 4>(new imu::ImuStepResidual(step)),
+          nullptr, x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(), x_.s[k + 1].data(), g));
+    }
   }
   if (pose_) p.AddParameterBlock(x_.q_bs.data(), 4, rotation);
   p.AddParameterBlock(x_.t_bs.data(), 3);
@@ -506,13 +538,19 @@ void Solver::SolveRounds() {
   built_ = BuildProblem(/*robust=*/true, state_of_sample_);
   Solve(opt_.max_iterations, 1e-6);
   timer_.Begin(kStages[5]);
+  Reweight(/*gate=*/true);
+}
+
+// Rounds of: tracker noise from the residuals, gating (once, if asked), re-association and a
+// plain least-squares solve, until the association no longer changes (at most 3).
+void Solver::Reweight(bool gate) {
   for (int round = 0; round < 3; ++round) {
     const TrackerErrors e = Errors();
     // Robust sigmas of the residual components; with no tracker block at all the weights stay
     // (and CheckTrust fails the result: fewer than 100 samples used).
     if (!e.position_abs.empty()) sigma_p_ = std::max(1e-6, stats::ZeroMadSigma(e.position_abs));
     if (pose_ && !e.rotation_abs.empty()) sigma_r_ = std::max(1e-6, stats::ZeroMadSigma(e.rotation_abs));
-    if (round == 0) {
+    if (gate && round == 0) {
       for (size_t b = 0; b < built_.tracker_blocks.size(); ++b) {
         const double zp = e.position_norm[b] / (sigma_p_ * std::sqrt(3.0));
         const double zr = pose_ ? e.rotation_norm[b] / (sigma_r_ * std::sqrt(3.0)) : 0.0;
@@ -540,6 +578,143 @@ void Solver::SolveRounds() {
   for (size_t j = 0; j < tr_.t.size(); ++j) {
     if (tracker_used_[j] && state_of_sample_[j] < 0) ++res_.cleaning.num_outside_imu;
   }
+}
+
+// auto: the score test at the calibrated solution and, when it rejects, the scale-misalignment
+// solve from there, kept only when its matrices are plausible (ImplausibleMatrices): a rejection
+// says the calibrated model misfits, not that scale errors are the cause, and on real data
+// (V2_03, data_specs/align_groundtruth_report.md) the refit absorbs other misfit into M_a. The
+// other models were asked for and are not tested: the test costs a second covariance of the
+// whole problem.
+void Solver::ChooseImuModel() {
+  ImuModelSelection& sel = res_.imu_model_selection;
+  if (opt_.imu_model != GroundTruthImuModel::kAuto) {
+    sel.skipped = true;
+    sel.reason = opt_.imu_model == GroundTruthImuModel::kCalibrated
+                     ? "not tested: the calibrated model was asked for (--imu-model auto runs the score test)"
+                     : "not tested: the scale-misalignment model was asked for";
+    res_.imu_model = opt_.imu_model;
+    if (opt_.imu_model == GroundTruthImuModel::kScaleMisalignment) {
+      const std::string why = ImplausibleMatrices();
+      if (!why.empty()) res_.trust.Fail(why + ": the scale-misalignment model does not explain this data");
+    }
+    return;
+  }
+  ScoreTest();
+  if (!sel.rejected) return;
+  // The calibrated solution, to return to when the refit is implausible.
+  const Blocks x = x_;
+  const double sigma_p = sigma_p_, sigma_r = sigma_r_;
+  const std::vector<bool> tracker_used = tracker_used_;
+  const std::vector<int> state_of_sample = state_of_sample_;
+  const ceres::Solver::Summary summary = summary_;
+  with_matrices_ = estimate_matrices_ = true;
+  Reweight(/*gate=*/false);
+  const std::string why = ImplausibleMatrices();
+  if (why.empty()) {
+    res_.imu_model = GroundTruthImuModel::kScaleMisalignment;
+    return;
+  }
+  x_ = x;
+  sigma_p_ = sigma_p, sigma_r_ = sigma_r;
+  tracker_used_ = tracker_used;
+  state_of_sample_ = state_of_sample;
+  summary_ = summary;
+  with_matrices_ = estimate_matrices_ = false;
+  built_ = BuildProblem(/*robust=*/false, state_of_sample_);
+  sel.reason += "; the scale-misalignment refit is implausible (" + why + "), so the calibrated fit is kept";
+  res_.trust.Warn("the score test rejects the calibrated IMU model, but a scale-misalignment refit does not explain "
+                  "the misfit (" + why + "): the calibrated fit is kept, and its residuals hold unmodelled errors");
+}
+
+// Empty when every entry of M_g - I and M_a - I is within max_imu_matrix_deviation, else a
+// sentence naming the worst entry.
+std::string Solver::ImplausibleMatrices() const {
+  double worst = 0.0;
+  std::string name;
+  for (const bool gyro : {true, false}) {
+    const imu::MatrixShape shape = gyro ? kShapes.gyro : kShapes.accel;
+    const Eigen::Matrix3d d =
+        imu::MatrixFromParams<double>(shape, gyro ? x_.mg.data() : x_.ma.data()) - Eigen::Matrix3d::Identity();
+    Eigen::Index i = 0, j = 0;
+    const double m = d.cwiseAbs().maxCoeff(&i, &j);
+    if (m > worst) {
+      worst = m;
+      std::ostringstream os;
+      os.precision(4);
+      os << (gyro ? "M_g(" : "M_a(") << i << "," << j << ") = " << d(i, j) + (i == j ? 1.0 : 0.0);
+      name = os.str();
+    }
+  }
+  if (worst <= opt_.max_imu_matrix_deviation) return "";
+  std::ostringstream os;
+  os.precision(3);
+  os << name << ", " << worst * 100 << " % from the calibrated model, more than the "
+     << opt_.max_imu_matrix_deviation * 100 << " % a MEMS IMU's scale and misalignment errors reach";
+  return os.str();
+}
+
+// Score (Lagrange multiplier) test of the calibrated model against scale-misalignment, at the
+// calibrated solution and without a second solve: with g = J^T r the gradient of the cost in the
+// 15 matrix directions at M = I and C_MM their block of the inverse information of the full
+// problem (every state free), LM = g^T C_MM g is chi^2 with 15 dof on a calibrated IMU. The other
+// gradients vanish at the calibrated solution, so this is the efficient score. The IMU rows are
+// whitened by sensor.yaml, the tracker rows by the noise estimated from the residuals.
+void Solver::ScoreTest() {
+  ImuModelSelection& sel = res_.imu_model_selection;
+  with_matrices_ = estimate_matrices_ = true;
+  BuiltProblem b = BuildProblem(/*robust=*/false, state_of_sample_);
+  with_matrices_ = estimate_matrices_ = false;
+  ceres::Covariance::Options co;
+  co.algorithm_type = ceres::SPARSE_QR;
+  co.num_threads = opt_.num_threads;
+  ceres::Covariance cov(co);
+  const std::vector<const double*> blocks = {x_.mg.data(), x_.ma.data()};
+  const std::vector<std::pair<const double*, const double*>> pairs = {
+      {blocks[0], blocks[0]}, {blocks[0], blocks[1]}, {blocks[1], blocks[1]}};
+  Eigen::Matrix<double, kMatrixDof, kMatrixDof, Eigen::RowMajor> c;
+  if (!cov.Compute(pairs, b.problem.get()) || !cov.GetCovarianceMatrixInTangentSpace(blocks, c.data())) {
+    sel.skipped = true;
+    sel.reason = "score test skipped: the motion does not excite the IMU scale/misalignment terms (their information "
+                 "is rank deficient)";
+    return;
+  }
+  const Eigen::Matrix<double, kMatrixDof, 1> sd = c.diagonal().cwiseMax(0.0).cwiseSqrt();
+  Eigen::Index worst = 0;
+  if (sd.maxCoeff(&worst) > opt_.max_imu_matrix_std) {
+    std::ostringstream os;
+    os.precision(3);
+    const int ng = imu::NumMatrixParams(kShapes.gyro);
+    const bool gyro = worst < ng;
+    const std::array<int, 2> e =
+        imu::MatrixEntry(gyro ? kShapes.gyro : kShapes.accel, static_cast<int>(gyro ? worst : worst - ng));
+    const int row = e[0], col = e[1];
+    os << "score test skipped: the motion does not excite the IMU scale/misalignment terms enough (" << (gyro ? "M_g" : "M_a")
+       << "(" << row << "," << col << ") would have a standard deviation of " << sd[worst] << ", more than "
+       << opt_.max_imu_matrix_std << ")";
+    sel.skipped = true;
+    sel.reason = os.str();
+    return;
+  }
+  ceres::Problem::EvaluateOptions eo;
+  eo.parameter_blocks = {x_.mg.data(), x_.ma.data()};
+  eo.num_threads = opt_.num_threads;
+  double cost = 0.0;
+  std::vector<double> gradient;
+  b.problem->Evaluate(eo, &cost, nullptr, &gradient, nullptr);
+  const Eigen::Map<const Eigen::Matrix<double, kMatrixDof, 1>> g(gradient.data());
+  sel.tested = true;
+  sel.statistic = g.dot(c * g);
+  sel.dof = kMatrixDof;
+  sel.p_value = imu::ChiSquareUpperTail(sel.statistic, sel.dof);
+  sel.rejected = sel.p_value < opt_.imu_model_check_p_value;
+  std::ostringstream os;
+  os.precision(4);
+  os << "score test of the IMU scale/misalignment terms: chi^2 = " << sel.statistic << " on " << sel.dof << " dof, p = "
+     << sel.p_value
+     << (sel.rejected ? ": the IMU shows scale/misalignment errors the calibrated model cannot represent"
+                      : ": no scale/misalignment errors visible");
+  sel.reason = os.str();
 }
 
 void Solver::Statistics() {
@@ -582,6 +757,8 @@ void Solver::ExportStates() {
   res_.offset_reference_ns = NsFromSeconds(basis_.t_ref, t0_);
   res_.knot_spacing_s = basis_.spacing;
   res_.offset_params = x_.offset;
+  res_.gyro_matrix = imu::MatrixFromParams<double>(kShapes.gyro, x_.mg.data());
+  res_.accel_matrix = imu::MatrixFromParams<double>(kShapes.accel, x_.ma.data());
   // The states of the segments kept (a dropped segment has none).
   std::vector<int> rows;
   for (int k = 0; k < ns_; ++k) {
@@ -621,12 +798,17 @@ void Solver::Covariance() {
   blocks.push_back(x_.t_bs.data());
   blocks.push_back(x_.world_q_gravity.data());
   for (const double& o : x_.offset) blocks.push_back(&o);
+  if (estimate_matrices_) {
+    blocks.push_back(x_.mg.data());
+    blocks.push_back(x_.ma.data());
+  }
   std::vector<std::pair<const double*, const double*>> pairs;
   for (size_t a = 0; a < blocks.size(); ++a) {
     for (size_t b = a; b < blocks.size(); ++b) pairs.emplace_back(blocks[a], blocks[b]);
   }
   const int nrot = pose_ ? 3 : 0;
-  const int dim = nrot + 3 + 2 + basis_.num_params;
+  const int nm = estimate_matrices_ ? kMatrixDof : 0;
+  const int dim = nrot + 3 + 2 + basis_.num_params + nm;
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> c(dim, dim);
   if (!cov.Compute(pairs, built_.problem.get()) || !cov.GetCovarianceMatrixInTangentSpace(blocks, c.data())) {
     res_.trust.Fail("covariance of the global parameters is rank deficient (unobservable: too little motion?)");
@@ -640,7 +822,21 @@ void Solver::Covariance() {
     out.bottomLeftCorner<3, 3>() = c.block(nrot, 0, 3, 3);
   }
   res_.gravity_direction_std_rad = std::sqrt(c.block(nrot + 3, nrot + 3, 2, 2).trace());
-  res_.offset_cov = c.bottomRightCorner(basis_.num_params, basis_.num_params);
+  const int oo = nrot + 3 + 2;
+  res_.offset_cov = c.block(oo, oo, basis_.num_params, basis_.num_params);
+  if (estimate_matrices_) {
+    const Eigen::VectorXd sd = c.diagonal().tail(nm).cwiseMax(0.0).cwiseSqrt();
+    const int ng = imu::NumMatrixParams(kShapes.gyro);
+    res_.gyro_matrix_std = imu::EntryMatrix(kShapes.gyro, sd.head(ng));
+    res_.accel_matrix_std = imu::EntryMatrix(kShapes.accel, sd.tail(nm - ng));
+    if (sd.maxCoeff() > opt_.max_imu_matrix_std) {
+      std::ostringstream os;
+      os.precision(3);
+      os << "the motion does not determine the IMU scale/misalignment matrices well (largest standard deviation "
+         << sd.maxCoeff() << ", more than " << opt_.max_imu_matrix_std << "): prefer the calibrated model";
+      res_.trust.Warn(os.str());
+    }
+  }
 }
 
 void Solver::CheckTrust() {
@@ -719,6 +915,9 @@ void GroundTruthOptions::Check() const {
   if (!(max_imu_chi2_per_n > 1)) fail("max_imu_chi2_per_n must be > 1");
   if (max_iterations < 1) fail("max_iterations must be >= 1");
   if (num_threads < 1) fail("num_threads must be >= 1");
+  if (!(imu_model_check_p_value > 0 && imu_model_check_p_value < 1)) fail("imu_model_check_p_value must be in (0, 1)");
+  if (!(max_imu_matrix_std > 0)) fail("max_imu_matrix_std must be > 0");
+  if (!(max_imu_matrix_deviation > 0)) fail("max_imu_matrix_deviation must be > 0");
   if (!(tracker_position_sigma_m > 0) || !(tracker_rotation_sigma_rad > 0)) fail("tracker sigmas must be > 0");
 }
 

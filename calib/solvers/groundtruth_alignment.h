@@ -6,6 +6,9 @@
 //     gyro bias, accelerometer bias), i.e. exactly the rows of state_groundtruth_estimate0;
 //   - T_BS = body_from_sensor (rotation only for a pose tracker; a prism has no orientation);
 //   - gravity g_R in the tracker frame (fixed magnitude, free direction);
+//   - optionally the IMU intrinsics M_g, M_a (scale-misalignment, calib/imu/imu_intrinsics.h:
+//     w_meas = M_g w + b_g, a_meas = M_a a + b_a; the gyroscope defines B, so M_g is lower
+//     triangular and M_a full), constant over the sequence;
 //   - the clock offset t_body = t_sensor + offset(t_sensor) with
 //       constant:          offset(t) = o
 //       linear:            offset(t) = o + d (t - t_ref)          (d: drift, s/s)
@@ -31,7 +34,8 @@
 //   (R_BS and gyro bias from matched angular rates by FitRotationWithOffset, the states, gravity)
 //   -> robust solve (Huber loss, prior tracker noise) -> reweighted solves (tracker noise
 //   re-estimated from the residuals, outliers gated, plain least squares until the
-//   tracker-to-state association settles) -> statistics -> covariance (marginal, of the global
+//   tracker-to-state association settles) -> IMU model (auto: score test of the IMU matrices at
+//   identity, and a scale-misalignment solve when it rejects) -> statistics -> covariance (marginal, of the global
 //   parameters) -> trust.
 //
 // Parameterisation: every rotation block (the per-state R_RB and R_BS) moves on the left,
@@ -56,6 +60,9 @@ namespace eurocalib::solvers {
 
 enum class TrackerKind { kPose, kPosition };
 enum class OffsetModel { kConstant, kLinear, kPiecewiseLinear };
+// calibrated: M_g = M_a = I. scale-misalignment: both estimated. auto: calibrated, then the score
+// test of the matrices; when it rejects (p < imu_model_check_p_value), scale-misalignment.
+enum class GroundTruthImuModel { kCalibrated, kScaleMisalignment, kAuto };
 
 struct GroundTruthOptions {
   TrackerKind tracker = TrackerKind::kPose;
@@ -71,6 +78,20 @@ struct GroundTruthOptions {
   double dropout_factor = 1.5;         // a stamp gap > factor * nominal period is a dropout
   double irregular_fraction = 0.1;     // |gap - nominal| > fraction * nominal counts as irregular
   double min_segment_s = 2.0;          // IMU stretches between gaps shorter than this are dropped, s
+  GroundTruthImuModel imu_model = GroundTruthImuModel::kCalibrated;
+  // Score test: p below this rejects the calibrated model (1e-4: a 1 in 10,000 false alarm on a
+  // truly calibrated IMU, as calibrate-imu-camera).
+  double imu_model_check_p_value = 1e-4;
+  // The test is skipped when the motion does not excite the matrices: when any of their 15
+  // entries would be estimated with a standard deviation above this (a term the data cannot
+  // determine to 1% is not evidence of a scale error, and a rejection there would read other
+  // misfit, e.g. from motion about one axis only, as an IMU model error).
+  double max_imu_matrix_std = 0.01;
+  // A scale-misalignment fit with an entry of M - I beyond this is not believed: MEMS IMUs'
+  // scale and misalignment errors are specified at 0.1 % to 2 %, so a larger estimate is the
+  // model absorbing other misfit (vibration, tracker errors). auto keeps the calibrated fit then;
+  // an explicit scale-misalignment result is untrusted.
+  double max_imu_matrix_deviation = 0.05;
   int max_iterations = 30;             // per NLS round
   int num_threads = 1;                 // Ceres threads (results do not depend on it)
   // Prior tracker noise used in the first round; later rounds use values estimated from residuals.
@@ -146,7 +167,27 @@ struct FitCheck {
   double bias_chi2_per_n = 0.0;   // bias random-walk rows
 };
 
+// The choice between the calibrated and the scale-misalignment IMU model.
+struct ImuModelSelection {
+  bool tested = false;     // the score test ran (auto only)
+  double statistic = 0.0;  // score (Lagrange multiplier) statistic, chi^2 with dof on a calibrated IMU
+  int dof = 0;
+  double p_value = 1.0;
+  bool rejected = false;   // p_value < imu_model_check_p_value: the calibrated model is misspecified
+  bool skipped = false;    // not tested (reason says why)
+  std::string reason;      // the finding (or why skipped) in a sentence
+};
+
 struct GroundTruthResult {
+  // The IMU model of the final fit, and its matrices (identity for the calibrated model) with
+  // their standard deviations (zero when not estimated).
+  GroundTruthImuModel imu_model = GroundTruthImuModel::kCalibrated;
+  ImuModelSelection imu_model_selection;
+  Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d gyro_matrix_std = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d accel_matrix_std = Eigen::Matrix3d::Zero();
+
   // Global parameters.
   Rigid3d body_from_sensor;
   Eigen::Matrix<double, 6, 6> body_from_sensor_covariance = Eigen::Matrix<double, 6, 6>::Zero();

@@ -45,7 +45,10 @@ struct Simulated {
   io::ImuNoise noise;
 };
 
-Simulated Simulate(const Truth& truth, double duration, bool pose, int seed) {
+// imu_mg, imu_ma: the IMU's scale-misalignment matrices, w_meas = M_g w + b_g, a_meas = M_a a + b_a.
+Simulated Simulate(const Truth& truth, double duration, bool pose, int seed,
+                   const Eigen::Matrix3d& imu_mg = Eigen::Matrix3d::Identity(),
+                   const Eigen::Matrix3d& imu_ma = Eigen::Matrix3d::Identity()) {
   Simulated sim;
   ImuSamples* imu = &sim.imu;
   TrackerSamples* tr = &sim.tracker;
@@ -75,8 +78,8 @@ Simulated Simulate(const Truth& truth, double duration, bool pose, int seed) {
       bg[c] += n01(rng) * noise->gyroscope_random_walk * std::sqrt(h);
       ba[c] += n01(rng) * noise->accelerometer_random_walk * std::sqrt(h);
     }
-    imu->gyro.row(k) = (mo.AngularRateBody(t) + bg + wn).transpose();
-    imu->accel.row(k) = (r.conjugate() * (mo.Acceleration(t) - g) + ba + an).transpose();
+    imu->gyro.row(k) = (imu_mg * mo.AngularRateBody(t) + bg + wn).transpose();
+    imu->accel.row(k) = (imu_ma * (r.conjugate() * (mo.Acceleration(t) - g)) + ba + an).transpose();
   }
   // Tracker at 100 Hz on its own clock with 0.3 ms stamp jitter, 1 mm / 0.2 deg noise,
   // a dropout of 0.3 s and one flipped frame.
@@ -248,6 +251,94 @@ TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
   EXPECT_EQ(r.tracker_position_m.count, r.cleaning.num_used);
 }
 
+// An IMU with scale and misalignment errors: auto rejects the calibrated model by the score test,
+// then the scale-misalignment fit recovers the matrices and T_BS.
+TEST(GroundTruthAlignment, AutoImuModelRecoversInjectedScaleAndMisalignment) {
+  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
+                            Vector3d(0.07, -0.03, -0.12)),
+                    /*offset_s=*/0.2, /*drift=*/0.0, /*t_mid=*/10.0};
+  Eigen::Matrix3d mg, ma;
+  // The gyroscope defines the body frame: M_g lower triangular, M_a full (its rotation part the
+  // accelerometer's misalignment to the gyroscope, here about 0.4 deg).
+  mg << 1.012, 0.0, 0.0, -0.003, 0.992, 0.0, 0.007, -0.002, 1.008;
+  ma << 1.01, 0.005, -0.004, -0.002, 0.993, 0.006, 0.003, -0.007, 1.007;
+  const Simulated sim = Simulate(truth, 20.0, true, 11, mg, ma);
+  GroundTruthOptions opt;
+  opt.imu_model = GroundTruthImuModel::kAuto;
+  const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
+  SCOPED_TRACE(r.BriefReport() + "; " + r.imu_model_selection.reason);
+  EXPECT_TRUE(r.trust.usable());
+  const ImuModelSelection& sel = r.imu_model_selection;
+  EXPECT_TRUE(sel.tested && !sel.skipped);
+  EXPECT_EQ(sel.dof, 15);
+  EXPECT_LT(sel.p_value, 1e-4);
+  EXPECT_TRUE(sel.rejected);
+  EXPECT_EQ(r.imu_model, GroundTruthImuModel::kScaleMisalignment);
+  const double max_gyro_matrix_error = 2e-3, max_accel_matrix_error = 2e-3;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      EXPECT_NEAR(r.gyro_matrix(i, j), mg(i, j), max_gyro_matrix_error) << "M_g(" << i << "," << j << ")";
+      EXPECT_NEAR(r.accel_matrix(i, j), ma(i, j), max_accel_matrix_error) << "M_a(" << i << "," << j << ")";
+      if (j <= i) EXPECT_LT(std::abs(r.gyro_matrix(i, j) - mg(i, j)), 4 * r.gyro_matrix_std(i, j));
+      EXPECT_LT(std::abs(r.accel_matrix(i, j) - ma(i, j)), 4 * r.accel_matrix_std(i, j));
+    }
+  }
+  EXPECT_LT(RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor), /*max_rotation_error_deg=*/0.05);
+  const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
+  EXPECT_LT(dt.norm(), /*max_translation_error_m=*/5e-3);
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_LT(std::abs(dt[c]), 4 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c))) << "axis " << c;
+  }
+}
+
+// An implausible refit is not believed: with the plausibility limit below the injected errors,
+// auto still sees the misfit (the score test rejects) but keeps the calibrated fit, with a warning
+// that names the worst entry; an explicit scale-misalignment fit beyond the limit is untrusted.
+TEST(GroundTruthAlignment, AutoImuModelKeepsTheCalibratedFitWhenTheRefitIsImplausible) {
+  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
+                            Vector3d(0.07, -0.03, -0.12)),
+                    /*offset_s=*/0.2, /*drift=*/0.0, /*t_mid=*/10.0};
+  Eigen::Matrix3d mg = Eigen::Matrix3d::Identity(), ma = Eigen::Matrix3d::Identity();
+  mg.diagonal() << 1.02, 0.985, 1.01;
+  const Simulated sim = Simulate(truth, 12.0, true, 12, mg, ma);
+  GroundTruthOptions opt;
+  opt.imu_model = GroundTruthImuModel::kAuto;
+  opt.max_imu_matrix_deviation = 0.005;
+  const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
+  SCOPED_TRACE(r.BriefReport() + "; " + r.imu_model_selection.reason);
+  EXPECT_TRUE(r.imu_model_selection.rejected);
+  EXPECT_EQ(r.imu_model, GroundTruthImuModel::kCalibrated);
+  EXPECT_TRUE(r.gyro_matrix.isIdentity(0.0) && r.accel_matrix.isIdentity(0.0));
+  ASSERT_FALSE(r.trust.warnings.empty());
+  bool named = false;
+  for (const std::string& w : r.trust.warnings) named |= w.find("M_g(0,0) = 1.02") != std::string::npos;
+  EXPECT_TRUE(named);
+  EXPECT_TRUE(r.trust.usable());  // the calibrated fit, as without auto
+
+  opt.imu_model = GroundTruthImuModel::kScaleMisalignment;
+  const GroundTruthResult e = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
+  EXPECT_FALSE(e.trust.usable());
+  EXPECT_NEAR(e.gyro_matrix(0, 0), 1.02, /*max_gyro_scale_error=*/2e-3);
+}
+
+// A calibrated IMU: the score test does not reject, and auto keeps the calibrated model.
+TEST(GroundTruthAlignment, AutoImuModelKeepsACalibratedImu) {
+  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
+                            Vector3d(0.07, -0.03, -0.12)),
+                    /*offset_s=*/0.2, /*drift=*/0.0, /*t_mid=*/10.0};
+  const Simulated sim = Simulate(truth, 12.0, true, 11);
+  GroundTruthOptions opt;
+  opt.imu_model = GroundTruthImuModel::kAuto;
+  const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
+  SCOPED_TRACE(r.BriefReport() + "; " + r.imu_model_selection.reason);
+  EXPECT_TRUE(r.trust.usable());
+  EXPECT_TRUE(r.imu_model_selection.tested);
+  EXPECT_FALSE(r.imu_model_selection.rejected);
+  EXPECT_GT(r.imu_model_selection.p_value, 1e-4);
+  EXPECT_EQ(r.imu_model, GroundTruthImuModel::kCalibrated);
+  EXPECT_TRUE(r.gyro_matrix.isIdentity(0.0) && r.accel_matrix.isIdentity(0.0));
+}
+
 // The hooks: every stage of the plan starts once, in order, with the solver iterations in
 // between; an interrupt stops the run with Interrupted.
 TEST(GroundTruthAlignment, ReportsProgressPerStageAndStopsWhenInterrupted) {
@@ -261,7 +352,7 @@ TEST(GroundTruthAlignment, ReportsProgressPerStageAndStopsWhenInterrupted) {
   std::vector<std::string> starts;
   int iterations = 0;
   for (const Progress& p : seen) {
-    EXPECT_EQ(p.num_stages, 9);
+    EXPECT_EQ(p.num_stages, 10);
     if (p.iteration < 0) {
       EXPECT_EQ(p.stage_index, static_cast<int>(starts.size()));
       starts.push_back(p.stage);
@@ -270,12 +361,12 @@ TEST(GroundTruthAlignment, ReportsProgressPerStageAndStopsWhenInterrupted) {
       EXPECT_GT(p.max_iterations, 0);
     }
   }
-  ASSERT_EQ(starts.size(), 9u);
+  ASSERT_EQ(starts.size(), 10u);
   EXPECT_EQ(starts.front(), "validate input");
   EXPECT_EQ(starts[4], "robust solve");
   EXPECT_EQ(starts.back(), "trust");
   EXPECT_GE(iterations, r.num_iterations);  // Ceres reports iteration 0 too
-  ASSERT_EQ(r.stage_seconds.size(), 9u);
+  ASSERT_EQ(r.stage_seconds.size(), 10u);
   for (size_t i = 0; i < starts.size(); ++i) EXPECT_EQ(r.stage_seconds[i].first, starts[i]);
 
   int calls = 0;

@@ -7,6 +7,10 @@
 //   pose tracker:      r_p = (p_RB(tau) + R_RB(tau) t_BS - p_RS) / sigma_p
 //                      r_R = Log(R_RS^T R_RB(tau) R_BS) / sigma_R
 //   position tracker:  r_p = (p_RB(tau) + R_RB(tau) t_BS - p_RS) / sigma_p
+// The propagation over tau uses the raw bias-corrected rates even when the IMU matrices are
+// estimated: over half a sample a 1 % scale error moves the pose by well under the tracker noise
+// (3 rad/s * 2.5 ms * 1 % = 8e-5 rad against a 5e-3 rad prior), and leaving the matrices out
+// keeps the 6-row tracker block at its 7 parameter blocks.
 // offset(t) = w_a o_a + w_b o_b: at most two offset parameters enter a sample (OffsetBasis), the
 // other slot is a constant zero block.
 #pragma once

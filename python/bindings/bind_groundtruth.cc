@@ -57,6 +57,34 @@ const char* OffsetModelName(solvers::OffsetModel m) {
   return "";
 }
 
+solvers::GroundTruthImuModel ParseImuModel(const std::string& name) {
+  if (name == "calibrated") return solvers::GroundTruthImuModel::kCalibrated;
+  if (name == "scale-misalignment") return solvers::GroundTruthImuModel::kScaleMisalignment;
+  if (name == "auto") return solvers::GroundTruthImuModel::kAuto;
+  throw std::invalid_argument("imu_model " + name + " (expected calibrated, scale-misalignment or auto)");
+}
+
+const char* ImuModelName(solvers::GroundTruthImuModel m) {
+  switch (m) {
+    case solvers::GroundTruthImuModel::kCalibrated: return "calibrated";
+    case solvers::GroundTruthImuModel::kScaleMisalignment: return "scale-misalignment";
+    case solvers::GroundTruthImuModel::kAuto: return "auto";
+  }
+  return "";
+}
+
+py::dict ImuModelDict(const GroundTruthResult& r) {
+  const solvers::ImuModelSelection& s = r.imu_model_selection;
+  py::object none = py::none();
+  py::dict selection(py::arg("statistic") = s.tested ? py::cast(s.statistic) : none,
+                     py::arg("dof") = s.tested ? py::cast(s.dof) : none,
+                     py::arg("p_value") = s.tested ? py::cast(s.p_value) : none,
+                     py::arg("rejected") = s.rejected, py::arg("skipped") = s.skipped, py::arg("reason") = s.reason);
+  return py::dict(py::arg("model") = ImuModelName(r.imu_model), py::arg("selection") = selection,
+                  py::arg("gyro_matrix") = r.gyro_matrix, py::arg("accel_matrix") = r.accel_matrix,
+                  py::arg("gyro_matrix_std") = r.gyro_matrix_std, py::arg("accel_matrix_std") = r.accel_matrix_std);
+}
+
 py::dict StatsDict(const solvers::ResidualStats& s) {
   return py::dict(py::arg("count") = s.count, py::arg("rms") = s.rms, py::arg("p50") = s.p50,
                   py::arg("p95") = s.p95, py::arg("max") = s.max);
@@ -138,7 +166,7 @@ py::dict ResultDict(const GroundTruthResult& r, const GroundTruthOptions& o) {
       py::arg("residual_rotation_rad") = r.residual_rotation_rad, py::arg("cleaning") = CleaningDict(r.cleaning),
       py::arg("segments") = SegmentsList(r.segments), py::arg("fit") = FitDict(r.fit),
       py::arg("fit_limits") = LimitsDict(o),
-      py::arg("solver") = solver, py::arg("problems") = r.trust.problems, py::arg("warnings") = r.trust.warnings,
+      py::arg("solver") = solver, py::arg("imu_model") = ImuModelDict(r), py::arg("problems") = r.trust.problems, py::arg("warnings") = r.trust.warnings,
       py::arg("brief") = r.BriefReport());
 }
 
@@ -181,7 +209,8 @@ struct PythonHooks {
 
 GroundTruthOptions MakeOptions(int tracker_columns, const std::string& offset_model, double knot_spacing_s,
                                double search_range_s, double search_smoothing_s, double gravity_magnitude,
-                               double outlier_threshold, int max_iterations, int num_threads) {
+                               double outlier_threshold, int max_iterations, int num_threads,
+                               const std::string& imu_model) {
   GroundTruthOptions o;
   o.tracker = tracker_columns == 7 ? solvers::TrackerKind::kPose : solvers::TrackerKind::kPosition;
   o.offset_model = ParseOffsetModel(offset_model);
@@ -192,18 +221,21 @@ GroundTruthOptions MakeOptions(int tracker_columns, const std::string& offset_mo
   o.outlier_threshold = outlier_threshold;
   o.max_iterations = max_iterations;
   o.num_threads = num_threads;
+  o.imu_model = ParseImuModel(imu_model);
   return o;
 }
 
 py::dict Align(const Stamps& imu_t_ns, const Eigen::MatrixXd& imu_values, const io::ImuNoise& noise,
                const Stamps& tracker_t_ns, const Eigen::MatrixXd& tracker_values, const std::string& offset_model,
                double knot_spacing_s, double search_range_s, double search_smoothing_s, double gravity_magnitude,
-               double outlier_threshold, int max_iterations, int num_threads, py::object progress) {
+               double outlier_threshold, int max_iterations, int num_threads, const std::string& imu_model,
+               py::object progress) {
   const solvers::ImuSamples imu = MakeImu(imu_t_ns, imu_values);
   const solvers::TrackerSamples tr = MakeTracker(tracker_t_ns, tracker_values);
   const GroundTruthOptions o =
       MakeOptions(static_cast<int>(tracker_values.cols()), offset_model, knot_spacing_s, search_range_s,
-                  search_smoothing_s, gravity_magnitude, outlier_threshold, max_iterations, num_threads);
+                  search_smoothing_s, gravity_magnitude, outlier_threshold, max_iterations, num_threads,
+                  imu_model);
   PythonHooks hooks(std::move(progress));
   GroundTruthResult r;
   try {
@@ -225,7 +257,7 @@ void BindGroundTruth(py::module_& m) {
         py::arg("tracker_t_ns"), py::arg("tracker_values"), py::arg("offset_model") = "linear",
         py::arg("knot_spacing_s") = 10.0, py::arg("search_range_s") = 2.0, py::arg("search_smoothing_s") = 0.02,
         py::arg("gravity_magnitude") = kDefaultGravityMagnitude, py::arg("outlier_threshold") = 5.0,
-        py::arg("max_iterations") = 30, py::arg("num_threads") = 1, py::arg("progress") = py::none(),
+        py::arg("max_iterations") = 30, py::arg("num_threads") = 1, py::arg("imu_model") = "calibrated", py::arg("progress") = py::none(),
         "Batch ground-truth alignment. tracker_values: N x 7 (pose: p, q wxyz) or N x 3 (position).\n"
         "progress: optional callable(dict(stage, stage_index, num_stages, iteration, max_iterations, cost)),\n"
         "called with the GIL at each stage start (iteration -1) and each solver iteration.\n"

@@ -32,6 +32,7 @@ from eurocalib import geometry
 from eurocalib.errors import InputError
 
 OFFSET_MODELS = ("constant", "linear", "piecewise-linear")
+IMU_MODELS = ("calibrated", "scale-misalignment", "auto")
 TRACKER_TYPES = ("pose", "position")
 REPORT_VERSION = 1
 
@@ -139,6 +140,9 @@ class AlignmentResult:
     fit: dict = field(default_factory=dict)  # the final residuals against the noise model (report "trust")
     fit_limits: dict = field(default_factory=dict)
     gaps: list = field(default_factory=list)  # eurocalib.gaps entries of the IMU and tracker streams
+    # model (calibrated | scale-misalignment), selection {statistic, dof, p_value, rejected,
+    # skipped, reason}, gyro_matrix, accel_matrix and their _std (3x3 each)
+    imu_model: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
 
@@ -173,6 +177,8 @@ def _result_from_core(d: dict, inputs: AlignmentInputs, wall_time_s: float) -> A
         residual_position_m=np.asarray(d["residual_position_m"]),
         residual_rotation_rad=np.asarray(d["residual_rotation_rad"]), cleaning=dict(d["cleaning"]), solver=solver,
         segments=[dict(g) for g in d["segments"]], fit=dict(d["fit"]), fit_limits=dict(d["fit_limits"]),
+        imu_model={k: (dict(v) if k == "selection" else v if isinstance(v, str) else np.asarray(v))
+                   for k, v in d["imu_model"].items()},
         problems=list(d["problems"]), warnings=list(d["warnings"]))
 
 
@@ -245,14 +251,18 @@ def _read_inputs(ds, sensor: str, imu: str):
 def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model: str = "linear",
           knot_spacing_s: float = 10.0, search_range_s: float = 2.0, smoothing_s: float = 0.02,
           gravity: float | None = None, outlier_threshold: float = 5.0, max_iterations: int = 30,
-          threads: int = 1, progress=None, imu_intrinsics: dict | None = None) -> AlignmentResult:
+          threads: int = 1, imu_model: str = "calibrated", progress=None,
+          imu_intrinsics: dict | None = None) -> AlignmentResult:
     """Align the tracker SENSOR of DATASET with its IMU.
 
     dataset: path or eurocalib.Dataset. sensor: a pose (vicon0) or position (leica0) tracker
     (None: pick_tracker). offset_model: constant | linear | piecewise-linear (knots every
     knot_spacing_s, tracker clock). search_range_s: the initial offset search covers
     [-range, +range] (>= 1 s). gravity: |g| in m/s^2, held fixed (None: the core's default,
-    Kalibr's 9.80655; pass a synth sequence's |gravity_world| from its truth.yaml). progress: optional
+    Kalibr's 9.80655; pass a synth sequence's |gravity_world| from its truth.yaml). imu_model:
+    calibrated (the IMU's scale and axes are right) | scale-misalignment (gyro and accelerometer
+    matrices estimated, calib/imu/imu_intrinsics.h) | auto (calibrated, then a score test of the
+    matrices; scale-misalignment when it rejects at p < 1e-4). progress: optional
     callable(dict(stage, stage_index, num_stages, iteration, max_iterations, cost)), called at
     every stage start (iteration -1) and every solver iteration. imu_intrinsics: the
     gyroscope_matrix / accelerometer_matrix of a calibrate-imu-camera output
@@ -266,6 +276,8 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
 
     if offset_model not in OFFSET_MODELS:
         raise InputError(f"offset model {offset_model!r} (expected one of {', '.join(OFFSET_MODELS)})")
+    if imu_model not in IMU_MODELS:
+        raise InputError(f"IMU model {imu_model!r} (expected one of {', '.join(IMU_MODELS)})")
     ds = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     sensor = pick_tracker(ds, sensor)
     gravity = float(_core.default_gravity_magnitude if gravity is None else gravity)
@@ -286,7 +298,7 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
             offset_model=offset_model, knot_spacing_s=float(knot_spacing_s),
             search_range_s=float(search_range_s), search_smoothing_s=float(smoothing_s),
             gravity_magnitude=gravity, outlier_threshold=float(outlier_threshold),
-            max_iterations=int(max_iterations), num_threads=int(threads), progress=progress)
+            max_iterations=int(max_iterations), num_threads=int(threads), imu_model=imu_model, progress=progress)
     except ValueError as e:  # std::invalid_argument: inconsistent data or options
         from eurocalib import gaps
 
@@ -471,6 +483,14 @@ def _trust_section(r: AlignmentResult) -> dict:
     }
 
 
+def _imu_model_section(r: AlignmentResult) -> dict:
+    """The IMU matrices of the final fit (identity, std zero, for the calibrated model)."""
+    m = r.imu_model
+    return {"convention": "w_raw = M_g w + b_g, a_raw = M_a a + b_a (the gyroscope defines the body frame: M_g lower triangular, M_a full)",
+            "gyro_matrix": m["gyro_matrix"].tolist(), "gyro_matrix_std": m["gyro_matrix_std"].tolist(),
+            "accel_matrix": m["accel_matrix"].tolist(), "accel_matrix_std": m["accel_matrix_std"].tolist()}
+
+
 def shipped_T_BS_sentence(section: dict) -> str:
     """reference.shipped_T_BS in one sentence: the input rotation against ours, and which one the
     gyroscope supports."""
@@ -559,6 +579,10 @@ def build_report(r: AlignmentResult, shipped: dict | None = None, comparison: di
         "T_BS_rotation_std_deg": np.degrees(np.sqrt(np.maximum(0, np.diag(cov)[:3]))).tolist() if r.pose else [0.0] * 3,
         "T_BS_translation_std_mm": (np.sqrt(np.maximum(0, np.diag(cov)[3:])) * 1e3).tolist(),
         "T_BS_rotation_estimated": r.pose,
+        "imu_model": r.imu_model["model"],
+        "imu_model_selection": {k: r.imu_model["selection"][k]
+                                for k in ("statistic", "dof", "p_value", "rejected", "skipped", "reason")},
+        "imu_intrinsics": _imu_model_section(r),
         "time_offset": _time_offset_section(r),
         "gravity": {"in_tracker_m_s2": g.tolist(), "magnitude_m_s2": float(np.linalg.norm(g)),
                     "tilt_from_minus_z_deg": float(np.degrees(np.arctan2(np.linalg.norm(g[:2]), -g[2]))),

@@ -20,6 +20,19 @@ trusted (the outputs are still written, marked "untrusted"), among them final re
 noise model does not allow (tracker residuals over 10x the tracker noise, far from Gaussian or
 over 10% gated; IMU chi^2/n over 9).
 
+IMU intrinsics (w_raw = M_g w + b_g, a_raw = M_a a + b_a, data_specs/sensor_yaml.md):
+--imu-intrinsics-from DIR applies the matrices of a calibrate-imu-camera output to the raw samples
+first (the best known way to correct EuRoC's ADIS16448: its camera-IMU calibration determines them
+well). --imu-model scale-misalignment estimates them inside the smoother instead, constant over the
+sequence (here the gyroscope defines the body frame: M_g lower triangular, M_a full); a fit with an
+entry more than 5 % from the calibrated model is not believed (untrusted). --imu-model auto solves
+with the calibrated model, runs a score test of those terms, solves again with scale-misalignment
+when it rejects (p < 1e-4), and keeps that refit only when it is plausible; the test is skipped,
+and says why, when the motion does not excite the terms. The default stays calibrated: on V2_03
+the test rejects, but the refit's accelerometer matrix is implausible (scales up to 1.24: the
+model absorbs other misfit), so the smoother cannot tell this IMU's scale errors apart. report.json
+has imu_model, imu_model_selection and imu_intrinsics (the matrices with their standard deviations).
+
 The IMU noise densities come from the IMU's sensor.yaml or from --imu-noise-from (an `eurocalib
 imu-noise` output, a Kalibr imu.yaml, or any dataset with mav0/<imu>/sensor.yaml). DATASET may
 be a ROS bag with an IMU and a tracker topic (--topic, --stamps as for import-bag); a bag has no
@@ -60,6 +73,9 @@ def add_arguments(p):
                         "also simulates with; its truth.yaml states the value as gravity_world)")
     p.add_argument("--outlier-threshold", type=float, default=5.0, metavar="K",
                    help="drop tracker samples whose residual exceeds K sigma after the first pass (default 5)")
+    p.add_argument("--imu-model", choices=["calibrated", "scale-misalignment", "auto"], default="calibrated",
+                   help="IMU model: calibrated (default), scale-misalignment (matrices estimated) or auto "
+                        "(calibrated unless a score test of the matrices rejects it)")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
     p.add_argument("--imu-intrinsics-from", metavar="DIR",
                    help="a calibrate-imu-camera output: apply the IMU scale-misalignment matrices of its "
@@ -105,7 +121,7 @@ def _run(args, out, src) -> int:
         from eurocalib._util import resolve_mav0
 
         intrinsics = camera_imu.read_imu_intrinsics(resolve_mav0(args.imu_intrinsics_from) / args.imu / "sensor.yaml")
-        extra["imu_intrinsics"] = {"from": str(Path(intrinsics["path"]).resolve()), "imu_model": intrinsics["imu_model"],
+        extra["imu_intrinsics_applied"] = {"from": str(Path(intrinsics["path"]).resolve()), "imu_model": intrinsics["imu_model"],
                                    "gyroscope_matrix": intrinsics["gyroscope_matrix"].tolist(),
                                    "accelerometer_matrix": intrinsics["accelerometer_matrix"].tolist(),
                                    "applied": "w = M_g^-1 w_raw, f = M_a^-1 a_raw before the smoother"}
@@ -115,14 +131,22 @@ def _run(args, out, src) -> int:
         r = groundtruth.align(ds, sensor=sensor, imu=args.imu, offset_model=args.offset_model,
                               knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
                               smoothing_s=args.smoothing, gravity=args.gravity,
-                              outlier_threshold=args.outlier_threshold, threads=args.threads, progress=show,
-                              imu_intrinsics=intrinsics)
+                              outlier_threshold=args.outlier_threshold, threads=args.threads, imu_model=args.imu_model,
+                              progress=show, imu_intrinsics=intrinsics)
     report = groundtruth.write_outputs(out, r, plots=not args.no_plots, report_extra=extra)
     off = report["time_offset"]
     print(f"{sensor}: offset {off['offset_s']:+.6f} s (+-{off['offset_std_s'] * 1e3:.3f} ms), "
           f"T_BS rotation std {max(report['T_BS_rotation_std_deg']):.4f} deg, "
           f"translation std {max(report['T_BS_translation_std_mm']):.3f} mm; "
           f"{r.cleaning['num_used']} tracker samples, {len(r.state_t_ns)} states, {r.solver['wall_time_s']:.1f} s")
+    sel = report["imu_model_selection"]
+    print(f"IMU model {report['imu_model']}: {sel['reason']}")
+    if report["imu_model"] == "scale-misalignment":
+        m = report["imu_intrinsics"]
+        for name in ("gyro", "accel"):
+            rows = "; ".join(" ".join(f"{v:+.5f}" for v in row) for row in m[f"{name}_matrix"])
+            sd = max(max(row) for row in m[f"{name}_matrix_std"])
+            print(f"  M_{name[0]} = [{rows}] (std <= {sd:.5f})")
     ref = report["reference"]
     if "shipped_groundtruth" in ref:
         c = ref["shipped_groundtruth"]
