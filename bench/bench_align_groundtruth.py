@@ -5,7 +5,10 @@ loadtxt of the two input CSVs plus a cross-correlation of angular-rate norms on 
 +-2 s (what an offset-only tool such as basalt_time_alignment does), so the ratio shows what the
 full batch smoother costs on top of the cheapest possible offset estimate.
 
-usage: bench_align_groundtruth.py [IMU_MODEL]  (calibrated, the default; scale-misalignment; auto)
+usage: bench_align_groundtruth.py [--imu-model calibrated|scale-misalignment|auto]
+                                  [--imu-intrinsics-from DIR | --imu-april]
+--imu-april first runs calibrate-imu-camera on ../shared's imu_april (the same ADIS16448; not timed)
+and aligns with its IMU matrices: the 0.40 deg / 6.6 mm / 30 s figures of the IMU-model work.
 """
 
 from __future__ import annotations
@@ -44,19 +47,45 @@ def baseline() -> float:
     return best_lag
 
 
+def imu_april_intrinsics(out: Path) -> Path:
+    """calibrate-imu-camera on the real imu_april problem with its defaults (auto IMU model)."""
+    import subprocess
+
+    d = DATA.parent / "imu_april"
+    subprocess.run([sys.executable, "-c", "import sys; from eurocalib.cli import main; sys.exit(main())", "--quiet",
+                    "calibrate-imu-camera", str(d), "--target",
+                    str(d / "april_6x6.yaml"), "--detections", str(d / "detections"), "--intrinsics-from",
+                    str(DATA.parent / "V1_01_easy_excerpt"), "--cameras", "cam0,cam1", "-o", str(out),
+                    "--no-plots"], check=True, stdout=subprocess.DEVNULL)
+    return out
+
+
 def main() -> int:
+    import argparse
+    import tempfile
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--imu-model", default="calibrated", choices=["calibrated", "scale-misalignment", "auto"])
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--imu-intrinsics-from", type=Path, metavar="DIR")
+    g.add_argument("--imu-april", action="store_true")
+    args = ap.parse_args()
     if not DATA.is_dir():
         print(f"skipped: {DATA} not found")
         return 0
-    from eurocalib import groundtruth
+    from eurocalib import camera_imu, groundtruth
+
+    tmp = tempfile.TemporaryDirectory()
+    source = imu_april_intrinsics(Path(tmp.name) / "imu_april") if args.imu_april else args.imu_intrinsics_from
+    intrinsics = camera_imu.read_imu_intrinsics(source / "mav0" / "imu0" / "sensor.yaml") if source else None
 
     t = time.perf_counter()
     lag = baseline()
     t_base = time.perf_counter() - t
     t = time.perf_counter()
     c = time.process_time()
-    imu_model = sys.argv[1] if len(sys.argv) > 1 else "calibrated"
-    r = groundtruth.align(DATA, sensor="vicon0", imu_model=imu_model)
+    imu_model = args.imu_model
+    r = groundtruth.align(DATA, sensor="vicon0", imu_model=imu_model, imu_intrinsics=intrinsics)
     t_ours = time.perf_counter() - t
     cpu_ours = time.process_time() - c
     rep = groundtruth.build_report(r, groundtruth.read_shipped_groundtruth(r))
@@ -65,7 +94,8 @@ def main() -> int:
     report = [
         f"align-groundtruth V2_03_difficult ({len(r.inputs.imu_table['t_ns'])} IMU, "
         f"{len(r.inputs.tracker_table['t_ns'])} Vicon samples, {r.solver['iterations']} iterations), "
-        f"status {rep['status']}, IMU model {imu_model} -> {rep['imu_model']}:",
+        f"status {rep['status']}, IMU model {imu_model} -> {rep['imu_model']}, IMU matrices applied: "
+        f"{'from ' + str(source) if source else 'none'}:",
         f"  {rep['imu_model_selection']['reason']}",
         f"  wall {t_ours:.1f} s (target < 30 s: {'met' if t_ours < 30 else 'MISSED'}), CPU {cpu_ours:.1f} s "
         f"(wall/CPU > 1 means a shared machine); stages [s]: {stages}",

@@ -15,8 +15,7 @@
 #include <ceres/ceres.h>
 #include <ceres/dynamic_autodiff_cost_function.h>
 #include <ceres/manifold.h>
-#include <Eigen/Sparse>
-#include <Eigen/SparseCholesky>
+#include <Eigen/Eigenvalues>
 
 #include "calib/core/constants.h"
 #include "calib/core/kabsch.h"
@@ -25,6 +24,7 @@
 #include "calib/core/statistics.h"
 #include "calib/imu/imu_intrinsics.h"
 #include "calib/imu/imu_noise.h"
+#include "calib/solvers/marginal.h"
 #include "calib/solvers/pose_init.h"
 #include "calib/spline/bspline.h"
 
@@ -322,18 +322,6 @@ struct ProblemSpec {
 
 // The information of the interest blocks with the nuisance blocks eliminated, and the gradient
 // J^T W r in their columns, after the variance scales.
-struct MarginalInformation {
-  Eigen::MatrixXd S;
-  Eigen::VectorXd gradient;
-  std::map<const double*, std::pair<int, int>> columns;  // block -> (first column, tangent size)
-  std::vector<int> Columns(const double* block) const {
-    const auto [first, size] = columns.at(block);
-    std::vector<int> c(size);
-    std::iota(c.begin(), c.end(), first);
-    return c;
-  }
-};
-
 template <int N>
 class Solver {
  public:
@@ -864,45 +852,14 @@ void Solver<N>::Covariance() {
 
 template <int N>
 MarginalInformation Solver<N>::Marginalise(ceres::Problem* problem, const ProblemLayout& layout) {
-  std::vector<double*> all = layout.nuisance;
-  all.insert(all.end(), layout.interest.begin(), layout.interest.end());
-  ceres::Problem::EvaluateOptions eo;
-  eo.parameter_blocks = all;
-  eo.num_threads = opt_.num_threads;
-  double cost = 0.0;
-  std::vector<double> residuals;
-  ceres::CRSMatrix crs;
-  problem->Evaluate(eo, &cost, &residuals, nullptr, &crs);
-  if (crs.num_rows != layout.num_rows) throw std::logic_error("CalibrateCameraImu: residual layout mismatch");
-  MarginalInformation m;
-  int n_interest = 0;
-  for (double* p : layout.interest) {
-    const int size = problem->ParameterBlockTangentSize(p);
-    m.columns[p] = {n_interest, size};
-    n_interest += size;
-  }
-  const int n = crs.num_cols, ns = n - n_interest;
-  const Eigen::Map<const Eigen::SparseMatrix<double, Eigen::RowMajor, int>> J(
-      crs.num_rows, crs.num_cols, static_cast<int>(crs.values.size()), crs.rows.data(), crs.cols.data(),
-      crs.values.data());
-  const Eigen::Map<const Eigen::VectorXd> r(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
-  const Eigen::VectorXd row_weight = VarianceScales(layout, r);
-  // Information of the weighted problem, H = J^T W^2 J, with the nuisance blocks (the first ns
-  // columns) eliminated: S = H_ii - H_si^T H_ss^-1 H_si.
-  const Eigen::SparseMatrix<double> Jw = row_weight.asDiagonal() * Eigen::SparseMatrix<double>(J);
-  const Eigen::SparseMatrix<double> Jt = Jw.transpose();
-  const Eigen::SparseMatrix<double> H = Jt * Jw;
-  const Eigen::SparseMatrix<double> Hss = H.topLeftCorner(ns, ns);
-  const Eigen::MatrixXd Hsi = Eigen::MatrixXd(H.topRightCorner(ns, n_interest));
-  m.S = Eigen::MatrixXd(H.bottomRightCorner(n_interest, n_interest));
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(Hss);
-  if (ldlt.info() == Eigen::Success) {
-    m.S -= Hsi.transpose() * ldlt.solve(Hsi);
-  } else {
-    result_.trust.Fail("the trajectory and biases are not determined (singular information matrix)");
-  }
-  m.S = 0.5 * (m.S + m.S.transpose());
-  m.gradient = (Jt * r.cwiseProduct(row_weight)).tail(n_interest);
+  MarginalInformation m = solvers::Marginalise(problem, layout.nuisance, layout.interest, opt_.num_threads,
+                                               [&](const Eigen::VectorXd& r) {
+                                                 if (r.size() != layout.num_rows) {
+                                                   throw std::logic_error("CalibrateCameraImu: residual layout mismatch");
+                                                 }
+                                                 return VarianceScales(layout, r);
+                                               });
+  if (!m.nuisance_determined) result_.trust.Fail("the trajectory and biases are not determined (singular information matrix)");
   return m;
 }
 
@@ -944,15 +901,8 @@ typename Solver<N>::Score Solver<N>::ScoreOf(const MarginalInformation& m, const
   for (double* b : tested) for (int k : m.Columns(b)) ct.push_back(k);
   for (double* b : others) for (int k : m.Columns(b)) co.push_back(k);
   const Eigen::MatrixXd Soo = m.S(co, co), Sto = m.S(ct, co);
-  // Pseudo-inverse of the others' information (as InvertInformation: below 1e-12 of the largest
-  // eigenvalue a direction is undetermined and drops out).
-  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Soo);
-  Eigen::MatrixXd Soo_pinv = Eigen::MatrixXd::Zero(Soo.rows(), Soo.cols());
-  const double max_ev = Soo.rows() ? es.eigenvalues().maxCoeff() : 0.0;
-  for (Eigen::Index k = 0; k < Soo.rows(); ++k) {
-    const double ev = es.eigenvalues()[k];
-    if (ev > 1e-12 * max_ev && ev > 0) Soo_pinv += es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose() / ev;
-  }
+  // An undetermined direction of the others drops out of their pseudo-inverse.
+  const Eigen::MatrixXd Soo_pinv = InverseInformation(Soo);
   Score s;
   s.information = m.S(ct, ct) - Sto * Soo_pinv * Sto.transpose();
   s.information = 0.5 * (s.information + s.information.transpose());
@@ -1071,18 +1021,10 @@ Eigen::MatrixXd Solver<N>::InvertInformation(const MarginalInformation& m, const
     const std::vector<int> own = m.Columns(b);
     cols.insert(cols.end(), own.begin(), own.end());
   }
-  const Eigen::MatrixXd S = m.S(cols, cols);
-  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(S);
-  const double max_ev = es.eigenvalues().maxCoeff();
-  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(S.rows(), S.cols());
-  for (Eigen::Index k = 0; k < S.rows(); ++k) {
-    const double ev = es.eigenvalues()[k];
-    if (ev > 1e-12 * max_ev && ev > 0) {
-      cov += es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose() / ev;
-    } else {
-      result_.trust.Fail("the calibration has an unobservable direction (information eigenvalue " +
-                         std::to_string(ev) + ")");
-    }
+  std::vector<double> undetermined;
+  const Eigen::MatrixXd cov = InverseInformation(m.S(cols, cols), &undetermined);
+  for (const double ev : undetermined) {
+    result_.trust.Fail("the calibration has an unobservable direction (information eigenvalue " + std::to_string(ev) + ")");
   }
   return cov;
 }

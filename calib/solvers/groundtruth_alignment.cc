@@ -19,6 +19,7 @@
 #include "calib/imu/imu_noise.h"
 #include "calib/imu/imu_residuals.h"
 #include "calib/solvers/groundtruth_residuals.h"
+#include "calib/solvers/marginal.h"
 #include "calib/solvers/groundtruth_search.h"
 #include "calib/solvers/groundtruth_tracker.h"
 
@@ -112,6 +113,8 @@ class Solver {
   void Reweight(bool gate);
   void ChooseImuModel();
   std::string ImplausibleMatrices() const;
+  std::vector<double*> StateBlocks(const ceres::Problem& p);
+  std::vector<double*> GlobalBlocks(bool matrices);
   void ScoreTest();
   void Statistics();
   void ExportStates();
@@ -665,21 +668,20 @@ void Solver::ScoreTest() {
   with_matrices_ = estimate_matrices_ = true;
   BuiltProblem b = BuildProblem(/*robust=*/false, state_of_sample_);
   with_matrices_ = estimate_matrices_ = false;
-  ceres::Covariance::Options co;
-  co.algorithm_type = ceres::SPARSE_QR;
-  co.num_threads = opt_.num_threads;
-  ceres::Covariance cov(co);
-  const std::vector<const double*> blocks = {x_.mg.data(), x_.ma.data()};
-  const std::vector<std::pair<const double*, const double*>> pairs = {
-      {blocks[0], blocks[0]}, {blocks[0], blocks[1]}, {blocks[1], blocks[1]}};
-  Eigen::Matrix<double, kMatrixDof, kMatrixDof, Eigen::RowMajor> c;
-  if (!cov.Compute(pairs, b.problem.get()) || !cov.GetCovarianceMatrixInTangentSpace(blocks, c.data())) {
+  std::vector<double*> nuisance = StateBlocks(*b.problem);
+  const std::vector<double*> globals = GlobalBlocks(/*matrices=*/false);
+  nuisance.insert(nuisance.end(), globals.begin(), globals.end());
+  const MarginalInformation m =
+      Marginalise(b.problem.get(), nuisance, {x_.mg.data(), x_.ma.data()}, opt_.num_threads);
+  std::vector<double> undetermined;
+  const Eigen::MatrixXd c = InverseInformation(m.S, &undetermined);
+  if (!m.nuisance_determined || !undetermined.empty()) {
     sel.skipped = true;
     sel.reason = "score test skipped: the motion does not excite the IMU scale/misalignment terms (their information "
                  "is rank deficient)";
     return;
   }
-  const Eigen::Matrix<double, kMatrixDof, 1> sd = c.diagonal().cwiseMax(0.0).cwiseSqrt();
+  const Eigen::VectorXd sd = c.diagonal().cwiseMax(0.0).cwiseSqrt();
   Eigen::Index worst = 0;
   if (sd.maxCoeff(&worst) > opt_.max_imu_matrix_std) {
     std::ostringstream os;
@@ -696,15 +698,8 @@ void Solver::ScoreTest() {
     sel.reason = os.str();
     return;
   }
-  ceres::Problem::EvaluateOptions eo;
-  eo.parameter_blocks = {x_.mg.data(), x_.ma.data()};
-  eo.num_threads = opt_.num_threads;
-  double cost = 0.0;
-  std::vector<double> gradient;
-  b.problem->Evaluate(eo, &cost, nullptr, &gradient, nullptr);
-  const Eigen::Map<const Eigen::Matrix<double, kMatrixDof, 1>> g(gradient.data());
   sel.tested = true;
-  sel.statistic = g.dot(c * g);
+  sel.statistic = m.gradient.dot(c * m.gradient);
   sel.dof = kMatrixDof;
   sel.p_value = imu::ChiSquareUpperTail(sel.statistic, sel.dof);
   sel.rejected = sel.p_value < opt_.imu_model_check_p_value;
@@ -788,32 +783,43 @@ void Solver::ExportStates() {
 
 // Marginal covariance of the global parameters, in the tangents of their manifolds:
 // [R_BS (3, pose only), t_BS (3), gravity tilt (2), offset parameters].
-void Solver::Covariance() {
-  ceres::Covariance::Options co;
-  co.algorithm_type = ceres::SPARSE_QR;
-  co.num_threads = opt_.num_threads;
-  ceres::Covariance cov(co);
-  std::vector<const double*> blocks;
+// The per-state blocks in the problem (a dropped segment's states are not).
+std::vector<double*> Solver::StateBlocks(const ceres::Problem& p) {
+  std::vector<double*> blocks;
+  for (int k = 0; k < ns_; ++k) {
+    if (!p.HasParameterBlock(x_.q[k].data())) continue;
+    blocks.push_back(x_.q[k].data());
+    blocks.push_back(x_.s[k].data());
+  }
+  return blocks;
+}
+
+// The global blocks, in the order of Covariance's columns: R_BS (pose trackers), t_BS, gravity,
+// the offset parameters and, when asked, M_g and M_a.
+std::vector<double*> Solver::GlobalBlocks(bool matrices) {
+  std::vector<double*> blocks;
   if (pose_) blocks.push_back(x_.q_bs.data());
   blocks.push_back(x_.t_bs.data());
   blocks.push_back(x_.world_q_gravity.data());
-  for (const double& o : x_.offset) blocks.push_back(&o);
-  if (estimate_matrices_) {
+  for (double& o : x_.offset) blocks.push_back(&o);
+  if (matrices) {
     blocks.push_back(x_.mg.data());
     blocks.push_back(x_.ma.data());
   }
-  std::vector<std::pair<const double*, const double*>> pairs;
-  for (size_t a = 0; a < blocks.size(); ++a) {
-    for (size_t b = a; b < blocks.size(); ++b) pairs.emplace_back(blocks[a], blocks[b]);
-  }
-  const int nrot = pose_ ? 3 : 0;
-  const int nm = estimate_matrices_ ? kMatrixDof : 0;
-  const int dim = nrot + 3 + 2 + basis_.num_params + nm;
-  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> c(dim, dim);
-  if (!cov.Compute(pairs, built_.problem.get()) || !cov.GetCovarianceMatrixInTangentSpace(blocks, c.data())) {
+  return blocks;
+}
+
+void Solver::Covariance() {
+  const std::vector<double*> blocks = GlobalBlocks(estimate_matrices_);
+  const MarginalInformation m = Marginalise(built_.problem.get(), StateBlocks(*built_.problem), blocks, opt_.num_threads);
+  std::vector<double> undetermined;
+  const Eigen::MatrixXd c = InverseInformation(m.S, &undetermined);
+  if (!m.nuisance_determined || !undetermined.empty()) {
     res_.trust.Fail("covariance of the global parameters is rank deficient (unobservable: too little motion?)");
     return;
   }
+  const int nrot = pose_ ? 3 : 0;
+  const int nm = estimate_matrices_ ? kMatrixDof : 0;
   Eigen::Matrix<double, 6, 6>& out = res_.body_from_sensor_covariance;
   out.bottomRightCorner<3, 3>() = c.block(nrot, nrot, 3, 3);
   if (pose_) {
