@@ -22,8 +22,6 @@ using solvers::CalibratedCamera;
 using solvers::CameraCalibrationOptions;
 using solvers::CameraCalibrationResult;
 using solvers::CameraObservations;
-using I64Array = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
-using IntArray = py::array_t<int, py::array::c_style | py::array::forcecast>;
 using Points2 = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;
 using Points3 = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
 

@@ -20,8 +20,6 @@ using solvers::CameraImuInput;
 using solvers::CameraImuOptions;
 using solvers::CameraImuResult;
 using solvers::ImuModel;
-using I64Array = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
-using IntArray = py::array_t<int, py::array::c_style | py::array::forcecast>;
 
 CameraImuCameraInput CameraFromDict(const py::dict& c) {
   CameraImuCameraInput ci;

@@ -17,9 +17,8 @@ namespace {
 
 using solvers::GroundTruthOptions;
 using solvers::GroundTruthResult;
-using Stamps = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
 
-solvers::ImuSamples MakeImu(const Stamps& t, const Eigen::MatrixXd& values) {
+solvers::ImuSamples MakeImu(const I64Array& t, const Eigen::MatrixXd& values) {
   if (values.cols() != 6 || values.rows() != t.size()) {
     throw std::invalid_argument("IMU values must be N x 6 (gyro xyz, accel xyz) with N stamps");
   }
@@ -30,7 +29,7 @@ solvers::ImuSamples MakeImu(const Stamps& t, const Eigen::MatrixXd& values) {
   return imu;
 }
 
-solvers::TrackerSamples MakeTracker(const Stamps& t, const Eigen::MatrixXd& values) {
+solvers::TrackerSamples MakeTracker(const I64Array& t, const Eigen::MatrixXd& values) {
   if ((values.cols() != 3 && values.cols() != 7) || values.rows() != t.size()) {
     throw std::invalid_argument("tracker values must be N x 7 (p xyz, q wxyz) or N x 3 (p xyz) with N stamps");
   }
@@ -225,8 +224,8 @@ GroundTruthOptions MakeOptions(int tracker_columns, const std::string& offset_mo
   return o;
 }
 
-py::dict Align(const Stamps& imu_t_ns, const Eigen::MatrixXd& imu_values, const io::ImuNoise& noise,
-               const Stamps& tracker_t_ns, const Eigen::MatrixXd& tracker_values, const std::string& offset_model,
+py::dict Align(const I64Array& imu_t_ns, const Eigen::MatrixXd& imu_values, const io::ImuNoise& noise,
+               const I64Array& tracker_t_ns, const Eigen::MatrixXd& tracker_values, const std::string& offset_model,
                double knot_spacing_s, double search_range_s, double search_smoothing_s, double gravity_magnitude,
                double outlier_threshold, int max_iterations, int num_threads, const std::string& imu_model,
                py::object progress) {
@@ -264,7 +263,7 @@ void BindGroundTruth(py::module_& m) {
         "Returns a dict (see eurocalib.groundtruth.align). Releases the GIL; Ctrl-C interrupts.");
   m.def(
       "groundtruth_angular_rate_rms",
-      [](const Stamps& imu_t_ns, const Eigen::MatrixXd& imu_values, const Stamps& tracker_t_ns,
+      [](const I64Array& imu_t_ns, const Eigen::MatrixXd& imu_values, const I64Array& tracker_t_ns,
          const Eigen::MatrixXd& tracker_values, double offset_s, const Eigen::Matrix3d& rotation_BS,
          double smoothing_s) {
         const solvers::ImuSamples imu = MakeImu(imu_t_ns, imu_values);

@@ -129,7 +129,7 @@ void BindCsv(py::module_& m) {
   m.def(
       "write_timed_table",
       [](const std::string& path, const std::string& kind,
-         const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& t_ns,
+         const I64Array& t_ns,
          const Eigen::MatrixXd& values) { WriteTimedTable(path, KindFromName(kind), FromArray(t_ns), values); },
       py::arg("path"), py::arg("kind"), py::arg("t_ns"), py::arg("values"));
 
@@ -149,7 +149,7 @@ void BindCsv(py::module_& m) {
       py::arg("path"), py::arg("collect_issues") = false);
   m.def(
       "write_camera_csv",
-      [](const std::string& path, const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& t_ns,
+      [](const std::string& path, const I64Array& t_ns,
          const std::vector<std::string>& filename) {
         CameraList c;
         c.t_ns = FromArray(t_ns);
@@ -177,8 +177,8 @@ void BindDetections(py::module_& m) {
       py::arg("path"), "dict(t_ns=int64[N], corner_id=int32[N], uv=float[N, 2]) sorted by (t, id).");
   m.def(
       "write_detections_csv",
-      [](const std::string& path, const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& t_ns,
-         const py::array_t<int, py::array::c_style | py::array::forcecast>& corner_id, const Eigen::MatrixX2d& uv) {
+      [](const std::string& path, const I64Array& t_ns,
+         const IntArray& corner_id, const Eigen::MatrixX2d& uv) {
         Detections d;
         d.t_ns = FromArray(t_ns);
         d.corner_id = FromArray(corner_id);
@@ -196,7 +196,7 @@ void BindPlyAndTarget(py::module_& m) {
       .def_readwrite("comments", &PointCloud::comments);
   m.def(
       "find_gaps",
-      [](const py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>& t_ns) {
+      [](const I64Array& t_ns) {
         const std::vector<TimestampNs> t = FromArray<std::int64_t>(t_ns);
         std::vector<std::size_t> index;
         for (const Gap& g : FindGaps(t)) index.push_back(g.index);

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstdint>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -17,6 +18,12 @@
 
 namespace eurocalib::python {
 
+// Arrays taken from Python: C-contiguous, converted from any numeric dtype.
+template <typename T>
+using InArray = pybind11::array_t<T, pybind11::array::c_style | pybind11::array::forcecast>;
+using I64Array = InArray<std::int64_t>;
+using IntArray = InArray<int>;
+
 template <typename T>
 pybind11::array_t<T> ToArray(const std::vector<T>& v) {
   pybind11::array_t<T> a(static_cast<pybind11::ssize_t>(v.size()));
@@ -25,7 +32,7 @@ pybind11::array_t<T> ToArray(const std::vector<T>& v) {
 }
 
 template <typename T>
-std::vector<T> FromArray(const pybind11::array_t<T, pybind11::array::c_style | pybind11::array::forcecast>& a) {
+std::vector<T> FromArray(const InArray<T>& a) {
   return std::vector<T>(a.data(), a.data() + a.size());
 }
 

@@ -147,7 +147,8 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
     for c in cams:
         c["cam_from_ref"] = np.linalg.inv(c["T_BS_given"]) @ T0
     return {"dataset": str(ds.root), "mav0": str(mav0), "imu_name": imu, "imu_sensor": imu_sensor,
-            "imu_t_ns": t_ns, "gyro": np.asarray(table["values"][:, :3], dtype=float),
+            "imu_t_ns": t_ns, "imu_line": np.asarray(table["line"]),
+            "gyro": np.asarray(table["values"][:, :3], dtype=float),
             "accel": np.asarray(table["values"][:, 3:6], dtype=float), "noise": noise,
             "target": str(target), "target_points": points, "cameras": cams,
             "intrinsics_from": str(intr_mav0), "imu_noise_from": str(noise_path)}

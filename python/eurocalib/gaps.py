@@ -43,12 +43,13 @@ def warning(g: dict, t0_ns: int | None = None) -> str:
     return f"{g['stream']} has a {g['length_s']:.3f} s gap at {at}{where}"
 
 
-def of_input(src, imu: str, cameras) -> list[dict]:
+def of_input(src, imu: str, cameras, imu_table: dict | None = None) -> list[dict]:
     """The gaps of an input (eurocalib.sources.DatasetInput or BagInput): IMU samples, then each
     camera's frames. Lines only for a dataset folder: a bag's stamps come from no data.csv. A
-    camera folder without data.csv (detections only) has no frame list to look at."""
+    camera folder without data.csv (detections only) has no frame list to look at. imu_table:
+    the IMU's data.csv as already read (t_ns, line), instead of reading it again."""
     from_file = src.kind == "dataset"
-    t = src.dataset().read_table(imu)
+    t = imu_table if imu_table is not None else src.dataset().read_table(imu)
     out = find(imu, t["t_ns"], t["line"] if from_file else None)
     for cam in cameras:
         if from_file:

@@ -156,7 +156,8 @@ def _run(args, out, src) -> int:
                             else None, "detected": detected}
     from eurocalib import gaps  # the IMU's and the cameras' gaps: reported, each a warning
 
-    report["gaps"] = gaps.of_input(src, args.imu, [c["name"] for c in problem["cameras"]])
+    report["gaps"] = gaps.of_input(src, args.imu, [c["name"] for c in problem["cameras"]],
+                                   imu_table={"t_ns": problem["imu_t_ns"], "line": problem["imu_line"]})
     t0 = int(problem["imu_t_ns"][0])  # the IMU stamps load_problem read; times in the warnings are from there
     report["status_reason"] += [gaps.warning(g, t0) for g in report["gaps"]]
     if report["gaps"] and report["status"] == "ok":
