@@ -530,6 +530,14 @@ def test_rendered_cameras_only_calibration_agrees_with_truth(cli, rendered, tmp_
     for want in (("cam0", "parameter_sigma"), ("cam1", "parameter_sigma"), ("cam0-cam1", "relative_rotation_deg"),
                  ("cam0-cam1", "baseline_mm")):
         assert want in by_sigma, f"{want} not judged by the stated sigmas: {sorted(by_sigma)}"
+    # the rotation-fitted projection difference is judged against the candidate's projection
+    # uncertainty at infinity (its counterpart: translations drop out of both), not at the
+    # target's distance
+    stated = json.loads((cal / "report.json").read_text())["cameras"]
+    for n in ("cam0", "cam1"):
+        used = r["cameras"][n]["projection_uncertainty_px"]["candidate"]
+        assert used["p95"] == stated[n]["projection_uncertainty_at_infinity_px"]["p95"], (used, stated[n])
+        assert used["p95"] != stated[n]["projection_uncertainty_px"]["p95"]
     # synth's cam0 T_BS is a placeholder, so the calibration's T_BS are relative to cam0 and are
     # not set against the truth's body-frame T_BS (89 deg apart), with a note
     assert r["candidate"]["cameras_relative_to"] == "cam0"

@@ -87,7 +87,7 @@ class Sensor:
 class Calibration:
     """What one input says about its sensors, and the uncertainties its report.json states.
 
-    uncertainty: sensor name -> {intrinsics_std [8], projection_px {median, p95, max},
+    uncertainty: sensor name -> {intrinsics_std [8], projection_px {median, p95, max} (at infinity),
     rotation_axis_std_deg [3], translation_axis_std_mm [3] (body axes), time_offset_std_ms};
     pair_uncertainty: (reference camera, camera) -> {rotation_axis_std_deg [3],
     translation_axis_std_mm [3]} of camera_from_reference, in the axes of camera.
@@ -258,7 +258,7 @@ def _same(a, b) -> bool:
 def _attach_uncertainty(cal: Calibration, obj: dict, rj: Path) -> bool:
     """Read the standard deviations a report.json states for this calibration; True when it had any.
 
-    Known reports: calibrate-cameras (intrinsics_std, projection_uncertainty_px per camera;
+    Known reports: calibrate-cameras (intrinsics_std, projection_uncertainty_at_infinity_px per camera;
     rotation/translation std of each T_<cam>_<ref>), calibrate-imu-camera (per camera T_BS axis
     stds in the body frame, time_offset_std_s), align-groundtruth (the tracker's T_BS and offset
     stds), and any object with intrinsics_std named after a camera. A value is only used when the
@@ -282,7 +282,10 @@ def _attach_uncertainty(cal: Calibration, obj: dict, rj: Path) -> bool:
     fmt = str(obj.get("format", obj.get("command", "")))
     if fmt == "calibrate-cameras":
         for n, c in (obj.get("cameras") or {}).items():
-            pu = c.get("projection_uncertainty_px") if isinstance(c, dict) else None
+            # At infinity: the counterpart of the rotation-fitted projection difference judged
+            # below (the translations drop out of both); older reports state the observed distance.
+            pu = (c.get("projection_uncertainty_at_infinity_px") or c.get("projection_uncertainty_px")
+                  if isinstance(c, dict) else None)
             if n in cams and isinstance(pu, dict) and n in unc:  # only with verified intrinsics
                 stats = {k: float(pu[k]) for k in ("median", "p95", "max") if _numbers([pu.get(k)], 1)}
                 if "p95" in stats:
