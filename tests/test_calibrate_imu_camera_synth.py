@@ -157,10 +157,17 @@ def test_progress_sees_the_stages_and_ctrl_c_interrupts(tmp_path):
     starts = [p["stage"] for p in seen if p["iteration"] < 0]
     assert starts == ["target poses (PnP)", "time offset and rotation", "spline initialisation", "trajectory solve",
                       "full solve"]
-    # auto (the default) may solve again with scale-misalignment: two more stages at most.
-    assert all(p["num_stages"] == 8 and p["stage_index"] == starts.index(p["stage"]) for p in seen)
+    # auto (the default) may solve again with scale-misalignment, but the plan counts only the
+    # stages certain to run until the score test decides on more.
+    assert all(p["num_stages"] == 6 and p["stage_index"] == starts.index(p["stage"]) for p in seen)
     iterations = [p for p in seen if p["stage"] == "trajectory solve" and p["iteration"] >= 0]
     assert iterations and all(p["max_iterations"] > 0 and p["cost"] > 0 for p in iterations)
+    # Run to the end: the score test keeps the calibrated model (synth's IMU has no scale
+    # errors), and the last stage reads "6/6", not "6/8".
+    seen.clear()
+    camera_imu.calibrate(problem, progress=seen.append)
+    starts = [p["stage"] for p in seen if p["iteration"] < 0]
+    assert starts[-1] == "covariance" and seen[-1]["num_stages"] == len(starts) == 6, (starts, seen[-1])
 
     def ctrl_c(p):
         if p["stage"] == "trajectory solve" and p["iteration"] == 0:

@@ -327,11 +327,13 @@ class Solver {
  public:
   static constexpr int kKnots = FrameGeometry<N>::kKnots;
   Solver(const CameraImuInput& in, const CameraImuOptions& opt, const RunHooks& hooks)
-      : in_(in), opt_(opt), hooks_(hooks), timer_(hooks, kNumStages + (opt.imu_model == ImuModel::kAuto ? 2 : 0)) {}
+      : in_(in), opt_(opt), hooks_(hooks), timer_(hooks, kNumStages) {}
   CameraImuResult Run();
 
  private:
-  static constexpr int kNumStages = 6;  // kAuto: 2 more when it solves again
+  // The plan as far as it is known at the start; a second solve (kAuto) or the target-scale solve
+  // adds stages when the covariance stage decides on them (StageTimer::Replan).
+  static constexpr int kNumStages = 6;
   void LoadFrames();
   void InitialiseTimeAndRotation();
   void InitialiseSpline();
@@ -1195,7 +1197,10 @@ CameraImuResult Solver<N>::Run() {
   // kAuto: a target of the wrong size is named first (an IMU model would absorb it into the
   // accelerometer scale); otherwise a rejected calibrated model is solved again, from its
   // solution, with scale-misalignment.
-  if (opt_.imu_model == ImuModel::kAuto && !result_.target_scale_wrong && result_.imu_model_misspecified) {
+  const bool resolve =
+      opt_.imu_model == ImuModel::kAuto && !result_.target_scale_wrong && result_.imu_model_misspecified;
+  timer_.Replan(kNumStages + (resolve ? 2 : 0) + (result_.target_scale_wrong ? 1 : 0));
+  if (resolve) {
     result_.calibrated_fit_available = true;
     for (size_t c = 0; c < cams_.size(); ++c) result_.calibrated_fit_body_from_sensor.push_back(BodyFromCam(c));
     result_.calibrated_fit_gyro_rms_sigma = result_.gyro_rms_sigma;

@@ -50,6 +50,10 @@ class StageTimer {
  public:
   StageTimer(const RunHooks& hooks, int num_stages) : hooks_(hooks), num_stages_(num_stages) {}
   void Begin(const std::string& name);
+  // The plan grew during the run (a test decided on more stages): later progress reports
+  // num_stages stages. Plans start with the stages certain to run, so a display never counts
+  // stages that do not come.
+  void Replan(int num_stages) { num_stages_ = num_stages; }
   // Closes the last stage; returns (stage name, seconds) in the order run.
   std::vector<std::pair<std::string, double>> Finish();
   const Progress& current() const { return current_; }
