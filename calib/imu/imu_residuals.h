@@ -116,10 +116,19 @@ class ImuStepResidual {
     return true;
   }
 
+  // W r over the nonzero entries of W only: W is lower triangular with 18 of its 225 entries
+  // nonzero (the diagonal and each axis' p-v coupling), and the dense product of Jets was a tenth
+  // of a ground-truth solve. Skipping exact zeros leaves every sum unchanged.
   template <typename T>
   void Whiten(const Eigen::Matrix<T, 15, 1>& r, T* residual) const {
-    Eigen::Map<Eigen::Matrix<T, 15, 1>> out(residual);
-    out = sqrt_information_.cast<T>() * r;
+    for (int i = 0; i < 15; ++i) {
+      T acc(0.0);
+      for (int j = 0; j < 15; ++j) {
+        const double w = sqrt_information_(i, j);
+        if (w != 0.0) acc += w * r[j];
+      }
+      residual[i] = acc;
+    }
   }
 
   const Eigen::Matrix<double, 15, 15>& sqrt_information() const { return sqrt_information_; }
