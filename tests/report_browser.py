@@ -59,25 +59,25 @@ def console_messages(stderr: str) -> list[str]:
     return [ln for ln in stderr.splitlines() if ":CONSOLE" in ln]
 
 
-def render_in_chromium(html_path: Path, tmp: Path, name: str = "shot", window=(1200, 1600)):
-    """Screenshot html_path in headless chromium; returns (console lines, screenshot HxWx3 BGR)."""
+def _render(html_path: Path, tmp: Path, name: str, window, dom: bool):
+    """One chromium run: (console lines, screenshot HxWx3 BGR, the DOM after loading or None)."""
     import cv2
 
     shot = Path(tmp) / f"{name}.png"
     proc = _chromium(Path(html_path).resolve().as_uri(), Path(tmp), name, f"--window-size={window[0]},{window[1]}",
-                     f"--screenshot={shot}")
+                     f"--screenshot={shot}", *(["--dump-dom"] if dom else []))
     img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
     assert img is not None, f"no screenshot written: {proc.stderr[-2000:]}"
     keep = os.environ.get("EUROCALIB_SCREENSHOTS")
     if keep:
         Path(keep).mkdir(parents=True, exist_ok=True)
         shutil.copy(shot, Path(keep) / f"{Path(html_path).parent.name}-{name}.png")
-    return console_messages(proc.stderr), img
+    return console_messages(proc.stderr), img, (proc.stdout if dom else None)
 
 
-def dump_dom(html_path: Path, tmp: Path, name: str = "dom") -> str:
-    """The DOM chromium built from html_path, serialised after loading (--dump-dom)."""
-    return _chromium(Path(html_path).resolve().as_uri(), Path(tmp), name, "--dump-dom").stdout
+def render_in_chromium(html_path: Path, tmp: Path, name: str = "shot", window=(1200, 1600)):
+    """Screenshot html_path in headless chromium; returns (console lines, screenshot HxWx3 BGR)."""
+    return _render(html_path, tmp, name, window, dom=False)[:2]
 
 
 @dataclass
@@ -224,13 +224,16 @@ def check_report(html_path, tmp, *, banner: str | None = None, tables: dict | No
     must be in its header; texts: strings that must appear in the page's text; min_images: at
     least this many embedded images; ignore_units: table titles the unit rule does not apply to.
     """
+    import cv2
+
     html_path, tmp = Path(html_path), Path(tmp)
     name = name or html_path.parent.name
     source = html_path.read_text()
     refs = re.findall(r'(?:src|href)\s*=\s*"([^"]*)"', source)
     assert all(r.startswith("data:") for r in refs), f"external references: {[r for r in refs if not r.startswith('data:')]}"
     assert "<script" not in source.lower()
-    console, img = render_in_chromium(html_path, tmp, name, window)
+    # the screenshot and the DOM (--dump-dom, serialised after loading) of one chromium run
+    console, img, dom = _render(html_path, tmp, name, window, dom=True)
     assert console == [], "console messages:\n" + "\n".join(console)
     # not blank: over the page's height (the window is taller than most pages), text and plots
     # make the pixels vary a lot and many differ from the background
@@ -241,7 +244,7 @@ def check_report(html_path, tmp, *, banner: str | None = None, tables: dict | No
     grey, ink = grey[: rows[-1] + 1], ink[: rows[-1] + 1]
     assert grey.std() > 10, f"screenshot looks blank (pixel std {grey.std():.2f})"
     assert ink.mean() > 0.005, "too few non-background pixels"
-    page = parse_page(dump_dom(html_path, tmp, name + "-dom"))
+    page = parse_page(dom)
     page.screenshot, page.screenshot_path, page.console = img, tmp / f"{name}.png", console
     assert len(page.images) >= min_images, f"{len(page.images)} images, expected >= {min_images}"
     for i, im in enumerate(page.images):
@@ -251,8 +254,10 @@ def check_report(html_path, tmp, *, banner: str | None = None, tables: dict | No
             continue
         colour = _dominant_colour(base64.b64decode(data))
         if colour is not None:
-            near = np.abs(img.astype(float) - colour).max(axis=2) < 14
-            assert near.sum() > 200, f"image {i} ({im['alt']!r}) not visible in the screenshot {page.screenshot_path}"
+            # pixels within 14 of the colour in every channel: |v - c| < 14 for an integer v is
+            # floor(c - 14) + 1 <= v <= ceil(c + 14) - 1, inRange's inclusive bounds
+            near = cv2.inRange(img, np.floor(colour - 14) + 1, np.ceil(colour + 14) - 1)
+            assert cv2.countNonZero(near) > 200, f"image {i} ({im['alt']!r}) not visible in the screenshot {page.screenshot_path}"
     if banner is not None:
         assert page.banner and page.banner.startswith(banner), f"banner {page.banner!r}, expected {banner!r}..."
     for title, cols in (tables or {}).items():
