@@ -268,8 +268,11 @@ def _mrcal_projection_difference(d: dict, target, inlier: np.ndarray, ours) -> f
         ob[i, row[ids], col[ids], 2] = 1.0
         objp.append(P[ids].astype(np.float32))
         imgp.append(d["uv"][s].astype(np.float32))
+    # OpenCV's default stop (30 iterations or a step of DBL_EPSILON) runs all 30 on the AprilGrid
+    # (17 s); a relative step of 1e-6 stops it at the same solution (RMS equal to 1e-11 px) in 5 s.
     _, K, dist, rvecs, tvecs = cv2.calibrateCamera(objp, imgp, (d["width"], d["height"]), None, None,
-                                                  flags=cv2.CALIB_FIX_K3)
+                                                  flags=cv2.CALIB_FIX_K3,
+                                                  criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-6))
     intr = np.array([[K[0, 0], K[1, 1], K[0, 2], K[1, 2], *dist.ravel()[:4]]])
     # rvec, tvec map target points into the camera: mrcal's rt_cam_board = frames_rt_toref with
     # the camera as reference; the lattice shares the target's origin and axes.

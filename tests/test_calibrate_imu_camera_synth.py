@@ -255,7 +255,7 @@ def test_wrong_target_size_is_named(tmp_path, cli, factor):
     as metres) fails when target.yaml is read, with its line."""
     import re
 
-    seq, det = _make(tmp_path, 0.0, 7, duration=8.0)
+    seq, det = _make(tmp_path, 0.0, 7, duration=5.0)
     target = seq / "target.yaml"
     text = target.read_text()
     size = float(re.search(r"tagSize:\s*([0-9.eE+-]+)", text).group(1))
