@@ -1,5 +1,5 @@
 """calibrate-imu-camera against synthetic truth from `eurocalib synth --scenario imu_april`:
-20 s sequences (the tests stay short), two cameras, EuRoC IMU noise, the generator's noise-free
+12 s sequences (the tests stay short), two cameras, EuRoC IMU noise, the generator's noise-free
 corner projections plus 0.3 px Gaussian noise as detections (no images rendered), intrinsics and
 the camera chain from the truth folder. Offsets: the generator's default 4 ms, and 0.3 s more
 made by shifting the camera stamps by -0.3 s (the generator allows +-0.1 s): t_body = t_cam +
@@ -28,7 +28,7 @@ def _gravity(seq) -> str:
     return repr(float(np.linalg.norm(synthetic.read_truth(seq)["gravity_world"])))
 
 
-def _make(tmp_path, shift, seed, duration=20.0):
+def _make(tmp_path, shift, seed, duration=12.0):
     from eurocalib import dataset, synthetic
 
     seq = tmp_path / "seq"
