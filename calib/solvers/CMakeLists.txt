@@ -3,3 +3,7 @@
 eurocalib_add_glob_library(solvers
   PUBLIC_LINK_LIBS eurocalib_core eurocalib_io eurocalib_camera eurocalib_imu eurocalib_spline Ceres::ceres
   PRIVATE_LINK_LIBS ${OpenCV_LIBS})
+# The two camera-IMU test binaries take about 40 s each, the rest of ctest seconds: a high COST
+# makes `ctest -j` start them first (also on a clean build, which has no timings yet), so that
+# neither ends the run alone.
+set_tests_properties(solvers/camera_imu solvers/camera_imu_model PROPERTIES COST 1000)
