@@ -111,7 +111,7 @@ def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):
 
 
 def test_result_does_not_depend_on_the_thread_count(tmp_path, cli):
-    seq, det = _make(tmp_path, 0.0, 4, duration=8.0)
+    seq, det = _make(tmp_path, 0.0, 4, duration=5.0)
     reports = []
     for threads in (1, 2):
         out = tmp_path / f"out{threads}"
