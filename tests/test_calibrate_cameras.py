@@ -35,7 +35,7 @@ def euroc_run(shared_data, tmp_path_factory):
     d = _euroc(shared_data)
     out = tmp_path_factory.mktemp("calib_euroc")
     proc = run_cli("calibrate-cameras", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
-                   "-o", out, check=0)
+                   "-o", out, "--cross-validate", check=0)
     return d, out, proc
 
 
@@ -46,7 +46,12 @@ def test_real_euroc_stereo_matches_shipped_calibration(euroc_run, shared_data):
     report = json.loads((out / "report.json").read_text())
     schema = json.loads((ROOT / "data_specs" / "schemas" / "calibrate_cameras_report.schema.json").read_text())
     jsonschema.validate(report, schema)
-    assert report["status"] == "ok"
+    # usable, with one finding per camera: the halves of the cross-validation differ at the image
+    # corners by over 10x what the noise explains (radtan-4 does not fit this lens there)
+    assert report["status"] == "warning", report["status_reason"]
+    assert [w.split(":")[0] for w in report["status_reason"]] == ["cam0", "cam1"], report["status_reason"]
+    assert all("model does not fit this lens" in w and "(p95;" in w for w in report["status_reason"])
+    assert "warning: cam0: the calibrations of two disjoint halves" in euroc_run[2].stderr
     for cam in ("cam0", "cam1"):
         c = report["cameras"][cam]
         shipped, _ = _shipped(shared_data, cam)
@@ -93,7 +98,7 @@ def test_real_euroc_report_shows_baseline_and_uncertainty_maps(euroc_run, tmp_pa
         assert (out / "plots" / f"{cam}_projection_uncertainty.png").is_file()
     e = report["T_cam1_cam0"]
     assert 0 < e["baseline_std_m"] < 1e-3 and 0 < e["rotation_angle_std_deg"] < 0.1, e
-    page = check_report(out / "report.html", tmp_path, banner="Status: ok", min_images=4,
+    page = check_report(out / "report.html", tmp_path, banner="Status: warning", min_images=4,
                         tables={"T_cam1_cam0": ["quantity", "value"], "T_cam1_cam0 matrix": ["t [m]"],
                                 "Projection uncertainty": ["camera", "distance [m]", "median [px]", "p95 [px]", "max [px]"]},
                         texts=["cam0: 1-sigma projection uncertainty", "cam1: 1-sigma projection uncertainty"])
@@ -348,3 +353,24 @@ def test_bad_cross_validation_block_exits_1_naming_the_option(shared_data, tmp_p
                "-o", tmp_path / "out", "--cross-validate", "--cross-validate-block", "0", check=1)
     assert "--cross-validate-block 0" in proc.stderr and "expected a positive" in proc.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_cross_validation_beyond_the_noise_is_a_model_error_warning():
+    """The rule on its inputs: halves differing by about the noise say nothing; three times more
+    names the camera, the factor and the model."""
+    from eurocalib.camera_calibration import MODEL_ERROR_RATIO, model_error_warnings
+
+    def cam(diff, expected):  # (median, p95) each
+        return {"cross_validation": {"projection_diff_px": {"median": diff[0], "p95": diff[1], "max": 0},
+                                     "expected_px": {"median": expected[0], "p95": expected[1], "max": 0}}}
+
+    assert model_error_warnings({"cam0": cam((0.05, 0.1), (0.04, 0.08))}, "radtan") == []
+    assert model_error_warnings({"cam0": cam((0.1188, 0.2376), (0.04, 0.08))}, "radtan") == []  # 2.97x
+    # real EuRoC cam0's figures: 2.6x at the median, 16x at the p95 (radtan-4 at the corners)
+    found = model_error_warnings({"cam0": cam((0.05, 0.1), (0.04, 0.08)), "cam1": cam((0.238, 2.336), (0.092, 0.146))},
+                                 "radtan")
+    assert len(found) == 1 and found[0].startswith("cam1: "), found
+    assert "2.336 px (p95; median 0.238 px), 16x what the noise explains (0.146 px)" in found[0], found
+    assert "radtan model does not fit" in found[0]
+    assert model_error_warnings({"cam0": {"cross_validation": {"projection_diff_px": None, "expected_px": None}},
+                                 "cam1": {}}, "radtan") == []

@@ -357,7 +357,37 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
         report["T_cam1_cam0"] = extr[names[1]]
     if cross_validation is not None:
         report["cross_validation"] = {"block_s": cross_validation["block_s"], "halves": cross_validation["halves"]}
+        found = model_error_warnings(cams, result.model)
+        report["status_reason"] = list(report["status_reason"]) + found
+        if found and report["status"] == "ok":
+            report["status"] = "warning"
     return report
+
+
+# The halves of a cross-validation differ by noise alone when the lens model fits: expected_px is
+# the two halves' projection uncertainties combined. A difference (median or p95) beyond this many
+# times that is the data disagreeing with the model (the synthetic radtan cameras stay within it).
+MODEL_ERROR_RATIO = 3.0
+
+
+def model_error_warnings(cameras: dict, model: str) -> list[str]:
+    """One warning per camera whose cross-validation halves differ, at the median or the p95, by
+    more than MODEL_ERROR_RATIO times what the noise explains (report.json camera entries)."""
+    out = []
+    for name, e in cameras.items():
+        cv = e.get("cross_validation") or {}
+        d, x = cv.get("projection_diff_px"), cv.get("expected_px")
+        if not d or not x or not x.get("median") or not x.get("p95"):
+            continue
+        # the median and the p95 each: model error is often confined to the image corners
+        worst = max(("median", "p95"), key=lambda k: d[k] / x[k])
+        if not d[worst] > MODEL_ERROR_RATIO * x[worst]:
+            continue
+        out.append(f"{name}: the calibrations of two disjoint halves of the frames differ by {d[worst]:.3f} px "
+                   f"({worst}; median {d['median']:.3f} px), {d[worst] / x[worst]:.0f}x what the noise explains "
+                   f"({x[worst]:.3f} px): the {model} model does not fit this lens everywhere (model error; "
+                   f"the cross-validation map shows where), so the stated uncertainty is optimistic")
+    return out
 
 
 def _imager_map(plt, grid_u, grid_v, values, width, height, title, path):
