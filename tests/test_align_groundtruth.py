@@ -310,3 +310,22 @@ def test_scale_misalignment_is_recovered_from_an_imu_with_injected_errors(short_
     rot_err = geometry.rotation_difference_deg(r.T_BS[:3, :3], T_true[:3, :3])
     rot_std = np.degrees(np.sqrt(np.sum(np.diag(r.T_BS_covariance)[:3])))
     assert rot_err < 0.3 and rot_err < 3 * rot_std, (rot_err, rot_std)  # max_rotation_error_deg
+
+
+def test_tracker_noise_option_sets_the_trust_limit(short_vicon, tmp_path):
+    """--tracker-noise is the noise the trust check holds the residuals to: synth's tracker
+    (about 1 mm) claimed to be 20 um precise is contradicted by its residuals (untrusted, exit 1,
+    the limit named), and a malformed value is an error naming the option."""
+    from conftest import run_cli
+
+    out = tmp_path / "tight"
+    p = run_cli("align-groundtruth", short_vicon, "-o", out, "--sensor", "vicon0", "--gravity",
+                str(_gravity(short_vicon)), "--no-plots", "--tracker-noise", "0.02,0.01", check=1)
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["status"] == "untrusted", rep["status_reason"]
+    assert any("0.02 mm" in r and "contradict" in r for r in rep["status_reason"]), rep["status_reason"]
+    assert "0.02 mm" in p.stderr
+    assert rep["trust"]["limits"]["tracker_position_sigma_mm"] == pytest.approx(0.02)
+    bad = run_cli("align-groundtruth", short_vicon, "-o", tmp_path / "bad", "--tracker-noise", "1mm", check=1)
+    assert "--tracker-noise '1mm'" in bad.stderr and "MM,DEG" in bad.stderr
+    assert not (tmp_path / "bad").exists()

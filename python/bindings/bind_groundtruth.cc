@@ -209,7 +209,8 @@ struct PythonHooks {
 GroundTruthOptions MakeOptions(int tracker_columns, const std::string& offset_model, double knot_spacing_s,
                                double search_range_s, double search_smoothing_s, double gravity_magnitude,
                                double outlier_threshold, int max_iterations, int num_threads,
-                               const std::string& imu_model) {
+                               const std::string& imu_model, double tracker_position_sigma_m,
+                               double tracker_rotation_sigma_rad) {
   GroundTruthOptions o;
   o.tracker = tracker_columns == 7 ? solvers::TrackerKind::kPose : solvers::TrackerKind::kPosition;
   o.offset_model = ParseOffsetModel(offset_model);
@@ -221,6 +222,8 @@ GroundTruthOptions MakeOptions(int tracker_columns, const std::string& offset_mo
   o.max_iterations = max_iterations;
   o.num_threads = num_threads;
   o.imu_model = ParseImuModel(imu_model);
+  o.tracker_position_sigma_m = tracker_position_sigma_m;
+  o.tracker_rotation_sigma_rad = tracker_rotation_sigma_rad;
   return o;
 }
 
@@ -228,13 +231,13 @@ py::dict Align(const I64Array& imu_t_ns, const Eigen::MatrixXd& imu_values, cons
                const I64Array& tracker_t_ns, const Eigen::MatrixXd& tracker_values, const std::string& offset_model,
                double knot_spacing_s, double search_range_s, double search_smoothing_s, double gravity_magnitude,
                double outlier_threshold, int max_iterations, int num_threads, const std::string& imu_model,
-               py::object progress) {
+               double tracker_position_sigma_m, double tracker_rotation_sigma_rad, py::object progress) {
   const solvers::ImuSamples imu = MakeImu(imu_t_ns, imu_values);
   const solvers::TrackerSamples tr = MakeTracker(tracker_t_ns, tracker_values);
   const GroundTruthOptions o =
       MakeOptions(static_cast<int>(tracker_values.cols()), offset_model, knot_spacing_s, search_range_s,
                   search_smoothing_s, gravity_magnitude, outlier_threshold, max_iterations, num_threads,
-                  imu_model);
+                  imu_model, tracker_position_sigma_m, tracker_rotation_sigma_rad);
   PythonHooks hooks(std::move(progress));
   GroundTruthResult r;
   try {
@@ -256,7 +259,10 @@ void BindGroundTruth(py::module_& m) {
         py::arg("tracker_t_ns"), py::arg("tracker_values"), py::arg("offset_model") = "linear",
         py::arg("knot_spacing_s") = 10.0, py::arg("search_range_s") = 2.0, py::arg("search_smoothing_s") = 0.02,
         py::arg("gravity_magnitude") = kDefaultGravityMagnitude, py::arg("outlier_threshold") = 5.0,
-        py::arg("max_iterations") = 30, py::arg("num_threads") = 1, py::arg("imu_model") = "calibrated", py::arg("progress") = py::none(),
+        py::arg("max_iterations") = 30, py::arg("num_threads") = 1, py::arg("imu_model") = "calibrated",
+        py::arg("tracker_position_sigma_m") = GroundTruthOptions{}.tracker_position_sigma_m,
+        py::arg("tracker_rotation_sigma_rad") = GroundTruthOptions{}.tracker_rotation_sigma_rad,
+        py::arg("progress") = py::none(),
         "Batch ground-truth alignment. tracker_values: N x 7 (pose: p, q wxyz) or N x 3 (position).\n"
         "progress: optional callable(dict(stage, stage_index, num_stages, iteration, max_iterations, cost)),\n"
         "called with the GIL at each stage start (iteration -1) and each solver iteration.\n"

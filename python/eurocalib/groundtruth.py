@@ -252,7 +252,7 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
           knot_spacing_s: float = 10.0, search_range_s: float = 2.0, smoothing_s: float = 0.02,
           gravity: float | None = None, outlier_threshold: float = 5.0, max_iterations: int = 30,
           threads: int = 1, imu_model: str = "calibrated", progress=None,
-          imu_intrinsics: dict | None = None) -> AlignmentResult:
+          imu_intrinsics: dict | None = None, tracker_noise: tuple | None = None) -> AlignmentResult:
     """Align the tracker SENSOR of DATASET with its IMU.
 
     dataset: path or eurocalib.Dataset. sensor: a pose (vicon0) or position (leica0) tracker
@@ -262,7 +262,10 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     Kalibr's 9.80655; pass a synth sequence's |gravity_world| from its truth.yaml). imu_model:
     calibrated (the IMU's scale and axes are right) | scale-misalignment (gyro and accelerometer
     matrices estimated, calib/imu/imu_intrinsics.h) | auto (calibrated, then a score test of the
-    matrices; scale-misalignment when it rejects at p < 1e-4). progress: optional
+    matrices; scale-misalignment when it rejects at p < 1e-4 and the refit is plausible).
+    tracker_noise: (position m, rotation rad), the tracker's 1-sigma noise per axis that the first
+    solve weights with and the trust check measures the residuals against (None, or either entry
+    None: the core's 1 mm, 0.29 deg of motion capture). progress: optional
     callable(dict(stage, stage_index, num_stages, iteration, max_iterations, cost)), called at
     every stage start (iteration -1) and every solver iteration. imu_intrinsics: the
     gyroscope_matrix / accelerometer_matrix of a calibrate-imu-camera output
@@ -298,7 +301,10 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
             offset_model=offset_model, knot_spacing_s=float(knot_spacing_s),
             search_range_s=float(search_range_s), search_smoothing_s=float(smoothing_s),
             gravity_magnitude=gravity, outlier_threshold=float(outlier_threshold),
-            max_iterations=int(max_iterations), num_threads=int(threads), imu_model=imu_model, progress=progress)
+            max_iterations=int(max_iterations), num_threads=int(threads), imu_model=imu_model,
+            **{k: float(v) for k, v in zip(("tracker_position_sigma_m", "tracker_rotation_sigma_rad"),
+                                           tracker_noise or (None, None)) if v is not None},
+            progress=progress)
     except ValueError as e:  # std::invalid_argument: inconsistent data or options
         from eurocalib import gaps
 

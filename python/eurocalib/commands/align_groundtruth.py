@@ -17,7 +17,7 @@ OUT/mav0/state_groundtruth_estimate0/{data.csv,sensor.yaml} (the shipped format)
 state_groundtruth_estimate0, the report compares with it after a position + yaw alignment, and
 checks the input T_BS against the gyroscope. Exit 1 with the reason when the result cannot be
 trusted (the outputs are still written, marked "untrusted"), among them final residuals that the
-noise model does not allow (tracker residuals over 10x the tracker noise, far from Gaussian or
+noise model does not allow (tracker residuals over 10x the tracker noise of --tracker-noise, far from Gaussian or
 over 10% gated; IMU chi^2/n over 9).
 
 IMU intrinsics (w_raw = M_g w + b_g, a_raw = M_a a + b_a, data_specs/sensor_yaml.md):
@@ -73,6 +73,10 @@ def add_arguments(p):
                         "also simulates with; its truth.yaml states the value as gravity_world)")
     p.add_argument("--outlier-threshold", type=float, default=5.0, metavar="K",
                    help="drop tracker samples whose residual exceeds K sigma after the first pass (default 5)")
+    p.add_argument("--tracker-noise", default=None, metavar="MM,DEG",
+                   help="the tracker's 1-sigma noise per axis, position in mm and rotation in deg: the first "
+                        "solve's weights and the trust check's basis (residuals over 10x it: untrusted); "
+                        "default 1,0.29 (motion capture; a total station: e.g. 0.5,0)")
     p.add_argument("--imu-model", choices=["calibrated", "scale-misalignment", "auto"], default="calibrated",
                    help="IMU model: calibrated (default), scale-misalignment (matrices estimated) or auto "
                         "(calibrated unless a score test of the matrices rejects it)")
@@ -96,6 +100,24 @@ def run(args) -> int:
         return _run(args, out, src)
 
 
+def _tracker_noise(text: str | None):
+    """--tracker-noise MM,DEG as (m, rad); a rotation of 0 (a position tracker has none) is None:
+    the default, which a position tracker does not use."""
+    import math
+
+    from eurocalib.errors import InputError
+
+    if text is None:
+        return None
+    try:
+        mm, deg = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--tracker-noise {text!r} (expected MM,DEG, e.g. 1,0.29)") from None
+    if not (mm > 0 and math.isfinite(mm)) or not (deg >= 0 and math.isfinite(deg)):
+        raise InputError(f"--tracker-noise {text!r} (expected a position noise > 0 mm and a rotation noise >= 0 deg)")
+    return mm * 1e-3, math.radians(deg) if deg > 0 else None
+
+
 def _run(args, out, src) -> int:
     from eurocalib import groundtruth, sources
     from eurocalib._util import StageProgress
@@ -107,6 +129,7 @@ def _run(args, out, src) -> int:
         raise InputError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
     if args.threads < 1:
         raise InputError(f"--threads {args.threads} (expected >= 1)")
+    tracker_noise = _tracker_noise(args.tracker_noise)
     ds = src.dataset()
     src.require(("pose", "position"), [args.sensor] if args.sensor else None, "align-groundtruth")
     sensor = groundtruth.pick_tracker(ds, args.sensor)
@@ -132,7 +155,7 @@ def _run(args, out, src) -> int:
                               knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
                               smoothing_s=args.smoothing, gravity=args.gravity,
                               outlier_threshold=args.outlier_threshold, threads=args.threads, imu_model=args.imu_model,
-                              progress=show, imu_intrinsics=intrinsics)
+                              progress=show, imu_intrinsics=intrinsics, tracker_noise=tracker_noise)
     report = groundtruth.write_outputs(out, r, plots=not args.no_plots, report_extra=extra)
     off = report["time_offset"]
     print(f"{sensor}: offset {off['offset_s']:+.6f} s (+-{off['offset_std_s'] * 1e3:.3f} ms), "
