@@ -23,6 +23,11 @@
 
 namespace eurocalib::imu {
 
+// Which model a solver fits. calibrated: M_g = M_a = I. scale-misalignment: both estimated.
+// auto: calibrated, then a score test of the matrices; scale-misalignment when it rejects (each
+// solver adds its own conditions: excitation, target scale, plausibility).
+enum class ImuModel { kCalibrated, kScaleMisalignment, kAuto };
+
 enum class MatrixShape { kFull, kLowerTriangular };
 
 constexpr int NumMatrixParams(MatrixShape s) { return s == MatrixShape::kFull ? 9 : 6; }

@@ -49,6 +49,7 @@
 #include "calib/core/constants.h"
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
+#include "calib/imu/imu_intrinsics.h"
 #include "calib/io/sensor_yaml.h"
 #include "calib/solvers/common.h"
 
@@ -75,9 +76,9 @@ struct CameraImuInput {
   std::vector<CameraImuCameraInput> cameras;   // at least one
 };
 
-// kAuto: the calibrated model, then scale-misalignment when its score test rejects it (and the
-// motion excites the terms it tests, and the target scale test passes).
-enum class ImuModel { kCalibrated, kScaleMisalignment, kAuto };
+// imu::ImuModel; kAuto: the calibrated model, then scale-misalignment when its score test rejects
+// it (and the motion excites the terms it tests, and the target scale test passes).
+using imu::ImuModel;
 
 struct CameraImuOptions {
   int spline_order = 4;                 // 4 (cubic) or 6 (quintic, Kalibr's)

@@ -236,7 +236,7 @@ void Solver::Initialise() {
   for (int k = 0; k + 1 < ns_; ++k) {
     sqrt_info_[k] = imu::ImuStepSqrtInformation(noise_, imu_t_[k0_ + k + 1] - imu_t_[k0_ + k]);
   }
-  with_matrices_ = estimate_matrices_ = opt_.imu_model == GroundTruthImuModel::kScaleMisalignment;
+  with_matrices_ = estimate_matrices_ = opt_.imu_model == ImuModel::kScaleMisalignment;
   sigma_p_ = opt_.tracker_position_sigma_m;
   sigma_r_ = opt_.tracker_rotation_sigma_rad;
   tracker_used_.assign(tr_.t.size(), true);
@@ -591,13 +591,13 @@ void Solver::Reweight(bool gate) {
 // whole problem.
 void Solver::ChooseImuModel() {
   ImuModelSelection& sel = res_.imu_model_selection;
-  if (opt_.imu_model != GroundTruthImuModel::kAuto) {
+  if (opt_.imu_model != ImuModel::kAuto) {
     sel.skipped = true;
-    sel.reason = opt_.imu_model == GroundTruthImuModel::kCalibrated
+    sel.reason = opt_.imu_model == ImuModel::kCalibrated
                      ? "not tested: the calibrated model was asked for (--imu-model auto runs the score test)"
                      : "not tested: the scale-misalignment model was asked for";
     res_.imu_model = opt_.imu_model;
-    if (opt_.imu_model == GroundTruthImuModel::kScaleMisalignment) {
+    if (opt_.imu_model == ImuModel::kScaleMisalignment) {
       const std::string why = ImplausibleMatrices();
       if (!why.empty()) res_.trust.Fail(why + ": the scale-misalignment model does not explain this data");
     }
@@ -615,7 +615,7 @@ void Solver::ChooseImuModel() {
   Reweight(/*gate=*/false);
   const std::string why = ImplausibleMatrices();
   if (why.empty()) {
-    res_.imu_model = GroundTruthImuModel::kScaleMisalignment;
+    res_.imu_model = ImuModel::kScaleMisalignment;
     return;
   }
   x_ = x;

@@ -53,6 +53,7 @@
 #include "calib/core/constants.h"
 #include "calib/core/rigid3d.h"
 #include "calib/core/time.h"
+#include "calib/imu/imu_intrinsics.h"
 #include "calib/io/sensor_yaml.h"
 #include "calib/solvers/common.h"
 
@@ -60,9 +61,9 @@ namespace eurocalib::solvers {
 
 enum class TrackerKind { kPose, kPosition };
 enum class OffsetModel { kConstant, kLinear, kPiecewiseLinear };
-// calibrated: M_g = M_a = I. scale-misalignment: both estimated. auto: calibrated, then the score
-// test of the matrices; when it rejects (p < imu_model_check_p_value), scale-misalignment.
-enum class GroundTruthImuModel { kCalibrated, kScaleMisalignment, kAuto };
+// imu::ImuModel; auto: calibrated, then the score test of the matrices; when it rejects
+// (p < imu_model_check_p_value) and the refit is plausible, scale-misalignment.
+using imu::ImuModel;
 
 struct GroundTruthOptions {
   TrackerKind tracker = TrackerKind::kPose;
@@ -78,7 +79,7 @@ struct GroundTruthOptions {
   double dropout_factor = 1.5;         // a stamp gap > factor * nominal period is a dropout
   double irregular_fraction = 0.1;     // |gap - nominal| > fraction * nominal counts as irregular
   double min_segment_s = 2.0;          // IMU stretches between gaps shorter than this are dropped, s
-  GroundTruthImuModel imu_model = GroundTruthImuModel::kCalibrated;
+  ImuModel imu_model = ImuModel::kCalibrated;
   // Score test: p below this rejects the calibrated model (1e-4: a 1 in 10,000 false alarm on a
   // truly calibrated IMU, as calibrate-imu-camera).
   double imu_model_check_p_value = 1e-4;
@@ -181,7 +182,7 @@ struct ImuModelSelection {
 struct GroundTruthResult {
   // The IMU model of the final fit, and its matrices (identity for the calibrated model) with
   // their standard deviations (zero when not estimated).
-  GroundTruthImuModel imu_model = GroundTruthImuModel::kCalibrated;
+  ImuModel imu_model = ImuModel::kCalibrated;
   ImuModelSelection imu_model_selection;
   Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();

@@ -264,7 +264,7 @@ TEST(GroundTruthAlignment, AutoImuModelRecoversInjectedScaleAndMisalignment) {
   ma << 1.01, 0.005, -0.004, -0.002, 0.993, 0.006, 0.003, -0.007, 1.007;
   const Simulated sim = Simulate(truth, 20.0, true, 11, mg, ma);
   GroundTruthOptions opt;
-  opt.imu_model = GroundTruthImuModel::kAuto;
+  opt.imu_model = ImuModel::kAuto;
   const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   SCOPED_TRACE(r.BriefReport() + "; " + r.imu_model_selection.reason);
   EXPECT_TRUE(r.trust.usable());
@@ -273,7 +273,7 @@ TEST(GroundTruthAlignment, AutoImuModelRecoversInjectedScaleAndMisalignment) {
   EXPECT_EQ(sel.dof, 15);
   EXPECT_LT(sel.p_value, 1e-4);
   EXPECT_TRUE(sel.rejected);
-  EXPECT_EQ(r.imu_model, GroundTruthImuModel::kScaleMisalignment);
+  EXPECT_EQ(r.imu_model, ImuModel::kScaleMisalignment);
   const double max_gyro_matrix_error = 2e-3, max_accel_matrix_error = 2e-3;
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) {
@@ -302,12 +302,12 @@ TEST(GroundTruthAlignment, AutoImuModelKeepsTheCalibratedFitWhenTheRefitIsImplau
   mg.diagonal() << 1.02, 0.985, 1.01;
   const Simulated sim = Simulate(truth, 12.0, true, 12, mg, ma);
   GroundTruthOptions opt;
-  opt.imu_model = GroundTruthImuModel::kAuto;
+  opt.imu_model = ImuModel::kAuto;
   opt.max_imu_matrix_deviation = 0.005;
   const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   SCOPED_TRACE(r.BriefReport() + "; " + r.imu_model_selection.reason);
   EXPECT_TRUE(r.imu_model_selection.rejected);
-  EXPECT_EQ(r.imu_model, GroundTruthImuModel::kCalibrated);
+  EXPECT_EQ(r.imu_model, ImuModel::kCalibrated);
   EXPECT_TRUE(r.gyro_matrix.isIdentity(0.0) && r.accel_matrix.isIdentity(0.0));
   ASSERT_FALSE(r.trust.warnings.empty());
   bool named = false;
@@ -315,7 +315,7 @@ TEST(GroundTruthAlignment, AutoImuModelKeepsTheCalibratedFitWhenTheRefitIsImplau
   EXPECT_TRUE(named);
   EXPECT_TRUE(r.trust.usable());  // the calibrated fit, as without auto
 
-  opt.imu_model = GroundTruthImuModel::kScaleMisalignment;
+  opt.imu_model = ImuModel::kScaleMisalignment;
   const GroundTruthResult e = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   EXPECT_FALSE(e.trust.usable());
   EXPECT_NEAR(e.gyro_matrix(0, 0), 1.02, /*max_gyro_scale_error=*/2e-3);
@@ -328,14 +328,14 @@ TEST(GroundTruthAlignment, AutoImuModelKeepsACalibratedImu) {
                     /*offset_s=*/0.2, /*drift=*/0.0, /*t_mid=*/10.0};
   const Simulated sim = Simulate(truth, 12.0, true, 11);
   GroundTruthOptions opt;
-  opt.imu_model = GroundTruthImuModel::kAuto;
+  opt.imu_model = ImuModel::kAuto;
   const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   SCOPED_TRACE(r.BriefReport() + "; " + r.imu_model_selection.reason);
   EXPECT_TRUE(r.trust.usable());
   EXPECT_TRUE(r.imu_model_selection.tested);
   EXPECT_FALSE(r.imu_model_selection.rejected);
   EXPECT_GT(r.imu_model_selection.p_value, 1e-4);
-  EXPECT_EQ(r.imu_model, GroundTruthImuModel::kCalibrated);
+  EXPECT_EQ(r.imu_model, ImuModel::kCalibrated);
   EXPECT_TRUE(r.gyro_matrix.isIdentity(0.0) && r.accel_matrix.isIdentity(0.0));
 }
 

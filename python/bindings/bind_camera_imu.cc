@@ -52,15 +52,6 @@ CameraImuInput InputFromArrays(const I64Array& imu_t_ns, const Eigen::MatrixXd& 
   return in;
 }
 
-std::string ImuModelName(ImuModel m) {
-  switch (m) {
-    case ImuModel::kCalibrated: return "calibrated";
-    case ImuModel::kScaleMisalignment: return "scale-misalignment";
-    case ImuModel::kAuto: return "auto";
-  }
-  return "calibrated";
-}
-
 void BindOptions(py::module_& m) {
   py::class_<CameraImuOptions>(m, "CameraImuOptions", "Options of calibrate_camera_imu (calib/solvers/camera_imu.h).")
       .def(py::init<>())
@@ -76,12 +67,7 @@ void BindOptions(py::module_& m) {
           [](const CameraImuOptions& o) {
             return ImuModelName(o.imu_model);
           },
-          [](CameraImuOptions& o, const std::string& v) {
-            if (v == "calibrated") o.imu_model = ImuModel::kCalibrated;
-            else if (v == "scale-misalignment") o.imu_model = ImuModel::kScaleMisalignment;
-            else if (v == "auto") o.imu_model = ImuModel::kAuto;
-            else throw std::invalid_argument("imu_model: expected calibrated, scale-misalignment or auto, got " + v);
-          })
+          [](CameraImuOptions& o, const std::string& v) { o.imu_model = ParseImuModel(v); })
       .def_readwrite("exact_reprojection", &CameraImuOptions::exact_reprojection)
       .def_readwrite("min_corners_per_frame", &CameraImuOptions::min_corners_per_frame)
       .def_readwrite("outlier_threshold_sigma", &CameraImuOptions::outlier_threshold_sigma)

@@ -56,22 +56,6 @@ const char* OffsetModelName(solvers::OffsetModel m) {
   return "";
 }
 
-solvers::GroundTruthImuModel ParseImuModel(const std::string& name) {
-  if (name == "calibrated") return solvers::GroundTruthImuModel::kCalibrated;
-  if (name == "scale-misalignment") return solvers::GroundTruthImuModel::kScaleMisalignment;
-  if (name == "auto") return solvers::GroundTruthImuModel::kAuto;
-  throw std::invalid_argument("imu_model " + name + " (expected calibrated, scale-misalignment or auto)");
-}
-
-const char* ImuModelName(solvers::GroundTruthImuModel m) {
-  switch (m) {
-    case solvers::GroundTruthImuModel::kCalibrated: return "calibrated";
-    case solvers::GroundTruthImuModel::kScaleMisalignment: return "scale-misalignment";
-    case solvers::GroundTruthImuModel::kAuto: return "auto";
-  }
-  return "";
-}
-
 py::dict ImuModelDict(const GroundTruthResult& r) {
   const solvers::ImuModelSelection& s = r.imu_model_selection;
   py::object none = py::none();

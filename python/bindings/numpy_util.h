@@ -14,6 +14,7 @@
 #include <pybind11/pybind11.h>
 
 #include "calib/camera/camera_model.h"
+#include "calib/imu/imu_intrinsics.h"
 #include "calib/solvers/common.h"
 
 namespace eurocalib::python {
@@ -34,6 +35,23 @@ pybind11::array_t<T> ToArray(const std::vector<T>& v) {
 template <typename T>
 std::vector<T> FromArray(const InArray<T>& a) {
   return std::vector<T>(a.data(), a.data() + a.size());
+}
+
+// imu::ImuModel <-> its name in Python and on the command line; an unknown name is a ValueError.
+inline const char* ImuModelName(imu::ImuModel m) {
+  switch (m) {
+    case imu::ImuModel::kCalibrated: return "calibrated";
+    case imu::ImuModel::kScaleMisalignment: return "scale-misalignment";
+    case imu::ImuModel::kAuto: return "auto";
+  }
+  return "";
+}
+
+inline imu::ImuModel ParseImuModel(const std::string& name) {
+  for (const imu::ImuModel m : {imu::ImuModel::kCalibrated, imu::ImuModel::kScaleMisalignment, imu::ImuModel::kAuto}) {
+    if (name == ImuModelName(m)) return m;
+  }
+  throw std::invalid_argument("imu_model " + name + " (expected calibrated, scale-misalignment or auto)");
 }
 
 // Camera parameters [fu fv cu cv d0 d1 d2 d3] from a Python sequence; throws
