@@ -39,6 +39,13 @@ struct Truth {
   double t_mid;
 };
 
+// The marker extrinsics and clock offset of the pose-tracker tests (0.4 rad about (1, 2, 3), a
+// 14 cm lever arm, 0.2 s), with the given drift about t = 10 s.
+Truth MarkerTruth(double drift) {
+  return Truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())), Vector3d(0.07, -0.03, -0.12)),
+               /*offset_s=*/0.2, drift, /*t_mid=*/10.0};
+}
+
 struct Simulated {
   ImuSamples imu;
   TrackerSamples tracker;
@@ -109,9 +116,7 @@ Simulated Simulate(const Truth& truth, double duration, bool pose, int seed,
 
 TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
   // A drift of 0.1 ms/s: 2 ms over the sequence.
-  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
-                            Vector3d(0.07, -0.03, -0.12)),
-                    /*offset_s=*/0.2, /*drift=*/100e-6, /*t_mid=*/10.0};
+  const Truth truth = MarkerTruth(/*drift=*/100e-6);
   const Simulated sim = Simulate(truth, 20.0, true, 7);
   GroundTruthOptions opt;
   opt.offset_model = OffsetModel::kLinear;
@@ -178,9 +183,7 @@ void CutImu(ImuSamples* imu, double a, double b) {
 }
 
 TEST(GroundTruthAlignment, SplitsAtImuGapsAndDropsSegmentsTooShortToUse) {
-  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
-                            Vector3d(0.07, -0.03, -0.12)),
-                    /*offset_s=*/0.2, /*drift=*/0.0, /*t_mid=*/10.0};
+  const Truth truth = MarkerTruth(/*drift=*/0.0);
   Simulated sim = Simulate(truth, 20.0, true, 11);
   // A 2 s gap, then 1.2 s of IMU (shorter than min_segment_s), then a 0.3 s gap.
   CutImu(&sim.imu, 8.0, 10.0);
@@ -254,9 +257,7 @@ TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
 // An IMU with scale and misalignment errors: auto rejects the calibrated model by the score test,
 // then the scale-misalignment fit recovers the matrices and T_BS.
 TEST(GroundTruthAlignment, AutoImuModelRecoversInjectedScaleAndMisalignment) {
-  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
-                            Vector3d(0.07, -0.03, -0.12)),
-                    /*offset_s=*/0.2, /*drift=*/0.0, /*t_mid=*/10.0};
+  const Truth truth = MarkerTruth(/*drift=*/0.0);
   Eigen::Matrix3d mg, ma;
   // The gyroscope defines the body frame: M_g lower triangular, M_a full (its rotation part the
   // accelerometer's misalignment to the gyroscope, here about 0.4 deg).
@@ -295,9 +296,7 @@ TEST(GroundTruthAlignment, AutoImuModelRecoversInjectedScaleAndMisalignment) {
 // auto still sees the misfit (the score test rejects) but keeps the calibrated fit, with a warning
 // that names the worst entry; an explicit scale-misalignment fit beyond the limit is untrusted.
 TEST(GroundTruthAlignment, AutoImuModelKeepsTheCalibratedFitWhenTheRefitIsImplausible) {
-  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
-                            Vector3d(0.07, -0.03, -0.12)),
-                    /*offset_s=*/0.2, /*drift=*/0.0, /*t_mid=*/10.0};
+  const Truth truth = MarkerTruth(/*drift=*/0.0);
   Eigen::Matrix3d mg = Eigen::Matrix3d::Identity(), ma = Eigen::Matrix3d::Identity();
   mg.diagonal() << 1.02, 0.985, 1.01;
   const Simulated sim = Simulate(truth, 12.0, true, 12, mg, ma);
@@ -323,9 +322,7 @@ TEST(GroundTruthAlignment, AutoImuModelKeepsTheCalibratedFitWhenTheRefitIsImplau
 
 // A calibrated IMU: the score test does not reject, and auto keeps the calibrated model.
 TEST(GroundTruthAlignment, AutoImuModelKeepsACalibratedImu) {
-  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
-                            Vector3d(0.07, -0.03, -0.12)),
-                    /*offset_s=*/0.2, /*drift=*/0.0, /*t_mid=*/10.0};
+  const Truth truth = MarkerTruth(/*drift=*/0.0);
   const Simulated sim = Simulate(truth, 12.0, true, 11);
   GroundTruthOptions opt;
   opt.imu_model = ImuModel::kAuto;
