@@ -181,16 +181,6 @@ class CameraImuResult(_solver.SolverResult):
         """The model of the solution: "calibrated" or "scale-misalignment" (auto resolved)."""
         return self.raw["imu_model"]
 
-    def corrected_imu(self, gyro, accel, gyro_bias=None, accel_bias=None):
-        """Raw samples (N x 3, body frame) corrected by this solution's IMU intrinsics:
-        w = M_g^-1 (w_raw - b_g), f = M_a^-1 (a_raw - b_a) (biases default to zero)."""
-        r = self.raw
-        bg = 0.0 if gyro_bias is None else np.asarray(gyro_bias)
-        ba = 0.0 if accel_bias is None else np.asarray(accel_bias)
-        w = np.linalg.solve(np.asarray(r["gyro_matrix"]), (np.asarray(gyro) - bg).T).T
-        f = np.linalg.solve(np.asarray(r["accel_matrix"]), (np.asarray(accel) - ba).T).T
-        return w, f
-
     def imu_model_selection(self) -> dict:
         """What report.json states as imu_model_selection (data_specs/calibrate_imu_camera_report.md)."""
         r = self.raw
@@ -432,6 +422,16 @@ def _imu_sensor_with_intrinsics(sensor, result: CameraImuResult):
               ("accelerometer_matrix", formats.yaml_flow(np.asarray(result.raw["accel_matrix"]).ravel()))]
     sensor.extra = extra
     return sensor
+
+
+def correct_imu(gyro, accel, gyro_matrix, accel_matrix, gyro_bias=None, accel_bias=None):
+    """Raw samples (N x 3) corrected by IMU intrinsics (data_specs/sensor_yaml.md):
+    w = M_g^-1 (w_raw - b_g), f = M_a^-1 (a_raw - b_a) (biases default to zero)."""
+    bg = 0.0 if gyro_bias is None else np.asarray(gyro_bias)
+    ba = 0.0 if accel_bias is None else np.asarray(accel_bias)
+    w = np.linalg.solve(np.asarray(gyro_matrix, float), (np.asarray(gyro, float) - bg).T).T
+    f = np.linalg.solve(np.asarray(accel_matrix, float), (np.asarray(accel, float) - ba).T).T
+    return w, f
 
 
 def read_imu_intrinsics(path) -> dict:

@@ -286,10 +286,12 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     gravity = float(_core.default_gravity_magnitude if gravity is None else gravity)
     s, i, imu_table, trk_table = _read_inputs(ds, sensor, imu)
     if imu_intrinsics is not None:
-        v = np.array(imu_table["values"], dtype=float)
-        v[:, :3] = np.linalg.solve(imu_intrinsics["gyroscope_matrix"], v[:, :3].T).T
-        v[:, 3:6] = np.linalg.solve(imu_intrinsics["accelerometer_matrix"], v[:, 3:6].T).T
-        imu_table = {**imu_table, "values": v}
+        from eurocalib.camera_imu import correct_imu
+
+        v = np.asarray(imu_table["values"], dtype=float)
+        w, f = correct_imu(v[:, :3], v[:, 3:6], imu_intrinsics["gyroscope_matrix"],
+                           imu_intrinsics["accelerometer_matrix"])
+        imu_table = {**imu_table, "values": np.hstack([w, f])}
     inputs = AlignmentInputs(dataset=ds, sensor=sensor, imu=imu, sensor_type=s.sensor_type, sensor_yaml=s,
                              imu_yaml=i, imu_table=imu_table, tracker_table=trk_table,
                              search_range_s=float(search_range_s), smoothing_s=float(smoothing_s),
