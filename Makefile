@@ -16,7 +16,7 @@ BUILD := build
 JOBS ?= $(shell nproc)
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup deps build venv test test-cpp test-python demo bench clean
+.PHONY: setup deps build build-tests venv test test-cpp test-python demo bench clean
 
 setup: deps build venv
 
@@ -31,8 +31,13 @@ deps:
 $(BUILD)/build.ninja:
 	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=$(SYSTEM_PYTHON)
 
+# The libraries and the Python extension: all the CLI and the demo need.
 build: deps $(BUILD)/build.ninja
 	cmake --build $(BUILD) -j $(JOBS)
+
+# The gtest binaries, for `make test` only.
+build-tests: build
+	cmake --build $(BUILD) -j $(JOBS) --target eurocalib_tests
 
 $(VENV)/bin/python:
 	$(SYSTEM_PYTHON) -m venv --system-site-packages $(VENV)
@@ -48,7 +53,7 @@ $(VENV)/.requirements: python/requirements.txt | $(VENV)/bin/python
 
 venv: $(VENV)/.installed $(VENV)/.requirements
 
-test-cpp: setup
+test-cpp: setup build-tests
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
 
 test-python: setup

@@ -19,10 +19,17 @@ endfunction()
 # eurocalib_add_test(MODULE NAME SRCS ... LINK_LIBS ...): gtest binary registered as
 # MODULE/NAME, so `ctest -R io/` runs one module. Tests find ../shared through
 # EUROCALIB_SHARED_DATA and skip when it is absent.
+# Test binaries are not part of `all` (a third of the build's compile time): the libraries and
+# the Python extension are what the CLI needs, and `cmake --build --target eurocalib_tests`
+# builds the tests.
+if(NOT TARGET eurocalib_tests)
+  add_custom_target(eurocalib_tests)
+endif()
 function(eurocalib_add_test MODULE NAME)
   cmake_parse_arguments(ARG "" "" "SRCS;LINK_LIBS" ${ARGN})
   set(target test_${MODULE}_${NAME})
-  add_executable(${target} ${ARG_SRCS})
+  add_executable(${target} EXCLUDE_FROM_ALL ${ARG_SRCS})
+  add_dependencies(eurocalib_tests ${target})
   target_link_libraries(${target} PRIVATE ${ARG_LINK_LIBS} GTest::gtest GTest::gtest_main)
   add_test(NAME ${MODULE}/${NAME} COMMAND ${target})
   set_tests_properties(${MODULE}/${NAME} PROPERTIES
