@@ -16,7 +16,7 @@ BUILD := build
 JOBS ?= $(shell nproc)
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup deps build build-tests venv test test-cpp test-python demo bench clean
+.PHONY: setup deps build build-tests venv test test-cpp test-python demo bench studies clean
 
 setup: deps build venv
 
@@ -64,8 +64,13 @@ test: test-cpp test-python
 demo: setup
 	$(VENV)/bin/python tests/demo.py
 
+# Timing benchmarks (bench/bench_*.py): ratios against a baseline measured in the same run.
 bench: setup
-	@for b in bench/*.py; do echo "== $$b"; $(VENV)/bin/python $$b || exit 1; done
+	@for b in bench/bench_*.py; do echo "== $$b"; $(VENV)/bin/python $$b || exit 1; done
+
+# Accuracy and honesty studies over many seeds (bench/accuracy_*.py, bench/study_*.py): minutes each.
+studies: setup
+	@for b in bench/accuracy_*.py bench/study_*.py; do echo "== $$b"; $(VENV)/bin/python $$b || exit 1; done
 
 clean:
 	rm -rf $(BUILD) $(VENV)

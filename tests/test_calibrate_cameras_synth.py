@@ -238,7 +238,7 @@ def errors_against_truth(seq, det, cal) -> dict:
 
 @pytest.mark.parametrize("scenario,seed", [("cam_april", 11), ("cam_checkerboard", 12)])
 def test_rendered_images_detected_and_calibrated_meet_the_targets(tmp_path, scenario, seed):
-    """The issue's bar on the real pipeline; bench/bench_calibrate_cameras_synth.py runs it over
+    """The issue's bar on the real pipeline; bench/accuracy_calibrate_cameras_synth.py runs it over
     more seeds (uncertainty honesty)."""
     seq, det, cal, seconds = render_detect_calibrate(tmp_path, scenario, seed, E2E_DURATION_S,
                                                      calibrate_args=("--cross-validate",))

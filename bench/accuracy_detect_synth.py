@@ -7,7 +7,7 @@ tags >= 15 px wide (>= 99 %), wrong ids (0), corners where the truth has none (0
 99th percentile corner error (<= 0.05 px, <= 0.2 px). The sequences are longer and more varied
 than the test's, so a regression the test's 1.5 s might miss shows here.
 
-    .venv/bin/python bench/bench_detect_accuracy.py [SEED ...]    (default seeds: 1 3 5 7 9)
+    .venv/bin/python bench/accuracy_detect_synth.py [SEED ...]    (default seeds: 1 3 5 7 9)
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ the covered area, stereo rotation and baseline errors, and whether the reported 
 deviations are honest (the RMS of (estimate - truth) / std over all intrinsics of all seeds
 should be about 1; the fraction beyond 3 std about 0.3 %). Also the time of each stage.
 
-Usage: bench_calibrate_cameras_synth.py [--seeds N] [--duration S] [--scenarios A,B] [--work DIR]
+Usage: accuracy_calibrate_cameras_synth.py [--seeds N] [--duration S] [--scenarios A,B] [--work DIR]
 """
 
 from __future__ import annotations
