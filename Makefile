@@ -57,7 +57,7 @@ test-cpp: setup build-tests
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
 
 test-python: setup
-	$(VENV)/bin/python -m pytest -q tests
+	$(VENV)/bin/python -m pytest -q --durations=15 tests
 
 test: test-cpp test-python
 
