@@ -9,14 +9,14 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git \
   libyaml-cpp-dev libpng-dev libgtest-dev pybind11-dev \
   python3-dev python3-venv python3-numpy python3-opencv python3-mrcal python3-matplotlib \
   python3-yaml python3-jsonschema python3-tqdm python3-scipy python3-pytest python3-distributed \
-  chromium
+  chromium clang-format
 SYSTEM_PYTHON := /usr/bin/python3
 VENV := .venv
 BUILD := build
 JOBS ?= $(shell nproc)
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup deps build build-tests venv test test-cpp test-python demo bench studies clean
+.PHONY: setup deps build build-tests venv test test-cpp test-python lint format demo bench studies clean
 
 setup: deps build venv
 
@@ -58,6 +58,20 @@ test-cpp: setup build-tests
 
 test-python: setup
 	$(VENV)/bin/python -m pytest -q --durations=15 tests
+
+# The formatters' own configurations (.clang-format, ruff.toml) decide the style.
+CXX_SOURCES = $(shell git ls-files 'calib/*.cc' 'calib/*.h' 'python/bindings/*.cc' 'python/bindings/*.h')
+PY_TREES := python tests bench
+
+lint: venv
+	clang-format --dry-run --Werror $(CXX_SOURCES)
+	$(VENV)/bin/ruff check $(PY_TREES)
+	$(VENV)/bin/ruff format --check $(PY_TREES)
+
+format: venv
+	clang-format -i $(CXX_SOURCES)
+	$(VENV)/bin/ruff check --fix $(PY_TREES)
+	$(VENV)/bin/ruff format $(PY_TREES)
 
 test: test-cpp test-python
 
