@@ -15,48 +15,6 @@ namespace eurocalib::io {
 
 namespace fs = std::filesystem;
 
-DatasetLayout ScanDataset(const std::string& path) {
-  std::error_code ec;
-  if (!fs::is_directory(path, ec)) {
-    throw FormatError(path, 0, "not a folder", "a dataset folder containing mav0/, or mav0 itself");
-  }
-  DatasetLayout layout;
-  layout.root = path;
-  const fs::path p(path);
-  if (fs::is_directory(p / "mav0", ec)) {
-    layout.mav0 = (p / "mav0").string();
-  } else {
-    // A mav0 folder itself: named mav0, or holding sensor folders.
-    bool has_sensor = false;
-    for (const auto& e : fs::directory_iterator(p, ec)) {
-      if (e.is_directory() && (fs::exists(e.path() / "sensor.yaml") || fs::exists(e.path() / "data.csv"))) {
-        has_sensor = true;
-      }
-    }
-    if (p.filename() != "mav0" && !has_sensor) {
-      throw FormatError(path, 0, "no mav0/ folder and no sensor folders",
-                        "a dataset folder containing mav0/, or mav0 itself");
-    }
-    layout.mav0 = p.string();
-  }
-  const fs::path mav0(layout.mav0);
-  if (fs::is_regular_file(mav0 / "body.yaml", ec)) layout.body_yaml = (mav0 / "body.yaml").string();
-  for (const auto& e : fs::directory_iterator(mav0, ec)) {
-    if (!e.is_directory()) continue;
-    SensorFolder s;
-    s.name = e.path().filename().string();
-    s.path = e.path().string();
-    s.has_sensor_yaml = fs::is_regular_file(e.path() / "sensor.yaml");
-    s.has_data_csv = fs::is_regular_file(e.path() / "data.csv");
-    s.has_data_ply = fs::is_regular_file(e.path() / "data.ply");
-    s.has_data_dir = fs::is_directory(e.path() / "data");
-    layout.sensors.push_back(std::move(s));
-  }
-  std::sort(layout.sensors.begin(), layout.sensors.end(),
-            [](const SensorFolder& a, const SensorFolder& b) { return a.name < b.name; });
-  return layout;
-}
-
 void WriteFileAtomic(const std::string& path, const std::string& text, bool sync) {
   const fs::path target(path);
   std::error_code ec;

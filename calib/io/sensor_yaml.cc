@@ -62,23 +62,21 @@ void ParseTBS(const YamlReader& r, const YAML::Node& root, SensorYaml* s) {
   }
 }
 
-SensorYaml ParseRoot(const YAML::Node& root, const std::string& path, IssueSink* sink, bool body) {
+SensorYaml ParseRoot(const YAML::Node& root, const std::string& path, IssueSink* sink) {
   YamlReader r(path, sink);
   SensorYaml s;
   if (!root.IsMap()) {
     r.Fail(root.IsDefined() ? LineOf(root) : 0, "file is not a YAML mapping",
-           body ? "key: value lines (comment: ...)" : "key: value lines starting with sensor_type");
+           "key: value lines starting with sensor_type");
     return s;
   }
-  if (!body) {
-    if (!root["sensor_type"]) {
-      r.Fail(0, "missing sensor_type", "one of imu, camera, position, pose, pointcloud, visual-inertial");
-    } else if (r.String(root, "sensor_type", &s.sensor_type)) {
-      const auto& known = KnownSensorTypes();
-      if (std::find(known.begin(), known.end(), s.sensor_type) == known.end()) {
-        r.Fail(LineOf(root["sensor_type"]), "unknown sensor_type '" + s.sensor_type + "'",
-               "one of imu, camera, position, pose, pointcloud, visual-inertial");
-      }
+  if (!root["sensor_type"]) {
+    r.Fail(0, "missing sensor_type", "one of imu, camera, position, pose, pointcloud, visual-inertial");
+  } else if (r.String(root, "sensor_type", &s.sensor_type)) {
+    const auto& known = KnownSensorTypes();
+    if (std::find(known.begin(), known.end(), s.sensor_type) == known.end()) {
+      r.Fail(LineOf(root["sensor_type"]), "unknown sensor_type '" + s.sensor_type + "'",
+             "one of imu, camera, position, pose, pointcloud, visual-inertial");
     }
   }
   if (root["comment"]) {
@@ -88,12 +86,10 @@ SensorYaml ParseRoot(const YAML::Node& root, const std::string& path, IssueSink*
       r.Fail(LineOf(root["comment"]), "comment is not a string", "a string");
     }
   }
-  if (!body) {
-    if (root["T_BS"]) {
-      ParseTBS(r, root, &s);
-    } else {
-      r.Fail(0, "missing T_BS", "T_BS: {cols: 4, rows: 4, data: [16 numbers]} (sensor to body)");
-    }
+  if (root["T_BS"]) {
+    ParseTBS(r, root, &s);
+  } else {
+    r.Fail(0, "missing T_BS", "T_BS: {cols: 4, rows: 4, data: [16 numbers]} (sensor to body)");
   }
   double v = 0;
   if (root["rate_hz"] && r.Double(root, "rate_hz", &v)) {
@@ -147,7 +143,7 @@ SensorYaml ParseRoot(const YAML::Node& root, const std::string& path, IssueSink*
 
   for (const auto& kv : root) {
     const std::string key = kv.first.Scalar();
-    if (TypedKeys().count(key) && !(body && (key == "sensor_type" || key == "T_BS"))) continue;
+    if (TypedKeys().count(key)) continue;
     YAML::Emitter e;
     e.SetMapFormat(YAML::Flow);
     e.SetSeqFormat(YAML::Flow);
@@ -198,15 +194,11 @@ Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m) {
 }
 
 SensorYaml ParseSensorYaml(const std::string& text, const std::string& path, IssueSink* sink) {
-  return ParseRoot(internal::LoadYaml(text, path), path, sink, /*body=*/false);
+  return ParseRoot(internal::LoadYaml(text, path), path, sink);
 }
 
 SensorYaml ReadSensorYaml(const std::string& path, IssueSink* sink) {
   return ParseSensorYaml(internal::ReadTextFile(path), path, sink);
-}
-
-SensorYaml ReadBodyYaml(const std::string& path, IssueSink* sink) {
-  return ParseRoot(internal::LoadYaml(internal::ReadTextFile(path), path), path, sink, /*body=*/true);
 }
 
 std::string FormatSensorYaml(const SensorYaml& s) {
@@ -252,13 +244,6 @@ std::string FormatSensorYaml(const SensorYaml& s) {
 
 void WriteSensorYaml(const std::string& path, const SensorYaml& sensor) {
   WriteFileAtomic(path, FormatSensorYaml(sensor));
-}
-
-void WriteBodyYaml(const std::string& path, const SensorYaml& body) {
-  std::string out = "# Body frame definition: the body frame is the IMU frame.\n";
-  out += "comment: " + FormatString(body.comment) + "\n";
-  for (const auto& kv : body.extra) out += kv.first + ": " + kv.second + "\n";
-  WriteFileAtomic(path, out);
 }
 
 }  // namespace eurocalib::io

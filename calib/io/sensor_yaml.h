@@ -56,10 +56,6 @@ SensorYaml ReadSensorYaml(const std::string& path, IssueSink* sink = nullptr);
 SensorYaml ParseSensorYaml(const std::string& text, const std::string& path_for_messages,
                            IssueSink* sink = nullptr);
 
-// mav0/body.yaml: a comment (and any other keys, kept in `extra`); no sensor_type, no T_BS.
-SensorYaml ReadBodyYaml(const std::string& path, IssueSink* sink = nullptr);
-void WriteBodyYaml(const std::string& path, const SensorYaml& body);
-
 // The sensor types of the paper.
 const std::vector<std::string>& KnownSensorTypes();
 

@@ -55,8 +55,6 @@ R WithoutGil(F&& f) {
 }  // namespace
 
 void BindImuNoise(py::module_& m) {
-  m.def("allan_cluster_sizes", &imu::LogSpacedClusterSizes, py::arg("num_samples"), py::arg("per_decade") = 10.0,
-        py::arg("min_clusters") = 3, "Log-spaced cluster sizes m, 1 <= m <= n / min_clusters (allan.h).");
 
   m.def(
       "allan_deviation",

@@ -77,13 +77,8 @@ void BindSensorYaml(py::module_& m) {
       .def_readwrite("extra", &SensorYaml::extra, "other keys: list of (key, YAML flow text)");
 
   m.def("read_sensor_yaml", [](const std::string& p) { return ReadSensorYaml(p); }, py::arg("path"));
-  m.def("parse_sensor_yaml", [](const std::string& t, const std::string& p) { return ParseSensorYaml(t, p); },
-        py::arg("text"), py::arg("path") = "<text>");
   m.def("write_sensor_yaml", &WriteSensorYaml, py::arg("path"), py::arg("sensor"));
   m.def("format_sensor_yaml", &FormatSensorYaml, py::arg("sensor"));
-  m.def("read_body_yaml", [](const std::string& p) { return ReadBodyYaml(p); }, py::arg("path"));
-  m.def("write_body_yaml", &WriteBodyYaml, py::arg("path"), py::arg("body"));
-  m.def("known_sensor_types", &KnownSensorTypes);
 
   // Validation entry point: every problem of a sensor.yaml as (severity, path, line, message, expected).
   m.def(
@@ -235,7 +230,6 @@ void BindPlyAndTarget(py::module_& m) {
            "float[num_points, 3]: point id -> position in the target frame (m).")
       .def("check", &TargetConfig::Check);
   m.def("read_target_yaml", &ReadTargetYaml, py::arg("path"));
-  m.def("format_target_yaml", &FormatTargetYaml, py::arg("target"));
   m.def("write_target_yaml", &WriteTargetYaml, py::arg("path"), py::arg("target"));
 }
 
@@ -247,7 +241,6 @@ void BindIo(py::module_& m) {
   BindCsv(m);
   BindDetections(m);
   BindPlyAndTarget(m);
-  m.def("write_file_atomic", &WriteFileAtomic, py::arg("path"), py::arg("text"), py::arg("sync") = true);
 }
 
 }  // namespace eurocalib::python
