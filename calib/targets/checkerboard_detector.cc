@@ -147,122 +147,93 @@ struct CheckerboardDetector::Impl {
     for (int c = 0; c < cols; ++c) *dr += At(p, c, rows - 1) - At(p, c, 0);
   }
 
-  FrameDetection Detect(const GreyView& view) {
-    FrameDetection out;
-    if (view.data == nullptr || view.width <= 0 || view.height <= 0)
-      throw std::invalid_argument("CheckerboardDetector::Detect: empty image");
-    const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
-    std::vector<cv::Point2f> found;
+  // A labelled grid on its way through the stages of Detect: the refined corners p, OpenCV's
+  // corners raw (for the colour checks) and per corner flag = (valid, not an X-junction), all
+  // in the same labelling, so that a relabelling moves them together.
+  struct Grid {
+    std::vector<Eigen::Vector2d> p, raw, flag;
+    template <typename F>
+    void Relabel(F&& f) {
+      p = f(p);
+      raw = f(raw);
+      flag = f(flag);
+    }
+  };
+
+  // A frame's result when a stage rejects it.
+  static FrameDetection Rejected(FrameDetection out, FrameStatus status, std::string message) {
+    out.status = status;
+    out.message = std::move(message);
+    return out;
+  }
+
+  // OpenCV's inner corners of the whole board, in OpenCV's labelling; false when not found.
+  bool FindCorners(const cv::Mat& im, std::vector<cv::Point2f>* found) const {
     // No CALIB_CB_ADAPTIVE_THRESH: on a board cut by the image border the adaptive pass retries
     // many block sizes and dilations, each linking every quad combination, and took 7-8 s on
     // about 7% of synthetic cam_checkerboard frames (2-30 ms otherwise); the global threshold
     // plus the fallback below finds the same frames.
-    bool ok = cv::findChessboardCorners(im, cv::Size(cols, rows), found,
+    bool ok = cv::findChessboardCorners(im, cv::Size(cols, rows), *found,
                                         cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_FAST_CHECK);
     // The classic detector needs whole outer squares; when the board's edge is cut by the image
     // border but its inner corners are in view it fails, and the slower sector-based detector
     // (findChessboardCornersSB, ~0.15 s) still finds it. Tried only when the quick check sees a
     // board.
     if (!ok && options.sector_fallback && cv::checkChessboard(im, cv::Size(cols, rows))) {
-      found.clear();
-      ok = cv::findChessboardCornersSB(im, cv::Size(cols, rows), found, 0);
+      found->clear();
+      ok = cv::findChessboardCornersSB(im, cv::Size(cols, rows), *found, 0);
     }
-    if (!ok || static_cast<int>(found.size()) != cols * rows) {
-      out.status = FrameStatus::kNoTarget;
-      out.message = "no complete checkerboard found";
-      return out;
-    }
-    std::vector<Eigen::Vector2d> p(found.size());
-    for (size_t i = 0; i < found.size(); ++i) p[i] = Eigen::Vector2d(found[i].x, found[i].y);
-    std::vector<Eigen::Vector2d> raw = p;  // OpenCV's corners, for the colour check
+    return ok && static_cast<int>(found->size()) == cols * rows;
+  }
 
+  // Subpixel refinement of every corner on its X-junction, with the per-corner safeguards.
+  Grid Refine(const cv::Mat& im, const std::vector<cv::Point2f>& found, DetectionStats* stats) const {
+    Grid g;
+    for (const cv::Point2f& f : found) g.p.emplace_back(f.x, f.y);
+    g.raw = g.p;
     // Square size [px]: mean distance between neighbours along c.
     double square = 0;
     for (int r = 0; r < rows; ++r)
-      for (int c = 0; c + 1 < cols; ++c) square += (At(p, c + 1, r) - At(p, c, r)).norm();
+      for (int c = 0; c + 1 < cols; ++c) square += (At(g.p, c + 1, r) - At(g.p, c, r)).norm();
     square /= rows * (cols - 1);
-
-    // Subpixel refinement with the per-corner safeguards.
-    const int hw = std::clamp(static_cast<int>(std::lround(options.window_fraction * square)), 2,
-                              options.max_window_px);
     JunctionParams jp;
-    jp.half_window = hw;
+    jp.half_window = std::clamp(static_cast<int>(std::lround(options.window_fraction * square)), 2,
+                                options.max_window_px);
     jp.check_radius = std::max(1.5, 0.3 * square);
-    std::vector<bool> valid(p.size(), true), not_junction(p.size(), false);
-    for (size_t i = 0; i < p.size(); ++i) {
-      const JunctionResult j = RefineXJunction(im, p[i], jp);
-      if (!j.converged || (j.position - p[i]).norm() > options.max_refine_shift_fraction * square) {
-        valid[i] = false;
-        ++out.stats.corners_moved_too_far;
+    g.flag.assign(g.p.size(), Eigen::Vector2d(1.0, 0.0));
+    for (size_t i = 0; i < g.p.size(); ++i) {
+      const JunctionResult j = RefineXJunction(im, g.p[i], jp);
+      if (!j.converged || (j.position - g.p[i]).norm() > options.max_refine_shift_fraction * square) {
+        g.flag[i] = Eigen::Vector2d(0.0, 0.0);
+        ++stats->corners_moved_too_far;
       } else if (!j.is_junction) {
-        valid[i] = false;
-        not_junction[i] = true;
-        ++out.stats.corners_not_junction;
+        g.flag[i] = Eigen::Vector2d(0.0, 1.0);
+        ++stats->corners_not_junction;
       }
-      p[i] = j.position;
+      g.p[i] = j.position;
     }
-    // Carry the validity (x) and the junction test's verdict (y) with the points through the
-    // relabelling below.
-    std::vector<Eigen::Vector2d> flag(p.size());
-    for (size_t i = 0; i < p.size(); ++i) flag[i] = Eigen::Vector2d(valid[i] ? 1.0 : 0.0, not_junction[i] ? 1.0 : 0.0);
-    auto relabel = [&](auto&& f) {
-      p = f(p);
-      flag = f(flag);
-      raw = f(raw);
-    };
+    return g;
+  }
 
+  // Relabels the grid so that corner 0 is the board's corner 0, right-handed with z towards the
+  // camera. Returns the reason when the board's orientation cannot be told, else "".
+  std::string Orient(const cv::Mat& im, Grid* g) const {
     // Handedness: seen from the front, with y down in the image, increasing c then increasing r
     // turn clockwise on screen iff the labelling is right-handed with z towards the camera, i.e.
     // cross(dc, dr) < 0 in image coordinates.
     Eigen::Vector2d dc, dr;
-    Axes(p, &dc, &dr);
-    if (dc.x() * dr.y() - dc.y() * dr.x() > 0) relabel([&](const auto& v) { return Mirror(v); });
+    Axes(g->p, &dc, &dr);
+    if (dc.x() * dr.y() - dc.y() * dr.x() > 0) g->Relabel([&](const auto& v) { return Mirror(v); });
 
-    if (CheckerboardOrientationResolvable(target)) {
-      // Interior square with corners (c, r) .. (c+1, r+1) is square (c+1, r+1) of the
-      // (cols+1) x (rows+1) squares; it has the colour of the outer square at corner 0, square
-      // (0, 0), when c + r is even. That colour must be black.
-      double sum_even = 0, sum_odd = 0;
-      int n_even = 0, n_odd = 0;
-      for (int r = 0; r + 1 < rows; ++r) {
-        for (int c = 0; c + 1 < cols; ++c) {
-          const Eigen::Vector2d a = At(p, c, r), b = At(p, c + 1, r), d = At(p, c, r + 1), e = At(p, c + 1, r + 1);
-          const Eigen::Vector2d centre = (a + b + d + e) / 4.0;
-          double v = 0;
-          for (const Eigen::Vector2d& q : {a, b, d, e}) {
-            const Eigen::Vector2d s = centre + 0.3 * (q - centre);  // inside the square, off its edges
-            v += BilinearSample(im, s.x(), s.y());
-          }
-          v += BilinearSample(im, centre.x(), centre.y());
-          if ((c + r) % 2 == 0) {
-            sum_even += v / 5;
-            ++n_even;
-          } else {
-            sum_odd += v / 5;
-            ++n_odd;
-          }
-        }
-      }
-      const double even = sum_even / std::max(n_even, 1), odd = sum_odd / std::max(n_odd, 1);
-      if (n_even == 0 || n_odd == 0 || std::abs(even - odd) < 10.0) {
-        out.status = FrameStatus::kAmbiguous;
-        out.message = "square colours too faint to tell the board's orientation";
-        return out;
-      }
-      if (even > odd) relabel([&](const auto& v) { return Turn180(v); });
-    } else {
-      if (!options.allow_ambiguous) {
-        out.status = FrameStatus::kAmbiguous;
-        out.message = "board looks the same turned round (rows + cols even); frame dropped";
-        return out;
-      }
+    if (!CheckerboardOrientationResolvable(target)) {
+      if (!options.allow_ambiguous) return "board looks the same turned round (rows + cols even); frame dropped";
       // Image rule: among the labellings the board's symmetry allows, corner 0 is the one
       // nearest the image's top-left (smallest u + v).
       auto score = [](const std::vector<Eigen::Vector2d>& v) { return v[0].x() + v[0].y(); };
       const auto turn = [&](const std::vector<Eigen::Vector2d>& v) { return cols == rows ? Turn90(v) : Turn180(v); };
       int best = 0;
-      double best_score = score(p);
-      std::vector<Eigen::Vector2d> cand = p;
+      double best_score = score(g->p);
+      std::vector<Eigen::Vector2d> cand = g->p;
       for (int k = 1; k < (cols == rows ? 4 : 2); ++k) {
         cand = turn(cand);
         if (score(cand) < best_score) {
@@ -270,19 +241,55 @@ struct CheckerboardDetector::Impl {
           best_score = score(cand);
         }
       }
-      for (int k = 0; k < best; ++k) relabel(turn);
+      for (int k = 0; k < best; ++k) g->Relabel(turn);
+      return "";
     }
+    // Interior square with corners (c, r) .. (c+1, r+1) is square (c+1, r+1) of the
+    // (cols+1) x (rows+1) squares; it has the colour of the outer square at corner 0, square
+    // (0, 0), when c + r is even. That colour must be black.
+    double sum_even = 0, sum_odd = 0;
+    int n_even = 0, n_odd = 0;
+    for (int r = 0; r + 1 < rows; ++r) {
+      for (int c = 0; c + 1 < cols; ++c) {
+        const auto& p = g->p;
+        const Eigen::Vector2d a = At(p, c, r), b = At(p, c + 1, r), d = At(p, c, r + 1), e = At(p, c + 1, r + 1);
+        const Eigen::Vector2d centre = (a + b + d + e) / 4.0;
+        double v = 0;
+        for (const Eigen::Vector2d& q : {a, b, d, e}) {
+          const Eigen::Vector2d s = centre + 0.3 * (q - centre);  // inside the square, off its edges
+          v += BilinearSample(im, s.x(), s.y());
+        }
+        v += BilinearSample(im, centre.x(), centre.y());
+        if ((c + r) % 2 == 0) {
+          sum_even += v / 5;
+          ++n_even;
+        } else {
+          sum_odd += v / 5;
+          ++n_odd;
+        }
+      }
+    }
+    const double even = sum_even / std::max(n_even, 1), odd = sum_odd / std::max(n_odd, 1);
+    if (n_even == 0 || n_odd == 0 || std::abs(even - odd) < 10.0) {
+      return "square colours too faint to tell the board's orientation";
+    }
+    if (even > odd) g->Relabel([&](const auto& v) { return Turn180(v); });
+    return "";
+  }
 
-    // The labelling is accepted only when the squares prove it. A symmetric board may have
-    // either colour diagonal to corner 0 (the image rule above ignores colour), so its parity
-    // is taken from the squares; the check then still rejects a grid one line off.
+  // The labelling is accepted only when the squares prove it; returns why not, else "".
+  std::string ProveLabelling(const cv::Mat& im, const Grid& g) const {
+    // A symmetric board may have either colour diagonal to corner 0 (the image rule of Orient
+    // ignores colour), so its parity is taken from the squares; the check then still rejects a
+    // grid one line off.
     int black_parity = 0;
     if (!CheckerboardOrientationResolvable(target)) {
       double even = 0, odd = 0;
       for (int r = 0; r + 1 < rows; ++r)
-        for (int c = 0; c + 1 < cols; ++c)
-          ((c + r) % 2 ? odd : even) += BilinearSample(im, (At(raw, c, r) + At(raw, c + 1, r + 1)).x() / 2,
-                                                       (At(raw, c, r) + At(raw, c + 1, r + 1)).y() / 2);
+        for (int c = 0; c + 1 < cols; ++c) {
+          const Eigen::Vector2d m = (At(g.raw, c, r) + At(g.raw, c + 1, r + 1)) / 2;
+          ((c + r) % 2 ? odd : even) += BilinearSample(im, m.x(), m.y());
+        }
       black_parity = even > odd ? 1 : 0;
     }
     // A line made up along the board's edge (see SquareColoursDisagree) passes through T- and
@@ -293,30 +300,32 @@ struct CheckerboardDetector::Impl {
                                                {"first column", 0, cols, rows},
                                                {"last column", cols - 1, cols, rows}}) {
       bool made_up = true;
-      for (int k = 0; k < n && made_up; ++k) made_up = flag[first + k * step].y() > 0.5;
-      if (made_up) {
-        out.status = FrameStatus::kLabelsUnproven;
-        out.message = std::string("labelling not proven: the ") + name + " of the grid found has no X-junction";
-        return out;
-      }
+      for (int k = 0; k < n && made_up; ++k) made_up = g.flag[first + k * step].y() > 0.5;
+      if (made_up) return std::string("labelling not proven: the ") + name + " of the grid found has no X-junction";
     }
-    const std::string disagreement = SquareColoursDisagree(im, raw, black_parity);
-    if (!disagreement.empty()) {
-      out.status = FrameStatus::kLabelsUnproven;
-      out.message = "labelling not proven by the squares: " + disagreement;
-      return out;
-    }
+    const std::string disagreement = SquareColoursDisagree(im, g.raw, black_parity);
+    if (!disagreement.empty()) return "labelling not proven by the squares: " + disagreement;
+    return "";
+  }
 
-    for (size_t i = 0; i < p.size(); ++i) {
-      if (flag[i].x() < 0.5) continue;
+  FrameDetection Detect(const GreyView& view) {
+    FrameDetection out;
+    if (view.data == nullptr || view.width <= 0 || view.height <= 0)
+      throw std::invalid_argument("CheckerboardDetector::Detect: empty image");
+    const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
+    std::vector<cv::Point2f> found;
+    if (!FindCorners(im, &found)) return Rejected(out, FrameStatus::kNoTarget, "no complete checkerboard found");
+    Grid g = Refine(im, found, &out.stats);
+    if (const std::string why = Orient(im, &g); !why.empty()) return Rejected(out, FrameStatus::kAmbiguous, why);
+    if (const std::string why = ProveLabelling(im, g); !why.empty()) {
+      return Rejected(out, FrameStatus::kLabelsUnproven, why);
+    }
+    for (size_t i = 0; i < g.p.size(); ++i) {
+      if (g.flag[i].x() < 0.5) continue;
       out.corner_ids.push_back(static_cast<int>(i));
-      out.corners.push_back(p[i]);
+      out.corners.push_back(g.p[i]);
     }
-    if (out.corners.empty()) {
-      out.status = FrameStatus::kNoTarget;
-      out.message = "every corner failed refinement";
-      return out;
-    }
+    if (out.corners.empty()) return Rejected(out, FrameStatus::kNoTarget, "every corner failed refinement");
     out.status = FrameStatus::kOk;
     return out;
   }
