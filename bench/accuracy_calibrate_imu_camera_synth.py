@@ -25,7 +25,8 @@ LIMITS = {"rotation_deg": 0.03, "translation_mm": 2.0, "offset_ms": 0.1}
 
 
 def one_run(tmp: Path, seed: int, shift: float, duration: float) -> list[dict]:
-    from eurocalib import camera_imu, dataset, synthetic
+    from eurocalib import camera_imu, synthetic
+    from eurocalib.io import dataset
 
     seq = tmp / f"seq_{seed}"
     if not seq.exists():
@@ -54,7 +55,8 @@ def camera_errors(seq: Path, report: dict, shift: float = 0.0) -> list[dict]:
     """Each camera's T_BS and time-offset error in a calibrate-imu-camera REPORT against the truth of
     the synth sequence SEQ (whose camera stamps were shifted by -SHIFT s), absolute and in units of
     the reported standard deviations."""
-    from eurocalib import dataset, geometry
+    from eurocalib.io import dataset
+    from eurocalib import geometry
 
     rows = []
     for cam in report["cameras"]:

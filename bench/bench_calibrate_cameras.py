@@ -24,7 +24,7 @@ def main() -> int:
         return 0
     import cv2
 
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     target = cc.read_target(DATA / "april_6x6.yaml")
     res = {"cam0": (752, 480), "cam1": (752, 480)}

@@ -38,7 +38,7 @@ def main() -> int:
     import mrcal
 
     from eurocalib.compare import projection_difference, solve_target_pose
-    from eurocalib.formats import camera_from_sensor_yaml
+    from eurocalib.io.formats import camera_from_sensor_yaml
 
     ref = camera_from_sensor_yaml(SHARED / "V1_01_easy_excerpt/mav0/cam0/sensor.yaml")
     cand = copy.deepcopy(ref)
@@ -62,7 +62,7 @@ def main() -> int:
     import tempfile
 
     from eurocalib.compare import compare
-    from eurocalib.formats import format_sensor_yaml_camera
+    from eurocalib.io.formats import format_sensor_yaml_camera
 
     with tempfile.TemporaryDirectory() as tmp:
         shipped = SHARED / "V1_01_easy_excerpt"

@@ -52,7 +52,8 @@ def bag_bytes(bag: Path) -> int:
 
 
 def main() -> int:
-    from eurocalib import bags, synthetic
+    from eurocalib.io import bags
+    from eurocalib import synthetic
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_import_bag_"))
     ok = True

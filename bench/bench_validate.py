@@ -60,7 +60,7 @@ def baseline(root: Path) -> None:
 
 
 def main() -> None:
-    from eurocalib.validation import validate_dataset
+    from eurocalib.io.validation import validate_dataset
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_validate_"))
     try:

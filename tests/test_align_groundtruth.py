@@ -66,7 +66,7 @@ def test_v2_03_outputs_follow_the_specs(v2_03_run):
     import jsonschema
 
     from eurocalib import _core
-    from eurocalib._util import SPECS_DIR
+    from eurocalib.util import SPECS_DIR
 
     data, out, proc = v2_03_run
     rep = json.loads((out / "report.json").read_text())
@@ -261,7 +261,7 @@ def test_auto_imu_model_keeps_calibrated_on_a_synthetic_imu(short_vicon, tmp_pat
     """synth's IMU has no scale errors: auto runs the score test and keeps the calibrated model."""
     import jsonschema
 
-    from eurocalib._util import SPECS_DIR
+    from eurocalib.util import SPECS_DIR
 
     out = tmp_path / "out"
     p = run_cli("align-groundtruth", short_vicon, "-o", out, "--sensor", "vicon0", "--imu-model", "auto",

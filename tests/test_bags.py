@@ -15,9 +15,10 @@ import pytest
 from bag_fixtures import (COMPRESSED, IMAGE, IMU, POINT, POSE, TRANSFORM, Factory, camera_frames, cli,
                           euroc_messages, receive_times, synth_sequence, table, write_bag)
 from conftest import run_cli
-from eurocalib import _core, bags
-from eurocalib._util import SPECS_DIR
-from eurocalib.validation import validate_dataset
+from eurocalib import _core
+from eurocalib.io import bags
+from eurocalib.util import SPECS_DIR
+from eurocalib.io.validation import validate_dataset
 
 
 @pytest.fixture(scope="session")

@@ -16,9 +16,9 @@ import pytest
 
 from bag_fixtures import (COMPRESSED, IMAGE, IMU, TRANSFORM, Factory, camera_frames, cli, euroc_messages, receive_times,
                           synth_sequence, table, write_bag)
-from eurocalib import bags
-from eurocalib._util import SPECS_DIR
-from eurocalib.dataset import read_sensor_yaml
+from eurocalib.io import bags
+from eurocalib.util import SPECS_DIR
+from eurocalib.io.dataset import read_sensor_yaml
 
 NOISE_KEYS = ("gyroscope_noise_density", "gyroscope_random_walk", "accelerometer_noise_density",
               "accelerometer_random_walk")
@@ -212,7 +212,7 @@ def test_imu_noise_on_a_bag_equals_import_then_run(tmp_path, capsys):
     assert all(getattr(sb.imu_noise, k) == getattr(sf.imu_noise, k) > 0 for k in NOISE_KEYS)
     assert "not yet measured" not in sb.comment and "measured by eurocalib imu-noise" in sb.comment
     # The measured values feed calibrate-imu-camera and align-groundtruth through --imu-noise-from.
-    from eurocalib.sources import read_imu_noise
+    from eurocalib.io.sources import read_imu_noise
 
     n, path = read_imu_noise(tmp_path / "nb")
     assert path == tmp_path / "nb" / "mav0" / "imu0" / "sensor.yaml"

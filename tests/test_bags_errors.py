@@ -10,9 +10,9 @@ import pytest
 
 from bag_fixtures import IMAGE, IMU, Factory, cli, write_bag
 from conftest import run_cli
-from eurocalib import bags
+from eurocalib.io import bags
 from eurocalib.errors import InputError
-from eurocalib.validation import validate_dataset
+from eurocalib.io.validation import validate_dataset
 
 T0 = 1_500_000_000_000_000_000
 
@@ -194,7 +194,7 @@ def test_export_with_a_missing_image_leaves_no_bag(tmp_path, ros1_bag, capsys):
 
 
 def test_bag_options_on_a_dataset_folder(tmp_path, ros1_bag):
-    from eurocalib import sources
+    from eurocalib.io import sources
 
     ds = tmp_path / "ds"
     bags.import_bag(ros1_bag, ds, show_progress=False)

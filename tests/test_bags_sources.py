@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from bag_fixtures import Factory, camera_frames, euroc_messages, synth_sequence, write_bag
-from eurocalib import bags, camera_calibration, detection, sources
-from eurocalib.dataset import read_sensor_yaml, write_detections_csv
+from eurocalib.io import bags, sources
+from eurocalib import cameras as camera_calibration, detection
+from eurocalib.io.dataset import read_sensor_yaml, write_detections_csv
 
 
 @pytest.fixture(scope="module")

@@ -120,7 +120,7 @@ def test_good_runs_succeed_and_the_bad_one_fails_alone(first, plan_dir):
 
 
 def test_summary_figures_are_the_reports_and_land_on_the_truth(first, plan_dir):
-    from eurocalib import dataset
+    from eurocalib.io import dataset
 
     out = first[0]
     _, rows = _summary(out)

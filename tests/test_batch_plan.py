@@ -155,8 +155,8 @@ def test_hash_cache_reads_no_unchanged_file(tmp_path, monkeypatch):
     h1 = batch._Hasher({})
     first = h1.path(str(d))
     reads = []
-    real = batch._sha256_file
-    monkeypatch.setattr(batch, "_sha256_file", lambda p: reads.append(p) or real(p))
+    real = batch.hashing._sha256_file
+    monkeypatch.setattr(batch.hashing, "_sha256_file", lambda p: reads.append(p) or real(p))
     h2 = batch._Hasher(dict(h1.used))
     assert h2.path(str(d)) == first and reads == []
     (d / "sub" / "b.txt").rename(d / "sub" / "c.txt")  # same bytes, another name: another folder hash

@@ -148,7 +148,7 @@ def test_opencv_stereo_samples_and_rms_not_above_opencv(shared_data):
     not higher, since it is the same least-squares problem."""
     import cv2
 
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     obs = _checkerboard_detections(shared_data)
     target = _checkerboard_target()
@@ -181,7 +181,7 @@ def test_progress_reports_every_stage_and_its_exception_stops_the_run(shared_dat
     """Through the binding, on every 40th frame of the real EuRoC cam0: each stage start (in the
     order of stage_seconds) and Ceres iteration reaches the progress callable; an exception it
     raises stops the calibration and propagates."""
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     root = _euroc(shared_data)
     target = cc.read_target(root / "april_6x6.yaml")
@@ -258,7 +258,7 @@ def _mrcal_projection_difference(d: dict, target, inlier: np.ndarray, ours) -> f
     import mrcal
 
     from eurocalib import _core
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     P = np.asarray(target.points(), float)
     spacing, col, row, W, H = _target_lattice(P)
@@ -301,7 +301,7 @@ MRCAL_EUROC_FRAMES = 120  # evenly spread frames of the ~1400 (mrcal's lattice h
 def test_mrcal_agrees_on_checkerboard_corners(shared_data):
     """OpenCV's samples, left camera, our inlier corners."""
     pytest.importorskip("mrcal")
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     d = _checkerboard_detections(shared_data)["cam0"]
     r = cc.calibrate({"cam0": d}, _checkerboard_target(), options=cc.make_options(min_coverage=0.2))
@@ -316,7 +316,7 @@ def test_mrcal_agrees_on_aprilgrid_corners(shared_data):
     """Real EuRoC imu_april cam0, a subsample of its frames, our inlier corners; the AprilGrid fed
     to mrcal as its 0.0088 m lattice."""
     pytest.importorskip("mrcal")
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     root = _euroc(shared_data)
     target = cc.read_target(root / "april_6x6.yaml")
@@ -333,7 +333,7 @@ def test_mrcal_agrees_on_aprilgrid_corners(shared_data):
 
 
 def test_cross_validation_halves_are_disjoint_alternating_time_blocks():
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     t = np.arange(0, 10_000_000_000, 50_000_000, dtype=np.int64) + 7  # 10 s at 20 Hz
     obs = {c: dict(width=752, height=480, t_ns=np.repeat(t, 3), corner_id=np.tile([0, 1, 2], len(t)),
@@ -358,7 +358,7 @@ def test_bad_cross_validation_block_exits_1_naming_the_option(shared_data, tmp_p
 def test_cross_validation_beyond_the_noise_is_a_model_error_warning():
     """The rule on its inputs: halves differing by about the noise say nothing; three times more
     names the camera, the factor and the model."""
-    from eurocalib.camera_calibration import MODEL_ERROR_RATIO, model_error_warnings
+    from eurocalib.cameras import MODEL_ERROR_RATIO, model_error_warnings
 
     def cam(diff, expected):  # (median, p95) each
         return {"cross_validation": {"projection_diff_px": {"median": diff[0], "p95": diff[1], "max": 0},

@@ -87,7 +87,7 @@ def frames_tied_error(r, seq) -> dict:
 def frames_tied_error_of_run(seq, det, cal) -> dict:
     """frames_tied_error of the library's calibration of det's corners (what calibrate-cameras
     computed for OUT = cal, with the target poses that report.json omits)."""
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     report = json.loads((cal / "report.json").read_text())
     names = list(report["cameras"])
@@ -97,7 +97,7 @@ def frames_tied_error_of_run(seq, det, cal) -> dict:
 
 def _truth_problem(tmp_path, scenario, seed):
     from eurocalib import _core, synthetic
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     out = tmp_path / f"{scenario}_{seed}"
     synthetic.generate(out, scenario, seed=seed, images=False)
@@ -117,7 +117,7 @@ def _truth_problem(tmp_path, scenario, seed):
                                            ("cam_checkerboard", 4)])
 def test_recovers_synthetic_truth(tmp_path, scenario, seed):
     from eurocalib import _core
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     obs, truth, target, seq = _truth_problem(tmp_path, scenario, seed)
     r = cc.calibrate(obs, target)
@@ -201,7 +201,7 @@ def errors_against_truth(seq, det, cal) -> dict:
     import json
 
     from eurocalib import _core
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     report = json.loads((cal / "report.json").read_text())
     out = {"status": report["status"], "cameras": {}}

@@ -44,7 +44,7 @@ def real_run_calibrated(tmp_path_factory, shared_data):
 def _differences(report, shared):
     """Per camera: (report entry, rotation deg and translation mm from the shipped T_BS, translation mm
     from Basalt's published T_imu_cam, message)."""
-    from eurocalib import dataset
+    from eurocalib.io import dataset
 
     basalt = json.loads((shared / "references" / "basalt" / "euroc_ds_calib.json").read_text())["value0"]["T_imu_cam"]
     rows = []
@@ -131,7 +131,7 @@ def test_real_outputs_and_schema(real_run, real_run_calibrated):
     import jsonschema
     import yaml
 
-    from eurocalib import dataset, formats
+    from eurocalib.io import dataset, formats
 
     proc, out, _ = real_run
     assert proc.returncode == 0, proc.stderr

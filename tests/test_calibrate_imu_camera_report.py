@@ -21,7 +21,8 @@ from conftest import run_cli
 
 @pytest.fixture(scope="module")
 def imucam_run(tmp_path_factory):
-    from eurocalib import dataset, synthetic
+    from eurocalib.io import dataset
+    from eurocalib import synthetic
 
     tmp = tmp_path_factory.mktemp("imucam_report")
     seq = tmp / "seq"
@@ -92,7 +93,7 @@ def test_report_html_shows_the_result_with_its_uncertainty(imucam_run, tmp_path)
 def test_report_follows_its_schema(imucam_run):
     import jsonschema
 
-    from eurocalib._util import SPECS_DIR
+    from eurocalib.util import SPECS_DIR
 
     schema = json.loads((SPECS_DIR / "schemas" / "calibrate_imu_camera_report.schema.json").read_text())
     jsonschema.validate(imucam_run[2], schema)
@@ -102,7 +103,7 @@ def test_motion_advice_names_the_missing_rotations(imucam_run, tmp_path):
     """A sequence rotated about the body z axis only (the excitation of a one-axis sequence put
     into a real report): the advice names x and y, each with the camera axis to rotate about, and
     the added time brings the axis to the target rate: sqrt((r^2 T + w^2 d) / (T + d)) >= target."""
-    from eurocalib import camera_imu_report as A
+    from eurocalib.report import camera_imu as A
 
     report = copy.deepcopy(imucam_run[2])
     report["excitation"]["rotation_rms_rad_s"] = [0.004, 0.01, 1.2]

@@ -29,7 +29,8 @@ def _gravity(seq) -> str:
 
 
 def _make(tmp_path, shift, seed, duration=12.0):
-    from eurocalib import dataset, synthetic
+    from eurocalib.io import dataset
+    from eurocalib import synthetic
 
     seq = tmp_path / "seq"
     synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False)
@@ -46,7 +47,7 @@ def _make(tmp_path, shift, seed, duration=12.0):
 
 @pytest.mark.parametrize("shift,seed", [(0.0, 1), (0.3, 2)])
 def test_synthetic_truth(tmp_path, cli, shift, seed):
-    from eurocalib import dataset
+    from eurocalib.io import dataset
 
     seq, det = _make(tmp_path, shift, seed)
     out = tmp_path / "out"
@@ -85,7 +86,7 @@ def test_synthetic_truth(tmp_path, cli, shift, seed):
 def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):
     """--refine-camera-chain and --imu-model scale-misalignment together: every camera's T_BS is
     free, and the IMU matrices (identity in the simulation) come back within their sigmas."""
-    from eurocalib import dataset
+    from eurocalib.io import dataset
 
     seq, det = _make(tmp_path, 0.0, 3)
     out = tmp_path / "out"
@@ -191,7 +192,7 @@ def test_auto_model_and_the_written_imu_intrinsics(tmp_path, cli):
     OpenVINS does) are the same matrices."""
     import cv2
 
-    from eurocalib import dataset
+    from eurocalib.io import dataset
 
     seq, det = _make(tmp_path, 0.0, 6, duration=10.0)
     data = seq / "mav0" / "imu0" / "data.csv"
@@ -289,7 +290,8 @@ def test_align_groundtruth_applies_the_written_imu_intrinsics(tmp_path, cli):
     with the matrices as calibrate-imu-camera writes them (imu0/sensor.yaml), aligns as the
     error-free IMU does; the report states what was applied. A folder without them is refused,
     named."""
-    from eurocalib import _core, formats, synthetic
+    from eurocalib import _core, synthetic
+    from eurocalib.io import formats
 
     seq = tmp_path / "seq"
     synthetic.generate(seq, "vicon_room", seed=5, duration=10.0, images=False, time_offset=0.1)

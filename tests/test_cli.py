@@ -2,23 +2,24 @@
 
 from __future__ import annotations
 
-from eurocalib.cli import _command_modules, build_parser
+from eurocalib import registry
+from eurocalib.cli import build_parser
 from conftest import run_cli
 
 
 def test_every_command_has_help_with_its_options():
-    mods = _command_modules()
-    assert "validate" in [m.NAME for m in mods]
-    for m in mods:
-        proc = run_cli(m.NAME, "--help", check=0)
-        assert proc.stdout.startswith("usage: eurocalib " + m.NAME), proc.stdout[:200]
-        assert len(proc.stdout) > 200, f"{m.NAME} --help says too little"
+    cmds = registry.commands()
+    assert "validate" in [c.name for c in cmds]
+    for c in cmds:
+        proc = run_cli(c.name, "--help", check=0)
+        assert proc.stdout.startswith("usage: eurocalib " + c.name), proc.stdout[:200]
+        assert len(proc.stdout) > 200, f"{c.name} --help says too little"
 
 
 def test_top_level_help_lists_the_commands():
     proc = run_cli("--help", check=0)
-    for m in _command_modules():
-        assert m.NAME in proc.stdout
+    for c in registry.commands():
+        assert c.name in proc.stdout
 
 
 def test_usage_errors_exit_2():

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eurocalib.formats import (
+from eurocalib.io.formats import (
     camera_from_sensor_yaml,
     format_sensor_yaml_camera,
     write_kalibr_camchain,
@@ -50,7 +50,7 @@ def _run(cli, cand, ref, out, *extra, check=0):
     """compare through the CLI; the report.json, checked against its schema."""
     import jsonschema
 
-    from eurocalib._util import SPECS_DIR
+    from eurocalib.util import SPECS_DIR
 
     cli("compare", cand, ref, "-o", out, *extra, check=check)
     r = json.loads((Path(out) / "report.json").read_text())
@@ -331,7 +331,7 @@ def test_bad_inputs_exit_1_with_a_message(cli, shipped, tmp_path):
 def test_report_satisfies_the_schema(cli, shipped, tmp_path):
     import jsonschema
 
-    from eurocalib._util import SPECS_DIR
+    from eurocalib.util import SPECS_DIR
 
     schema = json.loads((SPECS_DIR / "schemas" / "compare_report.schema.json").read_text())
     ds = _copy(shipped, tmp_path / "cand")
@@ -441,7 +441,7 @@ def test_equidistant_cameras_compare_and_resolve_poses(shared_data, tmp_path):
 
     from eurocalib import _core
     from eurocalib.compare import compare_calibrations, load_calibration, solve_target_pose
-    from eurocalib.formats import Camera
+    from eurocalib.io.formats import Camera
 
     cam = Camera(name="cam0", model="pinhole-equi", intrinsics=[190.978, 190.973, 254.932, 256.897],
                  distortion=[0.00348, 0.000715, -0.00205, 0.000203], resolution=[512, 512], T_BS=np.eye(4),

@@ -48,7 +48,7 @@ def read_csv(path: Path) -> np.ndarray:
 def test_detect_real_frames_end_to_end(april_dataset, shared_data, tmp_path):
     import jsonschema
 
-    from eurocalib._util import SPECS_DIR
+    from eurocalib.util import SPECS_DIR
 
     target = shared_data / "euroc" / "cam_april" / "april_6x6.yaml"  # indented keys, comments
     out1, out2 = tmp_path / "out1", tmp_path / "out2"

@@ -104,7 +104,8 @@ def april(tmp_path_factory):
 def imu(tmp_path_factory):
     """imu_april without images: mav0/cam*/{sensor.yaml, data.csv} (the frames of the truth
     corners) and det/cam*/detections.csv (the truth corners plus 0.2 px noise)."""
-    from eurocalib import dataset, synthetic
+    from eurocalib.io import dataset
+    from eurocalib import synthetic
 
     root = tmp_path_factory.mktemp("imu")
     seq = root / "seq"
@@ -243,7 +244,7 @@ def test_unwritable_output_is_refused_before_any_work(april, tmp_path, capfd, mo
 
 
 def test_interrupted_run_leaves_the_earlier_output_untouched(april, tmp_path, capfd, monkeypatch):
-    from eurocalib import _util, detection
+    from eurocalib import util as _util, detection
 
     seq, _ = april
     out = tmp_path / "det"
@@ -519,7 +520,7 @@ def test_png_cut_short_is_found_without_decoding_and_libpng_stays_quiet(april, t
 def test_untrusted_result_says_so_inside_its_files(imu, tmp_path, capfd):
     """Camera-IMU with cam0's first 12 frames only (of 4 s of IMU data): T_BS is not observable.
     The run ends untrusted, and every calibration file it writes says so."""
-    from eurocalib import dataset
+    from eurocalib.io import dataset
 
     iseq, idet = imu
     d = dataset.read_detections_csv(str(idet / "cam0" / "detections.csv"))
@@ -544,8 +545,8 @@ def test_untrusted_result_says_so_inside_its_files(imu, tmp_path, capfd):
 def test_untrusted_marks_written_files(imu, tmp_path):
     """staged_output lands an UntrustedResult and marks every calibration file it holds, whatever
     the writer; a trusted run's files carry no mark."""
-    from eurocalib import dataset
-    from eurocalib._util import staged_output, untrusted_note
+    from eurocalib.io import dataset
+    from eurocalib.util import staged_output, untrusted_note
     from eurocalib.errors import UntrustedResult
 
     iseq, _ = imu

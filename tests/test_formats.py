@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from eurocalib.errors import InputError
-from eurocalib.formats import (
+from eurocalib.io.formats import (
     Camera,
     camera_from_sensor_yaml,
     format_sensor_yaml_camera,

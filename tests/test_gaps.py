@@ -95,7 +95,7 @@ def vicon_10s(tmp_path_factory):
 
 
 def test_gap_rule_on_stamps_with_lines():
-    from eurocalib import gaps
+    from eurocalib.io import gaps
 
     t = np.arange(0, 2_000_000_000, 5_000_000, dtype=np.int64)  # 200 Hz, 2 s
     t = np.delete(t, np.r_[np.arange(50, 53), np.arange(200, 260)])  # 3 samples lost (kept), 0.3 s gap
@@ -174,7 +174,8 @@ def test_tracker_that_contradicts_the_fit_is_untrusted_and_says_so_in_its_files(
 def test_calibrate_imu_camera_reports_an_imu_gap(tmp_path_factory, tmp_path):
     """imu_april (no images; detections from the truth corners) with 1.5 s of IMU cut: the gap is
     in report.json and printed as a warning, and T_BS stays within the compare tolerances."""
-    from eurocalib import _core, dataset, geometry
+    from eurocalib import _core, geometry
+    from eurocalib.io import dataset
 
     seq = _synth(tmp_path_factory, "imu_april", seed=23, duration=8.0)
     rng = np.random.default_rng(23)

@@ -90,8 +90,8 @@ def test_fit_recovers_the_noise_of_a_synthetic_static_imu(static_30min):
 def test_outputs_follow_their_specs(static_30min):
     import jsonschema
 
-    from eurocalib._util import SPECS_DIR
-    from eurocalib import dataset
+    from eurocalib.util import SPECS_DIR
+    from eurocalib.io import dataset
 
     seq, out = static_30min
     report = json.loads((out / "report.json").read_text())
@@ -150,7 +150,7 @@ def test_calibrate_imu_camera_takes_the_noise_from_an_imu_noise_output(static_30
 
 def _rewrite(seq, dst, edit):
     """Copy seq to dst with data.csv rows changed by edit(values) -> values (t_ns kept)."""
-    from eurocalib import dataset
+    from eurocalib.io import dataset
 
     shutil.copytree(seq / "mav0", dst / "mav0")
     t = dataset.read_timed_table(str(seq / "mav0" / "imu0" / "data.csv"), "imu")
@@ -254,7 +254,7 @@ def test_imu_utils_adis16448_curves_against_its_published_numbers(shared_data):
     imu_utils reads its fitted curve at tau = 1 s for `_n` and takes the curve's minimum for `_w`
     (bias instability, not the random walk sensor.yaml asks for). Our model at 1 s and its
     minimum must land near those; our N, free of the other terms at 1 s, below `_n`."""
-    from eurocalib import allan_fit
+    from eurocalib.imu_noise import allan_fit
 
     ref_dir = shared_data / "references" / "imu_utils_adis16448" / "data"
     ref = yaml.safe_load((ref_dir / "16448_imu_param.yaml").read_text().replace("%YAML:1.0", ""))

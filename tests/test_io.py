@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import eurocalib
-from eurocalib import dataset as io
+from eurocalib.io import dataset as io
 from eurocalib.errors import InputError
 
 

@@ -21,7 +21,8 @@ STAGES = ["target poses (PnP)", "time offset and rotation", "spline initialisati
 
 @pytest.fixture(scope="module")
 def imucam_args(tmp_path_factory):
-    from eurocalib import dataset, synthetic
+    from eurocalib.io import dataset
+    from eurocalib import synthetic
 
     tmp = tmp_path_factory.mktemp("progress")
     seq = tmp / "seq"
@@ -106,7 +107,7 @@ def test_no_progress_without_a_terminal_or_with_quiet(imucam_args, how):
 
 def test_stage_progress_is_silent_when_disabled_and_draws_when_forced(monkeypatch, capsys):
     """The helper itself: EUROCALIB_PROGRESS=1 forces it on a non-terminal, set_quiet wins over it."""
-    from eurocalib import _util
+    from eurocalib import util as _util
 
     def feed(show):
         with show:

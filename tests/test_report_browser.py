@@ -22,7 +22,7 @@ def _plot(path: Path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eurocalib._util import save_figure
+    from eurocalib.util import save_figure
 
     fig, ax = plt.subplots(figsize=(5, 3))
     x = np.linspace(0, 6, 100)
@@ -65,7 +65,7 @@ def test_compare_report_shows_verdict_summary_and_scaled_heatmaps(shared_data, t
     import shutil
 
     from eurocalib import compare as C
-    from eurocalib.formats import camera_from_sensor_yaml, format_sensor_yaml_camera
+    from eurocalib.io.formats import camera_from_sensor_yaml, format_sensor_yaml_camera
 
     shipped = shared_data / "euroc" / "V1_01_easy_excerpt"
     cand = tmp_path / "cand"

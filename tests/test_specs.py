@@ -9,8 +9,8 @@ import jsonschema
 import pytest
 
 from eurocalib import _core
-from eurocalib._util import SPECS_DIR
-from eurocalib.yamlio import load_yaml_with_lines
+from eurocalib.util import SPECS_DIR
+from eurocalib.io.yamlio import load_yaml_with_lines
 from conftest import run_cli
 
 
@@ -72,7 +72,7 @@ def test_validate_report_matches_its_schema(shared_data, tmp_path):
 def test_yaml_loader_reads_asl_quirks_and_names_lines(tmp_path):
     """The one YAML reader: YAML 1.2 numbers, OpenCV's %YAML line and tags, CRLF; key lines."""
     from eurocalib.errors import InputError
-    from eurocalib.yamlio import YamlError
+    from eurocalib.io.yamlio import YamlError
 
     p = tmp_path / "a.yaml"
     p.write_bytes(b"%YAML:1.0\r\ncam0:\r\n  intrinsics: [1e-3, 2]\r\n  K: !!opencv-matrix\r\n    rows: 1\r\n")

@@ -36,7 +36,7 @@ def test_every_scenario_validates_and_keeps_the_truth_apart(tmp_path, scenario, 
 
     import jsonschema
 
-    from eurocalib._util import SPECS_DIR
+    from eurocalib.util import SPECS_DIR
 
     out, s = _generate(tmp_path, scenario, seed=3, **kw)
     run_cli("validate", out, check=0)

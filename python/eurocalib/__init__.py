@@ -12,6 +12,6 @@ Conventions (frames, time-offset sign, pixel centre, units) are in data_specs/co
 """
 
 from eurocalib.errors import EurocalibError, InputError  # noqa: F401
-from eurocalib.dataset import open_dataset, Dataset  # noqa: F401
+from eurocalib.io.dataset import open_dataset, Dataset  # noqa: F401
 
-__version__ = "0.1.0"
+from eurocalib._version import __version__  # noqa: F401

@@ -47,8 +47,9 @@ from pathlib import Path
 
 import numpy as np
 
-from eurocalib import _core, _solver, dataset, geometry
-from eurocalib._util import mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
+from eurocalib import _core, _solver, geometry
+from eurocalib.io import dataset
+from eurocalib.util import mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
 from eurocalib.errors import InputError
 
 REPORT_VERSION = 1
@@ -102,7 +103,7 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
     n, noise_path = imu_sensor.imu_noise, mav0 / imu / "sensor.yaml"
     # --- imu-noise hook: an `eurocalib imu-noise` output, a dataset, or a Kalibr imu.yaml ---
     if imu_noise_from is not None:
-        from eurocalib.sources import read_imu_noise
+        from eurocalib.io.sources import read_imu_noise
 
         n, noise_path = read_imu_noise(imu_noise_from, imu)
         imu_sensor.imu_noise = n  # OUT/mav0/<imu>/sensor.yaml then states the noise the solve used
@@ -414,7 +415,7 @@ def _imu_sensor_with_intrinsics(sensor, result: CameraImuResult):
     """The IMU's sensor.yaml with the solution's intrinsics (data_specs/sensor_yaml.md: imu_model,
     gyroscope_matrix M_g and accelerometer_matrix M_a, 9 numbers row-major each;
     w_raw = M_g w + b_g, a_raw = M_a a + b_a in the body frame)."""
-    from eurocalib import formats
+    from eurocalib.io import formats
 
     extra = [(k, v) for k, v in sensor.extra if k not in IMU_INTRINSICS_KEYS]
     extra += [("imu_model", result.imu_model),
@@ -465,7 +466,8 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
                   plots: bool = True) -> dict:
     """OUT/mav0/<cam>/sensor.yaml, OUT/mav0/<imu>/sensor.yaml, OUT/camchain-imucam.yaml,
     OUT/report.json, plots and OUT/report.html. Returns the report dict."""
-    from eurocalib import camera_imu_report, formats
+    from eurocalib.report import camera_imu as camera_imu_report
+    from eurocalib.io import formats
 
     out = Path(out)
     report = report or build_report(problem, result)

@@ -10,49 +10,18 @@ COMMAND) silences it.
 from __future__ import annotations
 
 import argparse
-import importlib
-import pkgutil
 import signal
 import sys
 import threading
 
-from eurocalib import _util
-from eurocalib import commands as _commands_pkg
+from eurocalib import util as _util
+from eurocalib import registry
 from eurocalib.errors import EurocalibError
 
 
-def _command_modules():
-    mods = []
-    for info in sorted(pkgutil.iter_modules(_commands_pkg.__path__), key=lambda i: i.name):
-        if info.name.startswith("_"):
-            continue
-        mods.append(importlib.import_module(f"eurocalib.commands.{info.name}"))
-    return sorted(mods, key=lambda m: getattr(m, "ORDER", 100))
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="eurocalib",
-        description=__doc__.split("\n\n")[0],
-        epilog="Run 'eurocalib COMMAND --help' for the options of one command.",
-    )
-    quiet_help = "no progress display (shown on stderr only when it is a terminal)"
-    parser.add_argument("-q", "--quiet", action="store_true", dest="quiet_before_command", help=quiet_help)
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    sub.required = True
-    for mod in _command_modules():
-        p = sub.add_parser(
-            mod.NAME,
-            help=mod.HELP,
-            description=(mod.__doc__ or mod.HELP).strip(),
-            formatter_class=argparse.RawDescriptionHelpFormatter,
-        )
-        mod.add_arguments(p)
-        # after COMMAND too (a command's own --quiet, validate's, also silences progress)
-        if "--quiet" not in p._option_string_actions:
-            p.add_argument("-q", "--quiet", action="store_true", help=quiet_help)
-        p.set_defaults(_run=mod.run)
-    return parser
+    return registry.build_parser(__doc__.split("\n\n")[0],
+                                 "Run 'eurocalib COMMAND --help' for the options of one command.")
 
 
 def _terminated(signum, frame):

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib.errors import InputError
+from eurocalib.io.dataset import frames_not_in_list
 
 # Frame statuses, as in report.json.
 STATUSES = ("ok", "no_target", "too_few_tags", "ambiguous_orientation", "labels_unproven", "missing", "unreadable")
@@ -158,12 +159,6 @@ def detect_camera(cam_dir: str | os.PathLike, target, options=None, progress=Non
     return _core.detect_sequence(paths, np.asarray(frames["t_ns"], np.int64), target, o, progress)
 
 
-def frames_not_in_list(det_t_ns, frames_t_ns) -> np.ndarray:
-    """The distinct detection timestamps (ascending) that are not frames of the camera list."""
-    det = np.unique(np.asarray(det_t_ns, np.int64))
-    return det[~np.isin(det, np.asarray(frames_t_ns, np.int64))]
-
-
 def check_detections_match_frames(src, camera: str, det_t_ns, det_path) -> None:
     """InputError when the input SRC (eurocalib.sources) has the frames of CAMERA (a dataset's
     mav0/<camera>/data.csv, a bag's topic) and the detections name a timestamp that is not one
@@ -205,7 +200,7 @@ def write_coverage_png(path, uv: np.ndarray, width: int, height: int, title: str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eurocalib._util import save_figure
+    from eurocalib.util import save_figure
 
     cells = coverage_cells(uv, width, height)
     fraction = float((cells > 0).mean())
@@ -242,7 +237,7 @@ def draw_frame(image, corner_id: np.ndarray, uv: np.ndarray, out_path, label: st
     import cv2
 
     from eurocalib import _core
-    from eurocalib._util import write_atomic
+    from eurocalib.util import write_atomic
 
     if isinstance(image, np.ndarray):
         grey = to_grey8(image)  # what the detectors' loader makes of the same image as a PNG
@@ -355,7 +350,7 @@ def detect_source(src, camera: str, target, options=None, show_progress: bool = 
     rows for the same images), with a progress bar. Returns detect_camera's dict."""
     import contextlib
 
-    from eurocalib._util import progress
+    from eurocalib.util import progress
 
     o = options if options is not None else make_options()
     n = len(src.frame_stamps(camera))
@@ -390,15 +385,15 @@ def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw:
     of eurocalib.sources. cameras: names (default: every camera). Returns the report dict also
     written to OUT/report.json.
     """
-    from eurocalib import sources
+    from eurocalib.io import sources
 
     if isinstance(dataset, (str, os.PathLike)):
         with sources.open_input(dataset, show_progress=show_progress) as src:
             return detect_dataset(src, target_yaml, out, cameras=cameras, jobs=jobs, draw=draw,
                                   allow_ambiguous_checkerboard=allow_ambiguous_checkerboard,
                                   show_progress=show_progress)
-    from eurocalib import __version__
-    from eurocalib._util import check_output_outside, write_json
+    from eurocalib._version import __version__
+    from eurocalib.util import check_output_outside, write_json
 
     src = dataset
     target = read_target(target_yaml)
@@ -441,7 +436,7 @@ def detect_frames(frames, target, options=None, progress=None, total: int | None
     """
     import threading
 
-    from eurocalib._util import ordered_map
+    from eurocalib.util import ordered_map
 
     o = options if options is not None else make_options()
     jobs = o.jobs if o.jobs > 0 else (os.cpu_count() or 1)

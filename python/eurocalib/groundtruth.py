@@ -185,7 +185,7 @@ def _result_from_core(d: dict, inputs: AlignmentInputs, wall_time_s: float) -> A
 def _gap_findings(r: AlignmentResult) -> None:
     """The gaps of both streams into r.gaps, and a warning per gap and per dropped segment: an IMU
     gap splits the states (not bridged), a tracker gap is a dropout the IMU bridges."""
-    from eurocalib import gaps
+    from eurocalib.io import gaps
 
     inp = r.inputs
     t0 = int(inp.imu_table["t_ns"][0])
@@ -275,7 +275,7 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     KeyboardInterrupt on Ctrl-C.
     """
     from eurocalib import _core
-    from eurocalib.dataset import Dataset, open_dataset
+    from eurocalib.io.dataset import Dataset, open_dataset
 
     if offset_model not in OFFSET_MODELS:
         raise InputError(f"offset model {offset_model!r} (expected one of {', '.join(OFFSET_MODELS)})")
@@ -308,7 +308,7 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
                                            tracker_noise or (None, None)) if v is not None},
             progress=progress)
     except ValueError as e:  # std::invalid_argument: inconsistent data or options
-        from eurocalib import gaps
+        from eurocalib.io import gaps
 
         imu_gaps = gaps.find(imu, imu_table["t_ns"], imu_table["line"])
         longest = max(imu_gaps, key=lambda g: g["length_s"], default=None)
@@ -625,7 +625,7 @@ def _yaml_float(x) -> str:
 def _write_sensor_yaml(path: Path, r: AlignmentResult) -> None:
     """The input tracker's sensor.yaml (every key kept) with our T_BS and clock offset."""
     from eurocalib import _core
-    from eurocalib._util import mark_T_BS_estimated
+    from eurocalib.util import mark_T_BS_estimated
 
     s = _core.read_sensor_yaml(str(r.inputs.dataset.mav0 / r.inputs.sensor / "sensor.yaml"))
     mark_T_BS_estimated(s, "T_BS and the time offset estimated by eurocalib align-groundtruth")
@@ -663,7 +663,7 @@ def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = T
     """Write OUT/mav0/<sensor>/sensor.yaml, OUT/mav0/state_groundtruth_estimate0/{data.csv,
     sensor.yaml}, OUT/report.json (with REPORT_EXTRA's keys added), the plots and OUT/report.html
     (each file atomically). Returns the report dict."""
-    from eurocalib._util import write_json
+    from eurocalib.util import write_json
     from eurocalib.report import write_report_from_json
 
     out = Path(out)
@@ -679,7 +679,7 @@ def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = T
     if plots:
         report["outputs"] += write_plots(out, r, comparison)
     if r.problems:  # an untrusted result says so in its files too
-        from eurocalib._util import mark_untrusted
+        from eurocalib.util import mark_untrusted
 
         mark_untrusted(out, r.problems)
     write_json(out / "report.json", report)
@@ -769,7 +769,7 @@ def write_plots(out: str | os.PathLike, r: AlignmentResult, comparison: dict | N
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eurocalib._util import save_figure
+    from eurocalib.util import save_figure
 
     figures = {"offset_search.png": _plot_search(plt, r), "offset_over_time.png": _plot_offset(plt, r),
                "residuals.png": _plot_residuals(plt, r), "trajectory.png": _plot_trajectory(plt, r, comparison),

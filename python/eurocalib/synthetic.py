@@ -139,7 +139,7 @@ def contact_sheet(out: str | os.PathLike, path: str | os.PathLike, frames: int =
     import cv2
     import numpy as np
 
-    from eurocalib._util import write_atomic
+    from eurocalib.util import write_atomic
 
     mav0 = Path(out) / "mav0"
     cams = sorted(p for p in mav0.glob("cam*") if (p / "data").is_dir())

@@ -6,7 +6,7 @@ from __future__ import annotations
 def add_dataset_target_output(p, output_help: str = "output folder (outside the dataset)") -> None:
     """DATASET (a folder or a bag, with --topic / --stamps), --target TARGET.yaml and -o/--output
     OUT: the inputs of every command that reads a calibration sequence."""
-    from eurocalib.sources import add_dataset_argument
+    from eurocalib.io.sources import add_dataset_argument
 
     add_dataset_argument(p)
     p.add_argument("--target", required=True, metavar="TARGET.yaml", help="Kalibr target yaml (aprilgrid or checkerboard)")

@@ -52,7 +52,7 @@ ORDER = 60
 
 def add_arguments(p):
     from eurocalib.commands import add_imu_noise_argument
-    from eurocalib.sources import add_dataset_argument
+    from eurocalib.io.sources import add_dataset_argument
 
     add_dataset_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder")
@@ -85,14 +85,14 @@ def add_arguments(p):
                    help="a calibrate-imu-camera output: apply the IMU scale-misalignment matrices of its "
                         "mav0/<imu>/sensor.yaml to the raw IMU samples first (the same IMU)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
 
 def run(args) -> int:
-    from eurocalib._util import staged_output
-    from eurocalib.sources import open_from_args
+    from eurocalib.util import staged_output
+    from eurocalib.io.sources import open_from_args
 
     inputs = [args.dataset, args.imu_noise_from, args.imu_intrinsics_from]
     with staged_output(args.output, force=args.force, inputs=inputs) as out, \
@@ -119,8 +119,9 @@ def _tracker_noise(text: str | None):
 
 
 def _run(args, out, src) -> int:
-    from eurocalib import groundtruth, sources
-    from eurocalib._util import StageProgress
+    from eurocalib import groundtruth
+    from eurocalib.io import sources
+    from eurocalib.util import StageProgress
     from eurocalib.errors import InputError, UntrustedResult
 
     if not args.search_range >= 1.0:
@@ -141,7 +142,7 @@ def _run(args, out, src) -> int:
         from pathlib import Path
 
         from eurocalib import camera_imu
-        from eurocalib._util import resolve_mav0
+        from eurocalib.util import resolve_mav0
 
         intrinsics = camera_imu.read_imu_intrinsics(resolve_mav0(args.imu_intrinsics_from) / args.imu / "sensor.yaml")
         extra["imu_intrinsics_applied"] = {"from": str(Path(intrinsics["path"]).resolve()), "imu_model": intrinsics["imu_model"],

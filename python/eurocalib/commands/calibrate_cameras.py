@@ -57,14 +57,14 @@ def add_arguments(p):
                    help="also calibrate two disjoint halves of the frames and report their projection difference")
     p.add_argument("--cross-validate-block", type=float, default=2.0, metavar="S",
                    help="length of the alternating time blocks of the halves, s (default 2)")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
 
 def run(args) -> int:
-    from eurocalib._util import staged_output
-    from eurocalib.sources import open_from_args
+    from eurocalib.util import staged_output
+    from eurocalib.io.sources import open_from_args
 
     with staged_output(args.output, force=args.force, inputs=[args.dataset, args.detections, args.target]) as out, \
             open_from_args(args) as src:
@@ -75,9 +75,9 @@ def _run(args, out, src) -> int:
     import sys
     from pathlib import Path
 
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
     from eurocalib import detection
-    from eurocalib._util import StageProgress
+    from eurocalib.util import StageProgress
     from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
 

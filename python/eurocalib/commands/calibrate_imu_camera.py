@@ -91,14 +91,14 @@ def add_arguments(p):
                    help="every corner in the solve instead of each frame's compressed pose information (slower)")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
 
 def run(args) -> int:
-    from eurocalib._util import staged_output
-    from eurocalib.sources import open_from_args
+    from eurocalib.util import staged_output
+    from eurocalib.io.sources import open_from_args
 
     inputs = [args.dataset, args.target, args.detections, args.intrinsics_from, args.imu_noise_from]
     with staged_output(args.output, force=args.force, inputs=inputs) as out, open_from_args(args) as src:
@@ -109,8 +109,10 @@ def _run(args, out, src) -> int:
     import time
     from pathlib import Path
 
-    from eurocalib import camera_imu, camera_imu_report, detection, sources
-    from eurocalib._util import StageProgress, amend_comment
+    from eurocalib import camera_imu, detection
+    from eurocalib.report import camera_imu as camera_imu_report
+    from eurocalib.io import sources
+    from eurocalib.util import StageProgress, amend_comment
     from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
 
@@ -154,7 +156,7 @@ def _run(args, out, src) -> int:
     report["dataset"], report["imu_noise_from"] = str(src.path), str(src.shown(problem["imu_noise_from"]))
     report["detections"] = {"path": "detections" if detected else str(Path(detections).resolve()) if detections
                             else None, "detected": detected}
-    from eurocalib import gaps  # the IMU's and the cameras' gaps: reported, each a warning
+    from eurocalib.io import gaps  # the IMU's and the cameras' gaps: reported, each a warning
 
     report["gaps"] = gaps.of_input(src, args.imu, [c["name"] for c in problem["cameras"]],
                                    imu_table={"t_ns": problem["imu_t_ns"], "line": problem["imu_line"]})

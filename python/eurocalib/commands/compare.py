@@ -49,7 +49,7 @@ def add_arguments(p):
                         "calibration is recognised without it)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N",
                    help="with --detections: use at most N frames per camera, evenly spaced (default all)")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
@@ -58,7 +58,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from eurocalib import compare as C
-    from eurocalib._util import staged_output
+    from eurocalib.util import staged_output
     from eurocalib.errors import InputError
     from eurocalib.report import command_line
 

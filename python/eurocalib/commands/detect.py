@@ -37,7 +37,7 @@ def add_arguments(p):
     p.add_argument("--allow-ambiguous-checkerboard", action="store_true",
                    help="keep frames of a checkerboard whose orientation cannot be told (rows + cols even); "
                         "ids then follow the image, not the board (see data_specs/detections_csv.md)")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
@@ -46,9 +46,9 @@ def run(args) -> int:
     import sys
 
     from eurocalib import detection
-    from eurocalib._util import staged_output
+    from eurocalib.util import staged_output
 
-    from eurocalib.sources import open_from_args
+    from eurocalib.io.sources import open_from_args
 
     with staged_output(args.output, force=args.force, inputs=[args.dataset, args.target]) as out, \
             open_from_args(args) as src:

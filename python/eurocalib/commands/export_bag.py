@@ -35,7 +35,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from eurocalib import bags
+    from eurocalib.io import bags
     from eurocalib.errors import InputError
 
     if args.jobs < 0:

@@ -40,7 +40,7 @@ ORDER = 15
 
 
 def add_arguments(p):
-    from eurocalib.sources import add_bag_arguments
+    from eurocalib.io.sources import add_bag_arguments
 
     p.add_argument("bag", metavar="BAG", help="ROS 1 .bag, ROS 2 bag folder, or a .db3 / .mcap file")
     p.add_argument("-o", "--output", required=True, metavar="DATASET", help="dataset folder to write (new or empty)")
@@ -52,7 +52,7 @@ def add_arguments(p):
 def run(args) -> int:
     import sys
 
-    from eurocalib import bags
+    from eurocalib.io import bags
     from eurocalib.errors import InputError
 
     if args.jobs < 0:

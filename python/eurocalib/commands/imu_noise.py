@@ -42,7 +42,7 @@ ORDER = 45
 
 
 def add_arguments(p):
-    from eurocalib.sources import add_dataset_argument
+    from eurocalib.io.sources import add_dataset_argument
 
     add_dataset_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder")
@@ -63,9 +63,9 @@ def add_arguments(p):
 
 def run(args) -> int:
     from eurocalib import imu_noise
-    from eurocalib._util import StageProgress, amend_comment, check_output_outside
+    from eurocalib.util import StageProgress, amend_comment, check_output_outside
     from eurocalib.errors import InputError, UntrustedResult
-    from eurocalib.sources import open_from_args
+    from eurocalib.io.sources import open_from_args
 
     if args.threads < 1:
         raise InputError(f"--threads {args.threads} (expected >= 1)")

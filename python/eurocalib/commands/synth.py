@@ -45,13 +45,13 @@ def add_arguments(p):
     p.add_argument("--threads", type=int, default=0, help="rendering threads (default: all cores)")
     p.add_argument("--preview", nargs="?", const="", default=None, metavar="PNG",
                    help="also write a contact sheet of a few frames (default OUT/preview.png)")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
 
 def run(args) -> int:
-    from eurocalib._util import staged_output
+    from eurocalib.util import staged_output
     from eurocalib.errors import InputError
 
     if args.preview is not None and args.no_images:
@@ -65,7 +65,7 @@ def _run(args, out) -> int:
     from pathlib import Path
 
     from eurocalib import synthetic
-    from eurocalib._util import progress
+    from eurocalib.util import progress
 
     bar = progress(total=None, desc="simulating" if args.scenario == "imu_static" else "rendering",
                    unit="sample" if args.scenario == "imu_static" else "img")

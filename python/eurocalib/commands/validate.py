@@ -27,12 +27,12 @@ ORDER = 10
 
 
 def add_arguments(p):
-    from eurocalib.sources import add_dataset_argument
+    from eurocalib.io.sources import add_dataset_argument
 
     add_dataset_argument(p)
     p.add_argument("-o", "--output", metavar="DIR", help="also write DIR/report.json")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the verdict line and errors")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
@@ -40,7 +40,7 @@ def add_arguments(p):
 def run(args) -> int:
     import contextlib
 
-    from eurocalib._util import staged_output
+    from eurocalib.util import staged_output
 
     staged = (staged_output(args.output, force=args.force, inputs=[args.dataset]) if args.output
               else contextlib.nullcontext())
@@ -51,9 +51,9 @@ def run(args) -> int:
 def _run(args, out) -> int:
     import sys
 
-    from eurocalib._util import write_json
-    from eurocalib.sources import open_from_args
-    from eurocalib.validation import validate_input
+    from eurocalib.util import write_json
+    from eurocalib.io.sources import open_from_args
+    from eurocalib.io.validation import validate_input
 
     with open_from_args(args) as src:
         result = validate_input(src)

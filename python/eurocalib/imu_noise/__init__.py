@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eurocalib import allan_fit
-from eurocalib._util import resolve_mav0, save_figure, write_atomic, write_json
+from eurocalib.imu_noise import allan_fit
+from eurocalib.util import resolve_mav0, save_figure, write_atomic, write_json
 from eurocalib.errors import InputError
 
 REPORT_VERSION = 1
@@ -242,7 +242,8 @@ def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float = 10.0, thread
         if progress is not None:
             progress({"stage": stages[i], "stage_index": i, "num_stages": len(stages), "iteration": -1,
                       "max_iterations": 0, "cost": 0.0})
-    from eurocalib import _core, dataset as ds
+    from eurocalib import _core
+    from eurocalib.io import dataset as ds
 
     mav0, csv, yml = _imu_paths(dataset, imu)
     sensor = ds.read_sensor_yaml(str(yml)) if yml.is_file() else None
@@ -353,7 +354,8 @@ def build_report(result: dict, for_calibration: bool = False) -> dict:
 
 
 def _sensor_yaml_text(result: dict, values: dict, report: dict, for_calibration: bool) -> str:
-    from eurocalib import _core, dataset as ds
+    from eurocalib import _core
+    from eurocalib.io import dataset as ds
 
     s = result["sensor"] if result["sensor"] is not None else ds.SensorYaml()
     s.sensor_type = "imu"

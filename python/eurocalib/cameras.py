@@ -298,7 +298,8 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
         # Difference to the calibration the input dataset ships, over the corners we used.
         s = ds.sensor(c["name"])
         if s.intrinsics and s.distortion_coefficients and len(s.intrinsics) == 4:
-            from eurocalib import _core, formats
+            from eurocalib import _core
+            from eurocalib.io import formats
 
             try:
                 m = formats.model_from_distortion(s.distortion_model)
@@ -392,7 +393,7 @@ def model_error_warnings(cameras: dict, model: str) -> list[str]:
 
 def _imager_map(plt, grid_u, grid_v, values, width, height, title, path):
     """A px map over the imager (image axes, v down) with a colour bar and contour lines."""
-    from eurocalib._util import save_figure
+    from eurocalib.util import save_figure
 
     fig, ax = plt.subplots(figsize=(7.5, 5.2))
     v = np.asarray(values, float)
@@ -416,7 +417,7 @@ def write_plots(out: Path, result: CalibrationResult, cross_validation: dict | N
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eurocalib._util import save_figure
+    from eurocalib.util import save_figure
 
     paths = []
     for i, c in enumerate(result.cameras):
@@ -546,8 +547,9 @@ def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: 
     """Write sensor.yaml files, camchain.yaml, .cameramodel files (usable results only),
     report.json / report.html and plots (always). cross_validation: cross_validate()'s result,
     reported when given. Returns the report dict."""
-    from eurocalib import _core, formats
-    from eurocalib._util import mark_T_BS_estimated, write_json
+    from eurocalib import _core
+    from eurocalib.io import formats
+    from eurocalib.util import mark_T_BS_estimated, write_json
 
     out = Path(out)
     cam0_yaml = ds.mav0 / names[0] / "sensor.yaml"

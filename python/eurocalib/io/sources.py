@@ -58,7 +58,7 @@ class _Input:
 
     def __exit__(self, exc_type, exc, tb):
         if exc is not None:
-            from eurocalib._util import rename_in_error
+            from eurocalib.util import rename_in_error
 
             rename_in_error(exc, self.mav0, self.shown(self.mav0))
         self.close()
@@ -110,7 +110,7 @@ class DatasetInput(_Input):
     kind = "dataset"
 
     def __init__(self, path: str | os.PathLike):
-        from eurocalib.dataset import open_dataset
+        from eurocalib.io.dataset import open_dataset
 
         self.path = Path(path)
         self._ds = open_dataset(path)
@@ -131,8 +131,8 @@ class DatasetInput(_Input):
         """Yield (t_ns, image) for every row of mav0/<camera>/data.csv (only the stamps in the
         set ONLY, if given), images as cv2.imread(IMREAD_UNCHANGED) gives them (read on `jobs`
         threads, 0: all cores). A missing or unreadable image raises InputError naming it."""
-        from eurocalib._util import ordered_map
-        from eurocalib.bags import read_image
+        from eurocalib.util import ordered_map
+        from eurocalib.io.bags import read_image
 
         listing = self._ds.camera_frames(camera)
 
@@ -161,8 +161,8 @@ class BagInput(_Input):
 
     def __init__(self, path: str | os.PathLike, topics: dict | None = None, stamps: str = "header",
                  show_progress: bool = True):
-        from eurocalib import bags
-        from eurocalib.dataset import open_dataset
+        from eurocalib.io import bags
+        from eurocalib.io.dataset import open_dataset
 
         self.path = Path(path)
         self.stamps = stamps
@@ -209,8 +209,8 @@ class BagInput(_Input):
         import-bag does; images converted on `jobs` threads (0: all cores). A frame that cannot
         be converted, or whose size differs from the camera's resolution, raises InputError
         naming the bag, the topic and the stamp."""
-        from eurocalib import bags
-        from eurocalib._util import ordered_map
+        from eurocalib.io import bags
+        from eurocalib.util import ordered_map
 
         s = self._stream(camera)
         want = tuple(self._result[camera]["size"])
@@ -249,7 +249,7 @@ class BagInput(_Input):
         return next((s.topic for s in self.streams if s.sensor == sensor), None)
 
     def _missing(self, kinds: tuple, name, purpose: str) -> str:
-        from eurocalib import bags
+        from eurocalib.io import bags
 
         what = " or ".join(_KIND_WORDS.get(k, k) for k in kinds)
         types = " or ".join(t.replace("/msg/", "/") for t, k in bags.SENSOR_TYPE_OF_MSGTYPE.items() if k in kinds)
@@ -275,7 +275,7 @@ class BagInput(_Input):
         return obj
 
     def describe(self) -> str:
-        from eurocalib import bags
+        from eurocalib.io import bags
 
         plan = bags.describe_plan(self.streams, self.skipped)
         return f"{self.path} ({self._bag.format}), {self.stamps} stamps:\n{plan}"
@@ -296,7 +296,7 @@ def open_input(path: str | os.PathLike, topics: dict | None = None, stamps: str 
 
     topics {topic: sensor} and stamps ("header" | "receive") apply to bags only.
     """
-    from eurocalib import bags
+    from eurocalib.io import bags
 
     if bags.is_bag(path):
         return BagInput(path, topics=topics, stamps=stamps, show_progress=show_progress)
@@ -319,7 +319,7 @@ def add_dataset_argument(p) -> None:
 
 def add_bag_arguments(p) -> None:
     """--topic and --stamps, for every command whose DATASET may be a bag."""
-    from eurocalib.bags import STAMPS
+    from eurocalib.io.bags import STAMPS
 
     p.add_argument("--topic", action="append", default=None, metavar="TOPIC=SENSOR",
                    help="bag input: read TOPIC as SENSOR (camN, imuN, viconN, leicaN), repeatable; only the "
@@ -332,7 +332,7 @@ def add_bag_arguments(p) -> None:
 def open_from_args(args, attr: str = "dataset"):
     """open_input(args.<attr>) with the --topic / --stamps of add_bag_arguments; prints a bag's
     topic mapping on stderr."""
-    from eurocalib.bags import parse_topic_mapping
+    from eurocalib.io.bags import parse_topic_mapping
 
     src = open_input(getattr(args, attr), topics=parse_topic_mapping(getattr(args, "topic", None)) or None,
                      stamps=getattr(args, "stamps", "header"))
@@ -351,9 +351,9 @@ def read_imu_noise(path: str | os.PathLike, imu: str = "imu0"):
     InputError naming the file and the line otherwise."""
     import math
 
-    from eurocalib._util import resolve_mav0
-    from eurocalib.dataset import ImuNoise
-    from eurocalib.yamlio import load_yaml_with_lines
+    from eurocalib.util import resolve_mav0
+    from eurocalib.io.dataset import ImuNoise
+    from eurocalib.io.yamlio import load_yaml_with_lines
 
     p = Path(path)
     if p.is_dir():

@@ -22,6 +22,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
 from eurocalib._core import (  # noqa: F401  the io layer's types, readers and writers (calib/io)
     ImuNoise,
     SensorYaml,
@@ -39,7 +41,7 @@ from eurocalib._core import (  # noqa: F401  the io layer's types, readers and w
     write_target_yaml,
     write_timed_table,
 )
-from eurocalib._util import resolve_mav0
+from eurocalib.util import resolve_mav0
 from eurocalib.errors import InputError
 
 # sensor_type -> kind of its data.csv (None: no numeric table)
@@ -107,3 +109,9 @@ class Dataset:
 def open_dataset(path: str | os.PathLike) -> Dataset:
     """Open DATASET (a folder containing mav0/, or mav0 itself)."""
     return Dataset(path)
+
+
+def frames_not_in_list(det_t_ns, frames_t_ns) -> np.ndarray:
+    """The distinct detection timestamps (ascending) that are not frames of the camera list."""
+    det = np.unique(np.asarray(det_t_ns, np.int64))
+    return det[~np.isin(det, np.asarray(frames_t_ns, np.int64))]

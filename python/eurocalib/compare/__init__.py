@@ -46,9 +46,9 @@ import numpy as np
 from eurocalib import _core
 from eurocalib.detection import locate_detections
 from eurocalib.errors import InputError
-from eurocalib.formats import Camera, camera_from_sensor, read_kalibr_camchain, read_mrcal_cameramodel
+from eurocalib.io.formats import Camera, camera_from_sensor, read_kalibr_camchain, read_mrcal_cameramodel
 from eurocalib.geometry import invert_T, transform_difference
-from eurocalib.yamlio import load_yaml_with_lines
+from eurocalib.io.yamlio import load_yaml_with_lines
 
 REPORT_FORMAT = "eurocalib-compare-report"
 REPORT_VERSION = 1
@@ -411,7 +411,7 @@ def reprojection_comparison(cand: Camera, ref: Camera, detections_csv: Path, tar
     both; so both numbers are over exactly the same corners. max_frames: evenly subsample the
     frames (None = all).
     """
-    from eurocalib._util import progress
+    from eurocalib.util import progress
 
     path = Path(detections_csv)
     d = _core.read_detections_csv(str(path))
@@ -1084,7 +1084,7 @@ def save_heatmap(path, name: str, raw: dict, fit: dict, limits: dict | None = No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eurocalib._util import save_figure
+    from eurocalib.util import save_figure
 
     if limits is None:
         limits = {m: (v["p95"], f"limit: p95 ≤ {v['p95']:.3g} px (default tolerance)")
@@ -1124,7 +1124,7 @@ def save_heatmap(path, name: str, raw: dict, fit: dict, limits: dict | None = No
 
 def write_outputs(out_dir, result: CompareResult, title: str | None = None, command: str | None = None) -> dict:
     """Write OUT/report.json, OUT/projection_diff_<cam>.png and OUT/report.html; returns paths."""
-    from eurocalib._util import write_json
+    from eurocalib.util import write_json
     from eurocalib.report import write_html_report
 
     out = Path(out_dir)

@@ -52,10 +52,10 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from eurocalib._util import write_atomic
+from eurocalib.util import write_atomic
 from eurocalib.errors import InputError
 from eurocalib.geometry import invert_T, rotation_angle
-from eurocalib.yamlio import load_yaml_with_lines
+from eurocalib.io.yamlio import load_yaml_with_lines
 
 MODELS = ("pinhole-radtan", "pinhole-equi")
 _N_DIST = {"pinhole-radtan": 4, "pinhole-equi": 4}

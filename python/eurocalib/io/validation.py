@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib import _core
-from eurocalib._util import SPECS_DIR, resolve_mav0
-from eurocalib.yamlio import YamlError, load_yaml_with_lines
+from eurocalib.util import SPECS_DIR, resolve_mav0
+from eurocalib.io.yamlio import YamlError, load_yaml_with_lines
 
 
 @dataclass
@@ -162,7 +162,8 @@ def _check_time_series(csv_path: Path, t_ns: np.ndarray, lines: np.ndarray, spec
                              "of sensor.yaml",
                              f"within {100 * spec.get('rate_tolerance', 0.1):g} % of rate_hz"))
     if spec.get("gap_warning"):
-        from eurocalib import _core, gaps
+        from eurocalib import _core
+        from eurocalib.io import gaps
 
         found = gaps.find(csv_path.parent.name, t_ns, lines)
         if found:
@@ -229,7 +230,7 @@ def _check_detections_frames(sensor_dir: Path, frames_t_ns: np.ndarray, out: lis
     path = sensor_dir / "detections.csv"
     if not path.is_file():
         return
-    from eurocalib.detection import frames_not_in_list
+    from eurocalib.io.dataset import frames_not_in_list
     from eurocalib.errors import InputError
 
     try:
@@ -382,7 +383,7 @@ def validate_input(src, progress=None) -> ValidationResult:
     non-image sensors as files, each camera's stamps as its data.csv (rate, gaps), and every frame
     converted to grey and its size compared with the resolution; paths are named under BAG/mav0/.
     progress: optional callable(sensor_name)."""
-    from eurocalib._util import progress as progress_bar
+    from eurocalib.util import progress as progress_bar
     from eurocalib.errors import InputError
 
     if src.kind == "dataset":

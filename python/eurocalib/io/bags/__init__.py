@@ -504,7 +504,7 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
     stamps in the order frames are read), size (w, h) for cameras, messages, repeated,
     delay_ns int64[M] (receive - header stamp))}.
     """
-    from eurocalib._util import ordered_map, progress
+    from eurocalib.util import ordered_map, progress
 
     if stamps not in STAMPS:
         raise InputError(f"--stamps {stamps!r} (expected one of {', '.join(STAMPS)})")
@@ -601,11 +601,11 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
         sensor_dir = mav0 / s.sensor
         if s.sensor_type == "camera":
             if images:
-                from eurocalib.dataset import write_camera_csv
+                from eurocalib.io.dataset import write_camera_csv
 
                 write_camera_csv(str(sensor_dir / "data.csv"), t, [f"{x}.png" for x in t])
         else:
-            from eurocalib.dataset import CSV_KIND_OF_SENSOR_TYPE, write_timed_table
+            from eurocalib.io.dataset import CSV_KIND_OF_SENSOR_TYPE, write_timed_table
 
             write_timed_table(str(sensor_dir / "data.csv"), CSV_KIND_OF_SENSOR_TYPE[s.sensor_type], t, values)
         write_template_sensor_yaml(sensor_dir / "sensor.yaml", s, bag.path, _measured_rate(t), st.size)
@@ -621,7 +621,7 @@ def write_template_sensor_yaml(path: Path, stream: Stream, bag_path: Path, rate_
     T_BS marked as a placeholder (in the comment and by `T_BS_placeholder: true`), except imu0's,
     which is the body frame by definition; an IMU gets zero noise densities, meaning "not yet
     measured"."""
-    from eurocalib.dataset import ImuNoise, SensorYaml, write_sensor_yaml
+    from eurocalib.io.dataset import ImuNoise, SensorYaml, write_sensor_yaml
 
     s = SensorYaml()
     s.sensor_type = stream.sensor_type
@@ -663,9 +663,9 @@ def import_bag(bag_path, out, *, topics: dict | None = None, stamps: str = "head
     cores). echo: callable(str) that gets the mapping before reading (e.g. print).
     Returns the report (data_specs/bags.md). Raises InputError; nothing is left at OUT then.
     """
-    from eurocalib import __version__
-    from eurocalib._util import ordered_map, staged_output, write_json
-    from eurocalib.validation import validate_dataset
+    from eurocalib._version import __version__
+    from eurocalib.util import ordered_map, staged_output, write_json
+    from eurocalib.io.validation import validate_dataset
 
     started = time.time()
     if stamps not in STAMPS:
@@ -810,8 +810,8 @@ def export_bag(dataset, out, *, ros2: bool = False, force: bool = False, jobs: i
     ros2: a ROS 2 bag folder OUT (mcap storage) instead of a ROS 1 .bag. Returns
     {"bag": OUT, "topics": {topic: dict(sensor, msgtype, messages)}, "skipped": [...]}.
     """
-    from eurocalib._util import ordered_map, progress, staged_output
-    from eurocalib.dataset import open_dataset
+    from eurocalib.util import ordered_map, progress, staged_output
+    from eurocalib.io.dataset import open_dataset
 
     ds = open_dataset(dataset)
     out = Path(out)
