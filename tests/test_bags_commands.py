@@ -315,7 +315,7 @@ def test_export_bag_replaces_a_file_whole_or_not_at_all(april, tmp_path, capsys,
     proc = cli(capsys, "export-bag", seq, "-o", out)
     assert_error(proc, f"{out}: exists (use --force to replace it)")
     calls = []
-    image = bags._Messages.image
+    image = bags.exporter._Messages.image
 
     def interrupted(self, *a):
         calls.append(1)
@@ -323,7 +323,7 @@ def test_export_bag_replaces_a_file_whole_or_not_at_all(april, tmp_path, capsys,
             raise KeyboardInterrupt
         return image(self, *a)
 
-    monkeypatch.setattr(bags._Messages, "image", interrupted)
+    monkeypatch.setattr(bags.exporter._Messages, "image", interrupted)
     assert cli(capsys, "export-bag", seq, "-o", out, "--force").returncode == 130
     assert out.read_bytes() == b"earlier" and not list(tmp_path.glob(".out.bag.staging-*"))
     monkeypatch.undo()

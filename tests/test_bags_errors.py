@@ -217,7 +217,7 @@ def test_an_interrupt_midway_leaves_nothing(ros1_bag, tmp_path, monkeypatch, job
             raise KeyboardInterrupt
         return encode(grey)
 
-    monkeypatch.setattr(bags, "encode_png", interrupted)
+    monkeypatch.setattr(bags.importer, "encode_png", interrupted)
     out = tmp_path / "ds"
     with pytest.raises(KeyboardInterrupt):
         bags.import_bag(ros1_bag, out, jobs=jobs, show_progress=False)
