@@ -265,7 +265,7 @@ def test_imu_utils_adis16448_curves_against_its_published_numbers(shared_data):
             adev = np.loadtxt(ref_dir / f"data_16448_{sensor}_{ax}.txt")
             if sensor == "gyr":
                 adev = adev / (57.3 * 3600)  # imu_utils stores deg/h, converted with its own 57.3
-            fit = allan_fit.fit_curve(tau, adev, np.floor(n / np.round(tau / dt)), dt=dt, num_samples=n)
+            fit = allan_fit.fit_curve(tau, adev, np.floor(n / np.round(tau / dt)), dt=dt)
             published = ref[key][f"{ax}-axis"]
             at_1s = math.sqrt(allan_fit.model_avar(np.array([1.0]), fit["params"])[0])
             minimum = float(np.sqrt(allan_fit.model_avar(tau, fit["params"])).min())

@@ -3,7 +3,7 @@
 
 SYNOPSIS
 
-    >>> from eurocalib import camera_calibration as cc
+    >>> from eurocalib import cameras as cc
     >>> obs = cc.load_detections("DET", ["cam0", "cam1"], resolution={"cam0": (752, 480),
     ...                                                               "cam1": (752, 480)})  # doctest: +SKIP
     >>> target = cc.read_target("april_6x6.yaml")                                       # doctest: +SKIP
@@ -30,6 +30,7 @@ import numpy as np
 
 from eurocalib import _solver, geometry
 from eurocalib.errors import InputError
+from eurocalib.report.cameras import html_tables, write_plots
 
 MODELS = ("pinhole-radtan", "pinhole-equi")
 PARAM_NAMES = {
@@ -389,157 +390,6 @@ def model_error_warnings(cameras: dict, model: str) -> list[str]:
                    f"({x[worst]:.3f} px): the {model} model does not fit this lens everywhere (model error; "
                    f"the cross-validation map shows where), so the stated uncertainty is optimistic")
     return out
-
-
-def _imager_map(plt, grid_u, grid_v, values, width, height, title, path):
-    """A px map over the imager (image axes, v down) with a colour bar and contour lines."""
-    from eurocalib.util import save_figure
-
-    fig, ax = plt.subplots(figsize=(7.5, 5.2))
-    v = np.asarray(values, float)
-    finite = v[np.isfinite(v)]
-    top = float(np.percentile(finite, 99)) if finite.size else 1.0
-    im = ax.imshow(v, extent=(grid_u[0], grid_u[-1], grid_v[-1], grid_v[0]), cmap="viridis", vmin=0.0,
-                   vmax=top if top > 0 else 1.0, aspect="equal", interpolation="bilinear")
-    if finite.size and finite.max() > finite.min():
-        cs = ax.contour(np.asarray(grid_u), np.asarray(grid_v), v, levels=6, colors="w", linewidths=0.6)
-        ax.clabel(cs, fmt="%.3g", fontsize=7)
-    ax.set(xlim=(0, width - 1), ylim=(height - 1, 0), xlabel="u [px]", ylabel="v [px]", title=title)
-    fig.colorbar(im, ax=ax, label="[px]", shrink=0.8)
-    save_figure(fig, path)
-
-
-def write_plots(out: Path, result: CalibrationResult, cross_validation: dict | None = None) -> list:
-    """Residual scatter, residual norm vs radius, per-frame RMS over time, coverage; the projection
-    uncertainty map and, with cross-validation, the map of the halves' difference; per camera."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from eurocalib.util import save_figure
-
-    paths = []
-    for i, c in enumerate(result.cameras):
-        name = c["name"]
-        uv, res, inl, t = result.residuals(i)
-        ok = inl & np.isfinite(res).all(axis=1)
-        cam = result.camera_model(i)
-        fig, ax = plt.subplots(1, 4, figsize=(20, 4.6))
-        r = res[ok]
-        ax[0].scatter(r[:, 0], r[:, 1], s=1, alpha=0.2)
-        bad = (~inl) & np.isfinite(res).all(axis=1)
-        if bad.any():
-            ax[0].scatter(res[bad, 0], res[bad, 1], s=4, c="r", label=f"outliers ({bad.sum()})")
-            ax[0].legend(loc="upper right")
-        lim = max(1.0, float(np.percentile(np.abs(r), 99.9))) if len(r) else 1.0
-        ax[0].set(xlim=(-lim, lim), ylim=(-lim, lim), aspect="equal", xlabel="du [px]", ylabel="dv [px]",
-                  title=f"{name}: residuals (RMS {c['reprojection_rms_px']:.3f} px)")
-        rad = np.hypot(uv[ok, 0] - cam.params[2], uv[ok, 1] - cam.params[3])
-        ax[1].scatter(rad, np.linalg.norm(r, axis=1), s=1, alpha=0.2)
-        ax[1].set(xlabel="distance from the principal point [px]", ylabel="|residual| [px]",
-                  title="residual vs radius")
-        t0 = int(t.min()) if len(t) else 0
-        frames, inv = np.unique(t[ok], return_inverse=True)
-        sq = np.bincount(inv, weights=(r ** 2).sum(axis=1))
-        n = np.bincount(inv)
-        ax[2].plot((frames - t0) * 1e-9, np.sqrt(sq / np.maximum(n, 1)), ".", ms=2)
-        ax[2].set(xlabel="time [s]", ylabel="frame RMS [px]", title="per-frame RMS")
-        ax[3].scatter(uv[ok, 0], uv[ok, 1], s=1, alpha=0.1)
-        ax[3].set(xlim=(0, cam.width), ylim=(cam.height, 0), aspect="equal",
-                  title=f"corner coverage ({100 * c['coverage']:.0f}% of cells)", xlabel="u [px]", ylabel="v [px]")
-        p = out / "plots" / f"{name}_residuals.png"
-        save_figure(fig, p)
-        paths.append((p, f"{name}: residual scatter, residual vs radius, per-frame RMS, coverage"))
-        u = result.projection_uncertainty(i)
-        if len(u["grid_u"]) and np.isfinite(u["median"]):
-            p = out / "plots" / f"{name}_projection_uncertainty.png"
-            _imager_map(plt, u["grid_u"], u["grid_v"], u["std_px"], cam.width, cam.height,
-                        f"{name}: projection uncertainty at {u['distance_m']:.2f} m (median {u['median']:.3f} px)", p)
-            paths.append((p, f"{name}: 1-sigma projection uncertainty [px] of points at {u['distance_m']:.2f} m "
-                             "(the median target distance), from the full covariance"))
-        cv = (cross_validation or {}).get("cameras", {}).get(name)
-        if cv and cv.get("projection_diff_px"):
-            p = out / "plots" / f"{name}_cross_validation.png"
-            _imager_map(plt, cv["grid_u"], cv["grid_v"], cv["diff_px"], cam.width, cam.height,
-                        f"{name}: cross-validation difference (median {cv['projection_diff_px']['median']:.3f} px)", p)
-            exp = cv.get("expected_px") or {}
-            paths.append((p, f"{name}: projection difference [px] between the calibrations of two disjoint halves "
-                             f"of the frames (rotation fitted); noise alone predicts a median of "
-                             f"{exp.get('median') or float('nan'):.3f} px"))
-    return paths
-
-
-def _pm(v, s, scale=1.0):
-    """'v ± s' (times scale), v to the decimal of the second significant digit of s."""
-    import math
-
-    from eurocalib.report import format_cell
-
-    v = float(v) * scale
-    if s is None or not math.isfinite(float(s)) or float(s) <= 0:
-        return format_cell(v)
-    s = float(s) * scale
-    decimals = max(0, 1 - math.floor(math.log10(s)))
-    return f"{v:.{decimals}f} \u00b1 {s:.{decimals}f}"
-
-
-def html_tables(report: dict):
-    """(summary, tables) of report.html: per camera the RMS and the projection uncertainty (and the
-    cross-validation difference); the stereo transform (matrix, baseline, rotation, each with its
-    standard deviation); the intrinsics."""
-    from eurocalib.report import Table
-
-    cams = report["cameras"]
-    rows = [[n, e["reprojection_rms_px"], e["frames_used"], e["frames_rejected"], e["corners_used"],
-             e["corners_rejected"], e["coverage"]] for n, e in cams.items()]
-    summary = [Table("Cameras", ["camera", "RMS [px]", "frames", "rejected", "corners", "rejected",
-                                 "coverage [fraction]"], rows)]
-    pu = [[n, e["projection_uncertainty_px"]["distance_m"], e["projection_uncertainty_px"]["median"],
-           e["projection_uncertainty_px"]["p95"], e["projection_uncertainty_px"]["max"],
-           (e.get("projection_uncertainty_at_infinity_px") or {}).get("median"),
-           (e.get("projection_uncertainty_at_infinity_px") or {}).get("p95")]
-          for n, e in cams.items() if e.get("projection_uncertainty_px")]
-    if pu:
-        summary.append(Table("Projection uncertainty", ["camera", "distance [m]", "median [px]", "p95 [px]", "max [px]",
-                                                        "at infinity median [px]", "at infinity p95 [px]"],
-                             pu, note="1-sigma radius sqrt(trace Var(q)) over a grid of the imager, of points at the "
-                                      "median target distance (and at infinity), propagated from the covariance of "
-                                      "every parameter (intrinsics, extrinsics, target poses) as mrcal does."))
-    cv = [[n, e["cross_validation"]["projection_diff_px"]["median"], e["cross_validation"]["projection_diff_px"]["p95"],
-           e["cross_validation"]["projection_diff_px"]["max"], (e["cross_validation"].get("expected_px") or {}).get("median"),
-           (e["cross_validation"].get("expected_px") or {}).get("p95")]
-          for n, e in cams.items() if (e.get("cross_validation") or {}).get("projection_diff_px")]
-    if "cross_validation" in report:
-        h = report["cross_validation"]["halves"]
-        summary.append(Table("Cross-validation", ["camera", "difference median [px]", "difference p95 [px]",
-                                                  "difference max [px]", "noise-only median [px]", "noise-only p95 [px]"], cv,
-                             note=f"Two calibrations from disjoint halves of the frames ({report['cross_validation']['block_s']:g} s "
-                                  f"time blocks, {h[0]['frames']} and {h[1]['frames']} frames, status {h[0]['status']} / "
-                                  f"{h[1]['status']}), projection difference with the implied rotation fitted. Noise alone "
-                                  "predicts sqrt(u_a^2 + u_b^2) of the halves' uncertainties u at infinity; a much larger "
-                                  "difference is model error."))
-    e = report.get("T_cam1_cam0")
-    tables = []
-    if e:
-        T = np.asarray(e["T"])
-        ts = e["translation_std_m"]
-        summary.append(Table("T_cam1_cam0", ["quantity", "value"], [
-            ["baseline [mm]", _pm(e["baseline_m"], e.get("baseline_std_m"), 1e3)],
-            ["rotation angle [deg]", _pm(e["rotation_deg"], e.get("rotation_angle_std_deg"))],
-            ["rotation std per axis [deg]", " ".join(f"{v:.3g}" for v in e["rotation_std_deg"])],
-            ["translation x [mm]", _pm(T[0, 3], ts[0], 1e3)],
-            ["translation y [mm]", _pm(T[1, 3], ts[1], 1e3)],
-            ["translation z [mm]", _pm(T[2, 3], ts[2], 1e3)]],
-            note="cam1_from_cam0 (x_cam1 = T x_cam0, Kalibr's T_cn_cnm1), with 1-sigma standard deviations; "
-                 "rotation std of the rotation vector of R = Exp(delta) R_est, axes of cam1."))
-        tables.append(Table("T_cam1_cam0 matrix", ["row", "R col 1 [-]", "R col 2 [-]", "R col 3 [-]", "t [m]"],
-                            [[f"row {k + 1}", *map(float, T[k, :3]), float(T[k, 3])] for k in range(4)], digits=6))
-    for n, c in cams.items():
-        units = ["px"] * 4 + ["-"] * 4
-        tables.append(Table(f"{n} intrinsics", ["parameter", "value", "std", "unit"],
-                            [[k, v, s, u] for k, v, s, u in zip(c["parameter_names"], c["intrinsics"], c["intrinsics_std"], units)]))
-    return summary, tables
 
 
 def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: dict, plots: bool = True,

@@ -42,8 +42,10 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib.imu_noise import allan_fit
-from eurocalib.util import resolve_mav0, save_figure, write_atomic, write_json
+from eurocalib.util import resolve_mav0, write_atomic, write_json
 from eurocalib.errors import InputError
+from eurocalib.report import command_line, write_html_report
+from eurocalib.report.imu_noise import html_tables, write_plots
 
 REPORT_VERSION = 1
 AXES = ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
@@ -266,7 +268,7 @@ def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float = 10.0, thread
     for c, axis in enumerate(AXES):
         stage(1 + c)
         try:
-            fit = allan_fit.fit_curve(tau, adev[:, c], k, dt=dt, num_samples=n, bias_model=bias_model,
+            fit = allan_fit.fit_curve(tau, adev[:, c], k, dt=dt, bias_model=bias_model,
                                       quantisation=quantisation, ramp=ramp)
         except ValueError as e:
             raise InputError(f"{csv}: {axis}: {e} (expected a longer static recording)") from None
@@ -398,100 +400,26 @@ def _kalibr_imu_yaml(result: dict, values: dict, report: dict, for_calibration: 
         ""])
 
 
-def _plots(out: Path, result: dict) -> list:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import FuncFormatter
-
-    images = []
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2))
-    colours = ["tab:red", "tab:green", "tab:blue"]
-    for ax, sensor in zip(axes, ("gyro", "accel")):
-        rows = [a for a in result["per_axis"] if _sensor_of(a["axis"]) == sensor]
-        for a, col in zip(rows, colours):
-            tau, adev, sd = (np.asarray(a["allan"][k]) for k in ("tau_s", "adev", "adev_std"))
-            ax.fill_between(tau, np.maximum(adev - sd, adev * 1e-3), adev + sd, color=col, alpha=0.15, lw=0)
-            ax.loglog(tau, adev, ".", color=col, ms=3.5, label=f"{a['axis']} measured")
-            p = a["model"]["params"]
-            ax.loglog(tau, np.sqrt(allan_fit.model_avar(tau, p)), "-", color=col, lw=1.2,
-                      label=f"{a['axis']} fit ({a['model']['model']})")
-            total = np.sqrt(allan_fit.model_avar(tau, p))
-            for label, v in allan_fit.term_avars(tau, p).items():
-                term = np.sqrt(v)
-                if np.max(term / total) > 0.05:  # terms that never matter would only stretch the axis
-                    ax.loglog(tau, term, "--", color=col, lw=0.7, alpha=0.8)
-        lo = min(float(np.min(a["allan"]["adev"])) for a in rows)
-        hi = max(float(np.max(a["allan"]["adev"])) for a in rows)
-        ax.set_ylim(lo / 4, hi * 2)
-        ax.set_xlabel("tau [s]")
-        ax.set_ylabel(f"Allan deviation [{UNITS[sensor]['adev']}]")
-        ax.set_title(f"{sensor}: measured (+-1 std), fit (solid), terms (dashed)", fontsize=10)
-        ax.grid(True, alpha=0.3)
-        ax.minorticks_off()  # minor ticks of log axes cost more than all the rest of the plot
-        for a in (ax.xaxis, ax.yaxis):  # plain "1e-05" labels: mathtext "10^-5" is slow to lay out
-            a.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-        ax.legend(fontsize=7)
-    p = out / "allan.png"
-    save_figure(fig, p)
-    images.append((p, "Allan deviation per axis with the fitted model and its terms (white noise -1/2, bias "
-                      "instability, random walk +1/2)"))
-    log = result["log"]
-    means = np.asarray(log["block_means"])
-    t = (np.arange(len(means)) + 0.5) * float(log["block_s"]) / 3600.0
-    fig, axes = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True)
-    # Hours of 1 s means: drawn as the min-max band of at most 1500 groups, which keeps every step.
-    group = max(1, math.ceil(len(means) / 1500))
-    n_groups = len(means) // group
-    tg = t[:n_groups * group].reshape(n_groups, group).mean(axis=1)
-    for ax, sensor, cols in zip(axes, ("gyro", "accel"), (range(0, 3), range(3, 6))):
-        for c, col in zip(cols, colours):
-            v = (means[:n_groups * group, c] - np.median(means[:, c])).reshape(n_groups, group)
-            label = f"{AXES[c]} (median {np.median(means[:, c]):+.4g})"
-            if group == 1:
-                ax.plot(tg, v[:, 0], lw=0.5, color=col, label=label)
-            else:
-                ax.fill_between(tg, v.min(axis=1), v.max(axis=1), color=col, alpha=0.5, lw=0, label=label)
-        ax.set_ylabel(f"{sensor} - median [{UNITS[sensor]['adev']}]")
-        ax.legend(fontsize=7, loc="upper right")
-        ax.grid(True, alpha=0.3)
-        for e in result["checks"]["static"]["events"]:
-            ax.axvline(e["t_s"] / 3600.0, color="k", lw=0.8, ls=":")
-    axes[-1].set_xlabel("time since the first sample [h]")
-    fig.suptitle(f"{float(log['block_s']):g} s means of every axis (dotted: steps the static check flagged)")
-    p = out / "overview.png"
-    save_figure(fig, p)
-    images.append((p, "the recording: block means over time"))
-    return images
+def _model_curves(result: dict) -> dict:
+    """axis -> (fit, terms): the fitted model's Allan deviation at the measured taus and that of
+    each of its terms (label -> values), for the figures."""
+    out = {}
+    for a in result["per_axis"]:
+        tau, p = np.asarray(a["allan"]["tau_s"]), a["model"]["params"]
+        out[a["axis"]] = (np.sqrt(allan_fit.model_avar(tau, p)),
+                          {label: np.sqrt(v) for label, v in allan_fit.term_avars(tau, p).items()})
+    return out
 
 
 def write_outputs(out, result: dict, *, for_calibration: bool = False, plots: bool = True) -> dict:
     """OUT/mav0/<imu>/sensor.yaml, OUT/imu.yaml, OUT/report.json, plots and OUT/report.html."""
-    from eurocalib import report as html_report
-
     out = Path(out)
     report = build_report(result, for_calibration)
     values = report["sensor_yaml"]
     write_atomic(out / "mav0" / result["imu"] / "sensor.yaml", _sensor_yaml_text(result, values, report, for_calibration))
     write_atomic(out / "imu.yaml", _kalibr_imu_yaml(result, values, report, for_calibration))
     write_json(out / "report.json", report)
-    images = _plots(out, result) if plots else []
-    rows = []
-    for a in result["per_axis"]:
-        m = a["model"]
-        rows.append([a["axis"], a["noise_density"], a["noise_density_std"], a["random_walk"], a["random_walk_std"],
-                     a["bias_instability"], a["bias_instability_std"], m.get("bias_correlation_time_s"), m["model"],
-                     m["adev_at_1s"]])
-    tables = [
-        html_report.Table("Noise per axis (continuous time)", [
-            "axis", "noise density", "std", "random walk", "std", "bias instability B", "std", "correlation time [s]",
-            "model", "ADEV at 1 s"], rows,
-            note="units: gyro rad/s/sqrt(Hz), rad/s^2/sqrt(Hz), rad/s; accel m/s^2/sqrt(Hz), m/s^3/sqrt(Hz), m/s^2"),
-        html_report.Table("sensor.yaml (" + ("inflated for calibration" if for_calibration else "measured") + ")",
-                          ["key", "value", "std", "axis"],
-                          [[k, values[k], values[k + "_std"], values[k + "_axis"]] for k in SENSOR_KEYS.values()]),
-    ]
-    html_report.write_html_report(out, "imu-noise", report, images=images, tables=tables,
-                                  command=html_report.command_line())
+    images = write_plots(out, result, _model_curves(result), UNITS, AXES) if plots else []
+    tables = html_tables(result, values, for_calibration, SENSOR_KEYS)
+    write_html_report(out, "imu-noise", report, images=images, tables=tables, command=command_line())
     return report

@@ -3,7 +3,7 @@
 SYNOPSIS
 
     >>> import numpy as np
-    >>> from eurocalib import allan_fit
+    >>> from eurocalib.imu_noise import allan_fit
     >>> tau = np.logspace(-2, 3, 40)
     >>> avar = allan_fit.avar_white(tau, 2e-4) + allan_fit.avar_random_walk(tau, 1e-5)
     >>> fit = allan_fit.fit_curve(tau, np.sqrt(avar), num_clusters=np.floor(10800 / tau))
@@ -175,41 +175,6 @@ def log_avar_correlation(tau, params: dict, dt: float) -> np.ndarray:
     c = wgt @ wgt.T
     d = np.sqrt(np.diag(c))
     return c / np.outer(d, d)
-
-
-def overlapping_edf(tau, params: dict, dt: float, num_samples: int) -> np.ndarray:
-    """Equivalent degrees of freedom of each overlapping AVAR estimate under the model.
-
-    Per noise type the simple approximations of NIST SP 1065 (Riley 2008, table 5) for N phase
-    points (N = samples + 1) and cluster size m: white FM (the white noise N)
-        [3 (N - 1) / (2m) - 2 (N - 2) / N] 4 m^2 / (4 m^2 + 5),
-    flicker FM (flicker B) 5 N^2 / (4 m (N + 3m)), random-walk FM (K, and the ramp)
-        (N - 2) / m ((N - 1)^2 - 3 m (N - 1) + 4 m^2) / (N - 3)^2,
-    white PM (quantisation) (N + 1)(N - 2m) / (2 (N - m)). A Gauss-Markov term counts as
-    random-walk FM below its correlation time, flicker FM up to 4 T and white FM beyond. The
-    terms' estimates are combined as independent parts of the sum (Satterthwaite):
-    1/nu = sum_t w_t^2 / nu_t, w_t the term's share of the model AVAR at that tau.
-    """
-    tau = np.asarray(tau, dtype=float)
-    n_pts = float(num_samples + 1)
-    m = np.maximum(1.0, np.round(tau / dt))
-    wfm = (3.0 * (n_pts - 1) / (2 * m) - 2.0 * (n_pts - 2) / n_pts) * 4 * m * m / (4 * m * m + 5)
-    ffm = 5.0 * n_pts ** 2 / (4 * m * (n_pts + 3 * m))
-    rwfm = (n_pts - 2) / m * ((n_pts - 1) ** 2 - 3 * m * (n_pts - 1) + 4 * m * m) / (n_pts - 3) ** 2
-    wpm = (n_pts + 1) * (n_pts - 2 * m) / (2 * (n_pts - m))
-    edf = {"Q": wpm, "N": wfm, "B": ffm, "K": rwfm, "R": rwfm}
-    total = model_avar(tau, params)
-    inv = np.zeros_like(tau)
-    for key, nu in edf.items():
-        if params.get(key) is not None:
-            w = model_avar(tau, {key: params[key]}) / total
-            inv += w * w / np.maximum(nu, 1e-3)
-    if params.get("sigma") is not None:
-        t_corr = params["T"]
-        nu = np.where(tau < t_corr, rwfm, np.where(tau < 4 * t_corr, ffm, wfm))
-        w = avar_gauss_markov(tau, params["sigma"], t_corr) / total
-        inv += w * w / np.maximum(nu, 1e-3)
-    return 1.0 / np.maximum(inv, 1e-300)
 
 
 def log_chi2_moments(dof):
@@ -399,14 +364,14 @@ def first_white_tau_index(tau, adev, max_slope: float = -0.47) -> int:
     return int(in_range[np.argmin(slope[in_range])]) if len(in_range) else 0
 
 
-def fit_curve(tau_s, adev, num_clusters, *, dt: float | None = None, num_samples: int | None = None,
+def fit_curve(tau_s, adev, num_clusters, *, dt: float | None = None,
               tau_min: float | None = None, quantisation: bool | None = None, ramp: bool | None = False,
               bias_model: str | None = None) -> dict:
     """Fit the noise model to one Allan-deviation curve.
 
     tau_s, adev: the curve (same length, tau increasing); num_clusters: K_i, the independent
-    clusters of each tau (>= 2); dt: sample period (default tau_s[0]); num_samples: length of the
-    record (default K_0 tau_0 / dt); tau_min: shortest tau fitted (None: first_white_tau_index).
+    clusters of each tau (>= 2); dt: sample period (default tau_s[0]); tau_min: shortest tau
+    fitted (None: first_white_tau_index).
     quantisation / ramp / bias_model ("flicker" |
     "gauss_markov"): None = both choices fitted and averaged by AIC weight, otherwise forced (the
     ramp is off unless asked for: over hours it trades with K and rarely shows in MEMS IMUs).
@@ -427,7 +392,6 @@ def fit_curve(tau_s, adev, num_clusters, *, dt: float | None = None, num_samples
     if np.any(np.diff(tau) <= 0):
         raise ValueError("tau must increase")
     dt = float(dt) if dt else float(tau[0])
-    n_samples = int(num_samples) if num_samples else int(round(k[0] * tau[0] / dt))
     start = first_white_tau_index(tau, adev) if tau_min is None else int(np.searchsorted(tau, tau_min))
     tau, adev, k = tau[start:], adev[start:], k[start:]
     if len(tau) < 6:

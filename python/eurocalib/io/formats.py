@@ -30,7 +30,7 @@ pinhole-equi camera as a .cameramodel raises InputError rather than silently app
 SYNOPSIS
 
     >>> import numpy as np, tempfile, os
-    >>> from eurocalib.formats import Camera, write_kalibr_camchain, read_kalibr_camchain
+    >>> from eurocalib.io.formats import Camera, write_kalibr_camchain, read_kalibr_camchain
     >>> cam = Camera(name="cam0", model="pinhole-radtan",
     ...              intrinsics=[458.654, 457.296, 367.215, 248.375],
     ...              distortion=[-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05],
@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import ast
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence

@@ -2,7 +2,7 @@
 
 SYNOPSIS
 
-    >>> from eurocalib import gaps
+    >>> from eurocalib.io import gaps
     >>> g = gaps.find("imu0", t_ns, lines)                                    # doctest: +SKIP
     >>> g[0]                                                                   # doctest: +SKIP
     {'stream': 'imu0', 'start_ns': 1403715525000000000, 'length_s': 2.005, 'line': 1202}

@@ -2,7 +2,7 @@
 
 SYNOPSIS
 
-    >>> from eurocalib import sources
+    >>> from eurocalib.io import sources
     >>> with sources.open_input("rec.bag", topics={"/left/image": "cam0"}) as src:   # doctest: +SKIP
     ...     src.kind, src.cameras()
     ...     imu = src.dataset().read_table("imu0")      # the non-image sensors, as files

@@ -2,7 +2,7 @@
 
 SYNOPSIS
 
-    >>> from eurocalib.validation import validate_dataset
+    >>> from eurocalib.io.validation import validate_dataset
     >>> result = validate_dataset("../shared/data/euroc/V2_03_difficult")   # doctest: +SKIP
     >>> result.ok, len(result.errors), len(result.warnings)                # doctest: +SKIP
     (True, 0, 0)

@@ -3,7 +3,7 @@
 SYNOPSIS
 
     >>> import tempfile, pathlib
-    >>> from eurocalib.yamlio import load_yaml_with_lines
+    >>> from eurocalib.io.yamlio import load_yaml_with_lines
     >>> p = pathlib.Path(tempfile.mkdtemp()) / "t.yaml"
     >>> _ = p.write_text("%YAML:1.0\\ncam0:\\n  intrinsics: [1e-3, 2]\\n")
     >>> data, line_of = load_yaml_with_lines(p)

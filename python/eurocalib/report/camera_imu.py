@@ -2,7 +2,7 @@
 motion advice, all from report.json's keys alone (data_specs/calibrate_imu_camera_report.md), so
 a report.json written by any version of the solver renders the same way.
 
-    >>> from eurocalib import camera_imu_report                            # doctest: +SKIP
+    >>> from eurocalib.report import camera_imu as camera_imu_report                         # doctest: +SKIP
     >>> report["motion_advice"] = camera_imu_report.motion_advice(report)   # doctest: +SKIP
     >>> camera_imu_report.write_html(out, report, images)                  # doctest: +SKIP
     >>> print("\\n".join(camera_imu_report.summary_lines(report)))          # doctest: +SKIP
