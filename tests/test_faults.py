@@ -538,7 +538,7 @@ def test_untrusted_result_says_so_inside_its_files(imu, tmp_path, capfd):
     for sensor in ("cam0", "imu0"):
         comment = dataset.read_sensor_yaml(str(out / "mav0" / sensor / "sensor.yaml")).comment
         assert comment.startswith(f"UNTRUSTED RESULT (eurocalib): {reason}"), comment
-    assert (out / "camchain-imucam.yaml").read_text().startswith(f"# UNTRUSTED RESULT (eurocalib): {reason}")
+    assert (out / "camchain-imucam.yaml").read_text().startswith(f"%YAML 1.1\n---\n# UNTRUSTED RESULT (eurocalib): {reason}")
     no_staging_left(tmp_path)
 
 
@@ -561,7 +561,7 @@ def test_untrusted_marks_written_files(imu, tmp_path):
     assert s.comment.startswith(untrusted_note(["rotation about z not observable"]))
     truth = dataset.read_sensor_yaml(str(iseq / "truth/mav0/cam0/sensor.yaml"))
     assert np.allclose(s.T_BS, truth.T_BS) and s.intrinsics == truth.intrinsics
-    assert (out / "camchain.yaml").read_text().startswith("# UNTRUSTED RESULT (eurocalib): rotation about z")
+    assert (out / "camchain.yaml").read_text().startswith("%YAML 1.1\n---\n# UNTRUSTED RESULT (eurocalib): rotation about z")
     with staged_output(tmp_path / "ok") as stage:
         (stage / "camchain.yaml").write_text("cam0: {}\n")
     assert not (tmp_path / "ok" / "camchain.yaml").read_text().startswith("#")

@@ -271,9 +271,14 @@ def mark_untrusted(folder: str | os.PathLike, reasons) -> list[Path]:
         changed.append(path)
     for path in sorted(folder.glob("camchain*.yaml")):
         text = path.read_text()
-        if text.startswith(f"# {UNTRUSTED_PREFIX}"):
+        # The note goes after a "%YAML" / "---" header: OpenCV's reader wants the directive first.
+        lines = text.splitlines(keepends=True)
+        n_header = 0
+        if lines and lines[0].startswith("%YAML"):
+            n_header = 2 if len(lines) > 1 and lines[1].rstrip() == "---" else 1
+        if "".join(lines[n_header:]).startswith(f"# {UNTRUSTED_PREFIX}"):
             continue
-        write_atomic(path, f"# {note}\n" + text)
+        write_atomic(path, "".join(lines[:n_header]) + f"# {note}\n" + "".join(lines[n_header:]))
         changed.append(path)
     return changed
 

@@ -44,6 +44,7 @@ import numpy as np
 from eurocalib.imu_noise import allan_fit
 from eurocalib.util import resolve_mav0, write_atomic, write_json
 from eurocalib.errors import InputError
+from eurocalib.io.formats import KALIBR_YAML_HEADER
 from eurocalib.report import command_line, write_html_report
 from eurocalib.report.imu_noise import html_tables, write_plots
 
@@ -387,7 +388,7 @@ def _sensor_yaml_text(result: dict, values: dict, report: dict, for_calibration:
 def _kalibr_imu_yaml(result: dict, values: dict, report: dict, for_calibration: bool) -> str:
     rate = report["recording"]["rate_hz"]
     f = "; inflated for calibration" if for_calibration else ""
-    return "\n".join([
+    return KALIBR_YAML_HEADER + "\n".join([
         f"# Kalibr imu.yaml from eurocalib imu-noise ({report['status']}{f}): continuous-time densities.",
         "#Accelerometers",
         f"accelerometer_noise_density: {values['accelerometer_noise_density']:.6e}   # [m/s^2/sqrt(Hz)] white noise",

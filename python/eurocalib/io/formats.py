@@ -192,7 +192,7 @@ def yaml_flow(values: Iterable) -> str:
 
 
 def _flow(values: Iterable) -> str:
-    return "[" + ", ".join(_fmt(v) if not isinstance(v, (int, np.integer)) or isinstance(v, bool) else str(int(v)) for v in values) + "]"
+    return "[" + ", ".join(_number_or_int(v) for v in values) + "]"
 
 
 class _Where:
@@ -233,6 +233,24 @@ def _matrix4(value, where, what):
 # ----------------------------------------------------------------------------------------------
 # Kalibr camchain.yaml / camchain-imucam.yaml
 
+# Every Kalibr-format yaml we write is read by two parsers: PyYAML (Kalibr, Python users) and
+# OpenCV's cv::FileStorage (OpenVINS). PyYAML rejects OpenCV's "%YAML:1.0" directive; OpenCV 4
+# refuses a file without a "%YAML" first line, and block sequences not indented under their key.
+# A "%YAML 1.1" line, a "---" line and rows indented under their key open in both; comments go
+# after the header (OpenCV wants the directive first), numbers are yaml_number (a "." in the
+# mantissa, so that PyYAML reads a float).
+KALIBR_YAML_HEADER = "%YAML 1.1\n---\n"
+
+
+def _number_or_int(v) -> str:
+    return str(int(v)) if isinstance(v, (int, np.integer)) and not isinstance(v, bool) else yaml_number(v)
+
+
+def _rows(key: str, matrix, indent: str = "  ") -> list[str]:
+    """A matrix as a block sequence of flow rows, indented under its key."""
+    return [f"{indent}{key}:"] + [f"{indent}  - {yaml_flow(row)}" for row in np.asarray(matrix, float)]
+
+
 
 def write_kalibr_camchain(path, cameras: Sequence, imucam: bool | None = None) -> None:
     """Write cameras as a Kalibr camchain.yaml (imucam False) or camchain-imucam.yaml (True).
@@ -259,15 +277,11 @@ def write_kalibr_camchain(path, cameras: Sequence, imucam: bool | None = None) -
     for i, c in enumerate(cams):
         out.append(f"cam{i}:")
         if imucam:
-            out.append("  T_cam_imu:")
-            for row in invert_T(c.T_BS):
-                out.append(f"  - {_flow(row)}")
+            out += _rows("T_cam_imu", invert_T(c.T_BS))
         if i > 0:
             T_cn_cnm1 = invert_T(c.T_BS) @ cams[i - 1].T_BS
             T_cn_cnm1[3] = [0.0, 0.0, 0.0, 1.0]
-            out.append("  T_cn_cnm1:")
-            for row in T_cn_cnm1:
-                out.append(f"  - {_flow(row)}")
+            out += _rows("T_cn_cnm1", T_cn_cnm1)
         overlaps = c.cam_overlaps if c.cam_overlaps is not None else [j for j in range(len(cams)) if j != i]
         out.append(f"  cam_overlaps: [{', '.join(str(int(j)) for j in overlaps)}]")
         out.append("  camera_model: pinhole")
@@ -277,8 +291,8 @@ def write_kalibr_camchain(path, cameras: Sequence, imucam: bool | None = None) -
         out.append(f"  resolution: [{c.resolution[0]}, {c.resolution[1]}]")
         out.append(f"  rostopic: {c.rostopic or '/' + c.name + '/image_raw'}")
         if imucam:
-            out.append(f"  timeshift_cam_imu: {_fmt(c.time_offset_s or 0.0)}")
-    write_atomic(path, "\n".join(out) + "\n")
+            out.append(f"  timeshift_cam_imu: {yaml_number(c.time_offset_s or 0.0)}")
+    write_atomic(path, KALIBR_YAML_HEADER + "\n".join(out) + "\n")
 
 
 def openvins_imu_intrinsics(gyro_matrix, accel_matrix) -> dict:
@@ -301,21 +315,18 @@ def write_kalibr_imu_chain(path, noise: dict, rate_hz: float, gyro_matrix, accel
                            comment: str | None = None) -> None:
     """Write a Kalibr imu chain yaml as OpenVINS reads it (kalibr_imu_chain.yaml: the four noise
     densities, update_rate, model "kalibr" and Tw, R_IMUtoGYRO, Ta, R_IMUtoACC, Tg from
-    openvins_imu_intrinsics; OpenCV's "%YAML:1.0" first line). Atomic."""
+    openvins_imu_intrinsics; KALIBR_YAML_HEADER, so that OpenCV and PyYAML both read it). Atomic."""
     m = openvins_imu_intrinsics(gyro_matrix, accel_matrix)
-    out = ["%YAML:1.0"]
-    out += [f"# {line}" for line in (comment or "").splitlines()]
-    out += ["imu0:", "  T_i_b:"]
-    out += [f"    - {yaml_flow(row)}" for row in np.eye(4)]
+    out = [f"# {line}" for line in (comment or "").splitlines()]
+    out += ["imu0:"] + _rows("T_i_b", np.eye(4))
     for k in ("accelerometer_noise_density", "accelerometer_random_walk", "gyroscope_noise_density",
               "gyroscope_random_walk"):
         out.append(f"  {k}: {yaml_number(noise[k])}")
     out += [f"  rostopic: {rostopic}", "  time_offset: 0.0", f"  update_rate: {yaml_number(rate_hz)}",
             '  model: "kalibr"']
     for k in ("Tw", "R_IMUtoGYRO", "Ta", "R_IMUtoACC", "Tg"):
-        out.append(f"  {k}:")
-        out += [f"    - {yaml_flow(row)}" for row in m[k]]
-    write_atomic(path, "\n".join(out) + "\n")
+        out += _rows(k, m[k])
+    write_atomic(path, KALIBR_YAML_HEADER + "\n".join(out) + "\n")
 
 
 def read_kalibr_camchain(path) -> list[Camera]:
