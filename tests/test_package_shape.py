@@ -1,5 +1,5 @@
-"""The shape of the Python package, read from its source with `ast` (nothing is imported):
-no import cycle (imports inside functions included), no library module that imports the CLI or
+"""The shape of the Python package, read from its source with `ast` (nothing is imported): the
+layers of DEVELOPERS.md (no import up them), no import cycle (imports inside functions included), no library module that imports the CLI or
 the commands, no module over 700 lines, no function over 120 lines."""
 
 from __future__ import annotations
@@ -13,6 +13,16 @@ PACKAGE = Path(__file__).resolve().parent.parent / "python" / "eurocalib"
 MAX_MODULE_LINES = 700
 MAX_FUNCTION_LINES = 120
 COMMAND_LAYER = ("eurocalib.cli", "eurocalib.commands")
+# The floors of DEVELOPERS.md, bottom first: a module may import its own floor and those below.
+# A top-level name not listed sits on the top floor (cli, commands).
+FLOORS = [
+    ("_core", "errors", "_version", "util", "geometry"),
+    ("", "io"),  # "": the package's own __init__ (open_dataset)
+    ("report",),
+    ("detection", "cameras", "camera_imu", "groundtruth", "imu_noise", "compare", "synthetic", "_solver"),
+    ("registry",),
+    ("batch",),
+]
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -102,6 +112,16 @@ def find_cycle(graph: dict) -> list | None:
     return None
 
 
+def floor(module: str) -> int:
+    top = module.split(".")[1] if "." in module else ""
+    return next((i for i, names in enumerate(FLOORS) if top in names), len(FLOORS))
+
+
+def upward_imports(graph: dict) -> list:
+    return [f"{m} (floor {floor(m)}) imports {d} (floor {floor(d)}): an import up the layers"
+            for m, deps in sorted(graph.items()) for d in sorted(deps) if floor(d) > floor(m)]
+
+
 def shape_problems(root: Path) -> list:
     mods = modules(root)
     graph = import_graph(mods)
@@ -135,6 +155,11 @@ def test_package_shape():
     assert not problems, "\n".join(problems)
 
 
+def test_no_import_goes_up_the_layers():
+    problems = upward_imports(import_graph(modules(PACKAGE)))
+    assert not problems, "\n".join(problems)
+
+
 def _write(root: Path, files: dict) -> Path:
     pkg = root / "eurocalib"
     for rel, text in files.items():
@@ -159,6 +184,13 @@ def _write(root: Path, files: dict) -> Path:
 def test_shape_check_fails_on_a_bad_package(tmp_path, files, expected):
     problems = shape_problems(_write(tmp_path, files))
     assert any(expected in p for p in problems), problems
+
+
+def test_layer_check_fails_on_an_import_up(tmp_path):
+    pkg = _write(tmp_path, {"__init__.py": "", "io/__init__.py": "", "io/x.py": "def f():\n    from eurocalib import report\n",
+                            "report/__init__.py": ""})
+    assert upward_imports(import_graph(modules(pkg))) == [
+        "eurocalib.io.x (floor 1) imports eurocalib.report (floor 2): an import up the layers"]
 
 
 def test_shape_check_passes_a_layered_package(tmp_path):
