@@ -1,6 +1,7 @@
 """The shape of the Python package, read from its source with `ast` (nothing is imported): the
-layers of DEVELOPERS.md (no import up them), no import cycle (imports inside functions included), no library module that imports the CLI or
-the commands, no module over 700 lines, no function over 120 lines."""
+layers of DEVELOPERS.md (no import up them), no import cycle (imports inside functions
+included), no library module that imports the CLI or the commands, no module over 700 lines,
+no function over 120 lines."""
 
 from __future__ import annotations
 
