@@ -188,9 +188,13 @@ def test_export_with_a_missing_image_leaves_no_bag(tmp_path, ros1_bag, capsys):
     out = tmp_path / "out.bag"
     proc = cli(capsys, "export-bag", ds, "-o", out)
     assert_clean_failure(proc, out, victim, "missing")
-    for bad, needle in ((tmp_path / "x.mcap", "ending in .bag"), (tmp_path / "x.bag", "a ROS 2 bag is a folder")):
-        proc = cli(capsys, "export-bag", ds, "-o", bad, *(["--ros2"] if needle.startswith("a ROS 2") else []))
+    for bad, ros2, needle in ((tmp_path / "x.mcap", False, "ending in .bag"),
+                              (tmp_path / "x.bag", True, "taken for ROS 1"),
+                              (tmp_path / "x.mcap", True, "taken for one bare storage file"),
+                              (tmp_path / "x.db3", True, "taken for one bare storage file")):
+        proc = cli(capsys, "export-bag", ds, "-o", bad, *(["--ros2"] if ros2 else []))
         assert_clean_failure(proc, bad, needle)
+        assert not bad.exists()
 
 
 def test_bag_options_on_a_dataset_folder(tmp_path, ros1_bag):

@@ -113,9 +113,10 @@ def export_bag(dataset, out, *, ros2: bool = False, force: bool = False, jobs: i
 
     ds = open_dataset(dataset)
     out = Path(out)
-    if ros2 and out.suffix == ".bag":
-        raise InputError(f"{out}: a ROS 2 bag is a folder; a name ending in .bag is taken for ROS 1 by readers "
-                         "(expected a name without .bag)")
+    if ros2 and out.suffix in (".bag", ".mcap", ".db3"):
+        taken = "ROS 1" if out.suffix == ".bag" else "one bare storage file"
+        raise InputError(f"{out}: a ROS 2 bag is a folder (OUT/OUT.mcap with its metadata.yaml); a name ending in "
+                         f"{out.suffix} is taken for {taken} by readers (expected a folder name without {out.suffix})")
     if not ros2 and out.suffix != ".bag":
         raise InputError(f"{out}: expected a name ending in .bag for a ROS 1 bag (or --ros2 for a ROS 2 folder)")
     sensors, skipped = [], []
