@@ -140,7 +140,9 @@ def test_summary_figures_are_the_reports_and_land_on_the_truth(first, plan_dir):
             assert rot < 0.1 and rot < 4 * cam["rotation_std_deg"], (n, rot, cam["rotation_std_deg"])
             assert trans < 2.0 and trans < 4 * cam["translation_std_mm"], (n, trans, cam["translation_std_mm"])
             assert abs(dt) < 0.1 and abs(dt) < 4 * cam["time_offset_std_s"] * 1e3, (n, dt)
-        assert r["compare.verdict"] == "compared"
+        # the verdict itself, as compare's report states it (no --tolerances file: no tolerance status)
+        assert r["compare.verdict"] == cmp_["verdict"]["status"] and r["compare.verdict"] in ("agree", "differ")
+        assert r["compare.tolerances"] == ""
         assert r["calibrate-imu-camera.report"] == f"{r['name']}/01-calibrate-imu-camera/report.html"
     v = rows[2]
     truth = dataset.read_sensor_yaml(str(plan_dir / "vicon" / "truth" / "mav0" / "vicon0" / "sensor.yaml"))

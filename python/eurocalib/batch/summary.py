@@ -57,7 +57,9 @@ def _figures(command: str, r: dict) -> list:
               ("groundtruth_position_rmse_mm", _get(r, "reference", "shipped_groundtruth", "position_rmse_mm")),
               ("groundtruth_rotation_rmse_deg", _get(r, "reference", "shipped_groundtruth", "rotation_rmse_deg"))]
     elif command == "compare":
-        f.append(("verdict", r.get("status")))
+        # the verdict (agree / differ / inconclusive), and with a --tolerances file its ok / exceeded
+        f += [("verdict", _get(r, "verdict", "status")),
+              ("tolerances", r.get("status") if r.get("status") in ("ok", "exceeded") else None)]
         for n, c in sorted((r.get("cameras") or {}).items()):
             f.append((f"{n}.projection_diff_p95_px", _get(c, "projection_diff_px", "intrinsics_only", "p95")))
         for n, s in sorted((r.get("sensors") or {}).items()):
