@@ -330,3 +330,27 @@ def test_compare_over_its_tolerances_fails_the_run_with_its_verdict(seq, tmp_pat
     with open(tmp_path / "out" / "summary.csv", newline="") as f:
         header, row = list(csv.reader(f))
     assert dict(zip(header, row))["compare.verdict"] == "exceeded"
+
+
+def test_sigint_to_the_process_group_of_a_batch_without_a_terminal_exits_130(seq, tmp_path):
+    """`eurocalib batch ... &` from a script: SIGINT arrives ignored, and a SIGINT to the whole
+    process group (what a job scheduler or `kill -INT -PGID` sends) reaches the batch and every
+    step at once. The batch stops and says so with 130, never 0."""
+    plan = tmp_path / "plan.yaml"
+    steps = "\n".join("      - validate" for _ in range(6))
+    plan.write_text(f"runs:\n  - name: r\n    dataset: {seq}\n    steps:\n{steps}\n")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "eurocalib.cli", "batch", str(plan), "-o", str(out), "--jobs", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
+                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    manifest = out / "manifest.json"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if manifest.is_file() and json.loads(manifest.read_text())["steps"]:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stdout + stderr
+    assert "interrupted" in stdout and "Traceback" not in stderr, stdout + stderr
+    assert len(json.loads(manifest.read_text())["steps"]) < 6

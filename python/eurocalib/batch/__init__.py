@@ -60,6 +60,7 @@ from eurocalib.batch.plan import (  # noqa: F401
     HASHES, MANIFEST, SUMMARY_CSV, SUMMARY_HTML, _STAGING, Plan, Run, Step, _assemble, _commands, _read_json, load_plan)
 from eurocalib.batch.summary import _csv_text, _html_text, summary_table
 from eurocalib.errors import InputError
+from eurocalib.util import refuse_overlap
 
 
 # ---------------------------------------------------------------------------------------------
@@ -141,6 +142,7 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
         if r.dataset_path is not None and (out == r.dataset_path or r.dataset_path in out.parents):
             raise InputError(f"{out}: output folder is inside the dataset {r.dataset} of run {r.name} "
                              "(expected a folder elsewhere)")
+    _check_output(p, out)
     out.mkdir(parents=True, exist_ok=True)
     lock = _lock(out)
     previous_sigterm = None
@@ -153,6 +155,17 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
         if previous_sigterm is not None:
             signal.signal(signal.SIGTERM, previous_sigterm)
         lock.close()
+
+
+def _check_output(p: Plan, out: Path) -> None:
+    """OUT may not be, lie in or contain the plan or a run's dataset, and an existing non-empty
+    OUT must be an earlier batch's (it holds .lock, and the manifest once a step finished): a
+    rerun resumes it, but a batch never writes into a folder of other files."""
+    inputs = [r.dataset_path for r in p.runs] + ([Path(p.source)] if p.source != "<plan>" else [])
+    refuse_overlap(out, inputs)
+    if out.is_dir() and any(out.iterdir()) and not ((out / MANIFEST).is_file() or (out / ".lock").is_file()):
+        raise InputError(f"{out}: output folder exists, is not empty and holds no batch output (expected a new "
+                         "or empty folder, or the output of an earlier batch to resume)")
 
 
 def _raise_interrupt(signum, frame):
@@ -386,10 +399,13 @@ class _Batch:
         _write_if_changed(self.out / SUMMARY_HTML, _html_text(self.p, rows, columns))
         runs = [self.outcomes[r.name] for r in self.p.runs]
         failed = [o for o in runs if o.status == "failed"]
-        exit_status = 130 if self.interrupted else (1 if failed else 0)
+        # A step stopped by a signal that did not reach this process (sent to its process group,
+        # or to the step alone) still leaves the batch unfinished: 130, never 0.
+        interrupted = self.interrupted or any(o.status == "interrupted" for o in runs)
+        exit_status = 130 if interrupted else (1 if failed else 0)
         seconds = time.monotonic() - t_start
         ok = sum(o.status in ("ok", "warning") for o in runs)
-        self.log(f"batch: {'interrupted; ' if self.interrupted else ''}{ok} of {len(runs)} runs ok"
+        self.log(f"batch: {'interrupted; ' if interrupted else ''}{ok} of {len(runs)} runs ok"
                  + (f", failed: {', '.join(f'{o.name} ({o.failed_step})' for o in failed)}" if failed else "")
                  + f"; {self.counts['run']} steps run, {self.counts['skipped']} up to date, {seconds:.1f} s; "
                  f"summary: {self.out / SUMMARY_CSV}, {self.out / SUMMARY_HTML}")
