@@ -173,7 +173,7 @@ def test_bad_inputs_exit_1_with_a_message(tmp_path, shared_data):
     assert "inside the input" in p.stderr
     p = run_cli("align-groundtruth", data, "-o", tmp_path / "out", "--sensor", "imu0", check=1)
     assert "expected pose or position" in p.stderr
-    p = run_cli("align-groundtruth", data, "-o", tmp_path / "out", "--search-range", "0.5", check=1)
+    p = run_cli("align-groundtruth", data, "-o", tmp_path / "out", "--search-range", "0.5", check=2)
     assert "--search-range" in p.stderr
 
 
@@ -326,6 +326,6 @@ def test_tracker_noise_option_sets_the_trust_limit(short_vicon, tmp_path):
     assert any("0.02 mm" in r and "contradict" in r for r in rep["status_reason"]), rep["status_reason"]
     assert "0.02 mm" in p.stderr
     assert rep["trust"]["limits"]["tracker_position_sigma_mm"] == pytest.approx(0.02)
-    bad = run_cli("align-groundtruth", short_vicon, "-o", tmp_path / "bad", "--tracker-noise", "1mm", check=1)
+    bad = run_cli("align-groundtruth", short_vicon, "-o", tmp_path / "bad", "--tracker-noise", "1mm", check=2)
     assert "--tracker-noise '1mm'" in bad.stderr and "MM,DEG" in bad.stderr
     assert not (tmp_path / "bad").exists()

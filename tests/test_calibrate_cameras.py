@@ -347,10 +347,10 @@ def test_cross_validation_halves_are_disjoint_alternating_time_blocks():
         assert len(a[c]["corner_id"]) == len(a[c]["uv"]) == len(a[c]["t_ns"])
 
 
-def test_bad_cross_validation_block_exits_1_naming_the_option(shared_data, tmp_path, cli):
+def test_bad_cross_validation_block_exits_2_naming_the_option(shared_data, tmp_path, cli):
     d = _euroc(shared_data)
     proc = cli("calibrate-cameras", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
-               "-o", tmp_path / "out", "--cross-validate", "--cross-validate-block", "0", check=1)
+               "-o", tmp_path / "out", "--cross-validate", "--cross-validate-block", "0", check=2)
     assert "--cross-validate-block 0" in proc.stderr and "expected a positive" in proc.stderr
     assert not (tmp_path / "out").exists()
 

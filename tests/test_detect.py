@@ -96,7 +96,7 @@ def test_detect_rejects_bad_arguments(april_dataset, shared_data, tmp_path):
     broken.write_text("target_type: 'aprilgrid'\ntagCols: six\n")
     p = run_cli("detect", april_dataset, "--target", broken, "-o", tmp_path / "o", check=1)
     assert "broken.yaml" in p.stderr
-    run_cli("detect", april_dataset, "--target", target, "-o", tmp_path / "o", "--jobs", "-1", check=1)
+    run_cli("detect", april_dataset, "--target", target, "-o", tmp_path / "o", "--jobs", "-1", check=2)
     run_cli("detect", april_dataset, "-o", tmp_path / "o", check=2)  # --target is required
 
 

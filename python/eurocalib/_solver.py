@@ -1,4 +1,4 @@
-"""What the solver API modules (camera_calibration, camera_imu) share: a _core options object set
+"""What the solver API modules (cameras, camera_imu) share: a _core options object set
 from keyword arguments, the call into _core, and the result with the trust it states.
 
 A solver's result keeps the binding's dict (`raw`) in SI units (rad, m, s, px); the reports turn
@@ -9,9 +9,10 @@ do not invalidate it (calib/solvers/common.h, Trust).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
-from eurocalib.errors import InputError
+from eurocalib.errors import InputError, OptionError
 
 
 def set_options(options, **fields):
@@ -26,7 +27,9 @@ def set_options(options, **fields):
     try:
         options.check()
     except ValueError as e:
-        raise InputError(str(e)) from None
+        # "CameraImuOptions: knot_spacing_s must be ..." / "AprilGridOptions.min_tag_px must be ..."
+        m = re.match(r"\s*\w+Options[:.]\s*(\w+)", str(e))
+        raise OptionError(str(e), m.group(1) if m else None) from None
     return options
 
 

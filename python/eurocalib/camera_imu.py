@@ -77,6 +77,18 @@ def _camera_sensor(mav0: Path, name: str, what: str):
     return s, path
 
 
+def check_intrinsics(src, cameras, intrinsics_from=None) -> None:
+    """Before any long work: every camera of CAMERAS (None: all of SRC's) has the intrinsics
+    load_problem will read, from INTRINSICS_FROM or else the input SRC (eurocalib.io.sources);
+    InputError naming the file, or the option a bag (which has no intrinsics) needs."""
+    if intrinsics_from is None and src.kind == "bag":
+        raise InputError(f"{src.path}: a bag has no camera intrinsics (expected --intrinsics-from DIR: a "
+                         "calibrate-cameras output or a calibrated dataset)")
+    intr_mav0 = resolve_mav0(intrinsics_from) if intrinsics_from is not None else src.mav0
+    for name in cameras if cameras is not None else src.sensors("camera"):
+        _camera_sensor(intr_mav0, name, "intrinsics")
+
+
 def load_problem(dataset_path, target, detections=None, intrinsics_from=None, cameras=None, imu="imu0",
                  imu_noise_from=None) -> dict:
     """Read everything calibrate() needs; InputError naming the file on any problem.

@@ -15,14 +15,14 @@ def add_dataset_target_output(p, output_help: str = "output folder (outside the 
 
 def camera_list(text: str | None) -> list[str] | None:
     """--cameras "cam0,cam1" -> ["cam0", "cam1"]; None (every camera) when the option is not given.
-    InputError when it names no camera."""
-    from eurocalib.errors import InputError
+    UsageError when it names no camera."""
+    from eurocalib.errors import UsageError
 
     if text is None:
         return None
     cameras = [c.strip() for c in text.split(",") if c.strip()]
     if not cameras:
-        raise InputError(f"--cameras {text!r} (expected names such as cam0,cam1)")
+        raise UsageError(f"--cameras {text!r} (expected names such as cam0,cam1)")
     return cameras
 
 
@@ -31,3 +31,27 @@ def add_imu_noise_argument(p) -> None:
     p.add_argument("--imu-noise-from", metavar="PATH",
                    help="the IMU noise densities to use: an `eurocalib imu-noise` output, a Kalibr imu.yaml, or a "
                         "dataset whose mav0/<imu>/sensor.yaml has them (default the input's own; a bag has none)")
+
+
+def check_option(ok: bool, option: str, value, expected: str) -> None:
+    """UsageError "OPTION VALUE (expected EXPECTED)" (exit 2) unless ok: an option out of its
+    range, checked before any long work."""
+    from eurocalib.errors import UsageError
+
+    if not ok:
+        raise UsageError(f"{option} {value} (expected {expected})")
+
+
+def check_solver_options(make, flags: dict, **fields):
+    """make(**fields) (a task's make_options, whose C++ Check() holds each range), with a refused
+    field named as its command-line option: UsageError "--knot-spacing 5.0: must be in (0, 1] s"
+    (flags: field -> option) instead of "CameraImuOptions: knot_spacing_s must be ..."."""
+    from eurocalib.errors import OptionError, UsageError
+
+    try:
+        return make(**fields)
+    except OptionError as e:
+        if e.field not in flags:
+            raise
+        reason = str(e).split(e.field, 1)[1].strip(" :")
+        raise UsageError(f"{flags[e.field]} {fields[e.field]}: {reason}") from None

@@ -105,16 +105,16 @@ def _tracker_noise(text: str | None):
     the default, which a position tracker does not use."""
     import math
 
-    from eurocalib.errors import InputError
+    from eurocalib.errors import UsageError
 
     if text is None:
         return None
     try:
         mm, deg = (float(v) for v in text.split(","))
     except ValueError:
-        raise InputError(f"--tracker-noise {text!r} (expected MM,DEG, e.g. 1,0.29)") from None
+        raise UsageError(f"--tracker-noise {text!r} (expected MM,DEG, e.g. 1,0.29)") from None
     if not (mm > 0 and math.isfinite(mm)) or not (deg >= 0 and math.isfinite(deg)):
-        raise InputError(f"--tracker-noise {text!r} (expected a position noise > 0 mm and a rotation noise >= 0 deg)")
+        raise UsageError(f"--tracker-noise {text!r} (expected a position noise > 0 mm and a rotation noise >= 0 deg)")
     return mm * 1e-3, math.radians(deg) if deg > 0 else None
 
 
@@ -122,14 +122,14 @@ def _run(args, out, src) -> int:
     from eurocalib import groundtruth
     from eurocalib.io import sources
     from eurocalib.util import StageProgress
-    from eurocalib.errors import InputError, UntrustedResult
+    from eurocalib.errors import UntrustedResult, UsageError
 
     if not args.search_range >= 1.0:
-        raise InputError(f"--search-range {args.search_range} (expected at least 1 s)")
+        raise UsageError(f"--search-range {args.search_range} (expected at least 1 s)")
     if not args.knot_spacing > 0:
-        raise InputError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
+        raise UsageError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
     if args.threads < 1:
-        raise InputError(f"--threads {args.threads} (expected >= 1)")
+        raise UsageError(f"--threads {args.threads} (expected >= 1)")
     tracker_noise = _tracker_noise(args.tracker_noise)
     ds = src.dataset()
     src.require(("pose", "position"), [args.sensor] if args.sensor else None, "align-groundtruth")

@@ -79,10 +79,10 @@ def _run(args, out, src) -> int:
     from eurocalib import detection
     from eurocalib.util import StageProgress
     from eurocalib.commands import camera_list
-    from eurocalib.errors import InputError, UntrustedResult
+    from eurocalib.errors import InputError, UntrustedResult, UsageError
 
     if not args.cross_validate_block > 0:
-        raise InputError(f"--cross-validate-block {args.cross_validate_block} (expected a positive number of seconds)")
+        raise UsageError(f"--cross-validate-block {args.cross_validate_block} (expected a positive number of seconds)")
     ds = src.dataset()
     target = cc.read_target(args.target)
     names = src.require("camera", camera_list(args.cameras), "calibrate-cameras")

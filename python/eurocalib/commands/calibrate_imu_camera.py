@@ -96,10 +96,29 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+# The solver options the CLI sets, by the field of CameraImuOptions each one is.
+SOLVER_FLAGS = {"spline_order": "--spline-order", "knot_spacing_s": "--knot-spacing",
+                "bias_knot_spacing_s": "--bias-knot-spacing", "max_time_offset_s": "--max-time-offset",
+                "gravity_magnitude": "--gravity", "num_threads": "--threads"}
+
+
+def _solver_options(args) -> dict:
+    return dict(spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
+                bias_knot_spacing_s=args.bias_knot_spacing, max_time_offset_s=args.max_time_offset,
+                estimate_time_offset=not args.no_time_offset, refine_camera_chain=args.refine_camera_chain,
+                gravity_magnitude=args.gravity, imu_model=args.imu_model, exact_reprojection=args.exact_reprojection,
+                num_threads=args.threads)
+
+
 def run(args) -> int:
+    from eurocalib import camera_imu
+    from eurocalib.commands import check_option, check_solver_options
     from eurocalib.util import staged_output
     from eurocalib.io.sources import open_from_args
 
+    check_option(args.threads >= 1, "--threads", args.threads, ">= 1")
+    check_option(args.jobs >= 0, "--jobs", args.jobs, "0 for all cores, or a positive number")
+    check_solver_options(camera_imu.make_options, SOLVER_FLAGS, **_solver_options(args))  # before any long work
     inputs = [args.dataset, args.target, args.detections, args.intrinsics_from, args.imu_noise_from]
     with staged_output(args.output, force=args.force, inputs=inputs) as out, open_from_args(args) as src:
         return _run(args, out, src)
@@ -114,13 +133,12 @@ def _run(args, out, src) -> int:
     from eurocalib.io import sources
     from eurocalib.util import StageProgress, amend_comment
     from eurocalib.commands import camera_list
-    from eurocalib.errors import InputError, UntrustedResult
+    from eurocalib.errors import UntrustedResult
 
-    if args.threads < 1:
-        raise InputError(f"--threads {args.threads} (expected >= 1)")
     src.require("imu", [args.imu], "calibrate-imu-camera")
     sources.imu_noise(src, args.imu, args.imu_noise_from)  # a clear error for noise that was never measured
     cameras = camera_list(args.cameras)
+    camera_imu.check_intrinsics(src, cameras, args.intrinsics_from)  # before the detection pass
     detections = args.detections
     detected = False
     if detections is None:
@@ -145,12 +163,7 @@ def _run(args, out, src) -> int:
         amend_comment(problem["imu_sensor"], "not yet measured", f"noise densities from {problem['imu_noise_from']}")
     t_load = time.perf_counter() - t
     with StageProgress(NAME) as show:
-        result = camera_imu.calibrate(
-            problem, spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
-            bias_knot_spacing_s=args.bias_knot_spacing, max_time_offset_s=args.max_time_offset,
-            estimate_time_offset=not args.no_time_offset, refine_camera_chain=args.refine_camera_chain,
-            gravity_magnitude=args.gravity, imu_model=args.imu_model, exact_reprojection=args.exact_reprojection,
-            num_threads=args.threads, progress=show)
+        result = camera_imu.calibrate(problem, progress=show, **_solver_options(args))
     report = camera_imu.build_report(problem, result)
     report["solver"]["stage_seconds"] = {"load": t_load, **report["solver"]["stage_seconds"]}
     report["dataset"], report["imu_noise_from"] = str(src.path), str(src.shown(problem["imu_noise_from"]))

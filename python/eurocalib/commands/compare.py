@@ -59,13 +59,13 @@ def run(args) -> int:
 
     from eurocalib import compare as C
     from eurocalib.util import staged_output
-    from eurocalib.errors import InputError
+    from eurocalib.errors import UsageError
     from eurocalib.report import command_line
 
     if args.grid_width < 2 or args.grid_width > 2000:
-        raise InputError(f"--grid-width {args.grid_width} (expected 2..2000)")
+        raise UsageError(f"--grid-width {args.grid_width} (expected 2..2000)")
     if args.max_frames is not None and args.max_frames < 1:
-        raise InputError(f"--max-frames {args.max_frames} (expected >= 1)")
+        raise UsageError(f"--max-frames {args.max_frames} (expected >= 1)")
     tol = C.load_tolerances(args.tolerances) if args.tolerances else None  # fail early on a bad file
     cand = C.load_calibration(args.candidate)
     ref = C.load_calibration(args.reference)

@@ -20,7 +20,7 @@ unreadable image is reported and skipped.
 
 from __future__ import annotations
 
-from eurocalib.commands import add_dataset_target_output, camera_list
+from eurocalib.commands import add_dataset_target_output, camera_list, check_option
 
 NAME = "detect"
 HELP = "detect AprilGrid / checkerboard corners in the camera streams of a dataset"
@@ -50,6 +50,7 @@ def run(args) -> int:
 
     from eurocalib.io.sources import open_from_args
 
+    check_option(args.jobs >= 0, "--jobs", args.jobs, "0 for all cores, or a positive number")
     with staged_output(args.output, force=args.force, inputs=[args.dataset, args.target]) as out, \
             open_from_args(args) as src:
         report = detection.detect_dataset(src, args.target, out, cameras=camera_list(args.cameras),

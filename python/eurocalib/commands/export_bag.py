@@ -36,10 +36,10 @@ def add_arguments(p):
 
 def run(args) -> int:
     from eurocalib.io import bags
-    from eurocalib.errors import InputError
+    from eurocalib.errors import UsageError
 
     if args.jobs < 0:
-        raise InputError(f"--jobs {args.jobs} (expected 0 for all cores, or a positive number)")
+        raise UsageError(f"--jobs {args.jobs} (expected 0 for all cores, or a positive number)")
     summary = bags.export_bag(args.dataset, args.output, ros2=args.ros2, force=args.force, jobs=args.jobs, echo=print)
     for s in summary["skipped"]:
         print(f"  skipped {s['sensor']}: {s['reason']}")

@@ -53,10 +53,10 @@ def run(args) -> int:
     import sys
 
     from eurocalib.io import bags
-    from eurocalib.errors import InputError
+    from eurocalib.errors import UsageError
 
     if args.jobs < 0:
-        raise InputError(f"--jobs {args.jobs} (expected 0 for all cores, or a positive number)")
+        raise UsageError(f"--jobs {args.jobs} (expected 0 for all cores, or a positive number)")
     topics = bags.parse_topic_mapping(args.topic) or None
     report = bags.import_bag(args.bag, args.output, topics=topics, stamps=args.stamps, force=args.force,
                              jobs=args.jobs, echo=print)

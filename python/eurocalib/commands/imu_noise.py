@@ -59,19 +59,26 @@ def add_arguments(p):
     p.add_argument("--threads", type=int, default=1, metavar="N",
                    help="threads for the Allan sums (default 1; the result does not depend on it)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    from eurocalib.util import add_force_argument
+
+    add_force_argument(p)
 
 
 def run(args) -> int:
+    from pathlib import Path
+
     from eurocalib import imu_noise
-    from eurocalib.util import StageProgress, amend_comment, check_output_outside
-    from eurocalib.errors import InputError, UntrustedResult
+    from eurocalib.util import StageProgress, amend_comment, staged_output
+    from eurocalib.errors import UntrustedResult, UsageError
     from eurocalib.io.sources import open_from_args
 
     if args.threads < 1:
-        raise InputError(f"--threads {args.threads} (expected >= 1)")
+        raise UsageError(f"--threads {args.threads} (expected >= 1)")
     if not 1 <= args.taus_per_decade <= 100:
-        raise InputError(f"--taus-per-decade {args.taus_per_decade} (expected 1 to 100)")
-    with open_from_args(args) as src:
+        raise UsageError(f"--taus-per-decade {args.taus_per_decade} (expected 1 to 100)")
+    # The output is checked (not an input, empty or --force) before the hours of samples are read,
+    # and appears whole when the command ends.
+    with staged_output(args.output, force=args.force, inputs=[args.dataset]) as stage, open_from_args(args) as src:
         if src.kind == "bag":  # a folder may hold an IMU without a sensor.yaml
             src.require("imu", [args.imu], "imu-noise")
         with StageProgress(NAME) as show:
@@ -84,8 +91,8 @@ def run(args) -> int:
         result["dataset"] = str(src.path)
         if result["sensor"] is not None:  # the written sensor.yaml holds measured values
             amend_comment(result["sensor"], "not yet measured")
-        out = check_output_outside(args.output, args.dataset)
-        report = imu_noise.write_outputs(out, result, for_calibration=args.for_calibration, plots=not args.no_plots)
+        report = imu_noise.write_outputs(stage, result, for_calibration=args.for_calibration, plots=not args.no_plots)
+    out = Path(args.output)
     for a in report["per_axis"]:
         u = imu_noise.UNITS["gyro" if a["axis"].startswith("gyro") else "accel"]
         print(f"{a['axis']:8s} N {a['noise_density']:.4e} +- {a['noise_density_std']:.1e} {u['noise_density']}  "

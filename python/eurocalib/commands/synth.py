@@ -50,12 +50,27 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+def refuse_inside_dataset(output) -> None:
+    """InputError when OUT lies inside a dataset (a mav0 folder, or a folder holding one): a
+    sequence written there would become part of that dataset."""
+    from pathlib import Path
+
+    from eurocalib.errors import InputError
+
+    for folder in Path(output).resolve().parents:
+        if folder.name == "mav0" or (folder / "mav0").is_dir():
+            root = folder.parent if folder.name == "mav0" else folder
+            raise InputError(f"{output}: output folder lies inside the dataset {root} (expected a folder elsewhere: "
+                             "a dataset is never modified)")
+
+
 def run(args) -> int:
     from eurocalib.util import staged_output
     from eurocalib.errors import InputError
 
     if args.preview is not None and args.no_images:
         raise InputError("--preview needs images (drop --no-images)")
+    refuse_inside_dataset(args.out)
     with staged_output(args.out, force=args.force) as out:  # an earlier OUT is replaced only with --force
         return _run(args, out)
 
