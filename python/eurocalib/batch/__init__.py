@@ -134,9 +134,9 @@ def run(plan, out, engine: str = "local", jobs: int | None = None, scheduler: st
     if engine not in ("local", "dask"):
         raise InputError(f"engine {engine!r} (expected local or dask)")
     if scheduler and engine != "dask":
-        raise InputError("a scheduler address needs engine dask (--engine dask)")
+        raise InputError("a scheduler address needs engine dask")
     if jobs is not None and jobs < 1:
-        raise InputError(f"--jobs {jobs} (expected >= 1)")
+        raise InputError(f"jobs {jobs} (expected >= 1)")
     out = Path(out).resolve()
     for r in p.runs:
         if r.dataset_path is not None and (out == r.dataset_path or r.dataset_path in out.parents):

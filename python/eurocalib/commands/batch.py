@@ -54,6 +54,11 @@ def add_arguments(p):
 
 def run(args) -> int:
     from eurocalib import batch
+    from eurocalib.commands import check_option
+    from eurocalib.errors import UsageError
 
+    check_option(args.jobs is None or args.jobs >= 1, "--jobs", args.jobs, ">= 1")
+    if args.scheduler and args.engine != "dask":
+        raise UsageError(f"--scheduler {args.scheduler} needs --engine dask")
     return batch.run(args.plan, args.output, engine=args.engine, jobs=args.jobs, scheduler=args.scheduler,
                      force=args.force).exit_status
