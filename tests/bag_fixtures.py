@@ -1,7 +1,7 @@
 """Bags for the tests, written with rosbags' own writers (not eurocalib's export) from synthetic data.
 
 Messages are built here with rosbags' typestores directly, so that a mistake in
-eurocalib.bags' export cannot hide the same mistake in its import.
+eurocalib.io.bags' export cannot hide the same mistake in its import.
 """
 
 from __future__ import annotations

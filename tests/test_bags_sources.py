@@ -1,4 +1,4 @@
-"""A bag where a command takes DATASET (eurocalib.sources): the same files, frames, detections and
+"""A bag where a command takes DATASET (eurocalib.io.sources): the same files, frames, detections and
 intrinsics as import-bag followed by the command on the folder."""
 
 from __future__ import annotations

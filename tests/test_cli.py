@@ -66,7 +66,7 @@ def test_a_plain_install_validates_without_the_checkout(shared_data, tmp_path):
         assert p.returncode == check, p.stdout + p.stderr
         return p
 
-    where = installed("python", "-c", "import eurocalib, eurocalib._util as u; print(eurocalib.__file__); "
+    where = installed("python", "-c", "import eurocalib, eurocalib.util as u; print(eurocalib.__file__); "
                                       "print(u.SPECS_DIR)", check=0).stdout.split()
     assert all(Path(w).resolve().is_relative_to(venv.resolve()) for w in where), where
     shipped = sorted(p.relative_to(root / "data_specs") for p in (root / "data_specs").rglob("*") if p.is_file())

@@ -95,7 +95,7 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
 
     imu_noise_from: the four noise densities to use instead of the dataset's own: a folder whose
     mav0/<imu>/sensor.yaml has them (an `eurocalib imu-noise` output, a dataset) or a Kalibr
-    imu.yaml (eurocalib.sources.read_imu_noise)."""
+    imu.yaml (eurocalib.io.sources.read_imu_noise)."""
     ds = dataset.open_dataset(dataset_path)
     mav0 = ds.mav0
     if imu not in ds.sensor_names():

@@ -160,7 +160,7 @@ def detect_camera(cam_dir: str | os.PathLike, target, options=None, progress=Non
 
 
 def check_detections_match_frames(src, camera: str, det_t_ns, det_path) -> None:
-    """InputError when the input SRC (eurocalib.sources) has the frames of CAMERA (a dataset's
+    """InputError when the input SRC (eurocalib.io.sources) has the frames of CAMERA (a dataset's
     mav0/<camera>/data.csv, a bag's topic) and the detections name a timestamp that is not one
     of them (e.g. made on a longer copy of the sequence). Without an image list there is nothing
     to check against (a calibration-only dataset)."""
@@ -345,7 +345,7 @@ def camera_report(name: str, result: dict, out: Path, target, draw: int = 0, ima
 
 
 def detect_source(src, camera: str, target, options=None, show_progress: bool = True) -> dict:
-    """Detect TARGET in every frame of CAMERA of the input SRC (eurocalib.sources: a dataset
+    """Detect TARGET in every frame of CAMERA of the input SRC (eurocalib.io.sources: a dataset
     folder's PNGs through detect_camera, a bag's streamed frames through detect_frames; the same
     rows for the same images), with a progress bar. Returns detect_camera's dict."""
     import contextlib
@@ -382,7 +382,7 @@ def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw:
     """Run detection over the cameras of DATASET and write OUT (see data_specs/detect_report.md).
 
     dataset: a path (a dataset folder, or a bag with the default topic mapping) or an open input
-    of eurocalib.sources. cameras: names (default: every camera). Returns the report dict also
+    of eurocalib.io.sources. cameras: names (default: every camera). Returns the report dict also
     written to OUT/report.json.
     """
     from eurocalib.io import sources
@@ -422,7 +422,7 @@ def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw:
 
 
 # ---------------------------------------------------------------------------------------------
-# Frames given as arrays (a bag streamed by eurocalib.sources) instead of PNG paths.
+# Frames given as arrays (a bag streamed by eurocalib.io.sources) instead of PNG paths.
 
 def detect_frames(frames, target, options=None, progress=None, total: int | None = None) -> dict:
     """Detect TARGET in FRAMES, an iterable of (t_ns, image) consumed lazily (images grey or

@@ -86,7 +86,7 @@ class ClockOffset:
 class AlignmentInputs:
     """What align() read and was asked: the dataset, the two sensors and their tables."""
 
-    dataset: object  # eurocalib.dataset.Dataset
+    dataset: object  # eurocalib.io.dataset.Dataset
     sensor: str
     imu: str
     sensor_type: str  # pose | position
@@ -139,7 +139,7 @@ class AlignmentResult:
     segments: list = field(default_factory=list)  # IMU stretches between gaps: first_ns, last_ns, num_samples, used
     fit: dict = field(default_factory=dict)  # the final residuals against the noise model (report "trust")
     fit_limits: dict = field(default_factory=dict)
-    gaps: list = field(default_factory=list)  # eurocalib.gaps entries of the IMU and tracker streams
+    gaps: list = field(default_factory=list)  # eurocalib.io.gaps entries of the IMU and tracker streams
     # model (calibrated | scale-misalignment), selection {statistic, dof, p_value, rejected,
     # skipped, reason}, gyro_matrix, accel_matrix and their _std (3x3 each)
     imu_model: dict = field(default_factory=dict)

@@ -15,7 +15,7 @@ analyse(dataset, imu="imu0", taus_per_decade=10, threads=1, bias_model=None, qua
     Streams DATASET/mav0/<imu>/data.csv through the C++ core (calib/imu/allan.h): the overlapping
     Allan deviation of every axis at log-spaced taus with each tau's confidence from its
     independent clusters, the stamps' gaps, values stuck at a rail and 1 s block means. Checks
-    that the IMU is static, fits the noise model to each axis (eurocalib.allan_fit) and says when
+    that the IMU is static, fits the noise model to each axis (eurocalib.imu_noise.allan_fit) and says when
     the recording is too short for the random walk. Raises InputError on a malformed file.
 sensor_values(result, for_calibration=False) -> dict of the four sensor.yaml keys
     The largest of the three axes per sensor (below), times INFLATION when for_calibration.

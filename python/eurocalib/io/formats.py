@@ -259,7 +259,7 @@ def write_kalibr_camchain(path, cameras: Sequence, imucam: bool | None = None) -
     imucam: whether to write T_cam_imu and timeshift_cam_imu; None = True when the file name
     contains "imucam". Every camera needs T_BS (the chain T_cn_cnm1 is computed from it); with
     imucam, time_offset_s defaults to 0.0 when missing.
-    Atomic (eurocalib._util.write_atomic).
+    Atomic (eurocalib.util.write_atomic).
     """
     path = Path(path)
     if imucam is None:

@@ -44,7 +44,7 @@ def warning(g: dict, t0_ns: int | None = None) -> str:
 
 
 def of_input(src, imu: str, cameras, imu_table: dict | None = None) -> list[dict]:
-    """The gaps of an input (eurocalib.sources.DatasetInput or BagInput): IMU samples, then each
+    """The gaps of an input (eurocalib.io.sources.DatasetInput or BagInput): IMU samples, then each
     camera's frames. Lines only for a dataset folder: a bag's stamps come from no data.csv. A
     camera folder without data.csv (detections only) has no frame list to look at. imu_table:
     the IMU's data.csv as already read (t_ns, line), instead of reading it again."""

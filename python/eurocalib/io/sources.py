@@ -117,7 +117,7 @@ class DatasetInput(_Input):
         self.mav0 = self._ds.mav0
 
     def dataset(self):
-        """The eurocalib.dataset.Dataset of mav0."""
+        """The eurocalib.io.dataset.Dataset of mav0."""
         return self._ds
 
     def cameras(self) -> list[str]:
@@ -183,7 +183,7 @@ class BagInput(_Input):
             raise
 
     def dataset(self):
-        """The eurocalib.dataset.Dataset of the temporary mav0 (no camera data.csv in it); its
+        """The eurocalib.io.dataset.Dataset of the temporary mav0 (no camera data.csv in it); its
         root is the bag."""
         return self._ds
 

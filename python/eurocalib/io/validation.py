@@ -378,7 +378,7 @@ def validate_dataset(path, progress=None) -> ValidationResult:
 
 
 def validate_input(src, progress=None) -> ValidationResult:
-    """validate_dataset for an input of eurocalib.sources. A dataset folder is checked as it is.
+    """validate_dataset for an input of eurocalib.io.sources. A dataset folder is checked as it is.
     A bag is checked as the dataset import-bag would write from it, with the same issues: its
     non-image sensors as files, each camera's stamps as its data.csv (rate, gaps), and every frame
     converted to grey and its size compared with the resolution; paths are named under BAG/mav0/.
