@@ -329,7 +329,8 @@ def test_compare_over_its_tolerances_fails_the_run_with_its_verdict(seq, tmp_pat
 
     with open(tmp_path / "out" / "summary.csv", newline="") as f:
         header, row = list(csv.reader(f))
-    assert dict(zip(header, row))["compare.verdict"] == "exceeded"
+    summary = dict(zip(header, row))
+    assert summary["compare.verdict"] == "differ" and summary["compare.tolerances"] == "exceeded", summary
 
 
 def test_sigint_to_the_process_group_of_a_batch_without_a_terminal_exits_130(seq, tmp_path):
