@@ -171,9 +171,10 @@ def test_camera_without_intrinsics_is_refused(tmp_path, shared_data, cli):
     assert "intrinsics" in proc.stderr and "sensor.yaml" in proc.stderr
 
 
-def test_bad_option_is_an_input_error(tmp_path, shared_data, cli):
+def test_bad_option_is_a_usage_error_naming_the_option(tmp_path, shared_data, cli):
     d = shared_data / "euroc" / "imu_april"
     proc = cli("calibrate-imu-camera", d, "--target", d / "april_6x6.yaml", "--detections", d / "detections",
                "--intrinsics-from", shared_data / "euroc" / "V1_01_easy_excerpt", "--spline-order", "9",
-               "-o", tmp_path / "out", check=1)
-    assert "spline_order" in proc.stderr
+               "-o", tmp_path / "out", check=2)
+    assert "--spline-order 9: " in proc.stderr and "spline_order" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "out").exists()
