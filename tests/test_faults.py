@@ -561,7 +561,7 @@ def test_untrusted_marks_written_files(imu, tmp_path):
     assert s.comment.startswith(untrusted_note(["rotation about z not observable"]))
     truth = dataset.read_sensor_yaml(str(iseq / "truth/mav0/cam0/sensor.yaml"))
     assert np.allclose(s.T_BS, truth.T_BS) and s.intrinsics == truth.intrinsics
-    assert (out / "camchain.yaml").read_text().startswith("%YAML 1.1\n---\n# UNTRUSTED RESULT (eurocalib): rotation about z")
+    assert (out / "camchain.yaml").read_text().startswith("# UNTRUSTED RESULT (eurocalib): rotation about z")  # no header
     with staged_output(tmp_path / "ok") as stage:
         (stage / "camchain.yaml").write_text("cam0: {}\n")
     assert not (tmp_path / "ok" / "camchain.yaml").read_text().startswith("#")

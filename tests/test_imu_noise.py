@@ -232,8 +232,9 @@ def test_a_moving_recording_is_refused(shared_data, tmp_path):
 
 
 def test_bad_input_names_the_file_and_line(tmp_path, shared_data):
-    p = run_cli("imu-noise", tmp_path, "-o", tmp_path / "out")
-    assert p.returncode == 1 and "mav0" in p.stderr
+    (tmp_path / "empty").mkdir()
+    p = run_cli("imu-noise", tmp_path / "empty", "-o", tmp_path / "out")
+    assert p.returncode == 1 and "mav0" in p.stderr and not (tmp_path / "out").exists()
     d = tmp_path / "ds" / "mav0" / "imu0"
     d.mkdir(parents=True)
     shutil.copy(shared_data / "euroc" / "V1_01_easy_excerpt" / "mav0" / "imu0" / "sensor.yaml", d)
