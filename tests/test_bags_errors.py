@@ -10,9 +10,9 @@ import pytest
 
 from bag_fixtures import IMAGE, IMU, Factory, cli, write_bag
 from conftest import run_cli
-from eurocalib import bags
+from eurocalib.io import bags
 from eurocalib.errors import InputError
-from eurocalib.validation import validate_dataset
+from eurocalib.io.validation import validate_dataset
 
 T0 = 1_500_000_000_000_000_000
 
@@ -188,13 +188,17 @@ def test_export_with_a_missing_image_leaves_no_bag(tmp_path, ros1_bag, capsys):
     out = tmp_path / "out.bag"
     proc = cli(capsys, "export-bag", ds, "-o", out)
     assert_clean_failure(proc, out, victim, "missing")
-    for bad, needle in ((tmp_path / "x.mcap", "ending in .bag"), (tmp_path / "x.bag", "a ROS 2 bag is a folder")):
-        proc = cli(capsys, "export-bag", ds, "-o", bad, *(["--ros2"] if needle.startswith("a ROS 2") else []))
+    for bad, ros2, needle in ((tmp_path / "x.mcap", False, "ending in .bag"),
+                              (tmp_path / "x.bag", True, "taken for ROS 1"),
+                              (tmp_path / "x.mcap", True, "taken for one bare storage file"),
+                              (tmp_path / "x.db3", True, "taken for one bare storage file")):
+        proc = cli(capsys, "export-bag", ds, "-o", bad, *(["--ros2"] if ros2 else []))
         assert_clean_failure(proc, bad, needle)
+        assert not bad.exists()
 
 
 def test_bag_options_on_a_dataset_folder(tmp_path, ros1_bag):
-    from eurocalib import sources
+    from eurocalib.io import sources
 
     ds = tmp_path / "ds"
     bags.import_bag(ros1_bag, ds, show_progress=False)
@@ -217,7 +221,7 @@ def test_an_interrupt_midway_leaves_nothing(ros1_bag, tmp_path, monkeypatch, job
             raise KeyboardInterrupt
         return encode(grey)
 
-    monkeypatch.setattr(bags, "encode_png", interrupted)
+    monkeypatch.setattr(bags.importer, "encode_png", interrupted)
     out = tmp_path / "ds"
     with pytest.raises(KeyboardInterrupt):
         bags.import_bag(ros1_bag, out, jobs=jobs, show_progress=False)

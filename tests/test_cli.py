@@ -2,23 +2,24 @@
 
 from __future__ import annotations
 
-from eurocalib.cli import _command_modules, build_parser
+from eurocalib import registry
+from eurocalib.cli import build_parser
 from conftest import run_cli
 
 
 def test_every_command_has_help_with_its_options():
-    mods = _command_modules()
-    assert "validate" in [m.NAME for m in mods]
-    for m in mods:
-        proc = run_cli(m.NAME, "--help", check=0)
-        assert proc.stdout.startswith("usage: eurocalib " + m.NAME), proc.stdout[:200]
-        assert len(proc.stdout) > 200, f"{m.NAME} --help says too little"
+    cmds = registry.commands()
+    assert "validate" in [c.name for c in cmds]
+    for c in cmds:
+        proc = run_cli(c.name, "--help", check=0)
+        assert proc.stdout.startswith("usage: eurocalib " + c.name), proc.stdout[:200]
+        assert len(proc.stdout) > 200, f"{c.name} --help says too little"
 
 
 def test_top_level_help_lists_the_commands():
     proc = run_cli("--help", check=0)
-    for m in _command_modules():
-        assert m.NAME in proc.stdout
+    for c in registry.commands():
+        assert c.name in proc.stdout
 
 
 def test_usage_errors_exit_2():
@@ -65,7 +66,7 @@ def test_a_plain_install_validates_without_the_checkout(shared_data, tmp_path):
         assert p.returncode == check, p.stdout + p.stderr
         return p
 
-    where = installed("python", "-c", "import eurocalib, eurocalib._util as u; print(eurocalib.__file__); "
+    where = installed("python", "-c", "import eurocalib, eurocalib.util as u; print(eurocalib.__file__); "
                                       "print(u.SPECS_DIR)", check=0).stdout.split()
     assert all(Path(w).resolve().is_relative_to(venv.resolve()) for w in where), where
     shipped = sorted(p.relative_to(root / "data_specs") for p in (root / "data_specs").rglob("*") if p.is_file())

@@ -90,8 +90,8 @@ def test_fit_recovers_the_noise_of_a_synthetic_static_imu(static_30min):
 def test_outputs_follow_their_specs(static_30min):
     import jsonschema
 
-    from eurocalib._util import SPECS_DIR
-    from eurocalib import dataset
+    from eurocalib.util import SPECS_DIR
+    from eurocalib.io import dataset
 
     seq, out = static_30min
     report = json.loads((out / "report.json").read_text())
@@ -150,7 +150,7 @@ def test_calibrate_imu_camera_takes_the_noise_from_an_imu_noise_output(static_30
 
 def _rewrite(seq, dst, edit):
     """Copy seq to dst with data.csv rows changed by edit(values) -> values (t_ns kept)."""
-    from eurocalib import dataset
+    from eurocalib.io import dataset
 
     shutil.copytree(seq / "mav0", dst / "mav0")
     t = dataset.read_timed_table(str(seq / "mav0" / "imu0" / "data.csv"), "imu")
@@ -232,8 +232,9 @@ def test_a_moving_recording_is_refused(shared_data, tmp_path):
 
 
 def test_bad_input_names_the_file_and_line(tmp_path, shared_data):
-    p = run_cli("imu-noise", tmp_path, "-o", tmp_path / "out")
-    assert p.returncode == 1 and "mav0" in p.stderr
+    (tmp_path / "empty").mkdir()
+    p = run_cli("imu-noise", tmp_path / "empty", "-o", tmp_path / "out")
+    assert p.returncode == 1 and "mav0" in p.stderr and not (tmp_path / "out").exists()
     d = tmp_path / "ds" / "mav0" / "imu0"
     d.mkdir(parents=True)
     shutil.copy(shared_data / "euroc" / "V1_01_easy_excerpt" / "mav0" / "imu0" / "sensor.yaml", d)
@@ -254,7 +255,7 @@ def test_imu_utils_adis16448_curves_against_its_published_numbers(shared_data):
     imu_utils reads its fitted curve at tau = 1 s for `_n` and takes the curve's minimum for `_w`
     (bias instability, not the random walk sensor.yaml asks for). Our model at 1 s and its
     minimum must land near those; our N, free of the other terms at 1 s, below `_n`."""
-    from eurocalib import allan_fit
+    from eurocalib.imu_noise import allan_fit
 
     ref_dir = shared_data / "references" / "imu_utils_adis16448" / "data"
     ref = yaml.safe_load((ref_dir / "16448_imu_param.yaml").read_text().replace("%YAML:1.0", ""))
@@ -265,7 +266,7 @@ def test_imu_utils_adis16448_curves_against_its_published_numbers(shared_data):
             adev = np.loadtxt(ref_dir / f"data_16448_{sensor}_{ax}.txt")
             if sensor == "gyr":
                 adev = adev / (57.3 * 3600)  # imu_utils stores deg/h, converted with its own 57.3
-            fit = allan_fit.fit_curve(tau, adev, np.floor(n / np.round(tau / dt)), dt=dt, num_samples=n)
+            fit = allan_fit.fit_curve(tau, adev, np.floor(n / np.round(tau / dt)), dt=dt)
             published = ref[key][f"{ax}-axis"]
             at_1s = math.sqrt(allan_fit.model_avar(np.array([1.0]), fit["params"])[0])
             minimum = float(np.sqrt(allan_fit.model_avar(tau, fit["params"])).min())

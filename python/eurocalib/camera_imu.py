@@ -47,8 +47,9 @@ from pathlib import Path
 
 import numpy as np
 
-from eurocalib import _core, _solver, dataset, geometry
-from eurocalib._util import mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
+from eurocalib import _core, _solver, geometry
+from eurocalib.io import dataset
+from eurocalib.util import mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
 from eurocalib.errors import InputError
 
 REPORT_VERSION = 1
@@ -76,13 +77,25 @@ def _camera_sensor(mav0: Path, name: str, what: str):
     return s, path
 
 
+def check_intrinsics(src, cameras, intrinsics_from=None) -> None:
+    """Before any long work: every camera of CAMERAS (None: all of SRC's) has the intrinsics
+    load_problem will read, from INTRINSICS_FROM or else the input SRC (eurocalib.io.sources);
+    InputError naming the file, or the option a bag (which has no intrinsics) needs."""
+    if intrinsics_from is None and src.kind == "bag":
+        raise InputError(f"{src.path}: a bag has no camera intrinsics (expected --intrinsics-from DIR: a "
+                         "calibrate-cameras output or a calibrated dataset)")
+    intr_mav0 = resolve_mav0(intrinsics_from) if intrinsics_from is not None else src.mav0
+    for name in cameras if cameras is not None else src.sensors("camera"):
+        _camera_sensor(intr_mav0, name, "intrinsics")
+
+
 def load_problem(dataset_path, target, detections=None, intrinsics_from=None, cameras=None, imu="imu0",
                  imu_noise_from=None) -> dict:
     """Read everything calibrate() needs; InputError naming the file on any problem.
 
     imu_noise_from: the four noise densities to use instead of the dataset's own: a folder whose
     mav0/<imu>/sensor.yaml has them (an `eurocalib imu-noise` output, a dataset) or a Kalibr
-    imu.yaml (eurocalib.sources.read_imu_noise)."""
+    imu.yaml (eurocalib.io.sources.read_imu_noise)."""
     ds = dataset.open_dataset(dataset_path)
     mav0 = ds.mav0
     if imu not in ds.sensor_names():
@@ -102,7 +115,7 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
     n, noise_path = imu_sensor.imu_noise, mav0 / imu / "sensor.yaml"
     # --- imu-noise hook: an `eurocalib imu-noise` output, a dataset, or a Kalibr imu.yaml ---
     if imu_noise_from is not None:
-        from eurocalib.sources import read_imu_noise
+        from eurocalib.io.sources import read_imu_noise
 
         n, noise_path = read_imu_noise(imu_noise_from, imu)
         imu_sensor.imu_noise = n  # OUT/mav0/<imu>/sensor.yaml then states the noise the solve used
@@ -414,7 +427,7 @@ def _imu_sensor_with_intrinsics(sensor, result: CameraImuResult):
     """The IMU's sensor.yaml with the solution's intrinsics (data_specs/sensor_yaml.md: imu_model,
     gyroscope_matrix M_g and accelerometer_matrix M_a, 9 numbers row-major each;
     w_raw = M_g w + b_g, a_raw = M_a a + b_a in the body frame)."""
-    from eurocalib import formats
+    from eurocalib.io import formats
 
     extra = [(k, v) for k, v in sensor.extra if k not in IMU_INTRINSICS_KEYS]
     extra += [("imu_model", result.imu_model),
@@ -465,7 +478,8 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
                   plots: bool = True) -> dict:
     """OUT/mav0/<cam>/sensor.yaml, OUT/mav0/<imu>/sensor.yaml, OUT/camchain-imucam.yaml,
     OUT/report.json, plots and OUT/report.html. Returns the report dict."""
-    from eurocalib import camera_imu_report, formats
+    from eurocalib.report import camera_imu as camera_imu_report
+    from eurocalib.io import formats
 
     out = Path(out)
     report = report or build_report(problem, result)

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib.errors import InputError
+from eurocalib.io.dataset import frames_not_in_list
 
 # Frame statuses, as in report.json.
 STATUSES = ("ok", "no_target", "too_few_tags", "ambiguous_orientation", "labels_unproven", "missing", "unreadable")
@@ -158,14 +159,8 @@ def detect_camera(cam_dir: str | os.PathLike, target, options=None, progress=Non
     return _core.detect_sequence(paths, np.asarray(frames["t_ns"], np.int64), target, o, progress)
 
 
-def frames_not_in_list(det_t_ns, frames_t_ns) -> np.ndarray:
-    """The distinct detection timestamps (ascending) that are not frames of the camera list."""
-    det = np.unique(np.asarray(det_t_ns, np.int64))
-    return det[~np.isin(det, np.asarray(frames_t_ns, np.int64))]
-
-
 def check_detections_match_frames(src, camera: str, det_t_ns, det_path) -> None:
-    """InputError when the input SRC (eurocalib.sources) has the frames of CAMERA (a dataset's
+    """InputError when the input SRC (eurocalib.io.sources) has the frames of CAMERA (a dataset's
     mav0/<camera>/data.csv, a bag's topic) and the detections name a timestamp that is not one
     of them (e.g. made on a longer copy of the sequence). Without an image list there is nothing
     to check against (a calibration-only dataset)."""
@@ -205,7 +200,7 @@ def write_coverage_png(path, uv: np.ndarray, width: int, height: int, title: str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eurocalib._util import save_figure
+    from eurocalib.util import save_figure
 
     cells = coverage_cells(uv, width, height)
     fraction = float((cells > 0).mean())
@@ -242,7 +237,7 @@ def draw_frame(image, corner_id: np.ndarray, uv: np.ndarray, out_path, label: st
     import cv2
 
     from eurocalib import _core
-    from eurocalib._util import write_atomic
+    from eurocalib.util import write_atomic
 
     if isinstance(image, np.ndarray):
         grey = to_grey8(image)  # what the detectors' loader makes of the same image as a PNG
@@ -350,12 +345,12 @@ def camera_report(name: str, result: dict, out: Path, target, draw: int = 0, ima
 
 
 def detect_source(src, camera: str, target, options=None, show_progress: bool = True) -> dict:
-    """Detect TARGET in every frame of CAMERA of the input SRC (eurocalib.sources: a dataset
+    """Detect TARGET in every frame of CAMERA of the input SRC (eurocalib.io.sources: a dataset
     folder's PNGs through detect_camera, a bag's streamed frames through detect_frames; the same
     rows for the same images), with a progress bar. Returns detect_camera's dict."""
     import contextlib
 
-    from eurocalib._util import progress
+    from eurocalib.util import progress
 
     o = options if options is not None else make_options()
     n = len(src.frame_stamps(camera))
@@ -387,18 +382,18 @@ def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw:
     """Run detection over the cameras of DATASET and write OUT (see data_specs/detect_report.md).
 
     dataset: a path (a dataset folder, or a bag with the default topic mapping) or an open input
-    of eurocalib.sources. cameras: names (default: every camera). Returns the report dict also
+    of eurocalib.io.sources. cameras: names (default: every camera). Returns the report dict also
     written to OUT/report.json.
     """
-    from eurocalib import sources
+    from eurocalib.io import sources
 
     if isinstance(dataset, (str, os.PathLike)):
         with sources.open_input(dataset, show_progress=show_progress) as src:
             return detect_dataset(src, target_yaml, out, cameras=cameras, jobs=jobs, draw=draw,
                                   allow_ambiguous_checkerboard=allow_ambiguous_checkerboard,
                                   show_progress=show_progress)
-    from eurocalib import __version__
-    from eurocalib._util import check_output_outside, write_json
+    from eurocalib._version import __version__
+    from eurocalib.util import check_output_outside, write_json
 
     src = dataset
     target = read_target(target_yaml)
@@ -427,7 +422,7 @@ def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw:
 
 
 # ---------------------------------------------------------------------------------------------
-# Frames given as arrays (a bag streamed by eurocalib.sources) instead of PNG paths.
+# Frames given as arrays (a bag streamed by eurocalib.io.sources) instead of PNG paths.
 
 def detect_frames(frames, target, options=None, progress=None, total: int | None = None) -> dict:
     """Detect TARGET in FRAMES, an iterable of (t_ns, image) consumed lazily (images grey or
@@ -441,7 +436,7 @@ def detect_frames(frames, target, options=None, progress=None, total: int | None
     """
     import threading
 
-    from eurocalib._util import ordered_map
+    from eurocalib.util import ordered_map
 
     o = options if options is not None else make_options()
     jobs = o.jobs if o.jobs > 0 else (os.cpu_count() or 1)

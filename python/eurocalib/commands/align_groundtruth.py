@@ -52,7 +52,7 @@ ORDER = 60
 
 def add_arguments(p):
     from eurocalib.commands import add_imu_noise_argument
-    from eurocalib.sources import add_dataset_argument
+    from eurocalib.io.sources import add_dataset_argument
 
     add_dataset_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder")
@@ -85,14 +85,14 @@ def add_arguments(p):
                    help="a calibrate-imu-camera output: apply the IMU scale-misalignment matrices of its "
                         "mav0/<imu>/sensor.yaml to the raw IMU samples first (the same IMU)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
 
 def run(args) -> int:
-    from eurocalib._util import staged_output
-    from eurocalib.sources import open_from_args
+    from eurocalib.util import staged_output
+    from eurocalib.io.sources import open_from_args
 
     inputs = [args.dataset, args.imu_noise_from, args.imu_intrinsics_from]
     with staged_output(args.output, force=args.force, inputs=inputs) as out, \
@@ -105,30 +105,31 @@ def _tracker_noise(text: str | None):
     the default, which a position tracker does not use."""
     import math
 
-    from eurocalib.errors import InputError
+    from eurocalib.errors import UsageError
 
     if text is None:
         return None
     try:
         mm, deg = (float(v) for v in text.split(","))
     except ValueError:
-        raise InputError(f"--tracker-noise {text!r} (expected MM,DEG, e.g. 1,0.29)") from None
+        raise UsageError(f"--tracker-noise {text!r} (expected MM,DEG, e.g. 1,0.29)") from None
     if not (mm > 0 and math.isfinite(mm)) or not (deg >= 0 and math.isfinite(deg)):
-        raise InputError(f"--tracker-noise {text!r} (expected a position noise > 0 mm and a rotation noise >= 0 deg)")
+        raise UsageError(f"--tracker-noise {text!r} (expected a position noise > 0 mm and a rotation noise >= 0 deg)")
     return mm * 1e-3, math.radians(deg) if deg > 0 else None
 
 
 def _run(args, out, src) -> int:
-    from eurocalib import groundtruth, sources
-    from eurocalib._util import StageProgress
-    from eurocalib.errors import InputError, UntrustedResult
+    from eurocalib import groundtruth
+    from eurocalib.io import sources
+    from eurocalib.util import StageProgress
+    from eurocalib.errors import UntrustedResult, UsageError
 
     if not args.search_range >= 1.0:
-        raise InputError(f"--search-range {args.search_range} (expected at least 1 s)")
+        raise UsageError(f"--search-range {args.search_range} (expected at least 1 s)")
     if not args.knot_spacing > 0:
-        raise InputError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
+        raise UsageError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
     if args.threads < 1:
-        raise InputError(f"--threads {args.threads} (expected >= 1)")
+        raise UsageError(f"--threads {args.threads} (expected >= 1)")
     tracker_noise = _tracker_noise(args.tracker_noise)
     ds = src.dataset()
     src.require(("pose", "position"), [args.sensor] if args.sensor else None, "align-groundtruth")
@@ -141,7 +142,7 @@ def _run(args, out, src) -> int:
         from pathlib import Path
 
         from eurocalib import camera_imu
-        from eurocalib._util import resolve_mav0
+        from eurocalib.util import resolve_mav0
 
         intrinsics = camera_imu.read_imu_intrinsics(resolve_mav0(args.imu_intrinsics_from) / args.imu / "sensor.yaml")
         extra["imu_intrinsics_applied"] = {"from": str(Path(intrinsics["path"]).resolve()), "imu_model": intrinsics["imu_model"],

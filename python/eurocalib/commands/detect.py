@@ -20,7 +20,7 @@ unreadable image is reported and skipped.
 
 from __future__ import annotations
 
-from eurocalib.commands import add_dataset_target_output, camera_list
+from eurocalib.commands import add_dataset_target_output, camera_list, check_option
 
 NAME = "detect"
 HELP = "detect AprilGrid / checkerboard corners in the camera streams of a dataset"
@@ -37,7 +37,7 @@ def add_arguments(p):
     p.add_argument("--allow-ambiguous-checkerboard", action="store_true",
                    help="keep frames of a checkerboard whose orientation cannot be told (rows + cols even); "
                         "ids then follow the image, not the board (see data_specs/detections_csv.md)")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
@@ -46,10 +46,11 @@ def run(args) -> int:
     import sys
 
     from eurocalib import detection
-    from eurocalib._util import staged_output
+    from eurocalib.util import staged_output
 
-    from eurocalib.sources import open_from_args
+    from eurocalib.io.sources import open_from_args
 
+    check_option(args.jobs >= 0, "--jobs", args.jobs, "0 for all cores, or a positive number")
     with staged_output(args.output, force=args.force, inputs=[args.dataset, args.target]) as out, \
             open_from_args(args) as src:
         report = detection.detect_dataset(src, args.target, out, cameras=camera_list(args.cameras),

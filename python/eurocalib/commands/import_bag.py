@@ -40,7 +40,7 @@ ORDER = 15
 
 
 def add_arguments(p):
-    from eurocalib.sources import add_bag_arguments
+    from eurocalib.io.sources import add_bag_arguments
 
     p.add_argument("bag", metavar="BAG", help="ROS 1 .bag, ROS 2 bag folder, or a .db3 / .mcap file")
     p.add_argument("-o", "--output", required=True, metavar="DATASET", help="dataset folder to write (new or empty)")
@@ -52,11 +52,11 @@ def add_arguments(p):
 def run(args) -> int:
     import sys
 
-    from eurocalib import bags
-    from eurocalib.errors import InputError
+    from eurocalib.io import bags
+    from eurocalib.errors import UsageError
 
     if args.jobs < 0:
-        raise InputError(f"--jobs {args.jobs} (expected 0 for all cores, or a positive number)")
+        raise UsageError(f"--jobs {args.jobs} (expected 0 for all cores, or a positive number)")
     topics = bags.parse_topic_mapping(args.topic) or None
     report = bags.import_bag(args.bag, args.output, topics=topics, stamps=args.stamps, force=args.force,
                              jobs=args.jobs, echo=print)

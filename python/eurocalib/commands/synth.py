@@ -45,17 +45,32 @@ def add_arguments(p):
     p.add_argument("--threads", type=int, default=0, help="rendering threads (default: all cores)")
     p.add_argument("--preview", nargs="?", const="", default=None, metavar="PNG",
                    help="also write a contact sheet of a few frames (default OUT/preview.png)")
-    from eurocalib._util import add_force_argument
+    from eurocalib.util import add_force_argument
 
     add_force_argument(p)
 
 
+def refuse_inside_dataset(output) -> None:
+    """InputError when OUT lies inside a dataset (a mav0 folder, or a folder holding one): a
+    sequence written there would become part of that dataset."""
+    from pathlib import Path
+
+    from eurocalib.errors import InputError
+
+    for folder in Path(output).resolve().parents:
+        if folder.name == "mav0" or (folder / "mav0").is_dir():
+            root = folder.parent if folder.name == "mav0" else folder
+            raise InputError(f"{output}: output folder lies inside the dataset {root} (expected a folder elsewhere: "
+                             "a dataset is never modified)")
+
+
 def run(args) -> int:
-    from eurocalib._util import staged_output
+    from eurocalib.util import staged_output
     from eurocalib.errors import InputError
 
     if args.preview is not None and args.no_images:
         raise InputError("--preview needs images (drop --no-images)")
+    refuse_inside_dataset(args.out)
     with staged_output(args.out, force=args.force) as out:  # an earlier OUT is replaced only with --force
         return _run(args, out)
 
@@ -65,7 +80,7 @@ def _run(args, out) -> int:
     from pathlib import Path
 
     from eurocalib import synthetic
-    from eurocalib._util import progress
+    from eurocalib.util import progress
 
     bar = progress(total=None, desc="simulating" if args.scenario == "imu_static" else "rendering",
                    unit="sample" if args.scenario == "imu_static" else "img")
