@@ -290,6 +290,59 @@ def test_parameter_differences_in_candidate_sigmas(cli, shipped, tmp_path):
     assert "difference_sigma" not in r["cameras"]["cam1"]["parameters"][0]
 
 
+def _report_with_covariance(ds: Path, cam: str, cov: np.ndarray, intrinsics) -> None:
+    """A calibrate-cameras report.json stating cov as cam's intrinsics covariance."""
+    (ds / "report.json").write_text(json.dumps({"command": "calibrate-cameras", "cameras": {cam: {
+        "intrinsics": list(intrinsics), "intrinsics_std": np.sqrt(np.diag(cov)).tolist(),
+        "intrinsics_covariance": cov.tolist()}}}))
+
+
+def test_intrinsics_are_tested_jointly_with_their_covariance(cli, shipped, tmp_path):
+    """fu + 0.5 px and fv - 0.5 px, each 2 sigma on its own, against a covariance in which fu and
+    fv move together (correlation 0.99): jointly 28 sigma. A per-parameter 3-sigma test passes it;
+    the joint test does not, and the difference (a few tenths of a px at the edges, within the
+    default projection tolerances) is above the practical 0.1 px."""
+    ds = _copy(shipped, tmp_path / "cand")
+    ref = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    cand = _alter_camera(ds, "cam0", intrinsics=[ref.intrinsics[0] + 0.5, ref.intrinsics[1] - 0.5] + ref.intrinsics[2:])
+    cov = np.diag(np.square([0.25, 0.25, 0.4, 0.4, 1e-3, 1e-3, 1e-4, 1e-4]))
+    cov[0, 1] = cov[1, 0] = 0.99 * 0.25 ** 2
+    _report_with_covariance(ds, "cam0", cov, list(cand.intrinsics) + list(cand.distortion))
+    r = _run(cli, ds, shipped, tmp_path / "out")
+    j = r["cameras"]["cam0"]["parameters_joint"]
+    # d = (0.5, -0.5) lies along the eigenvector of eigenvalue 0.25^2 (1 - 0.99): chi2 = 0.5 / 6.25e-4
+    assert j["chi2"] == pytest.approx(800.0, rel=1e-6) and j["dof"] == 8 and j["covariance"]["candidate"] == "full"
+    assert j["distinguishable"] and j["sigma_equivalent"] > 20
+    rows = {p["name"]: p for p in r["cameras"]["cam0"]["parameters"]}
+    assert abs(rows["fu"]["difference_sigma"]) < 3 and abs(rows["fv"]["difference_sigma"]) < 3
+    v = r["verdict"]
+    assert v["status"] == "differ"
+    assert len(v["reasons"]) == 1 and v["reasons"][0].startswith("cam0 intrinsics (8 parameters jointly"), v["reasons"]
+    assert not r["cameras"]["cam0"]["practical_agreement"]["agree"]
+
+
+def test_distinguishable_but_below_the_practical_tolerance_agrees(cli, shipped, tmp_path):
+    """fu + 0.02 px stated to 0.001 px: 20 sigma, but the projections differ by under 0.02 px
+    (p95): the camera agrees with the significance kept beside it; --agree-below 0.001 makes it
+    differ."""
+    ds = _copy(shipped, tmp_path / "cand")
+    ref = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
+    cand = _alter_camera(ds, "cam0", intrinsics=[ref.intrinsics[0] + 0.02] + ref.intrinsics[1:])
+    cov = np.diag(np.square([1e-3, 1e-3, 1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 1e-6]))
+    _report_with_covariance(ds, "cam0", cov, list(cand.intrinsics) + list(cand.distortion))
+    r = _run(cli, ds, shipped, tmp_path / "out")
+    assert r["cameras"]["cam0"]["parameters_joint"]["mahalanobis"] == pytest.approx(20.0, rel=1e-6)
+    agree = r["cameras"]["cam0"]["practical_agreement"]
+    assert agree["agree"] and agree["limit_px"] == 0.1 and agree["projection_diff_p95_px"] < 0.02
+    assert r["verdict"]["status"] == "agree", r["verdict"]["reasons"]
+    joint = [c for c in r["verdict"]["checks"] if c["key"] == "intrinsics_joint"]
+    assert len(joint) == 1 and joint[0]["passed"] and joint[0]["significant"]
+    assert joint[0]["below_practical_tolerance"]["limit_px"] == 0.1
+    r = _run(cli, ds, shipped, tmp_path / "out2", "--agree-below", "0.001")
+    assert r["verdict"]["status"] == "differ" and r["projection_agree_px"] == 0.001
+    assert r["verdict"]["reasons"][0].startswith("cam0 intrinsics (8 parameters jointly"), r["verdict"]["reasons"]
+
+
 def test_tolerances_set_exit_status(cli, shipped, tmp_path):
     ds = _copy(shipped, tmp_path / "cand")
     c0 = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
@@ -527,9 +580,14 @@ def test_rendered_cameras_only_calibration_agrees_with_truth(cli, rendered, tmp_
     v = r["verdict"]
     assert v["status"] == "agree", v["reasons"]
     by_sigma = {(c["subject"], c["key"]) for c in v["checks"] if c["basis"] == "uncertainty"}
-    for want in (("cam0", "parameter_sigma"), ("cam1", "parameter_sigma"), ("cam0-cam1", "relative_rotation_deg"),
+    for want in (("cam0", "intrinsics_joint"), ("cam1", "intrinsics_joint"), ("cam0-cam1", "relative_rotation_deg"),
                  ("cam0-cam1", "baseline_mm")):
         assert want in by_sigma, f"{want} not judged by the stated sigmas: {sorted(by_sigma)}"
+    # one joint test per camera against calibrate-cameras' full intrinsics covariance, no
+    # per-parameter 3-sigma tests
+    assert not any(c["key"] == "parameter_sigma" for c in v["checks"])
+    for n in ("cam0", "cam1"):
+        assert r["cameras"][n]["parameters_joint"]["covariance"] == {"candidate": "full", "reference": None}
     # the rotation-fitted projection difference is judged against the candidate's projection
     # uncertainty at infinity (its counterpart: translations drop out of both), not at the
     # target's distance

@@ -22,7 +22,10 @@ apply_tolerances (a --tolerances file) -> write_outputs, format_table for the te
 
 The verdict: every difference is judged against the combined standard deviation that the two
 inputs' report.json files state (beyond 3 sigma: "differ"), else against DEFAULT_TOLERANCES
-(data_specs/tolerances.md says why each value). A placeholder T_BS (import-bag's
+(data_specs/tolerances.md says why each value). A camera's intrinsics are tested jointly (one
+chi^2 of the vector against the summed covariances, eurocalib.compare_stats), and a camera whose
+intrinsics-only projection difference p95 is at most the practical tolerance (0.1 px by default,
+agree_below_px) agrees whatever its sigma count, the significance reported beside it. A placeholder T_BS (import-bag's
 `T_BS_placeholder: true`, a comment saying placeholder, an identity T_BS of a sensor other than
 the IMU) and a cameras-only calibration (cameras tied to cam0) are recognised: their T_BS is not
 compared with the body-frame one of the other side, with a note; camera pairs still are.
@@ -43,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from eurocalib import _core
+from eurocalib import _core, compare_stats
 from eurocalib.detection import locate_detections
 from eurocalib.errors import InputError
 from eurocalib.formats import Camera, camera_from_sensor, read_kalibr_camchain, read_mrcal_cameramodel
@@ -290,6 +293,15 @@ def _attach_uncertainty(cal: Calibration, obj: dict, rj: Path) -> bool:
                 stats = {k: float(pu[k]) for k in ("median", "p95", "max") if _numbers([pu.get(k)], 1)}
                 if "p95" in stats:
                     unc[n]["projection_px"] = stats
+            cov = c.get("intrinsics_covariance") if isinstance(c, dict) else None
+            if n in cams and n in unc and cov is not None:  # only with verified intrinsics
+                k = len(unc[n]["intrinsics_std"])
+                try:
+                    m = np.asarray(cov, float)
+                except (TypeError, ValueError):
+                    m = None
+                if m is not None and m.shape == (k, k) and np.all(np.isfinite(m)):
+                    unc[n]["intrinsics_covariance"] = m.tolist()
         ref = obj.get("reference_camera")
         for key, e in (obj.get("extrinsics") or {}).items():
             cam = key[2:].rsplit("_", 1)[0] if key.startswith("T_") else None
@@ -498,6 +510,9 @@ def _camera_entry(cand: Camera, ref: Camera, unc_c: dict, unc_r: dict, grid_widt
                 row["difference_sigma"] = (c - r) / s if s > 0 else None
             rows.append(row)
         entry["parameters"] = rows
+        joint = compare_stats.joint_intrinsics_test([r["difference"] for r in rows], unc_c, unc_r, sigma_radius)
+        if joint is not None:
+            entry["parameters_joint"] = joint
     else:
         entry["parameters"] = None
         notes.append("different lens models: parameters not comparable, projection difference only")
@@ -635,7 +650,7 @@ def _input_entry(cal: Calibration) -> dict:
 
 def compare_calibrations(candidate: Calibration, reference: Calibration, *, detections=None,
                          target=None, grid_width: int = 60, max_frames: int | None = None,
-                         relative_only: bool = False) -> CompareResult:
+                         relative_only: bool = False, agree_below_px: float | None = None) -> CompareResult:
     """Compare candidate with reference and judge the differences (judge: report["verdict"]);
     returns a CompareResult (report dict + heatmap arrays).
 
@@ -643,8 +658,11 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
     each calibration's reprojection RMS on those corners is computed (target poses re-solved).
     relative_only: do not compare T_BS or time offsets (which tie sensors to the body/IMU), only
     cameras relative to each other. Placeholder T_BS and cameras-only calibrations are detected
-    without it (load_calibration).
+    without it (load_calibration). agree_below_px: the practical tolerance of the cameras
+    (compare_stats; default DEFAULT_TOLERANCES["projection_agree_px"]).
     """
+    if agree_below_px is not None and not (math.isfinite(agree_below_px) and agree_below_px >= 0):
+        raise InputError(f"agree below {agree_below_px} px (expected a number >= 0)")
     if (detections is None) != (target is None):
         raise InputError("--detections and --target go together (corners need the target geometry)")
     names_c, names_r = set(candidate.sensors), set(reference.sensors)
@@ -657,6 +675,8 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
         "candidate": _input_entry(candidate), "reference": _input_entry(reference),
         "grid_width": grid_width,
         "relative_only": bool(relative_only),
+        "projection_agree_px": float(DEFAULT_TOLERANCES["projection_agree_px"] if agree_below_px is None
+                                     else agree_below_px),
         "matched": common,
         "unmatched": {"candidate_only": sorted(names_c - names_r), "reference_only": sorted(names_r - names_c)},
         "cameras": {}, "sensors": {}, "camera_pairs": [], "notes": [],
@@ -699,7 +719,8 @@ def load_tolerances(path) -> dict:
                           {intrinsics_only: {median|p95|max: px}, fitted: {...}}
       rotation_deg, translation_mm, time_offset_ms, baseline_mm, relative_rotation_deg: number
       reprojection_rms_increase_px: number (candidate RMS - reference RMS)
-      parameter_sigma: number (|difference| in candidate sigmas)
+      parameter_sigma: number (|difference| in sigmas): per-parameter tests in place of the joint one
+      projection_agree_px: number: the practical tolerance of the cameras (not a limit)
     """
     p = Path(path)
     data, line_of = load_yaml_with_lines(p)
@@ -708,7 +729,7 @@ def load_tolerances(path) -> dict:
     if not isinstance(data, dict):
         raise InputError(f"{p}: expected a mapping of tolerance names to numbers")
     scalar_keys = ("rotation_deg", "translation_mm", "time_offset_ms", "baseline_mm", "relative_rotation_deg",
-                   "reprojection_rms_increase_px", "parameter_sigma")
+                   "reprojection_rms_increase_px", "parameter_sigma", "projection_agree_px")
     out: dict = {}
 
     def where(*key) -> str:
@@ -794,7 +815,8 @@ def apply_tolerances(report: dict, tol: dict) -> bool:
 
 
 def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=None, target=None,
-            grid_width: int = 60, max_frames: int | None = None, relative_only: bool = False) -> CompareResult:
+            grid_width: int = 60, max_frames: int | None = None, relative_only: bool = False,
+            agree_below_px: float | None = None) -> CompareResult:
     """Load, compare, check tolerances and (with out_dir) write report.json/report.html/heatmaps.
 
     candidate, reference: paths of any supported kind (module docstring). result.report["verdict"]
@@ -805,7 +827,7 @@ def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=N
     tol = load_tolerances(tolerances) if isinstance(tolerances, (str, Path)) else tolerances
     result = compare_calibrations(load_calibration(candidate), load_calibration(reference), detections=detections,
                                   target=target, grid_width=grid_width, max_frames=max_frames,
-                                  relative_only=relative_only)
+                                  relative_only=relative_only, agree_below_px=agree_below_px)
     if tol is not None:
         apply_tolerances(result.report, tol)
     if out_dir is not None:
@@ -826,6 +848,9 @@ DEFAULT_TOLERANCES = {
     "relative_rotation_deg": 0.1,
     "baseline_mm": 1.0,
     "reprojection_rms_increase_px": 0.1,
+    # not a limit: a camera whose intrinsics-only projection difference p95 is at most this agrees
+    # whatever its significance (compare_stats)
+    "projection_agree_px": compare_stats.DEFAULT_AGREE_BELOW_PX,
 }
 N_SIGMA = 3.0  # a difference beyond 3 combined standard deviations differs
 
@@ -871,7 +896,13 @@ def describe_check(c: dict) -> str:
         basis = f"{k} of the uncertainty stated by the {who}: {c['n_sigma']:.2g}σ"
     else:
         basis = c["basis"]
-    return f"{c['quantity']} {_fmt(c['value'])}{u} {op} {_fmt(c['limit'])}{u} ({basis})"
+    line = f"{c['quantity']} {_fmt(c['value'])}{u} {op} {_fmt(c['limit'])}{u} ({basis})"
+    if c.get("below_practical_tolerance") and c.get("significant"):
+        b = c["below_practical_tolerance"]
+        line = (f"{c['quantity']} {_fmt(c['value'])}{u} > {_fmt(c['limit'])}{u} ({basis}): statistically "
+                f"distinguishable, but the intrinsics-only projection difference p95 {_fmt(b['projection_diff_p95_px'])} px "
+                f"<= {_fmt(b['limit_px'])} px: agrees in practice")
+    return line
 
 
 def judge(report: dict, tolerances: dict | None = None) -> dict:
@@ -932,15 +963,32 @@ def judge(report: dict, tolerances: dict | None = None) -> dict:
                     for stat, lim in DEFAULT_TOLERANCES["projection_diff_px"][mode].items():
                         add(n, f"{label}, {stat}", f"projection_diff_px.{mode}.{stat}", pd[mode][stat], "px", lim,
                             _BASIS_DEFAULT)
-        k = tol.get("parameter_sigma", N_SIGMA)
-        for row in c.get("parameters") or []:
-            ds = row.get("difference_sigma")
-            if ds is None:  # no positive std on either side
-                continue
-            s = math.hypot(row.get("candidate_std") or 0.0, row.get("reference_std") or 0.0)
-            sides = [side for side in ("candidate", "reference") if f"{side}_std" in row]
-            add(n, row["name"], "parameter_sigma", row["difference"], row.get("unit", ""), k * s,
-                _BASIS_FILE if "parameter_sigma" in tol else _BASIS_SIGMA, s, sides)
+        if "parameter_sigma" in tol:  # the file asks for per-parameter tests
+            for row in c.get("parameters") or []:
+                ds = row.get("difference_sigma")
+                if ds is None:  # no positive std on either side
+                    continue
+                s = math.hypot(row.get("candidate_std") or 0.0, row.get("reference_std") or 0.0)
+                sides = [side for side in ("candidate", "reference") if f"{side}_std" in row]
+                add(n, row["name"], "parameter_sigma", row["difference"], row.get("unit", ""),
+                    tol["parameter_sigma"] * s, _BASIS_FILE, s, sides)
+        elif c.get("parameters_joint"):
+            j = c["parameters_joint"]
+            add(n, f"intrinsics ({j['dof']} parameters jointly, Mahalanobis distance)", "intrinsics_joint",
+                j["mahalanobis"], "σ", j["limit"], _BASIS_SIGMA, 1.0, j["from"], j["dof"])
+        # Statistically distinguishable is not different in practice: below the practical
+        # tolerance the camera's uncertainty-based checks pass, their significance kept.
+        agree = compare_stats.practical_agreement(
+            pd, tol.get("projection_agree_px", report.get("projection_agree_px",
+                                                          DEFAULT_TOLERANCES["projection_agree_px"])))
+        if agree is not None:
+            c["practical_agreement"] = agree
+            for chk in checks:
+                if chk["subject"] == n and chk["basis"] == _BASIS_SIGMA:
+                    chk["significant"] = not chk["passed"]
+                    if agree["agree"] and not chk["passed"]:
+                        chk["passed"] = True
+                        chk["below_practical_tolerance"] = {k: agree[k] for k in ("projection_diff_p95_px", "limit_px")}
     held: dict = {}  # note -> sensors, so one reason shared by several sensors is said once
     for n, s in report.get("sensors", {}).items():
         if "extrinsics_note" in s:
@@ -1192,10 +1240,18 @@ def summary_table(report: dict):
         else:
             basis = c["basis"]
         (passed if ok else failed).add((len(rows), 5))
-        rows.append([c["subject"], quantity, diff, limit, basis, "pass" if ok else "FAIL"])
+        result = "pass" if ok else "FAIL"
+        if ok and c.get("significant") and c.get("below_practical_tolerance"):
+            b = c["below_practical_tolerance"]
+            result = (f"pass: distinguishable, but p95 {_fmt(b['projection_diff_p95_px'])} px <= "
+                      f"{_fmt(b['limit_px'])} px")
+        rows.append([c["subject"], quantity, diff, limit, basis, result])
     note = ("Differences are candidate minus reference. Each is judged against the standard deviations the inputs' "
-            "report.json files state (beyond 3 combined σ: differ), else against the default tolerances of "
-            "data_specs/tolerances.md; a --tolerances file overrides both for the quantities it names.")
+            "report.json files state (beyond 3 combined σ: differ; a camera's intrinsics jointly, as one χ² of the "
+            "vector), else against the default tolerances of data_specs/tolerances.md; a --tolerances file overrides "
+            "both for the quantities it names. A camera whose intrinsics-only projection difference p95 is at most "
+            f"{_fmt(report.get('projection_agree_px', DEFAULT_TOLERANCES['projection_agree_px']))} px agrees whatever "
+            "its σ count (statistically distinguishable is not different in practice).")
     return Table(f"Summary: {v['status']}", ["sensor", "quantity", "difference", "limit", "judged by", "result"],
                  rows, note=note, exceeded=failed, passed=passed)
 
@@ -1239,7 +1295,9 @@ def html_tables(report: dict) -> list:
                         bad.add((i, k))
                 rows.append(row)
             tables.append(Table(f"{n} intrinsics parameters", cols, rows, digits=9, exceeded=bad,
-                                note="unit '1': dimensionless distortion coefficient"))
+                                note="unit '1': dimensionless distortion coefficient. difference [σ] per parameter is "
+                                     "for reading: the verdict tests the vector jointly against the full covariance "
+                                     "(parameters_joint), as the parameters are correlated."))
     srows = []
     for n, s in report["sensors"].items():
         if "rotation_deg" not in s:

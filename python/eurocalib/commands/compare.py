@@ -10,7 +10,10 @@ sensor.yaml; the kind is detected and sensors are matched by name.
 
 The verdict (agree / differ, with the reasons): each difference is judged against the standard
 deviations the inputs' report.json files state (a calibrate-* output: beyond 3 combined sigma is
-differ), else against default tolerances for a VIO rig (data_specs/tolerances.md). A placeholder
+differ; a camera's intrinsics as one joint chi^2 test of the vector against the summed
+covariances), else against default tolerances for a VIO rig (data_specs/tolerances.md). A camera
+whose intrinsics-only projection difference p95 is at most --agree-below (0.1 px) agrees whatever
+its sigma count: statistically distinguishable is not different in practice. A placeholder
 T_BS (import-bag's T_BS_placeholder, a comment saying placeholder, an identity camera T_BS) and a
 cameras-only calibration (cameras tied to cam0) are recognised: their T_BS is not compared with
 the other side's body-frame T_BS, with a note, and the camera pairs are.
@@ -47,6 +50,9 @@ def add_arguments(p):
     p.add_argument("--relative-only", action="store_true",
                    help="compare cameras only with each other (pairs), not T_BS or time offsets (a cameras-only "
                         "calibration is recognised without it)")
+    p.add_argument("--agree-below", type=float, default=None, metavar="PX",
+                   help="a camera whose intrinsics-only projection difference p95 is at most PX agrees whatever "
+                        "its sigma count (default 0.1, data_specs/tolerances.md projection_agree_px)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N",
                    help="with --detections: use at most N frames per camera, evenly spaced (default all)")
     from eurocalib._util import add_force_argument
@@ -73,7 +79,7 @@ def run(args) -> int:
     with staged_output(args.output, force=args.force, inputs=inputs) as out:
         result = C.compare_calibrations(cand, ref, detections=args.detections, target=args.target,
                                         grid_width=args.grid_width, max_frames=args.max_frames,
-                                        relative_only=args.relative_only)
+                                        relative_only=args.relative_only, agree_below_px=args.agree_below)
         ok = True
         if tol is not None:
             ok = C.apply_tolerances(result.report, tol)
