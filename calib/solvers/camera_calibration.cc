@@ -174,7 +174,9 @@ class Calibrator {
   void Covariance();
   void Stats();
   // Fills u for points at distance (m) along each ray; distance inf: points at infinity.
-  void ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out);
+  // intrinsics_only: the intrinsics' marginal covariance alone (rays fixed in the camera, no
+  // frame or extrinsic term), which does not depend on the distance.
+  void ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out, bool intrinsics_only = false);
   double MedianTargetDistance(int c) const;
   std::vector<Eigen::Vector2d> Uv(const std::vector<int>& obs) const {
     std::vector<Eigen::Vector2d> v;
@@ -716,7 +718,7 @@ double Calibrator::MedianTargetDistance(int c) const {
   return stats::Median(d);
 }
 
-void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out) {
+void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out, bool intrinsics_only) {
   ProjectionUncertainty& u = *out;
   const int G = static_cast<int>(r_.covariance.rows());
   if (G == 0 || frame_blocks_.empty() || !r_.covariance.allFinite() || !(distance > 0)) return;
@@ -751,6 +753,15 @@ void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUnce
       Eigen::Matrix<double, 2, 8, Eigen::RowMajor> J_k;
       Eigen::Matrix<double, 2, 3> J_P;
       if (!reprojection_internal::ProjectWithJacobians(opt_.model, cam_[c].k.data(), p_c, uv, J_k.data(), &J_P)) {
+        continue;
+      }
+      if (intrinsics_only) {
+        // Var(q) = J_k Sigma_KK J_k^T (step 6): the marginal covariance of K_c, nothing tied.
+        const Eigen::Matrix2d var =
+            J_k * r_.covariance.block<kNumCameraParams, kNumCameraParams>(k_index, k_index) * J_k.transpose();
+        const double s = std::sqrt(std::max(0.0, var.trace()));
+        u.std_px(i, j) = s;
+        finite.push_back(s);
         continue;
       }
       // Globals: the intrinsics and, for c > 0, the left rotation vector (d(Exp(phi) R p)/d phi =
@@ -846,6 +857,8 @@ CameraCalibrationResult Calibrator::Run() {
     ProjectionUncertaintyMap(c, MedianTargetDistance(c), &r_.cameras[c].projection_uncertainty);
     ProjectionUncertaintyMap(c, std::numeric_limits<double>::infinity(),
                              &r_.cameras[c].projection_uncertainty_infinity);
+    ProjectionUncertaintyMap(c, std::numeric_limits<double>::infinity(),
+                             &r_.cameras[c].projection_uncertainty_intrinsics_only, /*intrinsics_only=*/true);
   }
   return finish();
 }

@@ -42,6 +42,16 @@
 //     d -> inf, evaluated at 1e6 d: the translations drop out), the counterpart of a projection
 //     difference with the implied rotation fitted (calib/eval/projection_diff.h); it is larger
 //     where a change of focal length that the target distances absorb at d shows at infinity.
+//     The frame-tied uncertainty is that of a comparison in which the rotation between two
+//     calibrations is free (mrcal's, compare's fitted projection difference): a principal-point
+//     shift that the target poses absorb as a rotation does not count in it. A third map is of the
+//     intrinsics alone, the counterpart of swapping one camera's intrinsics for another's with
+//     the rays held in the camera (compare's intrinsics-only difference, no rotation fitted):
+//       q'(K) = pi(K, p_c),  p_c = d unproject(K^, q),  Var(q) = J_k Sigma_KK J_k^T,
+//     J_k = d pi / dK at (K^, p_c), Sigma_KK the marginal 8x8 covariance block of K_c (the target
+//     poses and extrinsics already eliminated). A central camera projects every point of a ray to
+//     the same pixel, so this map is the same at the observed distance and at infinity; it is
+//     larger than the frame-tied one wherever the principal point's uncertainty dominates.
 //  7. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
 //     diagonal) or too large a relative focal-length uncertainty are listed in `trust.problems`.
 //
@@ -126,6 +136,9 @@ struct CalibratedCamera {
   CameraCalibrationStats stats;
   ProjectionUncertainty projection_uncertainty;  // empty grid when the covariance was not computed
   ProjectionUncertainty projection_uncertainty_infinity;  // the same of points at infinity (distance inf)
+  // Of the intrinsics alone (step 6: J_k Sigma_KK J_k^T, rays held in the camera, no rotation
+  // fitted); distance_m inf, as the map does not depend on the distance.
+  ProjectionUncertainty projection_uncertainty_intrinsics_only;
 };
 
 struct CameraCalibrationResult {

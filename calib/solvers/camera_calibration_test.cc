@@ -231,6 +231,44 @@ TEST(CameraCalibration, ProjectionUncertaintyMatchesTheErrorOfPointsTiedToTheFra
   EXPECT_NEAR(rms, 1.0, 0.35);
 }
 
+// The intrinsics-only map states the RMS of the raw error a user sees on swapping the estimated
+// intrinsics for the true ones: q unprojected by the true camera, projected by the estimated one,
+// nothing fitted. Same statistics as above; the map is also larger than the frame-tied one at
+// infinity on average (a principal-point shift counts in full), which is why both are stated.
+TEST(CameraCalibration, IntrinsicsOnlyUncertaintyMatchesTheRawProjectionError) {
+  double sum = 0, ratio_to_tied = 0;
+  int n = 0;
+  for (int seed = 200; seed < 208; ++seed) {
+    const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, seed);
+    const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+    ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
+    for (int c = 0; c < 2; ++c) {
+      const ProjectionUncertainty& u = r.cameras[c].projection_uncertainty_intrinsics_only;
+      ASSERT_EQ(u.std_px.cols(), 60);
+      ASSERT_TRUE(u.median_px > 0 && u.median_px <= u.p95_px && u.p95_px <= u.max_px) << u.median_px;
+      EXPECT_TRUE(std::isinf(u.distance_m));
+      ratio_to_tied += u.median_px / r.cameras[c].projection_uncertainty_infinity.median_px / 16;
+      for (int i = 0; i < u.std_px.rows(); i += 4) {
+        for (int j = 0; j < u.std_px.cols(); j += 4) {
+          if (!std::isfinite(u.std_px(i, j))) continue;
+          const Eigen::Vector2d q(u.grid_u[j], u.grid_v[i]);
+          Eigen::Vector3d ray;
+          ASSERT_TRUE(s.cameras[c].Unproject(q, &ray));
+          Eigen::Vector2d q_est;
+          ASSERT_TRUE(r.cameras[c].model.Project(ray, &q_est));
+          sum += (q_est - q).squaredNorm() / (u.std_px(i, j) * u.std_px(i, j));
+          ++n;
+        }
+      }
+    }
+  }
+  const double rms = std::sqrt(sum / n);
+  std::cout << "RMS of raw projection error / intrinsics-only uncertainty: " << rms << " over " << n
+            << " grid points; intrinsics-only / frame-tied at infinity (median) " << ratio_to_tied << "\n";
+  EXPECT_NEAR(rms, 1.0, 0.35);
+  EXPECT_GT(ratio_to_tied, 1.0);
+}
+
 TEST(CameraCalibration, RecoversRadtanStereoRig) {
   const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 150, 0.1, 1);
   CameraCalibrationOptions options;

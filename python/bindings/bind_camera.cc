@@ -164,7 +164,12 @@ void BindCalibrationResult(py::module_& m) {
           "unproject, median, p95, max px): the 1-sigma projection uncertainty over the imager")
       .def_property_readonly(
           "projection_uncertainty_infinity", [](const C& c) { return UncertaintyDict(c.projection_uncertainty_infinity); },
-          "the same of points at infinity (distance_m inf)");
+          "the same of points at infinity (distance_m inf)")
+      .def_property_readonly(
+          "projection_uncertainty_intrinsics_only",
+          [](const C& c) { return UncertaintyDict(c.projection_uncertainty_intrinsics_only); },
+          "the same of the intrinsics alone (their marginal covariance, rays held in the camera, no\n"
+          "rotation fitted; distance_m inf): the counterpart of swapping in other intrinsics");
   using R = CameraCalibrationResult;
   py::class_<R>(m, "CameraCalibrationResult", "A calibrate_cameras result (calib/solvers/camera_calibration.h).")
       .def_property_readonly("names",
