@@ -63,6 +63,20 @@ def test_real_euroc_stereo_matches_shipped_calibration(euroc_run, shared_data):
         assert c["reprojection_rms_px"] < 1.0
         assert c["frames_used"] > 1300
         assert all(s > 0 for s in c["intrinsics_std"])
+        # The halves' difference beyond the noise widens every stated uncertainty by one factor,
+        # the noise-only figures kept beside them, a note saying so.
+        w = c["cross_validation"]["widening"]
+        assert w["widened"] and w["factor"] == max(w["rms_ratio"], w["p95_ratio"]) > w["threshold_ratio"], w
+        np.testing.assert_allclose(c["intrinsics_std"], w["factor"] * np.asarray(c["intrinsics_std_noise_only"]),
+                                   rtol=1e-12)
+        np.testing.assert_allclose(np.sqrt(np.diag(c["intrinsics_covariance"])), c["intrinsics_std"], rtol=1e-9)
+        for k, no in c["projection_uncertainty_noise_only_px"].items():
+            assert c[k]["p95"] == pytest.approx(w["factor"] * no["p95"], rel=1e-12), k
+        # swapping intrinsics is less certain than a comparison with the rotation fitted
+        assert (c["projection_uncertainty_intrinsics_only_px"]["median"]
+                > c["projection_uncertainty_at_infinity_px"]["median"])
+        assert any(n.startswith(f"{cam}: the halves differ by") and "widened" in n for n in report["notes"])
+        print(cam, "widening", w, {k: (no["p95"], c[k]["p95"]) for k, no in c["projection_uncertainty_noise_only_px"].items()})
     _, T0 = _shipped(shared_data, "cam0")
     _, T1 = _shipped(shared_data, "cam1")
     shipped_c1c0 = np.linalg.inv(T1) @ T0
@@ -90,10 +104,11 @@ def test_real_euroc_report_shows_baseline_and_uncertainty_maps(euroc_run, tmp_pa
     _, out, _ = euroc_run
     report = json.loads((out / "report.json").read_text())
     for cam in ("cam0", "cam1"):
-        pu = report["cameras"][cam]["projection_uncertainty_px"]
+        pu = report["cameras"][cam]["projection_uncertainty_noise_only_px"]["projection_uncertainty_px"]
         # The target fills about 1 m of view; hundreds of frames pin the projection to hundredths
-        # of a pixel in the middle, less well in the corners the board rarely reached.
+        # of a pixel in the middle (noise only), less well in the corners the board rarely reached.
         assert 0 < pu["median"] < pu["p95"] <= pu["max"] < 1.0, pu
+        pu = report["cameras"][cam]["projection_uncertainty_px"]
         assert 0.3 < pu["distance_m"] < 5.0, pu
         assert (out / "plots" / f"{cam}_projection_uncertainty.png").is_file()
     e = report["T_cam1_cam0"]

@@ -95,6 +95,20 @@ class CalibrationResult(_solver.SolverResult):
         implied rotation fitted (compare's, calib/eval/projection_diff.h)."""
         return self.cameras[i]["projection_uncertainty_infinity"]
 
+    def projection_uncertainty_intrinsics_only(self, i: int) -> dict:
+        """The same map of the intrinsics alone (their marginal covariance, rays held in the
+        camera, no rotation fitted; distance_m inf): the counterpart of swapping in other
+        intrinsics, compare's intrinsics-only projection difference."""
+        return self.cameras[i]["projection_uncertainty_intrinsics_only"]
+
+    def intrinsics_covariance(self, i: int) -> np.ndarray:
+        """8x8 marginal covariance of camera i's intrinsics (CameraModel order, px and unitless),
+        the extrinsics and target poses eliminated; NaN when the covariance was not computed."""
+        cov = np.asarray(self.raw["covariance"], float)
+        if cov.shape[0] < 8 * (i + 1):
+            return np.full((8, 8), np.nan)
+        return cov[8 * i:8 * i + 8, 8 * i:8 * i + 8]
+
     def extrinsics_covariance(self, i: int) -> np.ndarray:
         """6x6 covariance of camera i's cam_from_cam0 [rotation vector (rad, left, in camera i),
         translation (m)]; i >= 1."""
@@ -235,12 +249,56 @@ def cross_validate(observations: dict, target, model: str = "pinhole-radtan", bl
         entry["projection_diff_px"] = {k: float(diff[k]) for k in ("median", "p95", "max")}
         if np.shape(ua["std_px"]) == np.shape(diff["diff_px"]) == np.shape(ub["std_px"]):
             entry["expected_px"] = _stats(np.hypot(ua["std_px"], ub["std_px"]))
+            entry["widening"] = uncertainty_widening(diff["diff_px"], np.hypot(ua["std_px"], ub["std_px"]),
+                                                     len(ra.cameras[i]["params"]))
         if not (ra.usable and rb.usable):
             entry["note"] = "a half is untrusted: " + "; ".join(ra.problems + rb.problems)
         entry.update(grid_u=np.asarray(diff["grid_u"]), grid_v=np.asarray(diff["grid_v"]),
                      diff_px=np.asarray(diff["diff_px"]))
         cams[name] = entry
     return {"block_s": float(block_s), "halves": info, "cameras": cams}
+
+
+# How far a cross-validation's halves may differ by noise alone before the stated uncertainty is
+# widened: the 99th percentile of chi^2 / dof. The fitted difference of two 8-parameter
+# calibrations has dof = 8 - 3 (the fitted rotation), its squared map summed over the imager
+# behaves like a scaled chi^2 of that dof (the grid points are strongly correlated: a smooth map
+# of few free parameters), so s^2 = mean D^2 / mean E^2 above chi2.ppf(0.99, 5) / 5 = 3.0
+# (s > 1.74) happens by noise once in a hundred runs.
+WIDENING_QUANTILE = 0.99
+
+
+def uncertainty_widening(diff_px, expected_px, num_params: int) -> dict:
+    """The factor s by which a cross-validation widens the stated uncertainty.
+
+    Without model error the fitted difference D(q) of the halves at grid pixel q has
+    E[D(q)^2] = E(q)^2 = u_a(q)^2 + u_b(q)^2 (the halves' uncertainties at infinity). Model error
+    adds a part the noise does not explain; modelling it as a common scale of the covariance
+    (Sigma_honest = s^2 Sigma, the Birge ratio of a weighted fit) makes every prediction scale
+    by s, so the observed ratio estimates s. Two estimates, the larger taken so that the image
+    corners, where a lens model usually fails first, are covered too:
+      s_rms = sqrt(sum_q D(q)^2 / sum_q E(q)^2)   (the whole imager, the maximum-likelihood scale)
+      s_p95 = p95_q D(q) / p95_q E(q)             (the worst 5 % of the imager)
+    The stated uncertainty (intrinsics std, covariance, the three projection maps) is widened by
+    s when s^2 exceeds the noise bound chi2.ppf(WIDENING_QUANTILE, k) / k, k = num_params - 3,
+    else kept (factor 1). The full calibration's model error is taken as that of the halves: a
+    systematic error does not shrink with more frames, so s is, if anything, low for it.
+
+    Returns dict(factor, rms_ratio, p95_ratio, threshold_ratio, widened)."""
+    from scipy.stats import chi2
+
+    D, E = np.asarray(diff_px, float), np.asarray(expected_px, float)
+    ok = np.isfinite(D) & np.isfinite(E) & (E > 0)
+    k = max(1, int(num_params) - 3)
+    threshold = float(np.sqrt(chi2.ppf(WIDENING_QUANTILE, k) / k))
+    if ok.sum() < 3:
+        return {"factor": 1.0, "rms_ratio": None, "p95_ratio": None, "threshold_ratio": threshold, "widened": False}
+    rms = float(np.sqrt(np.sum(D[ok] ** 2) / np.sum(E[ok] ** 2)))
+    p95 = float(np.percentile(D[ok], 95) / np.percentile(E[ok], 95))
+    s = max(rms, p95)
+    widened = bool(s > threshold)
+    return {"factor": s if widened else 1.0, "rms_ratio": rms, "p95_ratio": p95, "threshold_ratio": threshold,
+            "widened": widened}
 
 
 def max_projection_difference(cam_a, cam_b, uv: np.ndarray) -> float:
@@ -281,20 +339,38 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
             "corners_rejected": c["corners_rejected"],
             "coverage": c["coverage"],
             "parameter_names": pn,
-            "intrinsics": list(map(float, c["params"])),
-            "intrinsics_std": list(map(float, c["params_std"])),
-            "T_BS": T_BS[c["name"]].tolist(),
         }
-        u = result.projection_uncertainty(i)
-        if u["median"] is not None and np.isfinite(u["median"]):
-            entry["projection_uncertainty_px"] = {k: float(u[k]) for k in ("median", "p95", "max")}
-            entry["projection_uncertainty_px"]["distance_m"] = float(u["distance_m"])
-        u = result.projection_uncertainty_infinity(i)
-        if u["median"] is not None and np.isfinite(u["median"]):
-            entry["projection_uncertainty_at_infinity_px"] = {k: float(u[k]) for k in ("median", "p95", "max")}
+        # The stated uncertainty is the noise-only one widened by what cross-validation reveals
+        # beyond the noise (uncertainty_widening; factor 1 without --cross-validate).
+        cv = cross_validation["cameras"][c["name"]] if cross_validation is not None else {}
+        wid = cv.get("widening") or {}
+        s = float(wid.get("factor", 1.0))
+        cov = result.intrinsics_covariance(i)
+        entry.update({
+            "intrinsics": list(map(float, c["params"])),
+            "intrinsics_std": [float(v) * s for v in c["params_std"]],
+            "intrinsics_covariance": (s * s * cov).tolist() if np.all(np.isfinite(cov)) else None,
+            "T_BS": T_BS[c["name"]].tolist(),
+        })
+        noise_only = {}
+        for key, u, extra in (("projection_uncertainty_px", result.projection_uncertainty(i), "fitted"),
+                              ("projection_uncertainty_at_infinity_px", result.projection_uncertainty_infinity(i), "fitted"),
+                              ("projection_uncertainty_intrinsics_only_px", result.projection_uncertainty_intrinsics_only(i),
+                               "intrinsics_only")):
+            if u["median"] is None or not np.isfinite(u["median"]):
+                continue
+            stats = {k: float(u[k]) for k in ("median", "p95", "max")}
+            noise_only[key] = dict(stats)
+            entry[key] = {k: v * s for k, v in stats.items()}
+            if key == "projection_uncertainty_px":
+                entry[key]["distance_m"] = float(u["distance_m"])
+            # which projection difference of compare (compare_report.md) each map is the 1-sigma of
+            entry[key]["comparison"] = extra
         if cross_validation is not None:
-            cv = cross_validation["cameras"][c["name"]]
-            entry["cross_validation"] = {k: cv[k] for k in ("projection_diff_px", "expected_px", "note") if k in cv}
+            entry["cross_validation"] = {k: cv[k] for k in ("projection_diff_px", "expected_px", "widening", "note")
+                                         if k in cv}
+            entry["intrinsics_std_noise_only"] = list(map(float, c["params_std"]))
+            entry["projection_uncertainty_noise_only_px"] = noise_only
         # Difference to the calibration the input dataset ships, over the corners we used.
         s = ds.sensor(c["name"])
         if s.intrinsics and s.distortion_coefficients and len(s.intrinsics) == 4:
@@ -358,6 +434,7 @@ def build_report(ds, names, target, result: CalibrationResult, obs: dict, body_i
     if cross_validation is not None:
         report["cross_validation"] = {"block_s": cross_validation["block_s"], "halves": cross_validation["halves"]}
         found = model_error_warnings(cams, result.model)
+        report["notes"] = widening_notes(cams)
         report["status_reason"] = list(report["status_reason"]) + found
         if found and report["status"] == "ok":
             report["status"] = "warning"
@@ -386,7 +463,27 @@ def model_error_warnings(cameras: dict, model: str) -> list[str]:
         out.append(f"{name}: the calibrations of two disjoint halves of the frames differ by {d[worst]:.3f} px "
                    f"({worst}; median {d['median']:.3f} px), {d[worst] / x[worst]:.0f}x what the noise explains "
                    f"({x[worst]:.3f} px): the {model} model does not fit this lens everywhere (model error; "
-                   f"the cross-validation map shows where), so the stated uncertainty is optimistic")
+                   f"the cross-validation map shows where); the noise alone would make the stated uncertainty "
+                   f"optimistic, so it is widened (notes)")
+    return out
+
+
+def widening_notes(cameras: dict) -> list[str]:
+    """A plain-words note per camera whose stated uncertainty a cross-validation widened."""
+    out = []
+    for name, e in cameras.items():
+        w = (e.get("cross_validation") or {}).get("widening") or {}
+        if not w.get("widened"):
+            continue
+        io = e.get("projection_uncertainty_intrinsics_only_px") or {}
+        no = (e.get("projection_uncertainty_noise_only_px") or {}).get("projection_uncertainty_intrinsics_only_px") or {}
+        out.append(f"{name}: the halves differ by {w['factor']:.1f}x what the noise explains (whole imager "
+                   f"{w['rms_ratio']:.1f}x, worst 5 % {w['p95_ratio']:.1f}x; noise alone stays below "
+                   f"{w['threshold_ratio']:.2f}x in 99 % of runs), so the stated uncertainties (intrinsics_std, "
+                   f"intrinsics_covariance, the projection uncertainties) are widened {w['factor']:.1f}x to cover the "
+                   f"model error" + (f": intrinsics-only p95 {io['p95']:.3f} px instead of the noise-only "
+                                     f"{no['p95']:.3f} px" if io.get("p95") and no.get("p95") else "")
+                   + "; the noise-only figures are kept under *_noise_only")
     return out
 
 
@@ -497,27 +594,42 @@ def html_tables(report: dict):
     pu = [[n, e["projection_uncertainty_px"]["distance_m"], e["projection_uncertainty_px"]["median"],
            e["projection_uncertainty_px"]["p95"], e["projection_uncertainty_px"]["max"],
            (e.get("projection_uncertainty_at_infinity_px") or {}).get("median"),
-           (e.get("projection_uncertainty_at_infinity_px") or {}).get("p95")]
+           (e.get("projection_uncertainty_at_infinity_px") or {}).get("p95"),
+           (e.get("projection_uncertainty_intrinsics_only_px") or {}).get("median"),
+           (e.get("projection_uncertainty_intrinsics_only_px") or {}).get("p95"),
+           ((e.get("cross_validation") or {}).get("widening") or {}).get("factor", 1.0)]
           for n, e in cams.items() if e.get("projection_uncertainty_px")]
     if pu:
         summary.append(Table("Projection uncertainty", ["camera", "distance [m]", "median [px]", "p95 [px]", "max [px]",
-                                                        "at infinity median [px]", "at infinity p95 [px]"],
-                             pu, note="1-sigma radius sqrt(trace Var(q)) over a grid of the imager, of points at the "
-                                      "median target distance (and at infinity), propagated from the covariance of "
-                                      "every parameter (intrinsics, extrinsics, target poses) as mrcal does."))
+                                                        "at infinity median [px]", "at infinity p95 [px]",
+                                                        "intrinsics only median [px]", "intrinsics only p95 [px]",
+                                                        "widened by [-]"],
+                             pu, note="1-sigma radius sqrt(trace Var(q)) over a grid of the imager. Tied to the target "
+                                      "frames (points at the median target distance, and at infinity), propagated from "
+                                      "the covariance of every parameter (intrinsics, extrinsics, target poses) as mrcal "
+                                      "does: the uncertainty of a comparison with another calibration with the best "
+                                      "rotation fitted (compare's fitted difference). Intrinsics only: the intrinsics' "
+                                      "marginal covariance with the rays held in the camera: the uncertainty of swapping "
+                                      "in other intrinsics as a user does (compare's intrinsics-only difference); larger, "
+                                      "as a principal-point shift counts in full. With --cross-validate, every figure is "
+                                      "widened by the factor shown when the halves differ beyond the noise."))
     cv = [[n, e["cross_validation"]["projection_diff_px"]["median"], e["cross_validation"]["projection_diff_px"]["p95"],
            e["cross_validation"]["projection_diff_px"]["max"], (e["cross_validation"].get("expected_px") or {}).get("median"),
-           (e["cross_validation"].get("expected_px") or {}).get("p95")]
+           (e["cross_validation"].get("expected_px") or {}).get("p95"),
+           (e["cross_validation"].get("widening") or {}).get("factor")]
           for n, e in cams.items() if (e.get("cross_validation") or {}).get("projection_diff_px")]
     if "cross_validation" in report:
         h = report["cross_validation"]["halves"]
         summary.append(Table("Cross-validation", ["camera", "difference median [px]", "difference p95 [px]",
-                                                  "difference max [px]", "noise-only median [px]", "noise-only p95 [px]"], cv,
+                                                  "difference max [px]", "noise-only median [px]", "noise-only p95 [px]",
+                                                  "uncertainty widened by [-]"], cv,
                              note=f"Two calibrations from disjoint halves of the frames ({report['cross_validation']['block_s']:g} s "
                                   f"time blocks, {h[0]['frames']} and {h[1]['frames']} frames, status {h[0]['status']} / "
                                   f"{h[1]['status']}), projection difference with the implied rotation fitted. Noise alone "
                                   "predicts sqrt(u_a^2 + u_b^2) of the halves' uncertainties u at infinity; a much larger "
-                                  "difference is model error."))
+                                  "difference is model error. Beyond what noise gives in 99 % of runs, every stated "
+                                  "uncertainty is widened by the larger of the whole-imager (RMS) and worst-5 % (p95) "
+                                  "ratios of the difference to that prediction."))
     e = report.get("T_cam1_cam0")
     tables = []
     if e:

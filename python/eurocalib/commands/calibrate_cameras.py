@@ -21,12 +21,16 @@ Writes
                                corner coverage, projection uncertainty map, per camera
 
 The projection uncertainty (mrcal's) is the 1-sigma error of projecting points at the median
-target distance, propagated from the covariance of every parameter of the solve. A small one says
-nothing about model error: --cross-validate also calibrates two disjoint halves of the frames
-(alternate time blocks of --cross-validate-block seconds) and reports, per camera, the projection
-difference between them (with a map) next to what noise alone predicts; where they differ (median
-or p95) by more than 3x that, the run warns that the lens model does not fit (status warning; on
-EuRoC's cameras radtan-4 misses the corners: 2.3 px p95 against 0.15 px of noise).
+target distance, propagated from the covariance of every parameter of the solve, tied to the
+target frames: it is the uncertainty of a comparison with the best rotation fitted. The
+intrinsics-only projection uncertainty is that of swapping in other intrinsics (no rotation
+fitted), larger. A small one says nothing about model error: --cross-validate also calibrates two
+disjoint halves of the frames (alternate time blocks of --cross-validate-block seconds) and
+reports, per camera, the projection difference between them (with a map) next to what noise
+alone predicts; where they differ beyond what noise explains, every stated uncertainty (intrinsics
+std and covariance, projection uncertainties) is widened by the ratio, the noise-only figures kept
+beside them; beyond 3x the run warns that the lens model does not fit (status warning; on EuRoC's
+cameras radtan-4 misses the corners).
 
 OUT appears whole when the run ends; an existing non-empty OUT is replaced only with --force.
 Exit status 1 with the reason when the input is invalid or the result cannot be trusted (too few
@@ -109,12 +113,17 @@ def _run(args, out, src) -> int:
     print(result.raw["brief_report"], end="", file=sys.stderr)
     for n, c in report["cameras"].items():
         pu, x = c.get("projection_uncertainty_px"), (c.get("cross_validation") or {}).get("projection_diff_px")
+        io = c.get("projection_uncertainty_intrinsics_only_px")
         if pu:
             print(f"{n}: projection uncertainty median {pu['median']:.3f} px, p95 {pu['p95']:.3f} px at "
-                  f"{pu['distance_m']:.2f} m" + (f"; cross-validation difference median {x['median']:.3f} px, "
-                                                 f"p95 {x['p95']:.3f} px" if x else ""), file=sys.stderr)
+                  f"{pu['distance_m']:.2f} m (tied to the frames)"
+                  + (f", intrinsics only median {io['median']:.3f} px, p95 {io['p95']:.3f} px" if io else "")
+                  + (f"; cross-validation difference median {x['median']:.3f} px, "
+                     f"p95 {x['p95']:.3f} px" if x else ""), file=sys.stderr)
     for w in report["status_reason"][len(result.status_reason):]:
         print(f"warning: {w}", file=sys.stderr)
+    for w in report.get("notes", []):
+        print(f"note: {w}", file=sys.stderr)
     print(f"wrote {args.output}", file=sys.stderr)
     if not result.usable:
         raise UntrustedResult("; ".join(result.problems) + f" (report: {Path(args.output) / 'report.json'})")
