@@ -53,7 +53,7 @@ def _cli(*args):
 def main() -> int:
     from heldout_mrcal import honesty, synthesize, write_truth_dataset
 
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     p = argparse.ArgumentParser()
     p.add_argument("--seeds", default="201-210")

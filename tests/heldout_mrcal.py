@@ -11,7 +11,7 @@ SYNOPSIS
 
     >>> from heldout_mrcal import synthesize, honesty                    # doctest: +SKIP
     >>> obs, target, truth = synthesize(seed=1)                          # doctest: +SKIP
-    >>> r = camera_calibration.calibrate(obs, target)                    # doctest: +SKIP
+    >>> r = cameras.calibrate(obs, target)                    # doctest: +SKIP
     >>> honesty(r, truth)["cam0"]["intrinsics_only"]["ratio_rms"]        # doctest: +SKIP
     1.07
 """
@@ -56,7 +56,7 @@ def synthesize(seed: int, frames: int = 60, sigma_px: float = 0.2, lensmodel: st
 
     lensmodel / extra_distortion: the true lens (e.g. LENSMODEL_OPENCV8 with (k3, k4, k5, k6)) for
     a camera that pinhole-radtan cannot describe exactly (model error). Returns (observations in
-    camera_calibration.calibrate's layout, BoardTarget(), Truth)."""
+    cameras.calibrate's layout, BoardTarget(), Truth)."""
     import mrcal
 
     rng = np.random.default_rng(seed)
@@ -105,7 +105,7 @@ def write_truth_dataset(root, obs: dict, truth: Truth, target_yaml=True):
     from pathlib import Path
 
     from eurocalib import _core
-    from eurocalib.formats import Camera, format_sensor_yaml_camera
+    from eurocalib.io.formats import Camera, format_sensor_yaml_camera
 
     root = Path(root)
     for n, o in obs.items():
@@ -152,7 +152,7 @@ def true_rays(truth: Truth, name: str, q: np.ndarray) -> np.ndarray:
 
 
 def honesty(result, truth: Truth, widening: dict | None = None) -> dict:
-    """Per camera, the real error of the calibration `result` (camera_calibration.calibrate of
+    """Per camera, the real error of the calibration `result` (cameras.calibrate of
     synthesize's corners) against the truth, next to each stated uncertainty map:
 
     intrinsics_only: |pi_est(ray_true(q))| - q| over the intrinsics-only map's grid, nothing

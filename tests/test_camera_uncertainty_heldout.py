@@ -22,7 +22,7 @@ SEEDS = (101, 102, 103)
 def _calibrate(seed, **kw):
     from heldout_mrcal import synthesize
 
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     obs, target, truth = synthesize(seed, **kw)
     r = cc.calibrate(obs, target)
@@ -93,7 +93,7 @@ def test_cross_validation_widens_the_uncertainty_by_the_model_error():
     is widened."""
     from heldout_mrcal import honesty
 
-    from eurocalib import camera_calibration as cc
+    from eurocalib import cameras as cc
 
     obs, target, truth, r = _calibrate(105, lensmodel="LENSMODEL_OPENCV8", extra_distortion=(-0.03, 0, 0, 0))
     cv = cc.cross_validate(obs, target)

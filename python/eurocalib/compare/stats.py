@@ -14,13 +14,14 @@ The joint test uses the full covariance:
 states none; Sigma^+ the pseudo-inverse over the eigenvalues above 1e-12 of the largest, so a
 parameter held fixed on both sides does not count). The difference is distinguishable when chi2
 is beyond the 99.73 % quantile of chi^2(r), the probability +-3 sigma holds in one dimension
-(compare.sigma_radius). It is reported as the Mahalanobis distance m = sqrt(chi2), its limit and
+(verdict.sigma_radius). It is reported as the Mahalanobis distance m = sqrt(chi2), its limit and
 the one-dimensional sigma of the same tail probability.
 
 Distinguishable is not different in practice: a long recording states such small stds that two
 calibrations 0.02 px apart are many sigma apart. A camera pair whose intrinsics-only projection
 difference p95 (what a user sees on swapping one camera's intrinsics for the other's) is at most
-DEFAULT_AGREE_BELOW_PX agrees whatever its significance; the significance is reported beside it.
+the practical tolerance (DEFAULT_TOLERANCES["projection_agree_px"], 0.1 px) agrees whatever its
+significance; the significance is reported beside it.
 """
 
 from __future__ import annotations
@@ -29,10 +30,6 @@ import math
 
 import numpy as np
 
-# Below this p95 of the intrinsics-only projection difference two cameras agree whatever their
-# stated uncertainty: a tenth of the ~1 px feature noise of a VIO front end
-# (data_specs/tolerances.md, `projection_agree_px`).
-DEFAULT_AGREE_BELOW_PX = 0.1
 _RCOND = 1e-12
 
 
@@ -54,7 +51,7 @@ def intrinsics_covariance(unc: dict, n: int) -> tuple[np.ndarray | None, str | N
 def joint_intrinsics_test(difference, unc_c: dict, unc_r: dict, radius) -> dict | None:
     """The joint chi^2 test of an intrinsics difference (candidate - reference) against the sum of
     the two sides' covariances (module docstring). None when neither side states an uncertainty.
-    radius(dof): the limit of the Mahalanobis distance (compare.sigma_radius).
+    radius(dof): the limit of the Mahalanobis distance (verdict.sigma_radius).
 
     Returns dict(chi2, dof, mahalanobis, limit (in Mahalanobis units), p_value, sigma_equivalent
     (the 1-D sigma of the same two-sided tail probability), distinguishable, covariance
