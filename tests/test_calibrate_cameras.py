@@ -66,7 +66,8 @@ def test_real_euroc_stereo_matches_shipped_calibration(euroc_run, shared_data):
         # The halves' difference beyond the noise widens every stated uncertainty by one factor,
         # the noise-only figures kept beside them, a note saying so.
         w = c["cross_validation"]["widening"]
-        assert w["widened"] and w["factor"] == max(w["rms_ratio"], w["p95_ratio"]) > w["threshold_ratio"], w
+        r = max(w["rms_ratio"], w["p95_ratio"])
+        assert w["widened"] and r > w["threshold_ratio"] and w["factor"] == pytest.approx(np.sqrt(2 * r * r - 1)), w
         np.testing.assert_allclose(c["intrinsics_std"], w["factor"] * np.asarray(c["intrinsics_std_noise_only"]),
                                    rtol=1e-12)
         np.testing.assert_allclose(np.sqrt(np.diag(c["intrinsics_covariance"])), c["intrinsics_std"], rtol=1e-9)

@@ -253,6 +253,8 @@ def test_rendered_images_detected_and_calibrated_meet_the_targets(tmp_path, scen
         # No model error in a synthetic radtan camera: the halves differ by about what noise predicts.
         cv = c["cross_validation"]
         assert cv["projection_diff_px"]["median"] < MAX_UNCERTAINTY_RATIO * cv["expected_px"]["median"], (cam, cv)
+        # and the stated uncertainty is not widened (noise alone exceeds the bound in 1 % of runs)
+        assert not cv["widening"]["widened"], (cam, cv["widening"])
     assert e["rotation_error_deg"] < MAX_ROTATION_ERROR_DEG, e["rotation_error_deg"]
     assert abs(e["baseline_error_mm"]) < MAX_BASELINE_ERROR_MM, e["baseline_error_mm"]
     if scenario == "cam_april":  # what a reader sees (one scenario: Chromium takes seconds)

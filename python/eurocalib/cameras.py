@@ -264,8 +264,8 @@ def cross_validate(observations: dict, target, model: str = "pinhole-radtan", bl
 # widened: the 99th percentile of chi^2 / dof. The fitted difference of two 8-parameter
 # calibrations has dof = 8 - 3 (the fitted rotation), its squared map summed over the imager
 # behaves like a scaled chi^2 of that dof (the grid points are strongly correlated: a smooth map
-# of few free parameters), so s^2 = mean D^2 / mean E^2 above chi2.ppf(0.99, 5) / 5 = 3.0
-# (s > 1.74) happens by noise once in a hundred runs.
+# of few free parameters), so r^2 = sum D^2 / sum E^2 above chi2.ppf(0.99, 5) / 5 = 3.0
+# (r > 1.74) happens by noise once in a hundred runs.
 WIDENING_QUANTILE = 0.99
 
 
@@ -274,16 +274,19 @@ def uncertainty_widening(diff_px, expected_px, num_params: int) -> dict:
 
     Without model error the fitted difference D(q) of the halves at grid pixel q has
     E[D(q)^2] = E(q)^2 = u_a(q)^2 + u_b(q)^2 (the halves' uncertainties at infinity). Model error
-    adds a part the noise does not explain; modelling it as a common scale of the covariance
-    (Sigma_honest = s^2 Sigma, the Birge ratio of a weighted fit) makes every prediction scale
-    by s, so the observed ratio estimates s. Two estimates, the larger taken so that the image
-    corners, where a lens model usually fails first, are covered too:
-      s_rms = sqrt(sum_q D(q)^2 / sum_q E(q)^2)   (the whole imager, the maximum-likelihood scale)
-      s_p95 = p95_q D(q) / p95_q E(q)             (the worst 5 % of the imager)
-    The stated uncertainty (intrinsics std, covariance, the three projection maps) is widened by
-    s when s^2 exceeds the noise bound chi2.ppf(WIDENING_QUANTILE, k) / k, k = num_params - 3,
-    else kept (factor 1). The full calibration's model error is taken as that of the halves: a
-    systematic error does not shrink with more frames, so s is, if anything, low for it.
+    adds to each half an error m_h(q) of variance M(q) that depends on the frames it saw; for
+    independent halves E[D^2] = E^2 + 2 M, so M = (D^2 - E^2) / 2. A systematic error does not
+    average down with more frames of the same kind, so the whole recording carries the same M;
+    its noise-only variance is u^2 = E^2 / 4 (each half has half the data: u_h^2 = 2 u^2). The
+    honest variance u^2 + M, over the noise-only u^2, is then
+        s^2 = 1 + 2 (D^2 - E^2) / E^2 = 2 r^2 - 1,   r^2 = D^2 / E^2,
+    taken as one scale of the covariance (Sigma_honest = s^2 Sigma) with r measured two ways, the
+    larger kept so that the image corners, where a lens model usually fails first, are covered:
+      r_rms = sqrt(sum_q D(q)^2 / sum_q E(q)^2)   (the whole imager)
+      r_p95 = p95_q D(q) / p95_q E(q)             (the worst 5 % of the imager)
+    Widened (factor s) only when r exceeds the noise bound sqrt(chi2.ppf(WIDENING_QUANTILE, k) / k),
+    k = num_params - 3; else factor 1. Cross-validation sees the part of the model error that
+    differs between the halves, not a bias both share: s can still fall short of it.
 
     Returns dict(factor, rms_ratio, p95_ratio, threshold_ratio, widened)."""
     from scipy.stats import chi2
@@ -296,10 +299,10 @@ def uncertainty_widening(diff_px, expected_px, num_params: int) -> dict:
         return {"factor": 1.0, "rms_ratio": None, "p95_ratio": None, "threshold_ratio": threshold, "widened": False}
     rms = float(np.sqrt(np.sum(D[ok] ** 2) / np.sum(E[ok] ** 2)))
     p95 = float(np.percentile(D[ok], 95) / np.percentile(E[ok], 95))
-    s = max(rms, p95)
-    widened = bool(s > threshold)
-    return {"factor": s if widened else 1.0, "rms_ratio": rms, "p95_ratio": p95, "threshold_ratio": threshold,
-            "widened": widened}
+    r = max(rms, p95)
+    widened = bool(r > threshold)
+    return {"factor": float(np.sqrt(2 * r * r - 1)) if widened else 1.0, "rms_ratio": rms, "p95_ratio": p95,
+            "threshold_ratio": threshold, "widened": widened}
 
 
 def max_projection_difference(cam_a, cam_b, uv: np.ndarray) -> float:
@@ -479,8 +482,8 @@ def widening_notes(cameras: dict) -> list[str]:
             continue
         io = e.get("projection_uncertainty_intrinsics_only_px") or {}
         no = (e.get("projection_uncertainty_noise_only_px") or {}).get("projection_uncertainty_intrinsics_only_px") or {}
-        out.append(f"{name}: the halves differ by {w['factor']:.1f}x what the noise explains (whole imager "
-                   f"{w['rms_ratio']:.1f}x, worst 5 % {w['p95_ratio']:.1f}x; noise alone stays below "
+        out.append(f"{name}: the halves differ by {max(w['rms_ratio'], w['p95_ratio']):.1f}x what the noise explains "
+                   f"(whole imager {w['rms_ratio']:.1f}x, worst 5 % {w['p95_ratio']:.1f}x; noise alone stays below "
                    f"{w['threshold_ratio']:.2f}x in 99 % of runs), so the stated uncertainties (intrinsics_std, "
                    f"intrinsics_covariance, the projection uncertainties) are widened {w['factor']:.1f}x to cover the "
                    f"model error" + (f": intrinsics-only p95 {io['p95']:.3f} px instead of the noise-only "
