@@ -28,8 +28,8 @@ fitted), larger. A small one says nothing about model error: --cross-validate al
 disjoint halves of the frames (alternate time blocks of --cross-validate-block seconds) and
 reports, per camera, the projection difference between them (with a map) next to what noise
 alone predicts; where they differ beyond what noise explains, every stated uncertainty (intrinsics
-std and covariance, projection uncertainties) is widened to cover the model error the excess implies, the noise-only figures kept
-beside them; beyond 3x the run warns that the lens model does not fit (status warning; on EuRoC's
+std and covariance, projection uncertainties) is widened to cover the model error the excess
+implies, the noise-only figures kept beside them; beyond 3x the run warns that the lens model does not fit (status warning; on EuRoC's
 cameras radtan-4 misses the corners).
 
 OUT appears whole when the run ends; an existing non-empty OUT is replaced only with --force.
