@@ -17,6 +17,10 @@ pytest.importorskip("mrcal")
 # so single runs scatter by +-0.35)
 MIN_RATIO, MAX_RATIO = 0.5, 2.0
 SEEDS = (101, 102, 103)
+# The fitted difference takes the best rotation over the imager, the frame-tied map the rotation
+# the frames leave uncertain: a proxy biased low (median 0.51 over 20 cameras in the bench), so
+# only held to this lower bound.
+MIN_FITTED_RATIO = 0.25
 
 
 def _calibrate(seed, **kw):
@@ -33,9 +37,10 @@ def _calibrate(seed, **kw):
 def test_stated_uncertainties_match_the_errors_of_held_out_calibrations():
     """Intrinsics only: the raw projection error of the estimated intrinsics against the true lens
     (nothing fitted) against projection_uncertainty_intrinsics_only; frame-tied: the error of a
-    point tied to the frames against projection_uncertainty, and the fitted-rotation difference
-    from the truth against the map at infinity. Each within 0.5-2x (median over cameras and
-    seeds); the intrinsics-only figure is the larger one (a principal-point error counts in full)."""
+    point tied to the frames against projection_uncertainty, each within 0.5-2x (median over
+    cameras and seeds); the fitted-rotation difference from the truth against the frame-tied map
+    at infinity within MIN_FITTED_RATIO-2x. The intrinsics-only figure is the larger one (a
+    principal-point error counts in full)."""
     from heldout_mrcal import honesty
 
     ratios = {"intrinsics_only": [], "frames_tied": [], "fitted": []}
@@ -51,7 +56,7 @@ def test_stated_uncertainties_match_the_errors_of_held_out_calibrations():
                   "intrinsics-only / frame-tied at infinity", round(io_over_tied[-1], 2))
     for k, v in ratios.items():
         m = float(np.median(v))
-        assert MIN_RATIO < m < MAX_RATIO, (k, m, v)
+        assert (MIN_FITTED_RATIO if k == "fitted" else MIN_RATIO) < m < MAX_RATIO, (k, m, v)
     assert np.median(io_over_tied) > 1.5, io_over_tied
 
 
@@ -62,7 +67,7 @@ def test_compare_of_a_held_out_calibration_with_its_truth_agrees(tmp_path):
     from conftest import run_cli
     from heldout_mrcal import synthesize, write_truth_dataset
 
-    obs, _, truth = synthesize(104, sigma_px=0.05)
+    obs, _, truth = synthesize(104, frames=120, sigma_px=0.05)
     ds, det, target = write_truth_dataset(tmp_path / "truth", obs, truth)
     run_cli("calibrate-cameras", ds, "--target", target, "--detections", det, "-o", tmp_path / "cal", "--no-plots",
             check=0)
