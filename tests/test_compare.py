@@ -339,7 +339,7 @@ def test_distinguishable_but_below_the_practical_tolerance_agrees(cli, shipped, 
     assert len(joint) == 1 and joint[0]["passed"] and joint[0]["significant"]
     assert joint[0]["below_practical_tolerance"]["limit_px"] == 0.1
     r = _run(cli, ds, shipped, tmp_path / "out2", "--agree-below", "0.001")
-    assert r["verdict"]["status"] == "differ" and r["projection_agree_px"] == 0.001
+    assert r["verdict"]["status"] == "differ" and r["practical_tolerance"] == {"projection_agree_px": 0.001}
     assert r["verdict"]["reasons"][0].startswith("cam0 intrinsics (8 parameters jointly"), r["verdict"]["reasons"]
 
 

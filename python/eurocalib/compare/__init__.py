@@ -260,8 +260,9 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
         "candidate": _input_entry(candidate), "reference": _input_entry(reference),
         "grid_width": grid_width,
         "relative_only": bool(relative_only),
-        "projection_agree_px": float(DEFAULT_TOLERANCES["projection_agree_px"] if agree_below_px is None
-                                     else agree_below_px),
+        # nested, so that the page's run details (the report's top-level scalars) stay unit-free names
+        "practical_tolerance": {"projection_agree_px": float(DEFAULT_TOLERANCES["projection_agree_px"]
+                                                             if agree_below_px is None else agree_below_px)},
         "matched": common,
         "unmatched": {"candidate_only": sorted(names_c - names_r), "reference_only": sorted(names_r - names_c)},
         "cameras": {}, "sensors": {}, "camera_pairs": [], "notes": [],

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from eurocalib.compare import stats
+from eurocalib.compare import stats as compare_stats
 from eurocalib.io.tolerances import (  # noqa: F401
     _BASIS_DEFAULT, _BASIS_FILE, _BASIS_SIGMA, DEFAULT_TOLERANCES, N_SIGMA, _fmt, load_tolerances)
 
@@ -139,9 +139,9 @@ def _judge_intrinsics(n: str, c: dict, pd, tol: dict, report: dict, checks: list
             j["mahalanobis"], "σ", j["limit"], _BASIS_SIGMA, 1.0, j["from"], j["dof"])
     # Statistically distinguishable is not different in practice: below the practical
     # tolerance the camera's uncertainty-based checks pass, their significance kept.
-    agree = stats.practical_agreement(
-        pd, tol.get("projection_agree_px", report.get("projection_agree_px",
-                                                      DEFAULT_TOLERANCES["projection_agree_px"])))
+    agree = compare_stats.practical_agreement(
+        pd, tol.get("projection_agree_px", (report.get("practical_tolerance") or {}).get(
+            "projection_agree_px", DEFAULT_TOLERANCES["projection_agree_px"])))
     if agree is not None:
         c["practical_agreement"] = agree
         for chk in checks:

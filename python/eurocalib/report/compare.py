@@ -188,11 +188,13 @@ def summary_table(report: dict):
             result = (f"pass: distinguishable, but p95 {_fmt(b['projection_diff_p95_px'])} px <= "
                       f"{_fmt(b['limit_px'])} px")
         rows.append([c["subject"], quantity, diff, limit, basis, result])
+    agree_px = (report.get("practical_tolerance") or {}).get("projection_agree_px",
+                                                             DEFAULT_TOLERANCES["projection_agree_px"])
     note = ("Differences are candidate minus reference. Each is judged against the standard deviations the inputs' "
             "report.json files state (beyond 3 combined σ: differ; a camera's intrinsics jointly, as one χ² of the "
             "vector), else against the default tolerances of data_specs/tolerances.md; a --tolerances file overrides "
             "both for the quantities it names. A camera whose intrinsics-only projection difference p95 is at most "
-            f"{_fmt(report.get('projection_agree_px', DEFAULT_TOLERANCES['projection_agree_px']))} px agrees whatever "
+            f"{_fmt(agree_px)} px agrees whatever "
             "its σ count (statistically distinguishable is not different in practice).")
     return Table(f"Summary: {v['status']}", ["sensor", "quantity", "difference", "limit", "judged by", "result"],
                  rows, note=note, exceeded=failed, passed=passed)
