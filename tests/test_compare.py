@@ -341,6 +341,8 @@ def test_distinguishable_but_below_the_practical_tolerance_agrees(cli, shipped, 
     r = _run(cli, ds, shipped, tmp_path / "out2", "--agree-below", "0.001")
     assert r["verdict"]["status"] == "differ" and r["practical_tolerance"] == {"projection_agree_px": 0.001}
     assert r["verdict"]["reasons"][0].startswith("cam0 intrinsics (8 parameters jointly"), r["verdict"]["reasons"]
+    proc = cli("compare", ds, shipped, "-o", tmp_path / "out3", "--agree-below", "-1", check=2)
+    assert "--agree-below -1" in proc.stderr, proc.stderr
 
 
 def test_tolerances_set_exit_status(cli, shipped, tmp_path):

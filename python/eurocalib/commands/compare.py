@@ -72,6 +72,8 @@ def run(args) -> int:
         raise UsageError(f"--grid-width {args.grid_width} (expected 2..2000)")
     if args.max_frames is not None and args.max_frames < 1:
         raise UsageError(f"--max-frames {args.max_frames} (expected >= 1)")
+    if args.agree_below is not None and not args.agree_below >= 0:  # NaN fails too
+        raise UsageError(f"--agree-below {args.agree_below} (expected a number of px >= 0)")
     tol = C.load_tolerances(args.tolerances) if args.tolerances else None  # fail early on a bad file
     cand = C.load_calibration(args.candidate)
     ref = C.load_calibration(args.reference)
