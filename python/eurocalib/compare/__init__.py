@@ -22,7 +22,10 @@ apply_tolerances (a --tolerances file) -> write_outputs, format_table for the te
 
 The verdict: every difference is judged against the combined standard deviation that the two
 inputs' report.json files state (beyond 3 sigma: "differ"), else against DEFAULT_TOLERANCES
-(data_specs/tolerances.md says why each value). A placeholder T_BS (import-bag's
+(data_specs/tolerances.md says why each value). A camera's intrinsics are tested jointly (one
+chi^2 of the vector against the summed covariances, eurocalib.compare.stats), and a camera whose
+intrinsics-only projection difference p95 is at most the practical tolerance (0.1 px by default,
+agree_below_px) agrees whatever its sigma count, the significance reported beside it. A placeholder T_BS (import-bag's
 `T_BS_placeholder: true`, a comment saying placeholder, an identity T_BS of a sensor other than
 the IMU) and a cameras-only calibration (cameras tied to cam0) are recognised: their T_BS is not
 compared with the body-frame one of the other side, with a note; camera pairs still are.
@@ -48,6 +51,7 @@ from eurocalib.io.formats import Camera
 from eurocalib.geometry import invert_T, transform_difference
 from eurocalib.compare.load import (  # noqa: F401
     PARAM_NAMES, PARAM_UNITS, REPORT_FORMAT, REPORT_VERSION, Calibration, Sensor, load_calibration)
+from eurocalib.compare import stats
 from eurocalib.compare.projection import projection_difference, reprojection_comparison, solve_target_pose  # noqa: F401
 from eurocalib.compare.verdict import (  # noqa: F401
     DEFAULT_TOLERANCES, N_SIGMA, _combined, apply_tolerances, check_tolerances, describe_check, judge, load_tolerances,
@@ -91,6 +95,9 @@ def _camera_entry(cand: Camera, ref: Camera, unc_c: dict, unc_r: dict, grid_widt
                 row["difference_sigma"] = (c - r) / s if s > 0 else None
             rows.append(row)
         entry["parameters"] = rows
+        joint = stats.joint_intrinsics_test([r["difference"] for r in rows], unc_c, unc_r, sigma_radius)
+        if joint is not None:
+            entry["parameters_joint"] = joint
     else:
         entry["parameters"] = None
         notes.append("different lens models: parameters not comparable, projection difference only")
@@ -228,7 +235,7 @@ def _input_entry(cal: Calibration) -> dict:
 
 def compare_calibrations(candidate: Calibration, reference: Calibration, *, detections=None,
                          target=None, grid_width: int = 60, max_frames: int | None = None,
-                         relative_only: bool = False) -> CompareResult:
+                         relative_only: bool = False, agree_below_px: float | None = None) -> CompareResult:
     """Compare candidate with reference and judge the differences (judge: report["verdict"]);
     returns a CompareResult (report dict + heatmap arrays).
 
@@ -236,8 +243,11 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
     each calibration's reprojection RMS on those corners is computed (target poses re-solved).
     relative_only: do not compare T_BS or time offsets (which tie sensors to the body/IMU), only
     cameras relative to each other. Placeholder T_BS and cameras-only calibrations are detected
-    without it (load_calibration).
+    without it (load_calibration). agree_below_px: the practical tolerance of the cameras
+    (compare.stats; default DEFAULT_TOLERANCES["projection_agree_px"]).
     """
+    if agree_below_px is not None and not (math.isfinite(agree_below_px) and agree_below_px >= 0):
+        raise InputError(f"agree below {agree_below_px} px (expected a number >= 0)")
     if (detections is None) != (target is None):
         raise InputError("--detections and --target go together (corners need the target geometry)")
     names_c, names_r = set(candidate.sensors), set(reference.sensors)
@@ -250,6 +260,9 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
         "candidate": _input_entry(candidate), "reference": _input_entry(reference),
         "grid_width": grid_width,
         "relative_only": bool(relative_only),
+        # nested, so that the page's run details (the report's top-level scalars) stay unit-free names
+        "practical_tolerance": {"projection_agree_px": float(DEFAULT_TOLERANCES["projection_agree_px"]
+                                                             if agree_below_px is None else agree_below_px)},
         "matched": common,
         "unmatched": {"candidate_only": sorted(names_c - names_r), "reference_only": sorted(names_r - names_c)},
         "cameras": {}, "sensors": {}, "camera_pairs": [], "notes": [],
@@ -281,7 +294,8 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
 
 
 def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=None, target=None,
-            grid_width: int = 60, max_frames: int | None = None, relative_only: bool = False) -> CompareResult:
+            grid_width: int = 60, max_frames: int | None = None, relative_only: bool = False,
+            agree_below_px: float | None = None) -> CompareResult:
     """Load, compare, check tolerances and (with out_dir) write report.json/report.html/heatmaps.
 
     candidate, reference: paths of any supported kind (module docstring). result.report["verdict"]
@@ -292,7 +306,7 @@ def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=N
     tol = load_tolerances(tolerances) if isinstance(tolerances, (str, Path)) else tolerances
     result = compare_calibrations(load_calibration(candidate), load_calibration(reference), detections=detections,
                                   target=target, grid_width=grid_width, max_frames=max_frames,
-                                  relative_only=relative_only)
+                                  relative_only=relative_only, agree_below_px=agree_below_px)
     if tol is not None:
         apply_tolerances(result.report, tol)
     if out_dir is not None:

@@ -258,6 +258,15 @@ def _attach_uncertainty(cal: Calibration, obj: dict, rj: Path) -> bool:
                 stats = {k: float(pu[k]) for k in ("median", "p95", "max") if _numbers([pu.get(k)], 1)}
                 if "p95" in stats:
                     unc[n]["projection_px"] = stats
+            cov = c.get("intrinsics_covariance") if isinstance(c, dict) else None
+            if n in cams and n in unc and cov is not None:  # only with verified intrinsics
+                k = len(unc[n]["intrinsics_std"])
+                try:
+                    m = np.asarray(cov, float)
+                except (TypeError, ValueError):
+                    m = None
+                if m is not None and m.shape == (k, k) and np.all(np.isfinite(m)):
+                    unc[n]["intrinsics_covariance"] = m.tolist()
         ref = obj.get("reference_camera")
         for key, e in (obj.get("extrinsics") or {}).items():
             cam = key[2:].rsplit("_", 1)[0] if key.startswith("T_") else None

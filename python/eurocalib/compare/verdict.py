@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from eurocalib.compare import stats as compare_stats
 from eurocalib.io.tolerances import (  # noqa: F401
     _BASIS_DEFAULT, _BASIS_FILE, _BASIS_SIGMA, DEFAULT_TOLERANCES, N_SIGMA, _fmt, load_tolerances)
 
@@ -112,7 +113,43 @@ def describe_check(c: dict) -> str:
         basis = f"{k} of the uncertainty stated by the {who}: {c['n_sigma']:.2g}σ"
     else:
         basis = c["basis"]
+    if c.get("below_practical_tolerance") and c.get("significant"):
+        b = c["below_practical_tolerance"]
+        return (f"{c['quantity']} {_fmt(c['value'])}{u} > {_fmt(c['limit'])}{u} ({basis}): statistically "
+                f"distinguishable, but the intrinsics-only projection difference p95 "
+                f"{_fmt(b['projection_diff_p95_px'])} px <= {_fmt(b['limit_px'])} px: agrees in practice")
     return f"{c['quantity']} {_fmt(c['value'])}{u} {op} {_fmt(c['limit'])}{u} ({basis})"
+
+
+def _judge_intrinsics(n: str, c: dict, pd, tol: dict, report: dict, checks: list, add) -> None:
+    """Camera n's intrinsics checks (judge's `add`): the joint test, or per parameter when the
+    tolerances file names parameter_sigma; then the practical tolerance (compare.stats)."""
+    if "parameter_sigma" in tol:  # the file asks for per-parameter tests
+        for row in c.get("parameters") or []:
+            ds = row.get("difference_sigma")
+            if ds is None:  # no positive std on either side
+                continue
+            s = math.hypot(row.get("candidate_std") or 0.0, row.get("reference_std") or 0.0)
+            sides = [side for side in ("candidate", "reference") if f"{side}_std" in row]
+            add(n, row["name"], "parameter_sigma", row["difference"], row.get("unit", ""),
+                tol["parameter_sigma"] * s, _BASIS_FILE, s, sides)
+    elif c.get("parameters_joint"):
+        j = c["parameters_joint"]
+        add(n, f"intrinsics ({j['dof']} parameters jointly, Mahalanobis distance)", "intrinsics_joint",
+            j["mahalanobis"], "σ", j["limit"], _BASIS_SIGMA, 1.0, j["from"], j["dof"])
+    # Statistically distinguishable is not different in practice: below the practical
+    # tolerance the camera's uncertainty-based checks pass, their significance kept.
+    agree = compare_stats.practical_agreement(
+        pd, tol.get("projection_agree_px", (report.get("practical_tolerance") or {}).get(
+            "projection_agree_px", DEFAULT_TOLERANCES["projection_agree_px"])))
+    if agree is not None:
+        c["practical_agreement"] = agree
+        for chk in checks:
+            if chk["subject"] == n and chk["basis"] == _BASIS_SIGMA:
+                chk["significant"] = not chk["passed"]
+                if agree["agree"] and not chk["passed"]:
+                    chk["passed"] = True
+                    chk["below_practical_tolerance"] = {k: agree[k] for k in ("projection_diff_p95_px", "limit_px")}
 
 
 def judge(report: dict, tolerances: dict | None = None) -> dict:
@@ -173,15 +210,7 @@ def judge(report: dict, tolerances: dict | None = None) -> dict:
                     for stat, lim in DEFAULT_TOLERANCES["projection_diff_px"][mode].items():
                         add(n, f"{label}, {stat}", f"projection_diff_px.{mode}.{stat}", pd[mode][stat], "px", lim,
                             _BASIS_DEFAULT)
-        k = tol.get("parameter_sigma", N_SIGMA)
-        for row in c.get("parameters") or []:
-            ds = row.get("difference_sigma")
-            if ds is None:  # no positive std on either side
-                continue
-            s = math.hypot(row.get("candidate_std") or 0.0, row.get("reference_std") or 0.0)
-            sides = [side for side in ("candidate", "reference") if f"{side}_std" in row]
-            add(n, row["name"], "parameter_sigma", row["difference"], row.get("unit", ""), k * s,
-                _BASIS_FILE if "parameter_sigma" in tol else _BASIS_SIGMA, s, sides)
+        _judge_intrinsics(n, c, pd, tol, report, checks, add)
     held: dict = {}  # note -> sensors, so one reason shared by several sensors is said once
     for n, s in report.get("sensors", {}).items():
         if "extrinsics_note" in s:

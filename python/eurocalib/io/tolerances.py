@@ -20,6 +20,9 @@ DEFAULT_TOLERANCES = {
     "relative_rotation_deg": 0.1,
     "baseline_mm": 1.0,
     "reprojection_rms_increase_px": 0.1,
+    # Not a limit: a camera whose intrinsics-only projection difference p95 is at most this agrees
+    # whatever its significance (eurocalib.compare.stats): a tenth of a VIO front end's ~1 px noise.
+    "projection_agree_px": 0.1,
 }
 N_SIGMA = 3.0  # a difference beyond 3 combined standard deviations differs
 
@@ -40,7 +43,8 @@ def load_tolerances(path) -> dict:
                           {intrinsics_only: {median|p95|max: px}, fitted: {...}}
       rotation_deg, translation_mm, time_offset_ms, baseline_mm, relative_rotation_deg: number
       reprojection_rms_increase_px: number (candidate RMS - reference RMS)
-      parameter_sigma: number (|difference| in candidate sigmas)
+      parameter_sigma: number (|difference| in sigmas): per-parameter tests in place of the joint one
+      projection_agree_px: number: the practical tolerance of the cameras (not a limit)
     """
     p = Path(path)
     data, line_of = load_yaml_with_lines(p)
@@ -49,7 +53,7 @@ def load_tolerances(path) -> dict:
     if not isinstance(data, dict):
         raise InputError(f"{p}: expected a mapping of tolerance names to numbers")
     scalar_keys = ("rotation_deg", "translation_mm", "time_offset_ms", "baseline_mm", "relative_rotation_deg",
-                   "reprojection_rms_increase_px", "parameter_sigma")
+                   "reprojection_rms_increase_px", "parameter_sigma", "projection_agree_px")
     out: dict = {}
 
     def where(*key) -> str:

@@ -116,27 +116,42 @@ def html_tables(report: dict):
     pu = [[n, e["projection_uncertainty_px"]["distance_m"], e["projection_uncertainty_px"]["median"],
            e["projection_uncertainty_px"]["p95"], e["projection_uncertainty_px"]["max"],
            (e.get("projection_uncertainty_at_infinity_px") or {}).get("median"),
-           (e.get("projection_uncertainty_at_infinity_px") or {}).get("p95")]
+           (e.get("projection_uncertainty_at_infinity_px") or {}).get("p95"),
+           (e.get("projection_uncertainty_intrinsics_only_px") or {}).get("median"),
+           (e.get("projection_uncertainty_intrinsics_only_px") or {}).get("p95"),
+           ((e.get("cross_validation") or {}).get("widening") or {}).get("factor", 1.0)]
           for n, e in cams.items() if e.get("projection_uncertainty_px")]
     if pu:
         summary.append(Table("Projection uncertainty", ["camera", "distance [m]", "median [px]", "p95 [px]", "max [px]",
-                                                        "at infinity median [px]", "at infinity p95 [px]"],
-                             pu, note="1-sigma radius sqrt(trace Var(q)) over a grid of the imager, of points at the "
-                                      "median target distance (and at infinity), propagated from the covariance of "
-                                      "every parameter (intrinsics, extrinsics, target poses) as mrcal does."))
+                                                        "at infinity median [px]", "at infinity p95 [px]",
+                                                        "intrinsics only median [px]", "intrinsics only p95 [px]",
+                                                        "widened by [-]"],
+                             pu, note="1-sigma radius sqrt(trace Var(q)) over a grid of the imager. Tied to the target "
+                                      "frames (points at the median target distance, and at infinity), propagated from "
+                                      "the covariance of every parameter (intrinsics, extrinsics, target poses) as mrcal "
+                                      "does: the uncertainty of a comparison with another calibration with the best "
+                                      "rotation fitted (compare's fitted difference). Intrinsics only: the intrinsics' "
+                                      "marginal covariance with the rays held in the camera: the uncertainty of swapping "
+                                      "in other intrinsics as a user does (compare's intrinsics-only difference); larger, "
+                                      "as a principal-point shift counts in full. With --cross-validate, every figure is "
+                                      "widened by the factor shown when the halves differ beyond the noise."))
     cv = [[n, e["cross_validation"]["projection_diff_px"]["median"], e["cross_validation"]["projection_diff_px"]["p95"],
            e["cross_validation"]["projection_diff_px"]["max"], (e["cross_validation"].get("expected_px") or {}).get("median"),
-           (e["cross_validation"].get("expected_px") or {}).get("p95")]
+           (e["cross_validation"].get("expected_px") or {}).get("p95"),
+           (e["cross_validation"].get("widening") or {}).get("factor")]
           for n, e in cams.items() if (e.get("cross_validation") or {}).get("projection_diff_px")]
     if "cross_validation" in report:
         h = report["cross_validation"]["halves"]
         summary.append(Table("Cross-validation", ["camera", "difference median [px]", "difference p95 [px]",
-                                                  "difference max [px]", "noise-only median [px]", "noise-only p95 [px]"], cv,
+                                                  "difference max [px]", "noise-only median [px]", "noise-only p95 [px]",
+                                                  "uncertainty widened by [-]"], cv,
                              note=f"Two calibrations from disjoint halves of the frames ({report['cross_validation']['block_s']:g} s "
                                   f"time blocks, {h[0]['frames']} and {h[1]['frames']} frames, status {h[0]['status']} / "
                                   f"{h[1]['status']}), projection difference with the implied rotation fitted. Noise alone "
                                   "predicts sqrt(u_a^2 + u_b^2) of the halves' uncertainties u at infinity; a much larger "
-                                  "difference is model error."))
+                                  "difference is model error. Beyond what noise gives in 99 % of runs, every stated "
+                                  "uncertainty is widened by the larger of the whole-imager (RMS) and worst-5 % (p95) "
+                                  "ratios of the difference to that prediction."))
     e = report.get("T_cam1_cam0")
     tables = []
     if e:

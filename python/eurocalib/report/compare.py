@@ -182,10 +182,20 @@ def summary_table(report: dict):
         else:
             basis = c["basis"]
         (passed if ok else failed).add((len(rows), 5))
-        rows.append([c["subject"], quantity, diff, limit, basis, "pass" if ok else "FAIL"])
+        result = "pass" if ok else "FAIL"
+        if ok and c.get("significant") and c.get("below_practical_tolerance"):
+            b = c["below_practical_tolerance"]
+            result = (f"pass: distinguishable, but p95 {_fmt(b['projection_diff_p95_px'])} px <= "
+                      f"{_fmt(b['limit_px'])} px")
+        rows.append([c["subject"], quantity, diff, limit, basis, result])
+    agree_px = (report.get("practical_tolerance") or {}).get("projection_agree_px",
+                                                             DEFAULT_TOLERANCES["projection_agree_px"])
     note = ("Differences are candidate minus reference. Each is judged against the standard deviations the inputs' "
-            "report.json files state (beyond 3 combined σ: differ), else against the default tolerances of "
-            "data_specs/tolerances.md; a --tolerances file overrides both for the quantities it names.")
+            "report.json files state (beyond 3 combined σ: differ; a camera's intrinsics jointly, as one χ² of the "
+            "vector), else against the default tolerances of data_specs/tolerances.md; a --tolerances file overrides "
+            "both for the quantities it names. A camera whose intrinsics-only projection difference p95 is at most "
+            f"{_fmt(agree_px)} px agrees whatever "
+            "its σ count (statistically distinguishable is not different in practice).")
     return Table(f"Summary: {v['status']}", ["sensor", "quantity", "difference", "limit", "judged by", "result"],
                  rows, note=note, exceeded=failed, passed=passed)
 
@@ -229,7 +239,9 @@ def html_tables(report: dict) -> list:
                         bad.add((i, k))
                 rows.append(row)
             tables.append(Table(f"{n} intrinsics parameters", cols, rows, digits=9, exceeded=bad,
-                                note="unit '1': dimensionless distortion coefficient"))
+                                note="unit '1': dimensionless distortion coefficient. difference [σ] per parameter is "
+                                     "for reading: the verdict tests the vector jointly against the full covariance "
+                                     "(parameters_joint), as the parameters are correlated."))
     srows = []
     for n, s in report["sensors"].items():
         if "rotation_deg" not in s:
