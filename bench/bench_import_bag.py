@@ -41,9 +41,9 @@ def minimum_work(bag: Path, out: Path) -> int:
     return n
 
 
-def timed(fn, *args) -> float:
+def timed(fn, *args, **kwargs) -> float:
     t = time.perf_counter()
-    fn(*args)
+    fn(*args, **kwargs)
     return time.perf_counter() - t
 
 
@@ -69,7 +69,7 @@ def main() -> int:
             base, ours = [], []
             for k in range(2):
                 base.append(timed(minimum_work, bag, tmp / f"base{k}"))
-                ours.append(timed(lambda: bags.import_bag(bag, tmp / f"ours{k}", show_progress=False)))
+                ours.append(timed(bags.import_bag, bag, tmp / f"ours{k}", show_progress=False))
             t_base, t_ours = min(base), min(ours)
             ratio = t_ours / t_base
             name = "ROS 2 mcap" if ros2 else "ROS 1"

@@ -205,7 +205,7 @@ def test_calibrate_imu_camera_reports_an_imu_gap(tmp_path_factory, tmp_path):
 
 def test_validate_lists_gaps_as_warnings(vicon_10s, tmp_path):
     data, t0, line = _cut(vicon_10s, tmp_path / "gappy", "imu0", "imu", 4.0, 2.0)
-    proc = run_cli("validate", data, "-o", tmp_path / "v", check=0)
+    run_cli("validate", data, "-o", tmp_path / "v", check=0)
     rep = json.loads((tmp_path / "v" / "report.json").read_text())
     w = [i for i in rep["warnings"] if "gaps longer than" in i["message"]]
     assert len(w) == 1 and w[0]["path"].endswith("imu0/data.csv") and w[0]["line"] == line, rep["warnings"]

@@ -183,7 +183,7 @@ def _lock(out: Path):
     except OSError:
         f.close()
         raise InputError(f"{out}: another eurocalib batch is running on this folder (it holds {out / '.lock'}; "
-                         "expected one batch per output folder)")
+                         "expected one batch per output folder)") from None
     return f
 
 

@@ -251,7 +251,7 @@ class _DaskEngine:
         try:
             import distributed
         except ImportError as e:  # pragma: no cover - Debian's python3-distributed is in APT_PACKAGES
-            raise InputError(f"--engine dask needs the distributed package (Debian: python3-distributed): {e}")
+            raise InputError(f"--engine dask needs the distributed package (Debian: python3-distributed): {e}") from e
         import logging
 
         self.cluster = None
@@ -280,7 +280,7 @@ class _DaskEngine:
         except OSError as e:
             self.close()
             raise InputError(f"dask scheduler {scheduler or '(local cluster)'}: {e} "
-                             "(expected a running scheduler at that address)")
+                             "(expected a running scheduler at that address)") from e
 
     def submit(self, task):
         return self.client.submit(execute_step, task, pure=False)

@@ -217,7 +217,7 @@ class BagInput(_Input):
 
         def wanted():
             seen = set()
-            for topic, msgtype, t_recv, msg in self._bag.messages([s.topic]):
+            for _topic, msgtype, t_recv, msg in self._bag.messages([s.topic]):
                 t = bags.message_stamp(msg, t_recv, self.stamps)
                 if t in seen:
                     continue

@@ -12,6 +12,28 @@ from eurocalib.report.page import Table
 from eurocalib.util import save_figure
 
 
+# Where each term's coefficient is read off its own line (IEEE Std 952): N at tau = 1 s on the
+# -1/2 line, K at tau = 3 s on the +1/2 line; B where the bias-instability term matters most (its
+# flat part, 0.664 B for flicker).
+_READ_AT = {"white noise": ("N", 1.0), "random walk": ("K", 3.0), "bias instability": ("B", None)}
+
+
+def _mark_term(ax, tau, term, total, label, colour, named: bool):
+    """The term's reading point on its dashed line; the first axis of a panel also names the term
+    there, so that the plot says which line is which."""
+    if label not in _READ_AT:
+        return
+    symbol, t = _READ_AT[label]
+    if t is None:
+        t = float(tau[int(np.argmax(term / total))])
+    if not tau[0] <= t <= tau[-1]:
+        return
+    y = float(np.exp(np.interp(np.log(t), np.log(tau), np.log(term))))
+    ax.plot([t], [y], "o", mfc="none", mec=colour, ms=6)
+    if named:
+        ax.annotate(f"{symbol}: {label}", (t, y), textcoords="offset points", xytext=(5, 5), fontsize=8)
+
+
 def write_plots(out: Path, result: dict, curves: dict, units: dict, axis_names) -> list:
     """OUT/allan.png (per axis: measured with +-1 std, the fit and its terms) and OUT/overview.png
     (the block means over time); returns (path, caption) pairs. result: imu_noise.analyse()'s;
@@ -37,12 +59,13 @@ def write_plots(out: Path, result: dict, curves: dict, units: dict, axis_names) 
             for label, term in terms.items():
                 if np.max(term / total) > 0.05:  # terms that never matter would only stretch the axis
                     ax.loglog(tau, term, "--", color=col, lw=0.7, alpha=0.8)
+                    _mark_term(ax, tau, term, total, label, col, named=a is rows[0])
         lo = min(float(np.min(a["allan"]["adev"])) for a in rows)
         hi = max(float(np.max(a["allan"]["adev"])) for a in rows)
         ax.set_ylim(lo / 4, hi * 2)
         ax.set_xlabel("tau [s]")
         ax.set_ylabel(f"Allan deviation [{units[sensor]['adev']}]")
-        ax.set_title(f"{sensor}: measured (+-1 std), fit (solid), terms (dashed)", fontsize=10)
+        ax.set_title(f"{sensor}: measured, fit (solid), terms (dashed), o: N K B", fontsize=10)
         ax.grid(True, alpha=0.3)
         ax.minorticks_off()  # minor ticks of log axes cost more than all the rest of the plot
         for a in (ax.xaxis, ax.yaxis):  # plain "1e-05" labels: mathtext "10^-5" is slow to lay out
@@ -50,8 +73,9 @@ def write_plots(out: Path, result: dict, curves: dict, units: dict, axis_names) 
         ax.legend(fontsize=7)
     p = out / "allan.png"
     save_figure(fig, p)
-    images.append((p, "Allan deviation per axis with the fitted model and its terms (white noise -1/2, bias "
-                      "instability, random walk +1/2)"))
+    images.append((p, "Allan deviation per axis (+-1 std band) with the fitted model and its terms (white noise "
+                      "-1/2, bias instability, random walk +1/2); the circles mark where N (tau = 1 s), K (tau = 3 s) "
+                      "and B are read off their terms"))
     log = result["log"]
     means = np.asarray(log["block_means"])
     t = (np.arange(len(means)) + 0.5) * float(log["block_s"]) / 3600.0
