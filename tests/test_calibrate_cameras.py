@@ -172,7 +172,7 @@ def test_opencv_stereo_samples_and_rms_not_above_opencv(shared_data):
     r = cc.calibrate(obs, target, options=cc.make_options(min_coverage=0.2))
     assert r.usable, r.problems
     P = np.asarray(target.points(), np.float32)
-    for i, cam in enumerate(("cam0", "cam1")):
+    for _i, cam in enumerate(("cam0", "cam1")):
         # The stereo solve ties the cameras together, so compare with a solve of this camera alone.
         d = obs[cam]
         mono = cc.calibrate({cam: d}, target, options=cc.make_options(min_coverage=0.2))

@@ -89,7 +89,7 @@ def test_real_imu_april_matches_the_shipped_calibration(real_run):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "ok", report["status_reason"]
-    for cam, rot, trans, trans_basalt, msg in _differences(report, shared):
+    for _cam, rot, trans, trans_basalt, msg in _differences(report, shared):
         assert rot < 0.25, msg
         assert trans < 6.0, msg
         assert trans_basalt < 6.0, msg
@@ -120,7 +120,7 @@ def test_real_calibrated_model_is_flagged_as_misspecified(real_run_calibrated):
     assert check["misspecified"] and check["dof"] == 15 and check["statistic"] > 1000, check
     assert "--imu-model scale-misalignment" in proc.stderr and "warning:" in proc.stderr
     assert report["imu_model"] == "calibrated" and report["imu_model_selection"]["requested"] == "calibrated"
-    for cam, rot, trans, trans_basalt, msg in _differences(report, shared):
+    for _cam, rot, trans, trans_basalt, msg in _differences(report, shared):
         assert rot < 0.25, msg
         assert trans < 10.0, msg
         assert trans_basalt < 4.0, msg

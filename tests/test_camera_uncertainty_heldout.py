@@ -72,7 +72,7 @@ def test_compare_of_a_held_out_calibration_with_its_truth_agrees(tmp_path):
     run_cli("calibrate-cameras", ds, "--target", target, "--detections", det, "-o", tmp_path / "cal", "--no-plots",
             check=0)
     cal = json.loads((tmp_path / "cal" / "report.json").read_text())
-    for n, c in cal["cameras"].items():
+    for _n, c in cal["cameras"].items():
         assert c["projection_uncertainty_intrinsics_only_px"]["comparison"] == "intrinsics_only"
         assert c["projection_uncertainty_at_infinity_px"]["comparison"] == "fitted"
         cov = np.asarray(c["intrinsics_covariance"])

@@ -156,7 +156,7 @@ def commands_that_write(april, imu, vicon):
 def test_output_inside_equal_to_or_containing_an_input_is_refused(april, imu, vicon, tmp_path, capfd):
     seq, det = april
     iseq, idet = imu
-    for name, argv in commands_that_write(april, imu, vicon):
+    for _name, argv in commands_that_write(april, imu, vicon):
         src = Path(argv[1])
         with unchanged(seq, det, iseq, idet, vicon):
             refused(capfd, *argv, "-o", src, cause="is the input")

@@ -136,7 +136,7 @@ def shape_problems(root: Path) -> list:
         for d in sorted(deps):
             if d == "eurocalib.cli" or d == "eurocalib.commands" or d.startswith("eurocalib.commands."):
                 problems.append(f"{name} imports {d}: the library may not depend on the CLI")
-    for name, (path, _is_pkg, tree) in sorted(mods.items()):
+    for _name, (path, _is_pkg, tree) in sorted(mods.items()):
         if path.suffix != ".py":
             continue
         n = len(path.read_text().splitlines())
