@@ -44,6 +44,28 @@ void CameraImuOptions::Check() const {
   if (!(imu_model_check_p_value > 0.0 && imu_model_check_p_value < 1.0)) fail("imu_model_check_p_value must be in (0, 1)");
   if (!(imu_model_check_max_std > 0.0)) fail("imu_model_check_max_std must be > 0");
   if (!(max_target_scale_error > 0.0)) fail("max_target_scale_error must be > 0");
+  for (const Rigid3d& T : held.body_from_sensor) {
+    if (!T.translation.allFinite() || !T.rotation.coeffs().allFinite() || std::abs(T.rotation.norm() - 1.0) > 1e-6) {
+      fail("held.body_from_sensor must be finite rigid transforms (unit rotation)");
+    }
+  }
+  for (double d : held.time_offset_s) {
+    if (!std::isfinite(d)) fail("held.time_offset_s must be finite");
+  }
+  if (!held.time_offset_s.empty() && !estimate_time_offset) {
+    fail("held.time_offset_s given while estimate_time_offset is false (the offsets are then held at zero)");
+  }
+  if (held.imu_matrices) {
+    if (imu_model != ImuModel::kScaleMisalignment) {
+      fail("held.imu_matrices needs imu_model scale-misalignment (the calibrated model holds them at identity)");
+    }
+    for (const Eigen::Matrix3d* M : {&held.gyro_matrix, &held.accel_matrix}) {
+      if (!M->allFinite() || !(std::abs(M->determinant()) > 1e-6)) fail("held IMU matrices must be finite and invertible");
+    }
+    if (held.accel_matrix(0, 1) != 0.0 || held.accel_matrix(0, 2) != 0.0 || held.accel_matrix(1, 2) != 0.0) {
+      fail("held.accel_matrix must be lower triangular (the accelerometer defines the body frame)");
+    }
+  }
 }
 
 namespace {
@@ -318,6 +340,8 @@ struct ProblemSpec {
   bool imu_matrices_free = true;  // false: M_g, M_a held (at identity, the calibrated model)
   bool target_scale_free = false; // the target scale variable (scored in the covariance problem;
                                   // estimated only to name a target of the wrong size)
+  bool hold_given = true;         // options.held values constant (the covariance problem frees them
+                                  // to state their information at the held values)
 };
 
 // The information of the interest blocks with the nuisance blocks eliminated, and the gradient
@@ -503,6 +527,7 @@ void Solver<N>::InitialiseTimeAndRotation() {
                                                   &cs.correlation);
     }
     cs.offset_initial = cs.offset;
+    if (!opt_.held.time_offset_s.empty()) cs.offset = opt_.held.time_offset_s[c];
     // mean gyro = R_BC w_cam + b_g: alternate Kabsch for R_BC and the mean for b_g.
     std::vector<Eigen::Vector3d> a, b;
     for (size_t k = 0; k < mid.size(); ++k) {
@@ -527,9 +552,12 @@ void Solver<N>::InitialiseTimeAndRotation() {
   }
   // The reference camera's rotation from the rates; translation zero (a lever arm of a few cm
   // is recovered by the solve). Other cameras start from the chain.
-  const Rigid3d body_from_ref(cams_[0].q_bc_init, Eigen::Vector3d::Zero());
+  // Held T_BS start (and stay) where given: the reference camera's is body_from_ref.
+  const auto& held = opt_.held.body_from_sensor;
+  const Rigid3d body_from_ref = held.empty() ? Rigid3d(cams_[0].q_bc_init, Eigen::Vector3d::Zero()) : held[0];
   for (size_t c = 0; c < cams_.size(); ++c) {
-    const Rigid3d body_from_cam = body_from_ref * in_.cameras[c].cam_from_ref.Inverse();
+    const Rigid3d body_from_cam =
+        held.empty() ? body_from_ref * in_.cameras[c].cam_from_ref.Inverse() : held[c];
     const Rigid3d block = c == 0 || !opt_.refine_camera_chain ? body_from_ref : body_from_cam;
     const Eigen::Quaterniond q = block.rotation;
     cams_[c].q[0] = q.x();
@@ -680,21 +708,25 @@ void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& s
     problem->AddParameterBlock(cams_[c].t, 3);
     layout->interest.push_back(cams_[c].q);
     layout->interest.push_back(cams_[c].t);
-    if (!spec.refine_extrinsics) {
+    if (!spec.refine_extrinsics || (spec.hold_given && !opt_.held.body_from_sensor.empty())) {
       problem->SetParameterBlockConstant(cams_[c].q);
       problem->SetParameterBlockConstant(cams_[c].t);
     }
   }
   for (auto& cs : cams_) {
     problem->AddParameterBlock(&cs.offset, 1);
-    if (!opt_.estimate_time_offset || !spec.refine_extrinsics) problem->SetParameterBlockConstant(&cs.offset);
+    if (!opt_.estimate_time_offset || !spec.refine_extrinsics || (spec.hold_given && !opt_.held.time_offset_s.empty())) {
+      problem->SetParameterBlockConstant(&cs.offset);
+    }
     if (opt_.estimate_time_offset) layout->interest.push_back(&cs.offset);
   }
   layout->interest.push_back(gravity_);
   if (spec.imu_matrices) {
     for (double* m : {mg_.data(), ma_.data()}) {
       problem->AddParameterBlock(m, imu::NumMatrixParams(m == mg_.data() ? kShapes.gyro : kShapes.accel));
-      if (!spec.refine_extrinsics || !spec.imu_matrices_free) problem->SetParameterBlockConstant(m);
+      if (!spec.refine_extrinsics || !spec.imu_matrices_free || (spec.hold_given && opt_.held.imu_matrices)) {
+        problem->SetParameterBlockConstant(m);
+      }
       layout->interest.push_back(m);
     }
     problem->AddParameterBlock(target_scale_, 1);
@@ -838,6 +870,7 @@ void Solver<N>::Covariance() {
   ProblemSpec spec;
   spec.imu_matrices = true;
   spec.target_scale_free = true;
+  spec.hold_given = false;
   const ProblemLayout layout = BuildProblem(&problem, spec);
   const MarginalInformation info = Marginalise(&problem, layout);
   std::vector<double*> kept = layout.interest;
@@ -1180,6 +1213,17 @@ CameraImuResult Solver<N>::Run() {
   result_.gyro_sigma = sigma_g_;
   result_.accel_sigma = sigma_a_;
 
+  if (opt_.held.imu_matrices) {
+    for (int k = 0; k < imu::NumMatrixParams(kShapes.gyro); ++k) {
+      const std::array<int, 2> e = imu::MatrixEntry(kShapes.gyro, k);
+      mg_[k] = opt_.held.gyro_matrix(e[0], e[1]);
+    }
+    for (int k = 0; k < imu::NumMatrixParams(kShapes.accel); ++k) {
+      const std::array<int, 2> e = imu::MatrixEntry(kShapes.accel, k);
+      ma_[k] = opt_.held.accel_matrix(e[0], e[1]);
+    }
+  }
+
   LoadFrames();
   timer_.Begin("time offset and rotation");
   InitialiseTimeAndRotation();
@@ -1331,6 +1375,14 @@ CameraImuResult CalibrateCameraImu(const CameraImuInput& in, const CameraImuOpti
     fail(e.what());
   }
   if (in.cameras.empty()) fail("no cameras");
+  if (!opt.held.body_from_sensor.empty() && opt.held.body_from_sensor.size() != in.cameras.size()) {
+    fail("options.held.body_from_sensor has " + std::to_string(opt.held.body_from_sensor.size()) +
+         " transforms for " + std::to_string(in.cameras.size()) + " cameras");
+  }
+  if (!opt.held.time_offset_s.empty() && opt.held.time_offset_s.size() != in.cameras.size()) {
+    fail("options.held.time_offset_s has " + std::to_string(opt.held.time_offset_s.size()) + " offsets for " +
+         std::to_string(in.cameras.size()) + " cameras");
+  }
   if (in.target_points.empty()) fail("no target points");
   for (const auto& c : in.cameras) {
     if (c.t_ns.size() != c.corner_id.size() || static_cast<size_t>(c.uv.rows()) != c.t_ns.size()) {

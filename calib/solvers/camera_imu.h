@@ -80,6 +80,28 @@ struct CameraImuInput {
 // it (and the motion excites the terms it tests, and the target scale test passes).
 using imu::ImuModel;
 
+// Calibration values given and held constant instead of estimated: the trajectory, biases and
+// gravity are still solved for, so the solve's cost and residuals measure how well the data agree
+// with the given calibration (a held-out check of a calibration fitted on other data; testing a
+// shipped calibration against a recording). Each group is held only when given; nothing is held by
+// default. Covariances and score tests are still of the solution's estimated quantities as if they
+// were free, at the held values (their information on these data).
+struct CameraImuHeldCalibration {
+  // T_BS (body_from_sensor) of every camera, in the order of CameraImuInput::cameras; empty: estimated.
+  // Unless refine_camera_chain, only cameras[0]'s is used (the others follow through cam_from_ref,
+  // which the caller keeps consistent with it).
+  std::vector<Rigid3d> body_from_sensor;
+  // Time offset of every camera (t_body = t_cam + offset, s); empty: estimated.
+  std::vector<double> time_offset_s;
+  // IMU matrices w_raw = M_g w + b_g, a_raw = M_a a + b_a; only with the scale-misalignment model,
+  // whose matrices they then hold (M_a lower triangular: the accelerometer defines B). The
+  // calibrated model holds them at identity already.
+  bool imu_matrices = false;
+  Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
+  bool empty() const { return body_from_sensor.empty() && time_offset_s.empty() && !imu_matrices; }
+};
+
 struct CameraImuOptions {
   int spline_order = 4;                 // 4 (cubic) or 6 (quintic, Kalibr's)
   double knot_spacing_s = 0.02;         // pose spline knot spacing, s
@@ -110,6 +132,9 @@ struct CameraImuOptions {
   // Target scale: the target is named as the wrong size when its score test rejects at
   // imu_model_check_p_value and the estimated scale is further than this from 1.
   double max_target_scale_error = 0.05;
+  // Values held at given values (see CameraImuHeldCalibration); the sizes against the cameras are
+  // checked by CalibrateCameraImu.
+  CameraImuHeldCalibration held;
   void Check() const;  // throws std::invalid_argument
 };
 

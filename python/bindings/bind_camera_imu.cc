@@ -52,6 +52,29 @@ CameraImuInput InputFromArrays(const I64Array& imu_t_ns, const Eigen::MatrixXd& 
   return in;
 }
 
+void BindHeld(py::module_& m) {
+  using H = solvers::CameraImuHeldCalibration;
+  py::class_<H>(m, "CameraImuHeldCalibration",
+                "Calibration values held constant instead of estimated (calib/solvers/camera_imu.h).")
+      .def(py::init<>())
+      .def_property(
+          "T_BS",
+          [](const H& h) {
+            py::list l;
+            for (const auto& T : h.body_from_sensor) l.append(py::cast(T.ToMatrix()));
+            return l;
+          },
+          [](H& h, const std::vector<Eigen::Matrix4d>& v) {
+            h.body_from_sensor.clear();
+            for (const auto& T : v) h.body_from_sensor.push_back(Rigid3d::FromMatrix(T));
+          },
+          "per camera body_from_sensor (4x4); empty: estimated")
+      .def_readwrite("time_offset_s", &H::time_offset_s, "per camera; empty: estimated")
+      .def_readwrite("imu_matrices", &H::imu_matrices, "hold gyro_matrix and accel_matrix (scale-misalignment)")
+      .def_readwrite("gyro_matrix", &H::gyro_matrix)
+      .def_readwrite("accel_matrix", &H::accel_matrix);
+}
+
 void BindOptions(py::module_& m) {
   py::class_<CameraImuOptions>(m, "CameraImuOptions", "Options of calibrate_camera_imu (calib/solvers/camera_imu.h).")
       .def(py::init<>())
@@ -80,6 +103,7 @@ void BindOptions(py::module_& m) {
       .def_readwrite("imu_model_check_p_value", &CameraImuOptions::imu_model_check_p_value)
       .def_readwrite("imu_model_check_max_std", &CameraImuOptions::imu_model_check_max_std)
       .def_readwrite("max_target_scale_error", &CameraImuOptions::max_target_scale_error)
+      .def_readwrite("held", &CameraImuOptions::held)
       .def("check", &CameraImuOptions::Check);
 }
 
@@ -181,6 +205,7 @@ void BindResult(py::module_& m) {
 }  // namespace
 
 void BindCameraImu(py::module_& m) {
+  BindHeld(m);
   BindOptions(m);
   BindCameraResult(m);
   BindResult(m);
