@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib import _core, _solver, dataset, geometry
-from eurocalib._util import mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
+from eurocalib._util import amend_comment, mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
 from eurocalib.errors import InputError
 
 REPORT_VERSION = 1
@@ -231,10 +231,25 @@ class CameraImuResult(_solver.SolverResult):
                 "message": r["imu_model_check"]}
 
 
-def calibrate(problem: dict, progress=None, **options) -> CameraImuResult:
+def calibrate(problem: dict, progress=None, held: dict | None = None, **options) -> CameraImuResult:
     """Run the solver on a load_problem() dict (see the module docstring). progress: optional
-    callable given a dict per stage start and Ceres iteration (_solver.call)."""
+    callable given a dict per stage start and Ceres iteration (_solver.call). held: calibration
+    values held constant instead of estimated (_core.CameraImuHeldCalibration): any of T_BS (one
+    4x4 per camera), time_offset_s (one per camera), gyro_matrix and accel_matrix (3x3, with
+    imu_model scale-misalignment); the trajectory, biases and gravity are still estimated."""
     opts = make_options(**options)
+    if held:
+        h = _core.CameraImuHeldCalibration()
+        if held.get("T_BS") is not None:
+            h.T_BS = [np.asarray(T, dtype=float) for T in held["T_BS"]]
+        if held.get("time_offset_s") is not None:
+            h.time_offset_s = [float(v) for v in held["time_offset_s"]]
+        if held.get("gyro_matrix") is not None or held.get("accel_matrix") is not None:
+            h.imu_matrices = True
+            h.gyro_matrix = np.asarray(held.get("gyro_matrix", np.eye(3)), dtype=float)
+            h.accel_matrix = np.asarray(held.get("accel_matrix", np.eye(3)), dtype=float)
+        opts.held = h
+        _solver.set_options(opts)  # Check() the held values
     cams = [{k: c[k] for k in ("name", "distortion_model", "width", "height", "params", "cam_from_ref",
                                "t_ns", "corner_id", "uv")} for c in problem["cameras"]]
     noise = _core.ImuNoise()
@@ -461,6 +476,19 @@ def read_imu_intrinsics(path) -> dict:
     return out
 
 
+def std_note(report: dict, name: str) -> str | None:
+    """A camera's stds in a line for its calibration files, when cross-validation checked them
+    (then they are the report's: widened where the halves disagreed); None otherwise."""
+    if "cross_validation" not in report:
+        return None
+    c = next(c for c in report["cameras"] if c["name"] == name)
+    how = "widened to the halves' spread" if c.get("std_source") == "cross-validated" else "the halves agree"
+    return (f"{name} std cross-validated over halves, {how}: translation "
+            f"{' '.join(f'{v:.3f}' for v in c['translation_axis_std_mm'])} mm, rotation "
+            f"{' '.join(f'{v:.4f}' for v in c['rotation_axis_std_deg'])} deg (body x y z), time offset "
+            f"{1e3 * c['time_offset_std_s']:.4f} ms")
+
+
 def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | None = None,
                   plots: bool = True) -> dict:
     """OUT/mav0/<cam>/sensor.yaml, OUT/mav0/<imu>/sensor.yaml, OUT/camchain-imucam.yaml,
@@ -474,6 +502,9 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
         s.T_BS = np.asarray(c["T_BS"])
         s.time_offset_s = float(c["time_offset_s"])
         mark_T_BS_estimated(s, "T_BS and time_offset_s estimated by eurocalib calibrate-imu-camera")
+        note = std_note(report, c["name"])
+        if note:
+            amend_comment(s, "cross-validated over halves", note)
         d = out / "mav0" / c["name"]
         d.mkdir(parents=True, exist_ok=True)
         dataset.write_sensor_yaml(str(d / "sensor.yaml"), s)
@@ -491,7 +522,8 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
         {"name": c["name"], "distortion_model": p["distortion_model"], "intrinsics": p["params"][:4],
          "distortion": p["params"][4:], "resolution": [p["width"], p["height"]], "T_BS": np.asarray(c["T_BS"]),
          "time_offset_s": float(c["time_offset_s"])}
-        for c, p in zip(result.cameras, problem["cameras"])], imucam=True)
+        for c, p in zip(result.cameras, problem["cameras"])], imucam=True,
+        comment="\n".join(n for n in (std_note(report, c["name"]) for c in result.cameras) if n) or None)
     if result.problems:  # an untrusted result says so in its calibration files too
         mark_untrusted(out, result.problems)
     report.setdefault("motion_advice", camera_imu_report.motion_advice(report))

@@ -164,6 +164,11 @@ def _model_lines(report: dict) -> list[str]:
         test = (f"score test chi^2 = {sel['statistic']:.1f} on {sel['dof']} dof" if sel["statistic"] is not None
                 and not sel["skipped"] else "score test skipped")
         lines.append(f"imu model: {report['imu_model']} ({test}; {sel['reason']})")
+        for m, f in ((sel.get("prediction") or {}).get("candidates") or {}).items():
+            tot = f["held_out_cost_total"]
+            d = f["halves_translation_difference_mm"]
+            lines.append(f"  {m}: held-out cost {'failed' if tot is None else f'{tot:.1f}'}, halves' lever arms "
+                         f"{'n/a' if d is None else f'{d:.2f} mm'} apart")
         fit = sel.get("calibrated_fit")
         for c in (fit or {}).get("cameras", []):
             d = c["difference_to_chosen_T_BS"]
@@ -171,6 +176,15 @@ def _model_lines(report: dict) -> list[str]:
                          f"from the chosen one; gyro residual rms {fit['gyro_residual_rms_sigma']:.2f} sigma")
     if "target_scale_check" in report:
         lines.append(f"target scale: {report['target_scale_check']['message']}")
+    cv = report.get("cross_validation")
+    for c in (cv or {}).get("cameras") or []:
+        t, r = c["translation"], c["rotation"]
+        groups = [c[g] for g in ("rotation", "translation", "time_offset") if g in c]
+        offset = f", time offsets {c['time_offset']['n_sigma_max']:.1f}" if "time_offset" in c else ""
+        verdict = "within 3 sigma" if all(g["passed"] for g in groups) else "stds widened"
+        lines.append(f"cross-validation {c['name']}: halves' T_BS {t['difference_norm_mm']:.2f} mm / "
+                     f"{r['difference_norm_deg']:.3f} deg apart, worst {max(t['n_sigma_max'], r['n_sigma_max']):.1f} "
+                     f"stated sigmas{offset} ({verdict})")
     return lines
 
 
@@ -266,12 +280,42 @@ def _advice_tables(report: dict) -> list:
                        "rotation about body axes, translation along them")]
 
 
+def cross_validation_tables(report: dict) -> list:
+    """The halves' spread against the stated stds (pass/fail at the 3-sigma limit) and, when the
+    IMU model was chosen by prediction, both candidates' figures."""
+    from eurocalib import cross_validation
+    from eurocalib.report import Table
+
+    cv = report.get("cross_validation")
+    if not cv:
+        return []
+    tables = [cross_validation.spread_table(cv)]
+    pred = (report.get("imu_model_selection") or {}).get("prediction")
+    if pred:
+        prow = []
+        for m, f in pred["candidates"].items():
+            c = f["held_out_cost"]
+            prow.append([m, c[0], c[1], f["held_out_cost_total"], f["halves_translation_difference_mm"],
+                         f["halves_n_sigma_max"], "chosen" if m == pred["chosen"] else ""])
+        tables.append(Table("IMU model by held-out prediction",
+                            ["candidate", "held-out cost, first -> second", "held-out cost, second -> first",
+                             "total", "halves' lever-arm difference [mm]", "halves' worst n sigma", ""], prow,
+                            note="each candidate fitted on one half; the other half solved with that calibration held "
+                                 "(T_BS, offsets, IMU matrices) and only its trajectory, biases and gravity free; cost "
+                                 "= 0.5 sum of squared residuals at the stated noise. " + pred["reason"]))
+    return tables
+
+
 def _optional_tables(report: dict) -> list:
     """Keys other parts of the solver add when they have them (imu_model_selection, gaps)."""
     from eurocalib.report import tables_from_report
 
     keys = [k for k in ("imu_model_selection", "gaps") if report.get(k) is not None]
-    return tables_from_report({k: report[k] for k in keys})
+    sel = report.get("imu_model_selection")
+    shown = {k: report[k] for k in keys}
+    if sel and "prediction" in sel:  # the prediction has its own table
+        shown["imu_model_selection"] = {k: v for k, v in sel.items() if k != "prediction"}
+    return cross_validation_tables(report) + tables_from_report(shown)
 
 
 def write_html(out, report: dict, images=(), command: str | None = None):

@@ -235,13 +235,13 @@ def _matrix4(value, where, what):
 # Kalibr camchain.yaml / camchain-imucam.yaml
 
 
-def write_kalibr_camchain(path, cameras: Sequence, imucam: bool | None = None) -> None:
+def write_kalibr_camchain(path, cameras: Sequence, imucam: bool | None = None, comment: str | None = None) -> None:
     """Write cameras as a Kalibr camchain.yaml (imucam False) or camchain-imucam.yaml (True).
 
     cameras: sequence of Camera or dicts (see module docstring), in chain order (cam0 first).
     imucam: whether to write T_cam_imu and timeshift_cam_imu; None = True when the file name
     contains "imucam". Every camera needs T_BS (the chain T_cn_cnm1 is computed from it); with
-    imucam, time_offset_s defaults to 0.0 when missing.
+    imucam, time_offset_s defaults to 0.0 when missing. comment: lines written first, as # comments.
     Atomic (eurocalib._util.write_atomic).
     """
     path = Path(path)
@@ -256,7 +256,7 @@ def write_kalibr_camchain(path, cameras: Sequence, imucam: bool | None = None) -
     if imucam and any(c.reference != "body" for c in cams):
         raise InputError(f"{path}: T_cam_imu needs extrinsics relative to the IMU body frame, "
                          f"these are relative to {cams[0].reference}")
-    out = []
+    out = [f"# {line}" for line in (comment or "").splitlines()]
     for i, c in enumerate(cams):
         out.append(f"cam{i}:")
         if imucam:

@@ -90,6 +90,11 @@ def add_arguments(p):
     p.add_argument("--exact-reprojection", action="store_true",
                    help="every corner in the solve instead of each frame's compressed pose information (slower)")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
+    p.add_argument("--cross-validate", action="store_true",
+                   help="also solve the two halves of the recording (IMU and detections cut at the median frame) "
+                        "and compare their T_BS and time offsets against the stated stds: beyond 3 sigma a warning, "
+                        "and the stds are widened to the halves' spread. With --imu-model auto the IMU model is then "
+                        "chosen by held-out prediction (each candidate fitted on one half, scored on the other)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     from eurocalib._util import add_force_argument
 
@@ -142,15 +147,38 @@ def _run(args, out, src) -> int:
     if args.imu_noise_from is not None:  # OUT's IMU sensor.yaml carries these densities: say whence
         amend_comment(problem["imu_sensor"], "not yet measured", f"noise densities from {problem['imu_noise_from']}")
     t_load = time.perf_counter() - t
+    options = dict(spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
+                   bias_knot_spacing_s=args.bias_knot_spacing, max_time_offset_s=args.max_time_offset,
+                   estimate_time_offset=not args.no_time_offset, refine_camera_chain=args.refine_camera_chain,
+                   gravity_magnitude=args.gravity, imu_model=args.imu_model,
+                   exact_reprojection=args.exact_reprojection, num_threads=args.threads)
+    cv, t_cv = None, 0.0
+    if args.cross_validate:
+        # --- cross-validation hook (eurocalib.cross_validation): the halves first, so that with
+        # auto the full recording is solved once, with the model the halves' prediction chose ---
+        import os
+
+        from eurocalib import cross_validation
+
+        t = time.perf_counter()
+        print(f"{NAME}: cross-validation: solving the two halves"
+              + (" with both IMU models and scoring each on the other half" if args.imu_model == "auto" else ""),
+              file=sys.stderr)
+        cv = cross_validation.camera_imu_cross_validate(
+            problem, jobs=args.jobs if args.jobs > 0 else min(2, os.cpu_count() or 1),
+            predict_model=args.imu_model == "auto", **options)
+        options["imu_model"] = cv["imu_model"]
+        t_cv = time.perf_counter() - t
     with StageProgress(NAME) as show:
-        result = camera_imu.calibrate(
-            problem, spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
-            bias_knot_spacing_s=args.bias_knot_spacing, max_time_offset_s=args.max_time_offset,
-            estimate_time_offset=not args.no_time_offset, refine_camera_chain=args.refine_camera_chain,
-            gravity_magnitude=args.gravity, imu_model=args.imu_model, exact_reprojection=args.exact_reprojection,
-            num_threads=args.threads, progress=show)
+        result = camera_imu.calibrate(problem, progress=show, **options)
     report = camera_imu.build_report(problem, result)
     report["solver"]["stage_seconds"] = {"load": t_load, **report["solver"]["stage_seconds"]}
+    if cv is not None:
+        report["solver"]["stage_seconds"]["cross-validation"] = t_cv
+        report["solver"]["options"]["imu_model"] = args.imu_model
+        report["imu_model_selection"]["requested"] = args.imu_model
+        cross_validation.apply_to_camera_imu_report(report, cv)
+    # --- end of the cross-validation hook ---
     report["dataset"], report["imu_noise_from"] = str(src.path), str(src.shown(problem["imu_noise_from"]))
     report["detections"] = {"path": "detections" if detected else str(Path(detections).resolve()) if detections
                             else None, "detected": detected}
