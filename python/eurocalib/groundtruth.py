@@ -248,11 +248,23 @@ def _read_inputs(ds, sensor: str, imu: str):
     return s, i, imu_table, trk_table
 
 
+def _window(table: dict, window) -> dict:
+    """The rows of a read_table() dict stamped in [start, end) (None: open)."""
+    t = np.asarray(table["t_ns"], np.int64)
+    sel = np.ones(len(t), bool)
+    if window[0] is not None:
+        sel &= t >= int(window[0])
+    if window[1] is not None:
+        sel &= t < int(window[1])
+    return {k: (v[sel] if isinstance(v, np.ndarray) and len(v) == len(t) else v) for k, v in table.items()}
+
+
 def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model: str = "linear",
           knot_spacing_s: float = 10.0, search_range_s: float = 2.0, smoothing_s: float = 0.02,
           gravity: float | None = None, outlier_threshold: float = 5.0, max_iterations: int = 30,
           threads: int = 1, imu_model: str = "calibrated", progress=None,
-          imu_intrinsics: dict | None = None, tracker_noise: tuple | None = None) -> AlignmentResult:
+          imu_intrinsics: dict | None = None, tracker_noise: tuple | None = None,
+          time_window_ns: tuple | None = None) -> AlignmentResult:
     """Align the tracker SENSOR of DATASET with its IMU.
 
     dataset: path or eurocalib.Dataset. sensor: a pose (vicon0) or position (leica0) tracker
@@ -270,7 +282,9 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     every stage start (iteration -1) and every solver iteration. imu_intrinsics: the
     gyroscope_matrix / accelerometer_matrix of a calibrate-imu-camera output
     (camera_imu.read_imu_intrinsics), applied to the raw samples first: w = M_g^-1 w_raw (the
-    smoother's bias is then M_g^-1 b_g).
+    smoother's bias is then M_g^-1 b_g). time_window_ns: (start, end) to use only the IMU and
+    tracker rows stamped in [start, end) (either None: open), both streams cut at the same
+    instants (cross-validation's blocks).
     Returns an AlignmentResult. Raises InputError on missing or malformed input,
     KeyboardInterrupt on Ctrl-C.
     """
@@ -285,6 +299,12 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     sensor = pick_tracker(ds, sensor)
     gravity = float(_core.default_gravity_magnitude if gravity is None else gravity)
     s, i, imu_table, trk_table = _read_inputs(ds, sensor, imu)
+    if time_window_ns is not None:
+        imu_table, trk_table = (_window(t, time_window_ns) for t in (imu_table, trk_table))
+        for name, t in ((imu, imu_table), (sensor, trk_table)):
+            if len(t["t_ns"]) < (100 if t is imu_table else 10):
+                raise InputError(f"{ds.mav0 / name / 'data.csv'}: {len(t['t_ns'])} rows in the time window "
+                                 f"{time_window_ns} (expected at least {100 if t is imu_table else 10})")
     if imu_intrinsics is not None:
         from eurocalib.camera_imu import correct_imu
 
@@ -622,13 +642,16 @@ def _yaml_float(x) -> str:
     return f"{float(x):.12e}"
 
 
-def _write_sensor_yaml(path: Path, r: AlignmentResult) -> None:
-    """The input tracker's sensor.yaml (every key kept) with our T_BS and clock offset."""
+def _write_sensor_yaml(path: Path, r: AlignmentResult, std_note: str | None = None) -> None:
+    """The input tracker's sensor.yaml (every key kept) with our T_BS and clock offset (and
+    std_note, the cross-validated stds, in its comment)."""
     from eurocalib import _core
-    from eurocalib._util import mark_T_BS_estimated
+    from eurocalib._util import amend_comment, mark_T_BS_estimated
 
     s = _core.read_sensor_yaml(str(r.inputs.dataset.mav0 / r.inputs.sensor / "sensor.yaml"))
     mark_T_BS_estimated(s, "T_BS and the time offset estimated by eurocalib align-groundtruth")
+    if std_note:
+        amend_comment(s, "cross-validated over halves", std_note)
     o = r.offset
     s.T_BS = r.T_BS
     s.time_offset_s = float(o.at(o.reference_ns))
@@ -659,21 +682,29 @@ def _write_groundtruth(gt_dir: Path, r: AlignmentResult) -> None:
 
 
 def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = True,
-                  report_extra: dict | None = None) -> dict:
+                  report_extra: dict | None = None, cross_validation: dict | None = None) -> dict:
     """Write OUT/mav0/<sensor>/sensor.yaml, OUT/mav0/state_groundtruth_estimate0/{data.csv,
     sensor.yaml}, OUT/report.json (with REPORT_EXTRA's keys added), the plots and OUT/report.html
-    (each file atomically). Returns the report dict."""
+    (each file atomically). cross_validation: eurocalib.cross_validation.groundtruth_cross_validate's
+    result: its spread in the report, and the stds widened where the halves disagree (also in the
+    sensor.yaml comment). Returns the report dict."""
     from eurocalib._util import write_json
     from eurocalib.report import write_report_from_json
 
     out = Path(out)
-    _write_sensor_yaml(out / "mav0" / r.inputs.sensor / "sensor.yaml", r)
-    gt_dir = out / "mav0" / "state_groundtruth_estimate0"
-    _write_groundtruth(gt_dir, r)
     shipped = read_shipped_groundtruth(r)
     comparison = compare_with_shipped(r, shipped) if shipped is not None else None
     report = build_report(r, shipped, comparison)
     report.update(report_extra or {})
+    note = None
+    if cross_validation is not None:
+        from eurocalib import cross_validation as cv
+
+        cv.apply_to_groundtruth_report(report, cross_validation)
+        note = cv.groundtruth_std_note(report)
+    _write_sensor_yaml(out / "mav0" / r.inputs.sensor / "sensor.yaml", r, note)
+    gt_dir = out / "mav0" / "state_groundtruth_estimate0"
+    _write_groundtruth(gt_dir, r)
     report["outputs"] = [f"mav0/{r.inputs.sensor}/sensor.yaml", "mav0/state_groundtruth_estimate0/data.csv",
                          "mav0/state_groundtruth_estimate0/sensor.yaml", "report.json"]
     if plots:
@@ -686,8 +717,13 @@ def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = T
     notes = ["EuRoC data: ETH Zurich ASL, Burri et al., IJRR 2016."]
     if "shipped_T_BS" in report["reference"]:
         notes.append(shipped_T_BS_sentence(report["reference"]["shipped_T_BS"]))
+    extra_tables = []
+    if "cross_validation" in report:
+        from eurocalib import cross_validation as cv
+
+        extra_tables.append(cv.spread_table(report["cross_validation"]))
     write_report_from_json(out, f"align-groundtruth: {r.inputs.sensor} of {r.inputs.dataset.root}",
-                           command="align-groundtruth", notes=notes)
+                           command="align-groundtruth", notes=notes, extra_tables=extra_tables)
     return report
 
 

@@ -84,6 +84,10 @@ def add_arguments(p):
     p.add_argument("--imu-intrinsics-from", metavar="DIR",
                    help="a calibrate-imu-camera output: apply the IMU scale-misalignment matrices of its "
                         "mav0/<imu>/sensor.yaml to the raw IMU samples first (the same IMU)")
+    p.add_argument("--cross-validate", action="store_true",
+                   help="also align the two halves of the recording (IMU and tracker cut at the median tracker "
+                        "stamp) and compare their T_BS and offsets (at the cut, each half's drift applied) against "
+                        "the stated stds: beyond 3 sigma a warning, and the stds are widened to the halves' spread")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     from eurocalib._util import add_force_argument
 
@@ -119,6 +123,8 @@ def _tracker_noise(text: str | None):
 
 
 def _run(args, out, src) -> int:
+    import sys
+
     from eurocalib import groundtruth, sources
     from eurocalib._util import StageProgress
     from eurocalib.errors import InputError, UntrustedResult
@@ -156,7 +162,28 @@ def _run(args, out, src) -> int:
                               smoothing_s=args.smoothing, gravity=args.gravity,
                               outlier_threshold=args.outlier_threshold, threads=args.threads, imu_model=args.imu_model,
                               progress=show, imu_intrinsics=intrinsics, tracker_noise=tracker_noise)
-    report = groundtruth.write_outputs(out, r, plots=not args.no_plots, report_extra=extra)
+    cv = None
+    if args.cross_validate:  # --- cross-validation hook (eurocalib.cross_validation) ---
+        import time
+
+        from eurocalib import cross_validation
+
+        t = time.perf_counter()
+        print(f"{NAME}: cross-validation: aligning the two halves", file=sys.stderr)
+        cv = cross_validation.groundtruth_cross_validate(
+            ds, jobs=2, sensor=sensor, imu=args.imu, offset_model=args.offset_model, knot_spacing_s=args.knot_spacing,
+            search_range_s=args.search_range, smoothing_s=args.smoothing, gravity=args.gravity,
+            outlier_threshold=args.outlier_threshold, threads=args.threads, imu_model=args.imu_model,
+            imu_intrinsics=intrinsics, tracker_noise=tracker_noise)
+        extra["cross_validation_seconds"] = time.perf_counter() - t
+    report = groundtruth.write_outputs(out, r, plots=not args.no_plots, report_extra=extra, cross_validation=cv)
+    m = (report.get("cross_validation") or {}).get("sensors")
+    if m:
+        g = m[0]
+        parts = [f"{k.replace('_', ' ')} {g[k]['n_sigma_max']:.1f}" for k in ("rotation", "translation", "time_offset")
+                 if k in g]
+        print(f"cross-validation {sensor}: halves' T_BS {g['translation']['difference_norm_mm']:.2f} mm apart; worst "
+              f"stated sigmas: {', '.join(parts)}")
     off = report["time_offset"]
     print(f"{sensor}: offset {off['offset_s']:+.6f} s (+-{off['offset_std_s'] * 1e3:.3f} ms), "
           f"T_BS rotation std {max(report['T_BS_rotation_std_deg']):.4f} deg, "
@@ -177,7 +204,7 @@ def _run(args, out, src) -> int:
               f"{c['position_rmse_mm']:.2f} mm RMSE")
     if "shipped_T_BS" in ref:
         print(groundtruth.shipped_T_BS_sentence(ref["shipped_T_BS"]))
-    for w in r.warnings:
+    for w in r.warnings + [w for w in report["status_reason"] if w not in r.warnings + r.problems]:
         print(f"warning: {w}")
     print(f"wrote {args.output}")
     if not r.usable:
