@@ -47,11 +47,18 @@ TEST(CameraImuHeld, HeldCalibrationIsKeptAndItsCostMeasuresTheAgreement) {
   EXPECT_GE(excess_truth, -1e-6 * free_fit.final_cost);
   EXPECT_LT(excess_truth, 40.0);  // 0.5 * chi^2_22 beyond its 99.99 % point is ~30
 
-  // A lever arm 5 mm off (tens of its stds) costs far more than the noise of the freed terms.
-  held.held.body_from_sensor[0].translation += Eigen::Vector3d(0.005, 0.0, 0.0);
+  // A lever arm d = 5 mm off along x, everything else held at the truth, costs 0.5 d^2 I_xx
+  // more than the truth, I_xx the conditional information of x, which is at least the marginal
+  // 1 / sigma_x^2: so at least 0.5 (d / sigma_x)^2 (a quarter of it allowed for the noise and
+  // the variance scales in sigma_x), and far beyond the noise of the freed terms.
+  const double d = 0.005;
+  held.held.body_from_sensor[0].translation += Eigen::Vector3d(d, 0.0, 0.0);
   const CameraImuResult off = CalibrateCameraImu(in, held);
-  std::cout << "lever arm 5 mm off: cost " << off.final_cost << "\n";
-  EXPECT_GT(off.final_cost - free_fit.final_cost, 10.0 * std::max(excess_truth, 1.0));
+  const double sigma_x = free_fit.cameras[0].translation_std.x();
+  const double predicted = 0.5 * (d / sigma_x) * (d / sigma_x);
+  std::cout << "lever arm 5 mm off: cost " << off.final_cost << ", predicted excess " << predicted << "\n";
+  EXPECT_GT(off.final_cost - at_truth.final_cost, 0.25 * predicted);
+  EXPECT_GT(off.final_cost - at_truth.final_cost, 10.0);
 
   // The calibrated model cannot hold matrices (it holds identity); sizes must match the cameras.
   CameraImuOptions bad = held;
