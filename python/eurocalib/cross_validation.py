@@ -418,7 +418,7 @@ def groundtruth_cross_validate(dataset, jobs: int = 1, **align_options) -> dict:
     (rsa, tsa), (rsb, tsb) = _axis_stds(ra.T_BS_covariance), _axis_stds(rb.T_BS_covariance)
     m = {"name": sensor,
          "translation": _group(1e3 * (ra.T_BS[:3, 3] - rb.T_BS[:3, 3]), 1e3 * tsa, 1e3 * tsb, "mm"),
-         "time_offset": _group(1e3 * (float(ra.offset.at(t_cut)[0]) - float(rb.offset.at(t_cut)[0])),
+         "time_offset": _group(1e3 * (float(ra.offset.at(t_cut)) - float(rb.offset.at(t_cut))),
                                1e3 * float(ra.offset.std_at(t_cut)[0]), 1e3 * float(rb.offset.std_at(t_cut)[0]), "ms")}
     if ra.pose:
         m["rotation"] = _group(np.degrees(rotation_difference_rad(ra.T_BS[:3, :3], rb.T_BS[:3, :3])),
