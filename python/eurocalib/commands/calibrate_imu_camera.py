@@ -71,7 +71,9 @@ def add_arguments(p):
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
     add_imu_noise_argument(p)
     p.add_argument("--jobs", type=int, default=0, metavar="N",
-                   help="detector threads when the target is detected in the images (default 0: all cores)")
+                   help="detector threads when the target is detected in the images (default 0: all cores); with "
+                        "--cross-validate also the halves' solves run side by side (default 0: 2), which gives the "
+                        "same numbers as one after the other")
     p.add_argument("--imu-model", choices=["auto", "calibrated", "scale-misalignment"], default="auto",
                    help="auto (default): the calibrated model, solved again with scale-misalignment when its score "
                         "test rejects it; calibrated; or scale-misalignment: also estimate gyro (full 3x3) and "
