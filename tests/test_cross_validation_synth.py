@@ -192,3 +192,19 @@ def test_groundtruth_marker_bumped_halfway_fires_the_warning(tmp_path):
     assert report["std_source"] == "cross-validated"
     k = g["worst_axis"]
     np.testing.assert_allclose(report["T_BS_translation_std_mm"][k], stated[k] * g["n_sigma_max"], rtol=1e-12)
+
+
+def test_halves_side_by_side_give_the_same_numbers(tmp_path):
+    """The halves' solves are independent: run side by side (jobs 2) they give what they give one
+    after the other."""
+    from eurocalib import camera_imu, cross_validation
+
+    seq, det = _make(tmp_path, 0.0, 14, duration=8.0)
+    problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
+                                      cameras=["cam0", "cam1"])
+    opts = {"imu_model": "calibrated", "gravity_magnitude": float(_gravity(seq)), "num_threads": 1}
+    one, two = (cross_validation.camera_imu_cross_validate(problem, jobs=j, **opts) for j in (1, 2))
+    assert one["cameras"] is not None
+    for a, b in zip(one["cameras"], two["cameras"]):
+        for g in ("rotation", "translation", "time_offset"):
+            assert a[g] == b[g], (g, a[g], b[g])
