@@ -21,6 +21,7 @@ FLOORS = [
     ("", "io"),  # "": the package's own __init__ (open_dataset)
     ("report",),
     ("detection", "cameras", "camera_imu", "groundtruth", "imu_noise", "compare", "synthetic", "_solver"),
+    ("cross_validation",),  # solves blocks with the task modules
     ("registry",),
     ("batch",),
 ]
