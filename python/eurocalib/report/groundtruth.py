@@ -93,3 +93,96 @@ def write_plots(out: str | os.PathLike, r, comparison: dict | None = None) -> li
     for name, fig in figures.items():
         save_figure(fig, Path(out) / name)
     return list(figures)
+
+
+# ---------------------------------------------------------------------------------------------
+# report.json sections (data_specs/align_groundtruth_report.md), from an AlignmentResult
+
+def stats_section(d, scale=1.0):
+    return {k: (int(v) if k == "count" else float(v) * scale) for k, v in d.items()}
+
+
+def time_offset_section(r) -> dict:
+    o = r.offset
+    ref_ns = o.reference_ns
+    trk_t = r.inputs.tracker_table["t_ns"]
+    first, last = float(o.at(int(trk_t[0]))), float(o.at(int(trk_t[-1])))
+    params_std = [float(np.sqrt(max(0.0, c))) for c in np.diag(o.cov)] if o.cov.size else []
+    off = {
+        "model": o.model,
+        "convention": "t_imu = t_sensor + offset(t_sensor)",
+        "reference_ns": ref_ns,
+        "offset_s": float(o.at(ref_ns)),
+        "offset_std_s": float(o.std_at(ref_ns)[0]),
+        "offset_first_s": first,
+        "offset_last_s": last,
+        "change_over_sequence_s": last - first,
+        "params": [float(x) for x in o.params],
+        "params_std": params_std,
+        "search": {"range_s": r.inputs.search_range_s, "smoothing_s": r.inputs.smoothing_s,
+                   "best_lag_s": r.search["best_lag_s"], "best_score": r.search["best_score"],
+                   "second_peak_score": r.search["second_peak_score"],
+                   "signal": "|gyro| vs |tracker angular rate|" if r.pose else "|accel|^2 vs tracker second derivative"},
+    }
+    if o.model == "linear":
+        off["drift_ppm"] = float(o.params[1] * 1e6)
+        off["drift_std_ppm"] = params_std[1] * 1e6 if params_std else 0.0
+    if o.model == "piecewise-linear":
+        off["knot_spacing_s"] = float(o.knot_spacing_s)
+    return off
+
+
+def residual_section(r) -> dict:
+    res = r.residuals
+    sp, sr = r.tracker_position_sigma_m, r.tracker_rotation_sigma_rad
+    return {
+        "imu_whitened": {"rotation": stats_section(res["imu_rotation_whitened"]),
+                         "position_velocity": stats_section(res["imu_position_velocity_whitened"]),
+                         "bias_random_walk": stats_section(res["imu_bias_whitened"])},
+        "tracker": {
+            "position_sigma_mm": sp * 1e3,
+            "rotation_sigma_deg": float(np.degrees(sr)),
+            "position_mm": stats_section(res["tracker_position_m"], 1e3),
+            "rotation_deg": stats_section(res["tracker_rotation_rad"], np.degrees(1.0)),
+            "position_whitened_rms": float(res["tracker_position_m"]["rms"] / (np.sqrt(3) * sp)),
+            "rotation_whitened_rms": float(res["tracker_rotation_rad"]["rms"] / (np.sqrt(3) * sr)) if r.pose else None,
+        },
+    }
+
+
+def trust_section(r) -> dict:
+    """The final residuals against the noise model and the limits they were checked against."""
+    f, lim = r.fit, r.fit_limits
+    return {
+        "tracker_position_rms_per_axis_mm": f["tracker_position_rms_per_axis_m"] * 1e3,
+        "tracker_rotation_rms_per_axis_deg": float(np.degrees(f["tracker_rotation_rms_per_axis_rad"])),
+        "tracker_position_whitened_rms": f["tracker_position_whitened_rms"],
+        "tracker_rotation_whitened_rms": f["tracker_rotation_whitened_rms"],
+        "outlier_fraction": f["outlier_fraction"],
+        "imu_chi2_per_n": {"gyroscope": f["gyro_chi2_per_n"], "accelerometer": f["accel_chi2_per_n"],
+                           "bias_random_walk": f["bias_chi2_per_n"]},
+        "limits": {"tracker_position_sigma_mm": lim["tracker_position_sigma_m"] * 1e3,
+                   "tracker_rotation_sigma_deg": float(np.degrees(lim["tracker_rotation_sigma_rad"])),
+                   "max_tracker_noise_ratio": lim["max_tracker_noise_ratio"],
+                   "max_tracker_whitened_rms": lim["max_tracker_whitened_rms"],
+                   "max_outlier_fraction": lim["max_outlier_fraction"],
+                   "max_imu_chi2_per_n": lim["max_imu_chi2_per_n"], "min_segment_s": lim["min_segment_s"]},
+    }
+
+
+def imu_model_section(r) -> dict:
+    """The IMU matrices of the final fit (identity, std zero, for the calibrated model)."""
+    m = r.imu_model
+    return {"convention": "w_raw = M_g w + b_g, a_raw = M_a a + b_a (the gyroscope defines the body frame: M_g lower triangular, M_a full)",
+            "gyro_matrix": m["gyro_matrix"].tolist(), "gyro_matrix_std": m["gyro_matrix_std"].tolist(),
+            "accel_matrix": m["accel_matrix"].tolist(), "accel_matrix_std": m["accel_matrix_std"].tolist()}
+
+
+def shipped_T_BS_sentence(section: dict) -> str:
+    """reference.shipped_T_BS in one sentence: the input rotation against ours, and which one the
+    gyroscope supports."""
+    s = section
+    return (f"input T_BS is {s['rotation_difference_deg']:.2f} deg ({s['translation_difference_mm']:.1f} mm) from ours; "
+            f"gyro residual RMS {s['angular_rate_rms_shipped_rad_s']:.4f} rad/s with the input rotation, "
+            f"{s['angular_rate_rms_ours_rad_s']:.4f} with ours: the gyroscope supports "
+            f"{'ours' if s['supported_by_gyro'] == 'ours' else 'the input'}")
