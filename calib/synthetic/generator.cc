@@ -44,8 +44,17 @@ OutputLayout MakeOutputFolder(const std::string& output) {
 ImuSimulation SimulateBodyImu(const SynthOptions& options, const Scene& scene) {
   const TimestampNs period = static_cast<TimestampNs>(std::llround(1e9 / options.imu_rate_hz));
   const int n = static_cast<int>((scene.EndNs() - kT0Ns) / period) + 1;
+  BiasInstability correlated;
+  if (options.imu_correlated_error_sigma > 0 && !options.ideal) {
+    const double dt = 1e-9 * static_cast<double>(period);
+    const io::ImuNoise& noise = scene.imu_noise_nominal;
+    correlated.sigma.head<3>().setConstant(options.imu_correlated_error_sigma * noise.gyroscope_noise_density / std::sqrt(dt));
+    correlated.sigma.tail<3>().setConstant(options.imu_correlated_error_sigma * noise.accelerometer_noise_density /
+                                           std::sqrt(dt));
+    correlated.correlation_time_s.setConstant(options.imu_correlated_error_time_s);
+  }
   return SimulateImu(scene.trajectory, kT0Ns, kT0Ns, period, n, scene.gravity_world, scene.imu_noise_used,
-                     scene.gyro_bias0, scene.accel_bias0, StreamSeed(options.seed, kStreamImu));
+                     scene.gyro_bias0, scene.accel_bias0, StreamSeed(options.seed, kStreamImu), correlated);
 }
 
 // Camera stamps on the camera clock: a common trigger, mid-exposure, 0.1 s in from both ends so
@@ -183,6 +192,13 @@ void SynthOptions::Check() const {
   if (!(camera_rate_hz > 0 && camera_rate_hz <= 200)) throw std::invalid_argument("camera rate must be in (0, 200] Hz");
   if (!(imu_rate_hz > 0 && imu_rate_hz <= 2000)) throw std::invalid_argument("IMU rate must be in (0, 2000] Hz");
   if (num_threads < 0) throw std::invalid_argument("num_threads must be >= 0");
+  if (!(gravity_magnitude > 0 && gravity_magnitude < 20)) throw std::invalid_argument("gravity must be in (0, 20) m/s^2");
+  if (!(imu_correlated_error_sigma >= 0 && std::isfinite(imu_correlated_error_sigma))) {
+    throw std::invalid_argument("IMU correlated error sigma must be finite and >= 0");
+  }
+  if (!(imu_correlated_error_time_s > 0 && std::isfinite(imu_correlated_error_time_s))) {
+    throw std::invalid_argument("IMU correlated error correlation time must be finite and > 0 s");
+  }
   render.Check();
 }
 

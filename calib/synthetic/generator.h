@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "calib/core/constants.h"
 #include "calib/synthetic/renderer.h"
 
 namespace eurocalib::synthetic {
@@ -36,6 +37,15 @@ struct SynthOptions {
   int num_threads = 0;                  // 0: hardware concurrency; the output does not depend on it
   double camera_rate_hz = 20.0;
   double imu_rate_hz = 200.0;
+  // Local gravity of the simulated world (m/s^2; truth.yaml gravity_world). Solvers assume
+  // kDefaultGravityMagnitude unless told otherwise, so another value tests their sensitivity.
+  double gravity_magnitude = kDefaultGravityMagnitude;
+  // Time-correlated IMU errors that the written noise model (sensor.yaml) does not state: per
+  // axis a first-order Gauss-Markov process (imu_simulator.h, BiasInstability) whose stationary
+  // sigma is imu_correlated_error_sigma times that axis' discrete white-noise sigma
+  // (density / sqrt(dt)), correlation time imu_correlated_error_time_s. 0: off.
+  double imu_correlated_error_sigma = 0.0;
+  double imu_correlated_error_time_s = 0.03;
   RenderOptions render;                 // image formation (noise is off when ideal)
   void Check() const;                   // throws std::invalid_argument
 };

@@ -326,6 +326,7 @@ Scene MakeScene(const SynthOptions& o) {
   } else if (spec.has_target && o.time_offset_s && *o.time_offset_s != 0.0) {
     throw std::invalid_argument("scenario " + spec.name + " has no IMU: --time-offset applies to imu_april, vicon_room and machine_hall");
   }
+  scene.gravity_world = Eigen::Vector3d(0, 0, -o.gravity_magnitude);
   SetUpImu(o, &scene);
   if (spec.tracker != Tracker::kNone) scene.tracker = MakeTracker(o, spec.tracker);
   return scene;

@@ -142,6 +142,11 @@ void ImuSection(const SynthOptions& o, const Scene& s, const StreamStamps& st, c
     y << "  accelerometer_bias_final: " << Vec(imu->accel_bias.row(st.num_imu - 1).transpose()) << "\n";
   }
   y << "  bias_trajectory_csv: mav0/state_groundtruth_estimate0/data.csv\n";
+  if (o.imu_correlated_error_sigma > 0 && !o.ideal) {
+    y << "  correlated_error:  # Gauss-Markov, per axis, not in sensor.yaml (included in the bias trajectory)\n";
+    y << "    sigma_white_units: " << Num(o.imu_correlated_error_sigma) << "  # x density / sqrt(dt)\n";
+    y << "    correlation_time_s: " << Num(o.imu_correlated_error_time_s) << "\n";
+  }
 }
 
 void TrackerSection(const Scene& s, const StreamStamps& st, std::ostringstream& y) {

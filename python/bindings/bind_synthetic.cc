@@ -38,6 +38,10 @@ void BindSynthetic(py::module_& m) {
       .def_readwrite("num_threads", &SynthOptions::num_threads)
       .def_readwrite("camera_rate_hz", &SynthOptions::camera_rate_hz)
       .def_readwrite("imu_rate_hz", &SynthOptions::imu_rate_hz)
+      .def_readwrite("gravity_magnitude", &SynthOptions::gravity_magnitude, "m/s^2")
+      .def_readwrite("imu_correlated_error_sigma", &SynthOptions::imu_correlated_error_sigma,
+                     "Gauss-Markov IMU error not in sensor.yaml, in units of the white-noise sigma (0: off)")
+      .def_readwrite("imu_correlated_error_time_s", &SynthOptions::imu_correlated_error_time_s)
       .def_readwrite("render", &SynthOptions::render);
 
   py::class_<SynthSummary>(m, "SynthSummary")

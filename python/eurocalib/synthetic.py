@@ -43,6 +43,8 @@ def generate(
     vignetting: float | None = None,
     camera_rate_hz: float | None = None,
     imu_rate_hz: float | None = None,
+    gravity_magnitude: float | None = None,
+    imu_correlated_error: tuple[float, float] | None = None,
     progress=None,
 ):
     """Write a synthetic dataset to OUT and return the generator's summary.
@@ -60,6 +62,10 @@ def generate(
     motion_blur: integrate the motion over each exposure.
     threads: worker threads for rendering (0: all cores); the output does not depend on it.
     supersampling, blur_sigma_px, vignetting: image formation (None: defaults, renderer.h).
+    gravity_magnitude: local gravity of the simulated world, m/s^2 (None: the standard 9.80655).
+    imu_correlated_error: (sigma, correlation time s): per-axis first-order Gauss-Markov IMU
+        errors that the written sensor.yaml noise does not state, sigma in units of the axis'
+        white-noise sigma (None: none).
     progress: optional callable(done, total).
 
     Returns an object with scenario, duration_s, num_cameras, frames_per_camera, imu_samples,
@@ -90,6 +96,10 @@ def generate(
         o.camera_rate_hz = float(camera_rate_hz)
     if imu_rate_hz is not None:
         o.imu_rate_hz = float(imu_rate_hz)
+    if gravity_magnitude is not None:
+        o.gravity_magnitude = float(gravity_magnitude)
+    if imu_correlated_error is not None:
+        o.imu_correlated_error_sigma, o.imu_correlated_error_time_s = (float(v) for v in imu_correlated_error)
     r = o.render
     if supersampling is not None:
         r.supersampling = int(supersampling)
