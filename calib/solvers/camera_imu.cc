@@ -306,6 +306,7 @@ struct ProblemLayout {
   ResidualRows bias_prior;            // the bias random walk between knots
   std::vector<ResidualRows> cameras;  // each camera's frames (6 rows each, or 2 per corner)
   long num_rows = 0;
+  std::vector<double> row_time;       // per row, s since t0 (body clock): the covariance's time bins
   std::vector<double*> nuisance;      // trajectory and biases: marginalised in the covariance
   std::vector<double*> interest;      // T_BS blocks, estimated offsets, gravity, [M_g, M_a]
 };
@@ -359,14 +360,19 @@ class Solver {
   void FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<double*>* blocks);
   void Finish();
   void Covariance();
+  void ResidualCorrelation(const MarginalInformation& m, const ProblemLayout& layout);
   MarginalInformation Marginalise(ceres::Problem* problem, const ProblemLayout& layout);
   // Sets the variance scales of the result; returns the row weights.
   Eigen::VectorXd VarianceScales(const ProblemLayout& layout, const Eigen::VectorXd& r);
   // Score test of `tested` at their current values with `others` free: statistic
   // g^T C^-1 g with C the information of `tested` with `others` eliminated (pseudo-inverse of
-  // theirs: directions they leave undetermined drop out), the Gauss-Newton step -C^-1 g and C.
+  // theirs: directions they leave undetermined drop out), the Gauss-Newton step -C^-1 g and C;
+  // `statistic` is the robust form g^T V^-1 g, V the Newey-West variance of the tested efficient
+  // score (Marginalise), `statistic_white` the form that takes the residuals as independent.
   struct Score {
     double statistic = 0.0;
+    double statistic_white = 0.0;
+    Eigen::MatrixXd variance;  // V
     Eigen::VectorXd step;
     Eigen::MatrixXd information;
   };
@@ -659,7 +665,17 @@ ProblemLayout Solver<N>::BuildProblem(ceres::Problem* problem, const ProblemSpec
   AddParameterBlocks(problem, spec, &layout);
   AddImuResiduals(problem, spec.imu_matrices, &layout);
   AddBiasPrior(problem, &layout);
-  for (size_t c = 0; c < cams_.size(); ++c) layout.cameras.push_back(AddFrameResiduals(problem, c, &layout.num_rows));
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    const long before = layout.num_rows;
+    layout.cameras.push_back(AddFrameResiduals(problem, c, &layout.num_rows));
+    long row = before;
+    for (const auto& f : cams_[c].frames) {
+      const long rows = opt_.exact_reprojection ? 2 * static_cast<long>(f.points.size()) : 6;
+      layout.row_time.insert(layout.row_time.end(), rows, f.t_cam + cams_[c].offset);
+      row += rows;
+    }
+    if (row != layout.num_rows) throw std::logic_error("CalibrateCameraImu: frame rows mismatch");
+  }
   return layout;
 }
 
@@ -729,6 +745,7 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
     }
     cost->SetNumResiduals(6);
     problem->AddResidualBlock(cost, nullptr, blocks);
+    layout->row_time.insert(layout->row_time.end(), 6, imu_t_[i]);
     ++layout->gyro.count;
     ++layout->accel.count;
     layout->num_rows += 6;
@@ -748,6 +765,9 @@ void Solver<N>::AddBiasPrior(ceres::Problem* problem, ProblemLayout* layout) {
                                   new BiasWalkFunctor{1.0 / step.accel_bias_step_sigma}),
                               nullptr, ba_[j].data(), ba_[j + 1].data());
     layout->num_rows += 6;
+    // Between the two knots' centres t0 + (j + 1 - K/2) dt and the next.
+    layout->row_time.insert(layout->row_time.end(), 6,
+                            bias_grid_.t0 + (static_cast<double>(j) + 1.5 - 0.5 * kBiasOrder) * bias_grid_.dt);
   }
   layout->bias_prior = ResidualRows::Range(first, layout->num_rows);
 }
@@ -840,6 +860,7 @@ void Solver<N>::Covariance() {
   spec.target_scale_free = true;
   const ProblemLayout layout = BuildProblem(&problem, spec);
   const MarginalInformation info = Marginalise(&problem, layout);
+  ResidualCorrelation(info, layout);
   std::vector<double*> kept = layout.interest;
   const bool calibrated = model_ == ImuModel::kCalibrated;
   kept.erase(std::remove_if(kept.begin(), kept.end(),
@@ -848,19 +869,70 @@ void Solver<N>::Covariance() {
   TargetScaleTest(info, kept);
   if (calibrated) ImuModelTest(info, kept);
   std::map<const double*, int> column;
-  const Eigen::MatrixXd cov = InvertInformation(info, kept, &column);
-  StoreCovariance(cov, column);
+  const Eigen::MatrixXd cov_white = InvertInformation(info, kept, &column);
+  StoreCovariance(cov_white, column);
+  for (auto& cr : result_.cameras) {
+    cr.body_from_sensor_covariance_white = cr.body_from_sensor_covariance;
+    cr.rotation_std_white = cr.rotation_std;
+    cr.translation_std_white = cr.translation_std;
+    cr.rotation_std_total_white = cr.rotation_std_total;
+    cr.translation_std_total_white = cr.translation_std_total;
+    cr.time_offset_std_white_s = cr.time_offset_std_s;
+  }
+  result_.gravity_direction_std_white = result_.gravity_direction_std;
+  result_.gyro_matrix_std_white = result_.gyro_matrix_std;
+  result_.accel_matrix_std_white = result_.accel_matrix_std;
+  // The stated covariance: the sandwich over the kept blocks (the others held at their values,
+  // so their rows and columns of S and M are simply dropped).
+  std::vector<int> cols;
+  for (double* b : kept) {
+    const std::vector<int> own = info.Columns(b);
+    cols.insert(cols.end(), own.begin(), own.end());
+  }
+  StoreCovariance(SandwichCovariance(info.S(cols, cols), info.M(cols, cols)), column);
+}
+
+template <int N>
+void Solver<N>::ResidualCorrelation(const MarginalInformation& m, const ProblemLayout& layout) {
+  // Each stream's residuals (whitened by the stated noise) in time order, and the inflation of
+  // the variance of their sum by their autocorrelation over the covariance's bandwidth.
+  result_.covariance_bandwidth_s = m.bandwidth_s;
+  const Eigen::VectorXd& r = m.residuals;
+  auto stream = [&](const ResidualRows& rows) {
+    Eigen::MatrixXd x(rows.count, rows.width);
+    for (long k = 0; k < rows.count; ++k) x.row(k) = r.segment(rows.first + k * rows.stride, rows.width).transpose();
+    return x;
+  };
+  const int imu_lags = static_cast<int>(std::lround(m.bandwidth_s / imu_dt_));
+  result_.gyro_residual_autocorrelation = IntegratedAutocorrelation(stream(layout.gyro), imu_lags);
+  result_.accel_residual_autocorrelation = IntegratedAutocorrelation(stream(layout.accel), imu_lags);
+  if (opt_.exact_reprojection) return;  // per-corner rows: no fixed width per frame
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    const auto& frames = cams_[c].frames;
+    const ResidualRows& rows = layout.cameras[c];
+    if (frames.size() < 2) continue;
+    const double period = (frames.back().t_cam - frames.front().t_cam) / (frames.size() - 1);
+    const int lags = period > 0 ? static_cast<int>(std::lround(m.bandwidth_s / period)) : 0;
+    result_.cameras[c].residual_autocorrelation =
+        IntegratedAutocorrelation(stream({rows.first, static_cast<long>(frames.size()), 6, 6}), lags);
+  }
 }
 
 template <int N>
 MarginalInformation Solver<N>::Marginalise(ceres::Problem* problem, const ProblemLayout& layout) {
+  // Time bins of one IMU period; the bandwidth at least four times a pose knot's support
+  // (N knot spacings), see ScoreTimes.
+  ScoreTimes times;
+  times.row_time_s = layout.row_time;
+  times.bin_s = imu_dt_;
+  times.min_bandwidth_s = 4.0 * N * grid_.dt;
   MarginalInformation m = solvers::Marginalise(problem, layout.nuisance, layout.interest, opt_.num_threads,
                                                [&](const Eigen::VectorXd& r) {
                                                  if (r.size() != layout.num_rows) {
                                                    throw std::logic_error("CalibrateCameraImu: residual layout mismatch");
                                                  }
                                                  return VarianceScales(layout, r);
-                                               });
+                                               }, &times);
   if (!m.nuisance_determined) result_.trust.Fail("the trajectory and biases are not determined (singular information matrix)");
   return m;
 }
@@ -913,8 +985,19 @@ typename Solver<N>::Score Solver<N>::ScoreOf(const MarginalInformation& m, const
   // not quite, and correcting for the others but not the trajectory would be inconsistent.
   const Eigen::VectorXd g = m.gradient(ct);
   const Eigen::VectorXd x = s.information.ldlt().solve(g);
-  s.statistic = g.dot(x);
+  s.statistic_white = g.dot(x);
   s.step = -x;
+  // The tested efficient score per time bin is G_t - S_to S_oo^+ G_o: its variance is
+  // V = B M B^T with B = [I, -S_to S_oo^+] over the columns [tested, others].
+  std::vector<int> cto = ct;
+  cto.insert(cto.end(), co.begin(), co.end());
+  Eigen::MatrixXd B(ct.size(), cto.size());
+  B << Eigen::MatrixXd::Identity(ct.size(), ct.size()), -Sto * Soo_pinv;
+  s.variance = B * m.M(cto, cto) * B.transpose();
+  // Never below the information C, g's variance if the residuals were white (AtLeast, marginal.h):
+  // the robust statistic is then at most the white one.
+  s.variance = AtLeast(0.5 * (s.variance + s.variance.transpose()), s.information);
+  s.statistic = g.dot(InverseInformation(s.variance) * g);
   return s;
 }
 
@@ -934,14 +1017,17 @@ template <int N>
 void Solver<N>::ImuModelTest(const MarginalInformation& m, const std::vector<double*>& estimated) {
   // Score (Lagrange multiplier) test of the calibrated model against scale-misalignment, at no
   // extra solve: with g the gradient J^T r of the (weighted) cost in the IMU-matrix directions
-  // at M = I, LM = g^T C^-1 g (C their information with the estimated quantities eliminated) is
-  // chi^2 with 15 dof when the IMU is calibrated. It holds only where the data determine every
-  // tested term: a direction of C with little information (rotation about one axis leaves the
+  // at M = I, LM = g^T V^-1 g is chi^2 with 15 dof when the IMU is calibrated, V the variance of
+  // g: the Newey-West estimate of the efficient score's variance (ScoreOf), so that residuals
+  // correlated in time (which make g larger than C, their information with the estimated
+  // quantities eliminated, predicts) are not read as an IMU error; g^T C^-1 g is kept beside
+  // it. It holds only where the data determine every tested term: a direction of C with little information (rotation about one axis leaves the
   // other axes' gyro terms free) turns trajectory misfit into an apparent IMU error, so the
   // test is skipped when the worst-determined combination's std 1 / sqrt(min eig C) exceeds
   // imu_model_check_max_std.
   const Score s = ScoreOf(m, {mg_.data(), ma_.data()}, estimated);
   result_.imu_model_score = s.statistic;
+  result_.imu_model_score_white = s.statistic_white;
   result_.imu_model_score_dof = static_cast<int>(s.step.size());
   const double min_ev = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(s.information).eigenvalues().minCoeff();
   result_.imu_model_check_max_std = min_ev > 0 ? 1.0 / std::sqrt(min_ev) : std::numeric_limits<double>::infinity();
@@ -988,7 +1074,9 @@ void Solver<N>::TargetScaleTest(const MarginalInformation& m, const std::vector<
   result_.target_scale_score = s.statistic;
   result_.target_scale = 1.0 + s.step[0];
   const double info = s.information(0, 0);
-  result_.target_scale_std = info > 0 ? 1.0 / std::sqrt(info) : std::numeric_limits<double>::infinity();
+  // The one-step estimate -C^-1 g has the sandwich variance C^-1 V C^-1.
+  result_.target_scale_std = info > 0 ? std::sqrt(std::max(s.variance(0, 0), 0.0)) / info
+                                      : std::numeric_limits<double>::infinity();
   result_.target_scale_p_value = imu::ChiSquareUpperTail(s.statistic, 1);
   result_.target_scale_wrong = result_.target_scale_p_value < opt_.imu_model_check_p_value &&
                                std::abs(result_.target_scale - 1.0) > opt_.max_target_scale_error;

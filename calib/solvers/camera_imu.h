@@ -119,12 +119,23 @@ struct CameraImuCameraResult {
   Rigid3d body_from_sensor_initial;  // rotation from the matched angular rates, translation zero
   // Covariance of [rotation d (R = Exp(d) R^, d in the body frame, rad), translation (m)].
   Eigen::Matrix<double, 6, 6> body_from_sensor_covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  // Every covariance and std is the correlation-robust one (the sandwich S^-1 M S^-1 with the
+  // Newey-West middle term, calib/solvers/marginal.h); the *_white ones beside them are S^-1, what
+  // the residuals would allow if they were independent.
+  Eigen::Matrix<double, 6, 6> body_from_sensor_covariance_white = Eigen::Matrix<double, 6, 6>::Zero();
   Eigen::Vector3d rotation_std = Eigen::Vector3d::Zero();     // per body axis, rad
   Eigen::Vector3d translation_std = Eigen::Vector3d::Zero();  // per body axis, m
+  Eigen::Vector3d rotation_std_white = Eigen::Vector3d::Zero();
+  Eigen::Vector3d translation_std_white = Eigen::Vector3d::Zero();
   double rotation_std_total = 0.0;     // sqrt(trace of the rotation block), rad: rms error angle
   double translation_std_total = 0.0;  // sqrt(trace of the translation block), m
+  double rotation_std_total_white = 0.0, translation_std_total_white = 0.0;
   double time_offset_s = 0.0;        // t_body = t_cam + time_offset_s
   double time_offset_std_s = 0.0;
+  double time_offset_std_white_s = 0.0;
+  // Variance inflation of a sum of this camera's frame residuals by their autocorrelation
+  // (IntegratedAutocorrelation over the covariance bandwidth; 1 for independent frames).
+  double residual_autocorrelation = 1.0;
   double time_offset_initial_s = 0.0;  // from the cross-correlation
   double time_offset_correlation = 0.0;  // its peak normalised correlation
   double reprojection_rms_px = 0.0;  // over the inlier corners used
@@ -144,6 +155,7 @@ struct CameraImuResult {
   std::vector<CameraImuCameraResult> cameras;
   Eigen::Vector3d gravity_in_target = Eigen::Vector3d::Zero();  // m/s^2
   Eigen::Vector2d gravity_direction_std = Eigen::Vector2d::Zero();  // of its 2-dof tilt, rad
+  Eigen::Vector2d gravity_direction_std_white = Eigen::Vector2d::Zero();
   double gyro_sigma = 0.0;            // rad/s, discrete sample sigma used
   double accel_sigma = 0.0;           // m/s^2
   double gyro_rms_sigma = 0.0;        // residual RMS over all components, in units of sigma
@@ -155,6 +167,8 @@ struct CameraImuResult {
   Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d gyro_matrix_std = Eigen::Matrix3d::Zero();
   Eigen::Matrix3d accel_matrix_std = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d gyro_matrix_std_white = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d accel_matrix_std_white = Eigen::Matrix3d::Zero();
   // Excitation: rms body angular rate (rad/s) and rms acceleration minus its mean (m/s^2) per
   // body axis over the IMU samples used.
   Eigen::Vector3d rotation_excitation_rad_s = Eigen::Vector3d::Zero();
@@ -163,11 +177,18 @@ struct CameraImuResult {
   // its own residuals before the covariance is formed (camera_imu.cc, Covariance).
   double gyro_variance_scale = 1.0;
   double accel_variance_scale = 1.0;
+  // Time correlation of the residuals: the Newey-West bandwidth of the covariance (s) and each IMU
+  // stream's variance inflation of a sum by its autocorrelation (1 when white).
+  double covariance_bandwidth_s = 0.0;
+  double gyro_residual_autocorrelation = 1.0;
+  double accel_residual_autocorrelation = 1.0;
   // Calibrated model only: score test statistic for the scale-misalignment terms at identity,
-  // chi^2 with imu_model_score_dof (15) dof when the IMU needs no intrinsics; far above it, the
+  // robust to time-correlated residuals (g^T V^-1 g, V the Newey-West variance of the efficient
+  // score g), chi^2 with imu_model_score_dof (15) dof when the IMU needs no intrinsics; far above it, the
   // calibrated model is misspecified and T_BS may be biased by several standard deviations.
   double imu_model_score = 0.0;
   int imu_model_score_dof = 0;
+  double imu_model_score_white = 0.0;    // g^T C^-1 g, the statistic if the residuals were white
   double imu_model_score_p_value = 1.0;  // P(chi^2 > score); 1 when not tested
   bool imu_model_misspecified = false;   // p < imu_model_check_p_value (then a trust warning)
   std::string imu_model_check;           // the test's finding in a sentence (empty when not tested)

@@ -7,6 +7,7 @@
 #include <memory>
 #include <sstream>
 #include <stdexcept>
+#include <unordered_map>
 
 #include <ceres/ceres.h>
 
@@ -73,6 +74,7 @@ struct BuiltProblem {
   std::unique_ptr<ceres::Problem> problem;
   std::vector<ceres::ResidualBlockId> imu_blocks, tracker_blocks;
   std::vector<int> tracker_sample;  // index into the cleaned stream of each tracker block
+  std::unordered_map<ceres::ResidualBlockId, double> block_time;  // s since t0 (IMU clock)
 };
 
 // Unwhitened tracker residuals of the current solution, per tracker block: norms (m, rad) and
@@ -119,6 +121,9 @@ class Solver {
   void Statistics();
   void ExportStates();
   void Covariance();
+  void StoreCovariance(const Eigen::MatrixXd& c, Trust* trust);  // trust: warnings go there (or nowhere)
+  void ResidualCorrelation(const MarginalInformation& m);
+  ScoreTimes Times(const BuiltProblem& b) const;
   void CheckTrust();
   Vector3d Gyro(int k) const { return imu_.gyro.row(k).transpose(); }
   Vector3d Accel(int k) const { return imu_.accel.row(k).transpose(); }
@@ -462,10 +467,12 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
       b.imu_blocks.push_back(p.AddResidualBlock(imu::ImuStepResidualWithMatrices<kShapes.gyro, kShapes.accel>::Create(step), nullptr,
                                                 x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(),
                                                 x_.s[k + 1].data(), g, x_.mg.data(), x_.ma.data()));
+      b.block_time[b.imu_blocks.back()] = imu_t_[i];
     } else {
       b.imu_blocks.push_back(p.AddResidualBlock(
           new ceres::AutoDiffCostFunction<imu::ImuStepResidual, 15, 4, 12, 4, 12, 4>(new imu::ImuStepResidual(step)),
           nullptr, x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(), x_.s[k + 1].data(), g));
+      b.block_time[b.imu_blocks.back()] = imu_t_[i];
     }
   }
   if (pose_) p.AddParameterBlock(x_.q_bs.data(), 4, rotation);
@@ -494,8 +501,25 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
           loss, x_.q[s].data(), x_.s[s].data(), g, x_.t_bs.data(), oa, ob));
     }
     b.tracker_sample.push_back(static_cast<int>(j));
+    b.block_time[b.tracker_blocks.back()] = imu_t_[k];
   }
   return b;
+}
+
+// The time of every residual row of `b`, in Ceres' row order, for the correlation-robust
+// covariance: bins of one IMU period; each state touches the rows of two IMU steps and its
+// tracker samples, so a window of a few bins already spans a nuisance block's support.
+ScoreTimes Solver::Times(const BuiltProblem& b) const {
+  ScoreTimes times;
+  std::vector<ceres::ResidualBlockId> ids;
+  b.problem->GetResidualBlocks(&ids);
+  for (const ceres::ResidualBlockId id : ids) {
+    const int n = b.problem->GetCostFunctionForResidualBlock(id)->num_residuals();
+    times.row_time_s.insert(times.row_time_s.end(), n, b.block_time.at(id));
+  }
+  times.bin_s = sig_.h;
+  times.min_bandwidth_s = 4.0 * sig_.h;
+  return times;
 }
 
 void Solver::Solve(int max_iterations, double function_tolerance) {
@@ -671,8 +695,9 @@ void Solver::ScoreTest() {
   std::vector<double*> nuisance = StateBlocks(*b.problem);
   const std::vector<double*> globals = GlobalBlocks(/*matrices=*/false);
   nuisance.insert(nuisance.end(), globals.begin(), globals.end());
+  const ScoreTimes times = Times(b);
   const MarginalInformation m =
-      Marginalise(b.problem.get(), nuisance, {x_.mg.data(), x_.ma.data()}, opt_.num_threads);
+      Marginalise(b.problem.get(), nuisance, {x_.mg.data(), x_.ma.data()}, opt_.num_threads, nullptr, &times);
   std::vector<double> undetermined;
   const Eigen::MatrixXd c = InverseInformation(m.S, &undetermined);
   if (!m.nuisance_determined || !undetermined.empty()) {
@@ -699,14 +724,18 @@ void Solver::ScoreTest() {
     return;
   }
   sel.tested = true;
-  sel.statistic = m.gradient.dot(c * m.gradient);
+  // Robust to time-correlated residuals: g^T V^-1 g with V = AtLeast(M, S), the Newey-West
+  // variance of the efficient score (marginal.h) and never below its information S = C^-1, in
+  // place of S; both statistics are kept.
+  sel.statistic_white = m.gradient.dot(c * m.gradient);
+  sel.statistic = m.gradient.dot(InverseInformation(AtLeast(m.M, m.S)) * m.gradient);
   sel.dof = kMatrixDof;
   sel.p_value = imu::ChiSquareUpperTail(sel.statistic, sel.dof);
   sel.rejected = sel.p_value < opt_.imu_model_check_p_value;
   std::ostringstream os;
   os.precision(4);
-  os << "score test of the IMU scale/misalignment terms: chi^2 = " << sel.statistic << " on " << sel.dof << " dof, p = "
-     << sel.p_value
+  os << "score test of the IMU scale/misalignment terms (robust to time-correlated residuals): chi^2 = " << sel.statistic
+     << " on " << sel.dof << " dof (" << sel.statistic_white << " if the residuals were white), p = " << sel.p_value
      << (sel.rejected ? ": the IMU shows scale/misalignment errors the calibrated model cannot represent"
                       : ": no scale/misalignment errors visible");
   sel.reason = os.str();
@@ -811,13 +840,55 @@ std::vector<double*> Solver::GlobalBlocks(bool matrices) {
 
 void Solver::Covariance() {
   const std::vector<double*> blocks = GlobalBlocks(estimate_matrices_);
-  const MarginalInformation m = Marginalise(built_.problem.get(), StateBlocks(*built_.problem), blocks, opt_.num_threads);
+  const ScoreTimes times = Times(built_);
+  const MarginalInformation m =
+      Marginalise(built_.problem.get(), StateBlocks(*built_.problem), blocks, opt_.num_threads, nullptr, &times);
   std::vector<double> undetermined;
-  const Eigen::MatrixXd c = InverseInformation(m.S, &undetermined);
+  const Eigen::MatrixXd c_white = InverseInformation(m.S, &undetermined);
   if (!m.nuisance_determined || !undetermined.empty()) {
     res_.trust.Fail("covariance of the global parameters is rank deficient (unobservable: too little motion?)");
     return;
   }
+  ResidualCorrelation(m);
+  // White first (kept as *_white), then the stated sandwich P M P.
+  StoreCovariance(c_white, nullptr);
+  res_.body_from_sensor_covariance_white = res_.body_from_sensor_covariance;
+  res_.gravity_direction_std_white_rad = res_.gravity_direction_std_rad;
+  res_.offset_cov_white = res_.offset_cov;
+  res_.gyro_matrix_std_white = res_.gyro_matrix_std;
+  res_.accel_matrix_std_white = res_.accel_matrix_std;
+  StoreCovariance(SandwichCovariance(m.S, m.M), &res_.trust);
+}
+
+void Solver::ResidualCorrelation(const MarginalInformation& m) {
+  // Each stream in time order (IMU steps: rotation, position-velocity rows; tracker samples:
+  // position, rotation rows), whitened, and its variance inflation over the bandwidth.
+  res_.covariance_bandwidth_s = m.bandwidth_s;
+  std::vector<ceres::ResidualBlockId> ids;
+  built_.problem->GetResidualBlocks(&ids);
+  std::unordered_map<ceres::ResidualBlockId, long> first;
+  long row = 0;
+  for (const ceres::ResidualBlockId id : ids) {
+    first[id] = row;
+    row += built_.problem->GetCostFunctionForResidualBlock(id)->num_residuals();
+  }
+  auto stream = [&](const std::vector<ceres::ResidualBlockId>& blocks, int offset, int width) {
+    Eigen::MatrixXd x(blocks.size(), width);
+    for (size_t k = 0; k < blocks.size(); ++k) x.row(k) = m.residuals.segment(first.at(blocks[k]) + offset, width).transpose();
+    return x;
+  };
+  const int imu_lags = static_cast<int>(std::lround(m.bandwidth_s / sig_.h));
+  res_.imu_residual_autocorrelation = IntegratedAutocorrelation(stream(built_.imu_blocks, 0, 9), imu_lags);
+  const auto& tb = built_.tracker_blocks;
+  if (tb.size() < 2) return;
+  const double span = tr_.t[built_.tracker_sample.back()] - tr_.t[built_.tracker_sample.front()];
+  const double period = span / (tb.size() - 1);
+  const int lags = period > 0 ? static_cast<int>(std::lround(m.bandwidth_s / period)) : 0;
+  res_.tracker_position_residual_autocorrelation = IntegratedAutocorrelation(stream(tb, 0, 3), lags);
+  if (pose_) res_.tracker_rotation_residual_autocorrelation = IntegratedAutocorrelation(stream(tb, 3, 3), lags);
+}
+
+void Solver::StoreCovariance(const Eigen::MatrixXd& c, Trust* trust) {
   const int nrot = pose_ ? 3 : 0;
   const int nm = estimate_matrices_ ? kMatrixDof : 0;
   Eigen::Matrix<double, 6, 6>& out = res_.body_from_sensor_covariance;
@@ -835,12 +906,12 @@ void Solver::Covariance() {
     const int ng = imu::NumMatrixParams(kShapes.gyro);
     res_.gyro_matrix_std = imu::EntryMatrix(kShapes.gyro, sd.head(ng));
     res_.accel_matrix_std = imu::EntryMatrix(kShapes.accel, sd.tail(nm - ng));
-    if (sd.maxCoeff() > opt_.max_imu_matrix_std) {
+    if (trust != nullptr && sd.maxCoeff() > opt_.max_imu_matrix_std) {
       std::ostringstream os;
       os.precision(3);
       os << "the motion does not determine the IMU scale/misalignment matrices well (largest standard deviation "
          << sd.maxCoeff() << ", more than " << opt_.max_imu_matrix_std << "): prefer the calibrated model";
-      res_.trust.Warn(os.str());
+      trust->Warn(os.str());
     }
   }
 }

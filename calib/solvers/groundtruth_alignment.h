@@ -171,7 +171,9 @@ struct FitCheck {
 // The choice between the calibrated and the scale-misalignment IMU model.
 struct ImuModelSelection {
   bool tested = false;     // the score test ran (auto only)
-  double statistic = 0.0;  // score (Lagrange multiplier) statistic, chi^2 with dof on a calibrated IMU
+  double statistic = 0.0;  // score (Lagrange multiplier) statistic, chi^2 with dof on a calibrated IMU,
+                           // robust to time-correlated residuals (g^T M^-1 g, marginal.h)
+  double statistic_white = 0.0;  // g^T C g, taking the residuals as independent
   int dof = 0;
   double p_value = 1.0;
   bool rejected = false;   // p_value < imu_model_check_p_value: the calibrated model is misspecified
@@ -188,18 +190,31 @@ struct GroundTruthResult {
   Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d gyro_matrix_std = Eigen::Matrix3d::Zero();
   Eigen::Matrix3d accel_matrix_std = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d gyro_matrix_std_white = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d accel_matrix_std_white = Eigen::Matrix3d::Zero();
 
-  // Global parameters.
+  // Global parameters. Every covariance and std is the correlation-robust sandwich S^-1 M S^-1
+  // (Newey-West middle term over time bins of one IMU period, calib/solvers/marginal.h); the
+  // *_white ones are S^-1, what independent residuals would allow.
   Rigid3d body_from_sensor;
   Eigen::Matrix<double, 6, 6> body_from_sensor_covariance = Eigen::Matrix<double, 6, 6>::Zero();
   // ^ [rotation (rad, small rotation applied on the left, body frame), translation (m)]
   Eigen::Vector3d gravity_in_tracker = Eigen::Vector3d::Zero();  // m/s^2
   double gravity_direction_std_rad = 0.0;  // sqrt of the trace of the 2-dof tilt covariance
+  Eigen::Matrix<double, 6, 6> body_from_sensor_covariance_white = Eigen::Matrix<double, 6, 6>::Zero();
+  double gravity_direction_std_white_rad = 0.0;
   OffsetModel offset_model = OffsetModel::kLinear;
   TimestampNs offset_reference_ns = 0;       // t_ref (tracker clock); piecewise: first knot
   double knot_spacing_s = 0.0;
   std::vector<double> offset_params;         // constant [o]; linear [o, d]; piecewise knot values
   Eigen::MatrixXd offset_cov;                // covariance of offset_params
+  Eigen::MatrixXd offset_cov_white;
+  // Time correlation of the residuals: the Newey-West bandwidth (s) and each stream's variance
+  // inflation of a sum by its autocorrelation over it (1 when white).
+  double covariance_bandwidth_s = 0.0;
+  double imu_residual_autocorrelation = 1.0;  // rotation and position-velocity rows of the IMU steps
+  double tracker_position_residual_autocorrelation = 1.0;
+  double tracker_rotation_residual_autocorrelation = 1.0;
   double OffsetAt(TimestampNs t_sensor_ns) const;  // s
   double OffsetStdAt(TimestampNs t_sensor_ns) const;
 

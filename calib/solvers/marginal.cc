@@ -1,6 +1,9 @@
 #include "calib/solvers/marginal.h"
 
+#include <algorithm>
+#include <cmath>
 #include <numeric>
+#include <stdexcept>
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/Sparse>
@@ -27,7 +30,7 @@ std::vector<int> MarginalInformation::Columns(const std::vector<const double*>& 
 
 MarginalInformation Marginalise(ceres::Problem* problem, const std::vector<double*>& nuisance,
                                 const std::vector<double*>& interest, int num_threads,
-                                const RowWeights& row_weights) {
+                                const RowWeights& row_weights, const ScoreTimes* times) {
   std::vector<double*> all = nuisance;
   all.insert(all.end(), interest.begin(), interest.end());
   ceres::Problem::EvaluateOptions eo;
@@ -56,17 +59,114 @@ MarginalInformation Marginalise(ceres::Problem* problem, const std::vector<doubl
   const Eigen::SparseMatrix<double> Hss = H.topLeftCorner(ns, ns);
   const Eigen::MatrixXd Hsi = Eigen::MatrixXd(H.topRightCorner(ns, n_interest));
   m.S = Eigen::MatrixXd(H.bottomRightCorner(n_interest, n_interest));
+  Eigen::MatrixXd A;  // H_nn^-1 H_ni
   if (ns > 0) {
     Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(Hss);
     if (ldlt.info() == Eigen::Success) {
-      m.S -= Hsi.transpose() * ldlt.solve(Hsi);
+      A = ldlt.solve(Hsi);
+      m.S -= Hsi.transpose() * A;
     } else {
       m.nuisance_determined = false;
     }
   }
   m.S = 0.5 * (m.S + m.S.transpose());
-  m.gradient = (Jt * r.cwiseProduct(w)).tail(n_interest);
+  const Eigen::VectorXd wr = r.cwiseProduct(w);
+  m.gradient = (Jt * wr).tail(n_interest);
+  m.residuals = r;
+  if (times != nullptr) {
+    if (static_cast<Eigen::Index>(times->row_time_s.size()) != r.size() || !(times->bin_s > 0)) {
+      throw std::logic_error("Marginalise: ScoreTimes does not match the residual rows");
+    }
+    // Efficient-score Jacobian of the interest columns, W Jt = W J_i - W J_n A (rows x interest).
+    Eigen::MatrixXd Je = Eigen::MatrixXd(Jw.rightCols(n_interest));
+    if (A.size() > 0) Je -= Jw.leftCols(ns) * A;
+    const auto [lo, hi] = std::minmax_element(times->row_time_s.begin(), times->row_time_s.end());
+    const int nb = r.size() ? static_cast<int>(std::floor((*hi - *lo) / times->bin_s)) + 1 : 0;
+    Eigen::MatrixXd G = Eigen::MatrixXd::Zero(nb, n_interest);
+    for (Eigen::Index k = 0; k < r.size(); ++k) {
+      const int b = static_cast<int>(std::floor((times->row_time_s[k] - *lo) / times->bin_s));
+      G.row(b) += wr[k] * Je.row(k);
+    }
+    // Andrews' AR(1) rule on the standardised columns.
+    double num = 0.0, den = 0.0;
+    for (int a = 0; a < n_interest && nb > 2; ++a) {
+      const Eigen::VectorXd x = G.col(a);
+      const double x0 = x.head(nb - 1).squaredNorm();
+      if (!(x0 > 0)) continue;
+      const double rho = std::clamp(x.head(nb - 1).dot(x.tail(nb - 1)) / x0, -0.97, 0.97);
+      const double var = x.squaredNorm() / nb;
+      const double s2 = (x.tail(nb - 1) - rho * x.head(nb - 1)).squaredNorm() / (nb - 1) / var;
+      num += 4 * rho * rho * s2 * s2 / (std::pow(1 - rho, 6) * std::pow(1 + rho, 2));
+      den += s2 * s2 / std::pow(1 - rho, 4);
+    }
+    const double alpha = den > 0 ? num / den : 0.0;
+    int L = static_cast<int>(std::ceil(1.1447 * std::cbrt(alpha * nb)));
+    L = std::max(L, static_cast<int>(std::ceil(times->min_bandwidth_s / times->bin_s)));
+    L = std::max(0, std::min(L, nb / 10));
+    m.bandwidth_bins = L;
+    m.bandwidth_s = L * times->bin_s;
+    // Window sums B_t = sum_{j=t-L}^{t} G_j, t = 0 .. nb-1+L, from the cumulative sum.
+    Eigen::MatrixXd B(nb + L, n_interest);
+    Eigen::RowVectorXd run = Eigen::RowVectorXd::Zero(n_interest);
+    for (int t = 0; t < nb + L; ++t) {
+      if (t < nb) run += G.row(t);
+      if (t - L - 1 >= 0) run -= G.row(t - L - 1);
+      B.row(t) = run;
+    }
+    m.M = B.transpose() * B / (L + 1.0);
+    m.M = 0.5 * (m.M + m.M.transpose());
+  }
   return m;
+}
+
+Eigen::MatrixXd SandwichCovariance(const Eigen::MatrixXd& S, const Eigen::MatrixXd& M) {
+  const Eigen::MatrixXd P = InverseInformation(S);
+  const Eigen::MatrixXd C = P * M * P;
+  return AtLeast(0.5 * (C + C.transpose()), P);
+}
+
+Eigen::MatrixXd AtLeast(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eb(B);
+  const double max_ev = B.rows() ? eb.eigenvalues().maxCoeff() : 0.0;
+  std::vector<int> kept;
+  for (Eigen::Index k = 0; k < B.rows(); ++k) {
+    if (eb.eigenvalues()[k] > 1e-12 * max_ev && eb.eigenvalues()[k] > 0) kept.push_back(static_cast<int>(k));
+  }
+  const Eigen::Index n = static_cast<Eigen::Index>(kept.size());
+  Eigen::MatrixXd L(B.rows(), n), Linv(n, B.rows());
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const double s = std::sqrt(eb.eigenvalues()[kept[j]]);
+    L.col(j) = eb.eigenvectors().col(kept[j]) * s;
+    Linv.row(j) = eb.eigenvectors().col(kept[j]).transpose() / s;
+  }
+  Eigen::MatrixXd R = Linv * A * Linv.transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> er(0.5 * (R + R.transpose()));
+  const Eigen::VectorXd d = er.eigenvalues().cwiseMax(1.0);
+  const Eigen::MatrixXd X = L * er.eigenvectors() * d.asDiagonal() * er.eigenvectors().transpose() * L.transpose();
+  return 0.5 * (X + X.transpose());
+}
+
+double IntegratedAutocorrelation(const Eigen::MatrixXd& x, int bandwidth) {
+  const Eigen::Index n = x.rows();
+  const int L = std::max(0, bandwidth);
+  if (n < 2 || x.cols() == 0) return 1.0;
+  double sum = 0.0;
+  int used = 0;
+  for (Eigen::Index a = 0; a < x.cols(); ++a) {
+    const Eigen::VectorXd c = x.col(a).array() - x.col(a).mean();
+    const double var = c.squaredNorm();
+    if (!(var > 0)) continue;
+    // 1/(L+1) sum_t B_t^2 over the window sums = sum_{|l|<=L} (1 - |l|/(L+1)) gamma_l.
+    double run = 0.0, s = 0.0;
+    for (Eigen::Index t = 0; t < n + L; ++t) {
+      if (t < n) run += c[t];
+      if (t - L - 1 >= 0) run -= c[t - L - 1];
+      s += run * run;
+    }
+    sum += s / (L + 1.0) / var;
+    ++used;
+  }
+  return used ? sum / used : 1.0;
 }
 
 Eigen::MatrixXd InverseInformation(const Eigen::MatrixXd& S, std::vector<double>* undetermined) {

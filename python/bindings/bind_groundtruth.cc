@@ -60,12 +60,15 @@ py::dict ImuModelDict(const GroundTruthResult& r) {
   const solvers::ImuModelSelection& s = r.imu_model_selection;
   py::object none = py::none();
   py::dict selection(py::arg("statistic") = s.tested ? py::cast(s.statistic) : none,
+                     py::arg("statistic_white") = s.tested ? py::cast(s.statistic_white) : none,
                      py::arg("dof") = s.tested ? py::cast(s.dof) : none,
                      py::arg("p_value") = s.tested ? py::cast(s.p_value) : none,
                      py::arg("rejected") = s.rejected, py::arg("skipped") = s.skipped, py::arg("reason") = s.reason);
   return py::dict(py::arg("model") = ImuModelName(r.imu_model), py::arg("selection") = selection,
                   py::arg("gyro_matrix") = r.gyro_matrix, py::arg("accel_matrix") = r.accel_matrix,
-                  py::arg("gyro_matrix_std") = r.gyro_matrix_std, py::arg("accel_matrix_std") = r.accel_matrix_std);
+                  py::arg("gyro_matrix_std") = r.gyro_matrix_std, py::arg("accel_matrix_std") = r.accel_matrix_std,
+                  py::arg("gyro_matrix_std_white") = r.gyro_matrix_std_white,
+                  py::arg("accel_matrix_std_white") = r.accel_matrix_std_white);
 }
 
 py::dict StatsDict(const solvers::ResidualStats& s) {
@@ -129,15 +132,22 @@ py::dict ResultDict(const GroundTruthResult& r, const GroundTruthOptions& o) {
                      py::arg("tracker_rotation_rad") = StatsDict(r.tracker_rotation_rad));
   py::dict offset(py::arg("model") = OffsetModelName(r.offset_model), py::arg("reference_ns") = r.offset_reference_ns,
                   py::arg("knot_spacing_s") = r.knot_spacing_s, py::arg("params") = r.offset_params,
-                  py::arg("cov") = r.offset_cov);
+                  py::arg("cov") = r.offset_cov, py::arg("cov_white") = r.offset_cov_white);
+  py::dict correlation(py::arg("bandwidth_s") = r.covariance_bandwidth_s,
+                       py::arg("imu") = r.imu_residual_autocorrelation,
+                       py::arg("tracker_position") = r.tracker_position_residual_autocorrelation,
+                       py::arg("tracker_rotation") = r.tracker_rotation_residual_autocorrelation);
   py::dict solver(py::arg("iterations") = r.num_iterations, py::arg("final_cost") = r.final_cost,
                   py::arg("converged") = r.converged, py::arg("core_time_s") = r.solve_time_s,
                   py::arg("stage_seconds") = r.stage_seconds);
   return py::dict(
       py::arg("T_BS") = r.body_from_sensor.ToMatrix(),
       py::arg("T_BS_covariance") = Eigen::MatrixXd(r.body_from_sensor_covariance),
+      py::arg("T_BS_covariance_white") = Eigen::MatrixXd(r.body_from_sensor_covariance_white),
+      py::arg("residual_correlation") = correlation,
       py::arg("gravity_in_tracker") = Eigen::Vector3d(r.gravity_in_tracker),
-      py::arg("gravity_direction_std_rad") = r.gravity_direction_std_rad, py::arg("offset") = offset,
+      py::arg("gravity_direction_std_rad") = r.gravity_direction_std_rad,
+      py::arg("gravity_direction_std_white_rad") = r.gravity_direction_std_white_rad, py::arg("offset") = offset,
       py::arg("state_t_ns") = ToArray(r.state_t_ns), py::arg("groundtruth") = gt,
       py::arg("search") = SearchDict(r.search),
       py::arg("initial_rotation_BS_wxyz") = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z()),

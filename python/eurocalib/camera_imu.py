@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib import _core, _solver, dataset, geometry
-from eurocalib._util import mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
+from eurocalib._util import mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_atomic, write_json
 from eurocalib.errors import InputError
 
 REPORT_VERSION = 1
@@ -198,7 +198,9 @@ class CameraImuResult(_solver.SolverResult):
         else:
             reason = "the score test accepts the calibrated model"
         out = {"requested": requested, "chosen": r["imu_model"],
-               "statistic": r["imu_model_score"] if tested else None, "dof": r["imu_model_score_dof"] if tested else None,
+               "statistic": r["imu_model_score"] if tested else None,
+               "statistic_white": r["imu_model_score_white"] if tested else None,
+               "dof": r["imu_model_score_dof"] if tested else None,
                "p_value": r["imu_model_score_p_value"] if tested and not r["imu_model_check_skipped"] else None,
                "skipped": bool(not tested or r["imu_model_check_skipped"]),
                "weakest_term_std": r["imu_model_check_max_std"] if tested else None,
@@ -226,7 +228,8 @@ class CameraImuResult(_solver.SolverResult):
         if r["imu_model_score_dof"] == 0:
             return None
         return {"test": "score test of gyroscope/accelerometer scale-misalignment at identity",
-                "statistic": r["imu_model_score"], "dof": r["imu_model_score_dof"],
+                "statistic": r["imu_model_score"], "statistic_white": r["imu_model_score_white"],
+                "dof": r["imu_model_score_dof"],
                 "p_value": r["imu_model_score_p_value"], "misspecified": bool(r["imu_model_misspecified"]),
                 "message": r["imu_model_check"]}
 
@@ -245,6 +248,19 @@ def calibrate(problem: dict, progress=None, **options) -> CameraImuResult:
     return CameraImuResult(raw=raw, options={k: getattr(opts, k) for k in OPTION_NAMES})
 
 
+def _std_note(c: dict) -> str:
+    """One camera's standard deviations in a sentence for the calibration files' comments: the
+    stated ones (robust to time-correlated residuals) and, beside them, the white-noise ones."""
+    def axes(v, scale):
+        return " ".join(f"{scale * x:.3g}" for x in v)
+
+    return (f"std (correlation-robust) t_BS [{axes(c['translation_std_m'], 1e3)}] mm, rotation about body x y z "
+            f"[{axes(c['rotation_std_rad'], math.degrees(1))}] deg, time offset {1e3 * c['time_offset_std_s']:.3g} ms; "
+            f"if the residuals were white: t_BS [{axes(c['translation_std_white_m'], 1e3)}] mm, rotation "
+            f"[{axes(c['rotation_std_white_rad'], math.degrees(1))}] deg, time offset "
+            f"{1e3 * c['time_offset_std_white_s']:.3g} ms")
+
+
 def _difference(T: np.ndarray, T_ref: np.ndarray) -> dict:
     return {"rotation_deg": geometry.rotation_difference_deg(T[:3, :3], T_ref[:3, :3]),
             "translation_mm": 1e3 * float(np.linalg.norm(T[:3, 3] - T_ref[:3, 3]))}
@@ -259,8 +275,14 @@ def _camera_report(c: dict, T_BS_given: np.ndarray) -> dict:
         "translation_std_mm": 1e3 * c["translation_std_total_m"],
         "rotation_axis_std_deg": [math.degrees(v) for v in c["rotation_std_rad"]],
         "translation_axis_std_mm": [1e3 * v for v in c["translation_std_m"]],
+        "rotation_std_white_deg": math.degrees(c["rotation_std_total_white_rad"]),
+        "translation_std_white_mm": 1e3 * c["translation_std_total_white_m"],
+        "rotation_axis_std_white_deg": [math.degrees(v) for v in c["rotation_std_white_rad"]],
+        "translation_axis_std_white_mm": [1e3 * v for v in c["translation_std_white_m"]],
         "time_offset_s": c["time_offset_s"],
         "time_offset_std_s": c["time_offset_std_s"],
+        "time_offset_std_white_s": c["time_offset_std_white_s"],
+        "residual_autocorrelation": c["residual_autocorrelation"],
         "time_offset_initial_s": c["time_offset_initial_s"],
         "time_offset_correlation": c["time_offset_correlation"],
         "reprojection_rms_px": c["reprojection_rms_px"],
@@ -301,13 +323,19 @@ def build_report(problem: dict, result: CameraImuResult) -> dict:
             "accel_bias_mean_m_s2": list(r["accel_bias_mean"]),
             "gravity_in_target_m_s2": list(r["gravity_in_target"]),
             "gravity_direction_std_deg": [math.degrees(v) for v in r["gravity_direction_std_rad"]],
+            "gravity_direction_std_white_deg": [math.degrees(v) for v in r["gravity_direction_std_white_rad"]],
             "model": result.imu_model,
             "gyro_matrix": np.asarray(r["gyro_matrix"]).tolist(),
             "gyro_matrix_std": np.asarray(r["gyro_matrix_std"]).tolist(),
             "accel_matrix": np.asarray(r["accel_matrix"]).tolist(),
             "accel_matrix_std": np.asarray(r["accel_matrix_std"]).tolist(),
+            "gyro_matrix_std_white": np.asarray(r["gyro_matrix_std_white"]).tolist(),
+            "accel_matrix_std_white": np.asarray(r["accel_matrix_std_white"]).tolist(),
             "model_check": result.imu_model_check(),
         },
+        "residual_correlation": {"bandwidth_s": r["covariance_bandwidth_s"], "gyro": r["gyro_residual_autocorrelation"],
+                                 "accel": r["accel_residual_autocorrelation"],
+                                 **{c["name"]: c["residual_autocorrelation"] for c in result.cameras}},
         "excitation": {
             "rotation_rms_rad_s": list(r["rotation_excitation_rad_s"]),
             "acceleration_rms_m_s2": list(r["acceleration_excitation_m_s2"]),
@@ -473,7 +501,7 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
         s = p["sensor"]
         s.T_BS = np.asarray(c["T_BS"])
         s.time_offset_s = float(c["time_offset_s"])
-        mark_T_BS_estimated(s, "T_BS and time_offset_s estimated by eurocalib calibrate-imu-camera")
+        mark_T_BS_estimated(s, "T_BS and time_offset_s estimated by eurocalib calibrate-imu-camera; " + _std_note(c))
         d = out / "mav0" / c["name"]
         d.mkdir(parents=True, exist_ok=True)
         dataset.write_sensor_yaml(str(d / "sensor.yaml"), s)
@@ -492,6 +520,8 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
          "distortion": p["params"][4:], "resolution": [p["width"], p["height"]], "T_BS": np.asarray(c["T_BS"]),
          "time_offset_s": float(c["time_offset_s"])}
         for c, p in zip(result.cameras, problem["cameras"])], imucam=True)
+    chain = out / "camchain-imucam.yaml"
+    write_atomic(chain, "".join(f"# {c['name']}: {_std_note(c)}\n" for c in result.cameras) + chain.read_text())
     if result.problems:  # an untrusted result says so in its calibration files too
         mark_untrusted(out, result.problems)
     report.setdefault("motion_advice", camera_imu_report.motion_advice(report))

@@ -140,7 +140,8 @@ def summary_lines(report: dict) -> list[str]:
         t_mm, ts = 1e3 * T[:3, 3], c["translation_axis_std_mm"]
         rs = c["rotation_axis_std_deg"]
         lines.append(f"{c['name']}: t_BS [{t_mm[0]:+.2f} {t_mm[1]:+.2f} {t_mm[2]:+.2f}] mm "
-                     f"(std {ts[0]:.2f} {ts[1]:.2f} {ts[2]:.2f} mm), rotation {rot['angle_deg']:.3f} deg "
+                     f"(std {ts[0]:.2f} {ts[1]:.2f} {ts[2]:.2f} mm; "
+                     f"{' '.join(f'{v:.2f}' for v in c['translation_axis_std_white_mm'])} if white), rotation {rot['angle_deg']:.3f} deg "
                      f"(rpy {rot['roll_deg']:+.3f} {rot['pitch_deg']:+.3f} {rot['yaw_deg']:+.3f} deg; std about "
                      f"body x y z {rs[0]:.4f} {rs[1]:.4f} {rs[2]:.4f} deg)")
         lines.append(f"{c['name']}: time offset {c['time_offset_s'] * 1e3:+.3f} +- {c['time_offset_std_s'] * 1e3:.3f} ms, "
@@ -189,20 +190,26 @@ def _extrinsics_table(report: dict):
         rot = rotation_summary(T)
         n = c["name"]
         for k in range(3):
-            rows.append([n, f"translation {AXES[k]}", 1e3 * T[k, 3], c["translation_axis_std_mm"][k], "mm"])
-        rows.append([n, "rotation angle", rot["angle_deg"], c["rotation_std_deg"], "deg"])
-        rows.append([n, "rotation axis", "[" + ", ".join(f"{v:+.4f}" for v in rot["axis"]) + "]", None, "unit vector"])
+            rows.append([n, f"translation {AXES[k]}", 1e3 * T[k, 3], c["translation_axis_std_mm"][k],
+                         c["translation_axis_std_white_mm"][k], "mm"])
+        rows.append([n, "rotation angle", rot["angle_deg"], c["rotation_std_deg"], c["rotation_std_white_deg"], "deg"])
+        rows.append([n, "rotation axis", "[" + ", ".join(f"{v:+.4f}" for v in rot["axis"]) + "]", None, None,
+                     "unit vector"])
         for name in ("roll", "pitch", "yaw"):
-            rows.append([n, name, rot[f"{name}_deg"], None, "deg"])
-        rows.append([n, "time offset", 1e3 * c["time_offset_s"], 1e3 * c["time_offset_std_s"], "ms"])
-        rows.append([n, "reprojection rms", c["reprojection_rms_px"], None, "px"])
+            rows.append([n, name, rot[f"{name}_deg"], None, None, "deg"])
+        rows.append([n, "time offset", 1e3 * c["time_offset_s"], 1e3 * c["time_offset_std_s"],
+                     1e3 * c["time_offset_std_white_s"], "ms"])
+        rows.append([n, "reprojection rms", c["reprojection_rms_px"], None, None, "px"])
         d = c["difference_to_input_T_BS"]
-        rows.append([n, "rotation difference to the input T_BS", d["rotation_deg"], None, "deg"])
-        rows.append([n, "translation difference to the input T_BS", d["translation_mm"], None, "mm"])
-    return Table("Camera-IMU extrinsics and time offsets", ["camera", "quantity", "value", "std", "unit"], rows,
-                 note="std: from the information matrix (rotation: sqrt trace of its 3x3 covariance; the "
-                      "per-axis values are under Predicted standard deviations). Roll/pitch/yaw: "
-                      "R = Rz(yaw) Ry(pitch) Rx(roll). t_body = t_cam + time offset.")
+        rows.append([n, "rotation difference to the input T_BS", d["rotation_deg"], None, None, "deg"])
+        rows.append([n, "translation difference to the input T_BS", d["translation_mm"], None, None, "mm"])
+    return Table("Camera-IMU extrinsics and time offsets", ["camera", "quantity", "value", "std", "std if white", "unit"],
+                 rows,
+                 note="std: the sandwich covariance, robust to residuals correlated in time (Newey-West over "
+                      "the residuals' time bins); std if white: the inverse information, what independent "
+                      "residuals would allow (rotation: sqrt trace of its 3x3 covariance; the per-axis values "
+                      "are under Predicted standard deviations). Roll/pitch/yaw: R = Rz(yaw) Ry(pitch) Rx(roll). "
+                      "t_body = t_cam + time offset.")
 
 
 def _imu_tables(report: dict) -> list:

@@ -50,6 +50,7 @@ class ClockOffset:
     knot_spacing_s: float
     params: np.ndarray
     cov: np.ndarray
+    cov_white: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # as if the residuals were white
 
     def _jacobian(self, t_ns) -> np.ndarray:
         """d offset(t) / d params, one row per stamp."""
@@ -74,12 +75,14 @@ class ClockOffset:
         out = self._jacobian(t_ns) @ np.asarray(self.params, float)
         return out.reshape(np.shape(t_ns))
 
-    def std_at(self, t_ns) -> np.ndarray:
-        """Standard deviation [s] of offset(t) (zeros when there is no covariance)."""
+    def std_at(self, t_ns, white: bool = False) -> np.ndarray:
+        """Standard deviation [s] of offset(t) (zeros when there is no covariance); white: from
+        cov_white, the covariance that takes the residuals as independent."""
         J = self._jacobian(t_ns)
-        if self.cov.shape != (J.shape[1], J.shape[1]):
+        cov = self.cov_white if white else self.cov
+        if cov.shape != (J.shape[1], J.shape[1]):
             return np.zeros(J.shape[0])
-        return np.sqrt(np.maximum(0.0, np.einsum("ij,jk,ik->i", J, self.cov, J)))
+        return np.sqrt(np.maximum(0.0, np.einsum("ij,jk,ik->i", J, cov, J)))
 
 
 @dataclass
@@ -110,7 +113,9 @@ class AlignmentResult:
     """The solver's result (SI units; names as in data_specs/align_groundtruth_report.md).
 
     T_BS: 4x4 body_from_sensor; T_BS_covariance: 6x6 [rotation (rad, left perturbation, body
-    frame), translation (m)]; gravity_in_tracker (m/s^2); offset: ClockOffset; state_t_ns (int64
+    frame), translation (m)], robust to time-correlated residuals (the stated one);
+    T_BS_covariance_white: the same taking the residuals as independent; residual_correlation:
+    bandwidth_s and each stream's variance inflation (imu, tracker_position, tracker_rotation); gravity_in_tracker (m/s^2); offset: ClockOffset; state_t_ns (int64
     [N]) and groundtruth (N x 16, the columns of state_groundtruth_estimate0); search: the offset
     search curves; residuals: stats dicts (rms, p50, p95, max, count); cleaning: tracker stream
     counts; solver: iterations, convergence, times per stage; problems (the result must not be
@@ -145,6 +150,9 @@ class AlignmentResult:
     imu_model: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
+    T_BS_covariance_white: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
+    gravity_direction_std_white_rad: float = 0.0
+    residual_correlation: dict = field(default_factory=dict)
 
     @property
     def usable(self) -> bool:
@@ -160,7 +168,8 @@ def _result_from_core(d: dict, inputs: AlignmentInputs, wall_time_s: float) -> A
     o = d["offset"]
     cov = np.asarray(o["cov"], float)
     offset = ClockOffset(model=o["model"], reference_ns=int(o["reference_ns"]), knot_spacing_s=float(o["knot_spacing_s"]),
-                         params=np.asarray(o["params"], float), cov=cov)
+                         params=np.asarray(o["params"], float), cov=cov,
+                         cov_white=np.asarray(o["cov_white"], float))
     solver = dict(d["solver"], wall_time_s=float(wall_time_s), stage_seconds=dict(d["solver"]["stage_seconds"]))
     return AlignmentResult(
         inputs=inputs, T_BS=np.asarray(d["T_BS"]), T_BS_covariance=np.asarray(d["T_BS_covariance"]),
@@ -179,7 +188,10 @@ def _result_from_core(d: dict, inputs: AlignmentInputs, wall_time_s: float) -> A
         segments=[dict(g) for g in d["segments"]], fit=dict(d["fit"]), fit_limits=dict(d["fit_limits"]),
         imu_model={k: (dict(v) if k == "selection" else v if isinstance(v, str) else np.asarray(v))
                    for k, v in d["imu_model"].items()},
-        problems=list(d["problems"]), warnings=list(d["warnings"]))
+        problems=list(d["problems"]), warnings=list(d["warnings"]),
+        T_BS_covariance_white=np.asarray(d["T_BS_covariance_white"]),
+        gravity_direction_std_white_rad=float(d["gravity_direction_std_white_rad"]),
+        residual_correlation=dict(d["residual_correlation"]))
 
 
 def _gap_findings(r: AlignmentResult) -> None:
@@ -435,6 +447,7 @@ def _time_offset_section(r: AlignmentResult) -> dict:
         "reference_ns": ref_ns,
         "offset_s": float(o.at(ref_ns)),
         "offset_std_s": float(o.std_at(ref_ns)[0]),
+        "offset_std_white_s": float(o.std_at(ref_ns, white=True)[0]),
         "offset_first_s": first,
         "offset_last_s": last,
         "change_over_sequence_s": last - first,
@@ -570,7 +583,7 @@ def compare_with_shipped(r: AlignmentResult, shipped: dict) -> dict:
 def build_report(r: AlignmentResult, shipped: dict | None = None, comparison: dict | None = None) -> dict:
     """The report.json content. shipped: read_shipped_groundtruth(r) (None: the dataset ships
     none); comparison: compare_with_shipped(r, shipped), computed here when not given."""
-    cov = r.T_BS_covariance
+    cov, cov_w = r.T_BS_covariance, r.T_BS_covariance_white
     g = r.gravity_in_tracker
     problems, warnings = list(r.problems), list(r.warnings)
     report = {
@@ -586,15 +599,21 @@ def build_report(r: AlignmentResult, shipped: dict | None = None, comparison: di
         "T_BS": r.T_BS.tolist(),
         "T_BS_rotation_std_deg": np.degrees(np.sqrt(np.maximum(0, np.diag(cov)[:3]))).tolist() if r.pose else [0.0] * 3,
         "T_BS_translation_std_mm": (np.sqrt(np.maximum(0, np.diag(cov)[3:])) * 1e3).tolist(),
+        "T_BS_rotation_std_white_deg": (np.degrees(np.sqrt(np.maximum(0, np.diag(cov_w)[:3]))).tolist()
+                                        if r.pose else [0.0] * 3),
+        "T_BS_translation_std_white_mm": (np.sqrt(np.maximum(0, np.diag(cov_w)[3:])) * 1e3).tolist(),
+        "residual_correlation": {k: float(v) for k, v in r.residual_correlation.items()},
         "T_BS_rotation_estimated": r.pose,
         "imu_model": r.imu_model["model"],
         "imu_model_selection": {k: r.imu_model["selection"][k]
-                                for k in ("statistic", "dof", "p_value", "rejected", "skipped", "reason")},
+                                for k in ("statistic", "statistic_white", "dof", "p_value", "rejected", "skipped",
+                                          "reason")},
         "imu_intrinsics": _imu_model_section(r),
         "time_offset": _time_offset_section(r),
         "gravity": {"in_tracker_m_s2": g.tolist(), "magnitude_m_s2": float(np.linalg.norm(g)),
                     "tilt_from_minus_z_deg": float(np.degrees(np.arctan2(np.linalg.norm(g[:2]), -g[2]))),
-                    "direction_std_deg": float(np.degrees(r.gravity_direction_std_rad))},
+                    "direction_std_deg": float(np.degrees(r.gravity_direction_std_rad)),
+                    "direction_std_white_deg": float(np.degrees(r.gravity_direction_std_white_rad))},
         "biases": bias_statistics(r.groundtruth),
         "residuals": _residual_section(r),
         "tracker_stream": dict(r.cleaning),
