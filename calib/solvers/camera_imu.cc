@@ -926,6 +926,18 @@ MarginalInformation Solver<N>::Marginalise(ceres::Problem* problem, const Proble
   times.row_time_s = layout.row_time;
   times.bin_s = imu_dt_;
   times.min_bandwidth_s = 4.0 * N * grid_.dt;
+  // Streams: gyro 0, accel 1, camera c 2 + c; the bias prior none.
+  times.row_stream.assign(layout.num_rows, -1);
+  for (long k = 0; k < layout.gyro.count; ++k) {
+    for (long j = 0; j < 3; ++j) {
+      times.row_stream[layout.gyro.first + k * layout.gyro.stride + j] = 0;
+      times.row_stream[layout.accel.first + k * layout.accel.stride + j] = 1;
+    }
+  }
+  for (size_t c = 0; c < layout.cameras.size(); ++c) {
+    const ResidualRows& rows = layout.cameras[c];
+    for (long k = rows.first; k < rows.first + rows.size(); ++k) times.row_stream[k] = 2 + static_cast<int>(c);
+  }
   MarginalInformation m = solvers::Marginalise(problem, layout.nuisance, layout.interest, opt_.num_threads,
                                                [&](const Eigen::VectorXd& r) {
                                                  if (r.size() != layout.num_rows) {

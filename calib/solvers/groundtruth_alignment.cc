@@ -513,9 +513,14 @@ ScoreTimes Solver::Times(const BuiltProblem& b) const {
   ScoreTimes times;
   std::vector<ceres::ResidualBlockId> ids;
   b.problem->GetResidualBlocks(&ids);
+  std::unordered_map<ceres::ResidualBlockId, int> tracker;
+  for (const ceres::ResidualBlockId id : b.tracker_blocks) tracker[id] = 1;
+  // Streams for the bandwidth: IMU steps 0 (rotation and position-velocity rows; the bias rows
+  // none), tracker position 1, tracker rotation 2.
   for (const ceres::ResidualBlockId id : ids) {
     const int n = b.problem->GetCostFunctionForResidualBlock(id)->num_residuals();
     times.row_time_s.insert(times.row_time_s.end(), n, b.block_time.at(id));
+    for (int j = 0; j < n; ++j) times.row_stream.push_back(tracker.count(id) ? (j < 3 ? 1 : 2) : (j < 9 ? 0 : -1));
   }
   times.bin_s = sig_.h;
   times.min_bandwidth_s = 4.0 * sig_.h;

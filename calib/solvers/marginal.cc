@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <numeric>
 #include <stdexcept>
 
@@ -87,20 +88,43 @@ MarginalInformation Marginalise(ceres::Problem* problem, const std::vector<doubl
       const int b = static_cast<int>(std::floor((times->row_time_s[k] - *lo) / times->bin_s));
       G.row(b) += wr[k] * Je.row(k);
     }
-    // Andrews' AR(1) rule on the standardised columns.
-    double num = 0.0, den = 0.0;
-    for (int a = 0; a < n_interest && nb > 2; ++a) {
-      const Eigen::VectorXd x = G.col(a);
-      const double x0 = x.head(nb - 1).squaredNorm();
-      if (!(x0 > 0)) continue;
-      const double rho = std::clamp(x.head(nb - 1).dot(x.tail(nb - 1)) / x0, -0.97, 0.97);
-      const double var = x.squaredNorm() / nb;
-      const double s2 = (x.tail(nb - 1) - rho * x.head(nb - 1)).squaredNorm() / (nb - 1) / var;
-      num += 4 * rho * rho * s2 * s2 / (std::pow(1 - rho, 6) * std::pow(1 + rho, 2));
-      den += s2 * s2 / std::pow(1 - rho, 4);
+    // Andrews' AR(1) rule on the standardised columns of a series (rows: samples in time order).
+    auto andrews = [](const Eigen::MatrixXd& series) {
+      const Eigen::Index n = series.rows();
+      double num = 0.0, den = 0.0;
+      for (Eigen::Index a = 0; a < series.cols() && n > 2; ++a) {
+        const Eigen::VectorXd x = series.col(a).array() - series.col(a).mean();
+        const double x0 = x.head(n - 1).squaredNorm();
+        if (!(x0 > 0)) continue;
+        const double rho = std::clamp(x.head(n - 1).dot(x.tail(n - 1)) / x0, -0.97, 0.97);
+        const double var = x.squaredNorm() / n;
+        const double s2 = (x.tail(n - 1) - rho * x.head(n - 1)).squaredNorm() / (n - 1) / var;
+        num += 4 * rho * rho * s2 * s2 / (std::pow(1 - rho, 6) * std::pow(1 + rho, 2));
+        den += s2 * s2 / std::pow(1 - rho, 4);
+      }
+      const double alpha = den > 0 ? num / den : 0.0;
+      return 1.1447 * std::cbrt(alpha * n);  // in samples
+    };
+    double L_bins = andrews(G);
+    if (times->row_stream.size() == static_cast<size_t>(r.size())) {
+      // Each stream's whitened residuals summed per bin, over the bins it has rows in.
+      std::map<int, std::map<int, double>> per_stream;
+      for (Eigen::Index k = 0; k < r.size(); ++k) {
+        const int s = times->row_stream[k];
+        if (s < 0) continue;
+        per_stream[s][static_cast<int>(std::floor((times->row_time_s[k] - *lo) / times->bin_s))] += wr[k];
+      }
+      for (const auto& [s, bins] : per_stream) {
+        if (bins.size() < 3) continue;
+        Eigen::MatrixXd x(static_cast<Eigen::Index>(bins.size()), 1);
+        Eigen::Index i = 0;
+        for (const auto& [b, v] : bins) x(i++, 0) = v;
+        const double bins_per_sample =
+            static_cast<double>(bins.rbegin()->first - bins.begin()->first) / static_cast<double>(bins.size() - 1);
+        L_bins = std::max(L_bins, andrews(x) * bins_per_sample);
+      }
     }
-    const double alpha = den > 0 ? num / den : 0.0;
-    int L = static_cast<int>(std::ceil(1.1447 * std::cbrt(alpha * nb)));
+    int L = static_cast<int>(std::ceil(L_bins));
     L = std::max(L, static_cast<int>(std::ceil(times->min_bandwidth_s / times->bin_s)));
     L = std::max(0, std::min(L, nb / 10));
     m.bandwidth_bins = L;

@@ -30,7 +30,11 @@
 // columns a (lag-1 coefficient rho_a, innovation variance s_a^2):
 //   alpha = sum_a 4 rho_a^2 s_a^4 / ((1-rho_a)^6 (1+rho_a)^2) / sum_a s_a^4 / (1-rho_a)^4,
 //   L = 1.1447 (alpha n)^(1/3),
-// floored at min_bandwidth_s: the residuals at the solution are orthogonal to each nuisance
+// and at least the same rule on each residual stream's own series (its rows summed per sample,
+// lags converted from its samples to bins): a score series mixes streams of different rates (a
+// camera frame every tenth IMU bin), which dilutes its lag-1 coefficient, while the streams'
+// measured autocorrelation says directly how far their errors reach. Then floored at
+// min_bandwidth_s: the residuals at the solution are orthogonal to each nuisance
 // block over its support, so a window shorter than that support sees the fit's negative
 // short-lag correlation and not the errors' (the bias of the window sums is the support over the
 // window length), and capped at a tenth of the bins (the window sums of all bins sum to zero).
@@ -71,6 +75,8 @@ struct ScoreTimes {
   std::vector<double> row_time_s;  // per residual row, in the problem's row order, s
   double bin_s = 0.005;            // width of a time bin (e.g. the IMU period), s
   double min_bandwidth_s = 0.0;    // floor of the Bartlett bandwidth, s
+  // Optional: per row its residual stream (0, 1, ...; -1: none, e.g. a prior), for the bandwidth.
+  std::vector<int> row_stream;
 };
 
 // Every residual of `problem` enters; blocks in neither list are held at their values.
