@@ -44,7 +44,8 @@ def test_report_html_shows_the_result_with_its_uncertainty(imucam_run, tmp_path)
     assert proc.returncode == 0, proc.stderr
     page = check_report(out / "report.html", tmp_path, banner="Status: ok", min_images=6,
                         tables={"cam0 T_BS (body from camera)": ["R col 1 [-]", "t [m]"],
-                                "Camera-IMU extrinsics and time offsets": ["camera", "quantity", "value", "std", "unit"],
+                                "Camera-IMU extrinsics and time offsets": ["camera", "quantity", "value", "std", "std if white",
+                                                                           "unit"],
                                 "Gravity in the target frame": ["x [m/s^2]", "direction std [deg]"],
                                 "IMU residuals": ["residual rms [sigma]"],
                                 "Excitation per body axis": ["rotation rms [rad/s]", "excited"],
@@ -61,7 +62,10 @@ def test_report_html_shows_the_result_with_its_uncertainty(imucam_run, tmp_path)
             assert math.isclose(float(row[3]), c["translation_axis_std_mm"][k], rel_tol=1e-3), row
         row = cells[(c["name"], "time offset")]  # the time offset, in ms, with its std
         assert math.isclose(float(row[2]), 1e3 * c["time_offset_s"], rel_tol=1e-3, abs_tol=1e-4), row
-        assert math.isclose(float(row[3]), 1e3 * c["time_offset_std_s"], rel_tol=1e-3) and row[4] == "ms", row
+        assert math.isclose(float(row[3]), 1e3 * c["time_offset_std_s"], rel_tol=1e-3) and row[5] == "ms", row
+        # Beside the stated (correlation-robust) std, the white-noise one, never larger.
+        assert math.isclose(float(row[4]), 1e3 * c["time_offset_std_white_s"], rel_tol=1e-3), row
+        assert float(row[4]) <= float(row[3]) * (1 + 1e-3), row
         from eurocalib.geometry import rotation_angle_deg
 
         angle = float(cells[(c["name"], "rotation angle")][2])

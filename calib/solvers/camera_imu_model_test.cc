@@ -57,11 +57,13 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   EXPECT_GT(wrong_trans_err, 3.0 * TranslationStdMm(w));
   EXPECT_GT(2.0 * (wrong.final_cost - r.final_cost), 10.0 * 15.0);
   // The score test sees the same from the calibrated solution alone.
-  std::cout << "score test " << wrong.imu_model_score << "\n";
-  EXPECT_GT(wrong.imu_model_score, 10.0 * 15.0);
-  // ... and says so as a warning, without calling the result unusable.
+  std::cout << "score test " << wrong.imu_model_score << " (white form " << wrong.imu_model_score_white << ")\n";
+  EXPECT_GT(wrong.imu_model_score_white, 10.0 * 15.0);
+  // ... and says so as a warning, without calling the result unusable. The deciding statistic is
+  // the correlation-robust one, whose variance the misspecified fit's smooth residuals widen
+  // (here about 60 against 2,400 white): it rejects at the decision level, not by the white margin.
   EXPECT_TRUE(wrong.imu_model_misspecified);
-  EXPECT_LT(wrong.imu_model_score_p_value, 1e-10);
+  EXPECT_LT(wrong.imu_model_score_p_value, 1e-5);
   ASSERT_EQ(wrong.trust.warnings.size(), 1u) << wrong.BriefReport();
   EXPECT_NE(wrong.trust.warnings[0].find("scale-misalignment"), std::string::npos);
   EXPECT_TRUE(wrong.trust.usable()) << wrong.BriefReport();

@@ -729,18 +729,19 @@ void Solver::ScoreTest() {
     return;
   }
   sel.tested = true;
-  // Robust to time-correlated residuals: g^T V^-1 g with V = AtLeast(M, S), the Newey-West
-  // variance of the efficient score (marginal.h) and never below its information S = C^-1, in
-  // place of S; both statistics are kept.
-  sel.statistic_white = m.gradient.dot(c * m.gradient);
-  sel.statistic = m.gradient.dot(InverseInformation(AtLeast(m.M, m.S)) * m.gradient);
+  // Beside it the form robust to time-correlated residuals, g^T V^-1 g with V = AtLeast(M, S)
+  // (marginal.h), reported but not deciding: here the Newey-West variance is estimated at the
+  // calibrated fit, whose residuals a real scale error makes smooth and long-correlated, so V
+  // grows with the very error tested and the robust test lost a 1 % scale error in simulation.
+  sel.statistic = m.gradient.dot(c * m.gradient);
+  sel.statistic_robust = m.gradient.dot(InverseInformation(AtLeast(m.M, m.S)) * m.gradient);
   sel.dof = kMatrixDof;
   sel.p_value = imu::ChiSquareUpperTail(sel.statistic, sel.dof);
   sel.rejected = sel.p_value < opt_.imu_model_check_p_value;
   std::ostringstream os;
   os.precision(4);
-  os << "score test of the IMU scale/misalignment terms (robust to time-correlated residuals): chi^2 = " << sel.statistic
-     << " on " << sel.dof << " dof (" << sel.statistic_white << " if the residuals were white), p = " << sel.p_value
+  os << "score test of the IMU scale/misalignment terms: chi^2 = " << sel.statistic << " on " << sel.dof
+     << " dof (" << sel.statistic_robust << " in the form robust to time-correlated residuals), p = " << sel.p_value
      << (sel.rejected ? ": the IMU shows scale/misalignment errors the calibrated model cannot represent"
                       : ": no scale/misalignment errors visible");
   sel.reason = os.str();

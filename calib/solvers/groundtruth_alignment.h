@@ -171,9 +171,8 @@ struct FitCheck {
 // The choice between the calibrated and the scale-misalignment IMU model.
 struct ImuModelSelection {
   bool tested = false;     // the score test ran (auto only)
-  double statistic = 0.0;  // score (Lagrange multiplier) statistic, chi^2 with dof on a calibrated IMU,
-                           // robust to time-correlated residuals (g^T M^-1 g, marginal.h)
-  double statistic_white = 0.0;  // g^T C g, taking the residuals as independent
+  double statistic = 0.0;  // score (Lagrange multiplier) statistic, chi^2 with dof on a calibrated IMU
+  double statistic_robust = 0.0;  // g^T V^-1 g, V the Newey-West variance of the score (reported only)
   int dof = 0;
   double p_value = 1.0;
   bool rejected = false;   // p_value < imu_model_check_p_value: the calibrated model is misspecified

@@ -60,7 +60,7 @@ py::dict ImuModelDict(const GroundTruthResult& r) {
   const solvers::ImuModelSelection& s = r.imu_model_selection;
   py::object none = py::none();
   py::dict selection(py::arg("statistic") = s.tested ? py::cast(s.statistic) : none,
-                     py::arg("statistic_white") = s.tested ? py::cast(s.statistic_white) : none,
+                     py::arg("statistic_robust") = s.tested ? py::cast(s.statistic_robust) : none,
                      py::arg("dof") = s.tested ? py::cast(s.dof) : none,
                      py::arg("p_value") = s.tested ? py::cast(s.p_value) : none,
                      py::arg("rejected") = s.rejected, py::arg("skipped") = s.skipped, py::arg("reason") = s.reason);

@@ -140,8 +140,7 @@ def summary_lines(report: dict) -> list[str]:
         t_mm, ts = 1e3 * T[:3, 3], c["translation_axis_std_mm"]
         rs = c["rotation_axis_std_deg"]
         lines.append(f"{c['name']}: t_BS [{t_mm[0]:+.2f} {t_mm[1]:+.2f} {t_mm[2]:+.2f}] mm "
-                     f"(std {ts[0]:.2f} {ts[1]:.2f} {ts[2]:.2f} mm; "
-                     f"{' '.join(f'{v:.2f}' for v in c['translation_axis_std_white_mm'])} if white), rotation {rot['angle_deg']:.3f} deg "
+                     f"(std {ts[0]:.2f} {ts[1]:.2f} {ts[2]:.2f} mm), rotation {rot['angle_deg']:.3f} deg "
                      f"(rpy {rot['roll_deg']:+.3f} {rot['pitch_deg']:+.3f} {rot['yaw_deg']:+.3f} deg; std about "
                      f"body x y z {rs[0]:.4f} {rs[1]:.4f} {rs[2]:.4f} deg)")
         lines.append(f"{c['name']}: time offset {c['time_offset_s'] * 1e3:+.3f} +- {c['time_offset_std_s'] * 1e3:.3f} ms, "

@@ -606,7 +606,7 @@ def build_report(r: AlignmentResult, shipped: dict | None = None, comparison: di
         "T_BS_rotation_estimated": r.pose,
         "imu_model": r.imu_model["model"],
         "imu_model_selection": {k: r.imu_model["selection"][k]
-                                for k in ("statistic", "statistic_white", "dof", "p_value", "rejected", "skipped",
+                                for k in ("statistic", "statistic_robust", "dof", "p_value", "rejected", "skipped",
                                           "reason")},
         "imu_intrinsics": _imu_model_section(r),
         "time_offset": _time_offset_section(r),
