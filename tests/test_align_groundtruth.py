@@ -100,7 +100,7 @@ def test_v2_03_report_html_shows_T_BS_and_the_offset(v2_03_run, tmp_path):
     rep = json.loads((out / "report.json").read_text())
     page = check_report(out / "report.html", tmp_path, banner=f"Status: {rep['status']}", min_images=4,
                         tables={"T_BS": ["R col 1 [-]", "t [m]"], "time offset": ["value", "unit"]},
-                        ignore_units=("residuals",))
+                        ignore_units=("residuals",), window=(1280, 7000))  # tall: the white stds sit beside the stated ones
     np.testing.assert_allclose([float(v) for v in page.tables["T_BS"].column("t [m]")], np.asarray(rep["T_BS"])[:, 3],
                                atol=1e-6)
     off = {r[0]: r[1:] for r in page.tables["time offset"].rows}

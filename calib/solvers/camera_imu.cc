@@ -1082,14 +1082,17 @@ void Solver<N>::TargetScaleTest(const MarginalInformation& m, const std::vector<
   // of s from it. Named only when it rejects and s is further than max_target_scale_error from
   // 1 (an accelerometer scale error of a few 1e-3 is visible to the test but is not a target
   // error); checked before the IMU model is, so that an IMU model never absorbs it.
+  // The white form decides here: a target of the wrong size makes the calibrated fit's residuals
+  // grossly and smoothly wrong (accelerometer residuals of 15 sigma), and the Newey-West
+  // variance estimated from them grows with the very error tested (the robust form missed a
+  // target twice its size in simulation). The IMU model test, which looks for errors of a few
+  // 1e-3, keeps its power in the robust form and uses it.
   const Score s = ScoreOf(m, {target_scale_}, estimated);
-  result_.target_scale_score = s.statistic;
+  result_.target_scale_score = s.statistic_white;
   result_.target_scale = 1.0 + s.step[0];
   const double info = s.information(0, 0);
-  // The one-step estimate -C^-1 g has the sandwich variance C^-1 V C^-1.
-  result_.target_scale_std = info > 0 ? std::sqrt(std::max(s.variance(0, 0), 0.0)) / info
-                                      : std::numeric_limits<double>::infinity();
-  result_.target_scale_p_value = imu::ChiSquareUpperTail(s.statistic, 1);
+  result_.target_scale_std = info > 0 ? 1.0 / std::sqrt(info) : std::numeric_limits<double>::infinity();
+  result_.target_scale_p_value = imu::ChiSquareUpperTail(s.statistic_white, 1);
   result_.target_scale_wrong = result_.target_scale_p_value < opt_.imu_model_check_p_value &&
                                std::abs(result_.target_scale - 1.0) > opt_.max_target_scale_error;
   result_.target_scale_check = TargetScaleMessage();
