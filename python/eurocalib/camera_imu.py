@@ -49,7 +49,8 @@ import numpy as np
 
 from eurocalib import _core, _solver, geometry
 from eurocalib.io import dataset
-from eurocalib.util import amend_comment, mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
+from eurocalib.util import (amend_comment, mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure,
+                            write_json)
 from eurocalib.errors import InputError
 
 REPORT_VERSION = 1
@@ -211,7 +212,9 @@ class CameraImuResult(_solver.SolverResult):
         else:
             reason = "the score test accepts the calibrated model"
         out = {"requested": requested, "chosen": r["imu_model"],
-               "statistic": r["imu_model_score"] if tested else None, "dof": r["imu_model_score_dof"] if tested else None,
+               "statistic": r["imu_model_score"] if tested else None,
+               "statistic_white": r["imu_model_score_white"] if tested else None,
+               "dof": r["imu_model_score_dof"] if tested else None,
                "p_value": r["imu_model_score_p_value"] if tested and not r["imu_model_check_skipped"] else None,
                "skipped": bool(not tested or r["imu_model_check_skipped"]),
                "weakest_term_std": r["imu_model_check_max_std"] if tested else None,
@@ -239,7 +242,8 @@ class CameraImuResult(_solver.SolverResult):
         if r["imu_model_score_dof"] == 0:
             return None
         return {"test": "score test of gyroscope/accelerometer scale-misalignment at identity",
-                "statistic": r["imu_model_score"], "dof": r["imu_model_score_dof"],
+                "statistic": r["imu_model_score"], "statistic_white": r["imu_model_score_white"],
+                "dof": r["imu_model_score_dof"],
                 "p_value": r["imu_model_score_p_value"], "misspecified": bool(r["imu_model_misspecified"]),
                 "message": r["imu_model_check"]}
 
@@ -273,6 +277,19 @@ def calibrate(problem: dict, progress=None, held: dict | None = None, **options)
     return CameraImuResult(raw=raw, options={k: getattr(opts, k) for k in OPTION_NAMES})
 
 
+def _solver_std_note(c: dict) -> str:
+    """One camera's standard deviations in a sentence for the calibration files' comments: the
+    stated ones (robust to time-correlated residuals) and, beside them, the white-noise ones."""
+    def axes(v, scale):
+        return " ".join(f"{scale * x:.3g}" for x in v)
+
+    return (f"std (correlation-robust) t_BS [{axes(c['translation_std_m'], 1e3)}] mm, rotation about body x y z "
+            f"[{axes(c['rotation_std_rad'], math.degrees(1))}] deg, time offset {1e3 * c['time_offset_std_s']:.3g} ms; "
+            f"if the residuals were white: t_BS [{axes(c['translation_std_white_m'], 1e3)}] mm, rotation "
+            f"[{axes(c['rotation_std_white_rad'], math.degrees(1))}] deg, time offset "
+            f"{1e3 * c['time_offset_std_white_s']:.3g} ms")
+
+
 def _difference(T: np.ndarray, T_ref: np.ndarray) -> dict:
     return {"rotation_deg": geometry.rotation_difference_deg(T[:3, :3], T_ref[:3, :3]),
             "translation_mm": 1e3 * float(np.linalg.norm(T[:3, 3] - T_ref[:3, 3]))}
@@ -287,8 +304,14 @@ def _camera_report(c: dict, T_BS_given: np.ndarray) -> dict:
         "translation_std_mm": 1e3 * c["translation_std_total_m"],
         "rotation_axis_std_deg": [math.degrees(v) for v in c["rotation_std_rad"]],
         "translation_axis_std_mm": [1e3 * v for v in c["translation_std_m"]],
+        "rotation_std_white_deg": math.degrees(c["rotation_std_total_white_rad"]),
+        "translation_std_white_mm": 1e3 * c["translation_std_total_white_m"],
+        "rotation_axis_std_white_deg": [math.degrees(v) for v in c["rotation_std_white_rad"]],
+        "translation_axis_std_white_mm": [1e3 * v for v in c["translation_std_white_m"]],
         "time_offset_s": c["time_offset_s"],
         "time_offset_std_s": c["time_offset_std_s"],
+        "time_offset_std_white_s": c["time_offset_std_white_s"],
+        "residual_autocorrelation": c["residual_autocorrelation"],
         "time_offset_initial_s": c["time_offset_initial_s"],
         "time_offset_correlation": c["time_offset_correlation"],
         "reprojection_rms_px": c["reprojection_rms_px"],
@@ -329,13 +352,19 @@ def build_report(problem: dict, result: CameraImuResult) -> dict:
             "accel_bias_mean_m_s2": list(r["accel_bias_mean"]),
             "gravity_in_target_m_s2": list(r["gravity_in_target"]),
             "gravity_direction_std_deg": [math.degrees(v) for v in r["gravity_direction_std_rad"]],
+            "gravity_direction_std_white_deg": [math.degrees(v) for v in r["gravity_direction_std_white_rad"]],
             "model": result.imu_model,
             "gyro_matrix": np.asarray(r["gyro_matrix"]).tolist(),
             "gyro_matrix_std": np.asarray(r["gyro_matrix_std"]).tolist(),
             "accel_matrix": np.asarray(r["accel_matrix"]).tolist(),
             "accel_matrix_std": np.asarray(r["accel_matrix_std"]).tolist(),
+            "gyro_matrix_std_white": np.asarray(r["gyro_matrix_std_white"]).tolist(),
+            "accel_matrix_std_white": np.asarray(r["accel_matrix_std_white"]).tolist(),
             "model_check": result.imu_model_check(),
         },
+        "residual_correlation": {"bandwidth_s": r["covariance_bandwidth_s"], "gyro": r["gyro_residual_autocorrelation"],
+                                 "accel": r["accel_residual_autocorrelation"],
+                                 **{c["name"]: c["residual_autocorrelation"] for c in result.cameras}},
         "excitation": {
             "rotation_rms_rad_s": list(r["rotation_excitation_rad_s"]),
             "acceleration_rms_m_s2": list(r["acceleration_excitation_m_s2"]),
@@ -489,7 +518,7 @@ def read_imu_intrinsics(path) -> dict:
     return out
 
 
-def std_note(report: dict, name: str) -> str | None:
+def cross_validated_std_note(report: dict, name: str) -> str | None:
     """A camera's stds in a line for its calibration files, when cross-validation checked them
     (then they are the report's: widened where the halves disagreed); None otherwise."""
     if "cross_validation" not in report:
@@ -515,8 +544,9 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
         s = p["sensor"]
         s.T_BS = np.asarray(c["T_BS"])
         s.time_offset_s = float(c["time_offset_s"])
-        mark_T_BS_estimated(s, "T_BS and time_offset_s estimated by eurocalib calibrate-imu-camera")
-        note = std_note(report, c["name"])
+        mark_T_BS_estimated(s, "T_BS and time_offset_s estimated by eurocalib calibrate-imu-camera; "
+                            + _solver_std_note(c))
+        note = cross_validated_std_note(report, c["name"])
         if note:
             amend_comment(s, "cross-validated over halves", note)
         d = out / "mav0" / c["name"]
@@ -537,7 +567,8 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
          "distortion": p["params"][4:], "resolution": [p["width"], p["height"]], "T_BS": np.asarray(c["T_BS"]),
          "time_offset_s": float(c["time_offset_s"])}
         for c, p in zip(result.cameras, problem["cameras"])], imucam=True,
-        comment="\n".join(n for n in (std_note(report, c["name"]) for c in result.cameras) if n) or None)
+        comment="\n".join([f"{c['name']}: {_solver_std_note(c)}" for c in result.cameras]
+                          + [n for n in (cross_validated_std_note(report, c["name"]) for c in result.cameras) if n]))
     if result.problems:  # an untrusted result says so in its calibration files too
         mark_untrusted(out, result.problems)
     report.setdefault("motion_advice", camera_imu_report.motion_advice(report))

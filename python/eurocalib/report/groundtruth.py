@@ -114,6 +114,7 @@ def time_offset_section(r) -> dict:
         "reference_ns": ref_ns,
         "offset_s": float(o.at(ref_ns)),
         "offset_std_s": float(o.std_at(ref_ns)[0]),
+        "offset_std_white_s": float(o.std_at(ref_ns, white=True)[0]),
         "offset_first_s": first,
         "offset_last_s": last,
         "change_over_sequence_s": last - first,

@@ -11,7 +11,7 @@ imu_april (72 s, two cameras, detections in imu_april/detections, intrinsics fro
 V2_03_difficult (vicon0): align-groundtruth's halves, the marker T_BS and offsets against their
 stated stds.
 Prints the figures so they can be quoted; exit 1 when the model check fails.
-Usage: bench_cross_validation.py [--skip-groundtruth] [--skip-imu-camera] [--jobs N]
+Usage: study_cross_validation.py [--skip-groundtruth] [--skip-imu-camera] [--jobs N]
 """
 
 from __future__ import annotations
