@@ -11,7 +11,7 @@ each half calibrated on its own; the halves' difference against the combined sta
 Independent halves differ by about the combined std if it is honest; the target is every ratio
 at most 3.5. Prints one row per quantity: difference, combined stated std, ratio, combined white
 std, ratio. Exit 1 when a stated ratio exceeds --max-ratio (3.5).
-Usage: consistency_real.py [--imu-model auto|calibrated|scale-misalignment ...] [--skip-imu-april]
+Usage: study_consistency_real.py [--imu-model auto|calibrated|scale-misalignment ...] [--skip-imu-april]
                            [--skip-v2-03] [--threads N]
 """
 
