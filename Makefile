@@ -59,21 +59,20 @@ test-cpp: setup build-tests
 test-python: setup
 	$(VENV)/bin/python -m pytest -q --durations=15 tests
 
-# The formatters' own configurations (.clang-format, ruff.toml) decide the style.
+# The formatters' own configurations decide the style: .clang-format formats the C++, ruff.toml's
+# lint rules (pyflakes, pycodestyle, import order, bugbear, pyupgrade) hold the Python.
 CXX_SOURCES = $(shell git ls-files 'calib/*.cc' 'calib/*.h' 'python/bindings/*.cc' 'python/bindings/*.h')
 PY_TREES := python tests bench
 
 lint: venv
 	clang-format --dry-run --Werror $(CXX_SOURCES)
 	$(VENV)/bin/ruff check $(PY_TREES)
-	$(VENV)/bin/ruff format --check $(PY_TREES)
 
 format: venv
 	clang-format -i $(CXX_SOURCES)
 	$(VENV)/bin/ruff check --fix $(PY_TREES)
-	$(VENV)/bin/ruff format $(PY_TREES)
 
-test: test-cpp test-python
+test: lint test-cpp test-python
 
 demo: setup
 	$(VENV)/bin/python tests/demo.py

@@ -11,7 +11,6 @@ Usage: accuracy_calibrate_imu_camera_synth.py [--seeds 1,2,3] [--duration 60]
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import time
@@ -55,8 +54,8 @@ def camera_errors(seq: Path, report: dict, shift: float = 0.0) -> list[dict]:
     """Each camera's T_BS and time-offset error in a calibrate-imu-camera REPORT against the truth of
     the synth sequence SEQ (whose camera stamps were shifted by -SHIFT s), absolute and in units of
     the reported standard deviations."""
-    from eurocalib.io import dataset
     from eurocalib import geometry
+    from eurocalib.io import dataset
 
     rows = []
     for cam in report["cameras"]:

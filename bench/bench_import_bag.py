@@ -19,8 +19,6 @@ import time
 import tracemalloc
 from pathlib import Path
 
-import numpy as np
-
 TARGET_RATIO = 1.5
 
 
@@ -52,8 +50,8 @@ def bag_bytes(bag: Path) -> int:
 
 
 def main() -> int:
-    from eurocalib.io import bags
     from eurocalib import synthetic
+    from eurocalib.io import bags
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_import_bag_"))
     ok = True

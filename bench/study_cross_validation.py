@@ -114,7 +114,8 @@ def imu_camera(jobs: int) -> bool:
 
 
 def groundtruth(jobs: int) -> bool:
-    from eurocalib import cross_validation, groundtruth as gt
+    from eurocalib import cross_validation
+    from eurocalib import groundtruth as gt
 
     d = SHARED / "euroc" / "V2_03_difficult"
     if not (d / "mav0" / "imu0" / "data.csv").is_file():

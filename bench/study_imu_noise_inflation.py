@@ -72,8 +72,8 @@ def imu_errors(n: int, dt: float, p: dict, seed: int) -> np.ndarray:
 
 
 def make_sequence(tmp: Path, seed: int, duration: float, instability_scale: float = 1.0) -> tuple[Path, Path, dict]:
-    from eurocalib.io import dataset
     from eurocalib import synthetic
+    from eurocalib.io import dataset
 
     seq = tmp / f"seq_{seed}"
     synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False, ideal=True)

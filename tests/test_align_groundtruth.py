@@ -7,7 +7,6 @@ import shutil
 
 import numpy as np
 import pytest
-
 from conftest import run_cli
 
 V2_03 = "euroc/V2_03_difficult"

@@ -11,14 +11,28 @@ import cv2
 import jsonschema
 import numpy as np
 import pytest
-
-from bag_fixtures import (COMPRESSED, IMAGE, IMU, POINT, POSE, TRANSFORM, Factory, camera_frames, cli,
-                          euroc_messages, receive_times, synth_sequence, table, write_bag)
+from bag_fixtures import (
+    COMPRESSED,
+    IMAGE,
+    IMU,
+    POINT,
+    POSE,
+    TRANSFORM,
+    Factory,
+    camera_frames,
+    cli,
+    euroc_messages,
+    receive_times,
+    synth_sequence,
+    table,
+    write_bag,
+)
 from conftest import run_cli
+
 from eurocalib import _core
 from eurocalib.io import bags
-from eurocalib.util import SPECS_DIR
 from eurocalib.io.validation import validate_dataset
+from eurocalib.util import SPECS_DIR
 
 
 @pytest.fixture(scope="session")

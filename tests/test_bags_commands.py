@@ -13,12 +13,23 @@ import cv2
 import jsonschema
 import numpy as np
 import pytest
+from bag_fixtures import (
+    COMPRESSED,
+    IMU,
+    TRANSFORM,
+    Factory,
+    camera_frames,
+    cli,
+    euroc_messages,
+    receive_times,
+    synth_sequence,
+    table,
+    write_bag,
+)
 
-from bag_fixtures import (COMPRESSED, IMAGE, IMU, TRANSFORM, Factory, camera_frames, cli, euroc_messages, receive_times,
-                          synth_sequence, table, write_bag)
 from eurocalib.io import bags
-from eurocalib.util import SPECS_DIR
 from eurocalib.io.dataset import read_sensor_yaml
+from eurocalib.util import SPECS_DIR
 
 NOISE_KEYS = ("gyroscope_noise_density", "gyroscope_random_walk", "accelerometer_noise_density",
               "accelerometer_random_walk")

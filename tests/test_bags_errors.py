@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from bag_fixtures import IMAGE, IMU, Factory, cli, write_bag
 from conftest import run_cli
-from eurocalib.io import bags
+
 from eurocalib.errors import InputError
+from eurocalib.io import bags
 from eurocalib.io.validation import validate_dataset
 
 T0 = 1_500_000_000_000_000_000

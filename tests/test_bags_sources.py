@@ -3,14 +3,13 @@ intrinsics as import-bag followed by the command on the folder."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-
 from bag_fixtures import Factory, camera_frames, euroc_messages, synth_sequence, write_bag
+
+from eurocalib import cameras as camera_calibration
+from eurocalib import detection
 from eurocalib.io import bags, sources
-from eurocalib import cameras as camera_calibration, detection
 from eurocalib.io.dataset import read_sensor_yaml, write_detections_csv
 
 

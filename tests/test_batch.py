@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import run_cli
 
 SPEC = Path(__file__).resolve().parent.parent / "data_specs" / "batch_summary.md"
@@ -54,8 +53,9 @@ runs:
 
 @pytest.fixture(scope="session")
 def plan_dir(tmp_path_factory) -> Path:
-    from eurocalib import synthetic
     from test_calibrate_imu_camera_synth import _make  # noisy truth corners as detections
+
+    from eurocalib import synthetic
 
     d = tmp_path_factory.mktemp("batch_plan")
     for name, seed in (("imu_a", 1), ("imu_b", 2)):

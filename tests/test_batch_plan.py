@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import run_cli
 
 
@@ -297,13 +296,11 @@ runs:
 
 
 def test_compare_over_its_tolerances_fails_the_run_with_its_verdict(seq, tmp_path):
-    from eurocalib import batch
-
     import shutil
 
     import numpy as np
 
-    from eurocalib import _core
+    from eurocalib import _core, batch
     from eurocalib.geometry import rotvec_to_rot
 
     # the candidate: the truth with vicon0's T_BS turned by 0.01 deg (a placeholder T_BS, as the

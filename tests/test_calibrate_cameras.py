@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
+
 from eurocalib.geometry import rotation_difference_deg
 
 
@@ -374,7 +374,7 @@ def test_bad_cross_validation_block_exits_2_naming_the_option(shared_data, tmp_p
 def test_cross_validation_beyond_the_noise_is_a_model_error_warning():
     """The rule on its inputs: halves differing by about the noise say nothing; three times more
     names the camera, the factor and the model."""
-    from eurocalib.cameras import MODEL_ERROR_RATIO, model_error_warnings
+    from eurocalib.cameras import model_error_warnings
 
     def cam(diff, expected):  # (median, p95) each
         return {"cross_validation": {"projection_diff_px": {"median": diff[0], "p95": diff[1], "max": 0},

@@ -11,8 +11,8 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
+
 from eurocalib.geometry import quat_wxyz_to_rot, rotation_difference_deg
 
 

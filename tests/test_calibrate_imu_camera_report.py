@@ -14,15 +14,14 @@ import re
 
 import numpy as np
 import pytest
-from report_browser import check_report, parse_page
-
 from conftest import run_cli
+from report_browser import check_report, parse_page
 
 
 @pytest.fixture(scope="module")
 def imucam_run(tmp_path_factory):
-    from eurocalib.io import dataset
     from eurocalib import synthetic
+    from eurocalib.io import dataset
 
     tmp = tmp_path_factory.mktemp("imucam_report")
     seq = tmp / "seq"

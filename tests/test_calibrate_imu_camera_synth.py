@@ -29,8 +29,8 @@ def _gravity(seq) -> str:
 
 
 def _make(tmp_path, shift, seed, duration=12.0):
-    from eurocalib.io import dataset
     from eurocalib import synthetic
+    from eurocalib.io import dataset
 
     seq = tmp_path / "seq"
     synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False)

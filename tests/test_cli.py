@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from conftest import run_cli
+
 from eurocalib import registry
 from eurocalib.cli import build_parser
-from conftest import run_cli
 
 
 def test_every_command_has_help_with_its_options():

@@ -8,7 +8,6 @@ import json
 import time
 
 import pytest
-
 from conftest import run_cli
 
 

@@ -447,9 +447,10 @@ def test_reprojection_on_shared_corners(cli, shipped, shared_data, tmp_path):
 
 
 def test_pose_solve_is_exact_without_noise(shipped, shared_data, tmp_path):
+    import cv2
+
     from eurocalib import _core
     from eurocalib.compare import solve_target_pose
-    import cv2
 
     cam = camera_from_sensor_yaml(shipped / "mav0" / "cam0" / "sensor.yaml")
     pts = np.asarray(_core.read_target_yaml(str(shared_data / "euroc/imu_april/april_6x6.yaml")).points())

@@ -11,7 +11,6 @@ import json
 
 import numpy as np
 import pytest
-
 from test_calibrate_imu_camera_synth import ACCEL_MATRIX, GYRO_MATRIX, _gravity, _make
 
 
@@ -34,7 +33,6 @@ def _inject_imu_matrices(seq):
 
 def test_white_noise_halves_agree_and_nothing_is_widened(tmp_path, cli):
     import jsonschema
-
     from conftest import ROOT
 
     # Seed 1: a sequence whose calibrated fit passes the score test (test_calibrate_imu_camera_synth);
@@ -136,7 +134,6 @@ def test_groundtruth_halves_agree_on_white_noise(tmp_path, cli):
     clock): the halves' marker T_BS and their offsets at the cut (each half's drift applied)
     agree within 3 stated sigmas, nothing is widened, and the report follows its schema."""
     import jsonschema
-
     from conftest import ROOT
     from test_align_groundtruth import _gravity as gt_gravity
 

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import run_cli
 
 FRAMES = ["cam0_1403709395937837056.png", "cam0_unknown_time_aprilgrid-rs.png", "cam0_unknown_time_yac.png",

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import run_cli
+
 from eurocalib import cli
 
 SEED_APRIL = 21  # seeds of the fault suite's own sequences
@@ -104,8 +104,8 @@ def april(tmp_path_factory):
 def imu(tmp_path_factory):
     """imu_april without images: mav0/cam*/{sensor.yaml, data.csv} (the frames of the truth
     corners) and det/cam*/detections.csv (the truth corners plus 0.2 px noise)."""
-    from eurocalib.io import dataset
     from eurocalib import synthetic
+    from eurocalib.io import dataset
 
     root = tmp_path_factory.mktemp("imu")
     seq = root / "seq"
@@ -244,7 +244,8 @@ def test_unwritable_output_is_refused_before_any_work(april, tmp_path, capfd, mo
 
 
 def test_interrupted_run_leaves_the_earlier_output_untouched(april, tmp_path, capfd, monkeypatch):
-    from eurocalib import util as _util, detection
+    from eurocalib import detection
+    from eurocalib import util as _util
 
     seq, _ = april
     out = tmp_path / "det"
@@ -545,9 +546,9 @@ def test_untrusted_result_says_so_inside_its_files(imu, tmp_path, capfd):
 def test_untrusted_marks_written_files(imu, tmp_path):
     """staged_output lands an UntrustedResult and marks every calibration file it holds, whatever
     the writer; a trusted run's files carry no mark."""
+    from eurocalib.errors import UntrustedResult
     from eurocalib.io import dataset
     from eurocalib.util import staged_output, untrusted_note
-    from eurocalib.errors import UntrustedResult
 
     iseq, _ = imu
     out = tmp_path / "o"

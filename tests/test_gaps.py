@@ -15,7 +15,6 @@ import shutil
 
 import numpy as np
 import pytest
-
 from conftest import run_cli
 from test_faults import tree_hash
 

@@ -10,7 +10,6 @@ import shutil
 import numpy as np
 import pytest
 import yaml
-
 from conftest import run_cli
 
 AXES = ["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"]
@@ -90,8 +89,8 @@ def test_fit_recovers_the_noise_of_a_synthetic_static_imu(static_30min):
 def test_outputs_follow_their_specs(static_30min):
     import jsonschema
 
-    from eurocalib.util import SPECS_DIR
     from eurocalib.io import dataset
+    from eurocalib.util import SPECS_DIR
 
     seq, out = static_30min
     report = json.loads((out / "report.json").read_text())

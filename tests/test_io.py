@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import eurocalib
-from eurocalib.io import dataset as io
 from eurocalib.errors import InputError
+from eurocalib.io import dataset as io
 
 
 def test_every_shipped_file_parses(shared_data):

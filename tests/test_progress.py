@@ -21,8 +21,8 @@ STAGES = ["target poses (PnP)", "time offset and rotation", "spline initialisati
 
 @pytest.fixture(scope="module")
 def imucam_args(tmp_path_factory):
-    from eurocalib.io import dataset
     from eurocalib import synthetic
+    from eurocalib.io import dataset
 
     tmp = tmp_path_factory.mktemp("progress")
     seq = tmp / "seq"

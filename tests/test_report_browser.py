@@ -10,7 +10,6 @@ import numpy as np
 from report_browser import check_report, parse_page, render_in_chromium
 
 
-
 def assert_renders_cleanly(html_path: Path, tmp: Path, name="shot"):
     """Self-contained, no console message, not blank, every embedded image on the screen."""
     return check_report(html_path, tmp, name=name, units=False).screenshot

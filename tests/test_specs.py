@@ -7,11 +7,11 @@ import re
 
 import jsonschema
 import pytest
+from conftest import run_cli
 
 from eurocalib import _core
-from eurocalib.util import SPECS_DIR
 from eurocalib.io.yamlio import load_yaml_with_lines
-from conftest import run_cli
+from eurocalib.util import SPECS_DIR
 
 
 def bare(name: str) -> str:

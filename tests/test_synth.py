@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-
 from conftest import run_cli
 
 

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import run_cli
 
 DATASETS = ["V1_01_easy_excerpt", "V2_03_difficult", "cam_april", "imu_april"]

@@ -48,10 +48,13 @@ CameraModelType CameraModel::TypeFromDistortionModel(const std::string& name) {
 CameraModelType CameraModel::TypeFromName(const std::string& name) {
   if (name == "pinhole-radtan") return CameraModelType::kPinholeRadtan;
   if (name == "pinhole-equi") return CameraModelType::kPinholeEqui;
-  throw std::invalid_argument("unknown camera model '" + name + "' (expected pinhole-radtan or pinhole-equi)");
+  throw std::invalid_argument("unknown camera model '" + name +
+                              "' (expected pinhole-radtan or pinhole-equi)");
 }
 
-std::string CameraModel::Name() const { return type == CameraModelType::kPinholeRadtan ? "pinhole-radtan" : "pinhole-equi"; }
+std::string CameraModel::Name() const {
+  return type == CameraModelType::kPinholeRadtan ? "pinhole-radtan" : "pinhole-equi";
+}
 
 std::string CameraModel::EurocDistortionModel() const {
   return type == CameraModelType::kPinholeRadtan ? "radial-tangential" : "equidistant";

@@ -74,8 +74,8 @@ bool ProjectPoint(CameraModelType type, const T* params, const T* point_in_cam, 
 
 struct CameraModel {
   CameraModelType type = CameraModelType::kPinholeRadtan;
-  int width = 0;   // px
-  int height = 0;  // px
+  int width = 0;                                  // px
+  int height = 0;                                 // px
   std::array<double, kNumCameraParams> params{};  // fu fv cu cv d0 d1 d2 d3
 
   bool Project(const Eigen::Vector3d& point_in_cam, Eigen::Vector2d* uv) const {
@@ -90,7 +90,7 @@ struct CameraModel {
   std::string Name() const;
   // EuRoC / Kalibr names: "radial-tangential" / "radtan", "equidistant" / "equi".
   static CameraModelType TypeFromDistortionModel(const std::string& name);  // throws
-  std::string EurocDistortionModel() const;  // "radial-tangential" | "equidistant"
+  std::string EurocDistortionModel() const;   // "radial-tangential" | "equidistant"
   std::string KalibrDistortionModel() const;  // "radtan" | "equidistant"
 };
 

@@ -60,9 +60,10 @@ TEST(ReprojectionCost, AutodiffMatchesCentralDifferences) {
             new RigTargetReprojectionCost(type, X, obs)));
     for (int trial = 0; trial < 5; ++trial) {
       std::array<double, 8> K = m.params;
-      const double pose[6] = {0.1 * u(rng), 0.1 * u(rng), 0.1 * u(rng), -0.2 + 0.1 * u(rng), -0.1 * u(rng), 1.0};
-      const Eigen::Quaterniond q =
-          Eigen::Quaterniond(Eigen::AngleAxisd(0.05 * u(rng), Eigen::Vector3d(u(rng), u(rng), 1).normalized()));
+      const double pose[6] = {0.1 * u(rng),        0.1 * u(rng),  0.1 * u(rng),
+                              -0.2 + 0.1 * u(rng), -0.1 * u(rng), 1.0};
+      const Eigen::Quaterniond q = Eigen::Quaterniond(
+          Eigen::AngleAxisd(0.05 * u(rng), Eigen::Vector3d(u(rng), u(rng), 1).normalized()));
       const double qx[4] = {q.x(), q.y(), q.z(), q.w()};
       const double t[3] = {-0.11, 0.001 * u(rng), 0.0};
       const double* params[] = {K.data(), pose, qx, t};
@@ -94,7 +95,8 @@ TEST(ReprojectionCost, AnalyticMatchesAutodiff) {
       const Eigen::Vector3d X(0.3 * u(rng), 0.3 * u(rng), 0.0);
       const Eigen::Vector2d obs(300.0, 200.0);
       const double scale = trial == 0 ? 1e-9 : 0.8;  // trial 0: the small-angle branch
-      const double pose[6] = {scale * u(rng), scale * u(rng), scale * u(rng), 0.2 * u(rng), 0.2 * u(rng), 1.0};
+      const double pose[6] = {scale * u(rng), scale * u(rng), scale * u(rng),
+                              0.2 * u(rng),   0.2 * u(rng),   1.0};
       Eigen::Quaterniond q(Eigen::AngleAxisd(0.3 * u(rng), Eigen::Vector3d(u(rng), u(rng), 1).normalized()));
       q.coeffs() *= (trial % 2 == 0) ? 1.0 : 1.01;
       const double qx[4] = {q.x(), q.y(), q.z(), q.w()};
@@ -123,7 +125,8 @@ TEST(ReprojectionCost, AnalyticMatchesAutodiff) {
         for (int b = 0; b < cs.blocks; ++b) {
           for (int k = 0; k < 2 * sizes[b]; ++k) {
             EXPECT_NEAR(J_ad[b][k], J_an[b][k], /*abs_tol=*/1e-7 * (1 + std::abs(J_ad[b][k])))
-                << "model " << static_cast<int>(type) << " blocks " << cs.blocks << " block " << b << " entry " << k;
+                << "model " << static_cast<int>(type) << " blocks " << cs.blocks << " block " << b
+                << " entry " << k;
           }
         }
       }

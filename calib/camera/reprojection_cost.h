@@ -15,8 +15,8 @@
 #pragma once
 
 #include <ceres/autodiff_cost_function.h>
-#include <ceres/sized_cost_function.h>
 #include <ceres/rotation.h>
+#include <ceres/sized_cost_function.h>
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -71,8 +71,7 @@ struct RigTargetReprojectionCost {
     const T x[3] = {T(point_in_target_.x()), T(point_in_target_.y()), T(point_in_target_.z())};
     T p0[3];
     ceres::AngleAxisRotatePoint(cam0_from_target, x, p0);
-    const Eigen::Matrix<T, 3, 1> point_in_cam0(p0[0] + cam0_from_target[3],
-                                               p0[1] + cam0_from_target[4],
+    const Eigen::Matrix<T, 3, 1> point_in_cam0(p0[0] + cam0_from_target[3], p0[1] + cam0_from_target[4],
                                                p0[2] + cam0_from_target[5]);
     const Eigen::Map<const Eigen::Quaternion<T>> q(cam_from_cam0_q);
     const Eigen::Map<const Eigen::Matrix<T, 3, 1>> t(cam_from_cam0_t);
@@ -197,8 +196,8 @@ struct PosedPoint {
 
 // r = pi(k, P) - uv for the point P in the observing camera, with d r / d k (2x8 row-major) and
 // d r / d P when `J_k` / `J_P` are given. False behind the camera.
-inline bool Residual(CameraModelType type, const double* k, const Eigen::Vector3d& P, const Eigen::Vector2d& uv,
-                     double* r, double* J_k, Eigen::Matrix<double, 2, 3>* J_P) {
+inline bool Residual(CameraModelType type, const double* k, const Eigen::Vector3d& P,
+                     const Eigen::Vector2d& uv, double* r, double* J_k, Eigen::Matrix<double, 2, 3>* J_P) {
   double projected[2];
   if (!ProjectWithJacobians(type, k, P, projected, J_k, J_P)) return false;
   r[0] = projected[0] - uv.x();
@@ -260,11 +259,13 @@ class AnalyticRigTargetReprojectionCost : public ceres::SizedCostFunction<2, kNu
     const Eigen::Vector3d v = q.vec();
     const double w = q.w();
     const Eigen::Matrix3d V = so3::Hat<double>(v);
-    if (jacobians[1]) p.PoseJacobian(J_P * (Eigen::Matrix3d::Identity() + 2 * w * V + 2 * V * V), jacobians[1]);
+    if (jacobians[1])
+      p.PoseJacobian(J_P * (Eigen::Matrix3d::Identity() + 2 * w * V + 2 * V * V), jacobians[1]);
     if (jacobians[2]) {
       Eigen::Map<Eigen::Matrix<double, 2, 4, Eigen::RowMajor>> J(jacobians[2]);
-      const Eigen::Matrix3d dv = -2 * w * so3::Hat<double>(P0) +
-                                 2 * (v.dot(P0) * Eigen::Matrix3d::Identity() + v * P0.transpose() - 2 * P0 * v.transpose());
+      const Eigen::Matrix3d dv =
+          -2 * w * so3::Hat<double>(P0) +
+          2 * (v.dot(P0) * Eigen::Matrix3d::Identity() + v * P0.transpose() - 2 * P0 * v.transpose());
       J.leftCols<3>() = J_P * dv;
       J.col(3) = J_P * (2 * v.cross(P0));
     }

@@ -26,7 +26,7 @@ constexpr double kGapPeriodFactor = 5.0;  // a gap is longer than this many medi
 constexpr double kMinGapS = 0.02;         // ... and than this, s
 
 struct Gap {
-  std::size_t index = 0;   // the last stamp before the gap: t_ns[index], the first after: t_ns[index + 1]
+  std::size_t index = 0;     // the last stamp before the gap: t_ns[index], the first after: t_ns[index + 1]
   TimestampNs start_ns = 0;  // t_ns[index]
   TimestampNs end_ns = 0;    // t_ns[index + 1]
   double length_s() const { return SecondsSince(end_ns, start_ns); }

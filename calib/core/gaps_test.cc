@@ -13,7 +13,7 @@ std::vector<TimestampNs> Regular(int n, TimestampNs period_ns, TimestampNs t0 = 
 
 TEST(Gaps, RegularStreamWithLostSamplesHasNone) {
   std::vector<TimestampNs> t = Regular(1000, 5'000'000);  // 200 Hz
-  t.erase(t.begin() + 100, t.begin() + 103);               // 3 samples lost: a 20 ms interval
+  t.erase(t.begin() + 100, t.begin() + 103);              // 3 samples lost: a 20 ms interval
   EXPECT_TRUE(FindGaps(t).empty());
 }
 
@@ -34,7 +34,7 @@ TEST(Gaps, IntervalBeyondFivePeriodsIsAGapWithItsStartAndLength) {
 }
 
 TEST(Gaps, HighRateStreamUsesTheFloor) {
-  std::vector<TimestampNs> t = Regular(1000, 1'000'000);  // 1 kHz: 5 periods = 5 ms < 20 ms floor
+  std::vector<TimestampNs> t = Regular(1000, 1'000'000);            // 1 kHz: 5 periods = 5 ms < 20 ms floor
   for (std::size_t i = 500; i < t.size(); ++i) t[i] += 10'000'000;  // an 11 ms interval
   EXPECT_TRUE(FindGaps(t).empty());
   EXPECT_DOUBLE_EQ(GapThreshold(0.001), kMinGapS);

@@ -19,8 +19,10 @@
 
 namespace eurocalib {
 
-inline Eigen::Matrix3d FitRotation(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
-  if (a.size() != b.size() || a.empty()) throw std::invalid_argument("FitRotation: need equal, non-empty sets");
+inline Eigen::Matrix3d FitRotation(const std::vector<Eigen::Vector3d>& a,
+                                   const std::vector<Eigen::Vector3d>& b) {
+  if (a.size() != b.size() || a.empty())
+    throw std::invalid_argument("FitRotation: need equal, non-empty sets");
   Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
   for (std::size_t i = 0; i < a.size(); ++i) h += b[i] * a[i].transpose();
   const Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
@@ -31,7 +33,8 @@ inline Eigen::Matrix3d FitRotation(const std::vector<Eigen::Vector3d>& a, const 
 
 inline Eigen::Matrix3d FitRotationWithOffset(const std::vector<Eigen::Vector3d>& a,
                                              const std::vector<Eigen::Vector3d>& b, Eigen::Vector3d* offset) {
-  if (a.size() != b.size() || a.empty()) throw std::invalid_argument("FitRotationWithOffset: need equal, non-empty sets");
+  if (a.size() != b.size() || a.empty())
+    throw std::invalid_argument("FitRotationWithOffset: need equal, non-empty sets");
   Eigen::Vector3d ma = Eigen::Vector3d::Zero(), mb = Eigen::Vector3d::Zero();
   for (std::size_t i = 0; i < a.size(); ++i) {
     ma += a[i];

@@ -55,7 +55,9 @@ struct GravityPlus {
 };
 
 // The caller owns the returned manifold, or hands it to a ceres::Problem that does.
-inline ceres::Manifold* NewRotationManifold() { return new ceres::AutoDiffManifold<LeftQuaternionPlus, 4, 3>(); }
+inline ceres::Manifold* NewRotationManifold() {
+  return new ceres::AutoDiffManifold<LeftQuaternionPlus, 4, 3>();
+}
 inline ceres::Manifold* NewGravityManifold() { return new ceres::AutoDiffManifold<GravityPlus, 4, 2>(); }
 
 // g_W from the gravity block (x y z w) and the fixed magnitude (m/s^2).

@@ -15,8 +15,7 @@ struct Rigid3d {
   Eigen::Vector3d translation = Eigen::Vector3d::Zero();         // metres
 
   Rigid3d() = default;
-  Rigid3d(const Eigen::Quaterniond& q, const Eigen::Vector3d& t)
-      : rotation(q.normalized()), translation(t) {}
+  Rigid3d(const Eigen::Quaterniond& q, const Eigen::Vector3d& t) : rotation(q.normalized()), translation(t) {}
 
   static Rigid3d FromMatrix(const Eigen::Matrix4d& m) {
     return Rigid3d(Eigen::Quaterniond(m.topLeftCorner<3, 3>()), m.topRightCorner<3, 1>());

@@ -84,7 +84,8 @@ inline Eigen::Matrix3d LeftJacobian(const Eigen::Vector3d& w) {
   const Eigen::Matrix3d h = Hat<double>(w);
   if (t_sq < kSmallAngleSq) return Eigen::Matrix3d::Identity() + 0.5 * h + h * h / 6.0;
   const double t = std::sqrt(t_sq);
-  return Eigen::Matrix3d::Identity() + (1.0 - std::cos(t)) / t_sq * h + (t - std::sin(t)) / (t_sq * t) * h * h;
+  return Eigen::Matrix3d::Identity() + (1.0 - std::cos(t)) / t_sq * h +
+         (t - std::sin(t)) / (t_sq * t) * h * h;
 }
 inline Eigen::Matrix3d RightJacobian(const Eigen::Vector3d& w) { return LeftJacobian(-w); }
 

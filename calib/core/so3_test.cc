@@ -26,7 +26,8 @@ TEST(So3, ExpLogRoundTripAtAllScales) {
       const Eigen::Vector3d back = so3::Log<double>(so3::Exp<double>(w));
       EXPECT_LT((back - w).norm(), 1e-12 * std::max(1.0, w.norm())) << "scale " << scale;
       // Exp agrees with Eigen's angle-axis.
-      const Eigen::Quaterniond ref(Eigen::AngleAxisd(w.norm(), w.norm() > 0 ? w.normalized() : Eigen::Vector3d::UnitX()));
+      const Eigen::Quaterniond ref(
+          Eigen::AngleAxisd(w.norm(), w.norm() > 0 ? w.normalized() : Eigen::Vector3d::UnitX()));
       EXPECT_LT(so3::Angle(so3::Exp<double>(w), ref), 1e-12);
     }
   }
@@ -58,8 +59,10 @@ TEST(So3, LeftAndRightJacobiansMatchNumericDifferences) {
     for (int k = 0; k < 3; ++k) {
       const Eigen::Vector3d d = h * Eigen::Vector3d::Unit(k);
       // Exp(w + d) Exp(w)^-1 = Exp(Jl d),  Exp(w)^-1 Exp(w + d) = Exp(Jr d)
-      const Eigen::Vector3d left = so3::Log<double>(so3::Exp<double>(w + d) * so3::Exp<double>(w).conjugate()) / h;
-      const Eigen::Vector3d right = so3::Log<double>(so3::Exp<double>(w).conjugate() * so3::Exp<double>(w + d)) / h;
+      const Eigen::Vector3d left =
+          so3::Log<double>(so3::Exp<double>(w + d) * so3::Exp<double>(w).conjugate()) / h;
+      const Eigen::Vector3d right =
+          so3::Log<double>(so3::Exp<double>(w).conjugate() * so3::Exp<double>(w + d)) / h;
       EXPECT_LT((left - jl.col(k)).norm(), 1e-5);
       EXPECT_LT((right - jr.col(k)).norm(), 1e-5);
     }
@@ -97,7 +100,8 @@ TEST(Manifolds, GravityTangentTiltsWithoutChangingMagnitude) {
   const double d[2] = {0.003, -0.004};
   Eigen::Quaterniond out;
   ASSERT_TRUE(m->Plus(q.coeffs().data(), d, out.coeffs().data()));
-  const Eigen::Vector3d g0 = GravityInWorld(q.coeffs().data(), 9.8), g1 = GravityInWorld(out.coeffs().data(), 9.8);
+  const Eigen::Vector3d g0 = GravityInWorld(q.coeffs().data(), 9.8),
+                        g1 = GravityInWorld(out.coeffs().data(), 9.8);
   EXPECT_NEAR(g1.norm(), 9.8, 1e-12);
   EXPECT_NEAR(std::acos(g0.normalized().dot(g1.normalized())), 0.005, 1e-9);
   delete m;

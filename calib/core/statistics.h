@@ -7,7 +7,8 @@
 //   Median(v)          = Percentile(v, 50): the middle value, the mean of the two middle values
 //                        for an even count (numpy's median)
 //   Percentile(v, p)   linear interpolation between closest ranks, numpy's default:
-//                        pos = p/100 (n - 1), value = v_(floor pos) + frac(pos) (v_(ceil pos) - v_(floor pos))
+//                        pos = p/100 (n - 1), value = v_(floor pos) + frac(pos) (v_(ceil pos) - v_(floor
+//                        pos))
 //   MadSigma(v)        kMadToSigma * median(|v_i - median(v)|): the standard deviation of a normal
 //                        sample, robust to outliers (kMadToSigma = 1 / Phi^-1(3/4))
 //   ZeroMadSigma(v)    kMadToSigma * median(|v_i|): the same for residuals whose mean is zero by model

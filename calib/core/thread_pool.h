@@ -37,7 +37,8 @@ inline int ResolveThreads(int requested, int num_jobs) {
 }
 
 template <typename Result>
-bool RunOrdered(int num_jobs, int threads, int window, const std::function<Result(int job, int worker)>& produce,
+bool RunOrdered(int num_jobs, int threads, int window,
+                const std::function<Result(int job, int worker)>& produce,
                 const std::function<bool(int job, Result&& result)>& consume) {
   threads = ResolveThreads(threads, num_jobs);
   window = std::max(window, threads);

@@ -3,16 +3,14 @@
 // mantissa of a double).
 #pragma once
 
-#include <cstdint>
 #include <cmath>
+#include <cstdint>
 
 namespace eurocalib {
 
 using TimestampNs = std::int64_t;
 
-inline double SecondsSince(TimestampNs t, TimestampNs t0) {
-  return static_cast<double>(t - t0) * 1e-9;
-}
+inline double SecondsSince(TimestampNs t, TimestampNs t0) { return static_cast<double>(t - t0) * 1e-9; }
 inline TimestampNs NsFromSeconds(double seconds_since_t0, TimestampNs t0) {
   return t0 + static_cast<TimestampNs>(std::llround(seconds_since_t0 * 1e9));
 }

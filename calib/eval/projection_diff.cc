@@ -78,8 +78,8 @@ ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraMode
   CheckModel(b, "b");
   // Grid like mrcal.sample_imager: gridn_width across, rows in proportion, ends on the edges.
   const int nu = options.grid_width;
-  const int nv = std::max(2, static_cast<int>(std::lround(static_cast<double>(a.height) /
-                                                           static_cast<double>(a.width) * nu)));
+  const int nv = std::max(
+      2, static_cast<int>(std::lround(static_cast<double>(a.height) / static_cast<double>(a.width) * nu)));
   ProjectionDiffResult r;
   r.grid_u = Eigen::VectorXd::LinSpaced(nu, 0.0, a.width - 1.0);
   r.grid_v = Eigen::VectorXd::LinSpaced(nv, 0.0, a.height - 1.0);
@@ -111,7 +111,8 @@ ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraMode
       problem.AddResidualBlock(RotatedProjectionResidual::Create(b, rays[k], q), nullptr, quat_xyzw);
       ++n_res;
     }
-    if (n_res < 3) throw std::runtime_error("projection difference: fewer than 3 grid points project in both models");
+    if (n_res < 3)
+      throw std::runtime_error("projection difference: fewer than 3 grid points project in both models");
     problem.SetManifold(quat_xyzw, NewRotationManifold());
     ceres::Solver::Options so;
     so.linear_solver_type = ceres::DENSE_QR;
@@ -143,7 +144,8 @@ ProjectionDiffResult ProjectionDifference(const CameraModel& a, const CameraMode
     sum_sq += d * d;
   }
   r.num_valid = static_cast<int>(valid.size());
-  if (r.num_valid < 3) throw std::runtime_error("projection difference: fewer than 3 grid points project in both models");
+  if (r.num_valid < 3)
+    throw std::runtime_error("projection difference: fewer than 3 grid points project in both models");
   r.median_px = stats::Median(valid);
   r.p95_px = stats::Percentile(valid, 95.0);
   r.max_px = *std::max_element(valid.begin(), valid.end());

@@ -42,7 +42,7 @@ struct ProjectionDiffResult {
   double p95_px = 0.0;
   double max_px = 0.0;
   double rms_px = 0.0;
-  double fitted_rotation = 0.0;      // angle of b_from_a, rad
+  double fitted_rotation = 0.0;  // angle of b_from_a, rad
 };
 
 // Throws std::invalid_argument for bad options or models without a resolution, and

@@ -101,11 +101,13 @@ AllanDeviation AllanAccumulator::Compute(double dt_s, const std::vector<std::int
       const std::int64_t k1 = std::min(k0 + kBlock, n_ + 1 - 2 * m);
       if (k1 <= k0) continue;
       for (int c = 0; c < nc; ++c) {
-        partial[(static_cast<size_t>(b) * nt + j) * nc + c] = SumSquaredSecondDifferences(x_[c].data(), k0, k1, m);
+        partial[(static_cast<size_t>(b) * nt + j) * nc + c] =
+            SumSquaredSecondDifferences(x_[c].data(), k0, k1, m);
       }
     }
   };
-  int threads = num_threads > 0 ? num_threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  int threads =
+      num_threads > 0 ? num_threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   threads = static_cast<int>(std::min<std::int64_t>(threads, num_blocks));
   if (threads <= 1) {
     for (std::int64_t b = 0; b < num_blocks; ++b) run_block(b);
@@ -156,7 +158,8 @@ AllanDeviation OverlappingAllanDeviation(const Eigen::MatrixXd& samples, double 
 }
 
 void ImuLogOptions::Check() const {
-  if (!(taus_per_decade > 0 && taus_per_decade <= 100)) throw std::invalid_argument("taus per decade must be in (0, 100]");
+  if (!(taus_per_decade > 0 && taus_per_decade <= 100))
+    throw std::invalid_argument("taus per decade must be in (0, 100]");
   if (min_clusters < 2) throw std::invalid_argument("min_clusters must be >= 2");
   if (!(block_s > 0)) throw std::invalid_argument("block length must be > 0 s");
   if (!(gap_factor > 1)) throw std::invalid_argument("gap factor must be > 1");
@@ -184,7 +187,7 @@ ImuLogAnalysis AnalyseImuLog(const std::string& path, const ImuLogOptions& optio
   r.max_run.resize(kChannels);
   r.min_run.resize(kChannels);
   AllanAccumulator acc(kChannels);
-  std::vector<TimestampNs> first_steps;  // for the nominal period
+  std::vector<TimestampNs> first_steps;              // for the nominal period
   std::vector<std::pair<int, TimestampNs>> pending;  // rows before the nominal period is known
   double prev[kChannels] = {};
   std::int64_t run[kChannels] = {};
@@ -212,55 +215,57 @@ ImuLogAnalysis AnalyseImuLog(const std::string& path, const ImuLogOptions& optio
     std::vector<TimestampNs> s = first_steps;
     std::nth_element(s.begin(), s.begin() + s.size() / 2, s.end());
     r.nominal_period_ns = s[s.size() / 2];
-    for (size_t i = 0; i < first_steps.size(); ++i) classify_step(first_steps[i], pending[i].first, pending[i].second);
+    for (size_t i = 0; i < first_steps.size(); ++i)
+      classify_step(first_steps[i], pending[i].first, pending[i].second);
     block = std::max<std::int64_t>(1, std::llround(options.block_s * 1e9 / r.nominal_period_ns));
-    for (size_t i = 0; i < lines_for_blocks.size(); i += static_cast<size_t>(block)) r.block_first_line.push_back(lines_for_blocks[i]);
+    for (size_t i = 0; i < lines_for_blocks.size(); i += static_cast<size_t>(block))
+      r.block_first_line.push_back(lines_for_blocks[i]);
     lines_for_blocks.clear();
   };
 
-  io::ForEachTimedRow(
-      path, io::CsvKind::kImu,
-      [&](int line, TimestampNs t, const double* v) {
-        if (r.num_samples > 0) {
-          if (t <= prev_t) {
-            throw io::FormatError(path, line, "timestamp " + std::to_string(t) + " is not after the previous one (line " +
-                                                  std::to_string(prev_line) + ": " + std::to_string(prev_t) + ")",
-                                  "strictly increasing timestamps");
-          }
-          const TimestampNs step = t - prev_t;
-          if (r.nominal_period_ns == 0) {
-            first_steps.push_back(step);
-            pending.emplace_back(line, t);
-            if (first_steps.size() == 1001) set_nominal();
-          } else {
-            classify_step(step, line, t);
-          }
-        } else {
-          r.first_ns = t;
-        }
-        if (block == 0) {
-          lines_for_blocks.push_back(line);
-        } else if (r.num_samples % block == 0) {
-          r.block_first_line.push_back(line);
-        }
-        for (int c = 0; c < kChannels; ++c) {
-          if (r.num_samples > 0 && v[c] == prev[c]) {
-            ++run[c];
-          } else {
-            run[c] = 1;
-            run_line[c] = line;
-          }
-          prev[c] = v[c];
-          TrackExtreme(v[c], run[c], run_line[c], true, &r.max_run[c]);
-          TrackExtreme(v[c], run[c], run_line[c], false, &r.min_run[c]);
-        }
-        acc.Add(v);
-        prev_t = t;
-        prev_line = line;
-        r.last_ns = t;
-        ++r.num_samples;
-        if ((r.num_samples & 0xffff) == 0 && interrupted && interrupted()) throw std::runtime_error("interrupted");
-      });
+  io::ForEachTimedRow(path, io::CsvKind::kImu, [&](int line, TimestampNs t, const double* v) {
+    if (r.num_samples > 0) {
+      if (t <= prev_t) {
+        throw io::FormatError(path, line,
+                              "timestamp " + std::to_string(t) + " is not after the previous one (line " +
+                                  std::to_string(prev_line) + ": " + std::to_string(prev_t) + ")",
+                              "strictly increasing timestamps");
+      }
+      const TimestampNs step = t - prev_t;
+      if (r.nominal_period_ns == 0) {
+        first_steps.push_back(step);
+        pending.emplace_back(line, t);
+        if (first_steps.size() == 1001) set_nominal();
+      } else {
+        classify_step(step, line, t);
+      }
+    } else {
+      r.first_ns = t;
+    }
+    if (block == 0) {
+      lines_for_blocks.push_back(line);
+    } else if (r.num_samples % block == 0) {
+      r.block_first_line.push_back(line);
+    }
+    for (int c = 0; c < kChannels; ++c) {
+      if (r.num_samples > 0 && v[c] == prev[c]) {
+        ++run[c];
+      } else {
+        run[c] = 1;
+        run_line[c] = line;
+      }
+      prev[c] = v[c];
+      TrackExtreme(v[c], run[c], run_line[c], true, &r.max_run[c]);
+      TrackExtreme(v[c], run[c], run_line[c], false, &r.min_run[c]);
+    }
+    acc.Add(v);
+    prev_t = t;
+    prev_line = line;
+    r.last_ns = t;
+    ++r.num_samples;
+    if ((r.num_samples & 0xffff) == 0 && interrupted && interrupted())
+      throw std::runtime_error("interrupted");
+  });
   if (r.num_samples < 100) {
     throw io::FormatError(path, 0, std::to_string(r.num_samples) + " IMU samples",
                           "at least 100 samples of a static recording (hours for the random walk)");
@@ -272,7 +277,8 @@ ImuLogAnalysis AnalyseImuLog(const std::string& path, const ImuLogOptions& optio
   r.mean = acc.Mean();
   r.block_s = block * r.period_s;
   r.block_means = acc.BlockMeans(block);
-  r.allan = acc.Compute(r.period_s, LogSpacedClusterSizes(r.num_samples, options.taus_per_decade, options.min_clusters),
+  r.allan = acc.Compute(r.period_s,
+                        LogSpacedClusterSizes(r.num_samples, options.taus_per_decade, options.min_clusters),
                         options.num_threads);
   return r;
 }

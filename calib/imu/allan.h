@@ -68,25 +68,24 @@ class AllanAccumulator {
 
 // Overlapping Allan deviation of in-memory samples (rows = samples, columns = channels).
 AllanDeviation OverlappingAllanDeviation(const Eigen::MatrixXd& samples, double dt_s,
-                                         const std::vector<std::int64_t>& cluster_sizes,
-                                         int num_threads = 1);
+                                         const std::vector<std::int64_t>& cluster_sizes, int num_threads = 1);
 
 // --- a static IMU recording ---------------------------------------------------------------
 
 struct ImuLogOptions {
-  double taus_per_decade = 10.0;   // log spacing of the cluster sizes
-  std::int64_t min_clusters = 3;   // the largest tau keeps this many independent clusters
-  double block_s = 1.0;            // block means returned for the static checks and plots, s
-  double gap_factor = 1.5;         // a stamp step beyond gap_factor x the nominal period is a gap
-  int num_threads = 1;             // for the Allan sums; the result does not depend on it
-  void Check() const;              // throws std::invalid_argument
+  double taus_per_decade = 10.0;  // log spacing of the cluster sizes
+  std::int64_t min_clusters = 3;  // the largest tau keeps this many independent clusters
+  double block_s = 1.0;           // block means returned for the static checks and plots, s
+  double gap_factor = 1.5;        // a stamp step beyond gap_factor x the nominal period is a gap
+  int num_threads = 1;            // for the Allan sums; the result does not depend on it
+  void Check() const;             // throws std::invalid_argument
 };
 
 struct ImuGap {
-  int line = 0;                     // data.csv line of the sample after the gap
-  TimestampNs t_ns = 0;             // its stamp
-  double duration_s = 0.0;          // stamp step
-  std::int64_t missing_samples = 0; // round(step / period) - 1
+  int line = 0;                      // data.csv line of the sample after the gap
+  TimestampNs t_ns = 0;              // its stamp
+  double duration_s = 0.0;           // stamp step
+  std::int64_t missing_samples = 0;  // round(step / period) - 1
 };
 
 // Per channel: the longest run of consecutive samples equal to the channel's largest (or
@@ -105,8 +104,8 @@ struct ImuLogAnalysis {
   double period_s = 0.0;              // mean step between samples apart from gaps: the Allan dt
   std::vector<ImuGap> gaps;           // the first 100
   std::int64_t num_gaps = 0;
-  double gap_seconds = 0.0;           // total time in gaps (beyond one period each)
-  Eigen::VectorXd mean;               // per channel
+  double gap_seconds = 0.0;  // total time in gaps (beyond one period each)
+  Eigen::VectorXd mean;      // per channel
   std::vector<ExtremeRun> max_run, min_run;
   AllanDeviation allan;
   double block_s = 0.0;               // block length of block_means, s

@@ -123,13 +123,15 @@ TEST(Allan, RejectsClusterSizesBeyondHalfTheSamples) {
 class ImuLogTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("allan_test_" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()) +
-                                        "_" + ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    dir_ = fs::temp_directory_path() /
+           ("allan_test_" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::create_directories(dir_);
   }
   void TearDown() override { fs::remove_all(dir_); }
   // n rows at 200 Hz from t0; `skip` drops those sample indices (gaps); CRLF like EuRoC's files.
-  std::string Write(int n, const std::vector<int>& skip = {}, double stuck = NAN, int stuck_from = -1, int stuck_len = 0) {
+  std::string Write(int n, const std::vector<int>& skip = {}, double stuck = NAN, int stuck_from = -1,
+                    int stuck_len = 0) {
     const std::string path = (dir_ / "data.csv").string();
     std::ofstream f(path, std::ios::binary);
     f << "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
@@ -143,7 +145,8 @@ class ImuLogTest : public ::testing::Test {
       if (i >= stuck_from && i < stuck_from + stuck_len) v[0] = stuck;
       char line[256];
       std::snprintf(line, sizeof(line), "%lld,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f\r\n",
-                    static_cast<long long>(1403715000000000000LL + 5000000LL * i), v[0], v[1], v[2], v[3], v[4], v[5]);
+                    static_cast<long long>(1403715000000000000LL + 5000000LL * i), v[0], v[1], v[2], v[3],
+                    v[4], v[5]);
       f << line;
     }
     return path;
@@ -183,7 +186,8 @@ TEST_F(ImuLogTest, FindsGapsWithTheirLines) {
 }
 
 TEST_F(ImuLogTest, FindsAValueStuckAtARail) {
-  const ImuLogAnalysis r = AnalyseImuLog(Write(3000, {}, /*stuck=*/0.05, /*from=*/1000, /*len=*/40), ImuLogOptions{});
+  const ImuLogAnalysis r =
+      AnalyseImuLog(Write(3000, {}, /*stuck=*/0.05, /*from=*/1000, /*len=*/40), ImuLogOptions{});
   EXPECT_EQ(r.max_run[0].value, 0.05);
   EXPECT_EQ(r.max_run[0].length, 40);
   EXPECT_EQ(r.max_run[0].line, 1002);

@@ -8,8 +8,9 @@ namespace eurocalib::imu {
 namespace {
 void Check(double v, const char* name, bool zero_allowed) {
   if (!std::isfinite(v) || v < 0.0 || (v == 0.0 && !zero_allowed)) {
-    throw std::invalid_argument(std::string("IMU noise: ") + name + " = " + std::to_string(v) +
-                                (zero_allowed ? " (expected a finite value >= 0)" : " (expected a finite value > 0)"));
+    throw std::invalid_argument(
+        std::string("IMU noise: ") + name + " = " + std::to_string(v) +
+        (zero_allowed ? " (expected a finite value >= 0)" : " (expected a finite value > 0)"));
   }
 }
 void CheckAll(const io::ImuNoise& noise, bool zero_allowed) {

@@ -12,10 +12,10 @@
 namespace eurocalib::imu {
 
 struct DiscreteImuNoise {
-  double gyro_sample_sigma = 0.0;        // rad/s, one sample
-  double accel_sample_sigma = 0.0;       // m/s^2, one sample
-  double gyro_bias_step_sigma = 0.0;     // rad/s, bias change over dt
-  double accel_bias_step_sigma = 0.0;    // m/s^2, bias change over dt
+  double gyro_sample_sigma = 0.0;      // rad/s, one sample
+  double accel_sample_sigma = 0.0;     // m/s^2, one sample
+  double gyro_bias_step_sigma = 0.0;   // rad/s, bias change over dt
+  double accel_bias_step_sigma = 0.0;  // m/s^2, bias change over dt
 };
 
 // Throws std::invalid_argument when a density is not finite and positive. Solvers weight

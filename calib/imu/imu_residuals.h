@@ -71,13 +71,11 @@ class ImuStepResidual {
 
   // Blocks: q_k (4), s_k (12), q_k1 (4), s_k1 (12), q_wg (4).
   static ceres::CostFunction* Create(const Eigen::Vector3d& gyro_k, const Eigen::Vector3d& gyro_k1,
-                                     const Eigen::Vector3d& accel_k,
-                                     const Eigen::Vector3d& accel_k1, double dt,
-                                     double gravity_magnitude,
+                                     const Eigen::Vector3d& accel_k, const Eigen::Vector3d& accel_k1,
+                                     double dt, double gravity_magnitude,
                                      const Eigen::Matrix<double, 15, 15>& sqrt_information) {
     return new ceres::AutoDiffCostFunction<ImuStepResidual, 15, 4, 12, 4, 12, 4>(
-        new ImuStepResidual(gyro_k, gyro_k1, accel_k, accel_k1, dt, gravity_magnitude,
-                            sqrt_information));
+        new ImuStepResidual(gyro_k, gyro_k1, accel_k, accel_k1, dt, gravity_magnitude, sqrt_information));
   }
 
   // Unwhitened residual (for reports); operator() whitens it. shapes, mg, ma: the IMU matrices'
@@ -148,8 +146,9 @@ class ImuStepResidualWithMatrices {
   explicit ImuStepResidualWithMatrices(const ImuStepResidual& step) : step_(step) {}
 
   static ceres::CostFunction* Create(const ImuStepResidual& step) {
-    return new ceres::AutoDiffCostFunction<ImuStepResidualWithMatrices, 15, 4, 12, 4, 12, 4, NumMatrixParams(G),
-                                           NumMatrixParams(A)>(new ImuStepResidualWithMatrices(step));
+    return new ceres::AutoDiffCostFunction<ImuStepResidualWithMatrices, 15, 4, 12, 4, 12, 4,
+                                           NumMatrixParams(G), NumMatrixParams(A)>(
+        new ImuStepResidualWithMatrices(step));
   }
 
   template <typename T>

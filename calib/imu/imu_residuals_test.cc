@@ -22,7 +22,7 @@ TEST(ImuNoise, DiscretisesDensities) {
   io::ImuNoise ideal = EurocNoise();
   ideal.gyroscope_noise_density = 0.0;
   EXPECT_EQ(Discretise(ideal, 0.005).gyro_sample_sigma, 0.0);  // a simulator's ideal IMU
-  EXPECT_THROW(CheckImuNoise(ideal), std::invalid_argument);  // but no solver weight 1 / 0
+  EXPECT_THROW(CheckImuNoise(ideal), std::invalid_argument);   // but no solver weight 1 / 0
   io::ImuNoise bad = EurocNoise();
   bad.accelerometer_random_walk = -1e-3;
   EXPECT_THROW(Discretise(bad, 0.005), std::invalid_argument);
@@ -34,7 +34,7 @@ TEST(ImuStep, SqrtInformationWhitensTheStatedCovariance) {
   const auto w = ImuStepSqrtInformation(EurocNoise(), dt);
   const Eigen::Matrix<double, 15, 15> cov = (w.transpose() * w).inverse();
   const double sa2 = 4e-6;
-  EXPECT_NEAR(cov(6, 6), sa2 * dt, 1e-12 * sa2 * dt);                 // velocity
+  EXPECT_NEAR(cov(6, 6), sa2 * dt, 1e-12 * sa2 * dt);                         // velocity
   EXPECT_NEAR(cov(3, 3), sa2 * dt * dt * dt / 3, 1e-8 * sa2 * dt * dt * dt);  // position
   EXPECT_NEAR(cov(3, 6), sa2 * dt * dt / 2, 1e-8 * sa2 * dt * dt);
   EXPECT_NEAR(cov(0, 0), 1.6968e-4 * 1.6968e-4 * dt, 1e-8 * cov(0, 0));
@@ -57,16 +57,22 @@ TEST(ImuStep, ResidualVanishesOnExactConstantRateMotion) {
   std::array<double, 12> s0, s1;
   const Vector3d p1 = p0 + v0 * dt + 0.5 * a_w * dt * dt, v1 = v0 + a_w * dt;
   for (int c = 0; c < 3; ++c) {
-    s0[c] = p0[c]; s0[3 + c] = v0[c]; s0[6 + c] = bg[c]; s0[9 + c] = ba[c];
-    s1[c] = p1[c]; s1[3 + c] = v1[c]; s1[6 + c] = bg[c]; s1[9 + c] = ba[c];
+    s0[c] = p0[c];
+    s0[3 + c] = v0[c];
+    s0[6 + c] = bg[c];
+    s0[9 + c] = ba[c];
+    s1[c] = p1[c];
+    s1[3 + c] = v1[c];
+    s1[6 + c] = bg[c];
+    s1[9 + c] = ba[c];
   }
   const std::array<double, 4> qg{0, 0, 0, 1};
   ImuStepResidual step(w + bg, w + bg, f0, f1, dt, g, Eigen::Matrix<double, 15, 15>::Identity());
   Eigen::Matrix<double, 15, 1> r;
   step.Raw(q0.data(), s0.data(), q1.data(), s1.data(), qg.data(), &r);
   EXPECT_LT(r.segment<3>(0).norm(), 1e-12);
-  EXPECT_LT(r.segment<3>(3).norm(), 1e-9);   // m
-  EXPECT_LT(r.segment<3>(6).norm(), 1e-6);   // m/s (midpoint rule: O(dt^3) per step)
+  EXPECT_LT(r.segment<3>(3).norm(), 1e-9);  // m
+  EXPECT_LT(r.segment<3>(6).norm(), 1e-6);  // m/s (midpoint rule: O(dt^3) per step)
   EXPECT_LT(r.tail<6>().norm(), 1e-15);
 }
 

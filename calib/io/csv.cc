@@ -30,14 +30,13 @@ std::vector<CsvLayout> MakeLayouts() {
        ","},
       {CsvKind::kPosition, "position", cat({{"timestamp [ns]"}, p}), ","},
       {CsvKind::kPose, "pose", cat({{"timestamp [ns]"}, p, q}), ","},
-      {CsvKind::kGroundTruth,
-       "groundtruth",
+      {CsvKind::kGroundTruth, "groundtruth",
        cat({{"timestamp"},
             p,
             q,
             {"v_RS_R_x [m s^-1]", "v_RS_R_y [m s^-1]", "v_RS_R_z [m s^-1]", "b_w_RS_S_x [rad s^-1]",
-             "b_w_RS_S_y [rad s^-1]", "b_w_RS_S_z [rad s^-1]", "b_a_RS_S_x [m s^-2]",
-             "b_a_RS_S_y [m s^-2]", "b_a_RS_S_z [m s^-2]"}}),
+             "b_w_RS_S_y [rad s^-1]", "b_w_RS_S_z [rad s^-1]", "b_a_RS_S_x [m s^-2]", "b_a_RS_S_y [m s^-2]",
+             "b_a_RS_S_z [m s^-2]"}}),
        ", "},
       {CsvKind::kDetections, "detections", {"timestamp [ns]", "corner_id", "u [px]", "v [px]"}, ","},
   };
@@ -114,8 +113,7 @@ class LineReader {
 // Checks the header line of `layout`; the first `layout.columns.size()` names must match (units
 // and spacing are not compared: shipped files differ in both). Extra columns are an error
 // except for detections.csv, whose spec allows them.
-void CheckHeader(const std::string& header, const CsvLayout& layout, Reporter* rep,
-                 size_t* num_columns) {
+void CheckHeader(const std::string& header, const CsvLayout& layout, Reporter* rep, size_t* num_columns) {
   const std::string expected = "header " + layout.Header();
   if (header.empty() || header[0] != '#') {
     rep->Error(1, "missing header line starting with '#'", expected);
@@ -130,8 +128,9 @@ void CheckHeader(const std::string& header, const CsvLayout& layout, Reporter* r
   *num_columns = std::max(f.size(), layout.columns.size());
   const bool extra_allowed = layout.kind == CsvKind::kDetections;
   if (f.size() < layout.columns.size() || (f.size() > layout.columns.size() && !extra_allowed)) {
-    rep->Error(1, "header has " + std::to_string(f.size()) + " columns, " + layout.name + " has " +
-                      std::to_string(layout.columns.size()),
+    rep->Error(1,
+               "header has " + std::to_string(f.size()) + " columns, " + layout.name + " has " +
+                   std::to_string(layout.columns.size()),
                expected);
     return;
   }
@@ -161,7 +160,8 @@ bool SplitTimedRow(const std::string& line, int ln, size_t num_fields, const std
   }
   const auto& stamp = (*f)[0];
   if (!ParseInt64(stamp.first, stamp.second, t)) {
-    rep->Error(ln, "timestamp '" + std::string(stamp.first, stamp.second) + "' is not an integer", "int64 nanoseconds");
+    rep->Error(ln, "timestamp '" + std::string(stamp.first, stamp.second) + "' is not an integer",
+               "int64 nanoseconds");
     return false;
   }
   return true;
@@ -209,14 +209,16 @@ void ForEachTimedRow(const std::string& path, CsvKind kind, const TimedRowFn& ro
     const int ln = reader.line_number();
     if (line.empty()) continue;
     std::int64_t t = 0;
-    if (!SplitTimedRow(line, ln, num_columns, std::to_string(num_columns) + " comma-separated fields", &rep, &f, &t)) {
+    if (!SplitTimedRow(line, ln, num_columns, std::to_string(num_columns) + " comma-separated fields", &rep,
+                       &f, &t)) {
       continue;
     }
     bool ok = true;
     for (size_t c = 0; c < nv; ++c) {
       if (!ParseFiniteDouble(f[c + 1].first, f[c + 1].second, &values[c])) {
-        rep.Error(ln, "column '" + BareName(layout.columns[c + 1]) + "': '" +
-                          std::string(f[c + 1].first, f[c + 1].second) + "' is not a finite number",
+        rep.Error(ln,
+                  "column '" + BareName(layout.columns[c + 1]) + "': '" +
+                      std::string(f[c + 1].first, f[c + 1].second) + "' is not a finite number",
                   "a finite number");
         ok = false;
         break;
@@ -307,7 +309,8 @@ CameraList ReadCameraCsv(const std::string& path, IssueSink* sink) {
     if (!list.t_ns.empty() && t <= list.t_ns.back()) {
       rep.Error(ln,
                 t == list.t_ns.back()
-                    ? "duplicate timestamp " + std::to_string(t) + " (also on line " + std::to_string(list.line.back()) + ")"
+                    ? "duplicate timestamp " + std::to_string(t) + " (also on line " +
+                          std::to_string(list.line.back()) + ")"
                     : "timestamp " + std::to_string(t) + " is earlier than the previous row's " +
                           std::to_string(list.t_ns.back()),
                 "strictly increasing timestamps");
@@ -345,12 +348,11 @@ Detections ReadDetectionsCsv(const std::string& path, IssueSink* sink) {
                 "an integer corner id");
       continue;
     }
-    if (!d.t_ns.empty() &&
-        (table.t_ns[i] < d.t_ns.back() ||
-         (table.t_ns[i] == d.t_ns.back() && static_cast<int>(id) <= d.corner_id.back()))) {
-      rep.Error(table.line[i], "row out of order or duplicated (timestamp " +
-                                   std::to_string(table.t_ns[i]) + ", corner_id " +
-                                   std::to_string(static_cast<int>(id)) + ")",
+    if (!d.t_ns.empty() && (table.t_ns[i] < d.t_ns.back() ||
+                            (table.t_ns[i] == d.t_ns.back() && static_cast<int>(id) <= d.corner_id.back()))) {
+      rep.Error(table.line[i],
+                "row out of order or duplicated (timestamp " + std::to_string(table.t_ns[i]) +
+                    ", corner_id " + std::to_string(static_cast<int>(id)) + ")",
                 "rows sorted by timestamp then corner_id, each pair once");
       continue;
     }

@@ -38,8 +38,8 @@ const std::vector<CsvLayout>& AllLayouts();
 // A time-stamped numeric table: t_ns[i] and values.row(i) come from one CSV row.
 struct TimedTable {
   std::vector<TimestampNs> t_ns;
-  Eigen::MatrixXd values;     // rows x (columns - 1)
-  std::vector<int> line;      // 1-based source line of each row (for messages)
+  Eigen::MatrixXd values;  // rows x (columns - 1)
+  std::vector<int> line;   // 1-based source line of each row (for messages)
 };
 
 // Reads a numeric data.csv of the given kind. With `sink`, bad rows are reported and skipped;
@@ -50,8 +50,7 @@ TimedTable ReadTimedTable(const std::string& path, CsvKind kind, IssueSink* sink
 // in file order with the row's (columns - 1) values, so a file of hours is never held whole.
 // An exception thrown by `row` (e.g. an interrupt) propagates.
 using TimedRowFn = std::function<void(int line, TimestampNs t_ns, const double* values)>;
-void ForEachTimedRow(const std::string& path, CsvKind kind, const TimedRowFn& row,
-                     IssueSink* sink = nullptr);
+void ForEachTimedRow(const std::string& path, CsvKind kind, const TimedRowFn& row, IssueSink* sink = nullptr);
 // Writes rows with full double precision, LF line endings, the layout's header. Atomic.
 void WriteTimedTable(const std::string& path, CsvKind kind, const std::vector<TimestampNs>& t_ns,
                      const Eigen::MatrixXd& values);

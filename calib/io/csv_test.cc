@@ -105,8 +105,9 @@ TEST(Csv, CameraListTimestampsMustIncrease) {
 TEST(Csv, BadRowsAreReportedWithLineNumbers) {
   const std::string dir = ScratchDir("csv_bad");
   const std::string path = dir + "/data.csv";
-  WriteText(path, Layout(CsvKind::kImu).Header() + "\n1,0,0,0,0,0,9.8\n2,0,0,nan,0,0,9.8\n3,0,0,0,0,9.8\n"
-                  "4.5,0,0,0,0,0,9.8\n5,0,0,0,0,0,x\n");
+  WriteText(path, Layout(CsvKind::kImu).Header() +
+                      "\n1,0,0,0,0,0,9.8\n2,0,0,nan,0,0,9.8\n3,0,0,0,0,9.8\n"
+                      "4.5,0,0,0,0,0,9.8\n5,0,0,0,0,0,x\n");
   try {
     ReadTimedTable(path, CsvKind::kImu);
     FAIL();

@@ -30,8 +30,8 @@ FileError::FileError(std::string path, int error_number, const std::string& what
 
 std::string Issue::Format() const { return FormatLocation(path, line, message, expected); }
 
-void IssueSink::Add(Severity severity, const std::string& path, int line,
-                    const std::string& message, const std::string& expected) {
+void IssueSink::Add(Severity severity, const std::string& path, int line, const std::string& message,
+                    const std::string& expected) {
   if (path != last_path_) {
     if (suppressed_ > 0) {
       issues_.push_back({Severity::kError, last_path_, 0,

@@ -60,9 +60,11 @@ TEST(Fuzz, EveryParserRejectsGarbageCleanly) {
   const std::string imu = Layout(CsvKind::kImu).Header() + "\n1,0.1,0.2,0.3,1,2,9.8\n2,0.1,0.2,0.3,1,2,9.8\n";
   const std::string cam = "#timestamp [ns],filename\n1,1.png\n2,2.png\n";
   const std::string det = "#timestamp [ns],corner_id,u [px],v [px]\n1,0,1.5,2.5\n1,1,3,4\n";
-  const std::string ply = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
-                          "property float z\nend_header\n1 2 3\n";
-  const std::string target = "target_type: 'aprilgrid'\ntagCols: 6\ntagRows: 6\ntagSize: 0.088\ntagSpacing: 0.3\n";
+  const std::string ply =
+      "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+      "property float z\nend_header\n1 2 3\n";
+  const std::string target =
+      "target_type: 'aprilgrid'\ntagCols: 6\ntagRows: 6\ntagSize: 0.088\ntagSpacing: 0.3\n";
   std::mt19937 rng(1234);
   for (int i = 0; i < 300; ++i) {
     testing::WriteText(path, Mutate(sensor, rng));

@@ -47,17 +47,20 @@ PointCloud ReadPly(const std::string& path) {
       }
       format_ok = true;
     } else if (t[0] == "comment" || t[0] == "obj_info") {
-      cloud.comments.push_back(line.substr(line.find(' ') == std::string::npos ? line.size() : line.find(' ') + 1));
+      cloud.comments.push_back(
+          line.substr(line.find(' ') == std::string::npos ? line.size() : line.find(' ') + 1));
     } else if (t[0] == "element") {
       if (t.size() != 3) throw FormatError(path, ln, "malformed element line", "element NAME COUNT");
       in_vertex = t[1] == "vertex";
       if (in_vertex) {
         long n = -1;
         auto r = std::from_chars(t[2].data(), t[2].data() + t[2].size(), n);
-        if (r.ec != std::errc() || n < 0) throw FormatError(path, ln, "bad vertex count '" + t[2] + "'", "a non-negative integer");
+        if (r.ec != std::errc() || n < 0)
+          throw FormatError(path, ln, "bad vertex count '" + t[2] + "'", "a non-negative integer");
         num_vertices = n;
       } else if (t[2] != "0") {
-        throw FormatError(path, ln, "element '" + t[1] + "' is not supported", "only a vertex element (faces: count 0)");
+        throw FormatError(path, ln, "element '" + t[1] + "' is not supported",
+                          "only a vertex element (faces: count 0)");
       }
     } else if (t[0] == "property") {
       if (in_vertex) {
@@ -85,7 +88,8 @@ PointCloud ReadPly(const std::string& path) {
     }
     const auto t = Tokens(line);
     if (t.size() != np) {
-      throw FormatError(path, ln, std::to_string(t.size()) + " values", std::to_string(np) + " values per vertex");
+      throw FormatError(path, ln, std::to_string(t.size()) + " values",
+                        std::to_string(np) + " values per vertex");
     }
     for (size_t c = 0; c < np; ++c) {
       double v = 0;

@@ -11,11 +11,12 @@ namespace {
 
 TEST(Ply, AsciiRoundTripKeepsPropertiesAndValues) {
   const std::string dir = testing::ScratchDir("ply");
-  testing::WriteText(dir + "/in.ply",
-                     "ply\r\nformat ascii 1.0\r\ncomment made by Leica scanner\r\nelement vertex 2\r\n"
-                     "property float x\r\nproperty float y\r\nproperty float z\r\nproperty uchar intensity\r\n"
-                     "element face 0\r\nproperty list uchar int vertex_indices\r\nend_header\r\n"
-                     "1.5 -2 3e-3 200\r\n0 0 0 0\r\n");
+  testing::WriteText(
+      dir + "/in.ply",
+      "ply\r\nformat ascii 1.0\r\ncomment made by Leica scanner\r\nelement vertex 2\r\n"
+      "property float x\r\nproperty float y\r\nproperty float z\r\nproperty uchar intensity\r\n"
+      "element face 0\r\nproperty list uchar int vertex_indices\r\nend_header\r\n"
+      "1.5 -2 3e-3 200\r\n0 0 0 0\r\n");
   const PointCloud a = ReadPly(dir + "/in.ply");
   ASSERT_EQ(a.vertices.rows(), 2);
   EXPECT_EQ(a.property_names.back(), "intensity");

@@ -18,11 +18,20 @@ using internal::YamlReader;
 
 // Keys with a typed field; everything else goes to `extra`.
 const std::set<std::string>& TypedKeys() {
-  static const std::set<std::string> keys = {
-      "sensor_type", "comment", "T_BS", "rate_hz", "resolution", "camera_model", "intrinsics",
-      "distortion_model", "distortion_coefficients", "gyroscope_noise_density",
-      "gyroscope_random_walk", "accelerometer_noise_density", "accelerometer_random_walk",
-      "time_offset_s"};
+  static const std::set<std::string> keys = {"sensor_type",
+                                             "comment",
+                                             "T_BS",
+                                             "rate_hz",
+                                             "resolution",
+                                             "camera_model",
+                                             "intrinsics",
+                                             "distortion_model",
+                                             "distortion_coefficients",
+                                             "gyroscope_noise_density",
+                                             "gyroscope_random_walk",
+                                             "accelerometer_noise_density",
+                                             "accelerometer_random_walk",
+                                             "time_offset_s"};
   return keys;
 }
 
@@ -55,8 +64,8 @@ void ParseTBS(const YamlReader& r, const YAML::Node& root, SensorYaml* s) {
   const bool last_row_ok = (m.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).cwiseAbs().maxCoeff() < 1e-9;
   if (orth > kRotationTolerance || R.determinant() < 0 || !last_row_ok) {
     char buf[160];
-    std::snprintf(buf, sizeof(buf), "T_BS is not a rigid transform (|R'R - I| = %.2g, det R = %.4g%s)",
-                  orth, R.determinant(), last_row_ok ? "" : ", last row not [0 0 0 1]");
+    std::snprintf(buf, sizeof(buf), "T_BS is not a rigid transform (|R'R - I| = %.2g, det R = %.4g%s)", orth,
+                  R.determinant(), last_row_ok ? "" : ", last row not [0 0 0 1]");
     r.Fail(LineOf(t["data"]), buf, "a rotation (orthonormal, det +1) and last row [0, 0, 0, 1]");
     return;
   }
@@ -122,8 +131,8 @@ SensorYaml ParseRoot(const YAML::Node& root, const std::string& path, IssueSink*
   for (const char* k : noise_keys) present += root[k] ? 1 : 0;
   if (present > 0) {
     ImuNoise n;
-    double* fields[] = {&n.gyroscope_noise_density, &n.gyroscope_random_walk,
-                        &n.accelerometer_noise_density, &n.accelerometer_random_walk};
+    double* fields[] = {&n.gyroscope_noise_density, &n.gyroscope_random_walk, &n.accelerometer_noise_density,
+                        &n.accelerometer_random_walk};
     bool ok = true;
     for (int i = 0; i < 4; ++i) {
       if (!root[noise_keys[i]]) {
@@ -213,8 +222,8 @@ std::string FormatSensorYaml(const SensorYaml& s) {
   if (camera_block) out += "\n# Camera specific definitions.\n";
   if (s.rate_hz) out += "rate_hz: " + FormatDouble(*s.rate_hz) + "\n";
   if (s.resolution) {
-    out += "resolution: [" + std::to_string((*s.resolution)[0]) + ", " +
-           std::to_string((*s.resolution)[1]) + "]\n";
+    out += "resolution: [" + std::to_string((*s.resolution)[0]) + ", " + std::to_string((*s.resolution)[1]) +
+           "]\n";
   }
   if (!s.camera_model.empty()) out += "camera_model: " + s.camera_model + "\n";
   if (!s.intrinsics.empty()) out += "intrinsics: " + FormatDoubleList(s.intrinsics) + " #fu, fv, cu, cv\n";

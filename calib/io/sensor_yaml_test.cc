@@ -140,7 +140,9 @@ TEST(TargetYaml, ShippedAprilGridAndOldCheckerboardKeys) {
   EXPECT_NEAR(t.Point(27).x(), 0.088 * 1.3 + 0.088, 1e-15);
   EXPECT_NEAR(t.Point(27).y(), 0.088 * 1.3, 1e-15);
   const TargetConfig c = ParseTargetYaml(
-      "targetType: 'checkerboard'\ntargetCols: 6\ntargetRows: 7\nrowsMetricSize: 0.06\ncolsMetricSize: 0.05\n", "c.yaml");
+      "targetType: 'checkerboard'\ntargetCols: 6\ntargetRows: 7\nrowsMetricSize: 0.06\ncolsMetricSize: "
+      "0.05\n",
+      "c.yaml");
   EXPECT_EQ(c.NumPoints(), 42);
   EXPECT_EQ(c.Point(7), Eigen::Vector3d(0.05, 0.06, 0));  // r=1, c=1
   const TargetConfig back = ParseTargetYaml(FormatTargetYaml(c), "c2.yaml");

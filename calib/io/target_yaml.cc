@@ -11,9 +11,7 @@ namespace eurocalib::io {
 using internal::FormatDouble;
 using internal::LineOf;
 
-int TargetConfig::PointCols() const {
-  return type == Type::kAprilGrid ? 2 * tag_cols : target_cols;
-}
+int TargetConfig::PointCols() const { return type == Type::kAprilGrid ? 2 * tag_cols : target_cols; }
 
 int TargetConfig::NumPoints() const {
   return type == Type::kAprilGrid ? 4 * tag_cols * tag_rows : target_cols * target_rows;
@@ -70,7 +68,8 @@ TargetConfig TargetConfig::Checkerboard(int target_cols, int target_rows, double
 
 void TargetConfig::Check() const {
   if (type == Type::kAprilGrid) {
-    if (tag_cols < 1 || tag_rows < 1) throw std::invalid_argument("aprilgrid: tagCols and tagRows must be >= 1");
+    if (tag_cols < 1 || tag_rows < 1)
+      throw std::invalid_argument("aprilgrid: tagCols and tagRows must be >= 1");
     if (!(tag_size > 0)) throw std::invalid_argument("aprilgrid: tagSize must be > 0 (metres)");
     if (!(tag_spacing > 0)) throw std::invalid_argument("aprilgrid: tagSpacing must be > 0 (gap / tagSize)");
   } else {
@@ -113,7 +112,8 @@ TargetConfig ParseTargetYaml(const std::string& text, const std::string& path) {
     if (v >= kMin && v <= kMax) return;
     const char* k = root[key] ? key : old_key;
     std::ostringstream what;
-    what << key << " " << v << " m is not a plausible target size" << (v > kMax ? " (millimetres given as metres?)" : "");
+    what << key << " " << v << " m is not a plausible target size"
+         << (v > kMax ? " (millimetres given as metres?)" : "");
     r.Fail(LineOf(root[k]), what.str(), std::string(key) + " in metres, between 0.001 and 10");
   };
   if (type == "aprilgrid") {
@@ -149,16 +149,30 @@ TargetConfig ReadTargetYaml(const std::string& path) {
 std::string FormatTargetYaml(const TargetConfig& t) {
   if (t.type == TargetConfig::Type::kAprilGrid) {
     return "target_type: 'aprilgrid' #gridtype\n"
-           "tagCols: " + std::to_string(t.tag_cols) + "                  #number of apriltags\n"
-           "tagRows: " + std::to_string(t.tag_rows) + "                  #number of apriltags\n"
-           "tagSize: " + FormatDouble(t.tag_size) + "              #size of apriltag, edge to edge [m]\n"
-           "tagSpacing: " + FormatDouble(t.tag_spacing) + "             #ratio of space between tags to tagSize\n";
+           "tagCols: " +
+           std::to_string(t.tag_cols) +
+           "                  #number of apriltags\n"
+           "tagRows: " +
+           std::to_string(t.tag_rows) +
+           "                  #number of apriltags\n"
+           "tagSize: " +
+           FormatDouble(t.tag_size) +
+           "              #size of apriltag, edge to edge [m]\n"
+           "tagSpacing: " +
+           FormatDouble(t.tag_spacing) + "             #ratio of space between tags to tagSize\n";
   }
   return "target_type: 'checkerboard' #gridtype\n"
-         "targetCols: " + std::to_string(t.target_cols) + "               #number of internal chessboard corners\n"
-         "targetRows: " + std::to_string(t.target_rows) + "               #number of internal chessboard corners\n"
-         "rowSpacingMeters: " + FormatDouble(t.row_spacing_m) + "       #size of one chessboard square [m]\n"
-         "colSpacingMeters: " + FormatDouble(t.col_spacing_m) + "       #size of one chessboard square [m]\n";
+         "targetCols: " +
+         std::to_string(t.target_cols) +
+         "               #number of internal chessboard corners\n"
+         "targetRows: " +
+         std::to_string(t.target_rows) +
+         "               #number of internal chessboard corners\n"
+         "rowSpacingMeters: " +
+         FormatDouble(t.row_spacing_m) +
+         "       #size of one chessboard square [m]\n"
+         "colSpacingMeters: " +
+         FormatDouble(t.col_spacing_m) + "       #size of one chessboard square [m]\n";
 }
 
 void WriteTargetYaml(const std::string& path, const TargetConfig& target) {

@@ -36,9 +36,9 @@ struct TargetConfig {
   double row_spacing_m = 0.0;
   double col_spacing_m = 0.0;
 
-  int NumPoints() const;                      // grid points (AprilGrid) or inner corners
-  int PointCols() const;                      // points per lattice row
-  Eigen::Vector3d Point(int id) const;        // in the target frame, metres
+  int NumPoints() const;                // grid points (AprilGrid) or inner corners
+  int PointCols() const;                // points per lattice row
+  Eigen::Vector3d Point(int id) const;  // in the target frame, metres
   std::vector<Eigen::Vector3d> Points() const;
   int NumTags() const { return tag_cols * tag_rows; }
   std::array<int, 4> TagCornerIds(int tag_id) const;  // BL, BR, TR, TL (AprilGrid only)

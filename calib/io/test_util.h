@@ -18,8 +18,8 @@ inline std::string SharedData() {
   return std::filesystem::is_directory(path) ? path : "";
 }
 
-#define EUROCALIB_REQUIRE_SHARED_DATA(var)                                                      \
-  const std::string var = ::eurocalib::io::testing::SharedData();                               \
+#define EUROCALIB_REQUIRE_SHARED_DATA(var)                        \
+  const std::string var = ::eurocalib::io::testing::SharedData(); \
   if (var.empty()) GTEST_SKIP() << "real data not found (set EUROCALIB_SHARED_DATA to ../shared/data)"
 
 inline std::string ScratchDir(const std::string& name) {

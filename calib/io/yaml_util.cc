@@ -89,8 +89,9 @@ bool ParseDoubleScalar(const YAML::Node& n, double* out) {
 bool YamlReader::Double(const YAML::Node& node, const std::string& key, double* out) const {
   const YAML::Node n = node[key];
   if (!ParseDoubleScalar(n, out)) {
-    Fail(LineOf(n), key + ": '" + (n.IsScalar() ? n.Scalar() : std::string("<not a scalar>")) +
-                         "' is not a number", "a number");
+    Fail(LineOf(n),
+         key + ": '" + (n.IsScalar() ? n.Scalar() : std::string("<not a scalar>")) + "' is not a number",
+         "a number");
     return false;
   }
   if (!std::isfinite(*out)) {
@@ -104,8 +105,9 @@ bool YamlReader::Int(const YAML::Node& node, const std::string& key, int* out) c
   const YAML::Node n = node[key];
   double v = 0;
   if (!ParseDoubleScalar(n, &v) || v != std::floor(v) || std::fabs(v) > 1e9) {
-    Fail(LineOf(n), key + ": '" + (n.IsScalar() ? n.Scalar() : std::string("<not a scalar>")) +
-                         "' is not an integer", "an integer");
+    Fail(LineOf(n),
+         key + ": '" + (n.IsScalar() ? n.Scalar() : std::string("<not a scalar>")) + "' is not an integer",
+         "an integer");
     return false;
   }
   *out = static_cast<int>(v);
@@ -122,8 +124,8 @@ bool YamlReader::String(const YAML::Node& node, const std::string& key, std::str
   return true;
 }
 
-bool YamlReader::DoubleList(const YAML::Node& node, const std::string& key,
-                            std::vector<double>* out, int expected_size) const {
+bool YamlReader::DoubleList(const YAML::Node& node, const std::string& key, std::vector<double>* out,
+                            int expected_size) const {
   const YAML::Node n = node[key];
   const std::string want =
       expected_size >= 0 ? "a list of " + std::to_string(expected_size) + " numbers" : "a list of numbers";
@@ -135,9 +137,10 @@ bool YamlReader::DoubleList(const YAML::Node& node, const std::string& key,
   for (size_t i = 0; i < n.size(); ++i) {
     double v = 0;
     if (!ParseDoubleScalar(n[i], &v) || !std::isfinite(v)) {
-      Fail(LineOf(n[i]), key + "[" + std::to_string(i) + "]: '" +
-                             (n[i].IsScalar() ? n[i].Scalar() : std::string("<not a scalar>")) +
-                             "' is not a finite number", want);
+      Fail(LineOf(n[i]),
+           key + "[" + std::to_string(i) + "]: '" +
+               (n[i].IsScalar() ? n[i].Scalar() : std::string("<not a scalar>")) + "' is not a finite number",
+           want);
       return false;
     }
     values.push_back(v);

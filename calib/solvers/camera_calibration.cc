@@ -40,7 +40,8 @@ void CameraCalibrationOptions::Check() const {
   if (!(min_scaled_rcond >= 0)) fail("min_scaled_rcond must be >= 0");
   if (!(max_relative_focal_std > 0)) fail("max_relative_focal_std must be > 0");
   if (max_iterations < 1) fail("max_iterations must be >= 1");
-  if (uncertainty_grid_width < 2 || uncertainty_grid_width > 2000) fail("uncertainty_grid_width must be in [2, 2000]");
+  if (uncertainty_grid_width < 2 || uncertainty_grid_width > 2000)
+    fail("uncertainty_grid_width must be in [2, 2000]");
 }
 
 std::string CameraCalibrationResult::BriefReport() const {
@@ -53,16 +54,16 @@ std::string CameraCalibrationResult::BriefReport() const {
       << " rejected), f " << p[0] << " " << p[1] << ", c " << p[2] << " " << p[3] << "\n";
   }
   for (size_t c = 1; c < cameras.size(); ++c) {
-    s << cameras[c].name << "_from_" << cameras[0].name << ": t " << cameras[c].cam_from_cam0.translation.transpose()
-      << " m\n";
+    s << cameras[c].name << "_from_" << cameras[0].name << ": t "
+      << cameras[c].cam_from_cam0.translation.transpose() << " m\n";
   }
   for (const auto& p : trust.problems) s << "problem: " << p << "\n";
   for (const auto& w : trust.warnings) s << "warning: " << w << "\n";
   return s.str();
 }
 
-bool FocalFromHomographies(const std::vector<Eigen::Matrix3d>& homographies, double cu, double cv,
-                           double* fu, double* fv) {
+bool FocalFromHomographies(const std::vector<Eigen::Matrix3d>& homographies, double cu, double cv, double* fu,
+                           double* fv) {
   // Work in units of s px so that the unknowns x = (s/fu)^2, y = (s/fv)^2 are of order one.
   const double s = std::max(1.0, std::abs(cu) + std::abs(cv));
   Eigen::Matrix3d T;
@@ -114,7 +115,7 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-struct Pair {  // the corners of frame f in camera c
+struct Pair {            // the corners of frame f in camera c
   std::vector<int> obs;  // global observation indices
   bool pnp_ok = false;
   Rigid3d cam_from_target;
@@ -176,7 +177,8 @@ class Calibrator {
   // Fills u for points at distance (m) along each ray; distance inf: points at infinity.
   // intrinsics_only: the intrinsics' marginal covariance alone (rays fixed in the camera, no
   // frame or extrinsic term), which does not depend on the distance.
-  void ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out, bool intrinsics_only = false);
+  void ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out,
+                                bool intrinsics_only = false);
   double MedianTargetDistance(int c) const;
   std::vector<Eigen::Vector2d> Uv(const std::vector<int>& obs) const {
     std::vector<Eigen::Vector2d> v;
@@ -197,7 +199,8 @@ class Calibrator {
   }
   Rigid3d CamFromCam0(int c) const {
     const auto& q = cam_[c].q;
-    return Rigid3d(Eigen::Quaterniond(q[3], q[0], q[1], q[2]), Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
+    return Rigid3d(Eigen::Quaterniond(q[3], q[0], q[1], q[2]),
+                   Eigen::Vector3d(cam_[c].t[0], cam_[c].t[1], cam_[c].t[2]));
   }
   int NumInliers(const Pair& p) const {
     int n = 0;
@@ -213,16 +216,16 @@ class Calibrator {
   StageTimer timer_;
   int F_ = 0;
   CameraCalibrationResult r_;
-  std::vector<std::vector<Pair>> pairs_;            // [camera][frame]
+  std::vector<std::vector<Pair>> pairs_;  // [camera][frame]
   // Per camera, in one contiguous vector: Ceres orders parameter blocks of a group by address,
   // so contiguous storage fixes the elimination order (and the bits of the result) across runs.
   struct CamParams {
-    std::array<double, 8> k{};           // intrinsics
+    std::array<double, 8> k{};            // intrinsics
     std::array<double, 4> q{0, 0, 0, 1};  // cam_from_cam0 rotation, Eigen xyzw
-    std::array<double, 3> t{};           // cam_from_cam0 translation
+    std::array<double, 3> t{};            // cam_from_cam0 translation
   };
   std::vector<CamParams> cam_;
-  std::vector<std::array<double, 6>> poses_;        // cam0_from_target per frame
+  std::vector<std::array<double, 6>> poses_;  // cam0_from_target per frame
   // What the projection uncertainty needs of each frame of the covariance (step 6): its pose's
   // rotation R_f and right Jacobian J_r(w_f) (d pose point / d w_f = -R_f [x]x J_r), and the
   // blocks V_f^-1 and W_f V_f^-1 of the normal equations (unscaled: sigma^2 is applied later).
@@ -252,21 +255,22 @@ void Calibrator::Index() {
     for (size_t i = 0; i < d.t_ns.size(); ++i) {
       const int id = d.corner_id[i];
       if (id < 0 || id >= static_cast<int>(points_.size())) {
-        throw std::invalid_argument("CalibrateCameras: camera " + cam.name + ", corner " +
-                                    std::to_string(i) + ": corner_id " + std::to_string(id) +
+        throw std::invalid_argument("CalibrateCameras: camera " + cam.name + ", corner " + std::to_string(i) +
+                                    ": corner_id " + std::to_string(id) +
                                     " is not a point of the target (expected 0.." +
                                     std::to_string(points_.size() - 1) + ")");
       }
       if (!d.uv.row(i).allFinite()) {
-        throw std::invalid_argument("CalibrateCameras: camera " + cam.name + ", corner " +
-                                    std::to_string(i) + ": non-finite pixel coordinates");
+        throw std::invalid_argument("CalibrateCameras: camera " + cam.name + ", corner " + std::to_string(i) +
+                                    ": non-finite pixel coordinates");
       }
       frame_of.emplace(d.t_ns[i], 0);
     }
     total += d.t_ns.size();
   }
   for (const auto& p : points_) {
-    if (std::abs(p.z()) > 1e-9) throw std::invalid_argument("CalibrateCameras: target points must have z = 0");
+    if (std::abs(p.z()) > 1e-9)
+      throw std::invalid_argument("CalibrateCameras: target points must have z = 0");
   }
   for (auto& kv : frame_of) {
     kv.second = F_++;
@@ -304,7 +308,7 @@ void Calibrator::InitCamera(int c) {
   }
   if (static_cast<int>(frames.size()) < 3) {
     r_.trust.Fail(cam.name + ": only " + std::to_string(frames.size()) + " frames with at least " +
-                          std::to_string(opt_.min_corners_per_frame) + " corners (expected at least 3)");
+                  std::to_string(opt_.min_corners_per_frame) + " corners (expected at least 3)");
     return;
   }
   std::vector<int> subset;
@@ -317,8 +321,8 @@ void Calibrator::InitCamera(int c) {
   double fu = 0, fv = 0;
   PlanarPoseOptions loose;
   loose.max_rms_px = std::numeric_limits<double>::max();
-  bool have_focal = FocalFromHomographies(Hs, cu, cv, &fu, &fv) && fu > 0.05 * cam.width &&
-                    fu < 50.0 * cam.width;
+  bool have_focal =
+      FocalFromHomographies(Hs, cu, cv, &fu, &fv) && fu > 0.05 * cam.width && fu < 50.0 * cam.width;
   if (!have_focal) {
     // Sweep: the focal length whose PnP fits the (sub)set of frames best.
     double best = std::numeric_limits<double>::max();
@@ -366,9 +370,9 @@ void Calibrator::InitCamera(int c) {
     ceres::Problem problem;
     for (size_t k = 0; k < ok_frames.size(); ++k) {
       for (int i : pairs_[c][ok_frames[k]].obs) {
-        problem.AddResidualBlock(
-            new AnalyticTargetReprojectionCost(opt_.model, points_[r_.obs_corner_id[i]], r_.obs_uv.row(i).transpose()),
-            new ceres::HuberLoss(scale), cam_[c].k.data(), sub_poses[k].data());
+        problem.AddResidualBlock(new AnalyticTargetReprojectionCost(opt_.model, points_[r_.obs_corner_id[i]],
+                                                                    r_.obs_uv.row(i).transpose()),
+                                 new ceres::HuberLoss(scale), cam_[c].k.data(), sub_poses[k].data());
       }
     }
     std::vector<double*> poses;
@@ -400,7 +404,7 @@ void Calibrator::InitExtrinsics(int c) {
   }
   if (static_cast<int>(candidates.size()) < opt_.min_shared_frames) {
     r_.trust.Fail(in_[c].name + " shares " + std::to_string(candidates.size()) + " usable frames with " +
-                          in_[0].name + " (expected at least " + std::to_string(opt_.min_shared_frames) + ")");
+                  in_[0].name + " (expected at least " + std::to_string(opt_.min_shared_frames) + ")");
     return;
   }
   // Medoid rotation (smallest summed angle to the others) over an evenly spread subset;
@@ -647,7 +651,10 @@ void Calibrator::Stats() {
       const Pair& p = pairs_[c][f];
       if (p.obs.empty()) continue;
       const bool used = r_.frame_used[f] && p.used;
-      if (used) ++s.frames_used; else ++s.frames_rejected;
+      if (used)
+        ++s.frames_used;
+      else
+        ++s.frames_rejected;
       for (int i : p.obs) {
         if (used && r_.obs_inlier[i] && r_.obs_residual.row(i).allFinite()) {
           ++s.corners_used;
@@ -663,14 +670,15 @@ void Calibrator::Stats() {
     s.reprojection_rms_px = s.corners_used > 0 ? std::sqrt(sum_sq / s.corners_used) : 0.0;
     s.coverage = static_cast<double>(std::count(cells.begin(), cells.end(), 1)) / (g * g);
     for (int k = 0; k < kNumCameraParams; ++k) {
-      s.intrinsics_std[k] = r_.covariance.rows() > 0
-                                ? std::sqrt(std::max(0.0, r_.covariance(kNumCameraParams * c + k, kNumCameraParams * c + k)))
-                                : std::numeric_limits<double>::quiet_NaN();
+      s.intrinsics_std[k] =
+          r_.covariance.rows() > 0
+              ? std::sqrt(std::max(0.0, r_.covariance(kNumCameraParams * c + k, kNumCameraParams * c + k)))
+              : std::numeric_limits<double>::quiet_NaN();
     }
     const std::string& name = in_[c].name;
     if (s.frames_used < opt_.min_frames) {
       r_.trust.Fail(name + ": " + std::to_string(s.frames_used) + " frames used (expected at least " +
-                            std::to_string(opt_.min_frames) + ")");
+                    std::to_string(opt_.min_frames) + ")");
     }
     if (s.coverage < opt_.min_coverage) {
       std::ostringstream m;
@@ -718,7 +726,8 @@ double Calibrator::MedianTargetDistance(int c) const {
   return stats::Median(d);
 }
 
-void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out, bool intrinsics_only) {
+void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUncertainty* out,
+                                          bool intrinsics_only) {
   ProjectionUncertainty& u = *out;
   const int G = static_cast<int>(r_.covariance.rows());
   if (G == 0 || frame_blocks_.empty() || !r_.covariance.allFinite() || !(distance > 0)) return;
@@ -732,7 +741,8 @@ void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUnce
   model.height = in_[c].height;
   model.params = cam_[c].k;
   const int nu = opt_.uncertainty_grid_width;
-  const int nv = std::max(2, static_cast<int>(std::lround(static_cast<double>(model.height) / model.width * nu)));
+  const int nv =
+      std::max(2, static_cast<int>(std::lround(static_cast<double>(model.height) / model.width * nu)));
   u.grid_u = Eigen::VectorXd::LinSpaced(nu, 0.0, model.width - 1.0);
   u.grid_v = Eigen::VectorXd::LinSpaced(nv, 0.0, model.height - 1.0);
   u.std_px.setConstant(nv, nu, std::numeric_limits<double>::quiet_NaN());
@@ -752,7 +762,8 @@ void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUnce
       double uv[2];
       Eigen::Matrix<double, 2, 8, Eigen::RowMajor> J_k;
       Eigen::Matrix<double, 2, 3> J_P;
-      if (!reprojection_internal::ProjectWithJacobians(opt_.model, cam_[c].k.data(), p_c, uv, J_k.data(), &J_P)) {
+      if (!reprojection_internal::ProjectWithJacobians(opt_.model, cam_[c].k.data(), p_c, uv, J_k.data(),
+                                                       &J_P)) {
         continue;
       }
       if (intrinsics_only) {

@@ -77,47 +77,47 @@ namespace eurocalib::solvers {
 
 struct CameraCalibrationOptions {
   CameraModelType model = CameraModelType::kPinholeRadtan;
-  int min_corners_per_frame = 8;     // frames with fewer corners (after outliers) are not used
-  int min_frames = 5;                // per camera; fewer -> a problem is reported
-  int min_shared_frames = 3;         // frames seen by cam0 and camera c, for cam_from_cam0
-  int max_init_frames = 80;          // frames (evenly spread) used for the per-camera stage 2
-  double huber_px = 1.0;             // Huber loss scale of the robust solves, px
-  double outlier_sigmas = 5.0;       // outlier when |r| > outlier_sigmas * 1.4826 * MAD(|r|)...
-  double outlier_min_px = 1.0;       // ...and |r| > this, px (keeps clean data untouched)
-  double max_pose_rms_px = 20.0;     // PnP of a frame with a larger RMS drops the frame, px
-  int coverage_grid = 10;            // coverage = occupied cells of a grid x grid image partition
-  double min_coverage = 0.3;         // fraction of cells with an inlier corner; less -> problem
-  double min_scaled_rcond = 1e-12;   // min/max eigenvalue of the unit-diagonal S; less -> problem
+  int min_corners_per_frame = 8;         // frames with fewer corners (after outliers) are not used
+  int min_frames = 5;                    // per camera; fewer -> a problem is reported
+  int min_shared_frames = 3;             // frames seen by cam0 and camera c, for cam_from_cam0
+  int max_init_frames = 80;              // frames (evenly spread) used for the per-camera stage 2
+  double huber_px = 1.0;                 // Huber loss scale of the robust solves, px
+  double outlier_sigmas = 5.0;           // outlier when |r| > outlier_sigmas * 1.4826 * MAD(|r|)...
+  double outlier_min_px = 1.0;           // ...and |r| > this, px (keeps clean data untouched)
+  double max_pose_rms_px = 20.0;         // PnP of a frame with a larger RMS drops the frame, px
+  int coverage_grid = 10;                // coverage = occupied cells of a grid x grid image partition
+  double min_coverage = 0.3;             // fraction of cells with an inlier corner; less -> problem
+  double min_scaled_rcond = 1e-12;       // min/max eigenvalue of the unit-diagonal S; less -> problem
   double max_relative_focal_std = 0.02;  // std(fu)/fu above this -> problem
-  int max_iterations = 100;          // per Ceres solve
-  int uncertainty_grid_width = 60;   // grid points across the imager of the uncertainty map (mrcal's)
-  void Check() const;                // throws std::invalid_argument
+  int max_iterations = 100;              // per Ceres solve
+  int uncertainty_grid_width = 60;       // grid points across the imager of the uncertainty map (mrcal's)
+  void Check() const;                    // throws std::invalid_argument
 };
 
 // One camera's observations: corners of the target, one row per corner (io::Detections layout).
 struct CameraObservations {
-  std::string name;              // "cam0", ...
-  int width = 0;                 // px
-  int height = 0;                // px
-  io::Detections detections;     // t_ns, corner_id, uv
+  std::string name;           // "cam0", ...
+  int width = 0;              // px
+  int height = 0;             // px
+  io::Detections detections;  // t_ns, corner_id, uv
 };
 
 struct CameraCalibrationStats {
   double reprojection_rms_px = 0.0;  // over inlier corners, sqrt(mean |r|^2)
   int frames_used = 0;
-  int frames_rejected = 0;           // frames with corners that the solve could not use
+  int frames_rejected = 0;  // frames with corners that the solve could not use
   int corners_used = 0;
-  int corners_rejected = 0;          // outliers plus corners of rejected frames
-  double coverage = 0.0;             // fraction of grid cells holding an inlier corner
+  int corners_rejected = 0;                               // outliers plus corners of rejected frames
+  double coverage = 0.0;                                  // fraction of grid cells holding an inlier corner
   std::array<double, kNumCameraParams> intrinsics_std{};  // fu fv cu cv d0..d3
 };
 
 // Projection uncertainty of one camera over a grid of its imager (step 6 above).
 struct ProjectionUncertainty {
   double distance_m = std::numeric_limits<double>::quiet_NaN();  // of the points along each ray
-  Eigen::VectorXd grid_u;      // px, columns (0 .. width-1), the grid of calib/eval/projection_diff.h
-  Eigen::VectorXd grid_v;      // px, rows (0 .. height-1)
-  Eigen::MatrixXd std_px;      // (row, col): sqrt(trace Var(q)), px; NaN where q does not unproject
+  Eigen::VectorXd grid_u;  // px, columns (0 .. width-1), the grid of calib/eval/projection_diff.h
+  Eigen::VectorXd grid_v;  // px, rows (0 .. height-1)
+  Eigen::MatrixXd std_px;  // (row, col): sqrt(trace Var(q)), px; NaN where q does not unproject
   // Over the finite grid points; NaN when none.
   double median_px = std::numeric_limits<double>::quiet_NaN();
   double p95_px = std::numeric_limits<double>::quiet_NaN();
@@ -134,7 +134,7 @@ struct CalibratedCamera {
   Eigen::Vector3d rotation_std = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   Eigen::Vector3d translation_std = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   CameraCalibrationStats stats;
-  ProjectionUncertainty projection_uncertainty;  // empty grid when the covariance was not computed
+  ProjectionUncertainty projection_uncertainty;           // empty grid when the covariance was not computed
   ProjectionUncertainty projection_uncertainty_infinity;  // the same of points at infinity (distance inf)
   // Of the intrinsics alone (step 6: J_k Sigma_KK J_k^T, rays held in the camera, no rotation
   // fitted); distance_m inf, as the map does not depend on the distance.
@@ -142,16 +142,16 @@ struct CalibratedCamera {
 };
 
 struct CameraCalibrationResult {
-  std::vector<CalibratedCamera> cameras;     // in input order; cameras[0] is the reference
+  std::vector<CalibratedCamera> cameras;  // in input order; cameras[0] is the reference
   // Covariance of [K_0 (8), ..., K_{C-1} (8), (rot 3, trans 3) for c = 1..C-1], rot the rotation
   // vector phi of cam_from_cam0 = Exp(phi) * estimate (rad), trans in m.
   Eigen::MatrixXd covariance;
-  double scaled_rcond = 0.0;                 // degeneracy measure of S (see options)
-  double residual_sigma_px = 0.0;            // sqrt(SSR / (2N - P)) per residual component
+  double scaled_rcond = 0.0;       // degeneracy measure of S (see options)
+  double residual_sigma_px = 0.0;  // sqrt(SSR / (2N - P)) per residual component
 
   // Frames of the joint problem (sorted by time) and their target poses.
   std::vector<TimestampNs> frame_t_ns;
-  std::vector<Rigid3d> cam0_from_target;     // per frame (meaningless for unused frames)
+  std::vector<Rigid3d> cam0_from_target;  // per frame (meaningless for unused frames)
   std::vector<bool> frame_used;
 
   // Every input corner, in input order per camera concatenated over cameras.
@@ -159,13 +159,13 @@ struct CameraCalibrationResult {
   std::vector<TimestampNs> obs_t_ns;
   std::vector<int> obs_corner_id;
   Eigen::MatrixX2d obs_uv;
-  Eigen::MatrixX2d obs_residual;             // predicted - observed, px; NaN when not evaluated
+  Eigen::MatrixX2d obs_residual;  // predicted - observed, px; NaN when not evaluated
   std::vector<bool> obs_inlier;
 
-  int solver_iterations = 0;                 // summed over the Ceres solves
+  int solver_iterations = 0;  // summed over the Ceres solves
   double solve_seconds = 0.0;
   std::vector<std::pair<std::string, double>> stage_seconds;  // wall time of each stage
-  Trust trust;                               // degeneracy findings (problems); usable() when none
+  Trust trust;  // degeneracy findings (problems); usable() when none
   std::string BriefReport() const;
 };
 
@@ -180,7 +180,7 @@ CameraCalibrationResult CalibrateCameras(const std::vector<CameraObservations>& 
 
 // Focal lengths (fu, fv) from target homographies with the principal point at (cu, cv) and zero
 // skew (stage 1 above). Returns false when the views do not determine them.
-bool FocalFromHomographies(const std::vector<Eigen::Matrix3d>& homographies, double cu, double cv,
-                           double* fu, double* fv);
+bool FocalFromHomographies(const std::vector<Eigen::Matrix3d>& homographies, double cu, double cv, double* fu,
+                           double* fv);
 
 }  // namespace eurocalib::solvers

@@ -30,10 +30,10 @@ CameraModel TrueCamera(CameraModelType type, int which) {
   m.width = 752;
   m.height = 480;
   if (type == CameraModelType::kPinholeRadtan) {
-    m.params = which == 0 ? std::array<double, 8>{458.654, 457.296, 367.215, 248.375, -0.28340811, 0.07395907,
-                                                 0.00019359, 1.76187114e-05}
-                          : std::array<double, 8>{457.587, 456.134, 379.999, 255.238, -0.28368365, 0.07451284,
-                                                 -0.00010473, -3.55590700e-05};
+    m.params = which == 0 ? std::array<double, 8>{458.654,     457.296,    367.215,    248.375,
+                                                  -0.28340811, 0.07395907, 0.00019359, 1.76187114e-05}
+                          : std::array<double, 8>{457.587,     456.134,    379.999,     255.238,
+                                                  -0.28368365, 0.07451284, -0.00010473, -3.55590700e-05};
   } else {
     m.params = which == 0 ? std::array<double, 8>{350.0, 351.0, 370.0, 245.0, -0.01, 0.02, -0.01, 0.002}
                           : std::array<double, 8>{352.0, 350.5, 380.0, 250.0, -0.012, 0.018, -0.008, 0.001};
@@ -76,12 +76,11 @@ Synthetic MakeSynthetic(CameraModelType type, int num_frames, double sigma_px, u
   for (int f = 0; f < num_frames; ++f) {
     const double d = 0.7 + 1.5 * u01(rng);
     const Eigen::Vector3d at(0.7 * d * uni(rng), 0.45 * d * uni(rng), d);
-    const Eigen::Matrix3d R =
-        (Eigen::AngleAxisd(0.7 * uni(rng), Eigen::Vector3d::UnitX()) *
-         Eigen::AngleAxisd(0.7 * uni(rng), Eigen::Vector3d::UnitY()) *
-         Eigen::AngleAxisd(M_PI * uni(rng), Eigen::Vector3d::UnitZ()) *
-         Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()))
-            .toRotationMatrix();
+    const Eigen::Matrix3d R = (Eigen::AngleAxisd(0.7 * uni(rng), Eigen::Vector3d::UnitX()) *
+                               Eigen::AngleAxisd(0.7 * uni(rng), Eigen::Vector3d::UnitY()) *
+                               Eigen::AngleAxisd(M_PI * uni(rng), Eigen::Vector3d::UnitZ()) *
+                               Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()))
+                                  .toRotationMatrix();
     const Rigid3d cam0_from_target(Eigen::Quaterniond(R), at - R * centre);
     const TimestampNs stamp = 1'000'000'000LL + f * 50'000'000LL;
     s.cam0_from_target[stamp] = cam0_from_target;
@@ -137,16 +136,19 @@ void ExpectRecovered(const Synthetic& s, const CameraCalibrationResult& r, doubl
     for (int k = 0; k < 8; ++k) {
       const double err = r.cameras[c].model.params[k] - s.cameras[c].params[k];
       EXPECT_LT(std::abs(err), max_sigmas * r.cameras[c].stats.intrinsics_std[k])
-          << "cam" << c << " param " << k << " err " << err << " std " << r.cameras[c].stats.intrinsics_std[k];
+          << "cam" << c << " param " << k << " err " << err << " std "
+          << r.cameras[c].stats.intrinsics_std[k];
     }
-    EXPECT_LT(MaxProjectionDifference(s.cameras[c], r.cameras[c].model, s.obs[c].detections.uv), max_projection_px);
+    EXPECT_LT(MaxProjectionDifference(s.cameras[c], r.cameras[c].model, s.obs[c].detections.uv),
+              max_projection_px);
   }
   // The reported extrinsic uncertainty is honest: errors within max_sigmas of it per axis.
   const Eigen::Vector3d t_err = r.cameras[1].cam_from_cam0.translation - s.cam1_from_cam0.translation;
   const Eigen::AngleAxisd r_err(r.cameras[1].cam_from_cam0.rotation * s.cam1_from_cam0.rotation.inverse());
   for (int k = 0; k < 3; ++k) {
     EXPECT_LT(std::abs(t_err[k]), max_sigmas * r.cameras[1].translation_std[k]) << "translation axis " << k;
-    EXPECT_LT(std::abs(r_err.angle() * r_err.axis()[k]), max_sigmas * r.cameras[1].rotation_std[k]) << "rotation axis " << k;
+    EXPECT_LT(std::abs(r_err.angle() * r_err.axis()[k]), max_sigmas * r.cameras[1].rotation_std[k])
+        << "rotation axis " << k;
   }
   EXPECT_LT(RotationDifferenceDeg(r.cameras[1].cam_from_cam0, s.cam1_from_cam0), /*max_deg=*/0.01);
   EXPECT_LT((r.cameras[1].cam_from_cam0.translation - s.cam1_from_cam0.translation).norm(), /*max_m=*/1e-4);
@@ -173,13 +175,17 @@ TEST(CameraCalibration, ReportedStandardDeviationsMatchTheErrorSpread) {
     }
     for (int c = 0; c < 2; ++c) {
       for (int k = 0; k < 8; ++k) {
-        intr += std::pow((r.cameras[c].model.params[k] - s.cameras[c].params[k]) / r.cameras[c].stats.intrinsics_std[k], 2), ++n_intr;
+        intr += std::pow(
+            (r.cameras[c].model.params[k] - s.cameras[c].params[k]) / r.cameras[c].stats.intrinsics_std[k],
+            2),
+            ++n_intr;
       }
     }
   }
-  const double rms_rot = std::sqrt(rot / n_rot), rms_trans = std::sqrt(trans / n_trans), rms_intr = std::sqrt(intr / n_intr);
-  std::cout << "RMS of error / reported std: rotation " << rms_rot << ", translation " << rms_trans << ", intrinsics "
-            << rms_intr << "\n";
+  const double rms_rot = std::sqrt(rot / n_rot), rms_trans = std::sqrt(trans / n_trans),
+               rms_intr = std::sqrt(intr / n_intr);
+  std::cout << "RMS of error / reported std: rotation " << rms_rot << ", translation " << rms_trans
+            << ", intrinsics " << rms_intr << "\n";
   EXPECT_NEAR(rms_rot, 1.0, 0.25);
   EXPECT_NEAR(rms_trans, 1.0, 0.25);
   EXPECT_NEAR(rms_intr, 1.0, 0.25);
@@ -275,7 +281,8 @@ TEST(CameraCalibration, RecoversRadtanStereoRig) {
   const auto r = CalibrateCameras(s.obs, s.points, options);
   ExpectRecovered(s, r, /*max_sigmas=*/4.0);
   for (int c = 0; c < 2; ++c) {
-    EXPECT_NEAR(r.cameras[c].stats.reprojection_rms_px, 0.1 * std::sqrt(2.0), 0.01) << "sigma 0.1 px per axis";
+    EXPECT_NEAR(r.cameras[c].stats.reprojection_rms_px, 0.1 * std::sqrt(2.0), 0.01)
+        << "sigma 0.1 px per axis";
     EXPECT_EQ(r.cameras[c].stats.corners_rejected, 0) << "clean data keeps every corner";
   }
   EXPECT_NEAR(r.residual_sigma_px, 0.1, 0.01);
@@ -353,7 +360,8 @@ TEST(CameraCalibration, HooksSeeEveryStageAndInterruptStopsTheRun) {
   // iterations follow with their costs.
   std::vector<std::string> starts;
   for (const Progress& p : seen) {
-    EXPECT_EQ(p.num_stages, 8);  // index, 2 cameras, extrinsics, robust, least squares, covariance, uncertainty
+    EXPECT_EQ(p.num_stages,
+              8);  // index, 2 cameras, extrinsics, robust, least squares, covariance, uncertainty
     if (p.iteration < 0) {
       EXPECT_EQ(p.stage_index, static_cast<int>(starts.size()));
       starts.push_back(p.stage);

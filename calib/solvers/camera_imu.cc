@@ -2,8 +2,8 @@
 
 #include <algorithm>
 #include <array>
-#include <cstdio>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <map>
 #include <memory>
@@ -41,11 +41,13 @@ void CameraImuOptions::Check() const {
   if (!(outlier_threshold_sigma > 1.0)) fail("outlier_threshold_sigma must be > 1");
   if (max_iterations < 1) fail("max_iterations must be >= 1");
   if (num_threads < 1) fail("num_threads must be >= 1");
-  if (!(imu_model_check_p_value > 0.0 && imu_model_check_p_value < 1.0)) fail("imu_model_check_p_value must be in (0, 1)");
+  if (!(imu_model_check_p_value > 0.0 && imu_model_check_p_value < 1.0))
+    fail("imu_model_check_p_value must be in (0, 1)");
   if (!(imu_model_check_max_std > 0.0)) fail("imu_model_check_max_std must be > 0");
   if (!(max_target_scale_error > 0.0)) fail("max_target_scale_error must be > 0");
   for (const Rigid3d& T : held.body_from_sensor) {
-    if (!T.translation.allFinite() || !T.rotation.coeffs().allFinite() || std::abs(T.rotation.norm() - 1.0) > 1e-6) {
+    if (!T.translation.allFinite() || !T.rotation.coeffs().allFinite() ||
+        std::abs(T.rotation.norm() - 1.0) > 1e-6) {
       fail("held.body_from_sensor must be finite rigid transforms (unit rotation)");
     }
   }
@@ -57,10 +59,13 @@ void CameraImuOptions::Check() const {
   }
   if (held.imu_matrices) {
     if (imu_model != ImuModel::kScaleMisalignment) {
-      fail("held.imu_matrices needs imu_model scale-misalignment (the calibrated model holds them at identity)");
+      fail(
+          "held.imu_matrices needs imu_model scale-misalignment (the calibrated model holds them at "
+          "identity)");
     }
     for (const Eigen::Matrix3d* M : {&held.gyro_matrix, &held.accel_matrix}) {
-      if (!M->allFinite() || !(std::abs(M->determinant()) > 1e-6)) fail("held IMU matrices must be finite and invertible");
+      if (!M->allFinite() || !(std::abs(M->determinant()) > 1e-6))
+        fail("held IMU matrices must be finite and invertible");
     }
     if (held.accel_matrix(0, 1) != 0.0 || held.accel_matrix(0, 2) != 0.0 || held.accel_matrix(1, 2) != 0.0) {
       fail("held.accel_matrix must be lower triangular (the accelerometer defines the body frame)");
@@ -70,9 +75,9 @@ void CameraImuOptions::Check() const {
 
 namespace {
 
-using spline::KnotGrid;
 using so3::Quat;
 using so3::Vec3;
+using spline::KnotGrid;
 using stats::Median;
 
 constexpr imu::ImuMatrixShapes kShapes = imu::kAccelerometerDefinesBody;
@@ -257,9 +262,9 @@ struct FrameObs {
   double t_cam = 0.0;  // s since t0, camera clock
   std::vector<Eigen::Vector3d> points;
   std::vector<Eigen::Vector2d> uv;
-  Rigid3d cam_from_target;                // the frame's own best pose (fixed intrinsics)
+  Rigid3d cam_from_target;                  // the frame's own best pose (fixed intrinsics)
   Eigen::Matrix<double, 6, 6> information;  // J^T J of the pixel residuals in e at that pose (1 px)
-  double sum_sq_px = 0.0;                 // residual sum of squares at that pose
+  double sum_sq_px = 0.0;                   // residual sum of squares at that pose
 };
 
 // A frame's own best pose with the intrinsics fixed, from the one target-pose estimator
@@ -328,21 +333,21 @@ struct ProblemLayout {
   ResidualRows bias_prior;            // the bias random walk between knots
   std::vector<ResidualRows> cameras;  // each camera's frames (6 rows each, or 2 per corner)
   long num_rows = 0;
-  std::vector<double> row_time;       // per row, s since t0 (body clock): the covariance's time bins
-  std::vector<double*> nuisance;      // trajectory and biases: marginalised in the covariance
-  std::vector<double*> interest;      // T_BS blocks, estimated offsets, gravity, [M_g, M_a]
+  std::vector<double> row_time;   // per row, s since t0 (body clock): the covariance's time bins
+  std::vector<double*> nuisance;  // trajectory and biases: marginalised in the covariance
+  std::vector<double*> interest;  // T_BS blocks, estimated offsets, gravity, [M_g, M_a]
 };
 
 // What BuildProblem builds.
 struct ProblemSpec {
-  bool refine_extrinsics = true;  // false: T_BS, offsets and IMU matrices held (trajectory stage)
-  bool imu_matrices = false;      // M_g, M_a and the target scale in the problem (estimated, or at
-                                  // identity to score)
-  bool imu_matrices_free = true;  // false: M_g, M_a held (at identity, the calibrated model)
-  bool target_scale_free = false; // the target scale variable (scored in the covariance problem;
-                                  // estimated only to name a target of the wrong size)
-  bool hold_given = true;         // options.held values constant (the covariance problem frees them
-                                  // to state their information at the held values)
+  bool refine_extrinsics = true;   // false: T_BS, offsets and IMU matrices held (trajectory stage)
+  bool imu_matrices = false;       // M_g, M_a and the target scale in the problem (estimated, or at
+                                   // identity to score)
+  bool imu_matrices_free = true;   // false: M_g, M_a held (at identity, the calibrated model)
+  bool target_scale_free = false;  // the target scale variable (scored in the covariance problem;
+                                   // estimated only to name a target of the wrong size)
+  bool hold_given = true;          // options.held values constant (the covariance problem frees them
+                                   // to state their information at the held values)
 };
 
 // The information of the interest blocks with the nuisance blocks eliminated, and the gradient
@@ -430,9 +435,9 @@ class Solver {
   std::array<double, 9> ma_ = imu::IdentityParams(kShapes.accel);
   double target_scale_[1] = {1.0};
   bool estimate_target_scale_ = false;  // Solve with the target scale free
-  double chain_scale_ = 1.0;  // the camera chain's translations in target units (1 / target scale)
+  double chain_scale_ = 1.0;            // the camera chain's translations in target units (1 / target scale)
   ImuModel model_ = ImuModel::kCalibrated;  // of the current solve (kAuto starts calibrated)
-  int imu_first_ = 0, imu_last_ = -1;  // IMU samples inside the spline
+  int imu_first_ = 0, imu_last_ = -1;       // IMU samples inside the spline
   double sigma_g_ = 0.0, sigma_a_ = 0.0;
 };
 
@@ -512,7 +517,8 @@ void Solver<N>::InitialiseTimeAndRotation() {
   for (size_t c = 0; c < cams_.size(); ++c) {
     auto& cs = cams_[c];
     std::vector<double> periods;
-    for (size_t i = 1; i < cs.frames.size(); ++i) periods.push_back(cs.frames[i].t_cam - cs.frames[i - 1].t_cam);
+    for (size_t i = 1; i < cs.frames.size(); ++i)
+      periods.push_back(cs.frames[i].t_cam - cs.frames[i - 1].t_cam);
     const double period = Median(periods);
     std::vector<double> mid, dt, norm;
     std::vector<Eigen::Vector3d> w_cam;
@@ -521,13 +527,15 @@ void Solver<N>::InitialiseTimeAndRotation() {
       if (d > 1.5 * period) continue;  // a gap: the rate over it is not a rate at one time
       // Camera-frame rate: Log(R_CT_i R_CT_{i+1}^T) / dt
       const Eigen::Vector3d w = so3::Log<double>(cs.frames[i - 1].cam_from_target.rotation *
-                                                       cs.frames[i].cam_from_target.rotation.conjugate()) / d;
+                                                 cs.frames[i].cam_from_target.rotation.conjugate()) /
+                                d;
       mid.push_back(0.5 * (cs.frames[i].t_cam + cs.frames[i - 1].t_cam));
       dt.push_back(d);
       norm.push_back(w.norm());
       w_cam.push_back(w);
     }
-    if (mid.size() < 10) throw std::runtime_error("camera " + in_.cameras[c].name + ": too few consecutive frames");
+    if (mid.size() < 10)
+      throw std::runtime_error("camera " + in_.cameras[c].name + ": too few consecutive frames");
     if (opt_.estimate_time_offset) {
       cs.offset = EstimateTimeOffsetByCorrelation(imu_t_, in_.gyro, mid, dt, norm, opt_.max_time_offset_s,
                                                   &cs.correlation);
@@ -542,7 +550,8 @@ void Solver<N>::InitialiseTimeAndRotation() {
       a.push_back(w_cam[k]);
       b.push_back(g);
     }
-    if (a.size() < 10) throw std::runtime_error("camera " + in_.cameras[c].name + ": too few frames overlap the IMU");
+    if (a.size() < 10)
+      throw std::runtime_error("camera " + in_.cameras[c].name + ": too few frames overlap the IMU");
     Eigen::Vector3d bias = Eigen::Vector3d::Zero();
     Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
     for (int it = 0; it < 5; ++it) {
@@ -606,8 +615,10 @@ void Solver<N>::InitialiseSpline() {
     }
     cs.frames = std::move(kept);
     if (cs.frames.size() < 10) {
-      throw std::runtime_error("camera " + in_.cameras[c].name + ": fewer than 10 frames inside the IMU span after "
-                               "the time offset of " + std::to_string(cs.offset) + " s");
+      throw std::runtime_error("camera " + in_.cameras[c].name +
+                               ": fewer than 10 frames inside the IMU span after "
+                               "the time offset of " +
+                               std::to_string(cs.offset) + " s");
     }
   }
   std::sort(samples.begin(), samples.end(), [](const Sample& x, const Sample& y) { return x.t < y.t; });
@@ -648,7 +659,8 @@ void Solver<N>::InitialiseSpline() {
   ba_.assign(bias_grid_.num_knots, {0.0, 0.0, 0.0});
 
   imu_first_ = static_cast<int>(std::lower_bound(imu_t_.begin(), imu_t_.end(), start) - imu_t_.begin());
-  imu_last_ = static_cast<int>(std::upper_bound(imu_t_.begin(), imu_t_.end(), grid_.MaxTime(N)) - imu_t_.begin()) - 1;
+  imu_last_ =
+      static_cast<int>(std::upper_bound(imu_t_.begin(), imu_t_.end(), grid_.MaxTime(N)) - imu_t_.begin()) - 1;
   // Gravity: over a sequence that starts and ends near rest, the mean of R_WB f_B is -g_W.
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
   const spline::So3Spline<N> rs(grid_.t0, dt, [&] {
@@ -670,7 +682,8 @@ FrameGeometry<N> Solver<N>::Geometry(size_t c, const FrameObs& f) const {
   int seg;
   double u;
   if (!grid_.Locate(f.t_cam + cams_[c].offset, N, &seg, &u)) {
-    throw std::runtime_error("camera " + in_.cameras[c].name + ": time offset " + std::to_string(cams_[c].offset) +
+    throw std::runtime_error("camera " + in_.cameras[c].name + ": time offset " +
+                             std::to_string(cams_[c].offset) +
                              " s moved a frame off the spline (expected |offset - initial| < spline margin)");
   }
   g.first_knot = std::clamp(seg - kSegmentMargin, 0, grid_.num_knots - kKnots);
@@ -711,7 +724,8 @@ template <int N>
 void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& spec, ProblemLayout* layout) {
   // One manifold object per kind, shared by the blocks (the problem deletes it once).
   ceres::Manifold* rotation = NewRotationManifold();
-  for (auto& r : rot_) problem->AddParameterBlock(r.data(), 4, rotation), layout->nuisance.push_back(r.data());
+  for (auto& r : rot_)
+    problem->AddParameterBlock(r.data(), 4, rotation), layout->nuisance.push_back(r.data());
   for (auto& p : pos_) problem->AddParameterBlock(p.data(), 3), layout->nuisance.push_back(p.data());
   for (auto* biases : {&bg_, &ba_}) {
     for (auto& v : *biases) problem->AddParameterBlock(v.data(), 3), layout->nuisance.push_back(v.data());
@@ -731,7 +745,8 @@ void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& s
   }
   for (auto& cs : cams_) {
     problem->AddParameterBlock(&cs.offset, 1);
-    if (!opt_.estimate_time_offset || !spec.refine_extrinsics || (spec.hold_given && !opt_.held.time_offset_s.empty())) {
+    if (!opt_.estimate_time_offset || !spec.refine_extrinsics ||
+        (spec.hold_given && !opt_.held.time_offset_s.empty())) {
       problem->SetParameterBlockConstant(&cs.offset);
     }
     if (opt_.estimate_time_offset) layout->interest.push_back(&cs.offset);
@@ -759,10 +774,18 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
   for (int i = imu_first_; i <= imu_last_; ++i) {
     int seg, bseg;
     double u, ub;
-    if (!grid_.Locate(imu_t_[i], N, &seg, &u) || !bias_grid_.Locate(imu_t_[i], kBiasOrder, &bseg, &ub)) continue;
-    auto* f = new ImuFunctor<N>{u, 1.0 / grid_.dt, ub, 1.0 / bias_grid_.dt, in_.gyro.row(i).transpose(),
-                                in_.accel.row(i).transpose(), 1.0 / sigma_g_, 1.0 / sigma_a_,
-                                opt_.gravity_magnitude, imu_matrices};
+    if (!grid_.Locate(imu_t_[i], N, &seg, &u) || !bias_grid_.Locate(imu_t_[i], kBiasOrder, &bseg, &ub))
+      continue;
+    auto* f = new ImuFunctor<N>{u,
+                                1.0 / grid_.dt,
+                                ub,
+                                1.0 / bias_grid_.dt,
+                                in_.gyro.row(i).transpose(),
+                                in_.accel.row(i).transpose(),
+                                1.0 / sigma_g_,
+                                1.0 / sigma_a_,
+                                opt_.gravity_magnitude,
+                                imu_matrices};
     auto* cost = new ceres::DynamicAutoDiffCostFunction<ImuFunctor<N>, kStride>(f);
     std::vector<double*> blocks;
     for (int j = 0; j < N; ++j) blocks.push_back(rot_[seg + j].data()), cost->AddParameterBlock(4);
@@ -798,8 +821,9 @@ void Solver<N>::AddBiasPrior(ceres::Problem* problem, ProblemLayout* layout) {
                               nullptr, ba_[j].data(), ba_[j + 1].data());
     layout->num_rows += 6;
     // Between the two knots' centres t0 + (j + 1 - K/2) dt and the next.
-    layout->row_time.insert(layout->row_time.end(), 6,
-                            bias_grid_.t0 + (static_cast<double>(j) + 1.5 - 0.5 * kBiasOrder) * bias_grid_.dt);
+    layout->row_time.insert(
+        layout->row_time.end(), 6,
+        bias_grid_.t0 + (static_cast<double>(j) + 1.5 - 0.5 * kBiasOrder) * bias_grid_.dt);
   }
   layout->bias_prior = ResidualRows::Range(first, layout->num_rows);
 }
@@ -897,7 +921,10 @@ void Solver<N>::Covariance() {
   std::vector<double*> kept = layout.interest;
   const bool calibrated = model_ == ImuModel::kCalibrated;
   kept.erase(std::remove_if(kept.begin(), kept.end(),
-                            [&](double* p) { return p == target_scale_ || (calibrated && (p == mg_.data() || p == ma_.data())); }),
+                            [&](double* p) {
+                              return p == target_scale_ ||
+                                     (calibrated && (p == mg_.data() || p == ma_.data()));
+                            }),
              kept.end());
   TargetScaleTest(info, kept);
   if (calibrated) ImuModelTest(info, kept);
@@ -933,7 +960,8 @@ void Solver<N>::ResidualCorrelation(const MarginalInformation& m, const ProblemL
   const Eigen::VectorXd& r = m.residuals;
   auto stream = [&](const ResidualRows& rows) {
     Eigen::MatrixXd x(rows.count, rows.width);
-    for (long k = 0; k < rows.count; ++k) x.row(k) = r.segment(rows.first + k * rows.stride, rows.width).transpose();
+    for (long k = 0; k < rows.count; ++k)
+      x.row(k) = r.segment(rows.first + k * rows.stride, rows.width).transpose();
     return x;
   };
   const int imu_lags = static_cast<int>(std::lround(m.bandwidth_s / imu_dt_));
@@ -969,16 +997,20 @@ MarginalInformation Solver<N>::Marginalise(ceres::Problem* problem, const Proble
   }
   for (size_t c = 0; c < layout.cameras.size(); ++c) {
     const ResidualRows& rows = layout.cameras[c];
-    for (long k = rows.first; k < rows.first + rows.size(); ++k) times.row_stream[k] = 2 + static_cast<int>(c);
+    for (long k = rows.first; k < rows.first + rows.size(); ++k)
+      times.row_stream[k] = 2 + static_cast<int>(c);
   }
-  MarginalInformation m = solvers::Marginalise(problem, layout.nuisance, layout.interest, opt_.num_threads,
-                                               [&](const Eigen::VectorXd& r) {
-                                                 if (r.size() != layout.num_rows) {
-                                                   throw std::logic_error("CalibrateCameraImu: residual layout mismatch");
-                                                 }
-                                                 return VarianceScales(layout, r);
-                                               }, &times);
-  if (!m.nuisance_determined) result_.trust.Fail("the trajectory and biases are not determined (singular information matrix)");
+  MarginalInformation m = solvers::Marginalise(
+      problem, layout.nuisance, layout.interest, opt_.num_threads,
+      [&](const Eigen::VectorXd& r) {
+        if (r.size() != layout.num_rows) {
+          throw std::logic_error("CalibrateCameraImu: residual layout mismatch");
+        }
+        return VarianceScales(layout, r);
+      },
+      &times);
+  if (!m.nuisance_determined)
+    result_.trust.Fail("the trajectory and biases are not determined (singular information matrix)");
   return m;
 }
 
@@ -1017,8 +1049,10 @@ template <int N>
 typename Solver<N>::Score Solver<N>::ScoreOf(const MarginalInformation& m, const std::vector<double*>& tested,
                                              const std::vector<double*>& others) const {
   std::vector<int> ct, co;
-  for (double* b : tested) for (int k : m.Columns(b)) ct.push_back(k);
-  for (double* b : others) for (int k : m.Columns(b)) co.push_back(k);
+  for (double* b : tested)
+    for (int k : m.Columns(b)) ct.push_back(k);
+  for (double* b : others)
+    for (int k : m.Columns(b)) co.push_back(k);
   const Eigen::MatrixXd Soo = m.S(co, co), Sto = m.S(ct, co);
   // An undetermined direction of the others drops out of their pseudo-inverse.
   const Eigen::MatrixXd Soo_pinv = InverseInformation(Soo);
@@ -1066,25 +1100,28 @@ void Solver<N>::ImuModelTest(const MarginalInformation& m, const std::vector<dou
   // g: the Newey-West estimate of the efficient score's variance (ScoreOf), so that residuals
   // correlated in time (which make g larger than C, their information with the estimated
   // quantities eliminated, predicts) are not read as an IMU error; g^T C^-1 g is kept beside
-  // it. It holds only where the data determine every tested term: a direction of C with little information (rotation about one axis leaves the
-  // other axes' gyro terms free) turns trajectory misfit into an apparent IMU error, so the
-  // test is skipped when the worst-determined combination's std 1 / sqrt(min eig C) exceeds
+  // it. It holds only where the data determine every tested term: a direction of C with little information
+  // (rotation about one axis leaves the other axes' gyro terms free) turns trajectory misfit into an apparent
+  // IMU error, so the test is skipped when the worst-determined combination's std 1 / sqrt(min eig C) exceeds
   // imu_model_check_max_std.
   const Score s = ScoreOf(m, {mg_.data(), ma_.data()}, estimated);
   result_.imu_model_score = s.statistic;
   result_.imu_model_score_white = s.statistic_white;
   result_.imu_model_score_dof = static_cast<int>(s.step.size());
-  const double min_ev = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(s.information).eigenvalues().minCoeff();
-  result_.imu_model_check_max_std = min_ev > 0 ? 1.0 / std::sqrt(min_ev) : std::numeric_limits<double>::infinity();
+  const double min_ev =
+      Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(s.information).eigenvalues().minCoeff();
+  result_.imu_model_check_max_std =
+      min_ev > 0 ? 1.0 / std::sqrt(min_ev) : std::numeric_limits<double>::infinity();
   char msg[400];
   if (!(result_.imu_model_check_max_std <= opt_.imu_model_check_max_std)) {
     result_.imu_model_check_skipped = true;
     result_.imu_model_score_p_value = 1.0;
     result_.imu_model_misspecified = false;
-    std::snprintf(msg, sizeof msg,
-                  "IMU model not tested: the motion does not excite the scale/misalignment terms (their weakest "
-                  "combination has std %.3g > %.3g; rotate and accelerate about every axis)",
-                  result_.imu_model_check_max_std, opt_.imu_model_check_max_std);
+    std::snprintf(
+        msg, sizeof msg,
+        "IMU model not tested: the motion does not excite the scale/misalignment terms (their weakest "
+        "combination has std %.3g > %.3g; rotate and accelerate about every axis)",
+        result_.imu_model_check_max_std, opt_.imu_model_check_max_std);
     result_.imu_model_check = msg;
     return;
   }
@@ -1101,8 +1138,8 @@ void Solver<N>::ImuModelTest(const MarginalInformation& m, const std::vector<dou
                   stat, result_.imu_model_score_dof, p_text.c_str());
   } else {
     std::snprintf(msg, sizeof msg,
-                  "no scale/misalignment errors visible to the score test (chi^2 = %.1f on %d dof, p %s)", stat,
-                  result_.imu_model_score_dof, p_text.c_str());
+                  "no scale/misalignment errors visible to the score test (chi^2 = %.1f on %d dof, p %s)",
+                  stat, result_.imu_model_score_dof, p_text.c_str());
   }
   result_.imu_model_check = msg;
 }
@@ -1136,11 +1173,12 @@ std::string Solver<N>::TargetScaleMessage() const {
   const double s = result_.target_scale;
   char msg[400];
   if (result_.target_scale_wrong) {
-    std::snprintf(msg, sizeof msg,
-                  "the target appears %.*fx the size in target.yaml: check tagSize (or squareSize) and tagSpacing "
-                  "(the accelerometer contradicts the metric scale of the camera poses: estimated scale %.4f, "
-                  "score test chi^2 = %.0f on 1 dof, p %s)",
-                  s < 10 ? 1 : 0, s, s, result_.target_scale_score, PValueText(result_.target_scale_p_value).c_str());
+    std::snprintf(
+        msg, sizeof msg,
+        "the target appears %.*fx the size in target.yaml: check tagSize (or squareSize) and tagSpacing "
+        "(the accelerometer contradicts the metric scale of the camera poses: estimated scale %.4f, "
+        "score test chi^2 = %.0f on 1 dof, p %s)",
+        s < 10 ? 1 : 0, s, s, result_.target_scale_score, PValueText(result_.target_scale_p_value).c_str());
   } else {
     std::snprintf(msg, sizeof msg, "the target size agrees with the accelerometer (scale %.4f +- %.4f)", s,
                   result_.target_scale_std);
@@ -1162,7 +1200,8 @@ Eigen::MatrixXd Solver<N>::InvertInformation(const MarginalInformation& m, const
   std::vector<double> undetermined;
   const Eigen::MatrixXd cov = InverseInformation(m.S(cols, cols), &undetermined);
   for (const double ev : undetermined) {
-    result_.trust.Fail("the calibration has an unobservable direction (information eigenvalue " + std::to_string(ev) + ")");
+    result_.trust.Fail("the calibration has an unobservable direction (information eigenvalue " +
+                       std::to_string(ev) + ")");
   }
   return cov;
 }
@@ -1220,7 +1259,8 @@ void Solver<N>::Finish() {
   result_.accel_matrix = Ma;
   const Eigen::Vector3d g_w = GravityInWorld(gravity_, opt_.gravity_magnitude);
   result_.gravity_in_target = g_w;
-  Eigen::Vector3d w_sq = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero(), f_sq = Eigen::Vector3d::Zero();
+  Eigen::Vector3d w_sq = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero(),
+                  f_sq = Eigen::Vector3d::Zero();
   double sg = 0.0, sa = 0.0;
   for (int k = 0; k < m; ++k) {
     const double t = result_.imu_t_s[k];
@@ -1239,8 +1279,10 @@ void Solver<N>::Finish() {
     Eigen::Vector3d w;
     spline::So3Segment<N>::template Evaluate<double>(pr, u, 1.0 / grid_.dt, &q, &w, nullptr);
     const Eigen::Vector3d acc = spline::RdSegment<N, 3>::template Evaluate<double>(pp, u, 1.0 / grid_.dt, 2);
-    const Eigen::Vector3d bg = spline::RdSegment<kBiasOrder, 3>::template Evaluate<double>(pg, ub, 1.0 / bias_grid_.dt, 0);
-    const Eigen::Vector3d ba = spline::RdSegment<kBiasOrder, 3>::template Evaluate<double>(pa, ub, 1.0 / bias_grid_.dt, 0);
+    const Eigen::Vector3d bg =
+        spline::RdSegment<kBiasOrder, 3>::template Evaluate<double>(pg, ub, 1.0 / bias_grid_.dt, 0);
+    const Eigen::Vector3d ba =
+        spline::RdSegment<kBiasOrder, 3>::template Evaluate<double>(pa, ub, 1.0 / bias_grid_.dt, 0);
     const Eigen::Vector3d f_b = q.conjugate() * (acc - g_w);
     result_.gyro_predicted.row(k) = (Mg * w + bg).transpose();
     result_.accel_predicted.row(k) = (Ma * f_b + ba).transpose();
@@ -1294,7 +1336,8 @@ void Solver<N>::Finish() {
     }
     cr.residual_t_s = ts;
     cr.residual_px.resize(static_cast<Eigen::Index>(res.size()), 2);
-    for (size_t k = 0; k < res.size(); ++k) cr.residual_px.row(static_cast<Eigen::Index>(k)) = res[k].transpose();
+    for (size_t k = 0; k < res.size(); ++k)
+      cr.residual_px.row(static_cast<Eigen::Index>(k)) = res[k].transpose();
     cr.reprojection_rms_px = res.empty() ? 0.0 : std::sqrt(sum / res.size());
   }
 }
@@ -1334,7 +1377,8 @@ CameraImuResult Solver<N>::Run() {
   InitialiseSpline();
   timer_.Begin("trajectory solve");
   Solve(false);
-  model_ = opt_.imu_model == ImuModel::kScaleMisalignment ? ImuModel::kScaleMisalignment : ImuModel::kCalibrated;
+  model_ =
+      opt_.imu_model == ImuModel::kScaleMisalignment ? ImuModel::kScaleMisalignment : ImuModel::kCalibrated;
   timer_.Begin("full solve");
   ceres::Solver::Summary summary = Solve(true);
   if (summary.termination_type == ceres::FAILURE) result_.trust.Fail("the solver failed: " + summary.message);
@@ -1349,7 +1393,8 @@ CameraImuResult Solver<N>::Run() {
   timer_.Replan(kNumStages + (resolve ? 2 : 0) + (result_.target_scale_wrong ? 1 : 0));
   if (resolve) {
     result_.calibrated_fit_available = true;
-    for (size_t c = 0; c < cams_.size(); ++c) result_.calibrated_fit_body_from_sensor.push_back(BodyFromCam(c));
+    for (size_t c = 0; c < cams_.size(); ++c)
+      result_.calibrated_fit_body_from_sensor.push_back(BodyFromCam(c));
     result_.calibrated_fit_gyro_rms_sigma = result_.gyro_rms_sigma;
     result_.calibrated_fit_accel_rms_sigma = result_.accel_rms_sigma;
     result_.calibrated_fit_cost = result_.final_cost;
@@ -1357,7 +1402,8 @@ CameraImuResult Solver<N>::Run() {
     model_ = ImuModel::kScaleMisalignment;
     timer_.Begin("full solve (scale-misalignment)");
     summary = Solve(true);
-    if (summary.termination_type == ceres::FAILURE) result_.trust.Fail("the solver failed: " + summary.message);
+    if (summary.termination_type == ceres::FAILURE)
+      result_.trust.Fail("the solver failed: " + summary.message);
     timer_.Begin("covariance (scale-misalignment)");
     Finish();
     Covariance();
@@ -1398,21 +1444,25 @@ void Solver<N>::CheckObservability() {
     if (result_.rotation_excitation_rad_s[k] < opt_.min_rotation_excitation_rad_s) {
       std::ostringstream s;
       s << "rotation about the body " << axes[k] << " axis is not excited (rms rate "
-        << result_.rotation_excitation_rad_s[k] << " rad/s, expected >= " << opt_.min_rotation_excitation_rad_s << ")";
+        << result_.rotation_excitation_rad_s[k]
+        << " rad/s, expected >= " << opt_.min_rotation_excitation_rad_s << ")";
       result_.trust.Fail(s.str());
     }
   }
   for (const auto& cr : result_.cameras) {
     std::ostringstream s;
-    const double rotation_deg = cr.rotation_std_total * kDegPerRad, translation_mm = cr.translation_std_total * 1e3;
+    const double rotation_deg = cr.rotation_std_total * kDegPerRad,
+                 translation_mm = cr.translation_std_total * 1e3;
     if (rotation_deg > opt_.max_rotation_std_deg) {
       s << cr.name << ": rotation std " << rotation_deg << " deg > " << opt_.max_rotation_std_deg << "; ";
     }
     if (translation_mm > opt_.max_translation_std_mm) {
-      s << cr.name << ": translation std " << translation_mm << " mm > " << opt_.max_translation_std_mm << "; ";
+      s << cr.name << ": translation std " << translation_mm << " mm > " << opt_.max_translation_std_mm
+        << "; ";
     }
     if (opt_.estimate_time_offset && cr.time_offset_std_s > opt_.max_time_offset_std_s) {
-      s << cr.name << ": time offset std " << cr.time_offset_std_s << " s > " << opt_.max_time_offset_std_s << "; ";
+      s << cr.name << ": time offset std " << cr.time_offset_std_s << " s > " << opt_.max_time_offset_std_s
+        << "; ";
     }
     if (!s.str().empty()) result_.trust.Fail("not observable: " + s.str().substr(0, s.str().size() - 2));
   }
@@ -1469,7 +1519,8 @@ CameraImuResult CalibrateCameraImu(const CameraImuInput& in, const CameraImuOpti
     fail("gyro/accel rows differ from the number of IMU stamps");
   }
   for (size_t i = 1; i < m; ++i) {
-    if (in.imu_t_ns[i] <= in.imu_t_ns[i - 1]) fail("IMU stamps not strictly increasing at row " + std::to_string(i));
+    if (in.imu_t_ns[i] <= in.imu_t_ns[i - 1])
+      fail("IMU stamps not strictly increasing at row " + std::to_string(i));
   }
   if (!in.gyro.allFinite() || !in.accel.allFinite()) fail("IMU values not finite");
   try {
@@ -1510,8 +1561,9 @@ std::string CameraImuResult::BriefReport() const {
   for (const auto& c : cameras) {
     const Eigen::Vector3d t = c.body_from_sensor.translation;
     s << c.name << ": t_BS = [" << t.transpose() << "] m, rot std " << c.rotation_std_total * kDegPerRad
-      << " deg, trans std " << c.translation_std_total * 1e3 << " mm, time offset " << c.time_offset_s * 1e3 << " +- " << c.time_offset_std_s * 1e3
-      << " ms, reprojection rms " << c.reprojection_rms_px << " px (" << c.num_frames << " frames)\n";
+      << " deg, trans std " << c.translation_std_total * 1e3 << " mm, time offset " << c.time_offset_s * 1e3
+      << " +- " << c.time_offset_std_s * 1e3 << " ms, reprojection rms " << c.reprojection_rms_px << " px ("
+      << c.num_frames << " frames)\n";
   }
   s << "imu: gyro rms " << gyro_rms_sigma << " sigma, accel rms " << accel_rms_sigma << " sigma, gravity ["
     << gravity_in_target.transpose() << "]\n";

@@ -68,10 +68,10 @@ struct CameraImuCameraInput {
 };
 
 struct CameraImuInput {
-  std::vector<TimestampNs> imu_t_ns;  // strictly increasing
-  Eigen::MatrixX3d gyro;              // rad/s, body frame
-  Eigen::MatrixX3d accel;             // m/s^2, body frame
-  io::ImuNoise noise;  // densities, all > 0
+  std::vector<TimestampNs> imu_t_ns;           // strictly increasing
+  Eigen::MatrixX3d gyro;                       // rad/s, body frame
+  Eigen::MatrixX3d accel;                      // m/s^2, body frame
+  io::ImuNoise noise;                          // densities, all > 0
   std::vector<Eigen::Vector3d> target_points;  // by corner id, target frame (z = 0), m
   std::vector<CameraImuCameraInput> cameras;   // at least one
 };
@@ -103,19 +103,19 @@ struct CameraImuHeldCalibration {
 };
 
 struct CameraImuOptions {
-  int spline_order = 4;                 // 4 (cubic) or 6 (quintic, Kalibr's)
-  double knot_spacing_s = 0.02;         // pose spline knot spacing, s
-  double bias_knot_spacing_s = 1.0;     // bias spline knot spacing, s
+  int spline_order = 4;                                 // 4 (cubic) or 6 (quintic, Kalibr's)
+  double knot_spacing_s = 0.02;                         // pose spline knot spacing, s
+  double bias_knot_spacing_s = 1.0;                     // bias spline knot spacing, s
   double gravity_magnitude = kDefaultGravityMagnitude;  // m/s^2, held fixed (Kalibr's value)
-  double max_time_offset_s = 0.5;       // search range of the initial offset, +-s
-  bool estimate_time_offset = true;     // false: offsets held at zero
-  bool refine_camera_chain = false;     // estimate every camera's T_BS independently
+  double max_time_offset_s = 0.5;                       // search range of the initial offset, +-s
+  bool estimate_time_offset = true;                     // false: offsets held at zero
+  bool refine_camera_chain = false;                     // estimate every camera's T_BS independently
   ImuModel imu_model = ImuModel::kCalibrated;
-  bool exact_reprojection = false;      // per-corner residuals in the solve (slow); default: the
-                                        // frame pose compressed to 6 residuals (see camera_imu.cc)
-  int min_corners_per_frame = 8;        // frames with fewer corners are not used
-  double outlier_threshold_sigma = 5.0; // corners with |r| > this * sigma_px are dropped
-  int max_iterations = 50;              // per Ceres solve
+  bool exact_reprojection = false;       // per-corner residuals in the solve (slow); default: the
+                                         // frame pose compressed to 6 residuals (see camera_imu.cc)
+  int min_corners_per_frame = 8;         // frames with fewer corners are not used
+  double outlier_threshold_sigma = 5.0;  // corners with |r| > this * sigma_px are dropped
+  int max_iterations = 50;               // per Ceres solve
   int num_threads = 2;
   // Limits of trust: beyond these the result is flagged as not observable.
   double max_rotation_std_deg = 0.5;
@@ -155,19 +155,19 @@ struct CameraImuCameraResult {
   double rotation_std_total = 0.0;     // sqrt(trace of the rotation block), rad: rms error angle
   double translation_std_total = 0.0;  // sqrt(trace of the translation block), m
   double rotation_std_total_white = 0.0, translation_std_total_white = 0.0;
-  double time_offset_s = 0.0;        // t_body = t_cam + time_offset_s
+  double time_offset_s = 0.0;  // t_body = t_cam + time_offset_s
   double time_offset_std_s = 0.0;
   double time_offset_std_white_s = 0.0;
   // Variance inflation of a sum of this camera's frame residuals by their autocorrelation
   // (IntegratedAutocorrelation over the covariance bandwidth; 1 for independent frames).
   double residual_autocorrelation = 1.0;
-  double time_offset_initial_s = 0.0;  // from the cross-correlation
+  double time_offset_initial_s = 0.0;    // from the cross-correlation
   double time_offset_correlation = 0.0;  // its peak normalised correlation
-  double reprojection_rms_px = 0.0;  // over the inlier corners used
-  double pixel_sigma_px = 0.0;       // per-axis corner noise, the weight used in the final solve
-  double variance_scale = 1.0;       // of this camera's frame residuals (see CameraImuResult)
-  int num_frames = 0;                // frames used
-  int num_frames_rejected = 0;       // too few corners, PnP failure or outside the IMU span
+  double reprojection_rms_px = 0.0;      // over the inlier corners used
+  double pixel_sigma_px = 0.0;           // per-axis corner noise, the weight used in the final solve
+  double variance_scale = 1.0;           // of this camera's frame residuals (see CameraImuResult)
+  int num_frames = 0;                    // frames used
+  int num_frames_rejected = 0;           // too few corners, PnP failure or outside the IMU span
   int num_corners = 0;
   int num_outliers = 0;
   // For plots: per inlier corner, frame stamp (s since t0, camera clock) and residual (px).
@@ -176,17 +176,17 @@ struct CameraImuCameraResult {
 };
 
 struct CameraImuResult {
-  TimestampNs t0_ns = 0;              // time origin of every *_t_s array (first IMU stamp)
+  TimestampNs t0_ns = 0;  // time origin of every *_t_s array (first IMU stamp)
   std::vector<CameraImuCameraResult> cameras;
-  Eigen::Vector3d gravity_in_target = Eigen::Vector3d::Zero();  // m/s^2
+  Eigen::Vector3d gravity_in_target = Eigen::Vector3d::Zero();      // m/s^2
   Eigen::Vector2d gravity_direction_std = Eigen::Vector2d::Zero();  // of its 2-dof tilt, rad
   Eigen::Vector2d gravity_direction_std_white = Eigen::Vector2d::Zero();
-  double gyro_sigma = 0.0;            // rad/s, discrete sample sigma used
-  double accel_sigma = 0.0;           // m/s^2
-  double gyro_rms_sigma = 0.0;        // residual RMS over all components, in units of sigma
+  double gyro_sigma = 0.0;      // rad/s, discrete sample sigma used
+  double accel_sigma = 0.0;     // m/s^2
+  double gyro_rms_sigma = 0.0;  // residual RMS over all components, in units of sigma
   double accel_rms_sigma = 0.0;
-  Eigen::Vector3d gyro_bias_mean = Eigen::Vector3d::Zero();    // rad/s
-  Eigen::Vector3d accel_bias_mean = Eigen::Vector3d::Zero();   // m/s^2
+  Eigen::Vector3d gyro_bias_mean = Eigen::Vector3d::Zero();   // rad/s
+  Eigen::Vector3d accel_bias_mean = Eigen::Vector3d::Zero();  // m/s^2
   // IMU intrinsics (identity for the calibrated model) and their standard deviations.
   Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
@@ -213,12 +213,12 @@ struct CameraImuResult {
   // calibrated model is misspecified and T_BS may be biased by several standard deviations.
   double imu_model_score = 0.0;
   int imu_model_score_dof = 0;
-  double imu_model_score_white = 0.0;    // g^T C^-1 g, the statistic if the residuals were white
-  double imu_model_score_p_value = 1.0;  // P(chi^2 > score); 1 when not tested
-  bool imu_model_misspecified = false;   // p < imu_model_check_p_value (then a trust warning)
-  std::string imu_model_check;           // the test's finding in a sentence (empty when not tested)
-  bool imu_model_check_skipped = false;  // the motion does not excite the tested terms
-  double imu_model_check_max_std = 0.0;  // std of the worst-determined tested combination
+  double imu_model_score_white = 0.0;          // g^T C^-1 g, the statistic if the residuals were white
+  double imu_model_score_p_value = 1.0;        // P(chi^2 > score); 1 when not tested
+  bool imu_model_misspecified = false;         // p < imu_model_check_p_value (then a trust warning)
+  std::string imu_model_check;                 // the test's finding in a sentence (empty when not tested)
+  bool imu_model_check_skipped = false;        // the motion does not excite the tested terms
+  double imu_model_check_max_std = 0.0;        // std of the worst-determined tested combination
   ImuModel imu_model = ImuModel::kCalibrated;  // the model of this solution (kAuto resolved)
   // kAuto when it switched: the calibrated model's fit that the score test rejected.
   bool calibrated_fit_available = false;
@@ -258,8 +258,7 @@ CameraImuResult CalibrateCameraImu(const CameraImuInput& input, const CameraImuO
 // clock), cam_rate_norm: |Log(R_i^T R_i+1)| / dt, cam_dt: interval lengths. Returns the offset;
 // *peak gets the correlation at it.
 double EstimateTimeOffsetByCorrelation(const std::vector<double>& imu_t_s, const Eigen::MatrixX3d& gyro,
-                                       const std::vector<double>& cam_t_s,
-                                       const std::vector<double>& cam_dt,
+                                       const std::vector<double>& cam_t_s, const std::vector<double>& cam_dt,
                                        const std::vector<double>& cam_rate_norm, double max_offset_s,
                                        double* peak);
 

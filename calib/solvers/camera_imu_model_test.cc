@@ -25,16 +25,21 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   opt.num_threads = 1;
   opt.imu_model = ImuModel::kScaleMisalignment;
   const CameraImuResult r = CalibrateCameraImu(in, opt);
-  std::cout << r.BriefReport() << "gyro matrix\n" << r.gyro_matrix << "\nstd\n" << r.gyro_matrix_std
-            << "\naccel matrix\n" << r.accel_matrix << "\nstd\n" << r.accel_matrix_std << "\n";
+  std::cout << r.BriefReport() << "gyro matrix\n"
+            << r.gyro_matrix << "\nstd\n"
+            << r.gyro_matrix_std << "\naccel matrix\n"
+            << r.accel_matrix << "\nstd\n"
+            << r.accel_matrix_std << "\n";
   ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) {
       ASSERT_GT(r.gyro_matrix_std(i, j), 0.0);
-      EXPECT_LT(std::abs(r.gyro_matrix(i, j) - truth.gyro_matrix(i, j)), 3.0 * r.gyro_matrix_std(i, j)) << i << j;
+      EXPECT_LT(std::abs(r.gyro_matrix(i, j) - truth.gyro_matrix(i, j)), 3.0 * r.gyro_matrix_std(i, j))
+          << i << j;
       if (j > i) continue;  // lower triangular
       ASSERT_GT(r.accel_matrix_std(i, j), 0.0);
-      EXPECT_LT(std::abs(r.accel_matrix(i, j) - truth.accel_matrix(i, j)), 3.0 * r.accel_matrix_std(i, j)) << i << j;
+      EXPECT_LT(std::abs(r.accel_matrix(i, j) - truth.accel_matrix(i, j)), 3.0 * r.accel_matrix_std(i, j))
+          << i << j;
     }
   }
   const auto& c = r.cameras[0];
@@ -51,13 +56,15 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   opt.imu_model = ImuModel::kCalibrated;
   const CameraImuResult wrong = CalibrateCameraImu(in, opt);
   const auto& w = wrong.cameras[0];
-  const double wrong_trans_err = (w.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3;
+  const double wrong_trans_err =
+      (w.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3;
   std::cout << "calibrated model: translation error " << wrong_trans_err << " mm (std " << TranslationStdMm(w)
             << "), chi^2 drop with scale-misalignment " << 2.0 * (wrong.final_cost - r.final_cost) << "\n";
   EXPECT_GT(wrong_trans_err, 3.0 * TranslationStdMm(w));
   EXPECT_GT(2.0 * (wrong.final_cost - r.final_cost), 10.0 * 15.0);
   // The score test sees the same from the calibrated solution alone.
-  std::cout << "score test " << wrong.imu_model_score << " (white form " << wrong.imu_model_score_white << ")\n";
+  std::cout << "score test " << wrong.imu_model_score << " (white form " << wrong.imu_model_score_white
+            << ")\n";
   EXPECT_GT(wrong.imu_model_score_white, 10.0 * 15.0);
   // ... and says so as a warning, without calling the result unusable. The deciding statistic is
   // the correlation-robust one, whose variance the misspecified fit's smooth residuals widen

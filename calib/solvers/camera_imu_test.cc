@@ -85,12 +85,14 @@ TEST(CameraImu, CompressedFramesAgreeWithExactReprojection) {
   const CameraImuResult compressed = CalibrateCameraImu(in, opt);
   opt.exact_reprojection = true;
   const CameraImuResult exact = CalibrateCameraImu(in, opt);
-  ASSERT_TRUE(compressed.trust.usable() && exact.trust.usable()) << compressed.BriefReport() << exact.BriefReport();
+  ASSERT_TRUE(compressed.trust.usable() && exact.trust.usable())
+      << compressed.BriefReport() << exact.BriefReport();
   const auto& a = compressed.cameras[0];
   const auto& b = exact.cameras[0];
   std::cout << "compressed: " << compressed.BriefReport() << "exact: " << exact.BriefReport();
   const double kFractionOfSigma = 0.2;
-  EXPECT_LT(RotationDifferenceDeg(a.body_from_sensor, b.body_from_sensor), kFractionOfSigma * RotationStdDeg(b));
+  EXPECT_LT(RotationDifferenceDeg(a.body_from_sensor, b.body_from_sensor),
+            kFractionOfSigma * RotationStdDeg(b));
   EXPECT_LT((a.body_from_sensor.translation - b.body_from_sensor.translation).norm() * 1e3,
             kFractionOfSigma * TranslationStdMm(b));
   EXPECT_LT(std::abs(a.time_offset_s - b.time_offset_s), kFractionOfSigma * b.time_offset_std_s);
@@ -98,7 +100,8 @@ TEST(CameraImu, CompressedFramesAgreeWithExactReprojection) {
   EXPECT_NEAR(TranslationStdMm(a) / TranslationStdMm(b), 1.0, 0.1);
   EXPECT_NEAR(RotationStdDeg(a) / RotationStdDeg(b), 1.0, 0.1);
   EXPECT_NEAR(a.time_offset_std_s / b.time_offset_std_s, 1.0, 0.1);
-  EXPECT_LT((b.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3, 3.0 * TranslationStdMm(b));
+  EXPECT_LT((b.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3,
+            3.0 * TranslationStdMm(b));
   EXPECT_NEAR(a.reprojection_rms_px, b.reprojection_rms_px, 1e-3);
 }
 
@@ -106,7 +109,9 @@ TEST(CameraImu, CorrelationFindsOffsetsUpToHalfASecond) {
   // A gyro whose rate norm is a chirp-like signal, and camera intervals sampling it shifted.
   std::vector<double> t;
   Eigen::MatrixX3d gyro(4001, 3);
-  auto rate = [](double s) { return Eigen::Vector3d(std::sin(1.3 * s) + 0.5 * std::sin(4.1 * s * s / 10), 0.3, std::cos(0.7 * s)); };
+  auto rate = [](double s) {
+    return Eigen::Vector3d(std::sin(1.3 * s) + 0.5 * std::sin(4.1 * s * s / 10), 0.3, std::cos(0.7 * s));
+  };
   for (int i = 0; i <= 4000; ++i) {
     t.push_back(i * 0.005);
     gyro.row(i) = rate(t.back()).transpose();
@@ -152,8 +157,8 @@ TEST(CameraImu, HooksSeeTheStagesAndInterruptStopsTheRun) {
     if (p.iteration < 0) starts.push_back(p.stage);
     if (p.iteration >= 0 && p.stage == "trajectory solve") ++trajectory_iterations;
   }
-  const std::vector<std::string> expected = {"target poses (PnP)", "time offset and rotation", "spline initialisation",
-                                             "trajectory solve", "full solve"};
+  const std::vector<std::string> expected = {"target poses (PnP)", "time offset and rotation",
+                                             "spline initialisation", "trajectory solve", "full solve"};
   EXPECT_EQ(starts, expected);
   EXPECT_GT(trajectory_iterations, 0);
 }

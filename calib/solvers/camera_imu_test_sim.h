@@ -54,10 +54,12 @@ inline Truth MakeTruth(double duration, double offset, std::mt19937* rng) {
   std::vector<Eigen::Quaterniond> qk;
   std::vector<Eigen::Vector3d> pk;
   for (double s = -0.6; s < duration + 1.0; s += dt) {
-    const Eigen::Vector3d r(0.35 * std::sin(2 * M_PI * 0.37 * s + ph[0]), 0.35 * std::sin(2 * M_PI * 0.51 * s + ph[1]),
+    const Eigen::Vector3d r(0.35 * std::sin(2 * M_PI * 0.37 * s + ph[0]),
+                            0.35 * std::sin(2 * M_PI * 0.51 * s + ph[1]),
                             0.30 * std::sin(2 * M_PI * 0.29 * s + ph[2]));
     qk.push_back(so3::Exp<double>(r) * q_wb0);
-    pk.emplace_back(0.33 + 0.15 * std::sin(2 * M_PI * 0.43 * s + ph[3]), 0.33 + 0.15 * std::sin(2 * M_PI * 0.61 * s + ph[4]),
+    pk.emplace_back(0.33 + 0.15 * std::sin(2 * M_PI * 0.43 * s + ph[3]),
+                    0.33 + 0.15 * std::sin(2 * M_PI * 0.61 * s + ph[4]),
                     1.0 + 0.15 * std::sin(2 * M_PI * 0.23 * s + ph[5]));
   }
   t.rot = spline::So3Spline<6>(-0.6, dt, qk);
@@ -85,15 +87,20 @@ inline CameraImuInput Simulate(const Truth& truth, double duration, std::mt19937
     Eigen::Vector3d w;
     truth.rot.Evaluate(t, &q, &w);
     const Eigen::Vector3d f = q.conjugate() * (truth.pos.Evaluate(t, 2) - truth.gravity_w);
-    in.gyro.row(i) = (truth.gyro_matrix * w + truth.bg + sg * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng))).transpose();
-    in.accel.row(i) = (truth.accel_matrix * f + truth.ba + sa * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng))).transpose();
+    in.gyro.row(i) =
+        (truth.gyro_matrix * w + truth.bg + sg * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng)))
+            .transpose();
+    in.accel.row(i) =
+        (truth.accel_matrix * f + truth.ba + sa * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng)))
+            .transpose();
   }
   in.target_points = io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3).Points();
   CameraImuCameraInput cam;
   cam.name = "cam0";
   cam.model.width = 752;
   cam.model.height = 480;
-  cam.model.params = {458.654, 457.296, 367.215, 248.375, -0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  cam.model.params = {458.654,     457.296,    367.215,    248.375,
+                      -0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
   const double pixel_sigma = 0.3;
   std::vector<Eigen::Vector2d> uv;
   // Camera frames whose body time falls inside the IMU span.

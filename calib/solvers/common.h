@@ -26,17 +26,17 @@ struct Interrupted : std::runtime_error {
 };
 
 struct Progress {
-  std::string stage;        // the stage running now, e.g. "trajectory solve"
-  int stage_index = 0;      // 0-based position of the stage in the solver's plan
-  int num_stages = 0;       // stages in the plan (0 when unknown)
-  int iteration = -1;       // Ceres iteration within the stage's current solve; -1 at stage start
-  int max_iterations = 0;   // that solve's iteration limit
-  double cost = 0.0;        // Ceres cost after the iteration (0 at stage start)
+  std::string stage;       // the stage running now, e.g. "trajectory solve"
+  int stage_index = 0;     // 0-based position of the stage in the solver's plan
+  int num_stages = 0;      // stages in the plan (0 when unknown)
+  int iteration = -1;      // Ceres iteration within the stage's current solve; -1 at stage start
+  int max_iterations = 0;  // that solve's iteration limit
+  double cost = 0.0;       // Ceres cost after the iteration (0 at stage start)
 };
 
 struct RunHooks {
-  std::function<bool()> interrupted;                 // true: stop as soon as possible
-  std::function<void(const Progress&)> progress;     // optional observer
+  std::function<bool()> interrupted;              // true: stop as soon as possible
+  std::function<void(const Progress&)> progress;  // optional observer
 
   // Throws Interrupted when the interrupt hook says so.
   void CheckInterrupt() const {

@@ -55,7 +55,9 @@ TEST(StageTimer, ChecksInterruptAndRecordsStagesInOrder) {
   RunHooks hooks;
   hooks.interrupted = [&] { return stop; };
   std::vector<std::string> started;
-  hooks.progress = [&](const Progress& pr) { started.push_back(pr.stage + "/" + std::to_string(pr.stage_index)); };
+  hooks.progress = [&](const Progress& pr) {
+    started.push_back(pr.stage + "/" + std::to_string(pr.stage_index));
+  };
   StageTimer timer(hooks, 2);
   timer.Begin("load");
   timer.Begin("solve");

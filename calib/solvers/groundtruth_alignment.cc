@@ -20,9 +20,9 @@
 #include "calib/imu/imu_noise.h"
 #include "calib/imu/imu_residuals.h"
 #include "calib/solvers/groundtruth_residuals.h"
-#include "calib/solvers/marginal.h"
 #include "calib/solvers/groundtruth_search.h"
 #include "calib/solvers/groundtruth_tracker.h"
+#include "calib/solvers/marginal.h"
 
 namespace eurocalib::solvers {
 namespace {
@@ -60,8 +60,8 @@ struct Blocks {
   std::array<double, 4> world_q_gravity{};
   std::array<double, 4> q_bs{};  // body_from_sensor rotation (pose tracker only)
   std::array<double, 3> t_bs{};
-  std::vector<double> offset;    // OffsetBasis parameters
-  double zero = 0.0;             // the constant block of an absent offset weight
+  std::vector<double> offset;  // OffsetBasis parameters
+  double zero = 0.0;           // the constant block of an absent offset weight
   // M_g, M_a (kShapes; in the problem only with the matrices)
   std::array<double, 9> mg = imu::IdentityParams(kShapes.gyro);
   std::array<double, 9> ma = imu::IdentityParams(kShapes.accel);
@@ -91,7 +91,12 @@ class Solver {
  public:
   Solver(const ImuSamples& imu, const io::ImuNoise& noise, const TrackerSamples& tracker,
          const GroundTruthOptions& opt, const RunHooks& hooks)
-      : imu_(imu), noise_(noise), tracker_(tracker), opt_(opt), hooks_(hooks), timer_(hooks, kNumStages),
+      : imu_(imu),
+        noise_(noise),
+        tracker_(tracker),
+        opt_(opt),
+        hooks_(hooks),
+        timer_(hooks, kNumStages),
         pose_(opt.tracker == TrackerKind::kPose) {}
   GroundTruthResult Run();
 
@@ -137,11 +142,11 @@ class Solver {
   const bool pose_;
   GroundTruthResult res_;
 
-  TimestampNs t0_ = 0;        // first IMU stamp: the origin of every time in seconds
+  TimestampNs t0_ = 0;         // first IMU stamp: the origin of every time in seconds
   std::vector<double> imu_t_;  // s since t0
   groundtruth::CleanTracker tr_;
   groundtruth::Signals sig_;
-  double o_init_ = 0.0;        // offset found by the search, s
+  double o_init_ = 0.0;  // offset found by the search, s
   Quaterniond q_bs_init_ = Quaterniond::Identity();
   Vector3d bg_init_ = Vector3d::Zero();
   int k0_ = 0, k1_ = 0, ns_ = 0;  // states: IMU samples k0..k1, ns of them
@@ -157,8 +162,8 @@ class Solver {
   OffsetBasis basis_;
   std::vector<Eigen::Matrix<double, 15, 15>> sqrt_info_;  // per IMU step
   double sigma_p_ = 0.0, sigma_r_ = 0.0;                  // tracker weights, m / rad
-  std::vector<bool> tracker_used_;   // false: gated as an outlier
-  std::vector<int> state_of_sample_;  // association of the last problem (-1: none)
+  std::vector<bool> tracker_used_;                        // false: gated as an outlier
+  std::vector<int> state_of_sample_;                      // association of the last problem (-1: none)
   BuiltProblem built_;
   ceres::Solver::Summary summary_;
   bool with_matrices_ = false;      // the IMU matrices are parameter blocks of the problem
@@ -298,7 +303,8 @@ void Solver::ChooseStateSpan() {
     throw std::invalid_argument(os.str());
   }
   const int s0 = static_cast<int>(kept - used.begin());
-  const int s1 = static_cast<int>(used.size()) - 1 - static_cast<int>(std::find(used.rbegin(), used.rend(), true) - used.rbegin());
+  const int s1 = static_cast<int>(used.size()) - 1 -
+                 static_cast<int>(std::find(used.rbegin(), used.rend(), true) - used.rbegin());
   k0_ = ranges[s0].first;
   k1_ = ranges[s1].second;
   ns_ = k1_ - k0_ + 1;
@@ -343,7 +349,8 @@ void Solver::OrientationsFromPositions(std::vector<Quaterniond>* r_rb, std::vect
       const double t = imu_t_[k0_ + w0 + k];
       Vector3d f, a;
       bool ok = true;
-      for (int c = 0; c < 3 && ok; ++c) ok = groundtruth::SampleUniform(sig_.accel.col(c), sig_.imu_t0, sig_.h, t, &f[c]);
+      for (int c = 0; c < 3 && ok; ++c)
+        ok = groundtruth::SampleUniform(sig_.accel.col(c), sig_.imu_t0, sig_.h, t, &f[c]);
       for (int c = 0; c < 3 && ok; ++c) {
         ok = groundtruth::SampleUniform(sig_.trk_vec.col(c), sig_.trk_t0, sig_.h, t - o_init_, &a[c]);
       }
@@ -464,13 +471,15 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
     const imu::ImuStepResidual step(Gyro(i), Gyro(i + 1), Accel(i), Accel(i + 1), imu_t_[i + 1] - imu_t_[i],
                                     opt_.gravity_magnitude, sqrt_info_[k]);
     if (with_matrices_) {
-      b.imu_blocks.push_back(p.AddResidualBlock(imu::ImuStepResidualWithMatrices<kShapes.gyro, kShapes.accel>::Create(step), nullptr,
-                                                x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(),
-                                                x_.s[k + 1].data(), g, x_.mg.data(), x_.ma.data()));
+      b.imu_blocks.push_back(
+          p.AddResidualBlock(imu::ImuStepResidualWithMatrices<kShapes.gyro, kShapes.accel>::Create(step),
+                             nullptr, x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(), x_.s[k + 1].data(),
+                             g, x_.mg.data(), x_.ma.data()));
       b.block_time[b.imu_blocks.back()] = imu_t_[i];
     } else {
       b.imu_blocks.push_back(p.AddResidualBlock(
-          new ceres::AutoDiffCostFunction<imu::ImuStepResidual, 15, 4, 12, 4, 12, 4>(new imu::ImuStepResidual(step)),
+          new ceres::AutoDiffCostFunction<imu::ImuStepResidual, 15, 4, 12, 4, 12, 4>(
+              new imu::ImuStepResidual(step)),
           nullptr, x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(), x_.s[k + 1].data(), g));
       b.block_time[b.imu_blocks.back()] = imu_t_[i];
     }
@@ -495,10 +504,10 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
                                                    opt_.gravity_magnitude, 1.0 / sigma_p_, 1.0 / sigma_r_),
           loss, x_.q[s].data(), x_.s[s].data(), g, x_.q_bs.data(), x_.t_bs.data(), oa, ob));
     } else {
-      b.tracker_blocks.push_back(p.AddResidualBlock(
-          groundtruth::TrackerPositionResidual::Create(dt0, w, Gyro(k), Accel(k), tr_.p[j],
-                                                       opt_.gravity_magnitude, 1.0 / sigma_p_),
-          loss, x_.q[s].data(), x_.s[s].data(), g, x_.t_bs.data(), oa, ob));
+      b.tracker_blocks.push_back(
+          p.AddResidualBlock(groundtruth::TrackerPositionResidual::Create(
+                                 dt0, w, Gyro(k), Accel(k), tr_.p[j], opt_.gravity_magnitude, 1.0 / sigma_p_),
+                             loss, x_.q[s].data(), x_.s[s].data(), g, x_.t_bs.data(), oa, ob));
     }
     b.tracker_sample.push_back(static_cast<int>(j));
     b.block_time[b.tracker_blocks.back()] = imu_t_[k];
@@ -520,7 +529,8 @@ ScoreTimes Solver::Times(const BuiltProblem& b) const {
   for (const ceres::ResidualBlockId id : ids) {
     const int n = b.problem->GetCostFunctionForResidualBlock(id)->num_residuals();
     times.row_time_s.insert(times.row_time_s.end(), n, b.block_time.at(id));
-    for (int j = 0; j < n; ++j) times.row_stream.push_back(tracker.count(id) ? (j < 3 ? 1 : 2) : (j < 9 ? 0 : -1));
+    for (int j = 0; j < n; ++j)
+      times.row_stream.push_back(tracker.count(id) ? (j < 3 ? 1 : 2) : (j < 9 ? 0 : -1));
   }
   times.bin_s = sig_.h;
   times.min_bandwidth_s = 4.0 * sig_.h;
@@ -655,8 +665,10 @@ void Solver::ChooseImuModel() {
   with_matrices_ = estimate_matrices_ = false;
   built_ = BuildProblem(/*robust=*/false, state_of_sample_);
   sel.reason += "; the scale-misalignment refit is implausible (" + why + "), so the calibrated fit is kept";
-  res_.trust.Warn("the score test rejects the calibrated IMU model, but a scale-misalignment refit does not explain "
-                  "the misfit (" + why + "): the calibrated fit is kept, and its residuals hold unmodelled errors");
+  res_.trust.Warn(
+      "the score test rejects the calibrated IMU model, but a scale-misalignment refit does not explain "
+      "the misfit (" +
+      why + "): the calibrated fit is kept, and its residuals hold unmodelled errors");
 }
 
 // Empty when every entry of M_g - I and M_a - I is within max_imu_matrix_deviation, else a
@@ -666,8 +678,8 @@ std::string Solver::ImplausibleMatrices() const {
   std::string name;
   for (const bool gyro : {true, false}) {
     const imu::MatrixShape shape = gyro ? kShapes.gyro : kShapes.accel;
-    const Eigen::Matrix3d d =
-        imu::MatrixFromParams<double>(shape, gyro ? x_.mg.data() : x_.ma.data()) - Eigen::Matrix3d::Identity();
+    const Eigen::Matrix3d d = imu::MatrixFromParams<double>(shape, gyro ? x_.mg.data() : x_.ma.data()) -
+                              Eigen::Matrix3d::Identity();
     Eigen::Index i = 0, j = 0;
     const double m = d.cwiseAbs().maxCoeff(&i, &j);
     if (m > worst) {
@@ -707,8 +719,9 @@ void Solver::ScoreTest() {
   const Eigen::MatrixXd c = InverseInformation(m.S, &undetermined);
   if (!m.nuisance_determined || !undetermined.empty()) {
     sel.skipped = true;
-    sel.reason = "score test skipped: the motion does not excite the IMU scale/misalignment terms (their information "
-                 "is rank deficient)";
+    sel.reason =
+        "score test skipped: the motion does not excite the IMU scale/misalignment terms (their information "
+        "is rank deficient)";
     return;
   }
   const Eigen::VectorXd sd = c.diagonal().cwiseMax(0.0).cwiseSqrt();
@@ -721,9 +734,9 @@ void Solver::ScoreTest() {
     const std::array<int, 2> e =
         imu::MatrixEntry(gyro ? kShapes.gyro : kShapes.accel, static_cast<int>(gyro ? worst : worst - ng));
     const int row = e[0], col = e[1];
-    os << "score test skipped: the motion does not excite the IMU scale/misalignment terms enough (" << (gyro ? "M_g" : "M_a")
-       << "(" << row << "," << col << ") would have a standard deviation of " << sd[worst] << ", more than "
-       << opt_.max_imu_matrix_std << ")";
+    os << "score test skipped: the motion does not excite the IMU scale/misalignment terms enough ("
+       << (gyro ? "M_g" : "M_a") << "(" << row << "," << col << ") would have a standard deviation of "
+       << sd[worst] << ", more than " << opt_.max_imu_matrix_std << ")";
     sel.skipped = true;
     sel.reason = os.str();
     return;
@@ -741,7 +754,8 @@ void Solver::ScoreTest() {
   std::ostringstream os;
   os.precision(4);
   os << "score test of the IMU scale/misalignment terms: chi^2 = " << sel.statistic << " on " << sel.dof
-     << " dof (" << sel.statistic_robust << " in the form robust to time-correlated residuals), p = " << sel.p_value
+     << " dof (" << sel.statistic_robust
+     << " in the form robust to time-correlated residuals), p = " << sel.p_value
      << (sel.rejected ? ": the IMU shows scale/misalignment errors the calibrated model cannot represent"
                       : ": no scale/misalignment errors visible");
   sel.reason = os.str();
@@ -774,7 +788,8 @@ void Solver::Statistics() {
   f.tracker_position_whitened_rms = f.tracker_position_rms_per_axis_m / sigma_p_;
   f.tracker_rotation_whitened_rms = pose_ ? f.tracker_rotation_rms_per_axis_rad / sigma_r_ : 0.0;
   const int associated = res_.cleaning.num_used + res_.cleaning.num_residual_outliers;
-  f.outlier_fraction = associated > 0 ? static_cast<double>(res_.cleaning.num_residual_outliers) / associated : 0.0;
+  f.outlier_fraction =
+      associated > 0 ? static_cast<double>(res_.cleaning.num_residual_outliers) / associated : 0.0;
   auto square = [](double x) { return x * x; };
   f.gyro_chi2_per_n = square(res_.imu_rotation_whitened.rms);
   f.accel_chi2_per_n = square(res_.imu_position_velocity_whitened.rms);
@@ -782,7 +797,8 @@ void Solver::Statistics() {
 }
 
 void Solver::ExportStates() {
-  res_.body_from_sensor = Rigid3d(Eigen::Map<const Quaterniond>(x_.q_bs.data()), Eigen::Map<const Vector3d>(x_.t_bs.data()));
+  res_.body_from_sensor =
+      Rigid3d(Eigen::Map<const Quaterniond>(x_.q_bs.data()), Eigen::Map<const Vector3d>(x_.t_bs.data()));
   res_.gravity_in_tracker = GravityInWorld(x_.world_q_gravity.data(), opt_.gravity_magnitude);
   res_.offset_reference_ns = NsFromSeconds(basis_.t_ref, t0_);
   res_.knot_spacing_s = basis_.spacing;
@@ -847,12 +863,13 @@ std::vector<double*> Solver::GlobalBlocks(bool matrices) {
 void Solver::Covariance() {
   const std::vector<double*> blocks = GlobalBlocks(estimate_matrices_);
   const ScoreTimes times = Times(built_);
-  const MarginalInformation m =
-      Marginalise(built_.problem.get(), StateBlocks(*built_.problem), blocks, opt_.num_threads, nullptr, &times);
+  const MarginalInformation m = Marginalise(built_.problem.get(), StateBlocks(*built_.problem), blocks,
+                                            opt_.num_threads, nullptr, &times);
   std::vector<double> undetermined;
   const Eigen::MatrixXd c_white = InverseInformation(m.S, &undetermined);
   if (!m.nuisance_determined || !undetermined.empty()) {
-    res_.trust.Fail("covariance of the global parameters is rank deficient (unobservable: too little motion?)");
+    res_.trust.Fail(
+        "covariance of the global parameters is rank deficient (unobservable: too little motion?)");
     return;
   }
   ResidualCorrelation(m);
@@ -880,7 +897,8 @@ void Solver::ResidualCorrelation(const MarginalInformation& m) {
   }
   auto stream = [&](const std::vector<ceres::ResidualBlockId>& blocks, int offset, int width) {
     Eigen::MatrixXd x(blocks.size(), width);
-    for (size_t k = 0; k < blocks.size(); ++k) x.row(k) = m.residuals.segment(first.at(blocks[k]) + offset, width).transpose();
+    for (size_t k = 0; k < blocks.size(); ++k)
+      x.row(k) = m.residuals.segment(first.at(blocks[k]) + offset, width).transpose();
     return x;
   };
   const int imu_lags = static_cast<int>(std::lround(m.bandwidth_s / sig_.h));
@@ -891,7 +909,8 @@ void Solver::ResidualCorrelation(const MarginalInformation& m) {
   const double period = span / (tb.size() - 1);
   const int lags = period > 0 ? static_cast<int>(std::lround(m.bandwidth_s / period)) : 0;
   res_.tracker_position_residual_autocorrelation = IntegratedAutocorrelation(stream(tb, 0, 3), lags);
-  if (pose_) res_.tracker_rotation_residual_autocorrelation = IntegratedAutocorrelation(stream(tb, 3, 3), lags);
+  if (pose_)
+    res_.tracker_rotation_residual_autocorrelation = IntegratedAutocorrelation(stream(tb, 3, 3), lags);
 }
 
 void Solver::StoreCovariance(const Eigen::MatrixXd& c, Trust* trust) {
@@ -915,7 +934,8 @@ void Solver::StoreCovariance(const Eigen::MatrixXd& c, Trust* trust) {
     if (trust != nullptr && sd.maxCoeff() > opt_.max_imu_matrix_std) {
       std::ostringstream os;
       os.precision(3);
-      os << "the motion does not determine the IMU scale/misalignment matrices well (largest standard deviation "
+      os << "the motion does not determine the IMU scale/misalignment matrices well (largest standard "
+            "deviation "
          << sd.maxCoeff() << ", more than " << opt_.max_imu_matrix_std << "): prefer the calibrated model";
       trust->Warn(os.str());
     }
@@ -925,7 +945,8 @@ void Solver::StoreCovariance(const Eigen::MatrixXd& c, Trust* trust) {
 void Solver::CheckTrust() {
   Trust& t = res_.trust;
   const OffsetSearch& s = res_.search;
-  if (s.best_score < 0.5) t.Fail("offset search: best correlation " + std::to_string(s.best_score) + " < 0.5");
+  if (s.best_score < 0.5)
+    t.Fail("offset search: best correlation " + std::to_string(s.best_score) + " < 0.5");
   if (s.second_peak_score > 0.95 * s.best_score) {
     t.Fail("offset search is ambiguous (a second peak scores within 5% of the best)");
   }
@@ -967,12 +988,14 @@ void Solver::CheckTrust() {
     t.Fail(num(100 * f.outlier_fraction, 3) + "% of the tracker samples were gated as outliers (more than " +
            num(100 * opt_.max_outlier_fraction, 3) + "%): the fit does not explain the data");
   }
-  const std::pair<const char*, double> imu[] = {
-      {"gyroscope", f.gyro_chi2_per_n}, {"accelerometer", f.accel_chi2_per_n}, {"bias random walk", f.bias_chi2_per_n}};
+  const std::pair<const char*, double> imu[] = {{"gyroscope", f.gyro_chi2_per_n},
+                                                {"accelerometer", f.accel_chi2_per_n},
+                                                {"bias random walk", f.bias_chi2_per_n}};
   for (const auto& [name, chi2] : imu) {
     if (chi2 > opt_.max_imu_chi2_per_n) {
-      t.Fail(std::string("IMU ") + name + " residuals chi^2/n = " + num(chi2, 3) + " against the sensor.yaml noise (more than " +
-             num(opt_.max_imu_chi2_per_n, 3) + "): wrong noise model or wrong solution");
+      t.Fail(std::string("IMU ") + name + " residuals chi^2/n = " + num(chi2, 3) +
+             " against the sensor.yaml noise (more than " + num(opt_.max_imu_chi2_per_n, 3) +
+             "): wrong noise model or wrong solution");
     }
   }
 }
@@ -983,9 +1006,11 @@ void GroundTruthOptions::Check() const {
   auto fail = [](const std::string& m) { throw std::invalid_argument("GroundTruthOptions: " + m); };
   if (!(knot_spacing_s > 0)) fail("knot_spacing_s must be > 0");
   if (!(search_range_s >= 1.0)) fail("search_range_s must be >= 1 s");
-  if (!(search_coarse_step_s > 0 && search_coarse_step_s <= 0.05)) fail("search_coarse_step_s must be in (0, 0.05] s");
+  if (!(search_coarse_step_s > 0 && search_coarse_step_s <= 0.05))
+    fail("search_coarse_step_s must be in (0, 0.05] s");
   if (!(search_smoothing_s > 0 && search_smoothing_s < 0.5)) fail("search_smoothing_s must be in (0, 0.5) s");
-  if (!(gravity_magnitude > 9 && gravity_magnitude < 10.5)) fail("gravity_magnitude must be in (9, 10.5) m/s^2");
+  if (!(gravity_magnitude > 9 && gravity_magnitude < 10.5))
+    fail("gravity_magnitude must be in (9, 10.5) m/s^2");
   if (!(max_tracker_rate_rad_s > 0) || !(max_tracker_speed_m_s > 0)) fail("jump limits must be > 0");
   if (!(outlier_threshold > 2)) fail("outlier_threshold must be > 2 sigma");
   if (!(dropout_factor > 1)) fail("dropout_factor must be > 1");
@@ -993,15 +1018,18 @@ void GroundTruthOptions::Check() const {
     fail("irregular_fraction must be in (0, dropout_factor - 1)");
   }
   if (!(min_segment_s > 0)) fail("min_segment_s must be > 0");
-  if (!(max_tracker_noise_ratio > 1) || !(max_tracker_whitened_rms > 1)) fail("residual ratio limits must be > 1");
+  if (!(max_tracker_noise_ratio > 1) || !(max_tracker_whitened_rms > 1))
+    fail("residual ratio limits must be > 1");
   if (!(max_outlier_fraction > 0 && max_outlier_fraction < 1)) fail("max_outlier_fraction must be in (0, 1)");
   if (!(max_imu_chi2_per_n > 1)) fail("max_imu_chi2_per_n must be > 1");
   if (max_iterations < 1) fail("max_iterations must be >= 1");
   if (num_threads < 1) fail("num_threads must be >= 1");
-  if (!(imu_model_check_p_value > 0 && imu_model_check_p_value < 1)) fail("imu_model_check_p_value must be in (0, 1)");
+  if (!(imu_model_check_p_value > 0 && imu_model_check_p_value < 1))
+    fail("imu_model_check_p_value must be in (0, 1)");
   if (!(max_imu_matrix_std > 0)) fail("max_imu_matrix_std must be > 0");
   if (!(max_imu_matrix_deviation > 0)) fail("max_imu_matrix_deviation must be > 0");
-  if (!(tracker_position_sigma_m > 0) || !(tracker_rotation_sigma_rad > 0)) fail("tracker sigmas must be > 0");
+  if (!(tracker_position_sigma_m > 0) || !(tracker_rotation_sigma_rad > 0))
+    fail("tracker sigmas must be > 0");
 }
 
 double GroundTruthResult::OffsetAt(TimestampNs t_sensor_ns) const {
@@ -1022,19 +1050,21 @@ double GroundTruthResult::OffsetStdAt(TimestampNs t_sensor_ns) const {
 std::string GroundTruthResult::BriefReport() const {
   std::ostringstream os;
   os << "offset " << (offset_params.empty() ? 0.0 : offset_params[0]) << " s";
-  if (offset_model == OffsetModel::kLinear && offset_params.size() > 1) os << ", drift " << offset_params[1] * 1e6 << " ppm";
+  if (offset_model == OffsetModel::kLinear && offset_params.size() > 1)
+    os << ", drift " << offset_params[1] * 1e6 << " ppm";
   os << "; T_BS t = " << body_from_sensor.translation.transpose() << " m, rotation "
      << so3::Angle(body_from_sensor.rotation) * kDegPerRad << " deg; tracker sigma "
      << tracker_position_sigma_m * 1e3 << " mm / " << tracker_rotation_sigma_rad * kDegPerRad
-     << " deg; IMU whitened rms rot " << imu_rotation_whitened.rms << " pv " << imu_position_velocity_whitened.rms
-     << "; " << cleaning.num_used << " tracker samples used, " << num_iterations << " iterations, " << solve_time_s
-     << " s";
+     << " deg; IMU whitened rms rot " << imu_rotation_whitened.rms << " pv "
+     << imu_position_velocity_whitened.rms << "; " << cleaning.num_used << " tracker samples used, "
+     << num_iterations << " iterations, " << solve_time_s << " s";
   for (const std::string& p : trust.problems) os << "; UNUSABLE: " << p;
   return os.str();
 }
 
-GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& noise, const TrackerSamples& tracker,
-                                   const GroundTruthOptions& options, const RunHooks& hooks) {
+GroundTruthResult AlignGroundTruth(const ImuSamples& imu, const io::ImuNoise& noise,
+                                   const TrackerSamples& tracker, const GroundTruthOptions& options,
+                                   const RunHooks& hooks) {
   return Solver(imu, noise, tracker, options, hooks).Run();
 }
 

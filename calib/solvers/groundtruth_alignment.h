@@ -35,8 +35,8 @@
 //   -> robust solve (Huber loss, prior tracker noise) -> reweighted solves (tracker noise
 //   re-estimated from the residuals, outliers gated, plain least squares until the
 //   tracker-to-state association settles) -> IMU model (auto: score test of the IMU matrices at
-//   identity, and a scale-misalignment solve when it rejects) -> statistics -> covariance (marginal, of the global
-//   parameters) -> trust.
+//   identity, and a scale-misalignment solve when it rejects) -> statistics -> covariance (marginal, of the
+//   global parameters) -> trust.
 //
 // Parameterisation: every rotation block (the per-state R_RB and R_BS) moves on the left,
 // R <- Exp(d) R (calib/core/manifolds.h NewRotationManifold); gravity is world_R_gravity with a
@@ -68,17 +68,17 @@ using imu::ImuModel;
 struct GroundTruthOptions {
   TrackerKind tracker = TrackerKind::kPose;
   OffsetModel offset_model = OffsetModel::kLinear;
-  double knot_spacing_s = 10.0;        // piecewise-linear offset: knot spacing, s (tracker clock)
-  double search_range_s = 2.0;         // offset search over [-range, +range], s (>= 1)
-  double search_coarse_step_s = 0.005; // first grid step of the search, s
-  double search_smoothing_s = 0.02;    // Gaussian sigma applied to both signals before the search, s
+  double knot_spacing_s = 10.0;         // piecewise-linear offset: knot spacing, s (tracker clock)
+  double search_range_s = 2.0;          // offset search over [-range, +range], s (>= 1)
+  double search_coarse_step_s = 0.005;  // first grid step of the search, s
+  double search_smoothing_s = 0.02;     // Gaussian sigma applied to both signals before the search, s
   double gravity_magnitude = kDefaultGravityMagnitude;  // m/s^2, held fixed
   double max_tracker_rate_rad_s = 20.0;  // a jump faster than this between tracker samples is an outlier
   double max_tracker_speed_m_s = 10.0;   // same for position
-  double outlier_threshold = 5.0;      // gate tracker residuals above this many sigma after round 1
-  double dropout_factor = 1.5;         // a stamp gap > factor * nominal period is a dropout
-  double irregular_fraction = 0.1;     // |gap - nominal| > fraction * nominal counts as irregular
-  double min_segment_s = 2.0;          // IMU stretches between gaps shorter than this are dropped, s
+  double outlier_threshold = 5.0;        // gate tracker residuals above this many sigma after round 1
+  double dropout_factor = 1.5;           // a stamp gap > factor * nominal period is a dropout
+  double irregular_fraction = 0.1;       // |gap - nominal| > fraction * nominal counts as irregular
+  double min_segment_s = 2.0;            // IMU stretches between gaps shorter than this are dropped, s
   ImuModel imu_model = ImuModel::kCalibrated;
   // Score test: p below this rejects the calibrated model (1e-4: a 1 in 10,000 false alarm on a
   // truly calibrated IMU, as calibrate-imu-camera).
@@ -93,8 +93,8 @@ struct GroundTruthOptions {
   // model absorbing other misfit (vibration, tracker errors). auto keeps the calibrated fit then;
   // an explicit scale-misalignment result is untrusted.
   double max_imu_matrix_deviation = 0.05;
-  int max_iterations = 30;             // per NLS round
-  int num_threads = 1;                 // Ceres threads (results do not depend on it)
+  int max_iterations = 30;  // per NLS round
+  int num_threads = 1;      // Ceres threads (results do not depend on it)
   // Prior tracker noise used in the first round; later rounds use values estimated from residuals.
   double tracker_position_sigma_m = 1e-3;
   double tracker_rotation_sigma_rad = 5e-3;
@@ -104,7 +104,7 @@ struct GroundTruthOptions {
   double max_tracker_whitened_rms = 2.0;  // tracker residual RMS / (sqrt(3) estimated sigma); 1 if Gaussian
   double max_outlier_fraction = 0.1;      // tracker samples gated as outliers / associated
   double max_imu_chi2_per_n = 9.0;        // per IMU residual kind (gyro, accel, bias random walk)
-  void Check() const;  // throws std::invalid_argument
+  void Check() const;                     // throws std::invalid_argument
 };
 
 struct ImuSamples {
@@ -114,8 +114,8 @@ struct ImuSamples {
 };
 
 struct TrackerSamples {
-  std::vector<TimestampNs> t_ns;                     // tracker clock
-  Eigen::Matrix<double, Eigen::Dynamic, 3> position;  // p_RS_R, m
+  std::vector<TimestampNs> t_ns;                              // tracker clock
+  Eigen::Matrix<double, Eigen::Dynamic, 3> position;          // p_RS_R, m
   Eigen::Matrix<double, Eigen::Dynamic, 4> orientation_wxyz;  // q_RS (pose trackers only)
 };
 
@@ -129,17 +129,17 @@ struct OffsetSearch {
 
 struct TrackerCleaning {
   int num_input = 0;
-  int num_non_increasing = 0;  // dropped: stamp <= previous stamp
-  int num_jump_outliers = 0;   // dropped before the solve: implausible jump (e.g. Vicon flip)
+  int num_non_increasing = 0;     // dropped: stamp <= previous stamp
+  int num_jump_outliers = 0;      // dropped before the solve: implausible jump (e.g. Vicon flip)
   int num_residual_outliers = 0;  // dropped after round 1: residual > outlier_threshold sigma
-  int num_outside_imu = 0;     // not bridged by IMU samples
+  int num_outside_imu = 0;        // not bridged by IMU samples
   int num_used = 0;
-  int num_dropouts = 0;        // gaps > dropout_factor * nominal period
+  int num_dropouts = 0;  // gaps > dropout_factor * nominal period
   double dropout_total_s = 0.0;
   double longest_dropout_s = 0.0;
-  int num_irregular = 0;       // gaps off the nominal period by > irregular_fraction
+  int num_irregular = 0;  // gaps off the nominal period by > irregular_fraction
   double nominal_period_s = 0.0;
-  double stamp_jitter_s = 0.0; // robust std of (gap - nominal) over regular gaps
+  double stamp_jitter_s = 0.0;  // robust std of (gap - nominal) over regular gaps
 };
 
 // Of absolute values: rms, median, 95th percentile (numpy's interpolation) and maximum. A kind
@@ -170,14 +170,14 @@ struct FitCheck {
 
 // The choice between the calibrated and the scale-misalignment IMU model.
 struct ImuModelSelection {
-  bool tested = false;     // the score test ran (auto only)
-  double statistic = 0.0;  // score (Lagrange multiplier) statistic, chi^2 with dof on a calibrated IMU
+  bool tested = false;            // the score test ran (auto only)
+  double statistic = 0.0;         // score (Lagrange multiplier) statistic, chi^2 with dof on a calibrated IMU
   double statistic_robust = 0.0;  // g^T V^-1 g, V the Newey-West variance of the score (reported only)
   int dof = 0;
   double p_value = 1.0;
-  bool rejected = false;   // p_value < imu_model_check_p_value: the calibrated model is misspecified
-  bool skipped = false;    // not tested (reason says why)
-  std::string reason;      // the finding (or why skipped) in a sentence
+  bool rejected = false;  // p_value < imu_model_check_p_value: the calibrated model is misspecified
+  bool skipped = false;   // not tested (reason says why)
+  std::string reason;     // the finding (or why skipped) in a sentence
 };
 
 struct GroundTruthResult {
@@ -203,10 +203,10 @@ struct GroundTruthResult {
   Eigen::Matrix<double, 6, 6> body_from_sensor_covariance_white = Eigen::Matrix<double, 6, 6>::Zero();
   double gravity_direction_std_white_rad = 0.0;
   OffsetModel offset_model = OffsetModel::kLinear;
-  TimestampNs offset_reference_ns = 0;       // t_ref (tracker clock); piecewise: first knot
+  TimestampNs offset_reference_ns = 0;  // t_ref (tracker clock); piecewise: first knot
   double knot_spacing_s = 0.0;
-  std::vector<double> offset_params;         // constant [o]; linear [o, d]; piecewise knot values
-  Eigen::MatrixXd offset_cov;                // covariance of offset_params
+  std::vector<double> offset_params;  // constant [o]; linear [o, d]; piecewise knot values
+  Eigen::MatrixXd offset_cov;         // covariance of offset_params
   Eigen::MatrixXd offset_cov_white;
   // Time correlation of the residuals: the Newey-West bandwidth (s) and each stream's variance
   // inflation of a sum by its autocorrelation over it (1 when white).
@@ -232,7 +232,7 @@ struct GroundTruthResult {
   // right); tracker residuals are given in metres / radians and whitened by the estimated sigma.
   ResidualStats imu_rotation_whitened, imu_position_velocity_whitened, imu_bias_whitened;
   ResidualStats tracker_position_m, tracker_rotation_rad;
-  double tracker_position_sigma_m = 0.0;   // estimated from the residuals (robust)
+  double tracker_position_sigma_m = 0.0;  // estimated from the residuals (robust)
   double tracker_rotation_sigma_rad = 0.0;
   // Per used tracker sample: stamp (tracker clock), position residual norm, rotation residual.
   std::vector<TimestampNs> residual_t_ns;

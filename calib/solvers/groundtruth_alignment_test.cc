@@ -20,7 +20,8 @@ struct Motion {
                     1.0 + 0.3 * std::sin(1.1 * t + 0.4));
   }
   Quaterniond Rotation(double t) const {  // R_RB
-    const Vector3d phi(0.5 * std::sin(0.9 * t), 0.4 * std::sin(1.3 * t + 1.0), 1.2 * std::sin(0.35 * t) + 0.3 * std::sin(2.1 * t));
+    const Vector3d phi(0.5 * std::sin(0.9 * t), 0.4 * std::sin(1.3 * t + 1.0),
+                       1.2 * std::sin(0.35 * t) + 0.3 * std::sin(2.1 * t));
     return so3::Exp<double>(phi);
   }
   Vector3d AngularRateBody(double t) const {
@@ -42,7 +43,8 @@ struct Truth {
 // The marker extrinsics and clock offset of the pose-tracker tests (0.4 rad about (1, 2, 3), a
 // 14 cm lever arm, 0.2 s), with the given drift about t = 10 s.
 Truth MarkerTruth(double drift) {
-  return Truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())), Vector3d(0.07, -0.03, -0.12)),
+  return Truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
+                       Vector3d(0.07, -0.03, -0.12)),
                /*offset_s=*/0.2, drift, /*t_mid=*/10.0};
 }
 
@@ -132,8 +134,10 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
     EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c))) << "axis " << c;
   }
   // Rotation error in the covariance's tangent (left, body frame).
-  const Vector3d drot = so3::Log<double>(r.body_from_sensor.rotation * truth.body_from_sensor.rotation.conjugate());
-  for (int c = 0; c < 3; ++c) EXPECT_LT(std::abs(drot[c]), 3 * std::sqrt(r.body_from_sensor_covariance(c, c))) << "axis " << c;
+  const Vector3d drot =
+      so3::Log<double>(r.body_from_sensor.rotation * truth.body_from_sensor.rotation.conjugate());
+  for (int c = 0; c < 3; ++c)
+    EXPECT_LT(std::abs(drot[c]), 3 * std::sqrt(r.body_from_sensor_covariance(c, c))) << "axis " << c;
   // Offset along the sequence, and its drift.
   for (double ts : {2.0, 10.0, 18.0}) {
     const TimestampNs t_ns = 1'400'000'000'000'000'000LL + static_cast<TimestampNs>(ts * 1e9);
@@ -211,8 +215,9 @@ TEST(GroundTruthAlignment, SplitsAtImuGapsAndDropsSegmentsTooShortToUse) {
 }
 
 TEST(GroundTruthAlignment, PiecewiseLinearOffsetFollowsALinearDrift) {
-  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(2.0, Vector3d(0, 1, 0))), Vector3d(0.05, 0.02, -0.1)),
-                    /*offset_s=*/0.2, /*drift=*/100e-6, /*t_mid=*/10.0};
+  const Truth truth{
+      Rigid3d(Quaterniond(Eigen::AngleAxisd(2.0, Vector3d(0, 1, 0))), Vector3d(0.05, 0.02, -0.1)),
+      /*offset_s=*/0.2, /*drift=*/100e-6, /*t_mid=*/10.0};
   const Simulated sim = Simulate(truth, 20.0, true, 5);
   GroundTruthOptions opt;
   opt.offset_model = OffsetModel::kPiecewiseLinear;
@@ -246,7 +251,8 @@ TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
   EXPECT_NEAR(r.search.best_lag_s, truth.offset_s, /*max_search_error_s=*/0.1);
   const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
   EXPECT_LT(dt.norm(), /*max_translation_error_m=*/3e-3);
-  for (int c = 0; c < 3; ++c) EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c)));
+  for (int c = 0; c < 3; ++c)
+    EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c)));
   EXPECT_NEAR(r.offset_params[0], truth.offset_s, /*max_offset_error_s=*/3e-3);
   EXPECT_LT(std::abs(r.offset_params[0] - truth.offset_s), 3 * std::sqrt(r.offset_cov(0, 0)));
   // A prism has no orientation: no rotation residuals, said by an empty statistic, not zeros.
@@ -284,7 +290,8 @@ TEST(GroundTruthAlignment, AutoImuModelRecoversInjectedScaleAndMisalignment) {
       EXPECT_LT(std::abs(r.accel_matrix(i, j) - ma(i, j)), 4 * r.accel_matrix_std(i, j));
     }
   }
-  EXPECT_LT(RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor), /*max_rotation_error_deg=*/0.05);
+  EXPECT_LT(RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor),
+            /*max_rotation_error_deg=*/0.05);
   const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
   EXPECT_LT(dt.norm(), /*max_translation_error_m=*/5e-3);
   for (int c = 0; c < 3; ++c) {
@@ -339,8 +346,9 @@ TEST(GroundTruthAlignment, AutoImuModelKeepsACalibratedImu) {
 // The hooks: every stage of the plan starts once, in order, with the solver iterations in
 // between; an interrupt stops the run with Interrupted.
 TEST(GroundTruthAlignment, ReportsProgressPerStageAndStopsWhenInterrupted) {
-  const Truth truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.7, Vector3d(0, 0, 1))), Vector3d(0.05, 0.0, -0.1)),
-                    /*offset_s=*/0.1, /*drift=*/0.0, /*t_mid=*/5.0};
+  const Truth truth{
+      Rigid3d(Quaterniond(Eigen::AngleAxisd(0.7, Vector3d(0, 0, 1))), Vector3d(0.05, 0.0, -0.1)),
+      /*offset_s=*/0.1, /*drift=*/0.0, /*t_mid=*/5.0};
   const Simulated sim = Simulate(truth, 10.0, true, 3);
   std::vector<Progress> seen;
   RunHooks hooks;
@@ -389,8 +397,10 @@ TEST(GroundTruthAlignment, RejectsBadOptionsAndInputs) {
   sim.imu.t_ns.resize(50);
   sim.imu.gyro.conservativeResize(50, 3);
   sim.imu.accel.conservativeResize(50, 3);
-  EXPECT_THROW(AlignGroundTruth(sim.imu, sim.noise, sim.tracker, GroundTruthOptions()), std::invalid_argument);
-  EXPECT_THROW(AngularRateRms(sim.imu, sim.tracker, 0.0, Quaterniond::Identity(), 0.02), std::invalid_argument);
+  EXPECT_THROW(AlignGroundTruth(sim.imu, sim.noise, sim.tracker, GroundTruthOptions()),
+               std::invalid_argument);
+  EXPECT_THROW(AngularRateRms(sim.imu, sim.tracker, 0.0, Quaterniond::Identity(), 0.02),
+               std::invalid_argument);
 }
 
 }  // namespace

@@ -78,10 +78,19 @@ struct OffsetBasis {
 // t_bs (3), offset a (1), offset b (1).
 class TrackerPoseResidual {
  public:
-  TrackerPoseResidual(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro, const Eigen::Vector3d& accel,
-                      const Eigen::Vector3d& p, const Eigen::Quaterniond& q, double g, double inv_sp, double inv_sr)
-      : dt0_(dt0), wa_(w.wa), wb_(w.wb), gyro_(gyro), accel_(accel), p_(p), q_(q), g_(g),
-        inv_sp_(inv_sp), inv_sr_(inv_sr) {}
+  TrackerPoseResidual(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro,
+                      const Eigen::Vector3d& accel, const Eigen::Vector3d& p, const Eigen::Quaterniond& q,
+                      double g, double inv_sp, double inv_sr)
+      : dt0_(dt0),
+        wa_(w.wa),
+        wb_(w.wb),
+        gyro_(gyro),
+        accel_(accel),
+        p_(p),
+        q_(q),
+        g_(g),
+        inv_sp_(inv_sp),
+        inv_sr_(inv_sr) {}
 
   template <typename T>
   bool operator()(const T* q_k, const T* s_k, const T* q_wg, const T* q_bs, const T* t_bs, const T* oa,
@@ -120,7 +129,8 @@ class TrackerPositionResidual {
       : dt0_(dt0), wa_(w.wa), wb_(w.wb), gyro_(gyro), accel_(accel), p_(p), g_(g), inv_sp_(inv_sp) {}
 
   template <typename T>
-  bool operator()(const T* q_k, const T* s_k, const T* q_wg, const T* t_bs, const T* oa, const T* ob, T* r) const {
+  bool operator()(const T* q_k, const T* s_k, const T* q_wg, const T* t_bs, const T* oa, const T* ob,
+                  T* r) const {
     const T tau = T(dt0_) + T(wa_) * oa[0] + T(wb_) * ob[0];
     Eigen::Quaternion<T> r_rb;
     so3::Vec3<T> p_rb;

@@ -96,7 +96,8 @@ void MakeTrackerAccelSignal(const CleanTracker& tr, double sigma, Signals* s) {
   }
   const Eigen::MatrixX3d ps = SmoothColumns(raw, sigma);
   s->trk_vec = Eigen::MatrixX3d::Zero(n, 3);
-  for (int i = 1; i + 1 < n; ++i) s->trk_vec.row(i) = (ps.row(i + 1) - 2.0 * ps.row(i) + ps.row(i - 1)) / (s->h * s->h);
+  for (int i = 1; i + 1 < n; ++i)
+    s->trk_vec.row(i) = (ps.row(i + 1) - 2.0 * ps.row(i) + ps.row(i - 1)) / (s->h * s->h);
   if (n > 0) s->trk_valid[0] = s->trk_valid[n - 1] = false;
 }
 
@@ -167,7 +168,9 @@ double PositionScore(const Signals& s, double lag) {
 }
 
 // Score of one lag (t_imu = t_tracker + lag), higher is better.
-double Score(const Signals& s, bool pose, double lag) { return pose ? PoseScore(s, lag) : PositionScore(s, lag); }
+double Score(const Signals& s, bool pose, double lag) {
+  return pose ? PoseScore(s, lag) : PositionScore(s, lag);
+}
 
 }  // namespace
 
@@ -199,7 +202,8 @@ bool ImuValidAt(const Signals& s, double t) {
   return s.imu_valid[i] && s.imu_valid[i + 1];
 }
 
-Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& tr, bool pose, double smoothing_s) {
+Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& tr, bool pose,
+                    double smoothing_s) {
   Signals s;
   std::vector<double> dts;
   for (size_t i = 1; i < imu.t_ns.size(); ++i) dts.push_back((imu.t_ns[i] - imu.t_ns[i - 1]) * 1e-9);
@@ -228,13 +232,15 @@ OffsetSearch SearchOffset(const Signals& s, bool pose, const GroundTruthOptions&
   for (int i = -n; i <= n; ++i) {
     r.coarse_lag_s.push_back(i * step);
     r.coarse_score.push_back(Score(s, pose, i * step));
-    if (best < 0 || r.coarse_score.back() > r.coarse_score[best]) best = static_cast<int>(r.coarse_score.size()) - 1;
+    if (best < 0 || r.coarse_score.back() > r.coarse_score[best])
+      best = static_cast<int>(r.coarse_score.size()) - 1;
   }
   const double coarse_best = r.coarse_lag_s[best];
   // Ambiguity: the best other local maximum of the coarse curve (a periodic motion has several).
   r.second_peak_score = -1.0;
   for (size_t i = 1; i + 1 < r.coarse_lag_s.size(); ++i) {
-    const bool peak = r.coarse_score[i] >= r.coarse_score[i - 1] && r.coarse_score[i] >= r.coarse_score[i + 1];
+    const bool peak =
+        r.coarse_score[i] >= r.coarse_score[i - 1] && r.coarse_score[i] >= r.coarse_score[i + 1];
     if (static_cast<int>(i) != best && peak && std::abs(r.coarse_lag_s[i] - coarse_best) > 2 * step) {
       r.second_peak_score = std::max(r.second_peak_score, r.coarse_score[i]);
     }
@@ -274,7 +280,8 @@ MatchedRates MatchRates(const Signals& s, double lag) {
 double RateRms(const MatchedRates& m, const Quaterniond& rotation_BS, const Vector3d& bias) {
   if (m.body.empty()) return 0.0;
   double ss = 0.0;
-  for (size_t i = 0; i < m.body.size(); ++i) ss += (m.body[i] - bias - rotation_BS * m.sensor[i]).squaredNorm();
+  for (size_t i = 0; i < m.body.size(); ++i)
+    ss += (m.body[i] - bias - rotation_BS * m.sensor[i]).squaredNorm();
   return std::sqrt(ss / m.body.size());
 }
 

@@ -39,7 +39,8 @@ struct Signals {
 // row per stamp, and strictly increasing stamps (what MakeSignals and the solver rely on).
 void CheckImu(const ImuSamples& imu);
 
-Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& tr, bool pose, double smoothing_s);
+Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& tr, bool pose,
+                    double smoothing_s);
 
 // Coarse grid over +-search_range_s, then a fine grid (step / 20) over +-2 coarse steps around
 // the best lag and a parabola through the best three fine scores.

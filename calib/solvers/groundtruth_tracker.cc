@@ -40,8 +40,8 @@ bool Plausible(const TrackerSamples& in, const GroundTruthOptions& opt, int g, i
 // Drops implausible jumps relative to the last accepted sample. A run of rejections as long as
 // reset_after means the last accepted sample was itself the outlier: it is dropped and the
 // stream restarts from the run.
-std::vector<int> DropJumps(const TrackerSamples& in, const GroundTruthOptions& opt, const std::vector<int>& idx,
-                           int reset_after, TrackerCleaning* stats) {
+std::vector<int> DropJumps(const TrackerSamples& in, const GroundTruthOptions& opt,
+                           const std::vector<int>& idx, int reset_after, TrackerCleaning* stats) {
   std::vector<int> keep;
   keep.reserve(idx.size());
   size_t j = 0;
@@ -67,7 +67,8 @@ std::vector<int> DropJumps(const TrackerSamples& in, const GroundTruthOptions& o
 
 // Dropouts (gap > dropout_factor * nominal) and irregular stamps, and the robust jitter of the
 // regular gaps, on the stream as recorded.
-void CountGaps(const std::vector<double>& gaps, double nominal, const GroundTruthOptions& opt, TrackerCleaning* stats) {
+void CountGaps(const std::vector<double>& gaps, double nominal, const GroundTruthOptions& opt,
+               TrackerCleaning* stats) {
   std::vector<double> jitter;
   for (double gap : gaps) {
     if (gap > opt.dropout_factor * nominal) {
@@ -85,7 +86,8 @@ void CountGaps(const std::vector<double>& gaps, double nominal, const GroundTrut
 
 }  // namespace
 
-CleanTracker Clean(const TrackerSamples& in, TimestampNs t0, const GroundTruthOptions& opt, TrackerCleaning* stats) {
+CleanTracker Clean(const TrackerSamples& in, TimestampNs t0, const GroundTruthOptions& opt,
+                   TrackerCleaning* stats) {
   const bool pose = opt.tracker == TrackerKind::kPose;
   stats->num_input = static_cast<int>(in.t_ns.size());
   const std::vector<int> idx = IncreasingRows(in, stats);

@@ -27,7 +27,8 @@ struct CleanTracker {
 };
 
 // Throws std::invalid_argument when fewer than 10 samples have increasing stamps.
-CleanTracker Clean(const TrackerSamples& in, TimestampNs t0, const GroundTruthOptions& opt, TrackerCleaning* stats);
+CleanTracker Clean(const TrackerSamples& in, TimestampNs t0, const GroundTruthOptions& opt,
+                   TrackerCleaning* stats);
 
 // Orientation and position of the tracker at time t (tracker clock, s since t0) by slerp / lerp.
 struct TrackerInterp {

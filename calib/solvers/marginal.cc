@@ -6,10 +6,10 @@
 #include <numeric>
 #include <stdexcept>
 
+#include <ceres/crs_matrix.h>
 #include <Eigen/Eigenvalues>
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
-#include <ceres/crs_matrix.h>
 
 namespace eurocalib::solvers {
 
@@ -119,8 +119,8 @@ MarginalInformation Marginalise(ceres::Problem* problem, const std::vector<doubl
         Eigen::MatrixXd x(static_cast<Eigen::Index>(bins.size()), 1);
         Eigen::Index i = 0;
         for (const auto& [b, v] : bins) x(i++, 0) = v;
-        const double bins_per_sample =
-            static_cast<double>(bins.rbegin()->first - bins.begin()->first) / static_cast<double>(bins.size() - 1);
+        const double bins_per_sample = static_cast<double>(bins.rbegin()->first - bins.begin()->first) /
+                                       static_cast<double>(bins.size() - 1);
         L_bins = std::max(L_bins, andrews(x) * bins_per_sample);
       }
     }
@@ -166,7 +166,8 @@ Eigen::MatrixXd AtLeast(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {
   Eigen::MatrixXd R = Linv * A * Linv.transpose();
   Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> er(0.5 * (R + R.transpose()));
   const Eigen::VectorXd d = er.eigenvalues().cwiseMax(1.0);
-  const Eigen::MatrixXd X = L * er.eigenvectors() * d.asDiagonal() * er.eigenvectors().transpose() * L.transpose();
+  const Eigen::MatrixXd X =
+      L * er.eigenvectors() * d.asDiagonal() * er.eigenvectors().transpose() * L.transpose();
   return 0.5 * (X + X.transpose());
 }
 

@@ -45,16 +45,16 @@
 #include <utility>
 #include <vector>
 
-#include <Eigen/Core>
 #include <ceres/problem.h>
+#include <Eigen/Core>
 
 namespace eurocalib::solvers {
 
 struct MarginalInformation {
-  Eigen::MatrixXd S;         // information of the interest blocks, in their order
-  Eigen::VectorXd gradient;  // g, same columns
+  Eigen::MatrixXd S;                                     // information of the interest blocks, in their order
+  Eigen::VectorXd gradient;                              // g, same columns
   std::map<const double*, std::pair<int, int>> columns;  // block -> (first column, tangent size)
-  bool nuisance_determined = true;  // false: H_nn is singular (S is then H_ii alone)
+  bool nuisance_determined = true;                       // false: H_nn is singular (S is then H_ii alone)
   // With ScoreTimes: M, the Newey-West variance of the efficient score (same columns as S), and
   // its bandwidth; empty otherwise.
   Eigen::MatrixXd M;

@@ -119,7 +119,8 @@ TEST(Marginal, AtLeastIsAboveBothAndEqualsTheLargerWhenOrdered) {
   for (int trial = 0; trial < 20; ++trial) {
     Eigen::MatrixXd ga(4, 4), gb(4, 4);
     for (int i = 0; i < 16; ++i) ga(i / 4, i % 4) = n01(rng), gb(i / 4, i % 4) = n01(rng);
-    const Eigen::MatrixXd A = ga * ga.transpose(), B = gb * gb.transpose() + 0.1 * Eigen::MatrixXd::Identity(4, 4);
+    const Eigen::MatrixXd A = ga * ga.transpose(),
+                          B = gb * gb.transpose() + 0.1 * Eigen::MatrixXd::Identity(4, 4);
     const Eigen::MatrixXd X = AtLeast(A, B);
     const double scale = A.norm() + B.norm();
     EXPECT_GT(Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(X - A).eigenvalues().minCoeff(), -1e-9 * scale);

@@ -42,8 +42,9 @@ bool SpansPlane(const std::vector<Eigen::Vector3d>& points) {
 // Pixel residuals r (2n) of the points at `pose` and their Jacobian J (2n x 6) in
 // e = [d, dt] of the pose Exp(d) R, t + dt: with P = R X + t, dP/dd = -[R X]x and dP/dt = I.
 // False when a point is behind the camera.
-bool ResidualsAndJacobian(const CameraModel& camera, const Rigid3d& pose, const std::vector<Eigen::Vector3d>& points,
-                          const std::vector<Eigen::Vector2d>& uv, Eigen::VectorXd* r, Eigen::MatrixXd* J) {
+bool ResidualsAndJacobian(const CameraModel& camera, const Rigid3d& pose,
+                          const std::vector<Eigen::Vector3d>& points, const std::vector<Eigen::Vector2d>& uv,
+                          Eigen::VectorXd* r, Eigen::MatrixXd* J) {
   const Eigen::Index n = static_cast<Eigen::Index>(points.size());
   r->resize(2 * n);
   J->resize(2 * n, 6);
@@ -51,8 +52,8 @@ bool ResidualsAndJacobian(const CameraModel& camera, const Rigid3d& pose, const 
     const Eigen::Vector3d rotated = pose.rotation * points[i];
     double p[2];
     Eigen::Matrix<double, 2, 3> J_P;
-    if (!reprojection_internal::ProjectWithJacobians(camera.type, camera.params.data(), rotated + pose.translation, p,
-                                                     nullptr, &J_P)) {
+    if (!reprojection_internal::ProjectWithJacobians(camera.type, camera.params.data(),
+                                                     rotated + pose.translation, p, nullptr, &J_P)) {
       return false;
     }
     r->segment<2>(2 * i) = Eigen::Vector2d(p[0], p[1]) - uv[i];
@@ -69,10 +70,13 @@ Rigid3d Polish(const CameraModel& camera, Rigid3d pose, const std::vector<Eigen:
   for (int it = 0; it < 10; ++it) {
     const Eigen::Matrix<double, 6, 1> step = -(J->transpose() * *J).ldlt().solve(J->transpose() * *r);
     if (!step.allFinite() || step.norm() < 1e-12) break;
-    const Rigid3d next(so3::Exp<double>(Eigen::Vector3d(step.head<3>())) * pose.rotation, pose.translation + step.tail<3>());
+    const Rigid3d next(so3::Exp<double>(Eigen::Vector3d(step.head<3>())) * pose.rotation,
+                       pose.translation + step.tail<3>());
     Eigen::VectorXd r_next;
     Eigen::MatrixXd J_next;
-    if (!ResidualsAndJacobian(camera, next, points, uv, &r_next, &J_next) || r_next.squaredNorm() > r->squaredNorm()) break;
+    if (!ResidualsAndJacobian(camera, next, points, uv, &r_next, &J_next) ||
+        r_next.squaredNorm() > r->squaredNorm())
+      break;
     pose = next;
     *r = std::move(r_next);
     *J = std::move(J_next);

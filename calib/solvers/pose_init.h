@@ -28,17 +28,17 @@
 namespace eurocalib::solvers {
 
 struct PlanarPoseOptions {
-  int min_points = 4;               // corners needed (a homography has 8 degrees of freedom)
-  double max_rms_px = 10.0;         // a refined pose with a larger RMS is refused
-  bool refine = true;               // refinement on pixel residuals after IPPE
-  double pixel_sigma_px = 1.0;      // corner noise per axis that scales `information`, px
-  void Check() const;               // throws std::invalid_argument
+  int min_points = 4;           // corners needed (a homography has 8 degrees of freedom)
+  double max_rms_px = 10.0;     // a refined pose with a larger RMS is refused
+  bool refine = true;           // refinement on pixel residuals after IPPE
+  double pixel_sigma_px = 1.0;  // corner noise per axis that scales `information`, px
+  void Check() const;           // throws std::invalid_argument
 };
 
 struct PlanarPose {
   Rigid3d cam_from_target;
-  double rms_px = 0.0;  // RMS of the pixel residual norms over the points used
-  int num_points = 0;   // points that unprojected and were used
+  double rms_px = 0.0;    // RMS of the pixel residual norms over the points used
+  int num_points = 0;     // points that unprojected and were used
   std::vector<int> used;  // their indices into the input
   // J^T J / sigma^2 in [rotation (left, camera frame, rad), translation (m)] (see above).
   Eigen::Matrix<double, 6, 6> information = Eigen::Matrix<double, 6, 6>::Zero();
@@ -47,15 +47,15 @@ struct PlanarPose {
 // points_in_target must lie on the plane z = 0 of the target frame (both target kinds do).
 // Returns nothing when fewer than min_points corners unproject, the points are collinear,
 // the target would be behind the camera, or the RMS exceeds max_rms_px.
-std::optional<PlanarPose> EstimatePlanarTargetPose(
-    const CameraModel& camera, const std::vector<Eigen::Vector2d>& uv,
-    const std::vector<Eigen::Vector3d>& points_in_target,
-    const PlanarPoseOptions& options = PlanarPoseOptions());
+std::optional<PlanarPose> EstimatePlanarTargetPose(const CameraModel& camera,
+                                                   const std::vector<Eigen::Vector2d>& uv,
+                                                   const std::vector<Eigen::Vector3d>& points_in_target,
+                                                   const PlanarPoseOptions& options = PlanarPoseOptions());
 
 // Homography H (3x3, H(2,2) = 1) with uv ~ H [X, Y, 1]^T from points on the target plane z = 0,
 // by the normalised DLT followed by a Levenberg-Marquardt refinement (cv::findHomography, no
 // RANSAC). Returns nothing for fewer than 4 points or a degenerate configuration.
-std::optional<Eigen::Matrix3d> EstimateTargetHomography(
-    const std::vector<Eigen::Vector2d>& uv, const std::vector<Eigen::Vector3d>& points_in_target);
+std::optional<Eigen::Matrix3d> EstimateTargetHomography(const std::vector<Eigen::Vector2d>& uv,
+                                                        const std::vector<Eigen::Vector3d>& points_in_target);
 
 }  // namespace eurocalib::solvers

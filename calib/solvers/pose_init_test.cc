@@ -38,8 +38,9 @@ TEST(PlanarPose, RecoversPoseThroughDistortion) {
                                Eigen::AngleAxisd(M_PI * uni(rng), Eigen::Vector3d::UnitZ()) *
                                Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()))
                                   .toRotationMatrix();
-    const Rigid3d truth(Eigen::Quaterniond(R), Eigen::Vector3d(0.15 * uni(rng), 0.1 * uni(rng), 0.4 + 0.2 * uni(rng)) -
-                                                   R * Eigen::Vector3d(0.1, 0.0625, 0));
+    const Rigid3d truth(Eigen::Quaterniond(R),
+                        Eigen::Vector3d(0.15 * uni(rng), 0.1 * uni(rng), 0.4 + 0.2 * uni(rng)) -
+                            R * Eigen::Vector3d(0.1, 0.0625, 0));
     std::vector<Eigen::Vector2d> uv;
     std::vector<Eigen::Vector3d> used;
     for (const auto& X : pts) {
@@ -63,11 +64,12 @@ TEST(PlanarPose, InformationIsTheInversePoseCovariance) {
   // relative standard deviation of sqrt(2 / 6 / 400) = 0.029).
   const CameraModel cam = Cam();
   const auto pts = Grid();
-  const Eigen::Matrix3d R = (Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitX()) *
-                             Eigen::AngleAxisd(-0.3, Eigen::Vector3d::UnitY()) *
-                             Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()))
-                                .toRotationMatrix();
-  const Rigid3d truth(Eigen::Quaterniond(R), Eigen::Vector3d(0.02, -0.01, 0.45) - R * Eigen::Vector3d(0.1, 0.0625, 0));
+  const Eigen::Matrix3d R =
+      (Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitX()) * Eigen::AngleAxisd(-0.3, Eigen::Vector3d::UnitY()) *
+       Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
+  const Rigid3d truth(Eigen::Quaterniond(R),
+                      Eigen::Vector3d(0.02, -0.01, 0.45) - R * Eigen::Vector3d(0.1, 0.0625, 0));
   const double sigma = 0.5;
   std::mt19937 rng(5);
   std::normal_distribution<double> noise(0, sigma);

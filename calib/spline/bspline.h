@@ -89,11 +89,14 @@ Eigen::Matrix<T, N, 1> PowerBasis(const T& u, int derivative, double inv_dt) {
 
 // Uniform knot vector: where a time falls.
 struct KnotGrid {
-  double t0 = 0.0;     // s, time of knot 0
-  double dt = 0.1;     // s, knot spacing
+  double t0 = 0.0;  // s, time of knot 0
+  double dt = 0.1;  // s, knot spacing
   int num_knots = 0;
 
-  double MinTime(int order) const { (void)order; return t0; }
+  double MinTime(int order) const {
+    (void)order;
+    return t0;
+  }
   double MaxTime(int order) const { return t0 + (num_knots - order + 1) * dt; }
   // Segment index and fraction for time t (T = double or Jet); false outside the spline.
   template <typename T>
@@ -122,8 +125,7 @@ struct RdSegment {
   }
   // Value (derivative = 0), velocity (1) or acceleration (2) in units per s^derivative.
   template <typename T>
-  static Eigen::Matrix<T, D, 1> Evaluate(const T* const* knots, const T& u, double inv_dt,
-                                         int derivative) {
+  static Eigen::Matrix<T, D, 1> Evaluate(const T* const* knots, const T& u, double inv_dt, int derivative) {
     const Eigen::Matrix<T, N, 1> b = M().template cast<T>() * PowerBasis<N>(u, derivative, inv_dt);
     Eigen::Matrix<T, D, 1> out = Eigen::Matrix<T, D, 1>::Zero();
     for (int j = 0; j < N; ++j) out += b[j] * Eigen::Map<const Eigen::Matrix<T, D, 1>>(knots[j]);

@@ -138,8 +138,7 @@ TEST(So3Spline, JetTimeDerivativeEqualsAngularVelocity) {
   Eigen::Quaterniond qd;
   Eigen::Vector3d w;
   s.Evaluate(0.237, &qd, &w);
-  const Eigen::Quaterniond dq_expected =
-      qd * Eigen::Quaterniond(0.0, 0.5 * w.x(), 0.5 * w.y(), 0.5 * w.z());
+  const Eigen::Quaterniond dq_expected = qd * Eigen::Quaterniond(0.0, 0.5 * w.x(), 0.5 * w.y(), 0.5 * w.z());
   EXPECT_NEAR(q.w().v[0], dq_expected.w(), 1e-10);
   EXPECT_NEAR(q.x().v[0], dq_expected.x(), 1e-10);
   EXPECT_NEAR(q.y().v[0], dq_expected.y(), 1e-10);

@@ -48,9 +48,10 @@ ImuSimulation SimulateBodyImu(const SynthOptions& options, const Scene& scene) {
   if (options.imu_correlated_error_sigma > 0 && !options.ideal) {
     const double dt = 1e-9 * static_cast<double>(period);
     const io::ImuNoise& noise = scene.imu_noise_nominal;
-    correlated.sigma.head<3>().setConstant(options.imu_correlated_error_sigma * noise.gyroscope_noise_density / std::sqrt(dt));
-    correlated.sigma.tail<3>().setConstant(options.imu_correlated_error_sigma * noise.accelerometer_noise_density /
-                                           std::sqrt(dt));
+    correlated.sigma.head<3>().setConstant(options.imu_correlated_error_sigma *
+                                           noise.gyroscope_noise_density / std::sqrt(dt));
+    correlated.sigma.tail<3>().setConstant(options.imu_correlated_error_sigma *
+                                           noise.accelerometer_noise_density / std::sqrt(dt));
     correlated.correlation_time_s.setConstant(options.imu_correlated_error_time_s);
   }
   return SimulateImu(scene.trajectory, kT0Ns, kT0Ns, period, n, scene.gravity_world, scene.imu_noise_used,
@@ -65,7 +66,8 @@ std::vector<TimestampNs> CameraStamps(const SynthOptions& options, const Scene& 
   const TimestampNs period = static_cast<TimestampNs>(std::llround(1e9 / options.camera_rate_hz));
   const TimestampNs offset_ns = static_cast<TimestampNs>(std::llround(scene.camera_offset_s * 1e9));
   const TimestampNs end_ns = scene.EndNs();
-  for (TimestampNs t = kT0Ns + 100000000LL; t + offset_ns <= end_ns - 100000000LL + 1; t += period) cam_t.push_back(t);
+  for (TimestampNs t = kT0Ns + 100000000LL; t + offset_ns <= end_ns - 100000000LL + 1; t += period)
+    cam_t.push_back(t);
   if (cam_t.empty()) throw std::invalid_argument("duration too short for one camera frame (need > 0.2 s)");
   return cam_t;
 }
@@ -81,7 +83,8 @@ class FrameRenderer {
     n_time_ = options.motion_blur ? render_.supersampling * render_.supersampling : 1;
     // DN per unit reflectance: white paper (0.85) at 200 DN for the mean exposure of cam0 at gain 1.
     dn_scale_ = 200.0 / (0.85 * scene.cameras[0].exposure_base_s);
-    for (const CameraSetup& c : scene.cameras) renderers_.push_back(std::make_unique<CameraRenderer>(c.model, texture));
+    for (const CameraSetup& c : scene.cameras)
+      renderers_.push_back(std::make_unique<CameraRenderer>(c.model, texture));
   }
 
   void Render(int j, int c) const {
@@ -101,7 +104,8 @@ class FrameRenderer {
     // and libpng (which cv::imwrite leaves printing to stderr) never sees the disk.
     std::vector<uchar> png;
     if (!cv::imencode(".png", img, png,
-                      {cv::IMWRITE_PNG_COMPRESSION, 1, cv::IMWRITE_PNG_STRATEGY, cv::IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY})) {
+                      {cv::IMWRITE_PNG_COMPRESSION, 1, cv::IMWRITE_PNG_STRATEGY,
+                       cv::IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY})) {
       throw std::runtime_error("cannot encode " + final_path.string());
     }
     io::WriteFileAtomic(final_path.string(), std::string(png.begin(), png.end()), /*sync=*/false);
@@ -127,7 +131,8 @@ void RenderImages(const SynthOptions& options, const Scene& scene, const OutputL
   const int n_cams = static_cast<int>(scene.cameras.size());
   for (int c = 0; c < n_cams; ++c) {
     const fs::path dir = dirs.mav0 / ("cam" + std::to_string(c));
-    io::WriteSensorYaml((dir / "sensor.yaml").string(), CameraYaml(scene.cameras[c], options.camera_rate_hz, false, 0.0, c));
+    io::WriteSensorYaml((dir / "sensor.yaml").string(),
+                        CameraYaml(scene.cameras[c], options.camera_rate_hz, false, 0.0, c));
     fs::create_directories(dir / "data");
   }
   const FrameRenderer renderer(options, scene, dirs, cam_t, texture);
@@ -141,7 +146,8 @@ void RenderImages(const SynthOptions& options, const Scene& scene, const OutputL
       },
       [&](int, bool&&) { return !progress || progress(++done, total); });
   if (!completed) {
-    throw std::runtime_error("interrupted after " + std::to_string(done) + " of " + std::to_string(total) + " images");
+    throw std::runtime_error("interrupted after " + std::to_string(done) + " of " + std::to_string(total) +
+                             " images");
   }
   for (int c = 0; c < n_cams; ++c) {
     io::CameraList list;
@@ -175,7 +181,8 @@ void PrepareOutputFolder(const std::string& output) {
     while (std::getline(f, line)) ours = ours || line == "generator: eurocalib synth";
   }
   if (fs::exists(mav0) && !ours) {
-    throw std::invalid_argument(out.string() + ": holds a mav0/ that eurocalib synth did not write (expected a new folder)");
+    throw std::invalid_argument(out.string() +
+                                ": holds a mav0/ that eurocalib synth did not write (expected a new folder)");
   }
   if (ours) {
     fs::remove_all(mav0);
@@ -189,10 +196,13 @@ void SynthOptions::Check() const {
   if (output.empty()) throw std::invalid_argument("no output folder");
   FindSpec(scenario);
   if (duration_s > 3600) throw std::invalid_argument("duration above one hour");
-  if (!(camera_rate_hz > 0 && camera_rate_hz <= 200)) throw std::invalid_argument("camera rate must be in (0, 200] Hz");
-  if (!(imu_rate_hz > 0 && imu_rate_hz <= 2000)) throw std::invalid_argument("IMU rate must be in (0, 2000] Hz");
+  if (!(camera_rate_hz > 0 && camera_rate_hz <= 200))
+    throw std::invalid_argument("camera rate must be in (0, 200] Hz");
+  if (!(imu_rate_hz > 0 && imu_rate_hz <= 2000))
+    throw std::invalid_argument("IMU rate must be in (0, 2000] Hz");
   if (num_threads < 0) throw std::invalid_argument("num_threads must be >= 0");
-  if (!(gravity_magnitude > 0 && gravity_magnitude < 20)) throw std::invalid_argument("gravity must be in (0, 20) m/s^2");
+  if (!(gravity_magnitude > 0 && gravity_magnitude < 20))
+    throw std::invalid_argument("gravity must be in (0, 20) m/s^2");
   if (!(imu_correlated_error_sigma >= 0 && std::isfinite(imu_correlated_error_sigma))) {
     throw std::invalid_argument("IMU correlated error sigma must be finite and >= 0");
   }

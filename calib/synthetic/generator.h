@@ -22,19 +22,19 @@ namespace eurocalib::synthetic {
 const std::vector<std::string>& ScenarioNames();
 
 struct SynthOptions {
-  std::string output;                   // OUT folder (created)
-  std::string scenario = "cam_april";   // one of ScenarioNames()
+  std::string output;                  // OUT folder (created)
+  std::string scenario = "cam_april";  // one of ScenarioNames()
   std::uint64_t seed = 0;
-  double duration_s = 0.0;              // s; <= 0: the scenario's default
-  int num_cameras = -1;                 // < 0: the scenario's default (2, or 0 without a target)
+  double duration_s = 0.0;  // s; <= 0: the scenario's default
+  int num_cameras = -1;     // < 0: the scenario's default (2, or 0 without a target)
   // t_body = t_sensor + offset: camera-IMU for imu_april (default 0.004 s), tracker-IMU for
   // vicon_room / machine_hall (default 0.2 s, |offset| <= 0.5 s). Cameras of cam_april and
   // cam_checkerboard have offset 0 (there is no IMU clock to differ from).
   std::optional<double> time_offset_s;
-  bool write_images = true;             // false: no camera folders under mav0 (truth still written)
-  bool ideal = false;                   // no image/IMU/tracker noise, no biases, jitter or drift
-  bool motion_blur = true;              // integrate the motion over the exposure
-  int num_threads = 0;                  // 0: hardware concurrency; the output does not depend on it
+  bool write_images = true;  // false: no camera folders under mav0 (truth still written)
+  bool ideal = false;        // no image/IMU/tracker noise, no biases, jitter or drift
+  bool motion_blur = true;   // integrate the motion over the exposure
+  int num_threads = 0;       // 0: hardware concurrency; the output does not depend on it
   double camera_rate_hz = 20.0;
   double imu_rate_hz = 200.0;
   // Local gravity of the simulated world (m/s^2; truth.yaml gravity_world). Solvers assume
@@ -46,8 +46,8 @@ struct SynthOptions {
   // (density / sqrt(dt)), correlation time imu_correlated_error_time_s. 0: off.
   double imu_correlated_error_sigma = 0.0;
   double imu_correlated_error_time_s = 0.03;
-  RenderOptions render;                 // image formation (noise is off when ideal)
-  void Check() const;                   // throws std::invalid_argument
+  RenderOptions render;  // image formation (noise is off when ideal)
+  void Check() const;    // throws std::invalid_argument
 };
 
 struct SynthSummary {
@@ -70,7 +70,6 @@ void PrepareOutputFolder(const std::string& output);
 
 // progress(done, total) is called from the calling thread while frames render; returning false
 // aborts (files already written stay, the truth is written first).
-SynthSummary Generate(const SynthOptions& options,
-                      const std::function<bool(int, int)>& progress = nullptr);
+SynthSummary Generate(const SynthOptions& options, const std::function<bool(int, int)>& progress = nullptr);
 
 }  // namespace eurocalib::synthetic

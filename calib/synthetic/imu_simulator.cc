@@ -10,14 +10,16 @@ namespace eurocalib::synthetic {
 
 void BiasInstability::Check() const {
   for (int i = 0; i < 6; ++i) {
-    if (!(sigma[i] >= 0) || !std::isfinite(sigma[i])) throw std::invalid_argument("bias instability sigma must be finite and >= 0");
+    if (!(sigma[i] >= 0) || !std::isfinite(sigma[i]))
+      throw std::invalid_argument("bias instability sigma must be finite and >= 0");
     if (!(correlation_time_s[i] > 0) || !std::isfinite(correlation_time_s[i])) {
       throw std::invalid_argument("bias instability correlation time must be finite and > 0 s");
     }
   }
 }
 
-GaussMarkovBias::GaussMarkovBias(const BiasInstability& process, double dt_s, std::uint64_t seed) : rng_(seed) {
+GaussMarkovBias::GaussMarkovBias(const BiasInstability& process, double dt_s, std::uint64_t seed)
+    : rng_(seed) {
   process.Check();
   if (!(dt_s > 0)) throw std::invalid_argument("sample period must be > 0");
   for (int i = 0; i < 6; ++i) {
@@ -34,9 +36,8 @@ void GaussMarkovBias::Step() {
 ImuSimulation SimulateImu(const SinusoidTrajectory& trajectory, TimestampNs trajectory_t0_ns,
                           TimestampNs t0_ns, TimestampNs period_ns, int num_samples,
                           const Eigen::Vector3d& gravity_world, const io::ImuNoise& noise,
-                          const Eigen::Vector3d& initial_gyro_bias,
-                          const Eigen::Vector3d& initial_accel_bias, std::uint64_t seed,
-                          const BiasInstability& instability) {
+                          const Eigen::Vector3d& initial_gyro_bias, const Eigen::Vector3d& initial_accel_bias,
+                          std::uint64_t seed, const BiasInstability& instability) {
   if (period_ns <= 0 || num_samples < 0) throw std::invalid_argument("IMU period and count must be positive");
   ImuSimulation sim;
   sim.t_ns.resize(num_samples);

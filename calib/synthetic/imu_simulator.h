@@ -60,8 +60,7 @@ struct ImuSimulation {
 ImuSimulation SimulateImu(const SinusoidTrajectory& trajectory, TimestampNs trajectory_t0_ns,
                           TimestampNs t0_ns, TimestampNs period_ns, int num_samples,
                           const Eigen::Vector3d& gravity_world, const io::ImuNoise& noise,
-                          const Eigen::Vector3d& initial_gyro_bias,
-                          const Eigen::Vector3d& initial_accel_bias, std::uint64_t seed,
-                          const BiasInstability& instability = {});
+                          const Eigen::Vector3d& initial_gyro_bias, const Eigen::Vector3d& initial_accel_bias,
+                          std::uint64_t seed, const BiasInstability& instability = {});
 
 }  // namespace eurocalib::synthetic

@@ -45,7 +45,9 @@ struct StaticImu {
   double tilt_deg = 0.0;
 };
 
-double LogUniform(Rng& rng, double lo, double hi) { return std::exp(rng.Uniform(std::log(lo), std::log(hi))); }
+double LogUniform(Rng& rng, double lo, double hi) {
+  return std::exp(rng.Uniform(std::log(lo), std::log(hi)));
+}
 
 // ADIS16448-like magnitudes (its datasheet and imu_utils' Allan curves of one), drawn per axis.
 StaticImu DrawImu(std::uint64_t seed, bool with_instability) {
@@ -64,9 +66,11 @@ StaticImu DrawImu(std::uint64_t seed, bool with_instability) {
   const Eigen::Vector3d axis(rng.Normal(), rng.Normal(), 0.0);
   const double tilt = rng.Uniform(0.0, 5.0 * kRadPerDeg);
   const double yaw = rng.Uniform(-M_PI, M_PI);
-  s.world_from_body = Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ())) * so3::Exp<double>(axis.normalized() * tilt);
+  s.world_from_body = Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ())) *
+                      so3::Exp<double>(axis.normalized() * tilt);
   s.tilt_deg = tilt * kDegPerRad;
-  const Eigen::Vector3d specific_force = s.world_from_body.conjugate() * Eigen::Vector3d(0, 0, kDefaultGravityMagnitude);
+  const Eigen::Vector3d specific_force =
+      s.world_from_body.conjugate() * Eigen::Vector3d(0, 0, kDefaultGravityMagnitude);
   s.true_signal << 0.0, 0.0, 0.0, specific_force;
   return s;
 }
@@ -151,7 +155,8 @@ void WriteTruth(const fs::path& path, const ImuStaticOptions& o, const StaticImu
   y << "gravity_world: [0.0, 0.0, " << FormatDouble(-kDefaultGravityMagnitude) << "]  # m/s^2\n";
   y << "t0_ns: " << kT0Ns << "\n";
   const Eigen::Quaterniond& q = s.world_from_body;
-  y << "q_WB_wxyz: " << io::internal::FormatDoubleList({q.w(), q.x(), q.y(), q.z()}) << "  # world_from_body, at rest\n";
+  y << "q_WB_wxyz: " << io::internal::FormatDoubleList({q.w(), q.x(), q.y(), q.z()})
+    << "  # world_from_body, at rest\n";
   y << "tilt_deg: " << FormatDouble(s.tilt_deg) << "  # angle between body z and world z\n";
   y << "imu0:\n";
   y << "  sensor_yaml: mav0/imu0/sensor.yaml\n";
@@ -160,7 +165,8 @@ void WriteTruth(const fs::path& path, const ImuStaticOptions& o, const StaticImu
   y << "  samples: " << n << "\n";
   y << "  first_timestamp_ns: " << kT0Ns << "\n";
   y << "  bias_instability: " << (o.bias_instability ? "true" : "false") << "\n";
-  y << "  true_signal: " << Vec6(s.true_signal) << "  # gyro rad/s (at rest), accel m/s^2 (gravity reaction)\n";
+  y << "  true_signal: " << Vec6(s.true_signal)
+    << "  # gyro rad/s (at rest), accel m/s^2 (gravity reaction)\n";
   y << "  per_axis:\n";
   for (int i = 0; i < 6; ++i) {
     y << "    - {axis: " << kAxes[i] << ", noise_density: " << FormatDouble(s.noise_density[i])
@@ -176,7 +182,8 @@ void WriteTruth(const fs::path& path, const ImuStaticOptions& o, const StaticImu
 
 void ImuStaticOptions::Check() const {
   if (output.empty()) throw std::invalid_argument("no output folder");
-  if (!(rate_hz >= 1.0 && rate_hz <= 10000.0)) throw std::invalid_argument("IMU rate must be within 1-10000 Hz");
+  if (!(rate_hz >= 1.0 && rate_hz <= 10000.0))
+    throw std::invalid_argument("IMU rate must be within 1-10000 Hz");
   if (!(duration_s > 0) || duration_s * rate_hz < 100) {
     throw std::invalid_argument("imu_static needs at least 100 samples (duration x rate)");
   }
@@ -229,7 +236,9 @@ SynthSummary GenerateImuStatic(const ImuStaticOptions& o,
 
   io::SensorYaml y;
   y.sensor_type = "imu";
-  y.comment = "eurocalib synth imu_static: simulated ADIS16448-like IMU at rest (noise densities: EuRoC's nominal, not the truth)";
+  y.comment =
+      "eurocalib synth imu_static: simulated ADIS16448-like IMU at rest (noise densities: EuRoC's nominal, "
+      "not the truth)";
   y.rate_hz = o.rate_hz;
   io::ImuNoise nominal;
   nominal.gyroscope_noise_density = 1.6968e-04;
@@ -238,7 +247,9 @@ SynthSummary GenerateImuStatic(const ImuStaticOptions& o,
   nominal.accelerometer_random_walk = 3.0000e-3;
   y.imu_noise = nominal;
   io::WriteSensorYaml((mav0 / "imu0" / "sensor.yaml").string(), y);
-  y.comment = "eurocalib synth imu_static: true densities, the largest of the three axes per sensor (truth.yaml has each axis)";
+  y.comment =
+      "eurocalib synth imu_static: true densities, the largest of the three axes per sensor (truth.yaml has "
+      "each axis)";
   y.imu_noise = LargestOverAxes(imu);
   io::WriteSensorYaml((out / "truth" / "mav0" / "imu0" / "sensor.yaml").string(), y);
   WriteTruth(out / "truth" / "truth.yaml", o, imu, n, period_ns);

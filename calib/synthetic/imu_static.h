@@ -25,12 +25,12 @@
 namespace eurocalib::synthetic {
 
 struct ImuStaticOptions {
-  std::string output;              // OUT folder (created); an earlier synth output there is replaced
+  std::string output;  // OUT folder (created); an earlier synth output there is replaced
   std::uint64_t seed = 0;
   double duration_s = 3.0 * 3600;  // s
   double rate_hz = 200.0;
-  bool bias_instability = true;    // false: white noise and random walk only
-  void Check() const;              // throws std::invalid_argument
+  bool bias_instability = true;  // false: white noise and random walk only
+  void Check() const;            // throws std::invalid_argument
 };
 
 // progress(done_samples, total_samples) is called every ~1 s of simulated data x 2^16 samples;

@@ -95,8 +95,8 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const TargetTexture* t
   }
   const double cu = camera_.params[2], cv0 = camera_.params[3];
   const int W = camera_.width, H = camera_.height;
-  const double r2_max = std::max(cu * cu, (W - 1 - cu) * (W - 1 - cu)) +
-                        std::max(cv0 * cv0, (H - 1 - cv0) * (H - 1 - cv0));
+  const double r2_max =
+      std::max(cu * cu, (W - 1 - cu) * (W - 1 - cu)) + std::max(cv0 * cv0, (H - 1 - cv0) * (H - 1 - cv0));
   vignetting_r2_.resize(static_cast<size_t>(W) * H);
   for (int v = 0; v < H; ++v)
     for (int u = 0; u < W; ++u)
@@ -104,8 +104,7 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const TargetTexture* t
           static_cast<float>(((u - cu) * (u - cu) + (v - cv0) * (v - cv0)) / r2_max);
 }
 
-cv::Mat CameraRenderer::RenderRadiance(const std::vector<Rigid3d>& target_from_camera,
-                                       int ss) const {
+cv::Mat CameraRenderer::RenderRadiance(const std::vector<Rigid3d>& target_from_camera, int ss) const {
   if (target_from_camera.empty()) throw std::invalid_argument("no pose to render");
   const int W = camera_.width, H = camera_.height;
   const float background = texture_->appearance().background;
@@ -167,8 +166,8 @@ cv::Mat CameraRenderer::RenderRadiance(const std::vector<Rigid3d>& target_from_c
         for (int k = 0; k < 4; ++k) {
           const PixelRay& r = rays_[static_cast<size_t>(cv_[k]) * W + cu[k]];
           double X, Y;
-          if (!Hit(poses[t], r.x + r.dxdu * du[k] + r.dxdv * dv[k],
-                   r.y + r.dydu * du[k] + r.dydv * dv[k], &X, &Y)) {
+          if (!Hit(poses[t], r.x + r.dxdu * du[k] + r.dxdv * dv[k], r.y + r.dydu * du[k] + r.dydv * dv[k], &X,
+                   &Y)) {
             render = true;  // near the horizon or behind: no cheap bound, render it
             break;
           }
@@ -203,9 +202,8 @@ cv::Mat CameraRenderer::RenderRadiance(const std::vector<Rigid3d>& target_from_c
   return img;
 }
 
-cv::Mat CameraRenderer::Render(const std::vector<Rigid3d>& target_from_camera,
-                               double dn_per_reflectance, const RenderOptions& options,
-                               std::uint64_t seed) const {
+cv::Mat CameraRenderer::Render(const std::vector<Rigid3d>& target_from_camera, double dn_per_reflectance,
+                               const RenderOptions& options, std::uint64_t seed) const {
   options.Check();
   cv::Mat radiance = RenderRadiance(target_from_camera, options.supersampling);
   if (options.blur_sigma_px > 0) {

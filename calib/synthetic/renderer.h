@@ -23,13 +23,13 @@
 namespace eurocalib::synthetic {
 
 struct RenderOptions {
-  int supersampling = 3;         // ss x ss samples per pixel (>= 1)
-  double blur_sigma_px = 0.7;    // optical blur (Gaussian PSF sigma); 0 = none
-  double vignetting = 0.25;      // relative brightness loss at the image corner (cos^4-like)
-  bool noise = true;             // read + shot noise
-  double read_noise_dn = 1.5;    // DN, standard deviation
+  int supersampling = 3;          // ss x ss samples per pixel (>= 1)
+  double blur_sigma_px = 0.7;     // optical blur (Gaussian PSF sigma); 0 = none
+  double vignetting = 0.25;       // relative brightness loss at the image corner (cos^4-like)
+  bool noise = true;              // read + shot noise
+  double read_noise_dn = 1.5;     // DN, standard deviation
   double shot_noise_gain = 0.03;  // DN of variance per DN of signal
-  void Check() const;            // throws std::invalid_argument
+  void Check() const;             // throws std::invalid_argument
 };
 
 class CameraRenderer {
@@ -48,13 +48,13 @@ class CameraRenderer {
 
  private:
   struct PixelRay {
-    float x, y;              // ray (x, y, 1) through the pixel centre
+    float x, y;                    // ray (x, y, 1) through the pixel centre
     float dxdu, dxdv, dydu, dydv;  // its derivatives w.r.t. the pixel position
     bool valid;
   };
   CameraModel camera_;
   const TargetTexture* texture_;
-  std::vector<PixelRay> rays_;  // row-major, width x height
+  std::vector<PixelRay> rays_;        // row-major, width x height
   std::vector<float> vignetting_r2_;  // squared radius from the principal point / its maximum
 };
 

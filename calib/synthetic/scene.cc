@@ -29,17 +29,17 @@ Rigid3d Perturb(const Rigid3d& T, Rng& rng, double rot_rad, double trans_m) {
 }
 
 // EuRoC's cam0 / cam1 (V1_01_easy mav0/cam*/sensor.yaml), the rig our defaults resemble.
-const double kEurocRBC0[9] = {0.0148655429818, -0.999880929698, 0.00414029679422,
-                              0.999557249008,  0.0149672133247, 0.025715529948,
+const double kEurocRBC0[9] = {0.0148655429818,  -0.999880929698,  0.00414029679422,
+                              0.999557249008,   0.0149672133247,  0.025715529948,
                               -0.0257744366974, 0.00375618835797, 0.999660727178};
 const Eigen::Vector3d kEurocTBC0(-0.0216401454975, -0.064676986768, 0.00981073058949);
-const double kEurocRBC1[9] = {0.0125552670891, -0.999755099723, 0.0182237714554,
-                              0.999598781151,  0.0130119051815, 0.0251588363115,
+const double kEurocRBC1[9] = {0.0125552670891,  -0.999755099723, 0.0182237714554,
+                              0.999598781151,   0.0130119051815, 0.0251588363115,
                               -0.0253898008918, 0.0179005838253, 0.999517347078};
 const Eigen::Vector3d kEurocTBC1(-0.0198435579556, 0.0453689425024, 0.00786212447038);
 // EuRoC's vicon0 marker (V2_03 mav0/vicon0/sensor.yaml) and leica0 prism offsets.
-const double kEurocRBMarker[9] = {0.33638, -0.01749, 0.94156, -0.02078, -0.99972,
-                                  -0.01114, 0.94150, -0.01582, -0.33665};
+const double kEurocRBMarker[9] = {0.33638,  -0.01749, 0.94156,  -0.02078, -0.99972,
+                                  -0.01114, 0.94150,  -0.01582, -0.33665};
 const Eigen::Vector3d kEurocTBMarker(0.06901, -0.02781, -0.12395);
 const Eigen::Vector3d kEurocPrismInBody(0.0748903, -0.0184772, -0.120209);
 
@@ -85,8 +85,8 @@ double TargetWidth(const io::TargetConfig& t) {
   return (t.target_cols + 1) * t.col_spacing_m;
 }
 
-void AddTerms(std::vector<SinusoidTerm>* terms, Rng& rng, const Eigen::Vector3d& amplitude,
-              double f_lo_hz, double f_hi_hz) {
+void AddTerms(std::vector<SinusoidTerm>* terms, Rng& rng, const Eigen::Vector3d& amplitude, double f_lo_hz,
+              double f_hi_hz) {
   SinusoidTerm t;
   t.amplitude = amplitude;
   t.omega = 2 * M_PI * rng.Uniform(f_lo_hz, f_hi_hz);
@@ -107,8 +107,9 @@ SinusoidTrajectory BoardTrajectory(const Scene& scene, std::uint64_t seed) {
   SinusoidTrajectory tr;
   Eigen::Matrix3d R_wc0;
   R_wc0 << 1, 0, 0, 0, 0, 1, 0, -1, 0;  // cam x = world x, cam y = -world z, cam z = world y
-  const Rigid3d& b_from_c = scene.cameras.empty() ? Rigid3d(Eigen::Quaterniond(RotationFromRowMajor(kEurocRBC0)), kEurocTBC0)
-                                                  : scene.cameras[0].body_from_camera;
+  const Rigid3d& b_from_c = scene.cameras.empty()
+                                ? Rigid3d(Eigen::Quaterniond(RotationFromRowMajor(kEurocRBC0)), kEurocTBC0)
+                                : scene.cameras[0].body_from_camera;
   const Eigen::Matrix3d R_bc = b_from_c.rotation.toRotationMatrix();
   const Eigen::Matrix3d R_wb0 = R_wc0 * R_bc.transpose();
   tr.R0 = Eigen::Quaterniond(R_wb0);
@@ -168,8 +169,10 @@ SinusoidTrajectory BoardTrajectory(const Scene& scene, std::uint64_t seed) {
   const double D = scene.duration_s;
   const int k_cycles = std::max(1, static_cast<int>(std::lround(0.1 * D / 3.5)));
   if (3.0 * k_cycles / D <= 0.25) {
-    tr.rotation_terms.push_back({R_bc * Eigen::Vector3d(look_off[0], 0, 0), 2 * M_PI * 3 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
-    tr.rotation_terms.push_back({R_bc * Eigen::Vector3d(0, look_off[1], 0), 2 * M_PI * 4 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
+    tr.rotation_terms.push_back(
+        {R_bc * Eigen::Vector3d(look_off[0], 0, 0), 2 * M_PI * 3 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
+    tr.rotation_terms.push_back(
+        {R_bc * Eigen::Vector3d(0, look_off[1], 0), 2 * M_PI * 4 * k_cycles / D, rng.Uniform(0, 2 * M_PI)});
   } else {
     add_rotation_c({look_off[0], 0, 0}, f_lo, f_hi);
     add_rotation_c({0, look_off[1], 0}, f_lo, f_hi);
@@ -195,8 +198,8 @@ SinusoidTrajectory FlightTrajectory(const Scene& scene, std::uint64_t seed) {
   Rng rng(StreamSeed(seed, kStreamTrajectory));
   SinusoidTrajectory tr;
   const double tilt = 15.0 * M_PI / 180.0;
-  const Eigen::Vector3d x_b(std::sin(tilt), 0, std::cos(tilt));    // up, leaning forward
-  const Eigen::Vector3d z_b(std::cos(tilt), 0, -std::sin(tilt));   // forward, down
+  const Eigen::Vector3d x_b(std::sin(tilt), 0, std::cos(tilt));   // up, leaning forward
+  const Eigen::Vector3d z_b(std::cos(tilt), 0, -std::sin(tilt));  // forward, down
   Eigen::Matrix3d R;
   R.col(0) = x_b;
   R.col(2) = z_b;
@@ -210,7 +213,7 @@ SinusoidTrajectory FlightTrajectory(const Scene& scene, std::uint64_t seed) {
   AddTerms(&tr.position_terms, rng, {0, 0.4 * scale, 0}, 0.1, 0.3);
   AddTerms(&tr.position_terms, rng, {0, 0, 0.4}, 0.05, 0.2);
   AddTerms(&tr.position_terms, rng, {0, 0, 0.1}, 0.3, 0.8);
-  AddTerms(&tr.position_terms, rng, {0.03, 0.03, 0.03}, 1.0, 2.0);  // gusts
+  AddTerms(&tr.position_terms, rng, {0.03, 0.03, 0.03}, 1.0, 2.0);                           // gusts
   AddTerms(&tr.rotation_terms, rng, R.transpose() * Eigen::Vector3d(0, 0, 1.2), 0.03, 0.1);  // yaw
   AddTerms(&tr.rotation_terms, rng, R.transpose() * Eigen::Vector3d(0, 0, 0.4), 0.1, 0.3);
   AddTerms(&tr.rotation_terms, rng, R.transpose() * Eigen::Vector3d(0.15, 0, 0), 0.1, 0.5);
@@ -223,12 +226,14 @@ SinusoidTrajectory FlightTrajectory(const Scene& scene, std::uint64_t seed) {
 void PlaceTarget(Scene* scene) {
   const ScenarioSpec& spec = *scene->spec;
   io::TargetConfig& tg = scene->target;
-  tg = spec.checkerboard ? io::TargetConfig::Checkerboard(7, 6, 0.06, 0.06) : io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3);
+  tg = spec.checkerboard ? io::TargetConfig::Checkerboard(7, 6, 0.06, 0.06)
+                         : io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3);
   Eigen::Matrix3d R_wt;
   R_wt << 1, 0, 0, 0, 0, -1, 0, 1, 0;
   Eigen::Vector3d centre_t;
   if (spec.checkerboard) {
-    centre_t << 0.5 * (tg.target_cols - 1) * tg.col_spacing_m, 0.5 * (tg.target_rows - 1) * tg.row_spacing_m, 0;
+    centre_t << 0.5 * (tg.target_cols - 1) * tg.col_spacing_m, 0.5 * (tg.target_rows - 1) * tg.row_spacing_m,
+        0;
   } else {
     const double w = tg.tag_cols * tg.tag_size + (tg.tag_cols - 1) * tg.tag_spacing * tg.tag_size;
     const double h = tg.tag_rows * tg.tag_size + (tg.tag_rows - 1) * tg.tag_spacing * tg.tag_size;
@@ -256,7 +261,8 @@ TrackerSetup MakeTracker(const SynthOptions& o, Tracker kind) {
   t.name = vicon ? "vicon0" : "leica0";
   t.rate_hz = vicon ? 100.0 : 20.0;
   t.offset_mid_s = o.time_offset_s.value_or(0.2);
-  if (std::abs(t.offset_mid_s) > 0.5) throw std::invalid_argument("tracker time offset must be within +-0.5 s");
+  if (std::abs(t.offset_mid_s) > 0.5)
+    throw std::invalid_argument("tracker time offset must be within +-0.5 s");
   if (!o.ideal) {
     t.drift = (rng.Uniform() < 0.5 ? -1 : 1) * rng.Uniform(10e-6, 30e-6);
     t.jitter_s = vicon ? 0.3e-3 : 1.0e-3;
@@ -267,10 +273,12 @@ TrackerSetup MakeTracker(const SynthOptions& o, Tracker kind) {
   const Eigen::Quaterniond yaw(Eigen::AngleAxisd(rng.Uniform(-M_PI, M_PI), Eigen::Vector3d::UnitZ()));
   const Eigen::Vector3d axis(rng.Normal(), rng.Normal(), 0.0);
   const Eigen::Quaterniond tilt = so3::Exp<double>(axis.normalized() * rng.Uniform(0.0, M_PI / 180.0));
-  t.world_from_tracker = Rigid3d(tilt * yaw, Eigen::Vector3d(rng.Uniform(-2, 2), rng.Uniform(-2, 2), rng.Uniform(-0.2, 0.2)));
+  t.world_from_tracker =
+      Rigid3d(tilt * yaw, Eigen::Vector3d(rng.Uniform(-2, 2), rng.Uniform(-2, 2), rng.Uniform(-0.2, 0.2)));
   if (vicon) {
-    t.body_from_sensor = Perturb(Rigid3d(Eigen::Quaterniond(RotationFromRowMajor(kEurocRBMarker)), kEurocTBMarker),
-                                 rng, 5.0 * M_PI / 180.0, 0.02);
+    t.body_from_sensor =
+        Perturb(Rigid3d(Eigen::Quaterniond(RotationFromRowMajor(kEurocRBMarker)), kEurocTBMarker), rng,
+                5.0 * M_PI / 180.0, 0.02);
   } else {
     t.body_from_sensor = Perturb(Rigid3d(Eigen::Quaterniond::Identity(), kEurocPrismInBody), rng, 0.0, 0.02);
     t.body_from_sensor.rotation = Eigen::Quaterniond::Identity();
@@ -324,7 +332,9 @@ Scene MakeScene(const SynthOptions& o) {
       throw std::invalid_argument("camera-IMU time offset must be within +-0.1 s");
     }
   } else if (spec.has_target && o.time_offset_s && *o.time_offset_s != 0.0) {
-    throw std::invalid_argument("scenario " + spec.name + " has no IMU: --time-offset applies to imu_april, vicon_room and machine_hall");
+    throw std::invalid_argument(
+        "scenario " + spec.name +
+        " has no IMU: --time-offset applies to imu_april, vicon_room and machine_hall");
   }
   scene.gravity_world = Eigen::Vector3d(0, 0, -o.gravity_magnitude);
   SetUpImu(o, &scene);

@@ -57,7 +57,7 @@ struct ScenarioSpec {
   bool has_imu;
   Tracker tracker;
   double default_duration_s;
-  bool excitation;  // fast rotations and accelerations for camera-IMU calibration
+  bool excitation;             // fast rotations and accelerations for camera-IMU calibration
   TrajectoryMaker trajectory;  // called once cameras and target are set
 };
 

@@ -102,9 +102,8 @@ float TargetTexture::AprilGrid(double x, double y) const {
   const double lx = sx - ix * period, ly = sy - iy * period;  // in [0, period)
   const bool gap_x = lx < gap, gap_y = ly < gap;
   if (gap_x && gap_y) {  // a gap crossing: black square if within the grid's crossings
-    return (ix >= 0 && ix <= target_.tag_cols && iy >= 0 && iy <= target_.tag_rows)
-               ? appearance_.black
-               : appearance_.white;
+    return (ix >= 0 && ix <= target_.tag_cols && iy >= 0 && iy <= target_.tag_rows) ? appearance_.black
+                                                                                    : appearance_.white;
   }
   if (gap_x || gap_y) return appearance_.white;
   if (ix < 0 || ix >= target_.tag_cols || iy < 0 || iy >= target_.tag_rows) return appearance_.white;

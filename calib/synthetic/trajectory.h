@@ -29,8 +29,8 @@ struct SinusoidTerm {
 // Everything a sensor simulation needs at one instant.
 struct BodyState {
   Rigid3d world_from_body;
-  Eigen::Vector3d velocity_world = Eigen::Vector3d::Zero();      // m/s
-  Eigen::Vector3d acceleration_world = Eigen::Vector3d::Zero();  // m/s^2
+  Eigen::Vector3d velocity_world = Eigen::Vector3d::Zero();         // m/s
+  Eigen::Vector3d acceleration_world = Eigen::Vector3d::Zero();     // m/s^2
   Eigen::Vector3d angular_velocity_body = Eigen::Vector3d::Zero();  // rad/s, in the body frame
 };
 
@@ -40,7 +40,7 @@ struct SinusoidTrajectory {
   std::vector<SinusoidTerm> position_terms;
   std::vector<SinusoidTerm> rotation_terms;  // rotation vector in the body frame, right of R0
 
-  Rigid3d Pose(double t) const;       // world_from_body, cheaper than State()
+  Rigid3d Pose(double t) const;  // world_from_body, cheaper than State()
   BodyState State(double t) const;
 };
 

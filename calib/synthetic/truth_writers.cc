@@ -6,9 +6,9 @@
 #include <stdexcept>
 #include <string>
 
+#include "calib/core/so3.h"
 #include "calib/io/csv.h"
 #include "calib/io/dataset.h"
-#include "calib/core/so3.h"
 #include "calib/synthetic/random.h"
 
 namespace eurocalib::synthetic {
@@ -33,7 +33,9 @@ std::string Num(double v) {
   }
   return s;
 }
-std::string Vec(const Eigen::Vector3d& v) { return "[" + Num(v.x()) + ", " + Num(v.y()) + ", " + Num(v.z()) + "]"; }
+std::string Vec(const Eigen::Vector3d& v) {
+  return "[" + Num(v.x()) + ", " + Num(v.y()) + ", " + Num(v.z()) + "]";
+}
 std::string Mat4(const Rigid3d& T, const std::string& indent) {
   const Eigen::Matrix4d m = T.ToMatrix();
   std::string s = indent + "cols: 4\n" + indent + "rows: 4\n" + indent + "data: [";
@@ -79,14 +81,14 @@ std::vector<std::pair<int, Eigen::Vector2d>> VisibleCorners(const io::TargetConf
   return out;
 }
 
-
 // truth.yaml, in sections. Every number through Num(), so the text is the same on every machine.
 void TrajectorySection(const Scene& s, std::ostringstream& y) {
   y << "trajectory:\n";
   y << "  model: sum_of_sinusoids  # p = p0 + sum a sin(w t + phi); R = R0 Exp(sum b sin(w t + phi))\n";
   y << "  p0: " << Vec(s.trajectory.p0) << "\n";
   const Eigen::Quaterniond& q0 = s.trajectory.R0;
-  y << "  q0_wxyz: [" << Num(q0.w()) << ", " << Num(q0.x()) << ", " << Num(q0.y()) << ", " << Num(q0.z()) << "]\n";
+  y << "  q0_wxyz: [" << Num(q0.w()) << ", " << Num(q0.x()) << ", " << Num(q0.y()) << ", " << Num(q0.z())
+    << "]\n";
   auto terms = [&](const char* name, const std::vector<SinusoidTerm>& ts) {
     y << "  " << name << ":\n";
     for (const auto& t : ts) {
@@ -108,8 +110,9 @@ void CamerasSection(const SynthOptions& o, const Scene& s, const StreamStamps& s
     y << "    frames: " << st.camera_t_ns.size() << "\n";
     y << "    first_timestamp_ns: " << (st.camera_t_ns.empty() ? 0 : st.camera_t_ns.front()) << "\n";
     y << "    timestamp_reference: mid-exposure\n";
-    y << "    exposure_s: {mean: " << Num(c.exposure_base_s) << ", relative_amplitude: " << Num(c.exposure_ae_amp)
-      << ", omega_rad_s: " << Num(c.exposure_ae_omega) << ", phase_rad: " << Num(c.exposure_ae_phase) << "}\n";
+    y << "    exposure_s: {mean: " << Num(c.exposure_base_s)
+      << ", relative_amplitude: " << Num(c.exposure_ae_amp) << ", omega_rad_s: " << Num(c.exposure_ae_omega)
+      << ", phase_rad: " << Num(c.exposure_ae_phase) << "}\n";
     y << "    gain: " << Num(c.gain) << "\n";
     y << "    motion_blur: " << (o.motion_blur ? "true" : "false") << "\n";
     y << "    supersampling: " << o.render.supersampling << "\n";
@@ -143,7 +146,8 @@ void ImuSection(const SynthOptions& o, const Scene& s, const StreamStamps& st, c
   }
   y << "  bias_trajectory_csv: mav0/state_groundtruth_estimate0/data.csv\n";
   if (o.imu_correlated_error_sigma > 0 && !o.ideal) {
-    y << "  correlated_error:  # Gauss-Markov, per axis, not in sensor.yaml (included in the bias trajectory)\n";
+    y << "  correlated_error:  # Gauss-Markov, per axis, not in sensor.yaml (included in the bias "
+         "trajectory)\n";
     y << "    sigma_white_units: " << Num(o.imu_correlated_error_sigma) << "  # x density / sqrt(dt)\n";
     y << "    correlation_time_s: " << Num(o.imu_correlated_error_time_s) << "\n";
   }
@@ -226,26 +230,30 @@ void WriteGroundTruth(const OutputLayout& dirs, const Scene& scene, const ImuSim
     const Rigid3d r_from_b = tracker_from_world * st.world_from_body;
     const Eigen::Vector3d v = tracker_from_world.rotation * st.velocity_world;
     const Eigen::Quaterniond& q = r_from_b.rotation;
-    gt.row(k) << r_from_b.translation.transpose(), q.w(), q.x(), q.y(), q.z(), v.transpose(), imu.gyro_bias.row(k),
-        imu.accel_bias.row(k);
+    gt.row(k) << r_from_b.translation.transpose(), q.w(), q.x(), q.y(), q.z(), v.transpose(),
+        imu.gyro_bias.row(k), imu.accel_bias.row(k);
   }
   const fs::path dir = dirs.truth / "state_groundtruth_estimate0";
   io::WriteTimedTable((dir / "data.csv").string(), io::CsvKind::kGroundTruth, imu.t_ns, gt);
   io::SensorYaml y;
   y.sensor_type = "visual-inertial";
-  y.comment = in_tracker ? "eurocalib synth: true body (IMU) trajectory in the tracker frame R, biases in the body frame"
-                         : "eurocalib synth: true body (IMU) trajectory in the world frame W, biases in the body frame";
+  y.comment =
+      in_tracker
+          ? "eurocalib synth: true body (IMU) trajectory in the tracker frame R, biases in the body frame"
+          : "eurocalib synth: true body (IMU) trajectory in the world frame W, biases in the body frame";
   io::WriteSensorYaml((dir / "sensor.yaml").string(), y);
 }
 
-void WriteImu(const OutputLayout& dirs, const SynthOptions& options, const Scene& scene, const ImuSimulation& imu) {
+void WriteImu(const OutputLayout& dirs, const SynthOptions& options, const Scene& scene,
+              const ImuSimulation& imu) {
   io::SensorYaml y;
   y.sensor_type = "imu";
   y.comment = "eurocalib synth: simulated ADIS16448-like IMU";
   y.rate_hz = options.imu_rate_hz;
   y.imu_noise = scene.imu_noise_nominal;
   io::WriteSensorYaml((dirs.mav0 / "imu0" / "sensor.yaml").string(), y);
-  io::WriteTimedTable((dirs.mav0 / "imu0" / "data.csv").string(), io::CsvKind::kImu, imu.t_ns, imu.measurements);
+  io::WriteTimedTable((dirs.mav0 / "imu0" / "data.csv").string(), io::CsvKind::kImu, imu.t_ns,
+                      imu.measurements);
   y.comment = "eurocalib synth: the IMU is the body frame; noise densities as stated to the user";
   y.time_offset_s = 0.0;
   io::WriteSensorYaml((dirs.truth / "imu0" / "sensor.yaml").string(), y);
@@ -254,7 +262,8 @@ void WriteImu(const OutputLayout& dirs, const SynthOptions& options, const Scene
 // The tracker measures the marker (prism) pose at regular instants of its own clock,
 // t_body = t_sensor + offset_mid + drift (t_sensor - t_mid), with position / rotation noise; the
 // recorded stamp adds the jitter.
-void WriteTracker(const OutputLayout& dirs, const SynthOptions& options, const Scene& scene, StreamStamps* stamps) {
+void WriteTracker(const OutputLayout& dirs, const SynthOptions& options, const Scene& scene,
+                  StreamStamps* stamps) {
   const TrackerSetup& t = scene.tracker;
   const Rigid3d tracker_from_world = t.world_from_tracker.Inverse();
   Rng rng(StreamSeed(options.seed, kStreamTrackerNoise));
@@ -287,8 +296,8 @@ void WriteTracker(const OutputLayout& dirs, const SynthOptions& options, const S
     }
   }
   const bool vicon = t.kind == Tracker::kVicon;
-  io::WriteTimedTable((dirs.mav0 / t.name / "data.csv").string(), vicon ? io::CsvKind::kPose : io::CsvKind::kPosition,
-                      ts_out, values);
+  io::WriteTimedTable((dirs.mav0 / t.name / "data.csv").string(),
+                      vicon ? io::CsvKind::kPose : io::CsvKind::kPosition, ts_out, values);
   io::SensorYaml y;
   y.sensor_type = vicon ? "pose" : "position";
   y.comment = vicon ? "eurocalib synth: simulated Vicon pose of the marker frame (T_BS is a placeholder)"
@@ -308,18 +317,21 @@ void WriteTracker(const OutputLayout& dirs, const SynthOptions& options, const S
 CameraCoverage WriteCameraTruth(const OutputLayout& dirs, const SynthOptions& options, const Scene& scene,
                                 const std::vector<TimestampNs>& cam_t) {
   CameraCoverage cover;
-  const std::vector<Eigen::Vector3d> points = scene.spec->has_target ? scene.target.Points() : std::vector<Eigen::Vector3d>{};
+  const std::vector<Eigen::Vector3d> points =
+      scene.spec->has_target ? scene.target.Points() : std::vector<Eigen::Vector3d>{};
   const int n_frames = static_cast<int>(cam_t.size());
   for (size_t c = 0; c < scene.cameras.size(); ++c) {
     const CameraSetup& cs = scene.cameras[c];
     const fs::path dir = dirs.truth / ("cam" + std::to_string(c));
-    io::WriteSensorYaml((dir / "sensor.yaml").string(),
-                        CameraYaml(cs, options.camera_rate_hz, true, scene.camera_offset_s, static_cast<int>(c)));
+    io::WriteSensorYaml(
+        (dir / "sensor.yaml").string(),
+        CameraYaml(cs, options.camera_rate_hz, true, scene.camera_offset_s, static_cast<int>(c)));
     Eigen::MatrixXd poses(n_frames, 7);
     io::Detections det;
     std::vector<Eigen::Vector2d> uvs;
     for (int j = 0; j < n_frames; ++j) {
-      const Rigid3d t_from_c = scene.TargetFromCamera(static_cast<int>(c), SecondsSince(cam_t[j], kT0Ns) + scene.camera_offset_s);
+      const Rigid3d t_from_c =
+          scene.TargetFromCamera(static_cast<int>(c), SecondsSince(cam_t[j], kT0Ns) + scene.camera_offset_s);
       const Eigen::Quaterniond& q = t_from_c.rotation;
       poses.row(j) << t_from_c.translation.transpose(), q.w(), q.x(), q.y(), q.z();
       const auto vis = VisibleCorners(scene.target, points, cs.model, t_from_c.Inverse());

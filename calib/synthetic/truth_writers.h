@@ -23,10 +23,10 @@ struct OutputLayout {
 struct StreamStamps {
   int num_imu = 0;
   TimestampNs imu_t0_ns = 0;
-  std::vector<TimestampNs> camera_t_ns;   // camera clock, mid-exposure
+  std::vector<TimestampNs> camera_t_ns;  // camera clock, mid-exposure
   int num_tracker = 0;
-  TimestampNs tracker_t0_ns = 0;          // first tracker stamp before jitter (tracker clock)
-  TimestampNs tracker_mid_ns = 0;         // the drift's reference (tracker clock)
+  TimestampNs tracker_t0_ns = 0;   // first tracker stamp before jitter (tracker clock)
+  TimestampNs tracker_mid_ns = 0;  // the drift's reference (tracker clock)
 };
 
 // truth/mav0/state_groundtruth_estimate0/{data.csv, sensor.yaml}: the body pose, velocity and
@@ -34,11 +34,13 @@ struct StreamStamps {
 void WriteGroundTruth(const OutputLayout& dirs, const Scene& scene, const ImuSimulation& imu);
 
 // mav0/imu0/{sensor.yaml, data.csv} and truth/mav0/imu0/sensor.yaml.
-void WriteImu(const OutputLayout& dirs, const SynthOptions& options, const Scene& scene, const ImuSimulation& imu);
+void WriteImu(const OutputLayout& dirs, const SynthOptions& options, const Scene& scene,
+              const ImuSimulation& imu);
 
 // mav0/<tracker>/{sensor.yaml, data.csv} on the tracker clock and truth/mav0/<tracker>/sensor.yaml;
 // fills the tracker fields of `stamps`.
-void WriteTracker(const OutputLayout& dirs, const SynthOptions& options, const Scene& scene, StreamStamps* stamps);
+void WriteTracker(const OutputLayout& dirs, const SynthOptions& options, const Scene& scene,
+                  StreamStamps* stamps);
 
 // What cam0 sees: corners of the noise-free projections and frames with any.
 struct CameraCoverage {

@@ -6,9 +6,9 @@
 #include <map>
 #include <stdexcept>
 
-#include <Eigen/LU>
 #include <apriltag/apriltag.h>
 #include <apriltag/tag36h11.h>
+#include <Eigen/LU>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -98,7 +98,8 @@ void AprilGridOptions::Check() const {
   if (!(border_margin_px >= 0)) throw std::invalid_argument("AprilGridOptions.border_margin_px must be >= 0");
   if (!(max_refine_shift_px > 0) || !(max_refine_shift_bits >= 0))
     throw std::invalid_argument("AprilGridOptions.max_refine_shift_* must be positive");
-  if (!(max_neighbour_error > 0)) throw std::invalid_argument("AprilGridOptions.max_neighbour_error must be > 0");
+  if (!(max_neighbour_error > 0))
+    throw std::invalid_argument("AprilGridOptions.max_neighbour_error must be > 0");
   if (max_bit_errors_predicted < 0 || max_bit_errors_predicted > 5)
     throw std::invalid_argument("AprilGridOptions.max_bit_errors_predicted must be in [0, 5]");
   if (!(min_tag_px > 0)) throw std::invalid_argument("AprilGridOptions.min_tag_px must be > 0");
@@ -166,7 +167,8 @@ struct AprilGridDetector::Impl {
     const double bit = BitPx(*tag);
     JunctionParams jp = JunctionParamsForBit(bit);
     if (tag->predicted && options.coarse_window_bits > 0)
-      jp.coarse_half_window = std::clamp(static_cast<int>(std::lround(options.coarse_window_bits * bit)), 3, 16);
+      jp.coarse_half_window =
+          std::clamp(static_cast<int>(std::lround(options.coarse_window_bits * bit)), 3, 16);
     // Near the image border the window shrinks so that it stays inside the frame.
     double room = 1e9;
     for (const auto& p : tag->raw)
@@ -202,9 +204,11 @@ struct AprilGridDetector::Impl {
     return CloserToBorder(t.raw, width, height, std::max(options.border_margin_px, min_room));
   }
 
-  static bool CloserToBorder(const std::array<Eigen::Vector2d, 4>& corners, int width, int height, double margin) {
+  static bool CloserToBorder(const std::array<Eigen::Vector2d, 4>& corners, int width, int height,
+                             double margin) {
     for (const Eigen::Vector2d& p : corners) {
-      if (p.x() < margin || p.y() < margin || p.x() > width - 1 - margin || p.y() > height - 1 - margin) return true;
+      if (p.x() < margin || p.y() < margin || p.x() > width - 1 - margin || p.y() > height - 1 - margin)
+        return true;
     }
     return false;
   }
@@ -212,7 +216,8 @@ struct AprilGridDetector::Impl {
   // Homography from board (metres, z = 0) to pixels fitted to the valid refined corners of the
   // tags in `tags` within Chebyshev grid distance `radius` of tag `id` (excluding `id`). Returns
   // false when too few corners support it (see below).
-  bool LocalHomography(const std::map<int, Tag>& tags, int id, int radius, bool allow_single, cv::Matx33d* H) const {
+  bool LocalHomography(const std::map<int, Tag>& tags, int id, int radius, bool allow_single,
+                       cv::Matx33d* H) const {
     const int row = id / target.tag_cols, col = id % target.tag_cols;
     std::vector<cv::Point2d> board, image;
     int support = 0;
@@ -233,7 +238,8 @@ struct AprilGridDetector::Impl {
     }
     // Two tags over-determine the homography; a single tag with all four corners fixes it
     // exactly, which is enough to predict its direct neighbours (the bit check decides).
-    const bool enough = (support >= 2 && board.size() >= 8) || (allow_single && radius == 1 && board.size() == 4);
+    const bool enough =
+        (support >= 2 && board.size() >= 8) || (allow_single && radius == 1 && board.size() == 4);
     if (!enough) return false;
     cv::Mat h = cv::findHomography(board, image, 0);
     if (h.empty()) return false;
@@ -319,7 +325,8 @@ struct AprilGridDetector::Impl {
     const int nbits = static_cast<int>(family.get()->nbits);
     for (int i = 0; i < nbits; ++i) {
       const int x = static_cast<int>(family.get()->bit_x[i]), y = static_cast<int>(family.get()->bit_y[i]);
-      const double v = cell[y][x] + s * (4.0 * cell[y][x] - cell[y - 1][x] - cell[y + 1][x] - cell[y][x - 1] - cell[y][x + 1]);
+      const double v = cell[y][x] + s * (4.0 * cell[y][x] - cell[y - 1][x] - cell[y + 1][x] - cell[y][x - 1] -
+                                         cell[y][x + 1]);
       const bool expected_white = (code >> (nbits - 1 - i)) & 1;
       errors += expected_white != (v > threshold);
     }
@@ -330,8 +337,8 @@ struct AprilGridDetector::Impl {
   // Adds the tags of one AprilTag run to `tags` (ids not there yet): an id seen twice in the
   // run drops every copy, also one already accepted, and is never predicted (banned); tags at
   // the border are dropped and banned; the rest are refined.
-  void Accept(const cv::Mat& im, const std::vector<Tag>& run, std::map<int, Tag>* tags, std::vector<bool>* banned,
-              DetectionStats* st) const {
+  void Accept(const cv::Mat& im, const std::vector<Tag>& run, std::map<int, Tag>* tags,
+              std::vector<bool>* banned, DetectionStats* st) const {
     std::map<int, int> count;
     for (const Tag& t : run) ++count[t.id];
     for (Tag t : run) {
@@ -559,7 +566,8 @@ struct AprilGridDetector::Impl {
     }
     if (out.num_tags < min_tags) {
       out.status = FrameStatus::kTooFewTags;
-      out.message = std::to_string(out.num_tags) + " tags, fewer than the minimum " + std::to_string(min_tags);
+      out.message =
+          std::to_string(out.num_tags) + " tags, fewer than the minimum " + std::to_string(min_tags);
       return out;
     }
     std::vector<std::pair<int, Eigen::Vector2d>> corners;

@@ -9,8 +9,8 @@
 
 #include <gtest/gtest.h>
 #include <opencv2/calib3d.hpp>
-#include <opencv2/imgproc.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "calib/io/target_yaml.h"
 #include "calib/targets/image.h"
@@ -25,7 +25,9 @@ std::string SharedData() {
   return p ? p : "";
 }
 
-io::TargetConfig Grid(int cols = 6, int rows = 6) { return io::TargetConfig::AprilGrid(cols, rows, 0.088, 0.3); }
+io::TargetConfig Grid(int cols = 6, int rows = 6) {
+  return io::TargetConfig::AprilGrid(cols, rows, 0.088, 0.3);
+}
 
 cv::Mat LoadOrSkip(const std::string& path) {
   GreyImage im;
@@ -158,7 +160,8 @@ TEST(AprilGridDetector, DropsTagsAtTheBorder) {
   // Cut the frame through the middle of tag column 2 (lattice columns 4 and 5).
   const int cut_x = static_cast<int>(0.5 * (whole.at(4).x() + whole.at(5).x()));
   const bool keep_right = whole.at(0).x() > cut_x;  // which side holds tag column 0
-  const cv::Rect roi = keep_right ? cv::Rect(cut_x, 0, full.cols - cut_x, full.rows) : cv::Rect(0, 0, cut_x, full.rows);
+  const cv::Rect roi =
+      keep_right ? cv::Rect(cut_x, 0, full.cols - cut_x, full.rows) : cv::Rect(0, 0, cut_x, full.rows);
   const cv::Mat part = full(roi).clone();
   std::set<int> expected, cut;
   for (int tag = 0; tag < 36; ++tag) {
@@ -167,8 +170,10 @@ TEST(AprilGridDetector, DropsTagsAtTheBorder) {
       const double x = whole.at(id).x() - roi.x;
       inside += x >= 4.0 && x <= part.cols - 5.0;
     }
-    if (inside == 4) expected.insert(tag);
-    else if (inside > 0) cut.insert(tag);
+    if (inside == 4)
+      expected.insert(tag);
+    else if (inside > 0)
+      cut.insert(tag);
   }
   ASSERT_EQ(expected.size(), 12u);
   ASSERT_EQ(cut.size(), 6u);
@@ -197,7 +202,7 @@ TEST(AprilGridDetector, IgnoresIdsOutsideTheGrid) {
   EXPECT_EQ(d.num_tags, 18);
   EXPECT_GT(d.stats.ids_outside_grid, 0);
   for (size_t i = 0; i < d.corner_ids.size(); ++i) {
-    ASSERT_LT(d.corner_ids[i], 6 * 12);  // 3 tag rows = 6 lattice rows of 12
+    ASSERT_LT(d.corner_ids[i], 6 * 12);                                // 3 tag rows = 6 lattice rows of 12
     EXPECT_LT((d.corners[i] - all.at(d.corner_ids[i])).norm(), 0.01);  // same junction
   }
 }
@@ -247,12 +252,14 @@ TEST(AprilGridDetector, TooFewTagsGivesNoRows) {
   // Keep only tags 0, 1, 6, 7 (and half the gap around them): paint the rest of the frame white.
   std::vector<cv::Point> hull_in, hull;
   for (int tag : {0, 1, 6, 7})
-    for (int id : grid.TagCornerIds(tag)) hull_in.emplace_back(cvRound(whole.at(id).x()), cvRound(whole.at(id).y()));
+    for (int id : grid.TagCornerIds(tag))
+      hull_in.emplace_back(cvRound(whole.at(id).x()), cvRound(whole.at(id).y()));
   cv::convexHull(hull_in, hull);
   cv::Mat mask(full.size(), CV_8UC1, cv::Scalar(0));
   cv::fillConvexPoly(mask, hull, cv::Scalar(255));
   const int half_gap = cvRound(0.15 * (whole.at(1) - whole.at(0)).norm());
-  cv::dilate(mask, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * half_gap + 1, 2 * half_gap + 1)));
+  cv::dilate(mask, mask,
+             cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * half_gap + 1, 2 * half_gap + 1)));
   cv::Mat part = full.clone();
   part.setTo(255, mask == 0);
   const FrameDetection d = det.Detect(ViewOf(part));

@@ -72,23 +72,25 @@ struct CheckerboardDetector::Impl {
   // rather than each square with one global threshold lets a smooth illumination gradient
   // across the board pass (real boards: white ring squares in the shade of the board's edge
   // read 70 % of the inner white ones). Returns "" when every square in view agrees, else why not.
-  std::string SquareColoursDisagree(const cv::Mat& im, const std::vector<Eigen::Vector2d>& p, int black_parity) const {
+  std::string SquareColoursDisagree(const cv::Mat& im, const std::vector<Eigen::Vector2d>& p,
+                                    int black_parity) const {
     constexpr double kMinContrast = 10.0;  // DN between the median white and black square
     constexpr double kMinSquarePx = 4.0;   // squares smaller than this in the image are not read
     const auto median = [](std::vector<double> v) {
       std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
       return v[v.size() / 2];
     };
-    const int w = cols + 1, h = rows + 1;   // squares (i + 1, j + 1) in a w x h array
+    const int w = cols + 1, h = rows + 1;                         // squares (i + 1, j + 1) in a w x h array
     std::vector<double> value(static_cast<size_t>(w) * h, -1.0);  // < 0: not in view
     const auto is_black = [&](int i, int j) { return ((i + j) % 2 + 2) % 2 == black_parity; };
     std::vector<double> black, white;
     for (int j = -1; j < rows; ++j) {
       for (int i = -1; i < cols; ++i) {
-        const int c0 = std::clamp(i - 1, 0, std::max(cols - 3, 0)), r0 = std::clamp(j - 1, 0, std::max(rows - 3, 0));
+        const int c0 = std::clamp(i - 1, 0, std::max(cols - 3, 0)),
+                  r0 = std::clamp(j - 1, 0, std::max(rows - 3, 0));
         const int c1 = std::min(c0 + 2, cols - 1), r1 = std::min(r0 + 2, rows - 1);
-        const std::vector<cv::Point2f> board{{float(c0), float(r0)}, {float(c1), float(r0)},
-                                             {float(c1), float(r1)}, {float(c0), float(r1)}};
+        const std::vector<cv::Point2f> board{
+            {float(c0), float(r0)}, {float(c1), float(r0)}, {float(c1), float(r1)}, {float(c0), float(r1)}};
         std::vector<cv::Point2f> image;
         for (const auto& b : board) {
           const Eigen::Vector2d q = At(p, static_cast<int>(b.x), static_cast<int>(b.y));
@@ -108,7 +110,7 @@ struct CheckerboardDetector::Impl {
           samples.push_back(BilinearSample(im, q.x, q.y));
         }
         if (samples.size() + 2 != out.size()) continue;  // not wholly in view
-        const double v = median(samples);  // a sample that strays onto an edge does not count
+        const double v = median(samples);                // a sample that strays onto an edge does not count
         value[(j + 1) * w + (i + 1)] = v;
         (is_black(i, j) ? black : white).push_back(v);
       }
@@ -129,9 +131,10 @@ struct CheckerboardDetector::Impl {
           const bool ring = std::min(i, ni) < 0 || std::min(j, nj) < 0 || std::max(i, ni) == cols - 1 ||
                             std::max(j, nj) == rows - 1;
           std::ostringstream s;
-          s << (ring ? "outer-ring " : "") << "square (" << i + 1 << ", " << j + 1 << ") should be black, its neighbour ("
-            << ni + 1 << ", " << nj + 1 << ") white, but they read " << std::lround(v) << " and " << std::lround(n)
-            << " (median black " << std::lround(lb) << ", white " << std::lround(lw) << ")";
+          s << (ring ? "outer-ring " : "") << "square (" << i + 1 << ", " << j + 1
+            << ") should be black, its neighbour (" << ni + 1 << ", " << nj + 1 << ") white, but they read "
+            << std::lround(v) << " and " << std::lround(n) << " (median black " << std::lround(lb)
+            << ", white " << std::lround(lw) << ")";
           return s.str();
         }
       }
@@ -197,8 +200,8 @@ struct CheckerboardDetector::Impl {
       for (int c = 0; c + 1 < cols; ++c) square += (At(g.p, c + 1, r) - At(g.p, c, r)).norm();
     square /= rows * (cols - 1);
     JunctionParams jp;
-    jp.half_window = std::clamp(static_cast<int>(std::lround(options.window_fraction * square)), 2,
-                                options.max_window_px);
+    jp.half_window =
+        std::clamp(static_cast<int>(std::lround(options.window_fraction * square)), 2, options.max_window_px);
     jp.check_radius = std::max(1.5, 0.3 * square);
     g.flag.assign(g.p.size(), Eigen::Vector2d(1.0, 0.0));
     for (size_t i = 0; i < g.p.size(); ++i) {
@@ -226,11 +229,14 @@ struct CheckerboardDetector::Impl {
     if (dc.x() * dr.y() - dc.y() * dr.x() > 0) g->Relabel([&](const auto& v) { return Mirror(v); });
 
     if (!CheckerboardOrientationResolvable(target)) {
-      if (!options.allow_ambiguous) return "board looks the same turned round (rows + cols even); frame dropped";
+      if (!options.allow_ambiguous)
+        return "board looks the same turned round (rows + cols even); frame dropped";
       // Image rule: among the labellings the board's symmetry allows, corner 0 is the one
       // nearest the image's top-left (smallest u + v).
       auto score = [](const std::vector<Eigen::Vector2d>& v) { return v[0].x() + v[0].y(); };
-      const auto turn = [&](const std::vector<Eigen::Vector2d>& v) { return cols == rows ? Turn90(v) : Turn180(v); };
+      const auto turn = [&](const std::vector<Eigen::Vector2d>& v) {
+        return cols == rows ? Turn90(v) : Turn180(v);
+      };
       int best = 0;
       double best_score = score(g->p);
       std::vector<Eigen::Vector2d> cand = g->p;
@@ -252,7 +258,8 @@ struct CheckerboardDetector::Impl {
     for (int r = 0; r + 1 < rows; ++r) {
       for (int c = 0; c + 1 < cols; ++c) {
         const auto& p = g->p;
-        const Eigen::Vector2d a = At(p, c, r), b = At(p, c + 1, r), d = At(p, c, r + 1), e = At(p, c + 1, r + 1);
+        const Eigen::Vector2d a = At(p, c, r), b = At(p, c + 1, r), d = At(p, c, r + 1),
+                              e = At(p, c + 1, r + 1);
         const Eigen::Vector2d centre = (a + b + d + e) / 4.0;
         double v = 0;
         for (const Eigen::Vector2d& q : {a, b, d, e}) {
@@ -301,7 +308,8 @@ struct CheckerboardDetector::Impl {
                                                {"last column", cols - 1, cols, rows}}) {
       bool made_up = true;
       for (int k = 0; k < n && made_up; ++k) made_up = g.flag[first + k * step].y() > 0.5;
-      if (made_up) return std::string("labelling not proven: the ") + name + " of the grid found has no X-junction";
+      if (made_up)
+        return std::string("labelling not proven: the ") + name + " of the grid found has no X-junction";
     }
     const std::string disagreement = SquareColoursDisagree(im, g.raw, black_parity);
     if (!disagreement.empty()) return "labelling not proven by the squares: " + disagreement;
@@ -314,9 +322,11 @@ struct CheckerboardDetector::Impl {
       throw std::invalid_argument("CheckerboardDetector::Detect: empty image");
     const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
     std::vector<cv::Point2f> found;
-    if (!FindCorners(im, &found)) return Rejected(out, FrameStatus::kNoTarget, "no complete checkerboard found");
+    if (!FindCorners(im, &found))
+      return Rejected(out, FrameStatus::kNoTarget, "no complete checkerboard found");
     Grid g = Refine(im, found, &out.stats);
-    if (const std::string why = Orient(im, &g); !why.empty()) return Rejected(out, FrameStatus::kAmbiguous, why);
+    if (const std::string why = Orient(im, &g); !why.empty())
+      return Rejected(out, FrameStatus::kAmbiguous, why);
     if (const std::string why = ProveLabelling(im, g); !why.empty()) {
       return Rejected(out, FrameStatus::kLabelsUnproven, why);
     }
@@ -331,7 +341,8 @@ struct CheckerboardDetector::Impl {
   }
 };
 
-CheckerboardDetector::CheckerboardDetector(const io::TargetConfig& target, const CheckerboardOptions& options) {
+CheckerboardDetector::CheckerboardDetector(const io::TargetConfig& target,
+                                           const CheckerboardOptions& options) {
   if (target.type != io::TargetConfig::Type::kCheckerboard)
     throw std::invalid_argument("CheckerboardDetector: the target is not a checkerboard");
   target.Check();

@@ -24,7 +24,9 @@ std::string SharedData() {
   return p ? p : "";
 }
 
-io::TargetConfig Board(int cols, int rows) { return io::TargetConfig::Checkerboard(cols, rows, 0.025, 0.025); }
+io::TargetConfig Board(int cols, int rows) {
+  return io::TargetConfig::Checkerboard(cols, rows, 0.025, 0.025);
+}
 
 GreyView ViewOf(const cv::Mat& m) { return {m.data, m.cols, m.rows, static_cast<int>(m.step[0])}; }
 
@@ -42,8 +44,9 @@ std::map<int, Eigen::Vector2d> ById(const FrameDetection& d) {
 
 // A board of `down` x `across` squares seen through a mild perspective: square (i down, j across)
 // is black when i + j is even, so the top-left outer square is black. Rendered 8x larger,
-// blurred there and warped down with interpolation (an anti-aliased, slightly soft frame). Returns the true inner corners: (i, j) inner
-// corner between squares, i = 1..down-1, j = 1..across-1, in a map keyed by i * 100 + j.
+// blurred there and warped down with interpolation (an anti-aliased, slightly soft frame). Returns the true
+// inner corners: (i, j) inner corner between squares, i = 1..down-1, j = 1..across-1, in a map keyed by i *
+// 100 + j.
 cv::Mat RenderBoard(int down, int across, std::map<int, Eigen::Vector2d>* truth) {
   const int s = 36, margin = 60, k = 8;
   const int w = across * s + 2 * margin, h = down * s + 2 * margin;
@@ -51,10 +54,12 @@ cv::Mat RenderBoard(int down, int across, std::map<int, Eigen::Vector2d>* truth)
   for (int i = 0; i < down; ++i)
     for (int j = 0; j < across; ++j)
       if ((i + j) % 2 == 0)
-        cv::rectangle(flat, cv::Rect((margin + j * s) * k, (margin + i * s) * k, s * k, s * k), cv::Scalar(25), cv::FILLED);
+        cv::rectangle(flat, cv::Rect((margin + j * s) * k, (margin + i * s) * k, s * k, s * k),
+                      cv::Scalar(25), cv::FILLED);
   // Perspective: flat (pixel-centre convention at k-scale) -> output.
   const std::vector<cv::Point2f> src{{0, 0}, {float(w), 0}, {float(w), float(h)}, {0, float(h)}};
-  const std::vector<cv::Point2f> dst{{30, 20}, {float(w) + 10, 35}, {float(w) - 5, float(h) + 25}, {15, float(h) + 5}};
+  const std::vector<cv::Point2f> dst{
+      {30, 20}, {float(w) + 10, 35}, {float(w) - 5, float(h) + 25}, {15, float(h) + 5}};
   const cv::Mat P = cv::getPerspectiveTransform(src, dst);  // unscaled flat coords -> output
   // Output pixel (u, v) samples flat at P^-1 (u, v) * k (+ (k-1)/2 for pixel centres).
   cv::Mat S = (cv::Mat_<double>(3, 3) << k, 0, (k - 1) / 2.0, 0, k, (k - 1) / 2.0, 0, 0, 1);
@@ -200,10 +205,9 @@ std::vector<CutBoard> RenderCutBoards(const io::TargetConfig& target, int count,
     const double roll = at_border ? (std::floor(rng.Uniform() * 4) * M_PI / 2 + (rng.Uniform() - 0.5) * 0.5)
                                   : 2 * M_PI * rng.Uniform();
     const double tx = (rng.Uniform() - 0.5) * 1.2, ty = (rng.Uniform() - 0.5) * 1.2;
-    const Eigen::Quaterniond q = Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitZ()) *
-                                 Eigen::AngleAxisd(tx, Eigen::Vector3d::UnitX()) *
-                                 Eigen::AngleAxisd(ty, Eigen::Vector3d::UnitY()) *
-                                 Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX());
+    const Eigen::Quaterniond q =
+        Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(tx, Eigen::Vector3d::UnitX()) *
+        Eigen::AngleAxisd(ty, Eigen::Vector3d::UnitY()) * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX());
     const double depth = 0.45 + 0.6 * rng.Uniform();
     const double au = rng.Uniform() * 1.3 - 0.15, av = rng.Uniform() * 1.3 - 0.15;
     const double gap = -1.5 + 4.5 * rng.Uniform();  // px from the border to the outermost line
@@ -229,8 +233,10 @@ std::vector<CutBoard> RenderCutBoards(const io::TargetConfig& target, int count,
       double nearest = 1e9;
       for (const Eigen::Vector2d& uv : b.truth) nearest = std::min(nearest, room_to(uv, side));
       const double move = nearest - gap;
-      at += side == 0 ? Eigen::Vector2d(0, -move) : side == 1 ? Eigen::Vector2d(0, move)
-                      : side == 2 ? Eigen::Vector2d(-move, 0) : Eigen::Vector2d(move, 0);
+      at += side == 0   ? Eigen::Vector2d(0, -move)
+            : side == 1 ? Eigen::Vector2d(0, move)
+            : side == 2 ? Eigen::Vector2d(-move, 0)
+                        : Eigen::Vector2d(move, 0);
     }
     if (!ok) continue;
     const double square_px = (b.truth[1] - b.truth[0]).norm();
@@ -241,7 +247,8 @@ std::vector<CutBoard> RenderCutBoards(const io::TargetConfig& target, int count,
       near += room(uv) < square_px;
       least = std::min(least, room(uv));
     }
-    if (at_border ? (least < gap - 0.5 || square_px < 15) : (near == 0 || 2 * in_view < static_cast<int>(b.truth.size()))) {
+    if (at_border ? (least < gap - 0.5 || square_px < 15)
+                  : (near == 0 || 2 * in_view < static_cast<int>(b.truth.size()))) {
       continue;  // at the border: no corner beyond another side; the board's squares >= 15 px
     }
     b.image = renderer.Render({cam_from_target.Inverse()}, 235.0, ro, seed * 1000003 + boards.size());
@@ -272,8 +279,10 @@ TEST(CheckerboardDetector, NoWrongIdsOnBoardsCutByTheBorder) {
       wrong += (d.corners[k] - b.truth[d.corner_ids[k]]).norm() > /*max_corner_error_px=*/1.0;
     }
   }
-  std::printf("%d boards cut by the border (seed %llu): %d with the board found, %d corners, %d wrong ids; "
-              "%d dropped as unproven\n", count, seed, frames_ok, corners, wrong, dropped);
+  std::printf(
+      "%d boards cut by the border (seed %llu): %d with the board found, %d corners, %d wrong ids; "
+      "%d dropped as unproven\n",
+      count, seed, frames_ok, corners, wrong, dropped);
   EXPECT_EQ(wrong, 0);
   EXPECT_GE(frames_ok, count / 10);  // the test sees boards, not only rejections
 }

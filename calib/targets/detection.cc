@@ -4,13 +4,20 @@ namespace eurocalib::targets {
 
 const char* FrameStatusName(FrameStatus status) {
   switch (status) {
-    case FrameStatus::kOk: return "ok";
-    case FrameStatus::kNoTarget: return "no_target";
-    case FrameStatus::kTooFewTags: return "too_few_tags";
-    case FrameStatus::kAmbiguous: return "ambiguous_orientation";
-    case FrameStatus::kLabelsUnproven: return "labels_unproven";
-    case FrameStatus::kMissing: return "missing";
-    case FrameStatus::kUnreadable: return "unreadable";
+    case FrameStatus::kOk:
+      return "ok";
+    case FrameStatus::kNoTarget:
+      return "no_target";
+    case FrameStatus::kTooFewTags:
+      return "too_few_tags";
+    case FrameStatus::kAmbiguous:
+      return "ambiguous_orientation";
+    case FrameStatus::kLabelsUnproven:
+      return "labels_unproven";
+    case FrameStatus::kMissing:
+      return "missing";
+    case FrameStatus::kUnreadable:
+      return "unreadable";
   }
   return "unknown";
 }

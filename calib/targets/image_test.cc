@@ -20,7 +20,8 @@ class ImageTest : public ::testing::Test {
     // A gradient with structure, so conversions can be checked pixel by pixel.
     grey_ = cv::Mat(40, 60, CV_8UC1);
     for (int y = 0; y < grey_.rows; ++y)
-      for (int x = 0; x < grey_.cols; ++x) grey_.at<uint8_t>(y, x) = static_cast<uint8_t>((x * 4 + y * 2) % 256);
+      for (int x = 0; x < grey_.cols; ++x)
+        grey_.at<uint8_t>(y, x) = static_cast<uint8_t>((x * 4 + y * 2) % 256);
   }
   void TearDown() override { fs::remove_all(dir_); }
   std::string Path(const std::string& name) const { return (dir_ / name).string(); }
@@ -28,7 +29,9 @@ class ImageTest : public ::testing::Test {
   cv::Mat grey_;
 };
 
-cv::Mat AsMat(const GreyImage& im) { return cv::Mat(im.height, im.width, CV_8UC1, const_cast<uint8_t*>(im.pixels.data())); }
+cv::Mat AsMat(const GreyImage& im) {
+  return cv::Mat(im.height, im.width, CV_8UC1, const_cast<uint8_t*>(im.pixels.data()));
+}
 
 TEST_F(ImageTest, Grey8BitRoundTrips) {
   cv::imwrite(Path("g8.png"), grey_);
@@ -90,7 +93,8 @@ TEST_F(ImageTest, MissingTruncatedAndGarbageAreReported) {
 TEST_F(ImageTest, PngDecoderMatchesOpenCv) {
   cv::Mat bgr(grey_.rows, grey_.cols, CV_8UC3), g16;
   for (int y = 0; y < bgr.rows; ++y)
-    for (int x = 0; x < bgr.cols; ++x) bgr.at<cv::Vec3b>(y, x) = cv::Vec3b(x * 3 % 256, y * 5 % 256, (x + y) % 256);
+    for (int x = 0; x < bgr.cols; ++x)
+      bgr.at<cv::Vec3b>(y, x) = cv::Vec3b(x * 3 % 256, y * 5 % 256, (x + y) % 256);
   cv::Mat bgra, bgr16;
   cv::cvtColor(bgr, bgra, cv::COLOR_BGR2BGRA);
   grey_.convertTo(g16, CV_16U, 257.0);
@@ -99,8 +103,8 @@ TEST_F(ImageTest, PngDecoderMatchesOpenCv) {
     std::string name;
     cv::Mat image;
   };
-  const std::vector<Case> cases = {{"g8.png", grey_}, {"g16.png", g16}, {"c8.png", bgr},
-                                   {"ca8.png", bgra}, {"c16.png", bgr16}};
+  const std::vector<Case> cases = {
+      {"g8.png", grey_}, {"g16.png", g16}, {"c8.png", bgr}, {"ca8.png", bgra}, {"c16.png", bgr16}};
   for (const Case& c : cases) {
     ASSERT_TRUE(cv::imwrite(Path(c.name), c.image)) << c.name;
     const cv::Mat raw = cv::imread(Path(c.name), cv::IMREAD_UNCHANGED);

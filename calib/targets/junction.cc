@@ -25,7 +25,8 @@ double BilinearSample(const cv::Mat& grey, double x, double y) {
   const int x1 = std::min(x0 + 1, grey.cols - 1), y1 = std::min(y0 + 1, grey.rows - 1);
   const double fx = x - x0, fy = y - y0;
   const auto at = [&](int xx, int yy) { return static_cast<double>(grey.at<uint8_t>(yy, xx)); };
-  return (1 - fy) * ((1 - fx) * at(x0, y0) + fx * at(x1, y0)) + fy * ((1 - fx) * at(x0, y1) + fx * at(x1, y1));
+  return (1 - fy) * ((1 - fx) * at(x0, y0) + fx * at(x1, y0)) +
+         fy * ((1 - fx) * at(x0, y1) + fx * at(x1, y1));
 }
 
 bool LooksLikeXJunction(const cv::Mat& grey, const Eigen::Vector2d& p, double radius) {
@@ -43,8 +44,10 @@ bool LooksLikeXJunction(const cv::Mat& grey, const Eigen::Vector2d& p, double ra
   mean /= kSamples;
   std::vector<int> cls;
   for (double x : v) {
-    if (x > mean + 0.2 * range) cls.push_back(1);
-    else if (x < mean - 0.2 * range) cls.push_back(-1);
+    if (x > mean + 0.2 * range)
+      cls.push_back(1);
+    else if (x < mean - 0.2 * range)
+      cls.push_back(-1);
   }
   if (cls.size() < 4) return false;
   int changes = 0;
@@ -90,7 +93,8 @@ bool RefineSymmetric(const cv::Mat& grey, Eigen::Vector2d* p, int half_window) {
         const double w = std::exp(-(dx * dx + dy * dy) / (2 * sigma * sigma));
         const double xa = q.x() + dx, ya = q.y() + dy, xb = q.x() - dx, yb = q.y() - dy;
         const double r = bilinear(patch, xa, ya) - bilinear(patch, xb, yb);
-        const Eigen::Vector2d J(bilinear(gx, xa, ya) - bilinear(gx, xb, yb), bilinear(gy, xa, ya) - bilinear(gy, xb, yb));
+        const Eigen::Vector2d J(bilinear(gx, xa, ya) - bilinear(gx, xb, yb),
+                                bilinear(gy, xa, ya) - bilinear(gy, xb, yb));
         A += w * J * J.transpose();
         b += w * J * r;
       }
@@ -103,14 +107,16 @@ bool RefineSymmetric(const cv::Mat& grey, Eigen::Vector2d* p, int half_window) {
     if (step.norm() > 0.5) step *= 0.5 / step.norm();
     q += step;
     if (std::abs(q.x() - (p->x() - x0)) > h || std::abs(q.y() - (p->y() - y0)) > h) return false;
-    if (q.x() < m - h || q.y() < m - h || q.x() > size - 1 - (m - h) - 1 || q.y() > size - 1 - (m - h) - 1) return false;
+    if (q.x() < m - h || q.y() < m - h || q.x() > size - 1 - (m - h) - 1 || q.y() > size - 1 - (m - h) - 1)
+      return false;
     if (step.norm() < 1e-4) break;
   }
   *p = Eigen::Vector2d(q.x() + x0, q.y() + y0);
   return (*p - start).norm() <= h;
 }
 
-JunctionResult RefineXJunction(const cv::Mat& grey, const Eigen::Vector2d& initial, const JunctionParams& params) {
+JunctionResult RefineXJunction(const cv::Mat& grey, const Eigen::Vector2d& initial,
+                               const JunctionParams& params) {
   JunctionResult r;
   std::vector<cv::Point2f> pts{cv::Point2f(static_cast<float>(initial.x()), static_cast<float>(initial.y()))};
   const cv::TermCriteria criteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 40, 0.001);

@@ -7,7 +7,7 @@
 namespace eurocalib::targets {
 
 struct JunctionParams {
-  int half_window = 2;    // cornerSubPix half window [px]
+  int half_window = 2;        // cornerSubPix half window [px]
   double check_radius = 2.0;  // radius of the junction check circle [px]
   // > 0: a first cornerSubPix pass with this larger half window [px], for initial guesses
   // further off than half_window (predicted corners); the final pass uses half_window.
@@ -30,7 +30,8 @@ struct JunctionResult {
 // X-junction check: on a circle of radius check_radius, samples classified as dark or bright
 // (with a dead band of 20 % of their range about the mean) must alternate exactly four times
 // and span at least 8 grey levels.
-JunctionResult RefineXJunction(const cv::Mat& grey, const Eigen::Vector2d& initial, const JunctionParams& params);
+JunctionResult RefineXJunction(const cv::Mat& grey, const Eigen::Vector2d& initial,
+                               const JunctionParams& params);
 
 // Moves *p to the centre of point symmetry of the image within a (2h+1)^2 window (see the .cc).
 // False when it does not converge inside the window or the window leaves the image.

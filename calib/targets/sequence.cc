@@ -59,9 +59,9 @@ Done ProcessFrame(TargetDetector* detector, const std::string& path, TimestampNs
 
 }  // namespace
 
-SequenceResult DetectSequence(const std::vector<std::string>& image_paths, const std::vector<TimestampNs>& t_ns,
-                              const io::TargetConfig& target, const SequenceOptions& options,
-                              const std::function<bool(int, int)>& progress) {
+SequenceResult DetectSequence(const std::vector<std::string>& image_paths,
+                              const std::vector<TimestampNs>& t_ns, const io::TargetConfig& target,
+                              const SequenceOptions& options, const std::function<bool(int, int)>& progress) {
   if (image_paths.size() != t_ns.size())
     throw std::invalid_argument("DetectSequence: image_paths and t_ns differ in length");
   options.Check();
@@ -101,7 +101,8 @@ SequenceResult DetectSequence(const std::vector<std::string>& image_paths, const
   result.cancelled = !RunOrdered<Done>(total, jobs, 4 * jobs, produce, consume);
 
   result.detections.uv.resize(static_cast<Eigen::Index>(rows.size()), 2);
-  for (size_t k = 0; k < rows.size(); ++k) result.detections.uv.row(static_cast<Eigen::Index>(k)) = rows[k].second.transpose();
+  for (size_t k = 0; k < rows.size(); ++k)
+    result.detections.uv.row(static_cast<Eigen::Index>(k)) = rows[k].second.transpose();
   result.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;
 }

@@ -42,7 +42,7 @@ struct SequenceResult {
   std::vector<FrameReport> frames;  // one per input frame, in input order
   double wall_seconds = 0;
   int jobs = 0;
-  bool cancelled = false;           // progress returned false; frames holds what was done
+  bool cancelled = false;  // progress returned false; frames holds what was done
 };
 
 // One detector for either target type (one per thread).
@@ -60,8 +60,9 @@ class TargetDetector {
 // Detects the target in every image. `progress(done, total)` is called on the calling thread
 // after each frame in order; returning false cancels the run. Throws std::invalid_argument on
 // bad arguments; a missing or unreadable image is a FrameReport, never an exception.
-SequenceResult DetectSequence(const std::vector<std::string>& image_paths, const std::vector<TimestampNs>& t_ns,
-                              const io::TargetConfig& target, const SequenceOptions& options,
+SequenceResult DetectSequence(const std::vector<std::string>& image_paths,
+                              const std::vector<TimestampNs>& t_ns, const io::TargetConfig& target,
+                              const SequenceOptions& options,
                               const std::function<bool(int, int)>& progress = nullptr);
 
 }  // namespace eurocalib::targets

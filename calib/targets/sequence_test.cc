@@ -39,7 +39,8 @@ TEST(DetectSequence, SameResultsForAnyJobsAndBadFramesReported) {
     for (const auto& n : names) paths.push_back((frames / n).string());
   paths.insert(paths.begin() + 5, (tmp / "missing.png").string());
   paths.insert(paths.begin() + 2, (tmp / "cut.png").string());
-  for (size_t i = 0; i < paths.size(); ++i) t.push_back(1403709395937837056LL + static_cast<TimestampNs>(i) * 50000000LL);
+  for (size_t i = 0; i < paths.size(); ++i)
+    t.push_back(1403709395937837056LL + static_cast<TimestampNs>(i) * 50000000LL);
 
   SequenceOptions one;
   one.jobs = 1;

@@ -47,9 +47,10 @@ py::tuple MapRows(const Eigen::Matrix<double, Eigen::Dynamic, In, Eigen::RowMajo
 }
 
 void BindCameraModel(py::module_& m) {
-  py::class_<CameraModel>(m, "CameraModel",
-                          "Pinhole camera with radtan or equidistant distortion (calib/camera/camera_model.h).\n"
-                          "params = [fu, fv, cu, cv, d0, d1, d2, d3]; pixel (0, 0) is the centre of the top-left pixel.")
+  py::class_<CameraModel>(
+      m, "CameraModel",
+      "Pinhole camera with radtan or equidistant distortion (calib/camera/camera_model.h).\n"
+      "params = [fu, fv, cu, cv, d0, d1, d2, d3]; pixel (0, 0) is the centre of the top-left pixel.")
       .def(py::init([](const std::string& model, int width, int height, const std::vector<double>& params) {
              CameraModel c;
              c.type = CameraModel::TypeFromName(model);
@@ -66,13 +67,15 @@ void BindCameraModel(py::module_& m) {
       .def(
           "project",
           [](const CameraModel& c, const Points3& points) {
-            return MapRows<3, 2>(points, [&c](const Eigen::Vector3d& x, Eigen::Vector2d* uv) { return c.Project(x, uv); });
+            return MapRows<3, 2>(
+                points, [&c](const Eigen::Vector3d& x, Eigen::Vector2d* uv) { return c.Project(x, uv); });
           },
           py::arg("points_in_cam"), "float[N, 3] -> (uv float[N, 2], valid bool[N]); NaN where invalid.")
       .def(
           "unproject",
           [](const CameraModel& c, const Points2& uv) {
-            return MapRows<2, 3>(uv, [&c](const Eigen::Vector2d& p, Eigen::Vector3d* ray) { return c.Unproject(p, ray); });
+            return MapRows<2, 3>(
+                uv, [&c](const Eigen::Vector2d& p, Eigen::Vector3d* ray) { return c.Unproject(p, ray); });
           },
           py::arg("uv"), "float[N, 2] -> (rays with z = 1 float[N, 3], valid bool[N]).");
 }
@@ -150,7 +153,8 @@ void BindCalibrationResult(py::module_& m) {
       .def_property_readonly("params", [](const C& c) { return c.model.params; })
       .def_property_readonly("params_std", [](const C& c) { return c.stats.intrinsics_std; })
       .def_property_readonly("cam_from_cam0", [](const C& c) { return c.cam_from_cam0.ToMatrix(); })
-      .def_readonly("rotation_std_rad", &C::rotation_std, "per axis, of phi in cam_from_cam0 = Exp(phi) * estimate")
+      .def_readonly("rotation_std_rad", &C::rotation_std,
+                    "per axis, of phi in cam_from_cam0 = Exp(phi) * estimate")
       .def_readonly("translation_std_m", &C::translation_std, "per axis")
       .def_property_readonly("reprojection_rms_px", [](const C& c) { return c.stats.reprojection_rms_px; })
       .def_property_readonly("frames_used", [](const C& c) { return c.stats.frames_used; })
@@ -163,7 +167,8 @@ void BindCalibrationResult(py::module_& m) {
           "dict(distance_m, grid_u (W,), grid_v (H,), std_px (H, W) px, NaN where a grid point does not\n"
           "unproject, median, p95, max px): the 1-sigma projection uncertainty over the imager")
       .def_property_readonly(
-          "projection_uncertainty_infinity", [](const C& c) { return UncertaintyDict(c.projection_uncertainty_infinity); },
+          "projection_uncertainty_infinity",
+          [](const C& c) { return UncertaintyDict(c.projection_uncertainty_infinity); },
           "the same of points at infinity (distance_m inf)")
       .def_property_readonly(
           "projection_uncertainty_intrinsics_only",
@@ -171,7 +176,8 @@ void BindCalibrationResult(py::module_& m) {
           "the same of the intrinsics alone (their marginal covariance, rays held in the camera, no\n"
           "rotation fitted; distance_m inf): the counterpart of swapping in other intrinsics");
   using R = CameraCalibrationResult;
-  py::class_<R>(m, "CameraCalibrationResult", "A calibrate_cameras result (calib/solvers/camera_calibration.h).")
+  py::class_<R>(m, "CameraCalibrationResult",
+                "A calibrate_cameras result (calib/solvers/camera_calibration.h).")
       .def_property_readonly("names",
                              [](const R& r) {
                                std::vector<std::string> names;

@@ -37,9 +37,9 @@ CameraImuCameraInput CameraFromDict(const py::dict& c) {
   return ci;
 }
 
-CameraImuInput InputFromArrays(const I64Array& imu_t_ns, const Eigen::MatrixXd& gyro, const Eigen::MatrixXd& accel,
-                               const io::ImuNoise& noise, const Eigen::MatrixXd& target_points,
-                               const py::list& cameras) {
+CameraImuInput InputFromArrays(const I64Array& imu_t_ns, const Eigen::MatrixXd& gyro,
+                               const Eigen::MatrixXd& accel, const io::ImuNoise& noise,
+                               const Eigen::MatrixXd& target_points, const py::list& cameras) {
   CameraImuInput in;
   in.imu_t_ns = FromArray<std::int64_t>(imu_t_ns);
   if (gyro.cols() != 3 || accel.cols() != 3) throw std::invalid_argument("gyro and accel must be N x 3");
@@ -47,7 +47,8 @@ CameraImuInput InputFromArrays(const I64Array& imu_t_ns, const Eigen::MatrixXd& 
   in.accel = accel;
   in.noise = noise;
   if (target_points.cols() != 3) throw std::invalid_argument("target_points must be M x 3");
-  for (Eigen::Index i = 0; i < target_points.rows(); ++i) in.target_points.push_back(target_points.row(i).transpose());
+  for (Eigen::Index i = 0; i < target_points.rows(); ++i)
+    in.target_points.push_back(target_points.row(i).transpose());
   for (const auto& h : cameras) in.cameras.push_back(CameraFromDict(h.cast<py::dict>()));
   return in;
 }
@@ -70,13 +71,15 @@ void BindHeld(py::module_& m) {
           },
           "per camera body_from_sensor (4x4); empty: estimated")
       .def_readwrite("time_offset_s", &H::time_offset_s, "per camera; empty: estimated")
-      .def_readwrite("imu_matrices", &H::imu_matrices, "hold gyro_matrix and accel_matrix (scale-misalignment)")
+      .def_readwrite("imu_matrices", &H::imu_matrices,
+                     "hold gyro_matrix and accel_matrix (scale-misalignment)")
       .def_readwrite("gyro_matrix", &H::gyro_matrix)
       .def_readwrite("accel_matrix", &H::accel_matrix);
 }
 
 void BindOptions(py::module_& m) {
-  py::class_<CameraImuOptions>(m, "CameraImuOptions", "Options of calibrate_camera_imu (calib/solvers/camera_imu.h).")
+  py::class_<CameraImuOptions>(m, "CameraImuOptions",
+                               "Options of calibrate_camera_imu (calib/solvers/camera_imu.h).")
       .def(py::init<>())
       .def_readwrite("spline_order", &CameraImuOptions::spline_order)
       .def_readwrite("knot_spacing_s", &CameraImuOptions::knot_spacing_s)
@@ -86,10 +89,7 @@ void BindOptions(py::module_& m) {
       .def_readwrite("estimate_time_offset", &CameraImuOptions::estimate_time_offset)
       .def_readwrite("refine_camera_chain", &CameraImuOptions::refine_camera_chain)
       .def_property(
-          "imu_model",
-          [](const CameraImuOptions& o) {
-            return ImuModelName(o.imu_model);
-          },
+          "imu_model", [](const CameraImuOptions& o) { return ImuModelName(o.imu_model); },
           [](CameraImuOptions& o, const std::string& v) { o.imu_model = ParseImuModel(v); })
       .def_readwrite("exact_reprojection", &CameraImuOptions::exact_reprojection)
       .def_readwrite("min_corners_per_frame", &CameraImuOptions::min_corners_per_frame)
@@ -113,7 +113,8 @@ void BindCameraResult(py::module_& m) {
       .def_readonly("name", &C::name)
       .def_property_readonly("T_BS", [](const C& c) { return c.body_from_sensor.ToMatrix(); })
       .def_property_readonly("T_BS_initial", [](const C& c) { return c.body_from_sensor_initial.ToMatrix(); })
-      .def_readonly("T_BS_covariance", &C::body_from_sensor_covariance, "[rotation (rad, body frame), translation (m)]")
+      .def_readonly("T_BS_covariance", &C::body_from_sensor_covariance,
+                    "[rotation (rad, body frame), translation (m)]")
       .def_readonly("rotation_std_rad", &C::rotation_std, "per body axis")
       .def_readonly("translation_std_m", &C::translation_std, "per body axis")
       .def_readonly("rotation_std_total_rad", &C::rotation_std_total)
@@ -186,7 +187,8 @@ void BindResult(py::module_& m) {
       .def_property_readonly("calibrated_fit_T_BS",
                              [](const R& r) {
                                py::list l;
-                               for (const auto& T : r.calibrated_fit_body_from_sensor) l.append(py::cast(T.ToMatrix()));
+                               for (const auto& T : r.calibrated_fit_body_from_sensor)
+                                 l.append(py::cast(T.ToMatrix()));
                                return l;
                              })
       .def_readonly("calibrated_fit_gyro_rms_sigma", &R::calibrated_fit_gyro_rms_sigma)
@@ -226,9 +228,9 @@ void BindCameraImu(py::module_& m) {
   BindResult(m);
   m.def(
       "calibrate_camera_imu",
-      [](const I64Array& imu_t_ns, const Eigen::MatrixXd& gyro, const Eigen::MatrixXd& accel, const io::ImuNoise& noise,
-         const Eigen::MatrixXd& target_points, const py::list& cameras, const CameraImuOptions& options,
-         const py::object& progress) {
+      [](const I64Array& imu_t_ns, const Eigen::MatrixXd& gyro, const Eigen::MatrixXd& accel,
+         const io::ImuNoise& noise, const Eigen::MatrixXd& target_points, const py::list& cameras,
+         const CameraImuOptions& options, const py::object& progress) {
         const CameraImuInput in = InputFromArrays(imu_t_ns, gyro, accel, noise, target_points, cameras);
         const PythonHooks hooks(progress);
         CameraImuResult r;
@@ -241,7 +243,8 @@ void BindCameraImu(py::module_& m) {
       },
       py::arg("imu_t_ns"), py::arg("gyro"), py::arg("accel"), py::arg("noise"), py::arg("target_points"),
       py::arg("cameras"), py::arg("options") = CameraImuOptions(), py::arg("progress") = py::none(),
-      "Camera-IMU extrinsics and time offsets (calib/solvers/camera_imu.h). noise: ImuNoise; cameras: list of\n"
+      "Camera-IMU extrinsics and time offsets (calib/solvers/camera_imu.h). noise: ImuNoise; cameras: list "
+      "of\n"
       "dicts with name, distortion_model, width, height, params[8], cam_from_ref (4x4), t_ns, corner_id,\n"
       "uv (K x 2). Returns a dict with the fields of CameraImuResult (SI units; cameras: dicts of\n"
       "CameraImuCameraResult). progress: optional callable, called with the GIL and a dict {stage,\n"

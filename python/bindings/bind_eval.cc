@@ -58,9 +58,10 @@ void BindEval(py::module_& m) {
   BindResult(m);
   m.def(
       "projection_difference",
-      [](const std::string& model_a, const std::vector<double>& params_a, const std::array<int, 2>& resolution_a,
-         const std::string& model_b, const std::vector<double>& params_b, const std::array<int, 2>& resolution_b,
-         bool fit_rotation, int grid_width) {
+      [](const std::string& model_a, const std::vector<double>& params_a,
+         const std::array<int, 2>& resolution_a, const std::string& model_b,
+         const std::vector<double>& params_b, const std::array<int, 2>& resolution_b, bool fit_rotation,
+         int grid_width) {
         const CameraModel a = MakeModel(model_a, params_a, resolution_a);
         const CameraModel b = MakeModel(model_b, params_b, resolution_b);
         eval::ProjectionDiffOptions o;

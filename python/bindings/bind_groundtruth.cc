@@ -31,7 +31,8 @@ solvers::ImuSamples MakeImu(const I64Array& t, const Eigen::MatrixXd& values) {
 
 solvers::TrackerSamples MakeTracker(const I64Array& t, const Eigen::MatrixXd& values) {
   if ((values.cols() != 3 && values.cols() != 7) || values.rows() != t.size()) {
-    throw std::invalid_argument("tracker values must be N x 7 (p xyz, q wxyz) or N x 3 (p xyz) with N stamps");
+    throw std::invalid_argument(
+        "tracker values must be N x 7 (p xyz, q wxyz) or N x 3 (p xyz) with N stamps");
   }
   solvers::TrackerSamples tr;
   tr.t_ns = FromArray<std::int64_t>(t);
@@ -49,9 +50,12 @@ solvers::OffsetModel ParseOffsetModel(const std::string& name) {
 
 const char* OffsetModelName(solvers::OffsetModel m) {
   switch (m) {
-    case solvers::OffsetModel::kConstant: return "constant";
-    case solvers::OffsetModel::kLinear: return "linear";
-    case solvers::OffsetModel::kPiecewiseLinear: return "piecewise-linear";
+    case solvers::OffsetModel::kConstant:
+      return "constant";
+    case solvers::OffsetModel::kLinear:
+      return "linear";
+    case solvers::OffsetModel::kPiecewiseLinear:
+      return "piecewise-linear";
   }
   return "";
 }
@@ -63,10 +67,12 @@ py::dict ImuModelDict(const GroundTruthResult& r) {
                      py::arg("statistic_robust") = s.tested ? py::cast(s.statistic_robust) : none,
                      py::arg("dof") = s.tested ? py::cast(s.dof) : none,
                      py::arg("p_value") = s.tested ? py::cast(s.p_value) : none,
-                     py::arg("rejected") = s.rejected, py::arg("skipped") = s.skipped, py::arg("reason") = s.reason);
+                     py::arg("rejected") = s.rejected, py::arg("skipped") = s.skipped,
+                     py::arg("reason") = s.reason);
   return py::dict(py::arg("model") = ImuModelName(r.imu_model), py::arg("selection") = selection,
                   py::arg("gyro_matrix") = r.gyro_matrix, py::arg("accel_matrix") = r.accel_matrix,
-                  py::arg("gyro_matrix_std") = r.gyro_matrix_std, py::arg("accel_matrix_std") = r.accel_matrix_std,
+                  py::arg("gyro_matrix_std") = r.gyro_matrix_std,
+                  py::arg("accel_matrix_std") = r.accel_matrix_std,
                   py::arg("gyro_matrix_std_white") = r.gyro_matrix_std_white,
                   py::arg("accel_matrix_std_white") = r.accel_matrix_std_white);
 }
@@ -84,13 +90,14 @@ py::dict SearchDict(const solvers::OffsetSearch& s) {
 }
 
 py::dict CleaningDict(const solvers::TrackerCleaning& c) {
-  return py::dict(py::arg("num_input") = c.num_input, py::arg("num_non_increasing") = c.num_non_increasing,
-                  py::arg("num_jump_outliers") = c.num_jump_outliers,
-                  py::arg("num_residual_outliers") = c.num_residual_outliers,
-                  py::arg("num_outside_imu") = c.num_outside_imu, py::arg("num_used") = c.num_used,
-                  py::arg("num_dropouts") = c.num_dropouts, py::arg("dropout_total_s") = c.dropout_total_s,
-                  py::arg("longest_dropout_s") = c.longest_dropout_s, py::arg("num_irregular") = c.num_irregular,
-                  py::arg("nominal_period_s") = c.nominal_period_s, py::arg("stamp_jitter_s") = c.stamp_jitter_s);
+  return py::dict(
+      py::arg("num_input") = c.num_input, py::arg("num_non_increasing") = c.num_non_increasing,
+      py::arg("num_jump_outliers") = c.num_jump_outliers,
+      py::arg("num_residual_outliers") = c.num_residual_outliers,
+      py::arg("num_outside_imu") = c.num_outside_imu, py::arg("num_used") = c.num_used,
+      py::arg("num_dropouts") = c.num_dropouts, py::arg("dropout_total_s") = c.dropout_total_s,
+      py::arg("longest_dropout_s") = c.longest_dropout_s, py::arg("num_irregular") = c.num_irregular,
+      py::arg("nominal_period_s") = c.nominal_period_s, py::arg("stamp_jitter_s") = c.stamp_jitter_s);
 }
 
 py::list SegmentsList(const std::vector<solvers::ImuSegment>& segments) {
@@ -103,12 +110,13 @@ py::list SegmentsList(const std::vector<solvers::ImuSegment>& segments) {
 }
 
 py::dict FitDict(const solvers::FitCheck& f) {
-  return py::dict(py::arg("tracker_position_rms_per_axis_m") = f.tracker_position_rms_per_axis_m,
-                  py::arg("tracker_rotation_rms_per_axis_rad") = f.tracker_rotation_rms_per_axis_rad,
-                  py::arg("tracker_position_whitened_rms") = f.tracker_position_whitened_rms,
-                  py::arg("tracker_rotation_whitened_rms") = f.tracker_rotation_whitened_rms,
-                  py::arg("outlier_fraction") = f.outlier_fraction, py::arg("gyro_chi2_per_n") = f.gyro_chi2_per_n,
-                  py::arg("accel_chi2_per_n") = f.accel_chi2_per_n, py::arg("bias_chi2_per_n") = f.bias_chi2_per_n);
+  return py::dict(
+      py::arg("tracker_position_rms_per_axis_m") = f.tracker_position_rms_per_axis_m,
+      py::arg("tracker_rotation_rms_per_axis_rad") = f.tracker_rotation_rms_per_axis_rad,
+      py::arg("tracker_position_whitened_rms") = f.tracker_position_whitened_rms,
+      py::arg("tracker_rotation_whitened_rms") = f.tracker_rotation_whitened_rms,
+      py::arg("outlier_fraction") = f.outlier_fraction, py::arg("gyro_chi2_per_n") = f.gyro_chi2_per_n,
+      py::arg("accel_chi2_per_n") = f.accel_chi2_per_n, py::arg("bias_chi2_per_n") = f.bias_chi2_per_n);
 }
 
 py::dict LimitsDict(const GroundTruthOptions& o) {
@@ -117,7 +125,8 @@ py::dict LimitsDict(const GroundTruthOptions& o) {
                   py::arg("max_tracker_noise_ratio") = o.max_tracker_noise_ratio,
                   py::arg("max_tracker_whitened_rms") = o.max_tracker_whitened_rms,
                   py::arg("max_outlier_fraction") = o.max_outlier_fraction,
-                  py::arg("max_imu_chi2_per_n") = o.max_imu_chi2_per_n, py::arg("min_segment_s") = o.min_segment_s);
+                  py::arg("max_imu_chi2_per_n") = o.max_imu_chi2_per_n,
+                  py::arg("min_segment_s") = o.min_segment_s);
 }
 
 // The result as the dict eurocalib.groundtruth turns into an AlignmentResult (SI units).
@@ -130,7 +139,8 @@ py::dict ResultDict(const GroundTruthResult& r, const GroundTruthOptions& o) {
                      py::arg("imu_bias_whitened") = StatsDict(r.imu_bias_whitened),
                      py::arg("tracker_position_m") = StatsDict(r.tracker_position_m),
                      py::arg("tracker_rotation_rad") = StatsDict(r.tracker_rotation_rad));
-  py::dict offset(py::arg("model") = OffsetModelName(r.offset_model), py::arg("reference_ns") = r.offset_reference_ns,
+  py::dict offset(py::arg("model") = OffsetModelName(r.offset_model),
+                  py::arg("reference_ns") = r.offset_reference_ns,
                   py::arg("knot_spacing_s") = r.knot_spacing_s, py::arg("params") = r.offset_params,
                   py::arg("cov") = r.offset_cov, py::arg("cov_white") = r.offset_cov_white);
   py::dict correlation(py::arg("bandwidth_s") = r.covariance_bandwidth_s,
@@ -147,20 +157,21 @@ py::dict ResultDict(const GroundTruthResult& r, const GroundTruthOptions& o) {
       py::arg("residual_correlation") = correlation,
       py::arg("gravity_in_tracker") = Eigen::Vector3d(r.gravity_in_tracker),
       py::arg("gravity_direction_std_rad") = r.gravity_direction_std_rad,
-      py::arg("gravity_direction_std_white_rad") = r.gravity_direction_std_white_rad, py::arg("offset") = offset,
-      py::arg("state_t_ns") = ToArray(r.state_t_ns), py::arg("groundtruth") = gt,
+      py::arg("gravity_direction_std_white_rad") = r.gravity_direction_std_white_rad,
+      py::arg("offset") = offset, py::arg("state_t_ns") = ToArray(r.state_t_ns), py::arg("groundtruth") = gt,
       py::arg("search") = SearchDict(r.search),
       py::arg("initial_rotation_BS_wxyz") = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z()),
       py::arg("initial_gyro_bias") = Eigen::Vector3d(r.initial_gyro_bias),
       py::arg("angular_rate_rms_rad_s") = r.angular_rate_rms_rad_s, py::arg("residuals") = residuals,
       py::arg("tracker_position_sigma_m") = r.tracker_position_sigma_m,
       py::arg("tracker_rotation_sigma_rad") = r.tracker_rotation_sigma_rad,
-      py::arg("residual_t_ns") = ToArray(r.residual_t_ns), py::arg("residual_position_m") = r.residual_position_m,
-      py::arg("residual_rotation_rad") = r.residual_rotation_rad, py::arg("cleaning") = CleaningDict(r.cleaning),
-      py::arg("segments") = SegmentsList(r.segments), py::arg("fit") = FitDict(r.fit),
-      py::arg("fit_limits") = LimitsDict(o),
-      py::arg("solver") = solver, py::arg("imu_model") = ImuModelDict(r), py::arg("problems") = r.trust.problems, py::arg("warnings") = r.trust.warnings,
-      py::arg("brief") = r.BriefReport());
+      py::arg("residual_t_ns") = ToArray(r.residual_t_ns),
+      py::arg("residual_position_m") = r.residual_position_m,
+      py::arg("residual_rotation_rad") = r.residual_rotation_rad,
+      py::arg("cleaning") = CleaningDict(r.cleaning), py::arg("segments") = SegmentsList(r.segments),
+      py::arg("fit") = FitDict(r.fit), py::arg("fit_limits") = LimitsDict(o), py::arg("solver") = solver,
+      py::arg("imu_model") = ImuModelDict(r), py::arg("problems") = r.trust.problems,
+      py::arg("warnings") = r.trust.warnings, py::arg("brief") = r.BriefReport());
 }
 
 // RunHooks for a solve without the GIL: Ctrl-C through Python's signal handlers, progress to a
@@ -222,9 +233,10 @@ GroundTruthOptions MakeOptions(int tracker_columns, const std::string& offset_mo
 }
 
 py::dict Align(const I64Array& imu_t_ns, const Eigen::MatrixXd& imu_values, const io::ImuNoise& noise,
-               const I64Array& tracker_t_ns, const Eigen::MatrixXd& tracker_values, const std::string& offset_model,
-               double knot_spacing_s, double search_range_s, double search_smoothing_s, double gravity_magnitude,
-               double outlier_threshold, int max_iterations, int num_threads, const std::string& imu_model,
+               const I64Array& tracker_t_ns, const Eigen::MatrixXd& tracker_values,
+               const std::string& offset_model, double knot_spacing_s, double search_range_s,
+               double search_smoothing_s, double gravity_magnitude, double outlier_threshold,
+               int max_iterations, int num_threads, const std::string& imu_model,
                double tracker_position_sigma_m, double tracker_rotation_sigma_rad, py::object progress) {
   const solvers::ImuSamples imu = MakeImu(imu_t_ns, imu_values);
   const solvers::TrackerSamples tr = MakeTracker(tracker_t_ns, tracker_values);
@@ -249,18 +261,19 @@ py::dict Align(const I64Array& imu_t_ns, const Eigen::MatrixXd& imu_values, cons
 
 void BindGroundTruth(py::module_& m) {
   m.attr("default_gravity_magnitude") = kDefaultGravityMagnitude;  // m/s^2, calib/core/constants.h
-  m.def("align_groundtruth", &Align, py::arg("imu_t_ns"), py::arg("imu_values"), py::arg("noise"),
-        py::arg("tracker_t_ns"), py::arg("tracker_values"), py::arg("offset_model") = "linear",
-        py::arg("knot_spacing_s") = 10.0, py::arg("search_range_s") = 2.0, py::arg("search_smoothing_s") = 0.02,
-        py::arg("gravity_magnitude") = kDefaultGravityMagnitude, py::arg("outlier_threshold") = 5.0,
-        py::arg("max_iterations") = 30, py::arg("num_threads") = 1, py::arg("imu_model") = "calibrated",
-        py::arg("tracker_position_sigma_m") = GroundTruthOptions{}.tracker_position_sigma_m,
-        py::arg("tracker_rotation_sigma_rad") = GroundTruthOptions{}.tracker_rotation_sigma_rad,
-        py::arg("progress") = py::none(),
-        "Batch ground-truth alignment. tracker_values: N x 7 (pose: p, q wxyz) or N x 3 (position).\n"
-        "progress: optional callable(dict(stage, stage_index, num_stages, iteration, max_iterations, cost)),\n"
-        "called with the GIL at each stage start (iteration -1) and each solver iteration.\n"
-        "Returns a dict (see eurocalib.groundtruth.align). Releases the GIL; Ctrl-C interrupts.");
+  m.def(
+      "align_groundtruth", &Align, py::arg("imu_t_ns"), py::arg("imu_values"), py::arg("noise"),
+      py::arg("tracker_t_ns"), py::arg("tracker_values"), py::arg("offset_model") = "linear",
+      py::arg("knot_spacing_s") = 10.0, py::arg("search_range_s") = 2.0, py::arg("search_smoothing_s") = 0.02,
+      py::arg("gravity_magnitude") = kDefaultGravityMagnitude, py::arg("outlier_threshold") = 5.0,
+      py::arg("max_iterations") = 30, py::arg("num_threads") = 1, py::arg("imu_model") = "calibrated",
+      py::arg("tracker_position_sigma_m") = GroundTruthOptions{}.tracker_position_sigma_m,
+      py::arg("tracker_rotation_sigma_rad") = GroundTruthOptions{}.tracker_rotation_sigma_rad,
+      py::arg("progress") = py::none(),
+      "Batch ground-truth alignment. tracker_values: N x 7 (pose: p, q wxyz) or N x 3 (position).\n"
+      "progress: optional callable(dict(stage, stage_index, num_stages, iteration, max_iterations, cost)),\n"
+      "called with the GIL at each stage start (iteration -1) and each solver iteration.\n"
+      "Returns a dict (see eurocalib.groundtruth.align). Releases the GIL; Ctrl-C interrupts.");
   m.def(
       "groundtruth_angular_rate_rms",
       [](const I64Array& imu_t_ns, const Eigen::MatrixXd& imu_values, const I64Array& tracker_t_ns,
@@ -268,7 +281,8 @@ void BindGroundTruth(py::module_& m) {
          double smoothing_s) {
         const solvers::ImuSamples imu = MakeImu(imu_t_ns, imu_values);
         const solvers::TrackerSamples tr = MakeTracker(tracker_t_ns, tracker_values);
-        if (tracker_values.cols() != 7) throw std::invalid_argument("angular-rate check needs a pose tracker");
+        if (tracker_values.cols() != 7)
+          throw std::invalid_argument("angular-rate check needs a pose tracker");
         const Eigen::Quaterniond q(rotation_BS);
         py::gil_scoped_release release;
         return solvers::AngularRateRms(imu, tr, offset_s, q.normalized(), smoothing_s);

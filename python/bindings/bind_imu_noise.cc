@@ -55,10 +55,10 @@ R WithoutGil(F&& f) {
 }  // namespace
 
 void BindImuNoise(py::module_& m) {
-
   m.def(
       "allan_deviation",
-      [](const Eigen::MatrixXd& samples, double dt_s, const std::vector<std::int64_t>& cluster_sizes, int num_threads) {
+      [](const Eigen::MatrixXd& samples, double dt_s, const std::vector<std::int64_t>& cluster_sizes,
+         int num_threads) {
         imu::AllanDeviation a;
         {
           py::gil_scoped_release release;
@@ -80,7 +80,8 @@ void BindImuNoise(py::module_& m) {
         o.block_s = block_s;
         o.gap_factor = gap_factor;
         o.num_threads = num_threads;
-        const auto r = WithoutGil<imu::ImuLogAnalysis>([&](const auto& poll) { return imu::AnalyseImuLog(path, o, poll); });
+        const auto r = WithoutGil<imu::ImuLogAnalysis>(
+            [&](const auto& poll) { return imu::AnalyseImuLog(path, o, poll); });
         py::dict d;
         d["path"] = r.path;
         d["num_samples"] = r.num_samples;
@@ -114,15 +115,15 @@ void BindImuNoise(py::module_& m) {
         d["block_first_line"] = ToArray(r.block_first_line);
         return d;
       },
-      py::arg("path"), py::arg("taus_per_decade") = 10.0, py::arg("min_clusters") = 3, py::arg("block_s") = 1.0,
-      py::arg("gap_factor") = 1.5, py::arg("num_threads") = 1,
+      py::arg("path"), py::arg("taus_per_decade") = 10.0, py::arg("min_clusters") = 3,
+      py::arg("block_s") = 1.0, py::arg("gap_factor") = 1.5, py::arg("num_threads") = 1,
       "Stream an IMU data.csv into its Allan deviation and the static checks' raw material (allan.h).\n"
       "Raises InputError (file:line) on a malformed file; releases the GIL; Ctrl-C interrupts.");
 
   m.def(
       "imu_static_generate",
-      [](const std::string& output, std::uint64_t seed, double duration_s, double rate_hz, bool bias_instability,
-         py::object progress) {
+      [](const std::string& output, std::uint64_t seed, double duration_s, double rate_hz,
+         bool bias_instability, py::object progress) {
         synthetic::ImuStaticOptions o;
         o.output = output;
         o.seed = seed;

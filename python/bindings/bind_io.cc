@@ -48,7 +48,8 @@ void BindErrors() {
     } catch (const FormatError& e) {
       PyErr_SetString(input_error.ptr(), e.what());
     } catch (const FileError& e) {  // OSError(errno, strerror, path): the CLI names the file, no traceback
-      PyErr_SetObject(PyExc_OSError, py::make_tuple(e.error_number(), std::strerror(e.error_number()), e.path()).ptr());
+      PyErr_SetObject(PyExc_OSError,
+                      py::make_tuple(e.error_number(), std::strerror(e.error_number()), e.path()).ptr());
     }
   });
 }
@@ -76,7 +77,8 @@ void BindSensorYaml(py::module_& m) {
       .def_readwrite("time_offset_s", &SensorYaml::time_offset_s)
       .def_readwrite("extra", &SensorYaml::extra, "other keys: list of (key, YAML flow text)");
 
-  m.def("read_sensor_yaml", [](const std::string& p) { return ReadSensorYaml(p); }, py::arg("path"));
+  m.def(
+      "read_sensor_yaml", [](const std::string& p) { return ReadSensorYaml(p); }, py::arg("path"));
   m.def("write_sensor_yaml", &WriteSensorYaml, py::arg("path"), py::arg("sensor"));
   m.def("format_sensor_yaml", &FormatSensorYaml, py::arg("sensor"));
 
@@ -97,8 +99,9 @@ void BindSensorYaml(py::module_& m) {
 }
 
 void BindCsv(py::module_& m) {
-  m.def("csv_header", [](const std::string& kind) { return Layout(KindFromName(kind)).columns; },
-        py::arg("kind"), "Column names (with units) of a CSV kind, timestamp first.");
+  m.def(
+      "csv_header", [](const std::string& kind) { return Layout(KindFromName(kind)).columns; },
+      py::arg("kind"), "Column names (with units) of a CSV kind, timestamp first.");
 
   m.def(
       "read_timed_table",
@@ -123,9 +126,10 @@ void BindCsv(py::module_& m) {
       "problem raises InputError naming file and line.");
   m.def(
       "write_timed_table",
-      [](const std::string& path, const std::string& kind,
-         const I64Array& t_ns,
-         const Eigen::MatrixXd& values) { WriteTimedTable(path, KindFromName(kind), FromArray(t_ns), values); },
+      [](const std::string& path, const std::string& kind, const I64Array& t_ns,
+         const Eigen::MatrixXd& values) {
+        WriteTimedTable(path, KindFromName(kind), FromArray(t_ns), values);
+      },
       py::arg("path"), py::arg("kind"), py::arg("t_ns"), py::arg("values"));
 
   m.def(
@@ -144,8 +148,7 @@ void BindCsv(py::module_& m) {
       py::arg("path"), py::arg("collect_issues") = false);
   m.def(
       "write_camera_csv",
-      [](const std::string& path, const I64Array& t_ns,
-         const std::vector<std::string>& filename) {
+      [](const std::string& path, const I64Array& t_ns, const std::vector<std::string>& filename) {
         CameraList c;
         c.t_ns = FromArray(t_ns);
         c.filename = filename;
@@ -172,8 +175,8 @@ void BindDetections(py::module_& m) {
       py::arg("path"), "dict(t_ns=int64[N], corner_id=int32[N], uv=float[N, 2]) sorted by (t, id).");
   m.def(
       "write_detections_csv",
-      [](const std::string& path, const I64Array& t_ns,
-         const IntArray& corner_id, const Eigen::MatrixX2d& uv) {
+      [](const std::string& path, const I64Array& t_ns, const IntArray& corner_id,
+         const Eigen::MatrixX2d& uv) {
         Detections d;
         d.t_ns = FromArray(t_ns);
         d.corner_id = FromArray(corner_id);
@@ -221,13 +224,14 @@ void BindPlyAndTarget(py::module_& m) {
       .def("num_points", &TargetConfig::NumPoints)
       .def("num_tags", &TargetConfig::NumTags)
       .def("tag_corner_ids", &TargetConfig::TagCornerIds)
-      .def("points",
-           [](const TargetConfig& t) {
-             Eigen::MatrixX3d p(t.NumPoints(), 3);
-             for (int i = 0; i < t.NumPoints(); ++i) p.row(i) = t.Point(i);
-             return p;
-           },
-           "float[num_points, 3]: point id -> position in the target frame (m).")
+      .def(
+          "points",
+          [](const TargetConfig& t) {
+            Eigen::MatrixX3d p(t.NumPoints(), 3);
+            for (int i = 0; i < t.NumPoints(); ++i) p.row(i) = t.Point(i);
+            return p;
+          },
+          "float[num_points, 3]: point id -> position in the target frame (m).")
       .def("check", &TargetConfig::Check);
   m.def("read_target_yaml", &ReadTargetYaml, py::arg("path"));
   m.def("write_target_yaml", &WriteTargetYaml, py::arg("path"), py::arg("target"));

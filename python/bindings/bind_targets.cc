@@ -21,18 +21,21 @@ using GreyArray = py::array_t<std::uint8_t, py::array::c_style | py::array::forc
 using Stamps = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
 
 GreyView ViewOf(const GreyArray& a) {
-  if (a.ndim() != 2) throw std::invalid_argument("image must be a 2-D uint8 array (grey), got " + std::to_string(a.ndim()) + " dimensions");
+  if (a.ndim() != 2)
+    throw std::invalid_argument("image must be a 2-D uint8 array (grey), got " + std::to_string(a.ndim()) +
+                                " dimensions");
   return {a.data(), static_cast<int>(a.shape(1)), static_cast<int>(a.shape(0)), static_cast<int>(a.shape(1))};
 }
 
 py::dict StatsDict(const DetectionStats& s) {
-  return py::dict(py::arg("tags_first_pass") = s.tags_first_pass, py::arg("tags_second_pass") = s.tags_second_pass,
-                  py::arg("ids_outside_grid") = s.ids_outside_grid, py::arg("duplicate_ids") = s.duplicate_ids,
-                  py::arg("tags_at_border") = s.tags_at_border, py::arg("tags_inconsistent") = s.tags_inconsistent,
-                  py::arg("corners_moved_too_far") = s.corners_moved_too_far,
-                  py::arg("corners_not_junction") = s.corners_not_junction,
-                  py::arg("finer_decimation_reruns") = s.finer_decimation_reruns,
-                  py::arg("max_filter_reruns") = s.max_filter_reruns);
+  return py::dict(
+      py::arg("tags_first_pass") = s.tags_first_pass, py::arg("tags_second_pass") = s.tags_second_pass,
+      py::arg("ids_outside_grid") = s.ids_outside_grid, py::arg("duplicate_ids") = s.duplicate_ids,
+      py::arg("tags_at_border") = s.tags_at_border, py::arg("tags_inconsistent") = s.tags_inconsistent,
+      py::arg("corners_moved_too_far") = s.corners_moved_too_far,
+      py::arg("corners_not_junction") = s.corners_not_junction,
+      py::arg("finer_decimation_reruns") = s.finer_decimation_reruns,
+      py::arg("max_filter_reruns") = s.max_filter_reruns);
 }
 
 py::dict FrameDict(const FrameDetection& f) {
@@ -74,8 +77,8 @@ py::dict SequenceDict(const SequenceResult& r) {
     frames.append(py::dict(py::arg("t_ns") = f.t_ns, py::arg("path") = f.path,
                            py::arg("status") = FrameStatusName(f.status), py::arg("message") = f.message,
                            py::arg("num_tags") = f.num_tags, py::arg("num_corners") = f.num_corners,
-                           py::arg("width") = f.width, py::arg("height") = f.height, py::arg("seconds") = f.seconds,
-                           py::arg("stats") = StatsDict(f.stats)));
+                           py::arg("width") = f.width, py::arg("height") = f.height,
+                           py::arg("seconds") = f.seconds, py::arg("stats") = StatsDict(f.stats)));
   }
   out["frames"] = frames;
   out["wall_seconds"] = r.wall_seconds;
@@ -86,8 +89,9 @@ py::dict SequenceDict(const SequenceResult& r) {
 // Detection runs without the GIL; the progress callback and Ctrl-C come back with it. Ctrl-C
 // raises out of the callback, so the run stops (its workers joined) and KeyboardInterrupt
 // reaches Python.
-py::dict DetectSequencePy(const std::vector<std::string>& paths, const Stamps& t_ns, const io::TargetConfig& target,
-                          const SequenceOptions& options, py::object progress) {
+py::dict DetectSequencePy(const std::vector<std::string>& paths, const Stamps& t_ns,
+                          const io::TargetConfig& target, const SequenceOptions& options,
+                          py::object progress) {
   const std::vector<TimestampNs> t = FromArray<std::int64_t>(t_ns);
   std::function<bool(int, int)> cb = [&progress](int done, int total) {
     py::gil_scoped_acquire gil;
@@ -104,7 +108,8 @@ py::dict DetectSequencePy(const std::vector<std::string>& paths, const Stamps& t
 }
 
 void BindDetectorOptions(py::module_& m) {
-  py::class_<AprilGridOptions>(m, "AprilGridOptions", "Options of the AprilGrid detector (calib/targets/aprilgrid_detector.h).")
+  py::class_<AprilGridOptions>(m, "AprilGridOptions",
+                               "Options of the AprilGrid detector (calib/targets/aprilgrid_detector.h).")
       .def(py::init<>())
       .def_readwrite("max_filter", &AprilGridOptions::max_filter)
       .def_readwrite("predict_missing", &AprilGridOptions::predict_missing)
@@ -134,7 +139,6 @@ void BindDetectorOptions(py::module_& m) {
       .def_readwrite("aprilgrid", &SequenceOptions::aprilgrid)
       .def_readwrite("checkerboard", &SequenceOptions::checkerboard)
       .def("check", &SequenceOptions::Check);
-
 }
 
 void BindDetectors(py::module_& m) {
@@ -142,7 +146,8 @@ void BindDetectors(py::module_& m) {
       .def(py::init<const io::TargetConfig&, const AprilGridOptions&>(), py::arg("target"),
            py::arg("options") = AprilGridOptions())
       .def("detect", &DetectFrame<AprilGridDetector>, py::arg("image"),
-           "dict(status, message, num_tags, corner_id=int32[N], uv=float[N, 2], stats) for a uint8 grey image.")
+           "dict(status, message, num_tags, corner_id=int32[N], uv=float[N, 2], stats) for a uint8 grey "
+           "image.")
       .def(
           "detect_raw_tags",
           [](AprilGridDetector& d, const GreyArray& image) {
@@ -150,14 +155,16 @@ void BindDetectors(py::module_& m) {
             py::gil_scoped_release release;
             return d.DetectRawTagsOnly(v);
           },
-          py::arg("image"), "Raw AprilTag 3 (2-bit-border family, full resolution, no refinement): number of grid tags.")
+          py::arg("image"),
+          "Raw AprilTag 3 (2-bit-border family, full resolution, no refinement): number of grid tags.")
       .def_property_readonly("min_tags", &AprilGridDetector::min_tags);
 
   py::class_<CheckerboardDetector>(m, "CheckerboardDetector", "Checkerboard detector for one thread.")
       .def(py::init<const io::TargetConfig&, const CheckerboardOptions&>(), py::arg("target"),
            py::arg("options") = CheckerboardOptions())
       .def("detect", &DetectFrame<CheckerboardDetector>, py::arg("image"),
-           "dict(status, message, num_tags, corner_id=int32[N], uv=float[N, 2], stats) for a uint8 grey image.");
+           "dict(status, message, num_tags, corner_id=int32[N], uv=float[N, 2], stats) for a uint8 grey "
+           "image.");
   m.def("checkerboard_orientation_resolvable", &CheckerboardOrientationResolvable, py::arg("target"));
 }
 
@@ -182,11 +189,13 @@ void BindTargets(py::module_& m) {
   m.def("load_grey_image", &LoadGreyImagePy, py::arg("path"),
         "An image file as the detectors see it: uint8[H, W] grey (colour and 16-bit converted as in\n"
         "calib/targets/image.h), read without libpng printing to stderr. InputError naming the file.");
-  m.def("detect_sequence", &DetectSequencePy, py::arg("paths"), py::arg("t_ns"), py::arg("target"),
-        py::arg("options") = SequenceOptions(), py::arg("progress") = py::none(),
-        "Detect the target in every image (in parallel, results in input order). Returns dict(t_ns, corner_id, "
-        "uv: the detections.csv rows; frames: one dict per image; wall_seconds; jobs). Missing or unreadable "
-        "images are frames with that status. progress(done, total) is optional; Ctrl-C raises KeyboardInterrupt.");
+  m.def(
+      "detect_sequence", &DetectSequencePy, py::arg("paths"), py::arg("t_ns"), py::arg("target"),
+      py::arg("options") = SequenceOptions(), py::arg("progress") = py::none(),
+      "Detect the target in every image (in parallel, results in input order). Returns dict(t_ns, corner_id, "
+      "uv: the detections.csv rows; frames: one dict per image; wall_seconds; jobs). Missing or unreadable "
+      "images are frames with that status. progress(done, total) is optional; Ctrl-C raises "
+      "KeyboardInterrupt.");
 }
 
 }  // namespace eurocalib::python

@@ -7,11 +7,11 @@ namespace eurocalib::python {
 
 void BindIo(pybind11::module_& m);
 void BindTargets(pybind11::module_& m);
-void BindCamera(pybind11::module_& m);             // camera models + calibrate-cameras
+void BindCamera(pybind11::module_& m);  // camera models + calibrate-cameras
 void BindSynthetic(pybind11::module_& m);
-void BindCameraImu(pybind11::module_& m);          // calibrate-imu-camera
-void BindGroundTruth(pybind11::module_& m);        // align-groundtruth
-void BindEval(pybind11::module_& m);               // compare
-void BindImuNoise(pybind11::module_& m);           // imu-noise, synth imu_static
+void BindCameraImu(pybind11::module_& m);    // calibrate-imu-camera
+void BindGroundTruth(pybind11::module_& m);  // align-groundtruth
+void BindEval(pybind11::module_& m);         // compare
+void BindImuNoise(pybind11::module_& m);     // imu-noise, synth imu_static
 
 }  // namespace eurocalib::python

@@ -40,15 +40,19 @@ std::vector<T> FromArray(const InArray<T>& a) {
 // imu::ImuModel <-> its name in Python and on the command line; an unknown name is a ValueError.
 inline const char* ImuModelName(imu::ImuModel m) {
   switch (m) {
-    case imu::ImuModel::kCalibrated: return "calibrated";
-    case imu::ImuModel::kScaleMisalignment: return "scale-misalignment";
-    case imu::ImuModel::kAuto: return "auto";
+    case imu::ImuModel::kCalibrated:
+      return "calibrated";
+    case imu::ImuModel::kScaleMisalignment:
+      return "scale-misalignment";
+    case imu::ImuModel::kAuto:
+      return "auto";
   }
   return "";
 }
 
 inline imu::ImuModel ParseImuModel(const std::string& name) {
-  for (const imu::ImuModel m : {imu::ImuModel::kCalibrated, imu::ImuModel::kScaleMisalignment, imu::ImuModel::kAuto}) {
+  for (const imu::ImuModel m :
+       {imu::ImuModel::kCalibrated, imu::ImuModel::kScaleMisalignment, imu::ImuModel::kAuto}) {
     if (name == ImuModelName(m)) return m;
   }
   throw std::invalid_argument("imu_model " + name + " (expected calibrated, scale-misalignment or auto)");

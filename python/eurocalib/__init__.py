@@ -11,7 +11,6 @@ The command-line tool `eurocalib` is a thin layer over this package; see `euroca
 Conventions (frames, time-offset sign, pixel centre, units) are in data_specs/conventions.md.
 """
 
-from eurocalib.errors import EurocalibError, InputError  # noqa: F401
-from eurocalib.io.dataset import open_dataset, Dataset  # noqa: F401
-
 from eurocalib._version import __version__  # noqa: F401
+from eurocalib.errors import EurocalibError, InputError  # noqa: F401
+from eurocalib.io.dataset import Dataset, open_dataset  # noqa: F401

@@ -48,10 +48,9 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib import _core, _solver, geometry
-from eurocalib.io import dataset
-from eurocalib.util import (amend_comment, mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure,
-                            write_json)
 from eurocalib.errors import InputError
+from eurocalib.io import dataset
+from eurocalib.util import amend_comment, mark_T_BS_estimated, mark_untrusted, resolve_mav0, save_figure, write_json
 
 REPORT_VERSION = 1
 OPTION_NAMES = [
@@ -168,7 +167,7 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
             "intrinsics_from": str(intr_mav0), "imu_noise_from": str(noise_path)}
 
 
-def make_options(**options) -> "_core.CameraImuOptions":
+def make_options(**options) -> _core.CameraImuOptions:
     """The solver options; imu_model defaults to "auto" (calibrated, then scale-misalignment when
     the score test rejects it)."""
     unknown = [k for k in options if k not in OPTION_NAMES]
@@ -407,11 +406,11 @@ def _imu_plots(out: Path, r: dict) -> list:
     for kind, unit, sig in (("gyro", "rad/s", r["gyro_sigma"]), ("accel", "m/s^2", r["accel_sigma"])):
         meas, pred = np.asarray(r[f"{kind}_measured"]), np.asarray(r[f"{kind}_predicted"])
 
-        def measured_and_predicted(a, i):
+        def measured_and_predicted(a, i, meas=meas, pred=pred):
             a.plot(t, meas[:, i], lw=0.6, label="measured")
             a.plot(t, pred[:, i], lw=0.6, label="predicted")
 
-        def residual(a, i):
+        def residual(a, i, meas=meas, pred=pred, sig=sig):
             a.plot(t, meas[:, i] - pred[:, i], ".", ms=1)
             a.axhline(3 * sig, color="r", lw=0.8)
             a.axhline(-3 * sig, color="r", lw=0.8)
@@ -535,8 +534,8 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
                   plots: bool = True) -> dict:
     """OUT/mav0/<cam>/sensor.yaml, OUT/mav0/<imu>/sensor.yaml, OUT/camchain-imucam.yaml,
     OUT/report.json, plots and OUT/report.html. Returns the report dict."""
-    from eurocalib.report import camera_imu as camera_imu_report
     from eurocalib.io import formats
+    from eurocalib.report import camera_imu as camera_imu_report
 
     out = Path(out)
     report = report or build_report(problem, result)

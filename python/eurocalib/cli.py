@@ -15,8 +15,8 @@ import signal
 import sys
 import threading
 
-from eurocalib import util as _util
 from eurocalib import registry
+from eurocalib import util as _util
 from eurocalib.errors import EurocalibError, UsageError
 
 

@@ -619,8 +619,8 @@ def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = T
     (each file atomically). cross_validation: eurocalib.cross_validation.groundtruth_cross_validate's
     result: its spread in the report, and the stds widened where the halves disagree (also in the
     sensor.yaml comment). Returns the report dict."""
-    from eurocalib.util import write_json
     from eurocalib.report import write_report_from_json
+    from eurocalib.util import write_json
 
     out = Path(out)
     shipped = read_shipped_groundtruth(r)

@@ -21,8 +21,8 @@ import argparse
 import functools
 import importlib
 import pkgutil
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 COMMANDS_PACKAGE = "eurocalib.commands"
 QUIET_HELP = "no progress display (shown on stderr only when it is a terminal)"

@@ -54,14 +54,25 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from eurocalib.batch.engines import _DaskEngine, _LocalEngine, _cores, _interrupt_steps, _stopping, execute_step  # noqa: F401
+from eurocalib.batch.engines import _cores, _DaskEngine, _interrupt_steps, _LocalEngine, _stopping, execute_step  # noqa: F401
 from eurocalib.batch.hashing import _Hasher, _sha256_file, _tool_fingerprint  # noqa: F401
 from eurocalib.batch.plan import (  # noqa: F401
-    HASHES, MANIFEST, SUMMARY_CSV, SUMMARY_HTML, _STAGING, Plan, Run, Step, _assemble, _commands, _read_json, load_plan)
+    _STAGING,
+    HASHES,
+    MANIFEST,
+    SUMMARY_CSV,
+    SUMMARY_HTML,
+    Plan,
+    Run,
+    Step,
+    _assemble,
+    _commands,
+    _read_json,
+    load_plan,
+)
 from eurocalib.batch.summary import _csv_text, _html_text, summary_table
 from eurocalib.errors import InputError
 from eurocalib.util import refuse_overlap
-
 
 # ---------------------------------------------------------------------------------------------
 # The coordinator

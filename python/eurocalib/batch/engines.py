@@ -15,11 +15,9 @@ import threading
 import time
 from pathlib import Path
 
-from eurocalib.errors import InputError
-
 from eurocalib.batch.hashing import _Hasher, _worker_fingerprint
 from eurocalib.batch.plan import _STAGING, _STEP_ENV, _read_json
-
+from eurocalib.errors import InputError
 
 # ---------------------------------------------------------------------------------------------
 # One step, where it runs (a thread of this process or a dask worker). Plain data in and out.

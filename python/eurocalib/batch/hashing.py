@@ -8,8 +8,6 @@ import hashlib
 import os
 from pathlib import Path
 
-
-
 # ---------------------------------------------------------------------------------------------
 # Content hashes
 

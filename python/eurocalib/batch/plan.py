@@ -11,8 +11,6 @@ from pathlib import Path
 from eurocalib import registry
 from eurocalib.errors import InputError
 
-
-
 MANIFEST = "manifest.json"
 HASHES = "hashes.json"
 SUMMARY_CSV = "summary.csv"
@@ -110,9 +108,9 @@ def load_plan(plan) -> Plan:
     `plan.yaml:line: what is wrong (expected ...)`."""
     import jsonschema
 
-    from eurocalib.util import SPECS_DIR
     from eurocalib.io.validation import Issue
     from eurocalib.io.yamlio import load_yaml_with_lines
+    from eurocalib.util import SPECS_DIR
 
     if isinstance(plan, dict):
         source, base, data = "<plan>", Path.cwd(), plan

@@ -8,9 +8,7 @@ import html
 import io
 from pathlib import Path
 
-
 from eurocalib.batch.plan import Plan, _read_json
-
 
 # ---------------------------------------------------------------------------------------------
 # The summary: a row per run, key figures from each step's report.json

@@ -95,8 +95,8 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from eurocalib.util import staged_output
     from eurocalib.io.sources import open_from_args
+    from eurocalib.util import staged_output
 
     inputs = [args.dataset, args.imu_noise_from, args.imu_intrinsics_from]
     with staged_output(args.output, force=args.force, inputs=inputs) as out, \

@@ -67,8 +67,8 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from eurocalib.util import staged_output
     from eurocalib.io.sources import open_from_args
+    from eurocalib.util import staged_output
 
     with staged_output(args.output, force=args.force, inputs=[args.dataset, args.detections, args.target]) as out, \
             open_from_args(args) as src:
@@ -81,9 +81,9 @@ def _run(args, out, src) -> int:
 
     from eurocalib import cameras as cc
     from eurocalib import detection
-    from eurocalib.util import StageProgress
     from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult, UsageError
+    from eurocalib.util import StageProgress
 
     if not args.cross_validate_block > 0:
         raise UsageError(f"--cross-validate-block {args.cross_validate_block} (expected a positive number of seconds)")

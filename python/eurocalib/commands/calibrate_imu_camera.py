@@ -120,8 +120,8 @@ def _solver_options(args) -> dict:
 def run(args) -> int:
     from eurocalib import camera_imu
     from eurocalib.commands import check_option, check_solver_options
-    from eurocalib.util import staged_output
     from eurocalib.io.sources import open_from_args
+    from eurocalib.util import staged_output
 
     check_option(args.threads >= 1, "--threads", args.threads, ">= 1")
     check_option(args.jobs >= 0, "--jobs", args.jobs, "0 for all cores, or a positive number")
@@ -136,11 +136,11 @@ def _run(args, out, src) -> int:
     from pathlib import Path
 
     from eurocalib import camera_imu, detection
-    from eurocalib.report import camera_imu as camera_imu_report
-    from eurocalib.io import sources
-    from eurocalib.util import StageProgress, amend_comment
     from eurocalib.commands import camera_list
     from eurocalib.errors import UntrustedResult
+    from eurocalib.io import sources
+    from eurocalib.report import camera_imu as camera_imu_report
+    from eurocalib.util import StageProgress, amend_comment
 
     src.require("imu", [args.imu], "calibrate-imu-camera")
     sources.imu_noise(src, args.imu, args.imu_noise_from)  # a clear error for noise that was never measured

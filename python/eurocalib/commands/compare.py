@@ -64,9 +64,9 @@ def run(args) -> int:
     from pathlib import Path
 
     from eurocalib import compare as C
-    from eurocalib.util import staged_output
     from eurocalib.errors import UsageError
     from eurocalib.report import command_line
+    from eurocalib.util import staged_output
 
     if args.grid_width < 2 or args.grid_width > 2000:
         raise UsageError(f"--grid-width {args.grid_width} (expected 2..2000)")

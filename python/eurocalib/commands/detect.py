@@ -46,9 +46,8 @@ def run(args) -> int:
     import sys
 
     from eurocalib import detection
-    from eurocalib.util import staged_output
-
     from eurocalib.io.sources import open_from_args
+    from eurocalib.util import staged_output
 
     check_option(args.jobs >= 0, "--jobs", args.jobs, "0 for all cores, or a positive number")
     with staged_output(args.output, force=args.force, inputs=[args.dataset, args.target]) as out, \

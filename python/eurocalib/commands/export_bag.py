@@ -35,8 +35,8 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from eurocalib.io import bags
     from eurocalib.errors import UsageError
+    from eurocalib.io import bags
 
     if args.jobs < 0:
         raise UsageError(f"--jobs {args.jobs} (expected 0 for all cores, or a positive number)")

@@ -68,9 +68,9 @@ def run(args) -> int:
     from pathlib import Path
 
     from eurocalib import imu_noise
-    from eurocalib.util import StageProgress, amend_comment, staged_output
     from eurocalib.errors import UntrustedResult, UsageError
     from eurocalib.io.sources import open_from_args
+    from eurocalib.util import StageProgress, amend_comment, staged_output
 
     if args.threads < 1:
         raise UsageError(f"--threads {args.threads} (expected >= 1)")

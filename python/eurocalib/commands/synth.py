@@ -65,8 +65,8 @@ def refuse_inside_dataset(output) -> None:
 
 
 def run(args) -> int:
-    from eurocalib.util import staged_output
     from eurocalib.errors import InputError
+    from eurocalib.util import staged_output
 
     if args.preview is not None and args.no_images:
         raise InputError("--preview needs images (drop --no-images)")

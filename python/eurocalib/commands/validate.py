@@ -51,9 +51,9 @@ def run(args) -> int:
 def _run(args, out) -> int:
     import sys
 
-    from eurocalib.util import write_json
     from eurocalib.io.sources import open_from_args
     from eurocalib.io.validation import validate_input
+    from eurocalib.util import write_json
 
     with open_from_args(args) as src:
         result = validate_input(src)

@@ -45,20 +45,40 @@ from typing import Any
 
 import numpy as np
 
-from eurocalib.detection import locate_detections
-from eurocalib.errors import InputError
-from eurocalib.io.formats import Camera
-from eurocalib.geometry import invert_T, transform_difference
-from eurocalib.compare.load import (  # noqa: F401
-    PARAM_NAMES, PARAM_UNITS, REPORT_FORMAT, REPORT_VERSION, Calibration, Sensor, load_calibration)
 from eurocalib.compare import stats
+from eurocalib.compare.load import (  # noqa: F401
+    PARAM_NAMES,
+    PARAM_UNITS,
+    REPORT_FORMAT,
+    REPORT_VERSION,
+    Calibration,
+    Sensor,
+    load_calibration,
+)
 from eurocalib.compare.projection import projection_difference, reprojection_comparison, solve_target_pose  # noqa: F401
 from eurocalib.compare.verdict import (  # noqa: F401
-    DEFAULT_TOLERANCES, N_SIGMA, _combined, apply_tolerances, check_tolerances, describe_check, judge, load_tolerances,
-    sigma_radius)
+    DEFAULT_TOLERANCES,
+    N_SIGMA,
+    _combined,
+    apply_tolerances,
+    check_tolerances,
+    describe_check,
+    judge,
+    load_tolerances,
+    sigma_radius,
+)
+from eurocalib.detection import locate_detections
+from eurocalib.errors import InputError
+from eurocalib.geometry import invert_T, transform_difference
+from eurocalib.io.formats import Camera
 from eurocalib.report.compare import (  # noqa: F401
-    _projection_limits, format_table, heatmap_scale, html_tables, save_heatmap, summary_table)
-
+    _projection_limits,
+    format_table,
+    heatmap_scale,
+    html_tables,
+    save_heatmap,
+    summary_table,
+)
 
 # ----------------------------------------------------------------------------------------------
 # Comparison
@@ -316,8 +336,8 @@ def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=N
 
 def write_outputs(out_dir, result: CompareResult, title: str | None = None, command: str | None = None) -> dict:
     """Write OUT/report.json, OUT/projection_diff_<cam>.png and OUT/report.html; returns paths."""
-    from eurocalib.util import write_json
     from eurocalib.report import write_html_report
+    from eurocalib.util import write_json
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -12,11 +12,9 @@ import numpy as np
 
 from eurocalib import _core
 from eurocalib.errors import InputError
-from eurocalib.io.formats import Camera, camera_from_sensor, read_kalibr_camchain, read_mrcal_cameramodel
 from eurocalib.geometry import invert_T
+from eurocalib.io.formats import Camera, camera_from_sensor, read_kalibr_camchain, read_mrcal_cameramodel
 from eurocalib.io.yamlio import load_yaml_with_lines
-
-
 
 REPORT_FORMAT = "eurocalib-compare-report"
 REPORT_VERSION = 1

@@ -12,7 +12,6 @@ from eurocalib import _core
 from eurocalib.errors import InputError
 from eurocalib.io.formats import Camera
 
-
 # ----------------------------------------------------------------------------------------------
 # Projection difference (C++: calib/eval/projection_diff.h)
 

@@ -9,7 +9,14 @@ import numpy as np
 
 from eurocalib.compare import stats as compare_stats
 from eurocalib.io.tolerances import (  # noqa: F401
-    _BASIS_DEFAULT, _BASIS_FILE, _BASIS_SIGMA, DEFAULT_TOLERANCES, N_SIGMA, _fmt, load_tolerances)
+    _BASIS_DEFAULT,
+    _BASIS_FILE,
+    _BASIS_SIGMA,
+    DEFAULT_TOLERANCES,
+    N_SIGMA,
+    _fmt,
+    load_tolerances,
+)
 
 
 def _combined(c, r):

@@ -41,12 +41,12 @@ from pathlib import Path
 
 import numpy as np
 
-from eurocalib.imu_noise import allan_fit
-from eurocalib.util import resolve_mav0, write_atomic, write_json
 from eurocalib.errors import InputError
+from eurocalib.imu_noise import allan_fit
 from eurocalib.io.formats import KALIBR_YAML_HEADER
 from eurocalib.report import command_line, write_html_report
 from eurocalib.report.imu_noise import html_tables, write_plots
+from eurocalib.util import resolve_mav0, write_atomic, write_json
 
 REPORT_VERSION = 1
 AXES = ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")

@@ -41,8 +41,8 @@ from eurocalib._core import (  # noqa: F401  the io layer's types, readers and w
     write_target_yaml,
     write_timed_table,
 )
-from eurocalib.util import resolve_mav0
 from eurocalib.errors import InputError
+from eurocalib.util import resolve_mav0
 
 # sensor_type -> kind of its data.csv (None: no numeric table)
 CSV_KIND_OF_SENSOR_TYPE = {

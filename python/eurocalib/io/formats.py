@@ -45,16 +45,17 @@ from __future__ import annotations
 
 import ast
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
-from eurocalib.util import write_atomic
 from eurocalib.errors import InputError
 from eurocalib.geometry import invert_T, rotation_angle
 from eurocalib.io.yamlio import load_yaml_with_lines
+from eurocalib.util import write_atomic
 
 MODELS = ("pinhole-radtan", "pinhole-equi")
 _N_DIST = {"pinhole-radtan": 4, "pinhole-equi": 4}

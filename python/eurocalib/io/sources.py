@@ -131,8 +131,8 @@ class DatasetInput(_Input):
         """Yield (t_ns, image) for every row of mav0/<camera>/data.csv (only the stamps in the
         set ONLY, if given), images as cv2.imread(IMREAD_UNCHANGED) gives them (read on `jobs`
         threads, 0: all cores). A missing or unreadable image raises InputError naming it."""
-        from eurocalib.util import ordered_map
         from eurocalib.io.bags import read_image
+        from eurocalib.util import ordered_map
 
         listing = self._ds.camera_frames(camera)
 
@@ -351,9 +351,9 @@ def read_imu_noise(path: str | os.PathLike, imu: str = "imu0"):
     InputError naming the file and the line otherwise."""
     import math
 
-    from eurocalib.util import resolve_mav0
     from eurocalib.io.dataset import ImuNoise
     from eurocalib.io.yamlio import load_yaml_with_lines
+    from eurocalib.util import resolve_mav0
 
     p = Path(path)
     if p.is_dir():

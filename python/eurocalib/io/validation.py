@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib import _core
-from eurocalib.util import SPECS_DIR, resolve_mav0
 from eurocalib.io.yamlio import YamlError, load_yaml_with_lines
+from eurocalib.util import SPECS_DIR, resolve_mav0
 
 
 @dataclass
@@ -230,8 +230,8 @@ def _check_detections_frames(sensor_dir: Path, frames_t_ns: np.ndarray, out: lis
     path = sensor_dir / "detections.csv"
     if not path.is_file():
         return
-    from eurocalib.io.dataset import frames_not_in_list
     from eurocalib.errors import InputError
+    from eurocalib.io.dataset import frames_not_in_list
 
     try:
         d = _core.read_detections_csv(str(path))
@@ -383,8 +383,8 @@ def validate_input(src, progress=None) -> ValidationResult:
     non-image sensors as files, each camera's stamps as its data.csv (rate, gaps), and every frame
     converted to grey and its size compared with the resolution; paths are named under BAG/mav0/.
     progress: optional callable(sensor_name)."""
-    from eurocalib.util import progress as progress_bar
     from eurocalib.errors import InputError
+    from eurocalib.util import progress as progress_bar
 
     if src.kind == "dataset":
         return validate_dataset(src.path, progress)

@@ -289,8 +289,7 @@ def _advice_tables(report: dict) -> list:
 def cross_validation_tables(report: dict) -> list:
     """The halves' spread against the stated stds (pass/fail at the 3-sigma limit) and, when the
     IMU model was chosen by prediction, both candidates' figures."""
-    from eurocalib.report import cross_validation
-    from eurocalib.report import Table
+    from eurocalib.report import Table, cross_validation
 
     cv = report.get("cross_validation")
     if not cv:

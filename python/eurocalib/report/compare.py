@@ -3,7 +3,6 @@ difference and the tables of report.html."""
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from eurocalib.io.tolerances import _BASIS_SIGMA, DEFAULT_TOLERANCES, N_SIGMA, _fmt

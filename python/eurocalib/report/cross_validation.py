@@ -124,7 +124,7 @@ def spread_rows(section: dict) -> list:
     """Rows of the report's spread table: (camera, quantity, axis, difference, its std, n-sigma, pass)."""
     rows = []
     for c in section.get("cameras") or section.get("sensors") or []:
-        for key, (noun, unit, _) in _WORDS.items():
+        for key, (_noun, unit, _) in _WORDS.items():
             g = c.get(key)
             if g is None:
                 continue

@@ -11,7 +11,6 @@ import numpy as np
 from eurocalib.report.page import Table
 from eurocalib.util import save_figure
 
-
 # Where each term's coefficient is read off its own line (IEEE Std 952): N at tau = 1 s on the
 # -1/2 line, K at tau = 3 s on the +1/2 line; B where the bias-instability term matters most (its
 # flat part, 0.664 B for flicker).

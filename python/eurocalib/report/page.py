@@ -57,9 +57,9 @@ import html
 import json
 import math
 import os
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -234,7 +234,7 @@ def render_html_report(title: str, report_dict: dict | None = None, images: Iter
 
     e = html.escape
     report = dict(report_dict or {})
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     parts = [_banner_html(report)]
     summary = [summary] if isinstance(summary, (Table, dict)) else list(summary)
     details = [details] if isinstance(details, (Table, dict)) else list(details)

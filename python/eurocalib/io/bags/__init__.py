@@ -22,9 +22,28 @@ run leaves nothing that looks complete.
 
 from eurocalib.io.bags.exporter import export_bag, export_topic  # noqa: F401
 from eurocalib.io.bags.importer import convert_bag, import_bag, write_template_sensor_yaml  # noqa: F401
-from eurocalib.io.bags.messages import (  # noqa: F401
-    encode_png, image_array, message_stamp, message_values, read_image)
+from eurocalib.io.bags.messages import encode_png, image_array, message_stamp, message_values, read_image  # noqa: F401
 from eurocalib.io.bags.topics import (  # noqa: F401
-    COMPRESSED_IMAGE, EUROC_TOPICS, IMAGE, IMU, POINT_STAMPED, POSE_STAMPED, PREFIX_OF_SENSOR_TYPE, RAW_ENCODINGS,
-    SENSOR_TYPE_OF_MSGTYPE, SENSOR_TYPE_OF_PREFIX, STAMPS, TRANSFORM_STAMPED, Bag, ImageError, Stream, bag_format,
-    describe_plan, is_bag, open_bag, parse_topic_mapping, plan_streams, sensor_type_of_name)
+    COMPRESSED_IMAGE,
+    EUROC_TOPICS,
+    IMAGE,
+    IMU,
+    POINT_STAMPED,
+    POSE_STAMPED,
+    PREFIX_OF_SENSOR_TYPE,
+    RAW_ENCODINGS,
+    SENSOR_TYPE_OF_MSGTYPE,
+    SENSOR_TYPE_OF_PREFIX,
+    STAMPS,
+    TRANSFORM_STAMPED,
+    Bag,
+    ImageError,
+    Stream,
+    bag_format,
+    describe_plan,
+    is_bag,
+    open_bag,
+    parse_topic_mapping,
+    plan_streams,
+    sensor_type_of_name,
+)

@@ -9,10 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib.errors import InputError
-
 from eurocalib.io.bags.messages import read_image
 from eurocalib.io.bags.topics import EUROC_TOPICS, IMAGE, IMU, POINT_STAMPED, TRANSFORM_STAMPED, ImageError
-
 
 # ---------------------------------------------------------------------------------------------
 # Export.
@@ -108,8 +106,8 @@ def export_bag(dataset, out, *, ros2: bool = False, force: bool = False, jobs: i
     ros2: a ROS 2 bag folder OUT (mcap storage) instead of a ROS 1 .bag. Returns
     {"bag": OUT, "topics": {topic: dict(sensor, msgtype, messages)}, "skipped": [...]}.
     """
-    from eurocalib.util import ordered_map, progress, staged_output
     from eurocalib.io.dataset import open_dataset
+    from eurocalib.util import ordered_map, progress, staged_output
 
     ds = open_dataset(dataset)
     out = Path(out)

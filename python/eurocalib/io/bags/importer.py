@@ -11,12 +11,26 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib.errors import InputError
-
 from eurocalib.io.bags.messages import (
-    _NUM_VALUES, _decode_compressed, encode_png, image_array, message_stamp, message_values)
+    _NUM_VALUES,
+    _decode_compressed,
+    encode_png,
+    image_array,
+    message_stamp,
+    message_values,
+)
 from eurocalib.io.bags.topics import (
-    COMPRESSED_IMAGE, IMAGE, STAMPS, _RAW_ENCODINGS, Bag, ImageError, Stream, describe_plan, open_bag, plan_streams)
-
+    _RAW_ENCODINGS,
+    COMPRESSED_IMAGE,
+    IMAGE,
+    STAMPS,
+    Bag,
+    ImageError,
+    Stream,
+    describe_plan,
+    open_bag,
+    plan_streams,
+)
 
 # ---------------------------------------------------------------------------------------------
 # Import.
@@ -220,8 +234,8 @@ def import_bag(bag_path, out, *, topics: dict | None = None, stamps: str = "head
     Returns the report (data_specs/bags.md). Raises InputError; nothing is left at OUT then.
     """
     from eurocalib._version import __version__
-    from eurocalib.util import staged_output, write_json
     from eurocalib.io.validation import validate_dataset
+    from eurocalib.util import staged_output, write_json
 
     started = time.time()
     if stamps not in STAMPS:

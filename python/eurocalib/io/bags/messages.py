@@ -8,11 +8,18 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib.errors import InputError
-
 from eurocalib.io.bags.topics import (
-    COMPRESSED_IMAGE, IMU, POINT_STAMPED, POSE_STAMPED, RAW_ENCODINGS, TRANSFORM_STAMPED, _JPEG_MAGIC, _PNG_MAGIC,
-    _RAW_ENCODINGS, ImageError)
-
+    _JPEG_MAGIC,
+    _PNG_MAGIC,
+    _RAW_ENCODINGS,
+    COMPRESSED_IMAGE,
+    IMU,
+    POINT_STAMPED,
+    POSE_STAMPED,
+    RAW_ENCODINGS,
+    TRANSFORM_STAMPED,
+    ImageError,
+)
 
 # ---------------------------------------------------------------------------------------------
 # Messages -> stamps, values, grey images.

@@ -14,8 +14,6 @@ import numpy as np
 
 from eurocalib.errors import InputError
 
-
-
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 IMU = "sensor_msgs/msg/Imu"
