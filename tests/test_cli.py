@@ -23,6 +23,16 @@ def test_top_level_help_lists_the_commands():
         assert c.name in proc.stdout
 
 
+def test_version_is_the_one_the_package_declares():
+    """eurocalib --version prints the version pyproject.toml installs (they cannot drift apart)."""
+    import tomllib
+    from pathlib import Path
+
+    declared = tomllib.loads((Path(__file__).resolve().parent.parent / "python" / "pyproject.toml").read_text())
+    proc = run_cli("--version", check=0)
+    assert proc.stdout.strip() == f"eurocalib {declared['project']['version']}", proc.stdout
+
+
 def test_usage_errors_exit_2():
     assert run_cli().returncode == 2
     assert run_cli("validate", "--no-such-flag", "x").returncode == 2

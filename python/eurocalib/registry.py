@@ -24,6 +24,8 @@ import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from eurocalib._version import __version__
+
 COMMANDS_PACKAGE = "eurocalib.commands"
 QUIET_HELP = "no progress display (shown on stderr only when it is a terminal)"
 
@@ -83,6 +85,7 @@ def build_parser(description: str, epilog: str = "") -> argparse.ArgumentParser:
     """The whole CLI: a -q/--quiet before COMMAND, then one subparser per command."""
     parser = argparse.ArgumentParser(prog="eurocalib", description=description, epilog=epilog)
     parser.add_argument("-q", "--quiet", action="store_true", dest="quiet_before_command", help=QUIET_HELP)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for c in _table():
