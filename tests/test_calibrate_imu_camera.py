@@ -117,7 +117,10 @@ def test_real_calibrated_model_is_flagged_as_misspecified(real_run_calibrated):
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "warning"
     check = report["imu"]["model_check"]
-    assert check["misspecified"] and check["dof"] == 15 and check["statistic"] > 1000, check
+    # The decision is the correlation-robust score test's (p below the decision level); the white
+    # statistic beside it is the one that was 2,323 before the time correlation was accounted for.
+    assert check["misspecified"] and check["dof"] == 15 and check["statistic_white"] > 1000, check
+    assert check["p_value"] < 1e-4, check
     assert "--imu-model scale-misalignment" in proc.stderr and "warning:" in proc.stderr
     assert report["imu_model"] == "calibrated" and report["imu_model_selection"]["requested"] == "calibrated"
     for _cam, rot, trans, trans_basalt, msg in _differences(report, shared):
