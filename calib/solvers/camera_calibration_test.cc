@@ -191,6 +191,21 @@ TEST(CameraCalibration, ReportedStandardDeviationsMatchTheErrorSpread) {
   EXPECT_NEAR(rms_intr, 1.0, 0.25);
 }
 
+// The eight independent runs (seeds 200-207) both projection-uncertainty tests judge: each map is
+// checked against its own counterpart of the same runs, so they are calibrated once.
+const std::vector<std::pair<Synthetic, CameraCalibrationResult>>& UncertaintyRuns() {
+  static const auto* runs = [] {
+    auto* v = new std::vector<std::pair<Synthetic, CameraCalibrationResult>>;
+    for (unsigned seed = 200; seed < 208; ++seed) {
+      Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, seed);
+      CameraCalibrationResult r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+      v->emplace_back(std::move(s), std::move(r));
+    }
+    return v;
+  }();
+  return *runs;
+}
+
 // The projection uncertainty map states the RMS of the real error of projecting a point tied to
 // the frames: q at distance d in camera c of the true rig, carried into every used frame with the
 // true target poses and back with the estimated ones (averaged), projected by the estimated
@@ -199,9 +214,7 @@ TEST(CameraCalibration, ReportedStandardDeviationsMatchTheErrorSpread) {
 TEST(CameraCalibration, ProjectionUncertaintyMatchesTheErrorOfPointsTiedToTheFrames) {
   double sum = 0;
   int n = 0;
-  for (int seed = 200; seed < 208; ++seed) {
-    const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, seed);
-    const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+  for (const auto& [s, r] : UncertaintyRuns()) {
     ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
     for (int c = 0; c < 2; ++c) {
       const ProjectionUncertainty& u = r.cameras[c].projection_uncertainty;
@@ -244,9 +257,7 @@ TEST(CameraCalibration, ProjectionUncertaintyMatchesTheErrorOfPointsTiedToTheFra
 TEST(CameraCalibration, IntrinsicsOnlyUncertaintyMatchesTheRawProjectionError) {
   double sum = 0, ratio_to_tied = 0;
   int n = 0;
-  for (int seed = 200; seed < 208; ++seed) {
-    const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, seed);
-    const auto r = CalibrateCameras(s.obs, s.points, CameraCalibrationOptions());
+  for (const auto& [s, r] : UncertaintyRuns()) {
     ASSERT_TRUE(r.trust.usable()) << r.BriefReport();
     for (int c = 0; c < 2; ++c) {
       const ProjectionUncertainty& u = r.cameras[c].projection_uncertainty_intrinsics_only;
