@@ -1,7 +1,9 @@
 #include "calib/io/target_yaml.h"
 
+#include <algorithm>
 #include <sstream>
 #include <stdexcept>
+#include <vector>
 
 #include "calib/io/dataset.h"
 #include "calib/io/yaml_util.h"
@@ -147,32 +149,33 @@ TargetConfig ReadTargetYaml(const std::string& path) {
 }
 
 std::string FormatTargetYaml(const TargetConfig& t) {
-  if (t.type == TargetConfig::Type::kAprilGrid) {
-    return "target_type: 'aprilgrid' #gridtype\n"
-           "tagCols: " +
-           std::to_string(t.tag_cols) +
-           "                  #number of apriltags\n"
-           "tagRows: " +
-           std::to_string(t.tag_rows) +
-           "                  #number of apriltags\n"
-           "tagSize: " +
-           FormatDouble(t.tag_size) +
-           "              #size of apriltag, edge to edge [m]\n"
-           "tagSpacing: " +
-           FormatDouble(t.tag_spacing) + "             #ratio of space between tags to tagSize\n";
+  // One row per key, as Kalibr's own target files lay them out: key, value, comment.
+  struct Row {
+    const char* key;
+    std::string value;
+    const char* comment;
+  };
+  const bool april = t.type == TargetConfig::Type::kAprilGrid;
+  const std::vector<Row> rows =
+      april ? std::vector<Row>{{"target_type", "'aprilgrid'", "gridtype"},
+                               {"tagCols", std::to_string(t.tag_cols), "number of apriltags"},
+                               {"tagRows", std::to_string(t.tag_rows), "number of apriltags"},
+                               {"tagSize", FormatDouble(t.tag_size), "size of apriltag, edge to edge [m]"},
+                               {"tagSpacing", FormatDouble(t.tag_spacing),
+                                "ratio of space between tags to tagSize"}}
+            : std::vector<Row>{
+                  {"target_type", "'checkerboard'", "gridtype"},
+                  {"targetCols", std::to_string(t.target_cols), "number of internal chessboard corners"},
+                  {"targetRows", std::to_string(t.target_rows), "number of internal chessboard corners"},
+                  {"rowSpacingMeters", FormatDouble(t.row_spacing_m), "size of one chessboard square [m]"},
+                  {"colSpacingMeters", FormatDouble(t.col_spacing_m), "size of one chessboard square [m]"}};
+  std::string out;
+  for (const Row& r : rows) {
+    std::string line = std::string(r.key) + ": " + r.value;
+    line.resize(std::max<size_t>(line.size() + 1, 30), ' ');
+    out += line + "#" + r.comment + "\n";
   }
-  return "target_type: 'checkerboard' #gridtype\n"
-         "targetCols: " +
-         std::to_string(t.target_cols) +
-         "               #number of internal chessboard corners\n"
-         "targetRows: " +
-         std::to_string(t.target_rows) +
-         "               #number of internal chessboard corners\n"
-         "rowSpacingMeters: " +
-         FormatDouble(t.row_spacing_m) +
-         "       #size of one chessboard square [m]\n"
-         "colSpacingMeters: " +
-         FormatDouble(t.col_spacing_m) + "       #size of one chessboard square [m]\n";
+  return out;
 }
 
 void WriteTargetYaml(const std::string& path, const TargetConfig& target) {
