@@ -113,6 +113,15 @@ def _truth_problem(tmp_path, scenario, seed):
     return obs, truth, target, out
 
 
+def map_at(uncertainty: dict, uv: np.ndarray) -> np.ndarray:
+    """A stated projection-uncertainty map (grid_v x grid_u, px) read at pixels uv, bilinearly."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    f = RegularGridInterpolator((np.asarray(uncertainty["grid_v"]), np.asarray(uncertainty["grid_u"])),
+                                np.asarray(uncertainty["std_px"], float), bounds_error=False, fill_value=None)
+    return f(np.asarray(uv, float)[:, ::-1])
+
+
 @pytest.mark.parametrize("scenario,seed", [("cam_april", 1), ("cam_april", 2), ("cam_april", 3),
                                            ("cam_checkerboard", 4)])
 def test_recovers_synthetic_truth(tmp_path, scenario, seed):
@@ -142,7 +151,7 @@ def test_recovers_synthetic_truth(tmp_path, scenario, seed):
         rays, ok = true_cam.unproject(pts)
         p_est, _ = r.camera_model(i).project(rays[ok])
         d = np.linalg.norm(p_est - pts[ok], axis=1)
-        std = cc.projection_std_px(r, i, pts[ok])
+        std = map_at(r.projection_uncertainty_intrinsics_only(i), pts[ok])
         print(scenario, seed, cam, "max diff px", d.max(), "max diff/std", (d / std).max())
         assert np.all(d < 4.0 * std + 0.02), (cam, d.max(), (d / std).max())
         # The map over the whole imager (every parameter's covariance propagated, target poses

@@ -150,30 +150,6 @@ def calibrate(observations: dict, target, model: str = "pinhole-radtan", options
     return CalibrationResult(raw=raw, model=o.model)
 
 
-def projection_std_px(result: CalibrationResult, i: int, uv: np.ndarray) -> np.ndarray:
-    """1-sigma projection uncertainty (px, norm of the 2-D std) of camera i at pixels uv with the
-    rays held fixed in the camera, from the intrinsics covariance alone, by finite differences:
-    the counterpart of the intrinsics-only projection difference. The map of the report
-    (CalibrationResult.projection_uncertainty) also propagates the target poses, which absorb
-    what a rotation of the camera can explain, as the fitted projection difference does."""
-    cam = result.camera_model(i)
-    rays, ok = cam.unproject(np.asarray(uv, float))
-    P = np.asarray(result.cameras[i]["params"], float)
-    cov = result.raw["covariance"][8 * i:8 * i + 8, 8 * i:8 * i + 8]
-    from eurocalib import _core
-
-    J = np.zeros((len(uv), 2, 8))
-    base, _ = cam.project(rays)
-    for k in range(8):
-        h = 1e-6 * max(1.0, abs(P[k]))
-        Q = P.copy()
-        Q[k] += h
-        c2 = _core.CameraModel(cam.model, cam.width, cam.height, Q.tolist())
-        J[:, :, k] = (c2.project(rays)[0] - base) / h
-    C = np.einsum("nik,kl,njl->nij", J, cov, J)
-    return np.sqrt(np.trace(C, axis1=1, axis2=2))
-
-
 def split_frames(observations: dict, block_s: float):
     """Two disjoint halves of the frames for cross-validation: time blocks of block_s seconds
     from the first frame, even blocks in the first half, odd ones in the second (adjacent frames
