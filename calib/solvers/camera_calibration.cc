@@ -236,7 +236,40 @@ class Calibrator {
     Eigen::MatrixXd W_V_inv;  // G x 6
   };
   std::vector<FrameBlock> frame_blocks_;
+  // Frame f's share of a map point is A_f = M [X_f, I] with X_f = Q_f - [p_0]x P_f, P_f = R_f J_r,f
+  // and Q_f = [t_f]x P_f (M and p_0 per point). Every sum over the frames the map needs is then a
+  // product of per-point factors and these frame sums, so each point costs O(G), not O(F G).
+  // With W_f^T = [Wt_f; Wb_f] (rotation, translation rows) and V_f = [V11 V12; V12^T V22]:
+  struct FrameSums {
+    Eigen::MatrixXd PWt, QWtWb;                      // 3 x G: sum P Wt, sum (Q Wt + Wb)
+    Eigen::Matrix3d PVP, PVQ, QVQ, PV12, QV12, V22;  // sum P V11 P^T, P V11 Q^T, Q V11 Q^T, P V12, Q V12, V22
+  };
+  FrameSums SumFrameBlocks(int G) const;
 };
+
+Calibrator::FrameSums Calibrator::SumFrameBlocks(int G) const {
+  FrameSums s;
+  s.PWt.setZero(3, G);
+  s.QWtWb.setZero(3, G);
+  for (Eigen::Matrix3d* m : {&s.PVP, &s.PVQ, &s.QVQ, &s.PV12, &s.QV12, &s.V22}) m->setZero();
+  for (const FrameBlock& b : frame_blocks_) {
+    const Eigen::Matrix3d P = b.R * b.Jr;
+    const Eigen::Matrix3d Q = so3::Hat<double>(b.t) * P;
+    const auto Wt = b.W_V_inv.leftCols<3>().transpose();
+    const auto Wb = b.W_V_inv.rightCols<3>().transpose();
+    const Eigen::Matrix3d V11 = b.V_inv.topLeftCorner<3, 3>(), V12 = b.V_inv.topRightCorner<3, 3>();
+    s.PWt.noalias() += P * Wt;
+    s.QWtWb.noalias() += Q * Wt;
+    s.QWtWb += Wb;
+    s.PVP.noalias() += P * V11 * P.transpose();
+    s.PVQ.noalias() += P * V11 * Q.transpose();
+    s.QVQ.noalias() += Q * V11 * Q.transpose();
+    s.PV12.noalias() += P * V12;
+    s.QV12.noalias() += Q * V12;
+    s.V22 += b.V_inv.bottomRightCorner<3, 3>();
+  }
+  return s;
+}
 
 void Calibrator::Index() {
   if (C_ == 0) throw std::invalid_argument("CalibrateCameras: no cameras");
@@ -752,6 +785,7 @@ void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUnce
   const int e_index = kNumCameraParams * C_ + 6 * (c - 1);
   const double inv_F = 1.0 / static_cast<double>(frame_blocks_.size());
   const double sigma2 = r_.residual_sigma_px * r_.residual_sigma_px;
+  const FrameSums sums = SumFrameBlocks(G);
   std::vector<double> finite;
   for (int i = 0; i < nv; ++i) {
     for (int j = 0; j < nu; ++j) {
@@ -785,16 +819,15 @@ void Calibrator::ProjectionUncertaintyMap(int c, double distance, ProjectionUnce
       }
       // Each frame's share of the mean point: dq/d pose_f = (1/F) (J_P R_c) [-R_f [x_f]x J_r, I]
       // with x_f = R_f^T (p_0 - t_f), and R_f [x_f]x = [p_0 - t_f]x R_f.
+      // Summed over the frames with the per-point factors taken out (see FrameSums):
+      // sum_f A_f W_f^T = M (QWtWb - H PWt), sum_f A_f V_f A_f^T = M S M^T with H = [p_0]x.
       const Eigen::Matrix<double, 2, 3> M = inv_F * J_P * R_c;
-      Eigen::Matrix<double, 2, Eigen::Dynamic> B = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, G);
-      Eigen::Matrix2d frame_var = Eigen::Matrix2d::Zero();
-      for (const FrameBlock& b : frame_blocks_) {
-        Eigen::Matrix<double, 2, 6> A;
-        A.leftCols<3>() = -M * so3::Hat<double>(Eigen::Vector3d(p_0 - b.t)) * b.R * b.Jr;
-        A.rightCols<3>() = M;
-        B.noalias() += A * b.W_V_inv.transpose();
-        frame_var.noalias() += A * b.V_inv * A.transpose();
-      }
+      const Eigen::Matrix3d H = so3::Hat<double>(p_0);
+      const Eigen::Matrix<double, 2, Eigen::Dynamic> B = M * (sums.QWtWb - H * sums.PWt);
+      const Eigen::Matrix3d XV12 = sums.QV12 - H * sums.PV12;
+      const Eigen::Matrix3d S = sums.QVQ - sums.PVQ.transpose() * H.transpose() - H * sums.PVQ +
+                                H * sums.PVP * H.transpose() + XV12 + XV12.transpose() + sums.V22;
+      const Eigen::Matrix2d frame_var = M * S * M.transpose();
       const Eigen::Matrix<double, 2, Eigen::Dynamic> D = J_g - B;
       const Eigen::Matrix2d var = D * r_.covariance * D.transpose() + sigma2 * frame_var;
       const double s = std::sqrt(std::max(0.0, var.trace()));
