@@ -14,6 +14,9 @@
 // The rotations are Jet-safe (ceres/rotation.h, Eigen quaternion maps), so autodiff applies.
 #pragma once
 
+#include <algorithm>
+#include <limits>
+
 #include <ceres/autodiff_cost_function.h>
 #include <ceres/rotation.h>
 #include <ceres/sized_cost_function.h>
@@ -175,12 +178,32 @@ inline bool ProjectWithJacobians(CameraModelType type, const double* k, const Ei
   return true;
 }
 
+// R(w) and J_r(w) of the last angle-axis w seen on this thread. A frame's corners are evaluated
+// one after another (Ceres keeps the residuals of an eliminated block together), so the rotation
+// of a frame is computed once per evaluation instead of once per corner. Keyed on the values of
+// w, so every result is the same bit for bit whatever the order of evaluation.
+struct FrameRotation {
+  double w[3] = {std::numeric_limits<double>::quiet_NaN(), 0, 0};
+  Eigen::Matrix3d R, Jr;
+};
+
+inline const FrameRotation& RotationOf(const double* w) {
+  static thread_local FrameRotation last;
+  if (!(w[0] == last.w[0] && w[1] == last.w[1] && w[2] == last.w[2])) {
+    ceres::AngleAxisToRotationMatrix(w, ceres::ColumnMajorAdapter3x3(last.R.data()));
+    last.Jr = so3::RightJacobian(Eigen::Vector3d(w[0], w[1], w[2]));
+    std::copy(w, w + 3, last.w);
+  }
+  return last;
+}
+
 // The target point X through the frame's pose [w_f (angle-axis), t_f]: P0 = R(w_f) X + t_f, with
 // R and the right Jacobian J_r(w_f) (calib/core/so3.h) for the pose block of the Jacobian.
 struct PosedPoint {
   PosedPoint(const double* pose, const Eigen::Vector3d& X) : X(X) {
-    ceres::AngleAxisToRotationMatrix(pose, ceres::ColumnMajorAdapter3x3(R.data()));
-    Jr = so3::RightJacobian(Eigen::Vector3d(pose[0], pose[1], pose[2]));
+    const FrameRotation& rot = RotationOf(pose);
+    R = rot.R;
+    Jr = rot.Jr;
     P0 = R * X + Eigen::Vector3d(pose[3], pose[4], pose[5]);
   }
   // d uv / d [w_f, t_f] (2x6 row-major) from J = d uv / d P0: [-J R [X]x J_r, J].
