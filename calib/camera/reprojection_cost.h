@@ -16,8 +16,10 @@
 
 #include <algorithm>
 #include <limits>
+#include <vector>
 
 #include <ceres/autodiff_cost_function.h>
+#include <ceres/cost_function.h>
 #include <ceres/rotation.h>
 #include <ceres/sized_cost_function.h>
 
@@ -301,6 +303,94 @@ class AnalyticRigTargetReprojectionCost : public ceres::SizedCostFunction<2, kNu
 
  private:
   reprojection_internal::Observation obs_;
+};
+
+// All the corners one camera sees in one frame as one residual block: r = [r_1; ...; r_N], the
+// residuals and Jacobians of the two costs above (cam0: blocks [K, pose]; another camera: [K, pose,
+// q_c, t_c]), with the frame's rotations computed once and Ceres' per-block overhead paid once per
+// frame instead of once per corner. With huber_px > 0 each corner is robustified on its own:
+// r~_i = sqrt(rho(s_i) / s_i) r_i with s_i = |r_i|^2 and Huber's rho(s) = s (s <= b^2), 2 b sqrt(s) - b^2
+// (else), so that 1/2 |r~|^2 = 1/2 sum_i rho(s_i), the robust cost itself, and its exact Jacobian
+// dr~_i = (w I + 2 w' r_i r_i^T) J_i with w = sqrt(rho / s), w' = dw / ds.
+class FrameTargetReprojectionCost : public ceres::CostFunction {
+ public:
+  FrameTargetReprojectionCost(CameraModelType type, bool rig, double huber_px,
+                              std::vector<reprojection_internal::Observation> obs)
+      : type_(type), rig_(rig), huber_(huber_px), obs_(std::move(obs)) {
+    set_num_residuals(2 * static_cast<int>(obs_.size()));
+    *mutable_parameter_block_sizes() =
+        rig ? std::vector<int32_t>{kNumCameraParams, 6, 4, 3} : std::vector<int32_t>{kNumCameraParams, 6};
+  }
+
+  bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
+    using reprojection_internal::PosedPoint;
+    const double* k = parameters[0];
+    const Eigen::Quaterniond q = rig_
+                                     ? Eigen::Quaterniond(Eigen::Map<const Eigen::Quaterniond>(parameters[2]))
+                                     : Eigen::Quaterniond::Identity();
+    const Eigen::Vector3d t_c =
+        rig_ ? Eigen::Vector3d(Eigen::Map<const Eigen::Vector3d>(parameters[3])) : Eigen::Vector3d::Zero();
+    const Eigen::Vector3d v = q.vec();
+    const double w = q.w();
+    const Eigen::Matrix3d V = so3::Hat<double>(v);
+    const Eigen::Matrix3d R_c = Eigen::Matrix3d::Identity() + 2 * w * V + 2 * V * V;  // as Eigen applies q
+    const int n = static_cast<int>(obs_.size());
+    for (int i = 0; i < n; ++i) {
+      const PosedPoint p(parameters[1], obs_[i].X);
+      const Eigen::Vector3d P = rig_ ? Eigen::Vector3d(q * p.P0 + t_c) : p.P0;
+      double* r = residuals + 2 * i;
+      Eigen::Matrix<double, 2, 8, Eigen::RowMajor> J_k;
+      Eigen::Matrix<double, 2, 3> J_P;
+      if (!reprojection_internal::Residual(type_, k, P, obs_[i].uv, r, jacobians ? J_k.data() : nullptr,
+                                           jacobians ? &J_P : nullptr)) {
+        return false;
+      }
+      // Huber's weight w = sqrt(rho / s) and, for the Jacobian, the 2x2 factor w I + 2 w' r r^T.
+      Eigen::Map<Eigen::Vector2d> ri(r);
+      const double s = ri.squaredNorm();
+      Eigen::Matrix2d A = Eigen::Matrix2d::Identity();
+      if (huber_ > 0 && s > huber_ * huber_) {
+        const double b = huber_, root = std::sqrt(s);
+        const double w2 = 2 * b / root - b * b / s;
+        const double wt = std::sqrt(w2);
+        const double dw = (-b / (s * root) + b * b / (s * s)) / (2 * wt);
+        A = wt * Eigen::Matrix2d::Identity() + 2 * dw * ri * ri.transpose();
+        ri *= wt;
+      }
+      if (!jacobians) continue;
+      if (jacobians[0]) {
+        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, 8, Eigen::RowMajor>> J(jacobians[0], 2 * n, 8);
+        J.middleRows<2>(2 * i) = A * J_k;
+      }
+      const Eigen::Matrix<double, 2, 3> AJ = A * J_P;
+      if (jacobians[1]) {
+        Eigen::Matrix<double, 2, 6, Eigen::RowMajor> J_pose;
+        p.PoseJacobian(rig_ ? Eigen::Matrix<double, 2, 3>(AJ * R_c) : AJ, J_pose.data());
+        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor>>(jacobians[1], 2 * n, 6)
+            .middleRows<2>(2 * i) = J_pose;
+      }
+      if (!rig_) continue;
+      if (jacobians[2]) {
+        const Eigen::Matrix3d dv =
+            -2 * w * so3::Hat<double>(p.P0) +
+            2 * (v.dot(p.P0) * Eigen::Matrix3d::Identity() + v * p.P0.transpose() - 2 * p.P0 * v.transpose());
+        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, 4, Eigen::RowMajor>> J(jacobians[2], 2 * n, 4);
+        J.block<2, 3>(2 * i, 0) = AJ * dv;
+        J.block<2, 1>(2 * i, 3) = AJ * (2 * v.cross(p.P0));
+      }
+      if (jacobians[3]) {
+        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>(jacobians[3], 2 * n, 3)
+            .middleRows<2>(2 * i) = AJ;
+      }
+    }
+    return true;
+  }
+
+ private:
+  CameraModelType type_;
+  bool rig_;
+  double huber_;
+  std::vector<reprojection_internal::Observation> obs_;
 };
 
 }  // namespace eurocalib

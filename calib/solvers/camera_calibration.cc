@@ -197,6 +197,14 @@ class Calibrator {
     if (c == 0) return new AnalyticTargetReprojectionCost(opt_.model, X, uv);
     return new AnalyticRigTargetReprojectionCost(opt_.model, X, uv);
   }
+  // The corners `obs` of one camera in one frame as one block, Huber-robustified per corner at
+  // `huber_px` when > 0 (camera/reprojection_cost.h).
+  ceres::CostFunction* FrameCost(const std::vector<int>& obs, bool rig, double huber_px) const {
+    std::vector<reprojection_internal::Observation> o;
+    o.reserve(obs.size());
+    for (int i : obs) o.push_back({opt_.model, points_[r_.obs_corner_id[i]], r_.obs_uv.row(i).transpose()});
+    return new FrameTargetReprojectionCost(opt_.model, rig, huber_px, std::move(o));
+  }
   Rigid3d CamFromCam0(int c) const {
     const auto& q = cam_[c].q;
     return Rigid3d(Eigen::Quaterniond(q[3], q[0], q[1], q[2]),
@@ -402,11 +410,8 @@ void Calibrator::InitCamera(int c) {
   for (double scale : {10.0 * opt_.huber_px, opt_.huber_px}) {
     ceres::Problem problem;
     for (size_t k = 0; k < ok_frames.size(); ++k) {
-      for (int i : pairs_[c][ok_frames[k]].obs) {
-        problem.AddResidualBlock(new AnalyticTargetReprojectionCost(opt_.model, points_[r_.obs_corner_id[i]],
-                                                                    r_.obs_uv.row(i).transpose()),
-                                 new ceres::HuberLoss(scale), cam_[c].k.data(), sub_poses[k].data());
-      }
+      problem.AddResidualBlock(FrameCost(pairs_[c][ok_frames[k]].obs, /*rig=*/false, scale), nullptr,
+                               cam_[c].k.data(), sub_poses[k].data());
     }
     std::vector<double*> poses;
     for (auto& x : sub_poses) poses.push_back(x.data());
@@ -471,17 +476,19 @@ bool Calibrator::SolveJoint(double loss_scale) {
     for (int c = 0; c < C_; ++c) {
       const Pair& p = pairs_[c][f];
       if (!p.used) continue;
+      std::vector<int> inliers;
       for (int i : p.obs) {
-        if (!r_.obs_inlier[i]) continue;
-        ceres::LossFunction* loss = loss_scale > 0 ? new ceres::HuberLoss(loss_scale) : nullptr;
-        if (c == 0) {
-          problem.AddResidualBlock(Cost(i), loss, cam_[0].k.data(), poses_[f].data());
-        } else {
-          problem.AddResidualBlock(Cost(i), loss, cam_[c].k.data(), poses_[f].data(), cam_[c].q.data(),
-                                   cam_[c].t.data());
-        }
-        any = true;
+        if (r_.obs_inlier[i]) inliers.push_back(i);
       }
+      if (inliers.empty()) continue;
+      ceres::CostFunction* cost = FrameCost(inliers, /*rig=*/c > 0, loss_scale);
+      if (c == 0) {
+        problem.AddResidualBlock(cost, nullptr, cam_[0].k.data(), poses_[f].data());
+      } else {
+        problem.AddResidualBlock(cost, nullptr, cam_[c].k.data(), poses_[f].data(), cam_[c].q.data(),
+                                 cam_[c].t.data());
+      }
+      any = true;
     }
   }
   if (!any) return false;
