@@ -78,8 +78,10 @@ demo: setup
 	$(VENV)/bin/python tests/demo.py
 
 # Timing benchmarks (bench/bench_*.py): ratios against a baseline measured in the same run.
+# Every benchmark runs; the target fails at the end if any missed its target.
 bench: setup
-	@for b in bench/bench_*.py; do echo "== $$b"; $(VENV)/bin/python $$b || exit 1; done
+	@failed=""; for b in bench/bench_*.py; do echo "== $$b"; $(VENV)/bin/python $$b || failed="$$failed $$b"; done; \
+	if [ -n "$$failed" ]; then echo "targets missed:$$failed"; exit 1; fi
 
 # Accuracy and honesty studies over many seeds (bench/accuracy_*.py, bench/study_*.py): minutes each.
 studies: setup
