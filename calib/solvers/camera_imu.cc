@@ -389,6 +389,8 @@ class Solver {
   void FrameBlocks(size_t c, const FrameGeometry<N>& g, std::vector<double*>* blocks);
   void Finish();
   void Covariance();
+  // Held mode: each camera's held_step (camera_imu.h), the Gauss-Newton step in the `kept` blocks.
+  void HeldSteps(ceres::Problem* problem, const ProblemLayout& layout, const std::vector<double*>& kept);
   void ResidualCorrelation(const MarginalInformation& m, const ProblemLayout& layout);
   MarginalInformation Marginalise(ceres::Problem* problem, const ProblemLayout& layout);
   // Sets the variance scales of the result; returns the row weights.
@@ -931,6 +933,7 @@ void Solver<N>::Covariance() {
   std::map<const double*, int> column;
   const Eigen::MatrixXd cov_white = InvertInformation(info, kept, &column);
   StoreCovariance(cov_white, column);
+  if (!opt_.held.empty() && opt_.held.steps) HeldSteps(&problem, layout, kept);
   for (auto& cr : result_.cameras) {
     cr.body_from_sensor_covariance_white = cr.body_from_sensor_covariance;
     cr.rotation_std_white = cr.rotation_std;
@@ -950,6 +953,53 @@ void Solver<N>::Covariance() {
     cols.insert(cols.end(), own.begin(), own.end());
   }
   StoreCovariance(SandwichCovariance(info.S(cols, cols), info.M(cols, cols)), column);
+}
+
+template <int N>
+void Solver<N>::HeldSteps(ceres::Problem* problem, const ProblemLayout& layout,
+                          const std::vector<double*>& kept) {
+  // The step of the solver's own (unweighted) problem: the trajectory, biases and estimated
+  // quantities are at its optimum, so their gradient vanishes and the held columns' gradient
+  // alone moves them. With the variance scales' weights instead, a held value far off (whose
+  // sensor they down-weight) leaves a gradient on the trajectory that the interest columns
+  // without it would misattribute to the other sensors' held values.
+  const MarginalInformation u =
+      solvers::Marginalise(problem, layout.nuisance, layout.interest, opt_.num_threads);
+  std::vector<int> cols;
+  std::map<const double*, int> column;
+  for (double* b : kept) {
+    column[b] = static_cast<int>(cols.size());
+    const std::vector<int> own = u.Columns(b);
+    cols.insert(cols.end(), own.begin(), own.end());
+  }
+  Eigen::VectorXd g = u.gradient(cols);
+  std::vector<bool> held(g.size(), false);
+  auto mark = [&](const double* b, int size) {
+    for (int k = 0; k < size; ++k) held[column.at(b) + k] = true;
+  };
+  const size_t num_ext = opt_.refine_camera_chain ? cams_.size() : 1;
+  for (size_t c = 0; c < num_ext && !opt_.held.body_from_sensor.empty(); ++c)
+    mark(cams_[c].q, 3), mark(cams_[c].t, 3);
+  for (size_t c = 0; c < cams_.size() && !opt_.held.time_offset_s.empty(); ++c) mark(&cams_[c].offset, 1);
+  if (opt_.held.imu_matrices && column.count(mg_.data())) {
+    mark(mg_.data(), imu::NumMatrixParams(kShapes.gyro));
+    mark(ma_.data(), imu::NumMatrixParams(kShapes.accel));
+  }
+  for (Eigen::Index k = 0; k < g.size(); ++k)
+    if (!held[k]) g[k] = 0.0;
+  const Eigen::VectorXd delta = -(InverseInformation(u.S(cols, cols)) * g);
+  for (size_t c = 0; c < cams_.size(); ++c) {
+    auto& cr = result_.cameras[c];
+    if (!opt_.held.body_from_sensor.empty()) {
+      // The block's tangent mapped to body_from_cam as in StoreCovariance.
+      Eigen::Matrix<double, 6, 6> Jm = Eigen::Matrix<double, 6, 6>::Identity();
+      Jm.block<3, 3>(3, 0) = -so3::Hat<double>(QuatFromXyzw(QBlock(c)) * RefFromCam(c).translation);
+      Eigen::Matrix<double, 6, 1> d;
+      d << delta.segment<3>(column.at(QBlock(c))), delta.segment<3>(column.at(TBlock(c)));
+      cr.held_step = Jm * d;
+    }
+    if (!opt_.held.time_offset_s.empty()) cr.held_time_offset_step_s = delta[column.at(&cams_[c].offset)];
+  }
 }
 
 template <int N>

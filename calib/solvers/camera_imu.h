@@ -99,6 +99,9 @@ struct CameraImuHeldCalibration {
   bool imu_matrices = false;
   Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
+  // Report each camera's held_step (one more marginalisation of the solver's unweighted problem);
+  // false skips it where only the covariance at the held values is wanted.
+  bool steps = true;
   bool empty() const { return body_from_sensor.empty() && time_offset_s.empty() && !imu_matrices; }
 };
 
@@ -161,6 +164,16 @@ struct CameraImuCameraResult {
   // Variance inflation of a sum of this camera's frame residuals by their autocorrelation
   // (IntegratedAutocorrelation over the covariance bandwidth; 1 for independent frames).
   double residual_autocorrelation = 1.0;
+  // Held mode only (CameraImuOptions::held): the Gauss-Newton step from the held values to what
+  // the data support, delta = -S^+ g, S the information of every estimated and held quantity at
+  // the held values and g their gradient with the freely estimated entries zeroed (they are at
+  // their optimum). [rotation d (R = Exp(d) R_held, body frame, rad), translation (m)] and the
+  // offset (s); zero for a group that is not held. With body_from_sensor_covariance (the robust
+  // covariance at the held values) delta_A^T P_AA^-1 delta_A is the score test of group A with
+  // every other held or estimated quantity free (Neyman's C(alpha) form: the efficient score of A
+  // given the others, g_A - S_AO S_OO^+ g_O, is -P_AA^-1 delta_A).
+  Eigen::Matrix<double, 6, 1> held_step = Eigen::Matrix<double, 6, 1>::Zero();
+  double held_time_offset_step_s = 0.0;
   double time_offset_initial_s = 0.0;    // from the cross-correlation
   double time_offset_correlation = 0.0;  // its peak normalised correlation
   double reprojection_rms_px = 0.0;      // over the inlier corners used

@@ -59,6 +59,20 @@ TEST(CameraImuHeld, HeldCalibrationIsKeptAndItsCostMeasuresTheAgreement) {
   std::cout << "lever arm 5 mm off: cost " << off.final_cost << ", predicted excess " << predicted << "\n";
   EXPECT_GT(off.final_cost - at_truth.final_cost, 0.25 * predicted);
   EXPECT_GT(off.final_cost - at_truth.final_cost, 10.0);
+  // The held step points back at the truth: one Gauss-Newton step from a lever arm 5 mm off
+  // lands within 3 sigma of where the free fit does (the cost is quadratic over millimetres),
+  // and at the truth the step is within the noise.
+  const Eigen::Matrix<double, 6, 1>& step = off.cameras[0].held_step;
+  const Eigen::Vector3d supported = off.cameras[0].body_from_sensor.translation + step.tail<3>();
+  const Eigen::Vector3d fitted = free_fit.cameras[0].body_from_sensor.translation;
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_LT(std::abs(supported[k] - fitted[k]), 3.0 * free_fit.cameras[0].translation_std[k]) << k;
+  }
+  EXPECT_GT(-step[3], 0.8 * d);
+  EXPECT_LT((c.held_step.tail<3>().array() / free_fit.cameras[0].translation_std.array()).abs().maxCoeff(),
+            4.0);
+  EXPECT_NE(c.held_time_offset_step_s, 0.0);  // the offset was held too: its step is reported
+  EXPECT_LT(std::abs(c.held_time_offset_step_s), 4.0 * free_fit.cameras[0].time_offset_std_s);
 
   // The calibrated model cannot hold matrices (it holds identity); sizes must match the cameras.
   CameraImuOptions bad = held;

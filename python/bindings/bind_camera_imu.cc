@@ -73,6 +73,7 @@ void BindHeld(py::module_& m) {
       .def_readwrite("time_offset_s", &H::time_offset_s, "per camera; empty: estimated")
       .def_readwrite("imu_matrices", &H::imu_matrices,
                      "hold gyro_matrix and accel_matrix (scale-misalignment)")
+      .def_readwrite("steps", &H::steps, "report each camera's held_step (default true)")
       .def_readwrite("gyro_matrix", &H::gyro_matrix)
       .def_readwrite("accel_matrix", &H::accel_matrix);
 }
@@ -129,6 +130,9 @@ void BindCameraResult(py::module_& m) {
       .def_readonly("time_offset_s", &C::time_offset_s)
       .def_readonly("time_offset_std_s", &C::time_offset_std_s)
       .def_readonly("time_offset_std_white_s", &C::time_offset_std_white_s)
+      .def_readonly("held_step", &C::held_step,
+                    "held mode: Gauss-Newton step from the held T_BS [rotation rad, translation m]")
+      .def_readonly("held_time_offset_step_s", &C::held_time_offset_step_s, "held mode: from the held offset")
       .def_readonly("time_offset_initial_s", &C::time_offset_initial_s)
       .def_readonly("time_offset_correlation", &C::time_offset_correlation)
       .def_readonly("reprojection_rms_px", &C::reprojection_rms_px)
