@@ -21,7 +21,7 @@ FLOORS = [
     ("", "io"),  # "": the package's own __init__ (open_dataset)
     ("report",),
     ("detection", "cameras", "camera_imu", "groundtruth", "imu_noise", "compare", "synthetic", "_solver"),
-    ("cross_validation",),  # solves blocks with the task modules
+    ("cross_validation", "verify"),  # solve with the task modules (blocks; a calibration held)
     ("registry",),
     ("batch",),
 ]

@@ -25,6 +25,10 @@ finding: read report.json's verdict); with --tolerances FILE (YAML, data_specs/t
 whose limits replace the defaults and uncertainties for the quantities it names, 1 when any of
 its limits is exceeded.
 
+One calibration and the data instead of two calibrations: `eurocalib verify DATASET
+--calibration PATH` tests a calibration directly against a recording (a score or Wald test per
+parameter, each with its verdict), without recalibrating and comparing two uncertainties.
+
 example:
   eurocalib compare out/calib ../shared/data/euroc/V1_01_easy_excerpt -o out/cmp
   eurocalib compare mine/camchain-imucam.yaml shipped/ -o cmp --tolerances tol.yaml

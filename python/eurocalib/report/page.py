@@ -69,7 +69,7 @@ _MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg
 _STATUS_CLASS = {"ok": "ok", "passed": "ok", "pass": "ok", "success": "ok", "agree": "ok",
                  "warning": "warn", "warn": "warn", "inconclusive": "warn",
                  "failed": "bad", "fail": "bad", "exceeded": "bad", "untrusted": "bad", "error": "bad",
-                 "differ": "bad"}
+                 "differ": "bad", "consistent": "ok", "rejected": "bad", "untestable": "warn"}
 
 _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,"DejaVu Sans",sans-serif;margin:0;

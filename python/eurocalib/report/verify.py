@@ -1,0 +1,164 @@
+"""The report.html of `eurocalib verify`: one table of verdicts at the top (green consistent, red
+rejected), then the evidence: each check's difference in physical units and in sigmas, its effect,
+the estimate the data support, and the plots (differences in sigmas per axis against the 1 %
+bound; the held solve's reprojection residuals)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from eurocalib.util import save_figure
+
+
+def summary_line(c: dict) -> str:
+    """One printed line per check: sensor, parameter, verdict, p, difference and effect."""
+    head = f"{c['sensor']} {c['parameter']}: {c['verdict']}"
+    if c["verdict"] == "untestable":
+        return f"{head} ({c['reason']})"
+    parts = [f"p = {c['p_value']:.2g}"]
+    d = c["difference"]
+    for k, unit in (("rotation_deg", "deg"), ("translation_mm", "mm"), ("time_offset_ms", "ms"),
+                    ("focal_percent", "% focal")):
+        if d.get(k) is not None:
+            parts.append(f"{d[k]:.3g} {unit}")
+    if d.get("n_sigma_max") is not None:
+        parts.append(f"{d['n_sigma_max']:.2g} sigma")
+    e = c["effect"]
+    for k, label in (("reprojection_px_p95", "px (p95 of the observed corners)"),
+                     ("motion_px_p95", "px of motion (p95)"), ("position_mm_at_1m", "mm at 1 m"),
+                     ("position_mm_at_5m", "mm at 5 m")):
+        if e.get(k) is not None:
+            parts.append(f"{e[k]:.3g} {label}")
+    return f"{head} ({', '.join(parts)})"
+
+
+def overall(report: dict) -> dict:
+    """The banner: rejected when any check rejects, else consistent when any check ran, else
+    untestable; the reasons are the rejected checks' lines."""
+    checks = report["checks"]
+    rejected = [c for c in checks if c["verdict"] == "rejected"]
+    if rejected:
+        status = "rejected"
+    elif any(c["verdict"] == "consistent" for c in checks):
+        status = "consistent"
+    else:
+        status = "untestable"
+    n = report["counts"]
+    reasons = [f"{n['consistent']} consistent, {n['rejected']} rejected, {n['untestable']} untestable "
+               f"(a {100 * report['alpha']:g} % test per check)"] + [summary_line(c) for c in rejected]
+    return {"status": status, "reasons": reasons}
+
+
+def _fmt_p(p):
+    return None if p is None else (f"{p:.2g}" if p >= 1e-300 else "< 1e-300")
+
+
+def verdict_table(report: dict):
+    from eurocalib import report as html_report
+
+    rows, passed, exceeded = [], set(), set()
+    for i, c in enumerate(report["checks"]):
+        d, e = c["difference"], c["effect"]
+        size = ", ".join(f"{d[k]:.3g} {u}" for k, u in (("rotation_deg", "deg"), ("translation_mm", "mm"),
+                                                           ("time_offset_ms", "ms"), ("focal_percent", "% focal"))
+                         if d.get(k) is not None) or None
+        eff = ", ".join(f"{e[k]:.3g} {u}" for k, u in (("reprojection_px_p95", "px p95"),
+                                                          ("motion_px_p95", "px motion p95"),
+                                                          ("position_mm_at_1m", "mm at 1 m"),
+                                                          ("position_mm_at_5m", "mm at 5 m")) if e.get(k) is not None)
+        rows.append([c["sensor"], c["parameter"], c["verdict"], _fmt_p(c["p_value"]), size,
+                     d.get("n_sigma_max"), eff or None, c["reason"] if c["verdict"] == "untestable" else None])
+        (passed if c["verdict"] == "consistent" else exceeded if c["verdict"] == "rejected" else set()).add((i, 2))
+    return html_report.Table("Verdicts", ["sensor", "parameter", "verdict", "p-value", "difference",
+                                          "max |difference| [sigma]", "effect", "reason"], rows,
+                             note=f"rejected: p < {report['alpha']} (the given value is not what the data support)",
+                             passed=passed, exceeded=exceeded)
+
+
+def evidence_tables(report: dict) -> list:
+    from eurocalib import report as html_report
+
+    tables = []
+    for c in report["checks"]:
+        if c["verdict"] == "untestable":
+            continue
+        rows = [["test", c["test"]], ["statistic", f"{c['statistic']:.4g} on {c['dof']} dof"],
+                ["p-value", _fmt_p(c["p_value"])]]
+        for k, v in c["difference"].items():
+            rows.append([f"difference: {k}", _cell(v)])
+        for k, v in c["effect"].items():
+            rows.append([f"effect: {k}", _cell(v)])
+        for k, v in (c["supported"] or {}).items():
+            rows.append([f"supported: {k}", _cell(v)])
+        tables.append(html_report.Table(f"{c['sensor']} {c['parameter']}: {c['verdict']}", ["quantity", "value"],
+                                        rows))
+    return tables
+
+
+def _cell(v):
+    if isinstance(v, (list, tuple)):
+        flat = np.ravel(np.asarray(v, dtype=object))
+        return " ".join("-" if x is None else f"{x:.4g}" if isinstance(x, float) else str(x) for x in flat)
+    return v
+
+
+def plots(out: Path, report: dict, camera_imu_result=None) -> list:
+    """The differences in sigmas per axis of every tested check (the bound is the 1 % two-sided
+    normal point per axis, a guide: the verdict is the joint test), and the held solve's
+    reprojection residuals per camera."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.stats import norm
+
+    files = []
+    tested = [c for c in report["checks"] if c["verdict"] != "untestable" and c["difference"].get("n_sigma")]
+    if tested:
+        fig, ax = plt.subplots(figsize=(10, 0.5 + 0.45 * len(tested)))
+        bound = float(norm.isf(report["alpha"] / 2))
+        for i, c in enumerate(tested):
+            n = [abs(v) for v in c["difference"]["n_sigma"] if v is not None]
+            color = "tab:red" if c["verdict"] == "rejected" else "tab:green"
+            ax.plot(n, [i] * len(n), "o", color=color)
+        ax.axvline(bound, color="k", lw=0.8, ls="--", label=f"{bound:.2f} sigma (1 % per axis)")
+        ax.set_yticks(range(len(tested)), [f"{c['sensor']} {c['parameter']}" for c in tested])
+        ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlabel("|supported - given| per axis [sigma]")
+        ax.legend(loc="lower right")
+        ax.set_title("differences in sigmas (red: rejected, green: consistent)")
+        p = out / "differences_sigma.png"
+        save_figure(fig, p)
+        files.append((p, "each check's per-axis difference in its stds"))
+    if camera_imu_result is not None:
+        for c in camera_imu_result.cameras:
+            r = np.asarray(c["residual_px"])
+            if not len(r):
+                continue
+            fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+            lim = max(1.0, float(np.percentile(np.abs(r), 99.9)))
+            ax[0].plot(r[:, 0], r[:, 1], ".", ms=1, alpha=0.4)
+            ax[0].set(aspect="equal", xlim=(-lim, lim), ylim=(-lim, lim), xlabel="du [px]", ylabel="dv [px]",
+                      title=f"{c['name']} residuals at the given calibration (rms {c['reprojection_rms_px']:.3f} px)")
+            ax[1].plot(np.asarray(c["residual_t_s"]), np.linalg.norm(r, axis=1), ".", ms=1, alpha=0.4)
+            ax[1].set(xlabel="frame time since first IMU sample [s]", ylabel="|residual| [px]")
+            p = out / f"reprojection_{c['name']}.png"
+            save_figure(fig, p)
+            files.append((p, f"{c['name']}: reprojection residuals with T_BS and offset held at the given values"))
+    return files
+
+
+def write_html(out, report: dict, images=(), command: str | None = None) -> Path:
+    from eurocalib import report as html_report
+
+    page = dict(report, verdict=report.get("verdict") or overall(report))
+    notes = [f"calibration under test: {report['calibration']} ({report['calibration_kind']}); data: "
+             f"{report['dataset']}", "Each check's statistic is stated in data_specs/verify.md."]
+    if not math.isfinite(report["seconds"].get("total", 0.0)):
+        notes.append("run time unknown")
+    return html_report.write_html_report(out, "verify", page, images=images, tables=evidence_tables(report),
+                                         summary=[verdict_table(report)], notes=notes,
+                                         command=command if command is not None else html_report.command_line())

@@ -1,0 +1,175 @@
+"""eurocalib verify on synthetic imu_april recordings (the generator's corner projections plus
+0.3 px noise as detections, no images; tests/test_calibrate_imu_camera_synth.py) with the exact
+truth written in as the calibration under test: it passes; each injected error (2 mm in cam0's
+T_BS translation, 0.1 deg in its rotation, 0.3 % in its focal length, a 1 ms offset) is rejected;
+bad input is refused with the file named; the report follows its schema. On the real data (skipped
+without ../shared): V2_03's shipped vicon0 T_BS is rejected and our own align-groundtruth estimate
+is consistent; imu_april against the V1_01 reference gives a verdict per camera for T_BS and
+offset with its effect."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+from test_calibrate_imu_camera_synth import _gravity, _make
+
+from eurocalib.geometry import rotvec_to_rot
+
+DURATION_S = 8.0  # short recordings: each verify run is one held camera-IMU solve and two camera fits
+P_LIMIT = 0.01  # the verdict's level: a check is rejected at p < 0.01
+
+
+def injected_calibration(seq, out, error: str | None):
+    """seq/truth's mav0 copied to OUT with one error in cam0 (None: the exact truth)."""
+    from eurocalib.io import dataset
+
+    shutil.copytree(seq / "truth" / "mav0", out / "mav0")
+    p = out / "mav0" / "cam0" / "sensor.yaml"
+    s = dataset.read_sensor_yaml(str(p))
+    T = np.array(s.T_BS, dtype=float)
+    if error == "translation":  # 2 mm along body x
+        T[0, 3] += 0.002
+    elif error == "rotation":  # 0.1 deg about body z
+        T[:3, :3] = rotvec_to_rot([0.0, 0.0, math.radians(0.1)]) @ T[:3, :3]
+    elif error == "focal":  # 0.3 % in both focal lengths
+        k = list(s.intrinsics)
+        s.intrinsics = [k[0] * 1.003, k[1] * 1.003, k[2], k[3]]
+    elif error == "offset":  # 1 ms
+        s.time_offset_s = float(s.time_offset_s) + 0.001
+    s.T_BS = T
+    dataset.write_sensor_yaml(str(p), s)
+    return out
+
+
+def _verify(seq, det, cal, **kw):
+    from eurocalib import verify
+
+    return verify.verify(seq, cal, target=seq / "target.yaml", detections=det, cameras=["cam0", "cam1"],
+                         gravity=float(_gravity(seq)), imu_model="calibrated", **kw)
+
+
+def _by(report, sensor, parameter):
+    return next(c for c in report["checks"] if c["sensor"] == sensor and c["parameter"] == parameter)
+
+
+def test_the_truth_passes_and_the_report_follows_its_schema(tmp_path, cli):
+    import jsonschema
+    from conftest import ROOT
+    from report_browser import check_report
+
+    seq, det = _make(tmp_path, 0.0, 3, duration=DURATION_S)
+    cal = injected_calibration(seq, tmp_path / "cal", None)
+    out = tmp_path / "out"
+    proc = cli("verify", seq, "--calibration", cal, "--target", seq / "target.yaml", "--detections", det,
+               "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--imu-model", "calibrated", "--strict", "-o", out,
+               check=0)  # --strict: exit 0, nothing is rejected
+    report = json.loads((out / "report.json").read_text())
+    jsonschema.validate(report, json.loads((ROOT / "data_specs" / "schemas" / "verify_report.schema.json").read_text()))
+    kinds = sorted((c["sensor"], c["parameter"]) for c in report["checks"])
+    assert kinds == sorted((c, p) for c in ("cam0", "cam1") for p in ("intrinsics", "T_BS", "time_offset")), kinds
+    for c in report["checks"]:
+        assert c["verdict"] == "consistent" and c["p_value"] >= P_LIMIT, c
+        assert c["effect"], c
+    t = _by(report, "cam0", "T_BS")
+    assert t["dof"] == 6 and t["effect"]["position_mm_at_5m"] is not None and t["effect"]["reprojection_px_p95"] >= 0
+    assert _by(report, "cam0", "time_offset")["effect"]["motion_px_p95"] >= 0
+    assert report["verdict"]["status"] == "consistent" and report["counts"]["consistent"] == 6
+    assert proc.stdout.count("consistent") >= 6 and "cam0 T_BS: consistent (p = " in proc.stdout, proc.stdout
+    check_report(out / "report.html", tmp_path, banner="Verdict: consistent", tables={"Verdicts": ["verdict", "p-value"]},
+                 min_images=1, units=False)
+    # an existing output is replaced only with --force
+    again = cli("verify", seq, "--calibration", cal, "--target", seq / "target.yaml", "--detections", det,
+                "--cameras", "cam0", "--no-intrinsics", "-o", out, check=1)
+    assert "--force" in again.stderr, again.stderr
+
+
+@pytest.mark.parametrize("error,parameter", [("translation", "T_BS"), ("rotation", "T_BS"), ("focal", "intrinsics"),
+                                             ("offset", "time_offset")])
+def test_an_injected_error_is_rejected(tmp_path, error, parameter):
+    seq, det = _make(tmp_path, 0.0, 4, duration=DURATION_S)
+    cal = injected_calibration(seq, tmp_path / "cal", error)
+    report = _verify(seq, det, cal, intrinsics=error == "focal")
+    c = _by(report, "cam0", parameter)
+    assert c["verdict"] == "rejected" and c["p_value"] < P_LIMIT, c
+    sup = c["supported"]
+    if error == "translation":  # the estimate the data support is back near the truth: within 3 of its stds
+        truth = np.asarray(c["given"])[0, 3] - 0.002
+        assert abs(np.asarray(sup["T_BS"])[0, 3] - truth) < 3e-3 * sup["translation_axis_std_mm"][0], c
+        assert abs(c["difference"]["translation_mm"] - 2.0) < 1.0 and c["effect"]["position_mm_at_1m"] > 1.0, c
+    if error == "offset":
+        assert abs(c["difference"]["time_offset_ms"] + 1.0) < 3e3 * sup["time_offset_std_s"], c
+        assert c["effect"]["motion_px_p95"] > 0.1, c
+    if error == "focal":
+        assert abs(c["difference"]["focal_percent"] + 0.3) < 0.1, c
+    # cam1 was not touched: its check of the same parameter passes (a 1 % test)
+    other = _by(report, "cam1", parameter)
+    assert other["verdict"] == "consistent", other
+
+
+def test_bad_input_is_refused_naming_the_file(tmp_path, cli):
+    seq, det = _make(tmp_path, 0.0, 3, duration=4.0)
+    missing = tmp_path / "no_such_calibration"
+    p = cli("verify", seq, "--calibration", missing, "--target", seq / "target.yaml", "--detections", det,
+            "-o", tmp_path / "out", check=1)
+    assert str(missing) in p.stderr and "Traceback" not in p.stderr and not (tmp_path / "out").exists(), p.stderr
+    p = cli("verify", seq, "--calibration", seq / "truth", "--detections", det, "-o", tmp_path / "out", check=1)
+    assert "--target" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    p = cli("verify", seq, "--calibration", seq / "truth", "--target", seq / "target.yaml", "--detections", det,
+            "--threads", "0", "-o", tmp_path / "out", check=2)
+    assert "--threads 0" in p.stderr, p.stderr
+    broken = tmp_path / "broken"
+    (broken / "cam0").mkdir(parents=True)
+    (broken / "cam0" / "detections.csv").write_text("#timestamp [ns],corner_id,u [px],v [px]\n1,2,x,4\n")
+    p = cli("verify", seq, "--calibration", seq / "truth", "--target", seq / "target.yaml", "--detections", broken,
+            "--cameras", "cam0", "-o", tmp_path / "out", check=1)
+    assert str(broken / "cam0" / "detections.csv") in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def test_v2_03_shipped_vicon_T_BS_is_rejected_and_our_estimate_is_consistent(shared_data, tmp_path):
+    from eurocalib import groundtruth
+    from eurocalib.io import dataset
+    from eurocalib.verify import tracker
+
+    ds = shared_data / "euroc" / "V2_03_difficult"
+    r = tracker.fit(ds, "vicon0")
+    shipped = dataset.read_sensor_yaml(str(ds / "mav0" / "vicon0" / "sensor.yaml")).T_BS
+    c = tracker.check_tracker(r, shipped, "vicon0")
+    assert c["verdict"] == "rejected" and c["p_value"] < 1e-6, c
+    assert 2.5 < c["difference"]["rotation_deg"] < 4.5 and c["effect"]["position_mm_at_1m"] > 40, c
+    groundtruth.write_outputs(tmp_path / "gt", r, plots=False)  # our estimate, given back as a calibration file
+    ours = dataset.read_sensor_yaml(str(tmp_path / "gt" / "mav0" / "vicon0" / "sensor.yaml")).T_BS
+    c = tracker.check_tracker(r, ours, "vicon0")
+    assert c["verdict"] == "consistent" and c["p_value"] > 0.5, c
+
+
+def test_imu_april_against_the_v1_01_reference(shared_data):
+    from eurocalib import verify
+
+    d = shared_data / "euroc"
+    report = verify.verify(d / "imu_april", d / "V1_01_easy_excerpt", target=d / "imu_april" / "april_6x6.yaml",
+                           detections=d / "imu_april" / "detections", intrinsics=False, threads=2)
+    for cam in ("cam0", "cam1"):
+        for p in ("T_BS", "time_offset"):
+            c = _by(report, cam, p)
+            assert c["verdict"] in ("consistent", "rejected") and c["p_value"] is not None, c
+            print(verify.summary_line(c))
+        t = _by(report, cam, "T_BS")
+        assert t["effect"]["reprojection_px_p95"] is not None and t["effect"]["position_mm_at_1m"] is not None, t
+        assert _by(report, cam, "time_offset")["effect"]["motion_px_p95"] is not None
+
+
+def test_a_batch_step_runs_verify(tmp_path, cli):
+    """The registry finds the command, so a batch plan can name it as a step."""
+    seq, det = _make(tmp_path, 0.0, 3, duration=5.0)
+    plan = tmp_path / "plan.yaml"
+    plan.write_text(f"runs:\n  - name: r\n    dataset: {seq}\n    steps:\n      - verify: [--calibration, {seq / 'truth'}, "
+                    f"--target, {seq / 'target.yaml'}, --detections, {det}, --cameras, cam0, --gravity, {_gravity(seq)}, "
+                    f"--no-intrinsics, --no-plots]\n")
+    cli("batch", plan, "-o", tmp_path / "out", check=0)
+    report = json.loads((tmp_path / "out" / "r" / "01-verify" / "report.json").read_text())
+    assert [c["parameter"] for c in report["checks"]] == ["T_BS", "time_offset"], report["checks"]
+    assert "verify" in cli("--help", check=0).stdout
