@@ -18,7 +18,7 @@ def summary_line(c: dict) -> str:
     head = f"{c['sensor']} {c['parameter']}: {c['verdict']}"
     if c["verdict"] == "untestable":
         return f"{head} ({c['reason']})"
-    parts = [f"p = {c['p_value']:.2g}"]
+    parts = [f"p = {c['p_value']:.2g}" if c["p_value"] > 0 else "p < 1e-300"]  # a chi^2 far out underflows
     d = c["difference"]
     for k, unit in (("rotation_deg", "deg"), ("translation_mm", "mm"), ("time_offset_ms", "ms"),
                     ("focal_percent", "% focal")):
