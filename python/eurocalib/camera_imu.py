@@ -252,8 +252,9 @@ def calibrate(problem: dict, progress=None, held: dict | None = None, **options)
     callable given a dict per stage start and Ceres iteration (_solver.call). held: calibration
     values held constant instead of estimated (_core.CameraImuHeldCalibration): any of T_BS (one
     4x4 per camera), time_offset_s (one per camera), gyro_matrix and accel_matrix (3x3, with
-    imu_model scale-misalignment), steps (default True: each camera's held_step, the Gauss-Newton
-    step to what the data support); the trajectory, biases and gravity are still estimated."""
+    imu_model scale-misalignment), steps (default False; True: each camera's held_step, the
+    Gauss-Newton step to what the data support, at the cost of one more marginalisation); the
+    trajectory, biases and gravity are still estimated."""
     opts = make_options(**options)
     if held:
         h = _core.CameraImuHeldCalibration()
@@ -265,7 +266,7 @@ def calibrate(problem: dict, progress=None, held: dict | None = None, **options)
             h.imu_matrices = True
             h.gyro_matrix = np.asarray(held.get("gyro_matrix", np.eye(3)), dtype=float)
             h.accel_matrix = np.asarray(held.get("accel_matrix", np.eye(3)), dtype=float)
-        h.steps = bool(held.get("steps", True))
+        h.steps = bool(held.get("steps", False))
         opts.held = h
         _solver.set_options(opts)  # Check() the held values
     cams = [{k: c[k] for k in ("name", "distortion_model", "width", "height", "params", "cam_from_ref",

@@ -2,8 +2,9 @@
 
 For every parameter the data can test, the given value is held and compared with what the data
 support, with the correlation-robust uncertainty (data_specs/verify.md): each camera's T_BS and
-time offset to the IMU by the score test at the given values (one camera-IMU solve with them held,
-every camera its own T_BS, so the stereo extrinsics are tested too), each camera's intrinsics by a
+time offset to the IMU by the score test at the given values (camera-IMU solves with them held,
+every camera its own T_BS, so the stereo extrinsics are tested too; the variance from the solve at
+the values the data support), each camera's intrinsics by a
 Wald test of the free camera fit, a tracker's T_BS (vicon0, leica0) by a Wald test of
 align-groundtruth's free fit. Each check prints one line: the verdict at 1 % (consistent,
 rejected, or untestable with the reason: not excited, no observations), the p-value, the

@@ -2,7 +2,7 @@
 
 For every parameter the data can test, the given value is held and tested against what the data
 support (data_specs/verify.md): each camera's T_BS and time offset to the IMU by the robust score
-test at the given values (one camera-IMU solve with them held, verify.extrinsics), each camera's
+test at the given values (camera-IMU solves with them held, verify.extrinsics), each camera's
 intrinsics by a Wald test of the free camera fit (verify.intrinsics), a tracker's T_BS by a Wald
 test of align-groundtruth's free fit (verify.tracker). Each check states its statistic, p-value,
 the difference in physical units and in sigmas, its effect in practice and a verdict at 1 %:

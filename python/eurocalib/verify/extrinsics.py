@@ -83,7 +83,7 @@ def score_and_variance(problem: dict, cameras: dict, **options) -> tuple:
     solve at the supported values (given moved by one Gauss-Newton step), whose robust covariance
     is the variance of the test: (at_given, at_supported, name -> {delta [6] (rotation vector,
     translation m), offset_delta s})."""
-    at_given = held_solve(problem, cameras, **options)
+    at_given = held_solve(problem, cameras, steps=True, **options)
     supported = {c["name"]: _moved(cameras[c["name"]], c) for c in at_given.cameras}
     at_supported = held_solve(problem, supported, steps=False, **options)
     steps = {}
