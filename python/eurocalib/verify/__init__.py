@@ -28,7 +28,9 @@ verify(dataset, calibration=None, *, target=None, detections=None, sensor=None, 
     target       Kalibr target yaml: needed by the camera checks
     detections   folder of <cam>/detections.csv (default DATASET/mav0/<cam>/detections.csv)
     sensor       the tracker (vicon0, leica0; default: the dataset's, when it has one with data)
-Returns the report.json dict (checks, counts, the solves' figures and timings).
+Returns the report.json dict (checks, counts, verdict, the solves' figures and timings); its key
+`_camera_imu_result` (the held solve at the given values, whose residuals the plots show) is not
+JSON and is dropped by write_outputs.
 """
 
 from __future__ import annotations
