@@ -91,7 +91,7 @@ def test_bad_plan_exits_1_before_running_anything(tmp_path):
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "out").exists()
     proc = run_cli("batch", tmp_path / "none.yaml", "-o", tmp_path / "out", check=1)
-    assert "none.yaml: cannot read" in proc.stderr
+    assert f"PLAN.yaml {tmp_path / 'none.yaml'}: no such file or folder" in proc.stderr, proc.stderr
 
 
 def _plan(seq: Path, extra_quiet=False) -> dict:

@@ -163,7 +163,11 @@ def test_missing_detections_name_the_file(tmp_path, shared_data, cli):
     d = shared_data / "euroc" / "imu_april"
     proc = cli("calibrate-imu-camera", d, "--target", d / "april_6x6.yaml", "--detections", tmp_path / "none",
                "--intrinsics-from", shared_data / "euroc" / "V1_01_easy_excerpt", "-o", tmp_path / "out", check=1)
-    assert "detections.csv: no such file" in proc.stderr
+    assert f"--detections {tmp_path / 'none'}: no such file or folder" in proc.stderr, proc.stderr
+    (tmp_path / "empty").mkdir()  # a folder without <cam>/detections.csv: the file it lacks
+    proc = cli("calibrate-imu-camera", d, "--target", d / "april_6x6.yaml", "--detections", tmp_path / "empty",
+               "--intrinsics-from", shared_data / "euroc" / "V1_01_easy_excerpt", "-o", tmp_path / "out", check=1)
+    assert "detections.csv: no such file" in proc.stderr and "--detections" in proc.stderr, proc.stderr
 
 
 def test_camera_without_intrinsics_is_refused(tmp_path, shared_data, cli):

@@ -66,6 +66,30 @@ def check_output_outside(output: str | os.PathLike, *inputs: str | os.PathLike) 
     return out
 
 
+def check_output(output: str | os.PathLike, *, force: bool = False, inputs=(), new_path: bool = False) -> Path:
+    """The resolved OUTPUT, or InputError when staged_output would refuse it: OUTPUT is, lies
+    inside or contains an input; it is (or contains) the current folder; it exists non-empty
+    without `force` (new_path: it exists at all without `force`); it is a file where a folder is
+    expected. Nothing is created: for an API that stages its output itself, so that its command
+    refuses a bad OUTPUT before any work."""
+    out = refuse_overlap(output, inputs, "output" if new_path else "output folder")
+    if out.is_dir() and not out.is_symlink():
+        if out == Path.cwd().resolve() or out in Path.cwd().resolve().parents:
+            raise InputError(f"{output}: output folder is or contains the current folder (expected a folder elsewhere)")
+        try:
+            non_empty = any(out.iterdir())
+        except OSError as e:
+            raise InputError(f"{output}: cannot read the output folder ({e.strerror})") from None
+        if non_empty and not force:
+            raise InputError(f"{output}: output folder exists and is not empty (use --force to replace it)")
+    elif out.exists() or out.is_symlink():
+        if not new_path:
+            raise InputError(f"{output}: exists and is not a folder (expected a new output folder)")
+        if not force:
+            raise InputError(f"{output}: exists (use --force to replace it)")
+    return out
+
+
 @contextlib.contextmanager
 def staged_output(output: str | os.PathLike, *, force: bool = False, inputs=(), new_path: bool = False):
     """Write a command's output whole or not at all.
@@ -89,21 +113,7 @@ def staged_output(output: str | os.PathLike, *, force: bool = False, inputs=(), 
     its calibration files marked (mark_untrusted). Messages that name files in the staging folder
     are rewritten to name them under OUTPUT.
     """
-    out = refuse_overlap(output, inputs, "output" if new_path else "output folder")
-    if out.is_dir() and not out.is_symlink():
-        if out == Path.cwd().resolve() or out in Path.cwd().resolve().parents:
-            raise InputError(f"{output}: output folder is or contains the current folder (expected a folder elsewhere)")
-        try:
-            non_empty = any(out.iterdir())
-        except OSError as e:
-            raise InputError(f"{output}: cannot read the output folder ({e.strerror})") from None
-        if non_empty and not force:
-            raise InputError(f"{output}: output folder exists and is not empty (use --force to replace it)")
-    elif out.exists() or out.is_symlink():
-        if not new_path:
-            raise InputError(f"{output}: exists and is not a folder (expected a new output folder)")
-        if not force:
-            raise InputError(f"{output}: exists (use --force to replace it)")
+    out = check_output(output, force=force, inputs=inputs, new_path=new_path)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
@@ -306,6 +316,18 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
             pass
         if isinstance(e, OSError) and e.filename is None:
             e.filename = str(path)  # a full disk names the file it could not write
+        raise
+
+
+@contextlib.contextmanager
+def naming_os_errors(path: str | os.PathLike):
+    """An OSError raised in the block without a file name (a write to a file already open, as
+    on a full disk: "No space left on device" and nothing else) names PATH, the file written."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename is None:
+            e.filename = str(path)
         raise
 
 

@@ -1,4 +1,5 @@
-"""One module per CLI command (see eurocalib/cli.py), and the arguments several of them share."""
+"""One module per CLI command (see eurocalib/cli.py), each run through commands/_runner.py, and the
+arguments several of them share."""
 
 from __future__ import annotations
 
@@ -33,15 +34,6 @@ def add_imu_noise_argument(p) -> None:
                         "dataset whose mav0/<imu>/sensor.yaml has them (default the input's own; a bag has none)")
 
 
-def check_option(ok: bool, option: str, value, expected: str) -> None:
-    """UsageError "OPTION VALUE (expected EXPECTED)" (exit 2) unless ok: an option out of its
-    range, checked before any long work."""
-    from eurocalib.errors import UsageError
-
-    if not ok:
-        raise UsageError(f"{option} {value} (expected {expected})")
-
-
 def check_solver_options(make, flags: dict, **fields):
     """make(**fields) (a task's make_options, whose C++ Check() holds each range), with a refused
     field named as its command-line option: UsageError "--knot-spacing 5.0: must be in (0, 1] s"
@@ -55,3 +47,4 @@ def check_solver_options(make, flags: dict, **fields):
             raise
         reason = str(e).split(e.field, 1)[1].strip(" :")
         raise UsageError(f"{flags[e.field]} {fields[e.field]}: {reason}") from None
+

@@ -35,6 +35,8 @@ example:
 
 from __future__ import annotations
 
+from eurocalib.commands import _runner
+
 NAME = "batch"
 HELP = "run a plan of steps over many datasets (local processes or Dask), resumably"
 ORDER = 90
@@ -52,13 +54,24 @@ def add_arguments(p):
     p.add_argument("--force", action="store_true", help="recompute every step, even those up to date")
 
 
-def run(args) -> int:
-    from eurocalib import batch
-    from eurocalib.commands import check_option
+def _check(args) -> None:
     from eurocalib.errors import UsageError
 
-    check_option(args.jobs is None or args.jobs >= 1, "--jobs", args.jobs, ">= 1")
     if args.scheduler and args.engine != "dask":
         raise UsageError(f"--scheduler {args.scheduler} needs --engine dask")
+
+
+# An earlier batch's OUT resumes (batch.run refuses a folder that holds something else).
+SPEC = _runner.Spec(inputs={"plan": "PLAN.yaml"}, stages="resumable", check=_check,
+                    ranges=(_runner.Range("--jobs", lo=1),))
+
+
+def run(args) -> int:
+    return _runner.run(args, SPEC, _batch)
+
+
+def _batch(args, out, src) -> int:
+    from eurocalib import batch
+
     return batch.run(args.plan, args.output, engine=args.engine, jobs=args.jobs, scheduler=args.scheduler,
                      force=args.force).exit_status

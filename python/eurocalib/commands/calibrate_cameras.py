@@ -40,6 +40,8 @@ calibration files are not.
 
 from __future__ import annotations
 
+from eurocalib.commands import _runner
+
 NAME = "calibrate-cameras"
 HELP = "calibrate camera intrinsics and stereo extrinsics from target corners"
 ORDER = 40
@@ -66,27 +68,27 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+SPEC = _runner.Spec(inputs={"dataset": "DATASET", "target": "--target", "detections": "--detections"},
+                    source="dataset",
+                    ranges=(_runner.Range("--jobs", lo=0, expected="0 for all cores, or a positive number"),
+                            _runner.Range("--cross-validate-block", lo=0, lo_open=True,
+                                          expected="a positive number of seconds")))
+
+
 def run(args) -> int:
-    from eurocalib.io.sources import open_from_args
-    from eurocalib.util import staged_output
-
-    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.detections, args.target]) as out, \
-            open_from_args(args) as src:
-        return _run(args, out, src)
+    return _runner.run(args, SPEC, _calibrate)
 
 
-def _run(args, out, src) -> int:
+def _calibrate(args, out, src) -> int:
     import sys
     from pathlib import Path
 
     from eurocalib import cameras as cc
     from eurocalib import detection
     from eurocalib.commands import camera_list
-    from eurocalib.errors import InputError, UntrustedResult, UsageError
+    from eurocalib.errors import InputError, UntrustedResult
     from eurocalib.util import StageProgress
 
-    if not args.cross_validate_block > 0:
-        raise UsageError(f"--cross-validate-block {args.cross_validate_block} (expected a positive number of seconds)")
     ds = src.dataset()
     target = cc.read_target(args.target)
     names = src.require("camera", camera_list(args.cameras), "calibrate-cameras")

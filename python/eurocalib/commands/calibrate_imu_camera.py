@@ -54,6 +54,8 @@ from __future__ import annotations
 
 import sys
 
+from eurocalib.commands import _runner
+
 NAME = "calibrate-imu-camera"
 HELP = "camera-IMU extrinsics (T_BS) and time offsets from a target sequence"
 ORDER = 50
@@ -117,21 +119,26 @@ def _solver_options(args) -> dict:
                 num_threads=args.threads)
 
 
-def run(args) -> int:
+def _check_solver_options(args) -> None:
     from eurocalib import camera_imu
-    from eurocalib.commands import check_option, check_solver_options
-    from eurocalib.io.sources import open_from_args
-    from eurocalib.util import staged_output
+    from eurocalib.commands import check_solver_options
 
-    check_option(args.threads >= 1, "--threads", args.threads, ">= 1")
-    check_option(args.jobs >= 0, "--jobs", args.jobs, "0 for all cores, or a positive number")
-    check_solver_options(camera_imu.make_options, SOLVER_FLAGS, **_solver_options(args))  # before any long work
-    inputs = [args.dataset, args.target, args.detections, args.intrinsics_from, args.imu_noise_from]
-    with staged_output(args.output, force=args.force, inputs=inputs) as out, open_from_args(args) as src:
-        return _run(args, out, src)
+    check_solver_options(camera_imu.make_options, SOLVER_FLAGS, **_solver_options(args))
 
 
-def _run(args, out, src) -> int:
+SPEC = _runner.Spec(
+    inputs={"dataset": "DATASET", "target": "--target", "detections": "--detections",
+            "intrinsics_from": "--intrinsics-from", "imu_noise_from": "--imu-noise-from"},
+    source="dataset", check=_check_solver_options,
+    ranges=(_runner.Range("--threads", lo=1),
+            _runner.Range("--jobs", lo=0, expected="0 for all cores, or a positive number")))
+
+
+def run(args) -> int:
+    return _runner.run(args, SPEC, _calibrate)
+
+
+def _calibrate(args, out, src) -> int:
     import time
     from pathlib import Path
 

@@ -32,6 +32,8 @@ example:
 
 from __future__ import annotations
 
+from eurocalib.commands import _runner
+
 NAME = "compare"
 HELP = "compare a calibration with a reference (projection difference, extrinsics, time offsets)"
 ORDER = 70
@@ -60,32 +62,40 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+SPEC = _runner.Spec(
+    inputs={"candidate": "CANDIDATE", "reference": "REFERENCE", "detections": "--detections", "target": "--target",
+            "tolerances": "--tolerances"},
+    ranges=(_runner.Range("--grid-width", lo=2, hi=2000), _runner.Range("--max-frames", lo=1),
+            _runner.Range("--agree-below", lo=0, expected="a number of px >= 0")))
+
+
 def run(args) -> int:
-    from pathlib import Path
+    return _runner.run(args, SPEC, _compare, then=_summary)
 
+
+def _compare(args, out, src):
     from eurocalib import compare as C
-    from eurocalib.errors import UsageError
     from eurocalib.report import command_line
-    from eurocalib.util import staged_output
 
-    if args.grid_width < 2 or args.grid_width > 2000:
-        raise UsageError(f"--grid-width {args.grid_width} (expected 2..2000)")
-    if args.max_frames is not None and args.max_frames < 1:
-        raise UsageError(f"--max-frames {args.max_frames} (expected >= 1)")
-    if args.agree_below is not None and not args.agree_below >= 0:  # NaN fails too
-        raise UsageError(f"--agree-below {args.agree_below} (expected a number of px >= 0)")
     tol = C.load_tolerances(args.tolerances) if args.tolerances else None  # fail early on a bad file
     cand = C.load_calibration(args.candidate)
     ref = C.load_calibration(args.reference)
-    inputs = [args.candidate, args.reference, args.detections, args.target, args.tolerances]
-    with staged_output(args.output, force=args.force, inputs=inputs) as out:
-        result = C.compare_calibrations(cand, ref, detections=args.detections, target=args.target,
-                                        grid_width=args.grid_width, max_frames=args.max_frames,
-                                        relative_only=args.relative_only, agree_below_px=args.agree_below)
-        ok = True
-        if tol is not None:
-            ok = C.apply_tolerances(result.report, tol)
-        C.write_outputs(out, result, title=f"compare: {args.candidate} vs {args.reference}", command=command_line())
+    result = C.compare_calibrations(cand, ref, detections=args.detections, target=args.target,
+                                    grid_width=args.grid_width, max_frames=args.max_frames,
+                                    relative_only=args.relative_only, agree_below_px=args.agree_below)
+    ok = True
+    if tol is not None:
+        ok = C.apply_tolerances(result.report, tol)
+    C.write_outputs(out, result, title=f"compare: {args.candidate} vs {args.reference}", command=command_line())
+    return result, ok
+
+
+def _summary(args, compared) -> int:
+    from pathlib import Path
+
+    from eurocalib import compare as C
+
+    result, ok = compared
     print(C.format_table(result.report), end="")
     print(f"report: {Path(args.output) / 'report.html'}")
     return 0 if ok else 1

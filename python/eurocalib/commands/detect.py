@@ -20,7 +20,7 @@ unreadable image is reported and skipped.
 
 from __future__ import annotations
 
-from eurocalib.commands import add_dataset_target_output, camera_list, check_option
+from eurocalib.commands import _runner, add_dataset_target_output, camera_list
 
 NAME = "detect"
 HELP = "detect AprilGrid / checkerboard corners in the camera streams of a dataset"
@@ -42,19 +42,25 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+SPEC = _runner.Spec(inputs={"dataset": "DATASET", "target": "--target"}, source="dataset",
+                    ranges=(_runner.Range("--jobs", lo=0, expected="0 for all cores, or a positive number"),
+                            _runner.Range("--draw", lo=0)))
+
+
 def run(args) -> int:
+    return _runner.run(args, SPEC, _detect, then=_summary)
+
+
+def _detect(args, out, src) -> dict:
+    from eurocalib import detection
+
+    return detection.detect_dataset(src, args.target, out, cameras=camera_list(args.cameras), jobs=args.jobs,
+                                    draw=args.draw, allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
+
+
+def _summary(args, report) -> int:
     import sys
 
-    from eurocalib import detection
-    from eurocalib.io.sources import open_from_args
-    from eurocalib.util import staged_output
-
-    check_option(args.jobs >= 0, "--jobs", args.jobs, "0 for all cores, or a positive number")
-    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.target]) as out, \
-            open_from_args(args) as src:
-        report = detection.detect_dataset(src, args.target, out, cameras=camera_list(args.cameras),
-                                          jobs=args.jobs, draw=args.draw,
-                                          allow_ambiguous_checkerboard=args.allow_ambiguous_checkerboard)
     for name, cam in report["cameras"].items():
         skipped = ", ".join(f"{v} {k}" for k, v in cam["frames_skipped"].items() if v) or "none"
         print(f"{name}: {cam['frames_with_target']}/{cam['frames_total']} frames with the target, "

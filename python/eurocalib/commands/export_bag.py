@@ -21,6 +21,8 @@ Example:
 
 from __future__ import annotations
 
+from eurocalib.commands import _runner
+
 NAME = "export-bag"
 HELP = "write a dataset into a ROS 1 / ROS 2 bag with EuRoC's topics"
 ORDER = 16
@@ -34,12 +36,17 @@ def add_arguments(p):
     p.add_argument("--jobs", type=int, default=0, metavar="N", help="image reading threads (default 0: all cores)")
 
 
+SPEC = _runner.Spec(inputs={"dataset": "DATASET"}, stages="api", new_path=True,
+                    ranges=(_runner.Range("--jobs", lo=0, expected="0 for all cores, or a positive number"),))
+
+
 def run(args) -> int:
-    from eurocalib.errors import UsageError
+    return _runner.run(args, SPEC, _export)
+
+
+def _export(args, out, src) -> int:
     from eurocalib.io import bags
 
-    if args.jobs < 0:
-        raise UsageError(f"--jobs {args.jobs} (expected 0 for all cores, or a positive number)")
     summary = bags.export_bag(args.dataset, args.output, ros2=args.ros2, force=args.force, jobs=args.jobs, echo=print)
     for s in summary["skipped"]:
         print(f"  skipped {s['sensor']}: {s['reason']}")

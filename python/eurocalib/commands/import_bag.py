@@ -34,6 +34,8 @@ Example:
 
 from __future__ import annotations
 
+from eurocalib.commands import _runner
+
 NAME = "import-bag"
 HELP = "convert a ROS 1 / ROS 2 bag into an ASL/EuRoC dataset"
 ORDER = 15
@@ -49,14 +51,19 @@ def add_arguments(p):
     p.add_argument("--jobs", type=int, default=0, metavar="N", help="PNG encoding threads (default 0: all cores)")
 
 
+SPEC = _runner.Spec(inputs={"bag": "BAG"}, stages="api",
+                    ranges=(_runner.Range("--jobs", lo=0, expected="0 for all cores, or a positive number"),))
+
+
 def run(args) -> int:
+    return _runner.run(args, SPEC, _import)
+
+
+def _import(args, out, src) -> int:
     import sys
 
-    from eurocalib.errors import UsageError
     from eurocalib.io import bags
 
-    if args.jobs < 0:
-        raise UsageError(f"--jobs {args.jobs} (expected 0 for all cores, or a positive number)")
     topics = bags.parse_topic_mapping(args.topic) or None
     report = bags.import_bag(args.bag, args.output, topics=topics, stamps=args.stamps, force=args.force,
                              jobs=args.jobs, echo=print)

@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import sys
 
+from eurocalib.commands import _runner
+
 NAME = "imu-noise"
 HELP = "IMU noise densities and random walks from a static recording (Allan deviation)"
 ORDER = 45
@@ -64,34 +66,43 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+SPEC = _runner.Spec(inputs={"dataset": "DATASET"}, source="dataset",
+                    ranges=(_runner.Range("--threads", lo=1), _runner.Range("--taus-per-decade", lo=1, hi=100)))
+
+
 def run(args) -> int:
+    # The output is checked (not an input, empty or --force) before the hours of samples are read,
+    # and appears whole when the command ends.
+    return _runner.run(args, SPEC, _analyse, then=_summary)
+
+
+def _analyse(args, stage, src):
+    from eurocalib import imu_noise
+    from eurocalib.util import StageProgress, amend_comment
+
+    if src.kind == "bag":  # a folder may hold an IMU without a sensor.yaml
+        src.require("imu", [args.imu], "imu-noise")
+    with StageProgress(NAME) as show:
+        result = imu_noise.analyse(
+            src.mav0 if src.kind == "bag" else args.dataset, args.imu, taus_per_decade=args.taus_per_decade,
+            threads=args.threads, bias_model=None if args.bias_model == "auto" else args.bias_model.replace("-", "_"),
+            quantisation={"auto": None, "on": True, "off": False}[args.quantisation], ramp=args.rate_ramp,
+            progress=show)
+    result = src.shown(result)  # a bag's files are named under BAG/mav0/
+    result["dataset"] = str(src.path)
+    if result["sensor"] is not None:  # the written sensor.yaml holds measured values
+        amend_comment(result["sensor"], "not yet measured")
+    report = imu_noise.write_outputs(stage, result, for_calibration=args.for_calibration, plots=not args.no_plots)
+    return report, result
+
+
+def _summary(args, analysed) -> int:
     from pathlib import Path
 
     from eurocalib import imu_noise
-    from eurocalib.errors import UntrustedResult, UsageError
-    from eurocalib.io.sources import open_from_args
-    from eurocalib.util import StageProgress, amend_comment, staged_output
+    from eurocalib.errors import UntrustedResult
 
-    if args.threads < 1:
-        raise UsageError(f"--threads {args.threads} (expected >= 1)")
-    if not 1 <= args.taus_per_decade <= 100:
-        raise UsageError(f"--taus-per-decade {args.taus_per_decade} (expected 1 to 100)")
-    # The output is checked (not an input, empty or --force) before the hours of samples are read,
-    # and appears whole when the command ends.
-    with staged_output(args.output, force=args.force, inputs=[args.dataset]) as stage, open_from_args(args) as src:
-        if src.kind == "bag":  # a folder may hold an IMU without a sensor.yaml
-            src.require("imu", [args.imu], "imu-noise")
-        with StageProgress(NAME) as show:
-            result = imu_noise.analyse(
-                src.mav0 if src.kind == "bag" else args.dataset, args.imu, taus_per_decade=args.taus_per_decade,
-                threads=args.threads, bias_model=None if args.bias_model == "auto" else args.bias_model.replace("-", "_"),
-                quantisation={"auto": None, "on": True, "off": False}[args.quantisation], ramp=args.rate_ramp,
-                progress=show)
-        result = src.shown(result)  # a bag's files are named under BAG/mav0/
-        result["dataset"] = str(src.path)
-        if result["sensor"] is not None:  # the written sensor.yaml holds measured values
-            amend_comment(result["sensor"], "not yet measured")
-        report = imu_noise.write_outputs(stage, result, for_calibration=args.for_calibration, plots=not args.no_plots)
+    report, result = analysed
     out = Path(args.output)
     for a in report["per_axis"]:
         u = imu_noise.UNITS["gyro" if a["axis"].startswith("gyro") else "accel"]

@@ -17,6 +17,8 @@ The same seed gives the same files, whatever the number of threads.
 
 from __future__ import annotations
 
+from eurocalib.commands import _runner
+
 NAME = "synth"
 HELP = "write a synthetic EuRoC-format sequence with exact truth"
 ORDER = 20
@@ -50,32 +52,25 @@ def add_arguments(p):
     add_force_argument(p)
 
 
-def refuse_inside_dataset(output) -> None:
-    """InputError when OUT lies inside a dataset (a mav0 folder, or a folder holding one): a
-    sequence written there would become part of that dataset."""
-    from pathlib import Path
+def _check(args) -> None:
+    from eurocalib.errors import UsageError
 
-    from eurocalib.errors import InputError
+    if args.preview is not None and args.no_images:
+        raise UsageError("--preview needs images (drop --no-images)")
 
-    for folder in Path(output).resolve().parents:
-        if folder.name == "mav0" or (folder / "mav0").is_dir():
-            root = folder.parent if folder.name == "mav0" else folder
-            raise InputError(f"{output}: output folder lies inside the dataset {root} (expected a folder elsewhere: "
-                             "a dataset is never modified)")
+
+# an earlier OUT is replaced only with --force; a sequence written inside a dataset would join it
+SPEC = _runner.Spec(output="out", outside_datasets=True, check=_check,
+                    ranges=(_runner.Range("--duration", lo=0, lo_open=True, expected="a positive number of seconds"),
+                            _runner.Range("--supersampling", lo=1),
+                            _runner.Range("--threads", lo=0, expected="0 for all cores, or a positive number")))
 
 
 def run(args) -> int:
-    from eurocalib.errors import InputError
-    from eurocalib.util import staged_output
-
-    if args.preview is not None and args.no_images:
-        raise InputError("--preview needs images (drop --no-images)")
-    refuse_inside_dataset(args.out)
-    with staged_output(args.out, force=args.force) as out:  # an earlier OUT is replaced only with --force
-        return _run(args, out)
+    return _runner.run(args, SPEC, _run)
 
 
-def _run(args, out) -> int:
+def _run(args, out, src) -> int:
     import sys
     from pathlib import Path
 

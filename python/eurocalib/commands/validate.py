@@ -21,6 +21,8 @@ Example:
   eurocalib validate ../shared/data/euroc/V2_03_difficult
 """
 
+from eurocalib.commands import _runner
+
 NAME = "validate"
 HELP = "check a dataset against the format specs"
 ORDER = 10
@@ -37,26 +39,20 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+SPEC = _runner.Spec(inputs={"dataset": "DATASET"}, source="dataset")  # -o is optional
+
+
 def run(args) -> int:
-    import contextlib
-
-    from eurocalib.util import staged_output
-
-    staged = (staged_output(args.output, force=args.force, inputs=[args.dataset]) if args.output
-              else contextlib.nullcontext())
-    with staged as out:
-        return _run(args, out)
+    return _runner.run(args, SPEC, _run)
 
 
-def _run(args, out) -> int:
+def _run(args, out, src) -> int:
     import sys
 
-    from eurocalib.io.sources import open_from_args
     from eurocalib.io.validation import validate_input
     from eurocalib.util import write_json
 
-    with open_from_args(args) as src:
-        result = validate_input(src)
+    result = validate_input(src)
     for issue in result.errors:
         print(f"error: {issue}")
     if not args.quiet:

@@ -107,7 +107,7 @@ def export_bag(dataset, out, *, ros2: bool = False, force: bool = False, jobs: i
     {"bag": OUT, "topics": {topic: dict(sensor, msgtype, messages)}, "skipped": [...]}.
     """
     from eurocalib.io.dataset import open_dataset
-    from eurocalib.util import ordered_map, progress, staged_output
+    from eurocalib.util import naming_os_errors, ordered_map, progress, staged_output
 
     ds = open_dataset(dataset)
     out = Path(out)
@@ -169,7 +169,7 @@ def export_bag(dataset, out, *, ros2: bool = False, force: bool = False, jobs: i
                 f"  {name:<7} -> {export_topic(name, st)} ({_EXPORT_MSGTYPE[st]}, {len(stamps[k])} messages)"
                 for k, (name, st) in enumerate(sensors)))
         bar = progress(total=len(t_all), desc=f"write {out.name}", unit="msg") if show_progress else None
-        with writer:
+        with naming_os_errors(stage), writer:  # a full disk names the bag (staged_output: under OUT)
             conns = [writer.add_connection(export_topic(n, st), _EXPORT_MSGTYPE[st], typestore=msgs.ts)
                      for n, st in sensors]
             images = ordered_map(load, image_items, jobs)

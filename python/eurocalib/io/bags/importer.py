@@ -74,7 +74,7 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
     stamps in the order frames are read), size (w, h) for cameras, messages, repeated,
     delay_ns int64[M] (receive - header stamp))}.
     """
-    from eurocalib.util import ordered_map, progress
+    from eurocalib.util import naming_os_errors, ordered_map, progress
 
     if stamps not in STAMPS:
         raise InputError(f"--stamps {stamps!r} (expected one of {', '.join(STAMPS)})")
@@ -115,7 +115,7 @@ def convert_bag(bag: Bag, streams, mav0: Path, *, stamps: str = "header", images
         except ImageError as e:
             raise InputError(f"{bag.path}: {st.stream.topic}: image stamped {t} ns: {e}") from None
         data = png.tobytes() if png is not None else encode_png(grey)
-        with open(mav0 / st.stream.sensor / "data" / f"{t}.png", "wb") as f:
+        with naming_os_errors(png_path := mav0 / st.stream.sensor / "data" / f"{t}.png"), open(png_path, "wb") as f:
             f.write(data)
         return st, t, (grey.shape[1], grey.shape[0]), grey.dtype.itemsize * 8, enc
 
