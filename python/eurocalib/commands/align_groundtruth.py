@@ -45,6 +45,8 @@ example:
 
 from __future__ import annotations
 
+from eurocalib.commands import _runner
+
 NAME = "align-groundtruth"
 HELP = "marker/prism T_BS, tracker clock offset and ground truth at the IMU rate"
 ORDER = 60
@@ -94,14 +96,12 @@ def add_arguments(p):
     add_force_argument(p)
 
 
-def run(args) -> int:
-    from eurocalib.io.sources import open_from_args
-    from eurocalib.util import staged_output
+SPEC = _runner.Spec(inputs={"dataset": "DATASET", "imu_noise_from": "--imu-noise-from",
+                            "imu_intrinsics_from": "--imu-intrinsics-from"}, source="dataset")
 
-    inputs = [args.dataset, args.imu_noise_from, args.imu_intrinsics_from]
-    with staged_output(args.output, force=args.force, inputs=inputs) as out, \
-            open_from_args(args) as src:
-        return _run(args, out, src)
+
+def run(args) -> int:
+    return _runner.run(args, SPEC, _run)
 
 
 def _tracker_noise(text: str | None):
