@@ -238,14 +238,9 @@ void BindCalibrateCameras(py::module_& m) {
         const std::vector<CameraObservations> obs = ObservationsFromDicts(cameras);
         std::vector<Eigen::Vector3d> pts;
         for (int i = 0; i < points.rows(); ++i) pts.push_back(points.row(i).transpose());
-        const PythonHooks hooks(progress);
-        CameraCalibrationResult r;
-        {
-          py::gil_scoped_release release;
-          r = solvers::CalibrateCameras(obs, pts, options, hooks.hooks());
-        }
-        hooks.RaisePending();
-        return PropertiesDict(py::cast(std::move(r)));
+        PythonHooks hooks(progress);
+        return PropertiesDict(
+            py::cast(hooks.Run([&] { return solvers::CalibrateCameras(obs, pts, options, hooks.hooks()); })));
       },
       py::arg("cameras"), py::arg("target_points"), py::arg("options") = CameraCalibrationOptions(),
       py::arg("progress") = py::none(),

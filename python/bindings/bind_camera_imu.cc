@@ -232,14 +232,9 @@ void BindCameraImu(py::module_& m) {
          const io::ImuNoise& noise, const Eigen::MatrixXd& target_points, const py::list& cameras,
          const CameraImuOptions& options, const py::object& progress) {
         const CameraImuInput in = InputFromArrays(imu_t_ns, gyro, accel, noise, target_points, cameras);
-        const PythonHooks hooks(progress);
-        CameraImuResult r;
-        {
-          py::gil_scoped_release release;
-          r = CalibrateCameraImu(in, options, hooks.hooks());
-        }
-        hooks.RaisePending();
-        return PropertiesDict(py::cast(std::move(r)));
+        PythonHooks hooks(progress);
+        return PropertiesDict(
+            py::cast(hooks.Run([&] { return CalibrateCameraImu(in, options, hooks.hooks()); })));
       },
       py::arg("imu_t_ns"), py::arg("gyro"), py::arg("accel"), py::arg("noise"), py::arg("target_points"),
       py::arg("cameras"), py::arg("options") = CameraImuOptions(), py::arg("progress") = py::none(),

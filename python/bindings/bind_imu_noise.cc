@@ -33,25 +33,6 @@ py::dict RunDict(const imu::ExtremeRun& r) {
   return d;
 }
 
-// Runs f(poll) without the GIL; poll() says whether Ctrl-C was pressed and remembers it. The
-// exception the core throws when poll() stopped it becomes the pending KeyboardInterrupt.
-template <typename R, typename F>
-R WithoutGil(F&& f) {
-  bool interrupted = false;
-  auto poll = [&interrupted]() { return interrupted = interrupted || InterruptRequested(); };
-  R r;
-  {
-    py::gil_scoped_release release;
-    try {
-      r = f(poll);
-    } catch (const std::runtime_error&) {
-      if (!interrupted) throw;
-    }
-  }
-  if (interrupted) throw py::error_already_set();
-  return r;
-}
-
 }  // namespace
 
 void BindImuNoise(py::module_& m) {
@@ -80,8 +61,8 @@ void BindImuNoise(py::module_& m) {
         o.block_s = block_s;
         o.gap_factor = gap_factor;
         o.num_threads = num_threads;
-        const auto r = WithoutGil<imu::ImuLogAnalysis>(
-            [&](const auto& poll) { return imu::AnalyseImuLog(path, o, poll); });
+        PythonHooks hooks;
+        const auto r = hooks.Run([&] { return imu::AnalyseImuLog(path, o, hooks.Poll()); });
         py::dict d;
         d["path"] = r.path;
         d["num_samples"] = r.num_samples;
@@ -130,16 +111,8 @@ void BindImuNoise(py::module_& m) {
         o.duration_s = duration_s;
         o.rate_hz = rate_hz;
         o.bias_instability = bias_instability;
-        return WithoutGil<synthetic::SynthSummary>([&](const auto& poll) {
-          return synthetic::GenerateImuStatic(o, [&](std::int64_t done, std::int64_t total) {
-            if (poll()) return false;
-            if (!progress.is_none()) {
-              py::gil_scoped_acquire gil;
-              progress(done, total);
-            }
-            return true;
-          });
-        });
+        PythonHooks hooks(std::move(progress));
+        return hooks.Run([&] { return synthetic::GenerateImuStatic(o, hooks.Counter<std::int64_t>()); });
       },
       py::arg("output"), py::arg("seed") = 0, py::arg("duration_s") = 10800.0, py::arg("rate_hz") = 200.0,
       py::arg("bias_instability") = true, py::arg("progress") = py::none(),

@@ -5,6 +5,7 @@
 #include "calib/synthetic/generator.h"
 #include "calib/synthetic/target_texture.h"
 #include "python/bindings/bindings.h"
+#include "python/bindings/numpy_util.h"
 
 namespace py = pybind11;
 
@@ -60,15 +61,8 @@ void BindSynthetic(py::module_& m) {
   m.def(
       "synth_generate",
       [](const SynthOptions& options, py::object progress) {
-        // Rendering runs without the GIL; the progress callback (and Ctrl-C) come back with it.
-        std::function<bool(int, int)> cb = [&progress](int done, int total) {
-          py::gil_scoped_acquire gil;
-          if (PyErr_CheckSignals() != 0) throw py::error_already_set();
-          if (!progress.is_none()) progress(done, total);
-          return true;
-        };
-        py::gil_scoped_release release;
-        return synthetic::Generate(options, cb);
+        PythonHooks hooks(std::move(progress));
+        return hooks.Run([&] { return synthetic::Generate(options, hooks.Counter<int>()); });
       },
       py::arg("options"), py::arg("progress") = py::none(),
       "Write a synthetic dataset (see data_specs/synth.md). progress(done, total) is optional.");

@@ -86,25 +86,15 @@ py::dict SequenceDict(const SequenceResult& r) {
   return out;
 }
 
-// Detection runs without the GIL; the progress callback and Ctrl-C come back with it. Ctrl-C
-// raises out of the callback, so the run stops (its workers joined) and KeyboardInterrupt
-// reaches Python.
+// Detection runs without the GIL; the progress callback and Ctrl-C come back with it and cancel
+// the run (its workers joined) with the pending error, KeyboardInterrupt for Ctrl-C.
 py::dict DetectSequencePy(const std::vector<std::string>& paths, const Stamps& t_ns,
                           const io::TargetConfig& target, const SequenceOptions& options,
                           py::object progress) {
   const std::vector<TimestampNs> t = FromArray<std::int64_t>(t_ns);
-  std::function<bool(int, int)> cb = [&progress](int done, int total) {
-    py::gil_scoped_acquire gil;
-    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
-    if (!progress.is_none()) progress(done, total);
-    return true;
-  };
-  SequenceResult r;
-  {
-    py::gil_scoped_release release;
-    r = DetectSequence(paths, t, target, options, cb);
-  }
-  return SequenceDict(r);
+  PythonHooks hooks(std::move(progress));
+  return SequenceDict(
+      hooks.Run([&] { return DetectSequence(paths, t, target, options, hooks.Counter<int>()); }));
 }
 
 void BindDetectorOptions(py::module_& m) {

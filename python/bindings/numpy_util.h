@@ -5,7 +5,10 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cstdint>
+#include <functional>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -89,31 +92,89 @@ inline bool InterruptRequested() {
   return PyErr_CheckSignals() != 0;
 }
 
-// The RunHooks of a solver that Python calls with the GIL released. `interrupted` runs Python's
-// signal handlers (Ctrl-C). `progress` (a callable or None) is called with the GIL held and a
-// dict {stage, stage_index, num_stages, iteration, max_iterations, cost}
-// (solvers::Progress). An exception the callable raises stops the run: it is kept as the
-// pending Python error, the next poll reports an interrupt, and the solver's Interrupted reaches
-// Python as that error (module.cc). Construct and destroy with the GIL held; call
-// RaisePending() after the solve, with the GIL, for an error raised after the last poll.
+// The one bridge between a long C++ call and Python: the GIL released around it, Ctrl-C (and any
+// signal whose handler raises) polled, a progress callable called back with the GIL.
+//
+//   PythonHooks hooks(progress);                 // progress: a callable or None
+//   return hooks.Run([&] { return Solve(..., hooks.hooks()); });                     // a solver
+//   return hooks.Run([&] { return Stream(..., hooks.Counter<std::int64_t>()); });    // a counter
+//   return hooks.Run([&] { return Read(..., hooks.Poll()); });                       // a poll
+//
+// hooks() is a solver's RunHooks: `interrupted` runs Python's signal handlers, `progress` calls the
+// callable with a dict {stage, stage_index, num_stages, iteration, max_iterations, cost}
+// (solvers::Progress). Counter() is the (done, total) -> keep-going callback of the streaming cores
+// (detection, rendering, the static IMU), calling the callable with (done, total); Poll() a
+// () -> stop callback. An exception the callable raises, or a signal's, stops the run: it is kept
+// as the pending Python error, every later poll says stop, and Run() raises it once the core has
+// returned or thrown (a core stopped by a poll may throw its own "interrupted" or return a partial
+// result: either way Python sees the pending error, KeyboardInterrupt for Ctrl-C). Construct, call
+// Run() and destroy with the GIL held.
 class PythonHooks {
  public:
-  explicit PythonHooks(pybind11::object progress) : progress_(std::move(progress)) {
-    hooks_.interrupted = [this] {
-      pybind11::gil_scoped_acquire gil;
-      return PyErr_Occurred() != nullptr || PyErr_CheckSignals() != 0;
-    };
+  explicit PythonHooks(pybind11::object progress = pybind11::none()) : progress_(std::move(progress)) {
+    hooks_.interrupted = [this] { return Stop(); };
     if (!progress_.is_none()) hooks_.progress = [this](const solvers::Progress& p) { Report(p); };
   }
   PythonHooks(const PythonHooks&) = delete;
   PythonHooks& operator=(const PythonHooks&) = delete;
 
   const solvers::RunHooks& hooks() const { return hooks_; }
+
+  std::function<bool()> Poll() {
+    return [this] { return Stop(); };
+  }
+
+  template <typename Int>
+  std::function<bool(Int, Int)> Counter() {
+    return [this](Int done, Int total) {
+      if (Stop()) return false;
+      if (progress_.is_none()) return true;
+      pybind11::gil_scoped_acquire gil;
+      try {
+        progress_(done, total);
+      } catch (pybind11::error_already_set& e) {
+        e.restore();
+        stopped_ = true;
+        return false;
+      }
+      return true;
+    };
+  }
+
+  // f() with the GIL released; its result, or the pending Python error once f has stopped.
+  template <typename F>
+  auto Run(F&& f) -> decltype(f()) {
+    std::optional<decltype(f())> r;
+    {
+      pybind11::gil_scoped_release release;
+      try {
+        r.emplace(f());
+      } catch (const std::exception&) {
+        if (!stopped_) throw;  // the core's own error; a stopped core's "interrupted" is dropped
+      }
+    }
+    RaisePending();
+    if (!r) {  // stopped by a poll, no Python error left (a handler that raised nothing)
+      PyErr_SetNone(PyExc_KeyboardInterrupt);
+      throw pybind11::error_already_set();
+    }
+    return std::move(*r);
+  }
+
+  // For a caller that releases the GIL itself: the error a hook kept, raised (with the GIL).
   void RaisePending() const {
     if (PyErr_Occurred()) throw pybind11::error_already_set();
   }
 
  private:
+  // Whether the run should stop: a pending Python error or a signal handler that raised.
+  bool Stop() {
+    if (stopped_) return true;
+    pybind11::gil_scoped_acquire gil;
+    stopped_ = PyErr_Occurred() != nullptr || PyErr_CheckSignals() != 0;
+    return stopped_;
+  }
+
   void Report(const solvers::Progress& p) {
     pybind11::gil_scoped_acquire gil;
     if (PyErr_Occurred()) return;  // stopping already: never call Python with an error pending
@@ -133,6 +194,7 @@ class PythonHooks {
 
   pybind11::object progress_;
   solvers::RunHooks hooks_;
+  std::atomic<bool> stopped_{false};
 };
 
 }  // namespace eurocalib::python
