@@ -33,6 +33,27 @@ def test_version_is_the_one_the_package_declares():
     assert proc.stdout.strip() == f"eurocalib {declared['project']['version']}", proc.stdout
 
 
+def test_help_shows_the_cpp_default_of_each_option_that_keeps_it():
+    """An option whose default lives in a C++ Options struct parses to None (the API keeps the
+    struct's default) and its --help states the default of the bound class's default instance."""
+    from eurocalib import _core
+
+    seen = 0
+    for c in registry.commands():
+        parser = c.parser()
+        text = " ".join(parser.format_help().split())
+        for a in parser._actions:
+            d = getattr(a, "cpp_default", None)
+            if d is None:
+                continue
+            seen += 1
+            value = getattr(getattr(_core, d.options)(), d.field)
+            assert a.default is None and d.value() == value, (c.name, a.dest)
+            shown = f"{value:g}" if isinstance(value, float) else str(value)
+            assert f"(default {shown}" in text, (c.name, a.dest, shown)
+    assert seen >= 5, "no option reads its default from C++"
+
+
 def test_usage_errors_exit_2():
     assert run_cli().returncode == 2
     assert run_cli("validate", "--no-such-flag", "x").returncode == 2

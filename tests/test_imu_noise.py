@@ -55,7 +55,9 @@ def test_same_numbers_whatever_the_thread_count(static_30min):
 
     seq, out = static_30min
     csv = str(seq / "mav0" / "imu0" / "data.csv")
-    one, two = _core.imu_analyse_log(csv, num_threads=1), _core.imu_analyse_log(csv, num_threads=2)
+    options = [_core.ImuLogOptions(), _core.ImuLogOptions()]
+    options[0].num_threads, options[1].num_threads = 1, 2
+    one, two = (_core.imu_analyse_log(csv, o) for o in options)
     assert np.array_equal(one["allan"]["adev"], two["allan"]["adev"])
     report = json.loads((out / "report.json").read_text())  # written with the default, 1 thread
     assert np.array_equal(np.asarray(report["per_axis"][0]["allan"]["adev"]), np.asarray(two["allan"]["adev"])[:, 0])

@@ -39,7 +39,9 @@ def test_the_static_imu_stops_with_the_callables_exception(tmp_path):
 
     progress, calls = _raise_after(1, Stop)
     with pytest.raises(Stop):
-        _core.imu_static_generate(str(tmp_path / "static"), 1, 3600.0, 200.0, True, progress)
+        o = _core.ImuStaticOptions()
+        o.output, o.duration_s = str(tmp_path / "static"), 3600.0
+        _core.imu_static_generate(o, progress)
     assert len(calls) == 1
     assert not (tmp_path / "static" / "mav0" / "imu0" / "data.csv").exists(), "the partial CSV was kept"
 

@@ -51,16 +51,18 @@ void BindImuNoise(py::module_& m) {
       "Overlapping Allan deviation of samples (rows) per column at the cluster sizes: dict of cluster_size,\n"
       "tau_s, num_clusters, adev (taus x columns), adev_std (adev / sqrt(2 (K - 1))).");
 
+  py::class_<imu::ImuLogOptions>(m, "ImuLogOptions", "Options of imu_analyse_log (calib/imu/allan.h).")
+      .def(py::init<>())
+      .def_readwrite("taus_per_decade", &imu::ImuLogOptions::taus_per_decade)
+      .def_readwrite("min_clusters", &imu::ImuLogOptions::min_clusters)
+      .def_readwrite("block_s", &imu::ImuLogOptions::block_s)
+      .def_readwrite("gap_factor", &imu::ImuLogOptions::gap_factor)
+      .def_readwrite("num_threads", &imu::ImuLogOptions::num_threads)
+      .def("check", &imu::ImuLogOptions::Check);
+
   m.def(
       "imu_analyse_log",
-      [](const std::string& path, double taus_per_decade, std::int64_t min_clusters, double block_s,
-         double gap_factor, int num_threads) {
-        imu::ImuLogOptions o;
-        o.taus_per_decade = taus_per_decade;
-        o.min_clusters = min_clusters;
-        o.block_s = block_s;
-        o.gap_factor = gap_factor;
-        o.num_threads = num_threads;
+      [](const std::string& path, const imu::ImuLogOptions& o) {
         PythonHooks hooks;
         const auto r = hooks.Run([&] { return imu::AnalyseImuLog(path, o, hooks.Poll()); });
         py::dict d;
@@ -96,26 +98,27 @@ void BindImuNoise(py::module_& m) {
         d["block_first_line"] = ToArray(r.block_first_line);
         return d;
       },
-      py::arg("path"), py::arg("taus_per_decade") = 10.0, py::arg("min_clusters") = 3,
-      py::arg("block_s") = 1.0, py::arg("gap_factor") = 1.5, py::arg("num_threads") = 1,
+      py::arg("path"), py::arg("options") = imu::ImuLogOptions(),
       "Stream an IMU data.csv into its Allan deviation and the static checks' raw material (allan.h).\n"
       "Raises InputError (file:line) on a malformed file; releases the GIL; Ctrl-C interrupts.");
 
+  py::class_<synthetic::ImuStaticOptions>(m, "ImuStaticOptions",
+                                          "Options of imu_static_generate (calib/synthetic/imu_static.h).")
+      .def(py::init<>())
+      .def_readwrite("output", &synthetic::ImuStaticOptions::output)
+      .def_readwrite("seed", &synthetic::ImuStaticOptions::seed)
+      .def_readwrite("duration_s", &synthetic::ImuStaticOptions::duration_s)
+      .def_readwrite("rate_hz", &synthetic::ImuStaticOptions::rate_hz)
+      .def_readwrite("bias_instability", &synthetic::ImuStaticOptions::bias_instability)
+      .def("check", &synthetic::ImuStaticOptions::Check);
+
   m.def(
       "imu_static_generate",
-      [](const std::string& output, std::uint64_t seed, double duration_s, double rate_hz,
-         bool bias_instability, py::object progress) {
-        synthetic::ImuStaticOptions o;
-        o.output = output;
-        o.seed = seed;
-        o.duration_s = duration_s;
-        o.rate_hz = rate_hz;
-        o.bias_instability = bias_instability;
+      [](const synthetic::ImuStaticOptions& o, py::object progress) {
         PythonHooks hooks(std::move(progress));
         return hooks.Run([&] { return synthetic::GenerateImuStatic(o, hooks.Counter<std::int64_t>()); });
       },
-      py::arg("output"), py::arg("seed") = 0, py::arg("duration_s") = 10800.0, py::arg("rate_hz") = 200.0,
-      py::arg("bias_instability") = true, py::arg("progress") = py::none(),
+      py::arg("options"), py::arg("progress") = py::none(),
       "Write the imu_static scenario (imu_static.h); returns the SynthSummary. Ctrl-C interrupts.");
 }
 

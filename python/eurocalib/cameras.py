@@ -126,16 +126,17 @@ class CalibrationResult(_solver.SolverResult):
                 np.asarray(self.raw["obs_inlier"])[sel], np.asarray(self.raw["obs_t_ns"])[sel])
 
 
-def make_options(model: str = "pinhole-radtan", **kw):
-    """CameraCalibrationOptions with the model and any field by name (see camera_calibration.h)."""
+def make_options(model: str | None = None, **kw):
+    """CameraCalibrationOptions with the model and any field by name (see camera_calibration.h);
+    None keeps the C++ default."""
     from eurocalib import _core
 
-    if model not in MODELS:
+    if model is not None and model not in MODELS:
         raise InputError(f"model {model!r} (expected one of {', '.join(MODELS)})")
     return _solver.set_options(_core.CameraCalibrationOptions(), model=model, **kw)
 
 
-def calibrate(observations: dict, target, model: str = "pinhole-radtan", options=None,
+def calibrate(observations: dict, target, model: str | None = None, options=None,
               progress=None) -> CalibrationResult:
     """Solve the rig. observations: ordered dict name -> detections (cam0 first = reference).
     progress: optional callable given a dict per stage start and Ceres iteration (_solver.call)."""
@@ -200,7 +201,7 @@ def _stats(v) -> dict:
     return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
 
 
-def cross_validate(observations: dict, target, model: str = "pinhole-radtan", block_s: float = 2.0,
+def cross_validate(observations: dict, target, model: str | None = None, block_s: float = 2.0,
                    options=None, progress=None) -> dict:
     """mrcal's check for model error: calibrate two disjoint halves of the frames (split_frames)
     and difference their projections over each imager (calib/eval/projection_diff.h, the rotation

@@ -68,24 +68,27 @@ def locate_detections(det_dir, camera: str, dataset_mav0=None) -> Path:
                      + "; run `eurocalib detect -o DIR` and pass --detections DIR)")
 
 
-def make_options(jobs: int = 0, allow_ambiguous_checkerboard: bool = False, **aprilgrid):
+def make_options(jobs: int | None = None, allow_ambiguous_checkerboard: bool | None = None, **aprilgrid):
     """A DetectOptions: `jobs` threads (0 = all cores), AprilGrid options by name
-    (max_filter, predict_missing, quad_decimate, min_tags, ...; see calib/targets/aprilgrid_detector.h)."""
+    (max_filter, predict_missing, quad_decimate, min_tags, ...; see calib/targets/aprilgrid_detector.h).
+    None keeps the C++ default (calib/targets/sequence.h, checkerboard_detector.h)."""
     from eurocalib import _core
 
     o = _core.DetectOptions()
-    if jobs < 0:
-        raise InputError(f"--jobs {jobs} (expected 0 for all cores, or a positive number)")
-    o.jobs = int(jobs)
+    if jobs is not None:
+        if jobs < 0:
+            raise InputError(f"--jobs {jobs} (expected 0 for all cores, or a positive number)")
+        o.jobs = int(jobs)
     a = o.aprilgrid
     for k, v in aprilgrid.items():
         if not hasattr(a, k):
             raise TypeError(f"unknown AprilGrid option {k!r}")
         setattr(a, k, v)
     o.aprilgrid = a
-    c = o.checkerboard
-    c.allow_ambiguous = bool(allow_ambiguous_checkerboard)
-    o.checkerboard = c
+    if allow_ambiguous_checkerboard is not None:
+        c = o.checkerboard
+        c.allow_ambiguous = bool(allow_ambiguous_checkerboard)
+        o.checkerboard = c
     try:
         o.check()
     except ValueError as e:
@@ -377,7 +380,7 @@ def detect_cameras(src, target, cameras, options=None, show_progress: bool = Tru
     return out
 
 
-def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw: int = 0,
+def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int | None = None, draw: int = 0,
                    allow_ambiguous_checkerboard: bool = False, show_progress: bool = True) -> dict:
     """Run detection over the cameras of DATASET and write OUT (see data_specs/detect_report.md).
 
@@ -414,7 +417,8 @@ def detect_dataset(dataset, target_yaml, out, cameras=None, jobs: int = 0, draw:
     started = time.time()
     for name in cameras:
         result = detect_source(src, name, target, options, show_progress)
-        images = None if src.kind == "dataset" else (lambda only, name=name: src.frames(name, jobs=jobs, only=only))
+        images = None if src.kind == "dataset" else (lambda only, name=name: src.frames(name, jobs=options.jobs,
+                                                                                        only=only))
         report["cameras"][name] = camera_report(name, result, out, target, draw=draw, images=images)
     report["seconds"] = time.time() - started
     write_json(out / "report.json", report)

@@ -122,9 +122,14 @@ def _imu_static(out, seed, duration, ideal, cameras, time_offset, imu_rate_hz, p
                          "--time-offset)")
     if duration is not None and not duration > 0:
         raise InputError(f"duration {duration} s (expected a positive number of seconds)")
+    o = _core.ImuStaticOptions()  # duration and rate not given: the C++ defaults (imu_static.h)
+    o.output, o.seed = str(out), int(seed)
+    if duration is not None:
+        o.duration_s = float(duration)
+    if imu_rate_hz is not None:
+        o.rate_hz = float(imu_rate_hz)
     try:
-        return _core.imu_static_generate(str(out), int(seed), float(duration or 10800.0), float(imu_rate_hz or 200.0),
-                                         True, progress)
+        return _core.imu_static_generate(o, progress)
     except ValueError as e:
         raise InputError(f"synth: {e}") from None
 

@@ -48,3 +48,29 @@ def check_solver_options(make, flags: dict, **fields):
         reason = str(e).split(e.field, 1)[1].strip(" :")
         raise UsageError(f"{flags[e.field]} {fields[e.field]}: {reason}") from None
 
+
+class CppDefault:
+    """The default of a field of a bound C++ Options class, read from its default instance when
+    --help shows it (%(cpp_default)s in the help), so that the one home of a default is the C++
+    struct and building the parser imports no extension."""
+
+    def __init__(self, options: str, field: str):
+        self.options, self.field = options, field
+
+    def value(self):
+        from eurocalib import _core
+
+        return getattr(getattr(_core, self.options)(), self.field)
+
+    def __str__(self) -> str:
+        v = self.value()
+        return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def add_cpp_default_argument(p, *flags, options: str, field: str, **kwargs):
+    """p.add_argument(*flags, default=None, ...): an option not given is None, which the API takes
+    as "keep the default" of the C++ Options field options.field; the help names that default
+    where it says %(cpp_default)s."""
+    action = p.add_argument(*flags, default=None, **kwargs)
+    action.cpp_default = CppDefault(options, field)
+    return action

@@ -40,7 +40,7 @@ calibration files are not.
 
 from __future__ import annotations
 
-from eurocalib.commands import _runner
+from eurocalib.commands import _runner, add_cpp_default_argument
 
 NAME = "calibrate-cameras"
 HELP = "calibrate camera intrinsics and stereo extrinsics from target corners"
@@ -55,9 +55,10 @@ def add_arguments(p):
                    help="read DIR/<cam>/detections.csv instead of detecting corners in the images")
     p.add_argument("--cameras", default=None, metavar="cam0,cam1",
                    help="comma-separated cameras, the first is the reference (default: every camera)")
-    p.add_argument("--model", default="pinhole-radtan", choices=["pinhole-radtan", "pinhole-equi"],
-                   help="camera model (default pinhole-radtan, EuRoC's)")
-    p.add_argument("--jobs", type=int, default=0, metavar="N", help="detector threads (default 0: all cores)")
+    add_cpp_default_argument(p, "--model", options="CameraCalibrationOptions", field="model",
+                             choices=["pinhole-radtan", "pinhole-equi"], help="camera model (default %(cpp_default)s)")
+    add_cpp_default_argument(p, "--jobs", options="DetectOptions", field="jobs", type=int, metavar="N",
+                             help="detector threads (default %(cpp_default)s: all cores)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--cross-validate", action="store_true",
                    help="also calibrate two disjoint halves of the frames and report their projection difference")

@@ -62,7 +62,7 @@ ORDER = 50
 
 
 def add_arguments(p):
-    from eurocalib.commands import add_dataset_target_output, add_imu_noise_argument
+    from eurocalib.commands import add_cpp_default_argument, add_dataset_target_output, add_imu_noise_argument
 
     add_dataset_target_output(p, "output folder")
     p.add_argument("--detections", metavar="DIR",
@@ -83,13 +83,17 @@ def add_arguments(p):
     p.add_argument("--refine-camera-chain", action="store_true",
                    help="estimate every camera's T_BS independently (default: the transforms between "
                         "cameras are held at the --intrinsics-from values)")
-    p.add_argument("--spline-order", type=int, default=4, metavar="N", help="pose spline order: 4 (cubic, default) or 6 (quintic)")
-    p.add_argument("--knot-spacing", type=float, default=0.02, metavar="S", help="pose knot spacing in s (default 0.02)")
-    p.add_argument("--bias-knot-spacing", type=float, default=1.0, metavar="S", help="bias knot spacing in s (default 1.0)")
-    p.add_argument("--max-time-offset", type=float, default=0.5, metavar="S",
-                   help="search range of the initial time offset, +-S seconds (default 0.5)")
-    p.add_argument("--gravity", type=float, default=None, metavar="G",
-                   help="gravity magnitude in m/s^2, held fixed (default Kalibr's 9.80655, the solver's)")
+    solver = dict(options="CameraImuOptions")
+    add_cpp_default_argument(p, "--spline-order", **solver, field="spline_order", type=int, metavar="N",
+                             help="pose spline order: 4 (cubic) or 6 (quintic) (default %(cpp_default)s)")
+    add_cpp_default_argument(p, "--knot-spacing", **solver, field="knot_spacing_s", type=float, metavar="S",
+                             help="pose knot spacing in s (default %(cpp_default)s)")
+    add_cpp_default_argument(p, "--bias-knot-spacing", **solver, field="bias_knot_spacing_s", type=float, metavar="S",
+                             help="bias knot spacing in s (default %(cpp_default)s)")
+    add_cpp_default_argument(p, "--max-time-offset", **solver, field="max_time_offset_s", type=float, metavar="S",
+                             help="search range of the initial time offset, +-S seconds (default %(cpp_default)s)")
+    add_cpp_default_argument(p, "--gravity", **solver, field="gravity_magnitude", type=float, metavar="G",
+                             help="gravity magnitude in m/s^2, held fixed (default %(cpp_default)s, Kalibr's)")
     p.add_argument("--no-time-offset", action="store_true", help="hold the time offsets at zero")
     p.add_argument("--exact-reprojection", action="store_true",
                    help="every corner in the solve instead of each frame's compressed pose information (slower)")

@@ -20,7 +20,7 @@ unreadable image is reported and skipped.
 
 from __future__ import annotations
 
-from eurocalib.commands import _runner, add_dataset_target_output, camera_list
+from eurocalib.commands import _runner, add_cpp_default_argument, add_dataset_target_output, camera_list
 
 NAME = "detect"
 HELP = "detect AprilGrid / checkerboard corners in the camera streams of a dataset"
@@ -31,7 +31,8 @@ def add_arguments(p):
     add_dataset_target_output(p)
     p.add_argument("--cameras", default=None, metavar="cam0,cam1",
                    help="comma-separated camera sensors (default: every camera of the dataset)")
-    p.add_argument("--jobs", type=int, default=0, metavar="N", help="worker threads (default 0: all cores)")
+    add_cpp_default_argument(p, "--jobs", options="DetectOptions", field="jobs", type=int, metavar="N",
+                             help="worker threads (default %(cpp_default)s: all cores)")
     p.add_argument("--draw", type=int, default=0, metavar="N",
                    help="also write N evenly spaced annotated frames per camera (default 0)")
     p.add_argument("--allow-ambiguous-checkerboard", action="store_true",

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import sys
 
-from eurocalib.commands import _runner
+from eurocalib.commands import _runner, add_cpp_default_argument
 
 NAME = "imu-noise"
 HELP = "IMU noise densities and random walks from a static recording (Allan deviation)"
@@ -57,9 +57,10 @@ def add_arguments(p):
     p.add_argument("--quantisation", choices=["auto", "on", "off"], default="auto",
                    help="quantisation term: auto (kept when the AIC says so; default), on, off")
     p.add_argument("--rate-ramp", action="store_true", help="also fit a rate ramp (slope +1)")
-    p.add_argument("--taus-per-decade", type=float, default=10.0, metavar="N", help="tau spacing (default 10)")
-    p.add_argument("--threads", type=int, default=1, metavar="N",
-                   help="threads for the Allan sums (default 1; the result does not depend on it)")
+    add_cpp_default_argument(p, "--taus-per-decade", options="ImuLogOptions", field="taus_per_decade", type=float,
+                             metavar="N", help="tau spacing (default %(cpp_default)s)")
+    add_cpp_default_argument(p, "--threads", options="ImuLogOptions", field="num_threads", type=int, metavar="N",
+                             help="threads for the Allan sums (default %(cpp_default)s; the result does not depend on it)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     from eurocalib.util import add_force_argument
 

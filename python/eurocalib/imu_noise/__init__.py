@@ -10,8 +10,8 @@ SYNOPSIS
     1.9e-05
     >>> report = imu_noise.write_outputs("out", r)                               # doctest: +SKIP
 
-analyse(dataset, imu="imu0", taus_per_decade=10, threads=1, bias_model=None, quantisation=None,
-        ramp=False) -> dict
+analyse(dataset, imu="imu0", taus_per_decade=None, threads=None, bias_model=None, quantisation=None,
+        ramp=False) -> dict    (None: ImuLogOptions' default, calib/imu/allan.h)
     Streams DATASET/mav0/<imu>/data.csv through the C++ core (calib/imu/allan.h): the overlapping
     Allan deviation of every axis at log-spaced taus with each tau's confidence from its
     independent clusters, the stamps' gaps, values stuck at a rail and 1 s block means. Checks
@@ -233,12 +233,13 @@ def _adev_at(tau, adev, t: float) -> float | None:
     return float(np.exp(np.interp(math.log(t), np.log(tau), np.log(adev))))
 
 
-def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float = 10.0, threads: int = 1,
+def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float | None = None, threads: int | None = None,
             bias_model: str | None = None, quantisation: bool | None = None, ramp: bool = False,
             progress=None) -> dict:
     """Read, check and fit a static IMU recording (see the module docstring). progress: optional
     callable given a dict {stage, stage_index, num_stages, iteration (-1), max_iterations, cost} at
-    each stage start (reading and the Allan deviation, then one fit per axis), as the solvers do."""
+    each stage start (reading and the Allan deviation, then one fit per axis), as the solvers do.
+    taus_per_decade, threads: None keeps ImuLogOptions' default (calib/imu/allan.h)."""
     stages = ["read and Allan deviation"] + [f"fit {a}" for a in AXES]
 
     def stage(i):
@@ -252,11 +253,16 @@ def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float = 10.0, thread
     sensor = ds.read_sensor_yaml(str(yml)) if yml.is_file() else None
     if sensor is not None and sensor.sensor_type != "imu":
         raise InputError(f"{yml}: sensor_type {sensor.sensor_type} (expected imu)")
-    if threads < 1:
+    if threads is not None and threads < 1:
         raise InputError(f"threads {threads} (expected >= 1)")
+    options = _core.ImuLogOptions()
+    if taus_per_decade is not None:
+        options.taus_per_decade = float(taus_per_decade)
+    if threads is not None:
+        options.num_threads = int(threads)
     stage(0)
     try:
-        log = _core.imu_analyse_log(str(csv), taus_per_decade=float(taus_per_decade), num_threads=int(threads))
+        log = _core.imu_analyse_log(str(csv), options)
     except ValueError as e:
         raise InputError(f"{csv}: {e}") from None
     checks, problems, warnings = _checks(log, csv)
@@ -297,9 +303,9 @@ def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float = 10.0, thread
     return {"dataset": str(Path(dataset)), "mav0": str(mav0), "imu": imu, "data_csv": str(csv),
             "sensor_yaml": str(yml) if sensor is not None else None, "sensor": sensor, "log": log,
             "checks": checks, "problems": problems, "warnings": warnings, "per_axis": per_axis,
-            "duration_s": (n - 1) * dt, "options": {"taus_per_decade": taus_per_decade, "bias_model": bias_model or "auto",
-                                                    "quantisation": "auto" if quantisation is None else quantisation,
-                                                    "rate_ramp": ramp}}
+            "duration_s": (n - 1) * dt,
+            "options": {"taus_per_decade": options.taus_per_decade, "bias_model": bias_model or "auto",
+                        "quantisation": "auto" if quantisation is None else quantisation, "rate_ramp": ramp}}
 
 
 def sensor_values(result: dict, for_calibration: bool = False) -> dict:
