@@ -165,20 +165,28 @@ def test_hash_cache_reads_no_unchanged_file(tmp_path, monkeypatch):
     assert h1.used[str(d / "a.bin")][2] == hashlib.sha256((d / "a.bin").read_bytes()).hexdigest()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_an_interrupted_batch_resumes_where_it_stopped(seq, tmp_path, sig):
-    plan = tmp_path / "plan.yaml"
-    steps = "\n".join("      - validate" for _ in range(4))
-    plan.write_text(f"runs:\n  - name: r\n    dataset: {seq}\n    steps:\n{steps}\n")
-    out = tmp_path / "out"
+def _start_batch_after_its_first_step(plan, out, **popen):
+    """`eurocalib batch PLAN -o OUT --jobs 1` started (Popen keywords popen) and returned once its
+    manifest lists a finished step, or once it has ended (at most 300 s)."""
     proc = subprocess.Popen([sys.executable, "-m", "eurocalib.cli", "batch", str(plan), "-o", str(out), "--jobs", "1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
     manifest = out / "manifest.json"
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and proc.poll() is None:
         if manifest.is_file() and json.loads(manifest.read_text())["steps"]:
             break
         time.sleep(0.05)
+    return proc
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_batch_resumes_where_it_stopped(seq, tmp_path, sig):
+    plan = tmp_path / "plan.yaml"
+    steps = "\n".join("      - validate" for _ in range(4))
+    plan.write_text(f"runs:\n  - name: r\n    dataset: {seq}\n    steps:\n{steps}\n")
+    out = tmp_path / "out"
+    proc = _start_batch_after_its_first_step(plan, out)
+    manifest = out / "manifest.json"
     proc.send_signal(sig)  # this process only: batch stops its steps itself
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stdout + stderr
@@ -338,15 +346,9 @@ def test_sigint_to_the_process_group_of_a_batch_without_a_terminal_exits_130(seq
     steps = "\n".join("      - validate" for _ in range(6))
     plan.write_text(f"runs:\n  - name: r\n    dataset: {seq}\n    steps:\n{steps}\n")
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "eurocalib.cli", "batch", str(plan), "-o", str(out), "--jobs", "1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
-                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    proc = _start_batch_after_its_first_step(plan, out, stdin=subprocess.DEVNULL, start_new_session=True,
+                                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     manifest = out / "manifest.json"
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
-        if manifest.is_file() and json.loads(manifest.read_text())["steps"]:
-            break
-        time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stdout + stderr
