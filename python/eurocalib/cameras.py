@@ -242,7 +242,7 @@ def cross_validate(observations: dict, target, model: str | None = None, block_s
         # The fitted difference is of points at infinity: so is its noise-only prediction.
         ua, ub = ra.projection_uncertainty_infinity(i), rb.projection_uncertainty_infinity(i)
         try:
-            diff = _core.projection_difference(model, list(ra.cameras[i]["params"]), res, model,
+            diff = _core.projection_difference(ra.model, list(ra.cameras[i]["params"]), res, rb.model,
                                                list(rb.cameras[i]["params"]), res, True, len(ua["grid_u"]) or 60)
         except (ValueError, RuntimeError) as e:
             entry["note"] = f"projection difference: {e}"
