@@ -8,6 +8,14 @@ from pathlib import Path
 import numpy as np
 
 
+def _noise_check(widening) -> str:
+    """pass when the halves differ by what noise gives in 99 % of runs (nothing widened), FAIL
+    when beyond it; empty when the widening could not be judged."""
+    if not widening or widening.get("widened") is None:
+        return ""
+    return "FAIL" if widening["widened"] else "pass"
+
+
 def _imager_map(plt, grid_u, grid_v, values, width, height, title, path):
     """A px map over the imager (image axes, v down) with a colour bar and contour lines."""
     from eurocalib.util import save_figure
@@ -26,6 +34,41 @@ def _imager_map(plt, grid_u, grid_v, values, width, height, title, path):
     save_figure(fig, path)
 
 
+def _residual_panels(plt, path: Path, c: dict, result, i: int) -> None:
+    """One camera's residual scatter, residual vs radius, per-frame RMS and corner coverage."""
+    from eurocalib.util import save_figure
+
+    name = c["name"]
+    uv, res, inl, t = result.residuals(i)
+    ok = inl & np.isfinite(res).all(axis=1)
+    cam = result.camera_model(i)
+    fig, ax = plt.subplots(2, 2, figsize=(12, 9.6), constrained_layout=True)
+    ax = ax.ravel()
+    r = res[ok]
+    ax[0].scatter(r[:, 0], r[:, 1], s=1, alpha=0.2)
+    bad = (~inl) & np.isfinite(res).all(axis=1)
+    if bad.any():
+        ax[0].scatter(res[bad, 0], res[bad, 1], s=4, c="r", label=f"outliers ({bad.sum()})")
+        ax[0].legend(loc="upper right")
+    lim = max(1.0, float(np.percentile(np.abs(r), 99.9))) if len(r) else 1.0
+    ax[0].set(xlim=(-lim, lim), ylim=(-lim, lim), aspect="equal", xlabel="du [px]", ylabel="dv [px]",
+              title=f"{name}: residuals (RMS {c['reprojection_rms_px']:.3f} px)")
+    rad = np.hypot(uv[ok, 0] - cam.params[2], uv[ok, 1] - cam.params[3])
+    ax[1].scatter(rad, np.linalg.norm(r, axis=1), s=1, alpha=0.2)
+    ax[1].set(xlabel="distance from the principal point [px]", ylabel="|residual| [px]",
+              title="residual vs radius")
+    t0 = int(t.min()) if len(t) else 0
+    frames, inv = np.unique(t[ok], return_inverse=True)
+    sq = np.bincount(inv, weights=(r ** 2).sum(axis=1))
+    n = np.bincount(inv)
+    ax[2].plot((frames - t0) * 1e-9, np.sqrt(sq / np.maximum(n, 1)), ".", ms=2)
+    ax[2].set(xlabel="time [s]", ylabel="frame RMS [px]", title="per-frame RMS")
+    ax[3].scatter(uv[ok, 0], uv[ok, 1], s=1, alpha=0.1)
+    ax[3].set(xlim=(0, cam.width), ylim=(cam.height, 0), aspect="equal",
+              title=f"corner coverage ({100 * c['coverage']:.0f}% of cells)", xlabel="u [px]", ylabel="v [px]")
+    save_figure(fig, path)
+
+
 def write_plots(out: Path, result, cross_validation: dict | None = None) -> list:
     """Residual scatter, residual norm vs radius, per-frame RMS over time, coverage; the projection
     uncertainty map and, with cross-validation, the map of the halves' difference; per camera of
@@ -35,40 +78,17 @@ def write_plots(out: Path, result, cross_validation: dict | None = None) -> list
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eurocalib.util import save_figure
-
     paths = []
     for i, c in enumerate(result.cameras):
         name = c["name"]
-        uv, res, inl, t = result.residuals(i)
-        ok = inl & np.isfinite(res).all(axis=1)
         cam = result.camera_model(i)
-        fig, ax = plt.subplots(1, 4, figsize=(20, 4.6))
-        r = res[ok]
-        ax[0].scatter(r[:, 0], r[:, 1], s=1, alpha=0.2)
-        bad = (~inl) & np.isfinite(res).all(axis=1)
-        if bad.any():
-            ax[0].scatter(res[bad, 0], res[bad, 1], s=4, c="r", label=f"outliers ({bad.sum()})")
-            ax[0].legend(loc="upper right")
-        lim = max(1.0, float(np.percentile(np.abs(r), 99.9))) if len(r) else 1.0
-        ax[0].set(xlim=(-lim, lim), ylim=(-lim, lim), aspect="equal", xlabel="du [px]", ylabel="dv [px]",
-                  title=f"{name}: residuals (RMS {c['reprojection_rms_px']:.3f} px)")
-        rad = np.hypot(uv[ok, 0] - cam.params[2], uv[ok, 1] - cam.params[3])
-        ax[1].scatter(rad, np.linalg.norm(r, axis=1), s=1, alpha=0.2)
-        ax[1].set(xlabel="distance from the principal point [px]", ylabel="|residual| [px]",
-                  title="residual vs radius")
-        t0 = int(t.min()) if len(t) else 0
-        frames, inv = np.unique(t[ok], return_inverse=True)
-        sq = np.bincount(inv, weights=(r ** 2).sum(axis=1))
-        n = np.bincount(inv)
-        ax[2].plot((frames - t0) * 1e-9, np.sqrt(sq / np.maximum(n, 1)), ".", ms=2)
-        ax[2].set(xlabel="time [s]", ylabel="frame RMS [px]", title="per-frame RMS")
-        ax[3].scatter(uv[ok, 0], uv[ok, 1], s=1, alpha=0.1)
-        ax[3].set(xlim=(0, cam.width), ylim=(cam.height, 0), aspect="equal",
-                  title=f"corner coverage ({100 * c['coverage']:.0f}% of cells)", xlabel="u [px]", ylabel="v [px]")
-        p = out / "plots" / f"{name}_residuals.png"
-        save_figure(fig, p)
-        paths.append((p, f"{name}: residual scatter, residual vs radius, per-frame RMS, coverage"))
+        # Two by two, 12 in wide (1320 px at save_figure's 110 dpi) with 12 pt text: the page's
+        # 1100 px column shows it at 0.8 of its size, text 14 px high, where four panels in a row
+        # 20 in wide were shrunk to 0.47 and their 10 pt text to 7 px.
+        with plt.rc_context({"font.size": 12}):
+            _residual_panels(plt, out / "plots" / f"{name}_residuals.png", c, result, i)
+        paths.append((out / "plots" / f"{name}_residuals.png",
+                      f"{name}: residual scatter, residual vs radius, per-frame RMS, coverage"))
         u = result.projection_uncertainty(i)
         if len(u["grid_u"]) and np.isfinite(u["median"]):
             p = out / "plots" / f"{name}_projection_uncertainty.png"
@@ -138,13 +158,16 @@ def html_tables(report: dict):
     cv = [[n, e["cross_validation"]["projection_diff_px"]["median"], e["cross_validation"]["projection_diff_px"]["p95"],
            e["cross_validation"]["projection_diff_px"]["max"], (e["cross_validation"].get("expected_px") or {}).get("median"),
            (e["cross_validation"].get("expected_px") or {}).get("p95"),
-           (e["cross_validation"].get("widening") or {}).get("factor")]
+           (e["cross_validation"].get("widening") or {}).get("factor"),
+           _noise_check(e["cross_validation"].get("widening"))]
           for n, e in cams.items() if (e.get("cross_validation") or {}).get("projection_diff_px")]
     if "cross_validation" in report:
         h = report["cross_validation"]["halves"]
         summary.append(Table("Cross-validation", ["camera", "difference median [px]", "difference p95 [px]",
                                                   "difference max [px]", "noise-only median [px]", "noise-only p95 [px]",
-                                                  "uncertainty widened by [-]"], cv,
+                                                  "uncertainty widened by [-]", "within noise (99 %)"], cv,
+                             exceeded={(i, 7) for i, r in enumerate(cv) if r[7] == "FAIL"},
+                             passed={(i, 7) for i, r in enumerate(cv) if r[7] == "pass"},
                              note=f"Two calibrations from disjoint halves of the frames ({report['cross_validation']['block_s']:g} s "
                                   f"time blocks, {h[0]['frames']} and {h[1]['frames']} frames, status {h[0]['status']} / "
                                   f"{h[1]['status']}), projection difference with the implied rotation fitted. Noise alone "
