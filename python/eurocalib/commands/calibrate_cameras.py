@@ -40,6 +40,8 @@ calibration files are not.
 
 from __future__ import annotations
 
+from eurocalib.commands import _runner, add_cpp_default_argument
+
 NAME = "calibrate-cameras"
 HELP = "calibrate camera intrinsics and stereo extrinsics from target corners"
 ORDER = 40
@@ -53,9 +55,10 @@ def add_arguments(p):
                    help="read DIR/<cam>/detections.csv instead of detecting corners in the images")
     p.add_argument("--cameras", default=None, metavar="cam0,cam1",
                    help="comma-separated cameras, the first is the reference (default: every camera)")
-    p.add_argument("--model", default="pinhole-radtan", choices=["pinhole-radtan", "pinhole-equi"],
-                   help="camera model (default pinhole-radtan, EuRoC's)")
-    p.add_argument("--jobs", type=int, default=0, metavar="N", help="detector threads (default 0: all cores)")
+    add_cpp_default_argument(p, "--model", options="CameraCalibrationOptions", field="model",
+                             choices=["pinhole-radtan", "pinhole-equi"], help="camera model (default %(cpp_default)s)")
+    add_cpp_default_argument(p, "--jobs", options="DetectOptions", field="jobs", type=int, metavar="N",
+                             help="detector threads (default %(cpp_default)s: all cores)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--cross-validate", action="store_true",
                    help="also calibrate two disjoint halves of the frames and report their projection difference")
@@ -66,27 +69,27 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+SPEC = _runner.Spec(inputs={"dataset": "DATASET", "target": "--target", "detections": "--detections"},
+                    source="dataset",
+                    ranges=(_runner.Range("--jobs", lo=0, expected="0 for all cores, or a positive number"),
+                            _runner.Range("--cross-validate-block", lo=0, lo_open=True,
+                                          expected="a positive number of seconds")))
+
+
 def run(args) -> int:
-    from eurocalib.io.sources import open_from_args
-    from eurocalib.util import staged_output
-
-    with staged_output(args.output, force=args.force, inputs=[args.dataset, args.detections, args.target]) as out, \
-            open_from_args(args) as src:
-        return _run(args, out, src)
+    return _runner.run(args, SPEC, _calibrate)
 
 
-def _run(args, out, src) -> int:
+def _calibrate(args, out, src) -> int:
     import sys
     from pathlib import Path
 
     from eurocalib import cameras as cc
     from eurocalib import detection
     from eurocalib.commands import camera_list
-    from eurocalib.errors import InputError, UntrustedResult, UsageError
+    from eurocalib.errors import InputError, UntrustedResult
     from eurocalib.util import StageProgress
 
-    if not args.cross_validate_block > 0:
-        raise UsageError(f"--cross-validate-block {args.cross_validate_block} (expected a positive number of seconds)")
     ds = src.dataset()
     target = cc.read_target(args.target)
     names = src.require("camera", camera_list(args.cameras), "calibrate-cameras")
