@@ -34,6 +34,8 @@ from __future__ import annotations
 
 import sys
 
+from eurocalib.commands import _runner
+
 NAME = "verify"
 HELP = "test a given calibration against one recording (score / Wald tests, verdict per parameter)"
 ORDER = 75
@@ -68,24 +70,36 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+SPEC = _runner.Spec(inputs={"dataset": "DATASET", "calibration": "--calibration", "target": "--target",
+                            "detections": "--detections", "imu_noise_from": "--imu-noise-from"},
+                    source="dataset",
+                    ranges=(_runner.Range("--threads", lo=1, expected=">= 1"),
+                            _runner.Range("--gravity", lo=0, hi=100, lo_open=True, hi_open=True,
+                                          expected="in (0, 100) m/s^2")))
+
+
 def run(args) -> int:
+    return _runner.run(args, SPEC, _verify, then=_summary)
+
+
+def _verify(args, out, src) -> dict:
+    from eurocalib import verify
+    from eurocalib.commands import camera_list
+
+    report = verify.verify(src.mav0, args.calibration, target=args.target, detections=args.detections,
+                           sensor=args.sensor, imu=args.imu, imu_noise_from=args.imu_noise_from,
+                           gravity=args.gravity, cameras=camera_list(args.cameras),
+                           intrinsics=not args.no_intrinsics, threads=args.threads, imu_model=args.imu_model)
+    report["dataset"] = str(src.path)
+    verify.write_outputs(out, report, plots=not args.no_plots)
+    return report
+
+
+def _summary(args, report: dict) -> int:
     from pathlib import Path
 
     from eurocalib import verify
-    from eurocalib.commands import camera_list, check_option
-    from eurocalib.io.sources import open_from_args
-    from eurocalib.util import staged_output
 
-    check_option(args.threads >= 1, "--threads", args.threads, ">= 1")
-    check_option(args.gravity is None or 0 < args.gravity < 100, "--gravity", args.gravity, "in (0, 100) m/s^2")
-    inputs = [args.dataset, args.calibration, args.target, args.detections, args.imu_noise_from]
-    with staged_output(args.output, force=args.force, inputs=inputs) as out, open_from_args(args) as src:
-        report = verify.verify(src.mav0, args.calibration, target=args.target, detections=args.detections,
-                               sensor=args.sensor, imu=args.imu, imu_noise_from=args.imu_noise_from,
-                               gravity=args.gravity, cameras=camera_list(args.cameras),
-                               intrinsics=not args.no_intrinsics, threads=args.threads, imu_model=args.imu_model)
-        report["dataset"] = str(src.path)
-        verify.write_outputs(out, report, plots=not args.no_plots)
     for line in verify.summary_lines(report):
         print(line)
     print(f"report: {Path(args.output) / 'report.html'}")
