@@ -61,6 +61,7 @@ struct Blocks {
   std::array<double, 4> q_bs{};  // body_from_sensor rotation (pose tracker only)
   std::array<double, 3> t_bs{};
   std::vector<double> offset;  // OffsetBasis parameters
+  double dg = 0.0;             // |g| - gravity_magnitude, m/s^2 (groundtruth_residuals.h)
   double zero = 0.0;           // the constant block of an absent offset weight
   // M_g, M_a (kShapes; in the problem only with the matrices)
   std::array<double, 9> mg = imu::IdentityParams(kShapes.gyro);
@@ -168,6 +169,7 @@ class Solver {
   ceres::Solver::Summary summary_;
   bool with_matrices_ = false;      // the IMU matrices are parameter blocks of the problem
   bool estimate_matrices_ = false;  // ... and free (else held at identity)
+  bool gravity_free_ = false;       // dg estimated (else held at 0: |g| = gravity_magnitude)
 };
 
 GroundTruthResult Solver::Run() {
@@ -247,6 +249,7 @@ void Solver::Initialise() {
     sqrt_info_[k] = imu::ImuStepSqrtInformation(noise_, imu_t_[k0_ + k + 1] - imu_t_[k0_ + k]);
   }
   with_matrices_ = estimate_matrices_ = opt_.imu_model == ImuModel::kScaleMisalignment;
+  gravity_free_ = opt_.estimate_gravity_magnitude && !estimate_matrices_;
   sigma_p_ = opt_.tracker_position_sigma_m;
   sigma_r_ = opt_.tracker_rotation_sigma_rad;
   tracker_used_.assign(tr_.t.size(), true);
@@ -457,6 +460,8 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
   }
   double* g = x_.world_q_gravity.data();
   p.AddParameterBlock(g, 4, NewGravityManifold());
+  p.AddParameterBlock(&x_.dg, 1);
+  if (!gravity_free_) p.SetParameterBlockConstant(&x_.dg);
   if (with_matrices_) {
     p.AddParameterBlock(x_.mg.data(), imu::NumMatrixParams(kShapes.gyro));
     p.AddParameterBlock(x_.ma.data(), imu::NumMatrixParams(kShapes.accel));
@@ -470,19 +475,20 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
     const int i = k0_ + k;
     const imu::ImuStepResidual step(Gyro(i), Gyro(i + 1), Accel(i), Accel(i + 1), imu_t_[i + 1] - imu_t_[i],
                                     opt_.gravity_magnitude, sqrt_info_[k]);
+    const double dt = imu_t_[i + 1] - imu_t_[i];
     if (with_matrices_) {
-      b.imu_blocks.push_back(
-          p.AddResidualBlock(imu::ImuStepResidualWithMatrices<kShapes.gyro, kShapes.accel>::Create(step),
-                             nullptr, x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(), x_.s[k + 1].data(),
-                             g, x_.mg.data(), x_.ma.data()));
-      b.block_time[b.imu_blocks.back()] = imu_t_[i];
+      b.imu_blocks.push_back(p.AddResidualBlock(
+          groundtruth::ImuStepGravityWithMatrices<kShapes.gyro, kShapes.accel>::Create(step, dt), nullptr,
+          x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(), x_.s[k + 1].data(), g, &x_.dg, x_.mg.data(),
+          x_.ma.data()));
     } else {
       b.imu_blocks.push_back(p.AddResidualBlock(
-          new ceres::AutoDiffCostFunction<imu::ImuStepResidual, 15, 4, 12, 4, 12, 4>(
-              new imu::ImuStepResidual(step)),
-          nullptr, x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(), x_.s[k + 1].data(), g));
-      b.block_time[b.imu_blocks.back()] = imu_t_[i];
+          new groundtruth::ImuStepGravityAnalytic(step, 0.5 * (Gyro(i) + Gyro(i + 1)),
+                                                  0.5 * (Accel(i) + Accel(i + 1)), dt,
+                                                  opt_.gravity_magnitude),
+          nullptr, x_.q[k].data(), x_.s[k].data(), x_.q[k + 1].data(), x_.s[k + 1].data(), g, &x_.dg));
     }
+    b.block_time[b.imu_blocks.back()] = imu_t_[i];
   }
   if (pose_) p.AddParameterBlock(x_.q_bs.data(), 4, rotation);
   p.AddParameterBlock(x_.t_bs.data(), 3);
@@ -651,6 +657,8 @@ void Solver::ChooseImuModel() {
   const std::vector<int> state_of_sample = state_of_sample_;
   const ceres::Solver::Summary summary = summary_;
   with_matrices_ = estimate_matrices_ = true;
+  gravity_free_ = false;  // held at the option under scale-misalignment (groundtruth_residuals.h)
+  x_.dg = 0.0;
   Reweight(/*gate=*/false);
   const std::string why = ImplausibleMatrices();
   if (why.empty()) {
@@ -663,6 +671,7 @@ void Solver::ChooseImuModel() {
   state_of_sample_ = state_of_sample;
   summary_ = summary;
   with_matrices_ = estimate_matrices_ = false;
+  gravity_free_ = opt_.estimate_gravity_magnitude;
   built_ = BuildProblem(/*robust=*/false, state_of_sample_);
   sel.reason += "; the scale-misalignment refit is implausible (" + why + "), so the calibrated fit is kept";
   res_.trust.Warn(
@@ -742,21 +751,30 @@ void Solver::ScoreTest() {
     return;
   }
   sel.tested = true;
-  // Beside it the form robust to time-correlated residuals, g^T V^-1 g with V = AtLeast(M, S)
-  // (marginal.h), reported but not deciding: here the Newey-West variance is estimated at the
-  // calibrated fit, whose residuals a real scale error makes smooth and long-correlated, so V
-  // grows with the very error tested and the robust test lost a 1 % scale error in simulation.
+  // The decision is the form robust to time-correlated residuals, as calibrate-imu-camera's:
+  // g^T V^-1 g with V = AtLeast(M, S) the Newey-West variance of the score (marginal.h), never
+  // below its white-noise variance, so that residuals correlated in time (which make g larger
+  // than S predicts) are not read as an IMU error; the white g^T S^-1 g is reported beside it.
+  // Its price: at the calibrated fit a real scale error makes the residuals smooth and
+  // long-correlated, so V grows with the very error tested and a small one goes unseen.
   sel.statistic = m.gradient.dot(c * m.gradient);
   sel.statistic_robust = m.gradient.dot(InverseInformation(AtLeast(m.M, m.S)) * m.gradient);
   sel.dof = kMatrixDof;
-  sel.p_value = imu::ChiSquareUpperTail(sel.statistic, sel.dof);
+  sel.p_value =
+      imu::ChiSquareUpperTail(opt_.imu_model_check_robust ? sel.statistic_robust : sel.statistic, sel.dof);
   sel.rejected = sel.p_value < opt_.imu_model_check_p_value;
   std::ostringstream os;
   os.precision(4);
-  os << "score test of the IMU scale/misalignment terms: chi^2 = " << sel.statistic << " on " << sel.dof
-     << " dof (" << sel.statistic_robust
-     << " in the form robust to time-correlated residuals), p = " << sel.p_value
-     << (sel.rejected ? ": the IMU shows scale/misalignment errors the calibrated model cannot represent"
+  if (opt_.imu_model_check_robust) {
+    os << "score test of the IMU scale/misalignment terms, robust to time-correlated residuals: chi^2 = "
+       << sel.statistic_robust << " on " << sel.dof << " dof (" << sel.statistic
+       << " taking the residuals as white), p = " << sel.p_value;
+  } else {
+    os << "score test of the IMU scale/misalignment terms taking the residuals as white: chi^2 = "
+       << sel.statistic << " on " << sel.dof << " dof (" << sel.statistic_robust
+       << " in the form robust to time-correlated residuals), p = " << sel.p_value;
+  }
+  os << (sel.rejected ? ": the IMU shows scale/misalignment errors the calibrated model cannot represent"
                       : ": no scale/misalignment errors visible");
   sel.reason = os.str();
 }
@@ -799,7 +817,9 @@ void Solver::Statistics() {
 void Solver::ExportStates() {
   res_.body_from_sensor =
       Rigid3d(Eigen::Map<const Quaterniond>(x_.q_bs.data()), Eigen::Map<const Vector3d>(x_.t_bs.data()));
-  res_.gravity_in_tracker = GravityInWorld(x_.world_q_gravity.data(), opt_.gravity_magnitude);
+  res_.gravity_magnitude_estimated = gravity_free_;
+  res_.gravity_magnitude = opt_.gravity_magnitude + x_.dg;
+  res_.gravity_in_tracker = GravityInWorld(x_.world_q_gravity.data(), res_.gravity_magnitude);
   res_.offset_reference_ns = NsFromSeconds(basis_.t_ref, t0_);
   res_.knot_spacing_s = basis_.spacing;
   res_.offset_params = x_.offset;
@@ -846,13 +866,14 @@ std::vector<double*> Solver::StateBlocks(const ceres::Problem& p) {
 }
 
 // The global blocks, in the order of Covariance's columns: R_BS (pose trackers), t_BS, gravity,
-// the offset parameters and, when asked, M_g and M_a.
+// the offset parameters, |g| (when estimated) and, when asked, M_g and M_a.
 std::vector<double*> Solver::GlobalBlocks(bool matrices) {
   std::vector<double*> blocks;
   if (pose_) blocks.push_back(x_.q_bs.data());
   blocks.push_back(x_.t_bs.data());
   blocks.push_back(x_.world_q_gravity.data());
   for (double& o : x_.offset) blocks.push_back(&o);
+  if (gravity_free_) blocks.push_back(&x_.dg);
   if (matrices) {
     blocks.push_back(x_.mg.data());
     blocks.push_back(x_.ma.data());
@@ -877,6 +898,7 @@ void Solver::Covariance() {
   StoreCovariance(c_white, nullptr);
   res_.body_from_sensor_covariance_white = res_.body_from_sensor_covariance;
   res_.gravity_direction_std_white_rad = res_.gravity_direction_std_rad;
+  res_.gravity_magnitude_std_white = res_.gravity_magnitude_std;
   res_.offset_cov_white = res_.offset_cov;
   res_.gyro_matrix_std_white = res_.gyro_matrix_std;
   res_.accel_matrix_std_white = res_.accel_matrix_std;
@@ -926,6 +948,8 @@ void Solver::StoreCovariance(const Eigen::MatrixXd& c, Trust* trust) {
   res_.gravity_direction_std_rad = std::sqrt(c.block(nrot + 3, nrot + 3, 2, 2).trace());
   const int oo = nrot + 3 + 2;
   res_.offset_cov = c.block(oo, oo, basis_.num_params, basis_.num_params);
+  const int og = oo + basis_.num_params;
+  res_.gravity_magnitude_std = gravity_free_ ? std::sqrt(std::max(0.0, c(og, og))) : 0.0;
   if (estimate_matrices_) {
     const Eigen::VectorXd sd = c.diagonal().tail(nm).cwiseMax(0.0).cwiseSqrt();
     const int ng = imu::NumMatrixParams(kShapes.gyro);

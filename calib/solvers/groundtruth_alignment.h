@@ -5,7 +5,8 @@
 //   - the body trajectory: one state per IMU sample inside the tracked span (R_RB, p_RB, v_RB,
 //     gyro bias, accelerometer bias), i.e. exactly the rows of state_groundtruth_estimate0;
 //   - T_BS = body_from_sensor (rotation only for a pose tracker; a prism has no orientation);
-//   - gravity g_R in the tracker frame (fixed magnitude, free direction);
+//   - gravity g_R in the tracker frame (free direction; |g| estimated with the calibrated IMU
+//     model, held at the option otherwise: GroundTruthOptions::estimate_gravity_magnitude);
 //   - optionally the IMU intrinsics M_g, M_a (scale-misalignment, calib/imu/imu_intrinsics.h:
 //     w_meas = M_g w + b_g, a_meas = M_a a + b_a; the gyroscope defines B, so M_g is lower
 //     triangular and M_a full), constant over the sequence;
@@ -34,13 +35,14 @@
 //   (R_BS and gyro bias from matched angular rates by FitRotationWithOffset, the states, gravity)
 //   -> robust solve (Huber loss, prior tracker noise) -> reweighted solves (tracker noise
 //   re-estimated from the residuals, outliers gated, plain least squares until the
-//   tracker-to-state association settles) -> IMU model (auto: score test of the IMU matrices at
+//   tracker-to-state association settles) -> IMU model (auto: robust score test of the IMU matrices at
 //   identity, and a scale-misalignment solve when it rejects) -> statistics -> covariance (marginal, of the
 //   global parameters) -> trust.
 //
 // Parameterisation: every rotation block (the per-state R_RB and R_BS) moves on the left,
 // R <- Exp(d) R (calib/core/manifolds.h NewRotationManifold); gravity is world_R_gravity with a
-// 2-dof tilt (NewGravityManifold). Covariances are in these tangents.
+// 2-dof tilt (NewGravityManifold) and |g| = gravity_magnitude + dg, dg a scalar block.
+// Covariances are in these tangents.
 #pragma once
 
 #include <string>
@@ -72,7 +74,14 @@ struct GroundTruthOptions {
   double search_range_s = 2.0;          // offset search over [-range, +range], s (>= 1)
   double search_coarse_step_s = 0.005;  // first grid step of the search, s
   double search_smoothing_s = 0.02;     // Gaussian sigma applied to both signals before the search, s
-  double gravity_magnitude = kDefaultGravityMagnitude;  // m/s^2, held fixed
+  // |g|, m/s^2: the value held where the data cannot tell it (see estimate_gravity_magnitude).
+  double gravity_magnitude = kDefaultGravityMagnitude;
+  // Estimate |g| where the motion determines it: with the calibrated IMU model (the
+  // accelerometer's scale is taken as right, and the tracker's metric accelerations with the
+  // attitude's changes separate |g| from the body-frame bias; groundtruth_residuals.h derives
+  // it). With the scale-misalignment model |g| is held at gravity_magnitude: the isotropic scale
+  // of M_a and |g| are then told apart only by the motion's own accelerations, a tenth of g.
+  bool estimate_gravity_magnitude = true;
   double max_tracker_rate_rad_s = 20.0;  // a jump faster than this between tracker samples is an outlier
   double max_tracker_speed_m_s = 10.0;   // same for position
   double outlier_threshold = 5.0;        // gate tracker residuals above this many sigma after round 1
@@ -83,6 +92,10 @@ struct GroundTruthOptions {
   // Score test: p below this rejects the calibrated model (1e-4: a 1 in 10,000 false alarm on a
   // truly calibrated IMU, as calibrate-imu-camera).
   double imu_model_check_p_value = 1e-4;
+  // The form of the score statistic that decides: robust to time-correlated residuals (as
+  // calibrate-imu-camera's), or the white one (more power against a real scale error, whose
+  // smooth misfit inflates the robust form's variance, but it reads correlated noise as one).
+  bool imu_model_check_robust = true;
   // The test is skipped when the motion does not excite the matrices: when any of their 15
   // entries would be estimated with a standard deviation above this (a term the data cannot
   // determine to 1% is not evidence of a scale error, and a rejection there would read other
@@ -171,10 +184,11 @@ struct FitCheck {
 // The choice between the calibrated and the scale-misalignment IMU model.
 struct ImuModelSelection {
   bool tested = false;            // the score test ran (auto only)
-  double statistic = 0.0;         // score (Lagrange multiplier) statistic, chi^2 with dof on a calibrated IMU
-  double statistic_robust = 0.0;  // g^T V^-1 g, V the Newey-West variance of the score (reported only)
+  double statistic = 0.0;         // white score (Lagrange multiplier) statistic g^T S^-1 g (reported only)
+  double statistic_robust = 0.0;  // g^T V^-1 g, V the Newey-West variance of the score: the decision
+  // ^ both chi^2 with dof on a calibrated IMU; p_value is the robust one's
   int dof = 0;
-  double p_value = 1.0;
+  double p_value = 1.0;   // of statistic_robust
   bool rejected = false;  // p_value < imu_model_check_p_value: the calibrated model is misspecified
   bool skipped = false;   // not tested (reason says why)
   std::string reason;     // the finding (or why skipped) in a sentence
@@ -199,6 +213,12 @@ struct GroundTruthResult {
   Eigen::Matrix<double, 6, 6> body_from_sensor_covariance = Eigen::Matrix<double, 6, 6>::Zero();
   // ^ [rotation (rad, small rotation applied on the left, body frame), translation (m)]
   Eigen::Vector3d gravity_in_tracker = Eigen::Vector3d::Zero();  // m/s^2
+  // |g| of the fit (m/s^2) with its std (correlation-robust and white; zero when held at the
+  // option, e.g. under the scale-misalignment model).
+  bool gravity_magnitude_estimated = false;
+  double gravity_magnitude = 0.0;
+  double gravity_magnitude_std = 0.0;
+  double gravity_magnitude_std_white = 0.0;
   double gravity_direction_std_rad = 0.0;  // sqrt of the trace of the 2-dof tilt covariance
   Eigen::Matrix<double, 6, 6> body_from_sensor_covariance_white = Eigen::Matrix<double, 6, 6>::Zero();
   double gravity_direction_std_white_rad = 0.0;

@@ -4,8 +4,13 @@
 
 #include <gtest/gtest.h>
 
+#include <ceres/ceres.h>
+
 #include "calib/core/constants.h"
+#include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
+#include "calib/imu/imu_residuals.h"
+#include "calib/solvers/groundtruth_residuals.h"
 
 namespace eurocalib::solvers {
 namespace {
@@ -260,8 +265,11 @@ TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
   EXPECT_EQ(r.tracker_position_m.count, r.cleaning.num_used);
 }
 
-// An IMU with scale and misalignment errors: auto rejects the calibrated model by the score test,
-// then the scale-misalignment fit recovers the matrices and T_BS.
+// An IMU with scale and misalignment errors: auto with the white score test rejects the
+// calibrated model, then the scale-misalignment fit recovers the matrices and T_BS. (The default,
+// robust form does not reject here: chi^2 26 on 15 dof against 7282 white, its Newey-West
+// variance estimated from the calibrated fit's smooth misfit, a loss of power the default pays for
+// not reading correlated noise as a scale error.)
 TEST(GroundTruthAlignment, AutoImuModelRecoversInjectedScaleAndMisalignment) {
   const Truth truth = MarkerTruth(/*drift=*/0.0);
   Eigen::Matrix3d mg, ma;
@@ -272,6 +280,7 @@ TEST(GroundTruthAlignment, AutoImuModelRecoversInjectedScaleAndMisalignment) {
   const Simulated sim = Simulate(truth, 20.0, true, 11, mg, ma);
   GroundTruthOptions opt;
   opt.imu_model = ImuModel::kAuto;
+  opt.imu_model_check_robust = false;
   const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   SCOPED_TRACE(r.BriefReport() + "; " + r.imu_model_selection.reason);
   EXPECT_TRUE(r.trust.usable());
@@ -309,6 +318,7 @@ TEST(GroundTruthAlignment, AutoImuModelKeepsTheCalibratedFitWhenTheRefitIsImplau
   const Simulated sim = Simulate(truth, 12.0, true, 12, mg, ma);
   GroundTruthOptions opt;
   opt.imu_model = ImuModel::kAuto;
+  opt.imu_model_check_robust = false;  // the white form: the path after a rejection is tested here
   opt.max_imu_matrix_deviation = 0.005;
   const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   SCOPED_TRACE(r.BriefReport() + "; " + r.imu_model_selection.reason);
@@ -401,6 +411,65 @@ TEST(GroundTruthAlignment, RejectsBadOptionsAndInputs) {
                std::invalid_argument);
   EXPECT_THROW(AngularRateRms(sim.imu, sim.tracker, 0.0, Quaterniond::Identity(), 0.02),
                std::invalid_argument);
+}
+
+// The analytic IMU step (with |g| free) against its autodiff twin, in the tangent spaces the
+// solver uses: states far from identity and from each other, biases and a |g| offset nonzero.
+TEST(GroundTruthResiduals, AnalyticImuStepJacobiansMatchAutodiff) {
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n(0.0, 1.0);
+  auto vec = [&](double s) { return Vector3d(s * n(rng), s * n(rng), s * n(rng)); };
+  io::ImuNoise noise;
+  noise.gyroscope_noise_density = 1.7e-4;
+  noise.gyroscope_random_walk = 1.9e-5;
+  noise.accelerometer_noise_density = 2.0e-3;
+  noise.accelerometer_random_walk = 3.0e-3;
+  for (int trial = 0; trial < 5; ++trial) {
+    const double dt = 0.005, g0 = kDefaultGravityMagnitude;
+    const Vector3d w0 = vec(2.0), w1 = w0 + vec(0.1), f0 = vec(3.0) + Vector3d(0, 0, 9.8), f1 = f0 + vec(0.2);
+    const imu::ImuStepResidual step(w0, w1, f0, f1, dt, g0, imu::ImuStepSqrtInformation(noise, dt));
+    std::array<double, 4> q0, q1, qg;
+    std::array<double, 12> s0, s1;
+    const Quaterniond r0 = so3::Exp<double>(vec(1.5));
+    const Quaterniond r1 = r0 * so3::Exp<double>(0.5 * (w0 + w1) * dt + vec(1e-3));
+    const Quaterniond rg = so3::Exp<double>(Vector3d(0.1 * n(rng), 0.1 * n(rng), 0.0));
+    std::copy(r0.coeffs().data(), r0.coeffs().data() + 4, q0.begin());
+    std::copy(r1.coeffs().data(), r1.coeffs().data() + 4, q1.begin());
+    std::copy(rg.coeffs().data(), rg.coeffs().data() + 4, qg.begin());
+    for (int c = 0; c < 12; ++c) {
+      s0[c] = 0.3 * n(rng);
+      s1[c] = s0[c] + 0.01 * n(rng);
+    }
+    double dg = 0.02;
+    ceres::Problem::Options po;
+    po.manifold_ownership = ceres::TAKE_OWNERSHIP;
+    ceres::Problem p(po);
+    ceres::Manifold* rotation = NewRotationManifold();
+    p.AddParameterBlock(q0.data(), 4, rotation);
+    p.AddParameterBlock(q1.data(), 4, rotation);
+    p.AddParameterBlock(qg.data(), 4, NewGravityManifold());
+    std::vector<double*> blocks = {q0.data(), s0.data(), q1.data(), s1.data(), qg.data(), &dg};
+    p.AddResidualBlock(groundtruth::ImuStepGravity::Create(step, dt), nullptr, blocks);
+    p.AddResidualBlock(
+        new groundtruth::ImuStepGravityAnalytic(step, 0.5 * (w0 + w1), 0.5 * (f0 + f1), dt, g0), nullptr,
+        blocks);
+    ceres::Problem::EvaluateOptions eo;
+    eo.parameter_blocks = blocks;
+    std::vector<double> r;
+    ceres::CRSMatrix crs;
+    p.Evaluate(eo, nullptr, &r, nullptr, &crs);
+    ASSERT_EQ(crs.num_rows, 30);
+    Eigen::MatrixXd J = Eigen::MatrixXd::Zero(crs.num_rows, crs.num_cols);
+    for (int i = 0; i < crs.num_rows; ++i)
+      for (int k = crs.rows[i]; k < crs.rows[i + 1]; ++k) J(i, crs.cols[k]) = crs.values[k];
+    const double scale = J.topRows(15).cwiseAbs().maxCoeff();
+    // Round-off of two evaluation orders of the same expressions, relative to the largest entry.
+    const double max_relative_jacobian_difference = 1e-9;
+    EXPECT_LT((J.topRows(15) - J.bottomRows(15)).cwiseAbs().maxCoeff() / scale,
+              max_relative_jacobian_difference)
+        << "trial " << trial;
+    for (int i = 0; i < 15; ++i) EXPECT_NEAR(r[i], r[15 + i], 1e-12 * std::max(1.0, std::abs(r[i])));
+  }
 }
 
 }  // namespace

@@ -17,6 +17,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <type_traits>
 #include <vector>
 
 #include <ceres/autodiff_cost_function.h>
@@ -72,6 +73,180 @@ struct OffsetBasis {
     const OffsetWeights w = At(t);
     return (w.a >= 0 ? w.wa * x[w.a] : 0.0) + (w.b >= 0 ? w.wb * x[w.b] : 0.0);
   }
+};
+
+// The IMU step (calib/imu/imu_residuals.h) with |g| = g0 + dg, dg one more scalar block. g_W
+// enters the step linearly, acc_W = R_mid a + g_W, so with u = g_W / |g| (the block's direction)
+//   r(g0 + dg) = r(g0) - dg u [0; dt^2/2; dt; 0; 0]   (rows r_R, r_p, r_v, r_bg, r_ba)
+// exactly, before whitening.
+//
+// What the data determine of |g|. Calibrated model: f = R^T (a_W - g_W) + b_a with a_W the
+// tracker's (metric) acceleration. A change |g| -> |g| (1 + e) is e |g| R^T u in the body frame;
+// only the accelerometer bias b_a could absorb it, and b_a is a slow random walk in the body frame
+// while R^T u turns with every tilt: |g| is determined as far as the attitude to gravity changes
+// faster than the bias may (the information grows with the tilts' variance; at a constant
+// attitude it is zero and the bias takes all of it). Scale-misalignment model:
+// f = M_a R^T (a_W - g_W) + b_a, and an isotropic scale s of M_a with |g| (1 + e) gives
+// s (1 + e) R^T (a_W / (1 + e) - g_W): s and |g| are told apart only through a_W, whose RMS is a
+// tenth of |g| on a hand-held or flying rig, so |g| is held at the option there (M_a's scale
+// then carries a local gravity's ratio, 0.3 % at most).
+// The tracker residuals propagate the state by tau, under half an IMU period, with the held
+// |g| alone: dg tau^2 / 2 < 0.03 m/s^2 * (2.5 ms)^2 / 2 = 1e-7 m, far below tracker noise.
+template <typename T>
+void AddGravityMagnitude(const T* q_wg, const T* dg, double dt, Eigen::Matrix<T, 15, 1>* r) {
+  const so3::Vec3<T> dgw = GravityInWorld(q_wg, 1.0) * dg[0];
+  r->template segment<3>(3) -= dgw * T(0.5 * dt * dt);
+  r->template segment<3>(6) -= dgw * T(dt);
+}
+
+// Blocks: q_k (4), s_k (12), q_k1 (4), s_k1 (12), world_q_gravity (4), dg (1).
+class ImuStepGravity {
+ public:
+  ImuStepGravity(const imu::ImuStepResidual& step, double dt) : step_(step), dt_(dt) {}
+
+  template <typename T>
+  bool operator()(const T* q_k, const T* s_k, const T* q_k1, const T* s_k1, const T* q_wg, const T* dg,
+                  T* residual) const {
+    Eigen::Matrix<T, 15, 1> r;
+    step_.Raw(q_k, s_k, q_k1, s_k1, q_wg, &r);
+    AddGravityMagnitude(q_wg, dg, dt_, &r);
+    step_.Whiten(r, residual);
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const imu::ImuStepResidual& step, double dt) {
+    return new ceres::AutoDiffCostFunction<ImuStepGravity, 15, 4, 12, 4, 12, 4, 1>(
+        new ImuStepGravity(step, dt));
+  }
+
+ private:
+  imu::ImuStepResidual step_;
+  double dt_;
+};
+
+// ImuStepGravity with analytic Jacobians (the autodiff one is its test): the solver's hot loop.
+// With w = gyro - bg_k, a = accel - ba_k, R_mid = R_k Exp(w dt/2), acc = R_mid a + g,
+// E = Exp(w dt)^T R_k^T R_k1, r_R = Log(E), and the left perturbations R <- Exp(d) R:
+//   dr_R/dd_k1 = Jr^-1(r_R) R_k1^T,  dr_R/dd_k = -Jr^-1(r_R) R_k1^T,
+//   dr_R/dbg_k = Jr^-1(r_R) (R_k^T R_k1)^T Jr(-w dt) dt   (Exp(x + y) = Exp(x) Exp(Jr(x) y)),
+//   dacc/dd_k = -[R_mid a]x,  dacc/dbg_k = R_mid [a]x Jr(w dt/2) dt/2,  dacc/dba_k = -R_mid,
+//   dacc/dg = I,  g = (g0 + dg) q_wg (0, 0, -1),
+// r_p = p_k1 - p_k - v_k dt - acc dt^2/2, r_v = v_k1 - v_k - acc dt, and the bias rows are
+// differences. A rotation block's Jacobian is handed to Ceres in its 4 ambient coordinates as
+// J_tan P^+, P = d(Exp(d) q)/dd at 0 = 1/2 [q_w I - [q_v]x; -q_v^T] (4 x 3) with P^T P = I/4, so
+// P^+ = 4 P^T and Ceres' product with P gives back J_tan; the gravity block's is the exact
+// derivative of Eigen's q * v = v + 2 q_w (q_v x v) + 2 q_v x (q_v x v) in its 4 coordinates.
+class ImuStepGravityAnalytic : public ceres::SizedCostFunction<15, 4, 12, 4, 12, 4, 1> {
+ public:
+  ImuStepGravityAnalytic(const imu::ImuStepResidual& step, const Eigen::Vector3d& gyro_mean,
+                         const Eigen::Vector3d& accel_mean, double dt, double g0)
+      : step_(step), gyro_(gyro_mean), accel_(accel_mean), dt_(dt), g0_(g0) {}
+
+  bool Evaluate(double const* const* x, double* residuals, double** jacobians) const override {
+    using Eigen::Matrix3d;
+    using Eigen::Vector3d;
+    Eigen::Matrix<double, 15, 1> r;
+    step_.Raw(x[0], x[1], x[2], x[3], x[4], &r);
+    AddGravityMagnitude(x[4], x[5], dt_, &r);
+    step_.Whiten(r, residuals);
+    if (jacobians == nullptr) return true;
+    const Eigen::Map<const Eigen::Quaterniond> q0(x[0]), q1(x[2]), qg(x[4]);
+    const Matrix3d R0 = q0.toRotationMatrix(), R1 = q1.toRotationMatrix();
+    const Vector3d w = gyro_ - Eigen::Map<const Vector3d>(x[1] + 6);
+    const Vector3d a = accel_ - Eigen::Map<const Vector3d>(x[1] + 9);
+    const double dt = dt_;
+    const Matrix3d R_mid = R0 * so3::Exp<double>(0.5 * dt * w).toRotationMatrix();
+    const Matrix3d jr_inv = so3::RightJacobian(r.head<3>()).inverse();
+    const Matrix3d dacc_dd0 = -so3::Hat<double>(R_mid * a);
+    const Matrix3d dacc_dbg = R_mid * so3::Hat<double>(a) * so3::RightJacobian(0.5 * dt * w) * (0.5 * dt);
+    const double h = 0.5 * dt * dt;
+    // Unwhitened tangent Jacobians: rotation blocks 15 x 3, states 15 x 12, gravity 15 x 3
+    // (d r / d g), |g| 15 x 1.
+    Eigen::Matrix<double, 15, 3> j_q0 = Eigen::Matrix<double, 15, 3>::Zero(), j_q1 = j_q0, j_g = j_q0;
+    Eigen::Matrix<double, 15, 12> j_s0 = Eigen::Matrix<double, 15, 12>::Zero(), j_s1 = j_s0;
+    j_q1.block<3, 3>(0, 0) = jr_inv * R1.transpose();
+    j_q0.block<3, 3>(0, 0) = -j_q1.block<3, 3>(0, 0);
+    j_q0.block<3, 3>(3, 0) = -h * dacc_dd0;
+    j_q0.block<3, 3>(6, 0) = -dt * dacc_dd0;
+    const Matrix3d I = Matrix3d::Identity();
+    j_s0.block<3, 3>(3, 0) = -I;
+    j_s0.block<3, 3>(3, 3) = -dt * I;
+    j_s0.block<3, 3>(6, 3) = -I;
+    j_s0.block<3, 3>(0, 6) = jr_inv * (R0.transpose() * R1).transpose() * so3::RightJacobian(-dt * w) * dt;
+    j_s0.block<3, 3>(3, 6) = -h * dacc_dbg;
+    j_s0.block<3, 3>(6, 6) = -dt * dacc_dbg;
+    j_s0.block<3, 3>(3, 9) = h * R_mid;
+    j_s0.block<3, 3>(6, 9) = dt * R_mid;
+    j_s0.block<6, 6>(9, 6) = -Eigen::Matrix<double, 6, 6>::Identity();
+    j_s1.block<3, 3>(3, 0) = I;
+    j_s1.block<3, 3>(6, 3) = I;
+    j_s1.block<6, 6>(9, 6) = Eigen::Matrix<double, 6, 6>::Identity();
+    j_g.block<3, 3>(3, 0) = -h * I;
+    j_g.block<3, 3>(6, 0) = -dt * I;
+    const Eigen::Matrix<double, 15, 15>& W = step_.sqrt_information();
+    auto put = [](double* out, const auto& m) {
+      using M = std::decay_t<decltype(m.eval())>;
+      Eigen::Map<Eigen::Matrix<double, 15, M::ColsAtCompileTime, Eigen::RowMajor>> j(out);
+      j = m;
+    };
+    auto rotation = [&](const Eigen::Matrix<double, 15, 3>& jt, const Eigen::Quaterniond& q, double* out) {
+      Eigen::Matrix<double, 3, 4> Q;  // 4 P^T
+      Q.leftCols<3>() = 2.0 * (q.w() * I + so3::Hat<double>(q.vec()));
+      Q.col(3) = -2.0 * q.vec();
+      put(out, W * jt * Q);
+    };
+    if (jacobians[0] != nullptr) rotation(j_q0, q0, jacobians[0]);
+    if (jacobians[1] != nullptr) put(jacobians[1], W * j_s0);
+    if (jacobians[2] != nullptr) rotation(j_q1, q1, jacobians[2]);
+    if (jacobians[3] != nullptr) put(jacobians[3], W * j_s1);
+    const Vector3d v(0.0, 0.0, -1.0), u = qg.vec();
+    if (jacobians[4] != nullptr) {
+      // d (q * v) / d (q_x, q_y, q_z, q_w), then times |g|.
+      Eigen::Matrix<double, 3, 4> dgq;
+      dgq.leftCols<3>() = -2.0 * qg.w() * so3::Hat<double>(v) - 2.0 * so3::Hat<double>(u.cross(v)) -
+                          2.0 * so3::Hat<double>(u) * so3::Hat<double>(v);
+      dgq.col(3) = 2.0 * u.cross(v);
+      put(jacobians[4], W * j_g * dgq * (g0_ + x[5][0]));
+    }
+    if (jacobians[5] != nullptr) {
+      const Eigen::Matrix<double, 15, 1> jd = W * j_g * (qg * v);
+      std::copy(jd.data(), jd.data() + 15, jacobians[5]);
+    }
+    return true;
+  }
+
+ private:
+  imu::ImuStepResidual step_;
+  Eigen::Vector3d gyro_, accel_;  // the step's averages of the two samples
+  double dt_, g0_;
+};
+
+// The same with the IMU matrices (shapes G, A). Blocks: as ImuStepGravity, then M_g, M_a.
+template <imu::MatrixShape G, imu::MatrixShape A>
+class ImuStepGravityWithMatrices {
+ public:
+  ImuStepGravityWithMatrices(const imu::ImuStepResidual& step, double dt) : step_(step), dt_(dt) {}
+
+  template <typename T>
+  bool operator()(const T* q_k, const T* s_k, const T* q_k1, const T* s_k1, const T* q_wg, const T* dg,
+                  const T* mg, const T* ma, T* residual) const {
+    static constexpr imu::ImuMatrixShapes kShapes{G, A};
+    Eigen::Matrix<T, 15, 1> r;
+    step_.Raw(q_k, s_k, q_k1, s_k1, q_wg, &r, &kShapes, mg, ma);
+    AddGravityMagnitude(q_wg, dg, dt_, &r);
+    step_.Whiten(r, residual);
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const imu::ImuStepResidual& step, double dt) {
+    return new ceres::AutoDiffCostFunction<ImuStepGravityWithMatrices, 15, 4, 12, 4, 12, 4, 1,
+                                           imu::NumMatrixParams(G), imu::NumMatrixParams(A)>(
+        new ImuStepGravityWithMatrices(step, dt));
+  }
+
+ private:
+  imu::ImuStepResidual step_;
+  double dt_;
 };
 
 // Blocks: q_k (4, world_from_body), s_k (12), world_q_gravity (4), q_bs (4, body_from_sensor),
