@@ -157,6 +157,41 @@ def test_synthetic_truth_is_recovered_within_tolerances_and_reported_sigmas(tmp_
     assert abs(drift - truth["clock_drift"]) < 3 * drift_std, (drift, truth["clock_drift"], drift_std)
 
 
+def _estimate_shifts(r, ref) -> dict:
+    """r's estimates minus ref's, each in r's stated stds: T_BS rotation and translation per axis
+    (body frame), the offset at its reference and the drift."""
+    from eurocalib.cross_validation import rotation_difference_rad
+
+    sd = np.sqrt(np.diag(r.T_BS_covariance))
+    o_std = np.sqrt(np.diag(r.offset.cov))
+    return {"rotation": np.abs(rotation_difference_rad(r.T_BS[:3, :3], ref.T_BS[:3, :3])) / sd[:3],
+            "translation": np.abs(r.T_BS[:3, 3] - ref.T_BS[:3, 3]) / sd[3:],
+            "offset": np.abs(r.offset.params - ref.offset.params) / o_std}
+
+
+# 0.035 % and 0.27 % from standard gravity: about 50 deg latitude, and the equator.
+@pytest.mark.parametrize("local_gravity", [9.81, 9.78])
+def test_local_gravity_is_estimated_and_moves_no_estimate_beyond_its_std(tmp_path, local_gravity):
+    """A world whose |g| is not the standard 9.80655: the default run (|g| estimated from the
+    standard value) lands where a run told the exact |g| and holding it does, within a stated std
+    for every estimate, and states |g| within 3 of its stds."""
+    from eurocalib import groundtruth, synthetic
+
+    seq = tmp_path / "seq"
+    synthetic.generate(seq, "vicon_room", seed=11, duration=20.0, images=False, time_offset=0.1,
+                       gravity_magnitude=local_gravity)
+    exact = groundtruth.align(seq, sensor="vicon0", gravity=local_gravity, estimate_gravity=False)
+    r = groundtruth.align(seq, sensor="vicon0")
+    assert r.usable and exact.usable, (r.problems, exact.problems)
+    g = r.gravity_magnitude
+    assert g["estimated"] and not exact.gravity_magnitude["estimated"]
+    assert abs(g["value_m_s2"] - local_gravity) < 3 * g["std_m_s2"], g
+    assert g["std_m_s2"] < 0.01, g  # a tenth of the 0.27 % a local gravity can differ by
+    shifts = _estimate_shifts(r, exact)
+    for name, n_sigma in shifts.items():
+        assert np.all(n_sigma < 1.0), (name, n_sigma)
+
+
 def test_bad_inputs_exit_1_with_a_message(tmp_path, shared_data):
     data = tmp_path / "d"
     (data / "mav0" / "vicon0").mkdir(parents=True)
@@ -292,7 +327,9 @@ def test_scale_misalignment_is_recovered_from_an_imu_with_injected_errors(short_
     v[:, :3] = v[:, :3] @ M_G.T
     v[:, 3:] = v[:, 3:] @ M_A.T
     _core.write_timed_table(str(path), "imu", t["t_ns"], v)
-    r = groundtruth.align(seq, sensor="vicon0", imu_model="auto", gravity=_gravity(seq))
+    # The white form decides: the default robust one has too little power for these 1 % errors on
+    # 10 s (test_the_robust_score_test_misses_one_percent_scale_errors_on_10_s).
+    r = groundtruth.align(seq, sensor="vicon0", imu_model="auto", gravity=_gravity(seq), imu_model_check_robust=False)
     assert r.usable, r.problems
     m = r.imu_model
     assert m["model"] == "scale-misalignment" and m["selection"]["rejected"], m["selection"]
@@ -309,6 +346,24 @@ def test_scale_misalignment_is_recovered_from_an_imu_with_injected_errors(short_
     rot_err = geometry.rotation_difference_deg(r.T_BS[:3, :3], T_true[:3, :3])
     rot_std = np.degrees(np.sqrt(np.sum(np.diag(r.T_BS_covariance)[:3])))
     assert rot_err < 0.3 and rot_err < 3 * rot_std, (rot_err, rot_std)  # max_rotation_error_deg
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the correlation-robust score test (its Newey-West middle term estimated at the calibrated fit, whose "
+    "residuals a real scale error makes smooth) has too little power for 1 % scale errors on 10 s: chi^2 15 "
+    "on 15 dof (2075 white), p 0.39, above the 1e-4 decision level"))
+def test_the_robust_score_test_misses_one_percent_scale_errors_on_10_s(short_vicon, tmp_path):
+    from eurocalib import _core, groundtruth
+
+    seq = tmp_path / "seq"
+    shutil.copytree(short_vicon, seq)
+    path = seq / "mav0" / "imu0" / "data.csv"
+    t = _core.read_timed_table(str(path), "imu")
+    v = np.asarray(t["values"], float).copy()
+    v[:, :3], v[:, 3:] = v[:, :3] @ M_G.T, v[:, 3:] @ M_A.T
+    _core.write_timed_table(str(path), "imu", t["t_ns"], v)
+    r = groundtruth.align(seq, sensor="vicon0", imu_model="auto", gravity=_gravity(seq))
+    assert r.imu_model["selection"]["rejected"], r.imu_model["selection"]
 
 
 def test_tracker_noise_option_sets_the_trust_limit(short_vicon, tmp_path):

@@ -1,8 +1,5 @@
 // align-groundtruth: the batch ground-truth alignment (calib/solvers/groundtruth_alignment.h).
-#include <memory>
-
 #include <pybind11/eigen.h>
-#include <pybind11/functional.h>
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
@@ -158,6 +155,10 @@ py::dict ResultDict(const GroundTruthResult& r, const GroundTruthOptions& o) {
       py::arg("gravity_in_tracker") = Eigen::Vector3d(r.gravity_in_tracker),
       py::arg("gravity_direction_std_rad") = r.gravity_direction_std_rad,
       py::arg("gravity_direction_std_white_rad") = r.gravity_direction_std_white_rad,
+      py::arg("gravity_magnitude") = py::dict(py::arg("value_m_s2") = r.gravity_magnitude,
+                                              py::arg("estimated") = r.gravity_magnitude_estimated,
+                                              py::arg("std_m_s2") = r.gravity_magnitude_std,
+                                              py::arg("std_white_m_s2") = r.gravity_magnitude_std_white),
       py::arg("offset") = offset, py::arg("state_t_ns") = ToArray(r.state_t_ns), py::arg("groundtruth") = gt,
       py::arg("search") = SearchDict(r.search),
       py::arg("initial_rotation_BS_wxyz") = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z()),
@@ -174,103 +175,89 @@ py::dict ResultDict(const GroundTruthResult& r, const GroundTruthOptions& o) {
       py::arg("warnings") = r.trust.warnings, py::arg("brief") = r.BriefReport());
 }
 
-// RunHooks for a solve without the GIL: Ctrl-C through Python's signal handlers, progress to a
-// Python callable (with the GIL). An exception raised by the callable stops the solve and is
-// re-raised once the solver has returned (see Rethrow).
-struct PythonHooks {
-  explicit PythonHooks(py::object progress_callable) : progress_fn(std::move(progress_callable)) {
-    hooks.interrupted = [this] { return callback_error != nullptr || InterruptRequested(); };
-    if (progress_fn.is_none()) return;
-    hooks.progress = [this](const solvers::Progress& p) {
-      py::gil_scoped_acquire gil;
-      if (callback_error) return;
-      try {
-        progress_fn(py::dict(py::arg("stage") = p.stage, py::arg("stage_index") = p.stage_index,
-                             py::arg("num_stages") = p.num_stages, py::arg("iteration") = p.iteration,
-                             py::arg("max_iterations") = p.max_iterations, py::arg("cost") = p.cost));
-      } catch (py::error_already_set& e) {
-        callback_error = std::make_unique<py::error_already_set>(std::move(e));
-      }
-    };
-  }
-  // With the GIL: the callable's exception, if it raised one.
-  void Rethrow() {
-    if (callback_error) {
-      std::unique_ptr<py::error_already_set> e = std::move(callback_error);
-      throw std::move(*e);
-    }
-  }
-  ~PythonHooks() {
-    if (callback_error) {
-      py::gil_scoped_acquire gil;
-      callback_error.reset();
-    }
-  }
-  py::object progress_fn;
-  std::unique_ptr<py::error_already_set> callback_error;
-  solvers::RunHooks hooks;
-};
+const char* TrackerKindName(solvers::TrackerKind k) {
+  return k == solvers::TrackerKind::kPose ? "pose" : "position";
+}
 
-GroundTruthOptions MakeOptions(int tracker_columns, const std::string& offset_model, double knot_spacing_s,
-                               double search_range_s, double search_smoothing_s, double gravity_magnitude,
-                               double outlier_threshold, int max_iterations, int num_threads,
-                               const std::string& imu_model, double tracker_position_sigma_m,
-                               double tracker_rotation_sigma_rad) {
-  GroundTruthOptions o;
-  o.tracker = tracker_columns == 7 ? solvers::TrackerKind::kPose : solvers::TrackerKind::kPosition;
-  o.offset_model = ParseOffsetModel(offset_model);
-  o.knot_spacing_s = knot_spacing_s;
-  o.search_range_s = search_range_s;
-  o.search_smoothing_s = search_smoothing_s;
-  o.gravity_magnitude = gravity_magnitude;
-  o.outlier_threshold = outlier_threshold;
-  o.max_iterations = max_iterations;
-  o.num_threads = num_threads;
-  o.imu_model = ParseImuModel(imu_model);
-  o.tracker_position_sigma_m = tracker_position_sigma_m;
-  o.tracker_rotation_sigma_rad = tracker_rotation_sigma_rad;
-  return o;
+solvers::TrackerKind ParseTrackerKind(const std::string& name) {
+  if (name == "pose") return solvers::TrackerKind::kPose;
+  if (name == "position") return solvers::TrackerKind::kPosition;
+  throw std::invalid_argument("tracker " + name + " (expected pose or position)");
+}
+
+// GroundTruthOptions as a class: its default instance is the one home of every default (the
+// Python API and the CLI pass None for "keep it", and --help reads the defaults from here).
+void BindOptions(py::module_& m) {
+  using O = GroundTruthOptions;
+  py::class_<O>(m, "GroundTruthOptions",
+                "Options of align_groundtruth (calib/solvers/groundtruth_alignment.h); SI units.")
+      .def(py::init<>())
+      .def_property(
+          "tracker", [](const O& o) { return TrackerKindName(o.tracker); },
+          [](O& o, const std::string& v) { o.tracker = ParseTrackerKind(v); },
+          "pose | position (align_groundtruth sets it from the tracker columns)")
+      .def_property(
+          "offset_model", [](const O& o) { return OffsetModelName(o.offset_model); },
+          [](O& o, const std::string& v) { o.offset_model = ParseOffsetModel(v); },
+          "constant | linear | piecewise-linear")
+      .def_readwrite("knot_spacing_s", &O::knot_spacing_s)
+      .def_readwrite("search_range_s", &O::search_range_s)
+      .def_readwrite("search_coarse_step_s", &O::search_coarse_step_s)
+      .def_readwrite("search_smoothing_s", &O::search_smoothing_s)
+      .def_readwrite("gravity_magnitude", &O::gravity_magnitude)
+      .def_readwrite("estimate_gravity_magnitude", &O::estimate_gravity_magnitude)
+      .def_readwrite("max_tracker_rate_rad_s", &O::max_tracker_rate_rad_s)
+      .def_readwrite("max_tracker_speed_m_s", &O::max_tracker_speed_m_s)
+      .def_readwrite("outlier_threshold", &O::outlier_threshold)
+      .def_readwrite("dropout_factor", &O::dropout_factor)
+      .def_readwrite("irregular_fraction", &O::irregular_fraction)
+      .def_readwrite("min_segment_s", &O::min_segment_s)
+      .def_property(
+          "imu_model", [](const O& o) { return ImuModelName(o.imu_model); },
+          [](O& o, const std::string& v) { o.imu_model = ParseImuModel(v); },
+          "calibrated | scale-misalignment | auto")
+      .def_readwrite("imu_model_check_p_value", &O::imu_model_check_p_value)
+      .def_readwrite("imu_model_check_robust", &O::imu_model_check_robust)
+      .def_readwrite("max_imu_matrix_std", &O::max_imu_matrix_std)
+      .def_readwrite("max_imu_matrix_deviation", &O::max_imu_matrix_deviation)
+      .def_readwrite("max_iterations", &O::max_iterations)
+      .def_readwrite("num_threads", &O::num_threads)
+      .def_readwrite("tracker_position_sigma_m", &O::tracker_position_sigma_m)
+      .def_readwrite("tracker_rotation_sigma_rad", &O::tracker_rotation_sigma_rad)
+      .def_readwrite("max_tracker_noise_ratio", &O::max_tracker_noise_ratio)
+      .def_readwrite("max_tracker_whitened_rms", &O::max_tracker_whitened_rms)
+      .def_readwrite("max_outlier_fraction", &O::max_outlier_fraction)
+      .def_readwrite("max_imu_chi2_per_n", &O::max_imu_chi2_per_n)
+      .def("check", &O::Check);
 }
 
 py::dict Align(const I64Array& imu_t_ns, const Eigen::MatrixXd& imu_values, const io::ImuNoise& noise,
                const I64Array& tracker_t_ns, const Eigen::MatrixXd& tracker_values,
-               const std::string& offset_model, double knot_spacing_s, double search_range_s,
-               double search_smoothing_s, double gravity_magnitude, double outlier_threshold,
-               int max_iterations, int num_threads, const std::string& imu_model,
-               double tracker_position_sigma_m, double tracker_rotation_sigma_rad, py::object progress) {
+               const GroundTruthOptions& options, const py::object& progress) {
   const solvers::ImuSamples imu = MakeImu(imu_t_ns, imu_values);
   const solvers::TrackerSamples tr = MakeTracker(tracker_t_ns, tracker_values);
-  const GroundTruthOptions o =
-      MakeOptions(static_cast<int>(tracker_values.cols()), offset_model, knot_spacing_s, search_range_s,
-                  search_smoothing_s, gravity_magnitude, outlier_threshold, max_iterations, num_threads,
-                  imu_model, tracker_position_sigma_m, tracker_rotation_sigma_rad);
-  PythonHooks hooks(std::move(progress));
+  GroundTruthOptions o = options;
+  o.tracker = tracker_values.cols() == 7 ? solvers::TrackerKind::kPose : solvers::TrackerKind::kPosition;
+  const PythonHooks hooks(progress);
   GroundTruthResult r;
-  try {
+  {
     py::gil_scoped_release release;
-    r = solvers::AlignGroundTruth(imu, noise, tr, o, hooks.hooks);
-  } catch (const solvers::Interrupted&) {
-    hooks.Rethrow();  // the progress callable raised: its exception, not an interrupt
-    throw;            // Ctrl-C: the module's translator makes it KeyboardInterrupt
+    r = solvers::AlignGroundTruth(imu, noise, tr, o, hooks.hooks());
   }
-  hooks.Rethrow();  // the callable raised at the last report, after the last interrupt poll
+  hooks.RaisePending();  // the progress callable raised after the last interrupt poll
   return ResultDict(r, o);
 }
 
 }  // namespace
 
 void BindGroundTruth(py::module_& m) {
-  m.attr("default_gravity_magnitude") = kDefaultGravityMagnitude;  // m/s^2, calib/core/constants.h
+  BindOptions(m);
   m.def(
       "align_groundtruth", &Align, py::arg("imu_t_ns"), py::arg("imu_values"), py::arg("noise"),
-      py::arg("tracker_t_ns"), py::arg("tracker_values"), py::arg("offset_model") = "linear",
-      py::arg("knot_spacing_s") = 10.0, py::arg("search_range_s") = 2.0, py::arg("search_smoothing_s") = 0.02,
-      py::arg("gravity_magnitude") = kDefaultGravityMagnitude, py::arg("outlier_threshold") = 5.0,
-      py::arg("max_iterations") = 30, py::arg("num_threads") = 1, py::arg("imu_model") = "calibrated",
-      py::arg("tracker_position_sigma_m") = GroundTruthOptions{}.tracker_position_sigma_m,
-      py::arg("tracker_rotation_sigma_rad") = GroundTruthOptions{}.tracker_rotation_sigma_rad,
+      py::arg("tracker_t_ns"), py::arg("tracker_values"), py::arg("options") = GroundTruthOptions(),
       py::arg("progress") = py::none(),
-      "Batch ground-truth alignment. tracker_values: N x 7 (pose: p, q wxyz) or N x 3 (position).\n"
+      "Batch ground-truth alignment. tracker_values: N x 7 (pose: p, q wxyz) or N x 3 (position);\n"
+      "options: GroundTruthOptions (its tracker is set from the columns).\n"
       "progress: optional callable(dict(stage, stage_index, num_stages, iteration, max_iterations, cost)),\n"
       "called with the GIL at each stage start (iteration -1) and each solver iteration.\n"
       "Returns a dict (see eurocalib.groundtruth.align). Releases the GIL; Ctrl-C interrupts.");

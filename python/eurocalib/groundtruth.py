@@ -155,6 +155,8 @@ class AlignmentResult:
     T_BS_covariance_white: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
     gravity_direction_std_white_rad: float = 0.0
     residual_correlation: dict = field(default_factory=dict)
+    # |g|: value_m_s2, estimated (False: held at the option), std_m_s2, std_white_m_s2
+    gravity_magnitude: dict = field(default_factory=dict)
 
     @property
     def usable(self) -> bool:
@@ -193,7 +195,7 @@ def _result_from_core(d: dict, inputs: AlignmentInputs, wall_time_s: float) -> A
         problems=list(d["problems"]), warnings=list(d["warnings"]),
         T_BS_covariance_white=np.asarray(d["T_BS_covariance_white"]),
         gravity_direction_std_white_rad=float(d["gravity_direction_std_white_rad"]),
-        residual_correlation=dict(d["residual_correlation"]))
+        residual_correlation=dict(d["residual_correlation"]), gravity_magnitude=dict(d["gravity_magnitude"]))
 
 
 def _gap_findings(r: AlignmentResult) -> None:
@@ -273,22 +275,61 @@ def _window(table: dict, window) -> dict:
     return {k: (v[sel] if isinstance(v, np.ndarray) and len(v) == len(t) else v) for k, v in table.items()}
 
 
-def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model: str = "linear",
-          knot_spacing_s: float = 10.0, search_range_s: float = 2.0, smoothing_s: float = 0.02,
-          gravity: float | None = None, outlier_threshold: float = 5.0, max_iterations: int = 30,
-          threads: int = 1, imu_model: str = "calibrated", progress=None,
+# The API's option names, by the GroundTruthOptions field each one sets (None keeps the C++
+# default of calib/solvers/groundtruth_alignment.h, the one home of every default).
+OPTION_FIELDS = {"offset_model": "offset_model", "knot_spacing_s": "knot_spacing_s",
+                 "search_range_s": "search_range_s", "smoothing_s": "search_smoothing_s",
+                 "gravity": "gravity_magnitude", "estimate_gravity": "estimate_gravity_magnitude",
+                 "outlier_threshold": "outlier_threshold", "max_iterations": "max_iterations",
+                 "threads": "num_threads", "imu_model": "imu_model",
+                 "imu_model_check_robust": "imu_model_check_robust"}
+
+
+def make_options(tracker_noise: tuple | None = None, **options):
+    """GroundTruthOptions from align()'s option names (OPTION_FIELDS; None keeps the default),
+    checked by the C++ Check(): OptionError names the refused field."""
+    unknown = [k for k in options if k not in OPTION_FIELDS]
+    if unknown:
+        raise TypeError(f"unknown option {unknown[0]!r} (expected one of {', '.join(OPTION_FIELDS)})")
+    if options.get("offset_model") not in (None, *OFFSET_MODELS):
+        raise InputError(f"offset model {options['offset_model']!r} (expected one of {', '.join(OFFSET_MODELS)})")
+    if options.get("imu_model") not in (None, *IMU_MODELS):
+        raise InputError(f"IMU model {options['imu_model']!r} (expected one of {', '.join(IMU_MODELS)})")
+    fields = {OPTION_FIELDS[k]: v for k, v in options.items()}
+    sp, sr = tracker_noise or (None, None)
+    return options_from_fields(**fields, tracker_position_sigma_m=sp, tracker_rotation_sigma_rad=sr)
+
+
+def options_from_fields(**fields):
+    """GroundTruthOptions with the given fields (their C++ names; None keeps the default), checked."""
+    from eurocalib import _core, _solver
+
+    return _solver.set_options(_core.GroundTruthOptions(), **fields)
+
+
+def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model: str | None = None,
+          knot_spacing_s: float | None = None, search_range_s: float | None = None,
+          smoothing_s: float | None = None, gravity: float | None = None, estimate_gravity: bool | None = None,
+          outlier_threshold: float | None = None, max_iterations: int | None = None,
+          threads: int | None = None, imu_model: str | None = None, imu_model_check_robust: bool | None = None,
+          progress=None,
           imu_intrinsics: dict | None = None, tracker_noise: tuple | None = None,
           time_window_ns: tuple | None = None) -> AlignmentResult:
     """Align the tracker SENSOR of DATASET with its IMU.
 
+    Every solver option left None keeps the default of the C++ GroundTruthOptions
+    (_core.GroundTruthOptions(); calib/solvers/groundtruth_alignment.h).
     dataset: path or eurocalib.Dataset. sensor: a pose (vicon0) or position (leica0) tracker
     (None: pick_tracker). offset_model: constant | linear | piecewise-linear (knots every
     knot_spacing_s, tracker clock). search_range_s: the initial offset search covers
-    [-range, +range] (>= 1 s). gravity: |g| in m/s^2, held fixed (None: the core's default,
-    Kalibr's 9.80655; pass a synth sequence's |gravity_world| from its truth.yaml). imu_model:
+    [-range, +range] (>= 1 s). gravity: |g| in m/s^2 where it is held (Kalibr's 9.80655 by
+    default; a synth sequence's truth.yaml states its |gravity_world|). estimate_gravity: estimate
+    |g| where the motion determines it (the calibrated IMU model; default True), reported in
+    result.gravity_magnitude with its std. imu_model:
     calibrated (the IMU's scale and axes are right) | scale-misalignment (gyro and accelerometer
     matrices estimated, calib/imu/imu_intrinsics.h) | auto (calibrated, then a score test of the
-    matrices; scale-misalignment when it rejects at p < 1e-4 and the refit is plausible).
+    matrices robust to time-correlated residuals; scale-misalignment when it rejects at p < 1e-4
+    and the refit is plausible; imu_model_check_robust=False decides by the white form instead).
     tracker_noise: (position m, rotation rad), the tracker's 1-sigma noise per axis that the first
     solve weights with and the trust check measures the residuals against (None, or either entry
     None: the core's 1 mm, 0.29 deg of motion capture). progress: optional
@@ -305,13 +346,13 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     from eurocalib import _core
     from eurocalib.io.dataset import Dataset, open_dataset
 
-    if offset_model not in OFFSET_MODELS:
-        raise InputError(f"offset model {offset_model!r} (expected one of {', '.join(OFFSET_MODELS)})")
-    if imu_model not in IMU_MODELS:
-        raise InputError(f"IMU model {imu_model!r} (expected one of {', '.join(IMU_MODELS)})")
+    options = make_options(tracker_noise=tracker_noise, offset_model=offset_model, knot_spacing_s=knot_spacing_s,
+                           search_range_s=search_range_s, smoothing_s=smoothing_s, gravity=gravity,
+                           estimate_gravity=estimate_gravity, outlier_threshold=outlier_threshold,
+                           max_iterations=max_iterations, threads=threads, imu_model=imu_model,
+                           imu_model_check_robust=imu_model_check_robust)
     ds = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     sensor = pick_tracker(ds, sensor)
-    gravity = float(_core.default_gravity_magnitude if gravity is None else gravity)
     s, i, imu_table, trk_table = _read_inputs(ds, sensor, imu)
     if time_window_ns is not None:
         imu_table, trk_table = (_window(t, time_window_ns) for t in (imu_table, trk_table))
@@ -328,19 +369,12 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
         imu_table = {**imu_table, "values": np.hstack([w, f])}
     inputs = AlignmentInputs(dataset=ds, sensor=sensor, imu=imu, sensor_type=s.sensor_type, sensor_yaml=s,
                              imu_yaml=i, imu_table=imu_table, tracker_table=trk_table,
-                             search_range_s=float(search_range_s), smoothing_s=float(smoothing_s),
-                             gravity=gravity)
+                             search_range_s=options.search_range_s, smoothing_s=options.search_smoothing_s,
+                             gravity=options.gravity_magnitude)
     t = time.perf_counter()
     try:
-        d = _core.align_groundtruth(
-            imu_table["t_ns"], imu_table["values"], i.imu_noise, trk_table["t_ns"], inputs.tracker_values,
-            offset_model=offset_model, knot_spacing_s=float(knot_spacing_s),
-            search_range_s=float(search_range_s), search_smoothing_s=float(smoothing_s),
-            gravity_magnitude=gravity, outlier_threshold=float(outlier_threshold),
-            max_iterations=int(max_iterations), num_threads=int(threads), imu_model=imu_model,
-            **{k: float(v) for k, v in zip(("tracker_position_sigma_m", "tracker_rotation_sigma_rad"),
-                                           tracker_noise or (None, None)) if v is not None},
-            progress=progress)
+        d = _core.align_groundtruth(imu_table["t_ns"], imu_table["values"], i.imu_noise, trk_table["t_ns"],
+                                    inputs.tracker_values, options, progress=progress)
     except ValueError as e:  # std::invalid_argument: inconsistent data or options
         from eurocalib.io import gaps
 
@@ -545,7 +579,10 @@ def build_report(r: AlignmentResult, shipped: dict | None = None, comparison: di
         "gravity": {"in_tracker_m_s2": g.tolist(), "magnitude_m_s2": float(np.linalg.norm(g)),
                     "tilt_from_minus_z_deg": float(np.degrees(np.arctan2(np.linalg.norm(g[:2]), -g[2]))),
                     "direction_std_deg": float(np.degrees(r.gravity_direction_std_rad)),
-                    "direction_std_white_deg": float(np.degrees(r.gravity_direction_std_white_rad))},
+                    "direction_std_white_deg": float(np.degrees(r.gravity_direction_std_white_rad)),
+                    "magnitude_estimated": bool(r.gravity_magnitude["estimated"]),
+                    "magnitude_std_m_s2": float(r.gravity_magnitude["std_m_s2"]),
+                    "magnitude_std_white_m_s2": float(r.gravity_magnitude["std_white_m_s2"])},
         "biases": bias_statistics(r.groundtruth),
         "residuals": gt_report.residual_section(r),
         "tracker_stream": dict(r.cleaning),

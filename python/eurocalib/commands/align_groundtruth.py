@@ -26,12 +26,18 @@ first (the best known way to correct EuRoC's ADIS16448: its camera-IMU calibrati
 well). --imu-model scale-misalignment estimates them inside the smoother instead, constant over the
 sequence (here the gyroscope defines the body frame: M_g lower triangular, M_a full); a fit with an
 entry more than 5 % from the calibrated model is not believed (untrusted). --imu-model auto solves
-with the calibrated model, runs a score test of those terms, solves again with scale-misalignment
-when it rejects (p < 1e-4), and keeps that refit only when it is plausible; the test is skipped,
-and says why, when the motion does not excite the terms. The default stays calibrated: on V2_03
-the test rejects, but the refit's accelerometer matrix is implausible (scales up to 1.24: the
-model absorbs other misfit), so the smoother cannot tell this IMU's scale errors apart. report.json
+with the calibrated model, runs a score test of those terms (robust to time-correlated residuals,
+as calibrate-imu-camera's), solves again with scale-misalignment when it rejects (p < 1e-4), and
+keeps that refit only when it is plausible; the test is skipped, and says why, when the motion does
+not excite the terms. The default stays calibrated: on V2_03 the scale-misalignment refit's
+accelerometer matrix is implausible (scales up to 1.24: the model absorbs other misfit). report.json
 has imu_model, imu_model_selection and imu_intrinsics (the matrices with their standard deviations).
+
+Gravity: |g| is estimated where the motion determines it, with the calibrated IMU model (the
+tracker's metric accelerations and the attitude's changes separate it from the accelerometer
+bias), and reported in report.json (gravity.magnitude_m_s2 with magnitude_std_m_s2): the local
+gravity as this accelerometer's scale sees it. Under scale-misalignment, whose accelerometer scale
+it would trade with, and with --fixed-gravity it is held at --gravity.
 
 The IMU noise densities come from the IMU's sensor.yaml or from --imu-noise-from (an `eurocalib
 imu-noise` output, a Kalibr imu.yaml, or any dataset with mav0/<imu>/sensor.yaml). DATASET may
@@ -51,6 +57,8 @@ ORDER = 60
 
 
 def add_arguments(p):
+    import math
+
     from eurocalib.commands import add_imu_noise_argument
     from eurocalib.io.sources import add_dataset_argument
 
@@ -60,27 +68,41 @@ def add_arguments(p):
                    help="tracker: vicon0 (pose) or leica0 (position); default: the one DATASET has")
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
     add_imu_noise_argument(p)
-    p.add_argument("--offset-model", choices=["constant", "linear", "piecewise-linear"], default="linear",
-                   help="tracker clock offset: constant, linear (offset + drift, default) or piecewise-linear")
-    p.add_argument("--knot-spacing", type=float, default=10.0, metavar="S",
-                   help="piecewise-linear offset: knot spacing in s (default 10)")
-    p.add_argument("--search-range", type=float, default=2.0, metavar="S",
-                   help="initial offset search over +-S seconds (default 2, at least 1)")
-    p.add_argument("--smoothing", type=float, default=0.02, metavar="S",
-                   help="Gaussian sigma in s applied to both signals of the offset search (default 0.02)")
+    from eurocalib import _core
+
+    d = _core.GroundTruthOptions()  # the C++ defaults: every option below left out keeps them
+    p.add_argument("--offset-model", choices=["constant", "linear", "piecewise-linear"], default=None,
+                   help=f"tracker clock offset: constant, linear (offset + drift) or piecewise-linear "
+                        f"(default {d.offset_model})")
+    p.add_argument("--knot-spacing", type=float, default=None, metavar="S",
+                   help=f"piecewise-linear offset: knot spacing in s (default {d.knot_spacing_s:g})")
+    p.add_argument("--search-range", type=float, default=None, metavar="S",
+                   help=f"initial offset search over +-S seconds (default {d.search_range_s:g}, at least 1)")
+    p.add_argument("--smoothing", type=float, default=None, metavar="S",
+                   help=f"Gaussian sigma in s applied to both signals of the offset search "
+                        f"(default {d.search_smoothing_s:g})")
     p.add_argument("--gravity", type=float, default=None, metavar="G",
-                   help="gravity magnitude in m/s^2, held fixed (default: Kalibr's 9.80655, which synth "
-                        "also simulates with; its truth.yaml states the value as gravity_world)")
-    p.add_argument("--outlier-threshold", type=float, default=5.0, metavar="K",
-                   help="drop tracker samples whose residual exceeds K sigma after the first pass (default 5)")
+                   help=f"gravity magnitude in m/s^2 where it is held: under the scale-misalignment IMU model, "
+                        f"with --fixed-gravity, and as the start of its estimate (default {d.gravity_magnitude:g}, "
+                        f"Kalibr's, which synth also simulates with; its truth.yaml states the value as gravity_world)")
+    p.add_argument("--fixed-gravity", action="store_true",
+                   help="hold |g| at --gravity instead of estimating it (by default it is estimated where the "
+                        "motion determines it: with the calibrated IMU model)")
+    p.add_argument("--outlier-threshold", type=float, default=None, metavar="K",
+                   help=f"drop tracker samples whose residual exceeds K sigma after the first pass "
+                        f"(default {d.outlier_threshold:g})")
     p.add_argument("--tracker-noise", default=None, metavar="MM,DEG",
-                   help="the tracker's 1-sigma noise per axis, position in mm and rotation in deg: the first "
-                        "solve's weights and the trust check's basis (residuals over 10x it: untrusted); "
-                        "default 1,0.29 (motion capture; a total station: e.g. 0.5,0)")
-    p.add_argument("--imu-model", choices=["calibrated", "scale-misalignment", "auto"], default="calibrated",
-                   help="IMU model: calibrated (default), scale-misalignment (matrices estimated) or auto "
-                        "(calibrated unless a score test of the matrices rejects it)")
-    p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
+                   help=f"the tracker's 1-sigma noise per axis, position in mm and rotation in deg: the first "
+                        f"solve's weights and the trust check's basis (residuals over {d.max_tracker_noise_ratio:g}x "
+                        f"it: untrusted); default {d.tracker_position_sigma_m * 1e3:g},"
+                        f"{math.degrees(d.tracker_rotation_sigma_rad):.2g} (motion capture; a total station: e.g. "
+                        f"0.5,0)")
+    p.add_argument("--imu-model", choices=["calibrated", "scale-misalignment", "auto"], default=None,
+                   help=f"IMU model: calibrated, scale-misalignment (matrices estimated) or auto (calibrated unless "
+                        f"a score test of the matrices, robust to time-correlated residuals, rejects it) "
+                        f"(default {d.imu_model})")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help=f"solver threads (default {d.num_threads})")
     p.add_argument("--imu-intrinsics-from", metavar="DIR",
                    help="a calibrate-imu-camera output: apply the IMU scale-misalignment matrices of its "
                         "mav0/<imu>/sensor.yaml to the raw IMU samples first (the same IMU)")
@@ -102,6 +124,20 @@ def run(args) -> int:
     with staged_output(args.output, force=args.force, inputs=inputs) as out, \
             open_from_args(args) as src:
         return _run(args, out, src)
+
+
+# The GroundTruthOptions fields the CLI sets, by the option that sets each one.
+SOLVER_FLAGS = {"offset_model": "--offset-model", "knot_spacing_s": "--knot-spacing",
+                "search_range_s": "--search-range", "search_smoothing_s": "--smoothing",
+                "gravity_magnitude": "--gravity", "outlier_threshold": "--outlier-threshold",
+                "imu_model": "--imu-model", "num_threads": "--threads"}
+
+
+def _solver_options(args) -> dict:
+    """groundtruth.align()'s options from the command line (None: the C++ default)."""
+    return dict(offset_model=args.offset_model, knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
+                smoothing_s=args.smoothing, gravity=args.gravity, estimate_gravity=False if args.fixed_gravity else None,
+                outlier_threshold=args.outlier_threshold, threads=args.threads, imu_model=args.imu_model)
 
 
 def _tracker_noise(text: str | None):
@@ -126,16 +162,13 @@ def _run(args, out, src) -> int:
     import sys
 
     from eurocalib import groundtruth
-    from eurocalib.errors import UntrustedResult, UsageError
+    from eurocalib.commands import check_solver_options
+    from eurocalib.errors import UntrustedResult
     from eurocalib.io import sources
     from eurocalib.util import StageProgress
 
-    if not args.search_range >= 1.0:
-        raise UsageError(f"--search-range {args.search_range} (expected at least 1 s)")
-    if not args.knot_spacing > 0:
-        raise UsageError(f"--knot-spacing {args.knot_spacing} (expected > 0 s)")
-    if args.threads < 1:
-        raise UsageError(f"--threads {args.threads} (expected >= 1)")
+    fields = {groundtruth.OPTION_FIELDS[k]: v for k, v in _solver_options(args).items()}
+    check_solver_options(groundtruth.options_from_fields, SOLVER_FLAGS, **fields)  # before any long work
     tracker_noise = _tracker_noise(args.tracker_noise)
     ds = src.dataset()
     src.require(("pose", "position"), [args.sensor] if args.sensor else None, "align-groundtruth")
@@ -158,11 +191,8 @@ def _run(args, out, src) -> int:
         print(f"{args.imu}: IMU intrinsics ({intrinsics['imu_model']}) from {intrinsics['path']} applied to the raw "
               f"samples")
     with StageProgress(NAME) as show:
-        r = groundtruth.align(ds, sensor=sensor, imu=args.imu, offset_model=args.offset_model,
-                              knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
-                              smoothing_s=args.smoothing, gravity=args.gravity,
-                              outlier_threshold=args.outlier_threshold, threads=args.threads, imu_model=args.imu_model,
-                              progress=show, imu_intrinsics=intrinsics, tracker_noise=tracker_noise)
+        r = groundtruth.align(ds, sensor=sensor, imu=args.imu, **_solver_options(args), progress=show,
+                              imu_intrinsics=intrinsics, tracker_noise=tracker_noise)
     cv = None
     if args.cross_validate:  # --- cross-validation hook (eurocalib.cross_validation) ---
         import time
@@ -172,10 +202,8 @@ def _run(args, out, src) -> int:
         t = time.perf_counter()
         print(f"{NAME}: cross-validation: aligning the two halves", file=sys.stderr)
         cv = cross_validation.groundtruth_cross_validate(
-            ds, jobs=2, sensor=sensor, imu=args.imu, offset_model=args.offset_model, knot_spacing_s=args.knot_spacing,
-            search_range_s=args.search_range, smoothing_s=args.smoothing, gravity=args.gravity,
-            outlier_threshold=args.outlier_threshold, threads=args.threads, imu_model=args.imu_model,
-            imu_intrinsics=intrinsics, tracker_noise=tracker_noise)
+            ds, jobs=2, sensor=sensor, imu=args.imu, **_solver_options(args), imu_intrinsics=intrinsics,
+            tracker_noise=tracker_noise)
         extra["cross_validation_seconds"] = time.perf_counter() - t
     report = groundtruth.write_outputs(out, r, plots=not args.no_plots, report_extra=extra, cross_validation=cv)
     m = (report.get("cross_validation") or {}).get("sensors")
