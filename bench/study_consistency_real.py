@@ -8,16 +8,23 @@ each half calibrated on its own; the halves' difference against the combined sta
 - align-groundtruth on real V2_03_difficult cut into halves of 58.5 s: the marker T_BS
   translation per axis and the rotation difference Log(R_1 R_2^T) per body axis likewise.
 
+- Basalt's published EuRoC calibration (../shared/data/references/basalt, euroc_ds_calib.json)
+  against our calibrate-imu-camera fit of the whole imu_april recording, per model: the T_BS
+  translation and rotation differences (Basalt states no uncertainty: a second opinion, not a truth).
+
 Independent halves differ by about the combined std if it is honest; the target is every ratio
 at most 3.5. Prints one row per quantity: difference, combined stated std, ratio, combined white
 std, ratio. Exit 1 when a stated ratio exceeds --max-ratio (3.5).
+--write PATH writes the same figures as a Markdown page (data_specs/consistency.md is this
+script's output: regenerate it, never edit it by hand).
 Usage: study_consistency_real.py [--imu-model auto|calibrated|scale-misalignment ...] [--skip-imu-april]
-                           [--skip-v2-03] [--threads N]
+                           [--skip-v2-03] [--threads N] [--write PATH]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import sys
@@ -30,13 +37,66 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("EUROCALIB_SHARED_DATA", ROOT.parent / "shared" / "data")) / "euroc"
 AXES = "xyz"
+# The page's sections, in order: (title, note, rows), each row a tuple of cells.
+PAGE: list = []
 
 
-def _row(name: str, diff: float, std: float, std_white: float, unit: str) -> float:
+def _section(title: str, note: str) -> list:
+    rows: list = []
+    PAGE.append((title, note, rows))
+    return rows
+
+
+def _row(name: str, diff: float, std: float, std_white: float, unit: str, rows: list | None = None) -> float:
     ratio, ratio_w = diff / std, diff / std_white
     print(f"  {name:28s} diff {diff:8.3f} {unit:3s}  stated std {std:7.3f} -> {ratio:5.2f}x   "
           f"white std {std_white:7.3f} -> {ratio_w:5.2f}x")
+    if rows is not None:
+        rows.append((name, f"{diff:.3f} {unit}", f"{std:.3f}", f"{ratio:.2f}", f"{std_white:.3f}", f"{ratio_w:.2f}",
+                     "pass" if ratio <= 3.5 else "FAIL"))
     return ratio
+
+
+HALVES_HEADER = ("quantity", "halves' difference", "combined stated std", "ratio", "combined white std",
+                 "white ratio", "stated ratio <= 3.5")
+
+
+def _basalt_T(index: int) -> np.ndarray | None:
+    p = SHARED.parent / "references" / "basalt" / "euroc_ds_calib.json"
+    if not p.is_file():
+        return None
+    from eurocalib import geometry
+
+    v = json.loads(p.read_text())["value0"]["T_imu_cam"][index]
+    T = np.eye(4)
+    T[:3, :3] = geometry.quat_wxyz_to_rot([v["qw"], v["qx"], v["qy"], v["qz"]])
+    T[:3, 3] = [v["px"], v["py"], v["pz"]]
+    return T
+
+
+def basalt(problem: dict, models: list[str], threads: int) -> None:
+    """Our fit of the whole recording, per model, against Basalt's published T_imu_cam."""
+    from eurocalib import camera_imu, geometry
+
+    rows = _section("Basalt's published calibration against ours (imu_april, whole recording)",
+                    "Basalt's euroc_ds_calib.json T_imu_cam against our T_BS of the same cameras; Basalt states "
+                    "no uncertainty, and its fit used other data and another camera model: a second opinion.")
+    for model in models:
+        wall = time.perf_counter()
+        r = camera_imu.calibrate(problem, imu_model=model, num_threads=threads)
+        print(f"imu_april whole, --imu-model {model}: chose {r.imu_model}, {time.perf_counter() - wall:.1f} s")
+        for i, c in enumerate(r.cameras):
+            Tb = _basalt_T(i)
+            if Tb is None:
+                print("skipped: Basalt's calibration not found")
+                return
+            T = np.asarray(c["T_BS"])
+            d_mm = 1e3 * np.linalg.norm(T[:3, 3] - Tb[:3, 3])
+            d_deg = geometry.rotation_difference_deg(T[:3, :3], Tb[:3, :3])
+            std_mm = 1e3 * float(np.linalg.norm(c["translation_std_m"]))
+            print(f"  {c['name']}: {d_mm:.2f} mm, {d_deg:.3f} deg from Basalt's (stated std {std_mm:.2f} mm)")
+            rows.append((f"{c['name']}, --imu-model {model} (chose {r.imu_model})", f"{d_mm:.2f} mm",
+                         f"{d_deg:.3f} deg", f"{std_mm:.2f} mm"))
 
 
 def _cut_problem(problem: dict, lo_ns: int, hi_ns: int) -> dict:
@@ -66,6 +126,10 @@ def imu_april(models: list[str], threads: int) -> float:
     cut = t0 + 36_000_000_000
     worst = 0.0
     for model in models:
+        rows = _section(f"imu_april camera-IMU halves, --imu-model {model}",
+                        "calibrate-imu-camera on the first 36 s and on the rest (intrinsics from V1_01_easy_excerpt): "
+                        "per camera and body axis, the halves' T_BS translation difference against the combined "
+                        "std of the two halves, correlation-robust (stated) and white.")
         halves = []
         for lo, hi in ((t0, cut), (cut, np.iinfo(np.int64).max)):
             wall = time.perf_counter()
@@ -85,10 +149,11 @@ def imu_april(models: list[str], threads: int) -> float:
             s = np.hypot(ca["translation_std_m"], cb["translation_std_m"]) * 1e3
             sw = np.hypot(ca["translation_std_white_m"], cb["translation_std_white_m"]) * 1e3
             for k in range(3):
-                worst = max(worst, _row(f"{ca['name']} t_{AXES[k]}", dt[k], s[k], sw[k], "mm"))
+                worst = max(worst, _row(f"{ca['name']} t_{AXES[k]}", dt[k], s[k], sw[k], "mm", rows))
             dt_o = abs(ca["time_offset_s"] - cb["time_offset_s"]) * 1e3
             _row(f"{ca['name']} time offset", dt_o, np.hypot(ca["time_offset_std_s"], cb["time_offset_std_s"]) * 1e3,
-                 np.hypot(ca["time_offset_std_white_s"], cb["time_offset_std_white_s"]) * 1e3, "ms")
+                 np.hypot(ca["time_offset_std_white_s"], cb["time_offset_std_white_s"]) * 1e3, "ms", rows)
+    basalt(problem, models, threads)
     return worst
 
 
@@ -131,20 +196,47 @@ def v2_03(threads: int) -> float:
             halves.append(r)
     a, b = halves
     print("V2_03 halves: marker T_BS")
+    rows = _section("V2_03 ground-truth halves (align-groundtruth, default options)",
+                    "align-groundtruth on the two 58.5 s halves of V2_03_difficult: the marker T_BS translation and "
+                    "rotation (about each body axis) differences against the combined std of the halves. |g| "
+                    f"estimated: {a.gravity_magnitude['value_m_s2']:.4f} +- {a.gravity_magnitude['std_m_s2']:.4f} and "
+                    f"{b.gravity_magnitude['value_m_s2']:.4f} +- {b.gravity_magnitude['std_m_s2']:.4f} m/s^2.")
     worst = 0.0
     dt = np.abs(a.T_BS[:3, 3] - b.T_BS[:3, 3]) * 1e3
     ca, cb = a.T_BS_covariance, b.T_BS_covariance
     wa, wb = a.T_BS_covariance_white, b.T_BS_covariance_white
     for k in range(3):
         worst = max(worst, _row(f"t_{AXES[k]}", dt[k], np.sqrt(ca[3 + k, 3 + k] + cb[3 + k, 3 + k]) * 1e3,
-                                np.sqrt(wa[3 + k, 3 + k] + wb[3 + k, 3 + k]) * 1e3, "mm"))
+                                np.sqrt(wa[3 + k, 3 + k] + wb[3 + k, 3 + k]) * 1e3, "mm", rows))
     # Left perturbation in the body frame: R_1 = Exp(d) R_2.
     dr = np.abs(np.degrees(geometry.rot_to_rotvec(a.T_BS[:3, :3] @ b.T_BS[:3, :3].T)))
     for k in range(3):
         worst = max(worst, _row(f"rotation about body {AXES[k]}", dr[k],
                                 np.degrees(np.sqrt(ca[k, k] + cb[k, k])), np.degrees(np.sqrt(wa[k, k] + wb[k, k])),
-                                "deg"))
+                                "deg", rows))
     return worst
+
+
+def write_page(path: Path, argv: list[str]) -> None:
+    """The figures as Markdown (one table per section), staged and renamed into place."""
+    lines = ["# Consistency of the stated uncertainty on real data", "",
+             f"Written by `bench/study_consistency_real.py {' '.join(argv)}` on "
+             f"{time.strftime('%Y-%m-%d', time.gmtime())}; regenerate it with that command, do not edit it by hand.",
+             "Each recording is cut in two at one instant and each half solved on its own: independent halves "
+             "differ by about the combined std of the two if the stated std is honest (the target: every stated "
+             "ratio at most 3.5). The stated std is the correlation-robust sandwich; the white one takes the "
+             "residuals as independent (README, \"What a stated uncertainty means\").", ""]
+    for title, note, rows in PAGE:
+        lines += [f"## {title}", "", note, ""]
+        header = HALVES_HEADER if rows and len(rows[0]) == len(HALVES_HEADER) else (
+            "camera, model", "translation difference", "rotation difference", "our stated std (norm)")
+        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        lines.append("")
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
+    print(f"wrote {path}")
 
 
 def main() -> int:
@@ -155,6 +247,7 @@ def main() -> int:
     ap.add_argument("--skip-v2-03", action="store_true")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--max-ratio", type=float, default=3.5)
+    ap.add_argument("--write", type=Path, metavar="PATH", help="also write the figures as a Markdown page")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT / "python"))
     worst = 0.0
@@ -163,6 +256,8 @@ def main() -> int:
     if not args.skip_v2_03:
         worst = max(worst, v2_03(args.threads))
     print(f"worst stated ratio {worst:.2f} (target <= {args.max_ratio})")
+    if args.write:
+        write_page(args.write, sys.argv[1:])
     return 0 if worst <= args.max_ratio else 1
 
 
