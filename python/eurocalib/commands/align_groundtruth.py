@@ -37,7 +37,7 @@ Gravity: |g| is estimated where the motion determines it, with the calibrated IM
 tracker's metric accelerations and the attitude's changes separate it from the accelerometer
 bias), and reported in report.json (gravity.magnitude_m_s2 with magnitude_std_m_s2): the local
 gravity as this accelerometer's scale sees it. Under scale-misalignment, whose accelerometer scale
-it would trade with, and with --fixed-gravity it is held at --gravity.
+it would trade with, and with --hold-gravity it is held at --gravity.
 
 The IMU noise densities come from the IMU's sensor.yaml or from --imu-noise-from (an `eurocalib
 imu-noise` output, a Kalibr imu.yaml, or any dataset with mav0/<imu>/sensor.yaml). DATASET may
@@ -85,9 +85,9 @@ def add_arguments(p):
                         f"(default {d.search_smoothing_s:g})")
     p.add_argument("--gravity", type=float, default=None, metavar="G",
                    help=f"gravity magnitude in m/s^2 where it is held: under the scale-misalignment IMU model, "
-                        f"with --fixed-gravity, and as the start of its estimate (default {d.gravity_magnitude:g}, "
+                        f"with --hold-gravity, and as the start of its estimate (default {d.gravity_magnitude:g}, "
                         f"Kalibr's, which synth also simulates with; its truth.yaml states the value as gravity_world)")
-    p.add_argument("--fixed-gravity", action="store_true",
+    p.add_argument("--hold-gravity", action="store_true",
                    help="hold |g| at --gravity instead of estimating it (by default it is estimated where the "
                         "motion determines it: with the calibrated IMU model)")
     p.add_argument("--outlier-threshold", type=float, default=None, metavar="K",
@@ -136,7 +136,7 @@ SOLVER_FLAGS = {"offset_model": "--offset-model", "knot_spacing_s": "--knot-spac
 def _solver_options(args) -> dict:
     """groundtruth.align()'s options from the command line (None: the C++ default)."""
     return dict(offset_model=args.offset_model, knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
-                smoothing_s=args.smoothing, gravity=args.gravity, estimate_gravity=False if args.fixed_gravity else None,
+                smoothing_s=args.smoothing, gravity=args.gravity, estimate_gravity=False if args.hold_gravity else None,
                 outlier_threshold=args.outlier_threshold, threads=args.threads, imu_model=args.imu_model)
 
 
