@@ -34,8 +34,25 @@ def _imager_map(plt, grid_u, grid_v, values, width, height, title, path):
     save_figure(fig, path)
 
 
+def _density(ax, x, y, extent, bins, colorbar_label="corners per bin"):
+    """Points as a 2-D histogram on a log colour scale: hundreds of thousands of corners drawn as
+    markers take seconds and saturate into one blot, a histogram takes milliseconds and keeps the
+    density readable. extent: (x0, x1, y0, y1); empty bins stay blank."""
+    from matplotlib.colors import LogNorm
+
+    h, xe, ye = np.histogram2d(x, y, bins=bins, range=[extent[:2], sorted(extent[2:])])
+    h = np.where(h > 0, h, np.nan).T
+    if extent[2] > extent[3]:  # image axes: v grows downwards
+        h = h[::-1]
+    top = np.nanmax(h) if np.isfinite(h).any() else 1.0
+    im = ax.imshow(h, extent=(xe[0], xe[-1], ye[0], ye[-1]) if extent[2] < extent[3] else (xe[0], xe[-1], ye[-1], ye[0]),
+                   origin="lower" if extent[2] < extent[3] else "upper", aspect="auto", cmap="viridis",
+                   norm=LogNorm(vmin=1, vmax=max(top, 2)), interpolation="nearest")
+    ax.figure.colorbar(im, ax=ax, label=colorbar_label, shrink=0.85)
+
+
 def _residual_panels(plt, path: Path, c: dict, result, i: int) -> None:
-    """One camera's residual scatter, residual vs radius, per-frame RMS and corner coverage."""
+    """One camera's residual density, residual vs radius, per-frame RMS and corner coverage."""
     from eurocalib.util import save_figure
 
     name = c["name"]
@@ -45,16 +62,19 @@ def _residual_panels(plt, path: Path, c: dict, result, i: int) -> None:
     fig, ax = plt.subplots(2, 2, figsize=(12, 9.6), constrained_layout=True)
     ax = ax.ravel()
     r = res[ok]
-    ax[0].scatter(r[:, 0], r[:, 1], s=1, alpha=0.2)
+    lim = max(1.0, float(np.percentile(np.abs(r), 99.9))) if len(r) else 1.0
+    _density(ax[0], r[:, 0], r[:, 1], (-lim, lim, -lim, lim), 160)
     bad = (~inl) & np.isfinite(res).all(axis=1)
     if bad.any():
         ax[0].scatter(res[bad, 0], res[bad, 1], s=4, c="r", label=f"outliers ({bad.sum()})")
         ax[0].legend(loc="upper right")
-    lim = max(1.0, float(np.percentile(np.abs(r), 99.9))) if len(r) else 1.0
     ax[0].set(xlim=(-lim, lim), ylim=(-lim, lim), aspect="equal", xlabel="du [px]", ylabel="dv [px]",
               title=f"{name}: residuals (RMS {c['reprojection_rms_px']:.3f} px)")
     rad = np.hypot(uv[ok, 0] - cam.params[2], uv[ok, 1] - cam.params[3])
-    ax[1].scatter(rad, np.linalg.norm(r, axis=1), s=1, alpha=0.2)
+    norm = np.linalg.norm(r, axis=1)
+    if len(rad):
+        _density(ax[1], rad, norm, (0.0, float(rad.max()) or 1.0, 0.0, float(np.percentile(norm, 99.9)) or 1.0),
+                 (160, 120))
     ax[1].set(xlabel="distance from the principal point [px]", ylabel="|residual| [px]",
               title="residual vs radius")
     t0 = int(t.min()) if len(t) else 0
@@ -63,7 +83,8 @@ def _residual_panels(plt, path: Path, c: dict, result, i: int) -> None:
     n = np.bincount(inv)
     ax[2].plot((frames - t0) * 1e-9, np.sqrt(sq / np.maximum(n, 1)), ".", ms=2)
     ax[2].set(xlabel="time [s]", ylabel="frame RMS [px]", title="per-frame RMS")
-    ax[3].scatter(uv[ok, 0], uv[ok, 1], s=1, alpha=0.1)
+    _density(ax[3], uv[ok, 0], uv[ok, 1], (0.0, float(cam.width), float(cam.height), 0.0),
+             (max(1, cam.width // 8), max(1, cam.height // 8)))
     ax[3].set(xlim=(0, cam.width), ylim=(cam.height, 0), aspect="equal",
               title=f"corner coverage ({100 * c['coverage']:.0f}% of cells)", xlabel="u [px]", ylabel="v [px]")
     save_figure(fig, path)
