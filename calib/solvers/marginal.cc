@@ -29,6 +29,87 @@ std::vector<int> MarginalInformation::Columns(const std::vector<const double*>& 
   return c;
 }
 
+namespace {
+
+// Andrews' AR(1) rule on the standardised columns of a series (rows: samples in time order).
+double AndrewsBandwidth(const Eigen::MatrixXd& series) {
+  const Eigen::Index n = series.rows();
+  double num = 0.0, den = 0.0;
+  for (Eigen::Index a = 0; a < series.cols() && n > 2; ++a) {
+    const Eigen::VectorXd x = series.col(a).array() - series.col(a).mean();
+    const double x0 = x.head(n - 1).squaredNorm();
+    if (!(x0 > 0)) continue;
+    const double rho = std::clamp(x.head(n - 1).dot(x.tail(n - 1)) / x0, -0.97, 0.97);
+    const double var = x.squaredNorm() / n;
+    const double s2 = (x.tail(n - 1) - rho * x.head(n - 1)).squaredNorm() / (n - 1) / var;
+    num += 4 * rho * rho * s2 * s2 / (std::pow(1 - rho, 6) * std::pow(1 + rho, 2));
+    den += s2 * s2 / std::pow(1 - rho, 4);
+  }
+  const double alpha = den > 0 ? num / den : 0.0;
+  return 1.1447 * std::cbrt(alpha * n);  // in samples
+}
+
+// The Newey-West middle term of the efficient scores G_t = sum_{k in bin t} Je_k^T wr_k (the
+// top of marginal.h), with its bandwidth (bins) chosen by the rule stated there.
+Eigen::MatrixXd NeweyWest(const Eigen::MatrixXd& Je, const Eigen::VectorXd& wr, const ScoreTimes& times,
+                          int* bandwidth_bins) {
+  const Eigen::Index n_interest = Je.cols();
+  const auto [lo, hi] = std::minmax_element(times.row_time_s.begin(), times.row_time_s.end());
+  const int nb = wr.size() ? static_cast<int>(std::floor((*hi - *lo) / times.bin_s)) + 1 : 0;
+  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(nb, n_interest);
+  for (Eigen::Index k = 0; k < wr.size(); ++k) {
+    const int b = static_cast<int>(std::floor((times.row_time_s[k] - *lo) / times.bin_s));
+    G.row(b) += wr[k] * Je.row(k);
+  }
+  double L_bins = AndrewsBandwidth(G);
+  if (times.row_stream.size() == static_cast<size_t>(wr.size())) {
+    // Each stream's whitened residuals summed per bin, over the bins it has rows in.
+    std::map<int, std::map<int, double>> per_stream;
+    for (Eigen::Index k = 0; k < wr.size(); ++k) {
+      const int s = times.row_stream[k];
+      if (s < 0) continue;
+      per_stream[s][static_cast<int>(std::floor((times.row_time_s[k] - *lo) / times.bin_s))] += wr[k];
+    }
+    for (const auto& [s, bins] : per_stream) {
+      if (bins.size() < 3) continue;
+      Eigen::MatrixXd x(static_cast<Eigen::Index>(bins.size()), 1);
+      Eigen::Index i = 0;
+      for (const auto& [b, v] : bins) x(i++, 0) = v;
+      const double bins_per_sample = static_cast<double>(bins.rbegin()->first - bins.begin()->first) /
+                                     static_cast<double>(bins.size() - 1);
+      L_bins = std::max(L_bins, AndrewsBandwidth(x) * bins_per_sample);
+    }
+  }
+  int L = static_cast<int>(std::ceil(L_bins));
+  L = std::max(L, static_cast<int>(std::ceil(times.min_bandwidth_s / times.bin_s)));
+  L = std::max(0, std::min(L, nb / 10));
+  *bandwidth_bins = L;
+  // Window sums B_t = sum_{j=t-L}^{t} G_j, t = 0 .. nb-1+L, from the cumulative sum.
+  Eigen::MatrixXd B(nb + L, n_interest);
+  Eigen::RowVectorXd run = Eigen::RowVectorXd::Zero(n_interest);
+  for (int t = 0; t < nb + L; ++t) {
+    if (t < nb) run += G.row(t);
+    if (t - L - 1 >= 0) run -= G.row(t - L - 1);
+    B.row(t) = run;
+  }
+  const Eigen::MatrixXd M = B.transpose() * B / (L + 1.0);
+  return 0.5 * (M + M.transpose());
+}
+
+}  // namespace
+
+Eigen::MatrixXd MarginalInformation::MiddleTermAt(const Eigen::VectorXd& step, int* bandwidth_bins) const {
+  if (score_jacobian.size() == 0 || step.size() != score_jacobian.cols()) {
+    throw std::logic_error(
+        "MarginalInformation::MiddleTermAt: no ScoreTimes, or the step's size is not the interest's");
+  }
+  int L = 0;
+  const Eigen::MatrixXd M =
+      NeweyWest(score_jacobian, weighted_residuals + score_jacobian * step, score_times, &L);
+  if (bandwidth_bins != nullptr) *bandwidth_bins = L;
+  return M;
+}
+
 MarginalInformation Marginalise(ceres::Problem* problem, const std::vector<double*>& nuisance,
                                 const std::vector<double*>& interest, int num_threads,
                                 const RowWeights& row_weights, const ScoreTimes* times) {
@@ -79,66 +160,12 @@ MarginalInformation Marginalise(ceres::Problem* problem, const std::vector<doubl
       throw std::logic_error("Marginalise: ScoreTimes does not match the residual rows");
     }
     // Efficient-score Jacobian of the interest columns, W Jt = W J_i - W J_n A (rows x interest).
-    Eigen::MatrixXd Je = Eigen::MatrixXd(Jw.rightCols(n_interest));
-    if (A.size() > 0) Je -= Jw.leftCols(ns) * A;
-    const auto [lo, hi] = std::minmax_element(times->row_time_s.begin(), times->row_time_s.end());
-    const int nb = r.size() ? static_cast<int>(std::floor((*hi - *lo) / times->bin_s)) + 1 : 0;
-    Eigen::MatrixXd G = Eigen::MatrixXd::Zero(nb, n_interest);
-    for (Eigen::Index k = 0; k < r.size(); ++k) {
-      const int b = static_cast<int>(std::floor((times->row_time_s[k] - *lo) / times->bin_s));
-      G.row(b) += wr[k] * Je.row(k);
-    }
-    // Andrews' AR(1) rule on the standardised columns of a series (rows: samples in time order).
-    auto andrews = [](const Eigen::MatrixXd& series) {
-      const Eigen::Index n = series.rows();
-      double num = 0.0, den = 0.0;
-      for (Eigen::Index a = 0; a < series.cols() && n > 2; ++a) {
-        const Eigen::VectorXd x = series.col(a).array() - series.col(a).mean();
-        const double x0 = x.head(n - 1).squaredNorm();
-        if (!(x0 > 0)) continue;
-        const double rho = std::clamp(x.head(n - 1).dot(x.tail(n - 1)) / x0, -0.97, 0.97);
-        const double var = x.squaredNorm() / n;
-        const double s2 = (x.tail(n - 1) - rho * x.head(n - 1)).squaredNorm() / (n - 1) / var;
-        num += 4 * rho * rho * s2 * s2 / (std::pow(1 - rho, 6) * std::pow(1 + rho, 2));
-        den += s2 * s2 / std::pow(1 - rho, 4);
-      }
-      const double alpha = den > 0 ? num / den : 0.0;
-      return 1.1447 * std::cbrt(alpha * n);  // in samples
-    };
-    double L_bins = andrews(G);
-    if (times->row_stream.size() == static_cast<size_t>(r.size())) {
-      // Each stream's whitened residuals summed per bin, over the bins it has rows in.
-      std::map<int, std::map<int, double>> per_stream;
-      for (Eigen::Index k = 0; k < r.size(); ++k) {
-        const int s = times->row_stream[k];
-        if (s < 0) continue;
-        per_stream[s][static_cast<int>(std::floor((times->row_time_s[k] - *lo) / times->bin_s))] += wr[k];
-      }
-      for (const auto& [s, bins] : per_stream) {
-        if (bins.size() < 3) continue;
-        Eigen::MatrixXd x(static_cast<Eigen::Index>(bins.size()), 1);
-        Eigen::Index i = 0;
-        for (const auto& [b, v] : bins) x(i++, 0) = v;
-        const double bins_per_sample = static_cast<double>(bins.rbegin()->first - bins.begin()->first) /
-                                       static_cast<double>(bins.size() - 1);
-        L_bins = std::max(L_bins, andrews(x) * bins_per_sample);
-      }
-    }
-    int L = static_cast<int>(std::ceil(L_bins));
-    L = std::max(L, static_cast<int>(std::ceil(times->min_bandwidth_s / times->bin_s)));
-    L = std::max(0, std::min(L, nb / 10));
-    m.bandwidth_bins = L;
-    m.bandwidth_s = L * times->bin_s;
-    // Window sums B_t = sum_{j=t-L}^{t} G_j, t = 0 .. nb-1+L, from the cumulative sum.
-    Eigen::MatrixXd B(nb + L, n_interest);
-    Eigen::RowVectorXd run = Eigen::RowVectorXd::Zero(n_interest);
-    for (int t = 0; t < nb + L; ++t) {
-      if (t < nb) run += G.row(t);
-      if (t - L - 1 >= 0) run -= G.row(t - L - 1);
-      B.row(t) = run;
-    }
-    m.M = B.transpose() * B / (L + 1.0);
-    m.M = 0.5 * (m.M + m.M.transpose());
+    m.score_jacobian = Eigen::MatrixXd(Jw.rightCols(n_interest));
+    if (A.size() > 0) m.score_jacobian -= Jw.leftCols(ns) * A;
+    m.weighted_residuals = wr;
+    m.score_times = *times;
+    m.M = NeweyWest(m.score_jacobian, wr, *times, &m.bandwidth_bins);
+    m.bandwidth_s = m.bandwidth_bins * times->bin_s;
   }
   return m;
 }
@@ -157,6 +184,7 @@ Eigen::MatrixXd AtLeast(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {
     if (eb.eigenvalues()[k] > 1e-12 * max_ev && eb.eigenvalues()[k] > 0) kept.push_back(static_cast<int>(k));
   }
   const Eigen::Index n = static_cast<Eigen::Index>(kept.size());
+  if (n == 0) return Eigen::MatrixXd::Zero(B.rows(), B.cols());  // B leaves every direction out
   Eigen::MatrixXd L(B.rows(), n), Linv(n, B.rows());
   for (Eigen::Index j = 0; j < n; ++j) {
     const double s = std::sqrt(eb.eigenvalues()[kept[j]]);

@@ -38,6 +38,27 @@
 // block over its support, so a window shorter than that support sees the fit's negative
 // short-lag correlation and not the errors' (the bias of the window sums is the support over the
 // window length), and capped at a tenth of the bins (the window sums of all bins sum to zero).
+//
+// Score tests with this middle term. A block t held at its value (the restricted fit, t = t0)
+// is tested by LM = g_t^T V^-1 g_t, g_t the efficient score of t with the other interest blocks
+// o eliminated, V its variance (B M B^T, B = [I, -S_to S_oo^+]). The robust LM test (Wooldridge
+// 1990, Newey-West 1987) estimates M from the scores at the restricted fit: under the null they
+// are the errors' and V is consistent. Under the alternative (t != t0) the restricted residuals
+// also hold the misfit r_mis = -Jt_eff (t - t0), smooth in time (a scale error follows the
+// motion), and its window sums grow with the bandwidth: M then grows with the very error
+// tested, as (t - t0)^T S (t - t0) times the bandwidth, and LM stops growing with the sample
+// (the non-monotonic power of HAC-robust tests whose variance is estimated under the null,
+// Vogelsang 1999). The
+// remedy is to estimate M from the scores at the unrestricted fit. Its residuals are, to first
+// order, those of one Gauss-Newton step from the restricted fit with everything free:
+//   (d_t, d_o) solving [S_tt S_to; S_ot S_oo] (d_t, d_o) = -(g_t, 0):
+//   d_t = -C^-1 g_t, d_o = -S_oo^+ S_ot d_t,   C = S_tt - S_to S_oo^+ S_ot,
+// and the nuisance re-fitted along (d_n = -A d), so W r1 = W r + Jt d (Jt the efficient
+// Jacobian, which already carries -J_n A). MiddleTermAt(d) is M over the scores
+// G1_t = sum_{k in t} Jt_k^T (W r1)_k, with the bandwidth chosen again by the same rule on them.
+// Under the null d = O(n^-1/2) and G1 - G is of the order of the scores' own estimation noise,
+// so the test's null distribution (chi^2) is unchanged; under the alternative the misfit is
+// removed to first order and M is the errors' again.
 #pragma once
 
 #include <functional>
@@ -50,6 +71,15 @@
 
 namespace eurocalib::solvers {
 
+// The time of each residual row, for the correlation-robust middle term M (see the top).
+struct ScoreTimes {
+  std::vector<double> row_time_s;  // per residual row, in the problem's row order, s
+  double bin_s = 0.005;            // width of a time bin (e.g. the IMU period), s
+  double min_bandwidth_s = 0.0;    // floor of the Bartlett bandwidth, s
+  // Optional: per row its residual stream (0, 1, ...; -1: none, e.g. a prior), for the bandwidth.
+  std::vector<int> row_stream;
+};
+
 struct MarginalInformation {
   Eigen::MatrixXd S;                                     // information of the interest blocks, in their order
   Eigen::VectorXd gradient;                              // g, same columns
@@ -61,6 +91,15 @@ struct MarginalInformation {
   int bandwidth_bins = 0;
   double bandwidth_s = 0.0;
   Eigen::VectorXd residuals;  // r at the current values (unweighted), in the problem's row order
+  // With ScoreTimes, what MiddleTermAt needs: W Jt (rows x interest), W r, and the times.
+  Eigen::MatrixXd score_jacobian;
+  Eigen::VectorXd weighted_residuals;
+  ScoreTimes score_times;
+
+  // M at the residuals moved by an interest step (the one-step unrestricted fit of a score test,
+  // see the top): the Newey-West variance of the scores over W r + W Jt step, its bandwidth
+  // chosen again (*bandwidth_bins when given). Needs ScoreTimes.
+  Eigen::MatrixXd MiddleTermAt(const Eigen::VectorXd& step, int* bandwidth_bins = nullptr) const;
 
   std::vector<int> Columns(const double* block) const;
   // The columns of `blocks`, in that order.
@@ -69,15 +108,6 @@ struct MarginalInformation {
 
 // Row weights w from the residuals r at the current values (e.g. variance components); null: 1.
 using RowWeights = std::function<Eigen::VectorXd(const Eigen::VectorXd& residuals)>;
-
-// The time of each residual row, for the correlation-robust middle term M (see the top).
-struct ScoreTimes {
-  std::vector<double> row_time_s;  // per residual row, in the problem's row order, s
-  double bin_s = 0.005;            // width of a time bin (e.g. the IMU period), s
-  double min_bandwidth_s = 0.0;    // floor of the Bartlett bandwidth, s
-  // Optional: per row its residual stream (0, 1, ...; -1: none, e.g. a prior), for the bandwidth.
-  std::vector<int> row_stream;
-};
 
 // Every residual of `problem` enters; blocks in neither list are held at their values.
 MarginalInformation Marginalise(ceres::Problem* problem, const std::vector<double*>& nuisance,

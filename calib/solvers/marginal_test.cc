@@ -150,5 +150,60 @@ TEST(Marginal, IntegratedAutocorrelationOfAnAr1Stream) {
   }
 }
 
+// The score test's middle term at the one-step unrestricted fit (marginal.h). The line problem
+// is linear, so one Gauss-Newton step from theta held at 0 is the free solution itself: M there
+// must be M of the free fit; at the restricted fit the misfit theta x (smooth in time) makes M
+// several times larger, which is what costs the robust score test its power.
+TEST(Marginal, MiddleTermAtTheOneStepFitIsTheUnrestrictedOne) {
+  std::mt19937 rng(17);
+  std::normal_distribution<double> n01;
+  const int blocks = kSamples / kBlock;
+  std::vector<double> c(blocks, 0.0), y(kSamples), x(kSamples);
+  ScoreTimes times;
+  times.bin_s = kDt;
+  times.min_bandwidth_s = 4 * kBlock * kDt;
+  double e = n01(rng);
+  for (int k = 0; k < kSamples; ++k) {
+    if (k > 0) e = 0.8 * e + 0.6 * n01(rng);
+    const double t = k * kDt;
+    x[k] = std::sin(2 * M_PI * 0.9 * t) + 0.5 * std::sin(2 * M_PI * 2.3 * t + 1.0);
+    y[k] = std::cos(0.3 * (k / kBlock)) + 0.7 * x[k] + e;
+    times.row_time_s.push_back(t);
+  }
+  auto fit = [&](double* theta, bool hold) {
+    ceres::Problem problem;
+    for (int k = 0; k < kSamples; ++k) {
+      problem.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<LineResidual, 1, 1, 1>(new LineResidual{x[k], y[k], 1.0 / kSigma}),
+          nullptr, &c[k / kBlock], theta);
+    }
+    if (hold) problem.SetParameterBlockConstant(theta);
+    ceres::Solver::Options o;
+    o.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+    o.logging_type = ceres::SILENT;
+    o.function_tolerance = o.gradient_tolerance = o.parameter_tolerance = 1e-15;
+    ceres::Solver::Summary summary;
+    ceres::Solve(o, &problem, &summary);
+    // Free again for the information (a constant block has no Jacobian columns).
+    if (hold) problem.SetParameterBlockVariable(theta);
+    std::vector<double*> nuisance;
+    for (double& v : c) nuisance.push_back(&v);
+    return Marginalise(&problem, nuisance, {theta}, 1, nullptr, &times);
+  };
+  double theta = 0.0;
+  const MarginalInformation restricted = fit(&theta, /*hold=*/true);
+  EXPECT_EQ((restricted.MiddleTermAt(Eigen::VectorXd::Zero(1)) - restricted.M).norm(), 0.0);
+  const Eigen::VectorXd step = -restricted.S.ldlt().solve(restricted.gradient);
+  int bandwidth = 0;
+  const Eigen::MatrixXd one_step = restricted.MiddleTermAt(step, &bandwidth);
+  const MarginalInformation free_fit = fit(&theta, /*hold=*/false);
+  EXPECT_NEAR(theta, step[0], 1e-7);  // the solver's tolerance
+  EXPECT_NEAR(one_step(0, 0), free_fit.M(0, 0), /*relative=*/1e-6 * free_fit.M(0, 0));
+  EXPECT_EQ(bandwidth, free_fit.bandwidth_bins);
+  std::cout << "M at the restricted fit " << restricted.M(0, 0) << " (bandwidth " << restricted.bandwidth_bins
+            << " bins), at the one-step fit " << one_step(0, 0) << " (" << bandwidth << ")\n";
+  EXPECT_GT(restricted.M(0, 0), 3.0 * free_fit.M(0, 0));  // 4.2 on this draw
+}
+
 }  // namespace
 }  // namespace eurocalib::solvers
