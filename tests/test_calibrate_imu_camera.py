@@ -74,11 +74,15 @@ def _common_checks(report):
         assert 0 < cam["time_offset_std_s"] < 1e-3
         assert 0 < cam["rotation_std_deg"] < 0.1 and 0 < cam["translation_std_mm"] < 3.0
         assert cam["reprojection_rms_px"] < 1.0
-    # Every axis was excited, and gravity has its magnitude.
+    # Every axis was excited, and gravity's magnitude, estimated, is a local value on Earth
+    # (9.78-9.83 m/s^2; Zurich's is 9.807): 0.3 % covers it and an accelerometer scale error the
+    # calibrated model leaves in it.
     assert min(report["excitation"]["rotation_rms_rad_s"]) > 0.2
-    from eurocalib import _core
-
-    assert abs(np.linalg.norm(report["imu"]["gravity_in_target_m_s2"]) - _core.CameraImuOptions().gravity_magnitude) < 1e-6
+    imu = report["imu"]
+    print(f"|g| {imu['gravity_magnitude_m_s2']:.5f} +- {imu['gravity_magnitude_std_m_s2']:.2g} m/s^2 ({imu['model']})")
+    assert imu["gravity_magnitude_estimated"] and imu["gravity_magnitude_std_m_s2"] > 0, imu
+    assert abs(np.linalg.norm(imu["gravity_in_target_m_s2"]) - imu["gravity_magnitude_m_s2"]) < 1e-9
+    assert abs(imu["gravity_magnitude_m_s2"] - 9.807) < 0.03, imu["gravity_magnitude_m_s2"]
 
 
 def test_real_imu_april_matches_the_shipped_calibration(real_run):

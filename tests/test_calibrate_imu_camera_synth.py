@@ -184,10 +184,6 @@ GYRO_MATRIX = np.array([[1.0044, 0.0032, 0.0026], [-0.0039, 1.0041, -0.0003], [0
 ACCEL_MATRIX = np.array([[1.0030, 0.0, 0.0], [0.0020, 0.9975, 0.0], [-0.0015, 0.0025, 1.0020]])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the correlation-robust score test (its Newey-West middle term estimated at the calibrated fit, "
-    "whose residuals a real scale error makes smooth) has too little power for EuRoC-sized 0.3 % "
-    "scale errors on 10 s: chi^2 33 on 15 dof, p 0.004, above the 1e-4 decision level"))
 def test_auto_model_and_the_written_imu_intrinsics(tmp_path, cli):
     """A synthetic IMU given scale/misalignment errors: auto rejects the calibrated model and
     solves with scale-misalignment; the matrices written to sensor.yaml, applied to the raw

@@ -124,13 +124,13 @@ class GyroIntegral {
 // (Eigen quaternion x y z w) followed by n position blocks (m).
 
 // IMU sample at body time t (fixed segment: IMU stamps are the time reference).
-//   blocks: N rot, N pos, 4 gyro-bias knots, 4 accel-bias knots, world_R_gravity (4),
+//   blocks: N rot, N pos, 4 gyro-bias knots, 4 accel-bias knots, world_R_gravity (4), |g| (1),
 //           [M_g, M_a (imu::kAccelerometerDefinesBody), target scale s (1)]
 template <int N>
 struct ImuFunctor {
   double u, inv_dt, ub, inv_dtb;
   Eigen::Vector3d gyro, accel;
-  double inv_sigma_g, inv_sigma_a, g_mag;
+  double inv_sigma_g, inv_sigma_a;
   bool with_intrinsics;
 
   template <typename T>
@@ -142,12 +142,13 @@ struct ImuFunctor {
     const Vec3<T> bg = spline::RdSegment<kBiasOrder, 3>::template Evaluate<T>(p + 2 * N, T(ub), inv_dtb, 0);
     const Vec3<T> ba =
         spline::RdSegment<kBiasOrder, 3>::template Evaluate<T>(p + 2 * N + kBiasOrder, T(ub), inv_dtb, 0);
-    const Vec3<T> g_w = GravityInWorld(p[2 * N + 2 * kBiasOrder], g_mag);
+    const Eigen::Map<const Quat<T>> q_wg(p[2 * N + 2 * kBiasOrder]);
+    const Vec3<T> g_w = q_wg * Vec3<T>(T(0), T(0), -p[2 * N + 2 * kBiasOrder + 1][0]);
     Vec3<T> f_b = q_wb.conjugate() * (acc_w - g_w);
     if (with_intrinsics) {
-      const T* mg = p[2 * N + 2 * kBiasOrder + 1];
-      const T* ma = p[2 * N + 2 * kBiasOrder + 2];
-      const T scale = p[2 * N + 2 * kBiasOrder + 3][0];
+      const T* mg = p[2 * N + 2 * kBiasOrder + 2];
+      const T* ma = p[2 * N + 2 * kBiasOrder + 3];
+      const T scale = p[2 * N + 2 * kBiasOrder + 4][0];
       w_b = (imu::MatrixFromParams(kShapes.gyro, mg) * w_b).eval();
       f_b = (imu::MatrixFromParams(kShapes.accel, ma) * (q_wb.conjugate() * (scale * acc_w - g_w))).eval();
     }
@@ -369,6 +370,7 @@ class Solver {
   void InitialiseSpline();
   ProblemLayout BuildProblem(ceres::Problem* problem, const ProblemSpec& spec);
   void AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& spec, ProblemLayout* layout);
+  bool GravityMagnitudeEstimated() const;
   void AddImuResiduals(ceres::Problem* problem, bool imu_matrices, ProblemLayout* layout);
   void AddBiasPrior(ceres::Problem* problem, ProblemLayout* layout);
   ResidualRows AddFrameResiduals(ceres::Problem* problem, size_t c, long* num_rows);
@@ -431,6 +433,7 @@ class Solver {
   std::vector<std::array<double, 3>> bg_, ba_;
   Eigen::Vector3d gyro_bias_init_ = Eigen::Vector3d::Zero();
   double gravity_[4] = {0, 0, 0, 1};  // target_R_gravity (x y z w): g_W = R (0, 0, -|g|)
+  double gravity_magnitude_[1] = {kDefaultGravityMagnitude};  // |g|, m/s^2 (options.gravity_magnitude)
   std::array<double, 9> mg_ = imu::IdentityParams(kShapes.gyro);
   std::array<double, 9> ma_ = imu::IdentityParams(kShapes.accel);
   double target_scale_[1] = {1.0};
@@ -721,6 +724,31 @@ ProblemLayout Solver<N>::BuildProblem(ceres::Problem* problem, const ProblemSpec
 }
 
 template <int N>
+bool Solver<N>::GravityMagnitudeEstimated() const {
+  // What the accelerometer determines of |g|. It measures f_B = M_a R_WB^T (a_W - g_W) + b_a with
+  // a_W = d^2p_WB/dt^2 metric (the camera poses fix the scale through the target's size), and
+  // g_W = |g| R_WG (0, 0, -1): the static part is |g| M_a R^T R_WG (0,0,-1), the dynamic part
+  // M_a R^T a_W.
+  // - Calibrated (M_a = I): |g| is the length of the static part and is determined on its own,
+  //   as well as the direction is (std of order sigma_a / sqrt(n), the bias spline taking the
+  //   slow part).
+  // - Scale-misalignment: a common scale k of M_a (M_a = k M') enters the static part only as
+  //   the product k |g|, so the static part (gravity seen in many orientations, the bulk of the
+  //   accelerometer's information) fixes k |g| and M' but not the split; only the dynamic part
+  //   k M' R^T a_W (|a_W| ~ 1 m/s^2 against |g| ~ 10) separates them, with a std of |g| about
+  //   |g| / a_rms times that of k from the dynamic part alone. Held instead, an error e in |g|
+  //   is not taken up by k alone: the static part sees gravity along the few body directions
+  //   the motion turns it through, so the axes' scales, the misalignments, M_g and the
+  //   camera-IMU rotation share it (a 0.27 % error moved the rotation and M_g by about one std
+  //   in simulation, camera_imu_gravity_test.cc). So |g| is estimated here too: the weak
+  //   separation shows as its larger std and the M_a scales' correlation with it, and a wrong
+  //   --gravity moves nothing.
+  // Held only when asked (estimate_gravity_magnitude false) and in the target-scale solve (a
+  // target of the wrong size, untrusted anyway, whose scale s multiplies a_W like k does).
+  return opt_.estimate_gravity_magnitude && !estimate_target_scale_;
+}
+
+template <int N>
 void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& spec, ProblemLayout* layout) {
   // One manifold object per kind, shared by the blocks (the problem deletes it once).
   ceres::Manifold* rotation = NewRotationManifold();
@@ -731,7 +759,10 @@ void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& s
     for (auto& v : *biases) problem->AddParameterBlock(v.data(), 3), layout->nuisance.push_back(v.data());
   }
   problem->AddParameterBlock(gravity_, 4, NewGravityManifold());
-  // Interest blocks in the covariance's order: T_BS blocks, offsets, gravity, IMU matrices.
+  problem->AddParameterBlock(gravity_magnitude_, 1);
+  if (!spec.refine_extrinsics || !GravityMagnitudeEstimated())
+    problem->SetParameterBlockConstant(gravity_magnitude_);
+  // Interest blocks in the covariance's order: T_BS blocks, offsets, gravity, |g|, IMU matrices.
   const size_t num_ext = opt_.refine_camera_chain ? cams_.size() : 1;
   for (size_t c = 0; c < num_ext; ++c) {
     problem->AddParameterBlock(cams_[c].q, 4, rotation);
@@ -752,6 +783,7 @@ void Solver<N>::AddParameterBlocks(ceres::Problem* problem, const ProblemSpec& s
     if (opt_.estimate_time_offset) layout->interest.push_back(&cs.offset);
   }
   layout->interest.push_back(gravity_);
+  layout->interest.push_back(gravity_magnitude_);
   if (spec.imu_matrices) {
     for (double* m : {mg_.data(), ma_.data()}) {
       problem->AddParameterBlock(m, imu::NumMatrixParams(m == mg_.data() ? kShapes.gyro : kShapes.accel));
@@ -784,7 +816,6 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
                                 in_.accel.row(i).transpose(),
                                 1.0 / sigma_g_,
                                 1.0 / sigma_a_,
-                                opt_.gravity_magnitude,
                                 imu_matrices};
     auto* cost = new ceres::DynamicAutoDiffCostFunction<ImuFunctor<N>, kStride>(f);
     std::vector<double*> blocks;
@@ -793,6 +824,7 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
     for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(bg_[bseg + j].data()), cost->AddParameterBlock(3);
     for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data()), cost->AddParameterBlock(3);
     blocks.push_back(gravity_), cost->AddParameterBlock(4);
+    blocks.push_back(gravity_magnitude_), cost->AddParameterBlock(1);
     if (imu_matrices) {
       blocks.push_back(mg_.data()), cost->AddParameterBlock(imu::NumMatrixParams(kShapes.gyro));
       blocks.push_back(ma_.data()), cost->AddParameterBlock(imu::NumMatrixParams(kShapes.accel));
@@ -923,7 +955,8 @@ void Solver<N>::Covariance() {
   kept.erase(std::remove_if(kept.begin(), kept.end(),
                             [&](double* p) {
                               return p == target_scale_ ||
-                                     (calibrated && (p == mg_.data() || p == ma_.data()));
+                                     (calibrated && (p == mg_.data() || p == ma_.data())) ||
+                                     (p == gravity_magnitude_ && !GravityMagnitudeEstimated());
                             }),
              kept.end());
   TargetScaleTest(info, kept);
@@ -940,6 +973,7 @@ void Solver<N>::Covariance() {
     cr.time_offset_std_white_s = cr.time_offset_std_s;
   }
   result_.gravity_direction_std_white = result_.gravity_direction_std;
+  result_.gravity_magnitude_std_white = result_.gravity_magnitude_std;
   result_.gyro_matrix_std_white = result_.gyro_matrix_std;
   result_.accel_matrix_std_white = result_.accel_matrix_std;
   // The stated covariance: the sandwich over the kept blocks (the others held at their values,
@@ -1067,12 +1101,18 @@ typename Solver<N>::Score Solver<N>::ScoreOf(const MarginalInformation& m, const
   s.statistic_white = g.dot(x);
   s.step = -x;
   // The tested efficient score per time bin is G_t - S_to S_oo^+ G_o: its variance is
-  // V = B M B^T with B = [I, -S_to S_oo^+] over the columns [tested, others].
+  // V = B M B^T with B = [I, -S_to S_oo^+] over the columns [tested, others], M estimated from
+  // the scores at the one-step unrestricted fit (marginal.h: at the restricted fit the misfit of
+  // a true alternative inflates M and takes the test's power): the step d_t = -C^-1 g on the
+  // tested columns, d_o = -S_oo^+ S_ot d_t on the others, zero on blocks in neither.
   std::vector<int> cto = ct;
   cto.insert(cto.end(), co.begin(), co.end());
   Eigen::MatrixXd B(ct.size(), cto.size());
   B << Eigen::MatrixXd::Identity(ct.size(), ct.size()), -Sto * Soo_pinv;
-  s.variance = B * m.M(cto, cto) * B.transpose();
+  Eigen::VectorXd d = Eigen::VectorXd::Zero(m.S.rows());
+  d(ct) = s.step;
+  d(co) = -Soo_pinv * Sto.transpose() * s.step;
+  s.variance = B * m.MiddleTermAt(d)(cto, cto) * B.transpose();
   // Never below the information C, g's variance if the residuals were white (AtLeast, marginal.h):
   // the robust statistic is then at most the white one.
   s.variance = AtLeast(0.5 * (s.variance + s.variance.transpose()), s.information);
@@ -1157,12 +1197,35 @@ void Solver<N>::TargetScaleTest(const MarginalInformation& m, const std::vector<
   // variance estimated from them grows with the very error tested (the robust form missed a
   // target twice its size in simulation). The IMU model test, which looks for errors of a few
   // 1e-3, keeps its power in the robust form and uses it.
-  const Score s = ScoreOf(m, {target_scale_}, estimated);
-  result_.target_scale_score = s.statistic_white;
-  result_.target_scale = 1.0 + s.step[0];
-  const double info = s.information(0, 0);
-  result_.target_scale_std = info > 0 ? 1.0 / std::sqrt(info) : std::numeric_limits<double>::infinity();
-  result_.target_scale_p_value = imu::ChiSquareUpperTail(s.statistic_white, 1);
+  // With scale-misalignment and |g| estimated the accelerometer sees k s (dynamic part) and k |g|
+  // (static part, GravityMagnitudeEstimated), k its common scale: s = 1 is untestable there
+  // (k, s, |g| -> c k, s / c, |g| / c fits alike), and a target s times its stated size shows as
+  // |g| = g_given / s instead. So the test compares |g| with the given value: s = g_given / |g|,
+  // std s sd(|g|) / |g| (sd from the white information, as above), chi^2 = ((|g| - g_given) /
+  // sd)^2 on 1 dof; named as above when it rejects and |s - 1| > max_target_scale_error (a 5 %
+  // error: Earth's gravity varies by 0.5 %).
+  if (model_ == ImuModel::kScaleMisalignment && GravityMagnitudeEstimated()) {
+    const std::vector<int> cols = m.Columns(std::vector<const double*>(estimated.begin(), estimated.end()));
+    std::vector<const double*> before;
+    for (double* b : estimated) {
+      if (b == gravity_magnitude_) break;
+      before.push_back(b);
+    }
+    const int k = static_cast<int>(m.Columns(before).size());
+    const double var = InverseInformation(m.S(cols, cols))(k, k);
+    const double g = gravity_magnitude_[0],
+                 sd = var > 0 ? std::sqrt(var) : std::numeric_limits<double>::infinity();
+    result_.target_scale = opt_.gravity_magnitude / g;
+    result_.target_scale_std = result_.target_scale * sd / g;
+    result_.target_scale_score = std::pow((g - opt_.gravity_magnitude) / sd, 2);
+  } else {
+    const Score s = ScoreOf(m, {target_scale_}, estimated);
+    result_.target_scale_score = s.statistic_white;
+    result_.target_scale = 1.0 + s.step[0];
+    const double info = s.information(0, 0);
+    result_.target_scale_std = info > 0 ? 1.0 / std::sqrt(info) : std::numeric_limits<double>::infinity();
+  }
+  result_.target_scale_p_value = imu::ChiSquareUpperTail(result_.target_scale_score, 1);
   result_.target_scale_wrong = result_.target_scale_p_value < opt_.imu_model_check_p_value &&
                                std::abs(result_.target_scale - 1.0) > opt_.max_target_scale_error;
   result_.target_scale_check = TargetScaleMessage();
@@ -1234,6 +1297,8 @@ void Solver<N>::StoreCovariance(const Eigen::MatrixXd& cov, const std::map<const
   }
   const int og = column.at(gravity_);
   result_.gravity_direction_std = cov.block(og, og, 2, 2).diagonal().cwiseSqrt();
+  const auto gm = column.find(gravity_magnitude_);
+  result_.gravity_magnitude_std = gm == column.end() ? 0.0 : std::sqrt(cov(gm->second, gm->second));
   if (column.count(mg_.data())) {
     const int om = column.at(mg_.data()), oa = column.at(ma_.data());
     const int ng = imu::NumMatrixParams(kShapes.gyro), na = imu::NumMatrixParams(kShapes.accel);
@@ -1257,8 +1322,10 @@ void Solver<N>::Finish() {
   const Eigen::Matrix3d Ma = imu::MatrixFromParams<double>(kShapes.accel, ma_.data());
   result_.gyro_matrix = Mg;
   result_.accel_matrix = Ma;
-  const Eigen::Vector3d g_w = GravityInWorld(gravity_, opt_.gravity_magnitude);
+  const Eigen::Vector3d g_w = GravityInWorld(gravity_, gravity_magnitude_[0]);
   result_.gravity_in_target = g_w;
+  result_.gravity_magnitude = gravity_magnitude_[0];
+  result_.gravity_magnitude_estimated = GravityMagnitudeEstimated();
   Eigen::Vector3d w_sq = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero(),
                   f_sq = Eigen::Vector3d::Zero();
   double sg = 0.0, sa = 0.0;
@@ -1358,6 +1425,7 @@ CameraImuResult Solver<N>::Run() {
   sigma_a_ = noise.accel_sample_sigma;
   result_.gyro_sigma = sigma_g_;
   result_.accel_sigma = sigma_a_;
+  gravity_magnitude_[0] = opt_.gravity_magnitude;
 
   if (opt_.held.imu_matrices) {
     for (int k = 0; k < imu::NumMatrixParams(kShapes.gyro); ++k) {
@@ -1415,6 +1483,7 @@ CameraImuResult Solver<N>::Run() {
     // too: it is rescaled by 1 / s (a fixed point over a few solves).
     timer_.Begin("target scale");
     estimate_target_scale_ = true;
+    gravity_magnitude_[0] = opt_.gravity_magnitude;  // held there: the scale is measured against it
     for (int round = 0; round < 4; ++round) {
       const double before = target_scale_[0];
       Solve(true);

@@ -6,8 +6,10 @@
 //     frame, knot spacing `knot_spacing_s`; R_WB(t), p_WB(t).
 //   b_g(t), b_a(t): gyroscope and accelerometer biases, cubic R^3 splines with coarse knots and
 //     the random-walk prior of the noise model between consecutive knots.
-//   g_W: gravity in the target frame, g_W = target_R_gravity (0, 0, -|g|) with |g| fixed and the
-//     rotation perturbed by a 2-dof tilt (calib/core/manifolds.h).
+//   g_W: gravity in the target frame, g_W = target_R_gravity (0, 0, -|g|), the rotation perturbed
+//     by a 2-dof tilt (calib/core/manifolds.h) and |g| estimated (with scale-misalignment only
+//     the motion's accelerations separate it from the accelerometer's common scale: a larger
+//     std; derived in camera_imu.cc, GravityMagnitudeEstimated).
 //   Every rotation (knots, T_BS) moves on the left, R <- Exp(d) R (calib/core/manifolds.h).
 //   body_from_sensor (T_BS) of the reference camera (cameras[0]); the others follow through fixed
 //     cam_from_ref transforms unless refine_camera_chain, then each camera has its own T_BS.
@@ -103,13 +105,16 @@ struct CameraImuHeldCalibration {
 };
 
 struct CameraImuOptions {
-  int spline_order = 4;                                 // 4 (cubic) or 6 (quintic, Kalibr's)
-  double knot_spacing_s = 0.02;                         // pose spline knot spacing, s
-  double bias_knot_spacing_s = 1.0;                     // bias spline knot spacing, s
-  double gravity_magnitude = kDefaultGravityMagnitude;  // m/s^2, held fixed (Kalibr's value)
-  double max_time_offset_s = 0.5;                       // search range of the initial offset, +-s
-  bool estimate_time_offset = true;                     // false: offsets held at zero
-  bool refine_camera_chain = false;                     // estimate every camera's T_BS independently
+  int spline_order = 4;              // 4 (cubic) or 6 (quintic, Kalibr's)
+  double knot_spacing_s = 0.02;      // pose spline knot spacing, s
+  double bias_knot_spacing_s = 1.0;  // bias spline knot spacing, s
+  // |g|, m/s^2: the start of its estimate, or its value when estimate_gravity_magnitude is false.
+  // Default Kalibr's standard gravity.
+  double gravity_magnitude = kDefaultGravityMagnitude;
+  bool estimate_gravity_magnitude = true;
+  double max_time_offset_s = 0.5;    // search range of the initial offset, +-s
+  bool estimate_time_offset = true;  // false: offsets held at zero
+  bool refine_camera_chain = false;  // estimate every camera's T_BS independently
   ImuModel imu_model = ImuModel::kCalibrated;
   bool exact_reprojection = false;       // per-corner residuals in the solve (slow); default: the
                                          // frame pose compressed to 6 residuals (see camera_imu.cc)
@@ -181,6 +186,10 @@ struct CameraImuResult {
   Eigen::Vector3d gravity_in_target = Eigen::Vector3d::Zero();      // m/s^2
   Eigen::Vector2d gravity_direction_std = Eigen::Vector2d::Zero();  // of its 2-dof tilt, rad
   Eigen::Vector2d gravity_direction_std_white = Eigen::Vector2d::Zero();
+  double gravity_magnitude = 0.0;            // |g| of the solution, m/s^2
+  bool gravity_magnitude_estimated = false;  // false: held at options.gravity_magnitude
+  double gravity_magnitude_std = 0.0;        // 0 when held
+  double gravity_magnitude_std_white = 0.0;
   double gyro_sigma = 0.0;      // rad/s, discrete sample sigma used
   double accel_sigma = 0.0;     // m/s^2
   double gyro_rms_sigma = 0.0;  // residual RMS over all components, in units of sigma

@@ -84,7 +84,10 @@ void BindOptions(py::module_& m) {
       .def_readwrite("spline_order", &CameraImuOptions::spline_order)
       .def_readwrite("knot_spacing_s", &CameraImuOptions::knot_spacing_s)
       .def_readwrite("bias_knot_spacing_s", &CameraImuOptions::bias_knot_spacing_s)
-      .def_readwrite("gravity_magnitude", &CameraImuOptions::gravity_magnitude)
+      .def_readwrite("gravity_magnitude", &CameraImuOptions::gravity_magnitude,
+                     "|g| m/s^2: the estimate's start, and its value where held")
+      .def_readwrite("estimate_gravity_magnitude", &CameraImuOptions::estimate_gravity_magnitude,
+                     "estimate |g| (false: held at gravity_magnitude)")
       .def_readwrite("max_time_offset_s", &CameraImuOptions::max_time_offset_s)
       .def_readwrite("estimate_time_offset", &CameraImuOptions::estimate_time_offset)
       .def_readwrite("refine_camera_chain", &CameraImuOptions::refine_camera_chain)
@@ -155,6 +158,11 @@ void BindResult(py::module_& m) {
       .def_readonly("gravity_in_target", &R::gravity_in_target)
       .def_readonly("gravity_direction_std_rad", &R::gravity_direction_std, "of its 2-dof tilt")
       .def_readonly("gravity_direction_std_white_rad", &R::gravity_direction_std_white)
+      .def_readonly("gravity_magnitude", &R::gravity_magnitude, "|g| of the solution, m/s^2")
+      .def_readonly("gravity_magnitude_estimated", &R::gravity_magnitude_estimated,
+                    "false: held at options.gravity_magnitude")
+      .def_readonly("gravity_magnitude_std", &R::gravity_magnitude_std, "m/s^2, 0 when held")
+      .def_readonly("gravity_magnitude_std_white", &R::gravity_magnitude_std_white)
       .def_readonly("gyro_sigma", &R::gyro_sigma)
       .def_readonly("accel_sigma", &R::accel_sigma)
       .def_readonly("gyro_rms_sigma", &R::gyro_rms_sigma)

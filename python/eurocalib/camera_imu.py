@@ -3,8 +3,9 @@
 The estimator is C++ (calib/solvers/camera_imu.h): a continuous-time batch problem in Ceres with
 a cumulative B-spline of the IMU pose in the target frame, gyroscope and accelerometer residuals
 weighted by the discretised noise model of imu0/sensor.yaml, bias splines with the random-walk
-prior, gravity direction (magnitude fixed at 9.80655 m/s^2), T_BS per camera and one time offset
-per camera (t_body = t_cam + time_offset_s, Kalibr's timeshift_cam_imu).
+prior, gravity (direction and magnitude; the magnitude held at gravity_magnitude only with
+estimate_gravity_magnitude=False), T_BS per camera and one time offset per camera
+(t_body = t_cam + time_offset_s, Kalibr's timeshift_cam_imu).
 
 SYNOPSIS
 
@@ -54,7 +55,8 @@ from eurocalib.util import amend_comment, mark_T_BS_estimated, mark_untrusted, r
 
 REPORT_VERSION = 1
 OPTION_NAMES = [
-    "spline_order", "knot_spacing_s", "bias_knot_spacing_s", "gravity_magnitude", "max_time_offset_s",
+    "spline_order", "knot_spacing_s", "bias_knot_spacing_s", "gravity_magnitude", "estimate_gravity_magnitude",
+    "max_time_offset_s",
     "estimate_time_offset", "refine_camera_chain", "imu_model", "exact_reprojection", "min_corners_per_frame",
     "outlier_threshold_sigma", "max_iterations", "num_threads", "max_rotation_std_deg", "max_translation_std_mm",
     "max_time_offset_std_s", "min_rotation_excitation_rad_s", "imu_model_check_p_value", "imu_model_check_max_std",
@@ -289,6 +291,16 @@ def _solver_std_note(c: dict) -> str:
             f"{1e3 * c['time_offset_std_white_s']:.3g} ms")
 
 
+def gravity_note(r: dict) -> str:
+    """|g| of a solve in a sentence for the calibration files' comments: the estimate with its std
+    (the correlation-robust one, and the white one beside it), or the value it was held at."""
+    if r["gravity_magnitude_estimated"]:
+        return (f"gravity magnitude estimated by calibrate-imu-camera: {r['gravity_magnitude']:.5f} +- "
+                f"{r['gravity_magnitude_std']:.2g} m/s^2 (correlation-robust std; white "
+                f"{r['gravity_magnitude_std_white']:.2g})")
+    return f"gravity magnitude held at {r['gravity_magnitude']:.5f} m/s^2 by calibrate-imu-camera (--hold-gravity)"
+
+
 def _difference(T: np.ndarray, T_ref: np.ndarray) -> dict:
     return {"rotation_deg": geometry.rotation_difference_deg(T[:3, :3], T_ref[:3, :3]),
             "translation_mm": 1e3 * float(np.linalg.norm(T[:3, 3] - T_ref[:3, 3]))}
@@ -352,6 +364,11 @@ def build_report(problem: dict, result: CameraImuResult) -> dict:
             "gravity_in_target_m_s2": list(r["gravity_in_target"]),
             "gravity_direction_std_deg": [math.degrees(v) for v in r["gravity_direction_std_rad"]],
             "gravity_direction_std_white_deg": [math.degrees(v) for v in r["gravity_direction_std_white_rad"]],
+            "gravity_magnitude_m_s2": r["gravity_magnitude"],
+            "gravity_magnitude_estimated": bool(r["gravity_magnitude_estimated"]),
+            "gravity_magnitude_std_m_s2": r["gravity_magnitude_std"] if r["gravity_magnitude_estimated"] else None,
+            "gravity_magnitude_std_white_m_s2": (r["gravity_magnitude_std_white"]
+                                                 if r["gravity_magnitude_estimated"] else None),
             "model": result.imu_model,
             "gyro_matrix": np.asarray(r["gyro_matrix"]).tolist(),
             "gyro_matrix_std": np.asarray(r["gyro_matrix_std"]).tolist(),
@@ -554,6 +571,7 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
     d = out / "mav0" / problem["imu_name"]
     d.mkdir(parents=True, exist_ok=True)
     imu = _imu_sensor_with_intrinsics(problem["imu_sensor"], result)
+    amend_comment(imu, "gravity magnitude", gravity_note(result.raw))
     dataset.write_sensor_yaml(str(d / "sensor.yaml"), imu)
     formats.write_kalibr_imu_chain(
         out / "kalibr_imu_chain.yaml", problem["noise"], imu.rate_hz, result.raw["gyro_matrix"],
@@ -566,7 +584,7 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
          "distortion": p["params"][4:], "resolution": [p["width"], p["height"]], "T_BS": np.asarray(c["T_BS"]),
          "time_offset_s": float(c["time_offset_s"])}
         for c, p in zip(result.cameras, problem["cameras"])], imucam=True,
-        comment="\n".join([f"{c['name']}: {_solver_std_note(c)}" for c in result.cameras]
+        comment="\n".join([f"{c['name']}: {_solver_std_note(c)}" for c in result.cameras] + [gravity_note(result.raw)]
                           + [n for n in (cross_validated_std_note(report, c["name"]) for c in result.cameras) if n]))
     if result.problems:  # an untrusted result says so in its calibration files too
         mark_untrusted(out, result.problems)

@@ -2,8 +2,8 @@
 camera-IMU time offset per camera (t_imu = t_cam + time_offset_s, Kalibr's timeshift_cam_imu),
 by continuous-time batch estimation: a B-spline of the IMU pose in the target frame, gyroscope
 and accelerometer residuals weighted by the noise model of imu0/sensor.yaml, bias splines with
-the random-walk prior, gravity direction (magnitude 9.80655 m/s^2), and the target corners
-reprojected with fixed intrinsics. Initialisation is unattended: target poses by PnP, the time
+the random-walk prior, gravity (direction and magnitude), and the
+target corners reprojected with fixed intrinsics. Initialisation is unattended: target poses by PnP, the time
 offset by cross-correlating angular-rate norms (within +-0.5 s by default), the rotation from
 matched angular rates.
 
@@ -87,7 +87,11 @@ def add_arguments(p):
     p.add_argument("--max-time-offset", type=float, default=0.5, metavar="S",
                    help="search range of the initial time offset, +-S seconds (default 0.5)")
     p.add_argument("--gravity", type=float, default=None, metavar="G",
-                   help="gravity magnitude in m/s^2, held fixed (default Kalibr's 9.80655, the solver's)")
+                   help="gravity magnitude in m/s^2: the start of its estimate, or its value with --hold-gravity "
+                        "(default Kalibr's 9.80655, the solver's)")
+    p.add_argument("--hold-gravity", action="store_true",
+                   help="hold the gravity magnitude at --gravity instead of estimating it (a local value known "
+                        "better than the recording determines it)")
     p.add_argument("--no-time-offset", action="store_true", help="hold the time offsets at zero")
     p.add_argument("--exact-reprojection", action="store_true",
                    help="every corner in the solve instead of each frame's compressed pose information (slower)")
@@ -113,7 +117,8 @@ def _solver_options(args) -> dict:
     return dict(spline_order=args.spline_order, knot_spacing_s=args.knot_spacing,
                 bias_knot_spacing_s=args.bias_knot_spacing, max_time_offset_s=args.max_time_offset,
                 estimate_time_offset=not args.no_time_offset, refine_camera_chain=args.refine_camera_chain,
-                gravity_magnitude=args.gravity, imu_model=args.imu_model, exact_reprojection=args.exact_reprojection,
+                gravity_magnitude=args.gravity, estimate_gravity_magnitude=not args.hold_gravity,
+                imu_model=args.imu_model, exact_reprojection=args.exact_reprojection,
                 num_threads=args.threads)
 
 

@@ -147,9 +147,11 @@ def summary_lines(report: dict) -> list[str]:
                      f"reprojection rms {c['reprojection_rms_px']:.3f} px ({c['num_frames']} frames)")
     imu = report["imu"]
     g = imu["gravity_in_target_m_s2"]
+    g_mag = (f"|g| {np.linalg.norm(g):.5f} +- {imu['gravity_magnitude_std_m_s2']:.2g} m/s^2"
+             if imu.get("gravity_magnitude_estimated") else f"|g| {np.linalg.norm(g):.5f} m/s^2 held")
     lines.append(f"imu: gyro residual rms {imu['gyro_residual_rms_sigma']:.2f} sigma, accel "
                  f"{imu['accel_residual_rms_sigma']:.2f} sigma; gravity in target [{g[0]:+.3f} {g[1]:+.3f} {g[2]:+.3f}] "
-                 f"m/s^2 (direction std {' '.join(f'{v:.3f}' for v in imu['gravity_direction_std_deg'])} deg)")
+                 f"m/s^2, {g_mag} (direction std {' '.join(f'{v:.3f}' for v in imu['gravity_direction_std_deg'])} deg)")
     advice = report.get("motion_advice") or motion_advice(report)
     for it in advice["items"]:
         lines.append(f"advice: {it['reason']}: {it['motion']}")
@@ -231,11 +233,17 @@ def _imu_tables(report: dict) -> list:
     imu = report["imu"]
     g = imu["gravity_in_target_m_s2"]
     gs = imu["gravity_direction_std_deg"]
+    estimated = imu.get("gravity_magnitude_estimated", False)
+    g_std = (f"{imu['gravity_magnitude_std_m_s2']:.2g} (white {imu['gravity_magnitude_std_white_m_s2']:.2g})"
+             if estimated else "held")
     gravity = Table("Gravity in the target frame",
-                    ["", "x [m/s^2]", "y [m/s^2]", "z [m/s^2]", "|g| [m/s^2]", "direction std [deg]"],
-                    [["gravity", *map(float, g), float(np.linalg.norm(g)), ", ".join(f"{v:.3g}" for v in gs) + " deg"]],
-                    note="magnitude held at solver.options.gravity_magnitude; the direction's std in its two "
-                         "tangent directions")
+                    ["", "x [m/s^2]", "y [m/s^2]", "z [m/s^2]", "|g| [m/s^2]", "|g| std [m/s^2]",
+                     "direction std [deg]"],
+                    [["gravity", *map(float, g), float(np.linalg.norm(g)), g_std,
+                      ", ".join(f"{v:.3g}" for v in gs) + " deg"]],
+                    note=("|g| estimated (correlation-robust std, the white one beside it)" if estimated else
+                          "|g| held at solver.options.gravity_magnitude (--hold-gravity)")
+                    + "; the direction's std in its two tangent directions")
     rows = [["gyroscope", imu["gyro_residual_rms_sigma"], f"{imu['gyro_sigma_rad_s']:.4g} rad/s",
              "[" + ", ".join(f"{v:.3g}" for v in imu["gyro_bias_mean_rad_s"]) + "] rad/s"],
             ["accelerometer", imu["accel_residual_rms_sigma"], f"{imu['accel_sigma_m_s2']:.4g} m/s^2",
