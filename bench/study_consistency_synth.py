@@ -1,6 +1,6 @@
 """Consistency of calibrate-imu-camera's stated uncertainty on held-out simulations: `synth
 --scenario imu_april` (two cameras, EuRoC IMU noise, no images: the true corner projections plus
-0.3 px noise) with local gravity 9.81 m/s^2 while the solver assumes the standard 9.80655, once
+0.3 px noise) with local gravity 9.81 m/s^2 while the solver starts |g| at the standard 9.80655, once
 with white IMU noise only and once with time-correlated IMU errors that sensor.yaml does not state
 (per axis first-order Gauss-Markov, sigma = the white-noise sigma, correlation time 30 ms).
 Per run, camera and body axis the T_BS error (translation, and rotation as Log(R R_true^T)) in
@@ -22,7 +22,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 PIXEL_NOISE_PX = 0.3
-LOCAL_GRAVITY = 9.81  # near 50 deg latitude; the solver assumes 9.80655
+LOCAL_GRAVITY = 9.81  # near 50 deg latitude; the solver starts its estimate at 9.80655
 CORRELATED = (1.0, 0.03)  # Gauss-Markov sigma in units of the white-noise sigma, correlation time s
 
 
@@ -44,7 +44,7 @@ def one_run(tmp: Path, seed: int, duration: float, correlated: bool) -> dict:
         dataset.write_detections_csv(str(det / cam / "detections.csv"), d["t_ns"], d["corner_id"], uv)
     problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
                                       cameras=["cam0", "cam1"])
-    r = camera_imu.calibrate(problem)  # the defaults: auto IMU model, standard gravity
+    r = camera_imu.calibrate(problem)  # the defaults: auto IMU model, |g| estimated from the standard value
     ratios, ratios_white, rows = [], [], []
     for c in r.cameras:
         truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / c["name"] / "sensor.yaml"))
@@ -93,7 +93,7 @@ def main() -> int:
             kept = all(m == "calibrated" for m in s["models"])
             met = lo <= s["rms"] <= hi and kept
             ok &= met
-            print(f"{'correlated' if correlated else 'white'} IMU errors, gravity {LOCAL_GRAVITY} (solver 9.80655): "
+            print(f"{'correlated' if correlated else 'white'} IMU errors, gravity {LOCAL_GRAVITY} (solver starts at 9.80655): "
                   f"T_BS error/std RMS {s['rms']:.2f} (target {lo}-{hi}), with the white std {s['rms_white']:.2f}; "
                   f"models {s['models']}: {'met' if met else 'MISSED'}")
     return 0 if ok else 1

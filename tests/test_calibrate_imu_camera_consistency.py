@@ -1,5 +1,5 @@
 """The stated T_BS uncertainty of calibrate-imu-camera against held-out simulations with local
-gravity 9.81 m/s^2 (the solver assumes 9.80655): with white IMU noise the errors are about one
+gravity 9.81 m/s^2 (the solver starts |g| at 9.80655 and estimates it): with white IMU noise the errors are about one
 stated std; with time-correlated IMU errors that sensor.yaml does not state (Gauss-Markov, the
 white noise's size, 30 ms) the correlation-robust std still covers them, the white-noise std does
 not, and auto keeps the calibrated model. Short sequences over a few seeds; the bench
