@@ -43,3 +43,24 @@ def run_cli(*args, check=None, timeout=900, env=None):
 @pytest.fixture
 def cli():
     return run_cli
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """small_disk(kb): a tmpfs of that size (root only) for full-disk cases; skips where it cannot
+    be mounted. Unmounted after the test."""
+    mounted = []
+
+    def make(kb: int):
+        mnt = tmp_path / f"disk{len(mounted)}"
+        mnt.mkdir()
+        if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={kb}k", "tmpfs", str(mnt)],
+                                               capture_output=True).returncode:
+            pytest.skip("cannot mount a small tmpfs here (needs root)")
+        mounted.append(mnt)
+        return mnt
+
+    yield make
+    for mnt in mounted:
+        subprocess.run(["umount", str(mnt)], check=True)
+

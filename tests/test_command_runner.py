@@ -150,15 +150,9 @@ def test_ranges_refuse_nan_and_keep_none():
 
 
 @pytest.fixture
-def full_disk(tmp_path):
-    """An 8 kB tmpfs (root only): room for a few small files, not for a report, a bag or images."""
-    mnt = tmp_path / "full"
-    mnt.mkdir()
-    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8k", "tmpfs", str(mnt)],
-                                           capture_output=True).returncode:
-        pytest.skip("cannot mount a small tmpfs here (needs root)")
-    yield mnt
-    subprocess.run(["umount", str(mnt)], check=True)
+def full_disk(small_disk):
+    """An 8 kB tmpfs: room for a few small files, not for a report, a bag or images."""
+    return small_disk(8)
 
 
 @pytest.fixture(scope="module")

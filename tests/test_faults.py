@@ -303,16 +303,9 @@ def test_killed_run_leaves_the_earlier_output_untouched(tmp_path, capfd):
 
 
 @pytest.fixture
-def tiny_disk(tmp_path):
-    """A 400 kB tmpfs (root only): enough for the first files, not for the images; skips where it
-    cannot be mounted."""
-    mnt = tmp_path / "tiny"
-    mnt.mkdir()
-    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=400k", "tmpfs", str(mnt)],
-                                           capture_output=True).returncode:
-        pytest.skip("cannot mount a small tmpfs here (needs root)")
-    yield mnt
-    subprocess.run(["umount", str(mnt)], check=True)
+def tiny_disk(small_disk):
+    """A 400 kB tmpfs: enough for the first files, not for the images."""
+    return small_disk(400)
 
 
 def test_full_disk_is_an_error_naming_the_file(april, tiny_disk):

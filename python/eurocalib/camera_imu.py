@@ -467,18 +467,12 @@ def _camera_plots(out: Path, cameras: list) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from eurocalib.report.camera_imu import reprojection_figure
+
     files = []
     for c in cameras:
-        r = np.asarray(c["residual_px"])
-        fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
-        ax[0].plot(r[:, 0], r[:, 1], ".", ms=1, alpha=0.4)
-        lim = max(1.0, float(np.percentile(np.abs(r), 99.9))) if len(r) else 1.0
-        ax[0].set(aspect="equal", xlim=(-lim, lim), ylim=(-lim, lim), xlabel="du [px]", ylabel="dv [px]",
-                  title=f"{c['name']} reprojection residuals (rms {c['reprojection_rms_px']:.3f} px)")
-        ax[1].plot(np.asarray(c["residual_t_s"]), np.linalg.norm(r, axis=1), ".", ms=1, alpha=0.4)
-        ax[1].set(xlabel="frame time since first IMU sample [s]", ylabel="|residual| [px]")
         p = out / f"reprojection_{c['name']}.png"
-        save_figure(fig, p)
+        reprojection_figure(plt, c, f"{c['name']} reprojection residuals", p)
         files.append((p, f"{c['name']} reprojection residuals"))
     return files
 

@@ -349,3 +349,20 @@ def write_html(out, report: dict, images=(), command: str | None = None):
     return html_report.write_html_report(out, "calibrate-imu-camera", report, images=images, tables=tables,
                                          summary=summary, details=details,
                                          command=command if command is not None else html_report.command_line())
+
+
+def reprojection_figure(plt, c: dict, title: str, path) -> None:
+    """One camera's reprojection residuals of a camera-IMU solve (report.json's camera entry with
+    residual_px and residual_t_s): du/dv scatter and |residual| over time."""
+    from eurocalib.util import save_figure
+
+    r = np.asarray(c["residual_px"])
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax[0].plot(r[:, 0], r[:, 1], ".", ms=1, alpha=0.4)
+    lim = max(1.0, float(np.percentile(np.abs(r), 99.9))) if len(r) else 1.0
+    ax[0].set(aspect="equal", xlim=(-lim, lim), ylim=(-lim, lim), xlabel="du [px]", ylabel="dv [px]",
+              title=f"{title} (rms {c['reprojection_rms_px']:.3f} px)")
+    ax[1].plot(np.asarray(c["residual_t_s"]), np.linalg.norm(r, axis=1), ".", ms=1, alpha=0.4)
+    ax[1].set(xlabel="frame time since first IMU sample [s]", ylabel="|residual| [px]")
+    save_figure(fig, path)
+

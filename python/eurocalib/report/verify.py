@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eurocalib.report.camera_imu import reprojection_figure
 from eurocalib.util import save_figure
 
 
@@ -138,15 +139,8 @@ def plots(out: Path, report: dict, camera_imu_result=None) -> list:
             r = np.asarray(c["residual_px"])
             if not len(r):
                 continue
-            fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
-            lim = max(1.0, float(np.percentile(np.abs(r), 99.9)))
-            ax[0].plot(r[:, 0], r[:, 1], ".", ms=1, alpha=0.4)
-            ax[0].set(aspect="equal", xlim=(-lim, lim), ylim=(-lim, lim), xlabel="du [px]", ylabel="dv [px]",
-                      title=f"{c['name']} residuals at the given calibration (rms {c['reprojection_rms_px']:.3f} px)")
-            ax[1].plot(np.asarray(c["residual_t_s"]), np.linalg.norm(r, axis=1), ".", ms=1, alpha=0.4)
-            ax[1].set(xlabel="frame time since first IMU sample [s]", ylabel="|residual| [px]")
             p = out / f"reprojection_{c['name']}.png"
-            save_figure(fig, p)
+            reprojection_figure(plt, c, f"{c['name']} residuals at the given calibration", p)
             files.append((p, f"{c['name']}: reprojection residuals with T_BS and offset held at the given values"))
     return files
 
