@@ -60,7 +60,8 @@ def add_arguments(p):
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
     add_imu_noise_argument(p)
     p.add_argument("--gravity", type=float, default=None, metavar="G",
-                   help="gravity magnitude in m/s^2, held fixed (default Kalibr's 9.80655)")
+                   help="gravity magnitude in m/s^2: where the camera-IMU solves start their estimate of it "
+                        "(default Kalibr's 9.80655)")
     p.add_argument("--imu-model", choices=["auto", "calibrated", "scale-misalignment"], default="auto",
                    help="IMU model of the camera-IMU solve (default auto, as calibrate-imu-camera)")
     p.add_argument("--no-intrinsics", action="store_true", help="skip the intrinsics checks (no camera fit)")
