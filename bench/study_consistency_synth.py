@@ -44,7 +44,8 @@ def one_run(tmp: Path, seed: int, duration: float, correlated: bool) -> dict:
         dataset.write_detections_csv(str(det / cam / "detections.csv"), d["t_ns"], d["corner_id"], uv)
     problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
                                       cameras=["cam0", "cam1"])
-    r = camera_imu.calibrate(problem)  # the defaults: auto IMU model, |g| estimated from the standard value
+    # auto, whose choice is under test (the default model is calibrated); |g| estimated from the standard value
+    r = camera_imu.calibrate(problem, imu_model="auto")
     ratios, ratios_white, rows = [], [], []
     for c in r.cameras:
         truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / c["name"] / "sensor.yaml"))

@@ -32,13 +32,14 @@ def _real(tmp_path_factory, shared_data, *extra):
 
 @pytest.fixture(scope="module")
 def real_run(tmp_path_factory, shared_data):
-    """The default IMU model (auto)."""
-    return _real(tmp_path_factory, shared_data)
+    """--imu-model auto: the score test's choice."""
+    return _real(tmp_path_factory, shared_data, "--imu-model", "auto")
 
 
 @pytest.fixture(scope="module")
 def real_run_calibrated(tmp_path_factory, shared_data):
-    return _real(tmp_path_factory, shared_data, "--imu-model", "calibrated", "--no-plots")
+    """The default options: the calibrated IMU model."""
+    return _real(tmp_path_factory, shared_data, "--no-plots")
 
 
 def _differences(report, shared):
@@ -87,8 +88,8 @@ def _common_checks(report):
 
 def test_real_imu_april_matches_the_shipped_calibration(real_run):
     """The issue's figures (0.25 deg, 6 mm from the shipped T_BS; shipped and Basalt differ by
-    0.34 deg / 8 mm) with the default options: auto finds the IMU model this IMU needs (its gyro
-    scales are 1.004, below)."""
+    0.34 deg / 8 mm) with --imu-model auto: the score test finds the scale errors of this IMU (its
+    gyro scales are 1.004, below) and auto solves them."""
     proc, out, shared = real_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
     report = json.loads((out / "report.json").read_text())
@@ -114,8 +115,9 @@ def test_real_imu_april_matches_the_shipped_calibration(real_run):
 
 
 def test_real_calibrated_model_is_flagged_as_misspecified(real_run_calibrated):
-    """With --imu-model calibrated the same data gives a T_BS a few mm further from the shipped
-    one, and the run says why: the score test sees the IMU's scale errors."""
+    """The default (calibrated) model on the same data: a T_BS a few mm further from the shipped
+    one and within 4 mm of Basalt's, and the run says that the score test sees the IMU's scale
+    errors."""
     proc, out, shared = real_run_calibrated
     assert proc.returncode == 0, proc.stdout + proc.stderr
     report = json.loads((out / "report.json").read_text())

@@ -53,7 +53,7 @@ def test_synthetic_truth(tmp_path, cli, shift, seed):
     out = tmp_path / "out"
     cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
         "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
-        "-o", out, check=0)
+        "--imu-model", "auto", "-o", out, check=0)
     report = json.loads((out / "report.json").read_text())
     for cam in report["cameras"]:
         truth = dataset.read_sensor_yaml(str(seq / "truth" / "mav0" / cam["name"] / "sensor.yaml"))
@@ -73,8 +73,7 @@ def test_synthetic_truth(tmp_path, cli, shift, seed):
         assert trans_err_mm < 3 * cam["translation_std_mm"], msg
         assert off_err < 3 * cam["time_offset_std_s"], msg
     assert report["status"] == "ok", report["status_reason"]
-    # An ideal synthetic IMU: the calibrated model passes its score test, and auto (the default)
-    # keeps it; the target size agrees with the accelerometer.
+    # An ideal synthetic IMU: the calibrated model passes its score test, and auto keeps it; the target size agrees with the accelerometer.
     assert not report["imu"]["model_check"]["misspecified"], report["imu"]["model_check"]
     sel = report["imu_model_selection"]
     assert report["imu_model"] == "calibrated" and sel["requested"] == "auto" and not sel["skipped"], sel
@@ -206,7 +205,7 @@ def test_auto_model_and_the_written_imu_intrinsics(tmp_path, cli):
     out = tmp_path / "out"
     proc = cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
                "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
-               "-o", out, check=0)
+               "--imu-model", "auto", "-o", out, check=0)
     assert "imu model: scale-misalignment" in proc.stdout, proc.stdout
     report = json.loads((out / "report.json").read_text())
     sel = report["imu_model_selection"]

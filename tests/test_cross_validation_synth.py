@@ -98,7 +98,7 @@ def test_imu_model_by_held_out_prediction(tmp_path, cli, scale_errors):
     if scale_errors:
         _inject_imu_matrices(seq)
     out = tmp_path / "out"
-    proc = _run(cli, seq, det, out)  # --imu-model auto (the default)
+    proc = _run(cli, seq, det, out, "--imu-model", "auto")
     report = json.loads((out / "report.json").read_text())
     sel = report["imu_model_selection"]
     pred = sel["prediction"]

@@ -170,13 +170,11 @@ def load_problem(dataset_path, target, detections=None, intrinsics_from=None, ca
 
 
 def make_options(**options) -> _core.CameraImuOptions:
-    """The solver options; imu_model defaults to "auto" (calibrated, then scale-misalignment when
-    the score test rejects it)."""
+    """The solver options; an option not given (or None) keeps CameraImuOptions' default (the IMU
+    model: calibrated; "auto" solves again with scale-misalignment when the score test rejects it)."""
     unknown = [k for k in options if k not in OPTION_NAMES]
     if unknown:
         raise TypeError(f"unknown option {unknown[0]!r} (expected one of {', '.join(OPTION_NAMES)})")
-    if options.get("imu_model") is None:
-        options["imu_model"] = "auto"
     return _solver.set_options(_core.CameraImuOptions(), **options)
 
 

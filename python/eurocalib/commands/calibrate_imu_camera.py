@@ -76,10 +76,14 @@ def add_arguments(p):
                    help="detector threads when the target is detected in the images (default 0: all cores); with "
                         "--cross-validate also the halves' solves run side by side (default 0: 2), which gives the "
                         "same numbers as one after the other")
-    p.add_argument("--imu-model", choices=["auto", "calibrated", "scale-misalignment"], default="auto",
-                   help="auto (default): the calibrated model, solved again with scale-misalignment when its score "
-                        "test rejects it; calibrated; or scale-misalignment: also estimate gyro (full 3x3) and "
-                        "accelerometer (lower-triangular) scale/misalignment matrices")
+    add_cpp_default_argument(
+        p, "--imu-model", options="CameraImuOptions", field="imu_model",
+        choices=["calibrated", "auto", "scale-misalignment"],
+        help="calibrated: biases and gravity, no scale errors; scale-misalignment: also the gyro (full 3x3) and "
+             "accelerometer (lower-triangular) scale/misalignment matrices; auto: calibrated, solved again with "
+             "scale-misalignment when its correlation-robust score test rejects it, or with --cross-validate the "
+             "model that predicts the other half better (default %(cpp_default)s: on real EuRoC data its halves "
+             "agree best, data_specs/consistency.md; the report states the score test either way)")
     p.add_argument("--refine-camera-chain", action="store_true",
                    help="estimate every camera's T_BS independently (default: the transforms between "
                         "cameras are held at the --intrinsics-from values)")
@@ -156,6 +160,8 @@ def _calibrate(args, out, src) -> int:
     from eurocalib.errors import UntrustedResult
     from eurocalib.io import sources
     from eurocalib.report import camera_imu as camera_imu_report
+
+    requested = args.imu_model or camera_imu.make_options().imu_model  # the C++ default when not given
     from eurocalib.util import StageProgress, amend_comment
 
     src.require("imu", [args.imu], "calibrate-imu-camera")
@@ -196,11 +202,11 @@ def _calibrate(args, out, src) -> int:
 
         t = time.perf_counter()
         print(f"{NAME}: cross-validation: solving the two halves"
-              + (" with both IMU models and scoring each on the other half" if args.imu_model == "auto" else ""),
+              + (" with both IMU models and scoring each on the other half" if requested == "auto" else ""),
               file=sys.stderr)
         cv = cross_validation.camera_imu_cross_validate(
             problem, jobs=args.jobs if args.jobs > 0 else min(2, os.cpu_count() or 1),
-            predict_model=args.imu_model == "auto", **options)
+            predict_model=requested == "auto", **options)
         options["imu_model"] = cv["imu_model"]
         t_cv = time.perf_counter() - t
     with StageProgress(NAME) as show:
@@ -209,8 +215,8 @@ def _calibrate(args, out, src) -> int:
     report["solver"]["stage_seconds"] = {"load": t_load, **report["solver"]["stage_seconds"]}
     if cv is not None:
         report["solver"]["stage_seconds"]["cross-validation"] = t_cv
-        report["solver"]["options"]["imu_model"] = args.imu_model
-        report["imu_model_selection"]["requested"] = args.imu_model
+        report["solver"]["options"]["imu_model"] = requested
+        report["imu_model_selection"]["requested"] = requested
         cross_validation.apply_to_camera_imu_report(report, cv)
     # --- end of the cross-validation hook ---
     report["dataset"], report["imu_noise_from"] = str(src.path), str(src.shown(problem["imu_noise_from"]))

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import sys
 
-from eurocalib.commands import _runner
+from eurocalib.commands import _runner, add_cpp_default_argument
 
 NAME = "verify"
 HELP = "test a given calibration against one recording (score / Wald tests, verdict per parameter)"
@@ -62,8 +62,9 @@ def add_arguments(p):
     p.add_argument("--gravity", type=float, default=None, metavar="G",
                    help="gravity magnitude in m/s^2: where the camera-IMU solves start their estimate of it "
                         "(default Kalibr's 9.80655)")
-    p.add_argument("--imu-model", choices=["auto", "calibrated", "scale-misalignment"], default="auto",
-                   help="IMU model of the camera-IMU solve (default auto, as calibrate-imu-camera)")
+    add_cpp_default_argument(p, "--imu-model", options="CameraImuOptions", field="imu_model",
+                             choices=["calibrated", "auto", "scale-misalignment"],
+                             help="IMU model of the camera-IMU solves (default %(cpp_default)s, as calibrate-imu-camera)")
     p.add_argument("--no-intrinsics", action="store_true", help="skip the intrinsics checks (no camera fit)")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
     p.add_argument("--strict", action="store_true", help="exit 1 when any check rejects")
