@@ -64,3 +64,15 @@ def small_disk(tmp_path):
     for mnt in mounted:
         subprocess.run(["umount", str(mnt)], check=True)
 
+
+@pytest.fixture
+def python_sigint():
+    """Python's own SIGINT handler (KeyboardInterrupt) for a test that interrupts itself: a run
+    started in the background of a non-interactive shell, as CI may start it, inherits SIGINT
+    ignored, and Python then installs no handler, so such a signal would never arrive."""
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+

@@ -254,7 +254,7 @@ def test_an_exception_in_progress_stops_the_solve_and_reaches_the_caller(short_v
         groundtruth.align(short_vicon, sensor="vicon0", progress=progress)
 
 
-def test_ctrl_c_during_the_solve_raises_keyboard_interrupt(short_vicon):
+def test_ctrl_c_during_the_solve_raises_keyboard_interrupt(short_vicon, python_sigint):
     # SIGINT arrives while the solver runs in C++ (50 ms after the first solver iteration was
     # reported; an iteration takes longer): the solver stops at its next poll and Python sees
     # KeyboardInterrupt. Should the signal be late, the next report waits for it, so it always

@@ -129,7 +129,7 @@ def test_result_does_not_depend_on_the_thread_count(tmp_path, cli):
                                rtol=1e-9)
 
 
-def test_progress_sees_the_stages_and_ctrl_c_interrupts(tmp_path):
+def test_progress_sees_the_stages_and_ctrl_c_interrupts(tmp_path, python_sigint):
     """Through the binding: the progress callable gets every stage start and Ceres iteration in
     order, an exception it raises stops the solve and propagates, and SIGINT during the solve
     raises KeyboardInterrupt (the solvers' one interrupt exception, translated in _core)."""
