@@ -315,18 +315,25 @@ def test_auto_imu_model_keeps_calibrated_on_a_synthetic_imu(short_vicon, tmp_pat
         assert line in (out / "report.html").read_text()
 
 
-def test_scale_misalignment_is_recovered_from_an_imu_with_injected_errors(short_vicon, tmp_path):
-    """The synthetic IMU samples with M_G, M_A applied (in a copy): scale-misalignment recovers them."""
-    from eurocalib import _core, groundtruth
+def with_imu_errors(short_vicon, tmp_path):
+    """A copy of short_vicon whose IMU samples have M_G and M_A applied (the input is never modified)."""
+    from eurocalib import _core
 
     seq = tmp_path / "seq"
     shutil.copytree(short_vicon, seq)
     path = seq / "mav0" / "imu0" / "data.csv"
     t = _core.read_timed_table(str(path), "imu")
     v = np.asarray(t["values"], float).copy()
-    v[:, :3] = v[:, :3] @ M_G.T
-    v[:, 3:] = v[:, 3:] @ M_A.T
+    v[:, :3], v[:, 3:] = v[:, :3] @ M_G.T, v[:, 3:] @ M_A.T
     _core.write_timed_table(str(path), "imu", t["t_ns"], v)
+    return seq
+
+
+def test_scale_misalignment_is_recovered_from_an_imu_with_injected_errors(short_vicon, tmp_path):
+    """The synthetic IMU samples with M_G, M_A applied (in a copy): scale-misalignment recovers them."""
+    from eurocalib import groundtruth
+
+    seq = with_imu_errors(short_vicon, tmp_path)
     # The white form decides: the default robust one has too little power for these 1 % errors on
     # 10 s (test_the_robust_score_test_misses_one_percent_scale_errors_on_10_s).
     r = groundtruth.align(seq, sensor="vicon0", imu_model="auto", gravity=_gravity(seq), imu_model_check_robust=False)
@@ -353,15 +360,9 @@ def test_scale_misalignment_is_recovered_from_an_imu_with_injected_errors(short_
     "residuals a real scale error makes smooth) has too little power for 1 % scale errors on 10 s: chi^2 15 "
     "on 15 dof (2075 white), p 0.39, above the 1e-4 decision level"))
 def test_the_robust_score_test_misses_one_percent_scale_errors_on_10_s(short_vicon, tmp_path):
-    from eurocalib import _core, groundtruth
+    from eurocalib import groundtruth
 
-    seq = tmp_path / "seq"
-    shutil.copytree(short_vicon, seq)
-    path = seq / "mav0" / "imu0" / "data.csv"
-    t = _core.read_timed_table(str(path), "imu")
-    v = np.asarray(t["values"], float).copy()
-    v[:, :3], v[:, 3:] = v[:, :3] @ M_G.T, v[:, 3:] @ M_A.T
-    _core.write_timed_table(str(path), "imu", t["t_ns"], v)
+    seq = with_imu_errors(short_vicon, tmp_path)
     r = groundtruth.align(seq, sensor="vicon0", imu_model="auto", gravity=_gravity(seq))
     assert r.imu_model["selection"]["rejected"], r.imu_model["selection"]
 
