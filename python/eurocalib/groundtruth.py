@@ -30,6 +30,7 @@ import numpy as np
 
 from eurocalib import geometry
 from eurocalib.errors import InputError
+from eurocalib.gt_tables import bias_statistics, compare_groundtruth, implied_T_BS  # noqa: F401  (this module's API)
 from eurocalib.report import groundtruth as gt_report
 from eurocalib.report.groundtruth import shipped_T_BS_sentence  # noqa: F401  (part of this module's API)
 
@@ -385,92 +386,6 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     r = _result_from_core(d, inputs, time.perf_counter() - t)
     _gap_findings(r)
     return r
-
-
-# ---------------------------------------------------------------------------------------------
-# Comparisons with what a dataset ships.
-
-def compare_groundtruth(est_t_ns, est, ref_t_ns, ref, *, max_dt_ns: int = 1_000_000) -> dict:
-    """Compare two ground-truth tables (N x 16, state_groundtruth_estimate0 columns) after a
-    position + yaw alignment (4 DoF: rotation about the tracker z axis and a translation, fitted to
-    the positions, as in rpg_trajectory_evaluation's posyaw).
-
-    Rows are matched by timestamp (nearest within max_dt_ns). Returns rotation and position
-    error statistics (deg, mm), the fitted yaw and translation, and the number of matched rows.
-    """
-    est_t = np.asarray(est_t_ns, np.int64)
-    ref_t = np.asarray(ref_t_ns, np.int64)
-    j = np.clip(np.searchsorted(est_t, ref_t), 1, len(est_t) - 1)
-    j = np.where(np.abs(est_t[j - 1] - ref_t) < np.abs(est_t[j] - ref_t), j - 1, j)
-    ok = np.abs(est_t[j] - ref_t) <= max_dt_ns
-    if ok.sum() < 10:
-        raise InputError(f"only {int(ok.sum())} ground-truth rows match in time (expected overlapping sequences)")
-    e = np.asarray(est)[j[ok]]
-    r = np.asarray(ref)[ok]
-    pe, pr = e[:, 0:3], r[:, 0:3]
-    me, mr = pe.mean(0), pr.mean(0)
-    A, B = pe - me, pr - mr
-    # yaw maximising sum (R_z(yaw) a_i) . b_i over the xy-plane components
-    sxx = np.sum(A[:, 0] * B[:, 0] + A[:, 1] * B[:, 1])
-    sxy = np.sum(A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0])
-    yaw = np.arctan2(sxy, sxx)
-    Rz = geometry.rotvec_to_rot([0.0, 0.0, yaw])
-    t = mr - Rz @ me
-    perr = np.linalg.norm((pe @ Rz.T + t) - pr, axis=1)
-    Re = geometry.quat_wxyz_to_rot(e[:, 3:7])
-    Rr = geometry.quat_wxyz_to_rot(r[:, 3:7])
-    rerr = geometry.rotation_difference_deg(Rz @ Re, Rr)
-    return {
-        "num_matched": int(ok.sum()),
-        "yaw_deg": float(np.degrees(yaw)),
-        "translation_m": t.tolist(),
-        "position_rmse_mm": float(np.sqrt(np.mean(perr ** 2)) * 1e3),
-        "position_mean_mm": float(perr.mean() * 1e3),
-        "position_max_mm": float(perr.max() * 1e3),
-        "rotation_rmse_deg": float(np.sqrt(np.mean(rerr ** 2))),
-        "rotation_mean_deg": float(rerr.mean()),
-        "rotation_max_deg": float(rerr.max()),
-        "velocity_rmse_m_s": float(np.sqrt(np.mean(np.sum((e[:, 7:10] @ Rz.T - r[:, 7:10]) ** 2, 1)))),
-        "t_ns": ref_t[ok],
-        "position_error_m": perr,
-        "rotation_error_deg": rerr,
-    }
-
-
-def implied_T_BS(gt_t_ns, gt, tracker_t_ns, tracker_values, offset_s) -> dict:
-    """T_BS implied by a ground truth and the raw tracker samples: for each tracker sample at
-    t_imu = t_sensor + offset, the ground-truth body pose is interpolated (slerp / linear) and
-    R_BS = chordal mean of R_RB^T R_RS, t_BS = mean of R_RB^T (p_RS - p_RB).
-    tracker_values: N x 7 (p, q wxyz) or N x 3. offset_s: scalar or per sample.
-    Returns dict(R_BS (3x3 or None), t_BS [3], t_BS_scatter_m [3]: per-axis std of the per-sample
-    lever arms, i.e. how closely the ground truth follows the tracker)."""
-    gt_t = np.asarray(gt_t_ns, np.int64)
-    t0 = gt_t[0]
-    tg = (gt_t - t0) * 1e-9
-    tq = (np.asarray(tracker_t_ns, np.int64) - t0) * 1e-9 + np.asarray(offset_s, float)
-    # Inside the ground truth's span and not across a gap of its stamps (a split at an IMU gap).
-    j = np.clip(np.searchsorted(tg, tq), 1, len(tg) - 1)
-    spacing = np.diff(tg)
-    inside = (tq > tg[0]) & (tq < tg[-1]) & (spacing[j - 1] <= 2 * np.median(spacing))
-    gt = np.asarray(gt)
-    tv = np.asarray(tracker_values)[inside]
-    R_rb = geometry.slerp_rot(tg, geometry.quat_wxyz_to_rot(gt[:, 3:7]), tq[inside])
-    p_rb = np.stack([np.interp(tq[inside], tg, gt[:, c]) for c in range(3)], axis=1)
-    lever = np.einsum("nji,nj->ni", R_rb, tv[:, :3] - p_rb)
-    R_bs = None
-    if tv.shape[1] == 7:
-        R_bs = geometry.nearest_rotation(np.einsum("nji,njk->ik", R_rb, geometry.quat_wxyz_to_rot(tv[:, 3:7])))
-    return {"R_BS": R_bs, "t_BS": lever.mean(0), "t_BS_scatter_m": lever.std(0)}
-
-
-def bias_statistics(gt: np.ndarray) -> dict:
-    out = {}
-    for name, cols in (("gyro_rad_s", slice(10, 13)), ("accel_m_s2", slice(13, 16))):
-        b = np.asarray(gt)[:, cols]
-        out[name] = {"mean": b.mean(0).tolist(), "std": b.std(0).tolist(),
-                     "min": b.min(0).tolist(), "max": b.max(0).tolist(),
-                     "first": b[0].tolist(), "last": b[-1].tolist()}
-    return out
 
 
 def angular_rate_rms(result: AlignmentResult, R_BS) -> float:
