@@ -63,7 +63,9 @@ def implied_T_BS(gt_t_ns, gt, tracker_t_ns, tracker_values, offset_s) -> dict:
     R_BS = chordal mean of R_RB^T R_RS, t_BS = mean of R_RB^T (p_RS - p_RB).
     tracker_values: N x 7 (p, q wxyz) or N x 3. offset_s: scalar or per sample.
     Returns dict(R_BS (3x3 or None), t_BS [3], t_BS_scatter_m [3]: per-axis std of the per-sample
-    lever arms, i.e. how closely the ground truth follows the tracker)."""
+    lever arms, i.e. how closely the ground truth follows the tracker; used: the mask of the
+    tracker samples inside the ground truth, lever_m: their lever arms R_RB^T (p_RS - p_RB) (n x 3),
+    rotation_rad: their Log(R_RB^T R_RS R_BS^T) (n x 3, body frame; None for a position tracker))."""
     gt_t = np.asarray(gt_t_ns, np.int64)
     t0 = gt_t[0]
     tg = (gt_t - t0) * 1e-9
@@ -77,10 +79,13 @@ def implied_T_BS(gt_t_ns, gt, tracker_t_ns, tracker_values, offset_s) -> dict:
     R_rb = geometry.slerp_rot(tg, geometry.quat_wxyz_to_rot(gt[:, 3:7]), tq[inside])
     p_rb = np.stack([np.interp(tq[inside], tg, gt[:, c]) for c in range(3)], axis=1)
     lever = np.einsum("nji,nj->ni", R_rb, tv[:, :3] - p_rb)
-    R_bs = None
+    R_bs = rot = None
     if tv.shape[1] == 7:
-        R_bs = geometry.nearest_rotation(np.einsum("nji,njk->ik", R_rb, geometry.quat_wxyz_to_rot(tv[:, 3:7])))
-    return {"R_BS": R_bs, "t_BS": lever.mean(0), "t_BS_scatter_m": lever.std(0)}
+        R_each = np.einsum("nji,njk->nik", R_rb, geometry.quat_wxyz_to_rot(tv[:, 3:7]))
+        R_bs = geometry.nearest_rotation(R_each.sum(0))
+        rot = geometry.rot_to_rotvec(R_each @ R_bs.T)
+    return {"R_BS": R_bs, "t_BS": lever.mean(0), "t_BS_scatter_m": lever.std(0), "used": inside, "lever_m": lever,
+            "rotation_rad": rot}
 
 
 def bias_statistics(gt: np.ndarray) -> dict:
@@ -91,3 +96,20 @@ def bias_statistics(gt: np.ndarray) -> dict:
                      "min": b.min(0).tolist(), "max": b.max(0).tolist(),
                      "first": b[0].tolist(), "last": b[-1].tolist()}
     return out
+
+
+def resample(gt_t_ns, gt, t_ns) -> tuple[np.ndarray, np.ndarray]:
+    """A ground-truth table at other stamps T_NS (those inside its span): slerp for the
+    orientation, linear for every other column. Returns (stamps kept, N x 16 table), so that two
+    tables on different clocks or rates can be compared row by row (compare_groundtruth matches
+    only stamps within 1 ms)."""
+    src = np.asarray(gt_t_ns, np.int64)
+    t = np.asarray(t_ns, np.int64)
+    t = t[(t >= src[0]) & (t <= src[-1])]
+    if len(t) < 2:
+        return t, np.zeros((len(t), 16))
+    ts, tq = (src - src[0]) * 1e-9, (t - src[0]) * 1e-9
+    g = np.asarray(gt, float)
+    out = np.stack([np.interp(tq, ts, g[:, c]) for c in range(g.shape[1])], axis=1)
+    out[:, 3:7] = geometry.rot_to_quat_wxyz(geometry.slerp_rot(ts, geometry.quat_wxyz_to_rot(g[:, 3:7]), tq))
+    return t, out
