@@ -21,6 +21,34 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
+V2_03 = "euroc/V2_03_difficult"
+
+
+def trimmed_v2_03(shared_data, dst, seconds):
+    """The first `seconds` of V2_03 (IMU, raw Vicon, shipped ground truth) written with our io."""
+    import shutil
+
+    from eurocalib import _core
+
+    src = shared_data / V2_03 / "mav0"
+    for name, kind in (("imu0", "imu"), ("vicon0", "pose"), ("state_groundtruth_estimate0", "groundtruth")):
+        d = dst / "mav0" / name
+        d.mkdir(parents=True)
+        shutil.copy(src / name / "sensor.yaml", d / "sensor.yaml")
+        t = _core.read_timed_table(str(src / name / "data.csv"), kind)
+        if name == "imu0":
+            t_end = t["t_ns"][0] + int(seconds * 1e9)
+        keep = t["t_ns"] <= t_end
+        _core.write_timed_table(str(d / "data.csv"), kind, t["t_ns"][keep], t["values"][keep])
+    return dst
+
+
+@pytest.fixture(scope="session")
+def v2_03_40s(shared_data, tmp_path_factory) -> Path:
+    """The first 40 s of V2_03 (align-groundtruth's and verify's real-data tests share it)."""
+    return trimmed_v2_03(shared_data, tmp_path_factory.mktemp("v203"), 40.0)
+
+
 def run_cli(*args, check=None, timeout=900, env=None):
     """Run `python -m eurocalib.cli ARGS` in a subprocess; returns CompletedProcess.
 

@@ -7,31 +7,12 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import run_cli
-
-V2_03 = "euroc/V2_03_difficult"
-
-
-def _trimmed_v2_03(shared_data, dst, seconds):
-    """The first `seconds` of V2_03 (IMU, raw Vicon, shipped ground truth) written with our io."""
-    from eurocalib import _core
-
-    src = shared_data / V2_03 / "mav0"
-    for name, kind in (("imu0", "imu"), ("vicon0", "pose"), ("state_groundtruth_estimate0", "groundtruth")):
-        d = dst / "mav0" / name
-        d.mkdir(parents=True)
-        shutil.copy(src / name / "sensor.yaml", d / "sensor.yaml")
-        t = _core.read_timed_table(str(src / name / "data.csv"), kind)
-        if name == "imu0":
-            t_end = t["t_ns"][0] + int(seconds * 1e9)
-        keep = t["t_ns"] <= t_end
-        _core.write_timed_table(str(d / "data.csv"), kind, t["t_ns"][keep], t["values"][keep])
-    return dst
+from conftest import V2_03, run_cli
 
 
 @pytest.fixture(scope="module")
-def v2_03_run(shared_data, tmp_path_factory):
-    data = _trimmed_v2_03(shared_data, tmp_path_factory.mktemp("v203"), seconds=40.0)
+def v2_03_run(v2_03_40s, tmp_path_factory):
+    data = v2_03_40s
     out = tmp_path_factory.mktemp("v203_out")
     proc = run_cli("align-groundtruth", data, "-o", out, "--sensor", "vicon0")
     return data, out, proc

@@ -2,10 +2,13 @@
 0.3 px noise as detections, no images; tests/test_calibrate_imu_camera_synth.py) with the exact
 truth written in as the calibration under test: it passes; each injected error (2 mm in cam0's
 T_BS translation, 0.1 deg in its rotation, 0.3 % in its focal length, a 1 ms offset) is rejected;
-bad input is refused with the file named; the report follows its schema. On the real data (skipped
+bad input is refused with the file named; the report follows its schema. A synthetic Vicon flight
+shipping its exact ground truth passes the groundtruth check, and each injected ground-truth error
+(a 5 mm lever arm, 3 ms late stamps, 0.3 deg of orientation) is rejected. On the real data (skipped
 without ../shared): V2_03's shipped vicon0 T_BS is rejected and our own align-groundtruth estimate
-is consistent; imu_april against the V1_01 reference gives a verdict per camera for T_BS and
-offset with its effect."""
+is consistent, its shipped ground truth is rejected (its clock) and the one align-groundtruth
+writes is consistent, from one fit of its first 40 s; imu_april against the V1_01 reference gives
+a verdict per camera for T_BS and offset with its effect."""
 
 from __future__ import annotations
 
@@ -43,6 +46,37 @@ def injected_calibration(seq, out, error: str | None):
     s.T_BS = T
     dataset.write_sensor_yaml(str(p), s)
     return out
+
+
+GT_ERRORS = ("lever_arm", "stamps", "rotation")
+FLIGHT_S = 15.0  # a short synthetic Vicon flight: the free fit takes a few seconds
+
+
+def injected_groundtruth(table: dict, error: str | None) -> dict:
+    """A ground-truth table (read_timed_table) with one error: the positions moved by a 5 mm lever
+    arm along body x, the stamps 3 ms late, or the orientations turned 0.3 deg about body z
+    (R_RB Exp(w)); None: unchanged."""
+    from eurocalib import geometry
+
+    t, v = np.array(table["t_ns"], np.int64), np.array(table["values"], float)
+    R = geometry.quat_wxyz_to_rot(v[:, 3:7])
+    if error == "lever_arm":
+        v[:, :3] += R @ np.array([0.005, 0.0, 0.0])
+    elif error == "stamps":
+        t += 3_000_000
+    elif error == "rotation":
+        v[:, 3:7] = geometry.rot_to_quat_wxyz(R @ rotvec_to_rot([0.0, 0.0, math.radians(0.3)]))
+    return {"t_ns": t, "values": v}
+
+
+def flight_with_groundtruth(out, seed: int, duration: float = FLIGHT_S):
+    """A synthetic vicon_room flight that ships its exact ground truth (the generator's
+    truth/mav0/state_groundtruth_estimate0 copied into mav0) and the |g| it simulated."""
+    from eurocalib import synthetic
+
+    synthetic.generate(out, "vicon_room", seed=seed, duration=duration, images=False)
+    shutil.copytree(out / "truth" / "mav0" / "state_groundtruth_estimate0", out / "mav0" / "state_groundtruth_estimate0")
+    return out, float(np.linalg.norm(synthetic.read_truth(out)["gravity_world"]))
 
 
 def _verify(seq, det, cal, **kw):
@@ -129,13 +163,21 @@ def test_bad_input_is_refused_naming_the_file(tmp_path, cli):
     assert str(broken / "cam0" / "detections.csv") in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
-def test_v2_03_shipped_vicon_T_BS_is_rejected_and_our_estimate_is_consistent(shared_data, tmp_path):
-    from eurocalib import groundtruth
-    from eurocalib.io import dataset
+@pytest.fixture(scope="module")
+def v2_03_fit(v2_03_40s):
+    """align-groundtruth's free fit on the first 40 s of V2_03: the vicon0 T_BS check and the
+    groundtruth check share it (verify runs one fit for both)."""
     from eurocalib.verify import tracker
 
-    ds = shared_data / "euroc" / "V2_03_difficult"
-    r = tracker.fit(ds, "vicon0")
+    return v2_03_40s, tracker.fit(v2_03_40s, "vicon0")
+
+
+def test_v2_03_shipped_vicon_T_BS_is_rejected_and_our_estimate_is_consistent(v2_03_fit, tmp_path):
+    from eurocalib import groundtruth
+    from eurocalib.io import dataset
+    from eurocalib.verify import gt, tracker
+
+    ds, r = v2_03_fit
     shipped = dataset.read_sensor_yaml(str(ds / "mav0" / "vicon0" / "sensor.yaml")).T_BS
     c = tracker.check_tracker(r, shipped, "vicon0")
     assert c["verdict"] == "rejected" and c["p_value"] < 1e-6, c
@@ -144,6 +186,35 @@ def test_v2_03_shipped_vicon_T_BS_is_rejected_and_our_estimate_is_consistent(sha
     ours = dataset.read_sensor_yaml(str(tmp_path / "gt" / "mav0" / "vicon0" / "sensor.yaml")).T_BS
     c = tracker.check_tracker(r, ours, "vicon0")
     assert c["verdict"] == "consistent" and c["p_value"] > 0.5, c
+    # the ground truth align-groundtruth wrote, taken as the shipped one: what the data support
+    from eurocalib import _core
+
+    table = _core.read_timed_table(str(tmp_path / "gt" / "mav0" / gt.SENSOR / "data.csv"), "groundtruth")
+    c, _ = gt.check_groundtruth(r, table)
+    assert c["verdict"] == "consistent" and c["p_value"] > P_LIMIT, c
+
+
+def test_v2_03_shipped_groundtruth_is_rejected_for_its_clock(v2_03_fit):
+    """V2_03's shipped state_groundtruth_estimate0 against what its IMU and raw Vicon support: its
+    marker rotation agrees with the gyroscope's (unlike the shipped sensor.yaml's, 3.5 deg off),
+    but it runs about 9 ms behind the clock offset the IMU and the tracker determine, 18 of that
+    offset's stds: rejected. After a posyaw alignment it lies within vicon2gt's 18 mm / 0.79 deg
+    of ours."""
+    from eurocalib import groundtruth
+    from eurocalib.verify import gt
+
+    ds, r = v2_03_fit
+    c, comparison = gt.check_groundtruth(r, groundtruth.read_shipped_groundtruth(r))
+    assert c["sensor"] == gt.SENSOR and c["parameter"] == "groundtruth" and c["dof"] == 7, c
+    assert c["verdict"] == "rejected" and c["p_value"] < 1e-6, c
+    d, e = c["difference"], c["effect"]
+    max_implied_rotation_deg = 0.5  # the shipped ground truth's marker rotation is the gyroscope's
+    assert d["rotation_deg"] < max_implied_rotation_deg, d
+    assert 5.0 < d["time_offset_ms"] < 15.0 and abs(d["n_sigma"][-1]) > 10 and abs(d["n_sigma"][-1]) == d["n_sigma_max"], d
+    assert 2.0 < e["position_rmse_mm"] < 18.0 and e["rotation_rmse_deg"] < 0.79, e
+    assert abs(c["supported"]["time_offset_s"] - 0.2) < 0.01 and c["supported"]["time_offset_std_s"] < 1e-3, c
+    assert "align-groundtruth" in c["supported"]["note"]
+    assert len(comparison["t_ns"]) == e["num_matched"] > 5000
 
 
 def test_imu_april_against_the_v1_01_reference(shared_data):
@@ -173,3 +244,67 @@ def test_a_batch_step_runs_verify(tmp_path, cli):
     report = json.loads((tmp_path / "out" / "r" / "01-verify" / "report.json").read_text())
     assert [c["parameter"] for c in report["checks"]] == ["T_BS", "time_offset"], report["checks"]
     assert "verify" in cli("--help", check=0).stdout
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    from eurocalib.verify import tracker
+
+    seq, g = flight_with_groundtruth(tmp_path_factory.mktemp("flight") / "seq", seed=7)
+    return seq, g, tracker.fit(seq, "vicon0", gravity=g)
+
+
+def test_the_exact_groundtruth_is_consistent_and_each_injected_error_is_rejected(flight):
+    from eurocalib import groundtruth
+    from eurocalib.verify import gt
+
+    seq, g, r = flight
+    shipped = groundtruth.read_shipped_groundtruth(r)
+    c, _ = gt.check_groundtruth(r, shipped)
+    assert c["verdict"] == "consistent" and c["p_value"] >= P_LIMIT and c["dof"] == 7, c
+    e = c["effect"]
+    assert e["position_rmse_mm"] < 2.0 and e["rotation_rmse_deg"] < 0.1, e  # ours is close to the truth
+    # each error moves its own component of the difference most: the lever arm t_x, the offset,
+    # the rotation about body z
+    component = {"lever_arm": 3, "stamps": 6, "rotation": 2}
+    for error in GT_ERRORS:
+        c, _ = gt.check_groundtruth(r, injected_groundtruth(shipped, error))
+        assert c["verdict"] == "rejected" and c["p_value"] < P_LIMIT, (error, c)
+        n = c["difference"]["n_sigma"]
+        assert abs(n[component[error]]) == c["difference"]["n_sigma_max"], (error, n)
+    c, _ = gt.check_groundtruth(r, injected_groundtruth(shipped, "stamps"))
+    assert abs(c["difference"]["time_offset_ms"] + 3.0) < 0.3, c  # fit minus implied: the stamps are 3 ms late
+
+
+def test_groundtruth_overlapping_too_little_is_untestable(flight):
+    from eurocalib import groundtruth
+    from eurocalib.verify import gt
+
+    seq, g, r = flight
+    shipped = groundtruth.read_shipped_groundtruth(r)
+    short = {k: np.asarray(v)[:300] for k, v in shipped.items() if k in ("t_ns", "values")}  # 1.5 s
+    c, _ = gt.check_groundtruth(r, short)
+    assert c["verdict"] == "untestable" and c["reason"].startswith("too few rows overlap"), c
+
+
+def test_verify_adds_the_groundtruth_check_to_a_flight_that_ships_one(flight, tmp_path, cli):
+    """The CLI on the flight, its truth as the calibration: the vicon0 T_BS check and the
+    groundtruth check, both consistent, from one fit; the report follows its schema and its
+    page shows the ground-truth difference over time."""
+    import jsonschema
+    from conftest import ROOT
+    from report_browser import check_report
+
+    seq, g, _ = flight
+    out = tmp_path / "out"
+    proc = cli("verify", seq, "--calibration", seq / "truth", "--gravity", g, "--strict", "-o", out, check=0)
+    report = json.loads((out / "report.json").read_text())
+    jsonschema.validate(report, json.loads((ROOT / "data_specs" / "schemas" / "verify_report.schema.json").read_text()))
+    assert [(c["sensor"], c["parameter"], c["verdict"]) for c in report["checks"]] == [
+        ("vicon0", "T_BS", "consistent"), ("state_groundtruth_estimate0", "groundtruth", "consistent")], report["checks"]
+    assert "groundtruth_check" in report["seconds"] and "_groundtruth_comparison" not in report
+    assert "state_groundtruth_estimate0 groundtruth: consistent (p = " in proc.stdout, proc.stdout
+    assert (out / "groundtruth_difference.png").stat().st_size > 1000
+    check_report(out / "report.html", tmp_path, banner="Verdict: consistent",
+                 tables={"Verdicts": ["verdict", "p-value"]}, min_images=2, units=False,
+                 texts=["position + yaw alignment"])

@@ -30,7 +30,8 @@ def summary_line(c: dict) -> str:
     e = c["effect"]
     for k, label in (("reprojection_px_p95", "px (p95 of the observed corners)"),
                      ("motion_px_p95", "px of motion (p95)"), ("position_mm_at_1m", "mm at 1 m"),
-                     ("position_mm_at_5m", "mm at 5 m")):
+                     ("position_mm_at_5m", "mm at 5 m"), ("position_rmse_mm", "mm position RMSE (posyaw)"),
+                     ("rotation_rmse_deg", "deg rotation RMSE")):
         if e.get(k) is not None:
             parts.append(f"{e[k]:.3g} {label}")
     return f"{head} ({', '.join(parts)})"
@@ -69,7 +70,10 @@ def verdict_table(report: dict):
         eff = ", ".join(f"{e[k]:.3g} {u}" for k, u in (("reprojection_px_p95", "px p95"),
                                                           ("motion_px_p95", "px motion p95"),
                                                           ("position_mm_at_1m", "mm at 1 m"),
-                                                          ("position_mm_at_5m", "mm at 5 m")) if e.get(k) is not None)
+                                                          ("position_mm_at_5m", "mm at 5 m"),
+                                                          ("position_rmse_mm", "mm position RMSE"),
+                                                          ("rotation_rmse_deg", "deg rotation RMSE"))
+                        if e.get(k) is not None)
         rows.append([c["sensor"], c["parameter"], c["verdict"], _fmt_p(c["p_value"]), size,
                      d.get("n_sigma_max"), eff or None, c["reason"] if c["verdict"] == "untestable" else None])
         (passed if c["verdict"] == "consistent" else exceeded if c["verdict"] == "rejected" else set()).add((i, 2))
@@ -94,6 +98,8 @@ def evidence_tables(report: dict) -> list:
             rows.append([f"effect: {k}", _cell(v)])
         for k, v in (c["supported"] or {}).items():
             rows.append([f"supported: {k}", _cell(v)])
+        for k, v in (c["given"] if isinstance(c["given"], dict) else {}).items():
+            rows.append([f"given: {k}", _cell(v)])
         tables.append(html_report.Table(f"{c['sensor']} {c['parameter']}: {c['verdict']}", ["quantity", "value"],
                                         rows))
     return tables
@@ -106,10 +112,11 @@ def _cell(v):
     return v
 
 
-def plots(out: Path, report: dict, camera_imu_result=None) -> list:
+def plots(out: Path, report: dict, camera_imu_result=None, groundtruth_comparison=None) -> list:
     """The differences in sigmas per axis of every tested check (the bound is the 1 % two-sided
-    normal point per axis, a guide: the verdict is the joint test), and the held solve's
-    reprojection residuals per camera."""
+    normal point per axis, a guide: the verdict is the joint test), the held solve's
+    reprojection residuals per camera, and the shipped ground truth's posyaw-aligned position and
+    rotation difference from ours over time."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -142,7 +149,25 @@ def plots(out: Path, report: dict, camera_imu_result=None) -> list:
             p = out / f"reprojection_{c['name']}.png"
             reprojection_figure(plt, c, f"{c['name']} residuals at the given calibration", p)
             files.append((p, f"{c['name']}: reprojection residuals with T_BS and offset held at the given values"))
+    if groundtruth_comparison is not None:
+        p = out / "groundtruth_difference.png"
+        groundtruth_figure(plt, groundtruth_comparison, p)
+        files.append((p, "the shipped ground truth against the one the IMU and the tracker support (align-groundtruth's "
+                         "fit), after a position + yaw alignment"))
     return files
+
+
+def groundtruth_figure(plt, comparison: dict, path: Path) -> None:
+    """Position [mm] and rotation [deg] difference over time, one panel each."""
+    t = (np.asarray(comparison["t_ns"], np.int64) - int(comparison["t_ns"][0])) * 1e-9
+    fig, (a, b) = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+    a.plot(t, 1e3 * np.asarray(comparison["position_error_m"]), lw=0.8)
+    a.set_ylabel("position difference [mm]")
+    b.plot(t, np.asarray(comparison["rotation_error_deg"]), lw=0.8, color="tab:orange")
+    b.set_ylabel("rotation difference [deg]")
+    b.set_xlabel("time since the first matched row [s]")
+    a.set_title("shipped ground truth vs the IMU + tracker fit (posyaw-aligned)")
+    save_figure(fig, path)
 
 
 def write_html(out, report: dict, images=(), command: str | None = None) -> Path:

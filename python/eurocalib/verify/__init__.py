@@ -4,9 +4,11 @@ For every parameter the data can test, the given value is held and tested agains
 support (data_specs/verify.md): each camera's T_BS and time offset to the IMU by the robust score
 test at the given values (camera-IMU solves with them held, verify.extrinsics), each camera's
 intrinsics by a Wald test of the free camera fit (verify.intrinsics), a tracker's T_BS by a Wald
-test of align-groundtruth's free fit (verify.tracker). Each check states its statistic, p-value,
-the difference in physical units and in sigmas, its effect in practice and a verdict at 1 %:
-consistent, rejected, or untestable with the reason.
+test of align-groundtruth's free fit (verify.tracker), and a ground truth the flight ships by a
+Wald test of the T_BS and clock offset it implies with the tracker against that same fit
+(verify.gt). Each check states its statistic, p-value, the difference in physical units and in
+sigmas, its effect in practice and a verdict at 1 %: consistent, rejected, or untestable with the
+reason.
 
 SYNOPSIS
 
@@ -29,8 +31,9 @@ verify(dataset, calibration=None, *, target=None, detections=None, sensor=None, 
     detections   folder of <cam>/detections.csv (default DATASET/mav0/<cam>/detections.csv)
     sensor       the tracker (vicon0, leica0; default: the dataset's, when it has one with data)
 Returns the report.json dict (checks, counts, verdict, the solves' figures and timings); its key
-`_camera_imu_result` (the held solve at the given values, whose residuals the plots show) is not
-JSON and is dropped by write_outputs.
+`_camera_imu_result` (the held solve at the given values, whose residuals the plots show) and
+`_groundtruth_comparison` (the per-row ground-truth differences the plot shows) are not JSON and
+are dropped by write_outputs.
 """
 
 from __future__ import annotations
@@ -143,8 +146,10 @@ def _solve_summary(result) -> dict:
 
 
 def _tracker_checks(ds, cal, sensor, imu, gravity, threads, report) -> list:
+    """The tracker's T_BS check and, when the flight ships a ground truth, the groundtruth check:
+    both from one free fit (the ground truth's check needs no given T_BS)."""
     from eurocalib import groundtruth
-    from eurocalib.verify import tracker
+    from eurocalib.verify import gt, tracker
 
     try:
         name = groundtruth.pick_tracker(ds, sensor)
@@ -153,18 +158,29 @@ def _tracker_checks(ds, cal, sensor, imu, gravity, threads, report) -> list:
             raise
         return []
     s = cal.sensors.get(name)
-    if s is None:
-        return [check(name, "T_BS", test="-", reason=f"the calibration {cal.path} has no {name}")]
-    if s.placeholder:
-        return [check(name, "T_BS", test="-", reason=f"the calibration's T_BS of {name} is a placeholder "
-                                                     f"({s.placeholder})")]
+    why = (f"the calibration {cal.path} has no {name}" if s is None else
+           f"the calibration's T_BS of {name} is a placeholder ({s.placeholder})" if s.placeholder else None)
+    out = [check(name, "T_BS", test="-", reason=why)] if why else []
+    if why and not (ds.mav0 / gt.SENSOR / "data.csv").is_file():
+        return out
     t = time.perf_counter()
     r = tracker.fit(ds, name, imu=imu, gravity=gravity, threads=threads)
     report["seconds"]["tracker_fit"] = time.perf_counter() - t
     report["tracker"] = {"name": name, "status": "untrusted" if r.problems else ("warning" if r.warnings else "ok"),
                          "problems": list(r.problems), "T_BS_fit": np.asarray(r.T_BS).tolist(),
                          "offset_s": float(r.offset.at(r.offset.reference_ns))}
-    return [tracker.check_tracker(r, s.T_BS, name)]
+    if not why:
+        out.append(tracker.check_tracker(r, s.T_BS, name))
+    shipped = groundtruth.read_shipped_groundtruth(r)
+    if shipped is not None:
+        t = time.perf_counter()
+        c, comparison = gt.check_groundtruth(r, shipped)
+        report["seconds"]["groundtruth_check"] = time.perf_counter() - t
+        out.append(c)
+        if comparison is not None:  # for the plot; dropped before report.json is written
+            report["_groundtruth_comparison"] = {k: comparison[k] for k in
+                                                 ("t_ns", "position_error_m", "rotation_error_deg")}
+    return out
 
 
 def verify(dataset, calibration=None, *, target=None, detections=None, sensor=None, imu: str = "imu0",
@@ -216,7 +232,8 @@ def write_outputs(out, report: dict, plots: bool = True) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     result = report.pop("_camera_imu_result", None)
-    images = verify_report.plots(out, report, result) if plots else []
+    comparison = report.pop("_groundtruth_comparison", None)
+    images = verify_report.plots(out, report, result, comparison) if plots else []
     write_json(out / "report.json", report)
     verify_report.write_html(out, report, images)
     return report
