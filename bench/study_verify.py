@@ -10,8 +10,14 @@ noise, two cameras; tests/test_verify.py's recipe):
     least 11 of 12 is the promise), with its p-value and effect;
   - run time: one verify run against one calibrate-imu-camera run on the same recording and the
     same options (at most 2x is the promise).
+Synthetic vicon_room flights that ship a ground truth (tests/test_verify.py's
+flight_with_groundtruth), the groundtruth check on one free fit per flight:
+  - five flights with the exact truth as the shipped ground truth (at most one rejection);
+  - three injected errors, one at a time (the positions moved by a 5 mm body-frame lever arm,
+    the stamps 3 ms late, the orientations turned 0.3 deg in the body frame), three flights
+    each: all nine rejected.
 Prints the tables; exit 1 when a promise fails.
-Usage: study_verify.py [--duration S] [--seeds N]
+Usage: study_verify.py [--duration S] [--first-seed N] [--part all|cameras|groundtruth]
 """
 
 from __future__ import annotations
@@ -56,7 +62,52 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=12.0, help="recording length in s (default 12)")
     ap.add_argument("--first-seed", type=int, default=101)
+    ap.add_argument("--flight-duration", type=float, default=20.0, help="ground-truth flights' length in s (default 20)")
+    ap.add_argument("--part", choices=("all", "cameras", "groundtruth"), default="all")
     args = ap.parse_args()
+    ok = True
+    if args.part in ("all", "groundtruth"):
+        ok &= groundtruth_study(args.first_seed, args.flight_duration)
+    if args.part in ("all", "cameras"):
+        ok &= camera_study(args)
+    print("\nall promises kept" if ok else "\nA PROMISE FAILED")
+    return 0 if ok else 1
+
+
+def groundtruth_study(first_seed: int, duration: float) -> bool:
+    from test_verify import GT_ERRORS, flight_with_groundtruth, injected_groundtruth
+
+    from eurocalib import groundtruth
+    from eurocalib.verify import gt, tracker
+
+    print(f"groundtruth check: five vicon_room flights of {duration:g} s, one free fit each")
+    print(f"{'seed':>5} {'shipped':<10} {'chi2':>8} {'dof':>3} {'p':>9} {'verdict':<10} "
+          f"{'rot deg':>8} {'t mm':>6} {'dt ms':>7} {'max sigma':>9} {'pos RMSE mm':>11} {'rot RMSE deg':>12}")
+    truth_rejected, caught, cases = 0, 0, 0
+    with tempfile.TemporaryDirectory(prefix="study-verify-gt-") as tmp:
+        for i, seed in enumerate(range(first_seed, first_seed + 5)):
+            seq, g = flight_with_groundtruth(Path(tmp) / f"seed{seed}", seed, duration)
+            r = tracker.fit(seq, "vicon0", gravity=g)
+            shipped = groundtruth.read_shipped_groundtruth(r)
+            for error in (None, *GT_ERRORS) if i < 3 else (None,):
+                c, _ = gt.check_groundtruth(r, injected_groundtruth(shipped, error))
+                d, e = c["difference"], c["effect"]
+                if error is None:
+                    truth_rejected += c["verdict"] == "rejected"
+                else:
+                    cases += 1
+                    caught += c["verdict"] == "rejected"
+                print(f"{seed:>5} {error or 'truth':<10} {c['statistic'] or math.nan:8.3g} {c['dof'] or 0:>3} "
+                      f"{_p(c):9.3g} {c['verdict']:<10} {d.get('rotation_deg') or math.nan:8.3f} "
+                      f"{d.get('translation_mm', math.nan):6.2f} {d.get('time_offset_ms', math.nan):7.3f} "
+                      f"{d.get('n_sigma_max') or math.nan:9.3g} {e.get('position_rmse_mm', math.nan):11.3f} "
+                      f"{e.get('rotation_rmse_deg', math.nan):12.4f}")
+    print(f"-> exact truth: {truth_rejected} of 5 rejected (promise: at most 1); injected: {caught} of {cases} "
+          "rejected (promise: all)")
+    return truth_rejected <= 1 and caught == cases
+
+
+def camera_study(args) -> bool:
     from test_verify import injected_calibration
 
     ok = True
@@ -119,8 +170,7 @@ def main() -> int:
               f"(promise: at most 2)")
         ok &= t_ver <= 2.0 * t_cal
         shutil.rmtree(tmp / "timing", ignore_errors=True)
-    print("\nall promises kept" if ok else "\nA PROMISE FAILED")
-    return 0 if ok else 1
+    return ok
 
 
 if __name__ == "__main__":
