@@ -20,7 +20,7 @@ FLOORS = [
     ("_core", "errors", "_version", "util", "geometry"),
     ("", "io"),  # "": the package's own __init__ (open_dataset)
     ("report",),
-    ("detection", "cameras", "camera_imu", "groundtruth", "imu_noise", "compare", "synthetic", "_solver"),
+    ("detection", "cameras", "camera_imu", "groundtruth", "gt_tables", "imu_noise", "compare", "synthetic", "_solver"),
     ("cross_validation", "verify"),  # solve with the task modules (blocks; a calibration held)
     ("registry",),
     ("batch",),
