@@ -6,7 +6,9 @@ time offset to the IMU by the score test at the given values (camera-IMU solves 
 every camera its own T_BS, so the stereo extrinsics are tested too; the variance from the solve at
 the values the data support), each camera's intrinsics by a
 Wald test of the free camera fit, a tracker's T_BS (vicon0, leica0) by a Wald test of
-align-groundtruth's free fit. Each check prints one line: the verdict at 1 % (consistent,
+align-groundtruth's free fit, and on a flight that ships mav0/state_groundtruth_estimate0 that
+ground truth, by a Wald test of the T_BS and clock offset it implies with the raw tracker samples
+against the same fit (posyaw position / rotation RMSE as its effect). Each check prints one line: the verdict at 1 % (consistent,
 rejected, or untestable with the reason: not excited, no observations), the p-value, the
 difference in physical units and in sigmas, and its effect in practice (px over the observed
 corners; mm at 1 m and 5 m for a T_BS; px of motion at the recorded angular rates for an offset).
