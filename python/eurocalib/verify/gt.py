@@ -36,7 +36,8 @@ from eurocalib.verify.tracker import ROTATION_LIMIT_DEG, TRANSLATION_LIMIT_MM, p
 
 SENSOR = "state_groundtruth_estimate0"
 SEARCH_S = 0.05  # the implied offset is sought within 50 ms of the fit's
-STEP_S = 1e-3  # grid step of that search, and the finite-difference step of J_i
+GRID_S = 5e-3  # step of that search's grid: Gauss-Newton takes it from the basin it finds
+STEP_S = 1e-3  # the finite-difference step of J_i
 MIN_SAMPLES = 200  # tracker samples inside the shipped ground truth
 NUM_BLOCKS = 20  # batch means of the implied values' variance
 OFFSET_LIMIT_MS = 2.0  # beyond this std the offset is not excited (verify's camera offset limit)
@@ -78,7 +79,7 @@ def implied(result, shipped: dict) -> dict | None:
     keep = (t_gt > g_t[0] + margin) & (t_gt < g_t[-1] - margin)
     if keep.sum() < MIN_SAMPLES:
         return None
-    grid = np.arange(-SEARCH_S, SEARCH_S + STEP_S / 2, STEP_S)
+    grid = np.arange(-SEARCH_S, SEARCH_S + GRID_S / 2, GRID_S)
     costs = [_scatter(_levers(shipped, trk_t, tv, base + dl, keep)[0]) for dl in grid]
     if not np.isfinite(min(costs)):
         return None
