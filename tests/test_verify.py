@@ -197,8 +197,8 @@ def test_v2_03_shipped_vicon_T_BS_is_rejected_and_our_estimate_is_consistent(v2_
 def test_v2_03_shipped_groundtruth_is_rejected_for_its_clock(v2_03_fit):
     """V2_03's shipped state_groundtruth_estimate0 against what its IMU and raw Vicon support: its
     marker rotation agrees with the gyroscope's (unlike the shipped sensor.yaml's, 3.5 deg off),
-    but it runs about 9 ms behind the clock offset the IMU and the tracker determine, 18 of that
-    offset's stds: rejected. After a posyaw alignment it lies within vicon2gt's 18 mm / 0.79 deg
+    but its stamps are about 9 ms early against the clock offset the IMU and the tracker
+    determine, 18 of that offset's stds: rejected. After a posyaw alignment it lies within vicon2gt's 18 mm / 0.79 deg
     of ours."""
     from eurocalib import groundtruth
     from eurocalib.verify import gt
