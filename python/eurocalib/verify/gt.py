@@ -18,7 +18,8 @@ offset averaged with the weights of delta's least squares (the solver does not r
 cross-covariance of T_BS and offset, so the two blocks are taken as independent), and the
 implied values' own variance by batch means (NUM_BLOCKS consecutive blocks of their linear
 influence terms: robust to time-correlated tracker noise). The two estimates share the tracker
-noise, so leaving out their (positive) cross-covariance overstates P: the test is conservative.
+noise, so leaving out their (positive) cross-covariance overstates P: the test may be
+conservative (measured close to nominal: mean X 6.7 on 7 dof over 29 exact ground truths).
 X = d^T P^+ d is chi^2 on 7 (4) dof.
 """
 
