@@ -308,3 +308,17 @@ def test_verify_adds_the_groundtruth_check_to_a_flight_that_ships_one(flight, tm
     check_report(out / "report.html", tmp_path, banner="Verdict: consistent",
                  tables={"Verdicts": ["verdict", "p-value"]}, min_images=2, units=False,
                  texts=["position + yaw alignment"])
+
+
+def test_a_flight_without_a_shipped_groundtruth_gets_no_groundtruth_check(flight, tmp_path):
+    """No state_groundtruth_estimate0: no groundtruth check; with the generator's placeholder
+    vicon0 T_BS nothing needs the fit either, so none runs."""
+    from eurocalib import verify
+
+    seq, g, _ = flight
+    bare = tmp_path / "bare"
+    shutil.copytree(seq / "mav0", bare / "mav0", ignore=shutil.ignore_patterns("state_groundtruth_estimate0"))
+    report = verify.verify(bare, gravity=g)
+    assert [(c["sensor"], c["parameter"], c["verdict"]) for c in report["checks"]] == [
+        ("vicon0", "T_BS", "untestable")], report["checks"]
+    assert "placeholder" in report["checks"][0]["reason"] and "tracker_fit" not in report["seconds"], report
