@@ -8,7 +8,8 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git \
   libapriltag-dev libopencv-dev libopencv-contrib-dev libceres-dev libeigen3-dev libmrcal-dev \
   libyaml-cpp-dev libpng-dev libgtest-dev pybind11-dev \
   python3-dev python3-venv python3-numpy python3-opencv python3-mrcal python3-matplotlib \
-  python3-yaml python3-jsonschema python3-tqdm python3-scipy python3-pytest python3-distributed \
+  python3-yaml python3-jsonschema python3-tqdm python3-scipy python3-pytest python3-pytest-xdist \
+  python3-distributed \
   chromium clang-format
 SYSTEM_PYTHON := /usr/bin/python3
 VENV := .venv
@@ -56,8 +57,10 @@ venv: $(VENV)/.installed $(VENV)/.requirements
 test-cpp: setup build-tests
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
 
+# One pytest worker per core (pytest-xdist); --dist loadfile keeps a file's tests on one worker,
+# so its module fixtures (the real-data solves) are computed once.
 test-python: setup
-	$(VENV)/bin/python -m pytest -q --durations=15 tests
+	$(VENV)/bin/python -m pytest -q -n $(JOBS) --dist loadfile --durations=15 tests
 
 # The formatters' own configurations decide the style: .clang-format formats the C++, ruff.toml's
 # lint rules (pyflakes, pycodestyle, import order, bugbear, pyupgrade) hold the Python.

@@ -32,37 +32,40 @@ def _real(tmp_path_factory, shared_data, *extra):
 
 @pytest.fixture(scope="module")
 def real_run(tmp_path_factory, shared_data):
-    """--imu-model auto: the score test's choice."""
+    """--imu-model auto: the score test's choice. Auto solves the calibrated model (the default)
+    first and keeps that fit in its report (imu_model_selection.calibrated_fit), so one run
+    answers for both models."""
     return _real(tmp_path_factory, shared_data, "--imu-model", "auto")
 
 
-@pytest.fixture(scope="module")
-def real_run_calibrated(tmp_path_factory, shared_data):
-    """The default options: the calibrated IMU model."""
-    return _real(tmp_path_factory, shared_data, "--no-plots")
+def _reference_T_BS(shared, i: int, name: str):
+    """(shipped T_BS, Basalt's published T_imu_cam) of camera NAME, the i-th."""
+    from eurocalib.io import dataset
+
+    basalt = json.loads((shared / "references" / "basalt" / "euroc_ds_calib.json").read_text())["value0"]["T_imu_cam"]
+    shipped = np.array(dataset.read_sensor_yaml(
+        str(shared / "euroc" / "V1_01_easy_excerpt" / "mav0" / name / "sensor.yaml")).T_BS)
+    b = basalt[i]
+    Tb = np.eye(4)
+    Tb[:3, :3] = quat_wxyz_to_rot([b["qw"], b["qx"], b["qy"], b["qz"]])
+    Tb[:3, 3] = [b["px"], b["py"], b["pz"]]
+    return shipped, Tb
 
 
 def _differences(report, shared):
     """Per camera: (report entry, rotation deg and translation mm from the shipped T_BS, translation mm
     from Basalt's published T_imu_cam, message)."""
-    from eurocalib.io import dataset
-
-    basalt = json.loads((shared / "references" / "basalt" / "euroc_ds_calib.json").read_text())["value0"]["T_imu_cam"]
     rows = []
     for i, cam in enumerate(report["cameras"]):
         T = np.array(cam["T_BS"])
-        shipped = np.array(dataset.read_sensor_yaml(
-            str(shared / "euroc" / "V1_01_easy_excerpt" / "mav0" / cam["name"] / "sensor.yaml")).T_BS)
-        b = basalt[i]
-        Rb = quat_wxyz_to_rot([b["qw"], b["qx"], b["qy"], b["qz"]])
-        tb = np.array([b["px"], b["py"], b["pz"]])
+        shipped, Tb = _reference_T_BS(shared, i, cam["name"])
         rot_shipped = rotation_difference_deg(T[:3, :3], shipped[:3, :3])
         trans_shipped_mm = 1e3 * np.linalg.norm(shipped[:3, 3] - T[:3, 3])
-        trans_basalt_mm = 1e3 * np.linalg.norm(tb - T[:3, 3])
+        trans_basalt_mm = 1e3 * np.linalg.norm(Tb[:3, 3] - T[:3, 3])
         msg = (f"{cam['name']}: rotation {rot_shipped:.3f} deg / translation {trans_shipped_mm:.2f} mm from the "
                f"shipped T_BS (std {cam['rotation_std_deg']:.3f} deg / {cam['translation_std_mm']:.2f} mm), "
-               f"{rotation_difference_deg(T[:3, :3], Rb):.3f} deg / {trans_basalt_mm:.2f} mm from Basalt's; time offset "
-               f"{cam['time_offset_s'] * 1e3:+.4f} +- {cam['time_offset_std_s'] * 1e3:.4f} ms")
+               f"{rotation_difference_deg(T[:3, :3], Tb[:3, :3]):.3f} deg / {trans_basalt_mm:.2f} mm from Basalt's; "
+               f"time offset {cam['time_offset_s'] * 1e3:+.4f} +- {cam['time_offset_std_s'] * 1e3:.4f} ms")
         print(msg)
         rows.append((cam, rot_shipped, trans_shipped_mm, trans_basalt_mm, msg))
     return rows
@@ -114,29 +117,30 @@ def test_real_imu_april_matches_the_shipped_calibration(real_run):
     assert np.max(np.abs(np.diag(M) - 1) / np.diag(S)) > 10
 
 
-def test_real_calibrated_model_is_flagged_as_misspecified(real_run_calibrated):
-    """The default (calibrated) model on the same data: a T_BS a few mm further from the shipped
-    one and within 4 mm of Basalt's, and the run says that the score test sees the IMU's scale
-    errors."""
-    proc, out, shared = real_run_calibrated
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+def test_real_calibrated_model_is_flagged_as_misspecified(real_run):
+    """The calibrated model (the default) on the same data, as auto solved it first: a T_BS a few mm
+    further from the shipped one and within 4 mm of Basalt's, and the score test that sees the IMU's
+    scale errors (the default run's warning naming --imu-model scale-misalignment is
+    calib/solvers/camera_imu_model_test.cc's)."""
+    proc, out, shared = real_run
     report = json.loads((out / "report.json").read_text())
-    assert report["status"] == "warning"
     check = report["imu"]["model_check"]
     # The decision is the correlation-robust score test's (p below the decision level); the white
     # statistic beside it is the one that was 2,323 before the time correlation was accounted for.
     assert check["misspecified"] and check["dof"] == 15 and check["statistic_white"] > 1000, check
     assert check["p_value"] < 1e-4, check
-    assert "--imu-model scale-misalignment" in proc.stderr and "warning:" in proc.stderr
-    assert report["imu_model"] == "calibrated" and report["imu_model_selection"]["requested"] == "calibrated"
-    for _cam, rot, trans, trans_basalt, msg in _differences(report, shared):
-        assert rot < 0.25, msg
-        assert trans < 10.0, msg
-        assert trans_basalt < 4.0, msg
-    _common_checks(report)
+    fit = report["imu_model_selection"]["calibrated_fit"]
+    for i, cam in enumerate(fit["cameras"]):
+        T = np.array(cam["T_BS"])
+        shipped, Tb = _reference_T_BS(shared, i, cam["name"])
+        rot = rotation_difference_deg(T[:3, :3], shipped[:3, :3])
+        trans, trans_basalt = (1e3 * np.linalg.norm(R[:3, 3] - T[:3, 3]) for R in (shipped, Tb))
+        msg = f"{cam['name']} (calibrated): {rot:.3f} deg / {trans:.2f} mm from shipped, {trans_basalt:.2f} mm from Basalt"
+        print(msg)
+        assert rot < 0.25 and trans < 10.0 and trans_basalt < 4.0, msg
 
 
-def test_real_outputs_and_schema(real_run, real_run_calibrated):
+def test_real_outputs_and_schema(real_run):
     import jsonschema
     import yaml
 
@@ -147,7 +151,6 @@ def test_real_outputs_and_schema(real_run, real_run_calibrated):
     report = json.loads((out / "report.json").read_text())
     schema = json.loads((ROOT / "data_specs" / "schemas" / "calibrate_imu_camera_report.schema.json").read_text())
     jsonschema.validate(report, schema)
-    jsonschema.validate(json.loads((real_run_calibrated[1] / "report.json").read_text()), schema)
     for cam in report["cameras"]:
         s = dataset.read_sensor_yaml(str(out / "mav0" / cam["name"] / "sensor.yaml"))
         assert np.allclose(np.array(s.T_BS), np.array(cam["T_BS"]), atol=1e-12)
