@@ -2,7 +2,6 @@
 // on every platform and standard library (std::normal_distribution is implementation-defined).
 #pragma once
 
-#include <array>
 #include <cmath>
 #include <cstdint>
 
@@ -67,29 +66,5 @@ class Rng {
   double spare_ = 0.0;
   bool has_spare_ = false;
 };
-
-// Standard-normal quantiles at the midpoints of 2^16 equal-probability bins: a lookup with 16
-// random bits draws from the normal distribution quantised to 1/65536 in probability (tails cut
-// at +-4.3 sigma). For image noise, where Box-Muller per pixel would cost more than rendering.
-inline const std::array<float, 65536>& NormalQuantiles() {
-  static const std::array<float, 65536> table = [] {
-    std::array<float, 65536> t{};
-    for (int i = 0; i < 65536; ++i) {
-      const double p = (i + 0.5) / 65536.0;
-      // Solve Phi(x) = p, Phi(x) = erfc(-x / sqrt 2) / 2, by Newton from x = 0.
-      double x = 0.0;
-      for (int it = 0; it < 60; ++it) {
-        const double f = 0.5 * std::erfc(-x / std::sqrt(2.0)) - p;
-        const double pdf = std::exp(-0.5 * x * x) / std::sqrt(2.0 * M_PI);
-        const double step = f / pdf;
-        x -= step;
-        if (std::abs(step) < 1e-12) break;
-      }
-      t[i] = static_cast<float>(x);
-    }
-    return t;
-  }();
-  return table;
-}
 
 }  // namespace eurocalib::synthetic

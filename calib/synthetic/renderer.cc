@@ -1,6 +1,7 @@
 #include "calib/synthetic/renderer.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numeric>
 #include <stdexcept>
@@ -14,6 +15,35 @@ namespace eurocalib::synthetic {
 namespace {
 
 constexpr int kTile = 16;
+
+// Standard-normal quantiles at the midpoints of 2^16 equal-probability bins: a lookup with 16
+// random bits draws from the normal distribution quantised to 1/65536 in probability (tails cut
+// at +-4.3 sigma). For image noise, where Box-Muller per pixel would cost more than rendering.
+// Built at run time by a plain function: as an immediately called lambda in a header (implicitly
+// constexpr) GCC evaluated all 65536 Newton solves at compile time, 18 s in every file that
+// included it.
+std::array<float, 65536> BuildNormalQuantiles() {
+  std::array<float, 65536> t{};
+  for (int i = 0; i < 65536; ++i) {
+    const double p = (i + 0.5) / 65536.0;
+    // Solve Phi(x) = p, Phi(x) = erfc(-x / sqrt 2) / 2, by Newton from x = 0.
+    double x = 0.0;
+    for (int it = 0; it < 60; ++it) {
+      const double f = 0.5 * std::erfc(-x / std::sqrt(2.0)) - p;
+      const double pdf = std::exp(-0.5 * x * x) / std::sqrt(2.0 * M_PI);
+      const double step = f / pdf;
+      x -= step;
+      if (std::abs(step) < 1e-12) break;
+    }
+    t[i] = static_cast<float>(x);
+  }
+  return t;
+}
+
+const std::array<float, 65536>& NormalQuantiles() {
+  static const std::array<float, 65536> table = BuildNormalQuantiles();
+  return table;
+}
 
 // A pose in the form the inner loop wants: ray direction in the target frame d = R r, origin o.
 struct PoseF {
