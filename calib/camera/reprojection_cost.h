@@ -53,10 +53,7 @@ struct TargetReprojectionCost {
   }
 
   static ceres::CostFunction* Create(CameraModelType type, const Eigen::Vector3d& point_in_target,
-                                     const Eigen::Vector2d& uv) {
-    return new ceres::AutoDiffCostFunction<TargetReprojectionCost, 2, kNumCameraParams, 6>(
-        new TargetReprojectionCost(type, point_in_target, uv));
-  }
+                                     const Eigen::Vector2d& uv);
 
  private:
   CameraModelType type_;
@@ -89,10 +86,7 @@ struct RigTargetReprojectionCost {
   }
 
   static ceres::CostFunction* Create(CameraModelType type, const Eigen::Vector3d& point_in_target,
-                                     const Eigen::Vector2d& uv) {
-    return new ceres::AutoDiffCostFunction<RigTargetReprojectionCost, 2, kNumCameraParams, 6, 4, 3>(
-        new RigTargetReprojectionCost(type, point_in_target, uv));
-  }
+                                     const Eigen::Vector2d& uv);
 
  private:
   CameraModelType type_;

@@ -9,7 +9,6 @@
 //     about itself (2 degrees of freedom); the magnitude |g| is held by the caller.
 #pragma once
 
-#include <ceres/autodiff_manifold.h>
 #include <ceres/manifold.h>
 
 #include <Eigen/Core>
@@ -54,11 +53,10 @@ struct GravityPlus {
   }
 };
 
-// The caller owns the returned manifold, or hands it to a ceres::Problem that does.
-inline ceres::Manifold* NewRotationManifold() {
-  return new ceres::AutoDiffManifold<LeftQuaternionPlus, 4, 3>();
-}
-inline ceres::Manifold* NewGravityManifold() { return new ceres::AutoDiffManifold<GravityPlus, 4, 2>(); }
+// The caller owns the returned manifold, or hands it to a ceres::Problem that does. Defined in
+// manifolds.cc: the autodiff manifolds are instantiated there once, not in every includer.
+ceres::Manifold* NewRotationManifold();
+ceres::Manifold* NewGravityManifold();
 
 // g_W from the gravity block (x y z w) and the fixed magnitude (m/s^2).
 template <typename T>
@@ -69,8 +67,7 @@ so3::Vec3<T> GravityInWorld(const T* world_q_gravity, double magnitude) {
 
 // The gravity block whose g_W points along `gravity_in_world` (any length > 0): the shortest
 // rotation taking -z to that direction.
-inline Eigen::Quaterniond GravityBlockFromDirection(const Eigen::Vector3d& gravity_in_world) {
-  return Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d(0, 0, -1), gravity_in_world.normalized());
-}
+// (Out of line: FromTwoVectors instantiates Eigen's SVD, seconds of compile time per includer.)
+Eigen::Quaterniond GravityBlockFromDirection(const Eigen::Vector3d& gravity_in_world);
 
 }  // namespace eurocalib

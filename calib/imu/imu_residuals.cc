@@ -26,4 +26,13 @@ Eigen::Matrix<double, 15, 15> ImuStepSqrtInformation(const io::ImuNoise& noise, 
   return l.triangularView<Eigen::Lower>().solve(Eigen::Matrix<double, 15, 15>::Identity());
 }
 
+// Out of line: the autodiff cost function is instantiated here once, not in every includer.
+ceres::CostFunction* ImuStepResidual::Create(const Eigen::Vector3d& gyro_k, const Eigen::Vector3d& gyro_k1,
+                                             const Eigen::Vector3d& accel_k, const Eigen::Vector3d& accel_k1,
+                                             double dt, double gravity_magnitude,
+                                             const Eigen::Matrix<double, 15, 15>& sqrt_information) {
+  return new ceres::AutoDiffCostFunction<ImuStepResidual, 15, 4, 12, 4, 12, 4>(
+      new ImuStepResidual(gyro_k, gyro_k1, accel_k, accel_k1, dt, gravity_magnitude, sqrt_information));
+}
+
 }  // namespace eurocalib::imu

@@ -73,10 +73,7 @@ class ImuStepResidual {
   static ceres::CostFunction* Create(const Eigen::Vector3d& gyro_k, const Eigen::Vector3d& gyro_k1,
                                      const Eigen::Vector3d& accel_k, const Eigen::Vector3d& accel_k1,
                                      double dt, double gravity_magnitude,
-                                     const Eigen::Matrix<double, 15, 15>& sqrt_information) {
-    return new ceres::AutoDiffCostFunction<ImuStepResidual, 15, 4, 12, 4, 12, 4>(
-        new ImuStepResidual(gyro_k, gyro_k1, accel_k, accel_k1, dt, gravity_magnitude, sqrt_information));
-  }
+                                     const Eigen::Matrix<double, 15, 15>& sqrt_information);
 
   // Unwhitened residual (for reports); operator() whitens it. shapes, mg, ma: the IMU matrices'
   // shapes and parameters, or null for the calibrated model.

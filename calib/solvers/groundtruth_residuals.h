@@ -114,10 +114,7 @@ class ImuStepGravity {
     return true;
   }
 
-  static ceres::CostFunction* Create(const imu::ImuStepResidual& step, double dt) {
-    return new ceres::AutoDiffCostFunction<ImuStepGravity, 15, 4, 12, 4, 12, 4, 1>(
-        new ImuStepGravity(step, dt));
-  }
+  static ceres::CostFunction* Create(const imu::ImuStepResidual& step, double dt);
 
  private:
   imu::ImuStepResidual step_;
@@ -284,10 +281,7 @@ class TrackerPoseResidual {
 
   static ceres::CostFunction* Create(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro,
                                      const Eigen::Vector3d& accel, const Eigen::Vector3d& p,
-                                     const Eigen::Quaterniond& q, double g, double inv_sp, double inv_sr) {
-    return new ceres::AutoDiffCostFunction<TrackerPoseResidual, 6, 4, 12, 4, 4, 3, 1, 1>(
-        new TrackerPoseResidual(dt0, w, gyro, accel, p, q, g, inv_sp, inv_sr));
-  }
+                                     const Eigen::Quaterniond& q, double g, double inv_sp, double inv_sr);
 
  private:
   double dt0_, wa_, wb_;
@@ -318,10 +312,7 @@ class TrackerPositionResidual {
 
   static ceres::CostFunction* Create(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro,
                                      const Eigen::Vector3d& accel, const Eigen::Vector3d& p, double g,
-                                     double inv_sp) {
-    return new ceres::AutoDiffCostFunction<TrackerPositionResidual, 3, 4, 12, 4, 3, 1, 1>(
-        new TrackerPositionResidual(dt0, w, gyro, accel, p, g, inv_sp));
-  }
+                                     double inv_sp);
 
  private:
   double dt0_, wa_, wb_;
