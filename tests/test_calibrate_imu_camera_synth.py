@@ -112,12 +112,15 @@ def test_synthetic_refined_chain_and_imu_intrinsics(tmp_path, cli):
 
 def test_result_does_not_depend_on_the_thread_count(tmp_path, cli):
     seq, det = _make(tmp_path, 0.0, 4, duration=5.0)
+    from eurocalib import _core
+
+    assert _core.CameraImuOptions().num_threads > 1  # the default run (no --threads) is a threaded one
     reports = []
-    for threads in (1, 2):
+    for threads in (1, None):
         out = tmp_path / f"out{threads}"
         cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", det,
             "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "--gravity", _gravity(seq), "--no-plots",
-            "--threads", str(threads),
+            *(["--threads", str(threads)] if threads else []),
             "-o", out, check=0)
         reports.append(json.loads((out / "report.json").read_text()))
     # Identical in practice (bitwise in every run so far); Ceres sums the cost over threads in

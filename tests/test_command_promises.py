@@ -96,7 +96,7 @@ def test_calibrate_imu_camera_option_ranges_exit_2_naming_the_option(april, tmp_
     out = tmp_path / "out"
     t = time.monotonic()
     for opt, value, needle in (("--knot-spacing", "5", "--knot-spacing 5.0: "), ("--spline-order", "5", "--spline-order 5: "),
-                               ("--threads", "0", "--threads 0 (expected >= 1)"),
+                               ("--threads", "0", "--threads 0: must be >= 1"),
                                ("--jobs", "-2", "--jobs -2 (expected 0 for all cores")):
         p = run_cli("calibrate-imu-camera", april, "--target", april / "target.yaml", "-o", out, opt, value, check=2)
         assert needle in p.stderr and "Options" not in p.stderr, p.stderr

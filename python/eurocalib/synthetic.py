@@ -37,7 +37,7 @@ def generate(
     images: bool = True,
     ideal: bool = False,
     motion_blur: bool = True,
-    threads: int = 0,
+    threads: int | None = None,
     supersampling: int | None = None,
     blur_sigma_px: float | None = None,
     vignetting: float | None = None,
@@ -60,7 +60,8 @@ def generate(
         is still written).
     ideal: no sensor noise, biases, jitter or drift (for tests of the truth itself).
     motion_blur: integrate the motion over each exposure.
-    threads: worker threads for rendering (0: all cores); the output does not depend on it.
+    threads: worker threads for rendering (0: all cores; None: SynthOptions' default, all cores); the
+    output does not depend on it.
     supersampling, blur_sigma_px, vignetting: image formation (None: defaults, renderer.h).
     gravity_magnitude: local gravity of the simulated world, m/s^2 (None: the standard 9.80655).
     imu_correlated_error: (sigma, correlation time s): per-axis first-order Gauss-Markov IMU
@@ -91,7 +92,8 @@ def generate(
     o.write_images = bool(images)
     o.ideal = bool(ideal)
     o.motion_blur = bool(motion_blur)
-    o.num_threads = int(threads)
+    if threads is not None:
+        o.num_threads = int(threads)
     if camera_rate_hz is not None:
         o.camera_rate_hz = float(camera_rate_hz)
     if imu_rate_hz is not None:

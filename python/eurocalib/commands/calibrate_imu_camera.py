@@ -105,7 +105,8 @@ def add_arguments(p):
     p.add_argument("--no-time-offset", action="store_true", help="hold the time offsets at zero")
     p.add_argument("--exact-reprojection", action="store_true",
                    help="every corner in the solve instead of each frame's compressed pose information (slower)")
-    p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
+    add_cpp_default_argument(p, "--threads", **solver, field="num_threads", type=int, metavar="N",
+                             help="solver threads (default %(cpp_default)s; the result does not depend on it)")
     p.add_argument("--cross-validate", action="store_true",
                    help="also solve the two halves of the recording (IMU and detections cut at the median frame) "
                         "and compare their T_BS and time offsets against the stated stds: beyond 3 sigma a warning, "
@@ -143,8 +144,7 @@ SPEC = _runner.Spec(
     inputs={"dataset": "DATASET", "target": "--target", "detections": "--detections",
             "intrinsics_from": "--intrinsics-from", "imu_noise_from": "--imu-noise-from"},
     source="dataset", check=_check_solver_options,
-    ranges=(_runner.Range("--threads", lo=1),
-            _runner.Range("--jobs", lo=0, expected="0 for all cores, or a positive number")))
+    ranges=(_runner.Range("--jobs", lo=0, expected="0 for all cores, or a positive number"),))
 
 
 def run(args) -> int:

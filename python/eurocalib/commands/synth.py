@@ -17,7 +17,7 @@ The same seed gives the same files, whatever the number of threads.
 
 from __future__ import annotations
 
-from eurocalib.commands import _runner
+from eurocalib.commands import _runner, add_cpp_default_argument
 
 NAME = "synth"
 HELP = "write a synthetic EuRoC-format sequence with exact truth"
@@ -42,9 +42,11 @@ def add_arguments(p):
     p.add_argument("--ideal", action="store_true",
                    help="no noise, biases, jitter or drift (to test the truth itself)")
     p.add_argument("--no-motion-blur", action="store_true", help="render each frame at its mid-exposure pose")
-    p.add_argument("--supersampling", type=int, default=None, metavar="N",
-                   help="N x N samples per pixel (default 3)")
-    p.add_argument("--threads", type=int, default=0, help="rendering threads (default: all cores)")
+    add_cpp_default_argument(p, "--supersampling", options="SynthRenderOptions", field="supersampling", type=int,
+                             metavar="N", help="N x N samples per pixel (default %(cpp_default)s)")
+    add_cpp_default_argument(p, "--threads", options="SynthOptions", field="num_threads", type=int, metavar="N",
+                             help="rendering threads (default %(cpp_default)s: all cores; the output does not "
+                                  "depend on it)")
     p.add_argument("--preview", nargs="?", const="", default=None, metavar="PNG",
                    help="also write a contact sheet of a few frames (default OUT/preview.png)")
     from eurocalib.util import add_force_argument

@@ -61,25 +61,33 @@ def add_arguments(p):
                    help="the tracker whose T_BS to test (default the dataset's, when it has one)")
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
     add_imu_noise_argument(p)
-    p.add_argument("--gravity", type=float, default=None, metavar="G",
-                   help="gravity magnitude in m/s^2: where the camera-IMU solves start their estimate of it "
-                        "(default Kalibr's 9.80655)")
+    add_cpp_default_argument(p, "--gravity", options="CameraImuOptions", field="gravity_magnitude", type=float,
+                             metavar="G", help="gravity magnitude in m/s^2: where the camera-IMU solves start their "
+                                               "estimate of it (default %(cpp_default)s, Kalibr's)")
     add_cpp_default_argument(p, "--imu-model", options="CameraImuOptions", field="imu_model",
                              choices=["calibrated", "auto", "scale-misalignment"],
                              help="IMU model of the camera-IMU solves (default %(cpp_default)s, as calibrate-imu-camera)")
     p.add_argument("--no-intrinsics", action="store_true", help="skip the intrinsics checks (no camera fit)")
-    p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
+    add_cpp_default_argument(p, "--threads", options="CameraImuOptions", field="num_threads", type=int, metavar="N",
+                             help="solver threads (default %(cpp_default)s in the camera-IMU solves, and "
+                                  "align-groundtruth's own in the tracker fit; the result does not depend on it)")
     p.add_argument("--strict", action="store_true", help="exit 1 when any check rejects")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     add_force_argument(p)
 
 
+def _check_solver_options(args) -> None:
+    """--threads and --gravity in the ranges CameraImuOptions' Check() holds (their one home)."""
+    from eurocalib import camera_imu
+    from eurocalib.commands import check_solver_options
+
+    check_solver_options(camera_imu.make_options, {"num_threads": "--threads", "gravity_magnitude": "--gravity"},
+                         num_threads=args.threads, gravity_magnitude=args.gravity)
+
+
 SPEC = _runner.Spec(inputs={"dataset": "DATASET", "calibration": "--calibration", "target": "--target",
                             "detections": "--detections", "imu_noise_from": "--imu-noise-from"},
-                    source="dataset",
-                    ranges=(_runner.Range("--threads", lo=1, expected=">= 1"),
-                            _runner.Range("--gravity", lo=0, hi=100, lo_open=True, hi_open=True,
-                                          expected="in (0, 100) m/s^2")))
+                    source="dataset", check=_check_solver_options)
 
 
 def run(args) -> int:

@@ -21,7 +21,7 @@ SYNOPSIS
     >>> verify.write_outputs("out/verify", r)                               # doctest: +SKIP
 
 verify(dataset, calibration=None, *, target=None, detections=None, sensor=None, imu="imu0",
-       imu_noise_from=None, gravity=None, cameras=None, intrinsics=True, threads=1, **camera_imu_options)
+       imu_noise_from=None, gravity=None, cameras=None, intrinsics=True, threads=None, **camera_imu_options)
     dataset      a folder with mav0/ (a camera or camera-IMU calibration sequence, or a flight with a
                  tracker)
     calibration  the calibration under test: a dataset folder, an eurocalib output folder, a Kalibr
@@ -185,7 +185,7 @@ def _tracker_checks(ds, cal, sensor, imu, gravity, threads, report) -> list:
 
 def verify(dataset, calibration=None, *, target=None, detections=None, sensor=None, imu: str = "imu0",
            imu_noise_from=None, gravity: float | None = None, cameras=None, intrinsics: bool = True,
-           threads: int = 1, **camera_imu_options) -> dict:
+           threads: int | None = None, **camera_imu_options) -> dict:
     """Test the calibration (default DATASET's own) against DATASET; see the module docstring."""
     from eurocalib.compare.load import load_calibration
     from eurocalib.io.dataset import open_dataset

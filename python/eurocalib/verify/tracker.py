@@ -22,7 +22,7 @@ ROTATION_LIMIT_DEG = 0.5
 TRANSLATION_LIMIT_MM = 10.0
 
 
-def fit(dataset, sensor: str | None, imu: str = "imu0", gravity: float | None = None, threads: int = 1):
+def fit(dataset, sensor: str | None, imu: str = "imu0", gravity: float | None = None, threads: int | None = None):
     """align-groundtruth's free fit (offset model linear, IMU model auto)."""
     from eurocalib import groundtruth
 
