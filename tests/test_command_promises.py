@@ -53,10 +53,17 @@ def test_imu_noise_replaces_a_non_empty_output_only_with_force(static_log, tmp_p
 
 
 def test_imu_noise_range_errors_are_usage_errors(static_log, tmp_path):
-    for opt, value in (("--threads", "0"), ("--taus-per-decade", "500")):
+    """--taus-per-decade's range is ImuLogOptions' Check(), (0, 100]: its edges and beyond are
+    usage errors naming the option; 100 runs; 0.5 passes the option check and is refused by the
+    fit for too few taus on this log (exit 1, naming the file)."""
+    for opt, value in (("--threads", "0"), ("--taus-per-decade", "500"), ("--taus-per-decade", "0"),
+                       ("--taus-per-decade", "-1"), ("--taus-per-decade", "100.01"), ("--taus-per-decade", "nan")):
         p = run_cli("imu-noise", static_log, "-o", tmp_path / "o", opt, value, check=2)
-        assert f"{opt} {value}" in p.stderr, p.stderr
+        assert f"{opt} {value}" in p.stderr and "Options" not in p.stderr, p.stderr
     assert not (tmp_path / "o").exists()
+    run_cli("imu-noise", static_log, "-o", tmp_path / "top", "--no-plots", "--taus-per-decade", "100", check=0)
+    p = run_cli("imu-noise", static_log, "-o", tmp_path / "low", "--no-plots", "--taus-per-decade", "0.5", check=1)
+    assert "usable points on the Allan curve" in p.stderr and "--taus-per-decade" not in p.stderr, p.stderr
 
 
 def test_synth_refuses_to_write_inside_a_dataset(vicon, tmp_path):

@@ -67,8 +67,17 @@ def add_arguments(p):
     add_force_argument(p)
 
 
-SPEC = _runner.Spec(inputs={"dataset": "DATASET"}, source="dataset",
-                    ranges=(_runner.Range("--threads", lo=1), _runner.Range("--taus-per-decade", lo=1, hi=100)))
+def _check_log_options(args) -> None:
+    """--taus-per-decade in the range ImuLogOptions' Check() holds (its one home)."""
+    from eurocalib import imu_noise
+    from eurocalib.commands import check_solver_options
+
+    check_solver_options(imu_noise.log_options, {"taus_per_decade": "--taus-per-decade"},
+                         taus_per_decade=args.taus_per_decade)
+
+
+SPEC = _runner.Spec(inputs={"dataset": "DATASET"}, source="dataset", check=_check_log_options,
+                    ranges=(_runner.Range("--threads", lo=1),))
 
 
 def run(args) -> int:

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eurocalib.errors import InputError
+from eurocalib.errors import InputError, OptionError
 from eurocalib.imu_noise import allan_fit
 from eurocalib.io.formats import KALIBR_YAML_HEADER
 from eurocalib.report import command_line, write_html_report
@@ -233,6 +233,24 @@ def _adev_at(tau, adev, t: float) -> float | None:
     return float(np.exp(np.interp(math.log(t), np.log(tau), np.log(adev))))
 
 
+def log_options(**fields):
+    """An ImuLogOptions with the fields given (None keeps the default, calib/imu/allan.h) and
+    checked by its C++ Check(), the one home of their ranges: a value it refuses raises
+    OptionError naming the field (set one at a time on a default instance, which passes)."""
+    from eurocalib import _core
+
+    options = _core.ImuLogOptions()
+    for k, v in fields.items():
+        if v is None:
+            continue
+        setattr(options, k, v)
+        try:
+            options.check()
+        except ValueError as e:
+            raise OptionError(f"ImuLogOptions: {k}: {e}", k) from None
+    return options
+
+
 def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float | None = None, threads: int | None = None,
             bias_model: str | None = None, quantisation: bool | None = None, ramp: bool = False,
             progress=None) -> dict:
@@ -255,11 +273,8 @@ def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float | None = None,
         raise InputError(f"{yml}: sensor_type {sensor.sensor_type} (expected imu)")
     if threads is not None and threads < 1:
         raise InputError(f"threads {threads} (expected >= 1)")
-    options = _core.ImuLogOptions()
-    if taus_per_decade is not None:
-        options.taus_per_decade = float(taus_per_decade)
-    if threads is not None:
-        options.num_threads = int(threads)
+    options = log_options(taus_per_decade=None if taus_per_decade is None else float(taus_per_decade),
+                          num_threads=None if threads is None else int(threads))
     stage(0)
     try:
         log = _core.imu_analyse_log(str(csv), options)
