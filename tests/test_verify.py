@@ -2,7 +2,8 @@
 0.3 px noise as detections, no images; tests/test_calibrate_imu_camera_synth.py) with the exact
 truth written in as the calibration under test: it passes; each injected error (2 mm in cam0's
 T_BS translation, 0.1 deg in its rotation, 0.3 % in its focal length, a 1 ms offset) is rejected;
-bad input is refused with the file named; the report follows its schema. A synthetic Vicon flight
+bad input is refused with the file named; the report follows its schema; the recording as a bag
+gives the checks of the folder. A synthetic Vicon flight
 shipping its exact ground truth passes the groundtruth check, and each injected ground-truth error
 (a 5 mm lever arm, 3 ms late stamps, 0.3 deg of orientation) is rejected. On the real data (skipped
 without ../shared): V2_03's shipped vicon0 T_BS is rejected and our own align-groundtruth estimate
@@ -119,6 +120,57 @@ def test_the_truth_passes_and_the_report_follows_its_schema(tmp_path, cli):
     again = cli("verify", seq, "--calibration", cal, "--target", seq / "target.yaml", "--detections", det,
                 "--cameras", "cam0", "--no-intrinsics", "-o", out, check=1)
     assert "--force" in again.stderr, again.stderr
+
+
+def test_verify_on_a_bag_gives_the_checks_of_the_folder(tmp_path, cli):
+    """The recording as a ROS 1 bag (its IMU, written by rosbags' own writer; the detections come
+    with --detections): the same checks, numbers and verdicts as on the folder, only the dataset
+    path differs. A bag carries no IMU noise: without --imu-noise-from it is refused saying where
+    to get it, before any fit."""
+    from bag_fixtures import IMU, Factory, table, write_bag
+
+    seq, det = _make(tmp_path, 0.0, 3, duration=DURATION_S)
+    cal = injected_calibration(seq, tmp_path / "cal", None)
+    f = Factory(ros2=False)
+    t, v = table(seq / "mav0", "imu0", "imu")
+    bag = write_bag(tmp_path / "rec.bag", "ros1", f, [("/imu0", IMU, int(ti), f.imu(int(ti), row))
+                                                      for ti, row in zip(t.tolist(), v)])
+    common = ["--calibration", cal, "--target", seq / "target.yaml", "--detections", det, "--cameras", "cam0,cam1",
+              "--gravity", _gravity(seq), "--imu-model", "calibrated", "--no-plots"]
+    p = cli("verify", bag, *common, "-o", tmp_path / "none", check=1)
+    assert "a bag carries no IMU noise densities for imu0" in p.stderr and "--imu-noise-from" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr and not (tmp_path / "none").exists()
+    noise = ["--imu-noise-from", seq / "mav0" / "imu0" / "sensor.yaml"]
+    reports = {}
+    for name, src in (("folder", seq), ("bag", bag)):
+        cli("verify", src, *common, *noise, "-o", tmp_path / name, check=0)
+        reports[name] = json.loads((tmp_path / name / "report.json").read_text())
+    a, b = reports["folder"], reports["bag"]
+    assert b["dataset"] == str(bag) and a["dataset"] == str(seq)
+    assert len(a["checks"]) == 6 and all(c["verdict"] == "consistent" for c in a["checks"]), a["checks"]
+    assert [(c["sensor"], c["parameter"], c["verdict"]) for c in b["checks"]] == [
+        (c["sensor"], c["parameter"], c["verdict"]) for c in a["checks"]]
+    drop = ("dataset", "seconds")
+    _assert_same_numbers({k: v for k, v in b.items() if k not in drop}, {k: v for k, v in a.items() if k not in drop})
+
+
+SAME_RTOL = 1e-9  # the same solves on the same numbers: identical but for a covariance's last bits
+
+
+def _assert_same_numbers(a, b, where="report"):
+    """A and B (JSON values) equal, their numbers to SAME_RTOL."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert sorted(a) == sorted(b), (where, sorted(a), sorted(b))
+        for k in a:
+            _assert_same_numbers(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list) and isinstance(b, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same_numbers(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and isinstance(b, (int, float)) and not isinstance(b, bool):
+        assert b == pytest.approx(a, rel=SAME_RTOL, abs=1e-300, nan_ok=True), where
+    else:
+        assert a == b, where
 
 
 @pytest.mark.parametrize("error,parameter", [("translation", "T_BS"), ("rotation", "T_BS"), ("focal", "intrinsics"),

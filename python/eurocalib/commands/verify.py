@@ -97,7 +97,10 @@ def run(args) -> int:
 def _verify(args, out, src) -> dict:
     from eurocalib import verify
     from eurocalib.commands import camera_list
+    from eurocalib.io import sources
 
+    if args.imu in src.sensors("imu"):  # the camera-IMU and tracker fits weight the IMU by its noise: a
+        sources.imu_noise(src, args.imu, args.imu_noise_from)  # bag carries none, say where to get it
     report = verify.verify(src.mav0, args.calibration, target=args.target, detections=args.detections,
                            sensor=args.sensor, imu=args.imu, imu_noise_from=args.imu_noise_from,
                            gravity=args.gravity, cameras=camera_list(args.cameras),

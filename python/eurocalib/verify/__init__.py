@@ -193,6 +193,10 @@ def verify(dataset, calibration=None, *, target=None, detections=None, sensor=No
     t0 = time.perf_counter()
     ds = open_dataset(dataset)
     cal = load_calibration(calibration if calibration is not None else ds.root)
+    if imu_noise_from is not None and imu in ds.sensor_names("imu"):  # the tracker fit reads ds's IMU noise
+        from eurocalib.io.sources import read_imu_noise
+
+        ds.sensor(imu).imu_noise = read_imu_noise(imu_noise_from, imu)[0]
     report = {"format": REPORT_FORMAT, "version": REPORT_VERSION, "dataset": str(ds.root),
               "calibration": str(cal.path), "calibration_kind": cal.kind, "alpha": ALPHA, "seconds": {}}
     opts = dict(camera_imu_options, num_threads=threads)
