@@ -374,3 +374,29 @@ def test_a_flight_without_a_shipped_groundtruth_gets_no_groundtruth_check(flight
     assert [(c["sensor"], c["parameter"], c["verdict"]) for c in report["checks"]] == [
         ("vicon0", "T_BS", "untestable")], report["checks"]
     assert "placeholder" in report["checks"][0]["reason"] and "tracker_fit" not in report["seconds"], report
+
+
+def test_verify_on_a_flight_bag_tests_the_tracker_with_the_noise_given(flight, tmp_path, cli):
+    """The flight's IMU and Vicon poses as a ROS 1 bag (EuRoC's topics; a bag carries no ground
+    truth, so no groundtruth check): the vicon0 T_BS check of the folder, its fit weighted by the
+    --imu-noise-from noise (a bag has none of its own)."""
+    from bag_fixtures import IMU, TRANSFORM, Factory, table, write_bag
+
+    seq, g, _ = flight
+    f = Factory(ros2=False)
+    msgs = []
+    for topic, sensor, kind, typ, make in (("/imu0", "imu0", "imu", IMU, f.imu),
+                                           ("/vicon/firefly_sbx/firefly_sbx", "vicon0", "pose", TRANSFORM, f.transform)):
+        t, v = table(seq / "mav0", sensor, kind)
+        msgs += [(topic, typ, int(ti), make(int(ti), row)) for ti, row in zip(t.tolist(), v)]
+    bag = write_bag(tmp_path / "flight.bag", "ros1", f, msgs)
+    noise = ["--imu-noise-from", seq / "mav0" / "imu0" / "sensor.yaml"]
+    checks = {}
+    for name, src in (("folder", seq), ("bag", bag)):
+        cli("verify", src, "--calibration", seq / "truth", "--gravity", g, *noise, "--no-plots", "-o", tmp_path / name,
+            check=0)
+        checks[name] = json.loads((tmp_path / name / "report.json").read_text())["checks"]
+    assert [(c["sensor"], c["parameter"]) for c in checks["folder"]] == [
+        ("vicon0", "T_BS"), ("state_groundtruth_estimate0", "groundtruth")], checks["folder"]
+    assert len(checks["bag"]) == 1 and checks["bag"][0]["verdict"] == "consistent", checks["bag"]
+    _assert_same_numbers(checks["bag"][0], checks["folder"][0], "vicon0 T_BS")
