@@ -55,6 +55,13 @@ def same_but_paths(a, b, a_path, b_path, drop=("seconds", "frames_per_second", "
     return clean(a, a_path) == clean(b, b_path)
 
 
+def recording_rows(out: Path) -> list:
+    """The rows of OUT/report.html's Recording table (stream, length [s], frames / samples)."""
+    from report_browser import parse_page
+
+    return parse_page((out / "report.html").read_text()).tables["Recording"].rows
+
+
 def kalibr_imu_yaml(path: Path, sensor_yaml: Path) -> Path:
     """A Kalibr imu.yaml with the noise densities of SENSOR_YAML (the synthetic IMU's truth)."""
     s = read_sensor_yaml(str(sensor_yaml))
@@ -117,6 +124,9 @@ def test_detect_and_calibrate_cameras_on_a_bag_equal_import_then_run(april, tmp_
         assert (tmp_path / "cb" / name).read_bytes() == (tmp_path / "cf" / name).read_bytes(), name
     a, b = load(tmp_path / "cb" / "report.json"), load(tmp_path / "cf" / "report.json")
     assert same_but_paths(a, b, bag, imported)
+    rec = recording_rows(tmp_path / "cb"), recording_rows(tmp_path / "cf")
+    frames = {c: len(camera_frames(imported / "mav0", c)[0]) for c in ("cam0", "cam1")}
+    assert rec[0] == rec[1] and [r[2] for r in rec[0][:2]] == [f"{frames[c]} frames" for c in ("cam0", "cam1")], rec
     truth = read_sensor_yaml(str(seq / "truth" / "mav0" / "cam0" / "sensor.yaml")).intrinsics
     assert a["cameras"]["cam0"]["intrinsics"][:4] == pytest.approx(truth, rel=0.01)  # and it is a calibration
     # cam1's T_BS is an estimate (cam0's composed with cam0-to-cam1): no placeholder mark; cam0's is the input's.
@@ -148,6 +158,9 @@ def test_calibrate_imu_camera_from_images_equals_the_run_on_detect_output(april,
             schema = load(SPECS_DIR / "schemas" / "detect_report.schema.json")
             jsonschema.validate(load(tmp_path / name / "detections" / "report.json"), schema)
     assert reports["bag"]["dataset"] == str(bag) and reports["bag"]["imu_noise_from"] == str(imu_yaml)
+    rec = {n: recording_rows(tmp_path / n) for n in runs}
+    assert rec["bag"] == rec["folder"] == rec["detect"], rec
+    assert [r[0] for r in rec["bag"]] == ["cam0", "cam1", "imu0", "recording"], rec
     jsonschema.validate(reports["bag"], load(SPECS_DIR / "schemas" / "calibrate_imu_camera_report.schema.json"))
     for name in ("folder", "detect"):
         for a, b in zip(reports["bag"]["cameras"], reports[name]["cameras"]):
@@ -190,6 +203,8 @@ def test_align_groundtruth_on_a_ros2_bag_with_other_topic_names(tmp_path_factory
     assert (tmp_path / "gb" / gt).read_bytes() == (tmp_path / "gf" / gt).read_bytes()
     a, b = load(tmp_path / "gb" / "report.json"), load(tmp_path / "gf" / "report.json")
     assert a["dataset"] == str(bag) and a["imu_noise_from"] == str(imu_yaml)
+    rec = recording_rows(tmp_path / "gb"), recording_rows(tmp_path / "gf")
+    assert rec[0] == rec[1] and [r[0] for r in rec[0]] == ["imu0", "vicon0", "recording"], rec
     jsonschema.validate(a, load(SPECS_DIR / "schemas" / "align_groundtruth_report.schema.json"))
     np.testing.assert_array_equal(a["T_BS"], b["T_BS"])
     assert a["time_offset"]["params"] == b["time_offset"]["params"]
@@ -218,6 +233,7 @@ def test_imu_noise_on_a_bag_equals_import_then_run(tmp_path, capsys):
     cli(capsys, "imu-noise", imported, "--no-plots", "-o", tmp_path / "nf", check=0)
     a, b = load(tmp_path / "nb" / "report.json"), load(tmp_path / "nf" / "report.json")
     assert a["dataset"] == str(bag) and a["data_csv"] == f"{bag}/mav0/imu0/data.csv"
+    assert recording_rows(tmp_path / "nb") == recording_rows(tmp_path / "nf") == [["imu0", "240", "48001 samples"]]
     assert same_but_paths(a, b, bag, imported)
     sb, sf = (read_sensor_yaml(str(tmp_path / d / "mav0" / "imu0" / "sensor.yaml")) for d in ("nb", "nf"))
     assert all(getattr(sb.imu_noise, k) == getattr(sf.imu_noise, k) > 0 for k in NOISE_KEYS)

@@ -152,6 +152,14 @@ def test_verify_on_a_bag_gives_the_checks_of_the_folder(tmp_path, cli):
         (c["sensor"], c["parameter"], c["verdict"]) for c in a["checks"]]
     drop = ("dataset", "seconds")
     _assert_same_numbers({k: v for k, v in b.items() if k not in drop}, {k: v for k, v in a.items() if k not in drop})
+    # Both pages state the recording's length: the IMU's 8 s at 200 Hz (the cameras have no frame
+    # list here, only --detections), read from the bag as from the folder.
+    from report_browser import parse_page
+
+    for name in ("folder", "bag"):
+        rec = parse_page((tmp_path / name / "report.html").read_text()).tables["Recording"]
+        assert rec.header == ["stream", "length [s]", "frames / samples"], rec.header
+        assert rec.rows == [["imu0", f"{DURATION_S:g}", f"{int(DURATION_S * 200) + 1} samples"]], (name, rec.rows)
 
 
 SAME_RTOL = 1e-9  # the same solves on the same numbers: identical but for a covariance's last bits
@@ -400,3 +408,9 @@ def test_verify_on_a_flight_bag_tests_the_tracker_with_the_noise_given(flight, t
         ("vicon0", "T_BS"), ("state_groundtruth_estimate0", "groundtruth")], checks["folder"]
     assert len(checks["bag"]) == 1 and checks["bag"][0]["verdict"] == "consistent", checks["bag"]
     _assert_same_numbers(checks["bag"][0], checks["folder"][0], "vicon0 T_BS")
+    from report_browser import parse_page  # the recording's length, the same from the bag
+
+    rec = {n: parse_page((tmp_path / n / "report.html").read_text()).tables["Recording"].rows for n in checks}
+    assert rec["bag"] == rec["folder"] and [r[0] for r in rec["bag"]] == ["vicon0", "imu0", "recording"], rec
+    span, lengths = float(rec["bag"][-1][1]), [float(r[1]) for r in rec["bag"][:-1]]
+    assert max(lengths) <= span <= sum(lengths) and lengths[1] == pytest.approx(FLIGHT_S), rec  # imu0: the 15 s

@@ -543,9 +543,10 @@ def cross_validated_std_note(report: dict, name: str) -> str | None:
 
 
 def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | None = None,
-                  plots: bool = True) -> dict:
+                  plots: bool = True, recording=()) -> dict:
     """OUT/mav0/<cam>/sensor.yaml, OUT/mav0/<imu>/sensor.yaml, OUT/camchain-imucam.yaml,
-    OUT/report.json, plots and OUT/report.html. Returns the report dict."""
+    OUT/report.json, plots and OUT/report.html (recording: the streams of its Recording table,
+    io.sources' recording_streams). Returns the report dict."""
     from eurocalib.io import formats
     from eurocalib.report import camera_imu as camera_imu_report
 
@@ -586,5 +587,5 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
     report.setdefault("motion_advice", camera_imu_report.motion_advice(report))
     write_json(out / "report.json", report)
     images = _imu_plots(out, result.raw) + _camera_plots(out, result.cameras) if plots else []
-    camera_imu_report.write_html(out, report, images)
+    camera_imu_report.write_html(out, report, images, recording=recording)
     return report

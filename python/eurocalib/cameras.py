@@ -470,10 +470,11 @@ def widening_notes(cameras: dict) -> list[str]:
 
 
 def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: dict, plots: bool = True,
-                  cross_validation: dict | None = None) -> dict:
+                  cross_validation: dict | None = None, recording=()) -> dict:
     """Write sensor.yaml files, camchain.yaml, .cameramodel files (usable results only),
     report.json / report.html and plots (always). cross_validation: cross_validate()'s result,
-    reported when given. Returns the report dict."""
+    reported when given; recording: the streams of the page's Recording table (io.sources'
+    recording_streams). Returns the report dict."""
     from eurocalib import _core
     from eurocalib.io import formats
     from eurocalib.util import mark_T_BS_estimated, write_json
@@ -514,9 +515,10 @@ def write_outputs(out: Path, ds, names, target, result: CalibrationResult, obs: 
                 formats.write_mrcal_cameramodel(out / f"{name}.cameramodel", cam)
         formats.write_kalibr_camchain(out / "camchain.yaml", kalibr, imucam=False)
     write_json(out / "report.json", report)
-    from eurocalib.report import command_line, write_html_report
+    from eurocalib.report import command_line, recording_summary, write_html_report
 
     summary, tables = html_tables(report)
+    summary = recording_summary(recording) + summary
     write_html_report(out, "calibrate-cameras", report, images=images, summary=summary, tables=tables,
                       command=command_line())
     return report

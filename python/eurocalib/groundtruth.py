@@ -565,13 +565,14 @@ def _write_groundtruth(gt_dir: Path, r: AlignmentResult) -> None:
 
 
 def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = True,
-                  report_extra: dict | None = None, cross_validation: dict | None = None) -> dict:
+                  report_extra: dict | None = None, cross_validation: dict | None = None, recording=()) -> dict:
     """Write OUT/mav0/<sensor>/sensor.yaml, OUT/mav0/state_groundtruth_estimate0/{data.csv,
     sensor.yaml}, OUT/report.json (with REPORT_EXTRA's keys added), the plots and OUT/report.html
     (each file atomically). cross_validation: eurocalib.cross_validation.groundtruth_cross_validate's
     result: its spread in the report, and the stds widened where the halves disagree (also in the
-    sensor.yaml comment). Returns the report dict."""
-    from eurocalib.report import write_report_from_json
+    sensor.yaml comment); recording: the streams of the page's Recording table (io.sources'
+    recording_streams). Returns the report dict."""
+    from eurocalib.report import recording_summary, write_report_from_json
     from eurocalib.util import write_json
 
     out = Path(out)
@@ -608,5 +609,6 @@ def write_outputs(out: str | os.PathLike, r: AlignmentResult, *, plots: bool = T
 
         extra_tables.append(cv.spread_table(report["cross_validation"]))
     write_report_from_json(out, f"align-groundtruth: {r.inputs.sensor} of {r.inputs.dataset.root}",
-                           command="align-groundtruth", notes=notes, extra_tables=extra_tables)
+                           command="align-groundtruth", notes=notes, extra_tables=extra_tables,
+                           summary=recording_summary(recording))
     return report

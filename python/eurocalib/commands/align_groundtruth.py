@@ -205,7 +205,8 @@ def _run(args, out, src) -> int:
             ds, jobs=2, sensor=sensor, imu=args.imu, **_solver_options(args), imu_intrinsics=intrinsics,
             tracker_noise=tracker_noise)
         extra["cross_validation_seconds"] = time.perf_counter() - t
-    report = groundtruth.write_outputs(out, r, plots=not args.no_plots, report_extra=extra, cross_validation=cv)
+    report = groundtruth.write_outputs(out, r, plots=not args.no_plots, report_extra=extra, cross_validation=cv,
+                                       recording=src.recording_streams([args.imu, sensor]))
     m = (report.get("cross_validation") or {}).get("sensors")
     if m:
         g = m[0]

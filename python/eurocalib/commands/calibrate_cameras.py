@@ -112,7 +112,8 @@ def _calibrate(args, out, src) -> int:
     with StageProgress(NAME) as show:
         result = cc.calibrate(obs, target, model=args.model, progress=show)
     cv = cc.cross_validate(obs, target, model=args.model, block_s=args.cross_validate_block) if args.cross_validate else None
-    report = cc.write_outputs(out, ds, names, target, result, obs, plots=not args.no_plots, cross_validation=cv)
+    report = cc.write_outputs(out, ds, names, target, result, obs, plots=not args.no_plots, cross_validation=cv,
+                              recording=src.recording_streams(names))
     print(result.raw["brief_report"], end="", file=sys.stderr)
     for n, c in report["cameras"].items():
         pu, x = c.get("projection_uncertainty_px"), (c.get("cross_validation") or {}).get("projection_diff_px")

@@ -230,7 +230,8 @@ def _calibrate(args, out, src) -> int:
     report["status_reason"] += [gaps.warning(g, t0) for g in report["gaps"]]
     if report["gaps"] and report["status"] == "ok":
         report["status"] = "warning"
-    camera_imu.write_outputs(out, problem, result, report, plots=not args.no_plots)
+    streams = src.recording_streams([c["name"] for c in problem["cameras"]] + [args.imu])
+    camera_imu.write_outputs(out, problem, result, report, plots=not args.no_plots, recording=streams)
     for line in camera_imu_report.summary_lines(report):
         print(line)
     print(f"report: {Path(args.output) / 'report.html'}")

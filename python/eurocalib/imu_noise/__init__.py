@@ -44,7 +44,7 @@ import numpy as np
 from eurocalib.errors import InputError, OptionError
 from eurocalib.imu_noise import allan_fit
 from eurocalib.io.formats import KALIBR_YAML_HEADER
-from eurocalib.report import command_line, write_html_report
+from eurocalib.report import command_line, recording_summary, write_html_report
 from eurocalib.report.imu_noise import html_tables, write_plots
 from eurocalib.util import resolve_mav0, write_atomic, write_json
 
@@ -443,5 +443,9 @@ def write_outputs(out, result: dict, *, for_calibration: bool = False, plots: bo
     write_json(out / "report.json", report)
     images = write_plots(out, result, _model_curves(result), UNITS, AXES) if plots else []
     tables = html_tables(result, values, for_calibration, SENSOR_KEYS)
-    write_html_report(out, "imu-noise", report, images=images, tables=tables, command=command_line())
+    rec = report["recording"]
+    streams = [{"stream": result["imu"], "kind": "samples", "count": rec["num_samples"],
+                "first_ns": rec["first_timestamp_ns"], "last_ns": rec["last_timestamp_ns"]}]
+    write_html_report(out, "imu-noise", report, images=images, tables=tables, command=command_line(),
+                      summary=recording_summary(streams))
     return report

@@ -74,6 +74,31 @@ class _Input:
     def sensors(self, sensor_type: str) -> list[str]:
         return self.dataset().sensor_names(sensor_type)
 
+    def recording_streams(self, sensors) -> list[dict]:
+        """What the recording holds of each of SENSORS, for the report's summary (page's
+        recording_table): {stream, kind, count, first_ns, last_ns}, a camera's frames from its
+        frame list, an IMU's or tracker's samples from its data.csv; a sensor the recording does
+        not list (a camera without a frame list) is left out."""
+        import numpy as np
+
+        from eurocalib import _core
+
+        out = []
+        for name in dict.fromkeys(sensors):
+            if name in self.cameras():
+                listed = self.frame_list(name)
+                t, kind = (None if listed is None else listed[0]), "frames"
+            else:
+                csv = self.mav0 / name / "data.csv"
+                kind = "samples"
+                t = (_core.read_timed_table(str(csv), self.dataset().sensor(name).sensor_type)["t_ns"]
+                     if csv.is_file() else None)
+            if t is not None and len(t):
+                t = np.asarray(t, np.int64)
+                out.append({"stream": name, "kind": kind, "count": int(len(t)), "first_ns": int(t.min()),
+                            "last_ns": int(t.max())})
+        return out
+
     def require(self, kinds, names=None, purpose: str = "") -> list[str]:
         """The sensors of KINDS (a sensor_type, or a tuple of them: camera, imu, pose, position) a
         command will use: NAMES (each must be one), else all of them (at least one). InputError

@@ -6,6 +6,8 @@ from eurocalib.report.page import (  # noqa: F401
     Table,
     command_line,
     format_cell,
+    recording_summary,
+    recording_table,
     render_html_report,
     tables_from_report,
     transform_table,

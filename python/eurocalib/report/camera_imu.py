@@ -331,12 +331,13 @@ def _optional_tables(report: dict) -> list:
     return cross_validation_tables(report) + tables_from_report(shown)
 
 
-def write_html(out, report: dict, images=(), command: str | None = None):
+def write_html(out, report: dict, images=(), command: str | None = None, recording=()):
     """OUT/report.html of a calibrate-imu-camera run from its report.json content and the plots
-    ((path, caption) pairs). Returns the page's path."""
+    ((path, caption) pairs) and the recording's streams (page's recording_table). Returns the
+    page's path."""
     from eurocalib import report as html_report
 
-    summary = []
+    summary = html_report.recording_summary(recording)
     for c in report["cameras"]:
         summary.append(_matrix_table(c))
     summary.append(_extrinsics_table(report))

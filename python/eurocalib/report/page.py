@@ -342,6 +342,25 @@ def _header(field: str) -> str:
     return f"{field} [{unit}]" if unit else field
 
 
+def recording_table(streams: Iterable[dict]) -> Table:
+    """The recording's length, for a summary: one row per stream the command read, each a dict
+    {stream, kind ("frames" | "samples"), count, first_ns, last_ns} (the length is last - first
+    stamp; a single stamp has length 0), and the whole recording's span from the first stamp of
+    any stream to the last of any."""
+    streams = [s for s in streams if s.get("count")]
+    rows = [[s["stream"], (s["last_ns"] - s["first_ns"]) * 1e-9, f"{s['count']} {s['kind']}"] for s in streams]
+    if len(streams) > 1:
+        span = max(s["last_ns"] for s in streams) - min(s["first_ns"] for s in streams)
+        rows.append(["recording", span * 1e-9, ""])
+    return Table("Recording", ["stream", "length [s]", "frames / samples"], rows)
+
+
+def recording_summary(streams) -> list:
+    """[recording_table(STREAMS)] for a summary, or [] when no stream was given."""
+    streams = list(streams)
+    return [recording_table(streams)] if streams else []
+
+
 def _is_transform(key, v) -> bool:
     return (str(key).startswith("T_") and isinstance(v, (list, tuple)) and len(v) == 4
             and all(isinstance(r, (list, tuple)) and len(r) == 4 for r in v))

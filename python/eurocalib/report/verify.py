@@ -170,7 +170,7 @@ def groundtruth_figure(plt, comparison: dict, path: Path) -> None:
     save_figure(fig, path)
 
 
-def write_html(out, report: dict, images=(), command: str | None = None) -> Path:
+def write_html(out, report: dict, images=(), command: str | None = None, recording=()) -> Path:
     from eurocalib import report as html_report
 
     page = dict(report, verdict=report.get("verdict") or overall(report))
@@ -179,5 +179,5 @@ def write_html(out, report: dict, images=(), command: str | None = None) -> Path
     if not math.isfinite(report["seconds"].get("total", 0.0)):
         notes.append("run time unknown")
     return html_report.write_html_report(out, "verify", page, images=images, tables=evidence_tables(report),
-                                         summary=[verdict_table(report)], notes=notes,
+                                         summary=[verdict_table(report)] + html_report.recording_summary(recording), notes=notes,
                                          command=command if command is not None else html_report.command_line())

@@ -228,8 +228,9 @@ def summary_lines(report: dict) -> list[str]:
     return [summary_line(c) for c in report["checks"]]
 
 
-def write_outputs(out, report: dict, plots: bool = True) -> dict:
-    """OUT/report.json and OUT/report.html (with plots). Returns the report as written."""
+def write_outputs(out, report: dict, plots: bool = True, recording=()) -> dict:
+    """OUT/report.json and OUT/report.html (with plots; recording: the streams of the page's
+    Recording table, io.sources' recording_streams). Returns the report as written."""
     from eurocalib.report import verify as verify_report
     from eurocalib.util import write_json
 
@@ -239,5 +240,5 @@ def write_outputs(out, report: dict, plots: bool = True) -> dict:
     comparison = report.pop("_groundtruth_comparison", None)
     images = verify_report.plots(out, report, result, comparison) if plots else []
     write_json(out / "report.json", report)
-    verify_report.write_html(out, report, images)
+    verify_report.write_html(out, report, images, recording=recording)
     return report
