@@ -61,25 +61,33 @@ def add_arguments(p):
                    help="the tracker whose T_BS to test (default the dataset's, when it has one)")
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
     add_imu_noise_argument(p)
-    p.add_argument("--gravity", type=float, default=None, metavar="G",
-                   help="gravity magnitude in m/s^2: where the camera-IMU solves start their estimate of it "
-                        "(default Kalibr's 9.80655)")
+    add_cpp_default_argument(p, "--gravity", options="CameraImuOptions", field="gravity_magnitude", type=float,
+                             metavar="G", help="gravity magnitude in m/s^2: where the camera-IMU solves start their "
+                                               "estimate of it (default %(cpp_default)s, Kalibr's)")
     add_cpp_default_argument(p, "--imu-model", options="CameraImuOptions", field="imu_model",
                              choices=["calibrated", "auto", "scale-misalignment"],
                              help="IMU model of the camera-IMU solves (default %(cpp_default)s, as calibrate-imu-camera)")
     p.add_argument("--no-intrinsics", action="store_true", help="skip the intrinsics checks (no camera fit)")
-    p.add_argument("--threads", type=int, default=1, metavar="N", help="solver threads (default 1)")
+    add_cpp_default_argument(p, "--threads", options="CameraImuOptions", field="num_threads", type=int, metavar="N",
+                             help="solver threads (default %(cpp_default)s in the camera-IMU solves, and "
+                                  "align-groundtruth's own in the tracker fit; the result does not depend on it)")
     p.add_argument("--strict", action="store_true", help="exit 1 when any check rejects")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     add_force_argument(p)
 
 
+def _check_solver_options(args) -> None:
+    """--threads and --gravity in the ranges CameraImuOptions' Check() holds (their one home)."""
+    from eurocalib import camera_imu
+    from eurocalib.commands import check_solver_options
+
+    check_solver_options(camera_imu.make_options, {"num_threads": "--threads", "gravity_magnitude": "--gravity"},
+                         num_threads=args.threads, gravity_magnitude=args.gravity)
+
+
 SPEC = _runner.Spec(inputs={"dataset": "DATASET", "calibration": "--calibration", "target": "--target",
                             "detections": "--detections", "imu_noise_from": "--imu-noise-from"},
-                    source="dataset",
-                    ranges=(_runner.Range("--threads", lo=1, expected=">= 1"),
-                            _runner.Range("--gravity", lo=0, hi=100, lo_open=True, hi_open=True,
-                                          expected="in (0, 100) m/s^2")))
+                    source="dataset", check=_check_solver_options)
 
 
 def run(args) -> int:
@@ -89,13 +97,18 @@ def run(args) -> int:
 def _verify(args, out, src) -> dict:
     from eurocalib import verify
     from eurocalib.commands import camera_list
+    from eurocalib.io import sources
 
+    if args.imu in src.sensors("imu"):  # the camera-IMU and tracker fits weight the IMU by its noise: a
+        sources.imu_noise(src, args.imu, args.imu_noise_from)  # bag carries none, say where to get it
     report = verify.verify(src.mav0, args.calibration, target=args.target, detections=args.detections,
                            sensor=args.sensor, imu=args.imu, imu_noise_from=args.imu_noise_from,
                            gravity=args.gravity, cameras=camera_list(args.cameras),
                            intrinsics=not args.no_intrinsics, threads=args.threads, imu_model=args.imu_model)
     report["dataset"] = str(src.path)
-    verify.write_outputs(out, report, plots=not args.no_plots)
+    known = set(src.cameras()) | {n for k in ("imu", "pose", "position") for n in src.sensors(k)}
+    streams = src.recording_streams(n for n in [c["sensor"] for c in report["checks"]] + [args.imu] if n in known)
+    verify.write_outputs(out, report, plots=not args.no_plots, recording=streams)
     return report
 
 

@@ -21,7 +21,7 @@ SYNOPSIS
     >>> verify.write_outputs("out/verify", r)                               # doctest: +SKIP
 
 verify(dataset, calibration=None, *, target=None, detections=None, sensor=None, imu="imu0",
-       imu_noise_from=None, gravity=None, cameras=None, intrinsics=True, threads=1, **camera_imu_options)
+       imu_noise_from=None, gravity=None, cameras=None, intrinsics=True, threads=None, **camera_imu_options)
     dataset      a folder with mav0/ (a camera or camera-IMU calibration sequence, or a flight with a
                  tracker)
     calibration  the calibration under test: a dataset folder, an eurocalib output folder, a Kalibr
@@ -185,7 +185,7 @@ def _tracker_checks(ds, cal, sensor, imu, gravity, threads, report) -> list:
 
 def verify(dataset, calibration=None, *, target=None, detections=None, sensor=None, imu: str = "imu0",
            imu_noise_from=None, gravity: float | None = None, cameras=None, intrinsics: bool = True,
-           threads: int = 1, **camera_imu_options) -> dict:
+           threads: int | None = None, **camera_imu_options) -> dict:
     """Test the calibration (default DATASET's own) against DATASET; see the module docstring."""
     from eurocalib.compare.load import load_calibration
     from eurocalib.io.dataset import open_dataset
@@ -193,6 +193,10 @@ def verify(dataset, calibration=None, *, target=None, detections=None, sensor=No
     t0 = time.perf_counter()
     ds = open_dataset(dataset)
     cal = load_calibration(calibration if calibration is not None else ds.root)
+    if imu_noise_from is not None and imu in ds.sensor_names("imu"):  # the tracker fit reads ds's IMU noise
+        from eurocalib.io.sources import read_imu_noise
+
+        ds.sensor(imu).imu_noise = read_imu_noise(imu_noise_from, imu)[0]
     report = {"format": REPORT_FORMAT, "version": REPORT_VERSION, "dataset": str(ds.root),
               "calibration": str(cal.path), "calibration_kind": cal.kind, "alpha": ALPHA, "seconds": {}}
     opts = dict(camera_imu_options, num_threads=threads)
@@ -224,8 +228,9 @@ def summary_lines(report: dict) -> list[str]:
     return [summary_line(c) for c in report["checks"]]
 
 
-def write_outputs(out, report: dict, plots: bool = True) -> dict:
-    """OUT/report.json and OUT/report.html (with plots). Returns the report as written."""
+def write_outputs(out, report: dict, plots: bool = True, recording=()) -> dict:
+    """OUT/report.json and OUT/report.html (with plots; recording: the streams of the page's
+    Recording table, io.sources' recording_streams). Returns the report as written."""
     from eurocalib.report import verify as verify_report
     from eurocalib.util import write_json
 
@@ -235,5 +240,5 @@ def write_outputs(out, report: dict, plots: bool = True) -> dict:
     comparison = report.pop("_groundtruth_comparison", None)
     images = verify_report.plots(out, report, result, comparison) if plots else []
     write_json(out / "report.json", report)
-    verify_report.write_html(out, report, images)
+    verify_report.write_html(out, report, images, recording=recording)
     return report
