@@ -163,6 +163,7 @@ void ImuLogOptions::Check() const {
   if (min_clusters < 2) throw std::invalid_argument("min_clusters must be >= 2");
   if (!(block_s > 0)) throw std::invalid_argument("block length must be > 0 s");
   if (!(gap_factor > 1)) throw std::invalid_argument("gap factor must be > 1");
+  if (num_threads < 1) throw std::invalid_argument("threads must be >= 1");
 }
 
 namespace {

@@ -113,6 +113,21 @@ TEST(Allan, SameBitsWhateverTheThreadCount) {
   EXPECT_EQ((one.adev - three.adev).cwiseAbs().maxCoeff(), 0.0);
 }
 
+TEST(Allan, LogOptionsCheckHoldsEveryRange) {
+  EXPECT_NO_THROW(ImuLogOptions{}.Check());
+  const auto refused = [](auto edit) {
+    ImuLogOptions o;
+    edit(o);
+    EXPECT_THROW(o.Check(), std::invalid_argument);
+  };
+  refused([](ImuLogOptions& o) { o.taus_per_decade = 0; });
+  refused([](ImuLogOptions& o) { o.taus_per_decade = 100.01; });
+  refused([](ImuLogOptions& o) { o.min_clusters = 1; });
+  refused([](ImuLogOptions& o) { o.block_s = 0; });
+  refused([](ImuLogOptions& o) { o.gap_factor = 1; });
+  refused([](ImuLogOptions& o) { o.num_threads = 0; });
+}
+
 TEST(Allan, RejectsClusterSizesBeyondHalfTheSamples) {
   const Eigen::MatrixXd y = WhiteNoise(100, 1, 1.0, 5);
   EXPECT_THROW(OverlappingAllanDeviation(y, 0.01, {51}), std::invalid_argument);

@@ -68,16 +68,15 @@ def add_arguments(p):
 
 
 def _check_log_options(args) -> None:
-    """--taus-per-decade in the range ImuLogOptions' Check() holds (its one home)."""
+    """--taus-per-decade and --threads in the ranges ImuLogOptions' Check() holds (their one home)."""
     from eurocalib import imu_noise
     from eurocalib.commands import check_solver_options
 
-    check_solver_options(imu_noise.log_options, {"taus_per_decade": "--taus-per-decade"},
-                         taus_per_decade=args.taus_per_decade)
+    check_solver_options(imu_noise.log_options, {"taus_per_decade": "--taus-per-decade", "num_threads": "--threads"},
+                         taus_per_decade=args.taus_per_decade, num_threads=args.threads)
 
 
-SPEC = _runner.Spec(inputs={"dataset": "DATASET"}, source="dataset", check=_check_log_options,
-                    ranges=(_runner.Range("--threads", lo=1),))
+SPEC = _runner.Spec(inputs={"dataset": "DATASET"}, source="dataset", check=_check_log_options)
 
 
 def run(args) -> int:

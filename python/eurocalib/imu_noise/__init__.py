@@ -271,8 +271,6 @@ def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float | None = None,
     sensor = ds.read_sensor_yaml(str(yml)) if yml.is_file() else None
     if sensor is not None and sensor.sensor_type != "imu":
         raise InputError(f"{yml}: sensor_type {sensor.sensor_type} (expected imu)")
-    if threads is not None and threads < 1:
-        raise InputError(f"threads {threads} (expected >= 1)")
     options = log_options(taus_per_decade=None if taus_per_decade is None else float(taus_per_decade),
                           num_threads=None if threads is None else int(threads))
     stage(0)
