@@ -55,7 +55,7 @@ class ClockOffset:
     cov: np.ndarray
     cov_white: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # as if the residuals were white
 
-    def _jacobian(self, t_ns) -> np.ndarray:
+    def jacobian(self, t_ns) -> np.ndarray:
         """d offset(t) / d params, one row per stamp."""
         t = np.atleast_1d((np.asarray(t_ns, dtype=np.int64) - np.int64(self.reference_ns)) * 1e-9)
         n = len(self.params)
@@ -75,13 +75,13 @@ class ClockOffset:
 
     def at(self, t_ns) -> np.ndarray:
         """offset(t) [s] at tracker stamps t_ns (int64, scalar or array)."""
-        out = self._jacobian(t_ns) @ np.asarray(self.params, float)
+        out = self.jacobian(t_ns) @ np.asarray(self.params, float)
         return out.reshape(np.shape(t_ns))
 
     def std_at(self, t_ns, white: bool = False) -> np.ndarray:
         """Standard deviation [s] of offset(t) (zeros when there is no covariance); white: from
         cov_white, the covariance that takes the residuals as independent."""
-        J = self._jacobian(t_ns)
+        J = self.jacobian(t_ns)
         cov = self.cov_white if white else self.cov
         if cov.shape != (J.shape[1], J.shape[1]):
             return np.zeros(J.shape[0])

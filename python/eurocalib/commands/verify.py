@@ -106,8 +106,7 @@ def _verify(args, out, src) -> dict:
                            gravity=args.gravity, cameras=camera_list(args.cameras),
                            intrinsics=not args.no_intrinsics, threads=args.threads, imu_model=args.imu_model)
     report["dataset"] = str(src.path)
-    known = set(src.cameras()) | {n for k in ("imu", "pose", "position") for n in src.sensors(k)}
-    streams = src.recording_streams(n for n in [c["sensor"] for c in report["checks"]] + [args.imu] if n in known)
+    streams = src.recording_streams([c["sensor"] for c in report["checks"]] + [args.imu])
     verify.write_outputs(out, report, plots=not args.no_plots, recording=streams)
     return report
 

@@ -77,15 +77,18 @@ class _Input:
     def recording_streams(self, sensors) -> list[dict]:
         """What the recording holds of each of SENSORS, for the report's summary (page's
         recording_table): {stream, kind, count, first_ns, last_ns}, a camera's frames from its
-        frame list, an IMU's or tracker's samples from its data.csv; a sensor the recording does
-        not list (a camera without a frame list) is left out."""
+        frame list, an IMU's or tracker's samples from its data.csv; a name that is no camera, IMU
+        or tracker of the recording (a ground-truth folder) and a camera without a frame list are
+        left out."""
         import numpy as np
 
         from eurocalib import _core
 
+        cameras = set(self.cameras())
+        held = cameras | {n for k in ("imu", "pose", "position") for n in self.sensors(k)}
         out = []
-        for name in dict.fromkeys(sensors):
-            if name in self.cameras():
+        for name in dict.fromkeys(n for n in sensors if n in held):
+            if name in cameras:
                 listed = self.frame_list(name)
                 t, kind = (None if listed is None else listed[0]), "frames"
             else:

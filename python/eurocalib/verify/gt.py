@@ -25,7 +25,6 @@ X = d^T P^+ d is chi^2 on 7 (4) dof.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -121,9 +120,7 @@ def _offset_variance(offset, t_ns, weights) -> float:
     j = sum_i w_i d offset(t_i) / d params (the offset is linear in its parameters)."""
     if offset.cov.shape != (len(offset.params),) * 2:
         return math.inf
-    e = np.eye(len(offset.params))
-    j = np.array([float(np.sum(weights * dataclasses.replace(offset, params=e[k]).at(t_ns)))
-                  for k in range(len(offset.params))])
+    j = np.asarray(weights) @ offset.jacobian(t_ns)
     return float(j @ offset.cov @ j)
 
 
