@@ -343,6 +343,9 @@ def test_distinguishable_but_below_the_practical_tolerance_agrees(cli, shipped, 
     assert r["verdict"]["reasons"][0].startswith("cam0 intrinsics (8 parameters jointly"), r["verdict"]["reasons"]
     proc = cli("compare", ds, shipped, "-o", tmp_path / "out3", "--agree-below", "-1", check=2)
     assert "--agree-below -1" in proc.stderr, proc.stderr
+    # The grid's range is ProjectionDiffOptions::Check()'s, named as the option.
+    proc = cli("compare", ds, shipped, "-o", tmp_path / "out4", "--grid-width", "1", check=2)
+    assert "--grid-width 1: must be in [2, 2000]" in proc.stderr, proc.stderr
 
 
 def test_tolerances_set_exit_status(cli, shipped, tmp_path):

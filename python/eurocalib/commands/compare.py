@@ -36,7 +36,7 @@ example:
 
 from __future__ import annotations
 
-from eurocalib.commands import _runner
+from eurocalib.commands import _runner, add_cpp_default_argument
 
 NAME = "compare"
 HELP = "compare a calibration with a reference (projection difference, extrinsics, time offsets)"
@@ -51,8 +51,9 @@ def add_arguments(p):
     p.add_argument("--target", metavar="T.yaml", help="Kalibr target yaml of the detections (with --detections)")
     p.add_argument("--tolerances", metavar="FILE",
                    help="YAML of limits overriding the defaults and uncertainties; exit 1 when any is exceeded")
-    p.add_argument("--grid-width", type=int, default=60, metavar="N",
-                   help="projection-difference grid points across the imager (default 60)")
+    add_cpp_default_argument(p, "--grid-width", options="ProjectionDiffOptions", field="grid_width", type=int,
+                             metavar="N", help="projection-difference grid points across the imager "
+                                               "(default %(cpp_default)s)")
     p.add_argument("--relative-only", action="store_true",
                    help="compare cameras only with each other (pairs), not T_BS or time offsets (a cameras-only "
                         "calibration is recognised without it)")
@@ -66,10 +67,18 @@ def add_arguments(p):
     add_force_argument(p)
 
 
+def _check_options(args) -> None:
+    from eurocalib.commands import check_solver_options
+    from eurocalib.compare.projection import projection_options
+
+    check_solver_options(projection_options, {"grid_width": "--grid-width"}, grid_width=args.grid_width)
+
+
 SPEC = _runner.Spec(
     inputs={"candidate": "CANDIDATE", "reference": "REFERENCE", "detections": "--detections", "target": "--target",
             "tolerances": "--tolerances"},
-    ranges=(_runner.Range("--grid-width", lo=2, hi=2000), _runner.Range("--max-frames", lo=1),
+    check=_check_options,
+    ranges=(_runner.Range("--max-frames", lo=1),
             _runner.Range("--agree-below", lo=0, expected="a number of px >= 0")))
 
 

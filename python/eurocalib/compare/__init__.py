@@ -55,7 +55,12 @@ from eurocalib.compare.load import (  # noqa: F401
     Sensor,
     load_calibration,
 )
-from eurocalib.compare.projection import projection_difference, reprojection_comparison, solve_target_pose  # noqa: F401
+from eurocalib.compare.projection import (  # noqa: F401
+    projection_difference,
+    projection_options,
+    reprojection_comparison,
+    solve_target_pose,
+)
 from eurocalib.compare.verdict import (  # noqa: F401
     DEFAULT_TOLERANCES,
     N_SIGMA,
@@ -92,7 +97,8 @@ class CompareResult:
     heatmaps: dict = field(default_factory=dict)
 
 
-def _camera_entry(cand: Camera, ref: Camera, unc_c: dict, unc_r: dict, grid_width: int, heat: dict) -> dict:
+def _camera_entry(cand: Camera, ref: Camera, unc_c: dict, unc_r: dict, grid_width: int | None,
+                  heat: dict) -> dict:
     entry: dict[str, Any] = {"model": {"candidate": cand.model, "reference": ref.model},
                              "resolution": {"candidate": cand.resolution, "reference": ref.resolution}}
     notes = []
@@ -254,7 +260,7 @@ def _input_entry(cal: Calibration) -> dict:
 
 
 def compare_calibrations(candidate: Calibration, reference: Calibration, *, detections=None,
-                         target=None, grid_width: int = 60, max_frames: int | None = None,
+                         target=None, grid_width: int | None = None, max_frames: int | None = None,
                          relative_only: bool = False, agree_below_px: float | None = None) -> CompareResult:
     """Compare candidate with reference and judge the differences (judge: report["verdict"]);
     returns a CompareResult (report dict + heatmap arrays).
@@ -278,7 +284,7 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
     report: dict[str, Any] = {
         "format": REPORT_FORMAT, "version": REPORT_VERSION, "status": "compared",
         "candidate": _input_entry(candidate), "reference": _input_entry(reference),
-        "grid_width": grid_width,
+        "grid_width": projection_options(grid_width=grid_width).grid_width,
         "relative_only": bool(relative_only),
         # nested, so that the page's run details (the report's top-level scalars) stay unit-free names
         "practical_tolerance": {"projection_agree_px": float(DEFAULT_TOLERANCES["projection_agree_px"]
@@ -314,7 +320,7 @@ def compare_calibrations(candidate: Calibration, reference: Calibration, *, dete
 
 
 def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=None, target=None,
-            grid_width: int = 60, max_frames: int | None = None, relative_only: bool = False,
+            grid_width: int | None = None, max_frames: int | None = None, relative_only: bool = False,
             agree_below_px: float | None = None) -> CompareResult:
     """Load, compare, check tolerances and (with out_dir) write report.json/report.html/heatmaps.
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from eurocalib import _core
+from eurocalib._solver import set_options
 from eurocalib.errors import InputError
 from eurocalib.io.formats import Camera
 
@@ -16,16 +17,25 @@ from eurocalib.io.formats import Camera
 # Projection difference (C++: calib/eval/projection_diff.h)
 
 
-def projection_difference(reference: Camera, candidate: Camera, fit_rotation: bool, grid_width: int = 60) -> dict:
-    """Projection difference of candidate against reference over the reference imager.
+def projection_options(**fields) -> _core.ProjectionDiffOptions:
+    """ProjectionDiffOptions with the given fields (None keeps the C++ default); OptionError names
+    a refused field."""
+    return set_options(_core.ProjectionDiffOptions(), **fields)
+
+
+def projection_difference(reference: Camera, candidate: Camera, fit_rotation: bool,
+                          grid_width: int | None = None) -> dict:
+    """Projection difference of candidate against reference over the reference imager (grid_width
+    None: ProjectionDiffOptions' default).
 
     Returns dict(grid_u (W,), grid_v (H,), diff_px (H, W), median, p95, max, rms, num_valid,
     num_points, fitted_rotation_deg). See calib/eval/projection_diff.h for the definition.
     """
+    options = projection_options(fit_rotation=fit_rotation, grid_width=grid_width)
     try:
         return _core.projection_difference(reference.model, list(reference.params), reference.resolution,
                                            candidate.model, list(candidate.params), candidate.resolution,
-                                           fit_rotation, grid_width)
+                                           options)
     except (ValueError, RuntimeError) as e:
         raise InputError(f"projection difference {candidate.name}: {e}") from None
 
