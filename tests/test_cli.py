@@ -50,7 +50,10 @@ def test_help_shows_the_cpp_default_of_each_option_that_keeps_it():
             value = getattr(getattr(_core, d.options)(), d.field)
             assert a.default is None and d.value() == value, (c.name, a.dest)
             shown = f"{value:g}" if isinstance(value, float) else str(value)
-            assert f"(default {shown}" in text, (c.name, a.dest, shown)
+            if d.show is not None:  # a composite (e.g. MM,DEG): the field's value leads it
+                shown = d.show(d.instance())
+                assert shown.startswith(f"{value * 1e3:g}," if isinstance(value, float) else str(value))
+            assert f"default {shown}" in text, (c.name, a.dest, shown)
     assert seen >= 5, "no option reads its default from C++"
 
 

@@ -52,25 +52,31 @@ def check_solver_options(make, flags: dict, **fields):
 class CppDefault:
     """The default of a field of a bound C++ Options class, read from its default instance when
     --help shows it (%(cpp_default)s in the help), so that the one home of a default is the C++
-    struct and building the parser imports no extension."""
+    struct and building the parser imports no extension. show(instance) -> str formats an option
+    whose text combines fields (default: the field's value)."""
 
-    def __init__(self, options: str, field: str):
-        self.options, self.field = options, field
+    def __init__(self, options: str, field: str, show=None):
+        self.options, self.field, self.show = options, field, show
 
-    def value(self):
+    def instance(self):
         from eurocalib import _core
 
-        return getattr(getattr(_core, self.options)(), self.field)
+        return getattr(_core, self.options)()
+
+    def value(self):
+        return getattr(self.instance(), self.field)
 
     def __str__(self) -> str:
+        if self.show is not None:
+            return self.show(self.instance())
         v = self.value()
         return f"{v:g}" if isinstance(v, float) else str(v)
 
 
-def add_cpp_default_argument(p, *flags, options: str, field: str, **kwargs):
+def add_cpp_default_argument(p, *flags, options: str, field: str, show=None, **kwargs):
     """p.add_argument(*flags, default=None, ...): an option not given is None, which the API takes
     as "keep the default" of the C++ Options field options.field; the help names that default
-    where it says %(cpp_default)s."""
+    where it says %(cpp_default)s (formatted by show, see CppDefault)."""
     action = p.add_argument(*flags, default=None, **kwargs)
-    action.cpp_default = CppDefault(options, field)
+    action.cpp_default = CppDefault(options, field, show)
     return action

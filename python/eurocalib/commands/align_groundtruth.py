@@ -58,10 +58,16 @@ HELP = "marker/prism T_BS, tracker clock offset and ground truth at the IMU rate
 ORDER = 60
 
 
-def add_arguments(p):
+def _tracker_noise_default(o) -> str:
+    """--tracker-noise's default as typed, with the trust check's ratio beside it."""
     import math
 
-    from eurocalib.commands import add_imu_noise_argument
+    return (f"{o.tracker_position_sigma_m * 1e3:g},{math.degrees(o.tracker_rotation_sigma_rad):.2g} (motion capture; "
+            f"a total station: e.g. 0.5,0), untrusted beyond {o.max_tracker_noise_ratio:g}x it")
+
+
+def add_arguments(p):
+    from eurocalib.commands import add_cpp_default_argument, add_imu_noise_argument
     from eurocalib.io.sources import add_dataset_argument
 
     add_dataset_argument(p)
@@ -70,41 +76,33 @@ def add_arguments(p):
                    help="tracker: vicon0 (pose) or leica0 (position); default: the one DATASET has")
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
     add_imu_noise_argument(p)
-    from eurocalib import _core
+    def option(*flags, field, **kwargs):
+        add_cpp_default_argument(p, *flags, options="GroundTruthOptions", field=field, **kwargs)
 
-    d = _core.GroundTruthOptions()  # the C++ defaults: every option below left out keeps them
-    p.add_argument("--offset-model", choices=["constant", "linear", "piecewise-linear"], default=None,
-                   help=f"tracker clock offset: constant, linear (offset + drift) or piecewise-linear "
-                        f"(default {d.offset_model})")
-    p.add_argument("--knot-spacing", type=float, default=None, metavar="S",
-                   help=f"piecewise-linear offset: knot spacing in s (default {d.knot_spacing_s:g})")
-    p.add_argument("--search-range", type=float, default=None, metavar="S",
-                   help=f"initial offset search over +-S seconds (default {d.search_range_s:g}, at least 1)")
-    p.add_argument("--smoothing", type=float, default=None, metavar="S",
-                   help=f"Gaussian sigma in s applied to both signals of the offset search "
-                        f"(default {d.search_smoothing_s:g})")
-    p.add_argument("--gravity", type=float, default=None, metavar="G",
-                   help=f"gravity magnitude in m/s^2 where it is held: under the scale-misalignment IMU model, "
-                        f"with --hold-gravity, and as the start of its estimate (default {d.gravity_magnitude:g}, "
-                        f"Kalibr's, which synth also simulates with; its truth.yaml states the value as gravity_world)")
+    option("--offset-model", field="offset_model", choices=["constant", "linear", "piecewise-linear"],
+           help="tracker clock offset: constant, linear (offset + drift) or piecewise-linear (default %(cpp_default)s)")
+    option("--knot-spacing", field="knot_spacing_s", type=float, metavar="S",
+           help="piecewise-linear offset: knot spacing in s (default %(cpp_default)s)")
+    option("--search-range", field="search_range_s", type=float, metavar="S",
+           help="initial offset search over +-S seconds (default %(cpp_default)s, at least 1)")
+    option("--smoothing", field="search_smoothing_s", type=float, metavar="S",
+           help="Gaussian sigma in s applied to both signals of the offset search (default %(cpp_default)s)")
+    option("--gravity", field="gravity_magnitude", type=float, metavar="G",
+           help="gravity magnitude in m/s^2 where it is held: under the scale-misalignment IMU model, with "
+                "--hold-gravity, and as the start of its estimate (default %(cpp_default)s, Kalibr's, which synth "
+                "also simulates with; its truth.yaml states the value as gravity_world)")
     p.add_argument("--hold-gravity", action="store_true",
                    help="hold |g| at --gravity instead of estimating it (by default it is estimated where the "
                         "motion determines it: with the calibrated IMU model)")
-    p.add_argument("--outlier-threshold", type=float, default=None, metavar="K",
-                   help=f"drop tracker samples whose residual exceeds K sigma after the first pass "
-                        f"(default {d.outlier_threshold:g})")
-    p.add_argument("--tracker-noise", default=None, metavar="MM,DEG",
-                   help=f"the tracker's 1-sigma noise per axis, position in mm and rotation in deg: the first "
-                        f"solve's weights and the trust check's basis (residuals over {d.max_tracker_noise_ratio:g}x "
-                        f"it: untrusted); default {d.tracker_position_sigma_m * 1e3:g},"
-                        f"{math.degrees(d.tracker_rotation_sigma_rad):.2g} (motion capture; a total station: e.g. "
-                        f"0.5,0)")
-    p.add_argument("--imu-model", choices=["calibrated", "scale-misalignment", "auto"], default=None,
-                   help=f"IMU model: calibrated, scale-misalignment (matrices estimated) or auto (calibrated unless "
-                        f"a score test of the matrices, robust to time-correlated residuals, rejects it) "
-                        f"(default {d.imu_model})")
-    p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help=f"solver threads (default {d.num_threads})")
+    option("--outlier-threshold", field="outlier_threshold", type=float, metavar="K",
+           help="drop tracker samples whose residual exceeds K sigma after the first pass (default %(cpp_default)s)")
+    option("--tracker-noise", field="tracker_position_sigma_m", show=_tracker_noise_default, metavar="MM,DEG",
+           help="the tracker's 1-sigma noise per axis, position in mm and rotation in deg: the first solve's "
+                "weights and the trust check's basis (residuals far beyond it: untrusted); default %(cpp_default)s")
+    option("--imu-model", field="imu_model", choices=["calibrated", "scale-misalignment", "auto"],
+           help="IMU model: calibrated, scale-misalignment (matrices estimated) or auto (calibrated unless a score "
+                "test of the matrices, robust to time-correlated residuals, rejects it) (default %(cpp_default)s)")
+    option("--threads", field="num_threads", type=int, metavar="N", help="solver threads (default %(cpp_default)s)")
     p.add_argument("--imu-intrinsics-from", metavar="DIR",
                    help="a calibrate-imu-camera output: apply the IMU scale-misalignment matrices of its "
                         "mav0/<imu>/sensor.yaml to the raw IMU samples first (the same IMU)")
