@@ -13,6 +13,19 @@ import numpy as np
 from eurocalib.report.camera_imu import reprojection_figure
 from eurocalib.util import save_figure
 
+# The figures a check states, in order: (key, unit in the printed line, unit in the table).
+DIFFERENCE_UNITS = (("rotation_deg", "deg", "deg"), ("translation_mm", "mm", "mm"), ("time_offset_ms", "ms", "ms"),
+                    ("focal_percent", "% focal", "% focal"))
+EFFECT_UNITS = (("reprojection_px_p95", "px (p95 of the observed corners)", "px p95"),
+                ("motion_px_p95", "px of motion (p95)", "px motion p95"),
+                ("position_mm_at_1m", "mm at 1 m", "mm at 1 m"), ("position_mm_at_5m", "mm at 5 m", "mm at 5 m"),
+                ("position_rmse_mm", "mm position RMSE (posyaw)", "mm position RMSE"),
+                ("rotation_rmse_deg", "deg rotation RMSE", "deg rotation RMSE"))
+
+
+def _figures(values: dict, units, short: bool) -> list[str]:
+    return [f"{values[k]:.3g} {table if short else line}" for k, line, table in units if values.get(k) is not None]
+
 
 def summary_line(c: dict) -> str:
     """One printed line per check: sensor, parameter, verdict, p, difference and effect."""
@@ -21,19 +34,10 @@ def summary_line(c: dict) -> str:
         return f"{head} ({c['reason']})"
     parts = [f"p = {c['p_value']:.2g}" if c["p_value"] > 0 else "p < 1e-300"]  # a chi^2 far out underflows
     d = c["difference"]
-    for k, unit in (("rotation_deg", "deg"), ("translation_mm", "mm"), ("time_offset_ms", "ms"),
-                    ("focal_percent", "% focal")):
-        if d.get(k) is not None:
-            parts.append(f"{d[k]:.3g} {unit}")
+    parts += _figures(d, DIFFERENCE_UNITS, short=False)
     if d.get("n_sigma_max") is not None:
         parts.append(f"{d['n_sigma_max']:.2g} sigma")
-    e = c["effect"]
-    for k, label in (("reprojection_px_p95", "px (p95 of the observed corners)"),
-                     ("motion_px_p95", "px of motion (p95)"), ("position_mm_at_1m", "mm at 1 m"),
-                     ("position_mm_at_5m", "mm at 5 m"), ("position_rmse_mm", "mm position RMSE (posyaw)"),
-                     ("rotation_rmse_deg", "deg rotation RMSE")):
-        if e.get(k) is not None:
-            parts.append(f"{e[k]:.3g} {label}")
+    parts += _figures(c["effect"], EFFECT_UNITS, short=False)
     return f"{head} ({', '.join(parts)})"
 
 
@@ -64,16 +68,8 @@ def verdict_table(report: dict):
     rows, passed, exceeded = [], set(), set()
     for i, c in enumerate(report["checks"]):
         d, e = c["difference"], c["effect"]
-        size = ", ".join(f"{d[k]:.3g} {u}" for k, u in (("rotation_deg", "deg"), ("translation_mm", "mm"),
-                                                           ("time_offset_ms", "ms"), ("focal_percent", "% focal"))
-                         if d.get(k) is not None) or None
-        eff = ", ".join(f"{e[k]:.3g} {u}" for k, u in (("reprojection_px_p95", "px p95"),
-                                                          ("motion_px_p95", "px motion p95"),
-                                                          ("position_mm_at_1m", "mm at 1 m"),
-                                                          ("position_mm_at_5m", "mm at 5 m"),
-                                                          ("position_rmse_mm", "mm position RMSE"),
-                                                          ("rotation_rmse_deg", "deg rotation RMSE"))
-                        if e.get(k) is not None)
+        size = ", ".join(_figures(d, DIFFERENCE_UNITS, short=True)) or None
+        eff = ", ".join(_figures(e, EFFECT_UNITS, short=True))
         rows.append([c["sensor"], c["parameter"], c["verdict"], _fmt_p(c["p_value"]), size,
                      d.get("n_sigma_max"), eff or None, c["reason"] if c["verdict"] == "untestable" else None])
         (passed if c["verdict"] == "consistent" else exceeded if c["verdict"] == "rejected" else set()).add((i, 2))
