@@ -73,9 +73,9 @@ def add_arguments(p):
     p.add_argument("--imu", default="imu0", metavar="NAME", help="IMU sensor (default imu0)")
     add_imu_noise_argument(p)
     p.add_argument("--jobs", type=int, default=0, metavar="N",
-                   help="detector threads when the target is detected in the images (default 0: all cores); with "
-                        "--cross-validate also the halves' solves run side by side (default 0: 2), which gives the "
-                        "same numbers as one after the other")
+                   help="work side by side on N cores (default 0: all cores): the detector's threads when the "
+                        "target is detected in the images, and with --cross-validate the two halves' solves (at most "
+                        "2 at once; the same numbers as one after the other)")
     add_cpp_default_argument(
         p, "--imu-model", options="CameraImuOptions", field="imu_model",
         choices=["calibrated", "auto", "scale-misalignment"],
@@ -160,9 +160,9 @@ def _calibrate(args, out, src) -> int:
     from eurocalib.errors import UntrustedResult
     from eurocalib.io import sources
     from eurocalib.report import camera_imu as camera_imu_report
+    from eurocalib.util import StageProgress, amend_comment
 
     requested = args.imu_model or camera_imu.make_options().imu_model  # the C++ default when not given
-    from eurocalib.util import StageProgress, amend_comment
 
     src.require("imu", [args.imu], "calibrate-imu-camera")
     sources.imu_noise(src, args.imu, args.imu_noise_from)  # a clear error for noise that was never measured
@@ -205,7 +205,7 @@ def _calibrate(args, out, src) -> int:
               + (" with both IMU models and scoring each on the other half" if requested == "auto" else ""),
               file=sys.stderr)
         cv = cross_validation.camera_imu_cross_validate(
-            problem, jobs=args.jobs if args.jobs > 0 else min(2, os.cpu_count() or 1),
+            problem, jobs=min(2, args.jobs or os.cpu_count() or 1),
             predict_model=requested == "auto", **options)
         options["imu_model"] = cv["imu_model"]
         t_cv = time.perf_counter() - t
