@@ -25,19 +25,12 @@ LIMITS = {"rotation_deg": 0.03, "translation_mm": 2.0, "offset_ms": 0.1}
 
 def one_run(tmp: Path, seed: int, shift: float, duration: float) -> list[dict]:
     from eurocalib import camera_imu, synthetic
-    from eurocalib.io import dataset
 
     seq = tmp / f"seq_{seed}"
     if not seq.exists():
         synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False)
-    rng = np.random.default_rng(seed)
-    det = tmp / f"det_{seed}_{shift}"
-    for cam in ("cam0", "cam1"):
-        d = dataset.read_detections_csv(str(seq / "truth" / "mav0" / cam / "corners.csv"))
-        uv = np.asarray(d["uv"]) + rng.normal(0.0, PIXEL_NOISE_PX, size=np.shape(d["uv"]))
-        (det / cam).mkdir(parents=True)
-        t_ns = np.asarray(d["t_ns"], dtype=np.int64) - np.int64(round(shift * 1e9))
-        dataset.write_detections_csv(str(det / cam / "detections.csv"), t_ns, d["corner_id"], uv)
+    det = synthetic.noisy_detections(seq, tmp / f"det_{seed}_{shift}", sigma_px=PIXEL_NOISE_PX, seed=seed,
+                                     shift_s=shift)
     problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
                                       cameras=["cam0", "cam1"])
     t = time.perf_counter()

@@ -35,13 +35,7 @@ def one_run(tmp: Path, seed: int, duration: float, correlated: bool) -> dict:
     seq = tmp / f"seq_{seed}_{int(correlated)}"
     synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False, gravity_magnitude=LOCAL_GRAVITY,
                        imu_correlated_error=CORRELATED if correlated else None)
-    rng = np.random.default_rng(seed)
-    det = tmp / f"det_{seed}_{int(correlated)}"
-    for cam in ("cam0", "cam1"):
-        d = dataset.read_detections_csv(str(seq / "truth" / "mav0" / cam / "corners.csv"))
-        uv = np.asarray(d["uv"]) + rng.normal(0.0, PIXEL_NOISE_PX, size=np.shape(d["uv"]))
-        (det / cam).mkdir(parents=True)
-        dataset.write_detections_csv(str(det / cam / "detections.csv"), d["t_ns"], d["corner_id"], uv)
+    det = synthetic.noisy_detections(seq, tmp / f"det_{seed}_{int(correlated)}", sigma_px=PIXEL_NOISE_PX, seed=seed)
     problem = camera_imu.load_problem(seq, seq / "target.yaml", detections=det, intrinsics_from=seq / "truth",
                                       cameras=["cam0", "cam1"])
     # auto, whose choice is under test (the default model is calibrated); |g| estimated from the standard value

@@ -84,14 +84,7 @@ def make_sequence(tmp: Path, seed: int, duration: float, instability_scale: floa
     p["sigma"] = p["sigma"] * instability_scale
     values = np.asarray(table["values"]) + imu_errors(len(t_ns), dt, p, seed)
     dataset.write_timed_table(str(seq / "mav0" / "imu0" / "data.csv"), "imu", t_ns, values)
-    rng = np.random.default_rng(seed)
-    det = tmp / f"det_{seed}"
-    for cam in ("cam0", "cam1"):
-        d = dataset.read_detections_csv(str(seq / "truth" / "mav0" / cam / "corners.csv"))
-        uv = np.asarray(d["uv"]) + rng.normal(0.0, PIXEL_NOISE_PX, size=np.shape(d["uv"]))
-        (det / cam).mkdir(parents=True)
-        dataset.write_detections_csv(str(det / cam / "detections.csv"), np.asarray(d["t_ns"], dtype=np.int64),
-                                     d["corner_id"], uv)
+    det = synthetic.noisy_detections(seq, tmp / f"det_{seed}", sigma_px=PIXEL_NOISE_PX, seed=seed)
     return seq, det, p
 
 

@@ -21,18 +21,11 @@ from report_browser import check_report, parse_page
 @pytest.fixture(scope="module")
 def imucam_run(tmp_path_factory):
     from eurocalib import synthetic
-    from eurocalib.io import dataset
 
     tmp = tmp_path_factory.mktemp("imucam_report")
     seq = tmp / "seq"
     synthetic.generate(seq, "imu_april", seed=7, duration=6.0, images=False)
-    rng = np.random.default_rng(7)
-    for cam in ("cam0", "cam1"):
-        d = dataset.read_detections_csv(str(seq / "truth" / "mav0" / cam / "corners.csv"))
-        uv = np.asarray(d["uv"]) + rng.normal(0.0, 0.3, size=np.shape(d["uv"]))
-        (tmp / "det" / cam).mkdir(parents=True)
-        dataset.write_detections_csv(str(tmp / "det" / cam / "detections.csv"), np.asarray(d["t_ns"]),
-                                     d["corner_id"], uv)
+    synthetic.noisy_detections(seq, tmp / "det", sigma_px=0.3, seed=7)
     out = tmp / "out"
     proc = run_cli("calibrate-imu-camera", seq, "--target", seq / "target.yaml", "--detections", tmp / "det",
                    "--intrinsics-from", seq / "truth", "--cameras", "cam0,cam1", "-o", out)

@@ -30,18 +30,10 @@ def _gravity(seq) -> str:
 
 def _make(tmp_path, shift, seed, duration=12.0):
     from eurocalib import synthetic
-    from eurocalib.io import dataset
 
     seq = tmp_path / "seq"
     synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False)
-    rng = np.random.default_rng(seed)
-    det_dir = tmp_path / "det"
-    for cam in ("cam0", "cam1"):
-        d = dataset.read_detections_csv(str(seq / "truth" / "mav0" / cam / "corners.csv"))
-        uv = np.asarray(d["uv"]) + rng.normal(0.0, PIXEL_NOISE_PX, size=np.shape(d["uv"]))
-        (det_dir / cam).mkdir(parents=True)
-        t_ns = np.asarray(d["t_ns"], dtype=np.int64) - np.int64(round(shift * 1e9))
-        dataset.write_detections_csv(str(det_dir / cam / "detections.csv"), t_ns, d["corner_id"], uv)
+    det_dir = synthetic.noisy_detections(seq, tmp_path / "det", sigma_px=PIXEL_NOISE_PX, seed=seed, shift_s=shift)
     return seq, det_dir
 
 

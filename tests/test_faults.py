@@ -105,22 +105,11 @@ def imu(tmp_path_factory):
     """imu_april without images: mav0/cam*/{sensor.yaml, data.csv} (the frames of the truth
     corners) and det/cam*/detections.csv (the truth corners plus 0.2 px noise)."""
     from eurocalib import synthetic
-    from eurocalib.io import dataset
 
     root = tmp_path_factory.mktemp("imu")
     seq = root / "seq"
     synthetic.generate(seq, "imu_april", seed=SEED_IMU, duration=4.0, images=False)
-    rng = np.random.default_rng(SEED_IMU)
-    det = root / "det"
-    for cam in ("cam0", "cam1"):
-        d = dataset.read_detections_csv(str(seq / "truth/mav0" / cam / "corners.csv"))
-        (det / cam).mkdir(parents=True)
-        uv = np.asarray(d["uv"]) + rng.normal(0.0, 0.2, size=np.shape(d["uv"]))
-        dataset.write_detections_csv(str(det / cam / "detections.csv"), d["t_ns"], d["corner_id"], uv)
-        (seq / "mav0" / cam).mkdir(parents=True)
-        shutil.copy(seq / "truth/mav0" / cam / "sensor.yaml", seq / "mav0" / cam / "sensor.yaml")
-        frames = np.unique(np.asarray(d["t_ns"], np.int64))
-        dataset.write_camera_csv(str(seq / "mav0" / cam / "data.csv"), frames, [f"{t}.png" for t in frames])
+    det = synthetic.noisy_detections(seq, root / "det", sigma_px=0.2, seed=SEED_IMU, camera_folders=True)
     return seq, det
 
 

@@ -173,21 +173,10 @@ def test_tracker_that_contradicts_the_fit_is_untrusted_and_says_so_in_its_files(
 def test_calibrate_imu_camera_reports_an_imu_gap(tmp_path_factory, tmp_path):
     """imu_april (no images; detections from the truth corners) with 1.5 s of IMU cut: the gap is
     in report.json and printed as a warning, and T_BS stays within the compare tolerances."""
-    from eurocalib import _core, geometry
-    from eurocalib.io import dataset
+    from eurocalib import _core, geometry, synthetic
 
     seq = _synth(tmp_path_factory, "imu_april", seed=23, duration=8.0)
-    rng = np.random.default_rng(23)
-    det = tmp_path / "det"
-    for cam in ("cam0",):
-        d = dataset.read_detections_csv(str(seq / "truth/mav0" / cam / "corners.csv"))
-        (det / cam).mkdir(parents=True)
-        uv = np.asarray(d["uv"]) + rng.normal(0.0, 0.2, size=np.shape(d["uv"]))
-        dataset.write_detections_csv(str(det / cam / "detections.csv"), d["t_ns"], d["corner_id"], uv)
-        (seq / "mav0" / cam).mkdir(parents=True, exist_ok=True)
-        shutil.copy(seq / "truth/mav0" / cam / "sensor.yaml", seq / "mav0" / cam / "sensor.yaml")
-        frames = np.unique(np.asarray(d["t_ns"], np.int64))
-        dataset.write_camera_csv(str(seq / "mav0" / cam / "data.csv"), frames, [f"{t}.png" for t in frames])
+    det = synthetic.noisy_detections(seq, tmp_path / "det", ["cam0"], sigma_px=0.2, seed=23, camera_folders=True)
     data, t0, line = _cut(seq, tmp_path / "gappy", "imu0", "imu", 3.0, 1.5)
     proc = run_cli("calibrate-imu-camera", data, "--target", data / "target.yaml", "--detections", det,
                    "--cameras", "cam0", "-o", tmp_path / "out", "--no-plots")

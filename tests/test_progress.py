@@ -12,7 +12,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 STAGES = ["target poses (PnP)", "time offset and rotation", "spline initialisation", "trajectory solve",
@@ -22,16 +21,11 @@ STAGES = ["target poses (PnP)", "time offset and rotation", "spline initialisati
 @pytest.fixture(scope="module")
 def imucam_args(tmp_path_factory):
     from eurocalib import synthetic
-    from eurocalib.io import dataset
 
     tmp = tmp_path_factory.mktemp("progress")
     seq = tmp / "seq"
     synthetic.generate(seq, "imu_april", seed=11, duration=6.0, images=False)
-    d = dataset.read_detections_csv(str(seq / "truth" / "mav0" / "cam0" / "corners.csv"))
-    uv = np.asarray(d["uv"]) + np.random.default_rng(11).normal(0.0, 0.3, size=np.shape(d["uv"]))
-    (tmp / "det" / "cam0").mkdir(parents=True)
-    dataset.write_detections_csv(str(tmp / "det" / "cam0" / "detections.csv"), np.asarray(d["t_ns"]),
-                                 d["corner_id"], uv)
+    synthetic.noisy_detections(seq, tmp / "det", ["cam0"], sigma_px=0.3, seed=11)
     return tmp, ["calibrate-imu-camera", str(seq), "--target", str(seq / "target.yaml"), "--detections",
                  str(tmp / "det"), "--intrinsics-from", str(seq / "truth"), "--cameras", "cam0", "--no-plots",
                  "--force"]

@@ -147,6 +147,38 @@ def read_truth(out: str | os.PathLike) -> dict:
         return yaml.safe_load(f)
 
 
+def noisy_detections(out: str | os.PathLike, det_dir: str | os.PathLike, cameras=("cam0", "cam1"), *,
+                     sigma_px: float, seed: int, shift_s: float = 0.0, camera_folders: bool = False) -> Path:
+    """DET_DIR/<cam>/detections.csv for each camera: the exact corners of OUT/truth/mav0/<cam>/
+    corners.csv plus N(0, sigma_px^2) pixel noise on each coordinate, drawn camera after camera
+    from one numpy Generator seeded with SEED (so a given seed gives the same detections), stamps
+    moved by -shift_s seconds (detections of a camera whose clock runs shift_s ahead). Returns
+    DET_DIR. The noisy observations of the camera tests, benches and studies. camera_folders: also
+    give a sequence generated without images OUT/mav0/<cam>/sensor.yaml (the truth's) and a
+    data.csv listing the frames of the corners, as a recording whose images were detected."""
+    import shutil
+
+    import numpy as np
+
+    from eurocalib.io import dataset
+
+    rng = np.random.default_rng(seed)
+    det_dir = Path(det_dir)
+    for cam in cameras:
+        d = dataset.read_detections_csv(str(Path(out) / "truth" / "mav0" / cam / "corners.csv"))
+        uv = np.asarray(d["uv"]) + rng.normal(0.0, sigma_px, size=np.shape(d["uv"]))
+        (det_dir / cam).mkdir(parents=True, exist_ok=True)
+        t_ns = np.asarray(d["t_ns"], dtype=np.int64) - np.int64(round(shift_s * 1e9))
+        dataset.write_detections_csv(str(det_dir / cam / "detections.csv"), t_ns, d["corner_id"], uv)
+        if camera_folders:
+            folder = Path(out) / "mav0" / cam
+            folder.mkdir(parents=True, exist_ok=True)
+            shutil.copy(Path(out) / "truth" / "mav0" / cam / "sensor.yaml", folder / "sensor.yaml")
+            frames = np.unique(t_ns)
+            dataset.write_camera_csv(str(folder / "data.csv"), frames, [f"{t}.png" for t in frames])
+    return det_dir
+
+
 def contact_sheet(out: str | os.PathLike, path: str | os.PathLike, frames: int = 6, columns: int = 3) -> Path:
     """Write a PNG contact sheet of `frames` evenly spaced frames of every camera of OUT.
 
