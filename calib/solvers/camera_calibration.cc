@@ -1,14 +1,17 @@
 #include "calib/solvers/camera_calibration.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <limits>
 #include <map>
 #include <memory>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
+#include <thread>
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -19,6 +22,7 @@
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
+#include "calib/core/thread_pool.h"  // ResolveThreads
 #include "calib/solvers/pose_init.h"
 
 namespace eurocalib::solvers {
@@ -155,21 +159,27 @@ class Calibrator {
         opt_(options),
         C_(static_cast<int>(cameras.size())),
         hooks_(hooks),
-        timer_(hooks, /*num_stages=*/6 + C_) {}
+        timer_(hooks, /*num_stages=*/7) {}
 
   CameraCalibrationResult Run();
 
  private:
   void Index();
-  void InitCamera(int c);
+  // Every camera's intrinsics and PnP poses, the cameras on parallel threads: each touches only
+  // its own frames and parameters and runs its own single-threaded solves, so the result is that
+  // of the cameras one after another, bit for bit.
+  void InitCameras();
+  // Why camera c cannot be initialised go to `problems` (the trust report's, in camera order);
+  // its solves run under `hooks`.
+  void InitCamera(int c, std::vector<std::string>* problems, const RunHooks& hooks);
   void InitExtrinsics(int c);
   // Joint solve over the used pairs and inlier corners; loss_scale <= 0 means squared loss.
   bool SolveJoint(double loss_scale);
   // One Ceres solve with the target poses eliminated first (Schur: `poses` in group 0, the
-  // camera blocks in group 1), under the run's hooks; `start` uses the looser tolerances of a
+  // camera blocks in group 1), under `hooks`; `start` uses the looser tolerances of a
   // solve that only starts a later one. Adds its iterations to the result.
   ceres::Solver::Summary Solve(ceres::Problem* problem, const std::vector<double*>& poses,
-                               const std::vector<double*>& cameras, bool start);
+                               const std::vector<double*>& cameras, bool start, const RunHooks& hooks);
   void ComputeResiduals();
   void OutlierPass();
   void Covariance();
@@ -222,6 +232,7 @@ class Calibrator {
   const int C_;
   const RunHooks& hooks_;
   StageTimer timer_;
+  std::atomic<int> iterations_{0};  // summed over the Ceres solves, whatever thread ran them
   int F_ = 0;
   CameraCalibrationResult r_;
   std::vector<std::vector<Pair>> pairs_;  // [camera][frame]
@@ -334,7 +345,46 @@ void Calibrator::Index() {
   }
 }
 
-void Calibrator::InitCamera(int c) {
+void Calibrator::InitCameras() {
+  // Camera c on worker c % W, worker 0 being this thread: the caller's hooks are called from
+  // this thread only (Python's can only stop a run from the thread that called it). The other
+  // workers run silent and stop when this thread's hooks asked to, or when it failed.
+  const int W = ResolveThreads(0, C_);
+  std::atomic<bool> stop{false};
+  RunHooks silent;
+  silent.interrupted = [&stop] { return stop.load(); };
+  RunHooks here;
+  here.progress = hooks_.progress;
+  here.interrupted = [&] {
+    if (!stop && hooks_.interrupted && hooks_.interrupted()) stop = true;
+    return stop.load();
+  };
+  std::vector<std::vector<std::string>> problems(C_);
+  std::vector<std::exception_ptr> errors(C_);
+  auto share = [&](int w) {
+    for (int c = w; c < C_; c += W) {
+      try {
+        InitCamera(c, &problems[c], w == 0 ? here : silent);
+      } catch (...) {
+        errors[c] = std::current_exception();
+        stop = true;
+        return;
+      }
+    }
+  };
+  std::vector<std::thread> workers;
+  for (int w = 1; w < W; ++w) workers.emplace_back(share, w);
+  share(0);
+  for (std::thread& t : workers) t.join();
+  for (const std::exception_ptr& e : errors) {  // the first camera's error, as a serial run would
+    if (e) std::rethrow_exception(e);
+  }
+  for (const auto& list : problems) {
+    for (const std::string& p : list) r_.trust.Fail(p);
+  }
+}
+
+void Calibrator::InitCamera(int c, std::vector<std::string>* problems, const RunHooks& hooks) {
   const auto& cam = in_[c];
   CameraModel model;
   model.type = opt_.model;
@@ -348,8 +398,8 @@ void Calibrator::InitCamera(int c) {
     if (static_cast<int>(pairs_[c][f].obs.size()) >= opt_.min_corners_per_frame) frames.push_back(f);
   }
   if (static_cast<int>(frames.size()) < 3) {
-    r_.trust.Fail(cam.name + ": only " + std::to_string(frames.size()) + " frames with at least " +
-                  std::to_string(opt_.min_corners_per_frame) + " corners (expected at least 3)");
+    problems->push_back(cam.name + ": only " + std::to_string(frames.size()) + " frames with at least " +
+                        std::to_string(opt_.min_corners_per_frame) + " corners (expected at least 3)");
     return;
   }
   std::vector<int> subset;
@@ -383,7 +433,7 @@ void Calibrator::InitCamera(int c) {
       }
     }
     if (!(best < 1e9)) {
-      r_.trust.Fail(cam.name + ": focal length initialisation failed (no frame gives a pose)");
+      problems->push_back(cam.name + ": focal length initialisation failed (no frame gives a pose)");
       return;
     }
   }
@@ -403,7 +453,7 @@ void Calibrator::InitCamera(int c) {
     }
   }
   if (ok_frames.size() < 3) {
-    r_.trust.Fail(cam.name + ": PnP failed on the initial frames");
+    problems->push_back(cam.name + ": PnP failed on the initial frames");
     return;
   }
   cam_[c].k = model.params;
@@ -415,7 +465,7 @@ void Calibrator::InitCamera(int c) {
     }
     std::vector<double*> poses;
     for (auto& x : sub_poses) poses.push_back(x.data());
-    Solve(&problem, poses, {cam_[c].k.data()}, /*start=*/true);  // the joint solve refines it
+    Solve(&problem, poses, {cam_[c].k.data()}, /*start=*/true, hooks);  // the joint solve refines it
   }
   model.params = cam_[c].k;
 
@@ -506,7 +556,7 @@ bool Calibrator::SolveJoint(double loss_scale) {
   }
   // The robust solve only has to separate outliers from inliers; the least-squares solve after
   // it converges tightly from there.
-  const ceres::Solver::Summary summary = Solve(&problem, poses, cameras, /*start=*/loss_scale > 0);
+  const ceres::Solver::Summary summary = Solve(&problem, poses, cameras, /*start=*/loss_scale > 0, hooks_);
   if (!summary.IsSolutionUsable()) {
     r_.trust.Fail("the joint solve failed: " + summary.message);
     return false;
@@ -515,7 +565,8 @@ bool Calibrator::SolveJoint(double loss_scale) {
 }
 
 ceres::Solver::Summary Calibrator::Solve(ceres::Problem* problem, const std::vector<double*>& poses,
-                                         const std::vector<double*>& cameras, bool start) {
+                                         const std::vector<double*>& cameras, bool start,
+                                         const RunHooks& hooks) {
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::DENSE_SCHUR;
   so.num_threads = 1;  // determinism: Ceres' threaded Schur sums in a thread-dependent order
@@ -528,8 +579,8 @@ ceres::Solver::Summary Calibrator::Solve(ceres::Problem* problem, const std::vec
   for (double* p : poses) ordering->AddElementToGroup(p, 0);
   for (double* p : cameras) ordering->AddElementToGroup(p, 1);
   so.linear_solver_ordering.reset(ordering);
-  const ceres::Solver::Summary summary = SolveWithHooks(so, problem, hooks_, &timer_.current());
-  r_.solver_iterations += static_cast<int>(summary.iterations.size());
+  const ceres::Solver::Summary summary = SolveWithHooks(so, problem, hooks, &timer_.current());
+  iterations_ += static_cast<int>(summary.iterations.size());
   return summary;
 }
 
@@ -623,22 +674,22 @@ void Calibrator::Covariance() {
           ok = cost->Evaluate(params, res, jac);
         }
         if (!ok) continue;
-        // Global part of this residual's Jacobian: [K_c | rot_c | trans_c].
-        Eigen::Matrix<double, 2, Eigen::Dynamic> Jg = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, G);
-        Jg.middleCols<8>(kNumCameraParams * c) = Jk;
+        // Global part of this residual's Jacobian: [K_c | rot_c | trans_c], the only columns of
+        // U and W it touches (fixed-size blocks: no allocation per corner).
+        const int k0 = kNumCameraParams * c;
+        U.block<8, 8>(k0, k0) += Jk.transpose() * Jk;
+        W.middleRows<8>(k0) += Jk.transpose() * Jp;
         if (c > 0) {
           // The solve's tangent is the left rotation vector of cam_from_cam0 (R = Exp(phi) R^).
-          Jg.middleCols<3>(ext_index(c)) = Jq * q_plus[c];
-          Jg.middleCols<3>(ext_index(c) + 3) = Jt;
-        }
-        // Only the touched columns are non-zero; update just those blocks.
-        std::vector<int> cols;
-        for (int k = 0; k < 8; ++k) cols.push_back(kNumCameraParams * c + k);
-        if (c > 0)
-          for (int k = 0; k < 6; ++k) cols.push_back(ext_index(c) + k);
-        for (int a : cols) {
-          for (int b : cols) U(a, b) += Jg.col(a).dot(Jg.col(b));
-          W.row(a) += Jg.col(a).transpose() * Jp;
+          Eigen::Matrix<double, 2, 6> Je;
+          Je.leftCols<3>() = Jq * q_plus[c];
+          Je.rightCols<3>() = Jt;
+          const int e0 = ext_index(c);
+          const Eigen::Matrix<double, 8, 6> Uke = Jk.transpose() * Je;
+          U.block<8, 6>(k0, e0) += Uke;
+          U.block<6, 8>(e0, k0) += Uke.transpose();
+          U.block<6, 6>(e0, e0) += Je.transpose() * Je;
+          W.middleRows<6>(e0) += Je.transpose() * Jp;
         }
         V += Jp.transpose() * Jp;
         ssr += res[0] * res[0] + res[1] * res[1];
@@ -870,15 +921,14 @@ CameraCalibrationResult Calibrator::Run() {
     }
     r_.cam0_from_target.clear();
     for (int f = 0; f < F_; ++f) r_.cam0_from_target.push_back(FromPose6(poses_[f].data()));
+    r_.solver_iterations = iterations_;
     r_.solve_seconds = std::chrono::duration<double>(Clock::now() - start).count();
     r_.stage_seconds = timer_.Finish();
     return std::move(r_);
   };
 
-  for (int c = 0; c < C_; ++c) {
-    timer_.Begin(in_[c].name + " initialisation");
-    InitCamera(c);
-  }
+  timer_.Begin("camera initialisation");
+  InitCameras();
   if (!r_.trust.usable()) return finish();
   timer_.Begin("extrinsics initialisation");
   for (int c = 1; c < C_; ++c) InitExtrinsics(c);

@@ -55,7 +55,8 @@
 //  7. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
 //     diagonal) or too large a relative focal-length uncertainty are listed in `trust.problems`.
 //
-// Deterministic: every Ceres solve runs on one thread and every loop has a fixed order, so the
+// Deterministic: every Ceres solve runs on one thread and every loop has a fixed order (the
+// cameras are initialised on parallel threads, each on its own data and problems), so the
 // result does not depend on the machine's thread count.
 #pragma once
 

@@ -372,7 +372,7 @@ TEST(CameraCalibration, HooksSeeEveryStageAndInterruptStopsTheRun) {
   std::vector<std::string> starts;
   for (const Progress& p : seen) {
     EXPECT_EQ(p.num_stages,
-              8);  // index, 2 cameras, extrinsics, robust, least squares, covariance, uncertainty
+              7);  // index, cameras, extrinsics, robust, least squares, covariance, uncertainty
     if (p.iteration < 0) {
       EXPECT_EQ(p.stage_index, static_cast<int>(starts.size()));
       starts.push_back(p.stage);
