@@ -19,9 +19,11 @@
 // block's partial sums are added in block order).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <Eigen/Core>
@@ -77,8 +79,9 @@ struct ImuLogOptions {
   std::int64_t min_clusters = 3;  // the largest tau keeps this many independent clusters
   double block_s = 1.0;           // block means returned for the static checks and plots, s
   double gap_factor = 1.5;        // a stamp step beyond gap_factor x the nominal period is a gap
-  int num_threads = 1;            // >= 1, for the Allan sums; the result does not depend on it
-  void Check() const;             // throws std::invalid_argument
+  // >= 1, for the Allan sums (default: every core); the result does not depend on it.
+  int num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  void Check() const;  // throws std::invalid_argument
 };
 
 struct ImuGap {
