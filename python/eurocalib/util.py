@@ -348,6 +348,26 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
+def preload_matplotlib() -> threading.Thread:
+    """Import matplotlib's pyplot (Agg) on a background thread and return it: the import takes
+    most of a second of Python, which a command can overlap with a C++ solve that has released
+    the GIL. A later `import matplotlib.pyplot` waits for this one (the import lock); joining is
+    optional (forked_map joins it before it forks)."""
+    def load():
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot  # noqa: F401
+
+    t = threading.Thread(target=load, name="preload-matplotlib", daemon=True)
+    t.start()
+    _preloads.append(t)
+    return t
+
+
+_preloads: list = []  # preload_matplotlib()'s threads
+
+
 def save_figure(fig, path: str | os.PathLike) -> None:
     """Save a matplotlib figure as PNG atomically and close it."""
     import io
@@ -491,3 +511,86 @@ def ordered_map(fn, items, jobs: int = 0, depth: int | None = None):
         finally:
             for f in pending:
                 f.cancel()
+
+
+
+def forked_map(fn, items, jobs: int = 0) -> list:
+    """[fn(item) for item in items] on `jobs` processes (0: all cores): item i on worker i % jobs,
+    worker 0 being this process, the others forked from it (they see every object fn closes over;
+    their results come back pickled). Matplotlib and the Python parts of the fits hold the GIL,
+    so threads would not overlap them; processes do. The first exception in item order is
+    raised here (a forked worker's as it was raised, or as a RuntimeError with its traceback
+    when it does not pickle), after every worker has ended; one worker (or no os.fork) runs the
+    items in order here."""
+    import pickle
+
+    items = list(items)
+    jobs = int(jobs) if jobs and jobs > 0 else (os.cpu_count() or 1)
+    jobs = min(jobs, len(items))
+    if jobs <= 1 or not hasattr(os, "fork"):
+        return [fn(x) for x in items]
+
+    def share(w):  # (index, ok, result or exception) of worker w's items, stopping at an error
+        out = []
+        for i in range(w, len(items), jobs):
+            try:
+                out.append((i, True, fn(items[i])))
+            except Exception as e:  # noqa: BLE001 - handed to the caller, in item order
+                out.append((i, False, e))
+                break
+        return out
+
+    # A child forked while a thread imports would hold that import's lock with no thread to free it.
+    while _preloads:
+        _preloads.pop().join()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    children = []
+    for w in range(1, jobs):
+        r, wfd = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: its share down the pipe, then out without the parent's exit handlers
+            os.close(r)
+            code = 0
+            try:
+                done = share(w)
+                try:
+                    data = pickle.dumps(done)
+                except Exception:  # noqa: BLE001 - an exception that does not pickle
+                    import traceback
+
+                    done = [(i, ok, v if ok else RuntimeError("".join(traceback.format_exception(v))))
+                            for i, ok, v in done]
+                    data = pickle.dumps(done)
+                with os.fdopen(wfd, "wb") as f:
+                    f.write(data)
+            except BaseException:  # noqa: BLE001 - reported to the parent by the exit status
+                code = 1
+            finally:
+                os._exit(code)
+        os.close(wfd)
+        children.append((pid, r))
+    results: list = [None] * len(items)
+    errors = {}
+
+    def take(done):
+        for i, ok, v in done:
+            if ok:
+                results[i] = v
+            else:
+                errors[i] = v
+
+    try:
+        take(share(0))
+    finally:
+        for pid, r in children:
+            with os.fdopen(r, "rb") as f:
+                data = f.read()
+            code = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+            if code != 0 or not data:
+                errors.setdefault(len(items), RuntimeError(f"a forked worker failed (exit status {code})"))
+                continue
+            take(pickle.loads(data))
+    if errors:
+        raise errors[min(errors)]
+    return results

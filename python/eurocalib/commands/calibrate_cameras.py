@@ -88,7 +88,7 @@ def _calibrate(args, out, src) -> int:
     from eurocalib import detection
     from eurocalib.commands import camera_list
     from eurocalib.errors import InputError, UntrustedResult
-    from eurocalib.util import StageProgress
+    from eurocalib.util import StageProgress, preload_matplotlib
 
     ds = src.dataset()
     target = cc.read_target(args.target)
@@ -109,6 +109,8 @@ def _calibrate(args, out, src) -> int:
             detection.check_detections_match_frames(src, n, obs[n]["t_ns"], det_dir / n / "detections.csv")
     else:
         obs = detection.detect_cameras(src, target, names, detection.make_options(jobs=args.jobs))
+    if not args.no_plots:
+        preload_matplotlib()  # on the core the solve leaves idle
     with StageProgress(NAME) as show:
         result = cc.calibrate(obs, target, model=args.model, progress=show)
     cv = cc.cross_validate(obs, target, model=args.model, block_s=args.cross_validate_block) if args.cross_validate else None

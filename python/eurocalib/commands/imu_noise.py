@@ -87,10 +87,12 @@ def run(args) -> int:
 
 def _analyse(args, stage, src):
     from eurocalib import imu_noise
-    from eurocalib.util import StageProgress, amend_comment
+    from eurocalib.util import StageProgress, amend_comment, preload_matplotlib
 
     if src.kind == "bag":  # a folder may hold an IMU without a sensor.yaml
         src.require("imu", [args.imu], "imu-noise")
+    if not args.no_plots:
+        preload_matplotlib()  # beside the C++ read of the log, which releases the GIL
     with StageProgress(NAME) as show:
         result = imu_noise.analyse(
             src.mav0 if src.kind == "bag" else args.dataset, args.imu, taus_per_decade=args.taus_per_decade,

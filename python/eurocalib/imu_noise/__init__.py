@@ -46,7 +46,7 @@ from eurocalib.imu_noise import allan_fit
 from eurocalib.io.formats import KALIBR_YAML_HEADER
 from eurocalib.report import command_line, recording_summary, write_html_report
 from eurocalib.report.imu_noise import html_tables, write_plots
-from eurocalib.util import resolve_mav0, write_atomic, write_json
+from eurocalib.util import forked_map, resolve_mav0, write_atomic, write_json
 
 REPORT_VERSION = 1
 AXES = ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
@@ -284,14 +284,22 @@ def analyse(dataset, imu: str = "imu0", *, taus_per_decade: float | None = None,
     adev, adev_std = np.asarray(al["adev"]), np.asarray(al["adev_std"])
     n, dt = int(log["num_samples"]), float(log["period_s"])
     duration_h = (n - 1) * dt / 3600.0
+    def fit_axis(c):
+        try:
+            return allan_fit.fit_curve(tau, adev[:, c], k, dt=dt, bias_model=bias_model,
+                                       quantisation=quantisation, ramp=ramp)
+        except ValueError as e:
+            raise InputError(f"{csv}: {AXES[c]}: {e} (expected a longer static recording)") from None
+
+    # The six fits are independent and pure Python (the GIL): on every core as processes, the
+    # first fit's stage shown while they run, the others' as their results are taken.
+    stage(1)
+    fits = forked_map(fit_axis, range(len(AXES)))
     per_axis = []
     for c, axis in enumerate(AXES):
-        stage(1 + c)
-        try:
-            fit = allan_fit.fit_curve(tau, adev[:, c], k, dt=dt, bias_model=bias_model,
-                                      quantisation=quantisation, ramp=ramp)
-        except ValueError as e:
-            raise InputError(f"{csv}: {axis}: {e} (expected a longer static recording)") from None
+        if c:
+            stage(1 + c)
+        fit = fits[c]
         reading = _adev_at(tau, adev[:, c], 1.0)
         entry = {"axis": axis,
                  "noise_density": fit["noise_density"], "noise_density_std": fit["noise_density_std"],

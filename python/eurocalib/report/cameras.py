@@ -48,7 +48,13 @@ def _density(ax, x, y, extent, bins, colorbar_label="corners per bin"):
     im = ax.imshow(h, extent=(xe[0], xe[-1], ye[0], ye[-1]) if extent[2] < extent[3] else (xe[0], xe[-1], ye[-1], ye[0]),
                    origin="lower" if extent[2] < extent[3] else "upper", aspect="auto", cmap="viridis",
                    norm=LogNorm(vmin=1, vmax=max(top, 2)), interpolation="nearest")
-    ax.figure.colorbar(im, ax=ax, label=colorbar_label, shrink=0.85)
+    cb = ax.figure.colorbar(im, ax=ax, label=colorbar_label, shrink=0.85)
+    if top >= 20:  # past 10: the decades alone label the bar
+        from matplotlib.ticker import FuncFormatter
+
+        # The minor ticks of a log bar and mathtext "10^2" labels take a third of the figure's time.
+        cb.ax.minorticks_off()
+        cb.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
 
 
 def _residual_panels(plt, path: Path, c: dict, result, i: int) -> None:
@@ -93,40 +99,52 @@ def _residual_panels(plt, path: Path, c: dict, result, i: int) -> None:
 def write_plots(out: Path, result, cross_validation: dict | None = None) -> list:
     """Residual scatter, residual norm vs radius, per-frame RMS over time, coverage; the projection
     uncertainty map and, with cross-validation, the map of the halves' difference; per camera of
-    result (an eurocalib.cameras.CalibrationResult)."""
+    result (an eurocalib.cameras.CalibrationResult). The figures are drawn on every core
+    (util.forked_map): each takes about a second of matplotlib, as long as the solve."""
+    import functools
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    paths = []
+    from eurocalib.util import forked_map
+
+    paths, tasks, maps = [], [], []  # the four-panel figures first: they take the most (one per worker)
     for i, c in enumerate(result.cameras):
         name = c["name"]
         cam = result.camera_model(i)
-        # Two by two, 12 in wide (1320 px at save_figure's 110 dpi) with 12 pt text: the page's
-        # 1100 px column shows it at 0.8 of its size, text 14 px high, where four panels in a row
-        # 20 in wide were shrunk to 0.47 and their 10 pt text to 7 px.
-        with plt.rc_context({"font.size": 12}):
-            _residual_panels(plt, out / "plots" / f"{name}_residuals.png", c, result, i)
+        tasks.append(functools.partial(_residual_figure, plt, out / "plots" / f"{name}_residuals.png", c, result, i))
         paths.append((out / "plots" / f"{name}_residuals.png",
                       f"{name}: residual scatter, residual vs radius, per-frame RMS, coverage"))
         u = result.projection_uncertainty(i)
         if len(u["grid_u"]) and np.isfinite(u["median"]):
             p = out / "plots" / f"{name}_projection_uncertainty.png"
-            _imager_map(plt, u["grid_u"], u["grid_v"], u["std_px"], cam.width, cam.height,
-                        f"{name}: projection uncertainty at {u['distance_m']:.2f} m (median {u['median']:.3f} px)", p)
+            maps.append(functools.partial(
+                _imager_map, plt, u["grid_u"], u["grid_v"], u["std_px"], cam.width, cam.height,
+                f"{name}: projection uncertainty at {u['distance_m']:.2f} m (median {u['median']:.3f} px)", p))
             paths.append((p, f"{name}: 1-sigma projection uncertainty [px] of points at {u['distance_m']:.2f} m "
                              "(the median target distance), from the full covariance"))
         cv = (cross_validation or {}).get("cameras", {}).get(name)
         if cv and cv.get("projection_diff_px"):
             p = out / "plots" / f"{name}_cross_validation.png"
-            _imager_map(plt, cv["grid_u"], cv["grid_v"], cv["diff_px"], cam.width, cam.height,
-                        f"{name}: cross-validation difference (median {cv['projection_diff_px']['median']:.3f} px)", p)
+            maps.append(functools.partial(
+                _imager_map, plt, cv["grid_u"], cv["grid_v"], cv["diff_px"], cam.width, cam.height,
+                f"{name}: cross-validation difference (median {cv['projection_diff_px']['median']:.3f} px)", p))
             exp = cv.get("expected_px") or {}
             paths.append((p, f"{name}: projection difference [px] between the calibrations of two disjoint halves "
                              f"of the frames (rotation fitted); noise alone predicts a median of "
                              f"{exp.get('median') or float('nan'):.3f} px"))
+    forked_map(lambda draw: draw(), tasks + maps)
     return paths
+
+
+def _residual_figure(plt, path: Path, c: dict, result, i: int) -> None:
+    # Two by two, 12 in wide (1320 px at save_figure's 110 dpi) with 12 pt text: the page's
+    # 1100 px column shows it at 0.8 of its size, text 14 px high, where four panels in a row
+    # 20 in wide were shrunk to 0.47 and their 10 pt text to 7 px.
+    with plt.rc_context({"font.size": 12}):
+        _residual_panels(plt, path, c, result, i)
 
 
 def _pm(v, s, scale=1.0):

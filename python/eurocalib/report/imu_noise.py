@@ -14,6 +14,7 @@ from eurocalib.util import save_figure
 # Where each term's coefficient is read off its own line (IEEE Std 952): N at tau = 1 s on the
 # -1/2 line, K at tau = 3 s on the +1/2 line; B where the bias-instability term matters most (its
 # flat part, 0.664 B for flicker).
+_COLOURS = ["tab:red", "tab:green", "tab:blue"]  # x, y, z
 _READ_AT = {"white noise": ("N", 1.0), "random walk": ("K", 3.0), "bias instability": ("B", None)}
 
 
@@ -37,16 +38,30 @@ def write_plots(out: Path, result: dict, curves: dict, units: dict, axis_names) 
     """OUT/allan.png (per axis: measured with +-1 std, the fit and its terms) and OUT/overview.png
     (the block means over time); returns (path, caption) pairs. result: imu_noise.analyse()'s;
     curves: axis -> (fit adev, {term: adev}) at the measured taus; units: sensor -> unit names;
-    axis_names: the six axes in the order of the block-mean columns."""
+    axis_names: the six axes in the order of the block-mean columns. The two figures are drawn
+    on two processes (util.forked_map)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from eurocalib.util import forked_map
+
+    images = [(out / "allan.png", "Allan deviation per axis (+-1 std band) with the fitted model and its terms "
+                                  "(white noise -1/2, bias instability, random walk +1/2); the circles mark where N "
+                                  "(tau = 1 s), K (tau = 3 s) and B are read off their terms"),
+              (out / "overview.png", "the recording: block means over time")]
+    draw = [lambda: _allan_figure(plt, images[0][0], result, curves, units),
+            lambda: _overview_figure(plt, images[1][0], result, units, axis_names)]
+    forked_map(lambda f: f(), draw)
+    return images
+
+
+def _allan_figure(plt, p: Path, result: dict, curves: dict, units: dict) -> None:
     from matplotlib.ticker import FuncFormatter
 
-    images = []
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.2))
-    colours = ["tab:red", "tab:green", "tab:blue"]
+    colours = _COLOURS
     for ax, sensor in zip(axes, ("gyro", "accel")):
         rows = [a for a in result["per_axis"] if a["axis"].startswith(sensor)]
         for a, col in zip(rows, colours):
@@ -70,11 +85,11 @@ def write_plots(out: Path, result: dict, curves: dict, units: dict, axis_names) 
         for a in (ax.xaxis, ax.yaxis):  # plain "1e-05" labels: mathtext "10^-5" is slow to lay out
             a.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.legend(fontsize=7)
-    p = out / "allan.png"
     save_figure(fig, p)
-    images.append((p, "Allan deviation per axis (+-1 std band) with the fitted model and its terms (white noise "
-                      "-1/2, bias instability, random walk +1/2); the circles mark where N (tau = 1 s), K (tau = 3 s) "
-                      "and B are read off their terms"))
+
+
+def _overview_figure(plt, p: Path, result: dict, units: dict, axis_names) -> None:
+    colours = _COLOURS
     log = result["log"]
     means = np.asarray(log["block_means"])
     t = (np.arange(len(means)) + 0.5) * float(log["block_s"]) / 3600.0
@@ -98,10 +113,7 @@ def write_plots(out: Path, result: dict, curves: dict, units: dict, axis_names) 
             ax.axvline(e["t_s"] / 3600.0, color="k", lw=0.8, ls=":")
     axes[-1].set_xlabel("time since the first sample [h]")
     fig.suptitle(f"{float(log['block_s']):g} s means of every axis (dotted: steps the static check flagged)")
-    p = out / "overview.png"
     save_figure(fig, p)
-    images.append((p, "the recording: block means over time"))
-    return images
 
 
 def html_tables(result: dict, values: dict, for_calibration: bool, sensor_keys: dict) -> list:
