@@ -579,6 +579,10 @@ ceres::Solver::Summary Calibrator::Solve(ceres::Problem* problem, const std::vec
   for (double* p : poses) ordering->AddElementToGroup(p, 0);
   for (double* p : cameras) ordering->AddElementToGroup(p, 1);
   so.linear_solver_ordering.reset(ordering);
+  // The least-squares solve starts at the robust solve's optimum, where Gauss-Newton steps are
+  // already good: a wide first trust region takes them undamped (one Ceres iteration fewer on
+  // imu_april, the same optimum to the 1e-10 function tolerance).
+  if (!start) so.initial_trust_region_radius = 1e8;
   const ceres::Solver::Summary summary = SolveWithHooks(so, problem, hooks, &timer_.current());
   iterations_ += static_cast<int>(summary.iterations.size());
   return summary;
