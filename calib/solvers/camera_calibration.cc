@@ -16,13 +16,15 @@
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 
-#include <Eigen/Dense>
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 
 #include "calib/camera/reprojection_cost.h"
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
 #include "calib/core/thread_pool.h"  // ResolveThreads
+#include "calib/solvers/camera_calibration_linalg.h"
 #include "calib/solvers/pose_init.h"
 
 namespace eurocalib::solvers {
@@ -94,7 +96,7 @@ bool FocalFromHomographies(const std::vector<Eigen::Matrix3d>& homographies, dou
       M(i, 1) = rows[i].y();
       b(i) = -rows[i].z();
     }
-    const Eigen::Vector2d xy = M.colPivHouseholderQr().solve(b);
+    const Eigen::Vector2d xy = camera_calibration_internal::LeastSquares2(M, b);
     if (plausible(xy.x()) && plausible(xy.y()) && xy.x() / xy.y() < 4 && xy.y() / xy.x() < 4) {
       *fu = s / std::sqrt(xy.x());
       *fv = s / std::sqrt(xy.y());
@@ -703,12 +705,11 @@ void Calibrator::Covariance() {
     }
     if (!any) continue;
     ++num_frames;
-    const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(V);
     FrameBlock b;
     ceres::AngleAxisToRotationMatrix(poses_[f].data(), ceres::ColumnMajorAdapter3x3(b.R.data()));
     b.Jr = so3::RightJacobian(Eigen::Vector3d(poses_[f][0], poses_[f][1], poses_[f][2]));
     b.t = Eigen::Vector3d(poses_[f][3], poses_[f][4], poses_[f][5]);
-    b.V_inv = ldlt.solve(Eigen::Matrix<double, 6, 6>::Identity());
+    b.V_inv = camera_calibration_internal::LdltInverse(V);
     b.W_V_inv = W * b.V_inv;
     U -= b.W_V_inv * W.transpose();
     frame_blocks_.push_back(std::move(b));
@@ -723,7 +724,7 @@ void Calibrator::Covariance() {
   r_.residual_sigma_px = std::sqrt(sigma2);
   const Eigen::VectorXd d = U.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
   const Eigen::MatrixXd scaled = d.asDiagonal() * U * d.asDiagonal();
-  const Eigen::VectorXd ev = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(scaled).eigenvalues();
+  const Eigen::VectorXd ev = camera_calibration_internal::SymmetricEigenvalues(scaled);
   r_.scaled_rcond = ev(ev.size() - 1) > 0 ? std::max(ev(0), 0.0) / ev(ev.size() - 1) : 0.0;
   if (!(r_.scaled_rcond >= opt_.min_scaled_rcond)) {
     std::ostringstream s;
@@ -732,7 +733,7 @@ void Calibrator::Covariance() {
     r_.trust.Fail(s.str());
   }
   // Invert in the scaled space (better conditioned), then unscale.
-  const Eigen::MatrixXd inv_scaled = scaled.ldlt().solve(Eigen::MatrixXd::Identity(G, G));
+  const Eigen::MatrixXd inv_scaled = camera_calibration_internal::LdltInverse(scaled);
   r_.covariance = sigma2 * (d.asDiagonal() * inv_scaled * d.asDiagonal());
 }
 
