@@ -18,6 +18,7 @@
 #include "calib/core/statistics.h"
 #include "calib/imu/imu_noise.h"
 #include "calib/solvers/camera_imu_internal.h"
+#include "calib/solvers/camera_imu_residuals_analytic.h"
 #include "calib/solvers/pose_init.h"
 
 namespace eurocalib::solvers {
@@ -450,29 +451,24 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
     double u, ub;
     if (!grid_.Locate(imu_t_[i], N, &seg, &u) || !bias_grid_.Locate(imu_t_[i], kBiasOrder, &bseg, &ub))
       continue;
-    auto* f = new ImuFunctor<N>{u,
-                                1.0 / grid_.dt,
-                                ub,
-                                1.0 / bias_grid_.dt,
-                                in_.gyro.row(i).transpose(),
-                                in_.accel.row(i).transpose(),
-                                1.0 / sigma_g_,
-                                1.0 / sigma_a_,
-                                imu_matrices};
-    auto* cost = new ceres::DynamicAutoDiffCostFunction<ImuFunctor<N>, kStride>(f);
+    const ImuFunctor<N> f{u,
+                          1.0 / grid_.dt,
+                          ub,
+                          1.0 / bias_grid_.dt,
+                          in_.gyro.row(i).transpose(),
+                          in_.accel.row(i).transpose(),
+                          1.0 / sigma_g_,
+                          1.0 / sigma_a_,
+                          imu_matrices};
+    auto* cost = new ImuCost<N>(f);  // hand-written Jacobians (camera_imu_residuals_analytic.h)
     std::vector<double*> blocks;
-    for (int j = 0; j < N; ++j) blocks.push_back(rot_[seg + j].data()), cost->AddParameterBlock(4);
-    for (int j = 0; j < N; ++j) blocks.push_back(pos_[seg + j].data()), cost->AddParameterBlock(3);
-    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(bg_[bseg + j].data()), cost->AddParameterBlock(3);
-    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data()), cost->AddParameterBlock(3);
-    blocks.push_back(gravity_), cost->AddParameterBlock(4);
-    blocks.push_back(gravity_magnitude_), cost->AddParameterBlock(1);
-    if (imu_matrices) {
-      blocks.push_back(mg_.data()), cost->AddParameterBlock(imu::NumMatrixParams(kShapes.gyro));
-      blocks.push_back(ma_.data()), cost->AddParameterBlock(imu::NumMatrixParams(kShapes.accel));
-      blocks.push_back(target_scale_), cost->AddParameterBlock(1);
-    }
-    cost->SetNumResiduals(6);
+    for (int j = 0; j < N; ++j) blocks.push_back(rot_[seg + j].data());
+    for (int j = 0; j < N; ++j) blocks.push_back(pos_[seg + j].data());
+    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(bg_[bseg + j].data());
+    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data());
+    blocks.push_back(gravity_), blocks.push_back(gravity_magnitude_);
+    if (imu_matrices)
+      blocks.push_back(mg_.data()), blocks.push_back(ma_.data()), blocks.push_back(target_scale_);
     problem->AddResidualBlock(cost, nullptr, blocks);
     layout->row_time.insert(layout->row_time.end(), 6, imu_t_[i]);
     ++layout->gyro.count;
@@ -510,7 +506,7 @@ ResidualRows Solver<N>::AddFrameResiduals(ceres::Problem* problem, size_t c, lon
   for (const auto& f : cs.frames) {
     const FrameGeometry<N> g = Geometry(c, f);
     FrameBlocks(c, g, &blocks);
-    ceres::DynamicCostFunction* cost;
+    ceres::CostFunction* cost;
     if (opt_.exact_reprojection) {
       auto* fn = new FrameCornersFunctor<N>();
       static_cast<FrameGeometry<N>&>(*fn) = g;
@@ -520,23 +516,21 @@ ResidualRows Solver<N>::AddFrameResiduals(ceres::Problem* problem, size_t c, lon
       fn->inv_sigma = 1.0 / cs.pixel_sigma_px;
       auto* dc = new ceres::DynamicAutoDiffCostFunction<FrameCornersFunctor<N>, kStride>(fn);
       dc->SetNumResiduals(2 * static_cast<int>(f.points.size()));
+      for (int j = 0; j < 2 * kKnots; ++j) dc->AddParameterBlock(j < kKnots ? 4 : 3);
+      dc->AddParameterBlock(4);
+      dc->AddParameterBlock(3);
+      dc->AddParameterBlock(1);
       cost = dc;
     } else {
-      auto* fn = new FramePoseFunctor<N>();
-      static_cast<FrameGeometry<N>&>(*fn) = g;
-      fn->q_hat = f.cam_from_target.rotation;
-      fn->t_hat = f.cam_from_target.translation;
+      FramePoseFunctor<N> fn;
+      static_cast<FrameGeometry<N>&>(fn) = g;
+      fn.q_hat = f.cam_from_target.rotation;
+      fn.t_hat = f.cam_from_target.translation;
       const Eigen::Matrix<double, 6, 6> H = f.information / (cs.pixel_sigma_px * cs.pixel_sigma_px);
       Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
-      fn->Lt = llt.matrixU();  // H = U^T U, so L^T = U
-      auto* dc = new ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, kStride>(fn);
-      dc->SetNumResiduals(6);
-      cost = dc;
+      fn.Lt = llt.matrixU();            // H = U^T U, so L^T = U
+      cost = new FramePoseCost<N>(fn);  // Jacobians over its 6N + 7 directions only
     }
-    for (int j = 0; j < 2 * kKnots; ++j) cost->AddParameterBlock(j < kKnots ? 4 : 3);
-    cost->AddParameterBlock(4);
-    cost->AddParameterBlock(3);
-    cost->AddParameterBlock(1);
     problem->AddResidualBlock(cost, nullptr, blocks);
     *num_rows += cost->num_residuals();
   }

@@ -12,7 +12,9 @@
 #include <ceres/dynamic_numeric_diff_cost_function.h>
 #include <gtest/gtest.h>
 
+#include "calib/core/manifolds.h"
 #include "calib/io/target_yaml.h"
+#include "calib/solvers/camera_imu_residuals_analytic.h"
 
 namespace eurocalib::solvers::camera_imu_internal {
 namespace {
@@ -78,6 +80,48 @@ void ExpectJacobiansAgree(const F& functor, int num_residuals, Blocks* blocks, d
   }
 }
 
+// A hand-written cost function against the autodiff functor it replaces: the same residuals,
+// and the same Jacobians, in the tangent of the rotation manifold for the blocks flagged in
+// `rotation` (only the product with Ceres' PlusJacobian is defined there) and in the ambient
+// coordinates otherwise. Both are exact derivatives, so they agree to rounding (1e-9 of the
+// largest entry).
+void ExpectCostsAgree(const ceres::CostFunction& reference, const ceres::CostFunction& cost,
+                      const std::vector<bool>& rotation, Blocks* blocks) {
+  constexpr double kTolerance = 1e-9;
+  const int m = reference.num_residuals();
+  ASSERT_EQ(cost.num_residuals(), m);
+  ASSERT_EQ(cost.parameter_block_sizes(), reference.parameter_block_sizes());
+  const std::vector<double*> p = blocks->pointers();
+  std::vector<double> ra(m), rb(m);
+  std::vector<std::vector<double>> ja, jb;
+  std::vector<double*> pa, pb;
+  for (const auto& v : blocks->values) ja.emplace_back(m * v.size()), jb.emplace_back(m * v.size());
+  for (size_t k = 0; k < ja.size(); ++k) pa.push_back(ja[k].data()), pb.push_back(jb[k].data());
+  ASSERT_TRUE(reference.Evaluate(p.data(), ra.data(), pa.data()));
+  ASSERT_TRUE(cost.Evaluate(p.data(), rb.data(), pb.data()));
+  for (int i = 0; i < m; ++i) EXPECT_NEAR(ra[i], rb[i], 1e-12 * (1.0 + std::abs(ra[i])));
+  const std::unique_ptr<ceres::Manifold> manifold(NewRotationManifold());
+  using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  std::vector<RowMajor> ta, tb;
+  double scale = 1e-12;
+  for (size_t k = 0; k < ja.size(); ++k) {
+    const int n = static_cast<int>(blocks->values[k].size());
+    RowMajor a = Eigen::Map<RowMajor>(ja[k].data(), m, n), b = Eigen::Map<RowMajor>(jb[k].data(), m, n);
+    if (rotation[k]) {
+      RowMajor plus(4, 3);
+      ASSERT_TRUE(manifold->PlusJacobian(p[k], plus.data()));
+      a = (a * plus).eval(), b = (b * plus).eval();
+    }
+    scale = std::max(scale, a.cwiseAbs().maxCoeff());
+    ta.push_back(a), tb.push_back(b);
+  }
+  for (size_t k = 0; k < ta.size(); ++k) {
+    for (Eigen::Index i = 0; i < ta[k].size(); ++i) {
+      EXPECT_NEAR(ta[k].data()[i], tb[k].data()[i], kTolerance * scale) << "block " << k << " entry " << i;
+    }
+  }
+}
+
 // Pose knots around a trajectory near the target: rotations within 0.3 rad of each other,
 // positions near (0.3, 0.3, -1) m.
 template <int N>
@@ -119,6 +163,12 @@ void CheckImuFunctor(bool with_intrinsics, unsigned seed) {
     b.AddVector(Eigen::VectorXd::Constant(1, 1.01));
   }
   ExpectJacobiansAgree(f, 6, &b, /*tolerance=*/1e-4);
+  ceres::DynamicAutoDiffCostFunction<ImuFunctor<N>, 25> ad(new ImuFunctor<N>(f));
+  for (const auto& v : b.values) ad.AddParameterBlock(static_cast<int>(v.size()));
+  ad.SetNumResiduals(6);
+  std::vector<bool> rotation(b.values.size(), false);
+  for (int j = 0; j < N; ++j) rotation[j] = true;
+  ExpectCostsAgree(ad, ImuCost<N>(f), rotation, &b);
 }
 
 TEST(CameraImuResiduals, ImuFunctorJacobians) {
@@ -161,6 +211,13 @@ void CheckFrameFunctors(unsigned seed) {
     const Eigen::Matrix<double, 6, 6> A = Eigen::Matrix<double, 6, 6>::Random();
     f.Lt = A + 3.0 * Eigen::Matrix<double, 6, 6>::Identity();
     ExpectJacobiansAgree(f, 6, &b, /*tolerance=*/1e-4);
+    ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, 25> ad(new FramePoseFunctor<N>(f));
+    for (const auto& v : b.values) ad.AddParameterBlock(static_cast<int>(v.size()));
+    ad.SetNumResiduals(6);
+    std::vector<bool> rotation(b.values.size(), false);
+    for (int j = 0; j < FrameGeometry<N>::kKnots; ++j) rotation[j] = true;
+    rotation[2 * FrameGeometry<N>::kKnots] = true;  // ref_R_body
+    ExpectCostsAgree(ad, FramePoseCost<N>(f), rotation, &b);
   }
   {
     Blocks b;
