@@ -16,6 +16,7 @@
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
+#include "calib/core/thread_pool.h"
 #include "calib/imu/imu_noise.h"
 #include "calib/solvers/camera_imu_internal.h"
 #include "calib/solvers/camera_imu_residuals_analytic.h"
@@ -85,6 +86,28 @@ bool EstimateFramePose(const CameraModel& model, int min_corners, FrameObs* f) {
   return true;
 }
 
+// EstimateFramePose of every frame on `threads` workers (each frame on its own, so the result
+// does not depend on them): the frames with a pose, in their order; the others counted.
+std::vector<FrameObs> EstimateFramePoses(const CameraModel& model, int min_corners, int threads,
+                                         std::vector<FrameObs> frames, int* rejected) {
+  std::vector<FrameObs> kept;
+  RunOrdered<std::optional<FrameObs>>(
+      static_cast<int>(frames.size()), threads, 64,
+      [&](int i, int) -> std::optional<FrameObs> {
+        FrameObs f = std::move(frames[i]);
+        if (!EstimateFramePose(model, min_corners, &f)) return std::nullopt;
+        return f;
+      },
+      [&](int, std::optional<FrameObs>&& f) {
+        if (f)
+          kept.push_back(std::move(*f));
+        else
+          ++*rejected;
+        return true;
+      });
+  return kept;
+}
+
 }  // namespace
 
 template <int N>
@@ -96,6 +119,7 @@ void Solver<N>::LoadFrames() {
     auto& cs = cams_[c];
     std::map<TimestampNs, std::vector<int>> rows;
     for (size_t i = 0; i < cam.t_ns.size(); ++i) rows[cam.t_ns[i]].push_back(static_cast<int>(i));
+    std::vector<FrameObs> all;
     for (const auto& [t_ns, idx] : rows) {
       FrameObs f;
       f.t_cam = SecondsSince(t_ns, t0);
@@ -103,12 +127,10 @@ void Solver<N>::LoadFrames() {
         f.points.push_back(in_.target_points[cam.corner_id[i]]);
         f.uv.push_back(cam.uv.row(i).transpose());
       }
-      if (!EstimateFramePose(cam.model, opt_.min_corners_per_frame, &f)) {
-        ++cs.rejected;
-        continue;
-      }
-      cs.frames.push_back(std::move(f));
+      all.push_back(std::move(f));
     }
+    cs.frames = EstimateFramePoses(cam.model, opt_.min_corners_per_frame, opt_.num_threads, std::move(all),
+                                   &cs.rejected);
     // Outlier corners: beyond outlier_threshold_sigma of the camera's robust pixel sigma
     // (ZeroMadSigma of the residual components), then refine those frames again.
     std::vector<double> comps;
@@ -122,9 +144,7 @@ void Solver<N>::LoadFrames() {
     }
     const double robust_sigma = std::max(stats::ZeroMadSigma(comps), 1e-3);
     const double limit = opt_.outlier_threshold_sigma * robust_sigma;
-    std::vector<FrameObs> kept;
-    double sum_sq = 0.0;
-    long dof = 0;
+    std::vector<FrameObs> inliers;
     for (auto& f : cs.frames) {
       FrameObs g;
       g.t_cam = f.t_cam;
@@ -138,16 +158,17 @@ void Solver<N>::LoadFrames() {
         g.points.push_back(f.points[k]);
         g.uv.push_back(f.uv[k]);
       }
-      if (!EstimateFramePose(cam.model, opt_.min_corners_per_frame, &g)) {
-        ++cs.rejected;
-        continue;
-      }
+      inliers.push_back(std::move(g));
+    }
+    cs.frames = EstimateFramePoses(cam.model, opt_.min_corners_per_frame, opt_.num_threads,
+                                   std::move(inliers), &cs.rejected);
+    double sum_sq = 0.0;
+    long dof = 0;
+    for (const auto& g : cs.frames) {
       sum_sq += g.sum_sq_px;
       dof += 2 * static_cast<long>(g.points.size()) - 6;
       cs.corners += static_cast<int>(g.points.size());
-      kept.push_back(std::move(g));
     }
-    cs.frames = std::move(kept);
     if (cs.frames.size() < 10) {
       throw std::runtime_error("camera " + cam.name + ": only " + std::to_string(cs.frames.size()) +
                                " frames with a target pose (expected at least 10)");

@@ -67,6 +67,7 @@ class ImuCost : public ceres::CostFunction {
   }
 
   bool Evaluate(double const* const* p, double* residuals, double** jacobians) const override {
+    if (jacobians == nullptr) return f_(p, residuals);  // residuals only: no Jets at all
     using J = ceres::Jet<double, 3 * N>;
     using Eigen::Matrix3d;
     using Eigen::Vector3d;
@@ -121,7 +122,6 @@ class ImuCost : public ceres::CostFunction {
       residuals[i] = (f_.gyro[i] - (w_pred[i] + bg[i])) * isg;
       residuals[3 + i] = (f_.accel[i] - (f_pred[i] + ba[i])) * isa;
     }
-    if (jacobians == nullptr) return true;
 
     // Row-major 6 x n output of block b, zeroed; rows 0-2 scaled by -isg, rows 3-5 by -isa.
     using Out = Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>;
@@ -169,17 +169,20 @@ class ImuCost : public ceres::CostFunction {
 };
 
 // FramePoseFunctor<N> (same blocks, same residuals) differentiated by one Jet over the
-// 6N + 7 directions it actually depends on, instead of autodiff's ambient coordinates of all
+// 3N + 10 directions it actually depends on, instead of autodiff's ambient coordinates of all
 // its blocks (64 for N = 4: 3 passes of Jet<25>): the tangents of the N rotation knots of the
-// segment the shifted frame time falls in (left perturbation), those N position knots, the
-// tangent of ref_R_body (left), its translation and the time offset. The other margin knots
-// have zero Jacobians. The functor itself is evaluated on these Jets, so the residual is the
-// same code; rotation blocks are handed to Ceres as J_tan 4 P^T (see the top of this file).
+// segment the shifted frame time falls in (left perturbation), the body position p, the tangent
+// of ref_R_body (left), its translation and the time offset. The other margin knots have zero
+// Jacobians. p = sum_j b_j(u) p_j enters linearly, so the N position knots share the 3
+// directions of p: each knot is seeded with the unit derivative, and since sum_j b_j = 1 the
+// Jet carries dr/dp, of which dr/dp_j = b_j dr/dp (u's own derivative, from the offset, is not
+// touched by these directions). The functor itself is evaluated on these Jets, so the residual
+// is the same code; rotation blocks are handed to Ceres as J_tan 4 P^T (see the top of this file).
 template <int N>
 class FramePoseCost : public ceres::CostFunction {
  public:
   static constexpr int kKnots = FrameGeometry<N>::kKnots;
-  static constexpr int kDirections = 6 * N + 7;
+  static constexpr int kDirections = 3 * N + 10;
   explicit FramePoseCost(const FramePoseFunctor<N>& f) : f_(f) {
     set_num_residuals(6);
     auto* sizes = mutable_parameter_block_sizes();
@@ -190,6 +193,7 @@ class FramePoseCost : public ceres::CostFunction {
   }
 
   bool Evaluate(double const* const* p, double* residuals, double** jacobians) const override {
+    if (jacobians == nullptr) return f_(p, residuals);  // residuals only: no Jets at all
     using J = ceres::Jet<double, kDirections>;
     // The segment (first active knot j) at the current offset, as the functor will find it.
     int seg;
@@ -214,19 +218,20 @@ class FramePoseCost : public ceres::CostFunction {
     for (int j = 0; j < kKnots; ++j) {
       const bool active = j >= j0 && j < j0 + N;
       if (active)
-        rotation(j, 3 * (j - j0)), vector(kKnots + j, 3, 3 * N + 3 * (j - j0));
+        rotation(j, 3 * (j - j0)), vector(kKnots + j, 3, 3 * N);  // the shared directions of p
       else
         constant(j, 4), constant(kKnots + j, 3);
     }
-    rotation(2 * kKnots, 6 * N);
-    vector(2 * kKnots + 1, 3, 6 * N + 3);
-    vector(2 * kKnots + 2, 1, 6 * N + 6);
+    rotation(2 * kKnots, 3 * N + 3);
+    vector(2 * kKnots + 1, 3, 3 * N + 6);
+    vector(2 * kKnots + 2, 1, 3 * N + 9);
     const J* xp[2 * kKnots + 3];
     for (int b = 0; b < 2 * kKnots + 3; ++b) xp[b] = x[b].data();
     J r[6];
     if (!f_(xp, r)) return false;
     for (int i = 0; i < 6; ++i) residuals[i] = r[i].a;
-    if (jacobians == nullptr) return true;
+    const Eigen::Matrix<double, N, 1> weight =
+        spline::RdSegment<N, 3>::M() * spline::PowerBasis<N>(u, 0, 1.0 / f_.grid.dt);
     Eigen::Matrix<double, 6, kDirections> jt;
     for (int i = 0; i < 6; ++i) jt.row(i) = r[i].v.transpose();
     using Out = Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>;
@@ -241,11 +246,12 @@ class FramePoseCost : public ceres::CostFunction {
         out = jt.template middleCols<3>(3 * (j - j0)) *
               TangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[b]));
       } else if (b < 2 * kKnots) {
-        out = jt.template middleCols<3>(3 * N + 3 * (j - j0));
+        out = weight[j - j0] * jt.template middleCols<3>(3 * N);
       } else if (b == 2 * kKnots) {
-        out = jt.template middleCols<3>(6 * N) * TangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[b]));
+        out = jt.template middleCols<3>(3 * N + 3) *
+              TangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[b]));
       } else {
-        out = jt.middleCols(b == 2 * kKnots + 1 ? 6 * N + 3 : 6 * N + 6, n);
+        out = jt.middleCols(b == 2 * kKnots + 1 ? 3 * N + 6 : 3 * N + 9, n);
       }
     }
     return true;

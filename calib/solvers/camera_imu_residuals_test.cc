@@ -100,6 +100,9 @@ void ExpectCostsAgree(const ceres::CostFunction& reference, const ceres::CostFun
   ASSERT_TRUE(reference.Evaluate(p.data(), ra.data(), pa.data()));
   ASSERT_TRUE(cost.Evaluate(p.data(), rb.data(), pb.data()));
   for (int i = 0; i < m; ++i) EXPECT_NEAR(ra[i], rb[i], 1e-12 * (1.0 + std::abs(ra[i])));
+  std::vector<double> r_only(m);  // the residual-only path (no Jacobians asked)
+  ASSERT_TRUE(cost.Evaluate(p.data(), r_only.data(), nullptr));
+  for (int i = 0; i < m; ++i) EXPECT_NEAR(ra[i], r_only[i], 1e-12 * (1.0 + std::abs(ra[i])));
   const std::unique_ptr<ceres::Manifold> manifold(NewRotationManifold());
   using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   std::vector<RowMajor> ta, tb;
