@@ -1,16 +1,16 @@
 // The solver's hot residuals with their Jacobians by hand (camera_imu_residuals.h's autodiff
 // functors are their test, camera_imu_residuals_test.cc). Autodiff of ImuFunctor carries a Jet
 // over all ~60 ambient parameters (3 passes of Jet<25>) through every Log/Exp of the SO(3)
-// segment; here only the part that is not linear is differentiated, and by a Jet over the 3N
-// tangent perturbations of the rotation knots alone:
+// segment; here the SO(3) segment's Jacobians in its knots' tangents come from its O(N)
+// recursion (spline::So3Segment::EvaluateWithJacobians) and the linear parts are written out:
 //
 //   IMU sample:  w = M_g w_b(R_i..R_{i+N-1}) ,  f = M_a R^T (s a_w - g_w)
 //     a_w = sum_j b''_j p_j                    (p_j position knots, b'' the blending weights)
 //     g_w = q_wg (0, 0, -|g|)                  (Eigen's q * v, differentiated in q's 4 coords)
 //     bg = sum_j c_j bg_j, ba = sum_j c_j ba_j (bias knots, c the blending weights)
 //     r_g = (gyro - w - bg) / sigma_g,  r_a = (accel - f - ba) / sigma_a
-//   so with f_R = R^T v, v = s a_w - g_w held fixed:
-//     dr_g/dd_j = -M_g dw_b/dd_j,  dr_a/dd_j = -M_a df_R/dd_j   (Jet over d, R_j <- Exp(d_j) R_j)
+//   so with f_R = R^T v, v = s a_w - g_w, and the knots' left perturbations R_j <- Exp(d_j) R_j:
+//     dr_g/dd_j = -M_g dw_b/dd_j,  dr_a/dd_j = -M_a R^T [v]x dR/dd_j   (dR: R's left tangent)
 //     dr_a/dp_j = -M_a R^T s b''_j,  dr_a/dq_wg = M_a R^T dg_w/dq_wg,  dr_a/d|g| likewise,
 //     dr_a/ds = -M_a R^T a_w,  dr_g/dbg_j = -c_j I,  dr_a/dba_j = -c_j I,
 //     dr_g/dm_g,k = -E_k w_b,  dr_a/dm_a,k = -E_k f_R    (M linear in its params: M = sum m_k E_k)
@@ -38,16 +38,6 @@ inline Eigen::Matrix<double, 3, 4> TangentToAmbient(const Eigen::Quaterniond& q)
   return m;
 }
 
-// The N rotation knots perturbed on the left, Exp(d_j) R_j, as Jets over d (3N variables).
-template <int N, typename J>
-void PerturbedKnots(double const* const* knots, std::array<Quat<J>, N>* q) {
-  for (int j = 0; j < N; ++j) {
-    Vec3<J> d;
-    for (int k = 0; k < 3; ++k) d[k] = J(0.0, 3 * j + k);
-    (*q)[j] = so3::Exp<J>(d) * Eigen::Map<const Eigen::Quaterniond>(knots[j]).cast<J>();
-  }
-}
-
 // ImuFunctor<N> (same blocks, same residuals) with the Jacobians stated above.
 template <int N>
 class ImuCost : public ceres::CostFunction {
@@ -68,17 +58,12 @@ class ImuCost : public ceres::CostFunction {
 
   bool Evaluate(double const* const* p, double* residuals, double** jacobians) const override {
     if (jacobians == nullptr) return f_(p, residuals);  // residuals only: no Jets at all
-    using J = ceres::Jet<double, 3 * N>;
     using Eigen::Matrix3d;
     using Eigen::Vector3d;
-    std::array<Quat<J>, N> qk;
-    PerturbedKnots<N, J>(p, &qk);
-    const J* knots[N];
-    for (int j = 0; j < N; ++j) knots[j] = qk[j].coeffs().data();
-    Quat<J> q_wb;
-    Vec3<J> w_b;
-    spline::So3Segment<N>::template Evaluate<J>(knots, J(f_.u), f_.inv_dt, &q_wb, &w_b, nullptr);
-    const Eigen::Quaterniond q(q_wb.w().a, q_wb.x().a, q_wb.y().a, q_wb.z().a);
+    Eigen::Quaterniond q;
+    Vector3d w;
+    Eigen::Matrix<double, 3, 3 * N> d_rot, d_omega;  // in the knots' left tangents
+    spline::So3Segment<N>::EvaluateWithJacobians(p, f_.u, f_.inv_dt, &q, &w, &d_rot, &d_omega);
     const Matrix3d Rt = q.conjugate().toRotationMatrix();
 
     const int o = 2 * N + 2 * kBiasOrder;  // first block after the biases: world_R_gravity
@@ -106,16 +91,12 @@ class ImuCost : public ceres::CostFunction {
         f_.with_intrinsics ? imu::MatrixFromParams(kShapes.gyro, p[o + 2]) : Matrix3d::Identity();
     const Matrix3d Ma =
         f_.with_intrinsics ? imu::MatrixFromParams(kShapes.accel, p[o + 3]) : Matrix3d::Identity();
-    const Vec3<J> f_jet = q_wb.conjugate() * (s * acc_w - g_w).template cast<J>();
-    Vector3d w, f;
+    // f_R = R^T v: (Exp(e) R)^T v = R^T v + R^T [v]x e to first order.
+    const Vector3d v = s * acc_w - g_w;
+    const Vector3d f = Rt * v;
     Eigen::Matrix<double, 6, 3 * N> j_rot;  // predicted (w, f) in the knots' tangents
-    for (int i = 0; i < 3; ++i) {
-      w[i] = w_b[i].a, f[i] = f_jet[i].a;
-      j_rot.row(i) = w_b[i].v.transpose();
-      j_rot.row(3 + i) = f_jet[i].v.transpose();
-    }
-    j_rot.template topRows<3>() = Mg * j_rot.template topRows<3>();
-    j_rot.template bottomRows<3>() = Ma * j_rot.template bottomRows<3>();
+    j_rot.template topRows<3>() = Mg * d_omega;
+    j_rot.template bottomRows<3>() = Ma * Rt * so3::Hat<double>(v) * d_rot;
     const Vector3d w_pred = Mg * w, f_pred = Ma * f;
     const double isg = f_.inv_sigma_g, isa = f_.inv_sigma_a;
     for (int i = 0; i < 3; ++i) {

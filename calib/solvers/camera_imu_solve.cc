@@ -32,7 +32,11 @@ ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
     o.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
     o.max_num_iterations = opt_.max_iterations;
     o.num_threads = opt_.num_threads;
-    o.function_tolerance = 1e-10;
+    // The trajectory solve (extrinsics held) only provides the full solve's starting point,
+    // which converges to 1e-10 on its own: stopping it at a 1e-3 relative cost change skips its
+    // last iterations (on imu_april 3 of its 10, each < 0.2% of the cost) and leaves the
+    // solution unchanged.
+    o.function_tolerance = refine_extrinsics ? 1e-10 : 1e-3;
     o.gradient_tolerance = 1e-12;
     o.parameter_tolerance = 1e-10;
     o.logging_type = ceres::SILENT;

@@ -171,6 +171,60 @@ struct So3Segment {
     if (omega_body) *omega_body = w;
     if (alpha_body) *alpha_body = a;
   }
+
+  // Rotation R and body angular velocity w (as Evaluate) with their Jacobians in the left
+  // perturbations R_k <- Exp(e_k) R_k of the N knots (Basalt's O(N) scheme, Sommer et al. 2020):
+  // column block k of d_rotation is the left tangent of R (Exp(dR) R), of d_omega that of w.
+  //   d_j = Log(R_{j-1}^T R_j):  dd_j = Jl(d_j)^-1 R_{j-1}^T (e_j - e_{j-1})
+  //     (R_{j-1}^T Exp(e) R_j = Exp(R_{j-1}^T e) Exp(d_j), Log(Exp(x) Exp(d)) = d + Jl(d)^-1 x)
+  //   A_j(d_j + h) = A_j Exp(G_j h),  G_j = l_j Jr(l_j d_j)
+  //   R = R_0 A_1 .. A_{N-1}:  dR = e_0 + sum_j P_j G_j dd_j,  P_j = R_0 A_1 .. A_j
+  //   w = w_{N-1}, w_j = A_j^T w_{j-1} + l'_j d_j:
+  //     dw = sum_j S_j (l'_j I + [A_j^T w_{j-1}]x G_j) dd_j,  S_j = (A_{j+1} .. A_{N-1})^T
+  //   ((A_j Exp(G h))^T y = Exp(-G h) A_j^T y = A_j^T y + [A_j^T y]x G h to first order).
+  static void EvaluateWithJacobians(const double* const* knots, double u, double inv_dt,
+                                    Eigen::Quaterniond* rotation, Eigen::Vector3d* omega_body,
+                                    Eigen::Matrix<double, 3, 3 * N>* d_rotation,
+                                    Eigen::Matrix<double, 3, 3 * N>* d_omega) {
+    using Eigen::Matrix3d;
+    using Eigen::Vector3d;
+    const Mat& mc = Mc();
+    const Eigen::Matrix<double, N, 1> l = mc * PowerBasis<N>(u, 0, inv_dt);
+    const Eigen::Matrix<double, N, 1> l1 = mc * PowerBasis<N>(u, 1, inv_dt);
+    Matrix3d P[N], A[N], G[N], D[N];
+    Vector3d wa[N];  // A_j^T w_{j-1}
+    Eigen::Quaterniond r = Eigen::Map<const Eigen::Quaterniond>(knots[0]);
+    Vector3d w = Vector3d::Zero();
+    for (int j = 1; j < N; ++j) {
+      const Eigen::Quaterniond q_prev = Eigen::Map<const Eigen::Quaterniond>(knots[j - 1]);
+      const Eigen::Quaterniond q_next = Eigen::Map<const Eigen::Quaterniond>(knots[j]);
+      const Vector3d d = so3::Log<double>(q_prev.conjugate() * q_next);
+      const Vector3d ld = l[j] * d;
+      const Eigen::Quaterniond aj = so3::Exp<double>(ld);
+      r = r * aj;
+      P[j] = r.toRotationMatrix();
+      A[j] = aj.toRotationMatrix();
+      wa[j] = A[j].transpose() * w;
+      w = wa[j] + l1[j] * d;
+      G[j] = l[j] * so3::RightJacobian(ld);
+      D[j] = so3::LeftJacobian(d).inverse() * q_prev.toRotationMatrix().transpose();
+    }
+    *rotation = r;
+    *omega_body = w;
+    d_rotation->setZero();
+    d_omega->setZero();
+    d_rotation->template leftCols<3>() = Matrix3d::Identity();
+    Matrix3d S = Matrix3d::Identity();
+    for (int j = N - 1; j >= 1; --j) {
+      const Matrix3d dr = P[j] * G[j] * D[j];
+      const Matrix3d dw = S * (l1[j] * Matrix3d::Identity() + so3::Hat<double>(wa[j]) * G[j]) * D[j];
+      d_rotation->template middleCols<3>(3 * j) += dr;
+      d_rotation->template middleCols<3>(3 * (j - 1)) -= dr;
+      d_omega->template middleCols<3>(3 * j) += dw;
+      d_omega->template middleCols<3>(3 * (j - 1)) -= dw;
+      S = S * A[j].transpose();
+    }
+  }
 };
 
 // Double-precision containers (initialisation, plots, tests). The cost functions evaluate

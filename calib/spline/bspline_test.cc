@@ -145,5 +145,50 @@ TEST(So3Spline, JetTimeDerivativeEqualsAngularVelocity) {
   EXPECT_NEAR(q.z().v[0], dq_expected.z(), 1e-10);
 }
 
+// The O(N) knot Jacobians of a segment against a Jet over the knots' left perturbations
+// Exp(e_k) R_k through Evaluate: both exact, so they agree to rounding (1e-10 rad per rad).
+template <int N>
+void CheckKnotJacobians(unsigned seed) {
+  constexpr double kTolerance = 1e-10;
+  using J = ceres::Jet<double, 3 * N>;
+  std::mt19937 rng(seed);
+  const std::vector<Eigen::Quaterniond> q = RandomRotations(N, 0.3, &rng);
+  const double* knots[N];
+  for (int j = 0; j < N; ++j) knots[j] = q[j].coeffs().data();
+  Eigen::Quaternion<J> qj[N];
+  const J* jknots[N];
+  for (int j = 0; j < N; ++j) {
+    so3::Vec3<J> e;
+    for (int k = 0; k < 3; ++k) e[k] = J(0.0, 3 * j + k);
+    qj[j] = so3::Exp<J>(e) * q[j].cast<J>();
+    jknots[j] = qj[j].coeffs().data();
+  }
+  for (double u : {0.0, 0.37, 1.0}) {
+    Eigen::Quaterniond r;
+    Eigen::Vector3d w;
+    Eigen::Matrix<double, 3, 3 * N> dr, dw;
+    So3Segment<N>::EvaluateWithJacobians(knots, u, 50.0, &r, &w, &dr, &dw);
+    Eigen::Quaternion<J> rj;
+    so3::Vec3<J> wj;
+    So3Segment<N>::template Evaluate<J>(jknots, J(u), 50.0, &rj, &wj, nullptr);
+    // Left tangent of the Jet rotation: Log(R(e) R^T) to first order, = 2 vec(R(e) R^T).
+    const Eigen::Quaternion<J> delta = rj * r.conjugate().cast<J>();
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_NEAR(w[i], wj[i].a, 1e-12 * (1.0 + std::abs(w[i])));
+      for (int c = 0; c < 3 * N; ++c) {
+        EXPECT_NEAR(dr(i, c), 2.0 * delta.vec()[i].v[c], kTolerance)
+            << "u " << u << " row " << i << " col " << c;
+        EXPECT_NEAR(dw(i, c), wj[i].v[c], kTolerance * 50.0) << "u " << u << " row " << i << " col " << c;
+      }
+    }
+    EXPECT_LT(so3::Angle(r, Eigen::Quaterniond(rj.w().a, rj.x().a, rj.y().a, rj.z().a)), 1e-14);
+  }
+}
+
+TEST(So3Segment, KnotJacobiansMatchJets) {
+  CheckKnotJacobians<4>(11);
+  CheckKnotJacobians<6>(12);
+}
+
 }  // namespace
 }  // namespace eurocalib::spline
