@@ -481,7 +481,7 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
                           1.0 / sigma_g_,
                           1.0 / sigma_a_,
                           imu_matrices};
-    auto* cost = new ImuCost<N>(f);  // hand-written Jacobians (camera_imu_residuals_analytic.h)
+    // ImuCost's blocks, then its gyro rows and its accel rows as two residual blocks.
     std::vector<double*> blocks;
     for (int j = 0; j < N; ++j) blocks.push_back(rot_[seg + j].data());
     for (int j = 0; j < N; ++j) blocks.push_back(pos_[seg + j].data());
@@ -490,7 +490,13 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
     blocks.push_back(gravity_), blocks.push_back(gravity_magnitude_);
     if (imu_matrices)
       blocks.push_back(mg_.data()), blocks.push_back(ma_.data()), blocks.push_back(target_scale_);
-    problem->AddResidualBlock(cost, nullptr, blocks);
+    for (const bool accel : {false, true}) {
+      std::vector<double*> held;
+      for (size_t b = 0; b < blocks.size(); ++b) {
+        if (ImuRowsCost<N>::Holds(static_cast<int>(b), accel)) held.push_back(blocks[b]);
+      }
+      problem->AddResidualBlock(new ImuRowsCost<N>(f, accel), nullptr, held);
+    }
     layout->row_time.insert(layout->row_time.end(), 6, imu_t_[i]);
     ++layout->gyro.count;
     ++layout->accel.count;

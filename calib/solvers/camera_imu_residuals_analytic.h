@@ -21,7 +21,10 @@
 // 1/2 [q_w I - [q_v]x; -q_v^T] with P^T P = I/4: Ceres' product with P gives back J_tan.
 #pragma once
 
+#include <algorithm>
 #include <array>
+#include <cstdint>
+#include <vector>
 
 #include <ceres/cost_function.h>
 #include <ceres/jet.h>
@@ -147,6 +150,65 @@ class ImuCost : public ceres::CostFunction {
 
  private:
   ImuFunctor<N> f_;
+};
+
+// One IMU sample's gyro rows or its accel rows alone, as its own residual block (the solver
+// adds both, gyro first, so the rows keep their order). Each row reaches only some of
+// ImuCost's blocks (gyro: rotation knots, gyro bias, M_g; accel: the rest but the gyro bias and
+// M_g); as one 6-row block the zero cross terms would enter Ceres' J^T J, whose cost grows with
+// the square of a block's columns (51 for one 6-row sample, 24 and 39 for the two halves).
+// Evaluates ImuCost with zeros in the blocks it does not hold: those reach only the other rows.
+template <int N>
+class ImuRowsCost : public ceres::CostFunction {
+ public:
+  // Whether ImuCost's block b reaches the accel rows (accel) or the gyro rows (!accel).
+  static bool Holds(int b, bool accel) {
+    const int o = 2 * N + 2 * kBiasOrder;       // world_R_gravity
+    if (b < N) return true;                     // rotation knots
+    if (b < 2 * N) return accel;                // position knots
+    if (b < 2 * N + kBiasOrder) return !accel;  // gyro bias knots
+    if (b == o + 2) return !accel;              // M_g
+    return accel;                               // accel bias, gravity, |g|, M_a, s
+  }
+
+  ImuRowsCost(const ImuFunctor<N>& f, bool accel) : full_(f), accel_(accel) {
+    set_num_residuals(3);
+    const std::vector<int32_t>& sizes = full_.parameter_block_sizes();
+    for (int b = 0; b < static_cast<int>(sizes.size()); ++b) {
+      if (Holds(b, accel)) mutable_parameter_block_sizes()->push_back(sizes[b]);
+    }
+  }
+
+  bool Evaluate(double const* const* p, double* residuals, double** jacobians) const override {
+    static constexpr double kZeros[9] = {};
+    static constexpr int kMaxBlocks = 2 * N + 2 * kBiasOrder + 5;
+    const int num_blocks = static_cast<int>(full_.parameter_block_sizes().size());
+    const double* full_p[kMaxBlocks];
+    double* full_j[kMaxBlocks];
+    double storage[kMaxBlocks][6 * 9];
+    int held[kMaxBlocks];  // this cost's block index of full block b, or -1
+    for (int b = 0, k = 0; b < num_blocks; ++b) {
+      held[b] = Holds(b, accel_) ? k++ : -1;
+      full_p[b] = held[b] >= 0 ? p[held[b]] : kZeros;
+      full_j[b] =
+          held[b] >= 0 && jacobians != nullptr && jacobians[held[b]] != nullptr ? storage[b] : nullptr;
+    }
+    double r[6];
+    if (!full_.Evaluate(full_p, r, jacobians != nullptr ? full_j : nullptr)) return false;
+    const int row0 = accel_ ? 3 : 0;
+    for (int i = 0; i < 3; ++i) residuals[i] = r[row0 + i];
+    if (jacobians == nullptr) return true;
+    for (int b = 0; b < num_blocks; ++b) {
+      if (full_j[b] == nullptr) continue;
+      const int n = full_.parameter_block_sizes()[b];
+      std::copy(full_j[b] + row0 * n, full_j[b] + (row0 + 3) * n, jacobians[held[b]]);
+    }
+    return true;
+  }
+
+ private:
+  ImuCost<N> full_;
+  bool accel_;
 };
 
 // FramePoseFunctor<N> (same blocks, same residuals) differentiated by one Jet over the

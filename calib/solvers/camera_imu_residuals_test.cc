@@ -138,6 +138,45 @@ void AddPoseKnots(int n, std::mt19937* rng, Blocks* blocks) {
   }
 }
 
+// ImuRowsCost's gyro and accel halves: exactly ImuCost's rows 0-2 and 3-5 in the blocks each
+// holds, and the blocks it leaves out have zero Jacobians in those rows.
+template <int N>
+void ExpectRowsAgree(const ImuFunctor<N>& f, Blocks* blocks) {
+  const ImuCost<N> full(f);
+  const std::vector<double*> p = blocks->pointers();
+  const int nb = static_cast<int>(p.size());
+  std::vector<std::vector<double>> jf(nb);
+  std::vector<double*> pf;
+  for (int b = 0; b < nb; ++b) jf[b].resize(6 * blocks->values[b].size()), pf.push_back(jf[b].data());
+  double rf[6];
+  ASSERT_TRUE(full.Evaluate(p.data(), rf, pf.data()));
+  for (const bool accel : {false, true}) {
+    const ImuRowsCost<N> half(f, accel);
+    const int row0 = accel ? 3 : 0;
+    std::vector<const double*> ph;
+    std::vector<std::vector<double>> jh;
+    std::vector<double*> pj;
+    std::vector<int> which;
+    for (int b = 0; b < nb; ++b) {
+      const int n = static_cast<int>(blocks->values[b].size());
+      if (!ImuRowsCost<N>::Holds(b, accel)) {
+        for (int i = 0; i < 3 * n; ++i) EXPECT_EQ(jf[b][row0 * n + i], 0.0) << "block " << b << " left out";
+        continue;
+      }
+      ph.push_back(p[b]), which.push_back(b), jh.emplace_back(3 * n);
+    }
+    for (auto& j : jh) pj.push_back(j.data());
+    ASSERT_EQ(half.parameter_block_sizes().size(), ph.size());
+    double rh[3];
+    ASSERT_TRUE(half.Evaluate(ph.data(), rh, pj.data()));
+    for (int i = 0; i < 3; ++i) EXPECT_EQ(rh[i], rf[row0 + i]);
+    for (size_t k = 0; k < which.size(); ++k) {
+      const int n = static_cast<int>(blocks->values[which[k]].size());
+      for (int i = 0; i < 3 * n; ++i) EXPECT_EQ(jh[k][i], jf[which[k]][row0 * n + i]) << "block " << which[k];
+    }
+  }
+}
+
 template <int N>
 void CheckImuFunctor(bool with_intrinsics, unsigned seed) {
   std::mt19937 rng(seed);
@@ -172,6 +211,7 @@ void CheckImuFunctor(bool with_intrinsics, unsigned seed) {
   std::vector<bool> rotation(b.values.size(), false);
   for (int j = 0; j < N; ++j) rotation[j] = true;
   ExpectCostsAgree(ad, ImuCost<N>(f), rotation, &b);
+  ExpectRowsAgree<N>(f, &b);
 }
 
 TEST(CameraImuResiduals, ImuFunctorJacobians) {
