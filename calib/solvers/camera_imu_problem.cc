@@ -556,7 +556,7 @@ ResidualRows Solver<N>::AddFrameResiduals(ceres::Problem* problem, size_t c, lon
       const Eigen::Matrix<double, 6, 6> H = f.information / (cs.pixel_sigma_px * cs.pixel_sigma_px);
       Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
       fn.Lt = llt.matrixU();            // H = U^T U, so L^T = U
-      cost = new FramePoseCost<N>(fn);  // Jacobians over its 6N + 7 directions only
+      cost = new FramePoseCost<N>(fn);  // hand-written Jacobians (camera_imu_residuals_analytic.h)
     }
     problem->AddResidualBlock(cost, nullptr, blocks);
     *num_rows += cost->num_residuals();

@@ -211,21 +211,23 @@ class ImuRowsCost : public ceres::CostFunction {
   bool accel_;
 };
 
-// FramePoseFunctor<N> (same blocks, same residuals) differentiated by one Jet over the
-// 3N + 10 directions it actually depends on, instead of autodiff's ambient coordinates of all
-// its blocks (64 for N = 4: 3 passes of Jet<25>): the tangents of the N rotation knots of the
-// segment the shifted frame time falls in (left perturbation), the body position p, the tangent
-// of ref_R_body (left), its translation and the time offset. The other margin knots have zero
-// Jacobians. p = sum_j b_j(u) p_j enters linearly, so the N position knots share the 3
-// directions of p: each knot is seeded with the unit derivative, and since sum_j b_j = 1 the
-// Jet carries dr/dp, of which dr/dp_j = b_j dr/dp (u's own derivative, from the offset, is not
-// touched by these directions). The functor itself is evaluated on these Jets, so the residual
-// is the same code; rotation blocks are handed to Ceres as J_tan 4 P^T (see the top of this file).
+// FramePoseFunctor<N> (same blocks, same residuals) with the Jacobians by hand. With the body
+// pose (R_wb, p) at t = t_cam + offset, body_from_cam = (R_br R_rc, R_br t_rc + t_br) and
+// world_from_cam (R_wc, t_wc) = (R_wb R_bc, R_wb t_bc + p), cam_from_world = (R_wc^T, -R_wc^T t_wc),
+//   e_R = Log(R_cw R^^T),  e_t = -R_cw t_wc - t^,  r = L^T e.
+// A left perturbation R_wc <- Exp(eps) R_wc gives R_cw R^^T <- (R_cw R^^T) Exp(-R^ eps), so
+//   de_R/deps = -Jr(e_R)^-1 R^,  de_t/deps = -R_cw [t_wc]x,  de_t/dt_wc = -R_cw;
+// and in the blocks (left perturbations; the rotation knots' from the spline's recursion):
+//   R_wb <- Exp(a) R_wb:   eps = a,          dt_wc = -[R_wb t_bc]x a
+//   R_br <- Exp(b) R_br:   eps = R_wb b,     dt_wc = -R_wb [R_br t_rc]x b
+//   t_br, p_j:             dt_wc = R_wb dt_br,  dt_wc = b_j dp_j  (b_j the blending weights)
+//   offset:                eps = R_wb w_b,   dt_wc = -[R_wb t_bc]x R_wb w_b + dp/dt
+// (the time derivative of R_wb is R_wb [w_b]x: a left rate of R_wb w_b). Only the N knots of
+// the segment the shifted time falls in have nonzero Jacobians.
 template <int N>
 class FramePoseCost : public ceres::CostFunction {
  public:
   static constexpr int kKnots = FrameGeometry<N>::kKnots;
-  static constexpr int kDirections = 3 * N + 10;
   explicit FramePoseCost(const FramePoseFunctor<N>& f) : f_(f) {
     set_num_residuals(6);
     auto* sizes = mutable_parameter_block_sizes();
@@ -236,47 +238,44 @@ class FramePoseCost : public ceres::CostFunction {
   }
 
   bool Evaluate(double const* const* p, double* residuals, double** jacobians) const override {
-    if (jacobians == nullptr) return f_(p, residuals);  // residuals only: no Jets at all
-    using J = ceres::Jet<double, kDirections>;
-    // The segment (first active knot j) at the current offset, as the functor will find it.
+    using Eigen::Matrix3d;
+    using Eigen::Vector3d;
+    if (!f_(p, residuals)) return false;  // the functor's own residual
+    if (jacobians == nullptr) return true;
     int seg;
     double u;
     if (!f_.grid.Locate(f_.t_cam + p[2 * kKnots + 2][0], N, &seg, &u)) return false;
     const int j0 = seg - f_.first_knot;
     if (j0 < 0 || j0 > kKnots - N) return false;
-    // Jet-valued copies of every block: variables on the active ones, constants elsewhere.
-    std::array<std::array<J, 4>, 2 * kKnots + 3> x;
-    auto constant = [&](int b, int n) {
-      for (int k = 0; k < n; ++k) x[b][k] = J(p[b][k]);
-    };
-    auto rotation = [&](int b, int first) {
-      Vec3<J> d;
-      for (int k = 0; k < 3; ++k) d[k] = J(0.0, first + k);
-      const Quat<J> q = so3::Exp<J>(d) * Eigen::Map<const Eigen::Quaterniond>(p[b]).cast<J>();
-      for (int k = 0; k < 4; ++k) x[b][k] = q.coeffs()[k];
-    };
-    auto vector = [&](int b, int n, int first) {
-      for (int k = 0; k < n; ++k) x[b][k] = J(p[b][k], first + k);
-    };
-    for (int j = 0; j < kKnots; ++j) {
-      const bool active = j >= j0 && j < j0 + N;
-      if (active)
-        rotation(j, 3 * (j - j0)), vector(kKnots + j, 3, 3 * N);  // the shared directions of p
-      else
-        constant(j, 4), constant(kKnots + j, 3);
-    }
-    rotation(2 * kKnots, 3 * N + 3);
-    vector(2 * kKnots + 1, 3, 3 * N + 6);
-    vector(2 * kKnots + 2, 1, 3 * N + 9);
-    const J* xp[2 * kKnots + 3];
-    for (int b = 0; b < 2 * kKnots + 3; ++b) xp[b] = x[b].data();
-    J r[6];
-    if (!f_(xp, r)) return false;
-    for (int i = 0; i < 6; ++i) residuals[i] = r[i].a;
+    const double inv_dt = 1.0 / f_.grid.dt;
+    Eigen::Quaterniond q_wb;
+    Vector3d w_b;
+    Eigen::Matrix<double, 3, 3 * N> d_rot, d_omega;
+    spline::So3Segment<N>::EvaluateWithJacobians(p + j0, u, inv_dt, &q_wb, &w_b, &d_rot, &d_omega);
+    const Vector3d p_wb = spline::RdSegment<N, 3>::Evaluate(p + kKnots + j0, u, inv_dt, 0);
+    const Vector3d v_wb = spline::RdSegment<N, 3>::Evaluate(p + kKnots + j0, u, inv_dt, 1);
     const Eigen::Matrix<double, N, 1> weight =
-        spline::RdSegment<N, 3>::M() * spline::PowerBasis<N>(u, 0, 1.0 / f_.grid.dt);
-    Eigen::Matrix<double, 6, kDirections> jt;
-    for (int i = 0; i < 6; ++i) jt.row(i) = r[i].v.transpose();
+        spline::RdSegment<N, 3>::M() * spline::PowerBasis<N>(u, 0, inv_dt);
+    const Eigen::Map<const Eigen::Quaterniond> q_br(p[2 * kKnots]);
+    const Eigen::Map<const Vector3d> t_br(p[2 * kKnots + 1]);
+    const Matrix3d R_wb = q_wb.toRotationMatrix(), R_br = q_br.toRotationMatrix();
+    const Eigen::Quaterniond q_bc = q_br * f_.ref_from_cam.rotation;
+    const Vector3d r_t_rc = R_br * f_.ref_from_cam.translation;  // R_br t_rc
+    const Vector3d t_bc = r_t_rc + t_br;
+    const Eigen::Quaterniond q_cw = (q_wb * q_bc).conjugate();
+    const Vector3d t_wc = R_wb * t_bc + p_wb;
+    const Matrix3d R_cw = q_cw.toRotationMatrix();
+    const Vector3d e_r = so3::Log<double>(q_cw * f_.q_hat.conjugate());
+    // d e / d eps and d e / d t_wc (6 x 3 each), already through L^T.
+    Eigen::Matrix<double, 6, 3> de_deps, de_dt;
+    de_deps.topRows<3>() = -so3::RightJacobian(e_r).inverse() * f_.q_hat.toRotationMatrix();
+    de_deps.bottomRows<3>() = -R_cw * so3::Hat<double>(t_wc);
+    de_dt.topRows<3>().setZero();
+    de_dt.bottomRows<3>() = -R_cw;
+    de_deps = f_.Lt * de_deps;
+    de_dt = f_.Lt * de_dt;
+    const Matrix3d hat_wb_tbc = so3::Hat<double>(Vector3d(R_wb * t_bc));
+    const Eigen::Matrix<double, 6, 3> de_da = de_deps - de_dt * hat_wb_tbc;  // R_wb's left tangent
     using Out = Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>;
     for (int b = 0; b < 2 * kKnots + 3; ++b) {
       if (jacobians[b] == nullptr) continue;
@@ -286,15 +285,17 @@ class FramePoseCost : public ceres::CostFunction {
       if (b < 2 * kKnots && (j < j0 || j >= j0 + N)) {
         out.setZero();
       } else if (b < kKnots) {
-        out = jt.template middleCols<3>(3 * (j - j0)) *
+        out = de_da * d_rot.template middleCols<3>(3 * (j - j0)) *
               TangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[b]));
       } else if (b < 2 * kKnots) {
-        out = weight[j - j0] * jt.template middleCols<3>(3 * N);
+        out = weight[j - j0] * de_dt;
       } else if (b == 2 * kKnots) {
-        out = jt.template middleCols<3>(3 * N + 3) *
+        out = (de_deps * R_wb - de_dt * R_wb * so3::Hat<double>(r_t_rc)) *
               TangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[b]));
+      } else if (b == 2 * kKnots + 1) {
+        out = de_dt * R_wb;
       } else {
-        out = jt.middleCols(b == 2 * kKnots + 1 ? 3 * N + 6 : 3 * N + 9, n);
+        out = de_da * (R_wb * w_b) + de_dt * v_wb;
       }
     }
     return true;
