@@ -16,8 +16,10 @@
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
+#include "calib/core/thread_pool.h"
 #include "calib/imu/imu_noise.h"
 #include "calib/solvers/camera_imu_internal.h"
+#include "calib/solvers/camera_imu_residuals_analytic.h"
 #include "calib/solvers/pose_init.h"
 
 namespace eurocalib::solvers {
@@ -84,6 +86,28 @@ bool EstimateFramePose(const CameraModel& model, int min_corners, FrameObs* f) {
   return true;
 }
 
+// EstimateFramePose of every frame on `threads` workers (each frame on its own, so the result
+// does not depend on them): the frames with a pose, in their order; the others counted.
+std::vector<FrameObs> EstimateFramePoses(const CameraModel& model, int min_corners, int threads,
+                                         std::vector<FrameObs> frames, int* rejected) {
+  std::vector<FrameObs> kept;
+  RunOrdered<std::optional<FrameObs>>(
+      static_cast<int>(frames.size()), threads, 64,
+      [&](int i, int) -> std::optional<FrameObs> {
+        FrameObs f = std::move(frames[i]);
+        if (!EstimateFramePose(model, min_corners, &f)) return std::nullopt;
+        return f;
+      },
+      [&](int, std::optional<FrameObs>&& f) {
+        if (f)
+          kept.push_back(std::move(*f));
+        else
+          ++*rejected;
+        return true;
+      });
+  return kept;
+}
+
 }  // namespace
 
 template <int N>
@@ -95,6 +119,7 @@ void Solver<N>::LoadFrames() {
     auto& cs = cams_[c];
     std::map<TimestampNs, std::vector<int>> rows;
     for (size_t i = 0; i < cam.t_ns.size(); ++i) rows[cam.t_ns[i]].push_back(static_cast<int>(i));
+    std::vector<FrameObs> all;
     for (const auto& [t_ns, idx] : rows) {
       FrameObs f;
       f.t_cam = SecondsSince(t_ns, t0);
@@ -102,12 +127,10 @@ void Solver<N>::LoadFrames() {
         f.points.push_back(in_.target_points[cam.corner_id[i]]);
         f.uv.push_back(cam.uv.row(i).transpose());
       }
-      if (!EstimateFramePose(cam.model, opt_.min_corners_per_frame, &f)) {
-        ++cs.rejected;
-        continue;
-      }
-      cs.frames.push_back(std::move(f));
+      all.push_back(std::move(f));
     }
+    cs.frames = EstimateFramePoses(cam.model, opt_.min_corners_per_frame, opt_.num_threads, std::move(all),
+                                   &cs.rejected);
     // Outlier corners: beyond outlier_threshold_sigma of the camera's robust pixel sigma
     // (ZeroMadSigma of the residual components), then refine those frames again.
     std::vector<double> comps;
@@ -121,9 +144,7 @@ void Solver<N>::LoadFrames() {
     }
     const double robust_sigma = std::max(stats::ZeroMadSigma(comps), 1e-3);
     const double limit = opt_.outlier_threshold_sigma * robust_sigma;
-    std::vector<FrameObs> kept;
-    double sum_sq = 0.0;
-    long dof = 0;
+    std::vector<FrameObs> inliers;
     for (auto& f : cs.frames) {
       FrameObs g;
       g.t_cam = f.t_cam;
@@ -137,16 +158,17 @@ void Solver<N>::LoadFrames() {
         g.points.push_back(f.points[k]);
         g.uv.push_back(f.uv[k]);
       }
-      if (!EstimateFramePose(cam.model, opt_.min_corners_per_frame, &g)) {
-        ++cs.rejected;
-        continue;
-      }
+      inliers.push_back(std::move(g));
+    }
+    cs.frames = EstimateFramePoses(cam.model, opt_.min_corners_per_frame, opt_.num_threads,
+                                   std::move(inliers), &cs.rejected);
+    double sum_sq = 0.0;
+    long dof = 0;
+    for (const auto& g : cs.frames) {
       sum_sq += g.sum_sq_px;
       dof += 2 * static_cast<long>(g.points.size()) - 6;
       cs.corners += static_cast<int>(g.points.size());
-      kept.push_back(std::move(g));
     }
-    cs.frames = std::move(kept);
     if (cs.frames.size() < 10) {
       throw std::runtime_error("camera " + cam.name + ": only " + std::to_string(cs.frames.size()) +
                                " frames with a target pose (expected at least 10)");
@@ -450,30 +472,31 @@ void Solver<N>::AddImuResiduals(ceres::Problem* problem, bool imu_matrices, Prob
     double u, ub;
     if (!grid_.Locate(imu_t_[i], N, &seg, &u) || !bias_grid_.Locate(imu_t_[i], kBiasOrder, &bseg, &ub))
       continue;
-    auto* f = new ImuFunctor<N>{u,
-                                1.0 / grid_.dt,
-                                ub,
-                                1.0 / bias_grid_.dt,
-                                in_.gyro.row(i).transpose(),
-                                in_.accel.row(i).transpose(),
-                                1.0 / sigma_g_,
-                                1.0 / sigma_a_,
-                                imu_matrices};
-    auto* cost = new ceres::DynamicAutoDiffCostFunction<ImuFunctor<N>, kStride>(f);
+    const ImuFunctor<N> f{u,
+                          1.0 / grid_.dt,
+                          ub,
+                          1.0 / bias_grid_.dt,
+                          in_.gyro.row(i).transpose(),
+                          in_.accel.row(i).transpose(),
+                          1.0 / sigma_g_,
+                          1.0 / sigma_a_,
+                          imu_matrices};
+    // ImuCost's blocks, then its gyro rows and its accel rows as two residual blocks.
     std::vector<double*> blocks;
-    for (int j = 0; j < N; ++j) blocks.push_back(rot_[seg + j].data()), cost->AddParameterBlock(4);
-    for (int j = 0; j < N; ++j) blocks.push_back(pos_[seg + j].data()), cost->AddParameterBlock(3);
-    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(bg_[bseg + j].data()), cost->AddParameterBlock(3);
-    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data()), cost->AddParameterBlock(3);
-    blocks.push_back(gravity_), cost->AddParameterBlock(4);
-    blocks.push_back(gravity_magnitude_), cost->AddParameterBlock(1);
-    if (imu_matrices) {
-      blocks.push_back(mg_.data()), cost->AddParameterBlock(imu::NumMatrixParams(kShapes.gyro));
-      blocks.push_back(ma_.data()), cost->AddParameterBlock(imu::NumMatrixParams(kShapes.accel));
-      blocks.push_back(target_scale_), cost->AddParameterBlock(1);
+    for (int j = 0; j < N; ++j) blocks.push_back(rot_[seg + j].data());
+    for (int j = 0; j < N; ++j) blocks.push_back(pos_[seg + j].data());
+    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(bg_[bseg + j].data());
+    for (int j = 0; j < kBiasOrder; ++j) blocks.push_back(ba_[bseg + j].data());
+    blocks.push_back(gravity_), blocks.push_back(gravity_magnitude_);
+    if (imu_matrices)
+      blocks.push_back(mg_.data()), blocks.push_back(ma_.data()), blocks.push_back(target_scale_);
+    for (const bool accel : {false, true}) {
+      std::vector<double*> held;
+      for (size_t b = 0; b < blocks.size(); ++b) {
+        if (ImuRowsCost<N>::Holds(static_cast<int>(b), accel)) held.push_back(blocks[b]);
+      }
+      problem->AddResidualBlock(new ImuRowsCost<N>(f, accel), nullptr, held);
     }
-    cost->SetNumResiduals(6);
-    problem->AddResidualBlock(cost, nullptr, blocks);
     layout->row_time.insert(layout->row_time.end(), 6, imu_t_[i]);
     ++layout->gyro.count;
     ++layout->accel.count;
@@ -510,7 +533,7 @@ ResidualRows Solver<N>::AddFrameResiduals(ceres::Problem* problem, size_t c, lon
   for (const auto& f : cs.frames) {
     const FrameGeometry<N> g = Geometry(c, f);
     FrameBlocks(c, g, &blocks);
-    ceres::DynamicCostFunction* cost;
+    ceres::CostFunction* cost;
     if (opt_.exact_reprojection) {
       auto* fn = new FrameCornersFunctor<N>();
       static_cast<FrameGeometry<N>&>(*fn) = g;
@@ -520,23 +543,21 @@ ResidualRows Solver<N>::AddFrameResiduals(ceres::Problem* problem, size_t c, lon
       fn->inv_sigma = 1.0 / cs.pixel_sigma_px;
       auto* dc = new ceres::DynamicAutoDiffCostFunction<FrameCornersFunctor<N>, kStride>(fn);
       dc->SetNumResiduals(2 * static_cast<int>(f.points.size()));
+      for (int j = 0; j < 2 * kKnots; ++j) dc->AddParameterBlock(j < kKnots ? 4 : 3);
+      dc->AddParameterBlock(4);
+      dc->AddParameterBlock(3);
+      dc->AddParameterBlock(1);
       cost = dc;
     } else {
-      auto* fn = new FramePoseFunctor<N>();
-      static_cast<FrameGeometry<N>&>(*fn) = g;
-      fn->q_hat = f.cam_from_target.rotation;
-      fn->t_hat = f.cam_from_target.translation;
+      FramePoseFunctor<N> fn;
+      static_cast<FrameGeometry<N>&>(fn) = g;
+      fn.q_hat = f.cam_from_target.rotation;
+      fn.t_hat = f.cam_from_target.translation;
       const Eigen::Matrix<double, 6, 6> H = f.information / (cs.pixel_sigma_px * cs.pixel_sigma_px);
       Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(H);
-      fn->Lt = llt.matrixU();  // H = U^T U, so L^T = U
-      auto* dc = new ceres::DynamicAutoDiffCostFunction<FramePoseFunctor<N>, kStride>(fn);
-      dc->SetNumResiduals(6);
-      cost = dc;
+      fn.Lt = llt.matrixU();            // H = U^T U, so L^T = U
+      cost = new FramePoseCost<N>(fn);  // hand-written Jacobians (camera_imu_residuals_analytic.h)
     }
-    for (int j = 0; j < 2 * kKnots; ++j) cost->AddParameterBlock(j < kKnots ? 4 : 3);
-    cost->AddParameterBlock(4);
-    cost->AddParameterBlock(3);
-    cost->AddParameterBlock(1);
     problem->AddResidualBlock(cost, nullptr, blocks);
     *num_rows += cost->num_residuals();
   }
