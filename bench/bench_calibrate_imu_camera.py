@@ -1,11 +1,12 @@
 """Benchmark: calibrate-imu-camera on the real EuRoC imu_april problem (72 s, two cameras, about
-1,440 frames and 179,000 corners each, 14,374 IMU samples), target: under 60 s on 2 cores.
+1,440 frames and 179,000 corners each, 14,374 IMU samples), target: under TARGET_CPU_S of process CPU
+per solve (the command's 8 s on 2 cores; bench_performance.py times the whole command).
 
 Prints the wall time per stage, the total wall and CPU time of the process, and as a baseline measured in the same run the time of
 one plain pass over the inputs that any solver needs: cv2.solvePnP (IPPE) on every frame of both
 cameras. The solve is single-threaded by default (--threads 1), so on an otherwise idle machine
 its wall time equals its CPU time; on a shared machine the wall time measures the other users, so
-the pass/fail criterion is the process CPU time < 60 s per solve (exit 1 otherwise). Both IMU
+the pass/fail criterion is the process CPU time < TARGET_CPU_S per solve (exit 1 otherwise). Both IMU
 models are solved, one after the other: calibrated (the default) and scale-misalignment (what
 EuRoC's IMU needs; 15 more parameters).
 Usage: bench_calibrate_imu_camera.py [--threads N] [--spline-order N --knot-spacing S] [--imu-model M]
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+TARGET_CPU_S = 16.0  # 8 s of wall time on 2 cores
 SHARED = Path(os.environ.get("EUROCALIB_SHARED_DATA", ROOT.parent / "shared" / "data")) / "euroc"
 
 
@@ -78,12 +80,12 @@ def main() -> int:
         for name, sec in r.raw["stage_seconds"]:
             print(f"  {name:32s} {sec:7.2f} s")
         print(f"  {'total wall':32s} {wall:7.2f} s   (load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
-        print(f"  {'total CPU of this process':32s} {cpu:7.2f} s   (target < 60 s)")
+        print(f"  {'total CPU of this process':32s} {cpu:7.2f} s   (target < {TARGET_CPU_S:g} s)")
         print(f"  baseline: one cv2.solvePnP per frame, both cameras: {base:.2f} s -> solve / baseline = {wall / base:.1f}x")
         for c in camera_imu.build_report(problem, r)["cameras"]:
             print(f"  {c['name']}: rot std {c['rotation_std_deg']:.4f} deg, trans std {c['translation_std_mm']:.3f} mm, "
                   f"offset {c['time_offset_s'] * 1e3:+.4f} +- {c['time_offset_std_s'] * 1e3:.4f} ms")
-        ok &= cpu < 60.0
+        ok &= cpu < TARGET_CPU_S
     return 0 if ok else 1
 
 
