@@ -1,6 +1,7 @@
 // eurocalib._core eval: comparing calibrations (projection difference between camera models).
 // The result is bound once as a class and returned as a plain dict (PropertiesDict).
 #include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -72,10 +73,13 @@ void BindEval(py::module_& m) {
       "projection_difference",
       [](const std::string& model_a, const std::vector<double>& params_a,
          const std::array<int, 2>& resolution_a, const std::string& model_b,
-         const std::vector<double>& params_b, const std::array<int, 2>& resolution_b,
-         const eval::ProjectionDiffOptions& o) {
+         const std::vector<double>& params_b, const std::array<int, 2>& resolution_b, bool fit_rotation,
+         std::optional<int> grid_width) {
         const CameraModel a = MakeModel(model_a, params_a, resolution_a);
         const CameraModel b = MakeModel(model_b, params_b, resolution_b);
+        eval::ProjectionDiffOptions o;  // grid_width None: its default
+        o.fit_rotation = fit_rotation;
+        if (grid_width) o.grid_width = *grid_width;
         eval::ProjectionDiffResult r;
         {
           py::gil_scoped_release release;  // a 60x39 grid takes milliseconds; no Ctrl-C polling needed
@@ -84,12 +88,13 @@ void BindEval(py::module_& m) {
         return PropertiesDict(py::cast(std::move(r)));
       },
       py::arg("model_a"), py::arg("params_a"), py::arg("resolution_a"), py::arg("model_b"),
-      py::arg("params_b"), py::arg("resolution_b"), py::arg("options") = eval::ProjectionDiffOptions(),
+      py::arg("params_b"), py::arg("resolution_b"), py::arg("fit_rotation") = false,
+      py::arg("grid_width") = py::none(),
       R"doc(Projection difference of camera b against camera a over a's imager (calib/eval/projection_diff.h).
 
 model_*: "pinhole-radtan" | "pinhole-equi"; params_*: [fu, fv, cu, cv, d0, d1, d2, d3];
-resolution_*: [width, height]. options: a ProjectionDiffOptions (grid_width; fit_rotation: fit
-the rotation implied by the intrinsics, points at infinity, before differencing). Returns a dict: grid_u (W,), grid_v (H,), diff_px (H, W) with
+resolution_*: [width, height]. fit_rotation: fit the rotation implied by the intrinsics (points
+at infinity) before differencing; grid_width: None for ProjectionDiffOptions' default. Returns a dict: grid_u (W,), grid_v (H,), diff_px (H, W) with
 NaN where a model cannot (un)project, median, p95, max, rms [px], b_from_a_wxyz,
 fitted_rotation_deg, num_valid, num_points. Raises ValueError on bad input.)doc");
 }

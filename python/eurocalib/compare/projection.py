@@ -31,11 +31,10 @@ def projection_difference(reference: Camera, candidate: Camera, fit_rotation: bo
     Returns dict(grid_u (W,), grid_v (H,), diff_px (H, W), median, p95, max, rms, num_valid,
     num_points, fitted_rotation_deg). See calib/eval/projection_diff.h for the definition.
     """
-    options = projection_options(fit_rotation=fit_rotation, grid_width=grid_width)
     try:
         return _core.projection_difference(reference.model, list(reference.params), reference.resolution,
                                            candidate.model, list(candidate.params), candidate.resolution,
-                                           options)
+                                           fit_rotation, grid_width)
     except (ValueError, RuntimeError) as e:
         raise InputError(f"projection difference {candidate.name}: {e}") from None
 
