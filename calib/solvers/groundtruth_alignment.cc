@@ -19,6 +19,7 @@
 #include "calib/imu/imu_intrinsics.h"
 #include "calib/imu/imu_noise.h"
 #include "calib/imu/imu_residuals.h"
+#include "calib/solvers/groundtruth_chain.h"
 #include "calib/solvers/groundtruth_residuals.h"
 #include "calib/solvers/groundtruth_search.h"
 #include "calib/solvers/groundtruth_tracker.h"
@@ -121,7 +122,7 @@ class Solver {
   void Reweight(bool gate);
   void ChooseImuModel();
   std::string ImplausibleMatrices() const;
-  std::vector<double*> StateBlocks(const ceres::Problem& p);
+  std::vector<std::vector<double*>> StateBlocks(const ceres::Problem& p);
   std::vector<double*> GlobalBlocks(bool matrices);
   void ScoreTest();
   void Statistics();
@@ -166,7 +167,7 @@ class Solver {
   std::vector<bool> tracker_used_;                        // false: gated as an outlier
   std::vector<int> state_of_sample_;                      // association of the last problem (-1: none)
   BuiltProblem built_;
-  ceres::Solver::Summary summary_;
+  groundtruth::ChainSummary summary_;
   bool with_matrices_ = false;      // the IMU matrices are parameter blocks of the problem
   bool estimate_matrices_ = false;  // ... and free (else held at identity)
   bool gravity_free_ = false;       // dg estimated (else held at 0: |g| = gravity_magnitude)
@@ -543,20 +544,20 @@ ScoreTimes Solver::Times(const BuiltProblem& b) const {
   return times;
 }
 
+// Levenberg-Marquardt on the chain's block-tridiagonal normal equations (groundtruth_chain.h),
+// started as Gauss-Newton (a large trust region: initialised close to the optimum, a cautious
+// start costs 3-4x the iterations here for the same minimum).
 void Solver::Solve(int max_iterations, double function_tolerance) {
-  ceres::Solver::Options so;
-  so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-  so.max_num_iterations = max_iterations;
-  so.num_threads = opt_.num_threads;
+  groundtruth::ChainSolveOptions so;
+  so.max_iterations = max_iterations;
   so.function_tolerance = function_tolerance;
   so.gradient_tolerance = 1e-14;
   so.parameter_tolerance = 1e-12;
-  so.logging_type = ceres::SILENT;
-  // Initialised close to the optimum: start as Gauss-Newton (a large trust region) instead of
-  // Ceres' cautious default, which costs 3-4x the iterations here for the same minimum.
   so.initial_trust_region_radius = 1e10;
-  summary_ = SolveWithHooks(so, built_.problem.get(), hooks_, &timer_.current());
-  res_.num_iterations += static_cast<int>(summary_.iterations.size()) - 1;
+  groundtruth::ChainSystem chain(built_.problem.get(), StateBlocks(*built_.problem),
+                                 GlobalBlocks(estimate_matrices_));
+  summary_ = chain.Solve(so, hooks_, &timer_.current());
+  res_.num_iterations += summary_.iterations;
 }
 
 TrackerErrors Solver::Errors() const {
@@ -618,7 +619,7 @@ void Solver::Reweight(bool gate) {
     Solve(opt_.max_iterations, 1e-9);
   }
   res_.final_cost = summary_.final_cost;
-  res_.converged = summary_.termination_type == ceres::CONVERGENCE;
+  res_.converged = summary_.converged;
   res_.tracker_position_sigma_m = sigma_p_;
   res_.tracker_rotation_sigma_rad = pose_ ? sigma_r_ : 0.0;
   res_.cleaning.num_used = static_cast<int>(built_.tracker_blocks.size());
@@ -655,7 +656,7 @@ void Solver::ChooseImuModel() {
   const double sigma_p = sigma_p_, sigma_r = sigma_r_;
   const std::vector<bool> tracker_used = tracker_used_;
   const std::vector<int> state_of_sample = state_of_sample_;
-  const ceres::Solver::Summary summary = summary_;
+  const groundtruth::ChainSummary summary = summary_;
   with_matrices_ = estimate_matrices_ = true;
   gravity_free_ = false;  // held at the option under scale-misalignment (groundtruth_residuals.h)
   x_.dg = 0.0;
@@ -718,12 +719,9 @@ void Solver::ScoreTest() {
   with_matrices_ = estimate_matrices_ = true;
   BuiltProblem b = BuildProblem(/*robust=*/false, state_of_sample_);
   with_matrices_ = estimate_matrices_ = false;
-  std::vector<double*> nuisance = StateBlocks(*b.problem);
-  const std::vector<double*> globals = GlobalBlocks(/*matrices=*/false);
-  nuisance.insert(nuisance.end(), globals.begin(), globals.end());
   const ScoreTimes times = Times(b);
-  const MarginalInformation m =
-      Marginalise(b.problem.get(), nuisance, {x_.mg.data(), x_.ma.data()}, opt_.num_threads, nullptr, &times);
+  groundtruth::ChainSystem chain(b.problem.get(), StateBlocks(*b.problem), GlobalBlocks(/*matrices=*/true));
+  const MarginalInformation m = chain.Marginal({x_.mg.data(), x_.ma.data()}, &times);
   std::vector<double> undetermined;
   const Eigen::MatrixXd c = InverseInformation(m.S, &undetermined);
   if (!m.nuisance_determined || !undetermined.empty()) {
@@ -854,13 +852,12 @@ void Solver::ExportStates() {
 
 // Marginal covariance of the global parameters, in the tangents of their manifolds:
 // [R_BS (3, pose only), t_BS (3), gravity tilt (2), offset parameters].
-// The per-state blocks in the problem (a dropped segment's states are not).
-std::vector<double*> Solver::StateBlocks(const ceres::Problem& p) {
-  std::vector<double*> blocks;
+// The per-state blocks in the problem, state by state (a dropped segment's states are not).
+std::vector<std::vector<double*>> Solver::StateBlocks(const ceres::Problem& p) {
+  std::vector<std::vector<double*>> blocks;
   for (int k = 0; k < ns_; ++k) {
     if (!p.HasParameterBlock(x_.q[k].data())) continue;
-    blocks.push_back(x_.q[k].data());
-    blocks.push_back(x_.s[k].data());
+    blocks.push_back({x_.q[k].data(), x_.s[k].data()});
   }
   return blocks;
 }
@@ -884,8 +881,8 @@ std::vector<double*> Solver::GlobalBlocks(bool matrices) {
 void Solver::Covariance() {
   const std::vector<double*> blocks = GlobalBlocks(estimate_matrices_);
   const ScoreTimes times = Times(built_);
-  const MarginalInformation m = Marginalise(built_.problem.get(), StateBlocks(*built_.problem), blocks,
-                                            opt_.num_threads, nullptr, &times);
+  groundtruth::ChainSystem chain(built_.problem.get(), StateBlocks(*built_.problem), blocks);
+  const MarginalInformation m = chain.Marginal(blocks, &times);
   std::vector<double> undetermined;
   const Eigen::MatrixXd c_white = InverseInformation(m.S, &undetermined);
   if (!m.nuisance_determined || !undetermined.empty()) {
@@ -975,7 +972,7 @@ void Solver::CheckTrust() {
     t.Fail("offset search is ambiguous (a second peak scores within 5% of the best)");
   }
   if (res_.cleaning.num_used < 100) t.Fail("fewer than 100 tracker samples used");
-  if (summary_.termination_type == ceres::FAILURE) t.Fail("solver failed: " + summary_.message);
+  if (summary_.failed) t.Fail("solver failed: " + summary_.message);
   // The fit against the noise model. The tracker residuals must be tracker noise: within
   // max_tracker_noise_ratio of the prior sigmas (motion capture and total stations measure to
   // about a millimetre; residuals ten times that are a trajectory that IMU and tracker disagree

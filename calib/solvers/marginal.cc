@@ -163,11 +163,20 @@ MarginalInformation Marginalise(ceres::Problem* problem, const std::vector<doubl
     m.score_jacobian = Eigen::MatrixXd(Jw.rightCols(n_interest));
     if (A.size() > 0) m.score_jacobian -= Jw.leftCols(ns) * A;
     m.weighted_residuals = wr;
-    m.score_times = *times;
-    m.M = NeweyWest(m.score_jacobian, wr, *times, &m.bandwidth_bins);
-    m.bandwidth_s = m.bandwidth_bins * times->bin_s;
+    SetMiddleTerm(*times, &m);
   }
   return m;
+}
+
+void SetMiddleTerm(const ScoreTimes& times, MarginalInformation* m) {
+  const Eigen::Index rows = m->weighted_residuals.size();
+  if (static_cast<Eigen::Index>(times.row_time_s.size()) != rows || !(times.bin_s > 0) ||
+      m->score_jacobian.rows() != rows) {
+    throw std::logic_error("SetMiddleTerm: ScoreTimes does not match the residual rows");
+  }
+  m->score_times = times;
+  m->M = NeweyWest(m->score_jacobian, m->weighted_residuals, times, &m->bandwidth_bins);
+  m->bandwidth_s = m->bandwidth_bins * times.bin_s;
 }
 
 Eigen::MatrixXd SandwichCovariance(const Eigen::MatrixXd& S, const Eigen::MatrixXd& M) {

@@ -114,6 +114,12 @@ MarginalInformation Marginalise(ceres::Problem* problem, const std::vector<doubl
                                 const std::vector<double*>& interest, int num_threads,
                                 const RowWeights& row_weights = nullptr, const ScoreTimes* times = nullptr);
 
+// M and its bandwidth (m->M, bandwidth_bins, bandwidth_s, score_times) from m->score_jacobian
+// and m->weighted_residuals, as Marginalise does with ScoreTimes: for a caller that forms the
+// efficient scores itself (a structured elimination). Throws std::logic_error when `times` does
+// not match the rows.
+void SetMiddleTerm(const ScoreTimes& times, MarginalInformation* m);
+
 // The sandwich covariance P M P, P the pseudo-inverse of S (InverseInformation), never below P:
 // AtLeast(P M P, P). The white-noise covariance P is what the stated noise (with the variance
 // scales) already allows; a sandwich below it in some direction is the Newey-West estimate's own

@@ -1,0 +1,462 @@
+#include "calib/solvers/groundtruth_chain.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <unordered_map>
+
+#include <ceres/cost_function.h>
+#include <ceres/loss_function.h>
+#include <ceres/manifold.h>
+#include <Eigen/Cholesky>
+
+namespace eurocalib::solvers::groundtruth {
+
+using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double*>> states,
+                         std::vector<double*> globals)
+    : problem_(problem), n_(static_cast<int>(states.size())) {
+  std::unordered_map<const double*, int> index;
+  auto add = [&](double* x, int state, int column) {
+    const int tangent = problem->ParameterBlockTangentSize(x);
+    index[x] = static_cast<int>(uses_.size());
+    uses_.push_back({x, problem->ParameterBlockSize(x), tangent, state, column, problem->GetManifold(x)});
+    return tangent;
+  };
+  for (int k = 0; k < n_; ++k) {
+    int column = 0;
+    for (double* x : states[k]) column += add(x, k, column);
+    if (column != kStateDim) throw std::logic_error("ChainSystem: a state is not 15 tangent columns");
+  }
+  for (double* x : globals) ng_ += add(x, -1, ng_);
+  std::vector<ceres::ResidualBlockId> ids;
+  problem->GetResidualBlocks(&ids);
+  residuals_.reserve(ids.size());
+  for (const ceres::ResidualBlockId id : ids) {
+    Residual r{id,
+               problem->GetCostFunctionForResidualBlock(id),
+               problem->GetLossFunctionForResidualBlock(id),
+               {},
+               {},
+               0,
+               -1,
+               false};
+    problem->GetParameterBlocksForResidualBlock(id, &r.params);
+    r.rows = r.cost->num_residuals();
+    int hi = -1;
+    for (double* x : r.params) {
+      if (problem->IsParameterBlockConstant(x)) {
+        r.use.push_back(-1);
+        continue;
+      }
+      const auto it = index.find(x);
+      if (it == index.end())
+        throw std::logic_error("ChainSystem: a free block is neither a state nor a global");
+      r.use.push_back(it->second);
+      const int s = uses_[it->second].state;
+      if (s < 0) continue;
+      r.first_state = r.first_state < 0 ? s : std::min(r.first_state, s);
+      hi = std::max(hi, s);
+    }
+    if (hi - r.first_state > 1)
+      throw std::logic_error("ChainSystem: a residual spans non-consecutive states");
+    r.two_states = r.first_state >= 0 && hi > r.first_state;
+    num_rows_ += r.rows;
+    residuals_.push_back(std::move(r));
+  }
+}
+
+int ChainSystem::Column(const BlockUse& u, int first_state) const {
+  return u.state < 0 ? 2 * kStateDim + u.column : (u.state - first_state) * kStateDim + u.column;
+}
+
+bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, double* cost, Eigen::VectorXd* r,
+                              Eigen::MatrixXd* J) const {
+  const int m = res.rows;
+  const size_t np = res.params.size();
+  r->resize(m);
+  std::vector<RowMajorMatrix> ja(np);
+  std::vector<double*> jp(np, nullptr);
+  for (size_t p = 0; jacobian && p < np; ++p) {
+    if (res.use[p] < 0) continue;
+    ja[p].resize(m, uses_[res.use[p]].ambient);
+    jp[p] = ja[p].data();
+  }
+  if (!res.cost->Evaluate(res.params.data(), r->data(), jacobian ? jp.data() : nullptr)) return false;
+  if (!r->allFinite()) return false;
+  const double sq = r->squaredNorm();
+  double rho[3] = {sq, 1.0, 0.0};
+  if (res.loss != nullptr) res.loss->Evaluate(sq, rho);
+  *cost = 0.5 * rho[0];
+  if (!std::isfinite(*cost)) return false;
+  if (jacobian) {
+    J->setZero(m, 2 * kStateDim + ng_);
+    for (size_t p = 0; p < np; ++p) {
+      if (res.use[p] < 0) continue;
+      const BlockUse& u = uses_[res.use[p]];
+      auto cols = J->middleCols(Column(u, res.first_state), u.tangent);
+      if (u.manifold != nullptr) {
+        RowMajorMatrix P(u.ambient, u.tangent);
+        u.manifold->PlusJacobian(u.x, P.data());
+        cols.noalias() = ja[p].lazyProduct(P);
+      } else {
+        cols = ja[p];
+      }
+    }
+    if (!J->allFinite()) return false;
+  }
+  if (res.loss != nullptr) {
+    // Ceres' Corrector (Triggs): r <- s r and J <- sqrt(rho') (I - alpha r r^T / |r|^2) J, so
+    // that the Gauss-Newton model of rho(|r|^2)/2 is that of the corrected linear residual.
+    const double sqrt_rho1 = std::sqrt(rho[1]);
+    double scaling = sqrt_rho1, alpha_sq_norm = 0.0;
+    if (sq > 0.0 && rho[2] > 0.0) {
+      const double alpha = 1.0 - std::sqrt(1.0 + 2.0 * sq * rho[2] / rho[1]);
+      scaling = sqrt_rho1 / (1.0 - alpha);
+      alpha_sq_norm = alpha / sq;
+    }
+    if (jacobian) {
+      if (alpha_sq_norm != 0.0) *J -= alpha_sq_norm * (*r) * (r->transpose() * (*J));
+      *J *= sqrt_rho1;
+    }
+    *r *= scaling;
+  }
+  return true;
+}
+
+// The blocks of J^T J and J^T r one residual of M rows touches, in fixed-size products (M the
+// residual's rows: the IMU step's 15 and the tracker's 6 and 3 are compiled, others dynamic).
+template <int M>
+void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, const Eigen::VectorXd& rd) {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  const Eigen::Matrix<double, M, Eigen::Dynamic> J = Jd;
+  const Eigen::Matrix<double, M, 1> r = rd;
+  const Eigen::Matrix<double, M, b> J0 = J.template leftCols<b>(), J1 = J.template middleCols<b>(b);
+  const Eigen::Matrix<double, M, Eigen::Dynamic> Jg = J.rightCols(ng);
+  const int k = res.first_state;
+  if (k >= 0) {
+    D_.middleCols<b>(k * b).noalias() += J0.transpose() * J0;
+    C_.middleCols(k * ng, ng).noalias() += J0.transpose().lazyProduct(Jg);
+    g_.segment<b>(k * b).noalias() += J0.transpose() * r;
+    if (res.two_states) {
+      D_.middleCols<b>((k + 1) * b).noalias() += J1.transpose() * J1;
+      B_.middleCols<b>(k * b).noalias() += J0.transpose() * J1;
+      C_.middleCols((k + 1) * ng, ng).noalias() += J1.transpose().lazyProduct(Jg);
+      g_.segment<b>((k + 1) * b).noalias() += J1.transpose() * r;
+    }
+  }
+  G_.noalias() += Jg.transpose().lazyProduct(Jg);
+  g_.tail(ng).noalias() += Jg.transpose() * r;
+}
+
+bool ChainSystem::Evaluate(bool assemble, double* cost) {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  if (assemble) {
+    D_.setZero(b, b * n_);
+    B_.setZero(b, b * std::max(n_ - 1, 0));
+    C_.setZero(b, ng * n_);
+    G_.setZero(ng, ng);
+    g_.setZero(b * n_ + ng);
+  }
+  *cost = 0.0;
+  Eigen::VectorXd r;
+  Eigen::MatrixXd J;
+  for (const Residual& res : residuals_) {
+    double c = 0.0;
+    if (!EvaluateOne(res, assemble, &c, &r, &J)) return false;
+    *cost += c;
+    if (!assemble) continue;
+    switch (res.rows) {
+      case 15:
+        Accumulate<15>(res, J, r);
+        break;
+      case 6:
+        Accumulate<6>(res, J, r);
+        break;
+      case 3:
+        Accumulate<3>(res, J, r);
+        break;
+      default:
+        Accumulate<Eigen::Dynamic>(res, J, r);
+    }
+  }
+  if (assemble) {
+    diag_.resize(b * n_ + ng);
+    for (int k = 0; k < n_; ++k) diag_.segment<b>(k * b) = D_.middleCols<b>(k * b).diagonal();
+    diag_.tail(ng) = G_.diagonal();
+    diag_ = diag_.cwiseMax(1e-6).cwiseMin(1e32);
+  }
+  return std::isfinite(*cost);
+}
+
+bool ChainSystem::Factor(double mu, bool with_globals) {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  using Block = Eigen::Matrix<double, b, b>;
+  L_.resize(b, b * n_);
+  U_.resize(b, b * std::max(n_ - 1, 0));
+  V_.resize(b, ng * n_);
+  Eigen::MatrixXd Sv = Eigen::MatrixXd::Zero(ng, ng);
+  Block Dk, Up;
+  Eigen::Matrix<double, b, Eigen::Dynamic> Ck(b, ng), Vk(b, ng);
+  for (int k = 0; k < n_; ++k) {
+    Dk = D_.middleCols<b>(k * b);
+    Dk.diagonal() += mu * diag_.segment<b>(k * b);
+    Ck = C_.middleCols(k * ng, ng);
+    if (k > 0) {
+      Dk.noalias() -= Up.transpose() * Up;
+      Ck.noalias() -= Up.transpose().lazyProduct(Vk);
+    }
+    const Eigen::LLT<Block> llt(Dk);
+    if (llt.info() != Eigen::Success) return false;
+    L_.middleCols<b>(k * b) = llt.matrixL();
+    if (k + 1 < n_) {
+      Up = llt.matrixL().solve(B_.middleCols<b>(k * b));
+      U_.middleCols<b>(k * b) = Up;
+    }
+    Vk = llt.matrixL().solve(Ck);
+    V_.middleCols(k * ng, ng) = Vk;
+    Sv.noalias() += Vk.transpose().lazyProduct(Vk);
+  }
+  S_ = G_ - Sv;
+  S_.diagonal() += mu * diag_.tail(ng);
+  S_ = 0.5 * (S_ + S_.transpose());
+  return !with_globals || ng == 0 || Eigen::LLT<Eigen::MatrixXd>(S_).info() == Eigen::Success;
+}
+
+Eigen::VectorXd ChainSystem::Step() const {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  Eigen::VectorXd z(b * n_ + ng), d(b * n_ + ng);
+  Eigen::VectorXd ry = -g_.tail(ng);
+  for (int k = 0; k < n_; ++k) {
+    Eigen::VectorXd zk = -g_.segment(k * b, b);
+    if (k > 0) zk.noalias() -= U_.middleCols((k - 1) * b, b).transpose() * z.segment((k - 1) * b, b);
+    z.segment(k * b, b) = L_.middleCols(k * b, b).triangularView<Eigen::Lower>().solve(zk);
+    ry.noalias() -= V_.middleCols(k * ng, ng).transpose() * z.segment(k * b, b);
+  }
+  const Eigen::VectorXd dy = ng > 0 ? Eigen::VectorXd(S_.llt().solve(ry)) : Eigen::VectorXd();
+  d.tail(ng) = dy;
+  for (int k = n_ - 1; k >= 0; --k) {
+    Eigen::VectorXd w = z.segment(k * b, b);
+    if (ng > 0) w.noalias() -= V_.middleCols(k * ng, ng) * dy;
+    if (k + 1 < n_) w.noalias() -= U_.middleCols(k * b, b) * d.segment((k + 1) * b, b);
+    d.segment(k * b, b) = L_.middleCols(k * b, b).triangularView<Eigen::Lower>().transpose().solve(w);
+  }
+  return d;
+}
+
+void ChainSystem::Plus(const Eigen::VectorXd& d) {
+  std::vector<double> out;
+  for (const BlockUse& u : uses_) {
+    const double* delta =
+        d.data() + (u.state < 0 ? kStateDim * n_ + u.column : u.state * kStateDim + u.column);
+    if (u.manifold != nullptr) {
+      out.resize(u.ambient);
+      u.manifold->Plus(u.x, delta, out.data());
+      std::copy(out.begin(), out.end(), u.x);
+    } else {
+      for (int i = 0; i < u.ambient; ++i) u.x[i] += delta[i];
+    }
+  }
+}
+
+std::vector<double> ChainSystem::Values() const {
+  std::vector<double> v;
+  for (const BlockUse& u : uses_) v.insert(v.end(), u.x, u.x + u.ambient);
+  return v;
+}
+
+void ChainSystem::SetValues(const std::vector<double>& v) {
+  size_t i = 0;
+  for (const BlockUse& u : uses_) {
+    std::copy(v.begin() + i, v.begin() + i + u.ambient, u.x);
+    i += u.ambient;
+  }
+}
+
+ChainSummary ChainSystem::Solve(const ChainSolveOptions& opt, const RunHooks& hooks, const Progress* stage) {
+  hooks.CheckInterrupt();
+  ChainSummary s;
+  double cost = 0.0;
+  auto report = [&](int iteration) {
+    hooks.CheckInterrupt();
+    if (hooks.progress && stage != nullptr) {
+      Progress p = *stage;
+      p.iteration = iteration;
+      p.max_iterations = opt.max_iterations;
+      p.cost = cost;
+      hooks.progress(p);
+    }
+  };
+  if (!Evaluate(true, &cost)) {
+    s.failed = true;
+    s.message = "the cost is not finite at the start";
+    return s;
+  }
+  s.initial_cost = s.final_cost = cost;
+  report(0);
+  double radius = opt.initial_trust_region_radius, decrease = 2.0;
+  s.message = "iteration limit reached";
+  for (int it = 1; it <= opt.max_iterations; ++it) {
+    s.iterations = it;
+    if (g_.size() == 0 || g_.lpNorm<Eigen::Infinity>() <= opt.gradient_tolerance) {
+      s.converged = true;
+      s.message = "gradient tolerance reached";
+      break;
+    }
+    const double mu = 1.0 / radius;
+    bool accepted = false;
+    if (Factor(mu, true)) {
+      const Eigen::VectorXd d = Step();
+      const std::vector<double> x = Values();
+      double x_norm = 0.0;
+      for (const double v : x) x_norm += v * v;
+      x_norm = std::sqrt(x_norm);
+      double new_cost = 0.0;
+      bool finite = d.allFinite();
+      if (finite) {
+        Plus(d);
+        finite = Evaluate(false, &new_cost);
+      }
+      if (finite && d.norm() <= opt.parameter_tolerance * (x_norm + opt.parameter_tolerance)) {
+        SetValues(x);
+        s.converged = true;
+        s.message = "parameter tolerance reached";
+        break;
+      }
+      if (finite && std::abs(cost - new_cost) <= opt.function_tolerance * cost) {
+        SetValues(x);  // as Ceres: the last accepted point
+        s.converged = true;
+        s.message = "function tolerance reached";
+        break;
+      }
+      const double model = -0.5 * g_.dot(d) + 0.5 * mu * diag_.dot(d.cwiseAbs2());
+      const double rho = (cost - new_cost) / model;
+      if (finite && model > 0 && rho > 1e-3) {
+        if (!Evaluate(true, &cost)) {
+          SetValues(x);
+          Evaluate(true, &cost);
+        } else {
+          accepted = true;
+          radius = std::min(1e16, radius / std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3)));
+          decrease = 2.0;
+        }
+      } else {
+        SetValues(x);
+      }
+    }
+    if (!accepted) {
+      radius /= decrease;
+      decrease *= 2.0;
+      if (radius < 1e-32) {
+        s.converged = true;
+        s.message = "minimum trust region radius reached";
+        break;
+      }
+    }
+    s.final_cost = cost;
+    report(it);
+  }
+  s.final_cost = cost;
+  return s;
+}
+
+MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, const ScoreTimes* times) {
+  MarginalInformation m;
+  double cost = 0.0;
+  if (!Evaluate(true, &cost)) throw std::runtime_error("ChainSystem::Marginal: the cost is not finite");
+  // The interest columns within the globals, and the other globals (nuisance).
+  std::vector<int> ci, cn;
+  std::vector<bool> is_interest(ng_, false);
+  int n_interest = 0;
+  for (const double* x : interest) {
+    const auto it = std::find_if(uses_.begin(), uses_.end(), [&](const BlockUse& u) { return u.x == x; });
+    if (it == uses_.end() || it->state >= 0)
+      throw std::logic_error("ChainSystem::Marginal: not a global block");
+    m.columns[x] = {n_interest, it->tangent};
+    n_interest += it->tangent;
+    for (int c = 0; c < it->tangent; ++c) {
+      ci.push_back(it->column + c);
+      is_interest[it->column + c] = true;
+    }
+  }
+  for (int c = 0; c < ng_; ++c) {
+    if (!is_interest[c]) cn.push_back(c);
+  }
+  const int ni = static_cast<int>(ci.size()), nn = static_cast<int>(cn.size());
+  auto sub = [](const Eigen::MatrixXd& X, const std::vector<int>& rows, const std::vector<int>& cols) {
+    Eigen::MatrixXd Y(rows.size(), cols.size());
+    for (size_t i = 0; i < rows.size(); ++i)
+      for (size_t j = 0; j < cols.size(); ++j) Y(i, j) = X(rows[i], cols[j]);
+    return Y;
+  };
+  m.gradient.resize(ni);
+  for (int i = 0; i < ni; ++i) m.gradient[i] = g_[kStateDim * n_ + ci[i]];
+  Eigen::MatrixXd K;  // S_NN^-1 S_NI: the other globals' fit to the interest ones
+  if (!Factor(0.0, false)) {
+    m.nuisance_determined = false;
+    m.S = sub(G_, ci, ci);
+  } else {
+    m.S = sub(S_, ci, ci);
+    if (nn > 0) {
+      const Eigen::LLT<Eigen::MatrixXd> llt(sub(S_, cn, cn));
+      if (llt.info() != Eigen::Success) {
+        m.nuisance_determined = false;
+      } else {
+        K = llt.solve(sub(S_, cn, ci));
+        m.S -= sub(S_, ci, cn) * K;
+      }
+    }
+  }
+  m.S = 0.5 * (m.S + m.S.transpose());
+  const bool scores = times != nullptr && m.nuisance_determined;
+  if (scores) {
+    // A = T^-1 C over the states, in V's storage: A_k = L_k^-T (V_k - U_k A_{k+1}).
+    for (int k = n_ - 1; k >= 0; --k) {
+      auto Vk = V_.middleCols(k * ng_, ng_);
+      if (k + 1 < n_)
+        Vk.noalias() -=
+            U_.middleCols(k * kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
+      Vk = L_.middleCols(k * kStateDim, kStateDim).triangularView<Eigen::Lower>().transpose().solve(Vk);
+    }
+    m.score_jacobian.resize(num_rows_, ni);
+  }
+  // Release the normal equations before the rows x interest matrix fills.
+  D_.resize(0, 0);
+  B_.resize(0, 0);
+  L_.resize(0, 0);
+  m.residuals.resize(num_rows_);
+  Eigen::VectorXd r;
+  Eigen::MatrixXd J, Je;
+  int row = 0;
+  for (const Residual& res : residuals_) {
+    double c = 0.0;
+    if (!EvaluateOne(res, scores, &c, &r, &J))
+      throw std::runtime_error("ChainSystem::Marginal: residual not finite");
+    m.residuals.segment(row, res.rows) = r;
+    if (scores) {
+      // The efficient score Jacobian: the interest columns minus their fit by every nuisance
+      // column (the states through A, the other globals through K).
+      Je = J.rightCols(ng_);
+      const int k = res.first_state;
+      if (k >= 0) Je.noalias() -= J.leftCols(kStateDim).lazyProduct(V_.middleCols(k * ng_, ng_));
+      if (res.two_states)
+        Je.noalias() -= J.middleCols(kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
+      for (int i = 0; i < ni; ++i) m.score_jacobian.block(row, i, res.rows, 1) = Je.col(ci[i]);
+      for (int j = 0; j < nn && K.size() > 0; ++j)
+        m.score_jacobian.middleRows(row, res.rows) -= Je.col(cn[j]) * K.row(j);
+    }
+    row += res.rows;
+  }
+  if (scores) {
+    m.weighted_residuals = m.residuals;
+    SetMiddleTerm(*times, &m);
+  }
+  return m;
+}
+
+}  // namespace eurocalib::solvers::groundtruth

@@ -1,0 +1,121 @@
+// Ground-truth alignment: the normal equations of a chain of states with a few global blocks,
+// solved and marginalised in O(number of states) (internal to groundtruth_alignment.cc).
+//
+// The problem's free parameter blocks are states x_0 .. x_{N-1} (each the same blocks, b = 15
+// tangent columns: R_RB and [p, v, b_g, b_a]) and global blocks y (T_BS, gravity, the clock offset, ...,
+// ng columns). Every residual touches at most two consecutive states (an IMU step: k, k+1; a
+// tracker sample: k) and any globals, so with J the tangent Jacobian (loss functions applied as
+// Ceres does, Triggs' correction)
+//   H = J^T J = [T  C; C^T G],  T block tridiagonal (diagonal D_k, off-diagonal B_k = H_{k,k+1}),
+// C the state-global coupling (C_k, b x ng), G = H_yy. A general sparse Cholesky of H (Ceres'
+// SPARSE_NORMAL_CHOLESKY) keeps the Jacobian, J^T J and its factor of some 10^5 columns, about
+// 0.8 GB and 1.7 s per iteration for a 2-minute flight; here the block Cholesky of T is a
+// recursion over the states,
+//   L_k L_k^T = D_k - U_{k-1}^T U_{k-1},  U_k = L_k^-1 B_k,  V_k = L_k^-1 (C_k - U_{k-1}^T V_{k-1}),
+// and the globals' Schur complement is S = G - sum_k V_k^T V_k (the information of y with the
+// states eliminated, MarginalInformation's S). A step (H + mu diag(H)) d = -g is the forward
+// recursion z_k = L_k^-1 (-g_k - U_{k-1}^T z_{k-1}), S d_y = -g_y - sum V_k^T z_k, and the
+// backward one d_k = L_k^-T (z_k - V_k d_y - U_k d_{k+1}). The same recursion backwards gives
+// A = T^-1 C (A_k = L_k^-T (V_k - U_k A_{k+1})), the nuisance fit of the efficient score
+// (marginal.h). Memory: a few b x b and b x ng blocks per state; time: O(N (b^3 + b^2 ng)).
+//
+// The minimiser is Levenberg-Marquardt as Ceres runs it (trust region radius 1/mu with
+// diag(H) clamped to [1e-6, 1e32], step accepted when the cost falls by at least 1e-3 of the
+// model's prediction, radius grown by 1 / max(1/3, 1 - (2 rho - 1)^3) on success and shrunk by a
+// doubling factor on failure; function, parameter and gradient tolerances as Ceres' options).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <ceres/problem.h>
+#include <Eigen/Core>
+
+#include "calib/solvers/common.h"
+#include "calib/solvers/marginal.h"
+
+namespace eurocalib::solvers::groundtruth {
+
+struct ChainSolveOptions {
+  int max_iterations = 30;
+  double function_tolerance = 1e-6;
+  double gradient_tolerance = 1e-14;
+  double parameter_tolerance = 1e-12;
+  double initial_trust_region_radius = 1e4;
+};
+
+struct ChainSummary {
+  int iterations = 0;  // as Ceres counts them: iteration 0 is the initial point (not counted here)
+  double initial_cost = 0.0, final_cost = 0.0;
+  bool converged = false;  // a tolerance was reached (else: iteration limit or failure)
+  bool failed = false;     // the cost could not be evaluated or no step could be taken
+  std::string message;
+};
+
+class ChainSystem {
+ public:
+  // Tangent columns of a state: R_RB (3) and [p, v, b_g, b_a] (12).
+  static constexpr int kStateDim = 15;
+
+  // states[k]: the blocks of state k (the same tangent sizes for every state); globals: the
+  // other free blocks, in column order. Every other block of the problem must be constant.
+  // Throws std::logic_error when a residual does not fit the chain (states further apart).
+  ChainSystem(ceres::Problem* problem, std::vector<std::vector<double*>> states,
+              std::vector<double*> globals);
+
+  // Levenberg-Marquardt from the blocks' current values (left at the best point). Reports every
+  // iteration (0: the start) as progress of `stage` and polls the interrupt (throws Interrupted).
+  ChainSummary Solve(const ChainSolveOptions& options, const RunHooks& hooks, const Progress* stage);
+
+  // The information of `interest` (a subset of the globals) with the states and the other
+  // globals eliminated, as solvers::Marginalise (unit row weights) computes it.
+  MarginalInformation Marginal(const std::vector<double*>& interest, const ScoreTimes* times);
+
+ private:
+  struct BlockUse {
+    double* x;
+    int ambient, tangent;
+    int state;   // -1: global
+    int column;  // within the state, or the global column
+    const ceres::Manifold* manifold;
+  };
+  struct Residual {
+    ceres::ResidualBlockId id;
+    const ceres::CostFunction* cost;
+    const ceres::LossFunction* loss;
+    std::vector<double*> params;  // every block, constant ones too
+    std::vector<int> use;         // per param: index into uses_, -1 when constant
+    int rows;
+    int first_state;  // lowest state touched (-1: none)
+    bool two_states;  // also first_state + 1
+  };
+  // One residual: corrected residual r (rows) and tangent Jacobian over its own columns
+  // (states first_state, first_state + 1, then the globals), false when it cannot be evaluated.
+  bool EvaluateOne(const Residual& res, bool jacobian, double* cost, Eigen::VectorXd* r,
+                   Eigen::MatrixXd* J) const;
+  // The cost (and, with `assemble`, D, B, C, G and the gradient); false when not finite.
+  bool Evaluate(bool assemble, double* cost);
+  template <int M>
+  void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r);
+  // The block Cholesky of H + mu diag(H) (clamped); false when not positive definite.
+  bool Factor(double mu, bool with_globals);
+  Eigen::VectorXd Step() const;  // solves (H + mu diag) d = -g with the last factors
+  void Plus(const Eigen::VectorXd& d);
+  std::vector<double> Values() const;
+  void SetValues(const std::vector<double>& v);
+  int Column(const BlockUse& u, int first_state) const;  // column of u in EvaluateOne's Jacobian
+
+  ceres::Problem* problem_;
+  std::vector<BlockUse> uses_;  // every free block: states first (state-major), then globals
+  std::vector<Residual> residuals_;
+  int n_ = 0, ng_ = 0;
+  int num_rows_ = 0;
+  // Normal equations (stored state after state: D_k at columns k b, B_k likewise, C_k b x ng).
+  Eigen::MatrixXd D_, B_, C_, G_;
+  Eigen::VectorXd g_;  // gradient J^T r, states then globals
+  Eigen::VectorXd diag_;
+  // Factors of the last Factor() call.
+  Eigen::MatrixXd L_, U_, V_, S_;
+};
+
+}  // namespace eurocalib::solvers::groundtruth
