@@ -185,7 +185,7 @@ void CheckImu(const ImuSamples& imu) {
   }
 }
 
-bool SampleUniform(const Eigen::VectorXd& x, double t0, double h, double t, double* out) {
+bool SampleUniform(const Eigen::Ref<const Eigen::VectorXd>& x, double t0, double h, double t, double* out) {
   const double u = (t - t0) / h;
   if (u < 0.0 || u > static_cast<double>(x.size() - 1)) return false;
   const int i = std::min(static_cast<int>(u), static_cast<int>(x.size()) - 2);

@@ -47,7 +47,8 @@ Signals MakeSignals(const ImuSamples& imu, TimestampNs t0, const CleanTracker& t
 OffsetSearch SearchOffset(const Signals& s, bool pose, const GroundTruthOptions& opt);
 
 // Linear interpolation of a uniformly sampled signal x(t0 + i h) at t; false outside.
-bool SampleUniform(const Eigen::VectorXd& x, double t0, double h, double t, double* out);
+// x by reference (a column of a signal matrix is not copied: this runs once per sample).
+bool SampleUniform(const Eigen::Ref<const Eigen::VectorXd>& x, double t0, double h, double t, double* out);
 // Whether the IMU grid has valid samples on both sides of t (IMU clock).
 bool ImuValidAt(const Signals& s, double t);
 
