@@ -8,6 +8,33 @@ from pathlib import Path
 
 import numpy as np
 
+# A line plot is at most a few thousand pixels wide: per bucket of consecutive samples its lowest
+# and highest sample draw everything a pixel column shows of the line (min-max decimation), so a
+# 20-minute flight at 200 Hz is drawn from 2 x _BUCKETS points per line instead of 240,000.
+_BUCKETS = 2000
+
+
+def _envelope(x, y):
+    """(x, y) of a line reduced to its first, last and each bucket's lowest and highest sample, in order."""
+    x, y = np.asarray(x), np.asarray(y)
+    n = len(y)
+    if n <= 4 * _BUCKETS:
+        return x, y
+    w = int(np.ceil(n / _BUCKETS))
+    m = n // w * w
+    yb = y[:m].reshape(-1, w)
+    base = np.arange(yb.shape[0]) * w
+    keep = np.concatenate([[0, n - 1], base + np.argmin(yb, axis=1), base + np.argmax(yb, axis=1), np.arange(m, n)])
+    keep = np.unique(keep)
+    return x[keep], y[keep]
+
+
+def _lines(ax, x, Y, **kw):
+    """ax.plot of each column of Y against x, each through _envelope."""
+    Y = np.asarray(Y)
+    for c in range(Y.shape[1] if Y.ndim > 1 else 1):
+        ax.plot(*_envelope(x, Y[:, c] if Y.ndim > 1 else Y), **kw)
+
 
 def _plot_search(plt, r):
     s = r.search
@@ -53,16 +80,17 @@ def _plot_trajectory(plt, r, comparison: dict | None):
     gt = r.groundtruth
     t0 = r.state_t_ns[0]
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    ax[0].plot(gt[:, 0], gt[:, 1], lw=0.8, label="ours")
+    step = max(1, len(gt) // (4 * _BUCKETS))  # a path in the plane: every step-th state (200 Hz is dense)
+    ax[0].plot(gt[::step, 0], gt[::step, 1], lw=0.8, label="ours")
     ax[0].set(xlabel="x [m]", ylabel="y [m]", title="trajectory (tracker frame)", aspect="equal")
     if comparison is not None:
         tc = (comparison["t_ns"] - t0) * 1e-9
-        ax[1].plot(tc, comparison["position_error_m"] * 1e3, lw=0.8, label="position [mm]")
-        ax[1].plot(tc, comparison["rotation_error_deg"] * 10, lw=0.8, label="rotation [0.1 deg]")
+        _lines(ax[1], tc, comparison["position_error_m"] * 1e3, lw=0.8, label="position [mm]")
+        _lines(ax[1], tc, comparison["rotation_error_deg"] * 10, lw=0.8, label="rotation [0.1 deg]")
         ax[1].set(xlabel="time [s]", title="ours vs shipped ground truth (position+yaw aligned)")
         ax[1].legend()
     else:
-        ax[1].plot((r.state_t_ns - t0) * 1e-9, gt[:, 2], lw=0.8)
+        _lines(ax[1], (r.state_t_ns - t0) * 1e-9, gt[:, 2], lw=0.8)
         ax[1].set(xlabel="time [s]", ylabel="z [m]", title="height")
     return fig
 
@@ -70,9 +98,11 @@ def _plot_trajectory(plt, r, comparison: dict | None):
 def _plot_biases(plt, r):
     st = (r.state_t_ns - r.state_t_ns[0]) * 1e-9
     fig, ax = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
-    ax[0].plot(st, r.groundtruth[:, 10:13], lw=0.8)
+    for c, color in enumerate(("C0", "C1", "C2")):  # one color per axis, as plot() of the three columns
+        _lines(ax[0], st, r.groundtruth[:, 10 + c], lw=0.8, color=color)
     ax[0].set(ylabel="gyro bias [rad/s]", title="biases")
-    ax[1].plot(st, r.groundtruth[:, 13:16], lw=0.8)
+    for c, color in enumerate(("C0", "C1", "C2")):
+        _lines(ax[1], st, r.groundtruth[:, 13 + c], lw=0.8, color=color)
     ax[1].set(ylabel="accel bias [m/s^2]", xlabel="time [s]")
     return fig
 
