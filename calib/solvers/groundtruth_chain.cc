@@ -21,7 +21,11 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
   auto add = [&](double* x, int state, int column) {
     const int tangent = problem->ParameterBlockTangentSize(x);
     index[x] = static_cast<int>(uses_.size());
-    uses_.push_back({x, problem->ParameterBlockSize(x), tangent, state, column, problem->GetManifold(x)});
+    const ceres::Manifold* manifold = problem->GetManifold(x);
+    const int ambient = problem->ParameterBlockSize(x);
+    uses_.push_back(
+        {x, ambient, tangent, state, column, manifold, manifold ? static_cast<int>(plus_.size()) : -1});
+    if (manifold) plus_.resize(plus_.size() + static_cast<size_t>(ambient) * tangent);
     return tangent;
   };
   for (int k = 0; k < n_; ++k) {
@@ -44,6 +48,9 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
                false};
     problem->GetParameterBlocksForResidualBlock(id, &r.params);
     r.rows = r.cost->num_residuals();
+    size_t jacobian_size = 0;
+    for (double* x : r.params) jacobian_size += static_cast<size_t>(r.rows) * problem->ParameterBlockSize(x);
+    scratch_.resize(std::max(scratch_.size(), jacobian_size));
     int hi = -1;
     for (double* x : r.params) {
       if (problem->IsParameterBlockConstant(x)) {
@@ -76,12 +83,13 @@ bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, double* cost, 
   const int m = res.rows;
   const size_t np = res.params.size();
   r->resize(m);
-  std::vector<RowMajorMatrix> ja(np);
-  std::vector<double*> jp(np, nullptr);
+  std::vector<double*>& jp = scratch_pointers_;
+  jp.assign(np, nullptr);
+  size_t offset = 0;
   for (size_t p = 0; jacobian && p < np; ++p) {
     if (res.use[p] < 0) continue;
-    ja[p].resize(m, uses_[res.use[p]].ambient);
-    jp[p] = ja[p].data();
+    jp[p] = scratch_.data() + offset;
+    offset += static_cast<size_t>(m) * uses_[res.use[p]].ambient;
   }
   if (!res.cost->Evaluate(res.params.data(), r->data(), jacobian ? jp.data() : nullptr)) return false;
   if (!r->allFinite()) return false;
@@ -96,12 +104,12 @@ bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, double* cost, 
       if (res.use[p] < 0) continue;
       const BlockUse& u = uses_[res.use[p]];
       auto cols = J->middleCols(Column(u, res.first_state), u.tangent);
+      const Eigen::Map<const RowMajorMatrix> ja(jp[p], m, u.ambient);
       if (u.manifold != nullptr) {
-        RowMajorMatrix P(u.ambient, u.tangent);
-        u.manifold->PlusJacobian(u.x, P.data());
-        cols.noalias() = ja[p].lazyProduct(P);
+        cols.noalias() =
+            ja.lazyProduct(Eigen::Map<const RowMajorMatrix>(plus_.data() + u.plus, u.ambient, u.tangent));
       } else {
-        cols = ja[p];
+        cols = ja;
       }
     }
     if (!J->allFinite()) return false;
@@ -155,6 +163,10 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
   constexpr int b = kStateDim;
   const int ng = ng_;
   if (assemble) {
+    // Each block's d Plus(x, d) / d d at 0, once (a state's rotation enters three residuals).
+    for (const BlockUse& u : uses_) {
+      if (u.manifold != nullptr) u.manifold->PlusJacobian(u.x, plus_.data() + u.plus);
+    }
     D_.setZero(b, b * n_);
     B_.setZero(b, b * std::max(n_ - 1, 0));
     C_.setZero(b, ng * n_);

@@ -78,6 +78,7 @@ class ChainSystem {
     int state;   // -1: global
     int column;  // within the state, or the global column
     const ceres::Manifold* manifold;
+    int plus;  // its PlusJacobian (ambient x tangent, row-major) in plus_; -1: no manifold
   };
   struct Residual {
     ceres::ResidualBlockId id;
@@ -108,6 +109,10 @@ class ChainSystem {
   ceres::Problem* problem_;
   std::vector<BlockUse> uses_;  // every free block: states first (state-major), then globals
   std::vector<Residual> residuals_;
+  std::vector<double> plus_;  // PlusJacobians at the values of the last assembling Evaluate
+  // One residual's ambient Jacobians (EvaluateOne's scratch: the solver is single-threaded).
+  mutable std::vector<double> scratch_;
+  mutable std::vector<double*> scratch_pointers_;
   int n_ = 0, ng_ = 0;
   int num_rows_ = 0;
   // Normal equations (stored state after state: D_k at columns k b, B_k likewise, C_k b x ng).
