@@ -11,7 +11,8 @@ usage: bench_align_groundtruth.py [--imu-model calibrated|scale-misalignment|aut
 
 --scaling: synthetic vicon_room flights of 1 to 20 min, each aligned in a fresh process (its peak
 RSS its own), wall and CPU time and peak memory against the 1-min flight's in the same run: a
-solver linear in the flight's length shows ratios near the length ratio, never above it by much.
+solver linear in the flight's length shows ratios near the length ratio, never above it by much
+(the solver iterations are listed, and the CPU per iteration against the 1-min flight's).
 --imu-april first runs calibrate-imu-camera on ../shared's imu_april (the same ADIS16448; not timed)
 and aligns with its IMU matrices: the 0.40 deg / 6.6 mm / 30 s figures of the IMU-model work.
 """
@@ -81,7 +82,8 @@ def _one_flight(minutes: float) -> dict:
         wall, cpu = time.perf_counter() - t, time.process_time() - c
     return {"minutes": minutes, "states": int(len(r.state_t_ns)), "wall_s": wall, "cpu_s": cpu,
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "rss_before_align_mb": rss_before, "usable": r.usable}
+            "rss_before_align_mb": rss_before, "usable": r.usable,
+            "iterations": int(r.solver["iterations"])}
 
 
 def scaling(minutes: list[float]) -> int:
@@ -99,13 +101,15 @@ def scaling(minutes: list[float]) -> int:
     print(f"align-groundtruth on synthetic vicon_room flights (default options), ratios against the "
           f"{base['minutes']:g}-min flight of this run:")
     print(f"{'min':>5} {'states':>8} {'wall s':>8} {'cpu s':>8} {'peak MB':>8} {'len x':>6} {'cpu x':>6} "
-          f"{'solver MB x':>11}")
+          f"{'solver MB x':>11} {'iters':>5} {'cpu/iter x':>10}")
     for r in rows:
         mem = (r["peak_rss_mb"] - r["rss_before_align_mb"]) / max(1.0, base["peak_rss_mb"] - base["rss_before_align_mb"])
         print(f"{r['minutes']:>5g} {r['states']:>8d} {r['wall_s']:>8.1f} {r['cpu_s']:>8.1f} {r['peak_rss_mb']:>8.0f} "
-              f"{r['states'] / base['states']:>6.1f} {r['cpu_s'] / base['cpu_s']:>6.1f} {mem:>11.1f}")
+              f"{r['states'] / base['states']:>6.1f} {r['cpu_s'] / base['cpu_s']:>6.1f} {mem:>11.1f} {r['iterations']:>5d} "
+              f"{r['cpu_s'] / r['iterations'] / (base['cpu_s'] / base['iterations']):>10.1f}")
     worst = max(r["cpu_s"] / base["cpu_s"] / (r["states"] / base["states"]) for r in rows)
-    print(f"worst CPU ratio per length ratio: {worst:.2f} (linear: about 1)")
+    print(f"worst CPU ratio per length ratio: {worst:.2f} (linear: about 1; a longer flight may take a few more "
+          f"solver iterations, which cpu/iter x leaves out)")
     return 0
 
 
