@@ -201,17 +201,15 @@ def short_vicon(tmp_path_factory):
     return seq
 
 
-def test_result_does_not_depend_on_the_thread_count_and_progress_sees_every_stage(short_vicon):
+def test_result_is_deterministic_and_progress_sees_every_stage(short_vicon):
     from eurocalib import groundtruth
 
     seen = []
-    a = groundtruth.align(short_vicon, sensor="vicon0", threads=1, progress=seen.append)
-    b = groundtruth.align(short_vicon, sensor="vicon0", threads=2)
+    a = groundtruth.align(short_vicon, sensor="vicon0", progress=seen.append)
+    b = groundtruth.align(short_vicon, sensor="vicon0")
     np.testing.assert_array_equal(a.T_BS, b.T_BS)
     np.testing.assert_array_equal(a.offset.params, b.offset.params)
-    # Ceres sums the cost over threads in scheduling order, so with 2 threads the last iterations
-    # can differ in the last bits of some states: the covariance agrees to rounding, not bitwise.
-    np.testing.assert_allclose(a.T_BS_covariance, b.T_BS_covariance, rtol=1e-8)
+    np.testing.assert_array_equal(a.T_BS_covariance, b.T_BS_covariance)
     # progress: each stage starts once, in order, solver iterations in between.
     assert all(set(p) == {"stage", "stage_index", "num_stages", "iteration", "max_iterations", "cost"} for p in seen)
     starts = [p["stage"] for p in seen if p["iteration"] < 0]

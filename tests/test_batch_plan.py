@@ -284,7 +284,8 @@ runs:
     steps:
       - detect: [--target, t.yaml]
       - calibrate-imu-camera: [--target, t.yaml, --detections, "{step:01}"]
-      - align-groundtruth: [--threads, 2]
+      - align-groundtruth: [--sensor, vicon0]
+      - imu-noise: [--threads, 2]
       - compare: [ref, --detections, "{previous}/x"]
 """)
     p = batch.load_plan(plan)
@@ -298,9 +299,9 @@ runs:
     assert argv[0] == ["detect", ds, "--target", "t.yaml", "-o", "STAGE"]
     assert argv[1] == ["calibrate-imu-camera", ds, "--target", "t.yaml", "--detections", "OUT/r/01-detect",
                        "--threads", "1", "-o", "STAGE"]
-    assert argv[2] == ["align-groundtruth", ds, "--threads", "2", "-o", "STAGE"]  # the step's own count
-    assert argv[3] == ["compare", "OUT/r/03-align-groundtruth", "ref", "--detections",
-                       "OUT/r/03-align-groundtruth/x", "-o", "STAGE"]
+    assert argv[2] == ["align-groundtruth", ds, "--sensor", "vicon0", "-o", "STAGE"]  # a command without --threads
+    assert argv[3] == ["imu-noise", ds, "--threads", "2", "-o", "STAGE"]  # the step's own count
+    assert argv[4] == ["compare", "OUT/r/04-imu-noise", "ref", "--detections", "OUT/r/04-imu-noise/x", "-o", "STAGE"]
 
 
 def test_compare_over_its_tolerances_fails_the_run_with_its_verdict(seq, tmp_path):

@@ -1044,7 +1044,6 @@ void GroundTruthOptions::Check() const {
   if (!(max_outlier_fraction > 0 && max_outlier_fraction < 1)) fail("max_outlier_fraction must be in (0, 1)");
   if (!(max_imu_chi2_per_n > 1)) fail("max_imu_chi2_per_n must be > 1");
   if (max_iterations < 1) fail("max_iterations must be >= 1");
-  if (num_threads < 1) fail("num_threads must be >= 1");
   if (!(imu_model_check_p_value > 0 && imu_model_check_p_value < 1))
     fail("imu_model_check_p_value must be in (0, 1)");
   if (!(max_imu_matrix_std > 0)) fail("max_imu_matrix_std must be > 0");

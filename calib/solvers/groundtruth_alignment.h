@@ -107,9 +107,6 @@ struct GroundTruthOptions {
   // an explicit scale-misalignment result is untrusted.
   double max_imu_matrix_deviation = 0.05;
   int max_iterations = 30;  // per NLS round
-  // Threads: the solves and the covariance run single-threaded on the chain's normal equations
-  // (groundtruth_chain.h), so this is accepted and does not change the result or its time.
-  int num_threads = 1;
   // Prior tracker noise used in the first round; later rounds use values estimated from residuals.
   double tracker_position_sigma_m = 1e-3;
   double tracker_rotation_sigma_rad = 5e-3;

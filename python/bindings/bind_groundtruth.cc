@@ -221,7 +221,6 @@ void BindOptions(py::module_& m) {
       .def_readwrite("max_imu_matrix_std", &O::max_imu_matrix_std)
       .def_readwrite("max_imu_matrix_deviation", &O::max_imu_matrix_deviation)
       .def_readwrite("max_iterations", &O::max_iterations)
-      .def_readwrite("num_threads", &O::num_threads)
       .def_readwrite("tracker_position_sigma_m", &O::tracker_position_sigma_m)
       .def_readwrite("tracker_rotation_sigma_rad", &O::tracker_rotation_sigma_rad)
       .def_readwrite("max_tracker_noise_ratio", &O::max_tracker_noise_ratio)

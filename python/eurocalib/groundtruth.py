@@ -282,7 +282,7 @@ OPTION_FIELDS = {"offset_model": "offset_model", "knot_spacing_s": "knot_spacing
                  "search_range_s": "search_range_s", "smoothing_s": "search_smoothing_s",
                  "gravity": "gravity_magnitude", "estimate_gravity": "estimate_gravity_magnitude",
                  "outlier_threshold": "outlier_threshold", "max_iterations": "max_iterations",
-                 "threads": "num_threads", "imu_model": "imu_model",
+                 "imu_model": "imu_model",
                  "imu_model_check_robust": "imu_model_check_robust"}
 
 
@@ -312,7 +312,7 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
           knot_spacing_s: float | None = None, search_range_s: float | None = None,
           smoothing_s: float | None = None, gravity: float | None = None, estimate_gravity: bool | None = None,
           outlier_threshold: float | None = None, max_iterations: int | None = None,
-          threads: int | None = None, imu_model: str | None = None, imu_model_check_robust: bool | None = None,
+          imu_model: str | None = None, imu_model_check_robust: bool | None = None,
           progress=None,
           imu_intrinsics: dict | None = None, tracker_noise: tuple | None = None,
           time_window_ns: tuple | None = None) -> AlignmentResult:
@@ -350,7 +350,7 @@ def align(dataset, *, sensor: str | None = None, imu: str = "imu0", offset_model
     options = make_options(tracker_noise=tracker_noise, offset_model=offset_model, knot_spacing_s=knot_spacing_s,
                            search_range_s=search_range_s, smoothing_s=smoothing_s, gravity=gravity,
                            estimate_gravity=estimate_gravity, outlier_threshold=outlier_threshold,
-                           max_iterations=max_iterations, threads=threads, imu_model=imu_model,
+                           max_iterations=max_iterations, imu_model=imu_model,
                            imu_model_check_robust=imu_model_check_robust)
     ds = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     sensor = pick_tracker(ds, sensor)

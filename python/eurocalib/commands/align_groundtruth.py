@@ -102,7 +102,6 @@ def add_arguments(p):
     option("--imu-model", field="imu_model", choices=["calibrated", "scale-misalignment", "auto"],
            help="IMU model: calibrated, scale-misalignment (matrices estimated) or auto (calibrated unless a score "
                 "test of the matrices, robust to time-correlated residuals, rejects it) (default %(cpp_default)s)")
-    option("--threads", field="num_threads", type=int, metavar="N", help="solver threads (default %(cpp_default)s)")
     p.add_argument("--imu-intrinsics-from", metavar="DIR",
                    help="a calibrate-imu-camera output: apply the IMU scale-misalignment matrices of its "
                         "mav0/<imu>/sensor.yaml to the raw IMU samples first (the same IMU)")
@@ -128,14 +127,14 @@ def run(args) -> int:
 SOLVER_FLAGS = {"offset_model": "--offset-model", "knot_spacing_s": "--knot-spacing",
                 "search_range_s": "--search-range", "search_smoothing_s": "--smoothing",
                 "gravity_magnitude": "--gravity", "outlier_threshold": "--outlier-threshold",
-                "imu_model": "--imu-model", "num_threads": "--threads"}
+                "imu_model": "--imu-model"}
 
 
 def _solver_options(args) -> dict:
     """groundtruth.align()'s options from the command line (None: the C++ default)."""
     return dict(offset_model=args.offset_model, knot_spacing_s=args.knot_spacing, search_range_s=args.search_range,
                 smoothing_s=args.smoothing, gravity=args.gravity, estimate_gravity=False if args.hold_gravity else None,
-                outlier_threshold=args.outlier_threshold, threads=args.threads, imu_model=args.imu_model)
+                outlier_threshold=args.outlier_threshold, imu_model=args.imu_model)
 
 
 def _tracker_noise(text: str | None):

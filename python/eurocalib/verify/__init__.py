@@ -145,7 +145,7 @@ def _solve_summary(result) -> dict:
                          "num_frames": c["num_frames"], "num_corners": c["num_corners"]} for c in r["cameras"]]}
 
 
-def _tracker_checks(ds, cal, sensor, imu, gravity, threads, report) -> list:
+def _tracker_checks(ds, cal, sensor, imu, gravity, report) -> list:
     """The tracker's T_BS check and, when the flight ships a ground truth, the groundtruth check:
     both from one free fit (the ground truth's check needs no given T_BS)."""
     from eurocalib import groundtruth
@@ -164,7 +164,7 @@ def _tracker_checks(ds, cal, sensor, imu, gravity, threads, report) -> list:
     if why and not (ds.mav0 / gt.SENSOR / "data.csv").is_file():
         return out
     t = time.perf_counter()
-    r = tracker.fit(ds, name, imu=imu, gravity=gravity, threads=threads)
+    r = tracker.fit(ds, name, imu=imu, gravity=gravity)
     report["seconds"]["tracker_fit"] = time.perf_counter() - t
     report["tracker"] = {"name": name, "status": "untrusted" if r.problems else ("warning" if r.warnings else "ok"),
                          "problems": list(r.problems), "T_BS_fit": np.asarray(r.T_BS).tolist(),
@@ -206,7 +206,7 @@ def verify(dataset, calibration=None, *, target=None, detections=None, sensor=No
     has_cams = cameras or any(s.sensor_type == "camera" for s in cal.sensors.values())
     if has_cams and (target is not None or detections is not None or _any_detections(ds)):
         checks += _camera_checks(ds, cal, target, detections, imu, imu_noise_from, cameras, intrinsics, opts, report)
-    checks += _tracker_checks(ds, cal, sensor, imu, gravity, threads, report)
+    checks += _tracker_checks(ds, cal, sensor, imu, gravity, report)
     if not checks:
         raise InputError(f"{ds.root}: nothing to verify (expected target detections with --target, or a tracker "
                          f"such as vicon0 with its data.csv)")

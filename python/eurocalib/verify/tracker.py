@@ -22,11 +22,11 @@ ROTATION_LIMIT_DEG = 0.5
 TRANSLATION_LIMIT_MM = 10.0
 
 
-def fit(dataset, sensor: str | None, imu: str = "imu0", gravity: float | None = None, threads: int | None = None):
+def fit(dataset, sensor: str | None, imu: str = "imu0", gravity: float | None = None):
     """align-groundtruth's free fit (offset model linear, IMU model auto)."""
     from eurocalib import groundtruth
 
-    return groundtruth.align(dataset, sensor=sensor, imu=imu, gravity=gravity, imu_model="auto", threads=threads)
+    return groundtruth.align(dataset, sensor=sensor, imu=imu, gravity=gravity, imu_model="auto")
 
 
 def position_bound_mm(d_rot_rad: float, d_trans_m: float) -> dict:
