@@ -76,12 +76,14 @@ def test_a_terminal_shows_stages_and_iterations_as_they_come(imucam_args):
         # the total is 6, or 8 under --imu-model auto (the second solve's stages, run when the score test rejects)
         assert re.search(rf"calibrate-imu-camera: stage {k + 1}/(6|8) {re.escape(stage)}", text), text[-2000:]
         assert f"calibrate-imu-camera: {stage} done in " in text, text[-2000:]
-    assert "trajectory solve, iteration 1 of at most" in text and "full solve, iteration 2 of at most" in text
+    # each solve's first iteration is drawn at once, later ones at most every 50 ms
+    solving = [re.search(rf"{s} solve, iteration \d+ of at most \d+, cost", text) for s in ("trajectory", "full")]
+    assert all(solving), text[-2000:]
     # as they come: the first stages and the solver iterations were on the terminal while the
     # run was still going, in the order they ran
     live = "".join(c for _, c, running in chunks if running)
-    assert re.search(r"stage 1/(6|8) target poses \(PnP\)", live) and "trajectory solve, iteration 1 " in live, live[-2000:]
-    assert live.index("trajectory solve, iteration 1 ") < live.index("full solve, iteration 1 ")
+    assert re.search(r"stage 1/(6|8) target poses \(PnP\)", live) and "trajectory solve, iteration " in live, live[-2000:]
+    assert live.index("trajectory solve, iteration ") < live.index("full solve, iteration ")
 
 
 @pytest.mark.parametrize("how", ["pipe", "quiet"])

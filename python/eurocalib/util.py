@@ -422,7 +422,8 @@ class StageProgress:
     iteration count. Stages are of very different lengths and Ceres stops when it converges, so no
     ETA is claimed here (progress() shows one where the total is known: frames, messages). Does
     nothing unless progress_enabled(); the result never depends on it. Iteration updates are
-    drawn at most every `min_interval` seconds; a new stage is drawn at once.
+    drawn at most every `min_interval` seconds; a new stage and its first iteration are drawn at
+    once (a stage of iterations shorter than the interval still shows that it iterates).
     """
 
     def __init__(self, what: str, min_interval: float = 0.05):
@@ -432,6 +433,7 @@ class StageProgress:
         self._stage = None
         self._t_stage = self._t_drawn = 0.0
         self._iterations = 0
+        self._iteration_drawn = False
 
     def __call__(self, p: dict) -> None:
         if not self.enabled:
@@ -443,9 +445,12 @@ class StageProgress:
         if new_stage:
             self._stage_done(now)
             self._stage, self._t_stage, self._iterations = p["stage"], now, 0
+            self._iteration_drawn = False
         self._iterations = max(self._iterations, p["iteration"])
-        if not new_stage and now - self._t_drawn < self.min_interval:
+        first_iteration = p["iteration"] >= 0 and not self._iteration_drawn
+        if not new_stage and not first_iteration and now - self._t_drawn < self.min_interval:
             return
+        self._iteration_drawn |= p["iteration"] >= 0
         n = p.get("num_stages") or 0
         place = f"stage {p['stage_index'] + 1}/{n}" if n else f"stage {p['stage_index'] + 1}"
         text = f"{self.what}: {place} {p['stage']}"
