@@ -412,67 +412,70 @@ def _per_axis_figure(plt, title: str, unit: str, draw):
     return fig, ax
 
 
-def _imu_plots(out: Path, r: dict) -> list:
-    """Per IMU sensor: measured vs predicted, and residuals with the +-3 sigma noise bounds; the biases."""
-    import matplotlib
+def _plots(out: Path, r: dict, cameras: list) -> list:
+    """Per IMU sensor: measured vs predicted, and residuals with the +-3 sigma noise bounds; the
+    biases; each camera's reprojection residuals. [(path, caption)], the figures drawn on every
+    core (util.forked_map: matplotlib holds the GIL, so threads would not overlap them)."""
+    import functools
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = np.asarray(r["imu_t_s"])
-    files = []
-    for kind, unit, sig in (("gyro", "rad/s", r["gyro_sigma"]), ("accel", "m/s^2", r["accel_sigma"])):
-        meas, pred = np.asarray(r[f"{kind}_measured"]), np.asarray(r[f"{kind}_predicted"])
-
-        def measured_and_predicted(a, i, meas=meas, pred=pred):
-            a.plot(t, meas[:, i], lw=0.6, label="measured")
-            a.plot(t, pred[:, i], lw=0.6, label="predicted")
-
-        def residual(a, i, meas=meas, pred=pred, sig=sig):
-            a.plot(t, meas[:, i] - pred[:, i], ".", ms=1)
-            a.axhline(3 * sig, color="r", lw=0.8)
-            a.axhline(-3 * sig, color="r", lw=0.8)
-
-        what = "angular velocity" if kind == "gyro" else "acceleration"
-        fig, ax = _per_axis_figure(plt, f"{what}: measured vs predicted (body frame)", unit, measured_and_predicted)
-        ax[0].legend(loc="upper right")
-        p = out / f"{kind}_measured_vs_predicted.png"
-        save_figure(fig, p)
-        files.append((p, f"{kind}: measured vs predicted"))
-        fig, _ = _per_axis_figure(plt, f"{kind} residuals and the +-3 sigma noise bounds (sigma = {sig:.3g} {unit})",
-                                  unit, residual)
-        p = out / f"{kind}_residuals.png"
-        save_figure(fig, p)
-        files.append((p, f"{kind} residuals vs +-3 sigma"))
-    fig, ax = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
-    for a, kind, unit in ((ax[0], "gyro", "rad/s"), (ax[1], "accel", "m/s^2")):
-        b = np.asarray(r[f"{kind}_bias"])
-        for i in range(3):
-            a.plot(t, b[:, i], label="xyz"[i])
-        a.set_ylabel(f"{kind} bias [{unit}]")
-        a.legend(loc="upper right")
-    ax[0].set_title("bias estimates")
-    ax[-1].set_xlabel("time since first IMU sample [s]")
-    p = out / "biases.png"
-    save_figure(fig, p)
-    files.append((p, "bias estimates over time"))
-    return files
-
-
-def _camera_plots(out: Path, cameras: list) -> list:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from eurocalib.report.camera_imu import reprojection_figure
+    from eurocalib.util import forked_map
 
-    files = []
-    for c in cameras:
+    t = np.asarray(r["imu_t_s"])
+
+    def per_axis(kind, unit, sig, residuals):
+        meas, pred = np.asarray(r[f"{kind}_measured"]), np.asarray(r[f"{kind}_predicted"])
+
+        def measured_and_predicted(a, i):
+            a.plot(t, meas[:, i], lw=0.6, label="measured")
+            a.plot(t, pred[:, i], lw=0.6, label="predicted")
+
+        def residual(a, i):
+            a.plot(t, meas[:, i] - pred[:, i], ".", ms=1)
+            a.axhline(3 * sig, color="r", lw=0.8)
+            a.axhline(-3 * sig, color="r", lw=0.8)
+
+        if residuals:
+            fig, _ = _per_axis_figure(plt, f"{kind} residuals and the +-3 sigma noise bounds (sigma = {sig:.3g} {unit})",
+                                      unit, residual)
+            p, caption = out / f"{kind}_residuals.png", f"{kind} residuals vs +-3 sigma"
+        else:
+            what = "angular velocity" if kind == "gyro" else "acceleration"
+            fig, ax = _per_axis_figure(plt, f"{what}: measured vs predicted (body frame)", unit, measured_and_predicted)
+            ax[0].legend(loc="upper right")
+            p, caption = out / f"{kind}_measured_vs_predicted.png", f"{kind}: measured vs predicted"
+        save_figure(fig, p)
+        return p, caption
+
+    def biases():
+        fig, ax = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
+        for a, kind, unit in ((ax[0], "gyro", "rad/s"), (ax[1], "accel", "m/s^2")):
+            b = np.asarray(r[f"{kind}_bias"])
+            for i in range(3):
+                a.plot(t, b[:, i], label="xyz"[i])
+            a.set_ylabel(f"{kind} bias [{unit}]")
+            a.legend(loc="upper right")
+        ax[0].set_title("bias estimates")
+        ax[-1].set_xlabel("time since first IMU sample [s]")
+        p = out / "biases.png"
+        save_figure(fig, p)
+        return p, "bias estimates over time"
+
+    def reprojection(c):
         p = out / f"reprojection_{c['name']}.png"
         reprojection_figure(plt, c, f"{c['name']} reprojection residuals", p)
-        files.append((p, f"{c['name']} reprojection residuals"))
-    return files
+        return p, f"{c['name']} reprojection residuals"
+
+    tasks = [functools.partial(per_axis, kind, unit, sig, residuals)
+             for kind, unit, sig in (("gyro", "rad/s", r["gyro_sigma"]), ("accel", "m/s^2", r["accel_sigma"]))
+             for residuals in (False, True)]
+    tasks += [biases] + [functools.partial(reprojection, c) for c in cameras]
+    return forked_map(lambda draw: draw(), tasks)
 
 
 IMU_INTRINSICS_KEYS = ("imu_model", "gyroscope_matrix", "accelerometer_matrix")
@@ -586,6 +589,6 @@ def write_outputs(out, problem: dict, result: CameraImuResult, report: dict | No
         mark_untrusted(out, result.problems)
     report.setdefault("motion_advice", camera_imu_report.motion_advice(report))
     write_json(out / "report.json", report)
-    images = _imu_plots(out, result.raw) + _camera_plots(out, result.cameras) if plots else []
+    images = _plots(out, result.raw, result.cameras) if plots else []
     camera_imu_report.write_html(out, report, images, recording=recording)
     return report

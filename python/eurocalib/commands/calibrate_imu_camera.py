@@ -160,7 +160,7 @@ def _calibrate(args, out, src) -> int:
     from eurocalib.errors import UntrustedResult
     from eurocalib.io import sources
     from eurocalib.report import camera_imu as camera_imu_report
-    from eurocalib.util import StageProgress, amend_comment
+    from eurocalib.util import StageProgress, amend_comment, preload_matplotlib
 
     requested = args.imu_model or camera_imu.make_options().imu_model  # the C++ default when not given
 
@@ -209,6 +209,8 @@ def _calibrate(args, out, src) -> int:
             predict_model=requested == "auto", **options)
         options["imu_model"] = cv["imu_model"]
         t_cv = time.perf_counter() - t
+    if not args.no_plots:
+        preload_matplotlib()  # on the core the solve leaves idle
     with StageProgress(NAME) as show:
         result = camera_imu.calibrate(problem, progress=show, **options)
     report = camera_imu.build_report(problem, result)
