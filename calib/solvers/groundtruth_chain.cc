@@ -10,6 +10,8 @@
 #include <ceres/manifold.h>
 #include <Eigen/Cholesky>
 
+#include "calib/core/thread_pool.h"
+
 namespace eurocalib::solvers::groundtruth {
 
 using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -50,7 +52,7 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     r.rows = r.cost->num_residuals();
     size_t jacobian_size = 0;
     for (double* x : r.params) jacobian_size += static_cast<size_t>(r.rows) * problem->ParameterBlockSize(x);
-    scratch_.resize(std::max(scratch_.size(), jacobian_size));
+    max_jacobian_size_ = std::max(max_jacobian_size_, jacobian_size);
     int hi = -1;
     for (double* x : r.params) {
       if (problem->IsParameterBlockConstant(x)) {
@@ -78,17 +80,18 @@ int ChainSystem::Column(const BlockUse& u, int first_state) const {
   return u.state < 0 ? 2 * kStateDim + u.column : (u.state - first_state) * kStateDim + u.column;
 }
 
-bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, double* cost, Eigen::VectorXd* r,
-                              Eigen::MatrixXd* J) const {
+bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, Scratch* scratch, double* cost,
+                              Eigen::VectorXd* r, Eigen::MatrixXd* J) const {
   const int m = res.rows;
   const size_t np = res.params.size();
   r->resize(m);
-  std::vector<double*>& jp = scratch_pointers_;
+  std::vector<double*>& jp = scratch->pointers;
   jp.assign(np, nullptr);
+  scratch->values.resize(max_jacobian_size_);
   size_t offset = 0;
   for (size_t p = 0; jacobian && p < np; ++p) {
     if (res.use[p] < 0) continue;
-    jp[p] = scratch_.data() + offset;
+    jp[p] = scratch->values.data() + offset;
     offset += static_cast<size_t>(m) * uses_[res.use[p]].ambient;
   }
   if (!res.cost->Evaluate(res.params.data(), r->data(), jacobian ? jp.data() : nullptr)) return false;
@@ -173,28 +176,61 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
     G_.setZero(ng, ng);
     g_.setZero(b * n_ + ng);
   }
+  // The residuals are evaluated in chunks on every core and summed and accumulated on this
+  // thread in their order (RunOrdered), so the cost and the normal equations are the same bits
+  // whatever the number of threads.
+  struct Chunk {
+    bool ok = true;
+    std::vector<double> cost;
+    std::vector<Eigen::VectorXd> r;
+    std::vector<Eigen::MatrixXd> J;
+  };
+  constexpr int kChunk = 1024;
+  const int n_res = static_cast<int>(residuals_.size());
+  const int num_chunks = (n_res + kChunk - 1) / kChunk;
+  const int threads = ResolveThreads(0, num_chunks);
+  std::vector<Scratch> scratch(threads);
   *cost = 0.0;
-  Eigen::VectorXd r;
-  Eigen::MatrixXd J;
-  for (const Residual& res : residuals_) {
-    double c = 0.0;
-    if (!EvaluateOne(res, assemble, &c, &r, &J)) return false;
-    *cost += c;
-    if (!assemble) continue;
-    switch (res.rows) {
-      case 15:
-        Accumulate<15>(res, J, r);
-        break;
-      case 6:
-        Accumulate<6>(res, J, r);
-        break;
-      case 3:
-        Accumulate<3>(res, J, r);
-        break;
-      default:
-        Accumulate<Eigen::Dynamic>(res, J, r);
-    }
-  }
+  bool ok = true;
+  RunOrdered<Chunk>(
+      num_chunks, threads, 2 * threads,
+      [&](int i, int worker) {
+        Chunk chunk;
+        const int begin = i * kChunk, end = std::min(n_res, begin + kChunk);
+        chunk.cost.resize(end - begin);
+        chunk.r.resize(end - begin);
+        chunk.J.resize(assemble ? end - begin : 0);
+        Eigen::MatrixXd unused;
+        for (int j = begin; j < end && chunk.ok; ++j) {
+          chunk.ok = EvaluateOne(residuals_[j], assemble, &scratch[worker], &chunk.cost[j - begin],
+                                 &chunk.r[j - begin], assemble ? &chunk.J[j - begin] : &unused);
+        }
+        return chunk;
+      },
+      [&](int i, Chunk&& chunk) {
+        if (!chunk.ok) return ok = false;
+        const int begin = i * kChunk;
+        for (size_t j = 0; j < chunk.cost.size(); ++j) {
+          *cost += chunk.cost[j];
+          if (!assemble) continue;
+          const Residual& res = residuals_[begin + j];
+          switch (res.rows) {
+            case 15:
+              Accumulate<15>(res, chunk.J[j], chunk.r[j]);
+              break;
+            case 6:
+              Accumulate<6>(res, chunk.J[j], chunk.r[j]);
+              break;
+            case 3:
+              Accumulate<3>(res, chunk.J[j], chunk.r[j]);
+              break;
+            default:
+              Accumulate<Eigen::Dynamic>(res, chunk.J[j], chunk.r[j]);
+          }
+        }
+        return true;
+      });
+  if (!ok) return false;
   if (assemble) {
     diag_.resize(b * n_ + ng);
     for (int k = 0; k < n_; ++k) diag_.segment<b>(k * b) = D_.middleCols<b>(k * b).diagonal();
@@ -444,10 +480,11 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
   m.residuals.resize(num_rows_);
   Eigen::VectorXd r;
   Eigen::MatrixXd J, Je;
+  Scratch scratch;
   int row = 0;
   for (const Residual& res : residuals_) {
     double c = 0.0;
-    if (!EvaluateOne(res, scores, &c, &r, &J))
+    if (!EvaluateOne(res, scores, &scratch, &c, &r, &J))
       throw std::runtime_error("ChainSystem::Marginal: residual not finite");
     m.residuals.segment(row, res.rows) = r;
     if (scores) {

@@ -90,9 +90,14 @@ class ChainSystem {
     int first_state;  // lowest state touched (-1: none)
     bool two_states;  // also first_state + 1
   };
+  // A worker's buffers for one residual's ambient Jacobians.
+  struct Scratch {
+    std::vector<double> values;
+    std::vector<double*> pointers;
+  };
   // One residual: corrected residual r (rows) and tangent Jacobian over its own columns
   // (states first_state, first_state + 1, then the globals), false when it cannot be evaluated.
-  bool EvaluateOne(const Residual& res, bool jacobian, double* cost, Eigen::VectorXd* r,
+  bool EvaluateOne(const Residual& res, bool jacobian, Scratch* scratch, double* cost, Eigen::VectorXd* r,
                    Eigen::MatrixXd* J) const;
   // The cost (and, with `assemble`, D, B, C, G and the gradient); false when not finite.
   bool Evaluate(bool assemble, double* cost);
@@ -109,10 +114,8 @@ class ChainSystem {
   ceres::Problem* problem_;
   std::vector<BlockUse> uses_;  // every free block: states first (state-major), then globals
   std::vector<Residual> residuals_;
-  std::vector<double> plus_;  // PlusJacobians at the values of the last assembling Evaluate
-  // One residual's ambient Jacobians (EvaluateOne's scratch: the solver is single-threaded).
-  mutable std::vector<double> scratch_;
-  mutable std::vector<double*> scratch_pointers_;
+  std::vector<double> plus_;      // PlusJacobians at the values of the last assembling Evaluate
+  size_t max_jacobian_size_ = 0;  // of one residual, ambient: a Scratch's size
   int n_ = 0, ng_ = 0;
   int num_rows_ = 0;
   // Normal equations (stored state after state: D_k at columns k b, B_k likewise, C_k b x ng).
