@@ -53,6 +53,17 @@ struct GravityPlus {
   }
 };
 
+// A hand-written residual's Jacobian in a rotation block's tangent (the left perturbation above),
+// J_tan, is handed to Ceres in the block's 4 ambient coordinates as J_tan P^+, with
+// P = d(Exp(d) q)/dd at 0 = 1/2 [q_w I - [q_v]x; -q_v^T] (4 x 3, x y z w rows). P^T P = I/4 for a
+// unit q, so P^+ = 4 P^T, and Ceres' product with P (PlusJacobian) gives back J_tan. Returns 4 P^T.
+inline Eigen::Matrix<double, 3, 4> RotationTangentToAmbient(const Eigen::Quaterniond& q) {
+  Eigen::Matrix<double, 3, 4> m;
+  m.leftCols<3>() = 2.0 * (q.w() * Eigen::Matrix3d::Identity() + so3::Hat<double>(q.vec()));
+  m.col(3) = -2.0 * q.vec();
+  return m;
+}
+
 // The caller owns the returned manifold, or hands it to a ceres::Problem that does. Defined in
 // manifolds.cc: the autodiff manifolds are instantiated there once, not in every includer.
 ceres::Manifold* NewRotationManifold();

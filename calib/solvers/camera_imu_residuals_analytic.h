@@ -16,9 +16,8 @@
 //     dr_g/dm_g,k = -E_k w_b,  dr_a/dm_a,k = -E_k f_R    (M linear in its params: M = sum m_k E_k)
 //   (without IMU matrices M_g = M_a = I and s = 1), all times 1/sigma.
 //
-// A rotation block's tangent Jacobian J_tan (left perturbation, calib/core/manifolds.h) is handed
-// to Ceres in its 4 ambient coordinates as J_tan 4 P^T, P = d(Exp(d) q)/dd at 0 =
-// 1/2 [q_w I - [q_v]x; -q_v^T] with P^T P = I/4: Ceres' product with P gives back J_tan.
+// A rotation block's tangent Jacobian goes to Ceres through RotationTangentToAmbient
+// (calib/core/manifolds.h).
 #pragma once
 
 #include <algorithm>
@@ -29,17 +28,10 @@
 #include <ceres/cost_function.h>
 #include <ceres/jet.h>
 
+#include "calib/core/manifolds.h"
 #include "calib/solvers/camera_imu_residuals.h"
 
 namespace eurocalib::solvers::camera_imu_internal {
-
-// 4 P^T of a unit quaternion (see above): tangent Jacobian times this = ambient Jacobian.
-inline Eigen::Matrix<double, 3, 4> TangentToAmbient(const Eigen::Quaterniond& q) {
-  Eigen::Matrix<double, 3, 4> m;
-  m.leftCols<3>() = 2.0 * (q.w() * Eigen::Matrix3d::Identity() + so3::Hat<double>(q.vec()));
-  m.col(3) = -2.0 * q.vec();
-  return m;
-}
 
 // ImuFunctor<N> (same blocks, same residuals) with the Jacobians stated above.
 template <int N>
@@ -119,7 +111,7 @@ class ImuCost : public ceres::CostFunction {
     for (int j = 0; j < N; ++j) {
       if (jacobians[j] == nullptr) continue;
       out(j, 4) = W * j_rot.template middleCols<3>(3 * j) *
-                  TangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[j]));
+                  RotationTangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[j]));
     }
     const Matrix3d MaRt = Ma * Rt;
     for (int j = 0; j < N; ++j) {
@@ -286,12 +278,12 @@ class FramePoseCost : public ceres::CostFunction {
         out.setZero();
       } else if (b < kKnots) {
         out = de_da * d_rot.template middleCols<3>(3 * (j - j0)) *
-              TangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[b]));
+              RotationTangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[b]));
       } else if (b < 2 * kKnots) {
         out = weight[j - j0] * de_dt;
       } else if (b == 2 * kKnots) {
         out = (de_deps * R_wb - de_dt * R_wb * so3::Hat<double>(r_t_rc)) *
-              TangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[b]));
+              RotationTangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[b]));
       } else if (b == 2 * kKnots + 1) {
         out = de_dt * R_wb;
       } else {

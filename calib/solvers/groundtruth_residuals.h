@@ -129,10 +129,9 @@ class ImuStepGravity {
 //   dacc/dd_k = -[R_mid a]x,  dacc/dbg_k = R_mid [a]x Jr(w dt/2) dt/2,  dacc/dba_k = -R_mid,
 //   dacc/dg = I,  g = (g0 + dg) q_wg (0, 0, -1),
 // r_p = p_k1 - p_k - v_k dt - acc dt^2/2, r_v = v_k1 - v_k - acc dt, and the bias rows are
-// differences. A rotation block's Jacobian is handed to Ceres in its 4 ambient coordinates as
-// J_tan P^+, P = d(Exp(d) q)/dd at 0 = 1/2 [q_w I - [q_v]x; -q_v^T] (4 x 3) with P^T P = I/4, so
-// P^+ = 4 P^T and Ceres' product with P gives back J_tan; the gravity block's is the exact
-// derivative of Eigen's q * v = v + 2 q_w (q_v x v) + 2 q_v x (q_v x v) in its 4 coordinates.
+// differences. A rotation block's Jacobian goes to Ceres through RotationTangentToAmbient
+// (calib/core/manifolds.h); the gravity block's is the exact derivative of Eigen's q * v = v + 2 q_w (q_v x
+// v) + 2 q_v x (q_v x v) in its 4 coordinates.
 class ImuStepGravityAnalytic : public ceres::SizedCostFunction<15, 4, 12, 4, 12, 4, 1> {
  public:
   ImuStepGravityAnalytic(const imu::ImuStepResidual& step, const Eigen::Vector3d& gyro_mean,
@@ -187,10 +186,7 @@ class ImuStepGravityAnalytic : public ceres::SizedCostFunction<15, 4, 12, 4, 12,
       j = m;
     };
     auto rotation = [&](const Eigen::Matrix<double, 15, 3>& jt, const Eigen::Quaterniond& q, double* out) {
-      Eigen::Matrix<double, 3, 4> Q;  // 4 P^T
-      Q.leftCols<3>() = 2.0 * (q.w() * I + so3::Hat<double>(q.vec()));
-      Q.col(3) = -2.0 * q.vec();
-      put(out, W * jt * Q);
+      put(out, W * jt * RotationTangentToAmbient(q));
     };
     if (jacobians[0] != nullptr) rotation(j_q0, q0, jacobians[0]);
     if (jacobians[1] != nullptr) put(jacobians[1], W * j_s0);
