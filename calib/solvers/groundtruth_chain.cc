@@ -74,6 +74,15 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     num_rows_ += r.rows;
     residuals_.push_back(std::move(r));
   }
+  // Residuals touching no state last; the rest by their first state (stable: the problem's
+  // order among equals).
+  eval_order_.resize(residuals_.size());
+  for (size_t i = 0; i < eval_order_.size(); ++i) eval_order_[i] = static_cast<int>(i);
+  auto key = [&](int i) {
+    const int s = residuals_[i].first_state;
+    return s < 0 ? n_ : s;
+  };
+  std::stable_sort(eval_order_.begin(), eval_order_.end(), [&](int a, int c) { return key(a) < key(c); });
 }
 
 int ChainSystem::Column(const BlockUse& u, int first_state) const {
@@ -136,30 +145,42 @@ bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, Scratch* scrat
   return true;
 }
 
+ChainSystem::Partial::Partial(int first, int last, int ng)
+    : k0(first),
+      num_states(last - first + 1),
+      D(Eigen::MatrixXd::Zero(kStateDim, kStateDim * num_states)),
+      B(Eigen::MatrixXd::Zero(kStateDim, kStateDim * std::max(num_states - 1, 0))),
+      C(Eigen::MatrixXd::Zero(kStateDim, ng * num_states)),
+      G(Eigen::MatrixXd::Zero(ng, ng)),
+      g(Eigen::VectorXd::Zero(kStateDim * num_states + ng)) {}
+
 // The blocks of J^T J and J^T r one residual of M rows touches, in fixed-size products (M the
-// residual's rows: the IMU step's 15 and the tracker's 6 and 3 are compiled, others dynamic).
+// residual's rows: the IMU step's 15 and the tracker's 6 and 3 are compiled, others dynamic),
+// coefficient-based (lazyProduct): at 15 x 15 Eigen's blocked GEMM spends more on packing than on
+// the products.
 template <int M>
-void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, const Eigen::VectorXd& rd) {
+void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, const Eigen::VectorXd& rd,
+                             Partial* eq) const {
   constexpr int b = kStateDim;
   const int ng = ng_;
   const Eigen::Matrix<double, M, Eigen::Dynamic> J = Jd;
   const Eigen::Matrix<double, M, 1> r = rd;
   const Eigen::Matrix<double, M, b> J0 = J.template leftCols<b>(), J1 = J.template middleCols<b>(b);
   const Eigen::Matrix<double, M, Eigen::Dynamic> Jg = J.rightCols(ng);
-  const int k = res.first_state;
-  if (k >= 0) {
-    D_.middleCols<b>(k * b).noalias() += J0.transpose() * J0;
-    C_.middleCols(k * ng, ng).noalias() += J0.transpose().lazyProduct(Jg);
-    g_.segment<b>(k * b).noalias() += J0.transpose() * r;
+  const int k = res.first_state - eq->k0;
+  if (res.first_state >= 0) {
+    eq->D.middleCols<b>(k * b).noalias() += J0.transpose().lazyProduct(J0);
+    eq->C.middleCols(k * ng, ng).noalias() += J0.transpose().lazyProduct(Jg);
+    eq->g.segment<b>(k * b).noalias() += J0.transpose() * r;
     if (res.two_states) {
-      D_.middleCols<b>((k + 1) * b).noalias() += J1.transpose() * J1;
-      B_.middleCols<b>(k * b).noalias() += J0.transpose() * J1;
-      C_.middleCols((k + 1) * ng, ng).noalias() += J1.transpose().lazyProduct(Jg);
-      g_.segment<b>((k + 1) * b).noalias() += J1.transpose() * r;
+      eq->D.middleCols<b>((k + 1) * b).noalias() += J1.transpose().lazyProduct(J1);
+      eq->B.middleCols<b>(k * b).noalias() += J0.transpose().lazyProduct(J1);
+      eq->C.middleCols((k + 1) * ng, ng).noalias() += J1.transpose().lazyProduct(Jg);
+      eq->g.segment<b>((k + 1) * b).noalias() += J1.transpose() * r;
     }
   }
-  G_.noalias() += Jg.transpose().lazyProduct(Jg);
-  g_.tail(ng).noalias() += Jg.transpose() * r;
+  eq->G.noalias() += Jg.transpose().lazyProduct(Jg);
+  eq->g.tail(ng).noalias() += Jg.transpose() * r;
 }
 
 bool ChainSystem::Evaluate(bool assemble, double* cost) {
@@ -176,17 +197,18 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
     G_.setZero(ng, ng);
     g_.setZero(b * n_ + ng);
   }
-  // The residuals are evaluated in chunks on every core and summed and accumulated on this
-  // thread in their order (RunOrdered), so the cost and the normal equations are the same bits
-  // whatever the number of threads.
+  // The residuals, in the order of their first state (eval_order_), are evaluated and
+  // accumulated in chunks on every core: a chunk's residuals touch a short run of states, so
+  // its share of the normal equations is a small partial system. The partial sums are added on
+  // this thread in the chunks' order (RunOrdered), so the cost and the normal equations are the
+  // same bits whatever the number of threads.
   struct Chunk {
     bool ok = true;
-    std::vector<double> cost;
-    std::vector<Eigen::VectorXd> r;
-    std::vector<Eigen::MatrixXd> J;
+    double cost = 0.0;
+    Partial eq;
   };
   constexpr int kChunk = 1024;
-  const int n_res = static_cast<int>(residuals_.size());
+  const int n_res = static_cast<int>(eval_order_.size());
   const int num_chunks = (n_res + kChunk - 1) / kChunk;
   const int threads = ResolveThreads(0, num_chunks);
   std::vector<Scratch> scratch(threads);
@@ -197,37 +219,54 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
       [&](int i, int worker) {
         Chunk chunk;
         const int begin = i * kChunk, end = std::min(n_res, begin + kChunk);
-        chunk.cost.resize(end - begin);
-        chunk.r.resize(end - begin);
-        chunk.J.resize(assemble ? end - begin : 0);
-        Eigen::MatrixXd unused;
+        Scratch& s = scratch[worker];
+        if (assemble) {
+          // States first_state .. first_state + 1 of the chunk's residuals (sorted; those
+          // touching no state come last and use an empty range).
+          int first = n_, last = -1;
+          for (int j = begin; j < end; ++j) {
+            const Residual& res = residuals_[eval_order_[j]];
+            if (res.first_state < 0) continue;
+            first = std::min(first, res.first_state);
+            last = std::max(last, res.first_state + (res.two_states ? 1 : 0));
+          }
+          if (last < 0) first = last = 0;
+          chunk.eq = Partial(first, last, ng);
+        }
         for (int j = begin; j < end && chunk.ok; ++j) {
-          chunk.ok = EvaluateOne(residuals_[j], assemble, &scratch[worker], &chunk.cost[j - begin],
-                                 &chunk.r[j - begin], assemble ? &chunk.J[j - begin] : &unused);
+          const Residual& res = residuals_[eval_order_[j]];
+          double c = 0.0;
+          chunk.ok = EvaluateOne(res, assemble, &s, &c, &s.r, &s.J);
+          chunk.cost += c;
+          if (!chunk.ok || !assemble) continue;
+          switch (res.rows) {
+            case 15:
+              Accumulate<15>(res, s.J, s.r, &chunk.eq);
+              break;
+            case 6:
+              Accumulate<6>(res, s.J, s.r, &chunk.eq);
+              break;
+            case 3:
+              Accumulate<3>(res, s.J, s.r, &chunk.eq);
+              break;
+            default:
+              Accumulate<Eigen::Dynamic>(res, s.J, s.r, &chunk.eq);
+          }
         }
         return chunk;
       },
-      [&](int i, Chunk&& chunk) {
+      [&](int, Chunk&& chunk) {
         if (!chunk.ok) return ok = false;
-        const int begin = i * kChunk;
-        for (size_t j = 0; j < chunk.cost.size(); ++j) {
-          *cost += chunk.cost[j];
-          if (!assemble) continue;
-          const Residual& res = residuals_[begin + j];
-          switch (res.rows) {
-            case 15:
-              Accumulate<15>(res, chunk.J[j], chunk.r[j]);
-              break;
-            case 6:
-              Accumulate<6>(res, chunk.J[j], chunk.r[j]);
-              break;
-            case 3:
-              Accumulate<3>(res, chunk.J[j], chunk.r[j]);
-              break;
-            default:
-              Accumulate<Eigen::Dynamic>(res, chunk.J[j], chunk.r[j]);
-          }
-        }
+        *cost += chunk.cost;
+        if (!assemble) return true;
+        const Partial& eq = chunk.eq;
+        const int k0 = eq.k0, nk = eq.num_states;
+        D_.middleCols(k0 * b, nk * b) += eq.D;
+        if (nk > 1) B_.middleCols(k0 * b, (nk - 1) * b) += eq.B;
+        C_.middleCols(k0 * ng, nk * ng) += eq.C;
+        G_ += eq.G;
+        g_.segment(k0 * b, nk * b) += eq.g.head(nk * b);
+        g_.tail(ng) += eq.g.tail(ng);
         return true;
       });
   if (!ok) return false;
@@ -255,7 +294,7 @@ bool ChainSystem::Factor(double mu, bool with_globals) {
     Dk.diagonal() += mu * diag_.segment<b>(k * b);
     Ck = C_.middleCols(k * ng, ng);
     if (k > 0) {
-      Dk.noalias() -= Up.transpose() * Up;
+      Dk.noalias() -= Up.transpose().lazyProduct(Up);
       Ck.noalias() -= Up.transpose().lazyProduct(Vk);
     }
     const Eigen::LLT<Block> llt(Dk);

@@ -94,6 +94,17 @@ class ChainSystem {
   struct Scratch {
     std::vector<double> values;
     std::vector<double*> pointers;
+    Eigen::VectorXd r;
+    Eigen::MatrixXd J;
+  };
+  // The normal equations' blocks of states k0 .. k0 + num_states - 1 and of the globals (g:
+  // those states' gradient, then the globals').
+  struct Partial {
+    Partial() = default;
+    Partial(int first, int last, int ng);
+    int k0 = 0, num_states = 0;
+    Eigen::MatrixXd D, B, C, G;
+    Eigen::VectorXd g;
   };
   // One residual: corrected residual r (rows) and tangent Jacobian over its own columns
   // (states first_state, first_state + 1, then the globals), false when it cannot be evaluated.
@@ -102,7 +113,7 @@ class ChainSystem {
   // The cost (and, with `assemble`, D, B, C, G and the gradient); false when not finite.
   bool Evaluate(bool assemble, double* cost);
   template <int M>
-  void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r);
+  void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r, Partial* eq) const;
   // The block Cholesky of H + mu diag(H) (clamped); false when not positive definite.
   bool Factor(double mu, bool with_globals);
   Eigen::VectorXd Step() const;  // solves (H + mu diag) d = -g with the last factors
@@ -114,6 +125,7 @@ class ChainSystem {
   ceres::Problem* problem_;
   std::vector<BlockUse> uses_;  // every free block: states first (state-major), then globals
   std::vector<Residual> residuals_;
+  std::vector<int> eval_order_;   // residuals_ by first state: chunks touch short runs of states
   std::vector<double> plus_;      // PlusJacobians at the values of the last assembling Evaluate
   size_t max_jacobian_size_ = 0;  // of one residual, ambient: a Scratch's size
   int n_ = 0, ng_ = 0;
