@@ -162,7 +162,7 @@ def _run(args, out, src) -> int:
     from eurocalib.commands import check_solver_options
     from eurocalib.errors import UntrustedResult
     from eurocalib.io import sources
-    from eurocalib.util import StageProgress
+    from eurocalib.util import StageProgress, preload_matplotlib
 
     fields = {groundtruth.OPTION_FIELDS[k]: v for k, v in _solver_options(args).items()}
     check_solver_options(groundtruth.options_from_fields, SOLVER_FLAGS, **fields)  # before any long work
@@ -187,6 +187,8 @@ def _run(args, out, src) -> int:
                                    "applied": "w = M_g^-1 w_raw, f = M_a^-1 a_raw before the smoother"}
         print(f"{args.imu}: IMU intrinsics ({intrinsics['imu_model']}) from {intrinsics['path']} applied to the raw "
               f"samples")
+    if not args.no_plots:
+        preload_matplotlib()  # on the core the solve leaves idle
     with StageProgress(NAME) as show:
         r = groundtruth.align(ds, sensor=sensor, imu=args.imu, **_solver_options(args), progress=show,
                               imu_intrinsics=intrinsics, tracker_noise=tracker_noise)

@@ -109,20 +109,24 @@ def _plot_biases(plt, r):
 
 def write_plots(out: str | os.PathLike, r, comparison: dict | None = None) -> list:
     """The PNG plots of data_specs/align_groundtruth_report.md of r (an
-    eurocalib.groundtruth.AlignmentResult); returns their names under OUT."""
+    eurocalib.groundtruth.AlignmentResult); returns their names under OUT. The figures are drawn
+    on every core (util.forked_map: matplotlib holds the GIL, so threads would not overlap them)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eurocalib.util import save_figure
+    from eurocalib.util import forked_map, save_figure
 
-    figures = {"offset_search.png": _plot_search(plt, r), "offset_over_time.png": _plot_offset(plt, r),
-               "residuals.png": _plot_residuals(plt, r), "trajectory.png": _plot_trajectory(plt, r, comparison),
-               "biases.png": _plot_biases(plt, r)}
-    for name, fig in figures.items():
-        save_figure(fig, Path(out) / name)
-    return list(figures)
+    figures = {"offset_search.png": lambda: _plot_search(plt, r), "offset_over_time.png": lambda: _plot_offset(plt, r),
+               "residuals.png": lambda: _plot_residuals(plt, r),
+               "trajectory.png": lambda: _plot_trajectory(plt, r, comparison), "biases.png": lambda: _plot_biases(plt, r)}
+
+    def draw(name):
+        save_figure(figures[name](), Path(out) / name)
+        return name
+
+    return forked_map(draw, list(figures))
 
 
 # ---------------------------------------------------------------------------------------------
