@@ -76,6 +76,19 @@ so3::Vec3<T> GravityInWorld(const T* world_q_gravity, double magnitude) {
   return q * so3::Vec3<T>(T(0), T(0), T(-magnitude));
 }
 
+// d (q * (0, 0, -1)) / d (q_x, q_y, q_z, q_w): the gravity direction's exact derivative in the
+// block's 4 coordinates, from Eigen's q * v = v + 2 q_w (q_v x v) + 2 q_v x (q_v x v). A
+// hand-written residual's Jacobian d r / d g_W times this times |g| is its ambient Jacobian in the
+// gravity block.
+inline Eigen::Matrix<double, 3, 4> GravityDirectionJacobian(const Eigen::Quaterniond& q) {
+  const Eigen::Vector3d v(0.0, 0.0, -1.0), u = q.vec();
+  Eigen::Matrix<double, 3, 4> m;
+  m.leftCols<3>() = -2.0 * q.w() * so3::Hat<double>(v) - 2.0 * so3::Hat<double>(u.cross(v)) -
+                    2.0 * so3::Hat<double>(u) * so3::Hat<double>(v);
+  m.col(3) = 2.0 * u.cross(v);
+  return m;
+}
+
 // The gravity block whose g_W points along `gravity_in_world` (any length > 0): the shortest
 // rotation taking -z to that direction.
 // (Out of line: FromTwoVectors instantiates Eigen's SVD, seconds of compile time per includer.)

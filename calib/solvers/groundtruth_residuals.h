@@ -21,6 +21,7 @@
 #include <vector>
 
 #include <ceres/autodiff_cost_function.h>
+#include <ceres/sized_cost_function.h>
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
@@ -130,8 +131,7 @@ class ImuStepGravity {
 //   dacc/dg = I,  g = (g0 + dg) q_wg (0, 0, -1),
 // r_p = p_k1 - p_k - v_k dt - acc dt^2/2, r_v = v_k1 - v_k - acc dt, and the bias rows are
 // differences. A rotation block's Jacobian goes to Ceres through RotationTangentToAmbient
-// (calib/core/manifolds.h); the gravity block's is the exact derivative of Eigen's q * v = v + 2 q_w (q_v x
-// v) + 2 q_v x (q_v x v) in its 4 coordinates.
+// (calib/core/manifolds.h), the gravity block's through GravityDirectionJacobian.
 class ImuStepGravityAnalytic : public ceres::SizedCostFunction<15, 4, 12, 4, 12, 4, 1> {
  public:
   ImuStepGravityAnalytic(const imu::ImuStepResidual& step, const Eigen::Vector3d& gyro_mean,
@@ -192,17 +192,9 @@ class ImuStepGravityAnalytic : public ceres::SizedCostFunction<15, 4, 12, 4, 12,
     if (jacobians[1] != nullptr) put(jacobians[1], W * j_s0);
     if (jacobians[2] != nullptr) rotation(j_q1, q1, jacobians[2]);
     if (jacobians[3] != nullptr) put(jacobians[3], W * j_s1);
-    const Vector3d v(0.0, 0.0, -1.0), u = qg.vec();
-    if (jacobians[4] != nullptr) {
-      // d (q * v) / d (q_x, q_y, q_z, q_w), then times |g|.
-      Eigen::Matrix<double, 3, 4> dgq;
-      dgq.leftCols<3>() = -2.0 * qg.w() * so3::Hat<double>(v) - 2.0 * so3::Hat<double>(u.cross(v)) -
-                          2.0 * so3::Hat<double>(u) * so3::Hat<double>(v);
-      dgq.col(3) = 2.0 * u.cross(v);
-      put(jacobians[4], W * j_g * dgq * (g0_ + x[5][0]));
-    }
+    if (jacobians[4] != nullptr) put(jacobians[4], W * j_g * GravityDirectionJacobian(qg) * (g0_ + x[5][0]));
     if (jacobians[5] != nullptr) {
-      const Eigen::Matrix<double, 15, 1> jd = W * j_g * (qg * v);
+      const Eigen::Matrix<double, 15, 1> jd = W * j_g * (qg * Vector3d(0.0, 0.0, -1.0));
       std::copy(jd.data(), jd.data() + 15, jacobians[5]);
     }
     return true;
@@ -314,6 +306,47 @@ class TrackerPositionResidual {
   double dt0_, wa_, wb_;
   Eigen::Vector3d gyro_, accel_, p_;
   double g_, inv_sp_;
+};
+
+// The two tracker residuals above with hand-written Jacobians (those functors, differentiated
+// automatically, are their test). With w = gyro - b_g, f = accel - b_a, E = Exp(w tau),
+// R = R_k E, a_W = R_k f + g_W, p = p_k + v_k tau + a_W tau^2/2, e_p = p + R t_BS - p_RS and
+// e_R = Log(X), X = R_RS^T R R_BS, in the left tangents of R_k and R_BS (Exp(d) R):
+//   d e_p / d R_k = -[R_k f]x tau^2/2 - [R t_BS]x,  d e_p / d p_k = I,  d e_p / d v_k = tau I,
+//   d e_p / d b_g = R [t_BS]x J_r(w tau) tau  (Exp((w - d) tau) = E Exp(-J_r(w tau) tau d)),
+//   d e_p / d b_a = -R_k tau^2/2,  d e_p / d g_W = tau^2/2 I,  d e_p / d t_BS = R,
+//   d e_p / d tau = v_k + a_W tau + R (w x t_BS);
+// and with K = J_r(e_R)^-1 R_BS^T (a right perturbation Exp(u) of X moves e_R by J_r(e_R)^-1 u):
+//   d e_R / d R_k = K R^T  (Exp(d) R = R Exp(R^T d)),  d e_R / d b_g = -K J_r(w tau) tau,
+//   d e_R / d R_BS = K,  d e_R / d tau = K w.
+// The offsets enter through tau = dt0 + w_a o_a + w_b o_b.
+template <bool kPose>
+class TrackerResidualAnalytic
+    : public std::conditional_t<kPose, ceres::SizedCostFunction<6, 4, 12, 4, 4, 3, 1, 1>,
+                                ceres::SizedCostFunction<3, 4, 12, 4, 3, 1, 1>> {
+ public:
+  // As TrackerPoseResidual's (kPose) or TrackerPositionResidual's arguments (q and inv_sr unused).
+  TrackerResidualAnalytic(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro,
+                          const Eigen::Vector3d& accel, const Eigen::Vector3d& p, const Eigen::Quaterniond& q,
+                          double g, double inv_sp, double inv_sr)
+      : dt0_(dt0),
+        wa_(w.wa),
+        wb_(w.wb),
+        gyro_(gyro),
+        accel_(accel),
+        p_(p),
+        q_(q),
+        g_(g),
+        inv_sp_(inv_sp),
+        inv_sr_(inv_sr) {}
+
+  bool Evaluate(double const* const* x, double* residuals, double** jacobians) const override;
+
+ private:
+  double dt0_, wa_, wb_;
+  Eigen::Vector3d gyro_, accel_, p_;
+  Eigen::Quaterniond q_;
+  double g_, inv_sp_, inv_sr_;
 };
 
 }  // namespace eurocalib::solvers::groundtruth
