@@ -5,6 +5,7 @@ Commands (default options, each a fresh process, best of --repeats; peak RSS fro
   calibrate-cameras     real imu_april, cam0 + cam1 from its detections
   calibrate-imu-camera  real imu_april, intrinsics from the V1_01 reference
   align-groundtruth     real V2_03_difficult, vicon0, the whole 117 s flight
+  the three above again with --cross-validate (the recording's halves solved too)
   imu-noise             a synthetic 3 h, 200 Hz static log (--hours)
   detect                a rendered 752x480 AprilGrid sequence (--frames), --jobs 2
 Baselines, measured here:
@@ -12,7 +13,7 @@ Baselines, measured here:
   numpy.loadtxt + allantools.oadev of the same 3 h log (six columns, the same taus),
   bare AprilTag 3 (in memory, 2 threads) and cv2.imread (2 threads) of the same PNG files.
 Targets (issue's): calibrate-imu-camera <= 8 s and 1.5 GB; align-groundtruth <= 6 s and 0.5 GB;
-calibrate-cameras <= 4 s; imu-noise <= 0.5x its baseline; detect >= 0.3x the imread rate.
+calibrate-cameras <= 4 s; each of the three with --cross-validate <= 2x its plain run; imu-noise <= 0.5x its baseline; detect >= 0.3x the imread rate.
 Usage: bench_performance.py [--write PATH | --print-only] [--repeats 1] [--hours 3] [--frames 200]
 Prints the table and writes it into README.md (or PATH) between its performance markers: `make bench`
 regenerates the README's table.
@@ -120,18 +121,24 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         det = april / "detections"
-        wall, mb = run(eurocalib + ["calibrate-cameras", april, "--detections", det, "--target",
-                                    april / "april_6x6.yaml", "-o", tmp / "cc"], args.repeats)
-        t_cv = opencv_baseline(april)
-        row("calibrate-cameras", "imu_april, 2 cameras, 358k corners", wall, mb,
-            f"OpenCV calibrateCamera, 150 frames of cam0: {t_cv:.1f} s", lambda w, m: w <= 4)
-        wall, mb = run(eurocalib + ["calibrate-imu-camera", april, "--detections", det, "--target",
-                                    april / "april_6x6.yaml", "--intrinsics-from", v1, "--cameras", "cam0,cam1",
-                                    "-o", tmp / "ic"], args.repeats)
-        row("calibrate-imu-camera", "imu_april, 2 cameras", wall, mb, "Kalibr's C++ port: 84 s (reported; not run here)",
-            lambda w, m: w <= 8 and m <= 1536)
-        wall, mb = run(eurocalib + ["align-groundtruth", v203, "--sensor", "vicon0", "-o", tmp / "gt"], args.repeats)
-        row("align-groundtruth", "V2_03, vicon0, 117 s", wall, mb, "", lambda w, m: w <= 6 and m <= 512)
+        solves = [  # (command, data, arguments, baseline, limit)
+            ("calibrate-cameras", "imu_april, 2 cameras, 358k corners",
+             [april, "--detections", det, "--target", april / "april_6x6.yaml"],
+             lambda: f"OpenCV calibrateCamera, 150 frames of cam0: {opencv_baseline(april):.1f} s", lambda w, m: w <= 4),
+            ("calibrate-imu-camera", "imu_april, 2 cameras",
+             [april, "--detections", det, "--target", april / "april_6x6.yaml", "--intrinsics-from", v1, "--cameras",
+              "cam0,cam1"], lambda: "Kalibr's C++ port: 84 s (reported; not run here)", lambda w, m: w <= 8 and m <= 1536),
+            ("align-groundtruth", "V2_03, vicon0, 117 s", [v203, "--sensor", "vicon0"], lambda: "",
+             lambda w, m: w <= 6 and m <= 512),
+        ]
+        # The honesty work within the same budget: a cross-validated run (the halves solved too)
+        # costs at most twice the plain run of the same bench.
+        for i, (name, data, cmd, baseline, limit) in enumerate(solves):
+            wall, mb = run(eurocalib + [name, *cmd, "-o", tmp / f"plain{i}"], args.repeats)
+            row(name, data, wall, mb, baseline(), limit)
+            wall_cv, mb_cv = run(eurocalib + [name, *cmd, "--cross-validate", "-o", tmp / f"cv{i}"], args.repeats)
+            row(f"{name} --cross-validate", data, wall_cv, mb_cv,
+                f"the plain run above: {wall_cv / wall:.2f}x (target <= 2)", lambda w, m, plain=wall: w <= 2 * plain)
 
         log = tmp / "static"
         synthetic.generate(log, "imu_static", seed=2718281, duration=args.hours * 3600.0)
