@@ -503,18 +503,26 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
     const OffsetWeights w = basis_.At(tr_.t[j]);
     double* oa = w.a >= 0 ? &x_.offset[w.a] : &x_.zero;
     double* ob = w.b >= 0 ? &x_.offset[w.b] : &x_.zero;
-    const double dt0 = tr_.t[j] - imu_t_[k];
     ceres::LossFunction* loss = robust ? new ceres::HuberLoss(3.0) : nullptr;
+    groundtruth::TrackerSample c;
+    c.dt0 = tr_.t[j] - imu_t_[k];
+    c.wa = w.wa;
+    c.wb = w.wb;
+    c.gyro = Gyro(k);
+    c.accel = Accel(k);
+    c.p = tr_.p[j];
+    c.g = opt_.gravity_magnitude;
+    c.inv_sp = 1.0 / sigma_p_;
     if (pose_) {
-      b.tracker_blocks.push_back(p.AddResidualBlock(
-          groundtruth::TrackerPoseResidual::Create(dt0, w, Gyro(k), Accel(k), tr_.p[j], tr_.q[j],
-                                                   opt_.gravity_magnitude, 1.0 / sigma_p_, 1.0 / sigma_r_),
-          loss, x_.q[s].data(), x_.s[s].data(), g, x_.q_bs.data(), x_.t_bs.data(), oa, ob));
+      c.q = tr_.q[j];
+      c.inv_sr = 1.0 / sigma_r_;
+      b.tracker_blocks.push_back(p.AddResidualBlock(groundtruth::TrackerPoseResidual::Create(c), loss,
+                                                    x_.q[s].data(), x_.s[s].data(), g, x_.q_bs.data(),
+                                                    x_.t_bs.data(), oa, ob));
     } else {
-      b.tracker_blocks.push_back(
-          p.AddResidualBlock(groundtruth::TrackerPositionResidual::Create(
-                                 dt0, w, Gyro(k), Accel(k), tr_.p[j], opt_.gravity_magnitude, 1.0 / sigma_p_),
-                             loss, x_.q[s].data(), x_.s[s].data(), g, x_.t_bs.data(), oa, ob));
+      b.tracker_blocks.push_back(p.AddResidualBlock(groundtruth::TrackerPositionResidual::Create(c), loss,
+                                                    x_.q[s].data(), x_.s[s].data(), g, x_.t_bs.data(), oa,
+                                                    ob));
     }
     b.tracker_sample.push_back(static_cast<int>(j));
     b.block_time[b.tracker_blocks.back()] = imu_t_[k];

@@ -9,19 +9,12 @@ ceres::CostFunction* ImuStepGravity::Create(const imu::ImuStepResidual& step, do
       new ImuStepGravity(step, dt));
 }
 
-ceres::CostFunction* TrackerPoseResidual::Create(double dt0, const OffsetWeights& w,
-                                                 const Eigen::Vector3d& gyro, const Eigen::Vector3d& accel,
-                                                 const Eigen::Vector3d& p, const Eigen::Quaterniond& q,
-                                                 double g, double inv_sp, double inv_sr) {
-  return new TrackerResidualAnalytic<true>(dt0, w, gyro, accel, p, q, g, inv_sp, inv_sr);
+ceres::CostFunction* TrackerPoseResidual::Create(const TrackerSample& c) {
+  return new TrackerResidualAnalytic<true>(c);
 }
 
-ceres::CostFunction* TrackerPositionResidual::Create(double dt0, const OffsetWeights& w,
-                                                     const Eigen::Vector3d& gyro,
-                                                     const Eigen::Vector3d& accel, const Eigen::Vector3d& p,
-                                                     double g, double inv_sp) {
-  return new TrackerResidualAnalytic<false>(dt0, w, gyro, accel, p, Eigen::Quaterniond::Identity(), g, inv_sp,
-                                            0.0);
+ceres::CostFunction* TrackerPositionResidual::Create(const TrackerSample& c) {
+  return new TrackerResidualAnalytic<false>(c);
 }
 
 template <bool kPose>
@@ -31,46 +24,47 @@ bool TrackerResidualAnalytic<kPose>::Evaluate(double const* const* x, double* re
   using Eigen::Vector3d;
   constexpr int kRows = kPose ? 6 : 3;
   constexpr int kT = kPose ? 4 : 3;  // the t_BS block; the two offsets follow it
-  const double tau = dt0_ + wa_ * x[kT + 1][0] + wb_ * x[kT + 2][0];
-  const Vector3d g_w = GravityInWorld(x[2], g_);
+  const double tau = c_.dt0 + c_.wa * x[kT + 1][0] + c_.wb * x[kT + 2][0];
+  const Vector3d g_w = GravityInWorld(x[2], c_.g);
   Eigen::Quaterniond q_rb;
   Vector3d p_rb;
-  imu::PropagatePose(x[0], x[1], g_w, gyro_, accel_, tau, &q_rb, &p_rb);
+  imu::PropagatePose(x[0], x[1], g_w, c_.gyro, c_.accel, tau, &q_rb, &p_rb);
   const Eigen::Map<const Vector3d> t_bs(x[kT]);
   Eigen::Map<Eigen::Matrix<double, kRows, 1>> r(residuals);
-  r.template head<3>() = (p_rb + q_rb * t_bs - p_) * inv_sp_;
+  r.template head<3>() = (p_rb + q_rb * t_bs - c_.p) * c_.inv_sp;
   Vector3d e_r = Vector3d::Zero();
   if constexpr (kPose) {
     const Eigen::Map<const Eigen::Quaterniond> q_bs(x[3]);
-    e_r = so3::Log<double>(q_.conjugate() * (q_rb * q_bs));
-    r.template tail<3>() = e_r * inv_sr_;
+    e_r = so3::Log<double>(c_.q.conjugate() * (q_rb * q_bs));
+    r.template tail<3>() = e_r * c_.inv_sr;
   }
   if (jacobians == nullptr) return true;
   const Eigen::Map<const Eigen::Quaterniond> q_k(x[0]);
   const Eigen::Map<const Vector3d> v_k(x[1] + 3), bg(x[1] + 6), ba(x[1] + 9);
-  const Vector3d w = gyro_ - bg;
+  const Vector3d w = c_.gyro - bg;
   const Matrix3d R_k = q_k.toRotationMatrix(), R = q_rb.toRotationMatrix();
   const Vector3d R_t = R * t_bs;
-  const Vector3d a_w = R_k * (accel_ - ba) + g_w;
+  const Vector3d a_w = R_k * (c_.accel - ba) + g_w;
   const Matrix3d jr_w = so3::RightJacobian(w * tau);
   const double h = 0.5 * tau * tau;
   Matrix3d K = Matrix3d::Zero();
   if constexpr (kPose) {
     const Eigen::Map<const Eigen::Quaterniond> q_bs(x[3]);
-    K = so3::RightJacobian(e_r).inverse() * q_bs.toRotationMatrix().transpose() * inv_sr_;
+    K = so3::RightJacobian(e_r).inverse() * q_bs.toRotationMatrix().transpose() * c_.inv_sr;
   }
   // Whitened tangent Jacobians, rows e_p (and e_R).
   using Rows3 = Eigen::Matrix<double, kRows, 3>;
   Rows3 j_qk = Rows3::Zero(), j_g = Rows3::Zero();
   Eigen::Matrix<double, kRows, 12> j_s = Eigen::Matrix<double, kRows, 12>::Zero();
   Eigen::Matrix<double, kRows, 1> j_tau;
-  j_qk.template topRows<3>() = (-h * so3::Hat<double>(R_k * (accel_ - ba)) - so3::Hat<double>(R_t)) * inv_sp_;
-  j_s.template block<3, 3>(0, 0) = Matrix3d::Identity() * inv_sp_;
-  j_s.template block<3, 3>(0, 3) = Matrix3d::Identity() * (tau * inv_sp_);
-  j_s.template block<3, 3>(0, 6) = R * so3::Hat<double>(Vector3d(t_bs)) * jr_w * (tau * inv_sp_);
-  j_s.template block<3, 3>(0, 9) = -R_k * (h * inv_sp_);
-  j_g.template topRows<3>() = Matrix3d::Identity() * (h * inv_sp_);
-  j_tau.template head<3>() = (v_k + a_w * tau + R * w.cross(Vector3d(t_bs))) * inv_sp_;
+  j_qk.template topRows<3>() =
+      (-h * so3::Hat<double>(R_k * (c_.accel - ba)) - so3::Hat<double>(R_t)) * c_.inv_sp;
+  j_s.template block<3, 3>(0, 0) = Matrix3d::Identity() * c_.inv_sp;
+  j_s.template block<3, 3>(0, 3) = Matrix3d::Identity() * (tau * c_.inv_sp);
+  j_s.template block<3, 3>(0, 6) = R * so3::Hat<double>(Vector3d(t_bs)) * jr_w * (tau * c_.inv_sp);
+  j_s.template block<3, 3>(0, 9) = -R_k * (h * c_.inv_sp);
+  j_g.template topRows<3>() = Matrix3d::Identity() * (h * c_.inv_sp);
+  j_tau.template head<3>() = (v_k + a_w * tau + R * w.cross(Vector3d(t_bs))) * c_.inv_sp;
   if constexpr (kPose) {
     j_qk.template bottomRows<3>() = K * R.transpose();
     j_s.template block<3, 3>(3, 6) = -K * jr_w * tau;
@@ -86,7 +80,7 @@ bool TrackerResidualAnalytic<kPose>::Evaluate(double const* const* x, double* re
   if (jacobians[1] != nullptr) put(jacobians[1], j_s);
   if (jacobians[2] != nullptr) {
     put(jacobians[2],
-        j_g * GravityDirectionJacobian(Eigen::Quaterniond(x[2][3], x[2][0], x[2][1], x[2][2])) * g_);
+        j_g * GravityDirectionJacobian(Eigen::Quaterniond(x[2][3], x[2][0], x[2][1], x[2][2])) * c_.g);
   }
   if constexpr (kPose) {
     if (jacobians[3] != nullptr) {
@@ -98,11 +92,11 @@ bool TrackerResidualAnalytic<kPose>::Evaluate(double const* const* x, double* re
   }
   if (jacobians[kT] != nullptr) {
     Rows3 j_t = Rows3::Zero();
-    j_t.template topRows<3>() = R * inv_sp_;
+    j_t.template topRows<3>() = R * c_.inv_sp;
     put(jacobians[kT], j_t);
   }
-  if (jacobians[kT + 1] != nullptr) put(jacobians[kT + 1], j_tau * wa_);
-  if (jacobians[kT + 2] != nullptr) put(jacobians[kT + 2], j_tau * wb_);
+  if (jacobians[kT + 1] != nullptr) put(jacobians[kT + 1], j_tau * c_.wa);
+  if (jacobians[kT + 2] != nullptr) put(jacobians[kT + 2], j_tau * c_.wb);
   return true;
 }
 

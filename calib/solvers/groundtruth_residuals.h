@@ -234,78 +234,67 @@ class ImuStepGravityWithMatrices {
   double dt_;
 };
 
+// One tracker sample's constants: its state's propagation by tau = dt0 + wa o_a + wb o_b with the
+// state's IMU sample (gyro, accel) under |g| = g, the measurement (p; q for a pose tracker) and
+// its whitening (inv_sp; inv_sr for a pose tracker).
+struct TrackerSample {
+  double dt0 = 0.0, wa = 0.0, wb = 0.0;
+  Eigen::Vector3d gyro = Eigen::Vector3d::Zero(), accel = Eigen::Vector3d::Zero(),
+                  p = Eigen::Vector3d::Zero();
+  Eigen::Quaterniond q = Eigen::Quaterniond::Identity();
+  double g = 0.0, inv_sp = 0.0, inv_sr = 0.0;
+};
+
 // Blocks: q_k (4, world_from_body), s_k (12), world_q_gravity (4), q_bs (4, body_from_sensor),
 // t_bs (3), offset a (1), offset b (1).
 class TrackerPoseResidual {
  public:
-  TrackerPoseResidual(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro,
-                      const Eigen::Vector3d& accel, const Eigen::Vector3d& p, const Eigen::Quaterniond& q,
-                      double g, double inv_sp, double inv_sr)
-      : dt0_(dt0),
-        wa_(w.wa),
-        wb_(w.wb),
-        gyro_(gyro),
-        accel_(accel),
-        p_(p),
-        q_(q),
-        g_(g),
-        inv_sp_(inv_sp),
-        inv_sr_(inv_sr) {}
+  explicit TrackerPoseResidual(const TrackerSample& c) : c_(c) {}
 
   template <typename T>
   bool operator()(const T* q_k, const T* s_k, const T* q_wg, const T* q_bs, const T* t_bs, const T* oa,
                   const T* ob, T* r) const {
-    const T tau = T(dt0_) + T(wa_) * oa[0] + T(wb_) * ob[0];
+    const T tau = T(c_.dt0) + T(c_.wa) * oa[0] + T(c_.wb) * ob[0];
     Eigen::Quaternion<T> r_rb;
     so3::Vec3<T> p_rb;
-    imu::PropagatePose(q_k, s_k, GravityInWorld(q_wg, g_), gyro_, accel_, tau, &r_rb, &p_rb);
+    imu::PropagatePose(q_k, s_k, GravityInWorld(q_wg, c_.g), c_.gyro, c_.accel, tau, &r_rb, &p_rb);
     const Eigen::Map<const Eigen::Quaternion<T>> r_bs(q_bs);
     const Eigen::Map<const so3::Vec3<T>> t(t_bs);
     Eigen::Map<so3::Vec3<T>> rp(r), rr(r + 3);
-    rp = (p_rb + r_rb * t - p_.cast<T>()) * T(inv_sp_);
-    rr = so3::Log<T>(q_.cast<T>().conjugate() * (r_rb * r_bs)) * T(inv_sr_);
+    rp = (p_rb + r_rb * t - c_.p.cast<T>()) * T(c_.inv_sp);
+    rr = so3::Log<T>(c_.q.cast<T>().conjugate() * (r_rb * r_bs)) * T(c_.inv_sr);
     return true;
   }
 
-  static ceres::CostFunction* Create(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro,
-                                     const Eigen::Vector3d& accel, const Eigen::Vector3d& p,
-                                     const Eigen::Quaterniond& q, double g, double inv_sp, double inv_sr);
+  // The hand-written one below (the solver's).
+  static ceres::CostFunction* Create(const TrackerSample& c);
 
  private:
-  double dt0_, wa_, wb_;
-  Eigen::Vector3d gyro_, accel_, p_;
-  Eigen::Quaterniond q_;
-  double g_, inv_sp_, inv_sr_;
+  TrackerSample c_;
 };
 
 // Blocks: q_k (4), s_k (12), world_q_gravity (4), t_bs (3), offset a (1), offset b (1).
 class TrackerPositionResidual {
  public:
-  TrackerPositionResidual(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro,
-                          const Eigen::Vector3d& accel, const Eigen::Vector3d& p, double g, double inv_sp)
-      : dt0_(dt0), wa_(w.wa), wb_(w.wb), gyro_(gyro), accel_(accel), p_(p), g_(g), inv_sp_(inv_sp) {}
+  explicit TrackerPositionResidual(const TrackerSample& c) : c_(c) {}
 
   template <typename T>
   bool operator()(const T* q_k, const T* s_k, const T* q_wg, const T* t_bs, const T* oa, const T* ob,
                   T* r) const {
-    const T tau = T(dt0_) + T(wa_) * oa[0] + T(wb_) * ob[0];
+    const T tau = T(c_.dt0) + T(c_.wa) * oa[0] + T(c_.wb) * ob[0];
     Eigen::Quaternion<T> r_rb;
     so3::Vec3<T> p_rb;
-    imu::PropagatePose(q_k, s_k, GravityInWorld(q_wg, g_), gyro_, accel_, tau, &r_rb, &p_rb);
+    imu::PropagatePose(q_k, s_k, GravityInWorld(q_wg, c_.g), c_.gyro, c_.accel, tau, &r_rb, &p_rb);
     const Eigen::Map<const so3::Vec3<T>> t(t_bs);
     Eigen::Map<so3::Vec3<T>> rp(r);
-    rp = (p_rb + r_rb * t - p_.cast<T>()) * T(inv_sp_);
+    rp = (p_rb + r_rb * t - c_.p.cast<T>()) * T(c_.inv_sp);
     return true;
   }
 
-  static ceres::CostFunction* Create(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro,
-                                     const Eigen::Vector3d& accel, const Eigen::Vector3d& p, double g,
-                                     double inv_sp);
+  static ceres::CostFunction* Create(const TrackerSample& c);  // as TrackerPoseResidual's
 
  private:
-  double dt0_, wa_, wb_;
-  Eigen::Vector3d gyro_, accel_, p_;
-  double g_, inv_sp_;
+  TrackerSample c_;
 };
 
 // The two tracker residuals above with hand-written Jacobians (those functors, differentiated
@@ -325,28 +314,12 @@ class TrackerResidualAnalytic
     : public std::conditional_t<kPose, ceres::SizedCostFunction<6, 4, 12, 4, 4, 3, 1, 1>,
                                 ceres::SizedCostFunction<3, 4, 12, 4, 3, 1, 1>> {
  public:
-  // As TrackerPoseResidual's (kPose) or TrackerPositionResidual's arguments (q and inv_sr unused).
-  TrackerResidualAnalytic(double dt0, const OffsetWeights& w, const Eigen::Vector3d& gyro,
-                          const Eigen::Vector3d& accel, const Eigen::Vector3d& p, const Eigen::Quaterniond& q,
-                          double g, double inv_sp, double inv_sr)
-      : dt0_(dt0),
-        wa_(w.wa),
-        wb_(w.wb),
-        gyro_(gyro),
-        accel_(accel),
-        p_(p),
-        q_(q),
-        g_(g),
-        inv_sp_(inv_sp),
-        inv_sr_(inv_sr) {}
+  explicit TrackerResidualAnalytic(const TrackerSample& c) : c_(c) {}
 
   bool Evaluate(double const* const* x, double* residuals, double** jacobians) const override;
 
  private:
-  double dt0_, wa_, wb_;
-  Eigen::Vector3d gyro_, accel_, p_;
-  Eigen::Quaterniond q_;
-  double g_, inv_sp_, inv_sr_;
+  TrackerSample c_;
 };
 
 }  // namespace eurocalib::solvers::groundtruth

@@ -101,7 +101,6 @@ TEST(GroundTruthResiduals, AnalyticTrackerJacobiansMatchAutodiff) {
   std::mt19937 rng(11);
   std::normal_distribution<double> n(0.0, 1.0);
   auto vec = [&](double s) { return Vector3d(s * n(rng), s * n(rng), s * n(rng)); };
-  const double g = kDefaultGravityMagnitude, inv_sp = 1e3, inv_sr = 200.0;
   for (int trial = 0; trial < 5; ++trial) {
     Blocks b;
     const Vector3d gyro = vec(2.0), accel = vec(3.0) + Vector3d(0, 0, 9.8);
@@ -112,22 +111,29 @@ TEST(GroundTruthResiduals, AnalyticTrackerJacobiansMatchAutodiff) {
     for (int c = 0; c < 12; ++c) b.s0[c] = 0.3 * n(rng);
     const Vector3d t = vec(0.1);
     std::copy(t.data(), t.data() + 3, b.t_bs.begin());
-    const groundtruth::OffsetWeights w{0, 1, 1.0, 40.0 * n(rng)};
-    const double dt0 = 0.002 + 0.001 * n(rng);
+    groundtruth::TrackerSample c;
+    c.wa = 1.0;
+    c.wb = 40.0 * n(rng);
+    c.dt0 = 0.002 + 0.001 * n(rng);
+    c.gyro = gyro;
+    c.accel = accel;
     // The measured pose near the propagated one, so that the rotation residual is small but not 0.
-    const Vector3d p = vec(0.5);
-    const Quaterniond q = r_k * so3::Exp<double>(gyro * dt0) * r_bs * so3::Exp<double>(vec(0.02));
+    c.p = vec(0.5);
+    c.q = r_k * so3::Exp<double>(gyro * c.dt0) * r_bs * so3::Exp<double>(vec(0.02));
+    c.g = kDefaultGravityMagnitude;
+    c.inv_sp = 1e3;
+    c.inv_sr = 200.0;
     const std::string what = "trial " + std::to_string(trial);
     ExpectSameResidualAndJacobian(
         new ceres::AutoDiffCostFunction<groundtruth::TrackerPoseResidual, 6, 4, 12, 4, 4, 3, 1, 1>(
-            new groundtruth::TrackerPoseResidual(dt0, w, gyro, accel, p, q, g, inv_sp, inv_sr)),
-        groundtruth::TrackerPoseResidual::Create(dt0, w, gyro, accel, p, q, g, inv_sp, inv_sr),
+            new groundtruth::TrackerPoseResidual(c)),
+        groundtruth::TrackerPoseResidual::Create(c),
         {b.q0.data(), b.s0.data(), b.qg.data(), b.qbs.data(), b.t_bs.data(), &b.oa, &b.ob}, &b,
         "pose " + what);
     ExpectSameResidualAndJacobian(
         new ceres::AutoDiffCostFunction<groundtruth::TrackerPositionResidual, 3, 4, 12, 4, 3, 1, 1>(
-            new groundtruth::TrackerPositionResidual(dt0, w, gyro, accel, p, g, inv_sp)),
-        groundtruth::TrackerPositionResidual::Create(dt0, w, gyro, accel, p, g, inv_sp),
+            new groundtruth::TrackerPositionResidual(c)),
+        groundtruth::TrackerPositionResidual::Create(c),
         {b.q0.data(), b.s0.data(), b.qg.data(), b.t_bs.data(), &b.oa, &b.ob}, &b, "position " + what);
   }
 }
