@@ -14,6 +14,13 @@
 //   - every worker is joined before RunOrdered returns or throws.
 // produce(i, worker) gets the worker's index in [0, threads) for per-thread state (e.g. one
 // detector per thread); it must be deterministic in i for results not to depend on the threads.
+//
+// With Caller::kWorks the calling thread is worker 0: threads - 1 workers are started, and the
+// calling thread takes the next job itself whenever the one it hands over next is not finished
+// (so one thread starts none). Jobs that must run on the calling thread (a Python hook can only
+// stop a run from the thread that called it) know it by worker == 0; which jobs those are depends
+// on scheduling, so only what does not change a result (progress, interrupt polls) may depend
+// on it.
 #pragma once
 
 #include <algorithm>
@@ -36,10 +43,16 @@ inline int ResolveThreads(int requested, int num_jobs) {
   return std::max(1, std::min(n, std::max(num_jobs, 1)));
 }
 
+enum class Caller {
+  kWaits,  // the calling thread only hands the results over
+  kWorks,  // the calling thread is worker 0 as well
+};
+
 template <typename Result>
 bool RunOrdered(int num_jobs, int threads, int window,
                 const std::function<Result(int job, int worker)>& produce,
-                const std::function<bool(int job, Result&& result)>& consume) {
+                const std::function<bool(int job, Result&& result)>& consume,
+                Caller caller = Caller::kWaits) {
   threads = ResolveThreads(threads, num_jobs);
   window = std::max(window, threads);
   struct Slot {
@@ -52,6 +65,18 @@ bool RunOrdered(int num_jobs, int threads, int window,
   int next_take = 0, next_emit = 0;
   bool stop = false;
 
+  // Runs job i on this thread and files its result (mu not held).
+  auto run = [&](int i, int w) {
+    Slot s;
+    try {
+      s.result = produce(i, w);
+    } catch (...) {
+      s.error = std::current_exception();
+    }
+    std::lock_guard<std::mutex> lock(mu);
+    finished.emplace(i, std::move(s));
+    cv_done.notify_all();
+  };
   auto worker = [&](int w) {
     for (;;) {
       int i;
@@ -62,15 +87,7 @@ bool RunOrdered(int num_jobs, int threads, int window,
         cv_space.wait(lock, [&] { return stop || i < next_emit + window; });
         if (stop) return;
       }
-      Slot s;
-      try {
-        s.result = produce(i, w);
-      } catch (...) {
-        s.error = std::current_exception();
-      }
-      std::lock_guard<std::mutex> lock(mu);
-      finished.emplace(i, std::move(s));
-      cv_done.notify_all();
+      run(i, w);
     }
   };
   auto halt = [&] {
@@ -81,10 +98,11 @@ bool RunOrdered(int num_jobs, int threads, int window,
     cv_space.notify_all();
   };
 
+  const int first_thread = caller == Caller::kWorks ? 1 : 0;
   std::vector<std::thread> pool;
   pool.reserve(threads);
   try {
-    for (int w = 0; w < threads; ++w) pool.emplace_back(worker, w);
+    for (int w = first_thread; w < threads; ++w) pool.emplace_back(worker, w);
   } catch (...) {  // no thread could be started: stop the ones that were
     halt();
     for (auto& t : pool) t.join();
@@ -96,6 +114,15 @@ bool RunOrdered(int num_jobs, int threads, int window,
     Slot s;
     {
       std::unique_lock<std::mutex> lock(mu);
+      // The calling thread as worker 0: while job i is not done, take the next job within the
+      // window (job i itself when no worker has taken it).
+      while (caller == Caller::kWorks && finished.count(i) == 0 && next_take < num_jobs &&
+             next_take < i + window) {
+        const int j = next_take++;
+        lock.unlock();
+        run(j, 0);
+        lock.lock();
+      }
       // Jobs are taken in order, so job i is running or done: it always arrives.
       cv_done.wait(lock, [&] { return finished.count(i) > 0; });
       s = std::move(finished[i]);

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -110,6 +111,60 @@ TEST(RunOrdered, AnExceptionFromConsumeJoinsTheWorkersAndLeaves) {
                      return true;
                    }),
                std::invalid_argument);
+}
+
+TEST(RunOrdered, TheCallingThreadAsWorkerZeroRunsEveryWorkerZeroJobAndKeepsTheOrder) {
+  const std::thread::id caller = std::this_thread::get_id();
+  for (int threads : {1, 2, 3}) {
+    std::vector<int> got;
+    std::atomic<bool> zero_elsewhere{false}, other_here{false};
+    std::atomic<int> on_caller{0};
+    const bool done = RunOrdered<int>(
+        40, threads, 4,
+        [&](int i, int w) {
+          const bool here = std::this_thread::get_id() == caller;
+          if (w == 0 && !here) zero_elsewhere = true;
+          if (w != 0 && here) other_here = true;
+          if (here) ++on_caller;
+          return SlowSquare(i);
+        },
+        [&](int i, int&& r) {
+          EXPECT_EQ(i, static_cast<int>(got.size()));
+          got.push_back(r);
+          return true;
+        },
+        Caller::kWorks);
+    EXPECT_TRUE(done);
+    EXPECT_FALSE(zero_elsewhere) << threads << " threads";
+    EXPECT_FALSE(other_here) << threads << " threads";
+    // One thread: no worker is started, the calling thread runs every job.
+    if (threads == 1) EXPECT_EQ(on_caller.load(), 40);
+    ASSERT_EQ(got.size(), 40u);
+    for (int i = 0; i < 40; ++i) EXPECT_EQ(got[i], i * i);
+  }
+}
+
+TEST(RunOrdered, TheCallingThreadAsWorkerStillReportsTheFirstFailingJob) {
+  for (int threads : {1, 2}) {
+    int consumed = 0;
+    try {
+      RunOrdered<int>(
+          30, threads, 4,
+          [](int i, int) {
+            if (i == 9) throw std::runtime_error("job 9");
+            return SlowSquare(i);
+          },
+          [&](int, int&&) {
+            ++consumed;
+            return true;
+          },
+          Caller::kWorks);
+      ADD_FAILURE() << "no exception";
+    } catch (const std::runtime_error& e) {
+      EXPECT_EQ(std::string(e.what()), "job 9");
+    }
+    EXPECT_EQ(consumed, 9) << threads << " threads";
+  }
 }
 
 TEST(RunOrdered, NoJobsAndThreadResolution) {

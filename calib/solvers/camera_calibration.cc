@@ -4,14 +4,12 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
-#include <exception>
 #include <limits>
 #include <map>
 #include <memory>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
-#include <thread>
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -348,10 +346,11 @@ void Calibrator::Index() {
 }
 
 void Calibrator::InitCameras() {
-  // Camera c on worker c % W, worker 0 being this thread: the caller's hooks are called from
-  // this thread only (Python's can only stop a run from the thread that called it). The other
-  // workers run silent and stop when this thread's hooks asked to, or when it failed.
-  const int W = ResolveThreads(0, C_);
+  // The cameras as jobs of the worker pool with this thread as worker 0: the caller's hooks are
+  // called from this thread only (Python's can only stop a run from the thread that called it).
+  // The other workers run silent and stop when this thread's hooks asked to, or when a camera
+  // failed. The pool hands the problems over in camera order and rethrows the first camera's
+  // error, as a serial run would.
   std::atomic<bool> stop{false};
   RunHooks silent;
   silent.interrupted = [&stop] { return stop.load(); };
@@ -361,29 +360,23 @@ void Calibrator::InitCameras() {
     if (!stop && hooks_.interrupted && hooks_.interrupted()) stop = true;
     return stop.load();
   };
-  std::vector<std::vector<std::string>> problems(C_);
-  std::vector<std::exception_ptr> errors(C_);
-  auto share = [&](int w) {
-    for (int c = w; c < C_; c += W) {
-      try {
-        InitCamera(c, &problems[c], w == 0 ? here : silent);
-      } catch (...) {
-        errors[c] = std::current_exception();
-        stop = true;
-        return;
-      }
-    }
-  };
-  std::vector<std::thread> workers;
-  for (int w = 1; w < W; ++w) workers.emplace_back(share, w);
-  share(0);
-  for (std::thread& t : workers) t.join();
-  for (const std::exception_ptr& e : errors) {  // the first camera's error, as a serial run would
-    if (e) std::rethrow_exception(e);
-  }
-  for (const auto& list : problems) {
-    for (const std::string& p : list) r_.trust.Fail(p);
-  }
+  RunOrdered<std::vector<std::string>>(
+      C_, 0, C_,
+      [&](int c, int worker) {
+        std::vector<std::string> problems;
+        try {
+          InitCamera(c, &problems, worker == 0 ? here : silent);
+        } catch (...) {
+          stop = true;
+          throw;
+        }
+        return problems;
+      },
+      [&](int, std::vector<std::string>&& problems) {
+        for (std::string& p : problems) r_.trust.Fail(std::move(p));
+        return true;
+      },
+      Caller::kWorks);
 }
 
 void Calibrator::InitCamera(int c, std::vector<std::string>* problems, const RunHooks& hooks) {
