@@ -21,7 +21,8 @@
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
-#include "calib/core/thread_pool.h"  // ResolveThreads
+#include "calib/core/thread_pool.h"
+#include "calib/solvers/camera_calibration_bundle.h"
 #include "calib/solvers/camera_calibration_linalg.h"
 #include "calib/solvers/pose_init.h"
 
@@ -175,11 +176,11 @@ class Calibrator {
   void InitExtrinsics(int c);
   // Joint solve over the used pairs and inlier corners; loss_scale <= 0 means squared loss.
   bool SolveJoint(double loss_scale);
-  // One Ceres solve with the target poses eliminated first (Schur: `poses` in group 0, the
-  // camera blocks in group 1), under `hooks`; `start` uses the looser tolerances of a
-  // solve that only starts a later one. Adds its iterations to the result.
+  // One Ceres solve of a camera's stage-2 problem with the target poses eliminated first
+  // (Schur: `poses` in group 0, the camera blocks in group 1), under `hooks`, to the looser
+  // tolerances of a solve that only starts a later one. Adds its iterations to the result.
   ceres::Solver::Summary Solve(ceres::Problem* problem, const std::vector<double*>& poses,
-                               const std::vector<double*>& cameras, bool start, const RunHooks& hooks);
+                               const std::vector<double*>& cameras, const RunHooks& hooks);
   void ComputeResiduals();
   void OutlierPass();
   void Covariance();
@@ -232,7 +233,7 @@ class Calibrator {
   const int C_;
   const RunHooks& hooks_;
   StageTimer timer_;
-  std::atomic<int> iterations_{0};  // summed over the Ceres solves, whatever thread ran them
+  std::atomic<int> iterations_{0};  // summed over the solves, whatever thread ran them
   int F_ = 0;
   CameraCalibrationResult r_;
   std::vector<std::vector<Pair>> pairs_;  // [camera][frame]
@@ -460,7 +461,7 @@ void Calibrator::InitCamera(int c, std::vector<std::string>* problems, const Run
     }
     std::vector<double*> poses;
     for (auto& x : sub_poses) poses.push_back(x.data());
-    Solve(&problem, poses, {cam_[c].k.data()}, /*start=*/true, hooks);  // the joint solve refines it
+    Solve(&problem, poses, {cam_[c].k.data()}, hooks);  // the joint solve refines it
   }
   model.params = cam_[c].k;
 
@@ -514,45 +515,44 @@ void Calibrator::InitExtrinsics(int c) {
 }
 
 bool Calibrator::SolveJoint(double loss_scale) {
-  ceres::Problem problem;
-  bool any = false;
+  std::vector<camera_ba::Block> blocks;
   for (int f = 0; f < F_; ++f) {
     if (!r_.frame_used[f]) continue;
     for (int c = 0; c < C_; ++c) {
       const Pair& p = pairs_[c][f];
       if (!p.used) continue;
-      std::vector<int> inliers;
+      camera_ba::Block block{c, f, {}};
       for (int i : p.obs) {
-        if (r_.obs_inlier[i]) inliers.push_back(i);
+        if (r_.obs_inlier[i])
+          block.corners.push_back({opt_.model, points_[r_.obs_corner_id[i]], r_.obs_uv.row(i).transpose()});
       }
-      if (inliers.empty()) continue;
-      ceres::CostFunction* cost = FrameCost(inliers, /*rig=*/c > 0, loss_scale);
-      if (c == 0) {
-        problem.AddResidualBlock(cost, nullptr, cam_[0].k.data(), poses_[f].data());
-      } else {
-        problem.AddResidualBlock(cost, nullptr, cam_[c].k.data(), poses_[f].data(), cam_[c].q.data(),
-                                 cam_[c].t.data());
-      }
-      any = true;
+      if (!block.corners.empty()) blocks.push_back(std::move(block));
     }
   }
-  if (!any) return false;
-  std::vector<double*> poses, cameras;
-  for (int f = 0; f < F_; ++f) {
-    if (problem.HasParameterBlock(poses_[f].data())) poses.push_back(poses_[f].data());
-  }
+  if (blocks.empty()) return false;
+  camera_ba::BundleParameters x;
   for (int c = 0; c < C_; ++c) {
-    if (problem.HasParameterBlock(cam_[c].k.data())) cameras.push_back(cam_[c].k.data());
-    if (c > 0 && problem.HasParameterBlock(cam_[c].q.data())) {
-      problem.SetManifold(cam_[c].q.data(), NewRotationManifold());
-      cameras.push_back(cam_[c].q.data());
-      cameras.push_back(cam_[c].t.data());
-    }
+    x.intrinsics.push_back(cam_[c].k.data());
+    x.rotation.push_back(cam_[c].q.data());
+    x.translation.push_back(cam_[c].t.data());
   }
+  for (int f = 0; f < F_; ++f) x.poses.push_back(poses_[f].data());
   // The robust solve only has to separate outliers from inliers; the least-squares solve after
-  // it converges tightly from there.
-  const ceres::Solver::Summary summary = Solve(&problem, poses, cameras, /*start=*/loss_scale > 0, hooks_);
-  if (!summary.IsSolutionUsable()) {
+  // it converges tightly from there, starting at the robust optimum where Gauss-Newton steps are
+  // already good, so a wide first trust region takes them undamped (one iteration fewer on
+  // imu_april, the same optimum to the 1e-10 function tolerance).
+  const bool start = loss_scale > 0;
+  camera_ba::BundleOptions o;
+  o.huber_px = loss_scale;
+  o.max_iterations = opt_.max_iterations;
+  o.function_tolerance = start ? 1e-6 : 1e-10;
+  o.gradient_tolerance = 1e-12;
+  o.parameter_tolerance = start ? 1e-6 : 1e-10;
+  if (!start) o.initial_trust_region_radius = 1e8;
+  const camera_ba::BundleSummary summary =
+      camera_ba::SolveBundle(opt_.model, C_, blocks, x, o, hooks_, &timer_.current());
+  iterations_ += summary.iterations;
+  if (summary.failed) {
     r_.trust.Fail("the joint solve failed: " + summary.message);
     return false;
   }
@@ -560,24 +560,19 @@ bool Calibrator::SolveJoint(double loss_scale) {
 }
 
 ceres::Solver::Summary Calibrator::Solve(ceres::Problem* problem, const std::vector<double*>& poses,
-                                         const std::vector<double*>& cameras, bool start,
-                                         const RunHooks& hooks) {
+                                         const std::vector<double*>& cameras, const RunHooks& hooks) {
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::DENSE_SCHUR;
   so.num_threads = 1;  // determinism: Ceres' threaded Schur sums in a thread-dependent order
   so.max_num_iterations = opt_.max_iterations;
   so.logging_type = ceres::SILENT;
-  so.function_tolerance = start ? 1e-6 : 1e-10;
+  so.function_tolerance = 1e-6;  // the joint solve refines it
   so.gradient_tolerance = 1e-12;
-  so.parameter_tolerance = start ? 1e-6 : 1e-10;
+  so.parameter_tolerance = 1e-6;
   auto* ordering = new ceres::ParameterBlockOrdering;
   for (double* p : poses) ordering->AddElementToGroup(p, 0);
   for (double* p : cameras) ordering->AddElementToGroup(p, 1);
   so.linear_solver_ordering.reset(ordering);
-  // The least-squares solve starts at the robust solve's optimum, where Gauss-Newton steps are
-  // already good: a wide first trust region takes them undamped (one Ceres iteration fewer on
-  // imu_april, the same optimum to the 1e-10 function tolerance).
-  if (!start) so.initial_trust_region_radius = 1e8;
   const ceres::Solver::Summary summary = SolveWithHooks(so, problem, hooks, &timer_.current());
   iterations_ += static_cast<int>(summary.iterations.size());
   return summary;

@@ -16,10 +16,11 @@
 //  2. Per camera: PnP (calib/solvers/pose_init.h) on a subset of frames, then intrinsics + poses
 //     by Ceres with a Huber loss; then PnP of every frame with the refined intrinsics.
 //  3. cam_from_cam0 from the frames both cameras saw (the medoid of the per-frame estimates).
-//  4. The joint problem with a Huber loss; an outlier pass drops corners whose residual norm
-//     exceeds outlier_sigmas robust standard deviations (MAD) and frames left with too few
-//     corners; then the joint problem again with a plain squared loss on the inliers, so that
-//     the covariance below is that of the least-squares estimate.
+//  4. The joint problem with a Huber loss (camera_calibration_bundle.h: Levenberg-Marquardt on
+//     per-frame normal equations, the poses eliminated frame by frame); an outlier pass drops
+//     corners whose residual norm exceeds outlier_sigmas robust standard deviations (MAD) and
+//     frames left with too few corners; then the joint problem again with a plain squared loss
+//     on the inliers, so that the covariance below is that of the least-squares estimate.
 //  5. Covariance of the intrinsics and extrinsics: sigma^2 (J^T J)^-1 with the target poses
 //     eliminated by the Schur complement (S = U - sum_f W_f V_f^-1 W_f^T), sigma^2 the residual
 //     variance SSR / (2N - P). Extrinsic rotations are solved on the left-perturbation manifold
@@ -55,9 +56,11 @@
 //  7. Degeneracy: too few frames, poor image coverage, a near-singular S (after scaling to a unit
 //     diagonal) or too large a relative focal-length uncertainty are listed in `trust.problems`.
 //
-// Deterministic: every Ceres solve runs on one thread and every loop has a fixed order (the
-// cameras are initialised on parallel threads, each on its own data and problems), so the
-// result does not depend on the machine's thread count.
+// Deterministic: every Ceres solve (stage 2) runs on one thread, the joint solves (stage 4,
+// camera_calibration_bundle.h) sum their frames' normal equations in a fixed order whatever
+// thread evaluated them, and every loop has a fixed order (the cameras are initialised on
+// parallel threads, each on its own data and problems), so the result does not depend on the
+// machine's thread count.
 #pragma once
 
 #include <array>
@@ -163,7 +166,7 @@ struct CameraCalibrationResult {
   Eigen::MatrixX2d obs_residual;  // predicted - observed, px; NaN when not evaluated
   std::vector<bool> obs_inlier;
 
-  int solver_iterations = 0;  // summed over the Ceres solves
+  int solver_iterations = 0;  // summed over the solves, iteration 0 of each included
   double solve_seconds = 0.0;
   std::vector<std::pair<std::string, double>> stage_seconds;  // wall time of each stage
   Trust trust;  // degeneracy findings (problems); usable() when none

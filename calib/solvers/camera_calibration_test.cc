@@ -1,11 +1,17 @@
 // Camera calibration on synthetic corners: truth -> noise -> solve -> compare.
 #include "calib/solvers/camera_calibration.h"
 
+#include <iostream>
 #include <map>
 #include <random>
 
 #include <gtest/gtest.h>
 
+#include <ceres/ceres.h>
+
+#include "calib/camera/reprojection_cost.h"
+#include "calib/core/manifolds.h"
+#include "calib/solvers/camera_calibration_bundle.h"
 #include "calib/solvers/pose_init.h"
 
 namespace eurocalib::solvers {
@@ -388,6 +394,156 @@ TEST(CameraCalibration, HooksSeeEveryStageAndInterruptStopsTheRun) {
   int polls = 0;
   hooks.interrupted = [&polls] { return ++polls > 20; };
   EXPECT_THROW(CalibrateCameras(s.obs, s.points, CameraCalibrationOptions(), hooks), Interrupted);
+}
+
+// The joint problem from a perturbed start (truth + errors of a few px, mrad and cm), as blocks
+// of camera_calibration_bundle.h, and the same problem as Ceres blocks.
+struct JointProblem {
+  std::vector<camera_ba::Block> blocks;
+  std::vector<std::array<double, 8>> k;
+  std::array<double, 4> q{};
+  std::array<double, 3> t{};
+  std::vector<std::array<double, 6>> poses;
+  camera_ba::BundleParameters Parameters() {
+    camera_ba::BundleParameters x;
+    for (auto& kc : k) x.intrinsics.push_back(kc.data());
+    x.rotation = {nullptr, q.data()};
+    x.translation = {nullptr, t.data()};
+    for (auto& p : poses) x.poses.push_back(p.data());
+    return x;
+  }
+};
+
+JointProblem MakeJointProblem(const Synthetic& s) {
+  JointProblem j;
+  std::mt19937 rng(11);
+  std::normal_distribution<double> n01(0, 1);
+  for (int c = 0; c < 2; ++c) {
+    auto k = s.cameras[c].params;
+    for (int i = 0; i < 4; ++i) k[i] += 3.0 * n01(rng);
+    for (int i = 4; i < 8; ++i) k[i] += 0.01 * n01(rng);
+    j.k.push_back(k);
+  }
+  const Eigen::Quaterniond q =
+      Eigen::Quaterniond(Eigen::AngleAxisd(0.003, Eigen::Vector3d(1, 2, 3).normalized())) *
+      s.cam1_from_cam0.rotation;
+  j.q = {q.x(), q.y(), q.z(), q.w()};
+  for (int i = 0; i < 3; ++i) j.t[i] = s.cam1_from_cam0.translation[i] + 0.005 * n01(rng);
+  std::map<TimestampNs, int> frame_of;
+  for (const auto& [stamp, pose] : s.cam0_from_target) {
+    frame_of[stamp] = static_cast<int>(j.poses.size());
+    std::array<double, 6> x;
+    const Eigen::AngleAxisd aa(pose.rotation);
+    const Eigen::Vector3d w = aa.angle() * aa.axis();
+    for (int i = 0; i < 3; ++i) x[i] = w[i] + 0.01 * n01(rng);
+    for (int i = 0; i < 3; ++i) x[3 + i] = pose.translation[i] + 0.01 * n01(rng);
+    j.poses.push_back(x);
+  }
+  for (int c = 0; c < 2; ++c) {
+    const auto& d = s.obs[c].detections;
+    std::map<int, camera_ba::Block> by_frame;
+    for (size_t i = 0; i < d.t_ns.size(); ++i) {
+      camera_ba::Block& b = by_frame[frame_of.at(d.t_ns[i])];
+      b.camera = c;
+      b.frame = frame_of.at(d.t_ns[i]);
+      b.corners.push_back({s.cameras[c].type, s.points[d.corner_id[i]], d.uv.row(i).transpose()});
+    }
+    for (auto& [f, b] : by_frame) j.blocks.push_back(std::move(b));
+  }
+  return j;
+}
+
+// Ceres' solve of the joint problem as CalibrateCameras ran it before it had its own solver
+// (DENSE_SCHUR, the poses eliminated, the same tolerances), and the standard deviations of the
+// intrinsics and the extrinsic tangent [phi, t] at its minimum.
+std::vector<double> CeresSolveAndStd(JointProblem* j, double huber_px) {
+  ceres::Problem problem;
+  for (const camera_ba::Block& b : j->blocks) {
+    auto* cost =
+        new FrameTargetReprojectionCost(CameraModelType::kPinholeRadtan, b.camera > 0, huber_px, b.corners);
+    if (b.camera == 0) {
+      problem.AddResidualBlock(cost, nullptr, j->k[0].data(), j->poses[b.frame].data());
+    } else {
+      problem.AddResidualBlock(cost, nullptr, j->k[1].data(), j->poses[b.frame].data(), j->q.data(),
+                               j->t.data());
+    }
+  }
+  problem.SetManifold(j->q.data(), NewRotationManifold());
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_SCHUR;
+  so.num_threads = 1;
+  so.function_tolerance = so.parameter_tolerance = 1e-10;
+  so.gradient_tolerance = 1e-12;
+  so.max_num_iterations = 100;
+  auto* ordering = new ceres::ParameterBlockOrdering;
+  for (auto& p : j->poses) ordering->AddElementToGroup(p.data(), 0);
+  for (double* p : {j->k[0].data(), j->k[1].data(), j->q.data(), j->t.data()})
+    ordering->AddElementToGroup(p, 1);
+  so.linear_solver_ordering.reset(ordering);
+  ceres::Solver::Summary summary;
+  ceres::Solve(so, &problem, &summary);
+  EXPECT_TRUE(summary.IsSolutionUsable()) << summary.BriefReport();
+  ceres::Covariance covariance{ceres::Covariance::Options()};
+  std::vector<std::pair<const double*, const double*>> pairs;
+  for (const double* p : {j->k[0].data(), j->k[1].data(), j->q.data(), j->t.data()}) pairs.emplace_back(p, p);
+  EXPECT_TRUE(covariance.Compute(pairs, &problem));
+  const double sigma2 = 2 * summary.final_cost / (summary.num_residuals - summary.num_effective_parameters);
+  std::vector<double> std_dev;
+  for (const auto& [p, size] : std::vector<std::pair<const double*, int>>{
+           {j->k[0].data(), 8}, {j->k[1].data(), 8}, {j->q.data(), 3}, {j->t.data(), 3}}) {
+    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> C(size, size);
+    covariance.GetCovarianceBlockInTangentSpace(p, p, C.data());
+    for (int i = 0; i < size; ++i) std_dev.push_back(std::sqrt(sigma2 * C(i, i)));
+  }
+  return std_dev;
+}
+
+TEST(CameraCalibrationBundle, ReachesCeresMinimumWithAndWithoutTheRobustLoss) {
+  // Difference of the two minima, in the parameters' std (both solves stop at 1e-10 relative
+  // cost change; they agree to about 1e-13 std).
+  constexpr double kMaxStds = 1e-6;
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, 21, /*outlier_fraction=*/0.01);
+  for (double huber_px : {1.0, 0.0}) {
+    JointProblem ceres_j = MakeJointProblem(s), ours = ceres_j;
+    const std::vector<double> std_dev = CeresSolveAndStd(&ceres_j, huber_px);
+    camera_ba::BundleOptions o;
+    o.huber_px = huber_px;
+    const camera_ba::BundleSummary summary = camera_ba::SolveBundle(
+        CameraModelType::kPinholeRadtan, 2, ours.blocks, ours.Parameters(), o, {}, nullptr);
+    ASSERT_FALSE(summary.failed) << summary.message;
+    EXPECT_LT(summary.final_cost, summary.initial_cost);
+    std::vector<double> diff;
+    for (int c = 0; c < 2; ++c)
+      for (int i = 0; i < 8; ++i) diff.push_back(ours.k[c][i] - ceres_j.k[c][i]);
+    const Eigen::Quaterniond qa(ours.q[3], ours.q[0], ours.q[1], ours.q[2]);
+    const Eigen::Quaterniond qb(ceres_j.q[3], ceres_j.q[0], ceres_j.q[1], ceres_j.q[2]);
+    const Eigen::AngleAxisd dq(qa * qb.conjugate());  // the left perturbation of the manifold
+    for (int i = 0; i < 3; ++i) diff.push_back(dq.angle() * dq.axis()[i]);
+    for (int i = 0; i < 3; ++i) diff.push_back(ours.t[i] - ceres_j.t[i]);
+    double worst = 0.0;
+    for (size_t i = 0; i < diff.size(); ++i) {
+      EXPECT_LT(std::abs(diff[i]), kMaxStds * std_dev[i]) << "huber " << huber_px << " parameter " << i;
+      worst = std::max(worst, std::abs(diff[i]) / std_dev[i]);
+    }
+    std::cout << "huber " << huber_px << " px: largest difference from Ceres' minimum " << worst << " std, "
+              << summary.iterations << " iterations\n";
+  }
+}
+
+TEST(CameraCalibrationBundle, IsTheSameBitsForAnyThreadCount) {
+  const Synthetic s = MakeSynthetic(CameraModelType::kPinholeRadtan, 40, 0.3, 22);
+  JointProblem one = MakeJointProblem(s), three = one;
+  camera_ba::BundleOptions o;
+  o.huber_px = 1.0;
+  o.num_threads = 1;
+  camera_ba::SolveBundle(CameraModelType::kPinholeRadtan, 2, one.blocks, one.Parameters(), o, {}, nullptr);
+  o.num_threads = 3;
+  camera_ba::SolveBundle(CameraModelType::kPinholeRadtan, 2, three.blocks, three.Parameters(), o, {},
+                         nullptr);
+  EXPECT_EQ(one.k, three.k);
+  EXPECT_EQ(one.q, three.q);
+  EXPECT_EQ(one.t, three.t);
+  EXPECT_EQ(one.poses, three.poses);
 }
 
 TEST(FocalFromHomographies, ExactOnNoiseFreeViews) {

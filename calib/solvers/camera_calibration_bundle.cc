@@ -1,0 +1,381 @@
+#include "calib/solvers/camera_calibration_bundle.h"
+
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <stdexcept>
+
+#include <ceres/manifold.h>
+#include <Eigen/Cholesky>
+
+#include "calib/core/manifolds.h"
+#include "calib/core/thread_pool.h"
+
+namespace eurocalib::solvers::camera_ba {
+namespace {
+
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+using Vector6d = Eigen::Matrix<double, 6, 1>;
+constexpr int kK = kNumCameraParams;  // intrinsics columns of a camera
+constexpr int kChunkFrames = 8;       // frames per job: fixed, so the sums do not depend on threads
+
+class BundleSystem {
+ public:
+  BundleSystem(CameraModelType model, int num_cameras, const std::vector<Block>& blocks,
+               const BundleParameters& parameters, double huber_px);
+  BundleSummary Solve(const BundleOptions& options, const RunHooks& hooks, const Progress* stage);
+
+ private:
+  // A worker's buffers for one block: the residuals and the ambient Jacobians the cost writes,
+  // and the tangent Jacobian [K | pose | phi, t] formed from them.
+  struct Scratch {
+    Eigen::VectorXd r;
+    Eigen::Matrix<double, Eigen::Dynamic, kK, Eigen::RowMajor> Jk;
+    Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor> Jp;
+    Eigen::Matrix<double, Eigen::Dynamic, 4, Eigen::RowMajor> Jq;
+    Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> Jt;
+    Eigen::Matrix<double, Eigen::Dynamic, kK + 12> J;
+  };
+  struct Chunk {
+    bool ok = true;
+    double cost = 0.0;
+    Eigen::MatrixXd U;   // G x G, this chunk's frames' share
+    Eigen::VectorXd gy;  // G
+  };
+  // Frame k's blocks into its V_k, W_k, g_k (stored) and the chunk's U, g_y; false when a corner
+  // cannot be projected.
+  bool EvaluateFrame(int k, bool assemble, Scratch* s, Chunk* chunk);
+  // The cost (and, with `assemble`, the normal equations); false when not finite.
+  bool Evaluate(bool assemble, double* cost);
+  int threads_ = 0;
+  // Solves (H + mu D) d = -g by eliminating the poses; false when not positive definite.
+  bool Step(double mu, Eigen::VectorXd* d) const;
+  void Plus(const Eigen::VectorXd& d);
+  std::vector<double> Values() const;
+  void SetValues(const std::vector<double>& v);
+  int ExtColumn(int c) const { return kK * C_ + 6 * (c - 1); }
+
+  const int C_, G_;
+  const BundleParameters& x_;
+  std::vector<std::unique_ptr<FrameTargetReprojectionCost>> costs_;  // per block
+  std::vector<int> block_camera_;
+  std::vector<std::vector<int>> frame_blocks_;  // per problem frame k: its blocks, in input order
+  std::vector<int> frames_;                     // problem frame k -> index into x_.poses
+  int max_rows_ = 0;
+  std::vector<Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> q_plus_;  // d (Exp(phi) q) / d phi at 0
+  // Normal equations: U (G x G), g_y; per frame k V_k (columns 6k..), W_k (G x 6, columns 6k..), g_k.
+  Eigen::MatrixXd U_, V_, W_;
+  Eigen::VectorXd gy_, gf_;
+  Eigen::VectorXd diag_;  // clamped diag(H): globals, then the frames' poses
+};
+
+BundleSystem::BundleSystem(CameraModelType model, int num_cameras, const std::vector<Block>& blocks,
+                           const BundleParameters& parameters, double huber_px)
+    : C_(num_cameras), G_(kK * num_cameras + 6 * (num_cameras - 1)), x_(parameters) {
+  std::vector<int> k_of(parameters.poses.size(), -1);
+  for (size_t b = 0; b < blocks.size(); ++b) {
+    const Block& block = blocks[b];
+    if (block.camera < 0 || block.camera >= C_ || block.frame < 0 ||
+        block.frame >= static_cast<int>(parameters.poses.size())) {
+      throw std::logic_error("SolveBundle: a block's camera or frame is out of range");
+    }
+    costs_.push_back(
+        std::make_unique<FrameTargetReprojectionCost>(model, block.camera > 0, huber_px, block.corners));
+    block_camera_.push_back(block.camera);
+    int& k = k_of[block.frame];
+    if (k < 0) {
+      k = static_cast<int>(frames_.size());
+      frames_.push_back(block.frame);
+      frame_blocks_.emplace_back();
+    }
+    frame_blocks_[k].push_back(static_cast<int>(b));
+    max_rows_ = std::max(max_rows_, 2 * static_cast<int>(block.corners.size()));
+  }
+  q_plus_.resize(C_);
+}
+
+bool BundleSystem::EvaluateFrame(int k, bool assemble, Scratch* s, Chunk* chunk) {
+  double* pose = x_.poses[frames_[k]];
+  auto V = V_.middleCols<6>(6 * k);
+  auto W = W_.middleCols<6>(6 * k);
+  auto g_f = gf_.segment<6>(6 * k);
+  if (assemble) {
+    V.setZero();
+    W.setZero();
+    g_f.setZero();
+  }
+  for (int b : frame_blocks_[k]) {
+    const int c = block_camera_[b];
+    const int rows = costs_[b]->num_residuals();
+    const double* params[] = {x_.intrinsics[c], pose, c > 0 ? x_.rotation[c] : nullptr,
+                              c > 0 ? x_.translation[c] : nullptr};
+    double* jac[] = {s->Jk.data(), s->Jp.data(), s->Jq.data(), s->Jt.data()};
+    if (!costs_[b]->Evaluate(params, s->r.data(), assemble ? jac : nullptr)) return false;
+    const auto r = s->r.head(rows);
+    chunk->cost += 0.5 * r.squaredNorm();
+    if (!assemble) continue;
+    // Tangent Jacobian of the block: [K_c | pose | phi_c, t_c] (the last two for c > 0 only).
+    const int n = c > 0 ? kK + 12 : kK + 6;
+    auto J = s->J.topLeftCorner(rows, n);
+    J.leftCols<kK>() = s->Jk.topRows(rows);
+    J.middleCols<6>(kK) = s->Jp.topRows(rows);
+    if (c > 0) {
+      J.middleCols<3>(kK + 6) = s->Jq.topRows(rows) * q_plus_[c];
+      J.rightCols<3>() = s->Jt.topRows(rows);
+    }
+    Eigen::Matrix<double, kK + 12, kK + 12> H;
+    H.topLeftCorner(n, n).setZero();
+    H.topLeftCorner(n, n).selfadjointView<Eigen::Lower>().rankUpdate(J.transpose());
+    H.topLeftCorner(n, n).triangularView<Eigen::StrictlyUpper>() = H.topLeftCorner(n, n).transpose();
+    Eigen::Matrix<double, kK + 12, 1> g;
+    g.head(n).noalias() = J.transpose() * r;
+    const int k0 = kK * c;
+    chunk->U.block<kK, kK>(k0, k0) += H.topLeftCorner<kK, kK>();
+    chunk->gy.segment<kK>(k0) += g.head<kK>();
+    W.middleRows<kK>(k0) += H.block<kK, 6>(0, kK);
+    V += H.block<6, 6>(kK, kK);
+    g_f += g.segment<6>(kK);
+    if (c > 0) {
+      const int e0 = ExtColumn(c);
+      chunk->U.block<6, 6>(e0, e0) += H.block<6, 6>(kK + 6, kK + 6);
+      chunk->U.block<kK, 6>(k0, e0) += H.block<kK, 6>(0, kK + 6);
+      chunk->U.block<6, kK>(e0, k0) += H.block<6, kK>(kK + 6, 0);
+      chunk->gy.segment<6>(e0) += g.segment<6>(kK + 6);
+      W.middleRows<6>(e0) += H.block<6, 6>(kK + 6, kK);
+    }
+  }
+  return true;
+}
+
+bool BundleSystem::Evaluate(bool assemble, double* cost) {
+  const int F = static_cast<int>(frames_.size());
+  if (assemble) {
+    const std::unique_ptr<ceres::Manifold> manifold(NewRotationManifold());
+    for (int c = 1; c < C_; ++c) manifold->PlusJacobian(x_.rotation[c], q_plus_[c].data());
+    U_.setZero(G_, G_);
+    gy_.setZero(G_);
+    V_.resize(6, 6 * F);
+    W_.resize(G_, 6 * F);
+    gf_.resize(6 * F);
+  }
+  const int num_chunks = (F + kChunkFrames - 1) / kChunkFrames;
+  const int threads = ResolveThreads(threads_, num_chunks);
+  std::vector<Scratch> scratch(threads);
+  for (Scratch& s : scratch) {
+    s.r.resize(max_rows_);
+    s.Jk.resize(max_rows_, kK);
+    s.Jp.resize(max_rows_, 6);
+    s.Jq.resize(max_rows_, 4);
+    s.Jt.resize(max_rows_, 3);
+    s.J.resize(max_rows_, kK + 12);
+  }
+  *cost = 0.0;
+  bool ok = true;
+  RunOrdered<Chunk>(
+      num_chunks, threads, 2 * threads,
+      [&](int i, int worker) {
+        Chunk chunk;
+        if (assemble) {
+          chunk.U.setZero(G_, G_);
+          chunk.gy.setZero(G_);
+        }
+        const int end = std::min(F, (i + 1) * kChunkFrames);
+        for (int k = i * kChunkFrames; k < end && chunk.ok; ++k) {
+          chunk.ok = EvaluateFrame(k, assemble, &scratch[worker], &chunk);
+        }
+        return chunk;
+      },
+      [&](int, Chunk&& chunk) {
+        if (!chunk.ok) return ok = false;
+        *cost += chunk.cost;
+        if (assemble) {
+          U_ += chunk.U;
+          gy_ += chunk.gy;
+        }
+        return true;
+      },
+      Caller::kWorks);
+  if (!ok) return false;
+  if (assemble) {
+    diag_.resize(G_ + 6 * F);
+    diag_.head(G_) = U_.diagonal();
+    for (int k = 0; k < F; ++k) diag_.segment<6>(G_ + 6 * k) = V_.middleCols<6>(6 * k).diagonal();
+    diag_ = diag_.cwiseMax(1e-6).cwiseMin(1e32);
+  }
+  return std::isfinite(*cost);
+}
+
+bool BundleSystem::Step(double mu, Eigen::VectorXd* d) const {
+  const int F = static_cast<int>(frames_.size());
+  Eigen::MatrixXd S = U_;
+  S.diagonal() += mu * diag_.head(G_);
+  Eigen::VectorXd rhs = -gy_;
+  std::vector<Matrix6d> V_inv(F);
+  Eigen::MatrixXd Y(G_, 6 * F);  // W_k (V_k + mu D_k)^-1
+  for (int k = 0; k < F; ++k) {
+    Matrix6d Vd = V_.middleCols<6>(6 * k);
+    Vd.diagonal() += mu * diag_.segment<6>(G_ + 6 * k);
+    const Eigen::LLT<Matrix6d> llt(Vd);
+    if (llt.info() != Eigen::Success) return false;
+    V_inv[k] = llt.solve(Matrix6d::Identity());
+    auto Y_k = Y.middleCols<6>(6 * k);
+    Y_k.noalias() = W_.middleCols<6>(6 * k) * V_inv[k];
+    S.noalias() -= Y_k * W_.middleCols<6>(6 * k).transpose();
+    rhs.noalias() += Y_k * gf_.segment<6>(6 * k);
+  }
+  const Eigen::LLT<Eigen::MatrixXd> llt(S);
+  if (llt.info() != Eigen::Success) return false;
+  d->resize(G_ + 6 * F);
+  d->head(G_) = llt.solve(rhs);
+  for (int k = 0; k < F; ++k) {
+    d->segment<6>(G_ + 6 * k) =
+        -(V_inv[k] * gf_.segment<6>(6 * k) + Y.middleCols<6>(6 * k).transpose() * d->head(G_));
+  }
+  return true;
+}
+
+void BundleSystem::Plus(const Eigen::VectorXd& d) {
+  for (int c = 0; c < C_; ++c) {
+    for (int j = 0; j < kK; ++j) x_.intrinsics[c][j] += d[kK * c + j];
+    if (c == 0) continue;
+    const int e0 = ExtColumn(c);
+    double q[4];
+    LeftQuaternionPlus().Plus(x_.rotation[c], d.data() + e0, q);
+    std::copy(q, q + 4, x_.rotation[c]);
+    for (int j = 0; j < 3; ++j) x_.translation[c][j] += d[e0 + 3 + j];
+  }
+  for (size_t k = 0; k < frames_.size(); ++k) {
+    for (int j = 0; j < 6; ++j) x_.poses[frames_[k]][j] += d[G_ + 6 * k + j];
+  }
+}
+
+std::vector<double> BundleSystem::Values() const {
+  std::vector<double> v;
+  for (int c = 0; c < C_; ++c) {
+    v.insert(v.end(), x_.intrinsics[c], x_.intrinsics[c] + kK);
+    if (c == 0) continue;
+    v.insert(v.end(), x_.rotation[c], x_.rotation[c] + 4);
+    v.insert(v.end(), x_.translation[c], x_.translation[c] + 3);
+  }
+  for (int f : frames_) v.insert(v.end(), x_.poses[f], x_.poses[f] + 6);
+  return v;
+}
+
+void BundleSystem::SetValues(const std::vector<double>& v) {
+  auto it = v.begin();
+  auto take = [&it](double* x, int n) {
+    std::copy(it, it + n, x);
+    it += n;
+  };
+  for (int c = 0; c < C_; ++c) {
+    take(x_.intrinsics[c], kK);
+    if (c == 0) continue;
+    take(x_.rotation[c], 4);
+    take(x_.translation[c], 3);
+  }
+  for (int f : frames_) take(x_.poses[f], 6);
+}
+
+BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hooks, const Progress* stage) {
+  hooks.CheckInterrupt();
+  threads_ = opt.num_threads;
+  BundleSummary s;
+  double cost = 0.0;
+  auto report = [&](int iteration) {
+    hooks.CheckInterrupt();
+    if (hooks.progress && stage != nullptr) {
+      Progress p = *stage;
+      p.iteration = iteration;
+      p.max_iterations = opt.max_iterations;
+      p.cost = cost;
+      hooks.progress(p);
+    }
+  };
+  s.iterations = 1;
+  if (!Evaluate(true, &cost)) {
+    s.failed = true;
+    s.message = "the cost is not finite at the start";
+    return s;
+  }
+  s.initial_cost = s.final_cost = cost;
+  report(0);
+  double radius = opt.initial_trust_region_radius, decrease = 2.0;
+  s.message = "iteration limit reached";
+  for (int it = 1; it <= opt.max_iterations; ++it) {
+    s.iterations = it + 1;
+    if (gy_.size() + gf_.size() == 0 ||
+        std::max(gy_.lpNorm<Eigen::Infinity>(), gf_.lpNorm<Eigen::Infinity>()) <= opt.gradient_tolerance) {
+      s.message = "gradient tolerance reached";
+      break;
+    }
+    const double mu = 1.0 / radius;
+    bool accepted = false;
+    Eigen::VectorXd d;
+    if (Step(mu, &d)) {
+      const std::vector<double> x = Values();
+      double x_norm = 0.0;
+      for (const double v : x) x_norm += v * v;
+      x_norm = std::sqrt(x_norm);
+      double new_cost = 0.0;
+      bool finite = d.allFinite();
+      if (finite) {
+        Plus(d);
+        finite = Evaluate(false, &new_cost);
+      }
+      if (finite && d.norm() <= opt.parameter_tolerance * (x_norm + opt.parameter_tolerance)) {
+        SetValues(x);
+        s.message = "parameter tolerance reached";
+        break;
+      }
+      if (finite && std::abs(cost - new_cost) <= opt.function_tolerance * cost) {
+        SetValues(x);  // as Ceres: the last accepted point
+        s.message = "function tolerance reached";
+        break;
+      }
+      // The model's decrease -g.d - d^T H d / 2 with (H + mu D) d = -g.
+      Eigen::VectorXd g(d.size());
+      g << gy_, gf_;
+      const double model = -0.5 * g.dot(d) + 0.5 * mu * diag_.dot(d.cwiseAbs2());
+      const double rho = (cost - new_cost) / model;
+      if (finite && model > 0 && rho > 1e-3) {
+        if (!Evaluate(true, &cost)) {
+          SetValues(x);
+          Evaluate(true, &cost);
+        } else {
+          accepted = true;
+          radius = std::min(1e16, radius / std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3)));
+          decrease = 2.0;
+        }
+      } else {
+        SetValues(x);
+      }
+    }
+    if (!accepted) {
+      radius /= decrease;
+      decrease *= 2.0;
+      if (radius < 1e-32) {
+        s.message = "minimum trust region radius reached";
+        break;
+      }
+    }
+    s.final_cost = cost;
+    report(it);
+  }
+  s.final_cost = cost;
+  return s;
+}
+
+}  // namespace
+
+BundleSummary SolveBundle(CameraModelType model, int num_cameras, const std::vector<Block>& blocks,
+                          const BundleParameters& parameters, const BundleOptions& options,
+                          const RunHooks& hooks, const Progress* stage) {
+  if (num_cameras < 1 || static_cast<int>(parameters.intrinsics.size()) != num_cameras ||
+      static_cast<int>(parameters.rotation.size()) != num_cameras ||
+      static_cast<int>(parameters.translation.size()) != num_cameras) {
+    throw std::logic_error("SolveBundle: one intrinsics, rotation and translation entry per camera expected");
+  }
+  return BundleSystem(model, num_cameras, blocks, parameters, options.huber_px).Solve(options, hooks, stage);
+}
+
+}  // namespace eurocalib::solvers::camera_ba
