@@ -465,10 +465,13 @@ void Calibrator::InitCamera(int c, std::vector<std::string>* problems, const Run
   }
   model.params = cam_[c].k;
 
-  // Every frame with the refined intrinsics.
+  // Every frame with the refined intrinsics. IPPE's pose on the undistorted rays is only the
+  // joint solve's start, which optimises every pose: the per-frame refinement on pixels (a Ceres
+  // solve per frame) would be done twice.
   PlanarPoseOptions popt;
   popt.min_points = opt_.min_corners_per_frame;
   popt.max_rms_px = opt_.max_pose_rms_px;
+  popt.refine = false;
   for (int f : frames) {
     auto& p = pairs_[c][f];
     if (auto pose = EstimatePlanarTargetPose(model, Uv(p.obs), Points(p.obs), popt)) {
@@ -537,18 +540,20 @@ bool Calibrator::SolveJoint(double loss_scale) {
     x.translation.push_back(cam_[c].t.data());
   }
   for (int f = 0; f < F_; ++f) x.poses.push_back(poses_[f].data());
-  // The robust solve only has to separate outliers from inliers; the least-squares solve after
-  // it converges tightly from there, starting at the robust optimum where Gauss-Newton steps are
-  // already good, so a wide first trust region takes them undamped (one iteration fewer on
-  // imu_april, the same optimum to the 1e-10 function tolerance).
-  const bool start = loss_scale > 0;
+  // Both solves to a 1e-10 relative cost change. The robust one decides the outliers: near a
+  // minimum cost = N sigma^2 / 2 (N residual components), and a cost 1e-6 of it above the minimum
+  // leaves the parameters up to sqrt(1e-6 N) ~ 0.8 std away (N ~ 7e5 on imu_april), at a point
+  // that depends on the start, and the outliers near the threshold with it (a start from
+  // unrefined PnP poses moved the final intrinsics by up to 0.28 std; solved to 1e-10, by 0.009).
+  // The least-squares solve starts at the robust optimum, where Gauss-Newton steps are already
+  // good, so a wide first trust region takes them undamped (one iteration fewer on imu_april).
   camera_ba::BundleOptions o;
   o.huber_px = loss_scale;
   o.max_iterations = opt_.max_iterations;
-  o.function_tolerance = start ? 1e-6 : 1e-10;
+  o.function_tolerance = 1e-10;
   o.gradient_tolerance = 1e-12;
-  o.parameter_tolerance = start ? 1e-6 : 1e-10;
-  if (!start) o.initial_trust_region_radius = 1e8;
+  o.parameter_tolerance = 1e-10;
+  if (loss_scale <= 0) o.initial_trust_region_radius = 1e8;
   const camera_ba::BundleSummary summary =
       camera_ba::SolveBundle(opt_.model, C_, blocks, x, o, hooks_, &timer_.current());
   iterations_ += summary.iterations;
