@@ -6,7 +6,6 @@
 #include <cmath>
 #include <limits>
 #include <map>
-#include <memory>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
@@ -18,7 +17,6 @@
 #include <Eigen/Geometry>
 
 #include "calib/camera/reprojection_cost.h"
-#include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
 #include "calib/core/thread_pool.h"
@@ -201,13 +199,6 @@ class Calibrator {
     for (int i : obs) v.push_back(points_[r_.obs_corner_id[i]]);
     return v;
   }
-  ceres::CostFunction* Cost(int i) const {
-    const int c = r_.obs_camera[i];
-    const Eigen::Vector3d& X = points_[r_.obs_corner_id[i]];
-    const Eigen::Vector2d uv = r_.obs_uv.row(i).transpose();
-    if (c == 0) return new AnalyticTargetReprojectionCost(opt_.model, X, uv);
-    return new AnalyticRigTargetReprojectionCost(opt_.model, X, uv);
-  }
   // The corners `obs` of one camera in one frame as one block, Huber-robustified per corner at
   // `huber_px` when > 0 (camera/reprojection_cost.h).
   ceres::CostFunction* FrameCost(const std::vector<int>& obs, bool rig, double huber_px) const {
@@ -256,6 +247,7 @@ class Calibrator {
     Eigen::MatrixXd W_V_inv;  // G x 6
   };
   std::vector<FrameBlock> frame_blocks_;
+  camera_ba::NormalEquations normal_;  // of the last joint solve, at its solution
   // Frame f's share of a map point is A_f = M [X_f, I] with X_f = Q_f - [p_0]x P_f, P_f = R_f J_r,f
   // and Q_f = [t_f]x P_f (M and p_0 per point). Every sum over the frames the map needs is then a
   // product of per-point factors and these frame sums, so each point costs O(G), not O(F G).
@@ -555,7 +547,7 @@ bool Calibrator::SolveJoint(double loss_scale) {
   o.parameter_tolerance = 1e-10;
   if (loss_scale <= 0) o.initial_trust_region_radius = 1e8;
   const camera_ba::BundleSummary summary =
-      camera_ba::SolveBundle(opt_.model, C_, blocks, x, o, hooks_, &timer_.current());
+      camera_ba::SolveBundle(opt_.model, C_, blocks, x, o, hooks_, &timer_.current(), &normal_);
   iterations_ += summary.iterations;
   if (summary.failed) {
     r_.trust.Fail("the joint solve failed: " + summary.message);
@@ -637,71 +629,23 @@ void Calibrator::OutlierPass() {
 }
 
 void Calibrator::Covariance() {
+  // J^T J of the least-squares solve at its solution (its loss is the plain squared one, so these
+  // are the Gauss-Newton information's blocks), the poses eliminated frame by frame.
+  const camera_ba::NormalEquations& ne = normal_;
   const int G = kNumCameraParams * C_ + 6 * (C_ - 1);
-  auto ext_index = [&](int c) { return kNumCameraParams * C_ + 6 * (c - 1); };
-  Eigen::MatrixXd U = Eigen::MatrixXd::Zero(G, G);
-  double ssr = 0.0;
-  long long num_res = 0;
-  int num_frames = 0;
-  std::vector<Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> q_plus(C_);
-  const std::unique_ptr<ceres::Manifold> manifold(NewRotationManifold());
-  for (int c = 1; c < C_; ++c) manifold->PlusJacobian(cam_[c].q.data(), q_plus[c].data());
-
-  for (int f = 0; f < F_; ++f) {
-    if (!r_.frame_used[f]) continue;
-    Eigen::Matrix<double, 6, 6> V = Eigen::Matrix<double, 6, 6>::Zero();
-    Eigen::MatrixXd W = Eigen::MatrixXd::Zero(G, 6);
-    bool any = false;
-    for (int c = 0; c < C_; ++c) {
-      if (!pairs_[c][f].used) continue;
-      for (int i : pairs_[c][f].obs) {
-        if (!r_.obs_inlier[i]) continue;
-        std::unique_ptr<ceres::CostFunction> cost(Cost(i));
-        double res[2];
-        Eigen::Matrix<double, 2, 8, Eigen::RowMajor> Jk;
-        Eigen::Matrix<double, 2, 6, Eigen::RowMajor> Jp;
-        Eigen::Matrix<double, 2, 4, Eigen::RowMajor> Jq;
-        Eigen::Matrix<double, 2, 3, Eigen::RowMajor> Jt;
-        bool ok;
-        if (c == 0) {
-          const double* params[] = {cam_[0].k.data(), poses_[f].data()};
-          double* jac[] = {Jk.data(), Jp.data()};
-          ok = cost->Evaluate(params, res, jac);
-        } else {
-          const double* params[] = {cam_[c].k.data(), poses_[f].data(), cam_[c].q.data(), cam_[c].t.data()};
-          double* jac[] = {Jk.data(), Jp.data(), Jq.data(), Jt.data()};
-          ok = cost->Evaluate(params, res, jac);
-        }
-        if (!ok) continue;
-        // Global part of this residual's Jacobian: [K_c | rot_c | trans_c], the only columns of
-        // U and W it touches (fixed-size blocks: no allocation per corner).
-        const int k0 = kNumCameraParams * c;
-        U.block<8, 8>(k0, k0) += Jk.transpose() * Jk;
-        W.middleRows<8>(k0) += Jk.transpose() * Jp;
-        if (c > 0) {
-          // The solve's tangent is the left rotation vector of cam_from_cam0 (R = Exp(phi) R^).
-          Eigen::Matrix<double, 2, 6> Je;
-          Je.leftCols<3>() = Jq * q_plus[c];
-          Je.rightCols<3>() = Jt;
-          const int e0 = ext_index(c);
-          const Eigen::Matrix<double, 8, 6> Uke = Jk.transpose() * Je;
-          U.block<8, 6>(k0, e0) += Uke;
-          U.block<6, 8>(e0, k0) += Uke.transpose();
-          U.block<6, 6>(e0, e0) += Je.transpose() * Je;
-          W.middleRows<6>(e0) += Je.transpose() * Jp;
-        }
-        V += Jp.transpose() * Jp;
-        ssr += res[0] * res[0] + res[1] * res[1];
-        num_res += 2;
-        any = true;
-      }
-    }
-    if (!any) continue;
-    ++num_frames;
+  Eigen::MatrixXd U = ne.U;
+  const double ssr = 2.0 * ne.cost;
+  const long long num_res = ne.num_residuals;
+  const int num_frames = static_cast<int>(ne.frames.size());
+  frame_blocks_.clear();
+  for (int k = 0; k < num_frames; ++k) {
+    const auto& pose = poses_[ne.frames[k]];
+    const Eigen::Matrix<double, 6, 6> V = ne.V.middleCols<6>(6 * k);
+    const auto W = ne.W.middleCols<6>(6 * k);
     FrameBlock b;
-    ceres::AngleAxisToRotationMatrix(poses_[f].data(), ceres::ColumnMajorAdapter3x3(b.R.data()));
-    b.Jr = so3::RightJacobian(Eigen::Vector3d(poses_[f][0], poses_[f][1], poses_[f][2]));
-    b.t = Eigen::Vector3d(poses_[f][3], poses_[f][4], poses_[f][5]);
+    ceres::AngleAxisToRotationMatrix(pose.data(), ceres::ColumnMajorAdapter3x3(b.R.data()));
+    b.Jr = so3::RightJacobian(Eigen::Vector3d(pose[0], pose[1], pose[2]));
+    b.t = Eigen::Vector3d(pose[3], pose[4], pose[5]);
     b.V_inv = camera_calibration_internal::LdltInverse(V);
     b.W_V_inv = W * b.V_inv;
     U -= b.W_V_inv * W.transpose();

@@ -24,6 +24,8 @@ class BundleSystem {
   BundleSystem(CameraModelType model, int num_cameras, const std::vector<Block>& blocks,
                const BundleParameters& parameters, double huber_px);
   BundleSummary Solve(const BundleOptions& options, const RunHooks& hooks, const Progress* stage);
+  // The normal equations of the current point (the last assembled: Solve leaves the best point).
+  void Export(double cost, NormalEquations* out) const;
 
  private:
   // A worker's buffers for one block: the residuals and the ambient Jacobians the cost writes,
@@ -62,6 +64,7 @@ class BundleSystem {
   std::vector<std::vector<int>> frame_blocks_;  // per problem frame k: its blocks, in input order
   std::vector<int> frames_;                     // problem frame k -> index into x_.poses
   int max_rows_ = 0;
+  long long num_residuals_ = 0;
   std::vector<Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> q_plus_;  // d (Exp(phi) q) / d phi at 0
   // Normal equations: U (G x G), g_y; per frame k V_k (columns 6k..), W_k (G x 6, columns 6k..), g_k.
   Eigen::MatrixXd U_, V_, W_;
@@ -90,6 +93,7 @@ BundleSystem::BundleSystem(CameraModelType model, int num_cameras, const std::ve
     }
     frame_blocks_[k].push_back(static_cast<int>(b));
     max_rows_ = std::max(max_rows_, 2 * static_cast<int>(block.corners.size()));
+    num_residuals_ += 2 * static_cast<long long>(block.corners.size());
   }
   q_plus_.resize(C_);
 }
@@ -171,8 +175,10 @@ bool BundleSystem::Evaluate(bool assemble, double* cost) {
   }
   *cost = 0.0;
   bool ok = true;
+  // A chunk's result is a few kB: a window of every chunk lets the workers run ahead of one that
+  // was descheduled on a busy machine.
   RunOrdered<Chunk>(
-      num_chunks, threads, 2 * threads,
+      num_chunks, threads, num_chunks,
       [&](int i, int worker) {
         Chunk chunk;
         if (assemble) {
@@ -276,6 +282,15 @@ void BundleSystem::SetValues(const std::vector<double>& v) {
   for (int f : frames_) take(x_.poses[f], 6);
 }
 
+void BundleSystem::Export(double cost, NormalEquations* out) const {
+  out->U = U_;
+  out->frames = frames_;
+  out->V = V_;
+  out->W = W_;
+  out->cost = cost;
+  out->num_residuals = num_residuals_;
+}
+
 BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hooks, const Progress* stage) {
   hooks.CheckInterrupt();
   threads_ = opt.num_threads;
@@ -369,13 +384,16 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
 
 BundleSummary SolveBundle(CameraModelType model, int num_cameras, const std::vector<Block>& blocks,
                           const BundleParameters& parameters, const BundleOptions& options,
-                          const RunHooks& hooks, const Progress* stage) {
+                          const RunHooks& hooks, const Progress* stage, NormalEquations* at_solution) {
   if (num_cameras < 1 || static_cast<int>(parameters.intrinsics.size()) != num_cameras ||
       static_cast<int>(parameters.rotation.size()) != num_cameras ||
       static_cast<int>(parameters.translation.size()) != num_cameras) {
     throw std::logic_error("SolveBundle: one intrinsics, rotation and translation entry per camera expected");
   }
-  return BundleSystem(model, num_cameras, blocks, parameters, options.huber_px).Solve(options, hooks, stage);
+  BundleSystem system(model, num_cameras, blocks, parameters, options.huber_px);
+  const BundleSummary summary = system.Solve(options, hooks, stage);
+  if (at_solution != nullptr && !summary.failed) system.Export(summary.final_cost, at_solution);
+  return summary;
 }
 
 }  // namespace eurocalib::solvers::camera_ba

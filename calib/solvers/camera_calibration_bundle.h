@@ -69,12 +69,24 @@ struct BundleSummary {
   std::string message;
 };
 
+// J^T J and the cost at the returned point, in the layout above: the covariance's ingredients.
+struct NormalEquations {
+  Eigen::MatrixXd U;            // G x G
+  std::vector<int> frames;      // the poses (indices into BundleParameters::poses) of V and W, in order
+  Eigen::MatrixXd V;            // 6 x 6F: V_k in columns 6k..6k+5
+  Eigen::MatrixXd W;            // G x 6F: W_k likewise
+  double cost = 0.0;            // 1/2 sum of the squared (robustified) residuals
+  long long num_residuals = 0;  // residual components (2 per corner)
+};
+
 // Levenberg-Marquardt from the parameters' current values (left at the best point). Reports
 // every iteration (0: the start) as progress of `stage` and polls the interrupt (throws
 // Interrupted). Every frame in `blocks` must have a pose; a camera or frame without blocks keeps
-// its values.
+// its values. `at_solution`, when given and the solve did not fail, receives the normal
+// equations of the returned point.
 BundleSummary SolveBundle(CameraModelType model, int num_cameras, const std::vector<Block>& blocks,
                           const BundleParameters& parameters, const BundleOptions& options,
-                          const RunHooks& hooks, const Progress* stage);
+                          const RunHooks& hooks, const Progress* stage,
+                          NormalEquations* at_solution = nullptr);
 
 }  // namespace eurocalib::solvers::camera_ba
