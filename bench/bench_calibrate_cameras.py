@@ -1,12 +1,16 @@
 """Benchmark: the real EuRoC imu_april stereo calibration (~360k corners, ~1400 frames per
 camera) solved by eurocalib, and OpenCV's calibrateCamera on the same frames of cam0 with the
-same model (k1 k2 p1 p2), measured in the same run. Prints times, their ratio and the RMS of both.
+same model (k1 k2 p1 p2), measured in the same run. Prints times, their ratio and the RMS of both,
+the solve's CPU seconds beside its wall time and each stage's wall time, and the load average (on
+a shared machine the wall time says little, the CPU seconds more).
 
-Target: the stereo solve in under 20 s on the project machine.
+Target: the whole calibrate-cameras command (bench_performance.py) in at most 4 s on an idle
+2-core machine; the solve is about half of it.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -30,10 +34,12 @@ def main() -> int:
     res = {"cam0": (752, 480), "cam1": (752, 480)}
     obs = cc.load_detections(DATA / "detections", ["cam0", "cam1"], res)
     n = sum(len(o["t_ns"]) for o in obs.values())
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), os.times()
     r = cc.calibrate(obs, target)
-    t_ours = time.perf_counter() - t0
-    print(f"eurocalib stereo: {n} corners, {t_ours:.2f} s, usable={r.usable}, "
+    t_ours, c1 = time.perf_counter() - t0, os.times()
+    cpu = c1.user + c1.system - c0.user - c0.system
+    print(f"load average {os.getloadavg()[0]:.1f}; eurocalib stereo: {n} corners, {t_ours:.2f} s wall, "
+          f"{cpu:.2f} CPU-s, usable={r.usable}, "
           f"RMS {r.cameras[0]['reprojection_rms_px']:.4f} / {r.cameras[1]['reprojection_rms_px']:.4f} px")
     print("  stages: " + ", ".join(f"{k} {v:.2f}s" for k, v in r.raw["stage_seconds"]))
 
@@ -67,7 +73,6 @@ def main() -> int:
           f"(inliers; {r0.cameras[0]['corners_rejected']} rejected), fu {r0.cameras[0]['params'][0]:.3f}")
     print(f"ratio eurocalib(cam0) / OpenCV(cam0) time: {t_mono / t_cv:.3f}")
     print(f"ratio eurocalib(stereo) / OpenCV(cam0) time: {t_ours / t_cv:.3f}")
-    print(f"stereo target < 20 s: {'met' if t_ours < 20 else 'NOT met'} ({t_ours:.2f} s)")
     return 0
 
 

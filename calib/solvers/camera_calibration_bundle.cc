@@ -4,6 +4,7 @@
 #include <cmath>
 #include <memory>
 #include <stdexcept>
+#include <utility>
 
 #include <ceres/manifold.h>
 #include <Eigen/Cholesky>
@@ -44,11 +45,17 @@ class BundleSystem {
     Eigen::MatrixXd U;   // G x G, this chunk's frames' share
     Eigen::VectorXd gy;  // G
   };
-  // Frame k's blocks into its V_k, W_k, g_k (stored) and the chunk's U, g_y; false when a corner
-  // cannot be projected.
-  bool EvaluateFrame(int k, bool assemble, Scratch* s, Chunk* chunk);
-  // The cost (and, with `assemble`, the normal equations); false when not finite.
-  bool Evaluate(bool assemble, double* cost);
+  // Normal equations: U (G x G), g_y; per frame k V_k (columns 6k..), W_k (G x 6, columns
+  // 6k..), g_k; the clamped diag(H) (globals, then the frames' poses).
+  struct Equations {
+    Eigen::MatrixXd U, V, W;
+    Eigen::VectorXd gy, gf, diag;
+  };
+  // Frame k's blocks into its V_k, W_k, g_k in `eq` (nullptr: the cost only) and the chunk's U,
+  // g_y; false when a corner cannot be projected.
+  bool EvaluateFrame(int k, Equations* eq, Scratch* s, Chunk* chunk);
+  // The cost (and, into `eq` unless nullptr, the normal equations); false when not finite.
+  bool Evaluate(Equations* eq, double* cost);
   int threads_ = 0;
   // Solves (H + mu D) d = -g by eliminating the poses; false when not positive definite.
   bool Step(double mu, Eigen::VectorXd* d) const;
@@ -66,10 +73,8 @@ class BundleSystem {
   int max_rows_ = 0;
   long long num_residuals_ = 0;
   std::vector<Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> q_plus_;  // d (Exp(phi) q) / d phi at 0
-  // Normal equations: U (G x G), g_y; per frame k V_k (columns 6k..), W_k (G x 6, columns 6k..), g_k.
-  Eigen::MatrixXd U_, V_, W_;
-  Eigen::VectorXd gy_, gf_;
-  Eigen::VectorXd diag_;  // clamped diag(H): globals, then the frames' poses
+  Equations eq_;                                                      // at the current point
+  Equations trial_;                                                   // at a step's candidate point
 };
 
 BundleSystem::BundleSystem(CameraModelType model, int num_cameras, const std::vector<Block>& blocks,
@@ -98,26 +103,34 @@ BundleSystem::BundleSystem(CameraModelType model, int num_cameras, const std::ve
   q_plus_.resize(C_);
 }
 
-bool BundleSystem::EvaluateFrame(int k, bool assemble, Scratch* s, Chunk* chunk) {
-  double* pose = x_.poses[frames_[k]];
-  auto V = V_.middleCols<6>(6 * k);
-  auto W = W_.middleCols<6>(6 * k);
-  auto g_f = gf_.segment<6>(6 * k);
-  if (assemble) {
-    V.setZero();
-    W.setZero();
-    g_f.setZero();
+bool BundleSystem::EvaluateFrame(int k, Equations* eq, Scratch* s, Chunk* chunk) {
+  const bool assemble = eq != nullptr;
+  if (!assemble) {
+    for (int b : frame_blocks_[k]) {
+      const int c = block_camera_[b];
+      const double* params[] = {x_.intrinsics[c], x_.poses[frames_[k]], c > 0 ? x_.rotation[c] : nullptr,
+                                c > 0 ? x_.translation[c] : nullptr};
+      if (!costs_[b]->Evaluate(params, s->r.data(), nullptr)) return false;
+      chunk->cost += 0.5 * s->r.head(costs_[b]->num_residuals()).squaredNorm();
+    }
+    return true;
   }
+  double* pose = x_.poses[frames_[k]];
+  auto V = eq->V.middleCols<6>(6 * k);
+  auto W = eq->W.middleCols<6>(6 * k);
+  auto g_f = eq->gf.segment<6>(6 * k);
+  V.setZero();
+  W.setZero();
+  g_f.setZero();
   for (int b : frame_blocks_[k]) {
     const int c = block_camera_[b];
     const int rows = costs_[b]->num_residuals();
     const double* params[] = {x_.intrinsics[c], pose, c > 0 ? x_.rotation[c] : nullptr,
                               c > 0 ? x_.translation[c] : nullptr};
     double* jac[] = {s->Jk.data(), s->Jp.data(), s->Jq.data(), s->Jt.data()};
-    if (!costs_[b]->Evaluate(params, s->r.data(), assemble ? jac : nullptr)) return false;
+    if (!costs_[b]->Evaluate(params, s->r.data(), jac)) return false;
     const auto r = s->r.head(rows);
     chunk->cost += 0.5 * r.squaredNorm();
-    if (!assemble) continue;
     // Tangent Jacobian of the block: [K_c | pose | phi_c, t_c] (the last two for c > 0 only).
     const int n = c > 0 ? kK + 12 : kK + 6;
     auto J = s->J.topLeftCorner(rows, n);
@@ -151,16 +164,17 @@ bool BundleSystem::EvaluateFrame(int k, bool assemble, Scratch* s, Chunk* chunk)
   return true;
 }
 
-bool BundleSystem::Evaluate(bool assemble, double* cost) {
+bool BundleSystem::Evaluate(Equations* eq, double* cost) {
   const int F = static_cast<int>(frames_.size());
+  const bool assemble = eq != nullptr;
   if (assemble) {
     const std::unique_ptr<ceres::Manifold> manifold(NewRotationManifold());
     for (int c = 1; c < C_; ++c) manifold->PlusJacobian(x_.rotation[c], q_plus_[c].data());
-    U_.setZero(G_, G_);
-    gy_.setZero(G_);
-    V_.resize(6, 6 * F);
-    W_.resize(G_, 6 * F);
-    gf_.resize(6 * F);
+    eq->U.setZero(G_, G_);
+    eq->gy.setZero(G_);
+    eq->V.resize(6, 6 * F);
+    eq->W.resize(G_, 6 * F);
+    eq->gf.resize(6 * F);
   }
   const int num_chunks = (F + kChunkFrames - 1) / kChunkFrames;
   const int threads = ResolveThreads(threads_, num_chunks);
@@ -187,7 +201,7 @@ bool BundleSystem::Evaluate(bool assemble, double* cost) {
         }
         const int end = std::min(F, (i + 1) * kChunkFrames);
         for (int k = i * kChunkFrames; k < end && chunk.ok; ++k) {
-          chunk.ok = EvaluateFrame(k, assemble, &scratch[worker], &chunk);
+          chunk.ok = EvaluateFrame(k, eq, &scratch[worker], &chunk);
         }
         return chunk;
       },
@@ -195,39 +209,40 @@ bool BundleSystem::Evaluate(bool assemble, double* cost) {
         if (!chunk.ok) return ok = false;
         *cost += chunk.cost;
         if (assemble) {
-          U_ += chunk.U;
-          gy_ += chunk.gy;
+          eq->U += chunk.U;
+          eq->gy += chunk.gy;
         }
         return true;
       },
       Caller::kWorks);
   if (!ok) return false;
   if (assemble) {
-    diag_.resize(G_ + 6 * F);
-    diag_.head(G_) = U_.diagonal();
-    for (int k = 0; k < F; ++k) diag_.segment<6>(G_ + 6 * k) = V_.middleCols<6>(6 * k).diagonal();
-    diag_ = diag_.cwiseMax(1e-6).cwiseMin(1e32);
+    eq->diag.resize(G_ + 6 * F);
+    eq->diag.head(G_) = eq->U.diagonal();
+    for (int k = 0; k < F; ++k) eq->diag.segment<6>(G_ + 6 * k) = eq->V.middleCols<6>(6 * k).diagonal();
+    eq->diag = eq->diag.cwiseMax(1e-6).cwiseMin(1e32);
   }
   return std::isfinite(*cost);
 }
 
 bool BundleSystem::Step(double mu, Eigen::VectorXd* d) const {
   const int F = static_cast<int>(frames_.size());
-  Eigen::MatrixXd S = U_;
-  S.diagonal() += mu * diag_.head(G_);
-  Eigen::VectorXd rhs = -gy_;
+  const Equations& e = eq_;
+  Eigen::MatrixXd S = e.U;
+  S.diagonal() += mu * e.diag.head(G_);
+  Eigen::VectorXd rhs = -e.gy;
   std::vector<Matrix6d> V_inv(F);
   Eigen::MatrixXd Y(G_, 6 * F);  // W_k (V_k + mu D_k)^-1
   for (int k = 0; k < F; ++k) {
-    Matrix6d Vd = V_.middleCols<6>(6 * k);
-    Vd.diagonal() += mu * diag_.segment<6>(G_ + 6 * k);
+    Matrix6d Vd = e.V.middleCols<6>(6 * k);
+    Vd.diagonal() += mu * e.diag.segment<6>(G_ + 6 * k);
     const Eigen::LLT<Matrix6d> llt(Vd);
     if (llt.info() != Eigen::Success) return false;
     V_inv[k] = llt.solve(Matrix6d::Identity());
     auto Y_k = Y.middleCols<6>(6 * k);
-    Y_k.noalias() = W_.middleCols<6>(6 * k) * V_inv[k];
-    S.noalias() -= Y_k * W_.middleCols<6>(6 * k).transpose();
-    rhs.noalias() += Y_k * gf_.segment<6>(6 * k);
+    Y_k.noalias() = e.W.middleCols<6>(6 * k) * V_inv[k];
+    S.noalias() -= Y_k * e.W.middleCols<6>(6 * k).transpose();
+    rhs.noalias() += Y_k * e.gf.segment<6>(6 * k);
   }
   const Eigen::LLT<Eigen::MatrixXd> llt(S);
   if (llt.info() != Eigen::Success) return false;
@@ -235,7 +250,7 @@ bool BundleSystem::Step(double mu, Eigen::VectorXd* d) const {
   d->head(G_) = llt.solve(rhs);
   for (int k = 0; k < F; ++k) {
     d->segment<6>(G_ + 6 * k) =
-        -(V_inv[k] * gf_.segment<6>(6 * k) + Y.middleCols<6>(6 * k).transpose() * d->head(G_));
+        -(V_inv[k] * e.gf.segment<6>(6 * k) + Y.middleCols<6>(6 * k).transpose() * d->head(G_));
   }
   return true;
 }
@@ -283,10 +298,10 @@ void BundleSystem::SetValues(const std::vector<double>& v) {
 }
 
 void BundleSystem::Export(double cost, NormalEquations* out) const {
-  out->U = U_;
+  out->U = eq_.U;
   out->frames = frames_;
-  out->V = V_;
-  out->W = W_;
+  out->V = eq_.V;
+  out->W = eq_.W;
   out->cost = cost;
   out->num_residuals = num_residuals_;
 }
@@ -307,7 +322,7 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
     }
   };
   s.iterations = 1;
-  if (!Evaluate(true, &cost)) {
+  if (!Evaluate(&eq_, &cost)) {
     s.failed = true;
     s.message = "the cost is not finite at the start";
     return s;
@@ -318,8 +333,9 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
   s.message = "iteration limit reached";
   for (int it = 1; it <= opt.max_iterations; ++it) {
     s.iterations = it + 1;
-    if (gy_.size() + gf_.size() == 0 ||
-        std::max(gy_.lpNorm<Eigen::Infinity>(), gf_.lpNorm<Eigen::Infinity>()) <= opt.gradient_tolerance) {
+    if (eq_.gy.size() + eq_.gf.size() == 0 ||
+        std::max(eq_.gy.lpNorm<Eigen::Infinity>(), eq_.gf.lpNorm<Eigen::Infinity>()) <=
+            opt.gradient_tolerance) {
       s.message = "gradient tolerance reached";
       break;
     }
@@ -333,9 +349,12 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
       x_norm = std::sqrt(x_norm);
       double new_cost = 0.0;
       bool finite = d.allFinite();
+      // The candidate is evaluated with its normal equations at once (into trial_): a step is
+      // nearly always taken, and its point's equations are then those of the next step, where
+      // Ceres evaluates the cost first and the Jacobian again on success. The same numbers.
       if (finite) {
         Plus(d);
-        finite = Evaluate(false, &new_cost);
+        finite = Evaluate(&trial_, &new_cost);
       }
       if (finite && d.norm() <= opt.parameter_tolerance * (x_norm + opt.parameter_tolerance)) {
         SetValues(x);
@@ -349,18 +368,15 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
       }
       // The model's decrease -g.d - d^T H d / 2 with (H + mu D) d = -g.
       Eigen::VectorXd g(d.size());
-      g << gy_, gf_;
-      const double model = -0.5 * g.dot(d) + 0.5 * mu * diag_.dot(d.cwiseAbs2());
+      g << eq_.gy, eq_.gf;
+      const double model = -0.5 * g.dot(d) + 0.5 * mu * eq_.diag.dot(d.cwiseAbs2());
       const double rho = (cost - new_cost) / model;
       if (finite && model > 0 && rho > 1e-3) {
-        if (!Evaluate(true, &cost)) {
-          SetValues(x);
-          Evaluate(true, &cost);
-        } else {
-          accepted = true;
-          radius = std::min(1e16, radius / std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3)));
-          decrease = 2.0;
-        }
+        std::swap(eq_, trial_);
+        cost = new_cost;
+        accepted = true;
+        radius = std::min(1e16, radius / std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3)));
+        decrease = 2.0;
       } else {
         SetValues(x);
       }
