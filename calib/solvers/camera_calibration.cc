@@ -4,14 +4,11 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
-#include <exception>
 #include <limits>
 #include <map>
-#include <memory>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
-#include <thread>
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -20,10 +17,10 @@
 #include <Eigen/Geometry>
 
 #include "calib/camera/reprojection_cost.h"
-#include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
-#include "calib/core/thread_pool.h"  // ResolveThreads
+#include "calib/core/thread_pool.h"
+#include "calib/solvers/camera_calibration_bundle.h"
 #include "calib/solvers/camera_calibration_linalg.h"
 #include "calib/solvers/pose_init.h"
 
@@ -177,11 +174,11 @@ class Calibrator {
   void InitExtrinsics(int c);
   // Joint solve over the used pairs and inlier corners; loss_scale <= 0 means squared loss.
   bool SolveJoint(double loss_scale);
-  // One Ceres solve with the target poses eliminated first (Schur: `poses` in group 0, the
-  // camera blocks in group 1), under `hooks`; `start` uses the looser tolerances of a
-  // solve that only starts a later one. Adds its iterations to the result.
+  // One Ceres solve of a camera's stage-2 problem with the target poses eliminated first
+  // (Schur: `poses` in group 0, the camera blocks in group 1), under `hooks`, to the looser
+  // tolerances of a solve that only starts a later one. Adds its iterations to the result.
   ceres::Solver::Summary Solve(ceres::Problem* problem, const std::vector<double*>& poses,
-                               const std::vector<double*>& cameras, bool start, const RunHooks& hooks);
+                               const std::vector<double*>& cameras, const RunHooks& hooks);
   void ComputeResiduals();
   void OutlierPass();
   void Covariance();
@@ -201,13 +198,6 @@ class Calibrator {
     std::vector<Eigen::Vector3d> v;
     for (int i : obs) v.push_back(points_[r_.obs_corner_id[i]]);
     return v;
-  }
-  ceres::CostFunction* Cost(int i) const {
-    const int c = r_.obs_camera[i];
-    const Eigen::Vector3d& X = points_[r_.obs_corner_id[i]];
-    const Eigen::Vector2d uv = r_.obs_uv.row(i).transpose();
-    if (c == 0) return new AnalyticTargetReprojectionCost(opt_.model, X, uv);
-    return new AnalyticRigTargetReprojectionCost(opt_.model, X, uv);
   }
   // The corners `obs` of one camera in one frame as one block, Huber-robustified per corner at
   // `huber_px` when > 0 (camera/reprojection_cost.h).
@@ -234,7 +224,7 @@ class Calibrator {
   const int C_;
   const RunHooks& hooks_;
   StageTimer timer_;
-  std::atomic<int> iterations_{0};  // summed over the Ceres solves, whatever thread ran them
+  std::atomic<int> iterations_{0};  // summed over the solves, whatever thread ran them
   int F_ = 0;
   CameraCalibrationResult r_;
   std::vector<std::vector<Pair>> pairs_;  // [camera][frame]
@@ -257,6 +247,7 @@ class Calibrator {
     Eigen::MatrixXd W_V_inv;  // G x 6
   };
   std::vector<FrameBlock> frame_blocks_;
+  camera_ba::NormalEquations normal_;  // of the last joint solve, at its solution
   // Frame f's share of a map point is A_f = M [X_f, I] with X_f = Q_f - [p_0]x P_f, P_f = R_f J_r,f
   // and Q_f = [t_f]x P_f (M and p_0 per point). Every sum over the frames the map needs is then a
   // product of per-point factors and these frame sums, so each point costs O(G), not O(F G).
@@ -348,10 +339,11 @@ void Calibrator::Index() {
 }
 
 void Calibrator::InitCameras() {
-  // Camera c on worker c % W, worker 0 being this thread: the caller's hooks are called from
-  // this thread only (Python's can only stop a run from the thread that called it). The other
-  // workers run silent and stop when this thread's hooks asked to, or when it failed.
-  const int W = ResolveThreads(0, C_);
+  // The cameras as jobs of the worker pool with this thread as worker 0: the caller's hooks are
+  // called from this thread only (Python's can only stop a run from the thread that called it).
+  // The other workers run silent and stop when this thread's hooks asked to, or when a camera
+  // failed. The pool hands the problems over in camera order and rethrows the first camera's
+  // error, as a serial run would.
   std::atomic<bool> stop{false};
   RunHooks silent;
   silent.interrupted = [&stop] { return stop.load(); };
@@ -361,29 +353,23 @@ void Calibrator::InitCameras() {
     if (!stop && hooks_.interrupted && hooks_.interrupted()) stop = true;
     return stop.load();
   };
-  std::vector<std::vector<std::string>> problems(C_);
-  std::vector<std::exception_ptr> errors(C_);
-  auto share = [&](int w) {
-    for (int c = w; c < C_; c += W) {
-      try {
-        InitCamera(c, &problems[c], w == 0 ? here : silent);
-      } catch (...) {
-        errors[c] = std::current_exception();
-        stop = true;
-        return;
-      }
-    }
-  };
-  std::vector<std::thread> workers;
-  for (int w = 1; w < W; ++w) workers.emplace_back(share, w);
-  share(0);
-  for (std::thread& t : workers) t.join();
-  for (const std::exception_ptr& e : errors) {  // the first camera's error, as a serial run would
-    if (e) std::rethrow_exception(e);
-  }
-  for (const auto& list : problems) {
-    for (const std::string& p : list) r_.trust.Fail(p);
-  }
+  RunOrdered<std::vector<std::string>>(
+      C_, 0, C_,
+      [&](int c, int worker) {
+        std::vector<std::string> problems;
+        try {
+          InitCamera(c, &problems, worker == 0 ? here : silent);
+        } catch (...) {
+          stop = true;
+          throw;
+        }
+        return problems;
+      },
+      [&](int, std::vector<std::string>&& problems) {
+        for (std::string& p : problems) r_.trust.Fail(std::move(p));
+        return true;
+      },
+      Caller::kWorks);
 }
 
 void Calibrator::InitCamera(int c, std::vector<std::string>* problems, const RunHooks& hooks) {
@@ -467,14 +453,17 @@ void Calibrator::InitCamera(int c, std::vector<std::string>* problems, const Run
     }
     std::vector<double*> poses;
     for (auto& x : sub_poses) poses.push_back(x.data());
-    Solve(&problem, poses, {cam_[c].k.data()}, /*start=*/true, hooks);  // the joint solve refines it
+    Solve(&problem, poses, {cam_[c].k.data()}, hooks);  // the joint solve refines it
   }
   model.params = cam_[c].k;
 
-  // Every frame with the refined intrinsics.
+  // Every frame with the refined intrinsics. IPPE's pose on the undistorted rays is only the
+  // joint solve's start, which optimises every pose: the per-frame refinement on pixels (a Ceres
+  // solve per frame) would be done twice.
   PlanarPoseOptions popt;
   popt.min_points = opt_.min_corners_per_frame;
   popt.max_rms_px = opt_.max_pose_rms_px;
+  popt.refine = false;
   for (int f : frames) {
     auto& p = pairs_[c][f];
     if (auto pose = EstimatePlanarTargetPose(model, Uv(p.obs), Points(p.obs), popt)) {
@@ -521,45 +510,46 @@ void Calibrator::InitExtrinsics(int c) {
 }
 
 bool Calibrator::SolveJoint(double loss_scale) {
-  ceres::Problem problem;
-  bool any = false;
+  std::vector<camera_ba::Block> blocks;
   for (int f = 0; f < F_; ++f) {
     if (!r_.frame_used[f]) continue;
     for (int c = 0; c < C_; ++c) {
       const Pair& p = pairs_[c][f];
       if (!p.used) continue;
-      std::vector<int> inliers;
+      camera_ba::Block block{c, f, {}};
       for (int i : p.obs) {
-        if (r_.obs_inlier[i]) inliers.push_back(i);
+        if (r_.obs_inlier[i])
+          block.corners.push_back({opt_.model, points_[r_.obs_corner_id[i]], r_.obs_uv.row(i).transpose()});
       }
-      if (inliers.empty()) continue;
-      ceres::CostFunction* cost = FrameCost(inliers, /*rig=*/c > 0, loss_scale);
-      if (c == 0) {
-        problem.AddResidualBlock(cost, nullptr, cam_[0].k.data(), poses_[f].data());
-      } else {
-        problem.AddResidualBlock(cost, nullptr, cam_[c].k.data(), poses_[f].data(), cam_[c].q.data(),
-                                 cam_[c].t.data());
-      }
-      any = true;
+      if (!block.corners.empty()) blocks.push_back(std::move(block));
     }
   }
-  if (!any) return false;
-  std::vector<double*> poses, cameras;
-  for (int f = 0; f < F_; ++f) {
-    if (problem.HasParameterBlock(poses_[f].data())) poses.push_back(poses_[f].data());
-  }
+  if (blocks.empty()) return false;
+  camera_ba::BundleParameters x;
   for (int c = 0; c < C_; ++c) {
-    if (problem.HasParameterBlock(cam_[c].k.data())) cameras.push_back(cam_[c].k.data());
-    if (c > 0 && problem.HasParameterBlock(cam_[c].q.data())) {
-      problem.SetManifold(cam_[c].q.data(), NewRotationManifold());
-      cameras.push_back(cam_[c].q.data());
-      cameras.push_back(cam_[c].t.data());
-    }
+    x.intrinsics.push_back(cam_[c].k.data());
+    x.rotation.push_back(cam_[c].q.data());
+    x.translation.push_back(cam_[c].t.data());
   }
-  // The robust solve only has to separate outliers from inliers; the least-squares solve after
-  // it converges tightly from there.
-  const ceres::Solver::Summary summary = Solve(&problem, poses, cameras, /*start=*/loss_scale > 0, hooks_);
-  if (!summary.IsSolutionUsable()) {
+  for (int f = 0; f < F_; ++f) x.poses.push_back(poses_[f].data());
+  // Both solves to a 1e-10 relative cost change. The robust one decides the outliers: near a
+  // minimum cost = N sigma^2 / 2 (N residual components), and a cost 1e-6 of it above the minimum
+  // leaves the parameters up to sqrt(1e-6 N) ~ 0.8 std away (N ~ 7e5 on imu_april), at a point
+  // that depends on the start, and the outliers near the threshold with it (a start from
+  // unrefined PnP poses moved the final intrinsics by up to 0.28 std; solved to 1e-10, by 0.009).
+  // The least-squares solve starts at the robust optimum, where Gauss-Newton steps are already
+  // good, so a wide first trust region takes them undamped (one iteration fewer on imu_april).
+  camera_ba::BundleOptions o;
+  o.huber_px = loss_scale;
+  o.max_iterations = opt_.max_iterations;
+  o.function_tolerance = 1e-10;
+  o.gradient_tolerance = 1e-12;
+  o.parameter_tolerance = 1e-10;
+  if (loss_scale <= 0) o.initial_trust_region_radius = 1e8;
+  const camera_ba::BundleSummary summary =
+      camera_ba::SolveBundle(opt_.model, C_, blocks, x, o, hooks_, &timer_.current(), &normal_);
+  iterations_ += summary.iterations;
+  if (summary.failed) {
     r_.trust.Fail("the joint solve failed: " + summary.message);
     return false;
   }
@@ -567,24 +557,19 @@ bool Calibrator::SolveJoint(double loss_scale) {
 }
 
 ceres::Solver::Summary Calibrator::Solve(ceres::Problem* problem, const std::vector<double*>& poses,
-                                         const std::vector<double*>& cameras, bool start,
-                                         const RunHooks& hooks) {
+                                         const std::vector<double*>& cameras, const RunHooks& hooks) {
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::DENSE_SCHUR;
   so.num_threads = 1;  // determinism: Ceres' threaded Schur sums in a thread-dependent order
   so.max_num_iterations = opt_.max_iterations;
   so.logging_type = ceres::SILENT;
-  so.function_tolerance = start ? 1e-6 : 1e-10;
+  so.function_tolerance = 1e-6;  // the joint solve refines it
   so.gradient_tolerance = 1e-12;
-  so.parameter_tolerance = start ? 1e-6 : 1e-10;
+  so.parameter_tolerance = 1e-6;
   auto* ordering = new ceres::ParameterBlockOrdering;
   for (double* p : poses) ordering->AddElementToGroup(p, 0);
   for (double* p : cameras) ordering->AddElementToGroup(p, 1);
   so.linear_solver_ordering.reset(ordering);
-  // The least-squares solve starts at the robust solve's optimum, where Gauss-Newton steps are
-  // already good: a wide first trust region takes them undamped (one Ceres iteration fewer on
-  // imu_april, the same optimum to the 1e-10 function tolerance).
-  if (!start) so.initial_trust_region_radius = 1e8;
   const ceres::Solver::Summary summary = SolveWithHooks(so, problem, hooks, &timer_.current());
   iterations_ += static_cast<int>(summary.iterations.size());
   return summary;
@@ -644,71 +629,23 @@ void Calibrator::OutlierPass() {
 }
 
 void Calibrator::Covariance() {
+  // J^T J of the least-squares solve at its solution (its loss is the plain squared one, so these
+  // are the Gauss-Newton information's blocks), the poses eliminated frame by frame.
+  const camera_ba::NormalEquations& ne = normal_;
   const int G = kNumCameraParams * C_ + 6 * (C_ - 1);
-  auto ext_index = [&](int c) { return kNumCameraParams * C_ + 6 * (c - 1); };
-  Eigen::MatrixXd U = Eigen::MatrixXd::Zero(G, G);
-  double ssr = 0.0;
-  long long num_res = 0;
-  int num_frames = 0;
-  std::vector<Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> q_plus(C_);
-  const std::unique_ptr<ceres::Manifold> manifold(NewRotationManifold());
-  for (int c = 1; c < C_; ++c) manifold->PlusJacobian(cam_[c].q.data(), q_plus[c].data());
-
-  for (int f = 0; f < F_; ++f) {
-    if (!r_.frame_used[f]) continue;
-    Eigen::Matrix<double, 6, 6> V = Eigen::Matrix<double, 6, 6>::Zero();
-    Eigen::MatrixXd W = Eigen::MatrixXd::Zero(G, 6);
-    bool any = false;
-    for (int c = 0; c < C_; ++c) {
-      if (!pairs_[c][f].used) continue;
-      for (int i : pairs_[c][f].obs) {
-        if (!r_.obs_inlier[i]) continue;
-        std::unique_ptr<ceres::CostFunction> cost(Cost(i));
-        double res[2];
-        Eigen::Matrix<double, 2, 8, Eigen::RowMajor> Jk;
-        Eigen::Matrix<double, 2, 6, Eigen::RowMajor> Jp;
-        Eigen::Matrix<double, 2, 4, Eigen::RowMajor> Jq;
-        Eigen::Matrix<double, 2, 3, Eigen::RowMajor> Jt;
-        bool ok;
-        if (c == 0) {
-          const double* params[] = {cam_[0].k.data(), poses_[f].data()};
-          double* jac[] = {Jk.data(), Jp.data()};
-          ok = cost->Evaluate(params, res, jac);
-        } else {
-          const double* params[] = {cam_[c].k.data(), poses_[f].data(), cam_[c].q.data(), cam_[c].t.data()};
-          double* jac[] = {Jk.data(), Jp.data(), Jq.data(), Jt.data()};
-          ok = cost->Evaluate(params, res, jac);
-        }
-        if (!ok) continue;
-        // Global part of this residual's Jacobian: [K_c | rot_c | trans_c], the only columns of
-        // U and W it touches (fixed-size blocks: no allocation per corner).
-        const int k0 = kNumCameraParams * c;
-        U.block<8, 8>(k0, k0) += Jk.transpose() * Jk;
-        W.middleRows<8>(k0) += Jk.transpose() * Jp;
-        if (c > 0) {
-          // The solve's tangent is the left rotation vector of cam_from_cam0 (R = Exp(phi) R^).
-          Eigen::Matrix<double, 2, 6> Je;
-          Je.leftCols<3>() = Jq * q_plus[c];
-          Je.rightCols<3>() = Jt;
-          const int e0 = ext_index(c);
-          const Eigen::Matrix<double, 8, 6> Uke = Jk.transpose() * Je;
-          U.block<8, 6>(k0, e0) += Uke;
-          U.block<6, 8>(e0, k0) += Uke.transpose();
-          U.block<6, 6>(e0, e0) += Je.transpose() * Je;
-          W.middleRows<6>(e0) += Je.transpose() * Jp;
-        }
-        V += Jp.transpose() * Jp;
-        ssr += res[0] * res[0] + res[1] * res[1];
-        num_res += 2;
-        any = true;
-      }
-    }
-    if (!any) continue;
-    ++num_frames;
+  Eigen::MatrixXd U = ne.U;
+  const double ssr = 2.0 * ne.cost;
+  const long long num_res = ne.num_residuals;
+  const int num_frames = static_cast<int>(ne.frames.size());
+  frame_blocks_.clear();
+  for (int k = 0; k < num_frames; ++k) {
+    const auto& pose = poses_[ne.frames[k]];
+    const Eigen::Matrix<double, 6, 6> V = ne.V.middleCols<6>(6 * k);
+    const auto W = ne.W.middleCols<6>(6 * k);
     FrameBlock b;
-    ceres::AngleAxisToRotationMatrix(poses_[f].data(), ceres::ColumnMajorAdapter3x3(b.R.data()));
-    b.Jr = so3::RightJacobian(Eigen::Vector3d(poses_[f][0], poses_[f][1], poses_[f][2]));
-    b.t = Eigen::Vector3d(poses_[f][3], poses_[f][4], poses_[f][5]);
+    ceres::AngleAxisToRotationMatrix(pose.data(), ceres::ColumnMajorAdapter3x3(b.R.data()));
+    b.Jr = so3::RightJacobian(Eigen::Vector3d(pose[0], pose[1], pose[2]));
+    b.t = Eigen::Vector3d(pose[3], pose[4], pose[5]);
     b.V_inv = camera_calibration_internal::LdltInverse(V);
     b.W_V_inv = W * b.V_inv;
     U -= b.W_V_inv * W.transpose();
