@@ -44,18 +44,21 @@ OutputLayout MakeOutputFolder(const std::string& output) {
 ImuSimulation SimulateBodyImu(const SynthOptions& options, const Scene& scene) {
   const TimestampNs period = static_cast<TimestampNs>(std::llround(1e9 / options.imu_rate_hz));
   const int n = static_cast<int>((scene.EndNs() - kT0Ns) / period) + 1;
-  BiasInstability correlated;
+  ImuSensorModel sensor = ImuSensorModel::FromNoise(scene.imu_noise_used);
+  sensor.gyro_bias0 = scene.gyro_bias0;
+  sensor.accel_bias0 = scene.accel_bias0;
   if (options.imu_correlated_error_sigma > 0 && !options.ideal) {
     const double dt = 1e-9 * static_cast<double>(period);
     const io::ImuNoise& noise = scene.imu_noise_nominal;
+    BiasInstability& correlated = sensor.instability;
     correlated.sigma.head<3>().setConstant(options.imu_correlated_error_sigma *
                                            noise.gyroscope_noise_density / std::sqrt(dt));
     correlated.sigma.tail<3>().setConstant(options.imu_correlated_error_sigma *
                                            noise.accelerometer_noise_density / std::sqrt(dt));
     correlated.correlation_time_s.setConstant(options.imu_correlated_error_time_s);
   }
-  return SimulateImu(scene.trajectory, kT0Ns, kT0Ns, period, n, scene.gravity_world, scene.imu_noise_used,
-                     scene.gyro_bias0, scene.accel_bias0, StreamSeed(options.seed, kStreamImu), correlated);
+  return SimulateImu(scene.trajectory, kT0Ns, kT0Ns, period, n, scene.gravity_world, sensor,
+                     StreamSeed(options.seed, kStreamImu));
 }
 
 // Camera stamps on the camera clock: a common trigger, mid-exposure, 0.1 s in from both ends so

@@ -75,8 +75,11 @@ TEST(Generator, ImuNoiseHasTheDiscretisedDensity) {
   const io::ImuNoise n = kEurocImuNoise;
   const TimestampNs dt_ns = 5000000;
   const int N = 40000;
-  const ImuSimulation sim = SimulateImu(tr, 0, 0, dt_ns, N, Eigen::Vector3d(0, 0, -kDefaultGravityMagnitude),
-                                        n, Eigen::Vector3d(0.01, 0, 0), Eigen::Vector3d(0, 0.1, 0), 11);
+  ImuSensorModel sensor = ImuSensorModel::FromNoise(n);
+  sensor.gyro_bias0 = Eigen::Vector3d(0.01, 0, 0);
+  sensor.accel_bias0 = Eigen::Vector3d(0, 0.1, 0);
+  const ImuSimulation sim =
+      SimulateImu(tr, 0, 0, dt_ns, N, Eigen::Vector3d(0, 0, -kDefaultGravityMagnitude), sensor, 11);
   const double dt = 0.005;
   Eigen::MatrixXd bias(N, 6);
   bias << sim.gyro_bias, sim.accel_bias;
@@ -96,9 +99,8 @@ TEST(Generator, ImuNoiseHasTheDiscretisedDensity) {
   }
   // At rest and level the accelerometer reads +g up (specific force), not -g.
   SinusoidTrajectory still;
-  const ImuSimulation rest =
-      SimulateImu(still, 0, 0, dt_ns, 1, Eigen::Vector3d(0, 0, -kDefaultGravityMagnitude), io::ImuNoise{},
-                  Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), 1);
+  const ImuSimulation rest = SimulateImu(
+      still, 0, 0, dt_ns, 1, Eigen::Vector3d(0, 0, -kDefaultGravityMagnitude), ImuSensorModel{}, 1);
   EXPECT_NEAR(rest.measurements(0, 5), kDefaultGravityMagnitude, 1e-12);
 }
 

@@ -39,7 +39,7 @@ enum Stream : std::uint64_t { kStreamParams = 11, kStreamNoise = 12, kStreamInst
 const char* const kAxes[6] = {"gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"};
 
 struct StaticImu {
-  Eigen::Matrix<double, 6, 1> noise_density, random_walk, bias0, true_signal;
+  Vector6d noise_density, random_walk, bias0, true_signal;
   BiasInstability instability;
   Eigen::Quaterniond world_from_body;
   double tilt_deg = 0.0;
@@ -124,7 +124,7 @@ void AppendFixed(std::string* out, double v) {
   out->append(buf, r.ptr);
 }
 
-std::string Vec6(const Eigen::Matrix<double, 6, 1>& v) {
+std::string Vec6(const Vector6d& v) {
   return io::internal::FormatDoubleList(std::vector<double>(v.data(), v.data() + 6));
 }
 
@@ -202,12 +202,13 @@ SynthSummary GenerateImuStatic(const ImuStaticOptions& o,
   const double dt = period_ns * 1e-9;
   const auto n = static_cast<std::int64_t>(std::floor(o.duration_s * 1e9 / period_ns)) + 1;
 
-  // Discretisation (imu_noise.h): white sigma N / sqrt(dt) per sample, random-walk step K sqrt(dt).
-  Eigen::Matrix<double, 6, 1> white = imu.noise_density / std::sqrt(dt);
-  Eigen::Matrix<double, 6, 1> step = imu.random_walk * std::sqrt(dt);
-  Rng rng(StreamSeed(o.seed, kStreamNoise));
-  GaussMarkovBias gm(imu.instability, dt, StreamSeed(o.seed, kStreamInstability));
-  Eigen::Matrix<double, 6, 1> rw = Eigen::Matrix<double, 6, 1>::Zero();
+  ImuSensorModel model;
+  model.noise_density = imu.noise_density;
+  model.random_walk = imu.random_walk;
+  model.instability = imu.instability;
+  model.gyro_bias0 = imu.bias0.head<3>();
+  model.accel_bias0 = imu.bias0.tail<3>();
+  ImuSensor sensor(model, dt, StreamSeed(o.seed, kStreamNoise), StreamSeed(o.seed, kStreamInstability));
 
   StreamingAtomicFile csv(mav0 / "imu0" / "data.csv");
   std::string buf = io::Layout(io::CsvKind::kImu).Header() + "\n";
@@ -217,14 +218,12 @@ SynthSummary GenerateImuStatic(const ImuStaticOptions& o,
     char tbuf[24];
     const auto r = std::to_chars(tbuf, tbuf + sizeof(tbuf), kT0Ns + k * period_ns);
     buf.append(tbuf, r.ptr);
+    const Vector6d v = sensor.Measure(imu.true_signal);
     for (int i = 0; i < 6; ++i) {
-      const double v = imu.true_signal[i] + imu.bias0[i] + rw[i] + gm.value()[i] + white[i] * rng.Normal();
       buf.push_back(',');
-      AppendFixed(&buf, v);
+      AppendFixed(&buf, v[i]);
     }
     buf.push_back('\n');
-    for (int i = 0; i < 6; ++i) rw[i] += step[i] * rng.Normal();
-    gm.Step();
     if (buf.size() >= kFlush) {
       csv.Write(buf);
       buf.clear();

@@ -6,7 +6,7 @@
 // with f the true rate / specific force of a body at rest under a tilt (gyro 0; accel
 // R_WB^T (0, 0, g), g = kDefaultGravityMagnitude; Earth rotation is not simulated), b0 a constant
 // turn-on bias, b_rw a random walk of density K, b_gm a first-order Gauss-Markov bias
-// instability (imu_simulator.h) and n white noise of density N, each axis with its own N, K,
+// instability and n white noise of density N (imu_simulator.h, ImuSensor), each axis with its own N, K,
 // sigma and T drawn from the seed. The CSV is written as it is simulated (never held in memory;
 // values rounded to 1e-9, which adds no visible noise) to a temp file renamed when complete.
 //

@@ -35,4 +35,9 @@ BodyState SinusoidTrajectory::State(double t) const {
   return s;
 }
 
+ImuKinematics SinusoidTrajectory::Kinematics(double t_s) const {
+  const BodyState s = State(t_s);
+  return {s.world_from_body.rotation, s.angular_velocity_body, s.acceleration_world};
+}
+
 }  // namespace eurocalib::synthetic

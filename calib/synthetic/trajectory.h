@@ -14,6 +14,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 
 #include "calib/core/rigid3d.h"
 
@@ -34,7 +35,21 @@ struct BodyState {
   Eigen::Vector3d angular_velocity_body = Eigen::Vector3d::Zero();  // rad/s, in the body frame
 };
 
-struct SinusoidTrajectory {
+// What an IMU rigidly mounted at the body origin senses of the motion at one instant.
+struct ImuKinematics {
+  Eigen::Quaterniond world_from_body = Eigen::Quaterniond::Identity();
+  Eigen::Vector3d angular_velocity_body = Eigen::Vector3d::Zero();  // rad/s, in the body frame
+  Eigen::Vector3d acceleration_world = Eigen::Vector3d::Zero();     // m/s^2, of the body origin
+};
+
+// A truth trajectory as the IMU simulator reads it; t in seconds since the motion's origin.
+class ImuMotion {
+ public:
+  virtual ~ImuMotion() = default;
+  virtual ImuKinematics Kinematics(double t_s) const = 0;
+};
+
+struct SinusoidTrajectory : ImuMotion {
   Eigen::Vector3d p0 = Eigen::Vector3d::Zero();
   Eigen::Quaterniond R0 = Eigen::Quaterniond::Identity();
   std::vector<SinusoidTerm> position_terms;
@@ -42,6 +57,7 @@ struct SinusoidTrajectory {
 
   Rigid3d Pose(double t) const;  // world_from_body, cheaper than State()
   BodyState State(double t) const;
+  ImuKinematics Kinematics(double t_s) const override;
 };
 
 }  // namespace eurocalib::synthetic
