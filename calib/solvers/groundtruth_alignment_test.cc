@@ -1,5 +1,7 @@
 #include "calib/solvers/groundtruth_alignment.h"
 
+#include <algorithm>
+#include <initializer_list>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -51,6 +53,49 @@ Truth MarkerTruth(double drift) {
   return Truth{Rigid3d(Quaterniond(Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized())),
                        Vector3d(0.07, -0.03, -0.12)),
                /*offset_s=*/0.2, drift, /*t_mid=*/10.0};
+}
+
+// Errors are bounded in units of the std the solver states (its correlation-robust covariance):
+// a scalar N(0, 1) draw exceeds 4 with probability 6e-5, so the bounds hold whatever the seed,
+// and an error of 6 std still fails. Beside them, the stated std itself is bounded (the
+// precision this scene supports, ~1.3x its value over seeds), so that the bound cannot be met by
+// an inflated std.
+constexpr double kMaxSigmas = 4.0;
+
+double RotationStdDeg(const GroundTruthResult& r) {  // sqrt of the trace, the rms angle error expected
+  return std::sqrt(r.body_from_sensor_covariance.topLeftCorner<3, 3>().trace()) * kDegPerRad;
+}
+double TranslationStdM(const GroundTruthResult& r) {
+  return std::sqrt(r.body_from_sensor_covariance.bottomRightCorner<3, 3>().trace());
+}
+
+// T_BS against the truth, each axis within kMaxSigmas of its std: translation, and for a pose
+// tracker the rotation error in the covariance's tangent (left, body frame).
+void ExpectBodyFromSensorWithinSigmas(const GroundTruthResult& r, const Rigid3d& truth, bool rotation) {
+  const Vector3d dt = r.body_from_sensor.translation - truth.translation;
+  const Vector3d drot = so3::Log<double>(r.body_from_sensor.rotation * truth.rotation.conjugate());
+  for (int c = 0; c < 3; ++c) {
+    const double sigma_t = std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c));
+    EXPECT_LT(std::abs(dt[c]), kMaxSigmas * sigma_t) << "translation axis " << c << " sigma " << sigma_t;
+    if (!rotation) continue;
+    const double sigma_r = std::sqrt(r.body_from_sensor_covariance(c, c));
+    EXPECT_LT(std::abs(drot[c]), kMaxSigmas * sigma_r) << "rotation axis " << c << " sigma " << sigma_r;
+  }
+}
+
+// The clock offset at tracker times ts [s since the IMU's first stamp], within kMaxSigmas of its
+// std there; returns the largest std.
+double ExpectOffsetWithinSigmas(const GroundTruthResult& r, const Truth& truth,
+                                std::initializer_list<double> times) {
+  double max_std = 0.0;
+  for (double ts : times) {
+    const TimestampNs t_ns = 1'400'000'000'000'000'000LL + static_cast<TimestampNs>(ts * 1e9);
+    const double want = truth.offset_s + truth.drift * (ts - truth.t_mid);
+    EXPECT_LT(std::abs(r.OffsetAt(t_ns) - want), kMaxSigmas * r.OffsetStdAt(t_ns))
+        << "at " << ts << " s: " << r.OffsetAt(t_ns) << " s, want " << want << " s";
+    max_std = std::max(max_std, r.OffsetStdAt(t_ns));
+  }
+  return max_std;
 }
 
 struct Simulated {
@@ -130,37 +175,28 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
   const GroundTruthResult r = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   SCOPED_TRACE(r.BriefReport());
   EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
-  EXPECT_NEAR(r.search.best_lag_s, 0.2, /*max_search_error_s=*/2e-3);
-  const double rot_err_deg = RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor);
-  EXPECT_LT(rot_err_deg, /*max_rotation_error_deg=*/0.05);
-  const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
-  EXPECT_LT(dt.norm(), /*max_translation_error_m=*/1e-3);
-  for (int c = 0; c < 3; ++c) {
-    EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c))) << "axis " << c;
-  }
-  // Rotation error in the covariance's tangent (left, body frame).
-  const Vector3d drot =
-      so3::Log<double>(r.body_from_sensor.rotation * truth.body_from_sensor.rotation.conjugate());
-  for (int c = 0; c < 3; ++c)
-    EXPECT_LT(std::abs(drot[c]), 3 * std::sqrt(r.body_from_sensor_covariance(c, c))) << "axis " << c;
+  // The search lands in the right cell of its coarse grid; the batch solve refines from there.
+  EXPECT_NEAR(r.search.best_lag_s, 0.2, /*max_search_error_s=*/0.5 * opt.search_coarse_step_s);
+  ExpectBodyFromSensorWithinSigmas(r, truth.body_from_sensor, /*rotation=*/true);
+  EXPECT_LT(RotationStdDeg(r), /*max_rotation_std_deg=*/0.03);
+  EXPECT_LT(TranslationStdM(r), /*max_translation_std_m=*/3e-3);
   // Offset along the sequence, and its drift.
-  for (double ts : {2.0, 10.0, 18.0}) {
-    const TimestampNs t_ns = 1'400'000'000'000'000'000LL + static_cast<TimestampNs>(ts * 1e9);
-    const double want = truth.offset_s + truth.drift * (ts - truth.t_mid);
-    EXPECT_NEAR(r.OffsetAt(t_ns), want, /*max_offset_error_s=*/2e-4) << "at " << ts;
-    EXPECT_LT(std::abs(r.OffsetAt(t_ns) - want), 3 * r.OffsetStdAt(t_ns)) << "at " << ts;
-  }
+  EXPECT_LT(ExpectOffsetWithinSigmas(r, truth, {2.0, 10.0, 18.0}), /*max_offset_std_s=*/0.4e-3);
   ASSERT_EQ(r.offset_params.size(), 2u);
-  EXPECT_LT(std::abs(r.offset_params[1] - truth.drift), 3 * std::sqrt(r.offset_cov(1, 1)));
-  EXPECT_LT(std::sqrt(r.offset_cov(1, 1)), 30e-6);  // drift resolved (> 3 sigma from zero)
+  const double drift_std = std::sqrt(r.offset_cov(1, 1));
+  EXPECT_LT(std::abs(r.offset_params[1] - truth.drift), kMaxSigmas * drift_std);
+  EXPECT_GT(truth.drift, /*min_drift_sigmas=*/3.0 * drift_std);  // the drift is resolved
   // Gravity along -z of the tracker.
   const Vector3d g = r.gravity_in_tracker;
-  EXPECT_LT(std::atan2(g.head<2>().norm(), -g.z()) * kDegPerRad, 0.1);
+  EXPECT_LT(std::atan2(g.head<2>().norm(), -g.z()), kMaxSigmas * r.gravity_direction_std_rad);
   // Tracker noise estimated from the residuals near the simulated one.
   EXPECT_NEAR(r.tracker_position_sigma_m, 1e-3, 0.3e-3);
   EXPECT_GE(r.cleaning.num_jump_outliers + r.cleaning.num_residual_outliers, 1);  // the flip
   EXPECT_EQ(r.cleaning.num_dropouts, 1);
-  // Ground truth: body position at the state stamps vs the motion.
+  // Ground truth: body pose at the state stamps vs the motion. p_RB = p_RS - R_RB t_BS, so its
+  // error is T_BS's (rotated) plus the smoothed tracker noise (1 mm, 0.2 deg per sample).
+  const double tbs_trans_err = (r.body_from_sensor.translation - truth.body_from_sensor.translation).norm();
+  const double tbs_rot_err_deg = RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor);
   Motion mo;
   double max_p = 0, max_r = 0;
   for (size_t k = 0; k < r.state_t_ns.size(); k += 10) {
@@ -169,8 +205,8 @@ TEST(GroundTruthAlignment, RecoversMarkerPoseOffsetAndDriftFromSimulatedVicon) {
     const Quaterniond q(r.q_RB_wxyz(k, 0), r.q_RB_wxyz(k, 1), r.q_RB_wxyz(k, 2), r.q_RB_wxyz(k, 3));
     max_r = std::max(max_r, so3::Angle(q, mo.Rotation(t)) * kDegPerRad);
   }
-  EXPECT_LT(max_p, 3e-3);
-  EXPECT_LT(max_r, 0.3);
+  EXPECT_LT(max_p, tbs_trans_err + /*tracker_position_sigma_m=*/1e-3);
+  EXPECT_LT(max_r, tbs_rot_err_deg + /*tracker_rotation_sigma_deg=*/0.2);
 }
 
 // IMU rows removed in [a, b) s since the first IMU stamp.
@@ -205,15 +241,10 @@ TEST(GroundTruthAlignment, SplitsAtImuGapsAndDropsSegmentsTooShortToUse) {
   EXPECT_TRUE(r.segments[0].used);
   EXPECT_FALSE(r.segments[1].used);
   EXPECT_TRUE(r.segments[2].used);
-  const double rot_err_deg = RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor);
-  EXPECT_LT(rot_err_deg, /*max_rotation_error_deg=*/0.05);
-  const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
-  // 16.8 s of IMU in two segments: sigma 0.9-1.5 mm per axis on this seed.
-  EXPECT_LT(dt.norm(), /*max_translation_error_m=*/3e-3);
-  for (int c = 0; c < 3; ++c) {
-    EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c)))
-        << "axis " << c << " sigma " << std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c));
-  }
+  ExpectBodyFromSensorWithinSigmas(r, truth.body_from_sensor, /*rotation=*/true);
+  // 16.8 s of IMU in two segments: a little less precise than the 20 s of one.
+  EXPECT_LT(RotationStdDeg(r), /*max_rotation_std_deg=*/0.03);
+  EXPECT_LT(TranslationStdM(r), /*max_translation_std_m=*/3.5e-3);
   // No state between the end of the first segment and the start of the third.
   for (TimestampNs t : r.state_t_ns) EXPECT_FALSE(t > r.segments[0].last_ns && t < r.segments[2].first_ns);
   EXPECT_LT(r.fit.tracker_position_whitened_rms, opt.max_tracker_whitened_rms);
@@ -231,14 +262,10 @@ TEST(GroundTruthAlignment, PiecewiseLinearOffsetFollowsALinearDrift) {
   SCOPED_TRACE(r.BriefReport());
   EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
   EXPECT_EQ(r.offset_params.size(), 3u);  // knots at 0, 10, 20 s of the tracked span
-  for (double ts : {2.0, 7.5, 10.0, 17.0}) {
-    const TimestampNs t_ns = 1'400'000'000'000'000'000LL + static_cast<TimestampNs>(ts * 1e9);
-    const double want = truth.offset_s + truth.drift * (ts - truth.t_mid);
-    // Each knot rests on the ~1000 tracker samples around it: less precise than one global line.
-    EXPECT_NEAR(r.OffsetAt(t_ns), want, /*max_offset_error_s=*/4e-4) << "at " << ts;
-    EXPECT_LT(std::abs(r.OffsetAt(t_ns) - want), 3 * r.OffsetStdAt(t_ns)) << "at " << ts;
-  }
-  EXPECT_LT(RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor), 0.05);
+  // Each knot rests on the ~1000 tracker samples around it: less precise than one global line.
+  EXPECT_LT(ExpectOffsetWithinSigmas(r, truth, {2.0, 7.5, 10.0, 17.0}), /*max_offset_std_s=*/0.5e-3);
+  ExpectBodyFromSensorWithinSigmas(r, truth.body_from_sensor, /*rotation=*/true);
+  EXPECT_LT(RotationStdDeg(r), /*max_rotation_std_deg=*/0.03);
 }
 
 TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
@@ -254,12 +281,11 @@ TEST(GroundTruthAlignment, RecoversPrismPositionAndOffsetFromSimulatedLeica) {
   // The accelerometer-based search is coarse on this smooth motion (tens of ms); the batch
   // solve has to pull the offset in from there.
   EXPECT_NEAR(r.search.best_lag_s, truth.offset_s, /*max_search_error_s=*/0.1);
-  const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
-  EXPECT_LT(dt.norm(), /*max_translation_error_m=*/3e-3);
-  for (int c = 0; c < 3; ++c)
-    EXPECT_LT(std::abs(dt[c]), 3 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c)));
-  EXPECT_NEAR(r.offset_params[0], truth.offset_s, /*max_offset_error_s=*/3e-3);
-  EXPECT_LT(std::abs(r.offset_params[0] - truth.offset_s), 3 * std::sqrt(r.offset_cov(0, 0)));
+  ExpectBodyFromSensorWithinSigmas(r, truth.body_from_sensor, /*rotation=*/false);
+  EXPECT_LT(TranslationStdM(r), /*max_translation_std_m=*/3e-3);
+  const double offset_std = std::sqrt(r.offset_cov(0, 0));
+  EXPECT_LT(std::abs(r.offset_params[0] - truth.offset_s), kMaxSigmas * offset_std);
+  EXPECT_LT(offset_std, /*max_offset_std_s=*/1e-3);
   // A prism has no orientation: no rotation residuals, said by an empty statistic, not zeros.
   EXPECT_EQ(r.tracker_rotation_rad.count, 0);
   EXPECT_EQ(r.tracker_position_m.count, r.cleaning.num_used);
@@ -290,22 +316,22 @@ TEST(GroundTruthAlignment, AutoImuModelRecoversInjectedScaleAndMisalignment) {
   EXPECT_LT(sel.p_value, 1e-4);
   EXPECT_TRUE(sel.rejected);
   EXPECT_EQ(r.imu_model, ImuModel::kScaleMisalignment);
-  const double max_gyro_matrix_error = 2e-3, max_accel_matrix_error = 2e-3;
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) {
-      EXPECT_NEAR(r.gyro_matrix(i, j), mg(i, j), max_gyro_matrix_error) << "M_g(" << i << "," << j << ")";
-      EXPECT_NEAR(r.accel_matrix(i, j), ma(i, j), max_accel_matrix_error) << "M_a(" << i << "," << j << ")";
-      if (j <= i) EXPECT_LT(std::abs(r.gyro_matrix(i, j) - mg(i, j)), 4 * r.gyro_matrix_std(i, j));
-      EXPECT_LT(std::abs(r.accel_matrix(i, j) - ma(i, j)), 4 * r.accel_matrix_std(i, j));
+      if (j <= i) {
+        EXPECT_LT(std::abs(r.gyro_matrix(i, j) - mg(i, j)), kMaxSigmas * r.gyro_matrix_std(i, j))
+            << "M_g(" << i << "," << j << ")";
+      }
+      EXPECT_LT(std::abs(r.accel_matrix(i, j) - ma(i, j)), kMaxSigmas * r.accel_matrix_std(i, j))
+          << "M_a(" << i << "," << j << ")";
     }
   }
-  EXPECT_LT(RotationDifferenceDeg(r.body_from_sensor, truth.body_from_sensor),
-            /*max_rotation_error_deg=*/0.05);
-  const Vector3d dt = r.body_from_sensor.translation - truth.body_from_sensor.translation;
-  EXPECT_LT(dt.norm(), /*max_translation_error_m=*/5e-3);
-  for (int c = 0; c < 3; ++c) {
-    EXPECT_LT(std::abs(dt[c]), 4 * std::sqrt(r.body_from_sensor_covariance(3 + c, 3 + c))) << "axis " << c;
-  }
+  // Precise enough to resolve the injected scale errors (0.7-1.2 %) many times over.
+  EXPECT_LT(r.gyro_matrix_std.maxCoeff(), /*max_gyro_matrix_std=*/1.2e-3);
+  EXPECT_LT(r.accel_matrix_std.maxCoeff(), /*max_accel_matrix_std=*/2.5e-3);
+  ExpectBodyFromSensorWithinSigmas(r, truth.body_from_sensor, /*rotation=*/true);
+  EXPECT_LT(RotationStdDeg(r), /*max_rotation_std_deg=*/0.03);
+  EXPECT_LT(TranslationStdM(r), /*max_translation_std_m=*/3.5e-3);
 }
 
 // An implausible refit is not believed: with the plausibility limit below the injected errors,
@@ -334,7 +360,7 @@ TEST(GroundTruthAlignment, AutoImuModelKeepsTheCalibratedFitWhenTheRefitIsImplau
   opt.imu_model = ImuModel::kScaleMisalignment;
   const GroundTruthResult e = AlignGroundTruth(sim.imu, sim.noise, sim.tracker, opt);
   EXPECT_FALSE(e.trust.usable());
-  EXPECT_NEAR(e.gyro_matrix(0, 0), 1.02, /*max_gyro_scale_error=*/2e-3);
+  EXPECT_LT(std::abs(e.gyro_matrix(0, 0) - 1.02), kMaxSigmas * e.gyro_matrix_std(0, 0));
 }
 
 // A calibrated IMU: the score test does not reject, and auto keeps the calibrated model.
