@@ -4,8 +4,9 @@ standard deviations honest when the IMU has a bias instability the camera-IMU mo
 Per seed: `synth --scenario imu_april --ideal --no-images` (exact IMU rates, true corner
 projections), then through the Python API an ADIS16448-like IMU error on every axis, drawn per
 seed like the imu_static scenario: white noise N, bias random walk K, a first-order Gauss-Markov
-bias instability (sigma, T) and a turn-on bias. The detections are the true corners plus 0.3 px
-noise. calibrate-imu-camera gets per sensor the largest N and K of the three axes (what
+bias instability (sigma, T) and a turn-on bias, drawn by the library's IMU simulator
+(synthetic.measure_imu). The detections are the true corners plus 0.3 px noise.
+calibrate-imu-camera gets per sensor the largest N and K of the three axes (what
 `eurocalib imu-noise` writes: the bias instability is not among the four keys) times the factors
 under test. Per run and camera it records err / std of the rotation, the translation and the
 time offset (std: the reported sqrt(trace), the rms error expected when the covariance is
@@ -54,23 +55,6 @@ def draw_imu(seed: int) -> dict:
     return p
 
 
-def imu_errors(n: int, dt: float, p: dict, seed: int) -> np.ndarray:
-    """n x 6 errors: white + random walk + Gauss-Markov + turn-on bias (imu_simulator.h's model)."""
-    from scipy.signal import lfilter
-
-    rng = np.random.default_rng(2000 + seed)
-    e = np.zeros((n, 6))
-    for i in range(6):
-        white = rng.standard_normal(n) * p["N"][i] / math.sqrt(dt)
-        rw = np.concatenate([[0.0], np.cumsum(rng.standard_normal(n - 1))]) * p["K"][i] * math.sqrt(dt)
-        phi = math.exp(-dt / p["T"][i])
-        drive = rng.standard_normal(n) * p["sigma"][i] * math.sqrt(1.0 - phi * phi)
-        drive[0] = p["sigma"][i] * rng.standard_normal()
-        gm = lfilter([1.0], [1.0, -phi], drive)
-        e[:, i] = white + rw + gm + p["b0"][i]
-    return e
-
-
 def make_sequence(tmp: Path, seed: int, duration: float, instability_scale: float = 1.0) -> tuple[Path, Path, dict]:
     from eurocalib import synthetic
     from eurocalib.io import dataset
@@ -79,10 +63,13 @@ def make_sequence(tmp: Path, seed: int, duration: float, instability_scale: floa
     synthetic.generate(seq, "imu_april", seed=seed, duration=duration, images=False, ideal=True)
     table = dataset.read_timed_table(str(seq / "mav0" / "imu0" / "data.csv"), "imu")
     t_ns = np.asarray(table["t_ns"], dtype=np.int64)
-    dt = float(np.median(np.diff(t_ns))) * 1e-9
     p = draw_imu(seed)
     p["sigma"] = p["sigma"] * instability_scale
-    values = np.asarray(table["values"]) + imu_errors(len(t_ns), dt, p, seed)
+    # The ideal sequence's exact rates through the library's IMU simulator: white + random walk +
+    # Gauss-Markov + turn-on bias, the imu_static scenario's model.
+    values = synthetic.measure_imu(table["values"], int(np.median(np.diff(t_ns))), noise_density=p["N"],
+                                   random_walk=p["K"], instability_sigma=p["sigma"], correlation_time_s=p["T"],
+                                   initial_bias=p["b0"], seed=2000 + seed)
     dataset.write_timed_table(str(seq / "mav0" / "imu0" / "data.csv"), "imu", t_ns, values)
     det = synthetic.noisy_detections(seq, tmp / f"det_{seed}", sigma_px=PIXEL_NOISE_PX, seed=seed)
     return seq, det, p

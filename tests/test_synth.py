@@ -100,3 +100,27 @@ def test_cli_synth_with_preview_and_bad_options(tmp_path):
     (foreign / "mav0" / "cam0").mkdir(parents=True)
     p = run_cli("synth", foreign, "--scenario", "cam_april", "--duration", "0.3")
     assert p.returncode == 1 and "not empty" in p.stderr and (foreign / "mav0/cam0").is_dir()
+
+
+def test_measure_imu_is_the_library_sensor_model_per_axis():
+    """synthetic.measure_imu (the studies' IMU errors) draws the library simulator's per-axis white
+    noise at density / sqrt(dt), starts the bias at initial_bias, repeats itself for a seed and
+    refuses a negative density."""
+    from eurocalib import synthetic
+    from eurocalib.errors import InputError
+
+    n, period_ns = 40000, 5_000_000
+    density = np.array([1e-4, 2e-4, 3e-4, 1e-3, 2e-3, 0.0])
+    bias = np.array([0.01, 0.0, -0.01, 0.1, 0.0, 0.2])
+    rates = np.tile(np.array([0.5, -0.2, 0.1, 0.0, 0.0, 9.8]), (n, 1))
+    m = synthetic.measure_imu(rates, period_ns, noise_density=density, random_walk=None, initial_bias=bias, seed=4)
+    white = m - rates - bias
+    sd = white.std(axis=0)
+    expected = density / np.sqrt(period_ns * 1e-9)
+    four_sigma_of_the_estimate = 4.0 / np.sqrt(2.0 * n)
+    assert np.all(np.abs(sd[:5] / expected[:5] - 1.0) < four_sigma_of_the_estimate), sd / np.maximum(expected, 1e-30)
+    assert np.all(m[:, 5] == rates[:, 5] + bias[5])  # no density on that axis: the truth plus its bias
+    again = synthetic.measure_imu(rates, period_ns, noise_density=density, random_walk=None, initial_bias=bias, seed=4)
+    assert np.array_equal(m, again)
+    with pytest.raises(InputError, match="densities"):
+        synthetic.measure_imu(rates[:3], period_ns, noise_density=-density, random_walk=None, seed=4)

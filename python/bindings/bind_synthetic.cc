@@ -1,8 +1,10 @@
 // eurocalib._core: the synthetic-data generator (calib/synthetic/generator.h).
+#include <pybind11/eigen.h>
 #include <pybind11/functional.h>
 #include <pybind11/stl.h>
 
 #include "calib/synthetic/generator.h"
+#include "calib/synthetic/imu_simulator.h"
 #include "calib/synthetic/target_texture.h"
 #include "python/bindings/bindings.h"
 #include "python/bindings/numpy_util.h"
@@ -57,6 +59,28 @@ void BindSynthetic(py::module_& m) {
       .def_readonly("seconds", &SynthSummary::seconds);
 
   m.def("synth_scenarios", &synthetic::ScenarioNames, "Names of the generator's scenarios.");
+
+  m.def(
+      "synth_measure_imu",
+      [](const Eigen::MatrixXd& true_rates, std::int64_t period_ns, const synthetic::Vector6d& noise_density,
+         const synthetic::Vector6d& random_walk, const synthetic::Vector6d& instability_sigma,
+         const synthetic::Vector6d& correlation_time_s, const synthetic::Vector6d& initial_bias,
+         std::uint64_t seed) {
+        synthetic::ImuSensorModel sensor;
+        sensor.noise_density = noise_density;
+        sensor.random_walk = random_walk;
+        sensor.instability.sigma = instability_sigma;
+        sensor.instability.correlation_time_s = correlation_time_s;
+        sensor.gyro_bias0 = initial_bias.head<3>();
+        sensor.accel_bias0 = initial_bias.tail<3>();
+        py::gil_scoped_release release;
+        return synthetic::MeasureImu(true_rates, 0, period_ns, sensor, seed).measurements;
+      },
+      py::arg("true_rates"), py::arg("period_ns"), py::arg("noise_density"), py::arg("random_walk"),
+      py::arg("instability_sigma"), py::arg("correlation_time_s"), py::arg("initial_bias"), py::arg("seed"),
+      "The library's IMU sensor model (imu_simulator.h) applied to n x 6 true rates (gyro rad/s, accel "
+      "m/s^2) sampled every period_ns: per-axis white noise, bias random walk, Gauss-Markov instability, "
+      "initial bias. Returns the n x 6 measurements.");
 
   m.def(
       "synth_generate",

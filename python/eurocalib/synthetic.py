@@ -179,6 +179,29 @@ def noisy_detections(out: str | os.PathLike, det_dir: str | os.PathLike, cameras
     return det_dir
 
 
+def measure_imu(true_rates, period_ns: int, *, noise_density, random_walk, instability_sigma=None,
+                correlation_time_s=None, initial_bias=None, seed: int):
+    """The IMU measurements of n x 6 true rates (omega_body rad/s, specific force m/s^2) sampled every
+    period_ns, through the one IMU simulator of the library (calib/synthetic/imu_simulator.h): per
+    axis (gyro xyz, accel xyz) white noise of density noise_density, a bias random walk of density
+    random_walk starting at initial_bias, and a first-order Gauss-Markov bias instability of
+    stationary std instability_sigma and correlation time correlation_time_s (None: none). Each of
+    these is 6 numbers. The same seed gives the same draws. Returns the n x 6 measurements."""
+    import numpy as np
+
+    from eurocalib import _core
+
+    def six(v, default=0.0):
+        return np.full(6, default) if v is None else np.asarray(v, dtype=float).reshape(6)
+
+    try:  # without an instability its correlation time is unused (any positive value)
+        return _core.synth_measure_imu(np.asarray(true_rates, dtype=float), int(period_ns), six(noise_density),
+                                       six(random_walk), six(instability_sigma), six(correlation_time_s, 1.0),
+                                       six(initial_bias), int(seed))
+    except ValueError as e:
+        raise InputError(f"measure_imu: {e}") from None
+
+
 def contact_sheet(out: str | os.PathLike, path: str | os.PathLike, frames: int = 6, columns: int = 3) -> Path:
     """Write a PNG contact sheet of `frames` evenly spaced frames of every camera of OUT.
 
