@@ -50,7 +50,8 @@ TEST(CameraImuHeld, HeldCalibrationIsKeptAndItsCostMeasuresTheAgreement) {
   // A lever arm d = 5 mm off along x, everything else held at the truth, costs 0.5 d^2 I_xx
   // more than the truth, I_xx the conditional information of x, which is at least the marginal
   // 1 / sigma_x^2: so at least 0.5 (d / sigma_x)^2 (a quarter of it allowed for the noise and
-  // the variance scales in sigma_x), and far beyond the noise of the freed terms.
+  // the variance scales in sigma_x). The scene resolves d: sigma_x below 1.6 mm (1.25 mm over
+  // seeds), d beyond 3 sigma_x.
   const double d = 0.005;
   held.held.body_from_sensor[0].translation += Eigen::Vector3d(d, 0.0, 0.0);
   const CameraImuResult off = CalibrateCameraImu(in, held);
@@ -58,7 +59,7 @@ TEST(CameraImuHeld, HeldCalibrationIsKeptAndItsCostMeasuresTheAgreement) {
   const double predicted = 0.5 * (d / sigma_x) * (d / sigma_x);
   std::cout << "lever arm 5 mm off: cost " << off.final_cost << ", predicted excess " << predicted << "\n";
   EXPECT_GT(off.final_cost - at_truth.final_cost, 0.25 * predicted);
-  EXPECT_GT(off.final_cost - at_truth.final_cost, 10.0);
+  EXPECT_LT(sigma_x, /*max_lever_arm_std_m=*/1.6e-3);
   // The held step points back at the truth: one Gauss-Newton step from a lever arm 5 mm off
   // lands within 3 sigma of where the free fit does (the cost is quadratic over millimetres),
   // and at the truth the step is within the noise.

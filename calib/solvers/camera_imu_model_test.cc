@@ -34,21 +34,25 @@ TEST(CameraImu, ScaleMisalignmentRecoversImuIntrinsics) {
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) {
       ASSERT_GT(r.gyro_matrix_std(i, j), 0.0);
-      EXPECT_LT(std::abs(r.gyro_matrix(i, j) - truth.gyro_matrix(i, j)), 3.0 * r.gyro_matrix_std(i, j))
+      EXPECT_LT(std::abs(r.gyro_matrix(i, j) - truth.gyro_matrix(i, j)), kMaxSigmas * r.gyro_matrix_std(i, j))
           << i << j;
       if (j > i) continue;  // lower triangular
       ASSERT_GT(r.accel_matrix_std(i, j), 0.0);
-      EXPECT_LT(std::abs(r.accel_matrix(i, j) - truth.accel_matrix(i, j)), 3.0 * r.accel_matrix_std(i, j))
+      EXPECT_LT(std::abs(r.accel_matrix(i, j) - truth.accel_matrix(i, j)),
+                kMaxSigmas * r.accel_matrix_std(i, j))
           << i << j;
     }
   }
   const auto& c = r.cameras[0];
   const double rot_err = RotationDifferenceDeg(c.body_from_sensor, truth.body_from_cam);
   const double trans_err = (c.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3;
-  EXPECT_LT(rot_err, 0.03);
-  EXPECT_LT(trans_err, 2.0);
-  EXPECT_LT(rot_err, 3.0 * RotationStdDeg(c));
-  EXPECT_LT(trans_err, 3.0 * TranslationStdMm(c));
+  // The 15 matrix terms cost precision in T_BS (rotation std 0.04 deg against the calibrated
+  // model's 0.01), and resolve the injected 0.3-0.4 % errors.
+  EXPECT_LT(RotationStdDeg(c), /*max_rotation_std_deg=*/0.05);
+  EXPECT_LT(TranslationStdMm(c), /*max_translation_std_mm=*/1.5);
+  EXPECT_LT(r.gyro_matrix_std.maxCoeff(), /*max_gyro_matrix_std=*/1e-3);
+  EXPECT_LT(rot_err, kMaxSigmas * RotationStdDeg(c));
+  EXPECT_LT(trans_err, kMaxSigmas * TranslationStdMm(c));
   // The calibrated model, misspecified here, bends the trajectory to absorb the scale errors and
   // is confidently wrong: T_BS off by several of its own standard deviations (the same few mm
   // EuRoC's imu_april shows between the two models). Only the likelihood ratio gives it away:

@@ -11,8 +11,10 @@ namespace {
 
 using namespace camera_imu_test;
 
-void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_translation_error_mm,
-                       double max_offset_error_s) {
+// max_*_std: the precision 20 s of this motion supports (the stated std over seeds: rotation
+// 0.009-0.011 deg, translation 0.9-1.2 mm, offset 0.03-0.04 ms).
+void CheckAgainstTruth(double offset, double max_rotation_std_deg, double max_translation_std_mm,
+                       double max_offset_std_s) {
   std::mt19937 rng(7);
   const double duration = 20.0;
   const Truth truth = MakeTruth(duration, offset, &rng);
@@ -28,13 +30,13 @@ void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_
   std::cout << r.BriefReport() << "errors: rotation " << rot_err << " deg, translation " << trans_err
             << " mm, offset " << off_err * 1e3 << " ms; initial offset " << c.time_offset_initial_s << " s\n";
   EXPECT_TRUE(r.trust.usable()) << r.BriefReport();
-  EXPECT_LT(rot_err, max_rotation_error_deg);
-  EXPECT_LT(trans_err, max_translation_error_mm);
-  EXPECT_LT(off_err, max_offset_error_s);
+  EXPECT_LT(RotationStdDeg(c), max_rotation_std_deg);
+  EXPECT_LT(TranslationStdMm(c), max_translation_std_mm);
+  EXPECT_LT(c.time_offset_std_s, max_offset_std_s);
   // The errors must be consistent with the reported uncertainty.
-  EXPECT_LT(rot_err, 3.0 * RotationStdDeg(c) + 1e-4);
-  EXPECT_LT(trans_err, 3.0 * TranslationStdMm(c) + 1e-3);
-  EXPECT_LT(off_err, 3.0 * c.time_offset_std_s + 1e-6);
+  EXPECT_LT(rot_err, kMaxSigmas * RotationStdDeg(c));
+  EXPECT_LT(trans_err, kMaxSigmas * TranslationStdMm(c));
+  EXPECT_LT(off_err, kMaxSigmas * c.time_offset_std_s);
   // The initial offset from the rate correlation is good to a few ms.
   EXPECT_LT(std::abs(c.time_offset_initial_s - offset), 0.005);
   // Residuals at the noise level they were simulated with, less what the spline absorbs: 6
@@ -56,20 +58,20 @@ void CheckAgainstTruth(double offset, double max_rotation_error_deg, double max_
 }
 
 TEST(CameraImu, RecoversTruthWithSmallOffset) {
-  CheckAgainstTruth(/*offset=*/0.003, /*max_rotation_error_deg=*/0.03, /*max_translation_error_mm=*/2.0,
-                    /*max_offset_error_s=*/1e-4);
+  CheckAgainstTruth(/*offset=*/0.003, /*max_rotation_std_deg=*/0.015, /*max_translation_std_mm=*/1.5,
+                    /*max_offset_std_s=*/6e-5);
 }
 
 TEST(CameraImu, RecoversTruthWithLargeOffset) {
-  CheckAgainstTruth(/*offset=*/0.3, /*max_rotation_error_deg=*/0.03, /*max_translation_error_mm=*/2.0,
-                    /*max_offset_error_s=*/1e-4);
+  CheckAgainstTruth(/*offset=*/0.3, /*max_rotation_std_deg=*/0.015, /*max_translation_std_mm=*/1.5,
+                    /*max_offset_std_s=*/6e-5);
 }
 
 // Near the edge of the +-0.5 s search range, camera clock ahead of the IMU: the spline must cover
 // the shifted frame times at both ends.
 TEST(CameraImu, RecoversTruthWithNegativeOffsetNearTheLimit) {
-  CheckAgainstTruth(/*offset=*/-0.45, /*max_rotation_error_deg=*/0.03, /*max_translation_error_mm=*/2.0,
-                    /*max_offset_error_s=*/1e-4);
+  CheckAgainstTruth(/*offset=*/-0.45, /*max_rotation_std_deg=*/0.015, /*max_translation_std_mm=*/1.5,
+                    /*max_offset_std_s=*/6e-5);
 }
 
 // The same problem solved with the compressed frame residuals (default) and with every corner:
@@ -101,7 +103,7 @@ TEST(CameraImu, CompressedFramesAgreeWithExactReprojection) {
   EXPECT_NEAR(RotationStdDeg(a) / RotationStdDeg(b), 1.0, 0.1);
   EXPECT_NEAR(a.time_offset_std_s / b.time_offset_std_s, 1.0, 0.1);
   EXPECT_LT((b.body_from_sensor.translation - truth.body_from_cam.translation).norm() * 1e3,
-            3.0 * TranslationStdMm(b));
+            kMaxSigmas * TranslationStdMm(b));
   EXPECT_NEAR(a.reprojection_rms_px, b.reprojection_rms_px, 1e-3);
 }
 

@@ -1,7 +1,7 @@
 // The synthetic camera-IMU problem of the solver's tests (camera_imu_test.cc,
 // camera_imu_model_test.cc): a truth trajectory with exact rates and accelerations, and the
-// IMU samples and corner detections it gives with EuRoC noise. Two test binaries, so that ctest
-// runs them side by side.
+// IMU samples (from the library's simulator, calib/synthetic/imu_simulator.h) and corner
+// detections it gives with EuRoC noise. Several test binaries, so that ctest runs them side by side.
 #pragma once
 
 #include <cmath>
@@ -13,6 +13,7 @@
 #include "calib/io/target_yaml.h"
 #include "calib/solvers/camera_imu.h"
 #include "calib/spline/bspline.h"
+#include "calib/synthetic/imu_simulator.h"
 
 namespace eurocalib::solvers::camera_imu_test {
 
@@ -32,6 +33,25 @@ struct Truth {
   Eigen::Matrix3d gyro_matrix = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d accel_matrix = Eigen::Matrix3d::Identity();
 };
+
+// The truth as the IMU simulator reads it: the spline's rotation, body rate and acceleration.
+struct SplineMotion : synthetic::ImuMotion {
+  explicit SplineMotion(const Truth& t) : truth(t) {}
+  synthetic::ImuKinematics Kinematics(double t) const override {
+    synthetic::ImuKinematics k;
+    truth.rot.Evaluate(t, &k.world_from_body, &k.angular_velocity_body);
+    k.acceleration_world = truth.pos.Evaluate(t, 2);
+    return k;
+  }
+  const Truth& truth;
+};
+
+// Errors are bounded in units of the std the solver states: a scalar N(0, 1) draw exceeds 4 with
+// probability 6e-5 (a norm against sqrt of the covariance's trace rarer still), so the bounds
+// hold whatever the seed and an error of 6 std still fails. Beside them the tests bound the
+// stated std itself (the precision the scene supports, ~1.3x its value over seeds), so that an
+// inflated std cannot meet them.
+inline constexpr double kMaxSigmas = 4.0;
 
 // The result's totals in the units the tolerances are stated in.
 inline double RotationStdDeg(const CameraImuCameraResult& c) { return c.rotation_std_total * kDegPerRad; }
@@ -72,28 +92,23 @@ inline Truth MakeTruth(double duration, double offset, std::mt19937* rng) {
 inline CameraImuInput Simulate(const Truth& truth, double duration, std::mt19937* rng) {
   CameraImuInput in;
   in.noise = {1.6968e-4, 1.9393e-5, 2.0e-3, 3.0e-3};
-  const double imu_dt = 0.005;
-  const double sg = in.noise.gyroscope_noise_density / std::sqrt(imu_dt);
-  const double sa = in.noise.accelerometer_noise_density / std::sqrt(imu_dt);
-  std::normal_distribution<double> n01(0.0, 1.0);
+  // The biases are constant (no random walk): the tests' scene, whose residual rms and bias
+  // checks assume it; the solver's random-walk prior is then only conservative.
+  synthetic::ImuSensorModel sensor = synthetic::ImuSensorModel::FromNoise(in.noise);
+  sensor.random_walk.setZero();
+  sensor.gyro_bias0 = truth.bg;
+  sensor.accel_bias0 = truth.ba;
+  sensor.gyro_matrix = truth.gyro_matrix;
+  sensor.accel_matrix = truth.accel_matrix;
   const TimestampNs t0 = 1'400'000'000'000'000'000;
+  const double imu_dt = 0.005;
   const int m = static_cast<int>(duration / imu_dt) + 1;
-  in.gyro.resize(m, 3);
-  in.accel.resize(m, 3);
-  for (int i = 0; i < m; ++i) {
-    const double t = i * imu_dt;
-    in.imu_t_ns.push_back(t0 + static_cast<TimestampNs>(i) * 5'000'000);
-    Eigen::Quaterniond q;
-    Eigen::Vector3d w;
-    truth.rot.Evaluate(t, &q, &w);
-    const Eigen::Vector3d f = q.conjugate() * (truth.pos.Evaluate(t, 2) - truth.gravity_w);
-    in.gyro.row(i) =
-        (truth.gyro_matrix * w + truth.bg + sg * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng)))
-            .transpose();
-    in.accel.row(i) =
-        (truth.accel_matrix * f + truth.ba + sa * Eigen::Vector3d(n01(*rng), n01(*rng), n01(*rng)))
-            .transpose();
-  }
+  const synthetic::ImuSimulation imu = synthetic::SimulateImu(
+      SplineMotion(truth), t0, t0, /*period_ns=*/5'000'000, m, truth.gravity_w, sensor, /*seed=*/(*rng)());
+  in.imu_t_ns = imu.t_ns;
+  in.gyro = imu.measurements.leftCols<3>();
+  in.accel = imu.measurements.rightCols<3>();
+  std::normal_distribution<double> n01(0.0, 1.0);
   in.target_points = io::TargetConfig::AprilGrid(6, 6, 0.088, 0.3).Points();
   CameraImuCameraInput cam;
   cam.name = "cam0";
