@@ -11,8 +11,8 @@ namespace {
 
 using namespace camera_imu_test;
 
-// max_*_std: the precision 20 s of this motion supports (the stated std over seeds: rotation
-// 0.009-0.011 deg, translation 0.9-1.2 mm, offset 0.03-0.04 ms).
+// max_*_std: the precision 20 s of this motion supports (the stated std over seeds 1-8: rotation
+// 0.0084-0.0088 deg, translation 0.85-0.87 mm, offset 0.030-0.031 ms).
 void CheckAgainstTruth(double offset, double max_rotation_std_deg, double max_translation_std_mm,
                        double max_offset_std_s) {
   std::mt19937 rng(7);
@@ -58,20 +58,20 @@ void CheckAgainstTruth(double offset, double max_rotation_std_deg, double max_tr
 }
 
 TEST(CameraImu, RecoversTruthWithSmallOffset) {
-  CheckAgainstTruth(/*offset=*/0.003, /*max_rotation_std_deg=*/0.015, /*max_translation_std_mm=*/1.5,
-                    /*max_offset_std_s=*/6e-5);
+  CheckAgainstTruth(/*offset=*/0.003, /*max_rotation_std_deg=*/0.012, /*max_translation_std_mm=*/1.2,
+                    /*max_offset_std_s=*/4.5e-5);
 }
 
 TEST(CameraImu, RecoversTruthWithLargeOffset) {
-  CheckAgainstTruth(/*offset=*/0.3, /*max_rotation_std_deg=*/0.015, /*max_translation_std_mm=*/1.5,
-                    /*max_offset_std_s=*/6e-5);
+  CheckAgainstTruth(/*offset=*/0.3, /*max_rotation_std_deg=*/0.012, /*max_translation_std_mm=*/1.2,
+                    /*max_offset_std_s=*/4.5e-5);
 }
 
 // Near the edge of the +-0.5 s search range, camera clock ahead of the IMU: the spline must cover
 // the shifted frame times at both ends.
 TEST(CameraImu, RecoversTruthWithNegativeOffsetNearTheLimit) {
-  CheckAgainstTruth(/*offset=*/-0.45, /*max_rotation_std_deg=*/0.015, /*max_translation_std_mm=*/1.5,
-                    /*max_offset_std_s=*/6e-5);
+  CheckAgainstTruth(/*offset=*/-0.45, /*max_rotation_std_deg=*/0.012, /*max_translation_std_mm=*/1.2,
+                    /*max_offset_std_s=*/4.5e-5);
 }
 
 // The same problem solved with the compressed frame residuals (default) and with every corner:
