@@ -50,8 +50,8 @@ TEST(CameraImuHeld, HeldCalibrationIsKeptAndItsCostMeasuresTheAgreement) {
   // A lever arm d = 5 mm off along x, everything else held at the truth, costs 0.5 d^2 I_xx
   // more than the truth, I_xx the conditional information of x, which is at least the marginal
   // 1 / sigma_x^2: so at least 0.5 (d / sigma_x)^2 (a quarter of it allowed for the noise and
-  // the variance scales in sigma_x). The scene resolves d: sigma_x below 1.6 mm (1.25 mm over
-  // seeds), d beyond 3 sigma_x.
+  // the variance scales in sigma_x). The scene resolves d: sigma_x below 1.6 mm (over
+  // seeds 1-12: 1.17-1.39 mm), d beyond 3 sigma_x.
   const double d = 0.005;
   held.held.body_from_sensor[0].translation += Eigen::Vector3d(d, 0.0, 0.0);
   const CameraImuResult off = CalibrateCameraImu(in, held);

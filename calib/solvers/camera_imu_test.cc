@@ -11,8 +11,8 @@ namespace {
 
 using namespace camera_imu_test;
 
-// max_*_std: the precision 20 s of this motion supports (the stated std over seeds 1-8: rotation
-// 0.0084-0.0088 deg, translation 0.85-0.87 mm, offset 0.030-0.031 ms).
+// max_*_std: the precision 20 s of this motion supports (the stated std over seeds 1-12: rotation
+// 0.0084-0.0088 deg, translation 0.85-0.87 mm, offset 0.030-0.032 ms).
 void CheckAgainstTruth(double offset, double max_rotation_std_deg, double max_translation_std_mm,
                        double max_offset_std_s) {
   std::mt19937 rng(7);
