@@ -559,8 +559,6 @@ void Solver::Solve(int max_iterations, double function_tolerance) {
   groundtruth::ChainSolveOptions so;
   so.max_iterations = max_iterations;
   so.function_tolerance = function_tolerance;
-  so.gradient_tolerance = 1e-14;
-  so.parameter_tolerance = 1e-12;
   so.initial_trust_region_radius = 1e10;
   groundtruth::ChainSystem chain(built_.problem.get(), StateBlocks(*built_.problem),
                                  GlobalBlocks(estimate_matrices_));
