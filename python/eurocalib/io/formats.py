@@ -45,6 +45,8 @@ from __future__ import annotations
 
 import ast
 import math
+import sys
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -411,8 +413,21 @@ def read_kalibr_camchain(path) -> list[Camera]:
 
 
 def _mrcal():
+    # mrcal's numpysane imports distutils, which a venv's setuptools hands to its own copy through
+    # an import hook installed at start-up, importing most of setuptools (a quarter of a second).
+    # Python's own distutils (gone in 3.12) is enough for the version comparison numpysane makes;
+    # its deprecation warning is for the importer.
+    if sys.version_info < (3, 12) and "distutils" not in sys.modules:
+        try:
+            import _distutils_hack
+
+            _distutils_hack.remove_shim()
+        except (ImportError, AttributeError):
+            pass
     try:
-        import mrcal
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import mrcal
     except ImportError as e:  # pragma: no cover - Debian's python3-mrcal is a dependency
         raise InputError(f"the mrcal Python module is needed for .cameramodel files ({e}); "
                          f"use Debian's /usr/bin/python3 with python3-mrcal") from None
