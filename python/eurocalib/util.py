@@ -369,11 +369,13 @@ _preloads: list = []  # preload_matplotlib()'s threads
 
 
 def save_figure(fig, path: str | os.PathLike) -> None:
-    """Save a matplotlib figure as PNG atomically and close it."""
+    """Save a matplotlib figure as PNG atomically and close it. A figure with a layout engine
+    (constrained_layout) already fits its contents: the tight bounding box, which draws the figure
+    once more to measure it, is for the others."""
     import io
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=110, bbox_inches=None if fig.get_layout_engine() is not None else "tight")
     import matplotlib.pyplot as plt
 
     plt.close(fig)
