@@ -2,9 +2,10 @@
 1,440 frames and 179,000 corners each, 14,374 IMU samples), target: under TARGET_CPU_S of process CPU
 per solve (the command's 8 s on 2 cores; bench_performance.py times the whole command).
 
-Prints the wall time per stage, the total wall and CPU time of the process, and as a baseline measured in the same run the time of
-one plain pass over the inputs that any solver needs: cv2.solvePnP (IPPE) on every frame of both
-cameras. The solve is single-threaded by default (--threads 1), so on an otherwise idle machine
+Prints the wall time and process CPU time per stage (CPU from one stage's start to the next's,
+read in the progress callback), the total wall and CPU time of the process, and as a baseline
+measured in the same run the time of one plain pass over the inputs that any solver needs:
+cv2.solvePnP (IPPE) on every frame of both cameras. The solve is single-threaded by default (--threads 1), so on an otherwise idle machine
 its wall time equals its CPU time; on a shared machine the wall time measures the other users, so
 the pass/fail criterion is the process CPU time < TARGET_CPU_S per solve (exit 1 otherwise). Both IMU
 models are solved, one after the other: calibrated (the default) and scale-misalignment (what
@@ -66,9 +67,17 @@ def main() -> int:
         problem = camera_imu.load_problem(d, d / "april_6x6.yaml", detections=d / "detections",
                                           intrinsics_from=SHARED / "V1_01_easy_excerpt", cameras=["cam0", "cam1"])
         t_load = time.perf_counter() - wall0
-        r = camera_imu.calibrate(problem, num_threads=args.threads, spline_order=args.spline_order,
-                                 knot_spacing_s=args.knot_spacing, imu_model=model)
+        starts = []  # (stage, process CPU at its start): a stage's CPU runs to the next start
+
+        def on_progress(p, starts=starts):
+            if p["iteration"] == -1:
+                starts.append((p["stage"], time.process_time()))
+
+        r = camera_imu.calibrate(problem, progress=on_progress, num_threads=args.threads,
+                                 spline_order=args.spline_order, knot_spacing_s=args.knot_spacing, imu_model=model)
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        ends = [c for _, c in starts[1:]] + [time.process_time()]
+        stage_cpu = {name: end - c for (name, c), end in zip(starts, ends)}
         if base is None:
             base = pnp_baseline(problem)
         n_frames = sum(c["num_frames"] for c in r.cameras)
@@ -78,7 +87,7 @@ def main() -> int:
               f"knots {args.knot_spacing} s, threads {args.threads}")
         print(f"  {'load (io)':32s} {t_load:7.2f} s")
         for name, sec in r.raw["stage_seconds"]:
-            print(f"  {name:32s} {sec:7.2f} s")
+            print(f"  {name:32s} {sec:7.2f} s wall {stage_cpu.get(name, float('nan')):7.2f} CPU-s")
         print(f"  {'total wall':32s} {wall:7.2f} s   (load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
         print(f"  {'total CPU of this process':32s} {cpu:7.2f} s   (target < {TARGET_CPU_S:g} s)")
         print(f"  baseline: one cv2.solvePnP per frame, both cameras: {base:.2f} s -> solve / baseline = {wall / base:.1f}x")
