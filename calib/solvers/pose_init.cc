@@ -64,23 +64,36 @@ bool ResidualsAndJacobian(const CameraModel& camera, const Rigid3d& pose,
 }
 
 // Gauss-Newton from a pose near the optimum until the step is below 1e-12 (at most 10 steps; a
-// step that raises the cost ends it). Leaves r and J at the returned pose.
+// step that raises the cost ends it). Leaves r and J at the returned pose. *converged (optional):
+// whether it ended at the optimum to rounding, i.e. on a step below 1e-12 or on a step below 1e-8
+// that raised the cost (Gauss-Newton converges quadratically, so such a step is the distance to
+// the optimum and its cost change is rounding); false when it stopped far from it.
 Rigid3d Polish(const CameraModel& camera, Rigid3d pose, const std::vector<Eigen::Vector3d>& points,
-               const std::vector<Eigen::Vector2d>& uv, Eigen::VectorXd* r, Eigen::MatrixXd* J) {
-  for (int it = 0; it < 10; ++it) {
+               const std::vector<Eigen::Vector2d>& uv, Eigen::VectorXd* r, Eigen::MatrixXd* J,
+               bool* converged = nullptr) {
+  constexpr double kStepDone = 1e-12, kStepRounding = 1e-8;  // rad, m
+  bool done = false;
+  for (int it = 0; it < 10 && !done; ++it) {
     const Eigen::Matrix<double, 6, 1> step = -(J->transpose() * *J).ldlt().solve(J->transpose() * *r);
-    if (!step.allFinite() || step.norm() < 1e-12) break;
+    if (!step.allFinite()) break;
+    if (step.norm() < kStepDone) {
+      done = true;
+      break;
+    }
     const Rigid3d next(so3::Exp<double>(Eigen::Vector3d(step.head<3>())) * pose.rotation,
                        pose.translation + step.tail<3>());
     Eigen::VectorXd r_next;
     Eigen::MatrixXd J_next;
-    if (!ResidualsAndJacobian(camera, next, points, uv, &r_next, &J_next) ||
-        r_next.squaredNorm() > r->squaredNorm())
+    if (!ResidualsAndJacobian(camera, next, points, uv, &r_next, &J_next)) break;
+    if (r_next.squaredNorm() > r->squaredNorm()) {
+      done = step.norm() < kStepRounding;
       break;
+    }
     pose = next;
     *r = std::move(r_next);
     *J = std::move(J_next);
   }
+  if (converged) *converged = done;
   return pose;
 }
 
@@ -132,32 +145,44 @@ std::optional<PlanarPose> EstimatePlanarTargetPose(const CameraModel& camera,
   }
   if (!(pose[5] > 0) || !std::isfinite(pose[0] + pose[1] + pose[2] + pose[5])) return std::nullopt;
 
-  std::array<double, kNumCameraParams> intrinsics = camera.params;
-  if (options.refine) {
-    ceres::Problem problem;
-    for (size_t i = 0; i < used_uv.size(); ++i) {
-      problem.AddResidualBlock(new AnalyticTargetReprojectionCost(camera.type, used_points[i], used_uv[i]),
-                               nullptr, intrinsics.data(), pose);
-    }
-    problem.SetParameterBlockConstant(intrinsics.data());
-    ceres::Solver::Options solver_options;
-    solver_options.linear_solver_type = ceres::DENSE_QR;
-    solver_options.max_num_iterations = 20;
-    solver_options.num_threads = 1;
-    solver_options.logging_type = ceres::SILENT;
-    ceres::Solver::Summary summary;
-    ceres::Solve(solver_options, &problem, &summary);
-    if (!summary.IsSolutionUsable()) return std::nullopt;
-  }
-
   Eigen::Matrix3d rotation;
   ceres::AngleAxisToRotationMatrix(pose, ceres::ColumnMajorAdapter3x3(rotation.data()));
-  out.cam_from_target = Rigid3d(Eigen::Quaterniond(rotation), Eigen::Vector3d(pose[3], pose[4], pose[5]));
+  const Rigid3d ippe(Eigen::Quaterniond(rotation), Eigen::Vector3d(pose[3], pose[4], pose[5]));
   Eigen::VectorXd r;
   Eigen::MatrixXd J;
-  // A point behind the camera: no pose.
-  if (!ResidualsAndJacobian(camera, out.cam_from_target, used_points, used_uv, &r, &J)) return std::nullopt;
-  if (options.refine) out.cam_from_target = Polish(camera, out.cam_from_target, used_points, used_uv, &r, &J);
+  // Refinement: IPPE's pose minimises the error on the undistorted rays, close to the pixel
+  // optimum, so Gauss-Newton from it usually reaches that optimum to rounding in 2-3 steps. Only
+  // when it does not (a point behind the camera, a step that raised the cost far from the
+  // optimum, no convergence in 10 steps) are Levenberg-Marquardt's damped steps run first.
+  bool converged = false;
+  if (options.refine && ResidualsAndJacobian(camera, ippe, used_points, used_uv, &r, &J)) {
+    out.cam_from_target = Polish(camera, ippe, used_points, used_uv, &r, &J, &converged);
+  }
+  if (!converged) {
+    if (options.refine) {
+      std::array<double, kNumCameraParams> intrinsics = camera.params;
+      ceres::Problem problem;
+      for (size_t i = 0; i < used_uv.size(); ++i) {
+        problem.AddResidualBlock(new AnalyticTargetReprojectionCost(camera.type, used_points[i], used_uv[i]),
+                                 nullptr, intrinsics.data(), pose);
+      }
+      problem.SetParameterBlockConstant(intrinsics.data());
+      ceres::Solver::Options solver_options;
+      solver_options.linear_solver_type = ceres::DENSE_QR;
+      solver_options.max_num_iterations = 20;
+      solver_options.num_threads = 1;
+      solver_options.logging_type = ceres::SILENT;
+      ceres::Solver::Summary summary;
+      ceres::Solve(solver_options, &problem, &summary);
+      if (!summary.IsSolutionUsable()) return std::nullopt;
+      ceres::AngleAxisToRotationMatrix(pose, ceres::ColumnMajorAdapter3x3(rotation.data()));
+    }
+    out.cam_from_target = Rigid3d(Eigen::Quaterniond(rotation), Eigen::Vector3d(pose[3], pose[4], pose[5]));
+    // A point behind the camera: no pose.
+    if (!ResidualsAndJacobian(camera, out.cam_from_target, used_points, used_uv, &r, &J)) return std::nullopt;
+    if (options.refine)
+      out.cam_from_target = Polish(camera, out.cam_from_target, used_points, used_uv, &r, &J);
+  }
   out.num_points = static_cast<int>(used_uv.size());
   out.rms_px = std::sqrt(r.squaredNorm() / out.num_points);
   if (!(out.rms_px <= options.max_rms_px)) return std::nullopt;

@@ -5,9 +5,10 @@
 // Method: each corner is unprojected to a normalised ray (the distortion is removed exactly by
 // CameraModel::Unproject), the planar PnP problem on those rays is solved by IPPE (OpenCV's
 // SOLVEPNP_IPPE, which returns the pose of a plane z = 0 from a homography, without a guess),
-// the pose is refined by Levenberg-Marquardt (Ceres) on the pixel reprojection error and then
-// polished by Gauss-Newton steps until a step is below 1e-12 (rad, m): the pose is the
-// least-squares optimum to rounding, where the gradient vanishes.
+// and the pose is refined on the pixel reprojection error by Gauss-Newton steps until a step is
+// below 1e-12 (rad, m): the pose is the least-squares optimum to rounding, where the gradient
+// vanishes. Only when Gauss-Newton from IPPE's pose does not get there (a step raises the cost
+// far from the optimum) does Levenberg-Marquardt (Ceres) run first, and Gauss-Newton after it.
 //
 // Information: with the pose written as Exp(d) R^, t^ + dt (d a rotation vector in the camera
 // frame, the left perturbation of calib/core/manifolds.h) and J the Jacobian of the 2n pixel
