@@ -33,7 +33,112 @@
 
 namespace eurocalib::solvers::camera_imu_internal {
 
-// ImuFunctor<N> (same blocks, same residuals) with the Jacobians stated above.
+// One IMU sample's gyro rows (accel = false) or accel rows with the Jacobians stated above, in
+// ImuFunctor<N>'s blocks. Each half computes only what its rows need: the gyro rows w and its
+// knot Jacobian (the spline's rate recursion), the accel rows R and its knot Jacobian, a_w, g_w.
+//   Holds(b, accel): whether block b reaches those rows (the others have zero Jacobians there).
+//   Evaluate: p[b] points at block b's values (a block the half does not hold is not read);
+//   jac[b], for a held block, is null or the half's 3 x n row-major Jacobian in block b, written
+//   in full.
+template <int N>
+struct ImuRows {
+  static constexpr int kGravity = 2 * N + 2 * kBiasOrder;  // world_R_gravity, then |g|, M_g, M_a, s
+  static bool Holds(int b, bool accel) {
+    if (b < N) return true;                     // rotation knots
+    if (b < 2 * N) return accel;                // position knots
+    if (b < 2 * N + kBiasOrder) return !accel;  // gyro bias knots
+    if (b == kGravity + 2) return !accel;       // M_g
+    return accel;                               // accel bias, gravity, |g|, M_a, s
+  }
+
+  static bool Evaluate(const ImuFunctor<N>& f, bool accel, double const* const* p, double* residuals,
+                       double* const* jac) {
+    using Eigen::Matrix3d;
+    using Eigen::Vector3d;
+    using Out = Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>;
+    auto out = [&](int b, int n) {
+      Eigen::Map<Out> m(jac[b], 3, n);
+      m.setZero();
+      return m;
+    };
+    const int o = kGravity;
+    const Eigen::Matrix<double, kBiasOrder, 1> c =
+        spline::RdSegment<kBiasOrder, 3>::M() * spline::PowerBasis<kBiasOrder>(f.ub, 0, f.inv_dtb);
+    const int bias0 = 2 * N + (accel ? kBiasOrder : 0);
+    Vector3d bias = Vector3d::Zero();
+    for (int j = 0; j < kBiasOrder; ++j) bias += c[j] * Eigen::Map<const Vector3d>(p[bias0 + j]);
+    const double is = accel ? f.inv_sigma_a : f.inv_sigma_g;
+    const int m = accel ? 1 : 0;  // which IMU matrix: M_g (0) or M_a (1)
+    const imu::MatrixShape shape = accel ? kShapes.accel : kShapes.gyro;
+    const Matrix3d M = f.with_intrinsics ? imu::MatrixFromParams(shape, p[o + 2 + m]) : Matrix3d::Identity();
+    Eigen::Quaterniond q;
+    Eigen::Matrix<double, 3, 3 * N> d_knots;  // the predicted row triple in the knots' left tangents
+    Vector3d x, pred;                         // x = w_b (gyro) or f_R (accel); pred = M x
+    Vector3d acc_w = Vector3d::Zero();
+    Eigen::Matrix<double, N, 1> b2;
+    Eigen::Matrix<double, 3, 5> dg;
+    Matrix3d MRt;
+    double s = 1.0;
+    if (!accel) {
+      spline::So3Segment<N>::EvaluateWithJacobians(p, f.u, f.inv_dt, nullptr, &x, nullptr,
+                                                   jac ? &d_knots : nullptr);
+      pred = M * x;
+      if (jac) d_knots = (M * d_knots).eval();
+    } else {
+      Eigen::Matrix<double, 3, 3 * N> d_rot;
+      spline::So3Segment<N>::EvaluateWithJacobians(p, f.u, f.inv_dt, &q, nullptr, jac ? &d_rot : nullptr,
+                                                   nullptr);
+      const Matrix3d Rt = q.conjugate().toRotationMatrix();
+      b2 = spline::RdSegment<N, 3>::M() * spline::PowerBasis<N>(f.u, 2, f.inv_dt);
+      for (int j = 0; j < N; ++j) acc_w += b2[j] * Eigen::Map<const Vector3d>(p[N + j]);
+      // g_w and its derivative in (q_wg's 4 coordinates, |g|).
+      using G = ceres::Jet<double, 5>;
+      Quat<G> q_wg;
+      for (int k = 0; k < 4; ++k) q_wg.coeffs()[k] = G(p[o][k], k);
+      const Vec3<G> g_jet = q_wg * Vec3<G>(G(0.0), G(0.0), -G(p[o + 1][0], 4));
+      Vector3d g_w;
+      for (int i = 0; i < 3; ++i) g_w[i] = g_jet[i].a, dg.row(i) = g_jet[i].v.transpose();
+      if (f.with_intrinsics) s = p[o + 4][0];
+      // f_R = R^T v: (Exp(e) R)^T v = R^T v + R^T [v]x e to first order.
+      const Vector3d v = s * acc_w - g_w;
+      x = Rt * v;
+      pred = M * x;
+      MRt = M * Rt;
+      if (jac) d_knots = MRt * so3::Hat<double>(v) * d_rot;
+    }
+    const Vector3d& meas = accel ? f.accel : f.gyro;
+    for (int i = 0; i < 3; ++i) residuals[i] = (meas[i] - (pred[i] + bias[i])) * is;
+    if (jac == nullptr) return true;
+
+    for (int j = 0; j < N; ++j) {
+      if (jac[j] == nullptr) continue;
+      out(j, 4) = -is * d_knots.template middleCols<3>(3 * j) *
+                  RotationTangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[j]));
+    }
+    for (int j = 0; j < kBiasOrder; ++j) {
+      if (jac[bias0 + j] != nullptr) out(bias0 + j, 3) = -is * c[j] * Matrix3d::Identity();
+    }
+    if (f.with_intrinsics && jac[o + 2 + m] != nullptr) {
+      auto jm = out(o + 2 + m, imu::NumMatrixParams(shape));
+      for (int k = 0; k < imu::NumMatrixParams(shape); ++k) {
+        const std::array<int, 2> e = imu::MatrixEntry(shape, k);
+        // d(M x)/dm_k = E_k x: entry (e0, e1) of M multiplies x[e1] into row e0.
+        jm(e[0], k) = -is * x[e[1]];
+      }
+    }
+    if (!accel) return true;
+    for (int j = 0; j < N; ++j) {
+      if (jac[N + j] != nullptr) out(N + j, 3) = -is * s * b2[j] * MRt;
+    }
+    if (jac[o] != nullptr) out(o, 4) = is * MRt * dg.template leftCols<4>();
+    if (jac[o + 1] != nullptr) out(o + 1, 1) = is * MRt * dg.col(4);
+    if (f.with_intrinsics && jac[o + 4] != nullptr) out(o + 4, 1) = -is * MRt * acc_w;
+    return true;
+  }
+};
+
+// ImuFunctor<N> (same blocks, same residuals, 6 rows) with the Jacobians stated above: its gyro
+// rows and its accel rows from ImuRows, the blocks a half does not hold zero in its rows.
 template <int N>
 class ImuCost : public ceres::CostFunction {
  public:
@@ -53,90 +158,22 @@ class ImuCost : public ceres::CostFunction {
 
   bool Evaluate(double const* const* p, double* residuals, double** jacobians) const override {
     if (jacobians == nullptr) return f_(p, residuals);  // residuals only: no Jets at all
-    using Eigen::Matrix3d;
-    using Eigen::Vector3d;
-    Eigen::Quaterniond q;
-    Vector3d w;
-    Eigen::Matrix<double, 3, 3 * N> d_rot, d_omega;  // in the knots' left tangents
-    spline::So3Segment<N>::EvaluateWithJacobians(p, f_.u, f_.inv_dt, &q, &w, &d_rot, &d_omega);
-    const Matrix3d Rt = q.conjugate().toRotationMatrix();
-
-    const int o = 2 * N + 2 * kBiasOrder;  // first block after the biases: world_R_gravity
-    const Eigen::Matrix<double, N, 1> b2 =
-        spline::RdSegment<N, 3>::M() * spline::PowerBasis<N>(f_.u, 2, f_.inv_dt);
-    const Eigen::Matrix<double, kBiasOrder, 1> c =
-        spline::RdSegment<kBiasOrder, 3>::M() * spline::PowerBasis<kBiasOrder>(f_.ub, 0, f_.inv_dtb);
-    Vector3d acc_w = Vector3d::Zero(), bg = Vector3d::Zero(), ba = Vector3d::Zero();
-    for (int j = 0; j < N; ++j) acc_w += b2[j] * Eigen::Map<const Vector3d>(p[N + j]);
-    for (int j = 0; j < kBiasOrder; ++j) {
-      bg += c[j] * Eigen::Map<const Vector3d>(p[2 * N + j]);
-      ba += c[j] * Eigen::Map<const Vector3d>(p[2 * N + kBiasOrder + j]);
-    }
-    // g_w and its derivative in (q_wg's 4 coordinates, |g|).
-    using G = ceres::Jet<double, 5>;
-    Quat<G> q_wg;
-    for (int k = 0; k < 4; ++k) q_wg.coeffs()[k] = G(p[o][k], k);
-    const Vec3<G> g_jet = q_wg * Vec3<G>(G(0.0), G(0.0), -G(p[o + 1][0], 4));
-    Vector3d g_w;
-    Eigen::Matrix<double, 3, 5> dg;
-    for (int i = 0; i < 3; ++i) g_w[i] = g_jet[i].a, dg.row(i) = g_jet[i].v.transpose();
-
-    const double s = f_.with_intrinsics ? p[o + 4][0] : 1.0;
-    const Matrix3d Mg =
-        f_.with_intrinsics ? imu::MatrixFromParams(kShapes.gyro, p[o + 2]) : Matrix3d::Identity();
-    const Matrix3d Ma =
-        f_.with_intrinsics ? imu::MatrixFromParams(kShapes.accel, p[o + 3]) : Matrix3d::Identity();
-    // f_R = R^T v: (Exp(e) R)^T v = R^T v + R^T [v]x e to first order.
-    const Vector3d v = s * acc_w - g_w;
-    const Vector3d f = Rt * v;
-    Eigen::Matrix<double, 6, 3 * N> j_rot;  // predicted (w, f) in the knots' tangents
-    j_rot.template topRows<3>() = Mg * d_omega;
-    j_rot.template bottomRows<3>() = Ma * Rt * so3::Hat<double>(v) * d_rot;
-    const Vector3d w_pred = Mg * w, f_pred = Ma * f;
-    const double isg = f_.inv_sigma_g, isa = f_.inv_sigma_a;
-    for (int i = 0; i < 3; ++i) {
-      residuals[i] = (f_.gyro[i] - (w_pred[i] + bg[i])) * isg;
-      residuals[3 + i] = (f_.accel[i] - (f_pred[i] + ba[i])) * isa;
-    }
-
-    // Row-major 6 x n output of block b, zeroed; rows 0-2 scaled by -isg, rows 3-5 by -isa.
-    using Out = Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>;
-    auto out = [&](int b, int n) {
-      Eigen::Map<Out> m(jacobians[b], 6, n);
-      m.setZero();
-      return m;
-    };
-    const Eigen::Matrix<double, 6, 6> W =
-        (Eigen::Matrix<double, 6, 1>() << -isg, -isg, -isg, -isa, -isa, -isa).finished().asDiagonal();
-    for (int j = 0; j < N; ++j) {
-      if (jacobians[j] == nullptr) continue;
-      out(j, 4) = W * j_rot.template middleCols<3>(3 * j) *
-                  RotationTangentToAmbient(Eigen::Map<const Eigen::Quaterniond>(p[j]));
-    }
-    const Matrix3d MaRt = Ma * Rt;
-    for (int j = 0; j < N; ++j) {
-      if (jacobians[N + j] != nullptr) out(N + j, 3).template bottomRows<3>() = -isa * s * b2[j] * MaRt;
-    }
-    for (int j = 0; j < kBiasOrder; ++j) {
-      if (jacobians[2 * N + j] != nullptr)
-        out(2 * N + j, 3).template topRows<3>() = -isg * c[j] * Matrix3d::Identity();
-      if (jacobians[2 * N + kBiasOrder + j] != nullptr)
-        out(2 * N + kBiasOrder + j, 3).template bottomRows<3>() = -isa * c[j] * Matrix3d::Identity();
-    }
-    if (jacobians[o] != nullptr) out(o, 4).template bottomRows<3>() = isa * MaRt * dg.template leftCols<4>();
-    if (jacobians[o + 1] != nullptr) out(o + 1, 1).template bottomRows<3>() = isa * MaRt * dg.col(4);
-    if (!f_.with_intrinsics) return true;
-    for (int m = 0; m < 2; ++m) {
-      const imu::MatrixShape shape = m == 0 ? kShapes.gyro : kShapes.accel;
-      if (jacobians[o + 2 + m] == nullptr) continue;
-      auto jm = out(o + 2 + m, imu::NumMatrixParams(shape));
-      for (int k = 0; k < imu::NumMatrixParams(shape); ++k) {
-        const std::array<int, 2> e = imu::MatrixEntry(shape, k);
-        // d(M x)/dm_k = E_k x: entry (e0, e1) of M multiplies x[e1] into row e0.
-        jm(3 * m + e[0], k) = (m == 0 ? -isg * w[e[1]] : -isa * f[e[1]]);
+    static constexpr int kMaxBlocks = 2 * N + 2 * kBiasOrder + 5;
+    const int num_blocks = static_cast<int>(parameter_block_sizes().size());
+    double* rows[kMaxBlocks];
+    for (const bool accel : {false, true}) {
+      for (int b = 0; b < num_blocks; ++b) {
+        const int n = parameter_block_sizes()[b];
+        rows[b] = nullptr;
+        if (jacobians[b] == nullptr) continue;
+        double* half = jacobians[b] + (accel ? 3 * n : 0);
+        if (ImuRows<N>::Holds(b, accel))
+          rows[b] = half;
+        else
+          std::fill(half, half + 3 * n, 0.0);
       }
+      if (!ImuRows<N>::Evaluate(f_, accel, p, residuals + (accel ? 3 : 0), rows)) return false;
     }
-    if (jacobians[o + 4] != nullptr) out(o + 4, 1).template bottomRows<3>() = -isa * MaRt * acc_w;
     return true;
   }
 
@@ -146,61 +183,40 @@ class ImuCost : public ceres::CostFunction {
 
 // One IMU sample's gyro rows or its accel rows alone, as its own residual block (the solver
 // adds both, gyro first, so the rows keep their order). Each row reaches only some of
-// ImuCost's blocks (gyro: rotation knots, gyro bias, M_g; accel: the rest but the gyro bias and
-// M_g); as one 6-row block the zero cross terms would enter Ceres' J^T J, whose cost grows with
-// the square of a block's columns (51 for one 6-row sample, 24 and 39 for the two halves).
-// Evaluates ImuCost with zeros in the blocks it does not hold: those reach only the other rows.
+// ImuCost's blocks (ImuRows::Holds); as one 6-row block the zero cross terms would enter Ceres'
+// J^T J, whose cost grows with the square of a block's columns (51 for one 6-row sample, 24 and
+// 39 for the two halves). Its blocks are those ImuRows::Holds, in ImuFunctor's order.
 template <int N>
 class ImuRowsCost : public ceres::CostFunction {
  public:
-  // Whether ImuCost's block b reaches the accel rows (accel) or the gyro rows (!accel).
-  static bool Holds(int b, bool accel) {
-    const int o = 2 * N + 2 * kBiasOrder;       // world_R_gravity
-    if (b < N) return true;                     // rotation knots
-    if (b < 2 * N) return accel;                // position knots
-    if (b < 2 * N + kBiasOrder) return !accel;  // gyro bias knots
-    if (b == o + 2) return !accel;              // M_g
-    return accel;                               // accel bias, gravity, |g|, M_a, s
-  }
+  static bool Holds(int b, bool accel) { return ImuRows<N>::Holds(b, accel); }
 
-  ImuRowsCost(const ImuFunctor<N>& f, bool accel) : full_(f), accel_(accel) {
+  ImuRowsCost(const ImuFunctor<N>& f, bool accel) : f_(f), accel_(accel) {
     set_num_residuals(3);
-    const std::vector<int32_t>& sizes = full_.parameter_block_sizes();
-    for (int b = 0; b < static_cast<int>(sizes.size()); ++b) {
+    const std::vector<int32_t> sizes = ImuCost<N>(f).parameter_block_sizes();
+    num_full_blocks_ = static_cast<int>(sizes.size());
+    for (int b = 0; b < num_full_blocks_; ++b) {
       if (Holds(b, accel)) mutable_parameter_block_sizes()->push_back(sizes[b]);
     }
   }
 
   bool Evaluate(double const* const* p, double* residuals, double** jacobians) const override {
-    static constexpr double kZeros[9] = {};
     static constexpr int kMaxBlocks = 2 * N + 2 * kBiasOrder + 5;
-    const int num_blocks = static_cast<int>(full_.parameter_block_sizes().size());
     const double* full_p[kMaxBlocks];
     double* full_j[kMaxBlocks];
-    double storage[kMaxBlocks][6 * 9];
-    int held[kMaxBlocks];  // this cost's block index of full block b, or -1
-    for (int b = 0, k = 0; b < num_blocks; ++b) {
-      held[b] = Holds(b, accel_) ? k++ : -1;
-      full_p[b] = held[b] >= 0 ? p[held[b]] : kZeros;
-      full_j[b] =
-          held[b] >= 0 && jacobians != nullptr && jacobians[held[b]] != nullptr ? storage[b] : nullptr;
+    for (int b = 0, k = 0; b < num_full_blocks_; ++b) {
+      const bool held = Holds(b, accel_);
+      full_p[b] = held ? p[k] : nullptr;
+      full_j[b] = held && jacobians != nullptr ? jacobians[k] : nullptr;
+      k += held ? 1 : 0;
     }
-    double r[6];
-    if (!full_.Evaluate(full_p, r, jacobians != nullptr ? full_j : nullptr)) return false;
-    const int row0 = accel_ ? 3 : 0;
-    for (int i = 0; i < 3; ++i) residuals[i] = r[row0 + i];
-    if (jacobians == nullptr) return true;
-    for (int b = 0; b < num_blocks; ++b) {
-      if (full_j[b] == nullptr) continue;
-      const int n = full_.parameter_block_sizes()[b];
-      std::copy(full_j[b] + row0 * n, full_j[b] + (row0 + 3) * n, jacobians[held[b]]);
-    }
-    return true;
+    return ImuRows<N>::Evaluate(f_, accel_, full_p, residuals, jacobians != nullptr ? full_j : nullptr);
   }
 
  private:
-  ImuCost<N> full_;
+  ImuFunctor<N> f_;
   bool accel_;
+  int num_full_blocks_ = 0;
 };
 
 // FramePoseFunctor<N> (same blocks, same residuals) with the Jacobians by hand. With the body
@@ -242,8 +258,8 @@ class FramePoseCost : public ceres::CostFunction {
     const double inv_dt = 1.0 / f_.grid.dt;
     Eigen::Quaterniond q_wb;
     Vector3d w_b;
-    Eigen::Matrix<double, 3, 3 * N> d_rot, d_omega;
-    spline::So3Segment<N>::EvaluateWithJacobians(p + j0, u, inv_dt, &q_wb, &w_b, &d_rot, &d_omega);
+    Eigen::Matrix<double, 3, 3 * N> d_rot;
+    spline::So3Segment<N>::EvaluateWithJacobians(p + j0, u, inv_dt, &q_wb, &w_b, &d_rot, nullptr);
     const Vector3d p_wb = spline::RdSegment<N, 3>::Evaluate(p + kKnots + j0, u, inv_dt, 0);
     const Vector3d v_wb = spline::RdSegment<N, 3>::Evaluate(p + kKnots + j0, u, inv_dt, 1);
     const Eigen::Matrix<double, N, 1> weight =

@@ -182,15 +182,20 @@ struct So3Segment {
   //   w = w_{N-1}, w_j = A_j^T w_{j-1} + l'_j d_j:
   //     dw = sum_j S_j (l'_j I + [A_j^T w_{j-1}]x G_j) dd_j,  S_j = (A_{j+1} .. A_{N-1})^T
   //   ((A_j Exp(G h))^T y = Exp(-G h) A_j^T y = A_j^T y + [A_j^T y]x G h to first order).
+  // Any output may be null: the products P_j are formed only for d_rotation, the rate recursion
+  // only for omega_body or d_omega (an IMU sample's gyro rows need w, its accel rows R).
   static void EvaluateWithJacobians(const double* const* knots, double u, double inv_dt,
                                     Eigen::Quaterniond* rotation, Eigen::Vector3d* omega_body,
                                     Eigen::Matrix<double, 3, 3 * N>* d_rotation,
                                     Eigen::Matrix<double, 3, 3 * N>* d_omega) {
     using Eigen::Matrix3d;
     using Eigen::Vector3d;
+    const bool rate = omega_body != nullptr || d_omega != nullptr;
+    const bool jacobians = d_rotation != nullptr || d_omega != nullptr;
     const Mat& mc = Mc();
     const Eigen::Matrix<double, N, 1> l = mc * PowerBasis<N>(u, 0, inv_dt);
-    const Eigen::Matrix<double, N, 1> l1 = mc * PowerBasis<N>(u, 1, inv_dt);
+    Eigen::Matrix<double, N, 1> l1 = Eigen::Matrix<double, N, 1>::Zero();
+    if (rate) l1 = mc * PowerBasis<N>(u, 1, inv_dt);
     Matrix3d P[N], A[N], G[N], D[N];
     Vector3d wa[N];  // A_j^T w_{j-1}
     Eigen::Quaterniond r = Eigen::Map<const Eigen::Quaterniond>(knots[0]);
@@ -202,27 +207,37 @@ struct So3Segment {
       const Vector3d ld = l[j] * d;
       const Eigen::Quaterniond aj = so3::Exp<double>(ld);
       r = r * aj;
-      P[j] = r.toRotationMatrix();
-      A[j] = aj.toRotationMatrix();
-      wa[j] = A[j].transpose() * w;
-      w = wa[j] + l1[j] * d;
-      G[j] = l[j] * so3::RightJacobian(ld);
-      D[j] = so3::LeftJacobian(d).inverse() * q_prev.toRotationMatrix().transpose();
+      if (d_rotation) P[j] = r.toRotationMatrix();
+      if (rate) {
+        A[j] = aj.toRotationMatrix();
+        wa[j] = A[j].transpose() * w;
+        w = wa[j] + l1[j] * d;
+      }
+      if (jacobians) {
+        G[j] = l[j] * so3::RightJacobian(ld);
+        D[j] = so3::LeftJacobian(d).inverse() * q_prev.toRotationMatrix().transpose();
+      }
     }
-    *rotation = r;
-    *omega_body = w;
-    d_rotation->setZero();
-    d_omega->setZero();
-    d_rotation->template leftCols<3>() = Matrix3d::Identity();
-    Matrix3d S = Matrix3d::Identity();
-    for (int j = N - 1; j >= 1; --j) {
-      const Matrix3d dr = P[j] * G[j] * D[j];
-      const Matrix3d dw = S * (l1[j] * Matrix3d::Identity() + so3::Hat<double>(wa[j]) * G[j]) * D[j];
-      d_rotation->template middleCols<3>(3 * j) += dr;
-      d_rotation->template middleCols<3>(3 * (j - 1)) -= dr;
-      d_omega->template middleCols<3>(3 * j) += dw;
-      d_omega->template middleCols<3>(3 * (j - 1)) -= dw;
-      S = S * A[j].transpose();
+    if (rotation) *rotation = r;
+    if (omega_body) *omega_body = w;
+    if (d_rotation) {
+      d_rotation->setZero();
+      d_rotation->template leftCols<3>() = Matrix3d::Identity();
+      for (int j = N - 1; j >= 1; --j) {
+        const Matrix3d dr = P[j] * G[j] * D[j];
+        d_rotation->template middleCols<3>(3 * j) += dr;
+        d_rotation->template middleCols<3>(3 * (j - 1)) -= dr;
+      }
+    }
+    if (d_omega) {
+      d_omega->setZero();
+      Matrix3d S = Matrix3d::Identity();
+      for (int j = N - 1; j >= 1; --j) {
+        const Matrix3d dw = S * (l1[j] * Matrix3d::Identity() + so3::Hat<double>(wa[j]) * G[j]) * D[j];
+        d_omega->template middleCols<3>(3 * j) += dw;
+        d_omega->template middleCols<3>(3 * (j - 1)) -= dw;
+        S = S * A[j].transpose();
+      }
     }
   }
 };
