@@ -278,10 +278,11 @@ CameraImuResult CalibrateCameraImu(const CameraImuInput& input, const CameraImuO
 // Initial time offset (t_body = t_cam + offset) by normalised cross-correlation of angular-rate
 // norms, exposed for tests. cam_t_s: mid-interval stamps of consecutive camera frames (camera
 // clock), cam_rate_norm: |Log(R_i^T R_i+1)| / dt, cam_dt: interval lengths. Returns the offset;
-// *peak gets the correlation at it.
+// *peak gets the correlation at it. threads: workers over the candidate offsets (the result does
+// not depend on them).
 double EstimateTimeOffsetByCorrelation(const std::vector<double>& imu_t_s, const Eigen::MatrixX3d& gyro,
                                        const std::vector<double>& cam_t_s, const std::vector<double>& cam_dt,
                                        const std::vector<double>& cam_rate_norm, double max_offset_s,
-                                       double* peak);
+                                       double* peak, int threads = 1);
 
 }  // namespace eurocalib::solvers

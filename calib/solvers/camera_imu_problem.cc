@@ -45,15 +45,27 @@ class GyroIntegral {
   }
   double begin() const { return t_.front(); }
   double end() const { return t_.back(); }
-  Eigen::Vector3d At(double t) const {
-    auto it = std::upper_bound(t_.begin(), t_.end(), t);
-    size_t i = std::clamp<size_t>(static_cast<size_t>(it - t_.begin()), 1, t_.size() - 1);
+  // hint (optional): where the last of a sequence of nearby queries fell; the first sample
+  // after t is found by walking from it (the same index as upper_bound, found in a few steps
+  // when the queries advance in small increments, as the offset search's do).
+  Eigen::Vector3d At(double t, size_t* hint = nullptr) const {
+    size_t i;
+    if (hint) {
+      i = std::min(*hint, t_.size());
+      while (i < t_.size() && t_[i] <= t) ++i;
+      while (i > 0 && t_[i - 1] > t) --i;
+      *hint = i;
+    } else {
+      i = static_cast<size_t>(std::upper_bound(t_.begin(), t_.end(), t) - t_.begin());
+    }
+    i = std::clamp<size_t>(i, 1, t_.size() - 1);
     const double a = (t - t_[i - 1]) / (t_[i] - t_[i - 1]);
     return ((1.0 - a) * g_.row(i - 1) + a * g_.row(i)).transpose();
   }
-  bool Mean(double a, double b, Eigen::Vector3d* mean) const {
+  // hints: two At hints, for a and for b.
+  bool Mean(double a, double b, Eigen::Vector3d* mean, size_t* hints = nullptr) const {
     if (a < begin() || b > end() || b <= a) return false;
-    *mean = (At(b) - At(a)) / (b - a);
+    *mean = (At(b, hints ? hints + 1 : nullptr) - At(a, hints)) / (b - a);
     return true;
   }
 
@@ -205,7 +217,7 @@ void Solver<N>::InitialiseTimeAndRotation() {
       throw std::runtime_error("camera " + in_.cameras[c].name + ": too few consecutive frames");
     if (opt_.estimate_time_offset) {
       cs.offset = EstimateTimeOffsetByCorrelation(imu_t_, in_.gyro, mid, dt, norm, opt_.max_time_offset_s,
-                                                  &cs.correlation);
+                                                  &cs.correlation, opt_.num_threads);
     }
     cs.offset_initial = cs.offset;
     if (!opt_.held.time_offset_s.empty()) cs.offset = opt_.held.time_offset_s[c];
@@ -587,30 +599,39 @@ using camera_imu_internal::GyroIntegral;
 double EstimateTimeOffsetByCorrelation(const std::vector<double>& imu_t_s, const Eigen::MatrixX3d& gyro,
                                        const std::vector<double>& cam_t_s, const std::vector<double>& cam_dt,
                                        const std::vector<double>& cam_rate_norm, double max_offset_s,
-                                       double* peak) {
+                                       double* peak, int threads) {
   if (imu_t_s.size() < 2 || cam_t_s.size() != cam_dt.size() || cam_t_s.size() != cam_rate_norm.size()) {
     throw std::invalid_argument("EstimateTimeOffsetByCorrelation: inconsistent sizes");
   }
   const GyroIntegral gi(imu_t_s, gyro);
   // NCC(d) over the camera intervals whose shifted copy [t - dt/2 + d, t + dt/2 + d] lies in the
-  // IMU span, on a 1 ms grid, then a parabola through the best three.
+  // IMU span, on a 1 ms grid (each shift on its own, on `threads` workers), then a parabola
+  // through the best three.
   const double step = 1e-3;
   const int n = static_cast<int>(std::ceil(max_offset_s / step));
   std::vector<double> score(2 * n + 1, -2.0);
-  for (int k = -n; k <= n; ++k) {
-    const double d = k * step;
-    double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
-    int cnt = 0;
-    for (size_t i = 0; i < cam_t_s.size(); ++i) {
-      Eigen::Vector3d g;
-      if (!gi.Mean(cam_t_s[i] - 0.5 * cam_dt[i] + d, cam_t_s[i] + 0.5 * cam_dt[i] + d, &g)) continue;
-      const double x = cam_rate_norm[i], y = g.norm();
-      sx += x, sy += y, sxx += x * x, syy += y * y, sxy += x * y, ++cnt;
-    }
-    if (static_cast<size_t>(cnt) < std::max<size_t>(10, cam_t_s.size() / 2)) continue;
-    const double cov = sxy - sx * sy / cnt, vx = sxx - sx * sx / cnt, vy = syy - sy * sy / cnt;
-    if (vx > 0 && vy > 0) score[k + n] = cov / std::sqrt(vx * vy);
-  }
+  RunOrdered<double>(
+      2 * n + 1, threads, 64,
+      [&](int job, int) {
+        const double d = (job - n) * step;
+        double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
+        int cnt = 0;
+        size_t hints[2] = {0, 0};
+        for (size_t i = 0; i < cam_t_s.size(); ++i) {
+          Eigen::Vector3d g;
+          if (!gi.Mean(cam_t_s[i] - 0.5 * cam_dt[i] + d, cam_t_s[i] + 0.5 * cam_dt[i] + d, &g, hints))
+            continue;
+          const double x = cam_rate_norm[i], y = g.norm();
+          sx += x, sy += y, sxx += x * x, syy += y * y, sxy += x * y, ++cnt;
+        }
+        if (static_cast<size_t>(cnt) < std::max<size_t>(10, cam_t_s.size() / 2)) return -2.0;
+        const double cov = sxy - sx * sy / cnt, vx = sxx - sx * sx / cnt, vy = syy - sy * sy / cnt;
+        return vx > 0 && vy > 0 ? cov / std::sqrt(vx * vy) : -2.0;
+      },
+      [&](int job, double&& v) {
+        score[job] = v;
+        return true;
+      });
   const int best = static_cast<int>(std::max_element(score.begin(), score.end()) - score.begin());
   if (score[best] <= -2.0) throw std::runtime_error("time offset: the camera and IMU spans do not overlap");
   double frac = 0.0;
