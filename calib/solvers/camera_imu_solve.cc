@@ -34,10 +34,17 @@ ceres::Solver::Summary Solver<N>::Solve(bool refine_extrinsics) {
     o.num_threads = opt_.num_threads;
     // The trajectory solve (extrinsics held) only provides the full solve's starting point,
     // which converges to 1e-10 on its own: stopping it at a 1e-3 relative cost change skips its
-    // last iterations (on imu_april 3 of its 10, each < 0.2% of the cost) and leaves the
+    // last iterations (on imu_april, each < 0.2% of the cost) and leaves the
     // solution unchanged.
     o.function_tolerance = refine_extrinsics ? 1e-10 : 1e-3;
     o.gradient_tolerance = 1e-12;
+    // Both solves start near their minimum (the trajectory from the initialisation, the full
+    // solve from the trajectory), where the Gauss-Newton step is good: Ceres' default first
+    // radius (1e4) damped those steps, and LM took several iterations to widen it. With 1e8, on
+    // imu_april the trajectory solve takes 4 iterations instead of 7 and the full solve 4 instead
+    // of 11, to the same final cost (to 1e-15) and T_BS (within 3e-5 of its std); a step that
+    // fails still shrinks the radius as before.
+    o.initial_trust_region_radius = 1e8;
     o.parameter_tolerance = 1e-10;
     o.logging_type = ceres::SILENT;
     summary = SolveWithHooks(o, &problem, hooks_, &timer_.current());
