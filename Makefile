@@ -13,6 +13,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git \
   chromium clang-format
 SYSTEM_PYTHON := /usr/bin/python3
 VENV := .venv
+PIP := $(VENV)/bin/python -m pip --disable-pip-version-check
 BUILD := build
 JOBS ?= $(shell nproc)
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
@@ -44,12 +45,13 @@ $(VENV)/bin/python:
 	$(SYSTEM_PYTHON) -m venv --system-site-packages $(VENV)
 
 $(VENV)/.installed: python/pyproject.toml | $(VENV)/bin/python
-	$(VENV)/bin/python -m pip install -q --no-build-isolation --no-deps -e python
+	$(PIP) install -q --no-build-isolation --no-deps -e python
 	touch $@
 
-# Pinned PyPI packages (python/requirements.txt); numpy and friends stay Debian's.
-$(VENV)/.requirements: python/requirements.txt | $(VENV)/bin/python
-	$(VENV)/bin/python -m pip install -q -r python/requirements.txt
+# Pinned PyPI packages (python/requirements*.txt); numpy and friends stay Debian's.
+$(VENV)/.requirements: python/requirements.txt python/requirements-nodeps.txt | $(VENV)/bin/python
+	$(PIP) install -q -r python/requirements.txt
+	$(PIP) install -q --no-deps -r python/requirements-nodeps.txt
 	touch $@
 
 venv: $(VENV)/.installed $(VENV)/.requirements
@@ -75,7 +77,12 @@ format: venv
 	clang-format -i $(CXX_SOURCES)
 	$(VENV)/bin/ruff check --fix $(PY_TREES)
 
-test: lint test-cpp test-python
+# The venv (pip mostly waits on downloads) and the lint are made while the C++ compiles, the
+# tests after both.
+test:
+	$(MAKE) deps
+	$(MAKE) -j2 lint build-tests
+	$(MAKE) test-cpp test-python
 
 demo: setup
 	$(VENV)/bin/python tests/demo.py
