@@ -38,8 +38,10 @@ build: deps $(BUILD)/build.ninja
 	cmake --build $(BUILD) -j $(JOBS)
 
 # The gtest binaries, for `make test` only.
-build-tests: build
-	cmake --build $(BUILD) -j $(JOBS) --target eurocalib_tests
+# One ninja run for both, so that the tests' compiles fill the cores while the last library
+# object and the Python module link.
+build-tests: deps $(BUILD)/build.ninja
+	cmake --build $(BUILD) -j $(JOBS) --target all eurocalib_tests
 
 $(VENV)/bin/python:
 	$(SYSTEM_PYTHON) -m venv --system-site-packages $(VENV)
@@ -78,11 +80,15 @@ format: venv
 	$(VENV)/bin/ruff check --fix $(PY_TREES)
 
 # The venv (pip mostly waits on downloads) and the lint are made while the C++ compiles, the
-# tests after both.
+# tests after both. The gtests (one at a time) run beside pytest: pytest's two workers leave a
+# core idle a fifth of their time (subprocess start-up, files, the browser) and the gtests fill it;
+# their output is printed once they end, after pytest's.
 test:
 	$(MAKE) deps
 	$(MAKE) -j2 lint build-tests
-	$(MAKE) test-cpp test-python
+	@ctest --test-dir $(BUILD) --output-on-failure > $(BUILD)/ctest.log 2>&1 & ctest_pid=$$!; \
+	$(MAKE) test-python; py=$$?; wait $$ctest_pid; cpp=$$?; cat $(BUILD)/ctest.log; \
+	echo "ctest exit $$cpp, pytest exit $$py"; [ $$cpp = 0 ] && [ $$py = 0 ]
 
 demo: setup
 	$(VENV)/bin/python tests/demo.py
