@@ -16,22 +16,61 @@ function(eurocalib_add_library NAME)
   endif()
 endfunction()
 
-# eurocalib_add_test(MODULE NAME SRCS ... LINK_LIBS ...): gtest binary registered as
-# MODULE/NAME, so `ctest -R io/` runs one module. Tests find ../shared through
+# eurocalib_add_test(MODULE NAME SRCS ... LINK_LIBS ...): the tests of SRCS registered with ctest
+# as MODULE/NAME, so `ctest -R io/` runs one module. Tests find ../shared through
 # EUROCALIB_SHARED_DATA and skip when it is absent.
+# A module's test files all go into one gtest binary, test_MODULE: one link (each links Ceres,
+# OpenCV and the module's libraries) per module instead of per file. Every test file is compiled
+# with one precompiled gtest/Eigen header, made once for all modules (eurocalib_test_pch): it
+# saves about 2 CPU-s of the 4-9 s a test file takes and costs 8 s to make, so one per module
+# would cost more than it saves. ctest still runs each file as its own test and process,
+# MODULE/NAME, through a --gtest_filter of the TEST(Suite, Name) lines read from its sources, so
+# `ctest -j` keeps its parallelism and a file's tests run as they did alone.
 # Test binaries are not part of `all` (a third of the build's compile time): the libraries and
 # the Python extension are what the CLI needs, and `cmake --build --target eurocalib_tests`
 # builds the tests.
 if(NOT TARGET eurocalib_tests)
   add_custom_target(eurocalib_tests)
+  set(pch_src ${PROJECT_BINARY_DIR}/eurocalib_test_pch.cc)
+  if(NOT EXISTS ${pch_src})
+    file(WRITE ${pch_src} "// Owner of the tests' precompiled header (cmake/eurocalib_helpers.cmake).\n")
+  endif()
+  add_library(eurocalib_test_pch OBJECT EXCLUDE_FROM_ALL ${pch_src})
+  target_link_libraries(eurocalib_test_pch PRIVATE GTest::gtest Eigen3::Eigen Ceres::ceres)
+  target_precompile_headers(eurocalib_test_pch PRIVATE <gtest/gtest.h> <Eigen/Core> <Eigen/Geometry>)
+  # Compiled as the test executables are (-fPIE, not a library's -fPIC), or GCC would not use it.
+  set_target_properties(eurocalib_test_pch PROPERTIES POSITION_INDEPENDENT_CODE OFF)
+  target_compile_options(eurocalib_test_pch PRIVATE -fPIE)
 endif()
 function(eurocalib_add_test MODULE NAME)
   cmake_parse_arguments(ARG "" "" "SRCS;LINK_LIBS" ${ARGN})
-  set(target test_${MODULE}_${NAME})
-  add_executable(${target} EXCLUDE_FROM_ALL ${ARG_SRCS})
-  add_dependencies(eurocalib_tests ${target})
-  target_link_libraries(${target} PRIVATE ${ARG_LINK_LIBS} GTest::gtest GTest::gtest_main)
-  add_test(NAME ${MODULE}/${NAME} COMMAND ${target})
+  set(target test_${MODULE})
+  if(NOT TARGET ${target})
+    add_executable(${target} EXCLUDE_FROM_ALL)
+    add_dependencies(eurocalib_tests ${target})
+    target_link_libraries(${target} PRIVATE GTest::gtest GTest::gtest_main)
+    target_precompile_headers(${target} REUSE_FROM eurocalib_test_pch)
+  endif()
+  target_sources(${target} PRIVATE ${ARG_SRCS})
+  target_link_libraries(${target} PRIVATE ${ARG_LINK_LIBS})
+  set(filter "")
+  foreach(src ${ARG_SRCS})
+    if(NOT IS_ABSOLUTE ${src})
+      set(src ${CMAKE_CURRENT_SOURCE_DIR}/${src})
+    endif()
+    # A TEST added to the file must reach its filter: its edit re-runs the configuration.
+    set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${src})
+    file(STRINGS ${src} lines REGEX "^TEST(_F)?\\([A-Za-z0-9_]+, *[A-Za-z0-9_]+\\)")
+    foreach(line ${lines})
+      string(REGEX REPLACE "^TEST(_F)?\\(([A-Za-z0-9_]+), *([A-Za-z0-9_]+)\\).*" "\\2.\\3" name "${line}")
+      list(APPEND filter ${name})
+    endforeach()
+  endforeach()
+  if(NOT filter)
+    message(FATAL_ERROR "${MODULE}/${NAME}: no TEST(Suite, Name) or TEST_F line found in ${ARG_SRCS}")
+  endif()
+  list(JOIN filter ":" filter)
+  add_test(NAME ${MODULE}/${NAME} COMMAND ${target} --gtest_filter=${filter})
   set_tests_properties(${MODULE}/${NAME} PROPERTIES
     ENVIRONMENT "EUROCALIB_SHARED_DATA=${PROJECT_SOURCE_DIR}/../shared/data")
 endfunction()
