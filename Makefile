@@ -13,6 +13,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git \
   chromium clang-format
 SYSTEM_PYTHON := /usr/bin/python3
 VENV := .venv
+PIP := $(VENV)/bin/python -m pip --disable-pip-version-check
 BUILD := build
 JOBS ?= $(shell nproc)
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
@@ -37,19 +38,22 @@ build: deps $(BUILD)/build.ninja
 	cmake --build $(BUILD) -j $(JOBS)
 
 # The gtest binaries, for `make test` only.
-build-tests: build
-	cmake --build $(BUILD) -j $(JOBS) --target eurocalib_tests
+# One ninja run for both, so that the tests' compiles fill the cores while the last library
+# object and the Python module link.
+build-tests: deps $(BUILD)/build.ninja
+	cmake --build $(BUILD) -j $(JOBS) --target all eurocalib_tests
 
 $(VENV)/bin/python:
 	$(SYSTEM_PYTHON) -m venv --system-site-packages $(VENV)
 
 $(VENV)/.installed: python/pyproject.toml | $(VENV)/bin/python
-	$(VENV)/bin/python -m pip install -q --no-build-isolation --no-deps -e python
+	$(PIP) install -q --no-build-isolation --no-deps -e python
 	touch $@
 
-# Pinned PyPI packages (python/requirements.txt); numpy and friends stay Debian's.
-$(VENV)/.requirements: python/requirements.txt | $(VENV)/bin/python
-	$(VENV)/bin/python -m pip install -q -r python/requirements.txt
+# Pinned PyPI packages (python/requirements*.txt); numpy and friends stay Debian's.
+$(VENV)/.requirements: python/requirements.txt python/requirements-nodeps.txt | $(VENV)/bin/python
+	$(PIP) install -q -r python/requirements.txt
+	$(PIP) install -q --no-deps -r python/requirements-nodeps.txt
 	touch $@
 
 venv: $(VENV)/.installed $(VENV)/.requirements
@@ -75,7 +79,16 @@ format: venv
 	clang-format -i $(CXX_SOURCES)
 	$(VENV)/bin/ruff check --fix $(PY_TREES)
 
-test: lint test-cpp test-python
+# The venv (pip mostly waits on downloads) and the lint are made while the C++ compiles, the
+# tests after both. The gtests (one at a time) run beside pytest: pytest's two workers leave a
+# core idle a fifth of their time (subprocess start-up, files, the browser) and the gtests fill it;
+# their output is printed once they end, after pytest's.
+test:
+	$(MAKE) deps
+	$(MAKE) -j2 lint build-tests
+	@ctest --test-dir $(BUILD) --output-on-failure > $(BUILD)/ctest.log 2>&1 & ctest_pid=$$!; \
+	$(MAKE) test-python; py=$$?; wait $$ctest_pid; cpp=$$?; cat $(BUILD)/ctest.log; \
+	echo "ctest exit $$cpp, pytest exit $$py"; [ $$cpp = 0 ] && [ $$py = 0 ]
 
 demo: setup
 	$(VENV)/bin/python tests/demo.py
