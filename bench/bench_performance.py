@@ -1,7 +1,8 @@
 """The README's Performance table: each command on the real data, whole (Python start, reading,
 solve, report, plots), wall time and peak memory, beside the same run's baselines.
 
-Commands (default options, each a fresh process, best of --repeats; peak RSS from wait4):
+Commands (default options, each a fresh process, best of --repeats, --force to rerun into its
+output; peak RSS from wait4):
   calibrate-cameras     real imu_april, cam0 + cam1 from its detections
   calibrate-imu-camera  real imu_april, intrinsics from the V1_01 reference
   align-groundtruth     real V2_03_difficult, vicon0, the whole 117 s flight
@@ -134,15 +135,15 @@ def main() -> int:
         # The honesty work within the same budget: a cross-validated run (the halves solved too)
         # costs at most twice the plain run of the same bench.
         for i, (name, data, cmd, baseline, limit) in enumerate(solves):
-            wall, mb = run(eurocalib + [name, *cmd, "-o", tmp / f"plain{i}"], args.repeats)
+            wall, mb = run(eurocalib + [name, *cmd, "-o", tmp / f"plain{i}", "--force"], args.repeats)
             row(name, data, wall, mb, baseline(), limit)
-            wall_cv, mb_cv = run(eurocalib + [name, *cmd, "--cross-validate", "-o", tmp / f"cv{i}"], args.repeats)
+            wall_cv, mb_cv = run(eurocalib + [name, *cmd, "--cross-validate", "-o", tmp / f"cv{i}", "--force"], args.repeats)
             row(f"{name} --cross-validate", data, wall_cv, mb_cv,
                 f"the plain run above: {wall_cv / wall:.2f}x (target <= 2)", lambda w, m, plain=wall: w <= 2 * plain)
 
         log = tmp / "static"
         synthetic.generate(log, "imu_static", seed=2718281, duration=args.hours * 3600.0)
-        wall, mb = run(eurocalib + ["imu-noise", log, "-o", tmp / "noise"], args.repeats)
+        wall, mb = run(eurocalib + ["imu-noise", log, "-o", tmp / "noise", "--force"], args.repeats)
         import json
 
         report = json.loads((tmp / "noise" / "report.json").read_text())
@@ -155,7 +156,7 @@ def main() -> int:
 
         seq = tmp / "render"
         synthetic.generate(seq, "cam_april", seed=11, duration=args.frames / 20.0, cameras=1)
-        wall, mb = run(eurocalib + ["detect", seq, "--target", seq / "target.yaml", "-o", tmp / "det", "--jobs", "2"],
+        wall, mb = run(eurocalib + ["detect", seq, "--target", seq / "target.yaml", "-o", tmp / "det", "--jobs", "2", "--force"],
                        args.repeats)
         paths = sorted((seq / "mav0" / "cam0" / "data").glob("*.png"))
         t_read = threaded(lambda j, p: cv2.imread(str(p), cv2.IMREAD_GRAYSCALE), paths)
