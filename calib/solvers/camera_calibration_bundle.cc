@@ -11,6 +11,7 @@
 
 #include "calib/core/manifolds.h"
 #include "calib/core/thread_pool.h"
+#include "calib/solvers/levenberg_marquardt.h"
 
 namespace eurocalib::solvers::camera_ba {
 namespace {
@@ -27,6 +28,31 @@ class BundleSystem {
   BundleSummary Solve(const BundleOptions& options, const RunHooks& hooks, const Progress* stage);
   // The normal equations of the current point (the last assembled: Solve leaves the best point).
   void Export(double cost, NormalEquations* out) const;
+
+  // The system LevenbergMarquardt (levenberg_marquardt.h) steps. A step's candidate is
+  // evaluated with its normal equations at once (into trial_): a step is nearly always taken,
+  // and its point's equations are then those of the next step, where Ceres evaluates the cost
+  // first and the Jacobian again on success. The same numbers.
+  double GradientMaxNorm() const {
+    return eq_.gy.size() + eq_.gf.size() == 0
+               ? 0.0
+               : std::max(eq_.gy.lpNorm<Eigen::Infinity>(), eq_.gf.lpNorm<Eigen::Infinity>());
+  }
+  // Solves (H + mu D) d = -g by eliminating the poses; false when not positive definite.
+  bool DampedStep(double mu, Eigen::VectorXd* d) const;
+  double ModelDecrease(const Eigen::VectorXd& d, double mu) const {
+    Eigen::VectorXd g(d.size());
+    g << eq_.gy, eq_.gf;
+    return -0.5 * g.dot(d) + 0.5 * mu * eq_.diag.dot(d.cwiseAbs2());
+  }
+  void Plus(const Eigen::VectorXd& d);
+  std::vector<double> Values() const;
+  void SetValues(const std::vector<double>& v);
+  bool EvaluateCandidate(double* cost) { return Evaluate(&trial_, cost); }
+  bool Accept(double*) {
+    std::swap(eq_, trial_);
+    return true;
+  }
 
  private:
   // A worker's buffers for one block: the residuals and the ambient Jacobians the cost writes,
@@ -57,11 +83,6 @@ class BundleSystem {
   // The cost (and, into `eq` unless nullptr, the normal equations); false when not finite.
   bool Evaluate(Equations* eq, double* cost);
   int threads_ = 0;
-  // Solves (H + mu D) d = -g by eliminating the poses; false when not positive definite.
-  bool Step(double mu, Eigen::VectorXd* d) const;
-  void Plus(const Eigen::VectorXd& d);
-  std::vector<double> Values() const;
-  void SetValues(const std::vector<double>& v);
   int ExtColumn(int c) const { return kK * C_ + 6 * (c - 1); }
 
   const int C_, G_;
@@ -225,7 +246,7 @@ bool BundleSystem::Evaluate(Equations* eq, double* cost) {
   return std::isfinite(*cost);
 }
 
-bool BundleSystem::Step(double mu, Eigen::VectorXd* d) const {
+bool BundleSystem::DampedStep(double mu, Eigen::VectorXd* d) const {
   const int F = static_cast<int>(frames_.size());
   const Equations& e = eq_;
   Eigen::MatrixXd S = e.U;
@@ -310,8 +331,7 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
   hooks.CheckInterrupt();
   threads_ = opt.num_threads;
   BundleSummary s;
-  double cost = 0.0;
-  auto report = [&](int iteration) {
+  auto report = [&](int iteration, double cost) {
     hooks.CheckInterrupt();
     if (hooks.progress && stage != nullptr) {
       Progress p = *stage;
@@ -322,77 +342,24 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
     }
   };
   s.iterations = 1;
+  double cost = 0.0;
   if (!Evaluate(&eq_, &cost)) {
     s.failed = true;
     s.message = "the cost is not finite at the start";
     return s;
   }
   s.initial_cost = s.final_cost = cost;
-  report(0);
-  double radius = opt.initial_trust_region_radius, decrease = 2.0;
-  s.message = "iteration limit reached";
-  for (int it = 1; it <= opt.max_iterations; ++it) {
-    s.iterations = it + 1;
-    if (eq_.gy.size() + eq_.gf.size() == 0 ||
-        std::max(eq_.gy.lpNorm<Eigen::Infinity>(), eq_.gf.lpNorm<Eigen::Infinity>()) <=
-            opt.gradient_tolerance) {
-      s.message = "gradient tolerance reached";
-      break;
-    }
-    const double mu = 1.0 / radius;
-    bool accepted = false;
-    Eigen::VectorXd d;
-    if (Step(mu, &d)) {
-      const std::vector<double> x = Values();
-      double x_norm = 0.0;
-      for (const double v : x) x_norm += v * v;
-      x_norm = std::sqrt(x_norm);
-      double new_cost = 0.0;
-      bool finite = d.allFinite();
-      // The candidate is evaluated with its normal equations at once (into trial_): a step is
-      // nearly always taken, and its point's equations are then those of the next step, where
-      // Ceres evaluates the cost first and the Jacobian again on success. The same numbers.
-      if (finite) {
-        Plus(d);
-        finite = Evaluate(&trial_, &new_cost);
-      }
-      if (finite && d.norm() <= opt.parameter_tolerance * (x_norm + opt.parameter_tolerance)) {
-        SetValues(x);
-        s.message = "parameter tolerance reached";
-        break;
-      }
-      if (finite && std::abs(cost - new_cost) <= opt.function_tolerance * cost) {
-        SetValues(x);  // as Ceres: the last accepted point
-        s.message = "function tolerance reached";
-        break;
-      }
-      // The model's decrease -g.d - d^T H d / 2 with (H + mu D) d = -g.
-      Eigen::VectorXd g(d.size());
-      g << eq_.gy, eq_.gf;
-      const double model = -0.5 * g.dot(d) + 0.5 * mu * eq_.diag.dot(d.cwiseAbs2());
-      const double rho = (cost - new_cost) / model;
-      if (finite && model > 0 && rho > 1e-3) {
-        std::swap(eq_, trial_);
-        cost = new_cost;
-        accepted = true;
-        radius = std::min(1e16, radius / std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3)));
-        decrease = 2.0;
-      } else {
-        SetValues(x);
-      }
-    }
-    if (!accepted) {
-      radius /= decrease;
-      decrease *= 2.0;
-      if (radius < 1e-32) {
-        s.message = "minimum trust region radius reached";
-        break;
-      }
-    }
-    s.final_cost = cost;
-    report(it);
-  }
-  s.final_cost = cost;
+  report(0, cost);
+  LevenbergMarquardtOptions lo;
+  lo.max_iterations = opt.max_iterations;
+  lo.function_tolerance = opt.function_tolerance;
+  lo.gradient_tolerance = opt.gradient_tolerance;
+  lo.parameter_tolerance = opt.parameter_tolerance;
+  lo.initial_trust_region_radius = opt.initial_trust_region_radius;
+  const LevenbergMarquardtOutcome lm = LevenbergMarquardt(*this, cost, lo, report);
+  s.iterations = lm.iterations + 1;
+  s.final_cost = lm.final_cost;
+  s.message = lm.message;
   return s;
 }
 

@@ -20,12 +20,9 @@
 // chunk order on the calling thread, so every bit of the result is the same whatever the number
 // of threads.
 //
-// The minimiser is Levenberg-Marquardt as Ceres runs it (as groundtruth_chain.h): trust region
-// radius 1/mu, step accepted when the cost falls by at least 1e-3 of the model's prediction,
-// radius grown by 1 / max(1/3, 1 - (2 rho - 1)^3) on success and shrunk by a doubling factor on
-// failure; Ceres' function, parameter and gradient tolerances. Ceres scales the columns of J
-// (Jacobi scaling) before the same damped step; the scaling cancels in (H + mu diag H) unless a
-// diagonal is clamped, so the steps are Ceres' up to rounding and the minimum is the same.
+// The minimiser is Levenberg-Marquardt as Ceres runs it (levenberg_marquardt.h). Ceres scales the columns of
+// J (Jacobi scaling) before the same damped step; the scaling cancels in (H + mu diag H) unless a diagonal is
+// clamped, so the steps are Ceres' up to rounding and the minimum is the same.
 #pragma once
 
 #include <string>

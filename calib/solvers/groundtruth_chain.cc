@@ -365,11 +365,22 @@ void ChainSystem::SetValues(const std::vector<double>& v) {
   }
 }
 
+double ChainSystem::GradientMaxNorm() const { return g_.size() == 0 ? 0.0 : g_.lpNorm<Eigen::Infinity>(); }
+
+bool ChainSystem::DampedStep(double mu, Eigen::VectorXd* d) {
+  if (!Factor(mu, true)) return false;
+  *d = Step();
+  return true;
+}
+
+double ChainSystem::ModelDecrease(const Eigen::VectorXd& d, double mu) const {
+  return -0.5 * g_.dot(d) + 0.5 * mu * diag_.dot(d.cwiseAbs2());
+}
+
 ChainSummary ChainSystem::Solve(const ChainSolveOptions& opt, const RunHooks& hooks, const Progress* stage) {
   hooks.CheckInterrupt();
   ChainSummary s;
-  double cost = 0.0;
-  auto report = [&](int iteration) {
+  auto report = [&](int iteration, double cost) {
     hooks.CheckInterrupt();
     if (hooks.progress && stage != nullptr) {
       Progress p = *stage;
@@ -379,76 +390,19 @@ ChainSummary ChainSystem::Solve(const ChainSolveOptions& opt, const RunHooks& ho
       hooks.progress(p);
     }
   };
+  double cost = 0.0;
   if (!Evaluate(true, &cost)) {
     s.failed = true;
     s.message = "the cost is not finite at the start";
     return s;
   }
   s.initial_cost = s.final_cost = cost;
-  report(0);
-  double radius = opt.initial_trust_region_radius, decrease = 2.0;
-  s.message = "iteration limit reached";
-  for (int it = 1; it <= opt.max_iterations; ++it) {
-    s.iterations = it;
-    if (g_.size() == 0 || g_.lpNorm<Eigen::Infinity>() <= opt.gradient_tolerance) {
-      s.converged = true;
-      s.message = "gradient tolerance reached";
-      break;
-    }
-    const double mu = 1.0 / radius;
-    bool accepted = false;
-    if (Factor(mu, true)) {
-      const Eigen::VectorXd d = Step();
-      const std::vector<double> x = Values();
-      double x_norm = 0.0;
-      for (const double v : x) x_norm += v * v;
-      x_norm = std::sqrt(x_norm);
-      double new_cost = 0.0;
-      bool finite = d.allFinite();
-      if (finite) {
-        Plus(d);
-        finite = Evaluate(false, &new_cost);
-      }
-      if (finite && d.norm() <= opt.parameter_tolerance * (x_norm + opt.parameter_tolerance)) {
-        SetValues(x);
-        s.converged = true;
-        s.message = "parameter tolerance reached";
-        break;
-      }
-      if (finite && std::abs(cost - new_cost) <= opt.function_tolerance * cost) {
-        SetValues(x);  // as Ceres: the last accepted point
-        s.converged = true;
-        s.message = "function tolerance reached";
-        break;
-      }
-      const double model = -0.5 * g_.dot(d) + 0.5 * mu * diag_.dot(d.cwiseAbs2());
-      const double rho = (cost - new_cost) / model;
-      if (finite && model > 0 && rho > 1e-3) {
-        if (!Evaluate(true, &cost)) {
-          SetValues(x);
-          Evaluate(true, &cost);
-        } else {
-          accepted = true;
-          radius = std::min(1e16, radius / std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3)));
-          decrease = 2.0;
-        }
-      } else {
-        SetValues(x);
-      }
-    }
-    if (!accepted) {
-      radius /= decrease;
-      decrease *= 2.0;
-      if (radius < 1e-32) {
-        s.converged = true;
-        s.message = "minimum trust region radius reached";
-        break;
-      }
-    }
-    s.final_cost = cost;
-    report(it);
-  }
-  s.final_cost = cost;
+  report(0, cost);
+  const LevenbergMarquardtOutcome lm = LevenbergMarquardt(*this, cost, opt, report);
+  s.iterations = lm.iterations;
+  s.final_cost = lm.final_cost;
+  s.converged = lm.converged;
+  s.message = lm.message;
   return s;
 }
 

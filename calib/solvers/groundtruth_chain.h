@@ -19,10 +19,7 @@
 // A = T^-1 C (A_k = L_k^-T (V_k - U_k A_{k+1})), the nuisance fit of the efficient score
 // (marginal.h). Memory: a few b x b and b x ng blocks per state; time: O(N (b^3 + b^2 ng)).
 //
-// The minimiser is Levenberg-Marquardt as Ceres runs it (trust region radius 1/mu with
-// diag(H) clamped to [1e-6, 1e32], step accepted when the cost falls by at least 1e-3 of the
-// model's prediction, radius grown by 1 / max(1/3, 1 - (2 rho - 1)^3) on success and shrunk by a
-// doubling factor on failure; function, parameter and gradient tolerances as Ceres' options).
+// The minimiser is Levenberg-Marquardt as Ceres runs it (levenberg_marquardt.h).
 #pragma once
 
 #include <string>
@@ -32,17 +29,12 @@
 #include <Eigen/Core>
 
 #include "calib/solvers/common.h"
+#include "calib/solvers/levenberg_marquardt.h"
 #include "calib/solvers/marginal.h"
 
 namespace eurocalib::solvers::groundtruth {
 
-struct ChainSolveOptions {
-  int max_iterations = 30;
-  double function_tolerance = 1e-6;
-  double gradient_tolerance = 1e-14;
-  double parameter_tolerance = 1e-12;
-  double initial_trust_region_radius = 1e4;
-};
+using ChainSolveOptions = LevenbergMarquardtOptions;
 
 struct ChainSummary {
   int iterations = 0;  // as Ceres counts them: iteration 0 is the initial point (not counted here)
@@ -70,6 +62,17 @@ class ChainSystem {
   // The information of `interest` (a subset of the globals) with the states and the other
   // globals eliminated, as solvers::Marginalise (unit row weights) computes it.
   MarginalInformation Marginal(const std::vector<double*>& interest, const ScoreTimes* times);
+
+  // The system LevenbergMarquardt (levenberg_marquardt.h) steps; the candidate's cost is
+  // evaluated alone, its normal equations only once the step is taken.
+  double GradientMaxNorm() const;
+  bool DampedStep(double mu, Eigen::VectorXd* d);
+  double ModelDecrease(const Eigen::VectorXd& d, double mu) const;
+  std::vector<double> Values() const;
+  void SetValues(const std::vector<double>& v);
+  void Plus(const Eigen::VectorXd& d);
+  bool EvaluateCandidate(double* cost) { return Evaluate(false, cost); }
+  bool Accept(double* cost) { return Evaluate(true, cost); }
 
  private:
   struct BlockUse {
@@ -116,10 +119,7 @@ class ChainSystem {
   void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r, Partial* eq) const;
   // The block Cholesky of H + mu diag(H) (clamped); false when not positive definite.
   bool Factor(double mu, bool with_globals);
-  Eigen::VectorXd Step() const;  // solves (H + mu diag) d = -g with the last factors
-  void Plus(const Eigen::VectorXd& d);
-  std::vector<double> Values() const;
-  void SetValues(const std::vector<double>& v);
+  Eigen::VectorXd Step() const;                          // solves (H + mu diag) d = -g with the last factors
   int Column(const BlockUse& u, int first_state) const;  // column of u in EvaluateOne's Jacobian
 
   ceres::Problem* problem_;
