@@ -333,13 +333,7 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
   BundleSummary s;
   auto report = [&](int iteration, double cost) {
     hooks.CheckInterrupt();
-    if (hooks.progress && stage != nullptr) {
-      Progress p = *stage;
-      p.iteration = iteration;
-      p.max_iterations = opt.max_iterations;
-      p.cost = cost;
-      hooks.progress(p);
-    }
+    hooks.ReportIteration(stage, iteration, opt.max_iterations, cost);
   };
   s.iterations = 1;
   double cost = 0.0;

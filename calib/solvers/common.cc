@@ -38,13 +38,7 @@ class HookCallback : public ceres::IterationCallback {
       stopped = true;
       return ceres::SOLVER_ABORT;
     }
-    if (hooks_.progress && stage_) {
-      Progress p = *stage_;
-      p.iteration = s.iteration;
-      p.max_iterations = max_iterations_;
-      p.cost = s.cost;
-      hooks_.progress(p);
-    }
+    hooks_.ReportIteration(stage_, s.iteration, max_iterations_, s.cost);
     return ceres::SOLVER_CONTINUE;
   }
   bool stopped = false;

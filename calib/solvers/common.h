@@ -42,6 +42,15 @@ struct RunHooks {
   void CheckInterrupt() const {
     if (interrupted && interrupted()) throw Interrupted();
   }
+  // Progress of `stage` (nullptr: none) at one of a solver's iterations.
+  void ReportIteration(const Progress* stage, int iteration, int max_iterations, double cost) const {
+    if (!progress || stage == nullptr) return;
+    Progress p = *stage;
+    p.iteration = iteration;
+    p.max_iterations = max_iterations;
+    p.cost = cost;
+    progress(p);
+  }
 };
 
 // Keeps the stage bookkeeping of one run: each Begin() checks the interrupt, reports progress,

@@ -382,13 +382,7 @@ ChainSummary ChainSystem::Solve(const ChainSolveOptions& opt, const RunHooks& ho
   ChainSummary s;
   auto report = [&](int iteration, double cost) {
     hooks.CheckInterrupt();
-    if (hooks.progress && stage != nullptr) {
-      Progress p = *stage;
-      p.iteration = iteration;
-      p.max_iterations = opt.max_iterations;
-      p.cost = cost;
-      hooks.progress(p);
-    }
+    hooks.ReportIteration(stage, iteration, opt.max_iterations, cost);
   };
   double cost = 0.0;
   if (!Evaluate(true, &cost)) {
