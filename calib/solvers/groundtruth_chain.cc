@@ -163,10 +163,11 @@ void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, con
                              Partial* eq) const {
   constexpr int b = kStateDim;
   const int ng = ng_;
-  const Eigen::Matrix<double, M, Eigen::Dynamic> J = Jd;
+  const int m = static_cast<int>(Jd.rows());
   const Eigen::Matrix<double, M, 1> r = rd;
-  const Eigen::Matrix<double, M, b> J0 = J.template leftCols<b>(), J1 = J.template middleCols<b>(b);
-  const Eigen::Matrix<double, M, Eigen::Dynamic> Jg = J.rightCols(ng);
+  const Eigen::Matrix<double, M, b> J0 = Jd.template block<M, b>(0, 0, m, b),
+                                    J1 = Jd.template block<M, b>(0, b, m, b);
+  const auto Jg = Jd.rightCols(ng);  // a view: a copy of its dynamic columns would allocate per residual
   const int k = res.first_state - eq->k0;
   if (res.first_state >= 0) {
     eq->D.middleCols<b>(k * b).noalias() += J0.transpose().lazyProduct(J0);
