@@ -532,20 +532,18 @@ bool Calibrator::SolveJoint(double loss_scale) {
     x.translation.push_back(cam_[c].t.data());
   }
   for (int f = 0; f < F_; ++f) x.poses.push_back(poses_[f].data());
-  // Both solves to a 1e-10 relative cost change. The robust one decides the outliers: near a
-  // minimum cost = N sigma^2 / 2 (N residual components), and a cost 1e-6 of it above the minimum
-  // leaves the parameters up to sqrt(1e-6 N) ~ 0.8 std away (N ~ 7e5 on imu_april), at a point
-  // that depends on the start, and the outliers near the threshold with it (a start from
-  // unrefined PnP poses moved the final intrinsics by up to 0.28 std; solved to 1e-10, by 0.009).
+  // Both solves to a 1e-10 relative cost change (BundleOptions). The robust one decides the
+  // outliers: near a minimum cost = N sigma^2 / 2 (N residual components), and a cost 1e-6 of it
+  // above the minimum leaves the parameters up to sqrt(1e-6 N) ~ 0.8 std away (N ~ 7e5 on
+  // imu_april), at a point that depends on the start, and the outliers near the threshold with it
+  // (a start from unrefined PnP poses moved the final intrinsics by up to 0.28 std; solved to
+  // 1e-10, by 0.009).
   // The least-squares solve starts at the robust optimum, where Gauss-Newton steps are already
   // good, so a wide first trust region takes them undamped (one iteration fewer on imu_april).
   camera_ba::BundleOptions o;
   o.huber_px = loss_scale;
-  o.max_iterations = opt_.max_iterations;
-  o.function_tolerance = 1e-10;
-  o.gradient_tolerance = 1e-12;
-  o.parameter_tolerance = 1e-10;
-  if (loss_scale <= 0) o.initial_trust_region_radius = 1e8;
+  o.lm.max_iterations = opt_.max_iterations;
+  if (loss_scale <= 0) o.lm.initial_trust_region_radius = 1e8;
   const camera_ba::BundleSummary summary =
       camera_ba::SolveBundle(opt_.model, C_, blocks, x, o, hooks_, &timer_.current(), &normal_);
   iterations_ += summary.iterations;

@@ -11,7 +11,6 @@
 
 #include "calib/core/manifolds.h"
 #include "calib/core/thread_pool.h"
-#include "calib/solvers/levenberg_marquardt.h"
 
 namespace eurocalib::solvers::camera_ba {
 namespace {
@@ -333,7 +332,7 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
   BundleSummary s;
   auto report = [&](int iteration, double cost) {
     hooks.CheckInterrupt();
-    hooks.ReportIteration(stage, iteration, opt.max_iterations, cost);
+    hooks.ReportIteration(stage, iteration, opt.lm.max_iterations, cost);
   };
   s.iterations = 1;
   double cost = 0.0;
@@ -344,13 +343,7 @@ BundleSummary BundleSystem::Solve(const BundleOptions& opt, const RunHooks& hook
   }
   s.initial_cost = s.final_cost = cost;
   report(0, cost);
-  LevenbergMarquardtOptions lo;
-  lo.max_iterations = opt.max_iterations;
-  lo.function_tolerance = opt.function_tolerance;
-  lo.gradient_tolerance = opt.gradient_tolerance;
-  lo.parameter_tolerance = opt.parameter_tolerance;
-  lo.initial_trust_region_radius = opt.initial_trust_region_radius;
-  const LevenbergMarquardtOutcome lm = LevenbergMarquardt(*this, cost, lo, report);
+  const LevenbergMarquardtOutcome lm = LevenbergMarquardt(*this, cost, opt.lm, report);
   s.iterations = lm.iterations + 1;
   s.final_cost = lm.final_cost;
   s.message = lm.message;

@@ -33,6 +33,7 @@
 #include "calib/camera/camera_model.h"
 #include "calib/camera/reprojection_cost.h"
 #include "calib/solvers/common.h"
+#include "calib/solvers/levenberg_marquardt.h"
 
 namespace eurocalib::solvers::camera_ba {
 
@@ -51,12 +52,9 @@ struct BundleParameters {
 
 struct BundleOptions {
   double huber_px = 0.0;  // <= 0: squared loss
-  int max_iterations = 100;
-  double function_tolerance = 1e-10;
-  double gradient_tolerance = 1e-12;
-  double parameter_tolerance = 1e-10;
-  double initial_trust_region_radius = 1e4;
-  int num_threads = 0;  // 0: every core; the result is the same bits for any count
+  int num_threads = 0;    // 0: every core; the result is the same bits for any count
+  // Iterations, function, gradient and parameter tolerances, first trust region radius.
+  LevenbergMarquardtOptions lm = {100, 1e-10, 1e-12, 1e-10, 1e4};
 };
 
 struct BundleSummary {
