@@ -69,34 +69,60 @@ bool RefineSymmetric(const cv::Mat& grey, Eigen::Vector2d* p, int half_window) {
   const int x0 = static_cast<int>(std::floor(p->x())) - m, y0 = static_cast<int>(std::floor(p->y())) - m;
   const int size = 2 * m + 2;
   if (x0 < 0 || y0 < 0 || x0 + size > grey.cols || y0 + size > grey.rows) return false;
-  cv::Mat patch;
-  grey(cv::Rect(x0, y0, size, size)).convertTo(patch, CV_32F);
-  cv::Mat gx, gy;
-  cv::Sobel(patch, gx, CV_32F, 1, 0, 3, 1.0 / 8.0);
-  cv::Sobel(patch, gy, CV_32F, 0, 1, 3, 1.0 / 8.0);
-  auto bilinear = [&](const cv::Mat& im, double x, double y) {
+  // The patch as floats and its Sobel gradients (3x3, scaled by 1/8) in one scratch buffer per
+  // thread: OpenCV's convertTo and Sobel on a patch this small cost more in set-up and allocation
+  // than in arithmetic. The sums are of integers times 1/8, exact in float in any order, so the
+  // gradients equal cv::Sobel's. Border pixels of the gradients are never read (see above: samples
+  // stay 3 px inside the patch), so they are left at zero.
+  thread_local std::vector<float> scratch;
+  scratch.assign(3 * static_cast<size_t>(size) * size, 0.0f);
+  float* const patch = scratch.data();
+  float* const gx = patch + size * size;
+  float* const gy = gx + size * size;
+  for (int y = 0; y < size; ++y) {
+    const uint8_t* row = grey.ptr<uint8_t>(y0 + y) + x0;
+    for (int x = 0; x < size; ++x) patch[y * size + x] = row[x];
+  }
+  for (int y = 1; y < size - 1; ++y) {
+    const float *up = patch + (y - 1) * size, *mid = patch + y * size, *down = patch + (y + 1) * size;
+    for (int x = 1; x < size - 1; ++x) {
+      gx[y * size + x] =
+          ((up[x + 1] - up[x - 1]) + 2.0f * (mid[x + 1] - mid[x - 1]) + (down[x + 1] - down[x - 1])) * 0.125f;
+      gy[y * size + x] =
+          ((down[x - 1] - up[x - 1]) + 2.0f * (down[x] - up[x]) + (down[x + 1] - up[x + 1])) * 0.125f;
+    }
+  }
+  auto bilinear = [size](const float* im, double x, double y) {
     const int ix = static_cast<int>(std::floor(x)), iy = static_cast<int>(std::floor(y));
     const double fx = x - ix, fy = y - iy;
-    const float* r0 = im.ptr<float>(iy);
-    const float* r1 = im.ptr<float>(iy + 1);
+    const float* r0 = im + iy * size;
+    const float* r1 = r0 + size;
     return (1 - fy) * ((1 - fx) * r0[ix] + fx * r0[ix + 1]) + fy * ((1 - fx) * r1[ix] + fx * r1[ix + 1]);
   };
+  // The Gaussian weights of the offsets d = (dx, dy), each pair {d, -d} once (dy > 0, or dy == 0
+  // and dx > 0), in the order the sums below take them.
+  const double sigma = 0.5 * h + 0.5;
+  thread_local std::vector<double> weights;
+  weights.clear();
+  for (int dy = 0; dy <= h; ++dy)
+    for (int dx = -h; dx <= h; ++dx)
+      if (dy > 0 || dx > 0) weights.push_back(std::exp(-(dx * dx + dy * dy) / (2 * sigma * sigma)));
   const Eigen::Vector2d start = *p;
   Eigen::Vector2d q(p->x() - x0, p->y() - y0);  // in patch coordinates
-  const double sigma = 0.5 * h + 0.5;
   for (int iter = 0; iter < 20; ++iter) {
     Eigen::Matrix2d A = Eigen::Matrix2d::Zero();
     Eigen::Vector2d b = Eigen::Vector2d::Zero();
-    for (int dy = -h; dy <= h; ++dy) {
+    const double* w = weights.data();
+    for (int dy = 0; dy <= h; ++dy) {
       for (int dx = -h; dx <= h; ++dx) {
-        if (dy < 0 || (dy == 0 && dx <= 0)) continue;  // each pair {d, -d} once
-        const double w = std::exp(-(dx * dx + dy * dy) / (2 * sigma * sigma));
+        if (dy == 0 && dx <= 0) continue;
         const double xa = q.x() + dx, ya = q.y() + dy, xb = q.x() - dx, yb = q.y() - dy;
         const double r = bilinear(patch, xa, ya) - bilinear(patch, xb, yb);
         const Eigen::Vector2d J(bilinear(gx, xa, ya) - bilinear(gx, xb, yb),
                                 bilinear(gy, xa, ya) - bilinear(gy, xb, yb));
-        A += w * J * J.transpose();
-        b += w * J * r;
+        A += *w * J * J.transpose();
+        b += *w * J * r;
+        ++w;
       }
     }
     // Reject an ill-conditioned system (no junction: an edge or a flat patch), and take at most
