@@ -9,9 +9,9 @@
 #include <apriltag/apriltag.h>
 #include <apriltag/tag36h11.h>
 #include <Eigen/LU>
-#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "calib/targets/homography.h"
 #include "calib/targets/junction.h"
 #include "calib/targets/tag_family.h"
 
@@ -74,18 +74,12 @@ std::array<Eigen::Vector2d, 4> GrowQuad(const std::array<Eigen::Vector2d, 4>& q,
 }
 
 // 3x3 homography from tag cells to pixels through the four corners.
-cv::Matx33d CellsToImage(const std::array<Eigen::Vector2d, 4>& corners) {
-  std::vector<cv::Point2f> src, dst;
-  for (int i = 0; i < 4; ++i) {
-    src.emplace_back(static_cast<float>(kCornerCells[i][0]), static_cast<float>(kCornerCells[i][1]));
-    dst.emplace_back(static_cast<float>(corners[i].x()), static_cast<float>(corners[i].y()));
-  }
-  return cv::Matx33d(cv::getPerspectiveTransform(src, dst));
-}
-
-Eigen::Vector2d Apply(const cv::Matx33d& H, double x, double y) {
-  const cv::Vec3d p = H * cv::Vec3d(x, y, 1.0);
-  return Eigen::Vector2d(p[0] / p[2], p[1] / p[2]);
+Eigen::Matrix3d CellsToImage(const std::array<Eigen::Vector2d, 4>& corners) {
+  std::vector<Eigen::Vector2d> cells, image(corners.begin(), corners.end());
+  for (const auto& c : kCornerCells) cells.emplace_back(c[0], c[1]);
+  Eigen::Matrix3d H = Eigen::Matrix3d::Identity();
+  FitHomography(cells, image, &H);  // four corners of a refined quad: never degenerate
+  return H;
 }
 
 }  // namespace
@@ -217,9 +211,9 @@ struct AprilGridDetector::Impl {
   // tags in `tags` within Chebyshev grid distance `radius` of tag `id` (excluding `id`). Returns
   // false when too few corners support it (see below).
   bool LocalHomography(const std::map<int, Tag>& tags, int id, int radius, bool allow_single,
-                       cv::Matx33d* H) const {
+                       Eigen::Matrix3d* H) const {
     const int row = id / target.tag_cols, col = id % target.tag_cols;
-    std::vector<cv::Point2d> board, image;
+    std::vector<Eigen::Vector2d> board, image;
     int support = 0;
     for (const auto& [other_id, t] : tags) {
       if (other_id == id) continue;
@@ -241,16 +235,13 @@ struct AprilGridDetector::Impl {
     const bool enough =
         (support >= 2 && board.size() >= 8) || (allow_single && radius == 1 && board.size() == 4);
     if (!enough) return false;
-    cv::Mat h = cv::findHomography(board, image, 0);
-    if (h.empty()) return false;
-    *H = cv::Matx33d(h);
-    return true;
+    return FitHomography(board, image, H);
   }
 
   // Homography from the valid refined corners of tag `id` itself and of its adjacent tags.
-  bool LocalHomographyAround(const std::map<int, Tag>& tags, int id, cv::Matx33d* H) const {
+  bool LocalHomographyAround(const std::map<int, Tag>& tags, int id, Eigen::Matrix3d* H) const {
     const int row = id / target.tag_cols, col = id % target.tag_cols;
-    std::vector<cv::Point2d> board, image;
+    std::vector<Eigen::Vector2d> board, image;
     for (const auto& [other_id, t] : tags) {
       const int r = other_id / target.tag_cols, c = other_id % target.tag_cols;
       if (std::max(std::abs(r - row), std::abs(c - col)) > 1) continue;
@@ -263,18 +254,15 @@ struct AprilGridDetector::Impl {
       }
     }
     if (board.size() < 6) return false;
-    cv::Mat h = cv::findHomography(board, image, 0);
-    if (h.empty()) return false;
-    *H = cv::Matx33d(h);
-    return true;
+    return FitHomography(board, image, H);
   }
 
-  std::array<Eigen::Vector2d, 4> PredictCorners(const cv::Matx33d& H, int id) const {
+  std::array<Eigen::Vector2d, 4> PredictCorners(const Eigen::Matrix3d& H, int id) const {
     const auto ids = target.TagCornerIds(id);
     std::array<Eigen::Vector2d, 4> out;
     for (int k = 0; k < 4; ++k) {
       const Eigen::Vector3d X = target.Point(ids[k]);
-      out[k] = Apply(H, X.x(), X.y());
+      out[k] = ApplyHomography(H, X.x(), X.y());
     }
     return out;
   }
@@ -283,9 +271,9 @@ struct AprilGridDetector::Impl {
   // the code of `id`, with the threshold halfway between the black border ring and the white gap
   // just outside the tag. Returns -1 when there is too little contrast to decide.
   int BitErrors(const cv::Mat& im, const Tag& tag, int id) const {
-    const cv::Matx33d H = CellsToImage(tag.refined);
+    const Eigen::Matrix3d H = CellsToImage(tag.refined);
     auto sample = [&](double cx, double cy) {
-      const Eigen::Vector2d p = Apply(H, cx, cy);
+      const Eigen::Vector2d p = ApplyHomography(H, cx, cy);
       return BilinearSample(im, p.x(), p.y());
     };
     // Every cell's centre, once: the border ring gives the black level and the data cells the bits.
@@ -400,17 +388,17 @@ struct AprilGridDetector::Impl {
     // pooled over neighbours, keeps one bad tag from condemning its good neighbours.
     {
       auto corner = [](const Tag& t, int k) { return t.valid[k] ? t.refined[k] : t.raw[k]; };
-      std::map<int, cv::Matx33d> own;
+      std::map<int, Eigen::Matrix3d> own;
       for (const auto& [id, t] : tags) {
-        std::vector<cv::Point2d> board, image;
+        std::vector<Eigen::Vector2d> board, image;
         const auto ids = target.TagCornerIds(id);
         for (int k = 0; k < 4; ++k) {
           const Eigen::Vector3d X = target.Point(ids[k]);
           board.emplace_back(X.x(), X.y());
           image.emplace_back(corner(t, k).x(), corner(t, k).y());
         }
-        const cv::Mat h = cv::findHomography(board, image, 0);
-        if (!h.empty()) own[id] = cv::Matx33d(h);
+        Eigen::Matrix3d h;
+        if (FitHomography(board, image, &h)) own[id] = h;
       }
       auto agrees = [&](int a, int b) {  // a's homography predicts b
         if (!own.count(a)) return true;
@@ -450,7 +438,7 @@ struct AprilGridDetector::Impl {
       misses = 0;
       for (int id = 0; id < target.NumTags(); ++id) {
         if (banned[id] || tags.count(id)) continue;
-        cv::Matx33d H;
+        Eigen::Matrix3d H;
         if (!LocalHomography(tags, id, 1, true, &H) && !LocalHomography(tags, id, 2, true, &H)) continue;
         Tag t;
         t.id = id;
@@ -466,7 +454,7 @@ struct AprilGridDetector::Impl {
           // corners to its neighbours' (the far corner of a tag is the worst extrapolated).
           std::map<int, Tag> with = tags;
           with.emplace(id, t);
-          cv::Matx33d H2;
+          Eigen::Matrix3d H2;
           if (LocalHomographyAround(with, id, &H2)) {
             const auto again = PredictCorners(H2, id);
             Tag retry = t;
@@ -501,7 +489,7 @@ struct AprilGridDetector::Impl {
   void RepairCorners(const cv::Mat& im, std::map<int, Tag>* tags) const {
     for (auto& [id, t] : *tags) {
       if (t.NumValid() == 4 || t.predicted) continue;
-      cv::Matx33d H;
+      Eigen::Matrix3d H;
       if (!LocalHomographyAround(*tags, id, &H)) continue;
       const auto again = PredictCorners(H, id);
       Tag retry = t;
