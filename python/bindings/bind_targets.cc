@@ -6,6 +6,7 @@
 
 #include "calib/targets/aprilgrid_detector.h"
 #include "calib/targets/checkerboard_detector.h"
+#include "calib/targets/coverage_image.h"
 #include "calib/targets/sequence.h"
 #include "python/bindings/bindings.h"
 #include "python/bindings/numpy_util.h"
@@ -179,6 +180,17 @@ void BindTargets(py::module_& m) {
   m.def("load_grey_image", &LoadGreyImagePy, py::arg("path"),
         "An image file as the detectors see it: uint8[H, W] grey (colour and 16-bit converted as in\n"
         "calib/targets/image.h), read without libpng printing to stderr. InputError naming the file.");
+  m.def(
+      "draw_coverage_png",
+      [](const Eigen::MatrixXd& counts, const Eigen::MatrixXi& cells, int width, int height,
+         const std::string& title, const std::string& subtitle) {
+        const std::vector<std::uint8_t> png = DrawCoveragePng(counts, cells, width, height, title, subtitle);
+        return py::bytes(reinterpret_cast<const char*>(png.data()), png.size());
+      },
+      py::arg("counts"), py::arg("cells"), py::arg("width"), py::arg("height"), py::arg("title"),
+      py::arg("subtitle"),
+      "PNG bytes of detect's coverage picture (calib/targets/coverage_image.h): counts float[rows, cols] of\n"
+      "corners per bin (0 x 0 when none), cells int[g, g] of corners per grid cell.");
   m.def(
       "detect_sequence", &DetectSequencePy, py::arg("paths"), py::arg("t_ns"), py::arg("target"),
       py::arg("options") = SequenceOptions(), py::arg("progress") = py::none(),

@@ -199,70 +199,23 @@ def write_coverage_png(path, uv: np.ndarray, width: int, height: int, title: str
     """Plot where corners were seen (corners per 16x16 px bin over the image, viridis on a log
     scale, empty bins white; the COVERAGE_GRID x COVERAGE_GRID cells outlined, those without a
     corner hatched; a colour bar and pixel ticks) and return the fraction of COVERAGE_GRID^2
-    cells that hold a corner. Drawn with OpenCV: importing and laying out matplotlib took longer
-    than detecting the corners of a few hundred frames."""
-    import cv2
-
+    cells that hold a corner. Drawn in C++ (calib/targets/coverage_image.h) with OpenCV: importing
+    and laying out matplotlib took longer than detecting the corners of a few hundred frames, and
+    importing cv2 alone as long as a hundred."""
+    from eurocalib import _core
     from eurocalib.util import write_atomic
 
     cells = coverage_cells(uv, width, height)
     fraction = float((cells > 0).mean())
     w, h = max(1, int(width)), max(1, int(height))
-    img = np.full((h, w, 3), 255, np.uint8)
-    top = 1.0
+    counts = np.zeros((0, 0))
     if len(uv):
         bins = (max(8, w // 16), max(8, h // 16))
         counts, _, _ = np.histogram2d(uv[:, 1], uv[:, 0], bins=(bins[1], bins[0]),
                                       range=[[-0.5, h - 0.5], [-0.5, w - 0.5]])
-        top = max(float(counts.max()), 1.0)
-        level = np.log1p(counts) / np.log1p(top) * 255.0  # log scale: sparse borders stay visible
-        colour = cv2.applyColorMap(np.round(level).astype(np.uint8), cv2.COLORMAP_VIRIDIS)
-        seen = cv2.resize((counts > 0).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-        img[seen] = cv2.resize(colour, (w, h), interpolation=cv2.INTER_NEAREST)[seen]
-    grey = (190, 190, 190)
     g = COVERAGE_GRID
-    for i in range(g):
-        for j in range(g):
-            if cells[i, j]:
-                continue
-            x0, x1 = round(j * w / g), round((j + 1) * w / g)
-            y0, y1 = round(i * h / g), round((i + 1) * h / g)
-            for d in range(-(y1 - y0), x1 - x0, 12):  # "//" hatching, clipped to the cell
-                cv2.line(img[y0:y1, x0:x1], (d, y1 - y0), (d + (y1 - y0), 0), grey, 1, cv2.LINE_AA)
-    for k in range(1, g):
-        cv2.line(img, (round(k * w / g), 0), (round(k * w / g), h - 1), (215, 215, 215), 1)
-        cv2.line(img, (0, round(k * h / g)), (w - 1, round(k * h / g)), (215, 215, 215), 1)
-    # Margins: title above, pixel ticks left and below, the colour bar right.
-    left, right, above, below = 48, 150, 46, 40
-    canvas = np.full((h + above + below, w + left + right, 3), 255, np.uint8)
-    canvas[above:above + h, left:left + w] = img
-    cv2.rectangle(canvas, (left - 1, above - 1), (left + w, above + h), (0, 0, 0), 1)
-    font, black = cv2.FONT_HERSHEY_SIMPLEX, (0, 0, 0)
-
-    def text(s, x, y, scale=0.42):
-        cv2.putText(canvas, s, (int(x), int(y)), font, scale, black, 1, cv2.LINE_AA)
-
-    for u in range(0, w, 100):
-        cv2.line(canvas, (left + u, above + h), (left + u, above + h + 4), black, 1)
-        text(str(u), left + u - 4 * len(str(u)), above + h + 18)
-    for v in range(0, h, 100):
-        cv2.line(canvas, (left - 4, above + v), (left - 1, above + v), black, 1)
-        text(str(v), left - 8 - 8 * len(str(v)), above + v + 5)
-    text("u [px]", left + w // 2 - 20, above + h + 34)
-    text("v", 6, above + h // 2)
-    text(title, left, 17, 0.5)
-    text(f"{100 * fraction:.0f}% of the {g}x{g} image cells hold a corner (hatched: none)", left, 37)
-    bar_x = left + w + 16
-    ramp = cv2.applyColorMap(np.linspace(255, 0, h).astype(np.uint8)[:, None], cv2.COLORMAP_VIRIDIS)
-    canvas[above:above + h, bar_x:bar_x + 14] = np.repeat(ramp, 14, axis=1)
-    text(f"{top:.0f}", bar_x + 18, above + 10)
-    text("1", bar_x + 18, above + h)
-    text("corners per", bar_x + 18, above + h // 2 - 8, 0.36)
-    text("16x16 px (log)", bar_x + 18, above + h // 2 + 8, 0.36)
-    ok, png = cv2.imencode(".png", canvas)
-    if not ok:
-        raise RuntimeError(f"{path}: PNG encoding failed")
-    write_atomic(path, png.tobytes())
+    subtitle = f"{100 * fraction:.0f}% of the {g}x{g} image cells hold a corner (hatched: none)"
+    write_atomic(path, _core.draw_coverage_png(counts, cells, w, h, title, subtitle))
     return fraction
 
 
