@@ -4,8 +4,15 @@
 #include <sys/stat.h>
 
 #include <csetjmp>
+#include <cstdint>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <vector>
+
+#ifdef EUROCALIB_HAVE_LIBDEFLATE
+#include <libdeflate.h>
+#endif
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -80,6 +87,130 @@ bool DecodePng(std::FILE* file, cv::Mat* out, std::string* error) {
   return true;
 }
 
+#ifdef EUROCALIB_HAVE_LIBDEFLATE
+// The fast path for the frames of a camera stream: 8-bit grey, non-interlaced PNG (EuRoC's
+// format), inflated by libdeflate (about twice zlib's speed on these frames) and unfiltered here
+// straight into the output buffer. Every check libpng makes on such a file is made here too
+// (chunk CRCs, the zlib stream's Adler-32 and length, filter types); on anything else, or on
+// anything not quite clean, it returns false and the file goes to libpng, which then decides
+// (and words the error). Pixels are exact integers either way: the same bytes as libpng's.
+std::uint32_t BigEndian32(const std::uint8_t* p) {
+  return (std::uint32_t{p[0]} << 24) | (std::uint32_t{p[1]} << 16) | (std::uint32_t{p[2]} << 8) | p[3];
+}
+
+// PNG row filters (PNG spec, section 9) for one byte per pixel; `prior` is the previous
+// unfiltered row (zeros above the first).
+bool Unfilter(int type, const std::uint8_t* in, const std::uint8_t* prior, std::uint8_t* out, int n) {
+  switch (type) {
+    case 0:
+      std::memcpy(out, in, n);
+      return true;
+    // The left neighbour is carried in a register: reloading out[i - 1] (which may alias in and
+    // prior, for all the compiler knows) waits on the store just made.
+    case 1: {  // Sub
+      std::uint8_t a = 0;
+      for (int i = 0; i < n; ++i) out[i] = a = static_cast<std::uint8_t>(in[i] + a);
+      return true;
+    }
+    case 2:  // Up
+      for (int i = 0; i < n; ++i) out[i] = static_cast<std::uint8_t>(in[i] + prior[i]);
+      return true;
+    case 3: {  // Average
+      int a = 0;
+      for (int i = 0; i < n; ++i)
+        out[i] = static_cast<std::uint8_t>(a = (in[i] + ((a + prior[i]) >> 1)) & 0xff);
+      return true;
+    }
+    case 4: {  // Paeth, without branches: the pixels are noise, so branches would mispredict
+      out[0] = static_cast<std::uint8_t>(in[0] + prior[0]);
+      int a = out[0];
+      for (int i = 1; i < n; ++i) {
+        const int b = prior[i], c = prior[i - 1];
+        const int pa = std::abs(b - c), pb = std::abs(a - c), pc = std::abs(a + b - 2 * c);
+        const int not_a = (pb < pa) | (pc < pa);  // the spec's order of preference: a, b, c
+        const int bc = pc < pb ? c : b;
+        a = static_cast<std::uint8_t>(in[i] + (not_a ? bc : a));
+        out[i] = static_cast<std::uint8_t>(a);
+      }
+      return true;
+    }
+    default:
+      return false;
+  }
+}
+
+struct FastPngScratch {
+  std::vector<std::uint8_t> file, idat, raw;
+  libdeflate_decompressor* inflater = nullptr;
+  ~FastPngScratch() {
+    if (inflater) libdeflate_free_decompressor(inflater);
+  }
+};
+
+bool DecodeGrey8PngFast(const std::string& path, std::size_t file_size, GreyImage* image) {
+  thread_local FastPngScratch s;  // one set of buffers per worker thread, reused frame after frame
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (f == nullptr) return false;
+  s.file.resize(file_size);
+  const bool read = std::fread(s.file.data(), 1, file_size, f) == file_size;
+  std::fclose(f);
+  const std::uint8_t* p = s.file.data();
+  const std::uint8_t* const end = p + file_size;
+  if (!read || file_size < 8 + 25 || png_sig_cmp(p, 0, 8) != 0) return false;
+  p += 8;
+  // IHDR: width, height, bit depth 8, colour type 0 (grey), compression 0, filter 0, no interlace.
+  if (BigEndian32(p) != 13 || std::memcmp(p + 4, "IHDR", 4) != 0) return false;
+  const std::uint32_t width = BigEndian32(p + 8), height = BigEndian32(p + 12);
+  if (width == 0 || height == 0 || width > (1u << 15) || height > (1u << 15)) return false;
+  if (p[16] != 8 || p[17] != 0 || p[18] != 0 || p[19] != 0 || p[20] != 0) return false;
+  s.idat.clear();
+  bool seen_end = false, idat_done = false;  // the IDAT chunks must be consecutive
+  while (!seen_end) {
+    if (end - p < 12) return false;
+    const std::uint32_t length = BigEndian32(p);
+    if (length > static_cast<std::uint32_t>(end - p - 12)) return false;
+    const std::uint8_t* type = p + 4;
+    const std::uint8_t* data = p + 8;
+    if (libdeflate_crc32(0, type, length + 4) != BigEndian32(data + length)) return false;
+    const bool critical = (type[0] & 0x20) == 0;
+    const bool is_idat = std::memcmp(type, "IDAT", 4) == 0;
+    if (is_idat && idat_done) return false;
+    idat_done = !is_idat && !s.idat.empty();
+    if (is_idat) {
+      s.idat.insert(s.idat.end(), data, data + length);
+    } else if (std::memcmp(type, "IEND", 4) == 0) {
+      seen_end = true;
+    } else if (critical && (std::memcmp(type, "IHDR", 4) != 0 || p != s.file.data() + 8)) {
+      return false;  // a second IHDR, PLTE in a grey image, an unknown critical chunk: libpng decides
+    }
+    p = data + length + 4;
+  }
+  if (s.idat.empty()) return false;
+  const std::size_t stride = width + 1;  // the filter-type byte, then the row
+  s.raw.resize(stride * height);
+  if (s.inflater == nullptr && (s.inflater = libdeflate_alloc_decompressor()) == nullptr) return false;
+  std::size_t used = 0, produced = 0;
+  if (libdeflate_zlib_decompress_ex(s.inflater, s.idat.data(), s.idat.size(), s.raw.data(), s.raw.size(),
+                                    &used, &produced) != LIBDEFLATE_SUCCESS ||
+      used != s.idat.size() || produced != s.raw.size())
+    return false;
+  image->width = static_cast<int>(width);
+  image->height = static_cast<int>(height);
+  image->pixels.resize(static_cast<std::size_t>(width) * height);
+  thread_local std::vector<std::uint8_t> zeros;
+  zeros.assign(width, 0);
+  for (std::uint32_t y = 0; y < height; ++y) {
+    const std::uint8_t* prior =
+        y == 0 ? zeros.data() : &image->pixels[(y - 1) * static_cast<std::size_t>(width)];
+    const std::uint8_t* row = &s.raw[y * stride];
+    if (!Unfilter(row[0], row + 1, prior, &image->pixels[y * static_cast<std::size_t>(width)],
+                  static_cast<int>(width)))
+      return false;
+  }
+  return true;
+}
+#endif
+
 // cv::Mat of the file; empty with *error set when it cannot be decoded.
 cv::Mat ReadImageFile(const std::string& path, std::string* error) {
   std::FILE* f = std::fopen(path.c_str(), "rb");
@@ -116,6 +247,9 @@ LoadResult LoadGreyImage(const std::string& path, GreyImage* image) {
     r.message = path + ": no such image file";
     return r;
   }
+#ifdef EUROCALIB_HAVE_LIBDEFLATE
+  if (DecodeGrey8PngFast(path, static_cast<std::size_t>(st.st_size), image)) return r;
+#endif
   std::string error;
   const cv::Mat raw = ReadImageFile(path, &error);
   if (raw.empty()) {

@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include <gtest/gtest.h>
+#include <png.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -31,6 +32,37 @@ class ImageTest : public ::testing::Test {
 
 cv::Mat AsMat(const GreyImage& im) {
   return cv::Mat(im.height, im.width, CV_8UC1, const_cast<uint8_t*>(im.pixels.data()));
+}
+
+// Writes `grey` (8-bit) as a PNG with libpng: every row with the given filter (PNG_FILTER_*),
+// IDAT chunks of at most `idat_bytes`, optionally a tEXt chunk and Adam7 interlacing, so that
+// each path of the decoder can be reached.
+void WriteGrey8Png(const std::string& path, const cv::Mat& grey, int filter, size_t idat_bytes, bool text,
+                   bool interlace) {
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  ASSERT_NE(f, nullptr);
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  png_infop info = png_create_info_struct(png);
+  png_init_io(png, f);
+  png_set_IHDR(png, info, grey.cols, grey.rows, 8, PNG_COLOR_TYPE_GRAY,
+               interlace ? PNG_INTERLACE_ADAM7 : PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
+               PNG_FILTER_TYPE_DEFAULT);
+  png_set_filter(png, 0, filter);
+  png_set_compression_buffer_size(png, idat_bytes);
+  if (text) {
+    png_text t{};
+    t.compression = PNG_TEXT_COMPRESSION_NONE;
+    t.key = const_cast<char*>("Comment");
+    t.text = const_cast<char*>("an ancillary chunk the decoder skips");
+    png_set_text(png, info, &t, 1);
+  }
+  png_write_info(png, info);
+  std::vector<png_bytep> rows;
+  for (int y = 0; y < grey.rows; ++y) rows.push_back(const_cast<png_bytep>(grey.ptr<uint8_t>(y)));
+  png_write_image(png, rows.data());
+  png_write_end(png, nullptr);
+  png_destroy_write_struct(&png, &info);
+  std::fclose(f);
 }
 
 TEST_F(ImageTest, Grey8BitRoundTrips) {
@@ -119,6 +151,33 @@ TEST_F(ImageTest, PngDecoderMatchesOpenCv) {
     GreyImage im;
     ASSERT_EQ(LoadGreyImage(Path(c.name), &im).status, LoadStatus::kOk) << c.name;
     EXPECT_EQ(cv::norm(AsMat(im), grey, cv::NORM_INF), 0.0) << c.name;
+  }
+}
+
+// 8-bit grey frames (the camera streams' format) have a decoder of their own: each PNG row filter,
+// many IDAT chunks, ancillary chunks and interlacing (left to libpng) give cv::imread's pixels
+// exactly, on noise (every filter's arithmetic wraps) with an odd width.
+TEST_F(ImageTest, Grey8EveryRowFilterMatchesOpenCv) {
+  cv::Mat noise(37, 61, CV_8UC1);
+  cv::randu(noise, 0, 256);
+  struct Case {
+    int filter;
+    size_t idat_bytes;
+    bool text, interlace;
+  };
+  const std::vector<Case> cases = {
+      {PNG_FILTER_NONE, 8192, false, false},  {PNG_FILTER_SUB, 8192, false, false},
+      {PNG_FILTER_UP, 8192, false, false},    {PNG_FILTER_AVG, 8192, false, false},
+      {PNG_FILTER_PAETH, 8192, false, false}, {PNG_ALL_FILTERS, 64, true, false},
+      {PNG_ALL_FILTERS, 8192, false, true}};
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const Case& c = cases[i];
+    const std::string path = Path("f" + std::to_string(i) + ".png");
+    WriteGrey8Png(path, noise, c.filter, c.idat_bytes, c.text, c.interlace);
+    GreyImage im;
+    ASSERT_EQ(LoadGreyImage(path, &im).status, LoadStatus::kOk) << i;
+    EXPECT_EQ(cv::norm(AsMat(im), cv::imread(path, cv::IMREAD_UNCHANGED), cv::NORM_INF), 0.0) << i;
+    EXPECT_EQ(cv::norm(AsMat(im), noise, cv::NORM_INF), 0.0) << i;
   }
 }
 
