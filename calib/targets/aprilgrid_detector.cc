@@ -103,13 +103,14 @@ struct AprilGridDetector::Impl {
   io::TargetConfig target;
   AprilGridOptions options;
   int min_tags = 0;
-  KalibrTagFamily family;
   apriltag_detector_t* td = nullptr;
-  cv::Mat filtered;  // reused buffer for the max-filtered frame
+  const apriltag_family_t* family = nullptr;  // shared by every detector (tag_family.h)
+  cv::Mat filtered;                           // reused buffer for the max-filtered frame
 
   Impl(const io::TargetConfig& t, const AprilGridOptions& o) : target(t), options(o) {
     td = apriltag_detector_create();
-    apriltag_detector_add_family_bits(td, family.get(), options.max_hamming);
+    AttachSharedFamily(td, options.max_hamming);
+    family = SharedKalibrFamily(options.max_hamming);
     td->nthreads = 1;  // frames run in parallel; one thread per detector
     td->quad_decimate = static_cast<float>(options.quad_decimate);
     td->quad_sigma = 0.0f;
@@ -118,7 +119,7 @@ struct AprilGridDetector::Impl {
     min_tags = options.min_tags >= 0 ? options.min_tags : std::max(t.tag_rows, t.tag_cols) + 1;
   }
   ~Impl() {
-    // Removes the quick-decode table from the family before the family itself is destroyed.
+    DetachSharedFamily(td);  // the shared table stays for the other detectors
     apriltag_detector_destroy(td);
   }
 
@@ -309,10 +310,10 @@ struct AprilGridDetector::Impl {
     // the detector's s: blur pulls a lone white cell among black ones (or the reverse) towards the
     // threshold once a cell is under about 2 px, and the Laplacian restores its contrast.
     const double s = td->decode_sharpening;
-    const uint64_t code = family.get()->codes[id];
-    const int nbits = static_cast<int>(family.get()->nbits);
+    const uint64_t code = family->codes[id];
+    const int nbits = static_cast<int>(family->nbits);
     for (int i = 0; i < nbits; ++i) {
-      const int x = static_cast<int>(family.get()->bit_x[i]), y = static_cast<int>(family.get()->bit_y[i]);
+      const int x = static_cast<int>(family->bit_x[i]), y = static_cast<int>(family->bit_y[i]);
       const double v = cell[y][x] + s * (4.0 * cell[y][x] - cell[y - 1][x] - cell[y + 1][x] - cell[y][x - 1] -
                                          cell[y][x + 1]);
       const bool expected_white = (code >> (nbits - 1 - i)) & 1;

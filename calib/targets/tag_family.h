@@ -28,4 +28,13 @@ class KalibrTagFamily {
   apriltag_family_t* fam_;
 };
 
+// The family with AprilTag's quick-decode table for `bits_corrected` (0..3) built, one per
+// process and value: the table (about 400k entries for 2 bits) took 30 ms per detector, paid
+// again for every thread's detector. It is read-only once built, so detectors on any threads
+// share it; add it with AttachSharedFamily and take it off with DetachSharedFamily before
+// apriltag_detector_destroy, which would otherwise free the table.
+apriltag_family_t* SharedKalibrFamily(int bits_corrected);
+void AttachSharedFamily(apriltag_detector_t* td, int bits_corrected);
+void DetachSharedFamily(apriltag_detector_t* td);
+
 }  // namespace eurocalib::targets
