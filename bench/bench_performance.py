@@ -16,8 +16,10 @@ Baselines, measured here:
 Targets (issue's): calibrate-imu-camera <= 8 s and 1.5 GB; align-groundtruth <= 6 s and 0.5 GB;
 calibrate-cameras <= 4 s; each of the three with --cross-validate <= 2x its plain run; imu-noise <= 0.5x its baseline; detect >= 0.3x the imread rate.
 Usage: bench_performance.py [--write PATH | --print-only] [--repeats 1] [--hours 3] [--frames 200]
+                            [--only ROW[,ROW]]
 Prints the table and writes it into README.md (or PATH) between its performance markers: `make bench`
-regenerates the README's table.
+regenerates the README's table. --only runs just those rows (calibrate-cameras, calibrate-imu-camera,
+align-groundtruth: each with its --cross-validate row; imu-noise; detect) and only prints them.
 """
 
 from __future__ import annotations
@@ -92,6 +94,48 @@ def opencv_baseline(april: Path) -> float:
     return time.perf_counter() - t
 
 
+def imu_noise_row(args, tmp: Path, eurocalib, row) -> None:
+    import json
+
+    from eurocalib import synthetic
+
+    log = tmp / "static"
+    synthetic.generate(log, "imu_static", seed=2718281, duration=args.hours * 3600.0)
+    wall, mb = run(eurocalib + ["imu-noise", log, "-o", tmp / "noise", "--force"], args.repeats)
+    report = json.loads((tmp / "noise" / "report.json").read_text())
+    np.save(tmp / "taus.npy", np.asarray(report["per_axis"][0]["allan"]["tau_s"]))
+    base, _ = run([sys.executable, "-c", ALLAN_BASELINE, log / "mav0" / "imu0" / "data.csv", tmp / "taus.npy",
+                   repr(report["recording"]["rate_hz"])], args.repeats)
+    row("imu-noise", f"synthetic {args.hours:g} h at 200 Hz", wall, mb,
+        f"numpy.loadtxt + allantools.oadev: {base:.1f} s (ratio {wall / base:.2f}, target <= 0.5)",
+        lambda w, m: w <= 0.5 * base)
+
+
+def detect_row(args, tmp: Path, eurocalib, row) -> None:
+    """The whole detect command against the bare decode and AprilTag rates of the same files on
+    the same 2 threads, each the best of --repeats like the command."""
+    import cv2
+
+    from eurocalib import _core, detection, synthetic
+
+    seq = tmp / "render"
+    synthetic.generate(seq, "cam_april", seed=11, duration=args.frames / 20.0, cameras=1)
+    wall, mb = run(eurocalib + ["detect", seq, "--target", seq / "target.yaml", "-o", tmp / "det", "--jobs", "2",
+                                "--force"], args.repeats)
+    paths = sorted((seq / "mav0" / "cam0" / "data").glob("*.png"))
+    t_read = min(threaded(lambda j, p: cv2.imread(str(p), cv2.IMREAD_GRAYSCALE), paths) for _ in range(args.repeats))
+    frames = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
+    target = detection.read_target(seq / "target.yaml")
+    dets = [_core.AprilGridDetector(target, detection.make_options(jobs=2).aprilgrid) for _ in range(2)]
+    t_tag = min(threaded(lambda j, f: dets[j].detect_raw_tags(f), frames) for _ in range(args.repeats))
+    n = len(paths)
+    rate = n / wall
+    row("detect", f"rendered, {n} frames of 752x480", wall, mb,
+        f"cv2.imread {n / t_read:.0f} frames/s, bare AprilTag 3 {n / t_tag:.0f} frames/s; "
+        f"detect {rate:.0f} frames/s = {rate / (n / t_read):.2f}x imread (target >= 0.3)",
+        lambda w, m: n / w >= 0.3 * n / t_read)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--write", type=Path, default=ROOT / "README.md")
@@ -99,12 +143,15 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--hours", type=float, default=3.0)
     ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--only", default=None, metavar="ROW[,ROW]",
+                    help="run only these rows and print them (the README's table needs all)")
     args = ap.parse_args()
+    names = ("calibrate-cameras", "calibrate-imu-camera", "align-groundtruth", "imu-noise", "detect")
+    only = set(names) if args.only is None else {n.strip() for n in args.only.split(",")}
+    if only - set(names):
+        ap.error(f"--only {args.only}: unknown row {sorted(only - set(names))[0]!r} (expected some of {', '.join(names)})")
+    args.print_only |= args.only is not None
     sys.path.insert(0, str(ROOT / "python"))
-    import cv2
-
-    from eurocalib import _core, detection, synthetic
-
     april, v1, v203 = (SHARED / "euroc" / n for n in ("imu_april", "V1_01_easy_excerpt", "V2_03_difficult"))
     for p in (april, v1, v203):
         if not p.is_dir():
@@ -135,41 +182,18 @@ def main() -> int:
         # The honesty work within the same budget: a cross-validated run (the halves solved too)
         # costs at most twice the plain run of the same bench.
         for i, (name, data, cmd, baseline, limit) in enumerate(solves):
+            if name not in only:
+                continue
             wall, mb = run(eurocalib + [name, *cmd, "-o", tmp / f"plain{i}", "--force"], args.repeats)
             row(name, data, wall, mb, baseline(), limit)
             wall_cv, mb_cv = run(eurocalib + [name, *cmd, "--cross-validate", "-o", tmp / f"cv{i}", "--force"], args.repeats)
             row(f"{name} --cross-validate", data, wall_cv, mb_cv,
                 f"the plain run above: {wall_cv / wall:.2f}x (target <= 2)", lambda w, m, plain=wall: w <= 2 * plain)
 
-        log = tmp / "static"
-        synthetic.generate(log, "imu_static", seed=2718281, duration=args.hours * 3600.0)
-        wall, mb = run(eurocalib + ["imu-noise", log, "-o", tmp / "noise", "--force"], args.repeats)
-        import json
-
-        report = json.loads((tmp / "noise" / "report.json").read_text())
-        np.save(tmp / "taus.npy", np.asarray(report["per_axis"][0]["allan"]["tau_s"]))
-        base, _ = run([sys.executable, "-c", ALLAN_BASELINE, log / "mav0" / "imu0" / "data.csv", tmp / "taus.npy",
-                       repr(report["recording"]["rate_hz"])], args.repeats)
-        row("imu-noise", f"synthetic {args.hours:g} h at 200 Hz", wall, mb,
-            f"numpy.loadtxt + allantools.oadev: {base:.1f} s (ratio {wall / base:.2f}, target <= 0.5)",
-            lambda w, m: w <= 0.5 * base)
-
-        seq = tmp / "render"
-        synthetic.generate(seq, "cam_april", seed=11, duration=args.frames / 20.0, cameras=1)
-        wall, mb = run(eurocalib + ["detect", seq, "--target", seq / "target.yaml", "-o", tmp / "det", "--jobs", "2", "--force"],
-                       args.repeats)
-        paths = sorted((seq / "mav0" / "cam0" / "data").glob("*.png"))
-        t_read = threaded(lambda j, p: cv2.imread(str(p), cv2.IMREAD_GRAYSCALE), paths)
-        frames = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
-        target = detection.read_target(seq / "target.yaml")
-        dets = [_core.AprilGridDetector(target, detection.make_options(jobs=2).aprilgrid) for _ in range(2)]
-        t_tag = threaded(lambda j, f: dets[j].detect_raw_tags(f), frames)
-        n = len(paths)
-        rate = n / wall
-        row("detect", f"rendered, {n} frames of 752x480", wall, mb,
-            f"cv2.imread {n / t_read:.0f} frames/s, bare AprilTag 3 {n / t_tag:.0f} frames/s; "
-            f"detect {rate:.0f} frames/s = {rate / (n / t_read):.2f}x imread (target >= 0.3)",
-            lambda w, m: n / w >= 0.3 * n / t_read)
+        if "imu-noise" in only:
+            imu_noise_row(args, tmp, eurocalib, row)
+        if "detect" in only:
+            detect_row(args, tmp, eurocalib, row)
 
     load = os.getloadavg()[0]
     head = ["command", "data", "wall [s]", "peak memory [MB]", "baseline (same run)", "target"]
