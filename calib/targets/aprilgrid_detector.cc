@@ -24,6 +24,38 @@ namespace {
 // (0, 0): bottom-left, bottom-right, top-right, top-left of the printed tag, which is Kalibr's
 // corner order (BL, BR, TR, TL) for the grid ids of TargetConfig::TagCornerIds.
 constexpr double kTagCells = 10.0;
+// AprilTag's min_white_black_diff: pixels whose neighbourhood (3x3 tiles of 4x4 pixels of the
+// decimated frame) spans fewer grey levels than this are left out of the quads as flat. Its
+// default, 5, is below the spread of sensor noise over such a neighbourhood (about 6 sigma), so
+// on real and rendered frames every flat region broke into specks of black and white whose
+// boundaries AprilTag clustered and fitted quads to: two thirds of its time. A tag edge spans
+// the frame's black-to-white contrast (minus blur, which the 36 px neighbourhood outlasts), so
+// a neighbourhood spanning less than kFlatFraction of the frame's contrast (5th to 95th
+// percentile) holds none. Capped at kMaxFlatLevels, and never below AprilTag's 5 on a dim frame.
+// On the rendered, real EuRoC and TUM-VI frames, and on them with their contrast scaled down to
+// 0.12 with noise added, the tags and corners found are the same as with 5.
+constexpr double kFlatFraction = 0.12;
+constexpr int kMinFlatLevels = 5, kMaxFlatLevels = 20;
+
+int FlatLevels(const cv::Mat& im) {
+  // The pixels AprilTag's decimation by 3 keeps are enough for two percentiles.
+  std::array<int, 256> histogram{};
+  int n = 0;
+  for (int y = 0; y < im.rows; y += 3) {
+    const uint8_t* row = im.ptr<uint8_t>(y);
+    for (int x = 0; x < im.cols; x += 3, ++n) ++histogram[row[x]];
+  }
+  auto percentile = [&](double q) {
+    const int rank = static_cast<int>(q * (n - 1));
+    int below = 0;
+    for (int v = 0; v < 256; ++v)
+      if ((below += histogram[v]) > rank) return v;
+    return 255;
+  };
+  const double contrast = percentile(0.95) - percentile(0.05);
+  return std::clamp(static_cast<int>(std::lround(kFlatFraction * contrast)), kMinFlatLevels, kMaxFlatLevels);
+}
+
 // Distance to the image border [px] below which a corner is not refined (the smallest window).
 constexpr double kMinRefineRoomPx = 3.0;
 constexpr std::array<std::array<double, 2>, 4> kCornerCells = {
@@ -514,6 +546,7 @@ struct AprilGridDetector::Impl {
     DetectionStats& st = out.stats;
     std::vector<bool> banned(target.NumTags(), false);
     std::map<int, Tag> tags;
+    td->qtp.min_white_black_diff = FlatLevels(im);
 
     // Pass 1 on the frame as it is, pass 2 from what it found.
     Pass1(im, im, 0.0, &tags, &banned, &st);
@@ -593,6 +626,7 @@ FrameDetection AprilGridDetector::Detect(const GreyView& image) { return impl_->
 int AprilGridDetector::DetectRawTagsOnly(const GreyView& view) {
   const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
   impl_->td->quad_decimate = 1.0f;
+  impl_->td->qtp.min_white_black_diff = 5;  // AprilTag's default
   return static_cast<int>(impl_->RunAprilTag(im, 0.0, nullptr).size());
 }
 
