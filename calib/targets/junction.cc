@@ -4,7 +4,6 @@
 #include <cmath>
 #include <vector>
 
-#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <opencv2/imgproc.hpp>
 
@@ -92,13 +91,6 @@ bool RefineSymmetric(const cv::Mat& grey, Eigen::Vector2d* p, int half_window) {
           ((down[x - 1] - up[x - 1]) + 2.0f * (down[x] - up[x]) + (down[x + 1] - up[x + 1])) * 0.125f;
     }
   }
-  auto bilinear = [size](const float* im, double x, double y) {
-    const int ix = static_cast<int>(std::floor(x)), iy = static_cast<int>(std::floor(y));
-    const double fx = x - ix, fy = y - iy;
-    const float* r0 = im + iy * size;
-    const float* r1 = r0 + size;
-    return (1 - fy) * ((1 - fx) * r0[ix] + fx * r0[ix + 1]) + fy * ((1 - fx) * r1[ix] + fx * r1[ix + 1]);
-  };
   // The Gaussian weights of the offsets d = (dx, dy), each pair {d, -d} once (dy > 0, or dy == 0
   // and dx > 0), in the order the sums below take them.
   const double sigma = 0.5 * h + 0.5;
@@ -107,28 +99,54 @@ bool RefineSymmetric(const cv::Mat& grey, Eigen::Vector2d* p, int half_window) {
   for (int dy = 0; dy <= h; ++dy)
     for (int dx = -h; dx <= h; ++dx)
       if (dy > 0 || dx > 0) weights.push_back(std::exp(-(dx * dx + dy * dy) / (2 * sigma * sigma)));
+  // Every sample of an iteration lies at q + d or q - d with d integer, so all share the
+  // fractional part of q and one set of bilinear weights: the patch and its gradients are
+  // interpolated once per iteration over the (2h+1)^2 window about floor(q), where each pair
+  // {d, -d} then reads its two samples.
+  const int n = 2 * h + 1;
+  thread_local std::vector<double> window;
+  window.resize(3 * static_cast<size_t>(n) * n);
+  const float* const planes[3] = {patch, gx, gy};
   const Eigen::Vector2d start = *p;
   Eigen::Vector2d q(p->x() - x0, p->y() - y0);  // in patch coordinates
   for (int iter = 0; iter < 20; ++iter) {
-    Eigen::Matrix2d A = Eigen::Matrix2d::Zero();
-    Eigen::Vector2d b = Eigen::Vector2d::Zero();
+    const int ix = static_cast<int>(std::floor(q.x())), iy = static_cast<int>(std::floor(q.y()));
+    const double fx = q.x() - ix, fy = q.y() - iy;
+    const double w00 = (1 - fy) * (1 - fx), w01 = (1 - fy) * fx, w10 = fy * (1 - fx), w11 = fy * fx;
+    for (int k = 0; k < 3; ++k) {
+      double* out = &window[static_cast<size_t>(k) * n * n];
+      for (int r = 0; r < n; ++r) {
+        const float* r0 = planes[k] + (iy - h + r) * size + (ix - h);
+        const float* r1 = r0 + size;
+        for (int c = 0; c < n; ++c)
+          out[r * n + c] = w00 * r0[c] + w01 * r0[c + 1] + w10 * r1[c] + w11 * r1[c + 1];
+      }
+    }
+    const double *I = window.data(), *X = I + n * n, *Y = X + n * n;
+    double a00 = 0, a01 = 0, a11 = 0, b0 = 0, b1 = 0;
     const double* w = weights.data();
+    const int centre = h * n + h;
     for (int dy = 0; dy <= h; ++dy) {
       for (int dx = -h; dx <= h; ++dx) {
         if (dy == 0 && dx <= 0) continue;
-        const double xa = q.x() + dx, ya = q.y() + dy, xb = q.x() - dx, yb = q.y() - dy;
-        const double r = bilinear(patch, xa, ya) - bilinear(patch, xb, yb);
-        const Eigen::Vector2d J(bilinear(gx, xa, ya) - bilinear(gx, xb, yb),
-                                bilinear(gy, xa, ya) - bilinear(gy, xb, yb));
-        A += *w * J * J.transpose();
-        b += *w * J * r;
+        const int plus = centre + dy * n + dx, minus = centre - dy * n - dx;
+        const double r = I[plus] - I[minus], jx = X[plus] - X[minus], jy = Y[plus] - Y[minus];
+        a00 += *w * jx * jx;
+        a01 += *w * jx * jy;
+        a11 += *w * jy * jy;
+        b0 += *w * jx * r;
+        b1 += *w * jy * r;
         ++w;
       }
     }
+    Eigen::Matrix2d A;
+    A << a00, a01, a01, a11;
+    const Eigen::Vector2d b(b0, b1);
     // Reject an ill-conditioned system (no junction: an edge or a flat patch), and take at most
     // half a pixel per step so that a poor start cannot throw the estimate away.
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(A);
-    if (!(eig.eigenvalues()(0) > 1e-3 * eig.eigenvalues()(1))) return false;
+    // Eigenvalues of the symmetric 2x2 A: (trace -+ sqrt((a00 - a11)^2 + 4 a01^2)) / 2.
+    const double half_trace = 0.5 * (a00 + a11), radius = std::hypot(0.5 * (a00 - a11), a01);
+    if (!(half_trace - radius > 1e-3 * (half_trace + radius))) return false;
     Eigen::Vector2d step = -A.inverse() * b;
     if (step.norm() > 0.5) step *= 0.5 / step.norm();
     q += step;
