@@ -194,8 +194,6 @@ bool DecodeGrey8PngFast(const std::string& path, std::size_t file_size, GreyImag
                                     &used, &produced) != LIBDEFLATE_SUCCESS ||
       used != s.idat.size() || produced != s.raw.size())
     return false;
-  image->width = static_cast<int>(width);
-  image->height = static_cast<int>(height);
   image->pixels.resize(static_cast<std::size_t>(width) * height);
   thread_local std::vector<std::uint8_t> zeros;
   zeros.assign(width, 0);
@@ -207,6 +205,8 @@ bool DecodeGrey8PngFast(const std::string& path, std::size_t file_size, GreyImag
                   static_cast<int>(width)))
       return false;
   }
+  image->width = static_cast<int>(width);
+  image->height = static_cast<int>(height);
   return true;
 }
 #endif
