@@ -30,14 +30,15 @@ constexpr double kTagCells = 10.0;
 // on real and rendered frames every flat region broke into specks of black and white whose
 // boundaries AprilTag clustered and fitted quads to: two thirds of its time. A tag edge spans
 // the frame's black-to-white contrast (minus blur, which the 36 px neighbourhood outlasts), so
-// a neighbourhood spanning less than kFlatFraction of the frame's contrast (5th to 95th
-// percentile) holds none. Capped at kMaxFlatLevels, and never below AprilTag's 5 on a dim frame.
-// On the rendered, real EuRoC and TUM-VI frames, and on them with their contrast scaled down to
-// 0.12 with noise added, the tags and corners found are the same as with 5.
-constexpr double kFlatFraction = 0.12;
-constexpr int kMinFlatLevels = 5, kMaxFlatLevels = 20;
+// a neighbourhood spanning less than AprilGridOptions::flat_contrast_fraction of the frame's
+// contrast (5th to 95th percentile) holds none. Capped at kMaxFlatLevels, and never below
+// AprilTag's 5 on a dim frame. On the rendered, real EuRoC and TUM-VI frames, and on them with
+// their contrast scaled down to 0.12 or shaded to 8 % with noise added, the tags and corners
+// found are the same as with 5.
+constexpr int kAprilTagFlatLevels = 5, kMaxFlatLevels = 20;
 
-int FlatLevels(const cv::Mat& im) {
+int FlatLevels(const cv::Mat& im, double fraction) {
+  if (fraction <= 0) return kAprilTagFlatLevels;
   // The pixels AprilTag's decimation by 3 keeps are enough for two percentiles.
   std::array<int, 256> histogram{};
   int n = 0;
@@ -53,7 +54,7 @@ int FlatLevels(const cv::Mat& im) {
     return 255;
   };
   const double contrast = percentile(0.95) - percentile(0.05);
-  return std::clamp(static_cast<int>(std::lround(kFlatFraction * contrast)), kMinFlatLevels, kMaxFlatLevels);
+  return std::clamp(static_cast<int>(std::lround(fraction * contrast)), kAprilTagFlatLevels, kMaxFlatLevels);
 }
 
 // Distance to the image border [px] below which a corner is not refined (the smallest window).
@@ -119,6 +120,8 @@ Eigen::Matrix3d CellsToImage(const std::array<Eigen::Vector2d, 4>& corners) {
 void AprilGridOptions::Check() const {
   if (!(quad_decimate >= 1.0 && quad_decimate <= 4.0))
     throw std::invalid_argument("AprilGridOptions.quad_decimate must be in [1, 4]");
+  if (!(flat_contrast_fraction >= 0 && flat_contrast_fraction <= 0.5))
+    throw std::invalid_argument("AprilGridOptions.flat_contrast_fraction must be in [0, 0.5]");
   if (max_hamming < 0 || max_hamming > 3)
     throw std::invalid_argument("AprilGridOptions.max_hamming must be in [0, 3]");
   if (!(border_margin_px >= 0)) throw std::invalid_argument("AprilGridOptions.border_margin_px must be >= 0");
@@ -546,7 +549,7 @@ struct AprilGridDetector::Impl {
     DetectionStats& st = out.stats;
     std::vector<bool> banned(target.NumTags(), false);
     std::map<int, Tag> tags;
-    td->qtp.min_white_black_diff = FlatLevels(im);
+    td->qtp.min_white_black_diff = FlatLevels(im, options.flat_contrast_fraction);
 
     // Pass 1 on the frame as it is, pass 2 from what it found.
     Pass1(im, im, 0.0, &tags, &banned, &st);
@@ -626,7 +629,7 @@ FrameDetection AprilGridDetector::Detect(const GreyView& image) { return impl_->
 int AprilGridDetector::DetectRawTagsOnly(const GreyView& view) {
   const cv::Mat im(view.height, view.width, CV_8UC1, const_cast<uint8_t*>(view.data), view.stride);
   impl_->td->quad_decimate = 1.0f;
-  impl_->td->qtp.min_white_black_diff = 5;  // AprilTag's default
+  impl_->td->qtp.min_white_black_diff = kAprilTagFlatLevels;
   return static_cast<int>(impl_->RunAprilTag(im, 0.0, nullptr).size());
 }
 

@@ -43,6 +43,11 @@ struct AprilGridOptions {
   // corner squares stay bridged to the tag corners more often than after decimation.
   double quad_decimate = 3.0;
   int min_seed_tags = 2;
+  // AprilTag leaves out of its quads, as flat, pixels whose neighbourhood (36 px at decimation 3)
+  // spans fewer grey levels than this fraction of the frame's contrast (5th to 95th percentile),
+  // 5 to 20 levels; 0 = AprilTag's fixed 5, which sensor noise exceeds, so that flat regions
+  // break into specks it spends two thirds of its time on (see the .cc).
+  double flat_contrast_fraction = 0.12;
   double full_resolution_below_px = 0.0;
   // Bit errors corrected when decoding (AprilTag's bits_corrected, and pass 2's acceptance).
   int max_hamming = 2;

@@ -79,6 +79,41 @@ TEST(AprilGridDetector, AllTagsOnRealFrames) {
   }
 }
 
+// The flat-region threshold that follows the frame's contrast finds what AprilTag's fixed
+// default finds, also on dim and unevenly lit copies of the real frames (contrast scaled to 0.12
+// about the mean, or brightness falling to 8 % across the frame, then noise of sigma 2 grey
+// levels): the same corners, to rounding.
+TEST(AprilGridDetector, FlatThresholdFindsWhatAprilTagsDefaultFinds) {
+  const auto files = RealFrames();
+  if (files.empty()) GTEST_SKIP() << "real frames not found under " << SharedData();
+  AprilGridDetector det(Grid());
+  AprilGridOptions fixed;
+  fixed.flat_contrast_fraction = 0;  // AprilTag's 5 grey levels
+  AprilGridDetector det_fixed(Grid(), fixed);
+  cv::RNG rng(7);
+  constexpr double kSamePositionPx = 1e-6;  // the same refinement from the same tags
+  for (const auto& f : files) {
+    const cv::Mat im = LoadOrSkip(f);
+    ASSERT_FALSE(im.empty()) << f;
+    cv::Mat noise(im.size(), CV_64F), dim, shaded;
+    rng.fill(noise, cv::RNG::NORMAL, 0.0, 2.0);
+    im.convertTo(dim, CV_64F, 0.12, 0.88 * cv::mean(im)[0]);
+    im.convertTo(shaded, CV_64F);
+    for (int x = 0; x < im.cols; ++x) shaded.col(x) *= 0.08 + 0.92 * x / (im.cols - 1.0);
+    cv::Mat dim8, shaded8;
+    cv::Mat(dim + noise).convertTo(dim8, CV_8U);  // rounded and saturated
+    cv::Mat(shaded + noise).convertTo(shaded8, CV_8U);
+    for (const cv::Mat* m : std::initializer_list<const cv::Mat*>{&im, &dim8, &shaded8}) {
+      const auto ours = ById(det.Detect(ViewOf(*m))), apriltags = ById(det_fixed.Detect(ViewOf(*m)));
+      ASSERT_EQ(ours.size(), apriltags.size()) << f;
+      for (const auto& [id, p] : apriltags) {
+        ASSERT_TRUE(ours.count(id)) << f << " corner " << id;
+        EXPECT_LT((ours.at(id) - p).norm(), kSamePositionPx) << f << " corner " << id;
+      }
+    }
+  }
+}
+
 // The corner ids follow Kalibr's layout: checked against the tags' own ids, which come from the
 // decoded codes and not from our corner mapping. For every tag, the homography through its four
 // corners (board -> image) must place the centres of its neighbouring tags where those tags were

@@ -115,6 +115,7 @@ void BindDetectorOptions(py::module_& m) {
       .def_readwrite("max_refine_shift_bits", &AprilGridOptions::max_refine_shift_bits)
       .def_readwrite("max_neighbour_error", &AprilGridOptions::max_neighbour_error)
       .def_readwrite("min_tag_px", &AprilGridOptions::min_tag_px)
+      .def_readwrite("flat_contrast_fraction", &AprilGridOptions::flat_contrast_fraction)
       .def("check", &AprilGridOptions::Check);
   py::class_<CheckerboardOptions>(m, "CheckerboardOptions", "Options of the checkerboard detector.")
       .def(py::init<>())
