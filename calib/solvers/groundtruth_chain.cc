@@ -280,6 +280,63 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
   return std::isfinite(*cost);
 }
 
+// The chain is eliminated from both ends towards its middle state m = n/2 (a twisted block
+// factorisation): side 0 takes states 0 .. m-1 forward, side 1 states n-1 .. m+1 backward,
+// each with the recursion of the header (L_k, U_k, V_k) where the neighbour towards the middle
+// is k + dir: the backward side's off-diagonal block is H_{k,k-1} = B_{k-1}^T, and U of the
+// edge between k and k + dir is stored at that edge's index min(k, k + dir). Both sides reach
+// m, whose block takes both corrections. The two sides run at once on two cores; the same
+// arithmetic on one, so the factors do not depend on the number of threads.
+ChainSystem::SideRange ChainSystem::Side(int side) const {
+  const int m = n_ / 2;
+  return side == 0 ? SideRange{0, m, 1} : SideRange{n_ - 1, n_ - 1 - m, -1};
+}
+
+template <typename F>
+void ChainSystem::BothSides(const F& f) const {
+  RunOrdered<bool>(
+      2, 0, 2,
+      [&](int side, int) {
+        f(side);
+        return true;
+      },
+      [](int, bool&&) { return true; }, Caller::kWorks);
+}
+
+bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum) {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  using Block = Eigen::Matrix<double, b, b>;
+  const SideRange r = Side(side);
+  *s_sum = Eigen::MatrixXd::Zero(ng, ng);
+  Block Dk, Up;
+  Eigen::Matrix<double, b, Eigen::Dynamic> Ck(b, ng), Vk(b, ng);
+  for (int i = 0; i < r.count; ++i) {
+    const int k = r.first + i * r.dir;
+    Dk = D_.middleCols<b>(k * b);
+    Dk.diagonal() += mu * diag_.segment<b>(k * b);
+    Ck = C_.middleCols(k * ng, ng);
+    if (i > 0) {
+      Dk.noalias() -= Up.transpose().lazyProduct(Up);
+      Ck.noalias() -= Up.transpose().lazyProduct(Vk);
+    }
+    const Eigen::LLT<Block> llt(Dk);
+    if (llt.info() != Eigen::Success) return false;
+    L_.middleCols<b>(k * b) = llt.matrixL();
+    const int e = r.Edge(k);
+    if (r.dir > 0) {
+      Up = llt.matrixL().solve(B_.middleCols<b>(e * b));
+    } else {
+      Up = llt.matrixL().solve(B_.middleCols<b>(e * b).transpose());
+    }
+    U_.middleCols<b>(e * b) = Up;
+    Vk = llt.matrixL().solve(Ck);
+    V_.middleCols(k * ng, ng) = Vk;
+    s_sum->noalias() += Vk.transpose().lazyProduct(Vk);
+  }
+  return true;
+}
+
 bool ChainSystem::Factor(double mu, bool with_globals) {
   constexpr int b = kStateDim;
   const int ng = ng_;
@@ -287,52 +344,95 @@ bool ChainSystem::Factor(double mu, bool with_globals) {
   L_.resize(b, b * n_);
   U_.resize(b, b * std::max(n_ - 1, 0));
   V_.resize(b, ng * n_);
-  Eigen::MatrixXd Sv = Eigen::MatrixXd::Zero(ng, ng);
-  Block Dk, Up;
-  Eigen::Matrix<double, b, Eigen::Dynamic> Ck(b, ng), Vk(b, ng);
-  for (int k = 0; k < n_; ++k) {
-    Dk = D_.middleCols<b>(k * b);
-    Dk.diagonal() += mu * diag_.segment<b>(k * b);
-    Ck = C_.middleCols(k * ng, ng);
-    if (k > 0) {
-      Dk.noalias() -= Up.transpose().lazyProduct(Up);
-      Ck.noalias() -= Up.transpose().lazyProduct(Vk);
+  S_ = G_;
+  if (n_ > 0) {
+    Eigen::MatrixXd s_sum[2];
+    bool ok[2] = {false, false};
+    BothSides([&](int side) { ok[side] = EliminateSide(side, mu, &s_sum[side]); });
+    if (!ok[0] || !ok[1]) return false;
+    const int m = n_ / 2;
+    Block Dm = D_.middleCols<b>(m * b);
+    Dm.diagonal() += mu * diag_.segment<b>(m * b);
+    Eigen::Matrix<double, b, Eigen::Dynamic> Cm = C_.middleCols(m * ng, ng);
+    for (const int k : {m - 1, m + 1}) {  // the last state of each side: its edge to m
+      if (k < 0 || k >= n_) continue;
+      const auto Uk = U_.middleCols<b>(std::min(k, m) * b);
+      Dm.noalias() -= Uk.transpose().lazyProduct(Uk);
+      Cm.noalias() -= Uk.transpose().lazyProduct(V_.middleCols(k * ng, ng));
     }
-    const Eigen::LLT<Block> llt(Dk);
+    const Eigen::LLT<Block> llt(Dm);
     if (llt.info() != Eigen::Success) return false;
-    L_.middleCols<b>(k * b) = llt.matrixL();
-    if (k + 1 < n_) {
-      Up = llt.matrixL().solve(B_.middleCols<b>(k * b));
-      U_.middleCols<b>(k * b) = Up;
-    }
-    Vk = llt.matrixL().solve(Ck);
-    V_.middleCols(k * ng, ng) = Vk;
-    Sv.noalias() += Vk.transpose().lazyProduct(Vk);
+    L_.middleCols<b>(m * b) = llt.matrixL();
+    const Eigen::MatrixXd Vm = llt.matrixL().solve(Cm);
+    V_.middleCols(m * ng, ng) = Vm;
+    S_ -= s_sum[0] + s_sum[1];
+    S_.noalias() -= Vm.transpose() * Vm;
   }
-  S_ = G_ - Sv;
   S_.diagonal() += mu * diag_.tail(ng);
   S_ = 0.5 * (S_ + S_.transpose());
   return !with_globals || ng == 0 || Eigen::LLT<Eigen::MatrixXd>(S_).info() == Eigen::Success;
 }
 
+// The back substitution of both sides from m outwards, x_k = L_k^-T (x_k - U_e x_{k+dir}), on
+// x_k = block(k) (b rows; one column for a step, ng for V), given x_m.
+template <typename Blocks>
+void ChainSystem::BackSubstitute(const Blocks& block) const {
+  constexpr int b = kStateDim;
+  BothSides([&](int side) {
+    const SideRange r = Side(side);
+    for (int i = r.count - 1; i >= 0; --i) {
+      const int k = r.first + i * r.dir;
+      auto xk = block(k);
+      xk.noalias() -= U_.middleCols<b>(r.Edge(k) * b).lazyProduct(block(k + r.dir));
+      xk = L_.middleCols<b>(k * b).template triangularView<Eigen::Lower>().transpose().solve(xk);
+    }
+  });
+}
+
 Eigen::VectorXd ChainSystem::Step() const {
   constexpr int b = kStateDim;
   const int ng = ng_;
-  Eigen::VectorXd z(b * n_ + ng), d(b * n_ + ng);
+  Eigen::VectorXd d(b * n_ + ng);
+  auto z = d.head(b * n_);  // z, then overwritten by the states' step
   Eigen::VectorXd ry = -g_.tail(ng);
-  for (int k = 0; k < n_; ++k) {
-    Eigen::VectorXd zk = -g_.segment(k * b, b);
-    if (k > 0) zk.noalias() -= U_.middleCols((k - 1) * b, b).transpose() * z.segment((k - 1) * b, b);
-    z.segment(k * b, b) = L_.middleCols(k * b, b).triangularView<Eigen::Lower>().solve(zk);
-    ry.noalias() -= V_.middleCols(k * ng, ng).transpose() * z.segment(k * b, b);
+  const int m = n_ / 2;
+  if (n_ > 0) {
+    // Forward substitution on each side, z_k = L_k^-1 (-g_k - U_e^T z_{k-dir}), and the
+    // globals' right-hand side -g_y - sum_k V_k^T z_k.
+    Eigen::VectorXd ry_side[2];
+    BothSides([&](int side) {
+      const SideRange r = Side(side);
+      ry_side[side] = Eigen::VectorXd::Zero(ng);
+      for (int i = 0; i < r.count; ++i) {
+        const int k = r.first + i * r.dir;
+        Eigen::Matrix<double, b, 1> zk = -g_.segment<b>(k * b);
+        if (i > 0) {
+          const int p = k - r.dir;
+          zk.noalias() -= U_.middleCols<b>(r.Edge(p) * b).transpose() * z.segment<b>(p * b);
+        }
+        z.segment<b>(k * b) = L_.middleCols<b>(k * b).triangularView<Eigen::Lower>().solve(zk);
+        ry_side[side].noalias() += V_.middleCols(k * ng, ng).transpose() * z.segment<b>(k * b);
+      }
+    });
+    Eigen::Matrix<double, b, 1> zm = -g_.segment<b>(m * b);
+    for (const int k : {m - 1, m + 1}) {  // the last state of each side
+      if (k >= 0 && k < n_)
+        zm.noalias() -= U_.middleCols<b>(std::min(k, m) * b).transpose() * z.segment<b>(k * b);
+    }
+    z.segment<b>(m * b) = L_.middleCols<b>(m * b).triangularView<Eigen::Lower>().solve(zm);
+    ry -= ry_side[0] + ry_side[1];
+    ry.noalias() -= V_.middleCols(m * ng, ng).transpose() * z.segment<b>(m * b);
   }
   const Eigen::VectorXd dy = ng > 0 ? Eigen::VectorXd(S_.llt().solve(ry)) : Eigen::VectorXd();
   d.tail(ng) = dy;
-  for (int k = n_ - 1; k >= 0; --k) {
-    Eigen::VectorXd w = z.segment(k * b, b);
-    if (ng > 0) w.noalias() -= V_.middleCols(k * ng, ng) * dy;
-    if (k + 1 < n_) w.noalias() -= U_.middleCols(k * b, b) * d.segment((k + 1) * b, b);
-    d.segment(k * b, b) = L_.middleCols(k * b, b).triangularView<Eigen::Lower>().transpose().solve(w);
+  if (n_ > 0) {
+    // d_k = L_k^-T (z_k - V_k d_y - U_e d_{k+dir}), from d_m = L_m^-T (z_m - V_m d_y) outwards.
+    if (ng > 0) {
+      for (int k = 0; k < n_; ++k) z.segment<b>(k * b).noalias() -= V_.middleCols(k * ng, ng) * dy;
+    }
+    z.segment<b>(m * b) =
+        L_.middleCols<b>(m * b).triangularView<Eigen::Lower>().transpose().solve(z.segment<b>(m * b));
+    BackSubstitute([&](int k) { return z.segment<b>(k * b); });
   }
   return d;
 }
@@ -451,13 +551,13 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
   m.S = 0.5 * (m.S + m.S.transpose());
   const bool scores = times != nullptr && m.nuisance_determined;
   if (scores) {
-    // A = T^-1 C over the states, in V's storage: A_k = L_k^-T (V_k - U_k A_{k+1}).
-    for (int k = n_ - 1; k >= 0; --k) {
-      auto Vk = V_.middleCols(k * ng_, ng_);
-      if (k + 1 < n_)
-        Vk.noalias() -=
-            U_.middleCols(k * kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
-      Vk = L_.middleCols(k * kStateDim, kStateDim).triangularView<Eigen::Lower>().transpose().solve(Vk);
+    // A = T^-1 C over the states, in V's storage: A_m = L_m^-T V_m, then outwards
+    // A_k = L_k^-T (V_k - U_e A_{k+dir}).
+    if (n_ > 0) {
+      const int mid = n_ / 2;
+      auto Vm = V_.middleCols(mid * ng_, ng_);
+      Vm = L_.middleCols<kStateDim>(mid * kStateDim).triangularView<Eigen::Lower>().transpose().solve(Vm);
+      BackSubstitute([&](int k) { return V_.middleCols(k * ng_, ng_); });
     }
     m.score_jacobian.resize(num_rows_, ni);
   }

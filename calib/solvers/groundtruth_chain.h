@@ -18,6 +18,8 @@
 // backward one d_k = L_k^-T (z_k - V_k d_y - U_k d_{k+1}). The same recursion backwards gives
 // A = T^-1 C (A_k = L_k^-T (V_k - U_k A_{k+1})), the nuisance fit of the efficient score
 // (marginal.h). Memory: a few b x b and b x ng blocks per state; time: O(N (b^3 + b^2 ng)).
+// The recursions run from both ends of the chain towards its middle state at once (Factor: a
+// twisted factorisation), on two cores; the middle state's block takes both sides' corrections.
 //
 // The minimiser is Levenberg-Marquardt as Ceres runs it (levenberg_marquardt.h).
 #pragma once
@@ -117,8 +119,21 @@ class ChainSystem {
   bool Evaluate(bool assemble, double* cost);
   template <int M>
   void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r, Partial* eq) const;
+  // States first, first + dir, ... (count of them): one side of the twisted factorisation
+  // (Factor); Edge(k) indexes the off-diagonal block between k and k + dir.
+  struct SideRange {
+    int first, count, dir;
+    int Edge(int k) const { return dir > 0 ? k : k - 1; }
+  };
+  SideRange Side(int side) const;
+  template <typename F>
+  void BothSides(const F& f) const;  // f(0) and f(1), on two threads when there are two cores
+  // One side's block Cholesky towards the middle; s_sum: its sum of V_k^T V_k.
+  bool EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum);
   // The block Cholesky of H + mu diag(H) (clamped); false when not positive definite.
   bool Factor(double mu, bool with_globals);
+  template <typename Blocks>
+  void BackSubstitute(const Blocks& block) const;
   Eigen::VectorXd Step() const;                          // solves (H + mu diag) d = -g with the last factors
   int Column(const BlockUse& u, int first_state) const;  // column of u in EvaluateOne's Jacobian
 

@@ -61,8 +61,6 @@ struct Prior {
   }
 };
 
-constexpr int kStates = 60;
-
 struct Values {
   std::vector<std::array<double, 4>> q;
   std::vector<std::array<double, 12>> s;
@@ -76,13 +74,15 @@ struct Chain {
   ScoreTimes times;
   std::vector<std::vector<double*>> states() {
     std::vector<std::vector<double*>> out;
-    for (int k = 0; k < kStates; ++k) out.push_back({v.q[k].data(), v.s[k].data()});
+    for (size_t k = 0; k < v.q.size(); ++k) out.push_back({v.q[k].data(), v.s[k].data()});
     return out;
   }
 };
 
 // The same data and start every call (seeded), `robust`: a Huber loss on the observations.
-std::unique_ptr<Chain> MakeChain(bool robust) {
+// The factorisation meets in the middle state: even and odd lengths are checked.
+std::unique_ptr<Chain> MakeChain(bool robust, int num_states = 60) {
+  const int kStates = num_states;
   auto c = std::make_unique<Chain>();
   std::mt19937 rng(7);
   std::normal_distribution<double> n01;
@@ -130,7 +130,7 @@ std::unique_ptr<Chain> MakeChain(bool robust) {
 
 double MaxAbsDifference(const Values& a, const Values& b) {
   double d = 0.0;
-  for (int k = 0; k < kStates; ++k) {
+  for (size_t k = 0; k < a.q.size(); ++k) {
     for (int i = 0; i < 4; ++i) d = std::max(d, std::abs(a.q[k][i] - b.q[k][i]));
     for (int i = 0; i < 12; ++i) d = std::max(d, std::abs(a.s[k][i] - b.s[k][i]));
   }
@@ -145,8 +145,9 @@ constexpr double kSolutionTolerance = 1e-4;
 constexpr double kMatrixTolerance = 1e-8;  // relative, information and middle term
 
 TEST(GroundTruthChain, SolveReachesCeresMinimumWithAndWithoutRobustLoss) {
-  for (const bool robust : {false, true}) {
-    auto ours = MakeChain(robust), ceres_chain = MakeChain(robust);
+  for (const auto& [robust, num_states] : {std::pair{false, 60}, std::pair{true, 60}, std::pair{false, 61}}) {
+    SCOPED_TRACE(num_states);
+    auto ours = MakeChain(robust, num_states), ceres_chain = MakeChain(robust, num_states);
     ChainSolveOptions so;
     so.max_iterations = 100;
     so.function_tolerance = 1e-14;
@@ -168,14 +169,7 @@ TEST(GroundTruthChain, SolveReachesCeresMinimumWithAndWithoutRobustLoss) {
   }
 }
 
-TEST(GroundTruthChain, MarginalEqualsMarginaliseOverTheStatesAndTheOtherGlobals) {
-  auto c = MakeChain(false);
-  ChainSolveOptions so;
-  so.max_iterations = 100;
-  ChainSystem chain(c->problem.get(), c->states(), {c->v.y.data(), c->v.z.data()});
-  chain.Solve(so, RunHooks{}, nullptr);
-  std::vector<double*> states;
-  for (const auto& s : c->states()) states.insert(states.end(), s.begin(), s.end());
+void ExpectMarginalEqualsReference(Chain* c, ChainSystem* chain, const std::vector<double*>& states) {
   for (const bool all : {true, false}) {  // interest: both globals, or z with y a nuisance
     std::vector<double*> nuisance = states, interest = {c->v.z.data()};
     if (all) {
@@ -183,7 +177,7 @@ TEST(GroundTruthChain, MarginalEqualsMarginaliseOverTheStatesAndTheOtherGlobals)
     } else {
       nuisance.push_back(c->v.y.data());
     }
-    const MarginalInformation ours = chain.Marginal(interest, &c->times);
+    const MarginalInformation ours = chain->Marginal(interest, &c->times);
     const MarginalInformation ref = Marginalise(c->problem.get(), nuisance, interest, 1, nullptr, &c->times);
     ASSERT_TRUE(ours.nuisance_determined);
     ASSERT_EQ(ours.S.rows(), ref.S.rows());
@@ -193,6 +187,20 @@ TEST(GroundTruthChain, MarginalEqualsMarginaliseOverTheStatesAndTheOtherGlobals)
     EXPECT_LT((ours.residuals - ref.residuals).norm(), kMatrixTolerance * ref.residuals.norm());
     EXPECT_EQ(ours.bandwidth_bins, ref.bandwidth_bins);
     EXPECT_EQ(ours.columns, ref.columns);
+  }
+}
+
+TEST(GroundTruthChain, MarginalEqualsMarginaliseOverTheStatesAndTheOtherGlobals) {
+  for (const int num_states : {60, 61}) {
+    SCOPED_TRACE(num_states);
+    auto c = MakeChain(false, num_states);
+    ChainSolveOptions so;
+    so.max_iterations = 100;
+    ChainSystem chain(c->problem.get(), c->states(), {c->v.y.data(), c->v.z.data()});
+    chain.Solve(so, RunHooks{}, nullptr);
+    std::vector<double*> states;
+    for (const auto& s : c->states()) states.insert(states.end(), s.begin(), s.end());
+    ExpectMarginalEqualsReference(c.get(), &chain, states);
   }
 }
 
