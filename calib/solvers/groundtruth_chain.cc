@@ -83,6 +83,41 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     return s < 0 ? n_ : s;
   };
   std::stable_sort(eval_order_.begin(), eval_order_.end(), [&](int a, int c) { return key(a) < key(c); });
+  ChooseChunks();
+}
+
+// Chunks of kChunk residuals in eval_order_, and which of their states other chunks touch too:
+// sorted by first state, a chunk shares at most the two states at each end of its run with its
+// neighbours, so the states it owns alone are one contiguous range.
+void ChainSystem::ChooseChunks() {
+  const int n_res = static_cast<int>(eval_order_.size());
+  std::vector<int> touches(n_ + 1, 0);  // chunks per state, as a difference array
+  for (int begin = 0; begin < n_res; begin += kChunk) {
+    ChunkRange c{begin, std::min(n_res, begin + kChunk), n_, -1, 0, 0};
+    for (int j = c.begin; j < c.end; ++j) {
+      const Residual& res = residuals_[eval_order_[j]];
+      if (res.first_state < 0) continue;
+      c.first = std::min(c.first, res.first_state);
+      c.last = std::max(c.last, res.first_state + (res.two_states ? 1 : 0));
+    }
+    if (c.last < 0) c.first = 0;  // touches no state: an empty run
+    ++touches[c.first];
+    --touches[c.last + 1];
+    chunks_.push_back(c);
+  }
+  for (int k = 1; k <= n_; ++k) touches[k] += touches[k - 1];
+  for (ChunkRange& c : chunks_) {
+    c.lo_end = c.first;
+    while (c.lo_end <= c.last && touches[c.lo_end] > 1) ++c.lo_end;
+    c.hi_begin = c.last + 1;
+    while (c.hi_begin > c.lo_end && touches[c.hi_begin - 1] > 1) --c.hi_begin;
+    for (int k = c.lo_end; k < c.hi_begin; ++k) {
+      if (touches[k] != 1) throw std::logic_error("ChainSystem: a chunk shares a state inside its run");
+    }
+  }
+  for (int k = 0; k < n_; ++k) {
+    if (touches[k] != 1) common_states_.push_back(k);
+  }
 }
 
 int ChainSystem::Column(const BlockUse& u, int first_state) const {
@@ -145,14 +180,26 @@ bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, Scratch* scrat
   return true;
 }
 
-ChainSystem::Partial::Partial(int first, int last, int ng)
-    : k0(first),
-      num_states(last - first + 1),
-      D(Eigen::MatrixXd::Zero(kStateDim, kStateDim * num_states)),
-      B(Eigen::MatrixXd::Zero(kStateDim, kStateDim * std::max(num_states - 1, 0))),
-      C(Eigen::MatrixXd::Zero(kStateDim, ng * num_states)),
+ChainSystem::Partial::Partial(const ChunkRange& c, int ng)
+    : num_local((c.lo_end - c.first) + (c.last + 1 - c.hi_begin)),
+      D(Eigen::MatrixXd::Zero(kStateDim, kStateDim * num_local)),
+      B(Eigen::MatrixXd::Zero(kStateDim, kStateDim * num_local)),
+      C(Eigen::MatrixXd::Zero(kStateDim, ng * num_local)),
       G(Eigen::MatrixXd::Zero(ng, ng)),
-      g(Eigen::VectorXd::Zero(kStateDim * num_states + ng)) {}
+      g(Eigen::VectorXd::Zero(kStateDim * num_local + ng)) {}
+
+// A state's blocks (B: of its edge to k + 1) in the system when the chunk owns it alone, else
+// in the chunk's partial, at the state's place among the chunk's shared ones.
+ChainSystem::StateBlocks ChainSystem::BlocksOf(const ChunkRange& c, Partial* p, int k) {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  if (k >= c.lo_end && k < c.hi_begin) {
+    return {D_.data() + k * b * b, k + 1 < n_ ? B_.data() + k * b * b : nullptr, C_.data() + k * b * ng,
+            g_.data() + k * b};
+  }
+  const int i = k < c.lo_end ? k - c.first : (c.lo_end - c.first) + (k - c.hi_begin);
+  return {p->D.data() + i * b * b, p->B.data() + i * b * b, p->C.data() + i * b * ng, p->g.data() + i * b};
+}
 
 // The blocks of J^T J and J^T r one residual of M rows touches, in fixed-size products (M the
 // residual's rows: the IMU step's 15 and the tracker's 6 and 3 are compiled, others dynamic),
@@ -160,28 +207,40 @@ ChainSystem::Partial::Partial(int first, int last, int ng)
 // the products.
 template <int M>
 void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, const Eigen::VectorXd& rd,
-                             Partial* eq) const {
+                             const ChunkRange& chunk, Partial* eq) {
   constexpr int b = kStateDim;
+  using Block = Eigen::Map<Eigen::Matrix<double, b, b>>;
+  using Coupling = Eigen::Map<Eigen::Matrix<double, b, Eigen::Dynamic>>;
+  using Gradient = Eigen::Map<Eigen::Matrix<double, b, 1>>;
   const int ng = ng_;
   const int m = static_cast<int>(Jd.rows());
   const Eigen::Matrix<double, M, 1> r = rd;
   const Eigen::Matrix<double, M, b> J0 = Jd.template block<M, b>(0, 0, m, b),
                                     J1 = Jd.template block<M, b>(0, b, m, b);
   const auto Jg = Jd.rightCols(ng);  // a view: a copy of its dynamic columns would allocate per residual
-  const int k = res.first_state - eq->k0;
   if (res.first_state >= 0) {
-    eq->D.middleCols<b>(k * b).noalias() += J0.transpose().lazyProduct(J0);
-    eq->C.middleCols(k * ng, ng).noalias() += J0.transpose().lazyProduct(Jg);
-    eq->g.segment<b>(k * b).noalias() += J0.transpose() * r;
+    const StateBlocks s0 = BlocksOf(chunk, eq, res.first_state);
+    Block(s0.D).noalias() += J0.transpose().lazyProduct(J0);
+    Coupling(s0.C, b, ng).noalias() += J0.transpose().lazyProduct(Jg);
+    Gradient(s0.g).noalias() += J0.transpose() * r;
     if (res.two_states) {
-      eq->D.middleCols<b>((k + 1) * b).noalias() += J1.transpose().lazyProduct(J1);
-      eq->B.middleCols<b>(k * b).noalias() += J0.transpose().lazyProduct(J1);
-      eq->C.middleCols((k + 1) * ng, ng).noalias() += J1.transpose().lazyProduct(Jg);
-      eq->g.segment<b>((k + 1) * b).noalias() += J1.transpose() * r;
+      const StateBlocks s1 = BlocksOf(chunk, eq, res.first_state + 1);
+      Block(s1.D).noalias() += J1.transpose().lazyProduct(J1);
+      Block(s0.B).noalias() += J0.transpose().lazyProduct(J1);
+      Coupling(s1.C, b, ng).noalias() += J1.transpose().lazyProduct(Jg);
+      Gradient(s1.g).noalias() += J1.transpose() * r;
     }
   }
   eq->G.noalias() += Jg.transpose().lazyProduct(Jg);
   eq->g.tail(ng).noalias() += Jg.transpose() * r;
+}
+
+void ChainSystem::ClearState(int k) {
+  constexpr int b = kStateDim;
+  D_.middleCols<b>(k * b).setZero();
+  if (k + 1 < n_) B_.middleCols<b>(k * b).setZero();
+  C_.middleCols(k * ng_, ng_).setZero();
+  g_.segment<b>(k * b).setZero();
 }
 
 bool ChainSystem::Evaluate(bool assemble, double* cost) {
@@ -192,25 +251,27 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
     for (const BlockUse& u : uses_) {
       if (u.manifold != nullptr) u.manifold->PlusJacobian(u.x, plus_.data() + u.plus);
     }
-    D_.setZero(b, b * n_);
-    B_.setZero(b, b * std::max(n_ - 1, 0));
-    C_.setZero(b, ng * n_);
+    // Sized, not cleared: each chunk clears the states it owns alone; this thread those
+    // shared between chunks (or touched by none), before any chunk adds to them.
+    D_.resize(b, b * n_);
+    B_.resize(b, b * std::max(n_ - 1, 0));
+    C_.resize(b, ng * n_);
+    g_.resize(b * n_ + ng);
+    for (const int k : common_states_) ClearState(k);
     G_.setZero(ng, ng);
-    g_.setZero(b * n_ + ng);
+    g_.tail(ng).setZero();
   }
   // The residuals, in the order of their first state (eval_order_), are evaluated and
-  // accumulated in chunks on every core: a chunk's residuals touch a short run of states, so
-  // its share of the normal equations is a small partial system. The partial sums are added on
-  // this thread in the chunks' order (RunOrdered), so the cost and the normal equations are the
-  // same bits whatever the number of threads.
+  // accumulated in chunks on every core: the blocks of the states a chunk owns alone are summed
+  // in place, those of its shared states and the globals' in its own small partial, added on
+  // this thread in the chunks' order (RunOrdered). Either way every block is the same sum in the
+  // same order, so the cost and the normal equations are the same bits whatever the threads.
   struct Chunk {
     bool ok = true;
     double cost = 0.0;
     Partial eq;
   };
-  constexpr int kChunk = 1024;
-  const int n_res = static_cast<int>(eval_order_.size());
-  const int num_chunks = (n_res + kChunk - 1) / kChunk;
+  const int num_chunks = static_cast<int>(chunks_.size());
   const int threads = ResolveThreads(0, num_chunks);
   std::vector<Scratch> scratch(threads);
   *cost = 0.0;
@@ -219,54 +280,52 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
       num_chunks, threads, 2 * threads,
       [&](int i, int worker) {
         Chunk chunk;
-        const int begin = i * kChunk, end = std::min(n_res, begin + kChunk);
+        const ChunkRange& c = chunks_[i];
         Scratch& s = scratch[worker];
         if (assemble) {
-          // States first_state .. first_state + 1 of the chunk's residuals (sorted; those
-          // touching no state come last and use an empty range).
-          int first = n_, last = -1;
-          for (int j = begin; j < end; ++j) {
-            const Residual& res = residuals_[eval_order_[j]];
-            if (res.first_state < 0) continue;
-            first = std::min(first, res.first_state);
-            last = std::max(last, res.first_state + (res.two_states ? 1 : 0));
-          }
-          if (last < 0) first = last = 0;
-          chunk.eq = Partial(first, last, ng);
+          for (int k = c.lo_end; k < c.hi_begin; ++k) ClearState(k);
+          chunk.eq = Partial(c, ng);
         }
-        for (int j = begin; j < end && chunk.ok; ++j) {
+        for (int j = c.begin; j < c.end && chunk.ok; ++j) {
           const Residual& res = residuals_[eval_order_[j]];
-          double c = 0.0;
-          chunk.ok = EvaluateOne(res, assemble, &s, &c, &s.r, &s.J);
-          chunk.cost += c;
+          double e = 0.0;
+          Eigen::VectorXd& r = s.r[res.rows];  // per row count: no reallocation between kinds
+          Eigen::MatrixXd& J = s.J[res.rows];
+          chunk.ok = EvaluateOne(res, assemble, &s, &e, &r, &J);
+          chunk.cost += e;
           if (!chunk.ok || !assemble) continue;
           switch (res.rows) {
             case 15:
-              Accumulate<15>(res, s.J, s.r, &chunk.eq);
+              Accumulate<15>(res, J, r, c, &chunk.eq);
               break;
             case 6:
-              Accumulate<6>(res, s.J, s.r, &chunk.eq);
+              Accumulate<6>(res, J, r, c, &chunk.eq);
               break;
             case 3:
-              Accumulate<3>(res, s.J, s.r, &chunk.eq);
+              Accumulate<3>(res, J, r, c, &chunk.eq);
               break;
             default:
-              Accumulate<Eigen::Dynamic>(res, s.J, s.r, &chunk.eq);
+              Accumulate<Eigen::Dynamic>(res, J, r, c, &chunk.eq);
           }
         }
         return chunk;
       },
-      [&](int, Chunk&& chunk) {
+      [&](int i, Chunk&& chunk) {
         if (!chunk.ok) return ok = false;
         *cost += chunk.cost;
         if (!assemble) return true;
-        const Partial& eq = chunk.eq;
-        const int k0 = eq.k0, nk = eq.num_states;
-        D_.middleCols(k0 * b, nk * b) += eq.D;
-        if (nk > 1) B_.middleCols(k0 * b, (nk - 1) * b) += eq.B;
-        C_.middleCols(k0 * ng, nk * ng) += eq.C;
+        const ChunkRange& c = chunks_[i];
+        Partial& eq = chunk.eq;
+        int local = 0;
+        for (int k = c.first; k <= c.last; ++k) {
+          if (k >= c.lo_end && k < c.hi_begin) continue;
+          D_.middleCols<b>(k * b) += eq.D.middleCols<b>(local * b);
+          if (k + 1 < n_) B_.middleCols<b>(k * b) += eq.B.middleCols<b>(local * b);
+          C_.middleCols(k * ng, ng) += eq.C.middleCols(local * ng, ng);
+          g_.segment<b>(k * b) += eq.g.segment<b>(local * b);
+          ++local;
+        }
         G_ += eq.G;
-        g_.segment(k0 * b, nk * b) += eq.g.head(nk * b);
         g_.tail(ng) += eq.g.tail(ng);
         return true;
       });
@@ -566,12 +625,13 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
   B_.resize(0, 0);
   L_.resize(0, 0);
   m.residuals.resize(num_rows_);
-  Eigen::VectorXd r;
-  Eigen::MatrixXd J, Je;
+  Eigen::MatrixXd Je;
   Scratch scratch;
   int row = 0;
   for (const Residual& res : residuals_) {
     double c = 0.0;
+    Eigen::VectorXd& r = scratch.r[res.rows];
+    Eigen::MatrixXd& J = scratch.J[res.rows];
     if (!EvaluateOne(res, scores, &scratch, &c, &r, &J))
       throw std::runtime_error("ChainSystem::Marginal: residual not finite");
     m.residuals.segment(row, res.rows) = r;

@@ -24,6 +24,7 @@
 // The minimiser is Levenberg-Marquardt as Ceres runs it (levenberg_marquardt.h).
 #pragma once
 
+#include <map>
 #include <string>
 #include <vector>
 
@@ -95,21 +96,33 @@ class ChainSystem {
     int first_state;  // lowest state touched (-1: none)
     bool two_states;  // also first_state + 1
   };
-  // A worker's buffers for one residual's ambient Jacobians.
+  // A worker's buffers for one residual's ambient Jacobians, and its corrected residual and
+  // tangent Jacobian by row count.
   struct Scratch {
     std::vector<double> values;
     std::vector<double*> pointers;
-    Eigen::VectorXd r;
-    Eigen::MatrixXd J;
+    std::map<int, Eigen::VectorXd> r;
+    std::map<int, Eigen::MatrixXd> J;
   };
-  // The normal equations' blocks of states k0 .. k0 + num_states - 1 and of the globals (g:
-  // those states' gradient, then the globals').
+  // A run of kChunk residuals of eval_order_ [begin, end) touching states first .. last (none:
+  // last < first); it owns states [lo_end, hi_begin) alone, the others it shares with the
+  // chunks beside it.
+  static constexpr int kChunk = 1024;
+  struct ChunkRange {
+    int begin, end, first, last, lo_end, hi_begin;
+  };
+  // A chunk's blocks of its shared states (in their order) and of the globals (g: those
+  // states' gradient, then the globals').
   struct Partial {
     Partial() = default;
-    Partial(int first, int last, int ng);
-    int k0 = 0, num_states = 0;
+    Partial(const ChunkRange& c, int ng);
+    int num_local = 0;
     Eigen::MatrixXd D, B, C, G;
     Eigen::VectorXd g;
+  };
+  // Where a residual's products for state k go (column-major blocks): D_k, B_k, C_k, g_k.
+  struct StateBlocks {
+    double *D, *B, *C, *g;
   };
   // One residual: corrected residual r (rows) and tangent Jacobian over its own columns
   // (states first_state, first_state + 1, then the globals), false when it cannot be evaluated.
@@ -117,8 +130,12 @@ class ChainSystem {
                    Eigen::MatrixXd* J) const;
   // The cost (and, with `assemble`, D, B, C, G and the gradient); false when not finite.
   bool Evaluate(bool assemble, double* cost);
+  void ChooseChunks();
+  void ClearState(int k);
+  StateBlocks BlocksOf(const ChunkRange& c, Partial* p, int k);
   template <int M>
-  void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r, Partial* eq) const;
+  void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r,
+                  const ChunkRange& chunk, Partial* eq);
   // States first, first + dir, ... (count of them): one side of the twisted factorisation
   // (Factor); Edge(k) indexes the off-diagonal block between k and k + dir.
   struct SideRange {
@@ -140,9 +157,11 @@ class ChainSystem {
   ceres::Problem* problem_;
   std::vector<BlockUse> uses_;  // every free block: states first (state-major), then globals
   std::vector<Residual> residuals_;
-  std::vector<int> eval_order_;   // residuals_ by first state: chunks touch short runs of states
-  std::vector<double> plus_;      // PlusJacobians at the values of the last assembling Evaluate
-  size_t max_jacobian_size_ = 0;  // of one residual, ambient: a Scratch's size
+  std::vector<int> eval_order_;  // residuals_ by first state: chunks touch short runs of states
+  std::vector<ChunkRange> chunks_;
+  std::vector<int> common_states_;  // states no chunk owns alone (shared, or touched by none)
+  std::vector<double> plus_;        // PlusJacobians at the values of the last assembling Evaluate
+  size_t max_jacobian_size_ = 0;    // of one residual, ambient: a Scratch's size
   int n_ = 0, ng_ = 0;
   int num_rows_ = 0;
   // Normal equations (stored state after state: D_k at columns k b, B_k likewise, C_k b x ng).
