@@ -8,6 +8,7 @@
 #include "calib/core/gaps.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
+#include "calib/core/thread_pool.h"
 
 namespace eurocalib::solvers::groundtruth {
 namespace {
@@ -167,9 +168,21 @@ double PositionScore(const Signals& s, double lag) {
   return sst > 0 ? 1.0 - ssr / sst : -1.0;
 }
 
-// Score of one lag (t_imu = t_tracker + lag), higher is better.
-double Score(const Signals& s, bool pose, double lag) {
-  return pose ? PoseScore(s, lag) : PositionScore(s, lag);
+// Score of each lag (t_imu = t_tracker + lag), higher is better; the lags on every core (each
+// score is one pass over the signals, computed alone: the same whatever the threads).
+std::vector<double> Scores(const Signals& s, bool pose, const std::vector<double>& lags) {
+  std::vector<double> scores(lags.size());
+  constexpr int kPerJob = 8;
+  const int jobs = static_cast<int>((lags.size() + kPerJob - 1) / kPerJob);
+  RunOrdered<bool>(
+      jobs, 0, 2 * jobs,
+      [&](int j, int) {
+        for (size_t i = j * kPerJob; i < std::min(lags.size(), (j + 1) * size_t{kPerJob}); ++i)
+          scores[i] = pose ? PoseScore(s, lags[i]) : PositionScore(s, lags[i]);
+        return true;
+      },
+      [](int, bool&&) { return true; }, Caller::kWorks);
+  return scores;
 }
 
 }  // namespace
@@ -228,12 +241,11 @@ OffsetSearch SearchOffset(const Signals& s, bool pose, const GroundTruthOptions&
   OffsetSearch r;
   const double step = opt.search_coarse_step_s;
   const int n = static_cast<int>(std::ceil(opt.search_range_s / step));
-  int best = -1;
-  for (int i = -n; i <= n; ++i) {
-    r.coarse_lag_s.push_back(i * step);
-    r.coarse_score.push_back(Score(s, pose, i * step));
-    if (best < 0 || r.coarse_score.back() > r.coarse_score[best])
-      best = static_cast<int>(r.coarse_score.size()) - 1;
+  for (int i = -n; i <= n; ++i) r.coarse_lag_s.push_back(i * step);
+  r.coarse_score = Scores(s, pose, r.coarse_lag_s);
+  int best = 0;
+  for (size_t i = 1; i < r.coarse_score.size(); ++i) {
+    if (r.coarse_score[i] > r.coarse_score[best]) best = static_cast<int>(i);
   }
   const double coarse_best = r.coarse_lag_s[best];
   // Ambiguity: the best other local maximum of the coarse curve (a periodic motion has several).
@@ -246,11 +258,11 @@ OffsetSearch SearchOffset(const Signals& s, bool pose, const GroundTruthOptions&
     }
   }
   const double fine = step / 20.0;
+  for (int i = -40; i <= 40; ++i) r.fine_lag_s.push_back(coarse_best + i * fine);
+  r.fine_score = Scores(s, pose, r.fine_lag_s);
   int fbest = 0;
-  for (int i = -40; i <= 40; ++i) {
-    r.fine_lag_s.push_back(coarse_best + i * fine);
-    r.fine_score.push_back(Score(s, pose, r.fine_lag_s.back()));
-    if (r.fine_score.back() > r.fine_score[fbest]) fbest = static_cast<int>(r.fine_score.size()) - 1;
+  for (size_t i = 1; i < r.fine_score.size(); ++i) {
+    if (r.fine_score[i] > r.fine_score[fbest]) fbest = static_cast<int>(i);
   }
   r.best_lag_s = r.fine_lag_s[fbest];
   r.best_score = r.fine_score[fbest];
