@@ -370,6 +370,7 @@ bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum) {
   *s_sum = Eigen::MatrixXd::Zero(ng, ng);
   Block Dk, Up;
   Eigen::Matrix<double, b, Eigen::Dynamic> Ck(b, ng), Vk(b, ng);
+  Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, b + ng);
   for (int i = 0; i < r.count; ++i) {
     const int k = r.first + i * r.dir;
     Dk = D_.middleCols<b>(k * b);
@@ -379,17 +380,24 @@ bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum) {
       Dk.noalias() -= Up.transpose().lazyProduct(Up);
       Ck.noalias() -= Up.transpose().lazyProduct(Vk);
     }
-    const Eigen::LLT<Block> llt(Dk);
-    if (llt.info() != Eigen::Success) return false;
-    L_.middleCols<b>(k * b) = llt.matrixL();
+    if (Eigen::LLT<Eigen::Ref<Block>>(Dk).info() != Eigen::Success) return false;  // L_k in Dk's lower part
+    L_.middleCols<b>(k * b) = Dk;
+    // [U_k V_k] = L_k^-1 [H_{k,k+dir} C_k] by forward substitution on the rows of one row-major
+    // block: Eigen's triangular solves of these small systems cost twice as much.
     const int e = r.Edge(k);
     if (r.dir > 0) {
-      Up = llt.matrixL().solve(B_.middleCols<b>(e * b));
+      X.leftCols<b>() = B_.middleCols<b>(e * b);
     } else {
-      Up = llt.matrixL().solve(B_.middleCols<b>(e * b).transpose());
+      X.leftCols<b>() = B_.middleCols<b>(e * b).transpose();
     }
+    X.rightCols(ng) = Ck;
+    for (int c = 0; c < b; ++c) {
+      X.row(c) *= 1.0 / Dk(c, c);
+      for (int j = c + 1; j < b; ++j) X.row(j) -= Dk(j, c) * X.row(c);
+    }
+    Up = X.leftCols<b>();
+    Vk = X.rightCols(ng);
     U_.middleCols<b>(e * b) = Up;
-    Vk = llt.matrixL().solve(Ck);
     V_.middleCols(k * ng, ng) = Vk;
     s_sum->noalias() += Vk.transpose().lazyProduct(Vk);
   }
