@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <type_traits>
 #include <unordered_map>
 
 #include <ceres/cost_function.h>
@@ -362,6 +363,16 @@ void ChainSystem::BothSides(const F& f) const {
       [](int, bool&&) { return true; }, Caller::kWorks);
 }
 
+// X <- L^-1 X, L the lower triangle of `lower` (b x b), by row operations on a row-major X:
+// Eigen's triangular solves of these small systems cost twice as much.
+template <typename Lower, typename Rows>
+void ForwardSubstitute(const Lower& lower, Rows* X) {
+  for (int c = 0; c < ChainSystem::kStateDim; ++c) {
+    X->row(c) *= 1.0 / lower(c, c);
+    for (int j = c + 1; j < ChainSystem::kStateDim; ++j) X->row(j) -= lower(j, c) * X->row(c);
+  }
+}
+
 bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum) {
   constexpr int b = kStateDim;
   const int ng = ng_;
@@ -370,7 +381,7 @@ bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum) {
   *s_sum = Eigen::MatrixXd::Zero(ng, ng);
   Block Dk, Up;
   Eigen::Matrix<double, b, Eigen::Dynamic> Ck(b, ng), Vk(b, ng);
-  Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, b + ng);
+  Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, b + ng + b);
   for (int i = 0; i < r.count; ++i) {
     const int k = r.first + i * r.dir;
     Dk = D_.middleCols<b>(k * b);
@@ -381,24 +392,21 @@ bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum) {
       Ck.noalias() -= Up.transpose().lazyProduct(Vk);
     }
     if (Eigen::LLT<Eigen::Ref<Block>>(Dk).info() != Eigen::Success) return false;  // L_k in Dk's lower part
-    L_.middleCols<b>(k * b) = Dk;
-    // [U_k V_k] = L_k^-1 [H_{k,k+dir} C_k] by forward substitution on the rows of one row-major
-    // block: Eigen's triangular solves of these small systems cost twice as much.
+    // [U_k V_k L_k^-1] = L_k^-1 [H_{k,k+dir} C_k I].
     const int e = r.Edge(k);
     if (r.dir > 0) {
       X.leftCols<b>() = B_.middleCols<b>(e * b);
     } else {
       X.leftCols<b>() = B_.middleCols<b>(e * b).transpose();
     }
-    X.rightCols(ng) = Ck;
-    for (int c = 0; c < b; ++c) {
-      X.row(c) *= 1.0 / Dk(c, c);
-      for (int j = c + 1; j < b; ++j) X.row(j) -= Dk(j, c) * X.row(c);
-    }
+    X.middleCols(b, ng) = Ck;
+    X.rightCols<b>().setIdentity();
+    ForwardSubstitute(Dk, &X);
     Up = X.leftCols<b>();
-    Vk = X.rightCols(ng);
+    Vk = X.middleCols(b, ng);
     U_.middleCols<b>(e * b) = Up;
     V_.middleCols(k * ng, ng) = Vk;
+    Linv_.middleCols<b>(k * b) = X.rightCols<b>();
     s_sum->noalias() += Vk.transpose().lazyProduct(Vk);
   }
   return true;
@@ -408,7 +416,7 @@ bool ChainSystem::Factor(double mu, bool with_globals) {
   constexpr int b = kStateDim;
   const int ng = ng_;
   using Block = Eigen::Matrix<double, b, b>;
-  L_.resize(b, b * n_);
+  Linv_.resize(b, b * n_);
   U_.resize(b, b * std::max(n_ - 1, 0));
   V_.resize(b, ng * n_);
   S_ = G_;
@@ -427,11 +435,13 @@ bool ChainSystem::Factor(double mu, bool with_globals) {
       Dm.noalias() -= Uk.transpose().lazyProduct(Uk);
       Cm.noalias() -= Uk.transpose().lazyProduct(V_.middleCols(k * ng, ng));
     }
-    const Eigen::LLT<Block> llt(Dm);
-    if (llt.info() != Eigen::Success) return false;
-    L_.middleCols<b>(m * b) = llt.matrixL();
-    const Eigen::MatrixXd Vm = llt.matrixL().solve(Cm);
+    if (Eigen::LLT<Eigen::Ref<Block>>(Dm).info() != Eigen::Success) return false;
+    Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, ng + b);
+    X << Cm, Block::Identity();
+    ForwardSubstitute(Dm, &X);
+    const Eigen::MatrixXd Vm = X.leftCols(ng);
     V_.middleCols(m * ng, ng) = Vm;
+    Linv_.middleCols<b>(m * b) = X.rightCols<b>();
     S_ -= s_sum[0] + s_sum[1];
     S_.noalias() -= Vm.transpose() * Vm;
   }
@@ -447,11 +457,12 @@ void ChainSystem::BackSubstitute(const Blocks& block) const {
   constexpr int b = kStateDim;
   BothSides([&](int side) {
     const SideRange r = Side(side);
+    typename std::decay_t<decltype(block(0))>::PlainObject w;
     for (int i = r.count - 1; i >= 0; --i) {
       const int k = r.first + i * r.dir;
-      auto xk = block(k);
-      xk.noalias() -= U_.middleCols<b>(r.Edge(k) * b).lazyProduct(block(k + r.dir));
-      xk = L_.middleCols<b>(k * b).template triangularView<Eigen::Lower>().transpose().solve(xk);
+      w = block(k);
+      w.noalias() -= U_.middleCols<b>(r.Edge(k) * b).lazyProduct(block(k + r.dir));
+      block(k).noalias() = Linv_.middleCols<b>(k * b).transpose().lazyProduct(w);
     }
   });
 }
@@ -477,7 +488,7 @@ Eigen::VectorXd ChainSystem::Step() const {
           const int p = k - r.dir;
           zk.noalias() -= U_.middleCols<b>(r.Edge(p) * b).transpose() * z.segment<b>(p * b);
         }
-        z.segment<b>(k * b) = L_.middleCols<b>(k * b).triangularView<Eigen::Lower>().solve(zk);
+        z.segment<b>(k * b).noalias() = Linv_.middleCols<b>(k * b).lazyProduct(zk);
         ry_side[side].noalias() += V_.middleCols(k * ng, ng).transpose() * z.segment<b>(k * b);
       }
     });
@@ -486,7 +497,7 @@ Eigen::VectorXd ChainSystem::Step() const {
       if (k >= 0 && k < n_)
         zm.noalias() -= U_.middleCols<b>(std::min(k, m) * b).transpose() * z.segment<b>(k * b);
     }
-    z.segment<b>(m * b) = L_.middleCols<b>(m * b).triangularView<Eigen::Lower>().solve(zm);
+    z.segment<b>(m * b).noalias() = Linv_.middleCols<b>(m * b).lazyProduct(zm);
     ry -= ry_side[0] + ry_side[1];
     ry.noalias() -= V_.middleCols(m * ng, ng).transpose() * z.segment<b>(m * b);
   }
@@ -495,10 +506,17 @@ Eigen::VectorXd ChainSystem::Step() const {
   if (n_ > 0) {
     // d_k = L_k^-T (z_k - V_k d_y - U_e d_{k+dir}), from d_m = L_m^-T (z_m - V_m d_y) outwards.
     if (ng > 0) {
-      for (int k = 0; k < n_; ++k) z.segment<b>(k * b).noalias() -= V_.middleCols(k * ng, ng) * dy;
+      BothSides([&](int side) {
+        const SideRange r = Side(side);
+        for (int i = 0; i < r.count; ++i) {
+          const int k = r.first + i * r.dir;
+          z.segment<b>(k * b).noalias() -= V_.middleCols(k * ng, ng) * dy;
+        }
+      });
+      z.segment<b>(m * b).noalias() -= V_.middleCols(m * ng, ng) * dy;
     }
-    z.segment<b>(m * b) =
-        L_.middleCols<b>(m * b).triangularView<Eigen::Lower>().transpose().solve(z.segment<b>(m * b));
+    const Eigen::Matrix<double, b, 1> wm = z.segment<b>(m * b);
+    z.segment<b>(m * b).noalias() = Linv_.middleCols<b>(m * b).transpose().lazyProduct(wm);
     BackSubstitute([&](int k) { return z.segment<b>(k * b); });
   }
   return d;
@@ -623,7 +641,7 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
     if (n_ > 0) {
       const int mid = n_ / 2;
       auto Vm = V_.middleCols(mid * ng_, ng_);
-      Vm = L_.middleCols<kStateDim>(mid * kStateDim).triangularView<Eigen::Lower>().transpose().solve(Vm);
+      Vm = Linv_.middleCols<kStateDim>(mid * kStateDim).transpose() * Vm;
       BackSubstitute([&](int k) { return V_.middleCols(k * ng_, ng_); });
     }
     m.score_jacobian.resize(num_rows_, ni);
@@ -631,7 +649,7 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
   // Release the normal equations before the rows x interest matrix fills.
   D_.resize(0, 0);
   B_.resize(0, 0);
-  L_.resize(0, 0);
+  Linv_.resize(0, 0);
   m.residuals.resize(num_rows_);
   Eigen::MatrixXd Je;
   Scratch scratch;

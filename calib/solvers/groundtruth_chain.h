@@ -168,8 +168,8 @@ class ChainSystem {
   Eigen::MatrixXd D_, B_, C_, G_;
   Eigen::VectorXd g_;  // gradient J^T r, states then globals
   Eigen::VectorXd diag_;
-  // Factors of the last Factor() call.
-  Eigen::MatrixXd L_, U_, V_, S_;
+  // Factors of the last Factor() call (L_k^-1, lower triangular, in Linv_).
+  Eigen::MatrixXd Linv_, U_, V_, S_;
 };
 
 }  // namespace eurocalib::solvers::groundtruth

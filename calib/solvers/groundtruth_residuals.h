@@ -185,16 +185,21 @@ class ImuStepGravityAnalytic : public ceres::SizedCostFunction<15, 4, 12, 4, 12,
       Eigen::Map<Eigen::Matrix<double, 15, M::ColsAtCompileTime, Eigen::RowMajor>> j(out);
       j = m;
     };
+    // Coefficient-based products (lazyProduct): at these sizes Eigen's blocked GEMM spends more
+    // on packing than on the products.
     auto rotation = [&](const Eigen::Matrix<double, 15, 3>& jt, const Eigen::Quaterniond& q, double* out) {
-      put(out, W * jt * RotationTangentToAmbient(q));
+      const Eigen::Matrix<double, 15, 3> wj = W.lazyProduct(jt);
+      put(out, wj.lazyProduct(RotationTangentToAmbient(q)));
     };
     if (jacobians[0] != nullptr) rotation(j_q0, q0, jacobians[0]);
-    if (jacobians[1] != nullptr) put(jacobians[1], W * j_s0);
+    if (jacobians[1] != nullptr) put(jacobians[1], W.lazyProduct(j_s0));
     if (jacobians[2] != nullptr) rotation(j_q1, q1, jacobians[2]);
-    if (jacobians[3] != nullptr) put(jacobians[3], W * j_s1);
-    if (jacobians[4] != nullptr) put(jacobians[4], W * j_g * GravityDirectionJacobian(qg) * (g0_ + x[5][0]));
+    if (jacobians[3] != nullptr) put(jacobians[3], W.lazyProduct(j_s1));
+    const Eigen::Matrix<double, 15, 3> wg = W.lazyProduct(j_g);
+    if (jacobians[4] != nullptr)
+      put(jacobians[4], wg.lazyProduct(GravityDirectionJacobian(qg)) * (g0_ + x[5][0]));
     if (jacobians[5] != nullptr) {
-      const Eigen::Matrix<double, 15, 1> jd = W * j_g * (qg * Vector3d(0.0, 0.0, -1.0));
+      const Eigen::Matrix<double, 15, 1> jd = wg * (qg * Vector3d(0.0, 0.0, -1.0));
       std::copy(jd.data(), jd.data() + 15, jacobians[5]);
     }
     return true;
