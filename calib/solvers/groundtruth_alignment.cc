@@ -116,6 +116,7 @@ class Solver {
   void InitialiseOffset();
   std::vector<int> Associate() const;
   BuiltProblem BuildProblem(bool robust, const std::vector<int>& state_of_sample);
+  void Rebuild(bool robust);
   void Solve(int max_iterations, double function_tolerance);
   TrackerErrors Errors() const;
   void SolveRounds();
@@ -168,9 +169,10 @@ class Solver {
   std::vector<int> state_of_sample_;                      // association of the last problem (-1: none)
   BuiltProblem built_;
   groundtruth::ChainSummary summary_;
-  bool with_matrices_ = false;      // the IMU matrices are parameter blocks of the problem
-  bool estimate_matrices_ = false;  // ... and free (else held at identity)
-  bool gravity_free_ = false;       // dg estimated (else held at 0: |g| = gravity_magnitude)
+  groundtruth::ChainStorage storage_;  // reused by every ChainSystem of the run
+  bool with_matrices_ = false;         // the IMU matrices are parameter blocks of the problem
+  bool estimate_matrices_ = false;     // ... and free (else held at identity)
+  bool gravity_free_ = false;          // dg estimated (else held at 0: |g| = gravity_magnitude)
 };
 
 GroundTruthResult Solver::Run() {
@@ -530,6 +532,13 @@ BuiltProblem Solver::BuildProblem(bool robust, const std::vector<int>& state_of_
   return b;
 }
 
+// built_ for the current states and association; the old problem is released first, so that two
+// problems are never held at once (with storage_, the run's peak memory).
+void Solver::Rebuild(bool robust) {
+  built_ = BuiltProblem();
+  built_ = BuildProblem(robust, state_of_sample_);
+}
+
 // The time of every residual row of `b`, in Ceres' row order, for the correlation-robust
 // covariance: bins of one IMU period; each state touches the rows of two IMU steps and its
 // tracker samples, so a window of a few bins already spans a nuisance block's support.
@@ -561,7 +570,7 @@ void Solver::Solve(int max_iterations, double function_tolerance) {
   so.function_tolerance = function_tolerance;
   so.initial_trust_region_radius = 1e10;
   groundtruth::ChainSystem chain(built_.problem.get(), StateBlocks(*built_.problem),
-                                 GlobalBlocks(estimate_matrices_));
+                                 GlobalBlocks(estimate_matrices_), &storage_);
   summary_ = chain.Solve(so, hooks_, &timer_.current());
   res_.num_iterations += summary_.iterations;
 }
@@ -590,7 +599,7 @@ TrackerErrors Solver::Errors() const {
 void Solver::SolveRounds() {
   timer_.Begin(kStages[4]);
   state_of_sample_ = Associate();
-  built_ = BuildProblem(/*robust=*/true, state_of_sample_);
+  Rebuild(/*robust=*/true);
   Solve(opt_.max_iterations, 1e-6);
   timer_.Begin(kStages[5]);
   Reweight(/*gate=*/true);
@@ -620,7 +629,7 @@ void Solver::Reweight(bool gate) {
       if (!tracker_used_[j]) before[j] = -1;
     }
     state_of_sample_ = Associate();
-    built_ = BuildProblem(/*robust=*/false, state_of_sample_);
+    Rebuild(/*robust=*/false);
     if (round > 0 && before == state_of_sample_) break;
     Solve(opt_.max_iterations, 1e-9);
   }
@@ -679,7 +688,7 @@ void Solver::ChooseImuModel() {
   summary_ = summary;
   with_matrices_ = estimate_matrices_ = false;
   gravity_free_ = opt_.estimate_gravity_magnitude;
-  built_ = BuildProblem(/*robust=*/false, state_of_sample_);
+  Rebuild(/*robust=*/false);
   sel.reason += "; the scale-misalignment refit is implausible (" + why + "), so the calibrated fit is kept";
   res_.trust.Warn(
       "the score test rejects the calibrated IMU model, but a scale-misalignment refit does not explain "
@@ -726,7 +735,8 @@ void Solver::ScoreTest() {
   BuiltProblem b = BuildProblem(/*robust=*/false, state_of_sample_);
   with_matrices_ = estimate_matrices_ = false;
   const ScoreTimes times = Times(b);
-  groundtruth::ChainSystem chain(b.problem.get(), StateBlocks(*b.problem), GlobalBlocks(/*matrices=*/true));
+  groundtruth::ChainSystem chain(b.problem.get(), StateBlocks(*b.problem), GlobalBlocks(/*matrices=*/true),
+                                 &storage_);
   const MarginalInformation m = chain.Marginal({x_.mg.data(), x_.ma.data()}, &times);
   std::vector<double> undetermined;
   const Eigen::MatrixXd c = InverseInformation(m.S, &undetermined);
@@ -887,7 +897,7 @@ std::vector<double*> Solver::GlobalBlocks(bool matrices) {
 void Solver::Covariance() {
   const std::vector<double*> blocks = GlobalBlocks(estimate_matrices_);
   const ScoreTimes times = Times(built_);
-  groundtruth::ChainSystem chain(built_.problem.get(), StateBlocks(*built_.problem), blocks);
+  groundtruth::ChainSystem chain(built_.problem.get(), StateBlocks(*built_.problem), blocks, &storage_);
   const MarginalInformation m = chain.Marginal(blocks, &times);
   std::vector<double> undetermined;
   const Eigen::MatrixXd c_white = InverseInformation(m.S, &undetermined);

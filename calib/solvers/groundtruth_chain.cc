@@ -18,8 +18,9 @@ namespace eurocalib::solvers::groundtruth {
 using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double*>> states,
-                         std::vector<double*> globals)
-    : problem_(problem), n_(static_cast<int>(states.size())) {
+                         std::vector<double*> globals, ChainStorage* storage)
+    : problem_(problem), storage_(storage), n_(static_cast<int>(states.size())) {
+  SwapStorage();
   std::unordered_map<const double*, int> index;
   auto add = [&](double* x, int state, int column) {
     const int tangent = problem->ParameterBlockTangentSize(x);
@@ -119,6 +120,18 @@ void ChainSystem::ChooseChunks() {
   for (int k = 0; k < n_; ++k) {
     if (touches[k] != 1) common_states_.push_back(k);
   }
+}
+
+ChainSystem::~ChainSystem() { SwapStorage(); }
+
+void ChainSystem::SwapStorage() {
+  if (storage_ == nullptr) return;
+  D_.swap(storage_->D);
+  B_.swap(storage_->B);
+  C_.swap(storage_->C);
+  Linv_.swap(storage_->Linv);
+  U_.swap(storage_->U);
+  V_.swap(storage_->V);
 }
 
 int ChainSystem::Column(const BlockUse& u, int first_state) const {

@@ -39,6 +39,11 @@ namespace eurocalib::solvers::groundtruth {
 
 using ChainSolveOptions = LevenbergMarquardtOptions;
 
+// A ChainSystem's normal equations and factors, kept between the systems of one run.
+struct ChainStorage {
+  Eigen::MatrixXd D, B, C, Linv, U, V;
+};
+
 struct ChainSummary {
   int iterations = 0;  // as Ceres counts them: iteration 0 is the initial point (not counted here)
   double initial_cost = 0.0, final_cost = 0.0;
@@ -55,8 +60,13 @@ class ChainSystem {
   // states[k]: the blocks of state k (the same tangent sizes for every state); globals: the
   // other free blocks, in column order. Every other block of the problem must be constant.
   // Throws std::logic_error when a residual does not fit the chain (states further apart).
-  ChainSystem(ceres::Problem* problem, std::vector<std::vector<double*>> states,
-              std::vector<double*> globals);
+  // storage: the large matrices, handed from one ChainSystem to the next of the same chain (a
+  // fresh system's first touches of its ~10^8 bytes are a tenth of a solve), or nullptr.
+  ChainSystem(ceres::Problem* problem, std::vector<std::vector<double*>> states, std::vector<double*> globals,
+              ChainStorage* storage = nullptr);
+  ~ChainSystem();
+  ChainSystem(const ChainSystem&) = delete;
+  ChainSystem& operator=(const ChainSystem&) = delete;
 
   // Levenberg-Marquardt from the blocks' current values (left at the best point). Reports every
   // iteration (0: the start) as progress of `stage` and polls the interrupt (throws Interrupted).
@@ -130,6 +140,7 @@ class ChainSystem {
                    Eigen::MatrixXd* J) const;
   // The cost (and, with `assemble`, D, B, C, G and the gradient); false when not finite.
   bool Evaluate(bool assemble, double* cost);
+  void SwapStorage();
   void ChooseChunks();
   void ClearState(int k);
   StateBlocks BlocksOf(const ChunkRange& c, Partial* p, int k);
@@ -155,6 +166,7 @@ class ChainSystem {
   int Column(const BlockUse& u, int first_state) const;  // column of u in EvaluateOne's Jacobian
 
   ceres::Problem* problem_;
+  ChainStorage* storage_;
   std::vector<BlockUse> uses_;  // every free block: states first (state-major), then globals
   std::vector<Residual> residuals_;
   std::vector<int> eval_order_;  // residuals_ by first state: chunks touch short runs of states
