@@ -73,6 +73,20 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     if (hi - r.first_state > 1)
       throw std::logic_error("ChainSystem: a residual spans non-consecutive states");
     r.two_states = r.first_state >= 0 && hi > r.first_state;
+    for (const int use : r.use) {
+      if (use < 0) {
+        r.column.push_back(-1);
+        continue;
+      }
+      const BlockUse& u = uses_[use];
+      if (u.state >= 0) {
+        r.column.push_back((u.state - r.first_state) * kStateDim + u.column);
+      } else {
+        r.column.push_back(2 * kStateDim + r.num_global_columns);
+        r.globals.push_back({u.column, r.num_global_columns, u.tangent});
+        r.num_global_columns += u.tangent;
+      }
+    }
     num_rows_ += r.rows;
     residuals_.push_back(std::move(r));
   }
@@ -134,10 +148,6 @@ void ChainSystem::SwapStorage() {
   V_.swap(storage_->V);
 }
 
-int ChainSystem::Column(const BlockUse& u, int first_state) const {
-  return u.state < 0 ? 2 * kStateDim + u.column : (u.state - first_state) * kStateDim + u.column;
-}
-
 bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, Scratch* scratch, double* cost,
                               Eigen::VectorXd* r, Eigen::MatrixXd* J) const {
   const int m = res.rows;
@@ -160,11 +170,11 @@ bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, Scratch* scrat
   *cost = 0.5 * rho[0];
   if (!std::isfinite(*cost)) return false;
   if (jacobian) {
-    J->setZero(m, 2 * kStateDim + ng_);
+    J->setZero(m, 2 * kStateDim + res.num_global_columns);
     for (size_t p = 0; p < np; ++p) {
       if (res.use[p] < 0) continue;
       const BlockUse& u = uses_[res.use[p]];
-      auto cols = J->middleCols(Column(u, res.first_state), u.tangent);
+      auto cols = J->middleCols(res.column[p], u.tangent);
       const Eigen::Map<const RowMajorMatrix> ja(jp[p], m, u.ambient);
       if (u.manifold != nullptr) {
         cols.noalias() =
@@ -219,6 +229,7 @@ ChainSystem::StateBlocks ChainSystem::BlocksOf(const ChunkRange& c, Partial* p, 
 // residual's rows: the IMU step's 15 and the tracker's 6 and 3 are compiled, others dynamic),
 // coefficient-based (lazyProduct): at 15 x 15 Eigen's blocked GEMM spends more on packing than on
 // the products.
+// D_k holds its lower triangle only: the factorisation reads nothing else.
 template <int M>
 void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, const Eigen::VectorXd& rd,
                              const ChunkRange& chunk, Partial* eq) {
@@ -231,22 +242,30 @@ void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, con
   const Eigen::Matrix<double, M, 1> r = rd;
   const Eigen::Matrix<double, M, b> J0 = Jd.template block<M, b>(0, 0, m, b),
                                     J1 = Jd.template block<M, b>(0, b, m, b);
-  const auto Jg = Jd.rightCols(ng);  // a view: a copy of its dynamic columns would allocate per residual
+  // Views of the global blocks' columns: a copy of dynamic columns would allocate per residual.
+  auto jg = [&](const std::array<int, 3>& g) { return Jd.middleCols(2 * b + g[1], g[2]); };
   if (res.first_state >= 0) {
     const StateBlocks s0 = BlocksOf(chunk, eq, res.first_state);
-    Block(s0.D).noalias() += J0.transpose().lazyProduct(J0);
-    Coupling(s0.C, b, ng).noalias() += J0.transpose().lazyProduct(Jg);
+    Block(s0.D).triangularView<Eigen::Lower>() += J0.transpose().lazyProduct(J0);
+    Coupling c0(s0.C, b, ng);
+    for (const auto& g : res.globals)
+      c0.middleCols(g[0], g[2]).noalias() += J0.transpose().lazyProduct(jg(g));
     Gradient(s0.g).noalias() += J0.transpose() * r;
     if (res.two_states) {
       const StateBlocks s1 = BlocksOf(chunk, eq, res.first_state + 1);
-      Block(s1.D).noalias() += J1.transpose().lazyProduct(J1);
+      Block(s1.D).triangularView<Eigen::Lower>() += J1.transpose().lazyProduct(J1);
       Block(s0.B).noalias() += J0.transpose().lazyProduct(J1);
-      Coupling(s1.C, b, ng).noalias() += J1.transpose().lazyProduct(Jg);
+      Coupling c1(s1.C, b, ng);
+      for (const auto& g : res.globals)
+        c1.middleCols(g[0], g[2]).noalias() += J1.transpose().lazyProduct(jg(g));
       Gradient(s1.g).noalias() += J1.transpose() * r;
     }
   }
-  eq->G.noalias() += Jg.transpose().lazyProduct(Jg);
-  eq->g.tail(ng).noalias() += Jg.transpose() * r;
+  for (const auto& g : res.globals) {
+    for (const auto& h : res.globals)
+      eq->G.block(g[0], h[0], g[2], h[2]).noalias() += jg(g).transpose().lazyProduct(jg(h));
+    eq->g.segment(eq->g.size() - ng + g[0], g[2]).noalias() += jg(g).transpose() * r;
+  }
 }
 
 void ChainSystem::ClearState(int k) {
@@ -401,7 +420,7 @@ bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum) {
     Dk.diagonal() += mu * diag_.segment<b>(k * b);
     Ck = C_.middleCols(k * ng, ng);
     if (i > 0) {
-      Dk.noalias() -= Up.transpose().lazyProduct(Up);
+      Dk.triangularView<Eigen::Lower>() -= Up.transpose().lazyProduct(Up);
       Ck.noalias() -= Up.transpose().lazyProduct(Vk);
     }
     if (Eigen::LLT<Eigen::Ref<Block>>(Dk).info() != Eigen::Success) return false;  // L_k in Dk's lower part
@@ -677,7 +696,8 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
     if (scores) {
       // The efficient score Jacobian: the interest columns minus their fit by every nuisance
       // column (the states through A, the other globals through K).
-      Je = J.rightCols(ng_);
+      Je.setZero(res.rows, ng_);
+      for (const auto& g : res.globals) Je.middleCols(g[0], g[2]) = J.middleCols(2 * kStateDim + g[1], g[2]);
       const int k = res.first_state;
       if (k >= 0) Je.noalias() -= J.leftCols(kStateDim).lazyProduct(V_.middleCols(k * ng_, ng_));
       if (res.two_states)

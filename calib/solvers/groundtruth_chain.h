@@ -24,6 +24,7 @@
 // The minimiser is Levenberg-Marquardt as Ceres runs it (levenberg_marquardt.h).
 #pragma once
 
+#include <array>
 #include <map>
 #include <string>
 #include <vector>
@@ -105,6 +106,12 @@ class ChainSystem {
     int rows;
     int first_state;  // lowest state touched (-1: none)
     bool two_states;  // also first_state + 1
+    // EvaluateOne's Jacobian has the columns of states first_state, first_state + 1, then only
+    // the globals this residual touches (an IMU step: gravity of some ten): per param its first
+    // column (-1: constant), and per global block touched {global column, its column there, width}.
+    std::vector<int> column;
+    std::vector<std::array<int, 3>> globals;
+    int num_global_columns = 0;
   };
   // A worker's buffers for one residual's ambient Jacobians, and its corrected residual and
   // tangent Jacobian by row count.
@@ -135,7 +142,8 @@ class ChainSystem {
     double *D, *B, *C, *g;
   };
   // One residual: corrected residual r (rows) and tangent Jacobian over its own columns
-  // (states first_state, first_state + 1, then the globals), false when it cannot be evaluated.
+  // (states first_state, first_state + 1, then the globals it touches: Residual::column), false
+  // when it cannot be evaluated.
   bool EvaluateOne(const Residual& res, bool jacobian, Scratch* scratch, double* cost, Eigen::VectorXd* r,
                    Eigen::MatrixXd* J) const;
   // The cost (and, with `assemble`, D, B, C, G and the gradient); false when not finite.
@@ -162,8 +170,7 @@ class ChainSystem {
   bool Factor(double mu, bool with_globals);
   template <typename Blocks>
   void BackSubstitute(const Blocks& block) const;
-  Eigen::VectorXd Step() const;                          // solves (H + mu diag) d = -g with the last factors
-  int Column(const BlockUse& u, int first_state) const;  // column of u in EvaluateOne's Jacobian
+  Eigen::VectorXd Step() const;  // solves (H + mu diag) d = -g with the last factors
 
   ceres::Problem* problem_;
   ChainStorage* storage_;
