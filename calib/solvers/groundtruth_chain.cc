@@ -683,31 +683,45 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
   B_.resize(0, 0);
   Linv_.resize(0, 0);
   m.residuals.resize(num_rows_);
-  Eigen::MatrixXd Je;
-  Scratch scratch;
-  int row = 0;
-  for (const Residual& res : residuals_) {
-    double c = 0.0;
-    Eigen::VectorXd& r = scratch.r[res.rows];
-    Eigen::MatrixXd& J = scratch.J[res.rows];
-    if (!EvaluateOne(res, scores, &scratch, &c, &r, &J))
-      throw std::runtime_error("ChainSystem::Marginal: residual not finite");
-    m.residuals.segment(row, res.rows) = r;
-    if (scores) {
-      // The efficient score Jacobian: the interest columns minus their fit by every nuisance
-      // column (the states through A, the other globals through K).
-      Je.setZero(res.rows, ng_);
-      for (const auto& g : res.globals) Je.middleCols(g[0], g[2]) = J.middleCols(2 * kStateDim + g[1], g[2]);
-      const int k = res.first_state;
-      if (k >= 0) Je.noalias() -= J.leftCols(kStateDim).lazyProduct(V_.middleCols(k * ng_, ng_));
-      if (res.two_states)
-        Je.noalias() -= J.middleCols(kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
-      for (int i = 0; i < ni; ++i) m.score_jacobian.block(row, i, res.rows, 1) = Je.col(ci[i]);
-      for (int j = 0; j < nn && K.size() > 0; ++j)
-        m.score_jacobian.middleRows(row, res.rows) -= Je.col(cn[j]) * K.row(j);
-    }
-    row += res.rows;
-  }
+  // The rows of every residual (Ceres' order), filled in chunks on every core: each chunk writes
+  // its own rows.
+  std::vector<int> first_row(residuals_.size() + 1, 0);
+  for (size_t i = 0; i < residuals_.size(); ++i) first_row[i + 1] = first_row[i] + residuals_[i].rows;
+  const int num_res = static_cast<int>(residuals_.size());
+  const int num_jobs = (num_res + kChunk - 1) / kChunk;
+  const int threads = ResolveThreads(0, num_jobs);
+  std::vector<Scratch> scratch(threads);
+  RunOrdered<bool>(
+      num_jobs, threads, 2 * threads,
+      [&](int job, int worker) {
+        Scratch& s = scratch[worker];
+        Eigen::MatrixXd Je;
+        for (int i = job * kChunk; i < std::min(num_res, (job + 1) * kChunk); ++i) {
+          const Residual& res = residuals_[i];
+          const int row = first_row[i];
+          double c = 0.0;
+          Eigen::VectorXd& r = s.r[res.rows];
+          Eigen::MatrixXd& J = s.J[res.rows];
+          if (!EvaluateOne(res, scores, &s, &c, &r, &J))
+            throw std::runtime_error("ChainSystem::Marginal: residual not finite");
+          m.residuals.segment(row, res.rows) = r;
+          if (!scores) continue;
+          // The efficient score Jacobian: the interest columns minus their fit by every nuisance
+          // column (the states through A, the other globals through K).
+          Je.setZero(res.rows, ng_);
+          for (const auto& g : res.globals)
+            Je.middleCols(g[0], g[2]) = J.middleCols(2 * kStateDim + g[1], g[2]);
+          const int k = res.first_state;
+          if (k >= 0) Je.noalias() -= J.leftCols(kStateDim).lazyProduct(V_.middleCols(k * ng_, ng_));
+          if (res.two_states)
+            Je.noalias() -= J.middleCols(kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
+          for (int c2 = 0; c2 < ni; ++c2) m.score_jacobian.block(row, c2, res.rows, 1) = Je.col(ci[c2]);
+          for (int j = 0; j < nn && K.size() > 0; ++j)
+            m.score_jacobian.middleRows(row, res.rows) -= Je.col(cn[j]) * K.row(j);
+        }
+        return true;
+      },
+      [](int, bool&&) { return true; }, Caller::kWorks);
   if (scores) {
     m.weighted_residuals = m.residuals;
     SetMiddleTerm(*times, &m);
