@@ -405,26 +405,31 @@ void ForwardSubstitute(const Lower& lower, Rows* X) {
   }
 }
 
-bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum) {
+bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum, Eigen::VectorXd* ry_sum) {
   constexpr int b = kStateDim;
   const int ng = ng_;
   using Block = Eigen::Matrix<double, b, b>;
   const SideRange r = Side(side);
   *s_sum = Eigen::MatrixXd::Zero(ng, ng);
+  *ry_sum = Eigen::VectorXd::Zero(ng);
   Block Dk, Up;
   Eigen::Matrix<double, b, Eigen::Dynamic> Ck(b, ng), Vk(b, ng);
-  Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, b + ng + b);
+  Eigen::Matrix<double, b, 1> zk;
+  Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, b + ng + b + 1);
   for (int i = 0; i < r.count; ++i) {
     const int k = r.first + i * r.dir;
     Dk = D_.middleCols<b>(k * b);
     Dk.diagonal() += mu * diag_.segment<b>(k * b);
     Ck = C_.middleCols(k * ng, ng);
+    X.col(2 * b + ng) = -g_.segment<b>(k * b);
     if (i > 0) {
       Dk.triangularView<Eigen::Lower>() -= Up.transpose().lazyProduct(Up);
       Ck.noalias() -= Up.transpose().lazyProduct(Vk);
+      X.col(2 * b + ng).noalias() -= Up.transpose() * zk;
     }
     if (Eigen::LLT<Eigen::Ref<Block>>(Dk).info() != Eigen::Success) return false;  // L_k in Dk's lower part
-    // [U_k V_k L_k^-1] = L_k^-1 [H_{k,k+dir} C_k I].
+    // [U_k V_k L_k^-1 z_k] = L_k^-1 [H_{k,k+dir} C_k I (-g_k - U_{k-dir}^T z_{k-dir})]: the
+    // factor and the step's forward substitution in one pass over the states.
     const int e = r.Edge(k);
     if (r.dir > 0) {
       X.leftCols<b>() = B_.middleCols<b>(e * b);
@@ -432,14 +437,17 @@ bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum) {
       X.leftCols<b>() = B_.middleCols<b>(e * b).transpose();
     }
     X.middleCols(b, ng) = Ck;
-    X.rightCols<b>().setIdentity();
+    X.middleCols<b>(b + ng).setIdentity();
     ForwardSubstitute(Dk, &X);
     Up = X.leftCols<b>();
     Vk = X.middleCols(b, ng);
+    zk = X.col(2 * b + ng);
     U_.middleCols<b>(e * b) = Up;
     V_.middleCols(k * ng, ng) = Vk;
-    Linv_.middleCols<b>(k * b) = X.rightCols<b>();
+    Linv_.middleCols<b>(k * b) = X.middleCols<b>(b + ng);
+    z_.segment<b>(k * b) = zk;
     s_sum->noalias() += Vk.transpose().lazyProduct(Vk);
+    ry_sum->noalias() += Vk.transpose() * zk;
   }
   return true;
 }
@@ -451,31 +459,39 @@ bool ChainSystem::Factor(double mu, bool with_globals) {
   Linv_.resize(b, b * n_);
   U_.resize(b, b * std::max(n_ - 1, 0));
   V_.resize(b, ng * n_);
+  z_.resize(b * n_);
   S_ = G_;
+  ry_ = -g_.tail(ng);
   if (n_ > 0) {
     Eigen::MatrixXd s_sum[2];
+    Eigen::VectorXd ry_sum[2];
     bool ok[2] = {false, false};
-    BothSides([&](int side) { ok[side] = EliminateSide(side, mu, &s_sum[side]); });
+    BothSides([&](int side) { ok[side] = EliminateSide(side, mu, &s_sum[side], &ry_sum[side]); });
     if (!ok[0] || !ok[1]) return false;
     const int m = n_ / 2;
     Block Dm = D_.middleCols<b>(m * b);
     Dm.diagonal() += mu * diag_.segment<b>(m * b);
-    Eigen::Matrix<double, b, Eigen::Dynamic> Cm = C_.middleCols(m * ng, ng);
+    Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, ng + b + 1);
+    X.leftCols(ng) = C_.middleCols(m * ng, ng);
+    X.middleCols<b>(ng).setIdentity();
+    X.col(ng + b) = -g_.segment<b>(m * b);
     for (const int k : {m - 1, m + 1}) {  // the last state of each side: its edge to m
       if (k < 0 || k >= n_) continue;
       const auto Uk = U_.middleCols<b>(std::min(k, m) * b);
       Dm.noalias() -= Uk.transpose().lazyProduct(Uk);
-      Cm.noalias() -= Uk.transpose().lazyProduct(V_.middleCols(k * ng, ng));
+      X.leftCols(ng).noalias() -= Uk.transpose().lazyProduct(V_.middleCols(k * ng, ng));
+      X.col(ng + b).noalias() -= Uk.transpose() * z_.segment<b>(k * b);
     }
     if (Eigen::LLT<Eigen::Ref<Block>>(Dm).info() != Eigen::Success) return false;
-    Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, ng + b);
-    X << Cm, Block::Identity();
     ForwardSubstitute(Dm, &X);
     const Eigen::MatrixXd Vm = X.leftCols(ng);
     V_.middleCols(m * ng, ng) = Vm;
-    Linv_.middleCols<b>(m * b) = X.rightCols<b>();
+    Linv_.middleCols<b>(m * b) = X.middleCols<b>(ng);
+    z_.segment<b>(m * b) = X.col(ng + b);
     S_ -= s_sum[0] + s_sum[1];
     S_.noalias() -= Vm.transpose() * Vm;
+    ry_ -= ry_sum[0] + ry_sum[1];
+    ry_.noalias() -= Vm.transpose() * z_.segment<b>(m * b);
   }
   S_.diagonal() += mu * diag_.tail(ng);
   S_ = 0.5 * (S_ + S_.transpose());
@@ -499,58 +515,31 @@ void ChainSystem::BackSubstitute(const Blocks& block) const {
   });
 }
 
+// With z and -g_y - sum_k V_k^T z_k from Factor: S d_y = that, then
+// d_k = L_k^-T (z_k - V_k d_y - U_e d_{k+dir}) from d_m = L_m^-T (z_m - V_m d_y) outwards.
 Eigen::VectorXd ChainSystem::Step() const {
   constexpr int b = kStateDim;
   const int ng = ng_;
   Eigen::VectorXd d(b * n_ + ng);
-  auto z = d.head(b * n_);  // z, then overwritten by the states' step
-  Eigen::VectorXd ry = -g_.tail(ng);
-  const int m = n_ / 2;
-  if (n_ > 0) {
-    // Forward substitution on each side, z_k = L_k^-1 (-g_k - U_e^T z_{k-dir}), and the
-    // globals' right-hand side -g_y - sum_k V_k^T z_k.
-    Eigen::VectorXd ry_side[2];
-    BothSides([&](int side) {
-      const SideRange r = Side(side);
-      ry_side[side] = Eigen::VectorXd::Zero(ng);
-      for (int i = 0; i < r.count; ++i) {
-        const int k = r.first + i * r.dir;
-        Eigen::Matrix<double, b, 1> zk = -g_.segment<b>(k * b);
-        if (i > 0) {
-          const int p = k - r.dir;
-          zk.noalias() -= U_.middleCols<b>(r.Edge(p) * b).transpose() * z.segment<b>(p * b);
-        }
-        z.segment<b>(k * b).noalias() = Linv_.middleCols<b>(k * b).lazyProduct(zk);
-        ry_side[side].noalias() += V_.middleCols(k * ng, ng).transpose() * z.segment<b>(k * b);
-      }
-    });
-    Eigen::Matrix<double, b, 1> zm = -g_.segment<b>(m * b);
-    for (const int k : {m - 1, m + 1}) {  // the last state of each side
-      if (k >= 0 && k < n_)
-        zm.noalias() -= U_.middleCols<b>(std::min(k, m) * b).transpose() * z.segment<b>(k * b);
-    }
-    z.segment<b>(m * b).noalias() = Linv_.middleCols<b>(m * b).lazyProduct(zm);
-    ry -= ry_side[0] + ry_side[1];
-    ry.noalias() -= V_.middleCols(m * ng, ng).transpose() * z.segment<b>(m * b);
-  }
-  const Eigen::VectorXd dy = ng > 0 ? Eigen::VectorXd(S_.llt().solve(ry)) : Eigen::VectorXd();
+  const Eigen::VectorXd dy = ng > 0 ? Eigen::VectorXd(S_.llt().solve(ry_)) : Eigen::VectorXd();
   d.tail(ng) = dy;
-  if (n_ > 0) {
-    // d_k = L_k^-T (z_k - V_k d_y - U_e d_{k+dir}), from d_m = L_m^-T (z_m - V_m d_y) outwards.
-    if (ng > 0) {
-      BothSides([&](int side) {
-        const SideRange r = Side(side);
-        for (int i = 0; i < r.count; ++i) {
-          const int k = r.first + i * r.dir;
-          z.segment<b>(k * b).noalias() -= V_.middleCols(k * ng, ng) * dy;
-        }
-      });
-      z.segment<b>(m * b).noalias() -= V_.middleCols(m * ng, ng) * dy;
+  if (n_ == 0) return d;
+  auto w = [&](int k) {  // z_k - V_k d_y
+    Eigen::Matrix<double, b, 1> x = z_.segment<b>(k * b);
+    if (ng > 0) x.noalias() -= V_.middleCols(k * ng, ng) * dy;
+    return x;
+  };
+  const int m = n_ / 2;
+  d.segment<b>(m * b).noalias() = Linv_.middleCols<b>(m * b).transpose().lazyProduct(w(m));
+  BothSides([&](int side) {
+    const SideRange r = Side(side);
+    for (int i = r.count - 1; i >= 0; --i) {
+      const int k = r.first + i * r.dir;
+      Eigen::Matrix<double, b, 1> x = w(k);
+      x.noalias() -= U_.middleCols<b>(r.Edge(k) * b) * d.segment<b>((k + r.dir) * b);
+      d.segment<b>(k * b).noalias() = Linv_.middleCols<b>(k * b).transpose().lazyProduct(x);
     }
-    const Eigen::Matrix<double, b, 1> wm = z.segment<b>(m * b);
-    z.segment<b>(m * b).noalias() = Linv_.middleCols<b>(m * b).transpose().lazyProduct(wm);
-    BackSubstitute([&](int k) { return z.segment<b>(k * b); });
-  }
+  });
   return d;
 }
 

@@ -164,8 +164,9 @@ class ChainSystem {
   SideRange Side(int side) const;
   template <typename F>
   void BothSides(const F& f) const;  // f(0) and f(1), on two threads when there are two cores
-  // One side's block Cholesky towards the middle; s_sum: its sum of V_k^T V_k.
-  bool EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum);
+  // One side's block Cholesky towards the middle, with the step's forward substitution z_k;
+  // s_sum, ry_sum: its sums of V_k^T V_k and V_k^T z_k.
+  bool EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum, Eigen::VectorXd* ry_sum);
   // The block Cholesky of H + mu diag(H) (clamped); false when not positive definite.
   bool Factor(double mu, bool with_globals);
   template <typename Blocks>
@@ -187,8 +188,10 @@ class ChainSystem {
   Eigen::MatrixXd D_, B_, C_, G_;
   Eigen::VectorXd g_;  // gradient J^T r, states then globals
   Eigen::VectorXd diag_;
-  // Factors of the last Factor() call (L_k^-1, lower triangular, in Linv_).
+  // Factors of the last Factor() call (L_k^-1, lower triangular, in Linv_), and the step's
+  // forward substitution z = L^-1 (-g) (states) and -g_y - sum_k V_k^T z_k (ry_).
   Eigen::MatrixXd Linv_, U_, V_, S_;
+  Eigen::VectorXd z_, ry_;
 };
 
 }  // namespace eurocalib::solvers::groundtruth
