@@ -156,15 +156,19 @@ class ImuStepGravityAnalytic : public ceres::SizedCostFunction<15, 4, 12, 4, 12,
     const Matrix3d dacc_dd0 = -so3::Hat<double>(R_mid * a);
     const Matrix3d dacc_dbg = R_mid * so3::Hat<double>(a) * so3::RightJacobian(0.5 * dt * w) * (0.5 * dt);
     const double h = 0.5 * dt * dt;
-    // Unwhitened tangent Jacobians: rotation blocks 15 x 3, states 15 x 12, gravity 15 x 3
-    // (d r / d g), |g| 15 x 1.
-    Eigen::Matrix<double, 15, 3> j_q0 = Eigen::Matrix<double, 15, 3>::Zero(), j_q1 = j_q0, j_g = j_q0;
-    Eigen::Matrix<double, 15, 12> j_s0 = Eigen::Matrix<double, 15, 12>::Zero(), j_s1 = j_s0;
-    j_q1.block<3, 3>(0, 0) = jr_inv * R1.transpose();
-    j_q0.block<3, 3>(0, 0) = -j_q1.block<3, 3>(0, 0);
-    j_q0.block<3, 3>(3, 0) = -h * dacc_dd0;
-    j_q0.block<3, 3>(6, 0) = -dt * dacc_dd0;
+    // Unwhitened tangent Jacobians j (rotation blocks 15 x 3, states 15 x 12, gravity 15 x 3
+    // (d r / d g), |g| 15 x 1) enter whitened, W j. Rows 9-14 (the biases) and most of the
+    // position-velocity rows are identities, so W j is mostly columns of W: only the rows of j
+    // that are not are multiplied out (coefficient-based: at these sizes Eigen's blocked GEMM
+    // spends more on packing than on the products).
+    const Eigen::Matrix<double, 15, 15>& W = step_.sqrt_information();
+    const auto w_p = W.middleCols<3>(3), w_v = W.middleCols<3>(6);  // rows 3-5, 6-8
     const Matrix3d I = Matrix3d::Identity();
+    Eigen::Matrix<double, 9, 3> j_q0;  // rows 0-8 of d r / d d_k (the rest zero)
+    const Matrix3d r_q1 = jr_inv * R1.transpose();
+    j_q0 << -r_q1, -h * dacc_dd0, -dt * dacc_dd0;
+    Eigen::Matrix<double, 9, 12> j_s0 =
+        Eigen::Matrix<double, 9, 12>::Zero();  // rows 0-8; rows 9-14: -I on the biases
     j_s0.block<3, 3>(3, 0) = -I;
     j_s0.block<3, 3>(3, 3) = -dt * I;
     j_s0.block<3, 3>(6, 3) = -I;
@@ -173,29 +177,27 @@ class ImuStepGravityAnalytic : public ceres::SizedCostFunction<15, 4, 12, 4, 12,
     j_s0.block<3, 3>(6, 6) = -dt * dacc_dbg;
     j_s0.block<3, 3>(3, 9) = h * R_mid;
     j_s0.block<3, 3>(6, 9) = dt * R_mid;
-    j_s0.block<6, 6>(9, 6) = -Eigen::Matrix<double, 6, 6>::Identity();
-    j_s1.block<3, 3>(3, 0) = I;
-    j_s1.block<3, 3>(6, 3) = I;
-    j_s1.block<6, 6>(9, 6) = Eigen::Matrix<double, 6, 6>::Identity();
-    j_g.block<3, 3>(3, 0) = -h * I;
-    j_g.block<3, 3>(6, 0) = -dt * I;
-    const Eigen::Matrix<double, 15, 15>& W = step_.sqrt_information();
     auto put = [](double* out, const auto& m) {
       using M = std::decay_t<decltype(m.eval())>;
       Eigen::Map<Eigen::Matrix<double, 15, M::ColsAtCompileTime, Eigen::RowMajor>> j(out);
       j = m;
     };
-    // Coefficient-based products (lazyProduct): at these sizes Eigen's blocked GEMM spends more
-    // on packing than on the products.
-    auto rotation = [&](const Eigen::Matrix<double, 15, 3>& jt, const Eigen::Quaterniond& q, double* out) {
-      const Eigen::Matrix<double, 15, 3> wj = W.lazyProduct(jt);
+    auto rotation = [&](const Eigen::Matrix<double, 15, 3>& wj, const Eigen::Quaterniond& q, double* out) {
       put(out, wj.lazyProduct(RotationTangentToAmbient(q)));
     };
-    if (jacobians[0] != nullptr) rotation(j_q0, q0, jacobians[0]);
-    if (jacobians[1] != nullptr) put(jacobians[1], W.lazyProduct(j_s0));
-    if (jacobians[2] != nullptr) rotation(j_q1, q1, jacobians[2]);
-    if (jacobians[3] != nullptr) put(jacobians[3], W.lazyProduct(j_s1));
-    const Eigen::Matrix<double, 15, 3> wg = W.lazyProduct(j_g);
+    if (jacobians[0] != nullptr) rotation(W.leftCols<9>().lazyProduct(j_q0), q0, jacobians[0]);
+    if (jacobians[1] != nullptr) {
+      Eigen::Matrix<double, 15, 12> ws0 = W.leftCols<9>().lazyProduct(j_s0);
+      ws0.rightCols<6>() -= W.rightCols<6>();
+      put(jacobians[1], ws0);
+    }
+    if (jacobians[2] != nullptr) rotation(W.leftCols<3>().lazyProduct(r_q1), q1, jacobians[2]);
+    if (jacobians[3] != nullptr) {  // j: I at (p, p), (v, v) and the biases
+      Eigen::Matrix<double, 15, 12> ws1;
+      ws1 << w_p, w_v, W.rightCols<6>();
+      put(jacobians[3], ws1);
+    }
+    const Eigen::Matrix<double, 15, 3> wg = -h * w_p - dt * w_v;
     if (jacobians[4] != nullptr)
       put(jacobians[4], wg.lazyProduct(GravityDirectionJacobian(qg)) * (g0_ + x[5][0]));
     if (jacobians[5] != nullptr) {
