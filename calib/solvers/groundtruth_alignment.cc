@@ -16,6 +16,7 @@
 #include "calib/core/manifolds.h"
 #include "calib/core/so3.h"
 #include "calib/core/statistics.h"
+#include "calib/core/thread_pool.h"
 #include "calib/imu/imu_intrinsics.h"
 #include "calib/imu/imu_noise.h"
 #include "calib/imu/imu_residuals.h"
@@ -247,10 +248,18 @@ void Solver::Initialise() {
   FillStates(std::move(r_rb), p_rb);
   InitialiseGravity();
   InitialiseOffset();
+  // Each step's whitening (a 15 x 15 Cholesky and inverse), in chunks on every core.
   sqrt_info_.resize(ns_ - 1);
-  for (int k = 0; k + 1 < ns_; ++k) {
-    sqrt_info_[k] = imu::ImuStepSqrtInformation(noise_, imu_t_[k0_ + k + 1] - imu_t_[k0_ + k]);
-  }
+  constexpr int kPerJob = 2048;
+  const int jobs = (ns_ - 1 + kPerJob - 1) / kPerJob;
+  RunOrdered<bool>(
+      jobs, 0, 2 * jobs,
+      [&](int j, int) {
+        for (int k = j * kPerJob; k < std::min(ns_ - 1, (j + 1) * kPerJob); ++k)
+          sqrt_info_[k] = imu::ImuStepSqrtInformation(noise_, imu_t_[k0_ + k + 1] - imu_t_[k0_ + k]);
+        return true;
+      },
+      [](int, bool&&) { return true; }, Caller::kWorks);
   with_matrices_ = estimate_matrices_ = opt_.imu_model == ImuModel::kScaleMisalignment;
   gravity_free_ = opt_.estimate_gravity_magnitude && !estimate_matrices_;
   sigma_p_ = opt_.tracker_position_sigma_m;

@@ -33,11 +33,17 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     return tangent;
   };
   for (int k = 0; k < n_; ++k) {
+    state_uses_.push_back(static_cast<int>(uses_.size()));
     int column = 0;
     for (double* x : states[k]) column += add(x, k, column);
     if (column != kStateDim) throw std::logic_error("ChainSystem: a state is not 15 tangent columns");
   }
+  state_uses_.push_back(static_cast<int>(uses_.size()));
   for (double* x : globals) ng_ += add(x, -1, ng_);
+  // Whether each block is constant and its size, once per block (not per residual that uses it).
+  std::vector<bool> constant(uses_.size());
+  for (size_t i = 0; i < uses_.size(); ++i) constant[i] = problem->IsParameterBlockConstant(uses_[i].x);
+  std::unordered_map<const double*, int> others;  // the constant blocks: their ambient sizes
   std::vector<ceres::ResidualBlockId> ids;
   problem->GetResidualBlocks(&ids);
   residuals_.reserve(ids.size());
@@ -53,17 +59,21 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     problem->GetParameterBlocksForResidualBlock(id, &r.params);
     r.rows = r.cost->num_residuals();
     size_t jacobian_size = 0;
-    for (double* x : r.params) jacobian_size += static_cast<size_t>(r.rows) * problem->ParameterBlockSize(x);
-    max_jacobian_size_ = std::max(max_jacobian_size_, jacobian_size);
     int hi = -1;
     for (double* x : r.params) {
-      if (problem->IsParameterBlockConstant(x)) {
+      const auto it = index.find(x);
+      if (it == index.end() || constant[it->second]) {
+        auto [o, added] = others.try_emplace(x, 0);
+        if (added) {
+          if (!problem->IsParameterBlockConstant(x))
+            throw std::logic_error("ChainSystem: a free block is neither a state nor a global");
+          o->second = problem->ParameterBlockSize(x);
+        }
+        jacobian_size += static_cast<size_t>(r.rows) * o->second;
         r.use.push_back(-1);
         continue;
       }
-      const auto it = index.find(x);
-      if (it == index.end())
-        throw std::logic_error("ChainSystem: a free block is neither a state nor a global");
+      jacobian_size += static_cast<size_t>(r.rows) * uses_[it->second].ambient;
       r.use.push_back(it->second);
       const int s = uses_[it->second].state;
       if (s < 0) continue;
@@ -73,6 +83,7 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     if (hi - r.first_state > 1)
       throw std::logic_error("ChainSystem: a residual spans non-consecutive states");
     r.two_states = r.first_state >= 0 && hi > r.first_state;
+    max_jacobian_size_ = std::max(max_jacobian_size_, jacobian_size);
     for (const int use : r.use) {
       if (use < 0) {
         r.column.push_back(-1);
@@ -268,6 +279,15 @@ void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, con
   }
 }
 
+// d Plus(x, d) / d d at 0 of uses_[begin, end), once per assembly (a state's rotation enters
+// three residuals).
+void ChainSystem::PlusJacobians(int begin, int end) {
+  for (int i = begin; i < end; ++i) {
+    const BlockUse& u = uses_[i];
+    if (u.manifold != nullptr) u.manifold->PlusJacobian(u.x, plus_.data() + u.plus);
+  }
+}
+
 void ChainSystem::ClearState(int k) {
   constexpr int b = kStateDim;
   D_.middleCols<b>(k * b).setZero();
@@ -280,17 +300,18 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
   constexpr int b = kStateDim;
   const int ng = ng_;
   if (assemble) {
-    // Each block's d Plus(x, d) / d d at 0, once (a state's rotation enters three residuals).
-    for (const BlockUse& u : uses_) {
-      if (u.manifold != nullptr) u.manifold->PlusJacobian(u.x, plus_.data() + u.plus);
-    }
-    // Sized, not cleared: each chunk clears the states it owns alone; this thread those
-    // shared between chunks (or touched by none), before any chunk adds to them.
+    // Sized, not cleared: each chunk clears the states it owns alone and computes their
+    // PlusJacobians; this thread does so for those shared between chunks (or touched by none)
+    // and for the globals, before any chunk reads them.
     D_.resize(b, b * n_);
     B_.resize(b, b * std::max(n_ - 1, 0));
     C_.resize(b, ng * n_);
     g_.resize(b * n_ + ng);
-    for (const int k : common_states_) ClearState(k);
+    for (const int k : common_states_) {
+      ClearState(k);
+      PlusJacobians(state_uses_[k], state_uses_[k + 1]);
+    }
+    PlusJacobians(state_uses_[n_], static_cast<int>(uses_.size()));
     G_.setZero(ng, ng);
     g_.tail(ng).setZero();
   }
@@ -317,6 +338,7 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
         Scratch& s = scratch[worker];
         if (assemble) {
           for (int k = c.lo_end; k < c.hi_begin; ++k) ClearState(k);
+          if (c.lo_end < c.hi_begin) PlusJacobians(state_uses_[c.lo_end], state_uses_[c.hi_begin]);
           chunk.eq = Partial(c, ng);
         }
         for (int j = c.begin; j < c.end && chunk.ok; ++j) {

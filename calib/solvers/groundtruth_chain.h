@@ -151,6 +151,7 @@ class ChainSystem {
   void SwapStorage();
   void ChooseChunks();
   void ClearState(int k);
+  void PlusJacobians(int begin, int end);
   StateBlocks BlocksOf(const ChunkRange& c, Partial* p, int k);
   template <int M>
   void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r,
@@ -176,6 +177,8 @@ class ChainSystem {
   ceres::Problem* problem_;
   ChainStorage* storage_;
   std::vector<BlockUse> uses_;  // every free block: states first (state-major), then globals
+  std::vector<int>
+      state_uses_;  // uses_ of state k: [state_uses_[k], state_uses_[k + 1]); the globals' from [n]
   std::vector<Residual> residuals_;
   std::vector<int> eval_order_;  // residuals_ by first state: chunks touch short runs of states
   std::vector<ChunkRange> chunks_;
