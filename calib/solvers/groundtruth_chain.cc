@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <type_traits>
 #include <unordered_map>
 
 #include <ceres/cost_function.h>
@@ -17,8 +18,9 @@ namespace eurocalib::solvers::groundtruth {
 using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double*>> states,
-                         std::vector<double*> globals)
-    : problem_(problem), n_(static_cast<int>(states.size())) {
+                         std::vector<double*> globals, ChainStorage* storage)
+    : problem_(problem), storage_(storage), n_(static_cast<int>(states.size())) {
+  SwapStorage();
   std::unordered_map<const double*, int> index;
   auto add = [&](double* x, int state, int column) {
     const int tangent = problem->ParameterBlockTangentSize(x);
@@ -31,11 +33,17 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     return tangent;
   };
   for (int k = 0; k < n_; ++k) {
+    state_uses_.push_back(static_cast<int>(uses_.size()));
     int column = 0;
     for (double* x : states[k]) column += add(x, k, column);
     if (column != kStateDim) throw std::logic_error("ChainSystem: a state is not 15 tangent columns");
   }
+  state_uses_.push_back(static_cast<int>(uses_.size()));
   for (double* x : globals) ng_ += add(x, -1, ng_);
+  // Whether each block is constant and its size, once per block (not per residual that uses it).
+  std::vector<bool> constant(uses_.size());
+  for (size_t i = 0; i < uses_.size(); ++i) constant[i] = problem->IsParameterBlockConstant(uses_[i].x);
+  std::unordered_map<const double*, int> others;  // the constant blocks: their ambient sizes
   std::vector<ceres::ResidualBlockId> ids;
   problem->GetResidualBlocks(&ids);
   residuals_.reserve(ids.size());
@@ -51,17 +59,21 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     problem->GetParameterBlocksForResidualBlock(id, &r.params);
     r.rows = r.cost->num_residuals();
     size_t jacobian_size = 0;
-    for (double* x : r.params) jacobian_size += static_cast<size_t>(r.rows) * problem->ParameterBlockSize(x);
-    max_jacobian_size_ = std::max(max_jacobian_size_, jacobian_size);
     int hi = -1;
     for (double* x : r.params) {
-      if (problem->IsParameterBlockConstant(x)) {
+      const auto it = index.find(x);
+      if (it == index.end() || constant[it->second]) {
+        auto [o, added] = others.try_emplace(x, 0);
+        if (added) {
+          if (!problem->IsParameterBlockConstant(x))
+            throw std::logic_error("ChainSystem: a free block is neither a state nor a global");
+          o->second = problem->ParameterBlockSize(x);
+        }
+        jacobian_size += static_cast<size_t>(r.rows) * o->second;
         r.use.push_back(-1);
         continue;
       }
-      const auto it = index.find(x);
-      if (it == index.end())
-        throw std::logic_error("ChainSystem: a free block is neither a state nor a global");
+      jacobian_size += static_cast<size_t>(r.rows) * uses_[it->second].ambient;
       r.use.push_back(it->second);
       const int s = uses_[it->second].state;
       if (s < 0) continue;
@@ -71,6 +83,21 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     if (hi - r.first_state > 1)
       throw std::logic_error("ChainSystem: a residual spans non-consecutive states");
     r.two_states = r.first_state >= 0 && hi > r.first_state;
+    max_jacobian_size_ = std::max(max_jacobian_size_, jacobian_size);
+    for (const int use : r.use) {
+      if (use < 0) {
+        r.column.push_back(-1);
+        continue;
+      }
+      const BlockUse& u = uses_[use];
+      if (u.state >= 0) {
+        r.column.push_back((u.state - r.first_state) * kStateDim + u.column);
+      } else {
+        r.column.push_back(2 * kStateDim + r.num_global_columns);
+        r.globals.push_back({u.column, r.num_global_columns, u.tangent});
+        r.num_global_columns += u.tangent;
+      }
+    }
     num_rows_ += r.rows;
     residuals_.push_back(std::move(r));
   }
@@ -83,10 +110,53 @@ ChainSystem::ChainSystem(ceres::Problem* problem, std::vector<std::vector<double
     return s < 0 ? n_ : s;
   };
   std::stable_sort(eval_order_.begin(), eval_order_.end(), [&](int a, int c) { return key(a) < key(c); });
+  ChooseChunks();
 }
 
-int ChainSystem::Column(const BlockUse& u, int first_state) const {
-  return u.state < 0 ? 2 * kStateDim + u.column : (u.state - first_state) * kStateDim + u.column;
+// Chunks of kChunk residuals in eval_order_, and which of their states other chunks touch too:
+// sorted by first state, a chunk shares at most the two states at each end of its run with its
+// neighbours, so the states it owns alone are one contiguous range.
+void ChainSystem::ChooseChunks() {
+  const int n_res = static_cast<int>(eval_order_.size());
+  std::vector<int> touches(n_ + 1, 0);  // chunks per state, as a difference array
+  for (int begin = 0; begin < n_res; begin += kChunk) {
+    ChunkRange c{begin, std::min(n_res, begin + kChunk), n_, -1, 0, 0};
+    for (int j = c.begin; j < c.end; ++j) {
+      const Residual& res = residuals_[eval_order_[j]];
+      if (res.first_state < 0) continue;
+      c.first = std::min(c.first, res.first_state);
+      c.last = std::max(c.last, res.first_state + (res.two_states ? 1 : 0));
+    }
+    if (c.last < 0) c.first = 0;  // touches no state: an empty run
+    ++touches[c.first];
+    --touches[c.last + 1];
+    chunks_.push_back(c);
+  }
+  for (int k = 1; k <= n_; ++k) touches[k] += touches[k - 1];
+  for (ChunkRange& c : chunks_) {
+    c.lo_end = c.first;
+    while (c.lo_end <= c.last && touches[c.lo_end] > 1) ++c.lo_end;
+    c.hi_begin = c.last + 1;
+    while (c.hi_begin > c.lo_end && touches[c.hi_begin - 1] > 1) --c.hi_begin;
+    for (int k = c.lo_end; k < c.hi_begin; ++k) {
+      if (touches[k] != 1) throw std::logic_error("ChainSystem: a chunk shares a state inside its run");
+    }
+  }
+  for (int k = 0; k < n_; ++k) {
+    if (touches[k] != 1) common_states_.push_back(k);
+  }
+}
+
+ChainSystem::~ChainSystem() { SwapStorage(); }
+
+void ChainSystem::SwapStorage() {
+  if (storage_ == nullptr) return;
+  D_.swap(storage_->D);
+  B_.swap(storage_->B);
+  C_.swap(storage_->C);
+  Linv_.swap(storage_->Linv);
+  U_.swap(storage_->U);
+  V_.swap(storage_->V);
 }
 
 bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, Scratch* scratch, double* cost,
@@ -111,11 +181,11 @@ bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, Scratch* scrat
   *cost = 0.5 * rho[0];
   if (!std::isfinite(*cost)) return false;
   if (jacobian) {
-    J->setZero(m, 2 * kStateDim + ng_);
+    J->setZero(m, 2 * kStateDim + res.num_global_columns);
     for (size_t p = 0; p < np; ++p) {
       if (res.use[p] < 0) continue;
       const BlockUse& u = uses_[res.use[p]];
-      auto cols = J->middleCols(Column(u, res.first_state), u.tangent);
+      auto cols = J->middleCols(res.column[p], u.tangent);
       const Eigen::Map<const RowMajorMatrix> ja(jp[p], m, u.ambient);
       if (u.manifold != nullptr) {
         cols.noalias() =
@@ -145,72 +215,117 @@ bool ChainSystem::EvaluateOne(const Residual& res, bool jacobian, Scratch* scrat
   return true;
 }
 
-ChainSystem::Partial::Partial(int first, int last, int ng)
-    : k0(first),
-      num_states(last - first + 1),
-      D(Eigen::MatrixXd::Zero(kStateDim, kStateDim * num_states)),
-      B(Eigen::MatrixXd::Zero(kStateDim, kStateDim * std::max(num_states - 1, 0))),
-      C(Eigen::MatrixXd::Zero(kStateDim, ng * num_states)),
+ChainSystem::Partial::Partial(const ChunkRange& c, int ng)
+    : num_local((c.lo_end - c.first) + (c.last + 1 - c.hi_begin)),
+      D(Eigen::MatrixXd::Zero(kStateDim, kStateDim * num_local)),
+      B(Eigen::MatrixXd::Zero(kStateDim, kStateDim * num_local)),
+      C(Eigen::MatrixXd::Zero(kStateDim, ng * num_local)),
       G(Eigen::MatrixXd::Zero(ng, ng)),
-      g(Eigen::VectorXd::Zero(kStateDim * num_states + ng)) {}
+      g(Eigen::VectorXd::Zero(kStateDim * num_local + ng)) {}
+
+// A state's blocks (B: of its edge to k + 1) in the system when the chunk owns it alone, else
+// in the chunk's partial, at the state's place among the chunk's shared ones.
+ChainSystem::StateBlocks ChainSystem::BlocksOf(const ChunkRange& c, Partial* p, int k) {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  if (k >= c.lo_end && k < c.hi_begin) {
+    return {D_.data() + k * b * b, k + 1 < n_ ? B_.data() + k * b * b : nullptr, C_.data() + k * b * ng,
+            g_.data() + k * b};
+  }
+  const int i = k < c.lo_end ? k - c.first : (c.lo_end - c.first) + (k - c.hi_begin);
+  return {p->D.data() + i * b * b, p->B.data() + i * b * b, p->C.data() + i * b * ng, p->g.data() + i * b};
+}
 
 // The blocks of J^T J and J^T r one residual of M rows touches, in fixed-size products (M the
 // residual's rows: the IMU step's 15 and the tracker's 6 and 3 are compiled, others dynamic),
 // coefficient-based (lazyProduct): at 15 x 15 Eigen's blocked GEMM spends more on packing than on
 // the products.
+// D_k holds its lower triangle only: the factorisation reads nothing else.
 template <int M>
 void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, const Eigen::VectorXd& rd,
-                             Partial* eq) const {
+                             const ChunkRange& chunk, Partial* eq) {
   constexpr int b = kStateDim;
+  using Block = Eigen::Map<Eigen::Matrix<double, b, b>>;
+  using Coupling = Eigen::Map<Eigen::Matrix<double, b, Eigen::Dynamic>>;
+  using Gradient = Eigen::Map<Eigen::Matrix<double, b, 1>>;
   const int ng = ng_;
   const int m = static_cast<int>(Jd.rows());
   const Eigen::Matrix<double, M, 1> r = rd;
   const Eigen::Matrix<double, M, b> J0 = Jd.template block<M, b>(0, 0, m, b),
                                     J1 = Jd.template block<M, b>(0, b, m, b);
-  const auto Jg = Jd.rightCols(ng);  // a view: a copy of its dynamic columns would allocate per residual
-  const int k = res.first_state - eq->k0;
+  // Views of the global blocks' columns: a copy of dynamic columns would allocate per residual.
+  auto jg = [&](const std::array<int, 3>& g) { return Jd.middleCols(2 * b + g[1], g[2]); };
   if (res.first_state >= 0) {
-    eq->D.middleCols<b>(k * b).noalias() += J0.transpose().lazyProduct(J0);
-    eq->C.middleCols(k * ng, ng).noalias() += J0.transpose().lazyProduct(Jg);
-    eq->g.segment<b>(k * b).noalias() += J0.transpose() * r;
+    const StateBlocks s0 = BlocksOf(chunk, eq, res.first_state);
+    Block(s0.D).triangularView<Eigen::Lower>() += J0.transpose().lazyProduct(J0);
+    Coupling c0(s0.C, b, ng);
+    for (const auto& g : res.globals)
+      c0.middleCols(g[0], g[2]).noalias() += J0.transpose().lazyProduct(jg(g));
+    Gradient(s0.g).noalias() += J0.transpose() * r;
     if (res.two_states) {
-      eq->D.middleCols<b>((k + 1) * b).noalias() += J1.transpose().lazyProduct(J1);
-      eq->B.middleCols<b>(k * b).noalias() += J0.transpose().lazyProduct(J1);
-      eq->C.middleCols((k + 1) * ng, ng).noalias() += J1.transpose().lazyProduct(Jg);
-      eq->g.segment<b>((k + 1) * b).noalias() += J1.transpose() * r;
+      const StateBlocks s1 = BlocksOf(chunk, eq, res.first_state + 1);
+      Block(s1.D).triangularView<Eigen::Lower>() += J1.transpose().lazyProduct(J1);
+      Block(s0.B).noalias() += J0.transpose().lazyProduct(J1);
+      Coupling c1(s1.C, b, ng);
+      for (const auto& g : res.globals)
+        c1.middleCols(g[0], g[2]).noalias() += J1.transpose().lazyProduct(jg(g));
+      Gradient(s1.g).noalias() += J1.transpose() * r;
     }
   }
-  eq->G.noalias() += Jg.transpose().lazyProduct(Jg);
-  eq->g.tail(ng).noalias() += Jg.transpose() * r;
+  for (const auto& g : res.globals) {
+    for (const auto& h : res.globals)
+      eq->G.block(g[0], h[0], g[2], h[2]).noalias() += jg(g).transpose().lazyProduct(jg(h));
+    eq->g.segment(eq->g.size() - ng + g[0], g[2]).noalias() += jg(g).transpose() * r;
+  }
+}
+
+// d Plus(x, d) / d d at 0 of uses_[begin, end), once per assembly (a state's rotation enters
+// three residuals).
+void ChainSystem::PlusJacobians(int begin, int end) {
+  for (int i = begin; i < end; ++i) {
+    const BlockUse& u = uses_[i];
+    if (u.manifold != nullptr) u.manifold->PlusJacobian(u.x, plus_.data() + u.plus);
+  }
+}
+
+void ChainSystem::ClearState(int k) {
+  constexpr int b = kStateDim;
+  D_.middleCols<b>(k * b).setZero();
+  if (k + 1 < n_) B_.middleCols<b>(k * b).setZero();
+  C_.middleCols(k * ng_, ng_).setZero();
+  g_.segment<b>(k * b).setZero();
 }
 
 bool ChainSystem::Evaluate(bool assemble, double* cost) {
   constexpr int b = kStateDim;
   const int ng = ng_;
   if (assemble) {
-    // Each block's d Plus(x, d) / d d at 0, once (a state's rotation enters three residuals).
-    for (const BlockUse& u : uses_) {
-      if (u.manifold != nullptr) u.manifold->PlusJacobian(u.x, plus_.data() + u.plus);
+    // Sized, not cleared: each chunk clears the states it owns alone and computes their
+    // PlusJacobians; this thread does so for those shared between chunks (or touched by none)
+    // and for the globals, before any chunk reads them.
+    D_.resize(b, b * n_);
+    B_.resize(b, b * std::max(n_ - 1, 0));
+    C_.resize(b, ng * n_);
+    g_.resize(b * n_ + ng);
+    for (const int k : common_states_) {
+      ClearState(k);
+      PlusJacobians(state_uses_[k], state_uses_[k + 1]);
     }
-    D_.setZero(b, b * n_);
-    B_.setZero(b, b * std::max(n_ - 1, 0));
-    C_.setZero(b, ng * n_);
+    PlusJacobians(state_uses_[n_], static_cast<int>(uses_.size()));
     G_.setZero(ng, ng);
-    g_.setZero(b * n_ + ng);
+    g_.tail(ng).setZero();
   }
   // The residuals, in the order of their first state (eval_order_), are evaluated and
-  // accumulated in chunks on every core: a chunk's residuals touch a short run of states, so
-  // its share of the normal equations is a small partial system. The partial sums are added on
-  // this thread in the chunks' order (RunOrdered), so the cost and the normal equations are the
-  // same bits whatever the number of threads.
+  // accumulated in chunks on every core: the blocks of the states a chunk owns alone are summed
+  // in place, those of its shared states and the globals' in its own small partial, added on
+  // this thread in the chunks' order (RunOrdered). Either way every block is the same sum in the
+  // same order, so the cost and the normal equations are the same bits whatever the threads.
   struct Chunk {
     bool ok = true;
     double cost = 0.0;
     Partial eq;
   };
-  constexpr int kChunk = 1024;
-  const int n_res = static_cast<int>(eval_order_.size());
-  const int num_chunks = (n_res + kChunk - 1) / kChunk;
+  const int num_chunks = static_cast<int>(chunks_.size());
   const int threads = ResolveThreads(0, num_chunks);
   std::vector<Scratch> scratch(threads);
   *cost = 0.0;
@@ -219,54 +334,53 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
       num_chunks, threads, 2 * threads,
       [&](int i, int worker) {
         Chunk chunk;
-        const int begin = i * kChunk, end = std::min(n_res, begin + kChunk);
+        const ChunkRange& c = chunks_[i];
         Scratch& s = scratch[worker];
         if (assemble) {
-          // States first_state .. first_state + 1 of the chunk's residuals (sorted; those
-          // touching no state come last and use an empty range).
-          int first = n_, last = -1;
-          for (int j = begin; j < end; ++j) {
-            const Residual& res = residuals_[eval_order_[j]];
-            if (res.first_state < 0) continue;
-            first = std::min(first, res.first_state);
-            last = std::max(last, res.first_state + (res.two_states ? 1 : 0));
-          }
-          if (last < 0) first = last = 0;
-          chunk.eq = Partial(first, last, ng);
+          for (int k = c.lo_end; k < c.hi_begin; ++k) ClearState(k);
+          if (c.lo_end < c.hi_begin) PlusJacobians(state_uses_[c.lo_end], state_uses_[c.hi_begin]);
+          chunk.eq = Partial(c, ng);
         }
-        for (int j = begin; j < end && chunk.ok; ++j) {
+        for (int j = c.begin; j < c.end && chunk.ok; ++j) {
           const Residual& res = residuals_[eval_order_[j]];
-          double c = 0.0;
-          chunk.ok = EvaluateOne(res, assemble, &s, &c, &s.r, &s.J);
-          chunk.cost += c;
+          double e = 0.0;
+          Eigen::VectorXd& r = s.r[res.rows];  // per row count: no reallocation between kinds
+          Eigen::MatrixXd& J = s.J[res.rows];
+          chunk.ok = EvaluateOne(res, assemble, &s, &e, &r, &J);
+          chunk.cost += e;
           if (!chunk.ok || !assemble) continue;
           switch (res.rows) {
             case 15:
-              Accumulate<15>(res, s.J, s.r, &chunk.eq);
+              Accumulate<15>(res, J, r, c, &chunk.eq);
               break;
             case 6:
-              Accumulate<6>(res, s.J, s.r, &chunk.eq);
+              Accumulate<6>(res, J, r, c, &chunk.eq);
               break;
             case 3:
-              Accumulate<3>(res, s.J, s.r, &chunk.eq);
+              Accumulate<3>(res, J, r, c, &chunk.eq);
               break;
             default:
-              Accumulate<Eigen::Dynamic>(res, s.J, s.r, &chunk.eq);
+              Accumulate<Eigen::Dynamic>(res, J, r, c, &chunk.eq);
           }
         }
         return chunk;
       },
-      [&](int, Chunk&& chunk) {
+      [&](int i, Chunk&& chunk) {
         if (!chunk.ok) return ok = false;
         *cost += chunk.cost;
         if (!assemble) return true;
-        const Partial& eq = chunk.eq;
-        const int k0 = eq.k0, nk = eq.num_states;
-        D_.middleCols(k0 * b, nk * b) += eq.D;
-        if (nk > 1) B_.middleCols(k0 * b, (nk - 1) * b) += eq.B;
-        C_.middleCols(k0 * ng, nk * ng) += eq.C;
+        const ChunkRange& c = chunks_[i];
+        Partial& eq = chunk.eq;
+        int local = 0;
+        for (int k = c.first; k <= c.last; ++k) {
+          if (k >= c.lo_end && k < c.hi_begin) continue;
+          D_.middleCols<b>(k * b) += eq.D.middleCols<b>(local * b);
+          if (k + 1 < n_) B_.middleCols<b>(k * b) += eq.B.middleCols<b>(local * b);
+          C_.middleCols(k * ng, ng) += eq.C.middleCols(local * ng, ng);
+          g_.segment<b>(k * b) += eq.g.segment<b>(local * b);
+          ++local;
+        }
         G_ += eq.G;
-        g_.segment(k0 * b, nk * b) += eq.g.head(nk * b);
         g_.tail(ng) += eq.g.tail(ng);
         return true;
       });
@@ -280,60 +394,174 @@ bool ChainSystem::Evaluate(bool assemble, double* cost) {
   return std::isfinite(*cost);
 }
 
+// The chain is eliminated from both ends towards its middle state m = n/2 (a twisted block
+// factorisation): side 0 takes states 0 .. m-1 forward, side 1 states n-1 .. m+1 backward,
+// each with the recursion of the header (L_k, U_k, V_k) where the neighbour towards the middle
+// is k + dir: the backward side's off-diagonal block is H_{k,k-1} = B_{k-1}^T, and U of the
+// edge between k and k + dir is stored at that edge's index min(k, k + dir). Both sides reach
+// m, whose block takes both corrections. The two sides run at once on two cores; the same
+// arithmetic on one, so the factors do not depend on the number of threads.
+ChainSystem::SideRange ChainSystem::Side(int side) const {
+  const int m = n_ / 2;
+  return side == 0 ? SideRange{0, m, 1} : SideRange{n_ - 1, n_ - 1 - m, -1};
+}
+
+template <typename F>
+void ChainSystem::BothSides(const F& f) const {
+  RunOrdered<bool>(
+      2, 0, 2,
+      [&](int side, int) {
+        f(side);
+        return true;
+      },
+      [](int, bool&&) { return true; }, Caller::kWorks);
+}
+
+// X <- L^-1 X, L the lower triangle of `lower` (b x b), by row operations on a row-major X:
+// Eigen's triangular solves of these small systems cost twice as much.
+template <typename Lower, typename Rows>
+void ForwardSubstitute(const Lower& lower, Rows* X) {
+  for (int c = 0; c < ChainSystem::kStateDim; ++c) {
+    X->row(c) *= 1.0 / lower(c, c);
+    for (int j = c + 1; j < ChainSystem::kStateDim; ++j) X->row(j) -= lower(j, c) * X->row(c);
+  }
+}
+
+bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum, Eigen::VectorXd* ry_sum) {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  using Block = Eigen::Matrix<double, b, b>;
+  const SideRange r = Side(side);
+  *s_sum = Eigen::MatrixXd::Zero(ng, ng);
+  *ry_sum = Eigen::VectorXd::Zero(ng);
+  Block Dk, Up;
+  Eigen::Matrix<double, b, Eigen::Dynamic> Ck(b, ng), Vk(b, ng);
+  Eigen::Matrix<double, b, 1> zk;
+  Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, b + ng + b + 1);
+  for (int i = 0; i < r.count; ++i) {
+    const int k = r.first + i * r.dir;
+    Dk = D_.middleCols<b>(k * b);
+    Dk.diagonal() += mu * diag_.segment<b>(k * b);
+    Ck = C_.middleCols(k * ng, ng);
+    X.col(2 * b + ng) = -g_.segment<b>(k * b);
+    if (i > 0) {
+      Dk.triangularView<Eigen::Lower>() -= Up.transpose().lazyProduct(Up);
+      Ck.noalias() -= Up.transpose().lazyProduct(Vk);
+      X.col(2 * b + ng).noalias() -= Up.transpose() * zk;
+    }
+    if (Eigen::LLT<Eigen::Ref<Block>>(Dk).info() != Eigen::Success) return false;  // L_k in Dk's lower part
+    // [U_k V_k L_k^-1 z_k] = L_k^-1 [H_{k,k+dir} C_k I (-g_k - U_{k-dir}^T z_{k-dir})]: the
+    // factor and the step's forward substitution in one pass over the states.
+    const int e = r.Edge(k);
+    if (r.dir > 0) {
+      X.leftCols<b>() = B_.middleCols<b>(e * b);
+    } else {
+      X.leftCols<b>() = B_.middleCols<b>(e * b).transpose();
+    }
+    X.middleCols(b, ng) = Ck;
+    X.middleCols<b>(b + ng).setIdentity();
+    ForwardSubstitute(Dk, &X);
+    Up = X.leftCols<b>();
+    Vk = X.middleCols(b, ng);
+    zk = X.col(2 * b + ng);
+    U_.middleCols<b>(e * b) = Up;
+    V_.middleCols(k * ng, ng) = Vk;
+    Linv_.middleCols<b>(k * b) = X.middleCols<b>(b + ng);
+    z_.segment<b>(k * b) = zk;
+    s_sum->noalias() += Vk.transpose().lazyProduct(Vk);
+    ry_sum->noalias() += Vk.transpose() * zk;
+  }
+  return true;
+}
+
 bool ChainSystem::Factor(double mu, bool with_globals) {
   constexpr int b = kStateDim;
   const int ng = ng_;
   using Block = Eigen::Matrix<double, b, b>;
-  L_.resize(b, b * n_);
+  Linv_.resize(b, b * n_);
   U_.resize(b, b * std::max(n_ - 1, 0));
   V_.resize(b, ng * n_);
-  Eigen::MatrixXd Sv = Eigen::MatrixXd::Zero(ng, ng);
-  Block Dk, Up;
-  Eigen::Matrix<double, b, Eigen::Dynamic> Ck(b, ng), Vk(b, ng);
-  for (int k = 0; k < n_; ++k) {
-    Dk = D_.middleCols<b>(k * b);
-    Dk.diagonal() += mu * diag_.segment<b>(k * b);
-    Ck = C_.middleCols(k * ng, ng);
-    if (k > 0) {
-      Dk.noalias() -= Up.transpose().lazyProduct(Up);
-      Ck.noalias() -= Up.transpose().lazyProduct(Vk);
+  z_.resize(b * n_);
+  S_ = G_;
+  ry_ = -g_.tail(ng);
+  if (n_ > 0) {
+    Eigen::MatrixXd s_sum[2];
+    Eigen::VectorXd ry_sum[2];
+    bool ok[2] = {false, false};
+    BothSides([&](int side) { ok[side] = EliminateSide(side, mu, &s_sum[side], &ry_sum[side]); });
+    if (!ok[0] || !ok[1]) return false;
+    const int m = n_ / 2;
+    Block Dm = D_.middleCols<b>(m * b);
+    Dm.diagonal() += mu * diag_.segment<b>(m * b);
+    Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, ng + b + 1);
+    X.leftCols(ng) = C_.middleCols(m * ng, ng);
+    X.middleCols<b>(ng).setIdentity();
+    X.col(ng + b) = -g_.segment<b>(m * b);
+    for (const int k : {m - 1, m + 1}) {  // the last state of each side: its edge to m
+      if (k < 0 || k >= n_) continue;
+      const auto Uk = U_.middleCols<b>(std::min(k, m) * b);
+      Dm.noalias() -= Uk.transpose().lazyProduct(Uk);
+      X.leftCols(ng).noalias() -= Uk.transpose().lazyProduct(V_.middleCols(k * ng, ng));
+      X.col(ng + b).noalias() -= Uk.transpose() * z_.segment<b>(k * b);
     }
-    const Eigen::LLT<Block> llt(Dk);
-    if (llt.info() != Eigen::Success) return false;
-    L_.middleCols<b>(k * b) = llt.matrixL();
-    if (k + 1 < n_) {
-      Up = llt.matrixL().solve(B_.middleCols<b>(k * b));
-      U_.middleCols<b>(k * b) = Up;
-    }
-    Vk = llt.matrixL().solve(Ck);
-    V_.middleCols(k * ng, ng) = Vk;
-    Sv.noalias() += Vk.transpose().lazyProduct(Vk);
+    if (Eigen::LLT<Eigen::Ref<Block>>(Dm).info() != Eigen::Success) return false;
+    ForwardSubstitute(Dm, &X);
+    const Eigen::MatrixXd Vm = X.leftCols(ng);
+    V_.middleCols(m * ng, ng) = Vm;
+    Linv_.middleCols<b>(m * b) = X.middleCols<b>(ng);
+    z_.segment<b>(m * b) = X.col(ng + b);
+    S_ -= s_sum[0] + s_sum[1];
+    S_.noalias() -= Vm.transpose() * Vm;
+    ry_ -= ry_sum[0] + ry_sum[1];
+    ry_.noalias() -= Vm.transpose() * z_.segment<b>(m * b);
   }
-  S_ = G_ - Sv;
   S_.diagonal() += mu * diag_.tail(ng);
   S_ = 0.5 * (S_ + S_.transpose());
   return !with_globals || ng == 0 || Eigen::LLT<Eigen::MatrixXd>(S_).info() == Eigen::Success;
 }
 
+// The back substitution of both sides from m outwards, x_k = L_k^-T (x_k - U_e x_{k+dir}), on
+// x_k = block(k) (b rows; one column for a step, ng for V), given x_m.
+template <typename Blocks>
+void ChainSystem::BackSubstitute(const Blocks& block) const {
+  constexpr int b = kStateDim;
+  BothSides([&](int side) {
+    const SideRange r = Side(side);
+    typename std::decay_t<decltype(block(0))>::PlainObject w;
+    for (int i = r.count - 1; i >= 0; --i) {
+      const int k = r.first + i * r.dir;
+      w = block(k);
+      w.noalias() -= U_.middleCols<b>(r.Edge(k) * b).lazyProduct(block(k + r.dir));
+      block(k).noalias() = Linv_.middleCols<b>(k * b).transpose().lazyProduct(w);
+    }
+  });
+}
+
+// With z and -g_y - sum_k V_k^T z_k from Factor: S d_y = that, then
+// d_k = L_k^-T (z_k - V_k d_y - U_e d_{k+dir}) from d_m = L_m^-T (z_m - V_m d_y) outwards.
 Eigen::VectorXd ChainSystem::Step() const {
   constexpr int b = kStateDim;
   const int ng = ng_;
-  Eigen::VectorXd z(b * n_ + ng), d(b * n_ + ng);
-  Eigen::VectorXd ry = -g_.tail(ng);
-  for (int k = 0; k < n_; ++k) {
-    Eigen::VectorXd zk = -g_.segment(k * b, b);
-    if (k > 0) zk.noalias() -= U_.middleCols((k - 1) * b, b).transpose() * z.segment((k - 1) * b, b);
-    z.segment(k * b, b) = L_.middleCols(k * b, b).triangularView<Eigen::Lower>().solve(zk);
-    ry.noalias() -= V_.middleCols(k * ng, ng).transpose() * z.segment(k * b, b);
-  }
-  const Eigen::VectorXd dy = ng > 0 ? Eigen::VectorXd(S_.llt().solve(ry)) : Eigen::VectorXd();
+  Eigen::VectorXd d(b * n_ + ng);
+  const Eigen::VectorXd dy = ng > 0 ? Eigen::VectorXd(S_.llt().solve(ry_)) : Eigen::VectorXd();
   d.tail(ng) = dy;
-  for (int k = n_ - 1; k >= 0; --k) {
-    Eigen::VectorXd w = z.segment(k * b, b);
-    if (ng > 0) w.noalias() -= V_.middleCols(k * ng, ng) * dy;
-    if (k + 1 < n_) w.noalias() -= U_.middleCols(k * b, b) * d.segment((k + 1) * b, b);
-    d.segment(k * b, b) = L_.middleCols(k * b, b).triangularView<Eigen::Lower>().transpose().solve(w);
-  }
+  if (n_ == 0) return d;
+  auto w = [&](int k) {  // z_k - V_k d_y
+    Eigen::Matrix<double, b, 1> x = z_.segment<b>(k * b);
+    if (ng > 0) x.noalias() -= V_.middleCols(k * ng, ng) * dy;
+    return x;
+  };
+  const int m = n_ / 2;
+  d.segment<b>(m * b).noalias() = Linv_.middleCols<b>(m * b).transpose().lazyProduct(w(m));
+  BothSides([&](int side) {
+    const SideRange r = Side(side);
+    for (int i = r.count - 1; i >= 0; --i) {
+      const int k = r.first + i * r.dir;
+      Eigen::Matrix<double, b, 1> x = w(k);
+      x.noalias() -= U_.middleCols<b>(r.Edge(k) * b) * d.segment<b>((k + r.dir) * b);
+      d.segment<b>(k * b).noalias() = Linv_.middleCols<b>(k * b).transpose().lazyProduct(x);
+    }
+  });
   return d;
 }
 
@@ -451,44 +679,60 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
   m.S = 0.5 * (m.S + m.S.transpose());
   const bool scores = times != nullptr && m.nuisance_determined;
   if (scores) {
-    // A = T^-1 C over the states, in V's storage: A_k = L_k^-T (V_k - U_k A_{k+1}).
-    for (int k = n_ - 1; k >= 0; --k) {
-      auto Vk = V_.middleCols(k * ng_, ng_);
-      if (k + 1 < n_)
-        Vk.noalias() -=
-            U_.middleCols(k * kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
-      Vk = L_.middleCols(k * kStateDim, kStateDim).triangularView<Eigen::Lower>().transpose().solve(Vk);
+    // A = T^-1 C over the states, in V's storage: A_m = L_m^-T V_m, then outwards
+    // A_k = L_k^-T (V_k - U_e A_{k+dir}).
+    if (n_ > 0) {
+      const int mid = n_ / 2;
+      auto Vm = V_.middleCols(mid * ng_, ng_);
+      Vm = Linv_.middleCols<kStateDim>(mid * kStateDim).transpose() * Vm;
+      BackSubstitute([&](int k) { return V_.middleCols(k * ng_, ng_); });
     }
     m.score_jacobian.resize(num_rows_, ni);
   }
   // Release the normal equations before the rows x interest matrix fills.
   D_.resize(0, 0);
   B_.resize(0, 0);
-  L_.resize(0, 0);
+  Linv_.resize(0, 0);
   m.residuals.resize(num_rows_);
-  Eigen::VectorXd r;
-  Eigen::MatrixXd J, Je;
-  Scratch scratch;
-  int row = 0;
-  for (const Residual& res : residuals_) {
-    double c = 0.0;
-    if (!EvaluateOne(res, scores, &scratch, &c, &r, &J))
-      throw std::runtime_error("ChainSystem::Marginal: residual not finite");
-    m.residuals.segment(row, res.rows) = r;
-    if (scores) {
-      // The efficient score Jacobian: the interest columns minus their fit by every nuisance
-      // column (the states through A, the other globals through K).
-      Je = J.rightCols(ng_);
-      const int k = res.first_state;
-      if (k >= 0) Je.noalias() -= J.leftCols(kStateDim).lazyProduct(V_.middleCols(k * ng_, ng_));
-      if (res.two_states)
-        Je.noalias() -= J.middleCols(kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
-      for (int i = 0; i < ni; ++i) m.score_jacobian.block(row, i, res.rows, 1) = Je.col(ci[i]);
-      for (int j = 0; j < nn && K.size() > 0; ++j)
-        m.score_jacobian.middleRows(row, res.rows) -= Je.col(cn[j]) * K.row(j);
-    }
-    row += res.rows;
-  }
+  // The rows of every residual (Ceres' order), filled in chunks on every core: each chunk writes
+  // its own rows.
+  std::vector<int> first_row(residuals_.size() + 1, 0);
+  for (size_t i = 0; i < residuals_.size(); ++i) first_row[i + 1] = first_row[i] + residuals_[i].rows;
+  const int num_res = static_cast<int>(residuals_.size());
+  const int num_jobs = (num_res + kChunk - 1) / kChunk;
+  const int threads = ResolveThreads(0, num_jobs);
+  std::vector<Scratch> scratch(threads);
+  RunOrdered<bool>(
+      num_jobs, threads, 2 * threads,
+      [&](int job, int worker) {
+        Scratch& s = scratch[worker];
+        Eigen::MatrixXd Je;
+        for (int i = job * kChunk; i < std::min(num_res, (job + 1) * kChunk); ++i) {
+          const Residual& res = residuals_[i];
+          const int row = first_row[i];
+          double c = 0.0;
+          Eigen::VectorXd& r = s.r[res.rows];
+          Eigen::MatrixXd& J = s.J[res.rows];
+          if (!EvaluateOne(res, scores, &s, &c, &r, &J))
+            throw std::runtime_error("ChainSystem::Marginal: residual not finite");
+          m.residuals.segment(row, res.rows) = r;
+          if (!scores) continue;
+          // The efficient score Jacobian: the interest columns minus their fit by every nuisance
+          // column (the states through A, the other globals through K).
+          Je.setZero(res.rows, ng_);
+          for (const auto& g : res.globals)
+            Je.middleCols(g[0], g[2]) = J.middleCols(2 * kStateDim + g[1], g[2]);
+          const int k = res.first_state;
+          if (k >= 0) Je.noalias() -= J.leftCols(kStateDim).lazyProduct(V_.middleCols(k * ng_, ng_));
+          if (res.two_states)
+            Je.noalias() -= J.middleCols(kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
+          for (int c2 = 0; c2 < ni; ++c2) m.score_jacobian.block(row, c2, res.rows, 1) = Je.col(ci[c2]);
+          for (int j = 0; j < nn && K.size() > 0; ++j)
+            m.score_jacobian.middleRows(row, res.rows) -= Je.col(cn[j]) * K.row(j);
+        }
+        return true;
+      },
+      [](int, bool&&) { return true; }, Caller::kWorks);
   if (scores) {
     m.weighted_residuals = m.residuals;
     SetMiddleTerm(*times, &m);

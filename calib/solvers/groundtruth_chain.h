@@ -18,10 +18,14 @@
 // backward one d_k = L_k^-T (z_k - V_k d_y - U_k d_{k+1}). The same recursion backwards gives
 // A = T^-1 C (A_k = L_k^-T (V_k - U_k A_{k+1})), the nuisance fit of the efficient score
 // (marginal.h). Memory: a few b x b and b x ng blocks per state; time: O(N (b^3 + b^2 ng)).
+// The recursions run from both ends of the chain towards its middle state at once (Factor: a
+// twisted factorisation), on two cores; the middle state's block takes both sides' corrections.
 //
 // The minimiser is Levenberg-Marquardt as Ceres runs it (levenberg_marquardt.h).
 #pragma once
 
+#include <array>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -35,6 +39,11 @@
 namespace eurocalib::solvers::groundtruth {
 
 using ChainSolveOptions = LevenbergMarquardtOptions;
+
+// A ChainSystem's normal equations and factors, kept between the systems of one run.
+struct ChainStorage {
+  Eigen::MatrixXd D, B, C, Linv, U, V;
+};
 
 struct ChainSummary {
   int iterations = 0;  // as Ceres counts them: iteration 0 is the initial point (not counted here)
@@ -52,8 +61,13 @@ class ChainSystem {
   // states[k]: the blocks of state k (the same tangent sizes for every state); globals: the
   // other free blocks, in column order. Every other block of the problem must be constant.
   // Throws std::logic_error when a residual does not fit the chain (states further apart).
-  ChainSystem(ceres::Problem* problem, std::vector<std::vector<double*>> states,
-              std::vector<double*> globals);
+  // storage: the large matrices, handed from one ChainSystem to the next of the same chain (a
+  // fresh system's first touches of its ~10^8 bytes are a tenth of a solve), or nullptr.
+  ChainSystem(ceres::Problem* problem, std::vector<std::vector<double*>> states, std::vector<double*> globals,
+              ChainStorage* storage = nullptr);
+  ~ChainSystem();
+  ChainSystem(const ChainSystem&) = delete;
+  ChainSystem& operator=(const ChainSystem&) = delete;
 
   // Levenberg-Marquardt from the blocks' current values (left at the best point). Reports every
   // iteration (0: the start) as progress of `stage` and polls the interrupt (throws Interrupted).
@@ -92,50 +106,95 @@ class ChainSystem {
     int rows;
     int first_state;  // lowest state touched (-1: none)
     bool two_states;  // also first_state + 1
+    // EvaluateOne's Jacobian has the columns of states first_state, first_state + 1, then only
+    // the globals this residual touches (an IMU step: gravity of some ten): per param its first
+    // column (-1: constant), and per global block touched {global column, its column there, width}.
+    std::vector<int> column;
+    std::vector<std::array<int, 3>> globals;
+    int num_global_columns = 0;
   };
-  // A worker's buffers for one residual's ambient Jacobians.
+  // A worker's buffers for one residual's ambient Jacobians, and its corrected residual and
+  // tangent Jacobian by row count.
   struct Scratch {
     std::vector<double> values;
     std::vector<double*> pointers;
-    Eigen::VectorXd r;
-    Eigen::MatrixXd J;
+    std::map<int, Eigen::VectorXd> r;
+    std::map<int, Eigen::MatrixXd> J;
   };
-  // The normal equations' blocks of states k0 .. k0 + num_states - 1 and of the globals (g:
-  // those states' gradient, then the globals').
+  // A run of kChunk residuals of eval_order_ [begin, end) touching states first .. last (none:
+  // last < first); it owns states [lo_end, hi_begin) alone, the others it shares with the
+  // chunks beside it.
+  static constexpr int kChunk = 1024;
+  struct ChunkRange {
+    int begin, end, first, last, lo_end, hi_begin;
+  };
+  // A chunk's blocks of its shared states (in their order) and of the globals (g: those
+  // states' gradient, then the globals').
   struct Partial {
     Partial() = default;
-    Partial(int first, int last, int ng);
-    int k0 = 0, num_states = 0;
+    Partial(const ChunkRange& c, int ng);
+    int num_local = 0;
     Eigen::MatrixXd D, B, C, G;
     Eigen::VectorXd g;
   };
+  // Where a residual's products for state k go (column-major blocks): D_k, B_k, C_k, g_k.
+  struct StateBlocks {
+    double *D, *B, *C, *g;
+  };
   // One residual: corrected residual r (rows) and tangent Jacobian over its own columns
-  // (states first_state, first_state + 1, then the globals), false when it cannot be evaluated.
+  // (states first_state, first_state + 1, then the globals it touches: Residual::column), false
+  // when it cannot be evaluated.
   bool EvaluateOne(const Residual& res, bool jacobian, Scratch* scratch, double* cost, Eigen::VectorXd* r,
                    Eigen::MatrixXd* J) const;
   // The cost (and, with `assemble`, D, B, C, G and the gradient); false when not finite.
   bool Evaluate(bool assemble, double* cost);
+  void SwapStorage();
+  void ChooseChunks();
+  void ClearState(int k);
+  void PlusJacobians(int begin, int end);
+  StateBlocks BlocksOf(const ChunkRange& c, Partial* p, int k);
   template <int M>
-  void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r, Partial* eq) const;
+  void Accumulate(const Residual& res, const Eigen::MatrixXd& J, const Eigen::VectorXd& r,
+                  const ChunkRange& chunk, Partial* eq);
+  // States first, first + dir, ... (count of them): one side of the twisted factorisation
+  // (Factor); Edge(k) indexes the off-diagonal block between k and k + dir.
+  struct SideRange {
+    int first, count, dir;
+    int Edge(int k) const { return dir > 0 ? k : k - 1; }
+  };
+  SideRange Side(int side) const;
+  template <typename F>
+  void BothSides(const F& f) const;  // f(0) and f(1), on two threads when there are two cores
+  // One side's block Cholesky towards the middle, with the step's forward substitution z_k;
+  // s_sum, ry_sum: its sums of V_k^T V_k and V_k^T z_k.
+  bool EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum, Eigen::VectorXd* ry_sum);
   // The block Cholesky of H + mu diag(H) (clamped); false when not positive definite.
   bool Factor(double mu, bool with_globals);
-  Eigen::VectorXd Step() const;                          // solves (H + mu diag) d = -g with the last factors
-  int Column(const BlockUse& u, int first_state) const;  // column of u in EvaluateOne's Jacobian
+  template <typename Blocks>
+  void BackSubstitute(const Blocks& block) const;
+  Eigen::VectorXd Step() const;  // solves (H + mu diag) d = -g with the last factors
 
   ceres::Problem* problem_;
+  ChainStorage* storage_;
   std::vector<BlockUse> uses_;  // every free block: states first (state-major), then globals
+  std::vector<int>
+      state_uses_;  // uses_ of state k: [state_uses_[k], state_uses_[k + 1]); the globals' from [n]
   std::vector<Residual> residuals_;
-  std::vector<int> eval_order_;   // residuals_ by first state: chunks touch short runs of states
-  std::vector<double> plus_;      // PlusJacobians at the values of the last assembling Evaluate
-  size_t max_jacobian_size_ = 0;  // of one residual, ambient: a Scratch's size
+  std::vector<int> eval_order_;  // residuals_ by first state: chunks touch short runs of states
+  std::vector<ChunkRange> chunks_;
+  std::vector<int> common_states_;  // states no chunk owns alone (shared, or touched by none)
+  std::vector<double> plus_;        // PlusJacobians at the values of the last assembling Evaluate
+  size_t max_jacobian_size_ = 0;    // of one residual, ambient: a Scratch's size
   int n_ = 0, ng_ = 0;
   int num_rows_ = 0;
   // Normal equations (stored state after state: D_k at columns k b, B_k likewise, C_k b x ng).
   Eigen::MatrixXd D_, B_, C_, G_;
   Eigen::VectorXd g_;  // gradient J^T r, states then globals
   Eigen::VectorXd diag_;
-  // Factors of the last Factor() call.
-  Eigen::MatrixXd L_, U_, V_, S_;
+  // Factors of the last Factor() call (L_k^-1, lower triangular, in Linv_), and the step's
+  // forward substitution z = L^-1 (-g) (states) and -g_y - sum_k V_k^T z_k (ry_).
+  Eigen::MatrixXd Linv_, U_, V_, S_;
+  Eigen::VectorXd z_, ry_;
 };
 
 }  // namespace eurocalib::solvers::groundtruth
