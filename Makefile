@@ -6,7 +6,7 @@
 SHELL := /bin/bash
 APT_PACKAGES := build-essential cmake ninja-build pkg-config git \
   libapriltag-dev libopencv-dev libopencv-contrib-dev libceres-dev libeigen3-dev libmrcal-dev \
-  libyaml-cpp-dev libpng-dev libgtest-dev pybind11-dev \
+  libyaml-cpp-dev libpng-dev libdeflate-dev libgtest-dev pybind11-dev \
   python3-dev python3-venv python3-numpy python3-opencv python3-mrcal python3-matplotlib \
   python3-yaml python3-jsonschema python3-tqdm python3-scipy python3-pytest python3-pytest-xdist \
   python3-distributed \
