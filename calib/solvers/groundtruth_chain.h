@@ -177,8 +177,8 @@ class ChainSystem {
   ceres::Problem* problem_;
   ChainStorage* storage_;
   std::vector<BlockUse> uses_;  // every free block: states first (state-major), then globals
-  std::vector<int>
-      state_uses_;  // uses_ of state k: [state_uses_[k], state_uses_[k + 1]); the globals' from [n]
+  // uses_ of state k: [state_uses_[k], state_uses_[k + 1]); the globals' from state_uses_[n].
+  std::vector<int> state_uses_;
   std::vector<Residual> residuals_;
   std::vector<int> eval_order_;  // residuals_ by first state: chunks touch short runs of states
   std::vector<ChunkRange> chunks_;
@@ -187,7 +187,8 @@ class ChainSystem {
   size_t max_jacobian_size_ = 0;    // of one residual, ambient: a Scratch's size
   int n_ = 0, ng_ = 0;
   int num_rows_ = 0;
-  // Normal equations (stored state after state: D_k at columns k b, B_k likewise, C_k b x ng).
+  // Normal equations (stored state after state: D_k at columns k b, its lower triangle only, B_k
+  // likewise, C_k b x ng).
   Eigen::MatrixXd D_, B_, C_, G_;
   Eigen::VectorXd g_;  // gradient J^T r, states then globals
   Eigen::VectorXd diag_;
