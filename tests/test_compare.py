@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -563,7 +564,11 @@ def test_python_api_one_call(shipped, tmp_path):
 # -- the verdict ---------------------------------------------------------------------------------
 
 HELD_OUT_SEED = 73  # never used while the verdict was developed (that was seed 11)
-RENDERED_S = 10
+# 6 s (120 frames per camera): every check of the verdict is judged by the stated sigmas, so a
+# shorter sequence widens the limits with the errors. Over seeds 73-76 the largest value/limit of
+# a check was 0.54-0.91 at 6 s and 0.64-1.00 at 10 s; the relative rotation's limit at 6 s is
+# 0.006 deg, 80 times below the 0.5 deg that must differ.
+RENDERED_S = 6
 
 
 @pytest.fixture(scope="module")
@@ -622,7 +627,9 @@ def test_rendered_calibration_differs_from_truth_with_a_rotated_camera(cli, rend
     r = _run(cli, cal, bad, tmp_path / "out", check=0)  # a differ verdict is a finding, not an error
     v = r["verdict"]
     assert v["status"] == "differ"
-    assert len(v["reasons"]) == 1 and v["reasons"][0].startswith("cam0-cam1 relative rotation 0.5 deg > "), v["reasons"]
+    # the one reason: the 0.5 deg turn, give or take the calibration's own error (printed to 3 digits)
+    m = re.match(r"cam0-cam1 relative rotation (\S+) deg > ", v["reasons"][0])
+    assert len(v["reasons"]) == 1 and m and abs(float(m[1]) - 0.5) < 0.005, v["reasons"]
     # the whole rig turned in the body frame: a cameras-only calibration cannot see that, and says
     # only what it compared
     rig = shutil.copytree(seq / "truth", tmp_path / "truth-rig")
