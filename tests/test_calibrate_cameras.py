@@ -311,7 +311,10 @@ def _mrcal_projection_difference(d: dict, target, inlier: np.ndarray, ours) -> f
 
 
 MRCAL_MAX_PROJECTION_DIFF_PX = 0.1
-MRCAL_EUROC_FRAMES = 120  # evenly spread frames of the ~1400 (mrcal's lattice has 40x the points)
+# evenly spread frames of the ~1400 (mrcal's lattice has 40x the points). The two solutions of the
+# same corners differ by at most 1e-4 px at 60 as at 120 frames (two subsets each), a thousandth of
+# the bound; mrcal's time grows faster than the frames (8 CPU-s at 120, 2 at 60).
+MRCAL_EUROC_FRAMES = 60
 
 
 def test_mrcal_agrees_on_checkerboard_corners(shared_data):
