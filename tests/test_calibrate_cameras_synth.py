@@ -180,7 +180,11 @@ MAX_PROJECTION_DIFF_PX = 0.1   # over the area the detected corners cover
 MAX_ROTATION_ERROR_DEG = 0.01  # cam1_from_cam0
 MAX_BASELINE_ERROR_MM = 0.1
 MAX_SIGMAS = 3.0               # every intrinsic within this many reported std of the truth
-E2E_DURATION_S = 15.0          # 300 frames per camera; the bench measures the margin over seeds
+# 300 frames per camera; the bench measures the margin over seeds. Shorter does not hold: over
+# seeds 11/12, 21/22, 31/32 the largest assertion value/bound was 0.70-0.95 at 15 s, and at 10 s
+# cam_checkerboard's projection difference reached 1.3-1.7x its 0.1 px bound and seed 22's
+# cross-validation widened the stated uncertainty.
+E2E_DURATION_S = 15.0
 
 
 def render_detect_calibrate(work, scenario, seed, duration, synth_args=(), calibrate_args=()):
