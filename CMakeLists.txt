@@ -21,6 +21,11 @@ find_package(apriltag REQUIRED PATHS /usr/share/apriltag/cmake /usr/lib/x86_64-l
 find_package(yaml-cpp REQUIRED)
 find_package(GTest REQUIRED)
 
+# Unity builds (several source files compiled as one, see cmake/eurocalib_helpers.cmake and
+# python/CMakeLists.txt) save 70 of the 593 CPU-s of a from-scratch build; `make` turns them on.
+# They are off by default for builds through ccache: a unity source #includes its files by
+# absolute path, so the objects of one checkout would not be reused by another.
+option(EUROCALIB_UNITY_BUILD "compile the gtests and the bindings a few files to a source" OFF)
 include(cmake/eurocalib_helpers.cmake)
 enable_testing()
 

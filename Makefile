@@ -31,7 +31,7 @@ deps:
 	fi
 
 $(BUILD)/build.ninja:
-	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=$(SYSTEM_PYTHON)
+	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=$(SYSTEM_PYTHON) -DEUROCALIB_UNITY_BUILD=ON
 
 # The libraries and the Python extension: all the CLI and the demo need.
 build: deps $(BUILD)/build.ninja

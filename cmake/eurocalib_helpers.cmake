@@ -29,12 +29,13 @@ endfunction()
 # Test binaries are not part of `all` (a third of the build's compile time): the libraries and
 # the Python extension are what the CLI needs, and `cmake --build --target eurocalib_tests`
 # builds the tests.
-# A module's test files are compiled four to a source (a unity build, #include of each file): the
-# headers they share (Ceres, the solvers', the simulators') are parsed and their templates
-# instantiated once per four files. From scratch without ccache the gtests took 196 CPU-s one
-# file at a time and 157 CPU-s four at a time (the solvers' sources of four files are already the
-# longest of the build; more per source would leave a core idle at its end). A module whose test
-# files define the same helper names turns it off (UNITY_BUILD OFF on test_<module>).
+# With EUROCALIB_UNITY_BUILD, a module's test files are compiled four to a source (#include of
+# each file): the headers they share (Ceres, the solvers', the simulators') are parsed and their
+# templates instantiated once per four files. From scratch without ccache the gtests took
+# 196 CPU-s one file at a time and 157 CPU-s four at a time (the solvers' sources of four files
+# are already the longest of the build; more per source would leave a core idle at its end). A
+# module whose test files define the same helper names turns it off (UNITY_BUILD OFF on
+# test_<module>).
 set(EUROCALIB_TEST_UNITY_BATCH 4 CACHE STRING "test files compiled as one unity source")
 if(NOT TARGET eurocalib_tests)
   add_custom_target(eurocalib_tests)
@@ -55,7 +56,10 @@ function(eurocalib_add_test MODULE NAME)
   if(NOT TARGET ${target})
     add_executable(${target} EXCLUDE_FROM_ALL)
     add_dependencies(eurocalib_tests ${target})
-    set_target_properties(${target} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE ${EUROCALIB_TEST_UNITY_BATCH})
+    if(EUROCALIB_UNITY_BUILD)
+      set_target_properties(${target} PROPERTIES
+        UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE ${EUROCALIB_TEST_UNITY_BATCH})
+    endif()
     target_link_libraries(${target} PRIVATE GTest::gtest GTest::gtest_main)
     target_precompile_headers(${target} REUSE_FROM eurocalib_test_pch)
   endif()
