@@ -47,13 +47,14 @@ def _alter_camera(ds: Path, name: str, **changes):
     return cam
 
 
-def _run(cli, cand, ref, out, *extra, check=0):
-    """compare through the CLI; the report.json, checked against its schema."""
+def _run(cli, cand, ref, out, *extra, check=0, plots=False):
+    """compare through the CLI; the report.json, checked against its schema. Without `plots` the
+    heatmaps are skipped (--no-plots): most of a run's time, and the verdicts do not read them."""
     import jsonschema
 
     from eurocalib.util import SPECS_DIR
 
-    cli("compare", cand, ref, "-o", out, *extra, check=check)
+    cli("compare", cand, ref, "-o", out, *extra, *([] if plots else ["--no-plots"]), check=check)
     r = json.loads((Path(out) / "report.json").read_text())
     jsonschema.validate(r, json.loads((SPECS_DIR / "schemas" / "compare_report.schema.json").read_text()))
     return r
@@ -146,7 +147,7 @@ def _assert_stats(got: dict, want: dict, what: str):
 
 
 def test_identical_inputs_report_zeros(cli, shipped, tmp_path):
-    r = _run(cli, shipped, shipped, tmp_path / "out")
+    r = _run(cli, shipped, shipped, tmp_path / "out", plots=True)
     assert r["verdict"]["status"] == "agree" and r["verdict"]["reasons"] == []
     assert r["candidate"]["placeholder_T_BS"] == {}, "imu0's and the ground truth's identity T_BS are the body frame"
     assert set(r["cameras"]) == {"cam0", "cam1"}
@@ -161,6 +162,11 @@ def test_identical_inputs_report_zeros(cli, shipped, tmp_path):
     assert r["camera_pairs"][0]["baseline_mm"]["difference"] == pytest.approx(0, abs=ZERO_MM)
     html = (tmp_path / "out" / "report.html").read_text()
     assert "data:image/png;base64," in html and "cam0" in html
+    # --no-plots: the same verdict and numbers, no heatmap
+    r2 = _run(cli, shipped, shipped, tmp_path / "out_np")
+    assert not list((tmp_path / "out_np").glob("*.png")) and "data:image/png;base64," not in (
+        tmp_path / "out_np" / "report.html").read_text()
+    assert r2["verdict"] == r["verdict"] and r2["cameras"]["cam0"]["projection_diff_px"] == r["cameras"]["cam0"]["projection_diff_px"]
 
 
 @pytest.mark.parametrize("index,delta,label", [(0, 1.5, "fu"), (2, 0.7, "cu"), (4, 0.005, "k1"), (7, 2e-4, "p2")])
@@ -587,7 +593,7 @@ def test_rendered_cameras_only_calibration_agrees_with_truth(cli, rendered, tmp_
     from report_browser import check_report
 
     seq, cal = rendered
-    r = _run(cli, cal, seq / "truth", tmp_path / "out")
+    r = _run(cli, cal, seq / "truth", tmp_path / "out", plots=True)
     v = r["verdict"]
     assert v["status"] == "agree", v["reasons"]
     by_sigma = {(c["subject"], c["key"]) for c in v["checks"] if c["basis"] == "uncertainty"}

@@ -62,6 +62,8 @@ def add_arguments(p):
                         "its sigma count (default 0.1, data_specs/tolerances.md projection_agree_px)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N",
                    help="with --detections: use at most N frames per camera, evenly spaced (default all)")
+    p.add_argument("--no-plots", action="store_true",
+                   help="skip the projection-difference heatmaps (the report's verdict and numbers are the same)")
     from eurocalib.util import add_force_argument
 
     add_force_argument(p)
@@ -99,7 +101,8 @@ def _compare(args, out, src):
     ok = True
     if tol is not None:
         ok = C.apply_tolerances(result.report, tol)
-    C.write_outputs(out, result, title=f"compare: {args.candidate} vs {args.reference}", command=command_line())
+    C.write_outputs(out, result, title=f"compare: {args.candidate} vs {args.reference}", command=command_line(),
+                    plots=not args.no_plots)
     return result, ok
 
 

@@ -340,8 +340,9 @@ def compare(candidate, reference, *, out_dir=None, tolerances=None, detections=N
     return result
 
 
-def write_outputs(out_dir, result: CompareResult, title: str | None = None, command: str | None = None) -> dict:
-    """Write OUT/report.json, OUT/projection_diff_<cam>.png and OUT/report.html; returns paths."""
+def write_outputs(out_dir, result: CompareResult, title: str | None = None, command: str | None = None,
+                  plots: bool = True) -> dict:
+    """Write OUT/report.json, OUT/projection_diff_<cam>.png (with plots) and OUT/report.html; returns paths."""
     from eurocalib.report import write_html_report
     from eurocalib.util import write_json
 
@@ -351,7 +352,7 @@ def write_outputs(out_dir, result: CompareResult, title: str | None = None, comm
     if "verdict" not in report:
         judge(report)
     images = []
-    for n, (raw, fit) in result.heatmaps.items():
+    for n, (raw, fit) in result.heatmaps.items() if plots else ():
         png = out / f"projection_diff_{n}.png"
         limits = _projection_limits(report, n)
         vmax = save_heatmap(png, n, raw, fit, limits or None)
