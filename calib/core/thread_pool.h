@@ -146,4 +146,18 @@ bool RunOrdered(int num_jobs, int threads, int window,
   return completed;
 }
 
+// run(begin, end, worker) over [0, n) in ranges of `per_job` indices on every core, the calling
+// thread working too: for jobs that write their own places, so that the results do not depend on
+// the number of threads. The error of the first failing range is rethrown (RunOrdered's rule).
+inline void ParallelFor(int n, int per_job, const std::function<void(int begin, int end, int worker)>& run) {
+  const int jobs = (n + per_job - 1) / per_job;
+  RunOrdered<bool>(
+      jobs, 0, jobs,
+      [&](int job, int worker) {
+        run(job * per_job, std::min(n, (job + 1) * per_job), worker);
+        return true;
+      },
+      [](int, bool&&) { return true; }, Caller::kWorks);
+}
+
 }  // namespace eurocalib

@@ -1,5 +1,6 @@
 #include "calib/core/thread_pool.h"
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <stdexcept>
@@ -176,6 +177,26 @@ TEST(RunOrdered, NoJobsAndThreadResolution) {
   EXPECT_EQ(ResolveThreads(8, 2), 2);
   EXPECT_EQ(ResolveThreads(5, 0), 1);
   EXPECT_GE(ResolveThreads(0, 100), 1);
+}
+
+TEST(ParallelFor, EveryIndexOnceInRangesOfTheGivenSizeAndTheFirstErrorRethrown) {
+  std::vector<int> seen(103, 0);
+  std::atomic<int> short_ranges{0};
+  ParallelFor(103, 10, [&](int begin, int end, int) {
+    if (end - begin != 10) ++short_ranges;
+    for (int i = begin; i < end; ++i) ++seen[i];
+  });
+  EXPECT_EQ(std::count(seen.begin(), seen.end(), 1), 103);
+  EXPECT_EQ(short_ranges.load(), 1);  // the last, 100..102
+  ParallelFor(0, 4, [&](int, int, int) { ADD_FAILURE() << "no range of nothing"; });
+  try {
+    ParallelFor(40, 4, [](int begin, int, int) {
+      if (begin >= 8) throw std::runtime_error("range " + std::to_string(begin));
+    });
+    ADD_FAILURE() << "no exception";
+  } catch (const std::runtime_error& e) {
+    EXPECT_STREQ(e.what(), "range 8");
+  }
 }
 
 }  // namespace

@@ -250,16 +250,10 @@ void Solver::Initialise() {
   InitialiseOffset();
   // Each step's whitening (a 15 x 15 Cholesky and inverse), in chunks on every core.
   sqrt_info_.resize(ns_ - 1);
-  constexpr int kPerJob = 2048;
-  const int jobs = (ns_ - 1 + kPerJob - 1) / kPerJob;
-  RunOrdered<bool>(
-      jobs, 0, 2 * jobs,
-      [&](int j, int) {
-        for (int k = j * kPerJob; k < std::min(ns_ - 1, (j + 1) * kPerJob); ++k)
-          sqrt_info_[k] = imu::ImuStepSqrtInformation(noise_, imu_t_[k0_ + k + 1] - imu_t_[k0_ + k]);
-        return true;
-      },
-      [](int, bool&&) { return true; }, Caller::kWorks);
+  ParallelFor(ns_ - 1, 2048, [&](int begin, int end, int) {
+    for (int k = begin; k < end; ++k)
+      sqrt_info_[k] = imu::ImuStepSqrtInformation(noise_, imu_t_[k0_ + k + 1] - imu_t_[k0_ + k]);
+  });
   with_matrices_ = estimate_matrices_ = opt_.imu_model == ImuModel::kScaleMisalignment;
   gravity_free_ = opt_.estimate_gravity_magnitude && !estimate_matrices_;
   sigma_p_ = opt_.tracker_position_sigma_m;

@@ -408,13 +408,7 @@ ChainSystem::SideRange ChainSystem::Side(int side) const {
 
 template <typename F>
 void ChainSystem::BothSides(const F& f) const {
-  RunOrdered<bool>(
-      2, 0, 2,
-      [&](int side, int) {
-        f(side);
-        return true;
-      },
-      [](int, bool&&) { return true; }, Caller::kWorks);
+  ParallelFor(2, 1, [&](int side, int, int) { f(side); });
 }
 
 // X <- L^-1 X, L the lower triangle of `lower` (b x b), by row operations on a row-major X:
@@ -698,41 +692,33 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
   // its own rows.
   std::vector<int> first_row(residuals_.size() + 1, 0);
   for (size_t i = 0; i < residuals_.size(); ++i) first_row[i + 1] = first_row[i] + residuals_[i].rows;
-  const int num_res = static_cast<int>(residuals_.size());
-  const int num_jobs = (num_res + kChunk - 1) / kChunk;
-  const int threads = ResolveThreads(0, num_jobs);
-  std::vector<Scratch> scratch(threads);
-  RunOrdered<bool>(
-      num_jobs, threads, 2 * threads,
-      [&](int job, int worker) {
-        Scratch& s = scratch[worker];
-        Eigen::MatrixXd Je;
-        for (int i = job * kChunk; i < std::min(num_res, (job + 1) * kChunk); ++i) {
-          const Residual& res = residuals_[i];
-          const int row = first_row[i];
-          double c = 0.0;
-          Eigen::VectorXd& r = s.r[res.rows];
-          Eigen::MatrixXd& J = s.J[res.rows];
-          if (!EvaluateOne(res, scores, &s, &c, &r, &J))
-            throw std::runtime_error("ChainSystem::Marginal: residual not finite");
-          m.residuals.segment(row, res.rows) = r;
-          if (!scores) continue;
-          // The efficient score Jacobian: the interest columns minus their fit by every nuisance
-          // column (the states through A, the other globals through K).
-          Je.setZero(res.rows, ng_);
-          for (const auto& g : res.globals)
-            Je.middleCols(g[0], g[2]) = J.middleCols(2 * kStateDim + g[1], g[2]);
-          const int k = res.first_state;
-          if (k >= 0) Je.noalias() -= J.leftCols(kStateDim).lazyProduct(V_.middleCols(k * ng_, ng_));
-          if (res.two_states)
-            Je.noalias() -= J.middleCols(kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
-          for (int c2 = 0; c2 < ni; ++c2) m.score_jacobian.block(row, c2, res.rows, 1) = Je.col(ci[c2]);
-          for (int j = 0; j < nn && K.size() > 0; ++j)
-            m.score_jacobian.middleRows(row, res.rows) -= Je.col(cn[j]) * K.row(j);
-        }
-        return true;
-      },
-      [](int, bool&&) { return true; }, Caller::kWorks);
+  std::vector<Scratch> scratch(ResolveThreads(0, static_cast<int>(residuals_.size())));
+  ParallelFor(static_cast<int>(residuals_.size()), kChunk, [&](int begin, int end, int worker) {
+    Scratch& s = scratch[worker];
+    Eigen::MatrixXd Je;
+    for (int i = begin; i < end; ++i) {
+      const Residual& res = residuals_[i];
+      const int row = first_row[i];
+      double c = 0.0;
+      Eigen::VectorXd& r = s.r[res.rows];
+      Eigen::MatrixXd& J = s.J[res.rows];
+      if (!EvaluateOne(res, scores, &s, &c, &r, &J))
+        throw std::runtime_error("ChainSystem::Marginal: residual not finite");
+      m.residuals.segment(row, res.rows) = r;
+      if (!scores) continue;
+      // The efficient score Jacobian: the interest columns minus their fit by every nuisance
+      // column (the states through A, the other globals through K).
+      Je.setZero(res.rows, ng_);
+      for (const auto& g : res.globals) Je.middleCols(g[0], g[2]) = J.middleCols(2 * kStateDim + g[1], g[2]);
+      const int k = res.first_state;
+      if (k >= 0) Je.noalias() -= J.leftCols(kStateDim).lazyProduct(V_.middleCols(k * ng_, ng_));
+      if (res.two_states)
+        Je.noalias() -= J.middleCols(kStateDim, kStateDim).lazyProduct(V_.middleCols((k + 1) * ng_, ng_));
+      for (int c2 = 0; c2 < ni; ++c2) m.score_jacobian.block(row, c2, res.rows, 1) = Je.col(ci[c2]);
+      for (int j = 0; j < nn && K.size() > 0; ++j)
+        m.score_jacobian.middleRows(row, res.rows) -= Je.col(cn[j]) * K.row(j);
+    }
+  });
   if (scores) {
     m.weighted_residuals = m.residuals;
     SetMiddleTerm(*times, &m);

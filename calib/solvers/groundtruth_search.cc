@@ -172,16 +172,9 @@ double PositionScore(const Signals& s, double lag) {
 // score is one pass over the signals, computed alone: the same whatever the threads).
 std::vector<double> Scores(const Signals& s, bool pose, const std::vector<double>& lags) {
   std::vector<double> scores(lags.size());
-  constexpr int kPerJob = 8;
-  const int jobs = static_cast<int>((lags.size() + kPerJob - 1) / kPerJob);
-  RunOrdered<bool>(
-      jobs, 0, 2 * jobs,
-      [&](int j, int) {
-        for (size_t i = j * kPerJob; i < std::min(lags.size(), (j + 1) * size_t{kPerJob}); ++i)
-          scores[i] = pose ? PoseScore(s, lags[i]) : PositionScore(s, lags[i]);
-        return true;
-      },
-      [](int, bool&&) { return true; }, Caller::kWorks);
+  ParallelFor(static_cast<int>(lags.size()), 8, [&](int begin, int end, int) {
+    for (int i = begin; i < end; ++i) scores[i] = pose ? PoseScore(s, lags[i]) : PositionScore(s, lags[i]);
+  });
   return scores;
 }
 
@@ -243,10 +236,9 @@ OffsetSearch SearchOffset(const Signals& s, bool pose, const GroundTruthOptions&
   const int n = static_cast<int>(std::ceil(opt.search_range_s / step));
   for (int i = -n; i <= n; ++i) r.coarse_lag_s.push_back(i * step);
   r.coarse_score = Scores(s, pose, r.coarse_lag_s);
-  int best = 0;
-  for (size_t i = 1; i < r.coarse_score.size(); ++i) {
-    if (r.coarse_score[i] > r.coarse_score[best]) best = static_cast<int>(i);
-  }
+  // The best lag, the first of equal maxima (max_element), here and in the fine search.
+  const int best = static_cast<int>(std::max_element(r.coarse_score.begin(), r.coarse_score.end()) -
+                                    r.coarse_score.begin());
   const double coarse_best = r.coarse_lag_s[best];
   // Ambiguity: the best other local maximum of the coarse curve (a periodic motion has several).
   r.second_peak_score = -1.0;
@@ -260,10 +252,8 @@ OffsetSearch SearchOffset(const Signals& s, bool pose, const GroundTruthOptions&
   const double fine = step / 20.0;
   for (int i = -40; i <= 40; ++i) r.fine_lag_s.push_back(coarse_best + i * fine);
   r.fine_score = Scores(s, pose, r.fine_lag_s);
-  int fbest = 0;
-  for (size_t i = 1; i < r.fine_score.size(); ++i) {
-    if (r.fine_score[i] > r.fine_score[fbest]) fbest = static_cast<int>(i);
-  }
+  const int fbest =
+      static_cast<int>(std::max_element(r.fine_score.begin(), r.fine_score.end()) - r.fine_score.begin());
   r.best_lag_s = r.fine_lag_s[fbest];
   r.best_score = r.fine_score[fbest];
   if (fbest > 0 && fbest + 1 < static_cast<int>(r.fine_score.size())) {
