@@ -421,49 +421,69 @@ void ForwardSubstitute(const Lower& lower, Rows* X) {
   }
 }
 
+// State k's block and right-hand sides before its neighbours' corrections: Dk = D_k + mu
+// diag(H)_k and X's first columns [C_k I -g_k].
+void ChainSystem::FormState(int k, double mu, Block* Dk, StateRows* X) const {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  *Dk = D_.middleCols<b>(k * b);
+  Dk->diagonal() += mu * diag_.segment<b>(k * b);
+  X->leftCols(ng) = C_.middleCols(k * ng, ng);
+  X->middleCols<b>(ng).setIdentity();
+  X->col(ng + b) = -g_.segment<b>(k * b);
+}
+
+// The correction of state k by its eliminated neighbour p, u the U of their edge: Dk -= u^T u
+// (the lower triangle), C_k -= u^T V_p and the right-hand side -= u^T z_p.
+void ChainSystem::Correct(int p, const Block& u, Block* Dk, StateRows* X) const {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  Dk->triangularView<Eigen::Lower>() -= u.transpose().lazyProduct(u);
+  X->leftCols(ng).noalias() -= u.transpose().lazyProduct(V_.middleCols(p * ng, ng));
+  X->col(ng + b).noalias() -= u.transpose() * z_.segment<b>(p * b);
+}
+
+// State k's elimination once its block Dk (D_k + mu diag, less its neighbours' corrections) and
+// X = [C_k I r_k H] are formed (r_k the step's right-hand side, H the off-diagonal block towards
+// the middle, none for the middle state): Dk's Cholesky in place and X <- L_k^-1 X, which holds
+// [V_k L_k^-1 z_k U_k]; V_k, L_k^-1 and z_k are stored. False when Dk is not positive definite.
+bool ChainSystem::EliminateState(int k, Block* Dk, StateRows* X) {
+  constexpr int b = kStateDim;
+  const int ng = ng_;
+  if (Eigen::LLT<Eigen::Ref<Block>>(*Dk).info() != Eigen::Success) return false;  // L_k in Dk's lower part
+  ForwardSubstitute(*Dk, X);
+  V_.middleCols(k * ng, ng) = X->leftCols(ng);
+  Linv_.middleCols<b>(k * b) = X->middleCols<b>(ng);
+  z_.segment<b>(k * b) = X->col(ng + b);
+  return true;
+}
+
+// One side's states towards the middle: the factor and the step's forward substitution in one
+// pass, each state's right-hand side -g_k - U_{k-dir}^T z_{k-dir}.
 bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum, Eigen::VectorXd* ry_sum) {
   constexpr int b = kStateDim;
   const int ng = ng_;
-  using Block = Eigen::Matrix<double, b, b>;
   const SideRange r = Side(side);
   *s_sum = Eigen::MatrixXd::Zero(ng, ng);
   *ry_sum = Eigen::VectorXd::Zero(ng);
   Block Dk, Up;
-  Eigen::Matrix<double, b, Eigen::Dynamic> Ck(b, ng), Vk(b, ng);
-  Eigen::Matrix<double, b, 1> zk;
-  Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, b + ng + b + 1);
+  StateRows X(b, ng + b + 1 + b);
   for (int i = 0; i < r.count; ++i) {
     const int k = r.first + i * r.dir;
-    Dk = D_.middleCols<b>(k * b);
-    Dk.diagonal() += mu * diag_.segment<b>(k * b);
-    Ck = C_.middleCols(k * ng, ng);
-    X.col(2 * b + ng) = -g_.segment<b>(k * b);
-    if (i > 0) {
-      Dk.triangularView<Eigen::Lower>() -= Up.transpose().lazyProduct(Up);
-      Ck.noalias() -= Up.transpose().lazyProduct(Vk);
-      X.col(2 * b + ng).noalias() -= Up.transpose() * zk;
-    }
-    if (Eigen::LLT<Eigen::Ref<Block>>(Dk).info() != Eigen::Success) return false;  // L_k in Dk's lower part
-    // [U_k V_k L_k^-1 z_k] = L_k^-1 [H_{k,k+dir} C_k I (-g_k - U_{k-dir}^T z_{k-dir})]: the
-    // factor and the step's forward substitution in one pass over the states.
+    FormState(k, mu, &Dk, &X);
+    if (i > 0) Correct(k - r.dir, Up, &Dk, &X);
     const int e = r.Edge(k);
     if (r.dir > 0) {
-      X.leftCols<b>() = B_.middleCols<b>(e * b);
+      X.rightCols<b>() = B_.middleCols<b>(e * b);
     } else {
-      X.leftCols<b>() = B_.middleCols<b>(e * b).transpose();
+      X.rightCols<b>() = B_.middleCols<b>(e * b).transpose();
     }
-    X.middleCols(b, ng) = Ck;
-    X.middleCols<b>(b + ng).setIdentity();
-    ForwardSubstitute(Dk, &X);
-    Up = X.leftCols<b>();
-    Vk = X.middleCols(b, ng);
-    zk = X.col(2 * b + ng);
+    if (!EliminateState(k, &Dk, &X)) return false;
+    Up = X.rightCols<b>();
     U_.middleCols<b>(e * b) = Up;
-    V_.middleCols(k * ng, ng) = Vk;
-    Linv_.middleCols<b>(k * b) = X.middleCols<b>(b + ng);
-    z_.segment<b>(k * b) = zk;
+    const auto Vk = V_.middleCols(k * ng, ng);
     s_sum->noalias() += Vk.transpose().lazyProduct(Vk);
-    ry_sum->noalias() += Vk.transpose() * zk;
+    ry_sum->noalias() += Vk.transpose() * z_.segment<b>(k * b);
   }
   return true;
 }
@@ -471,7 +491,6 @@ bool ChainSystem::EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum, Eig
 bool ChainSystem::Factor(double mu, bool with_globals) {
   constexpr int b = kStateDim;
   const int ng = ng_;
-  using Block = Eigen::Matrix<double, b, b>;
   Linv_.resize(b, b * n_);
   U_.resize(b, b * std::max(n_ - 1, 0));
   V_.resize(b, ng * n_);
@@ -485,25 +504,14 @@ bool ChainSystem::Factor(double mu, bool with_globals) {
     BothSides([&](int side) { ok[side] = EliminateSide(side, mu, &s_sum[side], &ry_sum[side]); });
     if (!ok[0] || !ok[1]) return false;
     const int m = n_ / 2;
-    Block Dm = D_.middleCols<b>(m * b);
-    Dm.diagonal() += mu * diag_.segment<b>(m * b);
-    Eigen::Matrix<double, b, Eigen::Dynamic, Eigen::RowMajor> X(b, ng + b + 1);
-    X.leftCols(ng) = C_.middleCols(m * ng, ng);
-    X.middleCols<b>(ng).setIdentity();
-    X.col(ng + b) = -g_.segment<b>(m * b);
+    Block Dm;
+    StateRows X(b, ng + b + 1);
+    FormState(m, mu, &Dm, &X);
     for (const int k : {m - 1, m + 1}) {  // the last state of each side: its edge to m
-      if (k < 0 || k >= n_) continue;
-      const auto Uk = U_.middleCols<b>(std::min(k, m) * b);
-      Dm.noalias() -= Uk.transpose().lazyProduct(Uk);
-      X.leftCols(ng).noalias() -= Uk.transpose().lazyProduct(V_.middleCols(k * ng, ng));
-      X.col(ng + b).noalias() -= Uk.transpose() * z_.segment<b>(k * b);
+      if (k >= 0 && k < n_) Correct(k, U_.middleCols<b>(std::min(k, m) * b), &Dm, &X);
     }
-    if (Eigen::LLT<Eigen::Ref<Block>>(Dm).info() != Eigen::Success) return false;
-    ForwardSubstitute(Dm, &X);
-    const Eigen::MatrixXd Vm = X.leftCols(ng);
-    V_.middleCols(m * ng, ng) = Vm;
-    Linv_.middleCols<b>(m * b) = X.middleCols<b>(ng);
-    z_.segment<b>(m * b) = X.col(ng + b);
+    if (!EliminateState(m, &Dm, &X)) return false;
+    const auto Vm = V_.middleCols(m * ng, ng);
     S_ -= s_sum[0] + s_sum[1];
     S_.noalias() -= Vm.transpose() * Vm;
     ry_ -= ry_sum[0] + ry_sum[1];
@@ -514,25 +522,30 @@ bool ChainSystem::Factor(double mu, bool with_globals) {
   return !with_globals || ng == 0 || Eigen::LLT<Eigen::MatrixXd>(S_).info() == Eigen::Success;
 }
 
-// The back substitution of both sides from m outwards, x_k = L_k^-T (x_k - U_e x_{k+dir}), on
-// x_k = block(k) (b rows; one column for a step, ng for V), given x_m.
-template <typename Blocks>
-void ChainSystem::BackSubstitute(const Blocks& block) const {
+// The back substitution from the middle state outwards on both sides: x_m = L_m^-T y_m, then
+// x_k = L_k^-T (y_k - U_e x_{k+dir}); y(k) and x(k) are b-row blocks (one column for a step, ng
+// for A = T^-1 C), y(k) read before x(k) is written, so x may be y's own storage.
+template <typename In, typename Out>
+void ChainSystem::BackSubstitute(const In& y, const Out& x) const {
   constexpr int b = kStateDim;
+  using Rows = typename std::decay_t<decltype(y(0))>::PlainObject;
+  const int m = n_ / 2;
+  const Rows ym = y(m);
+  x(m).noalias() = Linv_.middleCols<b>(m * b).transpose().lazyProduct(ym);
   BothSides([&](int side) {
     const SideRange r = Side(side);
-    typename std::decay_t<decltype(block(0))>::PlainObject w;
+    Rows w;
     for (int i = r.count - 1; i >= 0; --i) {
       const int k = r.first + i * r.dir;
-      w = block(k);
-      w.noalias() -= U_.middleCols<b>(r.Edge(k) * b).lazyProduct(block(k + r.dir));
-      block(k).noalias() = Linv_.middleCols<b>(k * b).transpose().lazyProduct(w);
+      w = y(k);
+      w.noalias() -= U_.middleCols<b>(r.Edge(k) * b).lazyProduct(x(k + r.dir));
+      x(k).noalias() = Linv_.middleCols<b>(k * b).transpose().lazyProduct(w);
     }
   });
 }
 
-// With z and -g_y - sum_k V_k^T z_k from Factor: S d_y = that, then
-// d_k = L_k^-T (z_k - V_k d_y - U_e d_{k+dir}) from d_m = L_m^-T (z_m - V_m d_y) outwards.
+// With z and -g_y - sum_k V_k^T z_k from Factor: S d_y = that, then the back substitution of
+// y_k = z_k - V_k d_y.
 Eigen::VectorXd ChainSystem::Step() const {
   constexpr int b = kStateDim;
   const int ng = ng_;
@@ -540,22 +553,13 @@ Eigen::VectorXd ChainSystem::Step() const {
   const Eigen::VectorXd dy = ng > 0 ? Eigen::VectorXd(S_.llt().solve(ry_)) : Eigen::VectorXd();
   d.tail(ng) = dy;
   if (n_ == 0) return d;
-  auto w = [&](int k) {  // z_k - V_k d_y
-    Eigen::Matrix<double, b, 1> x = z_.segment<b>(k * b);
-    if (ng > 0) x.noalias() -= V_.middleCols(k * ng, ng) * dy;
-    return x;
-  };
-  const int m = n_ / 2;
-  d.segment<b>(m * b).noalias() = Linv_.middleCols<b>(m * b).transpose().lazyProduct(w(m));
-  BothSides([&](int side) {
-    const SideRange r = Side(side);
-    for (int i = r.count - 1; i >= 0; --i) {
-      const int k = r.first + i * r.dir;
-      Eigen::Matrix<double, b, 1> x = w(k);
-      x.noalias() -= U_.middleCols<b>(r.Edge(k) * b) * d.segment<b>((k + r.dir) * b);
-      d.segment<b>(k * b).noalias() = Linv_.middleCols<b>(k * b).transpose().lazyProduct(x);
-    }
-  });
+  BackSubstitute(
+      [&](int k) {
+        Eigen::Matrix<double, b, 1> w = z_.segment<b>(k * b);
+        if (ng > 0) w.noalias() -= V_.middleCols(k * ng, ng) * dy;
+        return w;
+      },
+      [&](int k) { return d.segment<b>(k * b); });
   return d;
 }
 
@@ -676,10 +680,8 @@ MarginalInformation ChainSystem::Marginal(const std::vector<double*>& interest, 
     // A = T^-1 C over the states, in V's storage: A_m = L_m^-T V_m, then outwards
     // A_k = L_k^-T (V_k - U_e A_{k+dir}).
     if (n_ > 0) {
-      const int mid = n_ / 2;
-      auto Vm = V_.middleCols(mid * ng_, ng_);
-      Vm = Linv_.middleCols<kStateDim>(mid * kStateDim).transpose() * Vm;
-      BackSubstitute([&](int k) { return V_.middleCols(k * ng_, ng_); });
+      auto v = [&](int k) { return V_.middleCols(k * ng_, ng_); };
+      BackSubstitute(v, v);
     }
     m.score_jacobian.resize(num_rows_, ni);
   }

@@ -165,13 +165,18 @@ class ChainSystem {
   SideRange Side(int side) const;
   template <typename F>
   void BothSides(const F& f) const;  // f(0) and f(1), on two threads when there are two cores
+  using Block = Eigen::Matrix<double, kStateDim, kStateDim>;
+  using StateRows = Eigen::Matrix<double, kStateDim, Eigen::Dynamic, Eigen::RowMajor>;
+  void FormState(int k, double mu, Block* Dk, StateRows* X) const;
+  void Correct(int p, const Block& u, Block* Dk, StateRows* X) const;
+  bool EliminateState(int k, Block* Dk, StateRows* X);
   // One side's block Cholesky towards the middle, with the step's forward substitution z_k;
   // s_sum, ry_sum: its sums of V_k^T V_k and V_k^T z_k.
   bool EliminateSide(int side, double mu, Eigen::MatrixXd* s_sum, Eigen::VectorXd* ry_sum);
   // The block Cholesky of H + mu diag(H) (clamped); false when not positive definite.
   bool Factor(double mu, bool with_globals);
-  template <typename Blocks>
-  void BackSubstitute(const Blocks& block) const;
+  template <typename In, typename Out>
+  void BackSubstitute(const In& y, const Out& x) const;
   Eigen::VectorXd Step() const;  // solves (H + mu diag) d = -g with the last factors
 
   ceres::Problem* problem_;
