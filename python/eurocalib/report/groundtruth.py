@@ -126,16 +126,7 @@ def write_plots(out: str | os.PathLike, r, comparison: dict | None = None) -> li
         save_figure(figures[name](), Path(out) / name)
         return name
 
-    # forked_map deals item i to process i % jobs, this one first: the two figures with the most
-    # points (the trajectory and the residuals, each ~0.2 s) at the odd places, so that on two
-    # cores each process draws about half; the names come back in the figures' order.
-    heavy = ["trajectory.png", "residuals.png"]
-    light = [n for n in figures if n not in heavy]
-    order = []
-    for i, name in enumerate(light):
-        order += [name, *heavy[i:i + 1]]
-    drawn = set(forked_map(draw, order))
-    return [n for n in figures if n in drawn]
+    return forked_map(draw, list(figures))
 
 
 # ---------------------------------------------------------------------------------------------
