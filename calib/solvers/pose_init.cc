@@ -11,6 +11,7 @@
 #include <Eigen/Dense>
 
 #include "calib/camera/reprojection_cost.h"
+#include "calib/core/homography.h"
 #include "calib/core/so3.h"
 
 namespace eurocalib::solvers {
@@ -196,22 +197,11 @@ std::optional<Eigen::Matrix3d> EstimateTargetHomography(
     throw std::invalid_argument("EstimateTargetHomography: uv and points_in_target differ in size");
   }
   if (uv.size() < 4 || !SpansPlane(points_in_target)) return std::nullopt;
-  std::vector<cv::Point2d> src, dst;
-  for (size_t i = 0; i < uv.size(); ++i) {
-    src.emplace_back(points_in_target[i].x(), points_in_target[i].y());
-    dst.emplace_back(uv[i].x(), uv[i].y());
-  }
-  cv::Mat h;
-  try {
-    h = cv::findHomography(src, dst, 0);
-  } catch (const cv::Exception&) {
-    return std::nullopt;
-  }
-  if (h.empty()) return std::nullopt;
+  std::vector<Eigen::Vector2d> board;
+  board.reserve(points_in_target.size());
+  for (const auto& p : points_in_target) board.push_back(p.head<2>());
   Eigen::Matrix3d H;
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) H(r, c) = h.at<double>(r, c);
-  if (!H.allFinite()) return std::nullopt;
+  if (!FitHomography(board, uv, &H) || !H.allFinite()) return std::nullopt;
   return H;
 }
 

@@ -53,9 +53,9 @@ std::optional<PlanarPose> EstimatePlanarTargetPose(const CameraModel& camera,
                                                    const std::vector<Eigen::Vector3d>& points_in_target,
                                                    const PlanarPoseOptions& options = PlanarPoseOptions());
 
-// Homography H (3x3, H(2,2) = 1) with uv ~ H [X, Y, 1]^T from points on the target plane z = 0,
-// by the normalised DLT followed by a Levenberg-Marquardt refinement (cv::findHomography, no
-// RANSAC). Returns nothing for fewer than 4 points or a degenerate configuration.
+// Homography H (3x3, H(2,2) = 1) with uv ~ H [X, Y, 1]^T from points on the target plane z = 0
+// (FitHomography, calib/core/homography.h: the estimate cv::findHomography makes, no RANSAC).
+// Returns nothing for fewer than 4 points or a degenerate configuration.
 std::optional<Eigen::Matrix3d> EstimateTargetHomography(const std::vector<Eigen::Vector2d>& uv,
                                                         const std::vector<Eigen::Vector3d>& points_in_target);
 

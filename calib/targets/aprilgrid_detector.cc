@@ -11,7 +11,7 @@
 #include <Eigen/LU>
 #include <opencv2/imgproc.hpp>
 
-#include "calib/targets/homography.h"
+#include "calib/core/homography.h"
 #include "calib/targets/junction.h"
 #include "calib/targets/tag_family.h"
 

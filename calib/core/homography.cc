@@ -1,4 +1,4 @@
-#include "calib/targets/homography.h"
+#include "calib/core/homography.h"
 
 #include <cmath>
 #include <limits>
@@ -6,7 +6,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
 
-namespace eurocalib::targets {
+namespace eurocalib {
 namespace {
 
 // Centroid c and mean absolute deviation s per axis (as cv::findHomography normalises): the
@@ -105,4 +105,4 @@ bool FitHomography(const std::vector<Eigen::Vector2d>& board, const std::vector<
   return true;
 }
 
-}  // namespace eurocalib::targets
+}  // namespace eurocalib

@@ -1,11 +1,11 @@
-// Internal: plane-to-image homographies for the target detectors.
+// Plane-to-image homographies: the target detectors' and the calibration's initial poses.
 #pragma once
 
 #include <vector>
 
 #include <Eigen/Core>
 
-namespace eurocalib::targets {
+namespace eurocalib {
 
 // H (H(2,2) = 1) with image ~ H [board, 1]^T, minimising the sum of squared image distances
 // sum_i |pi(H [b_i, 1]) - m_i|^2 [px^2]: the estimate cv::findHomography(board, image, 0) makes
@@ -22,4 +22,4 @@ inline Eigen::Vector2d ApplyHomography(const Eigen::Matrix3d& H, double x, doubl
   return p.head<2>() / p.z();
 }
 
-}  // namespace eurocalib::targets
+}  // namespace eurocalib

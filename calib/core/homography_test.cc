@@ -1,11 +1,11 @@
-#include "calib/targets/homography.h"
+#include "calib/core/homography.h"
 
 #include <random>
 
 #include <gtest/gtest.h>
 #include <opencv2/calib3d.hpp>
 
-namespace eurocalib::targets {
+namespace eurocalib {
 namespace {
 
 // A board-to-image homography like an oblique view of a 0.8 m grid on a 752x480 frame.
@@ -88,4 +88,4 @@ TEST(FitHomography, DegenerateInputs) {
 }
 
 }  // namespace
-}  // namespace eurocalib::targets
+}  // namespace eurocalib
