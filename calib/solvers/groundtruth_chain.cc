@@ -239,8 +239,7 @@ ChainSystem::StateBlocks ChainSystem::BlocksOf(const ChunkRange& c, Partial* p, 
 // The blocks of J^T J and J^T r one residual of M rows touches, in fixed-size products (M the
 // residual's rows: the IMU step's 15 and the tracker's 6 and 3 are compiled, others dynamic),
 // coefficient-based (lazyProduct): at 15 x 15 Eigen's blocked GEMM spends more on packing than on
-// the products.
-// D_k holds its lower triangle only: the factorisation reads nothing else.
+// the products. D_k gets its lower triangle only: the factorisation reads nothing else.
 template <int M>
 void ChainSystem::Accumulate(const Residual& res, const Eigen::MatrixXd& Jd, const Eigen::VectorXd& rd,
                              const ChunkRange& chunk, Partial* eq) {
